@@ -1,0 +1,143 @@
+"""Sufficient statistics of the relational event model (SPEC §3), kept incrementally.
+
+For a dyad-type `d = (i, j, k)` after event `n` (time `t_n`), `mu(pattern)` is the summed weight
+of the events `1 … n` that match the pattern and have time in `(t_n - W, t_n]`. The statistics
+change only at events and hold until the next one. The tracker keeps the events of the current
+memory window in one queue and a running sum per pattern, so adding an event costs amortised
+O(1) whatever the length of the history.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from app.trust.events import HUMAN, INQUIRE, INSTRUCT, MODELLED_TYPES, RelationalEvent
+
+STATISTIC_NAMES: tuple[str, ...] = (
+    "baseline_inquire",
+    "baseline_instruct",
+    "inertia",
+    "reciprocity",
+    "command",
+    "trust",
+)
+N_STATISTICS = len(STATISTIC_NAMES)
+TRUST_COLUMN = STATISTIC_NAMES.index("trust")
+
+Dyad = tuple[str, str, str]
+
+
+def dyads_for(robots: Sequence[str], human: str = HUMAN) -> list[Dyad]:
+    """The risk set: `(human, robot, k)` for each robot, `k` in inquire, instruct (robot-major)."""
+    return [(human, robot, kind) for robot in robots for kind in MODELLED_TYPES]
+
+
+class StatisticsTracker:
+    """Statistics of every dyad of the risk set, updated one event at a time.
+
+    `memory` is `W` in seconds (`math.inf` for no window). Events must be added in log order
+    (non-decreasing time); events of robots or actors outside the risk set are accepted and
+    count wherever a pattern matches them.
+    """
+
+    def __init__(self, robots: Sequence[str], human: str = HUMAN, memory: float = 30.0) -> None:
+        if not memory > 0:
+            raise ValueError(f"memory window must be positive, got {memory}")
+        self.robots: tuple[str, ...] = tuple(robots)
+        self.human = human
+        self.memory = float(memory)
+        self.dyads: list[Dyad] = dyads_for(self.robots, human)
+        n_robots = len(self.robots)
+        self._robot_index = {robot: r for r, robot in enumerate(self.robots)}
+        # counters: inertia per dyad (2 per robot), reciprocity per robot, command (one)
+        self._n_counters = 3 * n_robots + 1
+        self._window: deque[tuple[float, tuple[int, ...], float]] = deque()
+        self._sums = [0.0] * self._n_counters
+        self._endogenous = np.zeros((len(self.dyads), N_STATISTICS - 1))
+        self._endogenous[0::2, 0] = 1.0  # baseline_inquire
+        self._endogenous[1::2, 1] = 1.0  # baseline_instruct
+        self.last_time = -math.inf
+        self.n_events = 0
+
+    # -- counters --------------------------------------------------------------------------
+    def _counters_of(self, event: RelationalEvent) -> tuple[int, ...]:
+        n_robots = len(self.robots)
+        hits: list[int] = []
+        if event.sender == self.human:
+            r = self._robot_index.get(event.receiver)
+            if r is not None and event.type in MODELLED_TYPES:
+                hits.append(2 * r + (event.type == INSTRUCT))
+            if event.type == INSTRUCT:
+                hits.append(3 * n_robots)
+        elif event.receiver == self.human:
+            r = self._robot_index.get(event.sender)
+            if r is not None:
+                hits.append(2 * n_robots + r)
+        return tuple(hits)
+
+    def add(self, event: RelationalEvent) -> None:
+        """Take event `n` into the history; the statistics become those after event `n`."""
+        if event.time < self.last_time:
+            raise ValueError(f"events must come in time order: {event.time} after {self.last_time}")
+        self.last_time = event.time
+        self.n_events += 1
+        counters = self._counters_of(event)
+        if counters:
+            self._window.append((event.time, counters, event.weight))
+            for c in counters:
+                self._sums[c] += event.weight
+        horizon = event.time - self.memory
+        window = self._window
+        while window and window[0][0] <= horizon:
+            _, old, weight = window.popleft()
+            for c in old:
+                self._sums[c] -= weight
+        if not window:  # reset accumulated rounding whenever the window empties
+            self._sums = [0.0] * self._n_counters
+        self._refresh()
+
+    def _refresh(self) -> None:
+        n_robots = len(self.robots)
+        sums = self._sums
+        endo = self._endogenous
+        command = sums[3 * n_robots]
+        for r in range(n_robots):
+            reciprocity = sums[2 * n_robots + r]
+            for k in (0, 1):
+                row = 2 * r + k
+                endo[row, 2] = sums[row]
+                endo[row, 3] = reciprocity
+                endo[row, 4] = command
+
+    # -- views -----------------------------------------------------------------------------
+    def endogenous(self) -> np.ndarray:
+        """A copy of the statistics without `trust`: shape (n_dyads, 5), in STATISTIC_NAMES order."""
+        return self._endogenous.copy()
+
+    def statistics(self, trust: Mapping[str, float]) -> np.ndarray:
+        """All six statistics per dyad, shape (n_dyads, 6), with `trust[robot]` as `G(robot)`."""
+        out = np.empty((len(self.dyads), N_STATISTICS))
+        out[:, :TRUST_COLUMN] = self._endogenous
+        for row, (_, robot, _) in enumerate(self.dyads):
+            out[row, TRUST_COLUMN] = trust[robot]
+        return out
+
+    def rates(self, theta: np.ndarray, trust: Mapping[str, float]) -> np.ndarray:
+        """Hazard `lambda_d = exp(theta · S_d)` of every dyad under the current statistics."""
+        return np.exp(self.statistics(trust) @ np.asarray(theta, dtype=float))
+
+
+__all__ = [
+    "INQUIRE",
+    "INSTRUCT",
+    "N_STATISTICS",
+    "STATISTIC_NAMES",
+    "TRUST_COLUMN",
+    "Dyad",
+    "StatisticsTracker",
+    "dyads_for",
+]

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Sets up everything the tests need, then lints and runs the whole suite (extra arguments go to pytest).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh --with-browser
+.venv/bin/ruff check .
+.venv/bin/python -m pytest "$@"
