@@ -1,0 +1,193 @@
+"""``sartrust fit`` and ``sartrust infer`` (heavy imports happen inside ``run``).
+
+Exit codes: 0 success; 2 bad input (usage, unreadable or invalid file: one line on stderr naming
+the file, line and problem); 3 the model cannot be fitted as asked (trust not identifiable, a
+statistic constant, separation, empty risk set); 4 Newton–Raphson did not converge or the
+Hessian is singular; 5 a numerical overflow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_DATA = 2
+EXIT_NOT_ESTIMABLE = 3
+EXIT_CONVERGENCE = 4
+EXIT_NUMERICAL = 5
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    if command == "fit":
+        p = argparse.ArgumentParser(
+            prog="sartrust fit",
+            description="Fit theta of the relational event model by Newton-Raphson; print JSON.",
+        )
+        p.add_argument(
+            "events", metavar="EVENTS.csv", help="trial,time,sender,receiver,type[,weight]"
+        )
+        p.add_argument(
+            "--trials", metavar="TRIALS.csv", help="trial,start,end (default: first to last event)"
+        )
+        p.add_argument(
+            "--trust",
+            metavar="TRUST.csv",
+            required=True,
+            help="receiver,trust or trial,receiver,trust",
+        )
+        p.add_argument(
+            "--memory", metavar="W", type=float, default=30.0, help="memory window in s (30)"
+        )
+        p.add_argument("--human", default="H", help="the human's actor id (H)")
+        p.add_argument(
+            "--ridge", metavar="TAU", type=float, help="Gaussian prior precision tau (MAP)"
+        )
+        p.add_argument("--theta-pop", metavar="THETA.json", help="prior centre (default 0)")
+        p.add_argument("--max-iter", type=int, default=100, help="Newton iterations (100)")
+        return p
+    if command == "infer":
+        p = argparse.ArgumentParser(
+            prog="sartrust infer",
+            description="Run the Bayesian trust filter over an event log; write one CSV row per window end per robot.",
+        )
+        p.add_argument("events", metavar="EVENTS.csv")
+        p.add_argument("--trials", metavar="TRIALS.csv", required=True)
+        p.add_argument(
+            "--theta", metavar="THETA.json", required=True, help="what `sartrust fit` printed"
+        )
+        p.add_argument(
+            "--window", metavar="T", type=float, default=10.0, help="window length in s (10)"
+        )
+        p.add_argument(
+            "--memory", metavar="W", type=float, default=30.0, help="memory window in s (30)"
+        )
+        p.add_argument("--drift", metavar="EPS", type=float, default=0.02, help="drift eps (0.02)")
+        p.add_argument("--prior", choices=("uniform", "reported"), default="uniform")
+        p.add_argument("--trust", metavar="TRUST.csv", help="reported trust (for --prior reported)")
+        p.add_argument(
+            "--risk", metavar="SPEC", default="mean", help="mean | meanvar:B | var:A | cvar:A"
+        )
+        p.add_argument(
+            "--carry-over", action="store_true", help="start each trial from the previous posterior"
+        )
+        p.add_argument("--human", default="H", help="the human's actor id (H)")
+        p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
+        return p
+    raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
+
+
+def _fail(command: str, message: str, code: int) -> int:
+    print(f"sartrust {command}: {message}", file=sys.stderr)
+    return code
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.trust import errors
+
+    command = getattr(args, "command", "fit")
+    try:
+        if command == "fit":
+            return _run_fit(args)
+        return _run_infer(args)
+    except errors.DataError as exc:
+        return _fail(command, str(exc), EXIT_DATA)
+    except (errors.NotIdentifiableError, errors.SeparationError, errors.EmptyRiskSetError) as exc:
+        return _fail(command, str(exc), EXIT_NOT_ESTIMABLE)
+    except (errors.ConvergenceError, errors.SingularHessianError) as exc:
+        return _fail(command, str(exc), EXIT_CONVERGENCE)
+    except errors.NumericalError as exc:
+        return _fail(command, str(exc), EXIT_NUMERICAL)
+    except ValueError as exc:  # bad option values (memory, window, drift, risk)
+        return _fail(command, str(exc), EXIT_DATA)
+
+
+def _load(args: argparse.Namespace, need_spans: bool):
+    from app.trust.design import robots_of
+    from app.trust.io import assemble_trials, read_events, read_trials
+
+    events = read_events(args.events, human=args.human)
+    spans = read_trials(args.trials) if args.trials else None
+    trials = assemble_trials(events, spans, events_file=args.events, trials_file=args.trials or "")
+    robots = robots_of(trials, args.human)
+    return trials, robots
+
+
+def _trust(args: argparse.Namespace, trials, robots):
+    from app.trust.io import read_trust, trust_table
+
+    overall, per_trial = read_trust(args.trust)
+    return trust_table(overall, per_trial, [t.trial for t in trials], robots, trust_file=args.trust)
+
+
+def _run_fit(args: argparse.Namespace) -> int:
+    import json
+
+    from app.trust.design import build_design
+    from app.trust.errors import DataError
+    from app.trust.fit import fit_brem
+    from app.trust.io import read_theta
+
+    if not args.memory > 0:
+        raise ValueError(f"--memory must be positive, got {args.memory}")
+    trials, robots = _load(args, need_spans=False)
+    if not robots:
+        raise DataError("no robots: no actor other than the human", args.events)
+    trust = _trust(args, trials, robots)
+    design = build_design(trials, trust, robots=robots, human=args.human, memory=args.memory)
+    theta_pop = read_theta(args.theta_pop) if args.theta_pop else None
+    if theta_pop is not None and args.ridge is None:
+        raise ValueError("--theta-pop needs --ridge TAU")
+    result = fit_brem(design, theta_pop=theta_pop, tau=args.ridge, max_iter=args.max_iter)
+    json.dump(result.to_dict(), sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+def _run_infer(args: argparse.Namespace) -> int:
+    import csv
+
+    from app.trust.errors import DataError
+    from app.trust.filter import run_filter
+    from app.trust.io import read_theta
+    from app.trust.risk import parse_risk
+
+    risk = parse_risk(args.risk)
+    if not args.memory > 0:
+        raise ValueError(f"--memory must be positive, got {args.memory}")
+    theta = read_theta(args.theta)
+    trials, robots = _load(args, need_spans=True)
+    if not robots:
+        raise DataError("no robots: no actor other than the human", args.events)
+    g0 = None
+    if args.prior == "reported":
+        if not args.trust:
+            raise ValueError("--prior reported needs --trust TRUST.csv")
+        g0 = _trust(args, trials, robots)
+    results = run_filter(
+        trials,
+        theta,
+        robots=robots,
+        window=args.window,
+        g0=g0,
+        human=args.human,
+        memory=args.memory,
+        drift=args.drift,
+        prior=args.prior,
+        risk=risk,
+        carry_over=args.carry_over,
+    )
+    out = open(args.out, "w", newline="", encoding="utf-8") if args.out else sys.stdout  # noqa: SIM115
+    try:
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(
+            ["trial", "time", "robot", "trust_level", "trust_mean", *(f"p{k}" for k in range(11))]
+        )
+        for r in results:
+            writer.writerow(
+                [r.trial, repr(r.end), r.robot, repr(r.trust_level), repr(r.trust_mean)]
+                + [repr(float(x)) for x in r.posterior]
+            )
+    finally:
+        if args.out:
+            out.close()
+    return 0

@@ -1,0 +1,176 @@
+"""Intervals and the (interval × dyad) design of the relational event model (SPEC §3).
+
+A trial ``[start, end]`` with events at ``t_1 <= ... <= t_N`` (log order) is cut into the
+intervals ``(start, t_1], (t_1, t_2], ..., (t_{N-1}, t_N]`` and the censored tail
+``(t_N, end]``. Interval ``n`` carries the statistics after events ``1 … n−1`` (all zero on the
+first); it ends with event ``n``, which is scored with those statistics. Equal times give
+zero-length intervals (no exposure, the event still scored); an event at the trial start ends
+the zero-length interval ``(start, start]`` and is scored with empty-history statistics.
+
+The design keeps one row per (interval, dyad) of the risk set, interval-major, with the six
+statistics of STATISTIC_NAMES, the exposure ``b − a`` and ``y`` = 1 on the dyad of the modelled
+event that ends the interval. Rows with no exposure and no event contribute nothing and are
+dropped. Then, with ``eta = X theta``,
+
+    log L(theta) = sum(y * eta) - sum(exposure * exp(eta)),
+
+which is a Poisson regression of ``y`` on ``X`` with offset ``log(exposure)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.trust.events import HUMAN, MODELLED_TYPES, RelationalEvent
+from app.trust.statistics import (
+    N_STATISTICS,
+    STATISTIC_NAMES,
+    TRUST_COLUMN,
+    StatisticsTracker,
+)
+
+
+@dataclass(frozen=True)
+class TrialLog:
+    """One trial: its id, its span ``[start, end]`` and its events in log order."""
+
+    trial: str
+    start: float
+    end: float
+    events: tuple[RelationalEvent, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.start) and np.isfinite(self.end)):
+            raise ValueError(f"trial {self.trial}: start and end must be finite")
+        if self.end < self.start:
+            raise ValueError(f"trial {self.trial}: end {self.end} before start {self.start}")
+        last = self.start
+        for n, e in enumerate(self.events, start=1):
+            if e.time < last:
+                where = "the trial start" if last == self.start else f"event {n - 1}"
+                raise ValueError(
+                    f"trial {self.trial}: event {n} at {e.time} is before {where} ({last})"
+                )
+            last = e.time
+        if self.events and self.events[-1].time > self.end:
+            raise ValueError(
+                f"trial {self.trial}: event at {self.events[-1].time} after the trial end {self.end}"
+            )
+
+
+def robots_of(trials: Iterable[TrialLog], human: str = HUMAN) -> tuple[str, ...]:
+    """Every actor other than the human that appears in the trials, sorted."""
+    actors = {a for t in trials for e in t.events for a in (e.sender, e.receiver)}
+    actors.discard(human)
+    return tuple(sorted(actors))
+
+
+def modelled_dyad(event: RelationalEvent, tracker: StatisticsTracker) -> int:
+    """Row of `event`'s dyad in ``tracker.dyads``, or −1 if it is not a modelled event."""
+    if event.sender != tracker.human or event.type not in MODELLED_TYPES:
+        return -1
+    r = tracker._robot_index.get(event.receiver)
+    if r is None:
+        return -1
+    return 2 * r + (event.type == MODELLED_TYPES[1])
+
+
+@dataclass
+class Design:
+    """The (interval × dyad) rows of a set of trials; see the module docstring."""
+
+    X: np.ndarray
+    exposure: np.ndarray
+    y: np.ndarray
+    row_trial: np.ndarray
+    trials: tuple[str, ...]
+    robots: tuple[str, ...]
+    trust: dict[str, dict[str, float]]
+    n_events: int
+    names: tuple[str, ...] = field(default=STATISTIC_NAMES)
+
+    @property
+    def event_sum(self) -> np.ndarray:
+        """Sum over modelled events of their statistics rows (the first term of the score)."""
+        return self.y @ self.X
+
+    def poisson_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(X, y, exposure) restricted to rows with positive exposure, for a Poisson GLM."""
+        keep = self.exposure > 0
+        return self.X[keep], self.y[keep], self.exposure[keep]
+
+
+def build_design(
+    trials: Sequence[TrialLog],
+    trust: Mapping[str, Mapping[str, float]],
+    *,
+    robots: Sequence[str] | None = None,
+    human: str = HUMAN,
+    memory: float = 30.0,
+) -> Design:
+    """The design of `trials`, with ``trust[trial][robot]`` as ``G(robot)`` in each trial.
+
+    `robots` defaults to every non-human actor in the trials. The statistics come from one
+    StatisticsTracker per trial (memory window `memory`).
+    """
+    robots = tuple(robots) if robots is not None else robots_of(trials, human)
+    if not robots:
+        raise ValueError("no robots: the events name no actor other than the human")
+    n_dyads = 2 * len(robots)
+    blocks_x, blocks_e, blocks_y, blocks_t = [], [], [], []
+    n_events = 0
+    trust_used: dict[str, dict[str, float]] = {}
+    for code, trial in enumerate(trials):
+        try:
+            g = {r: float(trust[trial.trial][r]) for r in robots}
+        except KeyError as exc:
+            raise ValueError(f"no reported trust for trial {trial.trial}, robot {exc}") from None
+        trust_used[trial.trial] = g
+        tracker = StatisticsTracker(robots, human=human, memory=memory)
+        n_int = len(trial.events) + 1
+        endo = np.empty((n_int, n_dyads, N_STATISTICS - 1))
+        durations = np.empty(n_int)
+        y = np.zeros((n_int, n_dyads))
+        view = tracker._endogenous
+        last = trial.start
+        for n, event in enumerate(trial.events):
+            endo[n] = view
+            durations[n] = event.time - last
+            d = modelled_dyad(event, tracker)
+            if d >= 0:
+                y[n, d] = 1.0
+                n_events += 1
+            tracker.add(event)
+            last = event.time
+        endo[-1] = view
+        durations[-1] = trial.end - last
+        x = np.empty((n_int, n_dyads, N_STATISTICS))
+        x[:, :, :TRUST_COLUMN] = endo
+        x[:, :, TRUST_COLUMN] = [g[r] for r in robots for _ in MODELLED_TYPES]
+        x = x.reshape(-1, N_STATISTICS)
+        e = np.repeat(durations, n_dyads)
+        yy = y.reshape(-1)
+        keep = (e > 0) | (yy > 0)
+        blocks_x.append(x[keep])
+        blocks_e.append(e[keep])
+        blocks_y.append(yy[keep])
+        blocks_t.append(np.full(int(keep.sum()), code, dtype=np.int64))
+    if not blocks_x:
+        blocks_x, blocks_e, blocks_y = [np.empty((0, N_STATISTICS))], [np.empty(0)], [np.empty(0)]
+        blocks_t = [np.empty(0, dtype=np.int64)]
+    return Design(
+        X=np.concatenate(blocks_x),
+        exposure=np.concatenate(blocks_e),
+        y=np.concatenate(blocks_y),
+        row_trial=np.concatenate(blocks_t),
+        trials=tuple(t.trial for t in trials),
+        robots=robots,
+        trust=trust_used,
+        n_events=n_events,
+    )
+
+
+__all__ = ["Design", "TrialLog", "build_design", "modelled_dyad", "robots_of"]

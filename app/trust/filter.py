@@ -1,0 +1,342 @@
+"""The online Bayesian trust filter (SPEC §3, online inference), live or over a whole log.
+
+Per robot ``j`` a discrete posterior over the grid ``g = 0, 0.1, ..., 1``. A trial is cut into
+windows ``(t_{k-1}, t_k]``, ``t_k = start + k T``, the last one ending at the trial end; an
+event at ``t_k`` belongs to window ``k`` (an event at the trial start to window 1). In window
+``k``:
+
+    predict  pi^-(g) = (1 - eps) pi_{k-1}(g) + eps / 11
+    update   pi_k(g) ∝ f_k(g) pi^-(g),
+    log f_k(g) = sum_{n in window, d_n of j} (eta_{d_n} + theta_trust g)
+                 - sum_{intervals (a, b] in window} (b - a) sum_{d of j} exp(eta_d + theta_trust g)
+
+where ``eta_d`` is ``theta · S_d`` without the trust term, from the actual history. Because
+trust enters every dyad of robot ``j`` as the same additive term, the window needs only three
+numbers per robot: its modelled events ``N``, their summed ``eta`` and the integrated hazard
+``Lambda = sum (b - a) sum_d exp(eta_d)``; then ``log f_k(g) = H + N θ_t g − Λ exp(θ_t g)``.
+The update runs in log space over all robots and grid points at once.
+
+Live use (the server): create a ``TrustFilter``, call ``start_trial`` at each trial start, ``add``
+every relational event (robot replies too) as it is logged, ``end_window(t_k)`` at each window
+boundary and ``end_trial(end)`` at the trial end; each returns one ``WindowResult`` per robot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.trust.design import TrialLog, modelled_dyad
+from app.trust.errors import NumericalError
+from app.trust.events import HUMAN, RelationalEvent
+from app.trust.fit import theta_vector
+from app.trust.risk import GRID, RiskMeasure, parse_risk, trust_level
+from app.trust.statistics import TRUST_COLUMN, StatisticsTracker
+
+#: Standard deviation of the G0-centred prior.
+PRIOR_SD = 0.15
+PRIORS = ("uniform", "reported")
+#: A final boundary closer than this fraction of T to the trial end is merged into the end.
+BOUNDARY_SLACK = 1e-9
+
+
+def prior_distribution(
+    g0: float | None = None, grid: np.ndarray = GRID, sd: float = PRIOR_SD
+) -> np.ndarray:
+    """pi_0 over `grid`: uniform if `g0` is None, else ∝ exp(−(g − g0)² / (2 sd²))."""
+    if g0 is None:
+        return np.full(len(grid), 1.0 / len(grid))
+    if not 0.0 <= g0 <= 1.0:
+        raise ValueError(f"reported trust G0 must be in [0, 1], got {g0}")
+    log_p = -((grid - g0) ** 2) / (2.0 * sd * sd)
+    p = np.exp(log_p - log_p.max())
+    return p / p.sum()
+
+
+def window_bounds(start: float, end: float, window: float) -> list[float]:
+    """Window ends t_1, ..., t_K of a trial: start + k·T while before `end`, then `end`."""
+    if not window > 0:
+        raise ValueError(f"window length must be positive, got {window}")
+    bounds: list[float] = []
+    k = 1
+    while True:
+        t = start + k * window
+        if t >= end - BOUNDARY_SLACK * window:
+            break
+        bounds.append(t)
+        k += 1
+    bounds.append(end)
+    return bounds
+
+
+@dataclass(frozen=True, slots=True)
+class WindowResult:
+    """The filter's output for one robot after window `window` (0 = the prior, at the start)."""
+
+    trial: str
+    window: int
+    start: float
+    end: float
+    robot: str
+    posterior: np.ndarray
+    trust_level: float
+    trust_mean: float
+    n_events: int
+    log_likelihood: np.ndarray
+
+
+class TrustFilter:
+    """The per-robot grid filter, fed one event at a time.
+
+    `theta` is a mapping by statistic name or a vector in STATISTIC_NAMES order (what
+    ``sartrust fit`` prints under "theta"). `drift` is eps, `prior` "uniform" or "reported"
+    (then ``start_trial`` needs `g0`), `risk` the trust-level measure (app.trust.risk), and
+    with `carry_over` each trial after the first starts from the previous trial's last
+    posterior.
+    """
+
+    def __init__(
+        self,
+        theta: Mapping[str, float] | Sequence[float] | np.ndarray,
+        robots: Sequence[str] = ("R1", "R2"),
+        *,
+        human: str = HUMAN,
+        memory: float = 30.0,
+        drift: float = 0.02,
+        prior: str = "uniform",
+        risk: str | RiskMeasure = "mean",
+        carry_over: bool = False,
+        prior_sd: float = PRIOR_SD,
+    ) -> None:
+        if not 0.0 <= drift <= 1.0:
+            raise ValueError(f"drift must be in [0, 1], got {drift}")
+        if prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
+        self.theta = theta_vector(theta)
+        self.robots = tuple(robots)
+        self.human = human
+        self.memory = float(memory)
+        self.drift = float(drift)
+        self.prior = prior
+        self.risk = parse_risk(risk)
+        self.carry_over = carry_over
+        self.prior_sd = prior_sd
+        self.grid = GRID
+        n = len(self.robots)
+        self._theta_endo = self.theta[:TRUST_COLUMN].copy()
+        self._tg = self.theta[TRUST_COLUMN] * self.grid  # theta_trust * g
+        self._etg = np.exp(self._tg)
+        self._log_keep = math.log1p(-self.drift) if self.drift < 1 else -math.inf
+        self._log_mix = math.log(self.drift / len(self.grid)) if self.drift > 0 else -math.inf
+        self._log_pi: np.ndarray | None = None  # (n_robots, 11)
+        self._tracker: StatisticsTracker | None = None
+        self.trial: str | None = None
+        self._n_window = 0
+        self._window_start = 0.0
+        self._last = 0.0
+        self._count = np.zeros(n)
+        self._eta_sum = np.zeros(n)
+        self._cum = np.zeros(n)
+        self._eta = np.zeros(2 * n)
+        self._haz = np.zeros(n)
+        self._open = False
+
+    # -- trial life cycle ---------------------------------------------------------------------
+    def start_trial(
+        self, trial: str = "1", start: float = 0.0, g0: Mapping[str, float] | None = None
+    ) -> list[WindowResult]:
+        """Begin a trial at `start`; returns the window-0 results (pi_0 and its level L_0)."""
+        if (
+            self.prior == "reported"
+            and g0 is None
+            and not (self.carry_over and self._log_pi is not None)
+        ):
+            raise ValueError("prior 'reported' needs the reported trust g0 for each robot")
+        if not (self.carry_over and self._log_pi is not None):
+            rows = []
+            for r in self.robots:
+                g = None if self.prior == "uniform" else float(g0[r])  # type: ignore[index]
+                rows.append(prior_distribution(g, self.grid, self.prior_sd))
+            self._log_pi = np.log(np.array(rows))
+        self._tracker = StatisticsTracker(self.robots, human=self.human, memory=self.memory)
+        self.trial = trial
+        self._n_window = 0
+        self._window_start = self._last = float(start)
+        self._reset_window()
+        self._refresh()
+        self._open = True
+        return self._results(np.zeros_like(self._log_pi), np.zeros(len(self.robots), dtype=int))
+
+    def _reset_window(self) -> None:
+        self._count[:] = 0.0
+        self._eta_sum[:] = 0.0
+        self._cum[:] = 0.0
+
+    def _refresh(self) -> None:
+        assert self._tracker is not None
+        self._eta = self._tracker._endogenous @ self._theta_endo
+        with np.errstate(over="ignore"):
+            self._haz = np.exp(self._eta).reshape(len(self.robots), 2).sum(axis=1)
+
+    def _advance(self, t: float) -> None:
+        dt = t - self._last
+        if dt > 0:
+            self._cum += dt * self._haz
+            self._last = t
+
+    def add(self, event: RelationalEvent) -> None:
+        """Take one relational event (any type) of the current trial, in log order.
+
+        Its time must be after the last closed window boundary (an event at ``t_k`` must be
+        added before ``end_window(t_k)``) and not before the previous event.
+        """
+        if not self._open or self._tracker is None:
+            raise RuntimeError("add() outside a trial: call start_trial() first")
+        if event.time < self._last or (event.time == self._window_start and self._n_window > 0):
+            raise ValueError(
+                f"event at {event.time} comes after the filter has passed {self._last} "
+                "(events must be added in time order, before the window they fall in is closed)"
+            )
+        self._advance(event.time)
+        d = modelled_dyad(event, self._tracker)
+        if d >= 0:
+            r = d // 2
+            self._count[r] += 1.0
+            self._eta_sum[r] += self._eta[d]
+        self._tracker.add(event)
+        self._refresh()
+
+    def end_window(self, time: float) -> list[WindowResult]:
+        """Close the current window at `time` (``t_k``), update and return one result per robot."""
+        if not self._open or self._log_pi is None:
+            raise RuntimeError("end_window() outside a trial: call start_trial() first")
+        if time < self._last or time <= self._window_start:
+            raise ValueError(
+                f"window end {time} must be after the window start {self._window_start} "
+                f"and the last event {self._last}"
+            )
+        self._advance(time)
+        if not np.all(np.isfinite(self._cum)):
+            raise NumericalError(
+                "the integrated hazard overflows: theta is too large for these data"
+            )
+        log_f = (
+            self._eta_sum[:, None]
+            + self._count[:, None] * self._tg[None, :]
+            - self._cum[:, None] * self._etg[None, :]
+        )
+        log_prior = self._log_pi
+        if self.drift > 0:
+            log_prior = np.logaddexp(self._log_keep + log_prior, self._log_mix)
+        log_post = log_prior + log_f
+        log_post -= log_post.max(axis=1, keepdims=True)
+        log_post -= np.log(np.exp(log_post).sum(axis=1, keepdims=True))
+        if not np.all(np.isfinite(log_post)):
+            raise NumericalError("the posterior is not finite (an overflow in the window update)")
+        self._log_pi = log_post
+        self._n_window += 1
+        counts = self._count.astype(int)
+        out = self._results(log_f, counts, start=self._window_start, end=time)
+        self._window_start = time
+        self._reset_window()
+        return out
+
+    def end_trial(self, time: float) -> list[WindowResult]:
+        """Close the last window at the trial end `time` (if it has any length) and the trial."""
+        out = self.end_window(time) if time > self._window_start else []
+        self._open = False
+        return out
+
+    # -- views ------------------------------------------------------------------------------
+    def _results(
+        self,
+        log_f: np.ndarray,
+        counts: np.ndarray,
+        start: float | None = None,
+        end: float | None = None,
+    ) -> list[WindowResult]:
+        assert self._log_pi is not None
+        post = np.exp(self._log_pi)
+        post /= post.sum(axis=1, keepdims=True)
+        t0 = self._window_start if start is None else start
+        t1 = self._window_start if end is None else end
+        means = post @ self.grid
+        out = []
+        for r, robot in enumerate(self.robots):
+            level = means[r] if self.risk.kind == "mean" else trust_level(post[r], self.risk)
+            out.append(
+                WindowResult(
+                    trial=self.trial or "",
+                    window=self._n_window,
+                    start=t0,
+                    end=t1,
+                    robot=robot,
+                    posterior=post[r],
+                    trust_level=float(level),
+                    trust_mean=float(means[r]),
+                    n_events=int(counts[r]),
+                    log_likelihood=log_f[r],
+                )
+            )
+        return out
+
+    def posterior(self, robot: str) -> np.ndarray:
+        """The current posterior of `robot` over the grid."""
+        if self._log_pi is None:
+            raise RuntimeError("no posterior yet: call start_trial() first")
+        p = np.exp(self._log_pi[self.robots.index(robot)])
+        return p / p.sum()
+
+    def level(self, robot: str) -> float:
+        """The current trust level of `robot` under the filter's risk measure."""
+        return trust_level(self.posterior(robot), self.risk)
+
+    @property
+    def window(self) -> int:
+        """Index of the last closed window of the current trial (0 before the first)."""
+        return self._n_window
+
+
+def run_filter(
+    trials: Sequence[TrialLog],
+    theta: Mapping[str, float] | Sequence[float] | np.ndarray,
+    *,
+    robots: Sequence[str] | None = None,
+    window: float = 10.0,
+    g0: Mapping[str, Mapping[str, float]] | None = None,
+    **kwargs: object,
+) -> Iterator[WindowResult]:
+    """Run a TrustFilter over whole trials (in the given order); yield every window's results.
+
+    ``g0[trial][robot]`` is the reported trust for the "reported" prior. Other keyword
+    arguments go to TrustFilter (human, memory, drift, prior, risk, carry_over).
+    """
+    from app.trust.design import robots_of
+
+    human = str(kwargs.get("human", HUMAN))
+    robots = tuple(robots) if robots is not None else robots_of(trials, human)
+    filt = TrustFilter(theta, robots, **kwargs)  # type: ignore[arg-type]
+    for trial in trials:
+        filt.start_trial(trial.trial, trial.start, g0[trial.trial] if g0 is not None else None)
+        events = trial.events
+        i = 0
+        for t_k in window_bounds(trial.start, trial.end, window):
+            while i < len(events) and events[i].time <= t_k:
+                filt.add(events[i])
+                i += 1
+            yield from filt.end_window(t_k)
+        filt.end_trial(trial.end)
+
+
+__all__ = [
+    "PRIORS",
+    "PRIOR_SD",
+    "TrustFilter",
+    "WindowResult",
+    "prior_distribution",
+    "run_filter",
+    "window_bounds",
+]

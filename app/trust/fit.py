@@ -1,0 +1,361 @@
+"""Maximum likelihood (or MAP) estimation of theta by Newton–Raphson (SPEC §3, grounding).
+
+``loglike``, ``score`` and ``hessian`` are pure functions of ``theta`` and a Design (see
+app.trust.design). ``newton`` is a generic maximiser with named tolerances and step halving;
+``fit_brem`` adds the checks of the model (empty risk set, trust not identifiable, separation,
+singular Hessian) and the optional Gaussian prior ``N(theta_pop, 1/tau)`` per coefficient:
+
+    log p(theta) = log L(theta) - (tau / 2) * ||theta - theta_pop||^2
+
+whose maximiser is the MAP estimate; standard errors then come from the penalised Hessian.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.trust.design import Design
+from app.trust.errors import (
+    ConvergenceError,
+    ConvergenceWarning,
+    EmptyRiskSetError,
+    NotIdentifiableError,
+    NumericalError,
+    SeparationError,
+    SingularHessianError,
+)
+from app.trust.statistics import STATISTIC_NAMES, TRUST_COLUMN
+
+#: Newton stops when the largest absolute step is below this.
+STEP_TOL = 1e-10
+#: ... or when the Newton decrement g'(-H)^-1 g / 2 is below this times (1 + |objective|).
+DECREMENT_TOL = 1e-15
+MAX_ITER = 100
+MAX_HALVINGS = 40
+#: A coefficient beyond this magnitude (on statistics of order 1) signals separation.
+SEPARATION_BOUND = 30.0
+
+
+# -- the likelihood as pure functions ------------------------------------------------------
+def _eta(theta: np.ndarray, design: Design) -> np.ndarray:
+    return design.X @ np.asarray(theta, dtype=float)
+
+
+def loglike(theta: np.ndarray, design: Design) -> float:
+    """log L(theta) = sum(y eta) − sum(exposure exp(eta)); −inf if the hazard overflows."""
+    eta = _eta(theta, design)
+    pos = design.exposure > 0
+    if not np.any(pos):
+        return float(design.y @ eta)
+    m = float(eta[pos].max())  # subtract the max linear predictor before exp
+    s = float(design.exposure[pos] @ np.exp(eta[pos] - m))
+    log_cum = m + math.log(s)
+    if log_cum > 709.0:
+        return -math.inf
+    return float(design.y @ eta) - math.exp(log_cum)
+
+
+def _weights(theta: np.ndarray, design: Design) -> np.ndarray:
+    eta = _eta(theta, design)
+    with np.errstate(over="ignore"):
+        w = design.exposure * np.exp(eta)
+    if not np.all(np.isfinite(w)):
+        raise NumericalError("the hazard overflows at this theta (exp of the linear predictor)")
+    return w
+
+
+def score(theta: np.ndarray, design: Design) -> np.ndarray:
+    """Gradient of log L: sum over events of S − sum over rows of exposure·lambda·S."""
+    return design.event_sum - design.X.T @ _weights(theta, design)
+
+
+def hessian(theta: np.ndarray, design: Design) -> np.ndarray:
+    """Hessian of log L: −sum over rows of exposure·lambda·S Sᵀ (negative semi-definite)."""
+    w = _weights(theta, design)
+    return -(design.X.T * w) @ design.X
+
+
+# -- a generic Newton–Raphson maximiser ------------------------------------------------------
+@dataclass(frozen=True)
+class NewtonResult:
+    """The outcome of ``newton``: the last iterate and how it was reached."""
+
+    params: np.ndarray
+    objective: float
+    gradient: np.ndarray
+    hessian: np.ndarray
+    converged: bool
+    iterations: int
+    message: str
+
+
+def _newton_step(g: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Solve (−H) s = g through a Cholesky factor; LinAlgError if −H is not positive definite."""
+    c = np.linalg.cholesky(-h)
+    z = np.linalg.solve(c, g)
+    return np.linalg.solve(c.T, z)
+
+
+def newton(
+    f: Callable[[np.ndarray], float],
+    grad: Callable[[np.ndarray], np.ndarray],
+    hess: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    *,
+    step_tol: float = STEP_TOL,
+    decrement_tol: float = DECREMENT_TOL,
+    max_iter: int = MAX_ITER,
+    max_halvings: int = MAX_HALVINGS,
+) -> NewtonResult:
+    """Maximise a concave `f` from `x0` by Newton–Raphson with step halving.
+
+    Each step solves ``(−H) s = g`` (Cholesky, no inverse); a step that does not increase `f`
+    is halved up to `max_halvings` times. Converged when the step is below `step_tol` in every
+    coordinate or the Newton decrement is below ``decrement_tol·(1 + |f|)``. Raises
+    SingularHessianError when −H is not positive definite; never returns NaN.
+    """
+    x = np.asarray(x0, dtype=float).copy()
+    fx = f(x)
+    if not math.isfinite(fx):
+        raise NumericalError("the objective is not finite at the starting point")
+    g, h = grad(x), hess(x)
+    for it in range(1, max_iter + 1):
+        try:
+            step = _newton_step(g, h)
+        except np.linalg.LinAlgError:
+            raise SingularHessianError(
+                "the Hessian is singular or not negative definite (a statistic is constant or "
+                "collinear with others on these data)"
+            ) from None
+        decrement = float(g @ step) / 2.0
+        if decrement <= decrement_tol * (1.0 + abs(fx)):
+            return NewtonResult(x, fx, g, h, True, it - 1, "Newton decrement below tolerance")
+        t = 1.0
+        for _ in range(max_halvings + 1):
+            x_new = x + t * step
+            f_new = f(x_new)
+            if math.isfinite(f_new) and f_new >= fx - 1e-13 * (1.0 + abs(fx)):
+                break
+            t /= 2.0
+        else:
+            return NewtonResult(x, fx, g, h, False, it, "step halving failed to increase f")
+        x, fx = x_new, f_new
+        g, h = grad(x), hess(x)
+        if np.max(np.abs(t * step)) <= step_tol:
+            return NewtonResult(x, fx, g, h, True, it, "step below tolerance")
+    return NewtonResult(x, fx, g, h, False, max_iter, f"no convergence in {max_iter} iterations")
+
+
+# -- the model fit ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FitResult:
+    """theta (MLE or MAP), standard errors, log L at theta, and how the fit went."""
+
+    theta: np.ndarray
+    se: np.ndarray
+    cov: np.ndarray
+    loglik: float
+    objective: float
+    converged: bool
+    iterations: int
+    n_events: int
+    names: tuple[str, ...] = STATISTIC_NAMES
+    tau: float | None = None
+    message: str = ""
+    theta_pop: np.ndarray | None = field(default=None, repr=False)
+
+    def params(self) -> dict[str, float]:
+        return dict(zip(self.names, map(float, self.theta), strict=True))
+
+    def to_dict(self) -> dict[str, object]:
+        """The JSON of ``sartrust fit``: theta, se, loglik, converged, iterations, events."""
+        return {
+            "theta": self.params(),
+            "se": dict(zip(self.names, map(float, self.se), strict=True)),
+            "loglik": float(self.loglik),
+            "converged": bool(self.converged),
+            "iterations": int(self.iterations),
+            "events": int(self.n_events),
+        }
+
+    def summary(self) -> str:
+        kind = f"MAP (Gaussian prior, tau={self.tau:g})" if self.tau else "maximum likelihood"
+        lines = [
+            f"BREM fit, {kind}: {self.n_events} events, log L = {self.loglik:.6f}, "
+            f"converged={self.converged} in {self.iterations} iterations",
+            f"{'statistic':<18}{'theta':>12}{'se':>12}{'z':>9}",
+        ]
+        for name, b, s in zip(self.names, self.theta, self.se, strict=True):
+            lines.append(f"{name:<18}{b:12.6f}{s:12.6f}{b / s:9.2f}")
+        return "\n".join(lines)
+
+
+def theta_vector(theta: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
+    """theta as a vector in STATISTIC_NAMES order, from a mapping by name or a sequence."""
+    if isinstance(theta, Mapping):
+        missing = [n for n in STATISTIC_NAMES if n not in theta]
+        extra = [n for n in theta if n not in STATISTIC_NAMES]
+        if missing or extra:
+            raise ValueError(f"theta: missing {missing}, unknown {extra}")
+        vec = np.array([float(theta[n]) for n in STATISTIC_NAMES])
+    else:
+        vec = np.asarray(theta, dtype=float).reshape(-1)
+        if vec.shape != (len(STATISTIC_NAMES),):
+            raise ValueError(f"theta must have {len(STATISTIC_NAMES)} values, got {vec.shape}")
+    if not np.all(np.isfinite(vec)):
+        raise ValueError("theta must be finite")
+    return vec
+
+
+def check_identifiable(design: Design) -> None:
+    """Raise EmptyRiskSetError, NotIdentifiableError or SeparationError before fitting.
+
+    Trust is not identifiable when, in every trial, all robots have the same reported trust:
+    the trust column is then a per-trial constant, confounded with the baselines.
+    """
+    if design.n_events == 0:
+        raise EmptyRiskSetError(
+            "no modelled events (inquire/instruct from the human): nothing to fit"
+        )
+    if not np.any(design.exposure > 0):
+        raise EmptyRiskSetError("no time at risk: every trial has zero length")
+    equal = all(len(set(g.values())) <= 1 for g in design.trust.values())
+    if equal:
+        shown = "; ".join(
+            f"{t}: " + ", ".join(f"{r}={v:g}" for r, v in g.items())
+            for t, g in list(design.trust.items())[:3]
+        )
+        raise NotIdentifiableError(
+            "trust not identifiable: the reported trusts of the robots are equal within every "
+            f"trial ({shown}), so the trust statistic is collinear with the baselines",
+            statistic="trust",
+        )
+    for c, name in enumerate(design.names):
+        if c == TRUST_COLUMN:
+            continue
+        if not np.any(design.X[:, c] != 0):
+            raise NotIdentifiableError(
+                f"{name} not identifiable: it is zero throughout these data", statistic=name
+            )
+    for c, name in enumerate(design.names[:2]):
+        if not np.any(design.y * design.X[:, c]):
+            kind = name.removeprefix("baseline_")
+            raise SeparationError(
+                f"no {kind} events: {name} has no finite maximum likelihood estimate (-inf)",
+                statistic=name,
+            )
+
+
+def _start(design: Design) -> np.ndarray:
+    theta = np.zeros(len(design.names))
+    for c in (0, 1):
+        rows = design.X[:, c] > 0
+        n = float(design.y[rows].sum())
+        exposure = float(design.exposure[rows].sum())
+        if n > 0 and exposure > 0:
+            theta[c] = math.log(n / exposure)
+    return theta
+
+
+def fit_brem(
+    design: Design,
+    *,
+    theta_pop: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
+    tau: float | None = None,
+    start: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
+    on_nonconvergence: str = "raise",
+    step_tol: float = STEP_TOL,
+    decrement_tol: float = DECREMENT_TOL,
+    max_iter: int = MAX_ITER,
+) -> FitResult:
+    """Fit theta to `design` by Newton–Raphson: MLE, or MAP when `tau` (with `theta_pop`) is set.
+
+    `tau` is the prior precision of every coefficient (``theta_pop`` defaults to zero).
+    Raises EmptyRiskSetError, NotIdentifiableError ("trust not identifiable" when the robots'
+    reported trusts are equal), SeparationError (a coefficient diverges; without a prior only),
+    SingularHessianError, or ConvergenceError — a ConvergenceWarning instead when
+    ``on_nonconvergence="warn"``, the result then carrying ``converged=False``.
+    """
+    if on_nonconvergence not in ("raise", "warn"):
+        raise ValueError("on_nonconvergence must be 'raise' or 'warn'")
+    check_identifiable(design)
+    p = len(design.names)
+    penalised = tau is not None and tau > 0
+    if tau is not None and not (math.isfinite(tau) and tau >= 0):
+        raise ValueError(f"tau must be finite and >= 0, got {tau}")
+    mu = theta_vector(theta_pop) if theta_pop is not None else np.zeros(p)
+    prec = float(tau) if penalised else 0.0
+
+    def f(th: np.ndarray) -> float:
+        return loglike(th, design) - 0.5 * prec * float((th - mu) @ (th - mu))
+
+    def grad(th: np.ndarray) -> np.ndarray:
+        return score(th, design) - prec * (th - mu)
+
+    def hess(th: np.ndarray) -> np.ndarray:
+        return hessian(th, design) - prec * np.eye(p)
+
+    x0 = theta_vector(start) if start is not None else (mu.copy() if penalised else _start(design))
+    res = newton(
+        f, grad, hess, x0, step_tol=step_tol, decrement_tol=decrement_tol, max_iter=max_iter
+    )
+    if not penalised:
+        big = np.abs(res.params) > SEPARATION_BOUND
+        if np.any(big):
+            name = design.names[int(np.argmax(np.abs(res.params)))]
+            raise SeparationError(
+                f"{name} diverges (|theta| > {SEPARATION_BOUND:g}): the data separate it, "
+                "so its maximum likelihood estimate is infinite; use a prior (--ridge)",
+                statistic=name,
+            )
+    try:
+        np.linalg.cholesky(-res.hessian)
+        cov = np.linalg.solve(-res.hessian, np.eye(p))
+    except np.linalg.LinAlgError:
+        raise SingularHessianError(
+            "the Hessian at the estimate is singular: standard errors do not exist"
+        ) from None
+    se = np.sqrt(np.diag(cov))
+    result = FitResult(
+        theta=res.params,
+        se=se,
+        cov=cov,
+        loglik=loglike(res.params, design),
+        objective=res.objective,
+        converged=res.converged,
+        iterations=res.iterations,
+        n_events=design.n_events,
+        names=design.names,
+        tau=prec if penalised else None,
+        message=res.message,
+        theta_pop=mu if penalised else None,
+    )
+    if not res.converged:
+        msg = f"Newton-Raphson did not converge: {res.message}"
+        if on_nonconvergence == "raise":
+            raise ConvergenceError(msg, result=result)
+        warnings.warn(msg, ConvergenceWarning, stacklevel=2)
+    return result
+
+
+__all__ = [
+    "DECREMENT_TOL",
+    "MAX_HALVINGS",
+    "MAX_ITER",
+    "SEPARATION_BOUND",
+    "STEP_TOL",
+    "FitResult",
+    "NewtonResult",
+    "check_identifiable",
+    "fit_brem",
+    "hessian",
+    "loglike",
+    "newton",
+    "score",
+    "theta_vector",
+]

@@ -1,0 +1,255 @@
+"""Readers for the foreign-data files of SPEC §6, with validation.
+
+- ``events.csv``: ``trial,time,sender,receiver,type[,weight]``, times in seconds from the trial
+  start, in log order within a trial (non-decreasing; trials may interleave);
+- ``trials.csv``: ``trial,start,end``;
+- ``trust.csv``: ``receiver,trust`` or ``trial,receiver,trust``, trust in [0, 1];
+- a theta JSON file: what ``sartrust fit`` prints, or a bare ``{statistic: value}`` object.
+
+Every problem raises DataError naming the file, the line (the header is line 1) and the problem.
+Extra columns are ignored; column names are matched after trimming spaces, case-insensitively.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from app.trust.design import TrialLog
+from app.trust.errors import DataError
+from app.trust.events import EVENT_TYPES, HUMAN, MODELLED_TYPES, RelationalEvent
+from app.trust.statistics import STATISTIC_NAMES
+
+
+def _rows(path: str | Path, required: Sequence[str], optional: Sequence[str] = ()):
+    name = str(path)
+    try:
+        fh = open(path, newline="", encoding="utf-8-sig")  # noqa: SIM115 (closed below)
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror}", name) from None
+    with fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header is None:
+            raise DataError("empty file (no header)", name, 1)
+        cols = [h.strip().lower() for h in header]
+        missing = [c for c in required if c not in cols]
+        if missing:
+            raise DataError(
+                f"missing column(s) {', '.join(missing)} (header is {','.join(header)})", name, 1
+            )
+        index = {c: cols.index(c) for c in (*required, *optional) if c in cols}
+        for line, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            if len(row) < len(cols):
+                raise DataError(f"{len(row)} fields, the header has {len(cols)}", name, line)
+            yield line, {c: row[i].strip() for c, i in index.items()}
+
+
+def _number(value: str, what: str, name: str, line: int) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise DataError(f"{what} {value!r} is not a number", name, line) from None
+    if not math.isfinite(x):
+        raise DataError(f"{what} {value!r} is not finite", name, line)
+    return x
+
+
+def read_events(
+    path: str | Path, *, human: str = HUMAN
+) -> dict[str, list[tuple[int, RelationalEvent]]]:
+    """Events by trial (in order of first appearance), each as (line, event), in log order."""
+    name = str(path)
+    by_trial: dict[str, list[tuple[int, RelationalEvent]]] = {}
+    for line, row in _rows(path, ("trial", "time", "sender", "receiver", "type"), ("weight",)):
+        trial = row["trial"]
+        if not trial:
+            raise DataError("empty trial id", name, line)
+        time = _number(row["time"], "time", name, line)
+        sender, receiver, kind = row["sender"], row["receiver"], row["type"].lower()
+        if kind not in EVENT_TYPES:
+            raise DataError(
+                f"unknown type {row['type']!r} (known: {', '.join(EVENT_TYPES)})", name, line
+            )
+        if not sender or not receiver:
+            raise DataError("empty sender or receiver", name, line)
+        if sender == receiver:
+            raise DataError(f"sender and receiver are both {sender!r}", name, line)
+        if kind in MODELLED_TYPES and sender != human:
+            raise DataError(
+                f"{kind} must be sent by the human {human!r}, not {sender!r} (see --human)",
+                name,
+                line,
+            )
+        if kind not in MODELLED_TYPES and receiver != human:
+            raise DataError(
+                f"{kind} must be sent to the human {human!r}, not {receiver!r} (see --human)",
+                name,
+                line,
+            )
+        weight = 1.0
+        if row.get("weight"):
+            weight = _number(row["weight"], "weight", name, line)
+            if weight < 0:
+                raise DataError(f"weight {weight:g} is negative", name, line)
+        events = by_trial.setdefault(trial, [])
+        if events and time < events[-1][1].time:
+            raise DataError(
+                f"time {time:g} is before the previous event of trial {trial} "
+                f"({events[-1][1].time:g}, line {events[-1][0]}): times must not decrease within a trial",
+                name,
+                line,
+            )
+        events.append((line, RelationalEvent(time, sender, receiver, kind, weight)))
+    return by_trial
+
+
+def read_trials(path: str | Path) -> dict[str, tuple[float, float]]:
+    """Trial spans ``{trial: (start, end)}`` in file order."""
+    name = str(path)
+    out: dict[str, tuple[float, float]] = {}
+    for line, row in _rows(path, ("trial", "start", "end")):
+        trial = row["trial"]
+        if not trial:
+            raise DataError("empty trial id", name, line)
+        if trial in out:
+            raise DataError(f"trial {trial} appears twice", name, line)
+        start = _number(row["start"], "start", name, line)
+        end = _number(row["end"], "end", name, line)
+        if end < start:
+            raise DataError(f"end {end:g} is before start {start:g}", name, line)
+        out[trial] = (start, end)
+    return out
+
+
+def read_trust(path: str | Path) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+    """Reported trust: (one value per robot, per-trial values) — one of the two is empty."""
+    name = str(path)
+    overall: dict[str, float] = {}
+    per_trial: dict[str, dict[str, float]] = {}
+    with_trial = None
+    for line, row in _rows(path, ("receiver", "trust"), ("trial",)):
+        if with_trial is None:
+            with_trial = "trial" in row
+        receiver = row["receiver"]
+        if not receiver:
+            raise DataError("empty receiver", name, line)
+        g = _number(row["trust"], "trust", name, line)
+        if not 0.0 <= g <= 1.0:
+            raise DataError(
+                f"trust {g:g} is outside [0, 1] (divide a 0-10 answer by 10)", name, line
+            )
+        if with_trial:
+            trial = row["trial"]
+            if not trial:
+                raise DataError("empty trial id", name, line)
+            table = per_trial.setdefault(trial, {})
+        else:
+            table = overall
+        if receiver in table:
+            raise DataError(f"trust for {receiver} given twice", name, line)
+        table[receiver] = g
+    if with_trial is None:
+        raise DataError("no rows", name, 2)
+    return overall, per_trial
+
+
+def read_theta(path: str | Path) -> dict[str, float]:
+    """theta from a JSON file: ``{"theta": {...}, ...}`` (fit's output) or ``{name: value}``."""
+    name = str(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror}", name) from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"not valid JSON: {exc.msg}", name, exc.lineno) from None
+    if isinstance(data, dict) and isinstance(data.get("theta"), dict):
+        data = data["theta"]
+    if not isinstance(data, dict):
+        raise DataError("expected a JSON object of statistic: value", name)
+    missing = [n for n in STATISTIC_NAMES if n not in data]
+    unknown = [k for k in data if k not in STATISTIC_NAMES]
+    if missing or unknown:
+        raise DataError(
+            f"theta needs exactly {', '.join(STATISTIC_NAMES)}"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; unknown {', '.join(unknown)}" if unknown else ""),
+            name,
+        )
+    out = {}
+    for k in STATISTIC_NAMES:
+        v = data[k]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise DataError(f"theta {k} = {v!r} is not a finite number", name)
+        out[k] = float(v)
+    return out
+
+
+def assemble_trials(
+    events: Mapping[str, list[tuple[int, RelationalEvent]]],
+    spans: Mapping[str, tuple[float, float]] | None,
+    *,
+    events_file: str = "events.csv",
+    trials_file: str = "trials.csv",
+) -> list[TrialLog]:
+    """TrialLogs from read_events and read_trials; without spans, first to last event.
+
+    With spans the trials come in trials-file order (trials without events included); every
+    events trial must be listed and every event must lie in its trial's ``[start, end]``.
+    """
+    if spans is None:
+        return [
+            TrialLog(t, evs[0][1].time, evs[-1][1].time, tuple(e for _, e in evs))
+            for t, evs in events.items()
+        ]
+    for t, evs in events.items():
+        if t not in spans:
+            raise DataError(f"trial {t} is not in {trials_file}", events_file, evs[0][0])
+        start, end = spans[t]
+        for line, e in evs:
+            if not start <= e.time <= end:
+                raise DataError(
+                    f"time {e.time:g} is outside trial {t}'s span [{start:g}, {end:g}] in {trials_file}",
+                    events_file,
+                    line,
+                )
+    return [
+        TrialLog(t, start, end, tuple(e for _, e in events.get(t, [])))
+        for t, (start, end) in spans.items()
+    ]
+
+
+def trust_table(
+    overall: Mapping[str, float],
+    per_trial: Mapping[str, Mapping[str, float]],
+    trials: Sequence[str],
+    robots: Sequence[str],
+    *,
+    trust_file: str = "trust.csv",
+) -> dict[str, dict[str, float]]:
+    """``{trial: {robot: G}}`` for every trial and robot, or DataError naming what is missing."""
+    out: dict[str, dict[str, float]] = {}
+    for t in trials:
+        source = per_trial.get(t, {}) if per_trial else overall
+        missing = [r for r in robots if r not in source]
+        if missing:
+            where = f" for trial {t}" if per_trial else ""
+            raise DataError(f"no trust{where} for robot(s) {', '.join(missing)}", trust_file)
+        out[t] = {r: float(source[r]) for r in robots}
+    return out
+
+
+__all__ = [
+    "assemble_trials",
+    "read_events",
+    "read_theta",
+    "read_trials",
+    "read_trust",
+    "trust_table",
+]
