@@ -33,8 +33,9 @@ from app.trust.statistics import STATISTIC_NAMES, TRUST_COLUMN
 
 #: Newton stops when the largest absolute step is below this.
 STEP_TOL = 1e-10
-#: ... or when the Newton decrement g'(-H)^-1 g / 2 is below this times (1 + |objective|).
-DECREMENT_TOL = 1e-15
+#: ... or when no halved step increases the objective and the Newton decrement g'(-H)^-1 g / 2
+#: is below this times (1 + |objective|): the optimum up to rounding.
+DECREMENT_TOL = 1e-12
 MAX_ITER = 100
 MAX_HALVINGS = 40
 #: A coefficient beyond this magnitude (on statistics of order 1) signals separation.
@@ -116,7 +117,8 @@ def newton(
 
     Each step solves ``(−H) s = g`` (Cholesky, no inverse); a step that does not increase `f`
     is halved up to `max_halvings` times. Converged when the step is below `step_tol` in every
-    coordinate or the Newton decrement is below ``decrement_tol·(1 + |f|)``. Raises
+    coordinate, or when no halving increases `f` and the Newton decrement is below
+    ``decrement_tol·(1 + |f|)`` (the optimum to rounding). Raises
     SingularHessianError when −H is not positive definite; never returns NaN.
     """
     x = np.asarray(x0, dtype=float).copy()
@@ -132,9 +134,9 @@ def newton(
                 "the Hessian is singular or not negative definite (a statistic is constant or "
                 "collinear with others on these data)"
             ) from None
+        if np.max(np.abs(step)) <= step_tol:
+            return NewtonResult(x, fx, g, h, True, it - 1, "Newton step below tolerance")
         decrement = float(g @ step) / 2.0
-        if decrement <= decrement_tol * (1.0 + abs(fx)):
-            return NewtonResult(x, fx, g, h, True, it - 1, "Newton decrement below tolerance")
         t = 1.0
         for _ in range(max_halvings + 1):
             x_new = x + t * step
@@ -143,6 +145,8 @@ def newton(
                 break
             t /= 2.0
         else:
+            if decrement <= decrement_tol * (1.0 + abs(fx)):  # at the optimum up to rounding
+                return NewtonResult(x, fx, g, h, True, it - 1, "at the optimum to rounding")
             return NewtonResult(x, fx, g, h, False, it, "step halving failed to increase f")
         x, fx = x_new, f_new
         g, h = grad(x), hess(x)
@@ -212,7 +216,7 @@ def theta_vector(theta: Mapping[str, float] | Sequence[float] | np.ndarray) -> n
     return vec
 
 
-def check_identifiable(design: Design) -> None:
+def check_identifiable(design: Design, *, penalised: bool = False) -> None:
     """Raise EmptyRiskSetError, NotIdentifiableError or SeparationError before fitting.
 
     Trust is not identifiable when, in every trial, all robots have the same reported trust:
@@ -235,19 +239,19 @@ def check_identifiable(design: Design) -> None:
             f"trial ({shown}), so the trust statistic is collinear with the baselines",
             statistic="trust",
         )
-    for c, name in enumerate(design.names):
-        if c == TRUST_COLUMN:
-            continue
-        if not np.any(design.X[:, c] != 0):
-            raise NotIdentifiableError(
-                f"{name} not identifiable: it is zero throughout these data", statistic=name
-            )
+    if penalised:
+        return  # a Gaussian prior makes every other coefficient estimable
     for c, name in enumerate(design.names[:2]):
         if not np.any(design.y * design.X[:, c]):
             kind = name.removeprefix("baseline_")
             raise SeparationError(
                 f"no {kind} events: {name} has no finite maximum likelihood estimate (-inf)",
                 statistic=name,
+            )
+    for c, name in enumerate(design.names):
+        if c != TRUST_COLUMN and not np.any(design.X[:, c] != 0):
+            raise NotIdentifiableError(
+                f"{name} not identifiable: it is zero throughout these data", statistic=name
             )
 
 
@@ -283,9 +287,9 @@ def fit_brem(
     """
     if on_nonconvergence not in ("raise", "warn"):
         raise ValueError("on_nonconvergence must be 'raise' or 'warn'")
-    check_identifiable(design)
     p = len(design.names)
     penalised = tau is not None and tau > 0
+    check_identifiable(design, penalised=penalised)
     if tau is not None and not (math.isfinite(tau) and tau >= 0):
         raise ValueError(f"tau must be finite and >= 0, got {tau}")
     mu = theta_vector(theta_pop) if theta_pop is not None else np.zeros(p)
