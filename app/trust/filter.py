@@ -72,7 +72,7 @@ def window_bounds(start: float, end: float, window: float) -> list[float]:
     return bounds
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class WindowResult:
     """The filter's output for one robot after window `window` (0 = the prior, at the start)."""
 
@@ -129,6 +129,7 @@ class TrustFilter:
         self._theta_endo = self.theta[:TRUST_COLUMN].copy()
         self._tg = self.theta[TRUST_COLUMN] * self.grid  # theta_trust * g
         self._etg = np.exp(self._tg)
+        self._basis = np.vstack([np.ones_like(self._tg), self._tg, -self._etg])
         self._log_keep = math.log1p(-self.drift) if self.drift < 1 else -math.inf
         self._log_mix = math.log(self.drift / len(self.grid)) if self.drift > 0 else -math.inf
         self._log_pi: np.ndarray | None = None  # (n_robots, 11)
@@ -137,11 +138,13 @@ class TrustFilter:
         self._n_window = 0
         self._window_start = 0.0
         self._last = 0.0
-        self._count = np.zeros(n)
-        self._eta_sum = np.zeros(n)
-        self._cum = np.zeros(n)
-        self._eta = np.zeros(2 * n)
-        self._haz = np.zeros(n)
+        self._theta_endo_list = [float(x) for x in self._theta_endo]
+        # per-window accumulators as plain lists: add() must stay cheap (no numpy per event)
+        self._count = [0] * n
+        self._eta_sum = [0.0] * n
+        self._cum = [0.0] * n
+        self._eta = [0.0] * (2 * n)
+        self._haz = [0.0] * n
         self._open = False
 
     # -- trial life cycle ---------------------------------------------------------------------
@@ -171,20 +174,29 @@ class TrustFilter:
         return self._results(np.zeros_like(self._log_pi), np.zeros(len(self.robots), dtype=int))
 
     def _reset_window(self) -> None:
-        self._count[:] = 0.0
-        self._eta_sum[:] = 0.0
-        self._cum[:] = 0.0
+        n = len(self.robots)
+        self._count = [0] * n
+        self._eta_sum = [0.0] * n
+        self._cum = [0.0] * n
 
     def _refresh(self) -> None:
         assert self._tracker is not None
-        self._eta = self._tracker._endogenous @ self._theta_endo
-        with np.errstate(over="ignore"):
-            self._haz = np.exp(self._eta).reshape(len(self.robots), 2).sum(axis=1)
+        eta = self._tracker.linear_predictors(self._theta_endo_list)
+        self._eta = eta
+        exp = math.exp
+        try:
+            self._haz = [exp(eta[2 * r]) + exp(eta[2 * r + 1]) for r in range(len(self.robots))]
+        except OverflowError:
+            raise NumericalError(
+                "the hazard overflows (exp of the linear predictor): theta is too large for these data"
+            ) from None
 
     def _advance(self, t: float) -> None:
         dt = t - self._last
         if dt > 0:
-            self._cum += dt * self._haz
+            cum, haz = self._cum, self._haz
+            for r in range(len(cum)):
+                cum[r] += dt * haz[r]
             self._last = t
 
     def add(self, event: RelationalEvent) -> None:
@@ -204,7 +216,7 @@ class TrustFilter:
         d = modelled_dyad(event, self._tracker)
         if d >= 0:
             r = d // 2
-            self._count[r] += 1.0
+            self._count[r] += 1
             self._eta_sum[r] += self._eta[d]
         self._tracker.add(event)
         self._refresh()
@@ -219,27 +231,25 @@ class TrustFilter:
                 f"and the last event {self._last}"
             )
         self._advance(time)
-        if not np.all(np.isfinite(self._cum)):
-            raise NumericalError(
-                "the integrated hazard overflows: theta is too large for these data"
-            )
-        log_f = (
-            self._eta_sum[:, None]
-            + self._count[:, None] * self._tg[None, :]
-            - self._cum[:, None] * self._etg[None, :]
-        )
+        # log f = eta_sum + count * theta_t g - cum * exp(theta_t g): one (n, 3) @ (3, 11)
+        acc = np.array([self._eta_sum, self._count, self._cum]).T
+        log_f = acc @ self._basis
         log_prior = self._log_pi
         if self.drift > 0:
             log_prior = np.logaddexp(self._log_keep + log_prior, self._log_mix)
         log_post = log_prior + log_f
         log_post -= log_post.max(axis=1, keepdims=True)
-        log_post -= np.log(np.exp(log_post).sum(axis=1, keepdims=True))
-        if not np.all(np.isfinite(log_post)):
-            raise NumericalError("the posterior is not finite (an overflow in the window update)")
+        post = np.exp(log_post)
+        total = post.sum(axis=1, keepdims=True)
+        post /= total
+        log_post -= np.log(total)
+        if not math.isfinite(float(log_post.sum())):
+            raise NumericalError(
+                "the posterior is not finite: the integrated hazard overflows (theta too large?)"
+            )
         self._log_pi = log_post
         self._n_window += 1
-        counts = self._count.astype(int)
-        out = self._results(log_f, counts, start=self._window_start, end=time)
+        out = self._results(log_f, self._count, start=self._window_start, end=time, post=post)
         self._window_start = time
         self._reset_window()
         return out
@@ -254,16 +264,18 @@ class TrustFilter:
     def _results(
         self,
         log_f: np.ndarray,
-        counts: np.ndarray,
+        counts: Sequence[int],
         start: float | None = None,
         end: float | None = None,
+        post: np.ndarray | None = None,
     ) -> list[WindowResult]:
         assert self._log_pi is not None
-        post = np.exp(self._log_pi)
-        post /= post.sum(axis=1, keepdims=True)
+        if post is None:
+            post = np.exp(self._log_pi)
+            post /= post.sum(axis=1, keepdims=True)
         t0 = self._window_start if start is None else start
         t1 = self._window_start if end is None else end
-        means = post @ self.grid
+        means = (post @ self.grid).tolist()
         out = []
         for r, robot in enumerate(self.robots):
             level = means[r] if self.risk.kind == "mean" else trust_level(post[r], self.risk)
@@ -275,8 +287,8 @@ class TrustFilter:
                     end=t1,
                     robot=robot,
                     posterior=post[r],
-                    trust_level=float(level),
-                    trust_mean=float(means[r]),
+                    trust_level=level,
+                    trust_mean=means[r],
                     n_events=int(counts[r]),
                     log_likelihood=log_f[r],
                 )

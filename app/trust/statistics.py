@@ -126,6 +126,22 @@ class StatisticsTracker:
             out[row, TRUST_COLUMN] = trust[robot]
         return out
 
+    def linear_predictors(self, theta_endogenous: Sequence[float]) -> list[float]:
+        """``theta · S_d`` without the trust term, per dyad (plain floats, no numpy: fast).
+
+        `theta_endogenous` holds the first five coefficients (STATISTIC_NAMES without trust).
+        """
+        b_inq, b_ins, t_inertia, t_recip, t_command = theta_endogenous
+        n_robots = len(self.robots)
+        sums = self._sums
+        command = t_command * sums[3 * n_robots]
+        out: list[float] = []
+        for r in range(n_robots):
+            shared = t_recip * sums[2 * n_robots + r] + command
+            out.append(b_inq + t_inertia * sums[2 * r] + shared)
+            out.append(b_ins + t_inertia * sums[2 * r + 1] + shared)
+        return out
+
     def rates(self, theta: np.ndarray, trust: Mapping[str, float]) -> np.ndarray:
         """Hazard `lambda_d = exp(theta · S_d)` of every dyad under the current statistics."""
         return np.exp(self.statistics(trust) @ np.asarray(theta, dtype=float))

@@ -1,0 +1,188 @@
+"""Benchmarks of the trust core (SPEC §3), printed as medians with ratios measured in the same run.
+
+1. the whole `sartrust fit` process on an events CSV, against a whole process that loads the
+   prebuilt (interval × dyad) rows (a .npz) and fits statsmodels' Poisson GLM with exposure;
+2. fit time (design + Newton) at 10³, 10⁴ and 10⁵ events, in process, with time per event;
+3. one live window update with about 10 events (10 × TrustFilter.add + end_window), median
+   over 1,000 updates; and end_window alone.
+
+Run: .venv/bin/python bench/trust.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.trust.design import build_design  # noqa: E402
+from app.trust.events import RelationalEvent  # noqa: E402
+from app.trust.filter import TrustFilter  # noqa: E402
+from app.trust.fit import fit_brem  # noqa: E402
+from app.trust.simulate import simulate_trial  # noqa: E402
+
+THETA = np.array([-1.0, -1.3, 0.02, -0.05, 0.02, -1.0])
+
+GLM_SCRIPT = """
+import sys
+import numpy as np
+import statsmodels.api as sm
+rows = np.load(sys.argv[1])
+fit = sm.GLM(rows["y"], rows["X"], family=sm.families.Poisson(), exposure=rows["exposure"]).fit()
+print(fit.params.tolist())
+"""
+
+
+def simulate(n_events: int, seed: int = 1):
+    """Trials of 300 s until the log holds at least `n_events` relational events."""
+    rng = np.random.default_rng(seed)
+    trials, trust, total, i = [], {}, 0, 0
+    while total < n_events:
+        i += 1
+        g = {"R1": 0.9, "R2": 0.2} if i % 2 else {"R1": 0.1, "R2": 0.7}
+        trial = simulate_trial(THETA, g, rng, trial=str(i), end=300.0)
+        trials.append(trial)
+        trust[trial.trial] = g
+        total += len(trial.events)
+    return trials, trust, total
+
+
+def write_files(folder: Path, trials, trust):
+    with open(folder / "events.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "time", "sender", "receiver", "type"])
+        for t in trials:
+            for e in t.events:
+                w.writerow([t.trial, repr(e.time), e.sender, e.receiver, e.type])
+    with open(folder / "trials.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "start", "end"])
+        for t in trials:
+            w.writerow([t.trial, t.start, t.end])
+    with open(folder / "trust.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "receiver", "trust"])
+        for tid, g in trust.items():
+            for r, v in g.items():
+                w.writerow([tid, r, v])
+    X, y, exposure = build_design(trials, trust).poisson_rows()
+    np.savez(folder / "rows.npz", X=X, y=y, exposure=exposure)
+
+
+def time_process(argv: list[str], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(argv, cwd=ROOT, check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_processes(n_events: int, repeats: int) -> None:
+    trials, trust, total = simulate(n_events)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        write_files(folder, trials, trust)
+        ours = time_process(
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "fit",
+                str(folder / "events.csv"),
+                "--trials",
+                str(folder / "trials.csv"),
+                "--trust",
+                str(folder / "trust.csv"),
+            ],
+            repeats,
+        )
+        (folder / "glm.py").write_text(GLM_SCRIPT)
+        ref = time_process(
+            [sys.executable, str(folder / "glm.py"), str(folder / "rows.npz")], repeats
+        )
+    print(f"1. whole process, {total} events (median of {repeats}):")
+    print(f"   sartrust fit on events.csv           {ours * 1e3:9.1f} ms")
+    print(f"   statsmodels GLM on prebuilt rows     {ref * 1e3:9.1f} ms")
+    print(f"   ratio sartrust / statsmodels         {ours / ref:9.3f}   (goal < 1)")
+
+
+def bench_scaling(sizes: list[int], repeats: int) -> None:
+    print("2. fit in process (design + Newton), median of", repeats)
+    for n in sizes:
+        trials, trust, total = simulate(n, seed=n)
+        t_design, t_fit = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            design = build_design(trials, trust)
+            t1 = time.perf_counter()
+            fit_brem(design)
+            t2 = time.perf_counter()
+            t_design.append(t1 - t0)
+            t_fit.append(t2 - t1)
+        d, f = statistics.median(t_design), statistics.median(t_fit)
+        print(
+            f"   {total:>7} events: design {d * 1e3:8.1f} ms, Newton {f * 1e3:7.1f} ms, "
+            f"total {(d + f) * 1e3:8.1f} ms = {(d + f) / total * 1e6:5.2f} us/event"
+        )
+
+
+def bench_live(n_updates: int) -> None:
+    rng = np.random.default_rng(5)
+    filt = TrustFilter(THETA, ("R1", "R2"))
+    filt.start_trial("live", 0.0)
+    kinds = [
+        ("H", "R1", "inquire"),
+        ("R1", "H", "report"),
+        ("H", "R2", "instruct"),
+        ("R2", "H", "comply"),
+        ("H", "R1", "instruct"),
+        ("R1", "H", "refuse"),
+    ]
+    t = 0.0
+    full, update = [], []
+    for _ in range(n_updates):
+        times = np.sort(rng.uniform(t, t + 10.0, size=10))
+        events = [RelationalEvent(float(s), *kinds[rng.integers(len(kinds))]) for s in times]
+        t0 = time.perf_counter()
+        for e in events:
+            filt.add(e)
+        t1 = time.perf_counter()
+        filt.end_window(t + 10.0)
+        t2 = time.perf_counter()
+        full.append(t2 - t0)
+        update.append(t2 - t1)
+        t += 10.0
+    print(f"3. live window (10 events), median of {n_updates}:")
+    print(
+        f"   10 x add + end_window                {statistics.median(full) * 1e3:9.4f} ms   (goal < 0.2 ms)"
+    )
+    print(f"   end_window alone                     {statistics.median(update) * 1e3:9.4f} ms")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    args = parser.parse_args()
+    if args.quick:
+        bench_processes(3_000, 3)
+        bench_scaling([1_000, 10_000], 3)
+        bench_live(1_000)
+    else:
+        bench_processes(10_000, 7)
+        bench_scaling([1_000, 10_000, 100_000], 5)
+        bench_live(1_000)
+
+
+if __name__ == "__main__":
+    main()
