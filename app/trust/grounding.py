@@ -1,0 +1,97 @@
+"""Fitting theta from whole trials, and the study's grounding with its documented fallback.
+
+``fit_trials`` is ``build_design`` + ``fit_brem`` on TrialLogs. ``ground`` is what the study's
+grounding step (SPEC §5, step 4) calls: it fits theta* on the practice trials with the reported
+trust and falls back to the protocol's ``theta_pop`` when the fit is impossible (trust not
+identifiable, separation, empty risk set, singular Hessian, non-convergence, overflow),
+recording why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.trust.design import TrialLog, build_design
+from app.trust.errors import TrustModelError
+from app.trust.events import HUMAN
+from app.trust.fit import FitResult, fit_brem, theta_vector
+from app.trust.statistics import STATISTIC_NAMES
+
+Trust = Mapping[str, float] | Mapping[str, Mapping[str, float]]
+
+
+def _per_trial(trials: Sequence[TrialLog], trust: Trust) -> dict[str, dict[str, float]]:
+    """Accept one trust per robot ({robot: G}) or per trial ({trial: {robot: G}})."""
+    if all(isinstance(v, int | float) for v in trust.values()):
+        return {t.trial: dict(trust) for t in trials}  # type: ignore[arg-type]
+    return {t.trial: dict(trust[t.trial]) for t in trials}  # type: ignore[arg-type]
+
+
+def fit_trials(
+    trials: Sequence[TrialLog],
+    trust: Trust,
+    *,
+    robots: Sequence[str] | None = None,
+    human: str = HUMAN,
+    memory: float = 30.0,
+    theta_pop: Mapping[str, float] | Sequence[float] | None = None,
+    tau: float | None = None,
+    **kwargs: object,
+) -> FitResult:
+    """Fit theta to whole trials; `trust` is ``{robot: G}`` or ``{trial: {robot: G}}`` in [0, 1].
+
+    Raises the errors of ``fit_brem`` (see app.trust.errors); other keyword arguments go to it.
+    """
+    design = build_design(
+        trials, _per_trial(trials, trust), robots=robots, human=human, memory=memory
+    )
+    return fit_brem(design, theta_pop=theta_pop, tau=tau, **kwargs)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Grounding:
+    """theta for the main phase: from the fit (``source="fit"``) or ``theta_pop``, and why."""
+
+    theta: dict[str, float]
+    source: str
+    reason: str
+    fit: FitResult | None
+
+
+def ground(
+    trials: Sequence[TrialLog],
+    trust: Trust,
+    theta_pop: Mapping[str, float] | Sequence[float],
+    *,
+    robots: Sequence[str] | None = None,
+    human: str = HUMAN,
+    memory: float = 30.0,
+    tau: float | None = None,
+) -> Grounding:
+    """Fit theta* on practice trials, or fall back to `theta_pop` with the reason.
+
+    With `tau` the fit is the MAP under the Gaussian prior centred on `theta_pop`. Never
+    raises a TrustModelError: every failure becomes ``source="theta_pop"`` and its message.
+    """
+    pop = dict(zip(STATISTIC_NAMES, map(float, theta_vector(theta_pop)), strict=True))
+    try:
+        result = fit_trials(
+            trials,
+            trust,
+            robots=robots,
+            human=human,
+            memory=memory,
+            theta_pop=pop if tau else None,
+            tau=tau,
+        )
+    except (TrustModelError, ValueError) as exc:
+        return Grounding(pop, "theta_pop", f"{type(exc).__name__}: {exc}", None)
+    if not np.all(np.isfinite(result.theta)):  # defensive: fit_brem never returns NaN
+        return Grounding(pop, "theta_pop", "non-finite estimate", result)
+    return Grounding(result.params(), "fit", "converged", result)
+
+
+__all__ = ["Grounding", "fit_trials", "ground"]
