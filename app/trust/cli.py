@@ -2,8 +2,9 @@
 
 Exit codes: 0 success; 2 bad input (usage, unreadable or invalid file: one line on stderr naming
 the file, line and problem); 3 the model cannot be fitted as asked (trust not identifiable, a
-statistic constant, separation, empty risk set); 4 Newton–Raphson did not converge or the
-Hessian is singular; 5 a numerical overflow.
+statistic constant, separation, empty risk set), nothing on stdout; 4 Newton–Raphson did not
+converge (fit still prints its JSON, with ``"converged": false``, the last iterate) or the
+Hessian is singular (nothing on stdout); 5 a numerical overflow.
 """
 
 from __future__ import annotations
@@ -113,17 +114,25 @@ def _load(args: argparse.Namespace, need_spans: bool):
 
 
 def _trust(args: argparse.Namespace, trials, robots):
+    """Reported trust per trial and robot; robots named only in the trust file join the risk set."""
     from app.trust.io import read_trust, trust_table
 
     overall, per_trial = read_trust(args.trust)
-    return trust_table(overall, per_trial, [t.trial for t in trials], robots, trust_file=args.trust)
+    named = set(overall) | {r for g in per_trial.values() for r in g}
+    named.discard(args.human)
+    robots = tuple(sorted(set(robots) | named))
+    table = trust_table(
+        overall, per_trial, [t.trial for t in trials], robots, trust_file=args.trust
+    )
+    return table, robots
 
 
 def _run_fit(args: argparse.Namespace) -> int:
     import json
+    import warnings
 
     from app.trust.design import build_design
-    from app.trust.errors import DataError
+    from app.trust.errors import ConvergenceWarning, DataError
     from app.trust.fit import fit_brem
     from app.trust.io import read_theta
 
@@ -132,14 +141,25 @@ def _run_fit(args: argparse.Namespace) -> int:
     trials, robots = _load(args, need_spans=False)
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
-    trust = _trust(args, trials, robots)
+    trust, robots = _trust(args, trials, robots)
     design = build_design(trials, trust, robots=robots, human=args.human, memory=args.memory)
     theta_pop = read_theta(args.theta_pop) if args.theta_pop else None
     if theta_pop is not None and args.ridge is None:
         raise ValueError("--theta-pop needs --ridge TAU")
-    result = fit_brem(design, theta_pop=theta_pop, tau=args.ridge, max_iter=args.max_iter)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        result = fit_brem(
+            design,
+            theta_pop=theta_pop,
+            tau=args.ridge,
+            max_iter=args.max_iter,
+            on_nonconvergence="warn",
+        )
     json.dump(result.to_dict(), sys.stdout, indent=2)
     sys.stdout.write("\n")
+    if not result.converged:
+        message = next((str(w.message) for w in caught), "Newton-Raphson did not converge")
+        return _fail("fit", message + " (the JSON holds the last iterate)", EXIT_CONVERGENCE)
     return 0
 
 
@@ -162,7 +182,7 @@ def _run_infer(args: argparse.Namespace) -> int:
     if args.prior == "reported":
         if not args.trust:
             raise ValueError("--prior reported needs --trust TRUST.csv")
-        g0 = _trust(args, trials, robots)
+        g0, robots = _trust(args, trials, robots)
     results = run_filter(
         trials,
         theta,

@@ -275,3 +275,34 @@ def test_cli_module_starts_without_heavy_imports_and_runs_as_a_process(files):
         text=True,
     )
     assert proc.returncode == 2 and "memory" in proc.stderr
+
+
+def test_non_convergence_prints_the_json_and_exits_4(files, capsys):
+    code, out, err = run_cli(
+        [
+            "fit",
+            files["events"],
+            "--trials",
+            files["trials"],
+            "--trust",
+            files["trust"],
+            "--max-iter",
+            "1",
+        ],
+        capsys,
+    )
+    assert code == 4 and json.loads(out)["converged"] is False
+    assert "did not converge" in err and err.count("\n") == 1
+
+
+def test_robot_named_only_in_the_trust_file_joins_the_risk_set(files, practice, tmp_path, capsys):
+    trials, trust = practice
+    extended = {t: {**g, "R3": 0.5} for t, g in trust.items()}
+    path = tmp_path / "trust3.csv"
+    write_trust(path, extended)
+    code, out, _ = run_cli(
+        ["fit", files["events"], "--trials", files["trials"], "--trust", str(path)], capsys
+    )
+    assert code == 0
+    expected = fit_brem(build_design(trials, extended, robots=("R1", "R2", "R3")))
+    assert json.loads(out)["loglik"] == pytest.approx(expected.loglik, rel=1e-12)
