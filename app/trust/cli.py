@@ -16,6 +16,7 @@ EXIT_DATA = 2
 EXIT_NOT_ESTIMABLE = 3
 EXIT_CONVERGENCE = 4
 EXIT_NUMERICAL = 5
+EXIT_BROKEN_PIPE = 141
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:
@@ -164,8 +165,6 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 
 def _run_infer(args: argparse.Namespace) -> int:
-    import csv
-
     from app.trust.errors import DataError
     from app.trust.filter import run_filter
     from app.trust.io import read_theta
@@ -183,31 +182,46 @@ def _run_infer(args: argparse.Namespace) -> int:
         if not args.trust:
             raise ValueError("--prior reported needs --trust TRUST.csv")
         g0, robots = _trust(args, trials, robots)
-    results = run_filter(
-        trials,
-        theta,
-        robots=robots,
-        window=args.window,
-        g0=g0,
-        human=args.human,
-        memory=args.memory,
-        drift=args.drift,
-        prior=args.prior,
-        risk=risk,
-        carry_over=args.carry_over,
-    )
-    out = open(args.out, "w", newline="", encoding="utf-8") if args.out else sys.stdout  # noqa: SIM115
-    try:
-        writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(
-            ["trial", "time", "robot", "trust_level", "trust_mean", *(f"p{k}" for k in range(11))]
+    results = list(  # all windows first: a failure leaves no partial output file
+        run_filter(
+            trials,
+            theta,
+            robots=robots,
+            window=args.window,
+            g0=g0,
+            human=args.human,
+            memory=args.memory,
+            drift=args.drift,
+            prior=args.prior,
+            risk=risk,
+            carry_over=args.carry_over,
         )
-        for r in results:
-            writer.writerow(
-                [r.trial, repr(r.end), r.robot, repr(r.trust_level), repr(r.trust_mean)]
-                + [repr(float(x)) for x in r.posterior]
-            )
-    finally:
-        if args.out:
-            out.close()
+    )
+    if args.out:
+        with open(args.out, "w", newline="", encoding="utf-8") as out:
+            _write_rows(out, results)
+        return 0
+    try:
+        _write_rows(sys.stdout, results)
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader stopped (e.g. `| head`): end quietly, like SIGPIPE
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     return 0
+
+
+def _write_rows(out, results) -> None:
+    """The infer CSV: trial,time,robot,trust_level,trust_mean,p0..p10 (repr: exact floats)."""
+    import csv
+
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(
+        ["trial", "time", "robot", "trust_level", "trust_mean", *(f"p{k}" for k in range(11))]
+    )
+    for r in results:
+        writer.writerow(
+            [r.trial, repr(r.end), r.robot, repr(r.trust_level), repr(r.trust_mean)]
+            + [repr(float(x)) for x in r.posterior]
+        )
