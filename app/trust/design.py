@@ -92,10 +92,13 @@ class Design:
     n_events: int
     names: tuple[str, ...] = field(default=STATISTIC_NAMES)
 
+    def __post_init__(self) -> None:
+        self._event_sum = self.y @ self.X
+
     @property
     def event_sum(self) -> np.ndarray:
         """Sum over modelled events of their statistics rows (the first term of the score)."""
-        return self.y @ self.X
+        return self._event_sum
 
     def poisson_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(X, y, exposure) restricted to rows with positive exposure, for a Poisson GLM."""
@@ -131,22 +134,15 @@ def build_design(
         trust_used[trial.trial] = g
         tracker = StatisticsTracker(robots, human=human, memory=memory)
         n_int = len(trial.events) + 1
-        endo = np.empty((n_int, n_dyads, N_STATISTICS - 1))
-        durations = np.empty(n_int)
+        endo = tracker.path(trial.events)  # statistics in force on each interval
+        times = np.fromiter((e.time for e in trial.events), dtype=float, count=n_int - 1)
+        durations = np.diff(np.concatenate(([trial.start], times, [trial.end])))
         y = np.zeros((n_int, n_dyads))
-        view = tracker._endogenous
-        last = trial.start
         for n, event in enumerate(trial.events):
-            endo[n] = view
-            durations[n] = event.time - last
             d = modelled_dyad(event, tracker)
             if d >= 0:
                 y[n, d] = 1.0
                 n_events += 1
-            tracker.add(event)
-            last = event.time
-        endo[-1] = view
-        durations[-1] = trial.end - last
         x = np.empty((n_int, n_dyads, N_STATISTICS))
         x[:, :, :TRUST_COLUMN] = endo
         x[:, :, TRUST_COLUMN] = [g[r] for r in robots for _ in MODELLED_TYPES]

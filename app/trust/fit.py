@@ -43,42 +43,76 @@ SEPARATION_BOUND = 30.0
 
 
 # -- the likelihood as pure functions ------------------------------------------------------
-def _eta(theta: np.ndarray, design: Design) -> np.ndarray:
-    return design.X @ np.asarray(theta, dtype=float)
+def _hazard(theta: np.ndarray, design: Design) -> tuple[float, np.ndarray | None]:
+    """(log of the cumulative hazard sum(exposure·exp(eta)), the weights exposure·exp(eta)).
+
+    The max linear predictor is subtracted before exp; the weights are None when they overflow.
+    """
+    eta = design.X @ np.asarray(theta, dtype=float)
+    if eta.size == 0:
+        return -math.inf, np.zeros(0)
+    m = float(eta.max())
+    scaled = design.exposure * np.exp(eta - m)
+    s = float(scaled.sum())
+    log_cum = m + math.log(s) if s > 0 else -math.inf
+    if m > 700.0:
+        return log_cum, None
+    with np.errstate(over="ignore"):
+        return log_cum, scaled * math.exp(m)
 
 
-def loglike(theta: np.ndarray, design: Design) -> float:
-    """log L(theta) = sum(y eta) − sum(exposure exp(eta)); −inf if the hazard overflows."""
-    eta = _eta(theta, design)
-    pos = design.exposure > 0
-    if not np.any(pos):
-        return float(design.y @ eta)
-    m = float(eta[pos].max())  # subtract the max linear predictor before exp
-    s = float(design.exposure[pos] @ np.exp(eta[pos] - m))
-    log_cum = m + math.log(s)
+def _loglike(theta: np.ndarray, design: Design, log_cum: float) -> float:
     if log_cum > 709.0:
         return -math.inf
-    return float(design.y @ eta) - math.exp(log_cum)
+    return float(design.event_sum @ theta) - (math.exp(log_cum) if log_cum > -math.inf else 0.0)
 
 
-def _weights(theta: np.ndarray, design: Design) -> np.ndarray:
-    eta = _eta(theta, design)
-    with np.errstate(over="ignore"):
-        w = design.exposure * np.exp(eta)
-    if not np.all(np.isfinite(w)):
+def _checked(w: np.ndarray | None) -> np.ndarray:
+    if w is None or not np.all(np.isfinite(w)):
         raise NumericalError("the hazard overflows at this theta (exp of the linear predictor)")
     return w
 
 
+def loglike(theta: np.ndarray, design: Design) -> float:
+    """log L(theta) = sum over events of theta·S − sum(exposure·exp(eta)); −inf on overflow."""
+    return _loglike(np.asarray(theta, dtype=float), design, _hazard(theta, design)[0])
+
+
 def score(theta: np.ndarray, design: Design) -> np.ndarray:
     """Gradient of log L: sum over events of S − sum over rows of exposure·lambda·S."""
-    return design.event_sum - design.X.T @ _weights(theta, design)
+    return design.event_sum - design.X.T @ _checked(_hazard(theta, design)[1])
 
 
 def hessian(theta: np.ndarray, design: Design) -> np.ndarray:
     """Hessian of log L: −sum over rows of exposure·lambda·S Sᵀ (negative semi-definite)."""
-    w = _weights(theta, design)
+    w = _checked(_hazard(theta, design)[1])
     return -(design.X.T * w) @ design.X
+
+
+class _Evaluator:
+    """loglike, score and hessian of one design, sharing exp(eta) between calls at one theta."""
+
+    def __init__(self, design: Design) -> None:
+        self.design = design
+        self._key: bytes | None = None
+        self._value: tuple[float, np.ndarray | None] = (0.0, None)
+
+    def _at(self, theta: np.ndarray) -> tuple[float, np.ndarray | None]:
+        key = theta.tobytes()
+        if key != self._key:
+            self._value = _hazard(theta, self.design)
+            self._key = key
+        return self._value
+
+    def loglike(self, theta: np.ndarray) -> float:
+        return _loglike(theta, self.design, self._at(theta)[0])
+
+    def score(self, theta: np.ndarray) -> np.ndarray:
+        return self.design.event_sum - self.design.X.T @ _checked(self._at(theta)[1])
+
+    def hessian(self, theta: np.ndarray) -> np.ndarray:
+        w = _checked(self._at(theta)[1])
+        return -(self.design.X.T * w) @ self.design.X
 
 
 # -- a generic Newton–Raphson maximiser ------------------------------------------------------
@@ -295,14 +329,16 @@ def fit_brem(
     mu = theta_vector(theta_pop) if theta_pop is not None else np.zeros(p)
     prec = float(tau) if penalised else 0.0
 
+    ev = _Evaluator(design)
+
     def f(th: np.ndarray) -> float:
-        return loglike(th, design) - 0.5 * prec * float((th - mu) @ (th - mu))
+        return ev.loglike(th) - 0.5 * prec * float((th - mu) @ (th - mu))
 
     def grad(th: np.ndarray) -> np.ndarray:
-        return score(th, design) - prec * (th - mu)
+        return ev.score(th) - prec * (th - mu)
 
     def hess(th: np.ndarray) -> np.ndarray:
-        return hessian(th, design) - prec * np.eye(p)
+        return ev.hessian(th) - prec * np.eye(p)
 
     x0 = theta_vector(start) if start is not None else (mu.copy() if penalised else _start(design))
     res = newton(
@@ -329,7 +365,7 @@ def fit_brem(
         theta=res.params,
         se=se,
         cov=cov,
-        loglik=loglike(res.params, design),
+        loglik=ev.loglike(res.params),
         objective=res.objective,
         converged=res.converged,
         iterations=res.iterations,

@@ -113,6 +113,39 @@ class StatisticsTracker:
                 endo[row, 3] = reciprocity
                 endo[row, 4] = command
 
+    def path(self, events: Sequence[RelationalEvent]) -> np.ndarray:
+        """Statistics without trust along a whole trial, at once: shape (len(events) + 1, n_dyads, 5).
+
+        Row 0 holds the statistics before the first event (baselines only), row ``n`` those after
+        event ``n`` — what ``endogenous()`` would give after adding events ``1 … n`` to a fresh
+        tracker with these settings. Windowed sums come from cumulative sums and a binary search
+        (``(t_n - W, t_n]``), so the cost is O(N log N) with no Python work per statistic. This
+        tracker's own state is not used or changed.
+        """
+        n = len(events)
+        n_robots = len(self.robots)
+        times = np.fromiter((e.time for e in events), dtype=float, count=n)
+        if n > 1 and np.any(np.diff(times) < 0):
+            raise ValueError("events must come in time order")
+        weights = np.zeros((n, self._n_counters))
+        for i, event in enumerate(events):
+            for c in self._counters_of(event):
+                weights[i, c] += event.weight
+        cum = np.zeros((n + 1, self._n_counters))
+        np.cumsum(weights, axis=0, out=cum[1:])
+        first = np.searchsorted(times, times - self.memory, side="right")
+        sums = cum[1:] - cum[first]
+        out = np.zeros((n + 1, len(self.dyads), N_STATISTICS - 1))
+        out[:, 0::2, 0] = 1.0
+        out[:, 1::2, 1] = 1.0
+        for r in range(n_robots):
+            for k in (0, 1):
+                row = 2 * r + k
+                out[1:, row, 2] = sums[:, row]
+                out[1:, row, 3] = sums[:, 2 * n_robots + r]
+                out[1:, row, 4] = sums[:, 3 * n_robots]
+        return out
+
     # -- views -----------------------------------------------------------------------------
     def endogenous(self) -> np.ndarray:
         """A copy of the statistics without `trust`: shape (n_dyads, 5), in STATISTIC_NAMES order."""

@@ -159,3 +159,14 @@ def test_fit_result_json_keys(design):
             "trust",
         ]
     )
+
+
+def test_overflowing_theta_gives_minus_inf_or_an_error_never_nan(design):
+    huge = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2000.0])
+    assert loglike(huge, design) == -np.inf
+    from app.trust.errors import NumericalError
+
+    with pytest.raises(NumericalError):
+        score(huge, design)
+    with pytest.raises(NumericalError):
+        hessian(huge, design)

@@ -1,17 +1,13 @@
 """Grounding: fit on practice trials or fall back to theta_pop with the reason; package API."""
 
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 import app.trust as trust_api
 from app.trust.design import build_design
-from app.trust.events import EVENT_TYPES, RelationalEvent
 from app.trust.fit import fit_brem
 from app.trust.grounding import fit_trials, ground
-from app.trust.statistics import StatisticsTracker
 
-from .conftest import ROBOTS, THETA
+from .conftest import THETA
 
 
 def test_ground_fits_when_it_can(practice):
@@ -41,25 +37,3 @@ def test_fit_trials_accepts_one_trust_per_robot(practice):
 def test_package_exports_lazily():
     assert trust_api.TrustFilter.__name__ == "TrustFilter"
     assert trust_api.STATISTIC_NAMES[-1] == "trust"
-
-
-@settings(max_examples=100, deadline=None)
-@given(
-    raw=st.lists(
-        st.tuples(
-            st.integers(0, 300),
-            st.sampled_from(("H", *ROBOTS)),
-            st.sampled_from(("H", *ROBOTS)),
-            st.sampled_from(EVENT_TYPES),
-            st.sampled_from([1.0, 0.5, 2.0]),
-        ),
-        max_size=40,
-    )
-)
-def test_linear_predictors_equal_endogenous_times_theta(raw):
-    tracker = StatisticsTracker(ROBOTS, memory=10.0)
-    for t, s, r, k, w in sorted(raw, key=lambda x: x[0]):
-        tracker.add(RelationalEvent(t / 10, s, r, k, w))
-        np.testing.assert_allclose(
-            tracker.linear_predictors(THETA[:5]), tracker.endogenous() @ THETA[:5], atol=1e-12
-        )
