@@ -57,9 +57,15 @@ def prior_distribution(
 
 
 def window_bounds(start: float, end: float, window: float) -> list[float]:
-    """Window ends t_1, ..., t_K of a trial: start + k·T while before `end`, then `end`."""
+    """Window ends t_1, ..., t_K of a trial: start + k·T while before `end`, then `end`.
+
+    A boundary closer than ``BOUNDARY_SLACK·T`` to the end is merged into it; a zero-length
+    trial has no window (its events are never scored by the filter).
+    """
     if not window > 0:
         raise ValueError(f"window length must be positive, got {window}")
+    if not end > start:
+        return []  # a zero-length trial has no window
     bounds: list[float] = []
     k = 1
     while True:
@@ -149,16 +155,32 @@ class TrustFilter:
 
     # -- trial life cycle ---------------------------------------------------------------------
     def start_trial(
-        self, trial: str = "1", start: float = 0.0, g0: Mapping[str, float] | None = None
+        self,
+        trial: str = "1",
+        start: float = 0.0,
+        g0: Mapping[str, float] | None = None,
+        *,
+        initial: Mapping[str, Sequence[float]] | None = None,
     ) -> list[WindowResult]:
-        """Begin a trial at `start`; returns the window-0 results (pi_0 and its level L_0)."""
-        if (
-            self.prior == "reported"
-            and g0 is None
-            and not (self.carry_over and self._log_pi is not None)
-        ):
-            raise ValueError("prior 'reported' needs the reported trust g0 for each robot")
-        if not (self.carry_over and self._log_pi is not None):
+        """Begin a trial at `start`; returns the window-0 results (its pi_0 and level L_0).
+
+        The trial starts from the prior (uniform, or centred on ``g0[robot]`` for the
+        "reported" prior), or with carry-over from the previous trial's last posterior. An
+        `initial` posterior per robot (11 masses, e.g. restored from the database after a
+        restart) overrides both.
+        """
+        if initial is not None:
+            rows = []
+            for r in self.robots:
+                p = np.asarray(initial[r], dtype=float)
+                if p.shape != self.grid.shape or np.any(p < 0) or not p.sum() > 0:
+                    raise ValueError(f"initial posterior of {r} must be 11 non-negative masses")
+                rows.append(p / p.sum())
+            with np.errstate(divide="ignore"):
+                self._log_pi = np.log(np.array(rows))
+        elif not (self.carry_over and self._log_pi is not None):
+            if self.prior == "reported" and g0 is None:
+                raise ValueError("prior 'reported' needs the reported trust g0 for each robot")
             rows = []
             for r in self.robots:
                 g = None if self.prior == "uniform" else float(g0[r])  # type: ignore[index]
@@ -238,12 +260,13 @@ class TrustFilter:
         if self.drift > 0:
             log_prior = np.logaddexp(self._log_keep + log_prior, self._log_mix)
         log_post = log_prior + log_f
-        log_post -= log_post.max(axis=1, keepdims=True)
+        with np.errstate(invalid="ignore"):
+            log_post -= log_post.max(axis=1, keepdims=True)
         post = np.exp(log_post)
         total = post.sum(axis=1, keepdims=True)
         post /= total
         log_post -= np.log(total)
-        if not math.isfinite(float(log_post.sum())):
+        if math.isnan(float(post.sum())):
             raise NumericalError(
                 "the posterior is not finite: the integrated hazard overflows (theta too large?)"
             )

@@ -224,3 +224,40 @@ def test_filter_follows_a_sharp_drop_within_a_few_windows():
     # docs/model.md reports these figures (median over seeds 0-7)
     assert np.median(rmse) < 0.2 and np.all(rmse < 0.3), rmse
     assert np.median(delay) <= 20.0 and np.all(delay <= 40.0), delay
+
+
+def test_initial_posterior_restores_a_filter(short_trials):
+    theta, trials = short_trials
+    first, second = trials[0], trials[1]
+    carried = list(run_filter([first, second], theta, robots=ROBOTS, carry_over=True))
+    last_of_first = {
+        r.robot: r.posterior for r in carried if r.trial == first.trial and r.end == first.end
+    }
+    restored = TrustFilter(theta, ROBOTS)  # a fresh process after a restart: no carry-over state
+    zero = restored.start_trial(second.trial, second.start, initial=last_of_first)
+    np.testing.assert_allclose(zero[0].posterior, last_of_first["R1"], atol=1e-15)
+    out = []
+    events = list(second.events)
+    for t_k in window_bounds(second.start, second.end, 10.0):
+        while events and events[0].time <= t_k:
+            restored.add(events.pop(0))
+        out += restored.end_window(t_k)
+    expected = [r for r in carried if r.trial == second.trial]
+    for a, b in zip(out, expected, strict=True):
+        np.testing.assert_allclose(a.posterior, b.posterior, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="11 non-negative"):
+        TrustFilter(theta, ROBOTS).start_trial("x", 0.0, initial={"R1": [1.0], "R2": [1.0]})
+
+
+def test_point_mass_initial_with_zero_drift_stays_finite():
+    filt = TrustFilter(THETA, ROBOTS, drift=0.0)
+    filt.start_trial("1", 0.0, initial={"R1": np.eye(11)[3], "R2": np.eye(11)[7]})
+    filt.add(E(1.0, "H", "R1", "inquire"))
+    res = filt.end_window(10.0)
+    np.testing.assert_array_equal(res[0].posterior, np.eye(11)[3])
+    assert res[1].trust_mean == pytest.approx(0.7)
+
+
+def test_zero_length_trial_has_no_window():
+    assert window_bounds(5.0, 5.0, 10.0) == []
+    assert list(run_filter([TrialLog("z", 5.0, 5.0)], THETA, robots=ROBOTS)) == []
