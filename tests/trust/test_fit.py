@@ -170,3 +170,37 @@ def test_overflowing_theta_gives_minus_inf_or_an_error_never_nan(design):
         score(huge, design)
     with pytest.raises(NumericalError):
         hessian(huge, design)
+
+
+def test_fit_with_ties_and_events_at_the_start_solves_the_definition_score():
+    """With ties no GLM reference exists (zero exposure); the MLE must zero the score of the
+    likelihood computed straight from the definition (finite differences)."""
+    from app.trust.simulate import simulate_trial
+
+    from .conftest import definition_loglik
+
+    rng = np.random.default_rng(11)
+    theta = np.array([-1.0, -1.4, 0.05, -0.1, 0.05, -1.0])
+    trials, trust = [], {}
+    for i, g in enumerate([{"R1": 0.9, "R2": 0.2}, {"R1": 0.1, "R2": 0.7}] * 3):
+        sim = simulate_trial(theta, g, rng, trial=str(i), end=40.0)
+        rounded = tuple(  # times to 0.5 s: ties, and events at the trial start
+            RelationalEvent(float(np.floor(e.time * 2) / 2), e.sender, e.receiver, e.type)
+            for e in sim.events
+        )
+        trials.append(TrialLog(str(i), 0.0, 40.0, rounded))
+        trust[str(i)] = g
+    design = build_design(trials, trust)
+    assert np.any((design.exposure == 0) & (design.y > 0))  # ties present
+    assert any(e.time == 0.0 and e.sender == "H" for t in trials for e in t.events)
+    result = fit_brem(design)
+
+    def total(th):
+        return sum(definition_loglik(th, t, trust[t.trial]) for t in trials)
+
+    assert result.loglik == pytest.approx(total(result.theta), rel=1e-12)
+    h = 1e-6
+    grad = [
+        (total(result.theta + h * e) - total(result.theta - h * e)) / (2 * h) for e in np.eye(6)
+    ]
+    np.testing.assert_allclose(grad, 0.0, atol=1e-5)
