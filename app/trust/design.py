@@ -116,8 +116,9 @@ def build_design(
 ) -> Design:
     """The design of `trials`, with ``trust[trial][robot]`` as ``G(robot)`` in each trial.
 
-    `robots` defaults to every non-human actor in the trials. The statistics come from one
-    StatisticsTracker per trial (memory window `memory`).
+    `robots` defaults to every non-human actor in the trials. The statistics come from
+    ``StatisticsTracker.path`` per trial (memory window `memory`). Raises ValueError when a
+    trial or robot has no trust.
     """
     robots = tuple(robots) if robots is not None else robots_of(trials, human)
     if not robots:
