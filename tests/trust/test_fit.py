@@ -204,3 +204,39 @@ def test_fit_with_ties_and_events_at_the_start_solves_the_definition_score():
         (total(result.theta + h * e) - total(result.theta - h * e)) / (2 * h) for e in np.eye(6)
     ]
     np.testing.assert_allclose(grad, 0.0, atol=1e-5)
+
+
+def test_a_separating_statistic_raises_separation_error_not_nan():
+    """All events fall where `command` is 0 while time at risk has command 1: its MLE is -inf."""
+    from app.trust.design import Design
+
+    rng = np.random.default_rng(0)
+    n = 400
+    kind = np.arange(n) % 2
+    command = (np.arange(n) // 2) % 2
+    X = np.column_stack(
+        [
+            1 - kind,
+            kind,
+            rng.uniform(0, 1, n),
+            rng.uniform(0, 1, n),
+            command,
+            rng.choice([0.2, 0.8], n),
+        ]
+    )
+    y = ((command == 0) & (rng.uniform(size=n) < 0.5)).astype(float)
+    design = Design(
+        X=X,
+        exposure=np.ones(n),
+        y=y,
+        row_trial=np.zeros(n, dtype=np.int64),
+        trials=("1",),
+        robots=("R1", "R2"),
+        trust={"1": {"R1": 0.2, "R2": 0.8}},
+        n_events=int(y.sum()),
+    )
+    with pytest.raises(SeparationError, match="command diverges") as info:
+        fit_brem(design)
+    assert info.value.statistic == "command"
+    result = fit_brem(design, tau=1.0)  # a prior keeps it finite
+    assert np.all(np.isfinite(result.theta)) and result.theta[4] < -1
