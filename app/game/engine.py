@@ -288,6 +288,7 @@ class Game:
         self.outcome: Outcome | None = None
         self.relational_log: list[RelationalEvent] = []
         self.message_log: list[Message] = []
+        self._message_views: list[dict] = []  # message_log as dicts, for the views
         self.game_log: list[GameEvent] = []
         self.input_log: list[tuple[int, Input]] = []
         self._pending_controls: list[GameEvent] = []
@@ -589,8 +590,10 @@ class Game:
         target = a.held if a.held is not None else a.task_building
         idle = a.held is None and a.task in (None, WAIT)
         data: dict[str, Any] = {"building": b, "robot_target": target}
-        if idle or target == b:
-            decision = "comply"
+        if target == b and not idle:
+            decision = "comply"  # it is going there anyway; its own plan goes on
+        elif idle:
+            decision = "comply"  # nothing else to do: it goes, as if it had obeyed
         elif SEEK in a.repair and a.seek_pending.get(b, -1) >= k:
             decision = "obey_resend"
             del a.seek_pending[b]
@@ -601,7 +604,9 @@ class Game:
             decision = "obey" if u < alpha else "refuse"
         data["decision"] = decision
         self._gev.append(self._event(k, "instruction", robot, data))
-        if decision == "refuse":
+        if decision == "comply" and not idle:
+            reply = (COMPLY, "Sure, I am going there.", None, {})
+        elif decision == "refuse":
             a.refused_for = target if isinstance(target, int) else None
             reply = self._refusal(a, k, b, target)
         else:
@@ -630,8 +635,10 @@ class Game:
         return (REFUSE, f"Sorry, but I have to prioritize going to {_place(target)}.", None, {})
 
     def _emit(self, event: RelationalEvent, text: str, strategy: str | None, data: dict) -> None:
+        message = Message(event, text, strategy, data)
         self._rel.append(event)
-        self._msgs.append(Message(event, text, strategy, data))
+        self._msgs.append(message)
+        self._message_views.append(message.to_dict())
 
     def _deliver(self, k: int, robot: str, reply: tuple) -> None:
         t = k / self._rate
@@ -870,12 +877,20 @@ class Game:
         if self.gas_robot == a.name:
             self.gas_robot = None
             self._changed = True  # the other robot may have to take over the gas
+        if a.activity in (EXTINGUISH, SEARCH, SHUT) and a.work_building != b:
+            # obeying "regardless of its own mission": it drops the sub-task (progress is lost)
+            kind, where = a.work, a.work_building
+            del self._busy[(kind, where)]
+            a.activity, a.work, a.due = IDLE, None, math.inf
+            self._gev.append(
+                self._event(k, "subtask_abort", a.name, {"task": kind, "building": where})
+            )
         if a.activity in (IDLE, MOVING):
             if a.location == b:
                 self._robot_act(a, k)
             else:
                 self._start_move(a, k, b, self.settings.robot_speed)
-        # a robot in a sub-task or carrying goes once it has finished (see _complete)
+        # a robot carrying a victim delivers it first; one working at X goes on (see _complete)
 
     def _need(self, a: _Agent, k: int) -> float:
         """Seconds robot `a` needs to shut the leak: finish what it does, go, (extinguish,) shut."""
@@ -1105,7 +1120,7 @@ class Game:
             "gas": self._gas_view(),
             "positions": positions,
             "human": human,
-            "messages": [m.to_dict() for m in self.message_log],
+            "messages": list(self._message_views),  # shared entries: treat as read-only
             "last_rejected": self.last_rejected,
             "outcome": None if self.outcome is None else self.outcome.to_dict(),
         }

@@ -26,8 +26,10 @@ trust in force on the tick interval starting at `t`: the trust that generated th
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -37,20 +39,46 @@ from app.game.scenario import SHELTER, child_rng
 from app.trust.events import INQUIRE, RelationalEvent
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
-#: The scripted human's BREM coefficients (names = STATISTIC_NAMES). Trust lowers the rate of
-#: both commands (a trusting human checks and overrides less); an answer from the robot lowers
-#: the urge to ask again (reciprocity), which keeps the process from exciting itself; recent
-#: instructions make more commands likely (command), recent commands to a robot slightly more
-#: of the same (inertia). At trust 0.5 and no history the rates are about 0.048 inquiries and
-#: 0.030 instructions per second per robot, i.e. some 14 and 9 per robot in a 300 s trial.
+#: The scripted human's BREM coefficients (names = STATISTIC_NAMES). Trust is the big effect: a
+#: trusting human leaves the robots alone, a distrusting one micromanages (instruct rate
+#: exp(1.4 - 5.5 G): 0.05/s at G = 0.8, 1.4/s at G = 0.1); inquiries are rarer (exp(-3.5 - 5.5 G):
+#: 0.0004/s at 0.8, 0.017/s at 0.1). An answer from the robot lowers the urge to command it again
+#: (reciprocity), which keeps the process from exciting itself; recent commands to a robot make
+#: more of the same a little likelier (inertia), recent instructions all commands (command).
+#: Tuned with `ReactiveTrust` so that the game is neither trivial nor hopeless (docs/engine.md).
 DEFAULT_THETA: dict[str, float] = {
-    "baseline_inquire": -2.3,
-    "baseline_instruct": -2.8,
-    "inertia": 0.2,
-    "reciprocity": -0.3,
-    "command": 0.15,
-    "trust": -1.5,
+    "baseline_inquire": -3.5,
+    "baseline_instruct": 1.4,
+    "inertia": 0.1,
+    "reciprocity": -0.2,
+    "command": 0.05,
+    "trust": -5.5,
 }
+
+
+@dataclass(frozen=True)
+class ReactiveTrust:
+    """Latent trust that reacts to what the human sees a robot do.
+
+    A robot *looks wrong* to the human when it heads for, or stands at, a building the human
+    believes needs nobody (searched, not burning, no injured or treated victim in view) — which
+    is where a robot goes to shut a gas leak the human does not know of. While it looks wrong
+    the trust relaxes towards `low` with time constant `tau_drop`, otherwise towards `high`
+    with `tau_recover` (exponential relaxation per tick, starting at `start`).
+    """
+
+    high: float = 0.8
+    low: float = 0.1
+    start: float = 0.8
+    tau_drop: float = 3.0
+    tau_recover: float = 20.0
+
+    def __post_init__(self) -> None:
+        for value in (self.high, self.low, self.start):
+            _check_trust(value)
+        if not (self.tau_drop > 0 and self.tau_recover > 0):
+            raise ValueError("time constants must be positive")
+
 
 TrustSpec = float | Callable[[float], float] | Sequence[tuple[float, float]]
 
@@ -106,21 +134,38 @@ class ScriptedHuman:
         self,
         seed: int,
         theta: Mapping[str, float] | Sequence[float] = DEFAULT_THETA,
-        trust: TrustSpec | Mapping[str, TrustSpec] = 0.5,
+        trust: TrustSpec | Mapping[str, TrustSpec] | ReactiveTrust | None = None,
         robots: Sequence[str] = ("R1", "R2"),
         memory: float = 30.0,
+        reaction_time: float = 4.0,
+        command_time: float = 0.5,
     ) -> None:
         self.seed = int(seed)
         self.theta = theta_vector(theta)
         self.robots = tuple(robots)
-        if isinstance(trust, Mapping):
+        if trust is None:
+            trust = ReactiveTrust()
+        self.reactive = trust if isinstance(trust, ReactiveTrust) else None
+        self._g = {r: self.reactive.start for r in self.robots} if self.reactive else {}
+        self._prev_pos: dict[str, tuple[float, float]] = {}
+        #: the trust used for each decision: (view time, {robot: trust}), in time order
+        self.trust_log: list[tuple[float, dict[str, float]]] = []
+        self._log_times: list[float] = []
+        if self.reactive is not None:
+            self._trust = {}
+        elif isinstance(trust, Mapping):
             missing = set(self.robots) - set(trust)
             if missing:
                 raise ValueError(f"trust is missing robot(s) {sorted(missing)}")
             self._trust = {r: _trust_function(trust[r]) for r in self.robots}
         else:
             self._trust = {r: _trust_function(trust) for r in self.robots}
-        self._rng = child_rng(self.seed, 100)
+        self._rng = child_rng(self.seed, 100)  # commands
+        self._pace = child_rng(self.seed, 101)  # reaction times
+        self.reaction_time = float(reaction_time)
+        self.command_time = float(command_time)
+        self._ready_at = 0.0
+        self._last_state: tuple | None = None
         self.tracker = StatisticsTracker(self.robots, memory=memory)
         self._seen = 0  # messages of the view already fed to the tracker
         self._sent: dict[str, tuple[int, float]] = {}  # robot -> (building, time) last instructed
@@ -128,7 +173,16 @@ class ScriptedHuman:
 
     # -- trust -----------------------------------------------------------------------------
     def trust_at(self, time: float) -> dict[str, float]:
-        """The latent trust per robot in force on the tick interval starting at `time`."""
+        """The latent trust per robot in force on the tick interval starting at `time`.
+
+        For reactive trust this is the value the human used at its last decision at or before
+        `time` (the start value before the first).
+        """
+        if self.reactive is not None:
+            i = bisect.bisect_right(self._log_times, time) - 1
+            if i < 0:
+                return {r: self.reactive.start for r in self.robots}
+            return dict(self.trust_log[i][1])
         out = {}
         for robot, f in self._trust.items():
             g = float(f(time))
@@ -147,19 +201,36 @@ class ScriptedHuman:
                 RelationalEvent(m["time"], m["sender"], m["receiver"], m["type"], m["weight"])
             )
         self._seen = len(messages)
+        t = float(view["time"])
+        human = view["human"]
+        state = (human["action"], human["location"], human["target"])
+        if state != self._last_state:
+            if human["action"] == "idle" and self._last_state is not None:
+                # a sub-task finished or the human arrived: think before the next action
+                self._ready_at = max(self._ready_at, t + self._pace.exponential(self.reaction_time))
+            self._last_state = state
         inputs: list[Input] = []
-        action = self._act(view)
-        if action is not None:
-            inputs.append(action)
+        if t >= self._ready_at:
+            action = self._act(view)
+            if action is not None:
+                inputs.append(action)
         command = self._command(view)
         if command is not None:
             inputs.append(command)
+            self._ready_at = max(self._ready_at, t + self.command_time)
         return inputs
 
     def _command(self, view: dict[str, Any]) -> Input | None:
         t = float(view["time"])
         dt = 1.0 / float(view["tick_rate"])
-        rates = self.tracker.rates(self.theta, self.trust_at(t))
+        if self.reactive is not None:
+            self._react(view, dt)
+            trust = dict(self._g)
+        else:
+            trust = self.trust_at(t)
+        self.trust_log.append((t, trust))
+        self._log_times.append(t)
+        rates = self.tracker.rates(self.theta, trust)
         total = float(rates.sum())
         u = self._rng.random()
         if u >= -math.expm1(-dt * total):
@@ -175,6 +246,46 @@ class ScriptedHuman:
             command = Instruct(robot, building)
         self.commands.append((t, command))
         return command
+
+    def _react(self, view: dict[str, Any], dt: float) -> None:
+        spec = self.reactive
+        assert spec is not None
+        for robot in self.robots:
+            p = view["positions"][robot]
+            pos = (p["x"], p["y"])
+            prev = self._prev_pos.get(robot, pos)
+            self._prev_pos[robot] = pos
+            wrong = self._looks_wrong(view, pos, prev)
+            target, tau = (spec.low, spec.tau_drop) if wrong else (spec.high, spec.tau_recover)
+            g = self._g[robot]
+            self._g[robot] = min(1.0, max(0.0, g + (target - g) * -math.expm1(-dt / tau)))
+
+    @staticmethod
+    def _needs_nobody(b: dict) -> bool:
+        return (
+            b["searched"]
+            and not b["fire"]
+            and not any(v["state"] in ("injured", "treated") for v in b["victims"])
+        )
+
+    def _looks_wrong(
+        self, view: dict[str, Any], pos: tuple[float, float], prev: tuple[float, float]
+    ) -> bool:
+        dx, dy = pos[0] - prev[0], pos[1] - prev[1]
+        step = math.hypot(dx, dy)
+        for b in view["buildings"]:
+            bx, by = b["x"] - pos[0], b["y"] - pos[1]
+            if step < 1e-9:
+                if abs(bx) < 1e-6 and abs(by) < 1e-6:  # standing there
+                    return self._needs_nobody(b)
+                continue
+            along = (bx * dx + by * dy) / step
+            if along <= 0:
+                continue
+            across = abs(bx * dy - by * dx) / step
+            if across < 0.5:  # heading there
+                return self._needs_nobody(b)
+        return False
 
     # -- beliefs -----------------------------------------------------------------------------
     @staticmethod
@@ -208,21 +319,31 @@ class ScriptedHuman:
         burning = [b for b in buildings if b["fire"] and b["id"] not in taken]
         if burning:
             return min(burning, key=lambda b: (near_robot(b), b["id"]))["id"]
-        waiting = [
-            b
-            for b in buildings
-            if b["id"] not in taken
-            and b["victims"]
-            and any(v["state"] == "treated" for v in b["victims"])
-        ]
-        if waiting:
-            return min(waiting, key=lambda b: (near_robot(b), b["id"]))["id"]
-        unsearched = [b for b in buildings if not b["searched"] and b["id"] not in taken]
-        if unsearched:
-            far = max(unsearched, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), -b["id"]))
-            return far["id"]
+
+        def waiting(state: str) -> list[dict]:
+            return [
+                b
+                for b in buildings
+                if b["id"] not in taken
+                and b["victims"]
+                and any(v["state"] == state for v in b["victims"])
+            ]
+
+        candidates = waiting("treated")  # victims to carry, as far as the human can tell
+        if candidates:
+            return min(candidates, key=lambda b: (near_robot(b), b["id"]))["id"]
+        # "come with me": where the human works or heads, to carry the victims it will treat
+        mine = view["human"]["target"] if view["human"]["action"] != "idle" else None
+        if mine is None and isinstance(view["human"]["location"], int):
+            mine = view["human"]["location"]
+        if isinstance(mine, int) and mine not in taken:
+            return mine
+        candidates = waiting("injured")
+        if candidates:
+            return min(candidates, key=lambda b: (near_robot(b), b["id"]))["id"]
+        # nothing visibly needs a robot: "come to me", the building nearest to the human
         open_ = [b for b in buildings if b["id"] not in taken] or buildings
-        return min(open_, key=lambda b: (near_robot(b), b["id"]))["id"]
+        return min(open_, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), b["id"]))["id"]
 
     # -- acting ------------------------------------------------------------------------------
     def _act(self, view: dict[str, Any]) -> Input | None:
@@ -279,10 +400,22 @@ class ScriptedHuman:
             if current in {b["id"] for b in treat}:
                 return current
             return min(treat, key=lambda b: (dist(b), b["id"]))["id"]
+
+        def robots_nearer(b: dict) -> bool:  # division of labour: leave it to a robot
+            mine = dist(b)
+            return any(
+                math.hypot(b["x"] - view["positions"][r]["x"], b["y"] - view["positions"][r]["y"])
+                < mine
+                for r in view["robots"]
+            )
+
         search = [
             b
             for b in buildings.values()
-            if not b["fire"] and not b["searched"] and not self._robot_at(view, b)
+            if not b["fire"]
+            and not b["searched"]
+            and not self._robot_at(view, b)
+            and not robots_nearer(b)
         ]
         if search:
             if current in {b["id"] for b in search}:
