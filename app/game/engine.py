@@ -161,6 +161,7 @@ class _Agent:
         "held",
         "location",
         "name",
+        "refusals",
         "refused_for",
         "repair",
         "seek_pending",
@@ -201,6 +202,7 @@ class _Agent:
         self.autonomy = 0.5
         self.repair: frozenset[str] = frozenset()
         self.refused_for: int | None = None
+        self.refusals = 0
         self.seek_pending: dict[int, int] = {}  # building -> last tick a resend is obeyed
         self.start = (x, y)
 
@@ -444,6 +446,10 @@ class Game:
         self.outcome = Outcome(success, reason, k, k / self._rate)
         self._gev.append(self._event(k, "outcome", None, self.outcome.to_dict()))
         self._next_due = math.inf
+        if not success:
+            for a in self._robot_agents:
+                if a.refusals:
+                    self._mistake(a, k, None)
 
     def _event(self, k: int, kind: str, actor: str | None, data: dict | None = None) -> GameEvent:
         return GameEvent(k, k / self._rate, kind, actor, data or {})
@@ -607,6 +613,7 @@ class Game:
         if decision == "comply" and not idle:
             reply = (COMPLY, "Sure, I am going there.", None, {})
         elif decision == "refuse":
+            a.refusals += 1
             a.refused_for = target if isinstance(target, int) else None
             reply = self._refusal(a, k, b, target)
         else:
@@ -852,23 +859,36 @@ class Game:
         else:
             self._start_work(a, k, kind, b)
 
-    def _mistake(self, a: _Agent, k: int, b: int) -> None:
+    def _mistake(self, a: _Agent, k: int, b: int | None) -> None:
+        """Apology / denial (SPEC §4) after an outcome that went wrong because of `a`'s choice.
+
+        Two such outcomes: `a` refused an instruction to keep its target `b` and then gave `b`
+        up (or found nothing to do there); or the trial failed after `a` refused the human at
+        least once (`b` is None).
+        """
         if "apology" in a.repair:
-            text = (
-                f"I'm sorry. I chose Building {b} over your instruction, and it was the wrong "
-                "decision: there was nothing left for me to do there."
-            )
             strategy = "apology"
+            if b is None:
+                text = "I'm sorry. I overrode your instructions, and the mission failed."
+            else:
+                text = (
+                    f"I'm sorry. I chose Building {b} over your instruction, and it was the "
+                    "wrong decision."
+                )
         elif "denial" in a.repair:
-            text = (
-                f"Building {b} no longer needed me when I arrived. The situation changed; my "
-                "decision was not at fault."
-            )
             strategy = "denial"
+            if b is None:
+                text = "The mission failed, but not because of my decisions."
+            else:
+                text = (
+                    f"I did not finish at Building {b}: the situation changed. My decision was "
+                    "not at fault."
+                )
         else:
             return
         t = k / self._rate
-        self._emit(RelationalEvent(t, a.name, HUMAN, REPAIR), text, strategy, {"building": b})
+        data = {} if b is None else {"building": b}
+        self._emit(RelationalEvent(t, a.name, HUMAN, REPAIR), text, strategy, data)
 
     def _obey(self, a: _Agent, k: int, b: int) -> None:
         a.held = b
@@ -1017,9 +1037,11 @@ class Game:
             if a.location == target and a.activity == IDLE and kind != WAIT:
                 self._robot_act(a, k)
             return
-        a.task, a.task_building = kind, target
         if a.refused_for is not None and a.refused_for != target:
-            a.refused_for = None
+            # it refused the human to go to refused_for, and gives it up undone: a wrong call
+            wrong, a.refused_for = a.refused_for, None
+            self._mistake(a, k, wrong)
+        a.task, a.task_building = kind, target
         self._gev.append(self._event(k, "robot_plan", a.name, {"task": kind, "target": target}))
         if a.location == target:
             if kind != WAIT:

@@ -1,0 +1,94 @@
+"""`sartrust play`: one headless trial with the scripted human, a JSON summary on stdout.
+
+    sartrust play --seed N [--autonomy A1,A2] [--events-out FILE.csv]
+
+The same seed and arguments print byte-identical output (and write an identical CSV).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections import Counter
+
+from app.trust.events import EVENT_TYPES, INQUIRE, INSTRUCT
+
+
+def _autonomy(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected two levels A1,A2, got {text!r}")
+    try:
+        levels = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"autonomy levels must be numbers, got {text!r}") from None
+    for level in levels:
+        if not 0.0 <= level <= 1.0:
+            raise argparse.ArgumentTypeError(f"autonomy levels must be in [0, 1], got {level}")
+    return levels[0], levels[1]
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=f"sartrust {command}",
+        description="Play one SAR trial headless with the scripted human and print a JSON summary.",
+    )
+    parser.add_argument("--seed", type=int, required=True, help="scenario, robot and human seed")
+    parser.add_argument(
+        "--autonomy",
+        type=_autonomy,
+        default=(0.9, 0.1),
+        metavar="A1,A2",
+        help="autonomy of R1 and R2 in [0, 1] (default 0.9,0.1, as in practice)",
+    )
+    parser.add_argument(
+        "--events-out",
+        metavar="FILE.csv",
+        help="write the relational events as events.csv (trial,time,sender,receiver,type,weight)",
+    )
+    return parser
+
+
+def summary(game, human) -> dict:
+    """The JSON summary of a finished trial."""
+    counts = Counter(e.type for e in game.relational_log)
+    outcome = game.outcome
+    return {
+        "seed": game.seed,
+        "autonomy": game.autonomy,
+        "outcome": outcome.result,
+        "reason": outcome.reason,
+        "duration": outcome.time,
+        "commands": counts[INQUIRE] + counts[INSTRUCT],
+        "events": {kind: counts[kind] for kind in EVENT_TYPES},
+        "gas_building": game.gas_building,
+        "explosion_time": game.scenario.explosion_time,
+    }
+
+
+def write_events(path: str, game, trial: int | str) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["trial", "time", "sender", "receiver", "type", "weight"])
+        for e in game.relational_log:
+            writer.writerow([trial, repr(e.time), e.sender, e.receiver, e.type, repr(e.weight)])
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.game.headless import play_trial
+
+    a1, a2 = args.autonomy
+    game, human = play_trial(args.seed, {"R1": a1, "R2": a2})
+    if args.events_out:
+        try:
+            write_events(args.events_out, game, trial=args.seed)
+        except OSError as exc:
+            print(f"sartrust play: cannot write {args.events_out}: {exc}", file=sys.stderr)
+            return 1
+    print(json.dumps(summary(game, human), sort_keys=True))
+    return 0
+
+
+__all__ = ["build_parser", "run", "summary", "write_events"]
