@@ -19,9 +19,11 @@ only when `decide` is called once per tick, as headless play does.
 An *instruct* sends the robot where the human, without the robots' gas knowledge, believes it
 is most needed (see `_most_needed`); an *inquire* is "Status?".
 
-**Latent trust** per robot: a constant, a function of game time, or a piecewise-constant
-schedule `[(t0, g0), (t1, g1), ...]` (value `g_i` from time `t_i` on). `trust_at(t)` returns the
-trust in force on the tick interval starting at `t`: the trust that generated the commands.
+**Latent trust** per robot: a constant, a function of game time, a piecewise-constant
+schedule `[(t0, g0), (t1, g1), ...]` (value `g_i` from time `t_i` on), a dict of those per robot,
+or — the default — `ReactiveTrust`, which falls while the human sees a robot do something that
+looks pointless to it (see there). `trust_at(t)` returns the trust in force on the tick interval
+starting at `t`, and `trust_log` every value used: the trust that generated the commands.
 """
 
 from __future__ import annotations
@@ -300,9 +302,11 @@ class ScriptedHuman:
 
         In order: the known (open) gas leak; a burning building (only robots put fires out);
         a building whose treated victims still wait for transport, as far as the human can
-        tell (it cannot see a victim being carried); an unsearched building, the one farthest
-        from the human (it searches nearby ones itself). Among equals, the one nearest to the
-        robot; a building just sent to the other robot (last 20 s) is avoided.
+        tell (it cannot see a victim being carried); "come with me": the building the human
+        works at or heads for; a building with injured victims (to be there when they are
+        treated); else the building nearest to the human. Among equals, the one nearest to the
+        robot; a building just sent to the other robot (last 20 s) is avoided. Without the gas
+        information this is often wrong.
         """
         t = float(view["time"])
         rx, ry = view["positions"][robot]["x"], view["positions"][robot]["y"]
