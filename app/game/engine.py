@@ -291,6 +291,9 @@ class Game:
         self.relational_log: list[RelationalEvent] = []
         self.message_log: list[Message] = []
         self._message_views: list[dict] = []  # message_log as dicts, for the views
+        self._world_version = 0  # bumped at every completion: the buildings view is stale
+        self._buildings_version = -1
+        self._buildings_view: list[dict] = []
         self.game_log: list[GameEvent] = []
         self.input_log: list[tuple[int, Input]] = []
         self._pending_controls: list[GameEvent] = []
@@ -736,6 +739,7 @@ class Game:
         """Whatever agent `a` had due now: an arrival, a delivery or a sub-task's end."""
         activity = a.activity
         a.due = math.inf
+        self._world_version += 1
         if activity in (MOVING, CARRYING):
             a.x, a.y = self._xy[a.dest]
             a.location, a.activity = a.dest, IDLE
@@ -1087,8 +1091,7 @@ class Game:
             "remaining": round((a.due - k) / self._rate, 4),
         }
 
-    def human_view(self) -> dict:
-        """What the participant may see (schema: docs/engine.md "Human view")."""
+    def _build_buildings_view(self) -> list[dict]:
         buildings = []
         for b in self.scenario.buildings:
             searched = self.searched[b.id]
@@ -1113,6 +1116,18 @@ class Game:
                     "victims": victims,
                 }
             )
+        return buildings
+
+    def human_view(self) -> dict:
+        """What the participant may see (schema: docs/engine.md "Human view").
+
+        A fresh dict each call; the building and message entries inside are shared with later
+        views (rebuilt only when the world changes), so treat the view as read-only.
+        """
+        if self._buildings_version != self._world_version:
+            self._buildings_view = self._build_buildings_view()
+            self._buildings_version = self._world_version
+        buildings = list(self._buildings_view)
         h = self.human
         x, y = self.position(HUMAN)
         human = {
