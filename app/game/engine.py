@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.game.inputs import (
+    CONTROL_INPUTS,
+    HUMAN_INPUTS,
     REPAIR_STRATEGIES,
     Carry,
     Extinguish,
@@ -47,6 +49,7 @@ from app.trust.events import (
     RelationalEvent,
 )
 
+_INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _OBEY_STREAM = 10  # spawn key of the obey/refuse stream of the game seed
 
 # robot task kinds
@@ -500,6 +503,10 @@ class Game:
 
     # -- inputs ----------------------------------------------------------------------------
     def _apply(self, inp: Input, k: int) -> None:
+        if not isinstance(inp, _INPUT_TYPES):
+            raise TypeError(
+                f"not a game input: {inp!r} (build inputs with app.game.inputs.parse_input)"
+            )
         h = self.human
         if isinstance(inp, SetAutonomy | SetRepair):
             if inp.robot not in self.robots:
@@ -890,9 +897,11 @@ class Game:
                 )
         else:
             return
-        t = k / self._rate
-        data = {} if b is None else {"building": b}
-        self._emit(RelationalEvent(t, a.name, HUMAN, REPAIR), text, strategy, data)
+        if b is None:  # at the outcome: now, there is no later
+            self._emit(RelationalEvent(k / self._rate, a.name, HUMAN, REPAIR), text, strategy, {})
+        else:  # like a reply, so it never overtakes the refusal it is about
+            reply = (REPAIR, text, strategy, {"building": b})
+            self._replies.append((k + self._reply_ticks, a.name, reply))
 
     def _obey(self, a: _Agent, k: int, b: int) -> None:
         a.held = b

@@ -7,6 +7,8 @@ from scipy.stats import binomtest
 
 from app.game.engine import Game
 from app.game.inputs import Inquire, Instruct
+from app.game.scenario import generate_scenario
+from app.game.scripted_human import ScriptedHuman
 from app.game.settings import GameSettings
 from app.trust.events import RelationalEvent
 from tests.game.conftest import events_of, make_scenario, run_until
@@ -218,3 +220,32 @@ def test_each_repair_message_is_one_repair_event_in_place_of_the_reply(settings)
     game, _ = _refusal_reply(settings, {"explanation"})
     replies = [e for e in game.relational_log if e.sender == "R1"]
     assert [e.type for e in replies] == ["repair"]
+
+
+def test_apologies_follow_a_refusal_by_the_same_robot():
+    found = 0
+    for seed in range(12):
+        game = Game(
+            generate_scenario(seed, GameSettings()), GameSettings(), {"R1": 0.9, "R2": 0.9}, seed
+        )
+        game.set_repair("R1", {"apology"})
+        game.set_repair("R2", {"denial"})
+        human = ScriptedHuman(seed)
+        while game.outcome is None:
+            game.step(human.decide(game.human_view()))
+        for i, m in enumerate(game.message_log):
+            if m.strategy in ("apology", "denial"):
+                found += 1
+                assert m.strategy == ("apology" if m.event.sender == "R1" else "denial")
+                earlier = game.message_log[:i]
+                assert any(
+                    p.event.sender == m.event.sender and p.event.type in ("refuse", "repair")
+                    for p in earlier
+                )
+    assert found > 0
+
+
+def test_a_non_input_is_a_type_error(settings):
+    game = game_a(settings)
+    with pytest.raises(TypeError, match="parse_input"):
+        game.step([{"kind": "search"}])
