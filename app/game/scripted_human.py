@@ -14,7 +14,8 @@ with probability `1 - exp(-dt · sum_d lambda_d)` one command, of dyad `d` with 
 tick's robot replies, so in the log it is scored with exactly the statistics used to sample it
 (the tick discretisation is the only approximation of the continuous-time model; it drops a
 second command within one tick, a probability of order `(dt · sum lambda)^2 / 2`). This is exact
-only when `decide` is called once per tick, as headless play does.
+when `decide` is called once per tick, as headless play does; a view that skipped ticks (a slow
+socket) gets the hazard of all the ticks since the last view, the same view twice none.
 
 An *instruct* sends the robot where the human, without the robots' gas knowledge, believes it
 is most needed (see `_most_needed`); an *inquire* is "Status?".
@@ -168,6 +169,7 @@ class ScriptedHuman:
         self.command_time = float(command_time)
         self._ready_at = 0.0
         self._last_state: tuple | None = None
+        self._last_tick: int | None = None
         self.tracker = StatisticsTracker(self.robots, memory=memory)
         self._seen = 0  # messages of the view already fed to the tracker
         self._sent: dict[str, tuple[int, float]] = {}  # robot -> (building, time) last instructed
@@ -224,7 +226,15 @@ class ScriptedHuman:
 
     def _command(self, view: dict[str, Any]) -> Input | None:
         t = float(view["time"])
+        tick = int(view["tick"])
         dt = 1.0 / float(view["tick_rate"])
+        if self._last_tick is not None:
+            # views that skipped ticks (a slow socket) carry the hazard of the ticks skipped;
+            # the same view twice carries none
+            dt *= max(0, tick - self._last_tick)
+        self._last_tick = tick
+        if dt <= 0:
+            return None
         if self.reactive is not None:
             self._react(view, dt)
             trust = dict(self._g)

@@ -202,3 +202,14 @@ def test_an_instruction_from_the_view_is_applied_next_tick():
     game.step()
     game.step([Instruct("R1", 2)])
     assert game.relational_log[0].time == 0.2
+
+
+def test_the_same_view_twice_carries_no_second_hazard():
+    theta = {name: 0.0 for name in STATISTIC_NAMES}
+    theta["baseline_inquire"] = 8.0  # about one command every tick
+    human = ScriptedHuman(1, theta=theta, trust=0.5)
+    game = _game()
+    view = game.human_view()
+    assert any(isinstance(i, Inquire) for i in human.decide(view))
+    assert not any(isinstance(i, Inquire | Instruct) for i in human.decide(view))
+    assert len(human.trust_log) == 1
