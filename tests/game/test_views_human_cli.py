@@ -213,3 +213,13 @@ def test_the_same_view_twice_carries_no_second_hazard():
     assert any(isinstance(i, Inquire) for i in human.decide(view))
     assert not any(isinstance(i, Inquire | Instruct) for i in human.decide(view))
     assert len(human.trust_log) == 1
+
+
+def test_the_scripted_human_plays_the_same_from_json_views():
+    """What a websocket bot receives (the view through JSON) gives the very same trial."""
+    direct, _ = play_trial(9, {"R1": 0.3, "R2": 0.7})
+    game = Game(generate_scenario(9, DEFAULT_SETTINGS), DEFAULT_SETTINGS, {"R1": 0.3, "R2": 0.7}, 9)
+    human = ScriptedHuman(9)
+    while game.outcome is None:
+        game.step(human.decide(json.loads(json.dumps(game.human_view()))))
+    assert game.relational_log == direct.relational_log and game.outcome == direct.outcome
