@@ -4,20 +4,26 @@ Pure and seeded: no wall clock, no I/O, no global random state.
 """
 
 from app.game.engine import Game, GameEvent, Message, Outcome, StepResult, replay
+from app.game.headless import play_trial
 from app.game.inputs import parse_input
 from app.game.scenario import Scenario, generate_scenario
+from app.game.scripted_human import DEFAULT_THETA, ReactiveTrust, ScriptedHuman
 from app.game.settings import DEFAULT_SETTINGS, GameSettings
 
 __all__ = [
     "DEFAULT_SETTINGS",
+    "DEFAULT_THETA",
     "Game",
     "GameEvent",
     "GameSettings",
     "Message",
     "Outcome",
+    "ReactiveTrust",
     "Scenario",
+    "ScriptedHuman",
     "StepResult",
     "generate_scenario",
     "parse_input",
+    "play_trial",
     "replay",
 ]
