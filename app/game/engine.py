@@ -60,6 +60,7 @@ SEARCH = "search"
 WAIT = "wait"
 INSTRUCTED = "instructed"
 TREAT = "treat"
+SEEK = "seek_confirmation"
 
 # agent activities
 IDLE = "idle"
@@ -1217,9 +1218,6 @@ class Game:
             human_gas=view["gas"],
         )
         return view
-
-
-SEEK = "seek_confirmation"
 
 
 def _check_level(level: float) -> None:
