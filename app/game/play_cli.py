@@ -1,6 +1,6 @@
 """`sartrust play`: one headless trial with the scripted human, a JSON summary on stdout.
 
-    sartrust play --seed N [--autonomy A1,A2] [--events-out FILE.csv]
+    sartrust play --seed N [--autonomy A1,A2] [--events-out FILE.csv] [--trust G1,G2]
 
 The same seed and arguments print byte-identical output (and write an identical CSV).
 """
@@ -16,18 +16,23 @@ from collections import Counter
 from app.trust.events import EVENT_TYPES, INQUIRE, INSTRUCT
 
 
-def _autonomy(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected two levels A1,A2, got {text!r}")
-    try:
-        levels = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"autonomy levels must be numbers, got {text!r}") from None
-    for level in levels:
-        if not 0.0 <= level <= 1.0:
-            raise argparse.ArgumentTypeError(f"autonomy levels must be in [0, 1], got {level}")
-    return levels[0], levels[1]
+def _pair(what: str):
+    def parse(text: str) -> tuple[float, float]:
+        parts = text.split(",")
+        if len(parts) != 2:
+            raise argparse.ArgumentTypeError(f"expected two levels, one per robot, got {text!r}")
+        try:
+            levels = tuple(float(p) for p in parts)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{what} levels must be numbers, got {text!r}"
+            ) from None
+        for level in levels:
+            if not 0.0 <= level <= 1.0:
+                raise argparse.ArgumentTypeError(f"{what} levels must be in [0, 1], got {level}")
+        return levels[0], levels[1]
+
+    return parse
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:
@@ -38,7 +43,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, required=True, help="scenario, robot and human seed")
     parser.add_argument(
         "--autonomy",
-        type=_autonomy,
+        type=_pair("autonomy"),
         default=(0.9, 0.1),
         metavar="A1,A2",
         help="autonomy of R1 and R2 in [0, 1] (default 0.9,0.1, as in practice)",
@@ -47,6 +52,12 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         "--events-out",
         metavar="FILE.csv",
         help="write the relational events as events.csv (trial,time,sender,receiver,type,weight)",
+    )
+    parser.add_argument(
+        "--trust",
+        type=_pair("trust"),
+        metavar="G1,G2",
+        help="constant latent trust of the scripted human in R1 and R2 (default: reactive trust)",
     )
     return parser
 
@@ -63,6 +74,7 @@ def summary(game, human) -> dict:
         "duration": outcome.time,
         "commands": counts[INQUIRE] + counts[INSTRUCT],
         "events": {kind: counts[kind] for kind in EVENT_TYPES},
+        "trust": "reactive" if human.reactive is not None else human.trust_at(0.0),
         "gas_building": game.gas_building,
         "explosion_time": game.scenario.explosion_time,
     }
@@ -78,9 +90,12 @@ def write_events(path: str, game, trial: int | str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.game.headless import play_trial
+    from app.game.scripted_human import ScriptedHuman
 
     a1, a2 = args.autonomy
-    game, human = play_trial(args.seed, {"R1": a1, "R2": a2})
+    trust = None if args.trust is None else {"R1": args.trust[0], "R2": args.trust[1]}
+    human = ScriptedHuman(args.seed, trust=trust)
+    game, human = play_trial(args.seed, {"R1": a1, "R2": a2}, human=human)
     if args.events_out:
         try:
             write_events(args.events_out, game, trial=args.seed)

@@ -195,6 +195,13 @@ def test_play_refuses_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         main(["play", "--seed", "1", "--autonomy", "0.5"])
     assert "two levels" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["play", "--seed", "1", "--trust", "0.5,x"])
+
+
+def test_play_with_a_constant_trust(capsys):
+    assert main(["play", "--seed", "2", "--trust", "0.8,0.3"]) == 0
+    assert json.loads(capsys.readouterr().out)["trust"] == {"R1": 0.8, "R2": 0.3}
 
 
 def test_an_instruction_from_the_view_is_applied_next_tick():
