@@ -58,6 +58,18 @@ DEFAULT_THETA: dict[str, float] = {
     "trust": -5.5,
 }
 
+#: A calmer participant for validating the trust filter with a set (constant or scheduled)
+#: trust: both dyads well populated (at G = 0.5 about 5 inquiries and 10 instructions per robot
+#: per trial). The game is then nearly always won (30/30 seeds at autonomy 0.9 and 0.1).
+MODERATE_THETA: dict[str, float] = {
+    "baseline_inquire": -2.0,
+    "baseline_instruct": -1.5,
+    "inertia": 0.1,
+    "reciprocity": -0.2,
+    "command": 0.05,
+    "trust": -2.0,
+}
+
 
 @dataclass(frozen=True)
 class ReactiveTrust:
@@ -442,4 +454,4 @@ class ScriptedHuman:
         return None if human["location"] is not None else SHELTER
 
 
-__all__ = ["DEFAULT_THETA", "ScriptedHuman", "TrustSpec", "theta_vector"]
+__all__ = ["DEFAULT_THETA", "MODERATE_THETA", "ScriptedHuman", "TrustSpec", "theta_vector"]
