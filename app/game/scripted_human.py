@@ -454,4 +454,11 @@ class ScriptedHuman:
         return None if human["location"] is not None else SHELTER
 
 
-__all__ = ["DEFAULT_THETA", "MODERATE_THETA", "ScriptedHuman", "TrustSpec", "theta_vector"]
+__all__ = [
+    "DEFAULT_THETA",
+    "MODERATE_THETA",
+    "ReactiveTrust",
+    "ScriptedHuman",
+    "TrustSpec",
+    "theta_vector",
+]
