@@ -230,3 +230,24 @@ def test_the_scripted_human_plays_the_same_from_json_views():
     while game.outcome is None:
         game.step(human.decide(json.loads(json.dumps(game.human_view()))))
     assert game.relational_log == direct.relational_log and game.outcome == direct.outcome
+
+
+def test_play_is_byte_identical_across_processes():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    outs = []
+    for hashseed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": hashseed}
+        proc = subprocess.run(
+            [sys.executable, "-m", "app.cli", "play", "--seed", "11", "--autonomy", "0.3,0.6"],
+            cwd=root,
+            env=env,
+            capture_output=True,
+            check=True,
+        )
+        outs.append(proc.stdout)
+    assert outs[0] == outs[1] and outs[0].endswith(b"}\n")
