@@ -249,3 +249,22 @@ def test_a_non_input_is_a_type_error(settings):
     game = game_a(settings)
     with pytest.raises(TypeError, match="parse_input"):
         game.step([{"kind": "search"}])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_every_command_gets_exactly_one_reply_one_second_later(seed):
+    settings = GameSettings()
+    game = Game(generate_scenario(seed, settings), settings, {"R1": 0.5, "R2": 0.5}, seed)
+    game.set_repair("R2", {"explanation", "convey_uncertainty"})
+    human = ScriptedHuman(seed)
+    while game.outcome is None:
+        game.step(human.decide(game.human_view()))
+    end = game.outcome.time
+    replies = [e for e in game.relational_log if e.receiver == "H"]
+    expected = [
+        (round(e.time + 1.0, 6), e.receiver)
+        for e in game.relational_log
+        if e.sender == "H" and e.time + 1.0 <= end + 1e-9
+    ]
+    assert sorted((round(e.time, 6), e.sender) for e in replies) == sorted(expected)
+    assert {e.type for e in replies if e.sender == "R1"} <= {"report", "comply", "refuse"}
