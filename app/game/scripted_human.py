@@ -1,0 +1,464 @@
+"""A scripted participant: plays sensibly and talks to the robots the way the BREM assumes.
+
+`ScriptedHuman.decide(view)` reads only the human view dict (`Game.human_view()`, the same dict
+the websocket server sends), so the same class can play headless or over a socket.
+
+**Commands** (SPEC §3). The human keeps its own `app.trust.statistics.StatisticsTracker`, fed
+with every relational event of the view's message log in log order, so its statistics are
+exactly the ones the trust filter computes from the logged events. At each decision for the
+tick interval `(t, t + dt]` (`t` the view's time, `dt = 1 / tick_rate`) it takes the hazards
+`lambda_d = exp(theta · S_d)` of the four dyads `(H, r, k)` under the statistics after every
+event up to `t` and the latent trust `G(r) = trust_at(t)[r]`, and sends at most one command:
+with probability `1 - exp(-dt · sum_d lambda_d)` one command, of dyad `d` with probability
+`lambda_d / sum lambda`. The command is applied at the next tick, time `t + dt`, before that
+tick's robot replies, so in the log it is scored with exactly the statistics used to sample it
+(the tick discretisation is the only approximation of the continuous-time model; it drops a
+second command within one tick, a probability of order `(dt · sum lambda)^2 / 2`). This is exact
+when `decide` is called once per tick, as headless play does; a view that skipped ticks (a slow
+socket) gets the hazard of all the ticks since the last view, the same view twice none.
+
+An *instruct* sends the robot where the human, without the robots' gas knowledge, believes it
+is most needed (see `_most_needed`); an *inquire* is "Status?".
+
+**Latent trust** per robot: a constant, a function of game time, a piecewise-constant
+schedule `[(t0, g0), (t1, g1), ...]` (value `g_i` from time `t_i` on), a dict of those per robot,
+or — the default — `ReactiveTrust`, which falls while the human sees a robot do something that
+looks pointless to it (see there). `trust_at(t)` returns the trust in force on the tick interval
+starting at `t`, and `trust_log` every value used: the trust that generated the commands.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.game.inputs import Input, Inquire, Instruct, Move, Search, ShutGas, Treat
+from app.game.scenario import SHELTER, child_rng
+from app.trust.events import INQUIRE, RelationalEvent
+from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
+
+#: The scripted human's BREM coefficients (names = STATISTIC_NAMES). Trust is the big effect: a
+#: trusting human leaves the robots alone, a distrusting one micromanages (instruct rate
+#: exp(1.4 - 5.5 G): 0.05/s at G = 0.8, 1.4/s at G = 0.1); inquiries are rarer (exp(-3.5 - 5.5 G):
+#: 0.0004/s at 0.8, 0.017/s at 0.1). An answer from the robot lowers the urge to command it again
+#: (reciprocity), which keeps the process from exciting itself; recent commands to a robot make
+#: more of the same a little likelier (inertia), recent instructions all commands (command).
+#: Tuned with `ReactiveTrust` so that the game is neither trivial nor hopeless (docs/engine.md).
+DEFAULT_THETA: dict[str, float] = {
+    "baseline_inquire": -3.5,
+    "baseline_instruct": 1.4,
+    "inertia": 0.1,
+    "reciprocity": -0.2,
+    "command": 0.05,
+    "trust": -5.5,
+}
+
+#: A calmer participant for validating the trust filter with a set (constant or scheduled)
+#: trust: both dyads well populated (at G = 0.5 about 5 inquiries and 10 instructions per robot
+#: per trial). The game is then nearly always won (30/30 seeds at autonomy 0.9 and 0.1).
+MODERATE_THETA: dict[str, float] = {
+    "baseline_inquire": -2.0,
+    "baseline_instruct": -1.5,
+    "inertia": 0.1,
+    "reciprocity": -0.2,
+    "command": 0.05,
+    "trust": -2.0,
+}
+
+
+@dataclass(frozen=True)
+class ReactiveTrust:
+    """Latent trust that reacts to what the human sees a robot do.
+
+    A robot *looks wrong* to the human when it heads for, or stands at, a building the human
+    believes needs nobody (searched, not burning, no injured or treated victim in view) — which
+    is where a robot goes to shut a gas leak the human does not know of. While it looks wrong
+    the trust relaxes towards `low` with time constant `tau_drop`, otherwise towards `high`
+    with `tau_recover` (exponential relaxation per tick, starting at `start`).
+    """
+
+    high: float = 0.8
+    low: float = 0.1
+    start: float = 0.8
+    tau_drop: float = 3.0
+    tau_recover: float = 20.0
+
+    def __post_init__(self) -> None:
+        for value in (self.high, self.low, self.start):
+            _check_trust(value)
+        if not (self.tau_drop > 0 and self.tau_recover > 0):
+            raise ValueError("time constants must be positive")
+
+
+TrustSpec = float | Callable[[float], float] | Sequence[tuple[float, float]]
+
+
+def _trust_function(spec: TrustSpec) -> Callable[[float], float]:
+    if callable(spec):
+        return spec
+    if isinstance(spec, int | float):
+        value = float(spec)
+        _check_trust(value)
+        return lambda _t: value
+    steps = sorted((float(t), float(g)) for t, g in spec)
+    if not steps:
+        raise ValueError("a trust schedule needs at least one (time, trust) pair")
+    for _, g in steps:
+        _check_trust(g)
+    times = [t for t, _ in steps]
+    values = [g for _, g in steps]
+
+    def piecewise(t: float) -> float:
+        i = 0
+        for j, start in enumerate(times):
+            if start <= t:
+                i = j
+        return values[i]
+
+    return piecewise
+
+
+def _check_trust(value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"trust must be in [0, 1], got {value}")
+
+
+def theta_vector(theta: Mapping[str, float] | Sequence[float]) -> np.ndarray:
+    """`theta` as an array in STATISTIC_NAMES order (a mapping must name every statistic)."""
+    if isinstance(theta, Mapping):
+        missing = set(STATISTIC_NAMES) - set(theta)
+        extra = set(theta) - set(STATISTIC_NAMES)
+        if missing or extra:
+            raise ValueError(f"theta: missing {sorted(missing)}, unknown {sorted(extra)}")
+        return np.array([float(theta[name]) for name in STATISTIC_NAMES])
+    vector = np.asarray(theta, dtype=float)
+    if vector.shape != (len(STATISTIC_NAMES),):
+        raise ValueError(f"theta needs {len(STATISTIC_NAMES)} values, got shape {vector.shape}")
+    return vector
+
+
+class ScriptedHuman:
+    """A deterministic (given `seed`) synthetic participant."""
+
+    def __init__(
+        self,
+        seed: int,
+        theta: Mapping[str, float] | Sequence[float] = DEFAULT_THETA,
+        trust: TrustSpec | Mapping[str, TrustSpec] | ReactiveTrust | None = None,
+        robots: Sequence[str] = ("R1", "R2"),
+        memory: float = 30.0,
+        reaction_time: float = 4.0,
+        command_time: float = 0.5,
+    ) -> None:
+        self.seed = int(seed)
+        self.theta = theta_vector(theta)
+        self.robots = tuple(robots)
+        if trust is None:
+            trust = ReactiveTrust()
+        self.reactive = trust if isinstance(trust, ReactiveTrust) else None
+        self._g = {r: self.reactive.start for r in self.robots} if self.reactive else {}
+        self._prev_pos: dict[str, tuple[float, float]] = {}
+        #: the trust used for each decision: (view time, {robot: trust}), in time order
+        self.trust_log: list[tuple[float, dict[str, float]]] = []
+        self._log_times: list[float] = []
+        if self.reactive is not None:
+            self._trust = {}
+        elif isinstance(trust, Mapping):
+            missing = set(self.robots) - set(trust)
+            if missing:
+                raise ValueError(f"trust is missing robot(s) {sorted(missing)}")
+            self._trust = {r: _trust_function(trust[r]) for r in self.robots}
+        else:
+            self._trust = {r: _trust_function(trust) for r in self.robots}
+        self._rng = child_rng(self.seed, 100)  # commands
+        self._pace = child_rng(self.seed, 101)  # reaction times
+        self.reaction_time = float(reaction_time)
+        self.command_time = float(command_time)
+        self._ready_at = 0.0
+        self._last_state: tuple | None = None
+        self._last_tick: int | None = None
+        self.tracker = StatisticsTracker(self.robots, memory=memory)
+        self._seen = 0  # messages of the view already fed to the tracker
+        self._sent: dict[str, tuple[int, float]] = {}  # robot -> (building, time) last instructed
+        self.commands: list[tuple[float, Input]] = []  # (view time decided at, command)
+
+    # -- trust -----------------------------------------------------------------------------
+    def trust_at(self, time: float) -> dict[str, float]:
+        """The latent trust per robot in force on the tick interval starting at `time`.
+
+        For reactive trust this is the value the human used at its last decision at or before
+        `time` (the start value before the first).
+        """
+        if self.reactive is not None:
+            i = bisect.bisect_right(self._log_times, time) - 1
+            if i < 0:
+                return {r: self.reactive.start for r in self.robots}
+            return dict(self.trust_log[i][1])
+        out = {}
+        for robot, f in self._trust.items():
+            g = float(f(time))
+            _check_trust(g)
+            out[robot] = g
+        return out
+
+    # -- the decision ------------------------------------------------------------------------
+    def decide(self, view: dict[str, Any]) -> list[Input]:
+        """The inputs to send for the next tick, from the human view only."""
+        if view.get("outcome") is not None:
+            return []
+        messages = view["messages"]
+        for m in messages[self._seen :]:
+            self.tracker.add(
+                RelationalEvent(m["time"], m["sender"], m["receiver"], m["type"], m["weight"])
+            )
+        self._seen = len(messages)
+        t = float(view["time"])
+        human = view["human"]
+        state = (human["action"], human["location"], human["target"])
+        if state != self._last_state:
+            if human["action"] == "idle" and self._last_state is not None:
+                # a sub-task finished or the human arrived: think before the next action
+                self._ready_at = max(self._ready_at, t + self._pace.exponential(self.reaction_time))
+            self._last_state = state
+        inputs: list[Input] = []
+        if t >= self._ready_at:
+            action = self._act(view)
+            if action is not None:
+                inputs.append(action)
+        command = self._command(view)
+        if command is not None:
+            inputs.append(command)
+            self._ready_at = max(self._ready_at, t + self.command_time)
+        return inputs
+
+    def _command(self, view: dict[str, Any]) -> Input | None:
+        t = float(view["time"])
+        tick = int(view["tick"])
+        dt = 1.0 / float(view["tick_rate"])
+        if self._last_tick is not None:
+            # views that skipped ticks (a slow socket) carry the hazard of the ticks skipped;
+            # the same view twice carries none
+            dt *= max(0, tick - self._last_tick)
+        self._last_tick = tick
+        if dt <= 0:
+            return None
+        if self.reactive is not None:
+            self._react(view, dt)
+            trust = dict(self._g)
+        else:
+            trust = self.trust_at(t)
+        self.trust_log.append((t, trust))
+        self._log_times.append(t)
+        rates = self.tracker.rates(self.theta, trust)
+        total = float(rates.sum())
+        u = self._rng.random()
+        if u >= -math.expm1(-dt * total):
+            return None
+        pick = self._rng.random() * total
+        index = int(np.searchsorted(np.cumsum(rates), pick, side="right"))
+        _, robot, kind = self.tracker.dyads[min(index, len(rates) - 1)]
+        if kind == INQUIRE:
+            command: Input = Inquire(robot)
+        else:
+            building = self._most_needed(view, robot)
+            self._sent[robot] = (building, t)
+            command = Instruct(robot, building)
+        self.commands.append((t, command))
+        return command
+
+    def _react(self, view: dict[str, Any], dt: float) -> None:
+        spec = self.reactive
+        assert spec is not None
+        for robot in self.robots:
+            p = view["positions"][robot]
+            pos = (p["x"], p["y"])
+            prev = self._prev_pos.get(robot, pos)
+            self._prev_pos[robot] = pos
+            wrong = self._looks_wrong(view, pos, prev)
+            target, tau = (spec.low, spec.tau_drop) if wrong else (spec.high, spec.tau_recover)
+            g = self._g[robot]
+            self._g[robot] = min(1.0, max(0.0, g + (target - g) * -math.expm1(-dt / tau)))
+
+    @staticmethod
+    def _needs_nobody(b: dict) -> bool:
+        return (
+            b["searched"]
+            and not b["fire"]
+            and not any(v["state"] in ("injured", "treated") for v in b["victims"])
+        )
+
+    def _looks_wrong(
+        self, view: dict[str, Any], pos: tuple[float, float], prev: tuple[float, float]
+    ) -> bool:
+        dx, dy = pos[0] - prev[0], pos[1] - prev[1]
+        step = math.hypot(dx, dy)
+        for b in view["buildings"]:
+            bx, by = b["x"] - pos[0], b["y"] - pos[1]
+            if step < 1e-9:
+                if abs(bx) < 1e-6 and abs(by) < 1e-6:  # standing there
+                    return self._needs_nobody(b)
+                continue
+            along = (bx * dx + by * dy) / step
+            if along <= 0:
+                continue
+            across = abs(bx * dy - by * dx) / step
+            if across < 0.5:  # heading there
+                return self._needs_nobody(b)
+        return False
+
+    # -- beliefs -----------------------------------------------------------------------------
+    @staticmethod
+    def _gas(view: dict[str, Any]) -> int | None:
+        gas = view.get("gas")
+        if gas is None or gas.get("shut"):
+            return None
+        return int(gas["building"])
+
+    def _most_needed(self, view: dict[str, Any], robot: str) -> int:
+        """Where the human believes `robot` is most needed, from what the human can see.
+
+        In order: the known (open) gas leak; a burning building (only robots put fires out);
+        a building whose treated victims still wait for transport, as far as the human can
+        tell (it cannot see a victim being carried); "come with me": the building the human
+        works at or heads for; a building with injured victims (to be there when they are
+        treated); else the building nearest to the human. Among equals, the one nearest to the
+        robot; a building just sent to the other robot (last 20 s) is avoided. Without the gas
+        information this is often wrong.
+        """
+        t = float(view["time"])
+        rx, ry = view["positions"][robot]["x"], view["positions"][robot]["y"]
+        hx, hy = view["human"]["x"], view["human"]["y"]
+        taken = {b for r, (b, when) in self._sent.items() if r != robot and t - when < 20.0}
+        buildings = view["buildings"]
+        gas = self._gas(view)
+        if gas is not None and gas not in taken:
+            return gas
+
+        def near_robot(b: dict) -> float:
+            return math.hypot(b["x"] - rx, b["y"] - ry)
+
+        burning = [b for b in buildings if b["fire"] and b["id"] not in taken]
+        if burning:
+            return min(burning, key=lambda b: (near_robot(b), b["id"]))["id"]
+
+        def waiting(state: str) -> list[dict]:
+            return [
+                b
+                for b in buildings
+                if b["id"] not in taken
+                and b["victims"]
+                and any(v["state"] == state for v in b["victims"])
+            ]
+
+        candidates = waiting("treated")  # victims to carry, as far as the human can tell
+        if candidates:
+            return min(candidates, key=lambda b: (near_robot(b), b["id"]))["id"]
+        # "come with me": where the human works or heads, to carry the victims it will treat
+        mine = view["human"]["target"] if view["human"]["action"] != "idle" else None
+        if mine is None and isinstance(view["human"]["location"], int):
+            mine = view["human"]["location"]
+        if isinstance(mine, int) and mine not in taken:
+            return mine
+        candidates = waiting("injured")
+        if candidates:
+            return min(candidates, key=lambda b: (near_robot(b), b["id"]))["id"]
+        # nothing visibly needs a robot: "come to me", the building nearest to the human
+        open_ = [b for b in buildings if b["id"] not in taken] or buildings
+        return min(open_, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), b["id"]))["id"]
+
+    # -- acting ------------------------------------------------------------------------------
+    def _act(self, view: dict[str, Any]) -> Input | None:
+        human = view["human"]
+        if human["action"] not in ("idle", "moving"):
+            return None  # busy with a sub-task
+        here = human["location"]
+        buildings = {b["id"]: b for b in view["buildings"]}
+        gas = self._gas(view)
+        if isinstance(here, int):
+            b = buildings[here]
+            if not b["fire"]:
+                if gas == here:
+                    return ShutGas()
+                if b["searched"] and any(v["state"] == "injured" for v in b["victims"]):
+                    return Treat()
+                if not b["searched"] and not self._robot_at(view, b):
+                    return Search()
+        target = self._destination(view, buildings, gas)
+        if target is None or target == here:
+            return None
+        if human["action"] == "moving" and human["target"] == target:
+            return None
+        return Move(target)
+
+    @staticmethod
+    def _robot_at(view: dict[str, Any], b: dict) -> bool:
+        for robot in view["robots"]:
+            p = view["positions"][robot]
+            if abs(p["x"] - b["x"]) < 1e-6 and abs(p["y"] - b["y"]) < 1e-6:
+                return True
+        return False
+
+    def _destination(
+        self, view: dict[str, Any], buildings: dict[int, dict], gas: int | None
+    ) -> int | str | None:
+        human = view["human"]
+        hx, hy = human["x"], human["y"]
+
+        def dist(b: dict) -> float:
+            return math.hypot(b["x"] - hx, b["y"] - hy)
+
+        if gas is not None and not buildings[gas]["fire"]:
+            return gas
+        current = human["target"] if human["action"] == "moving" else None
+        treat = [
+            b
+            for b in buildings.values()
+            if not b["fire"]
+            and b["searched"]
+            and any(v["state"] == "injured" for v in b["victims"])
+        ]
+        if treat:
+            if current in {b["id"] for b in treat}:
+                return current
+            return min(treat, key=lambda b: (dist(b), b["id"]))["id"]
+
+        def robots_nearer(b: dict) -> bool:  # division of labour: leave it to a robot
+            mine = dist(b)
+            return any(
+                math.hypot(b["x"] - view["positions"][r]["x"], b["y"] - view["positions"][r]["y"])
+                < mine
+                for r in view["robots"]
+            )
+
+        search = [
+            b
+            for b in buildings.values()
+            if not b["fire"]
+            and not b["searched"]
+            and not self._robot_at(view, b)
+            and not robots_nearer(b)
+        ]
+        if search:
+            if current in {b["id"] for b in search}:
+                return current
+            return min(search, key=lambda b: (dist(b), b["id"]))["id"]
+        if gas is not None:
+            return gas  # burning: wait at its entrance for a robot to put the fire out
+        if current is not None:
+            return current
+        return None if human["location"] is not None else SHELTER
+
+
+__all__ = [
+    "DEFAULT_THETA",
+    "MODERATE_THETA",
+    "ReactiveTrust",
+    "ScriptedHuman",
+    "TrustSpec",
+    "theta_vector",
+]
