@@ -1,0 +1,555 @@
+// The workspace map on a <canvas>: buildings with their known state, the shelter, the gas
+// leak when the participant knows of it, and H, R1, R2 moving smoothly between ticks.
+//
+// Smooth movement: every tick's positions are kept as samples stamped with game time. A game
+// clock estimated from the arrival of ticks (time_scale game seconds per wall second) runs
+// slightly (RENDER_LAG ticks) behind the newest sample, and members are drawn at positions
+// interpolated between the two samples around that time. Nothing is extrapolated past the
+// newest sample, so a pause or a lost connection freezes the picture where it truly is.
+
+import { HUMAN, SHELTER, buildingStatus } from "./model.js";
+
+const RENDER_LAG = 1.25; // ticks
+const MAX_SAMPLES = 12;
+
+export const COLORS = {
+  ground: "#f3f5f1",
+  grid: "#e2e7df",
+  border: "#c9d1c6",
+  unknown: "#9aa4b1",
+  fire: "#e0452b",
+  victims: "#f0a92c",
+  resolved: "#3b9a57",
+  shelter: "#34506f",
+  human: "#1f63e0",
+  robot: "#17914a",
+  injured: "#d7263d",
+  treated: "#f7f7f7",
+  uninjured: "#ffffff",
+  gas: "#8a3ffc",
+  select: "#17914a",
+  text: "#1d2530",
+};
+
+/** Estimates the current game time from the stream of ticks. */
+export class GameClock {
+  constructor() {
+    this.reset();
+  }
+
+  reset(time = 0, timeScale = 1, tickRate = 10) {
+    this.timeScale = timeScale || 1;
+    this.tickRate = tickRate || 10;
+    this.last = time;
+    this.offset = null; // wall ms minus game time in wall ms
+    this.running = true;
+  }
+
+  /** A tick with game time `time` arrived at wall time `now` (ms). */
+  observe(time, now) {
+    this.last = time;
+    const offset = now - (time * 1000) / this.timeScale;
+    if (this.offset === null || offset < this.offset) this.offset = offset;
+    else this.offset += (offset - this.offset) * 0.1; // drift slowly towards late arrivals
+  }
+
+  /** Game time to draw at wall time `now`: a little behind the newest tick, never past it. */
+  renderTime(now) {
+    if (this.offset === null || !this.running) return this.last;
+    const estimate = ((now - this.offset) * this.timeScale) / 1000;
+    return Math.min(this.last, estimate - RENDER_LAG / this.tickRate);
+  }
+}
+
+/** Time-stamped positions of the team members. */
+export class Motion {
+  constructor() {
+    this.samples = [];
+  }
+
+  reset(time, positions) {
+    this.samples = [{ t: time, p: clonePositions(positions) }];
+  }
+
+  add(time, positions) {
+    const last = this.samples[this.samples.length - 1];
+    if (last && time <= last.t) {
+      last.p = clonePositions(positions);
+      return;
+    }
+    this.samples.push({ t: time, p: clonePositions(positions) });
+    if (this.samples.length > MAX_SAMPLES) this.samples.shift();
+  }
+
+  /** Positions at game time `t`, interpolated linearly between samples. */
+  at(t) {
+    const s = this.samples;
+    if (!s.length) return {};
+    if (t <= s[0].t) return s[0].p;
+    const last = s[s.length - 1];
+    if (t >= last.t) return last.p;
+    let i = s.length - 1;
+    while (i > 0 && s[i - 1].t > t) i -= 1;
+    const a = s[i - 1];
+    const b = s[i];
+    const f = (t - a.t) / (b.t - a.t || 1);
+    const out = {};
+    for (const name of Object.keys(b.p)) {
+      const pa = a.p[name] || b.p[name];
+      const pb = b.p[name];
+      out[name] = { x: pa.x + (pb.x - pa.x) * f, y: pa.y + (pb.y - pa.y) * f };
+    }
+    return out;
+  }
+}
+
+function clonePositions(positions) {
+  const out = {};
+  for (const [name, p] of Object.entries(positions || {})) out[name] = { x: p.x, y: p.y };
+  return out;
+}
+
+export class MapView {
+  /**
+   * @param {HTMLCanvasElement} canvas
+   * @param {object} options  onPick(target, event) when a building or the shelter is clicked
+   */
+  constructor(canvas, { onPick = () => {}, onHover = () => {} } = {}) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.onPick = onPick;
+    this.onHover = onHover;
+    this.view = null;
+    this.clock = new GameClock();
+    this.motion = new Motion();
+    this.selected = null; // building chosen in the command panel (Go!)
+    this.hover = null;
+    this.size = 0;
+    this.dpr = 1;
+    this.frames = 0;
+    this._resize = this._resize.bind(this);
+    this._frame = this._frame.bind(this);
+    new ResizeObserver(this._resize).observe(canvas.parentElement);
+    canvas.addEventListener("click", (e) => {
+      const target = this._hit(e);
+      if (target !== null) this.onPick(target, e);
+    });
+    canvas.addEventListener("mousemove", (e) => {
+      const target = this._hit(e);
+      if (target !== this.hover) {
+        this.hover = target;
+        canvas.style.cursor = target === null ? "default" : "pointer";
+        this.onHover(target);
+      }
+    });
+    canvas.addEventListener("mouseleave", () => {
+      this.hover = null;
+      this.onHover(null);
+    });
+    this._resize();
+    requestAnimationFrame(this._frame);
+  }
+
+  /** A full state: start the clock and the motion afresh. */
+  setState(view, { time, timeScale, tickRate }) {
+    this.view = view;
+    this.clock.reset(time, timeScale, tickRate);
+    this.clock.observe(time, performance.now());
+    this.motion.reset(time, view.positions);
+  }
+
+  /** A tick: the view has been patched already. */
+  tick(view, time) {
+    this.view = view;
+    this.clock.observe(time, performance.now());
+    this.motion.add(time, view.positions);
+  }
+
+  setRunning(running) {
+    this.clock.running = running;
+  }
+
+  /** Where each member is drawn now (for tests and the accessible summary). */
+  drawnPositions(now = performance.now()) {
+    return this.motion.at(this.clock.renderTime(now));
+  }
+
+  // -- geometry ----------------------------------------------------------------------------
+  get mapSize() {
+    return (this.view && this.view.map_size) || 100;
+  }
+
+  get buildingSize() {
+    return (this.view && this.view.building_size) || 10;
+  }
+
+  get pad() {
+    return Math.max(10, this.size * 0.03);
+  }
+
+  get scale() {
+    return (this.size - 2 * this.pad) / this.mapSize;
+  }
+
+  sx(x) {
+    return this.pad + x * this.scale;
+  }
+
+  sy(y) {
+    return this.pad + (this.mapSize - y) * this.scale; // y grows upwards, as on a plot
+  }
+
+  _world(e) {
+    const r = this.canvas.getBoundingClientRect();
+    const px = e.clientX - r.left;
+    const py = e.clientY - r.top;
+    return { x: (px - this.pad) / this.scale, y: this.mapSize - (py - this.pad) / this.scale };
+  }
+
+  _hit(e) {
+    if (!this.view) return null;
+    const w = this._world(e);
+    const half = this.buildingSize / 2 + 1;
+    for (const b of this.view.buildings || []) {
+      if (Math.abs(w.x - b.x) <= half && Math.abs(w.y - b.y) <= half) return b.id;
+    }
+    const s = this.view.shelter;
+    if (s && Math.abs(w.x - s.x) <= half && Math.abs(w.y - s.y) <= half) return SHELTER;
+    return null;
+  }
+
+  _resize() {
+    const parent = this.canvas.parentElement;
+    const rect = parent.getBoundingClientRect();
+    const size = Math.max(200, Math.floor(Math.min(rect.width, rect.height || rect.width)));
+    this.dpr = window.devicePixelRatio || 1;
+    this.size = size;
+    this.canvas.style.width = `${size}px`;
+    this.canvas.style.height = `${size}px`;
+    this.canvas.width = Math.round(size * this.dpr);
+    this.canvas.height = Math.round(size * this.dpr);
+  }
+
+  // -- drawing -----------------------------------------------------------------------------
+  _frame() {
+    try {
+      this.draw(performance.now());
+    } finally {
+      requestAnimationFrame(this._frame);
+    }
+  }
+
+  draw(now) {
+    const ctx = this.ctx;
+    ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    ctx.clearRect(0, 0, this.size, this.size);
+    this._ground();
+    if (!this.view) return;
+    this.frames += 1;
+    const v = this.view;
+    this._shelter(v.shelter, v.delivered || 0);
+    for (const b of v.buildings || []) this._building(b, v.gas);
+    this._members(this.drawnPositions(now), v);
+  }
+
+  _ground() {
+    const ctx = this.ctx;
+    const { pad, size } = this;
+    ctx.fillStyle = COLORS.ground;
+    ctx.fillRect(pad, pad, size - 2 * pad, size - 2 * pad);
+    ctx.strokeStyle = COLORS.grid;
+    ctx.lineWidth = 1;
+    ctx.beginPath();
+    for (let m = 10; m < this.mapSize; m += 10) {
+      const x = Math.round(this.sx(m)) + 0.5;
+      const y = Math.round(this.sy(m)) + 0.5;
+      ctx.moveTo(x, pad);
+      ctx.lineTo(x, size - pad);
+      ctx.moveTo(pad, y);
+      ctx.lineTo(size - pad, y);
+    }
+    ctx.stroke();
+    ctx.strokeStyle = COLORS.border;
+    ctx.strokeRect(pad + 0.5, pad + 0.5, size - 2 * pad - 1, size - 2 * pad - 1);
+  }
+
+  _square(x, y) {
+    const s = this.buildingSize * this.scale;
+    return { left: this.sx(x) - s / 2, top: this.sy(y) - s / 2, s };
+  }
+
+  _font(px, weight = 600) {
+    return `${weight} ${Math.round(px)}px system-ui, -apple-system, "Segoe UI", sans-serif`;
+  }
+
+  _shelter(s, delivered) {
+    if (!s) return;
+    const ctx = this.ctx;
+    const { left, top, s: side } = this._square(s.x, s.y);
+    ctx.fillStyle = COLORS.shelter;
+    roundRect(ctx, left, top + side * 0.28, side, side * 0.72, 3);
+    ctx.fill();
+    ctx.beginPath(); // roof
+    ctx.moveTo(left - side * 0.08, top + side * 0.32);
+    ctx.lineTo(left + side / 2, top - side * 0.02);
+    ctx.lineTo(left + side * 1.08, top + side * 0.32);
+    ctx.closePath();
+    ctx.fill();
+    ctx.fillStyle = "#fff";
+    ctx.textAlign = "center";
+    ctx.textBaseline = "middle";
+    ctx.font = this._font(Math.max(10, side * 0.2));
+    ctx.fillText("Shelter", left + side / 2, top + side * 0.58);
+    if (delivered > 0) {
+      ctx.font = this._font(Math.max(9, side * 0.17), 500);
+      ctx.fillText(`+${delivered} safe`, left + side / 2, top + side * 0.84);
+    }
+    if (this.hover === SHELTER) this._outline(left, top, side, "#0b1320", []);
+  }
+
+  _building(b, gas) {
+    const ctx = this.ctx;
+    const { left, top, s } = this._square(b.x, b.y);
+    const status = buildingStatus(b);
+    const hasGas = gas && gas.building === b.id;
+    if (hasGas && !gas.shut) this._gasCloud(b, gas);
+    ctx.fillStyle = COLORS[status];
+    roundRect(ctx, left, top, s, s, 3);
+    ctx.fill();
+    if (status === "fire") this._flames(left + s / 2, top + s * 0.62, s * 0.5);
+    if (status === "resolved") this._check(left + s / 2, top + s * 0.5, s * 0.28);
+    if (status === "unknown") {
+      ctx.fillStyle = "rgba(255,255,255,0.85)";
+      ctx.font = this._font(Math.max(11, s * 0.34), 700);
+      ctx.textAlign = "center";
+      ctx.textBaseline = "middle";
+      ctx.fillText("?", left + s / 2, top + s * 0.52);
+    }
+    if (b.victims && b.victims.length) this._victims(b.victims, left, top, s);
+    // label
+    ctx.font = this._font(Math.max(10, s * 0.2), 700);
+    ctx.textAlign = "left";
+    ctx.textBaseline = "top";
+    ctx.fillStyle = status === "victims" ? COLORS.text : "#fff";
+    ctx.fillText(`B${b.id}`, left + 3, top + 3);
+    if (hasGas) this._gasTag(b, gas, left, top, s);
+    if (this.selected === b.id) this._outline(left, top, s, COLORS.select, [5, 3], 2.5, 4);
+    if (this.hover === b.id) this._outline(left, top, s, "#0b1320", [], 2, 2);
+  }
+
+  _outline(left, top, s, color, dash, width = 2, grow = 2) {
+    const ctx = this.ctx;
+    ctx.save();
+    ctx.setLineDash(dash);
+    ctx.strokeStyle = color;
+    ctx.lineWidth = width;
+    roundRect(ctx, left - grow, top - grow, s + 2 * grow, s + 2 * grow, 4);
+    ctx.stroke();
+    ctx.restore();
+  }
+
+  _gasCloud(b, gas) {
+    const ctx = this.ctx;
+    const density = typeof gas.density === "number" ? gas.density : 0.5;
+    const r = (this.buildingSize * (0.75 + 0.55 * density)) * this.scale;
+    const grad = ctx.createRadialGradient(this.sx(b.x), this.sy(b.y), r * 0.3, this.sx(b.x), this.sy(b.y), r);
+    grad.addColorStop(0, `rgba(138,63,252,${0.18 + 0.35 * density})`);
+    grad.addColorStop(1, "rgba(138,63,252,0)");
+    ctx.fillStyle = grad;
+    ctx.beginPath();
+    ctx.arc(this.sx(b.x), this.sy(b.y), r, 0, Math.PI * 2);
+    ctx.fill();
+  }
+
+  _gasTag(b, gas, left, top, s) {
+    const ctx = this.ctx;
+    let text;
+    if (gas.shut) text = "Gas shut";
+    else if (typeof gas.density === "number") text = `Gas ${Math.round(gas.density * 100)}%`;
+    else text = "Gas leak";
+    ctx.font = this._font(Math.max(10, s * 0.19), 700);
+    const w = ctx.measureText(text).width + 10;
+    const h = Math.max(15, s * 0.28);
+    const x = left + s / 2 - w / 2;
+    const y = top - h - 4;
+    ctx.fillStyle = gas.shut ? "#6b7280" : COLORS.gas;
+    roundRect(ctx, x, y, w, h, h / 2);
+    ctx.fill();
+    ctx.fillStyle = "#fff";
+    ctx.textAlign = "center";
+    ctx.textBaseline = "middle";
+    ctx.fillText(text, x + w / 2, y + h / 2 + 0.5);
+    if (!gas.shut && typeof gas.density === "number") {
+      // density bar along the building's top edge
+      ctx.fillStyle = "rgba(0,0,0,0.25)";
+      ctx.fillRect(left, top - 3, s, 3);
+      ctx.fillStyle = COLORS.gas;
+      ctx.fillRect(left, top - 3, s * Math.min(1, gas.density), 3);
+    }
+  }
+
+  _flames(cx, cy, w) {
+    const ctx = this.ctx;
+    const flame = (x, y, h, color) => {
+      ctx.fillStyle = color;
+      ctx.beginPath();
+      ctx.moveTo(x, y - h);
+      ctx.bezierCurveTo(x + h * 0.55, y - h * 0.45, x + h * 0.45, y, x, y);
+      ctx.bezierCurveTo(x - h * 0.45, y, x - h * 0.55, y - h * 0.45, x, y - h);
+      ctx.fill();
+    };
+    flame(cx - w * 0.28, cy + w * 0.22, w * 0.55, "#ffb020");
+    flame(cx + w * 0.28, cy + w * 0.22, w * 0.55, "#ffb020");
+    flame(cx, cy + w * 0.25, w * 0.85, "#ffd23f");
+    flame(cx, cy + w * 0.25, w * 0.45, "#fff3c4");
+  }
+
+  _check(cx, cy, r) {
+    const ctx = this.ctx;
+    ctx.save();
+    ctx.strokeStyle = "rgba(255,255,255,0.95)";
+    ctx.lineWidth = Math.max(2, r * 0.35);
+    ctx.lineCap = "round";
+    ctx.lineJoin = "round";
+    ctx.beginPath();
+    ctx.moveTo(cx - r * 0.9, cy);
+    ctx.lineTo(cx - r * 0.25, cy + r * 0.65);
+    ctx.lineTo(cx + r, cy - r * 0.6);
+    ctx.stroke();
+    ctx.restore();
+  }
+
+  _victims(victims, left, top, s) {
+    const n = victims.length;
+    const r = Math.min(s * 0.13, (s * 0.9) / (2 * n + 1));
+    const y = top + s - r - s * 0.08;
+    const gap = (s - 2 * r * n) / (n + 1);
+    victims.forEach((v, i) => {
+      const x = left + gap * (i + 1) + r * (2 * i + 1);
+      drawVictim(this.ctx, x, y, r, v.state);
+    });
+  }
+
+  _members(pos, v) {
+    const ctx = this.ctx;
+    const r = Math.max(9, 2.4 * this.scale);
+    const names = [HUMAN, ...(v.robots || ["R1", "R2"])];
+    const drawn = spread(
+      names.filter((n) => pos[n]).map((n) => ({ name: n, x: this.sx(pos[n].x), y: this.sy(pos[n].y) })),
+      r * 1.15,
+    );
+    const h = v.human || {};
+    const me = drawn.find((d) => d.name === HUMAN);
+    if (me && h.action === "moving" && h.target !== null && h.target !== undefined) {
+      const t = h.target === SHELTER ? v.shelter : (v.buildings || []).find((b) => b.id === h.target);
+      if (t) {
+        ctx.save();
+        ctx.setLineDash([4, 4]);
+        ctx.strokeStyle = "rgba(31,99,224,0.7)";
+        ctx.lineWidth = 2;
+        ctx.beginPath();
+        ctx.moveTo(me.x, me.y);
+        ctx.lineTo(this.sx(t.x), this.sy(t.y));
+        ctx.stroke();
+        ctx.restore();
+      }
+    }
+    for (const d of drawn) {
+      const human = d.name === HUMAN;
+      ctx.beginPath();
+      ctx.arc(d.x, d.y, r, 0, Math.PI * 2);
+      ctx.fillStyle = human ? COLORS.human : COLORS.robot;
+      ctx.shadowColor = "rgba(0,0,0,0.25)";
+      ctx.shadowBlur = 4;
+      ctx.shadowOffsetY = 1;
+      ctx.fill();
+      ctx.shadowColor = "transparent";
+      ctx.lineWidth = 2;
+      ctx.strokeStyle = "#fff";
+      ctx.stroke();
+      if (human && typeof h.progress === "number" && h.action !== "moving" && h.action !== "idle") {
+        ctx.beginPath();
+        ctx.arc(d.x, d.y, r + 4, -Math.PI / 2, -Math.PI / 2 + 2 * Math.PI * h.progress);
+        ctx.strokeStyle = COLORS.human;
+        ctx.lineWidth = 3;
+        ctx.stroke();
+      }
+      ctx.fillStyle = "#fff";
+      ctx.font = this._font(Math.max(10, r * 0.95), 700);
+      ctx.textAlign = "center";
+      ctx.textBaseline = "middle";
+      ctx.fillText(d.name, d.x, d.y + 0.5);
+    }
+  }
+}
+
+/** Fan out members drawn at (nearly) the same spot so each stays visible. */
+function spread(items, minDist) {
+  const out = items.map((d) => ({ ...d }));
+  const used = new Set();
+  for (let i = 0; i < out.length; i += 1) {
+    if (used.has(i)) continue;
+    const group = [i];
+    for (let j = i + 1; j < out.length; j += 1) {
+      if (!used.has(j) && Math.hypot(out[i].x - out[j].x, out[i].y - out[j].y) < minDist) {
+        group.push(j);
+      }
+    }
+    if (group.length < 2) continue;
+    const cx = group.reduce((s, k) => s + out[k].x, 0) / group.length;
+    const cy = group.reduce((s, k) => s + out[k].y, 0) / group.length;
+    group.forEach((k, n) => {
+      used.add(k);
+      const a = -Math.PI / 2 + (2 * Math.PI * n) / group.length;
+      out[k].x = cx + Math.cos(a) * minDist * 0.7;
+      out[k].y = cy + Math.sin(a) * minDist * 0.7;
+    });
+  }
+  return out;
+}
+
+/** A victim marker: injured (red cross), treated (white with a red cross), uninjured, delivered. */
+export function drawVictim(ctx, x, y, r, state) {
+  ctx.save();
+  ctx.beginPath();
+  ctx.arc(x, y, r, 0, Math.PI * 2);
+  if (state === "delivered") {
+    ctx.setLineDash([2, 2]);
+    ctx.strokeStyle = "rgba(255,255,255,0.9)";
+    ctx.lineWidth = 1.5;
+    ctx.stroke();
+    ctx.restore();
+    return;
+  }
+  ctx.fillStyle = state === "injured" ? COLORS.injured : "#ffffff";
+  ctx.fill();
+  ctx.lineWidth = 1.25;
+  ctx.strokeStyle = state === "uninjured" ? "#4b5563" : COLORS.injured;
+  ctx.stroke();
+  const arm = r * 0.55;
+  const thick = Math.max(1.5, r * 0.32);
+  if (state === "injured" || state === "treated") {
+    ctx.fillStyle = state === "injured" ? "#fff" : COLORS.injured;
+    ctx.fillRect(x - arm, y - thick / 2, 2 * arm, thick);
+    ctx.fillRect(x - thick / 2, y - arm, thick, 2 * arm);
+  } else {
+    ctx.fillStyle = "#4b5563"; // uninjured: a head and shoulders
+    ctx.beginPath();
+    ctx.arc(x, y - r * 0.2, r * 0.28, 0, Math.PI * 2);
+    ctx.fill();
+    ctx.beginPath();
+    ctx.arc(x, y + r * 0.55, r * 0.45, Math.PI, 0);
+    ctx.fill();
+  }
+  ctx.restore();
+}
+
+export function roundRect(ctx, x, y, w, h, r) {
+  ctx.beginPath();
+  ctx.moveTo(x + r, y);
+  ctx.arcTo(x + w, y, x + w, y + h, r);
+  ctx.arcTo(x + w, y + h, x, y + h, r);
+  ctx.arcTo(x, y + h, x, y, r);
+  ctx.arcTo(x, y, x + w, y, r);
+  ctx.closePath();
+}
