@@ -112,10 +112,12 @@ export class PlayApp {
         this.paused = true;
         this.pauseReason = msg.reason || "";
         this._linkView();
+        this.renderControls();
         break;
       case "resumed":
         this.paused = false;
         this._linkView();
+        this.renderControls();
         break;
       case "ended":
         this.showResult(msg.outcome || (this.view && this.view.outcome) || null, msg.status);

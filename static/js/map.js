@@ -11,6 +11,7 @@ import { HUMAN, SHELTER, buildingStatus } from "./model.js";
 
 const RENDER_LAG = 1.25; // ticks
 const MAX_SAMPLES = 12;
+const OFFSET_WINDOW = 20; // arrivals
 
 export const COLORS = {
   ground: "#f3f5f1",
@@ -31,7 +32,11 @@ export const COLORS = {
   text: "#1d2530",
 };
 
-/** Estimates the current game time from the stream of ticks. */
+/**
+ * Estimates the current game time from the stream of ticks. The wall-clock offset of the
+ * stream is the smallest among the last few arrivals (the least delayed); an arrival much
+ * later than that (a pause, a stall, a reconnect) starts the estimate afresh.
+ */
 export class GameClock {
   constructor() {
     this.reset();
@@ -41,22 +46,33 @@ export class GameClock {
     this.timeScale = timeScale || 1;
     this.tickRate = tickRate || 10;
     this.last = time;
-    this.offset = null; // wall ms minus game time in wall ms
+    this.offsets = []; // wall ms minus game time in wall ms, of recent arrivals
     this.running = true;
+  }
+
+  get offset() {
+    return this.offsets.length ? Math.min(...this.offsets) : null;
+  }
+
+  get tickMs() {
+    return 1000 / (this.tickRate * this.timeScale);
   }
 
   /** A tick with game time `time` arrived at wall time `now` (ms). */
   observe(time, now) {
     this.last = time;
     const offset = now - (time * 1000) / this.timeScale;
-    if (this.offset === null || offset < this.offset) this.offset = offset;
-    else this.offset += (offset - this.offset) * 0.1; // drift slowly towards late arrivals
+    const current = this.offset;
+    if (current !== null && offset - current > 3 * this.tickMs + 50) this.offsets = [];
+    this.offsets.push(offset);
+    if (this.offsets.length > OFFSET_WINDOW) this.offsets.shift();
   }
 
   /** Game time to draw at wall time `now`: a little behind the newest tick, never past it. */
   renderTime(now) {
-    if (this.offset === null || !this.running) return this.last;
-    const estimate = ((now - this.offset) * this.timeScale) / 1000;
+    const offset = this.offset;
+    if (offset === null || !this.running) return this.last;
+    const estimate = ((now - offset) * this.timeScale) / 1000;
     return Math.min(this.last, estimate - RENDER_LAG / this.tickRate);
   }
 }
@@ -166,6 +182,7 @@ export class MapView {
   }
 
   setRunning(running) {
+    if (running && !this.clock.running) this.clock.offsets = []; // resume: re-estimate
     this.clock.running = running;
   }
 
