@@ -1,0 +1,296 @@
+"""The page's own behaviour, against a fake room (no server): rendering a view, applying tick
+patches, the inputs each control sends, acks, disabled controls, repair messages, reconnects
+and the result screen. `test_play.py` plays a whole trial against the real server."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from tests.browser.harness import FakeRoom, open_page
+
+pytestmark = pytest.mark.browser
+
+
+def make_view(**changes) -> dict:
+    """A human view in the engine's schema (docs/engine.md "Human view")."""
+    view = {
+        "schema": 1,
+        "tick": 0,
+        "time": 0.0,
+        "time_left": 300.0,
+        "time_limit": 300.0,
+        "map_size": 100.0,
+        "building_size": 10.0,
+        "robots": ["R1", "R2"],
+        "shelter": {"x": 50.0, "y": 50.0},
+        "buildings": [
+            {"id": 1, "x": 15.0, "y": 15.0, "fire": True, "searched": False, "victims": None},
+            {"id": 2, "x": 85.0, "y": 15.0, "fire": False, "searched": False, "victims": None},
+            {
+                "id": 3,
+                "x": 15.0,
+                "y": 85.0,
+                "fire": False,
+                "searched": True,
+                "victims": [{"id": 1, "state": "injured"}, {"id": 2, "state": "uninjured"}],
+            },
+            {"id": 4, "x": 85.0, "y": 85.0, "fire": False, "searched": True, "victims": []},
+        ],
+        "delivered": 0,
+        "gas": None,
+        "positions": {
+            "H": {"x": 50.0, "y": 50.0},
+            "R1": {"x": 50.0, "y": 50.0},
+            "R2": {"x": 50.0, "y": 50.0},
+        },
+        "human": {
+            "x": 50.0,
+            "y": 50.0,
+            "location": "shelter",
+            "action": "idle",
+            "target": None,
+            "progress": None,
+            "remaining": None,
+        },
+        "messages": [],
+        "last_rejected": None,
+        "outcome": None,
+    }
+    view.update(copy.deepcopy(changes))
+    return view
+
+
+def state(view: dict, *, time_scale: float = 1.0, last_seq: int = 0, status: str = "running"):
+    return {
+        "type": "state",
+        "tick": view["tick"],
+        "time": view["time"],
+        "time_scale": time_scale,
+        "tick_rate": 10,
+        "view": view,
+        "status": status,
+        "last_seq": last_seq,
+    }
+
+
+def at_building(view: dict, b: int) -> dict:
+    building = next(x for x in view["buildings"] if x["id"] == b)
+    pos = {"x": building["x"], "y": building["y"]}
+    view["human"].update(location=b, **pos)
+    view["positions"]["H"] = dict(pos)
+    return view
+
+
+@pytest.fixture
+def room(page):
+    room = FakeRoom()
+    open_page(page, room)
+    page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
+    return room
+
+
+def wait_inputs(page, room: FakeRoom, n: int) -> list[dict]:
+    page.wait_for_function("() => true")  # let the socket's messages reach Python
+    for _ in range(50):
+        if len(room.inputs()) >= n:
+            break
+        page.wait_for_timeout(20)
+    return room.inputs()
+
+
+def test_state_then_ticks_render_the_view(page, room, shots):
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+    assert page.inner_text("#time-left") == "5:00"
+    assert page.locator("#cmd-building option").count() == 4
+    assert page.locator("#move-buttons button").count() == 5  # shelter + 4 buildings
+    assert page.get_attribute("#move-buttons [data-target='1']", "data-status") == "fire"
+    assert page.get_attribute("#move-buttons [data-target='3']", "data-status") == "victims"
+    assert page.get_attribute("#move-buttons [data-target='4']", "data-status") == "resolved"
+    # at the shelter: nothing to do there, and no walking to where you are
+    assert page.is_disabled("#btn-search")
+    assert page.is_disabled("#btn-treat")
+    assert page.is_disabled("#move-buttons [data-target='shelter']")
+    assert page.is_enabled("#move-buttons [data-target='2']")
+    # a tick patches only what changed
+    room.send({"type": "tick", "tick": 15, "time": 1.5, "patch": {"time_left": 298.5}})
+    page.wait_for_function("() => document.getElementById('time-left').textContent === '4:59'")
+    assert page.get_attribute("#play", "data-tick") == "15"
+    page.screenshot(path=str(shots / "client-start.png"))
+
+
+def test_commands_and_actions_send_engine_inputs_and_show_acks(page, room):
+    room.send(state(make_view(), last_seq=4))
+    page.wait_for_selector("#link-state[data-state=open]")
+    page.click("#btn-status")
+    page.wait_for_selector("#log .msg-pending")
+    [msg] = wait_inputs(page, room, 1)
+    assert msg == {"v": 1, "type": "input", "seq": 5, "input": {"kind": "inquire", "robot": "R1"}}
+    assert "sending" in page.inner_text("#cmd-feedback")
+    room.send({"type": "ack", "seq": 5, "tick": 3, "accepted": True, "reason": None})
+    page.wait_for_selector("#log .msg-pending", state="detached")
+    assert "✓" in page.inner_text("#cmd-feedback")
+
+    page.select_option("#cmd-robot", "R2")
+    page.select_option("#cmd-building", "4")
+    page.click("#btn-go")
+    page.keyboard.press("2")  # walk to building 2
+    page.keyboard.press("0")  # shelter: the engine will refuse, the page still sends
+    page.keyboard.press("Shift+Digit3")  # Go! the selected robot (R2) to building 3
+    page.keyboard.press("r")  # switch to R1
+    page.keyboard.press("q")  # Status? to R1
+    sent = [m["input"] for m in wait_inputs(page, room, 6)[1:]]
+    assert sent == [
+        {"kind": "instruct", "robot": "R2", "building": 4},
+        {"kind": "move", "target": 2},
+        {"kind": "move", "target": "shelter"},
+        {"kind": "instruct", "robot": "R2", "building": 3},
+        {"kind": "inquire", "robot": "R1"},
+    ]
+    assert [m["seq"] for m in room.inputs()] == [5, 6, 7, 8, 9, 10]
+    room.send({"type": "ack", "seq": 8, "tick": 9, "accepted": False, "reason": "You are already at the shelter."})
+    page.wait_for_function(
+        "() => document.getElementById('human-feedback').textContent.includes('already at the shelter')"
+    )
+    assert page.get_attribute("#human-feedback", "data-kind") == "bad"
+
+
+def test_human_panel_enables_only_what_can_apply(page, room):
+    view = at_building(make_view(), 3)
+    room.send(state(view))
+    page.wait_for_selector("#link-state[data-state=open]")
+    assert page.is_disabled("#btn-search")  # already searched
+    assert page.is_enabled("#btn-treat")  # an injured victim is there
+    assert page.is_disabled("#btn-shut")  # no gas known here
+    assert page.inner_text("#activity-text") == "Idle at Building 3"
+    page.click("#btn-treat")
+    assert wait_inputs(page, room, 1)[0]["input"] == {"kind": "treat"}
+    human = dict(view["human"], action="treat", target=3, progress=0.25, remaining=6.0)
+    room.send({"type": "tick", "tick": 1, "time": 0.1, "patch": {"human": human}})
+    page.wait_for_function(
+        "() => document.getElementById('activity-text').textContent.startsWith('Treating')"
+    )
+    assert page.is_disabled("#btn-treat")
+    assert page.is_disabled("#move-buttons [data-target='2']")  # busy
+    # the gas, once known, is shown and can be shut down where it is
+    view = at_building(make_view(), 2)
+    view["gas"] = {"building": 2, "density": 0.41, "as_of": 12.0, "shut": False, "source": "search"}
+    room.send(state(view))
+    page.wait_for_function("() => !document.getElementById('btn-shut').disabled")
+    assert "Gas leak in Building 2 at 41%" in page.inner_text("#map-summary")
+
+
+def test_repair_messages_confidence_and_resend(page, room, shots):
+    messages = [
+        {"time": 10.0, "sender": "H", "receiver": "R2", "type": "instruct", "weight": 1.0,
+         "text": "Go to Building 2.", "strategy": None, "data": {"building": 2}},
+        {"time": 11.0, "sender": "R2", "receiver": "H", "type": "repair", "weight": 1.0,
+         "text": "Instruction received. However, I have the following additional environmental "
+         "information that may be useful for you to refine the decisions: gas density at "
+         "Building 4 is 62%. Please resend your decision.",
+         "strategy": "seek_confirmation", "data": {"gas_building": 4, "density": 0.62}},
+        {"time": 14.0, "sender": "H", "receiver": "R1", "type": "inquire", "weight": 1.0,
+         "text": "Status?", "strategy": None},
+        {"time": 15.0, "sender": "R1", "receiver": "H", "type": "repair", "weight": 1.0,
+         "text": "I'm going to search Building 2. (Confidence: 75%.)",
+         "strategy": "convey_uncertainty", "data": {"task": "search", "confidence": 0.75}},
+        {"time": 16.0, "sender": "R1", "receiver": "H", "type": "refuse", "weight": 1.0,
+         "text": "Sorry, but I have to prioritize going to Building 1.", "strategy": None},
+    ]  # fmt: skip
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+    room.send({"type": "tick", "tick": 160, "time": 16.0, "patch": {"messages": messages}})
+    page.wait_for_selector("#log .msg >> nth=4")
+    assert page.locator("#log .msg-repair").count() == 2
+    assert page.locator("#log .msg-refuse .tag-refuse").count() == 1
+    conf = page.locator("#log .repair-convey_uncertainty")
+    assert conf.locator("meter").get_attribute("value") == "75"
+    assert "(Confidence" not in conf.locator(".msg-text").inner_text()
+    page.screenshot(path=str(shots / "client-log.png"))
+    page.click("#log button[data-resend]")
+    page.keyboard.press("y")  # the same, from the keyboard
+    sent = [m["input"] for m in wait_inputs(page, room, 2)]
+    assert sent == [{"kind": "instruct", "robot": "R2", "building": 2}] * 2
+
+
+def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room):
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+    page.keyboard.press("2")
+    [first] = wait_inputs(page, room, 1)
+    room.ws.close(code=4000, reason="test")
+    page.wait_for_selector("#link-state[data-state=reconnecting]")
+    page.wait_for_selector("#map-overlay:not([hidden])")
+    page.wait_for_function("() => window.sartrust.link.isOpen", timeout=10_000)
+    assert len(room.sockets) == 2
+    # the server had applied seq 1 before the drop; a resend of it is answered, not re-applied
+    room.send(state(make_view(), last_seq=1))
+    page.wait_for_selector("#link-state[data-state=open]")
+    again = wait_inputs(page, room, 2)[1]
+    assert again == first
+    page.keyboard.press("3")
+    assert wait_inputs(page, room, 3)[2]["seq"] == 2
+
+
+def test_paused_and_result_screen(page, room, shots):
+    view = make_view()
+    room.send(state(view))
+    page.wait_for_selector("#link-state[data-state=open]")
+    room.send({"type": "paused", "tick": 0, "time": 0.0, "reason": "experimenter"})
+    page.wait_for_selector("#link-state[data-state=paused]")
+    assert page.is_disabled("#btn-status")
+    room.send({"type": "resumed", "tick": 0, "time": 0.0})
+    page.wait_for_selector("#link-state[data-state=open]")
+    messages = [
+        {"time": 3.0, "sender": "H", "receiver": "R1", "type": "inquire", "weight": 1.0,
+         "text": "Status?", "strategy": None},
+        {"time": 9.0, "sender": "H", "receiver": "R2", "type": "instruct", "weight": 1.0,
+         "text": "Go to Building 2.", "strategy": None, "data": {"building": 2}},
+    ]  # fmt: skip
+    outcome = {"result": "failure", "reason": "explosion", "tick": 1875, "time": 187.5}
+    room.send(
+        {"type": "tick", "tick": 1875, "time": 187.5,
+         "patch": {"messages": messages, "outcome": outcome, "time_left": 112.5}}
+    )  # fmt: skip
+    room.send({"type": "ended", "tick": 1875, "time": 187.5, "status": "ended", "outcome": outcome})
+    page.wait_for_selector("#result:not([hidden])")
+    assert page.inner_text("#result-title") == "Mission failed"
+    assert "exploded" in page.inner_text("#result-reason")
+    assert page.inner_text("#result-commands") == "2 (1 Status?, 1 Go!)"
+    assert page.inner_text("#result-duration").startswith("3:08")
+    assert page.get_attribute("#result", "data-result") == "failure"
+    page.screenshot(path=str(shots / "client-result.png"))
+
+
+def test_members_move_smoothly_between_ticks(page, room):
+    view = make_view()
+    room.send(state(view, time_scale=1.0))
+    page.wait_for_selector("#link-state[data-state=open]")
+    page.evaluate(
+        """() => {
+          window.drawnX = [];
+          const rec = () => {
+            window.drawnX.push(window.sartrust.map.drawnPositions().H.x);
+            requestAnimationFrame(rec);
+          };
+          requestAnimationFrame(rec);
+        }"""
+    )
+    # ticks every 100 ms of wall time; H walks 0.5 m per tick along x
+    for k in range(1, 8):
+        view["positions"]["H"] = {"x": 50.0 + 0.5 * k, "y": 50.0}
+        room.send(
+            {"type": "tick", "tick": k, "time": k / 10,
+             "patch": {"positions": copy.deepcopy(view["positions"])}}
+        )  # fmt: skip
+        page.wait_for_timeout(100)
+    page.wait_for_timeout(200)
+    xs = page.evaluate("window.drawnX")
+    # drawn between the samples, not jumping from one to the next, never backwards
+    between = [x for x in xs if abs(x * 2 - round(x * 2)) > 0.05]
+    assert len(between) >= 5, xs
+    assert all(50.0 <= x <= 53.5 for x in xs)
+    assert all(b >= a - 1e-9 for a, b in zip(xs, xs[1:], strict=False)), xs
+    assert xs[-1] == 53.5
