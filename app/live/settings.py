@@ -1,0 +1,48 @@
+"""The knobs of live trials that a study protocol may set (SPEC §5 fills them from a file)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+RestartPolicy = Literal["resume", "replace"]
+
+
+class LiveSettings(BaseModel):
+    """How live trials run. Frozen; every field has the documented default."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    time_scale: float = Field(
+        1.0, gt=0, le=1000, description="game seconds per wall second (1 for participants)"
+    )
+    pause_limit: float = Field(
+        120.0,
+        gt=0,
+        description="wall seconds a trial may stay paused (no connection) before it is invalid",
+    )
+    restart_policy: RestartPolicy = Field(
+        "resume",
+        description="after a server restart: 'resume' replays a running trial from its seed and "
+        "logged inputs; 'replace' marks it interrupted and starts a clean replacement",
+    )
+    demo_enabled: bool = Field(True, description="whether /play?seed=N may start demo trials")
+    demo_max_trials: int = Field(
+        20, ge=0, description="demo trials that may be pending/running/paused at once"
+    )
+    max_queued_inputs: int = Field(
+        20, ge=1, description="inputs of one trial that may wait for the next tick"
+    )
+    max_connections: int = Field(4, ge=1, description="open websockets per trial")
+    checkpoint_ticks: int = Field(
+        10,
+        ge=1,
+        description="a trial with nothing to log still records its tick this often (ticks)",
+    )
+    ended_grace: float = Field(
+        600.0, ge=0, description="wall seconds an ended trial's room stays in memory"
+    )
+
+
+__all__ = ["LiveSettings", "RestartPolicy"]

@@ -1,0 +1,185 @@
+"""The one database writer of the live server: group commit in a worker thread.
+
+Everything the live server writes goes through :class:`Writer`: a :class:`WriteSet` holds rows to
+insert, rows to update by id, and callbacks to run on the event loop once the transaction has
+committed (this is where acknowledgements are sent). The writer takes every write set that is
+waiting, commits them all in ONE transaction in its own thread (so the tick loop keeps stepping
+while SQLite fsyncs), then runs their callbacks in submission order. Under load this batches the
+ticks of all rooms into one commit per tick, or fewer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import Engine, Table, bindparam, insert, update
+
+from app.data import models
+from app.live.metrics import LiveMetrics
+
+log = logging.getLogger(__name__)
+
+#: insert order (foreign keys: trials before the rows that point at them)
+TABLE_ORDER: tuple[Table, ...] = tuple(
+    m.__table__  # type: ignore[attr-defined]
+    for m in (
+        models.ParticipantSession,
+        models.Trial,
+        models.TrialInput,
+        models.RelationalEventRow,
+        models.GameEventRow,
+        models.OutcomeRow,
+        models.AutonomyChange,
+        models.TrustWindow,
+        models.TrialTransition,
+    )
+)
+
+
+@dataclass
+class WriteSet:
+    """Rows for one transaction and what to do once it committed (or failed)."""
+
+    inserts: dict[Table, list[dict[str, Any]]] = field(default_factory=lambda: defaultdict(list))
+    #: (table, id, values): ``UPDATE table SET values WHERE id = id``
+    updates: list[tuple[Table, int, dict[str, Any]]] = field(default_factory=list)
+    on_commit: list[Callable[[], None]] = field(default_factory=list)
+    on_error: list[Callable[[BaseException], None]] = field(default_factory=list)
+
+    def insert(self, model: type[models.Base], row: dict[str, Any]) -> None:
+        self.inserts[model.__table__].append(row)  # type: ignore[attr-defined]
+
+    def update(self, model: type[models.Base], row_id: int, **values: Any) -> None:
+        self.updates.append((model.__table__, row_id, values))  # type: ignore[attr-defined]
+
+    def __bool__(self) -> bool:
+        return bool(self.updates or self.on_commit or any(self.inserts.values()))
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.updates) + sum(len(r) for r in self.inserts.values())
+
+
+def write_sets(engine: Engine, sets: list[WriteSet]) -> None:
+    """Commit every row of ``sets`` in one transaction (blocking; any thread)."""
+    inserts: dict[Table, list[dict[str, Any]]] = defaultdict(list)
+    updates: dict[tuple[Table, tuple[str, ...]], list[dict[str, Any]]] = defaultdict(list)
+    for ws in sets:
+        for table, rows in ws.inserts.items():
+            inserts[table].extend(rows)
+        for table, row_id, values in ws.updates:
+            keys = tuple(sorted(values))
+            updates[(table, keys)].append(
+                {"b_id": row_id, **{f"b_{k}": v for k, v in values.items()}}
+            )
+    with engine.begin() as conn:
+        for table in TABLE_ORDER:
+            rows = inserts.pop(table, None)
+            if rows:
+                conn.execute(insert(table), rows)
+        for table, rows in inserts.items():
+            if rows:
+                conn.execute(insert(table), rows)
+        for (table, keys), rows in updates.items():
+            stmt = (
+                update(table)
+                .where(table.c.id == bindparam("b_id"))
+                .values({k: bindparam(f"b_{k}") for k in keys})
+            )
+            conn.execute(stmt, rows)
+
+
+class Writer:
+    """Serialises all live writes through one thread with group commit."""
+
+    def __init__(self, engine: Engine, metrics: LiveMetrics | None = None) -> None:
+        self.engine = engine
+        self.metrics = metrics or LiveMetrics()
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-db")
+        self._queue: asyncio.Queue[WriteSet] | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._idle: asyncio.Event | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> None:
+        self._queue = asyncio.Queue()
+        self._idle = asyncio.Event()
+        self._idle.set()
+        self._task = asyncio.get_running_loop().create_task(self._run(), name="sartrust-writer")
+
+    async def stop(self) -> None:
+        await self.flush()
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        self._executor.shutdown(wait=True)
+
+    # -- use -------------------------------------------------------------------------------
+    def submit(self, ws: WriteSet) -> None:
+        """Queue ``ws`` for the next transaction (returns at once)."""
+        if self._queue is None:
+            raise RuntimeError("writer not started")
+        self._idle.clear()  # type: ignore[union-attr]
+        self._queue.put_nowait(ws)
+
+    async def commit(self, ws: WriteSet) -> None:
+        """Queue ``ws`` and wait until it is committed (raises what the write raised)."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        ws.on_commit.append(lambda: fut.done() or fut.set_result(None))
+        ws.on_error.append(lambda exc: fut.done() or fut.set_exception(exc))
+        self.submit(ws)
+        await fut
+
+    async def run_sync(self, fn: Callable[[], Any]) -> Any:
+        """Run ``fn`` in the writer thread (between transactions), e.g. an ORM insert."""
+        return await asyncio.get_running_loop().run_in_executor(self._executor, fn)
+
+    async def flush(self) -> None:
+        """Wait until everything submitted so far is committed."""
+        if self._idle is not None:
+            await self._idle.wait()
+
+    # -- the loop ----------------------------------------------------------------------------
+    async def _run(self) -> None:
+        assert self._queue is not None and self._idle is not None
+        loop = asyncio.get_running_loop()
+        while True:
+            sets = [await self._queue.get()]
+            while not self._queue.empty():
+                sets.append(self._queue.get_nowait())
+            t0 = time.perf_counter()
+            try:
+                await loop.run_in_executor(self._executor, write_sets, self.engine, sets)
+            except Exception as exc:
+                log.exception("database write of %d set(s) failed", len(sets))
+                for ws in sets:
+                    for cb in ws.on_error:
+                        _safe(cb, exc)
+            else:
+                self.metrics.write_seconds.add(time.perf_counter() - t0)
+                self.metrics.batches_per_commit.add(len(sets))
+                for ws in sets:
+                    for cb in ws.on_commit:
+                        _safe(cb)
+            if self._queue.empty():
+                self._idle.set()
+
+
+def _safe(cb: Callable[..., Any], *args: Any) -> None:
+    try:
+        cb(*args)
+    except Exception:
+        log.exception("writer callback failed")
+
+
+__all__ = ["TABLE_ORDER", "WriteSet", "Writer", "write_sets"]

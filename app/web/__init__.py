@@ -1,0 +1,1 @@
+"""The FastAPI application: config, app factory, routers."""
