@@ -73,13 +73,42 @@ class ClosedTrial:
 
 
 class TickClock:
-    """Steps its rooms every ``period`` wall seconds, all at the same instants."""
+    """Steps its rooms every ``period`` wall seconds.
 
-    def __init__(self, period: float, manager: LiveManager) -> None:
+    The period is cut into ``phases`` slots (about 10 ms each at 10 Hz); a room joins the
+    least-loaded slot when it starts running, and the rooms of one slot are stepped together at
+    the slot's instant, their rows committed in one transaction. Spreading rooms over the period
+    keeps each room's tick close to its own schedule however many rooms there are (stepping 500
+    rooms at one instant would make the last one tens of ms late every tick).
+    """
+
+    MIN_SLOT = 0.005  # s
+
+    def __init__(self, period: float, manager: LiveManager, phases: int | None = None) -> None:
         self.period = period
         self.manager = manager
-        self.rooms: dict[int, TrialRoom] = {}
+        if phases is None:
+            phases = max(1, min(10, int(period / self.MIN_SLOT)))
+        self.phases = phases
+        self.slots: list[dict[int, TrialRoom]] = [{} for _ in range(phases)]
+        self._slot_of: dict[int, int] = {}
         self.task: asyncio.Task[None] | None = None
+
+    @property
+    def rooms(self) -> dict[int, TrialRoom]:
+        return {rid: room for slot in self.slots for rid, room in slot.items()}
+
+    def add(self, room: TrialRoom) -> None:
+        if room.trial_id in self._slot_of:
+            return
+        i = min(range(self.phases), key=lambda j: len(self.slots[j]))
+        self.slots[i][room.trial_id] = room
+        self._slot_of[room.trial_id] = i
+
+    def remove(self, room: TrialRoom) -> None:
+        i = self._slot_of.pop(room.trial_id, None)
+        if i is not None:
+            self.slots[i].pop(room.trial_id, None)
 
     def start(self) -> None:
         self.task = asyncio.get_running_loop().create_task(
@@ -96,33 +125,39 @@ class TickClock:
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         metrics = self.manager.metrics
-        period = self.period
+        step = self.period / self.phases
         scheduled = loop.time()
+        i = 0
         while True:
             delay = scheduled - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
-            start = loop.time()
-            batch = WriteSet()
-            lateness = metrics.tick_lateness
-            for room in list(self.rooms.values()):
-                if room.status is not TrialStatus.RUNNING or room.failed:
-                    continue
-                lateness.add(loop.time() - scheduled)
-                try:
-                    room.step(batch, start)
-                except Exception as exc:
-                    log.exception("trial %s: step failed", room.trial_id)
-                    room.fail(exc)
-            if batch:
-                self.manager.writer.submit(batch)
-            metrics.step_seconds.add(loop.time() - start)
-            scheduled += period
+            rooms = self.slots[i]
+            if rooms:
+                start = loop.time()
+                batch = WriteSet()
+                lateness = metrics.tick_lateness
+                for room in list(rooms.values()):
+                    if room.status is not TrialStatus.RUNNING or room.failed:
+                        continue
+                    now = loop.time()
+                    lateness.add(now - scheduled)
+                    try:
+                        room.step(batch, now)
+                    except Exception as exc:
+                        log.exception("trial %s: step failed", room.trial_id)
+                        room.fail(exc)
+                if batch:
+                    self.manager.writer.submit(batch)
+                metrics.step_seconds.add(loop.time() - start)
+            i = (i + 1) % self.phases
+            scheduled += step
             behind = loop.time() - scheduled
-            if behind > period:  # more than a whole tick behind: give the missed ticks up
-                skipped = int(behind // period)
+            if behind > self.period:  # more than a whole period behind: give missed ticks up
+                skipped = int(behind // step)
                 metrics.skipped_ticks += skipped
-                scheduled += skipped * period
+                scheduled += skipped * step
+                i = (i + skipped) % self.phases
 
 
 class LiveManager:
@@ -357,9 +392,9 @@ class LiveManager:
             if clock is None:
                 clock = self.clocks[period] = TickClock(period, self)
                 clock.start()
-            clock.rooms[room.trial_id] = room
+            clock.add(room)
         elif clock is not None:
-            clock.rooms.pop(room.trial_id, None)
+            clock.remove(room)
 
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)

@@ -214,15 +214,15 @@ class TrialRoom:
             )
             conn.close(CLOSE_TOO_MANY)
             return False
-        self.connections.append(conn)
-        conn.send(self.state_message())
         if self.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
             reason = "connected" if self.status is TrialStatus.PENDING else "reconnected"
             self.transition(TrialStatus.RUNNING, reason)
             self.broadcast(
                 p.dump(p.ResumedMessage(tick=self.committed_tick, time=self.committed_time))
             )
-        elif self.status is TrialStatus.ENDED and self.ended_at is not None:
+        self.connections.append(conn)
+        conn.send(self.state_message())
+        if self.status is TrialStatus.ENDED:
             conn.send(self.ended_message())
         return True
 

@@ -1,0 +1,106 @@
+"""``sartrust serve`` and ``sartrust db upgrade``.
+
+Heavy imports (FastAPI, uvicorn, SQLAlchemy) happen inside :func:`run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    if command == "serve":
+        parser = argparse.ArgumentParser(
+            prog="sartrust serve", description="run the study server (FastAPI on uvicorn)"
+        )
+        parser.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1)")
+        parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+        parser.add_argument(
+            "--db", default=None, help="SQLAlchemy URL (default: sqlite:///./sartrust.sqlite)"
+        )
+        parser.add_argument("--protocol", default=None, help="study protocol file")
+        parser.add_argument(
+            "--time-scale",
+            type=float,
+            default=None,
+            help="game seconds per wall second (default 1; larger for bots and tests)",
+        )
+        parser.add_argument(
+            "--restart-policy",
+            choices=("resume", "replace"),
+            default=None,
+            help="what happens to running trials after a restart (default resume)",
+        )
+        parser.add_argument(
+            "--pause-limit", type=float, default=None, help="seconds a trial may stay paused"
+        )
+        parser.add_argument("--log-level", default="info", help="uvicorn log level")
+        return parser
+    if command == "db":
+        parser = argparse.ArgumentParser(prog="sartrust db", description="database maintenance")
+        sub = parser.add_subparsers(dest="action", required=True)
+        up = sub.add_parser("upgrade", help="apply the migrations (create or update the schema)")
+        up.add_argument("--db", default=None, help="SQLAlchemy URL (default: the server's)")
+        up.add_argument("--revision", default="head", help="target revision (default head)")
+        sub.add_parser("current", help="print the schema revision").add_argument("--db")
+        return parser
+    raise ValueError(f"app.live.cli does not serve command {command!r}")
+
+
+def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from app.web.config import Settings
+
+    settings = Settings()
+    changes: dict = {}
+    if getattr(args, "db", None):
+        changes["database_url"] = args.db
+    if getattr(args, "protocol", None):
+        from pathlib import Path
+
+        changes["protocol"] = Path(args.protocol)
+    live: dict = {}
+    if getattr(args, "time_scale", None) is not None:
+        live["time_scale"] = args.time_scale
+    if getattr(args, "restart_policy", None) is not None:
+        live["restart_policy"] = args.restart_policy
+    if getattr(args, "pause_limit", None) is not None:
+        live["pause_limit"] = args.pause_limit
+    if live:
+        from app.live.settings import LiveSettings
+
+        changes["live"] = LiveSettings.model_validate(settings.live.model_dump() | live)
+    return settings.model_copy(update=changes)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    try:
+        settings = _settings(args)
+    except ValidationError as exc:
+        print(f"sartrust {args.command}: {exc}", file=sys.stderr)
+        return 2
+    if args.command == "db":
+        from app.data.db import current_revision, upgrade
+
+        if args.action == "upgrade":
+            upgrade(settings.database_url, args.revision)
+            print(f"database at revision {current_revision(settings.database_url)}")
+        else:
+            print(current_revision(settings.database_url) or "(empty)")
+        return 0
+
+    if settings.protocol is not None and not settings.protocol.is_file():
+        print(f"sartrust serve: protocol file {settings.protocol} not found", file=sys.stderr)
+        return 2
+    import uvicorn
+
+    from app.web.main import create_app
+
+    app = create_app(settings)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, ws="auto")
+    return 0
+
+
+__all__ = ["build_parser", "run"]

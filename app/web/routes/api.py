@@ -1,0 +1,45 @@
+"""JSON API: trial status, health, and (when enabled) the live server's timing metrics."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+from sqlalchemy import select
+
+from app.data.models import Trial
+from app.live.manager import trial_summary
+from app.web.deps import ManagerDep, SettingsDep
+
+router = APIRouter(prefix="/api", tags=["api"])
+
+
+@router.get("/health")
+async def health(manager: ManagerDep) -> dict:
+    return {"ok": True, "rooms": len(manager.rooms)}
+
+
+@router.get("/trials/{trial_token}")
+async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
+    """A trial's committed state: status, tick, counts of logged rows, outcome."""
+    if not 8 <= len(trial_token) <= 64:
+        raise HTTPException(404, "unknown trial")
+    with manager.sessions() as s:
+        trial = s.scalar(select(Trial).where(Trial.token == trial_token))
+        if trial is None:
+            raise HTTPException(404, "unknown trial")
+        return trial_summary(s, trial)
+
+
+@router.get("/metrics")
+async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
+    if not settings.metrics_enabled:
+        raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
+    running = sum(1 for r in manager.rooms.values() if str(r.status) == "running")
+    return {"rooms": len(manager.rooms), "running": running, **manager.metrics.summary()}
+
+
+@router.post("/metrics/reset")
+async def reset_metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
+    if not settings.metrics_enabled:
+        raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
+    manager.metrics.reset()
+    return {"ok": True}

@@ -1,0 +1,86 @@
+"""The websocket of a live trial: receive, hand to the room, nothing else (handlers only enqueue)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from fastapi import APIRouter, WebSocket
+
+from app.data.models import TrialStatus
+from app.live import protocol as p
+from app.live.manager import ClosedTrial
+from app.live.room import CLOSE_TRIAL_CLOSED, CLOSE_UNKNOWN, Connection
+from app.web.deps import ManagerDep
+
+router = APIRouter(tags=["live"])
+
+
+@router.websocket("/ws/trial/{trial_token}", name="trial_socket")
+async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerDep) -> None:
+    await websocket.accept()
+    found = manager.resolve(trial_token)
+    if found is None or isinstance(found, ClosedTrial):
+        await _refuse(websocket, found)
+        return
+    room = found
+    if room.status in (TrialStatus.INVALID, TrialStatus.INTERRUPTED) or room.failed:
+        await _refuse(
+            websocket,
+            ClosedTrial(
+                room.trial_id,
+                room.token,
+                str(room.status),
+                room.committed_tick,
+                room.committed_time,
+                room.outcome,
+            ),
+        )
+        return
+    conn = Connection(websocket, manager.metrics)
+    sender = asyncio.create_task(conn.run_sender())
+    try:
+        if room.attach(conn):
+            while not conn.closed:
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                text = message.get("text")
+                if text is None:
+                    data = message.get("bytes") or b""
+                    text = data.decode("utf-8", errors="replace")
+                room.handle_text(conn, text)
+    except Exception:  # the socket broke: same as a disconnect
+        pass
+    finally:
+        room.detach(conn)
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(sender, timeout=5)
+
+
+async def _refuse(websocket: WebSocket, closed: ClosedTrial | None) -> None:
+    with contextlib.suppress(Exception):
+        if closed is None:
+            await websocket.send_text(
+                p.dump(p.ErrorMessage(code=p.UNKNOWN_TRIAL, message="no such trial"))
+            )
+            await websocket.close(CLOSE_UNKNOWN)
+        elif closed.status == str(TrialStatus.ENDED):
+            await websocket.send_text(
+                p.dump(
+                    p.EndedMessage(
+                        tick=closed.tick,
+                        time=closed.time,
+                        status=closed.status,
+                        outcome=closed.outcome,
+                    )
+                )
+            )
+            await websocket.close(1000)
+        else:
+            await websocket.send_text(
+                p.dump(
+                    p.ErrorMessage(code=p.TRIAL_CLOSED, message=f"this trial is {closed.status}")
+                )
+            )
+            await websocket.close(CLOSE_TRIAL_CLOSED)
