@@ -526,7 +526,9 @@ export class PlayApp {
     const commands = outcome.commands ?? commandCount(v);
     $("result-commands").textContent = `${commands} (${nInq} Status?, ${nIns} Go!)`;
     const injured = (v.buildings || []).flatMap((b) => b.victims || []).filter((x) => x.state !== "uninjured");
-    $("result-delivered").textContent = `${v.delivered ?? 0}${injured.length ? ` of ${injured.length} found injured` : ""}`;
+    $("result-delivered").textContent = injured.length
+      ? `${v.delivered ?? 0} of ${injured.length} found`
+      : `${v.delivered ?? 0}`;
     const searched = (v.buildings || []).filter((b) => b.searched).length;
     $("result-searched").textContent = `${searched} of ${(v.buildings || []).length}`;
     const next = this.root.dataset.nextUrl;

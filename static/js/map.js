@@ -453,7 +453,7 @@ export class MapView {
     const names = [HUMAN, ...(v.robots || ["R1", "R2"])];
     const drawn = spread(
       names.filter((n) => pos[n]).map((n) => ({ name: n, x: this.sx(pos[n].x), y: this.sy(pos[n].y) })),
-      r * 1.15,
+      r,
     );
     const h = v.human || {};
     const me = drawn.find((d) => d.name === HUMAN);
@@ -500,26 +500,27 @@ export class MapView {
   }
 }
 
-/** Fan out members drawn at (nearly) the same spot so each stays visible. */
-function spread(items, minDist) {
+/** Fan out members drawn at (nearly) the same spot so each stays visible (r: their radius). */
+function spread(items, r) {
   const out = items.map((d) => ({ ...d }));
   const used = new Set();
   for (let i = 0; i < out.length; i += 1) {
     if (used.has(i)) continue;
     const group = [i];
     for (let j = i + 1; j < out.length; j += 1) {
-      if (!used.has(j) && Math.hypot(out[i].x - out[j].x, out[i].y - out[j].y) < minDist) {
+      if (!used.has(j) && Math.hypot(out[i].x - out[j].x, out[i].y - out[j].y) < 2 * r) {
         group.push(j);
       }
     }
     if (group.length < 2) continue;
     const cx = group.reduce((s, k) => s + out[k].x, 0) / group.length;
     const cy = group.reduce((s, k) => s + out[k].y, 0) / group.length;
+    const radius = (r + 1.5) / Math.sin(Math.PI / group.length); // neighbours just touch
     group.forEach((k, n) => {
       used.add(k);
       const a = -Math.PI / 2 + (2 * Math.PI * n) / group.length;
-      out[k].x = cx + Math.cos(a) * minDist * 0.7;
-      out[k].y = cy + Math.sin(a) * minDist * 0.7;
+      out[k].x = cx + Math.cos(a) * radius;
+      out[k].y = cy + Math.sin(a) * radius;
     });
   }
   return out;

@@ -5,6 +5,7 @@ and the result screen. `test_play.py` plays a whole trial against the real serve
 from __future__ import annotations
 
 import copy
+import itertools
 
 import pytest
 
@@ -150,7 +151,15 @@ def test_commands_and_actions_send_engine_inputs_and_show_acks(page, room):
         {"kind": "inquire", "robot": "R1"},
     ]
     assert [m["seq"] for m in room.inputs()] == [5, 6, 7, 8, 9, 10]
-    room.send({"type": "ack", "seq": 8, "tick": 9, "accepted": False, "reason": "You are already at the shelter."})
+    room.send(
+        {
+            "type": "ack",
+            "seq": 8,
+            "tick": 9,
+            "accepted": False,
+            "reason": "You are already at the shelter.",
+        }
+    )
     page.wait_for_function(
         "() => document.getElementById('human-feedback').textContent.includes('already at the shelter')"
     )
@@ -292,5 +301,5 @@ def test_members_move_smoothly_between_ticks(page, room):
     between = [x for x in xs if abs(x * 2 - round(x * 2)) > 0.05]
     assert len(between) >= 5, xs
     assert all(50.0 <= x <= 53.5 for x in xs)
-    assert all(b >= a - 1e-9 for a, b in zip(xs, xs[1:], strict=False)), xs
+    assert all(b >= a - 1e-9 for a, b in itertools.pairwise(xs)), xs
     assert xs[-1] == 53.5
