@@ -81,7 +81,7 @@ export class PlayApp {
         this._setupControls();
         this.render(true);
         if (this.view.outcome) this.showResult(this.view.outcome);
-        else if (msg.status && msg.status !== "running" && msg.status !== "paused") {
+        else if (["ended", "invalid", "interrupted"].includes(msg.status)) {
           this.showResult(null, msg.status);
         }
         break;
@@ -186,6 +186,10 @@ export class PlayApp {
   // -- outgoing ----------------------------------------------------------------------------
   send(input) {
     if (this.ended) return null;
+    if (this.paused) {
+      this.flash($("human-feedback"), "The game is paused.", "bad");
+      return null;
+    }
     const entry = this.inputs.send(input, (INPUT_LABEL[input.kind] || (() => input.kind))(input));
     return entry;
   }
@@ -241,9 +245,9 @@ export class PlayApp {
   _bind() {
     $("btn-status").addEventListener("click", () => this.inquire());
     $("btn-go").addEventListener("click", () => this.instruct());
-    $("btn-search").addEventListener("click", () => this.send({ kind: "search" }));
-    $("btn-treat").addEventListener("click", () => this.send({ kind: "treat" }));
-    $("btn-shut").addEventListener("click", () => this.send({ kind: "shut_gas" }));
+    $("btn-search").addEventListener("click", () => this.act("search"));
+    $("btn-treat").addEventListener("click", () => this.act("treat"));
+    $("btn-shut").addEventListener("click", () => this.act("shut_gas"));
     $("cmd-building").addEventListener("change", () => {
       this.map.selected = Number($("cmd-building").value);
     });
@@ -275,7 +279,24 @@ export class PlayApp {
     this.map.selected = id;
   }
 
+  /** A sub-task (search, treat, shut_gas), unless it cannot apply: then say why. */
+  act(kind) {
+    if (!this.view) return null;
+    const can = humanAbilities(this.view)[kind];
+    if (!can.ok) {
+      this.flash($("human-feedback"), can.why, "bad");
+      return null;
+    }
+    return this.send({ kind });
+  }
+
   move(target) {
+    if (!this.view) return null;
+    const can = humanAbilities(this.view).move(target);
+    if (!can.ok) {
+      this.flash($("human-feedback"), can.why, "bad");
+      return null;
+    }
     return this.send({ kind: "move", target });
   }
 
@@ -559,9 +580,9 @@ export class PlayApp {
           }
         } else if (n === 0) this.move(SHELTER);
         else if (this.view && this.view.buildings.some((b) => b.id === n)) this.move(n);
-      } else if (key === "s") this.send({ kind: "search" });
-      else if (key === "t") this.send({ kind: "treat" });
-      else if (key === "x") this.send({ kind: "shut_gas" });
+      } else if (key === "s") this.act("search");
+      else if (key === "t") this.act("treat");
+      else if (key === "x") this.act("shut_gas");
       else if (key === "q" || e.key === "?") this.inquire();
       else if (key === "g") this.instruct();
       else if (key === "r") {

@@ -138,30 +138,24 @@ def test_commands_and_actions_send_engine_inputs_and_show_acks(page, room):
     page.select_option("#cmd-building", "4")
     page.click("#btn-go")
     page.keyboard.press("2")  # walk to building 2
-    page.keyboard.press("0")  # shelter: the engine will refuse, the page still sends
+    page.keyboard.press("s")  # search: not at a building, so explained here, not sent
+    assert "must be at a building" in page.inner_text("#human-feedback")
     page.keyboard.press("Shift+Digit3")  # Go! the selected robot (R2) to building 3
     page.keyboard.press("r")  # switch to R1
     page.keyboard.press("q")  # Status? to R1
-    sent = [m["input"] for m in wait_inputs(page, room, 6)[1:]]
+    sent = [m["input"] for m in wait_inputs(page, room, 5)[1:]]
     assert sent == [
         {"kind": "instruct", "robot": "R2", "building": 4},
         {"kind": "move", "target": 2},
-        {"kind": "move", "target": "shelter"},
         {"kind": "instruct", "robot": "R2", "building": 3},
         {"kind": "inquire", "robot": "R1"},
     ]
-    assert [m["seq"] for m in room.inputs()] == [5, 6, 7, 8, 9, 10]
-    room.send(
-        {
-            "type": "ack",
-            "seq": 8,
-            "tick": 9,
-            "accepted": False,
-            "reason": "You are already at the shelter.",
-        }
-    )
+    assert [m["seq"] for m in room.inputs()] == [5, 6, 7, 8, 9]
+    # the engine has the last word: a rejection's reason is shown
+    reason = "The entrance of Building 2 is blocked by fire."
+    room.send({"type": "ack", "seq": 7, "tick": 9, "accepted": False, "reason": reason})
     page.wait_for_function(
-        "() => document.getElementById('human-feedback').textContent.includes('already at the shelter')"
+        "() => document.getElementById('human-feedback').textContent.includes('blocked by fire')"
     )
     assert page.get_attribute("#human-feedback", "data-kind") == "bad"
 
@@ -303,3 +297,77 @@ def test_members_move_smoothly_between_ticks(page, room):
     assert all(50.0 <= x <= 53.5 for x in xs)
     assert all(b >= a - 1e-9 for a, b in itertools.pairwise(xs)), xs
     assert xs[-1] == 53.5
+
+
+def engine_views(seed: int, every: int = 20):
+    """(tick, time, view) every `every` ticks of a trial the scripted human plays with the real
+    engine, R1 deploying every repair that shows in the UI and R2 seeking confirmation."""
+    from app.game.engine import Game
+    from app.game.inputs import SetRepair
+    from app.game.scenario import generate_scenario
+    from app.game.scripted_human import ScriptedHuman
+    from app.game.settings import GameSettings
+
+    settings = GameSettings()
+    game = Game(generate_scenario(seed, settings), settings, {"R1": 0.9, "R2": 0.9}, seed)
+    human = ScriptedHuman(seed, trust=0.2)
+    controls = [
+        SetRepair("R1", frozenset({"convey_uncertainty", "show_critical_states", "explanation"})),
+        SetRepair("R2", frozenset({"seek_confirmation"})),
+    ]
+    out = [(game.tick, game.time, copy.deepcopy(game.human_view()))]
+    while game.outcome is None:
+        game.step(controls + human.decide(game.human_view()))
+        controls = []
+        if game.tick % every == 0 or game.outcome is not None:
+            out.append((game.tick, game.time, copy.deepcopy(game.human_view())))
+    return out
+
+
+def status_of(b: dict) -> str:
+    if b["fire"]:
+        return "fire"
+    if not b["searched"]:
+        return "unknown"
+    if any(v["state"] in ("injured", "treated") for v in b["victims"] or []):
+        return "victims"
+    return "resolved"
+
+
+def test_views_of_the_real_engine_render(page, room, shots):
+    from tests.browser.harness import diff
+
+    views = engine_views(seed=11)
+    tick, time, view = views[0]
+    room.send(state(view))
+    page.wait_for_selector("#link-state[data-state=open]")
+    shot_taken = False
+    previous = view
+    for i, (tick, time, view) in enumerate(views[1:], start=1):
+        room.send({"type": "tick", "tick": tick, "time": time, "patch": diff(previous, view)})
+        previous = view
+        if i % 15 and view["outcome"] is None:
+            continue
+        page.wait_for_function(f"() => document.getElementById('play').dataset.tick === '{tick}'")
+        statuses = page.eval_on_selector_all(
+            "#move-buttons button[data-target]:not([data-target=shelter])",
+            "els => els.map((e) => e.dataset.status)",
+        )
+        assert statuses == [status_of(b) for b in view["buildings"]], tick
+        assert page.locator("#log .msg").count() == len(view["messages"])
+        remaining = max(0, -int(-view["time_left"] // 1))
+        assert page.inner_text("#time-left") == f"{remaining // 60}:{remaining % 60:02d}"
+        if view["gas"] is not None:
+            assert f"Gas leak in Building {view['gas']['building']}" in page.inner_text(
+                "#map-summary"
+            )
+        if not shot_taken and view["gas"] and any(b["searched"] for b in view["buildings"]):
+            page.screenshot(path=str(shots / "client-engine.png"))
+            shot_taken = True
+    assert view["outcome"] is not None
+    page.wait_for_selector("#result:not([hidden])")
+    expected = "Mission complete" if view["outcome"]["result"] == "success" else "Mission failed"
+    assert page.inner_text("#result-title") == expected
+    # R1 conveyed uncertainty: its reports carry a confidence meter
+    confident = [m for m in view["messages"] if (m.get("data") or {}).get("confidence")]
+    assert page.locator("#log meter").count() == len(confident)

@@ -105,6 +105,16 @@ def test_play_a_trial_in_the_browser(page, server, shots):
     )
     page.screenshot(path=str(shots / "play-2-commands.png"))
 
+    # a refresh resumes the same trial with its full state: the log is back, seq goes on
+    logged = n_log(page)
+    page.reload()
+    page.wait_for_selector("#link-state[data-state=open]")
+    page.wait_for_selector("#move-buttons button[data-target='1']")
+    assert page.get_attribute("#play", "data-trial-token") == token
+    page.wait_for_function(
+        f"() => document.querySelectorAll('#log .msg:not(.msg-pending)').length >= {logged}"
+    )
+
     # walk the human to a building that is not burning and not yet searched (map button)
     goal = view(page, "v.buildings.find((b) => !b.fire && !b.searched).id")
     page.click(f"#move-buttons button[data-target='{goal}']")
