@@ -11,7 +11,7 @@ import { HUMAN, SHELTER, buildingStatus } from "./model.js";
 
 const RENDER_LAG = 1.25; // ticks
 const MAX_SAMPLES = 12;
-const OFFSET_WINDOW = 20; // arrivals
+const OFFSET_WINDOW = 10; // arrivals
 
 export const COLORS = {
   ground: "#f3f5f1",
@@ -145,7 +145,8 @@ export class MapView {
     this.frames = 0;
     this._resize = this._resize.bind(this);
     this._frame = this._frame.bind(this);
-    new ResizeObserver(this._resize).observe(canvas.parentElement);
+    this.box = canvas.closest(".map-box") || canvas.parentElement;
+    new ResizeObserver(this._resize).observe(this.box);
     canvas.addEventListener("click", (e) => {
       const target = this._hit(e);
       if (target !== null) this.onPick(target, e);
@@ -169,8 +170,8 @@ export class MapView {
   /** A full state: start the clock and the motion afresh. */
   setState(view, { time, timeScale, tickRate }) {
     this.view = view;
+    // The state is a snapshot, not part of the tick cadence: the clock starts with the next tick.
     this.clock.reset(time, timeScale, tickRate);
-    this.clock.observe(time, performance.now());
     this.motion.reset(time, view.positions);
   }
 
@@ -236,8 +237,7 @@ export class MapView {
   }
 
   _resize() {
-    const parent = this.canvas.parentElement;
-    const rect = parent.getBoundingClientRect();
+    const rect = this.box.getBoundingClientRect();
     const size = Math.max(200, Math.floor(Math.min(rect.width, rect.height || rect.width)));
     this.dpr = window.devicePixelRatio || 1;
     this.size = size;

@@ -218,7 +218,7 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
     assert sent == [{"kind": "instruct", "robot": "R2", "building": 2}] * 2
 
 
-def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room):
+def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room, shots):
     room.send(state(make_view()))
     page.wait_for_selector("#link-state[data-state=open]")
     page.keyboard.press("2")
@@ -226,6 +226,8 @@ def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room):
     room.ws.close(code=4000, reason="test")
     page.wait_for_selector("#link-state[data-state=reconnecting]")
     page.wait_for_selector("#map-overlay:not([hidden])")
+    assert page.is_disabled("#btn-status")
+    page.screenshot(path=str(shots / "client-reconnecting.png"))
     page.wait_for_function("() => window.sartrust.link.isOpen", timeout=10_000)
     assert len(room.sockets) == 2
     # the server had applied seq 1 before the drop; a resend of it is answered, not re-applied
