@@ -373,3 +373,12 @@ def test_views_of_the_real_engine_render(page, room, shots):
     # R1 conveyed uncertainty: its reports carry a confidence meter
     confident = [m for m in view["messages"] if (m.get("data") or {}).get("confidence")]
     assert page.locator("#log meter").count() == len(confident)
+
+
+def test_an_unknown_trial_is_final_no_reconnect(page, room):
+    room.send({"type": "error", "seq": None, "code": "unknown_trial", "message": "No such trial."})
+    room.ws.close(code=4404, reason="unknown trial")
+    page.wait_for_selector("#link-state[data-state=closed]")
+    assert page.inner_text("#map-overlay-text") == "No such trial."
+    page.wait_for_timeout(1500)  # longer than the first backoff
+    assert len(room.sockets) == 1

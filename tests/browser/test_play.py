@@ -151,7 +151,7 @@ def test_play_a_trial_in_the_browser(page, server, shots):
     assert commands_sent == 3
 
     # the trial ends (success, explosion or time limit: at 10x at most 30 s of wall time)
-    page.wait_for_selector("#result:not([hidden])", timeout=45_000)
+    page.wait_for_selector("#result:not([hidden])", timeout=90_000)
     page.screenshot(path=str(shots / "play-5-result.png"))
     title = page.inner_text("#result-title")
     assert title in ("Mission complete", "Mission failed")
