@@ -253,7 +253,12 @@ class TrialRoom:
         self.status = new
         now = self._loop_time()
         ws = batch if batch is not None else WriteSet()
-        values: dict[str, Any] = {"status": str(new), "status_reason": reason}
+        values: dict[str, Any] = {
+            "status": str(new),
+            "status_reason": reason,
+            "tick": self.game.tick,
+            "time": self.game.time,
+        }
         if new is TrialStatus.RUNNING:
             if self.idle_since is not None and old is TrialStatus.PAUSED:
                 values["paused_seconds"] = self._paused_total(now)

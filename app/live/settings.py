@@ -36,7 +36,7 @@ class LiveSettings(BaseModel):
     )
     max_connections: int = Field(4, ge=1, description="open websockets per trial")
     checkpoint_ticks: int = Field(
-        10,
+        1,
         ge=1,
         description="a trial with nothing to log still records its tick this often (ticks)",
     )

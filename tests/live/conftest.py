@@ -1,0 +1,83 @@
+"""Fixtures for the live server: an app on a temporary SQLite file, run through TestClient."""
+
+from __future__ import annotations
+
+import functools
+import json
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from sqlalchemy import create_engine, text
+from starlette.testclient import TestClient
+
+from app.live.settings import LiveSettings
+from app.web.config import Settings
+from app.web.main import create_app
+
+
+@pytest.fixture
+def db_url(tmp_path) -> str:
+    return f"sqlite:///{tmp_path / 'live.sqlite'}"
+
+
+@pytest.fixture
+def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
+    """``make_client(**live_settings)``: a started TestClient (lifespan run) on ``db_url``."""
+    clients: list[TestClient] = []
+
+    def make(**live: Any) -> TestClient:
+        live.setdefault("time_scale", 10.0)
+        settings = Settings(database_url=db_url, live=LiveSettings(**live), metrics_enabled=True)
+        client = TestClient(create_app(settings))
+        client.__enter__()
+        clients.append(client)
+        return client
+
+    yield make
+    for client in reversed(clients):
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def client(make_client) -> TestClient:
+    return make_client()
+
+
+@pytest.fixture
+def query(db_url) -> Iterator[Callable[..., list[tuple]]]:
+    """Run SQL against the database through a separate engine (what is committed)."""
+    engine = create_engine(db_url)
+
+    def run(sql: str, **params: Any) -> list[tuple]:
+        with engine.connect() as conn:
+            return [tuple(r) for r in conn.execute(text(sql), params)]
+
+    yield run
+    engine.dispose()
+
+
+def new_trial(client: TestClient, seed: int = 3) -> str:
+    response = client.get(f"/play?seed={seed}", follow_redirects=False)
+    assert response.status_code == 303, response.text
+    return response.headers["location"].rsplit("/", 1)[1]
+
+
+def call(client: TestClient, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """Run coroutine function ``fn`` on the app's event loop."""
+    return client.portal.call(functools.partial(fn, *args, **kwargs))
+
+
+def recv_until(ws, predicate: Callable[[dict], bool], limit: int = 5000) -> list[dict]:
+    """Messages received until (and including) the first one matching ``predicate``."""
+    seen = []
+    for _ in range(limit):
+        msg = json.loads(ws.receive_text())
+        seen.append(msg)
+        if predicate(msg):
+            return seen
+    raise AssertionError(f"no matching message in {limit}: last {seen[-3:]}")
+
+
+def send_input(ws, seq: int, inp: dict) -> None:
+    ws.send_text(json.dumps({"v": 1, "type": "input", "seq": seq, "input": inp}))
