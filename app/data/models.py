@@ -203,7 +203,7 @@ class AutonomyChange(Base):
     time: Mapped[float] = mapped_column(Float)
     robot: Mapped[str] = mapped_column(String(16))
     level: Mapped[float | None] = mapped_column(Float, nullable=True)
-    repair: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
+    repair: Mapped[list[Any] | None] = mapped_column(JSON(none_as_null=True), nullable=True)
     source: Mapped[str] = mapped_column(String(16), default="controller")  # initial | controller
 
 

@@ -1,0 +1,46 @@
+"""The database: migrations create exactly the models' schema; SQLite runs in WAL mode."""
+
+from __future__ import annotations
+
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import inspect, text
+
+from app.cli import main
+from app.data.db import current_revision, make_engine, upgrade
+from app.data.models import TRANSITIONS, TrialStatus, metadata
+
+
+def test_migrations_match_the_models(tmp_path):
+    url = f"sqlite:///{tmp_path / 'schema.sqlite'}"
+    upgrade(url)
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            diff = compare_metadata(MigrationContext.configure(conn), metadata)
+            assert diff == []
+            tables = set(inspect(conn).get_table_names())
+            assert {
+                "participant_sessions", "trials", "trial_inputs", "relational_events",
+                "game_events", "outcomes", "autonomy_changes", "trust_windows",
+                "trial_transitions",
+            } <= tables  # fmt: skip
+            assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+            assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+    finally:
+        engine.dispose()
+
+
+def test_db_upgrade_command(tmp_path, capsys):
+    url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
+    assert main(["db", "upgrade", "--db", url]) == 0
+    assert "0001" in capsys.readouterr().out
+    assert current_revision(url) == "0001"
+    assert main(["db", "upgrade", "--db", url]) == 0  # idempotent
+
+
+def test_status_transitions_are_closed():
+    for status in TrialStatus:
+        assert status in TRANSITIONS
+    for final in (TrialStatus.ENDED, TrialStatus.INVALID, TrialStatus.INTERRUPTED):
+        assert TRANSITIONS[final] == frozenset()
