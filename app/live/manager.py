@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import secrets
 from collections import defaultdict
@@ -175,6 +176,7 @@ class LiveManager:
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's
         self.clocks: dict[float, TickClock] = {}
         self._sweeper: asyncio.Task[None] | None = None
+        self._gc_task: asyncio.Task[None] | None = None
         self._demo_lock = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -184,12 +186,17 @@ class LiveManager:
         self.writer.start()
         self.recover()
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")
+        if self.live.gc_tuning:
+            self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
 
     async def stop(self) -> None:
-        if self._sweeper is not None:
-            self._sweeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sweeper
+        for task in (self._sweeper, self._gc_task):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        if self.live.gc_tuning:
+            gc.unfreeze()
         for clock in self.clocks.values():
             await clock.stop()
         await self.writer.flush()
@@ -418,6 +425,27 @@ class LiveManager:
                         del self.rooms[token]
                 elif room.failed and not room.connections:
                     del self.rooms[token]
+
+    async def _gc(self) -> None:
+        """Keep the cyclic garbage collector out of the ticks.
+
+        Per tick the rooms make much short-lived, acyclic garbage (views, patches), freed by
+        reference counting; the cyclic collector's full passes over every live game's state
+        would stall the loop for tens of ms. So: collect the young generations rarely, and
+        every ``gc_freeze_interval`` seconds move the survivors (the games' long-lived state) to
+        the permanent generation, which passes skip. When no trial is running, unfreeze and
+        collect everything, so the cycles of finished trials are reclaimed.
+        """
+        gc.set_threshold(20_000, 50, 1000)
+        gc.freeze()
+        while True:
+            await asyncio.sleep(self.live.gc_freeze_interval)
+            if any(r.status is TrialStatus.RUNNING for r in self.rooms.values()):
+                gc.freeze()
+            else:
+                gc.unfreeze()
+                gc.collect()
+                gc.freeze()
 
     # -- recovery ------------------------------------------------------------------------------
     def recover(self) -> None:

@@ -36,9 +36,15 @@ class LiveSettings(BaseModel):
     )
     max_connections: int = Field(4, ge=1, description="open websockets per trial")
     checkpoint_ticks: int = Field(
-        1,
+        10,
         ge=1,
         description="a trial with nothing to log still records its tick this often (ticks)",
+    )
+    gc_tuning: bool = Field(
+        True, description="keep the cyclic garbage collector's long passes out of the ticks"
+    )
+    gc_freeze_interval: float = Field(
+        10.0, gt=0, description="seconds between moving long-lived objects out of GC passes"
     )
     ended_grace: float = Field(
         600.0, ge=0, description="wall seconds an ended trial's room stays in memory"

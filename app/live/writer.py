@@ -67,6 +67,13 @@ class WriteSet:
     def n_rows(self) -> int:
         return len(self.updates) + sum(len(r) for r in self.inserts.values())
 
+    def merge(self, other: WriteSet) -> None:
+        for table, rows in other.inserts.items():
+            self.inserts[table].extend(rows)
+        self.updates.extend(other.updates)
+        self.on_commit.extend(other.on_commit)
+        self.on_error.extend(other.on_error)
+
 
 def write_sets(engine: Engine, sets: list[WriteSet]) -> None:
     """Commit every row of ``sets`` in one transaction (blocking; any thread)."""
@@ -159,15 +166,19 @@ class Writer:
                 sets.append(self._queue.get_nowait())
             t0 = time.perf_counter()
             try:
-                await loop.run_in_executor(self._executor, write_sets, self.engine, sets)
+                wrote = any(ws.n_rows for ws in sets)
+                if wrote:
+                    await loop.run_in_executor(self._executor, write_sets, self.engine, sets)
+                # else: nothing to write; earlier sets are committed already (FIFO)
             except Exception as exc:
                 log.exception("database write of %d set(s) failed", len(sets))
                 for ws in sets:
                     for cb in ws.on_error:
                         _safe(cb, exc)
             else:
-                self.metrics.write_seconds.add(time.perf_counter() - t0)
-                self.metrics.batches_per_commit.add(len(sets))
+                if wrote:
+                    self.metrics.write_seconds.add(time.perf_counter() - t0)
+                    self.metrics.batches_per_commit.add(len(sets))
                 for ws in sets:
                     for cb in ws.on_commit:
                         _safe(cb)
