@@ -1,4 +1,4 @@
-"""Browser fixtures: one headless Debian chromium per test session (never a downloaded one)."""
+"""Browser fixtures: one headless Debian chromium for tests/browser (never a downloaded one)."""
 
 from __future__ import annotations
 
@@ -30,8 +30,10 @@ def chromium_path() -> str:
     return path
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser():
+    # Package scope, not session: Playwright's sync API keeps an asyncio loop running while it
+    # is open, and later tests (tests/live) call asyncio.run().
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
