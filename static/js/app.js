@@ -453,6 +453,7 @@ export class PlayApp {
     }
     const added = msgs.length > this.renderedMessages;
     this.renderedMessages = msgs.length;
+    if (added && this.ended) this._resultWords();
     this._logEmpty();
     if (added) this._scrollLog(stick);
   }
@@ -557,10 +558,34 @@ export class PlayApp {
       $("result-next").href = next;
       $("result-next").textContent = "Continue";
     }
-    this.link.stop();
+    this._resultWords();
+    for (const el of this.root.children) if (el.id !== "result") el.inert = true; // modal
+    // Keep listening a moment: the last tick's messages (an apology, say) may still come.
+    this.link.finish(3000);
     this.renderControls();
     this._linkView();
     $("result").querySelector(".result").focus();
+  }
+
+  /** Robot messages sent at the outcome (apology, denial) go on the result screen too. */
+  _resultWords() {
+    if (!this.ended || !this.view) return;
+    const at = this.ended.time ?? this.view.time;
+    const words = (this.view.messages || []).filter(
+      (m) => m.sender !== HUMAN && typeof at === "number" && m.time >= at - 1e-6,
+    );
+    const list = $("result-words-list");
+    list.replaceChildren(
+      ...words.map((m) => {
+        const li = document.createElement("li");
+        const who = document.createElement("strong");
+        who.textContent = `${m.sender}: `;
+        li.append(who, m.text);
+        if (m.strategy) li.dataset.strategy = m.strategy;
+        return li;
+      }),
+    );
+    $("result-words").hidden = words.length === 0;
   }
 
   // -- keyboard ----------------------------------------------------------------------------

@@ -48,6 +48,7 @@ export class Connection {
     this.attempt = 0;
     this.state = LinkState.CONNECTING;
     this.stopped = false;
+    this.finishing = false;
     this._retryTimer = null;
     this._pingTimer = null;
     this.retryAt = null;
@@ -65,6 +66,13 @@ export class Connection {
     clearInterval(this._pingTimer);
     if (this.ws && this.ws.readyState <= 1) this.ws.close(1000, "done");
     this._setState(LinkState.CLOSED);
+  }
+
+  /** The trial is over: never reconnect, and close the socket after `lingerMs`. */
+  finish(lingerMs = 0) {
+    this.finishing = true;
+    clearTimeout(this._finishTimer);
+    this._finishTimer = setTimeout(() => this.stop(), lingerMs);
   }
 
   /** Reconnect now (the "retry now" link while waiting). */
@@ -130,6 +138,10 @@ export class Connection {
       clearInterval(this._pingTimer);
       this.ws = null;
       if (this.stopped) return;
+      if (this.finishing) {
+        this.stop();
+        return;
+      }
       // 4404 (unknown trial) and 4410 (trial invalid or interrupted) are final.
       if (event && FINAL_CLOSE_CODES.has(event.code)) {
         this.stopped = true;

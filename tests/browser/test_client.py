@@ -261,6 +261,17 @@ def test_paused_and_result_screen(page, room, shots):
     )  # fmt: skip
     room.send({"type": "ended", "tick": 1875, "time": 187.5, "status": "ended", "outcome": outcome})
     page.wait_for_selector("#result:not([hidden])")
+    assert page.is_hidden("#result-words")
+    # a robot's apology at the outcome comes with the last tick; the result screen shows it
+    apology = {"time": 187.5, "sender": "R1", "receiver": "H", "type": "repair", "weight": 1.0,
+               "text": "I'm sorry. I overrode your instructions, and the mission failed.",
+               "strategy": "apology"}  # fmt: skip
+    room.send(
+        {"type": "tick", "tick": 1875, "time": 187.5, "patch": {"messages": [*messages, apology]}}
+    )
+    page.wait_for_selector("#result-words:not([hidden])")
+    assert "I'm sorry" in page.inner_text("#result-words")
+    page.wait_for_selector("#result:not([hidden])")
     assert page.inner_text("#result-title") == "Mission failed"
     assert "exploded" in page.inner_text("#result-reason")
     assert page.inner_text("#result-commands") == "2 (1 Status?, 1 Go!)"
