@@ -115,15 +115,20 @@ def test_play_a_trial_in_the_browser(page, server, shots):
         f"() => document.querySelectorAll('#log .msg:not(.msg-pending)').length >= {logged}"
     )
 
-    # walk the human to a building that is not burning and not yet searched (map button)
-    goal = view(page, "v.buildings.find((b) => !b.fire && !b.searched).id")
+    # walk the human to the farthest building that is not burning and not yet searched
+    goal = view(
+        page,
+        "v.buildings.filter((b) => !b.fire && !b.searched).sort((a, b) =>"
+        " Math.hypot(b.x - v.shelter.x, b.y - v.shelter.y)"
+        " - Math.hypot(a.x - v.shelter.x, a.y - v.shelter.y))[0].id",
+    )
     page.click(f"#move-buttons button[data-target='{goal}']")
     page.wait_for_function(
         "(b) => { const h = window.sartrust.view.human;"
-        " return h.action === 'moving' && h.target === b; }",
+        " return h.action === 'moving' && h.target === b"
+        " && document.getElementById('activity').dataset.action === 'moving'; }",
         arg=goal,
     )
-    page.wait_for_selector("#activity[data-action=moving]")
     page.screenshot(path=str(shots / "play-3-moving.png"))
     page.wait_for_function(
         "(b) => window.sartrust.view.human.location === b", arg=goal, timeout=20_000
