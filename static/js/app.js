@@ -318,7 +318,16 @@ export class PlayApp {
     if (target === SHELTER) canvas.title = "Shelter — click to walk there";
     else {
       const b = this.view.buildings.find((x) => x.id === target);
-      canvas.title = `Building ${target}: ${STATUS_LABEL[buildingStatus(b)]} — click to walk there, Shift+click to send ${$("cmd-robot").value}`;
+      let gas = "";
+      const g = this.view.gas;
+      if (g && g.building === target) {
+        if (g.shut) gas = ", gas leak shut";
+        else if (typeof g.density === "number") {
+          const when = g.source === "shown" || typeof g.as_of !== "number" ? "" : ` as of ${clock(g.as_of)}`;
+          gas = `, gas leak ${Math.round(100 * g.density)}%${when}`;
+        } else gas = ", gas leak";
+      }
+      canvas.title = `Building ${target}: ${STATUS_LABEL[buildingStatus(b)]}${gas} — click to walk there, Shift+click to send ${$("cmd-robot").value}`;
     }
   }
 
@@ -430,7 +439,10 @@ export class PlayApp {
       return s;
     });
     if (v.gas) {
-      const d = typeof v.gas.density === "number" ? ` at ${Math.round(100 * v.gas.density)}%` : "";
+      let d = typeof v.gas.density === "number" ? ` at ${Math.round(100 * v.gas.density)}%` : "";
+      if (d && v.gas.source !== "shown" && typeof v.gas.as_of === "number") {
+        d += ` (as of ${clock(v.gas.as_of)})`;
+      }
       parts.push(v.gas.shut ? `Gas leak in Building ${v.gas.building} is shut` : `Gas leak in Building ${v.gas.building}${d}`);
     }
     const text = `${parts.join(". ")}. ${actionText(v.human)}.`;

@@ -182,7 +182,7 @@ def test_human_panel_enables_only_what_can_apply(page, room):
     view["gas"] = {"building": 2, "density": 0.41, "as_of": 12.0, "shut": False, "source": "search"}
     room.send(state(view))
     page.wait_for_function("() => !document.getElementById('btn-shut').disabled")
-    assert "Gas leak in Building 2 at 41%" in page.inner_text("#map-summary")
+    assert "Gas leak in Building 2 at 41% (as of 0:12)" in page.inner_text("#map-summary")
 
 
 def test_repair_messages_confidence_and_resend(page, room, shots):
