@@ -92,8 +92,9 @@ export class PlayApp {
         if (msg.time !== undefined) this.view.time = msg.time;
         this.map.tick(this.view, msg.time ?? this.view.time);
         if (this.paused) {
-          this.paused = false;
+          this.paused = false; // a tick means it runs again
           this._linkView();
+          this.renderControls();
         }
         this.render(false, msg.patch || {});
         if (this.view.outcome && !this.ended) this.showResult(this.view.outcome);
