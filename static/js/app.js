@@ -358,7 +358,8 @@ export class PlayApp {
     btn.type = "button";
     btn.className = "btn btn-move";
     btn.dataset.target = String(target);
-    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd>${key}</kbd>` : ""}`;
+    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
+    if (key) btn.setAttribute("aria-keyshortcuts", key);
     btn.children[1].textContent = label;
     btn.setAttribute("aria-label", `Walk to ${placeName(target)}`);
     btn.addEventListener("click", () => this.move(target));
@@ -524,7 +525,8 @@ export class PlayApp {
       btn.type = "button";
       btn.className = "btn btn-small btn-primary";
       btn.dataset.resend = JSON.stringify(again);
-      btn.innerHTML = `Resend: ${again.robot} → Building ${again.building} <kbd>Y</kbd>`;
+      btn.innerHTML = `Resend: ${again.robot} → Building ${again.building} <kbd aria-hidden="true">Y</kbd>`;
+      btn.setAttribute("aria-keyshortcuts", "Y");
       li.append(btn);
       this.lastResend = { ...again, time: m.time };
     }

@@ -115,6 +115,9 @@ def test_state_then_ticks_render_the_view(page, room, shots):
     assert page.is_disabled("#btn-treat")
     assert page.is_disabled("#move-buttons [data-target='shelter']")
     assert page.is_enabled("#move-buttons [data-target='2']")
+    # accessible names: the key hints are not part of them
+    for name in ("Status?", "Go!", "Search & assess", "Treat", "Walk to Building 2"):
+        assert page.get_by_role("button", name=name, exact=True).count() == 1, name
     # a tick patches only what changed
     room.send({"type": "tick", "tick": 15, "time": 1.5, "patch": {"time_left": 298.5}})
     page.wait_for_function("() => document.getElementById('time-left').textContent === '4:59'")
