@@ -169,7 +169,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
         exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
         spy = subprocess.Popen(
-            [exe, "record", "--pid", str(server.proc.pid), "--rate", "200", "--format", "raw",
+            [exe, "record", "--pid", str(server.proc.pid), "--rate", "200", "--format", "raw", "--threads", "--gil",
              "--duration", str(int(args.warmup + args.seconds)), "-o", f"{args.profile}.{n}.txt",
              "--nonblocking"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -99,7 +99,15 @@ def run(args: argparse.Namespace) -> int:
     from app.web.main import create_app
 
     app = create_app(settings)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, ws="auto")
+    # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
+    uvicorn.run(
+        app,
+        host=args.host,
+        port=args.port,
+        log_level=args.log_level,
+        ws="auto",
+        ws_per_message_deflate=False,
+    )
     return 0
 
 
