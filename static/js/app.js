@@ -468,6 +468,7 @@ export class PlayApp {
     const added = msgs.length > this.renderedMessages;
     this.renderedMessages = msgs.length;
     if (added && this.ended) this._resultWords();
+    this._typing();
     this._logEmpty();
     if (added) this._scrollLog(stick);
   }
@@ -531,6 +532,29 @@ export class PlayApp {
       this.lastResend = { ...again, time: m.time };
     }
     return li;
+  }
+
+  /** "R1 is answering…" while a command to a robot has no reply yet (they reply after ~1 s). */
+  _typing() {
+    const log = $("log");
+    for (const el of log.querySelectorAll(".typing")) el.remove();
+    if (this.ended || !this.view) return;
+    const last = {};
+    for (const m of this.view.messages || []) {
+      if (m.sender === HUMAN && (m.type === "inquire" || m.type === "instruct")) {
+        last[m.receiver] = "asked";
+      } else if (m.receiver === HUMAN) last[m.sender] = "answered";
+    }
+    for (const [robot, st] of Object.entries(last)) {
+      if (st !== "asked") continue;
+      const li = document.createElement("li");
+      li.className = "typing";
+      li.dataset.robot = robot;
+      li.setAttribute("aria-hidden", "true");
+      li.innerHTML = `<span class="who who-r"></span> <span class="dots"><i></i><i></i><i></i></span>`;
+      li.firstChild.textContent = robot;
+      log.append(li);
+    }
   }
 
   _logEmpty() {

@@ -396,3 +396,18 @@ def test_an_unknown_trial_is_final_no_reconnect(page, room):
     assert page.inner_text("#map-overlay-text") == "No such trial."
     page.wait_for_timeout(1500)  # longer than the first backoff
     assert len(room.sockets) == 1
+
+
+def test_a_robot_is_answering_until_its_reply_arrives(page, room):
+    ask = {"time": 2.0, "sender": "H", "receiver": "R2", "type": "inquire", "weight": 1.0,
+           "text": "Status?", "strategy": None}  # fmt: skip
+    reply = {"time": 3.0, "sender": "R2", "receiver": "H", "type": "report", "weight": 1.0,
+             "text": "I'm waiting at the shelter.", "strategy": None, "data": {"task": "wait"}}  # fmt: skip
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+    room.send({"type": "tick", "tick": 20, "time": 2.0, "patch": {"messages": [ask]}})
+    page.wait_for_selector("#log .typing[data-robot=R2]")
+    assert page.locator("#log .typing").count() == 1
+    room.send({"type": "tick", "tick": 30, "time": 3.0, "patch": {"messages": [ask, reply]}})
+    page.wait_for_selector("#log .typing", state="detached")
+    assert page.locator("#log .msg").count() == 2
