@@ -312,15 +312,14 @@ export class MapView {
     ctx.lineTo(left + side * 1.08, top + side * 0.32);
     ctx.closePath();
     ctx.fill();
-    ctx.fillStyle = "#fff";
+    // caption under the house (above it at the map's bottom edge): members often stand inside
     ctx.textAlign = "center";
-    ctx.textBaseline = "middle";
-    ctx.font = this._font(Math.max(10, side * 0.2));
-    ctx.fillText("Shelter", left + side / 2, top + side * 0.58);
-    if (delivered > 0) {
-      ctx.font = this._font(Math.max(9, side * 0.17), 500);
-      ctx.fillText(`+${delivered} safe`, left + side / 2, top + side * 0.84);
-    }
+    ctx.font = this._font(Math.max(10, side * 0.2), 700);
+    const below = top + side + 3 + Math.max(10, side * 0.2) < this.size - 2;
+    ctx.textBaseline = below ? "top" : "bottom";
+    ctx.fillStyle = COLORS.shelter;
+    const caption = delivered > 0 ? `Shelter · ${delivered} safe` : "Shelter";
+    ctx.fillText(caption, left + side / 2, below ? top + side + 3 : top - side * 0.06 - 2);
     if (this.hover === SHELTER) this._outline(left, top, side, "#0b1320", []);
   }
 
