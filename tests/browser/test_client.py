@@ -411,3 +411,26 @@ def test_a_robot_is_answering_until_its_reply_arrives(page, room):
     room.send({"type": "tick", "tick": 30, "time": 3.0, "patch": {"messages": [ask, reply]}})
     page.wait_for_selector("#log .typing", state="detached")
     assert page.locator("#log .msg").count() == 2
+
+
+@pytest.mark.parametrize("size", [(390, 844), (1024, 700), (1920, 1080)])
+def test_layout_fits_the_screen(browser, size, shots):
+    width, height = size
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    try:
+        room = FakeRoom()
+        open_page(page, room)
+        page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
+        room.send(state(make_view()))
+        page.wait_for_selector("#link-state[data-state=open]")
+        page.keyboard.press("b")  # next building in the command panel
+        assert page.input_value("#cmd-building") == "2"
+        page.screenshot(path=str(shots / f"client-{width}.png"), full_page=True)
+        overflow = page.evaluate("document.scrollingElement.scrollWidth - window.innerWidth")
+        assert overflow <= 0, f"{overflow}px of horizontal scrolling at {width}px"
+        box = page.locator("#map").bounding_box()
+        assert box["width"] >= min(300, width - 40)
+        assert box["x"] >= 0 and box["x"] + box["width"] <= width
+    finally:
+        context.close()
