@@ -24,6 +24,7 @@ import contextlib
 import gc
 import logging
 import secrets
+import sys
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
@@ -183,6 +184,9 @@ class LiveManager:
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
+        if self.live.switch_interval is not None:
+            # the writer thread gets the GIL back within this after each driver call
+            sys.setswitchinterval(self.live.switch_interval)
         self.writer.start()
         self.recover()
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")

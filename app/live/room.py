@@ -49,6 +49,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 _dumps = json.JSONEncoder(separators=(",", ":"), ensure_ascii=False).encode
+MESSAGES = "messages"
+_ABSENT = object()
 
 #: close codes
 CLOSE_UNKNOWN = 4404
@@ -166,6 +168,7 @@ class TrialRoom:
         self.outcome: dict[str, Any] | None = None
         self._windows: list[dict[str, Any]] = []
         self._paused_seconds = 0.0
+        self._msg_cache: tuple[int, str, Any] = (0, "[]", None)
         self._last_checkpoint = game.tick
         view = game.human_view()
         self.view = view  # after the last step
@@ -368,9 +371,9 @@ class TrialRoom:
             )
         self._stage_windows(batch, k)
         view = self.game.human_view()
-        patch = p.diff_view(self.view, view)
+        patch = self._diff(self.view, view)
         self.view = view
-        tick_text = _dumps({"v": 1, "type": "tick", "tick": k, "time": t, "patch": patch})
+        tick_text = self._tick_text(k, t, patch)
         if (
             ended
             or pending
@@ -395,6 +398,54 @@ class TrialRoom:
 
         batch.on_commit.append(committed)
         batch.on_error.append(self.fail)
+
+    # The view's message log only grows (the engine appends; old entries never change), and
+    # it is by far its largest part: compare it by length and last entry, and encode only the
+    # new entries, splicing them onto the cached JSON of the old ones. The patch and the text
+    # are exactly what diff_view and json would give (tests rebuild human_view from them).
+    def _diff(self, old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+        patch: dict[str, Any] = {}
+        fresh = 0  # keys of new that old lacks
+        for k, v in new.items():
+            if k not in old:
+                fresh += 1
+                patch[k] = v
+            elif k == MESSAGES:
+                ov = old[k]
+                if not (
+                    type(ov) is list
+                    and type(v) is list
+                    and len(ov) == len(v)
+                    and (not v or ov[-1] == v[-1])
+                ):
+                    patch[k] = v
+            elif old[k] != v:
+                patch[k] = v
+        if len(old) + fresh != len(new):  # some key of old is gone: the client must drop it
+            for k in old.keys() - new.keys():
+                patch[k] = None
+        return patch
+
+    def _messages_json(self, messages: list[Any]) -> str:
+        n, text, last = self._msg_cache
+        if 0 < n <= len(messages) and messages[n - 1] == last:
+            if n < len(messages):
+                text = text[:-1] + "," + _dumps(messages[n:])[1:]
+        else:
+            text = _dumps(messages)
+        self._msg_cache = (len(messages), text, messages[-1] if messages else None)
+        return text
+
+    def _tick_text(self, k: int, t: float, patch: dict[str, Any]) -> str:
+        if MESSAGES not in patch:
+            return _dumps({"v": 1, "type": "tick", "tick": k, "time": t, "patch": patch})
+        messages = patch.pop(MESSAGES, _ABSENT)
+        body = _dumps(patch)
+        if messages is not _ABSENT:
+            patch[MESSAGES] = messages
+            mj = self._messages_json(messages) if isinstance(messages, list) else _dumps(messages)
+            body = body[:-1] + ("," if len(body) > 2 else "") + '"messages":' + mj + "}"
+        return f'{{"v":1,"type":"tick","tick":{_dumps(k)},"time":{_dumps(t)},"patch":{body}}}'
 
     def _stage_rows(
         self, batch: WriteSet, pending: list[Pending], result: StepResult

@@ -46,6 +46,11 @@ class LiveSettings(BaseModel):
     gc_freeze_interval: float = Field(
         10.0, gt=0, description="seconds between moving long-lived objects out of GC passes"
     )
+    switch_interval: float | None = Field(
+        0.001,
+        gt=0,
+        description="sys.setswitchinterval for the server process (s); None keeps Python's 5 ms",
+    )
     ended_grace: float = Field(
         600.0, ge=0, description="wall seconds an ended trial's room stays in memory"
     )
