@@ -77,7 +77,7 @@ export class Connection {
 
   /** Reconnect now (the "retry now" link while waiting). */
   retryNow() {
-    if (this.stopped || this.state === LinkState.OPEN) return;
+    if (this.stopped || this.ws) return; // open, or an attempt is under way
     clearTimeout(this._retryTimer);
     this._open();
   }
@@ -104,6 +104,11 @@ export class Connection {
       attempt: this.attempt,
       connecting: true,
     });
+    if (this.ws) {
+      const old = this.ws;
+      this.ws = null; // its handlers ignore it from now on
+      old.close();
+    }
     let ws;
     try {
       ws = new this.WebSocketImpl(this.url);
