@@ -16,6 +16,7 @@ import {
   clock,
   commandCount,
   humanAbilities,
+  messageBuilding,
   messageConfidence,
   placeName,
   resendTarget,
@@ -253,6 +254,14 @@ export class PlayApp {
       this.map.selected = Number($("cmd-building").value);
     });
     $("retry-now").addEventListener("click", () => this.link.retryNow());
+    // hovering a message points at the building it is about
+    $("log").addEventListener("mouseover", (e) => {
+      const li = e.target.closest("li[data-building]");
+      this.map.pointed = li ? Number(li.dataset.building) : null;
+    });
+    $("log").addEventListener("mouseleave", () => {
+      this.map.pointed = null;
+    });
     $("log").addEventListener("click", (e) => {
       const btn = e.target.closest("button[data-resend]");
       if (!btn) return;
@@ -480,6 +489,8 @@ export class PlayApp {
     if (m.strategy) li.classList.add("msg-repair", `repair-${m.strategy}`);
     li.dataset.type = m.type;
     li.dataset.index = String(index);
+    const about = messageBuilding(m);
+    if (about !== null) li.dataset.building = String(about);
     const meta = document.createElement("div");
     meta.className = "msg-meta";
     const who = (name, cls) => {

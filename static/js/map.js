@@ -139,6 +139,7 @@ export class MapView {
     this.clock = new GameClock();
     this.motion = new Motion();
     this.selected = null; // building chosen in the command panel (Go!)
+    this.pointed = null; // building the hovered message is about
     this.hover = null;
     this.size = 0;
     this.dpr = 1;
@@ -350,6 +351,7 @@ export class MapView {
     ctx.fillText(`B${b.id}`, left + 3, top + 3);
     if (hasGas) this._gasTag(b, gas, left, top, s);
     if (this.selected === b.id) this._outline(left, top, s, COLORS.select, [5, 3], 2.5, 4);
+    if (this.pointed === b.id) this._outline(left, top, s, COLORS.human, [], 3.5, 7);
     if (this.hover === b.id) this._outline(left, top, s, "#0b1320", [], 2, 2);
   }
 

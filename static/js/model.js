@@ -159,3 +159,13 @@ export function resendTarget(view, index) {
   }
   return null;
 }
+
+/** The building a message is about (its data, else the first "Building N" in its text). */
+export function messageBuilding(m) {
+  const d = m.data || {};
+  for (const key of ["building", "gas_building"]) {
+    if (typeof d[key] === "number") return d[key];
+  }
+  const match = /Building (\d+)/.exec(m.text || "");
+  return match ? Number(match[1]) : null;
+}

@@ -214,7 +214,12 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
     conf = page.locator("#log .repair-convey_uncertainty")
     assert conf.locator("meter").get_attribute("value") == "75"
     assert "(Confidence" not in conf.locator(".msg-text").inner_text()
+    # hovering a message points at its building on the map: the gas building here
+    page.hover("#log .repair-seek_confirmation .msg-text")
+    assert page.evaluate("window.sartrust.map.pointed") == 4
     page.screenshot(path=str(shots / "client-log.png"))
+    page.hover("#log .msg-refuse .msg-text")
+    assert page.evaluate("window.sartrust.map.pointed") == 1
     page.click("#log button[data-resend]")
     page.keyboard.press("y")  # the same, from the keyboard
     sent = [m["input"] for m in wait_inputs(page, room, 2)]
