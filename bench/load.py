@@ -162,6 +162,9 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     extra = ["--time-scale", str(args.time_scale)]
     server = ServerProcess(f"sqlite:///{tmp / 'bench.sqlite'}", tmp / "server.log", *extra, env=env)
     server.start()
+    if args.nice is not None:  # server, clients (this process) and the reference alike
+        os.setpriority(os.PRIO_PROCESS, server.proc.pid, args.nice)
+        os.setpriority(os.PRIO_PROCESS, 0, args.nice)
     spy = None
     if args.profile:
         import shutil
@@ -226,6 +229,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time-scale", type=float, default=1.0)
     parser.add_argument("--synchronous", default="FULL", choices=("FULL", "NORMAL"))
     parser.add_argument("--checkpoint-ticks", type=int, default=10)
+    parser.add_argument(
+        "--nice",
+        type=int,
+        default=None,
+        help="run server, clients and reference at this niceness (e.g. -10 on a shared machine)",
+    )
     parser.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
     parser.add_argument("--profile", default=None, help="write a cProfile of the server here")
     parser.add_argument("--json", action="store_true", help="print raw results as JSON lines")

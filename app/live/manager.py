@@ -25,6 +25,7 @@ import gc
 import logging
 import secrets
 import sys
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
@@ -125,24 +126,24 @@ class TickClock:
             self.task = None
 
     async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
+        clock = time.monotonic  # not loop.time(): uvloop's is cached per iteration, in ms
         metrics = self.manager.metrics
         step = self.period / self.phases
-        scheduled = loop.time()
+        scheduled = clock()
         i = 0
         while True:
-            delay = scheduled - loop.time()
+            delay = scheduled - clock()
             if delay > 0:
                 await asyncio.sleep(delay)
             rooms = self.slots[i]
             if rooms:
-                start = loop.time()
+                start = clock()
                 batch = WriteSet()
                 lateness = metrics.tick_lateness
                 for room in list(rooms.values()):
                     if room.status is not TrialStatus.RUNNING or room.failed:
                         continue
-                    now = loop.time()
+                    now = clock()
                     lateness.add(now - scheduled)
                     try:
                         room.step(batch, now)
@@ -151,10 +152,10 @@ class TickClock:
                         room.fail(exc)
                 if batch:
                     self.manager.writer.submit(batch)
-                metrics.step_seconds.add(loop.time() - start)
+                metrics.step_seconds.add(clock() - start)
             i = (i + 1) % self.phases
             scheduled += step
-            behind = loop.time() - scheduled
+            behind = clock() - scheduled
             if behind > self.period:  # more than a whole period behind: give missed ticks up
                 skipped = int(behind // step)
                 metrics.skipped_ticks += skipped
@@ -209,9 +210,10 @@ class LiveManager:
         await asyncio.sleep(0)  # let the senders close their sockets
         await self.writer.stop()
 
-    def loop_time(self) -> float:
-        loop = self._loop or asyncio.get_event_loop_policy().get_event_loop()
-        return loop.time()
+    @staticmethod
+    def loop_time() -> float:
+        """Wall time for the live server's timing (monotonic, ns resolution)."""
+        return time.monotonic()
 
     # -- lookups ----------------------------------------------------------------------------
     def room(self, token: str) -> TrialRoom | None:

@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
@@ -94,7 +95,6 @@ class Connection:
             self._outbox.put_nowait((None, None))
 
     async def run_sender(self) -> None:
-        loop = asyncio.get_running_loop()
         ws = self.websocket
         try:
             while True:
@@ -103,7 +103,7 @@ class Connection:
                     break
                 await ws.send_text(text)
                 if tick_start is not None:
-                    self.metrics.ack_latency.add(loop.time() - tick_start)
+                    self.metrics.ack_latency.add(time.monotonic() - tick_start)
         except Exception:
             self.closed = True
             return
