@@ -167,13 +167,20 @@ class LiveManager:
     """Every live trial of this server process."""
 
     def __init__(
-        self, *, engine: Engine, live: LiveSettings, metrics: LiveMetrics | None = None
+        self,
+        *,
+        engine: Engine,
+        live: LiveSettings,
+        metrics: LiveMetrics | None = None,
+        sqlite_synchronous: str = "FULL",
     ) -> None:
         self.engine = engine
         self.live = live
         self.metrics = metrics or LiveMetrics()
         self.sessions = session_factory(engine)
-        self.writer = Writer(engine, self.metrics)
+        self.writer = Writer(
+            engine, self.metrics, mode=live.writer, sqlite_synchronous=sqlite_synchronous
+        )
         self.rooms: dict[str, TrialRoom] = {}
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's
         self.clocks: dict[float, TickClock] = {}

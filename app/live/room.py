@@ -69,7 +69,7 @@ class IllegalTransition(RuntimeError):
 class Connection:
     """One open websocket of a room, with an outbox drained by its own sender task."""
 
-    MAX_BACKLOG = 512
+    MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
 
     def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
         self.websocket = websocket

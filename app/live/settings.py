@@ -51,6 +51,11 @@ class LiveSettings(BaseModel):
         gt=0,
         description="sys.setswitchinterval for the server process (s); None keeps Python's 5 ms",
     )
+    writer: Literal["process", "thread"] = Field(
+        "process",
+        description="where the database writes run: a child process (own core, own GIL) or "
+        "a thread of the server",
+    )
     ended_grace: float = Field(
         600.0, ge=0, description="wall seconds an ended trial's room stays in memory"
     )

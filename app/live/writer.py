@@ -75,34 +75,79 @@ class WriteSet:
         self.on_error.extend(other.on_error)
 
 
+Payload = tuple[list[tuple[str, list[dict[str, Any]]]], list[tuple[str, int, dict[str, Any]]]]
+
+
+def to_payload(sets: list[WriteSet]) -> Payload:
+    """The rows of ``sets`` by table name (picklable, for the writer process)."""
+    inserts: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    updates: list[tuple[str, int, dict[str, Any]]] = []
+    for ws in sets:
+        for table, rows in ws.inserts.items():
+            if rows:
+                inserts[table.name].extend(rows)
+        updates.extend((table.name, row_id, values) for table, row_id, values in ws.updates)
+    return list(inserts.items()), updates
+
+
 def write_sets(engine: Engine, sets: list[WriteSet]) -> None:
-    """Commit every row of ``sets`` in one transaction (blocking; any thread).
+    """Commit every row of ``sets`` in one transaction (blocking; any thread)."""
+    write_payload(engine, to_payload(sets))
+
+
+def write_payload(engine: Engine, payload: Payload) -> None:
+    """Commit a payload's rows in one transaction.
 
     Rows are written as multi-row ``INSERT ... VALUES (...), (...)`` statements and, on SQLite,
     same-shaped updates as one ``UPDATE ... CASE`` statement: a handful of driver calls per
-    transaction instead of one per row. That matters because the driver releases the GIL around
-    every statement: with the event loop busy, each release costs the writer thread up to a
-    switch interval (5 ms) to get it back, so per-row statements made a 500-row commit take
-    seconds (measured with bench/load.py).
+    transaction instead of one per row. That matters in a thread: the driver releases the GIL
+    around every statement, and with the event loop busy each release costs the writer up to a
+    switch interval to get it back (per-row statements made a 500-row commit take seconds).
     """
-    inserts: dict[Table, list[dict[str, Any]]] = defaultdict(list)
+    tables = models.metadata.tables
+    insert_rows = {tables[name]: rows for name, rows in payload[0]}
     updates: dict[tuple[Table, tuple[str, ...]], list[tuple[int, dict[str, Any]]]] = defaultdict(
         list
     )
-    for ws in sets:
-        for table, rows in ws.inserts.items():
-            inserts[table].extend(rows)
-        for table, row_id, values in ws.updates:
-            updates[(table, tuple(sorted(values)))].append((row_id, values))
+    for name, row_id, values in payload[1]:
+        updates[(tables[name], tuple(sorted(values)))].append((row_id, values))
     with engine.begin() as conn:
-        ordered = [t for t in TABLE_ORDER if t in inserts]
-        ordered += [t for t in inserts if t not in TABLE_ORDER]
+        ordered = [t for t in TABLE_ORDER if t in insert_rows]
+        ordered += [t for t in insert_rows if t not in TABLE_ORDER]
         for table in ordered:
-            rows = inserts[table]
-            if rows:
-                _insert_many(conn, table, rows)
+            _insert_many(conn, table, insert_rows[table])
         for (table, keys), rows in updates.items():
             _update_many(conn, table, keys, rows)
+
+
+def _writer_process(url: str, synchronous: str, conn: Any) -> None:
+    """Body of the writer process: commit each payload received, answer None or the error."""
+    import signal
+
+    from app.data.db import make_engine
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: the parent stops us
+    engine = make_engine(url, sqlite_synchronous=synchronous)
+    try:
+        while True:
+            try:
+                payload = conn.recv()
+            except (EOFError, OSError):  # the server is gone
+                break
+            if payload is None:
+                break
+            try:
+                write_payload(engine, payload)
+            except Exception as exc:
+                conn.send(f"{type(exc).__name__}: {exc}")
+            else:
+                conn.send(None)
+    finally:
+        engine.dispose()
+
+
+class WriterProcessError(RuntimeError):
+    """The writer process refused a transaction (or died)."""
 
 
 _PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
@@ -180,11 +225,30 @@ def _update_many(
 
 
 class Writer:
-    """Serialises all live writes through one thread with group commit."""
+    """Serialises all live writes with group commit, in a thread or a separate process.
 
-    def __init__(self, engine: Engine, metrics: LiveMetrics | None = None) -> None:
+    ``mode="process"`` (the server's default) runs the SQL in a child process fed through a
+    pipe, so the database work runs on another core and never competes with the tick loop for
+    the GIL; the thread only ships the rows and waits. ``mode="thread"`` does the SQL in the
+    thread itself. Either way the callbacks run on the loop after the commit.
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        metrics: LiveMetrics | None = None,
+        *,
+        mode: str = "thread",
+        sqlite_synchronous: str = "FULL",
+    ) -> None:
+        if mode not in ("thread", "process"):
+            raise ValueError(f"writer mode must be 'thread' or 'process', not {mode!r}")
         self.engine = engine
         self.metrics = metrics or LiveMetrics()
+        self.mode = mode
+        self.sqlite_synchronous = sqlite_synchronous
+        self._proc: Any = None
+        self._pipe: Any = None
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-db")
         self._queue: asyncio.Queue[WriteSet] | None = None
         self._task: asyncio.Task[None] | None = None
@@ -192,6 +256,20 @@ class Writer:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
+        if self.mode == "process":
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("spawn")
+            self._pipe, child = ctx.Pipe()
+            url = self.engine.url.render_as_string(hide_password=False)
+            self._proc = ctx.Process(
+                target=_writer_process,
+                args=(url, self.sqlite_synchronous, child),
+                name="sartrust-writer",
+                daemon=True,
+            )
+            self._proc.start()
+            child.close()
         self._queue = asyncio.Queue()
         self._idle = asyncio.Event()
         self._idle.set()
@@ -205,6 +283,28 @@ class Writer:
                 await self._task
             self._task = None
         self._executor.shutdown(wait=True)
+        if self._proc is not None:
+            with contextlib.suppress(Exception):
+                self._pipe.send(None)
+            self._proc.join(10)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(5)
+            self._pipe.close()
+            self._proc = None
+
+    def _commit(self, sets: list[WriteSet]) -> None:
+        """One transaction for ``sets`` (in the executor thread)."""
+        if self._proc is None:
+            write_sets(self.engine, sets)
+            return
+        try:
+            self._pipe.send(to_payload(sets))
+            reply = self._pipe.recv()
+        except (EOFError, OSError) as exc:
+            raise WriterProcessError(f"the writer process is gone ({exc})") from None
+        if reply is not None:
+            raise WriterProcessError(reply)
 
     # -- use -------------------------------------------------------------------------------
     def submit(self, ws: WriteSet) -> None:
@@ -243,7 +343,7 @@ class Writer:
             try:
                 wrote = any(ws.n_rows for ws in sets)
                 if wrote:
-                    await loop.run_in_executor(self._executor, write_sets, self.engine, sets)
+                    await loop.run_in_executor(self._executor, self._commit, sets)
                 # else: nothing to write; earlier sets are committed already (FIFO)
             except Exception as exc:
                 log.exception("database write of %d set(s) failed", len(sets))

@@ -28,7 +28,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if settings.migrate_on_start:
             upgrade(settings.database_url)
         engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
-        manager = LiveManager(engine=engine, live=settings.live)
+        manager = LiveManager(
+            engine=engine, live=settings.live, sqlite_synchronous=settings.sqlite_synchronous
+        )
         app.state.live = manager
         await manager.start()
         try:

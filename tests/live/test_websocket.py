@@ -71,8 +71,10 @@ def test_input_is_committed_with_its_events_before_the_ack(client, query):
             i=trial_id,
         ) == [(1, ack["tick"], "inquire", "participant", 1)]
         assert query(
-            "select tick, sender, receiver, type, text from relational_events where trial_id = :i",
+            "select tick, sender, receiver, type, text from relational_events"
+            " where trial_id = :i and tick <= :k",
             i=trial_id,
+            k=ack["tick"],
         ) == [(ack["tick"], "H", "R1", "inquire", "Status?")]
         # the reply comes a second of game time later, and changes the view
         msgs = recv_until(
