@@ -117,9 +117,12 @@ async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, ra
     reference = await asyncio.create_subprocess_exec(
         sys.executable, "-c", REFERENCE, str(seconds), stdout=asyncio.subprocess.PIPE
     )
+    writer = proc.children()  # the writer process
     c0, m0, t0 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
+    w0 = sum(sum(c.cpu_times()[:2]) for c in writer)
     await asyncio.sleep(seconds)
     c1, m1, t1 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
+    w1 = sum(sum(c.cpu_times()[:2]) for c in writer)
     ref = json.loads((await reference.communicate())[0])
     metrics = server.get("/api/metrics")
     stop.set()
@@ -137,6 +140,7 @@ async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, ra
         "rtt_p50_ms": round(1000 * statistics.median(rtts), 2) if rtts else None,
         "rtt_p99_ms": round(1000 * _pct(rtts, 99), 2) if rtts else None,
         "server_cpu_pct": round(100 * ((c1.user - c0.user) + (c1.system - c0.system)) / wall, 1),
+        "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
         "client_cpu_pct": round(100 * ((m1.user - m0.user) + (m1.system - m0.system)) / wall, 1),
         "inputs_sent": sent,
         "reference_p50_ms": round(ref["p50_ms"], 2),
@@ -243,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}")
     print(
         f"{'N':>5} {'lat p50':>8} {'lat p99':>8} {'ack p50':>8} {'ack p99':>8} "
-        f"{'rtt p99':>8} {'srv cpu':>8} {'cli cpu':>8} {'commit':>7} {'skip':>5} "
+        f"{'rtt p99':>8} {'srv cpu':>8} {'db cpu':>7} {'cli cpu':>8} {'commit':>7} {'skip':>5} "
         f"{'ref p99':>8} {'ratio':>6}  ok"
     )
     best = None
@@ -266,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         rtt99 = med(lambda r: r["rtt_p99_ms"])
         cpu = med(lambda r: r["server_cpu_pct"])
         ccpu = med(lambda r: r["client_cpu_pct"])
+        wcpu = med(lambda r: r["writer_cpu_pct"])
         commit = med(lambda r: r["write"]["p50_ms"])
         skip = med(lambda r: r["skipped_ticks"])
         ref99 = med(lambda r: r["reference_p99_ms"])
@@ -274,13 +279,16 @@ def main(argv: list[str] | None = None) -> int:
             best = n
         print(
             f"{n:>5} {lat50:>8.2f} {lat99:>8.2f} {ack50:>8.2f} {ack99:>8.2f} {rtt99:>8.1f} "
-            f"{cpu:>7.0f}% {ccpu:>7.0f}% {commit:>7.2f} {skip:>5.0f} {ref99:>8.2f} "
+            f"{cpu:>7.0f}% {wcpu:>6.0f}% {ccpu:>7.0f}% {commit:>7.2f} {skip:>5.0f} {ref99:>8.2f} "
             f"{lat99 / max(ref99, 0.01):>6.1f}  {'yes' if ok else 'no'}",
             flush=True,
         )
     print(f"largest N meeting p99 tick lateness and p99 ack latency < {GOAL_MS} ms: {best}")
     print("(times in ms; lat = tick lateness, ack = ack latency, both measured by the server;")
-    print(" rtt = client send -> ack received; cpu in % of one core; commit = p50 transaction;")
+    print(
+        " rtt = client send -> ack received; cpu in % of one core (srv = server process, db = its"
+        " writer process, cli = this client process); commit = p50 transaction;"
+    )
     print(" ref = p99 lateness of an idle asyncio 10 ms timer in another process, same moment;")
     print(" ratio = lat p99 / ref p99)")
     return 0
