@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.game.inputs import (
+    CONTROL_INPUTS,
+    HUMAN_INPUTS,
     REPAIR_STRATEGIES,
     Carry,
     Extinguish,
@@ -47,6 +49,7 @@ from app.trust.events import (
     RelationalEvent,
 )
 
+_INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _OBEY_STREAM = 10  # spawn key of the obey/refuse stream of the game seed
 
 # robot task kinds
@@ -57,6 +60,7 @@ SEARCH = "search"
 WAIT = "wait"
 INSTRUCTED = "instructed"
 TREAT = "treat"
+SEEK = "seek_confirmation"
 
 # agent activities
 IDLE = "idle"
@@ -161,6 +165,7 @@ class _Agent:
         "held",
         "location",
         "name",
+        "refusals",
         "refused_for",
         "repair",
         "seek_pending",
@@ -201,6 +206,7 @@ class _Agent:
         self.autonomy = 0.5
         self.repair: frozenset[str] = frozenset()
         self.refused_for: int | None = None
+        self.refusals = 0
         self.seek_pending: dict[int, int] = {}  # building -> last tick a resend is obeyed
         self.start = (x, y)
 
@@ -288,6 +294,10 @@ class Game:
         self.outcome: Outcome | None = None
         self.relational_log: list[RelationalEvent] = []
         self.message_log: list[Message] = []
+        self._message_views: list[dict] = []  # message_log as dicts, for the views
+        self._world_version = 0  # bumped at every completion: the buildings view is stale
+        self._buildings_version = -1
+        self._buildings_view: list[dict] = []
         self.game_log: list[GameEvent] = []
         self.input_log: list[tuple[int, Input]] = []
         self._pending_controls: list[GameEvent] = []
@@ -443,6 +453,10 @@ class Game:
         self.outcome = Outcome(success, reason, k, k / self._rate)
         self._gev.append(self._event(k, "outcome", None, self.outcome.to_dict()))
         self._next_due = math.inf
+        if not success:
+            for a in self._robot_agents:
+                if a.refusals:
+                    self._mistake(a, k, None)
 
     def _event(self, k: int, kind: str, actor: str | None, data: dict | None = None) -> GameEvent:
         return GameEvent(k, k / self._rate, kind, actor, data or {})
@@ -490,6 +504,10 @@ class Game:
 
     # -- inputs ----------------------------------------------------------------------------
     def _apply(self, inp: Input, k: int) -> None:
+        if not isinstance(inp, _INPUT_TYPES):
+            raise TypeError(
+                f"not a game input: {inp!r} (build inputs with app.game.inputs.parse_input)"
+            )
         h = self.human
         if isinstance(inp, SetAutonomy | SetRepair):
             if inp.robot not in self.robots:
@@ -589,8 +607,10 @@ class Game:
         target = a.held if a.held is not None else a.task_building
         idle = a.held is None and a.task in (None, WAIT)
         data: dict[str, Any] = {"building": b, "robot_target": target}
-        if idle or target == b:
-            decision = "comply"
+        if target == b and not idle:
+            decision = "comply"  # it is going there anyway; its own plan goes on
+        elif idle:
+            decision = "comply"  # nothing else to do: it goes, as if it had obeyed
         elif SEEK in a.repair and a.seek_pending.get(b, -1) >= k:
             decision = "obey_resend"
             del a.seek_pending[b]
@@ -601,7 +621,10 @@ class Game:
             decision = "obey" if u < alpha else "refuse"
         data["decision"] = decision
         self._gev.append(self._event(k, "instruction", robot, data))
-        if decision == "refuse":
+        if decision == "comply" and not idle:
+            reply = (COMPLY, "Sure, I am going there.", None, {})
+        elif decision == "refuse":
+            a.refusals += 1
             a.refused_for = target if isinstance(target, int) else None
             reply = self._refusal(a, k, b, target)
         else:
@@ -630,8 +653,10 @@ class Game:
         return (REFUSE, f"Sorry, but I have to prioritize going to {_place(target)}.", None, {})
 
     def _emit(self, event: RelationalEvent, text: str, strategy: str | None, data: dict) -> None:
+        message = Message(event, text, strategy, data)
         self._rel.append(event)
-        self._msgs.append(Message(event, text, strategy, data))
+        self._msgs.append(message)
+        self._message_views.append(message.to_dict())
 
     def _deliver(self, k: int, robot: str, reply: tuple) -> None:
         t = k / self._rate
@@ -722,6 +747,7 @@ class Game:
         """Whatever agent `a` had due now: an arrival, a delivery or a sub-task's end."""
         activity = a.activity
         a.due = math.inf
+        self._world_version += 1
         if activity in (MOVING, CARRYING):
             a.x, a.y = self._xy[a.dest]
             a.location, a.activity = a.dest, IDLE
@@ -845,23 +871,38 @@ class Game:
         else:
             self._start_work(a, k, kind, b)
 
-    def _mistake(self, a: _Agent, k: int, b: int) -> None:
+    def _mistake(self, a: _Agent, k: int, b: int | None) -> None:
+        """Apology / denial (SPEC §4) after an outcome that went wrong because of `a`'s choice.
+
+        Two such outcomes: `a` refused an instruction to keep its target `b` and then gave `b`
+        up (or found nothing to do there); or the trial failed after `a` refused the human at
+        least once (`b` is None).
+        """
         if "apology" in a.repair:
-            text = (
-                f"I'm sorry. I chose Building {b} over your instruction, and it was the wrong "
-                "decision: there was nothing left for me to do there."
-            )
             strategy = "apology"
+            if b is None:
+                text = "I'm sorry. I overrode your instructions, and the mission failed."
+            else:
+                text = (
+                    f"I'm sorry. I chose Building {b} over your instruction, and it was the "
+                    "wrong decision."
+                )
         elif "denial" in a.repair:
-            text = (
-                f"Building {b} no longer needed me when I arrived. The situation changed; my "
-                "decision was not at fault."
-            )
             strategy = "denial"
+            if b is None:
+                text = "The mission failed, but not because of my decisions."
+            else:
+                text = (
+                    f"I did not finish at Building {b}: the situation changed. My decision was "
+                    "not at fault."
+                )
         else:
             return
-        t = k / self._rate
-        self._emit(RelationalEvent(t, a.name, HUMAN, REPAIR), text, strategy, {"building": b})
+        if b is None:  # at the outcome: now, there is no later
+            self._emit(RelationalEvent(k / self._rate, a.name, HUMAN, REPAIR), text, strategy, {})
+        else:  # like a reply, so it never overtakes the refusal it is about
+            reply = (REPAIR, text, strategy, {"building": b})
+            self._replies.append((k + self._reply_ticks, a.name, reply))
 
     def _obey(self, a: _Agent, k: int, b: int) -> None:
         a.held = b
@@ -870,12 +911,20 @@ class Game:
         if self.gas_robot == a.name:
             self.gas_robot = None
             self._changed = True  # the other robot may have to take over the gas
+        if a.activity in (EXTINGUISH, SEARCH, SHUT) and a.work_building != b:
+            # obeying "regardless of its own mission": it drops the sub-task (progress is lost)
+            kind, where = a.work, a.work_building
+            del self._busy[(kind, where)]
+            a.activity, a.work, a.due = IDLE, None, math.inf
+            self._gev.append(
+                self._event(k, "subtask_abort", a.name, {"task": kind, "building": where})
+            )
         if a.activity in (IDLE, MOVING):
             if a.location == b:
                 self._robot_act(a, k)
             else:
                 self._start_move(a, k, b, self.settings.robot_speed)
-        # a robot in a sub-task or carrying goes once it has finished (see _complete)
+        # a robot carrying a victim delivers it first; one working at X goes on (see _complete)
 
     def _need(self, a: _Agent, k: int) -> float:
         """Seconds robot `a` needs to shut the leak: finish what it does, go, (extinguish,) shut."""
@@ -1002,9 +1051,11 @@ class Game:
             if a.location == target and a.activity == IDLE and kind != WAIT:
                 self._robot_act(a, k)
             return
-        a.task, a.task_building = kind, target
         if a.refused_for is not None and a.refused_for != target:
-            a.refused_for = None
+            # it refused the human to go to refused_for, and gives it up undone: a wrong call
+            wrong, a.refused_for = a.refused_for, None
+            self._mistake(a, k, wrong)
+        a.task, a.task_building = kind, target
         self._gev.append(self._event(k, "robot_plan", a.name, {"task": kind, "target": target}))
         if a.location == target:
             if kind != WAIT:
@@ -1050,8 +1101,7 @@ class Game:
             "remaining": round((a.due - k) / self._rate, 4),
         }
 
-    def human_view(self) -> dict:
-        """What the participant may see (schema: docs/engine.md "Human view")."""
+    def _build_buildings_view(self) -> list[dict]:
         buildings = []
         for b in self.scenario.buildings:
             searched = self.searched[b.id]
@@ -1076,6 +1126,18 @@ class Game:
                     "victims": victims,
                 }
             )
+        return buildings
+
+    def human_view(self) -> dict:
+        """What the participant may see (schema: docs/engine.md "Human view").
+
+        A fresh dict each call; the building and message entries inside are shared with later
+        views (rebuilt only when the world changes), so treat the view as read-only.
+        """
+        if self._buildings_version != self._world_version:
+            self._buildings_view = self._build_buildings_view()
+            self._buildings_version = self._world_version
+        buildings = list(self._buildings_view)
         h = self.human
         x, y = self.position(HUMAN)
         human = {
@@ -1105,7 +1167,7 @@ class Game:
             "gas": self._gas_view(),
             "positions": positions,
             "human": human,
-            "messages": [m.to_dict() for m in self.message_log],
+            "messages": list(self._message_views),  # shared entries: treat as read-only
             "last_rejected": self.last_rejected,
             "outcome": None if self.outcome is None else self.outcome.to_dict(),
         }
@@ -1156,9 +1218,6 @@ class Game:
             human_gas=view["gas"],
         )
         return view
-
-
-SEEK = "seek_confirmation"
 
 
 def _check_level(level: float) -> None:
