@@ -171,3 +171,34 @@ def test_sigkill_then_replace_interrupts_and_starts_a_clean_trial(tmp_path):
     )
     assert rows(db_url, "select seq from trial_inputs where trial_id = :i", i=new_id) == [(1,)]
     assert len(acks) == len(INPUTS)
+
+
+def test_client_reconnects_and_resends_what_was_not_acked(tmp_path):
+    db_url = f"sqlite:///{tmp_path / 'reconnect.sqlite'}"
+    server = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "5").start()
+    try:
+        token = server.new_trial(seed=2)
+
+        async def go():
+            client = await TrialClient.connect(f"{server.ws_base}/ws/trial/{token}")
+            first = await client.act({"kind": "inquire", "robot": "R1"})
+            seq = await client.send_input({"kind": "inquire", "robot": "R2"})
+            await client.ws.close()  # the connection drops, maybe before seq's ack
+            await client.reconnect()  # fresh state, then the unacked input is sent again
+            again = await client.wait_ack(seq)
+            await client.wait_for(lambda c: len(c.view["messages"]) >= 4, timeout=10)
+            await client.close()
+            return first, seq, again, client.view
+
+        first, seq, again, view = asyncio.run(go())
+        assert first["accepted"] and again["seq"] == seq and again["accepted"]
+        assert [m["type"] for m in view["messages"]].count("inquire") == 2
+    finally:
+        server.stop()
+    (trial_id,) = rows(db_url, "select id from trials where token = :t", t=token)[0]
+    assert rows(
+        db_url, "select seq from trial_inputs where trial_id = :i order by seq", i=trial_id
+    ) == [
+        (1,),
+        (2,),
+    ]
