@@ -257,19 +257,7 @@ class Writer:
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
         if self.mode == "process":
-            import multiprocessing
-
-            ctx = multiprocessing.get_context("spawn")
-            self._pipe, child = ctx.Pipe()
-            url = self.engine.url.render_as_string(hide_password=False)
-            self._proc = ctx.Process(
-                target=_writer_process,
-                args=(url, self.sqlite_synchronous, child),
-                name="sartrust-writer",
-                daemon=True,
-            )
-            self._proc.start()
-            child.close()
+            self._spawn()
         self._queue = asyncio.Queue()
         self._idle = asyncio.Event()
         self._idle.set()
@@ -293,6 +281,21 @@ class Writer:
             self._pipe.close()
             self._proc = None
 
+    def _spawn(self) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._pipe, child = ctx.Pipe()
+        url = self.engine.url.render_as_string(hide_password=False)
+        self._proc = ctx.Process(
+            target=_writer_process,
+            args=(url, self.sqlite_synchronous, child),
+            name="sartrust-writer",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+
     def _commit(self, sets: list[WriteSet]) -> None:
         """One transaction for ``sets`` (in the executor thread)."""
         if self._proc is None:
@@ -302,6 +305,13 @@ class Writer:
             self._pipe.send(to_payload(sets))
             reply = self._pipe.recv()
         except (EOFError, OSError) as exc:
+            # whether this transaction committed is unknown: its rooms stop (on_error); the
+            # next transactions go to a new writer process
+            log.error("the writer process is gone (%s); starting a new one", exc)
+            with contextlib.suppress(Exception):
+                self._pipe.close()
+                self._proc.join(1)
+            self._spawn()
             raise WriterProcessError(f"the writer process is gone ({exc})") from None
         if reply is not None:
             raise WriterProcessError(reply)

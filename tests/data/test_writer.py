@@ -63,3 +63,43 @@ def test_rows_round_trip_through_multi_row_statements(tmp_path):
         change = s.scalar(select(AutonomyChange))
         assert change.level is None and change.repair is None
     engine.dispose()
+
+
+def test_a_dead_writer_process_fails_its_batch_and_is_replaced(tmp_path):
+    import asyncio
+
+    from app.live.writer import Writer
+
+    url = f"sqlite:///{tmp_path / 'p.sqlite'}"
+    upgrade(url)
+    engine = make_engine(url)
+
+    async def go():
+        writer = Writer(engine, mode="process")
+        writer.start()
+        ws = WriteSet()
+        ws.insert(Trial, _trial(1))
+        await writer.commit(ws)
+        writer._proc.kill()
+        writer._proc.join(5)
+        lost = WriteSet()
+        lost.insert(Trial, _trial(2))
+        failed = None
+        try:
+            await writer.commit(lost)
+        except Exception as exc:
+            failed = exc
+        later = WriteSet()
+        later.insert(Trial, _trial(3))
+        await writer.commit(later)
+        await writer.stop()
+        return failed
+
+    failed = asyncio.run(go())
+    assert failed is not None and "gone" in str(failed)
+    with session_factory(engine)() as s:
+        assert [t.token for t in s.scalars(select(Trial).order_by(Trial.id))] == [
+            _trial(1)["token"],
+            _trial(3)["token"],
+        ]
+    engine.dispose()
