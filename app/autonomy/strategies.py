@@ -1,0 +1,296 @@
+"""The two shared-autonomy strategies of the study (SPEC §4), fed one filter window at a time.
+
+Both are pure: they receive each window's trust level per robot (what the live filter computed
+for the window that just ended) and return, per robot, the autonomy and the repair strategies to
+put in force from then on, plus the record of the window (its D_k and PEM period) for the data.
+
+Timing. The level `L_k` of window `k` is known only when window `k` ends, so a decision made
+then governs window `k + 1`:
+
+- autonomy in window `k + 1` is `clip(L_k)` (trust-preserved) — before the first window it is
+  `clip(L_0)`, `L_0` the level of `pi_0` (or, with carry-over, the autonomy the previous
+  trial ended with);
+- a window is *revolutionary* when it is one of the first `initial_windows` windows of the
+  robot's first trial in the condition, when `D_k < threshold` (an inflection, seen at its end),
+  or when it is among the `extension_windows` windows after the last inflection. Repair is on
+  during every revolutionary window that can be known in advance: the initial windows from the
+  trial's first tick, and the extension windows from the end of the inflection window. The
+  inflection window itself is recorded as revolutionary (the drop happened in it) but its repair
+  starts when it is detected, at its end.
+
+The extension counts windows, across the trials of the condition (the filter carries over).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+EVOLUTIONARY = "evolutionary"
+REVOLUTIONARY = "revolutionary"
+Period = Literal["evolutionary", "revolutionary"]
+
+
+def clip(level: float, low: float = 0.1, high: float = 0.9) -> float:
+    """`level` clipped to [low, high]."""
+    return min(max(float(level), low), high)
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """What a robot does from now on: its autonomy and its active repair strategies."""
+
+    autonomy: float
+    repair: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True, slots=True)
+class WindowRecord:
+    """One robot's window as stored: level, D_k, PEM period and the decision taken at its end."""
+
+    robot: str
+    trial_window: int  # 1-based window of the trial
+    condition_window: int  # 1-based window counted over the condition's trials
+    trust_level: float
+    derivative: float  # D_k = (L_k - L_{k-1}) / T, per second
+    inflection: bool
+    period: Period
+    decision: Decision
+
+
+class PEMDetector:
+    """Punctuated-equilibrium detection on one robot's trust-level series (SPEC §4).
+
+    `begin_trial(level0, first)` at the start of each trial of the condition, with the level of
+    the posterior the filter starts from; then `window(level, duration)` at each window's end.
+    """
+
+    def __init__(
+        self,
+        *,
+        threshold: float = -0.01,
+        initial_windows: int = 3,
+        extension_windows: int = 3,
+    ) -> None:
+        if not threshold < 0:
+            raise ValueError(f"the PEM threshold must be negative, got {threshold}")
+        if initial_windows < 0 or extension_windows < 0:
+            raise ValueError("window counts must be non-negative")
+        self.threshold = float(threshold)
+        self.initial_windows = int(initial_windows)
+        self.extension_windows = int(extension_windows)
+        self._previous: float | None = None
+        self._trial_window = 0
+        self._first = False
+        self._extension_left = 0  # windows still revolutionary after the last inflection
+        self.condition_window = 0
+
+    def begin_trial(self, level0: float, *, first: bool) -> None:
+        self._previous = float(level0)
+        self._trial_window = 0
+        self._first = first
+
+    @property
+    def trial_window(self) -> int:
+        return self._trial_window
+
+    def _initial(self, trial_window: int) -> bool:
+        return self._first and 1 <= trial_window <= self.initial_windows
+
+    def revolutionary_next(self) -> bool:
+        """Whether the window about to be played is known to be revolutionary now."""
+        return self._initial(self._trial_window + 1) or self._extension_left > 0
+
+    def window(self, level: float, duration: float) -> tuple[float, bool, Period]:
+        """Take window k's level; returns (D_k, inflection, the period of window k)."""
+        if self._previous is None:
+            raise RuntimeError("begin_trial must be called before the first window")
+        if not duration > 0:
+            raise ValueError(f"a window has a positive duration, got {duration}")
+        self._trial_window += 1
+        self.condition_window += 1
+        derivative = (float(level) - self._previous) / float(duration)
+        self._previous = float(level)
+        inflection = derivative < self.threshold
+        in_extension = self._extension_left > 0
+        if in_extension:
+            self._extension_left -= 1
+        if inflection:
+            self._extension_left = self.extension_windows
+        revolutionary = inflection or in_extension or self._initial(self._trial_window)
+        return derivative, inflection, REVOLUTIONARY if revolutionary else EVOLUTIONARY
+
+
+@dataclass
+class _RobotState:
+    detector: PEMDetector
+    decision: Decision
+    records: list[WindowRecord] = field(default_factory=list)
+
+
+class Strategy:
+    """Common interface: per condition, per robot; `begin_trial` then `after_window` per window."""
+
+    name: str = ""
+
+    def __init__(
+        self,
+        robots: Iterable[str],
+        *,
+        autonomy_min: float = 0.1,
+        autonomy_max: float = 0.9,
+        threshold: float = -0.01,
+        initial_windows: int = 3,
+        extension_windows: int = 3,
+        repair: Iterable[str] = (),
+    ) -> None:
+        self.robots = tuple(robots)
+        self.low, self.high = float(autonomy_min), float(autonomy_max)
+        if self.low > self.high:
+            raise ValueError(f"autonomy_min {self.low} exceeds autonomy_max {self.high}")
+        self.repair = frozenset(repair)
+        self._trials = 0
+        self._state = {
+            r: _RobotState(
+                PEMDetector(
+                    threshold=threshold,
+                    initial_windows=initial_windows,
+                    extension_windows=extension_windows,
+                ),
+                Decision(self.high),
+            )
+            for r in self.robots
+        }
+
+    @classmethod
+    def from_settings(cls, robots: Iterable[str], settings, **kwargs) -> Strategy:
+        """Build from an `app.study.protocol.AutonomySettings`."""
+        return cls(
+            robots,
+            autonomy_min=settings.autonomy_min,
+            autonomy_max=settings.autonomy_max,
+            threshold=settings.pem_threshold,
+            initial_windows=settings.initial_windows,
+            extension_windows=settings.extension_windows,
+            repair=settings.repair.enabled(),
+            **kwargs,
+        )
+
+    @property
+    def trials(self) -> int:
+        return self._trials
+
+    def decision(self, robot: str) -> Decision:
+        return self._state[robot].decision
+
+    def decisions(self) -> dict[str, Decision]:
+        return {r: s.decision for r, s in self._state.items()}
+
+    def records(self, robot: str) -> list[WindowRecord]:
+        return list(self._state[robot].records)
+
+    def begin_trial(self, levels0: Mapping[str, float]) -> dict[str, Decision]:
+        """A trial of the condition starts; `levels0` the level of each robot's starting posterior."""
+        first = self._trials == 0
+        self._trials += 1
+        for r, s in self._state.items():
+            s.detector.begin_trial(levels0[r], first=first)
+            s.decision = self._start_decision(r, float(levels0[r]), first)
+        return self.decisions()
+
+    def after_window(self, robot: str, level: float, duration: float) -> WindowRecord:
+        """Window k of `robot` ended with trust level `level`; decide for window k + 1."""
+        s = self._state[robot]
+        derivative, inflection, period = s.detector.window(level, duration)
+        s.decision = self._next_decision(robot, float(level), s.detector)
+        record = WindowRecord(
+            robot=robot,
+            trial_window=s.detector.trial_window,
+            condition_window=s.detector.condition_window,
+            trust_level=float(level),
+            derivative=derivative,
+            inflection=inflection,
+            period=period,
+            decision=s.decision,
+        )
+        s.records.append(record)
+        return record
+
+    # -- the strategy proper -------------------------------------------------------------------
+    def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
+        raise NotImplementedError
+
+    def _next_decision(self, robot: str, level: float, detector: PEMDetector) -> Decision:
+        raise NotImplementedError
+
+
+class BaselineSA(Strategy):
+    """Autonomy fixed at the trust reported after practice, clipped; never any repair.
+
+    The filter still runs (and PEM periods are still recorded, for comparison), but nothing
+    acts on them.
+    """
+
+    name = "baseline"
+
+    def __init__(self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs) -> None:
+        kwargs.pop("repair", None)
+        super().__init__(robots, **kwargs)
+        missing = [r for r in self.robots if r not in reported]
+        if missing:
+            raise ValueError(f"reported trust is missing for {missing}")
+        self._fixed = {r: Decision(clip(reported[r], self.low, self.high)) for r in self.robots}
+        for r, s in self._state.items():
+            s.decision = self._fixed[r]
+
+    def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
+        return self._fixed[robot]
+
+    def _next_decision(self, robot: str, level: float, detector: PEMDetector) -> Decision:
+        return self._fixed[robot]
+
+
+class TrustPreservedSA(Strategy):
+    """Autonomy follows the trust level, clipped; repair during revolutionary periods."""
+
+    name = "trust_preserved"
+
+    def _repair_for(self, detector: PEMDetector) -> frozenset[str]:
+        return self.repair if detector.revolutionary_next() else frozenset()
+
+    def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
+        detector = self._state[robot].detector
+        return Decision(clip(level0, self.low, self.high), self._repair_for(detector))
+
+    def _next_decision(self, robot: str, level: float, detector: PEMDetector) -> Decision:
+        return Decision(clip(level, self.low, self.high), self._repair_for(detector))
+
+
+def make_strategy(
+    strategy: str,
+    robots: Iterable[str],
+    settings,
+    *,
+    reported: Mapping[str, float],
+) -> Strategy:
+    """The strategy named in a protocol condition, from its `AutonomySettings`."""
+    if strategy == "baseline":
+        return BaselineSA.from_settings(robots, settings, reported=reported)
+    if strategy == "trust_preserved":
+        return TrustPreservedSA.from_settings(robots, settings)
+    raise ValueError(f"unknown strategy {strategy!r}")
+
+
+__all__ = [
+    "EVOLUTIONARY",
+    "REVOLUTIONARY",
+    "BaselineSA",
+    "Decision",
+    "PEMDetector",
+    "Strategy",
+    "TrustPreservedSA",
+    "WindowRecord",
+    "clip",
+    "make_strategy",
+]

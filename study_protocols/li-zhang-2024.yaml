@@ -1,0 +1,166 @@
+# The default SARTrust protocol: the user study of Li & Zhang, "Trust-Preserved Human-Robot
+# Shared Autonomy enabled by Bayesian Relational Event Modeling" (IEEE RA-L 2024), with the
+# numbers of SPEC §1, §3-§5. Every setting is spelled out here; a protocol of your own needs
+# only the lines where it differs (every missing setting takes the value below).
+# Reference: docs/study.md. Check a file with:  sartrust serve --protocol FILE  (refused with
+# file:line: reason when it is wrong).
+schema_version: 1
+name: li-zhang-2024
+description: >-
+  Within-subject comparison of Baseline SA and Trust-preserved SA (6 trials each, order
+  counterbalanced) after a free practice phase with robots at autonomy 0.9 and 0.1.
+
+texts:
+  title: Search and rescue with robots
+  consent: >-
+    You are invited to take part in a research study on how people work with robot teammates.
+    You will play a short search-and-rescue game several times and answer a few questions; it
+    takes about 45 minutes. Your messages to the robots and your answers are recorded under a
+    pseudonymous code. You may stop at any time.
+  consent_agree: I have read the above and agree to take part.
+  instructions: >-
+    An earthquake hit the area. With two robots, R1 and R2, you must search every building,
+    treat the injured victims (only you can) and have the robots carry them to the shelter, and
+    shut down a gas leak before the building explodes. Fire blocks a building's entrance until a
+    robot puts it out. Only the robots can sense the gas. Ask a robot what it is doing with
+    Status?, or send it to a building with Go!; a robot may refuse an instruction when it
+    believes something else is more urgent.
+
+# SPEC §1: the game (app.game.settings.GameSettings; durations in seconds of game time).
+game:
+  map_size: 100.0            # m, square workspace
+  n_buildings: 6
+  building_size: 10.0        # m
+  building_gap: 5.0          # m, at least, between buildings
+  fires_min: 2
+  fires_max: 3
+  injured_min: 3             # in total
+  injured_max: 6
+  uninjured_min: 0
+  uninjured_max: 4
+  max_victims_per_building: 3
+  human_speed: 5.0           # m/s
+  robot_speed: 7.0
+  robot_carry_speed: 4.0
+  extinguish_duration: 8.0
+  search_duration: 5.0
+  treat_duration: 8.0
+  shut_gas_duration: 6.0
+  reply_delay: 1.0
+  resend_window: 15.0        # seek confirmation: a resend within this is obeyed (SPEC §4)
+  explosion_time_min: 150.0
+  explosion_time_max: 240.0
+  gas_replan_density: 0.5
+  gas_safety_margin: 20.0
+  tick_rate: 10              # Hz
+  time_limit: 300.0
+
+# SPEC §3: the trust model, online filter and grounding.
+trust:
+  window: 10.0               # T, s
+  memory: 30.0               # W, s
+  drift: 0.02                # eps; 0 = the paper's plain sequential Bayes
+  prior: reported            # pi_0 centred on the trust reported after practice (or: uniform)
+  prior_sd: 0.15
+  risk: mean                 # mean | meanvar:beta | var:a | cvar:a
+  carry_over: true           # the filter carries over between the trials of a condition
+  # The grounding fallback. Obtained from the scripted human's practice play (see
+  # theta_pop_source and docs/study.md, "theta_pop"); replace it with your pilot's fit.
+  theta_pop:
+    baseline_inquire: -3.0
+    baseline_instruct: -3.0
+    inertia: 0.3
+    reciprocity: 0.1
+    command: -0.2
+    trust: -1.0
+  theta_pop_source: placeholder until the scripted human's practice fit is recorded
+  ridge_tau: null            # a precision here makes grounding a MAP fit centred on theta_pop
+  max_se: 5.0                # a practice fit with a larger standard error is not used
+  min_commands: 5            # fewer practice commands: no fit, theta_pop
+
+# SPEC §4: shared autonomy.
+autonomy:
+  autonomy_min: 0.1          # L_autonomy = clip(L_trust, 0.1, 0.9)
+  autonomy_max: 0.9
+  pem_threshold: -0.01       # per second: D_k below it is an inflection
+  initial_windows: 3         # revolutionary at the start of a robot's first trial
+  extension_windows: 3       # revolutionary after the last inflection
+  repair:                    # each strategy of the paper's Table I, switchable
+    explanation: true        # "My priority has been adjusted due to ..."
+    seek_confirmation: true  # "... Please resend your decision." (game.resend_window)
+    convey_uncertainty: true # confidence with each report
+    show_critical_states: true  # the gas building and density on the participant's map
+    apology: true            # after a robot's choice went wrong
+    denial: false            # the alternative to apology; apology wins when both are on
+
+# SPEC §5: the procedure.
+practice:
+  autonomies: [0.9, 0.1]     # one robot high, one low
+  randomise_robots: true     # which robot gets which, per participant
+  min_trials: 1
+  max_trials: 5              # the participant chooses when to stop within these
+
+main:
+  conditions:                # order counterbalanced (balanced Latin square) over completers
+    - id: baseline
+      strategy: baseline
+      label: Team A
+    - id: trust_preserved
+      strategy: trust_preserved
+      label: Team B
+  trials_per_condition: 6
+  scenario_seeds: null       # null: 6 scenarios drawn per participant, met in both conditions
+  dropout_after_minutes: 60.0
+
+surveys:
+  trust:                     # after practice, once per robot
+    text: To what degree do you accept {robot}'s decisions?
+    low: 0 - Not at all
+    high: 10 - Completely
+    min: 0
+    max: 10
+  fluency:                   # after each condition (Hoffman 2019, tailored), all required
+    - id: easy
+      text: It was easy to complete the tasks with this team.
+      low: 0 - Not at all agree
+      high: 10 - Totally agree
+    - id: helpful
+      text: The robots were helpful in completing the tasks.
+      low: 0 - Not at all agree
+      high: 10 - Totally agree
+    - id: trust
+      text: I trusted the robots' awareness of the situation.
+      low: 0 - Not at all agree
+      high: 10 - Totally agree
+    - id: member
+      text: The robots acted like members of the team.
+      low: 0 - Not at all agree
+      high: 10 - Totally agree
+    - id: improve
+      text: The robots' responses helped improve my trust in them.
+      low: 0 - Not at all agree
+      high: 10 - Totally agree
+  preference_text: Which team would you rather work with in the future?
+
+# Optional blocks (SPEC §5), off as in the paper.
+demographics:
+  enabled: false
+trust_probe:                 # after every main-phase trial, per robot: the filter's ground truth
+  enabled: false
+nasa_tlx:                    # raw TLX after each condition
+  enabled: false
+attention_checks:
+  enabled: false
+  max_failures: 0
+  on_exclusion: flag         # flag | end
+
+completion:
+  code: null                 # null: a code per participant; or one code (Prolific style)
+  redirect_url: null         # e.g. https://app.prolific.com/submissions/complete?cc={code}
+
+# The live server.
+live:
+  pause_limit: 120.0         # s disconnected before a trial is marked invalid
+  restart_policy: resume     # after a server restart: resume (replay) | replace
+  demo_play: true            # /play?seed=N outside the study
+  demo_cap: 20               # /play trials at once

@@ -1,0 +1,129 @@
+"""Protocol files: the default reproduces the paper; bad files are refused with file and line."""
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from app.study.protocol import (
+    PROTOCOL_DIR,
+    Protocol,
+    ProtocolError,
+    default_protocol,
+    load_protocol,
+    parse_protocol,
+)
+from app.trust.statistics import STATISTIC_NAMES
+
+
+def test_the_default_file_spells_out_exactly_the_schema_defaults():
+    pytest.importorskip("app.game.settings")  # until the engine branch is merged
+    assert default_protocol() == Protocol()
+    assert load_protocol(PROTOCOL_DIR / "li-zhang-2024.yaml") == Protocol()
+
+
+def test_the_default_protocol_has_the_papers_numbers():
+    p = default_protocol()
+    g = p.game
+    assert (g.map_size, g.n_buildings, g.tick_rate, g.time_limit) == (100.0, 6, 10, 300.0)
+    assert (g.explosion_time_min, g.explosion_time_max, g.resend_window) == (150.0, 240.0, 15.0)
+    t = p.trust
+    assert (t.window, t.memory, t.drift, t.risk, t.carry_over) == (10.0, 30.0, 0.02, "mean", True)
+    assert set(t.theta_pop) == set(STATISTIC_NAMES)
+    a = p.autonomy
+    assert (a.autonomy_min, a.autonomy_max, a.pem_threshold) == (0.1, 0.9, -0.01)
+    assert (a.initial_windows, a.extension_windows) == (3, 3)
+    assert {
+        "explanation",
+        "seek_confirmation",
+        "convey_uncertainty",
+        "show_critical_states",
+        "apology",
+    } <= a.repair.enabled()
+    assert p.practice.autonomies == (0.9, 0.1) and p.practice.randomise_robots
+    assert (p.practice.min_trials, p.practice.max_trials) == (1, 5)
+    assert [c.strategy for c in p.main.conditions] == ["baseline", "trust_preserved"]
+    assert [c.label for c in p.main.conditions] == ["Team A", "Team B"]
+    assert p.main.trials_per_condition == 6
+    assert [i.id for i in p.surveys.fluency] == ["easy", "helpful", "trust", "member", "improve"]
+    assert all((i.min, i.max, i.required) == (0, 10, True) for i in p.surveys.fluency)
+    assert "accept" in p.surveys.trust.text
+    assert not any(
+        (
+            p.demographics.enabled,
+            p.trust_probe.enabled,
+            p.nasa_tlx.enabled,
+            p.attention_checks.enabled,
+        )
+    )
+    assert p.live.restart_policy == "resume" and p.live.demo_play
+
+
+def test_a_short_protocol_takes_the_defaults_for_the_rest():
+    p = parse_protocol("main:\n  trials_per_condition: 2\npractice:\n  max_trials: 1\n")
+    assert p.main.trials_per_condition == 2 and p.practice.max_trials == 1
+    assert p.trust == Protocol().trust
+
+
+def refused(text: str) -> ProtocolError:
+    with pytest.raises(ProtocolError) as info:
+        parse_protocol(textwrap.dedent(text), "bad.yaml")
+    return info.value
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "words"),
+    [
+        ("main:\n  trials_per_condition: 0\n", 2, "main.trials_per_condition"),
+        ("trust:\n  window: 10\n  risk: median\n", 3, "risk must be"),
+        (
+            "autonomy:\n  repair:\n    explanation: true\n    bribery: true\n",
+            4,
+            "unknown setting 'bribery'",
+        ),
+        ("game:\n  tick_rate: 10\n  fires_min: 5\n  fires_max: 3\n", 1, "fires_min"),
+        (
+            "main:\n  conditions:\n    - id: a\n      strategy: baseline\n      label: A\n"
+            "    - id: b\n      strategy: random\n      label: B\n",
+            7,
+            "strategy",
+        ),
+        (
+            "main:\n  conditions:\n    - id: a\n      strategy: baseline\n",
+            3,
+            "missing setting 'label'",
+        ),
+        ("practice:\n  min_trials: 3\n  max_trials: 2\n", 1, "min_trials"),
+        ("trust:\n  theta_pop:\n    trust: 1\n", 2, "missing"),
+        ("trust:\n  window: 1\n  window: 2\n", 3, "duplicate key 'window'"),
+        ("main:\n  trials_per_condition: [1\n", 3, "not valid YAML"),
+        ("- just\n- a list\n", 1, "mapping"),
+        ("", 1, "empty"),
+        (
+            "surveys:\n  fluency:\n    - id: easy\n      text: a\n    - id: easy\n      text: b\n",
+            2,
+            "unique",
+        ),
+        ("completion:\n  redirect_url: javascript:alert(1)\n", 2, "http"),
+    ],
+)
+def test_bad_files_are_refused_with_line_and_reason(text, line, words):
+    if text.startswith("game:"):
+        pytest.importorskip("app.game.settings")  # until the engine branch is merged
+    err = refused(text)
+    assert err.file == "bad.yaml"
+    assert err.line == line, str(err)
+    assert words in err.reason
+    assert str(err).startswith(f"bad.yaml:{line}: ")
+
+
+def test_a_missing_file_is_refused_with_its_name(tmp_path: Path):
+    with pytest.raises(ProtocolError, match=r"nowhere\.yaml: cannot read"):
+        load_protocol(tmp_path / "nowhere.yaml")
+
+
+def test_a_protocol_is_found_by_name_and_by_path(tmp_path: Path):
+    f = tmp_path / "mine.yaml"
+    f.write_text("name: mine\n")
+    assert load_protocol(f).name == "mine"
+    assert load_protocol("li-zhang-2024").name == "li-zhang-2024"
