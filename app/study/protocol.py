@@ -24,6 +24,7 @@ except ModuleNotFoundError:  # pragma: no cover - until the engine branch is mer
         model_config = ConfigDict(extra="allow", frozen=True)
 
 
+from app.trust.risk import parse_risk
 from app.trust.statistics import STATISTIC_NAMES
 
 PROTOCOL_DIR = Path(__file__).resolve().parents[2] / "study_protocols"
@@ -39,7 +40,6 @@ REPAIR_NAMES = (
     "apology",
     "denial",
 )
-_RISK = re.compile(r"^(mean|meanvar:(?P<beta>[0-9.eE+-]+)|(?P<kind>var|cvar):(?P<a>[0-9.eE+-]+))$")
 #: The default population theta (see study_protocols/li-zhang-2024.yaml for its provenance).
 THETA_POP: dict[str, float] = {
     "baseline_inquire": -3.0,
@@ -92,14 +92,7 @@ class TrustModelSettings(_Model):
     @field_validator("risk")
     @classmethod
     def _risk(cls, value: str) -> str:
-        m = _RISK.match(value.strip())
-        if not m:
-            raise ValueError(f"risk must be mean, meanvar:beta, var:a or cvar:a, got {value!r}")
-        if m.group("beta") is not None and not float(m.group("beta")) >= 0:
-            raise ValueError("meanvar:beta needs beta >= 0")
-        if m.group("a") is not None and not 0 < float(m.group("a")) <= 1:
-            raise ValueError(f"{m.group('kind')}:a needs 0 < a <= 1")
-        return value.strip()
+        return str(parse_risk(value))
 
     @field_validator("theta_pop")
     @classmethod

@@ -75,7 +75,7 @@ def refused(text: str) -> ProtocolError:
     ("text", "line", "words"),
     [
         ("main:\n  trials_per_condition: 0\n", 2, "main.trials_per_condition"),
-        ("trust:\n  window: 10\n  risk: median\n", 3, "risk must be"),
+        ("trust:\n  window: 10\n  risk: median\n", 3, "unknown risk measure"),
         (
             "autonomy:\n  repair:\n    explanation: true\n    bribery: true\n",
             4,

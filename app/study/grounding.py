@@ -1,0 +1,116 @@
+"""Grounding (SPEC §5 step 4): theta* from a participant's practice, or the protocol's theta_pop.
+
+`theta* = argmax log L(theta)` on the participant's practice trials with `G(robot)` the trust
+they reported for it after practice (0–10 ÷ 10, the same in every practice trial), fitted with
+the trust core's Newton–Raphson (`app.trust.fit.fit_brem`; a MAP fit around theta_pop when the
+protocol sets `ridge_tau`). The fit is used only when it is trustworthy; otherwise the
+protocol's population `theta_pop` is, and the reason is recorded:
+
+- fewer practice commands (inquire + instruct) than `trust.min_commands`;
+- the fit fails: no modelled events, trust not identifiable (equal reported trusts), separation,
+  a singular Hessian, non-convergence, or any other model error;
+- the fit is unreliable: a standard error above `trust.max_se`, or a non-finite value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.study.protocol import TrustModelSettings
+from app.trust.design import TrialLog, build_design
+from app.trust.errors import TrustModelError
+from app.trust.events import MODELLED_TYPES
+from app.trust.fit import fit_brem
+from app.trust.statistics import STATISTIC_NAMES
+
+FIT = "fit"
+THETA_POP = "theta_pop"
+
+
+@dataclass(frozen=True)
+class GroundingResult:
+    """The theta the participant's filter uses, where it came from and why."""
+
+    theta: dict[str, float]
+    source: str  # "fit" or "theta_pop"
+    reason: str  # why theta_pop, or how the fit went
+    fit: dict[str, object] | None = None  # the fit's JSON (theta, se, loglik, ...) when it ran
+    n_commands: int = 0
+    reported: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "theta": dict(self.theta),
+            "source": self.source,
+            "reason": self.reason,
+            "fit": self.fit,
+            "n_commands": self.n_commands,
+            "reported": dict(self.reported),
+        }
+
+
+def ground(
+    trials: Sequence[TrialLog],
+    reported: Mapping[str, float],
+    settings: TrustModelSettings,
+    *,
+    robots: Sequence[str] = ("R1", "R2"),
+) -> GroundingResult:
+    """Fit theta* to the practice `trials` with the `reported` trust (in [0, 1]) per robot."""
+    reported = {r: float(reported[r]) for r in robots}
+    pop = dict(settings.theta_pop)
+    n_commands = sum(1 for t in trials for e in t.events if e.type in MODELLED_TYPES)
+
+    def fallback(reason: str, fit: dict[str, object] | None = None) -> GroundingResult:
+        return GroundingResult(pop, THETA_POP, reason, fit, n_commands, reported)
+
+    if not trials:
+        return fallback("no practice trial to fit")
+    if n_commands < settings.min_commands:
+        return fallback(
+            f"only {n_commands} practice commands (fewer than {settings.min_commands}): not fitted"
+        )
+    trust = {t.trial: reported for t in trials}
+    try:
+        design = build_design(trials, trust, robots=robots, memory=settings.memory)
+        result = fit_brem(
+            design,
+            theta_pop=pop if settings.ridge_tau else None,
+            tau=settings.ridge_tau,
+            on_nonconvergence="raise",
+        )
+    except (TrustModelError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return fallback(f"fit failed: {exc}")
+    info = result.to_dict()
+    values = [*result.theta, *result.se]
+    if not all(math.isfinite(float(v)) for v in values):
+        return fallback("fit unreliable: a non-finite estimate or standard error", info)
+    worst = int(np.argmax(result.se))
+    if float(result.se[worst]) > settings.max_se:
+        return fallback(
+            f"fit unreliable: the standard error of {result.names[worst]} is "
+            f"{float(result.se[worst]):.3g} (above {settings.max_se:g})",
+            info,
+        )
+    theta = {n: float(v) for n, v in zip(STATISTIC_NAMES, result.theta, strict=True)}
+    kind = (
+        f"MAP fit (ridge tau={settings.ridge_tau:g})"
+        if settings.ridge_tau
+        else "maximum likelihood"
+    )
+    return GroundingResult(
+        theta,
+        FIT,
+        f"{kind} on {n_commands} practice commands in {len(trials)} trials, "
+        f"converged in {result.iterations} iterations",
+        info,
+        n_commands,
+        reported,
+    )
+
+
+__all__ = ["FIT", "THETA_POP", "GroundingResult", "ground"]
