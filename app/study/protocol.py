@@ -16,14 +16,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-try:
-    from app.game.settings import GameSettings
-except ModuleNotFoundError:  # pragma: no cover - until the engine branch is merged
-
-    class GameSettings(BaseModel):  # type: ignore[no-redef]
-        model_config = ConfigDict(extra="allow", frozen=True)
-
-
+from app.game.settings import GameSettings
 from app.trust.risk import parse_risk
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -485,7 +478,10 @@ class Protocol(_Model):
 
     schema_version: Literal[1] = SCHEMA_VERSION
     name: str = DEFAULT_PROTOCOL_NAME
-    description: str = ""
+    description: str = (
+        "Within-subject comparison of Baseline SA and Trust-preserved SA (6 trials each, order "
+        "counterbalanced) after a free practice phase with robots at autonomy 0.9 and 0.1."
+    )
     texts: Texts = Texts()
     game: GameSettings = GameSettings()
     trust: TrustModelSettings = TrustModelSettings()

@@ -17,7 +17,6 @@ from app.trust.statistics import STATISTIC_NAMES
 
 
 def test_the_default_file_spells_out_exactly_the_schema_defaults():
-    pytest.importorskip("app.game.settings")  # until the engine branch is merged
     assert default_protocol() == Protocol()
     assert load_protocol(PROTOCOL_DIR / "li-zhang-2024.yaml") == Protocol()
 
@@ -108,8 +107,6 @@ def refused(text: str) -> ProtocolError:
     ],
 )
 def test_bad_files_are_refused_with_line_and_reason(text, line, words):
-    if text.startswith("game:"):
-        pytest.importorskip("app.game.settings")  # until the engine branch is merged
     err = refused(text)
     assert err.file == "bad.yaml"
     assert err.line == line, str(err)
