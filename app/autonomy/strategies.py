@@ -86,6 +86,14 @@ class PEMDetector:
         self._extension_left = 0  # windows still revolutionary after the last inflection
         self.condition_window = 0
 
+    def snapshot(self) -> dict[str, int]:
+        """What carries over to the condition's next trial."""
+        return {"extension_left": self._extension_left, "condition_window": self.condition_window}
+
+    def restore(self, data: Mapping[str, int]) -> None:
+        self._extension_left = int(data.get("extension_left", 0))
+        self.condition_window = int(data.get("condition_window", 0))
+
     def begin_trial(self, level0: float, *, first: bool) -> None:
         self._previous = float(level0)
         self._trial_window = 0
@@ -180,6 +188,21 @@ class Strategy:
     @property
     def trials(self) -> int:
         return self._trials
+
+    def snapshot(self) -> dict[str, object]:
+        """The condition's state after this trial (for the next trial, JSON-able)."""
+        return {
+            "trials": self._trials,
+            "detector": {r: s.detector.snapshot() for r, s in self._state.items()},
+        }
+
+    def restore(self, data: Mapping[str, object]) -> None:
+        """Continue a condition: `data` is a `snapshot()` of its previous trial."""
+        self._trials = int(data.get("trials", 0))  # type: ignore[call-overload]
+        detectors = data.get("detector") or {}
+        for robot, det in detectors.items():  # type: ignore[union-attr]
+            if robot in self._state:
+                self._state[robot].detector.restore(det)
 
     def decision(self, robot: str) -> Decision:
         return self._state[robot].decision

@@ -1,0 +1,152 @@
+"""The per-window loop of a main-phase trial: live trust filter -> strategy -> autonomy/repair.
+
+`AutonomyLoop` is pure (no server, no clock). For one trial it owns the trust core's
+`TrustFilter` and the condition's `Strategy`; the caller feeds it the trial's relational events
+and closes each window, and gets back per robot the filter's result, the window record (D_k,
+PEM period) and the decision to apply (autonomy, repair) from the next tick on.
+
+Carry-over between the trials of a condition goes through `LoopState`, a JSON-able snapshot
+taken at the trial's end (each robot's last posterior and the PEM bookkeeping) and handed to the
+next trial's loop: so a restarted server can rebuild any trial's loop from stored data alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.autonomy.strategies import Decision, Strategy, WindowRecord, make_strategy
+from app.trust.events import RelationalEvent
+from app.trust.filter import TrustFilter, WindowResult
+from app.trust.risk import trust_level
+
+ROBOTS = ("R1", "R2")
+
+
+@dataclass(frozen=True)
+class LoopState:
+    """What the next trial of the condition inherits (JSON-able via to_dict/from_dict)."""
+
+    trials: int = 0  # trials of the condition already played
+    posterior: dict[str, list[float]] | None = None  # last posterior per robot
+    detector: dict[str, dict[str, Any]] = field(default_factory=dict)  # per robot
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"trials": self.trials, "posterior": self.posterior, "detector": self.detector}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> LoopState:
+        if not data:
+            return cls()
+        return cls(
+            trials=int(data.get("trials", 0)),
+            posterior=data.get("posterior"),
+            detector=dict(data.get("detector") or {}),
+        )
+
+
+@dataclass(frozen=True)
+class WindowOutcome:
+    """One robot's closed window: the filter's result, the PEM record, the decision taken."""
+
+    result: WindowResult
+    record: WindowRecord
+
+    @property
+    def decision(self) -> Decision:
+        return self.record.decision
+
+    def data(self) -> dict[str, Any]:
+        """The extra columns stored with the window's posterior (trust_windows.data)."""
+        r = self.record
+        return {
+            "trust_mean": self.result.trust_mean,
+            "n_events": self.result.n_events,
+            "derivative": r.derivative,
+            "inflection": r.inflection,
+            "period": r.period,
+            "condition_window": r.condition_window,
+            "autonomy": r.decision.autonomy,
+            "repair": sorted(r.decision.repair),
+        }
+
+
+class AutonomyLoop:
+    """The filter and strategy of one trial of one condition."""
+
+    def __init__(
+        self,
+        *,
+        strategy: str,
+        theta: Mapping[str, float],
+        reported: Mapping[str, float],
+        trust_settings: Any,
+        autonomy_settings: Any,
+        state: LoopState | None = None,
+        robots: Sequence[str] = ROBOTS,
+        trial: str = "1",
+    ) -> None:
+        self.robots = tuple(robots)
+        self.reported = {r: float(reported[r]) for r in self.robots}
+        state = state or LoopState()
+        ts = trust_settings
+        self.carry_over = bool(ts.carry_over)
+        self.filter = TrustFilter(
+            dict(theta),
+            self.robots,
+            memory=ts.memory,
+            drift=ts.drift,
+            prior=ts.prior,
+            risk=ts.risk,
+            carry_over=True,  # the start posterior is set below, from `state` or pi_0
+            prior_sd=ts.prior_sd,
+        )
+        self.window_length = float(ts.window)
+        self.strategy: Strategy = make_strategy(
+            strategy, self.robots, autonomy_settings, reported=self.reported
+        )
+        self.strategy.restore({"trials": state.trials, "detector": state.detector})
+        carried = state.posterior if (self.carry_over and state.posterior) else None
+        if carried is not None:
+            posterior = np.array([carried[r] for r in self.robots], dtype=float)
+            # Seed the filter with the previous trial's last posterior (carry-over).
+            self.filter._log_pi = np.log(np.clip(posterior, 1e-300, None))
+            window0 = self.filter.start_trial(trial, 0.0)
+        else:
+            self.filter._log_pi = None
+            window0 = self.filter.start_trial(trial, 0.0, self.reported)
+        self.window0 = {w.robot: w for w in window0}
+        self.start = self.strategy.begin_trial({w.robot: w.trust_level for w in window0})
+        self.outcomes: list[WindowOutcome] = []
+
+    # -- carry-over ------------------------------------------------------------------------------
+    def state(self) -> LoopState:
+        """The snapshot the next trial of the condition starts from."""
+        snap = self.strategy.snapshot()
+        posterior = {r: [float(x) for x in self.filter.posterior(r)] for r in self.robots}
+        return LoopState(int(snap["trials"]), posterior, dict(snap["detector"]))  # type: ignore[arg-type, call-overload]
+
+    # -- the loop ------------------------------------------------------------------------------
+    def add(self, events: Iterable[RelationalEvent]) -> None:
+        for event in events:
+            self.filter.add(event)
+
+    def close_window(self, t_end: float, *, last: bool = False) -> list[WindowOutcome]:
+        """Close the window ending at `t_end` (the trial's last one when `last`)."""
+        results = self.filter.end_trial(t_end) if last else self.filter.end_window(t_end)
+        out = []
+        for result in results:
+            duration = result.end - result.start
+            record = self.strategy.after_window(result.robot, result.trust_level, duration)
+            out.append(WindowOutcome(result, record))
+        self.outcomes.extend(out)
+        return out
+
+    def level(self, robot: str) -> float:
+        return trust_level(self.filter.posterior(robot), self.filter.risk)
+
+
+__all__ = ["AutonomyLoop", "LoopState", "WindowOutcome"]
