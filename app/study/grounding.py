@@ -2,7 +2,7 @@
 
 `theta* = argmax log L(theta)` on the participant's practice trials with `G(robot)` the trust
 they reported for it after practice (0–10 ÷ 10, the same in every practice trial), fitted with
-the trust core's Newton–Raphson (`app.trust.fit.fit_brem`; a MAP fit around theta_pop when the
+the trust core's `app.trust.grounding.ground` (Newton–Raphson; a MAP fit around theta_pop when the
 protocol sets `ridge_tau`). The fit is used only when it is trustworthy; otherwise the
 protocol's population `theta_pop` is, and the reason is recorded:
 
@@ -21,10 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.study.protocol import TrustModelSettings
-from app.trust.design import TrialLog, build_design
-from app.trust.errors import TrustModelError
+from app.trust.design import TrialLog
 from app.trust.events import MODELLED_TYPES
-from app.trust.fit import fit_brem
+from app.trust.grounding import ground as trust_ground
 from app.trust.statistics import STATISTIC_NAMES
 
 FIT = "fit"
@@ -74,17 +73,19 @@ def ground(
         return fallback(
             f"only {n_commands} practice commands (fewer than {settings.min_commands}): not fitted"
         )
-    trust = {t.trial: reported for t in trials}
-    try:
-        design = build_design(trials, trust, robots=robots, memory=settings.memory)
-        result = fit_brem(
-            design,
-            theta_pop=pop if settings.ridge_tau else None,
-            tau=settings.ridge_tau,
-            on_nonconvergence="raise",
+    done = trust_ground(
+        trials,
+        reported,
+        pop,
+        robots=robots,
+        memory=settings.memory,
+        tau=settings.ridge_tau,
+    )
+    result = done.fit
+    if done.source != FIT or result is None:
+        return fallback(
+            f"fit failed: {done.reason}", result.to_dict() if result is not None else None
         )
-    except (TrustModelError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        return fallback(f"fit failed: {exc}")
     info = result.to_dict()
     values = [*result.theta, *result.se]
     if not all(math.isfinite(float(v)) for v in values):
