@@ -67,13 +67,16 @@ trust:
   # The grounding fallback. Obtained from the scripted human's practice play (see
   # theta_pop_source and docs/study.md, "theta_pop"); replace it with your pilot's fit.
   theta_pop:
-    baseline_inquire: -3.0
-    baseline_instruct: -3.0
-    inertia: 0.3
-    reciprocity: 0.1
-    command: -0.2
-    trust: -1.0
-  theta_pop_source: placeholder until the scripted human's practice fit is recorded
+    baseline_inquire: -2.066
+    baseline_instruct: -2.395
+    inertia: 0.184
+    reciprocity: -0.255
+    command: 0.029
+    trust: -1.75
+  theta_pop_source: >-
+    sartrust fit on 20 practice trials (322 commands) of the engine's scripted human, robots
+    at 0.9/0.1, latent and reported trust 0.8/0.3: python -m app.study.theta_pop --trials 20
+    --seed 1 (values rounded to 3 decimals)
   ridge_tau: null            # a precision here makes grounding a MAP fit centred on theta_pop
   max_se: 5.0                # a practice fit with a larger standard error is not used
   min_commands: 5            # fewer practice commands: no fit, theta_pop

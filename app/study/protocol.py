@@ -35,14 +35,18 @@ REPAIR_NAMES = (
 )
 #: The default population theta (see study_protocols/li-zhang-2024.yaml for its provenance).
 THETA_POP: dict[str, float] = {
-    "baseline_inquire": -3.0,
-    "baseline_instruct": -3.0,
-    "inertia": 0.3,
-    "reciprocity": 0.1,
-    "command": -0.2,
-    "trust": -1.0,
+    "baseline_inquire": -2.066,
+    "baseline_instruct": -2.395,
+    "inertia": 0.184,
+    "reciprocity": -0.255,
+    "command": 0.029,
+    "trust": -1.75,
 }
-THETA_POP_SOURCE = "placeholder until the scripted human's practice fit is recorded"
+THETA_POP_SOURCE = (
+    "sartrust fit on 20 practice trials (322 commands) of the engine's scripted human, robots "
+    "at 0.9/0.1, latent and reported trust 0.8/0.3: python -m app.study.theta_pop --trials 20 "
+    "--seed 1 (values rounded to 3 decimals)"
+)
 _IDENT = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 
