@@ -1,0 +1,125 @@
+"""The study's tables (SPEC §5, §6): participants of a protocol, their page transitions, survey
+answers and trials. They extend the live schema (same metadata); migration 0002 creates them.
+
+A participant's place is `position` in the page sequence of `app.study.flow` built from the
+protocol and `condition_order`; every move is a `study_transitions` row written in the same
+transaction. Trust-filter windows and autonomy changes of study trials are the live tables
+`trust_windows` (with `data`: D_k, period, autonomy, repair, ...) and `autonomy_changes`.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.data.models import Base, utcnow
+
+
+class ParticipantStatus:
+    ACTIVE = "active"
+    COMPLETED = "completed"
+    DROPPED = "dropped"
+
+
+class StudyParticipant(Base):
+    __tablename__ = "study_participants"
+    __table_args__ = (
+        UniqueConstraint("study", "prolific_pid"),
+        Index("ix_study_participants_study_status", "study", "status"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    code: Mapped[str] = mapped_column(String(64), unique=True)  # opaque, in every URL
+    study: Mapped[str] = mapped_column(String(64))  # the protocol's name
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("participant_sessions.id"), nullable=True
+    )
+    seed: Mapped[int] = mapped_column(BigInteger)
+    order_row: Mapped[int] = mapped_column(Integer)
+    condition_order: Mapped[list[Any]] = mapped_column(JSON)
+    assignment: Mapped[dict[str, Any]] = mapped_column(JSON)
+    position: Mapped[int] = mapped_column(Integer, default=0)
+    practice_started: Mapped[int] = mapped_column(Integer, default=0)
+    practice_done: Mapped[int] = mapped_column(Integer, default=0)
+    attention_failures: Mapped[int] = mapped_column(Integer, default=0)
+    excluded: Mapped[bool] = mapped_column(Boolean, default=False)
+    status: Mapped[str] = mapped_column(String(16), default=ParticipantStatus.ACTIVE)
+    params: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # PROLIFIC_PID, ...
+    prolific_pid: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    completion_code: Mapped[str] = mapped_column(String(64))
+    reported_trust: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    grounding: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class StudyTransition(Base):
+    """Every move of a participant in the page sequence (phase transitions)."""
+
+    __tablename__ = "study_transitions"
+    __table_args__ = (Index("ix_study_transitions_participant", "participant_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("study_participants.id"))
+    from_position: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    to_position: Mapped[int] = mapped_column(Integer)
+    page: Mapped[str] = mapped_column(String(64))  # slug of the page moved to
+    reason: Mapped[str] = mapped_column(String(64))
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class SurveyAnswer(Base):
+    """One answer to one item of one page (consent, surveys, preference, practice choice)."""
+
+    __tablename__ = "survey_answers"
+    __table_args__ = (UniqueConstraint("participant_id", "position", "item"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("study_participants.id"), index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    page: Mapped[str] = mapped_column(String(64))
+    kind: Mapped[str] = mapped_column(String(32))
+    condition: Mapped[str | None] = mapped_column(String(40), nullable=True)
+    trial: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    item: Mapped[str] = mapped_column(String(40))
+    value: Mapped[str] = mapped_column(Text)
+    numeric: Mapped[float | None] = mapped_column(Float, nullable=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class StudyTrial(Base):
+    """A trial played in the study: which phase, condition and slot it fills."""
+
+    __tablename__ = "study_trials"
+    __table_args__ = (UniqueConstraint("participant_id", "position", "index"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("study_participants.id"), index=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id"), unique=True)
+    phase: Mapped[str] = mapped_column(String(16))  # practice | main
+    position: Mapped[int] = mapped_column(Integer)  # the page it belongs to
+    index: Mapped[int] = mapped_column(Integer)  # 1-based within the phase (practice) or condition
+    condition: Mapped[str | None] = mapped_column(String(40), nullable=True)
+    strategy: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    block: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    seed: Mapped[int] = mapped_column(BigInteger)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+__all__ = ["ParticipantStatus", "StudyParticipant", "StudyTransition", "StudyTrial", "SurveyAnswer"]

@@ -1,0 +1,130 @@
+"""The study's trial controller: the live trust filter and the condition's strategy in a room.
+
+Registered with the live server as ``"study"``. Its whole configuration is JSON in
+``trials.controller_config`` (so a restarted server rebuilds it exactly):
+
+    {"strategy": "baseline" | "trust_preserved", "theta": {...}, "reported": {"R1": g, ...},
+     "trust": TrustModelSettings dump, "autonomy": AutonomySettings dump,
+     "state": LoopState dump (carry-over from the condition's previous trial), "trial": "..."}
+
+At every window end (the live room's `WindowedController` cuts the SPEC §3 windows) it feeds
+the window's relational events to the `AutonomyLoop`, stores each robot's window (posterior,
+trust level and, in ``data``, D_k, period, autonomy, repair, the carry-over bookkeeping), and
+in the trust-preserved condition sets the robot's autonomy and repair strategies from the next
+tick on. Baseline trials run the same filter and store the same rows but change nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from app.autonomy.loop import AutonomyLoop, LoopState, WindowOutcome
+from app.live.controller import TrialContext, WindowedController, register_controller
+from app.study.protocol import AutonomySettings, TrustModelSettings
+from app.trust.errors import TrustModelError
+
+log = logging.getLogger(__name__)
+
+NAME = "study"
+
+
+def controller_config(
+    *,
+    strategy: str,
+    theta: dict[str, float],
+    reported: dict[str, float],
+    trust: TrustModelSettings,
+    autonomy: AutonomySettings,
+    state: LoopState | None,
+    trial: str,
+) -> dict[str, Any]:
+    return {
+        "strategy": strategy,
+        "theta": dict(theta),
+        "reported": dict(reported),
+        "trust": trust.model_dump(mode="json"),
+        "autonomy": autonomy.model_dump(mode="json"),
+        "state": (state or LoopState()).to_dict(),
+        "trial": trial,
+    }
+
+
+def build_loop(config: dict[str, Any]) -> AutonomyLoop:
+    return AutonomyLoop(
+        strategy=config["strategy"],
+        theta=config["theta"],
+        reported=config["reported"],
+        trust_settings=TrustModelSettings.model_validate(config["trust"]),
+        autonomy_settings=AutonomySettings.model_validate(config["autonomy"]),
+        state=LoopState.from_dict(config.get("state")),
+        trial=str(config.get("trial", "1")),
+    )
+
+
+class StudyController(WindowedController):
+    def __init__(self, config: dict[str, Any]) -> None:
+        self.config = config
+        self.loop = build_loop(config)
+        super().__init__(window=self.loop.window_length)
+        self.acts = config["strategy"] == "trust_preserved"
+        self._last = False
+        self.failed: str | None = None
+
+    def on_start(self, ctx: TrialContext) -> None:
+        if self.acts:
+            self._apply(ctx, {r: d for r, d in self.loop.start.items()})
+
+    def on_end(self, ctx: TrialContext, outcome: Any) -> None:
+        self._last = True
+        super().on_end(ctx, outcome)
+
+    def on_window(
+        self, ctx: TrialContext, k: int, t_start: float, t_end: float, events: list[Any]
+    ) -> None:
+        if self.failed:
+            return
+        try:
+            self.loop.add(events)
+            outcomes = self.loop.close_window(t_end, last=self._last)
+        except (TrustModelError, ValueError, ArithmeticError) as exc:
+            # The filter cannot go on (e.g. an overflow with an extreme theta): keep the robots
+            # as they are and say so in the log; the trial itself continues.
+            self.failed = f"{type(exc).__name__}: {exc}"
+            log.warning("trial %s: trust filter stopped at window %d: %s", ctx.trial_id, k, exc)
+            return
+        for o in outcomes:
+            ctx.record_window(
+                robot=o.result.robot,
+                window=k,
+                t_start=t_start,
+                t_end=t_end,
+                posterior=[float(x) for x in o.result.posterior],
+                level=o.result.trust_level,
+                data=self._data(o),
+            )
+        if self.acts and not self._last:
+            self._apply(ctx, {o.result.robot: o.decision for o in outcomes})
+
+    def _data(self, o: WindowOutcome) -> dict[str, Any]:
+        data = o.data()
+        snap = self.loop.strategy.snapshot()
+        data["strategy"] = self.config["strategy"]
+        data["trials_in_condition"] = snap["trials"]
+        data["carry"] = snap["detector"][o.result.robot]  # type: ignore[index]
+        return data
+
+    @staticmethod
+    def _apply(ctx: TrialContext, decisions: dict[str, Any]) -> None:
+        game = ctx.game
+        autonomy, repair = game.autonomy, game.repair
+        for robot, d in decisions.items():
+            if abs(autonomy.get(robot, -1.0) - d.autonomy) > 1e-12:
+                ctx.set_autonomy(robot, d.autonomy)
+            if frozenset(repair.get(robot, frozenset())) != d.repair:
+                ctx.set_repair(robot, sorted(d.repair))
+
+
+register_controller(NAME, StudyController)
+
+__all__ = ["NAME", "StudyController", "build_loop", "controller_config"]
