@@ -161,9 +161,9 @@ completion:
   code: null                 # null: a code per participant; or one code (Prolific style)
   redirect_url: null         # e.g. https://app.prolific.com/submissions/complete?cc={code}
 
-# The live server.
+# The live server (app.live.settings.LiveSettings; flags of `sartrust serve` override these).
 live:
   pause_limit: 120.0         # s disconnected before a trial is marked invalid
   restart_policy: resume     # after a server restart: resume (replay) | replace
-  demo_play: true            # /play?seed=N outside the study
-  demo_cap: 20               # /play trials at once
+  demo_enabled: true         # /play?seed=N outside the study
+  demo_max_trials: 20        # /play trials at once

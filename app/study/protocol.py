@@ -17,6 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from app.game.settings import GameSettings
+from app.live.settings import LiveSettings
 from app.trust.risk import parse_risk
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -445,17 +446,6 @@ class Completion(_Model):
         if value is not None and not value.startswith(("https://", "http://")):
             raise ValueError("redirect_url must be an http(s) URL")
         return value
-
-
-class LiveSettings(_Model):
-    pause_limit: float = Field(
-        120.0, gt=0, description="a trial paused (disconnected) longer than this, s, is invalid"
-    )
-    restart_policy: Literal["resume", "replace"] = Field(
-        "resume", description="after a server restart: resume a trial by replay, or replace it"
-    )
-    demo_play: bool = Field(True, description="serve /play?seed=N outside any study")
-    demo_cap: int = Field(20, ge=0, description="at most this many /play trials at once")
 
 
 class Texts(_Model):

@@ -12,6 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
+from app.web import study
 from app.web.config import Settings
 from app.web.routes import api, pages, ws
 from app.web.templating import STATIC_DIR
@@ -21,7 +22,7 @@ log = logging.getLogger(__name__)
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The app; its lifespan migrates the database, recovers trials, runs the tick clocks."""
-    settings = settings or Settings()
+    settings = study.apply_protocol(settings or Settings())
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -42,6 +43,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(pages.router)
     app.include_router(api.router)
     app.include_router(ws.router)
+    study.install(app)
     app.mount("/static", StaticFiles(directory=str(STATIC_DIR), check_dir=False), name="static")
     return app
 

@@ -55,7 +55,7 @@ def test_the_default_protocol_has_the_papers_numbers():
             p.attention_checks.enabled,
         )
     )
-    assert p.live.restart_policy == "resume" and p.live.demo_play
+    assert p.live.restart_policy == "resume" and p.live.demo_enabled
 
 
 def test_a_short_protocol_takes_the_defaults_for_the_rest():

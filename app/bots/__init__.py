@@ -1,0 +1,1 @@
+"""Synthetic participants that take part in a study over the server's real HTTP pages and websockets."""

@@ -1,0 +1,62 @@
+"""``sartrust bots N --server URL [--seed S]``: N scripted participants through a running study.
+
+Prints a JSON list with one summary per participant: ``code``, ``condition_order`` (condition
+ids in the order played), ``trials`` (trials played per phase: ``practice`` and each condition),
+``outcomes`` (per trial: phase, condition, status, success, duration, commands, windows),
+``commands`` (total), ``repair_messages``, ``grounding`` (fit | theta_pop), ``completion_code``.
+Start the server with a high ``--time-scale`` for speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=f"sartrust {command}",
+        description="drive scripted participants through a running study server",
+    )
+    parser.add_argument("n", type=int, help="number of participants")
+    parser.add_argument("--server", required=True, help="base URL, e.g. http://127.0.0.1:8000")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the bots' choices")
+    parser.add_argument(
+        "--concurrency", type=int, default=None, help="participants at once (default all)"
+    )
+    parser.add_argument(
+        "--practice-trials", type=int, default=1, help="practice trials each bot chooses to play"
+    )
+    parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per participant")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from app.bots.participant import BotError, run_bots
+
+    if args.n < 1:
+        print("sartrust bots: N must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        summaries = asyncio.run(
+            run_bots(
+                args.n,
+                args.server.rstrip("/"),
+                seed=args.seed,
+                concurrency=args.concurrency,
+                practice_trials=args.practice_trials,
+                timeout=args.timeout,
+            )
+        )
+    except (BotError, OSError) as exc:
+        print(f"sartrust bots: {exc}", file=sys.stderr)
+        return 1
+    json.dump(summaries, sys.stdout, indent=2)
+    print()
+    return 0
+
+
+__all__ = ["build_parser", "run"]

@@ -1,0 +1,252 @@
+"""Participant pages of the study (SPEC §5): entry link, one URL per page, forms, trials.
+
+- ``GET /study?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..`` — the link to share: creates the
+  participant (or finds the one of this PROLIFIC_PID) and redirects to their page.
+- ``GET /p/{code}`` — redirects to where participant `code` should be.
+- ``GET /p/{code}/{position}/{slug}`` — the page, if it is the current one; any other is
+  redirected to the current one (oTree's `_url_i_should_be_on`).
+- ``POST /p/{code}/{position}/{slug}`` — the page's form. For another page: 409 and nothing
+  changes; an out-of-range or missing answer: 422, the page again with the errors, nothing saved.
+
+Trial pages (practice, main) show the UI colleague's ``play.html`` for a trial created on the
+first visit; the page moves on when the participant comes back after the trial ended (the
+result screen's Continue link is ``/p/{code}``).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, FastAPI, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from starlette.requests import HTTPConnection
+
+from app.study.flow import (
+    AnswerError,
+    FlowError,
+    PageKind,
+    completion_url,
+    entry_params,
+)
+from app.study.protocol import Protocol, load_protocol
+from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.web.templating import templates
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(tags=["study"])
+
+MAX_FORM_FIELDS = 50
+MAX_FORM_BYTES = 16_384
+
+
+def get_service(conn: HTTPConnection) -> StudyService:
+    service = getattr(conn.app.state, "study", None)
+    if service is None:
+        service = StudyService(conn.app.state.protocol, conn.app.state.live)
+        conn.app.state.study = service
+    return service
+
+
+ServiceDep = Annotated[StudyService, Depends(get_service)]
+
+
+def apply_protocol(settings: Any) -> Any:
+    """The server settings with the protocol's live knobs (explicit server flags win).
+
+    Loads the protocol (``settings.protocol`` or the default) now, so a bad file stops the
+    server before it starts, with file, line and reason.
+    """
+    from app.live.settings import LiveSettings
+
+    protocol = load_protocol(settings.protocol)
+    defaults = LiveSettings().model_dump()
+    current = settings.live.model_dump()
+    merged = protocol.live.model_dump()
+    for key, value in current.items():
+        if value != defaults.get(key):  # set by an environment variable or a CLI flag
+            merged[key] = value
+    return settings.model_copy(update={"live": LiveSettings.model_validate(merged)})
+
+
+def install(app: FastAPI, protocol: Protocol | None = None) -> None:
+    """Register the study router and its protocol on `app`."""
+    settings = app.state.settings
+    if protocol is None:
+        protocol = load_protocol(settings.protocol)
+    app.state.protocol = protocol
+    app.include_router(router)
+
+
+# -- responses ---------------------------------------------------------------------------------
+def _message(
+    request: Request, title: str, text: str, *, status: int, link: str | None = None
+) -> HTMLResponse:
+    context = {"title": title, "text": text, "link": link, "kind": "message"}
+    return templates.TemplateResponse(request, "study/message.html", context, status_code=status)
+
+
+def _redirect(url: str) -> RedirectResponse:
+    return RedirectResponse(url, status_code=303)
+
+
+def _page(
+    request: Request,
+    service: StudyService,
+    p: ParticipantView,
+    *,
+    errors: dict[str, str] | None = None,
+    values: dict[str, str] | None = None,
+    status: int = 200,
+) -> HTMLResponse:
+    protocol = service.protocol
+    page = p.page
+    condition = protocol.condition(page.condition) if page.condition else None
+    context: dict[str, Any] = {
+        "p": protocol,
+        "participant": p,
+        "page": page,
+        "kind": page.kind.value,
+        "action": p.url,
+        "errors": errors or {},
+        "values": values or {},
+        "condition": condition,
+        "labels": [protocol.condition(c).label for c in p.flow.condition_order],
+        "robots": ("R1", "R2"),
+        "practice_done": p.state.practice_done,
+        "can_continue": p.state.practice_done < protocol.practice.max_trials,
+        "can_stop": p.state.practice_done >= protocol.practice.min_trials,
+        "page_number": p.state.position + 1,
+        "page_count": len(p.flow.pages),
+        "completion_code": p.completion_code,
+        "redirect_url": completion_url(protocol, p.completion_code, p.params),
+        "attention": next((c for c in protocol.attention_checks.items if c.id == page.item), None),
+    }
+    return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+# -- routes ------------------------------------------------------------------------------------
+@router.get("/study", response_class=HTMLResponse, name="study_entry")
+async def entry(request: Request, service: ServiceDep) -> Response:
+    try:
+        params = entry_params(dict(request.query_params))
+    except AnswerError as exc:
+        return _message(request, "This link is not valid", str(exc), status=400)
+    p = await service.enter(params)
+    return _redirect(p.url)
+
+
+@router.get("/p/{code}", name="study_where")
+async def where(request: Request, code: str, service: ServiceDep) -> Response:
+    try:
+        p = service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    return _redirect(p.url)
+
+
+@router.get("/p/{code}/{position}/{slug}", name="study_page")
+async def show(
+    request: Request, code: str, position: int, slug: str, service: ServiceDep
+) -> Response:
+    try:
+        p = service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    if not p.flow.is_current(p.state, position, slug):
+        return _redirect(p.url)
+    if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
+        return await _trial_page(request, service, p)
+    return _page(request, service, p)
+
+
+async def _trial_page(request: Request, service: StudyService, p: ParticipantView) -> Response:
+    async with service.lock(p.code):
+        p = service.participant(p.code)
+        if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
+            return _redirect(p.url)
+        trial = await service.ensure_trial(p)
+        if service.trial_closed(trial):
+            new = p.flow.trial_finished(p.state, p.state.position)
+            reason = f"trial {trial.status}"
+            p = await service.save(p, new, reason=reason)
+            return _redirect(p.url)
+    scheme = "wss" if request.url.scheme == "https" else "ws"
+    context = {
+        "trial_token": trial.token,
+        "ws_url": f"{scheme}://{request.url.netloc}/ws/trial/{trial.token}",
+        "next_url": f"/p/{p.code}",
+        "study_page": p.page.slug,
+    }
+    return templates.TemplateResponse(request, "play.html", context)
+
+
+async def _form(request: Request) -> dict[str, str] | None:
+    body = await request.body()
+    if len(body) > MAX_FORM_BYTES:
+        return None
+    form = await request.form(max_fields=MAX_FORM_FIELDS)
+    return {k: v for k, v in form.items() if isinstance(v, str)}
+
+
+@router.post("/p/{code}/{position}/{slug}", name="study_submit")
+async def submit(
+    request: Request, code: str, position: int, slug: str, service: ServiceDep
+) -> Response:
+    try:
+        p = service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    form = await _form(request)
+    if form is None:
+        return _message(request, "Too much data", "The form is too large.", status=413)
+    async with service.lock(code):
+        p = service.participant(code)
+        if not p.flow.is_current(p.state, position, slug):
+            return _message(
+                request,
+                "That page is over",
+                "You cannot go back to or skip ahead to another page of the study; your "
+                "answers on that page were not saved. Please continue where you are.",
+                status=409,
+                link=p.url,
+            )
+        try:
+            sub = p.flow.submit(p.state, position, form)
+        except AnswerError as exc:
+            return _page(request, service, p, errors=exc.errors, values=form, status=422)
+        except FlowError as exc:
+            return _message(request, "Not possible here", str(exc), status=409, link=p.url)
+        extra: dict[str, Any] = {}
+        if p.page.kind is PageKind.TRUST_SURVEY:
+            scale = service.protocol.surveys.trust.max
+            reported = {r: int(sub.answers[r.lower()]) / scale for r in ("R1", "R2")}
+            extra["reported_trust"] = reported
+            extra["grounding"] = service.ground(p, reported)
+        try:
+            p = await service.save(
+                p,
+                sub.state,
+                reason=f"submitted {p.page.kind.value}",
+                answers=sub.answers,
+                extra=extra,
+            )
+        except FlowError as exc:
+            return _message(request, "Already saved", str(exc), status=409, link=p.url)
+    return _redirect(p.url)
+
+
+@router.get("/api/study/participants/{code}", name="study_participant_summary")
+async def participant_summary(code: str, service: ServiceDep) -> dict[str, Any]:
+    """The participant's own summary (their code is the credential): place, trials, outcomes."""
+    from fastapi import HTTPException
+
+    try:
+        p = service.participant(code)
+    except UnknownParticipant:
+        raise HTTPException(404, "no such participant") from None
+    return service.summary(p)
+
+
+__all__ = ["apply_protocol", "install", "router"]
