@@ -58,6 +58,7 @@ class BotParticipant:
     index: int = 0
     main_trust: Callable[[str, int], Any] | None = None  # (page slug, trial no.) -> TrustSpec
     practice_trials: int = 1  # how many practice trials the bot chooses to play
+    theta: dict[str, float] | None = None  # the scripted human's BREM (default: its own)
     timeout: float = 600.0
     trials: list[TrialRecord] = field(default_factory=list)
     pages: list[str] = field(default_factory=list)
@@ -68,6 +69,7 @@ class BotParticipant:
         self.completion_code: str | None = None
         self.reported: dict[str, int] = {}
         self.trust = ExperienceTrust()
+        self._played: set[str] = set()
 
     # -- the protocol ----------------------------------------------------------------------------
     async def run(self) -> dict[str, Any]:
@@ -91,8 +93,13 @@ class BotParticipant:
                 if self.code is None and path.startswith("/p/"):
                     self.code = path.split("/")[2]
                 if "trial-token" in attrs:
-                    self.pages.append(attrs.get("study-page", "trial"))
-                    await self._play(attrs)
+                    attrs["study-page"] = path.rstrip("/").split("/")[-1]
+                    self.pages.append(attrs["study-page"])
+                    if attrs["trial-token"] in self._played:
+                        await asyncio.sleep(0.05)  # the end is being committed; ask again
+                    else:
+                        await self._play(attrs)
+                        self._played.add(attrs["trial-token"])
                     r = await http.get(html.unescape(attrs["next-url"]), follow_redirects=True)
                     continue
                 kind = attrs.get("page-kind")
@@ -194,7 +201,8 @@ class BotParticipant:
                 )
                 self.trust.new_trial()
                 trust = override if override is not None else self.trust.spec()
-                human = ScriptedHuman(int(self.rng.integers(2**31 - 1)), trust=trust)
+                extra = {"theta": self.theta} if self.theta is not None else {}
+                human = ScriptedHuman(int(self.rng.integers(2**31 - 1)), trust=trust, **extra)
                 last_tick = -1
                 while client.ended is None:
                     if client.closed.is_set():
@@ -205,7 +213,8 @@ class BotParticipant:
                         last_tick = client.tick
                         self.trust.observe(client.view.get("messages", []))
                         for inp in human.decide(client.view):
-                            await client.send_input(inp)
+                            seq = await client.send_input(inp)
+                            _ignore_refusal(client, seq)  # e.g. an input that arrives too late
                             sent += 1
                     await client.wait_for(
                         lambda c, t=last_tick: c.tick != t or c.ended is not None, timeout=30.0
@@ -228,6 +237,12 @@ class BotParticipant:
                 time.monotonic() - started,
             )
         )
+
+
+def _ignore_refusal(client: Any, seq: int) -> None:
+    fut = getattr(client, "_waiting", {}).get(seq)
+    if fut is not None:
+        fut.add_done_callback(lambda f: None if f.cancelled() else f.exception())
 
 
 class ExperienceTrust:

@@ -1,0 +1,131 @@
+"""A real study server in a subprocess (``sartrust serve``) on a free port, for bots and pages."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+SHORT = """\
+name: {name}
+practice: {{min_trials: 1, max_trials: 2}}
+main: {{trials_per_condition: {trials}}}
+game: {{time_limit: {limit}, explosion_time_min: {exp_min}, explosion_time_max: {exp_max}}}
+{extra}
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Server:
+    url: str
+    db: Path
+    protocol: Path
+    process: subprocess.Popen
+    log: Any = None
+
+    def sql(self, query: str, *args: object) -> list[tuple]:
+        import sqlite3
+
+        with sqlite3.connect(self.db) as con:
+            return con.execute(query, args).fetchall()
+
+
+def start_server(
+    tmp: Path,
+    *,
+    name: str,
+    trials: int = 1,
+    limit: float = 40.0,
+    time_scale: float = 40.0,
+    extra: str = "",
+) -> Server:
+    protocol = tmp / f"{name}.yaml"
+    protocol.write_text(
+        SHORT.format(
+            name=name,
+            trials=trials,
+            limit=limit,
+            exp_min=0.6 * limit,
+            exp_max=0.9 * limit,
+            extra=extra,
+        )
+    )
+    db = tmp / f"{name}.sqlite"
+    port = free_port()
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 - closed by stop_server
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "serve",
+            "--port",
+            str(port),
+            "--db",
+            f"sqlite:///{db}",
+            "--protocol",
+            str(protocol),
+            "--time-scale",
+            str(time_scale),
+            "--log-level",
+            "warning",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=log,
+    )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            log.close()
+            raise RuntimeError((tmp / f"{name}.log").read_text())
+        try:
+            if httpx.get(f"{url}/api/health", timeout=1.0).status_code == 200:
+                return Server(url, db, protocol, process, log)
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    process.kill()
+    process.wait()
+    log.close()
+    raise RuntimeError("the server did not start")
+
+
+def stop_server(server: Server) -> None:
+    server.process.send_signal(signal.SIGTERM)
+    try:
+        server.process.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        server.process.kill()
+        server.process.wait()
+    if server.log is not None:
+        server.log.close()
+
+
+@pytest.fixture(scope="session")
+def study_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """A short protocol (1 practice minimum, 1 trial per condition, 40 s games) at 40x."""
+    server = start_server(tmp_path_factory.mktemp("study"), name="short")
+    yield server
+    stop_server(server)

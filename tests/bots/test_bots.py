@@ -1,0 +1,105 @@
+"""Bots through the whole protocol over real pages and websockets, against a real server."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+from collections import Counter
+
+import pytest
+
+from app.bots.participant import run_bots
+from tests.bots.conftest import REPO, start_server, stop_server
+
+pytestmark = pytest.mark.slow
+
+
+def test_sixteen_bots_end_with_orders_balanced_eight_eight(tmp_path):
+    server = start_server(tmp_path, name="balance", limit=30.0, time_scale=60.0)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "16", "--server", server.url, "--seed", "5"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=400,
+            check=False,
+        )
+        assert out.returncode == 0, out.stderr
+        summaries = json.loads(out.stdout)
+        assert len(summaries) == 16
+        orders = Counter(tuple(s["condition_order"]) for s in summaries)
+        assert orders == {("baseline", "trust_preserved"): 8, ("trust_preserved", "baseline"): 8}
+        for s in summaries:
+            assert s["status"] == "completed" and s["completion_code"]
+            assert s["trials"] == {"practice": 1, "baseline": 1, "trust_preserved": 1}
+            assert [o["condition"] for o in s["outcomes"] if o["phase"] == "main"] == list(
+                s["condition_order"]
+            )
+            assert all(o["status"] == "ended" for o in s["outcomes"])
+            assert s["grounding"] in ("fit", "theta_pop")
+            main = [o for o in s["outcomes"] if o["phase"] == "main"]
+            assert all(o["windows"] > 0 for o in main)  # the filter ran in both conditions
+        codes = {s["code"] for s in summaries}
+        assert len(codes) == 16
+        completed = server.sql(
+            "select order_row, count(*) from study_participants where status='completed' "
+            "group by order_row"
+        )
+        assert dict(completed) == {0: 8, 1: 8}
+    finally:
+        stop_server(server)
+
+
+def test_a_trust_drop_opens_a_revolutionary_period_with_repair_only_in_trust_preserved(tmp_path):
+    theta = {
+        "baseline_inquire": -0.6,
+        "baseline_instruct": -1.0,
+        "inertia": 0.0,
+        "reciprocity": -0.2,
+        "command": 0.0,
+        "trust": -4.0,
+    }
+    extra = "trust:\n  min_commands: 1000000\n  theta_pop: " + json.dumps(theta)
+    server = start_server(tmp_path, name="drop", limit=90.0, time_scale=20.0, extra=extra)
+    try:
+        # in the main phase the bot's trust in R1 collapses at 30 s
+        def trust(page, n):
+            return {"R1": [(0.0, 0.9), (30.0, 0.02)], "R2": 0.7}
+
+        summaries = asyncio.run(
+            run_bots(2, server.url, seed=11, main_trust=trust, theta=theta, timeout=300)
+        )
+        assert {tuple(s["condition_order"]) for s in summaries} == {
+            ("baseline", "trust_preserved"),
+            ("trust_preserved", "baseline"),
+        }
+        rows = server.sql(
+            "select st.strategy, w.robot, w.window, w.level, w.data from trust_windows w "
+            "join study_trials st on st.trial_id = w.trial_id order by w.trial_id, w.window, w.robot"
+        )
+        tp = [json.loads(r[4]) for r in rows if r[0] == "trust_preserved" and r[1] == "R1"]
+        base = [json.loads(r[4]) for r in rows if r[0] == "baseline"]
+        assert tp and base
+        # the drop is detected after the initial period: an inflection, then repair deployed
+        late = [d for d in tp if d["condition_window"] > 3]
+        assert any(d["inflection"] and d["period"] == "revolutionary" and d["repair"] for d in late)
+        # baseline: autonomy fixed at the reported trust, never any repair
+        assert all(d["repair"] == [] for d in base)
+        changes = server.sql(
+            "select st.strategy, a.source, a.level, a.repair from autonomy_changes a "
+            "join study_trials st on st.trial_id = a.trial_id where st.phase = 'main'"
+        )
+        assert all(src == "initial" for strat, src, _, _ in changes if strat == "baseline")
+        assert any(
+            src == "controller" for strat, src, _, _ in changes if strat == "trust_preserved"
+        )
+        repairs = server.sql(
+            "select st.strategy, e.strategy from relational_events e join study_trials st "
+            "on st.trial_id = e.trial_id where e.type = 'repair'"
+        )
+        assert repairs and all(strat == "trust_preserved" for strat, _ in repairs)
+    finally:
+        stop_server(server)

@@ -1,0 +1,141 @@
+"""The participant pages refuse what a participant must not do, and change nothing (real server)."""
+
+from __future__ import annotations
+
+import re
+
+import httpx
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+_OPEN: list[httpx.Client] = []
+
+
+@pytest.fixture(autouse=True)
+def _close_clients():
+    yield
+    while _OPEN:
+        _OPEN.pop().close()
+
+
+def enter(server, **params) -> tuple[httpx.Client, str, str]:
+    client = httpx.Client(base_url=server.url, timeout=20.0)
+    _OPEN.append(client)
+    r = client.get("/study", params=params, follow_redirects=False)
+    assert r.status_code == 303
+    url = r.headers["location"]
+    code = url.split("/")[2]
+    return client, code, url
+
+
+def state(server, code):
+    (row,) = server.sql(
+        "select id, position, status, params from study_participants where code = ?", code
+    )
+    return row
+
+
+def answers(server, pid):
+    return server.sql("select item, value from survey_answers where participant_id = ?", pid)
+
+
+def test_entry_stores_the_crowdsourcing_parameters_and_a_returning_pid_resumes(study_server):
+    params = {"PROLIFIC_PID": "pp1", "STUDY_ID": "st1", "SESSION_ID": "se1", "x": "y"}
+    client, code, url = enter(study_server, **params)
+    assert url == f"/p/{code}/0/consent"
+    _, _, _, stored = state(study_server, code)
+    assert '"PROLIFIC_PID": "pp1"' in stored and '"x"' not in stored
+    again = client.get("/study", params={"PROLIFIC_PID": "pp1"}, follow_redirects=False)
+    assert again.headers["location"] == url  # the same participant, not a new one
+    bad = client.get("/study", params={"PROLIFIC_PID": "<script>"})
+    assert bad.status_code == 400 and "PROLIFIC_PID" in bad.text
+
+
+def test_pages_cannot_be_reached_out_of_order(study_server):
+    client, code, url = enter(study_server)
+    pid, position, _, _ = state(study_server, code)
+    for other in (
+        f"/p/{code}/3/trust_survey",
+        f"/p/{code}/1/instructions",
+        f"/p/{code}/0/debrief",
+        f"/p/{code}/99/x",
+    ):
+        r = client.get(other, follow_redirects=False)
+        assert r.status_code == 303 and r.headers["location"] == url
+    # a form for a later page is refused and nothing changes
+    r = client.post(f"/p/{code}/1/instructions", data={})
+    assert r.status_code == 409 and "not saved" in r.text and url in r.text
+    assert state(study_server, code)[1] == position == 0 and answers(study_server, pid) == []
+    # consent, then back: the consent page is gone for good
+    assert client.post(url, data={"agree": "yes"}, follow_redirects=False).status_code == 303
+    assert client.post(url, data={"agree": "yes"}).status_code == 409
+    r = client.get(url, follow_redirects=False)
+    assert r.headers["location"] == f"/p/{code}/1/instructions"
+    assert answers(study_server, pid) == [("consent", "yes")]
+
+
+def test_forged_or_foreign_codes_reach_nothing(study_server):
+    client, code, url = enter(study_server)
+    _, other, _ = enter(study_server)
+    for forged in ("A" * 22, "nope", code[:-1] + ("x" if code[-1] != "x" else "y")):
+        r = client.get(f"/p/{forged}")
+        assert r.status_code == 404 and "no such participant" in r.text
+        r = client.post(f"/p/{forged}/0/consent", data={"agree": "yes"})
+        assert r.status_code == 404
+    # a participant's own code never moves another participant
+    client.post(url, data={"agree": "yes"})
+    assert state(study_server, other)[1] == 0
+    assert client.get("/api/study/participants/" + "B" * 22).status_code == 404
+
+
+def walk_to_trust_survey(client, code, url):
+    client.post(url, data={"agree": "yes"})
+    r = client.post(f"/p/{code}/1/instructions", data={}, follow_redirects=True)
+    # the practice page is a trial: the browser would play it; here we wait for nothing and
+    # check that its form (choosing to stop) is refused while the trial is unplayed
+    assert 'data-trial-token="' in r.text
+    refused = client.post(f"/p/{code}/2/practice", data={"choice": "done"})
+    assert refused.status_code == 409 and "finish the practice trial" in refused.text
+    return re.search(r'data-trial-token="([^"]+)"', r.text).group(1)
+
+
+@pytest.mark.parametrize(
+    ("form", "words"),
+    [
+        ({"r1": "11", "r2": "3"}, "outside 0-10"),
+        ({"r1": "4"}, "required"),
+        ({}, "required"),
+        ({"r1": "4.5", "r2": "3"}, "whole number"),
+    ],
+)
+def test_out_of_range_or_missing_answers_are_refused(study_server, form, words):
+    import asyncio
+
+    from app.bots.participant import BotParticipant
+
+    # a bot plays the practice trial, then stops on the trust survey page
+    bot = BotParticipant(study_server.url, seed=1)
+    client, code, url = enter(study_server)
+    token = walk_to_trust_survey(client, code, url)
+    ws = f"{study_server.url.replace('http', 'ws')}/ws/trial/{token}"
+    asyncio.run(bot._play({"ws-url": ws, "trial-token": token, "study-page": "practice"}))
+    r = client.get(f"/p/{code}", follow_redirects=True)
+    for _ in range(50):
+        if "data-page-kind" in r.text:
+            break
+        r = client.get(f"/p/{code}", follow_redirects=True)
+    assert 'data-page-kind="practice"' in r.text  # the choice: another, or go on
+    r = client.post(str(r.url.path), data={"choice": "done"}, follow_redirects=True)
+    assert 'data-page-kind="trust_survey"' in r.text
+    pid, position, _, _ = state(study_server, code)
+    before = answers(study_server, pid)
+    bad = client.post(str(r.url.path), data=form)
+    assert bad.status_code == 422 and words in bad.text and "nothing was saved" in bad.text
+    assert state(study_server, code)[1] == position
+    assert answers(study_server, pid) == before
+    good = client.post(str(r.url.path), data={"r1": "7", "r2": "2"}, follow_redirects=True)
+    assert 'data-page-kind="condition"' in good.text
+    (grounding,) = study_server.sql("select grounding from study_participants where id = ?", pid)[0]
+    assert '"source"' in grounding and '"reason"' in grounding
