@@ -159,3 +159,84 @@ def test_fit_result_json_keys(design):
             "trust",
         ]
     )
+
+
+def test_overflowing_theta_gives_minus_inf_or_an_error_never_nan(design):
+    huge = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2000.0])
+    assert loglike(huge, design) == -np.inf
+    from app.trust.errors import NumericalError
+
+    with pytest.raises(NumericalError):
+        score(huge, design)
+    with pytest.raises(NumericalError):
+        hessian(huge, design)
+
+
+def test_fit_with_ties_and_events_at_the_start_solves_the_definition_score():
+    """With ties no GLM reference exists (zero exposure); the MLE must zero the score of the
+    likelihood computed straight from the definition (finite differences)."""
+    from app.trust.simulate import simulate_trial
+
+    from .conftest import definition_loglik
+
+    rng = np.random.default_rng(11)
+    theta = np.array([-1.0, -1.4, 0.05, -0.1, 0.05, -1.0])
+    trials, trust = [], {}
+    for i, g in enumerate([{"R1": 0.9, "R2": 0.2}, {"R1": 0.1, "R2": 0.7}] * 3):
+        sim = simulate_trial(theta, g, rng, trial=str(i), end=40.0)
+        rounded = tuple(  # times to 0.5 s: ties, and events at the trial start
+            RelationalEvent(float(np.floor(e.time * 2) / 2), e.sender, e.receiver, e.type)
+            for e in sim.events
+        )
+        trials.append(TrialLog(str(i), 0.0, 40.0, rounded))
+        trust[str(i)] = g
+    design = build_design(trials, trust)
+    assert np.any((design.exposure == 0) & (design.y > 0))  # ties present
+    assert any(e.time == 0.0 and e.sender == "H" for t in trials for e in t.events)
+    result = fit_brem(design)
+
+    def total(th):
+        return sum(definition_loglik(th, t, trust[t.trial]) for t in trials)
+
+    assert result.loglik == pytest.approx(total(result.theta), rel=1e-12)
+    h = 1e-6
+    grad = [
+        (total(result.theta + h * e) - total(result.theta - h * e)) / (2 * h) for e in np.eye(6)
+    ]
+    np.testing.assert_allclose(grad, 0.0, atol=1e-5)
+
+
+def test_a_separating_statistic_raises_separation_error_not_nan():
+    """All events fall where `command` is 0 while time at risk has command 1: its MLE is -inf."""
+    from app.trust.design import Design
+
+    rng = np.random.default_rng(0)
+    n = 400
+    kind = np.arange(n) % 2
+    command = (np.arange(n) // 2) % 2
+    X = np.column_stack(
+        [
+            1 - kind,
+            kind,
+            rng.uniform(0, 1, n),
+            rng.uniform(0, 1, n),
+            command,
+            rng.choice([0.2, 0.8], n),
+        ]
+    )
+    y = ((command == 0) & (rng.uniform(size=n) < 0.5)).astype(float)
+    design = Design(
+        X=X,
+        exposure=np.ones(n),
+        y=y,
+        row_trial=np.zeros(n, dtype=np.int64),
+        trials=("1",),
+        robots=("R1", "R2"),
+        trust={"1": {"R1": 0.2, "R2": 0.8}},
+        n_events=int(y.sum()),
+    )
+    with pytest.raises(SeparationError, match="command diverges") as info:
+        fit_brem(design)
+    assert info.value.statistic == "command"
+    result = fit_brem(design, tau=1.0)  # a prior keeps it finite
+    assert np.all(np.isfinite(result.theta)) and result.theta[4] < -1
