@@ -259,3 +259,5 @@ __all__ = [
     "metadata",
     "utcnow",
 ]
+
+from app.data import study_models as _study_models  # noqa: E402, F401  (the study's tables, same metadata)

@@ -34,8 +34,8 @@ def test_migrations_match_the_models(tmp_path):
 def test_db_upgrade_command(tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
     assert main(["db", "upgrade", "--db", url]) == 0
-    assert "0001" in capsys.readouterr().out
-    assert current_revision(url) == "0001"
+    assert "0002" in capsys.readouterr().out  # head: 0002, the study's tables
+    assert current_revision(url) == "0002"
     assert main(["db", "upgrade", "--db", url]) == 0  # idempotent
 
 
