@@ -130,6 +130,7 @@ class BotParticipant:
                     "phase": t["phase"],
                     "condition": t["condition"],
                     "index": t["index"],
+                    "seed": t["seed"],
                     "status": t["status"],
                     "success": t["success"],
                     "duration": t["duration"],

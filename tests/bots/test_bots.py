@@ -103,3 +103,50 @@ def test_a_trust_drop_opens_a_revolutionary_period_with_repair_only_in_trust_pre
         assert repairs and all(strat == "trust_preserved" for strat, _ in repairs)
     finally:
         stop_server(server)
+
+
+def test_a_bot_completes_the_default_protocol(tmp_path):
+    """The paper's protocol end to end (6 trials per condition, 300 s games) at 100x."""
+    import os
+    import time
+
+    import httpx
+
+    from tests.bots.conftest import free_port
+
+    db = tmp_path / "default.sqlite"
+    port = free_port()
+    log = open(tmp_path / "default.log", "w")  # noqa: SIM115
+    process = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--db", f"sqlite:///{db}",
+         "--time-scale", "100", "--log-level", "warning"],
+        cwd=REPO, env=dict(os.environ, PYTHONWARNINGS="ignore"), stdout=subprocess.DEVNULL,
+        stderr=log,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert process.poll() is None and time.monotonic() < deadline, "no server"
+            time.sleep(0.2)
+        (summary,) = asyncio.run(run_bots(1, url, seed=2, practice_trials=2, timeout=400))
+        assert summary["status"] == "completed"
+        order = summary["condition_order"]
+        assert summary["trials"] == {"practice": 2, order[0]: 6, order[1]: 6}
+        main = [o for o in summary["outcomes"] if o["phase"] == "main"]
+        assert [o["condition"] for o in main] == [order[0]] * 6 + [order[1]] * 6
+        assert all(o["status"] == "ended" and o["windows"] > 0 for o in main)
+        seeds = {c: [o["seed"] for o in main if o["condition"] == c] for c in order}
+        assert sorted(seeds[order[0]]) == sorted(seeds[order[1]])  # the same 6 scenarios
+        assert len(set(seeds[order[0]])) == 6
+        practice = [o["seed"] for o in summary["outcomes"] if o["phase"] == "practice"]
+        assert not set(practice) & set(seeds[order[0]])
+    finally:
+        process.terminate()
+        process.wait(timeout=15)
+        log.close()
