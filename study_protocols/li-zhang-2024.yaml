@@ -167,3 +167,8 @@ live:
   restart_policy: resume     # after a server restart: resume (replay) | replace
   demo_enabled: true         # /play?seed=N outside the study
   demo_max_trials: 20        # /play trials at once
+
+# What anonymous visitors of the study link can make the server do.
+limits:
+  max_live_trials: 200       # study trials at once; a participant beyond it waits ("full")
+  max_entries_per_minute: 120

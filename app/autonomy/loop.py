@@ -16,8 +16,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from app.autonomy.strategies import Decision, Strategy, WindowRecord, make_strategy
 from app.trust.events import RelationalEvent
 from app.trust.filter import TrustFilter, WindowResult
@@ -101,7 +99,7 @@ class AutonomyLoop:
             drift=ts.drift,
             prior=ts.prior,
             risk=ts.risk,
-            carry_over=True,  # the start posterior is set below, from `state` or pi_0
+            carry_over=False,  # one trial per loop; carry-over goes through `state`
             prior_sd=ts.prior_sd,
         )
         self.window_length = float(ts.window)
@@ -110,13 +108,9 @@ class AutonomyLoop:
         )
         self.strategy.restore({"trials": state.trials, "detector": state.detector})
         carried = state.posterior if (self.carry_over and state.posterior) else None
-        if carried is not None:
-            posterior = np.array([carried[r] for r in self.robots], dtype=float)
-            # Seed the filter with the previous trial's last posterior (carry-over).
-            self.filter._log_pi = np.log(np.clip(posterior, 1e-300, None))
-            window0 = self.filter.start_trial(trial, 0.0)
+        if carried is not None:  # carry-over: the previous trial's last posterior
+            window0 = self.filter.start_trial(trial, 0.0, initial=carried)
         else:
-            self.filter._log_pi = None
             window0 = self.filter.start_trial(trial, 0.0, self.reported)
         self.window0 = {w.robot: w for w in window0}
         self.start = self.strategy.begin_trial({w.robot: w.trust_level for w in window0})

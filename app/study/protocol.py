@@ -448,6 +448,17 @@ class Completion(_Model):
         return value
 
 
+class Limits(_Model):
+    """Bounds on what anonymous visitors of the study link can make the server do."""
+
+    max_live_trials: int = Field(
+        200, ge=1, description="study trials pending/running/paused at once; beyond: 'full'"
+    )
+    max_entries_per_minute: int = Field(
+        120, ge=1, description="new participants per minute; beyond: 'try again shortly'"
+    )
+
+
 class Texts(_Model):
     title: str = "Search and rescue with robots"
     consent: str = (
@@ -489,6 +500,7 @@ class Protocol(_Model):
     attention_checks: AttentionChecks = AttentionChecks()
     completion: Completion = Completion()
     live: LiveSettings = LiveSettings()
+    limits: Limits = Limits()
 
     def condition(self, condition_id: str) -> Condition:
         for c in self.main.conditions:

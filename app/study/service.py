@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import asyncio
 import secrets
-from collections import defaultdict
+import time
+from collections import defaultdict, deque
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -22,6 +23,7 @@ from sqlalchemy.orm import Session
 
 from app.autonomy.loop import LoopState
 from app.data.models import (
+    LIVE_STATUSES,
     OutcomeRow,
     ParticipantSession,
     RelationalEventRow,
@@ -102,9 +104,30 @@ class StudyService:
         self.study = protocol.name
         self._locks: defaultdict[str, asyncio.Lock] = defaultdict(asyncio.Lock)
         self._entry_lock = asyncio.Lock()
+        self._entries: deque[float] = deque()
 
     def lock(self, code: str) -> asyncio.Lock:
         return self._locks[code]
+
+    # -- limits --------------------------------------------------------------------------------
+    def admit(self) -> bool:
+        """Whether a newcomer may enter now (at most `max_entries_per_minute`)."""
+        now = time.monotonic()
+        while self._entries and self._entries[0] < now - 60.0:
+            self._entries.popleft()
+        if len(self._entries) >= self.protocol.limits.max_entries_per_minute:
+            return False
+        self._entries.append(now)
+        return True
+
+    def full(self) -> bool:
+        """Whether the study's live trials are at `max_live_trials`."""
+        live = sum(
+            1
+            for room in self.manager.rooms.values()
+            if room.kind in ("practice", "main") and room.status in LIVE_STATUSES
+        )
+        return live >= self.protocol.limits.max_live_trials
 
     # -- reading -------------------------------------------------------------------------------
     def _view(self, row: StudyParticipant) -> ParticipantView:

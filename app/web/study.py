@@ -133,6 +133,13 @@ async def entry(request: Request, service: ServiceDep) -> Response:
         params = entry_params(dict(request.query_params))
     except AnswerError as exc:
         return _message(request, "This link is not valid", str(exc), status=400)
+    if not service.admit():
+        return _message(
+            request,
+            "Please try again in a minute",
+            "Many people are joining right now. Please reload this page in a minute.",
+            status=503,
+        )
     p = await service.enter(params)
     return _redirect(p.url)
 
@@ -166,6 +173,15 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         p = service.participant(p.code)
         if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
             return _redirect(p.url)
+        if service.current_trial(p) is None and service.full():
+            return _message(
+                request,
+                "The study is busy",
+                "All places for games are taken at the moment. Please reload this page in a "
+                "minute; your progress is kept.",
+                status=503,
+                link=p.url,
+            )
         trial = await service.ensure_trial(p)
         if service.trial_closed(trial):
             new = p.flow.trial_finished(p.state, p.state.position)
@@ -220,8 +236,10 @@ async def submit(
             return _message(request, "Not possible here", str(exc), status=409, link=p.url)
         extra: dict[str, Any] = {}
         if p.page.kind is PageKind.TRUST_SURVEY:
-            scale = service.protocol.surveys.trust.max
-            reported = {r: int(sub.answers[r.lower()]) / scale for r in ("R1", "R2")}
+            t = service.protocol.surveys.trust
+            reported = {
+                r: (int(sub.answers[r.lower()]) - t.min) / (t.max - t.min) for r in ("R1", "R2")
+            }
             extra["reported_trust"] = reported
             extra["grounding"] = service.ground(p, reported)
         try:
