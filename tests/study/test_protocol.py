@@ -124,3 +124,17 @@ def test_a_protocol_is_found_by_name_and_by_path(tmp_path: Path):
     f.write_text("name: mine\n")
     assert load_protocol(f).name == "mine"
     assert load_protocol("li-zhang-2024").name == "li-zhang-2024"
+
+
+def test_docs_describe_every_setting():
+    from app.study.protocol import Protocol as P
+
+    doc = (PROTOCOL_DIR.parent / "docs" / "study.md").read_text()
+    skip = {"game", "live"}  # embedded models, documented by their owners and summarised
+    for section, field in P.model_fields.items():
+        assert f"`{section}`" in doc, section
+        model = type(field.get_default(call_default_factory=True))
+        if section in skip or not hasattr(model, "model_fields"):
+            continue
+        for name in model.model_fields:
+            assert f"`{name}`" in doc, f"{section}.{name}"
