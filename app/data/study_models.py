@@ -33,6 +33,7 @@ from app.data.models import Base, utcnow
 class ParticipantStatus:
     ACTIVE = "active"
     COMPLETED = "completed"
+    EXCLUDED = "excluded"  # sent to the debrief by an attention-check rule (on_exclusion: end)
     DROPPED = "dropped"
 
 

@@ -302,8 +302,13 @@ class StudyService:
                 row.attention_failures = new.attention_failures
                 row.excluded = new.excluded
                 row.updated_at = now
-                if new.position == flow.debrief and row.status != ParticipantStatus.COMPLETED:
-                    row.status = ParticipantStatus.COMPLETED
+                if new.position == flow.debrief and row.status == ParticipantStatus.ACTIVE:
+                    cut_short = (
+                        new.excluded and self.protocol.attention_checks.on_exclusion == "end"
+                    )
+                    row.status = (
+                        ParticipantStatus.EXCLUDED if cut_short else ParticipantStatus.COMPLETED
+                    )
                     row.completed_at = now
                 return self._view(row)
 

@@ -153,15 +153,19 @@ async def where(request: Request, code: str, service: ServiceDep) -> Response:
     return _redirect(p.url)
 
 
+def _position(text: str) -> int:
+    return int(text) if text.isdigit() and len(text) < 6 else -1
+
+
 @router.get("/p/{code}/{position}/{slug}", name="study_page")
 async def show(
-    request: Request, code: str, position: int, slug: str, service: ServiceDep
+    request: Request, code: str, position: str, slug: str, service: ServiceDep
 ) -> Response:
     try:
         p = service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
-    if not p.flow.is_current(p.state, position, slug):
+    if not p.flow.is_current(p.state, _position(position), slug):
         return _redirect(p.url)
     if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
         return await _trial_page(request, service, p)
@@ -208,7 +212,7 @@ async def _form(request: Request) -> dict[str, str] | None:
 
 @router.post("/p/{code}/{position}/{slug}", name="study_submit")
 async def submit(
-    request: Request, code: str, position: int, slug: str, service: ServiceDep
+    request: Request, code: str, position: str, slug: str, service: ServiceDep
 ) -> Response:
     try:
         p = service.participant(code)
@@ -219,7 +223,7 @@ async def submit(
         return _message(request, "Too much data", "The form is too large.", status=413)
     async with service.lock(code):
         p = service.participant(code)
-        if not p.flow.is_current(p.state, position, slug):
+        if not p.flow.is_current(p.state, _position(position), slug):
             return _message(
                 request,
                 "That page is over",
@@ -229,7 +233,7 @@ async def submit(
                 link=p.url,
             )
         try:
-            sub = p.flow.submit(p.state, position, form)
+            sub = p.flow.submit(p.state, p.state.position, form)
         except AnswerError as exc:
             return _page(request, service, p, errors=exc.errors, values=form, status=422)
         except FlowError as exc:

@@ -61,6 +61,8 @@ def test_pages_cannot_be_reached_out_of_order(study_server):
         f"/p/{code}/1/instructions",
         f"/p/{code}/0/debrief",
         f"/p/{code}/99/x",
+        f"/p/{code}/zero/consent",
+        f"/p/{code}/-1/consent",
     ):
         r = client.get(other, follow_redirects=False)
         assert r.status_code == 303 and r.headers["location"] == url
