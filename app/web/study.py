@@ -29,7 +29,7 @@ from app.study.flow import (
     completion_url,
     entry_params,
 )
-from app.study.protocol import Protocol, load_protocol
+from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
 from app.web.templating import templates
 
@@ -60,7 +60,10 @@ def apply_protocol(settings: Any) -> Any:
     """
     from app.live.settings import LiveSettings
 
-    protocol = load_protocol(settings.protocol)
+    try:
+        protocol = load_protocol(settings.protocol)
+    except ProtocolError as exc:  # the server must not start on a bad file: say where and why
+        raise SystemExit(f"sartrust serve: {exc}") from None
     defaults = LiveSettings().model_dump()
     current = settings.live.model_dump()
     merged = protocol.live.model_dump()

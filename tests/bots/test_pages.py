@@ -141,3 +141,22 @@ def test_out_of_range_or_missing_answers_are_refused(study_server, form, words):
     assert 'data-page-kind="condition"' in good.text
     (grounding,) = study_server.sql("select grounding from study_participants where id = ?", pid)[0]
     assert '"source"' in grounding and '"reason"' in grounding
+
+
+def test_the_server_refuses_to_start_on_a_bad_protocol(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.bots.conftest import REPO
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nautonomy:\n  repair:\n    bribery: true\n")
+    out = subprocess.run(
+        [sys.executable, "-m", "app.cli", "serve", "--protocol", str(bad), "--port", "1",
+         "--db", f"sqlite:///{tmp_path / 'x.sqlite'}"],
+        cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert out.returncode != 0
+    assert out.stderr.strip().splitlines()[-1] == (
+        f"sartrust serve: {bad}:4: autonomy.repair.bribery: unknown setting 'bribery'"
+    )
