@@ -8,6 +8,8 @@ the debrief page with the completion code. Then the database is checked.
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
 from tests.bots.conftest import start_server, stop_server
@@ -29,20 +31,36 @@ def server(tmp_path):
     stop_server(s)
 
 
-@pytest.fixture
-def page():
+def in_browser(test) -> None:
+    """Run `test(page)` with its own chromium, in a thread of its own: Playwright's sync API
+    must not share a thread with another Playwright (tests/browser keeps one per session)."""
     from playwright.sync_api import sync_playwright
 
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-        context = browser.new_context(viewport={"width": 1400, "height": 860})
-        page = context.new_page()
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        yield page
-        context.close()
-        browser.close()
-        assert not errors, errors
+    failure: list[BaseException] = []
+
+    def body() -> None:
+        try:
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
+                context = browser.new_context(viewport={"width": 1400, "height": 860})
+                page = context.new_page()
+                errors: list[str] = []
+                page.on("pageerror", lambda e: errors.append(str(e)))
+                try:
+                    test(page)
+                finally:
+                    context.close()
+                    browser.close()
+                assert not errors, f"JavaScript errors on the page: {errors}"
+        except BaseException as exc:
+            failure.append(exc)
+
+    thread = threading.Thread(target=body, name="study-browser")
+    thread.start()
+    thread.join(timeout=300)
+    assert not thread.is_alive(), "the browser test did not finish"
+    if failure:
+        raise failure[0]
 
 
 def kind(page) -> str | None:
@@ -60,7 +78,7 @@ def rate(page, item: str, value: int) -> None:
     page.check(f'input[name="{item}"][value="{value}"]')
 
 
-def test_a_participant_clicks_from_consent_to_debrief(server, page):
+def click_through(server, page) -> None:
     page.goto(f"{server.url}/study?PROLIFIC_PID=browser1&STUDY_ID=s&SESSION_ID=x")
     assert kind(page) == "consent"
     consent_url = page.url
@@ -109,6 +127,9 @@ def test_a_participant_clicks_from_consent_to_debrief(server, page):
     assert page.inner_text(".completion-code") == "ABC123"
     assert page.get_attribute("[data-redirect]", "href") == "https://example.org/done?cc=ABC123"
 
+
+def test_a_participant_clicks_from_consent_to_debrief(server):
+    in_browser(lambda page: click_through(server, page))
     (row,) = server.sql(
         "select id, status, position, json_extract(reported_trust, '$.R1') from study_participants"
     )
