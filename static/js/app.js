@@ -16,6 +16,7 @@ import {
   clock,
   commandCount,
   humanAbilities,
+  messageBuilding,
   messageConfidence,
   placeName,
   resendTarget,
@@ -92,8 +93,9 @@ export class PlayApp {
         if (msg.time !== undefined) this.view.time = msg.time;
         this.map.tick(this.view, msg.time ?? this.view.time);
         if (this.paused) {
-          this.paused = false;
+          this.paused = false; // a tick means it runs again
           this._linkView();
+          this.renderControls();
         }
         this.render(false, msg.patch || {});
         if (this.view.outcome && !this.ended) this.showResult(this.view.outcome);
@@ -252,6 +254,14 @@ export class PlayApp {
       this.map.selected = Number($("cmd-building").value);
     });
     $("retry-now").addEventListener("click", () => this.link.retryNow());
+    // hovering a message points at the building it is about
+    $("log").addEventListener("mouseover", (e) => {
+      const li = e.target.closest("li[data-building]");
+      this.map.pointed = li ? Number(li.dataset.building) : null;
+    });
+    $("log").addEventListener("mouseleave", () => {
+      this.map.pointed = null;
+    });
     $("log").addEventListener("click", (e) => {
       const btn = e.target.closest("button[data-resend]");
       if (!btn) return;
@@ -318,7 +328,16 @@ export class PlayApp {
     if (target === SHELTER) canvas.title = "Shelter — click to walk there";
     else {
       const b = this.view.buildings.find((x) => x.id === target);
-      canvas.title = `Building ${target}: ${STATUS_LABEL[buildingStatus(b)]} — click to walk there, Shift+click to send ${$("cmd-robot").value}`;
+      let gas = "";
+      const g = this.view.gas;
+      if (g && g.building === target) {
+        if (g.shut) gas = ", gas leak shut";
+        else if (typeof g.density === "number") {
+          const when = g.source === "shown" || typeof g.as_of !== "number" ? "" : ` as of ${clock(g.as_of)}`;
+          gas = `, gas leak ${Math.round(100 * g.density)}%${when}`;
+        } else gas = ", gas leak";
+      }
+      canvas.title = `Building ${target}: ${STATUS_LABEL[buildingStatus(b)]}${gas} — click to walk there, Shift+click to send ${$("cmd-robot").value}`;
     }
   }
 
@@ -348,7 +367,8 @@ export class PlayApp {
     btn.type = "button";
     btn.className = "btn btn-move";
     btn.dataset.target = String(target);
-    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd>${key}</kbd>` : ""}`;
+    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
+    if (key) btn.setAttribute("aria-keyshortcuts", key);
     btn.children[1].textContent = label;
     btn.setAttribute("aria-label", `Walk to ${placeName(target)}`);
     btn.addEventListener("click", () => this.move(target));
@@ -430,7 +450,10 @@ export class PlayApp {
       return s;
     });
     if (v.gas) {
-      const d = typeof v.gas.density === "number" ? ` at ${Math.round(100 * v.gas.density)}%` : "";
+      let d = typeof v.gas.density === "number" ? ` at ${Math.round(100 * v.gas.density)}%` : "";
+      if (d && v.gas.source !== "shown" && typeof v.gas.as_of === "number") {
+        d += ` (as of ${clock(v.gas.as_of)})`;
+      }
       parts.push(v.gas.shut ? `Gas leak in Building ${v.gas.building} is shut` : `Gas leak in Building ${v.gas.building}${d}`);
     }
     const text = `${parts.join(". ")}. ${actionText(v.human)}.`;
@@ -453,6 +476,8 @@ export class PlayApp {
     }
     const added = msgs.length > this.renderedMessages;
     this.renderedMessages = msgs.length;
+    if (added && this.ended) this._resultWords();
+    this._typing();
     this._logEmpty();
     if (added) this._scrollLog(stick);
   }
@@ -464,6 +489,8 @@ export class PlayApp {
     if (m.strategy) li.classList.add("msg-repair", `repair-${m.strategy}`);
     li.dataset.type = m.type;
     li.dataset.index = String(index);
+    const about = messageBuilding(m);
+    if (about !== null) li.dataset.building = String(about);
     const meta = document.createElement("div");
     meta.className = "msg-meta";
     const who = (name, cls) => {
@@ -510,11 +537,35 @@ export class PlayApp {
       btn.type = "button";
       btn.className = "btn btn-small btn-primary";
       btn.dataset.resend = JSON.stringify(again);
-      btn.innerHTML = `Resend: ${again.robot} → Building ${again.building} <kbd>Y</kbd>`;
+      btn.innerHTML = `Resend: ${again.robot} → Building ${again.building} <kbd aria-hidden="true">Y</kbd>`;
+      btn.setAttribute("aria-keyshortcuts", "Y");
       li.append(btn);
       this.lastResend = { ...again, time: m.time };
     }
     return li;
+  }
+
+  /** "R1 is answering…" while a command to a robot has no reply yet (they reply after ~1 s). */
+  _typing() {
+    const log = $("log");
+    for (const el of log.querySelectorAll(".typing")) el.remove();
+    if (this.ended || !this.view) return;
+    const last = {};
+    for (const m of this.view.messages || []) {
+      if (m.sender === HUMAN && (m.type === "inquire" || m.type === "instruct")) {
+        last[m.receiver] = "asked";
+      } else if (m.receiver === HUMAN) last[m.sender] = "answered";
+    }
+    for (const [robot, st] of Object.entries(last)) {
+      if (st !== "asked") continue;
+      const li = document.createElement("li");
+      li.className = "typing";
+      li.dataset.robot = robot;
+      li.setAttribute("aria-hidden", "true");
+      li.innerHTML = `<span class="who who-r"></span> <span class="dots"><i></i><i></i><i></i></span>`;
+      li.firstChild.textContent = robot;
+      log.append(li);
+    }
   }
 
   _logEmpty() {
@@ -557,10 +608,34 @@ export class PlayApp {
       $("result-next").href = next;
       $("result-next").textContent = "Continue";
     }
-    this.link.stop();
+    this._resultWords();
+    for (const el of this.root.children) if (el.id !== "result") el.inert = true; // modal
+    // Keep listening a moment: the last tick's messages (an apology, say) may still come.
+    this.link.finish(3000);
     this.renderControls();
     this._linkView();
     $("result").querySelector(".result").focus();
+  }
+
+  /** Robot messages sent at the outcome (apology, denial) go on the result screen too. */
+  _resultWords() {
+    if (!this.ended || !this.view) return;
+    const at = this.ended.time ?? this.view.time;
+    const words = (this.view.messages || []).filter(
+      (m) => m.sender !== HUMAN && typeof at === "number" && m.time >= at - 1e-6,
+    );
+    const list = $("result-words-list");
+    list.replaceChildren(
+      ...words.map((m) => {
+        const li = document.createElement("li");
+        const who = document.createElement("strong");
+        who.textContent = `${m.sender}: `;
+        li.append(who, m.text);
+        if (m.strategy) li.dataset.strategy = m.strategy;
+        return li;
+      }),
+    );
+    $("result-words").hidden = words.length === 0;
   }
 
   // -- keyboard ----------------------------------------------------------------------------

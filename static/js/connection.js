@@ -48,6 +48,7 @@ export class Connection {
     this.attempt = 0;
     this.state = LinkState.CONNECTING;
     this.stopped = false;
+    this.finishing = false;
     this._retryTimer = null;
     this._pingTimer = null;
     this.retryAt = null;
@@ -67,9 +68,16 @@ export class Connection {
     this._setState(LinkState.CLOSED);
   }
 
+  /** The trial is over: never reconnect, and close the socket after `lingerMs`. */
+  finish(lingerMs = 0) {
+    this.finishing = true;
+    clearTimeout(this._finishTimer);
+    this._finishTimer = setTimeout(() => this.stop(), lingerMs);
+  }
+
   /** Reconnect now (the "retry now" link while waiting). */
   retryNow() {
-    if (this.stopped || this.state === LinkState.OPEN) return;
+    if (this.stopped || this.ws) return; // open, or an attempt is under way
     clearTimeout(this._retryTimer);
     this._open();
   }
@@ -96,6 +104,11 @@ export class Connection {
       attempt: this.attempt,
       connecting: true,
     });
+    if (this.ws) {
+      const old = this.ws;
+      this.ws = null; // its handlers ignore it from now on
+      old.close();
+    }
     let ws;
     try {
       ws = new this.WebSocketImpl(this.url);
@@ -130,6 +143,10 @@ export class Connection {
       clearInterval(this._pingTimer);
       this.ws = null;
       if (this.stopped) return;
+      if (this.finishing) {
+        this.stop();
+        return;
+      }
       // 4404 (unknown trial) and 4410 (trial invalid or interrupted) are final.
       if (event && FINAL_CLOSE_CODES.has(event.code)) {
         this.stopped = true;

@@ -17,10 +17,10 @@ export const COLORS = {
   ground: "#f3f5f1",
   grid: "#e2e7df",
   border: "#c9d1c6",
-  unknown: "#9aa4b1",
+  unknown: "#7b8594",
   fire: "#e0452b",
   victims: "#f0a92c",
-  resolved: "#3b9a57",
+  resolved: "#2f8a4c",
   shelter: "#34506f",
   human: "#1f63e0",
   robot: "#17914a",
@@ -139,6 +139,7 @@ export class MapView {
     this.clock = new GameClock();
     this.motion = new Motion();
     this.selected = null; // building chosen in the command panel (Go!)
+    this.pointed = null; // building the hovered message is about
     this.hover = null;
     this.size = 0;
     this.dpr = 1;
@@ -312,15 +313,14 @@ export class MapView {
     ctx.lineTo(left + side * 1.08, top + side * 0.32);
     ctx.closePath();
     ctx.fill();
-    ctx.fillStyle = "#fff";
+    // caption under the house (above it at the map's bottom edge): members often stand inside
     ctx.textAlign = "center";
-    ctx.textBaseline = "middle";
-    ctx.font = this._font(Math.max(10, side * 0.2));
-    ctx.fillText("Shelter", left + side / 2, top + side * 0.58);
-    if (delivered > 0) {
-      ctx.font = this._font(Math.max(9, side * 0.17), 500);
-      ctx.fillText(`+${delivered} safe`, left + side / 2, top + side * 0.84);
-    }
+    ctx.font = this._font(Math.max(10, side * 0.2), 700);
+    const below = top + side + 3 + Math.max(10, side * 0.2) < this.size - 2;
+    ctx.textBaseline = below ? "top" : "bottom";
+    ctx.fillStyle = COLORS.shelter;
+    const caption = delivered > 0 ? `Shelter · ${delivered} safe` : "Shelter";
+    ctx.fillText(caption, left + side / 2, below ? top + side + 3 : top - side * 0.06 - 2);
     if (this.hover === SHELTER) this._outline(left, top, side, "#0b1320", []);
   }
 
@@ -351,6 +351,7 @@ export class MapView {
     ctx.fillText(`B${b.id}`, left + 3, top + 3);
     if (hasGas) this._gasTag(b, gas, left, top, s);
     if (this.selected === b.id) this._outline(left, top, s, COLORS.select, [5, 3], 2.5, 4);
+    if (this.pointed === b.id) this._outline(left, top, s, COLORS.human, [], 3.5, 7);
     if (this.hover === b.id) this._outline(left, top, s, "#0b1320", [], 2, 2);
   }
 

@@ -115,6 +115,9 @@ def test_state_then_ticks_render_the_view(page, room, shots):
     assert page.is_disabled("#btn-treat")
     assert page.is_disabled("#move-buttons [data-target='shelter']")
     assert page.is_enabled("#move-buttons [data-target='2']")
+    # accessible names: the key hints are not part of them
+    for name in ("Status?", "Go!", "Search & assess", "Treat", "Walk to Building 2"):
+        assert page.get_by_role("button", name=name, exact=True).count() == 1, name
     # a tick patches only what changed
     room.send({"type": "tick", "tick": 15, "time": 1.5, "patch": {"time_left": 298.5}})
     page.wait_for_function("() => document.getElementById('time-left').textContent === '4:59'")
@@ -182,7 +185,7 @@ def test_human_panel_enables_only_what_can_apply(page, room):
     view["gas"] = {"building": 2, "density": 0.41, "as_of": 12.0, "shut": False, "source": "search"}
     room.send(state(view))
     page.wait_for_function("() => !document.getElementById('btn-shut').disabled")
-    assert "Gas leak in Building 2 at 41%" in page.inner_text("#map-summary")
+    assert "Gas leak in Building 2 at 41% (as of 0:12)" in page.inner_text("#map-summary")
 
 
 def test_repair_messages_confidence_and_resend(page, room, shots):
@@ -211,7 +214,12 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
     conf = page.locator("#log .repair-convey_uncertainty")
     assert conf.locator("meter").get_attribute("value") == "75"
     assert "(Confidence" not in conf.locator(".msg-text").inner_text()
+    # hovering a message points at its building on the map: the gas building here
+    page.hover("#log .repair-seek_confirmation .msg-text")
+    assert page.evaluate("window.sartrust.map.pointed") == 4
     page.screenshot(path=str(shots / "client-log.png"))
+    page.hover("#log .msg-refuse .msg-text")
+    assert page.evaluate("window.sartrust.map.pointed") == 1
     page.click("#log button[data-resend]")
     page.keyboard.press("y")  # the same, from the keyboard
     sent = [m["input"] for m in wait_inputs(page, room, 2)]
@@ -260,6 +268,17 @@ def test_paused_and_result_screen(page, room, shots):
          "patch": {"messages": messages, "outcome": outcome, "time_left": 112.5}}
     )  # fmt: skip
     room.send({"type": "ended", "tick": 1875, "time": 187.5, "status": "ended", "outcome": outcome})
+    page.wait_for_selector("#result:not([hidden])")
+    assert page.is_hidden("#result-words")
+    # a robot's apology at the outcome comes with the last tick; the result screen shows it
+    apology = {"time": 187.5, "sender": "R1", "receiver": "H", "type": "repair", "weight": 1.0,
+               "text": "I'm sorry. I overrode your instructions, and the mission failed.",
+               "strategy": "apology"}  # fmt: skip
+    room.send(
+        {"type": "tick", "tick": 1875, "time": 187.5, "patch": {"messages": [*messages, apology]}}
+    )
+    page.wait_for_selector("#result-words:not([hidden])")
+    assert "I'm sorry" in page.inner_text("#result-words")
     page.wait_for_selector("#result:not([hidden])")
     assert page.inner_text("#result-title") == "Mission failed"
     assert "exploded" in page.inner_text("#result-reason")
@@ -373,3 +392,50 @@ def test_views_of_the_real_engine_render(page, room, shots):
     # R1 conveyed uncertainty: its reports carry a confidence meter
     confident = [m for m in view["messages"] if (m.get("data") or {}).get("confidence")]
     assert page.locator("#log meter").count() == len(confident)
+
+
+def test_an_unknown_trial_is_final_no_reconnect(page, room):
+    room.send({"type": "error", "seq": None, "code": "unknown_trial", "message": "No such trial."})
+    room.ws.close(code=4404, reason="unknown trial")
+    page.wait_for_selector("#link-state[data-state=closed]")
+    assert page.inner_text("#map-overlay-text") == "No such trial."
+    page.wait_for_timeout(1500)  # longer than the first backoff
+    assert len(room.sockets) == 1
+
+
+def test_a_robot_is_answering_until_its_reply_arrives(page, room):
+    ask = {"time": 2.0, "sender": "H", "receiver": "R2", "type": "inquire", "weight": 1.0,
+           "text": "Status?", "strategy": None}  # fmt: skip
+    reply = {"time": 3.0, "sender": "R2", "receiver": "H", "type": "report", "weight": 1.0,
+             "text": "I'm waiting at the shelter.", "strategy": None, "data": {"task": "wait"}}  # fmt: skip
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+    room.send({"type": "tick", "tick": 20, "time": 2.0, "patch": {"messages": [ask]}})
+    page.wait_for_selector("#log .typing[data-robot=R2]")
+    assert page.locator("#log .typing").count() == 1
+    room.send({"type": "tick", "tick": 30, "time": 3.0, "patch": {"messages": [ask, reply]}})
+    page.wait_for_selector("#log .typing", state="detached")
+    assert page.locator("#log .msg").count() == 2
+
+
+@pytest.mark.parametrize("size", [(390, 844), (1024, 700), (1920, 1080)])
+def test_layout_fits_the_screen(browser, size, shots):
+    width, height = size
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    try:
+        room = FakeRoom()
+        open_page(page, room)
+        page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
+        room.send(state(make_view()))
+        page.wait_for_selector("#link-state[data-state=open]")
+        page.keyboard.press("b")  # next building in the command panel
+        assert page.input_value("#cmd-building") == "2"
+        page.screenshot(path=str(shots / f"client-{width}.png"), full_page=True)
+        overflow = page.evaluate("document.scrollingElement.scrollWidth - window.innerWidth")
+        assert overflow <= 0, f"{overflow}px of horizontal scrolling at {width}px"
+        box = page.locator("#map").bounding_box()
+        assert box["width"] >= min(300, width - 40)
+        assert box["x"] >= 0 and box["x"] + box["width"] <= width
+    finally:
+        context.close()
