@@ -176,6 +176,11 @@ class Condition(_Model):
     id: str = Field(description="identifier in the data (never shown to the participant)")
     strategy: Literal["baseline", "trust_preserved"]
     label: str = Field(min_length=1, max_length=40, description="the neutral name participants see")
+    autonomy: AutonomySettings | None = Field(
+        None,
+        description="this condition's own autonomy settings (e.g. no repair, for an ablation); "
+        "null: the protocol's",
+    )
 
     @field_validator("id")
     @classmethod
@@ -501,6 +506,10 @@ class Protocol(_Model):
     completion: Completion = Completion()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
+
+    def autonomy_for(self, condition_id: str) -> AutonomySettings:
+        """The autonomy settings of a condition: its own, or the protocol's."""
+        return self.condition(condition_id).autonomy or self.autonomy
 
     def condition(self, condition_id: str) -> Condition:
         for c in self.main.conditions:

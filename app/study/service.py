@@ -412,7 +412,7 @@ class StudyService:
             theta=theta,
             reported=reported,
             trust=self.protocol.trust,
-            autonomy=self.protocol.autonomy,
+            autonomy=self.protocol.autonomy_for(condition),
             state=state,
             trial=f"{condition}{index}",
         )

@@ -291,3 +291,31 @@ def test_completion_code_and_redirect():
 def test_every_condition_order_gives_a_valid_flow():
     for order in itertools.permutations([c.id for c in P.main.conditions]):
         assert walk_to(Flow(P, order), PageKind.DEBRIEF).position == len(Flow(P, order).pages) - 1
+
+
+def test_three_conditions_with_their_own_settings_are_counterbalanced_by_a_latin_square():
+    p = parse_protocol(
+        """
+main:
+  trials_per_condition: 2
+  conditions:
+    - {id: baseline, strategy: baseline, label: Team A}
+    - {id: tp, strategy: trust_preserved, label: Team B}
+    - id: tp_norepair
+      strategy: trust_preserved
+      label: Team C
+      autonomy: {repair: {explanation: false, seek_confirmation: false, convey_uncertainty: false,
+                          show_critical_states: false, apology: false}}
+"""
+    )
+    orders = condition_orders(p)
+    assert len(orders) == 6 and len(set(orders)) == 6
+    assert p.autonomy_for("tp_norepair").repair.enabled() == frozenset()
+    assert p.autonomy_for("tp") == p.autonomy
+    rows, completed, active = len(orders), [0] * 6, [0] * 6
+    for _ in range(12):
+        active[choose_order_row(rows, completed, active)] += 1
+    assert active == [2] * 6
+    flow = Flow(p, orders[3])
+    assert [pg.condition for pg in flow.pages if pg.kind is PageKind.FLUENCY] == list(orders[3])
+    assert walk_to(flow, PageKind.PREFERENCE).position == len(flow.pages) - 2
