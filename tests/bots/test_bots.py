@@ -146,6 +146,36 @@ def test_a_bot_completes_the_default_protocol(tmp_path):
         assert len(set(seeds[order[0]])) == 6
         practice = [o["seed"] for o in summary["outcomes"] if o["phase"] == "practice"]
         assert not set(practice) & set(seeds[order[0]])
+        # the filter carries over: each game of a condition starts from the last posterior of
+        # the one before, and the PEM window count goes on
+        import sqlite3
+
+        with sqlite3.connect(db) as con:
+            games = con.execute(
+                'select st.condition, st."index", t.id, t.controller_config from study_trials st '
+                "join trials t on t.id = st.trial_id where st.phase = 'main' "
+                'order by st.condition, st."index"'
+            ).fetchall()
+            last = {}
+            for cond, index, trial_id, config in games:
+                state = json.loads(config)["state"]
+                if index == 1:
+                    assert state["posterior"] is None and state["trials"] == 0
+                else:
+                    prev_id = last[cond]
+                    for robot in ("R1", "R2"):
+                        (post, data) = con.execute(
+                            "select posterior, data from trust_windows where trial_id = ? and "
+                            "robot = ? order by window desc limit 1",
+                            (prev_id, robot),
+                        ).fetchone()
+                        assert state["posterior"][robot] == json.loads(post)
+                        assert (
+                            state["detector"][robot]["condition_window"]
+                            == (json.loads(data)["condition_window"])
+                        )
+                    assert state["trials"] == index - 1
+                last[cond] = trial_id
     finally:
         process.terminate()
         process.wait(timeout=15)
