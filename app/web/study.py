@@ -118,15 +118,29 @@ def _page(
         "labels": [protocol.condition(c).label for c in p.flow.condition_order],
         "robots": ("R1", "R2"),
         "practice_done": p.state.practice_done,
+        "practice_probe": p.flow.practice_probe_pending(p.state),
         "can_continue": p.state.practice_done < protocol.practice.max_trials,
         "can_stop": p.state.practice_done >= protocol.practice.min_trials,
         "page_number": p.state.position + 1,
         "page_count": len(p.flow.pages),
         "completion_code": p.completion_code,
         "redirect_url": completion_url(protocol, p.completion_code, p.params),
+        "error_labels": _error_labels(protocol),
         "attention": next((c for c in protocol.attention_checks.items if c.id == page.item), None),
     }
     return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+def _error_labels(protocol: Protocol) -> dict[str, str]:
+    labels = {"r1": "R1", "r2": "R2", "agree": "Consent", "preference": "Preference",
+              "choice": "Practice", "age": "Age"}  # fmt: skip
+    for item in (*protocol.surveys.fluency, *protocol.nasa_tlx.items):
+        labels[item.id] = item.text
+    for check in protocol.attention_checks.items:
+        labels[check.id] = check.text
+    for choice in protocol.demographics.choices:
+        labels[choice.id] = choice.text
+    return labels
 
 
 # -- routes ------------------------------------------------------------------------------------
@@ -256,6 +270,7 @@ async def submit(
                 reason=f"submitted {p.page.kind.value}",
                 answers=sub.answers,
                 extra=extra,
+                trial=sub.trial,
             )
         except FlowError as exc:
             return _message(request, "Already saved", str(exc), status=409, link=p.url)

@@ -115,7 +115,9 @@ def click_through(server, page) -> None:
         rate(page, "easy", 7)
         page.click("button[type=submit]")  # incomplete: refused with the missing items
         assert kind(page) == "fluency"
-        assert "helpful: required" in page.inner_text(".study-errors")
+        errors = page.inner_text(".study-errors")
+        assert "The robots were helpful in completing the tasks. — required" in errors
+        assert page.locator('[data-error-for="helpful"]').count() == 1
         for item, v in (("easy", 7), ("helpful", 6), ("trust", 5), ("member", 6), ("improve", 4)):
             rate(page, item, v + block)
         page.click("button[type=submit]")

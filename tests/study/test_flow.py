@@ -319,3 +319,21 @@ main:
     flow = Flow(p, orders[3])
     assert [pg.condition for pg in flow.pages if pg.kind is PageKind.FLUENCY] == list(orders[3])
     assert walk_to(flow, PageKind.PREFERENCE).position == len(flow.pages) - 2
+
+
+def test_the_practice_trust_probe_follows_every_practice_trial():
+    p = parse_protocol(
+        "trust_probe: {enabled: true, in_practice: true}\npractice: {min_trials: 1, max_trials: 2}\n"
+    )
+    flow = Flow(p, ("baseline", "trust_preserved"))
+    state = flow.trial_finished(walk_to(flow, PageKind.PRACTICE), 2)
+    assert flow.practice_probe_pending(state)
+    with pytest.raises(AnswerError):
+        flow.submit(state, 2, {"choice": "done"})  # the probe first
+    sub = flow.submit(state, 2, {"r1": "9", "r2": "2"})
+    assert sub.trial == 1 and sub.answers == {"r1": 9, "r2": 2} and not sub.advanced
+    state = flow.submit(sub.state, 2, {"choice": "another"}).state
+    state = flow.trial_finished(state, 2)  # the last practice trial: its probe, then on
+    assert flow.page(state).kind is PageKind.PRACTICE and flow.practice_probe_pending(state)
+    sub = flow.submit(state, 2, {"r1": "8", "r2": "1"})
+    assert sub.trial == 2 and flow.page(sub.state).kind is PageKind.TRUST_SURVEY

@@ -70,3 +70,11 @@ def test_a_ridge_gives_a_map_fit_between_data_and_theta_pop():
 def test_missing_reported_trust_is_an_error(bad):
     with pytest.raises(KeyError):
         ground(practice(1), bad, TrustModelSettings())
+
+
+def test_per_trial_reported_trust_is_used_when_probed():
+    trials = practice(n_trials=3)
+    per_trial = {t.trial: {"R1": 0.9, "R2": 0.1} for t in trials[:2]}
+    # equal overall reports would be unidentifiable; the probes make trust vary
+    result = ground(trials, {"R1": 0.5, "R2": 0.5}, TrustModelSettings(), per_trial=per_trial)
+    assert result.source == FIT, result.reason
