@@ -279,13 +279,17 @@ async def submit(
 
 @router.get("/api/study/participants/{code}", name="study_participant_summary")
 async def participant_summary(code: str, service: ServiceDep) -> dict[str, Any]:
-    """The participant's own summary (their code is the credential): place, trials, outcomes."""
+    """The participant's own summary (their code is the credential): trials, outcomes, the
+    condition order. Only once they have finished: it names the conditions, which participants
+    see only under neutral labels until the debrief explains them."""
     from fastapi import HTTPException
 
     try:
         p = service.participant(code)
     except UnknownParticipant:
         raise HTTPException(404, "no such participant") from None
+    if p.status == "active":
+        raise HTTPException(403, "available once the study is finished")
     return service.summary(p)
 
 

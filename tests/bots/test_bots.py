@@ -180,3 +180,28 @@ def test_a_bot_completes_the_default_protocol(tmp_path):
         process.terminate()
         process.wait(timeout=15)
         log.close()
+
+
+def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
+    extra = (
+        "demographics: {enabled: true}\n"
+        "trust_probe: {enabled: true, in_practice: true}\n"
+        "nasa_tlx: {enabled: true}\n"
+        "attention_checks: {enabled: true}\n"
+    )
+    server = start_server(tmp_path, name="optional", limit=30.0, time_scale=60.0, extra=extra)
+    try:
+        (s,) = asyncio.run(run_bots(1, server.url, seed=8, practice_trials=2, timeout=300))
+        assert s["status"] == "completed" and s["trials"]["practice"] == 2
+        kinds = dict(server.sql("select kind, count(*) from survey_answers group by kind"))
+        assert kinds["demographics"] == 3 and kinds["attention"] == 2
+        assert kinds["practice"] == 2 * 2  # two probes of two robots (the 2nd game ends practice)
+        assert kinds["trust_probe"] == 2 * 2 and kinds["nasa_tlx"] == 2 * 6
+        (excluded,) = server.sql("select excluded from study_participants")[0]
+        assert excluded == 0  # the bot reads the attention checks
+        probes = server.sql(
+            "select trial, item from survey_answers where kind = 'practice' and item = 'r1'"
+        )
+        assert sorted(probes) == [(1, "r1"), (2, "r1")]
+    finally:
+        stop_server(server)

@@ -90,6 +90,8 @@ def test_forged_or_foreign_codes_reach_nothing(study_server):
     client.post(url, data={"agree": "yes"})
     assert state(study_server, other)[1] == 0
     assert client.get("/api/study/participants/" + "B" * 22).status_code == 404
+    # the summary names the conditions: not before the participant has finished
+    assert client.get(f"/api/study/participants/{code}").status_code == 403
 
 
 def walk_to_trust_survey(client, code, url):
