@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
@@ -68,7 +69,7 @@ class IllegalTransition(RuntimeError):
 class Connection:
     """One open websocket of a room, with an outbox drained by its own sender task."""
 
-    MAX_BACKLOG = 512
+    MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
 
     def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
         self.websocket = websocket
@@ -94,7 +95,6 @@ class Connection:
             self._outbox.put_nowait((None, None))
 
     async def run_sender(self) -> None:
-        loop = asyncio.get_running_loop()
         ws = self.websocket
         try:
             while True:
@@ -103,7 +103,7 @@ class Connection:
                     break
                 await ws.send_text(text)
                 if tick_start is not None:
-                    self.metrics.ack_latency.add(loop.time() - tick_start)
+                    self.metrics.ack_latency.add(time.monotonic() - tick_start)
         except Exception:
             self.closed = True
             return
