@@ -159,6 +159,8 @@ class BotParticipant:
             return {"agree": "yes"}
         if kind in ("instructions", "condition"):
             return {}
+        if kind == "practice" and 'name="r1"' in text:  # the practice trust probe
+            return {r.lower(): str(round(10 * self.trust.level[r])) for r in ("R1", "R2")}
         if kind == "practice":
             done = len([t for t in self.trials if t.phase == "practice"])
             return {"choice": "another" if done < self.practice_trials else "done"}

@@ -57,6 +57,7 @@ class StudyParticipant(Base):
     position: Mapped[int] = mapped_column(Integer, default=0)
     practice_started: Mapped[int] = mapped_column(Integer, default=0)
     practice_done: Mapped[int] = mapped_column(Integer, default=0)
+    practice_probed: Mapped[int] = mapped_column(Integer, default=0)
     attention_failures: Mapped[int] = mapped_column(Integer, default=0)
     excluded: Mapped[bool] = mapped_column(Boolean, default=False)
     status: Mapped[str] = mapped_column(String(16), default=ParticipantStatus.ACTIVE)
@@ -89,7 +90,8 @@ class SurveyAnswer(Base):
     """One answer to one item of one page (consent, surveys, preference, practice choice)."""
 
     __tablename__ = "survey_answers"
-    __table_args__ = (UniqueConstraint("participant_id", "position", "item"),)
+    # one answer per item of a page (of a practice trial, for the practice probe)
+    __table_args__ = (UniqueConstraint("participant_id", "position", "trial", "item"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     participant_id: Mapped[int] = mapped_column(ForeignKey("study_participants.id"), index=True)

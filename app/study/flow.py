@@ -233,6 +233,7 @@ class FlowState:
     position: int = 0
     practice_started: int = 0
     practice_done: int = 0
+    practice_probed: int = 0  # practice trials whose trust probe is answered
     attention_failures: int = 0
     excluded: bool = False
 
@@ -244,6 +245,7 @@ class Submission:
     state: FlowState
     answers: dict[str, int | str] = field(default_factory=dict)
     advanced: bool = True
+    trial: int | None = None  # the practice trial the answers are about (practice probe)
 
 
 class Flow:
@@ -276,7 +278,7 @@ class Flow:
         position = min(state.position + 1, self.debrief)
         state = replace(state, position=position)
         if self.pages[position].kind is PageKind.PRACTICE:
-            state = replace(state, practice_started=1, practice_done=0)
+            state = replace(state, practice_started=1, practice_done=0, practice_probed=0)
         return state
 
     def _check_current(self, state: FlowState, position: int) -> Page:
@@ -294,6 +296,14 @@ class Flow:
             and state.practice_started > state.practice_done
         )
 
+    def practice_probe_pending(self, state: FlowState) -> bool:
+        """On the practice page: is the trust probe of the last practice trial to be answered?"""
+        return (
+            self.page(state).kind is PageKind.PRACTICE
+            and self.protocol.trust_probe.in_practice
+            and state.practice_done > state.practice_probed
+        )
+
     def trial_finished(self, state: FlowState, position: int) -> FlowState:
         """The trial of the current page ended (called by the server, never by a form)."""
         page = self._check_current(state, position)
@@ -302,7 +312,7 @@ class Flow:
         if page.kind is PageKind.PRACTICE and self.practice_playing(state):
             done = state.practice_done + 1
             state = replace(state, practice_done=done)
-            if done >= self.protocol.practice.max_trials:
+            if done >= self.protocol.practice.max_trials and not self.practice_probe_pending(state):
                 return self._advance(state)
             return state
         raise FlowError("no trial is being played on this page")
@@ -349,6 +359,14 @@ class Flow:
     def _practice_choice(self, state: FlowState, form: Mapping[str, str]) -> Submission:
         if self.practice_playing(state):
             raise FlowError("finish the practice trial first")
+        if self.practice_probe_pending(state):
+            s = self.protocol.trust_probe
+            answers = validate_robot_ratings(form, s.min, s.max)
+            done = state.practice_done
+            state = replace(state, practice_probed=done)
+            if done >= self.protocol.practice.max_trials:
+                return Submission(self._advance(state), answers, trial=done)
+            return Submission(state, answers, advanced=False, trial=done)
         choice = form.get("choice", "")
         lo, hi = self.protocol.practice.min_trials, self.protocol.practice.max_trials
         if choice == "another":

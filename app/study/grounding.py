@@ -58,8 +58,13 @@ def ground(
     settings: TrustModelSettings,
     *,
     robots: Sequence[str] = ("R1", "R2"),
+    per_trial: Mapping[str, Mapping[str, float]] | None = None,
 ) -> GroundingResult:
-    """Fit theta* to the practice `trials` with the `reported` trust (in [0, 1]) per robot."""
+    """Fit theta* to the practice `trials` with the `reported` trust (in [0, 1]) per robot.
+
+    With `per_trial` (trial id -> robot -> trust, the practice trust probe) each trial is fitted
+    with the trust reported after it; trials without a probe use `reported`.
+    """
     reported = {r: float(reported[r]) for r in robots}
     pop = dict(settings.theta_pop)
     n_commands = sum(1 for t in trials for e in t.events if e.type in MODELLED_TYPES)
@@ -73,9 +78,14 @@ def ground(
         return fallback(
             f"only {n_commands} practice commands (fewer than {settings.min_commands}): not fitted"
         )
+    trust: Mapping[str, Mapping[str, float]] | Mapping[str, float] = reported
+    if per_trial:
+        trust = {
+            t.trial: {r: float(per_trial.get(t.trial, reported)[r]) for r in robots} for t in trials
+        }
     done = trust_ground(
         trials,
-        reported,
+        trust,
         pop,
         robots=robots,
         memory=settings.memory,

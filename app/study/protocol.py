@@ -343,9 +343,12 @@ class Demographics(_Model):
 
 
 class TrustProbe(_Model):
-    """After every main-phase trial: trust in each robot (the filter's ground truth)."""
+    """After every main-phase trial: trust in each robot (the filter's ground truth); with
+    `in_practice` also after every practice trial, and grounding then fits each practice trial
+    with the trust reported after it (SPEC §3)."""
 
     enabled: bool = False
+    in_practice: bool = Field(False, description="ask it after every practice trial as well")
     text: str = "Right now, to what degree do you accept {robot}'s decisions?"
     min: int = 0
     max: int = 10

@@ -136,6 +136,7 @@ class StudyService:
             position=row.position,
             practice_started=row.practice_started,
             practice_done=row.practice_done,
+            practice_probed=row.practice_probed,
             attention_failures=row.attention_failures,
             excluded=row.excluded,
         )
@@ -220,6 +221,7 @@ class StudyService:
                     position=0,
                     practice_started=0,
                     practice_done=0,
+                    practice_probed=0,
                     attention_failures=0,
                     excluded=False,
                     status=ParticipantStatus.ACTIVE,
@@ -255,6 +257,7 @@ class StudyService:
         reason: str,
         answers: dict[str, int | str] | None = None,
         extra: dict[str, Any] | None = None,
+        trial: int | None = None,
     ) -> ParticipantView:
         """Store the participant's new state (and the answers of the page they left)."""
         page = p.page
@@ -276,7 +279,7 @@ class StudyService:
                             page=page.slug,
                             kind=page.kind.value,
                             condition=page.condition,
-                            trial=page.trial,
+                            trial=trial if trial is not None else page.trial,
                             item=item,
                             value=str(value),
                             numeric=numeric,
@@ -299,6 +302,7 @@ class StudyService:
                 row.position = new.position
                 row.practice_started = new.practice_started
                 row.practice_done = new.practice_done
+                row.practice_probed = new.practice_probed
                 row.attention_failures = new.attention_failures
                 row.excluded = new.excluded
                 row.updated_at = now
@@ -490,8 +494,25 @@ class StudyService:
                 logs.append(TrialLog(f"practice{st.index}", 0.0, float(end), events))
         return logs
 
+    def practice_probes(self, p: ParticipantView) -> dict[str, dict[str, float]]:
+        """The trust reported after each practice trial (practice probe), scaled to [0, 1]."""
+        s = self.protocol.trust_probe
+        out: dict[str, dict[str, float]] = {}
+        with self.manager.sessions() as db:
+            for trial, item, value in db.execute(
+                select(SurveyAnswer.trial, SurveyAnswer.item, SurveyAnswer.numeric).where(
+                    SurveyAnswer.participant_id == p.id,
+                    SurveyAnswer.kind == PageKind.PRACTICE.value,
+                    SurveyAnswer.item.in_(("r1", "r2")),
+                )
+            ):
+                g = (float(value) - s.min) / (s.max - s.min)
+                out.setdefault(f"practice{trial}", {})[item.upper()] = g
+        return {t: g for t, g in out.items() if len(g) == 2}
+
     def ground(self, p: ParticipantView, reported: dict[str, float]) -> dict[str, Any]:
-        result = ground(self.practice_logs(p), reported, self.protocol.trust)
+        per_trial = self.practice_probes(p) if self.protocol.trust_probe.in_practice else None
+        result = ground(self.practice_logs(p), reported, self.protocol.trust, per_trial=per_trial)
         return result.to_dict()
 
     # -- summaries (bots, dashboard) ---------------------------------------------------------------

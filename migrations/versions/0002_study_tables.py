@@ -31,6 +31,7 @@ def upgrade() -> None:
         sa.Column("position", sa.Integer(), nullable=False),
         sa.Column("practice_started", sa.Integer(), nullable=False),
         sa.Column("practice_done", sa.Integer(), nullable=False),
+        sa.Column("practice_probed", sa.Integer(), nullable=False),
         sa.Column("attention_failures", sa.Integer(), nullable=False),
         sa.Column("excluded", sa.Boolean(), nullable=False),
         sa.Column("status", sa.String(length=16), nullable=False),
@@ -127,7 +128,11 @@ def upgrade() -> None:
         ),
         sa.PrimaryKeyConstraint("id", name=op.f("pk_survey_answers")),
         sa.UniqueConstraint(
-            "participant_id", "position", "item", name=op.f("uq_survey_answers_participant_id")
+            "participant_id",
+            "position",
+            "trial",
+            "item",
+            name=op.f("uq_survey_answers_participant_id"),
         ),
     )
     with op.batch_alter_table("survey_answers", schema=None) as batch_op:
