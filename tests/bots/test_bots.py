@@ -1,0 +1,207 @@
+"""Bots through the whole protocol over real pages and websockets, against a real server."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+from collections import Counter
+
+import pytest
+
+from app.bots.participant import run_bots
+from tests.bots.conftest import REPO, start_server, stop_server
+
+pytestmark = pytest.mark.slow
+
+
+def test_sixteen_bots_end_with_orders_balanced_eight_eight(tmp_path):
+    server = start_server(tmp_path, name="balance", limit=30.0, time_scale=60.0)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "16", "--server", server.url, "--seed", "5"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=400,
+            check=False,
+        )
+        assert out.returncode == 0, out.stderr
+        summaries = json.loads(out.stdout)
+        assert len(summaries) == 16
+        orders = Counter(tuple(s["condition_order"]) for s in summaries)
+        assert orders == {("baseline", "trust_preserved"): 8, ("trust_preserved", "baseline"): 8}
+        for s in summaries:
+            assert s["status"] == "completed" and s["completion_code"]
+            assert s["trials"] == {"practice": 1, "baseline": 1, "trust_preserved": 1}
+            assert [o["condition"] for o in s["outcomes"] if o["phase"] == "main"] == list(
+                s["condition_order"]
+            )
+            assert all(o["status"] == "ended" for o in s["outcomes"])
+            assert s["grounding"] in ("fit", "theta_pop")
+            main = [o for o in s["outcomes"] if o["phase"] == "main"]
+            assert all(o["windows"] > 0 for o in main)  # the filter ran in both conditions
+        codes = {s["code"] for s in summaries}
+        assert len(codes) == 16
+        completed = server.sql(
+            "select order_row, count(*) from study_participants where status='completed' "
+            "group by order_row"
+        )
+        assert dict(completed) == {0: 8, 1: 8}
+    finally:
+        stop_server(server)
+
+
+def test_a_trust_drop_opens_a_revolutionary_period_with_repair_only_in_trust_preserved(tmp_path):
+    theta = {
+        "baseline_inquire": -0.6,
+        "baseline_instruct": -1.0,
+        "inertia": 0.0,
+        "reciprocity": -0.2,
+        "command": 0.0,
+        "trust": -4.0,
+    }
+    extra = "trust:\n  min_commands: 1000000\n  theta_pop: " + json.dumps(theta)
+    server = start_server(tmp_path, name="drop", limit=90.0, time_scale=20.0, extra=extra)
+    try:
+        # in the main phase the bot's trust in R1 collapses at 30 s
+        def trust(page, n):
+            return {"R1": [(0.0, 0.9), (30.0, 0.02)], "R2": 0.7}
+
+        summaries = asyncio.run(
+            run_bots(2, server.url, seed=11, main_trust=trust, theta=theta, timeout=300)
+        )
+        assert {tuple(s["condition_order"]) for s in summaries} == {
+            ("baseline", "trust_preserved"),
+            ("trust_preserved", "baseline"),
+        }
+        rows = server.sql(
+            "select st.strategy, w.robot, w.window, w.level, w.data from trust_windows w "
+            "join study_trials st on st.trial_id = w.trial_id order by w.trial_id, w.window, w.robot"
+        )
+        tp = [json.loads(r[4]) for r in rows if r[0] == "trust_preserved" and r[1] == "R1"]
+        base = [json.loads(r[4]) for r in rows if r[0] == "baseline"]
+        assert tp and base
+        # the drop is detected after the initial period: an inflection, then repair deployed
+        late = [d for d in tp if d["condition_window"] > 3]
+        assert any(d["inflection"] and d["period"] == "revolutionary" and d["repair"] for d in late)
+        # baseline: autonomy fixed at the reported trust, never any repair
+        assert all(d["repair"] == [] for d in base)
+        changes = server.sql(
+            "select st.strategy, a.source, a.level, a.repair from autonomy_changes a "
+            "join study_trials st on st.trial_id = a.trial_id where st.phase = 'main'"
+        )
+        assert all(src == "initial" for strat, src, _, _ in changes if strat == "baseline")
+        assert any(
+            src == "controller" for strat, src, _, _ in changes if strat == "trust_preserved"
+        )
+        repairs = server.sql(
+            "select st.strategy, e.strategy from relational_events e join study_trials st "
+            "on st.trial_id = e.trial_id where e.type = 'repair'"
+        )
+        assert repairs and all(strat == "trust_preserved" for strat, _ in repairs)
+    finally:
+        stop_server(server)
+
+
+def test_a_bot_completes_the_default_protocol(tmp_path):
+    """The paper's protocol end to end (6 trials per condition, 300 s games) at 100x."""
+    import os
+    import time
+
+    import httpx
+
+    from tests.bots.conftest import free_port
+
+    db = tmp_path / "default.sqlite"
+    port = free_port()
+    log = open(tmp_path / "default.log", "w")  # noqa: SIM115
+    process = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--db", f"sqlite:///{db}",
+         "--time-scale", "100", "--log-level", "warning"],
+        cwd=REPO, env=dict(os.environ, PYTHONWARNINGS="ignore"), stdout=subprocess.DEVNULL,
+        stderr=log,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert process.poll() is None and time.monotonic() < deadline, "no server"
+            time.sleep(0.2)
+        (summary,) = asyncio.run(run_bots(1, url, seed=2, practice_trials=2, timeout=400))
+        assert summary["status"] == "completed"
+        order = summary["condition_order"]
+        assert summary["trials"] == {"practice": 2, order[0]: 6, order[1]: 6}
+        main = [o for o in summary["outcomes"] if o["phase"] == "main"]
+        assert [o["condition"] for o in main] == [order[0]] * 6 + [order[1]] * 6
+        assert all(o["status"] == "ended" and o["windows"] > 0 for o in main)
+        seeds = {c: [o["seed"] for o in main if o["condition"] == c] for c in order}
+        assert sorted(seeds[order[0]]) == sorted(seeds[order[1]])  # the same 6 scenarios
+        assert len(set(seeds[order[0]])) == 6
+        practice = [o["seed"] for o in summary["outcomes"] if o["phase"] == "practice"]
+        assert not set(practice) & set(seeds[order[0]])
+        # the filter carries over: each game of a condition starts from the last posterior of
+        # the one before, and the PEM window count goes on
+        import sqlite3
+
+        with sqlite3.connect(db) as con:
+            games = con.execute(
+                'select st.condition, st."index", t.id, t.controller_config from study_trials st '
+                "join trials t on t.id = st.trial_id where st.phase = 'main' "
+                'order by st.condition, st."index"'
+            ).fetchall()
+            last = {}
+            for cond, index, trial_id, config in games:
+                state = json.loads(config)["state"]
+                if index == 1:
+                    assert state["posterior"] is None and state["trials"] == 0
+                else:
+                    prev_id = last[cond]
+                    for robot in ("R1", "R2"):
+                        (post, data) = con.execute(
+                            "select posterior, data from trust_windows where trial_id = ? and "
+                            "robot = ? order by window desc limit 1",
+                            (prev_id, robot),
+                        ).fetchone()
+                        assert state["posterior"][robot] == json.loads(post)
+                        assert (
+                            state["detector"][robot]["condition_window"]
+                            == (json.loads(data)["condition_window"])
+                        )
+                    assert state["trials"] == index - 1
+                last[cond] = trial_id
+    finally:
+        process.terminate()
+        process.wait(timeout=15)
+        log.close()
+
+
+def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
+    extra = (
+        "demographics: {enabled: true}\n"
+        "trust_probe: {enabled: true, in_practice: true}\n"
+        "nasa_tlx: {enabled: true}\n"
+        "attention_checks: {enabled: true}\n"
+    )
+    server = start_server(tmp_path, name="optional", limit=30.0, time_scale=60.0, extra=extra)
+    try:
+        (s,) = asyncio.run(run_bots(1, server.url, seed=8, practice_trials=2, timeout=300))
+        assert s["status"] == "completed" and s["trials"]["practice"] == 2
+        kinds = dict(server.sql("select kind, count(*) from survey_answers group by kind"))
+        assert kinds["demographics"] == 3 and kinds["attention"] == 2
+        assert kinds["practice"] == 2 * 2  # two probes of two robots (the 2nd game ends practice)
+        assert kinds["trust_probe"] == 2 * 2 and kinds["nasa_tlx"] == 2 * 6
+        (excluded,) = server.sql("select excluded from study_participants")[0]
+        assert excluded == 0  # the bot reads the attention checks
+        probes = server.sql(
+            "select trial, item from survey_answers where kind = 'practice' and item = 'r1'"
+        )
+        assert sorted(probes) == [(1, "r1"), (2, "r1")]
+    finally:
+        stop_server(server)
