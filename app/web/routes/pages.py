@@ -31,7 +31,9 @@ async def landing() -> HTMLResponse:
     return _page(
         "SARTrust",
         "<p>A search-and-rescue game with two robots, for human–robot trust studies.</p>"
-        "<p><a href='/play'>Play a demo trial</a></p>",
+        "<p><a href='/study'>Take part in the study</a> (participants: use the link you were "
+        "given, it may carry your recruitment ids)</p>"
+        "<p><a href='/play'>Play a demo trial</a> (outside any study; nothing is counted)</p>",
     )
 
 
