@@ -12,7 +12,6 @@ Run: .venv/bin/python bench/trust.py [--quick]
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from app.trust.design import build_design  # noqa: E402
 from app.trust.events import RelationalEvent  # noqa: E402
 from app.trust.filter import TrustFilter  # noqa: E402
 from app.trust.fit import fit_brem  # noqa: E402
+from app.trust.io import write_logs  # noqa: E402
 from app.trust.simulate import simulate_trial  # noqa: E402
 
 THETA = np.array([-1.0, -1.3, 0.02, -0.05, 0.02, -1.0])
@@ -58,23 +58,7 @@ def simulate(n_events: int, seed: int = 1):
 
 
 def write_files(folder: Path, trials, trust):
-    with open(folder / "events.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "time", "sender", "receiver", "type"])
-        for t in trials:
-            for e in t.events:
-                w.writerow([t.trial, repr(e.time), e.sender, e.receiver, e.type])
-    with open(folder / "trials.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "start", "end"])
-        for t in trials:
-            w.writerow([t.trial, t.start, t.end])
-    with open(folder / "trust.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "receiver", "trust"])
-        for tid, g in trust.items():
-            for r, v in g.items():
-                w.writerow([tid, r, v])
+    write_logs(folder, trials, trust)
     X, y, exposure = build_design(trials, trust).poisson_rows()
     np.savez(folder / "rows.npz", X=X, y=y, exposure=exposure)
 

@@ -8,7 +8,6 @@ The same seed and arguments print byte-identical output (and write an identical 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from collections import Counter
@@ -81,11 +80,11 @@ def summary(game, human) -> dict:
 
 
 def write_events(path: str, game, trial: int | str) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(["trial", "time", "sender", "receiver", "type", "weight"])
-        for e in game.relational_log:
-            writer.writerow([trial, repr(e.time), e.sender, e.receiver, e.type, repr(e.weight)])
+    from app.trust.design import TrialLog
+    from app.trust.io import write_events as write_event_log
+
+    end = game.time if game.outcome is None else game.outcome.time
+    write_event_log(path, [TrialLog(str(trial), 0.0, end, tuple(game.relational_log))])
 
 
 def run(args: argparse.Namespace) -> int:

@@ -17,7 +17,6 @@ participants' practice events, trials and reported trust (0-10 / 10) in these fo
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
@@ -45,27 +44,6 @@ def practice_logs(n_trials: int, seed: int = 0):  # type: ignore[no-untyped-def]
     return logs, trust
 
 
-def write_files(out: Path, logs, trust) -> None:  # type: ignore[no-untyped-def]
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "events.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["trial", "time", "sender", "receiver", "type", "weight"])
-        for log in logs:
-            for e in log.events:
-                w.writerow([log.trial, repr(e.time), e.sender, e.receiver, e.type, e.weight])
-    with open(out / "trials.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["trial", "start", "end"])
-        for log in logs:
-            w.writerow([log.trial, log.start, log.end])
-    with open(out / "trust.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["trial", "receiver", "trust"])
-        for tid, g in trust.items():
-            for robot, value in sorted(g.items()):
-                w.writerow([tid, robot, value])
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app.study.theta_pop", description=__doc__)
     parser.add_argument("--trials", type=int, default=20)
@@ -73,10 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="write the CSV files here")
     args = parser.parse_args(argv)
     from app.trust.grounding import fit_trials
+    from app.trust.io import write_logs
 
     logs, trust = practice_logs(args.trials, args.seed)
     if args.out is not None:
-        write_files(args.out, logs, trust)
+        write_logs(args.out, logs, trust)
     result = fit_trials(logs, trust, robots=("R1", "R2"))
     json.dump(result.to_dict(), sys.stdout, indent=2)
     print()

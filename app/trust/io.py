@@ -1,4 +1,4 @@
-"""Readers for the foreign-data files of SPEC §6, with validation.
+"""Readers (with validation) and writers for the foreign-data files of SPEC §6.
 
 - ``events.csv``: ``trial,time,sender,receiver,type[,weight]``, times in seconds from the trial
   start, in log order within a trial (non-decreasing; trials may interleave);
@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 from app.trust.design import TrialLog
@@ -253,3 +253,50 @@ __all__ = [
     "read_trust",
     "trust_table",
 ]
+
+
+# -- writers: the same formats, so that `sartrust fit`/`infer` read back exactly what was written --
+
+EVENTS_COLUMNS = ("trial", "time", "sender", "receiver", "type", "weight")
+
+
+def write_events(path: str | Path, logs: Iterable[TrialLog]) -> None:
+    """``events.csv`` of `logs`; times and weights as ``repr`` so they read back exactly."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(EVENTS_COLUMNS)
+        for log in logs:
+            for e in log.events:
+                writer.writerow(
+                    [log.trial, repr(e.time), e.sender, e.receiver, e.type, repr(e.weight)]
+                )
+
+
+def write_trials(path: str | Path, logs: Iterable[TrialLog]) -> None:
+    """``trials.csv``: one row ``trial,start,end`` per log."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["trial", "start", "end"])
+        for log in logs:
+            writer.writerow([log.trial, repr(log.start), repr(log.end)])
+
+
+def write_trust(path: str | Path, trust: Mapping[str, Mapping[str, float]]) -> None:
+    """``trust.csv`` in its per-trial form: ``trial,receiver,trust`` from {trial: {robot: G}}."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["trial", "receiver", "trust"])
+        for trial, by_robot in trust.items():
+            for robot, value in sorted(by_robot.items()):
+                writer.writerow([trial, robot, repr(float(value))])
+
+
+def write_logs(
+    folder: str | Path, logs: Sequence[TrialLog], trust: Mapping[str, Mapping[str, float]]
+) -> None:
+    """``events.csv``, ``trials.csv`` and ``trust.csv`` of `logs` in `folder` (created)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_events(folder / "events.csv", logs)
+    write_trials(folder / "trials.csv", logs)
+    write_trust(folder / "trust.csv", trust)

@@ -76,3 +76,33 @@ def test_theta_files(tmp_path):
         read_theta(bad)
     with pytest.raises(DataError, match="cannot read"):
         read_theta(tmp_path / "absent.json")
+
+
+def test_written_files_read_back_exactly(tmp_path):
+    """write_logs then the readers give the same trials, events and trust, value for value."""
+    from app.trust.design import TrialLog
+    from app.trust.events import RelationalEvent
+    from app.trust.io import assemble_trials, read_events, read_trials, read_trust, write_logs
+
+    logs = [
+        TrialLog(
+            "a",
+            0.0,
+            12.5,
+            (
+                RelationalEvent(0.1, "H", "R1", "inquire"),
+                RelationalEvent(1.1, "R1", "H", "report"),
+                RelationalEvent(1.1, "H", "R2", "instruct", 0.5),
+                RelationalEvent(7.0 + 1.0 / 3.0, "R2", "H", "refuse"),
+            ),
+        ),
+        TrialLog("b", 2.0, 9.0, (RelationalEvent(2.0, "H", "R2", "instruct"),)),
+    ]
+    trust = {"a": {"R1": 0.3, "R2": 0.7}, "b": {"R1": 0.1, "R2": 1.0 / 3.0}}
+    write_logs(tmp_path, logs, trust)
+    back = assemble_trials(
+        read_events(tmp_path / "events.csv"), read_trials(tmp_path / "trials.csv")
+    )
+    assert back == logs
+    _, per_trial = read_trust(tmp_path / "trust.csv")
+    assert per_trial == trust
