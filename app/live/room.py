@@ -170,7 +170,7 @@ class TrialRoom:
         self._paused_seconds = 0.0
         self._msg_cache: tuple[int, str, Any] = (0, "[]", None)
         self._last_checkpoint = game.tick
-        view = game.human_view()
+        self._view_version, view, _ = game.human_view_patch(None)
         self.view = view  # after the last step
         self.committed_view = view  # after the last committed step
         self.committed_tick = game.tick
@@ -370,8 +370,7 @@ class TrialRoom:
                 },
             )
         self._stage_windows(batch, k)
-        view = self.game.human_view()
-        patch = self._diff(self.view, view)
+        self._view_version, view, patch = self.game.human_view_patch(self._view_version)
         self.view = view
         tick_text = self._tick_text(k, t, patch)
         if (
@@ -399,33 +398,10 @@ class TrialRoom:
         batch.on_commit.append(committed)
         batch.on_error.append(self.fail)
 
-    # The view's message log only grows (the engine appends; old entries never change), and
-    # it is by far its largest part: compare it by length and last entry, and encode only the
-    # new entries, splicing them onto the cached JSON of the old ones. The patch and the text
-    # are exactly what diff_view and json would give (tests rebuild human_view from them).
-    def _diff(self, old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-        patch: dict[str, Any] = {}
-        fresh = 0  # keys of new that old lacks
-        for k, v in new.items():
-            if k not in old:
-                fresh += 1
-                patch[k] = v
-            elif k == MESSAGES:
-                ov = old[k]
-                if not (
-                    type(ov) is list
-                    and type(v) is list
-                    and len(ov) == len(v)
-                    and (not v or ov[-1] == v[-1])
-                ):
-                    patch[k] = v
-            elif old[k] != v:
-                patch[k] = v
-        if len(old) + fresh != len(new):  # some key of old is gone: the client must drop it
-            for k in old.keys() - new.keys():
-                patch[k] = None
-        return patch
-
+    # The patch comes from the engine (only the keys whose value changed). The message log
+    # only grows (the engine appends; old entries never change), and it is by far the view's
+    # largest part: encode only the new entries, splicing them onto the cached JSON of the old
+    # ones. The text is exactly what json would give (tests rebuild human_view from it).
     def _messages_json(self, messages: list[Any]) -> str:
         n, text, last = self._msg_cache
         if 0 < n <= len(messages) and messages[n - 1] == last:
