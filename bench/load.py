@@ -195,14 +195,13 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 #: frames whose inclusive share of the server's samples says where the time goes
 PROFILE_BUCKETS = {
     "engine step (game.step)": "step (app/game/engine.py",
-    "human view (game.human_view)": "human_view (app/game/engine.py",
-    "patch (diff_view)": "diff_view (app/live/protocol.py",
+    "human view + patch (game.human_view_patch)": "_refresh_view (app/game/engine.py",
     "room rows (stage rows)": "_stage_rows (app/live/room.py",
     "room.step total": "step (app/live/room.py",
     "db write (writer thread)": "write_sets (app/live/writer.py",
     "websocket send": "send_text (",
     "websocket receive/handle": "handle_text (app/live/room.py",
-    "json encode": "encode (",
+    "json encode": "_dumps (app/live/room.py",
     "idle (epoll wait)": "select (",
 }
 
