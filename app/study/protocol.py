@@ -16,6 +16,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from app.game.inputs import REPAIR_STRATEGIES
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
 from app.trust.risk import parse_risk
@@ -26,14 +27,8 @@ DEFAULT_PROTOCOL_NAME = "li-zhang-2024"
 SCHEMA_VERSION = 1
 
 STRATEGIES = ("baseline", "trust_preserved")
-REPAIR_NAMES = (
-    "explanation",
-    "seek_confirmation",
-    "convey_uncertainty",
-    "show_critical_states",
-    "apology",
-    "denial",
-)
+#: The repair strategies the engine knows (SPEC §4); the protocol switches each on or off.
+REPAIR_NAMES = REPAIR_STRATEGIES
 #: The default population theta (see study_protocols/li-zhang-2024.yaml for its provenance).
 THETA_POP: dict[str, float] = {
     "baseline_inquire": -2.066,
