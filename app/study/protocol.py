@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from app.game.inputs import REPAIR_STRATEGIES
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
+from app.participants.settings import ParticipantSettings
 from app.trust.risk import parse_risk
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -504,6 +505,8 @@ class Protocol(_Model):
     completion: Completion = Completion()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
+    #: the synthetic participants of `sartrust simulate` / `sartrust bots` (docs/participants.md)
+    participants: ParticipantSettings = ParticipantSettings()
 
     def autonomy_for(self, condition_id: str) -> AutonomySettings:
         """The autonomy settings of a condition: its own, or the protocol's."""
