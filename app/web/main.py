@@ -12,7 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
-from app.web import study
+from app.web import errors, study
 from app.web.config import Settings
 from app.web.routes import api, pages, ws
 from app.web.templating import STATIC_DIR
@@ -46,6 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api.router)
     app.include_router(ws.router)
     study.install(app)
+    errors.install(app)
     app.mount("/static", StaticFiles(directory=str(STATIC_DIR), check_dir=False), name="static")
     return app
 

@@ -31,6 +31,7 @@ from app.study.flow import (
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.web.errors import Action, message_page
 from app.web.templating import templates
 
 log = logging.getLogger(__name__)
@@ -84,10 +85,17 @@ def install(app: FastAPI, protocol: Protocol | None = None) -> None:
 
 # -- responses ---------------------------------------------------------------------------------
 def _message(
-    request: Request, title: str, text: str, *, status: int, link: str | None = None
+    request: Request,
+    title: str,
+    text: str,
+    *,
+    status: int,
+    link: str | None = None,
+    headers: dict[str, str] | None = None,
 ) -> HTMLResponse:
-    context = {"title": title, "text": text, "link": link, "kind": "message"}
-    return templates.TemplateResponse(request, "study/message.html", context, status_code=status)
+    """The shared message page; `link` is the participant's current page ("Continue")."""
+    actions = [Action("Continue where you are", link, primary=True)] if link else None
+    return message_page(request, status, title, text, actions=actions, headers=headers)
 
 
 def _redirect(url: str) -> RedirectResponse:

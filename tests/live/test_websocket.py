@@ -247,7 +247,7 @@ def test_demo_trials_are_capped_and_can_be_switched_off(make_client):
     new_trial(client)
     new_trial(client)
     full = client.get("/play?seed=1", follow_redirects=False)
-    assert full.status_code == 429 and "Too many demo trials" in full.text
+    assert full.status_code == 429 and "All demo games are taken" in full.text
     off = make_client(demo_enabled=False)
     assert off.get("/play?seed=1", follow_redirects=False).status_code == 404
 

@@ -1,60 +1,74 @@
-"""Participant-facing pages: the landing page and the stand-alone demo trial ``/play``."""
+"""Visitor pages: the start page, the stand-alone demo trial ``/play``, the favicon."""
 
 from __future__ import annotations
 
 import secrets
-from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
-from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from jinja2 import TemplateNotFound
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
 from app.web.deps import ManagerDep
-from app.web.templating import templates
+from app.web.errors import HOME, Action, message_page
+from app.web.templating import STATIC_DIR, templates
 
 router = APIRouter(tags=["pages"])
 
 MAX_SEED = 2**31 - 1
-
-
-def _page(title: str, body: str, status_code: int = 200) -> HTMLResponse:
-    html = (
-        "<!doctype html><html lang='en'><head><meta charset='utf-8'>"
-        f"<title>{title}</title></head><body style='font-family:sans-serif;max-width:40em;"
-        f"margin:3em auto'><h1>{title}</h1>{body}</body></html>"
-    )
-    return HTMLResponse(html, status_code=status_code)
+DEMO_RETRY_SECONDS = 60
 
 
 @router.get("/", response_class=HTMLResponse)
-async def landing() -> HTMLResponse:
-    return _page(
-        "SARTrust",
-        "<p>A search-and-rescue game with two robots, for human–robot trust studies.</p>"
-        "<p><a href='/study'>Take part in the study</a> (participants: use the link you were "
-        "given, it may carry your recruitment ids)</p>"
-        "<p><a href='/play'>Play a demo trial</a> (outside any study; nothing is counted)</p>",
+async def landing(request: Request, manager: ManagerDep) -> HTMLResponse:
+    context = {"demo_enabled": manager.live.demo_enabled}
+    return templates.TemplateResponse(request, "home.html", context)
+
+
+@router.get("/favicon.ico", include_in_schema=False)
+async def favicon() -> FileResponse:
+    return FileResponse(
+        STATIC_DIR / "img" / "favicon.ico",
+        media_type="image/x-icon",
+        headers={"Cache-Control": "public, max-age=86400"},
     )
+
+
+def parse_seed(text: str | None) -> int | None:
+    """A demo seed from the query: a whole number 0..MAX_SEED; None when absent or invalid."""
+    if text is None or not text.isascii() or not text.isdigit() or len(text) > 10:
+        return None
+    value = int(text)
+    return value if value <= MAX_SEED else None
+
+
+def _games(n: int) -> str:
+    return "1 demo game is" if n == 1 else f"{n} demo games are"
 
 
 @router.get("/play")
-async def play_new(
-    manager: ManagerDep,
-    seed: Annotated[int | None, Query(ge=0, le=MAX_SEED)] = None,
-) -> Response:
+async def play_new(request: Request, manager: ManagerDep, seed: str | None = None) -> Response:
     """Start a stand-alone demo trial, then redirect to its page (a refresh keeps the trial)."""
     if not manager.live.demo_enabled:
-        return _page("Demo trials are switched off", "<p>Please use your study link.</p>", 404)
-    room = await manager.create_demo_trial(
-        seed=seed if seed is not None else secrets.randbelow(MAX_SEED)
-    )
+        return message_page(
+            request, 404, "Demo games are switched off",
+            "This server runs a study only. If you are taking part, please use the link the "
+            "study gave you.",
+        )  # fmt: skip
+    chosen = parse_seed(seed) if seed not in (None, "") else secrets.randbelow(MAX_SEED)
+    if chosen is None:
+        return message_page(
+            request, 422, "This game number cannot be used",
+            f"“seed” must be a whole number from 0 to {MAX_SEED:,} (you gave “{seed}”). "
+            "Leave it out to get a random game.",
+            actions=[Action("Play a random demo game", "/play", primary=True), HOME],
+        )  # fmt: skip
+    room = await manager.create_demo_trial(seed=chosen)
     if room is None:
-        return _page(
-            "Too many demo trials",
-            f"<p>{manager.live.demo_max_trials} demo trials are running already. "
-            "Please try again in a few minutes.</p>",
-            429,
-        )
+        return message_page(
+            request, 429, "All demo games are taken",
+            f"{_games(manager.live.demo_max_trials)} running already. Please try again in a "
+            "minute.",
+            headers={"Retry-After": str(DEMO_RETRY_SECONDS)},
+        )  # fmt: skip
     return RedirectResponse(f"/play/{room.token}", status_code=303)
 
 
@@ -62,15 +76,14 @@ async def play_new(
 async def play_page(request: Request, trial_token: str, manager: ManagerDep) -> Response:
     found = manager.resolve(trial_token)
     if found is None:
-        return _page("Unknown trial", "<p>This link does not lead to a trial.</p>", 404)
+        return message_page(
+            request, 404, "This game does not exist",
+            "This link does not lead to a game: it may be mistyped, or the game ended long "
+            "ago and was cleared.",
+            actions=[Action("Play a new demo game", "/play", primary=True), HOME]
+            if manager.live.demo_enabled else [HOME],
+        )  # fmt: skip
     scheme = "wss" if request.url.scheme == "https" else "ws"
     ws_url = f"{scheme}://{request.url.netloc}/ws/trial/{trial_token}"
     context = {"trial_token": trial_token, "ws_url": ws_url}
-    try:
-        return templates.TemplateResponse(request, "play.html", context)
-    except TemplateNotFound:
-        return _page(
-            "SARTrust trial",
-            f"<p>Trial <code>{trial_token}</code>; websocket <code>{ws_url}</code>.</p>"
-            "<p>(The play page template is not installed.)</p>",
-        )
+    return templates.TemplateResponse(request, "play.html", context)
