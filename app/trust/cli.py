@@ -73,6 +73,12 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--carry-over", action="store_true", help="start each trial from the previous posterior"
         )
         p.add_argument("--human", default="H", help="the human's actor id (H)")
+        p.add_argument(
+            "--robots",
+            metavar="R1,R2",
+            help="the robots to infer (default: those of --trust and the events, else R1,R2 "
+            "when the events name only those)",
+        )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
         return p
     raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
@@ -165,9 +171,9 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 
 def _run_infer(args: argparse.Namespace) -> int:
-    from app.trust.errors import DataError
+    from app.trust.design import check_robots, risk_set
     from app.trust.filter import run_filter
-    from app.trust.io import read_theta
+    from app.trust.io import read_theta, read_trust, trust_table
     from app.trust.risk import parse_risk
 
     risk = parse_risk(args.risk)
@@ -175,13 +181,24 @@ def _run_infer(args: argparse.Namespace) -> int:
         raise ValueError(f"--memory must be positive, got {args.memory}")
     theta = read_theta(args.theta)
     trials, robots = _load(args, need_spans=True)
-    if not robots:
-        raise DataError("no robots: no actor other than the human", args.events)
+    if args.prior == "reported" and not args.trust:
+        raise ValueError("--prior reported needs --trust TRUST.csv")
+    overall, per_trial = read_trust(args.trust) if args.trust else ({}, {})
+    if args.robots is not None:
+        robots = tuple(r.strip() for r in args.robots.split(","))
+        if any(not r for r in robots):
+            raise ValueError(f"--robots: an empty robot name in {args.robots!r}")
+    else:
+        named = set(overall) | {r for g in per_trial.values() for r in g} if args.trust else None
+        robots = risk_set(trials, args.human, named)
+    try:
+        robots = check_robots(trials, robots, args.human)
+    except ValueError as exc:
+        raise ValueError(f"--robots: {exc}") from None
     g0 = None
     if args.prior == "reported":
-        if not args.trust:
-            raise ValueError("--prior reported needs --trust TRUST.csv")
-        g0, robots = _trust(args, trials, robots)
+        ids = [t.trial for t in trials]
+        g0 = trust_table(overall, per_trial, ids, robots, trust_file=args.trust)
     results = list(  # all windows first: a failure leaves no partial output file
         run_filter(
             trials,

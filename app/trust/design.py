@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.trust.events import HUMAN, MODELLED_TYPES, RelationalEvent
+from app.trust.events import HUMAN, MODELLED_TYPES, ROBOTS, RelationalEvent
 from app.trust.statistics import (
     N_STATISTICS,
     STATISTIC_NAMES,
@@ -66,6 +66,51 @@ def robots_of(trials: Iterable[TrialLog], human: str = HUMAN) -> tuple[str, ...]
     actors = {a for t in trials for e in t.events for a in (e.sender, e.receiver)}
     actors.discard(human)
     return tuple(sorted(actors))
+
+
+def risk_set(
+    trials: Iterable[TrialLog],
+    human: str = HUMAN,
+    named: Iterable[str] | None = None,
+    *,
+    team: Sequence[str] = ROBOTS,
+) -> tuple[str, ...]:
+    """The robots of the risk set (SPEC §2), sorted: who the filter and the fit score.
+
+    `named` (e.g. the robots of a trust file) joins the robots that appear in the events. With
+    nothing named, a log whose robots are all of the SPEC team (R1, R2) gets the whole team, so
+    that a robot without a single event still has its dyads at risk (its silence is evidence);
+    a log with other robot names gets exactly those.
+    """
+    trials = list(trials)
+    seen = set(robots_of(trials, human))
+    if named is not None:
+        extra = set(named)
+        extra.discard(human)
+        return tuple(sorted(seen | extra))
+    if seen <= set(team):
+        return tuple(sorted(set(team) - {human}))
+    return tuple(sorted(seen))
+
+
+def check_robots(
+    trials: Iterable[TrialLog], robots: Sequence[str], human: str = HUMAN
+) -> tuple[str, ...]:
+    """`robots` as a risk set: non-empty, no duplicates, not the human, every event's robot in it."""
+    robots = tuple(robots)
+    if not robots:
+        raise ValueError("the risk set needs at least one robot")
+    if len(set(robots)) != len(robots):
+        raise ValueError(f"robots named twice: {', '.join(robots)}")
+    if human in robots:
+        raise ValueError(f"{human!r} is the human, not a robot")
+    missing = sorted(set(robots_of(trials, human)) - set(robots))
+    if missing:
+        raise ValueError(
+            f"the events name robot(s) {', '.join(missing)} that are not in the risk set "
+            f"({', '.join(robots)})"
+        )
+    return robots
 
 
 def modelled_dyad(event: RelationalEvent, tracker: StatisticsTracker) -> int:
@@ -170,4 +215,12 @@ def build_design(
     )
 
 
-__all__ = ["Design", "TrialLog", "build_design", "modelled_dyad", "robots_of"]
+__all__ = [
+    "Design",
+    "TrialLog",
+    "build_design",
+    "check_robots",
+    "modelled_dyad",
+    "risk_set",
+    "robots_of",
+]

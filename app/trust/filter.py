@@ -346,13 +346,20 @@ def run_filter(
 ) -> Iterator[WindowResult]:
     """Run a TrustFilter over whole trials (in the given order); yield every window's results.
 
-    ``g0[trial][robot]`` is the reported trust for the "reported" prior. Other keyword
-    arguments go to TrustFilter (human, memory, drift, prior, risk, carry_over).
+    ``g0[trial][robot]`` is the reported trust for the "reported" prior. `robots` is the risk
+    set; by default the robots of `g0` and of the events, or with no `g0` the SPEC team when
+    the events name only its robots (``app.trust.design.risk_set``), so that a robot without
+    events keeps its likelihood. Other keyword arguments go to TrustFilter (human, memory,
+    drift, prior, risk, carry_over).
     """
-    from app.trust.design import robots_of
+    from app.trust.design import check_robots, risk_set
 
     human = str(kwargs.get("human", HUMAN))
-    robots = tuple(robots) if robots is not None else robots_of(trials, human)
+    trials = list(trials)
+    if robots is None:
+        named = {r for g in g0.values() for r in g} if g0 else None
+        robots = risk_set(trials, human, named)
+    robots = check_robots(trials, robots, human)
     filt = TrustFilter(theta, robots, **kwargs)  # type: ignore[arg-type]
     for trial in trials:
         filt.start_trial(trial.trial, trial.start, g0[trial.trial] if g0 is not None else None)

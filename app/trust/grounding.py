@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.trust.design import TrialLog, build_design
+from app.trust.design import TrialLog, build_design, risk_set
 from app.trust.errors import TrustModelError
 from app.trust.events import HUMAN
 from app.trust.fit import FitResult, fit_brem, theta_vector
@@ -45,9 +45,10 @@ def fit_trials(
 
     Raises the errors of ``fit_brem`` (see app.trust.errors); other keyword arguments go to it.
     """
-    design = build_design(
-        trials, _per_trial(trials, trust), robots=robots, human=human, memory=memory
-    )
+    per_trial = _per_trial(trials, trust)
+    if robots is None:  # the robots given trust join those of the events (SPEC §2 risk set)
+        robots = risk_set(trials, human, {r for g in per_trial.values() for r in g})
+    design = build_design(trials, per_trial, robots=robots, human=human, memory=memory)
     return fit_brem(design, theta_pop=theta_pop, tau=tau, **kwargs)  # type: ignore[arg-type]
 
 
