@@ -288,7 +288,9 @@ class TrialPlayer:
         for group in (with_state("injured"), [b for b in buildings if not b["searched"]]):
             if group:
                 return int(min(group, key=near)["id"])
-        return int(min(buildings, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), b["id"]))["id"])
+        return int(
+            min(buildings, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), b["id"]))["id"]
+        )
 
     # -- commands -----------------------------------------------------------------------------
     def _command(

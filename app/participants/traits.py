@@ -46,9 +46,7 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return min(hi, max(lo, x))
 
 
-def draw_traits(
-    settings: ParticipantSettings, seed: int, robots: Sequence[str] = ROBOTS
-) -> Traits:
+def draw_traits(settings: ParticipantSettings, seed: int, robots: Sequence[str] = ROBOTS) -> Traits:
     """Draw a participant's traits (normal draws clipped to their range; log-normal factors)."""
     rng = participant_rng(seed, 0)
     t = settings.trust
