@@ -265,9 +265,199 @@ export class MapView {
     if (!this.view) return;
     this.frames += 1;
     const v = this.view;
-    this._shelter(v.shelter, v.delivered || 0);
-    for (const b of v.buildings || []) this._building(b, v.gas);
-    this._members(this.drawnPositions(now), v);
+    const layout = this._layout(v, this.drawnPositions(now));
+    this._tethers(layout.members); // under the buildings: a member in a building points into it
+    this._shelter(v.shelter, v.delivered || 0, layout.shelter);
+    for (const item of layout.buildingItems) this._building(item, v.gas);
+    this._members(layout.members, v);
+    this.layout = layout.public;
+    window.__mapLayout = this.layout;
+  }
+
+  // -- layout ------------------------------------------------------------------------------
+  /**
+   * Where everything goes this frame, in CSS pixels of the canvas. Building labels, victim
+   * markers, gas tags and the shelter caption are "protected" boxes: a member's circle is
+   * drawn at the free spot nearest its true position, so none of them is ever covered.
+   */
+  _layout(v, pos) {
+    const ctx = this.ctx;
+    const protectedBoxes = [];
+    const buildingItems = [];
+    const labels = [];
+    const markers = [];
+    const tags = [];
+    const icons = [];
+    for (const b of v.buildings || []) {
+      const sq = this._square(b.x, b.y);
+      const status = buildingStatus(b);
+      const labelPx = Math.max(10, sq.s * 0.2);
+      ctx.font = this._font(labelPx, 700);
+      const text = `B${b.id}`;
+      const label = {
+        building: b.id, text,
+        box: box(sq.left + 2, sq.top + 2, ctx.measureText(text).width + 2, labelPx + 2),
+      };
+      const victims = this._victimSpots(b.victims || [], sq);
+      const icon = { building: b.id, status, box: this._iconBox(status, sq) };
+      const item = { b, sq, status, label, labelPx, victims, tag: null };
+      if (v.gas && v.gas.building === b.id) item.tag = this._gasTagBox(v.gas, sq);
+      buildingItems.push(item);
+      labels.push(label);
+      icons.push(icon);
+      protectedBoxes.push(label.box, icon.box);
+      victims.forEach((m, i) => {
+        const marker = { building: b.id, index: i, state: m.state, box: box(m.x - m.r, m.y - m.r, 2 * m.r, 2 * m.r) };
+        markers.push(marker);
+        protectedBoxes.push(marker.box);
+      });
+      if (item.tag) {
+        tags.push({ building: b.id, text: item.tag.text, box: item.tag.box });
+        protectedBoxes.push(item.tag.box);
+      }
+    }
+    const shelter = v.shelter ? this._shelterCaption(v.shelter, v.delivered || 0) : null;
+    if (shelter) {
+      labels.push({ building: SHELTER, text: shelter.text, box: shelter.box });
+      protectedBoxes.push(shelter.box);
+    }
+    const r = this.memberRadius;
+    const names = [HUMAN, ...(v.robots || ["R1", "R2"])].filter((n) => pos[n]);
+    const members = this._place(
+      names.map((n) => ({ name: n, at: { x: this.sx(pos[n].x), y: this.sy(pos[n].y) } })),
+      r, protectedBoxes,
+    );
+    const round = (b) => ({ x: +b.x.toFixed(2), y: +b.y.toFixed(2), w: +b.w.toFixed(2), h: +b.h.toFixed(2) });
+    return {
+      buildingItems,
+      shelter,
+      members,
+      public: {
+        size: this.size,
+        members: members.map((m) => ({
+          name: m.name, x: +m.x.toFixed(2), y: +m.y.toFixed(2), r: m.r,
+          at: { x: +m.at.x.toFixed(2), y: +m.at.y.toFixed(2) },
+        })),
+        labels: labels.map((l) => ({ building: l.building, text: l.text, box: round(l.box) })),
+        markers: markers.map((m) => ({ ...m, box: round(m.box) })),
+        tags: tags.map((t) => ({ ...t, box: round(t.box) })),
+        icons: icons.map((i) => ({ ...i, box: round(i.box) })),
+      },
+    };
+  }
+
+  /** The drawn radius of a member's circle, its white ring included. */
+  get memberRadius() {
+    return Math.max(9, 2.4 * this.scale) + 1;
+  }
+
+  /**
+   * Each member at the free spot nearest its true position `at`: first the spot itself, then
+   * rings of candidates around it, none overlapping a protected box, the canvas edge or a
+   * member placed before. On a ring the direction used last frame wins, so a member walking
+   * past a label slides round it instead of jumping from side to side.
+   */
+  _place(items, r, boxes) {
+    const step = Math.max(2, r * 0.3);
+    const rings = 24;
+    const directions = 24;
+    const placed = [];
+    const margin = 1.5;
+    const free = (x, y) => {
+      if (x < r || y < r || x > this.size - r || y > this.size - r) return false;
+      for (const b of boxes) if (circleHitsBox(x, y, r + margin, b)) return false;
+      for (const p of placed) if (Math.hypot(p.x - x, p.y - y) < 2 * r + margin) return false;
+      return true;
+    };
+    this._lastOffsets = this._lastOffsets || {};
+    for (const item of items) {
+      const { x: ax, y: ay } = item.at;
+      let spot = free(ax, ay) ? { x: ax, y: ay } : null;
+      if (!spot) {
+        const last = this._lastOffsets[item.name];
+        for (let k = 1; k <= rings && !spot; k += 1) {
+          const dist = k * step;
+          if (last && Math.abs(Math.hypot(last.dx, last.dy) - dist) < step / 2 && free(ax + last.dx, ay + last.dy)) {
+            spot = { x: ax + last.dx, y: ay + last.dy };
+            break;
+          }
+          const prefer = last ? Math.atan2(last.dy, last.dx) : -Math.PI / 4; // up and right
+          let best = null;
+          for (let d = 0; d < directions; d += 1) {
+            const a = (2 * Math.PI * d) / directions;
+            const x = ax + Math.cos(a) * dist;
+            const y = ay + Math.sin(a) * dist;
+            if (!free(x, y)) continue;
+            const turn = Math.abs(Math.atan2(Math.sin(a - prefer), Math.cos(a - prefer)));
+            if (!best || turn < best.turn) best = { x, y, turn };
+          }
+          if (best) spot = { x: best.x, y: best.y };
+        }
+      }
+      if (!spot) spot = { x: ax, y: ay }; // nowhere free (a crowded corner): stay put
+      this._lastOffsets[item.name] = { dx: spot.x - ax, dy: spot.y - ay };
+      placed.push({ name: item.name, at: item.at, x: spot.x, y: spot.y, r });
+    }
+    return placed;
+  }
+
+  /** The box of the symbol that carries a building's state (flames, ?, !, ✓). */
+  _iconBox(status, { left, top, s }) {
+    if (status === "victims") return box(left + s * 0.64, top + s * 0.1, s * 0.28, s * 0.4);
+    if (status === "fire") return box(left + s * 0.2, top + s * 0.2, s * 0.6, s * 0.57);
+    if (status === "resolved") return box(left + s * 0.22, top + s * 0.3, s * 0.58, s * 0.42);
+    return box(left + s * 0.3, top + s * 0.28, s * 0.4, s * 0.44);
+  }
+
+  _victimSpots(victims, { left, top, s }) {
+    const n = victims.length;
+    if (!n) return [];
+    const r = Math.min(s * 0.13, (s * 0.9) / (2 * n + 1));
+    const y = top + s - r - s * 0.08;
+    const gap = (s - 2 * r * n) / (n + 1);
+    return victims.map((v, i) => ({ x: left + gap * (i + 1) + r * (2 * i + 1), y, r, state: v.state }));
+  }
+
+  _gasTagBox(gas, { left, top, s }) {
+    let text;
+    if (gas.shut) text = "Gas shut";
+    else if (typeof gas.density === "number") text = `Gas ${Math.round(gas.density * 100)}%`;
+    else text = "Gas leak";
+    const px = Math.max(10, s * 0.19);
+    this.ctx.font = this._font(px, 700);
+    const w = this.ctx.measureText(text).width + 10;
+    const h = Math.max(15, s * 0.28);
+    let y = top - h - 5; // above the building, or below it at the map's top edge
+    if (y < 1) y = top + s + 4;
+    return { text, px, box: box(left + s / 2 - w / 2, y, w, h) };
+  }
+
+  _shelterCaption(s, delivered) {
+    const { left, top, s: side } = this._square(s.x, s.y);
+    const px = Math.max(10, side * 0.2);
+    const text = delivered > 0 ? `Shelter · ${delivered} safe` : "Shelter";
+    this.ctx.font = this._font(px, 700);
+    const w = this.ctx.measureText(text).width;
+    // under the house (above it at the map's bottom edge)
+    const below = top + side + 3 + px < this.size - 2;
+    const y = below ? top + side + 3 : top - side * 0.06 - 2 - px;
+    return { text, px, box: box(left + side / 2 - w / 2, y, w, px + 1) };
+  }
+
+  _tethers(members) {
+    const ctx = this.ctx;
+    for (const m of members) {
+      const d = Math.hypot(m.x - m.at.x, m.y - m.at.y);
+      if (d < m.r * 0.6) continue;
+      ctx.save();
+      ctx.strokeStyle = m.name === HUMAN ? "rgba(31,99,224,0.75)" : "rgba(23,145,74,0.75)";
+      ctx.lineWidth = 2;
+      ctx.beginPath();
+      ctx.moveTo(m.x, m.y);
+      ctx.lineTo(m.at.x, m.at.y);
+      ctx.stroke();
+      ctx.restore();
+    }
   }
 
   _ground() {
@@ -300,7 +490,7 @@ export class MapView {
     return `${weight} ${Math.round(px)}px system-ui, -apple-system, "Segoe UI", sans-serif`;
   }
 
-  _shelter(s, delivered) {
+  _shelter(s, delivered, caption) {
     if (!s) return;
     const ctx = this.ctx;
     const { left, top, s: side } = this._square(s.x, s.y);
@@ -313,46 +503,49 @@ export class MapView {
     ctx.lineTo(left + side * 1.08, top + side * 0.32);
     ctx.closePath();
     ctx.fill();
-    // caption under the house (above it at the map's bottom edge): members often stand inside
-    ctx.textAlign = "center";
-    ctx.font = this._font(Math.max(10, side * 0.2), 700);
-    const below = top + side + 3 + Math.max(10, side * 0.2) < this.size - 2;
-    ctx.textBaseline = below ? "top" : "bottom";
-    ctx.fillStyle = COLORS.shelter;
-    const caption = delivered > 0 ? `Shelter · ${delivered} safe` : "Shelter";
-    ctx.fillText(caption, left + side / 2, below ? top + side + 3 : top - side * 0.06 - 2);
+    if (caption) {
+      ctx.textAlign = "center";
+      ctx.textBaseline = "top";
+      ctx.font = this._font(caption.px, 700);
+      ctx.fillStyle = COLORS.shelter;
+      ctx.fillText(caption.text, caption.box.x + caption.box.w / 2, caption.box.y);
+    }
     if (this.hover === SHELTER) this._outline(left, top, side, "#0b1320", []);
   }
 
-  _building(b, gas) {
+  _building(item, gas) {
     const ctx = this.ctx;
-    const { left, top, s } = this._square(b.x, b.y);
-    const status = buildingStatus(b);
+    const { b, status, label } = item;
+    const { left, top, s } = item.sq;
     const hasGas = gas && gas.building === b.id;
     if (hasGas && !gas.shut) this._gasCloud(b, gas);
     ctx.fillStyle = COLORS[status];
     roundRect(ctx, left, top, s, s, 3);
     ctx.fill();
+    // the state is carried by a symbol too, not by colour alone
     if (status === "fire") this._flames(left + s / 2, top + s * 0.62, s * 0.5);
     if (status === "resolved") this._check(left + s / 2, top + s * 0.5, s * 0.28);
-    if (status === "unknown") {
-      ctx.fillStyle = "rgba(255,255,255,0.85)";
-      ctx.font = this._font(Math.max(11, s * 0.34), 700);
-      ctx.textAlign = "center";
-      ctx.textBaseline = "middle";
-      ctx.fillText("?", left + s / 2, top + s * 0.52);
-    }
-    if (b.victims && b.victims.length) this._victims(b.victims, left, top, s);
-    // label
-    ctx.font = this._font(Math.max(10, s * 0.2), 700);
+    if (status === "unknown") this._glyph("?", left + s / 2, top + s * 0.52, s * 0.34, "rgba(255,255,255,0.9)");
+    if (status === "victims") this._glyph("!", left + s * 0.78, top + s * 0.3, s * 0.3, COLORS.text);
+    for (const m of item.victims) drawVictim(ctx, m.x, m.y, m.r, m.state);
+    ctx.font = this._font(item.labelPx, 700);
     ctx.textAlign = "left";
     ctx.textBaseline = "top";
     ctx.fillStyle = status === "victims" ? COLORS.text : "#fff";
-    ctx.fillText(`B${b.id}`, left + 3, top + 3);
-    if (hasGas) this._gasTag(b, gas, left, top, s);
+    ctx.fillText(label.text, label.box.x + 1, label.box.y + 1);
+    if (item.tag) this._gasTag(gas, item.tag, left, top, s);
     if (this.selected === b.id) this._outline(left, top, s, COLORS.select, [5, 3], 2.5, 4);
     if (this.pointed === b.id) this._outline(left, top, s, COLORS.human, [], 3.5, 7);
     if (this.hover === b.id) this._outline(left, top, s, "#0b1320", [], 2, 2);
+  }
+
+  _glyph(text, x, y, px, color) {
+    const ctx = this.ctx;
+    ctx.fillStyle = color;
+    ctx.font = this._font(Math.max(11, px), 800);
+    ctx.textAlign = "center";
+    ctx.textBaseline = "middle";
+    ctx.fillText(text, x, y);
   }
 
   _outline(left, top, s, color, dash, width = 2, grow = 2) {
@@ -379,24 +572,17 @@ export class MapView {
     ctx.fill();
   }
 
-  _gasTag(b, gas, left, top, s) {
+  _gasTag(gas, tag, left, top, s) {
     const ctx = this.ctx;
-    let text;
-    if (gas.shut) text = "Gas shut";
-    else if (typeof gas.density === "number") text = `Gas ${Math.round(gas.density * 100)}%`;
-    else text = "Gas leak";
-    ctx.font = this._font(Math.max(10, s * 0.19), 700);
-    const w = ctx.measureText(text).width + 10;
-    const h = Math.max(15, s * 0.28);
-    const x = left + s / 2 - w / 2;
-    const y = top - h - 4;
+    const { x, y, w, h } = tag.box;
+    ctx.font = this._font(tag.px, 700);
     ctx.fillStyle = gas.shut ? "#6b7280" : COLORS.gas;
     roundRect(ctx, x, y, w, h, h / 2);
     ctx.fill();
     ctx.fillStyle = "#fff";
     ctx.textAlign = "center";
     ctx.textBaseline = "middle";
-    ctx.fillText(text, x + w / 2, y + h / 2 + 0.5);
+    ctx.fillText(tag.text, x + w / 2, y + h / 2 + 0.5);
     if (!gas.shut && typeof gas.density === "number") {
       // density bar along the building's top edge
       ctx.fillStyle = "rgba(0,0,0,0.25)";
@@ -437,25 +623,8 @@ export class MapView {
     ctx.restore();
   }
 
-  _victims(victims, left, top, s) {
-    const n = victims.length;
-    const r = Math.min(s * 0.13, (s * 0.9) / (2 * n + 1));
-    const y = top + s - r - s * 0.08;
-    const gap = (s - 2 * r * n) / (n + 1);
-    victims.forEach((v, i) => {
-      const x = left + gap * (i + 1) + r * (2 * i + 1);
-      drawVictim(this.ctx, x, y, r, v.state);
-    });
-  }
-
-  _members(pos, v) {
+  _members(drawn, v) {
     const ctx = this.ctx;
-    const r = Math.max(9, 2.4 * this.scale);
-    const names = [HUMAN, ...(v.robots || ["R1", "R2"])];
-    const drawn = spread(
-      names.filter((n) => pos[n]).map((n) => ({ name: n, x: this.sx(pos[n].x), y: this.sy(pos[n].y) })),
-      r,
-    );
     const h = v.human || {};
     const me = drawn.find((d) => d.name === HUMAN);
     if (me && h.action === "moving" && h.target !== null && h.target !== undefined) {
@@ -474,6 +643,7 @@ export class MapView {
     }
     for (const d of drawn) {
       const human = d.name === HUMAN;
+      const r = d.r - 1; // the fill; the white ring takes the last pixel
       ctx.beginPath();
       ctx.arc(d.x, d.y, r, 0, Math.PI * 2);
       ctx.fillStyle = human ? COLORS.human : COLORS.robot;
@@ -487,9 +657,9 @@ export class MapView {
       ctx.stroke();
       if (human && typeof h.progress === "number" && h.action !== "moving" && h.action !== "idle") {
         ctx.beginPath();
-        ctx.arc(d.x, d.y, r + 4, -Math.PI / 2, -Math.PI / 2 + 2 * Math.PI * h.progress);
-        ctx.strokeStyle = COLORS.human;
-        ctx.lineWidth = 3;
+        ctx.arc(d.x, d.y, r - 3, -Math.PI / 2, -Math.PI / 2 + 2 * Math.PI * h.progress);
+        ctx.strokeStyle = "#ffd23f"; // inside the circle: the ring covers nothing around it
+        ctx.lineWidth = 2.5;
         ctx.stroke();
       }
       ctx.fillStyle = "#fff";
@@ -501,30 +671,15 @@ export class MapView {
   }
 }
 
-/** Fan out members drawn at (nearly) the same spot so each stays visible (r: their radius). */
-function spread(items, r) {
-  const out = items.map((d) => ({ ...d }));
-  const used = new Set();
-  for (let i = 0; i < out.length; i += 1) {
-    if (used.has(i)) continue;
-    const group = [i];
-    for (let j = i + 1; j < out.length; j += 1) {
-      if (!used.has(j) && Math.hypot(out[i].x - out[j].x, out[i].y - out[j].y) < 2 * r) {
-        group.push(j);
-      }
-    }
-    if (group.length < 2) continue;
-    const cx = group.reduce((s, k) => s + out[k].x, 0) / group.length;
-    const cy = group.reduce((s, k) => s + out[k].y, 0) / group.length;
-    const radius = (r + 1.5) / Math.sin(Math.PI / group.length); // neighbours just touch
-    group.forEach((k, n) => {
-      used.add(k);
-      const a = -Math.PI / 2 + (2 * Math.PI * n) / group.length;
-      out[k].x = cx + Math.cos(a) * radius;
-      out[k].y = cy + Math.sin(a) * radius;
-    });
-  }
-  return out;
+function box(x, y, w, h) {
+  return { x, y, w, h };
+}
+
+/** Whether a circle (centre x, y, radius r) overlaps a box. */
+export function circleHitsBox(x, y, r, b) {
+  const nx = Math.max(b.x, Math.min(x, b.x + b.w));
+  const ny = Math.max(b.y, Math.min(y, b.y + b.h));
+  return (x - nx) ** 2 + (y - ny) ** 2 < r * r;
 }
 
 /** A victim marker: injured (red cross), treated (white with a red cross), uninjured, delivered. */
