@@ -261,3 +261,4 @@ __all__ = [
 ]
 
 from app.data import study_models as _study_models  # noqa: E402, F401  (the study's tables, same metadata)
+from app.data import synthetic_models as _synthetic_models  # noqa: E402, F401  (latent trust of synthetic participants)

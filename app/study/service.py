@@ -185,8 +185,12 @@ class StudyService:
                 active[order_row] += 1
         return completed, active
 
-    async def enter(self, params: dict[str, str]) -> ParticipantView:
-        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new."""
+    async def enter(self, params: dict[str, str], *, seed: int | None = None) -> ParticipantView:
+        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
+
+        `seed` (default: a random one) seeds the newcomer's assignment; simulated studies pass
+        one so that they can be reproduced.
+        """
         pid = params.get("PROLIFIC_PID")
 
         def run() -> ParticipantView:
@@ -202,8 +206,8 @@ class StudyService:
                         return self._view(row)
                 completed, active = self._order_counts(s)
                 order_row = choose_order_row(len(completed), completed, active)
-                seed = secrets.randbelow(2**31 - 1)
-                assignment = make_assignment(self.protocol, seed, order_row)
+                drawn = secrets.randbelow(2**31 - 1) if seed is None else int(seed)
+                assignment = make_assignment(self.protocol, drawn, order_row)
                 code = secrets.token_urlsafe(16)
                 session = ParticipantSession(
                     code=code, kind="study", external_id=pid, data={"study": self.study}
@@ -214,7 +218,7 @@ class StudyService:
                     code=code,
                     session_id=session.id,
                     study=self.study,
-                    seed=seed,
+                    seed=drawn,
                     order_row=order_row,
                     condition_order=list(assignment.condition_order),
                     assignment=assignment.to_dict(),

@@ -31,11 +31,23 @@ def test_migrations_match_the_models(tmp_path):
         engine.dispose()
 
 
+def _head() -> str:
+    """The one head of the migration chain (there must be exactly one)."""
+    from alembic.script import ScriptDirectory
+
+    from app.data.db import alembic_config
+
+    heads = ScriptDirectory.from_config(alembic_config("sqlite://")).get_heads()
+    assert len(heads) == 1, f"the migrations have {len(heads)} heads: {heads}"
+    return heads[0]
+
+
 def test_db_upgrade_command(tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
     assert main(["db", "upgrade", "--db", url]) == 0
-    assert "0002" in capsys.readouterr().out  # head: 0002, the study's tables
-    assert current_revision(url) == "0002"
+    head = _head()
+    assert head in capsys.readouterr().out
+    assert current_revision(url) == head
     assert main(["db", "upgrade", "--db", url]) == 0  # idempotent
 
 
