@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
+    "simulate": ("app.simulation.cli", "a whole study headless with synthetic participants"),
 }
 
 

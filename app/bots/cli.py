@@ -1,9 +1,11 @@
-"""``sartrust bots N --server URL [--seed S]``: N scripted participants through a running study.
+"""``sartrust bots N --server URL [--seed S] [--db URL]``: N synthetic participants through a
+running study (app.participants; docs/participants.md).
 
 Prints a JSON list with one summary per participant: ``code``, ``condition_order`` (condition
 ids in the order played), ``trials`` (trials played per phase: ``practice`` and each condition),
 ``outcomes`` (per trial: phase, condition, status, success, duration, commands, windows),
-``commands`` (total), ``repair_messages``, ``grounding`` (fit | theta_pop), ``completion_code``.
+``commands`` (total), ``repair_messages``, ``grounding`` (fit | theta_pop), ``completion_code``,
+and with ``--db`` ``latent_rows`` (latent-trust rows written to the server's database).
 Start the server with a high ``--time-scale`` for speed.
 """
 
@@ -26,7 +28,15 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         "--concurrency", type=int, default=None, help="participants at once (default all)"
     )
     parser.add_argument(
-        "--practice-trials", type=int, default=1, help="practice trials each bot chooses to play"
+        "--practice-trials",
+        type=int,
+        default=None,
+        help="practice trials each bot plays (default: each synthetic participant's own choice)",
+    )
+    parser.add_argument(
+        "--db",
+        default=None,
+        help="the server's database URL: store each bot's latent trust there (latent_trust)",
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per participant")
     return parser
@@ -49,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
                 concurrency=args.concurrency,
                 practice_trials=args.practice_trials,
                 timeout=args.timeout,
+                db=args.db,
             )
         )
     except (BotError, OSError) as exc:

@@ -1,18 +1,18 @@
-"""A scripted participant that takes part in a study over the server's real pages and sockets.
+"""A synthetic participant that takes part in a study over the server's real pages and sockets.
 
 `BotParticipant.run()` opens the study link, then reads each page it is sent to as a browser
-would (the page's ``data-page-kind``, its form's ``action``), answers it plausibly and submits
-it; on a trial page it connects to the trial's websocket (``data-ws-url``) with the live
-client and plays with the engine's `ScriptedHuman`, which decides from the human view alone.
-It ends on the debrief page with the completion code.
+would (the page's ``data-page-kind``, its form's ``action``), answers it and submits it; on a
+trial page it connects to the trial's websocket (``data-ws-url``) with the live client and
+plays. It ends on the debrief page with the completion code.
 
-Its latent trust, which drives its commands (SPEC §3's model, through the scripted human),
-comes from experience, as a participant's would (it cannot see the robots' autonomy): it starts
-at 0.5 per robot and moves with every reply, up on compliance, down on a refusal (less for a
-refusal that explains itself or asks for confirmation); it reports the level it ended practice
-with on the 0-10 trust survey and carries it into the main phase. A `main_trust` replaces it in
-the main phase (e.g. a schedule that drops mid-trial, to provoke a revolutionary period).
-Ratings are drawn around 6; the preference is random.
+It is a `app.participants.SyntheticParticipant` (docs/participants.md): it plays from the human
+view alone, its latent trust per robot moves with what it sees, and its trust survey, probes,
+questionnaires and preference come from that trust and its experience. It knows the conditions
+only as the blocks it plays (``b1``, ``b2``, ...: what a participant sees under neutral names).
+Its latent trust per robot and window is kept per trial (`latent`) and, with ``db``, written to
+the study's database (`latent_trust`) as the filter's ground truth. A `main_trust` (a trust
+schedule per robot, e.g. one that drops mid-trial) replaces it in the main phase with the
+engine's `ScriptedHuman` driven by that schedule.
 """
 
 from __future__ import annotations
@@ -23,10 +23,12 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
 import httpx
 import numpy as np
+
+from app.participants import DEFAULT_PARTICIPANTS, ParticipantSettings, SyntheticParticipant
 
 _ATTR = re.compile(r'data-([a-z-]+)="([^"]*)"')
 _ACTION = re.compile(r'<form method="post" action="([^"]+)"')
@@ -51,25 +53,39 @@ class TrialRecord:
     wall_seconds: float
 
 
+@dataclass(frozen=True)
+class _Item:
+    """A rating item as the page shows it (its radio buttons' name and range)."""
+
+    id: str
+    min: int
+    max: int
+
+
 @dataclass
 class BotParticipant:
     server: str
     seed: int
     index: int = 0
     main_trust: Callable[[str, int], Any] | None = None  # (page slug, trial no.) -> TrustSpec
-    practice_trials: int = 1  # how many practice trials the bot chooses to play
-    theta: dict[str, float] | None = None  # the scripted human's BREM (default: its own)
+    practice_trials: int | None = None  # how many practice trials it plays (None: its own choice)
+    theta: dict[str, float] | None = None  # the ScriptedHuman's BREM under `main_trust`
+    participants: ParticipantSettings | None = None  # the synthetic participant's settings
+    window: float = 10.0  # s: the latent-trust windows (the protocol's trust.window)
     timeout: float = 600.0
     trials: list[TrialRecord] = field(default_factory=list)
     pages: list[str] = field(default_factory=list)
+    #: (trial token, latent-trust rows per robot and window) of every trial played
+    latent: list[tuple[str, list[dict[str, Any]]]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng([self.seed, self.index, 0xB07])
         self.code: str | None = None
         self.completion_code: str | None = None
-        self.reported: dict[str, int] = {}
-        self.trust = ExperienceTrust()
+        person_seed = int(np.random.default_rng([self.seed, self.index, 0x9E7]).integers(2**31 - 1))
+        self.person = SyntheticParticipant(person_seed, self.participants or DEFAULT_PARTICIPANTS)
         self._played: set[str] = set()
+        self._blocks: list[str] = []  # the main-phase blocks in the order played
 
     # -- the protocol ----------------------------------------------------------------------------
     async def run(self) -> dict[str, Any]:
@@ -109,7 +125,7 @@ class BotParticipant:
                 if kind == "debrief":
                     self.completion_code = attrs.get("completion-code")
                     break
-                form = self._answer(kind, r.text)
+                form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
                 action = _ACTION.search(r.text)
                 if action is None:
                     raise BotError(f"bot {self.index}: no form on the {kind} page")
@@ -151,50 +167,69 @@ class BotParticipant:
         }
 
     # -- answers ---------------------------------------------------------------------------------
-    def _rating(self, mean: float) -> str:
-        return str(int(np.clip(round(self.rng.normal(mean, 1.5)), 0, 10)))
+    @staticmethod
+    def _items(text: str) -> list[_Item]:
+        values: dict[str, list[int]] = {}
+        for name, value in _NAMES.findall(text):
+            values.setdefault(name, []).append(int(value))
+        return [_Item(name, min(v), max(v)) for name, v in values.items()]
 
-    def _answer(self, kind: str, text: str) -> dict[str, str]:
+    def _ratings(self, text: str) -> dict[str, str]:
+        items = {i.id: i for i in self._items(text)}
+        lo = min((i.min for i in items.values()), default=0)
+        hi = max((i.max for i in items.values()), default=10)
+        return {r.lower(): str(v) for r, v in self.person.trust_ratings(lo, hi).items()}
+
+    def _answer(self, kind: str, text: str, slug: str) -> dict[str, str]:
         if kind == "consent":
             return {"agree": "yes"}
         if kind in ("instructions", "condition"):
             return {}
         if kind == "practice" and 'name="r1"' in text:  # the practice trust probe
-            return {r.lower(): str(round(10 * self.trust.level[r])) for r in ("R1", "R2")}
+            return self._ratings(text)
         if kind == "practice":
             done = len([t for t in self.trials if t.phase == "practice"])
-            return {"choice": "another" if done < self.practice_trials else "done"}
-        if kind == "trust_survey":
-            self.reported = {r: round(10 * self.trust.level[r]) for r in ("R1", "R2")}
-            return {r.lower(): str(v) for r, v in self.reported.items()}
-        if kind == "trust_probe":
-            return {r: str(self.reported.get(r.upper(), 5)) for r in _ROBOT_ITEMS}
+            if self.practice_trials is not None:
+                return {"choice": "another" if done < self.practice_trials else "done"}
+            return {"choice": self.person.practice_choice(done)}
+        if kind in ("trust_survey", "trust_probe"):
+            return self._ratings(text)
         if kind == "preference":
-            labels = _LABELS.findall(text)
-            return {"preference": labels[int(self.rng.integers(len(labels)))]}
+            labels = _LABELS.findall(text)  # in the order the blocks were played
+            blocks = self._blocks[: len(labels)] or [f"b{i + 1}" for i in range(len(labels))]
+            choice = self.person.preference(blocks)
+            return {"preference": labels[blocks.index(choice)]}
         if kind == "demographics":
             return {
-                "age": str(int(self.rng.integers(18, 60))),
+                "age": str(self.person.demographics()["age"]),
                 "gender": "Prefer not to say",
                 "gaming": "Weekly",
             }
-        # any page of 0-10 ratings (fluency, NASA-TLX, attention)
-        items = dict.fromkeys(name for name, _ in _NAMES.findall(text))
         if kind == "attention":
             m = re.search(r"please answer (\d+)", text)
+            items = dict.fromkeys(name for name, _ in _NAMES.findall(text))
             return {name: (m.group(1) if m else "5") for name in items}
-        return {name: self._rating(6.0) for name in items}
+        block = _block(slug)
+        if kind == "nasa_tlx":
+            return {k: str(v) for k, v in self.person.workload(self._items(text), block).items()}
+        # fluency, or any other page of ratings about the condition just played
+        return {k: str(v) for k, v in self.person.questionnaire(self._items(text), block).items()}
 
     # -- playing ---------------------------------------------------------------------------------
     async def _play(self, attrs: dict[str, str]) -> None:
+        from app.game.inputs import Input
         from app.game.scripted_human import ScriptedHuman
         from app.live.client import TrialClient
 
         page = attrs.get("study-page", "")
         phase = "practice" if page.startswith("practice") else "main"
+        block = _block(page) if phase == "main" else None
+        if block is not None and block not in self._blocks:
+            self._blocks.append(block)
         started = time.monotonic()
         client = await TrialClient.connect(html.unescape(attrs["ws-url"]))
         sent = 0
+        player = None
         try:
             if client.ended is None:
                 override = (
@@ -202,10 +237,16 @@ class BotParticipant:
                     if (phase == "main" and self.main_trust is not None)
                     else None
                 )
-                self.trust.new_trial()
-                trust = override if override is not None else self.trust.spec()
-                extra = {"theta": self.theta} if self.theta is not None else {}
-                human = ScriptedHuman(int(self.rng.integers(2**31 - 1)), trust=trust, **extra)
+                decide: Callable[[dict[str, Any]], list[Input]]
+                if override is not None:
+                    extra = {"theta": self.theta} if self.theta is not None else {}
+                    human = ScriptedHuman(
+                        int(self.rng.integers(2**31 - 1)), trust=override, **extra
+                    )
+                    decide = human.decide
+                else:
+                    player = self.person.start_trial(block)
+                    decide = player.decide
                 last_tick = -1
                 while client.ended is None:
                     if client.closed.is_set():
@@ -214,8 +255,7 @@ class BotParticipant:
                         )
                     if client.tick != last_tick and client.status == "running":
                         last_tick = client.tick
-                        self.trust.observe(client.view.get("messages", []))
-                        for inp in human.decide(client.view):
+                        for inp in decide(client.view):
                             seq = await client.send_input(inp)
                             _ignore_refusal(client, seq)  # e.g. an input that arrives too late
                             sent += 1
@@ -226,6 +266,14 @@ class BotParticipant:
             messages = client.view.get("messages", [])
             commands = sum(1 for m in messages if m.get("sender") == "H")
             repairs = sum(1 for m in messages if m.get("type") == "repair")
+            if player is not None:
+                final = dict(client.view)
+                final["outcome"] = final.get("outcome") or outcome
+                if final["outcome"] is not None:
+                    final["tick"] = max(int(final["tick"]), last_tick + 1)
+                    player.decide(final)  # it sees how the trial ended
+                self.person.end_trial(player)
+                self.latent.append((attrs["trial-token"], player.trust_windows(self.window)))
         finally:
             await client.close()
         self.trials.append(
@@ -242,42 +290,16 @@ class BotParticipant:
         )
 
 
+def _block(slug: str) -> str:
+    """The block of a main-phase page slug (``trial-b2-t3`` -> ``b2``)."""
+    m = re.search(r"-(b\d+)", slug)
+    return m.group(1) if m else "b1"
+
+
 def _ignore_refusal(client: Any, seq: int) -> None:
     fut = getattr(client, "_waiting", {}).get(seq)
     if fut is not None:
         fut.add_done_callback(lambda f: None if f.cancelled() else f.exception())
-
-
-class ExperienceTrust:
-    """A bot's latent trust per robot, moved by the robots' replies."""
-
-    STEP: ClassVar[dict[str, float]] = {"comply": 0.04, "refuse": -0.08}
-    REPAIR_STEP: ClassVar[dict[str, float]] = {
-        "seek_confirmation": -0.01,
-        "explanation": -0.03,
-        "apology": 0.02,
-    }
-
-    def __init__(self, start: float = 0.5) -> None:
-        self.level = {"R1": start, "R2": start}
-        self._seen = 0
-
-    def new_trial(self) -> None:
-        self._seen = 0
-
-    def observe(self, messages: list[dict[str, Any]]) -> None:
-        for m in messages[self._seen :]:
-            robot = m.get("sender")
-            if robot not in self.level:
-                continue
-            step = self.STEP.get(m.get("type", ""), 0.0)
-            if m.get("type") == "repair":
-                step = self.REPAIR_STEP.get(m.get("strategy") or "", 0.0)
-            self.level[robot] = min(0.95, max(0.05, self.level[robot] + step))
-        self._seen = len(messages)
-
-    def spec(self) -> dict[str, Callable[[float], float]]:
-        return {r: (lambda _t, r=r: self.level[r]) for r in self.level}
 
 
 async def run_bots(
@@ -286,16 +308,50 @@ async def run_bots(
     *,
     seed: int = 0,
     concurrency: int | None = None,
+    db: str | None = None,
     **kwargs: Any,
 ) -> list[dict[str, Any]]:
-    """Run `n` bots against `server` (at most `concurrency` at once); their summaries in order."""
+    """Run `n` bots against `server` (at most `concurrency` at once); their summaries in order.
+
+    With `db` (the server's database URL) each bot's latent trust is written to `latent_trust`
+    once it has finished.
+    """
     limit = asyncio.Semaphore(concurrency or n)
 
     async def one(i: int) -> dict[str, Any]:
         async with limit:
-            return await BotParticipant(server, seed, i, **kwargs).run()
+            bot = BotParticipant(server, seed, i, **kwargs)
+            summary = await bot.run()
+            if db is not None:
+                summary["latent_rows"] = await asyncio.to_thread(write_latent, db, bot)
+            return summary
 
     return list(await asyncio.gather(*(one(i) for i in range(n))))
 
 
-__all__ = ["BotError", "BotParticipant", "run_bots"]
+def write_latent(db: str, bot: BotParticipant) -> int:
+    """Store `bot`'s latent trust in the database at `db` (by trial token); rows written."""
+    from sqlalchemy import select
+
+    from app.data.db import make_engine, session_factory
+    from app.data.models import Trial
+    from app.data.synthetic_models import LatentTrustRow
+
+    engine = make_engine(db)
+    n = 0
+    try:
+        with session_factory(engine).begin() as s:
+            for token, rows in bot.latent:
+                trial = s.scalar(select(Trial).where(Trial.token == token))
+                if trial is None:
+                    raise BotError(f"bot {bot.index}: trial {token} is not in {db}")
+                data = {"model": "app.participants", "seed": bot.person.seed, "bot": bot.index}
+                for row in rows:
+                    s.add(LatentTrustRow(trial_id=trial.id, data=data, **row))
+                    n += 1
+    finally:
+        engine.dispose()
+    return n
+
+
+__all__ = ["BotError", "BotParticipant", "run_bots", "write_latent"]

@@ -395,50 +395,45 @@ class TrialPlayer:
     def trust_windows(self, window: float, end: float | None = None) -> list[dict[str, Any]]:
         """Latent trust per robot per window `(t_{k-1}, t_k]` of length `window` (the filter's).
 
-        `trust_mean` is the time average of the trust in force on the window's tick intervals,
-        `trust_end` the trust in force on its last one; the last window ends at `end` (the
-        outcome's time by default).
+        The trust decided on at view time `t` is in force from `t` until the next decision
+        (piecewise constant; views that skipped ticks leave the last value in force). Per window:
+        `trust_mean`, its time average, and `trust_end`, the value in force at the window's end.
+        The last window ends at `end` (default: the outcome's time), as the filter's does.
         """
         if not self.trust_log:
             return []
-        dt = self._dt
         if end is None:
-            end = float((self.outcome or {}).get("time", self.trust_log[-1][0] + dt))
+            end = float((self.outcome or {}).get("time", self.trust_log[-1][0] + self._dt))
+        times = [t for t, _ in self.trust_log]
         rows: list[dict[str, Any]] = []
-        k, acc, n, last = 1, {r: 0.0 for r in self.robots}, 0, None
-        for t, levels in self.trust_log:
-            while t >= k * window - 1e-9 and k * window < end - 1e-9:
-                if n:
-                    rows += self._window_rows(k, window, k * window, acc, n, last)
-                k, acc, n = k + 1, {r: 0.0 for r in self.robots}, 0
-            for r in self.robots:
-                acc[r] += levels[r]
-            n, last = n + 1, levels
-        if n:
-            rows += self._window_rows(k, window, end, acc, n, last)
+        k = 1
+        while (k - 1) * window < end - 1e-9:
+            a, b = (k - 1) * window, min(k * window, end)
+            acc = dict.fromkeys(self.robots, 0.0)
+            last = self.trust_log[0][1]
+            for i, (t, levels) in enumerate(self.trust_log):
+                start = a if i == 0 else t  # the first value stands for the time before it too
+                stop = times[i + 1] if i + 1 < len(times) else end
+                overlap = min(stop, b) - max(start, a)
+                if start < b - 1e-12:
+                    last = levels
+                if overlap > 0:
+                    for r in self.robots:
+                        acc[r] += overlap * levels[r]
+            span = b - a
+            rows += [
+                {
+                    "robot": r,
+                    "window": k,
+                    "t_start": a,
+                    "t_end": b,
+                    "trust_mean": acc[r] / span if span > 0 else last[r],
+                    "trust_end": last[r],
+                }
+                for r in self.robots
+            ]
+            k += 1
         return rows
-
-    def _window_rows(
-        self,
-        k: int,
-        window: float,
-        t_end: float,
-        acc: dict[str, float],
-        n: int,
-        last: dict[str, float] | None,
-    ) -> list[dict[str, Any]]:
-        assert last is not None
-        return [
-            {
-                "robot": r,
-                "window": k,
-                "t_start": (k - 1) * window,
-                "t_end": t_end,
-                "trust_mean": acc[r] / n,
-                "trust_end": last[r],
-            }
-            for r in self.robots
-        ]
 
 
 __all__ = ["REPLY_EVENTS", "TrialPlayer"]

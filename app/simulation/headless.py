@@ -82,7 +82,9 @@ async def play_trial(
     while room.status is TrialStatus.RUNNING and not room.failed:
         for payload in player(room.view):
             seq += 1
-            room.handle_text(conn, orjson.dumps({"v": 1, "type": "input", "seq": seq, "input": payload}).decode())  # type: ignore[arg-type]
+            room.handle_text(
+                conn, orjson.dumps({"v": 1, "type": "input", "seq": seq, "input": payload}).decode()
+            )  # type: ignore[arg-type]
         if conn.errors:
             raise HeadlessError(f"trial {token}: {conn.errors[0]}")
         room.step(batch, manager.loop_time())

@@ -149,7 +149,9 @@ def simulate_study(
         raise ValueError("need at least one participant")
     upgrade(db_url)
     if jobs <= 1:
-        return asyncio.run(run_participants(protocol, db_url, list(range(n)), seed, progress=progress))
+        return asyncio.run(
+            run_participants(protocol, db_url, list(range(n)), seed, progress=progress)
+        )
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 

@@ -20,7 +20,19 @@ def test_sixteen_bots_end_with_orders_balanced_eight_eight(tmp_path):
     server = start_server(tmp_path, name="balance", limit=30.0, time_scale=60.0)
     try:
         out = subprocess.run(
-            [sys.executable, "-m", "app.cli", "bots", "16", "--server", server.url, "--seed", "5"],
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "bots",
+                "16",
+                "--server",
+                server.url,
+                "--seed",
+                "5",
+                "--db",
+                f"sqlite:///{server.db}",
+            ],
             cwd=REPO,
             capture_output=True,
             text=True,
@@ -34,7 +46,13 @@ def test_sixteen_bots_end_with_orders_balanced_eight_eight(tmp_path):
         assert orders == {("baseline", "trust_preserved"): 8, ("trust_preserved", "baseline"): 8}
         for s in summaries:
             assert s["status"] == "completed" and s["completion_code"]
-            assert s["trials"] == {"practice": 1, "baseline": 1, "trust_preserved": 1}
+            # each synthetic participant chooses 1 or 2 practice trials
+            assert s["trials"]["practice"] in (1, 2)
+            assert {k: v for k, v in s["trials"].items() if k != "practice"} == {
+                "baseline": 1,
+                "trust_preserved": 1,
+            }
+            assert s["latent_rows"] > 0
             assert [o["condition"] for o in s["outcomes"] if o["phase"] == "main"] == list(
                 s["condition_order"]
             )
@@ -49,6 +67,19 @@ def test_sixteen_bots_end_with_orders_balanced_eight_eight(tmp_path):
             "group by order_row"
         )
         assert dict(completed) == {0: 8, 1: 8}
+        # the ground truth: latent trust per robot for every window of every game played, on
+        # the filter's windows in the main phase
+        latent = server.sql("select trial_id, robot, window, t_start, t_end from latent_trust")
+        assert len(latent) == sum(s["latent_rows"] for s in summaries)
+        played = {t for (t,) in server.sql("select trial_id from study_trials")}
+        assert {t for t, *_ in latent} == played
+        filtered = set(
+            server.sql("select trial_id, robot, window, t_start, t_end from trust_windows")
+        )
+        main = {row for row in latent if row[0] in {t for t, *_ in filtered}}
+        assert main == filtered
+        levels = server.sql("select trust_mean, trust_end from latent_trust")
+        assert all(0 < a < 1 and 0 < b < 1 for a, b in levels)
     finally:
         stop_server(server)
 

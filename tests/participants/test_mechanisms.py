@@ -249,3 +249,28 @@ def test_survey_answers_come_from_latent_trust():
     answers = [noisy.trust_ratings()["R1"] for _ in range(300)]
     assert 4.0 < np.mean(answers) - noisy.traits.rating_bias < 6.0
     assert np.std(answers) > 0.3
+
+
+# -- the ground-truth record ---------------------------------------------------------------------
+def test_latent_trust_windows_are_the_time_average_of_the_trust_in_force():
+    game, player, _ = play(31, 0.5)
+    end = game.outcome.time
+    rows = player.trust_windows(10.0)
+    n = math.ceil(end / 10.0 - 1e-9)
+    assert [r["window"] for r in rows if r["robot"] == "R1"] == list(range(1, n + 1))
+    assert rows[-1]["t_end"] == end
+    log = player.trust_log
+    dt = 1 / DEFAULT_SETTINGS.tick_rate
+    for r in rows:
+        # every tick interval (t, t + dt] inside the window, at the trust decided at t
+        inside = [g[r["robot"]] for t, g in log if r["t_start"] - 1e-9 <= t < r["t_end"] - 1e-9]
+        assert r["trust_mean"] == pytest.approx(float(np.mean(inside)), abs=1e-9)
+        assert r["trust_end"] == inside[-1]
+    # a player that saw only some ticks (a slow socket) keeps the last value in force
+    sparse = SyntheticParticipant(31).start_trial("c")
+    sparse.trust_log = [(0.0, {"R1": 0.2, "R2": 0.5}), (15.0, {"R1": 0.8, "R2": 0.5})]
+    sparse.robots = ("R1", "R2")
+    rows = sparse.trust_windows(10.0, end=25.0)
+    r1 = [(r["window"], r["trust_mean"], r["trust_end"]) for r in rows if r["robot"] == "R1"]
+    assert r1 == [(1, 0.2, 0.2), (2, pytest.approx(0.5), 0.8), (3, pytest.approx(0.8), 0.8)]
+    assert dt > 0

@@ -1,0 +1,87 @@
+"""``sartrust simulate --participants N [--protocol FILE] [--seed S] [--jobs J] --db URL``.
+
+Runs N synthetic participants (docs/participants.md) through the whole study of the protocol
+(default: study_protocols/li-zhang-2024-sim.yaml) headless, through the server's own study
+code, into the database at URL; then prints a JSON summary: participants, completed, grounding
+sources, main-phase success / explosions / duration / commands by condition, by the trial's
+mean autonomy and by both, and the wall time. `sartrust export` and `sartrust analyze` read the
+database as they read a study with people. A progress bar goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+SIM_PROTOCOL = Path(__file__).resolve().parents[2] / "study_protocols" / "li-zhang-2024-sim.yaml"
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=f"sartrust {command}", description="simulate a whole study with synthetic participants"
+    )
+    parser.add_argument("--participants", type=int, required=True, help="how many")
+    parser.add_argument(
+        "--protocol", default=None, help=f"protocol file or name (default: {SIM_PROTOCOL.name})"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the study (default 0)")
+    parser.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
+    parser.add_argument("--db", required=True, help="database URL, e.g. sqlite:///sim.sqlite")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.data.db import make_engine
+    from app.simulation.progress import Progress
+    from app.simulation.study import simulate_study
+    from app.simulation.summary import study_summary
+    from app.study.protocol import ProtocolError, load_protocol
+
+    if args.participants < 1:
+        print("sartrust simulate: --participants must be at least 1", file=sys.stderr)
+        return 2
+    if args.jobs < 1:
+        print("sartrust simulate: --jobs must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        protocol = load_protocol(args.protocol if args.protocol is not None else SIM_PROTOCOL)
+    except ProtocolError as exc:
+        print(f"sartrust simulate: {exc}", file=sys.stderr)
+        return 2
+    bar = None if args.quiet else Progress(args.participants, "participants")
+    started = time.monotonic()
+    try:
+        simulate_study(
+            protocol,
+            args.db,
+            args.participants,
+            seed=args.seed,
+            jobs=args.jobs,
+            progress=(lambda r: bar.step(r.status)) if bar is not None else None,
+        )
+    except Exception as exc:  # the database refused, a bad URL, ...
+        print(f"sartrust simulate: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    wall = time.monotonic() - started
+    engine = make_engine(args.db)
+    try:
+        summary = study_summary(engine, protocol.name)
+    finally:
+        engine.dispose()
+    summary = {
+        "study": protocol.name,
+        "seed": args.seed,
+        "jobs": args.jobs,
+        "wall_seconds": round(wall, 1),
+        **summary,
+    }
+    json.dump(summary, sys.stdout, indent=2)
+    print()
+    return 0
+
+
+__all__ = ["SIM_PROTOCOL", "build_parser", "run"]
