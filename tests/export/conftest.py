@@ -1,0 +1,67 @@
+"""A study completed by bots against a real server (real SQLite, real websockets), exported."""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from app.bots.participant import run_bots
+from app.game.scripted_human import MODERATE_THETA
+from tests.bots.conftest import REPO, Server, start_server, stop_server
+
+#: every optional block on, so that every file has rows
+EXTRA = (
+    "demographics: {enabled: true}\n"
+    "trust_probe: {enabled: true, in_practice: true}\n"
+    "nasa_tlx: {enabled: true}\n"
+    "attention_checks: {enabled: true}\n"
+    "trust: {max_se: 50}\n"
+)
+
+
+@dataclass
+class Study:
+    server: Server
+    summaries: list[dict]
+    out: Path  # `sartrust export` of the finished study
+
+    @property
+    def db_url(self) -> str:
+        return f"sqlite:///{self.server.db}"
+
+
+def sartrust(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "app.cli", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+@pytest.fixture(scope="session")
+def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
+    """Three bots through a short protocol with every optional block, then the export."""
+    tmp = tmp_path_factory.mktemp("export")
+    server = start_server(tmp, name="exported", trials=2, limit=40.0, time_scale=40.0, extra=EXTRA)
+    try:
+        summaries = asyncio.run(
+            run_bots(3, server.url, seed=4, practice_trials=2, theta=MODERATE_THETA, timeout=300)
+        )
+    finally:
+        stop_server(server)
+    out = tmp / "out"
+    done = sartrust(
+        "export", "--db", f"sqlite:///{server.db}", "--out", str(out),
+        "--protocol", str(server.protocol),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    yield Study(server, summaries, out)
