@@ -104,7 +104,7 @@ def add_events(engine: Engine, trial_id: int, times, rng, *, chunk: int = 20000)
     rows = []
     last_tick, position = -1, 0
     for t, k, r in zip(times, kinds, robots, strict=True):
-        tick = int(round(float(t) * 10))
+        tick = round(float(t) * 10)
         position = position + 1 if tick == last_tick else 0
         last_tick = tick
         kind = TYPES[int(k)]
@@ -143,6 +143,13 @@ def fill(
         pid = add_participant(engine, p)
         for i in range(1, trials + 1):
             condition = "baseline" if i <= trials // 2 else "trust_preserved"
-            add_trial(engine, pid, i, condition=condition, n_events=events_per_trial, seed=seed + p * 1000 + i)
+            add_trial(
+                engine,
+                pid,
+                i,
+                condition=condition,
+                n_events=events_per_trial,
+                seed=seed + p * 1000 + i,
+            )
             n += events_per_trial
     return n

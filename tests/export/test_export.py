@@ -107,14 +107,18 @@ def test_every_count_equals_the_database(study: Study):
     (n_trials,) = _sql(study, "select count(*) from trials where kind != 'demo'")[0]
     trials = pd.read_csv(out / "trials.csv")
     assert len(trials) == n_trials
-    per_trial = dict(_sql(study, "select trial_id, count(*) from relational_events group by trial_id"))
+    per_trial = dict(
+        _sql(study, "select trial_id, count(*) from relational_events group by trial_id")
+    )
     events = pd.read_csv(out / "events.csv")
     assert events.groupby("trial").size().to_dict() == per_trial
     assert trials.set_index("trial")["events"][list(per_trial)].to_dict() == per_trial
     commands = dict(_sql(study, "select trial_id, n_commands from outcomes"))
     assert trials.set_index("trial")["commands"][list(commands)].to_dict() == commands
     # fits: six statistics per grounded participant; participants_wide one row each
-    (grounded,) = _sql(study, "select count(*) from study_participants where grounding is not null")[0]
+    (grounded,) = _sql(
+        study, "select count(*) from study_participants where grounding is not null"
+    )[0]
     assert len(pd.read_csv(out / "fits.csv")) == 6 * grounded
     assert len(pd.read_csv(out / "participants_wide.csv")) == len(study.summaries)
 
@@ -189,7 +193,9 @@ def test_two_exports_of_the_same_data_are_byte_identical(study: Study, tmp_path:
     for name in FILES:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
         assert (a / name).read_bytes() == (study.out / name).read_bytes(), name
-    assert (tmp_path / "1" / "export.zip").read_bytes() == (tmp_path / "2" / "export.zip").read_bytes()
+    assert (tmp_path / "1" / "export.zip").read_bytes() == (
+        tmp_path / "2" / "export.zip"
+    ).read_bytes()
     with zipfile.ZipFile(tmp_path / "1" / "export.zip") as z:
         assert sorted(z.namelist()) == sorted(f"export/{n}" for n in FILES)
 
@@ -208,7 +214,9 @@ def test_the_json_bundle_nests_the_same_rows(study: Study, tmp_path: Path):
         n_events = sum(len(t["events"]) for t in doc["trials"])
         assert n_events == events.trial.isin(trial_ids).sum()
         assert len(doc["surveys"]) == (surveys.participant == path.stem).sum()
-        assert all(set(t["events"][0]) >= {"time", "sender", "type"} for t in doc["trials"] if t["events"])
+        assert all(
+            set(t["events"][0]) >= {"time", "sender", "type"} for t in doc["trials"] if t["events"]
+        )
 
 
 def test_an_unknown_study_is_refused_and_nothing_is_written(study: Study, tmp_path: Path):

@@ -115,7 +115,7 @@ def _to_trial() -> ForeignKey:
 PARTICIPANT = string(
     "participant", "the participant's pseudonymous code (opaque, random)", required=True
 )
-TRIAL = integer("trial", "the trial's id (also in trials.csv)", required=True)
+TRIAL = integer("trial", "the game's id (the key of trials.csv)", required=True)
 TICK = integer("tick", "game tick (10 Hz) it happened at; 0 is the trial start", minimum=0)
 POSITION_IN_TICK = integer(
     "position", "order within the tick (log order = tick, position)", minimum=0
@@ -212,7 +212,7 @@ TRIALS = Table(
         string("phase", "practice or main", enum=PHASES),
         string("condition", "condition id (main phase)"),
         string("condition_label", "the condition's neutral name as participants saw it"),
-        string("strategy", "shared-autonomy strategy of the condition", enum=STRATEGIES),
+        string("strategy", "shared-autonomy strategy of the condition (baseline, trust_preserved)"),
         integer("block", "0-based place of the condition in the participant's order", minimum=0),
         integer(
             "index",
