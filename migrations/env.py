@@ -7,7 +7,7 @@ from logging.config import fileConfig
 from alembic import context
 
 from app.data.db import make_engine
-from app.data.models import metadata
+from app.data.schema import metadata
 
 config = context.config
 if config.config_file_name is not None and config.attributes.get("configure_logger", True):

@@ -28,6 +28,8 @@ from typing import Any, ClassVar
 import httpx
 import numpy as np
 
+from app.constants import SEED_MAX, SeedStream
+
 _ATTR = re.compile(r'data-([a-z-]+)="([^"]*)"')
 _ACTION = re.compile(r'<form method="post" action="([^"]+)"')
 _NAMES = re.compile(r'<input type="radio" name="([a-z0-9_]+)" value="(\d+)"')
@@ -64,7 +66,7 @@ class BotParticipant:
     pages: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.rng = np.random.default_rng([self.seed, self.index, 0xB07])
+        self.rng = np.random.default_rng([self.seed, self.index, int(SeedStream.BOT)])
         self.code: str | None = None
         self.completion_code: str | None = None
         self.reported: dict[str, int] = {}
@@ -205,7 +207,7 @@ class BotParticipant:
                 self.trust.new_trial()
                 trust = override if override is not None else self.trust.spec()
                 extra = {"theta": self.theta} if self.theta is not None else {}
-                human = ScriptedHuman(int(self.rng.integers(2**31 - 1)), trust=trust, **extra)
+                human = ScriptedHuman(int(self.rng.integers(SEED_MAX)), trust=trust, **extra)
                 last_tick = -1
                 while client.ended is None:
                     if client.closed.is_set():

@@ -8,7 +8,7 @@ trial start (floats) with the tick they happened at; wall-clock columns are UTC.
 from __future__ import annotations
 
 import enum
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import (
@@ -20,29 +20,13 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
-    MetaData,
     String,
     Text,
     UniqueConstraint,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import Mapped, mapped_column
 
-NAMING = {
-    "ix": "ix_%(column_0_label)s",
-    "uq": "uq_%(table_name)s_%(column_0_name)s",
-    "ck": "ck_%(table_name)s_%(constraint_name)s",
-    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
-    "pk": "pk_%(table_name)s",
-}
-
-
-def utcnow() -> datetime:
-    return datetime.now(UTC)
-
-
-class Base(DeclarativeBase):
-    metadata = MetaData(naming_convention=NAMING)
-    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}  # noqa: RUF012
+from app.data.base import Base, utcnow
 
 
 class TrialStatus(enum.StrEnum):
@@ -240,8 +224,6 @@ class TrialTransition(Base):
     at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
-metadata = Base.metadata
-
 __all__ = [
     "LIVE_STATUSES",
     "TRANSITIONS",
@@ -256,8 +238,5 @@ __all__ = [
     "TrialStatus",
     "TrialTransition",
     "TrustWindow",
-    "metadata",
     "utcnow",
 ]
-
-from app.data import study_models as _study_models  # noqa: E402, F401  (the study's tables, same metadata)

@@ -9,6 +9,7 @@ transaction. Trust-filter windows and autonomy changes of study trials are the l
 
 from __future__ import annotations
 
+import enum
 from datetime import datetime
 from typing import Any
 
@@ -27,10 +28,10 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Mapped, mapped_column
 
-from app.data.models import Base, utcnow
+from app.data.base import Base, utcnow
 
 
-class ParticipantStatus:
+class ParticipantStatus(enum.StrEnum):
     ACTIVE = "active"
     COMPLETED = "completed"
     EXCLUDED = "excluded"  # sent to the debrief by an attention-check rule (on_exclusion: end)

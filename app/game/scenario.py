@@ -12,12 +12,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.constants import SeedStream
 from app.game.settings import GameSettings
 
 SHELTER = "shelter"
 
 # spawn keys of the child streams of a seed; the engine and scripted human use others
-_PLACEMENT, _FIRE, _VICTIMS, _GAS = 0, 1, 2, 3
+_PLACEMENT, _FIRE, _VICTIMS, _GAS = (
+    SeedStream.PLACEMENT,
+    SeedStream.FIRE,
+    SeedStream.VICTIMS,
+    SeedStream.GAS,
+)
 _MAX_PLACEMENT_ATTEMPTS = 10_000
 
 
@@ -67,7 +73,7 @@ class Scenario:
 
 def child_rng(seed: int, key: int) -> np.random.Generator:
     """The generator of stream `key` of `seed` (stable across numpy versions' spawn order)."""
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key,)))
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(key),)))
 
 
 def _place(rng: np.random.Generator, settings: GameSettings) -> list[tuple[float, float]]:

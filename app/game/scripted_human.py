@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from app.constants import SeedStream
 from app.game.inputs import Input, Inquire, Instruct, Move, Search, ShutGas, Treat
 from app.game.scenario import SHELTER, child_rng
 from app.trust.events import INQUIRE, RelationalEvent
@@ -175,8 +176,8 @@ class ScriptedHuman:
             self._trust = {r: _trust_function(trust[r]) for r in self.robots}
         else:
             self._trust = {r: _trust_function(trust) for r in self.robots}
-        self._rng = child_rng(self.seed, 100)  # commands
-        self._pace = child_rng(self.seed, 101)  # reaction times
+        self._rng = child_rng(self.seed, SeedStream.HUMAN_COMMANDS)
+        self._pace = child_rng(self.seed, SeedStream.HUMAN_PACE)
         self.reaction_time = float(reaction_time)
         self.command_time = float(command_time)
         self._ready_at = 0.0

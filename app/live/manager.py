@@ -1,20 +1,10 @@
-"""The live server's core: trial rooms, the tick clocks that step them, recovery after a restart.
+"""The live server's core: every trial room of the process and what they share.
 
 :class:`LiveManager` owns every room of the process (trials pending, running, paused, or ended
-recently), one :class:`TickClock` per tick period, the database :class:`~app.live.writer.Writer`
-and a sweeper that invalidates trials paused past ``pause_limit``.
-
-One clock steps all rooms that share a period at the same instants: every tick it steps each
-running room in turn (inputs queued since the last tick are applied now), collects all their rows
-into one write set, and hands it to the writer, which commits it in one transaction in its thread
-and only then sends the acks and tick messages. The clock does not wait for the commit: stepping
-and writing overlap, and if writes fall behind, the writer commits several ticks at once.
-
-After a restart :meth:`LiveManager.recover` takes every trial the database still lists as
-running or paused and, by the restart policy, replays it from its seed and logged inputs up to
-its last committed tick (``resume``; it waits paused for its participant) or marks it
-interrupted and creates a clean replacement with the same seed, settings and autonomy that the
-old token leads to (``replace``).
+recently), one :class:`~app.live.clock.TickClock` per tick period, the database
+:class:`~app.live.writer.Writer`, a pool of reader threads (database reads never run on the
+event loop), a worker process for model fits, and a sweeper that invalidates trials paused past
+``pause_limit``. Recovery after a restart is :mod:`app.live.recovery`.
 """
 
 from __future__ import annotations
@@ -23,36 +13,35 @@ import asyncio
 import contextlib
 import gc
 import logging
+import multiprocessing
 import secrets
 import sys
-import time
-from collections import defaultdict
+from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
-from sqlalchemy import Engine, func, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from app.data.db import session_factory
-from app.data.models import (
-    LIVE_STATUSES,
-    AutonomyChange,
-    GameEventRow,
-    OutcomeRow,
-    ParticipantSession,
-    RelationalEventRow,
-    Trial,
-    TrialInput,
-    TrialStatus,
-    TrialTransition,
-    utcnow,
+from app.constants import (
+    SESSION_CODE_BYTES,
+    TOKEN_MAX_LENGTH,
+    TOKEN_MIN_LENGTH,
+    TRIAL_TOKEN_BYTES,
 )
-from app.live import protocol as p
+from app.data.db import session_factory
+from app.data.models import LIVE_STATUSES, ParticipantSession, Trial, TrialStatus
+from app.data.repositories import trials as trials_repo
+from app.live import recovery
+from app.live.clock import TickClock, WallClock
 from app.live.controller import make_controller
 from app.live.metrics import LiveMetrics
 from app.live.room import CLOSE_GOING_AWAY, TrialRoom
 from app.live.settings import LiveSettings
-from app.live.writer import Writer, WriteSet
+from app.live.writer import Writer
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +49,7 @@ DEFAULT_AUTONOMY = {"R1": 0.9, "R2": 0.1}
 
 
 def new_token() -> str:
-    return secrets.token_urlsafe(24)
+    return secrets.token_urlsafe(TRIAL_TOKEN_BYTES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,94 +64,6 @@ class ClosedTrial:
     outcome: dict[str, Any] | None
 
 
-class TickClock:
-    """Steps its rooms every ``period`` wall seconds.
-
-    The period is cut into ``phases`` slots (about 10 ms each at 10 Hz); a room joins the
-    least-loaded slot when it starts running, and the rooms of one slot are stepped together at
-    the slot's instant, their rows committed in one transaction. Spreading rooms over the period
-    keeps each room's tick close to its own schedule however many rooms there are (stepping 500
-    rooms at one instant would make the last one tens of ms late every tick).
-    """
-
-    MIN_SLOT = 0.005  # s
-
-    def __init__(self, period: float, manager: LiveManager, phases: int | None = None) -> None:
-        self.period = period
-        self.manager = manager
-        if phases is None:
-            phases = max(1, min(10, int(period / self.MIN_SLOT)))
-        self.phases = phases
-        self.slots: list[dict[int, TrialRoom]] = [{} for _ in range(phases)]
-        self._slot_of: dict[int, int] = {}
-        self.task: asyncio.Task[None] | None = None
-
-    @property
-    def rooms(self) -> dict[int, TrialRoom]:
-        return {rid: room for slot in self.slots for rid, room in slot.items()}
-
-    def add(self, room: TrialRoom) -> None:
-        if room.trial_id in self._slot_of:
-            return
-        i = min(range(self.phases), key=lambda j: len(self.slots[j]))
-        self.slots[i][room.trial_id] = room
-        self._slot_of[room.trial_id] = i
-
-    def remove(self, room: TrialRoom) -> None:
-        i = self._slot_of.pop(room.trial_id, None)
-        if i is not None:
-            self.slots[i].pop(room.trial_id, None)
-
-    def start(self) -> None:
-        self.task = asyncio.get_running_loop().create_task(
-            self._run(), name=f"sartrust-clock-{self.period:g}"
-        )
-
-    async def stop(self) -> None:
-        if self.task is not None:
-            self.task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self.task
-            self.task = None
-
-    async def _run(self) -> None:
-        clock = time.monotonic  # not loop.time(): uvloop's is cached per iteration, in ms
-        metrics = self.manager.metrics
-        step = self.period / self.phases
-        scheduled = clock()
-        i = 0
-        while True:
-            delay = scheduled - clock()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            rooms = self.slots[i]
-            if rooms:
-                start = clock()
-                batch = WriteSet()
-                lateness = metrics.tick_lateness
-                for room in list(rooms.values()):
-                    if room.status is not TrialStatus.RUNNING or room.failed:
-                        continue
-                    now = clock()
-                    lateness.add(now - scheduled)
-                    try:
-                        room.step(batch, now)
-                    except Exception as exc:
-                        log.exception("trial %s: step failed", room.trial_id)
-                        room.fail(exc)
-                if batch:
-                    self.manager.writer.submit(batch)
-                metrics.step_seconds.add(clock() - start)
-            i = (i + 1) % self.phases
-            scheduled += step
-            behind = clock() - scheduled
-            if behind > self.period:  # more than a whole period behind: give missed ticks up
-                skipped = int(behind // step)
-                metrics.skipped_ticks += skipped
-                scheduled += skipped * step
-                i = (i + skipped) % self.phases
-
-
 class LiveManager:
     """Every live trial of this server process."""
 
@@ -173,10 +74,12 @@ class LiveManager:
         live: LiveSettings,
         metrics: LiveMetrics | None = None,
         sqlite_synchronous: str = "FULL",
+        clock: WallClock | None = None,
     ) -> None:
         self.engine = engine
         self.live = live
         self.metrics = metrics or LiveMetrics()
+        self.clock = clock or WallClock()
         self.sessions = session_factory(engine)
         self.writer = Writer(
             engine, self.metrics, mode=live.writer, sqlite_synchronous=sqlite_synchronous
@@ -188,6 +91,8 @@ class LiveManager:
         self._gc_task: asyncio.Task[None] | None = None
         self._demo_lock = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
+        self._fitter: Executor | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -196,7 +101,7 @@ class LiveManager:
             # the writer thread gets the GIL back within this after each driver call
             sys.setswitchinterval(self.live.switch_interval)
         self.writer.start()
-        self.recover()
+        recovery.recover(self)
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")
         if self.live.gc_tuning:
             self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
@@ -216,36 +121,60 @@ class LiveManager:
             room.close_all(CLOSE_GOING_AWAY)
         await asyncio.sleep(0)  # let the senders close their sockets
         await self.writer.stop()
+        self._readers.shutdown(wait=True)
+        if self._fitter is not None:
+            self._fitter.shutdown(wait=True)
+            self._fitter = None
 
-    @staticmethod
-    def loop_time() -> float:
+    def loop_time(self) -> float:
         """Wall time for the live server's timing (monotonic, ns resolution)."""
-        return time.monotonic()
+        return self.clock.now()
+
+    # -- work off the event loop -------------------------------------------------------------
+    async def read(self, query: Callable[[Session], T]) -> T:
+        """``query(session)`` in a reader thread: a database read never blocks the ticks.
+
+        Objects it returns are detached from their (closed) session: load what you need inside.
+        """
+
+        def run() -> T:
+            with self.sessions() as s:
+                return query(s)
+
+        return await asyncio.get_running_loop().run_in_executor(self._readers, run)
+
+    async def compute(self, fn: Callable[..., T], *args: Any) -> T:
+        """``fn(*args)`` (pure, picklable) in the worker process: model fits hold the GIL for
+        long stretches, which would stall every room's tick in a thread."""
+        if self._fitter is None:
+            if self.live.compute == "process":
+                context = multiprocessing.get_context("spawn")  # no fork of a threaded server
+                self._fitter = ProcessPoolExecutor(max_workers=1, mp_context=context)
+            else:
+                self._fitter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-fit")
+        return await asyncio.get_running_loop().run_in_executor(self._fitter, fn, *args)
 
     # -- lookups ----------------------------------------------------------------------------
     def room(self, token: str) -> TrialRoom | None:
         token = self.aliases.get(token, token)
         return self.rooms.get(token)
 
-    def resolve(self, token: str) -> TrialRoom | ClosedTrial | None:
+    async def resolve(self, token: str) -> TrialRoom | ClosedTrial | None:
         """The room of ``token`` (following replacements), a closed trial's summary, or None."""
         room = self.room(token)
         if room is not None:
             return room
-        if not isinstance(token, str) or not 8 <= len(token) <= 64:
+        if not isinstance(token, str) or not TOKEN_MIN_LENGTH <= len(token) <= TOKEN_MAX_LENGTH:
             return None
-        with self.sessions() as s:
-            trial = s.scalar(select(Trial).where(Trial.token == token))
-            hops = 0
-            while trial is not None and trial.replaced_by_id is not None and hops < 16:
-                trial = s.get(Trial, trial.replaced_by_id)
-                hops += 1
+
+        def lookup(s: Session) -> str | ClosedTrial | None:
+            trial = trials_repo.trial_by_token(s, token)
             if trial is None:
                 return None
-            room = self.rooms.get(trial.token)
-            if room is not None:
-                return room
-            outcome = s.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == trial.id))
+            trial = trials_repo.latest_trial(s, trial)
+            if trial.token in self.rooms:
+                return trial.token
+            outcome = trials_repo.outcome_of(s, trial.id)
             return ClosedTrial(
                 trial.id,
                 trial.token,
@@ -254,6 +183,11 @@ class LiveManager:
                 trial.time,
                 outcome.data if outcome is not None else None,
             )
+
+        found = await self.read(lookup)
+        if isinstance(found, str):
+            return self.rooms.get(found)
+        return found
 
     def demo_trials_live(self) -> int:
         return sum(
@@ -270,7 +204,10 @@ class LiveManager:
         def insert() -> int:
             with self.sessions.begin() as s:
                 row = ParticipantSession(
-                    code=secrets.token_urlsafe(12), kind=kind, external_id=external_id, data={}
+                    code=secrets.token_urlsafe(SESSION_CODE_BYTES),
+                    kind=kind,
+                    external_id=external_id,
+                    data={},
                 )
                 s.add(row)
                 s.flush()
@@ -314,8 +251,8 @@ class LiveManager:
         }
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
-        trial = await self.writer.run_sync(lambda: self._insert_trial(fields))
-        return self._make_room(trial)
+        trial = await self.writer.run_sync(lambda: self.insert_trial(fields))
+        return self.make_room(trial)
 
     async def create_demo_trial(self, *, seed: int, **kwargs: Any) -> TrialRoom | None:
         """Like :meth:`create_trial` for ``kind="demo"``; None when the demo cap is reached."""
@@ -324,47 +261,10 @@ class LiveManager:
                 return None
             return await self.create_trial(seed=seed, kind="demo", **kwargs)
 
-    def _insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial:
+    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial:
+        """Write a new pending trial (blocking: call it in the writer thread or at start-up)."""
         with self.sessions.begin() as s:
-            trial = Trial(
-                token=new_token(),
-                status=str(TrialStatus.PENDING),
-                tick=0,
-                time=0.0,
-                paused_seconds=0.0,
-                replaces_id=replaces_id,
-                **fields,
-            )
-            s.add(trial)
-            s.flush()
-            now = utcnow()
-            for robot, level in fields["autonomy"].items():
-                s.add(
-                    AutonomyChange(
-                        trial_id=trial.id,
-                        tick=0,
-                        time=0.0,
-                        robot=robot,
-                        level=float(level),
-                        repair=fields["repair"].get(robot, []),
-                        source="initial",
-                    )
-                )
-            s.add(
-                TrialTransition(
-                    trial_id=trial.id,
-                    tick=0,
-                    from_status=None,
-                    to_status=str(TrialStatus.PENDING),
-                    reason="created" if replaces_id is None else f"replaces trial {replaces_id}",
-                    at=now,
-                )
-            )
-            if replaces_id is not None:
-                old = s.get(Trial, replaces_id)
-                assert old is not None
-                old.replaced_by_id = trial.id
-        return trial
+            return trials_repo.insert_trial(s, fields, token=new_token(), replaces_id=replaces_id)
 
     @staticmethod
     def _build_game(fields: dict[str, Any]) -> Any:
@@ -380,7 +280,7 @@ class LiveManager:
                 game.set_repair(robot, strategies)
         return game
 
-    def _make_room(self, trial: Trial) -> TrialRoom:
+    def make_room(self, trial: Trial) -> TrialRoom:
         fields = {
             "seed": trial.seed,
             "settings": trial.settings,
@@ -410,7 +310,9 @@ class LiveManager:
         clock = self.clocks.get(period)
         if new is TrialStatus.RUNNING and not room.failed:
             if clock is None:
-                clock = self.clocks[period] = TickClock(period, self)
+                clock = self.clocks[period] = TickClock(
+                    period, metrics=self.metrics, submit=self.writer.submit, clock=self.clock
+                )
                 clock.start()
             clock.add(room)
         elif clock is not None:
@@ -419,7 +321,7 @@ class LiveManager:
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)
         while True:
-            await asyncio.sleep(interval)
+            await self.clock.sleep(interval)
             now = self.loop_time()
             for token, room in list(self.rooms.items()):
                 if room.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
@@ -460,185 +362,5 @@ class LiveManager:
                 gc.collect()
                 gc.freeze()
 
-    # -- recovery ------------------------------------------------------------------------------
-    def recover(self) -> None:
-        """Bring back the trials a previous server process left pending, running or paused."""
-        with self.sessions() as s:
-            trials = s.scalars(
-                select(Trial)
-                .where(Trial.status.in_([str(x) for x in LIVE_STATUSES]))
-                .order_by(Trial.id)
-            ).all()
-        for trial in trials:
-            try:
-                self._recover_one(trial)
-            except Exception:
-                log.exception("trial %s could not be recovered", trial.id)
 
-    def _recover_one(self, trial: Trial) -> None:
-        status = TrialStatus(trial.status)
-        if status is TrialStatus.PENDING:
-            self._make_room(trial)
-            return
-        if self.live.restart_policy == "replace":
-            self._replace(trial)
-            return
-        room = self._make_room(trial)
-        problem = self._replay(room, trial.tick)
-        ws = WriteSet()
-        if problem:
-            room.status = TrialStatus.RUNNING if status is TrialStatus.RUNNING else status
-            room.transition(TrialStatus.INVALID, f"server restart: {problem}", ws)
-        elif status is TrialStatus.RUNNING:
-            room.transition(TrialStatus.PAUSED, "server restart", ws)
-        else:
-            ws.insert(
-                TrialTransition,
-                {
-                    "trial_id": room.trial_id,
-                    "tick": room.game.tick,
-                    "from_status": str(status),
-                    "to_status": str(status),
-                    "reason": "server restart",
-                    "at": utcnow(),
-                },
-            )
-        from app.live.writer import write_sets
-
-        write_sets(self.engine, [ws])
-        log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
-
-    def _replace(self, trial: Trial) -> None:
-        from app.live.writer import write_sets
-
-        ws = WriteSet()
-        ws.update(
-            Trial,
-            trial.id,
-            status=str(TrialStatus.INTERRUPTED),
-            status_reason="server restart",
-            ended_at=utcnow(),
-        )
-        ws.insert(
-            TrialTransition,
-            {
-                "trial_id": trial.id,
-                "tick": trial.tick,
-                "from_status": trial.status,
-                "to_status": str(TrialStatus.INTERRUPTED),
-                "reason": "server restart (policy replace)",
-                "at": utcnow(),
-            },
-        )
-        write_sets(self.engine, [ws])
-        fields = {
-            "seed": trial.seed,
-            "settings": trial.settings,
-            "autonomy": trial.autonomy,
-            "repair": trial.repair,
-            "session_id": trial.session_id,
-            "kind": trial.kind,
-            "label": trial.label,
-            "controller": trial.controller,
-            "controller_config": trial.controller_config,
-        }
-        new = self._insert_trial(fields, replaces_id=trial.id)
-        self._make_room(new)
-        self.aliases[trial.token] = new.token
-        log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
-
-    def _replay(self, room: TrialRoom, until_tick: int) -> str | None:
-        """Re-run ``room``'s trial from its logged inputs to ``until_tick``; a problem or None."""
-        from app.game.inputs import parse_input
-
-        with self.sessions() as s:
-            rows = s.scalars(
-                select(TrialInput)
-                .where(TrialInput.trial_id == room.trial_id, TrialInput.tick <= until_tick)
-                .order_by(TrialInput.tick, TrialInput.position)
-            ).all()
-            n_rel = s.scalar(
-                select(func.count())
-                .select_from(RelationalEventRow)
-                .where(
-                    RelationalEventRow.trial_id == room.trial_id,
-                    RelationalEventRow.tick <= until_tick,
-                )
-            )
-            n_game = s.scalar(
-                select(func.count())
-                .select_from(GameEventRow)
-                .where(GameEventRow.trial_id == room.trial_id, GameEventRow.tick <= until_tick)
-            )
-        by_tick: dict[int, list[Any]] = defaultdict(list)
-        for row in rows:
-            by_tick[row.tick].append(parse_input(row.payload))
-            if row.seq is not None:
-                room.acks[row.seq] = p.AckMessage(
-                    seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
-                )
-                room.last_seq = max(room.last_seq, row.seq)
-        ctx, game = room.ctx, room.game
-        ctx.replaying = True
-        ctx._drop_controls = until_tick > 0
-        room.started = True
-        room.controller.on_start(ctx)
-        rel = gev = 0
-        try:
-            while game.tick < until_tick:
-                ctx._drop_controls = game.tick + 1 < until_tick
-                result = game.step(by_tick.get(game.tick + 1, []))
-                rel += len(result.messages)
-                gev += len(result.game_events)
-                for m in result.messages:
-                    if m.event.sender == "H" and m.event.type in ("inquire", "instruct"):
-                        room.n_commands += 1
-                room.controller.on_step(ctx, result)
-                if result.outcome is not None:
-                    return f"the replay reached the outcome at tick {result.tick}"
-        finally:
-            ctx.replaying = False
-            ctx._drop_controls = False
-        view = game.human_view()
-        room.view = room.committed_view = view
-        room.committed_tick, room.committed_time = game.tick, game.time
-        room._last_checkpoint = game.tick
-        if (rel, gev) != (n_rel, n_game):
-            return (
-                f"replay diverged from the log ({rel} relational and {gev} game events "
-                f"replayed, {n_rel} and {n_game} logged)"
-            )
-        return None
-
-
-def trial_summary(session: Session, trial: Trial) -> dict[str, Any]:
-    """The JSON status of a trial (``GET /api/trials/{token}``), from committed rows."""
-
-    def count(model: Any) -> int:
-        return int(
-            session.scalar(
-                select(func.count()).select_from(model).where(model.trial_id == trial.id)
-            )
-            or 0
-        )
-
-    outcome = session.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == trial.id))
-    replaced_by = session.get(Trial, trial.replaced_by_id) if trial.replaced_by_id else None
-    return {
-        "token": trial.token,
-        "status": trial.status,
-        "status_reason": trial.status_reason,
-        "kind": trial.kind,
-        "seed": trial.seed,
-        "autonomy": trial.autonomy,
-        "tick": trial.tick,
-        "time": trial.time,
-        "n_inputs": count(TrialInput),
-        "n_relational_events": count(RelationalEventRow),
-        "n_game_events": count(GameEventRow),
-        "outcome": outcome.data if outcome is not None else None,
-        "replaced_by": replaced_by.token if replaced_by is not None else None,
-    }
-
-
-__all__ = ["DEFAULT_AUTONOMY", "ClosedTrial", "LiveManager", "TickClock", "trial_summary"]
+__all__ = ["DEFAULT_AUTONOMY", "ClosedTrial", "LiveManager"]

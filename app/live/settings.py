@@ -56,6 +56,11 @@ class LiveSettings(BaseModel):
         description="where the database writes run: a child process (own core, own GIL) or "
         "a thread of the server",
     )
+    compute: Literal["process", "thread"] = Field(
+        "process",
+        description="where model fits (grounding) run: a worker process (the ticks keep the "
+        "GIL) or a thread of the server",
+    )
     ended_grace: float = Field(
         600.0, ge=0, description="wall seconds an ended trial's room stays in memory"
     )

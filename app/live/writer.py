@@ -23,6 +23,7 @@ from typing import Any
 from sqlalchemy import Connection, Engine, Table, bindparam, insert, update
 
 from app.data import models
+from app.data.schema import metadata
 from app.live.metrics import LiveMetrics
 
 log = logging.getLogger(__name__)
@@ -104,7 +105,7 @@ def write_payload(engine: Engine, payload: Payload) -> None:
     around every statement, and with the event loop busy each release costs the writer up to a
     switch interval to get it back (per-row statements made a 500-row commit take seconds).
     """
-    tables = models.metadata.tables
+    tables = metadata.tables
     insert_rows = {tables[name]: rows for name, rows in payload[0]}
     updates: dict[tuple[Table, tuple[str, ...]], list[tuple[int, dict[str, Any]]]] = defaultdict(
         list

@@ -23,9 +23,9 @@ from enum import StrEnum
 
 import numpy as np
 
+from app.constants import ROBOTS, SEED_MAX, SeedStream
+from app.data.study_models import ParticipantStatus
 from app.study.protocol import Item, Protocol
-
-ROBOTS = ("R1", "R2")
 
 
 class PageKind(StrEnum):
@@ -117,9 +117,6 @@ def choose_order_row(n_rows: int, completed: Sequence[int], active: Sequence[int
     return min(range(n_rows), key=lambda r: (load[r], r))
 
 
-_SEED_MAX = 2**31 - 1
-
-
 @dataclass(frozen=True, slots=True)
 class Assignment:
     """Everything drawn for one participant, from their seed and counterbalancing row."""
@@ -161,7 +158,7 @@ def make_assignment(protocol: Protocol, seed: int, order_row: int) -> Assignment
     orders = condition_orders(protocol)
     if not 0 <= order_row < len(orders):
         raise ValueError(f"order row {order_row} outside 0..{len(orders) - 1}")
-    rng = np.random.default_rng([int(seed), 0x5A2])
+    rng = np.random.default_rng([int(seed), int(SeedStream.ASSIGNMENT)])
     high, low = protocol.practice.autonomies
     swap = protocol.practice.randomise_robots and bool(rng.integers(2))
     practice_autonomy = {"R1": low, "R2": high} if swap else {"R1": high, "R2": low}
@@ -169,10 +166,10 @@ def make_assignment(protocol: Protocol, seed: int, order_row: int) -> Assignment
     n_practice = protocol.practice.max_trials
     if protocol.main.scenario_seeds is not None:
         main_seeds = tuple(int(s) for s in protocol.main.scenario_seeds)
-        practice = rng.choice(_SEED_MAX, size=n_practice + n_main, replace=False)
+        practice = rng.choice(SEED_MAX, size=n_practice + n_main, replace=False)
         practice_seeds = tuple(int(s) for s in practice if int(s) not in main_seeds)[:n_practice]
     else:
-        drawn = rng.choice(_SEED_MAX, size=n_practice + n_main, replace=False)
+        drawn = rng.choice(SEED_MAX, size=n_practice + n_main, replace=False)
         practice_seeds = tuple(int(s) for s in drawn[:n_practice])
         main_seeds = tuple(int(s) for s in drawn[n_practice:])
     trial_seeds = {
@@ -240,12 +237,35 @@ class FlowState:
 
 @dataclass(frozen=True, slots=True)
 class Submission:
-    """The result of a valid form: the new state and the answers to store (item -> value)."""
+    """The result of a valid form: the new state and the answers to store (item -> value).
+
+    ``status`` is the participant's status once this submission is stored (None: still active);
+    ``reported_trust`` the trust in each robot on [0, 1], from the post-practice trust survey.
+    """
 
     state: FlowState
     answers: dict[str, int | str] = field(default_factory=dict)
     advanced: bool = True
     trial: int | None = None  # the practice trial the answers are about (practice probe)
+    status: ParticipantStatus | None = None
+    reported_trust: dict[str, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TrialSlot:
+    """The trial a trial page (or the practice page) plays: its phase, 1-based index within the
+    phase (practice) or condition (main), the condition and the scenario seed."""
+
+    phase: str  # "practice" | "main"
+    index: int
+    condition: str | None
+    seed: int
+    block: int | None = None
+
+
+def scaled(value: float, low: float, high: float) -> float:
+    """An answer on the scale ``low``..``high`` mapped to [0, 1] (trust G of SPEC §3)."""
+    return (float(value) - low) / (high - low)
 
 
 class Flow:
@@ -272,6 +292,25 @@ class Flow:
     @property
     def start(self) -> FlowState:
         return FlowState()
+
+    def status(self, state: FlowState) -> ParticipantStatus | None:
+        """The participant's status at ``state``: completed or excluded on reaching the debrief
+        (excluded when an attention-check rule cut the study short), else None (active)."""
+        if state.position != self.debrief:
+            return None
+        cut_short = state.excluded and self.protocol.attention_checks.on_exclusion == "end"
+        return ParticipantStatus.EXCLUDED if cut_short else ParticipantStatus.COMPLETED
+
+    def trial_slot(self, state: FlowState, assignment: Assignment) -> TrialSlot:
+        """The trial the current page plays (a trial page, or the practice page playing)."""
+        page = self.page(state)
+        if page.kind is PageKind.PRACTICE and state.practice_started >= 1:
+            index = state.practice_started
+            return TrialSlot("practice", index, None, assignment.practice_seeds[index - 1])
+        if page.kind is not PageKind.TRIAL or page.condition is None or not page.trial:
+            raise FlowError("no trial is played on this page")
+        seed = assignment.trial_seeds[page.condition][page.trial - 1]
+        return TrialSlot("main", page.trial, page.condition, seed, page.block)
 
     # -- moving on ---------------------------------------------------------------------------
     def _advance(self, state: FlowState) -> FlowState:
@@ -319,6 +358,10 @@ class Flow:
 
     def submit(self, state: FlowState, position: int, form: Mapping[str, str]) -> Submission:
         """A form for page `position`: validate it and move on, or raise FlowError/AnswerError."""
+        sub = self._submit(state, position, form)
+        return replace(sub, status=self.status(sub.state))
+
+    def _submit(self, state: FlowState, position: int, form: Mapping[str, str]) -> Submission:
         page = self._check_current(state, position)
         kind = page.kind
         p = self.protocol
@@ -338,7 +381,9 @@ class Flow:
             return Submission(self._advance(state), validate_demographics(p, form))
         if kind is PageKind.TRUST_SURVEY:
             s = p.surveys.trust
-            return Submission(self._advance(state), validate_robot_ratings(form, s.min, s.max))
+            answers = validate_robot_ratings(form, s.min, s.max)
+            reported = {r: scaled(int(answers[r.lower()]), s.min, s.max) for r in ROBOTS}
+            return Submission(self._advance(state), answers, reported_trust=reported)
         if kind is PageKind.TRUST_PROBE:
             s = p.trust_probe
             return Submission(self._advance(state), validate_robot_ratings(form, s.min, s.max))

@@ -22,6 +22,7 @@ from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.requests import HTTPConnection
 
+from app.constants import ROBOTS
 from app.study.flow import (
     AnswerError,
     FlowError,
@@ -32,6 +33,7 @@ from app.study.flow import (
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
 from app.web.templating import templates
+from app.web.urls import websocket_url
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +118,7 @@ def _page(
         "values": values or {},
         "condition": condition,
         "labels": [protocol.condition(c).label for c in p.flow.condition_order],
-        "robots": ("R1", "R2"),
+        "robots": ROBOTS,
         "practice_done": p.state.practice_done,
         "practice_probe": p.flow.practice_probe_pending(p.state),
         "can_continue": p.state.practice_done < protocol.practice.max_trials,
@@ -164,7 +166,7 @@ async def entry(request: Request, service: ServiceDep) -> Response:
 @router.get("/p/{code}", name="study_where")
 async def where(request: Request, code: str, service: ServiceDep) -> Response:
     try:
-        p = service.participant(code)
+        p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
     return _redirect(p.url)
@@ -179,7 +181,7 @@ async def show(
     request: Request, code: str, position: str, slug: str, service: ServiceDep
 ) -> Response:
     try:
-        p = service.participant(code)
+        p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
     if not p.flow.is_current(p.state, _position(position), slug):
@@ -191,10 +193,10 @@ async def show(
 
 async def _trial_page(request: Request, service: StudyService, p: ParticipantView) -> Response:
     async with service.lock(p.code):
-        p = service.participant(p.code)
+        p = await service.participant(p.code)
         if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
             return _redirect(p.url)
-        if service.current_trial(p) is None and service.full():
+        if await service.current_trial(p) is None and service.full():
             return _message(
                 request,
                 "The study is busy",
@@ -209,10 +211,9 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
             reason = f"trial {trial.status}"
             p = await service.save(p, new, reason=reason)
             return _redirect(p.url)
-    scheme = "wss" if request.url.scheme == "https" else "ws"
     context = {
         "trial_token": trial.token,
-        "ws_url": f"{scheme}://{request.url.netloc}/ws/trial/{trial.token}",
+        "ws_url": websocket_url(request, "trial_socket", trial_token=trial.token),
         "next_url": f"/p/{p.code}",
         "study_page": p.page.slug,
     }
@@ -232,14 +233,14 @@ async def submit(
     request: Request, code: str, position: str, slug: str, service: ServiceDep
 ) -> Response:
     try:
-        p = service.participant(code)
+        p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
     form = await _form(request)
     if form is None:
         return _message(request, "Too much data", "The form is too large.", status=413)
     async with service.lock(code):
-        p = service.participant(code)
+        p = await service.participant(code)
         if not p.flow.is_current(p.state, _position(position), slug):
             return _message(
                 request,
@@ -256,13 +257,9 @@ async def submit(
         except FlowError as exc:
             return _message(request, "Not possible here", str(exc), status=409, link=p.url)
         extra: dict[str, Any] = {}
-        if p.page.kind is PageKind.TRUST_SURVEY:
-            t = service.protocol.surveys.trust
-            reported = {
-                r: (int(sub.answers[r.lower()]) - t.min) / (t.max - t.min) for r in ("R1", "R2")
-            }
-            extra["reported_trust"] = reported
-            extra["grounding"] = service.ground(p, reported)
+        if sub.reported_trust is not None:
+            extra["reported_trust"] = sub.reported_trust
+            extra["grounding"] = await service.ground(p, sub.reported_trust)
         try:
             p = await service.save(
                 p,
@@ -285,12 +282,12 @@ async def participant_summary(code: str, service: ServiceDep) -> dict[str, Any]:
     from fastapi import HTTPException
 
     try:
-        p = service.participant(code)
+        p = await service.participant(code)
     except UnknownParticipant:
         raise HTTPException(404, "no such participant") from None
     if p.status == "active":
         raise HTTPException(403, "available once the study is finished")
-    return service.summary(p)
+    return await service.summary(p)
 
 
 __all__ = ["apply_protocol", "install", "router"]

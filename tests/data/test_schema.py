@@ -8,7 +8,8 @@ from sqlalchemy import inspect, text
 
 from app.cli import main
 from app.data.db import current_revision, make_engine, upgrade
-from app.data.models import TRANSITIONS, TrialStatus, metadata
+from app.data.models import TRANSITIONS, TrialStatus
+from app.data.schema import metadata
 
 
 def test_migrations_match_the_models(tmp_path):

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
-from sqlalchemy import select
+from typing import Any
 
-from app.data.models import Trial
-from app.live.manager import trial_summary
+from fastapi import APIRouter, HTTPException
+from sqlalchemy.orm import Session
+
+from app.data.repositories import trials as trials_repo
 from app.web.deps import ManagerDep, SettingsDep
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -22,11 +23,15 @@ async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
     """A trial's committed state: status, tick, counts of logged rows, outcome."""
     if not 8 <= len(trial_token) <= 64:
         raise HTTPException(404, "unknown trial")
-    with manager.sessions() as s:
-        trial = s.scalar(select(Trial).where(Trial.token == trial_token))
-        if trial is None:
-            raise HTTPException(404, "unknown trial")
-        return trial_summary(s, trial)
+
+    def summary(s: Session) -> dict[str, Any] | None:
+        trial = trials_repo.trial_by_token(s, trial_token)
+        return trials_repo.trial_summary(s, trial) if trial is not None else None
+
+    found = await manager.read(summary)
+    if found is None:
+        raise HTTPException(404, "unknown trial")
+    return found
 
 
 @router.get("/metrics")

@@ -60,7 +60,7 @@ async def play_new(
 
 @router.get("/play/{trial_token}", response_class=HTMLResponse, name="play_page")
 async def play_page(request: Request, trial_token: str, manager: ManagerDep) -> Response:
-    found = manager.resolve(trial_token)
+    found = await manager.resolve(trial_token)
     if found is None:
         return _page("Unknown trial", "<p>This link does not lead to a trial.</p>", 404)
     scheme = "wss" if request.url.scheme == "https" else "ws"

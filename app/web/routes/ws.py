@@ -19,7 +19,7 @@ router = APIRouter(tags=["live"])
 @router.websocket("/ws/trial/{trial_token}", name="trial_socket")
 async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerDep) -> None:
     await websocket.accept()
-    found = manager.resolve(trial_token)
+    found = await manager.resolve(trial_token)
     if found is None or isinstance(found, ClosedTrial):
         await _refuse(websocket, found)
         return

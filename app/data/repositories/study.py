@@ -1,0 +1,231 @@
+"""Queries on a study's participants, their answers and the trials they play."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.data.base import aware, utcnow
+from app.data.models import ParticipantSession
+from app.data.study_models import (
+    ParticipantStatus,
+    StudyParticipant,
+    StudyTransition,
+    StudyTrial,
+    SurveyAnswer,
+)
+
+
+def participant_by_code(session: Session, study: str, code: str) -> StudyParticipant | None:
+    return session.scalar(
+        select(StudyParticipant).where(
+            StudyParticipant.code == code, StudyParticipant.study == study
+        )
+    )
+
+
+def participant_by_pid(session: Session, study: str, pid: str) -> StudyParticipant | None:
+    """The participant of recruitment id ``pid`` (PROLIFIC_PID) in the study, if any."""
+    return session.scalar(
+        select(StudyParticipant).where(
+            StudyParticipant.study == study, StudyParticipant.prolific_pid == pid
+        )
+    )
+
+
+def order_counts(
+    session: Session, study: str, n_rows: int, *, active_since: datetime
+) -> tuple[list[int], list[int]]:
+    """Per row of the counterbalancing square: participants completed, and active since
+    ``active_since`` (older active ones count as dropouts)."""
+    completed, active = [0] * n_rows, [0] * n_rows
+    for order_row, status, updated in session.execute(
+        select(
+            StudyParticipant.order_row, StudyParticipant.status, StudyParticipant.updated_at
+        ).where(StudyParticipant.study == study)
+    ):
+        if not 0 <= order_row < n_rows:
+            continue
+        if status == ParticipantStatus.COMPLETED:
+            completed[order_row] += 1
+        elif status == ParticipantStatus.ACTIVE and aware(updated) >= active_since:
+            active[order_row] += 1
+    return completed, active
+
+
+def insert_participant(
+    session: Session,
+    *,
+    study: str,
+    code: str,
+    seed: int,
+    order_row: int,
+    assignment: dict[str, Any],
+    condition_order: Sequence[str],
+    params: Mapping[str, str],
+    completion_code: str,
+    first_page: str,
+) -> StudyParticipant:
+    """A new participant at position 0, with their session and the 'entered' transition."""
+    pid = params.get("PROLIFIC_PID")
+    now = utcnow()
+    visit = ParticipantSession(code=code, kind="study", external_id=pid, data={"study": study})
+    session.add(visit)
+    session.flush()
+    row = StudyParticipant(
+        code=code,
+        session_id=visit.id,
+        study=study,
+        seed=seed,
+        order_row=order_row,
+        condition_order=list(condition_order),
+        assignment=assignment,
+        position=0,
+        practice_started=0,
+        practice_done=0,
+        practice_probed=0,
+        attention_failures=0,
+        excluded=False,
+        status=ParticipantStatus.ACTIVE,
+        params=dict(params),
+        prolific_pid=pid,
+        completion_code=completion_code,
+        created_at=now,
+        updated_at=now,
+    )
+    session.add(row)
+    session.flush()
+    session.add(
+        StudyTransition(
+            participant_id=row.id,
+            from_position=None,
+            to_position=0,
+            page=first_page,
+            reason="entered",
+            at=now,
+        )
+    )
+    return row
+
+
+def add_answers(
+    session: Session,
+    participant_id: int,
+    *,
+    position: int,
+    page: str,
+    kind: str,
+    condition: str | None,
+    trial: int | None,
+    answers: Mapping[str, int | str],
+    at: datetime,
+) -> None:
+    """One ``survey_answers`` row per item of the page the participant submitted."""
+    for item, value in answers.items():
+        numeric = float(value) if isinstance(value, int | float) else None
+        session.add(
+            SurveyAnswer(
+                participant_id=participant_id,
+                position=position,
+                page=page,
+                kind=kind,
+                condition=condition,
+                trial=trial,
+                item=item,
+                value=str(value),
+                numeric=numeric,
+                at=at,
+            )
+        )
+
+
+def add_transition(
+    session: Session,
+    participant_id: int,
+    *,
+    from_position: int,
+    to_position: int,
+    page: str,
+    reason: str,
+    at: datetime,
+) -> None:
+    session.add(
+        StudyTransition(
+            participant_id=participant_id,
+            from_position=from_position,
+            to_position=to_position,
+            page=page,
+            reason=reason,
+            at=at,
+        )
+    )
+
+
+def study_trial_at(
+    session: Session, participant_id: int, *, position: int, index: int
+) -> StudyTrial | None:
+    """The trial slot ``index`` of the page at ``position`` (None before its first visit)."""
+    return session.scalar(
+        select(StudyTrial).where(
+            StudyTrial.participant_id == participant_id,
+            StudyTrial.position == position,
+            StudyTrial.index == index,
+        )
+    )
+
+
+def condition_trial(
+    session: Session, participant_id: int, *, condition: str, index: int
+) -> StudyTrial | None:
+    """The participant's ``index``-th trial of ``condition``."""
+    return session.scalar(
+        select(StudyTrial).where(
+            StudyTrial.participant_id == participant_id,
+            StudyTrial.condition == condition,
+            StudyTrial.index == index,
+        )
+    )
+
+
+def study_trials(
+    session: Session, participant_id: int, *, phase: str | None = None
+) -> Sequence[StudyTrial]:
+    """The participant's trials (of one phase), in the order they were created."""
+    query = select(StudyTrial).where(StudyTrial.participant_id == participant_id)
+    if phase is not None:
+        query = query.where(StudyTrial.phase == phase).order_by(StudyTrial.index)
+    else:
+        query = query.order_by(StudyTrial.id)
+    return session.scalars(query).all()
+
+
+def answers_of(
+    session: Session, participant_id: int, *, kind: str, items: Iterable[str]
+) -> list[tuple[int | None, str, float | None]]:
+    """(trial, item, numeric) of the participant's answers to ``items`` on pages of ``kind``."""
+    rows = session.execute(
+        select(SurveyAnswer.trial, SurveyAnswer.item, SurveyAnswer.numeric).where(
+            SurveyAnswer.participant_id == participant_id,
+            SurveyAnswer.kind == kind,
+            SurveyAnswer.item.in_(tuple(items)),
+        )
+    )
+    return [(trial, item, numeric) for trial, item, numeric in rows]
+
+
+__all__ = [
+    "add_answers",
+    "add_transition",
+    "answers_of",
+    "condition_trial",
+    "insert_participant",
+    "order_counts",
+    "participant_by_code",
+    "participant_by_pid",
+    "study_trial_at",
+    "study_trials",
+]

@@ -1,0 +1,214 @@
+"""Queries on trials and their logged rows."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.data.base import utcnow
+from app.data.models import (
+    LIVE_STATUSES,
+    AutonomyChange,
+    GameEventRow,
+    OutcomeRow,
+    RelationalEventRow,
+    Trial,
+    TrialInput,
+    TrialStatus,
+    TrialTransition,
+    TrustWindow,
+)
+
+#: a trial is replaced at most once per server restart; a longer chain is a broken database
+MAX_REPLACEMENTS = 16
+#: statuses of a trial that is over
+CLOSED_STATUSES = (str(TrialStatus.ENDED), str(TrialStatus.INVALID), str(TrialStatus.INTERRUPTED))
+
+
+class ReplacementChainError(RuntimeError):
+    """A trial's replaced-by chain is longer than :data:`MAX_REPLACEMENTS` (or loops)."""
+
+
+def latest_trial(session: Session, trial: Trial, *, max_hops: int = MAX_REPLACEMENTS) -> Trial:
+    """The trial that stands for ``trial`` now: it, or the last of its replacements.
+
+    Under the restart policy ``replace`` an interrupted trial points to the clean trial that
+    replaced it (``replaced_by_id``); every reader of a participant's trial follows that chain.
+    """
+    hops = 0
+    while trial.replaced_by_id is not None:
+        if hops >= max_hops:
+            raise ReplacementChainError(
+                f"trial {trial.id}: more than {max_hops} replacements (a loop in replaced_by_id?)"
+            )
+        nxt = session.get(Trial, trial.replaced_by_id)
+        if nxt is None:  # a foreign key makes this impossible; stop at the last one found
+            break
+        trial = nxt
+        hops += 1
+    return trial
+
+
+def latest_trial_by_id(session: Session, trial_id: int) -> Trial | None:
+    trial = session.get(Trial, trial_id)
+    return latest_trial(session, trial) if trial is not None else None
+
+
+def trial_by_token(session: Session, token: str) -> Trial | None:
+    return session.scalar(select(Trial).where(Trial.token == token))
+
+
+def outcome_of(session: Session, trial_id: int) -> OutcomeRow | None:
+    return session.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == trial_id))
+
+
+def count_rows(
+    session: Session, model: Any, trial_id: int, *, until_tick: int | None = None
+) -> int:
+    """How many rows of ``model`` (a per-trial log table) trial ``trial_id`` has."""
+    query = select(func.count()).select_from(model).where(model.trial_id == trial_id)
+    if until_tick is not None:
+        query = query.where(model.tick <= until_tick)
+    return int(session.scalar(query) or 0)
+
+
+def live_trials(session: Session) -> Sequence[Trial]:
+    """Trials the database lists as pending, running or paused (a restart brings them back)."""
+    return session.scalars(
+        select(Trial).where(Trial.status.in_([str(x) for x in LIVE_STATUSES])).order_by(Trial.id)
+    ).all()
+
+
+def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequence[TrialInput]:
+    """The trial's inputs up to ``until_tick``, in the order they were applied."""
+    return session.scalars(
+        select(TrialInput)
+        .where(TrialInput.trial_id == trial_id, TrialInput.tick <= until_tick)
+        .order_by(TrialInput.tick, TrialInput.position)
+    ).all()
+
+
+def relational_events(session: Session, trial_id: int) -> Iterable[RelationalEventRow]:
+    """The trial's relational events in log order."""
+    return session.scalars(
+        select(RelationalEventRow)
+        .where(RelationalEventRow.trial_id == trial_id)
+        .order_by(RelationalEventRow.tick, RelationalEventRow.position)
+    )
+
+
+def last_window(session: Session, trial_id: int, robot: str) -> TrustWindow | None:
+    """The newest trust-filter window of ``robot`` in the trial."""
+    return session.scalar(
+        select(TrustWindow)
+        .where(TrustWindow.trial_id == trial_id, TrustWindow.robot == robot)
+        .order_by(TrustWindow.window.desc())
+        .limit(1)
+    )
+
+
+def insert_trial(
+    session: Session, fields: dict[str, Any], *, token: str, replaces_id: int | None = None
+) -> Trial:
+    """A new pending trial with its initial autonomy rows and first transition.
+
+    ``fields`` are the trial's columns (seed, settings, autonomy, repair, session_id, kind, label,
+    controller, controller_config). With ``replaces_id`` the old trial is linked to the new one.
+    """
+    trial = Trial(
+        token=token,
+        status=str(TrialStatus.PENDING),
+        tick=0,
+        time=0.0,
+        paused_seconds=0.0,
+        replaces_id=replaces_id,
+        **fields,
+    )
+    session.add(trial)
+    session.flush()
+    for robot, level in fields["autonomy"].items():
+        session.add(
+            AutonomyChange(
+                trial_id=trial.id,
+                tick=0,
+                time=0.0,
+                robot=robot,
+                level=float(level),
+                repair=fields["repair"].get(robot, []),
+                source="initial",
+            )
+        )
+    session.add(
+        TrialTransition(
+            trial_id=trial.id,
+            tick=0,
+            from_status=None,
+            to_status=str(TrialStatus.PENDING),
+            reason="created" if replaces_id is None else f"replaces trial {replaces_id}",
+            at=utcnow(),
+        )
+    )
+    if replaces_id is not None:
+        old = session.get(Trial, replaces_id)
+        if old is None:
+            raise LookupError(f"trial {replaces_id} to replace does not exist")
+        old.replaced_by_id = trial.id
+    return trial
+
+
+def trial_fields(trial: Trial) -> dict[str, Any]:
+    """The columns that recreate ``trial`` exactly (a replacement has the same)."""
+    return {
+        "seed": trial.seed,
+        "settings": trial.settings,
+        "autonomy": trial.autonomy,
+        "repair": trial.repair,
+        "session_id": trial.session_id,
+        "kind": trial.kind,
+        "label": trial.label,
+        "controller": trial.controller,
+        "controller_config": trial.controller_config,
+    }
+
+
+def trial_summary(session: Session, trial: Trial) -> dict[str, Any]:
+    """The JSON status of a trial (``GET /api/trials/{token}``), from committed rows."""
+    outcome = outcome_of(session, trial.id)
+    replaced_by = session.get(Trial, trial.replaced_by_id) if trial.replaced_by_id else None
+    return {
+        "token": trial.token,
+        "status": trial.status,
+        "status_reason": trial.status_reason,
+        "kind": trial.kind,
+        "seed": trial.seed,
+        "autonomy": trial.autonomy,
+        "tick": trial.tick,
+        "time": trial.time,
+        "n_inputs": count_rows(session, TrialInput, trial.id),
+        "n_relational_events": count_rows(session, RelationalEventRow, trial.id),
+        "n_game_events": count_rows(session, GameEventRow, trial.id),
+        "outcome": outcome.data if outcome is not None else None,
+        "replaced_by": replaced_by.token if replaced_by is not None else None,
+    }
+
+
+__all__ = [
+    "CLOSED_STATUSES",
+    "MAX_REPLACEMENTS",
+    "ReplacementChainError",
+    "count_rows",
+    "insert_trial",
+    "last_window",
+    "latest_trial",
+    "latest_trial_by_id",
+    "live_trials",
+    "logged_inputs",
+    "outcome_of",
+    "relational_events",
+    "trial_by_token",
+    "trial_fields",
+    "trial_summary",
+]

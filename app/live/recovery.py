@@ -1,0 +1,147 @@
+"""Recovery after a restart: bring back the trials a previous server process left behind.
+
+:func:`recover` takes every trial the database still lists as pending, running or paused and,
+by the restart policy, replays it from its seed and logged inputs up to its last committed tick
+(``resume``; it waits paused for its participant) or marks it interrupted and creates a clean
+replacement with the same seed, settings and autonomy that the old token leads to (``replace``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import defaultdict
+from typing import TYPE_CHECKING, Any
+
+from app.data.base import utcnow
+from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus, TrialTransition
+from app.data.repositories import trials as trials_repo
+from app.live import protocol as p
+from app.live.writer import WriteSet, write_sets
+
+if TYPE_CHECKING:
+    from app.live.manager import LiveManager
+    from app.live.room import TrialRoom
+
+log = logging.getLogger(__name__)
+
+
+def recover(manager: LiveManager) -> None:
+    """Bring back every trial a previous server process left pending, running or paused."""
+    with manager.sessions() as s:
+        trials = trials_repo.live_trials(s)
+    for trial in trials:
+        try:
+            _recover_one(manager, trial)
+        except Exception:
+            log.exception("trial %s could not be recovered", trial.id)
+
+
+def _recover_one(manager: LiveManager, trial: Trial) -> None:
+    status = TrialStatus(trial.status)
+    if status is TrialStatus.PENDING:
+        manager.make_room(trial)
+        return
+    if manager.live.restart_policy == "replace":
+        _replace(manager, trial)
+        return
+    room = manager.make_room(trial)
+    problem = replay(manager, room, trial.tick)
+    ws = WriteSet()
+    if problem:
+        room.status = TrialStatus.RUNNING if status is TrialStatus.RUNNING else status
+        room.transition(TrialStatus.INVALID, f"server restart: {problem}", ws)
+    elif status is TrialStatus.RUNNING:
+        room.transition(TrialStatus.PAUSED, "server restart", ws)
+    else:
+        ws.insert(
+            TrialTransition,
+            {
+                "trial_id": room.trial_id,
+                "tick": room.game.tick,
+                "from_status": str(status),
+                "to_status": str(status),
+                "reason": "server restart",
+                "at": utcnow(),
+            },
+        )
+    write_sets(manager.engine, [ws])
+    log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
+
+
+def _replace(manager: LiveManager, trial: Trial) -> None:
+    ws = WriteSet()
+    ws.update(
+        Trial,
+        trial.id,
+        status=str(TrialStatus.INTERRUPTED),
+        status_reason="server restart",
+        ended_at=utcnow(),
+    )
+    ws.insert(
+        TrialTransition,
+        {
+            "trial_id": trial.id,
+            "tick": trial.tick,
+            "from_status": trial.status,
+            "to_status": str(TrialStatus.INTERRUPTED),
+            "reason": "server restart (policy replace)",
+            "at": utcnow(),
+        },
+    )
+    write_sets(manager.engine, [ws])
+    new = manager.insert_trial(trials_repo.trial_fields(trial), replaces_id=trial.id)
+    manager.make_room(new)
+    manager.aliases[trial.token] = new.token
+    log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
+
+
+def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None:
+    """Re-run ``room``'s trial from its logged inputs to ``until_tick``; a problem or None."""
+    from app.game.inputs import parse_input
+
+    with manager.sessions() as s:
+        rows = trials_repo.logged_inputs(s, room.trial_id, until_tick=until_tick)
+        n_rel = trials_repo.count_rows(s, RelationalEventRow, room.trial_id, until_tick=until_tick)
+        n_game = trials_repo.count_rows(s, GameEventRow, room.trial_id, until_tick=until_tick)
+    by_tick: dict[int, list[Any]] = defaultdict(list)
+    for row in rows:
+        by_tick[row.tick].append(parse_input(row.payload))
+        if row.seq is not None:
+            room.acks[row.seq] = p.AckMessage(
+                seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
+            )
+            room.last_seq = max(room.last_seq, row.seq)
+    ctx, game = room.ctx, room.game
+    ctx.replaying = True
+    ctx._drop_controls = until_tick > 0
+    room.started = True
+    room.controller.on_start(ctx)
+    rel = gev = 0
+    try:
+        while game.tick < until_tick:
+            ctx._drop_controls = game.tick + 1 < until_tick
+            result = game.step(by_tick.get(game.tick + 1, []))
+            rel += len(result.messages)
+            gev += len(result.game_events)
+            for m in result.messages:
+                if m.event.sender == "H" and m.event.type in ("inquire", "instruct"):
+                    room.n_commands += 1
+            room.controller.on_step(ctx, result)
+            if result.outcome is not None:
+                return f"the replay reached the outcome at tick {result.tick}"
+    finally:
+        ctx.replaying = False
+        ctx._drop_controls = False
+    view = game.human_view()
+    room.view = room.committed_view = view
+    room.committed_tick, room.committed_time = game.tick, game.time
+    room._last_checkpoint = game.tick
+    if (rel, gev) != (n_rel, n_game):
+        return (
+            f"replay diverged from the log ({rel} relational and {gev} game events "
+            f"replayed, {n_rel} and {n_game} logged)"
+        )
+    return None
+
+
+__all__ = ["recover", "replay"]

@@ -1,0 +1,153 @@
+"""The trials a participant plays: the one of the current page (created on its first visit) and
+the controller configuration of a main-phase trial, carried over from the condition's last one."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from sqlalchemy.orm import Session
+
+from app.autonomy.loop import LoopState
+from app.data.base import utcnow
+from app.data.models import Trial
+from app.data.repositories import study as study_repo
+from app.data.repositories import trials as trials_repo
+from app.data.study_models import StudyParticipant, StudyTrial
+from app.study import controller as study_controller
+from app.study.flow import ROBOTS, TrialSlot
+from app.study.participant import ParticipantView
+
+if TYPE_CHECKING:
+    from app.live.manager import LiveManager
+    from app.study.protocol import Protocol
+
+
+class StudyTrials:
+    """Creates and finds participants' trials; reads run in the manager's reader threads."""
+
+    def __init__(self, protocol: Protocol, manager: LiveManager) -> None:
+        self.protocol = protocol
+        self.manager = manager
+
+    @staticmethod
+    def slot(p: ParticipantView) -> TrialSlot:
+        return p.flow.trial_slot(p.state, p.assignment)
+
+    async def current(self, p: ParticipantView) -> tuple[StudyTrial, Trial] | None:
+        """The current page's study trial and the trial that stands for it now, or None."""
+        slot = self.slot(p)
+
+        def query(s: Session) -> tuple[StudyTrial, Trial] | None:
+            st = study_repo.study_trial_at(s, p.id, position=p.state.position, index=slot.index)
+            if st is None:
+                return None
+            trial = trials_repo.latest_trial_by_id(s, st.trial_id)
+            if trial is None:
+                raise LookupError(f"study trial {st.id} has no trial {st.trial_id}")
+            return st, trial
+
+        return await self.manager.read(query)
+
+    async def ensure(self, p: ParticipantView) -> Trial:
+        """The trial of the current trial page, created on first visit."""
+        found = await self.current(p)
+        if found is not None:
+            return found[1]
+        slot = self.slot(p)
+        kwargs: dict[str, Any] = {
+            "seed": slot.seed,
+            "settings": self.protocol.game,
+            "session_id": p.session_id,
+            "kind": slot.phase,
+            "label": f"{p.code[:8]}:{slot.phase}:{slot.condition or 'practice'}:{slot.index}",
+        }
+        strategy = None
+        if slot.phase == "practice":
+            kwargs["autonomy"] = dict(p.assignment.practice_autonomy)
+        else:
+            assert slot.condition is not None
+            strategy = self.protocol.condition(slot.condition).strategy
+            config = await self.main_config(p, slot.condition, slot.index, strategy)
+            loop = study_controller.build_loop(config)
+            kwargs["autonomy"] = {r: d.autonomy for r, d in loop.start.items()}
+            if strategy == "trust_preserved":
+                kwargs["repair"] = {r: sorted(d.repair) for r, d in loop.start.items()}
+            kwargs["controller"] = study_controller.NAME
+            kwargs["controller_config"] = config
+        room = await self.manager.create_trial(**kwargs)
+
+        def link() -> None:
+            with self.manager.sessions.begin() as s:
+                s.add(
+                    StudyTrial(
+                        participant_id=p.id,
+                        trial_id=room.trial_id,
+                        phase=slot.phase,
+                        position=p.state.position,
+                        index=slot.index,
+                        condition=slot.condition,
+                        strategy=strategy,
+                        block=slot.block,
+                        seed=slot.seed,
+                        created_at=utcnow(),
+                    )
+                )
+                row = s.get(StudyParticipant, p.id)
+                assert row is not None
+                row.updated_at = utcnow()
+
+        await self.manager.writer.run_sync(link)
+        found = await self.current(p)
+        assert found is not None
+        return found[1]
+
+    async def main_config(
+        self, p: ParticipantView, condition: str, index: int, strategy: str
+    ) -> dict[str, Any]:
+        """The study controller's configuration of the participant's main-phase trial."""
+        grounding = p.grounding or {}
+        theta = grounding.get("theta") or dict(self.protocol.trust.theta_pop)
+        reported = p.reported_trust or dict.fromkeys(ROBOTS, 0.5)
+        state = await self.manager.read(lambda s: carry_over(s, p.id, condition, index))
+        return study_controller.controller_config(
+            strategy=strategy,
+            theta=theta,
+            reported=reported,
+            trust=self.protocol.trust,
+            autonomy=self.protocol.autonomy_for(condition),
+            state=state,
+            trial=f"{condition}{index}",
+        )
+
+
+def carry_over(s: Session, participant_id: int, condition: str, index: int) -> LoopState:
+    """The state the condition's previous trial ended with (empty for its first trial)."""
+    if index <= 1:
+        return LoopState()
+    prev = study_repo.condition_trial(s, participant_id, condition=condition, index=index - 1)
+    trial = trials_repo.latest_trial_by_id(s, prev.trial_id) if prev is not None else None
+    if trial is None:
+        return LoopState(trials=index - 1)
+    posterior: dict[str, list[float]] = {}
+    detector: dict[str, dict[str, Any]] = {}
+    trials = index - 1
+    for robot in ROBOTS:
+        w = trials_repo.last_window(s, trial.id, robot)
+        if w is None:
+            continue
+        posterior[robot] = [float(x) for x in w.posterior]
+        data = w.data or {}
+        detector[robot] = dict(data.get("carry") or {})
+        trials = int(data.get("trials_in_condition", trials))
+    return LoopState(
+        trials=trials,
+        posterior=posterior if len(posterior) == len(ROBOTS) else None,
+        detector=detector,
+    )
+
+
+def trial_closed(trial: Trial) -> bool:
+    return trial.status in trials_repo.CLOSED_STATUSES
+
+
+__all__ = ["StudyTrials", "carry_over", "trial_closed"]
