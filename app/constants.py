@@ -7,8 +7,8 @@ import enum
 #: the two robots of the team, in display order
 ROBOTS: tuple[str, str] = ("R1", "R2")
 
-#: seeds (scenarios, participants, demo trials) are drawn from ``range(SEED_MAX)``: they fit a
-#: signed 32-bit integer everywhere (JSON, the database, numpy)
+#: the largest seed (scenarios, participants, demo trials): seeds fit a signed 32-bit integer
+#: everywhere (JSON, the database, numpy); drawn ones come from ``range(SEED_MAX)``
 SEED_MAX = 2**31 - 1
 
 #: random bytes of the opaque identifiers (``secrets.token_urlsafe(n)``: 4n/3 characters)

@@ -337,3 +337,51 @@ def test_the_practice_trust_probe_follows_every_practice_trial():
     assert flow.page(state).kind is PageKind.PRACTICE and flow.practice_probe_pending(state)
     sub = flow.submit(state, 2, {"r1": "8", "r2": "1"})
     assert sub.trial == 2 and flow.page(sub.state).kind is PageKind.TRUST_SURVEY
+
+
+# -- what a submission carries: status, reported trust; the trial slot ---------------------
+def test_reaching_the_debrief_completes_and_a_cut_short_study_excludes():
+    flow = Flow(P, ("baseline", "trust_preserved"))
+    state = walk_to(flow, PageKind.PREFERENCE)
+    assert flow.status(state) is None
+    sub = flow.submit(state, state.position, {"preference": "Team A"})
+    assert sub.state.position == flow.debrief and sub.status == "completed"
+    p = parse_protocol(
+        "attention_checks: {enabled: true, on_exclusion: end}\nmain: {trials_per_condition: 1}\n"
+    )
+    flow = Flow(p, ("baseline", "trust_preserved"))
+    state = walk_to(flow, PageKind.ATTENTION)
+    sub = flow.submit(state, state.position, {"attention_1": "3"})
+    assert sub.status == "excluded"
+    flagged = parse_protocol("attention_checks: {enabled: true}\nmain: {trials_per_condition: 1}\n")
+    flow = Flow(flagged, ("baseline", "trust_preserved"))
+    state = walk_to(flow, PageKind.ATTENTION)
+    sub = flow.submit(state, state.position, {"attention_1": "3"})
+    assert sub.state.excluded and sub.status is None  # flagged, keeps going
+
+
+def test_the_trust_survey_submission_carries_trust_scaled_to_the_unit_interval():
+    p = parse_protocol("surveys: {trust: {min: 1, max: 7}}\n")
+    flow = Flow(p, ("baseline", "trust_preserved"))
+    state = walk_to(flow, PageKind.TRUST_SURVEY)
+    sub = flow.submit(state, state.position, {"r1": "7", "r2": "2"})
+    assert sub.reported_trust == {"R1": 1.0, "R2": pytest.approx(1 / 6)}
+    consent = flow.submit(flow.start, 0, {"agree": "yes"})
+    assert consent.reported_trust is None and consent.status is None
+
+
+def test_the_trial_slot_names_phase_index_condition_and_seed():
+    flow = Flow(P, ("trust_preserved", "baseline"))
+    a = make_assignment(P, 11, 1)
+    state = walk_to(flow, PageKind.PRACTICE)
+    slot = flow.trial_slot(state, a)
+    assert (slot.phase, slot.index, slot.condition, slot.seed) == (
+        "practice", 1, None, a.practice_seeds[0],
+    )  # fmt: skip
+    state = walk_to(flow, PageKind.TRIAL)
+    state = flow.trial_finished(state, state.position)  # the second trial of the condition
+    slot = flow.trial_slot(state, a)
+    assert (slot.phase, slot.index, slot.condition, slot.block) == ("main", 2, "trust_preserved", 0)
+    assert slot.seed == a.trial_seeds["trust_preserved"][1]
+    with pytest.raises(FlowError):
+        flow.trial_slot(flow.start, a)

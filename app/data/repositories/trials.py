@@ -118,6 +118,9 @@ def insert_trial(
     ``fields`` are the trial's columns (seed, settings, autonomy, repair, session_id, kind, label,
     controller, controller_config). With ``replaces_id`` the old trial is linked to the new one.
     """
+    old = session.get(Trial, replaces_id) if replaces_id is not None else None
+    if replaces_id is not None and old is None:
+        raise LookupError(f"trial {replaces_id} to replace does not exist")
     trial = Trial(
         token=token,
         status=str(TrialStatus.PENDING),
@@ -151,10 +154,7 @@ def insert_trial(
             at=utcnow(),
         )
     )
-    if replaces_id is not None:
-        old = session.get(Trial, replaces_id)
-        if old is None:
-            raise LookupError(f"trial {replaces_id} to replace does not exist")
+    if old is not None:
         old.replaced_by_id = trial.id
     return trial
 

@@ -7,13 +7,15 @@ import secrets
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
+from app.constants import SEED_MAX
 from app.web.deps import ManagerDep
 from app.web.errors import HOME, Action, message_page
 from app.web.templating import STATIC_DIR, templates
+from app.web.urls import websocket_url
 
 router = APIRouter(tags=["pages"])
 
-MAX_SEED = 2**31 - 1
+MAX_SEED = SEED_MAX
 DEMO_RETRY_SECONDS = 60
 
 
@@ -53,7 +55,7 @@ async def play_new(request: Request, manager: ManagerDep, seed: str | None = Non
             "This server runs a study only. If you are taking part, please use the link the "
             "study gave you.",
         )  # fmt: skip
-    chosen = parse_seed(seed) if seed not in (None, "") else secrets.randbelow(MAX_SEED)
+    chosen = parse_seed(seed) if seed not in (None, "") else secrets.randbelow(SEED_MAX)
     if chosen is None:
         return message_page(
             request, 422, "This game number cannot be used",
@@ -83,7 +85,6 @@ async def play_page(request: Request, trial_token: str, manager: ManagerDep) -> 
             actions=[Action("Play a new demo game", "/play", primary=True), HOME]
             if manager.live.demo_enabled else [HOME],
         )  # fmt: skip
-    scheme = "wss" if request.url.scheme == "https" else "ws"
-    ws_url = f"{scheme}://{request.url.netloc}/ws/trial/{trial_token}"
+    ws_url = websocket_url(request, "trial_socket", trial_token=trial_token)
     context = {"trial_token": trial_token, "ws_url": ws_url}
     return templates.TemplateResponse(request, "play.html", context)
