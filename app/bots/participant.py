@@ -28,6 +28,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from app.constants import SEED_MAX, SeedStream
 from app.participants import DEFAULT_PARTICIPANTS, ParticipantSettings, SyntheticParticipant
 
 _ATTR = re.compile(r'data-([a-z-]+)="([^"]*)"')
@@ -79,10 +80,11 @@ class BotParticipant:
     latent: list[tuple[str, list[dict[str, Any]]]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.rng = np.random.default_rng([self.seed, self.index, 0xB07])
+        self.rng = np.random.default_rng([self.seed, self.index, int(SeedStream.BOT)])
         self.code: str | None = None
         self.completion_code: str | None = None
-        person_seed = int(np.random.default_rng([self.seed, self.index, 0x9E7]).integers(2**31 - 1))
+        person_rng = np.random.default_rng([self.seed, self.index, int(SeedStream.BOT_PERSON)])
+        person_seed = int(person_rng.integers(SEED_MAX))
         self.person = SyntheticParticipant(person_seed, self.participants or DEFAULT_PARTICIPANTS)
         self._played: set[str] = set()
         self._blocks: list[str] = []  # the main-phase blocks in the order played
@@ -240,9 +242,7 @@ class BotParticipant:
                 decide: Callable[[dict[str, Any]], list[Input]]
                 if override is not None:
                     extra = {"theta": self.theta} if self.theta is not None else {}
-                    human = ScriptedHuman(
-                        int(self.rng.integers(2**31 - 1)), trust=override, **extra
-                    )
+                    human = ScriptedHuman(int(self.rng.integers(SEED_MAX)), trust=override, **extra)
                     decide = human.decide
                 else:
                     player = self.person.start_trial(block)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.constants import SeedStream
 from app.participants.settings import ParticipantSettings
 
 ROBOTS = ("R1", "R2")
@@ -15,7 +16,7 @@ ROBOTS = ("R1", "R2")
 
 def participant_rng(seed: int, *stream: int) -> np.random.Generator:
     """The participant's random stream `stream` (traits 0, trials 1, surveys 2, ...)."""
-    return np.random.default_rng([int(seed), 0x9A27, *stream])
+    return np.random.default_rng([int(seed), int(SeedStream.SYNTHETIC), *stream])
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,10 @@ class HeadlessManager(LiveManager):
     async def stop(self) -> None:
         await self.writer.flush()
         await self.writer.stop()
+        self._readers.shutdown(wait=True)
+        if self._fitter is not None:
+            self._fitter.shutdown(wait=True)
+            self._fitter = None
 
     def _on_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
         pass  # no clocks: play_trial steps the room

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.constants import SEED_MAX, SeedStream
 from app.data.db import make_engine, upgrade
 from app.live.settings import LiveSettings
 from app.participants import SyntheticParticipant
@@ -30,7 +31,8 @@ from app.study.service import ParticipantView, StudyService
 
 def participant_seed(seed: int, index: int) -> int:
     """The seed of participant `index` of a study simulated with `seed`."""
-    return int(np.random.default_rng([int(seed), int(index), 0x51A]).integers(2**31 - 1))
+    rng = np.random.default_rng([int(seed), int(index), int(SeedStream.SIMULATED)])
+    return int(rng.integers(SEED_MAX))
 
 
 @dataclass(frozen=True)
@@ -40,12 +42,6 @@ class SimulatedParticipant:
     code: str
     status: str
     trials: int
-
-
-def reported_trust(protocol: Protocol, answers: dict[str, Any]) -> dict[str, float]:
-    """The trust survey's answers scaled to [0, 1], as the study page does."""
-    t = protocol.surveys.trust
-    return {r: (int(answers[r.lower()]) - t.min) / (t.max - t.min) for r in ("R1", "R2")}
 
 
 async def run_participant(
@@ -76,7 +72,7 @@ async def run_participant(
                 )
                 person.end_trial(player)
                 trials += 1
-            found = service.current_trial(p)
+            found = await service.current_trial(p)
             status = found[1].status if found is not None else "ended"
             new = p.flow.trial_finished(p.state, p.state.position)
             p = await service.save(p, new, reason=f"trial {status}")
@@ -84,9 +80,9 @@ async def run_participant(
         form = page_form(person, protocol, p.flow, p.state, page)
         sub = p.flow.submit(p.state, p.state.position, form)
         extra: dict[str, Any] = {}
-        if page.kind is PageKind.TRUST_SURVEY:
-            reported = reported_trust(protocol, dict(sub.answers))
-            extra = {"reported_trust": reported, "grounding": service.ground(p, reported)}
+        if sub.reported_trust is not None:  # the trust survey: ground the participant's filter
+            extra["reported_trust"] = sub.reported_trust
+            extra["grounding"] = await service.ground(p, sub.reported_trust)
         p = await service.save(
             p,
             sub.state,
@@ -108,8 +104,11 @@ async def run_participants(
 ) -> list[SimulatedParticipant]:
     """Participants `indices` one after the other into the study database `db_url`."""
     engine = make_engine(db_url, sqlite_synchronous="NORMAL")
-    live = protocol.live.model_copy(update={"writer": "thread"})
-    manager = HeadlessManager(engine=engine, live=LiveSettings.model_validate(live.model_dump()))
+    # one core: the SQL and the grounding fits in threads of this process
+    live = LiveSettings.model_validate(
+        {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
+    )
+    manager = HeadlessManager(engine=engine, live=live)
     await manager.start()
     service = StudyService(protocol, manager)
     done = []
@@ -174,7 +173,6 @@ def simulate_study(
 __all__ = [
     "SimulatedParticipant",
     "participant_seed",
-    "reported_trust",
     "run_participant",
     "run_participants",
     "simulate_study",
