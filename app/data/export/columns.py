@@ -344,6 +344,33 @@ WINDOWS = Table(
     foreign_keys=(_to_trial(),),
 )
 
+LATENT_TRUST = Table(
+    "latent_trust",
+    "synthetic participant's latent trust per window per robot",
+    "Ground truth of synthetic participants (`sartrust simulate`, `sartrust bots --db`; "
+    "docs/participants.md): their own trust in each robot, on the trust filter's windows, in "
+    "every game they played (practice too), so the filter's estimates in windows.csv can be "
+    "scored against it. Empty for people.",
+    (
+        TRIAL,
+        string("robot", "the robot", enum=ROBOTS, required=True),
+        integer("window", "1-based window number within the game", required=True, minimum=1),
+        number("t_start", "window start", unit="s", minimum=0),
+        number("t_end", "window end (the last window ends at the outcome)", unit="s", minimum=0),
+        number(
+            "trust_mean",
+            "time average over the window of the latent trust in force",
+            minimum=0,
+            maximum=1,
+        ),
+        number("trust_end", "latent trust in force at the window's end", minimum=0, maximum=1),
+        string("model", "the participant model that produced it"),
+        integer("model_seed", "the synthetic participant's seed", minimum=0),
+    ),
+    primary_key=("trial", "robot", "window"),
+    foreign_keys=(_to_trial(),),
+)
+
 AUTONOMY = Table(
     "autonomy",
     "autonomy change",
@@ -457,6 +484,7 @@ TABLES: tuple[Table, ...] = (
     INPUTS,
     GAME_EVENTS,
     WINDOWS,
+    LATENT_TRUST,
     AUTONOMY,
     SURVEYS,
     FITS,

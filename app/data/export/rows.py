@@ -36,6 +36,7 @@ from app.data.models import (
     TrustWindow,
 )
 from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial, SurveyAnswer
+from app.data.synthetic_models import LatentTrustRow
 
 Row = tuple[Any, ...]
 ROBOTS = ("R1", "R2")
@@ -204,6 +205,7 @@ def load_scope(
         "inputs": _counts(s, TrialInput),
         "game_events": _counts(s, GameEventRow),
         "windows": _counts(s, TrustWindow),
+        "latent_trust": _counts(s, LatentTrustRow),
         "autonomy": _counts(s, AutonomyChange),
     }
     return Scope(participants, trials, dict(studies or {}), counts)
@@ -458,6 +460,16 @@ def window_rows(s: Session, scope: Scope) -> Iterator[Row]:
             )
 
 
+def latent_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    lt = LatentTrustRow
+    q = select(lt.robot, lt.window, lt.t_start, lt.t_end, lt.trust_mean, lt.trust_end, lt.data)
+    q = q.order_by(lt.window, lt.robot)
+    for ref, rows in _per_trial(s, scope, "latent_trust", q, lt.trial_id):
+        for robot, k, t0, t1, mean, end, data in rows:
+            data = data or {}
+            yield (ref.id, robot, k, t0, t1, mean, end, data.get("model"), data.get("seed"))
+
+
 def autonomy_rows(s: Session, scope: Scope) -> Iterator[Row]:
     a = AutonomyChange
     q = select(a.tick, a.time, a.robot, a.level, a.repair, a.source).order_by(a.tick, a.robot, a.id)
@@ -681,6 +693,7 @@ __all__ = [
     "fit_rows",
     "game_event_rows",
     "input_rows",
+    "latent_rows",
     "load_scope",
     "page_rows",
     "participant_rows",

@@ -32,6 +32,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "inputs": rows.input_rows,
     "game_events": rows.game_event_rows,
     "windows": rows.window_rows,
+    "latent_trust": rows.latent_rows,
     "autonomy": rows.autonomy_rows,
     "surveys": rows.survey_rows,
     "fits": rows.fit_rows,
@@ -157,7 +158,7 @@ def write_bundle(
     folder.mkdir(exist_ok=True)
     by_name = {t.name: t for t in tables}
     counts = {t.name: 0 for t in tables}
-    per_trial = ("events", "inputs", "game_events", "windows", "autonomy", "trust")
+    per_trial = ("events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "trust")
     for n, p in enumerate(scope.participants, start=1):
         one = scope.only(p.code)
 
