@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
+    "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
 }
 
 

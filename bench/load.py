@@ -41,6 +41,7 @@ from app.live.client import TrialClient  # noqa: E402
 from tests.live.server_process import ServerProcess  # noqa: E402
 
 GOAL_MS = 25.0
+BENCH_EMAIL, BENCH_PASSWORD = "bench@localhost", "bench password, local only"
 
 #: reference, run alongside each measurement: an idle asyncio loop ticking every 10 ms in its own
 #: process. Its lateness is the scheduling noise of this machine at that moment.
@@ -165,7 +166,9 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     }
     extra = ["--time-scale", str(args.time_scale)]
     server = ServerProcess(f"sqlite:///{tmp / 'bench.sqlite'}", tmp / "server.log", *extra, env=env)
+    server.add_experimenter(BENCH_EMAIL, BENCH_PASSWORD)
     server.start()
+    server.login(BENCH_EMAIL, BENCH_PASSWORD)  # metrics are behind the console's login
     if args.nice is not None:  # server, clients (this process) and the reference alike
         os.setpriority(os.PRIO_PROCESS, server.proc.pid, args.nice)
         os.setpriority(os.PRIO_PROCESS, 0, args.nice)

@@ -260,4 +260,5 @@ __all__ = [
     "utcnow",
 ]
 
+from app.data import console_models as _console_models  # noqa: E402, F401  (the console's tables)
 from app.data import study_models as _study_models  # noqa: E402, F401  (the study's tables, same metadata)

@@ -96,9 +96,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     import uvicorn
 
+    from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
-    app = create_app(settings)
+    if settings.public_url is None:
+        shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+        settings = settings.model_copy(update={"public_url": f"http://{shown}:{args.port}"})
+    try:
+        app = create_app(settings)
+    except InsecureConfiguration as exc:
+        print(f"sartrust serve: {exc}", file=sys.stderr)
+        return 2
     # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
     uvicorn.run(
         app,

@@ -5,12 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.live.settings import LiveSettings
 
 DEFAULT_DATABASE_URL = "sqlite:///./sartrust.sqlite"
+MIN_SECRET_KEY = 32
+#: values copied from examples; refused outside development like a missing key
+INSECURE_SECRET_KEYS = frozenset({"", "changeme", "change-me", "secret", "dev", "development"})
+
+
+class InsecureConfiguration(RuntimeError):
+    """The server must not start with these settings (the message says how to fix them)."""
 
 
 class Settings(BaseSettings):
@@ -35,6 +42,33 @@ class Settings(BaseSettings):
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"
     )
     migrate_on_start: bool = True
+    secret_key: SecretStr | None = Field(
+        None,
+        description="signs the console's cookies and CSRF tokens; required outside development "
+        "(a random one per process in development)",
+    )
+    public_url: str | None = Field(
+        None, description="the server's address as browsers reach it (for the printed setup link)"
+    )
+    console_idle_minutes: float = Field(60.0, gt=0, description="a login ends after this idle time")
+    console_session_hours: float = Field(12.0, gt=0, description="a login ends after this at most")
+    login_failures_per_minute: int = Field(
+        5, ge=1, description="wrong passwords per account and per client address before 429"
+    )
+
+    def check_secret(self) -> None:
+        """Refuse to run outside development with a missing, default or short secret key."""
+        if self.environment == "development" or self.environment == "test":
+            return
+        key = self.secret_key.get_secret_value() if self.secret_key is not None else ""
+        if key in INSECURE_SECRET_KEYS or len(key) < MIN_SECRET_KEY:
+            raise InsecureConfiguration(
+                f"SARTRUST_ENVIRONMENT={self.environment} needs a secret key of at least "
+                f"{MIN_SECRET_KEY} random characters (not a default). Set one, e.g.\n"
+                "    export SARTRUST_SECRET_KEY=\"$(python3 -c 'import secrets; "
+                "print(secrets.token_urlsafe(48))')\"\n"
+                "and keep it (changing it logs every experimenter out)."
+            )
 
 
-__all__ = ["DEFAULT_DATABASE_URL", "Settings"]
+__all__ = ["DEFAULT_DATABASE_URL", "InsecureConfiguration", "Settings"]

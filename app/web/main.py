@@ -12,9 +12,9 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
-from app.web import study
+from app.web import auth, study
 from app.web.config import Settings
-from app.web.routes import api, pages, ws
+from app.web.routes import api, console, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
 
 log = logging.getLogger(__name__)
@@ -34,20 +34,49 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         app.state.live = manager
         await manager.start()
+        _offer_setup(app, manager, settings)
         try:
             yield
         finally:
             await manager.stop()
             engine.dispose()
 
-    app = FastAPI(title="SARTrust", version=__version__, lifespan=lifespan)
+    # the schema and its page are served by routes/docs.py, behind login
+    app = FastAPI(
+        title="SARTrust",
+        version=__version__,
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url=None,
+    )
     app.state.settings = settings
+    auth.install(app, settings)
+    app.include_router(login.router)
+    app.include_router(console.router)
+    app.include_router(docs.router)
     app.include_router(pages.router)
     app.include_router(api.router)
     app.include_router(ws.router)
     study.install(app)
     app.mount("/static", StaticFiles(directory=str(STATIC_DIR), check_dir=False), name="static")
     return app
+
+
+def _offer_setup(app: FastAPI, manager: LiveManager, settings: Settings) -> None:
+    """With no experimenter account yet, print a one-time link that creates the first one."""
+    from app.console.accounts import count_accounts
+
+    with manager.sessions() as s:
+        if count_accounts(s):
+            return
+    token = app.state.auth.new_setup_token()
+    base = (settings.public_url or "").rstrip("/")
+    print(
+        f"\nNo experimenter account yet. Create the first one (this link works once):\n"
+        f"    {base}/setup?token={token}\n",
+        flush=True,
+    )
 
 
 __all__ = ["create_app"]

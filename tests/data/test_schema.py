@@ -31,11 +31,25 @@ def test_migrations_match_the_models(tmp_path):
         engine.dispose()
 
 
+def test_migrations_have_exactly_one_head():
+    from alembic.script import ScriptDirectory
+
+    from app.data.db import alembic_config
+
+    heads = ScriptDirectory.from_config(alembic_config("sqlite://")).get_heads()
+    assert len(heads) == 1, f"several heads: {heads}; chain the newest onto the others"
+
+
 def test_db_upgrade_command(tmp_path, capsys):
+    from alembic.script import ScriptDirectory
+
+    from app.data.db import alembic_config
+
+    (head,) = ScriptDirectory.from_config(alembic_config("sqlite://")).get_heads()
     url = f"sqlite:///{tmp_path / 'cli.sqlite'}"
     assert main(["db", "upgrade", "--db", url]) == 0
-    assert "0002" in capsys.readouterr().out  # head: 0002, the study's tables
-    assert current_revision(url) == "0002"
+    assert head in capsys.readouterr().out
+    assert current_revision(url) == head
     assert main(["db", "upgrade", "--db", url]) == 0  # idempotent
 
 

@@ -38,6 +38,8 @@ class ServerProcess:
         self.args = args
         self.env = {**os.environ, **(env or {})}
         self.proc: subprocess.Popen | None = None
+        self._opener = urllib.request.build_opener()
+        self._csrf: str | None = None
 
     def start(self, timeout: float = 30.0) -> ServerProcess:
         cmd = [
@@ -58,13 +60,43 @@ class ServerProcess:
         raise TimeoutError(f"server did not start: {self.log_path.read_text()[-2000:]}")
 
     def get(self, path: str) -> Any:
-        with urllib.request.urlopen(self.base + path, timeout=10) as r:
+        with self._opener.open(self.base + path, timeout=10) as r:
             return json.loads(r.read())
 
     def post(self, path: str) -> Any:
-        req = urllib.request.Request(self.base + path, method="POST", data=b"")
-        with urllib.request.urlopen(req, timeout=10) as r:
+        headers = {"X-CSRF-Token": self._csrf} if self._csrf else {}
+        req = urllib.request.Request(self.base + path, method="POST", data=b"", headers=headers)
+        with self._opener.open(req, timeout=10) as r:
             return json.loads(r.read())
+
+    def add_experimenter(self, email: str, password: str) -> None:
+        """An experimenter account on this server's database (``sartrust admin add``)."""
+        subprocess.run(
+            [sys.executable, "-m", "app.cli", "admin", "--db", self.db_url, "add", email,
+             "--password-stdin"],
+            input=password + "\n", text=True, check=True, cwd=REPO, env=self.env,
+            stdout=subprocess.DEVNULL,
+        )  # fmt: skip
+
+    def login(self, email: str, password: str) -> None:
+        """Log in: later get/post carry the console cookie (and the CSRF token on posts)."""
+        import http.cookiejar
+        import re
+        import urllib.parse
+
+        jar = http.cookiejar.CookieJar()
+        self._opener = urllib.request.build_opener(urllib.request.HTTPCookieProcessor(jar))
+        csrf = re.compile(r'name="csrf_token" value="([^"]+)"')
+        with self._opener.open(self.base + "/login", timeout=10) as r:
+            token = csrf.search(r.read().decode()).group(1)
+        form = {"email": email, "password": password, "csrf_token": token}
+        data = urllib.parse.urlencode(form).encode()
+        with self._opener.open(self.base + "/login", data=data, timeout=30) as r:
+            page = r.read().decode()  # the console, after the redirect
+        found = csrf.search(page)
+        if found is None:
+            raise RuntimeError("login failed")
+        self._csrf = found.group(1)
 
     def new_trial(self, seed: int) -> str:
         try:

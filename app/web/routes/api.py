@@ -7,6 +7,7 @@ from sqlalchemy import select
 
 from app.data.models import Trial
 from app.live.manager import trial_summary
+from app.web.auth import GUARD
 from app.web.deps import ManagerDep, SettingsDep
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -29,7 +30,7 @@ async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
         return trial_summary(s, trial)
 
 
-@router.get("/metrics")
+@router.get("/metrics", dependencies=[GUARD])
 async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
@@ -37,7 +38,7 @@ async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     return {"rooms": len(manager.rooms), "running": running, **manager.metrics.summary()}
 
 
-@router.post("/metrics/reset")
+@router.post("/metrics/reset", dependencies=[GUARD])
 async def reset_metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")

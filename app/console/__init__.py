@@ -1,0 +1,1 @@
+"""The experimenter console: accounts and login sessions, studies, monitor, actions."""

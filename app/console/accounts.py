@@ -1,0 +1,211 @@
+"""Experimenter accounts and login sessions (no web code: the routes and the CLI call these).
+
+Passwords are hashed with argon2id (argon2-cffi's defaults, RFC 9106 low-memory profile) and
+never stored, logged or returned in clear. A login session is a random token given to the
+browser once; only its SHA-256 is stored, with the last time it was used, so logout, idle
+expiry and account removal take effect on the server and not only in the cookie.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import secrets
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session
+
+from app.data.console_models import Experimenter, ExperimenterSession
+
+MIN_PASSWORD = 10
+MAX_PASSWORD = 1024  # argon2 accepts anything; a bound keeps a login request cheap
+_EMAIL = re.compile(r"^[^@\s]{1,64}@[^@\s]{1,189}$")
+
+_hasher = PasswordHasher()
+#: verified against when the account does not exist, so timing does not tell which emails exist
+_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
+
+
+class AccountError(ValueError):
+    """A bad email or password, a duplicate or unknown account: the message says which."""
+
+
+@dataclass(frozen=True, slots=True)
+class Account:
+    id: int
+    email: str
+    created_at: datetime
+    last_login_at: datetime | None
+
+
+@dataclass(frozen=True, slots=True)
+class LoginSession:
+    """The experimenter behind a valid session token."""
+
+    session_id: int
+    experimenter_id: int
+    email: str
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
+
+
+def normalise_email(email: str) -> str:
+    email = (email or "").strip().lower()
+    if not _EMAIL.match(email):
+        raise AccountError(f"not an email address: {email!r}")
+    return email
+
+
+def check_password(password: str) -> str:
+    if not isinstance(password, str) or len(password) < MIN_PASSWORD:
+        raise AccountError(f"the password must have at least {MIN_PASSWORD} characters")
+    if len(password) > MAX_PASSWORD:
+        raise AccountError(f"the password must have at most {MAX_PASSWORD} characters")
+    return password
+
+
+def hash_password(password: str) -> str:
+    return _hasher.hash(check_password(password))
+
+
+def _account(row: Experimenter) -> Account:
+    return Account(row.id, row.email, row.created_at, row.last_login_at)
+
+
+# -- accounts ------------------------------------------------------------------------------
+def count_accounts(s: Session) -> int:
+    return int(s.scalar(select(func.count()).select_from(Experimenter)) or 0)
+
+
+def add_account(s: Session, *, email: str, password: str) -> Account:
+    email = normalise_email(email)
+    password_hash = hash_password(password)
+    if s.scalar(select(Experimenter).where(Experimenter.email == email)) is not None:
+        raise AccountError(f"an account for {email} exists already")
+    row = Experimenter(email=email, password_hash=password_hash, created_at=_now())
+    s.add(row)
+    s.flush()
+    return _account(row)
+
+
+def list_accounts(s: Session) -> list[Account]:
+    return [_account(r) for r in s.scalars(select(Experimenter).order_by(Experimenter.email))]
+
+
+def remove_account(s: Session, *, email: str) -> Account:
+    """Remove the account and end its sessions (the actions log keeps its email)."""
+    email = normalise_email(email)
+    row = s.scalar(select(Experimenter).where(Experimenter.email == email))
+    if row is None:
+        raise AccountError(f"no account for {email}")
+    account = _account(row)
+    s.execute(delete(ExperimenterSession).where(ExperimenterSession.experimenter_id == row.id))
+    s.execute(delete(Experimenter).where(Experimenter.id == row.id))
+    return account
+
+
+def authenticate(s: Session, *, email: str, password: str) -> Account | None:
+    """The account if the password is right, else None (same work either way)."""
+    try:
+        email = normalise_email(email)
+    except AccountError:
+        email = ""
+    row = s.scalar(select(Experimenter).where(Experimenter.email == email)) if email else None
+    candidate = row.password_hash if row is not None else _DUMMY_HASH
+    try:
+        ok = isinstance(password, str) and len(password) <= MAX_PASSWORD
+        ok = _hasher.verify(candidate, password if ok else "") and ok
+    except (VerificationError, InvalidHashError):
+        ok = False
+    if row is None or not ok:
+        return None
+    if _hasher.check_needs_rehash(row.password_hash):
+        row.password_hash = _hasher.hash(password)
+    row.last_login_at = _now()
+    return _account(row)
+
+
+# -- login sessions ------------------------------------------------------------------------
+def _digest(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def start_session(s: Session, account: Account, *, client: str | None = None) -> str:
+    """A new session for `account`; returns its token (give it to the browser, store nothing)."""
+    token = secrets.token_urlsafe(32)
+    now = _now()
+    s.add(
+        ExperimenterSession(
+            token_hash=_digest(token),
+            experimenter_id=account.id,
+            created_at=now,
+            last_seen_at=now,
+            client=(client or "")[:64] or None,
+        )
+    )
+    return token
+
+
+def find_session(
+    s: Session, token: str, *, idle: timedelta, lifetime: timedelta, now: datetime | None = None
+) -> tuple[LoginSession, bool] | None:
+    """The session of `token` if valid now, and whether its last use is old enough to record.
+
+    Invalid: unknown, logged out, unused for longer than `idle`, or older than `lifetime`.
+    """
+    now = now or _now()
+    row = s.scalar(
+        select(ExperimenterSession).where(ExperimenterSession.token_hash == _digest(token))
+    )
+    if row is None or row.ended_at is not None:
+        return None
+    if now - _aware(row.last_seen_at) > idle or now - _aware(row.created_at) > lifetime:
+        return None
+    account = s.get(Experimenter, row.experimenter_id)
+    if account is None:
+        return None
+    stale = now - _aware(row.last_seen_at) > min(idle / 10, timedelta(minutes=1))
+    return LoginSession(row.id, account.id, account.email), stale
+
+
+def touch_session(s: Session, session_id: int) -> None:
+    row = s.get(ExperimenterSession, session_id)
+    if row is not None and row.ended_at is None:
+        row.last_seen_at = _now()
+
+
+def end_session(s: Session, token: str) -> None:
+    row = s.scalar(
+        select(ExperimenterSession).where(ExperimenterSession.token_hash == _digest(token))
+    )
+    if row is not None and row.ended_at is None:
+        row.ended_at = _now()
+
+
+__all__ = [
+    "MIN_PASSWORD",
+    "Account",
+    "AccountError",
+    "LoginSession",
+    "add_account",
+    "authenticate",
+    "count_accounts",
+    "end_session",
+    "find_session",
+    "hash_password",
+    "list_accounts",
+    "normalise_email",
+    "remove_account",
+    "start_session",
+    "touch_session",
+]

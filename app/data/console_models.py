@@ -1,0 +1,63 @@
+"""The experimenter console's tables: accounts, their login sessions, and the actions log.
+
+Passwords are stored only as argon2 hashes (`app.console.accounts`); a login session is stored
+only as the SHA-256 of its random token, so the table cannot be replayed as cookies. Every
+action an experimenter takes on a study or participant (exclude, end a trial, close a study...)
+is one `console_actions` row with who, when, what and why.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import JSON, DateTime, ForeignKey, Index, Integer, String, Text
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.data.models import Base, utcnow
+
+
+class Experimenter(Base):
+    __tablename__ = "experimenters"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    email: Mapped[str] = mapped_column(String(254), unique=True)  # stored lower-case
+    password_hash: Mapped[str] = mapped_column(String(255))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    last_login_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class ExperimenterSession(Base):
+    """One login: valid until logged out, idle too long, or older than the absolute limit."""
+
+    __tablename__ = "experimenter_sessions"
+    __table_args__ = (Index("ix_experimenter_sessions_experimenter", "experimenter_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)  # sha256 hex of the token
+    experimenter_id: Mapped[int] = mapped_column(ForeignKey("experimenters.id", ondelete="CASCADE"))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    last_seen_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    client: Mapped[str | None] = mapped_column(String(64), nullable=True)  # address at login
+
+
+class ConsoleAction(Base):
+    """An experimenter's action: who (email kept, so the log survives an account's removal),
+    when, what on which target, and why."""
+
+    __tablename__ = "console_actions"
+    __table_args__ = (Index("ix_console_actions_target", "target_kind", "target"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    experimenter: Mapped[str] = mapped_column(String(254))  # email
+    action: Mapped[str] = mapped_column(String(40))
+    target_kind: Mapped[str] = mapped_column(String(20))  # study | participant | trial | account
+    target: Mapped[str] = mapped_column(String(64))
+    study: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    reason: Mapped[str] = mapped_column(Text, default="")
+    data: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+__all__ = ["ConsoleAction", "Experimenter", "ExperimenterSession"]

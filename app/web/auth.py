@@ -1,0 +1,238 @@
+"""The experimenter guard: login cookie, CSRF tokens, and the dependency every console route uses.
+
+- The login cookie holds a random session token signed with the server's secret key
+  (itsdangerous): a forged or altered cookie is refused without a database look-up; a signed one
+  is then checked against the stored session (logout, idle expiry and account removal end it on
+  the server). HttpOnly, SameSite=Lax, Secure when the request came over https.
+- CSRF: every experimenter form carries ``csrf_token`` and every script request the
+  ``X-CSRF-Token`` header, an HMAC of the session token (before login: of a signed random
+  cookie), so another site can neither read nor forge it. A state-changing request to a guarded
+  route without the right token gets 403 and changes nothing.
+- :func:`require_experimenter` is the guard. Unauthenticated requests get 401 (JSON) or, for a
+  browser asking for a page, a redirect to ``/login``. ``tests/web/test_route_guard.py`` walks the
+  route table: a route is either on the short list of participant routes or depends on it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass, field
+from datetime import timedelta
+from typing import Annotated
+from urllib.parse import quote
+
+from fastapi import Depends, FastAPI, Request
+from fastapi.responses import JSONResponse, RedirectResponse, Response
+from itsdangerous import BadSignature, Signer
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import HTTPConnection
+
+from app.console import accounts
+from app.console.accounts import LoginSession
+from app.console.ratelimit import FailureLimiter
+from app.web.config import Settings
+
+SESSION_COOKIE = "sartrust_session"
+PRE_COOKIE = "sartrust_pre"  # anonymous CSRF seed of the login and setup forms
+CSRF_FIELD = "csrf_token"
+CSRF_HEADER = "x-csrf-token"
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+class LoginRequired(Exception):
+    """No valid login session: 401, or a redirect to the login page for a browser's page."""
+
+
+class CsrfRejected(Exception):
+    """A state-changing request without the right CSRF token: 403, nothing done."""
+
+
+@dataclass
+class Auth:
+    """The guard's state on ``app.state.auth``: keys, limits, the one-time setup token."""
+
+    secret: bytes
+    idle: timedelta
+    lifetime: timedelta
+    limiter_accounts: FailureLimiter
+    limiter_clients: FailureLimiter
+    setup_token: str | None = None
+    generated_secret: bool = False
+    _signer: Signer = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._signer = Signer(self.secret, salt="sartrust.session")
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> Auth:
+        settings.check_secret()
+        key = settings.secret_key.get_secret_value() if settings.secret_key else ""
+        generated = not key
+        if generated:  # development: logins last as long as the process
+            key = secrets.token_urlsafe(48)
+        per_minute = settings.login_failures_per_minute
+        return cls(
+            secret=key.encode(),
+            idle=timedelta(minutes=settings.console_idle_minutes),
+            lifetime=timedelta(hours=settings.console_session_hours),
+            limiter_accounts=FailureLimiter(per_minute, 60.0),
+            limiter_clients=FailureLimiter(per_minute, 60.0),
+            generated_secret=generated,
+        )
+
+    # -- cookie values -----------------------------------------------------------------------
+    def sign(self, value: str) -> str:
+        return self._signer.sign(value).decode()
+
+    def unsign(self, cookie: str | None) -> str | None:
+        if not cookie or len(cookie) > 512:
+            return None
+        try:
+            return self._signer.unsign(cookie).decode()
+        except BadSignature:
+            return None
+
+    def csrf_for(self, seed: str) -> str:
+        return hmac.new(self.secret, b"csrf:" + seed.encode(), hashlib.sha256).hexdigest()
+
+    def csrf_ok(self, seed: str | None, token: str | None) -> bool:
+        return bool(seed and token) and hmac.compare_digest(self.csrf_for(seed), token)
+
+    # -- setup link ----------------------------------------------------------------------------
+    def new_setup_token(self) -> str:
+        self.setup_token = secrets.token_urlsafe(24)
+        return self.setup_token
+
+    def setup_ok(self, token: str | None) -> bool:
+        return (
+            self.setup_token is not None
+            and token is not None
+            and hmac.compare_digest(self.setup_token, token)
+        )
+
+
+def get_auth(conn: HTTPConnection) -> Auth:
+    return conn.app.state.auth
+
+
+def client_address(conn: HTTPConnection) -> str:
+    return conn.client.host if conn.client is not None else "unknown"
+
+
+def set_login_cookie(request: Request, response: Response, auth: Auth, token: str) -> None:
+    response.set_cookie(
+        SESSION_COOKIE,
+        auth.sign(token),
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+        path="/",
+    )
+
+
+def clear_login_cookie(response: Response) -> None:
+    response.delete_cookie(SESSION_COOKIE, path="/", httponly=True, samesite="lax")
+
+
+def new_pre_seed() -> str:
+    return secrets.token_urlsafe(16)
+
+
+def set_pre_cookie(request: Request, response: Response, auth: Auth, seed: str) -> None:
+    response.set_cookie(
+        PRE_COOKIE,
+        auth.sign(seed),
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+        path="/",
+    )
+
+
+async def sent_csrf(request: Request) -> str | None:
+    token = request.headers.get(CSRF_HEADER)
+    if token:
+        return token
+    content_type = request.headers.get("content-type", "")
+    if content_type.startswith(("application/x-www-form-urlencoded", "multipart/form-data")):
+        form = await request.form()  # cached: the route reads the same parsed form
+        value = form.get(CSRF_FIELD)
+        return value if isinstance(value, str) else None
+    return None
+
+
+def _find(request: Request, token: str) -> tuple[LoginSession, bool] | None:
+    auth = get_auth(request)
+    with request.app.state.live.sessions() as s:
+        return accounts.find_session(s, token, idle=auth.idle, lifetime=auth.lifetime)
+
+
+def _touch(request: Request, session_id: int) -> None:
+    with request.app.state.live.sessions.begin() as s:
+        accounts.touch_session(s, session_id)
+
+
+async def require_experimenter(request: Request) -> LoginSession:
+    """The guard of every experimenter route: a valid login, and CSRF on state changes."""
+    auth = get_auth(request)
+    token = auth.unsign(request.cookies.get(SESSION_COOKIE))
+    if token is None:
+        raise LoginRequired
+    found = await run_in_threadpool(_find, request, token)
+    if found is None:
+        raise LoginRequired
+    login, stale = found
+    if request.method not in SAFE_METHODS and not auth.csrf_ok(token, await sent_csrf(request)):
+        raise CsrfRejected
+    if stale:
+        await run_in_threadpool(_touch, request, login.session_id)
+    request.state.experimenter = login
+    request.state.csrf_token = auth.csrf_for(token)
+    return login
+
+
+ExperimenterDep = Annotated[LoginSession, Depends(require_experimenter)]
+GUARD = Depends(require_experimenter)
+
+
+def _wants_page(request: Request) -> bool:
+    return request.method == "GET" and "text/html" in request.headers.get("accept", "")
+
+
+def install(app: FastAPI, settings: Settings) -> None:
+    """The guard's state and its two exception handlers."""
+    app.state.auth = Auth.from_settings(settings)
+
+    @app.exception_handler(LoginRequired)
+    async def _login_required(request: Request, exc: LoginRequired) -> Response:
+        if _wants_page(request):
+            target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+            return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
+        return JSONResponse(
+            {"detail": "login required"},
+            status_code=401,
+            headers={"WWW-Authenticate": 'Cookie realm="sartrust console"'},
+        )
+
+    @app.exception_handler(CsrfRejected)
+    async def _csrf_rejected(request: Request, exc: CsrfRejected) -> Response:
+        return JSONResponse(
+            {"detail": "missing or wrong CSRF token: reload the page and try again"},
+            status_code=403,
+        )
+
+
+__all__ = [
+    "CSRF_FIELD",
+    "GUARD",
+    "Auth",
+    "CsrfRejected",
+    "ExperimenterDep",
+    "LoginRequired",
+    "client_address",
+    "get_auth",
+    "install",
+    "require_experimenter",
+]
