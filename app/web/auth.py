@@ -218,9 +218,18 @@ def install(app: FastAPI, settings: Settings) -> None:
 
     @app.exception_handler(CsrfRejected)
     async def _csrf_rejected(request: Request, exc: CsrfRejected) -> Response:
-        return JSONResponse(
-            {"detail": "missing or wrong CSRF token: reload the page and try again"},
-            status_code=403,
+        text = "missing or wrong CSRF token: reload the page and try again; nothing was changed"
+        if CSRF_HEADER in request.headers or "text/html" not in request.headers.get("accept", ""):
+            return JSONResponse({"detail": text}, status_code=403)
+        from app.web.errors import Action, message_page
+
+        return message_page(
+            request,
+            403,
+            "This form has expired",
+            "The form was not sent from this console's current page, so nothing was changed. "
+            "Please go back, reload the page and try again.",
+            actions=[Action("Back to the console", "/console", primary=True)],
         )
 
 

@@ -21,6 +21,7 @@ from app.web.auth import SESSION_COOKIE, require_experimenter
 #: public landing page and health check, and the login/setup forms themselves
 PUBLIC = {
     ("GET", "/"),
+    ("GET", "/favicon.ico"),
     ("GET", "/api/health"),
     ("GET", "/play"),
     ("GET", "/play/{trial_token}"),

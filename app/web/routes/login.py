@@ -18,6 +18,7 @@ from app.console import accounts
 from app.console.accounts import AccountError
 from app.web import auth as guard
 from app.web.auth import GUARD, Auth, get_auth
+from app.web.errors import Action, message_page
 from app.web.templating import templates
 
 router = APIRouter(tags=["console"], include_in_schema=False)
@@ -52,19 +53,15 @@ def _form_page(request: Request, name: str, context: dict[str, Any], status: int
 
 
 def too_many(request: Request, retry_after: int) -> Response:
-    response = templates.TemplateResponse(
+    return message_page(
         request,
-        "console/message.html",
-        {
-            "title": "Too many attempts",
-            "text": f"Too many wrong passwords for this account or from this address. Please "
-            f"wait {retry_after} seconds and try again.",
-            "link": "/login",
-        },
-        status_code=429,
+        429,
+        "Too many attempts",
+        "Too many wrong passwords for this account or from this address within a minute. "
+        "Please wait, then log in again.",
+        actions=[Action("Back to the login page", "/login", primary=True)],
+        headers={"Retry-After": str(retry_after)},
     )
-    response.headers["Retry-After"] = str(retry_after)
-    return response
 
 
 def _pre_ok(request: Request, auth: Auth, token: str) -> bool:
@@ -147,16 +144,13 @@ def _no_accounts(request: Request) -> bool:
 
 
 def _setup_closed(request: Request) -> Response:
-    return templates.TemplateResponse(
+    return message_page(
         request,
-        "console/message.html",
-        {
-            "title": "This setup link is not valid",
-            "text": "The link has been used or the server has restarted since it was printed. "
-            "Log in, or add an account with `sartrust admin add EMAIL`.",
-            "link": "/login",
-        },
-        status_code=404,
+        404,
+        "This setup link is not valid",
+        "The link has been used, or the server has restarted since it was printed. Log in, or "
+        "add an account with `sartrust admin add EMAIL`.",
+        actions=[Action("Log in", "/login", primary=True)],
     )
 
 
