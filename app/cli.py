@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
+    "export": ("app.data.export.cli", "export a study's data: tidy CSV, Data Package, codebook"),
 }
 
 

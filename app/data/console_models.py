@@ -14,7 +14,7 @@ from typing import Any
 from sqlalchemy import JSON, DateTime, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
-from app.data.models import Base, utcnow
+from app.data.base import Base, utcnow
 
 
 class Experimenter(Base):
