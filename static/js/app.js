@@ -367,10 +367,11 @@ export class PlayApp {
     btn.type = "button";
     btn.className = "btn btn-move";
     btn.dataset.target = String(target);
-    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
+    // The name is the visible text and then, for screen readers, what it does and the state.
+    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span><span class="sr-only"></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
     if (key) btn.setAttribute("aria-keyshortcuts", key);
     btn.children[1].textContent = label;
-    btn.setAttribute("aria-label", `Walk to ${placeName(target)}`);
+    btn.children[2].textContent = ` — walk to ${placeName(target)}`;
     btn.addEventListener("click", () => this.move(target));
     return btn;
   }
@@ -403,6 +404,8 @@ export class PlayApp {
       btn.setAttribute("aria-current", here ? "location" : "false");
       const b = target === SHELTER ? null : v.buildings.find((x) => x.id === target);
       btn.dataset.status = b ? buildingStatus(b) : "shelter";
+      const state = b ? `, ${STATUS_LABEL[btn.dataset.status].toLowerCase()}` : "";
+      btn.children[2].textContent = ` — walk to ${placeName(target)}${state}`;
     }
   }
 

@@ -17,10 +17,12 @@ export const COLORS = {
   ground: "#f3f5f1",
   grid: "#e2e7df",
   border: "#c9d1c6",
-  unknown: "#7b8594",
+  // the four building states stay apart (CIELAB distance >= 20) under protanopia, deuteranopia
+  // and tritanopia (tests/pages/test_palette.py); each also has its own symbol
+  unknown: "#b4bcc6",
   fire: "#e0452b",
   victims: "#f0a92c",
-  resolved: "#2f8a4c",
+  resolved: "#138a72",
   shelter: "#34506f",
   human: "#1f63e0",
   robot: "#17914a",
@@ -525,13 +527,13 @@ export class MapView {
     // the state is carried by a symbol too, not by colour alone
     if (status === "fire") this._flames(left + s / 2, top + s * 0.62, s * 0.5);
     if (status === "resolved") this._check(left + s / 2, top + s * 0.5, s * 0.28);
-    if (status === "unknown") this._glyph("?", left + s / 2, top + s * 0.52, s * 0.34, "rgba(255,255,255,0.9)");
+    if (status === "unknown") this._glyph("?", left + s / 2, top + s * 0.52, s * 0.34, COLORS.text);
     if (status === "victims") this._glyph("!", left + s * 0.78, top + s * 0.3, s * 0.3, COLORS.text);
     for (const m of item.victims) drawVictim(ctx, m.x, m.y, m.r, m.state);
     ctx.font = this._font(item.labelPx, 700);
     ctx.textAlign = "left";
     ctx.textBaseline = "top";
-    ctx.fillStyle = status === "victims" ? COLORS.text : "#fff";
+    ctx.fillStyle = status === "victims" || status === "unknown" ? COLORS.text : "#fff";
     ctx.fillText(label.text, label.box.x + 1, label.box.y + 1);
     if (item.tag) this._gasTag(gas, item.tag, left, top, s);
     if (this.selected === b.id) this._outline(left, top, s, COLORS.select, [5, 3], 2.5, 4);

@@ -64,11 +64,15 @@ def overlaps(circle: dict, box: dict, slack: float = 0.5) -> bool:
     return math.hypot(circle["x"] - nx, circle["y"] - ny) < circle["r"] - slack
 
 
-def check_layout(layout: dict) -> None:
+def check_layout(layout: dict, *, real: bool = False) -> None:
+    """No member's circle over a protected box, none over another, all on the canvas
+    (`real`: a real game's layout, not the crowded scene with its known contents)."""
     members = layout["members"]
     assert {m["name"] for m in members} == {"H", "R1", "R2"}
     protected = layout["labels"] + layout["markers"] + layout["tags"] + layout["icons"]
-    assert len(layout["markers"]) == 6 and len(layout["tags"]) == 1
+    assert layout["labels"] and len(layout["icons"]) == len(layout["labels"]) - 1  # + shelter
+    if not real:
+        assert len(layout["markers"]) == 6 and len(layout["tags"]) == 1
     for m in members:
         for item in protected:
             assert not overlaps(m, item["box"]), (m, item)
