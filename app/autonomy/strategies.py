@@ -25,14 +25,34 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 EVOLUTIONARY = "evolutionary"
 REVOLUTIONARY = "revolutionary"
 Period = Literal["evolutionary", "revolutionary"]
 
+#: the strategies a protocol condition may name
+StrategyName = Literal["baseline", "trust_preserved"]
+STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
 
-def clip(level: float, low: float = 0.1, high: float = 0.9) -> float:
+
+@dataclass(frozen=True, slots=True)
+class StrategyDefaults:
+    """The paper's values of the strategies' settings (the protocol's defaults are these)."""
+
+    autonomy_min: float = 0.1
+    autonomy_max: float = 0.9
+    pem_threshold: float = -0.01  # D_k per second
+    initial_windows: int = 3
+    extension_windows: int = 3
+
+
+DEFAULTS = StrategyDefaults()
+
+
+def clip(
+    level: float, low: float = DEFAULTS.autonomy_min, high: float = DEFAULTS.autonomy_max
+) -> float:
     """`level` clipped to [low, high]."""
     return min(max(float(level), low), high)
 
@@ -69,9 +89,9 @@ class PEMDetector:
     def __init__(
         self,
         *,
-        threshold: float = -0.01,
-        initial_windows: int = 3,
-        extension_windows: int = 3,
+        threshold: float = DEFAULTS.pem_threshold,
+        initial_windows: int = DEFAULTS.initial_windows,
+        extension_windows: int = DEFAULTS.extension_windows,
     ) -> None:
         if not threshold < 0:
             raise ValueError(f"the PEM threshold must be negative, got {threshold}")
@@ -146,11 +166,11 @@ class Strategy:
         self,
         robots: Iterable[str],
         *,
-        autonomy_min: float = 0.1,
-        autonomy_max: float = 0.9,
-        threshold: float = -0.01,
-        initial_windows: int = 3,
-        extension_windows: int = 3,
+        autonomy_min: float = DEFAULTS.autonomy_min,
+        autonomy_max: float = DEFAULTS.autonomy_max,
+        threshold: float = DEFAULTS.pem_threshold,
+        initial_windows: int = DEFAULTS.initial_windows,
+        extension_windows: int = DEFAULTS.extension_windows,
         repair: Iterable[str] = (),
     ) -> None:
         self.robots = tuple(robots)
@@ -306,12 +326,16 @@ def make_strategy(
 
 
 __all__ = [
+    "DEFAULTS",
     "EVOLUTIONARY",
     "REVOLUTIONARY",
+    "STRATEGY_NAMES",
     "BaselineSA",
     "Decision",
     "PEMDetector",
     "Strategy",
+    "StrategyDefaults",
+    "StrategyName",
     "TrustPreservedSA",
     "WindowRecord",
     "clip",

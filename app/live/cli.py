@@ -69,7 +69,9 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     if live:
         from app.live.settings import LiveSettings
 
-        changes["live"] = LiveSettings.model_validate(settings.live.model_dump() | live)
+        # only the fields actually given stay "set": a protocol fills in the others
+        given = settings.live.model_dump(exclude_unset=True) | live
+        changes["live"] = LiveSettings.model_validate(given)
     return settings.model_copy(update=changes)
 
 

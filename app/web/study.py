@@ -67,12 +67,9 @@ def apply_protocol(settings: Any) -> Any:
         protocol = load_protocol(settings.protocol)
     except ProtocolError as exc:  # the server must not start on a bad file: say where and why
         raise SystemExit(f"sartrust serve: {exc}") from None
-    defaults = LiveSettings().model_dump()
-    current = settings.live.model_dump()
     merged = protocol.live.model_dump()
-    for key, value in current.items():
-        if value != defaults.get(key):  # set by an environment variable or a CLI flag
-            merged[key] = value
+    for key in settings.live.model_fields_set:  # set by an environment variable or a CLI flag
+        merged[key] = getattr(settings.live, key)
     return settings.model_copy(update={"live": LiveSettings.model_validate(merged)})
 
 

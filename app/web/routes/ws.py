@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 
-from fastapi import APIRouter, WebSocket
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.data.models import TrialStatus
 from app.live import protocol as p
 from app.live.manager import ClosedTrial
-from app.live.room import CLOSE_TRIAL_CLOSED, CLOSE_UNKNOWN, Connection
+from app.live.room import CLOSE_SERVER_ERROR, CLOSE_TRIAL_CLOSED, CLOSE_UNKNOWN, Connection
 from app.web.deps import ManagerDep
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["live"])
 
@@ -50,8 +53,11 @@ async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerD
                     data = message.get("bytes") or b""
                     text = data.decode("utf-8", errors="replace")
                 room.handle_text(conn, text)
-    except Exception:  # the socket broke: same as a disconnect
+    except WebSocketDisconnect:  # the socket broke mid-receive: same as a disconnect
         pass
+    except Exception:  # a bug, not a disconnect: say so, and tell the client
+        log.exception("trial %s: websocket handler failed", room.trial_id)
+        conn.close(CLOSE_SERVER_ERROR)
     finally:
         room.detach(conn)
         with contextlib.suppress(Exception):
