@@ -4,7 +4,7 @@ A synthetic participant (`app.participants`) knows its own trust in each robot; 
 simulate` and `sartrust bots --db` store it here for every trial it plays, one row per robot and
 window of the trust filter's length (SPEC §3 windows `(t_{k-1}, t_k]`), so every simulated study
 can measure the filter's accuracy against it. People's trials have no rows. Migration
-`0003_latent_trust` creates the table.
+`0004_latent_trust` creates the table.
 """
 
 from __future__ import annotations

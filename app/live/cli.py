@@ -69,7 +69,9 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     if live:
         from app.live.settings import LiveSettings
 
-        changes["live"] = LiveSettings.model_validate(settings.live.model_dump() | live)
+        # only the fields actually given stay "set": a protocol fills in the others
+        given = settings.live.model_dump(exclude_unset=True) | live
+        changes["live"] = LiveSettings.model_validate(given)
     return settings.model_copy(update=changes)
 
 
@@ -96,9 +98,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     import uvicorn
 
+    from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
-    app = create_app(settings)
+    if settings.public_url is None:
+        shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+        settings = settings.model_copy(update={"public_url": f"http://{shown}:{args.port}"})
+    try:
+        app = create_app(settings)
+    except InsecureConfiguration as exc:
+        print(f"sartrust serve: {exc}", file=sys.stderr)
+        return 2
     # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
     uvicorn.run(
         app,

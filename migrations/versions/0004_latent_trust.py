@@ -1,7 +1,7 @@
 """latent trust of synthetic participants
 
-Revision ID: 0003_latent_trust
-Revises: 0002
+Revision ID: 0004_latent_trust
+Revises: 0003_experimenters
 Create Date: 2026-12-16 15:00:00
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0003_latent_trust"
-down_revision = "0002"
+revision = "0004_latent_trust"
+down_revision = "0003_experimenters"
 branch_labels = None
 depends_on = None
 
