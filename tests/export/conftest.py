@@ -54,7 +54,15 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
     server = start_server(tmp, name="exported", trials=2, limit=40.0, time_scale=40.0, extra=EXTRA)
     try:
         summaries = asyncio.run(
-            run_bots(3, server.url, seed=4, practice_trials=2, theta=MODERATE_THETA, timeout=300)
+            run_bots(
+                3,
+                server.url,
+                seed=4,
+                practice_trials=2,
+                theta=MODERATE_THETA,
+                timeout=300,
+                db=f"sqlite:///{server.db}",  # the bots' latent trust: latent_trust.csv
+            )
         )
     finally:
         stop_server(server)

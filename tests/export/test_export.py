@@ -98,6 +98,7 @@ def test_every_count_equals_the_database(study: Study):
         "inputs": "trial_inputs",
         "game_events": "game_events",
         "windows": "trust_windows",
+        "latent_trust": "latent_trust",
         "autonomy": "autonomy_changes",
         "surveys": "survey_answers",
     }
