@@ -107,8 +107,14 @@ def run(args: argparse.Namespace) -> int:
         log_level=args.log_level,
         ws="auto",
         ws_per_message_deflate=False,
+        # a websocket frame is read whole before the app sees it: keep it near the protocol's
+        # 4096-character limit instead of uvicorn's 16 MiB
+        ws_max_size=WS_MAX_BYTES,
     )
     return 0
 
 
-__all__ = ["build_parser", "run"]
+#: largest websocket message uvicorn reads (bytes): the protocol's limit in UTF-8, with room
+WS_MAX_BYTES = 4 * 4096
+
+__all__ = ["WS_MAX_BYTES", "build_parser", "run"]

@@ -387,6 +387,7 @@ class LiveManager:
             "autonomy": trial.autonomy,
             "repair": trial.repair,
         }
+        name, config = trial.controller, dict(trial.controller_config or {})
         room = TrialRoom(
             trial_id=trial.id,
             token=trial.token,
@@ -400,6 +401,7 @@ class LiveManager:
             controller=make_controller(trial.controller, trial.controller_config),
             controller_config=dict(trial.controller_config or {}),
             loop_time=self.loop_time,
+            rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
         )
         self.rooms[room.token] = room
         return room
@@ -572,12 +574,14 @@ class LiveManager:
             )
         by_tick: dict[int, list[Any]] = defaultdict(list)
         for row in rows:
-            by_tick[row.tick].append(parse_input(row.payload))
+            if not (row.reason or "").startswith(p.NOT_APPLIED):  # those changed nothing
+                by_tick[row.tick].append(parse_input(row.payload))
             if row.seq is not None:
                 room.acks[row.seq] = p.AckMessage(
                     seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
                 )
                 room.last_seq = max(room.last_seq, row.seq)
+        room.applied = sorted(by_tick.items())
         ctx, game = room.ctx, room.game
         ctx.replaying = True
         ctx._drop_controls = until_tick > 0

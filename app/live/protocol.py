@@ -24,14 +24,22 @@ well-formed version-1 message becomes a :class:`ProtocolError` carrying the erro
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+import orjson
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, TypeAdapter, ValidationError
 
 VERSION = 1
 #: Longest client message accepted, in characters (a real input is under 100).
 MAX_MESSAGE_CHARS = 4096
+#: Most ``[`` plus ``{`` characters a client message may hold (a real one has two): counted
+#: before parsing, so no message can nest deeper than this.
+MAX_CONTAINERS = 8
+#: Largest building number a participant may name; a number the map lacks is answered by the
+#: game with a rejection ("There is no building 40."), one past this bound by ``bad_input``.
+MAX_BUILDING_ID = 999
+#: Largest input seq (a signed 32-bit integer, as the database stores it).
+MAX_SEQ = 2**31 - 1
 
 # -- error codes ---------------------------------------------------------------------------
 MALFORMED = "malformed"  # not JSON, not an object, or fields of the wrong shape
@@ -45,6 +53,7 @@ OUT_OF_PLACE = "out_of_place"  # e.g. an input after the trial ended
 RATE_LIMITED = "rate_limited"  # too many inputs queued for the next tick
 UNKNOWN_TRIAL = "unknown_trial"  # the token names no trial (connection is then closed)
 TRIAL_CLOSED = "trial_closed"  # the trial is invalid/interrupted (connection is then closed)
+SERVER_ERROR = "server_error"  # the server failed on this message or could not save the trial
 ERROR_CODES: tuple[str, ...] = (
     MALFORMED,
     BAD_VERSION,
@@ -57,7 +66,11 @@ ERROR_CODES: tuple[str, ...] = (
     RATE_LIMITED,
     UNKNOWN_TRIAL,
     TRIAL_CLOSED,
+    SERVER_ERROR,
 )
+#: the start of an ack's ``reason`` for an input the server could not apply (a tick that failed
+#: with it was run again without it); such an input changed nothing and is never replayed
+NOT_APPLIED = "not applied"
 
 
 class _Message(BaseModel):
@@ -149,18 +162,92 @@ server_message_adapter: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
 
 
 # -- client -> server ----------------------------------------------------------------------
-class InputMessage(_Message):
+# Strict: JSON types are taken as they are (seq "101", true or 3.0 is not an integer).
+class _ClientModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class InputMessage(_ClientModel):
+    v: Literal[1] = 1
     type: Literal["input"] = "input"
-    seq: int = Field(ge=1, le=2**31 - 1)
+    seq: int = Field(ge=1, le=MAX_SEQ)
+    #: a participant input; checked by :func:`parse_participant_input`
     input: dict[str, Any]
 
 
-class PingMessage(_Message):
+class PingMessage(_ClientModel):
+    v: Literal[1] = 1
     type: Literal["ping"] = "ping"
 
 
 ClientMessage = InputMessage | PingMessage
 CLIENT_TYPES = {"input": InputMessage, "ping": PingMessage}
+
+BuildingId = Annotated[int, Field(ge=0, le=MAX_BUILDING_ID)]
+RobotName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_]{0,15}$")]
+
+
+class MoveInput(_ClientModel):
+    kind: Literal["move"]
+    target: BuildingId | Literal["shelter"]
+
+
+class SearchInput(_ClientModel):
+    kind: Literal["search"]
+
+
+class TreatInput(_ClientModel):
+    kind: Literal["treat"]
+
+
+class ShutGasInput(_ClientModel):
+    kind: Literal["shut_gas"]
+
+
+class ExtinguishInput(_ClientModel):
+    kind: Literal["extinguish"]
+
+
+class CarryInput(_ClientModel):
+    kind: Literal["carry"]
+
+
+class InquireInput(_ClientModel):
+    kind: Literal["inquire"]
+    robot: RobotName
+
+
+class InstructInput(_ClientModel):
+    kind: Literal["instruct"]
+    robot: RobotName
+    building: BuildingId
+
+
+INPUT_MODELS: tuple[type[_ClientModel], ...] = (
+    MoveInput,
+    SearchInput,
+    TreatInput,
+    ShutGasInput,
+    ExtinguishInput,
+    CarryInput,
+    InquireInput,
+    InstructInput,
+)
+ParticipantInput = Annotated[
+    MoveInput
+    | SearchInput
+    | TreatInput
+    | ShutGasInput
+    | ExtinguishInput
+    | CarryInput
+    | InquireInput
+    | InstructInput,
+    Field(discriminator="kind"),
+]
+participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)
+#: the kinds of :data:`ParticipantInput`, and those only the server's controller may send
+PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]
+CONTROL_KINDS = frozenset({"set_autonomy", "set_repair"})
 
 
 class ProtocolError(Exception):
@@ -176,22 +263,35 @@ class ProtocolError(Exception):
         return ErrorMessage(seq=self.seq, code=self.code, message=self.message)
 
 
+def _errors(exc: ValidationError) -> str:
+    return "; ".join(
+        f"{'.'.join(str(p) for p in err['loc']) or 'message'}: {err['msg']}"
+        for err in exc.errors(include_url=False)
+    )
+
+
 def parse_client_message(text: str | bytes) -> ClientMessage:
     """The client message ``text`` encodes; :class:`ProtocolError` for anything else.
 
-    The order of checks is part of the protocol: size, JSON object, version, type, fields.
+    The order of checks is part of the protocol: size, nesting, JSON object, version, type,
+    fields. Nothing here raises anything but :class:`ProtocolError`.
     """
     if len(text) > MAX_MESSAGE_CHARS:
         raise ProtocolError(TOO_LARGE, f"message longer than {MAX_MESSAGE_CHARS} characters")
+    opening = (b"[", b"{") if isinstance(text, bytes) else ("[", "{")
+    if text.count(opening[0]) + text.count(opening[1]) > MAX_CONTAINERS:  # type: ignore[arg-type]
+        raise ProtocolError(
+            MALFORMED, f"more than {MAX_CONTAINERS} arrays and objects in one message"
+        )
     try:
-        data = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as exc:
+        data = orjson.loads(text)  # strict JSON: no NaN, no Infinity, no lone surrogates
+    except orjson.JSONDecodeError as exc:
         raise ProtocolError(MALFORMED, f"not JSON: {exc}") from None
     if not isinstance(data, dict):
         raise ProtocolError(MALFORMED, "a message must be a JSON object")
     raw_seq = data.get("seq")
-    seq = raw_seq if isinstance(raw_seq, int) and not isinstance(raw_seq, bool) else None
-    if data.get("v") != VERSION:
+    seq = raw_seq if type(raw_seq) is int and 1 <= raw_seq <= MAX_SEQ else None
+    if type(data.get("v")) is not int or data.get("v") != VERSION:
         raise ProtocolError(
             BAD_VERSION, f"unsupported protocol version {data.get('v')!r}; use 1", seq
         )
@@ -206,11 +306,26 @@ def parse_client_message(text: str | bytes) -> ClientMessage:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        detail = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc']) or 'message'}: {err['msg']}"
-            for err in exc.errors()
-        )
-        raise ProtocolError(MALFORMED, f"bad {kind} message: {detail}", seq) from None
+        raise ProtocolError(MALFORMED, f"bad {kind} message: {_errors(exc)}", seq) from None
+
+
+def parse_participant_input(data: Any, seq: int | None = None) -> dict[str, Any]:
+    """``data`` checked as a participant input (:data:`ParticipantInput`); its dict form.
+
+    A control input is ``forbidden_input``; anything else that is not a participant input,
+    including a number out of range, is ``bad_input``.
+    """
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if isinstance(kind, str) and kind in CONTROL_KINDS:
+        raise ProtocolError(FORBIDDEN_INPUT, f"{kind!r} is not a participant input", seq)
+    try:
+        return participant_input_adapter.validate_python(data).model_dump()
+    except ValidationError as exc:
+        if not isinstance(kind, str) or kind not in PARTICIPANT_KINDS:
+            detail = f"unknown input kind {kind!r}; expected one of {sorted(PARTICIPANT_KINDS)}"
+        else:
+            detail = _errors(exc)
+        raise ProtocolError(BAD_INPUT, f"bad input: {detail}", seq) from None
 
 
 def dump(message: BaseModel) -> str:
@@ -235,14 +350,22 @@ def diff_view(old: dict[str, Any] | None, new: dict[str, Any]) -> dict[str, Any]
 
 __all__ = [
     "CLIENT_TYPES",
+    "CONTROL_KINDS",
     "ERROR_CODES",
+    "INPUT_MODELS",
+    "MAX_BUILDING_ID",
+    "MAX_CONTAINERS",
     "MAX_MESSAGE_CHARS",
+    "MAX_SEQ",
+    "NOT_APPLIED",
+    "PARTICIPANT_KINDS",
     "VERSION",
     "AckMessage",
     "ClientMessage",
     "EndedMessage",
     "ErrorMessage",
     "InputMessage",
+    "ParticipantInput",
     "PausedMessage",
     "PingMessage",
     "PongMessage",
@@ -254,5 +377,7 @@ __all__ = [
     "diff_view",
     "dump",
     "parse_client_message",
+    "parse_participant_input",
+    "participant_input_adapter",
     "server_message_adapter",
 ]

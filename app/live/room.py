@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -54,8 +55,15 @@ _OPTS = orjson.OPT_NON_STR_KEYS  # int keys become strings, as with json
 
 
 def _dumps(obj: Any) -> str:
-    """Compact JSON text (orjson: ~15x the stdlib's speed on a tick message; same values)."""
-    return orjson.dumps(obj, option=_OPTS).decode()
+    """Compact JSON text (orjson: ~15x the stdlib's speed on a tick message; same values).
+
+    What orjson cannot encode (an integer past 64 bits, logged by an earlier version that let
+    one in) falls back to the stdlib, so no stored value can stop a trial's messages.
+    """
+    try:
+        return orjson.dumps(obj, option=_OPTS).decode()
+    except TypeError:
+        return json.dumps(obj, separators=(",", ":"), default=str)
 
 
 MESSAGES = "messages"
@@ -148,6 +156,7 @@ class TrialRoom:
         controller: TrialController | None = None,
         controller_config: dict[str, Any] | None = None,
         loop_time: Callable[[], float],
+        rebuild: Callable[[], tuple[Game, TrialController]] | None = None,
     ) -> None:
         self.trial_id = trial_id
         self.token = token
@@ -159,6 +168,11 @@ class TrialRoom:
         self._submit = submit
         self._on_status = on_status
         self._loop_time = loop_time
+        #: a fresh game and controller for this trial (to run a failed tick again without its
+        #: inputs); None: a failed tick stops the trial
+        self._rebuild = rebuild
+        #: (tick, inputs) of every tick that applied inputs, to rebuild the game in memory
+        self.applied: list[tuple[int, list[Input]]] = []
         self.controller: TrialController = controller or NullController()
         self.controller_config = controller_config or {}
         self.ctx = TrialContext(self)
@@ -306,7 +320,7 @@ class TrialRoom:
         return self._paused_seconds
 
     # -- inputs ------------------------------------------------------------------------------
-    def handle_text(self, conn: Connection, text: str) -> None:
+    def handle_text(self, conn: Connection, text: str | bytes) -> None:
         """A client message: answer errors and pings at once; queue inputs for the next tick."""
         try:
             msg = p.parse_client_message(text)
@@ -316,6 +330,15 @@ class TrialRoom:
             self._enqueue_participant(conn, msg)
         except p.ProtocolError as err:
             conn.send(p.dump(err.to_message()))
+        except Exception:  # a server bug on one message: refuse it, keep the trial and socket
+            log.exception("trial %s: a client message could not be handled", self.trial_id)
+            conn.send(
+                p.dump(
+                    p.ErrorMessage(
+                        code=p.SERVER_ERROR, message="the server could not handle this message"
+                    )
+                )
+            )
 
     def _enqueue_participant(self, conn: Connection, msg: p.InputMessage) -> None:
         seq = msg.seq
@@ -331,7 +354,7 @@ class TrialRoom:
                 p.DUPLICATE_SEQ, f"seq {seq} is not above the last seq {self.last_seq}", seq
             )
         try:
-            inp = parse_input(msg.input)
+            inp = parse_input(p.parse_participant_input(msg.input, seq))
         except InputError as exc:
             raise p.ProtocolError(p.BAD_INPUT, str(exc), seq) from None
         if isinstance(inp, CONTROL_INPUTS):
@@ -355,11 +378,94 @@ class TrialRoom:
 
     # -- the tick ----------------------------------------------------------------------------
     def step(self, batch: WriteSet, tick_start: float) -> None:
-        """Apply the queued inputs, step the engine once, stage rows and post-commit sends."""
+        """Apply the queued inputs, step the engine once, stage rows and post-commit sends.
+
+        A tick that fails (the engine, the controller or the encoding raised) stages nothing:
+        the game and controller are rebuilt in memory to the previous tick and the tick runs
+        again without the participant's inputs (then without any), which are logged and acked
+        as not applied. Only a tick that fails with no input at all stops the trial.
+        """
         pending, self.pending = self.pending, []
+        saved = self._save()
+        try:
+            local = self._step(pending, [], tick_start)
+        except Exception as exc:
+            if self._rebuild is None:
+                raise
+            log.exception(
+                "trial %s: tick %s failed with %d input(s); running it again without them",
+                self.trial_id,
+                saved[0] + 1,
+                len(pending),
+            )
+            local = self._step_again(pending, saved, tick_start, exc)
+        batch.merge(local)
+
+    def _save(self) -> tuple[Any, ...]:
+        return (
+            self.game.tick,
+            self.n_commands,
+            list(self._windows),
+            self._msg_cache,
+            self._view_version,
+            self.view,
+            self._last_checkpoint,
+            self.outcome,
+            self.status,
+        )
+
+    def _step_again(
+        self, pending: list[Pending], saved: tuple[Any, ...], tick_start: float, exc: Exception
+    ) -> WriteSet:
+        controls = [q for q in pending if q.seq is None]
+        tries = [(controls, [q for q in pending if q.seq is not None]), ([], pending)]
+        for i, (keep, drop) in enumerate(tries):
+            if i and not drop:
+                break
+            self._restore(saved)
+            try:
+                return self._step(keep, drop, tick_start, reason=type(exc).__name__, full=True)
+            except Exception as again:
+                exc = again
+        raise exc
+
+    def _restore(self, saved: tuple[Any, ...]) -> None:
+        """The room as it was before the failed tick, its game and controller rebuilt."""
+        (tick, self.n_commands, windows, self._msg_cache, self._view_version, self.view,
+         self._last_checkpoint, self.outcome, self.status) = saved  # fmt: skip
+        self._windows = windows
+        self.pending = []
+        assert self._rebuild is not None
+        game, controller = self._rebuild()
+        self.game, self.controller = game, controller
+        self.ctx = ctx = TrialContext(self)
+        by_tick = dict(self.applied)
+        ctx.replaying = ctx._drop_controls = True  # their controls are logged or pending already
+        try:
+            if self.started:
+                controller.on_start(ctx)
+            while game.tick < tick:
+                controller.on_step(ctx, game.step(by_tick.get(game.tick + 1, [])))
+        finally:
+            ctx.replaying = ctx._drop_controls = False
+        self._view_version, self.view, _ = game.human_view_patch(None)
+
+    def _step(
+        self,
+        pending: list[Pending],
+        not_applied: list[Pending],
+        tick_start: float,
+        *,
+        reason: str = "",
+        full: bool = False,
+    ) -> WriteSet:
+        """One tick applying ``pending``, its rows and sends in a write set of its own."""
+        batch = WriteSet()
         result = self.game.step([q.input for q in pending])
         k, t = result.tick, result.time
         acks = self._stage_rows(batch, pending, result)
+        if not_applied:
+            acks += self._stage_not_applied(batch, not_applied, k, t, len(pending), reason)
         self.controller.on_step(self.ctx, result)
         ended = result.outcome is not None
         if ended:
@@ -379,8 +485,12 @@ class TrialRoom:
             )
         self._stage_windows(batch, k)
         self._view_version, view, patch = self.game.human_view_patch(self._view_version)
+        if full:  # the game was rebuilt: send the whole view
+            patch = dict(view)
         self.view = view
         tick_text = self._tick_text(k, t, patch)
+        if pending:
+            self.applied.append((k, [q.input for q in pending]))
         if (
             ended
             or pending
@@ -405,6 +515,39 @@ class TrialRoom:
 
         batch.on_commit.append(committed)
         batch.on_error.append(self.fail)
+        return batch
+
+    def _stage_not_applied(
+        self,
+        batch: WriteSet,
+        inputs: list[Pending],
+        k: int,
+        t: float,
+        first_position: int,
+        error: str,
+    ) -> list[p.AckMessage]:
+        reason = f"{p.NOT_APPLIED}: the server could not apply this input ({error})"
+        acks = []
+        for position, q in enumerate(inputs, start=first_position):
+            batch.insert(
+                TrialInput,
+                {
+                    "trial_id": self.trial_id,
+                    "seq": q.seq,
+                    "source": q.source,
+                    "tick": k,
+                    "time": t,
+                    "position": position,
+                    "kind": q.input.kind,
+                    "payload": q.input.to_dict(),
+                    "accepted": False,
+                    "reason": reason,
+                    "received_at": q.received_at,
+                },
+            )
+            if q.seq is not None:
+                acks.append(p.AckMessage(seq=q.seq, tick=k, accepted=False, reason=reason))
+        return acks
 
     # The patch comes from the engine (only the keys whose value changed). The message log
     # only grows (the engine appends; old entries never change), and it is by far the view's
