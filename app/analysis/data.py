@@ -1,0 +1,101 @@
+"""The tables the analysis reads: from an export folder (typed by its ``datapackage.json``) or
+straight from a database through the export's row builders (the same rows, no files).
+
+Only the small tables are read (participants, trials, surveys, windows, trust): never events.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from app.data.export.columns import TABLES
+
+NEEDED = ("participants", "trials", "surveys", "windows", "trust")
+
+
+class AnalysisInputError(Exception):
+    """The input cannot be analysed (missing file, not an export, unknown study)."""
+
+
+@dataclass
+class StudyTables:
+    tables: dict[str, list[dict[str, Any]]]
+    source: str  # what was read, for the report
+
+    def __getitem__(self, name: str) -> list[dict[str, Any]]:
+        return self.tables[name]
+
+
+def _convert(value: str, kind: str) -> Any:
+    if value == "":
+        return None
+    if kind == "integer":
+        return int(value)
+    if kind == "number":
+        return float(value)
+    if kind == "boolean":
+        return value == "true"
+    if kind == "datetime":
+        return datetime.fromisoformat(value.replace("Z", "+00:00"))
+    return value
+
+
+def from_export(folder: str | Path) -> StudyTables:
+    folder = Path(folder)
+    package_file = folder / "datapackage.json"
+    if not package_file.is_file():
+        raise AnalysisInputError(f"{folder} is not an export folder (no datapackage.json)")
+    package = json.loads(package_file.read_text(encoding="utf-8"))
+    resources = {r["name"]: r for r in package.get("resources", [])}
+    out: dict[str, list[dict[str, Any]]] = {}
+    for name in NEEDED:
+        if name not in resources:
+            raise AnalysisInputError(f"{package_file}: no resource {name!r}")
+        types = {f["name"]: f["type"] for f in resources[name]["schema"]["fields"]}
+        path = folder / resources[name]["path"]
+        if not path.is_file():
+            raise AnalysisInputError(f"{path}: missing")
+        with open(path, newline="", encoding="utf-8") as fh:
+            out[name] = [
+                {k: _convert(v, types.get(k, "string")) for k, v in row.items()}
+                for row in csv.DictReader(fh)
+            ]
+    return StudyTables(out, str(folder))
+
+
+def from_database(
+    url: str, *, study: str | None = None, protocols: Mapping[str, Any] | None = None
+) -> StudyTables:
+    from app.data.db import make_engine
+    from app.data.export import rows
+    from app.data.export.run import BUILDERS, snapshot, study_infos
+
+    by_name = {t.name: t for t in TABLES}
+    engine = make_engine(url)
+    try:
+        with snapshot(engine) as s:
+            names = [n for n, _ in rows.studies_in(s)]
+            if study is not None and study not in names:
+                raise AnalysisInputError(
+                    f"no study {study!r} in the database (studies: {', '.join(names) or 'none'})"
+                )
+            scope = rows.load_scope(s, study=study, studies=study_infos(protocols))
+            out = {
+                name: [
+                    dict(zip(by_name[name].header, r, strict=True))
+                    for r in BUILDERS[name](s, scope)
+                ]
+                for name in NEEDED
+            }
+    finally:
+        engine.dispose()
+    return StudyTables(out, url if study is None else f"{url} (study {study})")
+
+
+__all__ = ["NEEDED", "AnalysisInputError", "StudyTables", "from_database", "from_export"]

@@ -1,0 +1,144 @@
+"""``report.html`` (one self-contained file, plots embedded as PNG), ``results.json`` and
+``results.csv`` (one row per descriptive and per test)."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from jinja2 import Environment, select_autoescape
+
+from app.analysis import plots
+from app.analysis.data import StudyTables
+from app.analysis.study import StudyResults
+
+RESULT_COLUMNS = (
+    "kind",
+    "measure",
+    "test",
+    "condition",
+    "condition_a",
+    "condition_b",
+    "n",
+    "mean",
+    "sd",
+    "mean_a",
+    "mean_b",
+    "statistic",
+    "df",
+    "p",
+    "effect",
+    "ci_low",
+    "ci_high",
+    "note",
+    "participants_left_out",
+)
+
+TEMPLATE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>SARTrust analysis</title>
+<style>
+body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:.9em}
+td,th{border:1px solid #ccc;padding:.25em .6em;text-align:right}
+th{background:#f3f3f3}td.l,th.l{text-align:left}
+.note{background:#fff6dd;border-left:4px solid #e0b000;padding:.4em .8em;margin:.3em 0}
+img{max-width:100%;display:block;margin:.5em 0 1.5em}
+</style></head><body>
+<h1>SARTrust analysis</h1>
+<p>Data: <code>{{ r.source }}</code>. Conditions:
+{% for c in r.conditions %}<b>{{ c }}</b>{% if r.labels.get(c) %} ({{ r.labels[c] }}){% endif %}{% if not loop.last %}, {% endif %}{% endfor %}.
+{{ r.analysed|length }} participant(s) analysed (completed, not excluded, not withdrawn).</p>
+{% if r.notes %}<h2>Notes</h2>{% for n in r.notes %}<div class="note">{{ n }}</div>{% endfor %}{% endif %}
+<h2>Participants left out</h2>
+{% if r.left_out %}<table><tr><th class="l">participant</th><th class="l">status</th><th class="l">why</th></tr>
+{% for x in r.left_out %}<tr><td class="l"><code>{{ x.participant }}</code></td><td class="l">{{ x.status }}</td><td class="l">{{ x.reason }}</td></tr>{% endfor %}</table>
+{% else %}<p>None.</p>{% endif %}
+<h2>Per condition</h2>
+<table><tr><th class="l">measure</th>{% for c in r.conditions %}<th>{{ c }}: mean (SD), n</th>{% endfor %}</tr>
+{% for m in measures %}<tr><td class="l">{{ m }}</td>{% for c in r.conditions %}{% set d = desc[(m, c)] %}<td>{{ fmt(d.mean) }} ({{ fmt(d.sd) }}), {{ d.n }}</td>{% endfor %}</tr>{% endfor %}
+</table>
+<h2>Tests</h2>
+<table><tr><th class="l">measure</th><th class="l">test</th><th class="l">conditions</th><th>N</th><th>statistic</th><th>df</th><th>p</th><th>d<sub>z</sub> [95% CI]</th><th class="l">note</th></tr>
+{% for t in r.tests %}<tr><td class="l">{{ t.measure }}</td><td class="l">{{ t.test }}</td><td class="l">{{ t.condition_a }} vs {{ t.condition_b }}</td><td>{{ t.n }}</td><td>{{ fmt(t.statistic) }}</td><td>{{ fmt(t.df, 0) }}</td><td>{{ fmt(t.p, 4) }} {{ stars(t.p) }}</td><td>{% if t.effect is not none %}{{ fmt(t.effect) }} [{{ fmt(t.ci_low) }}, {{ fmt(t.ci_high) }}]{% endif %}</td><td class="l">{{ t.note }}</td></tr>{% endfor %}
+</table>
+<h2>Preference</h2>
+<p>{% for c, k in r.preference_counts.items() %}{{ c }}: {{ k }}{% if not loop.last %}, {% endif %}{% endfor %}.
+{% if r.preference.p is not none %}{{ r.preference.test }} test: p = {{ fmt(r.preference.p, 4) }}{% else %}{{ r.preference.note }}{% endif %}</p>
+<h2>Plots</h2>
+{% for title, png in images %}<h3>{{ title }}</h3><img alt="{{ title }}" src="data:image/png;base64,{{ png }}">{% endfor %}
+</body></html>
+"""
+
+
+def fmt(x: float | None, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return f"{x:.{digits}f}"
+
+
+def write_results(results: StudyResults, out: Path) -> None:
+    (out / "results.json").write_text(
+        json.dumps(results.to_dict(), indent=1, sort_keys=True) + "\n", encoding="utf-8"
+    )
+    with open(out / "results.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, RESULT_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for d in results.descriptives:
+            w.writerow(
+                {
+                    "kind": "descriptive",
+                    "measure": d.measure,
+                    "condition": d.condition,
+                    "n": d.n,
+                    "mean": _num(d.mean),
+                    "sd": _num(d.sd),
+                    "participants_left_out": "|".join(d.missing),
+                }
+            )
+        for t in [*results.tests, results.preference]:
+            row = {k: _num(v) if isinstance(v, float) else v for k, v in t.to_dict().items()}
+            row["participants_left_out"] = "|".join(t.dropped)
+            row.pop("dropped", None)
+            w.writerow({"kind": "test", **row})
+
+
+def _num(x: float | None) -> str:
+    return "" if x is None else repr(float(x))
+
+
+def write_report(data: StudyTables, results: StudyResults, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    write_results(results, out)
+    figures: list[tuple[str, bytes | None]] = [
+        ("Objective measures", plots.objective_bars(results)),
+        ("Questionnaire items", plots.subjective_bars(results)),
+        ("Trust trajectories", plots.trust_trajectories(data, results.analysed)),
+        ("Autonomy over time", plots.autonomy_over_time(data, results)),
+    ]
+    images = [(t, base64.b64encode(p).decode("ascii")) for t, p in figures if p is not None]
+    desc = {(d.measure, d.condition): d for d in results.descriptives}
+    env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
+    from app.analysis.stats import stars
+
+    html = env.from_string(TEMPLATE).render(
+        r=results,
+        measures=list(results.measures.values),
+        desc=desc,
+        images=images,
+        fmt=fmt,
+        stars=stars,
+    )
+    path = out / "report.html"
+    path.write_text(html, encoding="utf-8")
+    return path
+
+
+def render(results: StudyResults) -> dict[str, Any]:
+    return results.to_dict()
+
+
+__all__ = ["RESULT_COLUMNS", "write_report", "write_results"]
