@@ -35,7 +35,7 @@ MAX_TRAJECTORIES = 24
 
 def _png(fig: Any) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
 
@@ -75,10 +75,11 @@ def _bars(ax: Any, results: StudyResults, measure: str, kind: str, title: str) -
 
 
 def objective_bars(results: StudyResults) -> bytes:
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.6), layout="constrained")
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.6))
     for ax, measure in zip(axes, stats.OBJECTIVE, strict=True):
         _bars(ax, results, measure, "paired t", stats.MEASURE_TITLES[measure])
     fig.suptitle("Objective measures: mean ± SD over participants (paired t-test)", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.16, top=0.82, wspace=0.3)
     return _png(fig)
 
 
@@ -88,14 +89,15 @@ def subjective_bars(results: StudyResults) -> bytes | None:
         return None
     cols = min(5, len(items))
     rows = math.ceil(len(items) / cols)
-    fig, axes = plt.subplots(
-        rows, cols, figsize=(2.4 * cols, 3.0 * rows), squeeze=False, layout="constrained"
-    )
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 3.0 * rows), squeeze=False)
     for ax, item in zip(axes.flat, items, strict=False):
         _bars(ax, results, item, "wilcoxon", item)
     for ax in list(axes.flat)[len(items) :]:
         ax.axis("off")
     fig.suptitle("Questionnaire items: mean ± SD (Wilcoxon signed-rank test)", fontsize=10)
+    fig.subplots_adjust(
+        left=0.06, right=0.98, bottom=0.1, top=1 - 0.8 / (3.0 * rows), hspace=0.6, wspace=0.4
+    )
     return _png(fig)
 
 
@@ -121,9 +123,7 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> bytes 
         return None
     cols = min(3, len(shown))
     rows = math.ceil(len(shown) / cols)
-    fig, axes = plt.subplots(
-        rows, cols, figsize=(4.2 * cols, 2.8 * rows + 0.6), squeeze=False, layout="constrained"
-    )
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.8 * rows + 0.6), squeeze=False)
     for ax, code in zip(axes.flat, shown, strict=False):
         offset = 0.0
         last_condition = None
@@ -170,7 +170,7 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> bytes 
             [], [], marker="o", linestyle="", color="grey", markeredgecolor="black", label="probe"
         )
     )
-    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8)
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8)
     fig.suptitle(
         "Trust over the main phase (posterior mean per window; game time, games in play order)",
         fontsize=10,
@@ -191,7 +191,7 @@ def autonomy_over_time(data: StudyTables, results: StudyResults) -> bytes | None
         series.setdefault((c, w["robot"]), {}).setdefault(int(k), []).append(float(w["autonomy"]))
     if not series:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
     for ax, robot in zip(axes, ("R1", "R2"), strict=True):
         for i, c in enumerate(results.conditions):
             by_k = series.get((c, robot))
@@ -210,8 +210,12 @@ def autonomy_over_time(data: StudyTables, results: StudyResults) -> bytes | None
         ax.set_title(f"{robot}: autonomy decided after each window", fontsize=9)
         ax.set_xlabel("window of the condition", fontsize=8)
         ax.set_ylim(0, 1)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "no windows", ha="center", transform=ax.transAxes, fontsize=8)
     fig.suptitle("Autonomy over time per condition (mean ± SD over participants)", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.15, top=0.82, wspace=0.1)
     return _png(fig)
 
 

@@ -228,3 +228,22 @@ def test_an_unknown_study_is_refused_and_nothing_is_written(study: Study, tmp_pa
     done = sartrust("export", "--db", f"sqlite:///{tmp_path}/missing.sqlite", "--out", str(out))
     assert done.returncode == 2 and "no database file" in done.stderr
     assert not out.exists()
+
+
+def test_analyze_reads_the_export_and_the_database_alike(study: Study, tmp_path: Path):
+    a, b = tmp_path / "from-export", tmp_path / "from-db"
+    done = sartrust("analyze", str(study.out), "--out", str(a))
+    assert done.returncode == 0, done.stderr
+    done = sartrust(
+        "analyze", "--db", study.db_url, "--study", "exported", "--out", str(b),
+        "--protocol", str(study.server.protocol),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    ra, rb = (json.loads((d / "results.json").read_text()) for d in (a, b))
+    ra.pop("source"), rb.pop("source")
+    assert ra == rb
+    assert ra["participants"]["analysed"] == sorted(s["code"] for s in study.summaries)
+    html = (a / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4 and "<script" not in html
+    done = sartrust("analyze", str(tmp_path), "--out", str(tmp_path / "x"))
+    assert done.returncode == 2 and "not an export folder" in done.stderr
