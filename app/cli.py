@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
-    "export": ("app.data.export.cli", "export a study's data: tidy CSV, Data Package, codebook"),
+    "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),
     "analyze": ("app.analysis.cli", "the paper's analysis of a study: HTML report, JSON, CSV"),
 }
 

@@ -1,6 +1,14 @@
-"""``sartrust analyze``: SPEC §5's analysis of an export folder or a database.
+"""``sartrust export`` and ``sartrust analyze`` (heavy imports happen inside ``run``).
 
-Exit codes: 0 written; 2 bad input (not an export folder, unknown study, no database file).
+- ``export``: a study's data as tidy CSV files with ``datapackage.json`` and ``codebook.md``
+  (or, with ``--format json``, one JSON document per participant);
+- ``analyze``: SPEC §5's analysis of an export folder or a database: ``report.html``,
+  ``results.json``, ``results.csv``.
+
+Both know a study's protocol (for the conditions' neutral labels and the answer scales) from
+``--protocol FILE``; the default protocol is always known. Exit codes: 0 written; 2 bad input
+(unknown study, no database file, not an export folder, unreadable protocol), one line on
+stderr and nothing written.
 """
 
 from __future__ import annotations
@@ -8,26 +16,116 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="sartrust analyze",
-        description="The paper's analysis (SPEC §5): report.html with plots, results.json, "
-        "results.csv.",
-    )
-    p.add_argument("export", nargs="?", metavar="EXPORT_DIR", help="a `sartrust export` folder")
-    p.add_argument("--db", metavar="URL", help="read the database instead of an export folder")
-    p.add_argument("--study", metavar="ID", help="the study (with --db); default: all")
+    if command == "export":
+        p = argparse.ArgumentParser(
+            prog="sartrust export",
+            description="Export a study's data: tidy CSV files, datapackage.json and "
+            "codebook.md (or, with --format json, one JSON document per participant).",
+        )
+        p.add_argument("--db", metavar="URL", help="database URL (default: the server's setting)")
+        p.add_argument("--study", metavar="ID", help="the study (protocol name); default: all")
+        p.add_argument("--out", metavar="DIR", required=True, help="folder to write (created)")
+        p.add_argument("--zip", action="store_true", help="also write DIR.zip")
+        p.add_argument("--format", choices=("csv", "json"), default="csv")
+        p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    elif command == "analyze":
+        p = argparse.ArgumentParser(
+            prog="sartrust analyze",
+            description="The paper's analysis (SPEC §5): report.html with plots, results.json, "
+            "results.csv.",
+        )
+        p.add_argument("export", nargs="?", metavar="EXPORT_DIR", help="a `sartrust export` folder")
+        p.add_argument("--db", metavar="URL", help="read the database instead of an export folder")
+        p.add_argument("--study", metavar="ID", help="the study (with --db); default: all")
+        p.add_argument("--out", metavar="DIR", required=True, help="folder to write (created)")
+    else:
+        raise ValueError(f"app.analysis.cli serves export and analyze, not {command!r}")
     p.add_argument(
         "--protocol", metavar="FILE", action="append", default=[],
-        help="the study's protocol (with --db), for the conditions' labels",
+        help="the study's protocol file, for the conditions' neutral labels and the answer "
+        "scales (repeatable; the default protocol is always known)",
     )  # fmt: skip
-    p.add_argument("--out", metavar="DIR", required=True, help="folder to write (created)")
     return p
 
 
+class BadInput(Exception):
+    pass
+
+
+def _protocols(paths: list[str]) -> dict[str, Any]:
+    from app.study.protocol import ProtocolError, default_protocol, load_protocol
+
+    default = default_protocol()
+    out: dict[str, Any] = {default.name: default}
+    for path in paths:
+        try:
+            protocol = load_protocol(path)
+        except (ProtocolError, OSError) as exc:
+            raise BadInput(str(exc)) from None
+        out[protocol.name] = protocol
+    return out
+
+
+def _database(url: str | None) -> str:
+    from pathlib import Path
+
+    if url is None:
+        from app.web.config import Settings
+
+        url = Settings().database_url
+    if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).exists():
+        raise BadInput(f"no database file {url.removeprefix('sqlite:///')}")
+    return url
+
+
 def run(args: argparse.Namespace) -> int:
+    try:
+        return _export(args) if args.command == "export" else _analyze(args)
+    except BadInput as exc:
+        print(f"sartrust {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _export(args: argparse.Namespace) -> int:
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from app.data.db import make_engine
+    from app.data.export.run import ExportError, export
+    from app.data.export.writers import Progress
+
+    protocols = _protocols(args.protocol)
+    engine = make_engine(_database(args.db))
+    try:
+        result = export(
+            engine,
+            args.out,
+            study=args.study,
+            fmt=args.format,
+            make_zip=args.zip,
+            protocols=protocols,
+            progress=Progress(quiet=args.quiet),
+        )
+    except ExportError as exc:
+        raise BadInput(str(exc)) from None
+    except SQLAlchemyError as exc:
+        raise BadInput(f"cannot read the database: {exc.__class__.__name__}: {exc}") from None
+    finally:
+        engine.dispose()
+    summary = {
+        "out": str(result.out),
+        "participants": result.participants,
+        "rows": result.rows,
+        "zip": str(result.zip_path) if result.zip_path else None,
+    }
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+def _analyze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from app.analysis.data import AnalysisInputError, from_database, from_export
@@ -35,52 +133,25 @@ def run(args: argparse.Namespace) -> int:
     from app.analysis.study import analyse
 
     if (args.export is None) == (args.db is None):
-        print("sartrust analyze: give an EXPORT_DIR or --db URL (one of them)", file=sys.stderr)
-        return 2
+        raise BadInput("give an EXPORT_DIR or --db URL (one of them)")
     try:
         if args.export is not None:
             if args.study:
-                print(
-                    "sartrust analyze: --study goes with --db (an export is one selection already)",
-                    file=sys.stderr,
-                )
-                return 2
+                raise BadInput("--study goes with --db (an export folder is one selection already)")
             data = from_export(args.export)
         else:
-            if (
-                args.db.startswith("sqlite:///")
-                and not Path(args.db.removeprefix("sqlite:///")).exists()
-            ):
-                print(
-                    f"sartrust analyze: no database file {args.db.removeprefix('sqlite:///')}",
-                    file=sys.stderr,
-                )
-                return 2
-            from app.study.protocol import ProtocolError, load_protocol
-
-            protocols = {}
-            for path in args.protocol:
-                try:
-                    protocol = load_protocol(path)
-                except (ProtocolError, OSError) as exc:
-                    print(f"sartrust analyze: {exc}", file=sys.stderr)
-                    return 2
-                protocols[protocol.name] = protocol
-            data = from_database(args.db, study=args.study, protocols=protocols)
+            data = from_database(
+                _database(args.db), study=args.study, protocols=_protocols(args.protocol)
+            )
     except AnalysisInputError as exc:
-        print(f"sartrust analyze: {exc}", file=sys.stderr)
-        return 2
+        raise BadInput(str(exc)) from None
     results = analyse(data)
     report = write_report(data, results, Path(args.out))
-    print(
-        json.dumps(
-            {
-                "report": str(report),
-                "participants": len(results.analysed),
-                "left_out": len(results.left_out),
-                "notes": results.notes,
-            },
-            indent=1,
-        )
-    )
+    summary = {
+        "report": str(report),
+        "participants": len(results.analysed),
+        "left_out": len(results.left_out),
+        "notes": results.notes,
+    }
+    print(json.dumps(summary, indent=1))
     return 0

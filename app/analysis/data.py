@@ -95,7 +95,10 @@ def from_database(
             }
     finally:
         engine.dispose()
-    return StudyTables(out, url if study is None else f"{url} (study {study})")
+    from sqlalchemy.engine import make_url
+
+    shown = make_url(url).render_as_string(hide_password=True)
+    return StudyTables(out, shown if study is None else f"{shown} (study {study})")
 
 
 __all__ = ["NEEDED", "AnalysisInputError", "StudyTables", "from_database", "from_export"]

@@ -5,5 +5,5 @@
 - ``rows``: pure row builders, each yielding the sorted rows of one file from a SQLAlchemy
   session, so the same rows feed CSV, the JSON bundle and the console;
 - ``writers``: CSV and JSON writers with fixed number formatting (byte-identical exports);
-- ``cli``: ``sartrust export``.
+- ``app.analysis.cli`` serves the ``sartrust export`` command.
 """

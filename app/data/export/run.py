@@ -69,15 +69,8 @@ def snapshot(engine: Engine) -> Iterator[Session]:
 
 
 def study_infos(protocols: Mapping[str, Any] | None = None) -> dict[str, StudyInfo]:
-    """Labels and scales per study name, from protocols (the default protocol's always)."""
-    from app.study.protocol import default_protocol
-
-    out: dict[str, StudyInfo] = {}
-    default = default_protocol()
-    out[default.name] = StudyInfo.from_protocol(default)
-    for name, protocol in (protocols or {}).items():
-        out[name] = StudyInfo.from_protocol(protocol)
-    return out
+    """Labels and scales per study name, from protocols (``{name: Protocol}``)."""
+    return {name: StudyInfo.from_protocol(p) for name, p in (protocols or {}).items()}
 
 
 @dataclass
