@@ -25,12 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.trust.events import HUMAN, MODELLED_TYPES, ROBOTS, RelationalEvent
-from app.trust.statistics import (
-    N_STATISTICS,
-    STATISTIC_NAMES,
-    TRUST_COLUMN,
-    StatisticsTracker,
-)
+from app.trust.model import DEFAULT_MODEL, ModelSpec
+from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
 
 @dataclass(frozen=True)
@@ -158,17 +154,21 @@ def build_design(
     robots: Sequence[str] | None = None,
     human: str = HUMAN,
     memory: float = 30.0,
+    model: ModelSpec = DEFAULT_MODEL,
 ) -> Design:
     """The design of `trials`, with ``trust[trial][robot]`` as ``G(robot)`` in each trial.
 
     `robots` defaults to every non-human actor in the trials. The statistics come from
-    ``StatisticsTracker.path`` per trial (memory window `memory`). Raises ValueError when a
-    trial or robot has no trust.
+    ``StatisticsTracker.path`` per trial (memory window `memory`); `model` chooses the
+    columns (app.trust.model: the paper's six, or type-specific trust and extra statistics).
+    Raises ValueError when a trial or robot has no trust.
     """
     robots = tuple(robots) if robots is not None else robots_of(trials, human)
     if not robots:
         raise ValueError("no robots: the events name no actor other than the human")
     n_dyads = 2 * len(robots)
+    n_columns = len(model.names)
+    n_endo = len(model.endogenous)
     blocks_x, blocks_e, blocks_y, blocks_t = [], [], [], []
     n_events = 0
     trust_used: dict[str, dict[str, float]] = {}
@@ -178,7 +178,7 @@ def build_design(
         except KeyError as exc:
             raise ValueError(f"no reported trust for trial {trial.trial}, robot {exc}") from None
         trust_used[trial.trial] = g
-        tracker = StatisticsTracker(robots, human=human, memory=memory)
+        tracker = StatisticsTracker(robots, human=human, memory=memory, extra=model.statistics)
         n_int = len(trial.events) + 1
         endo = tracker.path(trial.events)  # statistics in force on each interval
         times = np.fromiter((e.time for e in trial.events), dtype=float, count=n_int - 1)
@@ -189,10 +189,15 @@ def build_design(
             if d >= 0:
                 y[n, d] = 1.0
                 n_events += 1
-        x = np.empty((n_int, n_dyads, N_STATISTICS))
-        x[:, :, :TRUST_COLUMN] = endo
-        x[:, :, TRUST_COLUMN] = [g[r] for r in robots for _ in MODELLED_TYPES]
-        x = x.reshape(-1, N_STATISTICS)
+        x = np.empty((n_int, n_dyads, n_columns))
+        x[:, :, :n_endo] = endo
+        if model.typed:  # trust_inquire on the inquire dyads, trust_instruct on the instruct ones
+            g_rows = np.array([g[r] for r in robots for _ in MODELLED_TYPES])
+            x[:, :, n_endo] = np.where(np.arange(n_dyads) % 2 == 0, g_rows, 0.0)
+            x[:, :, n_endo + 1] = np.where(np.arange(n_dyads) % 2 == 1, g_rows, 0.0)
+        else:
+            x[:, :, n_endo] = [g[r] for r in robots for _ in MODELLED_TYPES]
+        x = x.reshape(-1, n_columns)
         e = np.repeat(durations, n_dyads)
         yy = y.reshape(-1)
         keep = (e > 0) | (yy > 0)
@@ -201,7 +206,7 @@ def build_design(
         blocks_y.append(yy[keep])
         blocks_t.append(np.full(int(keep.sum()), code, dtype=np.int64))
     if not blocks_x:
-        blocks_x, blocks_e, blocks_y = [np.empty((0, N_STATISTICS))], [np.empty(0)], [np.empty(0)]
+        blocks_x, blocks_e, blocks_y = [np.empty((0, n_columns))], [np.empty(0)], [np.empty(0)]
         blocks_t = [np.empty(0, dtype=np.int64)]
     return Design(
         X=np.concatenate(blocks_x),
@@ -212,6 +217,7 @@ def build_design(
         robots=robots,
         trust=trust_used,
         n_events=n_events,
+        names=model.names,
     )
 
 

@@ -33,14 +33,21 @@ from app.trust.design import TrialLog, modelled_dyad
 from app.trust.errors import NumericalError
 from app.trust.events import HUMAN, RelationalEvent
 from app.trust.fit import theta_vector
+from app.trust.model import DEFAULT_MODEL, ModelSpec
 from app.trust.risk import GRID, RiskMeasure, parse_risk, trust_level
-from app.trust.statistics import TRUST_COLUMN, StatisticsTracker
+from app.trust.statistics import StatisticsTracker
 
 #: Standard deviation of the G0-centred prior.
 PRIOR_SD = 0.15
 PRIORS = ("uniform", "reported")
 #: A final boundary closer than this fraction of T to the trial end is merged into the end.
 BOUNDARY_SLACK = 1e-9
+#: Drift models of the predict step: the paper's mixing with the uniform law, or a mixture of a
+#: slow Gaussian drift (sd DRIFT_SD per window) and a sudden change (eps, to the uniform law).
+DRIFT_MODELS = ("uniform", "mixture")
+DRIFT_SD = 0.05
+#: sd of the noise of a trust-probe answer, read as an observation of trust (observe_probe).
+PROBE_SD = 0.15
 
 
 def prior_distribution(
@@ -116,12 +123,24 @@ class TrustFilter:
         risk: str | RiskMeasure = "mean",
         carry_over: bool = False,
         prior_sd: float = PRIOR_SD,
+        model: ModelSpec = DEFAULT_MODEL,
+        drift_model: str = "uniform",
+        drift_sd: float = DRIFT_SD,
+        probe_sd: float = PROBE_SD,
     ) -> None:
         if not 0.0 <= drift <= 1.0:
             raise ValueError(f"drift must be in [0, 1], got {drift}")
         if prior not in PRIORS:
             raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
-        self.theta = theta_vector(theta)
+        if drift_model not in DRIFT_MODELS:
+            raise ValueError(f"drift model must be one of {DRIFT_MODELS}, got {drift_model!r}")
+        if not drift_sd > 0 or not probe_sd > 0:
+            raise ValueError("drift_sd and probe_sd must be positive")
+        self.model = model
+        self.theta = theta_vector(theta) if model.is_default else model.theta_vector(theta)
+        self.drift_model = drift_model
+        self.drift_sd = float(drift_sd)
+        self.probe_sd = float(probe_sd)
         self.robots = tuple(robots)
         self.human = human
         self.memory = float(memory)
@@ -132,10 +151,21 @@ class TrustFilter:
         self.prior_sd = prior_sd
         self.grid = GRID
         n = len(self.robots)
-        self._theta_endo = self.theta[:TRUST_COLUMN].copy()
-        self._tg = self.theta[TRUST_COLUMN] * self.grid  # theta_trust * g
-        self._etg = np.exp(self._tg)
-        self._basis = np.vstack([np.ones_like(self._tg), self._tg, -self._etg])
+        n_endo = len(model.endogenous)
+        self._theta_endo = self.theta[:n_endo].copy()
+        self._typed = model.typed
+        if self._typed:  # log f = H + g (N_i th_i + N_s th_s) - L_i e^(th_i g) - L_s e^(th_s g)
+            tg_i = self.theta[n_endo] * self.grid
+            tg_s = self.theta[n_endo + 1] * self.grid
+            self._basis = np.vstack([np.ones_like(tg_i), tg_i, tg_s, -np.exp(tg_i), -np.exp(tg_s)])
+        else:
+            self._tg = self.theta[n_endo] * self.grid  # theta_trust * g
+            self._etg = np.exp(self._tg)
+            self._basis = np.vstack([np.ones_like(self._tg), self._tg, -self._etg])
+        if drift_model == "mixture":  # slow drift: a Gaussian step of sd drift_sd, mass kept
+            diff = self.grid[:, None] - self.grid[None, :]
+            kernel = np.exp(-(diff**2) / (2.0 * self.drift_sd**2))
+            self._kernel = kernel / kernel.sum(axis=0, keepdims=True)  # column j: from g_j
         self._log_keep = math.log1p(-self.drift) if self.drift < 1 else -math.inf
         self._log_mix = math.log(self.drift / len(self.grid)) if self.drift > 0 else -math.inf
         self._log_pi: np.ndarray | None = None  # (n_robots, 11)
@@ -186,7 +216,9 @@ class TrustFilter:
                 g = None if self.prior == "uniform" else float(g0[r])  # type: ignore[index]
                 rows.append(prior_distribution(g, self.grid, self.prior_sd))
             self._log_pi = np.log(np.array(rows))
-        self._tracker = StatisticsTracker(self.robots, human=self.human, memory=self.memory)
+        self._tracker = StatisticsTracker(
+            self.robots, human=self.human, memory=self.memory, extra=self.model.statistics
+        )
         self.trial = trial
         self._n_window = 0
         self._window_start = self._last = float(start)
@@ -200,6 +232,9 @@ class TrustFilter:
         self._count = [0] * n
         self._eta_sum = [0.0] * n
         self._cum = [0.0] * n
+        if self._typed:  # per dyad (robot-major, inquire then instruct)
+            self._count_k = [0] * (2 * n)
+            self._cum_k = [0.0] * (2 * n)
 
     def _refresh(self) -> None:
         assert self._tracker is not None
@@ -207,7 +242,10 @@ class TrustFilter:
         self._eta = eta
         exp = math.exp
         try:
-            self._haz = [exp(eta[2 * r]) + exp(eta[2 * r + 1]) for r in range(len(self.robots))]
+            if self._typed:
+                self._haz = [exp(x) for x in eta]
+            else:
+                self._haz = [exp(eta[2 * r]) + exp(eta[2 * r + 1]) for r in range(len(self.robots))]
         except OverflowError:
             raise NumericalError(
                 "the hazard overflows (exp of the linear predictor): theta is too large for these data"
@@ -216,7 +254,7 @@ class TrustFilter:
     def _advance(self, t: float) -> None:
         dt = t - self._last
         if dt > 0:
-            cum, haz = self._cum, self._haz
+            cum, haz = (self._cum_k, self._haz) if self._typed else (self._cum, self._haz)
             for r in range(len(cum)):
                 cum[r] += dt * haz[r]
             self._last = t
@@ -240,6 +278,8 @@ class TrustFilter:
             r = d // 2
             self._count[r] += 1
             self._eta_sum[r] += self._eta[d]
+            if self._typed:
+                self._count_k[d] += 1
         self._tracker.add(event)
         self._refresh()
 
@@ -253,10 +293,17 @@ class TrustFilter:
                 f"and the last event {self._last}"
             )
         self._advance(time)
-        # log f = eta_sum + count * theta_t g - cum * exp(theta_t g): one (n, 3) @ (3, 11)
-        acc = np.array([self._eta_sum, self._count, self._cum]).T
+        if self._typed:
+            ck, lk = self._count_k, self._cum_k
+            acc = np.array([self._eta_sum, ck[0::2], ck[1::2], lk[0::2], lk[1::2]]).T
+        else:
+            # log f = eta_sum + count * theta_t g - cum * exp(theta_t g): one (n, 3) @ (3, 11)
+            acc = np.array([self._eta_sum, self._count, self._cum]).T
         log_f = acc @ self._basis
         log_prior = self._log_pi
+        if self.drift_model == "mixture":
+            with np.errstate(divide="ignore"):
+                log_prior = np.log(np.exp(log_prior) @ self._kernel.T)
         if self.drift > 0:
             log_prior = np.logaddexp(self._log_keep + log_prior, self._log_mix)
         log_post = log_prior + log_f
@@ -282,6 +329,29 @@ class TrustFilter:
         out = self.end_window(time) if time > self._window_start else []
         self._open = False
         return out
+
+    def observe_probe(self, reported: Mapping[str, float]) -> dict[str, np.ndarray]:
+        """Take the trust probe answered after the trial as an observation of each robot's trust.
+
+        ``reported[robot]`` (0-10 answer / 10) is read as ``y = g + noise``, noise normal with
+        sd `probe_sd`: ``pi(g) ∝ pi(g) · exp(−(y − g)² / (2 probe_sd²))``. Call it between
+        ``end_trial`` and the next ``start_trial``; with carry-over the next trial starts from
+        the re-anchored posterior. Robots not in `reported` are left as they are. Returns the
+        new posteriors.
+        """
+        if self._open or self._log_pi is None:
+            raise RuntimeError("observe_probe() between trials: after end_trial()")
+        for r, robot in enumerate(self.robots):
+            if robot not in reported:
+                continue
+            y = float(reported[robot])
+            if not 0.0 <= y <= 1.0:
+                raise ValueError(f"probe answer for {robot} must be in [0, 1], got {y}")
+            row = self._log_pi[r] - (y - self.grid) ** 2 / (2.0 * self.probe_sd**2)
+            with np.errstate(invalid="ignore"):
+                row = row - row.max()
+            self._log_pi[r] = row - math.log(float(np.exp(row).sum()))
+        return {robot: self.posterior(robot) for robot in self.robots}
 
     # -- views ------------------------------------------------------------------------------
     def _results(
@@ -342,11 +412,13 @@ def run_filter(
     robots: Sequence[str] | None = None,
     window: float = 10.0,
     g0: Mapping[str, Mapping[str, float]] | None = None,
+    probes: Mapping[str, Mapping[str, float]] | None = None,
     **kwargs: object,
 ) -> Iterator[WindowResult]:
     """Run a TrustFilter over whole trials (in the given order); yield every window's results.
 
-    ``g0[trial][robot]`` is the reported trust for the "reported" prior. `robots` is the risk
+    ``g0[trial][robot]`` is the reported trust for the "reported" prior; ``probes[trial][robot]``
+    the trust probe answered after a trial, taken as an observation (``observe_probe``). `robots` is the risk
     set; by default the robots of `g0` and of the events, or with no `g0` the SPEC team when
     the events name only its robots (``app.trust.design.risk_set``), so that a robot without
     events keeps its likelihood. Other keyword arguments go to TrustFilter (human, memory,
@@ -371,6 +443,8 @@ def run_filter(
                 i += 1
             yield from filt.end_window(t_k)
         filt.end_trial(trial.end)
+        if probes is not None and trial.trial in probes:
+            filt.observe_probe(probes[trial.trial])
 
 
 __all__ = [

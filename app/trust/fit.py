@@ -29,7 +29,7 @@ from app.trust.errors import (
     SeparationError,
     SingularHessianError,
 )
-from app.trust.statistics import STATISTIC_NAMES, TRUST_COLUMN
+from app.trust.statistics import STATISTIC_NAMES
 
 #: Newton stops when the largest absolute step is below this.
 STEP_TOL = 1e-10
@@ -250,6 +250,15 @@ def theta_vector(theta: Mapping[str, float] | Sequence[float] | np.ndarray) -> n
     return vec
 
 
+def _vector_for(names: Sequence[str]) -> Callable[..., np.ndarray]:
+    """theta_vector for the paper's names, the extension's ModelSpec.theta_vector otherwise."""
+    if tuple(names) == STATISTIC_NAMES:
+        return theta_vector
+    from app.trust.model import spec_of_names
+
+    return spec_of_names(names).theta_vector
+
+
 def check_identifiable(design: Design, *, penalised: bool = False) -> None:
     """Raise EmptyRiskSetError, NotIdentifiableError or SeparationError before fitting.
 
@@ -283,7 +292,7 @@ def check_identifiable(design: Design, *, penalised: bool = False) -> None:
                 statistic=name,
             )
     for c, name in enumerate(design.names):
-        if c != TRUST_COLUMN and not np.any(design.X[:, c] != 0):
+        if not name.startswith("trust") and not np.any(design.X[:, c] != 0):
             raise NotIdentifiableError(
                 f"{name} not identifiable: it is zero throughout these data", statistic=name
             )
@@ -326,7 +335,8 @@ def fit_brem(
     check_identifiable(design, penalised=penalised)
     if tau is not None and not (math.isfinite(tau) and tau >= 0):
         raise ValueError(f"tau must be finite and >= 0, got {tau}")
-    mu = theta_vector(theta_pop) if theta_pop is not None else np.zeros(p)
+    vector = _vector_for(design.names)
+    mu = vector(theta_pop) if theta_pop is not None else np.zeros(p)
     prec = float(tau) if penalised else 0.0
 
     ev = _Evaluator(design)
@@ -340,7 +350,7 @@ def fit_brem(
     def hess(th: np.ndarray) -> np.ndarray:
         return ev.hessian(th) - prec * np.eye(p)
 
-    x0 = theta_vector(start) if start is not None else (mu.copy() if penalised else _start(design))
+    x0 = vector(start) if start is not None else (mu.copy() if penalised else _start(design))
     res = newton(
         f, grad, hess, x0, step_tol=step_tol, decrement_tol=decrement_tol, max_iter=max_iter
     )

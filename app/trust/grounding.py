@@ -18,6 +18,7 @@ from app.trust.design import TrialLog, build_design, risk_set
 from app.trust.errors import TrustModelError
 from app.trust.events import HUMAN
 from app.trust.fit import FitResult, fit_brem, theta_vector
+from app.trust.model import DEFAULT_MODEL, ModelSpec
 from app.trust.statistics import STATISTIC_NAMES
 
 Trust = Mapping[str, float] | Mapping[str, Mapping[str, float]]
@@ -39,6 +40,7 @@ def fit_trials(
     memory: float = 30.0,
     theta_pop: Mapping[str, float] | Sequence[float] | None = None,
     tau: float | None = None,
+    model: ModelSpec = DEFAULT_MODEL,
     **kwargs: object,
 ) -> FitResult:
     """Fit theta to whole trials; `trust` is ``{robot: G}`` or ``{trial: {robot: G}}`` in [0, 1].
@@ -48,7 +50,7 @@ def fit_trials(
     per_trial = _per_trial(trials, trust)
     if robots is None:  # the robots given trust join those of the events (SPEC §2 risk set)
         robots = risk_set(trials, human, {r for g in per_trial.values() for r in g})
-    design = build_design(trials, per_trial, robots=robots, human=human, memory=memory)
+    design = build_design(trials, per_trial, robots=robots, human=human, memory=memory, model=model)
     return fit_brem(design, theta_pop=theta_pop, tau=tau, **kwargs)  # type: ignore[arg-type]
 
 
@@ -71,13 +73,24 @@ def ground(
     human: str = HUMAN,
     memory: float = 30.0,
     tau: float | None = None,
+    model: ModelSpec = DEFAULT_MODEL,
 ) -> Grounding:
     """Fit theta* on practice trials, or fall back to `theta_pop` with the reason.
 
     With `tau` the fit is the MAP under the Gaussian prior centred on `theta_pop`. Never
     raises a TrustModelError: every failure becomes ``source="theta_pop"`` and its message.
     """
-    pop = dict(zip(STATISTIC_NAMES, map(float, theta_vector(theta_pop)), strict=True))
+    if model.is_default:
+        pop = dict(zip(STATISTIC_NAMES, map(float, theta_vector(theta_pop)), strict=True))
+    else:  # the paper's theta_pop serves an extension: 0 for its extra statistics
+        given = (
+            dict(theta_pop)
+            if isinstance(theta_pop, Mapping)
+            else dict(zip(STATISTIC_NAMES, theta_pop, strict=True))
+        )
+        for name in model.statistics:
+            given.setdefault(name, 0.0)
+        pop = dict(zip(model.names, map(float, model.theta_vector(given)), strict=True))
     try:
         result = fit_trials(
             trials,
@@ -87,6 +100,7 @@ def ground(
             memory=memory,
             theta_pop=pop if tau else None,
             tau=tau,
+            model=model,
         )
     except (TrustModelError, ValueError) as exc:
         return Grounding(pop, "theta_pop", f"{type(exc).__name__}: {exc}", None)

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from app.trust.events import HUMAN, INQUIRE, INSTRUCT, MODELLED_TYPES, RelationalEvent
+from app.trust.events import HUMAN, INQUIRE, INSTRUCT, MODELLED_TYPES, REFUSE, RelationalEvent
 
 STATISTIC_NAMES: tuple[str, ...] = (
     "baseline_inquire",
@@ -27,6 +27,10 @@ STATISTIC_NAMES: tuple[str, ...] = (
 )
 N_STATISTICS = len(STATISTIC_NAMES)
 TRUST_COLUMN = STATISTIC_NAMES.index("trust")
+#: Statistics beyond the paper's, each optional (``StatisticsTracker(extra=...)``), in this order:
+#: ``recency`` = 1 / (1 + t_n − tau_j), tau_j the time of the human's last inquiry to robot j
+#: (0 before the first); ``refusal`` = mu((j, i, refuse)), the robot's recent refusals.
+EXTRA_STATISTICS: tuple[str, ...] = ("recency", "refusal")
 
 Dyad = tuple[str, str, str]
 
@@ -44,9 +48,20 @@ class StatisticsTracker:
     count wherever a pattern matches them.
     """
 
-    def __init__(self, robots: Sequence[str], human: str = HUMAN, memory: float = 30.0) -> None:
+    def __init__(
+        self,
+        robots: Sequence[str],
+        human: str = HUMAN,
+        memory: float = 30.0,
+        extra: Sequence[str] = (),
+    ) -> None:
         if not memory > 0:
             raise ValueError(f"memory window must be positive, got {memory}")
+        unknown = [x for x in extra if x not in EXTRA_STATISTICS]
+        if unknown:
+            raise ValueError(f"unknown statistic(s) {unknown}; known: {list(EXTRA_STATISTICS)}")
+        # canonical order, so that names and columns agree whatever order was asked
+        self.extra: tuple[str, ...] = tuple(x for x in EXTRA_STATISTICS if x in extra)
         self.robots: tuple[str, ...] = tuple(robots)
         self.human = human
         self.memory = float(memory)
@@ -54,10 +69,14 @@ class StatisticsTracker:
         n_robots = len(self.robots)
         self._robot_index = {robot: r for r, robot in enumerate(self.robots)}
         # counters: inertia per dyad (2 per robot), reciprocity per robot, command (one)
-        self._n_counters = 3 * n_robots + 1
+        # (with "refusal": one more per robot, the robot's refusals)
+        self._refusal = "refusal" in self.extra
+        self._n_counters = 3 * n_robots + 1 + (n_robots if self._refusal else 0)
         self._window: deque[tuple[float, tuple[int, ...], float]] = deque()
         self._sums = [0.0] * self._n_counters
-        self._endogenous = np.zeros((len(self.dyads), N_STATISTICS - 1))
+        self._last_inquiry: list[float | None] = [None] * n_robots
+        self.n_endogenous = N_STATISTICS - 1 + len(self.extra)
+        self._endogenous = np.zeros((len(self.dyads), self.n_endogenous))
         self._endogenous[0::2, 0] = 1.0  # baseline_inquire
         self._endogenous[1::2, 1] = 1.0  # baseline_instruct
         self.last_time = -math.inf
@@ -77,6 +96,8 @@ class StatisticsTracker:
             r = self._robot_index.get(event.sender)
             if r is not None:
                 hits.append(2 * n_robots + r)
+                if self._refusal and event.type == REFUSE:
+                    hits.append(3 * n_robots + 1 + r)
         return tuple(hits)
 
     def add(self, event: RelationalEvent) -> None:
@@ -85,6 +106,10 @@ class StatisticsTracker:
             raise ValueError(f"events must come in time order: {event.time} after {self.last_time}")
         self.last_time = event.time
         self.n_events += 1
+        if event.sender == self.human and event.type == INQUIRE:
+            r = self._robot_index.get(event.receiver)
+            if r is not None:
+                self._last_inquiry[r] = event.time
         counters = self._counters_of(event)
         if counters:
             self._window.append((event.time, counters, event.weight))
@@ -112,6 +137,20 @@ class StatisticsTracker:
                 endo[row, 2] = sums[row]
                 endo[row, 3] = reciprocity
                 endo[row, 4] = command
+        if self.extra:
+            for r in range(n_robots):
+                for c, value in enumerate(self._extra_values(r), start=N_STATISTICS - 1):
+                    endo[2 * r, c] = endo[2 * r + 1, c] = value
+
+    def _extra_values(self, r: int) -> list[float]:
+        out = []
+        for name in self.extra:
+            if name == "recency":
+                tau = self._last_inquiry[r]
+                out.append(0.0 if tau is None else 1.0 / (1.0 + self.last_time - tau))
+            else:  # refusal
+                out.append(self._sums[3 * len(self.robots) + 1 + r])
+        return out
 
     def path(self, events: Sequence[RelationalEvent]) -> np.ndarray:
         """Statistics without trust along a whole trial, at once: shape (len(events) + 1, n_dyads, 5).
@@ -135,7 +174,7 @@ class StatisticsTracker:
         np.cumsum(weights, axis=0, out=cum[1:])
         first = np.searchsorted(times, times - self.memory, side="right")
         sums = cum[1:] - cum[first]
-        out = np.zeros((n + 1, len(self.dyads), N_STATISTICS - 1))
+        out = np.zeros((n + 1, len(self.dyads), self.n_endogenous))
         out[:, 0::2, 0] = 1.0
         out[:, 1::2, 1] = 1.0
         for r in range(n_robots):
@@ -144,6 +183,23 @@ class StatisticsTracker:
                 out[1:, row, 2] = sums[:, row]
                 out[1:, row, 3] = sums[:, 2 * n_robots + r]
                 out[1:, row, 4] = sums[:, 3 * n_robots]
+        for c, name in enumerate(self.extra, start=N_STATISTICS - 1):
+            for r, robot in enumerate(self.robots):
+                if name == "recency":
+                    asked = np.array(
+                        [
+                            e.sender == self.human and e.receiver == robot and e.type == INQUIRE
+                            for e in events
+                        ],
+                        dtype=bool,
+                    )
+                    last = np.where(asked, times, -np.inf)
+                    last = np.maximum.accumulate(last) if n else last
+                    value = np.where(np.isfinite(last), 1.0 / (1.0 + times - last), 0.0)
+                else:
+                    value = sums[:, 3 * n_robots + 1 + r]
+                out[1:, 2 * r, c] = value
+                out[1:, 2 * r + 1, c] = value
         return out
 
     # -- views -----------------------------------------------------------------------------
@@ -153,10 +209,10 @@ class StatisticsTracker:
 
     def statistics(self, trust: Mapping[str, float]) -> np.ndarray:
         """All six statistics per dyad, shape (n_dyads, 6), with `trust[robot]` as `G(robot)`."""
-        out = np.empty((len(self.dyads), N_STATISTICS))
-        out[:, :TRUST_COLUMN] = self._endogenous
+        out = np.empty((len(self.dyads), self.n_endogenous + 1))
+        out[:, : self.n_endogenous] = self._endogenous
         for row, (_, robot, _) in enumerate(self.dyads):
-            out[row, TRUST_COLUMN] = trust[robot]
+            out[row, -1] = trust[robot]
         return out
 
     def linear_predictors(self, theta_endogenous: Sequence[float]) -> list[float]:
@@ -164,13 +220,16 @@ class StatisticsTracker:
 
         `theta_endogenous` holds the first five coefficients (STATISTIC_NAMES without trust).
         """
-        b_inq, b_ins, t_inertia, t_recip, t_command = theta_endogenous
+        b_inq, b_ins, t_inertia, t_recip, t_command = theta_endogenous[:5]
         n_robots = len(self.robots)
         sums = self._sums
         command = t_command * sums[3 * n_robots]
         out: list[float] = []
         for r in range(n_robots):
             shared = t_recip * sums[2 * n_robots + r] + command
+            if self.extra:
+                for coef, value in zip(theta_endogenous[5:], self._extra_values(r), strict=True):
+                    shared += coef * value
             out.append(b_inq + t_inertia * sums[2 * r] + shared)
             out.append(b_ins + t_inertia * sums[2 * r + 1] + shared)
         return out
@@ -181,6 +240,7 @@ class StatisticsTracker:
 
 
 __all__ = [
+    "EXTRA_STATISTICS",
     "INQUIRE",
     "INSTRUCT",
     "N_STATISTICS",

@@ -1,0 +1,149 @@
+"""The standing validity table of the trust filter: writes docs/validity.md and its plot.
+
+For each generator (the BREM itself, the experience-driven participant, the threshold shape) at
+about 6, 12, 25 and 50 commands per trial, the filter in each configuration and the three
+baselines on the same synthetic trials (see app.trust.validation). Progress goes to stderr.
+
+Run:  .venv/bin/python bench/validity.py                 # the table of docs/validity.md
+      .venv/bin/python bench/validity.py --quick --out /tmp/v   # a small run (the tests use it)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.trust.generators import GENERATORS  # noqa: E402
+from app.trust.validation import (  # noqa: E402
+    CellSpec,
+    Row,
+    markdown_table,
+    run_cell,
+    standard_configs,
+)
+
+RATES = (6, 12, 25, 50)
+BEGIN = "<!-- validity-table:begin -->"
+END = "<!-- validity-table:end -->"
+
+
+def plot(rows: list[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    generators = sorted({r.generator for r in rows}, key=GENERATORS.index)
+    methods = list(dict.fromkeys(r.method for r in rows))
+    fig, axes = plt.subplots(2, len(generators), figsize=(4.2 * len(generators), 7), squeeze=False)
+    for col, gen in enumerate(generators):
+        for method in methods:
+            mine = sorted(
+                (r for r in rows if r.generator == gen and r.method == method),
+                key=lambda r: r.commands,
+            )
+            if not mine:
+                continue
+            style = "-o" if not method.startswith(("constant", "count", "beta")) else "--s"
+            xs = [r.commands for r in mine]
+            axes[0][col].plot(xs, [r.rmse for r in mine], style, label=method, ms=4)
+            axes[1][col].plot(
+                xs,
+                [r.delay if not math.isnan(r.delay) else float("nan") for r in mine],
+                style,
+                ms=4,
+            )
+        axes[0][col].set_title(gen)
+        axes[0][col].set_xscale("log")
+        axes[1][col].set_xscale("log")
+        axes[0][col].set_ylabel("RMSE of the trust level")
+        axes[1][col].set_ylabel("median detection delay, s")
+        axes[1][col].set_xlabel("commands per trial (median)")
+        axes[0][col].grid(alpha=0.3)
+        axes[1][col].grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_docs(doc: Path, table: str, meta: str) -> None:
+    text = doc.read_text(encoding="utf-8")
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{doc}: the markers {BEGIN} / {END} are missing")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    doc.write_text(f"{head}{BEGIN}\n{meta}\n\n{table}\n{END}{tail}", encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="a small run: 2 rates, 6 participants")
+    parser.add_argument("--participants", type=int, default=96)
+    parser.add_argument("--trials", type=int, default=4, help="trials per participant (4)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rates", default=",".join(map(str, RATES)))
+    parser.add_argument("--generators", default=",".join(GENERATORS))
+    parser.add_argument(
+        "--out", metavar="DIR", help="write table.md, rows.json, validity.png here instead of docs/"
+    )
+    args = parser.parse_args(argv)
+    rates = [float(x) for x in args.rates.split(",")]
+    generators = args.generators.split(",")
+    participants, pilot = args.participants, 40
+    if args.quick:
+        rates, participants, pilot = rates[:1] + rates[2:3], 6, 10
+    configs = standard_configs()
+    cells = [(g, c) for g in generators for c in rates]
+    rows: list[Row] = []
+    started = time.perf_counter()
+    for i, (gen, rate) in enumerate(cells, start=1):
+        spec = CellSpec(
+            gen, rate, participants=participants, trials=args.trials, pilot=pilot, seed=args.seed
+        )
+        rows += run_cell(
+            spec,
+            configs,
+            log=lambda s, i=i: print(f"[{i}/{len(cells)}] {s}", file=sys.stderr, flush=True),
+        )
+    elapsed = time.perf_counter() - started
+    table = markdown_table(rows)
+    print(table)
+    load = os.getloadavg()
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    meta = (
+        f"`{' '.join(['.venv/bin/python', 'bench/validity.py', *(argv or sys.argv[1:])])}` — "
+        f"{participants} participants × {args.trials} trials of 150 s per cell (half with a drop), "
+        f"a pilot of {pilot} practice trials per cell, seed {args.seed}; commit {commit or '?'}, "
+        f"{platform.python_version()}, {elapsed:.0f} s on 2 shared cores "
+        f"(load average {load[0]:.1f}; others were running)."
+    )
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(meta + "\n\n" + table + "\n", encoding="utf-8")
+        (out / "rows.json").write_text(
+            json.dumps([r.as_dict() for r in rows], indent=1), encoding="utf-8"
+        )
+        plot(rows, out / "validity.png")
+    else:
+        plot(rows, ROOT / "docs" / "validity.png")
+        write_docs(ROOT / "docs" / "validity.md", table, meta)
+    print(f"done in {elapsed:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
