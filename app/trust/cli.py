@@ -1,4 +1,4 @@
-"""``sartrust fit`` and ``sartrust infer`` (heavy imports happen inside ``run``).
+"""``sartrust fit``, ``sartrust infer`` and ``sartrust validate`` (heavy imports inside ``run``).
 
 Exit codes: 0 success; 2 bad input (usage, unreadable or invalid file: one line on stderr naming
 the file, line and problem); 3 the model cannot be fitted as asked (trust not identifiable, a
@@ -46,6 +46,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         )
         p.add_argument("--theta-pop", metavar="THETA.json", help="prior centre (default 0)")
         p.add_argument("--max-iter", type=int, default=100, help="Newton iterations (100)")
+        _model_options(p)
         return p
     if command == "infer":
         p = argparse.ArgumentParser(
@@ -79,9 +80,46 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             help="the robots to infer (default: those of --trust and the events, else R1,R2 "
             "when the events name only those)",
         )
+        p.add_argument(
+            "--drift-model",
+            choices=("uniform", "mixture"),
+            default="uniform",
+            help="uniform (the paper) | mixture: slow Gaussian drift plus sudden change",
+        )
+        p.add_argument(
+            "--drift-sd", metavar="SD", type=float, default=0.05, help="slow drift sd (0.05)"
+        )
+        p.add_argument(
+            "--probes",
+            metavar="PROBES.csv",
+            help="trial,receiver,trust: the probe answered after each trial, as an observation",
+        )
+        p.add_argument(
+            "--probe-sd", metavar="SD", type=float, default=0.15, help="probe noise sd (0.15)"
+        )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
         return p
-    raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
+    if command == "validate":
+        from app.trust.validate_cli import build_validate_parser
+
+        return build_validate_parser()
+    raise ValueError(f"app.trust.cli serves fit, infer and validate, not {command!r}")
+
+
+def _model_options(p: argparse.ArgumentParser) -> None:
+    """The model extensions of app.trust.model (the default is the paper's li-zhang-2024)."""
+    p.add_argument(
+        "--effects",
+        choices=("shared", "type_specific"),
+        default="shared",
+        help="shared: one trust coefficient (the paper) | type_specific: trust_inquire, trust_instruct",
+    )
+    p.add_argument(
+        "--statistics",
+        metavar="LIST",
+        default="",
+        help="extra statistics, comma-separated: recency, refusal (none)",
+    )
 
 
 def _fail(command: str, message: str, code: int) -> int:
@@ -96,6 +134,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         if command == "fit":
             return _run_fit(args)
+        if command == "validate":
+            from app.trust.validate_cli import run_validate
+
+            return run_validate(args)
         return _run_infer(args)
     except errors.DataError as exc:
         return _fail(command, str(exc), EXIT_DATA)
@@ -142,6 +184,7 @@ def _run_fit(args: argparse.Namespace) -> int:
     from app.trust.errors import ConvergenceWarning, DataError
     from app.trust.fit import fit_brem
     from app.trust.io import read_theta
+    from app.trust.model import ModelSpec
 
     if not args.memory > 0:
         raise ValueError(f"--memory must be positive, got {args.memory}")
@@ -149,7 +192,10 @@ def _run_fit(args: argparse.Namespace) -> int:
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
     trust, robots = _trust(args, trials, robots)
-    design = build_design(trials, trust, robots=robots, human=args.human, memory=args.memory)
+    model = ModelSpec.parse(args.effects, args.statistics)
+    design = build_design(
+        trials, trust, robots=robots, human=args.human, memory=args.memory, model=model
+    )
     theta_pop = read_theta(args.theta_pop) if args.theta_pop else None
     if theta_pop is not None and args.ridge is None:
         raise ValueError("--theta-pop needs --ridge TAU")
@@ -172,8 +218,10 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 def _run_infer(args: argparse.Namespace) -> int:
     from app.trust.design import check_robots, risk_set
+    from app.trust.errors import DataError
     from app.trust.filter import run_filter
     from app.trust.io import read_theta, read_trust, trust_table
+    from app.trust.model import spec_of_theta
     from app.trust.risk import parse_risk
 
     risk = parse_risk(args.risk)
@@ -196,9 +244,17 @@ def _run_infer(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise ValueError(f"--robots: {exc}") from None
     g0 = None
+    ids = [t.trial for t in trials]
     if args.prior == "reported":
-        ids = [t.trial for t in trials]
         g0 = trust_table(overall, per_trial, ids, robots, trust_file=args.trust)
+    probes = None
+    if args.probes:
+        p_overall, p_trial = read_trust(args.probes)
+        if p_overall:
+            raise DataError("probes need a trial column: trial,receiver,trust", args.probes)
+        probes = {
+            t: {r: g for r, g in p_trial[t].items() if r in robots} for t in ids if t in p_trial
+        }
     results = list(  # all windows first: a failure leaves no partial output file
         run_filter(
             trials,
@@ -212,6 +268,11 @@ def _run_infer(args: argparse.Namespace) -> int:
             prior=args.prior,
             risk=risk,
             carry_over=args.carry_over,
+            model=spec_of_theta(theta),
+            drift_model=args.drift_model,
+            drift_sd=args.drift_sd,
+            probes=probes,
+            probe_sd=args.probe_sd,
         )
     )
     if args.out:

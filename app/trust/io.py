@@ -21,7 +21,6 @@ from pathlib import Path
 from app.trust.design import TrialLog
 from app.trust.errors import DataError
 from app.trust.events import EVENT_TYPES, HUMAN, MODELLED_TYPES, RelationalEvent
-from app.trust.statistics import STATISTIC_NAMES
 
 
 def _rows(path: str | Path, required: Sequence[str], optional: Sequence[str] = ()):
@@ -173,17 +172,20 @@ def read_theta(path: str | Path) -> dict[str, float]:
         data = data["theta"]
     if not isinstance(data, dict):
         raise DataError("expected a JSON object of statistic: value", name)
-    missing = [n for n in STATISTIC_NAMES if n not in data]
-    unknown = [k for k in data if k not in STATISTIC_NAMES]
+    from app.trust.model import spec_of_theta
+
+    names = spec_of_theta(data).names  # the paper's six, or an extension's (app.trust.model)
+    missing = [n for n in names if n not in data]
+    unknown = [k for k in data if k not in names]
     if missing or unknown:
         raise DataError(
-            f"theta needs exactly {', '.join(STATISTIC_NAMES)}"
+            f"theta needs exactly {', '.join(names)}"
             + (f"; missing {', '.join(missing)}" if missing else "")
             + (f"; unknown {', '.join(unknown)}" if unknown else ""),
             name,
         )
     out = {}
-    for k in STATISTIC_NAMES:
+    for k in names:
         v = data[k]
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             raise DataError(f"theta {k} = {v!r} is not a finite number", name)

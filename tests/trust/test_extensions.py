@@ -204,7 +204,7 @@ def brute_force_filter(
 def slow_drift(sd):
     def predict(pi):
         out = []
-        for i, gi in enumerate(GRID):
+        for gi in GRID:
             total = 0.0
             for j, gj in enumerate(GRID):
                 column = sum(math.exp(-((gk - gj) ** 2) / (2 * sd * sd)) for gk in GRID)

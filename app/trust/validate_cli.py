@@ -1,0 +1,177 @@
+"""``sartrust validate``: the validity table (app.trust.validation) for your own filter settings.
+
+Runs your configuration of the filter, the paper's default (for comparison) and the three
+baselines on synthetic participants of one or more generators at the command rates you give,
+and prints a markdown table (or JSON). Progress goes to stderr, one line per cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def build_validate_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sartrust validate",
+        description="Measure the trust filter with your settings against known synthetic trust.",
+    )
+    p.add_argument(
+        "--generators",
+        default="brem,experience,threshold",
+        help="comma-separated: brem, experience, threshold (all)",
+    )
+    p.add_argument(
+        "--commands", default="25", metavar="LIST", help="commands per trial, e.g. 6,12,25 (25)"
+    )
+    p.add_argument("--participants", type=int, default=24, help="per cell, half with a drop (24)")
+    p.add_argument("--trials", type=int, default=4, help="trials per participant (4)")
+    p.add_argument("--pilot", type=int, default=40, help="practice trials that ground theta (40)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--protocol",
+        metavar="FILE|NAME",
+        help="take the filter settings from a protocol's trust block (options below override)",
+    )
+    p.add_argument("--window", type=float, help="T, s (10)")
+    p.add_argument("--memory", type=float, help="W, s (30)")
+    p.add_argument("--drift", type=float, help="eps (0.02)")
+    p.add_argument("--prior", choices=("uniform", "reported"), help="(reported)")
+    p.add_argument("--prior-sd", type=float, help="(0.15)")
+    p.add_argument(
+        "--carry-over", choices=("yes", "no"), help="carry the posterior between trials (yes)"
+    )
+    p.add_argument("--effects", choices=("shared", "type_specific"), help="(shared)")
+    p.add_argument("--statistics", metavar="LIST", help="extra statistics: recency, refusal")
+    p.add_argument("--drift-model", choices=("uniform", "mixture"), help="(uniform)")
+    p.add_argument("--drift-sd", type=float, help="slow drift sd of the mixture (0.05)")
+    p.add_argument(
+        "--probe", choices=("yes", "no"), help="the per-trial probe as an observation (no)"
+    )
+    p.add_argument("--probe-sd", type=float, help="(0.15)")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON")
+    return p
+
+
+def _config(args: argparse.Namespace):
+    from app.trust.model import ModelSpec
+    from app.trust.validation import FilterConfig
+
+    base: dict[str, object] = {}
+    if args.protocol:
+        from app.study.protocol import load_protocol
+
+        ts = load_protocol(args.protocol).trust
+        base = {
+            "window": ts.window,
+            "memory": ts.memory,
+            "drift": ts.drift,
+            "prior": ts.prior,
+            "prior_sd": ts.prior_sd,
+            "carry_over": ts.carry_over,
+        }
+        for name in ("drift_model", "drift_sd", "probe_sd"):
+            if hasattr(ts, name):
+                base[name] = getattr(ts, name)
+        if hasattr(ts, "probe_observation"):
+            base["probe"] = ts.probe_observation
+        if hasattr(ts, "effects"):
+            base["model"] = ModelSpec.parse(ts.effects, list(ts.statistics))
+    given = {
+        "window": args.window,
+        "memory": args.memory,
+        "drift": args.drift,
+        "prior": args.prior,
+        "prior_sd": args.prior_sd,
+        "drift_model": args.drift_model,
+        "drift_sd": args.drift_sd,
+        "probe_sd": args.probe_sd,
+    }
+    base.update({k: v for k, v in given.items() if v is not None})
+    if args.carry_over is not None:
+        base["carry_over"] = args.carry_over == "yes"
+    if args.probe is not None:
+        base["probe"] = args.probe == "yes"
+    if args.effects is not None or args.statistics is not None:
+        old = base.get("model")
+        effects = args.effects or (old.effects if old is not None else "shared")  # type: ignore[attr-defined]
+        stats = (
+            args.statistics
+            if args.statistics is not None
+            else (
+                old.statistics if old is not None else ()  # type: ignore[attr-defined]
+            )
+        )
+        base["model"] = ModelSpec.parse(effects, stats)
+    for key in ("window", "memory", "prior_sd", "drift_sd", "probe_sd"):
+        if key in base and not float(base[key]) > 0:  # type: ignore[arg-type]
+            raise ValueError(f"--{key.replace('_', '-')} must be positive, got {base[key]}")
+    if "drift" in base and not 0.0 <= float(base["drift"]) <= 1.0:  # type: ignore[arg-type]
+        raise ValueError(f"--drift must be in [0, 1], got {base['drift']}")
+    return FilterConfig(name="yours", **base)  # type: ignore[arg-type]
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from app.trust.generators import GENERATORS
+    from app.trust.model import DEFAULT_MODEL_NAME
+    from app.trust.validation import CellSpec, FilterConfig, markdown_table, run_cell
+
+    generators = [g.strip() for g in args.generators.split(",") if g.strip()]
+    unknown = [g for g in generators if g not in GENERATORS]
+    if unknown or not generators:
+        raise ValueError(f"--generators: unknown {unknown}; one or more of {', '.join(GENERATORS)}")
+    try:
+        rates = [float(x) for x in args.commands.split(",")]
+    except ValueError:
+        raise ValueError(f"--commands: not a list of numbers: {args.commands!r}") from None
+    if not rates or any(not 1 <= r <= 500 for r in rates):
+        raise ValueError("--commands: each rate must be between 1 and 500 commands per trial")
+    for name, least in (("participants", 2), ("trials", 1), ("pilot", 2)):
+        if getattr(args, name) < least:
+            raise ValueError(f"--{name} must be at least {least}, got {getattr(args, name)}")
+    config = _config(args)
+    default = FilterConfig(DEFAULT_MODEL_NAME)
+    configs = [config, default] if config != FilterConfig(name="yours") else [config]
+    cells = [(g, r) for g in generators for r in rates]
+    rows = []
+    for i, (gen, rate) in enumerate(cells, start=1):
+        spec = CellSpec(
+            gen,
+            rate,
+            participants=args.participants,
+            trials=args.trials,
+            pilot=args.pilot,
+            seed=args.seed,
+        )
+        rows += run_cell(
+            spec,
+            configs,
+            log=lambda s, i=i: print(f"[{i}/{len(cells)}] {s}", file=sys.stderr, flush=True),
+        )
+    if args.json:
+        json.dump(
+            {
+                "config": {**asdict(config), "model": config.model.describe()},
+                "rows": [r.as_dict() for r in rows],
+            },
+            sys.stdout,
+            indent=1,
+        )
+        sys.stdout.write("\n")
+    else:
+        print(f"yours: {config.model.describe()}, {_describe(config)}\n")
+        print(markdown_table(rows))
+    return 0
+
+
+def _describe(config) -> str:
+    return (
+        f"T={config.window:g} s, W={config.memory:g} s, eps={config.drift:g}, "
+        f"drift model {config.drift_model}"
+        + (f" (sd {config.drift_sd:g})" if config.drift_model == "mixture" else "")
+        + f", prior {config.prior}, carry-over {'on' if config.carry_over else 'off'}, "
+        + (f"probe observed (sd {config.probe_sd:g})" if config.probe else "probe not used")
+    )
