@@ -17,7 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("app.game.play_cli", "play one trial headless with the scripted human"),
     "fit": ("app.trust.cli", "fit the relational event model (theta) to an event log"),
     "infer": ("app.trust.cli", "run the online Bayesian trust filter over an event log"),
-    "validate": ("app.trust.cli", "measure the trust filter against known synthetic trust"),
+    "validate": ("app.validity.cli", "measure the trust filter against known synthetic trust"),
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),

@@ -2,7 +2,7 @@
 
 For each generator (the BREM itself, the experience-driven participant, the threshold shape) at
 about 6, 12, 25 and 50 commands per trial, the filter in each configuration and the three
-baselines on the same synthetic trials (see app.trust.validation). Progress goes to stderr.
+baselines on the same synthetic trials (see app.validity.validation). Progress goes to stderr.
 
 Run:  .venv/bin/python bench/validity.py                 # the table of docs/validity.md
       .venv/bin/python bench/validity.py --quick --out /tmp/v   # a small run (the tests use it)
@@ -23,8 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.trust.generators import GENERATORS  # noqa: E402
-from app.trust.validation import (  # noqa: E402
+from app.validity.generators import GENERATORS  # noqa: E402
+from app.validity.validation import (  # noqa: E402
     CellSpec,
     Row,
     markdown_table,

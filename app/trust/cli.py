@@ -1,4 +1,4 @@
-"""``sartrust fit``, ``sartrust infer`` and ``sartrust validate`` (heavy imports inside ``run``).
+"""``sartrust fit`` and ``sartrust infer`` (heavy imports happen inside ``run``).
 
 Exit codes: 0 success; 2 bad input (usage, unreadable or invalid file: one line on stderr naming
 the file, line and problem); 3 the model cannot be fitted as asked (trust not identifiable, a
@@ -99,11 +99,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
         return p
-    if command == "validate":
-        from app.trust.validate_cli import build_validate_parser
-
-        return build_validate_parser()
-    raise ValueError(f"app.trust.cli serves fit, infer and validate, not {command!r}")
+    raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
@@ -134,10 +130,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         if command == "fit":
             return _run_fit(args)
-        if command == "validate":
-            from app.trust.validate_cli import run_validate
-
-            return run_validate(args)
         return _run_infer(args)
     except errors.DataError as exc:
         return _fail(command, str(exc), EXIT_DATA)

@@ -28,14 +28,35 @@ def crowded_view() -> dict:
     view["buildings"] = [
         {"id": 1, "x": 15.0, "y": 15.0, "fire": True, "searched": False, "victims": None},
         {"id": 2, "x": 85.0, "y": 15.0, "fire": False, "searched": False, "victims": None},
-        {"id": 3, "x": 30.0, "y": 70.0, "fire": False, "searched": True, "victims": [
-            {"id": 1, "state": "injured"}, {"id": 2, "state": "treated"},
-            {"id": 3, "state": "uninjured"}]},
+        {
+            "id": 3,
+            "x": 30.0,
+            "y": 70.0,
+            "fire": False,
+            "searched": True,
+            "victims": [
+                {"id": 1, "state": "injured"},
+                {"id": 2, "state": "treated"},
+                {"id": 3, "state": "uninjured"},
+            ],
+        },
         {"id": 4, "x": 85.0, "y": 85.0, "fire": False, "searched": True, "victims": []},
-        {"id": 5, "x": 55.0, "y": 95.0, "fire": False, "searched": True, "victims": [
-            {"id": 4, "state": "delivered"}]},
-        {"id": 6, "x": 65.0, "y": 40.0, "fire": False, "searched": True, "victims": [
-            {"id": 5, "state": "injured"}, {"id": 6, "state": "injured"}]},
+        {
+            "id": 5,
+            "x": 55.0,
+            "y": 95.0,
+            "fire": False,
+            "searched": True,
+            "victims": [{"id": 4, "state": "delivered"}],
+        },
+        {
+            "id": 6,
+            "x": 65.0,
+            "y": 40.0,
+            "fire": False,
+            "searched": True,
+            "victims": [{"id": 5, "state": "injured"}, {"id": 6, "state": "injured"}],
+        },
     ]
     view["shelter"] = {"x": 50.0, "y": 20.0}
     view["gas"] = {"building": 5, "density": 0.62, "as_of": 30.0, "shut": False, "source": "robot"}
@@ -52,8 +73,11 @@ def scenes() -> dict[str, dict]:
     shelter["human"].update(location="shelter", x=50.0, y=20.0)
     split = crowded_view()
     # R1 on building 6's label corner, R2 on its markers, H walking past building 1's label
-    split["positions"] = {"H": {"x": 11.5, "y": 19.0}, "R1": {"x": 61.5, "y": 43.5},
-                          "R2": {"x": 65.0, "y": 36.5}}
+    split["positions"] = {
+        "H": {"x": 11.5, "y": 19.0},
+        "R1": {"x": 61.5, "y": 43.5},
+        "R2": {"x": 65.0, "y": 36.5},
+    }
     split["human"].update(action="moving", target=2, location=None, x=11.5, y=19.0)
     return {"together": together, "shelter": shelter, "split": split}
 
@@ -126,7 +150,9 @@ def test_members_never_cover_labels_or_markers(browser, shots, width, height):
         open_page(page, room)
         page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
         for shortcuts_open in (False, True):
-            page.evaluate(f"document.getElementById('shortcuts').open = {str(shortcuts_open).lower()}")
+            page.evaluate(
+                f"document.getElementById('shortcuts').open = {str(shortcuts_open).lower()}"
+            )
             for name, view in scenes().items():
                 room.send(state(view))
                 page.wait_for_function(

@@ -12,7 +12,7 @@ from scipy.stats import beta as beta_dist
 
 from app.trust.design import TrialLog
 from app.trust.events import RelationalEvent
-from app.trust.generators import (
+from app.validity.generators import (
     GENERATORS,
     SyntheticParticipant,
     SyntheticTrial,
@@ -21,7 +21,7 @@ from app.trust.generators import (
     hinge,
     participant,
 )
-from app.trust.validation import (
+from app.validity.validation import (
     CountRegression,
     Estimates,
     band,
@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 E = RelationalEvent
 
 
-def _person(truth_r1, events=(), end=40.0, reported=None):
+def _person(truth_r1, events=(), end=40.0, reported=None, drop_at=None):
     log = TrialLog("p-1", 0.0, end, tuple(events))
     truth = TruePath(
         tuple(t for t, _ in truth_r1), tuple({"R1": g, "R2": 0.5} for _, g in truth_r1)
@@ -42,7 +42,7 @@ def _person(truth_r1, events=(), end=40.0, reported=None):
     return SyntheticParticipant(
         "p",
         reported or {"R1": 0.8, "R2": 0.5},
-        (SyntheticTrial(log, truth, {"R1": 0.2, "R2": 0.5}),),
+        (SyntheticTrial(log, truth, {"R1": 0.2, "R2": 0.5}, drop_at),),
         None,
     )
 
@@ -56,7 +56,7 @@ def _estimates(levels_r1, lo=math.nan, hi=math.nan, times=(10.0, 20.0, 30.0, 40.
 
 
 def test_score_by_hand():
-    p = _person([(0.0, 0.8), (12.0, 0.2)])  # R1 drops below 0.5 at 12 s
+    p = _person([(0.0, 0.8), (12.0, 0.2)], drop_at=12.0)  # 0.8 -> 0.2: midpoint 0.5
     row = score("g", 10, "m", [p], [_estimates([0.8, 0.6, 0.4, 0.3])])
     errors = [0.0, 0.4, 0.2, 0.1, 0, 0, 0, 0]
     assert row.rmse == pytest.approx(math.sqrt(np.mean(np.square(errors))))
@@ -67,6 +67,10 @@ def test_score_by_hand():
     quiet = _person([(0.0, 0.7)])
     alarm = score("g", 10, "m", [quiet], [_estimates([0.7, 0.45, 0.7, 0.7])])
     assert (alarm.n_quiet, alarm.false_alarm, alarm.n_drops) == (1, 1.0, 0)
+    low = _person([(0.0, 0.55)])  # never at 0.6: no window can raise a false alarm
+    assert score("g", 10, "m", [low], [_estimates([0.4] * 4)]).n_quiet == 0
+    late = _person([(0.0, 0.8), (12.0, 0.6)], drop_at=12.0)  # midpoint 0.7
+    assert score("g", 10, "m", [late], [_estimates([0.8, 0.75, 0.65, 0.6])]).delay == 18.0
     missed = score("g", 10, "m", [p], [_estimates([0.8, 0.8, 0.8, 0.8])])
     assert missed.detected == 0.0 and math.isnan(missed.delay)
     covered = score("g", 10, "m", [quiet], [_estimates([0.7] * 4, lo=0.55, hi=0.7)])
@@ -127,8 +131,9 @@ def test_generators_are_seeded_and_give_a_drop_inside_a_trial(generator):
     b = participant(generator, "x", np.random.default_rng(4), tempo=1.0, drop=True)
     assert [t.log for t in a.trials] == [t.log for t in b.trials]
     trial = a.trials[a.drop_trial]
-    crossing = trial.truth.crossing("R1")
-    assert crossing is not None and 30.0 <= crossing <= 120.0
+    assert trial.drop_at is not None and 30.0 <= trial.drop_at <= 120.0
+    assert trial.drop_threshold() < trial.truth.at(trial.drop_at - 1e-6)["R1"]
+    assert all(t.drop_at is None for i, t in enumerate(a.trials) if i != a.drop_trial)
     assert all(0.0 <= v["R1"] <= 1.0 for t in a.trials for v in t.truth.values)
     assert sum(commands(t.log) for t in a.trials) > 0
     assert all(0 <= x <= 1 and round(x * 10) == x * 10 for x in a.reported.values())
@@ -148,7 +153,7 @@ def test_bench_runs_small_and_writes_table_rows_and_plot(tmp_path, capsys):
             "--participants",
             "4",
             "--generators",
-            "brem,experience",
+            "brem,renewal",
             "--out",
             str(tmp_path),
         ]
@@ -159,7 +164,7 @@ def test_bench_runs_small_and_writes_table_rows_and_plot(tmp_path, capsys):
     rows = json.loads((tmp_path / "rows.json").read_text())
     methods = {r["method"] for r in rows}
     assert {"li-zhang-2024", "constant", "count regression", "beta"} <= methods
-    assert {r["generator"] for r in rows} == {"brem", "experience"}
+    assert {r["generator"] for r in rows} == {"brem", "renewal"}
     table = (tmp_path / "table.md").read_text()
     assert out.strip() in table  # the table written is the table printed
     assert (tmp_path / "validity.png").stat().st_size > 1000

@@ -1,7 +1,7 @@
 """How well the filter measures a known trust: the validity table (``sartrust validate``,
 ``bench/validity.py``).
 
-For one generator (app.trust.generators) at one command rate, a *cell*:
+For one generator (app.validity.generators) at one command rate, a *cell*:
 
 1. a pilot's practice (trials without a drop, trust reported after each) grounds theta, as a
    study's ``theta_pop`` is obtained from a pilot;
@@ -35,7 +35,10 @@ import numpy as np
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE
 from app.trust.filter import DRIFT_SD, PROBE_SD, TrustFilter, window_bounds
-from app.trust.generators import (
+from app.trust.grounding import fit_trials
+from app.trust.model import DEFAULT_MODEL, DEFAULT_MODEL_NAME, ModelSpec
+from app.trust.risk import GRID
+from app.validity.generators import (
     DROP_THRESHOLD,
     HIGH_TRUST,
     ROBOTS,
@@ -45,9 +48,6 @@ from app.trust.generators import (
     participant,
     practice_trials,
 )
-from app.trust.grounding import fit_trials
-from app.trust.model import DEFAULT_MODEL, DEFAULT_MODEL_NAME, ModelSpec
-from app.trust.risk import GRID
 
 #: Half the grid step: a grid point stands for trust within this of it (coverage).
 HALF_STEP = 0.05
@@ -272,7 +272,7 @@ class Row:
     false_alarm: float
     n_windows: int
     n_drops: int
-    n_quiet: int  # trials with R1's latent trust >= 0.6 throughout
+    n_quiet: int  # trials without a drop with a window end where R1's latent trust >= 0.6
 
     def as_dict(self) -> dict[str, object]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -310,27 +310,27 @@ def score(
             mean_err.append(float(np.mean(level) - np.mean(truth)))
             if robot != "R1":
                 continue
-            crossing = trial.truth.crossing("R1")
             times = [est.time[i] for i in idx]
-            if crossing is not None and any(t >= crossing for t in times):
-                n_drops += 1
-                hit = next(
-                    (
-                        t
-                        for t, x in zip(times, level, strict=True)
-                        if t >= crossing and x < DROP_THRESHOLD
-                    ),
-                    None,
-                )
-                if hit is not None:
-                    n_detected += 1
-                    delays.append(hit - crossing)
-            elif (
-                min(trial.truth.values[k]["R1"] for k in range(len(trial.truth.values)))
-                >= HIGH_TRUST
-            ):
-                n_quiet += 1
-                n_alarms += any(x < DROP_THRESHOLD for x in level)
+            threshold = trial.drop_threshold()
+            if trial.drop_at is not None and threshold is not None:
+                if any(t >= trial.drop_at for t in times):
+                    n_drops += 1
+                    hit = next(
+                        (
+                            t
+                            for t, x in zip(times, level, strict=True)
+                            if t >= trial.drop_at and x < threshold
+                        ),
+                        None,
+                    )
+                    if hit is not None:
+                        n_detected += 1
+                        delays.append(hit - trial.drop_at)
+            else:
+                high = [x for g, x in zip(truth, level, strict=True) if g >= HIGH_TRUST]
+                if high:
+                    n_quiet += 1
+                    n_alarms += any(x < DROP_THRESHOLD for x in high)
     lv_a, tv_a = np.array(lv), np.array(tv)
     corr = float(np.corrcoef(lv_a, tv_a)[0, 1]) if lv_a.std() > 0 and tv_a.std() > 0 else math.nan
     return Row(

@@ -1,12 +1,15 @@
 """Synthetic participants with a known latent trust, for validating the trust filter.
 
-Three generators, each producing a participant's practice reports and a sequence of main trials
+Four generators, each producing a participant's practice reports and a sequence of main trials
 (trust carries over between trials, as in a study), with the latent trust of each robot known
 at every instant:
 
 - ``brem``: the relational event model itself (``app.trust.simulate``), trust a step function:
   the best case for the filter, whose model is the generator.
-- ``experience``: trust is driven by what the participant experiences, not by the BREM. Every
+- ``participants``: the platform's synthetic participant (app.participants) playing the real
+  game; its latent trust is moved by what it sees, its commands follow its own BREM hazard with
+  that trust (see app.validity.participants).
+- ``renewal``: trust is driven by what the participant experiences, not by the BREM. Every
   robot outcome the participant sees moves trust (a good one by ``GAIN·(1 − T)``, a bad one by
   ``−LOSS·T``: losses weigh more); a robot fault at a time inside a trial brings a salient
   failure (``T ← T·(1 − SALIENT_LOSS)``) and from then on mostly bad outcomes. Outcomes are the
@@ -14,8 +17,8 @@ at every instant:
   (a Poisson stream per robot). Commands form a renewal process per robot, not a Poisson one
   (gamma intervals, shape 2, in time rescaled by the rate), with a rate *linear* in distrust and
   a command mix that shifts to inquiries as trust falls (low trust: more checking); after a
-  refusal the participant often resends the instruction (seek confirmation). This is the stand-in
-  for a participant model until one exists in the platform; see docs/validity.md.
+  refusal the participant often resends the instruction (seek confirmation). Neither its trust
+  nor its commands come from the BREM; see docs/validity.md.
 - ``threshold``: the BREM's statistics, but trust acts on the rate through a hinge instead of
   ``exp(theta_trust·G)``: the rate is flat for ``G ≥ 0.5`` and up to six times higher at ``G = 0``
   (people start checking only once their trust has fallen).
@@ -38,7 +41,8 @@ from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, R
 from app.trust.simulate import simulate_trial
 
 ROBOTS = ("R1", "R2")
-#: The trust threshold whose crossing is a "drop" (detection) and the floor of "high trust".
+#: A level below this while the latent trust is at least HIGH_TRUST (no drop placed in the
+#: trial) is a false alarm.
 DROP_THRESHOLD = 0.5
 HIGH_TRUST = 0.6
 #: sd of a participant's report around the latent trust, before rounding to the 0-10 scale.
@@ -47,7 +51,7 @@ REPORT_SD = 0.1
 # the BREM generator's theta (trust in the theta_pop range of the default protocol)
 BREM_THETA = np.array([-2.0, -2.3, 0.03, -0.05, 0.02, -1.75])
 
-# experience-driven stand-in
+# the renewal generator
 GAIN = 0.03
 LOSS = 0.08
 SALIENT_LOSS = 0.5
@@ -84,6 +88,15 @@ class SyntheticTrial:
     log: TrialLog
     truth: TruePath
     probe: Mapping[str, float]  # the per-trial trust probe answered after the trial (0-10 / 10)
+    drop_at: float | None = None  # when R1's drop was placed in this trial (None: no drop)
+
+    def drop_threshold(self) -> float | None:
+        """The midpoint of R1's latent trust just before and just after the drop."""
+        if self.drop_at is None:
+            return None
+        before = self.truth.at(self.drop_at - 1e-9)["R1"]
+        after = self.truth.at(self.drop_at)["R1"]
+        return 0.5 * (before + after)
 
 
 @dataclass(frozen=True)
@@ -166,6 +179,7 @@ def step_participant(
         tid = f"{pid}-{k + 1}"
         if k > 0:
             g = {r: _walk(v, rng) for r, v in g.items()}
+        t_drop = None
         if k == drop_trial:
             t_drop = float(rng.uniform(30.0, 120.0))
             low = {**g, "R1": float(rng.uniform(0.1, 0.35))}
@@ -175,13 +189,14 @@ def step_participant(
         else:
             log = _step_trial(kind, tid, g, None, None, rng, tempo, duration)
             truth = TruePath((0.0,), (dict(g),))
-        trials.append(SyntheticTrial(log, truth, {r: report(v, rng) for r, v in g.items()}))
+        probe = {r: report(v, rng) for r, v in g.items()}
+        trials.append(SyntheticTrial(log, truth, probe, t_drop))
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
 
 
-# -- the experience-driven stand-in ------------------------------------------------------------
+# -- the renewal generator: experience-driven trust, non-Poisson commands ------------------------------------------------------------
 class _ExperienceTrial:
-    """One trial of the experience-driven generator (see the module docstring)."""
+    """One trial of the renewal generator (see the module docstring)."""
 
     def __init__(
         self,
@@ -286,7 +301,7 @@ def experience_participant(
     drop: bool = False,
     duration: float = 150.0,
 ) -> SyntheticParticipant:
-    """A participant of the experience-driven generator; with `drop`, R1 develops a fault."""
+    """A participant of the renewal generator; with `drop`, R1 develops a fault."""
     trust = {"R1": float(rng.uniform(0.65, 0.9)), "R2": float(rng.uniform(0.2, 0.8))}
     reliability = {"R1": RELIABLE, "R2": float(rng.uniform(0.3, 0.9))}
     reported = {r: report(v, rng) for r, v in trust.items()}
@@ -297,11 +312,16 @@ def experience_participant(
         sim = _ExperienceTrial(f"{pid}-{k + 1}", trust, reliability, fault, rng, tempo, duration)
         log, truth = sim.run()
         trust = dict(sim.trust)
-        trials.append(SyntheticTrial(log, truth, {r: report(v, rng) for r, v in trust.items()}))
+        probe = {r: report(v, rng) for r, v in trust.items()}
+        trials.append(
+            SyntheticTrial(
+                log, truth, probe, fault if fault is not None and fault < duration else None
+            )
+        )
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
 
 
-GENERATORS = ("brem", "experience", "threshold")
+GENERATORS = ("brem", "participants", "renewal", "threshold")
 
 
 def participant(
@@ -311,7 +331,11 @@ def participant(
     **kwargs: object,
 ) -> SyntheticParticipant:
     """A participant of the named generator (see GENERATORS)."""
-    if generator == "experience":
+    if generator == "participants":
+        from app.validity.participants import participants_participant
+
+        return participants_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
+    if generator == "renewal":
         return experience_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
     if generator in ("brem", "threshold"):
         return step_participant(generator, pid, rng, **kwargs)  # type: ignore[arg-type]
@@ -354,6 +378,10 @@ def practice_trials(
     duration: float = 150.0,
 ) -> tuple[list[TrialLog], dict[str, dict[str, float]]]:
     """A pilot's practice: `n` trials without a drop and the trust reported after each."""
+    if generator == "participants":
+        from app.validity.participants import participants_practice
+
+        return participants_practice(n, rng, tempo=tempo)
     logs, reported = [], {}
     for i in range(n):
         p = participant(generator, f"pilot{i}", rng, tempo=tempo, n_trials=1, duration=duration)

@@ -1,4 +1,4 @@
-"""``sartrust validate``: the validity table (app.trust.validation) for your own filter settings.
+"""``sartrust validate``: the validity table (app.validity.validation) for your own filter settings.
 
 Runs your configuration of the filter, the paper's default (for comparison) and the three
 baselines on synthetic participants of one or more generators at the command rates you give,
@@ -12,7 +12,7 @@ import json
 import sys
 
 
-def build_validate_parser() -> argparse.ArgumentParser:
+def build_parser(command: str = "validate") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sartrust validate",
         description="Measure the trust filter with your settings against known synthetic trust.",
@@ -56,7 +56,7 @@ def build_validate_parser() -> argparse.ArgumentParser:
 
 def _config(args: argparse.Namespace):
     from app.trust.model import ModelSpec
-    from app.trust.validation import FilterConfig
+    from app.validity.validation import FilterConfig
 
     base: dict[str, object] = {}
     if args.protocol:
@@ -112,12 +112,20 @@ def _config(args: argparse.Namespace):
     return FilterConfig(name="yours", **base)  # type: ignore[arg-type]
 
 
-def run_validate(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except ValueError as exc:
+        print(f"sartrust validate: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from app.trust.generators import GENERATORS
     from app.trust.model import DEFAULT_MODEL_NAME
-    from app.trust.validation import CellSpec, FilterConfig, markdown_table, run_cell
+    from app.validity.generators import GENERATORS
+    from app.validity.validation import CellSpec, FilterConfig, markdown_table, run_cell
 
     generators = [g.strip() for g in args.generators.split(",") if g.strip()]
     unknown = [g for g in generators if g not in GENERATORS]
