@@ -80,6 +80,13 @@ trust:
   ridge_tau: null            # a precision here makes grounding a MAP fit centred on theta_pop
   max_se: 5.0                # a practice fit with a larger standard error is not used
   min_commands: 5            # fewer practice commands: no fit, theta_pop
+  # Extensions of the paper's model (docs/model.md §9); these values are the paper's.
+  effects: shared            # shared | type_specific (trust_inquire, trust_instruct)
+  statistics: []             # extra statistics: recency, refusal
+  drift_model: uniform       # uniform | mixture (slow drift of sd drift_sd + sudden change eps)
+  drift_sd: 0.05
+  probe_observation: false   # the trust probe after a trial re-anchors the carried posterior
+  probe_sd: 0.15             # noise sd of a probe answer (0-10 / 10)
 
 # SPEC §4: shared autonomy.
 autonomy:

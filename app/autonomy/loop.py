@@ -24,6 +24,13 @@ from app.trust.risk import trust_level
 ROBOTS = ("R1", "R2")
 
 
+def _extensions(ts: Any) -> dict[str, Any]:
+    """The filter's model-extension options from the protocol's trust settings (if it has them)."""
+    if not hasattr(ts, "effects"):
+        return {}
+    return {"model": ts.model(), "drift_model": ts.drift_model, "drift_sd": ts.drift_sd}
+
+
 @dataclass(frozen=True)
 class LoopState:
     """What the next trial of the condition inherits (JSON-able via to_dict/from_dict)."""
@@ -101,6 +108,7 @@ class AutonomyLoop:
             risk=ts.risk,
             carry_over=False,  # one trial per loop; carry-over goes through `state`
             prior_sd=ts.prior_sd,
+            **_extensions(ts),
         )
         self.window_length = float(ts.window)
         self.strategy: Strategy = make_strategy(

@@ -66,7 +66,8 @@ def ground(
     with the trust reported after it; trials without a probe use `reported`.
     """
     reported = {r: float(reported[r]) for r in robots}
-    pop = dict(settings.theta_pop)
+    model = settings.model()
+    pop = model.expand(settings.theta_pop)  # the paper's theta_pop as the model's
     n_commands = sum(1 for t in trials for e in t.events if e.type in MODELLED_TYPES)
 
     def fallback(reason: str, fit: dict[str, object] | None = None) -> GroundingResult:
@@ -90,6 +91,7 @@ def ground(
         robots=robots,
         memory=settings.memory,
         tau=settings.ridge_tau,
+        model=model,
     )
     result = done.fit
     if done.source != FIT or result is None:

@@ -20,6 +20,7 @@ from app.game.inputs import REPAIR_STRATEGIES
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
 from app.participants.settings import ParticipantSettings
+from app.trust.model import ModelSpec
 from app.trust.risk import parse_risk
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -82,6 +83,30 @@ class TrustModelSettings(_Model):
     min_commands: int = Field(
         5, ge=0, description="fewer practice commands than this: do not fit, use theta_pop"
     )
+    # model extensions (docs/model.md §9); the defaults are the paper's model, li-zhang-2024
+    effects: Literal["shared", "type_specific"] = Field(
+        "shared", description="trust effects: one coefficient, or trust_inquire/trust_instruct"
+    )
+    statistics: tuple[str, ...] = Field(
+        (), description="extra statistics of the model: recency, refusal"
+    )
+    drift_model: Literal["uniform", "mixture"] = Field(
+        "uniform", description="predict step: the paper's, or slow Gaussian drift + sudden change"
+    )
+    drift_sd: float = Field(0.05, gt=0, description="sd of the slow drift per window (mixture)")
+    probe_observation: bool = Field(
+        False, description="the main-phase trust probe re-anchors the carried-over posterior"
+    )
+    probe_sd: float = Field(0.15, gt=0, description="sd of a probe answer around trust")
+
+    @field_validator("statistics")
+    @classmethod
+    def _statistics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        return ModelSpec("shared", tuple(value)).statistics  # known names, canonical order
+
+    def model(self) -> ModelSpec:
+        """The relational event model these settings name (app.trust.model)."""
+        return ModelSpec(self.effects, self.statistics)
 
     @field_validator("risk")
     @classmethod

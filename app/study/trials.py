@@ -14,8 +14,9 @@ from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import StudyParticipant, StudyTrial
 from app.study import controller as study_controller
-from app.study.flow import ROBOTS, TrialSlot
+from app.study.flow import ROBOTS, PageKind, TrialSlot, scaled
 from app.study.participant import ParticipantView
+from app.trust.filter import probe_update
 
 if TYPE_CHECKING:
     from app.live.manager import LiveManager
@@ -108,7 +109,11 @@ class StudyTrials:
         grounding = p.grounding or {}
         theta = grounding.get("theta") or dict(self.protocol.trust.theta_pop)
         reported = p.reported_trust or dict.fromkeys(ROBOTS, 0.5)
-        state = await self.manager.read(lambda s: carry_over(s, p.id, condition, index))
+        ts, probe = self.protocol.trust, self.protocol.trust_probe
+        reanchor = probe if (ts.probe_observation and probe.enabled) else None
+        state = await self.manager.read(
+            lambda s: carry_over(s, p.id, condition, index, reanchor, ts.probe_sd)
+        )
         return study_controller.controller_config(
             strategy=strategy,
             theta=theta,
@@ -120,8 +125,19 @@ class StudyTrials:
         )
 
 
-def carry_over(s: Session, participant_id: int, condition: str, index: int) -> LoopState:
-    """The state the condition's previous trial ended with (empty for its first trial)."""
+def carry_over(
+    s: Session,
+    participant_id: int,
+    condition: str,
+    index: int,
+    probe: Any = None,
+    probe_sd: float = 0.15,
+) -> LoopState:
+    """The state the condition's previous trial ended with (empty for its first trial).
+
+    With `probe` (the protocol's trust probe, when `trust.probe_observation` is on) the probe
+    answered after that trial re-anchors the carried posterior (app.trust.filter.probe_update).
+    """
     if index <= 1:
         return LoopState()
     prev = study_repo.condition_trial(s, participant_id, condition=condition, index=index - 1)
@@ -139,6 +155,14 @@ def carry_over(s: Session, participant_id: int, condition: str, index: int) -> L
         data = w.data or {}
         detector[robot] = dict(data.get("carry") or {})
         trials = int(data.get("trials_in_condition", trials))
+    if probe is not None and len(posterior) == len(ROBOTS):
+        answers = study_repo.answers_after_trial(
+            s, participant_id, kind=PageKind.TRUST_PROBE.value, condition=condition, trial=index - 1
+        )
+        for robot in ROBOTS:
+            if robot.lower() in answers:
+                y = scaled(answers[robot.lower()], probe.min, probe.max)
+                posterior[robot] = probe_update(posterior[robot], y, probe_sd).tolist()
     return LoopState(
         trials=trials,
         posterior=posterior if len(posterior) == len(ROBOTS) else None,

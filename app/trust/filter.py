@@ -63,6 +63,24 @@ def prior_distribution(
     return p / p.sum()
 
 
+def probe_update(
+    posterior: Sequence[float] | np.ndarray,
+    answer: float,
+    sd: float = PROBE_SD,
+    grid: np.ndarray = GRID,
+) -> np.ndarray:
+    """A posterior over `grid` after a trust-probe answer `answer` in [0, 1]:
+    ``pi(g) ∝ pi(g) exp(−(answer − g)² / (2 sd²))`` (the answer is trust plus normal noise)."""
+    if not 0.0 <= answer <= 1.0:
+        raise ValueError(f"probe answer must be in [0, 1], got {answer}")
+    p = np.asarray(posterior, dtype=float)
+    with np.errstate(divide="ignore"):
+        row = np.log(p) - (answer - grid) ** 2 / (2.0 * sd * sd)
+    row = row - row.max()
+    out = np.exp(row)
+    return out / out.sum()
+
+
 def window_bounds(start: float, end: float, window: float) -> list[float]:
     """Window ends t_1, ..., t_K of a trial: start + k·T while before `end`, then `end`.
 
@@ -448,11 +466,13 @@ def run_filter(
 
 
 __all__ = [
+    "DRIFT_MODELS",
     "PRIORS",
     "PRIOR_SD",
     "TrustFilter",
     "WindowResult",
     "prior_distribution",
+    "probe_update",
     "run_filter",
     "window_bounds",
 ]

@@ -82,14 +82,12 @@ def ground(
     """
     if model.is_default:
         pop = dict(zip(STATISTIC_NAMES, map(float, theta_vector(theta_pop)), strict=True))
-    else:  # the paper's theta_pop serves an extension: 0 for its extra statistics
+    else:  # the paper's theta_pop serves an extension (ModelSpec.expand)
         given = (
             dict(theta_pop)
             if isinstance(theta_pop, Mapping)
             else dict(zip(STATISTIC_NAMES, theta_pop, strict=True))
         )
-        for name in model.statistics:
-            given.setdefault(name, 0.0)
         pop = dict(zip(model.names, map(float, model.theta_vector(given)), strict=True))
     try:
         result = fit_trials(

@@ -81,18 +81,28 @@ class ModelSpec:
         parts += list(self.statistics)
         return DEFAULT_MODEL_NAME + " + " + " + ".join(parts)
 
+    def expand(self, theta: Mapping[str, float]) -> dict[str, float]:
+        """The paper's theta (its six names) as this model's: its single ``trust`` on both
+        type-specific coefficients, the extra statistics at 0 (the paper's model exactly).
+        Any other mapping is returned as given."""
+        theta = dict(theta)
+        if set(theta) != set(STATISTIC_NAMES) or self.is_default:
+            return theta
+        for name in self.statistics:
+            theta[name] = 0.0
+        if self.typed:
+            value = theta.pop("trust")
+            theta.update({n: value for n in TYPED_TRUST})
+        return {n: float(theta[n]) for n in self.names}
+
     def theta_vector(self, theta: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
         """theta as a vector in ``names`` order, from a mapping by name or a sequence.
 
-        A mapping with the paper's single ``trust`` given to a type-specific model sets both
-        trust coefficients to it (the type-specific model with equal effects is the paper's).
+        A mapping with the paper's six names is expanded first (``expand``).
         """
         names = self.names
         if isinstance(theta, Mapping):
-            theta = dict(theta)
-            if self.typed and "trust" in theta and not any(n in theta for n in TYPED_TRUST):
-                value = theta.pop("trust")
-                theta.update({n: value for n in TYPED_TRUST})
+            theta = self.expand(theta)
             missing = [n for n in names if n not in theta]
             extra = [n for n in theta if n not in names]
             if missing or extra:

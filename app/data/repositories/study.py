@@ -217,9 +217,25 @@ def answers_of(
     return [(trial, item, numeric) for trial, item, numeric in rows]
 
 
+def answers_after_trial(
+    session: Session, participant_id: int, *, kind: str, condition: str, trial: int
+) -> dict[str, float]:
+    """item -> numeric of the participant's answers on the `kind` page after a condition's trial."""
+    rows = session.execute(
+        select(SurveyAnswer.item, SurveyAnswer.numeric).where(
+            SurveyAnswer.participant_id == participant_id,
+            SurveyAnswer.kind == kind,
+            SurveyAnswer.condition == condition,
+            SurveyAnswer.trial == trial,
+        )
+    )
+    return {item: float(numeric) for item, numeric in rows if numeric is not None}
+
+
 __all__ = [
     "add_answers",
     "add_transition",
+    "answers_after_trial",
     "answers_of",
     "condition_trial",
     "insert_participant",
