@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from app.participants import SyntheticParticipant
 from app.simulation.answers import page_form
 from app.simulation.headless import HeadlessManager, play_trial
 from app.study.flow import PageKind
-from app.study.protocol import Protocol
+from app.study.protocol import Protocol as StudyProtocol
 from app.study.service import ParticipantView, StudyService
 
 
@@ -44,41 +44,57 @@ class SimulatedParticipant:
     trials: int
 
 
-async def run_participant(
-    service: StudyService, index: int, seed: int, *, study_id: str = "simulate"
-) -> SimulatedParticipant:
-    """Participant `index` (seeded by `seed`) from the entry link to the debrief."""
+class Person(Protocol):
+    """Who takes part: answers each page and plays each trial (synthetic, or a replay)."""
+
+    def form(self, protocol: StudyProtocol, p: ParticipantView) -> dict[str, str]: ...
+
+    async def play(self, manager: HeadlessManager, token: str, condition: str | None) -> None: ...
+
+
+class SyntheticPerson:
+    """A `SyntheticParticipant` as a `Person`; its latent trust is stored with each trial."""
+
+    def __init__(self, person: SyntheticParticipant, window: float, memory: float) -> None:
+        self.person = person
+        self.window = window
+        self.memory = memory
+
+    def form(self, protocol: StudyProtocol, p: ParticipantView) -> dict[str, str]:
+        return page_form(self.person, protocol, p.flow, p.state, p.page)
+
+    async def play(self, manager: HeadlessManager, token: str, condition: str | None) -> None:
+        player = self.person.start_trial(condition, memory=self.memory)
+        await play_trial(
+            manager,
+            token,
+            lambda view: [i.to_dict() for i in player.decide(view)],
+            latent=lambda: player.trust_windows(self.window),
+            latent_data={"model": "app.participants", "seed": self.person.seed},
+        )
+        self.person.end_trial(player)
+
+
+async def take_part(
+    service: StudyService, person: Person, params: dict[str, str], seed: int | None
+) -> ParticipantView:
+    """`person` from the entry link to the debrief, through the server's study code."""
     protocol = service.protocol
-    pseed = participant_seed(seed, index)
-    person = SyntheticParticipant(pseed, protocol.participants)
-    p: ParticipantView = await service.enter(
-        {"PROLIFIC_PID": f"sim{seed}x{index}", "STUDY_ID": study_id, "SESSION_ID": f"s{index}"},
-        seed=participant_seed(seed, index) ^ 0x5EED,
-    )
-    trials = 0
-    memory = protocol.trust.memory
+    manager = service.manager
+    assert isinstance(manager, HeadlessManager)
+    p: ParticipantView = await service.enter(params, seed=seed)
     while p.page.kind is not PageKind.DEBRIEF:
         page = p.page
         if page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
             trial = await service.ensure_trial(p)
             if not service.trial_closed(trial):
-                player = person.start_trial(page.condition, memory=memory)
-                await play_trial(
-                    service.manager,  # type: ignore[arg-type]
-                    trial.token,
-                    lambda view, pl=player: [i.to_dict() for i in pl.decide(view)],
-                    latent=lambda pl=player: pl.trust_windows(protocol.trust.window),
-                    latent_data={"model": "app.participants", "seed": pseed},
-                )
-                person.end_trial(player)
-                trials += 1
+                await person.play(manager, trial.token, page.condition)
             found = await service.current_trial(p)
             status = found[1].status if found is not None else "ended"
             new = p.flow.trial_finished(p.state, p.state.position)
             p = await service.save(p, new, reason=f"trial {status}")
             continue
-        form = page_form(person, protocol, p.flow, p.state, page)
-        sub = p.flow.submit(p.state, p.state.position, form)
+        sub = p.flow.submit(p.state, p.state.position, person.form(protocol, p))
         extra: dict[str, Any] = {}
         if sub.reported_trust is not None:  # the trust survey: ground the participant's filter
             extra["reported_trust"] = sub.reported_trust
@@ -91,11 +107,37 @@ async def run_participant(
             extra=extra,
             trial=sub.trial,
         )
-    return SimulatedParticipant(index, pseed, p.code, p.status, trials)
+    return p
+
+
+async def run_participant(
+    service: StudyService, index: int, seed: int, *, study_id: str = "simulate"
+) -> SimulatedParticipant:
+    """Synthetic participant `index` of the study simulated with `seed`."""
+    protocol = service.protocol
+    pseed = participant_seed(seed, index)
+    person = SyntheticParticipant(pseed, protocol.participants)
+    params = {"PROLIFIC_PID": f"sim{seed}x{index}", "STUDY_ID": study_id, "SESSION_ID": f"s{index}"}
+    p = await take_part(
+        service,
+        SyntheticPerson(person, protocol.trust.window, protocol.trust.memory),
+        params,
+        seed=pseed ^ 0x5EED,  # the assignment's seed
+    )
+    return SimulatedParticipant(index, pseed, p.code, p.status, len(person.trials))
+
+
+def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
+    """A headless manager for `db_url` (one core: the SQL and the grounding fits in threads)."""
+    engine = make_engine(db_url, sqlite_synchronous="NORMAL")
+    live = LiveSettings.model_validate(
+        {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
+    )
+    return HeadlessManager(engine=engine, live=live)
 
 
 async def run_participants(
-    protocol: Protocol,
+    protocol: StudyProtocol,
     db_url: str,
     indices: list[int],
     seed: int,
@@ -103,12 +145,8 @@ async def run_participants(
     progress: Callable[[SimulatedParticipant], None] | None = None,
 ) -> list[SimulatedParticipant]:
     """Participants `indices` one after the other into the study database `db_url`."""
-    engine = make_engine(db_url, sqlite_synchronous="NORMAL")
-    # one core: the SQL and the grounding fits in threads of this process
-    live = LiveSettings.model_validate(
-        {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
-    )
-    manager = HeadlessManager(engine=engine, live=live)
+    manager = headless_manager(protocol, db_url)
+    engine = manager.engine
     await manager.start()
     service = StudyService(protocol, manager)
     done = []
@@ -124,13 +162,13 @@ async def run_participants(
     return done
 
 
-def _job(args: tuple[Protocol, str, list[int], int]) -> list[SimulatedParticipant]:
+def _job(args: tuple[StudyProtocol, str, list[int], int]) -> list[SimulatedParticipant]:
     protocol, db_url, indices, seed = args
     return asyncio.run(run_participants(protocol, db_url, indices, seed))
 
 
 def simulate_study(
-    protocol: Protocol,
+    protocol: StudyProtocol,
     db_url: str,
     n: int,
     *,
@@ -171,9 +209,13 @@ def simulate_study(
 
 
 __all__ = [
+    "Person",
     "SimulatedParticipant",
+    "SyntheticPerson",
+    "headless_manager",
     "participant_seed",
     "run_participant",
     "run_participants",
     "simulate_study",
+    "take_part",
 ]
