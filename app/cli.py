@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),
     "analyze": ("app.analysis.cli", "the paper's analysis of a study: HTML report, JSON, CSV"),
     "simulate": ("app.simulation.cli", "a whole study headless with synthetic participants"),
+    "power": ("app.simulation.power", "power of the study's tests by sample size (simulated)"),
 }
 
 
