@@ -64,20 +64,21 @@ trust:
   prior_sd: 0.15
   risk: mean                 # mean | meanvar:beta | var:a | cvar:a
   carry_over: true           # the filter carries over between the trials of a condition
-  # The grounding fallback. Obtained from the scripted human's practice play (see
+  # The grounding fallback and the ridge's centre, from synthetic participants' practice (see
   # theta_pop_source and docs/study.md, "theta_pop"); replace it with your pilot's fit.
   theta_pop:
-    baseline_inquire: -2.066
-    baseline_instruct: -2.395
-    inertia: 0.184
-    reciprocity: -0.255
-    command: 0.029
-    trust: -1.75
+    baseline_inquire: -4.52
+    baseline_instruct: -3.241
+    inertia: -0.038
+    reciprocity: -0.118
+    command: 0.063
+    trust: -0.326
   theta_pop_source: >-
-    sartrust fit on 20 practice trials (322 commands) of the engine's scripted human, robots
-    at 0.9/0.1, latent and reported trust 0.8/0.3: python -m app.study.theta_pop --trials 20
-    --seed 1 (values rounded to 3 decimals)
-  ridge_tau: null            # a precision here makes grounding a MAP fit centred on theta_pop
+    sartrust fit (maximum likelihood) on the practice of 20 synthetic participants
+    (app.participants, default settings: 30 practice trials, 319 commands), robots at 0.9/0.1,
+    with the trust each reported on the survey after practice: python -m app.study.theta_pop
+    --participants 20 --seed 1 (values rounded to 3 decimals)
+  ridge_tau: 1.0             # grounding is a MAP fit centred on theta_pop (null: maximum likelihood)
   max_se: 5.0                # a practice fit with a larger standard error is not used
   min_commands: 5            # fewer practice commands: no fit, theta_pop
   # Extensions of the paper's model (docs/model.md §9); these values are the paper's.

@@ -1,17 +1,22 @@
-"""Derive a population theta from practice play, as the default protocol's `theta_pop` was.
+"""Derive the default protocol's population theta (`trust.theta_pop`) from practice play.
 
-    python -m app.study.theta_pop --trials 20 --out DIR
+    python -m app.study.theta_pop --participants 20 --seed 1 [--out DIR] [--protocol FILE]
 
-plays `--trials` practice trials headless with the engine's scripted human (robots at the
-practice autonomies 0.9 and 0.1, the human's latent trust 0.8 in the high robot and 0.3 in the
-low one, reported as such), writes them in the SPEC §6 formats (`DIR/events.csv`,
-`DIR/trials.csv`, `DIR/trust.csv`) and prints the JSON of the same fit `sartrust fit` runs:
+plays the practice phase of `--participants` synthetic participants (`app.participants`, with
+the protocol's `participants` settings and game): each plays the number of practice trials it
+chooses, with the robots at the protocol's practice autonomies (0.9 / 0.1, which robot gets
+which alternating), then answers the trust survey from its latent trust, as in a study. It fits
+the pooled practice of all of them with their reported trust (answer / 10, the same for each of
+a participant's practice trials) by maximum likelihood — `sartrust fit` on the same files gives
+the same numbers — prints the fit's JSON, and with `--out` writes the SPEC §6 files
+(`DIR/events.csv`, `DIR/trials.csv`, `DIR/trust.csv` with `trial,receiver,trust`):
 
     sartrust fit DIR/events.csv --trials DIR/trials.csv --trust DIR/trust.csv
 
-A researcher replaces `theta_pop` with a pilot's fit the same way: export the pilot
-participants' practice events, trials and reported trust (0-10 / 10) in these formats, run
-`sartrust fit` on them, and copy its `theta` into the protocol's `trust.theta_pop`.
+The default protocol's `theta_pop` is this command's `theta` rounded to 3 decimals
+(`tests/study/test_theta_pop.py` checks it). A researcher replaces it with a pilot's fit the
+same way: export the pilot participants' practice events, trials and reported trust in these
+formats, run `sartrust fit`, and copy its `theta` into the protocol's `trust.theta_pop`.
 """
 
 from __future__ import annotations
@@ -20,43 +25,74 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
-HIGH_TRUST, LOW_TRUST = 0.8, 0.3
+ROBOTS = ("R1", "R2")
 
 
-def practice_logs(n_trials: int, seed: int = 0):  # type: ignore[no-untyped-def]
-    """(trial logs, reported trust per trial) of `n_trials` scripted practice trials."""
-    from app.game.headless import play_trial
-    from app.game.scripted_human import ScriptedHuman
+def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # type: ignore[no-untyped-def]
+    """(trial logs, reported trust per trial) of `n_participants` synthetic practice phases."""
+    from app.game.engine import Game
+    from app.game.scenario import generate_scenario
+    from app.participants import SyntheticParticipant
+    from app.simulation.study import participant_seed
+    from app.study.protocol import default_protocol
     from app.trust.design import TrialLog
 
+    protocol = protocol or default_protocol()
+    settings = protocol.game
+    high, low = protocol.practice.autonomies
+    survey = protocol.surveys.trust
     logs, trust = [], {}
-    for i in range(n_trials):
-        s = seed + i
-        high, low = ("R1", "R2") if i % 2 == 0 else ("R2", "R1")
-        latent = {high: HIGH_TRUST, low: LOW_TRUST}
-        human = ScriptedHuman(s, trust=latent)
-        game, _ = play_trial(s, {high: 0.9, low: 0.1}, human=human)
-        assert game.outcome is not None
-        tid = f"practice{i + 1}"
-        logs.append(TrialLog(tid, 0.0, game.outcome.time, tuple(game.relational_log)))
-        trust[tid] = latent
+    for i in range(n_participants):
+        pseed = participant_seed(seed, i)
+        person = SyntheticParticipant(pseed, protocol.participants)
+        autonomy = {"R1": high, "R2": low} if i % 2 == 0 else {"R1": low, "R2": high}
+        played = []
+        for k in range(person.traits.practice_trials):
+            scenario_seed = pseed + 7919 * (k + 1)
+            game = Game(
+                generate_scenario(scenario_seed, settings), settings, autonomy, scenario_seed
+            )
+            player = person.start_trial(None, memory=protocol.trust.memory)
+            while game.outcome is None:
+                game.step(player.decide(game.human_view()))
+            player.decide(game.human_view())  # the outcome
+            person.end_trial(player)
+            tid = f"p{i + 1}t{k + 1}"
+            logs.append(TrialLog(tid, 0.0, game.outcome.time, tuple(game.relational_log)))
+            played.append(tid)
+        answers = person.trust_ratings(survey.min, survey.max)
+        reported = {r: (answers[r] - survey.min) / (survey.max - survey.min) for r in ROBOTS}
+        for tid in played:
+            trust[tid] = reported
     return logs, trust
+
+
+def fit_theta_pop(n_participants: int = 20, seed: int = 1, protocol: Any = None) -> dict[str, Any]:
+    """The fit's JSON (theta, se, ...) of `practice_logs`' trials."""
+    from app.trust.grounding import fit_trials
+
+    logs, trust = practice_logs(n_participants, seed, protocol)
+    return fit_trials(logs, trust, robots=ROBOTS).to_dict()
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app.study.theta_pop", description=__doc__)
-    parser.add_argument("--trials", type=int, default=20)
+    parser.add_argument("--participants", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--protocol", default=None, help="protocol (default: the default one)")
     parser.add_argument("--out", type=Path, default=None, help="write the CSV files here")
     args = parser.parse_args(argv)
+    from app.study.protocol import load_protocol
     from app.trust.grounding import fit_trials
     from app.trust.io import write_logs
 
-    logs, trust = practice_logs(args.trials, args.seed)
+    protocol = load_protocol(args.protocol)
+    logs, trust = practice_logs(args.participants, args.seed, protocol)
     if args.out is not None:
         write_logs(args.out, logs, trust)
-    result = fit_trials(logs, trust, robots=("R1", "R2"))
+    result = fit_trials(logs, trust, robots=ROBOTS)
     json.dump(result.to_dict(), sys.stdout, indent=2)
     print()
     return 0

@@ -19,8 +19,11 @@ def practice(n_trials=4, reported=REPORTED, seed=1):
     return [simulate_trial(TRUTH, reported, rng, trial=f"p{i}") for i in range(n_trials)]
 
 
+ML = TrustModelSettings(ridge_tau=None)  # maximum likelihood, no prior
+
+
 def test_a_good_practice_is_fitted():
-    result = ground(practice(), REPORTED, TrustModelSettings())
+    result = ground(practice(), REPORTED, ML)
     assert result.source == FIT, result.reason
     assert "maximum likelihood" in result.reason
     theta = np.array([result.theta[n] for n in STATISTIC_NAMES])
@@ -31,7 +34,7 @@ def test_a_good_practice_is_fitted():
 
 def test_equal_reported_trust_falls_back_with_the_reason():
     equal = {"R1": 0.5, "R2": 0.5}
-    result = ground(practice(reported=equal), equal, TrustModelSettings())
+    result = ground(practice(reported=equal), equal, ML)
     assert result.source == THETA_POP
     assert "not identifiable" in result.reason
     assert result.theta == TrustModelSettings().theta_pop
@@ -49,14 +52,30 @@ def test_no_instructions_is_a_failed_fit():
     theta = TRUTH.copy()
     theta[1] = -40.0  # never instruct
     trials = [simulate_trial(theta, REPORTED, rng, trial=f"p{i}") for i in range(2)]
-    result = ground(trials, REPORTED, TrustModelSettings())
+    result = ground(trials, REPORTED, ML)
     assert result.source == THETA_POP and result.reason.startswith("fit failed")
 
 
 def test_a_fit_with_large_standard_errors_is_not_used():
-    result = ground(practice(n_trials=1), REPORTED, TrustModelSettings(max_se=0.01))
+    result = ground(practice(n_trials=1), REPORTED, TrustModelSettings(max_se=0.01, ridge_tau=None))
     assert result.source == THETA_POP
     assert "standard error" in result.reason and result.fit is not None
+
+
+def test_by_default_a_single_practice_without_an_inquiry_is_a_map_fit_not_a_separation():
+    rng = np.random.default_rng(3)
+    theta = TRUTH.copy()
+    theta[0] = -40.0  # never inquire: maximum likelihood separates
+    trials = [simulate_trial(theta, REPORTED, rng, trial="p0")]
+    assert not any(e.type == "inquire" for e in trials[0].events)
+    ml = ground(trials, REPORTED, ML)
+    assert ml.source == THETA_POP and ml.reason.startswith("fit failed")
+    result = ground(trials, REPORTED, TrustModelSettings())
+    assert TrustModelSettings().ridge_tau == 1.0
+    assert result.source == FIT and "MAP fit (ridge tau=1)" in result.reason
+    # the inquiry baseline, which the data cannot pin, stays near theta_pop's
+    pop = TrustModelSettings().theta_pop["baseline_inquire"]
+    assert abs(result.theta["baseline_inquire"] - pop) < 3.0
 
 
 def test_a_ridge_gives_a_map_fit_between_data_and_theta_pop():

@@ -13,17 +13,18 @@ from app.trust.statistics import STATISTIC_NAMES
 
 #: The default population theta (see study_protocols/li-zhang-2024.yaml for its provenance).
 THETA_POP: dict[str, float] = {
-    "baseline_inquire": -2.066,
-    "baseline_instruct": -2.395,
-    "inertia": 0.184,
-    "reciprocity": -0.255,
-    "command": 0.029,
-    "trust": -1.75,
+    "baseline_inquire": -4.52,
+    "baseline_instruct": -3.241,
+    "inertia": -0.038,
+    "reciprocity": -0.118,
+    "command": 0.063,
+    "trust": -0.326,
 }
 THETA_POP_SOURCE = (
-    "sartrust fit on 20 practice trials (322 commands) of the engine's scripted human, robots "
-    "at 0.9/0.1, latent and reported trust 0.8/0.3: python -m app.study.theta_pop --trials 20 "
-    "--seed 1 (values rounded to 3 decimals)"
+    "sartrust fit (maximum likelihood) on the practice of 20 synthetic participants "
+    "(app.participants, default settings: 30 practice trials, 319 commands), robots at 0.9/0.1, "
+    "with the trust each reported on the survey after practice: python -m app.study.theta_pop "
+    "--participants 20 --seed 1 (values rounded to 3 decimals)"
 )
 
 
@@ -49,7 +50,9 @@ class TrustModelSettings(_Model):
         THETA_POP_SOURCE, description="how theta_pop was obtained (free text)"
     )
     ridge_tau: float | None = Field(
-        None, gt=0, description="precision of a Gaussian prior on theta around theta_pop (MAP)"
+        1.0,
+        gt=0,
+        description="precision of a Gaussian prior on theta around theta_pop (MAP); null: ML",
     )
     max_se: float = Field(
         5.0, gt=0, description="a fit whose largest standard error exceeds this is unreliable"
