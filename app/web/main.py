@@ -14,7 +14,7 @@ from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
 from app.web.config import Settings
-from app.web.routes import api, console, docs, login, pages, ws
+from app.web.routes import api, console, console_data, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
 
 log = logging.getLogger(__name__)
@@ -54,6 +54,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     auth.install(app, settings)
     app.include_router(login.router)
     app.include_router(console.router)
+    app.include_router(console_data.router)
     app.include_router(docs.router)
     app.include_router(pages.router)
     app.include_router(api.router)
