@@ -13,6 +13,7 @@ import pytest
 
 from app.bots.participant import run_bots
 from app.game.scripted_human import MODERATE_THETA
+from app.participants import ParticipantSettings
 from tests.bots.conftest import REPO, Server, start_server, stop_server
 
 #: every optional block on, so that every file has rows
@@ -47,6 +48,20 @@ def sartrust(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
+#: synthetic participants who talk to the robots about 3 times as often as the default ones
+TALKATIVE = ParticipantSettings.model_validate(
+    {
+        "commands": {
+            "theta": {
+                **ParticipantSettings().commands.theta,
+                "baseline_inquire": -1.2,
+                "baseline_instruct": -0.2,
+            }
+        }
+    }
+)
+
+
 @pytest.fixture(scope="session")
 def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
     """Three bots through a short protocol with every optional block, then the export."""
@@ -62,6 +77,7 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
                 theta=MODERATE_THETA,
                 timeout=300,
                 db=f"sqlite:///{server.db}",  # the bots' latent trust: latent_trust.csv
+                participants=TALKATIVE,  # enough practice commands for the grounding fit
             )
         )
     finally:

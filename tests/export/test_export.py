@@ -172,9 +172,16 @@ def test_sartrust_fit_fits_one_participants_exported_practice(study: Study, tmp_
     for name in ("events", "trials", "trust"):
         frame = pd.read_csv(out / f"{name}.csv", keep_default_na=False, dtype=str)
         frame[frame.trial.astype(int).isin(ids)].to_csv(tmp_path / f"{name}.csv", index=False)
+    # the grounding is the protocol's: a MAP fit toward its theta_pop with its ridge
+    from app.study.protocol import load_protocol
+
+    trust_settings = load_protocol(study.server.protocol).trust
+    prior = tmp_path / "theta_pop.json"
+    prior.write_text(json.dumps(dict(trust_settings.theta_pop)))
+    ridge = [] if trust_settings.ridge_tau is None else ["--ridge", str(trust_settings.ridge_tau)]
     done = sartrust(
         "fit", str(tmp_path / "events.csv"), "--trials", str(tmp_path / "trials.csv"),
-        "--trust", str(tmp_path / "trust.csv"),
+        "--trust", str(tmp_path / "trust.csv"), "--theta-pop", str(prior), *ridge,
     )  # fmt: skip
     assert done.returncode in (0, 4), done.stderr
     theta = json.loads(done.stdout)["theta"]
