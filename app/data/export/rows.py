@@ -380,9 +380,10 @@ def trial_rows(s: Session, scope: Scope) -> Iterator[Row]:
 def _per_trial(s: Session, scope: Scope, table: str, query: Any, trial_column: Any):
     """Stream `query` trial by trial (skipping trials without rows)."""
     counts = scope.counts[table]
+    conn = s.connection()  # Core rows: the ORM's row processing would double the cost
     for ref in scope.trials:
         if counts[ref.id]:
-            yield ref, s.execute(query.where(trial_column == ref.id))
+            yield ref, conn.execute(query.where(trial_column == ref.id))
 
 
 def event_rows(s: Session, scope: Scope) -> Iterator[Row]:

@@ -80,6 +80,29 @@ class Progress:
         self.stream.flush()
 
 
+def _number(value: Any) -> Any:
+    if value.__class__ is float and value - value == 0.0:  # finite float: csv writes repr()
+        return value
+    return cell(value)
+
+
+_BOOLEAN = {True: "true", False: "false", None: ""}
+
+
+def _formatters(table: Table) -> list[tuple[int, Callable[[Any], Any]]]:
+    """(column index, formatter) for the columns whose values the csv module would not write
+    as :func:`cell` does; strings, integers and None it writes the same way itself."""
+    out: list[tuple[int, Callable[[Any], Any]]] = []
+    for i, c in enumerate(table.columns):
+        if c.type == "number":
+            out.append((i, _number))
+        elif c.type == "boolean":
+            out.append((i, _BOOLEAN.__getitem__))
+        elif c.type == "datetime":
+            out.append((i, cell))
+    return out
+
+
 def write_csv(
     path: Path,
     table: Table,
@@ -91,13 +114,17 @@ def write_csv(
     """Write `rows` under `table`'s header; return the number of rows."""
     n = 0
     width = len(table.columns)
+    formatters = _formatters(table)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(table.header)
         for row in rows:
             if len(row) != width:
                 raise ValueError(f"{table.file}: a row of {len(row)} values for {width} columns")
-            writer.writerow([cell(v) for v in row])
+            out = list(row)
+            for i, f in formatters:
+                out[i] = f(out[i])
+            writer.writerow(out)
             n += 1
             if progress is not None and n % 10000 == 0:
                 progress.update(table.file, n, total)
