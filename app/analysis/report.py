@@ -8,7 +8,6 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 from jinja2 import Environment, select_autoescape
 
@@ -135,10 +134,6 @@ def write_report(data: StudyTables, results: StudyResults, out: Path) -> Path:
     path = out / "report.html"
     path.write_text(html, encoding="utf-8")
     return path
-
-
-def render(results: StudyResults) -> dict[str, Any]:
-    return results.to_dict()
 
 
 __all__ = ["RESULT_COLUMNS", "write_report", "write_results"]

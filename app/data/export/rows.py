@@ -610,7 +610,7 @@ def wide_conditions(scope: Scope) -> tuple[tuple[str, ...], tuple[str, ...], tup
     return tuple(conditions), tuple(fluency), tuple(tlx)
 
 
-def wide_rows(s: Session, scope: Scope, *, items_seen: bool = True) -> Iterator[Row]:
+def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
     conditions, fluency, tlx = wide_conditions(scope)
     a = SurveyAnswer
     answers: dict[int, dict[tuple[str, str | None, str], float | str]] = {}

@@ -262,8 +262,6 @@ def codebook(tables: Sequence[Table], *, title: str, preamble: Sequence[str] = (
     return "\n".join(lines)
 
 
-Writer = Callable[..., int]
-
 __all__ = [
     "Progress",
     "cell",
