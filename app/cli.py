@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
     "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),
     "analyze": ("app.analysis.cli", "the paper's analysis of a study: HTML report, JSON, CSV"),
+    "simulate": ("app.simulation.cli", "a whole study headless with synthetic participants"),
 }
 
 
