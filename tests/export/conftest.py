@@ -21,7 +21,7 @@ EXTRA = (
     "trust_probe: {enabled: true, in_practice: true}\n"
     "nasa_tlx: {enabled: true}\n"
     "attention_checks: {enabled: true}\n"
-    "trust: {max_se: 50}\n"
+    "trust: {max_se: 50, min_commands: 3}\n"
 )
 
 
@@ -51,7 +51,7 @@ def sartrust(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
 def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
     """Three bots through a short protocol with every optional block, then the export."""
     tmp = tmp_path_factory.mktemp("export")
-    server = start_server(tmp, name="exported", trials=2, limit=40.0, time_scale=40.0, extra=EXTRA)
+    server = start_server(tmp, name="exported", trials=2, limit=60.0, time_scale=40.0, extra=EXTRA)
     try:
         summaries = asyncio.run(
             run_bots(
