@@ -17,7 +17,7 @@ from __future__ import annotations
 import re
 import string
 import urllib.parse
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -506,18 +506,29 @@ ENTRY_PARAMS = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
 _PARAM = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 
-def entry_params(query: Mapping[str, str]) -> dict[str, str]:
-    """The crowdsourcing parameters of an entry link (others are ignored); malformed ones refused."""
+def entry_params(query: Mapping[str, str] | Iterable[tuple[str, str]]) -> dict[str, str]:
+    """The crowdsourcing parameters of an entry link (others are ignored).
+
+    Each may be absent; one that is present must be a single non-empty id of 1-64 letters,
+    digits, '.', '_' or '-'. An empty value (``PROLIFIC_PID=``, a recruitment site that did not
+    fill in its placeholder), a repeated one or a malformed one is refused: `AnswerError`
+    naming each.
+    """
+    pairs = list(query.items()) if isinstance(query, Mapping) else list(query)
     out: dict[str, str] = {}
     errors: dict[str, str] = {}
     for name in ENTRY_PARAMS:
-        value = query.get(name)
-        if value is None or value == "":
+        values = [value for key, value in pairs if key == name]
+        if not values:
             continue
-        if not _PARAM.match(value):
+        if len(values) > 1:
+            errors[name] = "is given more than once"
+        elif values[0] == "":
+            errors[name] = "is empty"
+        elif not _PARAM.match(values[0]):
             errors[name] = "must be 1-64 letters, digits, '.', '_' or '-'"
         else:
-            out[name] = value
+            out[name] = values[0]
     if errors:
         raise AnswerError(errors)
     return out

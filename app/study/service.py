@@ -16,6 +16,7 @@ import asyncio
 import secrets
 import time
 from collections import defaultdict, deque
+from collections.abc import Mapping
 from datetime import timedelta
 from typing import Any
 
@@ -32,6 +33,7 @@ from app.study.flow import (
     Flow,
     FlowError,
     FlowState,
+    Submission,
     choose_order_row,
     completion_code,
     condition_orders,
@@ -94,10 +96,38 @@ class StudyService:
         return found
 
     # -- entry ---------------------------------------------------------------------------------
-    async def enter(self, params: dict[str, str]) -> ParticipantView:
-        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new."""
+    def consent(self, form: Mapping[str, str]) -> Submission:
+        """The consent page's form checked (AnswerError without agreement); stores nothing."""
+        first = Flow(self.protocol, condition_orders(self.protocol)[0])
+        return first.submit(FlowState(), 0, form)
+
+    async def returning(self, pid: str) -> ParticipantView | None:
+        """The participant of recruitment id `pid`, if they have entered before."""
+
+        def query(s: Session) -> ParticipantView | None:
+            row = study_repo.participant_by_pid(s, self.study, pid)
+            return participant_view(self.protocol, row) if row is not None else None
+
+        return await self.manager.read(query)
+
+    async def enter(
+        self,
+        params: dict[str, str],
+        *,
+        seed: int | None = None,
+        consent: Mapping[str, str] | None = None,
+    ) -> ParticipantView:
+        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
+
+        `seed` (default: a random one) seeds the newcomer's assignment; simulated studies pass
+        one so that they can be reproduced. With `consent` (the consent page's form) the
+        newcomer is created and their consent stored in one transaction, so nobody who has not
+        consented holds a counterbalancing row or is a participant anywhere; a form without
+        agreement raises `AnswerError` and stores nothing.
+        """
         pid = params.get("PROLIFIC_PID")
         protocol = self.protocol
+        agreed = self.consent(consent) if consent is not None else None
 
         def run() -> ParticipantView:
             with self.manager.sessions.begin() as s:
@@ -110,13 +140,13 @@ class StudyService:
                     s, self.study, len(condition_orders(protocol)), active_since=horizon
                 )
                 order_row = choose_order_row(len(completed), completed, active)
-                seed = secrets.randbelow(SEED_MAX)
-                assignment = make_assignment(protocol, seed, order_row)
+                drawn = secrets.randbelow(SEED_MAX) if seed is None else int(seed)
+                assignment = make_assignment(protocol, drawn, order_row)
                 row = study_repo.insert_participant(
                     s,
                     study=self.study,
                     code=secrets.token_urlsafe(PARTICIPANT_CODE_BYTES),
-                    seed=seed,
+                    seed=drawn,
                     order_row=order_row,
                     assignment=assignment.to_dict(),
                     condition_order=assignment.condition_order,
@@ -124,6 +154,11 @@ class StudyService:
                     completion_code=completion_code(protocol, secrets.token_bytes(8)),
                     first_page=Flow(protocol, assignment.condition_order).pages[0].slug,
                 )
+                if agreed is not None:
+                    self._store_move(
+                        s, row, participant_view(protocol, row), agreed.state,
+                        reason="submitted consent", answers=agreed.answers,
+                    )  # fmt: skip
                 return participant_view(protocol, row)
 
         async with self._entry_lock:
@@ -141,9 +176,6 @@ class StudyService:
         trial: int | None = None,
     ) -> ParticipantView:
         """Store the participant's new state (and the answers of the page they left)."""
-        page = p.page
-        flow = p.flow
-        status = flow.status(new)
 
         def run() -> ParticipantView:
             with self.manager.sessions.begin() as s:
@@ -151,43 +183,63 @@ class StudyService:
                 assert row is not None
                 if row.position != p.state.position:  # someone else moved first
                     raise FlowError("this page was already submitted; nothing was saved")
-                now = utcnow()
-                study_repo.add_answers(
-                    s,
-                    row.id,
-                    position=p.state.position,
-                    page=page.slug,
-                    kind=page.kind.value,
-                    condition=page.condition,
-                    trial=trial if trial is not None else page.trial,
-                    answers=answers or {},
-                    at=now,
+                self._store_move(
+                    s, row, p, new, reason=reason, answers=answers, extra=extra, trial=trial
                 )
-                for key, value in (extra or {}).items():
-                    setattr(row, key, value)
-                if new.position != row.position:
-                    study_repo.add_transition(
-                        s,
-                        row.id,
-                        from_position=row.position,
-                        to_position=new.position,
-                        page=flow.pages[new.position].slug,
-                        reason=reason,
-                        at=now,
-                    )
-                row.position = new.position
-                row.practice_started = new.practice_started
-                row.practice_done = new.practice_done
-                row.practice_probed = new.practice_probed
-                row.attention_failures = new.attention_failures
-                row.excluded = new.excluded
-                row.updated_at = now
-                if status is not None and row.status == ParticipantStatus.ACTIVE:
-                    row.status = status
-                    row.completed_at = now
                 return participant_view(self.protocol, row)
 
         return await self.manager.writer.run_sync(run)
+
+    @staticmethod
+    def _store_move(
+        s: Session,
+        row: StudyParticipant,
+        p: ParticipantView,
+        new: FlowState,
+        *,
+        reason: str,
+        answers: dict[str, int | str] | None = None,
+        extra: dict[str, Any] | None = None,
+        trial: int | None = None,
+    ) -> None:
+        """Write a participant's move from `p`'s page to `new` (in the caller's transaction)."""
+        page = p.page
+        flow = p.flow
+        status = flow.status(new)
+        now = utcnow()
+        study_repo.add_answers(
+            s,
+            row.id,
+            position=p.state.position,
+            page=page.slug,
+            kind=page.kind.value,
+            condition=page.condition,
+            trial=trial if trial is not None else page.trial,
+            answers=answers or {},
+            at=now,
+        )
+        for key, value in (extra or {}).items():
+            setattr(row, key, value)
+        if new.position != row.position:
+            study_repo.add_transition(
+                s,
+                row.id,
+                from_position=row.position,
+                to_position=new.position,
+                page=flow.pages[new.position].slug,
+                reason=reason,
+                at=now,
+            )
+        row.position = new.position
+        row.practice_started = new.practice_started
+        row.practice_done = new.practice_done
+        row.practice_probed = new.practice_probed
+        row.attention_failures = new.attention_failures
+        row.excluded = new.excluded
+        row.updated_at = now
+        if status is not None and row.status == ParticipantStatus.ACTIVE:
+            row.status = status
+            row.completed_at = now
 
     # -- trials --------------------------------------------------------------------------------
     async def current_trial(self, p: ParticipantView) -> tuple[StudyTrial, Trial] | None:

@@ -1,7 +1,8 @@
 """Participant pages of the study (SPEC §5): entry link, one URL per page, forms, trials.
 
-- ``GET /study?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..`` — the link to share: creates the
-  participant (or finds the one of this PROLIFIC_PID) and redirects to their page.
+- ``GET /study?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..`` — the link to share: the consent
+  page (stores nothing), or the page of the participant of this PROLIFIC_PID.
+- ``POST /study?..`` — the consent form: the participant is created with their consent.
 - ``GET /p/{code}`` — redirects to where participant `code` should be.
 - ``GET /p/{code}/{position}/{slug}`` — the page, if it is the current one; any other is
   redirected to the current one (oTree's `_url_i_should_be_on`).
@@ -16,6 +17,7 @@ result screen's Continue link is ``/p/{code}``).
 from __future__ import annotations
 
 import logging
+import urllib.parse
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, FastAPI, Request
@@ -25,9 +27,11 @@ from starlette.requests import HTTPConnection
 from app.constants import ROBOTS
 from app.study.flow import (
     AnswerError,
+    Flow,
     FlowError,
     PageKind,
     completion_url,
+    condition_orders,
     entry_params,
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
@@ -118,6 +122,7 @@ def _page(
         "participant": p,
         "page": page,
         "kind": page.kind.value,
+        "position": p.state.position,
         "action": p.url,
         "errors": errors or {},
         "values": values or {},
@@ -134,8 +139,22 @@ def _page(
         "redirect_url": completion_url(protocol, p.completion_code, p.params),
         "error_labels": _error_labels(protocol),
         "attention": next((c for c in protocol.attention_checks.items if c.id == page.item), None),
+        "teams": _teams(protocol, p) if page.kind is PageKind.DEBRIEF else [],
     }
     return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
+
+
+def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
+    """The debrief's key: each team the participant met, in their order, and what it did."""
+    out = []
+    for n, cid in enumerate(p.flow.condition_order):
+        c = protocol.condition(cid)
+        when = _ORDINALS[n] if n < len(_ORDINALS) else f"as number {n + 1}"
+        out.append({"id": c.id, "label": c.label, "when": when, "text": c.debrief_text})
+    return out
 
 
 def _error_labels(protocol: Protocol) -> dict[str, str]:
@@ -151,20 +170,87 @@ def _error_labels(protocol: Protocol) -> dict[str, str]:
 
 
 # -- routes ------------------------------------------------------------------------------------
+def _link_refused(request: Request, exc: AnswerError) -> HTMLResponse:
+    problems = "; ".join(f"{name} {why}" for name, why in exc.errors.items())
+    return _message(
+        request,
+        "This study link is not valid",
+        f"The link you opened is incomplete or damaged ({problems}). Please open the study "
+        "again from the site that sent you here (for example, from your Prolific dashboard); "
+        "if that does not help, contact the researchers.",
+        status=400,
+    )
+
+
+def _entry_action(params: dict[str, str]) -> str:
+    return "/study" + (f"?{urllib.parse.urlencode(params)}" if params else "")
+
+
+def _visitor_consent(
+    request: Request,
+    service: StudyService,
+    params: dict[str, str],
+    *,
+    errors: dict[str, str] | None = None,
+    status: int = 200,
+) -> HTMLResponse:
+    """The consent page for a visitor who is not a participant yet (nothing is stored)."""
+    protocol = service.protocol
+    context: dict[str, Any] = {
+        "p": protocol,
+        "kind": "consent",
+        "position": 0,
+        "action": _entry_action(params),
+        "errors": errors or {},
+        "values": {},
+        "page_number": 1,
+        "page_count": len(Flow(protocol, condition_orders(protocol)[0]).pages),
+        "error_labels": _error_labels(protocol),
+    }
+    return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
 @router.get("/study", response_class=HTMLResponse, name="study_entry")
 async def entry(request: Request, service: ServiceDep) -> Response:
+    """The study link: the consent page. Only agreeing makes the visitor a participant, so a
+    link preview or a curious click stores nothing and holds no counterbalancing row."""
     try:
-        params = entry_params(dict(request.query_params))
+        params = entry_params(request.query_params.multi_items())
     except AnswerError as exc:
-        return _message(request, "This link is not valid", str(exc), status=400)
+        return _link_refused(request, exc)
+    pid = params.get("PROLIFIC_PID")
+    if pid is not None and (known := await service.returning(pid)) is not None:
+        return _redirect(known.url)
+    return _visitor_consent(request, service, params)
+
+
+@router.post("/study", name="study_consent")
+async def consent(request: Request, service: ServiceDep) -> Response:
+    """The visitor's consent: a participant is created, consent stored, in one transaction."""
+    try:
+        params = entry_params(request.query_params.multi_items())
+    except AnswerError as exc:
+        return _link_refused(request, exc)
+    form = await _form(request)
+    if form is None:
+        return _message(request, "Too much data", "The form is too large.", status=413)
+    try:
+        service.consent(form)
+    except AnswerError as exc:
+        return _visitor_consent(request, service, params, errors=exc.errors, status=422)
+    pid = params.get("PROLIFIC_PID")
+    if pid is not None and (known := await service.returning(pid)) is not None:
+        return _redirect(known.url)  # a double click or a second tab: the same participant
     if not service.admit():
         return _message(
             request,
             "Please try again in a minute",
-            "Many people are joining right now. Please reload this page in a minute.",
+            "Many people are joining right now, so nothing was saved yet. Please wait a "
+            "minute, then press “Try again” and agree once more.",
             status=503,
+            headers={"Retry-After": "60"},
         )
-    p = await service.enter(params)
+    p = await service.enter(params, consent=form)
     return _redirect(p.url)
 
 

@@ -21,9 +21,14 @@ def _close_clients():
 
 
 def enter(server, **params) -> tuple[httpx.Client, str, str]:
+    """A newcomer: the study link's consent page, then agreeing (the participant is created
+    with their consent); returns their client, code and current page (the instructions)."""
     client = httpx.Client(base_url=server.url, timeout=20.0)
     _OPEN.append(client)
     r = client.get("/study", params=params, follow_redirects=False)
+    assert r.status_code == 200 and 'data-page-kind="consent"' in r.text
+    action = re.search(r'<form method="post" action="([^"]+)"', r.text).group(1)
+    r = client.post(action.replace("&amp;", "&"), data={"agree": "yes"}, follow_redirects=False)
     assert r.status_code == 303
     url = r.headers["location"]
     code = url.split("/")[2]
@@ -44,7 +49,7 @@ def answers(server, pid):
 def test_entry_stores_the_crowdsourcing_parameters_and_a_returning_pid_resumes(study_server):
     params = {"PROLIFIC_PID": "pp1", "STUDY_ID": "st1", "SESSION_ID": "se1", "x": "y"}
     client, code, url = enter(study_server, **params)
-    assert url == f"/p/{code}/0/consent"
+    assert url == f"/p/{code}/1/instructions"
     _, _, _, stored = state(study_server, code)
     assert '"PROLIFIC_PID": "pp1"' in stored and '"x"' not in stored
     again = client.get("/study", params={"PROLIFIC_PID": "pp1"}, follow_redirects=False)
@@ -56,26 +61,26 @@ def test_entry_stores_the_crowdsourcing_parameters_and_a_returning_pid_resumes(s
 def test_pages_cannot_be_reached_out_of_order(study_server):
     client, code, url = enter(study_server)
     pid, position, _, _ = state(study_server, code)
+    assert position == 1 and answers(study_server, pid) == [("consent", "yes")]
     for other in (
         f"/p/{code}/3/trust_survey",
-        f"/p/{code}/1/instructions",
+        f"/p/{code}/0/consent",
         f"/p/{code}/0/debrief",
         f"/p/{code}/99/x",
-        f"/p/{code}/zero/consent",
-        f"/p/{code}/-1/consent",
+        f"/p/{code}/zero/instructions",
+        f"/p/{code}/-1/instructions",
     ):
         r = client.get(other, follow_redirects=False)
         assert r.status_code == 303 and r.headers["location"] == url
     # a form for a later page is refused and nothing changes
-    r = client.post(f"/p/{code}/1/instructions", data={})
+    r = client.post(f"/p/{code}/3/trust_survey", data={"r1": "5", "r2": "5"})
     assert r.status_code == 409 and "not saved" in r.text and url in r.text
-    assert state(study_server, code)[1] == position == 0 and answers(study_server, pid) == []
-    # consent, then back: the consent page is gone for good
-    assert client.post(url, data={"agree": "yes"}, follow_redirects=False).status_code == 303
-    assert client.post(url, data={"agree": "yes"}).status_code == 409
-    r = client.get(url, follow_redirects=False)
-    assert r.headers["location"] == f"/p/{code}/1/instructions"
+    # the consent page is gone for good
+    assert client.post(f"/p/{code}/0/consent", data={"agree": "yes"}).status_code == 409
+    assert state(study_server, code)[1] == position
     assert answers(study_server, pid) == [("consent", "yes")]
+    assert client.post(url, data={}, follow_redirects=False).status_code == 303
+    assert client.post(url, data={}).status_code == 409
 
 
 def test_forged_or_foreign_codes_reach_nothing(study_server):
@@ -84,19 +89,18 @@ def test_forged_or_foreign_codes_reach_nothing(study_server):
     for forged in ("A" * 22, "nope", code[:-1] + ("x" if code[-1] != "x" else "y")):
         r = client.get(f"/p/{forged}")
         assert r.status_code == 404 and "no such participant" in r.text
-        r = client.post(f"/p/{forged}/0/consent", data={"agree": "yes"})
+        r = client.post(f"/p/{forged}/1/instructions", data={})
         assert r.status_code == 404
     # a participant's own code never moves another participant
-    client.post(url, data={"agree": "yes"})
-    assert state(study_server, other)[1] == 0
+    client.post(url, data={})
+    assert state(study_server, other)[1] == 1
     assert client.get("/api/study/participants/" + "B" * 22).status_code == 404
     # the summary names the conditions: not before the participant has finished
     assert client.get(f"/api/study/participants/{code}").status_code == 403
 
 
 def walk_to_trust_survey(client, code, url):
-    client.post(url, data={"agree": "yes"})
-    r = client.post(f"/p/{code}/1/instructions", data={}, follow_redirects=True)
+    r = client.post(url, data={}, follow_redirects=True)  # the instructions
     # the practice page is a trial: the browser would play it; here we wait for nothing and
     # check that its form (choosing to stop) is refused while the trial is unplayed
     assert 'data-trial-token="' in r.text

@@ -78,10 +78,10 @@ def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path):
     server = start_server(tmp_path, name="restart", limit=90.0, time_scale=10.0)
     try:
         with httpx.Client(base_url=server.url, timeout=20.0) as http:
-            http.get("/study")  # a first participant takes the baseline-first order
-            r = http.get("/study", follow_redirects=True)
+            # a first participant (consenting) takes the baseline-first order
+            http.post("/study", data={"agree": "yes"})
+            r = http.post("/study", data={"agree": "yes"}, follow_redirects=True)
             code = r.url.path.split("/")[2]
-            r = http.post(r.url.path, data={"agree": "yes"}, follow_redirects=True)
             r = http.post(r.url.path, data={}, follow_redirects=True)  # instructions
             a = attrs(r.text)
             bot = BotParticipant(server.url, seed=4)

@@ -191,6 +191,8 @@ def test_every_study_page(study, tab, shots):
               "trust_survey", "condition", "trust_probe", "fluency", "nasa_tlx", "preference"):
         assert k in seen, (k, seen)
     assert tab.inner_text(".completion-code") == "TOUR1234"
+    key = tab.inner_text("[data-team-key]")
+    assert "Team A" in key and "Team B" in key and "fixed level of autonomy" in key
 
 
 def test_error_and_message_pages(study, demo, tab, shots):
@@ -215,7 +217,7 @@ def test_study_busy_and_please_retry(study, tab, shots):
         r = first.get("/study?PROLIFIC_PID=busy1")
         demographics = {"age": "40", "gender": "Female", "gaming": "Never"}
         for form in ({"agree": "yes"}, demographics, {}, {"attention_1": "7"}):
-            r = first.post(r.url.path, data=form)
+            r = first.post(str(r.url), data=form)
         assert "/practice" in r.url.path and 'id="play"' in r.text  # holds the one game slot
     tab.goto(study.url + "/study?PROLIFIC_PID=busy2")
     for k in ("consent", "demographics", "instructions", "attention"):
@@ -223,8 +225,9 @@ def test_study_busy_and_please_retry(study, tab, shots):
         answer(tab, k)
     assert kind(tab) == "message" and "busy" in tab.inner_text("h1")
     check_page(tab, shots, "message-study-busy")
-    for n in range(3, 6):  # the server allows 3 newcomers a minute, the tour's included
+    for n in range(3, 6):  # the server admits 3 consenting newcomers a minute, the tour's too
         tab.goto(study.url + f"/study?PROLIFIC_PID=busy{n}")
+        answer(tab, "consent")
         if kind(tab) == "message":
             break
     assert "try again" in tab.inner_text("h1").lower()

@@ -10,6 +10,14 @@ from app.study.protocol.base import IDENT, _Model
 
 STRATEGIES = STRATEGY_NAMES
 
+#: The debrief's words for what each strategy's robots did (a condition's `debrief` overrides).
+STRATEGY_DEBRIEF = {
+    "baseline": "its robots kept one fixed level of autonomy, whatever you did.",
+    "trust_preserved": "its robots inferred your trust in them from your messages and adjusted "
+    "how closely they followed your instructions, explaining their choices when your trust "
+    "dropped.",
+}
+
 
 class PracticeSettings(_Model):
     autonomies: tuple[float, float] = Field(
@@ -45,6 +53,15 @@ class Condition(_Model):
         description="this condition's own autonomy settings (e.g. no repair, for an ablation); "
         "null: the protocol's",
     )
+    debrief: str | None = Field(
+        None,
+        description="what the debrief tells participants this team did; null: a plain "
+        "description of its strategy",
+    )
+
+    @property
+    def debrief_text(self) -> str:
+        return self.debrief or STRATEGY_DEBRIEF.get(self.strategy, "")
 
     @field_validator("id")
     @classmethod
