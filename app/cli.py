@@ -17,10 +17,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("app.game.play_cli", "play one trial headless with the scripted human"),
     "fit": ("app.trust.cli", "fit the relational event model (theta) to an event log"),
     "infer": ("app.trust.cli", "run the online Bayesian trust filter over an event log"),
+    "validate": ("app.validity.cli", "measure the trust filter against known synthetic trust"),
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
-    "export": ("app.data.export.cli", "export a study's data: tidy CSV, Data Package, codebook"),
+    "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
+    "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),
+    "analyze": ("app.analysis.cli", "the paper's analysis of a study: HTML report, JSON, CSV"),
+    "simulate": ("app.simulation.cli", "a whole study headless with synthetic participants"),
 }
 
 

@@ -98,9 +98,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     import uvicorn
 
+    from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
-    app = create_app(settings)
+    if settings.public_url is None:
+        shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+        settings = settings.model_copy(update={"public_url": f"http://{shown}:{args.port}"})
+    try:
+        app = create_app(settings)
+    except InsecureConfiguration as exc:
+        print(f"sartrust serve: {exc}", file=sys.stderr)
+        return 2
     # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
     uvicorn.run(
         app,
@@ -109,8 +117,14 @@ def run(args: argparse.Namespace) -> int:
         log_level=args.log_level,
         ws="auto",
         ws_per_message_deflate=False,
+        # a websocket frame is read whole before the app sees it: keep it near the protocol's
+        # 4096-character limit instead of uvicorn's 16 MiB
+        ws_max_size=WS_MAX_BYTES,
     )
     return 0
 
 
-__all__ = ["build_parser", "run"]
+#: largest websocket message uvicorn reads (bytes): the protocol's limit in UTF-8, with room
+WS_MAX_BYTES = 4 * 4096
+
+__all__ = ["WS_MAX_BYTES", "build_parser", "run"]

@@ -32,6 +32,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "inputs": rows.input_rows,
     "game_events": rows.game_event_rows,
     "windows": rows.window_rows,
+    "latent_trust": rows.latent_rows,
     "autonomy": rows.autonomy_rows,
     "surveys": rows.survey_rows,
     "fits": rows.fit_rows,
@@ -69,15 +70,8 @@ def snapshot(engine: Engine) -> Iterator[Session]:
 
 
 def study_infos(protocols: Mapping[str, Any] | None = None) -> dict[str, StudyInfo]:
-    """Labels and scales per study name, from protocols (the default protocol's always)."""
-    from app.study.protocol import default_protocol
-
-    out: dict[str, StudyInfo] = {}
-    default = default_protocol()
-    out[default.name] = StudyInfo.from_protocol(default)
-    for name, protocol in (protocols or {}).items():
-        out[name] = StudyInfo.from_protocol(protocol)
-    return out
+    """Labels and scales per study name, from protocols (``{name: Protocol}``)."""
+    return {name: StudyInfo.from_protocol(p) for name, p in (protocols or {}).items()}
 
 
 @dataclass
@@ -157,7 +151,7 @@ def write_bundle(
     folder.mkdir(exist_ok=True)
     by_name = {t.name: t for t in tables}
     counts = {t.name: 0 for t in tables}
-    per_trial = ("events", "inputs", "game_events", "windows", "autonomy", "trust")
+    per_trial = ("events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "trust")
     for n, p in enumerate(scope.participants, start=1):
         one = scope.only(p.code)
 

@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException
 from sqlalchemy.orm import Session
 
 from app.data.repositories import trials as trials_repo
+from app.web.auth import GUARD
 from app.web.deps import ManagerDep, SettingsDep
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -34,7 +35,7 @@ async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
     return found
 
 
-@router.get("/metrics")
+@router.get("/metrics", dependencies=[GUARD])
 async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
@@ -42,7 +43,7 @@ async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     return {"rooms": len(manager.rooms), "running": running, **manager.metrics.summary()}
 
 
-@router.post("/metrics/reset")
+@router.post("/metrics/reset", dependencies=[GUARD])
 async def reset_metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
