@@ -74,12 +74,16 @@ def from_database(
 ) -> StudyTables:
     from app.data.db import make_engine
     from app.data.export import rows
-    from app.data.export.run import BUILDERS, snapshot, study_infos
+    from app.data.export.run import BUILDERS, ExportError, check_schema, snapshot, study_infos
 
     by_name = {t.name: t for t in TABLES}
     engine = make_engine(url)
     try:
         with snapshot(engine) as s:
+            try:
+                check_schema(s)
+            except ExportError as exc:
+                raise AnalysisInputError(str(exc)) from None
             names = [n for n, _ in rows.studies_in(s)]
             if study is not None and study not in names:
                 raise AnalysisInputError(

@@ -116,7 +116,13 @@ def test_state_then_ticks_render_the_view(page, room, shots):
     assert page.is_disabled("#move-buttons [data-target='shelter']")
     assert page.is_enabled("#move-buttons [data-target='2']")
     # accessible names: the key hints are not part of them
-    for name in ("Status?", "Go!", "Search & assess", "Treat", "B2 — walk to Building 2, not searched"):
+    for name in (
+        "Status?",
+        "Go!",
+        "Search & assess",
+        "Treat",
+        "B2 — walk to Building 2, not searched",
+    ):
         assert page.get_by_role("button", name=name, exact=True).count() == 1, name
     # a tick patches only what changed
     room.send({"type": "tick", "tick": 15, "time": 1.5, "patch": {"time_left": 298.5}})

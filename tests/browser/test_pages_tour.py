@@ -187,8 +187,20 @@ def test_every_study_page(study, tab, shots):
         answer(tab, k)
         tab.wait_for_load_state()
     assert seen[-1] == "debrief", seen
-    for k in ("consent", "demographics", "instructions", "attention", "trial", "practice",
-              "trust_survey", "condition", "trust_probe", "fluency", "nasa_tlx", "preference"):
+    for k in (
+        "consent",
+        "demographics",
+        "instructions",
+        "attention",
+        "trial",
+        "practice",
+        "trust_survey",
+        "condition",
+        "trust_probe",
+        "fluency",
+        "nasa_tlx",
+        "preference",
+    ):
         assert k in seen, (k, seen)
     assert tab.inner_text(".completion-code") == "TOUR1234"
     key = tab.inner_text("[data-team-key]")

@@ -72,3 +72,16 @@ def test_an_export_during_writes_is_consistent(tmp_path: Path):
         assert seen == sorted(seen) and seen[-1] > seen[0]  # the writer really ran meanwhile
     finally:
         engine.dispose()
+
+
+def test_a_database_with_an_older_schema_is_refused_with_the_remedy(tmp_path: Path, capsys):
+    from app.cli import main
+
+    url = f"sqlite:///{tmp_path}/old.sqlite"
+    upgrade(url, "0002")
+    out = tmp_path / "out"
+    assert main(["export", "--db", url, "--out", str(out), "--quiet"]) == 2
+    assert "run `sartrust db upgrade --db URL` first" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["analyze", "--db", url, "--out", str(out)]) == 2
+    assert not out.exists()

@@ -80,7 +80,9 @@ def test_consent_creates_the_participant_with_their_consent(client, rows):
     assert r.status_code == 303 and re.fullmatch(r"/p/[\w-]+/1/instructions", r.headers["location"])
     assert rows() == {**NOTHING, "study_participants": 1, "participant_sessions": 1,
                       "study_transitions": 2, "survey_answers": 1}  # fmt: skip
-    ((params, position, status),) = rows.sql("select params, position, status from study_participants")
+    ((params, position, status),) = rows.sql(
+        "select params, position, status from study_participants"
+    )
     assert '"PROLIFIC_PID": "p2"' in params and '"STUDY_ID": "s9"' in params
     assert (position, status) == (1, "active")
     assert rows.sql("select item, value from survey_answers") == [("consent", "yes")]
@@ -171,7 +173,10 @@ def test_the_debrief_says_which_team_was_which(client, rows):
     for code in codes:
         page = client.get(f"/p/{code}", follow_redirects=True).text
         assert 'data-page-kind="debrief"' in page
-        key = re.findall(r'<li data-condition="(\w+)"><strong>([^<]+)</strong> \(you played it (\w+)\): ([^<]+)</li>', page)
+        key = re.findall(
+            r'<li data-condition="(\w+)"><strong>([^<]+)</strong> \(you played it (\w+)\): ([^<]+)</li>',
+            page,
+        )
         assert [(c, when) for c, _, when, _ in key] in (
             [("baseline", "first"), ("trust_preserved", "second")],
             [("trust_preserved", "first"), ("baseline", "second")],

@@ -34,9 +34,7 @@ def test_without_flags_the_protocol_sets_the_live_knobs(protocol_file):
     assert (settings.live.time_scale, settings.live.pause_limit) == (10.0, 30.0)
 
 
-def test_an_environment_variable_at_the_default_overrides_the_protocol(
-    protocol_file, monkeypatch
-):
+def test_an_environment_variable_at_the_default_overrides_the_protocol(protocol_file, monkeypatch):
     monkeypatch.setenv("SARTRUST_LIVE__PAUSE_LIMIT", "120")  # the default value
     settings = _serve("--protocol", str(protocol_file), "--restart-policy", "replace")
     assert settings.live.pause_limit == 120.0

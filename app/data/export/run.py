@@ -74,6 +74,21 @@ def study_infos(protocols: Mapping[str, Any] | None = None) -> dict[str, StudyIn
     return {name: StudyInfo.from_protocol(p) for name, p in (protocols or {}).items()}
 
 
+def check_schema(s: Session) -> None:
+    """ExportError unless every table the export reads exists (an older schema lacks some)."""
+    from sqlalchemy import inspect
+
+    from app.data.schema import metadata
+
+    present = set(inspect(s.connection()).get_table_names())
+    missing = sorted(set(metadata.tables) - present)
+    if missing:
+        raise ExportError(
+            f"the database lacks the table(s) {', '.join(missing)}: it has an older schema; "
+            "run `sartrust db upgrade --db URL` first"
+        )
+
+
 @dataclass
 class ExportResult:
     out: Path
@@ -99,6 +114,7 @@ def export(
     out = Path(out)
     progress = progress or Progress(quiet=True)
     with snapshot(engine) as s:
+        check_schema(s)
         known = rows.studies_in(s)
         names = [n for n, _ in known]
         if study is not None and study not in names:
@@ -210,6 +226,7 @@ __all__ = [
     "BUILDERS",
     "ExportError",
     "ExportResult",
+    "check_schema",
     "export",
     "snapshot",
     "study_infos",
