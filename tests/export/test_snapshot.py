@@ -2,26 +2,44 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
+from sqlalchemy import text
 
 from app.data.db import make_engine, upgrade
 from app.data.export import rows
 from app.data.export.run import export, snapshot
 from tests.export.synthetic import add_events, add_participant, add_trial
 
-
-def _engine(tmp_path: Path):
-    url = f"sqlite:///{tmp_path}/db.sqlite"
-    upgrade(url)
-    return make_engine(url)
+PG_URL = os.environ.get("SARTRUST_TEST_PG_URL")
 
 
-def test_rows_committed_after_the_snapshot_began_are_not_seen(tmp_path: Path):
-    engine = _engine(tmp_path)
+@pytest.fixture(params=["sqlite", "postgresql"])
+def url(request, tmp_path: Path) -> str:
+    """A migrated empty database: a SQLite file; PostgreSQL when SARTRUST_TEST_PG_URL is set
+    (that database is emptied first)."""
+    if request.param == "sqlite":
+        found = f"sqlite:///{tmp_path}/db.sqlite"
+    else:
+        if not PG_URL:
+            pytest.skip("SARTRUST_TEST_PG_URL not set")
+        found = PG_URL
+        engine = make_engine(found)
+        with engine.begin() as conn:
+            conn.execute(text("DROP SCHEMA public CASCADE"))
+            conn.execute(text("CREATE SCHEMA public"))
+        engine.dispose()
+    upgrade(found)
+    return found
+
+
+def test_rows_committed_after_the_snapshot_began_are_not_seen(url: str):
+    engine = make_engine(url)
     try:
         pid = add_participant(engine, 1)
         trial = add_trial(engine, pid, 1, n_events=50, seed=1)
@@ -40,10 +58,10 @@ def test_rows_committed_after_the_snapshot_began_are_not_seen(tmp_path: Path):
         engine.dispose()
 
 
-def test_an_export_during_writes_is_consistent(tmp_path: Path):
+def test_an_export_during_writes_is_consistent(url: str, tmp_path: Path):
     """A writer keeps committing events while exports run: in every export, each trial's
     `events` count in trials.csv equals its rows in events.csv."""
-    engine = _engine(tmp_path)
+    engine = make_engine(url)
     try:
         pid = add_participant(engine, 1)
         trial_ids = [add_trial(engine, pid, i, n_events=200, seed=i) for i in (1, 2, 3)]
