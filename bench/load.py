@@ -15,6 +15,10 @@ server and prints a table with the largest N meeting both p99 < 25 ms.
 
     .venv/bin/python bench/load.py --trials 50,100,200,500 --seconds 20
     .venv/bin/python bench/load.py --trials 200 --seconds 20 --profile /tmp/server.prof
+    .venv/bin/python bench/load.py --trials 200 --mixed --repeat 3   # + study pages and fits
+
+``--mixed`` adds study traffic during the measured seconds (``bench/mixed.py``): trust-survey
+submissions, each with its grounding fit, and newcomers walking the first pages.
 
 The machine may be shared: repeat runs and quote medians.
 """
@@ -101,7 +105,9 @@ async def participant(url: str, rate: float, stop: asyncio.Event, rtts: list, se
     return sent
 
 
-async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, rate: float):
+async def drive(
+    server: ServerProcess, n: int, seconds: float, warmup: float, rate: float, mixed=None
+):
     tokens = [server.new_trial(seed=i) for i in range(n)]
     stop = asyncio.Event()
     rtts: list[float] = []
@@ -109,6 +115,15 @@ async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, ra
         asyncio.create_task(participant(f"{server.ws_base}/ws/trial/{t}", rate, stop, rtts, seed=i))
         for i, t in enumerate(tokens)
     ]
+    study_stop = asyncio.Event()
+    study = None
+    if mixed is not None:  # from the warm-up on: the first fit starts the worker process
+        from bench import mixed as mixed_traffic
+
+        prepared, study_rate = mixed
+        study = asyncio.create_task(
+            mixed_traffic.drive(server.base, prepared, study_rate, study_stop)
+        )
     await asyncio.sleep(warmup)
     server.post("/api/metrics/reset")
     rtts.clear()
@@ -125,6 +140,8 @@ async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, ra
     w1 = sum(sum(c.cpu_times()[:2]) for c in writer)
     ref = json.loads((await reference.communicate())[0])
     metrics = server.get("/api/metrics")
+    study_stop.set()
+    study_summary = (await study).summary() if study is not None else None
     stop.set()
     sent = sum(await asyncio.gather(*tasks))
     wall = t1 - t0
@@ -145,6 +162,7 @@ async def drive(server: ServerProcess, n: int, seconds: float, warmup: float, ra
         "inputs_sent": sent,
         "reference_p50_ms": round(ref["p50_ms"], 2),
         "reference_p99_ms": round(ref["p99_ms"], 2),
+        "study": study_summary,
     }
 
 
@@ -164,7 +182,14 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIVE__CHECKPOINT_TICKS": str(args.checkpoint_ticks),
     }
     extra = ["--time-scale", str(args.time_scale)]
-    server = ServerProcess(f"sqlite:///{tmp / 'bench.sqlite'}", tmp / "server.log", *extra, env=env)
+    db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
+    mixed = None
+    if args.mixed:
+        from bench import mixed as mixed_traffic
+
+        n_waiting = int(args.mixed_rate * (args.seconds + args.warmup)) + 5
+        mixed = (mixed_traffic.prepare(db_url, n_waiting), args.mixed_rate)
+    server = ServerProcess(db_url, tmp / "server.log", *extra, env=env)
     server.start()
     if args.nice is not None:  # server, clients (this process) and the reference alike
         os.setpriority(os.PRIO_PROCESS, server.proc.pid, args.nice)
@@ -182,7 +207,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
     try:
-        result = asyncio.run(drive(server, n, args.seconds, args.warmup, args.rate))
+        result = asyncio.run(drive(server, n, args.seconds, args.warmup, args.rate, mixed))
     finally:
         if spy is not None:
             spy.wait(30)
@@ -241,6 +266,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
     parser.add_argument("--profile", default=None, help="write a cProfile of the server here")
     parser.add_argument("--json", action="store_true", help="print raw results as JSON lines")
+    parser.add_argument(
+        "--mixed", action="store_true", help="add study page submissions and grounding fits"
+    )
+    parser.add_argument(
+        "--mixed-rate", type=float, default=2.0, help="fits and newcomers per second (--mixed)"
+    )
     args = parser.parse_args(argv)
     ns = [int(x) for x in args.trials.split(",")]
     print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}")
@@ -255,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
         for r in runs:
             if args.json:
                 print(json.dumps(r))
+            if r.get("study"):
+                print(f"      study traffic N={n}: {r['study']}")
             if r.get("profile"):
                 print(f"      profile N={n} (inclusive % of samples): {r['profile']}")
 

@@ -143,16 +143,26 @@ class LiveManager:
 
         return await asyncio.get_running_loop().run_in_executor(self._readers, run)
 
-    async def compute(self, fn: Callable[..., T], *args: Any) -> T:
-        """``fn(*args)`` (pure, picklable) in the worker process: model fits hold the GIL for
-        long stretches, which would stall every room's tick in a thread."""
+    def _compute_executor(self) -> Executor:
         if self._fitter is None:
             if self.live.compute == "process":
                 context = multiprocessing.get_context("spawn")  # no fork of a threaded server
                 self._fitter = ProcessPoolExecutor(max_workers=1, mp_context=context)
             else:
                 self._fitter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-fit")
-        return await asyncio.get_running_loop().run_in_executor(self._fitter, fn, *args)
+        return self._fitter
+
+    def warm_compute(self) -> None:
+        """Start the worker process now (it takes seconds to import), e.g. when a participant
+        begins the practice whose fit follows; returns at once."""
+        if self._fitter is None:
+            self._compute_executor().submit(int)
+
+    async def compute(self, fn: Callable[..., T], *args: Any) -> T:
+        """``fn(*args)`` (pure, picklable) in the worker process: model fits hold the GIL for
+        long stretches, which would stall every room's tick in a thread."""
+        executor = self._compute_executor()
+        return await asyncio.get_running_loop().run_in_executor(executor, fn, *args)
 
     # -- lookups ----------------------------------------------------------------------------
     def room(self, token: str) -> TrialRoom | None:

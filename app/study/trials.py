@@ -64,6 +64,7 @@ class StudyTrials:
         strategy = None
         if slot.phase == "practice":
             kwargs["autonomy"] = dict(p.assignment.practice_autonomy)
+            self.manager.warm_compute()  # grounding fits the practice when it is over
         else:
             assert slot.condition is not None
             strategy = self.protocol.condition(slot.condition).strategy
