@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import heapq
 import logging
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from app.data.models import TrialStatus
 from app.live.metrics import LiveMetrics
@@ -25,6 +26,14 @@ if TYPE_CHECKING:
     from app.live.room import TrialRoom
 
 log = logging.getLogger(__name__)
+
+
+class Clock(Protocol):
+    """Where the live server reads time (seconds, monotonic) and waits."""
+
+    def now(self) -> float: ...
+
+    async def sleep(self, delay: float) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,6 +46,39 @@ class WallClock:
 
     now: Callable[[], float] = time.monotonic
     sleep: Callable[[float], Awaitable[None]] = field(default=asyncio.sleep)
+
+
+class ManualClock:
+    """A clock that moves only when told (:meth:`advance`): ticks, pause limits and idle
+    timeouts happen at exact, reproducible instants, and a test waits for them by advancing
+    time instead of sleeping. Use it on one event loop."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._now = float(start)
+        self._waiters: list[tuple[float, int, asyncio.Future[None]]] = []
+        self._order = 0
+
+    def now(self) -> float:
+        return self._now
+
+    async def sleep(self, delay: float) -> None:
+        future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._order += 1
+        heapq.heappush(self._waiters, (self._now + max(0.0, delay), self._order, future))
+        await future
+
+    async def advance(self, seconds: float) -> None:
+        """Move time forward by ``seconds``, waking every sleeper whose time comes, in order,
+        and letting it run (and sleep again) before time moves on."""
+        target = self._now + seconds
+        while self._waiters and self._waiters[0][0] <= target:
+            deadline, _, future = heapq.heappop(self._waiters)
+            self._now = max(self._now, deadline)
+            if not future.done():
+                future.set_result(None)
+            for _ in range(3):  # the woken task runs up to its next sleep
+                await asyncio.sleep(0)
+        self._now = target
 
 
 class TickClock:
@@ -57,13 +99,13 @@ class TickClock:
         *,
         metrics: LiveMetrics,
         submit: Callable[[WriteSet], None],
-        clock: WallClock | None = None,
+        clock: Clock | None = None,
         phases: int | None = None,
     ) -> None:
         self.period = period
         self.metrics = metrics
         self.submit = submit
-        self.clock = clock or WallClock()
+        self.clock: Clock = clock or WallClock()
         if phases is None:
             phases = max(1, min(10, int(period / self.MIN_SLOT)))
         self.phases = phases
@@ -137,4 +179,4 @@ class TickClock:
                 i = (i + skipped) % self.phases
 
 
-__all__ = ["TickClock", "WallClock"]
+__all__ = ["Clock", "ManualClock", "TickClock", "WallClock"]

@@ -32,18 +32,44 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
     from app.game.engine import Game, Outcome, StepResult
-    from app.live.room import TrialRoom
+    from app.game.inputs import SetAutonomy, SetRepair
     from app.trust.events import RelationalEvent
+
+
+class RoomPort(Protocol):
+    """What a :class:`TrialContext` needs of its room (``app.live.room.TrialRoom`` has it)."""
+
+    @property
+    def trial_id(self) -> int: ...
+
+    @property
+    def token(self) -> str: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def controller_config(self) -> dict[str, Any]: ...
+
+    @property
+    def game(self) -> Game: ...
+
+    def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
+        """Apply ``control`` at the next tick, logged like any input."""
+
+    def record_window(self, **row: Any) -> None:
+        """Store a ``trust_windows`` row with the current tick's rows."""
 
 
 class TrialContext:
     """What a controller may see and do in its trial."""
 
-    def __init__(self, room: TrialRoom) -> None:
+    def __init__(self, room: RoomPort) -> None:
         self._room = room
+        #: the trial is being replayed after a restart: windows are already stored
         self.replaying = False
         #: during a replay, drop control inputs (they are already logged)
-        self._drop_controls = False
+        self.drop_controls = False
 
     @property
     def trial_id(self) -> int:
@@ -78,14 +104,14 @@ class TrialContext:
         """``robot``'s autonomy level from the next tick on (alpha = 1 - level)."""
         from app.game.inputs import SetAutonomy
 
-        if not self._drop_controls:
+        if not self.drop_controls:
             self._room.enqueue_control(SetAutonomy(robot, float(level)))
 
     def set_repair(self, robot: str, strategies: Iterable[str]) -> None:
         """The repair strategies ``robot`` deploys from the next tick on (empty: none)."""
         from app.game.inputs import SetRepair
 
-        if not self._drop_controls:
+        if not self.drop_controls:
             self._room.enqueue_control(SetRepair(robot, frozenset(strategies)))
 
     def record_window(
@@ -207,6 +233,7 @@ def controller_names() -> list[str]:
 __all__ = [
     "ControllerFactory",
     "NullController",
+    "RoomPort",
     "TrialContext",
     "TrialController",
     "WindowedController",

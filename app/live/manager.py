@@ -34,7 +34,7 @@ from app.data.db import session_factory
 from app.data.models import LIVE_STATUSES, ParticipantSession, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.live import recovery
-from app.live.clock import TickClock, WallClock
+from app.live.clock import Clock, TickClock, WallClock
 from app.live.controller import make_controller
 from app.live.metrics import LiveMetrics
 from app.live.room import CLOSE_GOING_AWAY, TrialRoom
@@ -74,12 +74,12 @@ class LiveManager:
         live: LiveSettings,
         metrics: LiveMetrics | None = None,
         sqlite_synchronous: str = "FULL",
-        clock: WallClock | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.engine = engine
         self.live = live
         self.metrics = metrics or LiveMetrics()
-        self.clock = clock or WallClock()
+        self.clock: Clock = clock or WallClock()
         self.sessions = session_factory(engine)
         self.writer = Writer(
             engine, self.metrics, mode=live.writer, sqlite_synchronous=sqlite_synchronous

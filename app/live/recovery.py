@@ -113,13 +113,13 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
             room.last_seq = max(room.last_seq, row.seq)
     ctx, game = room.ctx, room.game
     ctx.replaying = True
-    ctx._drop_controls = until_tick > 0
+    ctx.drop_controls = until_tick > 0
     room.started = True
     room.controller.on_start(ctx)
     rel = gev = 0
     try:
         while game.tick < until_tick:
-            ctx._drop_controls = game.tick + 1 < until_tick
+            ctx.drop_controls = game.tick + 1 < until_tick
             result = game.step(by_tick.get(game.tick + 1, []))
             rel += len(result.messages)
             gev += len(result.game_events)
@@ -131,11 +131,8 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
                 return f"the replay reached the outcome at tick {result.tick}"
     finally:
         ctx.replaying = False
-        ctx._drop_controls = False
-    view = game.human_view()
-    room.view = room.committed_view = view
-    room.committed_tick, room.committed_time = game.tick, game.time
-    room._last_checkpoint = game.tick
+        ctx.drop_controls = False
+    room.replayed()
     if (rel, gev) != (n_rel, n_game):
         return (
             f"replay diverged from the log ({rel} relational and {gev} game events "

@@ -353,6 +353,13 @@ class TrialRoom:
     def record_window(self, **row: Any) -> None:
         self._windows.append(row)
 
+    def replayed(self) -> None:
+        """The game was replayed to the last committed tick: that is what participants see."""
+        view = self.game.human_view()
+        self.view = self.committed_view = view
+        self.committed_tick, self.committed_time = self.game.tick, self.game.time
+        self._last_checkpoint = self.game.tick
+
     # -- the tick ----------------------------------------------------------------------------
     def step(self, batch: WriteSet, tick_start: float) -> None:
         """Apply the queued inputs, step the engine once, stage rows and post-commit sends."""

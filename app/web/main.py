@@ -11,6 +11,7 @@ from fastapi.staticfiles import StaticFiles
 
 from app import __version__
 from app.data.db import make_engine, upgrade
+from app.live.clock import Clock
 from app.live.manager import LiveManager
 from app.web import errors, study
 from app.web.config import Settings
@@ -20,8 +21,11 @@ from app.web.templating import STATIC_DIR
 log = logging.getLogger(__name__)
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """The app; its lifespan migrates the database, recovers trials, runs the tick clocks."""
+def create_app(settings: Settings | None = None, *, clock: Clock | None = None) -> FastAPI:
+    """The app; its lifespan migrates the database, recovers trials, runs the tick clocks.
+
+    ``clock`` is where the live server reads time and waits (default: the wall clock).
+    """
     settings = study.apply_protocol(settings or Settings())
 
     @asynccontextmanager
@@ -30,7 +34,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             upgrade(settings.database_url)
         engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
         manager = LiveManager(
-            engine=engine, live=settings.live, sqlite_synchronous=settings.sqlite_synchronous
+            engine=engine,
+            live=settings.live,
+            sqlite_synchronous=settings.sqlite_synchronous,
+            clock=clock,
         )
         app.state.live = manager
         await manager.start()

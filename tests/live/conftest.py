@@ -11,6 +11,7 @@ import pytest
 from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 
+from app.live.clock import Clock
 from app.live.settings import LiveSettings
 from app.web.config import Settings
 from app.web.main import create_app
@@ -23,13 +24,14 @@ def db_url(tmp_path) -> str:
 
 @pytest.fixture
 def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
-    """``make_client(**live_settings)``: a started TestClient (lifespan run) on ``db_url``."""
+    """``make_client(clock=None, **live_settings)``: a started TestClient (lifespan run) on
+    ``db_url``; ``clock`` replaces the wall clock (e.g. a ``ManualClock``)."""
     clients: list[TestClient] = []
 
-    def make(**live: Any) -> TestClient:
+    def make(clock: Clock | None = None, **live: Any) -> TestClient:
         live.setdefault("time_scale", 10.0)
         settings = Settings(database_url=db_url, live=LiveSettings(**live), metrics_enabled=True)
-        client = TestClient(create_app(settings))
+        client = TestClient(create_app(settings, clock=clock))
         client.__enter__()
         clients.append(client)
         return client
