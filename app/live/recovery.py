@@ -105,12 +105,14 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
         n_game = trials_repo.count_rows(s, GameEventRow, room.trial_id, until_tick=until_tick)
     by_tick: dict[int, list[Any]] = defaultdict(list)
     for row in rows:
-        by_tick[row.tick].append(parse_input(row.payload))
+        if not (row.reason or "").startswith(p.NOT_APPLIED):  # those changed nothing
+            by_tick[row.tick].append(parse_input(row.payload))
         if row.seq is not None:
             room.acks[row.seq] = p.AckMessage(
                 seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
             )
             room.last_seq = max(room.last_seq, row.seq)
+    room.applied = sorted(by_tick.items())
     ctx, game = room.ctx, room.game
     ctx.replaying = True
     ctx.drop_controls = until_tick > 0
