@@ -4,4 +4,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --with-browser
 .venv/bin/ruff check .
+.venv/bin/lint-imports          # layer contracts ([tool.importlinter] in pyproject.toml)
+.venv/bin/mypy                  # types of the pure layers ([tool.mypy])
 .venv/bin/python -m pytest "$@"

@@ -129,7 +129,7 @@ class AutonomyLoop:
         """The snapshot the next trial of the condition starts from."""
         snap = self.strategy.snapshot()
         posterior = {r: [float(x) for x in self.filter.posterior(r)] for r in self.robots}
-        return LoopState(int(snap["trials"]), posterior, dict(snap["detector"]))  # type: ignore[arg-type, call-overload]
+        return LoopState(snap["trials"], posterior, dict(snap["detector"]))
 
     # -- the loop ------------------------------------------------------------------------------
     def add(self, events: Iterable[RelationalEvent]) -> None:

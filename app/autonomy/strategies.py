@@ -25,15 +25,23 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal, get_args
+from typing import Any, Literal, TypedDict, get_args
 
-EVOLUTIONARY = "evolutionary"
-REVOLUTIONARY = "revolutionary"
 Period = Literal["evolutionary", "revolutionary"]
+EVOLUTIONARY: Period = "evolutionary"
+REVOLUTIONARY: Period = "revolutionary"
 
 #: the strategies a protocol condition may name
 StrategyName = Literal["baseline", "trust_preserved"]
 STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
+
+
+class ConditionSnapshot(TypedDict):
+    """A strategy's state at the end of a trial: the condition's trials so far and each
+    robot's PEM detector (``PEMDetector.snapshot()``)."""
+
+    trials: int
+    detector: dict[str, dict[str, int]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,18 +217,18 @@ class Strategy:
     def trials(self) -> int:
         return self._trials
 
-    def snapshot(self) -> dict[str, object]:
+    def snapshot(self) -> ConditionSnapshot:
         """The condition's state after this trial (for the next trial, JSON-able)."""
         return {
             "trials": self._trials,
             "detector": {r: s.detector.snapshot() for r, s in self._state.items()},
         }
 
-    def restore(self, data: Mapping[str, object]) -> None:
+    def restore(self, data: Mapping[str, Any]) -> None:
         """Continue a condition: `data` is a `snapshot()` of its previous trial."""
-        self._trials = int(data.get("trials", 0))  # type: ignore[call-overload]
-        detectors = data.get("detector") or {}
-        for robot, det in detectors.items():  # type: ignore[union-attr]
+        self._trials = int(data.get("trials", 0))
+        detectors: Mapping[str, Mapping[str, int]] = data.get("detector") or {}
+        for robot, det in detectors.items():
             if robot in self._state:
                 self._state[robot].detector.restore(det)
 
@@ -331,6 +339,7 @@ __all__ = [
     "REVOLUTIONARY",
     "STRATEGY_NAMES",
     "BaselineSA",
+    "ConditionSnapshot",
     "Decision",
     "PEMDetector",
     "Strategy",

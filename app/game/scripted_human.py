@@ -175,6 +175,7 @@ class ScriptedHuman:
                 raise ValueError(f"trust is missing robot(s) {sorted(missing)}")
             self._trust = {r: _trust_function(trust[r]) for r in self.robots}
         else:
+            assert not isinstance(trust, ReactiveTrust)  # handled first
             self._trust = {r: _trust_function(trust) for r in self.robots}
         self._rng = child_rng(self.seed, SeedStream.HUMAN_COMMANDS)
         self._pace = child_rng(self.seed, SeedStream.HUMAN_PACE)

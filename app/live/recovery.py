@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from app.data.base import utcnow
 from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus, TrialTransition
@@ -19,13 +19,29 @@ from app.live import protocol as p
 from app.live.writer import WriteSet, write_sets
 
 if TYPE_CHECKING:
-    from app.live.manager import LiveManager
+    from sqlalchemy import Engine
+    from sqlalchemy.orm import Session, sessionmaker
+
     from app.live.room import TrialRoom
+    from app.live.settings import LiveSettings
 
 log = logging.getLogger(__name__)
 
 
-def recover(manager: LiveManager) -> None:
+class RecoveryHost(Protocol):
+    """What recovery needs of the live manager (``app.live.manager.LiveManager`` has it)."""
+
+    engine: Engine
+    live: LiveSettings
+    sessions: sessionmaker[Session]
+    aliases: dict[str, str]
+
+    def make_room(self, trial: Trial) -> TrialRoom: ...
+
+    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial: ...
+
+
+def recover(manager: RecoveryHost) -> None:
     """Bring back every trial a previous server process left pending, running or paused."""
     with manager.sessions() as s:
         trials = trials_repo.live_trials(s)
@@ -36,7 +52,7 @@ def recover(manager: LiveManager) -> None:
             log.exception("trial %s could not be recovered", trial.id)
 
 
-def _recover_one(manager: LiveManager, trial: Trial) -> None:
+def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
     status = TrialStatus(trial.status)
     if status is TrialStatus.PENDING:
         manager.make_room(trial)
@@ -68,7 +84,7 @@ def _recover_one(manager: LiveManager, trial: Trial) -> None:
     log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
 
 
-def _replace(manager: LiveManager, trial: Trial) -> None:
+def _replace(manager: RecoveryHost, trial: Trial) -> None:
     ws = WriteSet()
     ws.update(
         Trial,
@@ -95,7 +111,7 @@ def _replace(manager: LiveManager, trial: Trial) -> None:
     log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
 
 
-def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None:
+def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | None:
     """Re-run ``room``'s trial from its logged inputs to ``until_tick``; a problem or None."""
     from app.game.inputs import parse_input
 
@@ -143,4 +159,4 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
     return None
 
 
-__all__ = ["recover", "replay"]
+__all__ = ["RecoveryHost", "recover", "replay"]

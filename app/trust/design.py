@@ -189,7 +189,7 @@ def build_design(
             if d >= 0:
                 y[n, d] = 1.0
                 n_events += 1
-        x = np.empty((n_int, n_dyads, n_columns))
+        x: np.ndarray = np.empty((n_int, n_dyads, n_columns))
         x[:, :, :n_endo] = endo
         if model.typed:  # trust_inquire on the inquire dyads, trust_instruct on the instruct ones
             g_rows = np.array([g[r] for r in robots for _ in MODELLED_TYPES])

@@ -375,7 +375,7 @@ class TrustFilter:
     def _results(
         self,
         log_f: np.ndarray,
-        counts: Sequence[int],
+        counts: Sequence[int] | np.ndarray,
         start: float | None = None,
         end: float | None = None,
         post: np.ndarray | None = None,

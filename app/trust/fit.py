@@ -337,7 +337,7 @@ def fit_brem(
         raise ValueError(f"tau must be finite and >= 0, got {tau}")
     vector = _vector_for(design.names)
     mu = vector(theta_pop) if theta_pop is not None else np.zeros(p)
-    prec = float(tau) if penalised else 0.0
+    prec = float(tau) if penalised and tau is not None else 0.0
 
     ev = _Evaluator(design)
 

@@ -47,9 +47,14 @@ def simulate_trial(
     the start of each piece). ``reply_delay=None`` simulates no robot replies.
     """
     theta = np.asarray(theta, dtype=float)
-    trust_at: Callable[[float], Mapping[str, float]] = (
-        trust if callable(trust) else (lambda _t, g=dict(trust): g)
-    )
+    if callable(trust):
+        trust_at: Callable[[float], Mapping[str, float]] = trust
+    else:
+        constant = dict(trust)
+
+        def trust_at(_t: float) -> Mapping[str, float]:
+            return constant
+
     tracker = StatisticsTracker(robots, human=human, memory=memory)
     breaks = deque(sorted(b for b in trust_breaks if start < b < end))
     pending: deque[RelationalEvent] = deque()
