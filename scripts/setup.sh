@@ -1,16 +1,37 @@
 #!/usr/bin/env bash
 # Prepares a machine for SARTrust: the virtual environment in .venv with the package and its
 # test tools, and (for the browser tests) Debian's chromium. Safe to run again.
+#
+# pip runs only when needed: when .venv is missing, when pyproject.toml or the Python version
+# changed since the last install (a stamp file in .venv holds their hash), or with --reinstall.
+# The package is installed editable, so code changes need no reinstall.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+with_browser=0
+reinstall=0
+for arg in "$@"; do
+  case "$arg" in
+    --with-browser) with_browser=1 ;;
+    --reinstall) reinstall=1 ;;
+    *) echo "setup: unknown option $arg (use --with-browser, --reinstall)" >&2; exit 2 ;;
+  esac
+done
 
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test,postgres]'
 
-if [ "${1:-}" = "--with-browser" ] && ! command -v chromium >/dev/null 2>&1; then
+stamp=.venv/.sartrust-setup
+want="$( { cat pyproject.toml; .venv/bin/python -VV; echo "extras: test,postgres"; } | sha256sum | cut -d' ' -f1)"
+if [ "$reinstall" = 1 ] || [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  rm -f "$stamp"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e '.[test,postgres]'
+  echo "$want" > "$stamp"
+fi
+
+if [ "$with_browser" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ]; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq

@@ -8,6 +8,7 @@ expiry and account removal take effect on the server and not only in the cookie.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import re
 import secrets
@@ -26,8 +27,13 @@ MAX_PASSWORD = 1024  # argon2 accepts anything; a bound keeps a login request ch
 _EMAIL = re.compile(r"^[^@\s]{1,64}@[^@\s]{1,189}$")
 
 _hasher = PasswordHasher()
-#: verified against when the account does not exist, so timing does not tell which emails exist
-_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
+
+
+@functools.cache
+def _dummy_hash() -> str:
+    """Verified against when the account does not exist, so timing does not tell which emails
+    exist (made on first use: an argon2 hash at import would slow every server start)."""
+    return _hasher.hash(secrets.token_urlsafe(16))
 
 
 class AccountError(ValueError):
@@ -121,7 +127,7 @@ def authenticate(s: Session, *, email: str, password: str) -> Account | None:
     except AccountError:
         email = ""
     row = s.scalar(select(Experimenter).where(Experimenter.email == email)) if email else None
-    candidate = row.password_hash if row is not None else _DUMMY_HASH
+    candidate = row.password_hash if row is not None else _dummy_hash()
     try:
         ok = isinstance(password, str) and len(password) <= MAX_PASSWORD
         ok = _hasher.verify(candidate, password if ok else "") and ok
