@@ -195,7 +195,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 #: frames whose inclusive share of the server's samples says where the time goes
 PROFILE_BUCKETS = {
     "engine step (game.step)": "step (app/game/engine.py",
-    "human view + patch (game.human_view_patch)": "_refresh_view (app/game/engine.py",
+    "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
     "room rows (stage rows)": "_stage_rows (app/live/room.py",
     "room.step total": "step (app/live/room.py",
     "db write (writer thread)": "write_sets (app/live/writer.py",

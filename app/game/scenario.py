@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.game.settings import GameSettings
-
-SHELTER = "shelter"
+from app.game.types import SHELTER
 
 # spawn keys of the child streams of a seed; the engine and scripted human use others
 _PLACEMENT, _FIRE, _VICTIMS, _GAS = 0, 1, 2, 3

@@ -10,6 +10,8 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.game.texts import Wording
+
 
 class GameSettings(BaseModel):
     """The SAR game's parameters. Frozen; unknown fields and inconsistent values are refused."""
@@ -59,6 +61,11 @@ class GameSettings(BaseModel):
     # clock
     tick_rate: int = Field(10, ge=1, le=1000, description="ticks per second of game time")
     time_limit: float = Field(300.0, gt=0, description="a trial fails at this game time, s")
+
+    # what the robots say
+    wording: Wording = Field(
+        default_factory=Wording, description="the robots' sentences (app/game/texts.py)"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> GameSettings:

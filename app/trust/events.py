@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 HUMAN = "H"
@@ -14,8 +15,11 @@ COMPLY = "comply"
 REFUSE = "refuse"
 REPAIR = "repair"
 
-#: Types the human sends; these are the modelled (hazard-bearing) events.
-MODELLED_TYPES: tuple[str, ...] = (INQUIRE, INSTRUCT)
+#: The human's commands to a robot ("Status?" and "Go to building X"): the types the human
+#: sends, and what every count of "commands" counts.
+COMMAND_TYPES: tuple[str, ...] = (INQUIRE, INSTRUCT)
+#: The modelled (hazard-bearing) events are the commands.
+MODELLED_TYPES: tuple[str, ...] = COMMAND_TYPES
 #: Types a robot sends; exogenous: they move the statistics but carry no hazard.
 ROBOT_TYPES: tuple[str, ...] = (REPORT, COMPLY, REFUSE, REPAIR)
 EVENT_TYPES: tuple[str, ...] = MODELLED_TYPES + ROBOT_TYPES
@@ -30,3 +34,13 @@ class RelationalEvent:
     receiver: str
     type: str
     weight: float = 1.0
+
+
+def is_command(event: RelationalEvent) -> bool:
+    """Whether `event` is one of the human's commands to a robot."""
+    return event.sender == HUMAN and event.type in COMMAND_TYPES
+
+
+def count_commands(events: Iterable[RelationalEvent]) -> int:
+    """How many of `events` are the human's commands."""
+    return sum(1 for e in events if is_command(e))

@@ -6,10 +6,11 @@ from collections.abc import Callable, Sequence
 
 import pytest
 
-from app.game.engine import Game, StepResult
+from app.game.engine import Game
 from app.game.inputs import Input
 from app.game.scenario import Building, Scenario, Victim
 from app.game.settings import GameSettings
+from app.game.types import StepResult
 
 
 def make_scenario(

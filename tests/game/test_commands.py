@@ -178,7 +178,7 @@ def test_convey_uncertainty_attaches_a_confidence_to_reports(settings):
     run_until(game, lambda g, r: bool(messages(g, "R2")))
     reply = messages(game, "R2")[0]
     assert reply.event.type == "repair" and reply.strategy == "convey_uncertainty"
-    assert reply.text == "I'm going to Building 3 to put down the fire. (Confidence: 85%.)"
+    assert reply.text == "I'm going to Building 3 to put down the fire."  # the number is data
     assert reply.data["confidence"] == 0.85
 
 

@@ -209,10 +209,32 @@ def test_success_when_searched_treated_delivered_and_shut(settings):
 
 def test_shutting_gas_elsewhere_is_refused(settings):
     game = game_a(settings)
+    game.set_repair("R1", {"show_critical_states"})  # the human is shown where the gas is
     game.step([Move(1)])
     run_until(game, lambda g, r: g.human.location == 1)
     game.step([ShutGas()])
     assert rejections(game) == ["There is no gas leak in Building 1."]
+
+
+def test_a_leak_the_human_has_not_learnt_of_cannot_be_shut_even_there(settings):
+    # the same words wherever the human stands: the refusal does not tell where the gas is
+    scenario = make_scenario([(10, 30, False), (90, 10, True), (90, 90, True)], gas_building=1)
+    game = game_a(settings, scenario=scenario)
+    game.step([Move(1)])
+    run_until(game, lambda g, r: g.human.location == 1)
+    assert game.human_view()["actions"]["shut_gas"] == {
+        "ok": False,
+        "reason": "You know of no gas leak in Building 1.",
+    }
+    game.step([ShutGas()])
+    assert rejections(game) == ["You know of no gas leak in Building 1."]
+    assert game.leak_open
+    game.step([Search()])  # searching the gas building tells the human
+    run_until(game, lambda g, r: g.searched[1])
+    assert game.gas_known["source"] == "search"
+    assert game.human_view()["actions"]["shut_gas"] == {"ok": True, "reason": None}
+    result = game.step([ShutGas()])
+    assert [r.applied for r in result.inputs] == [True]
 
 
 def test_malformed_targets_are_rejected_not_raised(settings):

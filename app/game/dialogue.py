@@ -1,0 +1,158 @@
+"""Commands and replies (SPEC §1 "Responses", §4 repairs): the human's Status? and Go!, the
+robot's decision to comply, obey or refuse, and what it says back after the reply delay.
+
+Each reply is `(type, text, strategy, data)`; a report is composed when it is delivered, so it
+tells what the robot does then. The sentences come from `settings.wording`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app.game.inputs import Inquire, Instruct
+from app.game.planner import Planner
+from app.game.scenario import SHELTER
+from app.game.state import Agent
+from app.game.texts import REPORT_CONFIDENCE, place
+from app.game.types import (
+    CARRY,
+    CARRYING,
+    EXTINGUISH,
+    INSTRUCTED,
+    SEARCH,
+    SEEK,
+    SHUT,
+    WAIT,
+)
+from app.trust.events import (
+    COMPLY,
+    HUMAN,
+    INQUIRE,
+    INSTRUCT,
+    REFUSE,
+    REPAIR,
+    REPORT,
+    RelationalEvent,
+)
+
+Reply = tuple[str, str, str | None, dict[str, Any]]
+
+
+class Dialogue(Planner):
+    def _command(self, inp: Inquire | Instruct, k: int) -> str | None:
+        """Send the human's command; returns why it cannot be sent (None: sent)."""
+        robot = inp.robot
+        if robot not in self.robots:
+            return f"There is no robot {robot}."
+        t = k / self._rate
+        w = self.wording
+        if isinstance(inp, Inquire):
+            event = RelationalEvent(t, HUMAN, robot, INQUIRE)
+            self._emit(event, w.say("inquire"), None, {})
+            self._replies.append((k + self._reply_ticks, robot, ("report",)))
+            return None
+        b = inp.building
+        if not 1 <= b <= self.n_buildings:
+            return f"There is no building {b}."
+        self._emit(
+            RelationalEvent(t, HUMAN, robot, INSTRUCT),
+            w.say("instruct", building=b),
+            None,
+            {"building": b},
+        )
+        a = self.agents[robot]
+        target = a.held if a.held is not None else a.task_building
+        idle = a.held is None and a.task in (None, WAIT)
+        data: dict[str, Any] = {"building": b, "robot_target": target}
+        if target == b and not idle:
+            decision = "comply"  # it is going there anyway; its own plan goes on
+        elif idle:
+            decision = "comply"  # nothing else to do: it goes, as if it had obeyed
+        elif SEEK in a.repair and a.seek_pending.get(b, -1) >= k:
+            decision = "obey_resend"
+            del a.seek_pending[b]
+        else:
+            alpha = 1.0 - a.autonomy
+            u = float(self._rng.random())
+            data.update(alpha=alpha, draw=u)
+            decision = "obey" if u < alpha else "refuse"
+        data["decision"] = decision
+        self._gev.append(self._event(k, "instruction", robot, data))
+        reply: Reply
+        if decision == "comply" and not idle:
+            reply = (COMPLY, w.say("comply"), None, {})
+        elif decision == "refuse":
+            a.refusals += 1
+            a.refused_for = target if isinstance(target, int) else None
+            reply = self._refusal(a, k, b, target)
+        else:
+            reply = (COMPLY, w.say("comply"), None, {})
+            self._obey(a, k, b)
+        self._replies.append((k + self._reply_ticks, robot, reply))
+        return None
+
+    def _refusal(self, a: Agent, k: int, b: int, target: int | str | None) -> Reply:
+        w = self.wording
+        if SEEK in a.repair:
+            a.seek_pending[b] = k + self._resend_ticks
+            gas = self.gas_building
+            pct = round(100 * self.density(k))
+            text = w.say("seek_confirmation", building=gas, density=pct)
+            return (REPAIR, text, SEEK, {"gas_building": gas, "density": pct / 100})
+        if "explanation" in a.repair:
+            where = self.gas_building if a.task == SHUT else target
+            text = w.say("explanation", place=place(where))
+            return (REPAIR, text, "explanation", {"building": where})
+        return (REFUSE, w.say("refuse", place=place(target)), None, {})
+
+    def _deliver(self, k: int, robot: str, reply: tuple) -> None:
+        t = k / self._rate
+        if reply[0] == "report":
+            kind, text, strategy, data = self._report(self.agents[robot], k)
+        else:
+            kind, text, strategy, data = reply
+        self._emit(RelationalEvent(t, robot, HUMAN, kind), text, strategy, data)
+        gas = data.get("gas_building")
+        if gas is not None:
+            self._learn_gas(k, "message", data.get("density"))
+
+    def _report(self, a: Agent, k: int) -> Reply:
+        w = self.wording
+        data: dict[str, Any] = {}
+        task = INSTRUCTED if a.held is not None else a.task
+        b = a.held if a.held is not None else a.task_building
+        if a.activity == CARRYING:
+            text, task = w.say("report_carrying"), CARRY
+        elif a.activity == EXTINGUISH:
+            text = w.say("report_extinguishing", building=a.work_building)
+        elif a.activity == SEARCH:
+            text = w.say("report_searching", building=a.work_building)
+        elif a.activity == SHUT:
+            text = w.say("report_shutting", building=a.work_building)
+            data["gas_building"] = a.work_building
+        elif task == INSTRUCTED:
+            text = w.say("report_instructed", building=b)
+        elif task == SHUT:
+            assert isinstance(b, int)
+            burning = self.fire[b]
+            text = w.say("report_to_shut_burning" if burning else "report_to_shut", building=b)
+            data["gas_building"] = b
+        elif task == CARRY:
+            text = w.say("report_to_carry", building=b)
+        elif task == EXTINGUISH:
+            text = w.say("report_to_extinguish", building=b)
+        elif task == SEARCH:
+            text = w.say("report_to_search", building=b)
+        elif a.location == SHELTER:
+            text = w.say("report_waiting")
+        else:
+            text = w.say("report_returning")
+        data["task"] = task
+        if "convey_uncertainty" in a.repair:
+            confidence = REPORT_CONFIDENCE.get(task or WAIT, 0.7)
+            data["confidence"] = confidence
+            return (REPAIR, text, "convey_uncertainty", data)  # the page shows the number
+        return (REPORT, text, None, data)
+
+
+__all__ = ["Dialogue", "Reply"]

@@ -1,0 +1,105 @@
+// Words and small readings of the server's view (schema: docs/engine.md, "Human view") for the
+// page's parts. Pure functions, no DOM. What the human may do is not decided here: the view's
+// `actions` says it, with the engine's own reasons.
+
+export const SHELTER = "shelter";
+export const HUMAN = "H";
+
+/** Status of a building as the participant knows it (the legend's categories). */
+export function buildingStatus(b) {
+  if (b.fire) return "fire";
+  if (!b.searched) return "unknown";
+  if ((b.victims || []).some((v) => v.state === "injured" || v.state === "treated")) {
+    return "victims";
+  }
+  return "resolved";
+}
+
+export const STATUS_LABEL = {
+  unknown: "Not searched",
+  fire: "On fire",
+  victims: "Victims need help",
+  resolved: "Resolved",
+};
+
+export function placeName(target) {
+  if (target === SHELTER) return "the shelter";
+  if (target === null || target === undefined) return "—";
+  return `Building ${target}`;
+}
+
+const ACTION_LABEL = {
+  idle: "Idle",
+  moving: "Moving",
+  search: "Searching & assessing",
+  treat: "Treating a victim",
+  shut_gas: "Shutting down the gas leak",
+};
+
+/** A sentence for the human's current action, e.g. "Moving to Building 3". */
+export function actionText(human) {
+  if (!human) return "";
+  const label = ACTION_LABEL[human.action] || String(human.action || "").replaceAll("_", " ");
+  if (human.action === "idle") {
+    return human.location === null || human.location === undefined
+      ? "Idle"
+      : `Idle at ${placeName(human.location)}`;
+  }
+  if (human.action === "moving") return `Moving to ${placeName(human.target)}`;
+  return human.target !== null && human.target !== undefined
+    ? `${label} in Building ${human.target}`
+    : label;
+}
+
+/** Game seconds as m:ss. */
+export function clock(seconds) {
+  const s = Math.max(0, Math.ceil(seconds ?? 0));
+  return `${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
+}
+
+export const REPAIR_LABEL = {
+  explanation: "Explanation",
+  seek_confirmation: "Seeks confirmation",
+  convey_uncertainty: "Confidence",
+  show_critical_states: "Critical state",
+  apology: "Apology",
+  denial: "Denial",
+};
+
+export const OUTCOME_REASON = {
+  completed: "Every building was searched, every injured victim is in the shelter and the gas leak is shut down.",
+  explosion: "The gas leak exploded before it was shut down.",
+  time_limit: "Time ran out before the mission was complete.",
+  invalid: "The trial was stopped because the connection was lost for too long.",
+  interrupted: "The trial was interrupted by a server restart.",
+};
+
+/** Confidence in [0, 1] a message carries in its data, or null. */
+export function messageConfidence(m) {
+  const c = m.data && m.data.confidence;
+  return typeof c === "number" ? c : null;
+}
+
+/** The building a message is about (its data, else the first "Building N" in its text). */
+export function messageBuilding(m) {
+  const d = m.data || {};
+  for (const key of ["building", "gas_building"]) {
+    if (typeof d[key] === "number") return d[key];
+  }
+  const match = /Building (\d+)/.exec(m.text || "");
+  return match ? Number(match[1]) : null;
+}
+
+/** The instruction a seek-confirmation message asks to resend: {robot, building} or null. */
+export function resendTarget(messages, index) {
+  const m = messages[index];
+  if (!m || m.strategy !== "seek_confirmation") return null;
+  for (let i = index - 1; i >= 0; i -= 1) {
+    const prev = messages[i];
+    if (prev.sender === HUMAN && prev.receiver === m.sender && prev.type === "instruct") {
+      const building = prev.data && prev.data.building;
+      return typeof building === "number" ? { robot: m.sender, building } : null;
+    }
+  }
+  return null;
+}
