@@ -31,7 +31,8 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
-    from app.game.engine import Game, Outcome, StepResult
+    from app.game.engine import Game
+    from app.game.types import Outcome, StepResult
     from app.live.room import TrialRoom
     from app.trust.events import RelationalEvent
 

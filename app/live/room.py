@@ -41,12 +41,13 @@ from app.live.controller import NullController, TrialContext, TrialController
 from app.live.metrics import LiveMetrics
 from app.live.settings import LiveSettings
 from app.live.writer import WriteSet
-from app.trust.events import MODELLED_TYPES
+from app.trust.events import is_command
 
 if TYPE_CHECKING:
     from starlette.websockets import WebSocket
 
-    from app.game.engine import Game, StepResult
+    from app.game.engine import Game
+    from app.game.types import StepResult
 
 log = logging.getLogger(__name__)
 
@@ -435,18 +436,11 @@ class TrialRoom:
         self, batch: WriteSet, pending: list[Pending], result: StepResult
     ) -> list[p.AckMessage]:
         k, t, tid = result.tick, result.time, self.trial_id
-        # a rejected input yields one `rejected` game event with its dict, in input order
-        rejected = [e for e in result.game_events if e.kind == "rejected"]
         acks: list[p.AckMessage] = []
-        for position, q in enumerate(pending):
+        # the engine answers every input, in input order: applied, or rejected with the reason
+        for position, (q, answer) in enumerate(zip(pending, result.inputs, strict=True)):
             payload = q.input.to_dict()
-            reason = None
-            for i, e in enumerate(rejected):
-                if e.data.get("input") == payload:
-                    reason = str(e.data.get("reason"))
-                    del rejected[i]
-                    break
-            accepted = reason is None
+            reason, accepted = answer.reason, answer.applied
             batch.insert(
                 TrialInput,
                 {
@@ -481,7 +475,7 @@ class TrialRoom:
                 )
         for position, m in enumerate(result.messages):
             e = m.event
-            if e.sender == "H" and e.type in MODELLED_TYPES:
+            if is_command(e):
                 self.n_commands += 1
             batch.insert(
                 RelationalEventRow,
