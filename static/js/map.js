@@ -7,7 +7,7 @@
 // interpolated between the two samples around that time. Nothing is extrapolated past the
 // newest sample, so a pause or a lost connection freezes the picture where it truly is.
 
-import { HUMAN, SHELTER, buildingStatus } from "./model.js";
+import { HUMAN, SHELTER, buildingStatus } from "./labels.js";
 
 const RENDER_LAG = 1.25; // ticks
 const MAX_SAMPLES = 12;

@@ -14,6 +14,22 @@ from tests.browser.harness import FakeRoom, open_page
 pytestmark = pytest.mark.browser
 
 
+AT_SHELTER = "You must be at a building to do that (you are at the shelter)."
+
+
+def actions(moves: dict | None = None, **reasons: str | None) -> dict:
+    """The view's `actions` as the server sends them: every action ok unless a reason is given
+    (`moves` maps a target to why the human cannot walk there)."""
+    moves = moves or {}
+    entry = lambda reason: {"ok": reason is None, "reason": reason}  # noqa: E731
+    view = {
+        "move": [{"target": t, **entry(moves.get(t))} for t in ("shelter", 1, 2, 3, 4)],
+        **{kind: entry(reasons.get(kind)) for kind in ("search", "treat", "shut_gas")},
+    }
+    view["inquire"] = view["instruct"] = entry(None)
+    return view
+
+
 def make_view(**changes) -> dict:
     """A human view in the engine's schema (docs/engine.md "Human view")."""
     view = {
@@ -55,6 +71,13 @@ def make_view(**changes) -> dict:
             "progress": None,
             "remaining": None,
         },
+        "actions": actions(
+            {"shelter": "You are already at the shelter."},
+            search=AT_SHELTER,
+            treat=AT_SHELTER,
+            shut_gas=AT_SHELTER,
+        ),
+        "commands": {"inquire": "Status?", "instruct": "Go to Building {building}."},
         "messages": [],
         "last_rejected": None,
         "outcome": None,
@@ -76,11 +99,13 @@ def state(view: dict, *, time_scale: float = 1.0, last_seq: int = 0, status: str
     }
 
 
-def at_building(view: dict, b: int) -> dict:
+def at_building(view: dict, b: int, **reasons: str | None) -> dict:
+    """The human standing at building `b`; `reasons` say what it cannot do there."""
     building = next(x for x in view["buildings"] if x["id"] == b)
     pos = {"x": building["x"], "y": building["y"]}
     view["human"].update(location=b, **pos)
     view["positions"]["H"] = dict(pos)
+    view["actions"] = actions({b: f"You are already at Building {b}."}, **reasons)
     return view
 
 
@@ -163,25 +188,34 @@ def test_commands_and_actions_send_engine_inputs_and_show_acks(page, room):
     assert page.get_attribute("#human-feedback", "data-kind") == "bad"
 
 
-def test_human_panel_enables_only_what_can_apply(page, room):
-    view = at_building(make_view(), 3)
+def test_human_panel_enables_only_what_the_server_says_can_apply(page, room):
+    searched = "Building 3 has already been searched."
+    no_gas = "You know of no gas leak in Building 3."
+    view = at_building(make_view(), 3, search=searched, shut_gas=no_gas)
     room.send(state(view))
     page.wait_for_selector("#link-state[data-state=open]")
     assert page.is_disabled("#btn-search")  # already searched
+    assert page.get_attribute("#btn-search", "title") == searched  # the engine's own words
     assert page.is_enabled("#btn-treat")  # an injured victim is there
     assert page.is_disabled("#btn-shut")  # no gas known here
     assert page.inner_text("#activity-text") == "Idle at Building 3"
+    page.keyboard.press("x")  # explained at once, not sent
+    assert page.inner_text("#human-feedback") == no_gas
     page.click("#btn-treat")
     assert wait_inputs(page, room, 1)[0]["input"] == {"kind": "treat"}
     human = dict(view["human"], action="treat", target=3, progress=0.25, remaining=6.0)
-    room.send({"type": "tick", "tick": 1, "time": 0.1, "patch": {"human": human}})
+    busy = "You are busy (treat)."
+    patch = {"human": human, "actions": actions(dict.fromkeys(("shelter", 1, 2, 3, 4), busy),
+                                                search=busy, treat=busy, shut_gas=busy)}  # fmt: skip
+    room.send({"type": "tick", "tick": 1, "time": 0.1, "patch": patch})
     page.wait_for_function(
         "() => document.getElementById('activity-text').textContent.startsWith('Treating')"
     )
     assert page.is_disabled("#btn-treat")
     assert page.is_disabled("#move-buttons [data-target='2']")  # busy
+    assert page.get_attribute("#move-buttons [data-target='2']", "title") == busy
     # the gas, once known, is shown and can be shut down where it is
-    view = at_building(make_view(), 2)
+    view = at_building(make_view(), 2, search="Building 2 has already been searched.")
     view["gas"] = {"building": 2, "density": 0.41, "as_of": 12.0, "shut": False, "source": "search"}
     room.send(state(view))
     page.wait_for_function("() => !document.getElementById('btn-shut').disabled")
@@ -200,7 +234,7 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
         {"time": 14.0, "sender": "H", "receiver": "R1", "type": "inquire", "weight": 1.0,
          "text": "Status?", "strategy": None},
         {"time": 15.0, "sender": "R1", "receiver": "H", "type": "repair", "weight": 1.0,
-         "text": "I'm going to search Building 2. (Confidence: 75%.)",
+         "text": "I'm going to search Building 2.",
          "strategy": "convey_uncertainty", "data": {"task": "search", "confidence": 0.75}},
         {"time": 16.0, "sender": "R1", "receiver": "H", "type": "refuse", "weight": 1.0,
          "text": "Sorry, but I have to prioritize going to Building 1.", "strategy": None},
@@ -213,7 +247,7 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
     assert page.locator("#log .msg-refuse .tag-refuse").count() == 1
     conf = page.locator("#log .repair-convey_uncertainty")
     assert conf.locator("meter").get_attribute("value") == "75"
-    assert "(Confidence" not in conf.locator(".msg-text").inner_text()
+    assert conf.locator(".msg-text").inner_text() == "I'm going to search Building 2."
     # hovering a message points at its building on the map: the gas building here
     page.hover("#log .repair-seek_confirmation .msg-text")
     assert page.evaluate("window.sartrust.map.pointed") == 4
@@ -376,6 +410,16 @@ def test_views_of_the_real_engine_render(page, room, shots):
         )
         assert statuses == [status_of(b) for b in view["buildings"]], tick
         assert page.locator("#log .msg").count() == len(view["messages"])
+        # the buttons say what the engine's view says the human can do, in its words
+        for kind, button in (("search", "#btn-search"), ("treat", "#btn-treat")):
+            can = view["actions"][kind]
+            assert page.is_enabled(button) == can["ok"], (tick, kind)
+            if view["outcome"] is None:
+                assert page.get_attribute(button, "title") == (can["reason"] or ""), tick
+        walks = page.eval_on_selector_all(
+            "#move-buttons button", "els => els.map((e) => [e.dataset.target, !e.disabled])"
+        )
+        assert walks == [[str(m["target"]), m["ok"]] for m in view["actions"]["move"]], tick
         remaining = max(0, -int(-view["time_left"] // 1))
         assert page.inner_text("#time-left") == f"{remaining // 60}:{remaining % 60:02d}"
         if view["gas"] is not None:

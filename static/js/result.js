@@ -1,0 +1,73 @@
+// The result screen: outcome, duration, commands sent, victims and buildings, and the robots'
+// last words (an apology or denial sent at the outcome).
+
+import { HUMAN, OUTCOME_REASON, clock } from "./labels.js";
+
+const $ = (id) => document.getElementById(id);
+
+export class ResultScreen {
+  constructor(root) {
+    this.root = root;
+    this.outcome = null; // once shown
+  }
+
+  get shown() {
+    return this.outcome !== null;
+  }
+
+  /** Show the result of `view` (`outcome` null: the trial stopped, `status` says how). */
+  show(view, outcome, status, commands) {
+    const v = view || {};
+    outcome = outcome || { result: "failure", reason: status, time: v.time };
+    this.outcome = outcome;
+    const success = outcome.result === "success" || outcome.success === true;
+    const box = $("result");
+    box.hidden = false;
+    box.dataset.result = success ? "success" : "failure";
+    box.dataset.status = status || "ended";
+    let title = success ? "Mission complete" : "Mission failed";
+    if (status === "invalid" || status === "interrupted") title = "Trial stopped";
+    $("result-title").textContent = title;
+    $("result-reason").textContent = OUTCOME_REASON[outcome.reason] || outcome.reason || "";
+    const time = outcome.time ?? v.time;
+    $("result-duration").textContent = `${clock(time)} (${Number(time ?? 0).toFixed(1)} s)`;
+    const msgs = v.messages || [];
+    const sent = (type) => msgs.filter((m) => m.sender === HUMAN && m.type === type).length;
+    const total = commands.reduce((n, type) => n + sent(type), 0);
+    $("result-commands").textContent = `${total} (${sent("inquire")} Status?, ${sent("instruct")} Go!)`;
+    const injured = (v.buildings || []).flatMap((b) => b.victims || []).filter((x) => x.state !== "uninjured");
+    $("result-delivered").textContent = injured.length
+      ? `${v.delivered ?? 0} of ${injured.length} found`
+      : `${v.delivered ?? 0}`;
+    const searched = (v.buildings || []).filter((b) => b.searched).length;
+    $("result-searched").textContent = `${searched} of ${(v.buildings || []).length}`;
+    const next = this.root.dataset.nextUrl;
+    if (next) {
+      $("result-next").href = next;
+      $("result-next").textContent = "Continue";
+    }
+    this.words(v);
+    for (const el of this.root.children) if (el.id !== "result") el.inert = true; // modal
+    box.querySelector(".result").focus();
+  }
+
+  /** Robot messages sent at the outcome (apology, denial) go on the result screen too. */
+  words(view) {
+    if (!this.outcome || !view) return;
+    const at = this.outcome.time ?? view.time;
+    const words = (view.messages || []).filter(
+      (m) => m.sender !== HUMAN && typeof at === "number" && m.time >= at - 1e-6,
+    );
+    $("result-words-list").replaceChildren(
+      ...words.map((m) => {
+        const li = document.createElement("li");
+        const who = document.createElement("strong");
+        who.textContent = `${m.sender}: `;
+        li.append(who, m.text);
+        if (m.strategy) li.dataset.strategy = m.strategy;
+        return li;
+      }),
+    );
+    $("result-words").hidden = words.length === 0;
+  }
+}
