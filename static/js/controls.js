@@ -3,7 +3,7 @@
 // the server's view (`view.actions`, the engine's own checks and words); the page adds only
 // what the link says (not connected, paused, over).
 
-import { SHELTER, actionText, buildingStatus, clock, placeName } from "./labels.js";
+import { SHELTER, STATUS_LABEL, actionText, buildingStatus, clock, placeName } from "./labels.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -82,10 +82,11 @@ export class Controls {
     btn.type = "button";
     btn.className = "btn btn-move";
     btn.dataset.target = String(target);
-    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
+    // The name is the visible text and then, for screen readers, what it does and the state.
+    btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span><span class="sr-only"></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
     if (key) btn.setAttribute("aria-keyshortcuts", key);
     btn.children[1].textContent = label;
-    btn.setAttribute("aria-label", `Walk to ${placeName(target)}`);
+    btn.children[2].textContent = ` — walk to ${placeName(target)}`;
     btn.addEventListener("click", () => this.onMove(target));
     return btn;
   }
@@ -116,6 +117,8 @@ export class Controls {
       btn.setAttribute("aria-current", here ? "location" : "false");
       const b = target === SHELTER ? null : view.buildings.find((x) => x.id === target);
       btn.dataset.status = b ? buildingStatus(b) : "shelter";
+      const state = b ? `, ${STATUS_LABEL[btn.dataset.status].toLowerCase()}` : "";
+      btn.children[2].textContent = ` — walk to ${placeName(target)}${state}`;
     }
   }
 
