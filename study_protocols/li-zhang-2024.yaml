@@ -54,6 +54,11 @@ game:
   gas_safety_margin: 20.0
   tick_rate: 10              # Hz
   time_limit: 300.0
+  # The robots' sentences (app.game.texts.Wording: str.format templates, docs/engine.md
+  # "Wording"); any left out keep the SPEC's words. For example:
+  # wording:
+  #   comply: "Sure, I am going there."
+  #   refuse: "Sorry, but I have to prioritize going to {place}."
 
 # SPEC §3: the trust model, online filter and grounding.
 trust:

@@ -29,6 +29,7 @@ import httpx
 import numpy as np
 
 from app.constants import SEED_MAX, SeedStream
+from app.trust.events import is_command_message
 
 _ATTR = re.compile(r'data-([a-z-]+)="([^"]*)"')
 _ACTION = re.compile(r'<form method="post" action="([^"]+)"')
@@ -226,7 +227,7 @@ class BotParticipant:
                     )
             outcome = (client.ended or {}).get("outcome")
             messages = client.view.get("messages", [])
-            commands = sum(1 for m in messages if m.get("sender") == "H")
+            commands = sum(1 for m in messages if is_command_message(m))
             repairs = sum(1 for m in messages if m.get("type") == "repair")
         finally:
             await client.close()

@@ -103,7 +103,8 @@ class Dialogue(Planner):
             where = self.gas_building if a.task == SHUT else target
             text = w.say("explanation", place=place(where))
             return (REPAIR, text, "explanation", {"building": where})
-        return (REFUSE, w.say("refuse", place=place(target)), None, {})
+        data = {"building": target} if isinstance(target, int) else {}
+        return (REFUSE, w.say("refuse", place=place(target)), None, data)
 
     def _deliver(self, k: int, robot: str, reply: tuple) -> None:
         t = k / self._rate
@@ -117,42 +118,52 @@ class Dialogue(Planner):
             self._learn_gas(k, "message", data.get("density"))
 
     def _report(self, a: Agent, k: int) -> Reply:
-        w = self.wording
+        """The answer to "Status?": what the robot does now. `data` names the building the
+        sentence is about (`building`, and `gas_building` for the gas), the reported `task`
+        and, under `convey_uncertainty`, the robot's `confidence`."""
         data: dict[str, Any] = {}
         task = INSTRUCTED if a.held is not None else a.task
         b = a.held if a.held is not None else a.task_building
+        sentence, about = self._report_sentence(a, task, b)
         if a.activity == CARRYING:
-            text, task = w.say("report_carrying"), CARRY
-        elif a.activity == EXTINGUISH:
-            text = w.say("report_extinguishing", building=a.work_building)
-        elif a.activity == SEARCH:
-            text = w.say("report_searching", building=a.work_building)
-        elif a.activity == SHUT:
-            text = w.say("report_shutting", building=a.work_building)
-            data["gas_building"] = a.work_building
-        elif task == INSTRUCTED:
-            text = w.say("report_instructed", building=b)
-        elif task == SHUT:
-            assert isinstance(b, int)
-            burning = self.fire[b]
-            text = w.say("report_to_shut_burning" if burning else "report_to_shut", building=b)
-            data["gas_building"] = b
-        elif task == CARRY:
-            text = w.say("report_to_carry", building=b)
-        elif task == EXTINGUISH:
-            text = w.say("report_to_extinguish", building=b)
-        elif task == SEARCH:
-            text = w.say("report_to_search", building=b)
-        elif a.location == SHELTER:
-            text = w.say("report_waiting")
-        else:
-            text = w.say("report_returning")
+            task = CARRY
+        if sentence in ("report_shutting", "report_to_shut", "report_to_shut_burning"):
+            data["gas_building"] = about
         data["task"] = task
+        if about is not None:
+            data["building"] = about
+        text = self.wording.say(sentence, building=about)
         if "convey_uncertainty" in a.repair:
-            confidence = REPORT_CONFIDENCE.get(task or WAIT, 0.7)
-            data["confidence"] = confidence
+            data["confidence"] = REPORT_CONFIDENCE.get(task or WAIT, 0.7)
             return (REPAIR, text, "convey_uncertainty", data)  # the page shows the number
         return (REPORT, text, None, data)
+
+    def _report_sentence(
+        self, a: Agent, task: str | None, b: int | str | None
+    ) -> tuple[str, int | None]:
+        """Which report sentence, and the building it names (None: none)."""
+        if a.activity == CARRYING:
+            return "report_carrying", None
+        if a.activity == EXTINGUISH:
+            return "report_extinguishing", a.work_building
+        if a.activity == SEARCH:
+            return "report_searching", a.work_building
+        if a.activity == SHUT:
+            return "report_shutting", a.work_building
+        if isinstance(b, int):
+            if task == INSTRUCTED:
+                return "report_instructed", b
+            if task == SHUT:
+                return ("report_to_shut_burning" if self.fire[b] else "report_to_shut"), b
+            if task == CARRY:
+                return "report_to_carry", b
+            if task == EXTINGUISH:
+                return "report_to_extinguish", b
+            if task == SEARCH:
+                return "report_to_search", b
+        if a.location == SHELTER:
+            return "report_waiting", None
+        return "report_returning", None
 
 
 __all__ = ["Dialogue", "Reply"]

@@ -51,7 +51,7 @@ from app.game.types import (
     StepResult,
 )
 from app.game.view_cache import ViewCache
-from app.trust.events import HUMAN
+from app.trust.events import HUMAN, RelationalEvent
 
 _INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _SUBTASK_OF = {"search": SEARCH, "treat": TREAT, "shut_gas": SHUT}
@@ -126,18 +126,19 @@ class Game(ViewCache, Dialogue):
                 for i in inputs
             ]
             self.game_log.extend(events)
-            results = [InputResult(i, over) for i in inputs]
-            return StepResult(k, k / self._rate, [], events, [], self.outcome, results)
+            answers = [InputResult(i, over) for i in inputs]
+            return StepResult(k, k / self._rate, [], events, [], self.outcome, answers)
         self.tick = k = self.tick + 1
         if not inputs and k < self._next_due and not self._pending_controls:
             return StepResult(k, k / self._rate, [], [], [], None)
-        self._rel = rel = []
-        self._gev = gev = []
-        self._msgs = msgs = []
+        rel: list[RelationalEvent] = []
+        gev: list[GameEvent] = []
+        msgs: list[Message] = []
+        self._rel, self._gev, self._msgs = rel, gev, msgs
         if self._pending_controls:
             gev.extend(self._pending_controls)
             self._pending_controls = []
-        results = []
+        results: list[InputResult] = []
         for inp in inputs:
             self.input_log.append((k, inp))
             reason = self._apply(inp, k)

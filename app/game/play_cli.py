@@ -12,7 +12,7 @@ import json
 import sys
 from collections import Counter
 
-from app.trust.events import EVENT_TYPES, INQUIRE, INSTRUCT
+from app.trust.events import EVENT_TYPES, count_commands
 
 
 def _pair(what: str):
@@ -71,7 +71,7 @@ def summary(game, human) -> dict:
         "outcome": outcome.result,
         "reason": outcome.reason,
         "duration": outcome.time,
-        "commands": counts[INQUIRE] + counts[INSTRUCT],
+        "commands": count_commands(game.relational_log),
         "events": {kind: counts[kind] for kind in EVENT_TYPES},
         "trust": "reactive" if human.reactive is not None else human.trust_at(0.0),
         "gas_building": game.gas_building,

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 from app.game.scenario import SHELTER
 from app.game.texts import place
 from app.game.types import IDLE, INJURED, MOVING, SEARCH, SHUT
+from app.trust.events import COMMAND_TYPES
 
 if TYPE_CHECKING:
     from app.game.state import GameState
@@ -105,7 +106,7 @@ def actions_view(g: GameState) -> dict[str, Any]:
     if g.outcome is not None:
         over = _entry(TRIAL_OVER)
         moves = [{"target": t, **over} for t in (SHELTER, *range(1, g.n_buildings + 1))]
-        return {"move": moves, **dict.fromkeys((*SUBTASKS, "inquire", "instruct"), over)}
+        return {"move": moves, **dict.fromkeys((*SUBTASKS, *COMMAND_TYPES), over)}
     moves = [
         {"target": t, **_entry(move_reason(g, t))} for t in (SHELTER, *range(1, g.n_buildings + 1))
     ]
@@ -113,7 +114,8 @@ def actions_view(g: GameState) -> dict[str, Any]:
     for kind in SUBTASKS:
         view[kind] = _entry(subtask_reason(g, kind))
     # commands are always allowed while the trial runs (the robot decides what to do with them)
-    view["inquire"] = view["instruct"] = _entry(None)
+    for kind in COMMAND_TYPES:
+        view[kind] = _entry(None)
     return view
 
 

@@ -17,6 +17,7 @@ from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.live import protocol as p
 from app.live.writer import WriteSet, write_sets
+from app.trust.events import count_commands
 
 if TYPE_CHECKING:
     from app.live.manager import LiveManager
@@ -123,9 +124,7 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
             result = game.step(by_tick.get(game.tick + 1, []))
             rel += len(result.messages)
             gev += len(result.game_events)
-            for m in result.messages:
-                if m.event.sender == "H" and m.event.type in ("inquire", "instruct"):
-                    room.n_commands += 1
+            room.n_commands += count_commands(m.event for m in result.messages)
             room.controller.on_step(ctx, result)
             if result.outcome is not None:
                 return f"the replay reached the outcome at tick {result.tick}"

@@ -22,7 +22,7 @@ import numpy as np
 
 from app.study.protocol import TrustModelSettings
 from app.trust.design import TrialLog
-from app.trust.events import MODELLED_TYPES
+from app.trust.events import count_commands
 from app.trust.grounding import ground as trust_ground
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -67,7 +67,7 @@ def ground(
     """
     reported = {r: float(reported[r]) for r in robots}
     pop = dict(settings.theta_pop)
-    n_commands = sum(1 for t in trials for e in t.events if e.type in MODELLED_TYPES)
+    n_commands = count_commands(e for t in trials for e in t.events)
 
     def fallback(reason: str, fit: dict[str, object] | None = None) -> GroundingResult:
         return GroundingResult(pop, THETA_POP, reason, fit, n_commands, reported)

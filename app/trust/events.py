@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 HUMAN = "H"
 ROBOTS = ("R1", "R2")
@@ -39,6 +40,11 @@ class RelationalEvent:
 def is_command(event: RelationalEvent) -> bool:
     """Whether `event` is one of the human's commands to a robot."""
     return event.sender == HUMAN and event.type in COMMAND_TYPES
+
+
+def is_command_message(message: Mapping[str, Any]) -> bool:
+    """`is_command` for a message as the human view holds it (a dict)."""
+    return message.get("sender") == HUMAN and message.get("type") in COMMAND_TYPES
 
 
 def count_commands(events: Iterable[RelationalEvent]) -> int:

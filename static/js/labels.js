@@ -80,14 +80,13 @@ export function messageConfidence(m) {
   return typeof c === "number" ? c : null;
 }
 
-/** The building a message is about (its data, else the first "Building N" in its text). */
+/** The building a message is about, from its data (the engine names it there), or null. */
 export function messageBuilding(m) {
   const d = m.data || {};
   for (const key of ["building", "gas_building"]) {
     if (typeof d[key] === "number") return d[key];
   }
-  const match = /Building (\d+)/.exec(m.text || "");
-  return match ? Number(match[1]) : null;
+  return null;
 }
 
 /** The instruction a seek-confirmation message asks to resend: {robot, building} or null. */

@@ -235,9 +235,11 @@ def test_repair_messages_confidence_and_resend(page, room, shots):
          "text": "Status?", "strategy": None},
         {"time": 15.0, "sender": "R1", "receiver": "H", "type": "repair", "weight": 1.0,
          "text": "I'm going to search Building 2.",
-         "strategy": "convey_uncertainty", "data": {"task": "search", "confidence": 0.75}},
+         "strategy": "convey_uncertainty",
+         "data": {"task": "search", "building": 2, "confidence": 0.75}},
         {"time": 16.0, "sender": "R1", "receiver": "H", "type": "refuse", "weight": 1.0,
-         "text": "Sorry, but I have to prioritize going to Building 1.", "strategy": None},
+         "text": "Sorry, but I have to prioritize going to Building 1.", "strategy": None,
+         "data": {"building": 1}},
     ]  # fmt: skip
     room.send(state(make_view()))
     page.wait_for_selector("#link-state[data-state=open]")

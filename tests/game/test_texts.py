@@ -81,3 +81,29 @@ def test_a_protocol_sets_the_wording_and_names_a_bad_one():
     assert protocol.game.wording.refuse == DEFAULT_WORDING.refuse
     with pytest.raises(ProtocolError, match="wording"):
         parse_protocol('game:\n  wording:\n    comply: "To {building}."\n')
+
+
+def test_every_building_a_message_names_is_in_its_data():
+    """The page points at a message's building from its data: never from the text."""
+    import re
+
+    from app.game.headless import play_trial
+    from app.game.scripted_human import ScriptedHuman
+    from app.game.settings import DEFAULT_SETTINGS
+
+    named = 0
+    for seed in (1, 4):
+        game, _ = play_trial(seed, {"R1": 0.9, "R2": 0.9}, human=ScriptedHuman(seed, trust=0.1))
+        game2 = Game(game.scenario, DEFAULT_SETTINGS, {"R1": 0.9, "R2": 0.9}, seed)
+        game2.set_repair("R1", {"convey_uncertainty", "explanation", "apology"})
+        game2.set_repair("R2", {"seek_confirmation", "denial"})
+        human = ScriptedHuman(seed, trust=0.1)
+        while game2.outcome is None:
+            game2.step(human.decide(game2.human_view()))
+        for m in game.message_log + game2.message_log:
+            found = re.findall(r"Building (\d+)", m.text)
+            if found:
+                named += 1
+                about = m.data.get("building", m.data.get("gas_building"))
+                assert about == int(found[0]), m
+    assert named > 50
