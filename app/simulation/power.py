@@ -12,8 +12,9 @@ questionnaire items, and the binomial test of the preference.
     sartrust power --participants 8,16,32,64 --studies K [--protocol FILE] [--seed S]
                    [--jobs J] [--out DIR]
 
-writes DIR/power.csv, DIR/power.json and DIR/power.png (power against N, one line per paired
-t and the preference), and prints the table as Markdown.
+writes DIR/power.csv, DIR/power.json, DIR/power.md and DIR/power.png (power against N, one
+line per paired t and the preference) after every study (`complete` says whether all ran), and
+prints the table as Markdown at the end.
 """
 
 from __future__ import annotations
@@ -183,48 +184,77 @@ def run(args: argparse.Namespace) -> int:
     except ProtocolError as exc:
         print(f"sartrust power: {exc}", file=sys.stderr)
         return 2
+    # sizes interleaved, so that an interrupted run has studies of every size
     jobs = [
         (protocol, n, args.seed + 1000 * i + k)
-        for i, n in enumerate(sizes)
         for k in range(args.studies)
+        for i, n in enumerate(sizes)
     ]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     bar = Progress(len(jobs), "studies")
     results: dict[int, list[list[dict[str, Any]]]] = defaultdict(list)
     started = time.monotonic()
+
+    def record(job: tuple[Any, int, int], res: list[dict[str, Any]]) -> None:
+        results[job[1]].append(res)
+        bar.step(f"N={job[1]}")
+        write(out, results, protocol.name, sizes, args, started, final=False)
+
     if args.jobs == 1:
         for job in jobs:
-            results[job[1]].append(one_study(job))
-            bar.step(f"N={job[1]}")
+            record(job, one_study(job))
     else:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-            for job, res in zip(jobs, pool.map(one_study, jobs), strict=True):
-                results[job[1]].append(res)
-                bar.step(f"N={job[1]}")
+            futures = {pool.submit(one_study, job): job for job in jobs}
+            for fut in as_completed(futures):
+                record(futures[fut], fut.result())
+    rows = write(out, results, protocol.name, sizes, args, started, final=True)
+    print(markdown(rows))
+    print(
+        f"\n{len(jobs)} studies in {time.monotonic() - started:.0f} s; files in {out}/",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def write(
+    out: Path,
+    results: dict[int, list[list[dict[str, Any]]]],
+    name: str,
+    sizes: list[int],
+    args: argparse.Namespace,
+    started: float,
+    *,
+    final: bool,
+) -> list[dict[str, Any]]:
+    """power.csv, power.json (with `complete`), power.md and power.png of the studies so far."""
     rows = power_table(results, args.alpha)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not rows:
+        return rows
     with open(out / "power.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     meta = {
-        "protocol": protocol.name,
+        "protocol": name,
         "sizes": sizes,
         "studies": args.studies,
+        "studies_done": {str(n): len(results.get(n, [])) for n in sizes},
+        "complete": final,
         "seed": args.seed,
         "alpha": args.alpha,
         "wall_seconds": round(time.monotonic() - started, 1),
         "rows": rows,
     }
     (out / "power.json").write_text(json.dumps(meta, indent=2))
+    (out / "power.md").write_text(markdown(rows) + "\n")
     plot(rows, out / "power.png")
-    print(markdown(rows))
-    print(f"\n{len(jobs)} studies in {meta['wall_seconds']} s; files in {out}/", file=sys.stderr)
-    return 0
+    return rows
 
 
 __all__ = ["ALPHA", "build_parser", "markdown", "one_study", "power_table", "run"]
