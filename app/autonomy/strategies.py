@@ -32,7 +32,7 @@ EVOLUTIONARY: Period = "evolutionary"
 REVOLUTIONARY: Period = "revolutionary"
 
 #: the strategies a protocol condition may name
-StrategyName = Literal["baseline", "trust_preserved"]
+StrategyName = Literal["baseline", "trust_preserved", "fixed_repair"]
 STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
 
 
@@ -318,6 +318,35 @@ class TrustPreservedSA(Strategy):
         return Decision(clip(level, self.low, self.high), self._repair_for(detector))
 
 
+class FixedRepairSA(Strategy):
+    """An ablation: autonomy fixed as in Baseline SA, repair as in Trust-preserved SA.
+
+    With Baseline SA (fixed, no repair), Trust-preserved SA (adapted, repair) and
+    Trust-preserved SA without repair strategies (adapted, none) it makes the 2 x 2 of
+    autonomy adaptation and repair (study_protocols/ablation-2x2.yaml).
+    """
+
+    name = "fixed_repair"
+
+    def __init__(self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs) -> None:
+        super().__init__(robots, **kwargs)
+        missing = [r for r in self.robots if r not in reported]
+        if missing:
+            raise ValueError(f"reported trust is missing for {missing}")
+        self._fixed = {r: clip(reported[r], self.low, self.high) for r in self.robots}
+        for r, s in self._state.items():
+            s.decision = Decision(self._fixed[r])
+
+    def _repair_for(self, detector: PEMDetector) -> frozenset[str]:
+        return self.repair if detector.revolutionary_next() else frozenset()
+
+    def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
+        return Decision(self._fixed[robot], self._repair_for(self._state[robot].detector))
+
+    def _next_decision(self, robot: str, level: float, detector: PEMDetector) -> Decision:
+        return Decision(self._fixed[robot], self._repair_for(detector))
+
+
 def make_strategy(
     strategy: str,
     robots: Iterable[str],
@@ -330,6 +359,8 @@ def make_strategy(
         return BaselineSA.from_settings(robots, settings, reported=reported)
     if strategy == "trust_preserved":
         return TrustPreservedSA.from_settings(robots, settings)
+    if strategy == "fixed_repair":
+        return FixedRepairSA.from_settings(robots, settings, reported=reported)
     raise ValueError(f"unknown strategy {strategy!r}")
 
 
@@ -341,6 +372,7 @@ __all__ = [
     "BaselineSA",
     "ConditionSnapshot",
     "Decision",
+    "FixedRepairSA",
     "PEMDetector",
     "Strategy",
     "StrategyDefaults",

@@ -116,6 +116,10 @@ class Dialogue(Planner):
         gas = data.get("gas_building")
         if gas is not None:
             self._learn_gas(k, "message", data.get("density"))
+            # what the message told the human of the hidden gas (a seek-confirmation repair
+            # gives the density too), whether or not the human knew it already
+            info = {"strategy": strategy, "building": gas, "density": data.get("density")}
+            self._gev.append(self._event(k, "gas_revealed", robot, info))
 
     def _report(self, a: Agent, k: int) -> Reply:
         """The answer to "Status?": what the robot does now. `data` names the building the

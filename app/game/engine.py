@@ -93,20 +93,41 @@ class Game(ViewCache, Dialogue):
         # applied now (nothing happens between ticks), logged as an input of the next tick
         tick = self.tick + 1
         self.input_log.append((tick, control))
-        self._pending_controls.append(self._apply_control(control, tick))
+        self._pending_controls.extend(self._apply_control(control, tick))
 
-    def _apply_control(self, control: SetAutonomy | SetRepair, tick: int) -> GameEvent:
+    def _apply_control(self, control: SetAutonomy | SetRepair, tick: int) -> list[GameEvent]:
         agent = self.agents[control.robot]
         if isinstance(control, SetAutonomy):
             agent.autonomy = control.level
-            return GameEvent(
-                tick, tick / self._rate, "autonomy", control.robot, {"level": control.level}
-            )
+            return [
+                GameEvent(
+                    tick, tick / self._rate, "autonomy", control.robot, {"level": control.level}
+                )
+            ]
+        shown = self.gas_shown()
         agent.repair = control.strategies
         if SEEK not in agent.repair:
             agent.seek_pending.clear()
         data = {"strategies": sorted(control.strategies)}
-        return GameEvent(tick, tick / self._rate, "repair_strategies", control.robot, data)
+        events = [GameEvent(tick, tick / self._rate, "repair_strategies", control.robot, data)]
+        if self.gas_shown() != shown:
+            # show_critical_states starts (or stops) showing the hidden gas on the human's map:
+            # a game event, so the information a repair gives is told apart from the autonomy
+            events.append(
+                GameEvent(
+                    tick,
+                    tick / self._rate,
+                    "gas_revealed",
+                    control.robot,
+                    {
+                        "strategy": "show_critical_states",
+                        "shown": not shown,
+                        "building": self.gas_building,
+                        "density": round(self.density(tick), 4),
+                    },
+                )
+            )
+        return events
 
     def inputs_by_tick(self) -> dict[int, list[Input]]:
         """Every input with the tick it applied at (controls included), for `replay`."""
@@ -224,7 +245,7 @@ class Game(ViewCache, Dialogue):
                 return f"There is no robot {inp.robot}."
             if isinstance(inp, SetAutonomy) and not 0.0 <= inp.level <= 1.0:
                 return f"Autonomy must be in [0, 1], got {inp.level}."
-            self._gev.append(self._apply_control(inp, k))
+            self._gev.extend(self._apply_control(inp, k))
             return None
         if isinstance(inp, Inquire | Instruct):
             return self._command(inp, k)

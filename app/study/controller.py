@@ -67,7 +67,7 @@ class StudyController(WindowedController):
         self.config = config
         self.loop = build_loop(config)
         super().__init__(window=self.loop.window_length)
-        self.acts = config["strategy"] == "trust_preserved"
+        self.acts = config["strategy"] != "baseline"  # adapts autonomy, repairs, or both
         self._last = False
         self.failed: str | None = None
 

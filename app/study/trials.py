@@ -72,7 +72,7 @@ class StudyTrials:
             config = await self.main_config(p, slot.condition, slot.index, strategy)
             loop = study_controller.build_loop(config)
             kwargs["autonomy"] = {r: d.autonomy for r, d in loop.start.items()}
-            if strategy == "trust_preserved":
+            if strategy != "baseline":  # repair from the first tick (initial windows)
                 kwargs["repair"] = {r: sorted(d.repair) for r, d in loop.start.items()}
             kwargs["controller"] = study_controller.NAME
             kwargs["controller_config"] = config

@@ -16,6 +16,8 @@ STRATEGY_DEBRIEF = {
     "trust_preserved": "its robots inferred your trust in them from your messages and adjusted "
     "how closely they followed your instructions, explaining their choices when your trust "
     "dropped.",
+    "fixed_repair": "its robots kept one fixed level of autonomy, and explained their choices "
+    "when your trust seemed to drop.",
 }
 
 
