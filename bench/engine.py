@@ -1,5 +1,5 @@
-"""Benchmark: game-engine trial-ticks per second (issue 2: a live server at 10 Hz needs 5,000
-for 500 rooms; the goal is 50,000).
+"""Benchmark: game-engine trial-ticks per second (a live server at 10 Hz needs 5,000 for 500
+rooms; the goal is 50,000).
 
 Each trial replays the timed inputs a scripted human produced for it (recorded once, outside
 the timing), so only the engine is measured. Reported, as medians over repeats:

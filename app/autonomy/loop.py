@@ -17,11 +17,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.autonomy.strategies import Decision, Strategy, WindowRecord, make_strategy
+from app.constants import ROBOTS
 from app.trust.events import RelationalEvent
 from app.trust.filter import TrustFilter, WindowResult
 from app.trust.risk import trust_level
-
-ROBOTS = ("R1", "R2")
 
 
 def _extensions(ts: Any) -> dict[str, Any]:

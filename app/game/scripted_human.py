@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from app.constants import SeedStream
+from app.constants import ROBOTS, SeedStream
 from app.game.inputs import Input, Inquire, Instruct, Move, Search, ShutGas, Treat
 from app.game.scenario import SHELTER, child_rng
 from app.trust.events import INQUIRE, RelationalEvent
@@ -151,7 +151,7 @@ class ScriptedHuman:
         seed: int,
         theta: Mapping[str, float] | Sequence[float] = DEFAULT_THETA,
         trust: TrustSpec | Mapping[str, TrustSpec] | ReactiveTrust | None = None,
-        robots: Sequence[str] = ("R1", "R2"),
+        robots: Sequence[str] = ROBOTS,
         memory: float = 30.0,
         reaction_time: float = 4.0,
         command_time: float = 0.5,

@@ -190,8 +190,8 @@ class TrialClient:
             if fut is not None and not fut.done():
                 self._unacked.pop(seq, None)
                 fut.set_exception(ClientError(msg))
-        elif kind in ("paused", "resumed"):
-            self.status = "paused" if kind == "paused" else "running"
+        elif kind == "resumed":
+            self.status = "running"
         elif kind == "ended":
             self.ended = msg
             self.status = msg.get("status", "ended")

@@ -8,7 +8,6 @@ Server -> client
     tick     the top-level keys of the view that changed since the previous message
     ack      an input and everything it caused are committed to the database
     error    a message was malformed / unknown / out of place; it changed nothing
-    paused   the trial stopped stepping (no participant connection was open)
     resumed  it steps again
     ended    the trial is over; carries the outcome
     pong     answer to ping
@@ -120,13 +119,6 @@ class ErrorMessage(_Message):
     message: str
 
 
-class PausedMessage(_Message):
-    type: Literal["paused"] = "paused"
-    tick: int
-    time: float
-    reason: str = "disconnected"
-
-
 class ResumedMessage(_Message):
     type: Literal["resumed"] = "resumed"
     tick: int
@@ -152,7 +144,6 @@ ServerMessage = Annotated[
     | TickMessage
     | AckMessage
     | ErrorMessage
-    | PausedMessage
     | ResumedMessage
     | EndedMessage
     | PongMessage,
@@ -366,7 +357,6 @@ __all__ = [
     "ErrorMessage",
     "InputMessage",
     "ParticipantInput",
-    "PausedMessage",
     "PingMessage",
     "PongMessage",
     "ProtocolError",

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.game.inputs import Input, Inquire, Instruct, Move, Search, ShutGas, Treat
 from app.participants.settings import ParticipantSettings
 from app.participants.traits import Traits
@@ -64,7 +65,7 @@ class TrialPlayer:
         traits: Traits,
         trust: LatentTrust,
         rng: np.random.Generator,
-        robots: Sequence[str] = ("R1", "R2"),
+        robots: Sequence[str] = ROBOTS,
         memory: float = 30.0,
         condition: str | None = None,
     ) -> None:

@@ -8,10 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.constants import SeedStream
+from app.constants import ROBOTS, SeedStream
 from app.participants.settings import ParticipantSettings
-
-ROBOTS = ("R1", "R2")
 
 
 def participant_rng(seed: int, *stream: int) -> np.random.Generator:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.study.protocol import TrustModelSettings
 from app.trust.design import TrialLog
 from app.trust.events import MODELLED_TYPES
@@ -57,7 +58,7 @@ def ground(
     reported: Mapping[str, float],
     settings: TrustModelSettings,
     *,
-    robots: Sequence[str] = ("R1", "R2"),
+    robots: Sequence[str] = ROBOTS,
     per_trial: Mapping[str, Mapping[str, float]] | None = None,
 ) -> GroundingResult:
     """Fit theta* to the practice `trials` with the `reported` trust (in [0, 1]) per robot.

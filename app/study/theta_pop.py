@@ -50,13 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="write the CSV files here")
     args = parser.parse_args(argv)
+    from app.constants import ROBOTS
     from app.trust.grounding import fit_trials
     from app.trust.io import write_logs
 
     logs, trust = practice_logs(args.trials, args.seed)
     if args.out is not None:
         write_logs(args.out, logs, trust)
-    result = fit_trials(logs, trust, robots=("R1", "R2"))
+    result = fit_trials(logs, trust, robots=ROBOTS)
     json.dump(result.to_dict(), sys.stdout, indent=2)
     print()
     return 0

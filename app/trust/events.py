@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from app.constants import ROBOTS as ROBOTS  # the team, for the modules that speak of events
+
 HUMAN = "H"
-ROBOTS = ("R1", "R2")
 
 INQUIRE = "inquire"
 INSTRUCT = "instruct"

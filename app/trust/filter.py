@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.trust.design import TrialLog, modelled_dyad
 from app.trust.errors import NumericalError
 from app.trust.events import HUMAN, RelationalEvent
@@ -132,7 +133,7 @@ class TrustFilter:
     def __init__(
         self,
         theta: Mapping[str, float] | Sequence[float] | np.ndarray,
-        robots: Sequence[str] = ("R1", "R2"),
+        robots: Sequence[str] = ROBOTS,
         *,
         human: str = HUMAN,
         memory: float = 30.0,

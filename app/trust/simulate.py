@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.errors import NumericalError
 from app.trust.events import COMPLY, HUMAN, INQUIRE, REFUSE, REPORT, RelationalEvent
@@ -33,7 +34,7 @@ def simulate_trial(
     trial: str = "1",
     start: float = 0.0,
     end: float = 300.0,
-    robots: Sequence[str] = ("R1", "R2"),
+    robots: Sequence[str] = ROBOTS,
     human: str = HUMAN,
     memory: float = 30.0,
     reply_delay: float | None = 1.0,

@@ -36,11 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, RelationalEvent
 from app.trust.simulate import simulate_trial
 
-ROBOTS = ("R1", "R2")
 #: A level below this while the latent trust is at least HIGH_TRUST (no drop placed in the
 #: trial) is a false alarm.
 DROP_THRESHOLD = 0.5

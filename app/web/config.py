@@ -36,7 +36,7 @@ class Settings(BaseSettings):
         description="SQLite synchronous pragma under WAL: FULL survives power loss, NORMAL a "
         "process crash only",
     )
-    protocol: Path | None = Field(None, description="study protocol file (loaded by issue 5)")
+    protocol: Path | None = Field(None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)")
     live: LiveSettings = Field(default_factory=LiveSettings)
     metrics_enabled: bool = Field(
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"

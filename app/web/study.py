@@ -9,8 +9,8 @@
 - ``POST /p/{code}/{position}/{slug}`` — the page's form. For another page: 409 and nothing
   changes; an out-of-range or missing answer: 422, the page again with the errors, nothing saved.
 
-Trial pages (practice, main) show the UI colleague's ``play.html`` for a trial created on the
-first visit; the page moves on when the participant comes back after the trial ended (the
+Trial pages (practice, main) show ``play.html`` for a trial created on the first visit; the
+page moves on when the participant comes back after the trial ended (the
 result screen's Continue link is ``/p/{code}``).
 """
 

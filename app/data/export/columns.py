@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from app.constants import ROBOTS
+
 TYPES = ("string", "integer", "number", "boolean", "datetime")
 
 PHASES = ("practice", "main")
@@ -21,7 +23,6 @@ TRIAL_STATUSES = ("pending", "running", "paused", "ended", "invalid", "interrupt
 PARTICIPANT_STATUSES = ("active", "completed", "excluded", "withdrawn", "dropped")
 EVENT_TYPES = ("inquire", "instruct", "report", "comply", "refuse", "repair")
 ACTORS = ("H", "R1", "R2")
-ROBOTS = ("R1", "R2")
 STRATEGIES = ("baseline", "trust_preserved")
 PERIODS = ("evolutionary", "revolutionary")
 GROUNDING_SOURCES = ("fit", "theta_pop")

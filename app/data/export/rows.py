@@ -25,6 +25,7 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.constants import ROBOTS
 from app.data.export.columns import POSTERIOR_GRID, STATISTICS, wide_table
 from app.data.models import (
     AutonomyChange,
@@ -39,7 +40,6 @@ from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial,
 from app.data.synthetic_models import LatentTrustRow
 
 Row = tuple[Any, ...]
-ROBOTS = ("R1", "R2")
 TRUST_ITEMS = {"r1": "R1", "r2": "R2"}
 
 
