@@ -13,6 +13,7 @@ from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
+from app.constants import SeedStream
 from app.game.inputs import Input
 from app.game.scenario import SHELTER, Scenario, child_rng
 from app.game.settings import GameSettings
@@ -29,8 +30,6 @@ from app.game.types import (
     Outcome,
 )
 from app.trust.events import HUMAN, ROBOTS, RelationalEvent
-
-_OBEY_STREAM = 10  # spawn key of the obey/refuse stream of the game seed
 
 
 class Agent:
@@ -120,7 +119,7 @@ class GameState:
             check_level(level)
         s = settings
         self._rate = s.tick_rate
-        self._rng = child_rng(self.seed, _OBEY_STREAM)
+        self._rng = child_rng(self.seed, SeedStream.OBEY)
         self.tick = 0
         n = len(scenario.buildings)
         self.n_buildings = n

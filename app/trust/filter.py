@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -232,7 +233,11 @@ class TrustFilter:
                 raise ValueError("prior 'reported' needs the reported trust g0 for each robot")
             rows = []
             for r in self.robots:
-                g = None if self.prior == "uniform" else float(g0[r])  # type: ignore[index]
+                if self.prior == "uniform":
+                    g = None
+                else:
+                    assert g0 is not None  # refused above
+                    g = float(g0[r])
                 rows.append(prior_distribution(g, self.grid, self.prior_sd))
             self._log_pi = np.log(np.array(rows))
         self._tracker = StatisticsTracker(
@@ -432,7 +437,7 @@ def run_filter(
     window: float = 10.0,
     g0: Mapping[str, Mapping[str, float]] | None = None,
     probes: Mapping[str, Mapping[str, float]] | None = None,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> Iterator[WindowResult]:
     """Run a TrustFilter over whole trials (in the given order); yield every window's results.
 
@@ -451,7 +456,7 @@ def run_filter(
         named = {r for g in g0.values() for r in g} if g0 else None
         robots = risk_set(trials, human, named)
     robots = check_robots(trials, robots, human)
-    filt = TrustFilter(theta, robots, **kwargs)  # type: ignore[arg-type]
+    filt = TrustFilter(theta, robots, **kwargs)
     for trial in trials:
         filt.start_trial(trial.trial, trial.start, g0[trial.trial] if g0 is not None else None)
         events = trial.events

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
@@ -27,8 +28,10 @@ Trust = Mapping[str, float] | Mapping[str, Mapping[str, float]]
 def _per_trial(trials: Sequence[TrialLog], trust: Trust) -> dict[str, dict[str, float]]:
     """Accept one trust per robot ({robot: G}) or per trial ({trial: {robot: G}})."""
     if all(isinstance(v, int | float) for v in trust.values()):
-        return {t.trial: dict(trust) for t in trials}  # type: ignore[arg-type]
-    return {t.trial: dict(trust[t.trial]) for t in trials}  # type: ignore[arg-type]
+        flat = cast(Mapping[str, float], trust)  # the values are numbers: one G per robot
+        return {t.trial: dict(flat) for t in trials}
+    nested = cast(Mapping[str, Mapping[str, float]], trust)
+    return {t.trial: dict(nested[t.trial]) for t in trials}
 
 
 def fit_trials(
@@ -41,7 +44,7 @@ def fit_trials(
     theta_pop: Mapping[str, float] | Sequence[float] | None = None,
     tau: float | None = None,
     model: ModelSpec = DEFAULT_MODEL,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> FitResult:
     """Fit theta to whole trials; `trust` is ``{robot: G}`` or ``{trial: {robot: G}}`` in [0, 1].
 
@@ -51,7 +54,7 @@ def fit_trials(
     if robots is None:  # the robots given trust join those of the events (SPEC §2 risk set)
         robots = risk_set(trials, human, {r for g in per_trial.values() for r in g})
     design = build_design(trials, per_trial, robots=robots, human=human, memory=memory, model=model)
-    return fit_brem(design, theta_pop=theta_pop, tau=tau, **kwargs)  # type: ignore[arg-type]
+    return fit_brem(design, theta_pop=theta_pop, tau=tau, **kwargs)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -105,11 +106,11 @@ def simulate_trials(
     rng: np.random.Generator,
     *,
     duration: float = 300.0,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> list[TrialLog]:
     """One simulated trial per key of ``trust`` (trial id -> robot -> G), each of `duration`."""
     return [
-        simulate_trial(theta, g, rng, trial=tid, start=0.0, end=duration, **kwargs)  # type: ignore[arg-type]
+        simulate_trial(theta, g, rng, trial=tid, start=0.0, end=duration, **kwargs)
         for tid, g in trust.items()
     ]
 
