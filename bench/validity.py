@@ -1,11 +1,13 @@
 """The standing validity table of the trust filter: writes docs/validity.md and its plot.
 
-For each generator (the BREM itself, the experience-driven participant, the threshold shape) at
-about 6, 12, 25 and 50 commands per trial, the filter in each configuration and the three
-baselines on the same synthetic trials (see app.validity.validation). Progress goes to stderr.
+For each generator (the BREM itself, the platform's synthetic participants, the renewal
+generator, the threshold shape) at about 6, 12, 25 and 50 commands per trial, the filter in
+each configuration and the three baselines on the same synthetic trials (see
+app.validity.validation). Progress goes to stderr.
 
 Run:  .venv/bin/python bench/validity.py                 # the table of docs/validity.md
       .venv/bin/python bench/validity.py --quick --out /tmp/v   # a small run (the tests use it)
+      .venv/bin/python bench/validity.py --from-rows /tmp/v      # docs from a saved run
 """
 
 from __future__ import annotations
@@ -86,6 +88,25 @@ def write_docs(doc: Path, table: str, meta: str) -> None:
     doc.write_text(f"{head}{BEGIN}\n{meta}\n\n{table}\n{END}{tail}", encoding="utf-8")
 
 
+def docs_tables(rows: list[Row]) -> str:
+    """One table per generator, in GENERATORS order."""
+    parts = []
+    for gen in GENERATORS:
+        mine = [r for r in rows if r.generator == gen]
+        if mine:
+            parts.append(f"### {gen}\n\n{markdown_table(mine)}")
+    return "\n\n".join(parts)
+
+
+def from_rows(directory: Path) -> int:
+    """Write the docs table and plot from a saved run (its rows.json and table.md's header)."""
+    rows = [Row(**r) for r in json.loads((directory / "rows.json").read_text(encoding="utf-8"))]
+    meta = (directory / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0]
+    plot(rows, ROOT / "docs" / "validity.png")
+    write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a small run: 2 rates, 6 participants")
@@ -97,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", metavar="DIR", help="write table.md, rows.json, validity.png here instead of docs/"
     )
+    parser.add_argument("--from-rows", metavar="DIR", help="write docs/ from a saved --out run")
     args = parser.parse_args(argv)
+    if args.from_rows:
+        return from_rows(Path(args.from_rows))
     rates = [float(x) for x in args.rates.split(",")]
     generators = args.generators.split(",")
     participants, pilot = args.participants, 40
@@ -140,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(rows, out / "validity.png")
     else:
         plot(rows, ROOT / "docs" / "validity.png")
-        write_docs(ROOT / "docs" / "validity.md", table, meta)
+        write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta)
     print(f"done in {elapsed:.1f} s", file=sys.stderr)
     return 0
 

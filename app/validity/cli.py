@@ -19,8 +19,8 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--generators",
-        default="brem,experience,threshold",
-        help="comma-separated: brem, experience, threshold (all)",
+        default="brem,participants,renewal,threshold",
+        help="comma-separated: brem, participants, renewal, threshold (all)",
     )
     p.add_argument(
         "--commands", default="25", metavar="LIST", help="commands per trial, e.g. 6,12,25 (25)"
