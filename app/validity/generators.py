@@ -72,16 +72,6 @@ class TruePath:
     def at(self, t: float) -> Mapping[str, float]:
         return self.values[max(bisect.bisect_right(self.times, t) - 1, 0)]
 
-    def crossing(self, robot: str, threshold: float = DROP_THRESHOLD) -> float | None:
-        """First time the robot's trust is below `threshold` after being at or above it."""
-        above = False
-        for t, v in zip(self.times, self.values, strict=True):
-            if v[robot] >= threshold:
-                above = True
-            elif above:
-                return t
-        return None
-
 
 @dataclass(frozen=True)
 class SyntheticTrial:
