@@ -147,7 +147,9 @@ class FilterConfig:
 
 
 def standard_configs() -> list[FilterConfig]:
-    """The paper's filter (protocol defaults) and each extension alone, then combined."""
+    """The paper's filter (protocol defaults), each extension alone (the mixture drift also with a
+    larger jump and slow drift, and the paper's with the same larger eps, to tell the two
+    apart), then all four combined."""
     typed = ModelSpec("type_specific")
     stats = ModelSpec("shared", ("recency", "refusal"))
     return [
@@ -156,6 +158,10 @@ def standard_configs() -> list[FilterConfig]:
         FilterConfig("+recency+refusal", model=stats),
         FilterConfig("probe", probe=True),
         FilterConfig("mixture drift", drift_model="mixture", drift=0.05),
+        FilterConfig(
+            "mixture drift, eps 0.1, sd 0.08", drift_model="mixture", drift=0.1, drift_sd=0.08
+        ),
+        FilterConfig(f"{DEFAULT_MODEL_NAME}, eps 0.1", drift=0.1),
         FilterConfig(
             "all four",
             model=ModelSpec("type_specific", ("recency", "refusal")),
