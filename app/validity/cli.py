@@ -50,6 +50,13 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
         "--probe", choices=("yes", "no"), help="the per-trial probe as an observation (no)"
     )
     p.add_argument("--probe-sd", type=float, help="(0.15)")
+    p.add_argument(
+        "--theta",
+        choices=("pilot", "generator"),
+        default="pilot",
+        help="pilot: fitted on a pilot's practice, as a study does (default) | generator: the "
+        "theta that generated the commands (brem, participants; a diagnostic of grounding)",
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     return p
 
@@ -109,6 +116,7 @@ def _config(args: argparse.Namespace):
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {base[key]}")
     if "drift" in base and not 0.0 <= float(base["drift"]) <= 1.0:  # type: ignore[arg-type]
         raise ValueError(f"--drift must be in [0, 1], got {base['drift']}")
+    base["theta_source"] = args.theta
     return FilterConfig(name="yours", **base)  # type: ignore[arg-type]
 
 
@@ -140,6 +148,8 @@ def _run(args: argparse.Namespace) -> int:
     for name, least in (("participants", 2), ("trials", 1), ("pilot", 2)):
         if getattr(args, name) < least:
             raise ValueError(f"--{name} must be at least {least}, got {getattr(args, name)}")
+    if args.theta == "generator" and not set(generators) <= {"brem", "participants"}:
+        raise ValueError("--theta generator: only the brem and participants generators have one")
     config = _config(args)
     default = FilterConfig(DEFAULT_MODEL_NAME)
     configs = [config, default] if config != FilterConfig(name="yours") else [config]

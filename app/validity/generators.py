@@ -332,6 +332,22 @@ def participant(
     raise ValueError(f"unknown generator {generator!r}; one of {', '.join(GENERATORS)}")
 
 
+def generator_theta(generator: str, tempo: float) -> dict[str, float] | None:
+    """The BREM theta that generated the commands, where one did (``brem``, ``participants``)."""
+    from app.trust.statistics import STATISTIC_NAMES
+
+    if generator == "brem":
+        theta = BREM_THETA.copy()
+    elif generator == "participants":
+        from app.participants.settings import PARTICIPANT_THETA
+
+        theta = np.array([PARTICIPANT_THETA[n] for n in STATISTIC_NAMES])
+    else:
+        return None
+    theta[:2] += math.log(tempo)
+    return dict(zip(STATISTIC_NAMES, map(float, theta), strict=True))
+
+
 def commands(log: TrialLog) -> int:
     return sum(1 for e in log.events if e.sender == HUMAN and e.type in (INQUIRE, INSTRUCT))
 
@@ -390,6 +406,7 @@ __all__ = [
     "TruePath",
     "calibrate_tempo",
     "commands",
+    "generator_theta",
     "participant",
     "practice_trials",
     "report",

@@ -45,6 +45,7 @@ from app.validity.generators import (
     SyntheticParticipant,
     calibrate_tempo,
     commands,
+    generator_theta,
     participant,
     practice_trials,
 )
@@ -110,6 +111,9 @@ class FilterConfig:
     drift_sd: float = DRIFT_SD
     probe: bool = False  # the per-trial probe as an observation (needs carry_over to matter)
     probe_sd: float = PROBE_SD
+    #: "pilot": theta fitted on the pilot's practice (as a study does); "generator": the theta
+    #: that generated the commands (a diagnostic: what grounding costs), paper's model only
+    theta_source: str = "pilot"
 
     def filter_kwargs(self) -> dict[str, object]:
         return {
@@ -400,7 +404,15 @@ def run_cell(
     n_commands = float(np.median([commands(t.log) for p in people for t in p.trials]))
     rows = []
     for config in configs:
-        theta = config.fit(pilot_logs, pilot_reported)
+        if config.theta_source == "generator":
+            known = generator_theta(spec.generator, tempo)
+            if known is None or not config.model.is_default:
+                raise ValueError(
+                    f"the {spec.generator} generator has no BREM theta of this model to use"
+                )
+            theta: Mapping[str, float] = known
+        else:
+            theta = config.fit(pilot_logs, pilot_reported)
         est = [config.run(theta, p) for p in people]
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:

@@ -165,6 +165,37 @@ def test_validate_runs_small_and_refuses_bad_input(capsys):
         (["--commands", "x"], "not a list of numbers"),
         (["--participants", "1"], "at least 2"),
         (["--drift", "2"], "in [0, 1]"),
+        (["--theta", "generator", "--generators", "renewal"], "only the brem and participants"),
     ):
         assert main(["validate", *argv]) == 2
         assert problem in capsys.readouterr().err
+
+
+def test_validate_with_the_generators_theta():
+    import math
+
+    from app.validity.generators import BREM_THETA, generator_theta
+
+    theta = generator_theta("brem", 2.0)
+    assert list(theta.values()) == [*(BREM_THETA[:2] + math.log(2.0)), *BREM_THETA[2:]]
+    assert generator_theta("renewal", 1.0) is None
+    assert (
+        main(
+            [
+                "validate",
+                "--generators",
+                "brem",
+                "--commands",
+                "10",
+                "--participants",
+                "2",
+                "--trials",
+                "1",
+                "--pilot",
+                "4",
+                "--theta",
+                "generator",
+            ]
+        )
+        == 0
+    )
