@@ -129,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
         rates, participants, pilot = rates[:1] + rates[2:3], 6, 10
     configs = standard_configs()
     cells = [(g, c) for g in generators for c in rates]
+    commit = subprocess.run(  # the code that runs: recorded at the start
+        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     rows: list[Row] = []
     started = time.perf_counter()
     for i, (gen, rate) in enumerate(cells, start=1):
@@ -144,9 +147,6 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown_table(rows)
     print(table)
     load = os.getloadavg()
-    commit = subprocess.run(
-        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
     meta = (
         f"`{' '.join(['.venv/bin/python', 'bench/validity.py', *(argv or sys.argv[1:])])}` — "
         f"{participants} participants × {args.trials} trials of 150 s per cell (half with a drop), "
