@@ -35,7 +35,10 @@ class SeedStream(enum.IntEnum):
     HUMAN_COMMANDS = 100  # the scripted human's commands
     HUMAN_PACE = 101  # the scripted human's reaction times
     ASSIGNMENT = 0x5A2  # a study participant's practice robots, scenarios and trial orders
-    BOT = 0xB07  # a synthetic participant's choices
+    BOT = 0xB07  # a bot's own choices (page answers it draws itself)
+    BOT_PERSON = 0x9E7  # the seed of a bot's synthetic participant
+    SYNTHETIC = 0x9A27  # a synthetic participant's streams (traits, trials, answers)
+    SIMULATED = 0x51A  # the seed of participant i of a simulated study
 
 
 __all__ = [

@@ -10,22 +10,39 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from app.data.base import utcnow
 from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus, TrialTransition
 from app.data.repositories import trials as trials_repo
 from app.live import protocol as p
 from app.live.writer import WriteSet, write_sets
+from app.trust.events import count_commands
 
 if TYPE_CHECKING:
-    from app.live.manager import LiveManager
+    from sqlalchemy import Engine
+    from sqlalchemy.orm import Session, sessionmaker
+
     from app.live.room import TrialRoom
+    from app.live.settings import LiveSettings
 
 log = logging.getLogger(__name__)
 
 
-def recover(manager: LiveManager) -> None:
+class RecoveryHost(Protocol):
+    """What recovery needs of the live manager (``app.live.manager.LiveManager`` has it)."""
+
+    engine: Engine
+    live: LiveSettings
+    sessions: sessionmaker[Session]
+    aliases: dict[str, str]
+
+    def make_room(self, trial: Trial) -> TrialRoom: ...
+
+    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial: ...
+
+
+def recover(manager: RecoveryHost) -> None:
     """Bring back every trial a previous server process left pending, running or paused."""
     with manager.sessions() as s:
         trials = trials_repo.live_trials(s)
@@ -36,7 +53,7 @@ def recover(manager: LiveManager) -> None:
             log.exception("trial %s could not be recovered", trial.id)
 
 
-def _recover_one(manager: LiveManager, trial: Trial) -> None:
+def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
     status = TrialStatus(trial.status)
     if status is TrialStatus.PENDING:
         manager.make_room(trial)
@@ -68,7 +85,7 @@ def _recover_one(manager: LiveManager, trial: Trial) -> None:
     log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
 
 
-def _replace(manager: LiveManager, trial: Trial) -> None:
+def _replace(manager: RecoveryHost, trial: Trial) -> None:
     ws = WriteSet()
     ws.update(
         Trial,
@@ -95,7 +112,7 @@ def _replace(manager: LiveManager, trial: Trial) -> None:
     log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
 
 
-def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None:
+def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | None:
     """Re-run ``room``'s trial from its logged inputs to ``until_tick``; a problem or None."""
     from app.game.inputs import parse_input
 
@@ -105,37 +122,34 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
         n_game = trials_repo.count_rows(s, GameEventRow, room.trial_id, until_tick=until_tick)
     by_tick: dict[int, list[Any]] = defaultdict(list)
     for row in rows:
-        by_tick[row.tick].append(parse_input(row.payload))
+        if not (row.reason or "").startswith(p.NOT_APPLIED):  # those changed nothing
+            by_tick[row.tick].append(parse_input(row.payload))
         if row.seq is not None:
             room.acks[row.seq] = p.AckMessage(
                 seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
             )
             room.last_seq = max(room.last_seq, row.seq)
+    room.applied = sorted(by_tick.items())
     ctx, game = room.ctx, room.game
     ctx.replaying = True
-    ctx._drop_controls = until_tick > 0
+    ctx.drop_controls = until_tick > 0
     room.started = True
     room.controller.on_start(ctx)
     rel = gev = 0
     try:
         while game.tick < until_tick:
-            ctx._drop_controls = game.tick + 1 < until_tick
+            ctx.drop_controls = game.tick + 1 < until_tick
             result = game.step(by_tick.get(game.tick + 1, []))
             rel += len(result.messages)
             gev += len(result.game_events)
-            for m in result.messages:
-                if m.event.sender == "H" and m.event.type in ("inquire", "instruct"):
-                    room.n_commands += 1
+            room.n_commands += count_commands(m.event for m in result.messages)
             room.controller.on_step(ctx, result)
             if result.outcome is not None:
                 return f"the replay reached the outcome at tick {result.tick}"
     finally:
         ctx.replaying = False
-        ctx._drop_controls = False
-    view = game.human_view()
-    room.view = room.committed_view = view
-    room.committed_tick, room.committed_time = game.tick, game.time
-    room._last_checkpoint = game.tick
+        ctx.drop_controls = False
+    room.replayed()
     if (rel, gev) != (n_rel, n_game):
         return (
             f"replay diverged from the log ({rel} relational and {gev} game events "
@@ -144,4 +158,4 @@ def replay(manager: LiveManager, room: TrialRoom, until_tick: int) -> str | None
     return None
 
 
-__all__ = ["recover", "replay"]
+__all__ = ["RecoveryHost", "recover", "replay"]

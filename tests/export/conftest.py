@@ -13,6 +13,7 @@ import pytest
 
 from app.bots.participant import run_bots
 from app.game.scripted_human import MODERATE_THETA
+from app.participants import ParticipantSettings
 from tests.bots.conftest import REPO, Server, start_server, stop_server
 
 #: every optional block on, so that every file has rows
@@ -21,7 +22,7 @@ EXTRA = (
     "trust_probe: {enabled: true, in_practice: true}\n"
     "nasa_tlx: {enabled: true}\n"
     "attention_checks: {enabled: true}\n"
-    "trust: {max_se: 50}\n"
+    "trust: {max_se: 50, min_commands: 3}\n"
 )
 
 
@@ -47,14 +48,37 @@ def sartrust(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
+#: synthetic participants who talk to the robots about 3 times as often as the default ones
+TALKATIVE = ParticipantSettings.model_validate(
+    {
+        "commands": {
+            "theta": {
+                **ParticipantSettings().commands.theta,
+                "baseline_inquire": -1.2,
+                "baseline_instruct": -0.2,
+            }
+        }
+    }
+)
+
+
 @pytest.fixture(scope="session")
 def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
     """Three bots through a short protocol with every optional block, then the export."""
     tmp = tmp_path_factory.mktemp("export")
-    server = start_server(tmp, name="exported", trials=2, limit=40.0, time_scale=40.0, extra=EXTRA)
+    server = start_server(tmp, name="exported", trials=2, limit=60.0, time_scale=40.0, extra=EXTRA)
     try:
         summaries = asyncio.run(
-            run_bots(3, server.url, seed=4, practice_trials=2, theta=MODERATE_THETA, timeout=300)
+            run_bots(
+                3,
+                server.url,
+                seed=4,
+                practice_trials=2,
+                theta=MODERATE_THETA,
+                timeout=300,
+                db=f"sqlite:///{server.db}",  # the bots' latent trust: latent_trust.csv
+                participants=TALKATIVE,  # enough practice commands for the grounding fit
+            )
         )
     finally:
         stop_server(server)

@@ -36,6 +36,7 @@ from app.data.models import (
     TrustWindow,
 )
 from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial, SurveyAnswer
+from app.data.synthetic_models import LatentTrustRow
 
 Row = tuple[Any, ...]
 ROBOTS = ("R1", "R2")
@@ -204,6 +205,7 @@ def load_scope(
         "inputs": _counts(s, TrialInput),
         "game_events": _counts(s, GameEventRow),
         "windows": _counts(s, TrustWindow),
+        "latent_trust": _counts(s, LatentTrustRow),
         "autonomy": _counts(s, AutonomyChange),
     }
     return Scope(participants, trials, dict(studies or {}), counts)
@@ -380,9 +382,10 @@ def trial_rows(s: Session, scope: Scope) -> Iterator[Row]:
 def _per_trial(s: Session, scope: Scope, table: str, query: Any, trial_column: Any):
     """Stream `query` trial by trial (skipping trials without rows)."""
     counts = scope.counts[table]
+    conn = s.connection()  # Core rows: the ORM's row processing would double the cost
     for ref in scope.trials:
         if counts[ref.id]:
-            yield ref, s.execute(query.where(trial_column == ref.id))
+            yield ref, conn.execute(query.where(trial_column == ref.id))
 
 
 def event_rows(s: Session, scope: Scope) -> Iterator[Row]:
@@ -456,6 +459,16 @@ def window_rows(s: Session, scope: Scope) -> Iterator[Row]:
                 data.get("condition_window"),
                 data.get("n_events"),
             )
+
+
+def latent_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    lt = LatentTrustRow
+    q = select(lt.robot, lt.window, lt.t_start, lt.t_end, lt.trust_mean, lt.trust_end, lt.data)
+    q = q.order_by(lt.window, lt.robot)
+    for ref, rows in _per_trial(s, scope, "latent_trust", q, lt.trial_id):
+        for robot, k, t0, t1, mean, end, data in rows:
+            data = data or {}
+            yield (ref.id, robot, k, t0, t1, mean, end, data.get("model"), data.get("seed"))
 
 
 def autonomy_rows(s: Session, scope: Scope) -> Iterator[Row]:
@@ -609,7 +622,7 @@ def wide_conditions(scope: Scope) -> tuple[tuple[str, ...], tuple[str, ...], tup
     return tuple(conditions), tuple(fluency), tuple(tlx)
 
 
-def wide_rows(s: Session, scope: Scope, *, items_seen: bool = True) -> Iterator[Row]:
+def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
     conditions, fluency, tlx = wide_conditions(scope)
     a = SurveyAnswer
     answers: dict[int, dict[tuple[str, str | None, str], float | str]] = {}
@@ -681,6 +694,7 @@ __all__ = [
     "fit_rows",
     "game_event_rows",
     "input_rows",
+    "latent_rows",
     "load_scope",
     "page_rows",
     "participant_rows",

@@ -32,6 +32,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "inputs": rows.input_rows,
     "game_events": rows.game_event_rows,
     "windows": rows.window_rows,
+    "latent_trust": rows.latent_rows,
     "autonomy": rows.autonomy_rows,
     "surveys": rows.survey_rows,
     "fits": rows.fit_rows,
@@ -73,6 +74,21 @@ def study_infos(protocols: Mapping[str, Any] | None = None) -> dict[str, StudyIn
     return {name: StudyInfo.from_protocol(p) for name, p in (protocols or {}).items()}
 
 
+def check_schema(s: Session) -> None:
+    """ExportError unless every table the export reads exists (an older schema lacks some)."""
+    from sqlalchemy import inspect
+
+    from app.data.schema import metadata
+
+    present = set(inspect(s.connection()).get_table_names())
+    missing = sorted(set(metadata.tables) - present)
+    if missing:
+        raise ExportError(
+            f"the database lacks the table(s) {', '.join(missing)}: it has an older schema; "
+            "run `sartrust db upgrade --db URL` first"
+        )
+
+
 @dataclass
 class ExportResult:
     out: Path
@@ -98,6 +114,7 @@ def export(
     out = Path(out)
     progress = progress or Progress(quiet=True)
     with snapshot(engine) as s:
+        check_schema(s)
         known = rows.studies_in(s)
         names = [n for n, _ in known]
         if study is not None and study not in names:
@@ -150,7 +167,7 @@ def write_bundle(
     folder.mkdir(exist_ok=True)
     by_name = {t.name: t for t in tables}
     counts = {t.name: 0 for t in tables}
-    per_trial = ("events", "inputs", "game_events", "windows", "autonomy", "trust")
+    per_trial = ("events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "trust")
     for n, p in enumerate(scope.participants, start=1):
         one = scope.only(p.code)
 
@@ -209,6 +226,7 @@ __all__ = [
     "BUILDERS",
     "ExportError",
     "ExportResult",
+    "check_schema",
     "export",
     "snapshot",
     "study_infos",

@@ -1,0 +1,221 @@
+"""A whole study headless: synthetic participants through the server's own study code.
+
+Each participant enters through `StudyService.enter` (the server's counterbalancing), moves
+page by page with `Flow.submit` / `Flow.trial_finished` and `StudyService.save` (the same
+transitions and answers the web pages store), is grounded by `StudyService.ground` after the
+trust survey, and plays each trial in a room created by `StudyService.ensure_trial` (the same
+controller, filter and strategies) and stepped by `app.simulation.headless.play_trial`. The
+database is a real one (`--db`), so `sartrust export` / `analyze` read it as they read a
+study with people.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.constants import SEED_MAX, SeedStream
+from app.data.db import make_engine, upgrade
+from app.live.settings import LiveSettings
+from app.participants import SyntheticParticipant
+from app.simulation.answers import page_form
+from app.simulation.headless import HeadlessManager, play_trial
+from app.study.flow import PageKind
+from app.study.protocol import Protocol as StudyProtocol
+from app.study.service import ParticipantView, StudyService
+
+
+def participant_seed(seed: int, index: int) -> int:
+    """The seed of participant `index` of a study simulated with `seed`."""
+    rng = np.random.default_rng([int(seed), int(index), int(SeedStream.SIMULATED)])
+    return int(rng.integers(SEED_MAX))
+
+
+@dataclass(frozen=True)
+class SimulatedParticipant:
+    index: int
+    seed: int
+    code: str
+    status: str
+    trials: int
+
+
+class Person(Protocol):
+    """Who takes part: answers each page and plays each trial (synthetic, or a replay)."""
+
+    def form(self, protocol: StudyProtocol, p: ParticipantView) -> dict[str, str]: ...
+
+    async def play(self, manager: HeadlessManager, token: str, condition: str | None) -> None: ...
+
+
+class SyntheticPerson:
+    """A `SyntheticParticipant` as a `Person`; its latent trust is stored with each trial."""
+
+    def __init__(self, person: SyntheticParticipant, window: float, memory: float) -> None:
+        self.person = person
+        self.window = window
+        self.memory = memory
+
+    def form(self, protocol: StudyProtocol, p: ParticipantView) -> dict[str, str]:
+        return page_form(self.person, protocol, p.flow, p.state, p.page)
+
+    async def play(self, manager: HeadlessManager, token: str, condition: str | None) -> None:
+        player = self.person.start_trial(condition, memory=self.memory)
+        await play_trial(
+            manager,
+            token,
+            lambda view: [i.to_dict() for i in player.decide(view)],
+            latent=lambda: player.trust_windows(self.window),
+            latent_data={"model": "app.participants", "seed": self.person.seed},
+        )
+        self.person.end_trial(player)
+
+
+async def take_part(
+    service: StudyService, person: Person, params: dict[str, str], seed: int | None
+) -> ParticipantView:
+    """`person` from the entry link to the debrief, through the server's study code."""
+    protocol = service.protocol
+    manager = service.manager
+    assert isinstance(manager, HeadlessManager)
+    p: ParticipantView = await service.enter(params, seed=seed)
+    while p.page.kind is not PageKind.DEBRIEF:
+        page = p.page
+        if page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
+            trial = await service.ensure_trial(p)
+            if not service.trial_closed(trial):
+                await person.play(manager, trial.token, page.condition)
+            found = await service.current_trial(p)
+            status = found[1].status if found is not None else "ended"
+            new = p.flow.trial_finished(p.state, p.state.position)
+            p = await service.save(p, new, reason=f"trial {status}")
+            continue
+        sub = p.flow.submit(p.state, p.state.position, person.form(protocol, p))
+        extra: dict[str, Any] = {}
+        if sub.reported_trust is not None:  # the trust survey: ground the participant's filter
+            extra["reported_trust"] = sub.reported_trust
+            extra["grounding"] = await service.ground(p, sub.reported_trust)
+        p = await service.save(
+            p,
+            sub.state,
+            reason=f"submitted {page.kind.value}",
+            answers=sub.answers,
+            extra=extra,
+            trial=sub.trial,
+        )
+    return p
+
+
+async def run_participant(
+    service: StudyService, index: int, seed: int, *, study_id: str = "simulate"
+) -> SimulatedParticipant:
+    """Synthetic participant `index` of the study simulated with `seed`."""
+    protocol = service.protocol
+    pseed = participant_seed(seed, index)
+    person = SyntheticParticipant(pseed, protocol.participants)
+    params = {"PROLIFIC_PID": f"sim{seed}x{index}", "STUDY_ID": study_id, "SESSION_ID": f"s{index}"}
+    p = await take_part(
+        service,
+        SyntheticPerson(person, protocol.trust.window, protocol.trust.memory),
+        params,
+        seed=pseed ^ 0x5EED,  # the assignment's seed
+    )
+    return SimulatedParticipant(index, pseed, p.code, p.status, len(person.trials))
+
+
+def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
+    """A headless manager for `db_url` (one core: the SQL and the grounding fits in threads)."""
+    engine = make_engine(db_url, sqlite_synchronous="NORMAL")
+    live = LiveSettings.model_validate(
+        {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
+    )
+    return HeadlessManager(engine=engine, live=live)
+
+
+async def run_participants(
+    protocol: StudyProtocol,
+    db_url: str,
+    indices: list[int],
+    seed: int,
+    *,
+    progress: Callable[[SimulatedParticipant], None] | None = None,
+) -> list[SimulatedParticipant]:
+    """Participants `indices` one after the other into the study database `db_url`."""
+    manager = headless_manager(protocol, db_url)
+    engine = manager.engine
+    await manager.start()
+    service = StudyService(protocol, manager)
+    done = []
+    try:
+        for i in indices:
+            result = await run_participant(service, i, seed)
+            done.append(result)
+            if progress is not None:
+                progress(result)
+    finally:
+        await manager.stop()
+        engine.dispose()
+    return done
+
+
+def _job(args: tuple[StudyProtocol, str, list[int], int]) -> list[SimulatedParticipant]:
+    protocol, db_url, indices, seed = args
+    return asyncio.run(run_participants(protocol, db_url, indices, seed))
+
+
+def simulate_study(
+    protocol: StudyProtocol,
+    db_url: str,
+    n: int,
+    *,
+    seed: int = 0,
+    jobs: int = 1,
+    progress: Callable[[SimulatedParticipant], None] | None = None,
+) -> list[SimulatedParticipant]:
+    """`n` synthetic participants through the study of `protocol`, stored in `db_url`.
+
+    With `jobs` > 1 the participants are split over that many processes writing the same
+    database; the participants are the same, but which counterbalancing row each gets depends
+    on the order they enter, so only `jobs=1` reproduces a study exactly.
+    """
+    if n < 1:
+        raise ValueError("need at least one participant")
+    upgrade(db_url)
+    if jobs <= 1:
+        return asyncio.run(
+            run_participants(protocol, db_url, list(range(n)), seed, progress=progress)
+        )
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    chunks = [list(range(j, n, jobs)) for j in range(jobs)]
+    out: list[SimulatedParticipant] = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = []
+        for chunk in chunks:
+            for i in chunk:
+                futures.append(pool.submit(_job, (protocol, db_url, [i], seed)))
+        for fut in as_completed(futures):
+            for result in fut.result():
+                out.append(result)
+                if progress is not None:
+                    progress(result)
+    return sorted(out, key=lambda r: r.index)
+
+
+__all__ = [
+    "Person",
+    "SimulatedParticipant",
+    "SyntheticPerson",
+    "headless_manager",
+    "participant_seed",
+    "run_participant",
+    "run_participants",
+    "simulate_study",
+    "take_part",
+]
