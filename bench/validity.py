@@ -41,6 +41,7 @@ END = "<!-- validity-table:end -->"
 
 def plot(rows: list[Row], path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -66,10 +67,13 @@ def plot(rows: list[Row], path: Path) -> None:
                 ms=4,
             )
         axes[0][col].set_title(gen)
-        axes[0][col].set_xscale("log")
-        axes[1][col].set_xscale("log")
+        for ax in (axes[0][col], axes[1][col]):
+            ax.set_xscale("log")
+            ax.set_xticks(list(RATES))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+            ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         axes[0][col].set_ylabel("RMSE of the trust level")
-        axes[1][col].set_ylabel("median detection delay, s")
+        axes[1][col].set_ylabel("median delay of the detected drops, s")
         axes[1][col].set_xlabel("commands per trial (median)")
         axes[0][col].grid(alpha=0.3)
         axes[1][col].grid(alpha=0.3)
