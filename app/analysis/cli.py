@@ -5,8 +5,10 @@
 - ``analyze``: SPEC §5's analysis of an export folder or a database: ``report.html``,
   ``results.json``, ``results.csv``.
 
-Both know a study's protocol (for the conditions' neutral labels and the answer scales) from
-``--protocol FILE``; the default protocol is always known. Exit codes: 0 written; 2 bad input
+Both know a study's protocol (for the conditions' neutral labels and the answer scales): the
+default protocol, the protocol stored with each study record (the console's ``studies``
+table), and ``--protocol FILE``. ``--study`` takes a study's name (``study_participants.study``),
+or a study record's slug or id. Exit codes: 0 written; 2 bad input
 (unknown study, no database file, not an export folder, unreadable protocol), one line on
 stderr and nothing written.
 """
@@ -56,11 +58,20 @@ class BadInput(Exception):
     pass
 
 
-def _protocols(paths: list[str]) -> dict[str, Any]:
-    from app.study.protocol import ProtocolError, default_protocol, load_protocol
+def _protocols(paths: list[str], url: str | None = None) -> dict[str, Any]:
+    """{study name: Protocol}: the default protocol, the protocols stored with the studies of
+    the database at `url` (the console's ``studies`` table, where it exists), and `paths`."""
+    from app.study.protocol import ProtocolError, default_protocol, load_protocol, parse_protocol
 
     default = default_protocol()
     out: dict[str, Any] = {default.name: default}
+    for name, text, source in _stored_studies(url):
+        try:
+            out[name] = parse_protocol(text, source or name)
+        except ProtocolError as exc:
+            print(
+                f"sartrust: study {name}: its stored protocol is not valid ({exc})", file=sys.stderr
+            )
     for path in paths:
         try:
             protocol = load_protocol(path)
@@ -68,6 +79,47 @@ def _protocols(paths: list[str]) -> dict[str, Any]:
             raise BadInput(str(exc)) from None
         out[protocol.name] = protocol
     return out
+
+
+def _stored_studies(url: str | None) -> list[tuple[str, str, str | None]]:
+    """(name, protocol text, source) of every study record; none without a ``studies`` table."""
+    if url is None:
+        return []
+    from sqlalchemy import inspect, text
+
+    from app.data.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            if not inspect(conn).has_table("studies"):
+                return []
+            rows = conn.execute(text("SELECT name, protocol_text, protocol_source FROM studies"))
+            return [(str(n), str(t), s) for n, t, s in rows]
+    finally:
+        engine.dispose()
+
+
+def _study_name(url: str, study: str | None) -> str | None:
+    """A study record's name from its name, slug or id (the console's ``studies``); as given
+    when there is no such record."""
+    if study is None:
+        return None
+    from sqlalchemy import inspect, text
+
+    from app.data.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            if not inspect(conn).has_table("studies"):
+                return study
+            for name, slug, ident in conn.execute(text("SELECT name, slug, id FROM studies")):
+                if study in (str(name), str(slug), str(ident)):
+                    return str(name)
+    finally:
+        engine.dispose()
+    return study
 
 
 def _database(url: str | None) -> str:
@@ -97,13 +149,14 @@ def _export(args: argparse.Namespace) -> int:
     from app.data.export.run import ExportError, export
     from app.data.export.writers import Progress
 
-    protocols = _protocols(args.protocol)
-    engine = make_engine(_database(args.db))
+    url = _database(args.db)
+    protocols = _protocols(args.protocol, url)
+    engine = make_engine(url)
     try:
         result = export(
             engine,
             args.out,
-            study=args.study,
+            study=_study_name(url, args.study),
             fmt=args.format,
             make_zip=args.zip,
             protocols=protocols,
@@ -140,8 +193,9 @@ def _analyze(args: argparse.Namespace) -> int:
                 raise BadInput("--study goes with --db (an export folder is one selection already)")
             data = from_export(args.export)
         else:
+            url = _database(args.db)
             data = from_database(
-                _database(args.db), study=args.study, protocols=_protocols(args.protocol)
+                url, study=_study_name(url, args.study), protocols=_protocols(args.protocol, url)
             )
     except AnalysisInputError as exc:
         raise BadInput(str(exc)) from None
