@@ -232,11 +232,22 @@ def _joined(values: Sequence[Any] | None, empty: str | None = None) -> str | Non
     return "|".join(str(v) for v in values)
 
 
+#: a scope this small is selected in SQL (``IN``); a larger one by reading the table and filtering
+NARROW = 500
+
+
+def narrow(query: Any, column: Any, ids: set[int]) -> Any:
+    """`query` restricted to `ids` in SQL when they are few (the JSON bundle's one participant),
+    else unchanged: the callers filter rows themselves."""
+    return query.where(column.in_(sorted(ids))) if len(ids) <= NARROW else query
+
+
 def _by_participant(s: Session, scope: Scope, model: Any, *columns: Any, order: Sequence[Any]):
     """Rows of a per-participant table for the scope's participants, grouped by participant."""
     wanted = {p.id for p in scope.participants}
     grouped: dict[int, list[Any]] = {}
-    for row in s.execute(select(model.participant_id, *columns).order_by(*order)):
+    q = narrow(select(model.participant_id, *columns), model.participant_id, wanted)
+    for row in s.execute(q.order_by(*order)):
         if row[0] in wanted:
             grouped.setdefault(int(row[0]), []).append(row)
     return grouped
@@ -257,13 +268,20 @@ def _status_reason(p: Any) -> str:
 
 def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
     wanted = {p.id for p in scope.participants}
-    rows = [r for r in s.scalars(select(StudyParticipant)) if r.id in wanted]
+    q = narrow(select(StudyParticipant), StudyParticipant.id, wanted)
+    rows = [r for r in s.scalars(q) if r.id in wanted]
     rows.sort(key=lambda r: r.code)
     last_page = {
         int(pid): (int(pos), str(page))
         for pid, pos, page in s.execute(
-            select(
-                StudyTransition.participant_id, StudyTransition.to_position, StudyTransition.page
+            narrow(
+                select(
+                    StudyTransition.participant_id,
+                    StudyTransition.to_position,
+                    StudyTransition.page,
+                ),
+                StudyTransition.participant_id,
+                wanted,
             ).order_by(StudyTransition.id)
         )
     }
@@ -332,13 +350,19 @@ def page_rows(s: Session, scope: Scope) -> Iterator[Row]:
 # -- trials ------------------------------------------------------------------------------------
 def trial_rows(s: Session, scope: Scope) -> Iterator[Row]:
     ids = {t.id for t in scope.trials}
-    trials = {r.id: r for r in s.scalars(select(Trial)) if r.id in ids}
-    outcomes = {r.trial_id: r for r in s.scalars(select(OutcomeRow)) if r.trial_id in ids}
+    trials = {r.id: r for r in s.scalars(narrow(select(Trial), Trial.id, ids)) if r.id in ids}
+    outcomes = {
+        r.trial_id: r
+        for r in s.scalars(narrow(select(OutcomeRow), OutcomeRow.trial_id, ids))
+        if r.trial_id in ids
+    }
     types: dict[int, Counter[str]] = {}
     for trial_id, kind, n in s.execute(
-        select(RelationalEventRow.trial_id, RelationalEventRow.type, func.count()).group_by(
-            RelationalEventRow.trial_id, RelationalEventRow.type
-        )
+        narrow(
+            select(RelationalEventRow.trial_id, RelationalEventRow.type, func.count()),
+            RelationalEventRow.trial_id,
+            ids,
+        ).group_by(RelationalEventRow.trial_id, RelationalEventRow.type)
     ):
         types.setdefault(int(trial_id), Counter())[str(kind)] = int(n)
     for ref in scope.trials:
@@ -544,7 +568,13 @@ def fit_rows(s: Session, scope: Scope) -> Iterator[Row]:
     wanted = {p.id: p for p in scope.participants}
     grounding = {
         int(pid): g
-        for pid, g in s.execute(select(StudyParticipant.id, StudyParticipant.grounding))
+        for pid, g in s.execute(
+            narrow(
+                select(StudyParticipant.id, StudyParticipant.grounding),
+                StudyParticipant.id,
+                set(wanted),
+            )
+        )
         if pid in wanted
     }
     for p in scope.participants:
@@ -573,15 +603,23 @@ def trust_rows(s: Session, scope: Scope) -> Iterator[Row]:
     wanted = {p.id for p in scope.participants}
     reported = {
         int(pid): r or {}
-        for pid, r in s.execute(select(StudyParticipant.id, StudyParticipant.reported_trust))
+        for pid, r in s.execute(
+            narrow(
+                select(StudyParticipant.id, StudyParticipant.reported_trust),
+                StudyParticipant.id,
+                wanted,
+            )
+        )
         if pid in wanted
     }
     probes: dict[tuple[int, str, str | None, int], dict[str, float]] = {}
     a = SurveyAnswer
     for pid, kind, cond, trial, item, numeric in s.execute(
-        select(a.participant_id, a.kind, a.condition, a.trial, a.item, a.numeric).where(
-            a.kind.in_(("trust_probe", "practice")), a.item.in_(tuple(TRUST_ITEMS))
-        )
+        narrow(
+            select(a.participant_id, a.kind, a.condition, a.trial, a.item, a.numeric),
+            a.participant_id,
+            wanted,
+        ).where(a.kind.in_(("trust_probe", "practice")), a.item.in_(tuple(TRUST_ITEMS)))
     ):
         if pid in wanted and numeric is not None and trial is not None:
             key = (int(pid), "practice" if kind == "practice" else "main", cond, int(trial))
@@ -628,9 +666,11 @@ def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
     answers: dict[int, dict[tuple[str, str | None, str], float | str]] = {}
     wanted = {p.id for p in scope.participants}
     for pid, kind, cond, item, value, numeric in s.execute(
-        select(a.participant_id, a.kind, a.condition, a.item, a.value, a.numeric).where(
-            a.kind.in_(("fluency", "nasa_tlx", "preference"))
-        )
+        narrow(
+            select(a.participant_id, a.kind, a.condition, a.item, a.value, a.numeric),
+            a.participant_id,
+            wanted,
+        ).where(a.kind.in_(("fluency", "nasa_tlx", "preference")))
     ):
         if pid in wanted:
             answers.setdefault(int(pid), {})[(kind, cond, item)] = (
@@ -639,17 +679,30 @@ def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
     status = {
         int(i): (st, _joined(order))
         for i, st, order in s.execute(
-            select(StudyParticipant.id, StudyParticipant.status, StudyParticipant.condition_order)
+            narrow(
+                select(
+                    StudyParticipant.id, StudyParticipant.status, StudyParticipant.condition_order
+                ),
+                StudyParticipant.id,
+                wanted,
+            )
         )
         if i in wanted
     }
+    ids = {t.id for t in scope.trials}
     outcomes = {
         int(t): (bool(ok), float(time), int(n))
         for t, ok, time, n in s.execute(
-            select(OutcomeRow.trial_id, OutcomeRow.success, OutcomeRow.time, OutcomeRow.n_commands)
+            narrow(
+                select(
+                    OutcomeRow.trial_id, OutcomeRow.success, OutcomeRow.time, OutcomeRow.n_commands
+                ),
+                OutcomeRow.trial_id,
+                ids,
+            )
         )
     }
-    statuses = dict(s.execute(select(Trial.id, Trial.status)).all())
+    statuses = dict(s.execute(narrow(select(Trial.id, Trial.status), Trial.id, ids)).all())
     by_participant: dict[int, list[TrialRef]] = {}
     for t in scope.trials:
         by_participant.setdefault(t.participant.id, []).append(t)
