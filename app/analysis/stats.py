@@ -219,7 +219,9 @@ def wilcoxon(m: Measures, measure: str, a: str, b: str) -> TestResult:
         what = "no participant with both conditions" if n < 1 else "every difference is zero"
         return TestResult(**base, note=f"Wilcoxon signed-rank test not computed: {what}")
     r = stats.wilcoxon(x, y)
-    return TestResult(**base, statistic=float(r.statistic), p=_finite(r.pvalue))
+    p = _finite(r.pvalue)
+    note = "" if p is not None else "Wilcoxon signed-rank test: no finite p-value for these data"
+    return TestResult(**base, statistic=_finite(r.statistic), p=p, note=note)
 
 
 def preference_test(
