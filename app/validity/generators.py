@@ -72,16 +72,6 @@ class TruePath:
     def at(self, t: float) -> Mapping[str, float]:
         return self.values[max(bisect.bisect_right(self.times, t) - 1, 0)]
 
-    def crossing(self, robot: str, threshold: float = DROP_THRESHOLD) -> float | None:
-        """First time the robot's trust is below `threshold` after being at or above it."""
-        above = False
-        for t, v in zip(self.times, self.values, strict=True):
-            if v[robot] >= threshold:
-                above = True
-            elif above:
-                return t
-        return None
-
 
 @dataclass(frozen=True)
 class SyntheticTrial:
@@ -342,6 +332,22 @@ def participant(
     raise ValueError(f"unknown generator {generator!r}; one of {', '.join(GENERATORS)}")
 
 
+def generator_theta(generator: str, tempo: float) -> dict[str, float] | None:
+    """The BREM theta that generated the commands, where one did (``brem``, ``participants``)."""
+    from app.trust.statistics import STATISTIC_NAMES
+
+    if generator == "brem":
+        theta = BREM_THETA.copy()
+    elif generator == "participants":
+        from app.participants.settings import PARTICIPANT_THETA
+
+        theta = np.array([PARTICIPANT_THETA[n] for n in STATISTIC_NAMES])
+    else:
+        return None
+    theta[:2] += math.log(tempo)
+    return dict(zip(STATISTIC_NAMES, map(float, theta), strict=True))
+
+
 def commands(log: TrialLog) -> int:
     return sum(1 for e in log.events if e.sender == HUMAN and e.type in (INQUIRE, INSTRUCT))
 
@@ -400,6 +406,7 @@ __all__ = [
     "TruePath",
     "calibrate_tempo",
     "commands",
+    "generator_theta",
     "participant",
     "practice_trials",
     "report",
