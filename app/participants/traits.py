@@ -8,10 +8,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.constants import SeedStream
+from app.constants import SEED_MAX, SeedStream
 from app.participants.settings import ParticipantSettings
 
 ROBOTS = ("R1", "R2")
+
+
+def participant_seed(seed: int, index: int) -> int:
+    """The seed of participant `index` of a study simulated with `seed`."""
+    rng = np.random.default_rng([int(seed), int(index), int(SeedStream.SIMULATED)])
+    return int(rng.integers(SEED_MAX))
 
 
 def participant_rng(seed: int, *stream: int) -> np.random.Generator:

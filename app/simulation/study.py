@@ -16,23 +16,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
-
-from app.constants import SEED_MAX, SeedStream
 from app.data.db import make_engine, upgrade
 from app.live.settings import LiveSettings
 from app.participants import SyntheticParticipant
+from app.participants.traits import participant_seed
 from app.simulation.answers import page_form
 from app.simulation.headless import HeadlessManager, play_trial
 from app.study.flow import PageKind
 from app.study.protocol import Protocol as StudyProtocol
 from app.study.service import ParticipantView, StudyService
-
-
-def participant_seed(seed: int, index: int) -> int:
-    """The seed of participant `index` of a study simulated with `seed`."""
-    rng = np.random.default_rng([int(seed), int(index), int(SeedStream.SIMULATED)])
-    return int(rng.integers(SEED_MAX))
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # 
     from app.game.engine import Game
     from app.game.scenario import generate_scenario
     from app.participants import SyntheticParticipant
-    from app.simulation.study import participant_seed
+    from app.participants.traits import participant_seed
     from app.study.protocol import default_protocol
     from app.trust.design import TrialLog
 
