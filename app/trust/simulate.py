@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
+from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.errors import NumericalError
 from app.trust.events import COMPLY, HUMAN, INQUIRE, REFUSE, REPORT, RelationalEvent
@@ -33,7 +35,7 @@ def simulate_trial(
     trial: str = "1",
     start: float = 0.0,
     end: float = 300.0,
-    robots: Sequence[str] = ("R1", "R2"),
+    robots: Sequence[str] = ROBOTS,
     human: str = HUMAN,
     memory: float = 30.0,
     reply_delay: float | None = 1.0,
@@ -104,11 +106,11 @@ def simulate_trials(
     rng: np.random.Generator,
     *,
     duration: float = 300.0,
-    **kwargs: object,
+    **kwargs: Any,
 ) -> list[TrialLog]:
     """One simulated trial per key of ``trust`` (trial id -> robot -> G), each of `duration`."""
     return [
-        simulate_trial(theta, g, rng, trial=tid, start=0.0, end=duration, **kwargs)  # type: ignore[arg-type]
+        simulate_trial(theta, g, rng, trial=tid, start=0.0, end=duration, **kwargs)
         for tid, g in trust.items()
     ]
 
