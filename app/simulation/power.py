@@ -3,9 +3,9 @@
 For every size N and each of K studies, `sartrust simulate`'s path runs N synthetic
 participants into a fresh SQLite file, and `sartrust analyze`'s own analysis
 (`app.analysis.study.analyse` on `app.analysis.data.from_database`) tests it. Power is the share
-of the K studies in which a test has p < alpha; with it the mean effect (the paired t's d_z;
-for the other tests the mean difference of condition means, second minus first) and the share of
-studies whose effect points the same way as the mean. The tests are those `sartrust analyze`
+of the K studies in which a test has p < alpha; with it the mean effect, always second condition
+minus first (the paired t's d_z; for the other tests the difference of the condition means),
+and the share of studies whose effect points the same way as the mean. The tests are those `sartrust analyze`
 reports: per measure the two-sample t (the paper's), the paired t with d_z, Wilcoxon for the
 questionnaire items, and the binomial test of the preference.
 
@@ -56,7 +56,8 @@ def one_study(args: tuple[Any, int, int]) -> list[dict[str, Any]]:
                 "n": t.n,
                 "p": t.p,
                 "statistic": t.statistic,
-                "effect": t.effect if t.effect is not None else diff,
+                # second condition minus first throughout: analyze's d_z is first - second
+                "effect": -t.effect if t.effect is not None else diff,
             }
         )
     return out
