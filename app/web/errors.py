@@ -89,7 +89,11 @@ def message_page(
     when `headers` carry ``Retry-After``."""
     default_title, default_message = _default(status)
     retry = _retry_seconds(headers)
+    # "Try again" reloads this address; a leading "//" would make it another host's
+    path = "/" + request.url.path.lstrip("/")
+    query = request.url.query
     context: dict[str, Any] = {
+        "retry_href": f"{path}?{query}" if query else path,
         "status": status,
         "title": title or default_title,
         "message": message or default_message,

@@ -5,11 +5,12 @@ from __future__ import annotations
 import re
 
 import pytest
-from fastapi import HTTPException
+from fastapi import HTTPException, Request
 from starlette.testclient import TestClient
 
 from app.live.settings import LiveSettings
 from app.web.config import Settings
+from app.web.errors import message_page
 from app.web.main import create_app
 
 STYLED = ('<link rel="stylesheet" href="/static/css/base.css">', "/static/css/pages.css")
@@ -130,3 +131,16 @@ def test_demo_switched_off_and_demo_full_are_pages(tmp_path):
         title, message = assert_styled_page(r, 429)
         assert title == "All demo games are taken" and "1 demo game is running" in message
         assert r.headers["retry-after"] == "60"
+
+
+def test_try_again_never_leads_to_another_host(tmp_path):
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'retry.sqlite'}"))
+
+    @app.get("/{anything:path}")
+    async def limited(request: Request):
+        return message_page(request, 429, headers={"Retry-After": "5"})
+
+    with TestClient(app) as c:
+        r = c.get("http://testserver//evil.example/x?a=1")
+        assert r.status_code == 429
+        assert 'href="/evil.example/x?a=1" data-retry' in r.text
