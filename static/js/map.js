@@ -18,7 +18,7 @@ export const COLORS = {
   grid: "#e2e7df",
   border: "#c9d1c6",
   // the four building states stay apart (CIELAB distance >= 20) under protanopia, deuteranopia
-  // and tritanopia (tests/pages/test_palette.py); each also has its own symbol
+  // and tritanopia (tests/web/test_palette.py); each also has its own symbol
   unknown: "#b4bcc6",
   fire: "#e0452b",
   victims: "#f0a92c",
