@@ -2,6 +2,6 @@
 # Sets up everything the tests need, then lints and runs the whole suite (extra arguments go to pytest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh --with-browser
+bash scripts/setup.sh --with-browser --with-postgres
 .venv/bin/ruff check .
 .venv/bin/python -m pytest "$@"

@@ -40,12 +40,28 @@ class Server:
     protocol: Path
     process: subprocess.Popen
     log: Any = None
+    #: the database's URL (default: the SQLite file ``db``)
+    db_url: str | None = None
+
+    @property
+    def database_url(self) -> str:
+        return self.db_url or f"sqlite:///{self.db}"
 
     def sql(self, query: str, *args: object) -> list[tuple]:
-        import sqlite3
+        """``query`` with ``?`` placeholders, on SQLite or PostgreSQL; JSON values as text."""
+        from sqlalchemy import create_engine
 
-        with sqlite3.connect(self.db) as con:
-            return con.execute(query, args).fetchall()
+        from tests.live.conftest import as_stored
+
+        engine = create_engine(self.database_url)
+        if engine.dialect.paramstyle != "qmark":
+            query = query.replace("%", "%%").replace("?", "%s")
+        try:
+            with engine.connect() as con:
+                rows = con.exec_driver_sql(query, tuple(args)).fetchall()
+                return [tuple(as_stored(v) for v in row) for row in rows]
+        finally:
+            engine.dispose()
 
 
 def start_server(
@@ -56,6 +72,7 @@ def start_server(
     limit: float = 40.0,
     time_scale: float = 40.0,
     extra: str = "",
+    db_url: str | None = None,
 ) -> Server:
     protocol = tmp / f"{name}.yaml"
     protocol.write_text(
@@ -81,7 +98,7 @@ def start_server(
             "--port",
             str(port),
             "--db",
-            f"sqlite:///{db}",
+            db_url or f"sqlite:///{db}",
             "--protocol",
             str(protocol),
             "--time-scale",
@@ -102,7 +119,7 @@ def start_server(
             raise RuntimeError((tmp / f"{name}.log").read_text())
         try:
             if httpx.get(f"{url}/api/health", timeout=1.0).status_code == 200:
-                return Server(url, db, protocol, process, log)
+                return Server(url, db, protocol, process, log, db_url)
         except httpx.HTTPError:
             pass
         time.sleep(0.2)
@@ -123,9 +140,21 @@ def stop_server(server: Server) -> None:
         server.log.close()
 
 
-@pytest.fixture(scope="session")
-def study_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    """A short protocol (1 practice minimum, 1 trial per condition, 40 s games) at 40x."""
-    server = start_server(tmp_path_factory.mktemp("study"), name="short")
+@pytest.fixture(
+    scope="session",
+    params=[
+        pytest.param("sqlite", id="sqlite"),
+        pytest.param("postgresql", id="postgresql", marks=pytest.mark.postgresql),
+    ],
+)
+def study_server(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Server]:
+    """A short protocol (1 practice minimum, 1 trial per condition, 40 s games) at 40x, on
+    SQLite, then on PostgreSQL."""
+    db_url = None
+    if request.param == "postgresql":
+        db_url = request.getfixturevalue("pg_cluster").new_database()
+    server = start_server(tmp_path_factory.mktemp("study"), name="short", db_url=db_url)
     yield server
     stop_server(server)

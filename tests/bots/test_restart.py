@@ -29,7 +29,7 @@ def restart(server: Server, tmp_path) -> Server:
     port = server.url.rsplit(":", 1)[1]
     log = open(tmp_path / "second.log", "w")  # noqa: SIM115
     process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", port, "--db", f"sqlite:///{server.db}",
+        [sys.executable, "-m", "app.cli", "serve", "--port", port, "--db", server.database_url,
          "--protocol", str(server.protocol), "--time-scale", "10", "--log-level", "warning",
          "--restart-policy", "resume"],
         cwd=REPO, stdout=subprocess.DEVNULL, stderr=log,
@@ -38,7 +38,7 @@ def restart(server: Server, tmp_path) -> Server:
     while time.monotonic() < deadline:
         try:
             if httpx.get(f"{server.url}/api/health", timeout=1.0).status_code == 200:
-                return Server(server.url, server.db, server.protocol, process, log)
+                return Server(server.url, server.db, server.protocol, process, log, server.db_url)
         except httpx.HTTPError:
             time.sleep(0.2)
     raise RuntimeError((tmp_path / "second.log").read_text())
@@ -74,8 +74,8 @@ def windows(server: Server, trial_id: int) -> list[tuple]:
     )
 
 
-def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path):
-    server = start_server(tmp_path, name="restart", limit=90.0, time_scale=10.0)
+def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path, database):
+    server = start_server(tmp_path, name="restart", limit=90.0, time_scale=10.0, db_url=database)
     try:
         with httpx.Client(base_url=server.url, timeout=20.0) as http:
             http.get("/study")  # a first participant takes the baseline-first order

@@ -1,9 +1,5 @@
-"""The same schema, writer and recovery on PostgreSQL (skipped unless SARTRUST_TEST_PG_URL is set).
-
-    SARTRUST_TEST_PG_URL=postgresql+psycopg://user@127.0.0.1:5432/dbname pytest tests/data
-
-The database named there is emptied first.
-"""
+"""The same schema, writer and recovery on PostgreSQL: the throwaway cluster of ``tests/pg.py``,
+or the database ``SARTRUST_TEST_PG_URL`` names (emptied first)."""
 
 from __future__ import annotations
 
@@ -18,8 +14,13 @@ from app.data.models import RelationalEventRow, Trial, TrialInput
 from app.live.manager import LiveManager
 from app.live.settings import LiveSettings
 
-PG_URL = os.environ.get("SARTRUST_TEST_PG_URL")
-pytestmark = pytest.mark.skipif(not PG_URL, reason="SARTRUST_TEST_PG_URL not set")
+pytestmark = pytest.mark.postgresql
+
+
+@pytest.fixture
+def pg_url(request) -> str:
+    url = os.environ.get("SARTRUST_TEST_PG_URL")
+    return url or request.getfixturevalue("pg_cluster").new_database()
 
 
 class _Null:
@@ -32,12 +33,12 @@ class _Null:
         pass
 
 
-def test_trials_run_commit_and_resume_on_postgres():
-    engine = make_engine(PG_URL)
+def test_trials_run_commit_and_resume_on_postgres(pg_url):
+    engine = make_engine(pg_url)
     with engine.begin() as conn:
         conn.execute(text("DROP SCHEMA public CASCADE"))
         conn.execute(text("CREATE SCHEMA public"))
-    upgrade(PG_URL)
+    upgrade(pg_url)
 
     async def play() -> tuple[str, int]:
         manager = LiveManager(engine=engine, live=LiveSettings(time_scale=20))

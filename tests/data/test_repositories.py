@@ -25,8 +25,8 @@ def _fields(seed: int = 7) -> dict:
 
 
 @pytest.fixture
-def sessions(tmp_path):
-    url = f"sqlite:///{tmp_path / 'r.sqlite'}"
+def sessions(database):
+    url = database
     upgrade(url)
     engine = make_engine(url)
     yield session_factory(engine)

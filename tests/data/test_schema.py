@@ -59,3 +59,24 @@ def test_status_transitions_are_closed():
         assert status in TRANSITIONS
     for final in (TrialStatus.ENDED, TrialStatus.INVALID, TrialStatus.INTERRUPTED):
         assert TRANSITIONS[final] == frozenset()
+
+
+def test_migrations_upgrade_downgrade_and_upgrade_again(database):
+    """Every revision goes down and up again cleanly, on SQLite and on PostgreSQL."""
+    from alembic import command
+
+    from app.data.db import alembic_config
+
+    upgrade(database)
+    engine = make_engine(database)
+    try:
+        with engine.connect() as conn:
+            assert compare_metadata(MigrationContext.configure(conn), metadata) == []
+        command.downgrade(alembic_config(database), "base")
+        with engine.connect() as conn:
+            assert set(inspect(conn).get_table_names()) <= {"alembic_version"}
+        upgrade(database)
+        with engine.connect() as conn:
+            assert compare_metadata(MigrationContext.configure(conn), metadata) == []
+    finally:
+        engine.dispose()

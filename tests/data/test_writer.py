@@ -20,8 +20,8 @@ def _trial(i: int) -> dict:
     }  # fmt: skip
 
 
-def test_rows_round_trip_through_multi_row_statements(tmp_path):
-    url = f"sqlite:///{tmp_path / 'w.sqlite'}"
+def test_rows_round_trip_through_multi_row_statements(database):
+    url = database
     upgrade(url)
     engine = make_engine(url)
     first = WriteSet()
@@ -65,12 +65,12 @@ def test_rows_round_trip_through_multi_row_statements(tmp_path):
     engine.dispose()
 
 
-def test_a_dead_writer_process_fails_its_batch_and_is_replaced(tmp_path):
+def test_a_dead_writer_process_fails_its_batch_and_is_replaced(database):
     import asyncio
 
     from app.live.writer import Writer
 
-    url = f"sqlite:///{tmp_path / 'p.sqlite'}"
+    url = database
     upgrade(url)
     engine = make_engine(url)
 

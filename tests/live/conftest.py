@@ -17,8 +17,9 @@ from app.web.main import create_app
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:
-    return f"sqlite:///{tmp_path / 'live.sqlite'}"
+def db_url(database) -> str:
+    """SQLite, then PostgreSQL (``tests/conftest.py``)."""
+    return database
 
 
 @pytest.fixture
@@ -51,10 +52,15 @@ def query(db_url) -> Iterator[Callable[..., list[tuple]]]:
 
     def run(sql: str, **params: Any) -> list[tuple]:
         with engine.connect() as conn:
-            return [tuple(r) for r in conn.execute(text(sql), params)]
+            return [tuple(as_stored(v) for v in r) for r in conn.execute(text(sql), params)]
 
     yield run
     engine.dispose()
+
+
+def as_stored(value: Any) -> Any:
+    """A JSON column's value as SQLite returns it (text): PostgreSQL's driver parses it."""
+    return json.dumps(value) if isinstance(value, dict | list) else value
 
 
 def new_trial(client: TestClient, seed: int = 3) -> str:

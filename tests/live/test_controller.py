@@ -67,8 +67,8 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
     )
     assert (11, "controller", "set_autonomy", None) in inputs
     windows = query(
-        "select window, t_start, t_end, level, tick from trust_windows where trial_id = :i"
-        " order by window",
+        'select "window", t_start, t_end, level, tick from trust_windows where trial_id = :i'
+        ' order by "window"',
         i=tid,
     )
     assert windows[:2] == [(1, 0.0, 1.0, 0.8, 10), (2, 1.0, 2.0, 0.7, 20)]

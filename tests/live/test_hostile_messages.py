@@ -14,6 +14,12 @@ BIG = 18446744073709551616  # 2**64: past orjson's integers, and any building
 pytestmark = pytest.mark.timeout(120)
 
 
+@pytest.fixture
+def db_url(tmp_path) -> str:
+    """The protocol's edge is the same on every database: SQLite only."""
+    return f"sqlite:///{tmp_path / 'live.sqlite'}"
+
+
 def _input(inp: str) -> str:
     return '{"v":1,"type":"input","seq":1,"input":' + inp + "}"
 

@@ -13,6 +13,7 @@ from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
 from app.live.client import TrialClient
+from tests.live.conftest import as_stored
 from tests.live.server_process import ServerProcess
 
 pytestmark = pytest.mark.slow
@@ -30,7 +31,7 @@ def rows(db_url, sql, **params):
     engine = create_engine(db_url)
     try:
         with engine.connect() as conn:
-            return [tuple(r) for r in conn.execute(text(sql), params)]
+            return [tuple(as_stored(v) for v in r) for r in conn.execute(text(sql), params)]
     finally:
         engine.dispose()
 
@@ -62,8 +63,7 @@ def replayed_view(db_url, trial_id, seed, until_tick):
     return game.human_view()
 
 
-def test_sigkill_then_resume_loses_no_acknowledged_event(tmp_path):
-    db_url = f"sqlite:///{tmp_path / 'restart.sqlite'}"
+def test_sigkill_then_resume_loses_no_acknowledged_event(tmp_path, db_url):
     first = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "5").start()
     try:
         token = first.new_trial(seed=5)
@@ -128,8 +128,7 @@ def test_sigkill_then_resume_loses_no_acknowledged_event(tmp_path):
     assert ("running", "paused", "server restart") in transitions
 
 
-def test_sigkill_then_replace_interrupts_and_starts_a_clean_trial(tmp_path):
-    db_url = f"sqlite:///{tmp_path / 'replace.sqlite'}"
+def test_sigkill_then_replace_interrupts_and_starts_a_clean_trial(tmp_path, db_url):
     first = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "5").start()
     try:
         token = first.new_trial(seed=8)
@@ -173,8 +172,7 @@ def test_sigkill_then_replace_interrupts_and_starts_a_clean_trial(tmp_path):
     assert len(acks) == len(INPUTS)
 
 
-def test_client_reconnects_and_resends_what_was_not_acked(tmp_path):
-    db_url = f"sqlite:///{tmp_path / 'reconnect.sqlite'}"
+def test_client_reconnects_and_resends_what_was_not_acked(tmp_path, db_url):
     server = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "5").start()
     try:
         token = server.new_trial(seed=2)
