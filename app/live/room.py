@@ -361,6 +361,12 @@ class TrialRoom:
             raise p.ProtocolError(
                 p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq
             )
+        if len(self.acks) + len(self.queued_seqs) >= self.live.max_inputs_per_trial:
+            raise p.ProtocolError(
+                p.RATE_LIMITED,
+                f"this trial has {self.live.max_inputs_per_trial} inputs already",
+                seq,
+            )
         if len(self.pending) >= self.live.max_queued_inputs:
             raise p.ProtocolError(
                 p.RATE_LIMITED, f"more than {self.live.max_queued_inputs} inputs waiting", seq

@@ -61,6 +61,9 @@ class LiveSettings(BaseModel):
         description="where model fits (grounding) run: a worker process (the ticks keep the "
         "GIL) or a thread of the server",
     )
+    max_inputs_per_trial: int = Field(
+        5000, ge=1, description="participant inputs one trial may log (a real one has < 300)"
+    )
     ended_grace: float = Field(
         600.0, ge=0, description="wall seconds an ended trial's room stays in memory"
     )

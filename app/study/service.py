@@ -94,6 +94,28 @@ class StudyService:
         return found
 
     # -- entry ---------------------------------------------------------------------------------
+    async def returning(self, pid: str) -> ParticipantView | None:
+        """The participant who entered with crowdsourcing id ``pid`` before, if any."""
+
+        def query(s: Session) -> ParticipantView | None:
+            row = study_repo.participant_by_pid(s, self.study, pid)
+            return participant_view(self.protocol, row) if row is not None else None
+
+        return await self.manager.read(query)
+
+    async def log_refused_return(self, p: ParticipantView, reason: str) -> None:
+        """Note, in the participant's transitions, a return attempt that was turned away."""
+        position = p.state.position
+
+        def run() -> None:
+            with self.manager.sessions.begin() as s:
+                study_repo.add_transition(
+                    s, p.id, from_position=position, to_position=position,
+                    page=p.page.slug, reason=reason[:64], at=utcnow(),
+                )  # fmt: skip
+
+        await self.manager.writer.run_sync(run)
+
     async def enter(self, params: dict[str, str], *, seed: int | None = None) -> ParticipantView:
         """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
 

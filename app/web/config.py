@@ -9,6 +9,7 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.live.settings import LiveSettings
+from app.web.limits import ClientLimits
 
 DEFAULT_DATABASE_URL = "sqlite:///./sartrust.sqlite"
 MIN_SECRET_KEY = 32
@@ -38,6 +39,9 @@ class Settings(BaseSettings):
     )
     protocol: Path | None = Field(None, description="study protocol file (loaded by issue 5)")
     live: LiveSettings = Field(default_factory=LiveSettings)
+    limits: ClientLimits = Field(
+        default_factory=ClientLimits, description="per-client-address limits (app/web/limits.py)"
+    )
     metrics_enabled: bool = Field(
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"
     )

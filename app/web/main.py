@@ -14,6 +14,7 @@ from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
 from app.web.config import Settings
+from app.web.limits import BodyLimitMiddleware, RateLimiter
 from app.web.routes import api, console, console_data, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
 
@@ -51,6 +52,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         openapi_url=None,
     )
     app.state.settings = settings
+    app.state.limiter = RateLimiter(settings.limits)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.limits.max_body_bytes)
     auth.install(app, settings)
     app.include_router(login.router)
     app.include_router(console.router)

@@ -32,7 +32,9 @@ from app.study.flow import (
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.web.deps import LimiterDep
 from app.web.errors import Action, message_page
+from app.web.limits import client_key, too_many
 from app.web.templating import templates
 from app.web.urls import websocket_url
 
@@ -152,29 +154,88 @@ def _error_labels(protocol: Protocol) -> dict[str, str]:
 
 # -- routes ------------------------------------------------------------------------------------
 @router.get("/study", response_class=HTMLResponse, name="study_entry")
-async def entry(request: Request, service: ServiceDep) -> Response:
+async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     try:
         params = entry_params(dict(request.query_params))
     except AnswerError as exc:
         return _message(request, "This link is not valid", str(exc), status=400)
+    pid = params.get("PROLIFIC_PID")
+    if pid is not None:  # a returning id first: it is never counted as a newcomer
+        before = await service.returning(pid)
+        if before is not None:
+            return await _returning(request, service, before)
+    retry = limiter.hit("study_entries", client_key(request))
+    if retry is not None:
+        return too_many(request, limiter, "study_entries", retry, "new participants")
     if not service.admit():
         return _message(
             request,
             "Please try again in a minute",
             "Many people are joining right now. Please reload this page in a minute.",
             status=503,
+            headers={"Retry-After": "60"},
         )
     p = await service.enter(params)
-    return _redirect(p.url)
+    response = _redirect(p.url)
+    _set_resume_cookie(request, response, p.code)
+    return response
+
+
+#: set on entry: the codes of the participants who started in this browser (a shared lab
+#: computer may hold several); a returning crowdsourcing id gets back in only where it is held
+RESUME_COOKIE = "sartrust_resume"
+RESUME_COOKIE_DAYS = 30
+RESUME_COOKIE_CODES = 8
+
+
+def _resume_codes(request: Request) -> list[str]:
+    return (request.cookies.get(RESUME_COOKIE) or "").split(".")[-RESUME_COOKIE_CODES:]
+
+
+def _set_resume_cookie(request: Request, response: Response, code: str) -> None:
+    codes = [c for c in _resume_codes(request) if c and c != code][1 - RESUME_COOKIE_CODES :]
+    response.set_cookie(
+        RESUME_COOKIE, ".".join([*codes, code]), max_age=RESUME_COOKIE_DAYS * 86400,
+        httponly=True, samesite="lax", path="/",
+    )  # fmt: skip
+
+
+async def _returning(request: Request, service: StudyService, p: ParticipantView) -> Response:
+    """A crowdsourcing id seen before: back in with its resume cookie, else a page saying how."""
+    if p.code in _resume_codes(request):
+        return _redirect(p.url)
+    log.warning(
+        "participant %s: return by PROLIFIC_PID refused from %s (no resume cookie)",
+        p.id,
+        client_key(request),
+    )
+    await service.log_refused_return(p, "return refused: no resume cookie")
+    contact = service.protocol.texts.contact
+    return _message(
+        request,
+        "Please continue in the browser you started in",
+        "This study was already started with your Prolific ID, in another browser or with "
+        "its cookies cleared. To continue, open the study link again in the browser you "
+        "started in, or use the personal link shown on your first page. If you have neither, "
+        f"please contact {contact}; your progress is kept.",
+        status=403,
+    )
 
 
 @router.get("/p/{code}", name="study_where")
-async def where(request: Request, code: str, service: ServiceDep) -> Response:
+async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
     return _redirect(p.url)
+
+
+def _page_limit(request: Request, limiter: Any) -> Response | None:
+    retry = limiter.hit("pages", client_key(request))
+    return None if retry is None else too_many(request, limiter, "pages", retry, "page requests")
 
 
 def _position(text: str) -> int:
@@ -183,8 +244,11 @@ def _position(text: str) -> int:
 
 @router.get("/p/{code}/{position}/{slug}", name="study_page")
 async def show(
-    request: Request, code: str, position: str, slug: str, service: ServiceDep
-) -> Response:
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
@@ -235,8 +299,11 @@ async def _form(request: Request) -> dict[str, str] | None:
 
 @router.post("/p/{code}/{position}/{slug}", name="study_submit")
 async def submit(
-    request: Request, code: str, position: str, slug: str, service: ServiceDep
-) -> Response:
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:

@@ -127,6 +127,8 @@ class Limits(_Model):
 
 class Texts(_Model):
     title: str = "Search and rescue with robots"
+    #: who a participant should write to when they cannot continue (named on refusal pages)
+    contact: str = "the researcher through the platform you were recruited on"
     consent: str = (
         "You are invited to take part in a research study on how people work with robot "
         "teammates. You will play a short search-and-rescue game several times and answer a "

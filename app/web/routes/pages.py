@@ -8,8 +8,9 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
 from app.constants import SEED_MAX
-from app.web.deps import ManagerDep
+from app.web.deps import LimiterDep, ManagerDep
 from app.web.errors import HOME, Action, message_page
+from app.web.limits import client_key, too_many
 from app.web.templating import STATIC_DIR, templates
 from app.web.urls import websocket_url
 
@@ -47,7 +48,9 @@ def _games(n: int) -> str:
 
 
 @router.get("/play")
-async def play_new(request: Request, manager: ManagerDep, seed: str | None = None) -> Response:
+async def play_new(
+    request: Request, manager: ManagerDep, limiter: LimiterDep, seed: str | None = None
+) -> Response:
     """Start a stand-alone demo trial, then redirect to its page (a refresh keeps the trial)."""
     if not manager.live.demo_enabled:
         return message_page(
@@ -63,6 +66,9 @@ async def play_new(request: Request, manager: ManagerDep, seed: str | None = Non
             "Leave it out to get a random game.",
             actions=[Action("Play a random demo game", "/play", primary=True), HOME],
         )  # fmt: skip
+    retry = limiter.hit("demo_trials", client_key(request))
+    if retry is not None:
+        return too_many(request, limiter, "demo_trials", retry, "new demo games")
     room = await manager.create_demo_trial(seed=chosen)
     if room is None:
         return message_page(

@@ -11,8 +11,15 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from app.data.models import TrialStatus
 from app.live import protocol as p
 from app.live.manager import ClosedTrial
-from app.live.room import CLOSE_SERVER_ERROR, CLOSE_TRIAL_CLOSED, CLOSE_UNKNOWN, Connection
-from app.web.deps import ManagerDep
+from app.live.room import (
+    CLOSE_SERVER_ERROR,
+    CLOSE_TOO_MANY,
+    CLOSE_TRIAL_CLOSED,
+    CLOSE_UNKNOWN,
+    Connection,
+)
+from app.web.deps import LimiterDep, ManagerDep
+from app.web.limits import client_key
 
 log = logging.getLogger(__name__)
 
@@ -20,8 +27,16 @@ router = APIRouter(tags=["live"])
 
 
 @router.websocket("/ws/trial/{trial_token}", name="trial_socket")
-async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerDep) -> None:
+async def trial_socket(
+    websocket: WebSocket, trial_token: str, manager: ManagerDep, limiter: LimiterDep
+) -> None:
     await websocket.accept()
+    address = client_key(websocket)
+    for name, key in (("websocket_connects", address), ("trial_connects", trial_token[:64])):
+        retry = limiter.hit(name, key)
+        if retry is not None:
+            await _too_many(websocket, f"{limiter.describe(name)} at most; retry in {retry} s")
+            return
     found = await manager.resolve(trial_token)
     if found is None or isinstance(found, ClosedTrial):
         await _refuse(websocket, found)
@@ -41,6 +56,8 @@ async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerD
         )
         return
     conn = Connection(websocket, manager.metrics)
+    conn_key = f"{address}/{id(conn)}"
+    flood = f"more than {limiter.describe('messages')} messages: this one was dropped"
     sender = asyncio.create_task(conn.run_sender())
     try:
         if room.attach(conn):
@@ -48,6 +65,9 @@ async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerD
                 message = await websocket.receive()
                 if message["type"] == "websocket.disconnect":
                     break
+                if limiter.hit("messages", conn_key) is not None:
+                    conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=flood)))
+                    continue
                 text = message.get("text")
                 if text is None:
                     data = message.get("bytes") or b""
@@ -62,6 +82,14 @@ async def trial_socket(websocket: WebSocket, trial_token: str, manager: ManagerD
         room.detach(conn)
         with contextlib.suppress(Exception):
             await asyncio.wait_for(sender, timeout=5)
+
+
+async def _too_many(websocket: WebSocket, detail: str) -> None:
+    with contextlib.suppress(Exception):
+        await websocket.send_text(
+            p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=f"too many connections: {detail}"))
+        )
+        await websocket.close(CLOSE_TOO_MANY)
 
 
 async def _refuse(websocket: WebSocket, closed: ClosedTrial | None) -> None:

@@ -1,0 +1,180 @@
+"""Bounded work for anonymous clients: request bodies limited while they stream, and rate limits
+per client address (the ``limits`` library's moving windows, in memory).
+
+Every limit is a field of :class:`ClientLimits` (``SARTRUST_LIMITS__<NAME>``); a limited request
+gets the shared message page (429, or 413 for a body) naming when to try again, with
+``Retry-After``. Limits are per client address (``request.client.host``; behind a reverse proxy
+run uvicorn with ``--proxy-headers`` so that it is the visitor's), never global: one client
+cannot lock others out, and a returning participant is never counted as a newcomer.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from limits import RateLimitItem, parse
+from limits.storage import MemoryStorage
+from limits.strategies import MovingWindowRateLimiter
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+
+class ClientLimits(BaseModel):
+    """What one client address may make the server do (``limits`` notation: ``N/minute``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    max_body_bytes: int = Field(
+        65_536, ge=1024, description="largest request body; longer ones are cut off at this size"
+    )
+    study_entries: str = Field(
+        "30/hour", description="new participants one address may start through /study"
+    )
+    demo_trials: str = Field("20/hour", description="demo trials one address may start (/play)")
+    pages: str = Field("300/minute", description="study page views and form posts per address")
+    websocket_connects: str = Field(
+        "120/minute", description="websocket connections one address may open"
+    )
+    trial_connects: str = Field(
+        "30/minute", description="connections to one trial (each connect/close cycle logs rows)"
+    )
+    messages: str = Field(
+        "30/second", description="websocket messages one connection may send (pings included)"
+    )
+
+    def item(self, name: str) -> RateLimitItem:
+        return parse(getattr(self, name))
+
+
+class RateLimiter:
+    """Moving-window rate limits by (limit name, key), in this process's memory."""
+
+    def __init__(self, config: ClientLimits) -> None:
+        self.config = config
+        self._storage = MemoryStorage()
+        self._limiter = MovingWindowRateLimiter(self._storage)
+        self._items = {
+            name: config.item(name)
+            for name in ClientLimits.model_fields
+            if isinstance(getattr(config, name), str)
+        }
+
+    def hit(self, name: str, key: str) -> int | None:
+        """Count one more for ``key`` under limit ``name``; None if allowed, else the whole
+        seconds until it would be."""
+        item = self._items[name]
+        if self._limiter.hit(item, name, key):
+            return None
+        reset = self._limiter.get_window_stats(item, name, key).reset_time
+        return max(1, math.ceil(reset - time.time()))
+
+    def describe(self, name: str) -> str:
+        item = self._items[name]
+        unit = item.GRANULARITY.name
+        per = f"{item.multiples} {unit}s" if item.multiples != 1 else unit
+        return f"{item.amount} per {per}"
+
+    def reset(self) -> None:
+        self._storage.reset()
+
+
+def client_key(scope_or_request: Any) -> str:
+    client = getattr(scope_or_request, "client", None)
+    if client is None and isinstance(scope_or_request, dict):
+        client = scope_or_request.get("client")
+    if not client:
+        return "unknown"
+    return str(client[0] if isinstance(client, tuple | list) else client.host)
+
+
+class BodyTooLarge(Exception):
+    pass
+
+
+class BodyLimitMiddleware:
+    """Refuses an HTTP request body longer than ``max_bytes`` as it streams in: a declared
+    ``Content-Length`` over the limit is answered before any of it is read, and a body without
+    one is cut off at the limit (413); nothing past the limit is ever buffered."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length" and (not value.isdigit() or int(value) > self.max_bytes):
+                await self._refuse(scope, receive, send)
+                return
+        seen = 0
+        started = False
+
+        async def limited_receive() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise BodyTooLarge
+            return message
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, limited_receive, tracking_send)
+        except BodyTooLarge:
+            if not started:
+                await self._refuse(scope, receive, send)
+
+    async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
+        from starlette.requests import Request
+
+        from app.web.errors import is_api, message_page
+
+        request = Request(scope, receive)
+        text = (
+            f"What was sent is larger than this server accepts ({self.max_bytes} bytes); "
+            "nothing was saved."
+        )
+        if is_api(request):
+            from fastapi.responses import JSONResponse
+
+            response: Any = JSONResponse({"detail": text}, status_code=413)
+        else:
+            response = message_page(request, 413, "Too much data", text)
+        response.headers["Connection"] = "close"
+        await response(scope, receive, send)
+
+
+def too_many(request: Any, limiter: RateLimiter, name: str, retry: int, what: str) -> Any:
+    """The 429 message page (or JSON under /api) for limit ``name``, naming when to retry."""
+    from app.web.errors import is_api, message_page
+
+    when = f"{retry} seconds" if retry < 120 else f"{math.ceil(retry / 60)} minutes"
+    text = (
+        f"Too many {what} came from your address ({limiter.describe(name)} at most). "
+        f"Please try again in {when}."
+    )
+    headers = {"Retry-After": str(retry)}
+    if is_api(request):
+        from fastapi.responses import JSONResponse
+
+        return JSONResponse({"detail": text}, status_code=429, headers=headers)
+    return message_page(request, 429, "Please wait a moment", text, headers=headers)
+
+
+__all__ = [
+    "BodyLimitMiddleware",
+    "ClientLimits",
+    "RateLimiter",
+    "client_key",
+    "too_many",
+]

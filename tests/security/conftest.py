@@ -1,0 +1,50 @@
+"""An app with chosen client limits, through TestClient (SQLite; limits do not touch the DB)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from starlette.testclient import TestClient
+
+from app.live.settings import LiveSettings
+from app.web.config import Settings
+from app.web.limits import ClientLimits
+from app.web.main import create_app
+from tests.live.conftest import query  # noqa: F401
+
+
+@pytest.fixture
+def db_url(tmp_path) -> str:
+    return f"sqlite:///{tmp_path / 'security.sqlite'}"
+
+
+@pytest.fixture
+def make_app(db_url) -> Iterator[Callable[..., Any]]:
+    """``make_app(limits={...}, live={...})``: a started app; ``client(app, address)``."""
+    started: list[TestClient] = []
+
+    def make(limits: dict | None = None, live: dict | None = None, **settings: Any) -> Any:
+        live = {"time_scale": 10.0, **(live or {})}
+        app = create_app(
+            Settings(
+                database_url=db_url,
+                live=LiveSettings(**live),
+                limits=ClientLimits(**(limits or {})),
+                **settings,
+            )
+        )
+        first = TestClient(app)
+        first.__enter__()
+        started.append(first)
+        return app
+
+    yield make
+    for client in reversed(started):
+        client.__exit__(None, None, None)
+
+
+def client(app: Any, address: str = "10.0.0.1") -> TestClient:
+    """A client of the started ``app`` from ``address`` (its own cookies)."""
+    return TestClient(app, client=(address, 40000))
