@@ -12,21 +12,26 @@ from tests.live.conftest import recv_until, send_input
 from tests.security.conftest import client
 
 
+def _agree(c, query_string: str = ""):
+    """Agreeing on the study link's consent page (this creates the participant)."""
+    return c.post(f"/study{query_string}", data={"agree": "yes"}, follow_redirects=False)
+
+
 def test_study_entries_are_limited_per_address_not_for_everyone(make_app, query):
     app = make_app(limits={"study_entries": "3/hour"})
     greedy = client(app, "10.0.0.1")
     for i in range(3):
-        assert greedy.get(f"/study?PROLIFIC_PID=p{i}", follow_redirects=False).status_code == 303
-    refused = greedy.get("/study?PROLIFIC_PID=p9", follow_redirects=False)
+        assert _agree(greedy, f"?PROLIFIC_PID=p{i}").status_code == 303
+    refused = _agree(greedy, "?PROLIFIC_PID=p9")
     assert refused.status_code == 429
     retry = int(refused.headers["Retry-After"])
     assert 3000 < retry <= 3600
     assert "Please try again in 60 minutes" in refused.text and "3 per hour" in refused.text
     assert query("select count(*) from study_participants") == [(3,)]  # nothing was made
     # another address is not locked out
-    assert client(app, "10.0.0.2").get("/study", follow_redirects=False).status_code == 303
+    assert _agree(client(app, "10.0.0.2")).status_code == 303
     # the limited address's returning participant (their cookie) always gets back in
-    again = greedy.get("/study?PROLIFIC_PID=p1", follow_redirects=False)
+    again = greedy.get("/study?PROLIFIC_PID=p2", follow_redirects=False)
     assert again.status_code == 303 and again.headers["location"].startswith("/p/")
 
 
@@ -107,7 +112,7 @@ def test_a_declared_body_over_the_limit_is_refused_before_it_is_read(make_app):
 def test_a_known_prolific_id_is_not_a_login(make_app, query):
     app = make_app()
     first = client(app, "10.0.0.1")
-    r = first.get("/study?PROLIFIC_PID=alice&STUDY_ID=s&SESSION_ID=x", follow_redirects=False)
+    r = _agree(first, "?PROLIFIC_PID=alice&STUDY_ID=s&SESSION_ID=x")
     own = r.headers["location"]
     code = own.split("/")[2]
     # someone else who knows the id, in another browser: a page saying how to continue
@@ -123,4 +128,5 @@ def test_a_known_prolific_id_is_not_a_login(make_app, query):
     ) == [("return refused: no resume cookie",)]
     # the participant's own browser, and their own link, lead back to their page
     assert first.get("/study?PROLIFIC_PID=alice", follow_redirects=False).headers["location"] == own
+    assert _agree(other, "?PROLIFIC_PID=alice").status_code == 403  # the consent form alike
     assert other.get(f"/p/{code}", follow_redirects=False).headers["location"] == own
