@@ -145,7 +145,8 @@ def test_sigkill_then_replace_interrupts_and_starts_a_clean_trial(tmp_path, db_u
         old = second.get(f"/api/trials/{token}")
         assert old["status"] == "interrupted" and old["replaced_by"]
         new = second.get(f"/api/trials/{old['replaced_by']}")
-        assert new["status"] == "pending" and new["seed"] == 8 and new["n_inputs"] == 0
+        assert new["status"] == "pending" and new["n_inputs"] == 0
+        assert rows(db_url, "select seed from trials where token = :t", t=new["token"]) == [(8,)]
 
         async def follow_old_link():
             client = await TrialClient.connect(f"{second.ws_base}/ws/trial/{token}")

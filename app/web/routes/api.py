@@ -19,9 +19,20 @@ async def health(manager: ManagerDep) -> dict:
     return {"ok": True, "rooms": len(manager.rooms)}
 
 
+#: what the participant's own trial API shows: no more than their view does (no seed, from
+#: which the gas building and the explosion time follow; no autonomy levels, condition or
+#: controller; no count of game events, some of which the view hides). The experimenter's full
+#: trial details are on the console's guarded routes.
+PARTICIPANT_TRIAL_FIELDS = (
+    "token", "status", "status_reason", "kind", "tick", "time", "n_inputs",
+    "n_relational_events", "outcome", "replaced_by",
+)  # fmt: skip
+
+
 @router.get("/trials/{trial_token}")
 async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
-    """A trial's committed state: status, tick, counts of logged rows, outcome."""
+    """A trial's committed state as its participant may see it: status, tick, time, counts of
+    their inputs and of the messages, the outcome (see ``PARTICIPANT_TRIAL_FIELDS``)."""
     if not 8 <= len(trial_token) <= 64:
         raise HTTPException(404, "unknown trial")
 
@@ -32,7 +43,7 @@ async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
     found = await manager.read(summary)
     if found is None:
         raise HTTPException(404, "unknown trial")
-    return found
+    return {key: found[key] for key in PARTICIPANT_TRIAL_FIELDS}
 
 
 @router.get("/metrics", dependencies=[GUARD])
