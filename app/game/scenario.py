@@ -14,8 +14,7 @@ import numpy as np
 
 from app.constants import SeedStream
 from app.game.settings import GameSettings
-
-SHELTER = "shelter"
+from app.game.types import SHELTER
 
 # spawn keys of the child streams of a seed; the engine and scripted human use others
 _PLACEMENT, _FIRE, _VICTIMS, _GAS = (
