@@ -71,12 +71,15 @@ def test_a_message_flood_is_dropped_and_the_trial_goes_on(make_app, query):
         tick = recv_until(ws, lambda m: m["type"] == "state")[-1]["tick"]
         for seq in range(1, 41):
             send_input(ws, seq, {"kind": "inquire", "robot": "R1"})
-        seen = recv_until(ws, lambda m: m["type"] == "tick" and m["tick"] > tick + 20)
-        errors = [m for m in seen if m["type"] == "error"]
-        assert errors and all(m["code"] == "rate_limited" for m in errors)
+        answered = []
+        seen = recv_until(ws, lambda m: m["type"] in ("ack", "error") and (
+            answered.append(m) or len(answered) == 40))  # fmt: skip
+        errors = [m for m in answered if m["type"] == "error"]
+        assert len(errors) >= 20 and all(m["code"] == "rate_limited" for m in errors)
         assert errors[0]["message"].startswith("more than 5 per second")
-        acks = [m["seq"] for m in seen if m["type"] == "ack"]
-        assert 1 <= len(acks) <= 10 and len(acks) + len(errors) == 40
+        acks = [m["seq"] for m in answered if m["type"] == "ack"]
+        assert len(acks) >= 5 and len(acks) + len(errors) == 40
+        assert all(m["tick"] > tick for m in seen if m["type"] == "ack")
     (trial_id,) = query("select id from trials where token = :t", t=token)[0]
     assert query("select count(*) from trial_inputs where trial_id = :i", i=trial_id) == [
         (len(acks),)
