@@ -8,10 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.constants import SEED_MAX, SeedStream
+from app.constants import ROBOTS, SEED_MAX, SeedStream
 from app.participants.settings import ParticipantSettings
-
-ROBOTS = ("R1", "R2")
 
 
 def participant_seed(seed: int, index: int) -> int:

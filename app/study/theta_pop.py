@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-ROBOTS = ("R1", "R2")
+from app.constants import ROBOTS
 
 
 def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # type: ignore[no-untyped-def]
