@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-ROBOTS = ("R1", "R2")
+from app.constants import ROBOTS
 
 
 def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # type: ignore[no-untyped-def]
@@ -35,7 +35,7 @@ def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # 
     from app.game.engine import Game
     from app.game.scenario import generate_scenario
     from app.participants import SyntheticParticipant
-    from app.simulation.study import participant_seed
+    from app.participants.traits import participant_seed
     from app.study.protocol import default_protocol
     from app.trust.design import TrialLog
 
