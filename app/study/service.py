@@ -110,6 +110,19 @@ class StudyService:
 
         return await self.manager.read(query)
 
+    async def log_refused_return(self, p: ParticipantView, reason: str) -> None:
+        """Note, in the participant's transitions, a return attempt that was turned away."""
+        position = p.state.position
+
+        def run() -> None:
+            with self.manager.sessions.begin() as s:
+                study_repo.add_transition(
+                    s, p.id, from_position=position, to_position=position,
+                    page=p.page.slug, reason=reason[:64], at=utcnow(),
+                )  # fmt: skip
+
+        await self.manager.writer.run_sync(run)
+
     async def enter(
         self,
         params: dict[str, str],
