@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from app.constants import SeedStream
+from app.constants import ROBOTS, SeedStream
 from app.game.human_trust import (
     DEFAULT_THETA,
     MODERATE_THETA,
@@ -60,7 +60,7 @@ class ScriptedHuman:
         seed: int,
         theta: Mapping[str, float] | Sequence[float] = DEFAULT_THETA,
         trust: TrustSpec | Mapping[str, TrustSpec] | ReactiveTrust | None = None,
-        robots: Sequence[str] = ("R1", "R2"),
+        robots: Sequence[str] = ROBOTS,
         memory: float = 30.0,
         reaction_time: float = 4.0,
         command_time: float = 0.5,

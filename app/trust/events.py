@@ -6,8 +6,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from app.constants import ROBOTS as ROBOTS  # the team, for the modules that speak of events
+
 HUMAN = "H"
-ROBOTS = ("R1", "R2")
 
 INQUIRE = "inquire"
 INSTRUCT = "instruct"

@@ -45,6 +45,7 @@ from app.validity.generators import (
     SyntheticParticipant,
     calibrate_tempo,
     commands,
+    generator_theta,
     participant,
     practice_trials,
 )
@@ -110,6 +111,9 @@ class FilterConfig:
     drift_sd: float = DRIFT_SD
     probe: bool = False  # the per-trial probe as an observation (needs carry_over to matter)
     probe_sd: float = PROBE_SD
+    #: "pilot": theta fitted on the pilot's practice (as a study does); "generator": the theta
+    #: that generated the commands (a diagnostic: what grounding costs), paper's model only
+    theta_source: str = "pilot"
 
     def filter_kwargs(self) -> dict[str, object]:
         return {
@@ -147,7 +151,9 @@ class FilterConfig:
 
 
 def standard_configs() -> list[FilterConfig]:
-    """The paper's filter (protocol defaults) and each extension alone, then combined."""
+    """The paper's filter (protocol defaults), each extension alone (the mixture drift also with a
+    larger jump and slow drift, and the paper's with the same larger eps, to tell the two
+    apart), then all four combined."""
     typed = ModelSpec("type_specific")
     stats = ModelSpec("shared", ("recency", "refusal"))
     return [
@@ -156,6 +162,10 @@ def standard_configs() -> list[FilterConfig]:
         FilterConfig("+recency+refusal", model=stats),
         FilterConfig("probe", probe=True),
         FilterConfig("mixture drift", drift_model="mixture", drift=0.05),
+        FilterConfig(
+            "mixture drift, eps 0.1, sd 0.08", drift_model="mixture", drift=0.1, drift_sd=0.08
+        ),
+        FilterConfig(f"{DEFAULT_MODEL_NAME}, eps 0.1", drift=0.1),
         FilterConfig(
             "all four",
             model=ModelSpec("type_specific", ("recency", "refusal")),
@@ -394,7 +404,15 @@ def run_cell(
     n_commands = float(np.median([commands(t.log) for p in people for t in p.trials]))
     rows = []
     for config in configs:
-        theta = config.fit(pilot_logs, pilot_reported)
+        if config.theta_source == "generator":
+            known = generator_theta(spec.generator, tempo)
+            if known is None or not config.model.is_default:
+                raise ValueError(
+                    f"the {spec.generator} generator has no BREM theta of this model to use"
+                )
+            theta: Mapping[str, float] = known
+        else:
+            theta = config.fit(pilot_logs, pilot_reported)
         est = [config.run(theta, p) for p in people]
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:
