@@ -48,6 +48,32 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL", **kwargs: Any) ->
     return create_engine(url, **kwargs)
 
 
+class NotWritable(RuntimeError):
+    """The database cannot be written (read-only file or mount, full disk, refused)."""
+
+
+def check_writable(engine: Engine) -> None:
+    """Write (and roll back) one row's worth in a real transaction; :class:`NotWritable` if the
+    database refuses. A read-only SQLite file or mount, a full disk or a read-only PostgreSQL
+    role all fail here, where a read would not."""
+    from sqlalchemy import text
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        with engine.connect() as conn:
+            trans = conn.begin()
+            try:
+                # a table made and dropped: a real write, on an empty database too
+                conn.execute(text("CREATE TABLE IF NOT EXISTS sartrust_probe (x INTEGER)"))
+                conn.execute(text("DROP TABLE sartrust_probe"))
+                trans.commit()
+            except BaseException:
+                trans.rollback()
+                raise
+    except SQLAlchemyError as exc:
+        raise NotWritable(str(exc.orig if getattr(exc, "orig", None) else exc)) from None
+
+
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 
@@ -82,6 +108,8 @@ def current_revision(url: str) -> str | None:
 
 __all__ = [
     "MIGRATIONS_DIR",
+    "NotWritable",
+    "check_writable",
     "current_revision",
     "is_sqlite",
     "make_engine",

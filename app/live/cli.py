@@ -96,6 +96,20 @@ def run(args: argparse.Namespace) -> int:
     if settings.protocol is not None and not settings.protocol.is_file():
         print(f"sartrust serve: protocol file {settings.protocol} not found", file=sys.stderr)
         return 2
+    from app.data.db import NotWritable, check_writable, make_engine
+
+    engine = make_engine(settings.database_url)
+    try:  # refuse a read-only database or a full disk before anything starts
+        check_writable(engine)
+    except NotWritable as exc:
+        print(
+            f"sartrust serve: the database {engine.url.render_as_string()} cannot be written "
+            f"({exc}); check that its file and folder are writable and the disk has space",
+            file=sys.stderr,
+        )
+        return 2
+    finally:
+        engine.dispose()
     import uvicorn
 
     from app.web.config import InsecureConfiguration

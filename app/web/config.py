@@ -37,7 +37,9 @@ class Settings(BaseSettings):
         description="SQLite synchronous pragma under WAL: FULL survives power loss, NORMAL a "
         "process crash only",
     )
-    protocol: Path | None = Field(None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)")
+    protocol: Path | None = Field(
+        None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)"
+    )
     live: LiveSettings = Field(default_factory=LiveSettings)
     limits: ClientLimits = Field(
         default_factory=ClientLimits, description="per-client-address limits (app/web/limits.py)"

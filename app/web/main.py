@@ -10,7 +10,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
-from app.data.db import make_engine, upgrade
+from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
@@ -31,9 +31,18 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
+        try:
+            check_writable(engine)
+        except NotWritable as exc:  # one clear line, not a traceback
+            engine.dispose()
+            raise SystemExit(
+                f"sartrust serve: the database {engine.url.render_as_string()} cannot be "
+                f"written ({exc}); check that its file and folder are writable and the disk "
+                "has space"
+            ) from None
         if settings.migrate_on_start:
             upgrade(settings.database_url)
-        engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
         manager = LiveManager(
             engine=engine,
             live=settings.live,

@@ -304,9 +304,7 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
 
 
 @router.get("/p/{code}", name="study_where")
-async def where(
-    request: Request, code: str, service: ServiceDep, limiter: LimiterDep
-) -> Response:
+async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
     if (limited := _page_limit(request, limiter)) is not None:
         return limited
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
+from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from app.data.repositories import trials as trials_repo
@@ -16,7 +17,24 @@ router = APIRouter(prefix="/api", tags=["api"])
 
 @router.get("/health")
 async def health(manager: ManagerDep) -> dict:
+    """Liveness: the server process answers."""
     return {"ok": True, "rooms": len(manager.rooms)}
+
+
+@router.get("/health/ready")
+async def ready(manager: ManagerDep) -> JSONResponse:
+    """Readiness: the database can be written now (503 with the reason when it cannot)."""
+    from app.data.db import NotWritable, check_writable
+
+    try:
+        await manager.read(lambda s: check_writable(manager.engine))
+    except NotWritable as exc:
+        return JSONResponse(
+            {"ok": False, "database": "not writable", "detail": str(exc)[:300]},
+            status_code=503,
+            headers={"Retry-After": "30"},
+        )
+    return JSONResponse({"ok": True, "database": "writable"})
 
 
 #: what the participant's own trial API shows: no more than their view does (no seed, from
