@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Prepares a machine for SARTrust: the virtual environment in .venv with the package and its
-# test tools, and (for the browser tests) Debian's chromium. Safe to run again.
+# test tools, (for the browser tests) Debian's chromium and (for the PostgreSQL tests) Debian's
+# postgresql. Safe to run again.
 #
 # pip runs only when needed: when .venv is missing, when pyproject.toml or the Python version
 # changed since the last install (a stamp file in .venv holds their hash), or with --reinstall.
@@ -9,12 +10,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 with_browser=0
+with_postgres=0
 reinstall=0
 for arg in "$@"; do
   case "$arg" in
     --with-browser) with_browser=1 ;;
+    --with-postgres) with_postgres=1 ;;
     --reinstall) reinstall=1 ;;
-    *) echo "setup: unknown option $arg (use --with-browser, --reinstall)" >&2; exit 2 ;;
+    *) echo "setup: unknown option $arg (use --with-browser, --with-postgres, --reinstall)" >&2; exit 2 ;;
   esac
 done
 
@@ -39,5 +42,16 @@ if [ "$with_browser" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
   else
     echo "setup: chromium is missing; install Debian's chromium package (sudo apt-get install chromium)" >&2
     exit 1
+  fi
+fi
+
+# the PostgreSQL tests start a throwaway cluster with Debian's server binaries (tests/pg.py)
+if [ "$with_postgres" = 1 ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq postgresql >/dev/null
+  else
+    echo "setup: PostgreSQL is missing; its tests are skipped (sudo apt-get install postgresql)" >&2
   fi
 fi

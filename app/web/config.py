@@ -9,6 +9,7 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.live.settings import LiveSettings
+from app.web.limits import ClientLimits
 
 DEFAULT_DATABASE_URL = "sqlite:///./sartrust.sqlite"
 MIN_SECRET_KEY = 32
@@ -36,8 +37,13 @@ class Settings(BaseSettings):
         description="SQLite synchronous pragma under WAL: FULL survives power loss, NORMAL a "
         "process crash only",
     )
-    protocol: Path | None = Field(None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)")
+    protocol: Path | None = Field(
+        None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)"
+    )
     live: LiveSettings = Field(default_factory=LiveSettings)
+    limits: ClientLimits = Field(
+        default_factory=ClientLimits, description="per-client-address limits (app/web/limits.py)"
+    )
     metrics_enabled: bool = Field(
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"
     )

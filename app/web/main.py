@@ -10,11 +10,12 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
-from app.data.db import make_engine, upgrade
+from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
 from app.web.config import Settings
+from app.web.limits import BodyLimitMiddleware, RateLimiter
 from app.web.routes import api, console, console_data, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
 
@@ -30,9 +31,18 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
+        try:
+            check_writable(engine)
+        except NotWritable as exc:  # one clear line, not a traceback
+            engine.dispose()
+            raise SystemExit(
+                f"sartrust serve: the database {engine.url.render_as_string()} cannot be "
+                f"written ({exc}); check that its file and folder are writable and the disk "
+                "has space"
+            ) from None
         if settings.migrate_on_start:
             upgrade(settings.database_url)
-        engine = make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
         manager = LiveManager(
             engine=engine,
             live=settings.live,
@@ -58,6 +68,8 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
         openapi_url=None,
     )
     app.state.settings = settings
+    app.state.limiter = RateLimiter(settings.limits)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.limits.max_body_bytes)
     auth.install(app, settings)
     app.include_router(login.router)
     app.include_router(console.router)
