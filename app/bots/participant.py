@@ -94,7 +94,9 @@ class BotParticipant:
     async def run(self) -> dict[str, Any]:
         pid = f"bot{self.seed}x{self.index}"
         async with httpx.AsyncClient(base_url=self.server, timeout=30.0) as http:
-            r = await http.get(
+            r = await _patient(
+                http,
+                "GET",
                 "/study",
                 params={"PROLIFIC_PID": pid, "STUDY_ID": "bots", "SESSION_ID": f"s{self.index}"},
                 follow_redirects=True,
@@ -119,7 +121,9 @@ class BotParticipant:
                     else:
                         await self._play(attrs)
                         self._played.add(attrs["trial-token"])
-                    r = await http.get(html.unescape(attrs["next-url"]), follow_redirects=True)
+                    r = await _patient(
+                        http, "GET", html.unescape(attrs["next-url"]), follow_redirects=True
+                    )
                     continue
                 kind = attrs.get("page-kind")
                 if kind is None:
@@ -132,8 +136,8 @@ class BotParticipant:
                 action = _ACTION.search(r.text)
                 if action is None:
                     raise BotError(f"bot {self.index}: no form on the {kind} page")
-                r = await http.post(
-                    html.unescape(action.group(1)), data=form, follow_redirects=True
+                r = await _patient(
+                    http, "POST", html.unescape(action.group(1)), data=form, follow_redirects=True
                 )
             summary = (await http.get(f"/api/study/participants/{self.code}")).json()
         return self._summary(summary)
@@ -295,6 +299,24 @@ def _block(slug: str) -> str:
     """The block of a main-phase page slug (``trial-b2-t3`` -> ``b2``)."""
     m = re.search(r"-(b\d+)", slug)
     return m.group(1) if m else "b1"
+
+
+async def _patient(http: httpx.AsyncClient, method: str, url: str, **kw: Any) -> httpx.Response:
+    """A request that, like a person, waits and tries again when the server says 429 (too many
+    requests from this address: all bots share one) or 503 (busy), up to 60 times."""
+    for _ in range(60):
+        r = await http.request(method, url, **kw)
+        if r.status_code not in (429, 503):
+            return r
+        if r.history:  # the request itself went through; a redirect's page was refused
+            method, url = "GET", str(r.url)
+            kw = {"follow_redirects": True}
+        try:
+            wait = float(r.headers.get("retry-after", "1"))
+        except ValueError:
+            wait = 1.0
+        await asyncio.sleep(min(max(wait, 0.2), 5.0))
+    return r
 
 
 def _ignore_refusal(client: Any, seq: int) -> None:
