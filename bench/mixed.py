@@ -9,7 +9,7 @@ measured seconds :func:`drive` keeps two streams going over HTTP, as browsers wo
 - a trust-survey submission every ``1 / rate`` seconds: the server reads the participant's
   practice logs and fits theta* (SPEC §5 step 4) before it stores the answer;
 - a newcomer every ``1 / rate`` seconds: the study link, consent and instructions (reads and
-  writes of the participant flow).
+  writes of the participant flow: three requests).
 
 It reports how many of each completed and their latencies (client side).
 """
@@ -170,9 +170,11 @@ async def drive(base: str, prepared: Prepared, rate: float, stop: asyncio.Event)
             while not stop.is_set():
                 t0 = time.perf_counter()
                 try:
-                    r = await http.get(f"/study?PROLIFIC_PID=benchnew{i:06d}")
-                    consent = r.headers["location"]
-                    r = await http.post(consent, data={"agree": "yes"})
+                    link = f"/study?PROLIFIC_PID=benchnew{i:06d}"
+                    r = await http.get(link)  # the consent page
+                    if r.status_code != 200:
+                        raise RuntimeError(f"study link: {r.status_code}")
+                    r = await http.post(link, data={"agree": "yes"})
                     instructions = r.headers["location"]
                     r = await http.post(instructions, data={})
                     if r.status_code != 303:
