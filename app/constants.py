@@ -7,9 +7,12 @@ import enum
 #: the two robots of the team, in display order
 ROBOTS: tuple[str, str] = ("R1", "R2")
 
-#: the largest seed (scenarios, participants, demo trials): seeds fit a signed 32-bit integer
-#: everywhere (JSON, the database, numpy); drawn ones come from ``range(SEED_MAX)``
-SEED_MAX = 2**31 - 1
+#: the largest signed 32-bit integer: seeds and sequence numbers fit one everywhere (JSON, the
+#: database, numpy, the browser's integers)
+INT32_MAX = 2**31 - 1
+#: the largest seed (scenarios, participants, demo trials); drawn ones come from
+#: ``range(SEED_MAX)``
+SEED_MAX = INT32_MAX
 
 #: random bytes of the opaque identifiers (``secrets.token_urlsafe(n)``: 4n/3 characters)
 TRIAL_TOKEN_BYTES = 24  # a trial's token, in its play and websocket URLs
@@ -42,6 +45,7 @@ class SeedStream(enum.IntEnum):
 
 
 __all__ = [
+    "INT32_MAX",
     "PARTICIPANT_CODE_BYTES",
     "ROBOTS",
     "SEED_MAX",

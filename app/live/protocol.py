@@ -28,6 +28,8 @@ from typing import Annotated, Any, Literal
 import orjson
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, TypeAdapter, ValidationError
 
+from app.constants import INT32_MAX
+
 VERSION = 1
 #: Longest client message accepted, in characters (a real input is under 100).
 MAX_MESSAGE_CHARS = 4096
@@ -38,7 +40,7 @@ MAX_CONTAINERS = 8
 #: game with a rejection ("There is no building 40."), one past this bound by ``bad_input``.
 MAX_BUILDING_ID = 999
 #: Largest input seq (a signed 32-bit integer, as the database stores it).
-MAX_SEQ = 2**31 - 1
+MAX_SEQ = INT32_MAX
 
 # -- error codes ---------------------------------------------------------------------------
 MALFORMED = "malformed"  # not JSON, not an object, or fields of the wrong shape

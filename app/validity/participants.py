@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from app.constants import SEED_MAX
 from app.game.engine import Game
 from app.game.scenario import generate_scenario
 from app.game.settings import DEFAULT_SETTINGS
@@ -82,15 +83,15 @@ def participants_participant(
     duration: float = 150.0,  # the game decides when a trial ends (its outcome)
 ) -> SyntheticParticipant:
     del duration
-    person = Person(int(rng.integers(2**31)), _settings(tempo))
-    _play(person, f"{pid}-practice", int(rng.integers(2**31)), PRACTICE_AUTONOMY, condition=None)
+    person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
+    _play(person, f"{pid}-practice", int(rng.integers(SEED_MAX + 1)), PRACTICE_AUTONOMY, condition=None)
     reported = _ratings(person)
     drop_trial = int(rng.integers(n_trials)) if drop else None
     trials = []
     for k in range(n_trials):
         drop_at = float(rng.uniform(30.0, 120.0)) if k == drop_trial else None
         log, truth, dropped_at = _play(
-            person, f"{pid}-{k + 1}", int(rng.integers(2**31)), MAIN_AUTONOMY, drop_at
+            person, f"{pid}-{k + 1}", int(rng.integers(SEED_MAX + 1)), MAIN_AUTONOMY, drop_at
         )
         trials.append(SyntheticTrial(log, truth, _ratings(person), dropped_at))
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
@@ -102,9 +103,9 @@ def participants_practice(
     """A pilot: `n` practice trials (autonomy 0.9 / 0.1) and the trust reported after each."""
     logs, reported = [], {}
     for i in range(n):
-        person = Person(int(rng.integers(2**31)), _settings(tempo))
+        person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
         log, _, _ = _play(
-            person, f"pilot{i}", int(rng.integers(2**31)), PRACTICE_AUTONOMY, condition=None
+            person, f"pilot{i}", int(rng.integers(SEED_MAX + 1)), PRACTICE_AUTONOMY, condition=None
         )
         logs.append(log)
         reported[log.trial] = _ratings(person)
