@@ -36,7 +36,9 @@ from app.study.flow import (
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.web.deps import LimiterDep
 from app.web.errors import Action, message_page
+from app.web.limits import client_key, too_many
 from app.web.templating import templates
 from app.web.urls import websocket_url
 
@@ -220,12 +222,12 @@ async def entry(request: Request, service: ServiceDep) -> Response:
         return _link_refused(request, exc)
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
-        return _redirect(known.url)
+        return await _returning(request, service, known)
     return _visitor_consent(request, service, params)
 
 
 @router.post("/study", name="study_consent")
-async def consent(request: Request, service: ServiceDep) -> Response:
+async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The visitor's consent: a participant is created, consent stored, in one transaction."""
     try:
         params = entry_params(request.query_params.multi_items())
@@ -240,7 +242,11 @@ async def consent(request: Request, service: ServiceDep) -> Response:
         return _visitor_consent(request, service, params, errors=exc.errors, status=422)
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
-        return _redirect(known.url)  # a double click or a second tab: the same participant
+        # a double click or a second tab: the same participant (in the browser that started)
+        return await _returning(request, service, known)
+    retry = limiter.hit("study_entries", client_key(request))
+    if retry is not None:  # per address: one client cannot use up the entries of everyone
+        return too_many(request, limiter, "study_entries", retry, "new participants")
     if not service.admit():
         return _message(
             request,
@@ -251,16 +257,68 @@ async def consent(request: Request, service: ServiceDep) -> Response:
             headers={"Retry-After": "60"},
         )
     p = await service.enter(params, consent=form)
-    return _redirect(p.url)
+    response = _redirect(p.url)
+    _set_resume_cookie(request, response, p.code)
+    return response
+
+
+#: set on entry: the codes of the participants who started in this browser (a shared lab
+#: computer may hold several); a returning crowdsourcing id gets back in only where it is held
+RESUME_COOKIE = "sartrust_resume"
+RESUME_COOKIE_DAYS = 30
+RESUME_COOKIE_CODES = 8
+
+
+def _resume_codes(request: Request) -> list[str]:
+    return (request.cookies.get(RESUME_COOKIE) or "").split(".")[-RESUME_COOKIE_CODES:]
+
+
+def _set_resume_cookie(request: Request, response: Response, code: str) -> None:
+    codes = [c for c in _resume_codes(request) if c and c != code][1 - RESUME_COOKIE_CODES :]
+    response.set_cookie(
+        RESUME_COOKIE, ".".join([*codes, code]), max_age=RESUME_COOKIE_DAYS * 86400,
+        httponly=True, samesite="lax", path="/",
+    )  # fmt: skip
+
+
+async def _returning(request: Request, service: StudyService, p: ParticipantView) -> Response:
+    """A crowdsourcing id seen before: back in with its resume cookie, else a page saying how."""
+    if p.code in _resume_codes(request):
+        return _redirect(p.url)
+    log.warning(
+        "participant %s: return by PROLIFIC_PID refused from %s (no resume cookie)",
+        p.id,
+        client_key(request),
+    )
+    await service.log_refused_return(p, "return refused: no resume cookie")
+    contact = service.protocol.texts.contact
+    return _message(
+        request,
+        "Please continue in the browser you started in",
+        "This study was already started with your Prolific ID, in another browser or with "
+        "its cookies cleared. To continue, open the study link again in the browser you "
+        "started in, or use the personal link shown on your first page. If you have neither, "
+        f"please contact {contact}; your progress is kept.",
+        status=403,
+    )
 
 
 @router.get("/p/{code}", name="study_where")
-async def where(request: Request, code: str, service: ServiceDep) -> Response:
+async def where(
+    request: Request, code: str, service: ServiceDep, limiter: LimiterDep
+) -> Response:
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
     return _redirect(p.url)
+
+
+def _page_limit(request: Request, limiter: Any) -> Response | None:
+    retry = limiter.hit("pages", client_key(request))
+    return None if retry is None else too_many(request, limiter, "pages", retry, "page requests")
 
 
 def _position(text: str) -> int:
@@ -269,8 +327,11 @@ def _position(text: str) -> int:
 
 @router.get("/p/{code}/{position}/{slug}", name="study_page")
 async def show(
-    request: Request, code: str, position: str, slug: str, service: ServiceDep
-) -> Response:
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
@@ -321,8 +382,11 @@ async def _form(request: Request) -> dict[str, str] | None:
 
 @router.post("/p/{code}/{position}/{slug}", name="study_submit")
 async def submit(
-    request: Request, code: str, position: str, slug: str, service: ServiceDep
-) -> Response:
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := _page_limit(request, limiter)) is not None:
+        return limited
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
