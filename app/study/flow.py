@@ -439,14 +439,14 @@ class Flow:
 
 
 # -- answers -------------------------------------------------------------------------------
-_INT = re.compile(r"^[+-]?\d{1,6}$")
+_INT = re.compile(r"[+-]?\d{1,6}")  # whole value: fullmatch (a "$" would allow "7\n")
 
 
 def _integer(raw: str | None, low: int, high: int) -> tuple[int | None, str | None]:
     if raw is None or str(raw).strip() == "":
         return None, "required"
     text = str(raw).strip()
-    if not _INT.match(text):
+    if not _INT.fullmatch(text):
         return None, f"must be a whole number from {low} to {high}"
     value = int(text)
     if not low <= value <= high:
@@ -503,7 +503,7 @@ def validate_demographics(protocol: Protocol, form: Mapping[str, str]) -> dict[s
 
 # -- crowdsourcing -----------------------------------------------------------------------------
 ENTRY_PARAMS = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
-_PARAM = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+_PARAM = re.compile(r"[A-Za-z0-9_.\-]{1,64}")  # whole value: fullmatch
 
 
 def entry_params(query: Mapping[str, str] | Iterable[tuple[str, str]]) -> dict[str, str]:
@@ -525,7 +525,7 @@ def entry_params(query: Mapping[str, str] | Iterable[tuple[str, str]]) -> dict[s
             errors[name] = "is given more than once"
         elif values[0] == "":
             errors[name] = "is empty"
-        elif not _PARAM.match(values[0]):
+        elif not _PARAM.fullmatch(values[0]):
             errors[name] = "must be 1-64 letters, digits, '.', '_' or '-'"
         else:
             out[name] = values[0]

@@ -385,3 +385,9 @@ def test_the_trial_slot_names_phase_index_condition_and_seed():
     assert slot.seed == a.trial_seeds["trust_preserved"][1]
     with pytest.raises(FlowError):
         flow.trial_slot(flow.start, a)
+
+
+def test_a_trailing_newline_is_not_part_of_a_valid_id():
+    with pytest.raises(AnswerError):
+        entry_params({"PROLIFIC_PID": "abc\n"})
+    assert entry_params({"PROLIFIC_PID": "abc"}) == {"PROLIFIC_PID": "abc"}
