@@ -11,7 +11,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, ForeignKey, Index, Integer, String, Text
+from sqlalchemy import JSON, Boolean, DateTime, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
@@ -60,4 +60,39 @@ class ConsoleAction(Base):
     data: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
 
 
-__all__ = ["ConsoleAction", "Experimenter", "ExperimenterSession"]
+class StudyStatus:
+    OPEN = "open"  # recruiting
+    PAUSED = "paused"  # new arrivals see "not recruiting"; those inside go on
+    CLOSED = "closed"  # for good: no new arrivals; those inside may finish
+
+
+STUDY_STATUSES = (StudyStatus.OPEN, StudyStatus.PAUSED, StudyStatus.CLOSED)
+
+
+class Study(Base):
+    """A study: a protocol stored as it was when the study was created, its own participant
+    link (``/study/{slug}``) and counterbalancing (participants with ``study`` = its name)."""
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    slug: Mapped[str] = mapped_column(String(64), unique=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)  # = study_participants.study
+    protocol_text: Mapped[str] = mapped_column(Text)  # the YAML as uploaded or read
+    protocol_source: Mapped[str] = mapped_column(String(255))  # file name it came from
+    status: Mapped[str] = mapped_column(String(16), default=StudyStatus.OPEN)
+    target_completers: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    is_default: Mapped[bool] = mapped_column(Boolean, default=False)  # the one at /study
+    created_by: Mapped[str | None] = mapped_column(String(254), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+__all__ = [
+    "STUDY_STATUSES",
+    "ConsoleAction",
+    "Experimenter",
+    "ExperimenterSession",
+    "Study",
+    "StudyStatus",
+]

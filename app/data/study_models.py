@@ -34,8 +34,9 @@ from app.data.base import Base, utcnow
 class ParticipantStatus(enum.StrEnum):
     ACTIVE = "active"
     COMPLETED = "completed"
-    EXCLUDED = "excluded"  # sent to the debrief by an attention-check rule (on_exclusion: end)
+    EXCLUDED = "excluded"  # by an attention-check rule (on_exclusion: end) or an experimenter
     DROPPED = "dropped"
+    WITHDRAWN = "withdrawn"  # the participant withdrew (their withdraw link)
 
 
 class StudyParticipant(Base):

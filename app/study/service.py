@@ -51,6 +51,7 @@ class StudyService:
         self.protocol = protocol
         self.manager = manager
         self.study = protocol.name
+        self.record: Any = None  # the study's record (app.console.studies.StudyRecord), if any
         self.trials = StudyTrials(protocol, manager)
         self._locks: defaultdict[str, asyncio.Lock] = defaultdict(asyncio.Lock)
         self._entry_lock = asyncio.Lock()

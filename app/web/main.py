@@ -12,6 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.data.db import make_engine, upgrade
 from app.live.manager import LiveManager
+from app.study.registry import StudyRegistry
 from app.web import auth, errors, study
 from app.web.config import Settings
 from app.web.routes import api, console, docs, login, pages, ws
@@ -34,6 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         app.state.live = manager
         await manager.start()
+        app.state.studies = await StudyRegistry.load(manager, settings.protocol)
         _offer_setup(app, manager, settings)
         try:
             yield

@@ -22,7 +22,9 @@ from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.requests import HTTPConnection
 
+from app.console.studies import counts_by_status
 from app.constants import ROBOTS
+from app.data.repositories import study as study_repo
 from app.study.flow import (
     AnswerError,
     FlowError,
@@ -44,12 +46,22 @@ MAX_FORM_FIELDS = 50
 MAX_FORM_BYTES = 16_384
 
 
-def get_service(conn: HTTPConnection) -> StudyService:
-    service = getattr(conn.app.state, "study", None)
-    if service is None:
-        service = StudyService(conn.app.state.protocol, conn.app.state.live)
-        conn.app.state.study = service
-    return service
+async def get_service(conn: HTTPConnection) -> StudyService:
+    """The study of the request: by the participant's code, else by the link's study slug,
+    else the default study (an unknown code then meets the default study's 404)."""
+    registry = conn.app.state.studies
+    code = conn.path_params.get("code")
+    if code is not None:
+        return await registry.for_code(code) or registry.default
+    slug = conn.path_params.get("study_slug")
+    if slug is not None:
+        from fastapi import HTTPException
+
+        service = registry.for_slug(slug)
+        if service is None:
+            raise HTTPException(404, "There is no study at this link. Please check the link.")
+        return service
+    return registry.default
 
 
 ServiceDep = Annotated[StudyService, Depends(get_service)]
@@ -157,6 +169,9 @@ async def entry(request: Request, service: ServiceDep) -> Response:
         params = entry_params(dict(request.query_params))
     except AnswerError as exc:
         return _message(request, "This link is not valid", str(exc), status=400)
+    refusal = await _not_recruiting(request, service, params)
+    if refusal is not None:
+        return refusal
     if not service.admit():
         return _message(
             request,
@@ -166,6 +181,45 @@ async def entry(request: Request, service: ServiceDep) -> Response:
         )
     p = await service.enter(params)
     return _redirect(p.url)
+
+
+@router.get("/study/{study_slug}", response_class=HTMLResponse, name="study_entry_of")
+async def entry_of(request: Request, study_slug: str, service: ServiceDep) -> Response:
+    """The link of one study (the default study's is ``/study``)."""
+    return await entry(request, service)
+
+
+async def _not_recruiting(
+    request: Request, service: StudyService, params: dict[str, str]
+) -> Response | None:
+    """The polite refusal of a new arrival while the study is paused, closed or has its target
+    of completers; a returning participant (their PROLIFIC_PID) goes on."""
+    record = service.record
+    if record is None:
+        return None
+    reason = None
+    if not record.recruiting:
+        reason = record.status
+    elif record.target_completers is not None:
+        counts = await service.manager.read(lambda s: counts_by_status(s, service.study))
+        if counts.get("completed", 0) >= record.target_completers:
+            reason = "full"
+    if reason is None:
+        return None
+    pid = params.get("PROLIFIC_PID")
+    if pid is not None and await service.manager.read(
+        lambda s: study_repo.participant_by_pid(s, service.study, pid) is not None
+    ):
+        return None
+    text = {
+        "paused": "This study is not recruiting at the moment. Please try again later, or "
+        "return to the page you came from.",
+        "closed": "This study has closed and is not recruiting any more. Thank you for your "
+        "interest.",
+        "full": "This study has all the participants it needs and is not recruiting any more. "
+        "Thank you for your interest.",
+    }[reason]
+    return _message(request, "Not recruiting", text, status=503 if reason == "paused" else 410)
 
 
 @router.get("/p/{code}", name="study_where")

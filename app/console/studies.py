@@ -1,0 +1,258 @@
+"""Studies as records: created from a protocol file, stored with it, opened, paused, closed.
+
+A study's protocol is validated (`app.study.protocol.parse_protocol`, errors as file:line:
+reason) and its YAML stored with the study, so a later edit of the file does not change a
+running study. Its ``name`` (the protocol's) keys its participants, hence its own
+counterbalancing; its ``slug`` makes its own link, ``/study/{slug}``. The default study (the one
+``sartrust serve --protocol FILE`` runs, linked as ``/study``) is created on the first start and
+reused, by name, afterwards.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from app.data.base import utcnow
+from app.data.console_models import STUDY_STATUSES, ConsoleAction, Study, StudyStatus
+from app.data.study_models import ParticipantStatus, StudyParticipant
+from app.study.protocol import PROTOCOL_DIR, Protocol, ProtocolError, parse_protocol
+from app.study.protocol.model import DEFAULT_PROTOCOL_NAME
+
+MAX_PROTOCOL_BYTES = 256_000
+_SLUG = re.compile(r"[^a-z0-9]+")
+
+
+class StudyError(ValueError):
+    """A study that cannot be created or changed as asked (the message says why)."""
+
+
+@dataclass(frozen=True, slots=True)
+class StudyRecord:
+    id: int
+    slug: str
+    name: str
+    status: str
+    target_completers: int | None
+    is_default: bool
+    protocol_source: str
+    protocol_text: str
+    created_by: str | None
+    created_at: datetime
+
+    @property
+    def link(self) -> str:
+        return "/study" if self.is_default else f"/study/{self.slug}"
+
+    @property
+    def recruiting(self) -> bool:
+        return self.status == StudyStatus.OPEN
+
+    def protocol(self) -> Protocol:
+        return parse_protocol(self.protocol_text, self.protocol_source)
+
+
+def _record(row: Study) -> StudyRecord:
+    return StudyRecord(
+        row.id, row.slug, row.name, row.status, row.target_completers, row.is_default,
+        row.protocol_source, row.protocol_text, row.created_by, row.created_at,
+    )  # fmt: skip
+
+
+def slug_for(name: str) -> str:
+    return _SLUG.sub("-", name.lower()).strip("-")[:64] or "study"
+
+
+def read_protocol_file(path: str | Path | None) -> tuple[str, str]:
+    """(text, file name) of a protocol file, resolved as `load_protocol` resolves it."""
+    p = Path(path) if path is not None else Path(DEFAULT_PROTOCOL_NAME)
+    if not p.exists() and p.suffix == "" and (PROTOCOL_DIR / f"{p}.yaml").exists():
+        p = PROTOCOL_DIR / f"{p}.yaml"
+    try:
+        return p.read_text(encoding="utf-8"), str(p)
+    except OSError as exc:
+        raise ProtocolError(
+            str(path), None, f"cannot read the file: {exc.strerror or exc}"
+        ) from None
+    except UnicodeDecodeError:
+        raise ProtocolError(str(path), None, "the file is not UTF-8 text") from None
+
+
+def shipped_protocols() -> list[str]:
+    """The protocol files in `study_protocols/` (names to create a study from)."""
+    return sorted(p.name for p in PROTOCOL_DIR.glob("*.yaml"))
+
+
+def validate(text: str, source: str) -> Protocol:
+    if len(text.encode("utf-8")) > MAX_PROTOCOL_BYTES:
+        raise ProtocolError(source, None, f"larger than {MAX_PROTOCOL_BYTES // 1000} kB")
+    return parse_protocol(text, source)
+
+
+# -- reading ------------------------------------------------------------------------------
+def all_studies(s: Session) -> list[StudyRecord]:
+    return [_record(r) for r in s.scalars(select(Study).order_by(Study.created_at, Study.id))]
+
+
+def study_by_id(s: Session, study_id: int) -> StudyRecord | None:
+    row = s.get(Study, study_id)
+    return _record(row) if row is not None else None
+
+
+def counts_by_status(s: Session, name: str) -> dict[str, int]:
+    counts = {str(status): 0 for status in ParticipantStatus}
+    for status, n in s.execute(
+        select(StudyParticipant.status, func.count())
+        .where(StudyParticipant.study == name)
+        .group_by(StudyParticipant.status)
+    ):
+        counts[status] = counts.get(status, 0) + int(n)
+    return counts
+
+
+# -- writing ------------------------------------------------------------------------------
+def create_study(
+    s: Session,
+    *,
+    text: str,
+    source: str,
+    created_by: str | None,
+    target_completers: int | None = None,
+    is_default: bool = False,
+) -> StudyRecord:
+    """A new study from protocol `text` (validated; ProtocolError says file:line: reason)."""
+    protocol = validate(text, source)
+    if target_completers is not None and target_completers < 1:
+        raise StudyError("the target number of completers must be at least 1")
+    if s.scalar(select(Study).where(Study.name == protocol.name)) is not None:
+        raise StudyError(
+            f"a study named {protocol.name!r} exists already: give the protocol a new `name` "
+            "(counterbalancing counts the participants of that name)"
+        )
+    base = slug_for(protocol.name)
+    slug, n = base, 1
+    while s.scalar(select(Study).where(Study.slug == slug)) is not None:
+        n += 1
+        slug = f"{base[:60]}-{n}"
+    now = utcnow()
+    row = Study(
+        slug=slug, name=protocol.name, protocol_text=text, protocol_source=source[:255],
+        status=StudyStatus.OPEN, target_completers=target_completers, is_default=is_default,
+        created_by=created_by, created_at=now, updated_at=now,
+    )  # fmt: skip
+    s.add(row)
+    s.flush()
+    return _record(row)
+
+
+def ensure_default(s: Session, *, text: str, source: str) -> tuple[StudyRecord, bool]:
+    """The default study for this protocol file: reused by name (its stored protocol stands),
+    else created. Returns it and whether the file now differs from what the study stores."""
+    protocol = validate(text, source)
+    row = s.scalar(select(Study).where(Study.name == protocol.name))
+    if row is None:
+        s.execute(update(Study).values(is_default=False))
+        return create_study(s, text=text, source=source, created_by=None, is_default=True), False
+    if not row.is_default:
+        s.execute(update(Study).values(is_default=False))
+        row.is_default = True
+    return _record(row), row.protocol_text != text
+
+
+def log_action(
+    s: Session,
+    *,
+    who: str,
+    action: str,
+    target_kind: str,
+    target: str,
+    study: str | None,
+    reason: str,
+    data: dict | None = None,
+) -> None:
+    s.add(
+        ConsoleAction(
+            at=utcnow(), experimenter=who, action=action, target_kind=target_kind,
+            target=target[:64], study=study, reason=reason, data=data or {},
+        )
+    )  # fmt: skip
+
+
+def set_status(s: Session, study_id: int, status: str, *, who: str, reason: str) -> StudyRecord:
+    if status not in STUDY_STATUSES:
+        raise StudyError(f"unknown study status {status!r}")
+    row = s.get(Study, study_id)
+    if row is None:
+        raise StudyError("no such study")
+    if row.status == StudyStatus.CLOSED and status != StudyStatus.CLOSED:
+        raise StudyError("a closed study stays closed")
+    if row.status != status:
+        log_action(
+            s, who=who, action=f"study {status}", target_kind="study", target=row.slug,
+            study=row.name, reason=reason, data={"from": row.status},
+        )  # fmt: skip
+        row.status = status
+        row.updated_at = utcnow()
+    return _record(row)
+
+
+def set_target(
+    s: Session, study_id: int, target: int | None, *, who: str, reason: str
+) -> StudyRecord:
+    if target is not None and target < 1:
+        raise StudyError("the target number of completers must be at least 1")
+    row = s.get(Study, study_id)
+    if row is None:
+        raise StudyError("no such study")
+    log_action(
+        s, who=who, action="study target", target_kind="study", target=row.slug, study=row.name,
+        reason=reason, data={"from": row.target_completers, "to": target},
+    )  # fmt: skip
+    row.target_completers = target
+    row.updated_at = utcnow()
+    return _record(row)
+
+
+def actions_of(s: Session, *, study: str | None = None, target: str | None = None) -> list[dict]:
+    query = select(ConsoleAction).order_by(ConsoleAction.at.desc(), ConsoleAction.id.desc())
+    if study is not None:
+        query = query.where(ConsoleAction.study == study)
+    if target is not None:
+        query = query.where(ConsoleAction.target == target)
+    return [
+        {
+            "at": a.at,
+            "who": a.experimenter,
+            "action": a.action,
+            "target_kind": a.target_kind,
+            "target": a.target,
+            "reason": a.reason,
+            "data": a.data,
+        }
+        for a in s.scalars(query.limit(200))
+    ]
+
+
+__all__ = [
+    "MAX_PROTOCOL_BYTES",
+    "StudyError",
+    "StudyRecord",
+    "actions_of",
+    "all_studies",
+    "counts_by_status",
+    "create_study",
+    "ensure_default",
+    "log_action",
+    "read_protocol_file",
+    "set_status",
+    "set_target",
+    "shipped_protocols",
+    "slug_for",
+    "study_by_id",
+    "validate",
+]

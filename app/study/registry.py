@@ -1,0 +1,103 @@
+"""The server's studies: one `StudyService` per study record, found by link slug or by code.
+
+The default study (``sartrust serve --protocol FILE``, link ``/study``) is created on the first
+start and reused by name afterwards, with the protocol it stored. Studies created on the console
+join the registry at once. A participant's code leads to their study (codes are unique across
+studies; the code -> study map is kept in memory after the first look-up).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.console import studies as records
+from app.console.studies import StudyRecord
+from app.data.study_models import StudyParticipant
+from app.live.manager import LiveManager
+from app.study.service import StudyService
+
+log = logging.getLogger(__name__)
+
+MAX_CACHED_CODES = 100_000
+
+
+class StudyRegistry:
+    def __init__(self, manager: LiveManager) -> None:
+        self.manager = manager
+        self.by_slug: dict[str, StudyService] = {}
+        self.by_name: dict[str, StudyService] = {}
+        self.records: dict[str, StudyRecord] = {}  # by name
+        self.default: StudyService | None = None
+        self._codes: dict[str, str] = {}
+
+    @classmethod
+    async def load(cls, manager: LiveManager, protocol_path: Path | None) -> StudyRegistry:
+        registry = cls(manager)
+        text, source = records.read_protocol_file(protocol_path)
+
+        def run() -> tuple[StudyRecord, bool, list[StudyRecord]]:
+            with manager.sessions.begin() as s:
+                default, differs = records.ensure_default(s, text=text, source=source)
+                return default, differs, records.all_studies(s)
+
+        default, differs, every = await manager.writer.run_sync(run)
+        if differs:
+            log.warning(
+                "study %r runs the protocol stored when it was created; %s differs from it. "
+                "Give the edited protocol a new `name` to run it as a new study.",
+                default.name,
+                source,
+            )
+        for record in every:
+            registry._add(record)
+        registry.default = registry.by_name[default.name]
+        return registry
+
+    def _add(self, record: StudyRecord) -> StudyService:
+        service = self.by_name.get(record.name)
+        if service is None:
+            service = StudyService(record.protocol(), self.manager)
+            self.by_name[record.name] = service
+        service.record = record
+        self.by_slug[record.slug] = service
+        self.records[record.name] = record
+        return service
+
+    def update(self, record: StudyRecord) -> None:
+        """A study record changed (status, target) or was created: serve it as it is now."""
+        self._add(record)
+
+    def for_slug(self, slug: str) -> StudyService | None:
+        return self.by_slug.get(slug)
+
+    async def for_code(self, code: str) -> StudyService | None:
+        name = self._codes.get(code)
+        if name is None:
+            if not isinstance(code, str) or len(code) > 64:
+                return None
+
+            def query(s: Session) -> str | None:
+                return s.scalar(select(StudyParticipant.study).where(StudyParticipant.code == code))
+
+            name = await self.manager.read(query)
+            if name is None:
+                return None
+            if len(self._codes) >= MAX_CACHED_CODES:
+                self._codes.clear()
+            self._codes[code] = name
+        return self.by_name.get(name)
+
+    def remember(self, code: str, name: str) -> None:
+        self._codes[code] = name
+
+
+def record_of(service: StudyService) -> StudyRecord:
+    record: StudyRecord = service.record
+    return record
+
+
+__all__ = ["StudyRegistry", "record_of"]
