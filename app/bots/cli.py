@@ -29,6 +29,9 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         "--practice-trials", type=int, default=1, help="practice trials each bot chooses to play"
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per participant")
+    parser.add_argument(
+        "--link", default="/study", help="the study's link path (default /study, the default study)"
+    )
     return parser
 
 
@@ -49,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
                 concurrency=args.concurrency,
                 practice_trials=args.practice_trials,
                 timeout=args.timeout,
+                link=args.link,
             )
         )
     except (BotError, OSError) as exc:

@@ -62,6 +62,7 @@ class BotParticipant:
     practice_trials: int = 1  # how many practice trials the bot chooses to play
     theta: dict[str, float] | None = None  # the scripted human's BREM (default: its own)
     timeout: float = 600.0
+    link: str = "/study"  # the study's participant link (a console-created study: /study/{slug})
     trials: list[TrialRecord] = field(default_factory=list)
     pages: list[str] = field(default_factory=list)
 
@@ -78,7 +79,7 @@ class BotParticipant:
         pid = f"bot{self.seed}x{self.index}"
         async with httpx.AsyncClient(base_url=self.server, timeout=30.0) as http:
             r = await http.get(
-                "/study",
+                self.link,
                 params={"PROLIFIC_PID": pid, "STUDY_ID": "bots", "SESSION_ID": f"s{self.index}"},
                 follow_redirects=True,
             )

@@ -125,8 +125,11 @@ def _validation_message(exc: RequestValidationError) -> str:
         loc = [str(x) for x in err.get("loc", ()) if x not in ("query", "path", "body")]
         name = ".".join(loc) or "value"
         parts.append(f"“{name}”: {str(err.get('msg', 'not valid')).rstrip('.').lower()}")
-    return "The address has a value this page cannot use (" + "; ".join(parts) + "). " + (
-        "Please check the link you were given."
+    return (
+        "The address has a value this page cannot use ("
+        + "; ".join(parts)
+        + "). "
+        + ("Please check the link you were given.")
     )
 
 

@@ -28,6 +28,7 @@ PUBLIC = {
     ("WS", "/ws/trial/{trial_token}"),
     ("GET", "/api/trials/{trial_token}"),
     ("GET", "/study"),
+    ("GET", "/study/{study_slug}"),
     ("GET", "/p/{code}"),
     ("GET", "/p/{code}/{position}/{slug}"),
     ("POST", "/p/{code}/{position}/{slug}"),

@@ -1,0 +1,221 @@
+"""What the live monitor shows: pure row builders over the database, and a hub that pushes them.
+
+`study_snapshot` reads one study in a handful of queries (participants, their last move, their
+trials' outcomes) and joins the rooms of the live manager (connected or not, trial running).
+`MonitorHub` computes it at most once per `period` per study, however many experimenters
+watch, and hands every watcher the newest (a slow watcher skips snapshots, never queues them).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Callable, Mapping
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import case, func, select
+from sqlalchemy.orm import Session
+
+from app.data.base import aware, utcnow
+from app.data.models import OutcomeRow, Trial
+from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial
+from app.study.flow import Flow, condition_orders
+from app.study.protocol import Protocol
+
+STATUSES = ("active", "completed", "dropped", "excluded", "withdrawn")
+
+
+def _slugs(protocol: Protocol, order: tuple[str, ...], cache: dict) -> tuple[str, ...]:
+    if order not in cache:
+        cache[order] = tuple(p.slug for p in Flow(protocol, order).pages)
+    return cache[order]
+
+
+def _seconds(since: datetime | None, now: datetime) -> float | None:
+    return None if since is None else round((now - aware(since)).total_seconds(), 1)
+
+
+def study_rows(s: Session, name: str) -> dict[str, Any]:
+    """The study's participants with their last move and trial counts (database part)."""
+    last_move = dict(
+        s.execute(
+            select(StudyTransition.participant_id, func.max(StudyTransition.at))
+            .join(StudyParticipant, StudyParticipant.id == StudyTransition.participant_id)
+            .where(StudyParticipant.study == name)
+            .group_by(StudyTransition.participant_id)
+        ).all()
+    )
+    played: dict[int, tuple[int, int]] = {}
+    for pid, n, wins in s.execute(
+        select(
+            StudyTrial.participant_id,
+            func.count(OutcomeRow.id),
+            func.sum(case((OutcomeRow.success.is_(True), 1), else_=0)),
+        )
+        .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
+        .join(Trial, Trial.id == StudyTrial.trial_id)
+        .join(OutcomeRow, OutcomeRow.trial_id == func.coalesce(Trial.replaced_by_id, Trial.id))
+        .where(StudyParticipant.study == name)
+        .group_by(StudyTrial.participant_id)
+    ):
+        played[pid] = (int(n or 0), int(wins or 0))
+    current: dict[int, tuple[str, str]] = {}  # participant -> (token, status) of the newest trial
+    newest = (
+        select(func.max(StudyTrial.id))
+        .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
+        .where(StudyParticipant.study == name)
+        .group_by(StudyTrial.participant_id)
+    )
+    for pid, token, status in s.execute(
+        select(StudyTrial.participant_id, Trial.token, Trial.status)
+        .join(Trial, Trial.id == StudyTrial.trial_id)
+        .where(StudyTrial.id.in_(newest))
+    ):
+        current[pid] = (token, status)
+    participants = []
+    for row in s.scalars(
+        select(StudyParticipant).where(StudyParticipant.study == name).order_by(StudyParticipant.id)
+    ):
+        n, wins = played.get(row.id, (0, 0))
+        token, trial_status = current.get(row.id, (None, None))
+        participants.append(
+            {
+                "id": row.id,
+                "code": row.code,
+                "prolific_pid": row.prolific_pid,
+                "order_row": row.order_row,
+                "condition_order": list(row.condition_order),
+                "position": row.position,
+                "status": row.status,
+                "excluded": bool(row.excluded),
+                "entered_at": row.created_at,
+                "moved_at": last_move.get(row.id) or row.created_at,
+                "seen_at": row.updated_at,
+                "trials_played": n,
+                "successes": wins,
+                "trial_token": token,
+                "trial_status": trial_status,
+            }
+        )
+    return {"participants": participants}
+
+
+def study_snapshot(
+    protocol: Protocol,
+    rows: Mapping[str, Any],
+    rooms: Mapping[str, Any],
+    *,
+    record: Any = None,
+    now: datetime | None = None,
+) -> dict[str, Any]:
+    """The monitor's JSON: counts, counterbalancing progress and the participants table.
+
+    `rooms` maps trial tokens to the live manager's rooms (for "connected" and live trials).
+    """
+    now = now or utcnow()
+    orders = condition_orders(protocol)
+    counts = dict.fromkeys(STATUSES, 0)
+    per_order = [
+        {"row": i, "order": list(o), "completed": 0, "active": 0} for i, o in enumerate(orders)
+    ]
+    table = []
+    slug_cache: dict[tuple[str, ...], tuple[str, ...]] = {}
+    for p in rows["participants"]:
+        counts[p["status"]] = counts.get(p["status"], 0) + 1
+        if 0 <= p["order_row"] < len(per_order):
+            if p["status"] == "completed":
+                per_order[p["order_row"]]["completed"] += 1
+            elif p["status"] == "active":
+                per_order[p["order_row"]]["active"] += 1
+        slugs = _slugs(protocol, tuple(p["condition_order"]), slug_cache)
+        page = slugs[p["position"]] if 0 <= p["position"] < len(slugs) else "?"
+        room = rooms.get(p["trial_token"]) if p["trial_token"] else None
+        trial_live = room is not None and str(room.status) in ("pending", "running", "paused")
+        connected = bool(room is not None and room.connections)
+        table.append(
+            {
+                "code": p["code"],
+                "prolific_pid": p["prolific_pid"],
+                "order": "→".join(p["condition_order"]),
+                "order_row": p["order_row"],
+                "status": p["status"],
+                "excluded": p["excluded"],
+                "page": page,
+                "position": p["position"],
+                "on_page_s": _seconds(p["moved_at"], now),
+                "seen_s": _seconds(p["seen_at"], now),
+                "connected": connected,
+                "trial": p["trial_token"] if trial_live else None,
+                "trial_status": str(room.status) if trial_live else p["trial_status"],
+                "trials_played": p["trials_played"],
+                "successes": p["successes"],
+            }
+        )
+    snapshot: dict[str, Any] = {
+        "at": now.isoformat(timespec="seconds"),
+        "counts": counts,
+        "total": len(table),
+        "orders": per_order,
+        "participants": table,
+    }
+    if record is not None:
+        snapshot["study"] = {
+            "name": record.name,
+            "status": record.status,
+            "target_completers": record.target_completers,
+            "link": record.link,
+        }
+    return snapshot
+
+
+class MonitorHub:
+    """One producer per key (a study), many watchers; the newest value only."""
+
+    def __init__(self, produce: Callable[[str], Any], period: float = 1.0) -> None:
+        self.produce = produce  # async (key) -> JSON-able value
+        self.period = period
+        self._watchers: dict[str, set[asyncio.Queue[Any]]] = {}
+        self._tasks: dict[str, asyncio.Task[None]] = {}
+
+    def watchers(self, key: str) -> int:
+        return len(self._watchers.get(key, ()))
+
+    async def watch(self, key: str) -> AsyncIterator[Any]:
+        queue: asyncio.Queue[Any] = asyncio.Queue(maxsize=1)
+        self._watchers.setdefault(key, set()).add(queue)
+        if key not in self._tasks or self._tasks[key].done():
+            self._tasks[key] = asyncio.create_task(self._run(key))
+        try:
+            while True:
+                yield await queue.get()
+        finally:
+            watchers = self._watchers.get(key)
+            if watchers is not None:
+                watchers.discard(queue)
+
+    async def _run(self, key: str) -> None:
+        loop = asyncio.get_running_loop()
+        while self._watchers.get(key):
+            started = loop.time()
+            try:
+                value = await self.produce(key)
+            except Exception as exc:  # the monitor must not die with one bad read
+                value = {"error": f"{type(exc).__name__}: {exc}"}
+            for queue in list(self._watchers.get(key, ())):
+                if queue.full():
+                    with contextlib.suppress(asyncio.QueueEmpty):
+                        queue.get_nowait()
+                queue.put_nowait(value)
+            await asyncio.sleep(max(0.05, self.period - (loop.time() - started)))
+        self._tasks.pop(key, None)
+
+    async def stop(self) -> None:
+        for task in list(self._tasks.values()):
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        self._tasks.clear()
+
+
+__all__ = ["STATUSES", "MonitorHub", "study_rows", "study_snapshot"]

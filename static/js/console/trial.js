@@ -1,0 +1,106 @@
+// Watching one trial live: the experimenter's map (the participant client's MapView fed the
+// full state, the hidden gas leak shown), the message log and the trust plots, updated from
+// the server's event stream (twice a second; trust windows as they close).
+
+import { MapView } from "/static/js/map.js";
+import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
+
+const root = document.querySelector("[data-trial]");
+const token = root.dataset.trial;
+const log = document.querySelector("[data-messages]");
+const statusPill = document.querySelector("[data-trial-status]");
+const timeText = document.querySelector("[data-trial-time]");
+const connectedText = document.querySelector("[data-trial-connected]");
+const outcomeText = document.querySelector("[data-trial-outcome]");
+const gasText = document.querySelector("[data-gas-truth]");
+const windowCount = document.querySelector("[data-window-count]");
+
+let map = null;
+try {
+  map = new MapView(document.querySelector("[data-map]"));
+} catch (err) {
+  console.error("map unavailable", err); // the plots and the log still work
+}
+const plots = {};
+let windowsSeen = 0;
+
+/** The human view with what the experimenter may see: the leak, every victim. */
+function experimenterView(state) {
+  const view = { ...state };
+  const truth = state.gas_truth;
+  if (truth) {
+    view.gas = { building: truth.building, density: truth.density, as_of: state.time,
+                 shut: !truth.open, source: "shown" };
+    gasText.textContent = `Gas leak: building ${truth.building}, density ${truth.density.toFixed(2)}, ` +
+      `${truth.open ? "open" : "shut"}; explosion at ${truth.explosion_time.toFixed(0)} s` +
+      (state.human_gas ? " · the participant knows of it" : " · the participant has not found it");
+  }
+  if (state.victims) {
+    const byBuilding = new Map();
+    for (const v of state.victims) {
+      if (!byBuilding.has(v.building)) byBuilding.set(v.building, []);
+      byBuilding.get(v.building).push({ id: v.id, state: v.state === "carried" ? "treated" : v.state });
+    }
+    view.buildings = state.buildings.map((b) => ({ ...b, searched: true, victims: byBuilding.get(b.id) || [] }));
+  }
+  return view;
+}
+
+function addMessages(messages) {
+  for (const m of messages) {
+    const line = document.createElement("div");
+    line.textContent = `${m.time.toFixed(1)} s  ${m.sender} → ${m.receiver} (${m.type})${m.text ? ": " + m.text : ""}` +
+      (m.strategy ? `  [repair: ${m.strategy}]` : "");
+    if (m.strategy) line.className = "repair";
+    log.appendChild(line);
+  }
+  if (messages.length) log.scrollTop = log.scrollHeight;
+}
+
+function showLive(live, status) {
+  statusPill.textContent = live ? live.status : status;
+  connectedText.textContent = live ? `${live.connected} participant connection(s)` : "no live room";
+  if (live && live.state && map) {
+    const state = live.state;
+    map.setState(experimenterView(state), { time: state.time, timeScale: 1, tickRate: state.tick_rate });
+    timeText.textContent = state.time.toFixed(1);
+  }
+}
+
+function showOutcome(outcome) {
+  if (outcome) {
+    outcomeText.textContent = `Outcome: ${outcome.success ? "success" : "failure"} (${outcome.reason}) at ` +
+      `${outcome.time.toFixed(1)} s, ${outcome.commands} commands`;
+  }
+}
+
+function count(n) {
+  windowsSeen += n;
+  windowCount.textContent = `${windowsSeen} trust windows closed`;
+  document.body.dataset.windows = String(windowsSeen);
+}
+
+const source = new EventSource(`/console/api/trials/${encodeURIComponent(token)}/events`);
+source.onmessage = (event) => {
+  const u = JSON.parse(event.data);
+  if (u.full) {
+    for (const robot of ["R1", "R2"]) {
+      const box = document.querySelector(`[data-plot="${robot}"]`);
+      plots[robot] = new TrustPlot(box, robot, { width: Math.min(620, box.clientWidth || 560), timeLimit: u.time_limit });
+      plots[robot].set({ windows: u.windows, autonomy: u.autonomy, repairs: repairTimes(u.messages, robot) });
+    }
+    log.replaceChildren();
+    addMessages(u.messages);
+    count(u.windows.length);
+  } else {
+    for (const robot of ["R1", "R2"]) {
+      plots[robot].set({ autonomy: u.autonomy });
+      plots[robot].addWindows(u.windows);
+      plots[robot].addRepairs(repairTimes(u.messages, robot));
+    }
+    addMessages(u.messages);
+    count(u.windows.length);
+  }
+  showLive(u.live, u.status);
+  showOutcome(u.outcome);
+};
