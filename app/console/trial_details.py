@@ -22,14 +22,15 @@ BAND = (0.05, 0.95)
 
 
 def credible_band(posterior: list[float], grid: np.ndarray | None = None) -> tuple[float, float]:
-    """The central 90% interval of a grid posterior, linear between grid points of the CDF."""
+    """The central 90% interval of a grid posterior: its 5% and 95% quantiles (the smallest grid
+    points whose cumulative mass reaches 0.05 and 0.95)."""
     p = np.asarray(posterior, dtype=float)
     p = p / p.sum()
     g = grid if grid is not None else np.linspace(0.0, 1.0, len(p))
     cdf = np.cumsum(p)
-    lo = float(np.interp(BAND[0], cdf, g))
-    hi = float(np.interp(BAND[1], cdf, g))
-    return round(lo, 4), round(hi, 4)
+    lo = g[min(int(np.searchsorted(cdf, BAND[0] - 1e-12)), len(g) - 1)]
+    hi = g[min(int(np.searchsorted(cdf, BAND[1] - 1e-12)), len(g) - 1)]
+    return round(float(lo), 4), round(float(hi), 4)
 
 
 def window_rows(s: Session, trial_id: int, *, after_id: int = 0) -> list[dict[str, Any]]:

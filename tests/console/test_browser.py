@@ -1,0 +1,156 @@
+"""The console in Debian's chromium against a real server with bots playing.
+
+Log in, create a study from an uploaded protocol, start bots on its link, watch a participant
+appear on the monitor and move through pages without a reload, open a live trial and see its
+trust plot gain points as windows close, exclude a participant and see the counts change.
+Screenshots of the monitor and the trial view are kept (SARTRUST_SHOTS, else a temporary
+directory; the test prints where).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.bots.conftest import SHORT, start_server, stop_server
+from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+EMAIL, PASSWORD = "lead@lab.example", "a browser test password"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def shots(tmp_path_factory) -> Path:
+    where = os.environ.get("SARTRUST_SHOTS")
+    path = Path(where) if where else tmp_path_factory.mktemp("console-shots")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@pytest.fixture
+def server(tmp_path):
+    server = start_server(tmp_path, name="console-default", time_scale=10.0)
+    subprocess.run(
+        [sys.executable, "-m", "app.cli", "admin", "--db", f"sqlite:///{server.db}", "add",
+         EMAIL, "--password-stdin"],
+        input=PASSWORD + "\n", text=True, check=True, cwd=REPO, capture_output=True,
+    )  # fmt: skip
+    yield server
+    stop_server(server)
+
+
+def test_console_end_to_end(browser, server, tmp_path, shots):
+    protocol = tmp_path / "pilot-upload.yaml"
+    protocol.write_text(
+        SHORT.format(name="pilot-upload", trials=2, limit=60, exp_min=40, exp_max=55, extra="")
+    )
+    context = browser.new_context(viewport={"width": 1440, "height": 900})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+
+    # nothing without login: the console redirects to the login page
+    page.goto(server.url + "/console")
+    assert "/login" in page.url
+    page.fill("input[name=email]", EMAIL)
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/console")
+
+    # create a study from an uploaded protocol
+    page.set_input_files("input[name=protocol_file]", str(protocol))
+    page.fill("input[name=target_completers]", "4")
+    page.click("[data-new-study] button[type=submit]")
+    page.wait_for_url(re.compile(r".*/console/studies/\d+$"))
+    link = page.text_content("[data-share-link]")
+    assert "/study/pilot-upload?" in link
+    page.evaluate("window.__noReload = 1")
+
+    bots_log = tmp_path / "bots.log"
+    with open(bots_log, "w") as log:  # the child keeps its own descriptor
+        bots = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "bots", "2", "--server", server.url,
+             "--link", "/study/pilot-upload", "--seed", "5"],
+            cwd=REPO, stdout=log, stderr=log,
+        )  # fmt: skip
+    try:
+        # a participant appears and moves through pages, without a reload
+        page.wait_for_selector("[data-participants] tbody tr", timeout=60_000)
+        first = page.get_attribute("[data-participants] tbody tr [data-page]", "data-page")
+        page.wait_for_function(
+            "p => [...document.querySelectorAll('[data-participants] tbody tr [data-page]')]"
+            ".some(td => td.dataset.page !== p)",
+            arg=first,
+            timeout=60_000,
+        )
+        assert page.evaluate("window.__noReload") == 1
+        assert page.text_content('[data-count="active"] b') == "2"
+
+        # a live main-phase trial: open its view, see the trust plot gain points
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('[data-participants] tbody tr')].some(tr =>"
+            " tr.querySelector('[data-page]').dataset.page.startsWith('trial-') &&"
+            " tr.querySelector('a[href^=\"/console/trials/\"]'))",
+            timeout=90_000,
+        )
+        page.screenshot(path=str(shots / "console-monitor.png"), full_page=True)
+        href = page.evaluate(
+            "() => [...document.querySelectorAll('[data-participants] tbody tr')].find(tr =>"
+            " tr.querySelector('[data-page]').dataset.page.startsWith('trial-') &&"
+            " tr.querySelector('a[href^=\"/console/trials/\"]'))"
+            ".querySelector('a[href^=\"/console/trials/\"]').getAttribute('href')"
+        )
+        watch = context.new_page()
+        watch.on("pageerror", lambda e: errors.append(str(e)))
+        watch.goto(server.url + href)
+        watch.wait_for_function("() => document.body.dataset.windows !== undefined")
+        before = int(watch.evaluate("document.body.dataset.windows"))
+        watch.wait_for_function(
+            "n => Number(document.body.dataset.windows) > n", arg=before, timeout=30_000
+        )
+        points = int(watch.get_attribute('[data-plot="R1"] .uplot', "data-points") or 0)
+        assert points >= 1
+        assert "Gas leak: building" in watch.text_content("[data-gas-truth]")
+        watch.wait_for_timeout(1500)
+        watch.screenshot(path=str(shots / "console-trial.png"), full_page=True)
+
+        # exclude a participant: the monitor's counts change
+        code = page.get_attribute("[data-participants] tbody tr", "data-code")
+        other = context.new_page()
+        other.goto(f"{server.url}/console/participants/{code}")
+        other.fill("[data-exclude] input[name=reason]", "test exclusion")
+        other.click("[data-exclude] button[type=submit]")
+        other.wait_for_selector("text=participant excluded")
+        page.wait_for_function(
+            "() => document.querySelector('[data-count=\"excluded\"] b').textContent === '1'",
+            timeout=10_000,
+        )
+        assert page.evaluate("window.__noReload") == 1
+    finally:
+        bots.kill()
+        bots.wait(10)
+    context.close()
+    assert not errors, errors
+    print(f"screenshots in {shots}")
+    keep = os.environ.get("SARTRUST_CONSOLE_DOC_SHOTS")
+    if keep:  # refresh the pictures of docs/console.md
+        for name in ("console-monitor.png", "console-trial.png"):
+            shutil.copy(shots / name, Path(keep) / name)
