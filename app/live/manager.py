@@ -287,6 +287,7 @@ class LiveManager:
             "autonomy": trial.autonomy,
             "repair": trial.repair,
         }
+        name, config = trial.controller, dict(trial.controller_config or {})
         room = TrialRoom(
             trial_id=trial.id,
             token=trial.token,
@@ -300,6 +301,7 @@ class LiveManager:
             controller=make_controller(trial.controller, trial.controller_config),
             controller_config=dict(trial.controller_config or {}),
             loop_time=self.loop_time,
+            rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
         )
         self.rooms[room.token] = room
         return room

@@ -95,8 +95,12 @@ class StudyService:
         return found
 
     # -- entry ---------------------------------------------------------------------------------
-    async def enter(self, params: dict[str, str]) -> ParticipantView:
-        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new."""
+    async def enter(self, params: dict[str, str], *, seed: int | None = None) -> ParticipantView:
+        """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
+
+        `seed` (default: a random one) seeds the newcomer's assignment; simulated studies pass
+        one so that they can be reproduced.
+        """
         pid = params.get("PROLIFIC_PID")
         protocol = self.protocol
 
@@ -111,13 +115,13 @@ class StudyService:
                     s, self.study, len(condition_orders(protocol)), active_since=horizon
                 )
                 order_row = choose_order_row(len(completed), completed, active)
-                seed = secrets.randbelow(SEED_MAX)
-                assignment = make_assignment(protocol, seed, order_row)
+                drawn = secrets.randbelow(SEED_MAX) if seed is None else int(seed)
+                assignment = make_assignment(protocol, drawn, order_row)
                 row = study_repo.insert_participant(
                     s,
                     study=self.study,
                     code=secrets.token_urlsafe(PARTICIPANT_CODE_BYTES),
-                    seed=seed,
+                    seed=drawn,
                     order_row=order_row,
                     assignment=assignment.to_dict(),
                     condition_order=assignment.condition_order,
