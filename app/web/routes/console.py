@@ -82,18 +82,23 @@ async def _read(request: Request, fn: Any) -> Any:
 # -- studies -------------------------------------------------------------------------------
 async def _home(request: Request, *, error: str | None = None, status: int = 200) -> HTMLResponse:
     registry = _registry(request)
-    names = [r.name for r in registry.records.values()]
 
     def query(s: Session) -> dict[str, dict[str, int]]:
+        names = set(registry.records) | set(
+            s.scalars(select(StudyParticipant.study).distinct()).all()
+        )
         return {name: records.counts_by_status(s, name) for name in names}
 
     counts = await _read(request, query)
     studies = sorted(registry.records.values(), key=lambda r: (not r.is_default, r.id))
+    # data of studies without a record (a database from before studies were records)
+    unrecorded = sorted(name for name in counts if name not in registry.records)
     return render(
         request,
         "console/home.html",
         {
             "studies": studies,
+            "unrecorded": unrecorded,
             "counts": counts,
             "shipped": records.shipped_protocols(),
             "error": error,

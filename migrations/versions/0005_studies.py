@@ -1,7 +1,7 @@
 """studies as records (stored protocol, link, status, target)
 
-Revision ID: 0004_studies
-Revises: 0003_experimenters
+Revision ID: 0005_studies
+Revises: 0004_latent_trust
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0004_studies"
-down_revision = "0003_experimenters"
+revision = "0005_studies"
+down_revision = "0004_latent_trust"
 branch_labels = None
 depends_on = None
 
