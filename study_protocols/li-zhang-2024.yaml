@@ -179,3 +179,7 @@ live:
 limits:
   max_live_trials: 200       # study trials at once; a participant beyond it waits ("full")
   max_entries_per_minute: 120
+
+# The withdraw link on every study page (texts: withdrawal.confirm, withdrawal.goodbye).
+withdrawal:
+  data: keep                 # keep (flagged withdrawn) | delete (answers, game logs, ids erased)

@@ -24,7 +24,9 @@ from starlette.requests import HTTPConnection
 
 from app.console.studies import counts_by_status
 from app.constants import ROBOTS
+from app.data.models import LIVE_STATUSES, TrialStatus
 from app.data.repositories import study as study_repo
+from app.live.room import CLOSE_TRIAL_CLOSED
 from app.study.flow import (
     AnswerError,
     FlowError,
@@ -34,6 +36,7 @@ from app.study.flow import (
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.study.withdrawal import withdraw
 from app.web.errors import Action, message_page
 from app.web.templating import templates
 from app.web.urls import websocket_url
@@ -228,6 +231,8 @@ async def where(request: Request, code: str, service: ServiceDep) -> Response:
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     return _redirect(p.url)
 
 
@@ -243,6 +248,8 @@ async def show(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     if not p.flow.is_current(p.state, _position(position), slug):
         return _redirect(p.url)
     if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
@@ -275,6 +282,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "ws_url": websocket_url(request, "trial_socket", trial_token=trial.token),
         "next_url": f"/p/{p.code}",
         "study_page": p.page.slug,
+        "withdraw_url": f"/p/{p.code}/withdraw",
     }
     return templates.TemplateResponse(request, "play.html", context)
 
@@ -295,6 +303,8 @@ async def submit(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     form = await _form(request)
     if form is None:
         return _message(request, "Too much data", "The form is too large.", status=413)
@@ -331,6 +341,53 @@ async def submit(
         except FlowError as exc:
             return _message(request, "Already saved", str(exc), status=409, link=p.url)
     return _redirect(p.url)
+
+
+def _goodbye(request: Request, service: StudyService) -> HTMLResponse:
+    return message_page(
+        request,
+        200,
+        "You have withdrawn",
+        service.protocol.withdrawal.goodbye,
+        actions=[],
+        kind="message",
+    )
+
+
+@router.get("/p/{code}/withdraw", response_class=HTMLResponse, name="study_withdraw")
+async def withdraw_page(request: Request, code: str, service: ServiceDep) -> Response:
+    """The withdraw link of every study page: a confirmation first."""
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
+    w = service.protocol.withdrawal
+    context = {"code": p.code, "text": w.confirm, "deletes": w.data == "delete"}
+    return templates.TemplateResponse(request, "study/withdraw.html", context)
+
+
+@router.post("/p/{code}/withdraw", name="study_withdraw_confirm")
+async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> Response:
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status != "withdrawn":
+        delete_data = service.protocol.withdrawal.data == "delete"
+
+        def run() -> list[int]:
+            with service.manager.sessions.begin() as s:
+                return withdraw(s, p.id, delete_data=delete_data)
+
+        async with service.lock(code):
+            trial_ids = await service.manager.writer.run_sync(run)
+        for room in list(service.manager.rooms.values()):
+            if room.trial_id in trial_ids and room.status in LIVE_STATUSES:
+                room.transition(TrialStatus.INVALID, "participant withdrew")
+                room.close_all(CLOSE_TRIAL_CLOSED)
+    return _goodbye(request, service)
 
 
 @router.get("/api/study/participants/{code}", name="study_participant_summary")

@@ -30,6 +30,8 @@ PUBLIC = {
     ("GET", "/study"),
     ("GET", "/study/{study_slug}"),
     ("GET", "/p/{code}"),
+    ("GET", "/p/{code}/withdraw"),
+    ("POST", "/p/{code}/withdraw"),
     ("GET", "/p/{code}/{position}/{slug}"),
     ("POST", "/p/{code}/{position}/{slug}"),
     ("GET", "/api/study/participants/{code}"),

@@ -27,6 +27,21 @@ from app.study.protocol.surveys import (
 from app.study.protocol.trust import TrustModelSettings
 
 DEFAULT_PROTOCOL_NAME = "li-zhang-2024"
+
+
+class Withdrawal(_Model):
+    """A participant's withdraw link (on every study page): what happens to their data."""
+
+    #: keep: flagged withdrawn, data kept; delete: answers, game logs and recruitment ids erased
+    data: Literal["keep", "delete"] = "keep"
+    confirm: str = (
+        "Do you want to withdraw from this study? You can stop at any time without giving a reason."
+    )
+    goodbye: str = (
+        "You have withdrawn from the study. Thank you for your time. You can close this page."
+    )
+
+
 SCHEMA_VERSION = 1
 
 
@@ -53,6 +68,7 @@ class Protocol(_Model):
     completion: Completion = Completion()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
+    withdrawal: Withdrawal = Withdrawal()
     #: the synthetic participants of `sartrust simulate` / `sartrust bots` (docs/participants.md)
     participants: ParticipantSettings = ParticipantSettings()
 
@@ -67,4 +83,4 @@ class Protocol(_Model):
         raise KeyError(condition_id)
 
 
-__all__ = ["DEFAULT_PROTOCOL_NAME", "SCHEMA_VERSION", "Protocol"]
+__all__ = ["DEFAULT_PROTOCOL_NAME", "SCHEMA_VERSION", "Protocol", "Withdrawal"]
