@@ -29,6 +29,8 @@ PUBLIC = {
     ("GET", "/api/trials/{trial_token}"),
     ("GET", "/study"),
     ("GET", "/study/{study_slug}"),
+    ("POST", "/study"),
+    ("POST", "/study/{study_slug}"),
     ("GET", "/p/{code}"),
     ("GET", "/p/{code}/withdraw"),
     ("POST", "/p/{code}/withdraw"),

@@ -27,8 +27,9 @@ def _create(client, text: str, filename: str = "p.yaml", **form):
 
 
 def _enter(client, link: str, pid: str | None = None):
+    """A visitor of `link` who agrees on the consent page (a participant from then on)."""
     params = {"PROLIFIC_PID": pid, "STUDY_ID": "s", "SESSION_ID": "x"} if pid else {}
-    return client.get(link, params=params, follow_redirects=False)
+    return client.post(link, params=params, data={"agree": "yes"}, follow_redirects=False)
 
 
 def test_a_bad_protocol_is_refused_with_file_line_reason(logged_in, query):
@@ -88,7 +89,11 @@ def test_paused_and_closed_studies_refuse_newcomers_only(logged_in, query):
     assert _set_status(logged_in, study_id, "paused").status_code == 303
     refused = _enter(logged_in, "/study/pilot-b", "newcomer")
     assert refused.status_code == 503 and "not recruiting" in refused.text
-    back = _enter(logged_in, "/study/pilot-b", "inside")  # a returning participant goes on
+    seen = logged_in.get("/study/pilot-b", params={"PROLIFIC_PID": "newcomer"})
+    assert seen.status_code == 503 and "not recruiting" in seen.text
+    back = logged_in.get(  # a returning participant goes on
+        "/study/pilot-b", params={"PROLIFIC_PID": "inside"}, follow_redirects=False
+    )
     assert back.status_code == 303 and back.headers["location"] == first.headers["location"]
     assert logged_in.get(first.headers["location"]).status_code == 200  # those inside go on
     assert _set_status(logged_in, study_id, "open").status_code == 303

@@ -19,15 +19,16 @@ def test_withdraw_keeps_or_deletes_as_the_protocol_says(make_client, db_url, tmp
     protocol = tmp_path / "wd.yaml"
     protocol.write_text(PROTOCOL.format(mode=mode))
     client = make_client(protocol=protocol)
-    first = client.get("/study?PROLIFIC_PID=w1&STUDY_ID=s&SESSION_ID=x", follow_redirects=False)
-    url = first.headers["location"]
-    code = url.split("/")[2]
-    page = client.get(url)
-    assert f'href="/p/{code}/withdraw"' in page.text
-    moved = client.post(url, data={"agree": "yes"}, follow_redirects=False)
+    moved = client.post(
+        "/study?PROLIFIC_PID=w1&STUDY_ID=s&SESSION_ID=x",
+        data={"agree": "yes"},
+        follow_redirects=False,
+    )
     assert moved.status_code == 303, moved.text
-    assert query("select count(*) from survey_answers") == [(1,)]
-    assert f'href="/p/{code}/withdraw"' in client.get(moved.headers["location"]).text
+    url = moved.headers["location"]
+    code = url.split("/")[2]
+    assert query("select count(*) from survey_answers") == [(1,)]  # the consent
+    assert f'href="/p/{code}/withdraw"' in client.get(url).text
 
     confirm = client.get(f"/p/{code}/withdraw")
     assert confirm.status_code == 200 and "data-withdraw-confirm" in confirm.text
@@ -45,6 +46,6 @@ def test_withdraw_keeps_or_deletes_as_the_protocol_says(make_client, db_url, tmp
     # no way back in: every page of theirs is the goodbye page, and nothing is saved
     assert "You have withdrawn" in client.get(f"/p/{code}").text
     assert "You have withdrawn" in client.get(url).text
-    client.post(moved.headers["location"], data={"x": "1"})
+    client.post(url, data={"x": "1"})
     assert query("select count(*) from survey_answers")[0][0] == answers
     assert query("select status from study_participants") == [("withdrawn",)]
