@@ -196,7 +196,7 @@ def test_snapshot_counts_match_the_database(logged_in, query):
         "select code, prolific_pid from study_participants where study = 'pilot-e'"
     ):
         assert by_code[code]["prolific_pid"] == pid
-        assert by_code[code]["page"] == "consent" and by_code[code]["trials_played"] == 0
+        assert by_code[code]["page"] == "instructions" and by_code[code]["trials_played"] == 0
 
 
 def test_the_hub_reads_once_per_period_for_any_number_of_watchers():
