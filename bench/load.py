@@ -107,9 +107,20 @@ async def participant(url: str, rate: float, stop: asyncio.Event, rtts: list, se
 
 
 async def drive(
-    server: ServerProcess, n: int, seconds: float, warmup: float, rate: float, mixed=None
+    server: ServerProcess, n: int, seconds: float, warmup: float, rate: float, mixed=None,
+    watchers: int = 0,
 ):
     tokens = [server.new_trial(seed=i) for i in range(n)]
+    watching, watch_stop = [], asyncio.Event()
+    if watchers:  # K experimenters on the monitor of a study of these N participants
+        from bench import watchers as console
+
+        console.seed_participants(server.db_url, tokens)
+        watching = [
+            asyncio.create_task(console.watcher(
+                server.base, BENCH_EMAIL, BENCH_PASSWORD, tokens[k % n], watch_stop))
+            for k in range(watchers)
+        ]  # fmt: skip
     stop = asyncio.Event()
     rtts: list[float] = []
     tasks = [
@@ -136,6 +147,7 @@ async def drive(
     writer = proc.children()  # the writer process
     c0, m0, t0 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
     w0 = sum(sum(c.cpu_times()[:2]) for c in writer)
+    watch_since = time.monotonic()
     await asyncio.sleep(seconds)
     c1, m1, t1 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
     w1 = sum(sum(c.cpu_times()[:2]) for c in writer)
@@ -143,6 +155,12 @@ async def drive(
     metrics = server.get("/api/metrics")
     study_stop.set()
     study_summary = (await study).summary() if study is not None else None
+    watch_stop.set()
+    watch_summary = None
+    if watching:
+        from bench import watchers as console
+
+        watch_summary = console.summary(await asyncio.gather(*watching), watch_since)
     stop.set()
     sent = sum(await asyncio.gather(*tasks))
     wall = t1 - t0
@@ -164,6 +182,7 @@ async def drive(
         "reference_p50_ms": round(ref["p50_ms"], 2),
         "reference_p99_ms": round(ref["p99_ms"], 2),
         "study": study_summary,
+        "watchers": watch_summary,
     }
 
 
@@ -210,7 +229,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
     try:
-        result = asyncio.run(drive(server, n, args.seconds, args.warmup, args.rate, mixed))
+        result = asyncio.run(drive(server, n, args.seconds, args.warmup, args.rate, mixed, args.watchers))
     finally:
         if spy is not None:
             spy.wait(30)
@@ -275,6 +294,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--mixed-rate", type=float, default=2.0, help="fits and newcomers per second (--mixed)"
     )
+    parser.add_argument(
+        "--watchers", type=int, default=0,
+        help="K experimenters watching the console's monitor and one live trial each",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     ns = [int(x) for x in args.trials.split(",")]
     print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}")
@@ -291,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(r))
             if r.get("study"):
                 print(f"      study traffic N={n}: {r['study']}")
+            if r.get("watchers"):
+                print(f"      console watchers N={n}: {r['watchers']}")
             if r.get("profile"):
                 print(f"      profile N={n} (inclusive % of samples): {r['profile']}")
 
