@@ -47,6 +47,9 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
         try:
             yield
         finally:
+            hub = getattr(app.state, "monitor_hub", None)
+            if hub is not None:  # the console's monitor streams
+                await hub.stop()
             await manager.stop()
             engine.dispose()
 
