@@ -31,8 +31,9 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
-    from app.game.engine import Game, Outcome, StepResult
+    from app.game.engine import Game
     from app.game.inputs import SetAutonomy, SetRepair
+    from app.game.types import Outcome, StepResult
     from app.trust.events import RelationalEvent
 
 

@@ -28,8 +28,8 @@ PUBLIC = {
     ("WS", "/ws/trial/{trial_token}"),
     ("GET", "/api/trials/{trial_token}"),
     ("GET", "/study"),
+    ("POST", "/study"),  # the consent form: a visitor becomes a participant
     ("GET", "/study/{study_slug}"),
-    ("POST", "/study"),
     ("POST", "/study/{study_slug}"),
     ("GET", "/p/{code}"),
     ("GET", "/p/{code}/withdraw"),
