@@ -10,10 +10,10 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
+from app.console.registry import StudyRegistry
 from app.data.db import make_engine, upgrade
 from app.live.clock import Clock
 from app.live.manager import LiveManager
-from app.study.registry import StudyRegistry
 from app.web import auth, errors, study
 from app.web.config import Settings
 from app.web.routes import api, console, console_data, docs, login, pages, ws

@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session
 from app.console import studies as records
 from app.console import trial_details as details
 from app.console.monitor import MonitorHub, study_rows, study_snapshot
+from app.console.registry import StudyRegistry
 from app.console.studies import StudyError, StudyRecord
 from app.data.base import utcnow
 from app.data.models import LIVE_STATUSES, TrialStatus
@@ -36,7 +37,6 @@ from app.live import protocol as wire
 from app.live.room import CLOSE_TRIAL_CLOSED
 from app.study.flow import Flow
 from app.study.protocol import ProtocolError
-from app.study.registry import StudyRegistry
 from app.web.auth import GUARD, ExperimenterDep
 from app.web.templating import templates
 
