@@ -23,6 +23,7 @@ PUBLIC = {
     ("GET", "/"),
     ("GET", "/favicon.ico"),
     ("GET", "/api/health"),
+    ("GET", "/api/health/ready"),  # for a load balancer: writable or not, no data
     ("GET", "/play"),
     ("GET", "/play/{trial_token}"),
     ("WS", "/ws/trial/{trial_token}"),
