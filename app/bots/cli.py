@@ -39,6 +39,9 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         help="the server's database URL: store each bot's latent trust there (latent_trust)",
     )
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per participant")
+    parser.add_argument(
+        "--link", default="/study", help="the study's link path (default /study, the default study)"
+    )
     return parser
 
 
@@ -59,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
                 concurrency=args.concurrency,
                 practice_trials=args.practice_trials,
                 timeout=args.timeout,
+                link=args.link,
                 db=args.db,
             )
         )

@@ -75,6 +75,7 @@ class BotParticipant:
     participants: ParticipantSettings | None = None  # the synthetic participant's settings
     window: float = 10.0  # s: the latent-trust windows (the protocol's trust.window)
     timeout: float = 600.0
+    link: str = "/study"  # the study's participant link (a console-created study: /study/{slug})
     trials: list[TrialRecord] = field(default_factory=list)
     pages: list[str] = field(default_factory=list)
     #: (trial token, latent-trust rows per robot and window) of every trial played
@@ -97,7 +98,7 @@ class BotParticipant:
             r = await _patient(
                 http,
                 "GET",
-                "/study",
+                self.link,
                 params={"PROLIFIC_PID": pid, "STUDY_ID": "bots", "SESSION_ID": f"s{self.index}"},
                 follow_redirects=True,
             )

@@ -10,6 +10,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
+from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
 from app.live.manager import LiveManager
@@ -51,10 +52,14 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
         )
         app.state.live = manager
         await manager.start()
+        app.state.studies = await StudyRegistry.load(manager, settings.protocol)
         _offer_setup(app, manager, settings)
         try:
             yield
         finally:
+            hub = getattr(app.state, "monitor_hub", None)
+            if hub is not None:  # the console's monitor streams
+                await hub.stop()
             await manager.stop()
             engine.dispose()
 

@@ -24,7 +24,10 @@ from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.requests import HTTPConnection
 
+from app.console.studies import counts_by_status
 from app.constants import ROBOTS
+from app.data.models import LIVE_STATUSES, TrialStatus
+from app.live.room import CLOSE_TRIAL_CLOSED
 from app.study.flow import (
     AnswerError,
     Flow,
@@ -36,6 +39,7 @@ from app.study.flow import (
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.study.withdrawal import withdraw
 from app.web.deps import LimiterDep
 from app.web.errors import Action, message_page
 from app.web.limits import client_key, too_many
@@ -50,12 +54,22 @@ MAX_FORM_FIELDS = 50
 MAX_FORM_BYTES = 16_384
 
 
-def get_service(conn: HTTPConnection) -> StudyService:
-    service = getattr(conn.app.state, "study", None)
-    if service is None:
-        service = StudyService(conn.app.state.protocol, conn.app.state.live)
-        conn.app.state.study = service
-    return service
+async def get_service(conn: HTTPConnection) -> StudyService:
+    """The study of the request: by the participant's code, else by the link's study slug,
+    else the default study (an unknown code then meets the default study's 404)."""
+    registry = conn.app.state.studies
+    code = conn.path_params.get("code")
+    if code is not None:
+        return await registry.for_code(code) or registry.default
+    slug = conn.path_params.get("study_slug")
+    if slug is not None:
+        from fastapi import HTTPException
+
+        service = registry.for_slug(slug)
+        if service is None:
+            raise HTTPException(404, "There is no study at this link. Please check the link.")
+        return service
+    return registry.default
 
 
 ServiceDep = Annotated[StudyService, Depends(get_service)]
@@ -184,8 +198,9 @@ def _link_refused(request: Request, exc: AnswerError) -> HTMLResponse:
     )
 
 
-def _entry_action(params: dict[str, str]) -> str:
-    return "/study" + (f"?{urllib.parse.urlencode(params)}" if params else "")
+def _entry_action(request: Request, params: dict[str, str]) -> str:
+    """The study link itself (``/study`` or ``/study/{slug}``), with its parameters."""
+    return request.url.path + (f"?{urllib.parse.urlencode(params)}" if params else "")
 
 
 def _visitor_consent(
@@ -202,7 +217,7 @@ def _visitor_consent(
         "p": protocol,
         "kind": "consent",
         "position": 0,
-        "action": _entry_action(params),
+        "action": _entry_action(request, params),
         "errors": errors or {},
         "values": {},
         "page_number": 1,
@@ -223,6 +238,9 @@ async def entry(request: Request, service: ServiceDep) -> Response:
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
         return await _returning(request, service, known)
+    refusal = await _not_recruiting(request, service)
+    if refusal is not None:
+        return refusal
     return _visitor_consent(request, service, params)
 
 
@@ -244,6 +262,9 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     if pid is not None and (known := await service.returning(pid)) is not None:
         # a double click or a second tab: the same participant (in the browser that started)
         return await _returning(request, service, known)
+    refusal = await _not_recruiting(request, service)
+    if refusal is not None:
+        return refusal
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
         return too_many(request, limiter, "study_entries", retry, "new participants")
@@ -303,6 +324,45 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
     )
 
 
+@router.get("/study/{study_slug}", response_class=HTMLResponse, name="study_entry_of")
+async def entry_of(request: Request, study_slug: str, service: ServiceDep) -> Response:
+    """The link of one study (the default study's is ``/study``)."""
+    return await entry(request, service)
+
+
+@router.post("/study/{study_slug}", name="study_consent_of")
+async def consent_of(
+    request: Request, study_slug: str, service: ServiceDep, limiter: LimiterDep
+) -> Response:
+    return await consent(request, service, limiter)
+
+
+async def _not_recruiting(request: Request, service: StudyService) -> Response | None:
+    """The polite refusal of a new arrival while the study is paused, closed or has its target
+    of completers (a returning participant is sent on before this is asked)."""
+    record = service.record
+    if record is None:
+        return None
+    reason = None
+    if not record.recruiting:
+        reason = record.status
+    elif record.target_completers is not None:
+        counts = await service.manager.read(lambda s: counts_by_status(s, service.study))
+        if counts.get("completed", 0) >= record.target_completers:
+            reason = "full"
+    if reason is None:
+        return None
+    text = {
+        "paused": "This study is not recruiting at the moment. Please try again later, or "
+        "return to the page you came from.",
+        "closed": "This study has closed and is not recruiting any more. Thank you for your "
+        "interest.",
+        "full": "This study has all the participants it needs and is not recruiting any more. "
+        "Thank you for your interest.",
+    }[reason]
+    return _message(request, "Not recruiting", text, status=503 if reason == "paused" else 410)
+
+
 @router.get("/p/{code}", name="study_where")
 async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
     if (limited := _page_limit(request, limiter)) is not None:
@@ -311,6 +371,8 @@ async def where(request: Request, code: str, service: ServiceDep, limiter: Limit
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     return _redirect(p.url)
 
 
@@ -334,6 +396,8 @@ async def show(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     if not p.flow.is_current(p.state, _position(position), slug):
         return _redirect(p.url)
     if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
@@ -366,6 +430,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "ws_url": websocket_url(request, "trial_socket", trial_token=trial.token),
         "next_url": f"/p/{p.code}",
         "study_page": p.page.slug,
+        "withdraw_url": f"/p/{p.code}/withdraw",
     }
     return templates.TemplateResponse(request, "play.html", context)
 
@@ -389,6 +454,8 @@ async def submit(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
     form = await _form(request)
     if form is None:
         return _message(request, "Too much data", "The form is too large.", status=413)
@@ -425,6 +492,53 @@ async def submit(
         except FlowError as exc:
             return _message(request, "Already saved", str(exc), status=409, link=p.url)
     return _redirect(p.url)
+
+
+def _goodbye(request: Request, service: StudyService) -> HTMLResponse:
+    return message_page(
+        request,
+        200,
+        "You have withdrawn",
+        service.protocol.withdrawal.goodbye,
+        actions=[],
+        kind="message",
+    )
+
+
+@router.get("/p/{code}/withdraw", response_class=HTMLResponse, name="study_withdraw")
+async def withdraw_page(request: Request, code: str, service: ServiceDep) -> Response:
+    """The withdraw link of every study page: a confirmation first."""
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return _goodbye(request, service)
+    w = service.protocol.withdrawal
+    context = {"code": p.code, "text": w.confirm, "deletes": w.data == "delete"}
+    return templates.TemplateResponse(request, "study/withdraw.html", context)
+
+
+@router.post("/p/{code}/withdraw", name="study_withdraw_confirm")
+async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> Response:
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return _message(request, "Unknown participant", str(exc), status=404)
+    if p.status != "withdrawn":
+        delete_data = service.protocol.withdrawal.data == "delete"
+
+        def run() -> list[int]:
+            with service.manager.sessions.begin() as s:
+                return withdraw(s, p.id, delete_data=delete_data)
+
+        async with service.lock(code):
+            trial_ids = await service.manager.writer.run_sync(run)
+        for room in list(service.manager.rooms.values()):
+            if room.trial_id in trial_ids and room.status in LIVE_STATUSES:
+                room.transition(TrialStatus.INVALID, "participant withdrew")
+                room.close_all(CLOSE_TRIAL_CLOSED)
+    return _goodbye(request, service)
 
 
 @router.get("/api/study/participants/{code}", name="study_participant_summary")

@@ -23,13 +23,18 @@ PUBLIC = {
     ("GET", "/"),
     ("GET", "/favicon.ico"),
     ("GET", "/api/health"),
+    ("GET", "/api/health/ready"),  # for a load balancer: writable or not, no data
     ("GET", "/play"),
     ("GET", "/play/{trial_token}"),
     ("WS", "/ws/trial/{trial_token}"),
     ("GET", "/api/trials/{trial_token}"),
     ("GET", "/study"),
     ("POST", "/study"),  # the consent form: a visitor becomes a participant
+    ("GET", "/study/{study_slug}"),
+    ("POST", "/study/{study_slug}"),
     ("GET", "/p/{code}"),
+    ("GET", "/p/{code}/withdraw"),
+    ("POST", "/p/{code}/withdraw"),
     ("GET", "/p/{code}/{position}/{slug}"),
     ("POST", "/p/{code}/{position}/{slug}"),
     ("GET", "/api/study/participants/{code}"),
