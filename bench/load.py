@@ -200,6 +200,11 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIVE__MAX_CONNECTIONS": "4",
         "SARTRUST_SQLITE_SYNCHRONOUS": args.synchronous,
         "SARTRUST_LIVE__CHECKPOINT_TICKS": str(args.checkpoint_ticks),
+        # every load client comes from one address, so its per-address limits are lifted
+        "SARTRUST_LIMITS__DEMO_TRIALS": "100000/hour",
+        "SARTRUST_LIMITS__WEBSOCKET_CONNECTS": "100000/minute",
+        "SARTRUST_LIMITS__STUDY_ENTRIES": "100000/hour",
+        "SARTRUST_LIMITS__PAGES": "100000/minute",
     }
     extra = ["--time-scale", str(args.time_scale)]
     db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
