@@ -88,11 +88,32 @@ def alembic_config(url: str) -> Any:
     return cfg
 
 
+#: PostgreSQL advisory lock held while migrating: workers starting together migrate in turn
+MIGRATION_LOCK = (0x5A51, 0)
+
+
 def upgrade(url: str, revision: str = "head") -> None:
     """Apply the migrations to ``revision`` (default the newest)."""
     from alembic import command
 
-    command.upgrade(alembic_config(url), revision)
+    if not url.startswith("postgresql"):
+        command.upgrade(alembic_config(url), revision)
+        return
+    from sqlalchemy import text
+
+    key = {"a": MIGRATION_LOCK[0], "b": MIGRATION_LOCK[1]}
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            conn.execute(text("SELECT pg_advisory_lock(:a, :b)"), key)
+            conn.commit()
+            try:
+                command.upgrade(alembic_config(url), revision)
+            finally:
+                conn.execute(text("SELECT pg_advisory_unlock(:a, :b)"), key)
+                conn.commit()
+    finally:
+        engine.dispose()
 
 
 def current_revision(url: str) -> str | None:

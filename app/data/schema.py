@@ -6,9 +6,9 @@ imports their module directly.
 
 from __future__ import annotations
 
-from app.data import console_models, models, study_models, synthetic_models
+from app.data import console_models, hosting_models, models, study_models, synthetic_models
 from app.data.base import Base
 
 metadata = Base.metadata
 
-__all__ = ["console_models", "metadata", "models", "study_models", "synthetic_models"]
+__all__ = ["console_models", "hosting_models", "metadata", "models", "study_models", "synthetic_models"]

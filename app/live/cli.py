@@ -36,6 +36,23 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--pause-limit", type=float, default=None, help="seconds a trial may stay paused"
         )
         parser.add_argument("--log-level", default="info", help="uvicorn log level")
+        parser.add_argument(
+            "--workers",
+            type=int,
+            default=1,
+            help="worker processes on ports PORT, PORT+1, ... sharing one PostgreSQL database "
+            "(put the proxy of deploy/ in front; docs/deploy.md)",
+        )
+        parser.add_argument(
+            "--hosting",
+            choices=("single", "shared"),
+            default=None,
+            help="'shared': this process is one of several workers on one PostgreSQL database, "
+            "each trial hosted by one of them under a lease (default single; --workers sets it)",
+        )
+        parser.add_argument(
+            "--worker-name", default=None, help="this worker's unique name (default HOST:PORT)"
+        )
         return parser
     if command == "db":
         parser = argparse.ArgumentParser(prog="sartrust db", description="database maintenance")
@@ -66,6 +83,16 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         live["restart_policy"] = args.restart_policy
     if getattr(args, "pause_limit", None) is not None:
         live["pause_limit"] = args.pause_limit
+    if getattr(args, "port", None) is not None:
+        changes["port"] = args.port
+    shared = getattr(args, "hosting", None) or getattr(args, "worker_name", None)
+    if shared:
+        given = settings.hosting.model_dump(exclude_unset=True)
+        if args.hosting:
+            given["mode"] = args.hosting
+        if args.worker_name:
+            given["worker_name"] = args.worker_name
+        changes["hosting"] = type(settings.hosting).model_validate(given)
     if live:
         from app.live.settings import LiveSettings
 
@@ -96,6 +123,22 @@ def run(args: argparse.Namespace) -> int:
     if settings.protocol is not None and not settings.protocol.is_file():
         print(f"sartrust serve: protocol file {settings.protocol} not found", file=sys.stderr)
         return 2
+    if args.workers < 1:
+        print("sartrust serve: --workers must be at least 1", file=sys.stderr)
+        return 2
+    postgres = settings.database_url.startswith("postgresql")
+    if (args.workers > 1 or settings.hosting.shared) and not postgres:
+        print(
+            "sartrust serve: several workers need a PostgreSQL database (--db "
+            "postgresql+psycopg://USER@HOST/DB): SQLite serves one process. Leave out "
+            "--workers (and --hosting shared) to run one process on SQLite.",
+            file=sys.stderr,
+        )
+        return 2
+    if args.workers > 1:
+        from app.live.workers import run_workers
+
+        return run_workers(args, settings)
     from app.data.db import NotWritable, check_writable, make_engine
 
     engine = make_engine(settings.database_url)

@@ -16,12 +16,13 @@ import logging
 import multiprocessing
 import secrets
 import sys
+import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine
+from sqlalchemy import Connection, Engine, func, select
 from sqlalchemy.orm import Session
 
 from app.constants import (
@@ -33,11 +34,13 @@ from app.constants import (
 from app.data.db import session_factory
 from app.data.models import LIVE_STATUSES, ParticipantSession, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
-from app.live import recovery
+from app.live import hosting, recovery
+from app.live import protocol as p
 from app.live.clock import Clock, TickClock, WallClock
 from app.live.controller import make_controller
+from app.live.hosting import HostingSettings
 from app.live.metrics import LiveMetrics
-from app.live.room import CLOSE_GOING_AWAY, TrialRoom
+from app.live.room import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED, TrialRoom
 from app.live.settings import LiveSettings
 from app.live.writer import Writer
 
@@ -64,6 +67,29 @@ class ClosedTrial:
     outcome: dict[str, Any] | None
 
 
+@dataclass(frozen=True, slots=True)
+class TrialRef:
+    """A trial created for another worker to host (shared hosting): who plays it connects to
+    whichever worker the proxy sends its socket to, and that one takes the lease."""
+
+    trial_id: int
+    token: str
+    kind: str
+
+
+class Busy:
+    """Another live worker hosts the trial and did not hand it over in time."""
+
+    def __init__(self, holder: str) -> None:
+        self.holder = holder
+
+
+#: close code: the trial is hosted by another worker right now; reconnect (RFC 6455 "try again")
+CLOSE_TRY_AGAIN = 1013
+#: close code: this worker stops hosting (it lost its lease); reconnect to reach the new host
+CLOSE_SERVICE_RESTART = 1012
+
+
 class LiveManager:
     """Every live trial of this server process."""
 
@@ -75,8 +101,14 @@ class LiveManager:
         metrics: LiveMetrics | None = None,
         sqlite_synchronous: str = "FULL",
         clock: Clock | None = None,
+        hosting: HostingSettings | None = None,
+        port: int | None = None,
     ) -> None:
         self.engine = engine
+        self.hosting = hosting or HostingSettings()
+        self.shared = self.hosting.shared
+        #: this worker's name in the hosting tables (shared hosting)
+        self.worker = self.hosting.name(port)
         self.live = live
         self.metrics = metrics or LiveMetrics()
         self.clock: Clock = clock or WallClock()
@@ -93,6 +125,15 @@ class LiveManager:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
         self._fitter: Executor | None = None
+        # shared hosting: the heartbeat has its own thread and connection (holding the name
+        # lock), so a long takeover (replays) never delays it into a false expiry
+        self._beat_exec = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-beat")
+        self._lease_exec = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-lease")
+        self._beat_conn: Connection | None = None
+        self._beat_task: asyncio.Task[None] | None = None
+        self._last_beat = 0.0
+        self._fenced = False
+        self._taking: dict[int, asyncio.Future[Any]] = {}
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -100,14 +141,17 @@ class LiveManager:
         if self.live.switch_interval is not None:
             # the writer thread gets the GIL back within this after each driver call
             sys.setswitchinterval(self.live.switch_interval)
-        self.writer.start()
-        recovery.recover(self)
+        if self.shared:
+            await self._start_shared()
+        else:
+            self.writer.start()
+            recovery.recover(self)
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")
         if self.live.gc_tuning:
             self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
 
     async def stop(self) -> None:
-        for task in (self._sweeper, self._gc_task):
+        for task in (self._sweeper, self._gc_task, self._beat_task):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -121,6 +165,8 @@ class LiveManager:
             room.close_all(CLOSE_GOING_AWAY)
         await asyncio.sleep(0)  # let the senders close their sockets
         await self.writer.stop()
+        if self.shared:
+            await self._stop_shared()
         self._readers.shutdown(wait=True)
         if self._fitter is not None:
             self._fitter.shutdown(wait=True)
@@ -199,6 +245,27 @@ class LiveManager:
             return self.rooms.get(found)
         return found
 
+    async def host(self, token: str) -> TrialRoom | ClosedTrial | Busy | None:
+        """Like :meth:`resolve`, for a participant's socket: under shared hosting a live trial
+        that no room of this process holds is taken over (its lease taken, its room rebuilt
+        from the log), waiting for its host to hand it over if one is alive."""
+        found = await self.resolve(token)
+        if (
+            not self.shared
+            or not isinstance(found, ClosedTrial)
+            or found.status not in LIVE_STATUSES
+        ):
+            return found
+        pending = self._taking.get(found.trial_id)
+        if pending is None:
+            pending = asyncio.ensure_future(self._take_and_wait(found.trial_id))
+            self._taking[found.trial_id] = pending
+            pending.add_done_callback(lambda _: self._taking.pop(found.trial_id, None))
+        result = await asyncio.shield(pending)
+        if isinstance(result, TrialRoom | Busy):
+            return result
+        return await self.resolve(token)  # it closed meanwhile
+
     def demo_trials_live(self) -> int:
         return sum(
             1
@@ -237,8 +304,11 @@ class LiveManager:
         label: str | None = None,
         controller: str | None = None,
         controller_config: dict[str, Any] | None = None,
-    ) -> TrialRoom:
+    ) -> TrialRoom | TrialRef:
         """A new trial (status pending) and its room; it starts when its participant connects.
+
+        Under shared hosting no room is made here: a :class:`TrialRef` (id, token, kind) is
+        returned, and the worker the participant's socket reaches hosts the trial.
 
         ``settings`` is an ``app.game.settings.GameSettings`` (default: the SPEC's); ``autonomy``
         maps each robot to its initial level; ``repair`` each robot to its initial strategies;
@@ -262,10 +332,17 @@ class LiveManager:
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
         trial = await self.writer.run_sync(lambda: self.insert_trial(fields))
+        if self.shared:
+            return TrialRef(trial.id, trial.token, trial.kind)
         return self.make_room(trial)
 
-    async def create_demo_trial(self, *, seed: int, **kwargs: Any) -> TrialRoom | None:
-        """Like :meth:`create_trial` for ``kind="demo"``; None when the demo cap is reached."""
+    async def create_demo_trial(self, *, seed: int, **kwargs: Any) -> TrialRoom | TrialRef | None:
+        """Like :meth:`create_trial` for ``kind="demo"``; None when the demo cap is reached.
+
+        Under shared hosting the cap counts the live demo trials of every worker, in the
+        database, under an advisory lock that makes count and insert one step cluster-wide."""
+        if self.shared:
+            return await self._create_shared_demo(seed, **kwargs)
         async with self._demo_lock:
             if self.demo_trials_live() >= self.live.demo_max_trials:
                 return None
@@ -290,7 +367,48 @@ class LiveManager:
                 game.set_repair(robot, strategies)
         return game
 
+    async def _create_shared_demo(self, seed: int, **kwargs: Any) -> TrialRef | None:
+        from app.game.settings import GameSettings
+
+        gs = kwargs.pop("settings", None) or GameSettings()
+        fields = {
+            "seed": int(seed),
+            "settings": gs.model_dump(mode="json"),
+            "autonomy": dict(kwargs.pop("autonomy", None) or DEFAULT_AUTONOMY),
+            "repair": {r: sorted(v) for r, v in (kwargs.pop("repair", None) or {}).items()},
+            "session_id": kwargs.pop("session_id", None),
+            "kind": "demo",
+            "label": kwargs.pop("label", None),
+            "controller": None,
+            "controller_config": {},
+        }
+        if kwargs:
+            raise TypeError(f"unexpected arguments {sorted(kwargs)}")
+        self._build_game(fields)
+        cap = self.live.demo_max_trials
+
+        def insert() -> TrialRef | None:
+            with self.sessions.begin() as s:
+                hosting.xact_lock(s, "demo", "demo")
+                live = s.scalar(
+                    select(func.count())
+                    .select_from(Trial)
+                    .where(Trial.kind == "demo", Trial.status.in_(LIVE_STATUSES))
+                )
+                if (live or 0) >= cap:
+                    return None
+                trial = trials_repo.insert_trial(s, fields, token=new_token())
+                return TrialRef(trial.id, trial.token, trial.kind)
+
+        return await self.writer.run_sync(insert)
+
     def make_room(self, trial: Trial) -> TrialRoom:
+        room = self.build_room(trial)
+        self.rooms[room.token] = room
+        return room
+
+    def build_room(self, trial: Trial) -> TrialRoom:
+        """``trial``'s room at tick 0, not registered (any thread: nothing else can reach it)."""
         fields = {
             "seed": trial.seed,
             "settings": trial.settings,
@@ -313,7 +431,6 @@ class LiveManager:
             loop_time=self.loop_time,
             rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
         )
-        self.rooms[room.token] = room
         return room
 
     # -- status changes -------------------------------------------------------------------------
@@ -350,8 +467,259 @@ class LiveManager:
                 elif room.ended_at is not None and not room.connections:
                     if now - room.ended_at > self.live.ended_grace:
                         del self.rooms[token]
+                        self._released(room)
                 elif room.failed and not room.connections:
                     del self.rooms[token]
+                    self._released(room)
+
+    # -- shared hosting (several workers, one PostgreSQL database) --------------------------
+    async def _in(self, executor: Executor, fn: Callable[..., T], *args: Any) -> T:
+        return await asyncio.get_running_loop().run_in_executor(executor, fn, *args)
+
+    def _leases(self, work: Callable[[Session], T]) -> T:
+        """``work(session)`` in one transaction (blocking: the lease thread)."""
+        with self.sessions.begin() as s:
+            return work(s)
+
+    async def _start_shared(self) -> None:
+        if self.engine.dialect.name != "postgresql":
+            raise hosting.HostingError(
+                "shared hosting (several workers) needs PostgreSQL; SQLite serves one process"
+            )
+        started = time.monotonic()
+        await self._in(self._beat_exec, self._connect_beat)
+        self._last_beat = started
+        self.writer.start()
+        # a restarted worker (same name) takes its own trials back at once
+        mine = await self._in(self._lease_exec, self._leases,
+                              lambda s: hosting.own_leases(s, self.worker))  # fmt: skip
+        for trial_id in mine:
+            await self._adopt(trial_id, reason="server restart")
+        self._beat_task = asyncio.get_running_loop().create_task(
+            self._beat_loop(), name="sartrust-heartbeat"
+        )
+        log.info("worker %s hosts trials (shared); %d taken back", self.worker, len(mine))
+
+    def _connect_beat(self) -> None:
+        if self._beat_conn is not None:
+            with contextlib.suppress(Exception):
+                self._beat_conn.close()
+            self._beat_conn = None
+        conn = self.engine.connect()
+        try:
+            hosting.register(conn, self.worker, self.hosting.lease_seconds)
+        except BaseException:
+            conn.close()
+            raise
+        self._beat_conn = conn
+
+    def _beat(self) -> list[tuple[int, str]]:
+        if self._beat_conn is None or self._beat_conn.closed or self._beat_conn.invalidated:
+            self._connect_beat()
+        assert self._beat_conn is not None
+        try:
+            return hosting.heartbeat(self._beat_conn, self.worker, self.hosting.lease_seconds)
+        except Exception:
+            with contextlib.suppress(Exception):
+                self._beat_conn.close()
+            self._beat_conn = None  # the name lock went with it: take it again next time
+            raise
+
+    async def _stop_shared(self) -> None:
+        def leave() -> None:
+            with self.sessions.begin() as s:
+                hosting.release_all(s, self.worker)
+            if self._beat_conn is not None:
+                with contextlib.suppress(Exception):
+                    self._beat_conn.close()
+                self._beat_conn = None
+
+        with contextlib.suppress(Exception):  # others then take over at once, not on expiry
+            await self._in(self._beat_exec, leave)
+        self._beat_exec.shutdown(wait=True)
+        self._lease_exec.shutdown(wait=True)
+
+    async def _beat_loop(self) -> None:
+        h = self.hosting
+        last_sweep = time.monotonic()
+        while True:
+            await asyncio.sleep(h.renew_seconds)
+            sent = time.monotonic()
+            try:
+                requests = await self._in(self._beat_exec, self._beat)
+            except Exception as exc:
+                late = time.monotonic() - self._last_beat
+                log.warning("worker %s: heartbeat failed (%s), %.1f s since the last", self.worker,
+                            exc, late)  # fmt: skip
+                if late > h.lease_seconds - h.fence_margin and not self._fenced:
+                    self._fence()
+                continue
+            self._last_beat = sent
+            try:
+                if self._fenced:
+                    await self._in(
+                        self._lease_exec,
+                        self._leases,
+                        lambda s: hosting.release(
+                            s, self.worker, hosting.own_leases(s, self.worker)
+                        ),
+                    )
+                    self._fenced = False
+                for trial_id, request in requests:
+                    await self._on_request(trial_id, request)
+                if sent - last_sweep >= h.sweep_seconds:
+                    last_sweep = sent
+                    await self._sweep_orphans()
+            except Exception:
+                log.exception("worker %s: lease work failed", self.worker)
+
+    def _fence(self) -> None:
+        """We may have lost our leases: stop hosting before anyone may take them over."""
+        log.error("worker %s: no heartbeat for too long; dropping its %d rooms", self.worker,
+                  len(self.rooms))  # fmt: skip
+        self._fenced = True
+        for token, room in list(self.rooms.items()):
+            clock = self.clocks.get(self.period_for(room.tick_rate))
+            if clock is not None:
+                clock.remove(room)
+            room.close_all(CLOSE_SERVICE_RESTART)
+            del self.rooms[token]
+
+    def _room_of(self, trial_id: int) -> TrialRoom | None:
+        for room in self.rooms.values():
+            if room.trial_id == trial_id:
+                return room
+        return None
+
+    async def _on_request(self, trial_id: int, request: str) -> None:
+        room = self._room_of(trial_id)
+        if request.startswith(hosting.STOP):
+            if room is None:
+                found = await self._adopt(trial_id)
+                room = found if isinstance(found, TrialRoom) else None
+            if room is not None:
+                self._stop_room(room, request[len(hosting.STOP) :])
+            await self._in(self._lease_exec, self._leases,
+                           lambda s: hosting.clear_request(s, self.worker, trial_id))  # fmt: skip
+            return
+        # a handover: another worker has this trial's participant on its socket
+        if room is not None and room.connections:
+            await self._in(self._lease_exec, self._leases,
+                           lambda s: hosting.clear_request(s, self.worker, trial_id))  # fmt: skip
+            return
+        if room is not None:
+            clock = self.clocks.get(self.period_for(room.tick_rate))
+            if clock is not None:
+                clock.remove(room)
+            self.rooms.pop(room.token, None)
+        await self.writer.flush()  # everything of the room is in the log before the next host
+        await self._in(self._lease_exec, self._leases,
+                       lambda s: hosting.release(s, self.worker, [trial_id]))  # fmt: skip
+        log.info("worker %s handed trial %s over", self.worker, trial_id)
+
+    def _stop_room(self, room: TrialRoom, reason: str) -> None:
+        if room.status in LIVE_STATUSES and not room.failed:
+            room.transition(TrialStatus.INVALID, reason)
+            room.broadcast(
+                p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
+            )
+        room.close_all(CLOSE_TRIAL_CLOSED)
+
+    async def stop_trials(self, trial_ids: list[int], reason: str) -> None:
+        """Mark these trials invalid wherever they are hosted (this worker, another one, or
+        none yet) and close their sockets."""
+        for trial_id in trial_ids:
+            room = self._room_of(trial_id)
+            if room is None and self.shared:
+                found = await self._adopt(trial_id, stop=reason)
+                room = found if isinstance(found, TrialRoom) else None
+            if room is not None:
+                self._stop_room(room, reason)
+
+    async def _sweep_orphans(self) -> None:
+        h = self.hosting
+        found = await self._in(
+            self._lease_exec,
+            self._leases,
+            lambda s: hosting.orphans(s, pause_limit=self.live.pause_limit, grace=h.lease_seconds),
+        )
+        for trial_id in found:
+            if self._room_of(trial_id) is not None:
+                continue
+            room = await self._adopt(trial_id, reason="host lost")
+            if isinstance(room, TrialRoom) and room.status is TrialStatus.PENDING:
+                room.transition(TrialStatus.INVALID, "never connected within the pause limit")
+
+    async def _take_and_wait(self, trial_id: int) -> TrialRoom | Busy | None:
+        deadline = time.monotonic() + self.hosting.wait
+        while True:
+            found = await self._adopt(trial_id, ask=True, reason="host lost")
+            if not isinstance(found, hosting.Taken):
+                return found
+            if found.holder is None:  # closed meanwhile
+                return None
+            if time.monotonic() >= deadline:
+                return Busy(found.holder)
+            await asyncio.sleep(min(0.25, self.hosting.renew_seconds / 4))
+
+    async def _adopt(
+        self,
+        trial_id: int,
+        *,
+        ask: bool = False,
+        stop: str | None = None,
+        reason: str = "host lost",
+    ) -> TrialRoom | hosting.Taken:
+        """Take ``trial_id``'s lease if nobody alive holds it and rebuild its room from the log
+        (in the lease thread); the room, or who holds the trial (``Taken``). With ``stop``, a
+        trial another worker hosts is asked to stop instead."""
+
+        def work() -> tuple[hosting.Taken, TrialRoom | None, str | None]:
+            with self.sessions.begin() as s:
+                taken = hosting.take(s, trial_id, self.worker, ask=ask and stop is None)
+                if stop is not None and taken.holder not in (None, self.worker):
+                    hosting.request_stop(s, trial_id, stop)
+            if taken.holder != self.worker or taken.trial is None:
+                return taken, None, None
+            try:
+                room, problem = recovery.restore(self, taken.trial)
+            except Exception:
+                with self.sessions.begin() as s:
+                    hosting.release(s, self.worker, [trial_id])
+                raise
+            return taken, room, problem
+
+        taken, room, problem = await self._in(self._lease_exec, work)
+        if room is None:
+            return taken
+        existing = self.rooms.get(room.token)
+        if existing is not None:
+            return existing
+        assert taken.trial is not None
+        self.rooms[room.token] = room
+        ws = recovery.settle(room, TrialStatus(taken.trial.status), problem, reason)
+        request = taken.request or ""
+        if request.startswith(hosting.STOP) and room.status in LIVE_STATUSES:
+            room.transition(TrialStatus.INVALID, request[len(hosting.STOP) :], ws)
+        if ws:
+            await self.writer.commit(ws)
+        log.info("worker %s hosts trial %s from tick %s (%s)", self.worker, trial_id,
+                 room.game.tick, room.status)  # fmt: skip
+        return room
+
+    def _released(self, room: TrialRoom) -> None:
+        """A room left memory: give its lease up (shared hosting)."""
+        if not self.shared:
+            return
+        trial_id = room.trial_id
+
+        async def release() -> None:
+            await self.writer.flush()
+            await self._in(self._lease_exec, self._leases,
+                           lambda s: hosting.release(s, self.worker, [trial_id]))  # fmt: skip
+
+        task = asyncio.get_running_loop().create_task(release())
+        task.add_done_callback(lambda t: t.cancelled() or t.exception())
 
     async def _gc(self) -> None:
         """Keep the cyclic garbage collector out of the ticks.
@@ -375,4 +743,12 @@ class LiveManager:
                 gc.freeze()
 
 
-__all__ = ["DEFAULT_AUTONOMY", "ClosedTrial", "LiveManager"]
+__all__ = [
+    "CLOSE_SERVICE_RESTART",
+    "CLOSE_TRY_AGAIN",
+    "DEFAULT_AUTONOMY",
+    "Busy",
+    "ClosedTrial",
+    "LiveManager",
+    "TrialRef",
+]

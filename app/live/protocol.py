@@ -55,6 +55,7 @@ RATE_LIMITED = "rate_limited"  # too many inputs queued for the next tick
 UNKNOWN_TRIAL = "unknown_trial"  # the token names no trial (connection is then closed)
 TRIAL_CLOSED = "trial_closed"  # the trial is invalid/interrupted (connection is then closed)
 SERVER_ERROR = "server_error"  # the server failed on this message or could not save the trial
+TRIAL_BUSY = "trial_busy"  # another worker hosts the trial right now (closed 1013: reconnect)
 ERROR_CODES: tuple[str, ...] = (
     MALFORMED,
     BAD_VERSION,
@@ -68,6 +69,7 @@ ERROR_CODES: tuple[str, ...] = (
     UNKNOWN_TRIAL,
     TRIAL_CLOSED,
     SERVER_ERROR,
+    TRIAL_BUSY,
 )
 #: the start of an ack's ``reason`` for an input the server could not apply (a tick that failed
 #: with it was run again without it); such an input changed nothing and is never replayed

@@ -36,8 +36,11 @@ class RecoveryHost(Protocol):
     live: LiveSettings
     sessions: sessionmaker[Session]
     aliases: dict[str, str]
+    rooms: dict[str, TrialRoom]
 
     def make_room(self, trial: Trial) -> TrialRoom: ...
+
+    def build_room(self, trial: Trial) -> TrialRoom: ...
 
     def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial: ...
 
@@ -55,20 +58,40 @@ def recover(manager: RecoveryHost) -> None:
 
 def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
     status = TrialStatus(trial.status)
-    if status is TrialStatus.PENDING:
-        manager.make_room(trial)
-        return
-    if manager.live.restart_policy == "replace":
+    if status is not TrialStatus.PENDING and manager.live.restart_policy == "replace":
         _replace(manager, trial)
         return
-    room = manager.make_room(trial)
-    problem = replay(manager, room, trial.tick)
+    room, problem = restore(manager, trial)
+    manager.rooms[room.token] = room
+    ws = settle(room, status, problem, "server restart")
+    if ws:
+        write_sets(manager.engine, [ws])
+    if status is not TrialStatus.PENDING:
+        log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
+
+
+def restore(manager: RecoveryHost, trial: Trial) -> tuple[TrialRoom, str | None]:
+    """``trial``'s room rebuilt to its last committed tick, not yet registered with the manager,
+    and the problem that makes it unusable (or None). Blocking (reads the log, replays the game):
+    any thread, since nothing else can reach the room yet."""
+    room = manager.build_room(trial)
+    if TrialStatus(trial.status) is TrialStatus.PENDING:
+        return room, None
+    return room, replay(manager, room, trial.tick)
+
+
+def settle(room: TrialRoom, status: TrialStatus, problem: str | None, reason: str) -> WriteSet:
+    """The rows that record a restored room's status (on the event loop, once registered): a
+    running trial is paused until its participant reconnects, one that cannot be replayed is
+    invalid, a paused one notes the event."""
     ws = WriteSet()
+    if status is TrialStatus.PENDING:
+        return ws
     if problem:
         room.status = TrialStatus.RUNNING if status is TrialStatus.RUNNING else status
-        room.transition(TrialStatus.INVALID, f"server restart: {problem}", ws)
+        room.transition(TrialStatus.INVALID, f"{reason}: {problem}", ws)
     elif status is TrialStatus.RUNNING:
-        room.transition(TrialStatus.PAUSED, "server restart", ws)
+        room.transition(TrialStatus.PAUSED, reason, ws)
     else:
         ws.insert(
             TrialTransition,
@@ -77,12 +100,11 @@ def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
                 "tick": room.game.tick,
                 "from_status": str(status),
                 "to_status": str(status),
-                "reason": "server restart",
+                "reason": reason,
                 "at": utcnow(),
             },
         )
-    write_sets(manager.engine, [ws])
-    log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
+    return ws
 
 
 def _replace(manager: RecoveryHost, trial: Trial) -> None:
@@ -158,4 +180,4 @@ def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | Non
     return None
 
 
-__all__ = ["RecoveryHost", "recover", "replay"]
+__all__ = ["RecoveryHost", "recover", "replay", "restore", "settle"]

@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.live.hosting import HostingSettings
 from app.live.settings import LiveSettings
 from app.web.limits import ClientLimits
 
@@ -41,6 +42,11 @@ class Settings(BaseSettings):
         None, description="study protocol file (default: study_protocols/li-zhang-2024.yaml)"
     )
     live: LiveSettings = Field(default_factory=LiveSettings)
+    hosting: HostingSettings = Field(
+        default_factory=HostingSettings,
+        description="several worker processes on one PostgreSQL database (docs/deploy.md)",
+    )
+    port: int | None = Field(None, description="the port this process serves (its worker name)")
     limits: ClientLimits = Field(
         default_factory=ClientLimits, description="per-client-address limits (app/web/limits.py)"
     )

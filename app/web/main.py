@@ -13,6 +13,7 @@ from app import __version__
 from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
+from app.live.hosting import HostingError
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
 from app.web.config import Settings
@@ -49,9 +50,14 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             live=settings.live,
             sqlite_synchronous=settings.sqlite_synchronous,
             clock=clock,
+            hosting=settings.hosting,
+            port=settings.port,
         )
         app.state.live = manager
-        await manager.start()
+        try:
+            await manager.start()
+        except HostingError as exc:
+            raise SystemExit(f"sartrust serve: {exc}") from None
         app.state.studies = await StudyRegistry.load(manager, settings.protocol)
         _offer_setup(app, manager, settings)
         try:

@@ -10,7 +10,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.data.models import TrialStatus
 from app.live import protocol as p
-from app.live.manager import ClosedTrial
+from app.live.manager import CLOSE_TRY_AGAIN, Busy, ClosedTrial
 from app.live.room import (
     CLOSE_SERVER_ERROR,
     CLOSE_TOO_MANY,
@@ -37,7 +37,14 @@ async def trial_socket(
         if retry is not None:
             await _too_many(websocket, f"{limiter.describe(name)} at most; retry in {retry} s")
             return
-    found = await manager.resolve(trial_token)
+    found = await manager.host(trial_token)
+    if isinstance(found, Busy):  # another worker hosts it and keeps it: the client retries
+        with contextlib.suppress(Exception):
+            await websocket.send_text(
+                p.dump(p.ErrorMessage(code=p.TRIAL_BUSY, message="this trial is busy; retrying"))
+            )
+            await websocket.close(CLOSE_TRY_AGAIN)
+        return
     if found is None or isinstance(found, ClosedTrial):
         await _refuse(websocket, found)
         return
