@@ -63,8 +63,10 @@ def check_writable(engine: Engine) -> None:
         with engine.connect() as conn:
             trans = conn.begin()
             try:
-                # a table made and dropped: a real write, on an empty database too
-                conn.execute(text("CREATE TABLE IF NOT EXISTS sartrust_probe (x INTEGER)"))
+                # a table made and dropped: a real write, on an empty database too (on
+                # PostgreSQL a temporary one: workers probing at once must not collide)
+                temp = "TEMPORARY " if conn.dialect.name == "postgresql" else ""
+                conn.execute(text(f"CREATE {temp}TABLE IF NOT EXISTS sartrust_probe (x INTEGER)"))
                 conn.execute(text("DROP TABLE sartrust_probe"))
                 trans.commit()
             except BaseException:

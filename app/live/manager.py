@@ -585,6 +585,10 @@ class LiveManager:
             room.close_all(CLOSE_SERVICE_RESTART)
             del self.rooms[token]
 
+    @property
+    def fenced(self) -> bool:
+        return self._fenced
+
     def _room_of(self, trial_id: int) -> TrialRoom | None:
         for room in self.rooms.values():
             if room.trial_id == trial_id:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -111,6 +112,86 @@ class ServerProcess:
         assert self.proc is not None
         self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+def kill_tree(proc: subprocess.Popen) -> None:
+    """SIGKILL a server and the children it started (its writer and fit processes)."""
+    import psutil
+
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        children = []
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    for child in children:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            child.kill()
+    psutil.wait_procs(children, timeout=10)
+
+
+HAPROXY = "/usr/sbin/haproxy"
+
+
+class ProxyProcess:
+    """HAProxy with the shipped configuration (``app.live.proxy``) in front of ``workers``."""
+
+    def __init__(self, workers: list[str], log_path: Path, *, inter: str = "300ms") -> None:
+        self.port = free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.ws_base = f"ws://127.0.0.1:{self.port}"
+        self.workers = workers
+        self.inter = inter
+        self.log_path = log_path
+        self.config_path = log_path.with_suffix(".cfg")
+        self.proc: subprocess.Popen | None = None
+
+    @staticmethod
+    def available() -> bool:
+        return Path(HAPROXY).exists()
+
+    def start(self, timeout: float = 20.0) -> ProxyProcess:
+        from app.live.proxy import haproxy_config
+
+        text = haproxy_config(self.workers, bind=f"127.0.0.1:{self.port}", inter=self.inter)
+        self.config_path.write_text(text)
+        with open(self.log_path, "ab") as log:
+            self.proc = subprocess.Popen(
+                [HAPROXY, "-db", "-f", str(self.config_path)], stdout=log, stderr=log
+            )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"haproxy exited: {self.log_path.read_text()[-2000:]}")
+            try:
+                with urllib.request.urlopen(self.base + "/api/health/ready", timeout=5) as r:
+                    if r.status == 200:
+                        return self
+            except (urllib.error.URLError, ConnectionError, OSError):
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"haproxy did not start: {self.log_path.read_text()[-2000:]}")
+
+    def get(self, path: str) -> Any:
+        with urllib.request.urlopen(self.base + path, timeout=10) as r:
+            return json.loads(r.read())
+
+    def new_trial(self, seed: int) -> str:
+        try:
+            urllib.request.build_opener(_NoRedirect).open(f"{self.base}/play?seed={seed}")
+        except urllib.error.HTTPError as exc:
+            assert exc.code == 303, exc.code
+            return exc.headers["location"].rsplit("/", 1)[1]
+        raise AssertionError("no redirect from /play")
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

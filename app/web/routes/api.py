@@ -26,6 +26,11 @@ async def ready(manager: ManagerDep) -> JSONResponse:
     """Readiness: the database can be written now (503 with the reason when it cannot)."""
     from app.data.db import NotWritable, check_writable
 
+    if manager.fenced:  # several workers: this one lost its heartbeat and hosts nothing now
+        return JSONResponse(
+            {"ok": False, "database": "heartbeat lost"}, status_code=503,
+            headers={"Retry-After": "5"},
+        )  # fmt: skip
     try:
         await manager.read(lambda s: check_writable(manager.engine))
     except NotWritable as exc:
