@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Prepares a machine for SARTrust: the virtual environment in .venv with the package and its
-# test tools, (for the browser tests) Debian's chromium and (for the PostgreSQL tests) Debian's
-# postgresql. Safe to run again.
+# test tools, (for the browser tests) Debian's chromium, (for the PostgreSQL tests) Debian's
+# postgresql and (for several workers behind a proxy, docs/deploy.md) Debian's haproxy. Safe to
+# run again.
 #
 # pip runs only when needed: when .venv is missing, when pyproject.toml or the Python version
 # changed since the last install (a stamp file in .venv holds their hash), or with --reinstall.
@@ -11,13 +12,15 @@ cd "$(dirname "$0")/.."
 
 with_browser=0
 with_postgres=0
+with_proxy=0
 reinstall=0
 for arg in "$@"; do
   case "$arg" in
     --with-browser) with_browser=1 ;;
     --with-postgres) with_postgres=1 ;;
+    --with-proxy) with_proxy=1 ;;
     --reinstall) reinstall=1 ;;
-    *) echo "setup: unknown option $arg (use --with-browser, --with-postgres, --reinstall)" >&2; exit 2 ;;
+    *) echo "setup: unknown option $arg (use --with-browser, --with-postgres, --with-proxy, --reinstall)" >&2; exit 2 ;;
   esac
 done
 
@@ -53,5 +56,16 @@ if [ "$with_postgres" = 1 ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 
     apt-get install -y -qq postgresql >/dev/null
   else
     echo "setup: PostgreSQL is missing; its tests are skipped (sudo apt-get install postgresql)" >&2
+  fi
+fi
+
+# several workers behind a reverse proxy (deploy/haproxy.cfg; tests/live/test_shard.py)
+if [ "$with_proxy" = 1 ] && [ ! -x /usr/sbin/haproxy ]; then
+  if [ "$(id -u)" = 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq haproxy >/dev/null
+  else
+    echo "setup: HAProxy is missing; its tests are skipped (sudo apt-get install haproxy)" >&2
   fi
 fi

@@ -2,7 +2,7 @@
 # Sets up everything the tests need, then lints and runs the whole suite (extra arguments go to pytest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh --with-browser --with-postgres
+bash scripts/setup.sh --with-browser --with-postgres --with-proxy
 .venv/bin/ruff check .
 .venv/bin/lint-imports          # layer contracts ([tool.importlinter] in pyproject.toml)
 .venv/bin/mypy                  # types of the pure layers ([tool.mypy])

@@ -189,3 +189,77 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
         )
         assert ("running", "paused", "host lost") in transitions
         assert transitions[-1][1] in ("running", "paused")
+
+
+def _two_free_ports() -> int:
+    import socket
+
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        try:
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", port + 1))
+            return port
+        except OSError:
+            continue
+    raise RuntimeError("no two consecutive free ports")
+
+
+def test_serve_workers_starts_supervises_and_stops_its_workers(tmp_path, pg_cluster):
+    import signal
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    import psutil
+
+    from tests.live.server_process import REPO
+
+    db_url = pg_cluster.new_database()
+    port = _two_free_ports()
+    log = open(tmp_path / "workers.log", "wb")  # noqa: SIM115
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--workers", "2", "--port", str(port),
+         "--db", db_url, "--log-level", "warning"],
+        cwd=REPO, stdout=log, stderr=log, env={**os.environ, **LEASES},
+    )  # fmt: skip
+
+    def ready(p: int) -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{p}/api/health/ready", timeout=2) as r:
+                return r.status == 200
+        except OSError:
+            return False
+
+    def wait(predicate, timeout=60.0):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert parent.poll() is None, (tmp_path / "workers.log").read_text()[-2000:]
+            assert time.monotonic() < deadline, (tmp_path / "workers.log").read_text()[-2000:]
+            time.sleep(0.2)
+
+    try:
+        wait(lambda: ready(port) and ready(port + 1))
+        names = {r[0] for r in rows(db_url, "select name from live_workers")}
+        assert len(names) == 2 and all(n.endswith((f":{port}", f":{port + 1}")) for n in names)
+        # a worker that dies is started again by the supervisor (after its minimum uptime)
+        time.sleep(5)
+        (first, *_) = [c for c in psutil.Process(parent.pid).children() if str(port) in c.cmdline()]
+        first.kill()
+        wait(lambda: not ready(port), timeout=20)
+        wait(lambda: ready(port))
+        assert {r[0] for r in rows(db_url, "select name from live_workers")} == names
+    finally:
+        children = psutil.Process(parent.pid).children(recursive=True)
+        parent.send_signal(signal.SIGTERM)
+        parent.wait(60)
+        log.close()
+        _, alive = psutil.wait_procs(children, timeout=20)
+        for proc in alive:
+            proc.kill()
+    assert parent.returncode == 0
+    assert not alive  # SIGTERM stopped every worker
+    assert rows(db_url, "select count(*) from live_workers") == [(0,)]  # they left cleanly
