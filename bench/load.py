@@ -243,12 +243,12 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 PROFILE_BUCKETS = {
     "engine step (game.step)": "step (app/game/engine.py",
     "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
-    "room rows (stage rows)": "_stage_rows (app/live/room.py",
+    "room rows (stage rows)": "(app/live/staging.py",
     "room.step total": "step (app/live/room.py",
     "db write (writer thread)": "write_sets (app/live/writer.py",
     "websocket send": "send_text (",
     "websocket receive/handle": "handle_text (app/live/room.py",
-    "json encode": "_dumps (app/live/room.py",
+    "json encode": "dumps (app/live/encoding.py",
     "idle (epoll wait)": "select (",
 }
 

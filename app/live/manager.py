@@ -35,9 +35,10 @@ from app.data.models import LIVE_STATUSES, ParticipantSession, Trial, TrialStatu
 from app.data.repositories import trials as trials_repo
 from app.live import recovery
 from app.live.clock import Clock, TickClock, WallClock
+from app.live.connection import CLOSE_GOING_AWAY
 from app.live.controller import make_controller
 from app.live.metrics import LiveMetrics
-from app.live.room import CLOSE_GOING_AWAY, TrialRoom
+from app.live.room import TrialRoom
 from app.live.settings import LiveSettings
 from app.live.writer import Writer
 

@@ -11,132 +11,37 @@ Everything here runs on the event loop; the room is never touched from another t
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import json
 import logging
-import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
-import orjson
-
-from app.data.models import (
-    TRANSITIONS,
-    AutonomyChange,
-    GameEventRow,
-    OutcomeRow,
-    RelationalEventRow,
-    Trial,
-    TrialInput,
-    TrialStatus,
-    TrialTransition,
-    TrustWindow,
-    utcnow,
-)
-from app.game.inputs import CONTROL_INPUTS, Input, InputError, SetAutonomy, SetRepair, parse_input
+from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
+from app.game.inputs import Input, SetAutonomy, SetRepair
 from app.live import protocol as p
+from app.live.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection
 from app.live.controller import NullController, TrialContext, TrialController
+from app.live.encoding import TickEncoder
+from app.live.intake import Pending, check_participant_input
 from app.live.metrics import LiveMetrics
 from app.live.settings import LiveSettings
+from app.live.staging import (
+    stage_events,
+    stage_inputs,
+    stage_not_applied,
+    stage_outcome,
+    stage_transition,
+    stage_windows,
+)
 from app.live.writer import WriteSet
-from app.trust.events import is_command
 
 if TYPE_CHECKING:
-    from starlette.websockets import WebSocket
-
     from app.game.engine import Game
-    from app.game.types import StepResult
 
 log = logging.getLogger(__name__)
-
-_OPTS = orjson.OPT_NON_STR_KEYS  # int keys become strings, as with json
-
-
-def _dumps(obj: Any) -> str:
-    """Compact JSON text (orjson: ~15x the stdlib's speed on a tick message; same values).
-
-    What orjson cannot encode (an integer past 64 bits, logged by an earlier version that let
-    one in) falls back to the stdlib, so no stored value can stop a trial's messages.
-    """
-    try:
-        return orjson.dumps(obj, option=_OPTS).decode()
-    except TypeError:
-        return json.dumps(obj, separators=(",", ":"), default=str)
-
-
-MESSAGES = "messages"
-_ABSENT = object()
-
-#: close codes
-CLOSE_UNKNOWN = 4404
-CLOSE_TRIAL_CLOSED = 4410
-CLOSE_TOO_MANY = 4429
-CLOSE_BACKLOG = 4408
-CLOSE_SERVER_ERROR = 1011
-CLOSE_GOING_AWAY = 1001
 
 
 class IllegalTransition(RuntimeError):
     pass
-
-
-class Connection:
-    """One open websocket of a room, with an outbox drained by its own sender task."""
-
-    MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
-
-    def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
-        self.websocket = websocket
-        self.metrics = metrics
-        self._outbox: asyncio.Queue[tuple[str | None, float | None]] = asyncio.Queue()
-        self.closed = False
-        self.close_code: int | None = None
-
-    def send(self, text: str, tick_start: float | None = None) -> None:
-        """Queue ``text``; ``tick_start`` (loop time) marks an ack whose latency is measured."""
-        if self.closed:
-            return
-        if self._outbox.qsize() >= self.MAX_BACKLOG:
-            # a client that does not read: drop it; it reconnects and gets a fresh state
-            self.close(CLOSE_BACKLOG)
-            return
-        self._outbox.put_nowait((text, tick_start))
-
-    def close(self, code: int = 1000) -> None:
-        if not self.closed:
-            self.closed = True
-            self.close_code = code
-            self._outbox.put_nowait((None, None))
-
-    async def run_sender(self) -> None:
-        ws = self.websocket
-        try:
-            while True:
-                text, tick_start = await self._outbox.get()
-                if text is None:
-                    break
-                await ws.send_text(text)
-                if tick_start is not None:
-                    self.metrics.ack_latency.add(time.monotonic() - tick_start)
-        except Exception:
-            self.closed = True
-            return
-        with contextlib.suppress(Exception):
-            await ws.close(self.close_code or 1000)
-
-
-@dataclass(slots=True)
-class Pending:
-    seq: int | None  # None for controller inputs
-    input: Input
-    received_at: datetime
-
-    @property
-    def source(self) -> str:
-        return "participant" if self.seq is not None else "controller"
 
 
 class TrialRoom:
@@ -191,7 +96,7 @@ class TrialRoom:
         self.outcome: dict[str, Any] | None = None
         self._windows: list[dict[str, Any]] = []
         self._paused_seconds = 0.0
-        self._msg_cache: tuple[int, str, Any] = (0, "[]", None)
+        self._encoder = TickEncoder()
         self._last_checkpoint = game.tick
         self._view_version, view, _ = game.human_view_patch(None)
         self.view = view  # after the last step
@@ -230,14 +135,8 @@ class TrialRoom:
     def attach(self, conn: Connection) -> bool:
         """Add a connection: send it the state; resume the trial if it was paused/pending."""
         if len(self.connections) >= self.live.max_connections:
-            conn.send(
-                p.dump(
-                    p.ErrorMessage(
-                        code=p.RATE_LIMITED,
-                        message=f"at most {self.live.max_connections} connections per trial",
-                    )
-                )
-            )
+            message = f"at most {self.live.max_connections} connections per trial"
+            conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
             conn.close(CLOSE_TOO_MANY)
             return False
         if self.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
@@ -296,18 +195,10 @@ class TrialRoom:
         elif new in (TrialStatus.ENDED, TrialStatus.INVALID, TrialStatus.INTERRUPTED):
             values["ended_at"] = utcnow()
             self.ended_at = now
-        ws.update(Trial, self.trial_id, **values)
-        ws.insert(
-            TrialTransition,
-            {
-                "trial_id": self.trial_id,
-                "tick": self.game.tick,
-                "from_status": str(old),
-                "to_status": str(new),
-                "reason": reason,
-                "at": utcnow(),
-            },
-        )
+        stage_transition(
+            ws, self.trial_id, tick=self.game.tick, old=str(old), new=str(new), reason=reason,
+            at=utcnow(), values=values,
+        )  # fmt: skip
         if batch is None:
             self._submit(ws)
         if new is TrialStatus.RUNNING and not self.started:
@@ -333,13 +224,8 @@ class TrialRoom:
             conn.send(p.dump(err.to_message()))
         except Exception:  # a server bug on one message: refuse it, keep the trial and socket
             log.exception("trial %s: a client message could not be handled", self.trial_id)
-            conn.send(
-                p.dump(
-                    p.ErrorMessage(
-                        code=p.SERVER_ERROR, message="the server could not handle this message"
-                    )
-                )
-            )
+            message = "the server could not handle this message"
+            conn.send(p.dump(p.ErrorMessage(code=p.SERVER_ERROR, message=message)))
 
     def _enqueue_participant(self, conn: Connection, msg: p.InputMessage) -> None:
         seq = msg.seq
@@ -348,30 +234,14 @@ class TrialRoom:
             return
         if seq in self.queued_seqs:  # already waiting; its ack will come
             return
-        if self.status is not TrialStatus.RUNNING:
-            raise p.ProtocolError(p.OUT_OF_PLACE, f"the trial is {self.status}", seq)
-        if seq <= self.last_seq:
-            raise p.ProtocolError(
-                p.DUPLICATE_SEQ, f"seq {seq} is not above the last seq {self.last_seq}", seq
-            )
-        try:
-            inp = parse_input(p.parse_participant_input(msg.input, seq))
-        except InputError as exc:
-            raise p.ProtocolError(p.BAD_INPUT, str(exc), seq) from None
-        if isinstance(inp, CONTROL_INPUTS):
-            raise p.ProtocolError(
-                p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq
-            )
-        if len(self.acks) + len(self.queued_seqs) >= self.live.max_inputs_per_trial:
-            raise p.ProtocolError(
-                p.RATE_LIMITED,
-                f"this trial has {self.live.max_inputs_per_trial} inputs already",
-                seq,
-            )
-        if len(self.pending) >= self.live.max_queued_inputs:
-            raise p.ProtocolError(
-                p.RATE_LIMITED, f"more than {self.live.max_queued_inputs} inputs waiting", seq
-            )
+        inp = check_participant_input(
+            msg,
+            status=self.status,
+            last_seq=self.last_seq,
+            n_inputs=len(self.acks) + len(self.queued_seqs),
+            n_waiting=len(self.pending),
+            live=self.live,
+        )
         self.last_seq = seq
         self.queued_seqs.add(seq)
         self.pending.append(Pending(seq, inp, utcnow()))
@@ -420,7 +290,7 @@ class TrialRoom:
             self.game.tick,
             self.n_commands,
             list(self._windows),
-            self._msg_cache,
+            self._encoder.cache,
             self._view_version,
             self.view,
             self._last_checkpoint,
@@ -445,7 +315,7 @@ class TrialRoom:
 
     def _restore(self, saved: tuple[Any, ...]) -> None:
         """The room as it was before the failed tick, its game and controller rebuilt."""
-        (tick, self.n_commands, windows, self._msg_cache, self._view_version, self.view,
+        (tick, self.n_commands, windows, self._encoder.cache, self._view_version, self.view,
          self._last_checkpoint, self.outcome, self.status) = saved  # fmt: skip
         self._windows = windows
         self.pending = []
@@ -454,14 +324,14 @@ class TrialRoom:
         self.game, self.controller = game, controller
         self.ctx = ctx = TrialContext(self)
         by_tick = dict(self.applied)
-        ctx.replaying = ctx._drop_controls = True  # their controls are logged or pending already
+        ctx.replaying = ctx.drop_controls = True  # their controls are logged or pending already
         try:
             if self.started:
                 controller.on_start(ctx)
             while game.tick < tick:
                 controller.on_step(ctx, game.step(by_tick.get(game.tick + 1, [])))
         finally:
-            ctx.replaying = ctx._drop_controls = False
+            ctx.replaying = ctx.drop_controls = False
         self._view_version, self.view, _ = game.human_view_patch(None)
 
     def _step(
@@ -477,32 +347,25 @@ class TrialRoom:
         batch = WriteSet()
         result = self.game.step([q.input for q in pending])
         k, t = result.tick, result.time
-        acks = self._stage_rows(batch, pending, result)
+        acks = stage_inputs(batch, self.trial_id, pending, result)
+        self.n_commands += stage_events(batch, self.trial_id, result)
         if not_applied:
-            acks += self._stage_not_applied(batch, not_applied, k, t, len(pending), reason)
+            acks += stage_not_applied(batch, self.trial_id, not_applied, k, t, len(pending), reason)
         self.controller.on_step(self.ctx, result)
-        ended = result.outcome is not None
-        if ended:
-            self.outcome = result.outcome.to_dict()  # type: ignore[union-attr]
-            self.controller.on_end(self.ctx, result.outcome)  # type: ignore[arg-type]
-            batch.insert(
-                OutcomeRow,
-                {
-                    "trial_id": self.trial_id,
-                    "tick": result.outcome.tick,  # type: ignore[union-attr]
-                    "time": result.outcome.time,  # type: ignore[union-attr]
-                    "success": result.outcome.success,  # type: ignore[union-attr]
-                    "reason": result.outcome.reason,  # type: ignore[union-attr]
-                    "n_commands": self.n_commands,
-                    "data": self.outcome,
-                },
-            )
-        self._stage_windows(batch, k)
+        outcome = result.outcome
+        if outcome is not None:
+            self.outcome = outcome.to_dict()
+            self.controller.on_end(self.ctx, outcome)
+            stage_outcome(batch, self.trial_id, outcome, self.outcome, self.n_commands)
+        ended = outcome is not None
+        if self._windows:
+            windows, self._windows = self._windows, []
+            stage_windows(batch, self.trial_id, k, windows)
         self._view_version, view, patch = self.game.human_view_patch(self._view_version)
         if full:  # the game was rebuilt: send the whole view
             patch = dict(view)
         self.view = view
-        tick_text = self._tick_text(k, t, patch)
+        tick_text = self._encoder.tick_text(k, t, patch)
         if pending:
             self.applied.append((k, [q.input for q in pending]))
         if (
@@ -514,8 +377,8 @@ class TrialRoom:
         ):
             self._last_checkpoint = k
             batch.update(Trial, self.trial_id, tick=k, time=t)
-        if ended:
-            self.transition(TrialStatus.ENDED, result.outcome.reason, batch)  # type: ignore[union-attr]
+        if outcome is not None:
+            self.transition(TrialStatus.ENDED, outcome.reason, batch)
 
         def committed() -> None:
             self.committed_tick, self.committed_time, self.committed_view = k, t, view
@@ -531,146 +394,6 @@ class TrialRoom:
         batch.on_error.append(self.fail)
         return batch
 
-    def _stage_not_applied(
-        self,
-        batch: WriteSet,
-        inputs: list[Pending],
-        k: int,
-        t: float,
-        first_position: int,
-        error: str,
-    ) -> list[p.AckMessage]:
-        reason = f"{p.NOT_APPLIED}: the server could not apply this input ({error})"
-        acks = []
-        for position, q in enumerate(inputs, start=first_position):
-            batch.insert(
-                TrialInput,
-                {
-                    "trial_id": self.trial_id,
-                    "seq": q.seq,
-                    "source": q.source,
-                    "tick": k,
-                    "time": t,
-                    "position": position,
-                    "kind": q.input.kind,
-                    "payload": q.input.to_dict(),
-                    "accepted": False,
-                    "reason": reason,
-                    "received_at": q.received_at,
-                },
-            )
-            if q.seq is not None:
-                acks.append(p.AckMessage(seq=q.seq, tick=k, accepted=False, reason=reason))
-        return acks
-
-    # The patch comes from the engine (only the keys whose value changed). The message log
-    # only grows (the engine appends; old entries never change), and it is by far the view's
-    # largest part: encode only the new entries, splicing them onto the cached JSON of the old
-    # ones. The text is exactly what json would give (tests rebuild human_view from it).
-    def _messages_json(self, messages: list[Any]) -> str:
-        n, text, last = self._msg_cache
-        if 0 < n <= len(messages) and messages[n - 1] == last:
-            if n < len(messages):
-                text = text[:-1] + "," + _dumps(messages[n:])[1:]
-        else:
-            text = _dumps(messages)
-        self._msg_cache = (len(messages), text, messages[-1] if messages else None)
-        return text
-
-    def _tick_text(self, k: int, t: float, patch: dict[str, Any]) -> str:
-        if MESSAGES not in patch:
-            return _dumps({"v": 1, "type": "tick", "tick": k, "time": t, "patch": patch})
-        messages = patch.pop(MESSAGES, _ABSENT)
-        body = _dumps(patch)
-        if messages is not _ABSENT:
-            patch[MESSAGES] = messages
-            mj = self._messages_json(messages) if isinstance(messages, list) else _dumps(messages)
-            body = body[:-1] + ("," if len(body) > 2 else "") + '"messages":' + mj + "}"
-        return f'{{"v":1,"type":"tick","tick":{_dumps(k)},"time":{_dumps(t)},"patch":{body}}}'
-
-    def _stage_rows(
-        self, batch: WriteSet, pending: list[Pending], result: StepResult
-    ) -> list[p.AckMessage]:
-        k, t, tid = result.tick, result.time, self.trial_id
-        acks: list[p.AckMessage] = []
-        # the engine answers every input, in input order: applied, or rejected with the reason
-        for position, (q, answer) in enumerate(zip(pending, result.inputs, strict=True)):
-            payload = q.input.to_dict()
-            reason, accepted = answer.reason, answer.applied
-            batch.insert(
-                TrialInput,
-                {
-                    "trial_id": tid,
-                    "seq": q.seq,
-                    "source": q.source,
-                    "tick": k,
-                    "time": t,
-                    "position": position,
-                    "kind": q.input.kind,
-                    "payload": payload,
-                    "accepted": accepted,
-                    "reason": reason,
-                    "received_at": q.received_at,
-                },
-            )
-            if q.seq is not None:
-                acks.append(p.AckMessage(seq=q.seq, tick=k, accepted=accepted, reason=reason))
-            elif accepted:
-                is_level = isinstance(q.input, SetAutonomy)
-                batch.insert(
-                    AutonomyChange,
-                    {
-                        "trial_id": tid,
-                        "tick": k,
-                        "time": t,
-                        "robot": q.input.robot,  # type: ignore[union-attr]
-                        "level": q.input.level if is_level else None,  # type: ignore[union-attr]
-                        "repair": None if is_level else sorted(q.input.strategies),  # type: ignore[union-attr]
-                        "source": "controller",
-                    },
-                )
-        for position, m in enumerate(result.messages):
-            e = m.event
-            if is_command(e):
-                self.n_commands += 1
-            batch.insert(
-                RelationalEventRow,
-                {
-                    "trial_id": tid,
-                    "tick": k,
-                    "position": position,
-                    "time": e.time,
-                    "sender": e.sender,
-                    "receiver": e.receiver,
-                    "type": e.type,
-                    "weight": e.weight,
-                    "text": m.text,
-                    "strategy": m.strategy,
-                    "data": m.data,
-                },
-            )
-        for position, g in enumerate(result.game_events):
-            batch.insert(
-                GameEventRow,
-                {
-                    "trial_id": tid,
-                    "tick": g.tick,
-                    "position": position,
-                    "time": g.time,
-                    "kind": g.kind,
-                    "actor": g.actor,
-                    "data": g.data,
-                },
-            )
-        return acks
-
-    def _stage_windows(self, batch: WriteSet, k: int) -> None:
-        if not self._windows:
-            return
-        windows, self._windows = self._windows, []
-        for w in windows:
-            batch.insert(TrustWindow, {"trial_id": self.trial_id, "tick": k, **w})
-
     def fail(self, exc: BaseException | None = None) -> None:
         """The database refused this room's rows: stop it (its memory is ahead of the log)."""
         if self.failed:
@@ -684,4 +407,4 @@ class TrialRoom:
         self._on_status(self, self.status, self.status)
 
 
-__all__ = ["Connection", "IllegalTransition", "Pending", "TrialRoom"]
+__all__ = ["IllegalTransition", "TrialRoom"]

@@ -27,7 +27,7 @@ from starlette.requests import HTTPConnection
 from app.console.studies import counts_by_status
 from app.constants import ROBOTS
 from app.data.models import LIVE_STATUSES, TrialStatus
-from app.live.room import CLOSE_TRIAL_CLOSED
+from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.study.flow import (
     AnswerError,
     Flow,

@@ -34,7 +34,7 @@ from app.data.study_models import (
     SurveyAnswer,
 )
 from app.live import protocol as wire
-from app.live.room import CLOSE_TRIAL_CLOSED
+from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.study.flow import Flow
 from app.study.protocol import ProtocolError
 from app.web.auth import GUARD, ExperimenterDep

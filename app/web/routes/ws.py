@@ -10,14 +10,14 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.data.models import TrialStatus
 from app.live import protocol as p
-from app.live.manager import ClosedTrial
-from app.live.room import (
+from app.live.connection import (
     CLOSE_SERVER_ERROR,
     CLOSE_TOO_MANY,
     CLOSE_TRIAL_CLOSED,
     CLOSE_UNKNOWN,
     Connection,
 )
+from app.live.manager import ClosedTrial
 from app.web.deps import LimiterDep, ManagerDep
 from app.web.limits import client_key
 

@@ -1,0 +1,71 @@
+"""What a room accepts into its queue: participant messages checked, inputs waiting for a tick.
+
+Handlers only enqueue; the tick applies. :func:`check_participant_input` is the whole gate a
+participant's input passes before it waits in the queue: the trial must be running, the
+sequence number must be new, the input must parse, be a participant's kind and stay within the
+trial's limits. Every refusal is a :class:`app.live.protocol.ProtocolError` with its code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+
+from app.data.models import TrialStatus
+from app.game.inputs import CONTROL_INPUTS, Input, InputError, parse_input
+from app.live import protocol as p
+from app.live.settings import LiveSettings
+
+
+@dataclass(slots=True)
+class Pending:
+    """An input waiting for the next tick."""
+
+    seq: int | None  # None for controller inputs
+    input: Input
+    received_at: datetime
+
+    @property
+    def source(self) -> str:
+        return "participant" if self.seq is not None else "controller"
+
+
+def check_participant_input(
+    msg: p.InputMessage,
+    *,
+    status: TrialStatus,
+    last_seq: int,
+    n_inputs: int,
+    n_waiting: int,
+    live: LiveSettings,
+) -> Input:
+    """The input ``msg`` carries, or a :class:`~app.live.protocol.ProtocolError` saying why not.
+
+    ``n_inputs`` counts the trial's inputs so far (applied and queued), ``n_waiting`` those
+    queued for the next tick.
+    """
+    seq = msg.seq
+    if status is not TrialStatus.RUNNING:
+        raise p.ProtocolError(p.OUT_OF_PLACE, f"the trial is {status}", seq)
+    if seq <= last_seq:
+        raise p.ProtocolError(
+            p.DUPLICATE_SEQ, f"seq {seq} is not above the last seq {last_seq}", seq
+        )
+    try:
+        inp = parse_input(p.parse_participant_input(msg.input, seq))
+    except InputError as exc:
+        raise p.ProtocolError(p.BAD_INPUT, str(exc), seq) from None
+    if isinstance(inp, CONTROL_INPUTS):
+        raise p.ProtocolError(p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq)
+    if n_inputs >= live.max_inputs_per_trial:
+        raise p.ProtocolError(
+            p.RATE_LIMITED, f"this trial has {live.max_inputs_per_trial} inputs already", seq
+        )
+    if n_waiting >= live.max_queued_inputs:
+        raise p.ProtocolError(
+            p.RATE_LIMITED, f"more than {live.max_queued_inputs} inputs waiting", seq
+        )
+    return inp
+
+
+__all__ = ["Pending", "check_participant_input"]
