@@ -6,4 +6,5 @@ bash scripts/setup.sh --with-browser --with-postgres
 .venv/bin/ruff check .
 .venv/bin/lint-imports          # layer contracts ([tool.importlinter] in pyproject.toml)
 .venv/bin/mypy                  # types of the pure layers ([tool.mypy])
-.venv/bin/python -m pytest "$@"
+# two workers: the suite is mostly waiting on servers, browsers and databases (SARTRUST_TEST_WORKERS=0 runs it serially)
+.venv/bin/python -m pytest -n "${SARTRUST_TEST_WORKERS:-2}" "$@"
