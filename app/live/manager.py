@@ -37,10 +37,11 @@ from app.data.repositories import trials as trials_repo
 from app.live import hosting, recovery
 from app.live import protocol as p
 from app.live.clock import Clock, TickClock, WallClock
+from app.live.connection import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED
 from app.live.controller import make_controller
 from app.live.hosting import HostingSettings
 from app.live.metrics import LiveMetrics
-from app.live.room import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED, TrialRoom
+from app.live.room import TrialRoom
 from app.live.settings import LiveSettings
 from app.live.writer import Writer
 
