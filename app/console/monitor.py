@@ -131,8 +131,12 @@ def study_snapshot(
         slugs = _slugs(protocol, tuple(p["condition_order"]), slug_cache)
         page = slugs[p["position"]] if 0 <= p["position"] < len(slugs) else "?"
         room = rooms.get(p["trial_token"]) if p["trial_token"] else None
-        trial_live = room is not None and str(room.status) in ("pending", "running", "paused")
-        connected = bool(room is not None and room.connections)
+        if room is not None:
+            trial_live = str(room.status) in ("pending", "running", "paused")
+            connected = bool(room.connections)
+        else:  # hosted by another worker (or none): the database's status says it
+            trial_live = p["trial_status"] in ("pending", "running", "paused")
+            connected = p["trial_status"] == "running"  # running = a connection is open
         table.append(
             {
                 "code": p["code"],
@@ -147,7 +151,7 @@ def study_snapshot(
                 "seen_s": _seconds(p["seen_at"], now),
                 "connected": connected,
                 "trial": p["trial_token"] if trial_live else None,
-                "trial_status": str(room.status) if trial_live else p["trial_status"],
+                "trial_status": str(room.status) if room is not None else p["trial_status"],
                 "trials_played": p["trials_played"],
                 "successes": p["successes"],
             }

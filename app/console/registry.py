@@ -8,6 +8,8 @@ studies; the code -> study map is kept in memory after the first look-up).
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import logging
 from pathlib import Path
 
@@ -17,12 +19,16 @@ from sqlalchemy.orm import Session
 from app.console import studies as records
 from app.console.studies import StudyRecord
 from app.data.study_models import StudyParticipant
+from app.live.hosting import xact_lock
 from app.live.manager import LiveManager
 from app.study.service import StudyService
 
 log = logging.getLogger(__name__)
 
 MAX_CACHED_CODES = 100_000
+#: under shared hosting, how often a worker reloads the study records (another worker may have
+#: created a study, or paused, closed or retargeted one)
+REFRESH_SECONDS = 2.0
 
 
 class StudyRegistry:
@@ -33,6 +39,7 @@ class StudyRegistry:
         self.records: dict[str, StudyRecord] = {}  # by name
         self.default: StudyService | None = None
         self._codes: dict[str, str] = {}
+        self._refresher: asyncio.Task[None] | None = None
 
     @classmethod
     async def load(cls, manager: LiveManager, protocol_path: Path | None) -> StudyRegistry:
@@ -41,6 +48,7 @@ class StudyRegistry:
 
         def run() -> tuple[StudyRecord, bool, list[StudyRecord]]:
             with manager.sessions.begin() as s:
+                xact_lock(s, "migrate", "default study")  # workers starting together take turns
                 default, differs = records.ensure_default(s, text=text, source=source)
                 return default, differs, records.all_studies(s)
 
@@ -55,7 +63,29 @@ class StudyRegistry:
         for record in every:
             registry._add(record)
         registry.default = registry.by_name[default.name]
+        if getattr(manager, "shared", False):
+            registry._refresher = asyncio.get_running_loop().create_task(
+                registry._refresh(), name="sartrust-studies"
+            )
         return registry
+
+    async def _refresh(self) -> None:
+        while True:
+            await asyncio.sleep(REFRESH_SECONDS)
+            try:
+                every = await self.manager.read(records.all_studies)
+            except Exception:
+                log.exception("the study records could not be reloaded")
+                continue
+            for record in every:
+                self._add(record)
+
+    async def stop(self) -> None:
+        if self._refresher is not None:
+            self._refresher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._refresher
+            self._refresher = None
 
     def _add(self, record: StudyRecord) -> StudyService:
         service = self.by_name.get(record.name)

@@ -40,6 +40,7 @@ from app.live.clock import Clock, TickClock, WallClock
 from app.live.connection import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED
 from app.live.controller import make_controller
 from app.live.hosting import HostingSettings
+from app.live.locks import Locks
 from app.live.metrics import LiveMetrics
 from app.live.room import TrialRoom
 from app.live.settings import LiveSettings
@@ -135,6 +136,8 @@ class LiveManager:
         self._last_beat = 0.0
         self._fenced = False
         self._taking: dict[int, asyncio.Future[Any]] = {}
+        #: named locks that hold across workers under shared hosting (app/live/locks.py)
+        self.locks = Locks(engine, shared=self.shared)
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -169,9 +172,15 @@ class LiveManager:
         if self.shared:
             await self._stop_shared()
         self._readers.shutdown(wait=True)
+        self.locks.close()
         if self._fitter is not None:
             self._fitter.shutdown(wait=True)
             self._fitter = None
+
+    def lock(self, kind: str, key: str) -> contextlib.AbstractAsyncContextManager[None]:
+        """``async with manager.lock("participant", code):`` one holder at a time, on every
+        worker of the database under shared hosting (:mod:`app.live.locks`)."""
+        return self.locks.hold(kind, key)
 
     def loop_time(self) -> float:
         """Wall time for the live server's timing (monotonic, ns resolution)."""
@@ -622,24 +631,25 @@ class LiveManager:
                        lambda s: hosting.release(s, self.worker, [trial_id]))  # fmt: skip
         log.info("worker %s handed trial %s over", self.worker, trial_id)
 
-    def _stop_room(self, room: TrialRoom, reason: str) -> None:
+    def _stop_room(self, room: TrialRoom, reason: str, *, notify: bool = True) -> None:
         if room.status in LIVE_STATUSES and not room.failed:
             room.transition(TrialStatus.INVALID, reason)
-            room.broadcast(
-                p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
-            )
+            if notify:
+                room.broadcast(
+                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
+                )
         room.close_all(CLOSE_TRIAL_CLOSED)
 
-    async def stop_trials(self, trial_ids: list[int], reason: str) -> None:
+    async def stop_trials(self, trial_ids: list[int], reason: str, *, notify: bool = True) -> None:
         """Mark these trials invalid wherever they are hosted (this worker, another one, or
-        none yet) and close their sockets."""
+        none yet) and close their sockets (``notify``: with a ``trial_closed`` error first)."""
         for trial_id in trial_ids:
             room = self._room_of(trial_id)
             if room is None and self.shared:
                 found = await self._adopt(trial_id, stop=reason)
                 room = found if isinstance(found, TrialRoom) else None
             if room is not None:
-                self._stop_room(room, reason)
+                self._stop_room(room, reason, notify=notify)
 
     async def _sweep_orphans(self) -> None:
         h = self.hosting

@@ -6,20 +6,28 @@ module stores their results. Every write runs in the live writer's thread
 (`manager.writer.run_sync`), so writes of the study and of the trial rooms are serialised and
 each is one transaction: a participant's move and its answers are committed together, or not at
 all. Reads run in the manager's reader threads and the grounding fit in its worker process, so
-none of them stalls the rooms' ticks. Per participant an asyncio lock keeps two requests of the
+none of them stalls the rooms' ticks. Per participant a lock keeps two requests of the
 same participant (a double click, two tabs) from interleaving.
+
+With several workers on one PostgreSQL database (``hosting.mode = "shared"``, docs/deploy.md)
+every limit and lock here holds across them: the participant lock is a cluster-wide lock
+(`LiveManager.lock`), the counterbalancing draw and the entry rate are decided inside the entry
+transaction under an advisory lock on the study, and the live-trial cap counts the database's
+trials under the study's capacity lock.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import secrets
 import time
-from collections import defaultdict, deque
+from collections import deque
 from collections.abc import Mapping
 from datetime import timedelta
 from typing import Any
 
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.constants import PARTICIPANT_CODE_BYTES, SEED_MAX, TOKEN_MAX_LENGTH, TOKEN_MIN_LENGTH
@@ -28,6 +36,7 @@ from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
+from app.live.hosting import xact_lock
 from app.live.manager import LiveManager
 from app.study.flow import (
     Flow,
@@ -48,6 +57,10 @@ from app.study.trials import StudyTrials, trial_closed
 STUDY_TRIAL_KINDS = ("practice", "main")
 
 
+class NotAdmitted(Exception):
+    """More newcomers entered the study in the last minute than `max_entries_per_minute`."""
+
+
 class StudyService:
     def __init__(self, protocol: Protocol, manager: LiveManager) -> None:
         self.protocol = protocol
@@ -55,16 +68,25 @@ class StudyService:
         self.study = protocol.name
         self.record: Any = None  # the study's record (app.console.studies.StudyRecord), if any
         self.trials = StudyTrials(protocol, manager)
-        self._locks: defaultdict[str, asyncio.Lock] = defaultdict(asyncio.Lock)
         self._entry_lock = asyncio.Lock()
         self._entries: deque[float] = deque()
 
-    def lock(self, code: str) -> asyncio.Lock:
-        return self._locks[code]
+    def lock(self, code: str) -> contextlib.AbstractAsyncContextManager[None]:
+        """The participant's lock: one request of theirs at a time (on every worker)."""
+        return self.manager.lock("participant", f"{self.study}:{code}")
+
+    @property
+    def _shared(self) -> bool:
+        return bool(getattr(self.manager, "shared", False))
 
     # -- limits --------------------------------------------------------------------------------
     def admit(self) -> bool:
-        """Whether a newcomer may enter now (at most `max_entries_per_minute`)."""
+        """Whether a newcomer may enter now (at most `max_entries_per_minute`).
+
+        Under shared hosting this is decided in :meth:`enter`'s transaction instead, from the
+        database (every worker's entries), and this returns True."""
+        if self._shared:
+            return True
         now = time.monotonic()
         while self._entries and self._entries[0] < now - 60.0:
             self._entries.popleft()
@@ -74,13 +96,49 @@ class StudyService:
         return True
 
     def full(self) -> bool:
-        """Whether the study's live trials are at `max_live_trials`."""
+        """Whether the study's live trials are at `max_live_trials` (this process's rooms)."""
         live = sum(
             1
             for room in self.manager.rooms.values()
             if room.kind in STUDY_TRIAL_KINDS and room.status in LIVE_STATUSES
         )
         return live >= self.protocol.limits.max_live_trials
+
+    async def is_full(self) -> bool:
+        """:meth:`full`; under shared hosting counted in the database (every worker's trials of
+        this study)."""
+        if not self._shared:
+            return self.full()
+
+        def count(s: Session) -> int:
+            return int(
+                s.scalar(
+                    select(func.count())
+                    .select_from(StudyTrial)
+                    .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
+                    .join(Trial, Trial.id == StudyTrial.trial_id)
+                    .where(
+                        StudyParticipant.study == self.study,
+                        Trial.replaced_by_id.is_(None),
+                        Trial.status.in_(LIVE_STATUSES),
+                    )
+                )
+                or 0
+            )
+
+        return await self.manager.read(count) >= self.protocol.limits.max_live_trials
+
+    async def trial_for_page(self, p: ParticipantView) -> Trial | None:
+        """The trial of the participant's trial page, created on their first visit; None when
+        the study is at `max_live_trials` (the check and the creation are one step on every
+        worker: the study's capacity lock)."""
+        found = await self.current_trial(p)
+        if found is not None:
+            return found[1]
+        async with self.manager.lock("capacity", self.study):
+            if await self.is_full():
+                return None
+            return await self.ensure_trial(p)
 
     # -- reading -------------------------------------------------------------------------------
     async def participant(self, code: str) -> ParticipantView:
@@ -130,6 +188,7 @@ class StudyService:
         *,
         seed: int | None = None,
         consent: Mapping[str, str] | None = None,
+        admit: bool = False,
     ) -> ParticipantView:
         """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
 
@@ -137,18 +196,29 @@ class StudyService:
         one so that they can be reproduced. With `consent` (the consent page's form) the
         newcomer is created and their consent stored in one transaction, so nobody who has not
         consented holds a counterbalancing row or is a participant anywhere; a form without
-        agreement raises `AnswerError` and stores nothing.
+        agreement raises `AnswerError` and stores nothing. With `admit` (a visitor's consent),
+        under shared hosting, a newcomer beyond `max_entries_per_minute` (counted over every
+        worker) raises `NotAdmitted` and nothing is stored.
         """
         pid = params.get("PROLIFIC_PID")
         protocol = self.protocol
         agreed = self.consent(consent) if consent is not None else None
 
+        shared = self._shared and admit
+
         def run() -> ParticipantView:
             with self.manager.sessions.begin() as s:
+                # every worker draws the counterbalancing row and counts entries in turn
+                xact_lock(s, "entry", self.study)
                 if pid is not None:
                     row = study_repo.participant_by_pid(s, self.study, pid)
                     if row is not None:
                         return participant_view(protocol, row)
+                if (
+                    shared
+                    and self._entries_last_minute(s) >= protocol.limits.max_entries_per_minute
+                ):
+                    raise NotAdmitted("more newcomers this minute than the study admits")
                 horizon = utcnow() - timedelta(minutes=protocol.main.dropout_after_minutes)
                 completed, active = study_repo.order_counts(
                     s, self.study, len(condition_orders(protocol)), active_since=horizon
@@ -177,6 +247,17 @@ class StudyService:
 
         async with self._entry_lock:
             return await self.manager.writer.run_sync(run)
+
+    def _entries_last_minute(self, s: Session) -> int:
+        since = utcnow() - timedelta(seconds=60)
+        return int(
+            s.scalar(
+                select(func.count())
+                .select_from(StudyParticipant)
+                .where(StudyParticipant.study == self.study, StudyParticipant.created_at >= since)
+            )
+            or 0
+        )
 
     # -- moving --------------------------------------------------------------------------------
     async def save(
@@ -325,4 +406,4 @@ def ground_dict(
     return ground(logs, reported, settings, per_trial=per_trial).to_dict()
 
 
-__all__ = ["ParticipantView", "StudyService", "UnknownParticipant"]
+__all__ = ["NotAdmitted", "ParticipantView", "StudyService", "UnknownParticipant"]

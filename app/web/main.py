@@ -66,6 +66,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             hub = getattr(app.state, "monitor_hub", None)
             if hub is not None:  # the console's monitor streams
                 await hub.stop()
+            await app.state.studies.stop()
             await manager.stop()
             engine.dispose()
 

@@ -26,8 +26,6 @@ from starlette.requests import HTTPConnection
 
 from app.console.studies import counts_by_status
 from app.constants import ROBOTS
-from app.data.models import LIVE_STATUSES, TrialStatus
-from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.study.flow import (
     AnswerError,
     Flow,
@@ -38,7 +36,7 @@ from app.study.flow import (
     entry_params,
 )
 from app.study.protocol import Protocol, ProtocolError, load_protocol
-from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.study.service import NotAdmitted, ParticipantView, StudyService, UnknownParticipant
 from app.study.withdrawal import withdraw
 from app.web.deps import LimiterDep
 from app.web.errors import Action, message_page
@@ -268,7 +266,8 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
         return too_many(request, limiter, "study_entries", retry, "new participants")
-    if not service.admit():
+
+    def busy() -> Response:
         return _message(
             request,
             "Please try again in a minute",
@@ -277,7 +276,13 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
             status=503,
             headers={"Retry-After": "60"},
         )
-    p = await service.enter(params, consent=form)
+
+    if not service.admit():
+        return busy()
+    try:
+        p = await service.enter(params, consent=form, admit=True)
+    except NotAdmitted:  # several workers: the entry rate is counted in the database
+        return busy()
     response = _redirect(p.url)
     _set_resume_cookie(request, response, p.code)
     return response
@@ -410,7 +415,8 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         p = await service.participant(p.code)
         if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
             return _redirect(p.url)
-        if await service.current_trial(p) is None and service.full():
+        trial = await service.trial_for_page(p)
+        if trial is None:
             return _message(
                 request,
                 "The study is busy",
@@ -419,7 +425,6 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
                 status=503,
                 link=p.url,
             )
-        trial = await service.ensure_trial(p)
         if service.trial_closed(trial):
             new = p.flow.trial_finished(p.state, p.state.position)
             reason = f"trial {trial.status}"
@@ -534,10 +539,8 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
 
         async with service.lock(code):
             trial_ids = await service.manager.writer.run_sync(run)
-        for room in list(service.manager.rooms.values()):
-            if room.trial_id in trial_ids and room.status in LIVE_STATUSES:
-                room.transition(TrialStatus.INVALID, "participant withdrew")
-                room.close_all(CLOSE_TRIAL_CLOSED)
+        # wherever they are hosted (another worker, under shared hosting)
+        await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
     return _goodbye(request, service)
 
 

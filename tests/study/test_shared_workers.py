@@ -1,0 +1,175 @@
+"""The study flow with two workers on one PostgreSQL database (shared hosting).
+
+Two whole apps (each its own event loop, writer process and locks) on one database stand for two
+worker processes; requests reach them at once from threads. What one process guaranteed with
+asyncio locks must hold across both: one counterbalancing draw at a time, the entry rate and the
+live-trial cap counted over both, one trial per trial page however many tabs, and a withdrawal on
+one worker stopping the trial the other hosts.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+from sqlalchemy import create_engine, text
+from starlette.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from app.live.hosting import HostingSettings
+from app.live.settings import LiveSettings
+from app.study.flow import Flow, PageKind, condition_orders
+from app.web.config import Settings
+from app.web.main import create_app
+
+pytestmark = [pytest.mark.postgresql, pytest.mark.slow]
+
+PROTOCOL = (
+    "name: shard-{tag}\nlimits: {{max_live_trials: {live}, max_entries_per_minute: {entries}}}\n"
+)
+
+
+@pytest.fixture
+def workers(pg_cluster, tmp_path):
+    """``workers(live=, entries=)``: two started apps on one new database, and a SQL runner."""
+    db = pg_cluster.new_database()
+    engine = create_engine(db)
+    clients: list[TestClient] = []
+
+    def start(*, live: int = 50, entries: int = 100) -> tuple[TestClient, TestClient]:
+        path = tmp_path / "protocol.yaml"
+        path.write_text(PROTOCOL.format(tag=tmp_path.name[-12:], live=live, entries=entries))
+        for name in ("a", "b"):
+            settings = Settings(
+                database_url=db,
+                protocol=path,
+                live=LiveSettings(time_scale=10.0),
+                hosting=HostingSettings(
+                    mode="shared", worker_name=name, lease_seconds=4, renew_seconds=0.25,
+                    fence_margin=1, sweep_seconds=1,
+                ),
+            )  # fmt: skip
+            client = TestClient(create_app(settings))
+            client.__enter__()
+            client.sql = sql
+            clients.append(client)
+        return clients[0], clients[1]
+
+    def sql(query: str, **params) -> list[tuple]:
+        with engine.begin() as conn:
+            result = conn.execute(text(query), params)
+            return [tuple(r) for r in result] if result.returns_rows else []
+
+    start.sql = sql
+    yield start
+    for client in reversed(clients):
+        client.__exit__(None, None, None)
+    engine.dispose()
+
+
+def consent(client: TestClient):
+    return client.post("/study", data={"agree": "yes"}, follow_redirects=False)
+
+
+def at_once(calls):
+    """Run the calls together from threads; their results in order."""
+    with ThreadPoolExecutor(len(calls)) as pool:
+        return [f.result() for f in [pool.submit(c) for c in calls]]
+
+
+def code_of(response) -> str:
+    assert response.status_code == 303, response.text[:300]
+    return response.headers["location"].split("/")[2]
+
+
+def sql_update(sql, code: str, position: int) -> None:
+    sql("update study_participants set position = :p where code = :c", p=position, c=code)
+
+
+def protocol_of(client: TestClient):
+    return client.app.state.studies.default.protocol
+
+
+def first_trial_page(client: TestClient, code: str) -> int:
+    """Put the participant on their first main-phase trial page (as if they had got there)."""
+    sql = client.sql
+    ((order,),) = sql("select condition_order from study_participants where code = :c", c=code)
+    order = order if isinstance(order, list) else json.loads(order)
+    pages = Flow(protocol_of(client), tuple(order)).pages
+    first = next(i for i, p in enumerate(pages) if p.kind is PageKind.TRIAL)
+    sql_update(sql, code, first)
+    return first
+
+
+def test_the_entry_rate_is_counted_over_every_worker(workers):
+    a, b = workers(entries=3)
+    answers = at_once([lambda c=c: consent(c) for c in (a, b) * 4])
+    statuses = sorted(r.status_code for r in answers)
+    assert statuses == [303] * 3 + [503] * 5, statuses
+    assert workers.sql("select count(*) from study_participants") == [(3,)]
+
+
+def test_counterbalancing_draws_one_at_a_time_over_every_worker(workers):
+    a, b = workers()
+    n_orders = len(condition_orders(protocol_of(a)))
+    n = 4 * n_orders
+    answers = at_once([lambda c=c: consent(c) for c in (a, b) * (n // 2)])
+    assert all(r.status_code == 303 for r in answers)
+    counts = dict(
+        workers.sql("select order_row, count(*) from study_participants group by order_row")
+    )
+    assert sorted(counts) == list(range(n_orders))
+    assert max(counts.values()) - min(counts.values()) <= 1, counts  # as balanced as one process
+
+
+def test_one_trial_per_trial_page_however_many_tabs_on_whichever_workers(workers):
+    a, b = workers()
+    code = code_of(consent(a))
+    first_trial_page(a, code)
+    pages = at_once([lambda c=c: c.get(f"/p/{code}", follow_redirects=True) for c in (a, b) * 3])
+    assert all(r.status_code == 200 and "data-trial-token" in r.text for r in pages), [
+        r.status_code for r in pages
+    ]
+    assert workers.sql(
+        "select count(*) from study_trials st join study_participants p on p.id = st.participant_id"
+        " where p.code = :c", c=code,
+    ) == [(1,)]  # fmt: skip
+    assert workers.sql("select count(*) from trials") == [(1,)]
+
+
+def test_the_live_trial_cap_is_counted_over_every_worker(workers):
+    a, b = workers(live=1)
+    codes = [code_of(consent(a)), code_of(consent(b))]
+    for code in codes:
+        first_trial_page(a, code)
+    pages = at_once(
+        [lambda: a.get(f"/p/{codes[0]}", follow_redirects=True),
+         lambda: b.get(f"/p/{codes[1]}", follow_redirects=True)]
+    )  # fmt: skip
+    assert sorted(r.status_code for r in pages) == [200, 503], [r.status_code for r in pages]
+    assert workers.sql("select count(*) from trials") == [(1,)]
+
+
+def test_withdrawing_on_one_worker_stops_the_trial_another_hosts(workers):
+    a, b = workers()
+    code = code_of(consent(a))
+    first_trial_page(a, code)
+    assert a.get(f"/p/{code}", follow_redirects=True).status_code == 200
+    ((token, trial_id),) = workers.sql("select token, id from trials")
+    with b.websocket_connect(f"/ws/trial/{token}") as ws:  # b hosts it now
+        assert json.loads(ws.receive_text())["type"] == "state"
+        assert workers.sql("select worker from trial_leases") == [("b",)]
+        bye = a.post(f"/p/{code}/withdraw", data={"confirm": "yes"})
+        assert bye.status_code == 200 and "You have withdrawn" in bye.text
+        with pytest.raises(WebSocketDisconnect) as closed:
+            for _ in range(1000):
+                ws.receive_text()
+        assert closed.value.code == 4410
+    for _ in range(100):  # the host's writer commits the transition just after the close
+        found = workers.sql("select status, status_reason from trials where id = :i", i=trial_id)
+        if found[0][0] != "running" and found[0][0] != "pending":
+            break
+        time.sleep(0.1)
+    assert found == [("invalid", "participant withdrew")]
