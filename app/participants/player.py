@@ -22,6 +22,7 @@ Knowledge is the view's: the gas leak is used only once the view shows it (`view
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -54,6 +55,17 @@ REPLY_EVENTS: dict[str, str] = {
 
 def _at(p: dict[str, float], b: dict[str, Any]) -> bool:
     return abs(p["x"] - b["x"]) < _EPS and abs(p["y"] - b["y"]) < _EPS
+
+
+def _needs_nobody(b: dict[str, Any], known_gas: int | None) -> bool:
+    """Whether building `b` needs nobody, as far as the participant can tell."""
+    if known_gas == b["id"]:
+        return False
+    return (
+        b["searched"]
+        and not b["fire"]
+        and not any(v["state"] in ("injured", "treated") for v in b["victims"] or [])
+    )
 
 
 class TrialPlayer:
@@ -217,37 +229,30 @@ class TrialPlayer:
             return None
         return int(gas["building"])
 
-    def _needs_nobody(self, view: dict[str, Any], b: dict[str, Any]) -> bool:
-        if self._known_gas(view) == b["id"]:
-            return False
-        victims = b["victims"] or []
-        return (
-            b["searched"]
-            and not b["fire"]
-            and not any(v["state"] in ("injured", "treated") for v in victims)
-        )
-
     def _pointless(self, view: dict[str, Any]) -> list[str]:
         """Robots heading for, or standing at, a building that needs nobody (as it can tell)."""
         out = []
         prev = self._positions
-        now = {r: (view["positions"][r]["x"], view["positions"][r]["y"]) for r in self.robots}
+        gas = self._known_gas(view)
+        buildings = view["buildings"]
+        positions = view["positions"]
+        now = {r: (positions[r]["x"], positions[r]["y"]) for r in self.robots}
         for r in self.robots:
             x, y = now[r]
             px, py = prev.get(r, (x, y))
             dx, dy = x - px, y - py
             step = math.hypot(dx, dy)
-            for b in view["buildings"]:
+            for b in buildings:
                 bx, by = b["x"] - x, b["y"] - y
                 if step < 1e-9:
                     if abs(bx) < _EPS and abs(by) < _EPS:
-                        if self._needs_nobody(view, b):
+                        if _needs_nobody(b, gas):
                             out.append(r)
                         break
                     continue
                 along = (bx * dx + by * dy) / step
                 if along > 0 and abs(bx * dy - by * dx) / step < 0.5:
-                    if self._needs_nobody(view, b):
+                    if _needs_nobody(b, gas):
                         out.append(r)
                     break
         self._positions = now
@@ -405,22 +410,28 @@ class TrialPlayer:
             return []
         if end is None:
             end = float((self.outcome or {}).get("time", self.trust_log[-1][0] + self._dt))
-        times = [t for t, _ in self.trust_log]
+        log = self.trust_log
+        times = [t for t, _ in log]
+        n = len(log)
         rows: list[dict[str, Any]] = []
         k = 1
         while (k - 1) * window < end - 1e-9:
             a, b = (k - 1) * window, min(k * window, end)
             acc = dict.fromkeys(self.robots, 0.0)
-            last = self.trust_log[0][1]
-            for i, (t, levels) in enumerate(self.trust_log):
-                start = a if i == 0 else t  # the first value stands for the time before it too
-                stop = times[i + 1] if i + 1 < len(times) else end
+            # only the values in force during (a, b] can overlap it: from the last one that
+            # starts by `a` to the last one that starts before `b` (summed in log order)
+            first = max(0, bisect.bisect_right(times, a) - 1)
+            stop_at = max(1, bisect.bisect_left(times, b))
+            for i in range(first, min(stop_at, n)):
+                start = a if i == 0 else times[i]  # the first value stands for the time before it
+                stop = times[i + 1] if i + 1 < n else end
                 overlap = min(stop, b) - max(start, a)
-                if start < b - 1e-12:
-                    last = levels
                 if overlap > 0:
+                    levels = log[i][1]
                     for r in self.robots:
                         acc[r] += overlap * levels[r]
+            # the value in force at the window's end: the last one decided before it
+            last = log[max(0, bisect.bisect_left(times, b - 1e-12) - 1)][1]
             span = b - a
             rows += [
                 {

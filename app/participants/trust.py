@@ -51,6 +51,7 @@ class LatentTrust:
         self.robots: Sequence[str] = tuple(self.level)
         self.set_point = float(set_point)
         self.sensitivity = float(sensitivity)
+        self._factors: dict[float, tuple[float, float]] = {}  # dt -> (relaxation, drain)
 
     def _clip(self, g: float) -> float:
         f = self.settings.floor
@@ -81,9 +82,14 @@ class LatentTrust:
         """`dt` seconds pass; robots in `pointless` look pointless all that time."""
         if dt <= 0:
             return
-        s = self.settings
-        keep = math.exp(-dt / s.relax_time)
-        drain = math.exp(-self.sensitivity * s.pointless_rate * dt)
+        factors = self._factors.get(dt)
+        if factors is None:  # the same dt (one tick) nearly always: compute its factors once
+            s = self.settings
+            factors = self._factors[dt] = (
+                math.exp(-dt / s.relax_time),
+                math.exp(-self.sensitivity * s.pointless_rate * dt),
+            )
+        keep, drain = factors
         looks_pointless = set(pointless)
         for r in self.robots:
             g = self.set_point + (self.level[r] - self.set_point) * keep

@@ -274,3 +274,44 @@ def test_latent_trust_windows_are_the_time_average_of_the_trust_in_force():
     r1 = [(r["window"], r["trust_mean"], r["trust_end"]) for r in rows if r["robot"] == "R1"]
     assert r1 == [(1, 0.2, 0.2), (2, pytest.approx(0.5), 0.8), (3, pytest.approx(0.8), 0.8)]
     assert dt > 0
+
+
+def _windows_by_definition(log, robots, window, end):
+    """Per window, the integral of the piecewise-constant trust over every value of the log."""
+    times = [t for t, _ in log]
+    rows, k = [], 1
+    while (k - 1) * window < end - 1e-9:
+        a, b = (k - 1) * window, min(k * window, end)
+        acc, last = dict.fromkeys(robots, 0.0), log[0][1]
+        for i, (t, levels) in enumerate(log):
+            start = a if i == 0 else t
+            stop = times[i + 1] if i + 1 < len(times) else end
+            if start < b - 1e-12:
+                last = levels
+            overlap = min(stop, b) - max(start, a)
+            if overlap > 0:
+                for r in robots:
+                    acc[r] += overlap * levels[r]
+        rows += [(r, k, a, b, acc[r] / (b - a), last[r]) for r in robots]
+        k += 1
+    return rows
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gaps=st.lists(st.sampled_from([0.1, 0.1, 0.1, 0.3, 1.7, 10.0, 12.5]), min_size=1, max_size=60),
+    levels=st.lists(st.floats(0.02, 0.98), min_size=60, max_size=60),
+    window=st.sampled_from([1.0, 2.5, 10.0]),
+    tail=st.floats(0.0, 25.0),
+)
+def test_latent_trust_windows_equal_their_definition_exactly(gaps, levels, window, tail):
+    times = list(itertools.accumulate(gaps, initial=0.0))[:-1]
+    player = SyntheticParticipant(3).start_trial("c")
+    player.robots = ("R1", "R2")
+    player.trust_log = [(t, {"R1": levels[i], "R2": levels[-1 - i]}) for i, t in enumerate(times)]
+    end = times[-1] + 0.1 + tail
+    got = [
+        (r["robot"], r["window"], r["t_start"], r["t_end"], r["trust_mean"], r["trust_end"])
+        for r in player.trust_windows(window, end=end)
+    ]
+    assert got == _windows_by_definition(player.trust_log, ("R1", "R2"), window, end)
