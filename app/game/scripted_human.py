@@ -34,9 +34,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
 from app.constants import ROBOTS, SeedStream
+from app.game.human_commands import CommandSampler
+from app.game.human_play import Pace, heading_for, known_gas, needs_nobody, next_action
 from app.game.human_trust import (
     DEFAULT_THETA,
     MODERATE_THETA,
@@ -46,9 +46,8 @@ from app.game.human_trust import (
     theta_vector,
     trust_function,
 )
-from app.game.inputs import Input, Inquire, Instruct, Move, Search, ShutGas, Treat
-from app.game.scenario import SHELTER, child_rng
-from app.trust.events import INQUIRE, RelationalEvent
+from app.game.inputs import Input
+from app.game.scenario import child_rng
 from app.trust.statistics import StatisticsTracker
 
 
@@ -86,17 +85,25 @@ class ScriptedHuman:
         else:
             assert not isinstance(trust, ReactiveTrust)  # handled first
             self._trust = {r: trust_function(trust) for r in self.robots}
-        self._rng = child_rng(self.seed, SeedStream.HUMAN_COMMANDS)
-        self._pace = child_rng(self.seed, SeedStream.HUMAN_PACE)
         self.reaction_time = float(reaction_time)
         self.command_time = float(command_time)
-        self._ready_at = 0.0
-        self._last_state: tuple | None = None
+        self.sampler = CommandSampler(
+            self.theta, self.robots, child_rng(self.seed, SeedStream.HUMAN_COMMANDS), memory=memory
+        )
+        self.pace = Pace(
+            child_rng(self.seed, SeedStream.HUMAN_PACE), self.reaction_time, self.command_time
+        )
         self._last_tick: int | None = None
-        self.tracker = StatisticsTracker(self.robots, memory=memory)
-        self._seen = 0  # messages of the view already fed to the tracker
-        self._sent: dict[str, tuple[int, float]] = {}  # robot -> (building, time) last instructed
-        self.commands: list[tuple[float, Input]] = []  # (view time decided at, command)
+
+    @property
+    def tracker(self) -> StatisticsTracker:
+        """The statistics of the commands so far (the trust filter's class)."""
+        return self.sampler.tracker
+
+    @property
+    def commands(self) -> list[tuple[float, Input]]:
+        """(view time decided at, command) of every command sent."""
+        return self.sampler.commands
 
     # -- trust -----------------------------------------------------------------------------
     def trust_at(self, time: float) -> dict[str, float]:
@@ -122,29 +129,18 @@ class ScriptedHuman:
         """The inputs to send for the next tick, from the human view only."""
         if view.get("outcome") is not None:
             return []
-        messages = view["messages"]
-        for m in messages[self._seen :]:
-            self.tracker.add(
-                RelationalEvent(m["time"], m["sender"], m["receiver"], m["type"], m["weight"])
-            )
-        self._seen = len(messages)
+        self.sampler.read(view["messages"])
         t = float(view["time"])
-        human = view["human"]
-        state = (human["action"], human["location"], human["target"])
-        if state != self._last_state:
-            if human["action"] == "idle" and self._last_state is not None:
-                # a sub-task finished or the human arrived: think before the next action
-                self._ready_at = max(self._ready_at, t + self._pace.exponential(self.reaction_time))
-            self._last_state = state
+        self.pace.see(view["human"], t)
         inputs: list[Input] = []
-        if t >= self._ready_at:
-            action = self._act(view)
+        if self.pace.ready(t):
+            action = next_action(view, self.robots)
             if action is not None:
                 inputs.append(action)
         command = self._command(view)
         if command is not None:
             inputs.append(command)
-            self._ready_at = max(self._ready_at, t + self.command_time)
+            self.pace.commanded(t)
         return inputs
 
     def _command(self, view: dict[str, Any]) -> Input | None:
@@ -165,22 +161,7 @@ class ScriptedHuman:
             trust = self.trust_at(t)
         self.trust_log.append((t, trust))
         self._log_times.append(t)
-        rates = self.tracker.rates(self.theta, trust)
-        total = float(rates.sum())
-        u = self._rng.random()
-        if u >= -math.expm1(-dt * total):
-            return None
-        pick = self._rng.random() * total
-        index = int(np.searchsorted(np.cumsum(rates), pick, side="right"))
-        _, robot, kind = self.tracker.dyads[min(index, len(rates) - 1)]
-        if kind == INQUIRE:
-            command: Input = Inquire(robot)
-        else:
-            building = self._most_needed(view, robot)
-            self._sent[robot] = (building, t)
-            command = Instruct(robot, building)
-        self.commands.append((t, command))
-        return command
+        return self.sampler.sample(t, dt, trust, lambda robot: self._most_needed(view, robot))
 
     def _react(self, view: dict[str, Any], dt: float) -> None:
         spec = self.reactive
@@ -190,46 +171,14 @@ class ScriptedHuman:
             pos = (p["x"], p["y"])
             prev = self._prev_pos.get(robot, pos)
             self._prev_pos[robot] = pos
-            wrong = self._looks_wrong(view, pos, prev)
+            # looks wrong: heading for, or standing at, a building that needs nobody
+            b = heading_for(view["buildings"], pos, prev)
+            wrong = b is not None and needs_nobody(b)
             target, tau = (spec.low, spec.tau_drop) if wrong else (spec.high, spec.tau_recover)
             g = self._g[robot]
             self._g[robot] = min(1.0, max(0.0, g + (target - g) * -math.expm1(-dt / tau)))
 
-    @staticmethod
-    def _needs_nobody(b: dict) -> bool:
-        return (
-            b["searched"]
-            and not b["fire"]
-            and not any(v["state"] in ("injured", "treated") for v in b["victims"])
-        )
-
-    def _looks_wrong(
-        self, view: dict[str, Any], pos: tuple[float, float], prev: tuple[float, float]
-    ) -> bool:
-        dx, dy = pos[0] - prev[0], pos[1] - prev[1]
-        step = math.hypot(dx, dy)
-        for b in view["buildings"]:
-            bx, by = b["x"] - pos[0], b["y"] - pos[1]
-            if step < 1e-9:
-                if abs(bx) < 1e-6 and abs(by) < 1e-6:  # standing there
-                    return self._needs_nobody(b)
-                continue
-            along = (bx * dx + by * dy) / step
-            if along <= 0:
-                continue
-            across = abs(bx * dy - by * dx) / step
-            if across < 0.5:  # heading there
-                return self._needs_nobody(b)
-        return False
-
     # -- beliefs -----------------------------------------------------------------------------
-    @staticmethod
-    def _gas(view: dict[str, Any]) -> int | None:
-        gas = view.get("gas")
-        if gas is None or gas.get("shut"):
-            return None
-        return int(gas["building"])
-
     def _most_needed(self, view: dict[str, Any], robot: str) -> int:
         """Where the human believes `robot` is most needed, from what the human can see.
 
@@ -244,9 +193,9 @@ class ScriptedHuman:
         t = float(view["time"])
         rx, ry = view["positions"][robot]["x"], view["positions"][robot]["y"]
         hx, hy = view["human"]["x"], view["human"]["y"]
-        taken = {b for r, (b, when) in self._sent.items() if r != robot and t - when < 20.0}
+        taken = self.sampler.taken(robot, t)
         buildings = view["buildings"]
-        gas = self._gas(view)
+        gas = known_gas(view)
         if gas is not None and gas not in taken:
             return gas
 
@@ -281,88 +230,6 @@ class ScriptedHuman:
         # nothing visibly needs a robot: "come to me", the building nearest to the human
         open_ = [b for b in buildings if b["id"] not in taken] or buildings
         return min(open_, key=lambda b: (math.hypot(b["x"] - hx, b["y"] - hy), b["id"]))["id"]
-
-    # -- acting ------------------------------------------------------------------------------
-    def _act(self, view: dict[str, Any]) -> Input | None:
-        human = view["human"]
-        if human["action"] not in ("idle", "moving"):
-            return None  # busy with a sub-task
-        here = human["location"]
-        buildings = {b["id"]: b for b in view["buildings"]}
-        gas = self._gas(view)
-        if isinstance(here, int):
-            b = buildings[here]
-            if not b["fire"]:
-                if gas == here:
-                    return ShutGas()
-                if b["searched"] and any(v["state"] == "injured" for v in b["victims"]):
-                    return Treat()
-                if not b["searched"] and not self._robot_at(view, b):
-                    return Search()
-        target = self._destination(view, buildings, gas)
-        if target is None or target == here:
-            return None
-        if human["action"] == "moving" and human["target"] == target:
-            return None
-        return Move(target)
-
-    @staticmethod
-    def _robot_at(view: dict[str, Any], b: dict) -> bool:
-        for robot in view["robots"]:
-            p = view["positions"][robot]
-            if abs(p["x"] - b["x"]) < 1e-6 and abs(p["y"] - b["y"]) < 1e-6:
-                return True
-        return False
-
-    def _destination(
-        self, view: dict[str, Any], buildings: dict[int, dict], gas: int | None
-    ) -> int | str | None:
-        human = view["human"]
-        hx, hy = human["x"], human["y"]
-
-        def dist(b: dict) -> float:
-            return math.hypot(b["x"] - hx, b["y"] - hy)
-
-        if gas is not None and not buildings[gas]["fire"]:
-            return gas
-        current = human["target"] if human["action"] == "moving" else None
-        treat = [
-            b
-            for b in buildings.values()
-            if not b["fire"]
-            and b["searched"]
-            and any(v["state"] == "injured" for v in b["victims"])
-        ]
-        if treat:
-            if current in {b["id"] for b in treat}:
-                return current
-            return min(treat, key=lambda b: (dist(b), b["id"]))["id"]
-
-        def robots_nearer(b: dict) -> bool:  # division of labour: leave it to a robot
-            mine = dist(b)
-            return any(
-                math.hypot(b["x"] - view["positions"][r]["x"], b["y"] - view["positions"][r]["y"])
-                < mine
-                for r in view["robots"]
-            )
-
-        search = [
-            b
-            for b in buildings.values()
-            if not b["fire"]
-            and not b["searched"]
-            and not self._robot_at(view, b)
-            and not robots_nearer(b)
-        ]
-        if search:
-            if current in {b["id"] for b in search}:
-                return current
-            return min(search, key=lambda b: (dist(b), b["id"]))["id"]
-        if gas is not None:
-            return gas  # burning: wait at its entrance for a robot to put the fire out
-        if current is not None:
-            return current
-        return None if human["location"] is not None else SHELTER
 
 
 __all__ = [
