@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from app.data.export.columns import Column, Table
+from app.data.export.schema import Column, Table
 
 PROFILE = "tabular-data-package"
 

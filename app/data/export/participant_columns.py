@@ -1,0 +1,217 @@
+"""The per-participant files: participants, pages, surveys, fits, trust, and the
+protocol-dependent analysis-ready ``participants_wide.csv`` (`wide_table`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from app.constants import ROBOTS
+from app.data.export.schema import (
+    GROUNDING_SOURCES,
+    PARTICIPANT,
+    PARTICIPANT_STATUSES,
+    PHASES,
+    STATISTICS,
+    TRIAL,
+    Column,
+    Table,
+    boolean,
+    integer,
+    moment,
+    number,
+    string,
+    to_participant,
+    to_trial,
+)
+
+PARTICIPANTS = Table(
+    "participants",
+    "participant",
+    "Everyone who entered a study, whatever happened after; nobody is dropped.",
+    (
+        PARTICIPANT,
+        string("study", "the study (protocol name) the participant entered", required=True),
+        string(
+            "status",
+            "active (still going, or left without finishing), completed (reached the "
+            "debrief), excluded (sent to the debrief by an attention rule), withdrawn, dropped",
+            enum=PARTICIPANT_STATUSES,
+            required=True,
+        ),
+        string("status_reason", "why the participant has that status, in words"),
+        boolean("excluded", "flagged by an attention-check rule (also when allowed to continue)"),
+        boolean("withdrawn", "withdrew from the study"),
+        integer("order_row", "counterbalancing row (index into the protocol's condition orders)"),
+        string("condition_order", "condition ids in the order played, joined by |"),
+        string("prolific_pid", "PROLIFIC_PID of the study link (crowdsourcing id), if given"),
+        string("crowd_study_id", "STUDY_ID of the study link, if given"),
+        string("crowd_session_id", "SESSION_ID of the study link, if given"),
+        moment("started_at", "when the participant entered (UTC)"),
+        moment("ended_at", "when the participant reached the debrief (UTC); empty if not"),
+        moment("last_seen_at", "the last change of the participant's record (UTC)"),
+        integer("position", "index of the page the participant is on (or ended on)", minimum=0),
+        string("page", "slug of that page"),
+        integer("practice_trials", "practice trials finished", minimum=0),
+        integer("attention_failures", "attention checks failed", minimum=0),
+        number(
+            "reported_trust_R1",
+            "trust in R1 reported after practice, scaled to [0, 1]",
+            minimum=0,
+            maximum=1,
+        ),
+        number(
+            "reported_trust_R2",
+            "trust in R2 reported after practice, scaled to [0, 1]",
+            minimum=0,
+            maximum=1,
+        ),
+        string("grounding", "where the filter's theta came from", enum=GROUNDING_SOURCES),
+        integer("seed", "the participant's assignment seed (practice robots, scenarios, orders)"),
+    ),
+    primary_key=("participant",),
+)
+
+PAGES = Table(
+    "pages",
+    "page visit",
+    "Every page a participant was on, from the page-to-page transitions. A visit ends at the "
+    "next transition; the current page of a participant has no end.",
+    (
+        PARTICIPANT,
+        integer(
+            "visit", "1-based number of the visit within the participant", required=True, minimum=1
+        ),
+        integer("page_position", "the page's index in the participant's page sequence", minimum=0),
+        string("page", "the page's slug (kind, block b1.., trial t1.., item)"),
+        string("kind", "the page's kind (consent, practice, trial, fluency, ...)"),
+        string(
+            "reason_entered", "what moved the participant here (entered, submitted ..., trial ...)"
+        ),
+        moment("entered_at", "when the participant arrived (UTC)"),
+        moment("left_at", "when the participant left (UTC); empty for the current page"),
+        number("seconds", "left_at - entered_at", unit="s", minimum=0),
+    ),
+    primary_key=("participant", "visit"),
+    foreign_keys=(to_participant(),),
+)
+
+SURVEYS = Table(
+    "surveys",
+    "answer",
+    "Every answer to every item of every page: consent, demographics, the trust survey, "
+    "trust probes, the fluency questionnaire, NASA-TLX, attention checks, the practice "
+    "choice and the preference.",
+    (
+        PARTICIPANT,
+        integer(
+            "answer",
+            "1-based number of the answer within the participant",
+            required=True,
+            minimum=1,
+        ),
+        integer("page_position", "index of the page in the participant's sequence", minimum=0),
+        string("page", "the page's slug"),
+        string("instrument", "the questionnaire (the page's kind)"),
+        string("condition", "condition id (answers about a condition)"),
+        integer("trial", "the game number the answer follows (trust probes), empty otherwise"),
+        string("item", "the item's id", required=True),
+        string("robot", "the robot rated (trust items r1, r2)", enum=ROBOTS),
+        string("value", "the answer as given"),
+        number("numeric", "the answer as a number (rating items)"),
+        number("scale_min", "the item's lowest rating (from the protocol)"),
+        number("scale_max", "the item's highest rating (from the protocol)"),
+        moment("answered_at", "when the page was submitted (UTC)"),
+    ),
+    primary_key=("participant", "answer"),
+    foreign_keys=(to_participant(),),
+)
+
+FITS = Table(
+    "fits",
+    "statistic per participant",
+    "Grounding (SPEC §5 step 4): the theta each participant's filter used, per statistic, with "
+    "the practice fit's estimate and standard error when it ran, or the fallback theta_pop "
+    "and the reason.",
+    (
+        PARTICIPANT,
+        string("statistic", "the statistic", enum=STATISTICS, required=True),
+        string(
+            "source",
+            "fit (the participant's own) or theta_pop (the fallback)",
+            enum=GROUNDING_SOURCES,
+        ),
+        number("theta", "the value the filter used"),
+        number("fit_theta", "the practice fit's estimate (empty: no fit ran)"),
+        number("fit_se", "its standard error"),
+        boolean("converged", "the fit converged"),
+        number("loglik", "the fit's log likelihood"),
+        integer("n_commands", "practice commands the fit saw", minimum=0),
+        string("reason", "why theta_pop, or how the fit went"),
+    ),
+    primary_key=("participant", "statistic"),
+    foreign_keys=(to_participant(),),
+)
+
+TRUST = Table(
+    "trust",
+    "reported trust per game per robot",
+    "Reported trust in SPEC §6 form (`trial,receiver,trust`, trust in [0, 1]): for practice "
+    "games the trust the grounding fitted with (the practice probe after that game where "
+    "the protocol asked it, else the trust survey), for main games the trust probe where "
+    "asked. `sartrust fit` reads this file as it is.",
+    (
+        TRIAL,
+        string("receiver", "the robot", enum=ROBOTS, required=True),
+        number("trust", "reported trust, 0-10 answer scaled to [0, 1]", minimum=0, maximum=1),
+        PARTICIPANT,
+        string("phase", "practice or main", enum=PHASES),
+        string(
+            "source", "survey (after practice) or probe (after that game)", enum=("survey", "probe")
+        ),
+    ),
+    primary_key=("trial", "receiver"),
+    foreign_keys=(to_trial(), to_participant()),
+)
+
+
+def wide_table(conditions: Sequence[str], items: Sequence[str], tlx: Sequence[str] = ()) -> Table:
+    """``participants_wide.csv`` for these condition ids, fluency items and NASA-TLX items."""
+    cols: list[Column] = [
+        PARTICIPANT,
+        string("status", "as in participants.csv", enum=PARTICIPANT_STATUSES),
+        string("condition_order", "condition ids in the order played, joined by |"),
+        string("preference", "the condition preferred (its id)", enum=tuple(conditions) or None),
+    ]
+    for c in conditions:
+        cols += [
+            integer(f"{c}_trials", f"{c}: games with an outcome", minimum=0),
+            integer(f"{c}_successes", f"{c}: successful games", minimum=0),
+            number(
+                f"{c}_success_rate", f"{c}: successes / games with an outcome", minimum=0, maximum=1
+            ),
+            number(
+                f"{c}_duration",
+                f"{c}: mean duration of the successful games (empty: none succeeded)",
+                unit="s",
+                minimum=0,
+            ),
+            number(f"{c}_commands", f"{c}: mean commands (inquire + instruct) per game", minimum=0),
+        ]
+        cols += [number(f"{c}_{item}", f"{c}: fluency item {item}") for item in items]
+        cols += [number(f"{c}_tlx_{item}", f"{c}: NASA-TLX item {item}") for item in tlx]
+    return Table(
+        "participants_wide",
+        "participant",
+        "One analysis-ready row per participant: per condition the success rate, the mean "
+        "duration of successful games, mean commands and each questionnaire item; the "
+        "preference. Main-phase games with an outcome count (replaced and invalid games do "
+        "not). Columns depend on the protocol's conditions and items.",
+        tuple(cols),
+        primary_key=("participant",),
+        foreign_keys=(to_participant(),),
+    )
+
+
+DEFAULT_WIDE = wide_table(
+    ("baseline", "trust_preserved"), ("easy", "helpful", "trust", "member", "improve")
+)

@@ -1,0 +1,113 @@
+"""The vocabulary of the export's description: column and table types, the value sets, and the
+columns many files share (`app.data.export.columns` describes the files with them)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+TYPES = ("string", "integer", "number", "boolean", "datetime")
+
+PHASES = ("practice", "main")
+TRIAL_STATUSES = ("pending", "running", "paused", "ended", "invalid", "interrupted")
+PARTICIPANT_STATUSES = ("active", "completed", "excluded", "withdrawn", "dropped")
+EVENT_TYPES = ("inquire", "instruct", "report", "comply", "refuse", "repair")
+ACTORS = ("H", "R1", "R2")
+STRATEGIES = ("baseline", "trust_preserved", "fixed_repair")
+PERIODS = ("evolutionary", "revolutionary")
+GROUNDING_SOURCES = ("fit", "theta_pop")
+STATISTICS = (
+    "baseline_inquire",
+    "baseline_instruct",
+    "inertia",
+    "reciprocity",
+    "command",
+    "trust",
+)
+POSTERIOR_GRID = tuple(round(0.1 * i, 1) for i in range(11))
+
+
+@dataclass(frozen=True, slots=True)
+class Column:
+    name: str
+    type: str
+    description: str
+    unit: str | None = None
+    enum: tuple[str, ...] | None = None
+    required: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.type not in TYPES:
+            raise ValueError(f"column {self.name}: unknown type {self.type!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ForeignKey:
+    fields: tuple[str, ...]
+    table: str
+    reference: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Table:
+    name: str  # the file is NAME.csv
+    row: str  # "one row per ..."
+    description: str
+    columns: tuple[Column, ...]
+    primary_key: tuple[str, ...] = ()
+    foreign_keys: tuple[ForeignKey, ...] = ()
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def file(self) -> str:
+        return f"{self.name}.csv"
+
+    @property
+    def header(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.columns)
+
+    def column(self, name: str) -> Column:
+        for c in self.columns:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+def string(name: str, description: str, **kw) -> Column:
+    return Column(name, "string", description, **kw)
+
+
+def integer(name: str, description: str, **kw) -> Column:
+    return Column(name, "integer", description, **kw)
+
+
+def number(name: str, description: str, **kw) -> Column:
+    return Column(name, "number", description, **kw)
+
+
+def boolean(name: str, description: str, **kw) -> Column:
+    return Column(name, "boolean", description, **kw)
+
+
+def moment(name: str, description: str, **kw) -> Column:
+    return Column(name, "datetime", description, **kw)
+
+
+def to_participant() -> ForeignKey:
+    return ForeignKey(("participant",), "participants", ("participant",))
+
+
+def to_trial() -> ForeignKey:
+    return ForeignKey(("trial",), "trials", ("trial",))
+
+
+PARTICIPANT = string(
+    "participant", "the participant's pseudonymous code (opaque, random)", required=True
+)
+TRIAL = integer("trial", "the game's id (the key of trials.csv)", required=True)
+TICK = integer("tick", "game tick (10 Hz) it happened at; 0 is the trial start", minimum=0)
+POSITION_IN_TICK = integer(
+    "position", "order within the tick (log order = tick, position)", minimum=0
+)
+GAME_TIME = number("time", "game time since the trial start", unit="s", minimum=0)
