@@ -26,13 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.validity.generators import GENERATORS  # noqa: E402
-from app.validity.validation import (  # noqa: E402
-    CellSpec,
-    Row,
-    markdown_table,
-    run_cell,
-    standard_configs,
-)
+from app.validity.metrics import Row, markdown_table  # noqa: E402
+from app.validity.validation import CellSpec, run_cell, standard_configs  # noqa: E402
 
 RATES = (6, 12, 25, 50)
 BEGIN = "<!-- validity-table:begin -->"

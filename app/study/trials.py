@@ -16,7 +16,7 @@ from app.data.study_models import StudyParticipant, StudyTrial
 from app.study import controller as study_controller
 from app.study.flow import ROBOTS, PageKind, TrialSlot, scaled
 from app.study.participant import ParticipantView
-from app.trust.filter import probe_update
+from app.trust.priors import probe_update
 
 if TYPE_CHECKING:
     from app.live.manager import LiveManager
@@ -137,7 +137,7 @@ def carry_over(
     """The state the condition's previous trial ended with (empty for its first trial).
 
     With `probe` (the protocol's trust probe, when `trust.probe_observation` is on) the probe
-    answered after that trial re-anchors the carried posterior (app.trust.filter.probe_update).
+    answered after that trial re-anchors the carried posterior (app.trust.priors.probe_update).
     """
     if index <= 1:
         return LoopState()

@@ -211,9 +211,9 @@ def _run_fit(args: argparse.Namespace) -> int:
 def _run_infer(args: argparse.Namespace) -> int:
     from app.trust.design import check_robots, risk_set
     from app.trust.errors import DataError
-    from app.trust.filter import run_filter
     from app.trust.io import read_theta, read_trust, trust_table
     from app.trust.model import spec_of_theta
+    from app.trust.offline import run_filter
     from app.trust.risk import parse_risk
 
     risk = parse_risk(args.risk)

@@ -16,6 +16,7 @@ numbers per robot: its modelled events ``N``, their summed ``eta`` and the integ
 ``Lambda = sum (b - a) sum_d exp(eta_d)``; then ``log f_k(g) = H + N θ_t g − Λ exp(θ_t g)``.
 The update runs in log space over all robots and grid points at once.
 
+Over whole logs: ``app.trust.offline.run_filter``; the prior and the probe: ``app.trust.priors``.
 Live use (the server): create a ``TrustFilter``, call ``start_trial`` at each trial start, ``add``
 every relational event (robot replies too) as it is logged, ``end_window(t_k)`` at each window
 boundary and ``end_trial(end)`` at the trial end; each returns one ``WindowResult`` per robot.
@@ -24,85 +25,25 @@ boundary and ``end_trial(end)`` at the trial end; each returns one ``WindowResul
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from app.constants import ROBOTS
-from app.trust.design import TrialLog, modelled_dyad
+from app.trust.design import modelled_dyad
 from app.trust.errors import NumericalError
 from app.trust.events import HUMAN, RelationalEvent
 from app.trust.fit import theta_vector
 from app.trust.model import DEFAULT_MODEL, ModelSpec
+from app.trust.priors import PRIOR_SD, PRIORS, PROBE_SD, prior_distribution
 from app.trust.risk import GRID, RiskMeasure, parse_risk, trust_level
 from app.trust.statistics import StatisticsTracker
 
-#: Standard deviation of the G0-centred prior.
-PRIOR_SD = 0.15
-PRIORS = ("uniform", "reported")
-#: A final boundary closer than this fraction of T to the trial end is merged into the end.
-BOUNDARY_SLACK = 1e-9
 #: Drift models of the predict step: the paper's mixing with the uniform law, or a mixture of a
 #: slow Gaussian drift (sd DRIFT_SD per window) and a sudden change (eps, to the uniform law).
 DRIFT_MODELS = ("uniform", "mixture")
 DRIFT_SD = 0.05
-#: sd of the noise of a trust-probe answer, read as an observation of trust (observe_probe).
-PROBE_SD = 0.15
-
-
-def prior_distribution(
-    g0: float | None = None, grid: np.ndarray = GRID, sd: float = PRIOR_SD
-) -> np.ndarray:
-    """pi_0 over `grid`: uniform if `g0` is None, else ∝ exp(−(g − g0)² / (2 sd²))."""
-    if g0 is None:
-        return np.full(len(grid), 1.0 / len(grid))
-    if not 0.0 <= g0 <= 1.0:
-        raise ValueError(f"reported trust G0 must be in [0, 1], got {g0}")
-    log_p = -((grid - g0) ** 2) / (2.0 * sd * sd)
-    p = np.exp(log_p - log_p.max())
-    return p / p.sum()
-
-
-def probe_update(
-    posterior: Sequence[float] | np.ndarray,
-    answer: float,
-    sd: float = PROBE_SD,
-    grid: np.ndarray = GRID,
-) -> np.ndarray:
-    """A posterior over `grid` after a trust-probe answer `answer` in [0, 1]:
-    ``pi(g) ∝ pi(g) exp(−(answer − g)² / (2 sd²))`` (the answer is trust plus normal noise)."""
-    if not 0.0 <= answer <= 1.0:
-        raise ValueError(f"probe answer must be in [0, 1], got {answer}")
-    p = np.asarray(posterior, dtype=float)
-    with np.errstate(divide="ignore"):
-        row = np.log(p) - (answer - grid) ** 2 / (2.0 * sd * sd)
-    row = row - row.max()
-    out = np.exp(row)
-    return out / out.sum()
-
-
-def window_bounds(start: float, end: float, window: float) -> list[float]:
-    """Window ends t_1, ..., t_K of a trial: start + k·T while before `end`, then `end`.
-
-    A boundary closer than ``BOUNDARY_SLACK·T`` to the end is merged into it; a zero-length
-    trial has no window (its events are never scored by the filter).
-    """
-    if not window > 0:
-        raise ValueError(f"window length must be positive, got {window}")
-    if not end > start:
-        return []  # a zero-length trial has no window
-    bounds: list[float] = []
-    k = 1
-    while True:
-        t = start + k * window
-        if t >= end - BOUNDARY_SLACK * window:
-            break
-        bounds.append(t)
-        k += 1
-    bounds.append(end)
-    return bounds
 
 
 @dataclass(slots=True)
@@ -429,56 +370,4 @@ class TrustFilter:
         return self._n_window
 
 
-def run_filter(
-    trials: Sequence[TrialLog],
-    theta: Mapping[str, float] | Sequence[float] | np.ndarray,
-    *,
-    robots: Sequence[str] | None = None,
-    window: float = 10.0,
-    g0: Mapping[str, Mapping[str, float]] | None = None,
-    probes: Mapping[str, Mapping[str, float]] | None = None,
-    **kwargs: Any,
-) -> Iterator[WindowResult]:
-    """Run a TrustFilter over whole trials (in the given order); yield every window's results.
-
-    ``g0[trial][robot]`` is the reported trust for the "reported" prior; ``probes[trial][robot]``
-    the trust probe answered after a trial, taken as an observation (``observe_probe``). `robots` is the risk
-    set; by default the robots of `g0` and of the events, or with no `g0` the SPEC team when
-    the events name only its robots (``app.trust.design.risk_set``), so that a robot without
-    events keeps its likelihood. Other keyword arguments go to TrustFilter (human, memory,
-    drift, prior, risk, carry_over).
-    """
-    from app.trust.design import check_robots, risk_set
-
-    human = str(kwargs.get("human", HUMAN))
-    trials = list(trials)
-    if robots is None:
-        named = {r for g in g0.values() for r in g} if g0 else None
-        robots = risk_set(trials, human, named)
-    robots = check_robots(trials, robots, human)
-    filt = TrustFilter(theta, robots, **kwargs)
-    for trial in trials:
-        filt.start_trial(trial.trial, trial.start, g0[trial.trial] if g0 is not None else None)
-        events = trial.events
-        i = 0
-        for t_k in window_bounds(trial.start, trial.end, window):
-            while i < len(events) and events[i].time <= t_k:
-                filt.add(events[i])
-                i += 1
-            yield from filt.end_window(t_k)
-        filt.end_trial(trial.end)
-        if probes is not None and trial.trial in probes:
-            filt.observe_probe(probes[trial.trial])
-
-
-__all__ = [
-    "DRIFT_MODELS",
-    "PRIORS",
-    "PRIOR_SD",
-    "TrustFilter",
-    "WindowResult",
-    "prior_distribution",
-    "probe_update",
-    "run_filter",
-    "window_bounds",
-]
+__all__ = ["DRIFT_MODELS", "DRIFT_SD", "TrustFilter", "WindowResult"]

@@ -133,7 +133,8 @@ def _run(args: argparse.Namespace) -> int:
 
     from app.trust.model import DEFAULT_MODEL_NAME
     from app.validity.generators import GENERATORS
-    from app.validity.validation import CellSpec, FilterConfig, markdown_table, run_cell
+    from app.validity.metrics import markdown_table
+    from app.validity.validation import CellSpec, FilterConfig, run_cell
 
     generators = [g.strip() for g in args.generators.split(",") if g.strip()]
     unknown = [g for g in generators if g not in GENERATORS]

@@ -84,7 +84,13 @@ def participants_participant(
 ) -> SyntheticParticipant:
     del duration
     person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
-    _play(person, f"{pid}-practice", int(rng.integers(SEED_MAX + 1)), PRACTICE_AUTONOMY, condition=None)
+    _play(
+        person,
+        f"{pid}-practice",
+        int(rng.integers(SEED_MAX + 1)),
+        PRACTICE_AUTONOMY,
+        condition=None,
+    )
     reported = _ratings(person)
     drop_trial = int(rng.integers(n_trials)) if drop else None
     trials = []

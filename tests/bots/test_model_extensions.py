@@ -11,8 +11,9 @@ import numpy as np
 
 from app.bots.participant import run_bots
 from app.trust.events import RelationalEvent
-from app.trust.filter import TrustFilter, probe_update
+from app.trust.filter import TrustFilter
 from app.trust.model import ModelSpec
+from app.trust.priors import probe_update
 from tests.bots.conftest import start_server, stop_server
 
 EXTRA = (

@@ -11,8 +11,8 @@ import pytest
 
 from app.cli import main
 from app.trust.design import TrialLog, build_design
-from app.trust.filter import run_filter
 from app.trust.fit import fit_brem
+from app.trust.offline import run_filter
 
 from .conftest import write_events, write_trials, write_trust
 

@@ -12,10 +12,12 @@ from hypothesis import given, settings
 
 from app.trust.design import TrialLog, build_design
 from app.trust.events import RelationalEvent
-from app.trust.filter import TrustFilter, prior_distribution, run_filter, window_bounds
+from app.trust.filter import TrustFilter
 from app.trust.fit import fit_brem
 from app.trust.grounding import fit_trials, ground
 from app.trust.model import ModelSpec, spec_of_theta
+from app.trust.offline import run_filter, window_bounds
+from app.trust.priors import prior_distribution
 from app.trust.risk import GRID
 from app.trust.simulate import simulate_trials
 from app.trust.statistics import StatisticsTracker

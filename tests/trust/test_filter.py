@@ -8,8 +8,10 @@ import pytest
 
 from app.trust.design import TrialLog, build_design
 from app.trust.events import RelationalEvent
-from app.trust.filter import TrustFilter, prior_distribution, run_filter, window_bounds
+from app.trust.filter import TrustFilter
 from app.trust.fit import loglike
+from app.trust.offline import run_filter, window_bounds
+from app.trust.priors import prior_distribution
 from app.trust.risk import GRID
 from app.trust.simulate import simulate_trial
 

@@ -9,9 +9,9 @@ import pytest
 from app.cli import main
 from app.trust.design import TrialLog, build_design, risk_set
 from app.trust.events import RelationalEvent
-from app.trust.filter import run_filter
 from app.trust.fit import fit_brem
 from app.trust.grounding import fit_trials
+from app.trust.offline import run_filter
 from app.trust.risk import GRID
 
 from .conftest import THETA, write_events, write_trials, write_trust

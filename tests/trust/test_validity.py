@@ -12,6 +12,8 @@ from scipy.stats import beta as beta_dist
 
 from app.trust.design import TrialLog
 from app.trust.events import RelationalEvent
+from app.validity.baselines import CountRegression, beta_baseline, constant_baseline
+from app.validity.estimates import Estimates, band
 from app.validity.generators import (
     GENERATORS,
     SyntheticParticipant,
@@ -21,14 +23,7 @@ from app.validity.generators import (
     hinge,
     participant,
 )
-from app.validity.validation import (
-    CountRegression,
-    Estimates,
-    band,
-    beta_baseline,
-    constant_baseline,
-    score,
-)
+from app.validity.metrics import score
 
 ROOT = Path(__file__).resolve().parents[2]
 E = RelationalEvent
