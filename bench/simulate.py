@@ -1,17 +1,22 @@
-"""Benchmark: synthetic participants per minute per core through `sartrust simulate`'s path.
+"""Benchmark: `sartrust simulate` wall time, and synthetic participants per minute per core.
 
-Each repeat simulates `--participants` participants of the protocol (default: the simulation
-protocol, li-zhang-2024-sim: 1-2 practice games and 12 main games each) with one process into a
-fresh SQLite file, and measures the wall time and this process's CPU time (every thread of it:
-the tick loop, the writer, the reader and the fits). Reported, as medians with [min, max]:
+Each repeat runs the real command, `sartrust simulate --participants N --seed S --jobs 1
+--quiet` (default: the simulation protocol li-zhang-2024-sim, 16 participants, seed 1: the
+study docs/participants.md reports), in a child process into a fresh SQLite file, and measures
+its wall time and its CPU time (user + system of the child: the tick loop, the writer and the
+reader threads and the fits, start-up and migrations included). Every repeat is the same study
+(the command is seeded), so the repeats differ only by the machine's load. Reported, as medians
+with [min, max] over the repeats:
 
-- participants per minute of wall time (one process, so per core when the machine is idle);
-- participants per CPU-minute (per core, whatever the load);
-- the 16-participant study time these imply (the goal: under 2 minutes on one core);
+- the study's wall time (the goal for 16 participants: under 2 minutes on one core);
+- participants per wall minute (one process: per core when the machine is idle) and per
+  CPU minute (per core, whatever the load);
 - for reference, in the same run: bare engine ticks per second (an empty 300 s trial stepped
-  tick by tick), so figures from a loaded machine can be compared.
+  tick by tick in this process), so figures from a loaded machine can be compared;
+- the machine (cores, memory) and the load average before and after each repeat.
 
-    .venv/bin/python bench/simulate.py [--participants 4] [--repeats 3] [--protocol FILE]
+    .venv/bin/python bench/simulate.py [--participants 16] [--seed 1] [--repeats 3]
+                                       [--protocol FILE]
 """
 
 from __future__ import annotations
@@ -19,13 +24,18 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from app.game.engine import Game
-from app.game.scenario import generate_scenario
-from app.game.settings import DEFAULT_SETTINGS
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.game.engine import Game  # noqa: E402
+from app.game.scenario import generate_scenario  # noqa: E402
+from app.game.settings import DEFAULT_SETTINGS  # noqa: E402
 
 
 def engine_ticks_per_second() -> float:
@@ -36,44 +46,70 @@ def engine_ticks_per_second() -> float:
     return game.tick / (time.perf_counter() - start)
 
 
-def one(protocol, n: int, seed: int) -> tuple[float, float]:
-    from app.simulation.study import simulate_study
-
+def one(n: int, seed: int, protocol: str | None) -> tuple[float, float]:
+    """(wall s, CPU s) of one `sartrust simulate` run in a child process."""
     with tempfile.TemporaryDirectory() as tmp:
-        url = f"sqlite:///{Path(tmp) / 'bench.sqlite'}"
-        wall, cpu = time.perf_counter(), time.process_time()
-        simulate_study(protocol, url, n, seed=seed)
-        return time.perf_counter() - wall, time.process_time() - cpu
+        cmd = [sys.executable, "-m", "app.cli", "simulate", "--participants", str(n)]
+        cmd += ["--seed", str(seed), "--jobs", "1", "--quiet"]
+        cmd += ["--db", f"sqlite:///{Path(tmp) / 'bench.sqlite'}"]
+        if protocol is not None:
+            cmd += ["--protocol", protocol]
+        start = time.perf_counter()
+        child = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - start
+        child.returncode = os.waitstatus_to_exitcode(status)
+        if child.returncode != 0:
+            raise SystemExit(f"sartrust simulate failed (exit {child.returncode})")
+        return wall, usage.ru_utime + usage.ru_stime
 
 
 def summary(values: list[float]) -> str:
     return f"{statistics.median(values):8.2f}  [{min(values):.2f}, {max(values):.2f}]"
 
 
-def main() -> None:
-    from app.simulation.cli import SIM_PROTOCOL
-    from app.study.protocol import load_protocol
+def memory_gib() -> float:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError):
+        return float("nan")
 
+
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--participants", type=int, default=4)
+    parser.add_argument("--participants", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--protocol", default=str(SIM_PROTOCOL))
+    parser.add_argument("--protocol", default=None, help="default: the simulation protocol")
     args = parser.parse_args()
-    protocol = load_protocol(args.protocol)
-    per_wall, per_cpu, study16, ref = [], [], [], []
+    n = args.participants
+    print(f"machine: {os.cpu_count()} cores, {memory_gib():.0f} GiB; load average {load()}")
+    walls, cpus, ref, loads = [], [], [], []
     for r in range(args.repeats):
         ref.append(engine_ticks_per_second())
-        wall, cpu = one(protocol, args.participants, seed=r)
-        per_wall.append(args.participants / wall * 60)
-        per_cpu.append(args.participants / cpu * 60)
-        study16.append(16 / (args.participants / wall))
-        print(f"repeat {r + 1}: {wall:.1f} s wall, {cpu:.1f} s CPU", flush=True)
-    load = os.getloadavg()
-    print(f"\n{args.participants} participants x {args.repeats} repeats, protocol {protocol.name}")
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
-    print(f"participants / wall minute (1 process)  {summary(per_wall)}")
-    print(f"participants / CPU minute               {summary(per_cpu)}")
-    print(f"16-participant study, s (wall)          {summary(study16)}")
+        before = load()
+        wall, cpu = one(n, args.seed, args.protocol)
+        walls.append(wall)
+        cpus.append(cpu)
+        loads.append(os.getloadavg()[0])
+        print(
+            f"repeat {r + 1}: {wall:.1f} s wall, {cpu:.1f} s CPU "
+            f"(load average before {before}, after {load()})",
+            flush=True,
+        )
+    print(
+        f"\n`sartrust simulate --participants {n} --seed {args.seed}` x {args.repeats} "
+        f"(protocol {args.protocol or 'li-zhang-2024-sim'})"
+    )
+    print(f"load average (1 min) after the repeats: {summary(loads)}")
+    print(f"study wall time, s                      {summary(walls)}")
+    print(f"study CPU time, s                       {summary(cpus)}")
+    print(f"participants / wall minute (1 process)  {summary([n / w * 60 for w in walls])}")
+    print(f"participants / CPU minute (per core)    {summary([n / c * 60 for c in cpus])}")
     print(f"reference: empty engine ticks / s       {summary(ref)}")
 
 
