@@ -155,17 +155,20 @@ class TickClock:
             if rooms:
                 start = now()
                 batch = WriteSet()
-                lateness = metrics.tick_lateness
+                lateness, room_step = metrics.tick_lateness, metrics.room_step
+                t = start
                 for room in list(rooms.values()):
                     if room.status is not TrialStatus.RUNNING or room.failed:
                         continue
-                    t = now()
                     lateness.add(t - scheduled)
                     try:
                         room.step(batch, t)
                     except Exception as exc:
                         log.exception("trial %s: step failed", room.trial_id)
                         room.fail(exc)
+                    done = now()
+                    room_step.add(done - t)
+                    t = done
                 if batch:
                     self.submit(batch)
                 metrics.step_seconds.add(now() - start)

@@ -16,6 +16,7 @@ import logging
 import multiprocessing
 import secrets
 import sys
+import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -82,13 +83,19 @@ class LiveManager:
         self.clock: Clock = clock or WallClock()
         self.sessions = session_factory(engine)
         self.writer = Writer(
-            engine, self.metrics, mode=live.writer, sqlite_synchronous=sqlite_synchronous
+            engine,
+            self.metrics,
+            mode=live.writer,
+            sqlite_synchronous=sqlite_synchronous,
+            sync_delay=live.disk_sync_delay,
+            checkpoint_interval=live.wal_checkpoint_interval,
         )
         self.rooms: dict[str, TrialRoom] = {}
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's
         self.clocks: dict[float, TickClock] = {}
         self._sweeper: asyncio.Task[None] | None = None
         self._gc_task: asyncio.Task[None] | None = None
+        self._monitor: asyncio.Task[None] | None = None
         self._demo_lock = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
@@ -103,11 +110,13 @@ class LiveManager:
         self.writer.start()
         recovery.recover(self)
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")
+        if isinstance(self.clock, WallClock):
+            self._monitor = self._loop.create_task(self._watch_loop(), name="sartrust-loop-lag")
         if self.live.gc_tuning:
             self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
 
     async def stop(self) -> None:
-        for task in (self._sweeper, self._gc_task):
+        for task in (self._sweeper, self._gc_task, self._monitor):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -352,6 +361,18 @@ class LiveManager:
                         del self.rooms[token]
                 elif room.failed and not room.connections:
                     del self.rooms[token]
+
+    async def _watch_loop(self, interval: float = 0.05) -> None:
+        """The event loop's saturation: every ``interval`` s, how late a timer fired (lag) and
+        the share of the window its thread was on the CPU (busy; near 1 = saturated)."""
+        metrics = self.metrics
+        wall, cpu = time.monotonic(), time.thread_time()
+        while True:
+            await asyncio.sleep(interval)
+            now, used = time.monotonic(), time.thread_time()
+            metrics.loop_lag.add(max(0.0, now - wall - interval))
+            metrics.loop_busy.add(min(1.0, (used - cpu) / max(now - wall, 1e-9)))
+            wall, cpu = now, used
 
     async def _gc(self) -> None:
         """Keep the cyclic garbage collector out of the ticks.

@@ -1,7 +1,14 @@
-"""In-process timing series of the live server (bounded memory), read by ``/api/metrics``."""
+"""In-process timing series of the live server (bounded memory), read by ``/api/metrics``.
+
+One :class:`Series` per stage an input goes through, so a tail can be traced to its stage
+instead of guessed at: staging in the room (``room_step``), hand-off to the writer, waiting for
+the transaction, the statements, the sync, the reply back to the event loop, and the ack's send
+on its socket; plus SQLite's WAL checkpoints and the event loop's own lag and busy share.
+"""
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -9,17 +16,22 @@ import numpy as np
 
 MAX_SAMPLES = 500_000
 
+#: upper edges (ms) of the histogram buckets every series reports; the last bucket is open
+HISTOGRAM_EDGES_MS: tuple[float, ...] = (0.1, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
+
 
 @dataclass
 class Series:
-    """The most recent samples of one quantity, in seconds."""
+    """The most recent samples of one quantity, in seconds, and a histogram of all of them."""
 
     samples: deque[float] = field(default_factory=lambda: deque(maxlen=MAX_SAMPLES))
     count: int = 0
+    buckets: list[int] = field(default_factory=lambda: [0] * (len(HISTOGRAM_EDGES_MS) + 1))
 
     def add(self, value: float) -> None:
         self.samples.append(value)
         self.count += 1
+        self.buckets[bisect.bisect_left(HISTOGRAM_EDGES_MS, value * 1000.0)] += 1
 
     def summary(self) -> dict[str, float | int | None]:
         if not self.samples:
@@ -34,6 +46,43 @@ class Series:
             "mean_ms": round(float(a.mean()), 3),
         }
 
+    def histogram(self) -> dict[str, list]:
+        """Counts per bucket: ``counts[i]`` samples <= ``le_ms[i]`` (and above the previous)."""
+        return {"le_ms": [*HISTOGRAM_EDGES_MS, None], "counts": list(self.buckets)}
+
+
+@dataclass
+class Counts:
+    """Plain numbers (rows, pages, shares): their mean, p99 and max, no unit conversion."""
+
+    samples: deque[float] = field(default_factory=lambda: deque(maxlen=MAX_SAMPLES))
+
+    def add(self, value: float) -> None:
+        self.samples.append(value)
+
+    def summary(self) -> dict[str, float | int | None]:
+        if not self.samples:
+            return {"n": 0, "mean": None, "p99": None, "max": None}
+        a = np.fromiter(self.samples, dtype=float, count=len(self.samples))
+        return {
+            "n": int(a.size),
+            "mean": round(float(a.mean()), 3),
+            "p99": round(float(np.percentile(a, 99)), 3),
+            "max": round(float(a.max()), 3),
+        }
+
+
+#: the stages of an input's way to its ack, in order (see docs/server.md)
+STAGES = (
+    "room_step",
+    "handoff",
+    "wait",
+    "commit",
+    "sync",
+    "reply",
+    "ack_send",
+)
+
 
 @dataclass
 class LiveMetrics:
@@ -41,12 +90,37 @@ class LiveMetrics:
     tick_lateness: Series = field(default_factory=Series)
     #: per acknowledged input: when the ack went to the socket minus the start of its tick
     ack_latency: Series = field(default_factory=Series)
-    #: per clock tick: wall time to step every due room (engine, view, patch, JSON)
+    #: per clock slot: wall time to step every due room (engine, view, patch, JSON)
     step_seconds: Series = field(default_factory=Series)
-    #: per transaction: wall time of the database write (in the writer thread)
+    #: per transaction: begin to synced (statements + COMMIT), in the writer
     write_seconds: Series = field(default_factory=Series)
-    #: per transaction: how many tick batches it committed together
-    batches_per_commit: Series = field(default_factory=Series)
+    #: per transaction: how many write sets (clock slots, status changes) it committed together
+    batches_per_commit: Counts = field(default_factory=Counts)
+    #: per transaction: rows inserted or updated
+    rows_per_commit: Counts = field(default_factory=Counts)
+    # -- the stages, per room-tick or per write set ---------------------------------------
+    #: per room-tick: ``room.step`` (inputs applied, rows staged, view patch, tick message)
+    room_step: Series = field(default_factory=Series)
+    #: per write set: submitted on the loop -> received by the writer (pickling, pipe)
+    handoff: Series = field(default_factory=Series)
+    #: per write set: received by the writer -> its transaction begins (the previous syncs)
+    wait: Series = field(default_factory=Series)
+    #: per transaction: the statements (begin -> before COMMIT)
+    commit: Series = field(default_factory=Series)
+    #: per transaction: COMMIT (the sync; with ``disk_sync_delay``, the emulated extra too)
+    sync: Series = field(default_factory=Series)
+    #: per write set: synced -> its callbacks run on the loop (reply pipe, loop wake-up)
+    reply: Series = field(default_factory=Series)
+    #: per ack: queued to the connection's outbox -> written to its socket
+    ack_send: Series = field(default_factory=Series)
+    #: per WAL checkpoint (SQLite, in the writer process's checkpoint thread)
+    checkpoint: Series = field(default_factory=Series)
+    #: per WAL checkpoint: pages copied into the database
+    checkpoint_pages: Counts = field(default_factory=Counts)
+    #: every ~50 ms: how late a timer on the event loop fired (its saturation, as felt)
+    loop_lag: Series = field(default_factory=Series)
+    #: every ~50 ms: share (0-1) of that window the loop's thread spent on the CPU
+    loop_busy: Counts = field(default_factory=Counts)
     #: clock ticks given up because the clock fell more than a period behind
     skipped_ticks: int = 0
 
@@ -60,16 +134,20 @@ class LiveMetrics:
             "ack_latency": self.ack_latency.summary(),
             "step_seconds": self.step_seconds.summary(),
             "write_seconds": self.write_seconds.summary(),
-            "batches_per_commit": {
-                "n": self.batches_per_commit.count,
-                "mean": (
-                    round(float(np.mean(self.batches_per_commit.samples)), 3)
-                    if self.batches_per_commit.samples
-                    else None
-                ),
+            "batches_per_commit": self.batches_per_commit.summary(),
+            "rows_per_commit": self.rows_per_commit.summary(),
+            "commits": self.write_seconds.count,
+            "stages": {name: getattr(self, name).summary() for name in STAGES},
+            "histograms": {
+                name: getattr(self, name).histogram()
+                for name in ("tick_lateness", "ack_latency", *STAGES, "checkpoint", "loop_lag")
             },
+            "checkpoint": self.checkpoint.summary(),
+            "checkpoint_pages": self.checkpoint_pages.summary(),
+            "loop_lag": self.loop_lag.summary(),
+            "loop_busy": self.loop_busy.summary(),
             "skipped_ticks": self.skipped_ticks,
         }
 
 
-__all__ = ["LiveMetrics", "Series"]
+__all__ = ["HISTOGRAM_EDGES_MS", "STAGES", "Counts", "LiveMetrics", "Series"]

@@ -56,6 +56,19 @@ class LiveSettings(BaseModel):
         description="where the database writes run: a child process (own core, own GIL) or "
         "a thread of the server",
     )
+    wal_checkpoint_interval: float | None = Field(
+        0.5,
+        gt=0,
+        description="SQLite: seconds between WAL checkpoints run by a thread of the writer "
+        "process beside the commits (None: SQLite's own, inside the commit that fills the WAL)",
+    )
+    disk_sync_delay: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="benchmarks only: seconds the writer sleeps after every commit, to emulate "
+        "a disk whose sync is that much slower (0 in real use)",
+    )
     compute: Literal["process", "thread"] = Field(
         "process",
         description="where model fits (grounding) run: a worker process (the ticks keep the "

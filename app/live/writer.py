@@ -1,11 +1,12 @@
-"""The one database writer of the live server: group commit in a worker thread.
+"""The one database writer of the live server: group commit, in a child process by default.
 
 Everything the live server writes goes through :class:`Writer`: a :class:`WriteSet` holds rows to
 insert, rows to update by id, and callbacks to run on the event loop once the transaction has
-committed (this is where acknowledgements are sent). The writer takes every write set that is
-waiting, commits them all in ONE transaction in its own thread (so the tick loop keeps stepping
-while SQLite fsyncs), then runs their callbacks in submission order. Under load this batches the
-ticks of all rooms into one commit per tick, or fewer.
+committed (this is where acknowledgements are sent). Write sets are shipped to the committing
+side as they come; it takes every one that is waiting into ONE transaction, and whatever
+arrives while that transaction syncs joins the next. So the commit rate adapts to the disk: with
+slow syncs there are fewer, larger commits, and no backlog forms behind them. Callbacks run in
+submission order, each only after its rows (and everything submitted before them) are synced.
 """
 
 from __future__ import annotations
@@ -13,14 +14,16 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import queue
+import threading
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import Connection, Engine, Table, bindparam, insert, update
+from sqlalchemy import Connection, Engine, Table, bindparam, event, insert, update
 
 from app.data import models
 from app.data.schema import metadata
@@ -96,6 +99,35 @@ def write_sets(engine: Engine, sets: list[WriteSet]) -> None:
     write_payload(engine, to_payload(sets))
 
 
+def merge_payloads(payloads: list[Payload]) -> Payload:
+    """One payload with the rows of ``payloads``, in order (one transaction for all)."""
+    if len(payloads) == 1:
+        return payloads[0]
+    inserts: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    updates: list[tuple[str, int, dict[str, Any]]] = []
+    for ins, upd in payloads:
+        for name, rows in ins:
+            inserts[name].extend(rows)
+        updates.extend(upd)
+    return list(inserts.items()), updates
+
+
+def _statements(conn: Connection, payload: Payload) -> None:
+    tables = metadata.tables
+    insert_rows = {tables[name]: rows for name, rows in payload[0]}
+    updates: dict[tuple[Table, tuple[str, ...]], list[tuple[int, dict[str, Any]]]] = defaultdict(
+        list
+    )
+    for name, row_id, values in payload[1]:
+        updates[(tables[name], tuple(sorted(values)))].append((row_id, values))
+    ordered = [t for t in TABLE_ORDER if t in insert_rows]
+    ordered += [t for t in insert_rows if t not in TABLE_ORDER]
+    for table in ordered:
+        _insert_many(conn, table, insert_rows[table])
+    for (table, keys), rows in updates.items():
+        _update_many(conn, table, keys, rows)
+
+
 def write_payload(engine: Engine, payload: Payload) -> None:
     """Commit a payload's rows in one transaction.
 
@@ -105,45 +137,153 @@ def write_payload(engine: Engine, payload: Payload) -> None:
     around every statement, and with the event loop busy each release costs the writer up to a
     switch interval to get it back (per-row statements made a 500-row commit take seconds).
     """
-    tables = metadata.tables
-    insert_rows = {tables[name]: rows for name, rows in payload[0]}
-    updates: dict[tuple[Table, tuple[str, ...]], list[tuple[int, dict[str, Any]]]] = defaultdict(
-        list
-    )
-    for name, row_id, values in payload[1]:
-        updates[(tables[name], tuple(sorted(values)))].append((row_id, values))
     with engine.begin() as conn:
-        ordered = [t for t in TABLE_ORDER if t in insert_rows]
-        ordered += [t for t in insert_rows if t not in TABLE_ORDER]
-        for table in ordered:
-            _insert_many(conn, table, insert_rows[table])
-        for (table, keys), rows in updates.items():
-            _update_many(conn, table, keys, rows)
+        _statements(conn, payload)
 
 
-def _writer_process(url: str, synchronous: str, conn: Any) -> None:
-    """Body of the writer process: commit each payload received, answer None or the error."""
+@dataclass(frozen=True, slots=True)
+class CommitTimes:
+    """When (``time.monotonic()``, the same clock in every process) one transaction began,
+    finished its statements and was synced; and the WAL checkpoints run since the last one."""
+
+    begun: float
+    executed: float
+    synced: float
+    checkpoints: tuple[tuple[float, int], ...] = ()  # (seconds, pages)
+
+
+class Committer:
+    """Commits groups of payloads, ONE transaction per group, timing each stage.
+
+    ``sync_delay`` (s) sleeps after every COMMIT, as a slower disk's sync would: a bench-only
+    setting to test the writer's behaviour on a slow disk. ``checkpoint_interval`` (SQLite):
+    run WAL checkpoints in a thread of their own every that many seconds instead of inside the
+    commit that crosses SQLite's 1000-page threshold (None: SQLite's automatic checkpoints).
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        sync_delay: float = 0.0,
+        checkpoint_interval: float | None = None,
+    ) -> None:
+        self.engine = engine
+        self.sync_delay = sync_delay
+        self._checkpoints: list[tuple[float, int]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if checkpoint_interval is not None and engine.dialect.name == "sqlite":
+
+            @event.listens_for(engine, "connect")
+            def _no_auto_checkpoint(dbapi_connection: Any, _record: Any) -> None:
+                dbapi_connection.execute("PRAGMA wal_autocheckpoint=0")
+
+            self._thread = threading.Thread(
+                target=self._checkpoint_loop,
+                args=(checkpoint_interval,),
+                name="sartrust-checkpoint",
+                daemon=True,
+            )
+            self._thread.start()
+
+    def commit(self, payloads: list[Payload]) -> CommitTimes:
+        with self.engine.connect() as conn:
+            trans = conn.begin()
+            begun = time.monotonic()
+            try:
+                _statements(conn, merge_payloads(payloads))
+                executed = time.monotonic()
+                trans.commit()
+            except BaseException:
+                trans.rollback()
+                raise
+        if self.sync_delay:
+            time.sleep(self.sync_delay)
+        synced = time.monotonic()
+        with self._lock:
+            checkpoints, self._checkpoints = tuple(self._checkpoints), []
+        return CommitTimes(begun, executed, synced, checkpoints)
+
+    def _checkpoint_loop(self, interval: float) -> None:
+        """PASSIVE checkpoints beside the commits: WAL mode lets one run while a transaction
+        commits, so the commit path never copies pages into the database itself."""
+        while not self._stop.wait(interval):
+            try:
+                with self.engine.connect() as conn:
+                    t0 = time.monotonic()
+                    row = conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                    seconds = time.monotonic() - t0
+            except Exception:  # a busy or failing checkpoint is retried at the next interval
+                log.warning("WAL checkpoint failed", exc_info=True)
+                continue
+            pages = int(row[2]) if row is not None and row[2] is not None else 0
+            if pages > 0:
+                with self._lock:
+                    self._checkpoints.append((seconds, pages))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+
+
+#: (last write-set id, error or None, [(last id of each message, received at)], CommitTimes)
+Reply = tuple[int, str | None, list[tuple[int, float]], CommitTimes | None]
+
+
+def _writer_process(
+    url: str,
+    synchronous: str,
+    conn: Any,
+    sync_delay: float = 0.0,
+    checkpoint_interval: float | None = None,
+) -> None:
+    """Body of the writer process: group commit.
+
+    It takes every message waiting in the pipe (each holds the rows of one or more write sets)
+    and commits them all in ONE transaction; while that transaction syncs, what the server sends
+    queues in the pipe and joins the next one. So commits per second fall as syncs get slower
+    and nothing backs up behind a slow sync. The answer names the last write set committed (or
+    the error) and the times of each stage.
+    """
     import signal
 
     from app.data.db import make_engine
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: the parent stops us
     engine = make_engine(url, sqlite_synchronous=synchronous)
+    committer = Committer(engine, sync_delay=sync_delay, checkpoint_interval=checkpoint_interval)
+    stopping = False
     try:
-        while True:
+        while not stopping:
             try:
-                payload = conn.recv()
+                message = conn.recv()
             except (EOFError, OSError):  # the server is gone
                 break
-            if payload is None:
+            if message is None:
                 break
+            group = [(message, time.monotonic())]
+            while conn.poll():
+                message = conn.recv()
+                if message is None:
+                    stopping = True
+                    break
+                group.append((message, time.monotonic()))
+            received = [(m[0], at) for m, at in group]
+            last_id = group[-1][0][0]
             try:
-                write_payload(engine, payload)
+                times = committer.commit([m[1] for m, _ in group])
             except Exception as exc:
-                conn.send(f"{type(exc).__name__}: {exc}")
+                reply: Reply = (last_id, f"{type(exc).__name__}: {exc}", received, None)
             else:
-                conn.send(None)
+                reply = (last_id, None, received, times)
+            conn.send(reply)
+    except (EOFError, OSError):
+        pass
     finally:
+        committer.close()
         engine.dispose()
 
 
@@ -225,13 +365,30 @@ def _update_many(
         conn.exec_driver_sql(sql, tuple(params))
 
 
-class Writer:
-    """Serialises all live writes with group commit, in a thread or a separate process.
+@dataclass(slots=True)
+class _Entry:
+    """A submitted write set, until its transaction is known committed or failed."""
 
-    ``mode="process"`` (the server's default) runs the SQL in a child process fed through a
-    pipe, so the database work runs on another core and never competes with the tick loop for
-    the GIL; the thread only ships the rows and waits. ``mode="thread"`` does the SQL in the
-    thread itself. Either way the callbacks run on the loop after the commit.
+    id: int
+    ws: WriteSet
+    submitted: float
+    has_rows: bool
+
+
+class Writer:
+    """Serialises all live writes with group commit, in a child process or a thread.
+
+    :meth:`submit` returns at once; write sets are committed in submission order, and each
+    one's callbacks run on the event loop after its transaction committed (``on_commit``) or
+    failed (``on_error``). ``mode="process"`` (the server's default) runs the SQL in a child
+    process: a sender thread pickles each write set down a pipe as it comes and a receiver
+    thread takes the answers, so the database work runs on another core, never holds the loop's
+    GIL, and neither the loop nor a slow sync ever waits for the other. ``mode="thread"`` does
+    the same in a thread of this process. Either way the committing side takes everything that
+    waits into one transaction (group commit).
+
+    ``sync_delay`` (bench only: ``SARTRUST_LIVE__DISK_SYNC_DELAY``) emulates a slower disk;
+    ``checkpoint_interval`` moves SQLite's WAL checkpoints into a thread of the writer process.
     """
 
     def __init__(
@@ -241,6 +398,8 @@ class Writer:
         *,
         mode: str = "thread",
         sqlite_synchronous: str = "FULL",
+        sync_delay: float = 0.0,
+        checkpoint_interval: float | None = 0.5,
     ) -> None:
         if mode not in ("thread", "process"):
             raise ValueError(f"writer mode must be 'thread' or 'process', not {mode!r}")
@@ -248,39 +407,60 @@ class Writer:
         self.metrics = metrics or LiveMetrics()
         self.mode = mode
         self.sqlite_synchronous = sqlite_synchronous
+        self.sync_delay = sync_delay
+        self.checkpoint_interval = checkpoint_interval
         self._proc: Any = None
         self._pipe: Any = None
+        #: run_sync's thread (ORM writes of the study, trial creation)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-db")
-        self._queue: asyncio.Queue[WriteSet] | None = None
-        self._task: asyncio.Task[None] | None = None
-        self._idle: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._outbox: queue.SimpleQueue[tuple[int, WriteSet] | None] = queue.SimpleQueue()
+        self._inflight: deque[_Entry] = deque()
+        self._waiters: list[tuple[int, asyncio.Future[None]]] = []
+        self._next_id = 1
+        self._done_id = 0  # every write set up to this id has had its callbacks run
+        self._threads: list[threading.Thread] = []
+        self._pipe_lock = threading.Lock()
+        self._last_sent = 0  # id of the last write set handed to the writer process
+        self._generation = 0  # bumped with each new writer process
+        self._stopping = False
+        self._drain_scheduled = False
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
         if self.mode == "process":
             self._spawn()
-        self._queue = asyncio.Queue()
-        self._idle = asyncio.Event()
-        self._idle.set()
-        self._task = asyncio.get_running_loop().create_task(self._run(), name="sartrust-writer")
+            targets = [
+                (self._send_loop, "sartrust-db-send"),
+                (self._receive_loop, "sartrust-db-recv"),
+            ]
+        else:
+            self._committer = Committer(self.engine, sync_delay=self.sync_delay)
+            targets = [(self._commit_loop, "sartrust-db-commit")]
+        for target, name in targets:
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
 
     async def stop(self) -> None:
         await self.flush()
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        self._stopping = True
+        self._outbox.put(None)  # the sender (or committer) thread ends; in process mode it
+        for thread in self._threads:  # tells the writer process, whose EOF ends the receiver
+            await asyncio.get_running_loop().run_in_executor(None, thread.join, 15)
+        self._threads = []
         self._executor.shutdown(wait=True)
         if self._proc is not None:
-            with contextlib.suppress(Exception):
-                self._pipe.send(None)
             self._proc.join(10)
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join(5)
-            self._pipe.close()
+            with contextlib.suppress(Exception):
+                self._pipe.close()
             self._proc = None
+        elif self.mode == "thread":
+            self._committer.close()
 
     def _spawn(self) -> None:
         import multiprocessing
@@ -290,40 +470,178 @@ class Writer:
         url = self.engine.url.render_as_string(hide_password=False)
         self._proc = ctx.Process(
             target=_writer_process,
-            args=(url, self.sqlite_synchronous, child),
+            args=(url, self.sqlite_synchronous, child, self.sync_delay, self.checkpoint_interval),
             name="sartrust-writer",
             daemon=True,
         )
         self._proc.start()
         child.close()
+        self._generation += 1
 
-    def _commit(self, sets: list[WriteSet]) -> None:
-        """One transaction for ``sets`` (in the executor thread)."""
-        if self._proc is None:
-            write_sets(self.engine, sets)
+    # -- the threads -------------------------------------------------------------------------
+    def _take(self) -> list[tuple[int, WriteSet]] | None:
+        """Block for the next write set, then take every other one waiting (None: stop)."""
+        first = self._outbox.get()
+        if first is None:
+            return None
+        taken = [first]
+        while True:
+            try:
+                item = self._outbox.get_nowait()
+            except queue.Empty:
+                return taken
+            if item is None:
+                self._outbox.put(None)  # after these
+                return taken
+            taken.append(item)
+
+    def _send_loop(self) -> None:
+        """Process mode: ship write sets to the writer process as they come (its pipe buffers
+        them while it commits; it takes all that waited into its next transaction)."""
+        while True:
+            taken = self._take()
+            if taken is None:
+                with self._pipe_lock, contextlib.suppress(Exception):
+                    self._pipe.send(None)
+                return
+            message = (taken[-1][0], to_payload([ws for _, ws in taken]))
+            with self._pipe_lock:
+                self._last_sent = taken[-1][0]
+                generation = self._generation
+                try:
+                    self._pipe.send(message)
+                    continue
+                except (OSError, EOFError, ValueError):
+                    pass  # the process is gone: the receiver fails what it had and respawns
+            deadline = time.monotonic() + 30
+            while self._generation == generation and not self._stopping:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.005)
+
+    def _receive_loop(self) -> None:
+        """Process mode: take the writer process's answers; respawn it when it dies."""
+        while True:
+            pipe = self._pipe
+            try:
+                reply: Reply = pipe.recv()
+            except (EOFError, OSError, ValueError) as exc:
+                if self._stopping:
+                    return
+                with self._pipe_lock:
+                    if pipe is not self._pipe:
+                        continue
+                    lost = self._last_sent
+                    # whether its transaction committed is unknown: its rooms stop
+                    # (on_error); the next write sets go to a new writer process
+                    log.error("the writer process is gone (%s); starting a new one", exc)
+                    with contextlib.suppress(Exception):
+                        pipe.close()
+                        self._proc.join(1)
+                    self._spawn()
+                error = f"the writer process is gone ({exc or type(exc).__name__})"
+                self._call(lost, error, [], None)
+                continue
+            self._call(*reply)
+
+    def _commit_loop(self) -> None:
+        """Thread mode: group commit in this thread."""
+        while True:
+            taken = self._take()
+            if taken is None:
+                return
+            received = [(taken[-1][0], time.monotonic())]
+            payload = to_payload([ws for _, ws in taken])
+            try:
+                times = self._committer.commit([payload])
+            except Exception as exc:
+                self._call(taken[-1][0], f"{type(exc).__name__}: {exc}", received, None)
+            else:
+                self._call(taken[-1][0], None, received, times)
+
+    def _call(
+        self,
+        last_id: int,
+        error: str | None,
+        received: list[tuple[int, float]],
+        times: CommitTimes | None,
+    ) -> None:
+        loop = self._loop
+        if loop is None or loop.is_closed():
             return
-        try:
-            self._pipe.send(to_payload(sets))
-            reply = self._pipe.recv()
-        except (EOFError, OSError) as exc:
-            # whether this transaction committed is unknown: its rooms stop (on_error); the
-            # next transactions go to a new writer process
-            log.error("the writer process is gone (%s); starting a new one", exc)
-            with contextlib.suppress(Exception):
-                self._pipe.close()
-                self._proc.join(1)
-            self._spawn()
-            raise WriterProcessError(f"the writer process is gone ({exc})") from None
-        if reply is not None:
-            raise WriterProcessError(reply)
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+            loop.call_soon_threadsafe(self._completed, last_id, error, received, times)
 
-    # -- use -------------------------------------------------------------------------------
+    # -- on the event loop -------------------------------------------------------------------
     def submit(self, ws: WriteSet) -> None:
         """Queue ``ws`` for the next transaction (returns at once)."""
-        if self._queue is None:
+        if self._loop is None:
             raise RuntimeError("writer not started")
-        self._idle.clear()  # type: ignore[union-attr]
-        self._queue.put_nowait(ws)
+        entry = _Entry(self._next_id, ws, time.monotonic(), ws.n_rows > 0)
+        self._next_id += 1
+        self._inflight.append(entry)
+        if entry.has_rows:
+            self._outbox.put((entry.id, ws))
+        elif not self._drain_scheduled:  # nothing to write: due once all before it are
+            self._drain_scheduled = True
+            self._loop.call_soon(self._completed, 0, None, [], None)
+
+    def _completed(
+        self,
+        last_id: int,
+        error: str | None,
+        received: list[tuple[int, float]],
+        times: CommitTimes | None,
+    ) -> None:
+        """Run the callbacks of every write set up to ``last_id`` (then of the empty ones
+        right after, which waited only for those)."""
+        self._drain_scheduled = False
+        now = time.monotonic()
+        m = self.metrics
+        exc = WriterProcessError(error) if error is not None else None
+        failed = 0
+        if times is not None:
+            m.commit.add(times.executed - times.begun)
+            m.sync.add(times.synced - times.executed)
+            m.write_seconds.add(times.synced - times.begun)
+            m.reply.add(now - times.synced)
+            for seconds, pages in times.checkpoints:
+                m.checkpoint.add(seconds)
+                m.checkpoint_pages.add(pages)
+        sets = rows = 0
+        r = 0
+        inflight = self._inflight
+        while inflight and (inflight[0].id <= last_id or not inflight[0].has_rows):
+            entry = inflight.popleft()
+            ws = entry.ws
+            if entry.has_rows and times is not None:
+                sets += 1
+                rows += ws.n_rows
+                while r < len(received) - 1 and received[r][0] < entry.id:
+                    r += 1
+                if received:
+                    at = received[r][1]
+                    m.handoff.add(at - entry.submitted)
+                    m.wait.add(times.begun - at)
+            if exc is not None and entry.id <= last_id:
+                failed += 1
+                for cb in ws.on_error:
+                    _safe(cb, exc)
+            else:
+                for cb in ws.on_commit:
+                    _safe(cb)
+            self._done_id = entry.id
+        if failed:
+            log.error("database write of %d write set(s) failed: %s", failed, error)
+        if sets:
+            m.batches_per_commit.add(sets)
+            m.rows_per_commit.add(rows)
+        if self._waiters:
+            due = [w for w in self._waiters if w[0] <= self._done_id]
+            self._waiters = [w for w in self._waiters if w[0] > self._done_id]
+            for _, fut in due:
+                if not fut.done():
+                    fut.set_result(None)
 
     async def commit(self, ws: WriteSet) -> None:
         """Queue ``ws`` and wait until it is committed (raises what the write raised)."""
@@ -334,42 +652,19 @@ class Writer:
         await fut
 
     async def run_sync(self, fn: Callable[[], Any]) -> Any:
-        """Run ``fn`` in the writer thread (between transactions), e.g. an ORM insert."""
+        """Run ``fn`` in the writer's own thread once every write set submitted before it is
+        committed (e.g. an ORM insert); such calls run one at a time, in order."""
+        await self.flush()
         return await asyncio.get_running_loop().run_in_executor(self._executor, fn)
 
     async def flush(self) -> None:
-        """Wait until everything submitted so far is committed."""
-        if self._idle is not None:
-            await self._idle.wait()
-
-    # -- the loop ----------------------------------------------------------------------------
-    async def _run(self) -> None:
-        assert self._queue is not None and self._idle is not None
-        loop = asyncio.get_running_loop()
-        while True:
-            sets = [await self._queue.get()]
-            while not self._queue.empty():
-                sets.append(self._queue.get_nowait())
-            t0 = time.perf_counter()
-            try:
-                wrote = any(ws.n_rows for ws in sets)
-                if wrote:
-                    await loop.run_in_executor(self._executor, self._commit, sets)
-                # else: nothing to write; earlier sets are committed already (FIFO)
-            except Exception as exc:
-                log.exception("database write of %d set(s) failed", len(sets))
-                for ws in sets:
-                    for cb in ws.on_error:
-                        _safe(cb, exc)
-            else:
-                if wrote:
-                    self.metrics.write_seconds.add(time.perf_counter() - t0)
-                    self.metrics.batches_per_commit.add(len(sets))
-                for ws in sets:
-                    for cb in ws.on_commit:
-                        _safe(cb)
-            if self._queue.empty():
-                self._idle.set()
+        """Wait until everything submitted so far is committed (or failed)."""
+        upto = self._next_id - 1
+        if self._loop is None or self._done_id >= upto:
+            return
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._waiters.append((upto, fut))
+        await fut
 
 
 def _safe(cb: Callable[..., Any], *args: Any) -> None:
@@ -379,4 +674,14 @@ def _safe(cb: Callable[..., Any], *args: Any) -> None:
         log.exception("writer callback failed")
 
 
-__all__ = ["TABLE_ORDER", "WriteSet", "Writer", "write_sets"]
+__all__ = [
+    "TABLE_ORDER",
+    "CommitTimes",
+    "Committer",
+    "WriteSet",
+    "Writer",
+    "WriterProcessError",
+    "merge_payloads",
+    "write_payload",
+    "write_sets",
+]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from datetime import UTC, datetime
 
+import pytest
 from sqlalchemy import select
 
 from app.data.db import make_engine, session_factory, upgrade
@@ -65,7 +66,7 @@ def test_rows_round_trip_through_multi_row_statements(database):
     engine.dispose()
 
 
-def test_a_dead_writer_process_fails_its_batch_and_is_replaced(database):
+def test_a_dead_writer_process_fails_what_was_in_flight_and_is_replaced(database):
     import asyncio
 
     from app.live.writer import Writer
@@ -75,18 +76,20 @@ def test_a_dead_writer_process_fails_its_batch_and_is_replaced(database):
     engine = make_engine(url)
 
     async def go():
-        writer = Writer(engine, mode="process")
+        # each commit sleeps 0.5 s after its sync: the kill lands while write set 2 is in flight
+        writer = Writer(engine, mode="process", sync_delay=0.5)
         writer.start()
         ws = WriteSet()
         ws.insert(Trial, _trial(1))
         await writer.commit(ws)
-        writer._proc.kill()
-        writer._proc.join(5)
         lost = WriteSet()
         lost.insert(Trial, _trial(2))
+        pending = asyncio.ensure_future(writer.commit(lost))
+        await asyncio.sleep(0.2)
+        writer._proc.kill()
         failed = None
         try:
-            await writer.commit(lost)
+            await pending
         except Exception as exc:
             failed = exc
         later = WriteSet()
@@ -96,10 +99,55 @@ def test_a_dead_writer_process_fails_its_batch_and_is_replaced(database):
         return failed
 
     failed = asyncio.run(go())
+    # in flight when the process died: reported failed (whether it committed is unknown)
     assert failed is not None and "gone" in str(failed)
     with session_factory(engine)() as s:
-        assert [t.token for t in s.scalars(select(Trial).order_by(Trial.id))] == [
-            _trial(1)["token"],
-            _trial(3)["token"],
-        ]
+        tokens = [t.token for t in s.scalars(select(Trial).order_by(Trial.id))]
+    assert tokens[0] == _trial(1)["token"] and tokens[-1] == _trial(3)["token"]
+    assert set(tokens) <= {_trial(i)["token"] for i in (1, 2, 3)}
     engine.dispose()
+
+
+@pytest.mark.parametrize("mode", ["process", "thread"])
+def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(database, mode):
+    """Group commit: 60 write sets submitted while a slow sync runs take a few transactions,
+    and each set's callback runs in submission order, only once its row is in the database."""
+    import asyncio
+
+    from app.live.metrics import LiveMetrics
+    from app.live.writer import Writer
+
+    url = database
+    upgrade(url)
+    engine = make_engine(url)
+    reader = make_engine(url)
+    metrics = LiveMetrics()
+    seen: list[tuple[int, int]] = []
+
+    def visible() -> int:
+        with reader.connect() as conn:
+            return conn.exec_driver_sql("select count(*) from trials").scalar_one()
+
+    async def go():
+        writer = Writer(engine, metrics, mode=mode, sync_delay=0.05)
+        writer.start()
+        for i in range(60):
+            ws = WriteSet()
+            ws.insert(Trial, _trial(i))
+            ws.on_commit.append(lambda i=i: seen.append((i, visible())))
+            writer.submit(ws)
+            if i % 20 == 0:
+                await asyncio.sleep(0.01)  # the first of each 20 may go alone
+        await writer.flush()
+        await writer.stop()
+
+    asyncio.run(go())
+    assert [i for i, _ in seen] == list(range(60))
+    assert all(n >= i + 1 for i, n in seen)  # acknowledged only once committed
+    assert visible() == 60
+    commits = metrics.write_seconds.count
+    assert 1 <= commits <= 12
+    assert sum(metrics.batches_per_commit.samples) == 60
+    assert metrics.sync.summary()["p50_ms"] >= 50  # the emulated slow disk
+    engine.dispose()
+    reader.dispose()
