@@ -1,26 +1,35 @@
-"""Load test of the live server: N trials, N websocket clients, Poisson inputs.
+"""Load test of the live server: N trials, N websocket participants, Poisson inputs.
 
 Starts ``sartrust serve`` as a subprocess on loopback (fresh SQLite file), creates N demo trials,
-opens one websocket client per trial in this process, and has each send participant inputs as a
-Poisson stream (default 0.5 per second). After a warm-up it resets the server's metrics, runs for
-S seconds, and prints, as measured by the server:
+and drives one participant per trial from ``--clients`` client processes (``bench/load_client.py``:
+bare websocket clients that do not decode tick messages), each sending inputs as a Poisson stream
+(default 0.5 per second). After a warm-up it resets the server's metrics, runs for S seconds, and
+prints:
 
-- tick lateness p50/p99: when a room's step began minus its scheduled tick start;
-- ack latency p50/p99: when an ack was written to the socket minus the start of the tick that
-  applied the input (the input waits for its tick, is applied, committed, then acked);
+- what a participant feels, on the client's clock: the round trip from an input sent to its ack
+  received (``rtt ack``), and to the first tick message showing its effect (``rtt tick``);
+- as measured by the server: tick lateness (a room's step start minus its scheduled tick start)
+  and ack latency (ack written to the socket minus the start of the tick that applied it);
+- the stages of that path (room step, hand-off to the writer, wait, statements, sync, reply to
+  the loop, ack send), commits per second and write sets per commit, WAL checkpoints, the event
+  loop's lag and busy share; server, writer and client CPU (% of one core);
+- a reference measured at the same moment: the p99 lateness of an idle asyncio 10 ms timer in
+  another process (the machine's own scheduling noise), and the load average.
 
-plus the client-side round trip (send -> ack received), the server process's CPU (psutil, % of
-one core) and this client process's CPU. ``--trials 50,100,200,500`` runs each N against a fresh
-server and prints a table with the largest N meeting both p99 < 25 ms.
+``--repeat R`` gives medians with the range (min-max) of R runs per N. ``--disk-sync-ms X``
+emulates a slower disk: the writer sleeps X ms after every commit (a bench-only setting,
+``SARTRUST_LIVE__DISK_SYNC_DELAY``).
 
-    .venv/bin/python bench/load.py --trials 50,100,200,500 --seconds 20
+    .venv/bin/python bench/load.py --trials 200,500 --seconds 20 --repeat 3
+    .venv/bin/python bench/load.py --trials 500 --disk-sync-ms 10 --repeat 3
     .venv/bin/python bench/load.py --trials 200 --seconds 20 --profile /tmp/server.prof
     .venv/bin/python bench/load.py --trials 200 --mixed --repeat 3   # + study pages and fits
 
 ``--mixed`` adds study traffic during the measured seconds (``bench/mixed.py``): trust-survey
 submissions, each with its grounding fit, and newcomers walking the first pages.
+``--watchers K`` adds K experimenters on the console's monitor (``bench/watchers.py``).
 
-The machine may be shared: repeat runs and quote medians.
+The machine may be shared: repeat runs and quote medians with the load average printed.
 """
 
 from __future__ import annotations
@@ -29,7 +38,6 @@ import argparse
 import asyncio
 import json
 import os
-import random
 import statistics
 import sys
 import tempfile
@@ -41,10 +49,14 @@ import psutil
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from app.live.client import TrialClient  # noqa: E402
+from bench.load_client import random_input  # noqa: E402, F401 (bench/step_cost.py imports it)
 from tests.live.server_process import ServerProcess  # noqa: E402
 
+#: the goals (ms): p99 tick lateness, p99 ack latency, p99 client round trip (send -> ack)
 GOAL_MS = 25.0
+GOAL_ACK_MS = 50.0
+GOAL_RTT_MS = 100.0
+CLIENT = Path(__file__).with_name("load_client.py")
 BENCH_EMAIL, BENCH_PASSWORD = "bench@localhost", "bench password, local only"
 
 #: reference, run alongside each measurement: an idle asyncio loop ticking every 10 ms in its own
@@ -66,49 +78,47 @@ asyncio.run(main(float(sys.argv[1])))
 """
 
 
-def random_input(rng: random.Random) -> dict:
-    kind = rng.choice(
-        ["inquire", "inquire", "instruct", "instruct", "move", "search", "treat", "shut_gas"]
-    )
-    if kind == "inquire":
-        return {"kind": "inquire", "robot": rng.choice(["R1", "R2"])}
-    if kind == "instruct":
-        return {
-            "kind": "instruct",
-            "robot": rng.choice(["R1", "R2"]),
-            "building": rng.randint(1, 6),
-        }
-    if kind == "move":
-        return {"kind": "move", "target": rng.choice([1, 2, 3, 4, 5, 6, "shelter"])}
-    return {"kind": kind}
+async def start_clients(server: ServerProcess, tokens: list[str], procs: int, rate: float):
+    """``procs`` client processes sharing the trials; returns them once all are connected."""
+    shares = [tokens[k::procs] for k in range(procs) if tokens[k::procs]]
+    clients = []
+    for k, share in enumerate(shares):
+        clients.append(
+            await asyncio.create_subprocess_exec(
+                sys.executable, str(CLIENT), server.ws_base, str(rate), str(k), *share,
+                stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+            )
+        )  # fmt: skip
+    for c in clients:
+        line = await asyncio.wait_for(c.stdout.readline(), timeout=180)
+        if not line:
+            raise RuntimeError("a load client process exited before its clients connected")
+    return clients
 
 
-async def participant(url: str, rate: float, stop: asyncio.Event, rtts: list, seed: int) -> int:
-    rng = random.Random(seed)
-    client = await TrialClient.connect(url, timeout=30)
-    sent = 0
+async def tell(clients, word: str) -> None:
+    for c in clients:
+        c.stdin.write(word.encode() + b"\n")
+        await c.stdin.drain()
+
+
+def _cpu(p: psutil.Process) -> float:
     try:
-        while not stop.is_set():
-            await asyncio.sleep(rng.expovariate(rate))
-            if stop.is_set() or client.ended is not None:
-                break
-            t0 = time.perf_counter()
-            seq = await client.send_input(random_input(rng))
-            sent += 1
-
-            def record(fut, t0=t0):
-                if not fut.cancelled() and fut.exception() is None:
-                    rtts.append(time.perf_counter() - t0)
-
-            asyncio.ensure_future(client.wait_ack(seq, timeout=30)).add_done_callback(record)
-    finally:
-        await client.close()
-    return sent
+        t = p.cpu_times()
+    except psutil.Error:
+        return 0.0
+    return t.user + t.system
 
 
 async def drive(
-    server: ServerProcess, n: int, seconds: float, warmup: float, rate: float, mixed=None,
+    server: ServerProcess,
+    n: int,
+    seconds: float,
+    warmup: float,
+    rate: float,
+    mixed=None,
     watchers: int = 0,
+    client_procs: int = 2,
 ):
     tokens = [server.new_trial(seed=i) for i in range(n)]
     watching, watch_stop = [], asyncio.Event()
@@ -121,12 +131,17 @@ async def drive(
                 server.base, BENCH_EMAIL, BENCH_PASSWORD, tokens[k % n], watch_stop))
             for k in range(watchers)
         ]  # fmt: skip
-    stop = asyncio.Event()
-    rtts: list[float] = []
-    tasks = [
-        asyncio.create_task(participant(f"{server.ws_base}/ws/trial/{t}", rate, stop, rtts, seed=i))
-        for i, t in enumerate(tokens)
-    ]
+    clients = await start_clients(server, tokens, client_procs, rate)
+    try:
+        return await _measure(server, clients, n, seconds, warmup, mixed, watching, watch_stop)
+    finally:
+        for c in clients:  # by PID: only the processes this run started
+            if c.returncode is None:
+                c.kill()
+                await c.wait()
+
+
+async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_stop):
     study_stop = asyncio.Event()
     study = None
     if mixed is not None:  # from the warm-up on: the first fit starts the worker process
@@ -138,21 +153,32 @@ async def drive(
         )
     await asyncio.sleep(warmup)
     server.post("/api/metrics/reset")
-    rtts.clear()
     proc = psutil.Process(server.proc.pid)
+    writer = proc.children()  # the writer process (and the fit worker, with --mixed)
+    client_ps = [psutil.Process(c.pid) for c in clients]
     me = psutil.Process()
     reference = await asyncio.create_subprocess_exec(
         sys.executable, "-c", REFERENCE, str(seconds), stdout=asyncio.subprocess.PIPE
     )
-    writer = proc.children()  # the writer process
-    c0, m0, t0 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
-    w0 = sum(sum(c.cpu_times()[:2]) for c in writer)
+    await tell(clients, "measure")
+    c0, m0, t0 = _cpu(proc), _cpu(me), time.perf_counter()
+    w0 = sum(_cpu(c) for c in writer)
+    k0 = sum(_cpu(c) for c in client_ps)
+    load0 = os.getloadavg()[0]
     watch_since = time.monotonic()
     await asyncio.sleep(seconds)
-    c1, m1, t1 = proc.cpu_times(), me.cpu_times(), time.perf_counter()
-    w1 = sum(sum(c.cpu_times()[:2]) for c in writer)
-    ref = json.loads((await reference.communicate())[0])
+    c1, m1, t1 = _cpu(proc), _cpu(me), time.perf_counter()
+    w1 = sum(_cpu(c) for c in writer)
+    k1 = sum(_cpu(c) for c in client_ps)
+    load1 = os.getloadavg()[0]
     metrics = server.get("/api/metrics")
+    await tell(clients, "stop")
+    reports = []
+    for c in clients:
+        line = await asyncio.wait_for(c.stdout.readline(), timeout=60)
+        reports.append(json.loads(line))
+        await c.wait()
+    ref = json.loads((await reference.communicate())[0])
     study_stop.set()
     study_summary = (await study).summary() if study is not None else None
     watch_stop.set()
@@ -161,9 +187,9 @@ async def drive(
         from bench import watchers as console
 
         watch_summary = console.summary(await asyncio.gather(*watching), watch_since)
-    stop.set()
-    sent = sum(await asyncio.gather(*tasks))
     wall = t1 - t0
+    acks = [x for r in reports for x in r["ack"]]
+    effects = [x for r in reports for x in r["effect"]]
     return {
         "trials": n,
         "running": metrics["running"],
@@ -172,18 +198,39 @@ async def drive(
         "step_ms_per_slot": metrics["step_seconds"],
         "write": metrics["write_seconds"],
         "batches_per_commit": metrics["batches_per_commit"],
+        "rows_per_commit": metrics.get("rows_per_commit", _NONE),
+        "commits_per_s": round(metrics.get("commits", metrics["write_seconds"]["n"]) / wall, 1),
+        "stages": metrics.get("stages", {}),  # (older servers: none)
+        "checkpoint": metrics.get("checkpoint", _NONE),
+        "checkpoint_pages": metrics.get("checkpoint_pages", _NONE),
+        "loop_lag": metrics.get("loop_lag", _NONE),
+        "loop_busy": metrics.get("loop_busy", _NONE),
         "skipped_ticks": metrics["skipped_ticks"],
-        "rtt_p50_ms": round(1000 * statistics.median(rtts), 2) if rtts else None,
-        "rtt_p99_ms": round(1000 * _pct(rtts, 99), 2) if rtts else None,
-        "server_cpu_pct": round(100 * ((c1.user - c0.user) + (c1.system - c0.system)) / wall, 1),
+        "rtt_p50_ms": _ms(acks, 50),
+        "rtt_p99_ms": _ms(acks, 99),
+        "effect_p50_ms": _ms(effects, 50),
+        "effect_p99_ms": _ms(effects, 99),
+        "server_cpu_pct": round(100 * (c1 - c0) / wall, 1),
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
-        "client_cpu_pct": round(100 * ((m1.user - m0.user) + (m1.system - m0.system)) / wall, 1),
-        "inputs_sent": sent,
+        "client_cpu_pct": round(100 * ((k1 - k0) + (m1 - m0)) / wall, 1),
+        "client_procs": len(clients),
+        "inputs_sent": sum(r["sent"] for r in reports),
+        "acks_received": len(acks),
+        "client_errors": sum(r["errors"] for r in reports),
+        "client_closed": sum(r["closed"] for r in reports),
         "reference_p50_ms": round(ref["p50_ms"], 2),
         "reference_p99_ms": round(ref["p99_ms"], 2),
+        "load_average": (round(load0, 2), round(load1, 2)),
         "study": study_summary,
         "watchers": watch_summary,
     }
+
+
+_NONE: dict = {}
+
+
+def _ms(values, q):
+    return round(1000 * _pct(values, q), 2) if values else None
 
 
 def _pct(values, q):
@@ -205,7 +252,11 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIMITS__WEBSOCKET_CONNECTS": "100000/minute",
         "SARTRUST_LIMITS__STUDY_ENTRIES": "100000/hour",
         "SARTRUST_LIMITS__PAGES": "100000/minute",
+        # bench only: the writer sleeps this long after each commit (an emulated slower disk)
+        "SARTRUST_LIVE__DISK_SYNC_DELAY": str(args.disk_sync_ms / 1000),
     }
+    if args.wal_checkpoint == "sqlite":  # SQLite's own checkpoints, inside the commits
+        env["SARTRUST_LIVE__WAL_CHECKPOINT_INTERVAL"] = "null"
     extra = ["--time-scale", str(args.time_scale)]
     db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
     mixed = None
@@ -234,7 +285,10 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
     try:
-        result = asyncio.run(drive(server, n, args.seconds, args.warmup, args.rate, mixed, args.watchers))
+        result = asyncio.run(
+            drive(server, n, args.seconds, args.warmup, args.rate, mixed, args.watchers,
+                  args.clients)
+        )  # fmt: skip
     finally:
         if spy is not None:
             spy.wait(30)
@@ -250,7 +304,8 @@ PROFILE_BUCKETS = {
     "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
     "room rows (stage rows)": "_stage_rows (app/live/room.py",
     "room.step total": "step (app/live/room.py",
-    "db write (writer thread)": "write_sets (app/live/writer.py",
+    "db hand-off (writer threads)": "_send_loop (app/live/writer.py",
+    "ack callbacks (writer._completed)": "_completed (app/live/writer.py",
     "websocket send": "send_text (",
     "websocket receive/handle": "handle_text (app/live/room.py",
     "json encode": "_dumps (app/live/room.py",
@@ -273,6 +328,116 @@ def summarise_profile(path: Path) -> dict[str, float]:
             if needle in stack:
                 counts[name] += int(n)
     return {k: round(100 * v / total, 1) for k, v in counts.items()} if total else {}
+
+
+def _spread(values: list) -> tuple[float, float, float] | None:
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return None
+    return statistics.median(vals), min(vals), max(vals)
+
+
+def _fmt(spread, digits: int = 1) -> str:
+    if spread is None:
+        return "-"
+    m, lo, hi = spread
+    if lo == hi:
+        return f"{m:.{digits}f}"
+    return f"{m:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
+
+
+def report(n: int, runs: list[dict]) -> bool:
+    """Print N's figures: medians (min-max) over the runs; returns whether the goals hold."""
+
+    def sp(f, runs_=runs):
+        return _spread([f(r) for r in runs_])
+
+    lat99 = sp(lambda r: r["tick_lateness"]["p99_ms"])
+    ack99 = sp(lambda r: r["ack_latency"]["p99_ms"])
+    rtt99 = sp(lambda r: r["rtt_p99_ms"])
+    skipped = sp(lambda r: r["skipped_ticks"])
+    every = [
+        r["tick_lateness"]["p99_ms"] is not None
+        and r["tick_lateness"]["p99_ms"] < GOAL_MS
+        and (r["ack_latency"]["p99_ms"] or 1e9) < GOAL_ACK_MS
+        and (r["rtt_p99_ms"] or 1e9) < GOAL_RTT_MS
+        for r in runs
+    ]
+    ok = bool(every) and all(every)
+    print(f"\nN={n}: {len(runs)} run(s), medians (min-max); times in ms")
+    rows = [
+        ("client round trip: send -> ack  p50", sp(lambda r: r["rtt_p50_ms"])),
+        ("client round trip: send -> ack  p99", rtt99),
+        ("client round trip: send -> tick p50", sp(lambda r: r["effect_p50_ms"])),
+        ("client round trip: send -> tick p99", sp(lambda r: r["effect_p99_ms"])),
+        ("tick lateness p50", sp(lambda r: r["tick_lateness"]["p50_ms"])),
+        ("tick lateness p99", lat99),
+        ("ack latency (server) p50", sp(lambda r: r["ack_latency"]["p50_ms"])),
+        ("ack latency (server) p99", ack99),
+        ("skipped ticks", skipped),
+        ("reference: idle 10 ms timer p99", sp(lambda r: r["reference_p99_ms"])),
+        ("load average (start of run)", sp(lambda r: r["load_average"][0])),
+        ("server CPU %", sp(lambda r: r["server_cpu_pct"])),
+        ("writer CPU %", sp(lambda r: r["writer_cpu_pct"])),
+        ("clients CPU % (all client processes)", sp(lambda r: r["client_cpu_pct"])),
+        ("event loop busy % (mean)", sp(lambda r: _x(r["loop_busy"].get("mean"), 100))),
+        (
+            "event loop busy % (p99 of 50 ms windows)",
+            sp(lambda r: _x(r["loop_busy"].get("p99"), 100)),
+        ),
+        ("event loop lag p99", sp(lambda r: r["loop_lag"].get("p99_ms"))),
+        ("commits per second", sp(lambda r: r["commits_per_s"])),
+        ("write sets per commit (mean)", sp(lambda r: r["batches_per_commit"]["mean"])),
+        ("rows per commit (mean)", sp(lambda r: r["rows_per_commit"].get("mean"))),
+        ("WAL checkpoints (count)", sp(lambda r: r["checkpoint"].get("n"))),
+        ("WAL checkpoint p50 / max", None),
+        ("inputs sent / acks received", None),
+    ]
+    for label, value in rows:
+        if label.startswith("WAL checkpoint p50"):
+            text = (
+                f"{_fmt(sp(lambda r: r['checkpoint'].get('p50_ms')))} / "
+                f"{_fmt(sp(lambda r: r['checkpoint'].get('max_ms')))}"
+            )
+        elif label.startswith("inputs sent"):
+            text = (
+                f"{_fmt(sp(lambda r: r['inputs_sent']), 0)} / "
+                f"{_fmt(sp(lambda r: r['acks_received']), 0)}"
+            )
+        else:
+            text = _fmt(value)
+        print(f"  {label:<44} {text}")
+    print(f"  {'stage':<44} {'p50':>22} {'p99':>22} {'max':>22}")
+    for stage in STAGE_LABELS:
+        cells = [
+            _fmt(sp(lambda r, k=k, stage=stage: r["stages"].get(stage, {}).get(k)), 2)
+            for k in ("p50_ms", "p99_ms", "max_ms")
+        ]
+        print(f"  {STAGE_LABELS[stage]:<44} {cells[0]:>22} {cells[1]:>22} {cells[2]:>22}")
+    errors = sum(r["client_errors"] for r in runs)
+    if errors:
+        print(f"  client errors (error messages received): {errors}")
+    print(
+        f"  goals (p99 tick lateness < {GOAL_MS:g}, ack < {GOAL_ACK_MS:g}, round trip < "
+        f"{GOAL_RTT_MS:g}, in every run): {'met' if ok else 'NOT met'}",
+        flush=True,
+    )
+    return ok
+
+
+def _x(v, k):
+    return None if v is None else v * k
+
+
+STAGE_LABELS = {
+    "room_step": "stage: room step (per room-tick)",
+    "handoff": "stage: hand-off to the writer",
+    "wait": "stage: wait for the transaction",
+    "commit": "stage: statements",
+    "sync": "stage: sync (COMMIT)",
+    "reply": "stage: reply to the event loop",
+    "ack_send": "stage: ack send (outbox -> socket)",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -300,16 +465,27 @@ def main(argv: list[str] | None = None) -> int:
         "--mixed-rate", type=float, default=2.0, help="fits and newcomers per second (--mixed)"
     )
     parser.add_argument(
+        "--clients", type=int, default=2, help="client processes sharing the N participants"
+    )
+    parser.add_argument(
+        "--disk-sync-ms", type=float, default=0.0,
+        help="emulate a slower disk: the writer sleeps this long after every commit (bench only)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--wal-checkpoint", choices=("thread", "sqlite"), default="thread",
+        help="WAL checkpoints in a thread of the writer process, or SQLite's own in the commits",
+    )  # fmt: skip
+    parser.add_argument(
         "--watchers", type=int, default=0,
         help="K experimenters watching the console's monitor and one live trial each",
     )  # fmt: skip
     args = parser.parse_args(argv)
     ns = [int(x) for x in args.trials.split(",")]
-    print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}")
     print(
-        f"{'N':>5} {'lat p50':>8} {'lat p99':>8} {'ack p50':>8} {'ack p99':>8} "
-        f"{'rtt p99':>8} {'srv cpu':>8} {'db cpu':>7} {'cli cpu':>8} {'commit':>7} {'skip':>5} "
-        f"{'ref p99':>8} {'ratio':>6}  ok"
+        f"machine: {os.cpu_count()} cpus, {psutil.virtual_memory().total / 2**30:.0f} GiB, "
+        f"load average {os.getloadavg()}; synchronous={args.synchronous}, "
+        f"disk sync +{args.disk_sync_ms:g} ms (emulated), WAL checkpoints: {args.wal_checkpoint}, "
+        f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run"
     )
     best = None
     for n in ns:
@@ -323,39 +499,16 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"      console watchers N={n}: {r['watchers']}")
             if r.get("profile"):
                 print(f"      profile N={n} (inclusive % of samples): {r['profile']}")
-
-        def med(f, runs_=runs):
-            vals = [f(r) for r in runs_ if f(r) is not None]
-            return statistics.median(vals) if vals else float("nan")
-
-        lat50 = med(lambda r: r["tick_lateness"]["p50_ms"])
-        lat99 = med(lambda r: r["tick_lateness"]["p99_ms"])
-        ack50 = med(lambda r: r["ack_latency"]["p50_ms"])
-        ack99 = med(lambda r: r["ack_latency"]["p99_ms"])
-        rtt99 = med(lambda r: r["rtt_p99_ms"])
-        cpu = med(lambda r: r["server_cpu_pct"])
-        ccpu = med(lambda r: r["client_cpu_pct"])
-        wcpu = med(lambda r: r["writer_cpu_pct"])
-        commit = med(lambda r: r["write"]["p50_ms"])
-        skip = med(lambda r: r["skipped_ticks"])
-        ref99 = med(lambda r: r["reference_p99_ms"])
-        ok = lat99 < GOAL_MS and ack99 < GOAL_MS
-        if ok:
+        if report(n, runs):
             best = n
-        print(
-            f"{n:>5} {lat50:>8.2f} {lat99:>8.2f} {ack50:>8.2f} {ack99:>8.2f} {rtt99:>8.1f} "
-            f"{cpu:>7.0f}% {wcpu:>6.0f}% {ccpu:>7.0f}% {commit:>7.2f} {skip:>5.0f} {ref99:>8.2f} "
-            f"{lat99 / max(ref99, 0.01):>6.1f}  {'yes' if ok else 'no'}",
-            flush=True,
-        )
-    print(f"largest N meeting p99 tick lateness and p99 ack latency < {GOAL_MS} ms: {best}")
-    print("(times in ms; lat = tick lateness, ack = ack latency, both measured by the server;")
     print(
-        " rtt = client send -> ack received; cpu in % of one core (srv = server process, db = its"
-        " writer process, cli = this client process); commit = p50 transaction;"
+        f"\nlargest N meeting every goal in every run (p99 tick lateness < {GOAL_MS:g} ms, "
+        f"p99 ack < {GOAL_ACK_MS:g} ms, p99 client round trip < {GOAL_RTT_MS:g} ms): {best}"
     )
-    print(" ref = p99 lateness of an idle asyncio 10 ms timer in another process, same moment;")
-    print(" ratio = lat p99 / ref p99)")
+    print(
+        "(ref = p99 lateness of an idle asyncio 10 ms timer in another process at the same "
+        "moment; CPU in % of one core; stages per write set unless noted)"
+    )
     return 0
 
 

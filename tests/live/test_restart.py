@@ -201,3 +201,54 @@ def test_client_reconnects_and_resends_what_was_not_acked(tmp_path, db_url):
         (1,),
         (2,),
     ]
+
+
+def test_sigkill_with_grouped_commits_loses_no_acknowledged_input(tmp_path, db_url):
+    """With a slow (emulated) sync, many ticks share one commit; a SIGKILL then still loses
+    no acknowledged input, and no participant has seen a tick the log lacks."""
+    env = {"SARTRUST_METRICS_ENABLED": "1", "SARTRUST_LIVE__DISK_SYNC_DELAY": "0.04"}
+    server = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "5", env=env)
+    server.add_experimenter("bench@localhost", "a password for the test")
+    server.start()
+    try:
+        server.login("bench@localhost", "a password for the test")
+        tokens = [server.new_trial(seed=20 + i) for i in range(4)]
+
+        async def play():
+            clients = [await TrialClient.connect(f"{server.ws_base}/ws/trial/{t}") for t in tokens]
+            waiting = []
+            for _ in range(3):
+                for client in clients:
+                    for inp in INPUTS:
+                        seq = await client.send_input(inp)
+                        waiting.append((client, seq))
+                await asyncio.sleep(0.1)
+            acks = [(c, await c.wait_ack(seq, timeout=20)) for c, seq in waiting]
+            grouped = server.get("/api/metrics")["batches_per_commit"]
+            for client in clients:  # more ticks go by, their commits grouped too
+                await client.wait_for(lambda c: c.tick >= acks[-1][1]["tick"] + 10, timeout=20)
+            seen = {c.url.rsplit("/", 1)[1]: c.tick for c in clients}
+            server.kill()
+            for client in clients:
+                await client.wait_for(lambda c: c.closed.is_set(), timeout=10)
+                await client.close()
+            return [(c.url.rsplit("/", 1)[1], a) for c, a in acks], grouped, seen
+
+        acks, grouped, seen = asyncio.run(play())
+    finally:
+        server.stop()
+    assert grouped["mean"] > 1  # ticks of several clock slots shared commits
+    assert len(acks) == 3 * len(tokens) * len(INPUTS)
+    for token in tokens:
+        (trial_id, committed_tick) = rows(
+            db_url, "select id, tick from trials where token = :t", t=token
+        )[0]
+        logged = dict(
+            rows(db_url, "select seq, tick from trial_inputs where trial_id = :i", i=trial_id)
+        )
+        for ack_token, ack in acks:  # every acknowledged input is there, at its tick
+            if ack_token == token:
+                assert logged[ack["seq"]] == ack["tick"]
+        # nothing shown that was not committed: trials.tick is written at every tick that logs
+        # anything and at least every checkpoint_ticks (10) ticks
+        assert seen[token] < committed_tick + 10
