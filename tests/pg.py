@@ -69,14 +69,17 @@ class Cluster:
             argv = ["runuser", "-u", self.user, "--", *argv]
         subprocess.run(argv, check=True, capture_output=True, timeout=timeout)
 
-    def start(self) -> Cluster:
+    def start(self, *, durable: bool = False) -> Cluster:
+        """Start the cluster; ``durable`` keeps PostgreSQL's fsync and synchronous commits on
+        (the benchmarks measure what a real deployment pays; the tests need not)."""
         self._run("initdb", "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8",
                   "--no-sync")  # fmt: skip
         options = (
             f"-c listen_addresses=127.0.0.1 -c port={self.port} "
-            f"-c unix_socket_directories={self.root} -c fsync=off -c synchronous_commit=off "
-            "-c full_page_writes=off -c max_connections=200"
+            f"-c unix_socket_directories={self.root} -c max_connections=200"
         )
+        if not durable:
+            options += " -c fsync=off -c synchronous_commit=off -c full_page_writes=off"
         self._run("pg_ctl", "-D", str(self.data), "-o", options, "-l",
                   str(self.root / "log"), "-w", "-t", "60", "start")  # fmt: skip
         return self

@@ -659,6 +659,23 @@ class LiveManager:
             if room is not None:
                 self._stop_room(room, reason, notify=notify)
 
+    async def stop_trial(self, token: str, reason: str) -> bool:
+        """Mark the live trial of ``token`` invalid wherever it is hosted, telling its
+        participant (``trial_closed``) and closing their sockets; False if it is not live."""
+        room = self.room(token)
+        if room is not None:
+            if room.status not in LIVE_STATUSES or room.failed:
+                return False
+            self._stop_room(room, reason)
+            return True
+        if not self.shared:
+            return False
+        trial = await self.read(lambda s: trials_repo.trial_by_token(s, token))
+        if trial is None or trial.status not in LIVE_STATUSES:
+            return False
+        await self.stop_trials([trial.id], reason)
+        return True
+
     async def _sweep_orphans(self) -> None:
         h = self.hosting
         found = await self._in(

@@ -56,7 +56,8 @@ backend trial_sockets
     hash-type consistent
     option httpchk GET /api/health/ready
     http-check expect status 200
-    default-server check inter {inter} fall 2 rise 2
+    # many points per worker on the hash ring: trials spread more evenly than with the default
+    default-server check inter {inter} fall 2 rise 2 weight 100
 {trial_servers}
 
 # pages, forms, the console and the API: any worker

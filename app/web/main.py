@@ -103,6 +103,13 @@ def _offer_setup(app: FastAPI, manager: LiveManager, settings: Settings) -> None
     with manager.sessions() as s:
         if count_accounts(s):
             return
+    if settings.hosting.shared:  # a one-time link would work on this worker only
+        print(
+            "\nNo experimenter account yet. With several workers, create the first one with\n"
+            "    sartrust admin --db DATABASE_URL add EMAIL\n",
+            flush=True,
+        )
+        return
     token = app.state.auth.new_setup_token()
     base = (settings.public_url or "").rstrip("/")
     print(

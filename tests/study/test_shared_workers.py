@@ -44,6 +44,7 @@ def workers(pg_cluster, tmp_path):
         for name in ("a", "b"):
             settings = Settings(
                 database_url=db,
+                secret_key="a shared secret of the two workers, long enough",
                 protocol=path,
                 live=LiveSettings(time_scale=10.0),
                 hosting=HostingSettings(
@@ -54,6 +55,11 @@ def workers(pg_cluster, tmp_path):
             client = TestClient(create_app(settings))
             client.__enter__()
             client.sql = sql
+            # build the routes once, in one thread: FastAPI builds them on first match, and
+            # doing that in two threads at once races on the warnings filters
+            client.get("/study")
+            client.post("/study", data={})  # refused without consent: stores nothing
+            client.get("/p/not-a-participant-code")
             clients.append(client)
         return clients[0], clients[1]
 
@@ -63,6 +69,7 @@ def workers(pg_cluster, tmp_path):
             return [tuple(r) for r in result] if result.returns_rows else []
 
     start.sql = sql
+    start.db = db
     yield start
     for client in reversed(clients):
         client.__exit__(None, None, None)
@@ -173,3 +180,40 @@ def test_withdrawing_on_one_worker_stops_the_trial_another_hosts(workers):
             break
         time.sleep(0.1)
     assert found == [("invalid", "participant withdrew")]
+
+
+def test_ending_a_trial_on_one_workers_console_stops_it_on_the_host(workers):
+    from tests.console.conftest import add_account, login, session_csrf
+
+    a, b = workers()
+    code = code_of(consent(a))
+    first_trial_page(a, code)
+    assert a.get(f"/p/{code}", follow_redirects=True).status_code == 200
+    ((token, trial_id),) = workers.sql("select token, id from trials")
+    add_account(workers.db)
+    assert login(a).status_code == 303
+    with b.websocket_connect(f"/ws/trial/{token}") as ws:  # b hosts it
+        assert json.loads(ws.receive_text())["type"] == "state"
+        ended = a.post(
+            f"/console/trials/{token}/end",
+            data={"reason": "stuck", "csrf_token": session_csrf(a)},
+            follow_redirects=False,
+        )
+        assert ended.status_code == 303, ended.text[:300]
+        seen = []
+        with pytest.raises(WebSocketDisconnect) as closed:
+            for _ in range(1000):
+                seen.append(json.loads(ws.receive_text()))
+        assert closed.value.code == 4410
+        assert any(m.get("code") == "trial_closed" for m in seen)
+    for _ in range(100):
+        found = workers.sql("select status from trials where id = :i", i=trial_id)
+        if found != [("running",)]:
+            break
+        time.sleep(0.1)
+    assert found == [("invalid",)]
+    # a trial that is over cannot be ended again
+    again = a.post(
+        f"/console/trials/{token}/end", data={"reason": "x", "csrf_token": session_csrf(a)}
+    )
+    assert again.status_code == 409

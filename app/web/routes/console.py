@@ -24,7 +24,7 @@ from app.console.monitor import MonitorHub, study_rows, study_snapshot
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyError, StudyRecord
 from app.data.base import utcnow
-from app.data.models import LIVE_STATUSES, TrialStatus
+from app.data.models import LIVE_STATUSES
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
     ParticipantStatus,
@@ -33,8 +33,6 @@ from app.data.study_models import (
     StudyTrial,
     SurveyAnswer,
 )
-from app.live import protocol as wire
-from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.study.flow import Flow
 from app.study.protocol import ProtocolError
 from app.web.auth import GUARD, ExperimenterDep
@@ -371,14 +369,10 @@ async def end_trial(
     """End a stuck trial: marked invalid with the reason; the participant moves on."""
     why = _reason(reason)
     trial = await _trial(request, token)
-    room = request.app.state.live.room(trial["token"])
-    if room is None or room.status not in LIVE_STATUSES:
+    # wherever it is hosted (another worker, under shared hosting)
+    reason_text = f"ended by experimenter {login.email}: {why}"
+    if not await request.app.state.live.stop_trial(trial["token"], reason_text):
         raise HTTPException(409, f"this trial is {trial['status']}, not running")
-    room.transition(TrialStatus.INVALID, f"ended by experimenter {login.email}: {why}")
-    room.broadcast(
-        wire.dump(wire.ErrorMessage(code=wire.TRIAL_CLOSED, message="this trial was ended"))
-    )
-    room.close_all(CLOSE_TRIAL_CLOSED)
 
     def run() -> None:
         with request.app.state.live.sessions.begin() as s:
@@ -534,13 +528,10 @@ async def exclude(
     if done is None:
         raise HTTPException(404, "no such participant")
     _, token = done
-    room = request.app.state.live.room(token) if token else None
-    if room is not None and room.status in LIVE_STATUSES:
-        room.transition(TrialStatus.INVALID, f"participant excluded by {login.email}: {why}")
-        room.broadcast(
-            wire.dump(wire.ErrorMessage(code=wire.TRIAL_CLOSED, message="this trial was ended"))
+    if token:  # a live trial of theirs ends, wherever it is hosted
+        await request.app.state.live.stop_trial(
+            token, f"participant excluded by {login.email}: {why}"
         )
-        room.close_all(CLOSE_TRIAL_CLOSED)
     return RedirectResponse(f"/console/participants/{code}", status_code=303)
 
 
