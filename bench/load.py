@@ -211,6 +211,10 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
         "effect_p50_ms": _ms(effects, 50),
         "effect_p99_ms": _ms(effects, 99),
         "server_cpu_pct": round(100 * (c1 - c0) / wall, 1),
+        # CPU per room-tick stepped in the window: far less sensitive to a busy machine
+        "server_us_per_room_tick": _per(c1 - c0, metrics["tick_lateness"]["n"]),
+        "writer_us_per_room_tick": _per(w1 - w0, metrics["tick_lateness"]["n"]),
+        "clients_us_per_room_tick": _per(k1 - k0, metrics["tick_lateness"]["n"]),
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
         "client_cpu_pct": round(100 * ((k1 - k0) + (m1 - m0)) / wall, 1),
         "client_procs": len(clients),
@@ -227,6 +231,10 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
 
 
 _NONE: dict = {}
+
+
+def _per(cpu_seconds: float, room_ticks: int) -> float | None:
+    return round(1e6 * cpu_seconds / room_ticks, 1) if room_ticks else None
 
 
 def _ms(values, q):
@@ -380,6 +388,9 @@ def report(n: int, runs: list[dict]) -> bool:
         ("server CPU %", sp(lambda r: r["server_cpu_pct"])),
         ("writer CPU %", sp(lambda r: r["writer_cpu_pct"])),
         ("clients CPU % (all client processes)", sp(lambda r: r["client_cpu_pct"])),
+        ("server CPU µs per room-tick", sp(lambda r: r.get("server_us_per_room_tick"))),
+        ("writer CPU µs per room-tick", sp(lambda r: r.get("writer_us_per_room_tick"))),
+        ("clients CPU µs per room-tick", sp(lambda r: r.get("clients_us_per_room_tick"))),
         ("event loop busy % (mean)", sp(lambda r: _x(r["loop_busy"].get("mean"), 100))),
         (
             "event loop busy % (p99 of 50 ms windows)",
@@ -430,6 +441,7 @@ def _x(v, k):
 
 
 STAGE_LABELS = {
+    "input_wait": "stage: input waits for its tick (per input)",
     "room_step": "stage: room step (per room-tick)",
     "handoff": "stage: hand-off to the writer",
     "wait": "stage: wait for the transaction",

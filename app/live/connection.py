@@ -33,7 +33,8 @@ class Connection:
     def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
         self.websocket = websocket
         self.metrics = metrics
-        self._outbox: asyncio.Queue[tuple[str | None, float | None]] = asyncio.Queue()
+        #: (text, start of the tick of an ack, when that ack was queued); (None, ...) closes
+        self._outbox: asyncio.Queue[tuple[str | None, float | None, float]] = asyncio.Queue()
         self.closed = False
         self.close_code: int | None = None
 
@@ -45,24 +46,27 @@ class Connection:
             # a client that does not read: drop it; it reconnects and gets a fresh state
             self.close(CLOSE_BACKLOG)
             return
-        self._outbox.put_nowait((text, tick_start))
+        self._outbox.put_nowait((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
 
     def close(self, code: int = 1000) -> None:
         if not self.closed:
             self.closed = True
             self.close_code = code
-            self._outbox.put_nowait((None, None))
+            self._outbox.put_nowait((None, None, 0.0))
 
     async def run_sender(self) -> None:
         ws = self.websocket
+        metrics = self.metrics
         try:
             while True:
-                text, tick_start = await self._outbox.get()
+                text, tick_start, queued = await self._outbox.get()
                 if text is None:
                     break
                 await ws.send_text(text)
                 if tick_start is not None:
-                    self.metrics.ack_latency.add(time.monotonic() - tick_start)
+                    now = time.monotonic()
+                    metrics.ack_latency.add(now - tick_start)
+                    metrics.ack_send.add(now - queued)
         except Exception:
             self.closed = True
             return

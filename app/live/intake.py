@@ -24,6 +24,8 @@ class Pending:
     seq: int | None  # None for controller inputs
     input: Input
     received_at: datetime
+    #: when it was queued, on the live server's clock (its wait for the tick is measured)
+    queued: float = 0.0
 
     @property
     def source(self) -> str:

@@ -1,7 +1,7 @@
 """In-process timing series of the live server (bounded memory), read by ``/api/metrics``.
 
 One :class:`Series` per stage an input goes through, so a tail can be traced to its stage
-instead of guessed at: staging in the room (``room_step``), hand-off to the writer, waiting for
+instead of guessed at: the wait for the tick, staging in the room (``room_step``), hand-off to the writer, waiting for
 the transaction, the statements, the sync, the reply back to the event loop, and the ack's send
 on its socket; plus SQLite's WAL checkpoints and the event loop's own lag and busy share.
 """
@@ -74,6 +74,7 @@ class Counts:
 
 #: the stages of an input's way to its ack, in order (see docs/server.md)
 STAGES = (
+    "input_wait",
     "room_step",
     "handoff",
     "wait",
@@ -99,6 +100,8 @@ class LiveMetrics:
     #: per transaction: rows inserted or updated
     rows_per_commit: Counts = field(default_factory=Counts)
     # -- the stages, per room-tick or per write set ---------------------------------------
+    #: per participant input: queued by the room -> the start of the tick that applies it
+    input_wait: Series = field(default_factory=Series)
     #: per room-tick: ``room.step`` (inputs applied, rows staged, view patch, tick message)
     room_step: Series = field(default_factory=Series)
     #: per write set: submitted on the loop -> received by the writer (pickling, pipe)

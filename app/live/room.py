@@ -244,7 +244,7 @@ class TrialRoom:
         )
         self.last_seq = seq
         self.queued_seqs.add(seq)
-        self.pending.append(Pending(seq, inp, utcnow()))
+        self.pending.append(Pending(seq, inp, utcnow(), self._loop_time()))
 
     def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
         """A controller's input, applied at the next tick like any other."""
@@ -270,6 +270,11 @@ class TrialRoom:
         as not applied. Only a tick that fails with no input at all stops the trial.
         """
         pending, self.pending = self.pending, []
+        if pending:
+            waited = self.metrics.input_wait
+            for q in pending:
+                if q.seq is not None:
+                    waited.add(tick_start - q.queued)
         saved = self._save()
         try:
             local = self._step(pending, [], tick_start)

@@ -14,7 +14,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
+import pickle
 import queue
+import struct
 import threading
 import time
 from collections import defaultdict, deque
@@ -365,6 +368,98 @@ def _update_many(
         conn.exec_driver_sql(sql, tuple(params))
 
 
+class _ProcessLink:
+    """The event loop's end of the socket to a writer process: write sets are written to it
+    from the loop (buffered when the socket is full) and answers read by the loop's selector,
+    so no thread (and no GIL hand-off) sits between a tick and its commit. The framing is
+    multiprocessing's (a 4-byte big-endian length, or -1 and an 8-byte one, then the pickle),
+    so the process reads it with ``Connection.recv``."""
+
+    def __init__(self, writer: Writer, sock: Any, loop: asyncio.AbstractEventLoop) -> None:
+        self.writer = writer
+        self.sock = sock
+        self.loop = loop
+        self.fd = sock.fileno()
+        self.inbox = bytearray()
+        self.outbox = bytearray()
+        self.last_sent = 0  # the last write set id written to this process
+        self.closed = asyncio.Event()
+        loop.add_reader(self.fd, self._readable)
+
+    def send(self, message: Any) -> None:
+        if self.closed.is_set():
+            return  # a new process takes the next write sets; this one's are failed
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        n = len(data)
+        head = struct.pack("!i", n) if n <= 0x7FFFFFFF else struct.pack("!iQ", -1, n)
+        if self.outbox:
+            self.outbox += head + data
+            return
+        data = head + data
+        try:
+            sent = self.sock.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as exc:
+            self._lost(exc)
+            return
+        if sent < len(data):
+            self.outbox += data[sent:]
+            self.loop.add_writer(self.fd, self._writable)
+
+    def _writable(self) -> None:
+        try:
+            sent = self.sock.send(self.outbox)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._lost(exc)
+            return
+        del self.outbox[:sent]
+        if not self.outbox:
+            self.loop.remove_writer(self.fd)
+
+    def _readable(self) -> None:
+        try:
+            data = self.sock.recv(1 << 20)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._lost(exc)
+            return
+        if not data:
+            self._lost(None)
+            return
+        buf = self.inbox
+        buf += data
+        while len(buf) >= 4:
+            (n,) = struct.unpack_from("!i", buf)
+            head = 4
+            if n == -1:
+                if len(buf) < 12:
+                    return
+                (n,) = struct.unpack_from("!Q", buf, 4)
+                head = 12
+            if len(buf) < head + n:
+                return
+            reply: Reply = pickle.loads(bytes(buf[head : head + n]))
+            del buf[: head + n]
+            self.writer._completed(*reply)
+
+    def _lost(self, exc: BaseException | None) -> None:
+        if self.closed.is_set():
+            return
+        self.close()
+        self.writer._link_lost(self, exc)
+
+    def close(self) -> None:
+        if not self.closed.is_set():
+            self.closed.set()
+            self.loop.remove_reader(self.fd)
+            self.loop.remove_writer(self.fd)
+            self.sock.close()
+
+
 @dataclass(slots=True)
 class _Entry:
     """A submitted write set, until its transaction is known committed or failed."""
@@ -381,11 +476,11 @@ class Writer:
     :meth:`submit` returns at once; write sets are committed in submission order, and each
     one's callbacks run on the event loop after its transaction committed (``on_commit``) or
     failed (``on_error``). ``mode="process"`` (the server's default) runs the SQL in a child
-    process: a sender thread pickles each write set down a pipe as it comes and a receiver
-    thread takes the answers, so the database work runs on another core, never holds the loop's
-    GIL, and neither the loop nor a slow sync ever waits for the other. ``mode="thread"`` does
-    the same in a thread of this process. Either way the committing side takes everything that
-    waits into one transaction (group commit).
+    process: the loop writes each write set to its socket as it is submitted and reads the
+    answers with its selector, so the database work runs on another core, never holds the
+    loop's GIL, and neither the loop nor a slow sync ever waits for the other.
+    ``mode="thread"`` does the same in a thread of this process. Either way the committing
+    side takes everything that waits into one transaction (group commit).
 
     ``sync_delay`` (bench only: ``SARTRUST_LIVE__DISK_SYNC_DELAY``) emulates a slower disk;
     ``checkpoint_interval`` moves SQLite's WAL checkpoints into a thread of the writer process.
@@ -410,19 +505,17 @@ class Writer:
         self.sync_delay = sync_delay
         self.checkpoint_interval = checkpoint_interval
         self._proc: Any = None
-        self._pipe: Any = None
+        self._link: _ProcessLink | None = None
         #: run_sync's thread (ORM writes of the study, trial creation)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-db")
         self._loop: asyncio.AbstractEventLoop | None = None
+        #: thread mode: write sets for the committing thread
         self._outbox: queue.SimpleQueue[tuple[int, WriteSet] | None] = queue.SimpleQueue()
         self._inflight: deque[_Entry] = deque()
         self._waiters: list[tuple[int, asyncio.Future[None]]] = []
         self._next_id = 1
         self._done_id = 0  # every write set up to this id has had its callbacks run
         self._threads: list[threading.Thread] = []
-        self._pipe_lock = threading.Lock()
-        self._last_sent = 0  # id of the last write set handed to the writer process
-        self._generation = 0  # bumped with each new writer process
         self._stopping = False
         self._drain_scheduled = False
 
@@ -431,42 +524,44 @@ class Writer:
         self._loop = asyncio.get_running_loop()
         if self.mode == "process":
             self._spawn()
-            targets = [
-                (self._send_loop, "sartrust-db-send"),
-                (self._receive_loop, "sartrust-db-recv"),
-            ]
-        else:
-            self._committer = Committer(self.engine, sync_delay=self.sync_delay)
-            targets = [(self._commit_loop, "sartrust-db-commit")]
-        for target, name in targets:
-            thread = threading.Thread(target=target, name=name, daemon=True)
-            thread.start()
-            self._threads.append(thread)
+            return
+        self._committer = Committer(self.engine, sync_delay=self.sync_delay)
+        thread = threading.Thread(target=self._commit_loop, name="sartrust-db-commit", daemon=True)
+        thread.start()
+        self._threads.append(thread)
 
     async def stop(self) -> None:
         await self.flush()
         self._stopping = True
-        self._outbox.put(None)  # the sender (or committer) thread ends; in process mode it
-        for thread in self._threads:  # tells the writer process, whose EOF ends the receiver
-            await asyncio.get_running_loop().run_in_executor(None, thread.join, 15)
-        self._threads = []
-        self._executor.shutdown(wait=True)
-        if self._proc is not None:
-            self._proc.join(10)
-            if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join(5)
-            with contextlib.suppress(Exception):
-                self._pipe.close()
-            self._proc = None
-        elif self.mode == "thread":
+        loop = asyncio.get_running_loop()
+        if self.mode == "thread":
+            self._outbox.put(None)
+            for thread in self._threads:
+                await loop.run_in_executor(None, thread.join, 15)
+            self._threads = []
             self._committer.close()
+        elif self._link is not None:
+            link, proc = self._link, self._proc
+            link.send(None)  # the writer process ends after what it has: then its EOF
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(link.closed.wait(), 15)
+            link.close()
+            await loop.run_in_executor(None, proc.join, 10)
+            if proc.is_alive():
+                proc.kill()
+                await loop.run_in_executor(None, proc.join, 5)
+            self._proc = self._link = None
+        self._executor.shutdown(wait=True)
 
     def _spawn(self) -> None:
+        """Start a writer process, linked to this event loop by a socket pair: write sets are
+        written to it from the loop, answers read by the loop (no thread, no GIL hand-off)."""
         import multiprocessing
+        import socket
 
+        assert self._loop is not None
         ctx = multiprocessing.get_context("spawn")
-        self._pipe, child = ctx.Pipe()
+        ours, child = ctx.Pipe()  # duplex: a socket pair
         url = self.engine.url.render_as_string(hide_password=False)
         self._proc = ctx.Process(
             target=_writer_process,
@@ -476,9 +571,25 @@ class Writer:
         )
         self._proc.start()
         child.close()
-        self._generation += 1
+        sock = socket.socket(fileno=os.dup(ours.fileno()))
+        ours.close()
+        sock.setblocking(False)
+        self._link = _ProcessLink(self, sock, self._loop)
 
-    # -- the threads -------------------------------------------------------------------------
+    def _link_lost(self, link: _ProcessLink, exc: BaseException | None) -> None:
+        """The writer process is gone: what it had not answered fails; a new one takes over."""
+        if link is not self._link or self._stopping:
+            return
+        # whether its transaction committed is unknown: its rooms stop (on_error)
+        log.error("the writer process is gone (%s); starting a new one", exc)
+        proc = self._proc
+        with contextlib.suppress(Exception):
+            proc.join(0.5)
+        lost = link.last_sent
+        self._spawn()
+        error = f"the writer process is gone ({exc or 'connection closed'})"
+        self._completed(lost, error, [], None)
+
     def _take(self) -> list[tuple[int, WriteSet]] | None:
         """Block for the next write set, then take every other one waiting (None: stop)."""
         first = self._outbox.get()
@@ -494,55 +605,6 @@ class Writer:
                 self._outbox.put(None)  # after these
                 return taken
             taken.append(item)
-
-    def _send_loop(self) -> None:
-        """Process mode: ship write sets to the writer process as they come (its pipe buffers
-        them while it commits; it takes all that waited into its next transaction)."""
-        while True:
-            taken = self._take()
-            if taken is None:
-                with self._pipe_lock, contextlib.suppress(Exception):
-                    self._pipe.send(None)
-                return
-            message = (taken[-1][0], to_payload([ws for _, ws in taken]))
-            with self._pipe_lock:
-                self._last_sent = taken[-1][0]
-                generation = self._generation
-                try:
-                    self._pipe.send(message)
-                    continue
-                except (OSError, EOFError, ValueError):
-                    pass  # the process is gone: the receiver fails what it had and respawns
-            deadline = time.monotonic() + 30
-            while self._generation == generation and not self._stopping:
-                if time.monotonic() > deadline:
-                    break
-                time.sleep(0.005)
-
-    def _receive_loop(self) -> None:
-        """Process mode: take the writer process's answers; respawn it when it dies."""
-        while True:
-            pipe = self._pipe
-            try:
-                reply: Reply = pipe.recv()
-            except (EOFError, OSError, ValueError) as exc:
-                if self._stopping:
-                    return
-                with self._pipe_lock:
-                    if pipe is not self._pipe:
-                        continue
-                    lost = self._last_sent
-                    # whether its transaction committed is unknown: its rooms stop
-                    # (on_error); the next write sets go to a new writer process
-                    log.error("the writer process is gone (%s); starting a new one", exc)
-                    with contextlib.suppress(Exception):
-                        pipe.close()
-                        self._proc.join(1)
-                    self._spawn()
-                error = f"the writer process is gone ({exc or type(exc).__name__})"
-                self._call(lost, error, [], None)
-                continue
-            self._call(*reply)
 
     def _commit_loop(self) -> None:
         """Thread mode: group commit in this thread."""
@@ -581,7 +643,11 @@ class Writer:
         self._next_id += 1
         self._inflight.append(entry)
         if entry.has_rows:
-            self._outbox.put((entry.id, ws))
+            if self._link is not None:  # process mode: written to its socket now, from here
+                self._link.last_sent = entry.id
+                self._link.send((entry.id, to_payload([ws])))
+            else:
+                self._outbox.put((entry.id, ws))
         elif not self._drain_scheduled:  # nothing to write: due once all before it are
             self._drain_scheduled = True
             self._loop.call_soon(self._completed, 0, None, [], None)
