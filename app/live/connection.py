@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from collections import deque
 from typing import TYPE_CHECKING
 
 from app.live.metrics import LiveMetrics
@@ -26,42 +27,62 @@ CLOSE_GOING_AWAY = 1001
 
 
 class Connection:
-    """One open websocket of a room, with an outbox drained by its own sender task."""
+    """One open websocket of a room, with an outbox drained by its own sender task.
+
+    The outbox is a plain deque and the sender sleeps on one future at a time, woken only
+    when the outbox goes from empty to not empty: queuing a message costs an append (a tick
+    message per connection and tick, so this is on the hot path of every room-tick).
+    """
 
     MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
 
     def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
         self.websocket = websocket
         self.metrics = metrics
-        #: (text, start of the tick of an ack, when that ack was queued); (None, ...) closes
-        self._outbox: asyncio.Queue[tuple[str | None, float | None, float]] = asyncio.Queue()
+        #: (text, start of the tick of an ack, when that ack was queued); None closes
+        self._outbox: deque[tuple[str, float | None, float] | None] = deque()
+        self._wake: asyncio.Future[None] | None = None
         self.closed = False
         self.close_code: int | None = None
+
+    def _put(self, item: tuple[str, float | None, float] | None) -> None:
+        self._outbox.append(item)
+        wake = self._wake
+        if wake is not None:
+            self._wake = None
+            if not wake.done():
+                wake.set_result(None)
 
     def send(self, text: str, tick_start: float | None = None) -> None:
         """Queue ``text``; ``tick_start`` (loop time) marks an ack whose latency is measured."""
         if self.closed:
             return
-        if self._outbox.qsize() >= self.MAX_BACKLOG:
+        if len(self._outbox) >= self.MAX_BACKLOG:
             # a client that does not read: drop it; it reconnects and gets a fresh state
             self.close(CLOSE_BACKLOG)
             return
-        self._outbox.put_nowait((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
+        self._put((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
 
     def close(self, code: int = 1000) -> None:
         if not self.closed:
             self.closed = True
             self.close_code = code
-            self._outbox.put_nowait((None, None, 0.0))
+            self._put(None)
 
     async def run_sender(self) -> None:
         ws = self.websocket
         metrics = self.metrics
+        outbox = self._outbox
         try:
             while True:
-                text, tick_start, queued = await self._outbox.get()
-                if text is None:
+                if not outbox:
+                    self._wake = asyncio.get_running_loop().create_future()
+                    await self._wake
+                    continue
+                item = outbox.popleft()
+                if item is None:
                     break
+                text, tick_start, queued = item
                 await ws.send_text(text)
                 if tick_start is not None:
                     now = time.monotonic()
