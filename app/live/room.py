@@ -133,20 +133,22 @@ class TrialRoom:
         )
 
     def attach(self, conn: Connection) -> bool:
-        """Add a connection: send it the state; resume the trial if it was paused/pending."""
+        """Add a connection: send it the state; start the trial if it was pending, or resume it
+        if it was paused (then every connection, this one included, gets ``resumed``)."""
         if len(self.connections) >= self.live.max_connections:
             message = f"at most {self.live.max_connections} connections per trial"
             conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
             conn.close(CLOSE_TOO_MANY)
             return False
+        resuming = self.status is TrialStatus.PAUSED
         if self.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
-            reason = "connected" if self.status is TrialStatus.PENDING else "reconnected"
-            self.transition(TrialStatus.RUNNING, reason)
+            self.transition(TrialStatus.RUNNING, "reconnected" if resuming else "connected")
+        self.connections.append(conn)
+        conn.send(self.state_message())
+        if resuming:  # after the state, so the socket that resumed the trial is told too
             self.broadcast(
                 p.dump(p.ResumedMessage(tick=self.committed_tick, time=self.committed_time))
             )
-        self.connections.append(conn)
-        conn.send(self.state_message())
         if self.status is TrialStatus.ENDED:
             conn.send(self.ended_message())
         return True

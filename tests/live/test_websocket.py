@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 from starlette.websockets import WebSocketDisconnect
@@ -11,8 +10,9 @@ from starlette.websockets import WebSocketDisconnect
 from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
+from app.live.clock import ManualClock
 from app.live.protocol import server_message_adapter
-from tests.live.conftest import new_trial, recv_until, send_input
+from tests.live.conftest import call, new_trial, recv_until, send_input, wait_status
 
 
 def _is(kind):
@@ -171,36 +171,37 @@ def _status(client, token):
     return client.get(f"/api/trials/{token}").json()
 
 
-def _wait(predicate, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.02)
-
-
-def test_disconnect_pauses_and_reconnect_resumes_with_full_state(client, query):
+def test_disconnect_pauses_and_reconnect_resumes_with_full_state(make_client, query):
+    clock = ManualClock()
+    client = make_client(clock=clock)  # 10 ticks/s at time scale 10: one every 0.01 s
     token = new_trial(client)
     with client.websocket_connect(f"/ws/trial/{token}") as ws:
         recv_until(ws, _is("state"))
         send_input(ws, 1, {"kind": "inquire", "robot": "R2"})
+        call(client, clock.advance, 0.01)
         recv_until(ws, _ack(1))
+        call(client, clock.advance, 0.2)
         last = recv_until(ws, lambda m: m["type"] == "tick" and m["tick"] >= 20)[-1]
-    _wait(lambda: _status(client, token)["status"] == "paused")
+    wait_status(client, token, "paused")
     paused_at = _status(client, token)["tick"]
-    time.sleep(0.3)  # 30 ticks at time scale 10, if it were running
+    call(client, clock.advance, 0.3)  # 30 ticks' time, if it were running
     assert _status(client, token)["tick"] == paused_at
     assert paused_at >= last["tick"]
     with client.websocket_connect(f"/ws/trial/{token}") as ws:
-        state = recv_until(ws, _is("state"))[-1]
+        state = json.loads(ws.receive_text())
+        assert state["type"] == "state"
         assert state["status"] == "running" and state["last_seq"] == 1
         assert state["tick"] == paused_at
         assert [m["type"] for m in state["view"]["messages"]][:1] == ["inquire"]
+        # the socket that resumed the trial is told so, right after its state
+        resumed = json.loads(ws.receive_text())
+        assert resumed == {"v": 1, "type": "resumed", "tick": paused_at, "time": state["time"]}
         view = dict(state["view"])
+        call(client, clock.advance, 0.055)
         more = recv_until(ws, lambda m: m["type"] == "tick" and m["tick"] >= paused_at + 5)
+        assert [m["tick"] for m in more] == list(range(paused_at + 1, paused_at + 6))
         for m in more:
-            if m["type"] == "tick":
-                view.update(m["patch"])
-        assert more[-1]["tick"] == paused_at + 5 if more[0]["type"] == "tick" else True
+            view.update(m["patch"])
     (trial_id,) = query("select id from trials where token = :t", t=token)[0]
     steps = query(
         "select from_status, to_status, reason from trial_transitions where trial_id = :i order by id",
@@ -224,12 +225,30 @@ def test_disconnect_pauses_and_reconnect_resumes_with_full_state(client, query):
     assert view == game.human_view()
 
 
+def test_a_second_socket_sees_no_resumed_and_the_first_connect_none_either(make_client):
+    clock = ManualClock()
+    client = make_client(clock=clock)
+    token = new_trial(client)
+    with client.websocket_connect(f"/ws/trial/{token}") as first:
+        assert json.loads(first.receive_text())["type"] == "state"
+        assert json.loads(first.receive_text())["type"] == "tick"  # no resumed on starting
+        with client.websocket_connect(f"/ws/trial/{token}") as second:
+            assert json.loads(second.receive_text())["type"] == "state"
+            call(client, clock.advance, 0.01)
+            assert json.loads(second.receive_text())["type"] == "tick"  # running: no resumed
+        assert json.loads(first.receive_text())["type"] == "tick"
+
+
 def test_pause_limit_marks_the_trial_invalid(make_client):
-    client = make_client(pause_limit=0.3)
+    clock = ManualClock()
+    client = make_client(clock=clock, pause_limit=0.3)
     token = new_trial(client)
     with client.websocket_connect(f"/ws/trial/{token}") as ws:
         recv_until(ws, _is("tick"))
-    _wait(lambda: _status(client, token)["status"] == "invalid")
+    wait_status(client, token, "paused")
+    call(client, clock.advance, 0.5)  # past the limit at the sweeper's next look
+    wait_status(client, token, "invalid")
+    call(client, client.app.state.live.writer.flush)
     assert "pause limit" in _status(client, token)["status_reason"]
     with client.websocket_connect(f"/ws/trial/{token}") as ws:
         err = json.loads(ws.receive_text())
@@ -239,7 +258,8 @@ def test_pause_limit_marks_the_trial_invalid(make_client):
         assert exc.value.code == 4410
     # an unused demo trial also expires, freeing its slot
     idle = new_trial(client)
-    _wait(lambda: _status(client, idle)["status"] == "invalid")
+    call(client, clock.advance, 0.5)
+    wait_status(client, idle, "invalid")
 
 
 def test_demo_trials_are_capped_and_can_be_switched_off(make_client):
