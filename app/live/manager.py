@@ -94,6 +94,8 @@ class LiveManager:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
         self._fitter: Executor | None = None
+        #: futures resolved at the next status change of any room (see :meth:`status_change`)
+        self._status_waiters: list[asyncio.Future[TrialRoom]] = []
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -330,6 +332,21 @@ class LiveManager:
             clock.add(room)
         elif clock is not None:
             clock.remove(room)
+        waiters, self._status_waiters = self._status_waiters, []
+        for waiter in waiters:
+            if not waiter.done():
+                waiter.set_result(room)
+
+    async def status_change(self) -> TrialRoom:
+        """Wait for the next status change of any room (or its failure); that room."""
+        waiter: asyncio.Future[TrialRoom] = asyncio.get_running_loop().create_future()
+        self._status_waiters.append(waiter)
+        return await waiter
+
+    async def wait_status(self, room: TrialRoom, *statuses: TrialStatus) -> None:
+        """Return once ``room`` is in one of ``statuses`` (at once if it is already)."""
+        while room.status not in statuses:
+            await self.status_change()
 
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)

@@ -11,6 +11,7 @@ from sqlalchemy import select, text
 
 from app.data.db import make_engine, session_factory, upgrade
 from app.data.models import RelationalEventRow, Trial, TrialInput
+from app.live.clock import ManualClock
 from app.live.manager import LiveManager
 from app.live.settings import LiveSettings
 
@@ -41,7 +42,8 @@ def test_trials_run_commit_and_resume_on_postgres(pg_url):
     upgrade(pg_url)
 
     async def play() -> tuple[str, int]:
-        manager = LiveManager(engine=engine, live=LiveSettings(time_scale=20))
+        clock = ManualClock()  # game time moves when the test says, not with the machine's load
+        manager = LiveManager(engine=engine, live=LiveSettings(time_scale=20), clock=clock)
         await manager.start()
         rooms = [await manager.create_trial(seed=i) for i in range(3)]
         conn = _Null()
@@ -52,8 +54,8 @@ def test_trials_run_commit_and_resume_on_postgres(pg_url):
             start=1,
         ):
             rooms[0].handle_text(conn, f'{{"v":1,"type":"input","seq":{seq},"input":{inp}}}')
-            await asyncio.sleep(0.1)
-        await asyncio.sleep(1.0)
+            await clock.advance(0.1)
+        await clock.advance(1.0)
         await manager.stop()  # leaves the trials "running", as a crash would
         return rooms[0].token, rooms[0].committed_tick
 

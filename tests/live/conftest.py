@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import json
 from collections.abc import Callable, Iterator
@@ -11,6 +12,7 @@ import pytest
 from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 
+from app.data.models import TrialStatus
 from app.live.clock import Clock
 from app.live.settings import LiveSettings
 from app.web.config import Settings
@@ -74,6 +76,19 @@ def new_trial(client: TestClient, seed: int = 3) -> str:
 def call(client: TestClient, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     """Run coroutine function ``fn`` on the app's event loop."""
     return client.portal.call(functools.partial(fn, *args, **kwargs))
+
+
+def wait_status(client: TestClient, token: str, status: str, timeout: float = 10.0) -> None:
+    """Wait, on the app's loop, for the room's status change to ``status`` (an event, not a
+    poll); ``timeout`` only bounds a broken test."""
+    manager = client.app.state.live
+    room = manager.room(token)
+    assert room is not None, token
+
+    async def wait() -> None:
+        await asyncio.wait_for(manager.wait_status(room, TrialStatus(status)), timeout)
+
+    call(client, wait)
 
 
 def recv_until(ws, predicate: Callable[[dict], bool], limit: int = 5000) -> list[dict]:

@@ -5,23 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 
 from app.live.clock import ManualClock
-from tests.live.conftest import call, new_trial, recv_until
-
-
-def _until(client, predicate, timeout: float = 10.0):
-    """Wait, on the server's loop, until ``predicate()`` holds (it runs there, too)."""
-
-    async def wait() -> None:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise AssertionError("timed out")
-            await asyncio.sleep(0.001)
-
-    call(client, wait)
+from tests.live.conftest import call, new_trial, recv_until, wait_status
 
 
 def _ticks(messages):
@@ -75,7 +61,7 @@ def test_a_paused_trial_does_not_tick_and_the_pause_limit_invalidates_it(make_cl
         recv_until(ws, lambda m: m["type"] == "tick")
         call(client, clock.advance, 0.045)
         recv_until(ws, lambda m: m.get("tick") == 5)
-    _until(client, lambda: str(room.status) == "paused")
+    wait_status(client, token, "paused")
     call(client, clock.advance, 1.9)  # 190 ticks' time, but paused, and within the limit
     assert room.game.tick == 5 and str(room.status) == "paused"
     call(client, clock.advance, 0.6)  # past the limit at the sweeper's next look

@@ -41,8 +41,9 @@ async def play_then_kill(server: ServerProcess, token: str) -> list[dict]:
     client = await TrialClient.connect(f"{server.ws_base}/ws/trial/{token}")
     acks = []
     for inp in INPUTS:
-        acks.append(await client.act(inp, timeout=10))
-        await asyncio.sleep(0.05)
+        ack = await client.act(inp, timeout=10)
+        acks.append(ack)
+        await client.wait_for(lambda c, k=ack["tick"]: c.tick > k, timeout=10)  # the next tick
     await client.wait_for(lambda c: len(c.view["messages"]) >= 6, timeout=10)
     await client.send_input({"kind": "inquire", "robot": "R1"})  # may or may not be committed
     server.kill()
