@@ -120,12 +120,6 @@ export class PlayApp {
         }
         this.say("human-feedback", `Server: ${msg.message || msg.code}`, "bad");
         break;
-      case "paused":
-        this.paused = true;
-        this.pauseReason = msg.reason || "";
-        this._linkView();
-        this.renderControls();
-        break;
       case "resumed":
         this.paused = false;
         this._linkView();
@@ -171,7 +165,7 @@ export class PlayApp {
       else if (this.paused) {
         state = "paused";
         label = "Paused";
-        cover = this.pauseReason ? `Paused — ${this.pauseReason}` : "Paused";
+        cover = "Paused";
       } else label = "Live";
     } else if (state === LinkState.CONNECTING) {
       label = "Connecting…";

@@ -291,9 +291,7 @@ def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room, shot
 
 def test_paused_and_result_screen(page, room, shots):
     view = make_view()
-    room.send(state(view))
-    page.wait_for_selector("#link-state[data-state=open]")
-    room.send({"type": "paused", "tick": 0, "time": 0.0, "reason": "experimenter"})
+    room.send(state(view, status="paused"))
     page.wait_for_selector("#link-state[data-state=paused]")
     assert page.is_disabled("#btn-status")
     room.send({"type": "resumed", "tick": 0, "time": 0.0})
