@@ -254,17 +254,18 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     form = await _form(request)
     if form is None:
         return _message(request, "Too much data", "The form is too large.", status=413)
-    try:
-        service.consent(form)
-    except AnswerError as exc:
-        return _visitor_consent(request, service, params, errors=exc.errors, status=422)
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
         # a double click or a second tab: the same participant (in the browser that started)
         return await _returning(request, service, known)
+    # before the form is looked at: a paused or closed study shows no consent page again
     refusal = await _not_recruiting(request, service)
     if refusal is not None:
         return refusal
+    try:
+        service.consent(form)
+    except AnswerError as exc:
+        return _visitor_consent(request, service, params, errors=exc.errors, status=422)
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
         return too_many(request, limiter, "study_entries", retry, "new participants")

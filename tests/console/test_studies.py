@@ -107,6 +107,30 @@ def test_paused_and_closed_studies_refuse_newcomers_only(logged_in, query):
     assert ("study paused", "testing") in logged and ("study closed", "testing") in logged
 
 
+def test_posting_the_consent_of_a_paused_or_closed_study_is_refused_and_stores_nothing(
+    logged_in, query
+):
+    """``POST /study`` (the default study's link) and ``POST /study/{slug}`` meet the same
+    refusal as the GET, whatever the form says, with or without a crowdsourcing id."""
+    study_id = int(_create(logged_in, SMALL.format(name="pilot-p")).headers["location"][-1])
+    default_id = query("select id from studies where is_default")[0][0]
+    before = query("select count(*) from study_participants")
+    for link, sid in (("/study", default_id), ("/study/pilot-p", study_id)):
+        assert _set_status(logged_in, sid, "paused").status_code == 303
+        for params, form in (
+            ({"PROLIFIC_PID": "late1", "STUDY_ID": "s", "SESSION_ID": "x"}, {"agree": "yes"}),
+            ({}, {"agree": "yes"}),
+            ({}, {}),  # no consent given: still "not recruiting", not the consent page again
+        ):
+            refused = logged_in.post(link, params=params, data=form, follow_redirects=False)
+            assert refused.status_code == 503, (link, params, form, refused.status_code)
+            assert "not recruiting" in refused.text
+        assert _set_status(logged_in, sid, "closed").status_code == 303
+        closed = logged_in.post(link, data={"agree": "yes"}, follow_redirects=False)
+        assert closed.status_code == 410 and "closed" in closed.text
+    assert query("select count(*) from study_participants") == before
+
+
 def test_a_reached_target_closes_entry(logged_in, query):
     _create(logged_in, SMALL.format(name="pilot-c"), target_completers="1")
     assert _enter(logged_in, "/study/pilot-c", "c0").status_code == 303
