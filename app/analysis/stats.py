@@ -129,32 +129,41 @@ def dz_confidence(t: float, n: int, level: float = 0.95) -> tuple[float, float]:
     return bound(1 - tail, -1.0) / root, bound(tail, 1.0) / root
 
 
-def _pairs(m: Measures, measure: str, a: str, b: str):
+def _pairs(
+    m: Measures, measure: str, a: str, b: str, test: str
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """The values of the participants with both conditions, and the fields every pairwise
+    result carries (measure, test, conditions, n, the participants dropped, the two means)."""
     sa, sb = m.series(measure, a), m.series(measure, b)
     both = [p for p in m.participants if sa.get(p) is not None and sb.get(p) is not None]
-    dropped = tuple(p for p in m.participants if p not in both)
     x = np.array([float(sa[p]) for p in both])  # type: ignore[arg-type]
     y = np.array([float(sb[p]) for p in both])  # type: ignore[arg-type]
-    return x, y, dropped
+    base: dict[str, Any] = {
+        "measure": measure,
+        "test": test,
+        "condition_a": a,
+        "condition_b": b,
+        "n": len(both),
+        "dropped": tuple(p for p in m.participants if p not in both),
+    }
+    if both:
+        base |= {"mean_a": float(x.mean()), "mean_b": float(y.mean())}
+    return x, y, base
+
+
+def _too_few(base: dict[str, Any], name: str) -> TestResult | None:
+    """The result saying why a t-test was not computed, when fewer than two participants have
+    both conditions; else None."""
+    n = base["n"]
+    if n >= 2:
+        return None
+    return TestResult(**base, note=f"{name} not computed: {n} participant(s) with both conditions")
 
 
 def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
-    x, y, dropped = _pairs(m, measure, a, b)
-    n = len(x)
-    base = {
-        "measure": measure,
-        "test": "paired t",
-        "condition_a": a,
-        "condition_b": b,
-        "n": n,
-        "dropped": dropped,
-    }
-    if n:
-        base |= {"mean_a": float(x.mean()), "mean_b": float(y.mean())}
-    if n < 2:
-        return TestResult(
-            **base, note=f"paired t-test not computed: {n} participant(s) with both conditions"
-        )
+    x, y, base = _pairs(m, measure, a, b, "paired t")
+    if (few := _too_few(base, "paired t-test")) is not None:
+        return few
     diff = x - y
     if np.ptp(diff) == 0:
         return TestResult(
@@ -164,7 +173,7 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     r = stats.ttest_rel(x, y)
     t = float(r.statistic)
     dz = float(diff.mean() / diff.std(ddof=1))
-    low, high = dz_confidence(t, n)
+    low, high = dz_confidence(t, base["n"])
     return TestResult(
         **base,
         statistic=t,
@@ -178,22 +187,9 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
 
 def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     """The paper's test: the participants' means per condition as two samples (df = 2N − 2)."""
-    x, y, dropped = _pairs(m, measure, a, b)
-    n = len(x)
-    base = {
-        "measure": measure,
-        "test": "two-sample t",
-        "condition_a": a,
-        "condition_b": b,
-        "n": n,
-        "dropped": dropped,
-    }
-    if n:
-        base |= {"mean_a": float(x.mean()), "mean_b": float(y.mean())}
-    if n < 2:
-        return TestResult(
-            **base, note=f"two-sample t-test not computed: {n} participant(s) with both conditions"
-        )
+    x, y, base = _pairs(m, measure, a, b, "two-sample t")
+    if (few := _too_few(base, "two-sample t-test")) is not None:
+        return few
     if np.ptp(x) == 0 and np.ptp(y) == 0:
         return TestResult(
             **base, note="two-sample t-test not computed: no variance in either condition"
@@ -203,20 +199,11 @@ def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
 
 
 def wilcoxon(m: Measures, measure: str, a: str, b: str) -> TestResult:
-    x, y, dropped = _pairs(m, measure, a, b)
-    n = len(x)
-    base = {
-        "measure": measure,
-        "test": "wilcoxon",
-        "condition_a": a,
-        "condition_b": b,
-        "n": n,
-        "dropped": dropped,
-    }
-    if n:
-        base |= {"mean_a": float(x.mean()), "mean_b": float(y.mean())}
-    if n < 1 or not np.any(x != y):
-        what = "no participant with both conditions" if n < 1 else "every difference is zero"
+    x, y, base = _pairs(m, measure, a, b, "wilcoxon")
+    if base["n"] < 1 or not np.any(x != y):
+        what = (
+            "no participant with both conditions" if base["n"] < 1 else "every difference is zero"
+        )
         return TestResult(**base, note=f"Wilcoxon signed-rank test not computed: {what}")
     r = stats.wilcoxon(x, y)
     p = _finite(r.pvalue)

@@ -1,0 +1,68 @@
+"""The pairwise tests of ``app.analysis.stats`` against scipy on random data, and what they say
+when they cannot be computed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats as scipy_stats
+
+from app.analysis.stats import Measures, paired_t, two_sample_t, wilcoxon
+
+values = st.lists(
+    st.tuples(st.floats(0, 100, allow_nan=False), st.floats(0, 100, allow_nan=False)),
+    min_size=3,
+    max_size=12,
+)
+
+
+def _measures(pairs: list[tuple[float | None, float | None]]) -> Measures:
+    codes = tuple(f"p{i}" for i in range(len(pairs)))
+    return Measures(
+        conditions=("a", "b"),
+        participants=codes,
+        values={
+            "m": {
+                "a": {c: x for c, (x, _) in zip(codes, pairs, strict=True)},
+                "b": {c: y for c, (_, y) in zip(codes, pairs, strict=True)},
+            }
+        },
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(values)
+def test_paired_and_two_sample_t_equal_scipy(pairs):
+    x, y = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    m = _measures(pairs)
+    paired, two = paired_t(m, "m", "a", "b"), two_sample_t(m, "m", "a", "b")
+    assert (paired.n, two.n) == (len(pairs), len(pairs))
+    assert paired.mean_a == pytest.approx(x.mean()) and two.mean_b == pytest.approx(y.mean())
+    if np.ptp(x - y) > 1e-9 * max(1.0, np.abs(x - y).max()):
+        ref = scipy_stats.ttest_rel(x, y)
+        assert paired.statistic == pytest.approx(ref.statistic, rel=1e-9)
+        assert paired.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-300)
+        assert paired.df == len(pairs) - 1
+    if np.ptp(x) > 0 or np.ptp(y) > 0:
+        ref = scipy_stats.ttest_ind(x, y, equal_var=True)
+        assert two.statistic == pytest.approx(ref.statistic, rel=1e-9)
+        assert two.df == 2 * len(pairs) - 2
+
+
+def test_too_few_participants_give_a_note_and_no_numbers():
+    m = _measures([(1.0, 2.0), (3.0, None), (None, 4.0)])
+    for result, name in (
+        (paired_t(m, "m", "a", "b"), "paired t-test"),
+        (two_sample_t(m, "m", "a", "b"), "two-sample t-test"),
+    ):
+        assert result.n == 1 and result.dropped == ("p1", "p2")
+        assert (result.mean_a, result.mean_b) == (1.0, 2.0)
+        assert result.statistic is None and result.p is None
+        assert result.note == f"{name} not computed: 1 participant(s) with both conditions"
+    none = _measures([(1.0, None), (None, 2.0)])
+    assert wilcoxon(none, "m", "a", "b").note == (
+        "Wilcoxon signed-rank test not computed: no participant with both conditions"
+    )
+    assert paired_t(none, "m", "a", "b").mean_a is None
