@@ -1,24 +1,30 @@
 """What the live monitor shows: pure row builders over the database, and a hub that pushes them.
 
-`study_snapshot` reads one study in a handful of queries (participants, their last move, their
-trials' outcomes) and joins the rooms of the live manager (connected or not, trial running).
-`MonitorHub` computes it at most once per `period` per study, however many experimenters
-watch, and hands every watcher the newest (a slow watcher skips snapshots, never queues them).
+`study_rows` reads one study in a handful of queries (participants, their last move, their
+trials' outcomes); `study_snapshot` joins them with the live rooms' state (connected or not,
+trial running), given as plain values (:func:`room_states`, taken on the event loop), so that
+everything else can run in a reader thread. :class:`StudyRowsCache` reads the rows again only
+when a cheap stamp query says the study's data changed (and at least every
+``max_age`` seconds). `MonitorHub` computes a snapshot at most once per `period` per study,
+however many experimenters watch, and hands every watcher the newest, encoded once (a slow
+watcher skips snapshots, never queues them).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import threading
+import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from datetime import datetime
-from typing import Any
+from typing import Any, NamedTuple
 
 from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from app.data.base import aware, utcnow
-from app.data.models import OutcomeRow, Trial
+from app.data.models import OutcomeRow, Trial, TrialTransition
 from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial
 from app.study.flow import Flow, condition_orders
 from app.study.protocol import Protocol
@@ -101,17 +107,76 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
     return {"participants": participants}
 
 
+def study_stamp(s: Session, name: str) -> tuple[Any, ...]:
+    """A value that changes whenever :func:`study_rows` of the study would: aggregates the
+    database computes over the study's participants (no rows loaded) and the newest ids of the
+    tables the rows join (index look-ups)."""
+    participants = s.execute(
+        select(
+            func.count(StudyParticipant.id),
+            func.max(StudyParticipant.updated_at),
+            func.sum(StudyParticipant.position),
+            func.sum(StudyParticipant.id * func.length(StudyParticipant.status)),
+            func.sum(StudyParticipant.order_row),
+        ).where(StudyParticipant.study == name)
+    ).one()
+    newest = tuple(
+        s.scalar(select(func.max(column)))
+        for column in (StudyTransition.id, StudyTrial.id, OutcomeRow.id, TrialTransition.id)
+    )
+    return (*participants, *newest)
+
+
+class StudyRowsCache:
+    """:func:`study_rows` per study, read again only when :func:`study_stamp` changes or the
+    rows are older than ``max_age`` seconds. Safe to use from several reader threads."""
+
+    def __init__(self, max_age: float = 10.0) -> None:
+        self.max_age = max_age
+        self._rows: dict[str, tuple[tuple[Any, ...], float, dict[str, Any]]] = {}
+        self._lock = threading.Lock()
+        self.reads = 0  # full reads (for tests and benchmarks)
+
+    def rows(self, s: Session, name: str) -> dict[str, Any]:
+        stamp = study_stamp(s, name)
+        now = time.monotonic()
+        with self._lock:
+            cached = self._rows.get(name)
+            if cached is not None and cached[0] == stamp and now - cached[1] < self.max_age:
+                return cached[2]
+        rows = study_rows(s, name)
+        with self._lock:
+            self._rows[name] = (stamp, now, rows)
+            self.reads += 1
+        return rows
+
+
+class RoomState(NamedTuple):
+    """What the monitor shows of a live room, taken on the event loop."""
+
+    status: str
+    connected: bool
+
+
+def room_states(rooms: Mapping[str, Any]) -> dict[str, RoomState]:
+    """The live manager's rooms (token -> room) as plain values a reader thread may use."""
+    return {
+        token: RoomState(str(room.status), bool(room.connections))
+        for token, room in list(rooms.items())
+    }
+
+
 def study_snapshot(
     protocol: Protocol,
     rows: Mapping[str, Any],
-    rooms: Mapping[str, Any],
+    rooms: Mapping[str, RoomState],
     *,
     record: Any = None,
     now: datetime | None = None,
 ) -> dict[str, Any]:
     """The monitor's JSON: counts, counterbalancing progress and the participants table.
 
-    `rooms` maps trial tokens to the live manager's rooms (for "connected" and live trials).
+    `rooms` maps trial tokens to their live state (:func:`room_states`).
     """
     now = now or utcnow()
     orders = condition_orders(protocol)
@@ -131,8 +196,8 @@ def study_snapshot(
         slugs = _slugs(protocol, tuple(p["condition_order"]), slug_cache)
         page = slugs[p["position"]] if 0 <= p["position"] < len(slugs) else "?"
         room = rooms.get(p["trial_token"]) if p["trial_token"] else None
-        trial_live = room is not None and str(room.status) in ("pending", "running", "paused")
-        connected = bool(room is not None and room.connections)
+        trial_live = room is not None and room.status in ("pending", "running", "paused")
+        connected = room is not None and room.connected
         table.append(
             {
                 "code": p["code"],
@@ -147,7 +212,7 @@ def study_snapshot(
                 "seen_s": _seconds(p["seen_at"], now),
                 "connected": connected,
                 "trial": p["trial_token"] if trial_live else None,
-                "trial_status": str(room.status) if trial_live else p["trial_status"],
+                "trial_status": room.status if trial_live else p["trial_status"],
                 "trials_played": p["trials_played"],
                 "successes": p["successes"],
             }
@@ -218,4 +283,13 @@ class MonitorHub:
         self._tasks.clear()
 
 
-__all__ = ["STATUSES", "MonitorHub", "study_rows", "study_snapshot"]
+__all__ = [
+    "STATUSES",
+    "MonitorHub",
+    "RoomState",
+    "StudyRowsCache",
+    "room_states",
+    "study_rows",
+    "study_snapshot",
+    "study_stamp",
+]

@@ -95,6 +95,9 @@ class TrialRoom:
         self.ended_at: float | None = None
         self.outcome: dict[str, Any] | None = None
         self._windows: list[dict[str, Any]] = []
+        #: counts commits of rows a console view shows (messages, windows, autonomy changes,
+        #: outcome, status): a watcher reads the database again only when it moved
+        self.rows_version = 0
         self._paused_seconds = 0.0
         self._encoder = TickEncoder()
         self._last_checkpoint = game.tick
@@ -201,6 +204,7 @@ class TrialRoom:
             ws, self.trial_id, tick=self.game.tick, old=str(old), new=str(new), reason=reason,
             at=utcnow(), values=values,
         )  # fmt: skip
+        ws.on_commit.append(self._rows_committed)
         if batch is None:
             self._submit(ws)
         if new is TrialStatus.RUNNING and not self.started:
@@ -360,6 +364,8 @@ class TrialRoom:
             self.controller.on_end(self.ctx, outcome)
             stage_outcome(batch, self.trial_id, outcome, self.outcome, self.n_commands)
         ended = outcome is not None
+        shown = bool(ended or result.messages or self._windows)
+        shown = shown or any(q.seq is None for q in pending)  # an autonomy change
         if self._windows:
             windows, self._windows = self._windows, []
             stage_windows(batch, self.trial_id, k, windows)
@@ -391,10 +397,15 @@ class TrialRoom:
             self.broadcast(tick_text)
             if ended:
                 self.broadcast(self.ended_message())
+            if shown:
+                self.rows_version += 1
 
         batch.on_commit.append(committed)
         batch.on_error.append(self.fail)
         return batch
+
+    def _rows_committed(self) -> None:
+        self.rows_version += 1
 
     def fail(self, exc: BaseException | None = None) -> None:
         """The database refused this room's rows: stop it (its memory is ahead of the log)."""

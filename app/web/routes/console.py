@@ -9,7 +9,7 @@ computed once per study however many experimenters watch.
 from __future__ import annotations
 
 import asyncio
-import json
+import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
@@ -20,7 +20,13 @@ from sqlalchemy.orm import Session
 
 from app.console import studies as records
 from app.console import trial_details as details
-from app.console.monitor import MonitorHub, study_rows, study_snapshot
+from app.console.monitor import (
+    MonitorHub,
+    StudyRowsCache,
+    room_states,
+    study_rows,
+    study_snapshot,
+)
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyError, StudyRecord
 from app.data.base import utcnow
@@ -35,6 +41,7 @@ from app.data.study_models import (
 )
 from app.live import protocol as wire
 from app.live.connection import CLOSE_TRIAL_CLOSED
+from app.live.encoding import dumps
 from app.study.flow import Flow
 from app.study.protocol import ProtocolError
 from app.web.auth import GUARD, ExperimenterDep
@@ -44,6 +51,7 @@ router = APIRouter(prefix="/console", tags=["console"], dependencies=[GUARD])
 
 SNAPSHOT_PERIOD = 1.0  # s between monitor updates (the issue asks for < 2 s)
 TRIAL_PERIOD = 0.5  # s between trial-view updates
+TRIAL_REREAD = 5.0  # s: a trial view reads its rows at least this often
 MAX_UPLOAD = records.MAX_PROTOCOL_BYTES
 MAX_REASON = 500
 
@@ -231,18 +239,30 @@ async def study_target(
 
 
 # -- the live monitor ----------------------------------------------------------------------
+async def _study_snapshot(app: Any, name: str, rows_of: Any) -> bytes:
+    """A study's monitor snapshot as JSON text: the rooms' state is taken here, on the event
+    loop (plain values); reading the rows, building the snapshot and encoding it run in a
+    reader thread."""
+    registry: StudyRegistry = app.state.studies
+    protocol, record = registry.by_name[name].protocol, registry.records[name]
+    rooms = room_states(app.state.live.rooms)
+
+    def build(s: Session) -> bytes:
+        snapshot = study_snapshot(protocol, rows_of(s, name), rooms, record=record)
+        return dumps(snapshot).encode()
+
+    result: bytes = await app.state.live.read(build)
+    return result
+
+
 def monitor_hub(request: Request) -> MonitorHub:
     hub = getattr(request.app.state, "monitor_hub", None)
     if hub is None:
         app = request.app
+        cache = StudyRowsCache()  # the pushes re-read a study's rows only when they changed
 
-        async def produce(name: str) -> dict[str, Any]:
-            registry: StudyRegistry = app.state.studies
-            service = registry.by_name[name]
-            rows = await app.state.live.read(lambda s: study_rows(s, name))
-            return study_snapshot(
-                service.protocol, rows, app.state.live.rooms, record=registry.records[name]
-            )
+        async def produce(name: str) -> bytes:
+            return await _study_snapshot(app, name, cache.rows)
 
         hub = MonitorHub(produce, period=SNAPSHOT_PERIOD)
         request.app.state.monitor_hub = hub
@@ -254,7 +274,8 @@ async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[by
         async for value in values:
             if await request.is_disconnected():
                 break
-            yield b"data: " + json.dumps(value, default=str).encode() + b"\n\n"
+            text = value if isinstance(value, bytes) else dumps(value).encode()
+            yield b"data: " + text + b"\n\n"
     finally:
         await values.aclose()  # type: ignore[attr-defined]
 
@@ -268,10 +289,11 @@ def _stream(request: Request, values: AsyncIterator[Any]) -> StreamingResponse:
 
 
 @router.get("/api/studies/{study_id}/snapshot", name="console_study_snapshot")
-async def study_snapshot_json(request: Request, study_id: int) -> dict[str, Any]:
+async def study_snapshot_json(request: Request, study_id: int) -> Response:
+    """The monitor's snapshot now, read afresh (the pushes' cache is not used)."""
     record = _study(request, study_id)
-    hub = monitor_hub(request)
-    return await hub.produce(record.name)
+    text = await _study_snapshot(request.app, record.name, study_rows)
+    return Response(text, media_type="application/json")
 
 
 @router.get("/api/studies/{study_id}/events", name="console_study_events")
@@ -319,40 +341,64 @@ async def trial_json(request: Request, token: str) -> dict[str, Any]:
     return trial
 
 
+def _trial_rows(s: Session, token: str, after_window: int, after_message: int) -> dict[str, Any]:
+    t = trials_repo.trial_by_token(s, token)
+    assert t is not None
+    outcome = trials_repo.outcome_of(s, t.id)
+    return {
+        "status": t.status,
+        "time": t.time,
+        "windows": details.window_rows(s, t.id, after_id=after_window),
+        "messages": details.message_rows(s, t.id, after_id=after_message),
+        "autonomy": details.autonomy_rows(s, t.id),
+        "outcome": None
+        if outcome is None
+        else {
+            "success": outcome.success,
+            "reason": outcome.reason,
+            "time": outcome.time,
+            "commands": outcome.n_commands,
+        },
+    }
+
+
 async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str, Any]]:
-    """The live state every half second; new windows and messages as they are committed."""
+    """The live state every half second; new windows and messages as they are committed.
+
+    The database is read again only when the live room says rows the view shows were
+    committed since the last read (``room.rows_version``), or when there is no live room,
+    and at least every ``TRIAL_REREAD`` seconds; otherwise an update carries the live state
+    with the last rows' status, outcome and autonomy (no new windows or messages).
+    """
     trial = await _trial(request, token)
-    yield {**trial, "live": _live_state(request, trial["token"]), "full": True}
+    manager = request.app.state.live
+    token = trial["token"]
+    room = manager.room(token)
+    version = room.rows_version if room is not None else None
+    yield {**trial, "live": _live_state(request, token), "full": True}
     last_window = max((w["id"] for w in trial["windows"]), default=0)
     last_message = max((m["id"] for m in trial["messages"]), default=0)
-    trial_id_query = trial["token"]
+    last: dict[str, Any] = {k: trial[k] for k in ("status", "time", "autonomy", "outcome")}
+    read_at = time.monotonic()
     while True:
         await asyncio.sleep(TRIAL_PERIOD)
-
-        def query(s: Session, lw: int = last_window, lm: int = last_message) -> dict[str, Any]:
-            t = trials_repo.trial_by_token(s, trial_id_query)
-            assert t is not None
-            outcome = trials_repo.outcome_of(s, t.id)
-            return {
-                "status": t.status,
-                "time": t.time,
-                "windows": details.window_rows(s, t.id, after_id=lw),
-                "messages": details.message_rows(s, t.id, after_id=lm),
-                "autonomy": details.autonomy_rows(s, t.id),
-                "outcome": None
-                if outcome is None
-                else {
-                    "success": outcome.success,
-                    "reason": outcome.reason,
-                    "time": outcome.time,
-                    "commands": outcome.n_commands,
-                },
-            }
-
-        update = await _read(request, query)
-        last_window = max((w["id"] for w in update["windows"]), default=last_window)
-        last_message = max((m["id"] for m in update["messages"]), default=last_message)
-        yield {**update, "live": _live_state(request, trial_id_query)}
+        room = manager.room(token)
+        now_version = room.rows_version if room is not None else None
+        if (
+            now_version is None
+            or now_version != version
+            or time.monotonic() - read_at > TRIAL_REREAD
+        ):
+            version, read_at = now_version, time.monotonic()
+            update = await _read(
+                request, lambda s, w=last_window, m=last_message: _trial_rows(s, token, w, m)
+            )
+            last_window = max((w["id"] for w in update["windows"]), default=last_window)
+            last_message = max((m["id"] for m in update["messages"]), default=last_message)
+            last = {k: update[k] for k in ("status", "time", "autonomy", "outcome")}
+        else:
+            update = {**last, "windows": [], "messages": []}
+        yield {**update, "live": _live_state(request, token)}
 
 
 @router.get("/api/trials/{token}/events", name="console_trial_events")
