@@ -33,6 +33,7 @@ FIGURES = (
     ("ack latency p50 ms", ("ack_latency", "p50_ms")),
     ("ack latency p99 ms", ("ack_latency", "p99_ms")),
     ("client rtt p99 ms", ("rtt_p99_ms",)),
+    ("event-loop lag p99 ms", ("loop_lag", "p99_ms")),
     ("server cpu %", ("server_cpu_pct",)),
     ("reference p99 ms", ("reference_p99_ms",)),
 )
