@@ -78,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     for i in range(args.repeat):
         order = (0, args.watchers) if i % 2 == 0 else (args.watchers, 0)
         for k in order:
-            result = run_load(args.trials, k, args.seconds, extra)
+            try:
+                result = run_load(args.trials, k, args.seconds, extra)
+            except (TimeoutError, RuntimeError) as exc:  # a server that did not start in time
+                print(f"  run {i + 1} watchers={k}: failed ({exc}); once more", flush=True)
+                result = run_load(args.trials, k, args.seconds, extra)
             runs[k].append(result)
             print(
                 f"  run {i + 1} watchers={k}: tick p99 {_get(result, FIGURES[1][1])} ms, "
