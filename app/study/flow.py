@@ -9,218 +9,32 @@ refused, and so is an answer that is out of range or missing: each with a clear 
 nothing changes.
 
 Everything here is pure: the web layer stores `FlowState` and the answers, and draws the
-randomness (participant seed, codes) it passes in.
+randomness (participant seed, codes) it passes in. The parts live in their own modules and are
+re-exported here: the pages (:mod:`app.study.pages`), counterbalancing and scenarios
+(:mod:`app.study.assignment`), answer checks (:mod:`app.study.answers`), the crowdsourcing
+link and completion code (:mod:`app.study.crowdsourcing`) and the errors
+(:mod:`app.study.flow_errors`).
 """
 
 from __future__ import annotations
 
-import re
-import string
-import urllib.parse
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from enum import StrEnum
 
-import numpy as np
-
-from app.constants import ROBOTS, SEED_MAX, SeedStream
+from app.constants import ROBOTS
 from app.data.study_models import ParticipantStatus
+from app.study.answers import validate_demographics, validate_ratings, validate_robot_ratings
+from app.study.assignment import (
+    Assignment,
+    choose_order_row,
+    condition_orders,
+    latin_square,
+    make_assignment,
+)
+from app.study.crowdsourcing import ENTRY_PARAMS, completion_code, completion_url, entry_params
+from app.study.flow_errors import AnswerError, FlowError
+from app.study.pages import TRIAL_PAGES, Page, PageKind, build_pages, page_url
 from app.study.protocol import Item, Protocol
-
-
-class PageKind(StrEnum):
-    CONSENT = "consent"
-    DEMOGRAPHICS = "demographics"
-    INSTRUCTIONS = "instructions"
-    ATTENTION = "attention"
-    PRACTICE = "practice"
-    TRUST_SURVEY = "trust_survey"
-    CONDITION_INTRO = "condition"
-    TRIAL = "trial"
-    TRUST_PROBE = "trust_probe"
-    FLUENCY = "fluency"
-    NASA_TLX = "nasa_tlx"
-    PREFERENCE = "preference"
-    DEBRIEF = "debrief"
-
-
-#: Pages that end when a trial ends (the server advances them), not by a form.
-TRIAL_PAGES = (PageKind.PRACTICE, PageKind.TRIAL)
-
-
-@dataclass(frozen=True, slots=True)
-class Page:
-    kind: PageKind
-    condition: str | None = None  # condition id (main phase)
-    block: int | None = None  # 0-based position of the condition in the participant's order
-    trial: int | None = None  # 1-based trial of the condition
-    item: str | None = None  # attention check id
-
-    @property
-    def slug(self) -> str:
-        parts = [self.kind.value]
-        if self.block is not None:
-            parts.append(f"b{self.block + 1}")
-        if self.trial is not None:
-            parts.append(f"t{self.trial}")
-        if self.item is not None:
-            parts.append(self.item)
-        return "-".join(parts)
-
-
-# -- errors -----------------------------------------------------------------------------------
-class FlowError(Exception):
-    """The request does not fit where the participant is (wrong page, finished, ...)."""
-
-    status = 409
-
-
-class AnswerError(FlowError):
-    """Answers that are out of range, malformed or missing: `errors` maps field to message."""
-
-    status = 422
-
-    def __init__(self, errors: Mapping[str, str]) -> None:
-        self.errors = dict(errors)
-        super().__init__("; ".join(f"{k}: {v}" for k, v in self.errors.items()))
-
-
-# -- assignment: counterbalancing and scenarios ---------------------------------------------
-def latin_square(n: int) -> list[tuple[int, ...]]:
-    """A balanced Latin square (Williams design) of n conditions: every condition in every
-    position equally often, and every ordered pair of neighbours equally often. n rows for even
-    n; 2n rows (the square and its mirror) for odd n."""
-    if n < 1:
-        raise ValueError("need at least one condition")
-    # the standard first row 0, 1, n-1, 2, n-2, ...; row r adds r (mod n)
-    first = [0] + [((j + 1) // 2) if j % 2 else (n - j // 2) % n for j in range(1, n)]
-    rows = [tuple((c + r) % n for c in first) for r in range(n)]
-    if n % 2 and n > 1:
-        rows += [tuple(reversed(row)) for row in rows]
-    return rows
-
-
-def condition_orders(protocol: Protocol) -> list[tuple[str, ...]]:
-    ids = [c.id for c in protocol.main.conditions]
-    return [tuple(ids[i] for i in row) for row in latin_square(len(ids))]
-
-
-def choose_order_row(n_rows: int, completed: Sequence[int], active: Sequence[int]) -> int:
-    """The order for a newcomer: the row with the fewest completed plus active participants.
-
-    Counting only participants who completed or are still active means a dropout's row becomes
-    the least used again, so it goes to the next newcomer. Ties go to the lowest row.
-    """
-    if len(completed) != n_rows or len(active) != n_rows:
-        raise ValueError("one count per row")
-    load = [completed[r] + active[r] for r in range(n_rows)]
-    return min(range(n_rows), key=lambda r: (load[r], r))
-
-
-@dataclass(frozen=True, slots=True)
-class Assignment:
-    """Everything drawn for one participant, from their seed and counterbalancing row."""
-
-    seed: int
-    order_row: int
-    condition_order: tuple[str, ...]
-    practice_autonomy: dict[str, float]
-    practice_seeds: tuple[int, ...]  # one scenario per possible practice trial
-    scenario_seeds: tuple[int, ...]  # the main phase's scenarios, the same in every condition
-    trial_seeds: dict[str, tuple[int, ...]]  # per condition, the scenarios in play order
-
-    def to_dict(self) -> dict:
-        return {
-            "seed": self.seed,
-            "order_row": self.order_row,
-            "condition_order": list(self.condition_order),
-            "practice_autonomy": dict(self.practice_autonomy),
-            "practice_seeds": list(self.practice_seeds),
-            "scenario_seeds": list(self.scenario_seeds),
-            "trial_seeds": {k: list(v) for k, v in self.trial_seeds.items()},
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> Assignment:
-        return cls(
-            seed=int(data["seed"]),
-            order_row=int(data["order_row"]),
-            condition_order=tuple(data["condition_order"]),
-            practice_autonomy={k: float(v) for k, v in data["practice_autonomy"].items()},
-            practice_seeds=tuple(int(s) for s in data["practice_seeds"]),
-            scenario_seeds=tuple(int(s) for s in data["scenario_seeds"]),
-            trial_seeds={k: tuple(int(s) for s in v) for k, v in data["trial_seeds"].items()},
-        )
-
-
-def make_assignment(protocol: Protocol, seed: int, order_row: int) -> Assignment:
-    """Draw a participant's practice robots, practice and main scenarios and trial orders."""
-    orders = condition_orders(protocol)
-    if not 0 <= order_row < len(orders):
-        raise ValueError(f"order row {order_row} outside 0..{len(orders) - 1}")
-    rng = np.random.default_rng([int(seed), int(SeedStream.ASSIGNMENT)])
-    high, low = protocol.practice.autonomies
-    swap = protocol.practice.randomise_robots and bool(rng.integers(2))
-    practice_autonomy = {"R1": low, "R2": high} if swap else {"R1": high, "R2": low}
-    n_main = protocol.main.trials_per_condition
-    n_practice = protocol.practice.max_trials
-    if protocol.main.scenario_seeds is not None:
-        main_seeds = tuple(int(s) for s in protocol.main.scenario_seeds)
-        practice = rng.choice(SEED_MAX, size=n_practice + n_main, replace=False)
-        practice_seeds = tuple(int(s) for s in practice if int(s) not in main_seeds)[:n_practice]
-    else:
-        drawn = rng.choice(SEED_MAX, size=n_practice + n_main, replace=False)
-        practice_seeds = tuple(int(s) for s in drawn[:n_practice])
-        main_seeds = tuple(int(s) for s in drawn[n_practice:])
-    trial_seeds = {
-        c.id: tuple(main_seeds[i] for i in rng.permutation(n_main))
-        for c in protocol.main.conditions
-    }
-    return Assignment(
-        seed=int(seed),
-        order_row=order_row,
-        condition_order=orders[order_row],
-        practice_autonomy=practice_autonomy,
-        practice_seeds=practice_seeds,
-        scenario_seeds=main_seeds,
-        trial_seeds=trial_seeds,
-    )
-
-
-# -- the page sequence -------------------------------------------------------------------------
-def build_pages(protocol: Protocol, condition_order: Sequence[str]) -> list[Page]:
-    """The participant's whole page sequence, in order."""
-    checks = protocol.attention_checks
-    attention = {"instructions": [], "practice": [], "condition": []}
-    if checks.enabled:
-        for check in checks.items:
-            attention[check.after].append(Page(PageKind.ATTENTION, item=check.id))
-    pages = [Page(PageKind.CONSENT)]
-    if protocol.demographics.enabled:
-        pages.append(Page(PageKind.DEMOGRAPHICS))
-    pages.append(Page(PageKind.INSTRUCTIONS))
-    pages += attention["instructions"]
-    pages.append(Page(PageKind.PRACTICE))
-    pages.append(Page(PageKind.TRUST_SURVEY))
-    pages += attention["practice"]
-    for block, cid in enumerate(condition_order):
-        protocol.condition(cid)  # KeyError for an unknown condition
-        pages.append(Page(PageKind.CONDITION_INTRO, condition=cid, block=block))
-        for trial in range(1, protocol.main.trials_per_condition + 1):
-            pages.append(Page(PageKind.TRIAL, condition=cid, block=block, trial=trial))
-            if protocol.trust_probe.enabled:
-                pages.append(Page(PageKind.TRUST_PROBE, condition=cid, block=block, trial=trial))
-        pages.append(Page(PageKind.FLUENCY, condition=cid, block=block))
-        if protocol.nasa_tlx.enabled:
-            pages.append(Page(PageKind.NASA_TLX, condition=cid, block=block))
-        pages += [replace(p, condition=cid, block=block) for p in attention["condition"]]
-    pages.append(Page(PageKind.PREFERENCE))
-    pages.append(Page(PageKind.DEBRIEF))
-    return pages
-
-
-def page_url(code: str, position: int, page: Page) -> str:
-    return f"/p/{code}/{position}/{page.slug}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -436,129 +250,6 @@ class Flow:
         if excluded and checks.on_exclusion == "end":
             return Submission(replace(state, position=self.debrief), answer)
         return Submission(self._advance(state), answer)
-
-
-# -- answers -------------------------------------------------------------------------------
-_INT = re.compile(r"[+-]?\d{1,6}")  # whole value: fullmatch (a "$" would allow "7\n")
-
-
-def _integer(raw: str | None, low: int, high: int) -> tuple[int | None, str | None]:
-    if raw is None or str(raw).strip() == "":
-        return None, "required"
-    text = str(raw).strip()
-    if not _INT.fullmatch(text):
-        return None, f"must be a whole number from {low} to {high}"
-    value = int(text)
-    if not low <= value <= high:
-        return None, f"{value} is outside {low}-{high}"
-    return value, None
-
-
-def validate_ratings(items: Sequence[Item], form: Mapping[str, str]) -> dict[str, int | str]:
-    """Every item answered with an integer in its range (or omitted when not required)."""
-    answers: dict[str, int | str] = {}
-    errors: dict[str, str] = {}
-    for item in items:
-        raw = form.get(item.id)
-        if (raw is None or str(raw).strip() == "") and not item.required:
-            continue
-        value, error = _integer(raw, item.min, item.max)
-        if error:
-            errors[item.id] = error
-        else:
-            answers[item.id] = value  # type: ignore[assignment]
-    if errors:
-        raise AnswerError(errors)
-    return answers
-
-
-def validate_robot_ratings(
-    form: Mapping[str, str], low: int, high: int, robots: Sequence[str] = ROBOTS
-) -> dict[str, int | str]:
-    return validate_ratings([Item(id=r.lower(), text=r, min=low, max=high) for r in robots], form)
-
-
-def validate_demographics(protocol: Protocol, form: Mapping[str, str]) -> dict[str, int | str]:
-    demo = protocol.demographics
-    answers: dict[str, int | str] = {}
-    errors: dict[str, str] = {}
-    if demo.age:
-        value, error = _integer(form.get("age"), 18, 120)
-        if error:
-            errors["age"] = error
-        else:
-            answers["age"] = value  # type: ignore[assignment]
-    for item in demo.choices:
-        raw = form.get(item.id, "")
-        if raw == "" and not item.required:
-            continue
-        if raw not in item.choices:
-            errors[item.id] = "required" if raw == "" else "not one of the choices"
-        else:
-            answers[item.id] = raw
-    if errors:
-        raise AnswerError(errors)
-    return answers
-
-
-# -- crowdsourcing -----------------------------------------------------------------------------
-ENTRY_PARAMS = ("PROLIFIC_PID", "STUDY_ID", "SESSION_ID")
-_PARAM = re.compile(r"[A-Za-z0-9_.\-]{1,64}")  # whole value: fullmatch
-
-
-def entry_params(query: Mapping[str, str] | Iterable[tuple[str, str]]) -> dict[str, str]:
-    """The crowdsourcing parameters of an entry link (others are ignored).
-
-    Each may be absent; one that is present must be a single non-empty id of 1-64 letters,
-    digits, '.', '_' or '-'. An empty value (``PROLIFIC_PID=``, a recruitment site that did not
-    fill in its placeholder), a repeated one or a malformed one is refused: `AnswerError`
-    naming each.
-    """
-    pairs = list(query.items()) if isinstance(query, Mapping) else list(query)
-    out: dict[str, str] = {}
-    errors: dict[str, str] = {}
-    for name in ENTRY_PARAMS:
-        values = [value for key, value in pairs if key == name]
-        if not values:
-            continue
-        if len(values) > 1:
-            errors[name] = "is given more than once"
-        elif values[0] == "":
-            errors[name] = "is empty"
-        elif not _PARAM.fullmatch(values[0]):
-            errors[name] = "must be 1-64 letters, digits, '.', '_' or '-'"
-        else:
-            out[name] = values[0]
-    if errors:
-        raise AnswerError(errors)
-    return out
-
-
-_CODE_ALPHABET = string.ascii_uppercase + string.digits
-
-
-def completion_code(protocol: Protocol, random_bytes: bytes) -> str:
-    """The protocol's fixed code, or one made from `random_bytes` (8 characters)."""
-    if protocol.completion.code:
-        return protocol.completion.code
-    if len(random_bytes) < 8:
-        raise ValueError("need 8 random bytes")
-    return "".join(_CODE_ALPHABET[b % len(_CODE_ALPHABET)] for b in random_bytes[:8])
-
-
-def completion_url(protocol: Protocol, code: str, params: Mapping[str, str]) -> str | None:
-    template = protocol.completion.redirect_url
-    if template is None:
-        return None
-    values = {"code": urllib.parse.quote(code, safe="")}
-    for name in ENTRY_PARAMS:
-        values[name] = urllib.parse.quote(params.get(name, ""), safe="")
-    return string.Formatter().vformat(template, (), _Missing(values))
-
-
-class _Missing(dict):
-    def __missing__(self, key: str) -> str:
-        return ""
 
 
 __all__ = [
