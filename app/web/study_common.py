@@ -1,0 +1,166 @@
+"""What the study's participant routes share: the study of a request, the message, page and
+goodbye responses, the form reader and the per-address page limit."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from starlette.requests import HTTPConnection
+
+from app.constants import ROBOTS
+from app.study.flow import (
+    PageKind,
+    completion_url,
+)
+from app.study.protocol import Protocol
+from app.study.service import ParticipantView, StudyService
+from app.web.errors import Action, message_page
+from app.web.limits import client_key, too_many
+from app.web.templating import templates
+
+MAX_FORM_FIELDS = 50
+MAX_FORM_BYTES = 16_384
+
+
+async def get_service(conn: HTTPConnection) -> StudyService:
+    """The study of the request: by the participant's code, else by the link's study slug,
+    else the default study (an unknown code then meets the default study's 404)."""
+    registry = conn.app.state.studies
+    code = conn.path_params.get("code")
+    if code is not None:
+        return await registry.for_code(code) or registry.default
+    slug = conn.path_params.get("study_slug")
+    if slug is not None:
+        from fastapi import HTTPException
+
+        service = registry.for_slug(slug)
+        if service is None:
+            raise HTTPException(404, "There is no study at this link. Please check the link.")
+        return service
+    return registry.default
+
+
+ServiceDep = Annotated[StudyService, Depends(get_service)]
+
+
+def message(
+    request: Request,
+    title: str,
+    text: str,
+    *,
+    status: int,
+    link: str | None = None,
+    headers: dict[str, str] | None = None,
+) -> HTMLResponse:
+    """The shared message page; `link` is the participant's current page ("Continue")."""
+    actions = [Action("Continue where you are", link, primary=True)] if link else None
+    return message_page(request, status, title, text, actions=actions, headers=headers)
+
+
+def redirect(url: str) -> RedirectResponse:
+    return RedirectResponse(url, status_code=303)
+
+
+def render_page(
+    request: Request,
+    service: StudyService,
+    p: ParticipantView,
+    *,
+    errors: dict[str, str] | None = None,
+    values: dict[str, str] | None = None,
+    status: int = 200,
+) -> HTMLResponse:
+    protocol = service.protocol
+    page = p.page
+    condition = protocol.condition(page.condition) if page.condition else None
+    context: dict[str, Any] = {
+        "p": protocol,
+        "participant": p,
+        "page": page,
+        "kind": page.kind.value,
+        "position": p.state.position,
+        "action": p.url,
+        "errors": errors or {},
+        "values": values or {},
+        "condition": condition,
+        "labels": [protocol.condition(c).label for c in p.flow.condition_order],
+        "robots": ROBOTS,
+        "practice_done": p.state.practice_done,
+        "practice_probe": p.flow.practice_probe_pending(p.state),
+        "can_continue": p.state.practice_done < protocol.practice.max_trials,
+        "can_stop": p.state.practice_done >= protocol.practice.min_trials,
+        "page_number": p.state.position + 1,
+        "page_count": len(p.flow.pages),
+        "completion_code": p.completion_code,
+        "redirect_url": completion_url(protocol, p.completion_code, p.params),
+        "error_labels": error_labels(protocol),
+        "attention": next((c for c in protocol.attention_checks.items if c.id == page.item), None),
+        "teams": _teams(protocol, p) if page.kind is PageKind.DEBRIEF else [],
+    }
+    return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
+
+
+def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
+    """The debrief's key: each team the participant met, in their order, and what it did."""
+    out = []
+    for n, cid in enumerate(p.flow.condition_order):
+        c = protocol.condition(cid)
+        when = _ORDINALS[n] if n < len(_ORDINALS) else f"as number {n + 1}"
+        out.append({"id": c.id, "label": c.label, "when": when, "text": c.debrief_text})
+    return out
+
+
+def error_labels(protocol: Protocol) -> dict[str, str]:
+    labels = {"r1": "R1", "r2": "R2", "agree": "Consent", "preference": "Preference",
+              "choice": "Practice", "age": "Age"}  # fmt: skip
+    for item in (*protocol.surveys.fluency, *protocol.nasa_tlx.items):
+        labels[item.id] = item.text
+    for check in protocol.attention_checks.items:
+        labels[check.id] = check.text
+    for choice in protocol.demographics.choices:
+        labels[choice.id] = choice.text
+    return labels
+
+
+def page_limit(request: Request, limiter: Any) -> Response | None:
+    retry = limiter.hit("pages", client_key(request))
+    return None if retry is None else too_many(request, limiter, "pages", retry, "page requests")
+
+
+async def read_form(request: Request) -> dict[str, str] | None:
+    body = await request.body()
+    if len(body) > MAX_FORM_BYTES:
+        return None
+    form = await request.form(max_fields=MAX_FORM_FIELDS)
+    return {k: v for k, v in form.items() if isinstance(v, str)}
+
+
+def goodbye(request: Request, service: StudyService) -> HTMLResponse:
+    return message_page(
+        request,
+        200,
+        "You have withdrawn",
+        service.protocol.withdrawal.goodbye,
+        actions=[],
+        kind="message",
+    )
+
+
+__all__ = [
+    "MAX_FORM_BYTES",
+    "MAX_FORM_FIELDS",
+    "ServiceDep",
+    "error_labels",
+    "get_service",
+    "goodbye",
+    "message",
+    "page_limit",
+    "read_form",
+    "redirect",
+    "render_page",
+]

@@ -1,0 +1,209 @@
+"""A participant's own pages: where they should be, the current page and its form, the trial
+pages, the withdraw link and their summary once finished."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, Response
+
+from app.data.models import LIVE_STATUSES, TrialStatus
+from app.live.connection import CLOSE_TRIAL_CLOSED
+from app.study.flow import (
+    AnswerError,
+    FlowError,
+    PageKind,
+)
+from app.study.service import ParticipantView, StudyService, UnknownParticipant
+from app.study.withdrawal import withdraw
+from app.web.deps import LimiterDep
+from app.web.study_common import (
+    ServiceDep,
+    goodbye,
+    message,
+    page_limit,
+    read_form,
+    redirect,
+    render_page,
+)
+from app.web.templating import templates
+from app.web.urls import websocket_url
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(tags=["study"])
+
+
+@router.get("/p/{code}", name="study_where")
+async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
+    if (limited := page_limit(request, limiter)) is not None:
+        return limited
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return goodbye(request, service)
+    return redirect(p.url)
+
+
+def _position(text: str) -> int:
+    return int(text) if text.isdigit() and len(text) < 6 else -1
+
+
+@router.get("/p/{code}/{position}/{slug}", name="study_page")
+async def show(
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := page_limit(request, limiter)) is not None:
+        return limited
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return goodbye(request, service)
+    if not p.flow.is_current(p.state, _position(position), slug):
+        return redirect(p.url)
+    if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
+        return await _trial_page(request, service, p)
+    return render_page(request, service, p)
+
+
+async def _trial_page(request: Request, service: StudyService, p: ParticipantView) -> Response:
+    async with service.lock(p.code):
+        p = await service.participant(p.code)
+        if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
+            return redirect(p.url)
+        if await service.current_trial(p) is None and service.full():
+            return message(
+                request,
+                "The study is busy",
+                "All places for games are taken at the moment. Please reload this page in a "
+                "minute; your progress is kept.",
+                status=503,
+                link=p.url,
+            )
+        trial = await service.ensure_trial(p)
+        if service.trial_closed(trial):
+            new = p.flow.trial_finished(p.state, p.state.position)
+            reason = f"trial {trial.status}"
+            p = await service.save(p, new, reason=reason)
+            return redirect(p.url)
+    context = {
+        "trial_token": trial.token,
+        "ws_url": websocket_url(request, "trial_socket", trial_token=trial.token),
+        "next_url": f"/p/{p.code}",
+        "study_page": p.page.slug,
+        "withdraw_url": f"/p/{p.code}/withdraw",
+    }
+    return templates.TemplateResponse(request, "play.html", context)
+
+
+@router.post("/p/{code}/{position}/{slug}", name="study_submit")
+async def submit(
+    request: Request, code: str, position: str, slug: str, service: ServiceDep,
+    limiter: LimiterDep,
+) -> Response:  # fmt: skip
+    if (limited := page_limit(request, limiter)) is not None:
+        return limited
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return goodbye(request, service)
+    form = await read_form(request)
+    if form is None:
+        return message(request, "Too much data", "The form is too large.", status=413)
+    async with service.lock(code):
+        p = await service.participant(code)
+        if not p.flow.is_current(p.state, _position(position), slug):
+            return message(
+                request,
+                "That page is over",
+                "You cannot go back to or skip ahead to another page of the study; your "
+                "answers on that page were not saved. Please continue where you are.",
+                status=409,
+                link=p.url,
+            )
+        try:
+            sub = p.flow.submit(p.state, p.state.position, form)
+        except AnswerError as exc:
+            return render_page(request, service, p, errors=exc.errors, values=form, status=422)
+        except FlowError as exc:
+            return message(request, "Not possible here", str(exc), status=409, link=p.url)
+        extra: dict[str, Any] = {}
+        if sub.reported_trust is not None:
+            extra["reported_trust"] = sub.reported_trust
+            extra["grounding"] = await service.ground(p, sub.reported_trust)
+        try:
+            p = await service.save(
+                p,
+                sub.state,
+                reason=f"submitted {p.page.kind.value}",
+                answers=sub.answers,
+                extra=extra,
+                trial=sub.trial,
+            )
+        except FlowError as exc:
+            return message(request, "Already saved", str(exc), status=409, link=p.url)
+    return redirect(p.url)
+
+
+@router.get("/p/{code}/withdraw", response_class=HTMLResponse, name="study_withdraw")
+async def withdraw_page(request: Request, code: str, service: ServiceDep) -> Response:
+    """The withdraw link of every study page: a confirmation first."""
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return message(request, "Unknown participant", str(exc), status=404)
+    if p.status == "withdrawn":
+        return goodbye(request, service)
+    w = service.protocol.withdrawal
+    context = {"code": p.code, "text": w.confirm, "deletes": w.data == "delete"}
+    return templates.TemplateResponse(request, "study/withdraw.html", context)
+
+
+@router.post("/p/{code}/withdraw", name="study_withdraw_confirm")
+async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> Response:
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return message(request, "Unknown participant", str(exc), status=404)
+    if p.status != "withdrawn":
+        delete_data = service.protocol.withdrawal.data == "delete"
+
+        def run() -> list[int]:
+            with service.manager.sessions.begin() as s:
+                return withdraw(s, p.id, delete_data=delete_data)
+
+        async with service.lock(code):
+            trial_ids = await service.manager.writer.run_sync(run)
+        for room in list(service.manager.rooms.values()):
+            if room.trial_id in trial_ids and room.status in LIVE_STATUSES:
+                room.transition(TrialStatus.INVALID, "participant withdrew")
+                room.close_all(CLOSE_TRIAL_CLOSED)
+    return goodbye(request, service)
+
+
+@router.get("/api/study/participants/{code}", name="study_participant_summary")
+async def participant_summary(code: str, service: ServiceDep) -> dict[str, Any]:
+    """The participant's own summary (their code is the credential): trials, outcomes, the
+    condition order. Only once they have finished: it names the conditions, which participants
+    see only under neutral labels until the debrief explains them."""
+    from fastapi import HTTPException
+
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant:
+        raise HTTPException(404, "no such participant") from None
+    if p.status == "active":
+        raise HTTPException(403, "available once the study is finished")
+    return await service.summary(p)
+
+
+__all__ = ["router"]
