@@ -1,0 +1,115 @@
+"""What every part of the experimenter console shares: its router settings, page rendering, the
+study and reason of a request, reads and writes off the event loop, server-sent event streams
+and ending a live trial from the console."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Callable
+from typing import Any, TypeVar
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import HTMLResponse, StreamingResponse
+from sqlalchemy.orm import Session
+
+from app.console.registry import StudyRegistry
+from app.console.studies import StudyRecord
+from app.data.models import LIVE_STATUSES, TrialStatus
+from app.live import protocol as wire
+from app.live.connection import CLOSE_TRIAL_CLOSED
+from app.live.encoding import dumps
+from app.web.auth import GUARD
+from app.web.templating import templates
+
+T = TypeVar("T")
+
+MAX_REASON = 500
+
+
+def console_router() -> APIRouter:
+    """A router of console routes: under ``/console``, every route behind login."""
+    return APIRouter(prefix="/console", tags=["console"], dependencies=[GUARD])
+
+
+def render(request: Request, name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
+    context = {"csrf_token": request.state.csrf_token, **context}
+    return templates.TemplateResponse(request, name, context, status_code=status)
+
+
+def registry_of(request: Request) -> StudyRegistry:
+    registry: StudyRegistry = request.app.state.studies
+    return registry
+
+
+def study_by_id(request: Request, study_id: int) -> StudyRecord:
+    for record in registry_of(request).records.values():
+        if record.id == study_id:
+            return record
+    raise HTTPException(404, "no such study")
+
+
+def reason_of(text: str) -> str:
+    """The reason an experimenter gave for an action (required; kept in the actions log)."""
+    text = (text or "").strip()
+    if not text:
+        raise HTTPException(422, "say why (the reason is kept in the actions log)")
+    return text[:MAX_REASON]
+
+
+async def write(request: Request, fn: Callable[[], T]) -> T:
+    """``fn`` in the live server's writer (the one place that writes)."""
+    result: T = await request.app.state.live.writer.run_sync(fn)
+    return result
+
+
+async def read(request: Request, fn: Callable[[Session], T]) -> T:
+    """``fn(session)`` in a reader thread, off the event loop."""
+    result: T = await request.app.state.live.read(fn)
+    return result
+
+
+def end_live_trial(request: Request, token: str | None, reason: str) -> bool:
+    """End the live trial ``token`` from the console: marked invalid with ``reason``, its
+    sockets told and closed. False when there is no live trial of that token."""
+    room = request.app.state.live.room(token) if token else None
+    if room is None or room.status not in LIVE_STATUSES:
+        return False
+    room.transition(TrialStatus.INVALID, reason)
+    room.broadcast(
+        wire.dump(wire.ErrorMessage(code=wire.TRIAL_CLOSED, message="this trial was ended"))
+    )
+    room.close_all(CLOSE_TRIAL_CLOSED)
+    return True
+
+
+async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[bytes]:
+    try:
+        async for value in values:
+            if await request.is_disconnected():
+                break
+            text = value if isinstance(value, bytes) else dumps(value).encode()
+            yield b"data: " + text + b"\n\n"
+    finally:
+        await values.aclose()  # type: ignore[attr-defined]
+
+
+def event_stream(request: Request, values: AsyncIterator[Any]) -> StreamingResponse:
+    """``values`` (JSON-able, or JSON already encoded as bytes) as server-sent events."""
+    return StreamingResponse(
+        _sse(request, values),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+    )
+
+
+__all__ = [
+    "MAX_REASON",
+    "console_router",
+    "end_live_trial",
+    "event_stream",
+    "read",
+    "reason_of",
+    "registry_of",
+    "render",
+    "study_by_id",
+    "write",
+]

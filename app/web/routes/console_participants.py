@@ -1,0 +1,87 @@
+"""One participant on the console: their page, and excluding them (kept in the data, flagged,
+their counterbalancing slot released, a live trial of theirs ended)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Form, HTTPException, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from sqlalchemy import select
+
+from app.console import studies as records
+from app.console.participant_details import participant_details
+from app.data.base import utcnow
+from app.data.repositories import trials as trials_repo
+from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
+from app.web.auth import ExperimenterDep
+from app.web.routes.console_base import (
+    MAX_REASON,
+    console_router,
+    end_live_trial,
+    read,
+    reason_of,
+    registry_of,
+    render,
+    write,
+)
+
+router = console_router()
+
+
+@router.get("/participants/{code}", response_class=HTMLResponse, name="console_participant")
+async def participant_page(request: Request, code: str) -> HTMLResponse:
+    registry = registry_of(request)
+    data = await read(request, lambda s: participant_details(s, registry, code))
+    if data is None:
+        raise HTTPException(404, "no such participant")
+    return render(request, "console/participant.html", {"p": data})
+
+
+@router.post("/participants/{code}/exclude", name="console_exclude")
+async def exclude(
+    request: Request,
+    code: str,
+    login: ExperimenterDep,
+    reason: Annotated[str, Form(max_length=MAX_REASON * 2)] = "",
+) -> Response:
+    """Exclude a participant: kept in the data, flagged, their counterbalancing slot released
+    (the study counts only completed and active participants); a live trial of theirs ends."""
+    why = reason_of(reason)
+
+    def run() -> tuple[str, str | None] | None:
+        with request.app.state.live.sessions.begin() as s:
+            row = s.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
+            if row is None:
+                return None
+            before = row.status
+            if before == ParticipantStatus.EXCLUDED and row.excluded:
+                return before, None
+            row.status = ParticipantStatus.EXCLUDED
+            row.excluded = True
+            row.updated_at = utcnow()
+            records.log_action(
+                s, who=login.email, action="participant excluded", target_kind="participant",
+                target=code, study=row.study, reason=why, data={"from": before},
+            )  # fmt: skip
+            newest = s.scalar(
+                select(StudyTrial.trial_id)
+                .where(StudyTrial.participant_id == row.id)
+                .order_by(StudyTrial.id.desc())
+                .limit(1)
+            )
+            token = None
+            if newest is not None:
+                t = trials_repo.latest_trial_by_id(s, newest)
+                token = t.token if t is not None else None
+            return before, token
+
+    done = await write(request, run)
+    if done is None:
+        raise HTTPException(404, "no such participant")
+    _, token = done
+    end_live_trial(request, token, f"participant excluded by {login.email}: {why}")
+    return RedirectResponse(f"/console/participants/{code}", status_code=303)
+
+
+__all__ = ["router"]
