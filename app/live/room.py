@@ -23,6 +23,7 @@ from app.live.controller import NullController, TrialContext, TrialController
 from app.live.encoding import TickEncoder
 from app.live.intake import Pending, check_participant_input
 from app.live.metrics import LiveMetrics
+from app.live.rerun import FailedTickRerun
 from app.live.settings import LiveSettings
 from app.live.staging import (
     stage_events,
@@ -44,7 +45,7 @@ class IllegalTransition(RuntimeError):
     pass
 
 
-class TrialRoom:
+class TrialRoom(FailedTickRerun):
     """One trial in memory. Created by :class:`app.live.manager.LiveManager`."""
 
     def __init__(
@@ -290,55 +291,6 @@ class TrialRoom:
             )
             local = self._step_again(pending, saved, tick_start, exc)
         batch.merge(local)
-
-    def _save(self) -> tuple[Any, ...]:
-        return (
-            self.game.tick,
-            self.n_commands,
-            list(self._windows),
-            self._encoder.cache,
-            self._view_version,
-            self.view,
-            self._last_checkpoint,
-            self.outcome,
-            self.status,
-        )
-
-    def _step_again(
-        self, pending: list[Pending], saved: tuple[Any, ...], tick_start: float, exc: Exception
-    ) -> WriteSet:
-        controls = [q for q in pending if q.seq is None]
-        tries = [(controls, [q for q in pending if q.seq is not None]), ([], pending)]
-        for i, (keep, drop) in enumerate(tries):
-            if i and not drop:
-                break
-            self._restore(saved)
-            try:
-                return self._step(keep, drop, tick_start, reason=type(exc).__name__, full=True)
-            except Exception as again:
-                exc = again
-        raise exc
-
-    def _restore(self, saved: tuple[Any, ...]) -> None:
-        """The room as it was before the failed tick, its game and controller rebuilt."""
-        (tick, self.n_commands, windows, self._encoder.cache, self._view_version, self.view,
-         self._last_checkpoint, self.outcome, self.status) = saved  # fmt: skip
-        self._windows = windows
-        self.pending = []
-        assert self._rebuild is not None
-        game, controller = self._rebuild()
-        self.game, self.controller = game, controller
-        self.ctx = ctx = TrialContext(self)
-        by_tick = dict(self.applied)
-        ctx.replaying = ctx.drop_controls = True  # their controls are logged or pending already
-        try:
-            if self.started:
-                controller.on_start(ctx)
-            while game.tick < tick:
-                controller.on_step(ctx, game.step(by_tick.get(game.tick + 1, [])))
-        finally:
-            ctx.replaying = ctx.drop_controls = False
-        self._view_version, self.view, _ = game.human_view_patch(None)
 
     def _step(
         self,
