@@ -84,7 +84,9 @@ class Fleet:
             for k in range(args.workers)
         ]  # fmt: skip
         self.workers[0].add_experimenter(load.BENCH_EMAIL, load.BENCH_PASSWORD)
-        self.proxy = ProxyProcess([f"127.0.0.1:{w.port}" for w in self.workers], tmp / "proxy.log")
+        self.proxy = ProxyProcess(
+            [f"127.0.0.1:{w.port}" for w in self.workers], tmp / "proxy.log", inter="1s"
+        )
 
     def start(self, nice: int | None) -> Fleet:
         for w in self.workers:
@@ -102,14 +104,33 @@ class Fleet:
                 kill_tree(w.proc)  # by PID: the worker, its writer and fit processes
 
 
+def _patiently(call, path: str):
+    """A request to a worker that a saturated machine may answer late: tried a few times."""
+    for _ in range(5):
+        try:
+            return call(path)
+        except (TimeoutError, OSError):
+            time.sleep(1)
+    return call(path)
+
+
+def _new_trial(proxy: ProxyProcess, seed: int) -> str:
+    for attempt in range(20):  # a worker briefly out of the proxy (slow health check): again
+        try:
+            return proxy.new_trial(seed=seed)
+        except AssertionError:
+            time.sleep(0.5 * (attempt + 1))
+    return proxy.new_trial(seed=seed)
+
+
 async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
     proxy = fleet.proxy
-    tokens = [proxy.new_trial(seed=i) for i in range(n)]
+    tokens = [_new_trial(proxy, i) for i in range(n)]
     clients = await load.start_clients(proxy, tokens, args.clients, args.rate)
     try:
         await asyncio.sleep(args.warmup)
         for w in fleet.workers:
-            w.post("/api/metrics/reset")
+            _patiently(w.post, "/api/metrics/reset")
         servers = [psutil.Process(w.proc.pid) for w in fleet.workers]
         writers = [c for s in servers for c in s.children()]
         client_ps = [psutil.Process(c.pid) for c in clients]
@@ -128,7 +149,7 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
         await asyncio.sleep(args.seconds)
         s1, w1, k1, o1, m1 = cpu(servers), cpu(writers), cpu(client_ps), cpu(others), cpu([me])
         t1, load1 = time.perf_counter(), os.getloadavg()[0]
-        metrics = [w.get("/api/metrics") for w in fleet.workers]
+        metrics = [_patiently(w.get, "/api/metrics") for w in fleet.workers]
         await load.tell(clients, "stop")
         reports = []
         for c in clients:
@@ -144,6 +165,7 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
     acks = [x for r in reports for x in r["ack"]]
     effects = [x for r in reports for x in r["effect"]]
     hosted = [m["running"] for m in metrics]
+    room_ticks = sum(m["tick_lateness"]["n"] for m in metrics)
 
     def worst(key: str, q: str) -> float | None:
         vals = [m[key][q] for m in metrics if m[key].get(q) is not None]
@@ -183,6 +205,10 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
         "rtt_p99_ms": load._ms(acks, 99),
         "effect_p50_ms": load._ms(effects, 50),
         "effect_p99_ms": load._ms(effects, 99),
+        # CPU per room-tick stepped (all workers): far less sensitive to a busy machine
+        "server_us_per_room_tick": load._per(s1 - s0, room_ticks),
+        "writer_us_per_room_tick": load._per(w1 - w0, room_ticks),
+        "clients_us_per_room_tick": load._per((k1 - k0) + (m1 - m0), room_ticks),
         "server_cpu_pct": round(100 * (s1 - s0) / wall, 1),
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
         "client_cpu_pct": round(100 * ((k1 - k0) + (m1 - m0)) / wall, 1),

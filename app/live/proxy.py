@@ -35,6 +35,8 @@ defaults
     timeout connect 5s
     timeout client 60s
     timeout server 60s
+    # a busy worker may answer its health check slowly: only silence this long fails it
+    timeout check 3s
     # an open websocket: a trial lasts minutes, its client pings while idle
     timeout tunnel 1h
     timeout client-fin 5s
