@@ -74,6 +74,38 @@ def check_writable(engine: Engine) -> None:
         raise NotWritable(str(exc.orig if getattr(exc, "orig", None) else exc)) from None
 
 
+#: SQLite result codes of a storage failure: read-only, I/O error, disk full, cannot open
+_SQLITE_STORAGE_CODES = {8, 10, 13, 14}
+#: PostgreSQL SQLSTATEs of a storage failure: read-only transaction (a standby, a read-only
+#: database or role), insufficient resources (53xxx: disk full, out of memory), I/O error
+_PG_STORAGE_STATES = ("25006", "53", "58030")
+_STORAGE_PHRASES = (
+    "no space left on device", "disk is full", "readonly database", "read-only transaction",
+    "disk i/o error", "unable to open database file",
+)  # fmt: skip
+
+
+def storage_failure(exc: BaseException) -> str | None:
+    """Why ``exc`` means the database cannot be written now (full disk, read-only file, mount or
+    database, I/O error), in a few words; None for any other error (a bug, a constraint).
+
+    These are conditions that pass: once space returns or the database is writable again, the
+    same write succeeds."""
+    orig = getattr(exc, "orig", None) or exc
+    code = getattr(orig, "sqlite_errorcode", None)
+    if code is not None:
+        if code & 0xFF in _SQLITE_STORAGE_CODES:
+            return str(orig)
+        return None
+    state = getattr(orig, "sqlstate", None)
+    if isinstance(state, str) and state.startswith(_PG_STORAGE_STATES):
+        return str(orig).splitlines()[0] if str(orig) else state
+    text = str(orig).lower()  # an error known only by its text (from the writer process)
+    if any(phrase in text for phrase in _STORAGE_PHRASES):
+        return str(orig).splitlines()[0]
+    return None
+
+
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 
@@ -114,5 +146,6 @@ __all__ = [
     "is_sqlite",
     "make_engine",
     "session_factory",
+    "storage_failure",
     "upgrade",
 ]

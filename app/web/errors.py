@@ -1,5 +1,8 @@
 """Error and message pages: one template for every page that is not the game or a study step.
 
+A page whose write the database refuses (full disk, read-only file or database) is the "we
+could not save this, please retry" page with status 503 and ``Retry-After``, never a 500.
+
 Every HTTP error outside ``/api`` is answered with ``templates/message.html`` — what happened in
 plain words and what to do next — so a participant never meets a raw JSON body or a bare
 server page. Under ``/api`` errors stay JSON (``{"detail": ...}``, FastAPI's shape).
@@ -20,6 +23,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.web.templating import templates
@@ -157,6 +161,36 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> Re
     return message_page(request, 422, message=_validation_message(exc))
 
 
+#: how long a visitor is asked to wait before trying again when the database cannot be written
+STORAGE_RETRY_SECONDS = 30
+STORAGE_TITLE = "We could not save this"
+STORAGE_MESSAGE = (
+    "The server cannot save anything right now, so what you just sent was not saved. "
+    "Everything you saved before is kept. Please wait a minute, then press “Try again” and "
+    "send it once more."
+)
+
+
+async def _storage_error(request: Request, exc: Exception) -> Response:
+    """A database error: when the database cannot be written (full disk, read-only file or
+    database), the "could not save, please retry" page with 503 and ``Retry-After``; any other
+    database error is a bug and goes on to the 500 handler (logged with its traceback)."""
+    from app.data.db import storage_failure
+
+    why = storage_failure(exc)
+    if why is None:
+        raise exc
+    log.error("%s %s: the database cannot be written (%s)", request.method, request.url.path, why)
+    headers = {"Retry-After": str(STORAGE_RETRY_SECONDS)}
+    if is_api(request):
+        return JSONResponse(
+            {"detail": "could not save: the database cannot be written now; retry later"},
+            status_code=503,
+            headers=headers,
+        )
+    return message_page(request, 503, STORAGE_TITLE, STORAGE_MESSAGE, headers=headers)
+
+
 async def _server_error(request: Request, exc: Exception) -> Response:
     # Starlette logs the traceback and re-raises after this response is sent.
     if is_api(request):
@@ -168,6 +202,7 @@ def install(app: FastAPI) -> None:
     """HTML error pages outside ``/api`` for every HTTP error, validation error and crash."""
     app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
     app.add_exception_handler(RequestValidationError, _validation_error)  # type: ignore[arg-type]
+    app.add_exception_handler(SQLAlchemyError, _storage_error)
     app.add_exception_handler(Exception, _server_error)
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -48,3 +50,20 @@ def make_app(db_url) -> Iterator[Callable[..., Any]]:
 def client(app: Any, address: str = "10.0.0.1") -> TestClient:
     """A client of the started ``app`` from ``address`` (its own cookies)."""
     return TestClient(app, client=(address, 40000))
+
+
+@pytest.fixture
+def mount(tmp_path) -> Iterator[Path]:
+    """A real 4 MiB tmpfs (root only): fill it with :func:`fill_disk` for a full disk."""
+    where = tmp_path / "disk"
+    where.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(where)], check=True)
+    yield where
+    subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def fill_disk(mount: Path) -> Path:
+    """Fill ``mount`` to the last byte; the filler file to delete when space should return."""
+    filler = mount / "filler"
+    subprocess.run(["dd", "if=/dev/zero", f"of={filler}", "bs=4k"], capture_output=True)
+    return filler

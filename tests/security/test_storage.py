@@ -17,15 +17,6 @@ from app.web.main import create_app
 pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="mounts a small tmpfs (root only)")
 
 
-@pytest.fixture
-def mount(tmp_path):
-    where = tmp_path / "disk"
-    where.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(where)], check=True)
-    yield where
-    subprocess.run(["umount", "-l", str(where)], check=False)
-
-
 def test_the_server_refuses_to_start_on_a_read_only_database(mount):
     url = f"sqlite:///{mount / 'ro.sqlite'}"
     upgrade(url)
