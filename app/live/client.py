@@ -22,7 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 from websockets.asyncio.client import ClientConnection, connect
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidHandshake
 
 
 class ClientError(Exception):
@@ -89,6 +89,28 @@ class TrialClient:
         await self._open(timeout)
         for seq, inp in sorted(self._unacked.items()):
             await self._send({"v": 1, "type": "input", "seq": seq, "input": inp})
+
+    async def reconnect_until_back(
+        self, *, timeout: float = 60.0, wait: float = 0.25, max_wait: float = 4.0
+    ) -> int:
+        """Reconnect until the server takes this trial back (as the browser's backoff does):
+        refusals while the trial waits for its storage (close 1013) or while the server is down
+        are retried, ``wait`` doubling up to ``max_wait`` seconds. Returns the number of attempts; :class:`TimeoutError` after ``timeout``."""
+        deadline = time.monotonic() + timeout
+        attempts = 0
+        while True:
+            attempts += 1
+            try:
+                await self.reconnect(timeout=min(10.0, max(0.5, deadline - time.monotonic())))
+                if not self.closed.is_set() or self.ended is not None:
+                    return attempts
+            except (ClientError, OSError, TimeoutError, ConnectionClosed, InvalidHandshake) as exc:
+                if isinstance(exc, ClientError) and exc.code not in ("server_error",):
+                    raise
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.url}: not back after {attempts} attempts")
+            await asyncio.sleep(wait)
+            wait = min(2 * wait, max_wait)  # a backoff, as the browser's: 30 connects a minute
 
     async def close(self) -> None:
         if self.ws is not None:

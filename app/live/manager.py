@@ -4,7 +4,10 @@
 recently), one :class:`~app.live.clock.TickClock` per tick period, the database
 :class:`~app.live.writer.Writer`, a pool of reader threads (database reads never run on the
 event loop), a worker process for model fits, and a sweeper that invalidates trials paused past
-``pause_limit``. Recovery after a restart is :mod:`app.live.recovery`.
+``pause_limit``. Recovery after a restart is :mod:`app.live.recovery`; so is the revival of a
+trial stopped by a refused commit (full disk, read-only database, writer process killed): once
+the database can be written again, its room is rebuilt from what was committed and waits,
+paused, for its participant's reconnect (:meth:`LiveManager._revive`).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from app.live.controller import make_controller
 from app.live.metrics import LiveMetrics
 from app.live.room import CLOSE_GOING_AWAY, TrialRoom
 from app.live.settings import LiveSettings
-from app.live.writer import Writer
+from app.live.writer import Writer, is_transient
 
 T = TypeVar("T")
 
@@ -93,6 +96,7 @@ class LiveManager:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
         self._fitter: Executor | None = None
+        self._revivals: dict[int, asyncio.Task[None]] = {}  # trial id -> its revival
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -107,7 +111,7 @@ class LiveManager:
             self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
 
     async def stop(self) -> None:
-        for task in (self._sweeper, self._gc_task):
+        for task in (self._sweeper, self._gc_task, *self._revivals.values()):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -320,6 +324,9 @@ class LiveManager:
     def _on_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
         period = self.period_for(room.tick_rate)
         clock = self.clocks.get(period)
+        refused = self.writer.failing_commit  # set while a refused commit fails its rooms
+        if room.failed and refused is not None and is_transient(refused):
+            self._schedule_revival(room)
         if new is TrialStatus.RUNNING and not room.failed:
             if clock is None:
                 clock = self.clocks[period] = TickClock(
@@ -350,8 +357,65 @@ class LiveManager:
                 elif room.ended_at is not None and not room.connections:
                     if now - room.ended_at > self.live.ended_grace:
                         del self.rooms[token]
-                elif room.failed and not room.connections:
+                elif room.failed and not room.connections and room.trial_id not in self._revivals:
                     del self.rooms[token]
+
+    # -- revival after a refused commit ---------------------------------------------------------
+    #: seconds between probes of the database while it cannot be written (doubling up to the max)
+    REVIVE_FIRST_WAIT = 0.25
+    REVIVE_MAX_WAIT = 4.0
+
+    def _schedule_revival(self, room: TrialRoom) -> None:
+        if room.trial_id not in self._revivals and self._loop is not None:
+            self._revivals[room.trial_id] = self._loop.create_task(
+                self._revive(room), name=f"sartrust-revive-{room.trial_id}"
+            )
+
+    async def _revive(self, room: TrialRoom) -> None:
+        """Wait until the database can be written, then rebuild ``room``'s trial from what was
+        committed (paused: its participant reconnects; nothing acknowledged was lost, as acks
+        are sent only after their commit). A trial that cannot be replayed becomes invalid, as
+        after a restart; under the restart policy ``replace`` it is replaced."""
+        from app.data.db import NotWritable, check_writable
+
+        wait = self.REVIVE_FIRST_WAIT
+        try:
+            while True:
+                await self.clock.sleep(wait)
+                try:
+                    await self.writer.run_sync(lambda: check_writable(self.engine))
+                    break
+                except NotWritable:
+                    wait = min(2 * wait, self.REVIVE_MAX_WAIT)
+            trial = await self.read(lambda s: s.get(Trial, room.trial_id))
+            if self.rooms.get(room.token) is room:
+                del self.rooms[room.token]
+            if trial is None or TrialStatus(trial.status) not in LIVE_STATUSES:
+                return  # it was over in the database: the token leads to its record
+            reason = "resumed after a storage failure"
+            if TrialStatus(trial.status) is TrialStatus.PENDING:
+                self.make_room(trial)
+            elif self.live.restart_policy == "replace":
+                new = await self.writer.run_sync(
+                    lambda: recovery.interrupt(self, trial, f"{reason} (policy replace)")
+                )
+                self.make_room(new)
+                self.aliases[trial.token] = new.token
+            else:
+                revived, rows = recovery.resume(self, trial, reason)
+                try:
+                    await self.writer.commit(rows)
+                except Exception as exc:  # refused again: the next revival starts over
+                    revived.failed = True
+                    self._revivals.pop(room.trial_id, None)
+                    if is_transient(exc):
+                        self._schedule_revival(revived)
+                    return
+        except Exception:
+            log.exception("trial %s could not be revived", room.trial_id)
+        finally:
+            if self._revivals.get(room.trial_id) is asyncio.current_task():
+                del self._revivals[room.trial_id]
 
     async def _gc(self) -> None:
         """Keep the cyclic garbage collector out of the ticks.

@@ -59,16 +59,26 @@ def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
         manager.make_room(trial)
         return
     if manager.live.restart_policy == "replace":
-        _replace(manager, trial)
+        new = interrupt(manager, trial, "server restart (policy replace)")
+        manager.make_room(new)
+        manager.aliases[trial.token] = new.token
         return
+    _room, ws = resume(manager, trial, "server restart")
+    write_sets(manager.engine, [ws])
+
+
+def resume(manager: RecoveryHost, trial: Trial, reason: str) -> tuple[TrialRoom, WriteSet]:
+    """A room for ``trial`` replayed to its last committed tick and paused (invalid if the
+    replay does not match the log); the transition rows to write with ``reason``."""
+    status = TrialStatus(trial.status)
     room = manager.make_room(trial)
     problem = replay(manager, room, trial.tick)
     ws = WriteSet()
     if problem:
         room.status = TrialStatus.RUNNING if status is TrialStatus.RUNNING else status
-        room.transition(TrialStatus.INVALID, f"server restart: {problem}", ws)
+        room.transition(TrialStatus.INVALID, f"{reason}: {problem}", ws)
     elif status is TrialStatus.RUNNING:
-        room.transition(TrialStatus.PAUSED, "server restart", ws)
+        room.transition(TrialStatus.PAUSED, reason, ws)
     else:
         ws.insert(
             TrialTransition,
@@ -77,21 +87,23 @@ def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
                 "tick": room.game.tick,
                 "from_status": str(status),
                 "to_status": str(status),
-                "reason": "server restart",
+                "reason": reason,
                 "at": utcnow(),
             },
         )
-    write_sets(manager.engine, [ws])
-    log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
+    log.info("trial %s resumed at tick %s (%s: %s)", trial.id, room.game.tick, room.status, reason)
+    return room, ws
 
 
-def _replace(manager: RecoveryHost, trial: Trial) -> None:
+def interrupt(manager: RecoveryHost, trial: Trial, reason: str) -> Trial:
+    """Mark ``trial`` interrupted and write its clean replacement (same seed, settings and
+    autonomy); the new trial (blocking: at start-up or in the writer thread)."""
     ws = WriteSet()
     ws.update(
         Trial,
         trial.id,
         status=str(TrialStatus.INTERRUPTED),
-        status_reason="server restart",
+        status_reason=reason.split(" (")[0],
         ended_at=utcnow(),
     )
     ws.insert(
@@ -101,15 +113,14 @@ def _replace(manager: RecoveryHost, trial: Trial) -> None:
             "tick": trial.tick,
             "from_status": trial.status,
             "to_status": str(TrialStatus.INTERRUPTED),
-            "reason": "server restart (policy replace)",
+            "reason": reason,
             "at": utcnow(),
         },
     )
     write_sets(manager.engine, [ws])
     new = manager.insert_trial(trials_repo.trial_fields(trial), replaces_id=trial.id)
-    manager.make_room(new)
-    manager.aliases[trial.token] = new.token
-    log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
+    log.info("trial %s interrupted (%s); replaced by trial %s", trial.id, reason, new.id)
+    return new
 
 
 def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | None:
@@ -158,4 +169,4 @@ def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | Non
     return None
 
 
-__all__ = ["RecoveryHost", "recover", "replay"]
+__all__ = ["RecoveryHost", "interrupt", "recover", "replay", "resume"]

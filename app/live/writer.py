@@ -151,6 +151,9 @@ class WriterProcessError(RuntimeError):
     """The writer process refused a transaction (or died)."""
 
 
+WRITER_GONE = "the writer process is gone"
+
+
 _PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
 #: bound parameters per statement, at most (SQLite's limit is 32766 since 3.32)
 _MAX_PARAMS = 30_000
@@ -254,6 +257,9 @@ class Writer:
         self._queue: asyncio.Queue[WriteSet] | None = None
         self._task: asyncio.Task[None] | None = None
         self._idle: asyncio.Event | None = None
+        #: the error of the commit whose ``on_error`` callbacks are running now, else None (so
+        #: a callback can tell a refused commit from other failures)
+        self.failing_commit: Exception | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -313,7 +319,7 @@ class Writer:
                 self._pipe.close()
                 self._proc.join(1)
             self._spawn()
-            raise WriterProcessError(f"the writer process is gone ({exc})") from None
+            raise WriterProcessError(f"{WRITER_GONE} ({exc})") from None
         if reply is not None:
             raise WriterProcessError(reply)
 
@@ -358,9 +364,7 @@ class Writer:
                 # else: nothing to write; earlier sets are committed already (FIFO)
             except Exception as exc:
                 log.exception("database write of %d set(s) failed", len(sets))
-                for ws in sets:
-                    for cb in ws.on_error:
-                        _safe(cb, exc)
+                self._fail(sets + self._take_waiting(), exc)
             else:
                 if wrote:
                     self.metrics.write_seconds.add(time.perf_counter() - t0)
@@ -371,6 +375,35 @@ class Writer:
             if self._queue.empty():
                 self._idle.set()
 
+    def _take_waiting(self) -> list[WriteSet]:
+        """Every set still queued. After a failed commit they fail with it: they were staged on
+        top of its rows (a room's next tick), so committing them alone would leave a gap."""
+        assert self._queue is not None
+        waiting = []
+        while not self._queue.empty():
+            waiting.append(self._queue.get_nowait())
+        return waiting
+
+    def _fail(self, sets: list[WriteSet], exc: Exception) -> None:
+        self.failing_commit = exc
+        try:
+            for ws in sets:
+                for cb in ws.on_error:
+                    _safe(cb, exc)
+        finally:
+            self.failing_commit = None
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Whether a failed commit may succeed later as it is: the storage refused it (full disk,
+    read-only file or database, I/O error) or the writer process died. Anything else (a
+    constraint, a bug) would fail again."""
+    from app.data.db import storage_failure
+
+    if isinstance(exc, WriterProcessError) and str(exc).startswith(WRITER_GONE):
+        return True
+    return storage_failure(exc) is not None
+
 
 def _safe(cb: Callable[..., Any], *args: Any) -> None:
     try:
@@ -379,4 +412,4 @@ def _safe(cb: Callable[..., Any], *args: Any) -> None:
         log.exception("writer callback failed")
 
 
-__all__ = ["TABLE_ORDER", "WriteSet", "Writer", "write_sets"]
+__all__ = ["TABLE_ORDER", "WriteSet", "Writer", "WriterProcessError", "is_transient", "write_sets"]

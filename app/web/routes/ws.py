@@ -25,6 +25,9 @@ log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["live"])
 
+#: close code of a connection to a trial waiting for its storage (RFC 6455 "try again later")
+CLOSE_TRY_AGAIN = 1013
+
 
 @router.websocket("/ws/trial/{trial_token}", name="trial_socket")
 async def trial_socket(
@@ -42,7 +45,19 @@ async def trial_socket(
         await _refuse(websocket, found)
         return
     room = found
-    if room.status in (TrialStatus.INVALID, TrialStatus.INTERRUPTED) or room.failed:
+    if room.failed:  # stopped by a refused commit: it resumes once the database takes writes
+        with contextlib.suppress(Exception):
+            await websocket.send_text(
+                p.dump(
+                    p.ErrorMessage(
+                        code=p.SERVER_ERROR,
+                        message="the trial cannot be saved right now; reconnect in a moment",
+                    )
+                )
+            )
+            await websocket.close(CLOSE_TRY_AGAIN)
+        return
+    if room.status in (TrialStatus.INVALID, TrialStatus.INTERRUPTED):
         await _refuse(
             websocket,
             ClosedTrial(
