@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 
 from app.autonomy.loop import LoopState
 from app.data.base import utcnow
-from app.data.models import Trial
+from app.data.models import Trial, TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import StudyParticipant, StudyTrial
@@ -50,10 +50,19 @@ class StudyTrials:
         return await self.manager.read(query)
 
     async def ensure(self, p: ParticipantView) -> Trial:
-        """The trial of the current trial page, created on first visit."""
+        """The trial of the current trial page, created on first visit.
+
+        A practice game that expired without ever being connected (the page opened, then left)
+        was not played: it is replaced by a fresh one with the same seed, so it never counts
+        toward the practice minimum (up to :data:`MAX_UNPLAYED_PRACTICE` times per game)."""
         found = await self.current(p)
         if found is not None:
-            return found[1]
+            trial = found[1]
+            if self.slot(p).phase == "practice" and never_played(trial):
+                hops = await self.manager.read(lambda s: replacements(s, trial))
+                if hops < MAX_UNPLAYED_PRACTICE:
+                    return await self._replace_unplayed(trial)
+            return trial
         slot = self.slot(p)
         kwargs: dict[str, Any] = {
             "seed": slot.seed,
@@ -102,6 +111,15 @@ class StudyTrials:
         found = await self.current(p)
         assert found is not None
         return found[1]
+
+    async def _replace_unplayed(self, trial: Trial) -> Trial:
+        def insert() -> Trial:
+            fields = trials_repo.trial_fields(trial)
+            return self.manager.insert_trial(fields, replaces_id=trial.id)
+
+        new = await self.manager.writer.run_sync(insert)
+        self.manager.make_room(new)
+        return new
 
     async def main_config(
         self, p: ParticipantView, condition: str, index: int, strategy: str
@@ -175,4 +193,25 @@ def trial_closed(trial: Trial) -> bool:
     return trial.status in trials_repo.CLOSED_STATUSES
 
 
-__all__ = ["StudyTrials", "carry_over", "trial_closed"]
+#: replacements of one never-connected practice game at most (below the chain's bound); past it
+#: an unplayed game counts as played, so a page left open and closed forever cannot grow rows
+MAX_UNPLAYED_PRACTICE = trials_repo.MAX_REPLACEMENTS // 2
+
+
+def never_played(trial: Trial) -> bool:
+    """Expired (invalid) without its participant ever connecting."""
+    return trial.status == str(TrialStatus.INVALID) and trial.started_at is None
+
+
+def replacements(s: Session, trial: Trial) -> int:
+    """How many trials ``trial`` replaced, one after the other."""
+    hops = 0
+    while trial.replaces_id is not None and hops <= trials_repo.MAX_REPLACEMENTS:
+        prev = s.get(Trial, trial.replaces_id)
+        if prev is None:
+            break
+        trial, hops = prev, hops + 1
+    return hops
+
+
+__all__ = ["StudyTrials", "carry_over", "never_played", "trial_closed"]
