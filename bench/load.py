@@ -200,6 +200,11 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIVE__MAX_CONNECTIONS": "4",
         "SARTRUST_SQLITE_SYNCHRONOUS": args.synchronous,
         "SARTRUST_LIVE__CHECKPOINT_TICKS": str(args.checkpoint_ticks),
+        # every load client comes from one address, so its per-address limits are lifted
+        "SARTRUST_LIMITS__DEMO_TRIALS": "100000/hour",
+        "SARTRUST_LIMITS__WEBSOCKET_CONNECTS": "100000/minute",
+        "SARTRUST_LIMITS__STUDY_ENTRIES": "100000/hour",
+        "SARTRUST_LIMITS__PAGES": "100000/minute",
     }
     extra = ["--time-scale", str(args.time_scale)]
     db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
@@ -243,12 +248,12 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 PROFILE_BUCKETS = {
     "engine step (game.step)": "step (app/game/engine.py",
     "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
-    "room rows (stage rows)": "_stage_rows (app/live/room.py",
+    "room rows (stage rows)": "(app/live/staging.py",
     "room.step total": "step (app/live/room.py",
     "db write (writer thread)": "write_sets (app/live/writer.py",
     "websocket send": "send_text (",
     "websocket receive/handle": "handle_text (app/live/room.py",
-    "json encode": "_dumps (app/live/room.py",
+    "json encode": "dumps (app/live/encoding.py",
     "idle (epoll wait)": "select (",
 }
 
