@@ -2,40 +2,25 @@
 
 from __future__ import annotations
 
-import os
 import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from sqlalchemy import text
 
 from app.data.db import make_engine, upgrade
 from app.data.export import rows
 from app.data.export.run import export, snapshot
 from tests.export.synthetic import add_events, add_participant, add_trial
 
-PG_URL = os.environ.get("SARTRUST_TEST_PG_URL")
 
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def url(request, tmp_path: Path) -> str:
-    """A migrated empty database: a SQLite file; PostgreSQL when SARTRUST_TEST_PG_URL is set
-    (that database is emptied first)."""
-    if request.param == "sqlite":
-        found = f"sqlite:///{tmp_path}/db.sqlite"
-    else:
-        if not PG_URL:
-            pytest.skip("SARTRUST_TEST_PG_URL not set")
-        found = PG_URL
-        engine = make_engine(found)
-        with engine.begin() as conn:
-            conn.execute(text("DROP SCHEMA public CASCADE"))
-            conn.execute(text("CREATE SCHEMA public"))
-        engine.dispose()
-    upgrade(found)
-    return found
+@pytest.fixture
+def url(database: str) -> str:
+    """A migrated empty database: a SQLite file, then a database of the throwaway PostgreSQL
+    cluster (tests/pg.py)."""
+    upgrade(database)
+    return database
 
 
 def test_rows_committed_after_the_snapshot_began_are_not_seen(url: str):
