@@ -17,6 +17,9 @@ server and prints a table with the largest N meeting both p99 < 25 ms.
     .venv/bin/python bench/load.py --trials 200 --seconds 20 --profile /tmp/server.prof
     .venv/bin/python bench/load.py --trials 200 --mixed --repeat 3   # + study pages and fits
 
+``--db postgresql`` runs the same on a throwaway PostgreSQL cluster the bench starts (Debian's
+``initdb``/``pg_ctl``, as in tests/pg.py; a new database per run), ``--db URL`` on that database.
+
 ``--mixed`` adds study traffic during the measured seconds (``bench/mixed.py``): trust-survey
 submissions, each with its grounding fit, and newcomers walking the first pages.
 
@@ -207,7 +210,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIMITS__PAGES": "100000/minute",
     }
     extra = ["--time-scale", str(args.time_scale)]
-    db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
+    db_url = bench_database(args, tmp)
     mixed = None
     if args.mixed:
         from bench import mixed as mixed_traffic
@@ -275,6 +278,16 @@ def summarise_profile(path: Path) -> dict[str, float]:
     return {k: round(100 * v / total, 1) for k, v in counts.items()} if total else {}
 
 
+def bench_database(args: argparse.Namespace, tmp: Path) -> str:
+    """The run's database: a new SQLite file; ``--db postgresql``: a new database of the
+    throwaway cluster (tests/pg.py); any other ``--db``: that URL as it is."""
+    if args.db is None:
+        return f"sqlite:///{tmp / 'bench.sqlite'}"
+    if args.db == "postgresql":
+        return args.pg_cluster.new_database()
+    return args.db
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", default="50", help="N, or a comma list: 50,100,200,500")
@@ -303,9 +316,28 @@ def main(argv: list[str] | None = None) -> int:
         "--watchers", type=int, default=0,
         help="K experimenters watching the console's monitor and one live trial each",
     )  # fmt: skip
+    parser.add_argument(
+        "--db", default=None,
+        help="database: a SQLAlchemy URL (postgresql+psycopg://...), or 'postgresql' for a "
+        "throwaway cluster started by the bench (default: a new SQLite file per run)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    args.pg_cluster = None
+    if args.db == "postgresql":
+        from tests.pg import Cluster
+
+        args.pg_cluster = Cluster().start()
+    try:
+        return _run(args)
+    finally:
+        if args.pg_cluster is not None:
+            args.pg_cluster.stop()
+
+
+def _run(args: argparse.Namespace) -> int:
     ns = [int(x) for x in args.trials.split(",")]
-    print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}")
+    db = "sqlite (a new file per run)" if args.db is None else args.db.split("@")[-1]
+    print(f"machine: {os.cpu_count()} cpus, load average {os.getloadavg()}; database {db}")
     print(
         f"{'N':>5} {'lat p50':>8} {'lat p99':>8} {'ack p50':>8} {'ack p99':>8} "
         f"{'rtt p99':>8} {'srv cpu':>8} {'db cpu':>7} {'cli cpu':>8} {'commit':>7} {'skip':>5} "
