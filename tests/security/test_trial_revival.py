@@ -17,6 +17,7 @@ import time
 
 import psutil
 import pytest
+from websockets.exceptions import ConnectionClosed
 
 from app.live.client import TrialClient
 from tests.live.server_process import ServerProcess
@@ -64,7 +65,11 @@ async def until_stopped(client: TrialClient, timeout: float = 30) -> None:
     deadline = time.monotonic() + timeout
     while not client.closed.is_set():
         assert time.monotonic() < deadline, "the trial was not stopped"
-        await client.send_input({"kind": "inquire", "robot": "R1"})
+        try:
+            await client.send_input({"kind": "inquire", "robot": "R1"})
+        except ConnectionClosed:  # closed while sending: the reader sees the close code
+            await client.closed.wait()
+            break
         await asyncio.sleep(0.05)
     assert client.close_code == 1011, client.close_code
 
