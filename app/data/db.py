@@ -77,8 +77,9 @@ def check_writable(engine: Engine) -> None:
 #: SQLite result codes of a storage failure: read-only, I/O error, disk full, cannot open
 _SQLITE_STORAGE_CODES = {8, 10, 13, 14}
 #: PostgreSQL SQLSTATEs of a storage failure: read-only transaction (a standby, a read-only
-#: database or role), insufficient resources (53xxx: disk full, out of memory), I/O error
-_PG_STORAGE_STATES = ("25006", "53", "58030")
+#: database or role), insufficient resources (53xxx: disk full, out of memory), I/O error, a
+#: lost connection (08xxx) and the server shutting down or starting (57P0x)
+_PG_STORAGE_STATES = ("25006", "53", "58030", "08", "57P0")
 _STORAGE_PHRASES = (
     "no space left on device", "disk is full", "readonly database", "read-only transaction",
     "disk i/o error", "unable to open database file",
@@ -92,6 +93,8 @@ def storage_failure(exc: BaseException) -> str | None:
     These are conditions that pass: once space returns or the database is writable again, the
     same write succeeds."""
     orig = getattr(exc, "orig", None) or exc
+    if getattr(exc, "connection_invalidated", False):
+        return f"the connection to the database was lost ({str(orig).splitlines()[0]})"
     code = getattr(orig, "sqlite_errorcode", None)
     if code is not None:
         if code & 0xFF in _SQLITE_STORAGE_CODES:

@@ -344,6 +344,10 @@ class LiveManager:
             await self.clock.sleep(interval)
             now = self.loop_time()
             for token, room in list(self.rooms.items()):
+                if room.failed:  # its state in the database is what counts: not swept
+                    if not room.connections and room.trial_id not in self._revivals:
+                        del self.rooms[token]
+                    continue
                 if room.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
                     if (
                         room.idle_since is not None
@@ -355,10 +359,11 @@ class LiveManager:
                             else "paused longer than the pause limit"
                         )
                         room.transition(TrialStatus.INVALID, reason)
-                elif room.ended_at is not None and not room.connections:
-                    if now - room.ended_at > self.live.ended_grace:
-                        del self.rooms[token]
-                elif room.failed and not room.connections and room.trial_id not in self._revivals:
+                elif (
+                    room.ended_at is not None
+                    and not room.connections
+                    and now - room.ended_at > self.live.ended_grace
+                ):
                     del self.rooms[token]
 
     # -- revival after a refused commit ---------------------------------------------------------
