@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
-import pytest
 
 from app.cli import main
 from app.data.db import make_engine, session_factory, upgrade
@@ -21,10 +20,8 @@ main:
 
 
 def test_a_study_records_protocol_labels_the_conditions_and_its_slug_selects_it(tmp_path: Path):
-    try:
-        from app.data.console_models import Study
-    except ImportError:
-        pytest.skip("this schema has no study records (the console's studies table)")
+    from app.data.console_models import Study
+
     url = f"sqlite:///{tmp_path}/db.sqlite"
     upgrade(url)
     engine = make_engine(url)
