@@ -10,7 +10,8 @@ A real ``sartrust serve`` on a short study protocol (1-2 practice games, 1 trial
 every game over real websockets, and go on through every kill as a person would: a page that
 does not load is asked for again, a dropped game socket reconnects (re-sending the inputs not yet
 acked), and new participants start as others finish, until the kills are done. Between kills
-the bench waits a random ``--min-gap``..``--max-gap`` seconds of play. ``--kill server`` SIGKILLs
+the bench waits until the bots play again (an ack arrives), then a random ``--min-gap``..
+``--max-gap`` seconds. ``--kill server`` SIGKILLs
 the server and its child processes (no shutdown handler runs) and starts a new server on the same
 database and port; ``--kill writer`` SIGKILLs only the writer process (the server stays up and
 resumes the stopped trials itself).
@@ -78,6 +79,8 @@ class Tally:
     kills: int = 0
     #: bumped at every kill: a bot checks its position once per kill
     epoch: int = 0
+    #: acks received so far (all bots): the killer waits for play between kills
+    acks_received: int = 0
 
 
 class Server:
@@ -132,18 +135,27 @@ class Server:
             except Exception:
                 pass
 
-    def kill_writer(self) -> int:
-        """SIGKILL the writer process alone (the child holding the database file open, or the
-        only spawned child when it is PostgreSQL); its pid."""
-        children = self.children()
+    def writer(self) -> Any:
+        """The live writer process (the child holding the database file open, or the first
+        spawned child when it is PostgreSQL), or None."""
+        import psutil
+
+        children = [c for c in self.children() if _alive(c, psutil)]
         name = self.db_url.rsplit("/", 1)[-1]
         writer = [c for c in children if any(f.path.endswith(name) for f in _files(c))]
-        if not writer and children:
-            writer = [min(children, key=lambda c: c.create_time())]  # spawned first: the writer
-        if not writer:
-            raise RuntimeError("no writer process found")
-        writer[0].kill()
-        return int(writer[0].pid)
+        if not writer and children and not self.db_url.startswith("sqlite"):
+            writer = [min(children, key=lambda c: c.create_time())]
+        return writer[0] if writer else None
+
+    def kill_writer(self, timeout: float = 120.0) -> int:
+        """SIGKILL the writer process alone, once a live one is there; its pid."""
+        deadline = time.monotonic() + timeout
+        while (writer := self.writer()) is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError("no writer process found")
+            time.sleep(0.1)
+        writer.kill()  # a zombie until the server notices and reaps it (writer() skips zombies)
+        return int(writer.pid)
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -157,6 +169,13 @@ class Server:
             for child in children:
                 with contextlib.suppress(Exception):
                     child.kill()
+
+
+def _alive(proc: Any, psutil: Any) -> bool:
+    try:
+        return bool(proc.status() != psutil.STATUS_ZOMBIE)
+    except psutil.Error:
+        return False
 
 
 def _files(proc: Any) -> list[Any]:
@@ -249,18 +268,23 @@ class SoakBot(BotParticipant):
                 continue
             return r
 
+    def _count_ack(self, message: dict[str, Any]) -> None:
+        if message.get("type") == "ack":
+            self.tally.acks_received += 1
+
     async def _soak_play(self, ws_url: str, token: str, page: str) -> None:
         from app.game.scripted_human import ScriptedHuman
         from app.live.client import TrialClient
 
         client = TrialClient(ws_url)
-        await client.reconnect_until_back(timeout=180)
+        client.on_message = lambda m: self._count_ack(m)
+        await client.reconnect_until_back(timeout=180, max_wait=1.0)
         human = ScriptedHuman(int(self.rng.integers(2**31)), trust={"R1": 0.3, "R2": 0.7})
         last = -1
         try:
             while client.ended is None:
                 if client.closed.is_set():
-                    await client.reconnect_until_back(timeout=180)
+                    await client.reconnect_until_back(timeout=180, max_wait=1.0)
                     continue
                 if client.tick != last and client.status == "running":
                     last = client.tick
@@ -366,9 +390,13 @@ async def soak(args: argparse.Namespace, server: Server, tally: Tally) -> None:
     async def killer() -> None:
         try:
             for i in range(args.kills):
+                # play between kills: the bots are back (a new ack), then a random while
+                seen, deadline = tally.acks_received, time.monotonic() + 120
+                while tally.acks_received <= seen and time.monotonic() < deadline:
+                    await asyncio.sleep(0.1)
                 await asyncio.sleep(rng.uniform(args.min_gap, args.max_gap))
                 if args.kill == "writer":
-                    pid = server.kill_writer()
+                    pid = await asyncio.to_thread(server.kill_writer)
                     tally.epoch += 1
                     note = f"writer {pid}"
                 else:

@@ -72,11 +72,13 @@ class TrialClient:
         self.closed = asyncio.Event()
         self.ws = await connect(self.url, open_timeout=timeout, max_size=2**22)
         self._reader = asyncio.create_task(self._read())
-        await asyncio.wait(
-            [asyncio.create_task(self._state_seen.wait()), asyncio.create_task(self.closed.wait())],
-            timeout=timeout,
-            return_when=asyncio.FIRST_COMPLETED,
-        )
+        waiters = [
+            asyncio.create_task(self._state_seen.wait()),
+            asyncio.create_task(self.closed.wait()),
+        ]
+        await asyncio.wait(waiters, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+        for waiter in waiters:  # the other one would be left pending
+            waiter.cancel()
         if not self._state_seen.is_set():
             if self.errors:
                 raise ClientError(self.errors[-1])

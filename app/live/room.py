@@ -171,7 +171,12 @@ class TrialRoom:
     def transition(
         self, new: TrialStatus, reason: str | None = None, batch: WriteSet | None = None
     ) -> None:
-        """Move to ``new`` (checked against :data:`TRANSITIONS`) and log it durably."""
+        """Move to ``new`` (checked against :data:`TRANSITIONS`) and log it durably.
+
+        A failed room (:meth:`fail`) writes nothing more: its memory is ahead of the log (its
+        game's tick too), and its trial is rebuilt from the log (``LiveManager._revive``)."""
+        if self.failed:
+            return
         old = self.status
         if new not in TRANSITIONS[old]:
             raise IllegalTransition(f"trial {self.trial_id}: {old} -> {new} is not allowed")

@@ -80,6 +80,14 @@ def assert_nothing_acked_lost(client: TrialClient, db_url: str, token: str) -> N
         assert found.get(seq) == (ack["tick"], ack["accepted"]), (seq, ack, found.get(seq))
 
 
+def assert_resumed_not_invalid(db_url: str, token: str) -> None:
+    """Revived from the log, and the log was whole: nothing the stopped room still did in memory
+    (its game ahead of the log) was written after the failure, so the replay matched."""
+    found = transitions(db_url, token)
+    assert "resumed after a storage failure" in [r for _, _, r in found], found
+    assert all(to != "invalid" for _, to, _ in found), found
+
+
 @pytest.fixture
 def server(mount, tmp_path):
     servers: list[ServerProcess] = []
@@ -126,8 +134,7 @@ def test_full_disk_then_space_returns_the_trial_resumes_without_a_restart(mount,
 
     asyncio.run(scenario())
     assert srv.proc.poll() is None  # the same server process throughout
-    reasons = [r for _, _, r in transitions(db_url, token)]
-    assert "resumed after a storage failure" in reasons
+    assert_resumed_not_invalid(db_url, token)
 
 
 def test_writer_process_killed_alone_the_trial_resumes(tmp_path, server):
@@ -167,4 +174,4 @@ def test_writer_process_killed_alone_the_trial_resumes(tmp_path, server):
 
     asyncio.run(scenario())
     assert srv.proc.poll() is None
-    assert "resumed after a storage failure" in [r for _, _, r in transitions(db_url, token)]
+    assert_resumed_not_invalid(db_url, token)
