@@ -38,8 +38,12 @@ def test_a_streamed_body_is_cut_off_at_the_limit_without_being_buffered(tmp_path
         # the consent form reads its body; an unknown participant's page is refused unread
         for path, status in (("/study", 413), ("/study", 413), ("/p/whoever12/1/x", 404)):
             try:
-                r = httpx.post(server.base + path, content=body(), timeout=60,
-                               headers={"content-type": "application/x-www-form-urlencoded"})
+                r = httpx.post(
+                    server.base + path,
+                    content=body(),
+                    timeout=60,
+                    headers={"content-type": "application/x-www-form-urlencoded"},
+                )
                 assert r.status_code == status, r.status_code  # fmt: skip
             except (httpx.WriteError, httpx.RemoteProtocolError, httpx.ReadError):
                 pass  # the server answered 413 and closed while the client still sent
