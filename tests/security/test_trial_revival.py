@@ -11,6 +11,7 @@ with the same tick and answer, and the inputs sent but not acked are applied onc
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import signal
 import time
@@ -19,7 +20,7 @@ import psutil
 import pytest
 from websockets.exceptions import ConnectionClosed
 
-from app.live.client import TrialClient
+from app.live.client import ClientError, TrialClient
 from tests.live.server_process import ServerProcess
 from tests.live.test_restart import rows
 from tests.security.conftest import fill_disk
@@ -157,13 +158,22 @@ def test_writer_process_killed_alone_the_trial_resumes(tmp_path, server):
         assert len(found) == 1, found
         return found[0]
 
+    stopped: list[bool] = []
+
     async def scenario() -> None:
         client = await TrialClient.connect(f"{srv.ws_base}/ws/trial/{token}")
         await play(client, 4)
         first = writer_process()
         first.send_signal(signal.SIGKILL)
-        await until_stopped(client)
-        await client.reconnect_until_back(timeout=60)
+        # a commit in flight fails and stops the trial (it then resumes); a writer killed
+        # between commits is replaced before the next one and the trial never stops
+        for _ in range(20):
+            with contextlib.suppress(ConnectionError, ConnectionClosed, TimeoutError, ClientError):
+                await client.act({"kind": "inquire", "robot": "R1"}, timeout=5)
+            if client.closed.is_set():
+                stopped.append(True)
+                assert client.close_code == 1011, client.close_code
+                await client.reconnect_until_back(timeout=60)
         await client.wait_for(lambda c: not c._unacked, timeout=20)
         tick = client.tick
         await play(client, 3)
@@ -174,4 +184,7 @@ def test_writer_process_killed_alone_the_trial_resumes(tmp_path, server):
 
     asyncio.run(scenario())
     assert srv.proc.poll() is None
-    assert_resumed_not_invalid(db_url, token)
+    found = transitions(db_url, token)
+    assert all(to != "invalid" for _, to, _ in found), found
+    if stopped:
+        assert_resumed_not_invalid(db_url, token)
