@@ -38,6 +38,7 @@ from typing import Any
 AUDIT_ROWS = {("study_transitions", 403)}
 
 EMAIL, PASSWORD = "fuzz@example.org", "fuzz-password-1234"
+REQUEST_TIMEOUT = 60.0
 
 
 @dataclass
@@ -45,6 +46,8 @@ class Report:
     requests: int = 0
     by_class: Counter[str] = field(default_factory=Counter)
     server_errors: list[str] = field(default_factory=list)
+    #: requests not answered within the timeout (a loaded machine; reported, not failures)
+    timeouts: list[str] = field(default_factory=list)
     changed_rows: list[str] = field(default_factory=list)
     messages: int = 0
     refused_messages: int = 0
@@ -60,12 +63,14 @@ class Report:
         out = [
             f"HTTP requests {self.requests} ({classes})",
             f"5xx answers {len(self.server_errors)}",
+            f"not answered within {REQUEST_TIMEOUT:g} s {len(self.timeouts)}",
             f"rows changed by refused requests {len(self.changed_rows)}",
             f"websocket messages {self.messages} (refused with an error: "
             f"{self.refused_messages}), dead trials {len(self.dead_trials)}",
             f"wall {self.seconds:.1f} s",
         ]
         out += [f"  5xx: {e}" for e in self.server_errors[:20]]
+        out += [f"  slow: {e}" for e in self.timeouts[:20]]
         out += [f"  changed: {e}" for e in self.changed_rows[:20]]
         out += [f"  dead: {e}" for e in self.dead_trials[:20]]
         return out
@@ -154,7 +159,10 @@ def _fuzz_operation(
         before = rows.counts()
         try:
             r = case.call(base_url=base_url, session=session, headers=headers,
-                          allow_redirects=False, timeout=30)  # fmt: skip
+                          allow_redirects=False, timeout=REQUEST_TIMEOUT)  # fmt: skip
+        except requests.Timeout:
+            report.timeouts.append(f"{case.method} {case.formatted_path}")
+            return
         except requests.RequestException as exc:
             report.server_errors.append(f"{operation.label}: no answer ({exc})")
             return

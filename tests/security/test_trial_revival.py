@@ -125,7 +125,9 @@ def test_full_disk_then_space_returns_the_trial_resumes_without_a_restart(mount,
         stopped_at = client.tick
         filler.unlink()
         await client.reconnect_until_back(timeout=60)
-        assert client.status in ("running", "paused") and client.tick >= stopped_at - 1
+        # back at the last committed checkpoint (trials.tick: at most checkpoint_ticks behind
+        # what was shown, those ticks logged nothing), as after a restart
+        assert client.status in ("running", "paused") and client.tick >= stopped_at - 10
         await client.wait_for(lambda c: not c._unacked, timeout=20)  # the re-sent ones
         await play(client, 3)  # and the trial goes on
         await client.wait_for(lambda c: c.tick > stopped_at + 5, timeout=20)
