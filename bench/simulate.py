@@ -11,8 +11,9 @@ with [min, max] over the repeats:
 - the study's wall time (the goal for 16 participants: under 2 minutes on one core);
 - participants per wall minute (one process: per core when the machine is idle) and per
   CPU minute (per core, whatever the load);
-- for reference, in the same run: bare engine ticks per second (an empty 300 s trial stepped
-  tick by tick in this process), so figures from a loaded machine can be compared;
+- for reference, in the same run: bare engine ticks per second (ten empty trials stepped
+  tick by tick in this process, after one to warm up), so that figures from a loaded machine
+  can be compared;
 - the machine (cores, memory) and the load average before and after each repeat.
 
     .venv/bin/python bench/simulate.py [--participants 16] [--seed 1] [--repeats 3]
@@ -38,12 +39,21 @@ from app.game.scenario import generate_scenario  # noqa: E402
 from app.game.settings import DEFAULT_SETTINGS  # noqa: E402
 
 
-def engine_ticks_per_second() -> float:
-    game = Game(generate_scenario(1, DEFAULT_SETTINGS), DEFAULT_SETTINGS, {"R1": 0.5, "R2": 0.5}, 1)
-    start = time.perf_counter()
+def _empty_game(seed: int) -> int:
+    game = Game(
+        generate_scenario(seed, DEFAULT_SETTINGS), DEFAULT_SETTINGS, {"R1": 0.5, "R2": 0.5}, seed
+    )
     while game.outcome is None:
         game.step([])
-    return game.tick / (time.perf_counter() - start)
+    return game.tick
+
+
+def engine_ticks_per_second(games: int = 10) -> float:
+    """Ticks per second of `games` empty trials stepped to their end (after one to warm up)."""
+    _empty_game(0)
+    start = time.perf_counter()
+    ticks = sum(_empty_game(seed) for seed in range(1, games + 1))
+    return ticks / (time.perf_counter() - start)
 
 
 def one(n: int, seed: int, protocol: str | None) -> tuple[float, float]:
