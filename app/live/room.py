@@ -23,6 +23,7 @@ from app.live.controller import NullController, TrialContext, TrialController
 from app.live.encoding import TickEncoder
 from app.live.intake import Pending, check_participant_input
 from app.live.metrics import LiveMetrics
+from app.live.rerun import FailedTickRerun
 from app.live.settings import LiveSettings
 from app.live.staging import (
     stage_events,
@@ -44,7 +45,7 @@ class IllegalTransition(RuntimeError):
     pass
 
 
-class TrialRoom:
+class TrialRoom(FailedTickRerun):
     """One trial in memory. Created by :class:`app.live.manager.LiveManager`."""
 
     def __init__(
@@ -95,6 +96,9 @@ class TrialRoom:
         self.ended_at: float | None = None
         self.outcome: dict[str, Any] | None = None
         self._windows: list[dict[str, Any]] = []
+        #: counts commits of rows a console view shows (messages, windows, autonomy changes,
+        #: outcome, status): a watcher reads the database again only when it moved
+        self.rows_version = 0
         self._paused_seconds = 0.0
         self._encoder = TickEncoder()
         self._last_checkpoint = game.tick
@@ -133,20 +137,22 @@ class TrialRoom:
         )
 
     def attach(self, conn: Connection) -> bool:
-        """Add a connection: send it the state; resume the trial if it was paused/pending."""
+        """Add a connection: send it the state; start the trial if it was pending, or resume it
+        if it was paused (then every connection, this one included, gets ``resumed``)."""
         if len(self.connections) >= self.live.max_connections:
             message = f"at most {self.live.max_connections} connections per trial"
             conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
             conn.close(CLOSE_TOO_MANY)
             return False
+        resuming = self.status is TrialStatus.PAUSED
         if self.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
-            reason = "connected" if self.status is TrialStatus.PENDING else "reconnected"
-            self.transition(TrialStatus.RUNNING, reason)
+            self.transition(TrialStatus.RUNNING, "reconnected" if resuming else "connected")
+        self.connections.append(conn)
+        conn.send(self.state_message())
+        if resuming:  # after the state, so the socket that resumed the trial is told too
             self.broadcast(
                 p.dump(p.ResumedMessage(tick=self.committed_tick, time=self.committed_time))
             )
-        self.connections.append(conn)
-        conn.send(self.state_message())
         if self.status is TrialStatus.ENDED:
             conn.send(self.ended_message())
         return True
@@ -199,6 +205,7 @@ class TrialRoom:
             ws, self.trial_id, tick=self.game.tick, old=str(old), new=str(new), reason=reason,
             at=utcnow(), values=values,
         )  # fmt: skip
+        ws.on_commit.append(self._rows_committed)
         if batch is None:
             self._submit(ws)
         if new is TrialStatus.RUNNING and not self.started:
@@ -244,7 +251,7 @@ class TrialRoom:
         )
         self.last_seq = seq
         self.queued_seqs.add(seq)
-        self.pending.append(Pending(seq, inp, utcnow()))
+        self.pending.append(Pending(seq, inp, utcnow(), self._loop_time()))
 
     def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
         """A controller's input, applied at the next tick like any other."""
@@ -270,6 +277,11 @@ class TrialRoom:
         as not applied. Only a tick that fails with no input at all stops the trial.
         """
         pending, self.pending = self.pending, []
+        if pending:
+            waited = self.metrics.input_wait
+            for q in pending:
+                if q.seq is not None:
+                    waited.add(tick_start - q.queued)
         saved = self._save()
         try:
             local = self._step(pending, [], tick_start)
@@ -284,55 +296,6 @@ class TrialRoom:
             )
             local = self._step_again(pending, saved, tick_start, exc)
         batch.merge(local)
-
-    def _save(self) -> tuple[Any, ...]:
-        return (
-            self.game.tick,
-            self.n_commands,
-            list(self._windows),
-            self._encoder.cache,
-            self._view_version,
-            self.view,
-            self._last_checkpoint,
-            self.outcome,
-            self.status,
-        )
-
-    def _step_again(
-        self, pending: list[Pending], saved: tuple[Any, ...], tick_start: float, exc: Exception
-    ) -> WriteSet:
-        controls = [q for q in pending if q.seq is None]
-        tries = [(controls, [q for q in pending if q.seq is not None]), ([], pending)]
-        for i, (keep, drop) in enumerate(tries):
-            if i and not drop:
-                break
-            self._restore(saved)
-            try:
-                return self._step(keep, drop, tick_start, reason=type(exc).__name__, full=True)
-            except Exception as again:
-                exc = again
-        raise exc
-
-    def _restore(self, saved: tuple[Any, ...]) -> None:
-        """The room as it was before the failed tick, its game and controller rebuilt."""
-        (tick, self.n_commands, windows, self._encoder.cache, self._view_version, self.view,
-         self._last_checkpoint, self.outcome, self.status) = saved  # fmt: skip
-        self._windows = windows
-        self.pending = []
-        assert self._rebuild is not None
-        game, controller = self._rebuild()
-        self.game, self.controller = game, controller
-        self.ctx = ctx = TrialContext(self)
-        by_tick = dict(self.applied)
-        ctx.replaying = ctx.drop_controls = True  # their controls are logged or pending already
-        try:
-            if self.started:
-                controller.on_start(ctx)
-            while game.tick < tick:
-                controller.on_step(ctx, game.step(by_tick.get(game.tick + 1, [])))
-        finally:
-            ctx.replaying = ctx.drop_controls = False
-        self._view_version, self.view, _ = game.human_view_patch(None)
 
     def _step(
         self,
@@ -358,6 +321,8 @@ class TrialRoom:
             self.controller.on_end(self.ctx, outcome)
             stage_outcome(batch, self.trial_id, outcome, self.outcome, self.n_commands)
         ended = outcome is not None
+        shown = bool(ended or result.messages or self._windows)
+        shown = shown or any(q.seq is None for q in pending)  # an autonomy change
         if self._windows:
             windows, self._windows = self._windows, []
             stage_windows(batch, self.trial_id, k, windows)
@@ -389,10 +354,15 @@ class TrialRoom:
             self.broadcast(tick_text)
             if ended:
                 self.broadcast(self.ended_message())
+            if shown:
+                self.rows_version += 1
 
         batch.on_commit.append(committed)
         batch.on_error.append(self.fail)
         return batch
+
+    def _rows_committed(self) -> None:
+        self.rows_version += 1
 
     def fail(self, exc: BaseException | None = None) -> None:
         """The database refused this room's rows: stop it (its memory is ahead of the log)."""
