@@ -58,22 +58,33 @@ def recover(manager: RecoveryHost) -> None:
 
 def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
     status = TrialStatus(trial.status)
-    if status is not TrialStatus.PENDING and manager.live.restart_policy == "replace":
-        _replace(manager, trial)
+    if status is TrialStatus.PENDING:
+        manager.make_room(trial)
         return
+    if manager.live.restart_policy == "replace":
+        new = interrupt(manager, trial, "server restart (policy replace)")
+        manager.make_room(new)
+        manager.aliases[trial.token] = new.token
+        return
+    _room, ws = resume(manager, trial, "server restart")
+    write_sets(manager.engine, [ws])
+
+
+def resume(manager: RecoveryHost, trial: Trial, reason: str) -> tuple[TrialRoom, WriteSet]:
+    """A room for ``trial`` replayed to its last committed tick and paused (invalid if the
+    replay does not match the log); the transition rows to write with ``reason``."""
     room, problem = restore(manager, trial)
     manager.rooms[room.token] = room
-    ws = settle(room, status, problem, "server restart")
-    if ws:
-        write_sets(manager.engine, [ws])
-    if status is not TrialStatus.PENDING:
-        log.info("trial %s resumed at tick %s (%s)", trial.id, room.game.tick, room.status)
+    ws = settle(room, TrialStatus(trial.status), problem, reason)
+    log.info("trial %s resumed at tick %s (%s: %s)", trial.id, room.game.tick, room.status, reason)
+    return room, ws
 
 
 def restore(manager: RecoveryHost, trial: Trial) -> tuple[TrialRoom, str | None]:
     """``trial``'s room rebuilt to its last committed tick, not yet registered with the manager,
     and the problem that makes it unusable (or None). Blocking (reads the log, replays the game):
-    any thread, since nothing else can reach the room yet."""
+    any thread, since nothing else can reach the room yet (a worker taking another's trial over
+    runs it in its lease thread)."""
     room = manager.build_room(trial)
     if TrialStatus(trial.status) is TrialStatus.PENDING:
         return room, None
@@ -107,13 +118,15 @@ def settle(room: TrialRoom, status: TrialStatus, problem: str | None, reason: st
     return ws
 
 
-def _replace(manager: RecoveryHost, trial: Trial) -> None:
+def interrupt(manager: RecoveryHost, trial: Trial, reason: str) -> Trial:
+    """Mark ``trial`` interrupted and write its clean replacement (same seed, settings and
+    autonomy); the new trial (blocking: at start-up or in the writer thread)."""
     ws = WriteSet()
     ws.update(
         Trial,
         trial.id,
         status=str(TrialStatus.INTERRUPTED),
-        status_reason="server restart",
+        status_reason=reason.split(" (")[0],
         ended_at=utcnow(),
     )
     ws.insert(
@@ -123,15 +136,14 @@ def _replace(manager: RecoveryHost, trial: Trial) -> None:
             "tick": trial.tick,
             "from_status": trial.status,
             "to_status": str(TrialStatus.INTERRUPTED),
-            "reason": "server restart (policy replace)",
+            "reason": reason,
             "at": utcnow(),
         },
     )
     write_sets(manager.engine, [ws])
     new = manager.insert_trial(trials_repo.trial_fields(trial), replaces_id=trial.id)
-    manager.make_room(new)
-    manager.aliases[trial.token] = new.token
-    log.info("trial %s interrupted; replaced by trial %s", trial.id, new.id)
+    log.info("trial %s interrupted (%s); replaced by trial %s", trial.id, reason, new.id)
+    return new
 
 
 def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | None:
@@ -180,4 +192,4 @@ def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | Non
     return None
 
 
-__all__ = ["RecoveryHost", "recover", "replay", "restore", "settle"]
+__all__ = ["RecoveryHost", "interrupt", "recover", "replay", "restore", "resume", "settle"]

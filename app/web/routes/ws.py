@@ -17,13 +17,16 @@ from app.live.connection import (
     CLOSE_UNKNOWN,
     Connection,
 )
-from app.live.manager import CLOSE_TRY_AGAIN, Busy, ClosedTrial
+from app.live.manager import Busy, ClosedTrial
 from app.web.deps import LimiterDep, ManagerDep
 from app.web.limits import client_key
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["live"])
+
+#: close code of a connection to a trial waiting for its storage (RFC 6455 "try again later")
+CLOSE_TRY_AGAIN = 1013
 
 
 @router.websocket("/ws/trial/{trial_token}", name="trial_socket")
@@ -49,7 +52,19 @@ async def trial_socket(
         await _refuse(websocket, found)
         return
     room = found
-    if room.status in (TrialStatus.INVALID, TrialStatus.INTERRUPTED) or room.failed:
+    if room.failed:  # stopped by a refused commit: it resumes once the database takes writes
+        with contextlib.suppress(Exception):
+            await websocket.send_text(
+                p.dump(
+                    p.ErrorMessage(
+                        code=p.SERVER_ERROR,
+                        message="the trial cannot be saved right now; reconnect in a moment",
+                    )
+                )
+            )
+            await websocket.close(CLOSE_TRY_AGAIN)
+        return
+    if room.status in (TrialStatus.INVALID, TrialStatus.INTERRUPTED):
         await _refuse(
             websocket,
             ClosedTrial(
