@@ -11,4 +11,11 @@ from app.data.base import Base
 
 metadata = Base.metadata
 
-__all__ = ["console_models", "hosting_models", "metadata", "models", "study_models", "synthetic_models"]
+__all__ = [
+    "console_models",
+    "hosting_models",
+    "metadata",
+    "models",
+    "study_models",
+    "synthetic_models",
+]
