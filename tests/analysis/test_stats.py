@@ -3,6 +3,8 @@ when they cannot be computed."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -37,16 +39,24 @@ def _measures(pairs: list[tuple[float | None, float | None]]) -> Measures:
 def test_paired_and_two_sample_t_equal_scipy(pairs):
     x, y = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
     m = _measures(pairs)
-    paired, two = paired_t(m, "m", "a", "b"), two_sample_t(m, "m", "a", "b")
+    with warnings.catch_warnings():
+        # scipy's own "precision loss" warning on near-degenerate samples (the reference
+        # below gives it too); what is compared is the numbers
+        warnings.simplefilter("ignore", RuntimeWarning)
+        paired, two = paired_t(m, "m", "a", "b"), two_sample_t(m, "m", "a", "b")
     assert (paired.n, two.n) == (len(pairs), len(pairs))
     assert paired.mean_a == pytest.approx(x.mean()) and two.mean_b == pytest.approx(y.mean())
     if np.ptp(x - y) > 1e-9 * max(1.0, np.abs(x - y).max()):
-        ref = scipy_stats.ttest_rel(x, y)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = scipy_stats.ttest_rel(x, y)
         assert paired.statistic == pytest.approx(ref.statistic, rel=1e-9)
         assert paired.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-300)
         assert paired.df == len(pairs) - 1
     if np.ptp(x) > 0 or np.ptp(y) > 0:
-        ref = scipy_stats.ttest_ind(x, y, equal_var=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = scipy_stats.ttest_ind(x, y, equal_var=True)
         assert two.statistic == pytest.approx(ref.statistic, rel=1e-9)
         assert two.df == 2 * len(pairs) - 2
 
