@@ -3,33 +3,27 @@
 `study_rows` reads one study in a handful of queries (participants, their last move, their
 trials' outcomes); `study_snapshot` joins them with the live rooms' state (connected or not,
 trial running), given as plain values (:func:`room_states`, taken on the event loop), so that
-everything else can run elsewhere: :class:`MonitorWorker` runs it, with the database reads of
-the live trial views, in a process of its own (a thread of the server would share the
-interpreter lock with the tick loop, and on a busy machine a preempted thread holding it stalls
-every room). :class:`StudyRowsCache` reads the rows again only when a cheap stamp query says
-the study's data changed (and at least every ``max_age`` seconds). `MonitorHub` computes a
-snapshot at most once per `period` per study, however many experimenters watch, and hands every
-watcher the newest, encoded once (a slow watcher skips snapshots, never queues them).
+everything else can run in a reader thread. :class:`StudyRowsCache` reads the rows again only
+when a cheap stamp query says the study's data changed (and at least every
+``max_age`` seconds). `MonitorHub` computes a snapshot at most once per `period` per study,
+however many experimenters watch, and hands every watcher the newest, encoded once (a slow
+watcher skips snapshots, never queues them).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import multiprocessing
 import threading
 import time
 from collections.abc import AsyncIterator, Callable, Mapping
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from datetime import datetime
 from typing import Any, NamedTuple
 
-from sqlalchemy import Engine, case, func, select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
-from app.console.trial_details import trial_update_rows
 from app.data.base import aware, utcnow
-from app.data.db import make_engine
 from app.data.models import OutcomeRow, Trial, TrialTransition
 from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial
 from app.study.flow import Flow, condition_orders
@@ -240,88 +234,12 @@ def study_snapshot(
     return snapshot
 
 
-class StudyInfo(NamedTuple):
-    """What the snapshot shows of the study's record."""
-
-    name: str
-    status: str
-    target_completers: int | None
-    link: str
-
-
-# -- in the monitor's worker ---------------------------------------------------------------
-_engines: dict[str, Engine] = {}
-_caches: dict[str, StudyRowsCache] = {}
-
-
-def _engine(db_url: str) -> Engine:
-    if db_url not in _engines:
-        _engines[db_url] = make_engine(db_url)
-    return _engines[db_url]
-
-
-def snapshot_json(
-    db_url: str, protocol: Protocol, rooms: Mapping[str, RoomState], study: StudyInfo
-) -> bytes:
-    """A study's monitor snapshot as JSON (in the monitor's worker: its own engine and rows
-    cache)."""
-    cache = _caches.setdefault(db_url, StudyRowsCache())
-    with Session(_engine(db_url)) as s:
-        rows = cache.rows(s, study.name)
-    return orjson_dumps(study_snapshot(protocol, rows, rooms, record=study))
-
-
-def trial_update_json(db_url: str, token: str, after_window: int, after_message: int) -> dict:
-    """A live trial view's new rows (in the monitor's worker)."""
-    with Session(_engine(db_url)) as s:
-        return trial_update_rows(s, token, after_window, after_message)
-
-
-def orjson_dumps(value: Any) -> bytes:
-    import orjson
-
-    return orjson.dumps(value, option=orjson.OPT_NON_STR_KEYS, default=str)
-
-
-class MonitorWorker:
-    """Where the monitor's work runs: a spawned process (``mode="process"``, the server's
-    default) or a thread (``"thread"``, as ``live.compute`` says); started on first use."""
-
-    def __init__(self, db_url: str, mode: str = "process") -> None:
-        self.db_url = db_url
-        self.mode = mode
-        self._executor: Executor | None = None
-
-    def executor(self) -> Executor:
-        if self._executor is None:
-            if self.mode == "process":
-                context = multiprocessing.get_context("spawn")  # no fork of a threaded server
-                self._executor = ProcessPoolExecutor(max_workers=1, mp_context=context)
-            else:
-                self._executor = ThreadPoolExecutor(1, thread_name_prefix="sartrust-monitor")
-        return self._executor
-
-    async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return await asyncio.get_running_loop().run_in_executor(self.executor(), fn, *args)
-
-    def shutdown(self) -> None:
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
-
-
 class MonitorHub:
     """One producer per key (a study), many watchers; the newest value only."""
 
-    def __init__(
-        self,
-        produce: Callable[[str], Any],
-        period: float = 1.0,
-        worker: MonitorWorker | None = None,
-    ) -> None:
-        self.produce = produce  # async (key) -> JSON-able value, or JSON as bytes
+    def __init__(self, produce: Callable[[str], Any], period: float = 1.0) -> None:
+        self.produce = produce  # async (key) -> JSON-able value
         self.period = period
-        self.worker = worker  # shut down with the hub
         self._watchers: dict[str, set[asyncio.Queue[Any]]] = {}
         self._tasks: dict[str, asyncio.Task[None]] = {}
 
@@ -363,21 +281,15 @@ class MonitorHub:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
         self._tasks.clear()
-        if self.worker is not None:
-            await asyncio.to_thread(self.worker.shutdown)
 
 
 __all__ = [
     "STATUSES",
     "MonitorHub",
-    "MonitorWorker",
     "RoomState",
-    "StudyInfo",
     "StudyRowsCache",
     "room_states",
-    "snapshot_json",
     "study_rows",
     "study_snapshot",
     "study_stamp",
-    "trial_update_json",
 ]

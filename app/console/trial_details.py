@@ -15,7 +15,6 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.data.models import AutonomyChange, OutcomeRow, RelationalEventRow, Trial, TrustWindow
-from app.data.repositories import trials as trials_repo
 from app.data.study_models import StudyParticipant, StudyTrial
 
 #: the filter's grid g = 0, 0.1, ..., 1 (SPEC §3)
@@ -138,29 +137,4 @@ def trial_details(s: Session, trial: Trial) -> dict[str, Any]:
     }
 
 
-def trial_update_rows(
-    s: Session, token: str, after_window: int, after_message: int
-) -> dict[str, Any]:
-    """What a live trial view needs since its last update: status, time, the windows and
-    messages after the given ids, every autonomy change, the outcome."""
-    t = trials_repo.trial_by_token(s, token)
-    assert t is not None
-    outcome = trials_repo.outcome_of(s, t.id)
-    return {
-        "status": t.status,
-        "time": t.time,
-        "windows": window_rows(s, t.id, after_id=after_window),
-        "messages": message_rows(s, t.id, after_id=after_message),
-        "autonomy": autonomy_rows(s, t.id),
-        "outcome": None
-        if outcome is None
-        else {
-            "success": outcome.success,
-            "reason": outcome.reason,
-            "time": outcome.time,
-            "commands": outcome.n_commands,
-        },
-    }
-
-
-__all__ = ["credible_band", "message_rows", "trial_details", "trial_update_rows", "window_rows"]
+__all__ = ["credible_band", "message_rows", "trial_details", "window_rows"]

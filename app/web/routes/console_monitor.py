@@ -1,6 +1,6 @@
-"""The console's live monitor of a study: a snapshot on request (read afresh in a reader
-thread), and pushed snapshots (one a second, computed once per study however many
-experimenters watch, in the monitor's worker process; see :mod:`app.console.monitor`)."""
+"""The console's live monitor of a study: a snapshot on request, and pushed snapshots (one a
+second, computed once per study however many experimenters watch; see
+:mod:`app.console.monitor` for what runs where)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,8 @@ from sqlalchemy.orm import Session
 
 from app.console.monitor import (
     MonitorHub,
-    MonitorWorker,
-    StudyInfo,
+    StudyRowsCache,
     room_states,
-    snapshot_json,
     study_rows,
     study_snapshot,
 )
@@ -48,23 +46,15 @@ async def _study_snapshot(
 
 
 def monitor_hub(request: Request) -> MonitorHub:
-    """The app's monitor hub, made on first use, with the worker it runs the monitor's reads in
-    (a process of its own unless ``live.compute`` is ``thread``)."""
     hub = getattr(request.app.state, "monitor_hub", None)
     if hub is None:
         app = request.app
-        settings = app.state.settings
-        worker = MonitorWorker(settings.database_url, mode=settings.live.compute)
+        cache = StudyRowsCache()  # the pushes re-read a study's rows only when they changed
 
         async def produce(name: str) -> bytes:
-            registry: StudyRegistry = app.state.studies
-            protocol, record = registry.by_name[name].protocol, registry.records[name]
-            study = StudyInfo(record.name, record.status, record.target_completers, record.link)
-            rooms = room_states(app.state.live.rooms)  # plain values, taken on the loop
-            result: bytes = await worker.run(snapshot_json, worker.db_url, protocol, rooms, study)
-            return result
+            return await _study_snapshot(app, name, cache.rows)
 
-        hub = MonitorHub(produce, period=SNAPSHOT_PERIOD, worker=worker)
+        hub = MonitorHub(produce, period=SNAPSHOT_PERIOD)
         request.app.state.monitor_hub = hub
     return hub
 

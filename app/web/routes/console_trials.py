@@ -14,7 +14,6 @@ from sqlalchemy.orm import Session
 
 from app.console import studies as records
 from app.console import trial_details as details
-from app.console.monitor import trial_update_json
 from app.data.repositories import trials as trials_repo
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
@@ -27,7 +26,6 @@ from app.web.routes.console_base import (
     render,
     write,
 )
-from app.web.routes.console_monitor import monitor_hub
 
 router = console_router()
 
@@ -73,19 +71,37 @@ async def trial_json(request: Request, token: str) -> dict[str, Any]:
     return trial
 
 
+def _trial_rows(s: Session, token: str, after_window: int, after_message: int) -> dict[str, Any]:
+    t = trials_repo.trial_by_token(s, token)
+    assert t is not None
+    outcome = trials_repo.outcome_of(s, t.id)
+    return {
+        "status": t.status,
+        "time": t.time,
+        "windows": details.window_rows(s, t.id, after_id=after_window),
+        "messages": details.message_rows(s, t.id, after_id=after_message),
+        "autonomy": details.autonomy_rows(s, t.id),
+        "outcome": None
+        if outcome is None
+        else {
+            "success": outcome.success,
+            "reason": outcome.reason,
+            "time": outcome.time,
+            "commands": outcome.n_commands,
+        },
+    }
+
+
 async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str, Any]]:
     """The live state every half second; new windows and messages as they are committed.
 
-    The new rows are read in the monitor's worker (:func:`monitor_hub`), and only when the live
-    room says rows the view shows were committed since the last read (``room.rows_version``),
-    or when there is no live room, and at least every ``TRIAL_REREAD`` seconds; otherwise an
-    update carries the live state
+    The database is read again only when the live room says rows the view shows were
+    committed since the last read (``room.rows_version``), or when there is no live room,
+    and at least every ``TRIAL_REREAD`` seconds; otherwise an update carries the live state
     with the last rows' status, outcome and autonomy (no new windows or messages).
     """
     trial = await _trial(request, token)
     manager = request.app.state.live
-    worker = monitor_hub(request).worker
-    assert worker is not None
     token = trial["token"]
     room = manager.room(token)
     version = room.rows_version if room is not None else None
@@ -104,8 +120,8 @@ async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str
             or time.monotonic() - read_at > TRIAL_REREAD
         ):
             version, read_at = now_version, time.monotonic()
-            update = await worker.run(
-                trial_update_json, worker.db_url, token, last_window, last_message
+            update = await read(
+                request, lambda s, w=last_window, m=last_message: _trial_rows(s, token, w, m)
             )
             last_window = max((w["id"] for w in update["windows"]), default=last_window)
             last_message = max((m["id"] for m in update["messages"]), default=last_message)
