@@ -25,6 +25,9 @@ emulates a slower disk: the writer sleeps X ms after every commit (a bench-only 
     .venv/bin/python bench/load.py --trials 200 --seconds 20 --profile /tmp/server.prof
     .venv/bin/python bench/load.py --trials 200 --mixed --repeat 3   # + study pages and fits
 
+``--db postgresql`` runs the same on a throwaway PostgreSQL cluster the bench starts (Debian's
+``initdb``/``pg_ctl``, as in tests/pg.py; a new database per run), ``--db URL`` on that database.
+
 ``--mixed`` adds study traffic during the measured seconds (``bench/mixed.py``): trust-survey
 submissions, each with its grounding fit, and newcomers walking the first pages.
 ``--watchers K`` adds K experimenters on the console's monitor (``bench/watchers.py``).
@@ -266,7 +269,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     if args.wal_checkpoint == "sqlite":  # SQLite's own checkpoints, inside the commits
         env["SARTRUST_LIVE__WAL_CHECKPOINT_INTERVAL"] = "null"
     extra = ["--time-scale", str(args.time_scale)]
-    db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
+    db_url = bench_database(args, tmp)
     mixed = None
     if args.mixed:
         from bench import mixed as mixed_traffic
@@ -336,6 +339,16 @@ def summarise_profile(path: Path) -> dict[str, float]:
             if needle in stack:
                 counts[name] += int(n)
     return {k: round(100 * v / total, 1) for k, v in counts.items()} if total else {}
+
+
+def bench_database(args: argparse.Namespace, tmp: Path) -> str:
+    """The run's database: a new SQLite file; ``--db postgresql``: a new database of the
+    throwaway cluster (tests/pg.py); any other ``--db``: that URL as it is."""
+    if args.db is None:
+        return f"sqlite:///{tmp / 'bench.sqlite'}"
+    if args.db == "postgresql":
+        return args.pg_cluster.new_database()
+    return args.db
 
 
 def _spread(values: list) -> tuple[float, float, float] | None:
@@ -491,10 +504,30 @@ def main(argv: list[str] | None = None) -> int:
         "--watchers", type=int, default=0,
         help="K experimenters watching the console's monitor and one live trial each",
     )  # fmt: skip
+    parser.add_argument(
+        "--db", default=None,
+        help="database: a SQLAlchemy URL (postgresql+psycopg://...), or 'postgresql' for a "
+        "throwaway cluster started by the bench (default: a new SQLite file per run)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    args.pg_cluster = None
+    if args.db == "postgresql":
+        from tests.pg import Cluster
+
+        args.pg_cluster = Cluster().start()
+    try:
+        return _run(args)
+    finally:
+        if args.pg_cluster is not None:
+            args.pg_cluster.stop()
+
+
+def _run(args: argparse.Namespace) -> int:
     ns = [int(x) for x in args.trials.split(",")]
+    db = "sqlite (a new file per run)" if args.db is None else args.db.split("@")[-1]
     print(
         f"machine: {os.cpu_count()} cpus, {psutil.virtual_memory().total / 2**30:.0f} GiB, "
+        f"database {db}, "
         f"load average {os.getloadavg()}; synchronous={args.synchronous}, "
         f"disk sync +{args.disk_sync_ms:g} ms (emulated), WAL checkpoints: {args.wal_checkpoint}, "
         f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run"

@@ -242,6 +242,7 @@ def _writer_process(
     conn: Any,
     sync_delay: float = 0.0,
     checkpoint_interval: float | None = None,
+    refusing: bool = False,
 ) -> None:
     """Body of the writer process: group commit.
 
@@ -250,6 +251,10 @@ def _writer_process(
     queues in the pipe and joins the next one. So commits per second fall as syncs get slower
     and nothing backs up behind a slow sync. The answer names the last write set committed (or
     the error) and the times of each stage.
+
+    After a failed commit it refuses (answers :data:`REFUSED`, commits nothing) every message
+    until the server's :data:`RESUME`: those were staged on top of the failed rows, and the
+    server has failed them already. A respawned process starts refusing for the same reason.
     """
     import signal
 
@@ -267,12 +272,20 @@ def _writer_process(
                 break
             if message is None:
                 break
+            if message == RESUME:
+                refusing = False
+                continue
+            if refusing:
+                conn.send((message[0], REFUSED, [(message[0], time.monotonic())], None))
+                continue
             group = [(message, time.monotonic())]
             while conn.poll():
                 message = conn.recv()
                 if message is None:
                     stopping = True
                     break
+                if message == RESUME:  # not refusing: nothing to resume
+                    continue
                 group.append((message, time.monotonic()))
             received = [(m[0], at) for m, at in group]
             last_id = group[-1][0][0]
@@ -280,6 +293,7 @@ def _writer_process(
                 times = committer.commit([m[1] for m, _ in group])
             except Exception as exc:
                 reply: Reply = (last_id, f"{type(exc).__name__}: {exc}", received, None)
+                refusing = True
             else:
                 reply = (last_id, None, received, times)
             conn.send(reply)
@@ -292,6 +306,43 @@ def _writer_process(
 
 class WriterProcessError(RuntimeError):
     """The writer process refused a transaction (or died)."""
+
+
+WRITER_GONE = "the writer process is gone"
+#: the answer to a write set sent after a failed commit, before the server's RESUME
+REFUSED = "refused: staged after a failed commit"
+#: the server's word that write sets sent from now on were staged after the failure's handling
+RESUME = "resume"
+#: the same word in the thread mode's outbox (between write sets)
+_RESUME_MARK: tuple[int, WriteSet] = (-1, WriteSet())
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Whether a failed commit may succeed later as it is: the storage refused it (full disk,
+    read-only file or database, I/O error) or the writer process died. Anything else (a
+    constraint, a bug) would fail again."""
+    from app.data.db import storage_failure
+
+    if str(exc).startswith(WRITER_GONE):
+        return True
+    return storage_failure(exc) is not None
+
+
+def _segments(taken: list[tuple[int, WriteSet]]) -> list[list[tuple[int, WriteSet]] | None]:
+    """``taken`` split at each resume mark (None in the result)."""
+    out: list[list[tuple[int, WriteSet]] | None] = []
+    run: list[tuple[int, WriteSet]] = []
+    for item in taken:
+        if item is _RESUME_MARK:
+            if run:
+                out.append(run)
+            out.append(None)
+            run = []
+        else:
+            run.append(item)
+    if run:
+        out.append(run)
+    return out
 
 
 _PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
@@ -518,6 +569,9 @@ class Writer:
         self._threads: list[threading.Thread] = []
         self._stopping = False
         self._drain_scheduled = False
+        #: the error of the commit whose ``on_error`` callbacks are running now, else None (so
+        #: a callback can tell a refused commit from other failures)
+        self.failing_commit: Exception | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -565,7 +619,14 @@ class Writer:
         url = self.engine.url.render_as_string(hide_password=False)
         self._proc = ctx.Process(
             target=_writer_process,
-            args=(url, self.sqlite_synchronous, child, self.sync_delay, self.checkpoint_interval),
+            args=(
+                url,
+                self.sqlite_synchronous,
+                child,
+                self.sync_delay,
+                self.checkpoint_interval,
+                self._link is not None,  # a respawned process refuses until the resume word
+            ),
             name="sartrust-writer",
             daemon=True,
         )
@@ -587,7 +648,7 @@ class Writer:
             proc.join(0.5)
         lost = link.last_sent
         self._spawn()
-        error = f"the writer process is gone ({exc or 'connection closed'})"
+        error = f"{WRITER_GONE} ({exc or 'connection closed'})"
         self._completed(lost, error, [], None)
 
     def _take(self) -> list[tuple[int, WriteSet]] | None:
@@ -608,18 +669,27 @@ class Writer:
 
     def _commit_loop(self) -> None:
         """Thread mode: group commit in this thread."""
+        refusing = False  # after a failed commit, until the resume mark (as the process)
         while True:
             taken = self._take()
             if taken is None:
                 return
-            received = [(taken[-1][0], time.monotonic())]
-            payload = to_payload([ws for _, ws in taken])
-            try:
-                times = self._committer.commit([payload])
-            except Exception as exc:
-                self._call(taken[-1][0], f"{type(exc).__name__}: {exc}", received, None)
-            else:
-                self._call(taken[-1][0], None, received, times)
+            for segment in _segments(taken):
+                if segment is None:
+                    refusing = False
+                    continue
+                received = [(segment[-1][0], time.monotonic())]
+                if refusing:
+                    self._call(segment[-1][0], REFUSED, received, None)
+                    continue
+                payload = to_payload([ws for _, ws in segment])
+                try:
+                    times = self._committer.commit([payload])
+                except Exception as exc:
+                    self._call(segment[-1][0], f"{type(exc).__name__}: {exc}", received, None)
+                    refusing = True
+                else:
+                    self._call(segment[-1][0], None, received, times)
 
     def _call(
         self,
@@ -691,12 +761,13 @@ class Writer:
                     m.wait.add(times.begun - at)
             if exc is not None and entry.id <= last_id:
                 failed += 1
-                for cb in ws.on_error:
-                    _safe(cb, exc)
+                self._run_on_error(ws, exc)
             else:
                 for cb in ws.on_commit:
                     _safe(cb)
             self._done_id = entry.id
+        if exc is not None and error != REFUSED:
+            failed += self._fail_staged_after(exc)
         if failed:
             log.error("database write of %d write set(s) failed: %s", failed, error)
         if sets:
@@ -708,6 +779,34 @@ class Writer:
             for _, fut in due:
                 if not fut.done():
                     fut.set_result(None)
+
+    def _run_on_error(self, ws: WriteSet, exc: Exception) -> None:
+        self.failing_commit = exc
+        try:
+            for cb in ws.on_error:
+                _safe(cb, exc)
+        finally:
+            self.failing_commit = None
+
+    def _fail_staged_after(self, exc: Exception) -> int:
+        """After a failed commit, fail every write set submitted since: they were staged on
+        top of its rows (a room's next ticks), so committing them alone would leave a gap in
+        its log. The committing side refuses them until the resume word sent here."""
+        n = 0
+        while self._inflight:
+            entry = self._inflight.popleft()
+            if entry.has_rows:
+                n += 1
+                self._run_on_error(entry.ws, exc)
+            else:
+                for cb in entry.ws.on_commit:
+                    _safe(cb)
+            self._done_id = entry.id
+        if self._link is not None:
+            self._link.send(RESUME)  # after every write set sent so far
+        elif self.mode == "thread":
+            self._outbox.put(_RESUME_MARK)
+        return n
 
     async def commit(self, ws: WriteSet) -> None:
         """Queue ``ws`` and wait until it is committed (raises what the write raised)."""
@@ -747,6 +846,7 @@ __all__ = [
     "WriteSet",
     "Writer",
     "WriterProcessError",
+    "is_transient",
     "merge_payloads",
     "write_payload",
     "write_sets",
