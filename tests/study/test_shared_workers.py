@@ -170,11 +170,12 @@ def test_withdrawing_on_one_worker_stops_the_trial_another_hosts(workers):
         assert workers.sql("select worker from trial_leases") == [("b",)]
         bye = a.post(f"/p/{code}/withdraw", data={"confirm": "yes"})
         assert bye.status_code == 200 and "You have withdrawn" in bye.text
+        deadline = time.monotonic() + 60  # the host stops it at its next heartbeat
         with pytest.raises(WebSocketDisconnect) as closed:
-            for _ in range(1000):
+            while time.monotonic() < deadline:
                 ws.receive_text()
         assert closed.value.code == 4410
-    for _ in range(100):  # the host's writer commits the transition just after the close
+    for _ in range(300):  # the host's writer commits the transition just after the close
         found = workers.sql("select status, status_reason from trials where id = :i", i=trial_id)
         if found[0][0] != "running" and found[0][0] != "pending":
             break
@@ -201,12 +202,13 @@ def test_ending_a_trial_on_one_workers_console_stops_it_on_the_host(workers):
         )
         assert ended.status_code == 303, ended.text[:300]
         seen = []
+        deadline = time.monotonic() + 60  # the host stops it at its next heartbeat
         with pytest.raises(WebSocketDisconnect) as closed:
-            for _ in range(1000):
+            while time.monotonic() < deadline:
                 seen.append(json.loads(ws.receive_text()))
         assert closed.value.code == 4410
         assert any(m.get("code") == "trial_closed" for m in seen)
-    for _ in range(100):
+    for _ in range(300):
         found = workers.sql("select status from trials where id = :i", i=trial_id)
         if found != [("running",)]:
             break
