@@ -264,7 +264,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "SARTRUST_LIVE__DISK_SYNC_DELAY": str(args.disk_sync_ms / 1000),
     }
     if args.wal_checkpoint == "sqlite":  # SQLite's own checkpoints, inside the commits
-        env["SARTRUST_LIVE__WAL_CHECKPOINT_INTERVAL"] = "null"
+        env["SARTRUST_LIVE__WAL_CHECKPOINT_INTERVAL"] = "0"
     extra = ["--time-scale", str(args.time_scale)]
     db_url = f"sqlite:///{tmp / 'bench.sqlite'}"
     mixed = None

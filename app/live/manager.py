@@ -89,7 +89,7 @@ class LiveManager:
             mode=live.writer,
             sqlite_synchronous=sqlite_synchronous,
             sync_delay=live.disk_sync_delay,
-            checkpoint_interval=live.wal_checkpoint_interval,
+            checkpoint_interval=live.wal_checkpoint_interval or None,
         )
         self.rooms: dict[str, TrialRoom] = {}
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's

@@ -56,11 +56,11 @@ class LiveSettings(BaseModel):
         description="where the database writes run: a child process (own core, own GIL) or "
         "a thread of the server",
     )
-    wal_checkpoint_interval: float | None = Field(
+    wal_checkpoint_interval: float = Field(
         0.5,
-        gt=0,
+        ge=0,
         description="SQLite: seconds between WAL checkpoints run by a thread of the writer "
-        "process beside the commits (None: SQLite's own, inside the commit that fills the WAL)",
+        "process beside the commits (0: SQLite's own, inside the commit that fills the WAL)",
     )
     disk_sync_delay: float = Field(
         0.0,
