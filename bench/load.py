@@ -274,6 +274,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         n_waiting = int(args.mixed_rate * (args.seconds + args.warmup)) + 5
         mixed = (mixed_traffic.prepare(db_url, n_waiting), args.mixed_rate)
     server = ServerProcess(db_url, tmp / "server.log", *extra, env=env)
+    server.http_timeout = 120.0  # a saturated server (the point of some runs) answers slowly
     server.add_experimenter(BENCH_EMAIL, BENCH_PASSWORD)
     server.start()
     server.login(BENCH_EMAIL, BENCH_PASSWORD)  # metrics are behind the console's login
@@ -354,7 +355,7 @@ def _fmt(spread, digits: int = 1) -> str:
     return f"{m:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
 
 
-def report(n: int, runs: list[dict]) -> bool:
+def report(n: int, runs: list[dict]) -> tuple[bool, bool]:
     """Print N's figures: medians (min-max) over the runs; returns whether the goals hold."""
 
     def sp(f, runs_=runs):
@@ -372,6 +373,13 @@ def report(n: int, runs: list[dict]) -> bool:
         for r in runs
     ]
     ok = bool(every) and all(every)
+    server_side = [
+        r["tick_lateness"]["p99_ms"] is not None
+        and r["tick_lateness"]["p99_ms"] < GOAL_MS
+        and (r["ack_latency"]["p99_ms"] or 1e9) < GOAL_ACK_MS
+        and not r["skipped_ticks"]
+        for r in runs
+    ]
     print(f"\nN={n}: {len(runs)} run(s), medians (min-max); times in ms")
     rows = [
         ("client round trip: send -> ack  p50", sp(lambda r: r["rtt_p50_ms"])),
@@ -429,11 +437,16 @@ def report(n: int, runs: list[dict]) -> bool:
     if errors:
         print(f"  client errors (error messages received): {errors}")
     print(
-        f"  goals (p99 tick lateness < {GOAL_MS:g}, ack < {GOAL_ACK_MS:g}, round trip < "
-        f"{GOAL_RTT_MS:g}, in every run): {'met' if ok else 'NOT met'}",
+        f"  server goals (p99 tick lateness < {GOAL_MS:g}, p99 ack < {GOAL_ACK_MS:g}, no skipped "
+        f"ticks, in every run): {'met' if all(server_side) and server_side else 'NOT met'}"
+    )
+    print(
+        f"  all goals (those, and p99 round trip < {GOAL_RTT_MS:g}, in every run): "
+        f"{'met' if ok else 'NOT met'} (an input waits up to one tick period for its tick: "
+        "see the first stage)",
         flush=True,
     )
-    return ok
+    return ok, bool(server_side) and all(server_side)
 
 
 def _x(v, k):
@@ -499,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
         f"disk sync +{args.disk_sync_ms:g} ms (emulated), WAL checkpoints: {args.wal_checkpoint}, "
         f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run"
     )
-    best = None
+    best = best_server = None
     for n in ns:
         runs = [run_one(n, args) for _ in range(args.repeat)]
         for r in runs:
@@ -511,11 +524,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"      console watchers N={n}: {r['watchers']}")
             if r.get("profile"):
                 print(f"      profile N={n} (inclusive % of samples): {r['profile']}")
-        if report(n, runs):
+        ok, server_ok = report(n, runs)
+        if ok:
             best = n
+        if server_ok:
+            best_server = n
     print(
         f"\nlargest N meeting every goal in every run (p99 tick lateness < {GOAL_MS:g} ms, "
         f"p99 ack < {GOAL_ACK_MS:g} ms, p99 client round trip < {GOAL_RTT_MS:g} ms): {best}"
+    )
+    print(
+        f"largest N meeting the server goals in every run (p99 tick lateness < {GOAL_MS:g} ms, "
+        f"p99 ack < {GOAL_ACK_MS:g} ms, no skipped ticks): {best_server}"
     )
     print(
         "(ref = p99 lateness of an idle asyncio 10 ms timer in another process at the same "

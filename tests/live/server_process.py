@@ -40,6 +40,8 @@ class ServerProcess:
         self.proc: subprocess.Popen | None = None
         self._opener = urllib.request.build_opener()
         self._csrf: str | None = None
+        #: seconds an HTTP call may take (a benchmark's saturated server answers slowly)
+        self.http_timeout = 10.0
 
     def start(self, timeout: float = 30.0) -> ServerProcess:
         cmd = [
@@ -60,13 +62,13 @@ class ServerProcess:
         raise TimeoutError(f"server did not start: {self.log_path.read_text()[-2000:]}")
 
     def get(self, path: str) -> Any:
-        with self._opener.open(self.base + path, timeout=10) as r:
+        with self._opener.open(self.base + path, timeout=self.http_timeout) as r:
             return json.loads(r.read())
 
     def post(self, path: str) -> Any:
         headers = {"X-CSRF-Token": self._csrf} if self._csrf else {}
         req = urllib.request.Request(self.base + path, method="POST", data=b"", headers=headers)
-        with self._opener.open(req, timeout=10) as r:
+        with self._opener.open(req, timeout=self.http_timeout) as r:
             return json.loads(r.read())
 
     def add_experimenter(self, email: str, password: str) -> None:
