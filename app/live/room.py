@@ -328,6 +328,7 @@ class TrialRoom(FailedTickRerun):
         ended = outcome is not None
         shown = bool(ended or result.messages or self._windows)
         shown = shown or any(q.seq is None for q in pending)  # an autonomy change
+        logged_windows = bool(self._windows)
         if self._windows:
             windows, self._windows = self._windows, []
             stage_windows(batch, self.trial_id, k, windows)
@@ -343,6 +344,7 @@ class TrialRoom(FailedTickRerun):
             or pending
             or result.messages
             or result.game_events
+            or logged_windows  # else a resume replays to before them and logs them twice
             or k - self._last_checkpoint >= self.live.checkpoint_ticks
         ):
             self._last_checkpoint = k
