@@ -36,8 +36,11 @@ class RecoveryHost(Protocol):
     live: LiveSettings
     sessions: sessionmaker[Session]
     aliases: dict[str, str]
+    rooms: dict[str, TrialRoom]
 
     def make_room(self, trial: Trial) -> TrialRoom: ...
+
+    def build_room(self, trial: Trial) -> TrialRoom: ...
 
     def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial: ...
 
@@ -70,10 +73,31 @@ def _recover_one(manager: RecoveryHost, trial: Trial) -> None:
 def resume(manager: RecoveryHost, trial: Trial, reason: str) -> tuple[TrialRoom, WriteSet]:
     """A room for ``trial`` replayed to its last committed tick and paused (invalid if the
     replay does not match the log); the transition rows to write with ``reason``."""
-    status = TrialStatus(trial.status)
-    room = manager.make_room(trial)
-    problem = replay(manager, room, trial.tick)
+    room, problem = restore(manager, trial)
+    manager.rooms[room.token] = room
+    ws = settle(room, TrialStatus(trial.status), problem, reason)
+    log.info("trial %s resumed at tick %s (%s: %s)", trial.id, room.game.tick, room.status, reason)
+    return room, ws
+
+
+def restore(manager: RecoveryHost, trial: Trial) -> tuple[TrialRoom, str | None]:
+    """``trial``'s room rebuilt to its last committed tick, not yet registered with the manager,
+    and the problem that makes it unusable (or None). Blocking (reads the log, replays the game):
+    any thread, since nothing else can reach the room yet (a worker taking another's trial over
+    runs it in its lease thread)."""
+    room = manager.build_room(trial)
+    if TrialStatus(trial.status) is TrialStatus.PENDING:
+        return room, None
+    return room, replay(manager, room, trial.tick)
+
+
+def settle(room: TrialRoom, status: TrialStatus, problem: str | None, reason: str) -> WriteSet:
+    """The rows that record a restored room's status (on the event loop, once registered): a
+    running trial is paused until its participant reconnects, one that cannot be replayed is
+    invalid, a paused one notes the event."""
     ws = WriteSet()
+    if status is TrialStatus.PENDING:
+        return ws
     if problem:
         room.status = TrialStatus.RUNNING if status is TrialStatus.RUNNING else status
         room.transition(TrialStatus.INVALID, f"{reason}: {problem}", ws)
@@ -91,8 +115,7 @@ def resume(manager: RecoveryHost, trial: Trial, reason: str) -> tuple[TrialRoom,
                 "at": utcnow(),
             },
         )
-    log.info("trial %s resumed at tick %s (%s: %s)", trial.id, room.game.tick, room.status, reason)
-    return room, ws
+    return ws
 
 
 def interrupt(manager: RecoveryHost, trial: Trial, reason: str) -> Trial:
@@ -169,4 +192,4 @@ def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | Non
     return None
 
 
-__all__ = ["RecoveryHost", "interrupt", "recover", "replay", "resume"]
+__all__ = ["RecoveryHost", "interrupt", "recover", "replay", "restore", "resume", "settle"]

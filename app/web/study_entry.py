@@ -18,7 +18,7 @@ from app.study.flow import (
     condition_orders,
     entry_params,
 )
-from app.study.service import ParticipantView, StudyService
+from app.study.service import NotAdmitted, ParticipantView, StudyService
 from app.web.deps import LimiterDep
 from app.web.limits import client_key, too_many
 from app.web.study_common import (
@@ -118,7 +118,8 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
         return too_many(request, limiter, "study_entries", retry, "new participants")
-    if not service.admit():
+
+    def busy() -> Response:
         return message(
             request,
             "Please try again in a minute",
@@ -127,7 +128,13 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
             status=503,
             headers={"Retry-After": "60"},
         )
-    p = await service.enter(params, consent=form)
+
+    if not service.admit():
+        return busy()
+    try:
+        p = await service.enter(params, consent=form, admit=True)
+    except NotAdmitted:  # several workers: the entry rate is counted in the database
+        return busy()
     response = redirect(p.url)
     _set_resume_cookie(request, response, p.code)
     return response
