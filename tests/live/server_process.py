@@ -42,7 +42,7 @@ class ServerProcess:
         self._opener = urllib.request.build_opener()
         self._csrf: str | None = None
 
-    def start(self, timeout: float = 30.0) -> ServerProcess:
+    def start(self, timeout: float = 60.0) -> ServerProcess:
         cmd = [
             sys.executable, "-m", "app.cli", "serve", "--db", self.db_url,
             "--port", str(self.port), "--log-level", "warning", *self.args,
@@ -58,6 +58,7 @@ class ServerProcess:
                 return self
             except (urllib.error.URLError, ConnectionError, OSError):
                 time.sleep(0.1)
+        kill_tree(self.proc)  # a server that never answered must not outlive the test
         raise TimeoutError(f"server did not start: {self.log_path.read_text()[-2000:]}")
 
     def get(self, path: str) -> Any:
