@@ -13,6 +13,7 @@ from app import __version__
 from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
+from app.live.hosting import HostingError
 from app.live.manager import LiveManager
 from app.web import auth, errors, study
 from app.web.config import Settings
@@ -49,9 +50,14 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             live=settings.live,
             sqlite_synchronous=settings.sqlite_synchronous,
             clock=clock,
+            hosting=settings.hosting,
+            port=settings.port,
         )
         app.state.live = manager
-        await manager.start()
+        try:
+            await manager.start()
+        except HostingError as exc:
+            raise SystemExit(f"sartrust serve: {exc}") from None
         app.state.studies = await StudyRegistry.load(manager, settings.protocol)
         _offer_setup(app, manager, settings)
         try:
@@ -60,6 +66,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             hub = getattr(app.state, "monitor_hub", None)
             if hub is not None:  # the console's monitor streams
                 await hub.stop()
+            await app.state.studies.stop()
             await manager.stop()
             engine.dispose()
 
@@ -96,6 +103,13 @@ def _offer_setup(app: FastAPI, manager: LiveManager, settings: Settings) -> None
     with manager.sessions() as s:
         if count_accounts(s):
             return
+    if settings.hosting.shared:  # a one-time link would work on this worker only
+        print(
+            "\nNo experimenter account yet. With several workers, create the first one with\n"
+            "    sartrust admin --db DATABASE_URL add EMAIL\n",
+            flush=True,
+        )
+        return
     token = app.state.auth.new_setup_token()
     base = (settings.public_url or "").rstrip("/")
     print(

@@ -9,8 +9,6 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
-from app.data.models import LIVE_STATUSES, TrialStatus
-from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.study.flow import (
     AnswerError,
     FlowError,
@@ -78,7 +76,8 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         p = await service.participant(p.code)
         if not (p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state)):
             return redirect(p.url)
-        if await service.current_trial(p) is None and service.full():
+        trial = await service.trial_for_page(p)
+        if trial is None:
             return message(
                 request,
                 "The study is busy",
@@ -87,7 +86,6 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
                 status=503,
                 link=p.url,
             )
-        trial = await service.ensure_trial(p)
         if service.trial_closed(trial):
             new = p.flow.trial_finished(p.state, p.state.position)
             reason = f"trial {trial.status}"
@@ -183,10 +181,8 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
 
         async with service.lock(code):
             trial_ids = await service.manager.writer.run_sync(run)
-        for room in list(service.manager.rooms.values()):
-            if room.trial_id in trial_ids and room.status in LIVE_STATUSES:
-                room.transition(TrialStatus.INVALID, "participant withdrew")
-                room.close_all(CLOSE_TRIAL_CLOSED)
+        # wherever they are hosted (another worker, under shared hosting)
+        await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
     return goodbye(request, service)
 
 

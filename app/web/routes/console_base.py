@@ -13,9 +13,6 @@ from sqlalchemy.orm import Session
 
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyRecord
-from app.data.models import LIVE_STATUSES, TrialStatus
-from app.live import protocol as wire
-from app.live.connection import CLOSE_TRIAL_CLOSED
 from app.live.encoding import dumps
 from app.web.auth import GUARD
 from app.web.templating import templates
@@ -67,18 +64,14 @@ async def read(request: Request, fn: Callable[[Session], T]) -> T:
     return result
 
 
-def end_live_trial(request: Request, token: str | None, reason: str) -> bool:
+async def end_live_trial(request: Request, token: str | None, reason: str) -> bool:
     """End the live trial ``token`` from the console: marked invalid with ``reason``, its
-    sockets told and closed. False when there is no live trial of that token."""
-    room = request.app.state.live.room(token) if token else None
-    if room is None or room.status not in LIVE_STATUSES:
+    sockets told and closed, wherever it is hosted (another worker, under shared hosting).
+    False when there is no live trial of that token."""
+    if not token:
         return False
-    room.transition(TrialStatus.INVALID, reason)
-    room.broadcast(
-        wire.dump(wire.ErrorMessage(code=wire.TRIAL_CLOSED, message="this trial was ended"))
-    )
-    room.close_all(CLOSE_TRIAL_CLOSED)
-    return True
+    stopped: bool = await request.app.state.live.stop_trial(token, reason)
+    return stopped
 
 
 async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[bytes]:

@@ -80,7 +80,7 @@ async def exclude(
     if done is None:
         raise HTTPException(404, "no such participant")
     _, token = done
-    end_live_trial(request, token, f"participant excluded by {login.email}: {why}")
+    await end_live_trial(request, token, f"participant excluded by {login.email}: {why}")
     return RedirectResponse(f"/console/participants/{code}", status_code=303)
 
 
