@@ -80,13 +80,15 @@ def call(client: TestClient, fn: Callable[..., Any], *args: Any, **kwargs: Any) 
 
 def wait_status(client: TestClient, token: str, status: str, timeout: float = 10.0) -> None:
     """Wait, on the app's loop, for the room's status change to ``status`` (an event, not a
-    poll); ``timeout`` only bounds a broken test."""
+    poll) and for the writes submitted up to then to commit, so that the database shows it;
+    ``timeout`` only bounds a broken test."""
     manager = client.app.state.live
     room = manager.room(token)
     assert room is not None, token
 
     async def wait() -> None:
         await asyncio.wait_for(manager.wait_status(room, TrialStatus(status)), timeout)
+        await asyncio.wait_for(manager.writer.flush(), timeout)
 
     call(client, wait)
 
