@@ -304,9 +304,15 @@ def _block(slug: str) -> str:
 
 async def _patient(http: httpx.AsyncClient, method: str, url: str, **kw: Any) -> httpx.Response:
     """A request that, like a person, waits and tries again when the server says 429 (too many
-    requests from this address: all bots share one) or 503 (busy), up to 60 times."""
+    requests from this address: all bots share one) or 503 (busy), up to 60 times. Like a
+    browser, it also sends a request again when a kept-alive connection was closed before any
+    answer came (the server timed it out just as it was reused: nothing was read)."""
     for _ in range(60):
-        r = await http.request(method, url, **kw)
+        try:
+            r = await http.request(method, url, **kw)
+        except httpx.RemoteProtocolError:
+            await asyncio.sleep(0.2)
+            continue
         if r.status_code not in (429, 503):
             return r
         if r.history:  # the request itself went through; a redirect's page was refused
@@ -317,7 +323,7 @@ async def _patient(http: httpx.AsyncClient, method: str, url: str, **kw: Any) ->
         except ValueError:
             wait = 1.0
         await asyncio.sleep(min(max(wait, 0.2), 5.0))
-    return r
+    return await http.request(method, url, **kw)
 
 
 def _ignore_refusal(client: Any, seq: int) -> None:
