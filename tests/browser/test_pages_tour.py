@@ -98,6 +98,9 @@ def check_scales(page, name: str) -> None:
 
 
 def kind(page) -> str:
+    # after a submit the next document may only have committed: wait until it shows its kind
+    page.wait_for_load_state()
+    page.locator("#play, [data-page-kind]").first.wait_for(timeout=15_000)
     if page.locator("#play").count():
         return "trial"
     card = page.locator("[data-page-kind]")
