@@ -1,0 +1,217 @@
+"""The committing side of the writer: :class:`Committer` (one transaction per group of payloads,
+timed by stage; WAL checkpoints beside the commits) and the writer process's main loop."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import Engine, event
+
+from app.live.write_sets import Payload, WriteSet, _statements, merge_payloads
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class CommitTimes:
+    """When (``time.monotonic()``, the same clock in every process) one transaction began,
+    finished its statements and was synced; and the WAL checkpoints run since the last one."""
+
+    begun: float
+    executed: float
+    synced: float
+    checkpoints: tuple[tuple[float, int], ...] = ()  # (seconds, pages)
+
+
+class Committer:
+    """Commits groups of payloads, ONE transaction per group, timing each stage.
+
+    ``sync_delay`` (s) sleeps after every COMMIT, as a slower disk's sync would: a bench-only
+    setting to test the writer's behaviour on a slow disk. ``checkpoint_interval`` (SQLite):
+    run WAL checkpoints in a thread of their own every that many seconds instead of inside the
+    commit that crosses SQLite's 1000-page threshold (None: SQLite's automatic checkpoints).
+    """
+
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        sync_delay: float = 0.0,
+        checkpoint_interval: float | None = None,
+    ) -> None:
+        self.engine = engine
+        self.sync_delay = sync_delay
+        self._checkpoints: list[tuple[float, int]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if checkpoint_interval is not None and engine.dialect.name == "sqlite":
+
+            @event.listens_for(engine, "connect")
+            def _no_auto_checkpoint(dbapi_connection: Any, _record: Any) -> None:
+                dbapi_connection.execute("PRAGMA wal_autocheckpoint=0")
+
+            self._thread = threading.Thread(
+                target=self._checkpoint_loop,
+                args=(checkpoint_interval,),
+                name="sartrust-checkpoint",
+                daemon=True,
+            )
+            self._thread.start()
+
+    def commit(self, payloads: list[Payload]) -> CommitTimes:
+        with self.engine.connect() as conn:
+            trans = conn.begin()
+            begun = time.monotonic()
+            try:
+                _statements(conn, merge_payloads(payloads))
+                executed = time.monotonic()
+                trans.commit()
+            except BaseException:
+                trans.rollback()
+                raise
+        if self.sync_delay:
+            time.sleep(self.sync_delay)
+        synced = time.monotonic()
+        with self._lock:
+            checkpoints, self._checkpoints = tuple(self._checkpoints), []
+        return CommitTimes(begun, executed, synced, checkpoints)
+
+    def _checkpoint_loop(self, interval: float) -> None:
+        """PASSIVE checkpoints beside the commits: WAL mode lets one run while a transaction
+        commits, so the commit path never copies pages into the database itself."""
+        while not self._stop.wait(interval):
+            try:
+                with self.engine.connect() as conn:
+                    t0 = time.monotonic()
+                    row = conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                    seconds = time.monotonic() - t0
+            except Exception:  # a busy or failing checkpoint is retried at the next interval
+                log.warning("WAL checkpoint failed", exc_info=True)
+                continue
+            pages = int(row[2]) if row is not None and row[2] is not None else 0
+            if pages > 0:
+                with self._lock:
+                    self._checkpoints.append((seconds, pages))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+
+
+#: (last write-set id, error or None, [(last id of each message, received at)], CommitTimes)
+Reply = tuple[int, str | None, list[tuple[int, float]], CommitTimes | None]
+
+
+def _writer_process(
+    url: str,
+    synchronous: str,
+    conn: Any,
+    sync_delay: float = 0.0,
+    checkpoint_interval: float | None = None,
+    refusing: bool = False,
+) -> None:
+    """Body of the writer process: group commit.
+
+    It takes every message waiting in the pipe (each holds the rows of one or more write sets)
+    and commits them all in ONE transaction; while that transaction syncs, what the server sends
+    queues in the pipe and joins the next one. So commits per second fall as syncs get slower
+    and nothing backs up behind a slow sync. The answer names the last write set committed (or
+    the error) and the times of each stage.
+
+    After a failed commit it refuses (answers :data:`REFUSED`, commits nothing) every message
+    until the server's :data:`RESUME`: those were staged on top of the failed rows, and the
+    server has failed them already. A respawned process starts refusing for the same reason.
+    """
+    import signal
+
+    from app.data.db import make_engine
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: the parent stops us
+    engine = make_engine(url, sqlite_synchronous=synchronous)
+    committer = Committer(engine, sync_delay=sync_delay, checkpoint_interval=checkpoint_interval)
+    stopping = False
+    try:
+        while not stopping:
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):  # the server is gone
+                break
+            if message is None:
+                break
+            if message == RESUME:
+                refusing = False
+                continue
+            if refusing:
+                conn.send((message[0], REFUSED, [(message[0], time.monotonic())], None))
+                continue
+            group = [(message, time.monotonic())]
+            while conn.poll():
+                message = conn.recv()
+                if message is None:
+                    stopping = True
+                    break
+                if message == RESUME:  # not refusing: nothing to resume
+                    continue
+                group.append((message, time.monotonic()))
+            received = [(m[0], at) for m, at in group]
+            last_id = group[-1][0][0]
+            try:
+                times = committer.commit([m[1] for m, _ in group])
+            except Exception as exc:
+                reply: Reply = (last_id, f"{type(exc).__name__}: {exc}", received, None)
+                refusing = True
+            else:
+                reply = (last_id, None, received, times)
+            conn.send(reply)
+    except (EOFError, OSError):
+        pass
+    finally:
+        committer.close()
+        engine.dispose()
+
+
+class WriterProcessError(RuntimeError):
+    """The writer process refused a transaction (or died)."""
+
+
+WRITER_GONE = "the writer process is gone"
+#: the answer to a write set sent after a failed commit, before the server's RESUME
+REFUSED = "refused: staged after a failed commit"
+#: the server's word that write sets sent from now on were staged after the failure's handling
+RESUME = "resume"
+#: the same word in the thread mode's outbox (between write sets)
+_RESUME_MARK: tuple[int, WriteSet] = (-1, WriteSet())
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Whether a failed commit may succeed later as it is: the storage refused it (full disk,
+    read-only file or database, I/O error) or the writer process died. Anything else (a
+    constraint, a bug) would fail again."""
+    from app.data.db import storage_failure
+
+    if str(exc).startswith(WRITER_GONE):
+        return True
+    return storage_failure(exc) is not None
+
+
+def _segments(taken: list[tuple[int, WriteSet]]) -> list[list[tuple[int, WriteSet]] | None]:
+    """``taken`` split at each resume mark (None in the result)."""
+    out: list[list[tuple[int, WriteSet]] | None] = []
+    run: list[tuple[int, WriteSet]] = []
+    for item in taken:
+        if item is _RESUME_MARK:
+            if run:
+                out.append(run)
+            out.append(None)
+            run = []
+        else:
+            run.append(item)
+    if run:
+        out.append(run)
+    return out

@@ -1,0 +1,167 @@
+"""New trials and their rooms: rows inserted, games built from a trial's fields, rooms made and
+registered."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, TypeVar
+
+from sqlalchemy import func, select
+
+from app.data.models import LIVE_STATUSES, Trial, TrialStatus
+from app.data.repositories import trials as trials_repo
+from app.live import hosting
+from app.live.controller import make_controller
+from app.live.refs import DEFAULT_AUTONOMY, TrialRef, new_token
+from app.live.room import TrialRoom
+
+T = TypeVar("T")
+
+log = logging.getLogger(__name__)
+
+
+class TrialFactory:
+    """The creating side of :class:`~app.live.manager.LiveManager` (mixed into it)."""
+
+    async def create_trial(
+        self,
+        *,
+        seed: int,
+        settings: Any = None,
+        autonomy: dict[str, float] | None = None,
+        repair: dict[str, list[str]] | None = None,
+        session_id: int | None = None,
+        kind: str = "demo",
+        label: str | None = None,
+        controller: str | None = None,
+        controller_config: dict[str, Any] | None = None,
+    ) -> TrialRoom | TrialRef:
+        """A new trial (status pending) and its room; it starts when its participant connects.
+
+        Under shared hosting no room is made here: a :class:`TrialRef` (id, token, kind) is
+        returned, and the worker the participant's socket reaches hosts the trial.
+
+        ``settings`` is an ``app.game.settings.GameSettings`` (default: the SPEC's); ``autonomy``
+        maps each robot to its initial level; ``repair`` each robot to its initial strategies;
+        ``controller`` names a registered :class:`~app.live.controller.TrialController`.
+        """
+        from app.game.settings import GameSettings
+
+        gs = settings if settings is not None else GameSettings()
+        make_controller(controller, controller_config)  # fail now on an unknown name
+        fields = {
+            "seed": int(seed),
+            "settings": gs.model_dump(mode="json"),
+            "autonomy": dict(autonomy or DEFAULT_AUTONOMY),
+            "repair": {r: sorted(v) for r, v in (repair or {}).items()},
+            "session_id": session_id,
+            "kind": kind,
+            "label": label,
+            "controller": controller,
+            "controller_config": dict(controller_config or {}),
+        }
+        # build the game first: bad settings/autonomy fail before anything is written
+        self._build_game(fields)
+        trial = await self.writer.run_sync(lambda: self.insert_trial(fields))
+        if self.shared:
+            return TrialRef(trial.id, trial.token, trial.kind)
+        return self.make_room(trial)
+
+    async def create_demo_trial(self, *, seed: int, **kwargs: Any) -> TrialRoom | TrialRef | None:
+        """Like :meth:`create_trial` for ``kind="demo"``; None when the demo cap is reached.
+
+        Under shared hosting the cap counts the live demo trials of every worker, in the
+        database, under an advisory lock that makes count and insert one step cluster-wide."""
+        if self.shared:
+            return await self._create_shared_demo(seed, **kwargs)
+        async with self._demo_lock:
+            if self.demo_trials_live() >= self.live.demo_max_trials:
+                return None
+            return await self.create_trial(seed=seed, kind="demo", **kwargs)
+
+    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial:
+        """Write a new pending trial (blocking: call it in the writer thread or at start-up)."""
+        with self.sessions.begin() as s:
+            return trials_repo.insert_trial(s, fields, token=new_token(), replaces_id=replaces_id)
+
+    @staticmethod
+    def _build_game(fields: dict[str, Any]) -> Any:
+        from app.game.engine import Game
+        from app.game.scenario import generate_scenario
+        from app.game.settings import GameSettings
+
+        gs = GameSettings.model_validate(fields["settings"])
+        seed = int(fields["seed"])
+        game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
+        for robot, strategies in (fields.get("repair") or {}).items():
+            if strategies:
+                game.set_repair(robot, strategies)
+        return game
+
+    async def _create_shared_demo(self, seed: int, **kwargs: Any) -> TrialRef | None:
+        from app.game.settings import GameSettings
+
+        gs = kwargs.pop("settings", None) or GameSettings()
+        fields = {
+            "seed": int(seed),
+            "settings": gs.model_dump(mode="json"),
+            "autonomy": dict(kwargs.pop("autonomy", None) or DEFAULT_AUTONOMY),
+            "repair": {r: sorted(v) for r, v in (kwargs.pop("repair", None) or {}).items()},
+            "session_id": kwargs.pop("session_id", None),
+            "kind": "demo",
+            "label": kwargs.pop("label", None),
+            "controller": None,
+            "controller_config": {},
+        }
+        if kwargs:
+            raise TypeError(f"unexpected arguments {sorted(kwargs)}")
+        self._build_game(fields)
+        cap = self.live.demo_max_trials
+
+        def insert() -> TrialRef | None:
+            with self.sessions.begin() as s:
+                hosting.xact_lock(s, "demo", "demo")
+                live = s.scalar(
+                    select(func.count())
+                    .select_from(Trial)
+                    .where(Trial.kind == "demo", Trial.status.in_(LIVE_STATUSES))
+                )
+                if (live or 0) >= cap:
+                    return None
+                trial = trials_repo.insert_trial(s, fields, token=new_token())
+                return TrialRef(trial.id, trial.token, trial.kind)
+
+        return await self.writer.run_sync(insert)
+
+    def make_room(self, trial: Trial) -> TrialRoom:
+        room = self.build_room(trial)
+        self.rooms[room.token] = room
+        return room
+
+    def build_room(self, trial: Trial) -> TrialRoom:
+        """``trial``'s room at tick 0, not registered (any thread: nothing else can reach it)."""
+        fields = {
+            "seed": trial.seed,
+            "settings": trial.settings,
+            "autonomy": trial.autonomy,
+            "repair": trial.repair,
+        }
+        name, config = trial.controller, dict(trial.controller_config or {})
+        room = TrialRoom(
+            trial_id=trial.id,
+            token=trial.token,
+            kind=trial.kind,
+            game=self._build_game(fields),
+            status=TrialStatus(trial.status),
+            live=self.live,
+            metrics=self.metrics,
+            submit=self.writer.submit,
+            on_status=self._on_status,
+            controller=make_controller(trial.controller, trial.controller_config),
+            controller_config=dict(trial.controller_config or {}),
+            loop_time=self.loop_time,
+            rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
+        )
+        return room
+
+    # -- status changes -------------------------------------------------------------------------
