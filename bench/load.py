@@ -59,6 +59,8 @@ from tests.live.server_process import ServerProcess  # noqa: E402
 GOAL_MS = 25.0
 GOAL_ACK_MS = 50.0
 GOAL_RTT_MS = 100.0
+#: a client process reports all its samples on one line (megabytes at 500 trials)
+RESULT_LINE_LIMIT = 2**28
 CLIENT = Path(__file__).with_name("load_client.py")
 BENCH_EMAIL, BENCH_PASSWORD = "bench@localhost", "bench password, local only"
 
@@ -90,6 +92,7 @@ async def start_clients(server: ServerProcess, tokens: list[str], procs: int, ra
             await asyncio.create_subprocess_exec(
                 sys.executable, str(CLIENT), server.ws_base, str(rate), str(k), *share,
                 stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+                limit=RESULT_LINE_LIMIT,
             )
         )  # fmt: skip
     for c in clients:
