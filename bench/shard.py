@@ -268,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{args.seconds:g} s per run after {args.warmup:g} s warm-up",
             flush=True,
         )
-        best = None
+        best = best_server = None
         for n in ns:
             runs = [run_one(cluster, n, args) for _ in range(args.repeat)]
             for r in runs:
@@ -281,12 +281,20 @@ def main(argv: list[str] | None = None) -> int:
                     f"{r['client_errors']}, sockets closed {r['client_closed']}",
                     flush=True,
                 )
-            if load.report(n, runs):
+            ok, server_ok = load.report(n, runs)
+            if ok:
                 best = n
+            if server_ok:
+                best_server = n
         print(
             f"\nlargest N meeting every goal in every run (p99 tick lateness < {load.GOAL_MS:g} "
             f"ms, p99 ack < {load.GOAL_ACK_MS:g} ms, p99 client round trip < "
             f"{load.GOAL_RTT_MS:g} ms), {args.workers} workers on PostgreSQL: {best}"
+        )
+        print(
+            f"largest N meeting the server goals in every run (p99 tick lateness < "
+            f"{load.GOAL_MS:g} ms, p99 ack < {load.GOAL_ACK_MS:g} ms, no skipped ticks), "
+            f"{args.workers} workers on PostgreSQL: {best_server}"
         )
         print(
             "(tick lateness and ack latency: the worse worker's; round trips: all clients; "
