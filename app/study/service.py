@@ -133,8 +133,9 @@ class StudyService:
         the study is at `max_live_trials` (the check and the creation are one step on every
         worker: the study's capacity lock)."""
         found = await self.current_trial(p)
-        if found is not None:
+        if found is not None and not self.trials.unplayed_practice(p, found[1]):
             return found[1]
+        # a new game, or a fresh one for a practice game that expired unplayed
         async with self.manager.lock("capacity", self.study):
             if await self.is_full():
                 return None

@@ -49,6 +49,10 @@ class StudyTrials:
 
         return await self.manager.read(query)
 
+    def unplayed_practice(self, p: ParticipantView, trial: Trial) -> bool:
+        """Whether ``trial`` is this page's practice game, expired without being played."""
+        return self.slot(p).phase == "practice" and never_played(trial)
+
     async def ensure(self, p: ParticipantView) -> Trial:
         """The trial of the current trial page, created on first visit.
 
@@ -58,7 +62,7 @@ class StudyTrials:
         found = await self.current(p)
         if found is not None:
             trial = found[1]
-            if self.slot(p).phase == "practice" and never_played(trial):
+            if self.unplayed_practice(p, trial):
                 hops = await self.manager.read(lambda s: replacements(s, trial))
                 if hops < MAX_UNPLAYED_PRACTICE:
                     return await self._replace_unplayed(trial)

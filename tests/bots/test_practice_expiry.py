@@ -49,7 +49,7 @@ def test_an_unplayed_practice_game_expires_without_counting(quick_expiry_server)
 
     # back on the page: a fresh game (same seed) to play, not the practice choice
     again = client.get(f"/p/{code}", follow_redirects=True)
-    assert 'data-trial-token="' in again.text, again.text[:400]
+    assert 'data-trial-token="' in again.text, again.text[-1500:]
     second = token_of(again.text)
     assert second != first
     second_id, status, _, second_seed, _ = trial_row(server, second)
