@@ -172,8 +172,19 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
         )
     r = stats.ttest_rel(x, y)
     t = float(r.statistic)
+    if not math.isfinite(t):  # differences equal but for rounding: no variance to speak of
+        return TestResult(
+            **base,
+            note="paired t-test not computed: the differences vary by less than the "
+            "floating-point precision (no variance)",
+        )
     dz = float(diff.mean() / diff.std(ddof=1))
-    low, high = dz_confidence(t, base["n"])
+    note = ""
+    try:
+        low, high = dz_confidence(t, base["n"])
+    except (ArithmeticError, ValueError):  # |t| so large that the noncentral t has no tails
+        low = high = None
+        note = f"no exact confidence interval for d_z at t = {t:g}"
     return TestResult(
         **base,
         statistic=t,
@@ -182,6 +193,7 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
         effect=dz,
         ci_low=low,
         ci_high=high,
+        note=note,
     )
 
 
@@ -195,6 +207,12 @@ def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
             **base, note="two-sample t-test not computed: no variance in either condition"
         )
     r = stats.ttest_ind(x, y, equal_var=True)
+    if not math.isfinite(float(r.statistic)):
+        return TestResult(
+            **base,
+            note="two-sample t-test not computed: the values vary by less than the "
+            "floating-point precision (no variance)",
+        )
     return TestResult(**base, statistic=float(r.statistic), df=float(r.df), p=float(r.pvalue))
 
 

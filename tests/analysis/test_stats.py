@@ -50,15 +50,21 @@ def test_paired_and_two_sample_t_equal_scipy(pairs):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             ref = scipy_stats.ttest_rel(x, y)
-        assert paired.statistic == pytest.approx(ref.statistic, rel=1e-9)
-        assert paired.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-300)
-        assert paired.df == len(pairs) - 1
+        if np.isfinite(ref.statistic):
+            assert paired.statistic == pytest.approx(ref.statistic, rel=1e-9)
+            assert paired.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-300)
+            assert paired.df == len(pairs) - 1
+        else:  # equal differences but for rounding: a note, never inf or NaN
+            assert paired.statistic is None and "not computed" in paired.note
     if np.ptp(x) > 0 or np.ptp(y) > 0:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             ref = scipy_stats.ttest_ind(x, y, equal_var=True)
-        assert two.statistic == pytest.approx(ref.statistic, rel=1e-9)
-        assert two.df == 2 * len(pairs) - 2
+        if np.isfinite(ref.statistic):
+            assert two.statistic == pytest.approx(ref.statistic, rel=1e-9)
+            assert two.df == 2 * len(pairs) - 2
+        else:
+            assert two.statistic is None and "not computed" in two.note
 
 
 def test_too_few_participants_give_a_note_and_no_numbers():
