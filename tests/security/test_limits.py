@@ -4,6 +4,7 @@ others, and returning participants, are not."""
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 from starlette.websockets import WebSocketDisconnect
@@ -53,7 +54,16 @@ def test_connect_close_cycles_of_one_trial_are_bounded(make_app, query):
         with c.websocket_connect(f"/ws/trial/{token}") as ws:
             recv_until(ws, lambda m: m["type"] == "state")
     (trial_id,) = query("select id from trials where token = :t", t=token)[0]
-    before = query("select count(*) from trial_transitions where trial_id = :i", i=trial_id)
+    def transitions():
+        return query("select count(*) from trial_transitions where trial_id = :i", i=trial_id)
+
+    # the last disconnect's transition is logged by the writer after the socket closed: wait
+    # until the count has settled (unchanged for half a second)
+    before, settled = transitions(), time.monotonic()
+    while time.monotonic() - settled < 0.5:
+        time.sleep(0.05)
+        if (now := transitions()) != before:
+            before, settled = now, time.monotonic()
     with c.websocket_connect(f"/ws/trial/{token}") as ws:
         error = json.loads(ws.receive_text())
         assert error["code"] == "rate_limited" and "retry in" in error["message"]
