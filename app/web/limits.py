@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any
 
 from limits import RateLimitItem, parse
@@ -70,6 +71,10 @@ class RateLimiter:
         reset = self._limiter.get_window_stats(item, name, key).reset_time
         return max(1, math.ceil(reset - time.time()))
 
+    def own_window(self, name: str) -> OwnWindow:
+        """A window of limit ``name`` for one owner to keep (see :class:`OwnWindow`)."""
+        return OwnWindow(self._items[name])
+
     def describe(self, name: str) -> str:
         item = self._items[name]
         unit = item.GRANULARITY.name
@@ -78,6 +83,33 @@ class RateLimiter:
 
     def reset(self) -> None:
         self._storage.reset()
+
+
+class OwnWindow:
+    """One key's moving-window limit, kept by its owner (a websocket's message limit).
+
+    The same rule as :class:`RateLimiter`'s moving windows (at most ``amount`` hits in any
+    ``seconds``, the ends included, as there), in a deque of the last ``amount`` hit times. The shared ``limits`` memory
+    storage suits the rare per-address hits, not a hit per message: its expiry timer restarts
+    every 10 ms after a hit and walks every key, which at 500 sockets took a fifth of the
+    server's CPU (``bench/load.py``'s profile).
+    """
+
+    __slots__ = ("_hits", "amount", "seconds")
+
+    def __init__(self, item: RateLimitItem) -> None:
+        self.amount = item.amount
+        self.seconds = float(item.get_expiry())
+        self._hits: deque[float] = deque(maxlen=item.amount)
+
+    def hit(self, now: float | None = None) -> bool:
+        """Count one more hit at ``now`` (monotonic seconds); False (not counted) if over."""
+        now = time.monotonic() if now is None else now
+        hits = self._hits
+        if len(hits) == self.amount and now - hits[0] <= self.seconds:
+            return False
+        hits.append(now)
+        return True
 
 
 def client_key(scope_or_request: Any) -> str:
@@ -174,6 +206,7 @@ def too_many(request: Any, limiter: RateLimiter, name: str, retry: int, what: st
 __all__ = [
     "BodyLimitMiddleware",
     "ClientLimits",
+    "OwnWindow",
     "RateLimiter",
     "client_key",
     "too_many",

@@ -78,7 +78,7 @@ async def trial_socket(
         )
         return
     conn = Connection(websocket, manager.metrics)
-    conn_key = f"{address}/{id(conn)}"
+    messages = limiter.own_window("messages")
     flood = f"more than {limiter.describe('messages')} messages: this one was dropped"
     sender = asyncio.create_task(conn.run_sender())
     try:
@@ -87,7 +87,7 @@ async def trial_socket(
                 message = await websocket.receive()
                 if message["type"] == "websocket.disconnect":
                     break
-                if limiter.hit("messages", conn_key) is not None:
+                if not messages.hit():
                     conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=flood)))
                     continue
                 text = message.get("text")
