@@ -458,8 +458,7 @@ def report(n: int, runs: list[dict]) -> tuple[bool, bool]:
     )
     print(
         f"  all goals (those, and p99 round trip < {GOAL_RTT_MS:g}, in every run): "
-        f"{'met' if ok else 'NOT met'} (an input waits up to one tick period for its tick: "
-        "see the first stage)",
+        f"{'met' if ok else 'NOT met'} (the first stage is an input's wait for its tick)",
         flush=True,
     )
     return ok, bool(server_side) and all(server_side)

@@ -60,7 +60,9 @@ def time_to_serving(command: list[str], port: int, timeout: float = 120.0) -> fl
 
 
 def summary(values: list[float]) -> str:
-    return f"median {statistics.median(values):.2f} s (min {min(values):.2f}, max {max(values):.2f})"
+    return (
+        f"median {statistics.median(values):.2f} s (min {min(values):.2f}, max {max(values):.2f})"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -69,6 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     python = str(REPO / ".venv" / "bin" / "python")
     with tempfile.TemporaryDirectory() as tmp:
+
         def serve_sh() -> tuple[list[str], int]:
             port = free_port()
             db = f"sqlite:///{Path(tmp) / f'serve{port}.sqlite'}"

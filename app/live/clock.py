@@ -111,6 +111,13 @@ class TickClock:
         self.phases = phases
         self.slots: list[dict[int, TrialRoom]] = [{} for _ in range(phases)]
         self._slot_of: dict[int, int] = {}
+        self._next = 0  # the slot stepped at the next instant
+        #: rooms to step at the next instant, out of their own slot
+        self._early: dict[int, TrialRoom] = {}
+        #: rooms that took their own slot's next tick early: that slot passes them over once
+        self._ahead: set[int] = set()
+        #: rooms ahead with an input waiting: their own slot steps them early again
+        self._deferred: set[int] = set()
         self.task: asyncio.Task[None] | None = None
 
     @property
@@ -128,6 +135,23 @@ class TickClock:
         i = self._slot_of.pop(room.trial_id, None)
         if i is not None:
             self.slots[i].pop(room.trial_id, None)
+        self._early.pop(room.trial_id, None)
+        self._ahead.discard(room.trial_id)
+        self._deferred.discard(room.trial_id)
+
+    def expedite(self, room: TrialRoom) -> None:
+        """Step ``room`` at the next instant rather than at its own slot's (an input waits).
+
+        Not when its own slot is next anyway. A room ahead already (its next tick was taken
+        early) is stepped at its own slot's instant, its next tick early again."""
+        rid = room.trial_id
+        i = self._slot_of.get(rid)
+        if i is None:
+            return
+        if rid in self._ahead:
+            self._deferred.add(rid)
+        elif i != self._next:
+            self._early[rid] = room
 
     def start(self) -> None:
         self.task = asyncio.get_running_loop().create_task(
@@ -145,30 +169,41 @@ class TickClock:
         now, sleep = self.clock.now, self.clock.sleep
         metrics = self.metrics
         step = self.period / self.phases
+        ahead, deferred = self._ahead, self._deferred
         scheduled = now()
         i = 0
         while True:
+            self._next = i
             delay = scheduled - now()
             if delay > 0:
                 await sleep(delay)
             rooms = self.slots[i]
-            if rooms:
+            early, self._early = self._early, {}
+            if rooms or early:
                 start = now()
                 batch = WriteSet()
-                lateness, room_step = metrics.tick_lateness, metrics.room_step
+                lateness = metrics.tick_lateness
                 t = start
-                for room in list(rooms.values()):
+                for rid, room in list(rooms.items()):
                     if room.status is not TrialStatus.RUNNING or room.failed:
                         continue
-                    lateness.add(t - scheduled)
-                    try:
-                        room.step(batch, t)
-                    except Exception as exc:
-                        log.exception("trial %s: step failed", room.trial_id)
-                        room.fail(exc)
-                    done = now()
-                    room_step.add(done - t)
-                    t = done
+                    if rid not in ahead:
+                        lateness.add(t - scheduled)
+                    elif rid in deferred:  # an input waits: its next tick early, again
+                        deferred.discard(rid)
+                        metrics.early_ticks += 1
+                    else:  # its tick of this instant ran early
+                        ahead.discard(rid)
+                        continue
+                    t = self._step(room, batch, t)
+                for rid, room in early.items():
+                    if rid in rooms or rid in ahead or rid not in self._slot_of:
+                        continue  # moved to this slot, stepped already, or gone
+                    if room.status is not TrialStatus.RUNNING or room.failed:
+                        continue
+                    ahead.add(rid)
+                    metrics.early_ticks += 1
+                    t = self._step(room, batch, t)
                 if batch:
                     self.submit(batch)
                 metrics.step_seconds.add(now() - start)
@@ -178,8 +213,23 @@ class TickClock:
             if behind > self.period:  # more than a whole period behind: give missed ticks up
                 skipped = int(behind // step)
                 metrics.skipped_ticks += skipped
+                for k in range(min(skipped, self.phases)):  # a slot given up passes them over
+                    given_up = self.slots[(i + k) % self.phases].keys()
+                    ahead.difference_update(given_up)
+                    deferred.difference_update(given_up)
                 scheduled += skipped * step
                 i = (i + skipped) % self.phases
+
+    def _step(self, room: TrialRoom, batch: WriteSet, t: float) -> float:
+        """Step ``room`` into ``batch`` at ``t``; when it finished."""
+        try:
+            room.step(batch, t)
+        except Exception as exc:
+            log.exception("trial %s: step failed", room.trial_id)
+            room.fail(exc)
+        done = self.clock.now()
+        self.metrics.room_step.add(done - t)
+        return done
 
 
 __all__ = ["Clock", "ManualClock", "TickClock", "WallClock"]

@@ -285,6 +285,11 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
 
         return await self.writer.run_sync(insert)
 
+    def _expedite(self, room: TrialRoom) -> None:
+        clock = self.clocks.get(self.period_for(room.tick_rate))
+        if clock is not None:
+            clock.expedite(room)
+
     def _on_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
         period = self.period_for(room.tick_rate)
         clock = self.clocks.get(period)

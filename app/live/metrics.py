@@ -126,6 +126,8 @@ class LiveMetrics:
     loop_busy: Counts = field(default_factory=Counts)
     #: clock ticks given up because the clock fell more than a period behind
     skipped_ticks: int = 0
+    #: room-ticks run early, at the next slot, for a participant's input (``early_input_ticks``)
+    early_ticks: int = 0
 
     def reset(self) -> None:
         fresh = LiveMetrics()
@@ -150,6 +152,7 @@ class LiveMetrics:
             "loop_lag": self.loop_lag.summary(),
             "loop_busy": self.loop_busy.summary(),
             "skipped_ticks": self.skipped_ticks,
+            "early_ticks": self.early_ticks,
         }
 
 

@@ -64,6 +64,7 @@ class TrialRoom(FailedTickRerun):
         controller_config: dict[str, Any] | None = None,
         loop_time: Callable[[], float],
         rebuild: Callable[[], tuple[Game, TrialController]] | None = None,
+        on_input: Callable[[TrialRoom], None] | None = None,
     ) -> None:
         self.trial_id = trial_id
         self.token = token
@@ -78,6 +79,8 @@ class TrialRoom(FailedTickRerun):
         #: a fresh game and controller for this trial (to run a failed tick again without its
         #: inputs); None: a failed tick stops the trial
         self._rebuild = rebuild
+        #: told when a participant's input starts waiting for the next tick (to run it early)
+        self._on_input = on_input
         #: (tick, inputs) of every tick that applied inputs, to rebuild the game in memory
         self.applied: list[tuple[int, list[Input]]] = []
         self.controller: TrialController = controller or NullController()
@@ -257,6 +260,8 @@ class TrialRoom(FailedTickRerun):
         self.last_seq = seq
         self.queued_seqs.add(seq)
         self.pending.append(Pending(seq, inp, utcnow(), self._loop_time()))
+        if self._on_input is not None:
+            self._on_input(self)
 
     def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
         """A controller's input, applied at the next tick like any other."""

@@ -35,6 +35,12 @@ class LiveSettings(BaseModel):
         20, ge=1, description="inputs of one trial that may wait for the next tick"
     )
     max_connections: int = Field(4, ge=1, description="open websockets per trial")
+    early_input_ticks: bool = Field(
+        True,
+        description="a participant's input runs its trial's next tick at the clock's next slot "
+        "(within ~10 ms) instead of the trial's own slot, which the trial then skips once: still "
+        "one tick per period, game time never more than one tick ahead of its schedule",
+    )
     checkpoint_ticks: int = Field(
         10,
         ge=1,

@@ -161,6 +161,7 @@ class TrialFactory:
             controller_config=dict(trial.controller_config or {}),
             loop_time=self.loop_time,
             rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
+            on_input=self._expedite if self.live.early_input_ticks else None,
         )
         return room
 

@@ -68,8 +68,8 @@ async def play_until(ws_url: str, seconds: float) -> None:
 
 def windows(server: Server, trial_id: int) -> list[tuple]:
     return server.sql(
-        "select robot, \"window\", t_start, t_end, posterior, level, data from trust_windows "
-        "where trial_id = ? order by robot, \"window\"",
+        'select robot, "window", t_start, t_end, posterior, level, data from trust_windows '
+        'where trial_id = ? order by robot, "window"',
         trial_id,
     )
 

@@ -54,6 +54,7 @@ def test_connect_close_cycles_of_one_trial_are_bounded(make_app, query):
         with c.websocket_connect(f"/ws/trial/{token}") as ws:
             recv_until(ws, lambda m: m["type"] == "state")
     (trial_id,) = query("select id from trials where token = :t", t=token)[0]
+
     def transitions():
         return query("select count(*) from trial_transitions where trial_id = :i", i=trial_id)
 

@@ -147,7 +147,9 @@ async def end_trial(
     """End a stuck trial: marked invalid with the reason; the participant moves on."""
     why = reason_of(reason)
     trial = await _trial(request, token)
-    if not await end_live_trial(request, trial["token"], f"ended by experimenter {login.email}: {why}"):
+    if not await end_live_trial(
+        request, trial["token"], f"ended by experimenter {login.email}: {why}"
+    ):
         raise HTTPException(409, f"this trial is {trial['status']}, not running")
 
     def run() -> None:
