@@ -27,6 +27,7 @@ export class PlayApp {
     this.token = token;
     this.view = null;
     this.meta = { timeScale: 1, tickRate: 10 };
+    this.ackedTick = null; // the tick of the last ack
     this.paused = false;
     this.link = new Connection(
       wsUrl,
@@ -101,7 +102,7 @@ export class PlayApp {
         Object.assign(this.view, msg.patch || {});
         if (msg.tick !== undefined) this.view.tick = msg.tick;
         if (msg.time !== undefined) this.view.time = msg.time;
-        this.map.tick(this.view, msg.time ?? this.view.time);
+        this.map.tick(this.view, msg.time ?? this.view.time, msg.tick !== this.ackedTick);
         if (this.paused) {
           this.paused = false; // a tick means it runs again
           this._linkView();
@@ -111,6 +112,7 @@ export class PlayApp {
         if (this.view.outcome && !this.ended) this.showResult(this.view.outcome);
         break;
       case "ack":
+        this.ackedTick = msg.tick; // its tick follows; it may have run early
         this.inputs.ack(msg);
         break;
       case "error":

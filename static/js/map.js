@@ -60,6 +60,11 @@ export class GameClock {
     return 1000 / (this.tickRate * this.timeScale);
   }
 
+  /** A tick off the cadence (run early for an input): newest game time, no offset sample. */
+  extend(time) {
+    this.last = Math.max(this.last, time);
+  }
+
   /** A tick with game time `time` arrived at wall time `now` (ms). */
   observe(time, now) {
     this.last = time;
@@ -178,10 +183,15 @@ export class MapView {
     this.motion.reset(time, view.positions);
   }
 
-  /** A tick: the view has been patched already. */
-  tick(view, time) {
+  /**
+   * A tick: the view has been patched already. A tick that applied the participant's input
+   * may have run early (the server runs it at once rather than at its slot), so it says
+   * nothing of the stream's cadence: `onCadence` false keeps it out of the clock's estimate.
+   */
+  tick(view, time, onCadence = true) {
     this.view = view;
-    this.clock.observe(time, performance.now());
+    if (onCadence) this.clock.observe(time, performance.now());
+    else this.clock.extend(time);
     this.motion.add(time, view.positions);
   }
 

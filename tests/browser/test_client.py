@@ -360,6 +360,28 @@ def test_members_move_smoothly_between_ticks(page, room):
     assert xs[-1] == 53.5
 
 
+def test_a_tick_that_applied_an_input_is_kept_out_of_the_clock_estimate(page, room):
+    """The server runs the tick of an input early (at its next slot, not the trial's own), so
+    that tick's arrival would pull the estimated game clock ahead and the picture would jump,
+    then stall until the next tick."""
+    view = make_view()
+    room.send(state(view, time_scale=1.0))
+    page.wait_for_selector("#link-state[data-state=open]")
+    samples = "() => window.sartrust.map.clock.offsets.length"
+    for k in (1, 2):
+        room.send({"type": "tick", "tick": k, "time": k / 10, "patch": {}})
+        page.wait_for_function(f"() => window.sartrust.view.tick === {k}")
+    assert page.evaluate(samples) == 2
+    room.send({"type": "ack", "seq": 1, "tick": 3, "accepted": True})
+    room.send({"type": "tick", "tick": 3, "time": 0.3, "patch": {}})
+    page.wait_for_function("() => window.sartrust.view.tick === 3")
+    assert page.evaluate(samples) == 2  # no sample from the early tick
+    assert page.evaluate("() => window.sartrust.map.clock.last") == 0.3  # drawn up to it
+    room.send({"type": "tick", "tick": 4, "time": 0.4, "patch": {}})
+    page.wait_for_function("() => window.sartrust.view.tick === 4")
+    assert page.evaluate(samples) == 3  # the cadence goes on
+
+
 def engine_views(seed: int, every: int = 20):
     """(tick, time, view) every `every` ticks of a trial the scripted human plays with the real
     engine, R1 deploying every repair that shows in the UI and R2 seeking confirmation."""
