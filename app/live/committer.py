@@ -132,7 +132,11 @@ def _writer_process(
 
     from app.data.db import make_engine
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server's Ctrl-C: the parent stops us
+    # Ctrl-C or a SIGTERM to the whole process group (systemd's default KillMode) must not end
+    # this process before the server has flushed to it: the server stops it, after its last
+    # commit (or, killed itself, by the end of this socket)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     engine = make_engine(url, sqlite_synchronous=synchronous)
     committer = Committer(engine, sync_delay=sync_delay, checkpoint_interval=checkpoint_interval)
     stopping = False

@@ -17,6 +17,7 @@ import contextlib
 import gc
 import logging
 import multiprocessing
+import os
 import secrets
 import sys
 from collections.abc import Callable
@@ -41,6 +42,7 @@ from app.live.hosting import HostingSettings
 from app.live.locks import Locks
 from app.live.loop_care import LoopCare
 from app.live.metrics import LiveMetrics
+from app.live.parent_death import die_with_parent
 from app.live.refs import (
     CLOSE_SERVICE_RESTART,
     CLOSE_TRY_AGAIN,
@@ -184,7 +186,12 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         if self._fitter is None:
             if self.live.compute == "process":
                 context = multiprocessing.get_context("spawn")  # no fork of a threaded server
-                self._fitter = ProcessPoolExecutor(max_workers=1, mp_context=context)
+                self._fitter = ProcessPoolExecutor(
+                    max_workers=1,
+                    mp_context=context,
+                    initializer=die_with_parent,  # a SIGKILLed server leaves no worker behind
+                    initargs=(os.getpid(),),
+                )
             else:
                 self._fitter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-fit")
         return self._fitter

@@ -30,8 +30,18 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
 
 
 class ServerProcess:
-    def __init__(self, db_url: str, log_path: Path, *args: str, env: dict | None = None) -> None:
+    def __init__(
+        self,
+        db_url: str,
+        log_path: Path,
+        *args: str,
+        env: dict | None = None,
+        process_group: bool = False,
+    ) -> None:
         self.db_url = db_url
+        #: start the server in a process group of its own (its children join it), as systemd
+        #: does: :meth:`signal_group` then reaches them all
+        self.process_group = process_group
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.ws_base = f"ws://127.0.0.1:{self.port}"
@@ -50,7 +60,14 @@ class ServerProcess:
             "--port", str(self.port), "--log-level", "warning", *self.args,
         ]  # fmt: skip
         with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
-            self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=log, env=self.env)
+            self.proc = subprocess.Popen(
+                cmd,
+                cwd=REPO,
+                stdout=log,
+                stderr=log,
+                env=self.env,
+                process_group=0 if self.process_group else None,
+            )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -115,6 +132,11 @@ class ServerProcess:
         assert self.proc is not None
         self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(10)
+
+    def signal_group(self, signum: int) -> None:
+        """Send ``signum`` to the server's whole process group (``process_group=True``)."""
+        assert self.proc is not None and self.process_group
+        os.killpg(self.proc.pid, signum)
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

@@ -1,0 +1,104 @@
+"""The server's child processes (the writer, the model-fit worker) with a real ``sartrust serve``:
+none outlives a SIGKILLed server, and a SIGTERM to the whole process group (systemd's default)
+still ends with everything the server committed or acknowledged durable."""
+
+from __future__ import annotations
+
+import asyncio
+import re
+import signal
+
+import httpx
+import psutil
+import pytest
+from sqlalchemy import create_engine, text
+
+from app.live.client import TrialClient
+from tests.live.server_process import ServerProcess
+
+pytestmark = pytest.mark.slow
+
+
+def rows(db_url: str, sql: str, **params: object) -> list[tuple]:
+    engine = create_engine(db_url)
+    try:
+        with engine.connect() as conn:
+            return [tuple(r) for r in conn.execute(text(sql), params)]
+    finally:
+        engine.dispose()
+
+
+def open_practice(server: ServerProcess) -> None:
+    """A participant consents and reads the instructions: their practice game's page starts the
+    fit worker (its fit follows the practice)."""
+    with httpx.Client(base_url=server.base, timeout=30.0, follow_redirects=True) as client:
+        page = client.get("/study")
+        action = re.search(r'<form method="post" action="([^"]+)"', page.text).group(1)
+        page = client.post(action.replace("&amp;", "&"), data={"agree": "yes"})
+        assert page.url.path.endswith("/instructions")
+        page = client.post(page.url.path, data={})
+        assert page.status_code == 200 and page.url.path.endswith("/practice"), page.url
+
+
+def spawned(proc: psutil.Process) -> list[psutil.Process]:
+    """``proc``'s multiprocessing children (the writer and the fit worker)."""
+    return [
+        child
+        for child in proc.children(recursive=True)
+        if "--multiprocessing-fork" in child.cmdline()
+    ]
+
+
+def test_a_sigkilled_server_leaves_no_child_process(tmp_path):
+    server = ServerProcess(f"sqlite:///{tmp_path / 'db.sqlite'}", tmp_path / "server.log")
+    server.start()
+    try:
+        open_practice(server)
+        # the pool starts its worker within the request, before the page is answered
+        children = psutil.Process(server.proc.pid).children(recursive=True)
+        assert len(spawned(psutil.Process(server.proc.pid))) == 2  # writer and fit worker
+        server.kill()
+        _, alive = psutil.wait_procs(children, timeout=10)
+        alive = [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
+        assert alive == [], [p.cmdline() for p in alive]
+    finally:
+        server.stop()
+        for child in children:  # were the test to fail, nothing of it stays behind
+            if child.is_running():
+                child.kill()
+
+
+def test_a_sigterm_to_the_process_group_loses_nothing_acknowledged(tmp_path, db_url):
+    # slow syncs: a commit is always under way when the signal comes (the writer process must
+    # still be there to finish it and the server's last ones)
+    env = {"SARTRUST_LIVE__DISK_SYNC_DELAY": "0.3"}
+    log = tmp_path / "server.log"
+    server = ServerProcess(db_url, log, "--time-scale", "5", env=env, process_group=True)
+    server.start()
+    try:
+        token = server.new_trial(seed=5)
+
+        async def play() -> dict[int, dict]:
+            client = await TrialClient.connect(f"{server.ws_base}/ws/trial/{token}")
+            await client.act({"kind": "inquire", "robot": "R1"}, timeout=20)
+            await client.act({"kind": "move", "target": 1}, timeout=20)
+            for _ in range(3):  # in flight when the signal comes: acked or not, never lost
+                await client.send_input({"kind": "inquire", "robot": "R2"})
+            server.signal_group(signal.SIGTERM)
+            await client.wait_for(lambda c: c.closed.is_set(), timeout=30)
+            await client.close()
+            return client.acks
+
+        acks = asyncio.run(play())
+        assert server.proc.wait(30) in (0, -signal.SIGTERM)  # uvicorn re-raises the signal
+    finally:
+        server.stop()
+    assert "writer process is gone" not in log.read_text()
+    ((trial_id, status),) = rows(db_url, "select id, status from trials where token = :t", t=token)
+    assert status == "paused"  # the server's last write of the trial is there
+    logged = dict(
+        rows(db_url, "select seq, tick from trial_inputs where trial_id = :i", i=trial_id)
+    )
+    assert len(acks) >= 2
+    for seq, ack in acks.items():  # every acknowledged input is there, at the tick its ack named
+        assert logged[seq] == ack["tick"]
