@@ -17,6 +17,7 @@ from app.study.flow import (
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
 from app.study.withdrawal import withdraw
 from app.web.deps import LimiterDep
+from app.web.limits import RateLimiter
 from app.web.study_common import (
     ServiceDep,
     goodbye,
@@ -34,9 +35,12 @@ log = logging.getLogger(__name__)
 router = APIRouter(tags=["study"])
 
 
-@router.get("/p/{code}", name="study_where")
-async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
-    if (limited := page_limit(request, limiter)) is not None:
+async def _taking_part(
+    request: Request, code: str, service: StudyService, limiter: RateLimiter | None = None
+) -> ParticipantView | Response:
+    """The participant of ``code`` if they are still taking part, else the page to answer with:
+    ``limiter``'s refusal, the unknown-code page, or the goodbye of one who withdrew."""
+    if limiter is not None and (limited := page_limit(request, limiter)) is not None:
         return limited
     try:
         p = await service.participant(code)
@@ -44,6 +48,14 @@ async def where(request: Request, code: str, service: ServiceDep, limiter: Limit
         return message(request, "Unknown participant", str(exc), status=404)
     if p.status == "withdrawn":
         return goodbye(request, service)
+    return p
+
+
+@router.get("/p/{code}", name="study_where")
+async def where(request: Request, code: str, service: ServiceDep, limiter: LimiterDep) -> Response:
+    p = await _taking_part(request, code, service, limiter)
+    if isinstance(p, Response):
+        return p
     return redirect(p.url)
 
 
@@ -56,14 +68,9 @@ async def show(
     request: Request, code: str, position: str, slug: str, service: ServiceDep,
     limiter: LimiterDep,
 ) -> Response:  # fmt: skip
-    if (limited := page_limit(request, limiter)) is not None:
-        return limited
-    try:
-        p = await service.participant(code)
-    except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
-    if p.status == "withdrawn":
-        return goodbye(request, service)
+    p = await _taking_part(request, code, service, limiter)
+    if isinstance(p, Response):
+        return p
     if not p.flow.is_current(p.state, _position(position), slug):
         return redirect(p.url)
     if p.page.kind is PageKind.TRIAL or p.flow.practice_playing(p.state):
@@ -106,14 +113,9 @@ async def submit(
     request: Request, code: str, position: str, slug: str, service: ServiceDep,
     limiter: LimiterDep,
 ) -> Response:  # fmt: skip
-    if (limited := page_limit(request, limiter)) is not None:
-        return limited
-    try:
-        p = await service.participant(code)
-    except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
-    if p.status == "withdrawn":
-        return goodbye(request, service)
+    p = await _taking_part(request, code, service, limiter)
+    if isinstance(p, Response):
+        return p
     form = await read_form(request)
     if form is None:
         return message(request, "Too much data", "The form is too large.", status=413)
@@ -155,12 +157,9 @@ async def submit(
 @router.get("/p/{code}/withdraw", response_class=HTMLResponse, name="study_withdraw")
 async def withdraw_page(request: Request, code: str, service: ServiceDep) -> Response:
     """The withdraw link of every study page: a confirmation first."""
-    try:
-        p = await service.participant(code)
-    except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
-    if p.status == "withdrawn":
-        return goodbye(request, service)
+    p = await _taking_part(request, code, service)
+    if isinstance(p, Response):
+        return p
     w = service.protocol.withdrawal
     context = {"code": p.code, "text": w.confirm, "deletes": w.data == "delete"}
     return templates.TemplateResponse(request, "study/withdraw.html", context)
