@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from app.constants import ROBOTS
+
 TYPES = ("string", "integer", "number", "boolean", "datetime")
 
 PHASES = ("practice", "main")
@@ -111,3 +113,11 @@ POSITION_IN_TICK = integer(
     "position", "order within the tick (log order = tick, position)", minimum=0
 )
 GAME_TIME = number("time", "game time since the trial start", unit="s", minimum=0)
+#: the columns that place a row in a trial's log, in this order (inputs, game events)
+LOGGED = (TRIAL, TICK, POSITION_IN_TICK, GAME_TIME)
+LOG_KEY = ("trial", "tick", "position")
+ROBOT = string("robot", "the robot", enum=ROBOTS, required=True)
+WINDOW = integer("window", "1-based window number within the game", required=True, minimum=1)
+WINDOW_START = number("t_start", "window start", unit="s", minimum=0)
+#: a trust-filter window of one robot in one game (windows, latent trust)
+WINDOW_KEY = ("trial", "robot", "window")

@@ -2,19 +2,24 @@
 
 from __future__ import annotations
 
-from app.constants import ROBOTS
 from app.data.export.schema import (
     ACTORS,
     EVENT_TYPES,
     GAME_TIME,
+    LOG_KEY,
+    LOGGED,
     PARTICIPANT,
     PERIODS,
     PHASES,
     POSITION_IN_TICK,
     POSTERIOR_GRID,
+    ROBOT,
     TICK,
     TRIAL,
     TRIAL_STATUSES,
+    WINDOW,
+    WINDOW_KEY,
+    WINDOW_START,
     Table,
     boolean,
     integer,
@@ -94,7 +99,7 @@ EVENTS = Table(
         string("text", "the message as shown"),
         string("strategy", "the repair strategy (repair events)"),
     ),
-    primary_key=("trial", "tick", "position"),
+    primary_key=LOG_KEY,
     foreign_keys=(to_trial(),),
 )
 
@@ -104,10 +109,7 @@ INPUTS = Table(
     "Every input applied to a game (the participant's and the server's), with the tick it "
     "applied at: with the trial's seed this replays the game exactly.",
     (
-        TRIAL,
-        TICK,
-        POSITION_IN_TICK,
-        GAME_TIME,
+        *LOGGED,
         integer("seq", "the participant client's sequence number (empty for server inputs)"),
         string("source", "participant or controller", enum=("participant", "controller")),
         string("kind", "the input's kind (move, search, inquire, instruct, ...)"),
@@ -116,7 +118,7 @@ INPUTS = Table(
         string("payload", "the input as JSON"),
         moment("received_at", "when the server received it (UTC)"),
     ),
-    primary_key=("trial", "tick", "position"),
+    primary_key=LOG_KEY,
     foreign_keys=(to_trial(),),
 )
 
@@ -126,15 +128,12 @@ GAME_EVENTS = Table(
     "Game actions and state changes (moves, sub-tasks, rejections, outcome...). Not "
     "relational events.",
     (
-        TRIAL,
-        TICK,
-        POSITION_IN_TICK,
-        GAME_TIME,
+        *LOGGED,
         string("kind", "what happened"),
         string("actor", "who did it (H, R1, R2; empty for the world)"),
         string("data", "details as JSON"),
     ),
-    primary_key=("trial", "tick", "position"),
+    primary_key=LOG_KEY,
     foreign_keys=(to_trial(),),
 )
 
@@ -146,9 +145,9 @@ WINDOWS = Table(
     "strategy decided for the next window (SPEC §4).",
     (
         TRIAL,
-        string("robot", "the robot", enum=ROBOTS, required=True),
-        integer("window", "1-based window number within the game", required=True, minimum=1),
-        number("t_start", "window start", unit="s", minimum=0),
+        ROBOT,
+        WINDOW,
+        WINDOW_START,
         number("t_end", "window end", unit="s", minimum=0),
         TICK,
         *(
@@ -172,7 +171,7 @@ WINDOWS = Table(
         integer("condition_window", "window number counted over the condition's games", minimum=1),
         integer("n_events", "relational events of the robot's dyads in the window", minimum=0),
     ),
-    primary_key=("trial", "robot", "window"),
+    primary_key=WINDOW_KEY,
     foreign_keys=(to_trial(),),
 )
 
@@ -185,9 +184,9 @@ LATENT_TRUST = Table(
     "scored against it. Empty for people.",
     (
         TRIAL,
-        string("robot", "the robot", enum=ROBOTS, required=True),
-        integer("window", "1-based window number within the game", required=True, minimum=1),
-        number("t_start", "window start", unit="s", minimum=0),
+        ROBOT,
+        WINDOW,
+        WINDOW_START,
         number("t_end", "window end (the last window ends at the outcome)", unit="s", minimum=0),
         number(
             "trust_mean",
@@ -199,7 +198,7 @@ LATENT_TRUST = Table(
         string("model", "the participant model that produced it"),
         integer("model_seed", "the synthetic participant's seed", minimum=0),
     ),
-    primary_key=("trial", "robot", "window"),
+    primary_key=WINDOW_KEY,
     foreign_keys=(to_trial(),),
 )
 
@@ -212,7 +211,7 @@ AUTONOMY = Table(
         TRIAL,
         TICK,
         GAME_TIME,
-        string("robot", "the robot", enum=ROBOTS, required=True),
+        ROBOT,
         integer(
             "change",
             "1-based order of the change within the trial and tick",
