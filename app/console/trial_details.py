@@ -98,6 +98,18 @@ def autonomy_rows(s: Session, trial_id: int) -> list[dict[str, Any]]:
     ]
 
 
+def outcome_summary(outcome: OutcomeRow | None) -> dict[str, Any] | None:
+    """A trial's outcome as the console shows it (None: the trial has none yet)."""
+    if outcome is None:
+        return None
+    return {
+        "success": outcome.success,
+        "reason": outcome.reason,
+        "time": outcome.time,
+        "commands": outcome.n_commands,
+    }
+
+
 def trial_details(s: Session, trial: Trial) -> dict[str, Any]:
     """Everything the console shows of one trial (its full, hidden-state-included record)."""
     st = s.scalar(select(StudyTrial).where(StudyTrial.trial_id == trial.id))
@@ -123,18 +135,11 @@ def trial_details(s: Session, trial: Trial) -> dict[str, Any]:
         "phase": st.phase if st is not None else trial.kind,
         "condition": st.condition if st is not None else None,
         "index": st.index if st is not None else None,
-        "outcome": None
-        if outcome is None
-        else {
-            "success": outcome.success,
-            "reason": outcome.reason,
-            "time": outcome.time,
-            "commands": outcome.n_commands,
-        },
+        "outcome": outcome_summary(outcome),
         "windows": window_rows(s, trial.id),
         "autonomy": autonomy_rows(s, trial.id),
         "messages": message_rows(s, trial.id),
     }
 
 
-__all__ = ["credible_band", "message_rows", "trial_details", "window_rows"]
+__all__ = ["credible_band", "message_rows", "outcome_summary", "trial_details", "window_rows"]

@@ -74,21 +74,13 @@ async def trial_json(request: Request, token: str) -> dict[str, Any]:
 def _trial_rows(s: Session, token: str, after_window: int, after_message: int) -> dict[str, Any]:
     t = trials_repo.trial_by_token(s, token)
     assert t is not None
-    outcome = trials_repo.outcome_of(s, t.id)
     return {
         "status": t.status,
         "time": t.time,
         "windows": details.window_rows(s, t.id, after_id=after_window),
         "messages": details.message_rows(s, t.id, after_id=after_message),
         "autonomy": details.autonomy_rows(s, t.id),
-        "outcome": None
-        if outcome is None
-        else {
-            "success": outcome.success,
-            "reason": outcome.reason,
-            "time": outcome.time,
-            "commands": outcome.n_commands,
-        },
+        "outcome": details.outcome_summary(trials_repo.outcome_of(s, t.id)),
     }
 
 
@@ -147,7 +139,9 @@ async def end_trial(
     """End a stuck trial: marked invalid with the reason; the participant moves on."""
     why = reason_of(reason)
     trial = await _trial(request, token)
-    if not await end_live_trial(request, trial["token"], f"ended by experimenter {login.email}: {why}"):
+    if not await end_live_trial(
+        request, trial["token"], f"ended by experimenter {login.email}: {why}"
+    ):
         raise HTTPException(409, f"this trial is {trial['status']}, not running")
 
     def run() -> None:
