@@ -53,6 +53,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bench.load_client import random_input  # noqa: E402, F401 (bench/step_cost.py imports it)
+from bench.load_setup import server_env, stop_clients  # noqa: E402
 from tests.live.server_process import ServerProcess  # noqa: E402
 
 #: the goals (ms): p99 tick lateness, p99 ack latency, p99 client round trip (send -> ack)
@@ -141,10 +142,7 @@ async def drive(
     try:
         return await _measure(server, clients, n, seconds, warmup, mixed, watching, watch_stop)
     finally:
-        for c in clients:  # by PID: only the processes this run started
-            if c.returncode is None:
-                c.kill()
-                await c.wait()
+        await stop_clients(clients)
 
 
 async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_stop):
@@ -255,17 +253,9 @@ def _pct(values, q):
 def run_one(n: int, args: argparse.Namespace) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-bench-"))
     env = {
-        "SARTRUST_METRICS_ENABLED": "1",
-        "SARTRUST_LIVE__DEMO_MAX_TRIALS": str(n + 10),
-        "SARTRUST_LIVE__PAUSE_LIMIT": "3600",
+        **server_env(n, args.checkpoint_ticks),
         "SARTRUST_LIVE__MAX_CONNECTIONS": "4",
         "SARTRUST_SQLITE_SYNCHRONOUS": args.synchronous,
-        "SARTRUST_LIVE__CHECKPOINT_TICKS": str(args.checkpoint_ticks),
-        # every load client comes from one address, so its per-address limits are lifted
-        "SARTRUST_LIMITS__DEMO_TRIALS": "100000/hour",
-        "SARTRUST_LIMITS__WEBSOCKET_CONNECTS": "100000/minute",
-        "SARTRUST_LIMITS__STUDY_ENTRIES": "100000/hour",
-        "SARTRUST_LIMITS__PAGES": "100000/minute",
         # bench only: the writer sleeps this long after each commit (an emulated slower disk)
         "SARTRUST_LIVE__DISK_SYNC_DELAY": str(args.disk_sync_ms / 1000),
     }

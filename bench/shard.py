@@ -43,6 +43,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bench import load  # noqa: E402
+from bench.load_setup import server_env, stop_clients  # noqa: E402
 from tests.live.server_process import ProxyProcess, ServerProcess, kill_tree  # noqa: E402
 from tests.pg import Cluster  # noqa: E402
 
@@ -68,15 +69,8 @@ class Fleet:
         self.cluster = cluster
         self.db_url = cluster.new_database()
         env = {
-            "SARTRUST_METRICS_ENABLED": "1",
+            **server_env(n, args.checkpoint_ticks),
             "SARTRUST_SECRET_KEY": secrets.token_urlsafe(48),  # one login works on every worker
-            "SARTRUST_LIVE__DEMO_MAX_TRIALS": str(n + 10),
-            "SARTRUST_LIVE__PAUSE_LIMIT": "3600",
-            "SARTRUST_LIVE__CHECKPOINT_TICKS": str(args.checkpoint_ticks),
-            "SARTRUST_LIMITS__DEMO_TRIALS": "100000/hour",
-            "SARTRUST_LIMITS__WEBSOCKET_CONNECTS": "100000/minute",
-            "SARTRUST_LIMITS__STUDY_ENTRIES": "100000/hour",
-            "SARTRUST_LIMITS__PAGES": "100000/minute",
         }
         self.workers = [
             ServerProcess(self.db_url, tmp / f"w{k}.log", "--hosting", "shared",
@@ -157,10 +151,7 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
             await c.wait()
         ref = json.loads((await reference.communicate())[0])
     finally:
-        for c in clients:
-            if c.returncode is None:
-                c.kill()
-                await c.wait()
+        await stop_clients(clients)
     wall = t1 - t0
     acks = [x for r in reports for x in r["ack"]]
     effects = [x for r in reports for x in r["effect"]]
