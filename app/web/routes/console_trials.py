@@ -74,21 +74,13 @@ async def trial_json(request: Request, token: str) -> dict[str, Any]:
 def _trial_rows(s: Session, token: str, after_window: int, after_message: int) -> dict[str, Any]:
     t = trials_repo.trial_by_token(s, token)
     assert t is not None
-    outcome = trials_repo.outcome_of(s, t.id)
     return {
         "status": t.status,
         "time": t.time,
         "windows": details.window_rows(s, t.id, after_id=after_window),
         "messages": details.message_rows(s, t.id, after_id=after_message),
         "autonomy": details.autonomy_rows(s, t.id),
-        "outcome": None
-        if outcome is None
-        else {
-            "success": outcome.success,
-            "reason": outcome.reason,
-            "time": outcome.time,
-            "commands": outcome.n_commands,
-        },
+        "outcome": details.outcome_summary(trials_repo.outcome_of(s, t.id)),
     }
 
 
