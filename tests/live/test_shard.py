@@ -10,7 +10,9 @@ from collections import defaultdict
 
 import pytest
 from sqlalchemy import create_engine, text
+from sqlalchemy.orm import Session
 
+from app.data.repositories import trials as trials_repo
 from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
@@ -89,6 +91,27 @@ async def reconnect(client: TrialClient, timeout: float = 30.0) -> float:
             await asyncio.sleep(0.2)
 
 
+async def open_trials(
+    proxy: ProxyProcess, db_url: str, at_least: dict[str, int]
+) -> tuple[dict[str, TrialClient], dict[str, list[dict]], dict[str, str]]:
+    """Demo trials through the proxy, each played to its first acked input, until every worker
+    named in ``at_least`` hosts that many (the hash of the token decides who hosts which): the
+    clients, the acks by token and each trial's host."""
+    clients: dict[str, TrialClient] = {}
+    acked: dict[str, list[dict]] = defaultdict(list)
+    for seed in range(40):
+        token = proxy.new_trial(seed=seed)
+        client = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}")
+        clients[token] = client
+        acked[token].append(await client.act(INPUTS[0], timeout=15))
+        held = hosts(db_url)
+        if all(sum(1 for t in clients if held.get(t) == w) >= n for w, n in at_least.items()):
+            break
+    held = {t: hosts(db_url)[t] for t in clients}
+    assert set(held.values()) == set(at_least), held
+    return clients, acked, held
+
+
 def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster, proxy_or_skip):
     db_url = pg_cluster.new_database()
     args = ("--hosting", "shared", "--time-scale", "5")
@@ -101,21 +124,7 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
         proxy.start()
 
         async def scenario():
-            clients: dict[str, TrialClient] = {}
-            acked: dict[str, list[dict]] = defaultdict(list)
-            # trials until each worker hosts at least two (the hash of the token decides)
-            for seed in range(40):
-                token = proxy.new_trial(seed=seed)
-                client = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}")
-                clients[token] = client
-                acked[token].append(await client.act(INPUTS[0], timeout=15))
-                held = hosts(db_url)
-                if len(clients) >= 4 and all(
-                    sum(1 for t in clients if held.get(t) == w) >= 2 for w in ("a", "b")
-                ):
-                    break
-            held = hosts(db_url)
-            assert {held[t] for t in clients} == {"a", "b"}, held
+            clients, acked, held = await open_trials(proxy, db_url, {"a": 2, "b": 2})
             for token, client in clients.items():
                 for inp in INPUTS[1:]:
                     acked[token].append(await client.act(inp, timeout=15))
@@ -189,6 +198,167 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
         )
         assert ("running", "paused", "host lost") in transitions
         assert transitions[-1][1] in ("running", "paused")
+
+
+#: the survivors replace a dead worker's running trials (interrupted + a clean new trial)
+REPLACE = {**LEASES, "SARTRUST_LIVE__RESTART_POLICY": "replace"}
+
+
+def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_trials(
+    tmp_path, pg_cluster, proxy_or_skip
+):
+    """Three workers, so that two survivors race for the dead worker's trials (their sweeps,
+    and the socket of the page that comes back): each trial is interrupted and replaced once."""
+    db_url = pg_cluster.new_database()
+    args = ("--hosting", "shared", "--time-scale", "5")
+    workers = {
+        name: ServerProcess(db_url, tmp_path / f"{name}.log", *args, "--worker-name", name,
+                            env=REPLACE)
+        for name in "abc"
+    }  # fmt: skip
+    for worker in workers.values():
+        worker.start()
+    proxy = ProxyProcess([f"127.0.0.1:{w.port}" for w in workers.values()], tmp_path / "proxy.log")
+
+    def status(token: str) -> str:
+        return rows(db_url, "select status from trials where token = :t", t=token)[0][0]
+
+    async def open_old_link(token: str) -> tuple[tuple[int, str | None, int, dict], dict]:
+        """A page opening the old trial's link once a survivor serves it: the state it is
+        sent (tick, status, next seq, view) and the ack of one input it then plays."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 30
+        while True:
+            try:
+                client = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}", timeout=15)
+                break
+            except (OSError, TimeoutError, ClientError) as exc:
+                assert loop.time() < deadline, f"no worker serves {token}: {exc}"
+                await asyncio.sleep(0.2)
+        state = (client.tick, client.status, client.next_seq, dict(client.view))
+        ack = await client.act({"kind": "inquire", "robot": "R1"}, timeout=15)
+        await client.close()
+        return state, ack
+
+    try:
+        proxy.start()
+
+        async def scenario():
+            clients, acked, held = await open_trials(proxy, db_url, {"a": 2, "b": 1, "c": 1})
+            for token, client in clients.items():
+                for inp in INPUTS[1:]:
+                    acked[token].append(await client.act(inp, timeout=15))
+            in_flight = {
+                t: await c.send_input({"kind": "move", "target": 1}) for t, c in clients.items()
+            }
+            kill_tree(workers["a"].proc)
+            moved = [t for t in clients if held[t] == "a"]
+            stayed = [t for t in clients if held[t] != "a"]
+            for token in moved:  # their pages are gone; what was acked before stays acked
+                client = clients[token]
+                await client.wait_for(lambda c: c.closed.is_set(), timeout=15)
+                if in_flight[token] in client.acks:
+                    acked[token].append(client.acks[in_flight[token]])
+                await client.close()
+            for token in stayed:  # the survivors' own trials never stopped
+                acked[token].append(await clients[token].wait_ack(in_flight[token], timeout=15))
+            # one participant comes back at once: their socket makes a survivor take the trial
+            # (once the dead worker's heartbeat has expired); the others come back after a
+            # survivor's sweep has replaced their trial already
+            first, *later = moved
+            answers = {first: await open_old_link(first)}
+            for token in later:
+                deadline = asyncio.get_running_loop().time() + 30
+                while status(token) != "interrupted":
+                    assert asyncio.get_running_loop().time() < deadline, status(token)
+                    await asyncio.sleep(0.2)
+                answers[token] = await open_old_link(token)
+            for token in stayed:
+                client = clients[token]
+                acked[token].append(await client.act({"kind": "inquire", "robot": "R1"}, 15))
+                assert not client.closed.is_set()
+            # while every survivor still runs (a clean stop gives its leases up)
+            leases = dict(rows(db_url, "select trial_id, worker from trial_leases"))
+            statuses = {t: status(t) for t in clients}
+            for client in clients.values():
+                await client.close()
+            return moved, stayed, acked, held, answers, leases, statuses
+
+        moved, stayed, acked, held, answers, leases, statuses = asyncio.run(scenario())
+        api = {token: proxy.get(f"/api/trials/{token}") for token in moved}
+    finally:
+        proxy.stop()
+        for worker in workers.values():
+            worker.stop()
+    assert moved and stayed
+    ((a_expired,),) = rows(db_url, "select expires_at from live_workers where name = 'a'")
+    for token, acks in acked.items():  # every acknowledged input is logged, once, at its tick
+        ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
+        logged = rows(
+            db_url, "select seq, tick from trial_inputs where trial_id = :i and seq is not null",
+            i=trial_id,
+        )  # fmt: skip
+        assert len(logged) == len(dict(logged))
+        for ack in acks:
+            assert dict(logged)[ack["seq"]] == ack["tick"], (token, ack)
+        keys = rows(
+            db_url, "select tick, position from relational_events where trial_id = :i", i=trial_id
+        )
+        assert len(keys) == len(set(keys))
+    for token in stayed:  # untouched: running on the same worker until its page left
+        ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
+        assert statuses[token] == "running" and leases[trial_id] == held[token]
+        reasons = rows(db_url, "select reason from trial_transitions where trial_id = :i "
+                       "order by id", i=trial_id)  # fmt: skip
+        assert reasons == [("created",), ("connected",), ("disconnected",)]
+    engine = create_engine(db_url)
+    try:
+        with Session(engine) as s:
+            latest = {t: trials_repo.latest_trial(s, trials_repo.trial_by_token(s, t)).token
+                      for t in moved}  # fmt: skip
+    finally:
+        engine.dispose()
+    for token in moved:
+        ((old_id, seed, status_now, why, replaced_by),) = rows(
+            db_url,
+            "select id, seed, status, status_reason, replaced_by_id from trials where token = :t",
+            t=token,
+        )
+        assert (status_now, why) == ("interrupted", "host lost")
+        assert statuses[token] == "interrupted"
+        transitions = rows(
+            db_url,
+            "select from_status, to_status, reason, at from trial_transitions "
+            "where trial_id = :i order by id",
+            i=old_id,
+        )
+        *_, (from_status, to_status, reason, at) = transitions
+        assert (to_status, reason) == ("interrupted", "host lost (policy replace)")
+        assert from_status in ("running", "paused")
+        assert [t[1] for t in transitions].count("interrupted") == 1
+        assert at >= a_expired  # nobody took the trial while its host's heartbeat held
+        assert old_id not in leases  # the old trial's lease is given up
+        # exactly one replacement, linked both ways, with the same seed, that started clean
+        ((new_id, new_token, new_seed),) = rows(
+            db_url, "select id, token, seed from trials where replaces_id = :i", i=old_id
+        )
+        assert replaced_by == new_id and new_seed == seed
+        assert latest[token] == new_token  # what the data layer's readers follow
+        assert api[token]["status"] == "interrupted" and api[token]["replaced_by"] == new_token
+        # the old link leads to the replacement: its fresh state, numbered from 1
+        (tick, client_status, next_seq, view), ack = answers[token]
+        assert client_status == "running" and next_seq == 1
+        assert view == replayed_view(db_url, new_id, seed, tick)
+        assert ack["accepted"] and ack["tick"] > tick
+        new_log = rows(db_url, "select seq, tick from trial_inputs where trial_id = :i",
+                       i=new_id)  # fmt: skip
+        assert new_log == [(1, ack["tick"])]
+        assert rows(
+            db_url, "select from_status, to_status, reason from trial_transitions "
+            "where trial_id = :i order by id limit 1", i=new_id,
+        ) == [(None, "pending", f"replaces trial {old_id}")]  # fmt: skip
+    # nothing else was created: one replacement per trial of the dead worker
+    assert rows(db_url, "select count(*) from trials") == [(len(acked) + len(moved),)]
 
 
 def _two_free_ports() -> int:
