@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
 from app.data.base import utcnow
 from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus, TrialTransition
 from app.data.repositories import trials as trials_repo
 from app.live import protocol as p
+from app.live.refs import new_token
 from app.live.writer import WriteSet, write_sets
 from app.trust.events import count_commands
 
@@ -41,8 +43,6 @@ class RecoveryHost(Protocol):
     def make_room(self, trial: Trial) -> TrialRoom: ...
 
     def build_room(self, trial: Trial) -> TrialRoom: ...
-
-    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial: ...
 
 
 def recover(manager: RecoveryHost) -> None:
@@ -118,30 +118,40 @@ def settle(room: TrialRoom, status: TrialStatus, problem: str | None, reason: st
     return ws
 
 
-def interrupt(manager: RecoveryHost, trial: Trial, reason: str) -> Trial:
+def interrupt(
+    manager: RecoveryHost,
+    trial: Trial,
+    reason: str,
+    *,
+    also: Callable[[Session], None] | None = None,
+) -> Trial:
     """Mark ``trial`` interrupted and write its clean replacement (same seed, settings and
-    autonomy); the new trial (blocking: at start-up or in the writer thread)."""
-    ws = WriteSet()
-    ws.update(
-        Trial,
-        trial.id,
-        status=str(TrialStatus.INTERRUPTED),
-        status_reason=reason.split(" (")[0],
-        ended_at=utcnow(),
-    )
-    ws.insert(
-        TrialTransition,
-        {
-            "trial_id": trial.id,
-            "tick": trial.tick,
-            "from_status": trial.status,
-            "to_status": str(TrialStatus.INTERRUPTED),
-            "reason": reason,
-            "at": utcnow(),
-        },
-    )
-    write_sets(manager.engine, [ws])
-    new = manager.insert_trial(trials_repo.trial_fields(trial), replaces_id=trial.id)
+    autonomy) in one transaction, so no reader ever finds it interrupted with no replacement to
+    lead to, and a crash leaves it as it was; ``also(session)`` joins that transaction (a worker
+    gives the old trial's lease up in it). The new trial (blocking: at start-up, in the writer
+    thread or in the lease thread)."""
+    now = utcnow()
+    with manager.sessions.begin() as s:
+        old = s.get(Trial, trial.id)
+        if old is None:
+            raise LookupError(f"trial {trial.id} to interrupt does not exist")
+        old.status = str(TrialStatus.INTERRUPTED)
+        old.status_reason = reason.split(" (")[0]
+        old.ended_at = now
+        s.add(
+            TrialTransition(
+                trial_id=trial.id,
+                tick=trial.tick,
+                from_status=trial.status,
+                to_status=str(TrialStatus.INTERRUPTED),
+                reason=reason,
+                at=now,
+            )
+        )
+        fields = trials_repo.trial_fields(trial)
+        new = trials_repo.insert_trial(s, fields, token=new_token(), replaces_id=trial.id)
+        if also is not None:
+            also(s)
     log.info("trial %s interrupted (%s); replaced by trial %s", trial.id, reason, new.id)
     return new
 

@@ -261,10 +261,19 @@ class SharedHosting:
                 return taken, None, None
             trial = taken.trial
             if trial.status != TrialStatus.PENDING and self.live.restart_policy == "replace":
-                # as after a restart under this policy: interrupted, a clean replacement
-                recovery.interrupt(self, trial, f"{reason} (policy replace)")
-                with self.sessions.begin() as s:
-                    hosting.release(s, self.worker, [trial_id])
+                # as after a restart under this policy: interrupted, a clean replacement, and
+                # the lease given up, in one transaction (failing, it is all left to a retry)
+                try:
+                    recovery.interrupt(
+                        self,
+                        trial,
+                        f"{reason} (policy replace)",
+                        also=lambda s: hosting.release(s, self.worker, [trial_id]),
+                    )
+                except Exception:
+                    with self.sessions.begin() as s:
+                        hosting.release(s, self.worker, [trial_id])
+                    raise
                 return hosting.Taken(None, None), None, None
             try:
                 room, problem = recovery.restore(self, taken.trial)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import time
 from collections import defaultdict
 
 import pytest
@@ -361,6 +362,82 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
     assert rows(db_url, "select count(*) from trials") == [(len(acked) + len(moved),)]
 
 
+def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
+    pg_cluster, monkeypatch
+):
+    """Under policy replace a takeover marks the trial interrupted, writes its replacement and
+    gives the lease up in one transaction: when the replacement cannot be written the trial is
+    left as it was, running with nobody's lease (no reader finds it interrupted with nowhere to
+    lead), and the next sweep replaces it."""
+    from starlette.testclient import TestClient
+
+    from app.live.hosting import HostingSettings
+    from app.live.settings import LiveSettings
+    from app.web.config import Settings
+    from app.web.main import create_app
+    from tests.live.conftest import call, new_trial
+
+    db_url = pg_cluster.new_database()
+    hosting = HostingSettings(mode="shared", worker_name="b", lease_seconds=3, renew_seconds=0.5,
+                              fence_margin=1, sweep_seconds=1)  # fmt: skip
+    live = LiveSettings(time_scale=10.0, restart_policy="replace")
+    refused = True
+    insert_trial = trials_repo.insert_trial
+
+    def insert_or_refuse(*args, **kwargs):
+        if refused:
+            raise RuntimeError("the database refused the replacement")
+        return insert_trial(*args, **kwargs)
+
+    def execute(sql, **params):
+        engine = create_engine(db_url)
+        try:
+            with engine.begin() as conn:
+                conn.execute(text(sql), params)
+        finally:
+            engine.dispose()
+
+    def state(trial_id):
+        return rows(
+            db_url,
+            "select t.status, t.replaced_by_id, l.worker from trials t "
+            "left join trial_leases l on l.trial_id = t.id where t.id = :i",
+            i=trial_id,
+        )[0]
+
+    settings = Settings(database_url=db_url, live=live, hosting=hosting)
+    with TestClient(create_app(settings)) as client:
+        token = new_trial(client, seed=4)
+        ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
+        monkeypatch.setattr(trials_repo, "insert_trial", insert_or_refuse)
+        # the trial ran on worker "a", whose heartbeat expired an hour ago
+        execute(
+            "insert into live_workers (name, host, pid, started_at, expires_at) values "
+            "('a', 'gone', 1, now() - interval '2 hours', now() - interval '1 hour')"
+        )
+        execute(
+            "update trials set status = 'running', started_at = now(), tick = 40 where id = :i",
+            i=trial_id,
+        )
+        execute("insert into trial_leases (trial_id, worker, acquired_at) values "
+                "(:i, 'a', now() - interval '2 hours')", i=trial_id)  # fmt: skip
+        with pytest.raises(RuntimeError, match="refused the replacement"):
+            call(client, client.app.state.live._adopt, trial_id)
+        assert state(trial_id) == ("running", None, None)
+        assert rows(db_url, "select count(*) from trials") == [(1,)]
+        refused = False  # the database takes writes again: the sweep retries
+        deadline = time.monotonic() + 20
+        while state(trial_id)[0] != "interrupted":
+            assert time.monotonic() < deadline, state(trial_id)
+            time.sleep(0.1)
+    ((new_id,),) = rows(db_url, "select id from trials where replaces_id = :i", i=trial_id)
+    assert state(trial_id) == ("interrupted", new_id, None)
+    assert rows(
+        db_url, "select from_status, to_status, reason from trial_transitions "
+        "where trial_id = :i and to_status = 'interrupted'", i=trial_id,
+    ) == [("running", "interrupted", "host lost (policy replace)")]  # fmt: skip
+
+
 def _two_free_ports() -> int:
     import socket
 
@@ -381,7 +458,6 @@ def test_serve_workers_starts_supervises_and_stops_its_workers(tmp_path, pg_clus
     import signal
     import subprocess
     import sys
-    import time
     import urllib.request
 
     import psutil
