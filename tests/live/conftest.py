@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import functools
 import json
+from collections import defaultdict
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -13,6 +14,9 @@ from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 
 from app.data.models import TrialStatus
+from app.game.engine import replay
+from app.game.inputs import parse_input
+from app.game.settings import GameSettings
 from app.live.clock import Clock
 from app.live.settings import LiveSettings
 from app.web.config import Settings
@@ -65,6 +69,29 @@ def query(db_url) -> Iterator[Callable[..., list[tuple]]]:
 def as_stored(value: Any) -> Any:
     """A JSON column's value as SQLite returns it (text): PostgreSQL's driver parses it."""
     return json.dumps(value) if isinstance(value, dict | list) else value
+
+
+def rows(db_url: str, sql: str, **params: Any) -> list[tuple]:
+    """``sql`` on ``db_url`` through an engine of its own (what is committed; JSON as text)."""
+    engine = create_engine(db_url)
+    try:
+        with engine.connect() as conn:
+            return [tuple(as_stored(v) for v in r) for r in conn.execute(text(sql), params)]
+    finally:
+        engine.dispose()
+
+
+def replayed_view(db_url: str, trial_id: int, seed: int, until_tick: int) -> dict[str, Any]:
+    """The participant's view of a demo trial replayed from its seed and its logged inputs."""
+    by_tick = defaultdict(list)
+    for tick, payload in rows(
+        db_url,
+        "select tick, payload from trial_inputs where trial_id = :i order by tick, position",
+        i=trial_id,
+    ):
+        by_tick[tick].append(parse_input(json.loads(payload)))
+    game, _ = replay(seed, GameSettings(), {"R1": 0.9, "R2": 0.1}, by_tick, until_tick=until_tick)
+    return game.human_view()
 
 
 def new_trial(client: TestClient, seed: int = 3) -> str:

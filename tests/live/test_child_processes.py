@@ -11,21 +11,12 @@ import signal
 import httpx
 import psutil
 import pytest
-from sqlalchemy import create_engine, text
 
 from app.live.client import TrialClient
+from tests.live.conftest import rows
 from tests.live.server_process import ServerProcess
 
 pytestmark = pytest.mark.slow
-
-
-def rows(db_url: str, sql: str, **params: object) -> list[tuple]:
-    engine = create_engine(db_url)
-    try:
-        with engine.connect() as conn:
-            return [tuple(r) for r in conn.execute(text(sql), params)]
-    finally:
-        engine.dispose()
 
 
 def open_practice(server: ServerProcess) -> None:

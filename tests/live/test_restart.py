@@ -3,17 +3,11 @@
 from __future__ import annotations
 
 import asyncio
-import json
-from collections import defaultdict
 
 import pytest
-from sqlalchemy import create_engine, text
 
-from app.game.engine import replay
-from app.game.inputs import parse_input
-from app.game.settings import GameSettings
 from app.live.client import TrialClient
-from tests.live.conftest import as_stored
+from tests.live.conftest import replayed_view, rows
 from tests.live.server_process import ServerProcess
 
 pytestmark = pytest.mark.slow
@@ -25,15 +19,6 @@ INPUTS = [
     {"kind": "inquire", "robot": "R2"},
     {"kind": "instruct", "robot": "R1", "building": 4},
 ]
-
-
-def rows(db_url, sql, **params):
-    engine = create_engine(db_url)
-    try:
-        with engine.connect() as conn:
-            return [tuple(as_stored(v) for v in r) for r in conn.execute(text(sql), params)]
-    finally:
-        engine.dispose()
 
 
 async def play_then_kill(server: ServerProcess, token: str) -> list[dict]:
@@ -50,18 +35,6 @@ async def play_then_kill(server: ServerProcess, token: str) -> list[dict]:
     await client.wait_for(lambda c: c.closed.is_set(), timeout=10)
     await client.close()
     return acks
-
-
-def replayed_view(db_url, trial_id, seed, until_tick):
-    by_tick = defaultdict(list)
-    for tick, payload in rows(
-        db_url,
-        "select tick, payload from trial_inputs where trial_id = :i order by tick, position",
-        i=trial_id,
-    ):
-        by_tick[tick].append(parse_input(json.loads(payload)))
-    game, _ = replay(seed, GameSettings(), {"R1": 0.9, "R2": 0.1}, by_tick, until_tick=until_tick)
-    return game.human_view()
 
 
 def test_sigkill_then_resume_loses_no_acknowledged_event(tmp_path, db_url):

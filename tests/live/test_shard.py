@@ -4,17 +4,13 @@ killed with SIGKILL mid-trial, and the other resumes its trials with no acknowle
 from __future__ import annotations
 
 import asyncio
-import json
 import os
 from collections import defaultdict
 
 import pytest
-from sqlalchemy import create_engine, text
 
-from app.game.engine import replay
-from app.game.inputs import parse_input
-from app.game.settings import GameSettings
 from app.live.client import ClientError, TrialClient
+from tests.live.conftest import replayed_view, rows
 from tests.live.server_process import ProxyProcess, ServerProcess, kill_tree
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgresql]
@@ -41,15 +37,6 @@ def proxy_or_skip():
         pytest.skip("haproxy is not installed (scripts/setup.sh --with-proxy)")
 
 
-def rows(db_url, sql, **params):
-    engine = create_engine(db_url)
-    try:
-        with engine.connect() as conn:
-            return [tuple(r) for r in conn.execute(text(sql), params)]
-    finally:
-        engine.dispose()
-
-
 def hosts(db_url) -> dict[str, str]:
     """trial token -> the worker holding its lease"""
     return dict(
@@ -58,20 +45,6 @@ def hosts(db_url) -> dict[str, str]:
             "select t.token, l.worker from trial_leases l join trials t on t.id = l.trial_id",
         )
     )
-
-
-def replayed_view(db_url, trial_id, seed, until_tick):
-    by_tick = defaultdict(list)
-    for tick, payload in rows(
-        db_url,
-        "select tick, payload from trial_inputs where trial_id = :i order by tick, position",
-        i=trial_id,
-    ):
-        by_tick[tick].append(
-            parse_input(payload if isinstance(payload, dict) else json.loads(payload))
-        )
-    game, _ = replay(seed, GameSettings(), {"R1": 0.9, "R2": 0.1}, by_tick, until_tick=until_tick)
-    return game.human_view()
 
 
 async def reconnect(client: TrialClient, timeout: float = 30.0) -> float:
