@@ -6,6 +6,7 @@ Heavy imports (FastAPI, uvicorn, SQLAlchemy) happen inside :func:`run`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 
 
@@ -155,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         engine.dispose()
     import uvicorn
 
+    from app.live.readiness import NotifyingServer
     from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
@@ -167,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"sartrust serve: {exc}", file=sys.stderr)
         return 2
     # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
-    uvicorn.run(
+    config = uvicorn.Config(
         app,
         host=args.host,
         port=args.port,
@@ -178,9 +180,14 @@ def run(args: argparse.Namespace) -> int:
         # 4096-character limit instead of uvicorn's 16 MiB
         ws_max_size=WS_MAX_BYTES,
     )
-    return 0
+    server = NotifyingServer(config)  # uvicorn.run's server, telling NOTIFY_SOCKET it listens
+    with contextlib.suppress(KeyboardInterrupt):
+        server.run()
+    return 0 if server.started else STARTUP_FAILURE
 
 
+#: the exit status of a server that never started listening (uvicorn's)
+STARTUP_FAILURE = 3
 #: largest websocket message uvicorn reads (bytes): the protocol's limit in UTF-8, with room
 WS_MAX_BYTES = 4 * 4096
 

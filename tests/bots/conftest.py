@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
+
+from tests.live.server_process import free_port, kill_tree, notify_socket, wait_ready
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -25,12 +24,6 @@ main: {{trials_per_condition: {trials}}}
 game: {{time_limit: {limit}, explosion_time_min: {exp_min}, explosion_time_max: {exp_max}}}
 {extra}
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -87,46 +80,33 @@ def start_server(
     )
     db = tmp / f"{name}.sqlite"
     port = free_port()
+    args = ["--protocol", str(protocol), "--time-scale", str(time_scale)]
+    process, log = serve(port, db_url or f"sqlite:///{db}", args, tmp / f"{name}.log")
+    return Server(f"http://127.0.0.1:{port}", db, protocol, process, log, db_url)
+
+
+def serve(port: int, db_url: str, args: list[str], log_path: Path) -> tuple[subprocess.Popen, Any]:
+    """``sartrust serve`` on ``port`` and ``db_url`` (with ``args``), once it listens (its
+    ``READY=1``); the process and its open log (close it when the process is done)."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 - closed by stop_server
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "app.cli",
-            "serve",
-            "--port",
-            str(port),
-            "--db",
-            db_url or f"sqlite:///{db}",
-            "--protocol",
-            str(protocol),
-            "--time-scale",
-            str(time_scale),
-            "--log-level",
-            "warning",
-        ],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=log,
-    )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            log.close()
-            raise RuntimeError((tmp / f"{name}.log").read_text())
+    log = open(log_path, "w")  # noqa: SIM115 - the caller's
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--db", db_url,
+           "--log-level", "warning", *args]  # fmt: skip
+    with notify_socket() as (address, sock):
+        process = subprocess.Popen(
+            cmd,
+            cwd=REPO,
+            env={**env, "NOTIFY_SOCKET": address},
+            stdout=subprocess.DEVNULL,
+            stderr=log,
+        )
         try:
-            if httpx.get(f"{url}/api/health", timeout=1.0).status_code == 200:
-                return Server(url, db, protocol, process, log, db_url)
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    process.kill()
-    process.wait()
-    log.close()
-    raise RuntimeError("the server did not start")
+            wait_ready(sock, process, 60, log_path)
+        except BaseException:
+            kill_tree(process)
+            log.close()
+            raise
+    return process, log
 
 
 def stop_server(server: Server) -> None:

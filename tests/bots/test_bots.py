@@ -138,33 +138,13 @@ def test_a_trust_drop_opens_a_revolutionary_period_with_repair_only_in_trust_pre
 
 def test_a_bot_completes_the_default_protocol(tmp_path):
     """The paper's protocol end to end (6 trials per condition, 300 s games) at 100x."""
-    import os
-    import time
-
-    import httpx
-
-    from tests.bots.conftest import free_port
+    from tests.bots.conftest import free_port, serve
 
     db = tmp_path / "default.sqlite"
     port = free_port()
-    log = open(tmp_path / "default.log", "w")  # noqa: SIM115
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--db", f"sqlite:///{db}",
-         "--time-scale", "100", "--log-level", "warning"],
-        cwd=REPO, env=dict(os.environ, PYTHONWARNINGS="ignore"), stdout=subprocess.DEVNULL,
-        stderr=log,
-    )  # fmt: skip
+    process, log = serve(port, f"sqlite:///{db}", ["--time-scale", "100"], tmp_path / "default.log")
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert process.poll() is None and time.monotonic() < deadline, "no server"
-            time.sleep(0.2)
         (summary,) = asyncio.run(run_bots(1, url, seed=2, practice_trials=2, timeout=400))
         assert summary["status"] == "completed"
         order = summary["condition_order"]

@@ -40,6 +40,7 @@ def test_an_unplayed_practice_game_expires_without_counting(quick_expiry_server)
     client, code, url = enter(server)
     page = client.post(url, data={}, follow_redirects=True).text  # the instructions
     first = token_of(page)  # the practice game's page is open; its socket never connects
+    # the sweeper expires it; nothing is sent anywhere (no socket ever opened): read the row
     deadline = time.monotonic() + 30
     while trial_row(server, first)[1] != "invalid":
         assert time.monotonic() < deadline, "the unconnected practice game did not expire"
@@ -64,11 +65,8 @@ def test_an_unplayed_practice_game_expires_without_counting(quick_expiry_server)
     bot = BotParticipant(server.url, seed=3)
     ws = f"{server.url.replace('http', 'ws')}/ws/trial/{second}"
     asyncio.run(bot._play({"ws-url": ws, "trial-token": second, "study-page": "practice"}))
-    for _ in range(50):
-        r = client.get(f"/p/{code}", follow_redirects=True)
-        if 'data-page-kind="practice"' in r.text:
-            break
-        time.sleep(0.2)
+    # its end was committed before its "ended" message: the page has moved on
+    r = client.get(f"/p/{code}", follow_redirects=True)
     assert 'data-page-kind="practice"' in r.text  # the choice: another, or go on
     r = client.post(str(r.url.path), data={"choice": "done"}, follow_redirects=True)
     assert 'data-page-kind="trust_survey"' in r.text

@@ -8,15 +8,12 @@ import asyncio
 import json
 import re
 import signal
-import subprocess
-import sys
-import time
 
 import httpx
 import pytest
 
 from app.bots.participant import BotParticipant
-from tests.bots.conftest import REPO, Server, start_server, stop_server
+from tests.bots.conftest import Server, serve, start_server, stop_server
 
 pytestmark = pytest.mark.slow
 
@@ -26,22 +23,10 @@ def restart(server: Server, tmp_path) -> Server:
     server.process.send_signal(signal.SIGKILL)
     server.process.wait()
     server.log.close()
-    port = server.url.rsplit(":", 1)[1]
-    log = open(tmp_path / "second.log", "w")  # noqa: SIM115
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", port, "--db", server.database_url,
-         "--protocol", str(server.protocol), "--time-scale", "10", "--log-level", "warning",
-         "--restart-policy", "resume"],
-        cwd=REPO, stdout=subprocess.DEVNULL, stderr=log,
-    )  # fmt: skip
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{server.url}/api/health", timeout=1.0).status_code == 200:
-                return Server(server.url, server.db, server.protocol, process, log, server.db_url)
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    raise RuntimeError((tmp_path / "second.log").read_text())
+    port = int(server.url.rsplit(":", 1)[1])
+    args = ["--protocol", str(server.protocol), "--time-scale", "10", "--restart-policy", "resume"]
+    process, log = serve(port, server.database_url, args, tmp_path / "second.log")
+    return Server(server.url, server.db, server.protocol, process, log, server.db_url)
 
 
 def attrs(html: str) -> dict[str, str]:
@@ -68,8 +53,8 @@ async def play_until(ws_url: str, seconds: float) -> None:
 
 def windows(server: Server, trial_id: int) -> list[tuple]:
     return server.sql(
-        "select robot, \"window\", t_start, t_end, posterior, level, data from trust_windows "
-        "where trial_id = ? order by robot, \"window\"",
+        'select robot, "window", t_start, t_end, posterior, level, data from trust_windows '
+        'where trial_id = ? order by robot, "window"',
         trial_id,
     )
 
@@ -86,9 +71,9 @@ def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path, database):
             a = attrs(r.text)
             bot = BotParticipant(server.url, seed=4)
             asyncio.run(bot._play({**a, "study-page": "practice"}))
+            # the game's end was committed before its "ended" message: the page moved on
             r = http.get(f"/p/{code}", follow_redirects=True)
-            while "data-page-kind" not in r.text:
-                r = http.get(f"/p/{code}", follow_redirects=True)
+            assert 'data-page-kind="practice"' in r.text
             r = http.post(r.url.path, data={"choice": "done"}, follow_redirects=True)
             r = http.post(r.url.path, data={"r1": "8", "r2": "5"}, follow_redirects=True)
             assert "Team B" in r.text  # trust-preserved first
@@ -97,7 +82,7 @@ def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path, database):
             token = a["trial-token"]
             asyncio.run(play_until(a["ws-url"], 45.0))
         (trial_id,) = server.sql("select id from trials where token = ?", token)[0]
-        time.sleep(0.5)  # let the last ticks commit
+        # every tick the client saw was committed before it was sent (its windows with it)
         before = windows(server, trial_id)
         assert len(before) >= 8  # 4 windows per robot
         (status,) = server.sql("select status from trials where id = ?", trial_id)[0]

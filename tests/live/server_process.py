@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
+import select
 import signal
 import socket
 import subprocess
@@ -12,10 +14,43 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+@contextlib.contextmanager
+def notify_socket() -> Iterator[tuple[str, socket.socket]]:
+    """A ``NOTIFY_SOCKET`` for one server (``app/live/readiness.py``): its address for the
+    server's environment (Linux's abstract namespace: no file to clean up) and the socket."""
+    name = f"sartrust-test-{secrets.token_hex(8)}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind("\0" + name)
+    try:
+        yield "@" + name, sock
+    finally:
+        sock.close()
+
+
+def wait_ready(sock: socket.socket, proc: subprocess.Popen, timeout: float, log: Path) -> None:
+    """Block until the server on ``sock`` says ``READY=1`` (it listens), exits, or ``timeout``
+    passes: one wait on the socket and the process (its pidfd), nothing polled."""
+    pidfd = os.pidfd_open(proc.pid)
+    try:
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            readable, _, _ = select.select([sock, pidfd], [], [], left)
+            if sock in readable:
+                if b"READY=1" in sock.recv(4096).split(b"\n"):
+                    return
+            elif pidfd in readable:
+                proc.wait()
+                raise RuntimeError(f"server exited ({proc.returncode}): {log.read_text()[-2000:]}")
+    finally:
+        os.close(pidfd)
+    raise TimeoutError(f"server not ready after {timeout} s: {log.read_text()[-2000:]}")
 
 
 def free_port() -> int:
@@ -59,26 +94,22 @@ class ServerProcess:
             sys.executable, "-m", "app.cli", "serve", "--db", self.db_url,
             "--port", str(self.port), "--log-level", "warning", *self.args,
         ]  # fmt: skip
-        with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
-            self.proc = subprocess.Popen(
-                cmd,
-                cwd=REPO,
-                stdout=log,
-                stderr=log,
-                env=self.env,
-                process_group=0 if self.process_group else None,
-            )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {self.log_path.read_text()[-2000:]}")
+        with notify_socket() as (address, sock):
+            with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
+                self.proc = subprocess.Popen(
+                    cmd,
+                    cwd=REPO,
+                    stdout=log,
+                    stderr=log,
+                    env={**self.env, "NOTIFY_SOCKET": address},
+                    process_group=0 if self.process_group else None,
+                )
             try:
-                self.get("/api/health")
-                return self
-            except (urllib.error.URLError, ConnectionError, OSError):
-                time.sleep(0.1)
-        kill_tree(self.proc)  # a server that never answered must not outlive the test
-        raise TimeoutError(f"server did not start: {self.log_path.read_text()[-2000:]}")
+                wait_ready(sock, self.proc, timeout, self.log_path)
+            except TimeoutError:
+                kill_tree(self.proc)  # a server that never got ready must not outlive the test
+                raise
+        return self
 
     def get(self, path: str) -> Any:
         with self._opener.open(self.base + path, timeout=self.http_timeout) as r:
@@ -120,12 +151,7 @@ class ServerProcess:
         self._csrf = found.group(1)
 
     def new_trial(self, seed: int) -> str:
-        try:
-            urllib.request.build_opener(_NoRedirect).open(f"{self.base}/play?seed={seed}")
-        except urllib.error.HTTPError as exc:
-            assert exc.code == 303, exc.code
-            return exc.headers["location"].rsplit("/", 1)[1]
-        raise AssertionError("no redirect from /play")
+        return demo_trial(self.base, seed)
 
     def kill(self) -> None:
         """SIGKILL: no shutdown handler runs."""
@@ -139,13 +165,28 @@ class ServerProcess:
         os.killpg(self.proc.pid, signum)
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        terminate(self.proc)
+
+
+def demo_trial(base: str, seed: int) -> str:
+    """A new demo trial's token (``/play?seed=`` redirects to its page)."""
+    try:
+        urllib.request.build_opener(_NoRedirect).open(f"{base}/play?seed={seed}")
+    except urllib.error.HTTPError as exc:
+        assert exc.code == 303, exc.code
+        return exc.headers["location"].rsplit("/", 1)[1]
+    raise AssertionError("no redirect from /play")
+
+
+def terminate(proc: subprocess.Popen | None) -> None:
+    """SIGTERM ``proc`` if it runs and wait for it; SIGKILL it after 10 s."""
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
 
 
 def kill_tree(proc: subprocess.Popen) -> None:
@@ -193,6 +234,8 @@ class ProxyProcess:
             self.proc = subprocess.Popen(
                 [HAPROXY, "-db", "-f", str(self.config_path)], stdout=log, stderr=log
             )
+        # ready means its health check has found a worker up: that is HAProxy's own polling of
+        # the workers (every `inter`), so there is no one event to wait on; ask every 0.1 s
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -211,18 +254,7 @@ class ProxyProcess:
             return json.loads(r.read())
 
     def new_trial(self, seed: int) -> str:
-        try:
-            urllib.request.build_opener(_NoRedirect).open(f"{self.base}/play?seed={seed}")
-        except urllib.error.HTTPError as exc:
-            assert exc.code == 303, exc.code
-            return exc.headers["location"].rsplit("/", 1)[1]
-        raise AssertionError("no redirect from /play")
+        return demo_trial(self.base, seed)
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        terminate(self.proc)
