@@ -9,7 +9,7 @@ import time
 from collections import defaultdict
 
 import pytest
-from sqlalchemy import create_engine
+from sqlalchemy import create_engine, text
 from sqlalchemy.orm import Session
 
 from app.data.repositories import trials as trials_repo
