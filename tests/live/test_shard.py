@@ -4,8 +4,12 @@ killed with SIGKILL mid-trial, and the other resumes its trials with no acknowle
 from __future__ import annotations
 
 import asyncio
+import json
 import os
+import re
 import time
+import urllib.parse
+import urllib.request
 from collections import defaultdict
 
 import pytest
@@ -14,6 +18,8 @@ from sqlalchemy.orm import Session
 
 from app.data.repositories import trials as trials_repo
 from app.live.client import ClientError, TrialClient
+from app.study.flow import Flow, PageKind
+from app.study.protocol.loader import load_protocol
 from tests.live.conftest import replayed_view, rows
 from tests.live.server_process import ProxyProcess, ServerProcess, kill_tree
 
@@ -175,6 +181,37 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
         assert transitions[-1][1] in ("running", "paused")
 
 
+def study_trial_page(proxy: ProxyProcess, db_url: str, code: str | None = None) -> tuple[str, str]:
+    """A study participant's trial page through the proxy: one who consents now (``code``
+    None), put on their first trial page as if they had got there; their code and the trial
+    token the page names."""
+    if code is None:
+        consent = urllib.parse.urlencode({"agree": "yes"}).encode()
+        with urllib.request.urlopen(proxy.base + "/study", data=consent, timeout=15) as r:
+            code = urllib.parse.urlsplit(r.geturl()).path.split("/")[2]
+        ((order,),) = rows(
+            db_url, "select condition_order from study_participants where code = :c", c=code
+        )
+        pages = Flow(load_protocol(), tuple(json.loads(order))).pages
+        first = next(i for i, page in enumerate(pages) if page.kind is PageKind.TRIAL)
+        execute(db_url, "update study_participants set position = :p where code = :c",
+                p=first, c=code)  # fmt: skip
+    with urllib.request.urlopen(f"{proxy.base}/p/{code}", timeout=15) as r:
+        page = r.read().decode()
+    found = re.search(r'data-trial-token="([^"]+)"', page)
+    assert found, page[:500]
+    return code, found.group(1)
+
+
+def execute(db_url: str, sql: str, **params) -> None:
+    engine = create_engine(db_url)
+    try:
+        with engine.begin() as conn:
+            conn.execute(text(sql), params)
+    finally:
+        engine.dispose()
+
+
 #: the survivors replace a dead worker's running trials (interrupted + a clean new trial)
 REPLACE = {**LEASES, "SARTRUST_LIVE__RESTART_POLICY": "replace"}
 
@@ -183,7 +220,9 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
     tmp_path, pg_cluster, proxy_or_skip
 ):
     """Three workers, so that two survivors race for the dead worker's trials (their sweeps,
-    and the socket of the page that comes back): each trial is interrupted and replaced once."""
+    and the socket of the page that comes back): each trial is interrupted and replaced once.
+    Demo trials and a study participant's trial; the participant's page leads to the
+    replacement."""
     db_url = pg_cluster.new_database()
     args = ("--hosting", "shared", "--time-scale", "5")
     workers = {
@@ -198,9 +237,9 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
     def status(token: str) -> str:
         return rows(db_url, "select status from trials where token = :t", t=token)[0][0]
 
-    async def open_old_link(token: str) -> tuple[tuple[int, str | None, int, dict], dict]:
-        """A page opening the old trial's link once a survivor serves it: the state it is
-        sent (tick, status, next seq, view) and the ack of one input it then plays."""
+    async def open_link(token: str) -> tuple[tuple[int, str | None, int, dict], dict]:
+        """A page opening a trial's link once a survivor serves it: the state it is sent
+        (tick, status, next seq, view) and the ack of one input it then plays."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + 30
         while True:
@@ -220,6 +259,13 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
 
         async def scenario():
             clients, acked, held = await open_trials(proxy, db_url, {"a": 2, "b": 1, "c": 1})
+            study: dict[str, str] = {}  # trial token -> its participant's code
+            while "a" not in {held[t] for t in study}:  # until the dead worker hosts one
+                assert len(study) < 25, held
+                code, token = study_trial_page(proxy, db_url)
+                clients[token] = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}")
+                acked[token].append(await clients[token].act(INPUTS[0], timeout=15))
+                held[token], study[token] = hosts(db_url)[token], code
             for token, client in clients.items():
                 for inp in INPUTS[1:]:
                     acked[token].append(await client.act(inp, timeout=15))
@@ -240,14 +286,21 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
             # one participant comes back at once: their socket makes a survivor take the trial
             # (once the dead worker's heartbeat has expired); the others come back after a
             # survivor's sweep has replaced their trial already
-            first, *later = moved
-            answers = {first: await open_old_link(first)}
-            for token in later:
+            first = next(t for t in moved if t not in study)
+            answers = {first: await open_link(first)}
+            routed = {}  # the study trial's token -> the one its participant's page names now
+            for token in moved:
+                if token == first:
+                    continue
                 deadline = asyncio.get_running_loop().time() + 30
                 while status(token) != "interrupted":
                     assert asyncio.get_running_loop().time() < deadline, status(token)
                     await asyncio.sleep(0.2)
-                answers[token] = await open_old_link(token)
+                if token in study:  # the participant's page, reloaded
+                    _, routed[token] = study_trial_page(proxy, db_url, study[token])
+                    answers[token] = await open_link(routed[token])
+                else:  # the demo page, reloaded: its own link
+                    answers[token] = await open_link(token)
             for token in stayed:
                 client = clients[token]
                 acked[token].append(await client.act({"kind": "inquire", "robot": "R1"}, 15))
@@ -255,85 +308,106 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
             # while every survivor still runs (a clean stop gives its leases up)
             leases = dict(rows(db_url, "select trial_id, worker from trial_leases"))
             statuses = {t: status(t) for t in clients}
+            reasons = {
+                t: rows(
+                    db_url,
+                    "select reason from trial_transitions where trial_id = "
+                    "(select id from trials where token = :t) order by id",
+                    t=t,
+                )
+                for t in stayed
+            }
             for client in clients.values():
                 await client.close()
-            return moved, stayed, acked, held, answers, leases, statuses
+            return moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed
 
-        moved, stayed, acked, held, answers, leases, statuses = asyncio.run(scenario())
+        (moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed) = (
+            asyncio.run(scenario())
+        )
         api = {token: proxy.get(f"/api/trials/{token}") for token in moved}
+        # checked while the survivors run: stopped cleanly, one would give its leases up and
+        # the other replace its trials in turn (policy replace)
+        assert moved and stayed
+        ((a_expired,),) = rows(db_url, "select expires_at from live_workers where name = 'a'")
+        for token, acks in acked.items():  # every acknowledged input is logged, once, at its tick
+            ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
+            logged = rows(
+                db_url, "select seq, tick from trial_inputs where trial_id = :i and seq is not null",
+                i=trial_id,
+            )  # fmt: skip
+            assert len(logged) == len(dict(logged))
+            for ack in acks:
+                assert dict(logged)[ack["seq"]] == ack["tick"], (token, ack)
+            keys = rows(
+                db_url,
+                "select tick, position from relational_events where trial_id = :i",
+                i=trial_id,
+            )
+            assert len(keys) == len(set(keys))
+        for token in stayed:  # untouched: running on the same worker until its page left
+            ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
+            assert statuses[token] == "running" and leases[trial_id] == held[token]
+            assert reasons[token] == [("created",), ("connected",)]
+        engine = create_engine(db_url)
+        try:
+            with Session(engine) as s:
+                latest = {t: trials_repo.latest_trial(s, trials_repo.trial_by_token(s, t)).token
+                          for t in moved}  # fmt: skip
+        finally:
+            engine.dispose()
+        for token in moved:
+            ((old_id, seed, status_now, why, replaced_by),) = rows(
+                db_url,
+                "select id, seed, status, status_reason, replaced_by_id from trials where token = :t",
+                t=token,
+            )
+            assert (status_now, why) == ("interrupted", "host lost")
+            assert statuses[token] == "interrupted"
+            transitions = rows(
+                db_url,
+                "select from_status, to_status, reason, at from trial_transitions "
+                "where trial_id = :i order by id",
+                i=old_id,
+            )
+            *_, (from_status, to_status, reason, at) = transitions
+            assert (to_status, reason) == ("interrupted", "host lost (policy replace)")
+            assert from_status in ("running", "paused")
+            assert [t[1] for t in transitions].count("interrupted") == 1
+            assert at >= a_expired  # nobody took the trial while its host's heartbeat held
+            assert old_id not in leases  # the old trial's lease is given up
+            # exactly one replacement, linked both ways, with the same seed, that started clean
+            ((new_id, new_token, new_seed),) = rows(
+                db_url, "select id, token, seed from trials where replaces_id = :i", i=old_id
+            )
+            assert replaced_by == new_id and new_seed == seed
+            columns = "kind, settings, autonomy, repair, session_id, controller, controller_config"
+            assert rows(db_url, f"select {columns} from trials where id = :i", i=new_id) == rows(
+                db_url, f"select {columns} from trials where id = :i", i=old_id
+            )  # the same game, and for the study trial the same condition's controller
+            assert latest[token] == new_token  # what the data layer's readers follow
+            if token in study:  # the participant's trial page now names the replacement
+                assert routed[token] == new_token
+            assert api[token]["status"] == "interrupted" and api[token]["replaced_by"] == new_token
+            # the old link leads to the replacement: its fresh state, numbered from 1
+            (tick, client_status, next_seq, view), ack = answers[token]
+            assert client_status == "running" and next_seq == 1
+            if token not in study:  # a demo trial: the view of its seed at that tick
+                assert view == replayed_view(db_url, new_id, seed, tick)
+            assert ack["accepted"] and ack["tick"] > tick
+            new_log = rows(db_url, "select seq, tick from trial_inputs where trial_id = :i",
+                           i=new_id)  # fmt: skip
+            assert new_log == [(1, ack["tick"])]
+            assert rows(
+                db_url, "select from_status, to_status, reason from trial_transitions "
+                "where trial_id = :i order by id limit 1", i=new_id,
+            ) == [(None, "pending", f"replaces trial {old_id}")]  # fmt: skip
+        assert any(held[t] == "a" for t in study) and routed
+        # nothing else was created: one replacement per trial of the dead worker
+        assert rows(db_url, "select count(*) from trials") == [(len(acked) + len(moved),)]
     finally:
         proxy.stop()
         for worker in workers.values():
             worker.stop()
-    assert moved and stayed
-    ((a_expired,),) = rows(db_url, "select expires_at from live_workers where name = 'a'")
-    for token, acks in acked.items():  # every acknowledged input is logged, once, at its tick
-        ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
-        logged = rows(
-            db_url, "select seq, tick from trial_inputs where trial_id = :i and seq is not null",
-            i=trial_id,
-        )  # fmt: skip
-        assert len(logged) == len(dict(logged))
-        for ack in acks:
-            assert dict(logged)[ack["seq"]] == ack["tick"], (token, ack)
-        keys = rows(
-            db_url, "select tick, position from relational_events where trial_id = :i", i=trial_id
-        )
-        assert len(keys) == len(set(keys))
-    for token in stayed:  # untouched: running on the same worker until its page left
-        ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
-        assert statuses[token] == "running" and leases[trial_id] == held[token]
-        reasons = rows(db_url, "select reason from trial_transitions where trial_id = :i "
-                       "order by id", i=trial_id)  # fmt: skip
-        assert reasons == [("created",), ("connected",), ("disconnected",)]
-    engine = create_engine(db_url)
-    try:
-        with Session(engine) as s:
-            latest = {t: trials_repo.latest_trial(s, trials_repo.trial_by_token(s, t)).token
-                      for t in moved}  # fmt: skip
-    finally:
-        engine.dispose()
-    for token in moved:
-        ((old_id, seed, status_now, why, replaced_by),) = rows(
-            db_url,
-            "select id, seed, status, status_reason, replaced_by_id from trials where token = :t",
-            t=token,
-        )
-        assert (status_now, why) == ("interrupted", "host lost")
-        assert statuses[token] == "interrupted"
-        transitions = rows(
-            db_url,
-            "select from_status, to_status, reason, at from trial_transitions "
-            "where trial_id = :i order by id",
-            i=old_id,
-        )
-        *_, (from_status, to_status, reason, at) = transitions
-        assert (to_status, reason) == ("interrupted", "host lost (policy replace)")
-        assert from_status in ("running", "paused")
-        assert [t[1] for t in transitions].count("interrupted") == 1
-        assert at >= a_expired  # nobody took the trial while its host's heartbeat held
-        assert old_id not in leases  # the old trial's lease is given up
-        # exactly one replacement, linked both ways, with the same seed, that started clean
-        ((new_id, new_token, new_seed),) = rows(
-            db_url, "select id, token, seed from trials where replaces_id = :i", i=old_id
-        )
-        assert replaced_by == new_id and new_seed == seed
-        assert latest[token] == new_token  # what the data layer's readers follow
-        assert api[token]["status"] == "interrupted" and api[token]["replaced_by"] == new_token
-        # the old link leads to the replacement: its fresh state, numbered from 1
-        (tick, client_status, next_seq, view), ack = answers[token]
-        assert client_status == "running" and next_seq == 1
-        assert view == replayed_view(db_url, new_id, seed, tick)
-        assert ack["accepted"] and ack["tick"] > tick
-        new_log = rows(db_url, "select seq, tick from trial_inputs where trial_id = :i",
-                       i=new_id)  # fmt: skip
-        assert new_log == [(1, ack["tick"])]
-        assert rows(
-            db_url, "select from_status, to_status, reason from trial_transitions "
-            "where trial_id = :i order by id limit 1", i=new_id,
-        ) == [(None, "pending", f"replaces trial {old_id}")]  # fmt: skip
-    # nothing else was created: one replacement per trial of the dead worker
-    assert rows(db_url, "select count(*) from trials") == [(len(acked) + len(moved),)]
 
 
 def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
@@ -342,9 +416,10 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
     """Under policy replace a takeover marks the trial interrupted, writes its replacement and
     gives the lease up in one transaction: when the replacement cannot be written the trial is
     left as it was, running with nobody's lease (no reader finds it interrupted with nowhere to
-    lead), and the next sweep replaces it."""
+    lead), an orphan that the next sweep (here: the next call) replaces."""
     from starlette.testclient import TestClient
 
+    from app.live import hosting as hosting_queries
     from app.live.hosting import HostingSettings
     from app.live.settings import LiveSettings
     from app.web.config import Settings
@@ -352,8 +427,9 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
     from tests.live.conftest import call, new_trial
 
     db_url = pg_cluster.new_database()
+    # no sweep of its own during the test: the takeovers below are the only ones
     hosting = HostingSettings(mode="shared", worker_name="b", lease_seconds=3, renew_seconds=0.5,
-                              fence_margin=1, sweep_seconds=1)  # fmt: skip
+                              fence_margin=1, sweep_seconds=3600)  # fmt: skip
     live = LiveSettings(time_scale=10.0, restart_policy="replace")
     refused = True
     insert_trial = trials_repo.insert_trial
@@ -362,14 +438,6 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
         if refused:
             raise RuntimeError("the database refused the replacement")
         return insert_trial(*args, **kwargs)
-
-    def execute(sql, **params):
-        engine = create_engine(db_url)
-        try:
-            with engine.begin() as conn:
-                conn.execute(text(sql), params)
-        finally:
-            engine.dispose()
 
     def state(trial_id):
         return rows(
@@ -386,24 +454,30 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
         monkeypatch.setattr(trials_repo, "insert_trial", insert_or_refuse)
         # the trial ran on worker "a", whose heartbeat expired an hour ago
         execute(
+            db_url,
             "insert into live_workers (name, host, pid, started_at, expires_at) values "
-            "('a', 'gone', 1, now() - interval '2 hours', now() - interval '1 hour')"
+            "('a', 'gone', 1, now() - interval '2 hours', now() - interval '1 hour')",
         )
         execute(
+            db_url,
             "update trials set status = 'running', started_at = now(), tick = 40 where id = :i",
             i=trial_id,
         )
-        execute("insert into trial_leases (trial_id, worker, acquired_at) values "
+        execute(db_url, "insert into trial_leases (trial_id, worker, acquired_at) values "
                 "(:i, 'a', now() - interval '2 hours')", i=trial_id)  # fmt: skip
         with pytest.raises(RuntimeError, match="refused the replacement"):
             call(client, client.app.state.live._adopt, trial_id)
         assert state(trial_id) == ("running", None, None)
         assert rows(db_url, "select count(*) from trials") == [(1,)]
-        refused = False  # the database takes writes again: the sweep retries
-        deadline = time.monotonic() + 20
-        while state(trial_id)[0] != "interrupted":
-            assert time.monotonic() < deadline, state(trial_id)
-            time.sleep(0.1)
+        engine = create_engine(db_url)
+        try:
+            with Session(engine) as s:
+                orphans = hosting_queries.orphans(s, pause_limit=3600, grace=3)
+        finally:
+            engine.dispose()
+        assert orphans == [trial_id]  # what a sweep takes over
+        refused = False  # the database takes writes again
+        call(client, client.app.state.live._adopt, trial_id)
     ((new_id,),) = rows(db_url, "select id from trials where replaces_id = :i", i=trial_id)
     assert state(trial_id) == ("interrupted", new_id, None)
     assert rows(
