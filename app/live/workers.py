@@ -5,12 +5,13 @@ Each worker is a whole ``sartrust serve --hosting shared`` process on its own po
 the cores. The reverse proxy of ``deploy/`` sends each trial's socket to one worker by its token
 and pages to any. This supervisor migrates the database once, starts the workers, starts a worker
 again when it dies (it takes its trials back under the same name), and stops them all on SIGTERM
-or Ctrl-C.
+or Ctrl-C; a worker whose supervisor is SIGKILLed gets a SIGTERM from the kernel (Linux).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import secrets
 import signal
@@ -18,6 +19,8 @@ import subprocess
 import sys
 import time
 from typing import Any
+
+from app.live.parent_death import stop_with_parent
 
 #: a worker that dies sooner than this after its start is not started again (a configuration
 #: error, not a crash)
@@ -57,7 +60,13 @@ def run_workers(args: argparse.Namespace, settings: Any) -> int:
     started: dict[int, float] = {}
 
     def start(port: int) -> None:
-        procs[port] = subprocess.Popen(worker_argv(args, settings, port), env=env)
+        procs[port] = subprocess.Popen(
+            worker_argv(args, settings, port),
+            env=env,
+            # a SIGKILLed supervisor's workers stop too (cleanly: SIGTERM); this process has
+            # no other thread, so a preexec_fn is safe here
+            preexec_fn=functools.partial(stop_with_parent, os.getpid()),
+        )
         started[port] = time.monotonic()
 
     stopping = False

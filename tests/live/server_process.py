@@ -34,9 +34,12 @@ def notify_socket() -> Iterator[tuple[str, socket.socket]]:
         sock.close()
 
 
-def wait_ready(sock: socket.socket, proc: subprocess.Popen, timeout: float, log: Path) -> None:
-    """Block until the server on ``sock`` says ``READY=1`` (it listens), exits, or ``timeout``
-    passes: one wait on the socket and the process (its pidfd), nothing polled."""
+def wait_ready(
+    sock: socket.socket, proc: subprocess.Popen, timeout: float, log: Path, count: int = 1
+) -> None:
+    """Block until the server on ``sock`` says ``READY=1`` (it listens) — ``count`` times: the
+    workers of ``--workers N`` each say it —, exits, or ``timeout`` passes: one wait on the
+    socket and the process (its pidfd), nothing polled."""
     pidfd = os.pidfd_open(proc.pid)
     try:
         deadline = time.monotonic() + timeout
@@ -44,6 +47,8 @@ def wait_ready(sock: socket.socket, proc: subprocess.Popen, timeout: float, log:
             readable, _, _ = select.select([sock, pidfd], [], [], left)
             if sock in readable:
                 if b"READY=1" in sock.recv(4096).split(b"\n"):
+                    count -= 1
+                if count == 0:
                     return
             elif pidfd in readable:
                 proc.wait()
@@ -57,6 +62,20 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def consecutive_free_ports(n: int) -> int:
+    """The first of ``n`` consecutive free loopback ports (``sartrust serve --workers n``)."""
+    for _ in range(50):
+        first = free_port()
+        try:
+            for port in range(first + 1, first + n):
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", port))
+            return first
+        except OSError:
+            continue
+    raise RuntimeError(f"no {n} consecutive free ports")
 
 
 class _NoRedirect(urllib.request.HTTPRedirectHandler):

@@ -93,3 +93,44 @@ def test_a_sigterm_to_the_process_group_loses_nothing_acknowledged(tmp_path, db_
     assert len(acks) >= 2
     for seq, ack in acks.items():  # every acknowledged input is there, at the tick its ack named
         assert logged[seq] == ack["tick"]
+
+
+@pytest.mark.postgresql
+def test_the_workers_of_a_sigkilled_supervisor_stop_cleanly(tmp_path, pg_cluster):
+    """``sartrust serve --workers 2``: the supervisor SIGKILLed, each worker gets a SIGTERM from
+    the kernel and stops as on any SIGTERM, leaving no process and no heartbeat behind."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.live.server_process import REPO, consecutive_free_ports, notify_socket, wait_ready
+
+    db_url = pg_cluster.new_database()
+    port = consecutive_free_ports(2)
+    log_path = tmp_path / "workers.log"
+    with notify_socket() as (address, sock), open(log_path, "wb") as log:
+        supervisor = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--workers", "2", "--port", str(port),
+             "--db", db_url, "--log-level", "warning"],
+            cwd=REPO, stdout=log, stderr=log, env={**os.environ, "NOTIFY_SOCKET": address},
+        )  # fmt: skip
+        children: list[psutil.Process] = []
+        try:
+            wait_ready(sock, supervisor, 120, log_path, count=2)  # each worker listens
+            children = psutil.Process(supervisor.pid).children(recursive=True)
+            workers = [c for c in children if "--hosting" in c.cmdline()]
+            assert len(workers) == 2
+            assert len(rows(db_url, "select name from live_workers")) == 2
+            supervisor.kill()
+            supervisor.wait(10)
+            _, alive = psutil.wait_procs(children, timeout=60)
+            alive = [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
+            assert alive == [], [p.cmdline() for p in alive]
+        finally:
+            for child in children:
+                if child.is_running():
+                    child.kill()
+            if supervisor.poll() is None:
+                supervisor.kill()
+                supervisor.wait(10)
+    assert rows(db_url, "select count(*) from live_workers") == [(0,)]  # they left cleanly

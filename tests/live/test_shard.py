@@ -14,7 +14,12 @@ from sqlalchemy.orm import Session
 from app.data.repositories import trials as trials_repo
 from app.live.client import ClientError, TrialClient
 from tests.live.conftest import replayed_view, rows
-from tests.live.server_process import ProxyProcess, ServerProcess, kill_tree
+from tests.live.server_process import (
+    ProxyProcess,
+    ServerProcess,
+    consecutive_free_ports,
+    kill_tree,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgresql]
 
@@ -335,22 +340,6 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
     assert rows(db_url, "select count(*) from trials") == [(len(acked) + len(moved),)]
 
 
-def _two_free_ports() -> int:
-    import socket
-
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        try:
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", port + 1))
-            return port
-        except OSError:
-            continue
-    raise RuntimeError("no two consecutive free ports")
-
-
 def test_serve_workers_starts_supervises_and_stops_its_workers(tmp_path, pg_cluster):
     import signal
     import subprocess
@@ -363,7 +352,7 @@ def test_serve_workers_starts_supervises_and_stops_its_workers(tmp_path, pg_clus
     from tests.live.server_process import REPO
 
     db_url = pg_cluster.new_database()
-    port = _two_free_ports()
+    port = consecutive_free_ports(2)
     log = open(tmp_path / "workers.log", "wb")  # noqa: SIM115
     parent = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--workers", "2", "--port", str(port),
