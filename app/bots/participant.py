@@ -118,7 +118,10 @@ class BotParticipant:
                     attrs["study-page"] = path.rstrip("/").split("/")[-1]
                     self.pages.append(attrs["study-page"])
                     if attrs["trial-token"] in self._played:
-                        await asyncio.sleep(0.05)  # the end is being committed; ask again
+                        # an "ended" sent on connecting can come before the end's commit
+                        # (a broadcast one never does) and no message follows that commit:
+                        # ask for the page again
+                        await asyncio.sleep(0.05)
                     else:
                         await self._play(attrs)
                         self._played.add(attrs["trial-token"])
