@@ -42,7 +42,7 @@ from app.live.hosting import HostingSettings
 from app.live.locks import Locks
 from app.live.loop_care import LoopCare
 from app.live.metrics import LiveMetrics
-from app.live.parent_death import die_with_parent
+from app.live.parent_death import fit_worker_start
 from app.live.refs import (
     CLOSE_SERVICE_RESTART,
     CLOSE_TRY_AGAIN,
@@ -189,7 +189,7 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
                 self._fitter = ProcessPoolExecutor(
                     max_workers=1,
                     mp_context=context,
-                    initializer=die_with_parent,  # a SIGKILLed server leaves no worker behind
+                    initializer=fit_worker_start,  # dies with the server; deaf to SIGTERM
                     initargs=(os.getpid(),),
                 )
             else:

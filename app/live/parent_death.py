@@ -49,6 +49,16 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
+def fit_worker_start(parent_pid: int) -> None:
+    """Initializer of the server's fit worker: it dies with the server, and ignores Ctrl-C and
+    SIGTERM, which a terminal or systemd sends to the whole process group: the server stops it
+    once its requests are answered, so a fit under way when the server is told to stop still
+    ends and its participant's page is saved."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    die_with_parent(parent_pid)
+
+
 def stop_with_parent(parent_pid: int) -> None:
     """``preexec_fn`` of a supervised worker server: SIGTERM (a clean stop: it writes what it
     has and hands its trials over) when the supervisor dies, however it dies (Linux only)."""

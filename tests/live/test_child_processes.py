@@ -7,6 +7,8 @@ from __future__ import annotations
 import asyncio
 import re
 import signal
+import time
+from pathlib import Path
 
 import httpx
 import psutil
@@ -134,3 +136,72 @@ def test_the_workers_of_a_sigkilled_supervisor_stop_cleanly(tmp_path, pg_cluster
                 supervisor.kill()
                 supervisor.wait(10)
     assert rows(db_url, "select count(*) from live_workers") == [(0,)]  # they left cleanly
+
+
+def _received(server_port: int, client_port: int) -> bool:
+    """Whether the server has read everything sent on the loopback connection from
+    ``client_port`` (its receive queue in /proc/net/tcp is empty)."""
+    local, remote = f"0100007F:{server_port:04X}", f"0100007F:{client_port:04X}"
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        fields = line.split()
+        if fields[1] == local and fields[2] == remote:
+            return int(fields[4].split(":")[1], 16) == 0
+    return False
+
+
+def test_a_fit_under_way_at_a_group_sigterm_ends_and_its_page_is_saved(tmp_path):
+    """The trust survey's grounding fit is in the worker when systemd (say) sends SIGTERM to
+    the process group: the fit goes on, the participant's answers are saved, the page moves on.
+    The worker is held stopped (SIGSTOP) until the signal has been sent, so the fit cannot have
+    ended before it."""
+    import socket
+
+    from app.bots.participant import BotParticipant
+
+    db_url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    server = ServerProcess(db_url, tmp_path / "server.log", "--time-scale", "100",
+                           process_group=True).start()  # fmt: skip
+    try:
+        with httpx.Client(base_url=server.base, timeout=30.0, follow_redirects=True) as client:
+            page = client.get("/study")
+            action = re.search(r'<form method="post" action="([^"]+)"', page.text).group(1)
+            page = client.post(action.replace("&amp;", "&"), data={"agree": "yes"})
+            page = client.post(page.url.path, data={})  # the practice game's page
+            attrs = dict(re.findall(r'data-([a-z-]+)="([^"]*)"', page.text))
+            code = page.url.path.split("/")[2]
+            play = {**attrs, "study-page": "practice"}
+            asyncio.run(BotParticipant(server.base, seed=3)._play(play))
+            page = client.get(f"/p/{code}")
+            page = client.post(page.url.path, data={"choice": "done"})
+            survey = page.url.path
+            assert survey.endswith("/trust_survey"), survey
+        _writer, fitter = sorted(
+            spawned(psutil.Process(server.proc.pid)), key=lambda p: p.create_time()
+        )
+        fitter.suspend()
+        try:
+            body = b"r1=8&r2=3"
+            request = (
+                f"POST {survey} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n"
+                "Content-Type: application/x-www-form-urlencoded\r\n"
+                f"Content-Length: {len(body)}\r\n\r\n"
+            ).encode() + body
+            sock = socket.create_connection(("127.0.0.1", server.port), timeout=60)
+            sock.sendall(request)
+            deadline = time.monotonic() + 30  # the server reads it at once; bounded all the same
+            while not _received(server.port, sock.getsockname()[1]):
+                assert time.monotonic() < deadline, "the server never read the request"
+                time.sleep(0.05)
+            server.signal_group(signal.SIGTERM)  # the fit is queued for the stopped worker
+        finally:
+            fitter.resume()
+        with sock:
+            status_line = sock.makefile("rb").readline()
+        assert status_line.split()[1] == b"303", status_line  # saved: on to the next page
+        assert server.proc.wait(30) in (0, -signal.SIGTERM)
+    finally:
+        server.stop()
+    answers = dict(
+        rows(db_url, "select item, value from survey_answers where item in ('r1', 'r2')")
+    )
+    assert answers == {"r1": "8", "r2": "3"}, answers
