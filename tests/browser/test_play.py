@@ -11,60 +11,25 @@ relational events of the commands and replies, the human's search, the outcome.
 from __future__ import annotations
 
 import json
-import socket
 import sqlite3
-import subprocess
-import sys
-import time
-import urllib.request
-from pathlib import Path
 
 import pytest
 
+from tests.live.server_process import ServerProcess
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[2]
 SEED = 7
 TIME_SCALE = 10
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def server(tmp_path):
-    port = free_port()
     db = tmp_path / "trial.sqlite"
-    log = (tmp_path / "server.log").open("w")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-         "--db", f"sqlite:///{db}", "--time-scale", str(TIME_SCALE), "--log-level", "warning"],
-        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 20
-    while True:
-        try:
-            with urllib.request.urlopen(f"{base}/", timeout=1) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            log.close()
-            pytest.fail(f"the server did not start:\n{(tmp_path / 'server.log').read_text()}")
-        time.sleep(0.1)
-    yield {"base": base, "db": db, "log": tmp_path / "server.log"}
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    log.close()
+    log = tmp_path / "server.log"
+    server = ServerProcess(f"sqlite:///{db}", log, "--time-scale", str(TIME_SCALE)).start()
+    yield {"base": server.base, "db": db, "log": log}
+    server.stop()
 
 
 def view(page, expr: str):
