@@ -47,11 +47,20 @@ class Revival:
                 except NotWritable:
                     wait = min(2 * wait, self.REVIVE_MAX_WAIT)
             trial = await self.read(lambda s: s.get(Trial, room.trial_id))
+            reason = "resumed after a storage failure"
+            status = None if trial is None else TrialStatus(trial.status)
+            if (
+                trial is not None
+                and status in LIVE_STATUSES
+                and status is not TrialStatus.PENDING
+                and self.live.restart_policy != "replace"
+            ):
+                await self._revive_replayed(room, trial, reason)
+                return
             if self.rooms.get(room.token) is room:
                 del self.rooms[room.token]
             if trial is None or TrialStatus(trial.status) not in LIVE_STATUSES:
                 return  # it was over in the database: the token leads to its record
-            reason = "resumed after a storage failure"
             if TrialStatus(trial.status) is TrialStatus.PENDING:
                 self.make_room(trial)
             elif self.live.restart_policy == "replace":
@@ -61,18 +70,27 @@ class Revival:
                 if not self.shared:  # shared: the replacement is hosted where its socket goes
                     self.make_room(new)
                     self.aliases[trial.token] = new.token
-            else:
-                revived, rows = recovery.resume(self, trial, reason)
-                try:
-                    await self.writer.commit(rows)
-                except Exception as exc:  # refused again: the next revival starts over
-                    revived.failed = True
-                    self._revivals.pop(room.trial_id, None)
-                    if is_transient(exc):
-                        self._schedule_revival(revived)
-                    return
         except Exception:
             log.exception("trial %s could not be revived", room.trial_id)
         finally:
             if self._revivals.get(room.trial_id) is asyncio.current_task():
                 del self._revivals[room.trial_id]
+
+    async def _revive_replayed(self, room: TrialRoom, trial: Trial, reason: str) -> None:
+        """Replay ``trial`` in a reader thread, so the other rooms keep their ticks (the stopped
+        room answers "reconnect in a moment" meanwhile), then put the replayed room, paused, in
+        its place and log why."""
+        loop = asyncio.get_running_loop()
+        revived, problem = await loop.run_in_executor(self._readers, recovery.restore, self, trial)
+        if self.rooms.get(room.token) is not room:
+            return  # something else took the token over meanwhile
+        self.rooms[revived.token] = revived
+        rows = recovery.settle(revived, TrialStatus(trial.status), problem, reason)
+        log.info("trial %s revived at tick %s (%s)", trial.id, revived.game.tick, revived.status)
+        try:
+            await self.writer.commit(rows)
+        except Exception as exc:  # refused again: the next revival starts over
+            revived.failed = True
+            self._revivals.pop(room.trial_id, None)
+            if is_transient(exc):
+                self._schedule_revival(revived)
