@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Engine, event
+from sqlalchemy import Connection, Engine, event, select
 
 from app.live.write_sets import Payload, WriteSet, _statements, merge_payloads
 
@@ -27,6 +27,45 @@ class CommitTimes:
     checkpoints: tuple[tuple[float, int], ...] = ()  # (seconds, pages)
 
 
+class LeaseLost(RuntimeError):
+    """A commit of rows of trials whose leases this worker no longer holds (shared hosting)."""
+
+
+def trial_ids(payload: Payload) -> set[int]:
+    """The trials whose rows ``payload`` writes."""
+    inserts, updates = payload
+    ids = {int(row["trial_id"]) for _name, rows in inserts for row in rows if "trial_id" in row}
+    ids.update(int(row_id) for name, row_id, _values in updates if name == "trials")
+    return ids
+
+
+def check_leases(conn: Connection, worker: str, payload: Payload) -> None:
+    """Raise :class:`LeaseLost` unless ``worker`` holds the lease of every trial ``payload``
+    writes, and keep those leases from changing hands until this transaction ends.
+
+    The lease rows are locked ``FOR SHARE``: a worker taking a lease over updates its row, so it
+    waits for this commit, and its replay of the log then includes these rows; once it has
+    taken one, this check fails. So a worker cut off for longer than its lease (a frozen
+    process, a lost network) cannot write into a trial that another worker has taken over,
+    whatever the clocks say.
+    """
+    from app.data.hosting_models import TrialLease
+
+    wanted = trial_ids(payload)
+    if not wanted:
+        return
+    held = set(
+        conn.scalars(
+            select(TrialLease.trial_id)
+            .where(TrialLease.worker == worker, TrialLease.trial_id.in_(sorted(wanted)))
+            .with_for_update(read=True)
+        )
+    )
+    lost = wanted - held
+    if lost:
+        raise LeaseLost(f"worker {worker} does not hold the leases of trials {sorted(lost)}")
+
+
 class Committer:
     """Commits groups of payloads, ONE transaction per group, timing each stage.
 
@@ -34,6 +73,8 @@ class Committer:
     setting to test the writer's behaviour on a slow disk. ``checkpoint_interval`` (SQLite):
     run WAL checkpoints in a thread of their own every that many seconds instead of inside the
     commit that crosses SQLite's 1000-page threshold (None: SQLite's automatic checkpoints).
+    ``lease_holder`` (shared hosting): the worker whose leases every commit checks
+    (:func:`check_leases`).
     """
 
     def __init__(
@@ -42,9 +83,11 @@ class Committer:
         *,
         sync_delay: float = 0.0,
         checkpoint_interval: float | None = None,
+        lease_holder: str | None = None,
     ) -> None:
         self.engine = engine
         self.sync_delay = sync_delay
+        self.lease_holder = lease_holder
         self._checkpoints: list[tuple[float, int]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -68,7 +111,10 @@ class Committer:
             trans = conn.begin()
             begun = time.monotonic()
             try:
-                _statements(conn, merge_payloads(payloads))
+                payload = merge_payloads(payloads)
+                if self.lease_holder is not None:
+                    check_leases(conn, self.lease_holder, payload)
+                _statements(conn, payload)
                 executed = time.monotonic()
                 trans.commit()
             except BaseException:
@@ -115,6 +161,7 @@ def _writer_process(
     sync_delay: float = 0.0,
     checkpoint_interval: float | None = None,
     refusing: bool = False,
+    lease_holder: str | None = None,
 ) -> None:
     """Body of the writer process: group commit.
 
@@ -138,7 +185,12 @@ def _writer_process(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     engine = make_engine(url, sqlite_synchronous=synchronous)
-    committer = Committer(engine, sync_delay=sync_delay, checkpoint_interval=checkpoint_interval)
+    committer = Committer(
+        engine,
+        sync_delay=sync_delay,
+        checkpoint_interval=checkpoint_interval,
+        lease_holder=lease_holder,
+    )
     stopping = False
     try:
         while not stopping:
@@ -191,6 +243,11 @@ REFUSED = "refused: staged after a failed commit"
 RESUME = "resume"
 #: the same word in the thread mode's outbox (between write sets)
 _RESUME_MARK: tuple[int, WriteSet] = (-1, WriteSet())
+
+
+def is_lease_lost(exc: BaseException | None) -> bool:
+    """Whether a commit was refused because this worker lost a lease (:class:`LeaseLost`)."""
+    return isinstance(exc, LeaseLost) or str(exc).startswith(LeaseLost.__name__ + ":")
 
 
 def is_transient(exc: BaseException) -> bool:

@@ -56,7 +56,7 @@ from app.live.room import TrialRoom
 from app.live.settings import LiveSettings
 from app.live.shared_hosting import SharedHosting
 from app.live.trial_factory import TrialFactory
-from app.live.writer import Writer, is_transient
+from app.live.writer import Writer, is_lease_lost, is_transient
 
 T = TypeVar("T")
 
@@ -93,6 +93,7 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
             sqlite_synchronous=sqlite_synchronous,
             sync_delay=live.disk_sync_delay,
             checkpoint_interval=live.wal_checkpoint_interval or None,
+            lease_holder=self.worker if self.shared else None,
         )
         self.rooms: dict[str, TrialRoom] = {}
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's
@@ -303,6 +304,8 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         refused = self.writer.failing_commit  # set while a refused commit fails its rooms
         if room.failed and refused is not None and is_transient(refused):
             self._schedule_revival(room)
+        elif room.failed and is_lease_lost(refused) and self.shared and not self._fenced:
+            self._fence()  # cut off long enough to lose a lease: stop hosting, start afresh
         if new is TrialStatus.RUNNING and not room.failed:
             if clock is None:
                 clock = self.clocks[period] = TickClock(

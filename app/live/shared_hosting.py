@@ -110,6 +110,11 @@ class SharedHosting:
                 if late > h.lease_seconds - h.fence_margin and not self._fenced:
                     self._fence()
                 continue
+            if sent - self._last_beat > h.lease_seconds and not self._fenced:
+                # no beat for a whole lease (the process was frozen, say): others may have
+                # taken our trials over meanwhile, so stop hosting (the commits' lease check
+                # refuses our rows for those trials in any case)
+                self._fence()
             self._last_beat = sent
             try:
                 if self._fenced:

@@ -33,9 +33,11 @@ from app.live.committer import (
     WRITER_GONE,
     Committer,
     CommitTimes,
+    LeaseLost,
     WriterProcessError,
     _segments,
     _writer_process,
+    is_lease_lost,
     is_transient,
 )
 from app.live.metrics import LiveMetrics
@@ -80,6 +82,7 @@ class Writer:
         sqlite_synchronous: str = "FULL",
         sync_delay: float = 0.0,
         checkpoint_interval: float | None = 0.5,
+        lease_holder: str | None = None,
     ) -> None:
         if mode not in ("thread", "process"):
             raise ValueError(f"writer mode must be 'thread' or 'process', not {mode!r}")
@@ -89,6 +92,8 @@ class Writer:
         self.sqlite_synchronous = sqlite_synchronous
         self.sync_delay = sync_delay
         self.checkpoint_interval = checkpoint_interval
+        #: shared hosting: every commit checks that this worker holds its trials' leases
+        self.lease_holder = lease_holder
         self._proc: Any = None
         self._link: _ProcessLink | None = None
         #: run_sync's thread (ORM writes of the study, trial creation)
@@ -113,7 +118,9 @@ class Writer:
         if self.mode == "process":
             self._spawn()
             return
-        self._committer = Committer(self.engine, sync_delay=self.sync_delay)
+        self._committer = Committer(
+            self.engine, sync_delay=self.sync_delay, lease_holder=self.lease_holder
+        )
         thread = threading.Thread(target=self._commit_loop, name="sartrust-db-commit", daemon=True)
         thread.start()
         self._threads.append(thread)
@@ -160,6 +167,7 @@ class Writer:
                 self.sync_delay,
                 self.checkpoint_interval,
                 self._link is not None,  # a respawned process refuses until the resume word
+                self.lease_holder,
             ),
             name="sartrust-writer",
             daemon=True,
@@ -379,9 +387,11 @@ __all__ = [
     "TABLE_ORDER",
     "WRITER_GONE",
     "CommitTimes",
+    "LeaseLost",
     "WriteSet",
     "Writer",
     "WriterProcessError",
+    "is_lease_lost",
     "is_transient",
     "write_payload",
     "write_sets",
