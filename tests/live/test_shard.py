@@ -4,6 +4,7 @@ killed with SIGKILL mid-trial, and the other resumes its trials with no acknowle
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import re
@@ -77,6 +78,30 @@ async def reconnect(client: TrialClient, timeout: float = 30.0) -> float:
             await asyncio.sleep(0.2)
 
 
+@contextlib.contextmanager
+def workers_behind_proxy(tmp_path, db_url: str, names: tuple[str, ...] = ("a", "b")):
+    """Shared-hosting workers of these names on ``db_url`` (short leases, time scale 5) behind
+    the shipped HAProxy configuration: ``(workers by name, proxy)``; all stopped on the way
+    out, the proxy first."""
+    args = ("--hosting", "shared", "--time-scale", "5")
+    workers = {
+        name: ServerProcess(db_url, tmp_path / f"{name}.log", *args, "--worker-name", name,
+                            env=LEASES)
+        for name in names
+    }  # fmt: skip
+    for worker in workers.values():
+        worker.start()
+    proxy = ProxyProcess([f"127.0.0.1:{w.port}" for w in workers.values()],
+                         tmp_path / "proxy.log")  # fmt: skip
+    try:
+        proxy.start()
+        yield workers, proxy
+    finally:
+        proxy.stop()
+        for worker in reversed(workers.values()):
+            worker.stop()
+
+
 async def open_trials(
     proxy: ProxyProcess, db_url: str, at_least: dict[str, int]
 ) -> tuple[dict[str, TrialClient], dict[str, list[dict]], dict[str, str]]:
@@ -100,14 +125,8 @@ async def open_trials(
 
 def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster, proxy_or_skip):
     db_url = pg_cluster.new_database()
-    args = ("--hosting", "shared", "--time-scale", "5")
-    a = ServerProcess(db_url, tmp_path / "a.log", *args, "--worker-name", "a", env=LEASES)
-    b = ServerProcess(db_url, tmp_path / "b.log", *args, "--worker-name", "b", env=LEASES)
-    a.start()
-    b.start()
-    proxy = ProxyProcess([f"127.0.0.1:{a.port}", f"127.0.0.1:{b.port}"], tmp_path / "proxy.log")
-    try:
-        proxy.start()
+    with workers_behind_proxy(tmp_path, db_url) as (workers, proxy):
+        a = workers["a"]
 
         async def scenario():
             clients, acked, held = await open_trials(proxy, db_url, {"a": 2, "b": 2})
@@ -145,10 +164,6 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
             return moved, stayed, acked, took
 
         moved, stayed, acked, took = asyncio.run(scenario())
-    finally:
-        proxy.stop()
-        b.stop()
-        a.stop()
     assert moved and stayed
     assert set(hosts(db_url).values()) <= {"b"}  # every lease is the survivor's now
     for token, acks in acked.items():

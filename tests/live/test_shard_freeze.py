@@ -5,24 +5,21 @@ check the leases) and stops hosting them, and the trials go on, consistent, on t
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import signal
 import time
-from collections import defaultdict
 
 import pytest
 
-from app.live.client import TrialClient
-from tests.live.server_process import ProxyProcess, ServerProcess
+from tests.live.conftest import replayed_view, rows
 from tests.live.test_shard import (  # noqa: F401 (proxy_or_skip: a fixture)
     INPUTS,
     LEASES,
     hosts,
+    open_trials,
     proxy_or_skip,
     reconnect,
-    replayed_view,
-    rows,
+    workers_behind_proxy,
 )
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgresql]
@@ -31,26 +28,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.postgresql]
 @pytest.mark.usefixtures("proxy_or_skip")
 def test_a_frozen_worker_writes_nothing_into_the_trials_taken_over(tmp_path, pg_cluster):
     db_url = pg_cluster.new_database()
-    args = ("--hosting", "shared", "--time-scale", "5")
     a_log = tmp_path / "a.log"
-    a = ServerProcess(db_url, a_log, *args, "--worker-name", "a", env=LEASES)
-    b = ServerProcess(db_url, tmp_path / "b.log", *args, "--worker-name", "b", env=LEASES)
-    a.start()
-    b.start()
-    proxy = ProxyProcess([f"127.0.0.1:{a.port}", f"127.0.0.1:{b.port}"], tmp_path / "proxy.log")
-    try:
-        proxy.start()
+    with workers_behind_proxy(tmp_path, db_url) as (workers, proxy):
+        a = workers["a"]
 
         async def scenario():
-            clients: dict[str, TrialClient] = {}
-            acked: dict[str, list[dict]] = defaultdict(list)
-            for seed in range(40):  # trials until worker a hosts two
-                token = proxy.new_trial(seed=seed)
-                client = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}")
-                clients[token] = client
-                acked[token].append(await client.act(INPUTS[0], timeout=15))
-                if sum(1 for t in clients if hosts(db_url).get(t) == "a") >= 2:
-                    break
+            clients, acked, _ = await open_trials(proxy, db_url, {"a": 2, "b": 1})
             held = hosts(db_url)
             moved = [t for t in clients if held[t] == "a"]
             for token in moved:
@@ -84,13 +67,6 @@ def test_a_frozen_worker_writes_nothing_into_the_trials_taken_over(tmp_path, pg_
             return moved, acked, views
 
         moved, acked, views = asyncio.run(scenario())
-    finally:
-        for process in (a, b):
-            with contextlib.suppress(OSError, AttributeError):
-                os.kill(process.proc.pid, signal.SIGCONT)
-        proxy.stop()
-        b.stop()
-        a.stop()
     for token in moved:
         ((trial_id, seed, status),) = rows(
             db_url, "select id, seed, status from trials where token = :t", t=token
