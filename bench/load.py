@@ -192,8 +192,6 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
 
         watch_summary = console.summary(await asyncio.gather(*watching), watch_since)
     wall = t1 - t0
-    acks = [x for r in reports for x in r["ack"]]
-    effects = [x for r in reports for x in r["effect"]]
     return {
         "trials": n,
         "running": metrics["running"],
@@ -210,10 +208,7 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
         "loop_lag": metrics.get("loop_lag", _NONE),
         "loop_busy": metrics.get("loop_busy", _NONE),
         "skipped_ticks": metrics["skipped_ticks"],
-        "rtt_p50_ms": _ms(acks, 50),
-        "rtt_p99_ms": _ms(acks, 99),
-        "effect_p50_ms": _ms(effects, 50),
-        "effect_p99_ms": _ms(effects, 99),
+        **round_trips(reports),
         "server_cpu_pct": round(100 * (c1 - c0) / wall, 1),
         # CPU per room-tick stepped in the window: far less sensitive to a busy machine
         "server_us_per_room_tick": _per(c1 - c0, metrics["tick_lateness"]["n"]),
@@ -221,14 +216,7 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
         "clients_us_per_room_tick": _per(k1 - k0, metrics["tick_lateness"]["n"]),
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
         "client_cpu_pct": round(100 * ((k1 - k0) + (m1 - m0)) / wall, 1),
-        "client_procs": len(clients),
-        "inputs_sent": sum(r["sent"] for r in reports),
-        "acks_received": len(acks),
-        "client_errors": sum(r["errors"] for r in reports),
-        "client_closed": sum(r["closed"] for r in reports),
-        "reference_p50_ms": round(ref["p50_ms"], 2),
-        "reference_p99_ms": round(ref["p99_ms"], 2),
-        "load_average": (round(load0, 2), round(load1, 2)),
+        **clients_and_reference(clients, reports, ref, (load0, load1)),
         "study": study_summary,
         "watchers": watch_summary,
     }
@@ -452,6 +440,32 @@ def report(n: int, runs: list[dict]) -> tuple[bool, bool]:
         flush=True,
     )
     return ok, bool(server_side) and all(server_side)
+
+
+def round_trips(reports: list[dict]) -> dict:
+    """The participants' round trips (send -> ack, send -> tick) over every client's samples."""
+    acks = [x for r in reports for x in r["ack"]]
+    effects = [x for r in reports for x in r["effect"]]
+    return {
+        "rtt_p50_ms": _ms(acks, 50),
+        "rtt_p99_ms": _ms(acks, 99),
+        "effect_p50_ms": _ms(effects, 50),
+        "effect_p99_ms": _ms(effects, 99),
+    }
+
+
+def clients_and_reference(clients: list, reports: list[dict], ref: dict, loads: tuple) -> dict:
+    """What the client processes counted, the idle timer's reference and the load averages."""
+    return {
+        "client_procs": len(clients),
+        "inputs_sent": sum(r["sent"] for r in reports),
+        "acks_received": sum(len(r["ack"]) for r in reports),
+        "client_errors": sum(r["errors"] for r in reports),
+        "client_closed": sum(r["closed"] for r in reports),
+        "reference_p50_ms": round(ref["p50_ms"], 2),
+        "reference_p99_ms": round(ref["p99_ms"], 2),
+        "load_average": tuple(round(x, 2) for x in loads),
+    }
 
 
 def _x(v, k):

@@ -153,8 +153,6 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
     finally:
         await stop_clients(clients)
     wall = t1 - t0
-    acks = [x for r in reports for x in r["ack"]]
-    effects = [x for r in reports for x in r["effect"]]
     hosted = [m["running"] for m in metrics]
     room_ticks = sum(m["tick_lateness"]["n"] for m in metrics)
 
@@ -192,10 +190,7 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
         "loop_lag": worst_of(lambda m: m.get("loop_lag")),
         "loop_busy": worst_of(lambda m: m.get("loop_busy")),
         "skipped_ticks": sum(m["skipped_ticks"] for m in metrics),
-        "rtt_p50_ms": load._ms(acks, 50),
-        "rtt_p99_ms": load._ms(acks, 99),
-        "effect_p50_ms": load._ms(effects, 50),
-        "effect_p99_ms": load._ms(effects, 99),
+        **load.round_trips(reports),
         # CPU per room-tick stepped (all workers): far less sensitive to a busy machine
         "server_us_per_room_tick": load._per(s1 - s0, room_ticks),
         "writer_us_per_room_tick": load._per(w1 - w0, room_ticks),
@@ -204,14 +199,7 @@ async def measure(fleet: Fleet, n: int, args: argparse.Namespace) -> dict:
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
         "client_cpu_pct": round(100 * ((k1 - k0) + (m1 - m0)) / wall, 1),
         "postgres_haproxy_cpu_pct": round(100 * (o1 - o0) / wall, 1),
-        "client_procs": len(clients),
-        "inputs_sent": sum(r["sent"] for r in reports),
-        "acks_received": len(acks),
-        "client_errors": sum(r["errors"] for r in reports),
-        "client_closed": sum(r["closed"] for r in reports),
-        "reference_p50_ms": round(ref["p50_ms"], 2),
-        "reference_p99_ms": round(ref["p99_ms"], 2),
-        "load_average": (round(load0, 2), round(load1, 2)),
+        **load.clients_and_reference(clients, reports, ref, (load0, load1)),
     }  # fmt: skip
 
 
