@@ -11,6 +11,7 @@ from typing import Any
 
 from sqlalchemy import Connection, Engine, event, select
 
+from app.data.hosting_models import TrialLease
 from app.live.write_sets import Payload, WriteSet, _statements, merge_payloads
 
 log = logging.getLogger(__name__)
@@ -49,8 +50,6 @@ def check_leases(conn: Connection, worker: str, payload: Payload) -> None:
     process, a lost network) cannot write into a trial that another worker has taken over,
     whatever the clocks say.
     """
-    from app.data.hosting_models import TrialLease
-
     wanted = trial_ids(payload)
     if not wanted:
         return
