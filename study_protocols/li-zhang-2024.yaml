@@ -174,6 +174,19 @@ completion:
   code: null                 # null: a code per participant; or one code (Prolific style)
   redirect_url: null         # e.g. https://app.prolific.com/submissions/complete?cc={code}
 
+# How a participation ends: each outcome's code and/or redirect, and the action its code has on
+# the recruitment site (approve | screen_out | return | review: what the participant is told).
+# On Prolific, add one completion code per outcome you use, with the same action. null code:
+# none (completed: completion.code, else one per participant); null redirect: none
+# (completed: completion.redirect_url). `text:` replaces the words the participant reads.
+outcomes:
+  completed: {code: null, redirect_url: null, action: approve}
+  failed_attention: {code: null, redirect_url: null, action: review}  # attention rule: end
+  timed_out: {code: null, redirect_url: null, action: return}  # no move for dropout_after_minutes
+  withdrawn: {code: null, redirect_url: null, action: return}  # the withdraw link
+  screened_out: {code: null, redirect_url: null, action: screen_out}  # before consent
+  study_full: {code: null, redirect_url: null, action: return}  # target of completers reached
+
 # The live server (app.live.settings.LiveSettings; flags of `sartrust serve` override these).
 live:
   pause_limit: 120.0         # s disconnected before a trial is marked invalid

@@ -5,7 +5,8 @@ Prints a JSON list with one summary per participant: ``code``, ``condition_order
 ids in the order played), ``trials`` (trials played per phase: ``practice`` and each condition),
 ``outcomes`` (per trial: phase, condition, status, success, duration, commands, windows),
 ``commands`` (total), ``repair_messages``, ``grounding`` (fit | theta_pop), ``completion_code``,
-and with ``--db`` ``latent_rows`` (latent-trust rows written to the server's database).
+``behaviour`` and ``outcome`` (how the participation ended: completed, withdrawn, ...; null for
+one that left and has not come back), and with ``--db`` ``latent_rows`` (latent-trust rows written to the server's database).
 Start the server with a high ``--time-scale`` for speed.
 """
 
@@ -42,7 +43,37 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     parser.add_argument(
         "--link", default="/study", help="the study's link path (default /study, the default study)"
     )
+    parser.add_argument(
+        "--behaviour",
+        action="append",
+        default=[],
+        metavar="NAME=N",
+        help="N of the bots (the first ones) do NAME instead of completing: withdraw or "
+        "drop_out (on reaching the trust survey after practice), fail_attention (answer every "
+        "attention check wrongly); repeat for several",
+    )
+    parser.add_argument(
+        "--return-after",
+        type=float,
+        default=None,
+        help="seconds after which a drop_out bot opens its link again (default: never)",
+    )
     return parser
+
+
+def behaviours(specs: list[str], n: int) -> list[str]:
+    """Each bot's behaviour from ``NAME=N`` specs (in order; the rest complete)."""
+    from app.bots.participant import BEHAVIOURS
+
+    out: list[str] = []
+    for spec in specs:
+        name, _, count = spec.partition("=")
+        if name not in BEHAVIOURS or not (count or "1").isdigit():
+            raise ValueError(f"--behaviour {spec!r}: NAME=N with NAME one of {BEHAVIOURS}")
+        out += [name] * int(count or "1")
+    if len(out) > n:
+        raise ValueError(f"--behaviour asks for {len(out)} bots, only {n} run")
+    return out + ["complete"] * (n - len(out))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,6 +83,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.n < 1:
         print("sartrust bots: N must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        kinds = behaviours(args.behaviour, args.n)
+    except ValueError as exc:
+        print(f"sartrust bots: {exc}", file=sys.stderr)
         return 2
     try:
         summaries = asyncio.run(
@@ -64,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
                 timeout=args.timeout,
                 link=args.link,
                 db=args.db,
+                behaviours=kinds,
+                return_after=args.return_after,
             )
         )
     except (BotError, OSError) as exc:

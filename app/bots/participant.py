@@ -39,6 +39,10 @@ _LABELS = re.compile(r'<input type="radio" name="preference" value="([^"]+)"')
 _ROBOT_ITEMS = ("r1", "r2")
 
 
+#: what a bot can be told to do (`sartrust bots --behaviour NAME=N`)
+BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention")
+
+
 class BotError(Exception):
     """The server answered a bot in a way a participant could not go on from."""
 
@@ -76,6 +80,10 @@ class BotParticipant:
     window: float = 10.0  # s: the latent-trust windows (the protocol's trust.window)
     timeout: float = 600.0
     link: str = "/study"  # the study's participant link (a console-created study: /study/{slug})
+    #: how the participation goes (BEHAVIOURS): complete; withdraw or drop_out on reaching the
+    #: trust survey after practice; fail_attention (every attention check answered wrongly)
+    behaviour: str = "complete"
+    return_after: float | None = None  # drop_out: seconds until it opens its link again
     trials: list[TrialRecord] = field(default_factory=list)
     pages: list[str] = field(default_factory=list)
     #: (trial token, latent-trust rows per robot and window) of every trial played
@@ -85,6 +93,11 @@ class BotParticipant:
         self.rng = np.random.default_rng([self.seed, self.index, int(SeedStream.BOT)])
         self.code: str | None = None
         self.completion_code: str | None = None
+        self.outcome: str | None = None
+        self.left = False  # dropped out for good (never came back)
+        self._acted = False
+        if self.behaviour not in BEHAVIOURS:
+            raise ValueError(f"unknown behaviour {self.behaviour!r}: one of {BEHAVIOURS}")
         person_rng = np.random.default_rng([self.seed, self.index, int(SeedStream.BOT_PERSON)])
         person_seed = int(person_rng.integers(SEED_MAX))
         self.person = SyntheticParticipant(person_seed, self.participants or DEFAULT_PARTICIPANTS)
@@ -133,9 +146,28 @@ class BotParticipant:
                 if kind is None:
                     raise BotError(f"bot {self.index}: cannot read the page at {r.url}")
                 self.pages.append(kind)
-                if kind == "debrief":
+                if kind in ("debrief", "outcome"):
                     self.completion_code = attrs.get("completion-code")
+                    self.outcome = attrs.get("outcome")
                     break
+                if (
+                    kind == "trust_survey"
+                    and self.behaviour in ("withdraw", "drop_out")
+                    and not self._acted
+                ):
+                    self._acted = True
+                    if self.behaviour == "withdraw":
+                        r = await _patient(
+                            http, "POST", f"/p/{self.code}/withdraw", data={"confirm": "yes"}
+                        )
+                        continue
+                    if self.return_after is None:
+                        self.left = True
+                        break
+                    await asyncio.sleep(self.return_after)
+                    # back: it goes on if it still may
+                    r = await _patient(http, "GET", f"/p/{self.code}", follow_redirects=True)
+                    continue
                 form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
                 action = _ACTION.search(r.text)
                 if action is None:
@@ -143,7 +175,10 @@ class BotParticipant:
                 r = await _patient(
                     http, "POST", html.unescape(action.group(1)), data=form, follow_redirects=True
                 )
-            summary = (await http.get(f"/api/study/participants/{self.code}")).json()
+            found = await http.get(f"/api/study/participants/{self.code}")
+            if found.status_code == 403:  # still taking part (it left without an end)
+                return self._summary({"trials": [], "condition_order": [], "status": "active"})
+            summary = found.json()
         return self._summary(summary)
 
     def _summary(self, server: dict[str, Any]) -> dict[str, Any]:
@@ -175,6 +210,8 @@ class BotParticipant:
             "repair_messages": sum(t.repair_messages for t in self.trials),
             "grounding": (server.get("grounding") or {}).get("source"),
             "status": server["status"],
+            "behaviour": self.behaviour,
+            "outcome": server.get("outcome", self.outcome),
         }
 
     # -- answers ---------------------------------------------------------------------------------
@@ -219,7 +256,10 @@ class BotParticipant:
         if kind == "attention":
             m = re.search(r"please answer (\d+)", text)
             items = dict.fromkeys(name for name, _ in _NAMES.findall(text))
-            return {name: (m.group(1) if m else "5") for name in items}
+            right = m.group(1) if m else "5"
+            if self.behaviour == "fail_attention":  # any other value on the scale
+                right = "0" if right != "0" else "1"
+            return {name: right for name in items}
         block = _block(slug)
         if kind == "nasa_tlx":
             return {k: str(v) for k, v in self.person.workload(self._items(text), block).items()}
@@ -342,18 +382,20 @@ async def run_bots(
     seed: int = 0,
     concurrency: int | None = None,
     db: str | None = None,
+    behaviours: list[str] | None = None,
     **kwargs: Any,
 ) -> list[dict[str, Any]]:
     """Run `n` bots against `server` (at most `concurrency` at once); their summaries in order.
 
     With `db` (the server's database URL) each bot's latent trust is written to `latent_trust`
-    once it has finished.
+    once it has finished. `behaviours` gives each bot's behaviour (by index; default complete).
     """
     limit = asyncio.Semaphore(concurrency or n)
 
     async def one(i: int) -> dict[str, Any]:
         async with limit:
-            bot = BotParticipant(server, seed, i, **kwargs)
+            kind = behaviours[i] if behaviours and i < len(behaviours) else "complete"
+            bot = BotParticipant(server, seed, i, behaviour=kind, **kwargs)
             summary = await bot.run()
             if db is not None:
                 summary["latent_rows"] = await asyncio.to_thread(write_latent, db, bot)
@@ -387,4 +429,4 @@ def write_latent(db: str, bot: BotParticipant) -> int:
     return n
 
 
-__all__ = ["BotError", "BotParticipant", "run_bots", "write_latent"]
+__all__ = ["BEHAVIOURS", "BotError", "BotParticipant", "run_bots", "write_latent"]

@@ -25,9 +25,14 @@ from sqlalchemy.orm import Session
 
 from app.data.base import aware, utcnow
 from app.data.models import OutcomeRow, Trial, TrialTransition
-from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial
+from app.data.study_models import (
+    StudyParticipant,
+    StudyTransition,
+    StudyTrial,
+    VisitorOutcome,
+)
 from app.study.flow import Flow, condition_orders
-from app.study.protocol import Protocol
+from app.study.protocol import OUTCOME_NAMES, Protocol
 
 STATUSES = ("active", "completed", "dropped", "excluded", "withdrawn")
 
@@ -94,6 +99,8 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
                 "condition_order": list(row.condition_order),
                 "position": row.position,
                 "status": row.status,
+                "outcome": row.outcome,
+                "outcome_code": row.outcome_code,
                 "excluded": bool(row.excluded),
                 "entered_at": row.created_at,
                 "moved_at": last_move.get(row.id) or row.created_at,
@@ -104,7 +111,14 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
                 "trial_status": trial_status,
             }
         )
-    return {"participants": participants}
+    visitors = dict(
+        s.execute(
+            select(VisitorOutcome.outcome, func.count(VisitorOutcome.id))
+            .where(VisitorOutcome.study == name)
+            .group_by(VisitorOutcome.outcome)
+        ).all()
+    )
+    return {"participants": participants, "visitors": visitors}
 
 
 def study_stamp(s: Session, name: str) -> tuple[Any, ...]:
@@ -122,7 +136,13 @@ def study_stamp(s: Session, name: str) -> tuple[Any, ...]:
     ).one()
     newest = tuple(
         s.scalar(select(func.max(column)))
-        for column in (StudyTransition.id, StudyTrial.id, OutcomeRow.id, TrialTransition.id)
+        for column in (
+            StudyTransition.id,
+            StudyTrial.id,
+            OutcomeRow.id,
+            TrialTransition.id,
+            VisitorOutcome.id,
+        )
     )
     return (*participants, *newest)
 
@@ -181,6 +201,9 @@ def study_snapshot(
     now = now or utcnow()
     orders = condition_orders(protocol)
     counts = dict.fromkeys(STATUSES, 0)
+    outcomes = dict.fromkeys(OUTCOME_NAMES, 0)
+    for name, n in rows.get("visitors", {}).items():
+        outcomes[name] = outcomes.get(name, 0) + int(n)
     per_order = [
         {"row": i, "order": list(o), "completed": 0, "active": 0} for i, o in enumerate(orders)
     ]
@@ -188,6 +211,8 @@ def study_snapshot(
     slug_cache: dict[tuple[str, ...], tuple[str, ...]] = {}
     for p in rows["participants"]:
         counts[p["status"]] = counts.get(p["status"], 0) + 1
+        if p.get("outcome"):
+            outcomes[p["outcome"]] = outcomes.get(p["outcome"], 0) + 1
         if 0 <= p["order_row"] < len(per_order):
             if p["status"] == "completed":
                 per_order[p["order_row"]]["completed"] += 1
@@ -209,6 +234,8 @@ def study_snapshot(
                 "order": "→".join(p["condition_order"]),
                 "order_row": p["order_row"],
                 "status": p["status"],
+                "outcome": p.get("outcome"),
+                "outcome_code": p.get("outcome_code"),
                 "excluded": p["excluded"],
                 "page": page,
                 "position": p["position"],
@@ -224,6 +251,7 @@ def study_snapshot(
     snapshot: dict[str, Any] = {
         "at": now.isoformat(timespec="seconds"),
         "counts": counts,
+        "outcomes": outcomes,
         "total": len(table),
         "orders": per_order,
         "participants": table,

@@ -31,6 +31,10 @@ MAX_CACHED_CODES = 100_000
 REFRESH_SECONDS = 2.0
 
 
+#: how often idle participants are looked for (main.dropout_after_minutes is the horizon)
+TIMEOUT_SWEEP_SECONDS = 60.0
+
+
 class StudyRegistry:
     def __init__(self, manager: LiveManager) -> None:
         self.manager = manager
@@ -40,6 +44,7 @@ class StudyRegistry:
         self.default: StudyService | None = None
         self._codes: dict[str, str] = {}
         self._refresher: asyncio.Task[None] | None = None
+        self._timeouts: asyncio.Task[None] | None = None
 
     @classmethod
     async def load(cls, manager: LiveManager, protocol_path: Path | None) -> StudyRegistry:
@@ -63,6 +68,9 @@ class StudyRegistry:
         for record in every:
             registry._add(record)
         registry.default = registry.by_name[default.name]
+        registry._timeouts = asyncio.get_running_loop().create_task(
+            registry._time_out(), name="sartrust-timeouts"
+        )
         if getattr(manager, "shared", False):
             registry._refresher = asyncio.get_running_loop().create_task(
                 registry._refresh(), name="sartrust-studies"
@@ -80,7 +88,27 @@ class StudyRegistry:
             for record in every:
                 self._add(record)
 
+    async def _time_out(self) -> None:
+        """Every minute: participants idle past their study's dropout horizon time out."""
+        while True:
+            for service in list(self.by_name.values()):
+                try:
+                    codes = await service.time_out_idle()
+                except Exception:
+                    log.exception(
+                        "study %s: idle participants could not be timed out", service.study
+                    )
+                    continue
+                if codes:
+                    log.info("study %s: %d participant(s) timed out", service.study, len(codes))
+            await asyncio.sleep(TIMEOUT_SWEEP_SECONDS)
+
     async def stop(self) -> None:
+        if self._timeouts is not None:
+            self._timeouts.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._timeouts
+            self._timeouts = None
         if self._refresher is not None:
             self._refresher.cancel()
             with contextlib.suppress(asyncio.CancelledError):

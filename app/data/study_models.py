@@ -71,6 +71,9 @@ class StudyParticipant(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: how the participation ended (app.study.protocol.outcomes); null while it goes on
+    outcome: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    outcome_code: Mapped[str | None] = mapped_column(String(64), nullable=True)  # the code shown
 
 
 class StudyTransition(Base):
@@ -127,4 +130,27 @@ class StudyTrial(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
-__all__ = ["ParticipantStatus", "StudyParticipant", "StudyTransition", "StudyTrial", "SurveyAnswer"]
+class VisitorOutcome(Base):
+    """A visitor turned away before consent (screened out, study full): counted, nothing else.
+
+    No identifier of the visitor is stored (they have not consented to anything): the study,
+    the outcome, the rule that decided it and when."""
+
+    __tablename__ = "visitor_outcomes"
+    __table_args__ = (Index("ix_visitor_outcomes_study", "study", "outcome"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study: Mapped[str] = mapped_column(String(64))
+    outcome: Mapped[str] = mapped_column(String(32))
+    reason: Mapped[str] = mapped_column(String(64))
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+__all__ = [
+    "ParticipantStatus",
+    "StudyParticipant",
+    "StudyTransition",
+    "StudyTrial",
+    "SurveyAnswer",
+    "VisitorOutcome",
+]

@@ -10,6 +10,7 @@ from sqlalchemy import Engine, select
 
 from app.data.models import AutonomyChange, OutcomeRow
 from app.data.study_models import StudyParticipant, StudyTrial
+from app.study.protocol import OUTCOME_NAMES
 
 #: autonomy bins of the success table: [0.1, 0.3), [0.3, 0.5), [0.5, 0.7), [0.7, 0.9]
 AUTONOMY_BINS = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -111,6 +112,9 @@ def study_summary(engine: Engine, study: str) -> dict[str, Any]:
     return {
         "participants": len(participants),
         "completed": sum(1 for p in participants if p.status == "completed"),
+        "outcomes": {
+            name: sum(1 for p in participants if p.outcome == name) for name in OUTCOME_NAMES
+        },
         "grounding": dict(grounding),
         "by_condition": table("condition"),
         "by_autonomy": table("autonomy"),

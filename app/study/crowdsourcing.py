@@ -1,5 +1,5 @@
 """A crowdsourcing site's side of a study: the entry link's parameters (PROLIFIC_PID, STUDY_ID,
-SESSION_ID), the completion code and the redirect back. Pure."""
+SESSION_ID), the code and the redirect back of each outcome. Pure."""
 
 from __future__ import annotations
 
@@ -56,10 +56,27 @@ def completion_code(protocol: Protocol, random_bytes: bytes) -> str:
 
 
 def completion_url(protocol: Protocol, code: str, params: Mapping[str, str]) -> str | None:
-    template = protocol.completion.redirect_url
+    """Where the debrief of a completer sends them (the `completed` outcome's redirect)."""
+    return outcome_url(protocol, "completed", code, params)
+
+
+def outcome_code(protocol: Protocol, outcome: str, own_code: str | None) -> str | None:
+    """The code a participation that ended with `outcome` shows: the outcome's own code;
+    for `completed` without one, `own_code` (the code drawn for the participant on entry)."""
+    code = protocol.outcome(outcome).code
+    if code is None and outcome == "completed":
+        return own_code
+    return code
+
+
+def outcome_url(
+    protocol: Protocol, outcome: str, code: str | None, params: Mapping[str, str]
+) -> str | None:
+    """The outcome's redirect with ``{code}`` and the entry link's parameters filled in."""
+    template = protocol.outcome(outcome).redirect_url
     if template is None:
         return None
-    values = {"code": urllib.parse.quote(code, safe="")}
+    values = {"code": urllib.parse.quote(code or "", safe="")}
     for name in ENTRY_PARAMS:
         values[name] = urllib.parse.quote(params.get(name, ""), safe="")
     return string.Formatter().vformat(template, (), _Missing(values))
@@ -70,4 +87,11 @@ class _Missing(dict):
         return ""
 
 
-__all__ = ["ENTRY_PARAMS", "completion_code", "completion_url", "entry_params"]
+__all__ = [
+    "ENTRY_PARAMS",
+    "completion_code",
+    "completion_url",
+    "entry_params",
+    "outcome_code",
+    "outcome_url",
+]

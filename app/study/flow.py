@@ -126,6 +126,14 @@ class Flow:
         seed = assignment.trial_seeds[page.condition][page.trial - 1]
         return TrialSlot("main", page.trial, page.condition, seed, page.block)
 
+    def outcome(self, state: FlowState) -> str | None:
+        """How the participation ends at ``state``: ``completed`` or ``failed_attention`` on
+        reaching the debrief (the attention rule cut it short), else None (it goes on)."""
+        status = self.status(state)
+        if status is None:
+            return None
+        return "failed_attention" if status is ParticipantStatus.EXCLUDED else "completed"
+
     # -- moving on ---------------------------------------------------------------------------
     def _advance(self, state: FlowState) -> FlowState:
         position = min(state.position + 1, self.debrief)

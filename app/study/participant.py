@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from app.data.study_models import StudyParticipant
@@ -29,6 +30,9 @@ class ParticipantView:
     reported_trust: dict[str, float] | None
     grounding: dict[str, Any] | None
     status: str
+    outcome: str | None = None  # how the participation ended (None while it goes on)
+    outcome_code: str | None = None
+    seen_at: datetime | None = None  # the last change of the participant's record
 
     @property
     def page(self) -> Page:
@@ -61,6 +65,9 @@ def participant_view(protocol: Protocol, row: StudyParticipant) -> ParticipantVi
         reported_trust=row.reported_trust,
         grounding=row.grounding,
         status=row.status,
+        outcome=row.outcome,
+        outcome_code=row.outcome_code,
+        seen_at=row.updated_at,
     )
 
 

@@ -31,13 +31,19 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.constants import PARTICIPANT_CODE_BYTES, SEED_MAX, TOKEN_MAX_LENGTH, TOKEN_MIN_LENGTH
-from app.data.base import utcnow
+from app.data.base import aware, utcnow
 from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
-from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
+from app.data.study_models import (
+    ParticipantStatus,
+    StudyParticipant,
+    StudyTrial,
+    VisitorOutcome,
+)
 from app.live.hosting import xact_lock
 from app.live.manager import LiveManager
+from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     Flow,
     FlowError,
@@ -336,6 +342,66 @@ class StudyService:
         if status is not None and row.status == ParticipantStatus.ACTIVE:
             row.status = status
             row.completed_at = now
+        outcome = flow.outcome(new)
+        if outcome is not None and row.outcome is None:
+            row.outcome = outcome
+            row.outcome_code = outcome_code(flow.protocol, outcome, row.completion_code)
+
+    async def visitor_outcome(self, outcome: str, reason: str) -> None:
+        """Count a visitor turned away before consent (no identifier of theirs is stored)."""
+
+        def run() -> None:
+            with self.manager.sessions.begin() as s:
+                s.add(VisitorOutcome(study=self.study, outcome=outcome, reason=reason[:64]))
+
+        await self.manager.writer.run_sync(run)
+
+    # -- dropouts ------------------------------------------------------------------------------
+    def _horizon(self) -> Any:
+        return utcnow() - timedelta(minutes=self.protocol.main.dropout_after_minutes)
+
+    def idle_too_long(self, p: ParticipantView) -> bool:
+        """Whether an active participant made no move for `main.dropout_after_minutes`."""
+        return (
+            p.status == ParticipantStatus.ACTIVE
+            and p.seen_at is not None
+            and aware(p.seen_at) < self._horizon()
+        )
+
+    async def time_out_idle(self, code: str | None = None) -> list[str]:
+        """Every active participant (or only `code`) idle past the dropout horizon ends with
+        outcome ``timed_out`` (status dropped, a transition saying so); their codes."""
+        horizon = self._horizon()
+        minutes = self.protocol.main.dropout_after_minutes
+        protocol = self.protocol
+
+        def run() -> list[str]:
+            with self.manager.sessions.begin() as s:
+                xact_lock(s, "timeout", self.study)
+                q = select(StudyParticipant).where(
+                    StudyParticipant.study == self.study,
+                    StudyParticipant.status == ParticipantStatus.ACTIVE,
+                    StudyParticipant.updated_at < horizon,
+                )
+                if code is not None:
+                    q = q.where(StudyParticipant.code == code)
+                done = []
+                now = utcnow()
+                for row in s.scalars(q):
+                    page = participant_view(protocol, row).page.slug
+                    study_repo.add_transition(
+                        s, row.id, from_position=row.position, to_position=row.position,
+                        page=page, reason=f"timed out: no move for {minutes:g} min", at=now,
+                    )  # fmt: skip
+                    row.status = ParticipantStatus.DROPPED
+                    row.outcome = "timed_out"
+                    row.outcome_code = outcome_code(protocol, "timed_out", row.completion_code)
+                    row.completed_at = now
+                    row.updated_at = now
+                    done.append(row.code)
+                return done
+
+        return await self.manager.writer.run_sync(run)
 
     # -- trials --------------------------------------------------------------------------------
     async def current_trial(self, p: ParticipantView) -> tuple[StudyTrial, Trial] | None:
@@ -389,6 +455,8 @@ class StudyService:
         return {
             "code": p.code,
             "status": p.status,
+            "outcome": p.outcome,
+            "outcome_code": p.outcome_code,
             "condition_order": list(p.assignment.condition_order),
             "position": p.state.position,
             "page": p.page.slug,

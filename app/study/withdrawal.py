@@ -26,8 +26,11 @@ from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTria
 TRIAL_LOGS = (TrialInput, RelationalEventRow, GameEventRow, OutcomeRow, AutonomyChange, TrustWindow)
 
 
-def withdraw(s: Session, participant_id: int, *, delete_data: bool) -> list[int]:
-    """Flag the participant withdrawn (and erase their data if asked); their trial ids."""
+def withdraw(
+    s: Session, participant_id: int, *, delete_data: bool, code: str | None = None
+) -> list[int]:
+    """Flag the participant withdrawn, with outcome ``withdrawn`` and its `code` (and erase
+    their data if asked); their trial ids."""
     row = s.get(StudyParticipant, participant_id)
     if row is None:
         raise LookupError("no such participant")
@@ -38,6 +41,8 @@ def withdraw(s: Session, participant_id: int, *, delete_data: bool) -> list[int]
     row.status = ParticipantStatus.WITHDRAWN
     row.updated_at = now
     row.completed_at = row.completed_at or now
+    row.outcome = "withdrawn"
+    row.outcome_code = code
     if delete_data:
         s.execute(delete(SurveyAnswer).where(SurveyAnswer.participant_id == row.id))
         for table in TRIAL_LOGS:

@@ -10,10 +10,8 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.requests import HTTPConnection
 
 from app.constants import ROBOTS
-from app.study.flow import (
-    PageKind,
-    completion_url,
-)
+from app.study.crowdsourcing import outcome_code, outcome_url
+from app.study.flow import PageKind
 from app.study.protocol import Protocol
 from app.study.service import ParticipantView, StudyService
 from app.web.errors import Action, message_page
@@ -93,13 +91,77 @@ def render_page(
         "can_stop": p.state.practice_done >= protocol.practice.min_trials,
         "page_number": p.state.position + 1,
         "page_count": len(p.flow.pages),
-        "completion_code": p.completion_code,
-        "redirect_url": completion_url(protocol, p.completion_code, p.params),
+        "outcome": _debrief_outcome(protocol, p) if page.kind is PageKind.DEBRIEF else None,
         "error_labels": error_labels(protocol),
         "attention": next((c for c in protocol.attention_checks.items if c.id == page.item), None),
         "teams": _teams(protocol, p) if page.kind is PageKind.DEBRIEF else [],
     }
     return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+def outcome_context(
+    protocol: Protocol, name: str, code: str | None, params: dict[str, str]
+) -> dict[str, Any]:
+    """What ``study/_outcome.html`` shows of outcome `name`: code, instructions, redirect."""
+    return {
+        "name": name,
+        "code": code,
+        "instructions": protocol.outcome(name).instructions(code is not None),
+        "url": outcome_url(protocol, name, code, params),
+    }
+
+
+def _debrief_outcome(protocol: Protocol, p: ParticipantView) -> dict[str, Any]:
+    name = p.outcome or p.flow.outcome(p.state) or "completed"
+    code = p.outcome_code if p.outcome else outcome_code(protocol, name, p.completion_code)
+    return outcome_context(protocol, name, code, p.params)
+
+
+#: the title and words of each outcome's own page (the debrief shows completed and
+#: failed_attention); `{minutes}` is the protocol's dropout horizon
+OUTCOME_PAGES = {
+    "withdrawn": ("You have withdrawn", None),
+    "timed_out": (
+        "Your session has ended",
+        "You made no progress in the study for more than {minutes} minutes, so your session "
+        "has ended and cannot be continued. Thank you for your time.",
+    ),
+    "study_full": (
+        "Not recruiting",
+        "This study has all the participants it needs and is not recruiting any more. Thank "
+        "you for your interest.",
+    ),
+}
+
+
+def outcome_page(
+    request: Request,
+    protocol: Protocol,
+    name: str,
+    *,
+    code: str | None = None,
+    params: dict[str, str] | None = None,
+    title: str | None = None,
+    text: str | None = None,
+    status: int = 200,
+) -> HTMLResponse:
+    """The page of a participation (or a visit) that ended with outcome `name`."""
+    default_title, default_text = OUTCOME_PAGES.get(name, ("The study has ended", ""))
+    if name == "withdrawn":
+        default_text = protocol.withdrawal.goodbye
+    words = text or (default_text or "").format(minutes=f"{protocol.main.dropout_after_minutes:g}")
+    context = {
+        "title": title or default_title,
+        "message": words,
+        "outcome": outcome_context(protocol, name, code, params or {}),
+    }
+    return templates.TemplateResponse(request, "study/outcome.html", context, status_code=status)
+
+
+def ended_page(request: Request, service: StudyService, p: ParticipantView) -> HTMLResponse:
+    """The page of a participant whose participation ended away from the debrief."""
+    name = p.outcome or ("withdrawn" if p.status == "withdrawn" else "timed_out")
+    return outcome_page(request, service.protocol, name, code=p.outcome_code, params=p.params)
 
 
 _ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
@@ -140,25 +202,25 @@ async def read_form(request: Request) -> dict[str, str] | None:
     return {k: v for k, v in form.items() if isinstance(v, str)}
 
 
-def goodbye(request: Request, service: StudyService) -> HTMLResponse:
-    return message_page(
-        request,
-        200,
-        "You have withdrawn",
-        service.protocol.withdrawal.goodbye,
-        actions=[],
-        kind="message",
+def goodbye(request: Request, service: StudyService, p: ParticipantView) -> HTMLResponse:
+    """The page of a participant who withdrew: the goodbye and what to do on the site."""
+    return outcome_page(
+        request, service.protocol, "withdrawn", code=p.outcome_code, params=p.params
     )
 
 
 __all__ = [
     "MAX_FORM_BYTES",
     "MAX_FORM_FIELDS",
+    "OUTCOME_PAGES",
     "ServiceDep",
+    "ended_page",
     "error_labels",
     "get_service",
     "goodbye",
     "message",
+    "outcome_context",
+    "outcome_page",
     "page_limit",
     "read_form",
     "redirect",

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from app.console.studies import counts_by_status
+from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
     Flow,
@@ -25,6 +26,8 @@ from app.web.study_common import (
     ServiceDep,
     error_labels,
     message,
+    outcome_page,
+    page_limit,
     read_form,
     redirect,
 )
@@ -77,7 +80,7 @@ def _visitor_consent(
 
 
 @router.get("/study", response_class=HTMLResponse, name="study_entry")
-async def entry(request: Request, service: ServiceDep) -> Response:
+async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The study link: the consent page. Only agreeing makes the visitor a participant, so a
     link preview or a curious click stores nothing and holds no counterbalancing row."""
     try:
@@ -87,7 +90,7 @@ async def entry(request: Request, service: ServiceDep) -> Response:
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
         return await _returning(request, service, known)
-    refusal = await _not_recruiting(request, service)
+    refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
     return _visitor_consent(request, service, params)
@@ -108,7 +111,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
         # a double click or a second tab: the same participant (in the browser that started)
         return await _returning(request, service, known)
     # before the form is looked at: a paused or closed study shows no consent page again
-    refusal = await _not_recruiting(request, service)
+    refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
     try:
@@ -182,9 +185,11 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
 
 
 @router.get("/study/{study_slug}", response_class=HTMLResponse, name="study_entry_of")
-async def entry_of(request: Request, study_slug: str, service: ServiceDep) -> Response:
+async def entry_of(
+    request: Request, study_slug: str, service: ServiceDep, limiter: LimiterDep
+) -> Response:
     """The link of one study (the default study's is ``/study``)."""
-    return await entry(request, service)
+    return await entry(request, service, limiter)
 
 
 @router.post("/study/{study_slug}", name="study_consent_of")
@@ -194,7 +199,9 @@ async def consent_of(
     return await consent(request, service, limiter)
 
 
-async def _not_recruiting(request: Request, service: StudyService) -> Response | None:
+async def _not_recruiting(
+    request: Request, service: StudyService, params: dict[str, str], limiter: Any
+) -> Response | None:
     """The polite refusal of a new arrival while the study is paused, closed or has its target
     of completers (a returning participant is sent on before this is asked)."""
     record = service.record
@@ -209,13 +216,23 @@ async def _not_recruiting(request: Request, service: StudyService) -> Response |
             reason = "full"
     if reason is None:
         return None
+    if reason == "full":
+        if (limited := page_limit(request, limiter)) is not None:  # each page is one write
+            return limited
+        await service.visitor_outcome("study_full", "target of completers reached")
+        return outcome_page(
+            request,
+            service.protocol,
+            "study_full",
+            code=outcome_code(service.protocol, "study_full", None),
+            params=params,
+            status=410,
+        )
     text = {
         "paused": "This study is not recruiting at the moment. Please try again later, or "
         "return to the page you came from.",
         "closed": "This study has closed and is not recruiting any more. Thank you for your "
         "interest.",
-        "full": "This study has all the participants it needs and is not recruiting any more. "
-        "Thank you for your interest.",
     }[reason]
     return message(request, "Not recruiting", text, status=503 if reason == "paused" else 410)
 

@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
+from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
     FlowError,
@@ -20,6 +21,7 @@ from app.web.deps import LimiterDep
 from app.web.limits import RateLimiter
 from app.web.study_common import (
     ServiceDep,
+    ended_page,
     goodbye,
     message,
     page_limit,
@@ -46,8 +48,11 @@ async def _taking_part(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return message(request, "Unknown participant", str(exc), status=404)
-    if p.status == "withdrawn":
-        return goodbye(request, service)
+    if p.status in ("withdrawn", "dropped"):
+        return ended_page(request, service, p)
+    if service.idle_too_long(p):
+        await service.time_out_idle(p.code)
+        return ended_page(request, service, await service.participant(code))
     return p
 
 
@@ -173,16 +178,18 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
         return message(request, "Unknown participant", str(exc), status=404)
     if p.status != "withdrawn":
         delete_data = service.protocol.withdrawal.data == "delete"
+        code_shown = outcome_code(service.protocol, "withdrawn", None)
 
         def run() -> list[int]:
             with service.manager.sessions.begin() as s:
-                return withdraw(s, p.id, delete_data=delete_data)
+                return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
 
         async with service.lock(code):
             trial_ids = await service.manager.writer.run_sync(run)
         # wherever they are hosted (another worker, under shared hosting)
         await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
-    return goodbye(request, service)
+        p = await service.participant(code)
+    return goodbye(request, service, p)
 
 
 @router.get("/api/study/participants/{code}", name="study_participant_summary")

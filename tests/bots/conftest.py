@@ -66,18 +66,18 @@ def start_server(
     time_scale: float = 40.0,
     extra: str = "",
     db_url: str | None = None,
+    main: str = "",
 ) -> Server:
     protocol = tmp / f"{name}.yaml"
-    protocol.write_text(
-        SHORT.format(
-            name=name,
-            trials=trials,
-            limit=limit,
-            exp_min=0.6 * limit,
-            exp_max=0.9 * limit,
-            extra=extra,
+    text = SHORT.format(
+        name=name, trials=trials, limit=limit, exp_min=0.6 * limit, exp_max=0.9 * limit,
+        extra=extra,
+    )  # fmt: skip
+    if main:  # more settings of the main section
+        text = text.replace(
+            f"trials_per_condition: {trials}}}", f"trials_per_condition: {trials}, {main}}}"
         )
-    )
+    protocol.write_text(text)
     db = tmp / f"{name}.sqlite"
     port = free_port()
     args = ["--protocol", str(protocol), "--time-scale", str(time_scale)]

@@ -216,3 +216,65 @@ def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
         assert sorted(probes) == [(1, "r1"), (2, "r1")]
     finally:
         stop_server(server)
+
+
+ENDINGS = """\
+attention_checks:
+  enabled: true
+  on_exclusion: end
+  items: [{id: att1, text: "To show that you are reading carefully, please answer 7 here.", expected: 7, after: instructions}]
+outcomes:
+  withdrawn: {code: CWD}
+  failed_attention: {code: CFA}
+"""
+
+
+def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcomes(tmp_path):
+    server = start_server(tmp_path, name="endings", time_scale=60.0, extra=ENDINGS)
+    try:
+        args = ["--behaviour", "withdraw=1", "--behaviour", "drop_out=1"]
+        args += ["--behaviour", "fail_attention=1", "--seed", "2"]
+        out = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "4", "--server", server.url, *args],
+            cwd=REPO, capture_output=True, text=True, timeout=400, check=False,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        got = [(s["behaviour"], s["status"], s["outcome"]) for s in json.loads(out.stdout)]
+        assert got == [
+            ("withdraw", "withdrawn", "withdrawn"),
+            ("drop_out", "active", None),  # left; times out after the dropout horizon
+            ("fail_attention", "excluded", "failed_attention"),
+            ("complete", "completed", "completed"),
+        ]
+        rows = server.sql(
+            "select outcome, outcome_code from study_participants order by prolific_pid"
+        )  # bot2x0 .. bot2x3
+        assert rows[:3] == [("withdrawn", "CWD"), (None, None), ("failed_attention", "CFA")]
+        assert rows[3][0] == "completed" and len(rows[3][1]) == 8  # a code of its own
+        bad = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "1", "--server", server.url,
+             "--behaviour", "sleep=1"],
+            cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        assert bad.returncode == 2 and "NAME one of" in bad.stderr
+    finally:
+        stop_server(server)
+
+
+def test_a_bot_that_drops_out_and_comes_back_late_meets_its_timed_out_page(tmp_path):
+    extra = "outcomes:\n  timed_out: {code: CLATE}\n"
+    # a horizon of 0.6 s, and a bot that comes back after 3 s: past it whatever the load
+    server = start_server(
+        tmp_path, name="late", time_scale=60.0, extra=extra, main="dropout_after_minutes: 0.01"
+    )
+    try:
+        (s,) = asyncio.run(
+            run_bots(1, server.url, seed=3, behaviours=["drop_out"], return_after=3.0)
+        )
+        assert (s["status"], s["outcome"], s["completion_code"]) == (
+            "dropped",
+            "timed_out",
+            "CLATE",
+        )
+    finally:
+        stop_server(server)

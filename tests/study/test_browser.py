@@ -137,6 +137,9 @@ def test_a_participant_clicks_from_consent_to_debrief(server):
     )
     pid, status, _, r1 = row
     assert status == "completed" and r1 == 0.8
+    assert server.sql("select outcome, outcome_code from study_participants") == [
+        ("completed", "ABC123")
+    ]
     items = dict(
         server.sql(
             "select item, count(*) from survey_answers where participant_id=? group by item", pid

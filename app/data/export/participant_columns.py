@@ -9,6 +9,7 @@ from app.constants import ROBOTS
 from app.data.export.schema import (
     GROUNDING_SOURCES,
     PARTICIPANT,
+    PARTICIPANT_OUTCOMES,
     PARTICIPANT_STATUSES,
     PHASES,
     STATISTICS,
@@ -67,6 +68,18 @@ PARTICIPANTS = Table(
         ),
         string("grounding", "where the filter's theta came from", enum=GROUNDING_SOURCES),
         integer("seed", "the participant's assignment seed (practice robots, scenarios, orders)"),
+        string(
+            "outcome",
+            "how the participation ended: completed, failed_attention (ended by the attention "
+            "rule), timed_out (no move for main.dropout_after_minutes), withdrawn; empty while "
+            "it goes on",
+            enum=PARTICIPANT_OUTCOMES,
+        ),
+        string(
+            "outcome_code",
+            "the code the participant was shown for that outcome (the protocol's outcomes:), "
+            "empty when it has none",
+        ),
     ),
     primary_key=("participant",),
 )

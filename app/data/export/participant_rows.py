@@ -31,6 +31,8 @@ def _status_reason(p: Any) -> str:
         return f"sent to the debrief by the attention rule ({p.attention_failures} failed)"
     if p.status == "withdrawn":
         return "withdrew"
+    if p.status == "dropped":
+        return "timed out: no move for the dropout horizon"
     if p.status == "active":
         return "has not reached the debrief"
     return str(p.status)
@@ -84,6 +86,8 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             reported.get("R2"),
             grounding.get("source"),
             r.seed,
+            r.outcome,
+            r.outcome_code,
         )
 
 

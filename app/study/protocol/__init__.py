@@ -19,6 +19,12 @@ from app.study.protocol.loader import (
     parse_protocol,
 )
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, SCHEMA_VERSION, Protocol
+from app.study.protocol.outcomes import (
+    OUTCOME_NAMES,
+    VISITOR_OUTCOMES,
+    Outcome,
+    Outcomes,
+)
 from app.study.protocol.procedure import (
     STRATEGIES,
     Completion,
@@ -43,12 +49,14 @@ from app.study.protocol.trust import THETA_POP, THETA_POP_SOURCE, TrustModelSett
 
 __all__ = [
     "DEFAULT_PROTOCOL_NAME",
+    "OUTCOME_NAMES",
     "PROTOCOL_DIR",
     "REPAIR_NAMES",
     "SCHEMA_VERSION",
     "STRATEGIES",
     "THETA_POP",
     "THETA_POP_SOURCE",
+    "VISITOR_OUTCOMES",
     "AttentionCheck",
     "AttentionChecks",
     "AutonomySettings",
@@ -60,6 +68,8 @@ __all__ = [
     "Limits",
     "MainSettings",
     "NasaTlx",
+    "Outcome",
+    "Outcomes",
     "PracticeSettings",
     "Protocol",
     "ProtocolError",

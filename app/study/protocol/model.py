@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from typing import Literal
 
+from pydantic import model_validator
+
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
 from app.participants.settings import ParticipantSettings
 from app.study.protocol.autonomy import AutonomySettings
 from app.study.protocol.base import _Model
+from app.study.protocol.outcomes import Outcome, Outcomes
 from app.study.protocol.procedure import (
     Completion,
     Condition,
@@ -66,11 +69,36 @@ class Protocol(_Model):
     nasa_tlx: NasaTlx = NasaTlx()
     attention_checks: AttentionChecks = AttentionChecks()
     completion: Completion = Completion()
+    outcomes: Outcomes = Outcomes()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
     withdrawal: Withdrawal = Withdrawal()
     #: the synthetic participants of `sartrust simulate` / `sartrust bots` (docs/participants.md)
     participants: ParticipantSettings = ParticipantSettings()
+
+    @model_validator(mode="after")
+    def _one_completion(self) -> Protocol:
+        done, old = self.outcomes.completed, self.completion
+        for key in ("code", "redirect_url"):
+            mine, theirs = getattr(done, key), getattr(old, key)
+            if mine is not None and theirs is not None and mine != theirs:
+                raise ValueError(
+                    f"outcomes.completed.{key} ({mine!r}) and completion.{key} ({theirs!r}) "
+                    "differ: give it in one place"
+                )
+        return self
+
+    def outcome(self, name: str) -> Outcome:
+        """The outcome `name`; `completed` with the `completion:` section's code and redirect."""
+        found = self.outcomes.of(name)
+        if name == "completed":
+            found = found.model_copy(
+                update={
+                    "code": found.code or self.completion.code,
+                    "redirect_url": found.redirect_url or self.completion.redirect_url,
+                }
+            )
+        return found
 
     def autonomy_for(self, condition_id: str) -> AutonomySettings:
         """The autonomy settings of a condition: its own, or the protocol's."""

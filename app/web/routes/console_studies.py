@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app.console import studies as records
 from app.console.studies import StudyError, StudyRecord
 from app.data.study_models import StudyParticipant
-from app.study.protocol import ProtocolError
+from app.study.protocol import OUTCOME_NAMES, ProtocolError
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
     MAX_REASON,
@@ -128,6 +128,7 @@ async def study_page(request: Request, study_id: int) -> HTMLResponse:
             "actions": actions,
             "share_link": base + record.link,
             "protocol": record.protocol(),
+            "outcome_names": OUTCOME_NAMES,
         },
     )
 

@@ -63,6 +63,10 @@ function render() {
     const box = document.querySelector(`[data-count="${status}"] b`);
     if (box) box.textContent = n;
   }
+  for (const [name, n] of Object.entries(snapshot.outcomes || {})) {
+    const box = document.querySelector(`[data-outcome-count="${name}"]`);
+    if (box) box.textContent = n;
+  }
   if (snapshot.study) {
     const target = document.querySelector('[data-count="target"] b');
     target.textContent = snapshot.study.target_completers ?? "—";
@@ -89,6 +93,7 @@ function render() {
     cell(tr, p.prolific_pid || "–");
     cell(tr, p.order);
     cell(tr, p.status + (p.excluded && p.status !== "excluded" ? " (flagged)" : ""));
+    cell(tr, p.outcome ? p.outcome + (p.outcome_code ? ` (${p.outcome_code})` : "") : "–", { "data-outcome": p.outcome || "" });
     cell(tr, p.page, { "data-page": p.page });
     cell(tr, duration(p.on_page_s));
     const conn = cell(tr, p.connected ? "yes" : "no");

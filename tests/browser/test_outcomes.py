@@ -1,0 +1,158 @@
+"""Outcomes in a real browser, on a desktop and a phone viewport: withdrawn, timed out and
+failed attention each end on their own page with their own code, redirect and words (axe: no
+serious violation), and what is stored and exported says the same."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from app.data.db import make_engine
+from app.data.export.run import export
+from tests.bots.conftest import start_server, stop_server
+from tests.browser.axe import assert_accessible
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+VIEWPORTS = {"desktop": (1280, 720), "phone": (390, 844)}
+
+EXTRA = """\
+attention_checks:
+  enabled: true
+  on_exclusion: end
+  items: [{id: att1, text: "To show that you are reading carefully, please answer 7 here.", expected: 7, after: instructions}]
+outcomes:
+  withdrawn: {code: CWDRAW1, redirect_url: 'https://example.org/done?cc={code}&p={PROLIFIC_PID}'}
+  timed_out: {action: return}
+  failed_attention: {code: CATTN22, action: review}
+"""
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    s = start_server(tmp_path_factory.mktemp("outcomes"), name="outcomes", extra=EXTRA)
+    yield s
+    stop_server(s)
+
+
+@pytest.fixture(params=list(VIEWPORTS))
+def tab(browser, request):
+    width, height = VIEWPORTS[request.param]
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.viewport_name = request.param
+    yield page
+    context.close()
+    assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+def kind(page) -> str | None:
+    page.wait_for_load_state()
+    card = page.locator("[data-page-kind]")
+    return card.get_attribute("data-page-kind") if card.count() else None
+
+
+def enter(page, server, pid: str) -> str:
+    page.goto(f"{server.url}/study?PROLIFIC_PID={pid}&STUDY_ID=s&SESSION_ID=x")
+    page.check('input[name="agree"]')
+    page.click("button[type=submit]")
+    assert kind(page) == "instructions"
+    return page.url.split("/")[4]
+
+
+def check_outcome_page(page, name: str) -> None:
+    assert page.locator(f'[data-outcome="{name}"]').count() == 1
+    assert page.evaluate("document.documentElement.scrollWidth <= innerWidth"), name
+    assert_accessible(page, f"{name} ({page.viewport_name})")
+
+
+def backdate(server, code: str, *, hours: float) -> None:
+    """Make the participant's last move `hours` ago (in the server's database)."""
+    from datetime import UTC, datetime, timedelta
+
+    from sqlalchemy import update
+
+    from app.data.db import session_factory
+    from app.data.study_models import StudyParticipant
+
+    engine = make_engine(server.database_url)
+    try:
+        with session_factory(engine).begin() as s:
+            s.execute(
+                update(StudyParticipant)
+                .where(StudyParticipant.code == code)
+                .values(updated_at=datetime.now(UTC) - timedelta(hours=hours))
+            )
+    finally:
+        engine.dispose()
+
+
+def stored(server, code: str) -> tuple:
+    (row,) = server.sql(
+        "select status, outcome, outcome_code from study_participants where code = ?", code
+    )
+    return row
+
+
+def test_withdrawn(server, tab):
+    pid = f"wd-{tab.viewport_name}"
+    code = enter(tab, server, pid)
+    tab.click("[data-withdraw]")
+    assert kind(tab) == "withdraw"
+    tab.click("[data-withdraw-confirm]")
+    assert kind(tab) == "outcome"
+    check_outcome_page(tab, "withdrawn")
+    assert tab.inner_text("[data-outcome-code]") == "CWDRAW1"
+    assert (
+        tab.get_attribute("[data-redirect]", "href")
+        == f"https://example.org/done?cc=CWDRAW1&p={pid}"
+    )
+    assert "enter this code" in tab.inner_text("[data-outcome-instructions]")
+    assert stored(server, code) == ("withdrawn", "withdrawn", "CWDRAW1")
+    tab.go_back()  # no way back into the study
+    tab.reload()
+    assert kind(tab) == "outcome"
+
+
+def test_timed_out(server, tab):
+    code = enter(tab, server, f"to-{tab.viewport_name}")
+    # the participant's last move was two hours ago (main.dropout_after_minutes: 60)
+    backdate(server, code, hours=2)
+    tab.reload()
+    assert kind(tab) == "outcome"
+    check_outcome_page(tab, "timed_out")
+    assert "Your session has ended" in tab.inner_text("h1")
+    assert tab.locator("[data-outcome-code]").count() == 0  # no code: return the submission
+    assert "Return submission" in tab.inner_text("[data-outcome-instructions]")
+    assert stored(server, code) == ("dropped", "timed_out", None)
+
+
+def test_failed_attention(server, tab):
+    code = enter(tab, server, f"fa-{tab.viewport_name}")
+    tab.click("button[type=submit]")
+    assert kind(tab) == "attention"
+    tab.check('input[name="att1"][value="2"]')
+    tab.click("button[type=submit]")
+    assert kind(tab) == "debrief"
+    check_outcome_page(tab, "failed_attention")
+    assert tab.inner_text("[data-outcome-code]") == "CATTN22"
+    assert "review your submission" in tab.inner_text("[data-outcome-instructions]")
+    assert stored(server, code) == ("excluded", "failed_attention", "CATTN22")
+
+
+def test_the_export_has_every_outcome(server, tmp_path, browser):
+    """After the tests above (module order): one row per participant with its outcome."""
+    engine = make_engine(server.database_url)
+    try:
+        export(engine, tmp_path / "out")
+    finally:
+        engine.dispose()
+    with open(tmp_path / "out" / "participants.csv", newline="") as f:
+        rows = {r["prolific_pid"]: (r["outcome"], r["outcome_code"]) for r in csv.DictReader(f)}
+    for viewport in VIEWPORTS:
+        assert rows[f"wd-{viewport}"] == ("withdrawn", "CWDRAW1")
+        assert rows[f"to-{viewport}"] == ("timed_out", "")
+        assert rows[f"fa-{viewport}"] == ("failed_attention", "CATTN22")
