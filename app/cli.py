@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.live.cli", "run the study server"),
     "db": ("app.live.cli", "database maintenance (db upgrade)"),
     "proxy-config": ("app.live.proxy", "print the HAProxy configuration for several workers"),
+    "protocol": ("app.study.protocol.starter", "study protocol files: new NAME, check FILE, list"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
     "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),

@@ -29,7 +29,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 
 stamp=.venv/.sartrust-setup
-want="$( { cat pyproject.toml; .venv/bin/python -VV; echo "extras: test,postgres"; } | sha256sum | cut -d' ' -f1)"
+want="$( { cat pyproject.toml setup.py; .venv/bin/python -VV; echo "extras: test,postgres"; } | sha256sum | cut -d' ' -f1)"
 if [ "$reinstall" = 1 ] || [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   rm -f "$stamp"
   .venv/bin/python -m pip install -q --upgrade pip

@@ -14,9 +14,10 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
-SIM_PROTOCOL = Path(__file__).resolve().parents[2] / "study_protocols" / "li-zhang-2024-sim.yaml"
+from app.shipped import shipped_dir
+
+SIM_PROTOCOL = shipped_dir("study_protocols") / "li-zhang-2024-sim.yaml"
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:

@@ -1,13 +1,13 @@
-"""Jinja2 templates (``templates/``) and static files (``static/``) of the repository."""
+"""Jinja2 templates (``templates/``) and static files (``static/``), shipped in the package."""
 
 from __future__ import annotations
 
 from fastapi.templating import Jinja2Templates
 
-from app.data.db import REPO_ROOT
+from app.shipped import shipped_dir
 
-TEMPLATES_DIR = REPO_ROOT / "templates"
-STATIC_DIR = REPO_ROOT / "static"
+TEMPLATES_DIR = shipped_dir("templates")
+STATIC_DIR = shipped_dir("static")
 
 templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
 

@@ -9,9 +9,10 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from app.shipped import shipped_dir
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, Protocol
 
-PROTOCOL_DIR = Path(__file__).resolve().parents[3] / "study_protocols"
+PROTOCOL_DIR = shipped_dir("study_protocols")
 
 
 class ProtocolError(ValueError):

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app.console import studies as records
 from app.console.studies import StudyError, StudyRecord
 from app.data.study_models import StudyParticipant
-from app.study.protocol import ProtocolError
+from app.study.protocol import PROTOCOL_DIR, ProtocolError
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
     MAX_REASON,
@@ -86,7 +86,7 @@ async def create_study(
         elif shipped:
             if shipped not in records.shipped_protocols():
                 raise StudyError(f"no protocol {shipped!r} in study_protocols/")
-            text, source = records.read_protocol_file(f"study_protocols/{shipped}")
+            text, source = records.read_protocol_file(PROTOCOL_DIR / shipped)
             source = f"study_protocols/{shipped}"
         else:
             raise StudyError("choose a protocol file to upload or one of study_protocols/")

@@ -1,0 +1,1 @@
+"""Jinja2 page templates, shipped in the package as app.templates (app/shipped.py)."""
