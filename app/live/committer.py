@@ -12,6 +12,7 @@ from typing import Any
 from sqlalchemy import Connection, Engine, event, select
 
 from app.data.hosting_models import TrialLease
+from app.data.models import Trial
 from app.live.write_sets import Payload, WriteSet, _statements, merge_payloads
 
 log = logging.getLogger(__name__)
@@ -49,14 +50,24 @@ def check_leases(conn: Connection, worker: str, payload: Payload) -> None:
     taken one, this check fails. So a worker cut off for longer than its lease (a frozen
     process, a lost network) cannot write into a trial that another worker has taken over,
     whatever the clocks say.
+
+    The trials' own rows are locked first (``FOR NO KEY UPDATE``, the lock this commit's
+    ``UPDATE trials`` takes anyway), in id order: every transaction that touches a lease locks
+    its trial's row before it (the lock order of :mod:`app.live.hosting`), so a console's stop
+    or a newcomer's handover request (trial row, then lease row) and this commit take turns
+    instead of deadlocking.
     """
     wanted = trial_ids(payload)
     if not wanted:
         return
+    ids = sorted(wanted)
+    conn.execute(
+        select(Trial.id).where(Trial.id.in_(ids)).order_by(Trial.id).with_for_update(key_share=True)
+    ).all()
     held = set(
         conn.scalars(
             select(TrialLease.trial_id)
-            .where(TrialLease.worker == worker, TrialLease.trial_id.in_(sorted(wanted)))
+            .where(TrialLease.worker == worker, TrialLease.trial_id.in_(ids))
             .with_for_update(read=True)
         )
     )

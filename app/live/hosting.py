@@ -16,6 +16,16 @@ exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hostin
   the same name refuses to start, and a restarted worker (same name) takes its own leases back at
   once.
 
+**Lock order.** Every transaction that locks or writes a trial's ``trial_leases`` row locks the
+trial's ``trials`` row first: :func:`take` (``FOR UPDATE``, then the lease read, inserted or
+updated, and :func:`request_stop`'s request written), a replacement's interrupt (the trial
+updated, then the lease deleted) and every commit of a worker's writer
+(:func:`app.live.committer.check_leases`: the trials ``FOR NO KEY UPDATE``, then their leases
+``FOR SHARE``). So a console ending, excluding or withdrawing a trial that another worker hosts,
+or a newcomer asking for a handover, waits for the host's commit (or it for them) and never
+deadlocks with it. Transactions that touch only leases (:func:`release`, :func:`clear_request`)
+hold no trial lock and wait for nothing but leases.
+
 The functions here are blocking database work, run in the manager's lease thread. SQLite stays
 single-process (``mode = "single"``: no leases, the process hosts everything).
 """

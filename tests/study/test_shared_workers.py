@@ -9,15 +9,18 @@ one worker stopping the trial the other hosts.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import pytest
 from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from app.data.models import LIVE_STATUSES
 from app.live.hosting import HostingSettings
 from app.live.settings import LiveSettings
 from app.study.flow import Flow, PageKind, condition_orders
@@ -26,6 +29,8 @@ from app.web.main import create_app
 
 pytestmark = [pytest.mark.postgresql, pytest.mark.slow]
 
+LIVE = {str(s) for s in LIVE_STATUSES}
+
 PROTOCOL = (
     "name: shard-{tag}\nlimits: {{max_live_trials: {live}, max_entries_per_minute: {entries}}}\n"
 )
@@ -33,12 +38,15 @@ PROTOCOL = (
 
 @pytest.fixture
 def workers(pg_cluster, tmp_path):
-    """``workers(live=, entries=)``: two started apps on one new database, and a SQL runner."""
+    """``workers(live=, entries=, lease=)``: two started apps on one new database, and a SQL
+    runner."""
     db = pg_cluster.new_database()
     engine = create_engine(db)
     clients: list[TestClient] = []
 
-    def start(*, live: int = 50, entries: int = 100) -> tuple[TestClient, TestClient]:
+    def start(
+        *, live: int = 50, entries: int = 100, lease: float = 4
+    ) -> tuple[TestClient, TestClient]:
         path = tmp_path / "protocol.yaml"
         path.write_text(PROTOCOL.format(tag=tmp_path.name[-12:], live=live, entries=entries))
         for name in ("a", "b"):
@@ -48,7 +56,7 @@ def workers(pg_cluster, tmp_path):
                 protocol=path,
                 live=LiveSettings(time_scale=10.0),
                 hosting=HostingSettings(
-                    mode="shared", worker_name=name, lease_seconds=4, renew_seconds=0.25,
+                    mode="shared", worker_name=name, lease_seconds=lease, renew_seconds=0.25,
                     fence_margin=1, sweep_seconds=1,
                 ),
             )  # fmt: skip
@@ -108,6 +116,20 @@ def first_trial_page(client: TestClient, code: str) -> int:
     first = next(i for i, p in enumerate(pages) if p.kind is PageKind.TRIAL)
     sql_update(sql, code, first)
     return first
+
+
+def settled(sql, trial_ids: list[int], within: float = 120.0) -> dict[int, tuple[str, str]]:
+    """Each trial's (status, reason) once none of them is live any more (polled: the host's
+    writer commits on its own schedule; ``within`` bounds only a failing test)."""
+    deadline = time.monotonic() + within
+    while True:
+        rows = sql(
+            "select id, status, status_reason from trials where id = any(:ids)", ids=trial_ids
+        )
+        found = {r[0]: (r[1], r[2]) for r in rows}
+        if all(v[0] not in LIVE for v in found.values()) or time.monotonic() > deadline:
+            return found
+        time.sleep(0.05)
 
 
 def test_the_entry_rate_is_counted_over_every_worker(workers):
@@ -175,12 +197,8 @@ def test_withdrawing_on_one_worker_stops_the_trial_another_hosts(workers):
             while time.monotonic() < deadline:
                 ws.receive_text()
         assert closed.value.code == 4410
-    for _ in range(300):  # the host's writer commits the transition just after the close
-        found = workers.sql("select status, status_reason from trials where id = :i", i=trial_id)
-        if found[0][0] != "running" and found[0][0] != "pending":
-            break
-        time.sleep(0.1)
-    assert found == [("invalid", "participant withdrew")]
+    # the host's writer commits the transition just after the close
+    assert settled(workers.sql, [trial_id]) == {trial_id: ("invalid", "participant withdrew")}
 
 
 def test_ending_a_trial_on_one_workers_console_stops_it_on_the_host(workers):
@@ -208,14 +226,98 @@ def test_ending_a_trial_on_one_workers_console_stops_it_on_the_host(workers):
                 seen.append(json.loads(ws.receive_text()))
         assert closed.value.code == 4410
         assert any(m.get("code") == "trial_closed" for m in seen)
-    for _ in range(300):
-        found = workers.sql("select status from trials where id = :i", i=trial_id)
-        if found != [("running",)]:
-            break
-        time.sleep(0.1)
-    assert found == [("invalid",)]
+    # the host's writer commits the transition just after the close (the trial may never have
+    # left ``pending``: the test's participant never sends ``ready``)
+    assert settled(workers.sql, [trial_id]) == {
+        trial_id: ("invalid", "ended by experimenter lead@lab.example: stuck")
+    }
     # a trial that is over cannot be ended again
     again = a.post(
         f"/console/trials/{token}/end", data={"reason": "x", "csrf_token": session_csrf(a)}
     )
     assert again.status_code == 409
+
+
+def test_console_actions_on_trials_the_other_worker_hosts_take_turns_with_its_commits(
+    workers, caplog
+):
+    """Both workers host ticking trials (their writers commit every few ticks) while each one's
+    console ends and excludes, and its participants withdraw from, trials the OTHER one hosts,
+    all at once. Every action must reach the host and every commit must go through: a
+    transaction that touched a lease before its trial (or the reverse) deadlocks here."""
+    from tests.console.conftest import add_account, login, session_csrf
+
+    a, b = workers(lease=60)  # no worker fences itself on a busy machine: no failover here
+    add_account(workers.db)
+    assert login(a).status_code == 303 and login(b).status_code == 303
+    csrf = {id(a): session_csrf(a), id(b): session_csrf(b)}
+    n = 12
+    entries = []  # (worker whose pages and console it uses, host, code)
+    for i in range(n):
+        front, host = (a, b) if i % 2 == 0 else (b, a)
+        code = code_of(consent(front))
+        first_trial_page(front, code)
+        assert front.get(f"/p/{code}", follow_redirects=True).status_code == 200
+        entries.append((front, host, code))
+    rows = workers.sql(
+        "select p.code, t.token, t.id from study_trials st join trials t on t.id = st.trial_id"
+        " join study_participants p on p.id = st.participant_id"
+    )
+    trial_of = {code: (token, trial_id) for code, token, trial_id in rows}
+    assert len(trial_of) == n
+
+    closes: dict[str, int | None] = {}
+
+    def follow(ws, code: str) -> None:
+        try:
+            while True:
+                ws.receive_text()
+        except WebSocketDisconnect as exc:
+            closes[code] = exc.code
+
+    def act(i: int, front, code: str):
+        token = trial_of[code][0]
+        kind = i // 2 % 3
+        if kind == 0:
+            return front.post(
+                f"/console/trials/{token}/end",
+                data={"reason": "stuck", "csrf_token": csrf[id(front)]},
+                follow_redirects=False,
+            )
+        if kind == 1:
+            return front.post(
+                f"/console/participants/{code}/exclude",
+                data={"reason": "bots", "csrf_token": csrf[id(front)]},
+                follow_redirects=False,
+            )
+        return front.post(f"/p/{code}/withdraw", data={"confirm": "yes"})
+
+    readers = ThreadPoolExecutor(n)
+    with readers, contextlib.ExitStack() as stack:  # the sockets close, then the readers end
+        sockets = []
+        for _front, host, code in entries:
+            ws = stack.enter_context(host.websocket_connect(f"/ws/trial/{trial_of[code][0]}"))
+            assert json.loads(ws.receive_text())["type"] == "state"
+            sockets.append((ws, code))
+        hosts = dict(workers.sql("select t.token, l.worker from trial_leases l"
+                                 " join trials t on t.id = l.trial_id"))  # fmt: skip
+        assert hosts == {
+            trial_of[code][0]: ("b" if host is b else "a") for _f, host, code in entries
+        }
+        following = [readers.submit(follow, ws, code) for ws, code in sockets]
+        answers = at_once(
+            [lambda i=i, f=f, c=c: act(i, f, c) for i, (f, _h, c) in enumerate(entries)]
+        )
+        assert [r.status_code for r in answers] == [303, 303, 303, 303, 200, 200] * 2, [
+            (r.status_code, r.text[:200]) for r in answers
+        ]
+        wait(following, timeout=120)  # each host stops its trials at its next heartbeat
+    assert closes == {code: 4410 for _f, _h, code in entries}
+    ids = [trial_of[code][1] for _f, _h, code in entries]
+    found = settled(workers.sql, ids)
+    reasons = ["ended by experimenter", "participant excluded by", "participant withdrew"]
+    for i, (_f, _h, code) in enumerate(entries):
+        status, reason = found[trial_of[code][1]]
+        assert status == "invalid" and reason.startswith(reasons[i // 2 % 3]), (code, found)
+    failed = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert failed == []
