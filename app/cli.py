@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
     "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),
     "analyze": ("app.analysis.cli", "the paper's analysis of a study: HTML report, JSON, CSV"),
+    "protocol": ("app.analysis.protocol_cli", "check a protocol file or write its pre-registration"),
     "simulate": ("app.simulation.cli", "a whole study headless with synthetic participants"),
     "power": ("app.simulation.power", "power of the study's tests by sample size (simulated)"),
 }

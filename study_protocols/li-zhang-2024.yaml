@@ -174,6 +174,31 @@ completion:
   code: null                 # null: a code per participant; or one code (Prolific style)
   redirect_url: null         # e.g. https://app.prolific.com/submissions/complete?cc={code}
 
+# The analysis plan, declared before data collection (`sartrust protocol plan FILE` writes the
+# pre-registration from it). `sartrust analyze` marks these tests confirmatory, every other
+# result exploratory, and corrects p-values within each family (docs/data.md).
+analysis:
+  primary:                   # measure: success_rate | duration | commands | commands_per_minute
+    - measure: success_rate  #   | a fluency or tlx_<id> item | preference
+      test: gee              # gee | paired_t | two_sample_t | wilcoxon | binomial
+      hypothesis: >-
+        Teams succeed in more games with trust-preserved than with baseline shared autonomy.
+    - measure: duration
+      test: paired_t
+      hypothesis: Successful games are shorter with trust-preserved shared autonomy.
+    - measure: commands_per_minute
+      test: paired_t
+      hypothesis: >-
+        Participants send fewer commands per minute with trust-preserved shared autonomy.
+  correction: holm           # holm | bonferroni | sidak | holm-sidak | simes-hochberg | hommel
+  alpha: 0.05                #   | fdr_bh | fdr_by | none (within each family)
+  sample_size: null          # planned completers
+  sample_size_rationale: ""
+  stopping_rule: ""
+  exploratory: >-
+    Every other test in the report (the other objective measures, the questionnaire items, the
+    preference, period, game and order effects) is exploratory.
+
 # The live server (app.live.settings.LiveSettings; flags of `sartrust serve` override these).
 live:
   pause_limit: 120.0         # s disconnected before a trial is marked invalid

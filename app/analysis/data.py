@@ -17,16 +17,23 @@ from typing import Any
 from app.data.export.columns import TABLES
 
 NEEDED = ("participants", "trials", "surveys", "windows", "trust")
+#: the study's protocol as stored with it, written into an export of one study
+PROTOCOL_FILE = "protocol.yaml"
 
 
 class AnalysisInputError(Exception):
     """The input cannot be analysed (missing file, not an export, unknown study)."""
 
 
+DEFAULT_PLAN_SOURCE = "the default protocol's plan (no protocol with the data)"
+
+
 @dataclass
 class StudyTables:
     tables: dict[str, list[dict[str, Any]]]
     source: str  # what was read, for the report
+    plan: Any = None  # the study protocol's AnalysisPlan (None: the default protocol's)
+    plan_source: str = DEFAULT_PLAN_SOURCE
 
     def __getitem__(self, name: str) -> list[dict[str, Any]]:
         return self.tables[name]
@@ -66,7 +73,17 @@ def from_export(folder: str | Path) -> StudyTables:
                 {k: _convert(v, types.get(k, "string")) for k, v in row.items()}
                 for row in csv.DictReader(fh)
             ]
-    return StudyTables(out, str(folder))
+    plan, plan_source = None, DEFAULT_PLAN_SOURCE
+    stored = folder / PROTOCOL_FILE
+    if stored.is_file():
+        from app.study.protocol import ProtocolError, parse_protocol
+
+        try:
+            plan = parse_protocol(stored.read_text(encoding="utf-8"), str(stored)).analysis
+        except ProtocolError as exc:
+            raise AnalysisInputError(f"the export's protocol is not valid: {exc}") from None
+        plan_source = f"the analysis plan of {PROTOCOL_FILE} (the study's protocol)"
+    return StudyTables(out, str(folder), plan, plan_source)
 
 
 def from_database(
@@ -102,7 +119,12 @@ def from_database(
     from sqlalchemy.engine import make_url
 
     shown = make_url(url).render_as_string(hide_password=True)
-    return StudyTables(out, shown if study is None else f"{shown} (study {study})")
+    plan, plan_source = None, DEFAULT_PLAN_SOURCE
+    chosen = study if study is not None else (names[0] if len(names) == 1 else None)
+    if chosen is not None and protocols and chosen in protocols:
+        plan = protocols[chosen].analysis
+        plan_source = f"the analysis plan of study {chosen}'s protocol"
+    return StudyTables(out, shown if study is None else f"{shown} (study {study})", plan, plan_source)
 
 
-__all__ = ["NEEDED", "AnalysisInputError", "StudyTables", "from_database", "from_export"]
+__all__ = ["DEFAULT_PLAN_SOURCE", "NEEDED", "PROTOCOL_FILE", "AnalysisInputError", "StudyTables", "from_database", "from_export"]

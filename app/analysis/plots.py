@@ -69,17 +69,22 @@ def _bars(ax: Any, results: StudyResults, measure: str, kind: str, title: str) -
         top = top if top > 0 else 1.0
         y = top * 1.08
         ax.plot([0, 0, 1, 1], [y * 0.97, y, y, y * 0.97], color="black", linewidth=1)
-        mark = stats.stars(test.p) if test.p is not None else "not tested"
+        p = test.p_adjusted if test.p_adjusted is not None else test.p
+        mark = stats.stars(p) if p is not None else "not tested"
         ax.text(0.5, y * 1.01, mark, ha="center", va="bottom", fontsize=9)
         ax.set_ylim(0, y * 1.15)
 
 
 def objective_bars(results: StudyResults) -> bytes:
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, len(stats.OBJECTIVE), figsize=(3.3 * len(stats.OBJECTIVE), 3.6))
     for ax, measure in zip(axes, stats.OBJECTIVE, strict=True):
         _bars(ax, results, measure, "paired t", stats.MEASURE_TITLES[measure])
-    fig.suptitle("Objective measures: mean ± SD over participants (paired t-test)", fontsize=10)
-    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.16, top=0.82, wspace=0.3)
+    fig.suptitle(
+        "Objective measures: mean ± SD over participants (paired t-test, p adjusted within "
+        "its family)",
+        fontsize=10,
+    )
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.16, top=0.82, wspace=0.3)
     return _png(fig)
 
 

@@ -35,6 +35,13 @@ RESULT_COLUMNS = (
     "ci_high",
     "note",
     "participants_left_out",
+    "effect_name",
+    "term",
+    "family",
+    "role",
+    "p_adjusted",
+    "correction",
+    "reject",
 )
 
 TEMPLATE = """<!doctype html>
@@ -60,13 +67,27 @@ img{max-width:100%;display:block;margin:.5em 0 1.5em}
 <table><tr><th class="l">measure</th>{% for c in r.conditions %}<th>{{ c }}: mean (SD), n</th>{% endfor %}</tr>
 {% for m in measures %}<tr><td class="l">{{ m }}</td>{% for c in r.conditions %}{% set d = desc[(m, c)] %}<td>{{ fmt(d.mean) }} ({{ fmt(d.sd) }}), {{ d.n }}</td>{% endfor %}</tr>{% endfor %}
 </table>
+<h2>Design</h2>
+<p>{{ r.design.kind }} design, {{ r.conditions|length }} condition(s); orders of conditions:
+{% for o, k in r.design.orders.items() %}{{ o }} ({{ k }}){% if not loop.last %}, {% endif %}{% else %}none{% endfor %}.</p>
+<table><tr><th class="l">test</th><th class="l">what this design supports</th></tr>
+{% for t, why in r.design.supported.items() %}<tr><td class="l">{{ t }}</td><td class="l">{{ why }}</td></tr>{% endfor %}</table>
+<h2>Analysis plan</h2>
+<p>From {{ r.plan_source }}. Confirmatory (declared before data collection):</p>
+<ul>{% for p in r.plan.primary %}<li><b>{{ p.measure }}</b>, {{ p.test }}{% if p.hypothesis %}: {{ p.hypothesis }}{% endif %}</li>{% endfor %}</ul>
+<p>p-values are adjusted within each family by <b>{{ r.plan.correction }}</b> (statsmodels'
+multipletests) at &alpha; = {{ r.plan.alpha }}; "adj. p" is the adjusted value, "reject" the
+decision. Everything outside the confirmatory family is exploratory; the two-sample t-tests
+are the paper's replication only.</p>
 <h2>Tests</h2>
-<table><tr><th class="l">measure</th><th class="l">test</th><th class="l">conditions</th><th>N</th><th>statistic</th><th>df</th><th>p</th><th>d<sub>z</sub> [95% CI]</th><th class="l">note</th></tr>
-{% for t in r.tests %}<tr><td class="l">{{ t.measure }}</td><td class="l">{{ t.test }}</td><td class="l">{{ t.condition_a }} vs {{ t.condition_b }}</td><td>{{ t.n }}</td><td>{{ fmt(t.statistic) }}</td><td>{{ fmt(t.df, 0) }}</td><td>{{ fmt(t.p, 4) }} {{ stars(t.p) }}</td><td>{% if t.effect is not none %}{{ fmt(t.effect) }} [{{ fmt(t.ci_low) }}, {{ fmt(t.ci_high) }}]{% endif %}</td><td class="l">{{ t.note }}</td></tr>{% endfor %}
-</table>
+{% for family in families %}{% set rows = by_family.get(family, []) %}{% if rows %}
+<h3>{{ family|capitalize }}{% if family == "confirmatory" %} (the plan's primary tests){% elif family == "replication" %} (the paper's two-sample t: replication only, not supported by a within-subject design){% else %} (exploratory){% endif %}</h3>
+<table><tr><th class="l">measure</th><th class="l">test</th><th class="l">conditions / term</th><th>N</th><th>statistic</th><th>df</th><th>p</th><th>adj. p</th><th>reject</th><th class="l">effect [95% CI]</th><th class="l">note</th></tr>
+{% for t in rows %}<tr><td class="l">{{ t.measure }}</td><td class="l">{{ t.test }}{% if t.term and t.term != "condition" %}: {{ t.term }}{% endif %}</td><td class="l">{% if t.condition_a %}{{ t.condition_b }} vs {{ t.condition_a }}{% else %}{{ t.condition_b }}{% endif %}</td><td>{{ t.n }}</td><td>{{ fmt(t.statistic) }}</td><td>{{ fmt(t.df, 0) }}</td><td>{{ fmt(t.p, 4) }}</td><td>{{ fmt(t.p_adjusted, 4) }} {{ stars(t.p_adjusted) }}</td><td>{% if t.reject is not none %}{{ "yes" if t.reject else "no" }}{% endif %}</td><td class="l">{% if t.effect is not none %}{{ t.effect_name }} {{ fmt(t.effect) }}{% if t.ci_low is not none %} [{{ fmt(t.ci_low) }}, {{ fmt(t.ci_high) }}]{% endif %}{% endif %}</td><td class="l">{{ t.note }}</td></tr>{% endfor %}
+</table>{% endif %}{% endfor %}
 <h2>Preference</h2>
 <p>{% for c, k in r.preference_counts.items() %}{{ c }}: {{ k }}{% if not loop.last %}, {% endif %}{% endfor %}.
-{% if r.preference.p is not none %}{{ r.preference.test }} test: p = {{ fmt(r.preference.p, 4) }}{% else %}{{ r.preference.note }}{% endif %}</p>
+{% if r.preference.p is not none %}{{ r.preference.test }} test: p = {{ fmt(r.preference.p, 4) }}; {{ r.preference.effect_name }} {{ fmt(r.preference.effect) }} [{{ fmt(r.preference.ci_low) }}, {{ fmt(r.preference.ci_high) }}]{% else %}{{ r.preference.note }}{% endif %}</p>
 <h2>Plots</h2>
 {% for title, png in images %}<h3>{{ title }}</h3><img alt="{{ title }}" src="data:image/png;base64,{{ png }}">{% endfor %}
 </body></html>
@@ -99,7 +120,11 @@ def write_results(results: StudyResults, out: Path) -> None:
                 }
             )
         for t in [*results.tests, results.preference]:
-            row = {k: _num(v) if isinstance(v, float) else v for k, v in t.to_dict().items()}
+            row = {
+                k: _num(v) if isinstance(v, float) else ("true" if v else "false")
+                if isinstance(v, bool) else v
+                for k, v in t.to_dict().items()
+            }
             row["participants_left_out"] = "|".join(t.dropped)
             row.pop("dropped", None)
             w.writerow({"kind": "test", **row})
@@ -121,10 +146,16 @@ def write_report(data: StudyTables, results: StudyResults, out: Path) -> Path:
     images = [(t, base64.b64encode(p).decode("ascii")) for t, p in figures if p is not None]
     desc = {(d.measure, d.condition): d for d in results.descriptives}
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
+    from app.analysis.multiplicity import FAMILIES
     from app.analysis.stats import stars
 
+    by_family: dict[str, list[object]] = {}
+    for t in results.all_tests:
+        by_family.setdefault(t.family, []).append(t)
     html = env.from_string(TEMPLATE).render(
         r=results,
+        families=FAMILIES,
+        by_family=by_family,
         measures=list(results.measures.values),
         desc=desc,
         images=images,

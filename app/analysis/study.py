@@ -16,6 +16,9 @@ from typing import Any
 
 from app.analysis import stats
 from app.analysis.data import StudyTables
+from app.analysis.models import Game, gee_tests, orders
+from app.analysis.multiplicity import adjust
+from app.study.protocol.analysis import AnalysisPlan
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,13 @@ class StudyResults:
     preference: stats.TestResult
     notes: list[str] = field(default_factory=list)
     no_success: dict[str, list[str]] = field(default_factory=dict)  # condition -> codes
+    plan: AnalysisPlan = field(default_factory=AnalysisPlan)
+    plan_source: str = "the default protocol's plan"
+    design: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def all_tests(self) -> list[stats.TestResult]:
+        return [*self.tests, self.preference]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -53,6 +63,13 @@ class StudyResults:
             "tests": [t.to_dict() for t in self.tests],
             "preference": {"counts": self.preference_counts, "test": self.preference.to_dict()},
             "notes": list(self.notes),
+            "plan": {
+                "source": self.plan_source,
+                "primary": [p.model_dump() for p in self.plan.primary],
+                "correction": self.plan.correction,
+                "alpha": self.plan.alpha,
+            },
+            "design": self.design,
         }
 
 
@@ -66,7 +83,42 @@ def _order_conditions(trials: Sequence[dict[str, Any]]) -> tuple[tuple[str, ...]
     return tuple(ordered), {c: seen[c] for c in ordered if seen[c]}
 
 
-def analyse(data: StudyTables) -> StudyResults:
+def _design(
+    conditions: Sequence[str], games: Sequence[Game], analysed: Sequence[str]
+) -> dict[str, Any]:
+    """What the design is and which tests it supports (a sentence per test)."""
+    order_of = orders(games)
+    counts: dict[str, int] = {}
+    for o in order_of.values():
+        key = " → ".join(o)
+        counts[key] = counts.get(key, 0) + 1
+    both = [p for p in analysed if len(set(order_of.get(p, ()))) >= 2]
+    within = len(conditions) >= 2
+    separable = len(counts) >= 2
+    supported = {
+        "paired t": "supported: every analysed participant is measured in each condition "
+        "(within-subject); the differences are assumed roughly normal",
+        "wilcoxon": "supported: the paired non-parametric test for the 0–10 questionnaire items",
+        "GEE": "supported: one observation per game, participants as clusters (robust SEs); "
+        "period and order " + ("are estimable (more than one order)" if separable else
+                               "are not separable from condition (one order only)"),
+        "two-sample t": "not supported by a within-subject design (it treats the conditions' "
+        "values as independent samples): reported as the paper's replication only",
+        "binomial": "supported with two conditions: the preference against 1/2, "
+        "Clopper–Pearson interval"
+        if len(conditions) == 2
+        else "not applicable (chi-square against equal shares with more than two conditions)",
+    }
+    return {
+        "kind": "within-subject" if within else "one condition",
+        "conditions": list(conditions),
+        "orders": counts,
+        "participants_with_every_condition": len(both),
+        "supported": supported,
+    }
+
+
+def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults:
     participants = data["participants"]
     trials = data["trials"]
     surveys = data["surveys"]
@@ -78,8 +130,6 @@ def analyse(data: StudyTables) -> StudyResults:
             analysed.append(p["participant"])
         else:
             why = p.get("status_reason") or p["status"]
-            if p.get("excluded") and p["status"] == "completed":
-                why = "completed but flagged by an attention-check rule"
             left_out.append(Left(p["participant"], p["status"], why))
     chosen = set(analysed)
     m = stats.Measures(conditions=conditions, participants=tuple(analysed))
@@ -101,6 +151,10 @@ def analyse(data: StudyTables) -> StudyResults:
         wins = [g for g in mine if g["success"]]
         m.values["success_rate"][c][p] = len(wins) / len(mine)
         m.values["commands"][c][p] = sum(g["commands"] or 0 for g in mine) / len(mine)
+        minutes = sum(g["duration"] for g in mine if (g["duration"] or 0) > 0) / 60.0
+        if minutes > 0:
+            sent = sum(g["commands"] or 0 for g in mine if (g["duration"] or 0) > 0)
+            m.values["commands_per_minute"][c][p] = sent / minutes
         if wins:
             m.values["duration"][c][p] = sum(g["duration"] for g in wins) / len(wins)
     for c in conditions:
@@ -151,10 +205,38 @@ def analyse(data: StudyTables) -> StudyResults:
             f"No successful game in {c} for {', '.join(codes)}: no duration there "
             "(left out of the duration tests)."
         )
+    per_game = [
+        Game(
+            participant=g["participant"],
+            condition=g["condition"],
+            block=g.get("block"),
+            index=int(g.get("index") or 0),
+            success=bool(g["success"]),
+            duration=g.get("duration"),
+            commands=int(g.get("commands") or 0),
+        )
+        for mine in games.values()
+        for g in mine
+        if g["condition"] in conditions
+    ]
+    per_game.sort(key=lambda g: (g.participant, g.block or 0, g.condition, g.index))
     tests = stats.compare(m)
+    for measure in stats.OBJECTIVE if len(conditions) >= 2 else ():
+        found, left = gee_tests(measure, per_game, conditions)
+        tests.extend(found)
+        notes.extend(left)
+    plan = plan or data.plan or AnalysisPlan()
+    adjusted = adjust(
+        [*tests, pref],
+        [(p.measure, p.test) for p in plan.primary],
+        method=plan.correction,
+        alpha=plan.alpha,
+    )
+    tests, pref = adjusted[:-1], adjusted[-1]
     for t in tests:
-        if t.note:
-            notes.append(f"{t.measure}, {t.condition_a} vs {t.condition_b}: {t.note}.")
+        if t.note and not (t.test == "GEE" and t.p is not None):
+            what = f"{t.test} {t.term}".strip()
+            notes.append(f"{t.measure}, {what}, {t.condition_a} vs {t.condition_b}: {t.note}.")
     if pref.note:
         notes.append(f"preference: {pref.note}.")
     return StudyResults(
@@ -170,6 +252,9 @@ def analyse(data: StudyTables) -> StudyResults:
         preference=pref,
         notes=notes,
         no_success=no_success,
+        plan=plan,
+        plan_source=data.plan_source,
+        design=_design(conditions, per_game, analysed),
     )
 
 

@@ -46,7 +46,15 @@ def one_study(args: tuple[Any, int, int]) -> list[dict[str, Any]]:
         results = analyse(from_database(url, study=protocol.name))
     out = []
     for t in [*results.tests, results.preference]:
+        if t.term not in ("", "condition"):
+            continue  # the GEE's period, game and order terms: not a condition effect
         diff = t.mean_b - t.mean_a if t.mean_a is not None and t.mean_b is not None else None
+        if t.test == "GEE":  # already second condition vs first: log odds ratio or difference
+            effect = None if t.effect is None else (
+                math.log(t.effect) if t.effect_name == "odds ratio" else t.effect
+            )
+        else:  # analyze's d_z, d and r_rb are first - second
+            effect = -t.effect if t.effect is not None else diff
         out.append(
             {
                 "measure": t.measure,
@@ -56,8 +64,8 @@ def one_study(args: tuple[Any, int, int]) -> list[dict[str, Any]]:
                 "n": t.n,
                 "p": t.p,
                 "statistic": t.statistic,
-                # second condition minus first throughout: analyze's d_z is first - second
-                "effect": -t.effect if t.effect is not None else diff,
+                # second condition minus first throughout
+                "effect": effect,
             }
         )
     return out

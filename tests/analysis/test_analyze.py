@@ -43,6 +43,8 @@ FLUENCY = {  # participant -> condition -> (easy, trust)
 PREFERENCE = {"p1": "trust_preserved", "p2": "trust_preserved", "p3": "baseline",
               "p4": "trust_preserved", "p5": "trust_preserved", "p6": "trust_preserved"}  # fmt: skip
 LEFT_OUT = {"x1": "excluded", "x2": "active"}  # never analysed, always listed
+FIRST = {"p1": "baseline", "p2": "trust_preserved", "p3": "baseline", "p4": "trust_preserved",
+         "p5": "baseline", "p6": "trust_preserved"}  # fmt: skip  # counterbalanced orders
 CONDITIONS = ("baseline", "trust_preserved")
 
 
@@ -75,7 +77,8 @@ def write_study(folder: Path, games=GAMES, fluency=FLUENCY, preference=PREFERENC
                 tables["trials"].append(
                     row("trials", trial=trial, start=0.0, end=duration, participant=code,
                         phase="main", condition=c, condition_label=f"Team {'AB'[CONDITIONS.index(c)]}",
-                        index=i, status="ended", success=bool(ok), duration=duration,
+                        index=i, block=0 if FIRST.get(code, "baseline") == c else 1,
+                        status="ended", success=bool(ok), duration=duration,
                         commands=commands, replaced=False, invalid=False)
                 )  # fmt: skip
                 for k in (1, 2, 3):

@@ -10,6 +10,7 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 `surveys` (SPEC §5), `model` (the whole `Protocol`), `loader` (YAML with line numbers).
 """
 
+from app.study.protocol.analysis import AnalysisPlan, PrimaryTest
 from app.study.protocol.autonomy import REPAIR_NAMES, AutonomySettings, RepairSettings
 from app.study.protocol.loader import (
     PROTOCOL_DIR,
@@ -49,6 +50,7 @@ __all__ = [
     "STRATEGIES",
     "THETA_POP",
     "THETA_POP_SOURCE",
+    "AnalysisPlan",
     "AttentionCheck",
     "AttentionChecks",
     "AutonomySettings",
@@ -61,6 +63,7 @@ __all__ = [
     "MainSettings",
     "NasaTlx",
     "PracticeSettings",
+    "PrimaryTest",
     "Protocol",
     "ProtocolError",
     "RepairSettings",

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from typing import Literal
 
+from pydantic import model_validator
+
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
 from app.participants.settings import ParticipantSettings
+from app.study.protocol.analysis import OBJECTIVE_MEASURES, AnalysisPlan
 from app.study.protocol.autonomy import AutonomySettings
 from app.study.protocol.base import _Model
 from app.study.protocol.procedure import (
@@ -71,6 +74,25 @@ class Protocol(_Model):
     withdrawal: Withdrawal = Withdrawal()
     #: the synthetic participants of `sartrust simulate` / `sartrust bots` (docs/participants.md)
     participants: ParticipantSettings = ParticipantSettings()
+    #: the analysis plan: primary tests, multiplicity correction (docs/data.md)
+    analysis: AnalysisPlan = AnalysisPlan()
+
+    @model_validator(mode="after")
+    def _plan_measures(self) -> Protocol:
+        known = self.measures()
+        for p in self.analysis.primary:
+            if p.measure not in known:
+                raise ValueError(
+                    f"analysis.primary: unknown measure {p.measure!r} (this protocol's: "
+                    f"{', '.join(known)})"
+                )
+        return self
+
+    def measures(self) -> tuple[str, ...]:
+        """The measures its analysis reports: objective, fluency and TLX items, preference."""
+        tlx = tuple(f"tlx_{i.id}" for i in self.nasa_tlx.items) if self.nasa_tlx.enabled else ()
+        fluency = tuple(i.id for i in self.surveys.fluency)
+        return (*OBJECTIVE_MEASURES, *fluency, *tlx, "preference")
 
     def autonomy_for(self, condition_id: str) -> AutonomySettings:
         """The autonomy settings of a condition: its own, or the protocol's."""
