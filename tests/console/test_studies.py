@@ -41,6 +41,15 @@ def test_a_bad_protocol_is_refused_with_file_line_reason(logged_in, query):
     assert query("select count(*) from studies") == [(1,)]  # only the default study
 
 
+def test_a_bad_protocol_shows_every_problem(logged_in, query):
+    bad = _create(logged_in, "name: x\nmain:\n  trials_per_condition: 0\nbribery: 1\n", "two.yaml")
+    assert bad.status_code == 422
+    assert "2 problems:" in bad.text
+    assert "<li>two.yaml:3: main.trials_per_condition" in bad.text
+    assert "<li>two.yaml:4: bribery: unknown setting &#39;bribery&#39;</li>" in bad.text
+    assert query("select count(*) from studies") == [(1,)]
+
+
 def test_a_study_is_created_with_its_own_link_and_stored_protocol(logged_in, query):
     made = _create(logged_in, SMALL.format(name="pilot-a"), target_completers="3")
     assert made.status_code == 303

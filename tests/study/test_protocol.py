@@ -138,3 +138,23 @@ def test_docs_describe_every_setting():
             continue
         for name in model.model_fields:
             assert f"`{name}`" in doc, f"{section}.{name}"
+
+
+def test_every_problem_of_a_bad_file_is_listed_with_its_line(tmp_path: Path, capsys):
+    text = "main:\n  trials_per_condition: 0\npractice:\n  max_trials: x\nbribery: 1\n"
+    err = refused(text)
+    assert len(err.problems) == 3
+    assert err.problems[0] == f"bad.yaml:{err.line}: {err.reason}"
+    assert any(p.startswith("bad.yaml:2: main.trials_per_condition") for p in err.problems)
+    assert any(p.startswith("bad.yaml:4: practice.max_trials") for p in err.problems)
+    assert "bad.yaml:5: bribery: unknown setting 'bribery'" in err.problems
+    assert str(err).splitlines() == err.problems
+    from app.cli import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert main(["protocol", "check", str(path)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        p.replace("bad.yaml", str(path), 1) for p in err.problems
+    ]
+    assert main(["protocol", "check", "li-zhang-2024"]) == 0

@@ -3,6 +3,7 @@ names the file, the line and the reason."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,12 +16,25 @@ PROTOCOL_DIR = Path(__file__).resolve().parents[3] / "study_protocols"
 
 
 class ProtocolError(ValueError):
-    """A protocol file that cannot be used: `file`, 1-based `line` (or None) and `reason`."""
+    """A protocol file that cannot be used: `file`, 1-based `line` (or None) and `reason` of
+    its first problem; `problems` lists every one as ``file:line: reason`` (the first too).
 
-    def __init__(self, file: str, line: int | None, reason: str) -> None:
+    ``str()`` is the first problem, followed by one line per further problem."""
+
+    def __init__(
+        self,
+        file: str,
+        line: int | None,
+        reason: str,
+        more: Sequence[tuple[int | None, str]] = (),
+    ) -> None:
         self.file, self.line, self.reason = file, line, reason
-        where = f"{file}:{line}" if line is not None else file
-        super().__init__(f"{where}: {reason}")
+        self.problems = [_where(file, ln, why) for ln, why in [(line, reason), *more]]
+        super().__init__("\n".join(self.problems))
+
+
+def _where(file: str, line: int | None, reason: str) -> str:
+    return f"{file}:{line}: {reason}" if line is not None else f"{file}: {reason}"
 
 
 def _check_duplicates(node: yaml.Node, file: str) -> None:
@@ -65,6 +79,18 @@ def _line_of(root: yaml.Node | None, loc: tuple[int | str, ...]) -> int | None:
     return line
 
 
+def _problem(root: yaml.Node | None, err: Any) -> tuple[int | None, str]:
+    """(line, reason) of one Pydantic error."""
+    loc = tuple(err["loc"])
+    path = ".".join(str(p) for p in loc)
+    message = err["msg"]
+    if err["type"] == "extra_forbidden":
+        message = f"unknown setting {loc[-1]!r}"
+    elif err["type"] == "missing":
+        message = f"missing setting {loc[-1]!r}"
+    return _line_of(root, loc), f"{path}: {message}" if path else message
+
+
 def parse_protocol(text: str, file: str = "<protocol>") -> Protocol:
     """Validate protocol `text` (YAML); a bad one raises ProtocolError with file and line."""
     try:
@@ -84,19 +110,9 @@ def parse_protocol(text: str, file: str = "<protocol>") -> Protocol:
     try:
         return Protocol.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        loc = tuple(err["loc"])
-        path = ".".join(str(p) for p in loc)
-        message = err["msg"]
-        if err["type"] == "extra_forbidden":
-            message = f"unknown setting {loc[-1]!r}"
-        elif err["type"] == "missing":
-            message = f"missing setting {loc[-1]!r}"
-        reason = f"{path}: {message}" if path else message
-        more = exc.error_count() - 1
-        if more:
-            reason += f" (and {more} more problem{'s' if more > 1 else ''})"
-        raise ProtocolError(file, _line_of(root, loc), reason) from None
+        found = [_problem(root, err) for err in exc.errors(include_url=False)]
+        (line, reason), rest = found[0], found[1:]
+        raise ProtocolError(file, line, reason, rest) from None
 
 
 def load_protocol(path: str | Path | None = None) -> Protocol:
