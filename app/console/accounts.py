@@ -1,7 +1,11 @@
 """Experimenter accounts and login sessions (no web code: the routes and the CLI call these).
 
-Passwords are hashed with argon2id (argon2-cffi's defaults, RFC 9106 low-memory profile) and
-never stored, logged or returned in clear. A login session is a random token given to the
+Passwords are hashed with argon2id and never stored, logged or returned in clear. The
+parameters suit a small server (:data:`HASHER`: OWASP's first argon2id configuration, 19 MiB,
+2 passes, one lane — about 0.1 s of one core per check), and the login route runs at most a few
+checks at once (``login_concurrent_checks``), so a flood of logins costs a bounded amount of
+memory and CPU. A hash made with other parameters (argon2-cffi's defaults, 64 MiB, before) still
+verifies — argon2 reads them from the hash — and is made again with these on the next login. A login session is a random token given to the
 browser once; only its SHA-256 is stored, with the last time it was used, so logout, idle
 expiry and account removal take effect on the server and not only in the cookie.
 """
@@ -26,7 +30,10 @@ MIN_PASSWORD = 10
 MAX_PASSWORD = 1024  # argon2 accepts anything; a bound keeps a login request cheap
 _EMAIL = re.compile(r"^[^@\s]{1,64}@[^@\s]{1,189}$")
 
-_hasher = PasswordHasher()
+#: argon2id at m = 19 MiB, t = 2, p = 1 (OWASP Password Storage Cheat Sheet): two checks at once
+#: take 38 MiB, where argon2-cffi's default (64 MiB, t = 3, p = 4) took 64 MiB each
+HASHER = PasswordHasher(time_cost=2, memory_cost=19 * 1024, parallelism=1)
+_hasher = HASHER
 
 
 @functools.cache
@@ -199,6 +206,7 @@ def end_session(s: Session, token: str) -> None:
 
 
 __all__ = [
+    "HASHER",
     "MIN_PASSWORD",
     "Account",
     "AccountError",

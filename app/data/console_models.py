@@ -60,6 +60,19 @@ class ConsoleAction(Base):
     data: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
 
 
+class LoginThrottle(Base):
+    """Login attempts per key (an address, an account and address, an account from unknown
+    browsers) in the current and the previous period: every worker counts here, before it
+    verifies a password, and the counts survive a restart (``app.console.throttle``)."""
+
+    __tablename__ = "login_throttle"
+
+    key: Mapped[str] = mapped_column(String(400), primary_key=True)
+    period: Mapped[int] = mapped_column(Integer)  # seconds since the epoch // period length
+    attempts: Mapped[int] = mapped_column(Integer)  # attempts in `period`
+    previous_attempts: Mapped[int] = mapped_column(Integer, default=0)  # in `period - 1`
+
+
 class StudyStatus:
     OPEN = "open"  # recruiting
     PAUSED = "paused"  # new arrivals see "not recruiting"; those inside go on
@@ -93,6 +106,7 @@ __all__ = [
     "ConsoleAction",
     "Experimenter",
     "ExperimenterSession",
+    "LoginThrottle",
     "Study",
     "StudyStatus",
 ]

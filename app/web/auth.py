@@ -25,17 +25,18 @@ from urllib.parse import quote
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import JSONResponse, RedirectResponse, Response
-from itsdangerous import BadSignature, Signer
+from itsdangerous import BadSignature, Signer, TimestampSigner
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
 
 from app.console import accounts
 from app.console.accounts import LoginSession
-from app.console.ratelimit import FailureLimiter
+from app.console.throttle import RefusalCache
 from app.web.config import Settings
 
 SESSION_COOKIE = "sartrust_session"
 PRE_COOKIE = "sartrust_pre"  # anonymous CSRF seed of the login and setup forms
+DEVICE_COOKIE = "sartrust_device"  # this browser logged in to an account before (OWASP)
 CSRF_FIELD = "csrf_token"
 CSRF_HEADER = "x-csrf-token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -49,6 +50,17 @@ class CsrfRejected(Exception):
     """A state-changing request without the right CSRF token: 403, nothing done."""
 
 
+@dataclass(frozen=True, slots=True)
+class LoginLimits:
+    """Login attempts per minute (``app.console.throttle``) and checks at once."""
+
+    per_account_address: int = 5
+    per_address: int = 20
+    per_account_unknown_browser: int = 10
+    concurrent_checks: int = 2
+    device_days: float = 180.0
+
+
 @dataclass
 class Auth:
     """The guard's state on ``app.state.auth``: keys, limits, the one-time setup token."""
@@ -56,14 +68,19 @@ class Auth:
     secret: bytes
     idle: timedelta
     lifetime: timedelta
-    limiter_accounts: FailureLimiter
-    limiter_clients: FailureLimiter
+    login_limits: LoginLimits = field(default_factory=LoginLimits)
     setup_token: str | None = None
     generated_secret: bool = False
+    #: password checks running now in this process, and the most seen at once
+    checking: int = 0
+    peak_checking: int = 0
+    refused: RefusalCache = field(default_factory=RefusalCache)
     _signer: Signer = field(init=False)
+    _device_signer: TimestampSigner = field(init=False)
 
     def __post_init__(self) -> None:
         self._signer = Signer(self.secret, salt="sartrust.session")
+        self._device_signer = TimestampSigner(self.secret, salt="sartrust.device")
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Auth:
@@ -72,15 +89,55 @@ class Auth:
         generated = not key
         if generated:  # development: logins last as long as the process
             key = secrets.token_urlsafe(48)
-        per_minute = settings.login_failures_per_minute
         return cls(
             secret=key.encode(),
             idle=timedelta(minutes=settings.console_idle_minutes),
             lifetime=timedelta(hours=settings.console_session_hours),
-            limiter_accounts=FailureLimiter(per_minute, 60.0),
-            limiter_clients=FailureLimiter(per_minute, 60.0),
+            login_limits=LoginLimits(
+                per_account_address=settings.login_failures_per_minute,
+                per_address=settings.login_attempts_per_address,
+                per_account_unknown_browser=settings.login_unknown_browser_attempts,
+                concurrent_checks=settings.login_concurrent_checks,
+                device_days=settings.login_device_days,
+            ),
             generated_secret=generated,
         )
+
+    # -- password checks at once ------------------------------------------------------------
+    def start_check(self) -> bool:
+        """Take a password-check slot (the event loop's thread only); False if all are busy."""
+        if self.checking >= self.login_limits.concurrent_checks:
+            return False
+        self.checking += 1
+        self.peak_checking = max(self.peak_checking, self.checking)
+        return True
+
+    def end_check(self) -> None:
+        self.checking -= 1
+
+    # -- the device cookie (OWASP "slow down online guessing with device cookies") ----------
+    def _owner(self, email: str) -> str:
+        return hashlib.sha256(b"device:" + email.encode()).hexdigest()[:32]
+
+    def device_cookie(self, email: str) -> str:
+        """A signed, dated cookie value: this browser logged in to ``email`` (which it names
+        only by a digest)."""
+        return self._device_signer.sign(
+            f"{self._owner(email)}-{secrets.token_urlsafe(16)}"
+        ).decode()
+
+    def device_of(self, cookie: str | None, email: str) -> str | None:
+        """The nonce of a valid device cookie for ``email``, else None."""
+        if not cookie or len(cookie) > 512:
+            return None
+        try:
+            value = self._device_signer.unsign(
+                cookie, max_age=int(self.login_limits.device_days * 86400)
+            ).decode()
+        except BadSignature:
+            return None
+        owner, _, nonce = value.partition("-")
+        return nonce if nonce and hmac.compare_digest(owner, self._owner(email)) else None
 
     # -- cookie values -----------------------------------------------------------------------
     def sign(self, value: str) -> str:
@@ -129,6 +186,18 @@ def set_login_cookie(request: Request, response: Response, auth: Auth, token: st
         samesite="lax",
         secure=request.url.scheme == "https",
         path="/",
+    )
+
+
+def set_device_cookie(request: Request, response: Response, auth: Auth, email: str) -> None:
+    response.set_cookie(
+        DEVICE_COOKIE,
+        auth.device_cookie(email),
+        max_age=int(auth.login_limits.device_days * 86400),
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+        path="/login",
     )
 
 
@@ -235,10 +304,12 @@ def install(app: FastAPI, settings: Settings) -> None:
 
 __all__ = [
     "CSRF_FIELD",
+    "DEVICE_COOKIE",
     "GUARD",
     "Auth",
     "CsrfRejected",
     "ExperimenterDep",
+    "LoginLimits",
     "LoginRequired",
     "client_address",
     "get_auth",

@@ -65,7 +65,25 @@ class Settings(BaseSettings):
     console_idle_minutes: float = Field(60.0, gt=0, description="a login ends after this idle time")
     console_session_hours: float = Field(12.0, gt=0, description="a login ends after this at most")
     login_failures_per_minute: int = Field(
-        5, ge=1, description="wrong passwords per account and per client address before 429"
+        5,
+        ge=1,
+        description="login attempts per account from one address (or from one browser that "
+        "logged in to it before) in a minute before 429; a successful login clears them",
+    )
+    login_attempts_per_address: int = Field(
+        20, ge=1, description="login attempts per minute from one address, for any accounts"
+    )
+    login_unknown_browser_attempts: int = Field(
+        10,
+        ge=1,
+        description="login attempts per minute for one account from browsers that have not "
+        "logged in to it before (all addresses together); a known browser is not held back",
+    )
+    login_concurrent_checks: int = Field(
+        2, ge=1, description="password checks one process runs at once; more get 429 at once"
+    )
+    login_device_days: float = Field(
+        180.0, gt=0, description="how long a browser that logged in stays known to the account"
     )
 
     def check_secret(self) -> None:

@@ -71,9 +71,9 @@ def test_sixth_wrong_password_in_a_minute_gets_429(client):
 
 
 def test_wrong_passwords_across_accounts_from_one_address_get_429(client):
-    for i in range(5):
+    for i in range(20):  # login_attempts_per_address
         assert login(client, email=f"guess{i}@lab.example").status_code == 401
-    assert login(client, email="guess9@lab.example").status_code == 429
+    assert login(client, email="guess99@lab.example").status_code == 429
 
 
 def test_login_form_needs_its_csrf_token(client):

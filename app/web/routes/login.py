@@ -1,8 +1,21 @@
 """Login, logout and the one-time setup of the first account (``/login``, ``/logout``, ``/setup``).
 
-The login form is rate-limited per account and per client address: after
-``login_failures_per_minute`` wrong passwords within a minute, further attempts get a 429 page
-(with ``Retry-After``) until the oldest failure is a minute old, whether or not the password is
+A login attempt costs a bounded amount, and its limits cannot be aimed at a person:
+
+- at most ``login_concurrent_checks`` password checks run at once in a process; an attempt
+  beyond gets 429 at once, before anything else is done;
+- every attempt is counted in the database *before* its password is checked
+  (``app.console.throttle``: shared by every worker, kept across a restart), per minute: from
+  one address for any account (``login_attempts_per_address``), and for one account from one
+  address (``login_failures_per_minute``) and from all browsers that have not logged in to it
+  before (``login_unknown_browser_attempts``);
+- a browser that logged in to the account before holds a signed device cookie (OWASP's device
+  cookie pattern); its attempts are counted under that cookie only
+  (``login_failures_per_minute``), so guesses from elsewhere never lock the experimenter out of
+  their own browser;
+- a successful login clears the counts of that account from that address or browser.
+
+Over a limit, the attempt gets a 429 page with ``Retry-After``, whether or not the password is
 right.
 """
 
@@ -14,7 +27,7 @@ from fastapi import APIRouter, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.concurrency import run_in_threadpool
 
-from app.console import accounts
+from app.console import accounts, throttle
 from app.console.accounts import AccountError
 from app.web import auth as guard
 from app.web.auth import GUARD, Auth, get_auth
@@ -57,10 +70,21 @@ def too_many(request: Request, retry_after: int) -> Response:
         request,
         429,
         "Too many attempts",
-        "Too many wrong passwords for this account or from this address within a minute. "
+        "Too many login attempts for this account or from this address within a minute. "
         "Please wait, then log in again.",
         actions=[Action("Back to the login page", "/login", primary=True)],
         headers={"Retry-After": str(retry_after)},
+    )
+
+
+def busy(request: Request) -> Response:
+    return message_page(
+        request,
+        429,
+        "Too many logins at once",
+        "The server is checking other logins right now. Please try again in a second.",
+        actions=[Action("Back to the login page", "/login", primary=True)],
+        headers={"Retry-After": "1"},
     )
 
 
@@ -74,11 +98,50 @@ async def login_page(request: Request, next: str | None = None) -> Response:
     return _form_page(request, "console/login.html", {"next": safe_next(next), "error": None})
 
 
-def _authenticate(request: Request, email: str, password: str) -> str | None:
-    with request.app.state.live.sessions.begin() as s:
+def _keys(request: Request, email: str, device: str | None) -> list[throttle.Key]:
+    """The throttle keys of one attempt, in the order they are hit (a refused key stops the
+    rest being counted: an address over its limit adds nothing to an account's count)."""
+    limits = get_auth(request).login_limits
+    if device is not None:  # a browser that logged in to this account before
+        return [throttle.Key(f"device:{device}:{email}", limits.per_account_address)]
+    address = guard.client_address(request)
+    return [
+        throttle.Key(f"address:{address}", limits.per_address),
+        throttle.Key(f"account-address:{email}:{address}", limits.per_account_address),
+        throttle.Key(f"account:{email}", limits.per_account_unknown_browser),
+    ]
+
+
+class _Refused:
+    def __init__(self, key: str, seconds: int) -> None:
+        self.key = key
+        self.seconds = seconds
+
+
+_PRUNE_EVERY = 200  # attempts between two deletions of the counts too old to matter
+_attempts_seen = 0
+
+
+def _attempt(
+    request: Request, email: str, password: str, keys: list[throttle.Key]
+) -> _Refused | str | None:
+    """Count the attempt (committed), then check the password: refused, a session token, or
+    None for a wrong email or password."""
+    global _attempts_seen
+    sessions = request.app.state.live.sessions
+    with sessions.begin() as s:
+        refused = throttle.hit(s, keys)
+        _attempts_seen += 1
+        if _attempts_seen % _PRUNE_EVERY == 0:
+            throttle.prune(s)
+    if refused is not None:
+        return _Refused(*refused)
+    with sessions.begin() as s:
         account = accounts.authenticate(s, email=email, password=password)
         if account is None:
             return None
+        # the account's own counts from here start again; the address's stay
+        throttle.clear(s, [k.name for k in keys if not k.name.startswith("address:")])
         return accounts.start_session(s, account, client=guard.client_address(request))
 
 
@@ -93,31 +156,32 @@ async def login_submit(
     auth = get_auth(request)
     if not _pre_ok(request, auth, csrf_token):
         raise guard.CsrfRejected
-    account_key = "account:" + email.strip().lower()
-    client_key = "client:" + guard.client_address(request)
-    waits = [
-        w
-        for w in (
-            auth.limiter_accounts.retry_after(account_key),
-            auth.limiter_clients.retry_after(client_key),
-        )
-        if w
-    ]
-    if waits:
-        return too_many(request, max(waits))
-    token = await run_in_threadpool(_authenticate, request, email, password)
-    if token is None:
-        auth.limiter_accounts.fail(account_key)
-        auth.limiter_clients.fail(client_key)
+    who = email.strip().lower()
+    device = auth.device_of(request.cookies.get(guard.DEVICE_COOKIE), who)
+    keys = _keys(request, who, device)
+    wait = auth.refused.wait([k.name for k in keys])
+    if wait is not None:  # known here to be over a limit: no database write, no check
+        return too_many(request, wait)
+    if not auth.start_check():
+        return busy(request)
+    try:
+        outcome = await run_in_threadpool(_attempt, request, email, password, keys)
+    finally:
+        auth.end_check()
+    if isinstance(outcome, _Refused):
+        auth.refused.refuse(outcome.key, outcome.seconds)
+        return too_many(request, outcome.seconds)
+    if outcome is None:
         return _form_page(
             request,
             "console/login.html",
             {"next": safe_next(next), "error": "Wrong email or password.", "email": email},
             status=401,
         )
-    auth.limiter_accounts.clear(account_key)
+    auth.refused.forget([k.name for k in keys if not k.name.startswith("address:")])
     response = RedirectResponse(safe_next(next), status_code=303)
-    guard.set_login_cookie(request, response, auth, token)
+    guard.set_login_cookie(request, response, auth, outcome)
+    guard.set_device_cookie(request, response, auth, who)
     return response
 
 
