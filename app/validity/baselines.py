@@ -13,8 +13,8 @@ from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE
 from app.validity.estimates import BAND, HALF_STEP, Estimates, trial_windows
 from app.validity.generators import (
     ROBOTS,
-    SyntheticParticipant,
 )
+from app.validity.synthetic import SyntheticParticipant
 
 
 def constant_baseline(p: SyntheticParticipant, window: float = 10.0) -> Estimates:

@@ -32,7 +32,6 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,6 +39,8 @@ from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, RelationalEvent
 from app.trust.simulate import simulate_trial
+from app.validity.participants import participants_participant, participants_practice
+from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
 #: A level below this while the latent trust is at least HIGH_TRUST (no drop placed in the
 #: trial) is a false alarm.
@@ -60,41 +61,6 @@ FAULTY = 0.25
 OUTCOME_RATE = 1.0 / 12.0  # outcomes seen on the map per robot per second
 RESEND_PROBABILITY = 0.5
 RESEND_DELAY = 3.0  # mean, s
-
-
-@dataclass(frozen=True)
-class TruePath:
-    """Latent trust per robot, piecewise constant: ``values[i]`` holds from ``times[i]`` on."""
-
-    times: tuple[float, ...]
-    values: tuple[Mapping[str, float], ...]
-
-    def at(self, t: float) -> Mapping[str, float]:
-        return self.values[max(bisect.bisect_right(self.times, t) - 1, 0)]
-
-
-@dataclass(frozen=True)
-class SyntheticTrial:
-    log: TrialLog
-    truth: TruePath
-    probe: Mapping[str, float]  # the per-trial trust probe answered after the trial (0-10 / 10)
-    drop_at: float | None = None  # when R1's drop was placed in this trial (None: no drop)
-
-    def drop_threshold(self) -> float | None:
-        """The midpoint of R1's latent trust just before and just after the drop."""
-        if self.drop_at is None:
-            return None
-        before = self.truth.at(self.drop_at - 1e-9)["R1"]
-        after = self.truth.at(self.drop_at)["R1"]
-        return 0.5 * (before + after)
-
-
-@dataclass(frozen=True)
-class SyntheticParticipant:
-    pid: str
-    reported: Mapping[str, float]  # reported after practice: the filter's G0
-    trials: tuple[SyntheticTrial, ...]
-    drop_trial: int | None  # index of the trial with R1's drop (None: no drop)
 
 
 def report(g: float, rng: np.random.Generator, sd: float = REPORT_SD) -> float:
@@ -322,8 +288,6 @@ def participant(
 ) -> SyntheticParticipant:
     """A participant of the named generator (see GENERATORS)."""
     if generator == "participants":
-        from app.validity.participants import participants_participant
-
         return participants_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
     if generator == "renewal":
         return experience_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
@@ -385,8 +349,6 @@ def practice_trials(
 ) -> tuple[list[TrialLog], dict[str, dict[str, float]]]:
     """A pilot's practice: `n` trials without a drop and the trust reported after each."""
     if generator == "participants":
-        from app.validity.participants import participants_practice
-
         return participants_practice(n, rng, tempo=tempo)
     logs, reported = [], {}
     for i in range(n):
@@ -401,9 +363,6 @@ __all__ = [
     "DROP_THRESHOLD",
     "GENERATORS",
     "HIGH_TRUST",
-    "SyntheticParticipant",
-    "SyntheticTrial",
-    "TruePath",
     "calibrate_tempo",
     "commands",
     "generator_theta",

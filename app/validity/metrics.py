@@ -12,8 +12,8 @@ from app.validity.estimates import HALF_STEP, Estimates
 from app.validity.generators import (
     DROP_THRESHOLD,
     HIGH_TRUST,
-    SyntheticParticipant,
 )
+from app.validity.synthetic import SyntheticParticipant
 
 
 # -- the metrics -------------------------------------------------------------------------------

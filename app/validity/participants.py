@@ -26,7 +26,7 @@ from app.participants import ParticipantSettings
 from app.participants import SyntheticParticipant as Person
 from app.participants.settings import PARTICIPANT_THETA, CommandSettings
 from app.trust.design import TrialLog
-from app.validity.generators import SyntheticParticipant, SyntheticTrial, TruePath
+from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
 PRACTICE_AUTONOMY = {"R1": 0.9, "R2": 0.1}
 MAIN_AUTONOMY = {"R1": 0.5, "R2": 0.5}

@@ -40,7 +40,6 @@ from app.validity.baselines import CountRegression, beta_baseline, constant_base
 from app.validity.estimates import Estimates, band, trial_windows
 from app.validity.generators import (
     ROBOTS,
-    SyntheticParticipant,
     calibrate_tempo,
     commands,
     generator_theta,
@@ -48,6 +47,7 @@ from app.validity.generators import (
     practice_trials,
 )
 from app.validity.metrics import Row, score
+from app.validity.synthetic import SyntheticParticipant
 
 
 # -- the methods -----------------------------------------------------------------------------

@@ -16,14 +16,12 @@ from app.validity.baselines import CountRegression, beta_baseline, constant_base
 from app.validity.estimates import Estimates, band
 from app.validity.generators import (
     GENERATORS,
-    SyntheticParticipant,
-    SyntheticTrial,
-    TruePath,
     commands,
     hinge,
     participant,
 )
 from app.validity.metrics import score
+from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
 ROOT = Path(__file__).resolve().parents[2]
 E = RelationalEvent
