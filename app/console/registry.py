@@ -121,9 +121,6 @@ class StudyRegistry:
             self._codes[code] = name
         return self.by_name.get(name)
 
-    def remember(self, code: str, name: str) -> None:
-        self._codes[code] = name
-
 
 def record_of(service: StudyService) -> StudyRecord:
     record: StudyRecord = service.record

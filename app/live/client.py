@@ -133,10 +133,6 @@ class TrialClient:
         assert self.ws is not None
         await self.ws.send(json.dumps(message))
 
-    async def send_raw(self, text: str) -> None:
-        assert self.ws is not None
-        await self.ws.send(text)
-
     async def send_input(self, inp: Any) -> int:
         """Send an input (a dict or an ``app.game.inputs`` object); returns its seq."""
         data = inp if isinstance(inp, dict) else inp.to_dict()

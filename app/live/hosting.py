@@ -26,7 +26,6 @@ import hashlib
 import os
 import socket
 from dataclasses import dataclass
-from datetime import timedelta
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -262,16 +261,6 @@ def orphans(s: Session, *, pause_limit: float, grace: float, limit: int = 100) -
         .limit(limit)
     )
     return [int(t) for t in s.scalars(stmt)]
-
-
-def prune_workers(s: Session, older_than: timedelta = timedelta(hours=1)) -> None:
-    """Forget heartbeat rows long expired that hold no lease."""
-    s.execute(
-        delete(LiveWorker).where(
-            LiveWorker.expires_at < func.clock_timestamp() - older_than,
-            ~select(TrialLease.trial_id).where(TrialLease.worker == LiveWorker.name).exists(),
-        )
-    )
 
 
 #: advisory-lock class ids (the first of the two 32-bit keys) of the cross-process locks
