@@ -21,13 +21,14 @@ which were not yet applied).
 :class:`WindowedController` cuts game time into the SPEC §3 windows ``(t_{k-1}, t_k]`` and calls
 ``on_window`` with each window's relational events: the hook the trust-preserved strategy needs.
 
-Controllers are registered by name (``register_controller``) so a restarted server can rebuild
-them from ``trials.controller`` and ``trials.controller_config``.
+A server knows its controllers by name through the :class:`ControllerRegistry` it is given
+(``LiveManager(controllers=...)``; the web app passes the study's), so a restarted server can
+rebuild them from ``trials.controller`` and ``trials.controller_config`` whatever was imported.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
@@ -207,38 +208,42 @@ class WindowedController:
 
 
 ControllerFactory = Callable[[dict[str, Any]], TrialController]
-_REGISTRY: dict[str, ControllerFactory] = {"none": lambda config: NullController()}
 
 
-def register_controller(name: str, factory: ControllerFactory) -> None:
-    """Make controller ``name`` available (call at import of the module that defines it)."""
-    _REGISTRY[name] = factory
+class ControllerRegistry:
+    """The trial controllers a server can build, by name; ``"none"`` is always one of them."""
 
+    def __init__(self, factories: Mapping[str, ControllerFactory] | None = None) -> None:
+        self._factories: dict[str, ControllerFactory] = {"none": lambda config: NullController()}
+        for name, factory in (factories or {}).items():
+            self.register(name, factory)
 
-def make_controller(name: str | None, config: dict[str, Any] | None = None) -> TrialController:
-    if name is None:
-        return NullController()
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise KeyError(
-            f"unknown trial controller {name!r}; registered: {sorted(_REGISTRY)}"
-        ) from None
-    return factory(dict(config or {}))
+    def register(self, name: str, factory: ControllerFactory) -> None:
+        """Make controller ``name`` available to the trials created or recovered from now on."""
+        self._factories[name] = factory
 
+    def make(self, name: str | None, config: dict[str, Any] | None = None) -> TrialController:
+        """A new controller ``name`` with ``config``; ``KeyError`` for an unknown name."""
+        if name is None:
+            return NullController()
+        try:
+            factory = self._factories[name]
+        except KeyError:
+            raise KeyError(
+                f"unknown trial controller {name!r}; registered: {self.names()}"
+            ) from None
+        return factory(dict(config or {}))
 
-def controller_names() -> list[str]:
-    return sorted(_REGISTRY)
+    def names(self) -> list[str]:
+        return sorted(self._factories)
 
 
 __all__ = [
     "ControllerFactory",
+    "ControllerRegistry",
     "NullController",
     "RoomPort",
     "TrialContext",
     "TrialController",
     "WindowedController",
-    "controller_names",
-    "make_controller",
-    "register_controller",
 ]

@@ -18,7 +18,6 @@ import gc
 import logging
 import multiprocessing
 import os
-import secrets
 import sys
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -28,16 +27,16 @@ from sqlalchemy import Connection, Engine
 from sqlalchemy.orm import Session
 
 from app.constants import (
-    SESSION_CODE_BYTES,
     TOKEN_MAX_LENGTH,
     TOKEN_MIN_LENGTH,
 )
 from app.data.db import session_factory
-from app.data.models import LIVE_STATUSES, ParticipantSession, TrialStatus
+from app.data.models import LIVE_STATUSES, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.live import recovery
 from app.live.clock import Clock, TickClock, WallClock
 from app.live.connection import CLOSE_GOING_AWAY
+from app.live.controller import ControllerRegistry
 from app.live.hosting import HostingSettings
 from app.live.locks import Locks
 from app.live.loop_care import LoopCare
@@ -76,8 +75,11 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         clock: Clock | None = None,
         hosting: HostingSettings | None = None,
         port: int | None = None,
+        controllers: ControllerRegistry | None = None,
     ) -> None:
         self.engine = engine
+        #: the trial controllers this server builds and recovers, by name
+        self.controllers = controllers or ControllerRegistry()
         self.hosting = hosting or HostingSettings()
         self.shared = self.hosting.shared
         #: this worker's name in the hosting tables (shared hosting)
@@ -100,6 +102,7 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         self.clocks: dict[float, TickClock] = {}
         self._sweeper: asyncio.Task[None] | None = None
         self._gc_task: asyncio.Task[None] | None = None
+        self._process_settings: tuple[float, tuple[int, ...]] | None = None
         self._monitor: asyncio.Task[None] | None = None
         self._demo_lock = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -123,6 +126,8 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
+        # process-wide settings this server changes, given back by stop()
+        self._process_settings = (sys.getswitchinterval(), gc.get_threshold())
         if self.live.switch_interval is not None:
             # the writer thread gets the GIL back within this after each driver call
             sys.setswitchinterval(self.live.switch_interval)
@@ -144,8 +149,13 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
-        if self.live.gc_tuning:
-            gc.unfreeze()
+        if self._process_settings is not None:
+            switch_interval, gc_threshold = self._process_settings
+            self._process_settings = None
+            if self.live.gc_tuning:
+                gc.unfreeze()
+            gc.set_threshold(*gc_threshold)
+            sys.setswitchinterval(switch_interval)
         for clock in self.clocks.values():
             await clock.stop()
         await self.writer.flush()
@@ -278,21 +288,6 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         return 1.0 / (tick_rate * self.live.time_scale)
 
     # -- creating ------------------------------------------------------------------------------
-    async def create_session(self, *, kind: str = "demo", external_id: str | None = None) -> int:
-        def insert() -> int:
-            with self.sessions.begin() as s:
-                row = ParticipantSession(
-                    code=secrets.token_urlsafe(SESSION_CODE_BYTES),
-                    kind=kind,
-                    external_id=external_id,
-                    data={},
-                )
-                s.add(row)
-                s.flush()
-                return row.id
-
-        return await self.writer.run_sync(insert)
-
     def _expedite(self, room: TrialRoom) -> None:
         clock = self.clocks.get(self.period_for(room.tick_rate))
         if clock is not None:

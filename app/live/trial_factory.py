@@ -11,7 +11,6 @@ from sqlalchemy import func, select
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.live import hosting
-from app.live.controller import make_controller
 from app.live.refs import DEFAULT_AUTONOMY, TrialRef, new_token
 from app.live.room import TrialRoom
 
@@ -48,7 +47,7 @@ class TrialFactory:
         from app.game.settings import GameSettings
 
         gs = settings if settings is not None else GameSettings()
-        make_controller(controller, controller_config)  # fail now on an unknown name
+        self.controllers.make(controller, controller_config)  # fail now on an unknown name
         fields = {
             "seed": int(seed),
             "settings": gs.model_dump(mode="json"),
@@ -157,10 +156,10 @@ class TrialFactory:
             metrics=self.metrics,
             submit=self.writer.submit,
             on_status=self._on_status,
-            controller=make_controller(trial.controller, trial.controller_config),
+            controller=self.controllers.make(trial.controller, trial.controller_config),
             controller_config=dict(trial.controller_config or {}),
             loop_time=self.loop_time,
-            rebuild=lambda: (self._build_game(fields), make_controller(name, config)),
+            rebuild=lambda: (self._build_game(fields), self.controllers.make(name, config)),
             on_input=self._expedite if self.live.early_input_ticks else None,
         )
         return room

@@ -20,7 +20,7 @@ import logging
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LoopState, WindowOutcome
-from app.live.controller import TrialContext, WindowedController, register_controller
+from app.live.controller import TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 
@@ -124,7 +124,5 @@ class StudyController(WindowedController):
             if frozenset(repair.get(robot, frozenset())) != d.repair:
                 ctx.set_repair(robot, sorted(d.repair))
 
-
-register_controller(NAME, StudyController)
 
 __all__ = ["NAME", "StudyController", "build_loop", "controller_config"]

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 
-from app.live.controller import WindowedController, register_controller
+import pytest
+
+from app.live.controller import WindowedController
 from tests.live.conftest import call, recv_until, send_input
 
 
@@ -31,11 +33,9 @@ class StepDown(WindowedController):
         )  # fmt: skip
 
 
-register_controller("test.step_down", StepDown)
-
-
 def test_controller_changes_autonomy_each_window_and_stores_windows(client, query):
     manager = client.app.state.live
+    manager.controllers.register("test.step_down", StepDown)
     room = call(
         client, manager.create_trial, seed=4, autonomy={"R1": 0.9, "R2": 0.5},
         controller="test.step_down", controller_config={"window": 1.0}, kind="main",
@@ -72,3 +72,16 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
         i=tid,
     )
     assert windows[:2] == [(1, 0.0, 1.0, 0.8, 10), (2, 1.0, 2.0, 0.7, 20)]
+
+
+def test_a_registry_builds_only_the_controllers_it_was_given():
+    from app.live.controller import ControllerRegistry, NullController
+    from app.study import controller as study_controller
+
+    registry = ControllerRegistry()  # importing the study's controller registered nothing
+    assert registry.names() == ["none"]
+    assert isinstance(registry.make(None), NullController)
+    with pytest.raises(KeyError, match="unknown trial controller 'study'"):
+        registry.make(study_controller.NAME, {})
+    registry.register("test.step_down", StepDown)
+    assert registry.make("test.step_down", {"window": 2.0}).window == 2.0
