@@ -21,13 +21,7 @@ from app.constants import ROBOTS
 from app.trust.events import RelationalEvent
 from app.trust.filter import TrustFilter, WindowResult
 from app.trust.risk import trust_level
-
-
-def _extensions(ts: Any) -> dict[str, Any]:
-    """The filter's model-extension options from the protocol's trust settings (if it has them)."""
-    if not hasattr(ts, "effects"):
-        return {}
-    return {"model": ts.model(), "drift_model": ts.drift_model, "drift_sd": ts.drift_sd}
+from app.trust.settings import FilterSettings
 
 
 @dataclass(frozen=True)
@@ -87,7 +81,7 @@ class AutonomyLoop:
         strategy: str,
         theta: Mapping[str, float],
         reported: Mapping[str, float],
-        trust_settings: Any,
+        trust_settings: FilterSettings,
         autonomy_settings: Any,
         state: LoopState | None = None,
         robots: Sequence[str] = ROBOTS,
@@ -97,19 +91,10 @@ class AutonomyLoop:
         self.reported = {r: float(reported[r]) for r in self.robots}
         state = state or LoopState()
         ts = trust_settings
-        self.carry_over = bool(ts.carry_over)
-        self.filter = TrustFilter(
-            dict(theta),
-            self.robots,
-            memory=ts.memory,
-            drift=ts.drift,
-            prior=ts.prior,
-            risk=ts.risk,
-            carry_over=False,  # one trial per loop; carry-over goes through `state`
-            prior_sd=ts.prior_sd,
-            **_extensions(ts),
-        )
-        self.window_length = float(ts.window)
+        self.carry_over = ts.carry_over
+        # one trial per loop; carry-over goes through `state`
+        self.filter: TrustFilter = ts.make_filter(theta, self.robots, carry_over=False)
+        self.window_length = ts.window
         self.strategy: Strategy = make_strategy(
             strategy, self.robots, autonomy_settings, reported=self.reported
         )

@@ -10,6 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from app.trust.settings import FilterSettings
+    from app.validity.validation import FilterConfig
 
 
 def build_parser(command: str = "validate") -> argparse.ArgumentParser:
@@ -61,63 +66,42 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
     return p
 
 
-def _config(args: argparse.Namespace):
+def _config(args: argparse.Namespace) -> FilterConfig:
+    """The filter settings: a protocol's trust block (if given), then the options given."""
     from app.trust.model import ModelSpec
+    from app.trust.settings import FilterSettings
     from app.validity.validation import FilterConfig
 
-    base: dict[str, object] = {}
+    values: dict[str, Any] = {}
     if args.protocol:
         from app.study.protocol import load_protocol
 
-        ts = load_protocol(args.protocol).trust
-        base = {
-            "window": ts.window,
-            "memory": ts.memory,
-            "drift": ts.drift,
-            "prior": ts.prior,
-            "prior_sd": ts.prior_sd,
-            "carry_over": ts.carry_over,
-        }
-        for name in ("drift_model", "drift_sd", "probe_sd"):
-            if hasattr(ts, name):
-                base[name] = getattr(ts, name)
-        if hasattr(ts, "probe_observation"):
-            base["probe"] = ts.probe_observation
-        if hasattr(ts, "effects"):
-            base["model"] = ModelSpec.parse(ts.effects, list(ts.statistics))
-    given = {
+        values = load_protocol(args.protocol).trust.filter_settings().model_dump()
+    given: dict[str, Any] = {
         "window": args.window,
         "memory": args.memory,
         "drift": args.drift,
         "prior": args.prior,
         "prior_sd": args.prior_sd,
+        "effects": args.effects,
         "drift_model": args.drift_model,
         "drift_sd": args.drift_sd,
         "probe_sd": args.probe_sd,
     }
-    base.update({k: v for k, v in given.items() if v is not None})
+    if args.statistics is not None:  # "recency,refusal": names checked, in canonical order
+        given["statistics"] = ModelSpec.parse("shared", args.statistics).statistics
     if args.carry_over is not None:
-        base["carry_over"] = args.carry_over == "yes"
+        given["carry_over"] = args.carry_over == "yes"
     if args.probe is not None:
-        base["probe"] = args.probe == "yes"
-    if args.effects is not None or args.statistics is not None:
-        old = base.get("model")
-        effects = args.effects or (old.effects if old is not None else "shared")  # type: ignore[attr-defined]
-        stats = (
-            args.statistics
-            if args.statistics is not None
-            else (
-                old.statistics if old is not None else ()  # type: ignore[attr-defined]
-            )
-        )
-        base["model"] = ModelSpec.parse(effects, stats)
+        given["probe_observation"] = args.probe == "yes"
+    given = {k: v for k, v in given.items() if v is not None}
     for key in ("window", "memory", "prior_sd", "drift_sd", "probe_sd"):
-        if key in base and not float(base[key]) > 0:  # type: ignore[arg-type]
-            raise ValueError(f"--{key.replace('_', '-')} must be positive, got {base[key]}")
-    if "drift" in base and not 0.0 <= float(base["drift"]) <= 1.0:  # type: ignore[arg-type]
-        raise ValueError(f"--drift must be in [0, 1], got {base['drift']}")
-    base["theta_source"] = args.theta
-    return FilterConfig(name="yours", **base)  # type: ignore[arg-type]
+        if key in given and not given[key] > 0:
+            raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
+    if "drift" in given and not 0.0 <= given["drift"] <= 1.0:
+        raise ValueError(f"--drift must be in [0, 1], got {given['drift']}")
+    settings = FilterSettings.model_validate({**values, **given})
+    return FilterConfig(name="yours", settings=settings, theta_source=args.theta)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -129,8 +113,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from dataclasses import asdict
-
     from app.trust.model import DEFAULT_MODEL_NAME
     from app.validity.generators import GENERATORS
     from app.validity.metrics import markdown_table
@@ -165,15 +147,20 @@ def _run(args: argparse.Namespace) -> int:
             pilot=args.pilot,
             seed=args.seed,
         )
-        rows += run_cell(
-            spec,
-            configs,
-            log=lambda s, i=i: print(f"[{i}/{len(cells)}] {s}", file=sys.stderr, flush=True),
-        )
+
+        def progress(line: str, i: int = i) -> None:
+            print(f"[{i}/{len(cells)}] {line}", file=sys.stderr, flush=True)
+
+        rows += run_cell(spec, configs, log=progress)
     if args.json:
         json.dump(
             {
-                "config": {**asdict(config), "model": config.model.describe()},
+                "config": {
+                    "name": config.name,
+                    **config.settings.model_dump(mode="json"),
+                    "model": config.settings.model().describe(),
+                    "theta_source": config.theta_source,
+                },
                 "rows": [r.as_dict() for r in rows],
             },
             sys.stdout,
@@ -181,16 +168,16 @@ def _run(args: argparse.Namespace) -> int:
         )
         sys.stdout.write("\n")
     else:
-        print(f"yours: {config.model.describe()}, {_describe(config)}\n")
+        print(f"yours: {config.settings.model().describe()}, {_describe(config.settings)}\n")
         print(markdown_table(rows))
     return 0
 
 
-def _describe(config) -> str:
+def _describe(ts: FilterSettings) -> str:
     return (
-        f"T={config.window:g} s, W={config.memory:g} s, eps={config.drift:g}, "
-        f"drift model {config.drift_model}"
-        + (f" (sd {config.drift_sd:g})" if config.drift_model == "mixture" else "")
-        + f", prior {config.prior}, carry-over {'on' if config.carry_over else 'off'}, "
-        + (f"probe observed (sd {config.probe_sd:g})" if config.probe else "probe not used")
+        f"T={ts.window:g} s, W={ts.memory:g} s, eps={ts.drift:g}, "
+        f"drift model {ts.drift_model}"
+        + (f" (sd {ts.drift_sd:g})" if ts.drift_model == "mixture" else "")
+        + f", prior {ts.prior}, carry-over {'on' if ts.carry_over else 'off'}, "
+        + (f"probe observed (sd {ts.probe_sd:g})" if ts.probe_observation else "probe not used")
     )

@@ -284,15 +284,25 @@ def participant(
     generator: str,
     pid: str,
     rng: np.random.Generator,
-    **kwargs: object,
+    *,
+    tempo: float = 1.0,
+    n_trials: int = 4,
+    drop: bool = False,
+    duration: float = 150.0,
 ) -> SyntheticParticipant:
     """A participant of the named generator (see GENERATORS)."""
     if generator == "participants":
-        return participants_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
+        return participants_participant(
+            pid, rng, tempo=tempo, n_trials=n_trials, drop=drop, duration=duration
+        )
     if generator == "renewal":
-        return experience_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
+        return experience_participant(
+            pid, rng, tempo=tempo, n_trials=n_trials, drop=drop, duration=duration
+        )
     if generator in ("brem", "threshold"):
-        return step_participant(generator, pid, rng, **kwargs)  # type: ignore[arg-type]
+        return step_participant(
+            generator, pid, rng, tempo=tempo, n_trials=n_trials, drop=drop, duration=duration
+        )
     raise ValueError(f"unknown generator {generator!r}; one of {', '.join(GENERATORS)}")
 
 

@@ -27,15 +27,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from app.trust.design import TrialLog
-from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.grounding import fit_trials
-from app.trust.model import DEFAULT_MODEL, DEFAULT_MODEL_NAME, ModelSpec
-from app.trust.priors import PROBE_SD
+from app.trust.model import DEFAULT_MODEL_NAME
+from app.trust.settings import FilterSettings
 from app.validity.baselines import CountRegression, beta_baseline, constant_baseline
 from app.validity.estimates import Estimates, band, trial_windows
 from app.validity.generators import (
@@ -53,55 +52,34 @@ from app.validity.synthetic import SyntheticParticipant
 # -- the methods -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FilterConfig:
-    """One configuration of the filter, as a protocol would set it."""
+    """One configuration of the filter, as a protocol would set it, under a name."""
 
     name: str = "filter"
-    window: float = 10.0
-    memory: float = 30.0
-    drift: float = 0.02
-    prior: str = "reported"
-    prior_sd: float = 0.15
-    carry_over: bool = True
-    model: ModelSpec = DEFAULT_MODEL
-    drift_model: str = "uniform"
-    drift_sd: float = DRIFT_SD
-    probe: bool = False  # the per-trial probe as an observation (needs carry_over to matter)
-    probe_sd: float = PROBE_SD
+    settings: FilterSettings = field(default_factory=FilterSettings)
     #: "pilot": theta fitted on the pilot's practice (as a study does); "generator": the theta
     #: that generated the commands (a diagnostic: what grounding costs), paper's model only
     theta_source: str = "pilot"
 
-    def filter_kwargs(self) -> dict[str, object]:
-        return {
-            "memory": self.memory,
-            "drift": self.drift,
-            "prior": self.prior,
-            "prior_sd": self.prior_sd,
-            "carry_over": self.carry_over,
-            "model": self.model,
-            "drift_model": self.drift_model,
-            "drift_sd": self.drift_sd,
-            "probe_sd": self.probe_sd,
-        }
-
     def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
         """theta from the pilot's practice."""
-        result = fit_trials(logs, reported, robots=ROBOTS, memory=self.memory, model=self.model)
+        ts = self.settings
+        result = fit_trials(logs, reported, robots=ROBOTS, memory=ts.memory, model=ts.model())
         return result.params()
 
     def run(self, theta: Mapping[str, float], p: SyntheticParticipant) -> Estimates:
-        filt = TrustFilter(theta, ROBOTS, **self.filter_kwargs())  # type: ignore[arg-type]
+        ts = self.settings
+        filt = ts.make_filter(theta, ROBOTS)
         out = Estimates()
         for trial in p.trials:
             log = trial.log
             filt.start_trial(log.trial, log.start, p.reported)
-            for t_k, batch in trial_windows(log, self.window):
+            for t_k, batch in trial_windows(log, ts.window):
                 for e in batch:
                     filt.add(e)
                 for r in filt.end_window(t_k):
                     out.add(log.trial, t_k, r.robot, r.trust_level, *band(r.posterior))
             filt.end_trial(log.end)
-            if self.probe:
+            if ts.probe_observation:
                 filt.observe_probe(trial.probe)
         return out
 
@@ -110,24 +88,26 @@ def standard_configs() -> list[FilterConfig]:
     """The paper's filter (protocol defaults), each extension alone (the mixture drift also with a
     larger jump and slow drift, and the paper's with the same larger eps, to tell the two
     apart), then all four combined."""
-    typed = ModelSpec("type_specific")
-    stats = ModelSpec("shared", ("recency", "refusal"))
     return [
         FilterConfig(DEFAULT_MODEL_NAME),
-        FilterConfig("type-specific", model=typed),
-        FilterConfig("+recency+refusal", model=stats),
-        FilterConfig("probe", probe=True),
-        FilterConfig("mixture drift", drift_model="mixture", drift=0.05),
+        FilterConfig("type-specific", FilterSettings(effects="type_specific")),
+        FilterConfig("+recency+refusal", FilterSettings(statistics=("recency", "refusal"))),
+        FilterConfig("probe", FilterSettings(probe_observation=True)),
+        FilterConfig("mixture drift", FilterSettings(drift_model="mixture", drift=0.05)),
         FilterConfig(
-            "mixture drift, eps 0.1, sd 0.08", drift_model="mixture", drift=0.1, drift_sd=0.08
+            "mixture drift, eps 0.1, sd 0.08",
+            FilterSettings(drift_model="mixture", drift=0.1, drift_sd=0.08),
         ),
-        FilterConfig(f"{DEFAULT_MODEL_NAME}, eps 0.1", drift=0.1),
+        FilterConfig(f"{DEFAULT_MODEL_NAME}, eps 0.1", FilterSettings(drift=0.1)),
         FilterConfig(
             "all four",
-            model=ModelSpec("type_specific", ("recency", "refusal")),
-            probe=True,
-            drift_model="mixture",
-            drift=0.05,
+            FilterSettings(
+                effects="type_specific",
+                statistics=("recency", "refusal"),
+                probe_observation=True,
+                drift_model="mixture",
+                drift=0.05,
+            ),
         ),
     ]
 
@@ -175,7 +155,7 @@ def run_cell(
     for config in configs:
         if config.theta_source == "generator":
             known = generator_theta(spec.generator, tempo)
-            if known is None or not config.model.is_default:
+            if known is None or not config.settings.model().is_default:
                 raise ValueError(
                     f"the {spec.generator} generator has no BREM theta of this model to use"
                 )
@@ -185,7 +165,7 @@ def run_cell(
         est = [config.run(theta, p) for p in people]
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:
-        window = configs[0].window if configs else 10.0
+        window = configs[0].settings.window if configs else 10.0
         rows.append(
             score(
                 spec.generator,

@@ -42,7 +42,7 @@ class Withdrawal(_Model):
     )
 
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION: Literal[1] = 1
 
 
 class Protocol(_Model):

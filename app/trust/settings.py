@@ -1,0 +1,92 @@
+"""How the online trust filter runs (SPEC §3): :class:`FilterSettings`, defined once.
+
+A study protocol's ``trust`` block is these settings plus the grounding fit's
+(``app.study.protocol.trust.TrustModelSettings`` derives from this class); the autonomy loop
+builds its filter from them, and ``sartrust validate`` measures a configuration of them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from app.constants import ROBOTS
+from app.trust.filter import DRIFT_SD, TrustFilter
+from app.trust.model import ModelSpec
+from app.trust.priors import PRIOR_SD, PROBE_SD
+from app.trust.risk import parse_risk
+
+
+class FilterSettings(BaseModel):
+    """The online filter: windows, memory, drift, prior, trust level and the model's extensions."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    window: float = Field(10.0, gt=0, description="T: window length of the online filter, s")
+    memory: float = Field(30.0, gt=0, description="W: memory window of the statistics, s")
+    drift: float = Field(0.02, ge=0, le=1, description="eps: drift of the predict step")
+    prior: Literal["uniform", "reported"] = Field(
+        "reported", description="pi_0: uniform, or centred on the trust reported after practice"
+    )
+    prior_sd: float = Field(PRIOR_SD, gt=0, description="sd of the reported-trust prior")
+    risk: str = Field("mean", description="trust level: mean | meanvar:beta | var:a | cvar:a")
+    carry_over: bool = Field(
+        True, description="the filter carries over between a condition's trials"
+    )
+    # model extensions (docs/model.md §9); the defaults are the paper's model, li-zhang-2024
+    effects: Literal["shared", "type_specific"] = Field(
+        "shared", description="trust effects: one coefficient, or trust_inquire/trust_instruct"
+    )
+    statistics: tuple[str, ...] = Field(
+        (), description="extra statistics of the model: recency, refusal"
+    )
+    drift_model: Literal["uniform", "mixture"] = Field(
+        "uniform", description="predict step: the paper's, or slow Gaussian drift + sudden change"
+    )
+    drift_sd: float = Field(DRIFT_SD, gt=0, description="sd of the slow drift per window (mixture)")
+    probe_observation: bool = Field(
+        False, description="the main-phase trust probe re-anchors the carried-over posterior"
+    )
+    probe_sd: float = Field(PROBE_SD, gt=0, description="sd of a probe answer around trust")
+
+    @field_validator("statistics")
+    @classmethod
+    def _statistics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        return ModelSpec("shared", tuple(value)).statistics  # known names, canonical order
+
+    @field_validator("risk")
+    @classmethod
+    def _risk(cls, value: str) -> str:
+        return str(parse_risk(value))
+
+    def model(self) -> ModelSpec:
+        """The relational event model these settings name (app.trust.model)."""
+        return ModelSpec(self.effects, self.statistics)
+
+    def make_filter(
+        self,
+        theta: Mapping[str, float],
+        robots: Sequence[str] = ROBOTS,
+        *,
+        carry_over: bool | None = None,
+    ) -> TrustFilter:
+        """A filter with these settings (``carry_over`` overrides the settings' own)."""
+        return TrustFilter(
+            dict(theta),
+            robots,
+            memory=self.memory,
+            drift=self.drift,
+            prior=self.prior,
+            risk=self.risk,
+            carry_over=self.carry_over if carry_over is None else carry_over,
+            prior_sd=self.prior_sd,
+            model=self.model(),
+            drift_model=self.drift_model,
+            drift_sd=self.drift_sd,
+            probe_sd=self.probe_sd,
+        )
+
+
+__all__ = ["FilterSettings"]
