@@ -30,6 +30,9 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
 
+#: the phases a study trial belongs to (study_trials.phase)
+TRIAL_PHASES: tuple[str, ...] = ("practice", "main")
+
 
 class ParticipantStatus(enum.StrEnum):
     ACTIVE = "active"

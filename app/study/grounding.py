@@ -24,11 +24,9 @@ from app.constants import ROBOTS
 from app.study.protocol import TrustModelSettings
 from app.trust.design import TrialLog
 from app.trust.events import count_commands
+from app.trust.grounding import FIT, THETA_POP
 from app.trust.grounding import ground as trust_ground
 from app.trust.statistics import STATISTIC_NAMES
-
-FIT = "fit"
-THETA_POP = "theta_pop"
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from app.data.base import utcnow
 from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
-from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
+from app.data.study_models import TRIAL_PHASES, ParticipantStatus, StudyParticipant, StudyTrial
 from app.live.hosting import xact_lock
 from app.live.manager import LiveManager
 from app.study.flow import (
@@ -54,7 +54,7 @@ from app.study.practice import practice_logs, practice_probes
 from app.study.protocol import Protocol
 from app.study.trials import StudyTrials, trial_closed
 
-STUDY_TRIAL_KINDS = ("practice", "main")
+STUDY_TRIAL_KINDS = TRIAL_PHASES
 
 
 class NotAdmitted(Exception):

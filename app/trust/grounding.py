@@ -24,6 +24,11 @@ from app.trust.statistics import STATISTIC_NAMES
 
 Trust = Mapping[str, float] | Mapping[str, Mapping[str, float]]
 
+#: where a participant's theta comes from: their own practice's fit, or the protocol's theta_pop
+FIT = "fit"
+THETA_POP = "theta_pop"
+GROUNDING_SOURCES: tuple[str, ...] = (FIT, THETA_POP)
+
 
 def _per_trial(trials: Sequence[TrialLog], trust: Trust) -> dict[str, dict[str, float]]:
     """Accept one trust per robot ({robot: G}) or per trial ({trial: {robot: G}})."""

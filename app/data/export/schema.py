@@ -4,27 +4,28 @@ columns many files share (`app.data.export.columns` describes the files with the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import get_args
 
+from app.autonomy.strategies import Period
 from app.constants import ROBOTS
+from app.data.models import TrialStatus
+from app.data.study_models import TRIAL_PHASES, ParticipantStatus
+from app.trust.events import EVENT_TYPES as TRUST_EVENT_TYPES
+from app.trust.events import HUMAN
+from app.trust.grounding import GROUNDING_SOURCES as TRUST_GROUNDING_SOURCES
+from app.trust.statistics import STATISTIC_NAMES
 
 TYPES = ("string", "integer", "number", "boolean", "datetime")
 
-PHASES = ("practice", "main")
-TRIAL_STATUSES = ("pending", "running", "paused", "ended", "invalid", "interrupted")
-PARTICIPANT_STATUSES = ("active", "completed", "excluded", "withdrawn", "dropped")
-EVENT_TYPES = ("inquire", "instruct", "report", "comply", "refuse", "repair")
-ACTORS = ("H", "R1", "R2")
-STRATEGIES = ("baseline", "trust_preserved", "fixed_repair")
-PERIODS = ("evolutionary", "revolutionary")
-GROUNDING_SOURCES = ("fit", "theta_pop")
-STATISTICS = (
-    "baseline_inquire",
-    "baseline_instruct",
-    "inertia",
-    "reciprocity",
-    "command",
-    "trust",
-)
+# the value sets, each taken from where the values are defined
+PHASES = TRIAL_PHASES
+TRIAL_STATUSES = tuple(s.value for s in TrialStatus)
+PARTICIPANT_STATUSES = tuple(s.value for s in ParticipantStatus)
+EVENT_TYPES = TRUST_EVENT_TYPES
+ACTORS = (HUMAN, *ROBOTS)
+PERIODS: tuple[str, ...] = get_args(Period)
+GROUNDING_SOURCES = TRUST_GROUNDING_SOURCES
+STATISTICS = STATISTIC_NAMES
 POSTERIOR_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 
 
