@@ -38,6 +38,14 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         )
         parser.add_argument("--log-level", default="info", help="uvicorn log level")
         parser.add_argument(
+            "--forwarded-allow-ips",
+            default=None,
+            metavar="ADDRESSES",
+            help="believe X-Forwarded-For/-Proto only from these reverse proxies (comma-"
+            "separated addresses or networks, e.g. 127.0.0.1 for a proxy on this machine); "
+            "default: from nobody (SARTRUST_FORWARDED_ALLOW_IPS)",
+        )
+        parser.add_argument(
             "--workers",
             type=int,
             default=1,
@@ -86,6 +94,8 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         live["pause_limit"] = args.pause_limit
     if getattr(args, "port", None) is not None:
         changes["port"] = args.port
+    if getattr(args, "forwarded_allow_ips", None) is not None:
+        changes["forwarded_allow_ips"] = args.forwarded_allow_ips
     shared = getattr(args, "hosting", None) or getattr(args, "worker_name", None)
     if shared:
         given = settings.hosting.model_dump(exclude_unset=True)
@@ -174,6 +184,10 @@ def run(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         log_level=args.log_level,
+        # forwarded headers only from the proxies named (uvicorn's own default believes
+        # 127.0.0.1, so any local process could claim any address)
+        proxy_headers=bool(settings.forwarded_allow_ips),
+        forwarded_allow_ips=settings.forwarded_allow_ips or "",
         ws="auto",
         ws_per_message_deflate=False,
         # a websocket frame is read whole before the app sees it: keep it near the protocol's

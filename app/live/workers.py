@@ -38,6 +38,7 @@ def worker_argv(args: argparse.Namespace, settings: Any, port: int) -> list[str]
         ("--time-scale", args.time_scale),
         ("--restart-policy", args.restart_policy),
         ("--pause-limit", args.pause_limit),
+        ("--forwarded-allow-ips", settings.forwarded_allow_ips),
     ):
         if value is not None:
             argv += [flag, str(value)]

@@ -50,6 +50,13 @@ class Settings(BaseSettings):
     limits: ClientLimits = Field(
         default_factory=ClientLimits, description="per-client-address limits (app/web/limits.py)"
     )
+    forwarded_allow_ips: str | None = Field(
+        None,
+        description="addresses of the reverse proxies whose X-Forwarded-For and "
+        "X-Forwarded-Proto are believed (comma-separated addresses or networks, e.g. "
+        "'127.0.0.1' for a proxy on this machine); default none: every limit counts the "
+        "address the connection comes from",
+    )
     metrics_enabled: bool = Field(
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"
     )

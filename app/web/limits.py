@@ -4,7 +4,8 @@ per client address (the ``limits`` library's moving windows, in memory).
 Every limit is a field of :class:`ClientLimits` (``SARTRUST_LIMITS__<NAME>``); a limited request
 gets the shared message page (429, or 413 for a body) naming when to try again, with
 ``Retry-After``. Limits are per client address (``request.client.host``; behind a reverse proxy
-run uvicorn with ``--proxy-headers`` so that it is the visitor's), never global: one client
+run ``sartrust serve --forwarded-allow-ips PROXY`` so that it is the visitor's; by default no
+forwarded header is believed), never global: one client
 cannot lock others out, and a returning participant is never counted as a newcomer.
 """
 

@@ -1,0 +1,107 @@
+"""Forwarded headers are believed only from the proxies named in ``--forwarded-allow-ips``
+(default none): a real server, asked directly and through the shipped HAProxy configuration.
+
+What the server takes as the client's address shows in the login throttle's keys
+(``address:...``), the same address every per-address limit counts."""
+
+from __future__ import annotations
+
+import http.cookiejar
+import re
+import urllib.error
+import urllib.parse
+import urllib.request
+
+import pytest
+from sqlalchemy import create_engine, text
+
+from tests.live.server_process import ProxyProcess, ServerProcess
+
+CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
+FORGED = "203.0.113.7"
+
+
+def wrong_login(base: str, headers: dict[str, str], email: str = "lead@lab.example") -> int:
+    """One wrong login to ``base`` with ``headers``; its status."""
+    opener = urllib.request.build_opener(
+        urllib.request.HTTPCookieProcessor(http.cookiejar.CookieJar())
+    )
+    page = opener.open(urllib.request.Request(base + "/login", headers=headers), timeout=30)
+    token = CSRF.search(page.read().decode()).group(1)
+    form = {"email": email, "password": "not the password", "csrf_token": token}
+    request = urllib.request.Request(
+        base + "/login", data=urllib.parse.urlencode(form).encode(), headers=headers
+    )
+    try:
+        with opener.open(request, timeout=30) as r:
+            return r.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+
+
+def addresses(db_url: str) -> set[str]:
+    engine = create_engine(db_url)
+    try:
+        with engine.connect() as conn:
+            keys = conn.execute(text("select key from login_throttle")).scalars()
+            return {k.removeprefix("address:") for k in keys if k.startswith("address:")}
+    finally:
+        engine.dispose()
+
+
+@pytest.fixture
+def db_url(tmp_path) -> str:
+    return f"sqlite:///{tmp_path / 'forwarded.sqlite'}"
+
+
+def test_by_default_forwarded_headers_are_believed_from_nobody(tmp_path, db_url):
+    server = ServerProcess(db_url, tmp_path / "server.log").start()
+    try:
+        # one loopback client rotating the header (and the account, so that only the
+        # address's limit applies) is still one address: the 21st attempt gets 429
+        codes = [
+            wrong_login(server.base, {"X-Forwarded-For": f"198.51.100.{i}"}, f"u{i}@lab.example")
+            for i in range(21)
+        ]
+    finally:
+        server.stop()
+    assert codes == [401] * 20 + [429]
+    assert addresses(db_url) == {"127.0.0.1"}
+
+
+def test_a_named_proxy_is_believed(tmp_path, db_url):
+    server = ServerProcess(
+        db_url, tmp_path / "server.log", "--forwarded-allow-ips", "127.0.0.1"
+    ).start()
+    try:
+        assert wrong_login(server.base, {"X-Forwarded-For": FORGED}) == 401
+    finally:
+        server.stop()
+    assert addresses(db_url) == {FORGED}
+
+
+def test_a_proxy_not_named_is_not_believed(tmp_path, db_url):
+    server = ServerProcess(
+        db_url, tmp_path / "server.log", "--forwarded-allow-ips", "192.0.2.1"
+    ).start()
+    try:
+        assert wrong_login(server.base, {"X-Forwarded-For": FORGED}) == 401
+    finally:
+        server.stop()
+    assert addresses(db_url) == {"127.0.0.1"}
+
+
+@pytest.mark.skipif(not ProxyProcess.available(), reason="haproxy is not installed")
+def test_behind_the_shipped_haproxy_a_client_cannot_claim_an_address(tmp_path, db_url):
+    server = ServerProcess(
+        db_url, tmp_path / "server.log", "--forwarded-allow-ips", "127.0.0.1"
+    ).start()
+    proxy = ProxyProcess([f"127.0.0.1:{server.port}"], tmp_path / "proxy.log").start(timeout=60)
+    try:
+        forged = {"X-Forwarded-For": FORGED, "Forwarded": f"for={FORGED}"}
+        assert wrong_login(proxy.base, forged) == 401
+    finally:
+        proxy.stop()
+        server.stop()
+    # HAProxy dropped the client's header and sent its real address (this machine's)
+    assert addresses(db_url) == {"127.0.0.1"}
