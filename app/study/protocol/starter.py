@@ -1,4 +1,4 @@
-"""``sartrust protocol new NAME``: a commented starter protocol, and ``protocol check FILE``.
+"""``sartrust protocol new NAME``: a commented starter protocol.
 
 The starter sets only what most studies change (name, texts, trials, completion) and names
 every other section in comments, with the paper's values as the defaults they fall back to
@@ -8,12 +8,11 @@ as any protocol before it is written, so the file a lab starts from always loads
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from pathlib import Path
 
-from app.study.protocol.loader import PROTOCOL_DIR, ProtocolError, load_protocol, parse_protocol
+from app.study.protocol.loader import parse_protocol
 
 #: a protocol's name as the starter accepts it: it names the study in the data and the file
 NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,62}")
@@ -99,49 +98,26 @@ def starter_text(name: str, file: str) -> str:
     return text
 
 
-def build_parser(command: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sartrust protocol", description="study protocol files")
-    sub = parser.add_subparsers(dest="action", required=True)
-    new = sub.add_parser("new", help="write a commented starter protocol NAME.yaml")
-    new.add_argument("name", help="the protocol's (study's) name, e.g. pilot-2027-03")
-    new.add_argument("--out", default=None, help="file to write (default: NAME.yaml here)")
-    check = sub.add_parser("check", help="validate a protocol file (file:line: reason)")
-    check.add_argument("file", help="protocol file, or the name of a shipped one")
-    sub.add_parser("list", help="the shipped protocols")
-    return parser
-
-
-def run(args: argparse.Namespace) -> int:
-    if args.action == "list":
-        for path in sorted(PROTOCOL_DIR.glob("*.yaml")):
-            print(path.stem)
-        return 0
-    if args.action == "check":
-        try:
-            protocol = load_protocol(args.file)
-        except ProtocolError as exc:
-            print(f"sartrust protocol check: {exc}", file=sys.stderr)
-            return 1
-        conditions = ", ".join(c.id for c in protocol.main.conditions)
-        print(f"{args.file}: protocol {protocol.name!r} is valid (conditions: {conditions})")
-        return 0
-    out = Path(args.out if args.out is not None else f"{args.name}.yaml")
+def write_starter(name: str, out: str | None = None) -> int:
+    """``sartrust protocol new``: write the starter to ``out`` (default ``NAME.yaml``); an exit
+    status."""
+    path = Path(out if out is not None else f"{name}.yaml")
     try:
-        text = starter_text(args.name, str(out))
+        text = starter_text(name, str(path))
     except ValueError as exc:
         print(f"sartrust protocol new: {exc}", file=sys.stderr)
         return 2
     try:
-        with out.open("x", encoding="utf-8") as f:  # never overwrite a protocol
+        with path.open("x", encoding="utf-8") as f:  # never overwrite a protocol
             f.write(text)
     except FileExistsError:
-        print(f"sartrust protocol new: {out} exists; choose another --out", file=sys.stderr)
+        print(f"sartrust protocol new: {path} exists; choose another --out", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"sartrust protocol new: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"sartrust protocol new: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out}; edit it, check it with: sartrust protocol check {out}")
+    print(f"wrote {path}; edit it, check it with: sartrust protocol check {path}")
     return 0
 
 
-__all__ = ["NAME", "STARTER", "build_parser", "run", "starter_text"]
+__all__ = ["NAME", "STARTER", "starter_text", "write_starter"]
