@@ -30,6 +30,9 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
 
+#: the phases a study trial belongs to (study_trials.phase)
+TRIAL_PHASES: tuple[str, ...] = ("practice", "main")
+
 
 class ParticipantStatus(enum.StrEnum):
     ACTIVE = "active"
@@ -37,6 +40,13 @@ class ParticipantStatus(enum.StrEnum):
     EXCLUDED = "excluded"  # by an attention-check rule (on_exclusion: end) or an experimenter
     DROPPED = "dropped"
     WITHDRAWN = "withdrawn"  # the participant withdrew (their withdraw link)
+
+
+#: how a participation can end, as a participant's record holds it (`outcome`); the protocol's
+#: `outcomes:` (app.study.protocol.outcomes) gives each its code, redirect and words
+STORED_OUTCOMES: tuple[str, ...] = ("completed", "failed_attention", "timed_out", "withdrawn")
+#: how a visit can end before consent (`visitor_outcomes`: nobody is stored)
+VISITOR_OUTCOMES: tuple[str, ...] = ("screened_out", "study_full")
 
 
 class StudyParticipant(Base):
@@ -147,6 +157,8 @@ class VisitorOutcome(Base):
 
 
 __all__ = [
+    "STORED_OUTCOMES",
+    "VISITOR_OUTCOMES",
     "ParticipantStatus",
     "StudyParticipant",
     "StudyTransition",

@@ -36,6 +36,7 @@ from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
+    TRIAL_PHASES,
     ParticipantStatus,
     StudyParticipant,
     StudyTrial,
@@ -60,7 +61,7 @@ from app.study.practice import practice_logs, practice_probes
 from app.study.protocol import Protocol
 from app.study.trials import StudyTrials, trial_closed
 
-STUDY_TRIAL_KINDS = ("practice", "main")
+STUDY_TRIAL_KINDS = TRIAL_PHASES
 
 
 class NotAdmitted(Exception):

@@ -25,22 +25,14 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from app.data.study_models import STORED_OUTCOMES, VISITOR_OUTCOMES
 from app.study.protocol.base import _Model
 
 #: every outcome, in the order the console and the codebook list them
-OUTCOME_NAMES = (
-    "completed",
-    "failed_attention",
-    "timed_out",
-    "withdrawn",
-    "screened_out",
-    "study_full",
-)
+OUTCOME_NAMES = (*STORED_OUTCOMES, *VISITOR_OUTCOMES)
 OutcomeName = Literal[
     "completed", "failed_attention", "timed_out", "withdrawn", "screened_out", "study_full"
 ]
-#: outcomes of a visitor who never became a participant (nothing about them is stored)
-VISITOR_OUTCOMES = ("screened_out", "study_full")
 
 Action = Literal["approve", "screen_out", "return", "review"]
 

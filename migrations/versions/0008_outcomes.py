@@ -1,7 +1,7 @@
 """outcomes: how each participation ended (and its code), and visitors turned away before consent
 
-Revision ID: 0007_outcomes
-Revises: 0006_trial_leases
+Revision ID: 0008_outcomes
+Revises: 0007_login_throttle
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0007_outcomes"
-down_revision = "0006_trial_leases"
+revision = "0008_outcomes"
+down_revision = "0007_login_throttle"
 branch_labels = None
 depends_on = None
 
