@@ -45,11 +45,15 @@ class StudyRegistry:
     async def load(cls, manager: LiveManager, protocol_path: Path | None) -> StudyRegistry:
         registry = cls(manager)
         text, source = records.read_protocol_file(protocol_path)
+        # parsed here, not in the writer's thread (which records every trial and consent)
+        protocol = await asyncio.to_thread(records.validate, text, source)
 
         def run() -> tuple[StudyRecord, bool, list[StudyRecord]]:
             with manager.sessions.begin() as s:
                 xact_lock(s, "migrate", "default study")  # workers starting together take turns
-                default, differs = records.ensure_default(s, text=text, source=source)
+                default, differs = records.ensure_default(
+                    s, text=text, source=source, protocol=protocol
+                )
                 return default, differs, records.all_studies(s)
 
         default, differs, every = await manager.writer.run_sync(run)
@@ -78,6 +82,8 @@ class StudyRegistry:
                 log.exception("the study records could not be reloaded")
                 continue
             for record in every:
+                if record.name not in self.by_name:  # parsed in a thread, not on the loop
+                    await asyncio.to_thread(record.protocol)
                 self._add(record)
 
     async def stop(self) -> None:

@@ -22,9 +22,12 @@ from app.data.base import utcnow
 from app.data.console_models import STUDY_STATUSES, ConsoleAction, Study, StudyStatus
 from app.data.study_models import ParticipantStatus, StudyParticipant
 from app.study.protocol import PROTOCOL_DIR, Protocol, ProtocolError, parse_protocol
+from app.study.protocol.loader import MAX_PROTOCOL_BYTES
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME
 
-MAX_PROTOCOL_BYTES = 256_000
+#: parsed protocols by (text, source): a study's page and service parse its stored text once
+_PARSED: dict[tuple[str, str], Protocol] = {}
+_MAX_PARSED = 64
 _SLUG = re.compile(r"[^a-z0-9]+")
 
 
@@ -54,7 +57,20 @@ class StudyRecord:
         return self.status == StudyStatus.OPEN
 
     def protocol(self) -> Protocol:
-        return parse_protocol(self.protocol_text, self.protocol_source)
+        key = (self.protocol_text, self.protocol_source)
+        found = _PARSED.get(key)
+        if found is None:
+            found = parse_protocol(*key)
+            remember_protocol(*key, found)
+        return found
+
+
+def remember_protocol(text: str, source: str, protocol: Protocol) -> None:
+    """``protocol`` is what ``text`` from ``source`` parses to (checked elsewhere, e.g. in
+    its own process): a record of it need not parse it again."""
+    if len(_PARSED) >= _MAX_PARSED:
+        _PARSED.clear()
+    _PARSED[(text, source)] = protocol
 
 
 def _record(row: Study) -> StudyRecord:
@@ -124,9 +140,16 @@ def create_study(
     created_by: str | None,
     target_completers: int | None = None,
     is_default: bool = False,
+    protocol: Protocol | None = None,
 ) -> StudyRecord:
-    """A new study from protocol `text` (validated; ProtocolError says file:line: reason)."""
-    protocol = validate(text, source)
+    """A new study from protocol `text` (validated; ProtocolError says file:line: reason).
+
+    ``protocol``: what `text` parses to, checked already (``check_isolated``), so that this
+    transaction — in the writer's thread — parses nothing."""
+    if protocol is None:
+        protocol = validate(text, source)
+    else:
+        remember_protocol(text, source, protocol)
     if target_completers is not None and target_completers < 1:
         raise StudyError("the target number of completers must be at least 1")
     if s.scalar(select(Study).where(Study.name == protocol.name)) is not None:
@@ -150,14 +173,21 @@ def create_study(
     return _record(row)
 
 
-def ensure_default(s: Session, *, text: str, source: str) -> tuple[StudyRecord, bool]:
+def ensure_default(
+    s: Session, *, text: str, source: str, protocol: Protocol | None = None
+) -> tuple[StudyRecord, bool]:
     """The default study for this protocol file: reused by name (its stored protocol stands),
-    else created. Returns it and whether the file now differs from what the study stores."""
-    protocol = validate(text, source)
+    else created. Returns it and whether the file now differs from what the study stores.
+    ``protocol``: `text` parsed already (see :func:`create_study`)."""
+    if protocol is None:
+        protocol = validate(text, source)
     row = s.scalar(select(Study).where(Study.name == protocol.name))
     if row is None:
         s.execute(update(Study).values(is_default=False))
-        return create_study(s, text=text, source=source, created_by=None, is_default=True), False
+        record = create_study(
+            s, text=text, source=source, created_by=None, is_default=True, protocol=protocol
+        )
+        return record, False
     if not row.is_default:
         s.execute(update(Study).values(is_default=False))
         row.is_default = True

@@ -127,36 +127,47 @@ class BodyTooLarge(Exception):
 
 
 class BodyLimitMiddleware:
-    """Refuses an HTTP request body longer than ``max_bytes`` as it streams in: a declared
+    """Refuses an HTTP request body longer than its limit as it streams in: a declared
     ``Content-Length`` over the limit is answered before any of it is read, and a body without
-    one is cut off at the limit (413); nothing past the limit is ever buffered."""
+    one (chunked) is cut off at the limit; either way the answer is 413 and nothing past the
+    limit is ever buffered. The limit is ``max_bytes``, or ``larger[path]`` for the few routes
+    that take a file (the console's protocol upload: 256 kB and its form)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, larger: dict[str, int] | None = None) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.larger = dict(larger or {})
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        limit = self.larger.get(scope.get("path", ""), self.max_bytes)
         for name, value in scope.get("headers", ()):
-            if name == b"content-length" and (not value.isdigit() or int(value) > self.max_bytes):
-                await self._refuse(scope, receive, send)
+            if name == b"content-length" and (not value.isdigit() or int(value) > limit):
+                await self._refuse(scope, receive, send, limit)
                 return
         seen = 0
         started = False
+        cut_off = False  # the body went over: whatever the app answers, the answer is 413
 
         async def limited_receive() -> Message:
-            nonlocal seen
+            nonlocal seen, cut_off
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
+                if seen > limit:
+                    cut_off = True
                     raise BodyTooLarge
             return message
 
         async def tracking_send(message: Message) -> None:
             nonlocal started
+            if cut_off:  # the app caught the cut-off (a form parser's 400): answer 413 instead
+                if not started:
+                    started = True
+                    await self._refuse(scope, receive, send, limit)
+                return
             if message["type"] == "http.response.start":
                 started = True
             await send(message)
@@ -165,17 +176,17 @@ class BodyLimitMiddleware:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLarge:
             if not started:
-                await self._refuse(scope, receive, send)
+                started = True
+                await self._refuse(scope, receive, send, limit)
 
-    async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
+    async def _refuse(self, scope: Scope, receive: Receive, send: Send, limit: int) -> None:
         from starlette.requests import Request
 
         from app.web.errors import is_api, message_page
 
         request = Request(scope, receive)
         text = (
-            f"What was sent is larger than this server accepts ({self.max_bytes} bytes); "
-            "nothing was saved."
+            f"What was sent is larger than this server accepts ({limit} bytes); nothing was saved."
         )
         if is_api(request):
             from fastapi.responses import JSONResponse

@@ -17,6 +17,7 @@ from app.live.controller import ControllerRegistry
 from app.live.hosting import HostingError
 from app.live.manager import LiveManager
 from app.study import controller as study_controller
+from app.study.protocol.loader import MAX_PROTOCOL_BYTES
 from app.web import auth, errors, study
 from app.web.config import Settings
 from app.web.limits import BodyLimitMiddleware, RateLimiter
@@ -24,6 +25,9 @@ from app.web.routes import api, console, console_data, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
 
 log = logging.getLogger(__name__)
+
+#: the protocol upload's body limit: the largest protocol and room for its multipart form
+UPLOAD_BODY_BYTES = MAX_PROTOCOL_BYTES + 16_384
 
 
 def create_app(settings: Settings | None = None, *, clock: Clock | None = None) -> FastAPI:
@@ -86,7 +90,12 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
     )
     app.state.settings = settings
     app.state.limiter = RateLimiter(settings.limits)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.limits.max_body_bytes)
+    app.add_middleware(
+        BodyLimitMiddleware,
+        max_bytes=settings.limits.max_body_bytes,
+        # the console's protocol upload: the largest protocol file and its form around it
+        larger={"/console/studies": max(settings.limits.max_body_bytes, UPLOAD_BODY_BYTES)},
+    )
     auth.install(app, settings)
     app.include_router(login.router)
     app.include_router(console.router)

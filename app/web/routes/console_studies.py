@@ -10,11 +10,13 @@ from fastapi import File, Form, HTTPException, Request, UploadFile
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.console import studies as records
 from app.console.studies import StudyError, StudyRecord
 from app.data.study_models import StudyParticipant
 from app.study.protocol import ProtocolError
+from app.study.protocol.isolated import check_isolated
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
     MAX_REASON,
@@ -95,12 +97,17 @@ async def create_study(
         return await _home(request, error=str(exc), status=422)
     except ValueError:
         return await _home(request, error="the target must be a whole number", status=422)
+    try:  # checked in a process of its own, with a time limit: not in the writer's thread
+        protocol = await run_in_threadpool(check_isolated, text, source)
+    except ProtocolError as exc:
+        return await _home(request, error=str(exc), status=422)
 
     def run() -> StudyRecord:
         with request.app.state.live.sessions.begin() as s:
             record = records.create_study(
-                s, text=text, source=source, created_by=login.email, target_completers=target
-            )
+                s, text=text, source=source, created_by=login.email, target_completers=target,
+                protocol=protocol,
+            )  # fmt: skip
             records.log_action(
                 s, who=login.email, action="study created", target_kind="study",
                 target=record.slug, study=record.name, reason=f"from {source}",
