@@ -126,7 +126,9 @@ main:
       label: Team B
   trials_per_condition: 6
   scenario_seeds: null       # null: 6 scenarios drawn per participant, met in both conditions
-  dropout_after_minutes: 60.0
+  dropout_after_minutes: 60.0 # no move this long: the participation ends (outcome timed_out)
+  label_order: counterbalanced  # the labels rotated over the conditions per participant
+                             # (crossed with the order; no label stands for a condition) | fixed
 
 surveys:
   trust:                     # after practice, once per robot
@@ -211,6 +213,16 @@ analysis:
   exploratory: >-
     Every other test in the report (the other objective measures, the questionnaire items, the
     preference, period, game and order effects) is exploratory.
+
+# Time limits (minutes; null: none), enforced by the server: past one the participation ends
+# with outcome timed_out. Pages show the time left. Games have game.time_limit of their own.
+time_limits:
+  session_minutes: null      # the whole participation, from consent
+  pages:                     # one page of each kind
+    instructions: null
+    practice: null           # the practice page between games
+    condition: null          # a team's introduction
+    survey: null             # every questionnaire page
 
 # The live server (app.live.settings.LiveSettings; flags of `sartrust serve` override these).
 live:

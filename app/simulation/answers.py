@@ -49,7 +49,7 @@ def page_form(
         return {k: str(v) for k, v in answers.items()}
     if kind is PageKind.PREFERENCE:
         choice = person.preference(list(flow.condition_order))
-        return {"preference": protocol.condition(choice).label}
+        return {"preference": flow.label(choice)}
     raise ValueError(f"no form on a {kind.value} page")
 
 

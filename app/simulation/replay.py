@@ -93,7 +93,7 @@ class ReplayPerson:
             return {"choice": "another"}
         if page.kind is PageKind.PREFERENCE:
             (choice,) = (v for i, v, _ in stored if i == "preference")
-            return {"preference": protocol.condition(choice).label}
+            return {"preference": p.flow.label(choice)}
         return {i: v for i, v, _ in stored}
 
     async def play(self, manager: HeadlessManager, token: str, condition: str | None) -> None:

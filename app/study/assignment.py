@@ -4,7 +4,7 @@ newcomer gets, and everything drawn for one participant from their seed. Pure an
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,9 +54,15 @@ class Assignment:
     practice_seeds: tuple[int, ...]  # one scenario per possible practice trial
     scenario_seeds: tuple[int, ...]  # the main phase's scenarios, the same in every condition
     trial_seeds: dict[str, tuple[int, ...]]  # per condition, the scenarios in play order
+    #: the team name shown for each condition (counterbalanced apart from the condition and
+    #: its order: `team_labels`); empty: each condition's own label (records made before)
+    labels: dict[str, str] = field(default_factory=dict)
+    label_row: int = 0
 
     def to_dict(self) -> dict:
         return {
+            "labels": dict(self.labels),
+            "label_row": self.label_row,
             "seed": self.seed,
             "order_row": self.order_row,
             "condition_order": list(self.condition_order),
@@ -76,10 +82,35 @@ class Assignment:
             practice_seeds=tuple(int(s) for s in data["practice_seeds"]),
             scenario_seeds=tuple(int(s) for s in data["scenario_seeds"]),
             trial_seeds={k: tuple(int(s) for s in v) for k, v in data["trial_seeds"].items()},
+            labels={str(k): str(v) for k, v in (data.get("labels") or {}).items()},
+            label_row=int(data.get("label_row", 0)),
         )
 
 
-def make_assignment(protocol: Protocol, seed: int, order_row: int) -> Assignment:
+def team_labels(protocol: Protocol, label_row: int) -> dict[str, str]:
+    """The team name each condition goes by for a participant of `label_row`.
+
+    With ``main.label_order: counterbalanced`` the protocol's labels are rotated over the
+    conditions (row r: condition i is called label (i + r) mod k), so over k rows every label
+    names every condition equally often and no name stands for a condition; ``fixed``: each
+    condition's own label."""
+    conditions = protocol.main.conditions
+    names = [c.label for c in conditions]
+    k = len(names)
+    shift = label_row % k if protocol.main.label_order == "counterbalanced" else 0
+    return {c.id: names[(i + shift) % k] for i, c in enumerate(conditions)}
+
+
+def choose_label_row(load: Sequence[int]) -> int:
+    """The label row of a newcomer: of the participants of their condition order (completed
+    or active, as for the order), the row fewest have; ties go to the lowest. Labels are so
+    crossed with the orders and balanced over completers."""
+    return min(range(len(load)), key=lambda r: (load[r], r))
+
+
+def make_assignment(
+    protocol: Protocol, seed: int, order_row: int, label_row: int = 0
+) -> Assignment:
     """Draw a participant's practice robots, practice and main scenarios and trial orders."""
     orders = condition_orders(protocol)
     if not 0 <= order_row < len(orders):
@@ -110,7 +141,17 @@ def make_assignment(protocol: Protocol, seed: int, order_row: int) -> Assignment
         practice_seeds=practice_seeds,
         scenario_seeds=main_seeds,
         trial_seeds=trial_seeds,
+        labels=team_labels(protocol, label_row),
+        label_row=label_row,
     )
 
 
-__all__ = ["Assignment", "choose_order_row", "condition_orders", "latin_square", "make_assignment"]
+__all__ = [
+    "Assignment",
+    "choose_label_row",
+    "choose_order_row",
+    "condition_orders",
+    "latin_square",
+    "make_assignment",
+    "team_labels",
+]

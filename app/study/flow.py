@@ -26,10 +26,12 @@ from app.data.study_models import ParticipantStatus
 from app.study.answers import validate_demographics, validate_ratings, validate_robot_ratings
 from app.study.assignment import (
     Assignment,
+    choose_label_row,
     choose_order_row,
     condition_orders,
     latin_square,
     make_assignment,
+    team_labels,
 )
 from app.study.crowdsourcing import ENTRY_PARAMS, completion_code, completion_url, entry_params
 from app.study.flow_errors import AnswerError, FlowError
@@ -85,11 +87,22 @@ def scaled(value: float, low: float, high: float) -> float:
 class Flow:
     """A participant's page sequence and the rules to move along it."""
 
-    def __init__(self, protocol: Protocol, condition_order: Sequence[str]) -> None:
+    def __init__(
+        self,
+        protocol: Protocol,
+        condition_order: Sequence[str],
+        labels: Mapping[str, str] | None = None,
+    ) -> None:
         self.protocol = protocol
         self.condition_order = tuple(condition_order)
         self.pages = build_pages(protocol, self.condition_order)
         self.debrief = len(self.pages) - 1
+        #: the team name of each condition as this participant sees it (default: its label)
+        self.labels = {c.id: c.label for c in protocol.main.conditions} | dict(labels or {})
+
+    def label(self, condition_id: str) -> str:
+        """The team name the participant sees for condition `condition_id`."""
+        return self.labels[condition_id]
 
     def page(self, state: FlowState) -> Page:
         return self.pages[state.position]
@@ -214,7 +227,7 @@ class Flow:
         if kind is PageKind.NASA_TLX:
             return Submission(self._advance(state), validate_ratings(p.nasa_tlx.items, form))
         if kind is PageKind.PREFERENCE:
-            labels = {p.condition(c).label: c for c in self.condition_order}
+            labels = {self.label(c): c for c in self.condition_order}
             choice = form.get("preference", "")
             if choice not in labels:
                 raise AnswerError({"preference": f"choose one of {', '.join(labels)}"})
@@ -272,6 +285,7 @@ __all__ = [
     "PageKind",
     "Submission",
     "build_pages",
+    "choose_label_row",
     "choose_order_row",
     "completion_code",
     "completion_url",
@@ -280,6 +294,7 @@ __all__ = [
     "latin_square",
     "make_assignment",
     "page_url",
+    "team_labels",
     "validate_demographics",
     "validate_ratings",
     "validate_robot_ratings",

@@ -33,6 +33,7 @@ class ParticipantView:
     outcome: str | None = None  # how the participation ended (None while it goes on)
     outcome_code: str | None = None
     seen_at: datetime | None = None  # the last change of the participant's record
+    started_at: datetime | None = None  # when they consented (the session limit's start)
 
     @property
     def page(self) -> Page:
@@ -53,13 +54,14 @@ def participant_view(protocol: Protocol, row: StudyParticipant) -> ParticipantVi
         attention_failures=row.attention_failures,
         excluded=row.excluded,
     )
+    assignment = Assignment.from_dict(row.assignment)
     return ParticipantView(
         id=row.id,
         code=row.code,
         session_id=row.session_id,
-        flow=Flow(protocol, row.condition_order),
+        flow=Flow(protocol, row.condition_order, assignment.labels),
         state=state,
-        assignment=Assignment.from_dict(row.assignment),
+        assignment=assignment,
         params=dict(row.params or {}),
         completion_code=row.completion_code,
         reported_trust=row.reported_trust,
@@ -68,6 +70,7 @@ def participant_view(protocol: Protocol, row: StudyParticipant) -> ParticipantVi
         outcome=row.outcome,
         outcome_code=row.outcome_code,
         seen_at=row.updated_at,
+        started_at=row.created_at,
     )
 
 

@@ -31,7 +31,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.constants import PARTICIPANT_CODE_BYTES, SEED_MAX, TOKEN_MAX_LENGTH, TOKEN_MIN_LENGTH
-from app.data.base import aware, utcnow
+from app.data.base import utcnow
 from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
@@ -45,11 +45,13 @@ from app.data.study_models import (
 from app.live.hosting import xact_lock
 from app.live.manager import LiveManager
 from app.study.crowdsourcing import outcome_code
+from app.study.deadlines import expiry
 from app.study.flow import (
     Flow,
     FlowError,
     FlowState,
     Submission,
+    choose_label_row,
     choose_order_row,
     completion_code,
     condition_orders,
@@ -232,8 +234,13 @@ class StudyService:
                     s, self.study, len(condition_orders(protocol)), active_since=horizon
                 )
                 order_row = choose_order_row(len(completed), completed, active)
+                labels_load = study_repo.label_counts(
+                    s, self.study, order_row, len(protocol.main.conditions), active_since=horizon
+                )
                 drawn = secrets.randbelow(SEED_MAX) if seed is None else int(seed)
-                assignment = make_assignment(protocol, drawn, order_row)
+                assignment = make_assignment(
+                    protocol, drawn, order_row, choose_label_row(labels_load)
+                )
                 row = study_repo.insert_participant(
                     s,
                     study=self.study,
@@ -361,20 +368,19 @@ class StudyService:
     def _horizon(self) -> Any:
         return utcnow() - timedelta(minutes=self.protocol.main.dropout_after_minutes)
 
-    def idle_too_long(self, p: ParticipantView) -> bool:
-        """Whether an active participant made no move for `main.dropout_after_minutes`."""
-        return (
-            p.status == ParticipantStatus.ACTIVE
-            and p.seen_at is not None
-            and aware(p.seen_at) < self._horizon()
-        )
+    def expired(self, p: ParticipantView) -> str | None:
+        """Why the participant has timed out now (idle, session or page limit), or None."""
+        return expiry(self.protocol, p, utcnow())
 
     async def time_out_idle(self, code: str | None = None) -> list[str]:
-        """Every active participant (or only `code`) idle past the dropout horizon ends with
-        outcome ``timed_out`` (status dropped, a transition saying so); their codes."""
-        horizon = self._horizon()
-        minutes = self.protocol.main.dropout_after_minutes
+        """Every active participant (or only `code`) past the dropout horizon or a time limit
+        ends with outcome ``timed_out`` (status dropped, a transition naming the limit);
+        their codes."""
         protocol = self.protocol
+        limits = protocol.time_limits
+        any_limit = limits.session_minutes is not None or any(
+            v is not None for v in limits.pages.model_dump().values()
+        )
 
         def run() -> list[str]:
             with self.manager.sessions.begin() as s:
@@ -382,17 +388,21 @@ class StudyService:
                 q = select(StudyParticipant).where(
                     StudyParticipant.study == self.study,
                     StudyParticipant.status == ParticipantStatus.ACTIVE,
-                    StudyParticipant.updated_at < horizon,
                 )
+                if not any_limit:  # only the dropout horizon: the database narrows it down
+                    q = q.where(StudyParticipant.updated_at < self._horizon())
                 if code is not None:
                     q = q.where(StudyParticipant.code == code)
                 done = []
                 now = utcnow()
                 for row in s.scalars(q):
-                    page = participant_view(protocol, row).page.slug
+                    view = participant_view(protocol, row)
+                    reason = expiry(protocol, view, now)
+                    if reason is None:
+                        continue
                     study_repo.add_transition(
                         s, row.id, from_position=row.position, to_position=row.position,
-                        page=page, reason=f"timed out: no move for {minutes:g} min", at=now,
+                        page=view.page.slug, reason=reason[:64], at=now,
                     )  # fmt: skip
                     row.status = ParticipantStatus.DROPPED
                     row.outcome = "timed_out"

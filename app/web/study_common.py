@@ -10,7 +10,9 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from starlette.requests import HTTPConnection
 
 from app.constants import ROBOTS
+from app.data.base import utcnow
 from app.study.crowdsourcing import outcome_code, outcome_url
+from app.study.deadlines import seconds_left
 from app.study.flow import PageKind
 from app.study.protocol import Protocol
 from app.study.service import ParticipantView, StudyService
@@ -83,7 +85,10 @@ def render_page(
         "errors": errors or {},
         "values": values or {},
         "condition": condition,
-        "labels": [protocol.condition(c).label for c in p.flow.condition_order],
+        "team": p.flow.label(page.condition) if page.condition else None,
+        "where": where_am_i(protocol, p),
+        "countdown": _countdown(protocol, p),
+        "labels": [p.flow.label(c) for c in p.flow.condition_order],
         "robots": ROBOTS,
         "practice_done": p.state.practice_done,
         "practice_probe": p.flow.practice_probe_pending(p.state),
@@ -97,6 +102,39 @@ def render_page(
         "teams": _teams(protocol, p) if page.kind is PageKind.DEBRIEF else [],
     }
     return templates.TemplateResponse(request, "study/page.html", context, status_code=status)
+
+
+def where_am_i(protocol: Protocol, p: ParticipantView) -> dict[str, Any]:
+    """Where the participant is: the phase, the team, "game k of n" and "team b of B"."""
+    page = p.page
+    kind = page.kind
+    out: dict[str, Any] = {"phase": None, "team": None, "game": None, "games": None}
+    if kind in (PageKind.PRACTICE, PageKind.TRUST_SURVEY) or (
+        kind is PageKind.ATTENTION and page.condition is None and _after_practice(p)
+    ):
+        out["phase"] = "practice"
+        if kind is PageKind.PRACTICE:
+            out["game"] = max(p.state.practice_started, p.state.practice_done) or None
+            out["games"] = protocol.practice.max_trials
+    elif page.condition is not None:
+        out["phase"] = "main"
+        out["team"] = p.flow.label(page.condition)
+        out["block"] = (page.block or 0) + 1
+        out["blocks"] = len(p.flow.condition_order)
+        if page.trial is not None:
+            out["game"] = page.trial
+            out["games"] = protocol.main.trials_per_condition
+    return out
+
+
+def _countdown(protocol: Protocol, p: ParticipantView) -> dict[str, Any] | None:
+    left = seconds_left(protocol, p, utcnow())
+    return None if left is None else {"seconds": left[0], "kind": left[1]}
+
+
+def _after_practice(p: ParticipantView) -> bool:
+    kinds = [pg.kind for pg in p.flow.pages[: p.state.position]]
+    return PageKind.PRACTICE in kinds
 
 
 def outcome_context(
@@ -173,7 +211,7 @@ def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
     for n, cid in enumerate(p.flow.condition_order):
         c = protocol.condition(cid)
         when = _ORDINALS[n] if n < len(_ORDINALS) else f"as number {n + 1}"
-        out.append({"id": c.id, "label": c.label, "when": when, "text": c.debrief_text})
+        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": c.debrief_text})
     return out
 
 
@@ -225,4 +263,5 @@ __all__ = [
     "read_form",
     "redirect",
     "render_page",
+    "where_am_i",
 ]

@@ -28,6 +28,7 @@ from app.web.study_common import (
     read_form,
     redirect,
     render_page,
+    where_am_i,
 )
 from app.web.templating import templates
 from app.web.urls import websocket_url
@@ -50,7 +51,7 @@ async def _taking_part(
         return message(request, "Unknown participant", str(exc), status=404)
     if p.status in ("withdrawn", "dropped"):
         return ended_page(request, service, p)
-    if service.idle_too_long(p):
+    if service.expired(p) is not None:
         await service.time_out_idle(p.code)
         return ended_page(request, service, await service.participant(code))
     return p
@@ -109,6 +110,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "next_url": f"/p/{p.code}",
         "study_page": p.page.slug,
         "withdraw_url": f"/p/{p.code}/withdraw",
+        "where": where_am_i(service.protocol, p),
     }
     return templates.TemplateResponse(request, "play.html", context)
 

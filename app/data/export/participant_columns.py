@@ -80,6 +80,11 @@ PARTICIPANTS = Table(
             "the code the participant was shown for that outcome (the protocol's outcomes:), "
             "empty when it has none",
         ),
+        string(
+            "team_labels",
+            "the team name each condition had for this participant, condition=name joined "
+            "by | (main.label_order counterbalanced: rotated apart from the condition)",
+        ),
     ),
     primary_key=("participant",),
 )

@@ -88,6 +88,7 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             r.seed,
             r.outcome,
             r.outcome_code,
+            joined([f"{c}={n}" for c, n in ((r.assignment or {}).get("labels") or {}).items()]),
         )
 
 

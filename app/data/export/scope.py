@@ -69,6 +69,8 @@ class ParticipantRef:
     id: int
     code: str
     study: str
+    #: the team name each condition had for them (assignment's labels; empty: the protocol's)
+    labels: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,10 +136,18 @@ def load_scope(
     s: Session, *, study: str | None = None, studies: Mapping[str, StudyInfo] | None = None
 ) -> Scope:
     """Participants (of `study`, or all) sorted by code, their trials, and the row counts."""
-    q = select(StudyParticipant.id, StudyParticipant.code, StudyParticipant.study)
+    q = select(
+        StudyParticipant.id,
+        StudyParticipant.code,
+        StudyParticipant.study,
+        StudyParticipant.assignment,
+    )
     if study is not None:
         q = q.where(StudyParticipant.study == study)
-    participants = [ParticipantRef(int(i), str(c), str(st)) for i, c, st in s.execute(q)]
+    participants = [
+        ParticipantRef(int(i), str(c), str(st), dict((a or {}).get("labels") or {}))
+        for i, c, st, a in s.execute(q)
+    ]
     participants.sort(key=lambda p: p.code)
     by_id = {p.id: p for p in participants}
     replaced_by = {

@@ -48,7 +48,11 @@ TRIALS = Table(
         PARTICIPANT,
         string("phase", "practice or main", enum=PHASES),
         string("condition", "condition id (main phase)"),
-        string("condition_label", "the condition's neutral name as participants saw it"),
+        string(
+            "condition_label",
+            "the condition's label in the protocol (with main.label_order counterbalanced, "
+            "the participant saw team_label)",
+        ),
         string("strategy", "shared-autonomy strategy of the condition (baseline, trust_preserved)"),
         integer("block", "0-based place of the condition in the participant's order", minimum=0),
         integer(
@@ -76,6 +80,11 @@ TRIALS = Table(
         number("paused_seconds", "wall time spent paused", unit="s", minimum=0),
         moment("started_at", "when the game started (UTC)"),
         moment("ended_at", "when it ended (UTC)"),
+        string(
+            "team_label",
+            "the team name this participant saw for the condition (main phase; counterbalanced "
+            "apart from the condition when main.label_order is counterbalanced)",
+        ),
     ),
     primary_key=("trial",),
     foreign_keys=(to_participant(),),

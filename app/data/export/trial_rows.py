@@ -77,6 +77,7 @@ def trial_rows(s: Session, scope: Scope) -> Iterator[Row]:
             float(t.paused_seconds or 0.0),
             utc(t.started_at),
             utc(t.ended_at),
+            ref.participant.labels.get(ref.condition or "", label) if ref.condition else None,
         )
 
 

@@ -57,6 +57,26 @@ def order_counts(
     return completed, active
 
 
+def label_counts(
+    session: Session, study: str, order_row: int, n_rows: int, *, active_since: datetime
+) -> list[int]:
+    """Per label row (the assignment's ``label_row``), the participants of condition order
+    `order_row` completed or active since ``active_since`` (as :func:`order_counts`)."""
+    load = [0] * n_rows
+    for assignment, status, updated in session.execute(
+        select(
+            StudyParticipant.assignment, StudyParticipant.status, StudyParticipant.updated_at
+        ).where(StudyParticipant.study == study, StudyParticipant.order_row == order_row)
+    ):
+        row = int((assignment or {}).get("label_row", 0))
+        counted = status == ParticipantStatus.COMPLETED or (
+            status == ParticipantStatus.ACTIVE and aware(updated) >= active_since
+        )
+        if counted and 0 <= row < n_rows:
+            load[row] += 1
+    return load
+
+
 def insert_participant(
     session: Session,
     *,
@@ -239,6 +259,7 @@ __all__ = [
     "answers_of",
     "condition_trial",
     "insert_participant",
+    "label_counts",
     "order_counts",
     "participant_by_code",
     "participant_by_pid",

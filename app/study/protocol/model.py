@@ -28,6 +28,7 @@ from app.study.protocol.surveys import (
     Surveys,
     TrustProbe,
 )
+from app.study.protocol.time_limits import TimeLimits
 from app.study.protocol.trust import TrustModelSettings
 
 DEFAULT_PROTOCOL_NAME = "li-zhang-2024"
@@ -71,6 +72,7 @@ class Protocol(_Model):
     attention_checks: AttentionChecks = AttentionChecks()
     completion: Completion = Completion()
     outcomes: Outcomes = Outcomes()
+    time_limits: TimeLimits = TimeLimits()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
     withdrawal: Withdrawal = Withdrawal()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator, model_validator
 
 from app.autonomy.strategies import STRATEGY_NAMES, StrategyName
@@ -89,6 +91,12 @@ class MainSettings(_Model):
     )
     dropout_after_minutes: float = Field(
         60.0, gt=0, description="a participant idle this long counts as a dropout"
+    )
+    label_order: Literal["counterbalanced", "fixed"] = Field(
+        "counterbalanced",
+        description="counterbalanced: the labels are rotated over the conditions per "
+        "participant, crossed with the condition order (no label stands for a condition); "
+        "fixed: each condition keeps its own label",
     )
 
     @model_validator(mode="after")

@@ -1,0 +1,72 @@
+"""A page's time limit in a real browser, desktop and phone: the countdown is shown (axe: no
+serious violation), and when it runs out the browser asks again and the server ends the
+session with outcome timed_out, the limit named in the log."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.bots.conftest import start_server, stop_server
+from tests.browser.axe import assert_accessible
+from tests.browser.test_outcomes import VIEWPORTS, kind
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+# 3 s on the instructions (the test waits for the end, however slow the machine)
+EXTRA = "time_limits: {pages: {instructions: 0.05}}\n"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    s = start_server(tmp_path_factory.mktemp("limits"), name="limits", extra=EXTRA)
+    yield s
+    stop_server(s)
+
+
+def _instructions(tab, server, pid: str) -> str:
+    tab.goto(f"{server.url}/study?PROLIFIC_PID={pid}&STUDY_ID=s&SESSION_ID=x")
+    tab.check('input[name="agree"]')
+    tab.click("button[type=submit]")
+    assert kind(tab) == "instructions"
+    box = tab.locator("[data-countdown]")
+    assert box.get_attribute("data-countdown-kind") == "page"
+    assert "Time left on this page" in box.inner_text()
+    return tab.url.split("/")[4]
+
+
+@pytest.mark.parametrize("viewport", list(VIEWPORTS))
+def test_the_countdown_page_is_accessible(server, browser, viewport):
+    width, height = VIEWPORTS[viewport]
+    context = browser.new_context(viewport={"width": width, "height": height})
+    # without its script the countdown stands still: axe sees the page as it is drawn
+    context.route("**/js/countdown.js", lambda route: route.abort())
+    tab = context.new_page()
+    try:
+        _instructions(tab, server, f"axe-{viewport}")
+        assert tab.evaluate("document.documentElement.scrollWidth <= innerWidth")
+        assert_accessible(tab, f"instructions with a countdown ({viewport})")
+    finally:
+        context.close()
+
+
+@pytest.mark.parametrize("viewport", list(VIEWPORTS))
+def test_the_countdown_runs_out_and_the_session_ends(server, browser, viewport):
+    width, height = VIEWPORTS[viewport]
+    context = browser.new_context(viewport={"width": width, "height": height})
+    tab = context.new_page()
+    try:
+        code = _instructions(tab, server, f"lim-{viewport}")
+        tab.wait_for_selector('[data-outcome="timed_out"]', timeout=60_000)
+        assert "Your session has ended" in tab.inner_text("h1")
+        ((status, outcome),) = server.sql(
+            "select status, outcome from study_participants where code = ?", code
+        )
+        assert (status, outcome) == ("dropped", "timed_out")
+        (reason,) = server.sql(
+            "select t.reason from study_transitions t join study_participants p "
+            "on p.id = t.participant_id where p.code = ? order by t.id desc limit 1",
+            code,
+        )[0]
+        assert reason == "timed out: instructions page limit 0.05 min"
+    finally:
+        context.close()
