@@ -22,6 +22,7 @@ from app.participants import SyntheticParticipant
 from app.participants.traits import participant_seed
 from app.simulation.answers import page_form
 from app.simulation.headless import HeadlessManager, play_trial
+from app.study.controller import study_controllers
 from app.study.flow import PageKind
 from app.study.protocol import Protocol as StudyProtocol
 from app.study.service import ParticipantView, StudyService
@@ -125,7 +126,7 @@ def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
     live = LiveSettings.model_validate(
         {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
     )
-    return HeadlessManager(engine=engine, live=live)
+    return HeadlessManager(engine=engine, live=live, controllers=study_controllers())
 
 
 async def run_participants(

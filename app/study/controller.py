@@ -20,7 +20,7 @@ import logging
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LoopState, WindowOutcome
-from app.live.controller import TrialContext, WindowedController
+from app.live.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 
@@ -111,7 +111,7 @@ class StudyController(WindowedController):
         snap = self.loop.strategy.snapshot()
         data["strategy"] = self.config["strategy"]
         data["trials_in_condition"] = snap["trials"]
-        data["carry"] = snap["detector"][o.result.robot]  # type: ignore[index]
+        data["carry"] = snap["detector"][o.result.robot]
         return data
 
     @staticmethod
@@ -125,4 +125,9 @@ class StudyController(WindowedController):
                 ctx.set_repair(robot, sorted(d.repair))
 
 
-__all__ = ["NAME", "StudyController", "build_loop", "controller_config"]
+def study_controllers() -> ControllerRegistry:
+    """The controllers a study's server builds and recovers: the study's own and ``none``."""
+    return ControllerRegistry({NAME: StudyController})
+
+
+__all__ = ["NAME", "StudyController", "build_loop", "controller_config", "study_controllers"]

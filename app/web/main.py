@@ -13,10 +13,9 @@ from app import __version__
 from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.clock import Clock
-from app.live.controller import ControllerRegistry
 from app.live.hosting import HostingError
 from app.live.manager import LiveManager
-from app.study import controller as study_controller
+from app.study.controller import study_controllers
 from app.web import auth, errors, study
 from app.web.config import Settings
 from app.web.limits import BodyLimitMiddleware, RateLimiter
@@ -54,9 +53,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             clock=clock,
             hosting=settings.hosting,
             port=settings.port,
-            controllers=ControllerRegistry(
-                {study_controller.NAME: study_controller.StudyController}
-            ),
+            controllers=study_controllers(),
         )
         app.state.live = manager
         try:
