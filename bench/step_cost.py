@@ -51,7 +51,7 @@ async def run(n: int, seconds: float, rate: float) -> dict:
     live = LiveSettings(demo_max_trials=n + 1, pause_limit=3600)
     manager = LiveManager(engine=make_engine(url), live=live)
     await manager.start()
-    rooms = [await manager.create_trial(seed=i) for i in range(n)]
+    rooms = [await manager.trials.create_trial(seed=i) for i in range(n)]
     conns = [NullConnection() for _ in rooms]
     for room, conn in zip(rooms, conns, strict=True):
         room.attach(conn)  # type: ignore[arg-type]

@@ -8,6 +8,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from app.web.config import Settings
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:
@@ -66,7 +70,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     raise ValueError(f"app.live.cli does not serve command {command!r}")
 
 
-def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _settings(args: argparse.Namespace) -> Settings:
     from app.web.config import Settings
 
     settings = Settings()

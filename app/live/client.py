@@ -205,10 +205,10 @@ class TrialClient:
                 fut.set_result(msg)
         elif kind == "error":
             self.errors.append(msg)
-            seq = msg.get("seq")
-            fut = self._waiting.pop(seq, None) if seq is not None else None
-            if fut is not None and not fut.done():
-                self._unacked.pop(seq, None)
+            failed = msg.get("seq")
+            fut = self._waiting.pop(failed, None) if isinstance(failed, int) else None
+            if isinstance(failed, int) and fut is not None and not fut.done():
+                self._unacked.pop(failed, None)
                 fut.set_exception(ClientError(msg))
         elif kind == "resumed":
             self.status = "running"

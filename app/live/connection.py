@@ -10,7 +10,7 @@ import asyncio
 import contextlib
 import time
 from collections import deque
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from app.live.metrics import LiveMetrics
 
@@ -24,6 +24,12 @@ CLOSE_TOO_MANY = 4429
 CLOSE_BACKLOG = 4408
 CLOSE_SERVER_ERROR = 1011
 CLOSE_GOING_AWAY = 1001
+
+
+class Sender(Protocol):
+    """Where a room sends a participant's answers (a :class:`Connection`, or a stand-in)."""
+
+    def send(self, text: str, tick_start: float | None = None) -> None: ...
 
 
 class Connection:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import Connection, and_, delete, func, or_, select, text, update
+from sqlalchemy import ColumnElement, Connection, and_, delete, func, or_, select, text, update
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.orm import Session
 
@@ -152,7 +152,7 @@ def clear_request(s: Session, name: str, trial_id: int) -> None:
     )
 
 
-def _alive() -> object:
+def _alive() -> ColumnElement[bool]:
     return LiveWorker.expires_at > func.clock_timestamp()
 
 

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.constants import (
@@ -31,11 +31,12 @@ from app.constants import (
     TOKEN_MIN_LENGTH,
 )
 from app.data.db import session_factory
-from app.data.models import LIVE_STATUSES, TrialStatus
+from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
+from app.live import protocol as p
 from app.live import recovery
 from app.live.clock import Clock, TickClock, WallClock
-from app.live.connection import CLOSE_GOING_AWAY
+from app.live.connection import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED
 from app.live.controller import ControllerRegistry
 from app.live.hosting import HostingSettings
 from app.live.locks import Locks
@@ -62,7 +63,7 @@ T = TypeVar("T")
 log = logging.getLogger(__name__)
 
 
-class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
+class LiveManager:
     """Every live trial of this server process."""
 
     def __init__(
@@ -104,24 +105,20 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         self._gc_task: asyncio.Task[None] | None = None
         self._process_settings: tuple[float, tuple[int, ...]] | None = None
         self._monitor: asyncio.Task[None] | None = None
-        self._demo_lock = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._readers = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sartrust-read")
         self._fitter: Executor | None = None
-        self._revivals: dict[int, asyncio.Task[None]] = {}  # trial id -> its revival
-        # shared hosting: the heartbeat has its own thread and connection (holding the name
-        # lock), so a long takeover (replays) never delays it into a false expiry
-        self._beat_exec = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-beat")
-        self._lease_exec = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sartrust-lease")
-        self._beat_conn: Connection | None = None
-        self._beat_task: asyncio.Task[None] | None = None
-        self._last_beat = 0.0
-        self._fenced = False
-        self._taking: dict[int, asyncio.Future[Any]] = {}
+        #: shared hosting: this worker's heartbeat and trial leases
+        self.leases = SharedHosting(self)
         #: named locks that hold across workers under shared hosting (app/live/locks.py)
         self.locks = Locks(engine, shared=self.shared)
         #: futures resolved at the next status change of any room (see :meth:`status_change`)
         self._status_waiters: list[asyncio.Future[TrialRoom]] = []
+        self.loop_care = LoopCare(self)
+        #: new trials and the rooms of trials, new or recovered
+        self.trials = TrialFactory(self)
+        #: trials stopped by a refused commit, rebuilt once the database takes writes again
+        self.revival = Revival(self, self._readers)
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -132,23 +129,24 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
             # the writer thread gets the GIL back within this after each driver call
             sys.setswitchinterval(self.live.switch_interval)
         if self.shared:
-            await self._start_shared()
+            await self.leases.start()
         else:
             self.writer.start()
             recovery.recover(self)
         self._sweeper = self._loop.create_task(self._sweep(), name="sartrust-sweeper")
         if isinstance(self.clock, WallClock):
-            self._monitor = self._loop.create_task(self._watch_loop(), name="sartrust-loop-lag")
+            self._monitor = self._loop.create_task(self.loop_care.watch(), name="sartrust-loop-lag")
         if self.live.gc_tuning:
-            self._gc_task = self._loop.create_task(self._gc(), name="sartrust-gc")
+            self._gc_task = self._loop.create_task(self.loop_care.collect(), name="sartrust-gc")
 
     async def stop(self) -> None:
-        tasks = (self._sweeper, self._gc_task, self._monitor, self._beat_task)
-        for task in (*tasks, *self._revivals.values()):
+        for task in (self._sweeper, self._gc_task, self._monitor):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
+        await self.leases.stop_heartbeat()
+        await self.revival.stop()
         if self._process_settings is not None:
             switch_interval, gc_threshold = self._process_settings
             self._process_settings = None
@@ -164,7 +162,7 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         await asyncio.sleep(0)  # let the senders close their sockets
         await self.writer.stop()
         if self.shared:
-            await self._stop_shared()
+            await self.leases.stop()
         self._readers.shutdown(wait=True)
         self.locks.close()
         if self._fitter is not None:
@@ -266,41 +264,30 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
                 or found.status not in LIVE_STATUSES
             ):
                 return found
-            trial_id = found.trial_id
-            pending = self._taking.get(trial_id)
-            if pending is None:
-                pending = asyncio.ensure_future(self._take_and_wait(trial_id))
-                self._taking[trial_id] = pending
-                pending.add_done_callback(lambda _, t=trial_id: self._taking.pop(t, None))
-            result = await asyncio.shield(pending)
+            result = await asyncio.shield(self.leases.take(found.trial_id))
             if isinstance(result, TrialRoom | Busy):
                 return result
         return await self.resolve(token)  # it closed meanwhile
-
-    def demo_trials_live(self) -> int:
-        return sum(
-            1
-            for r in self.rooms.values()
-            if r.kind == "demo" and r.status in LIVE_STATUSES and not r.failed
-        )
 
     def period_for(self, tick_rate: float) -> float:
         return 1.0 / (tick_rate * self.live.time_scale)
 
     # -- creating ------------------------------------------------------------------------------
-    def _expedite(self, room: TrialRoom) -> None:
+    def expedite(self, room: TrialRoom) -> None:
+        """Tick ``room`` at its clock's next slot (an input is waiting)."""
         clock = self.clocks.get(self.period_for(room.tick_rate))
         if clock is not None:
             clock.expedite(room)
 
-    def _on_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
+    def on_room_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
+        """A room changed status: its clock, its revival or fencing, the status waiters."""
         period = self.period_for(room.tick_rate)
         clock = self.clocks.get(period)
         refused = self.writer.failing_commit  # set while a refused commit fails its rooms
         if room.failed and refused is not None and is_transient(refused):
-            self._schedule_revival(room)
-        elif room.failed and is_lease_lost(refused) and self.shared and not self._fenced:
-            self._fence()  # cut off long enough to lose a lease: stop hosting, start afresh
+            self.revival.schedule(room)
+        elif room.failed and is_lease_lost(refused) and self.shared and not self.leases.fenced:
+            self.leases.fence()  # cut off long enough to lose a lease: stop hosting, start afresh
         if new is TrialStatus.RUNNING and not room.failed:
             if clock is None:
                 clock = self.clocks[period] = TickClock(
@@ -315,6 +302,19 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
             if not waiter.done():
                 waiter.set_result(room)
 
+    # -- trials and rooms (app/live/trial_factory.py) ------------------------------------------
+    def make_room(self, trial: Trial) -> TrialRoom:
+        """``trial``'s room, registered."""
+        return self.trials.make_room(trial)
+
+    def build_room(self, trial: Trial) -> TrialRoom:
+        """``trial``'s room at tick 0, not registered (any thread)."""
+        return self.trials.build_room(trial)
+
+    def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial:
+        """Write a new pending trial (blocking: the writer thread or start-up)."""
+        return self.trials.insert_trial(fields, replaces_id=replaces_id)
+
     async def status_change(self) -> TrialRoom:
         """Wait for the next status change of any room (or its failure); that room."""
         waiter: asyncio.Future[TrialRoom] = asyncio.get_running_loop().create_future()
@@ -326,6 +326,68 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
         while room.status not in statuses:
             await self.status_change()
 
+    # -- ending and dropping rooms ------------------------------------------------------------
+    def room_of(self, trial_id: int) -> TrialRoom | None:
+        for room in self.rooms.values():
+            if room.trial_id == trial_id:
+                return room
+        return None
+
+    def forget_room(self, room: TrialRoom) -> None:
+        """Take ``room`` off its tick clock and out of memory (its sockets stay as they are)."""
+        clock = self.clocks.get(self.period_for(room.tick_rate))
+        if clock is not None:
+            clock.remove(room)
+        self.rooms.pop(room.token, None)
+
+    def stop_room(self, room: TrialRoom, reason: str, *, notify: bool = True) -> None:
+        """Mark ``room``'s trial invalid if it is live (``notify``: telling its participant with
+        a ``trial_closed`` error first) and close its sockets."""
+        if room.status in LIVE_STATUSES and not room.failed:
+            room.transition(TrialStatus.INVALID, reason)
+            if notify:
+                room.broadcast(
+                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
+                )
+        room.close_all(CLOSE_TRIAL_CLOSED)
+
+    async def stop_trials(self, trial_ids: list[int], reason: str, *, notify: bool = True) -> None:
+        """Mark these trials invalid wherever they are hosted (this worker, another one, or
+        none yet) and close their sockets (``notify``: with a ``trial_closed`` error first)."""
+        for trial_id in trial_ids:
+            room = self.room_of(trial_id)
+            if room is None and self.shared:
+                found = await self.leases.adopt(trial_id, stop=reason)
+                room = found if isinstance(found, TrialRoom) else None
+            if room is not None:
+                self.stop_room(room, reason, notify=notify)
+
+    async def stop_trial(self, token: str, reason: str) -> bool:
+        """Mark the live trial of ``token`` invalid wherever it is hosted, telling its
+        participant (``trial_closed``) and closing their sockets; False if it is not live."""
+        room = self.room(token)
+        if room is not None:
+            if room.status not in LIVE_STATUSES or room.failed:
+                return False
+            self.stop_room(room, reason)
+            return True
+        if not self.shared:
+            return False
+        trial = await self.read(lambda s: trials_repo.trial_by_token(s, token))
+        if trial is None or trial.status not in LIVE_STATUSES:
+            return False
+        await self.stop_trials([trial.id], reason)
+        return True
+
+    @property
+    def fenced(self) -> bool:
+        """Whether this worker stopped hosting, its heartbeat late (shared hosting)."""
+        return self.leases.fenced
+
+    def _released(self, room: TrialRoom) -> None:
+        if self.shared:  # another worker may host it now
+            self.leases.released(room)
+
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)
         while True:
@@ -333,7 +395,7 @@ class LiveManager(TrialFactory, SharedHosting, Revival, LoopCare):
             now = self.loop_time()
             for token, room in list(self.rooms.items()):
                 if room.failed:  # its state in the database is what counts: not swept
-                    if not room.connections and room.trial_id not in self._revivals:
+                    if not room.connections and room.trial_id not in self.revival:
                         del self.rooms[token]
                         self._released(room)  # another worker may resume it from the log
                     continue

@@ -176,7 +176,10 @@ class PingMessage(_ClientModel):
 
 
 ClientMessage = InputMessage | PingMessage
-CLIENT_TYPES = {"input": InputMessage, "ping": PingMessage}
+CLIENT_TYPES: dict[str, type[InputMessage | PingMessage]] = {
+    "input": InputMessage,
+    "ping": PingMessage,
+}
 
 BuildingId = Annotated[int, Field(ge=0, le=MAX_BUILDING_ID)]
 RobotName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_]{0,15}$")]

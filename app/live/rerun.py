@@ -1,77 +1,115 @@
-"""Running a failed tick again: the part of a trial room that rebuilds it to the previous tick.
+"""Running a failed tick again: rebuilding a trial room's game and controller to the previous
+tick.
 
 A tick that fails (the engine, the controller or the encoding raised) stages nothing. The room
-saves what a tick changes before stepping (:meth:`FailedTickRerun._save`); on a failure it is
-restored, its game and controller are rebuilt from the trial's seed and replayed through the
-applied inputs to the previous tick, and the tick runs again without the participant's inputs
-(then without any), which are logged and acked as not applied.
+saves what a tick changes before stepping (a :class:`TickState`); on a failure
+:class:`FailedTickRerun` has the room put that state back, rebuilds its game and controller from
+the trial's seed and replays them through the applied inputs to the previous tick, and runs the
+tick again without the participant's inputs (then without any), which are logged and acked as
+not applied. It sees of the room only what :class:`RerunPort` names.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
 
-from app.live.controller import TrialContext
+from app.data.models import TrialStatus
+from app.live.controller import RoomPort, TrialContext, TrialController
+from app.live.encoding import MessageCache
 from app.live.intake import Pending
 from app.live.writer import WriteSet
 
+if TYPE_CHECKING:
+    from app.game.engine import Game
+    from app.game.inputs import Input
 
-class FailedTickRerun:
-    """Mixed into :class:`app.live.room.TrialRoom`: it uses the room's state (``game``,
-    ``controller``, ``applied``, ...) and its ``_step``; it imports nothing of the room."""
 
-    def _save(self) -> tuple[Any, ...]:
-        return (
-            self.game.tick,
-            self.n_commands,
-            list(self._windows),
-            self._encoder.cache,
-            self._view_version,
-            self.view,
-            self._last_checkpoint,
-            self.outcome,
-            self.status,
-        )
+@dataclass(frozen=True, slots=True)
+class TickState:
+    """What a tick changes in its room, saved before it runs."""
 
-    def _step_again(
+    tick: int
+    n_commands: int
+    windows: list[dict[str, Any]]
+    encoder_cache: MessageCache
+    view_version: int
+    view: dict[str, Any]
+    last_checkpoint: int
+    outcome: dict[str, Any] | None
+    status: TrialStatus
+
+
+class RerunPort(RoomPort, Protocol):
+    """What a rerun needs of its room (``app.live.room.TrialRoom`` has it)."""
+
+    @property
+    def applied(self) -> list[tuple[int, list[Input]]]: ...
+
+    @property
+    def started(self) -> bool: ...
+
+    def restore(self, saved: TickState, game: Game, controller: TrialController) -> TrialContext:
+        """Put ``saved`` back with this game and controller; the controller's new context."""
+
+    def refresh_view(self) -> None:
+        """Take the whole view of the (rebuilt) game as the last one sent."""
+
+    def run_tick(
         self,
         pending: list[Pending],
-        saved: tuple[Any, ...],
+        not_applied: list[Pending],
+        tick_start: float,
+        *,
+        reason: str = "",
+        full: bool = False,
+    ) -> WriteSet:
+        """One tick applying ``pending``, logging ``not_applied`` as not applied."""
+
+
+class FailedTickRerun:
+    """Runs a room's failed tick again on a game and controller rebuilt by ``rebuild``."""
+
+    def __init__(self, rebuild: Callable[[], tuple[Game, TrialController]]) -> None:
+        self._rebuild = rebuild
+
+    def run(
+        self,
+        room: RerunPort,
+        pending: list[Pending],
+        saved: TickState,
         tick_start: float,
         exc: Exception,
     ) -> WriteSet:
+        """The tick again without the participant's inputs, then without any; raises the last
+        failure if every try fails."""
         controls = [q for q in pending if q.seq is None]
         tries = [(controls, [q for q in pending if q.seq is not None]), ([], pending)]
         for i, (keep, drop) in enumerate(tries):
             if i and not drop:
                 break
-            self._restore(saved)
+            self._restore(room, saved)
             try:
-                return self._step(keep, drop, tick_start, reason=type(exc).__name__, full=True)
+                return room.run_tick(keep, drop, tick_start, reason=type(exc).__name__, full=True)
             except Exception as again:
                 exc = again
         raise exc
 
-    def _restore(self, saved: tuple[Any, ...]) -> None:
+    def _restore(self, room: RerunPort, saved: TickState) -> None:
         """The room as it was before the failed tick, its game and controller rebuilt."""
-        (tick, self.n_commands, windows, self._encoder.cache, self._view_version, self.view,
-         self._last_checkpoint, self.outcome, self.status) = saved  # fmt: skip
-        self._windows = windows
-        self.pending = []
-        assert self._rebuild is not None
         game, controller = self._rebuild()
-        self.game, self.controller = game, controller
-        self.ctx = ctx = TrialContext(self)
-        by_tick = dict(self.applied)
+        ctx = room.restore(saved, game, controller)
+        by_tick = dict(room.applied)
         ctx.replaying = ctx.drop_controls = True  # their controls are logged or pending already
         try:
-            if self.started:
+            if room.started:
                 controller.on_start(ctx)
-            while game.tick < tick:
+            while game.tick < saved.tick:
                 controller.on_step(ctx, game.step(by_tick.get(game.tick + 1, [])))
         finally:
             ctx.replaying = ctx.drop_controls = False
-        self._view_version, self.view, _ = game.human_view_patch(None)
+        room.refresh_view()
 
 
-__all__ = ["FailedTickRerun"]
+__all__ = ["FailedTickRerun", "RerunPort", "TickState"]

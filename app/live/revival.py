@@ -4,31 +4,69 @@ killed): once the database can be written again, each is rebuilt from what was c
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
-from typing import TypeVar
+from collections.abc import Callable
+from concurrent.futures import Executor
+from typing import Protocol, TypeVar
+
+from sqlalchemy.orm import Session
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.live import recovery
+from app.live.clock import Clock
 from app.live.room import TrialRoom
-from app.live.writer import is_transient
+from app.live.writer import Writer, is_transient
 
 T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
 
+class RevivalHost(recovery.RecoveryHost, Protocol):
+    """What revival needs of the live manager: recovery's needs, its clock, writer and reads."""
+
+    clock: Clock
+    writer: Writer
+    shared: bool
+
+    async def read(self, query: Callable[[Session], T]) -> T: ...
+
+
 class Revival:
-    """The revival side of :class:`~app.live.manager.LiveManager` (mixed into it)."""
+    """The trials being revived, each by a task of its own (one of the parts
+    :class:`~app.live.manager.LiveManager` is composed of)."""
 
     #: seconds between probes of the database while it cannot be written (doubling up to the max)
     REVIVE_FIRST_WAIT = 0.25
     REVIVE_MAX_WAIT = 4.0
 
-    def _schedule_revival(self, room: TrialRoom) -> None:
-        if room.trial_id not in self._revivals and self._loop is not None:
-            self._revivals[room.trial_id] = self._loop.create_task(
+    def __init__(self, host: RevivalHost, readers: Executor) -> None:
+        self.host = host
+        self._readers = readers  # the replays run here, off the event loop
+        self._tasks: dict[int, asyncio.Task[None]] = {}  # trial id -> its revival
+
+    def __contains__(self, trial_id: int) -> bool:
+        """Whether ``trial_id`` is being revived."""
+        return trial_id in self._tasks
+
+    def schedule(self, room: TrialRoom) -> None:
+        """Revive ``room``'s trial once the database can be written (once per trial)."""
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:  # not on the event loop: the server has not started
+            return
+        if room.trial_id not in self._tasks:
+            self._tasks[room.trial_id] = loop.create_task(
                 self._revive(room), name=f"sartrust-revive-{room.trial_id}"
             )
+
+    async def stop(self) -> None:
+        """Cancel every revival under way."""
+        for task in list(self._tasks.values()):
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
 
     async def _revive(self, room: TrialRoom) -> None:
         """Wait until the database can be written, then rebuild ``room``'s trial from what was
@@ -37,60 +75,63 @@ class Revival:
         after a restart; under the restart policy ``replace`` it is replaced."""
         from app.data.db import NotWritable, check_writable
 
+        host = self.host
+
         wait = self.REVIVE_FIRST_WAIT
         try:
             while True:
-                await self.clock.sleep(wait)
+                await host.clock.sleep(wait)
                 try:
-                    await self.writer.run_sync(lambda: check_writable(self.engine))
+                    await host.writer.run_sync(lambda: check_writable(host.engine))
                     break
                 except NotWritable:
                     wait = min(2 * wait, self.REVIVE_MAX_WAIT)
-            trial = await self.read(lambda s: s.get(Trial, room.trial_id))
+            trial = await host.read(lambda s: s.get(Trial, room.trial_id))
             reason = "resumed after a storage failure"
             status = None if trial is None else TrialStatus(trial.status)
             if (
                 trial is not None
                 and status in LIVE_STATUSES
                 and status is not TrialStatus.PENDING
-                and self.live.restart_policy != "replace"
+                and host.live.restart_policy != "replace"
             ):
                 await self._revive_replayed(room, trial, reason)
                 return
-            if self.rooms.get(room.token) is room:
-                del self.rooms[room.token]
+            if host.rooms.get(room.token) is room:
+                del host.rooms[room.token]
             if trial is None or TrialStatus(trial.status) not in LIVE_STATUSES:
                 return  # it was over in the database: the token leads to its record
             if TrialStatus(trial.status) is TrialStatus.PENDING:
-                self.make_room(trial)
-            elif self.live.restart_policy == "replace":
-                new = await self.writer.run_sync(
-                    lambda: recovery.interrupt(self, trial, f"{reason} (policy replace)")
+                host.make_room(trial)
+            elif host.live.restart_policy == "replace":
+                new = await host.writer.run_sync(
+                    lambda: recovery.interrupt(host, trial, f"{reason} (policy replace)")
                 )
-                if not self.shared:  # shared: the replacement is hosted where its socket goes
-                    self.make_room(new)
-                    self.aliases[trial.token] = new.token
+                if not host.shared:  # shared: the replacement is hosted where its socket goes
+                    host.make_room(new)
+                    host.aliases[trial.token] = new.token
         except Exception:
             log.exception("trial %s could not be revived", room.trial_id)
         finally:
-            if self._revivals.get(room.trial_id) is asyncio.current_task():
-                del self._revivals[room.trial_id]
+            if self._tasks.get(room.trial_id) is asyncio.current_task():
+                del self._tasks[room.trial_id]
 
     async def _revive_replayed(self, room: TrialRoom, trial: Trial, reason: str) -> None:
         """Replay ``trial`` in a reader thread, so the other rooms keep their ticks (the stopped
         room answers "reconnect in a moment" meanwhile), then put the replayed room, paused, in
         its place and log why."""
+        host = self.host
         loop = asyncio.get_running_loop()
-        revived, problem = await loop.run_in_executor(self._readers, recovery.restore, self, trial)
-        if self.rooms.get(room.token) is not room:
+        revived, problem = await loop.run_in_executor(self._readers, recovery.restore, host, trial)
+        if host.rooms.get(room.token) is not room:
             return  # something else took the token over meanwhile
-        self.rooms[revived.token] = revived
+        host.rooms[revived.token] = revived
         rows = recovery.settle(revived, TrialStatus(trial.status), problem, reason)
         log.info("trial %s revived at tick %s (%s)", trial.id, revived.game.tick, revived.status)
         try:
-            await self.writer.commit(rows)
+            await host.writer.commit(rows)
         except Exception as exc:  # refused again: the next revival starts over
             revived.failed = True
-            self._revivals.pop(room.trial_id, None)
+            self._tasks.pop(room.trial_id, None)
             if is_transient(exc):
-                self._schedule_revival(revived)
+                self.schedule(revived)

@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING, Any
 from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
 from app.game.inputs import Input, SetAutonomy, SetRepair
 from app.live import protocol as p
-from app.live.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection
+from app.live.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
 from app.live.controller import NullController, TrialContext, TrialController
 from app.live.encoding import TickEncoder
 from app.live.intake import Pending, check_participant_input
 from app.live.metrics import LiveMetrics
-from app.live.rerun import FailedTickRerun
+from app.live.rerun import FailedTickRerun, TickState
 from app.live.settings import LiveSettings
 from app.live.staging import (
     stage_events,
@@ -45,7 +45,7 @@ class IllegalTransition(RuntimeError):
     pass
 
 
-class TrialRoom(FailedTickRerun):
+class TrialRoom:
     """One trial in memory. Created by :class:`app.live.manager.LiveManager`."""
 
     def __init__(
@@ -76,9 +76,9 @@ class TrialRoom(FailedTickRerun):
         self._submit = submit
         self._on_status = on_status
         self._loop_time = loop_time
-        #: a fresh game and controller for this trial (to run a failed tick again without its
-        #: inputs); None: a failed tick stops the trial
-        self._rebuild = rebuild
+        #: runs a failed tick again without its inputs on a fresh game and controller of this
+        #: trial; None: a failed tick stops the trial
+        self._rerun = FailedTickRerun(rebuild) if rebuild is not None else None
         #: told when a participant's input starts waiting for the next tick (to run it early)
         self._on_input = on_input
         #: (tick, inputs) of every tick that applied inputs, to rebuild the game in memory
@@ -227,7 +227,7 @@ class TrialRoom(FailedTickRerun):
         return self._paused_seconds
 
     # -- inputs ------------------------------------------------------------------------------
-    def handle_text(self, conn: Connection, text: str | bytes) -> None:
+    def handle_text(self, conn: Sender, text: str | bytes) -> None:
         """A client message: answer errors and pings at once; queue inputs for the next tick."""
         try:
             msg = p.parse_client_message(text)
@@ -242,7 +242,7 @@ class TrialRoom(FailedTickRerun):
             message = "the server could not handle this message"
             conn.send(p.dump(p.ErrorMessage(code=p.SERVER_ERROR, message=message)))
 
-    def _enqueue_participant(self, conn: Connection, msg: p.InputMessage) -> None:
+    def _enqueue_participant(self, conn: Sender, msg: p.InputMessage) -> None:
         seq = msg.seq
         if seq in self.acks:  # a resend of an applied input: same answer, nothing applied
             conn.send(p.dump(self.acks[seq]))
@@ -294,20 +294,50 @@ class TrialRoom(FailedTickRerun):
                     waited.add(tick_start - q.queued)
         saved = self._save()
         try:
-            local = self._step(pending, [], tick_start)
+            local = self.run_tick(pending, [], tick_start)
         except Exception as exc:
-            if self._rebuild is None:
+            if self._rerun is None:
                 raise
             log.exception(
                 "trial %s: tick %s failed with %d input(s); running it again without them",
                 self.trial_id,
-                saved[0] + 1,
+                saved.tick + 1,
                 len(pending),
             )
-            local = self._step_again(pending, saved, tick_start, exc)
+            local = self._rerun.run(self, pending, saved, tick_start, exc)
         batch.merge(local)
 
-    def _step(
+    def _save(self) -> TickState:
+        return TickState(
+            self.game.tick,
+            self.n_commands,
+            list(self._windows),
+            self._encoder.cache,
+            self._view_version,
+            self.view,
+            self._last_checkpoint,
+            self.outcome,
+            self.status,
+        )
+
+    def restore(self, saved: TickState, game: Game, controller: TrialController) -> TrialContext:
+        """The room as it was before a failed tick, with a rebuilt game and controller (which
+        the rerun replays to the saved tick); the controller's new context."""
+        self.n_commands = saved.n_commands
+        self._windows = saved.windows
+        self._encoder.cache = saved.encoder_cache
+        self._view_version, self.view = saved.view_version, saved.view
+        self._last_checkpoint = saved.last_checkpoint
+        self.outcome, self.status = saved.outcome, saved.status
+        self.pending = []
+        self.game, self.controller = game, controller
+        self.ctx = TrialContext(self)
+        return self.ctx
+
+    def refresh_view(self) -> None:
+        self._view_version, self.view, _ = self.game.human_view_patch(None)
+
+    def run_tick(
         self,
         pending: list[Pending],
         not_applied: list[Pending],

@@ -1,26 +1,56 @@
 """New trials and their rooms: rows inserted, games built from a trial's fields, rooms made and
-registered."""
+registered. :class:`TrialFactory` is one of the parts :class:`~app.live.manager.LiveManager` is
+composed of; it sees of the manager only what :class:`TrialFactoryHost` names."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.live import hosting
+from app.live.controller import ControllerRegistry
+from app.live.metrics import LiveMetrics
 from app.live.refs import DEFAULT_AUTONOMY, TrialRef, new_token
 from app.live.room import TrialRoom
+from app.live.settings import LiveSettings
+from app.live.writer import Writer
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from app.game.engine import Game
 
 log = logging.getLogger(__name__)
 
 
+class TrialFactoryHost(Protocol):
+    """What making trials and rooms needs of the live manager."""
+
+    live: LiveSettings
+    metrics: LiveMetrics
+    sessions: sessionmaker[Session]
+    writer: Writer
+    controllers: ControllerRegistry
+    shared: bool
+    rooms: dict[str, TrialRoom]
+
+    def loop_time(self) -> float: ...
+
+    def on_room_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None: ...
+
+    def expedite(self, room: TrialRoom) -> None: ...
+
+
 class TrialFactory:
-    """The creating side of :class:`~app.live.manager.LiveManager` (mixed into it)."""
+    """New trials (their rows) and the rooms of trials, new or recovered."""
+
+    def __init__(self, host: TrialFactoryHost) -> None:
+        self.host = host
+        self._demo_lock = asyncio.Lock()
 
     async def create_trial(
         self,
@@ -47,7 +77,7 @@ class TrialFactory:
         from app.game.settings import GameSettings
 
         gs = settings if settings is not None else GameSettings()
-        self.controllers.make(controller, controller_config)  # fail now on an unknown name
+        self.host.controllers.make(controller, controller_config)  # fail now on an unknown name
         fields = {
             "seed": int(seed),
             "settings": gs.model_dump(mode="json"),
@@ -61,8 +91,8 @@ class TrialFactory:
         }
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
-        trial = await self.writer.run_sync(lambda: self.insert_trial(fields))
-        if self.shared:
+        trial = await self.host.writer.run_sync(lambda: self.insert_trial(fields))
+        if self.host.shared:
             return TrialRef(trial.id, trial.token, trial.kind)
         return self.make_room(trial)
 
@@ -71,20 +101,28 @@ class TrialFactory:
 
         Under shared hosting the cap counts the live demo trials of every worker, in the
         database, under an advisory lock that makes count and insert one step cluster-wide."""
-        if self.shared:
+        if self.host.shared:
             return await self._create_shared_demo(seed, **kwargs)
         async with self._demo_lock:
-            if self.demo_trials_live() >= self.live.demo_max_trials:
+            if self.demo_trials_live() >= self.host.live.demo_max_trials:
                 return None
             return await self.create_trial(seed=seed, kind="demo", **kwargs)
 
     def insert_trial(self, fields: dict[str, Any], *, replaces_id: int | None = None) -> Trial:
         """Write a new pending trial (blocking: call it in the writer thread or at start-up)."""
-        with self.sessions.begin() as s:
+        with self.host.sessions.begin() as s:
             return trials_repo.insert_trial(s, fields, token=new_token(), replaces_id=replaces_id)
 
+    def demo_trials_live(self) -> int:
+        """The demo trials live in this process's rooms."""
+        return sum(
+            1
+            for r in self.host.rooms.values()
+            if r.kind == "demo" and r.status in LIVE_STATUSES and not r.failed
+        )
+
     @staticmethod
-    def _build_game(fields: dict[str, Any]) -> Any:
+    def _build_game(fields: dict[str, Any]) -> Game:
         from app.game.engine import Game
         from app.game.scenario import generate_scenario
         from app.game.settings import GameSettings
@@ -115,10 +153,10 @@ class TrialFactory:
         if kwargs:
             raise TypeError(f"unexpected arguments {sorted(kwargs)}")
         self._build_game(fields)
-        cap = self.live.demo_max_trials
+        cap = self.host.live.demo_max_trials
 
         def insert() -> TrialRef | None:
-            with self.sessions.begin() as s:
+            with self.host.sessions.begin() as s:
                 hosting.xact_lock(s, "demo", "demo")
                 live = s.scalar(
                     select(func.count())
@@ -130,11 +168,11 @@ class TrialFactory:
                 trial = trials_repo.insert_trial(s, fields, token=new_token())
                 return TrialRef(trial.id, trial.token, trial.kind)
 
-        return await self.writer.run_sync(insert)
+        return await self.host.writer.run_sync(insert)
 
     def make_room(self, trial: Trial) -> TrialRoom:
         room = self.build_room(trial)
-        self.rooms[room.token] = room
+        self.host.rooms[room.token] = room
         return room
 
     def build_room(self, trial: Trial) -> TrialRoom:
@@ -152,16 +190,14 @@ class TrialFactory:
             kind=trial.kind,
             game=self._build_game(fields),
             status=TrialStatus(trial.status),
-            live=self.live,
-            metrics=self.metrics,
-            submit=self.writer.submit,
-            on_status=self._on_status,
-            controller=self.controllers.make(trial.controller, trial.controller_config),
+            live=self.host.live,
+            metrics=self.host.metrics,
+            submit=self.host.writer.submit,
+            on_status=self.host.on_room_status,
+            controller=self.host.controllers.make(trial.controller, trial.controller_config),
             controller_config=dict(trial.controller_config or {}),
-            loop_time=self.loop_time,
-            rebuild=lambda: (self._build_game(fields), self.controllers.make(name, config)),
-            on_input=self._expedite if self.live.early_input_ticks else None,
+            loop_time=self.host.loop_time,
+            rebuild=lambda: (self._build_game(fields), self.host.controllers.make(name, config)),
+            on_input=self.host.expedite if self.host.live.early_input_ticks else None,
         )
         return room
-
-    # -- status changes -------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import logging
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import Connection, Engine, Table, bindparam, insert, update
 
@@ -17,9 +17,15 @@ from app.data.schema import metadata
 
 log = logging.getLogger(__name__)
 
+
+def _table(model: type[models.Base]) -> Table:
+    """The table of a mapped class (mapped to a table, not a join or a select)."""
+    return cast(Table, model.__table__)
+
+
 #: insert order (foreign keys: trials before the rows that point at them)
 TABLE_ORDER: tuple[Table, ...] = tuple(
-    m.__table__  # type: ignore[attr-defined]
+    _table(m)
     for m in (
         models.ParticipantSession,
         models.Trial,
@@ -45,10 +51,10 @@ class WriteSet:
     on_error: list[Callable[[BaseException], None]] = field(default_factory=list)
 
     def insert(self, model: type[models.Base], row: dict[str, Any]) -> None:
-        self.inserts[model.__table__].append(row)  # type: ignore[attr-defined]
+        self.inserts[_table(model)].append(row)
 
     def update(self, model: type[models.Base], row_id: int, **values: Any) -> None:
-        self.updates.append((model.__table__, row_id, values))  # type: ignore[attr-defined]
+        self.updates.append((_table(model), row_id, values))
 
     def __bool__(self) -> bool:
         return bool(self.updates or self.on_commit or any(self.inserts.values()))

@@ -353,8 +353,17 @@ class Writer:
     async def commit(self, ws: WriteSet) -> None:
         """Queue ``ws`` and wait until it is committed (raises what the write raised)."""
         fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        ws.on_commit.append(lambda: fut.done() or fut.set_result(None))
-        ws.on_error.append(lambda exc: fut.done() or fut.set_exception(exc))
+
+        def done() -> None:
+            if not fut.done():
+                fut.set_result(None)
+
+        def failed(exc: BaseException) -> None:
+            if not fut.done():
+                fut.set_exception(exc)
+
+        ws.on_commit.append(done)
+        ws.on_error.append(failed)
         self.submit(ws)
         await fut
 

@@ -44,7 +44,7 @@ class HeadlessManager(LiveManager):
             self._fitter.shutdown(wait=True)
             self._fitter = None
 
-    def _on_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
+    def on_room_status(self, room: TrialRoom, old: TrialStatus, new: TrialStatus) -> None:
         pass  # no clocks: play_trial steps the room
 
 
@@ -88,7 +88,7 @@ async def play_trial(
             seq += 1
             room.handle_text(
                 conn, orjson.dumps({"v": 1, "type": "input", "seq": seq, "input": payload}).decode()
-            )  # type: ignore[arg-type]
+            )
         if conn.errors:
             raise HeadlessError(f"trial {token}: {conn.errors[0]}")
         room.step(batch, manager.loop_time())

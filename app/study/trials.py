@@ -89,7 +89,7 @@ class StudyTrials:
                 kwargs["repair"] = {r: sorted(d.repair) for r, d in loop.start.items()}
             kwargs["controller"] = study_controller.NAME
             kwargs["controller_config"] = config
-        room = await self.manager.create_trial(**kwargs)
+        room = await self.manager.trials.create_trial(**kwargs)
 
         def link() -> None:
             with self.manager.sessions.begin() as s:

@@ -45,7 +45,7 @@ def test_trials_run_commit_and_resume_on_postgres(pg_url):
         clock = ManualClock()  # game time moves when the test says, not with the machine's load
         manager = LiveManager(engine=engine, live=LiveSettings(time_scale=20), clock=clock)
         await manager.start()
-        rooms = [await manager.create_trial(seed=i) for i in range(3)]
+        rooms = [await manager.trials.create_trial(seed=i) for i in range(3)]
         conn = _Null()
         for room in rooms:
             room.attach(conn)

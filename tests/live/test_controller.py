@@ -37,7 +37,7 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
     manager = client.app.state.live
     manager.controllers.register("test.step_down", StepDown)
     room = call(
-        client, manager.create_trial, seed=4, autonomy={"R1": 0.9, "R2": 0.5},
+        client, manager.trials.create_trial, seed=4, autonomy={"R1": 0.9, "R2": 0.5},
         controller="test.step_down", controller_config={"window": 1.0}, kind="main",
     )  # fmt: skip
     with client.websocket_connect(f"/ws/trial/{room.token}") as ws:

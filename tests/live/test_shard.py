@@ -486,7 +486,7 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
         execute(db_url, "insert into trial_leases (trial_id, worker, acquired_at) values "
                 "(:i, 'a', now() - interval '2 hours')", i=trial_id)  # fmt: skip
         with pytest.raises(RuntimeError, match="refused the replacement"):
-            call(client, client.app.state.live._adopt, trial_id)
+            call(client, client.app.state.live.leases.adopt, trial_id)
         assert state(trial_id) == ("running", None, None)
         assert rows(db_url, "select count(*) from trials") == [(1,)]
         engine = create_engine(db_url)
@@ -497,7 +497,7 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
             engine.dispose()
         assert orphans == [trial_id]  # what a sweep takes over
         refused = False  # the database takes writes again
-        call(client, client.app.state.live._adopt, trial_id)
+        call(client, client.app.state.live.leases.adopt, trial_id)
     ((new_id,),) = rows(db_url, "select id from trials where replaces_id = :i", i=trial_id)
     assert state(trial_id) == ("interrupted", new_id, None)
     assert rows(

@@ -69,7 +69,7 @@ async def play_new(
     retry = limiter.hit("demo_trials", client_key(request))
     if retry is not None:
         return too_many(request, limiter, "demo_trials", retry, "new demo games")
-    room = await manager.create_demo_trial(seed=chosen)
+    room = await manager.trials.create_demo_trial(seed=chosen)
     if room is None:
         return message_page(
             request, 429, "All demo games are taken",
