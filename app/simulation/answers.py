@@ -30,15 +30,15 @@ def page_form(
         return {check.id: str(person.attention(check.expected))}
     if kind is PageKind.PRACTICE:
         if flow.practice_probe_pending(state):
-            s = protocol.trust_probe
-            return _robots(person.trust_ratings(s.min, s.max))
+            probe = protocol.trust_probe
+            return _robots(person.trust_ratings(probe.min, probe.max))
         return {"choice": person.practice_choice(state.practice_done)}
     if kind is PageKind.TRUST_SURVEY:
-        s = protocol.surveys.trust
-        return _robots(person.trust_ratings(s.min, s.max))
+        survey = protocol.surveys.trust
+        return _robots(person.trust_ratings(survey.min, survey.max))
     if kind is PageKind.TRUST_PROBE:
-        s = protocol.trust_probe
-        return _robots(person.trust_ratings(s.min, s.max))
+        probe = protocol.trust_probe
+        return _robots(person.trust_ratings(probe.min, probe.max))
     if kind is PageKind.FLUENCY:
         assert page.condition is not None
         answers = person.questionnaire(protocol.surveys.fluency, page.condition)

@@ -53,7 +53,7 @@ class Page:
 def build_pages(protocol: Protocol, condition_order: Sequence[str]) -> list[Page]:
     """The participant's whole page sequence, in order."""
     checks = protocol.attention_checks
-    attention = {"instructions": [], "practice": [], "condition": []}
+    attention: dict[str, list[Page]] = {"instructions": [], "practice": [], "condition": []}
     if checks.enabled:
         for check in checks.items:
             attention[check.after].append(Page(PageKind.ATTENTION, item=check.id))

@@ -25,12 +25,18 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.constants import ROBOTS
 
+if TYPE_CHECKING:
+    from app.study.protocol import Protocol
+    from app.trust.design import TrialLog
 
-def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # type: ignore[no-untyped-def]
+
+def practice_logs(
+    n_participants: int, seed: int = 1, protocol: Protocol | None = None
+) -> tuple[list[TrialLog], dict[str, dict[str, float]]]:
     """(trial logs, reported trust per trial) of `n_participants` synthetic practice phases."""
     from app.game.engine import Game
     from app.game.scenario import generate_scenario
@@ -43,12 +49,13 @@ def practice_logs(n_participants: int, seed: int = 1, protocol: Any = None):  # 
     settings = protocol.game
     high, low = protocol.practice.autonomies
     survey = protocol.surveys.trust
-    logs, trust = [], {}
+    logs: list[TrialLog] = []
+    trust: dict[str, dict[str, float]] = {}
     for i in range(n_participants):
         pseed = participant_seed(seed, i)
         person = SyntheticParticipant(pseed, protocol.participants)
         autonomy = {"R1": high, "R2": low} if i % 2 == 0 else {"R1": low, "R2": high}
-        played = []
+        played: list[str] = []
         for k in range(person.traits.practice_trials):
             scenario_seed = pseed + 7919 * (k + 1)
             game = Game(

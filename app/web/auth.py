@@ -98,7 +98,9 @@ class Auth:
         return hmac.new(self.secret, b"csrf:" + seed.encode(), hashlib.sha256).hexdigest()
 
     def csrf_ok(self, seed: str | None, token: str | None) -> bool:
-        return bool(seed and token) and hmac.compare_digest(self.csrf_for(seed), token)
+        if not seed or not token:
+            return False
+        return hmac.compare_digest(self.csrf_for(seed), token)
 
     # -- setup link ----------------------------------------------------------------------------
     def new_setup_token(self) -> str:

@@ -179,7 +179,8 @@ def write_bundle(
             return got
 
         doc: dict[str, Any] = records("participants")[0]
-        doc["wide"] = (records("participants_wide") or [None])[0]
+        wide = records("participants_wide")
+        doc["wide"] = wide[0] if wide else None
         for name in ("pages", "surveys", "fits"):
             doc[name] = [_drop(r, "participant") for r in records(name)]
         nested: dict[str, dict[int, list[dict[str, Any]]]] = {}

@@ -145,6 +145,7 @@ def load_scope(
         for a, b in s.execute(
             select(Trial.id, Trial.replaced_by_id).where(Trial.replaced_by_id.is_not(None))
         )
+        if b is not None
     }
     per_participant: dict[int, list[TrialRef]] = {p.id: [] for p in participants}
     for st in s.execute(
@@ -156,7 +157,7 @@ def load_scope(
             StudyTrial.condition,
             StudyTrial.strategy,
             StudyTrial.block,
-            StudyTrial.index,
+            StudyTrial.index.label("slot"),  # not "index": a row's own method
             StudyTrial.seed,
         ).order_by(StudyTrial.id)
     ):
@@ -174,7 +175,7 @@ def load_scope(
                     st.condition,
                     st.strategy,
                     st.block,
-                    int(st.index),
+                    int(st.slot),
                     int(st.seed),
                     replaces,
                 )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import AsyncIterator
+from functools import partial
 from typing import Annotated, Any
 
 from fastapi import Form, HTTPException, Request
@@ -112,9 +113,10 @@ async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str
             or time.monotonic() - read_at > TRIAL_REREAD
         ):
             version, read_at = now_version, time.monotonic()
-            update = await read(
-                request, lambda s, w=last_window, m=last_message: _trial_rows(s, token, w, m)
+            query = partial(
+                _trial_rows, token=token, after_window=last_window, after_message=last_message
             )
+            update = await read(request, query)
             last_window = max((w["id"] for w in update["windows"]), default=last_window)
             last_message = max((m["id"] for m in update["messages"]), default=last_message)
             last = {k: update[k] for k in ("status", "time", "autonomy", "outcome")}
