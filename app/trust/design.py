@@ -26,17 +26,23 @@ import numpy as np
 
 from app.trust.events import HUMAN, MODELLED_TYPES, ROBOTS, RelationalEvent
 from app.trust.model import DEFAULT_MODEL, ModelSpec
+from app.trust.outcomes import Outcome
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
 
 @dataclass(frozen=True)
 class TrialLog:
-    """One trial: its id, its span ``[start, end]`` and its events in log order."""
+    """One trial: its id, its span ``[start, end]`` and its events in log order.
+
+    `outcomes` are what the participant's view showed the robots do that is not a message
+    (app.trust.outcomes: a success, a failure), in time order; the paper's model ignores them.
+    """
 
     trial: str
     start: float
     end: float
     events: tuple[RelationalEvent, ...] = ()
+    outcomes: tuple[Outcome, ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.start) and np.isfinite(self.end)):
@@ -55,6 +61,9 @@ class TrialLog:
             raise ValueError(
                 f"trial {self.trial}: event at {self.events[-1].time} after the trial end {self.end}"
             )
+        times = [o.time for o in self.outcomes]
+        if times != sorted(times) or (times and not self.start <= times[0] <= times[-1] <= self.end):
+            raise ValueError(f"trial {self.trial}: outcomes must be in time order within the trial")
 
 
 def robots_of(trials: Iterable[TrialLog], human: str = HUMAN) -> tuple[str, ...]:

@@ -27,6 +27,22 @@ def constant_baseline(p: SyntheticParticipant, window: float = 10.0) -> Estimate
     return out
 
 
+def fixed_baseline(p: SyntheticParticipant, value: float, window: float = 10.0) -> Estimates:
+    """One value for every robot at every window end: 0.5 (no information at all), or the
+    population's mean trust (the mean of the pilot's reports)."""
+    out = Estimates()
+    for trial in p.trials:
+        for t_k, _ in trial_windows(trial.log, window):
+            for r in ROBOTS:
+                out.add(trial.log.trial, t_k, r, value)
+    return out
+
+
+def population_mean(reported: Mapping[str, Mapping[str, float]]) -> float:
+    """The mean of the pilot's reports over trials and robots."""
+    return float(np.mean([g for trial in reported.values() for g in trial.values()]))
+
+
 def _counts(log: TrialLog, robot: str, t: float, memory: float) -> tuple[int, int]:
     inq = ins = 0
     for e in log.events:
@@ -109,7 +125,7 @@ def beta_baseline(
 
 
 #: the baselines, in the order of the table
-BASELINES = ("constant", "count regression", "beta")
+BASELINES = ("constant", "constant 0.5", "population mean", "count regression", "beta")
 
 
 __all__ = [
@@ -118,4 +134,6 @@ __all__ = [
     "CountRegression",
     "beta_baseline",
     "constant_baseline",
+    "fixed_baseline",
+    "population_mean",
 ]

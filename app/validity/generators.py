@@ -39,6 +39,7 @@ import numpy as np
 from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, RelationalEvent
+from app.trust.outcomes import FAILURE, SUCCESS, Outcome
 from app.trust.simulate import simulate_trial
 
 #: A level below this while the latent trust is at least HIGH_TRUST (no drop placed in the
@@ -201,6 +202,7 @@ class _ExperienceTrial:
         self.trial, self.trust, self.reliability = trial, trust, reliability
         self.fault_at, self.rng, self.tempo, self.duration = fault_at, rng, tempo, duration
         self.events: list[RelationalEvent] = []
+        self.outcomes: list[Outcome] = []  # what is seen on the map (replies are events)
         self.times: list[float] = [0.0]
         self.values: list[dict[str, float]] = [dict(trust)]
 
@@ -260,12 +262,17 @@ class _ExperienceTrial:
             elif kind == "resend":
                 self._send(t, robot, INSTRUCT, schedule)
             elif kind == "outcome":
-                self.outcome(t, robot, bool(rng.random() < self.reliability[robot]))
+                good = bool(rng.random() < self.reliability[robot])
+                self.outcomes.append(Outcome(t, robot, SUCCESS if good else FAILURE))
+                self.outcome(t, robot, good)
                 schedule(t + float(rng.exponential(1.0 / OUTCOME_RATE)), "outcome", robot)
             elif kind == "fault":
                 self.reliability[robot] = FAULTY
+                self.outcomes.append(Outcome(t, robot, FAILURE))
                 self.outcome(t, robot, False, loss=SALIENT_LOSS)
-        log = TrialLog(self.trial, 0.0, self.duration, tuple(self.events))
+        log = TrialLog(
+            self.trial, 0.0, self.duration, tuple(self.events), tuple(self.outcomes)
+        )
         return log, TruePath(tuple(self.times), tuple(self.values))
 
     def _command(self, t: float, robot: str, schedule: Callable[..., None]) -> None:
@@ -311,7 +318,7 @@ def experience_participant(
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
 
 
-GENERATORS = ("brem", "participants", "renewal", "threshold")
+GENERATORS = ("brem", "participants", "renewal", "threshold", "hawkes")
 
 
 def participant(
@@ -327,6 +334,10 @@ def participant(
         return participants_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
     if generator == "renewal":
         return experience_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
+    if generator == "hawkes":
+        from app.validity.hawkes import hawkes_participant
+
+        return hawkes_participant(pid, rng, **kwargs)  # type: ignore[arg-type]
     if generator in ("brem", "threshold"):
         return step_participant(generator, pid, rng, **kwargs)  # type: ignore[arg-type]
     raise ValueError(f"unknown generator {generator!r}; one of {', '.join(GENERATORS)}")
@@ -388,6 +399,10 @@ def practice_trials(
         from app.validity.participants import participants_practice
 
         return participants_practice(n, rng, tempo=tempo)
+    if generator == "hawkes":
+        from app.validity.hawkes import hawkes_practice
+
+        return hawkes_practice(n, rng, tempo=tempo, duration=duration)
     logs, reported = [], {}
     for i in range(n):
         p = participant(generator, f"pilot{i}", rng, tempo=tempo, n_trials=1, duration=duration)

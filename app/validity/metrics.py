@@ -32,6 +32,7 @@ class Row:
     n_windows: int
     n_drops: int
     n_quiet: int  # trials without a drop with a window end where R1's latent trust >= 0.6
+    gap: float = math.nan  # RMSE minus the limit's (the generator's exact posterior), if known
 
     def as_dict(self) -> dict[str, object]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -115,6 +116,7 @@ COLUMNS = (
     ("commands", "commands/trial"),
     ("method", "method"),
     ("rmse", "RMSE"),
+    ("gap", "gap to limit"),
     ("mean_rmse", "mean RMSE"),
     ("corr", "corr"),
     ("cover80", "80% cover"),
@@ -134,6 +136,8 @@ def _fmt(key: str, value: object) -> str:
             return f"{value:.0f}"
         if key == "commands":
             return f"{value:g}"
+        if key == "gap":
+            return f"{value:+.3f}"
         return f"{value:.3f}"
     return str(value)
 

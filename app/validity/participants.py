@@ -26,6 +26,7 @@ from app.participants import ParticipantSettings
 from app.participants import SyntheticParticipant as Person
 from app.participants.settings import PARTICIPANT_THETA, CommandSettings
 from app.trust.design import TrialLog
+from app.trust.outcomes import FAILURE, SUCCESS, Outcome
 from app.validity.generators import SyntheticParticipant, SyntheticTrial, TruePath
 
 PRACTICE_AUTONOMY = {"R1": 0.9, "R2": 0.1}
@@ -51,19 +52,30 @@ def _play(
     player = person.start_trial(condition)
     game = Game(generate_scenario(seed, DEFAULT_SETTINGS), DEFAULT_SETTINGS, autonomy, seed)
     dropped_at = None
+    seen: list[Outcome] = []  # what the view showed the robots do: the drop's failure here
     while True:
         view = game.human_view()
         if drop_at is not None and dropped_at is None and float(view["time"]) >= drop_at:
             for _ in range(DROP_STEPS):
                 person.trust.event("R1", "failure")
             dropped_at = float(view["time"])
+            seen.append(Outcome(dropped_at, "R1", FAILURE))
         inputs = player.decide(view)
         if game.outcome is not None:
             break
         game.step(inputs)
     person.end_trial(player)
     end = float(game.outcome.time)
-    log = TrialLog(trial, 0.0, end, tuple(e for e in game.relational_log if e.time <= end))
+    # the successes the participant saw and the failure of a lost trial (player.events)
+    seen += [
+        Outcome(min(t, end), robot, kind)
+        for t, robot, kind in player.events
+        if kind in (SUCCESS, FAILURE)
+    ]
+    seen.sort(key=lambda o: o.time)
+    log = TrialLog(
+        trial, 0.0, end, tuple(e for e in game.relational_log if e.time <= end), tuple(seen)
+    )
     times = tuple(t for t, _ in player.trust_log)
     values = tuple(dict(v) for _, v in player.trust_log)
     return log, TruePath(times or (0.0,), values or (person.trust.snapshot(),)), dropped_at

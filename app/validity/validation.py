@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,8 +36,14 @@ from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.grounding import fit_trials
 from app.trust.model import DEFAULT_MODEL, DEFAULT_MODEL_NAME, ModelSpec
 from app.trust.priors import PROBE_SD
-from app.validity.baselines import CountRegression, beta_baseline, constant_baseline
-from app.validity.estimates import Estimates, band, trial_windows
+from app.validity.baselines import (
+    CountRegression,
+    beta_baseline,
+    constant_baseline,
+    fixed_baseline,
+    population_mean,
+)
+from app.validity.estimates import HALF_STEP, Estimates, band, trial_windows
 from app.validity.generators import (
     ROBOTS,
     SyntheticParticipant,
@@ -106,6 +112,52 @@ class FilterConfig:
         return out
 
 
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """The trust-dynamics model (app.trust.dynamics), grounded on the pilot by its own fit."""
+
+    name: str = "trust-dynamics"
+    window: float = 10.0
+    memory: float = 30.0
+    probe: bool = False  # the per-trial probe as a report
+    standard_errors: bool = True
+    theta_source: str = "pilot"
+    model: ModelSpec = DEFAULT_MODEL  # the relational part's statistics (the paper's)
+
+    def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
+        from app.trust.dynamics_fit import PersonData, fit_dynamics
+
+        people = [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
+        result = fit_dynamics(
+            people,
+            ROBOTS,
+            window=self.window,
+            memory=self.memory,
+            standard_errors=self.standard_errors,
+        )
+        return result.params
+
+    def run(self, params, p: SyntheticParticipant) -> Estimates:
+        from app.trust.dynamics import DynamicsFilter
+        from app.trust.dynamics_fit import run_trial
+
+        filt = DynamicsFilter(params, ROBOTS, memory=self.memory)
+        out = Estimates()
+        for k, trial in enumerate(p.trials):
+            log = trial.log
+            filt.start_trial(log.trial, log.start, p.reported if k == 0 else None)
+
+            def collect(t_k: float, results: list, tid: str = log.trial) -> None:
+                for r in results:
+                    lo, hi = r.band
+                    out.add(tid, t_k, r.robot, r.trust_level, lo + HALF_STEP, hi - HALF_STEP)
+
+            run_trial(filt, log, self.window, collect)
+            if self.probe:
+                filt.observe_report(trial.probe)
+        return out
+
+
 def standard_configs() -> list[FilterConfig]:
     """The paper's filter (protocol defaults), each extension alone (the mixture drift also with a
     larger jump and slow drift, and the paper's with the same larger eps, to tell the two
@@ -149,6 +201,7 @@ def run_cell(
     configs: Sequence[FilterConfig] = (FilterConfig(),),
     *,
     baselines: bool = True,
+    limits: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> list[Row]:
     """Every method's row for one generator at one command rate (see the module docstring)."""
@@ -195,6 +248,19 @@ def run_cell(
                 [constant_baseline(p, window) for p in people],
             )
         )
+        for name, value in (
+            ("constant 0.5", 0.5),
+            ("population mean", population_mean(pilot_reported)),
+        ):
+            rows.append(
+                score(
+                    spec.generator,
+                    n_commands,
+                    name,
+                    people,
+                    [fixed_baseline(p, value, window) for p in people],
+                )
+            )
         reg = CountRegression.fit(pilot_logs, pilot_reported, window)
         rows.append(
             score(
@@ -214,6 +280,14 @@ def run_cell(
                 [beta_baseline(p, window) for p in people],
             )
         )
+    if limits:
+        oracle = limit_method(spec.generator, tempo, spec.seed)
+        if oracle is not None:
+            est = [oracle.run(p, configs[0].window if configs else 10.0) for p in people]
+            rows.append(score(spec.generator, n_commands, LIMIT, people, est))
+    limit = next((r.rmse for r in rows if r.method == LIMIT), None)
+    if limit is not None:
+        rows = [replace(r, gap=r.rmse - limit) for r in rows]
     if log is not None:
         log(
             f"{spec.generator} ~{spec.commands:g} commands/trial (median {n_commands:g}): "
@@ -223,8 +297,29 @@ def run_cell(
     return rows
 
 
+#: the method name of a generator's exact posterior (the limit of any method on its data)
+LIMIT = "limit (exact posterior)"
+
+
+def limit_method(generator: str, tempo: float, seed: int = 0):
+    """The exact posterior of a generator whose posterior can be computed, or None."""
+    if generator == "hawkes":
+        from app.validity.hawkes import HawkesOracle
+
+        return HawkesOracle(tempo, seed=seed)
+    return None
+
+
 def _gen_code(name: str) -> int:
     return sum(ord(c) for c in name)
 
 
-__all__ = ["CellSpec", "FilterConfig", "run_cell", "standard_configs"]
+__all__ = [
+    "LIMIT",
+    "CellSpec",
+    "DynamicsConfig",
+    "FilterConfig",
+    "limit_method",
+    "run_cell",
+    "standard_configs",
+]

@@ -157,6 +157,8 @@ def test_validate_runs_small_and_refuses_bad_input(capsys):
         "yours",
         "li-zhang-2024",
         "constant",
+        "constant 0.5",
+        "population mean",
         "count regression",
         "beta",
     ]

@@ -1,0 +1,531 @@
+"""Grounding the trust-dynamics model: the marginal likelihood over the latent trust, pooled.
+
+A pilot (or one participant's practice) is a list of people, each with trials, the outcomes
+their view showed and the reports they gave. The report is a noisy measurement of the latent
+trust at the time it was given, not the trust of the whole trial, so the fit does not attenuate
+``theta_trust`` the way a regression on the report does (docs/model.md §10).
+
+- **Marginal likelihood.** ``log p(data | params)`` summed over people, the latent trust paths
+  and each person's rate offset and baseline integrated out exactly on the model's grid (the
+  filter's normalisers, app.trust.dynamics). The person-level latents are random effects with a
+  population law (``rate_sd``, ``baseline_mean``, ``baseline_sd`` are fitted): each person's
+  posterior is shrunk toward the population (``people`` in the result).
+- **Population prior.** Every free parameter has a normal prior on its unconstrained scale
+  (``PRIORS``: centre = the population value, a documented default or a population fit passed
+  as `population`), so the fit is the MAP and stays finite when the data say little.
+- **Standard errors** from the inverse of the Hessian of the negative log posterior (central
+  finite differences) on the unconstrained scale, by the delta method on the natural scale.
+- **Not identified.** A parameter whose posterior sd is more than ``IDENTIFIED_RATIO`` (0.5) of its
+  prior sd — the data did not halve its uncertainty — or whose outcome kind never occurs, is
+  *not identified*: its population value is used and the others are refitted with it fixed;
+  ``identified[name]`` is False and ``source[name]`` is ``"population"``.
+
+The endogenous coefficients (inertia, reciprocity, command) are taken from the paper's Poisson
+fit on the same trials (they describe timing, not trust) and held fixed; the baselines, the
+trust coefficient and the dynamics are fitted here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from app.constants import ROBOTS
+from app.trust.design import TrialLog
+from app.trust.dynamics import (
+    DynamicsCore,
+    DynamicsFilter,
+    DynamicsParams,
+    Op,
+    TapeBatch,
+)
+from app.trust.events import HUMAN
+from app.trust.offline import window_bounds
+from app.trust.outcomes import OUTCOME_KINDS, outcome_kind
+from app.trust.statistics import STATISTIC_NAMES
+
+IDENTIFIED_RATIO = 0.5
+GAIN_BOUND = 0.9
+
+
+@dataclass(frozen=True)
+class PersonData:
+    """One person's trials (in order), the reports given after each (None: none) and,
+    optionally, a report given before the first trial."""
+
+    pid: str
+    trials: Sequence[TrialLog]
+    reports: Sequence[Mapping[str, float] | None]
+    initial: Mapping[str, float] | None = None
+
+
+# -- the free parameters -----------------------------------------------------------------------
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+@dataclass(frozen=True)
+class Free:
+    """A free parameter: its transform to the unconstrained scale and its prior there."""
+
+    name: str
+    kind: str  # identity | log | logit | gain
+    centre: float  # natural scale: the population value
+    prior_sd: float  # unconstrained scale
+
+    def to_z(self, x: float) -> float:
+        if self.kind == "log":
+            return math.log(x)
+        if self.kind == "logit":
+            return _logit(min(max(x, 1e-6), 1 - 1e-6))
+        if self.kind == "gain":
+            return math.atanh(max(min(x / GAIN_BOUND, 1 - 1e-9), -1 + 1e-9))
+        return x
+
+    def from_z(self, z: float) -> float:
+        if self.kind == "log":
+            return math.exp(z)
+        if self.kind == "logit":
+            return 1.0 / (1.0 + math.exp(-z))
+        if self.kind == "gain":
+            return GAIN_BOUND * math.tanh(z)
+        return z
+
+    def derivative(self, z: float) -> float:
+        """d natural / d z, for the delta method."""
+        if self.kind == "log":
+            return math.exp(z)
+        if self.kind == "logit":
+            p = self.from_z(z)
+            return p * (1 - p)
+        if self.kind == "gain":
+            return GAIN_BOUND * (1 - math.tanh(z) ** 2)
+        return 1.0
+
+
+#: prior sd on the unconstrained scale for each fitted scalar parameter
+SCALAR_PRIORS: dict[str, tuple[str, float]] = {
+    "relax_time": ("log", 1.0),
+    "report_sd": ("log", 0.5),
+    "rate_sd": ("log", 0.5),
+    "baseline_mean": ("logit", 1.0),
+}
+#: held at the population value, never fitted: a pilot of practice trials without sudden
+#: changes cannot tell them (diffusion and sudden change against relaxation; the spread of the
+#: start against that of the baselines)
+FIXED = ("diffusion", "change_rate", "initial_sd", "baseline_sd")
+BASELINE_PRIOR_SD = 2.0
+TRUST_PRIOR_SD = 2.0
+GAIN_PRIOR_SD = 1.0
+
+
+def free_parameters(population: DynamicsParams, kinds: Sequence[str]) -> list[Free]:
+    """The free parameters around `population`: baselines, trust, a gain per kind in `kinds`,
+    the dynamics and the person-level laws."""
+    th = population.theta
+    out = [
+        Free("baseline_inquire", "identity", float(th["baseline_inquire"]), BASELINE_PRIOR_SD),
+        Free("baseline_instruct", "identity", float(th["baseline_instruct"]), BASELINE_PRIOR_SD),
+        Free("trust", "identity", float(th["trust"]), TRUST_PRIOR_SD),
+    ]
+    out += [Free(f"gain_{k}", "gain", population.gain(k), GAIN_PRIOR_SD) for k in kinds]
+    out += [
+        Free(name, kind, float(getattr(population, name)), sd)
+        for name, (kind, sd) in SCALAR_PRIORS.items()
+    ]
+    return out
+
+
+def params_from(
+    population: DynamicsParams, free: Sequence[Free], values: Mapping[str, float]
+) -> DynamicsParams:
+    """`population` with the named natural-scale values put in."""
+    theta = dict(population.theta)
+    gains = {k: population.gain(k) for k in OUTCOME_KINDS}
+    scalars: dict[str, float] = {}
+    for f in free:
+        x = float(values.get(f.name, f.centre))
+        if f.name in STATISTIC_NAMES:
+            theta[f.name] = x
+        elif f.name.startswith("gain_"):
+            gains[f.name[5:]] = x
+        else:
+            scalars[f.name] = x
+    return population.replace(theta=theta, gains=gains, **scalars)
+
+
+# -- the tapes ---------------------------------------------------------------------------------
+def person_tape(
+    params: DynamicsParams,
+    person: PersonData,
+    robots: Sequence[str] = ROBOTS,
+    *,
+    window: float = 10.0,
+    memory: float = 30.0,
+    human: str = HUMAN,
+) -> list[Op]:
+    """The filter's operations on one person's data (the endogenous statistics of `params`)."""
+    filt = DynamicsFilter(params, robots, human=human, memory=memory, record=True)
+    for k, trial in enumerate(person.trials):
+        filt.start_trial(trial.trial, trial.start, person.initial if k == 0 else None)
+        run_trial(filt, trial, window)
+        report = person.reports[k] if k < len(person.reports) else None
+        if report:
+            filt.observe_report(report)
+    assert filt.tape is not None
+    return filt.tape
+
+
+def run_trial(
+    filt: DynamicsFilter,
+    trial: TrialLog,
+    window: float,
+    on_window: Callable[[float, list], None] | None = None,
+) -> None:
+    """Feed one trial's events and outcomes to `filt` in time order (a message before an
+    outcome at the same time), closing every window; `on_window(t_k, results)` after each."""
+    events, outcomes = trial.events, trial.outcomes
+    i = j = 0
+    for t_k in window_bounds(trial.start, trial.end, window):
+        while True:
+            te = events[i].time if i < len(events) else math.inf
+            to = outcomes[j].time if j < len(outcomes) else math.inf
+            if min(te, to) > t_k:
+                break
+            if te <= to:
+                filt.add(events[i])
+                i += 1
+            else:
+                filt.add_outcome(outcomes[j])
+                j += 1
+        results = filt.end_window(t_k)
+        if on_window is not None:
+            on_window(t_k, results)
+    filt.end_trial(trial.end)
+
+
+def kinds_seen(people: Sequence[PersonData], human: str = HUMAN) -> list[str]:
+    """The outcome kinds that occur in the data, in OUTCOME_KINDS order."""
+    seen: set[str] = set()
+    for p in people:
+        for t in p.trials:
+            seen.update(o.kind for o in t.outcomes)
+            for e in t.events:
+                k = outcome_kind(e, human)
+                if k is not None:
+                    seen.add(k)
+    return [k for k in OUTCOME_KINDS if k in seen]
+
+
+# -- the result --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DynamicsFit:
+    """A fit of the trust-dynamics model (see the module docstring)."""
+
+    params: DynamicsParams
+    estimate: dict[
+        str, float
+    ]  # natural scale, every free parameter (population value if not identified)
+    se: dict[str, float]  # NaN where not identified
+    identified: dict[str, bool]
+    source: dict[str, str]  # "fit" | "population"
+    reason: dict[str, str]  # why a parameter is not identified ("" when it is)
+    loglik: float  # marginal log likelihood at the estimate
+    log_posterior: float
+    converged: bool
+    evaluations: int
+    n_people: int
+    n_events: int
+    people: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def not_identified(self) -> list[str]:
+        return [n for n, ok in self.identified.items() if not ok]
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "model": "trust-dynamics",
+            "params": self.params.to_dict(),
+            "estimate": self.estimate,
+            "se": {k: (None if math.isnan(v) else v) for k, v in self.se.items()},
+            "identified": self.identified,
+            "source": self.source,
+            "not_identified": {n: self.reason[n] for n in self.not_identified},
+            "loglik": self.loglik,
+            "log_posterior": self.log_posterior,
+            "converged": self.converged,
+            "evaluations": self.evaluations,
+            "people": self.n_people,
+            "events": self.n_events,
+            "person_estimates": self.people,
+        }
+
+    def summary(self) -> str:
+        lines = [f"trust-dynamics fit: {self.n_people} people, {self.n_events} commands"]
+        lines.append(f"{'parameter':<20} {'estimate':>10} {'se':>9}  source")
+        for n, v in self.estimate.items():
+            se = self.se[n]
+            se_s = "—" if math.isnan(se) else f"{se:.3g}"
+            src = self.source[n] if self.identified[n] else f"population ({self.reason[n]})"
+            lines.append(f"{n:<20} {v:>10.4g} {se_s:>9}  {src}")
+        return "\n".join(lines)
+
+
+# -- the fit -----------------------------------------------------------------------------------
+def _endogenous(
+    people: Sequence[PersonData], robots: Sequence[str], memory: float, human: str
+) -> dict[str, float]:
+    """The paper's Poisson fit of the same trials with the reports as trust (for the timing
+    coefficients and the start of the baselines); the defaults if it cannot be fitted."""
+    from app.trust.errors import TrustModelError
+    from app.trust.grounding import fit_trials
+
+    trials, trust = [], {}
+    for p in people:
+        for k, t in enumerate(p.trials):
+            rep = p.reports[k] if k < len(p.reports) else None
+            rep = rep or p.initial
+            if rep and all(r in rep for r in robots):
+                trials.append(t)
+                trust[t.trial] = {r: float(rep[r]) for r in robots}
+    if trials:
+        try:
+            return fit_trials(trials, trust, robots=robots, memory=memory, human=human).params()
+        except (TrustModelError, ValueError):
+            pass
+    return dict(DynamicsParams().theta)
+
+
+def fit_dynamics(
+    people: Sequence[PersonData],
+    robots: Sequence[str] = ROBOTS,
+    *,
+    population: DynamicsParams | None = None,
+    window: float = 10.0,
+    memory: float = 30.0,
+    human: str = HUMAN,
+    standard_errors: bool = True,
+    max_iter: int = 200,
+    free_names: Sequence[str] | None = None,
+) -> DynamicsFit:
+    """The MAP fit of the trust-dynamics model to `people` (see the module docstring).
+
+    `population` gives the prior centres (the population values): a pilot's fit when grounding
+    one participant, else the documented defaults with the endogenous coefficients and the
+    baselines from the paper's fit of the same data. `free_names` restricts the fitted
+    parameters to those named (the others keep their population values).
+    """
+    if not people:
+        raise ValueError("no people to fit")
+    robots = tuple(robots)
+    if population is None:
+        theta = _endogenous(people, robots, memory, human)
+        start_theta = dict(DynamicsParams().theta)
+        for n in ("baseline_inquire", "baseline_instruct", "inertia", "reciprocity", "command"):
+            start_theta[n] = float(theta[n])
+        population = DynamicsParams(theta=start_theta)
+    kinds = kinds_seen(people, human)
+    free = free_parameters(population, kinds)
+    if free_names is not None:
+        unknown = sorted(set(free_names) - {f.name for f in free})
+        if unknown:
+            raise ValueError(f"not free parameters of these data: {unknown}")
+        held = [f for f in free if f.name not in free_names]
+        free = [f for f in free if f.name in free_names]
+    tapes = [
+        person_tape(population, p, robots, window=window, memory=memory, human=human)
+        for p in people
+    ]
+    batch = TapeBatch(tapes, len(robots))
+    n_events = sum(
+        1
+        for p in people
+        for t in p.trials
+        for e in t.events
+        if e.sender == human and e.type in ("inquire", "instruct")
+    )
+    n_evals = [0]
+
+    def objective_for(active: Sequence[Free], fixed: Mapping[str, float]):
+        def objective(z: np.ndarray) -> float:
+            n_evals[0] += 1
+            values = dict(fixed)
+            prior = 0.0
+            for f, zi in zip(active, z, strict=True):
+                values[f.name] = f.from_z(float(zi))
+                prior += 0.5 * ((zi - f.to_z(f.centre)) / f.prior_sd) ** 2
+            try:
+                params = params_from(population, free, values)
+                ll = batch.log_evidence(params)
+            except (ValueError, FloatingPointError, OverflowError):
+                return 1e12
+            if not math.isfinite(ll):
+                return 1e12
+            return -ll + prior
+
+        return objective
+
+    fixed: dict[str, float] = {}
+    reasons: dict[str, str] = {}
+    for k in OUTCOME_KINDS:  # kinds that never occur keep their population value
+        if k not in kinds:
+            reasons[f"gain_{k}"] = "no such outcome in the data"
+    active = list(free)
+    z0 = np.array([f.to_z(f.centre) for f in active])
+    result = minimize(
+        objective_for(active, fixed), z0, method="L-BFGS-B", options=_options(max_iter)
+    )
+    z_hat = result.x
+    converged = bool(result.success)
+    se_z = np.full(len(active), math.nan)
+    if standard_errors:
+        se_z = _posterior_sd(objective_for(active, fixed), z_hat)
+        weak = [
+            f
+            for f, s in zip(active, se_z, strict=True)
+            if not math.isfinite(s) or s > IDENTIFIED_RATIO * f.prior_sd
+        ]
+        if weak:
+            for f in weak:
+                fixed[f.name] = f.centre
+                reasons[f.name] = (
+                    "the data did not halve its prior uncertainty"
+                    if math.isfinite(se_z[active.index(f)])
+                    else "flat likelihood"
+                )
+            keep = [i for i, f in enumerate(active) if f not in weak]
+            active2 = [active[i] for i in keep]
+            if active2:
+                r2 = minimize(
+                    objective_for(active2, fixed),
+                    z_hat[keep],
+                    method="L-BFGS-B",
+                    options=_options(max_iter),
+                )
+                converged = converged and bool(r2.success)
+                se2 = _posterior_sd(objective_for(active2, fixed), r2.x)
+                z_map = dict(zip([f.name for f in active2], r2.x, strict=True))
+                se_map = dict(zip([f.name for f in active2], se2, strict=True))
+                result = r2
+            else:
+                z_map, se_map = {}, {}
+        else:
+            z_map = dict(zip([f.name for f in active], z_hat, strict=True))
+            se_map = dict(zip([f.name for f in active], se_z, strict=True))
+    else:
+        z_map = dict(zip([f.name for f in active], z_hat, strict=True))
+        se_map = {}
+    estimate, se, identified, source = {}, {}, {}, {}
+    for f in free:
+        if f.name in z_map:
+            z = float(z_map[f.name])
+            estimate[f.name] = f.from_z(z)
+            s = se_map.get(f.name, math.nan)
+            se[f.name] = abs(f.derivative(z)) * s if math.isfinite(s) else math.nan
+            identified[f.name] = f.name not in reasons
+            source[f.name] = "fit"
+        else:
+            estimate[f.name] = f.centre
+            se[f.name] = math.nan
+            identified[f.name] = False
+            source[f.name] = "population"
+    if free_names is not None:
+        for f in held:
+            estimate[f.name] = f.centre
+            se[f.name] = math.nan
+            identified[f.name] = False
+            source[f.name] = "population"
+            reasons[f.name] = "held at the population value (not fitted)"
+    for name in FIXED:
+        estimate[name] = float(getattr(population, name))
+        se[name] = math.nan
+        identified[name] = False
+        source[name] = "population"
+        reasons[name] = "held at the population value (not fitted)"
+    for name in reasons:
+        if name not in estimate:  # a gain of a kind that never occurs: not a free parameter
+            estimate[name] = population.gain(name[5:])
+            se[name] = math.nan
+            identified[name] = False
+            source[name] = "population"
+    params = params_from(population, free, {k: v for k, v in estimate.items() if k not in FIXED})
+    ll = batch.log_evidence(params)
+    people_est = {}
+    for p, tape in zip(people, tapes, strict=True):
+        core = DynamicsCore(params, len(robots))
+        for op in tape:
+            core.apply(op)
+        people_est[p.pid] = core.person()
+    return DynamicsFit(
+        params=params,
+        estimate=estimate,
+        se=se,
+        identified=identified,
+        source=source,
+        reason={n: reasons.get(n, "") for n in estimate},
+        loglik=ll,
+        log_posterior=-float(result.fun),
+        converged=converged,
+        evaluations=n_evals[0],
+        n_people=len(people),
+        n_events=n_events,
+        people=people_est,
+    )
+
+
+def _options(max_iter: int) -> dict[str, float]:
+    # the objective is a log posterior of order 1e3: 1e-9 relative is far below its noise
+    return {"maxiter": max_iter, "ftol": 1e-9, "gtol": 1e-4}
+
+
+def _posterior_sd(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np.ndarray:
+    """sqrt(diag(H^-1)), H the central-difference Hessian of `objective` at `z`."""
+    n = len(z)
+    h = 1e-3
+    f0 = objective(z)
+    hess = np.empty((n, n))
+    fp = np.empty(n)
+    fm = np.empty(n)
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = h
+        fp[i] = objective(z + e)
+        fm[i] = objective(z - e)
+        hess[i, i] = (fp[i] - 2 * f0 + fm[i]) / h**2
+    for i in range(n):
+        for j in range(i + 1, n):
+            ei = np.zeros(n)
+            ej = np.zeros(n)
+            ei[i] = h
+            ej[j] = h
+            v = (
+                objective(z + ei + ej)
+                - objective(z + ei - ej)
+                - objective(z - ei + ej)
+                + objective(z - ei - ej)
+            ) / (4 * h * h)
+            hess[i, j] = hess[j, i] = v
+    try:
+        cov = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:
+        return np.full(n, math.nan)
+    d = np.diag(cov)
+    return np.where(d > 0, np.sqrt(np.abs(d)), math.nan)
+
+
+__all__ = [
+    "IDENTIFIED_RATIO",
+    "DynamicsFit",
+    "Free",
+    "PersonData",
+    "fit_dynamics",
+    "free_parameters",
+    "kinds_seen",
+    "params_from",
+    "person_tape",
+    "run_trial",
+]

@@ -1,0 +1,305 @@
+"""The trust-dynamics model (app.trust.dynamics, dynamics_fit) against definition-level brute
+force: the marginal likelihood and the posteriors over the full joint state (person x both
+robots' trust, no factorisation), and the fit against scipy's optimum of that brute force."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from numpy.polynomial.hermite_e import hermegauss
+from scipy.optimize import minimize
+from scipy.special import ndtr
+
+from app.trust.design import TrialLog
+from app.trust.dynamics import (
+    BASE_NODES,
+    GRID,
+    RATE_NODES,
+    DynamicsFilter,
+    DynamicsParams,
+    TapeBatch,
+    continuous_quantile,
+)
+from app.trust.dynamics_fit import PersonData, fit_dynamics, person_tape, run_trial
+from app.trust.events import RelationalEvent
+from app.trust.offline import window_bounds
+from app.trust.outcomes import Outcome
+from tests.trust.conftest import ROBOTS, definition_statistics, dyad_of
+
+E = RelationalEvent
+PARAMS = DynamicsParams(
+    theta={
+        "baseline_inquire": -1.8,
+        "baseline_instruct": -1.5,
+        "inertia": 0.1,
+        "reciprocity": -0.2,
+        "command": 0.05,
+        "trust": -2.5,
+    },
+    gains={"success": 0.1, "failure": -0.3, "comply": 0.04, "refuse": -0.15, "report": 0.02},
+    relax_time=40.0,
+    diffusion=0.02,
+    change_rate=0.004,
+    initial_sd=0.2,
+    report_sd=0.1,
+    rate_sd=0.4,
+    baseline_mean=0.6,
+    baseline_sd=0.15,
+)
+
+
+def _trial(tid: str, shift: float = 0.0) -> TrialLog:
+    ev = [
+        E(0.0, "H", "R1", "inquire"),
+        E(1.0, "R1", "H", "report"),
+        E(3.5 + shift, "H", "R2", "instruct"),
+        E(4.5 + shift, "R2", "H", "refuse"),
+        E(4.5 + shift, "H", "R2", "instruct"),  # a tie, after the refusal in log order
+        E(10.0, "H", "R1", "instruct"),  # on a window boundary
+        E(11.0, "R1", "H", "comply"),
+        E(17.0, "H", "R2", "inquire"),
+        E(18.0, "R2", "H", "report"),
+        E(24.0, "H", "R1", "instruct"),
+    ]
+    outcomes = (Outcome(6.0, "R1", "success"), Outcome(19.0, "R2", "failure"))
+    return TrialLog(tid, 0.0, 27.0, tuple(ev), outcomes)
+
+
+# -- the definition, on the full joint state ---------------------------------------------------
+def _interp(mapped):
+    n = len(GRID)
+    m = np.zeros((n, n))
+    for j, x in enumerate(mapped):
+        x = min(max(x, 0.0), 1.0)
+        pos = x * (n - 1)
+        lo = min(math.floor(pos), n - 2)
+        w = pos - lo
+        m[lo, j] += 1 - w
+        m[lo + 1, j] += w
+    return m
+
+
+def _smooth(sd):
+    n = len(GRID)
+    if sd < 1e-9:
+        return np.eye(n)
+    k = np.array([[math.exp(-((a - b) ** 2) / (2 * sd * sd)) for b in GRID] for a in GRID])
+    return k / k.sum(axis=0)
+
+
+def _jump(a):
+    return _interp([g + a * (1 - g) if a >= 0 else g + a * g for g in GRID])
+
+
+def _relax(p, b, dt):
+    keep = math.exp(-dt / p.relax_time)
+    k = _smooth(p.diffusion * math.sqrt(dt)) @ _interp([b + (g - b) * keep for g in GRID])
+    c = 1 - math.exp(-p.change_rate * dt)
+    return (1 - c) * k + c / len(GRID)
+
+
+def _report(y, sd):
+    hi = math.inf if y + 0.05 >= 1 else y + 0.05
+    lo = -math.inf if y - 0.05 <= 0 else y - 0.05
+    return np.maximum(ndtr((hi - GRID) / sd) - ndtr((lo - GRID) / sd), 1e-300)
+
+
+def _eta(history, theta, u):
+    """theta . S_d + u for every dyad d, person offset u and trust pair (g1, g2), with the
+    statistics of the definition (trust enters through its column, S_d's last)."""
+    s0 = definition_statistics(history, 30.0, {"R1": 0.0, "R2": 0.0})
+    out = np.zeros((4, len(u), len(GRID), len(GRID)))
+    for d in range(4):
+        g = GRID[:, None] if d < 2 else GRID[None, :]  # dyads 0, 1: R1; 2, 3: R2
+        out[d] = (s0[d] @ theta) + theta[-1] * g[None] + u[:, None, None]
+    return out
+
+
+def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
+    """log p(data) and every window-end marginal, over state[u, b, g1, g2] from the definition."""
+    xu, wu = hermegauss(RATE_NODES)
+    xb, wb = hermegauss(BASE_NODES)
+    u = p.rate_sd * xu
+    b = np.clip(p.baseline_mean + p.baseline_sd * xb, 0, 1)
+    theta = np.array([p.theta[n] for n in PARAMS.theta])
+    state = np.zeros((RATE_NODES, BASE_NODES, len(GRID), len(GRID)))
+    for iu, ib, i, j in itertools.product(*(range(s) for s in state.shape)):
+        prior = [math.exp(-((GRID[k] - b[ib]) ** 2) / (2 * p.initial_sd**2)) for k in range(21)]
+        z = sum(prior)
+        state[iu, ib, i, j] = wu[iu] / wu.sum() * wb[ib] / wb.sum() * prior[i] * prior[j] / z**2
+    log_z = 0.0
+    marginals = []
+
+    def observe(factor):  # factor over (u, b, g1, g2)
+        nonlocal state, log_z
+        state = state * factor
+        total = state.sum()
+        log_z += math.log(total)
+        state = state / total
+
+    if g0:
+        observe(_report(g0["R1"], p.report_sd)[None, None, :, None])
+        observe(_report(g0["R2"], p.report_sd)[None, None, None, :])
+    for n_trial, trial in enumerate(trials):
+        events = list(trial.events)
+        bounds = window_bounds(trial.start, trial.end, window)
+        # the pieces: (time, kind, payload) in the filter's order
+        marks = sorted(
+            [(e.time, 0, n) for n, e in enumerate(events)]
+            + [(o.time, 1, o) for o in trial.outcomes]
+            + [(t, 2, None) for t in bounds],
+            key=lambda x: (x[0], x[1]),
+        )
+        last = trial.start
+        win_start = trial.start
+        for t, kind, item in marks:
+            # exposure over (last, t] with the statistics after the events up to `last`
+            if t > last:
+                eta = _eta([e for e in events if e.time <= last], theta, u)  # (4, U, G, G)
+                observe(np.exp(-(t - last) * np.exp(eta).sum(axis=0))[:, None, :, :])
+                last = t
+            if kind == 0:
+                e = events[item]
+                d = dyad_of(e)
+                if d is not None:
+                    observe(np.exp(_eta(events[:item], theta, u)[d])[:, None, :, :])
+                if e.receiver == "H" and e.type in ("comply", "refuse", "report", "repair"):
+                    k = _jump(p.gain(e.type))
+                    r = ROBOTS.index(e.sender)
+                    state = (
+                        np.einsum("ik,ubkl->ubil", k, state)
+                        if r == 0
+                        else np.einsum("jl,ubkl->ubkj", k, state)
+                    )
+            elif kind == 1:
+                k = _jump(p.gain(item.kind))
+                r = ROBOTS.index(item.robot)
+                state = (
+                    np.einsum("ik,ubkl->ubil", k, state)
+                    if r == 0
+                    else np.einsum("jl,ubkl->ubkj", k, state)
+                )
+            else:
+                if t <= win_start:
+                    continue
+                dt = t - win_start
+                new = np.zeros_like(state)
+                for ib in range(BASE_NODES):
+                    k = _relax(p, b[ib], dt)
+                    new[:, ib] = np.einsum("ik,jl,ukl->uij", k, k, state[:, ib])
+                state = new
+                win_start = t
+                tot = state.sum()
+                marginals.append((state.sum(axis=(0, 1, 3)) / tot, state.sum(axis=(0, 1, 2)) / tot))
+        if reports and reports[n_trial]:
+            y = reports[n_trial]
+            observe(_report(y["R1"], p.report_sd)[None, None, :, None])
+            observe(_report(y["R2"], p.report_sd)[None, None, None, :])
+    return log_z, marginals
+
+
+@pytest.fixture(scope="module")
+def two_trials():
+    return [_trial("a"), _trial("b", shift=0.5)]
+
+
+def _run(p, trials, g0=None, reports=None):
+    filt = DynamicsFilter(p, ROBOTS, record=True)
+    marg = []
+    for k, trial in enumerate(trials):
+        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None)
+        run_trial(filt, trial, 10.0, lambda t, res: marg.append(tuple(r.posterior for r in res)))
+        if reports and reports[k]:
+            filt.observe_report(reports[k])
+    return filt, marg
+
+
+def test_filter_equals_the_joint_brute_force(two_trials):
+    g0 = {"R1": 0.7, "R2": 0.3}
+    reports = [{"R1": 0.8, "R2": 0.2}, None]
+    log_z, want = brute_force(PARAMS, two_trials, g0, reports)
+    filt, got = _run(PARAMS, two_trials, g0, reports)
+    assert filt.log_evidence == pytest.approx(log_z, abs=1e-9)
+    assert len(got) == len(want) == 6
+    for (g1, g2), (w1, w2) in zip(got, want, strict=True):
+        np.testing.assert_allclose(g1, w1, atol=1e-10)
+        np.testing.assert_allclose(g2, w2, atol=1e-10)
+    # the batch the fit uses gives the same evidence
+    tape = filt.tape
+    assert TapeBatch([tape], 2).log_evidence(PARAMS) == pytest.approx(log_z, abs=1e-9)
+
+
+def test_batch_equals_each_persons_filter(two_trials):
+    people = [
+        PersonData("x", two_trials, [{"R1": 0.8, "R2": 0.2}, {"R1": 0.6, "R2": 0.1}]),
+        PersonData("y", two_trials[:1], [None], initial={"R1": 0.4, "R2": 0.9}),
+    ]
+    tapes = [person_tape(PARAMS, p) for p in people]
+    each = [_run(PARAMS, p.trials, p.initial, p.reports)[0].log_evidence for p in people]
+    batch = TapeBatch(tapes, 2).log_evidence(PARAMS, per_person=True)
+    np.testing.assert_allclose(batch, each, atol=1e-9)
+
+
+def test_band_is_the_quantile_of_the_cell_spread_law():
+    post = np.zeros(21)
+    post[10] = 1.0  # all mass at 0.5: uniform on [0.475, 0.525]
+    assert continuous_quantile(post, 0.1) == pytest.approx(0.48)
+    assert continuous_quantile(post, 0.9) == pytest.approx(0.52)
+
+
+# -- the fit -----------------------------------------------------------------------------------
+def test_fit_equals_scipys_optimum_of_the_brute_force(two_trials):
+    from app.trust.dynamics_fit import free_parameters, kinds_seen, params_from
+
+    people = [
+        PersonData("x", two_trials[:1], [{"R1": 0.8, "R2": 0.3}]),
+        PersonData("y", two_trials[1:], [{"R1": 0.6, "R2": 0.5}]),
+    ]
+    names = ["trust", "gain_failure", "report_sd"]
+    fit = fit_dynamics(people, population=PARAMS, free_names=names, standard_errors=True)
+    # the reference optimises what the fit kept free: the parameters it found identified
+    # (those it did not are held at their population value in both)
+    free = [
+        f
+        for f in free_parameters(PARAMS, kinds_seen(people))
+        if f.name in names and fit.identified[f.name]
+    ]
+    assert free, fit.reason
+
+    def objective(z):
+        values = {f.name: f.from_z(zi) for f, zi in zip(free, z, strict=True)}
+        prior = sum(
+            0.5 * ((zi - f.to_z(f.centre)) / f.prior_sd) ** 2 for f, zi in zip(free, z, strict=True)
+        )
+        params = params_from(PARAMS, free, values)
+        return -sum(brute_force(params, p.trials, None, p.reports)[0] for p in people) + prior
+
+    z0 = np.array([f.to_z(f.centre) for f in free])
+    ref = minimize(objective, z0, method="Nelder-Mead", options={"xatol": 1e-7, "fatol": 1e-10})
+    for f, z in zip(free, ref.x, strict=True):
+        assert fit.estimate[f.name] == pytest.approx(f.from_z(z), abs=2e-4), f.name
+    assert -fit.log_posterior == pytest.approx(ref.fun, abs=1e-6)
+    for name in names:
+        if not fit.identified[name]:
+            assert fit.estimate[name] == next(
+                f.centre for f in free_parameters(PARAMS, kinds_seen(people)) if f.name == name
+            )
+    # every parameter not named is held at the population value, and says so
+    assert fit.source["relax_time"] == "population" and not fit.identified["relax_time"]
+    assert fit.source["gain_repair"] == "population"
+    assert "no such outcome" in fit.reason["gain_repair"]
+    d = fit.to_dict()
+    assert "gain_repair" in d["not_identified"] and set(d["person_estimates"]) == {"x", "y"}
+
+
+def test_a_coefficient_the_data_cannot_tell_is_the_population_value(two_trials):
+    people = [PersonData("x", two_trials[:1], [{"R1": 0.8, "R2": 0.3}])]
+    # one person, ten commands: the rate spread between people cannot be learned from one person
+    fit = fit_dynamics(people, population=PARAMS, free_names=["trust", "rate_sd"])
+    assert not fit.identified["rate_sd"]
+    assert fit.estimate["rate_sd"] == PARAMS.rate_sd
+    assert "did not halve" in fit.reason["rate_sd"] or "flat" in fit.reason["rate_sd"]
+    assert "population" in fit.summary()
