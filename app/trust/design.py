@@ -62,7 +62,9 @@ class TrialLog:
                 f"trial {self.trial}: event at {self.events[-1].time} after the trial end {self.end}"
             )
         times = [o.time for o in self.outcomes]
-        if times != sorted(times) or (times and not self.start <= times[0] <= times[-1] <= self.end):
+        if times != sorted(times) or (
+            times and not self.start <= times[0] <= times[-1] <= self.end
+        ):
             raise ValueError(f"trial {self.trial}: outcomes must be in time order within the trial")
 
 

@@ -39,6 +39,7 @@ from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, RelationalEvent
 from app.trust.outcomes import FAILURE, SUCCESS, Outcome
 from app.validity.estimates import HALF_STEP, Estimates, trial_windows
+from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
 FORGET = 0.97
 SEEN_RATE = 1.0 / 8.0
@@ -172,8 +173,6 @@ def hawkes_participant(
     duration: float = 150.0,
 ):
     """A participant of the hawkes generator (reports after a 150 s practice, then main trials)."""
-    from app.validity.generators import SyntheticParticipant, SyntheticTrial, TruePath
-
     person = HawkesPerson(rng, tempo)
     reported = person.reports()  # the trust the main phase starts with
     drop_trial = int(rng.integers(n_trials)) if drop else None
@@ -208,7 +207,7 @@ class HawkesOracle:
         self.tempo = tempo
         self.n = n
         self.seed = seed
-        self.min_ess = math.inf
+        self.min_ess: float = math.inf
 
     def run(self, p, window: float = 10.0) -> Estimates:
         rng = np.random.default_rng([self.seed, zlib.crc32(p.pid.encode())])
@@ -267,8 +266,8 @@ class HawkesOracle:
                     tr = a[r] / (a[r] + b[r])
                     order = np.argsort(tr)
                     cdf = np.cumsum(w[order])
-                    lo = float(tr[order][min(np.searchsorted(cdf, 0.1), n - 1)])
-                    hi = float(tr[order][min(np.searchsorted(cdf, 0.9), n - 1)])
+                    lo = float(tr[order][min(int(np.searchsorted(cdf, 0.1)), n - 1)])
+                    hi = float(tr[order][min(int(np.searchsorted(cdf, 0.9)), n - 1)])
                     out.add(log.trial, t_k, r, float(w @ tr), lo + HALF_STEP, hi - HALF_STEP)
         return out
 
