@@ -12,6 +12,7 @@ from app.participants.settings import ParticipantSettings
 from app.study.protocol.analysis import OBJECTIVE_MEASURES, AnalysisPlan
 from app.study.protocol.autonomy import AutonomySettings
 from app.study.protocol.base import _Model
+from app.study.protocol.outcomes import Outcome, Outcomes
 from app.study.protocol.procedure import (
     Completion,
     Condition,
@@ -69,6 +70,7 @@ class Protocol(_Model):
     nasa_tlx: NasaTlx = NasaTlx()
     attention_checks: AttentionChecks = AttentionChecks()
     completion: Completion = Completion()
+    outcomes: Outcomes = Outcomes()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
     withdrawal: Withdrawal = Withdrawal()
@@ -93,6 +95,30 @@ class Protocol(_Model):
         tlx = tuple(f"tlx_{i.id}" for i in self.nasa_tlx.items) if self.nasa_tlx.enabled else ()
         fluency = tuple(i.id for i in self.surveys.fluency)
         return (*OBJECTIVE_MEASURES, *fluency, *tlx, "preference")
+
+    @model_validator(mode="after")
+    def _one_completion(self) -> Protocol:
+        done, old = self.outcomes.completed, self.completion
+        for key in ("code", "redirect_url"):
+            mine, theirs = getattr(done, key), getattr(old, key)
+            if mine is not None and theirs is not None and mine != theirs:
+                raise ValueError(
+                    f"outcomes.completed.{key} ({mine!r}) and completion.{key} ({theirs!r}) "
+                    "differ: give it in one place"
+                )
+        return self
+
+    def outcome(self, name: str) -> Outcome:
+        """The outcome `name`; `completed` with the `completion:` section's code and redirect."""
+        found = self.outcomes.of(name)
+        if name == "completed":
+            found = found.model_copy(
+                update={
+                    "code": found.code or self.completion.code,
+                    "redirect_url": found.redirect_url or self.completion.redirect_url,
+                }
+            )
+        return found
 
     def autonomy_for(self, condition_id: str) -> AutonomySettings:
         """The autonomy settings of a condition: its own, or the protocol's."""

@@ -81,6 +81,15 @@ completion:
   code: null                   # null: a code per participant; or one code (Prolific style)
   redirect_url: null           # e.g. https://app.prolific.com/submissions/complete?cc={{code}}
 
+# Every other way a participation ends, each with its own code (add it on Prolific with the
+# same action) and/or redirect; without a code the page says to return the submission:
+# outcomes:
+#   failed_attention: {{code: null, action: review}}    # approve | screen_out | return | review
+#   timed_out: {{code: null, action: return}}           # idle for main.dropout_after_minutes
+#   withdrawn: {{code: null, action: return}}
+#   screened_out: {{code: null, action: screen_out}}
+#   study_full: {{code: null, action: return}}
+
 # withdrawal:
 #   data: keep                 # keep (flagged withdrawn) | delete (answers and logs erased)
 """
