@@ -124,7 +124,17 @@ def from_database(
     if chosen is not None and protocols and chosen in protocols:
         plan = protocols[chosen].analysis
         plan_source = f"the analysis plan of study {chosen}'s protocol"
-    return StudyTables(out, shown if study is None else f"{shown} (study {study})", plan, plan_source)
+    return StudyTables(
+        out, shown if study is None else f"{shown} (study {study})", plan, plan_source
+    )
 
 
-__all__ = ["DEFAULT_PLAN_SOURCE", "NEEDED", "PROTOCOL_FILE", "AnalysisInputError", "StudyTables", "from_database", "from_export"]
+__all__ = [
+    "DEFAULT_PLAN_SOURCE",
+    "NEEDED",
+    "PROTOCOL_FILE",
+    "AnalysisInputError",
+    "StudyTables",
+    "from_database",
+    "from_export",
+]
