@@ -23,7 +23,8 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
@@ -31,6 +32,9 @@ import numpy as np
 from app.constants import SEED_MAX, SeedStream
 from app.participants import DEFAULT_PARTICIPANTS, ParticipantSettings, SyntheticParticipant
 from app.trust.events import is_command_message
+
+if TYPE_CHECKING:
+    from app.live.client import TrialClient
 
 _ATTR = re.compile(r'data-([a-z-]+)="([^"]*)"')
 _ACTION = re.compile(r'<form method="post" action="([^"]+)"')
@@ -290,8 +294,11 @@ class BotParticipant:
                 )
                 decide: Callable[[dict[str, Any]], list[Input]]
                 if override is not None:
-                    extra = {"theta": self.theta} if self.theta is not None else {}
-                    human = ScriptedHuman(int(self.rng.integers(SEED_MAX)), trust=override, **extra)
+                    seed = int(self.rng.integers(SEED_MAX))
+                    if self.theta is not None:
+                        human = ScriptedHuman(seed, self.theta, trust=override)
+                    else:
+                        human = ScriptedHuman(seed, trust=override)
                     decide = human.decide
                 else:
                     player = self.person.start_trial(block)
@@ -308,9 +315,7 @@ class BotParticipant:
                             seq = await client.send_input(inp)
                             _ignore_refusal(client, seq)  # e.g. an input that arrives too late
                             sent += 1
-                    await client.wait_for(
-                        lambda c, t=last_tick: c.tick != t or c.ended is not None, timeout=30.0
-                    )
+                    await client.wait_for(partial(_moved, since=last_tick), timeout=30.0)
             outcome = (client.ended or {}).get("outcome")
             messages = client.view.get("messages", [])
             commands = sum(1 for m in messages if is_command_message(m))
@@ -367,6 +372,11 @@ async def _patient(http: httpx.AsyncClient, method: str, url: str, **kw: Any) ->
             wait = 1.0
         await asyncio.sleep(min(max(wait, 0.2), 5.0))
     return await http.request(method, url, **kw)
+
+
+def _moved(client: TrialClient, *, since: int) -> bool:
+    """The trial went past tick ``since``, or ended."""
+    return client.tick != since or client.ended is not None
 
 
 def _ignore_refusal(client: Any, seq: int) -> None:

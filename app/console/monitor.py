@@ -89,7 +89,7 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
         select(StudyParticipant).where(StudyParticipant.study == name).order_by(StudyParticipant.id)
     ):
         n, wins = played.get(row.id, (0, 0))
-        token, trial_status = current.get(row.id, (None, None))
+        trial_token, trial_status = current.get(row.id, (None, None))
         participants.append(
             {
                 "id": row.id,
@@ -107,7 +107,7 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
                 "seen_at": row.updated_at,
                 "trials_played": n,
                 "successes": wins,
-                "trial_token": token,
+                "trial_token": trial_token,
                 "trial_status": trial_status,
             }
         )

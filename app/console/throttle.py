@@ -22,15 +22,17 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
-from sqlalchemy import case, delete, update
+from sqlalchemy import CursorResult, Executable, case, delete, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
+from app.data.base import table_of
 from app.data.console_models import LoginThrottle
 
 PERIOD = 60  # seconds: every login limit is "per minute"
-_table = LoginThrottle.__table__
+_table = table_of(LoginThrottle)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,7 +43,7 @@ class Key:
     limit: int
 
 
-def _upsert(s: Session, key: str, period: int):  # type: ignore[no-untyped-def]
+def _upsert(s: Session, key: str, period: int) -> Executable:
     dialect = s.get_bind().dialect.name
     insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
     c = _table.c
@@ -110,7 +112,8 @@ def prune(s: Session, *, now: float | None = None) -> int:
     """Delete the keys whose counts are too old to matter; returns how many."""
     now = time.time() if now is None else now
     period = int(now // PERIOD)
-    return s.execute(delete(_table).where(_table.c.period < period - 1)).rowcount or 0
+    done = cast(CursorResult[Any], s.execute(delete(_table).where(_table.c.period < period - 1)))
+    return done.rowcount or 0
 
 
 class RefusalCache:

@@ -8,9 +8,9 @@ the complete metadata that Alembic and the tests compare against.
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import JSON, MetaData
+from sqlalchemy import JSON, MetaData, Table
 from sqlalchemy.orm import DeclarativeBase
 
 #: constraint and index names, so migrations name them the same on SQLite and PostgreSQL
@@ -38,4 +38,9 @@ class Base(DeclarativeBase):
     type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}  # noqa: RUF012
 
 
-__all__ = ["NAMING", "Base", "aware", "utcnow"]
+def table_of(model: type[Base]) -> Table:
+    """The table of a mapped class (every class here maps one table, not a join or a select)."""
+    return cast(Table, model.__table__)
+
+
+__all__ = ["NAMING", "Base", "aware", "table_of", "utcnow"]

@@ -72,7 +72,8 @@ def check_writable(engine: Engine) -> None:
                 trans.rollback()
                 raise
     except SQLAlchemyError as exc:
-        raise NotWritable(str(exc.orig if getattr(exc, "orig", None) else exc)) from None
+        orig = getattr(exc, "orig", None)  # the driver's error, when there is one
+        raise NotWritable(str(orig if orig else exc)) from None
 
 
 #: SQLite result codes of a storage failure: read-only, I/O error, disk full, cannot open

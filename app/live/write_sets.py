@@ -8,24 +8,20 @@ import logging
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 from sqlalchemy import Connection, Engine, Table, bindparam, insert, update
 
 from app.data import models
+from app.data.base import table_of
 from app.data.schema import metadata
 
 log = logging.getLogger(__name__)
 
 
-def _table(model: type[models.Base]) -> Table:
-    """The table of a mapped class (mapped to a table, not a join or a select)."""
-    return cast(Table, model.__table__)
-
-
 #: insert order (foreign keys: trials before the rows that point at them)
 TABLE_ORDER: tuple[Table, ...] = tuple(
-    _table(m)
+    table_of(m)
     for m in (
         models.ParticipantSession,
         models.Trial,
@@ -51,10 +47,10 @@ class WriteSet:
     on_error: list[Callable[[BaseException], None]] = field(default_factory=list)
 
     def insert(self, model: type[models.Base], row: dict[str, Any]) -> None:
-        self.inserts[_table(model)].append(row)
+        self.inserts[table_of(model)].append(row)
 
     def update(self, model: type[models.Base], row_id: int, **values: Any) -> None:
-        self.updates.append((_table(model), row_id, values))
+        self.updates.append((table_of(model), row_id, values))
 
     def __bool__(self) -> bool:
         return bool(self.updates or self.on_commit or any(self.inserts.values()))

@@ -66,6 +66,7 @@ def study_summary(engine: Engine, study: str) -> dict[str, Any]:
                         AutonomyChange.trial_id == st.trial_id, AutonomyChange.level.is_not(None)
                     )
                 )
+                if c.level is not None  # as selected: typed for mean_autonomy
             ]
             rows.append(
                 {

@@ -207,8 +207,9 @@ class Flow:
             reported = {r: scaled(int(answers[r.lower()]), s.min, s.max) for r in ROBOTS}
             return Submission(self._advance(state), answers, reported_trust=reported)
         if kind is PageKind.TRUST_PROBE:
-            s = p.trust_probe
-            return Submission(self._advance(state), validate_robot_ratings(form, s.min, s.max))
+            probe = p.trust_probe
+            answers = validate_robot_ratings(form, probe.min, probe.max)
+            return Submission(self._advance(state), answers)
         if kind is PageKind.FLUENCY:
             return Submission(self._advance(state), validate_ratings(p.surveys.fluency, form))
         if kind is PageKind.NASA_TLX:
