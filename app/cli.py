@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "infer": ("app.trust.cli", "run the online Bayesian trust filter over an event log"),
     "validate": ("app.validity.cli", "measure the trust filter against known synthetic trust"),
     "serve": ("app.live.cli", "run the study server"),
-    "db": ("app.live.cli", "database maintenance (db upgrade)"),
+    "db": ("app.live.cli", "database: upgrade, current, backup, restore"),
     "proxy-config": ("app.live.proxy", "print the HAProxy configuration for several workers"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),

@@ -1,4 +1,4 @@
-"""``sartrust serve`` and ``sartrust db upgrade``.
+"""``sartrust serve`` and ``sartrust db`` (upgrade, current, backup, restore).
 
 Heavy imports (FastAPI, uvicorn, SQLAlchemy) happen inside :func:`run`.
 """
@@ -38,6 +38,12 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         )
         parser.add_argument("--log-level", default="info", help="uvicorn log level")
         parser.add_argument(
+            "--log-format",
+            choices=("text", "json"),
+            default=None,
+            help="log lines as text (default) or one JSON object per line (SARTRUST_LOG_FORMAT)",
+        )
+        parser.add_argument(
             "--forwarded-allow-ips",
             default=None,
             metavar="ADDRESSES",
@@ -70,6 +76,16 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         up.add_argument("--db", default=None, help="SQLAlchemy URL (default: the server's)")
         up.add_argument("--revision", default="head", help="target revision (default head)")
         sub.add_parser("current", help="print the schema revision").add_argument("--db")
+        b = sub.add_parser(
+            "backup",
+            help="a consistent copy of the database while the server runs (SQLite's online "
+            "backup; pg_dump for PostgreSQL)",
+        )
+        b.add_argument("--db", default=None, help="SQLAlchemy URL (default: the server's)")
+        b.add_argument("--out", required=True, help="the backup file to write (must not exist)")
+        r = sub.add_parser("restore", help="restore a backup into a new, empty database")
+        r.add_argument("--db", default=None, help="SQLAlchemy URL of the empty target database")
+        r.add_argument("file", help="a file written by sartrust db backup")
         return parser
     raise ValueError(f"app.live.cli does not serve command {command!r}")
 
@@ -94,6 +110,8 @@ def _settings(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         live["pause_limit"] = args.pause_limit
     if getattr(args, "port", None) is not None:
         changes["port"] = args.port
+    if getattr(args, "log_format", None) is not None:
+        changes["log_format"] = args.log_format
     if getattr(args, "forwarded_allow_ips", None) is not None:
         changes["forwarded_allow_ips"] = args.forwarded_allow_ips
     shared = getattr(args, "hosting", None) or getattr(args, "worker_name", None)
@@ -124,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
     if args.command == "db":
         from app.data.db import current_revision, upgrade
 
+        if args.action in ("backup", "restore"):
+            return _backup_or_restore(args, settings.database_url)
         if args.action == "upgrade":
             upgrade(settings.database_url, args.revision)
             print(f"database at revision {current_revision(settings.database_url)}")
@@ -184,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         log_level=args.log_level,
+        log_config=log_config(settings.log_format),
         # forwarded headers only from the proxies named (uvicorn's own default believes
         # 127.0.0.1, so any local process could claim any address)
         proxy_headers=bool(settings.forwarded_allow_ips),
@@ -198,6 +219,66 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.suppress(KeyboardInterrupt):
         server.run()
     return 0 if server.started else STARTUP_FAILURE
+
+
+def _backup_or_restore(args: argparse.Namespace, database_url: str) -> int:
+    import time
+
+    from sqlalchemy.engine import make_url
+
+    from app.data.backup import BackupError, backup, restore
+
+    shown = make_url(database_url).render_as_string(hide_password=True)
+    started = time.monotonic()
+    try:
+        if args.action == "backup":
+            info = backup(database_url, args.out)
+        else:
+            info = restore(args.file, database_url)
+    except BackupError as exc:
+        print(f"sartrust db {args.action}: {exc}", file=sys.stderr)
+        return 1
+    took = time.monotonic() - started
+    revision = info.revision or "(no schema)"
+    if args.action == "backup":
+        print(
+            f"backed up {shown} to {info.path} ({info.kind}, {info.bytes} bytes, schema "
+            f"{revision}) in {took:.1f} s"
+        )
+    else:
+        print(f"restored {info.path} into {shown} (schema {revision}) in {took:.1f} s")
+    return 0
+
+
+def log_config(fmt: str) -> dict:
+    """uvicorn's logging configuration, with the application's own loggers (the root logger,
+    WARNING and above) on stderr beside uvicorn's; ``json``: one JSON object per line
+    (``python-json-logger``: time, level, logger, message and any extra fields)."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = {**LOGGING_CONFIG, "formatters": dict(LOGGING_CONFIG["formatters"])}
+    config["handlers"] = {
+        **LOGGING_CONFIG["handlers"],
+        "root": {
+            "formatter": "root",
+            "class": "logging.StreamHandler",
+            "stream": "ext://sys.stderr",
+        },
+    }
+    config["formatters"]["root"] = {"format": "%(levelname)s:     %(name)s: %(message)s"}
+    config["root"] = {"handlers": ["root"], "level": "WARNING"}
+    if fmt == "json":
+        json_formatter = {
+            "()": "pythonjsonlogger.json.JsonFormatter",
+            "fmt": "%(asctime)s %(levelname)s %(name)s %(message)s",
+            "rename_fields": {"asctime": "time", "levelname": "level", "name": "logger"},
+        }
+        config["formatters"] = {
+            "default": json_formatter,
+            "access": json_formatter,
+            "root": json_formatter,
+        }
+    return config
 
 
 #: the exit status of a server that never started listening (uvicorn's)

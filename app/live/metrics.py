@@ -26,11 +26,14 @@ class Series:
 
     samples: deque[float] = field(default_factory=lambda: deque(maxlen=MAX_SAMPLES))
     count: int = 0
+    #: the sum of every sample (s): a Prometheus histogram's ``_sum``
+    total: float = 0.0
     buckets: list[int] = field(default_factory=lambda: [0] * (len(HISTOGRAM_EDGES_MS) + 1))
 
     def add(self, value: float) -> None:
         self.samples.append(value)
         self.count += 1
+        self.total += value
         self.buckets[bisect.bisect_left(HISTOGRAM_EDGES_MS, value * 1000.0)] += 1
 
     def summary(self) -> dict[str, float | int | None]:

@@ -60,10 +60,19 @@ def run_workers(args: argparse.Namespace, settings: Any) -> int:
     procs: dict[int, subprocess.Popen[bytes]] = {}
     started: dict[int, float] = {}
 
+    metrics_at = settings.prometheus.address()
+
     def start(port: int) -> None:
+        worker_env = env
+        if metrics_at is not None:  # worker k serves its metrics on the given port + k
+            host, first = metrics_at
+            worker_env = {
+                **env,
+                "SARTRUST_PROMETHEUS__LISTEN": f"{host}:{first + port - args.port}",
+            }
         procs[port] = subprocess.Popen(
             worker_argv(args, settings, port),
-            env=env,
+            env=worker_env,
             # a SIGKILLed supervisor's workers stop too (cleanly: SIGTERM); this process has
             # no other thread, so a preexec_fn is safe here
             preexec_fn=functools.partial(stop_with_parent, os.getpid()),

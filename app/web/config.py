@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import hmac
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr
+from pydantic import BaseModel, Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.live.hosting import HostingSettings
@@ -16,6 +17,48 @@ DEFAULT_DATABASE_URL = "sqlite:///./sartrust.sqlite"
 MIN_SECRET_KEY = 32
 #: values copied from examples; refused outside development like a missing key
 INSECURE_SECRET_KEYS = frozenset({"", "changeme", "change-me", "secret", "dev", "development"})
+
+
+class PrometheusSettings(BaseModel):
+    """``SARTRUST_PROMETHEUS__TOKEN`` / ``__LISTEN``."""
+
+    token: SecretStr | None = Field(
+        None, description="serve /metrics on the server's port to 'Authorization: Bearer TOKEN'"
+    )
+    listen: str | None = Field(
+        None,
+        description="HOST:PORT: serve the metrics there, without a token (e.g. 127.0.0.1:9464)",
+    )
+
+    @field_validator("token")
+    @classmethod
+    def _long_enough(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is not None and len(v.get_secret_value()) < 16:
+            raise ValueError("the metrics token needs at least 16 characters")
+        return v
+
+    @field_validator("listen")
+    @classmethod
+    def _host_port(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        host, sep, port = v.rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"listen must be HOST:PORT, e.g. 127.0.0.1:9464, not {v!r}")
+        return v
+
+    def address(self, offset: int = 0) -> tuple[str, int] | None:
+        if self.listen is None:
+            return None
+        host, _, port = self.listen.rpartition(":")
+        return host.strip("[]"), int(port) + offset
+
+    def token_ok(self, authorization: str | None) -> bool:
+        if self.token is None or not authorization:
+            return False
+        scheme, _, given = authorization.partition(" ")
+        want = self.token.get_secret_value()
+        return scheme.lower() == "bearer" and hmac.compare_digest(given.strip(), want)
 
 
 class InsecureConfiguration(RuntimeError):
@@ -56,6 +99,14 @@ class Settings(BaseSettings):
         "X-Forwarded-Proto are believed (comma-separated addresses or networks, e.g. "
         "'127.0.0.1' for a proxy on this machine); default none: every limit counts the "
         "address the connection comes from",
+    )
+    prometheus: PrometheusSettings = Field(
+        default_factory=PrometheusSettings,
+        description="Prometheus metrics: behind a token on /metrics, or on an address of their "
+        "own (app/web/prometheus.py)",
+    )
+    log_format: Literal["text", "json"] = Field(
+        "text", description="the server's log lines: text, or one JSON object per line"
     )
     metrics_enabled: bool = Field(
         False, description="expose /api/metrics (tick lateness, ack latency) for bench/load.py"
@@ -108,4 +159,4 @@ class Settings(BaseSettings):
             )
 
 
-__all__ = ["DEFAULT_DATABASE_URL", "InsecureConfiguration", "Settings"]
+__all__ = ["DEFAULT_DATABASE_URL", "InsecureConfiguration", "PrometheusSettings", "Settings"]

@@ -20,7 +20,8 @@ from app.study import controller as study_controller
 from app.web import auth, errors, study
 from app.web.config import Settings
 from app.web.limits import BodyLimitMiddleware, RateLimiter
-from app.web.routes import api, console, console_data, docs, login, pages, ws
+from app.web.prometheus import Metrics
+from app.web.routes import api, console, console_data, docs, login, pages, prometheus, ws
 from app.web.templating import STATIC_DIR
 
 log = logging.getLogger(__name__)
@@ -63,6 +64,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             await manager.start()
         except HostingError as exc:
             raise SystemExit(f"sartrust serve: {exc}") from None
+        app.state.metrics = _metrics(manager, settings)
         app.state.studies = await StudyRegistry.load(manager, settings.protocol)
         _offer_setup(app, manager, settings)
         try:
@@ -72,6 +74,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             if hub is not None:  # the console's monitor streams
                 await hub.stop()
             await app.state.studies.stop()
+            app.state.metrics.stop()
             await manager.stop()
             engine.dispose()
 
@@ -95,10 +98,30 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
     app.include_router(pages.router)
     app.include_router(api.router)
     app.include_router(ws.router)
+    app.include_router(prometheus.router)
     study.install(app)
     errors.install(app)
     app.mount("/static", StaticFiles(directory=str(STATIC_DIR), check_dir=False), name="static")
     return app
+
+
+def _metrics(manager: LiveManager, settings: Settings) -> Metrics:
+    """The Prometheus registry of this process, on its own address when one is set."""
+    info = {"hosting": str(settings.hosting.mode), "worker": manager.worker}
+    metrics = Metrics(manager, info)
+    metrics.install()
+    address = settings.prometheus.address()
+    if address is not None:
+        try:
+            metrics.listen(*address)
+        except OSError as exc:
+            metrics.stop()
+            raise SystemExit(
+                f"sartrust serve: cannot serve the metrics on {settings.prometheus.listen} "
+                f"({exc.strerror or exc}); choose a free SARTRUST_PROMETHEUS__LISTEN"
+            ) from None
+        log.info("Prometheus metrics on http://%s:%d/metrics", *address)
+    return metrics
 
 
 def _offer_setup(app: FastAPI, manager: LiveManager, settings: Settings) -> None:
