@@ -31,6 +31,10 @@ MAX_CACHED_CODES = 100_000
 REFRESH_SECONDS = 2.0
 
 
+#: how often idle participants are looked for (main.dropout_after_minutes is the horizon)
+TIMEOUT_SWEEP_SECONDS = 60.0
+
+
 class StudyRegistry:
     def __init__(self, manager: LiveManager) -> None:
         self.manager = manager
@@ -40,16 +44,21 @@ class StudyRegistry:
         self.default: StudyService | None = None
         self._codes: dict[str, str] = {}
         self._refresher: asyncio.Task[None] | None = None
+        self._timeouts: asyncio.Task[None] | None = None
 
     @classmethod
     async def load(cls, manager: LiveManager, protocol_path: Path | None) -> StudyRegistry:
         registry = cls(manager)
         text, source = records.read_protocol_file(protocol_path)
+        # parsed here, not in the writer's thread (which records every trial and consent)
+        protocol = await asyncio.to_thread(records.validate, text, source)
 
         def run() -> tuple[StudyRecord, bool, list[StudyRecord]]:
             with manager.sessions.begin() as s:
                 xact_lock(s, "migrate", "default study")  # workers starting together take turns
-                default, differs = records.ensure_default(s, text=text, source=source)
+                default, differs = records.ensure_default(
+                    s, text=text, source=source, protocol=protocol
+                )
                 return default, differs, records.all_studies(s)
 
         default, differs, every = await manager.writer.run_sync(run)
@@ -63,6 +72,9 @@ class StudyRegistry:
         for record in every:
             registry._add(record)
         registry.default = registry.by_name[default.name]
+        registry._timeouts = asyncio.get_running_loop().create_task(
+            registry._time_out(), name="sartrust-timeouts"
+        )
         if getattr(manager, "shared", False):
             registry._refresher = asyncio.get_running_loop().create_task(
                 registry._refresh(), name="sartrust-studies"
@@ -78,9 +90,31 @@ class StudyRegistry:
                 log.exception("the study records could not be reloaded")
                 continue
             for record in every:
+                if record.name not in self.by_name:  # parsed in a thread, not on the loop
+                    await asyncio.to_thread(record.protocol)
                 self._add(record)
 
+    async def _time_out(self) -> None:
+        """Every minute: participants idle past their study's dropout horizon time out."""
+        while True:
+            for service in list(self.by_name.values()):
+                try:
+                    codes = await service.time_out_idle()
+                except Exception:
+                    log.exception(
+                        "study %s: idle participants could not be timed out", service.study
+                    )
+                    continue
+                if codes:
+                    log.info("study %s: %d participant(s) timed out", service.study, len(codes))
+            await asyncio.sleep(TIMEOUT_SWEEP_SECONDS)
+
     async def stop(self) -> None:
+        if self._timeouts is not None:
+            self._timeouts.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._timeouts
+            self._timeouts = None
         if self._refresher is not None:
             self._refresher.cancel()
             with contextlib.suppress(asyncio.CancelledError):
