@@ -197,9 +197,11 @@ def cohens_w_confidence(chi2: float, df: int, n: int, level: float = 0.95) -> tu
     tail = (1 - level) / 2
 
     def f(ncp: float, q: float) -> float:
-        return float(stats.ncx2.cdf(chi2, df, ncp)) - q if ncp > 0 else float(
-            stats.chi2.cdf(chi2, df)
-        ) - q
+        return (
+            float(stats.ncx2.cdf(chi2, df, ncp)) - q
+            if ncp > 0
+            else float(stats.chi2.cdf(chi2, df)) - q
+        )
 
     def solve(q: float) -> float:
         if f(0.0, q) <= 0:  # even ncp = 0 puts chi2 below this quantile: the bound is 0

@@ -130,7 +130,13 @@ def test_holm_within_each_family_equals_multipletests(fixed: dict):
     results = fixed
     tests = [*results["tests"], results["preference"]["test"]]
     families = {t["family"] for t in tests}
-    assert {"confirmatory", "objective", "questionnaire", "replication", "design effects"} <= families
+    assert {
+        "confirmatory",
+        "objective",
+        "questionnaire",
+        "replication",
+        "design effects",
+    } <= families
     for family in families:
         mine = [t for t in tests if t["family"] == family and t["p"] is not None]
         if not mine:
@@ -174,7 +180,9 @@ def test_the_plan_stored_with_the_export_chooses_the_confirmatory_tests_and_the_
 
 def test_two_sample_d_and_its_interval(fixed: dict):
     results = fixed
-    (got,) = [t for t in results["tests"] if t["measure"] == "commands" and t["test"] == "two-sample t"]
+    (got,) = [
+        t for t in results["tests"] if t["measure"] == "commands" and t["test"] == "two-sample t"
+    ]
     a = np.array([np.mean([g[2] for g in GAMES[p]["baseline"]]) for p in sorted(GAMES)])
     b = np.array([np.mean([g[2] for g in GAMES[p]["trust_preserved"]]) for p in sorted(GAMES)])
     pooled = math.sqrt((a.var(ddof=1) + b.var(ddof=1)) / 2)
@@ -221,7 +229,10 @@ def test_preference_clopper_pearson_equals_statsmodels(fixed: dict):
     pref = fixed["preference"]["test"]
     low, high = proportion_confint(1, 6, alpha=0.05, method="beta")
     assert pref["effect"] == pytest.approx(1 / 6)
-    assert (pref["ci_low"], pref["ci_high"]) == (pytest.approx(low, rel=1e-12), pytest.approx(high, rel=1e-12))
+    assert (pref["ci_low"], pref["ci_high"]) == (
+        pytest.approx(low, rel=1e-12),
+        pytest.approx(high, rel=1e-12),
+    )
 
 
 def test_chi_square_w_interval_puts_the_statistic_at_the_tails():
