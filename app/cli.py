@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "infer": ("app.trust.cli", "run the online Bayesian trust filter over an event log"),
     "validate": ("app.validity.cli", "measure the trust filter against known synthetic trust"),
     "serve": ("app.live.cli", "run the study server"),
+    "check": ("app.web.check", "check a server's configuration and print what to fix"),
     "db": ("app.live.cli", "database: upgrade, current, backup, restore"),
     "proxy-config": ("app.live.proxy", "print the HAProxy configuration for several workers"),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
