@@ -21,7 +21,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.live.cli", "run the study server"),
     "check": ("app.web.check", "check a server's configuration and print what to fix"),
     "db": ("app.live.cli", "database: upgrade, current, backup, restore"),
-    "proxy-config": ("app.live.proxy", "print the HAProxy configuration for several workers"),
+    "proxy-config": (
+        "app.live.hosting.proxy",
+        "print the HAProxy configuration for several workers",
+    ),
     "bots": ("app.bots.cli", "drive scripted participants through a running server"),
     "admin": ("app.console.cli", "experimenter accounts of the console (add, list, remove)"),
     "export": ("app.analysis.cli", "export a study's data: tidy CSV, Data Package, codebook"),

@@ -295,13 +295,13 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 PROFILE_BUCKETS = {
     "engine step (game.step)": "step (app/game/engine.py",
     "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
-    "room rows (stage rows)": "(app/live/staging.py",
-    "room.step total": "step (app/live/room.py",
-    "db hand-off (writer threads)": "_send_loop (app/live/writer.py",
-    "ack callbacks (writer._completed)": "_completed (app/live/writer.py",
+    "room rows (stage rows)": "(app/live/rooms/tick_rows.py",
+    "room.step total": "step (app/live/rooms/room.py",
+    "db hand-off (writer threads)": "_send_loop (app/live/storage/writer.py",
+    "ack callbacks (writer._completed)": "_completed (app/live/storage/writer.py",
     "websocket send": "send_text (",
-    "websocket receive/handle": "handle_text (app/live/room.py",
-    "json encode": "dumps (app/live/encoding.py",
+    "websocket receive/handle": "handle_text (app/live/rooms/room.py",
+    "json encode": "dumps (app/live/rooms/encoding.py",
     "idle (epoll wait)": "select (",
 }
 

@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 from app.console import studies as records
 from app.console.studies import StudyRecord
 from app.data.study_models import StudyParticipant
-from app.live.hosting import xact_lock
+from app.live.hosting.leases import xact_lock
 from app.live.manager import LiveManager
 from app.study.service import StudyService
 

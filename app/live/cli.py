@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return 2
     if args.workers > 1:
-        from app.live.workers import run_workers
+        from app.live.hosting.workers import run_workers
 
         return run_workers(args, settings)
     from app.data.db import NotWritable, check_writable, make_engine
@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         engine.dispose()
     import uvicorn
 
-    from app.live.readiness import NotifyingServer
+    from app.live.hosting.readiness import NotifyingServer
     from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 

@@ -16,7 +16,7 @@ from app.live.metrics import LiveMetrics
 from app.live.settings import LiveSettings
 
 if TYPE_CHECKING:
-    from app.live.room import TrialRoom
+    from app.live.rooms.room import TrialRoom
 
 log = logging.getLogger(__name__)
 

@@ -1,10 +1,10 @@
 """The live server's core: every trial room of the process and what they share.
 
 :class:`LiveManager` owns every room of the process (trials pending, running, paused, or ended
-recently), one :class:`~app.live.clock.TickClock` per tick period, the database
-:class:`~app.live.writer.Writer`, a pool of reader threads (database reads never run on the
+recently), one :class:`~app.live.rooms.clock.TickClock` per tick period, the database
+:class:`~app.live.storage.writer.Writer`, a pool of reader threads (database reads never run on the
 event loop), a worker process for model fits, and a sweeper that invalidates trials paused past
-``pause_limit``. Recovery after a restart is :mod:`app.live.recovery`; so is the revival of a
+``pause_limit``. Recovery after a restart is :mod:`app.live.trials.recovery`; so is the revival of a
 trial stopped by a refused commit (full disk, read-only database, writer process killed): once
 the database can be written again, its room is rebuilt from what was committed and waits,
 paused, for its participant's reconnect (:meth:`LiveManager._revive`).
@@ -33,16 +33,11 @@ from app.constants import (
 from app.data.db import session_factory
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
-from app.live import protocol as p
-from app.live import recovery
-from app.live.clock import Clock, TickClock, WallClock
-from app.live.connection import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED
-from app.live.controller import ControllerRegistry
-from app.live.hosting import HostingSettings
-from app.live.locks import Locks
+from app.live.hosting.leases import HostingSettings
+from app.live.hosting.locks import Locks
+from app.live.hosting.parent_death import fit_worker_start
 from app.live.loop_care import LoopCare
 from app.live.metrics import LiveMetrics
-from app.live.parent_death import fit_worker_start
 from app.live.refs import (
     CLOSE_SERVICE_RESTART,
     CLOSE_TRY_AGAIN,
@@ -51,12 +46,17 @@ from app.live.refs import (
     ClosedTrial,
     TrialRef,
 )
-from app.live.revival import Revival
-from app.live.room import TrialRoom
+from app.live.rooms import messages as p
+from app.live.rooms.clock import Clock, TickClock, WallClock
+from app.live.rooms.connection import CLOSE_GOING_AWAY, CLOSE_TRIAL_CLOSED
+from app.live.rooms.controller import ControllerRegistry
+from app.live.rooms.room import TrialRoom
 from app.live.settings import LiveSettings
-from app.live.shared_hosting import SharedHosting
-from app.live.trial_factory import TrialFactory
-from app.live.writer import Writer, is_lease_lost, is_transient
+from app.live.storage.writer import Writer, is_lease_lost, is_transient
+from app.live.trials import recovery
+from app.live.trials.factory import TrialFactory
+from app.live.trials.revival import Revival
+from app.live.trials.takeover import SharedHosting
 
 T = TypeVar("T")
 
@@ -110,7 +110,7 @@ class LiveManager:
         self._fitter: Executor | None = None
         #: shared hosting: this worker's heartbeat and trial leases
         self.leases = SharedHosting(self)
-        #: named locks that hold across workers under shared hosting (app/live/locks.py)
+        #: named locks that hold across workers under shared hosting (app/live/hosting/locks.py)
         self.locks = Locks(engine, shared=self.shared)
         #: futures resolved at the next status change of any room (see :meth:`status_change`)
         self._status_waiters: list[asyncio.Future[TrialRoom]] = []
@@ -171,7 +171,7 @@ class LiveManager:
 
     def lock(self, kind: str, key: str) -> contextlib.AbstractAsyncContextManager[None]:
         """``async with manager.lock("participant", code):`` one holder at a time, on every
-        worker of the database under shared hosting (:mod:`app.live.locks`)."""
+        worker of the database under shared hosting (:mod:`app.live.hosting.locks`)."""
         return self.locks.hold(kind, key)
 
     def loop_time(self) -> float:
@@ -302,7 +302,7 @@ class LiveManager:
             if not waiter.done():
                 waiter.set_result(room)
 
-    # -- trials and rooms (app/live/trial_factory.py) ------------------------------------------
+    # -- trials and rooms (app/live/trials/factory.py) ------------------------------------------
     def make_room(self, trial: Trial) -> TrialRoom:
         """``trial``'s room, registered."""
         return self.trials.make_room(trial)

@@ -18,8 +18,8 @@ import orjson
 from app.data.models import TrialStatus
 from app.data.synthetic_models import LatentTrustRow
 from app.live.manager import LiveManager
-from app.live.room import TrialRoom
-from app.live.writer import WriteSet
+from app.live.rooms.room import TrialRoom
+from app.live.storage.writer import WriteSet
 
 FLUSH_ROWS = 20_000
 

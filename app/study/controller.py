@@ -20,7 +20,7 @@ import logging
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LoopState, WindowOutcome
-from app.live.controller import ControllerRegistry, TrialContext, WindowedController
+from app.live.rooms.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 

@@ -42,7 +42,7 @@ from app.data.study_models import (
     StudyTrial,
     VisitorOutcome,
 )
-from app.live.hosting import xact_lock
+from app.live.hosting.leases import xact_lock
 from app.live.manager import LiveManager
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (

@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from app.live.hosting import HostingSettings
+from app.live.hosting.leases import HostingSettings
 from app.live.settings import LiveSettings
 from app.web.limits import ClientLimits
 

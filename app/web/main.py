@@ -12,9 +12,9 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
-from app.live.clock import Clock
-from app.live.hosting import HostingError
+from app.live.hosting.leases import HostingError
 from app.live.manager import LiveManager
+from app.live.rooms.clock import Clock
 from app.study.controller import study_controllers
 from app.study.protocol.loader import MAX_PROTOCOL_BYTES
 from app.web import auth, errors, study

@@ -11,8 +11,8 @@ from sqlalchemy import select, text
 
 from app.data.db import make_engine, session_factory, upgrade
 from app.data.models import RelationalEventRow, Trial, TrialInput
-from app.live.clock import ManualClock
 from app.live.manager import LiveManager
+from app.live.rooms.clock import ManualClock
 from app.live.settings import LiveSettings
 
 pytestmark = pytest.mark.postgresql

@@ -13,7 +13,7 @@ from app.game.inputs import Inquire, Instruct, Move, Search, ShutGas, Treat
 from app.game.scenario import generate_scenario
 from app.game.scripted_human import ScriptedHuman
 from app.game.settings import DEFAULT_SETTINGS
-from app.live.protocol import diff_view
+from app.live.rooms.messages import diff_view
 
 
 def _noise(rng: random.Random):

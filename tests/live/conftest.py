@@ -17,7 +17,7 @@ from app.data.models import TrialStatus
 from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
-from app.live.clock import Clock
+from app.live.rooms.clock import Clock
 from app.live.settings import LiveSettings
 from app.web.config import Settings
 from app.web.main import create_app

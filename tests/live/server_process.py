@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 @contextlib.contextmanager
 def notify_socket() -> Iterator[tuple[str, socket.socket]]:
-    """A ``NOTIFY_SOCKET`` for one server (``app/live/readiness.py``): its address for the
+    """A ``NOTIFY_SOCKET`` for one server (``app/live/hosting/readiness.py``): its address for the
     server's environment (Linux's abstract namespace: no file to clean up) and the socket."""
     name = f"sartrust-test-{secrets.token_hex(8)}"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -228,7 +228,7 @@ HAPROXY = "/usr/sbin/haproxy"
 
 
 class ProxyProcess:
-    """HAProxy with the shipped configuration (``app.live.proxy``) in front of ``workers``."""
+    """HAProxy with the shipped configuration (``app.live.hosting.proxy``) in front of ``workers``."""
 
     def __init__(self, workers: list[str], log_path: Path, *, inter: str = "300ms") -> None:
         self.port = free_port()
@@ -245,7 +245,7 @@ class ProxyProcess:
         return Path(HAPROXY).exists()
 
     def start(self, timeout: float = 20.0) -> ProxyProcess:
-        from app.live.proxy import haproxy_config
+        from app.live.hosting.proxy import haproxy_config
 
         text = haproxy_config(self.workers, bind=f"127.0.0.1:{self.port}", inter=self.inter)
         self.config_path.write_text(text)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 
-from app.live.clock import ManualClock
+from app.live.rooms.clock import ManualClock
 from tests.live.conftest import call, new_trial, recv_until, wait_status
 
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from app.live.controller import WindowedController
+from app.live.rooms.controller import WindowedController
 from tests.live.conftest import call, recv_until, send_input
 
 
@@ -75,7 +75,7 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
 
 
 def test_a_registry_builds_only_the_controllers_it_was_given():
-    from app.live.controller import ControllerRegistry, NullController
+    from app.live.rooms.controller import ControllerRegistry, NullController
     from app.study import controller as study_controller
 
     registry = ControllerRegistry()  # importing the study's controller registered nothing

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.data.models import TrialStatus
-from app.live.clock import ManualClock, TickClock
 from app.live.metrics import LiveMetrics
+from app.live.rooms.clock import ManualClock, TickClock
 from tests.live.conftest import call, new_trial, recv_until, send_input
 
 PERIOD, PHASES = 0.1, 10

@@ -14,7 +14,7 @@ from app.game.engine import Game
 from app.game.inputs import parse_input
 from app.game.scenario import generate_scenario
 from app.game.settings import GameSettings
-from app.live import protocol as p
+from app.live.rooms import messages as p
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False)

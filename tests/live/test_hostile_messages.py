@@ -6,8 +6,8 @@ import pytest
 
 from app.data.models import utcnow
 from app.game.inputs import Move
-from app.live import protocol as p
-from app.live.intake import Pending
+from app.live.rooms import messages as p
+from app.live.rooms.input_gate import Pending
 from tests.live.conftest import call, new_trial, recv_until, send_input
 
 BIG = 18446744073709551616  # 2**64: past orjson's integers, and any building

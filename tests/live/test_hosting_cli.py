@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
-from app.live.proxy import SHIPPED_BIND, SHIPPED_WORKERS, haproxy_config
+from app.live.hosting.proxy import SHIPPED_BIND, SHIPPED_WORKERS, haproxy_config
 from tests.live.server_process import HAPROXY, REPO
 
 

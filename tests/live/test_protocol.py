@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.live.protocol import (
+from app.live.rooms.messages import (
     InputMessage,
     PingMessage,
     ProtocolError,

@@ -7,7 +7,7 @@ import re
 import typing
 from pathlib import Path
 
-from app.live import protocol as p
+from app.live.rooms import messages as p
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,7 +10,7 @@ import urllib.request
 
 import pytest
 
-from app.live.readiness import notify
+from app.live.hosting.readiness import notify
 from tests.live.server_process import ServerProcess, notify_socket
 
 pytestmark = pytest.mark.slow
@@ -30,7 +30,7 @@ def test_a_manager_gone_away_is_a_warning_not_a_failure(monkeypatch, caplog):
     with notify_socket() as (address, _):
         pass  # closed: nobody listens there any more
     monkeypatch.setenv("NOTIFY_SOCKET", address)
-    with caplog.at_level(logging.WARNING, logger="app.live.readiness"):
+    with caplog.at_level(logging.WARNING, logger="app.live.hosting.readiness"):
         assert not notify("STOPPING=1")
     assert "STOPPING=1" in caplog.text
 

@@ -7,11 +7,11 @@ from app.data.models import TrialInput, TrialStatus
 from app.game.engine import Game
 from app.game.inputs import Move, Search
 from app.game.settings import GameSettings
-from app.live.intake import Pending
 from app.live.metrics import LiveMetrics
-from app.live.room import TrialRoom
+from app.live.rooms.input_gate import Pending
+from app.live.rooms.room import TrialRoom
 from app.live.settings import LiveSettings
-from app.live.writer import WriteSet
+from app.live.storage.writer import WriteSet
 from tests.game.conftest import make_scenario
 
 

@@ -439,8 +439,8 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
     lead), an orphan that the next sweep (here: the next call) replaces."""
     from starlette.testclient import TestClient
 
-    from app.live import hosting as hosting_queries
-    from app.live.hosting import HostingSettings
+    from app.live.hosting import leases as hosting_queries
+    from app.live.hosting.leases import HostingSettings
     from app.live.settings import LiveSettings
     from app.web.config import Settings
     from app.web.main import create_app

@@ -10,8 +10,8 @@ from starlette.websockets import WebSocketDisconnect
 from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
-from app.live.clock import ManualClock
-from app.live.protocol import server_message_adapter
+from app.live.rooms.clock import ManualClock
+from app.live.rooms.messages import server_message_adapter
 from tests.live.conftest import call, new_trial, recv_until, send_input, wait_status
 
 

@@ -9,7 +9,7 @@ from sqlalchemy import select
 
 from app.data.db import make_engine, session_factory, upgrade
 from app.data.models import AutonomyChange, Trial, TrialInput, TrialStatus
-from app.live.writer import WriteSet, write_sets
+from app.live.storage.writer import WriteSet, write_sets
 
 
 def _trial(i: int) -> dict:
@@ -69,7 +69,7 @@ def test_rows_round_trip_through_multi_row_statements(database):
 def test_a_dead_writer_process_fails_what_was_in_flight_and_is_replaced(database):
     import asyncio
 
-    from app.live.writer import Writer
+    from app.live.storage.writer import Writer
 
     url = database
     upgrade(url)
@@ -115,7 +115,7 @@ def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(database, mode)
     import asyncio
 
     from app.live.metrics import LiveMetrics
-    from app.live.writer import Writer
+    from app.live.storage.writer import Writer
 
     url = database
     upgrade(url)

@@ -21,7 +21,7 @@ from starlette.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from app.data.models import LIVE_STATUSES
-from app.live.hosting import HostingSettings
+from app.live.hosting.leases import HostingSettings
 from app.live.settings import LiveSettings
 from app.study.flow import Flow, PageKind, condition_orders
 from app.web.config import Settings

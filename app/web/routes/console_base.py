@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyRecord
-from app.live.encoding import dumps
+from app.live.rooms.encoding import dumps
 from app.web.auth import GUARD
 from app.web.templating import templates
 

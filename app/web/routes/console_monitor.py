@@ -19,7 +19,7 @@ from app.console.monitor import (
     study_snapshot,
 )
 from app.console.registry import StudyRegistry
-from app.live.encoding import dumps
+from app.live.rooms.encoding import dumps
 from app.web.routes.console_base import console_router, event_stream, study_by_id
 
 router = console_router()

@@ -9,15 +9,15 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.data.models import TrialStatus
-from app.live import protocol as p
-from app.live.connection import (
+from app.live.manager import Busy, ClosedTrial
+from app.live.rooms import messages as p
+from app.live.rooms.connection import (
     CLOSE_SERVER_ERROR,
     CLOSE_TOO_MANY,
     CLOSE_TRIAL_CLOSED,
     CLOSE_UNKNOWN,
     Connection,
 )
-from app.live.manager import Busy, ClosedTrial
 from app.web.deps import LimiterDep, ManagerDep
 from app.web.limits import client_key
 

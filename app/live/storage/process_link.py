@@ -8,11 +8,11 @@ import pickle
 import struct
 from typing import Any, Protocol
 
-from app.live.committer import Reply
+from app.live.storage.committer import Reply
 
 
 class LinkOwner(Protocol):
-    """What the link reports to (the :class:`~app.live.writer.Writer`)."""
+    """What the link reports to (the :class:`~app.live.storage.writer.Writer`)."""
 
     def _completed(self, *reply: Any) -> None: ...
 

@@ -13,7 +13,7 @@ from sqlalchemy import Connection, Engine, event, select
 
 from app.data.hosting_models import TrialLease
 from app.data.models import Trial
-from app.live.write_sets import Payload, WriteSet, _statements, merge_payloads
+from app.live.storage.write_sets import Payload, WriteSet, _statements, merge_payloads
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +53,7 @@ def check_leases(conn: Connection, worker: str, payload: Payload) -> None:
 
     The trials' own rows are locked first (``FOR NO KEY UPDATE``, the lock this commit's
     ``UPDATE trials`` takes anyway), in id order: every transaction that touches a lease locks
-    its trial's row before it (the lock order of :mod:`app.live.hosting`), so a console's stop
+    its trial's row before it (the lock order of :mod:`app.live.hosting.leases`), so a console's stop
     or a newcomer's handover request (trial row, then lease row) and this commit take turns
     instead of deadlocking.
     """

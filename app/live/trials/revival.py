@@ -13,10 +13,10 @@ from typing import Protocol, TypeVar
 from sqlalchemy.orm import Session
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
-from app.live import recovery
-from app.live.clock import Clock
-from app.live.room import TrialRoom
-from app.live.writer import Writer, is_transient
+from app.live.rooms.clock import Clock
+from app.live.rooms.room import TrialRoom
+from app.live.storage.writer import Writer, is_transient
+from app.live.trials import recovery
 
 T = TypeVar("T")
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 from app.data.models import TrialStatus
-from app.live.controller import RoomPort, TrialContext, TrialController
-from app.live.encoding import MessageCache
-from app.live.intake import Pending
-from app.live.writer import WriteSet
+from app.live.rooms.controller import RoomPort, TrialContext, TrialController
+from app.live.rooms.encoding import MessageCache
+from app.live.rooms.input_gate import Pending
+from app.live.storage.writer import WriteSet
 
 if TYPE_CHECKING:
     from app.game.engine import Game
@@ -42,7 +42,7 @@ class TickState:
 
 
 class RerunPort(RoomPort, Protocol):
-    """What a rerun needs of its room (``app.live.room.TrialRoom`` has it)."""
+    """What a rerun needs of its room (``app.live.rooms.room.TrialRoom`` has it)."""
 
     @property
     def applied(self) -> list[tuple[int, list[Input]]]: ...

@@ -17,15 +17,14 @@ from typing import TYPE_CHECKING, Any
 
 from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
 from app.game.inputs import Input, SetAutonomy, SetRepair
-from app.live import protocol as p
-from app.live.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
-from app.live.controller import NullController, TrialContext, TrialController
-from app.live.encoding import TickEncoder
-from app.live.intake import Pending, check_participant_input
 from app.live.metrics import LiveMetrics
-from app.live.rerun import FailedTickRerun, TickState
-from app.live.settings import LiveSettings
-from app.live.staging import (
+from app.live.rooms import messages as p
+from app.live.rooms.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
+from app.live.rooms.controller import NullController, TrialContext, TrialController
+from app.live.rooms.encoding import TickEncoder
+from app.live.rooms.input_gate import Pending, check_participant_input
+from app.live.rooms.rerun import FailedTickRerun, TickState
+from app.live.rooms.tick_rows import (
     stage_events,
     stage_inputs,
     stage_not_applied,
@@ -33,7 +32,8 @@ from app.live.staging import (
     stage_transition,
     stage_windows,
 )
-from app.live.writer import WriteSet
+from app.live.settings import LiveSettings
+from app.live.storage.writer import WriteSet
 
 if TYPE_CHECKING:
     from app.game.engine import Game

@@ -26,7 +26,8 @@ from typing import Any
 
 from sqlalchemy import Engine
 
-from app.live.committer import (
+from app.live.metrics import LiveMetrics
+from app.live.storage.committer import (
     _RESUME_MARK,
     REFUSED,
     RESUME,
@@ -40,9 +41,8 @@ from app.live.committer import (
     is_lease_lost,
     is_transient,
 )
-from app.live.metrics import LiveMetrics
-from app.live.process_link import _ProcessLink
-from app.live.write_sets import TABLE_ORDER, WriteSet, to_payload, write_payload, write_sets
+from app.live.storage.process_link import _ProcessLink
+from app.live.storage.write_sets import TABLE_ORDER, WriteSet, to_payload, write_payload, write_sets
 
 log = logging.getLogger(__name__)
 

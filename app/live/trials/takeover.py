@@ -1,5 +1,5 @@
 """Shared hosting: several workers on one PostgreSQL database, each trial hosted by the holder
-of its lease (:mod:`app.live.hosting` has the tables' queries). :class:`SharedHosting` is one
+of its lease (:mod:`app.live.hosting.leases` has the tables' queries). :class:`SharedHosting` is one
 of the parts :class:`~app.live.manager.LiveManager` is composed of; it sees of the manager only
 what :class:`SharedHostingHost` names."""
 
@@ -17,11 +17,12 @@ from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 
 from app.data.models import LIVE_STATUSES, TrialStatus
-from app.live import hosting, recovery
-from app.live.hosting import HostingSettings
+from app.live.hosting import leases as hosting
+from app.live.hosting.leases import HostingSettings
 from app.live.refs import CLOSE_SERVICE_RESTART, Busy
-from app.live.room import TrialRoom
-from app.live.writer import Writer
+from app.live.rooms.room import TrialRoom
+from app.live.storage.writer import Writer
+from app.live.trials import recovery
 
 T = TypeVar("T")
 

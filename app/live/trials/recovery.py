@@ -16,16 +16,16 @@ from typing import TYPE_CHECKING, Any, Protocol
 from app.data.base import utcnow
 from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus, TrialTransition
 from app.data.repositories import trials as trials_repo
-from app.live import protocol as p
 from app.live.refs import new_token
-from app.live.writer import WriteSet, write_sets
+from app.live.rooms import messages as p
+from app.live.storage.writer import WriteSet, write_sets
 from app.trust.events import count_commands
 
 if TYPE_CHECKING:
     from sqlalchemy import Engine
     from sqlalchemy.orm import Session, sessionmaker
 
-    from app.live.room import TrialRoom
+    from app.live.rooms.room import TrialRoom
     from app.live.settings import LiveSettings
 
 log = logging.getLogger(__name__)

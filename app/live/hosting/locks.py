@@ -8,7 +8,7 @@ PostgreSQL session advisory lock on a connection of a small pool of its own, pol
 ``pg_try_advisory_lock`` (no thread ever blocks in the database), released with
 ``pg_advisory_unlock_all`` before the connection goes back to its pool.
 
-Locks that need only one transaction take :func:`app.live.hosting.xact_lock` instead.
+Locks that need only one transaction take :func:`app.live.hosting.leases.xact_lock` instead.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, text
 
-from app.live.hosting import lock_key
+from app.live.hosting.leases import lock_key
 
 #: seconds between two tries of a lock another worker holds
 POLL = 0.01

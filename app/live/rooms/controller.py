@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 
 class RoomPort(Protocol):
-    """What a :class:`TrialContext` needs of its room (``app.live.room.TrialRoom`` has it)."""
+    """What a :class:`TrialContext` needs of its room (``app.live.rooms.room.TrialRoom`` has it)."""
 
     @property
     def trial_id(self) -> int: ...

@@ -3,7 +3,7 @@
 Handlers only enqueue; the tick applies. :func:`check_participant_input` is the whole gate a
 participant's input passes before it waits in the queue: the trial must be running, the
 sequence number must be new, the input must parse, be a participant's kind and stay within the
-trial's limits. Every refusal is a :class:`app.live.protocol.ProtocolError` with its code.
+trial's limits. Every refusal is a :class:`app.live.rooms.messages.ProtocolError` with its code.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from datetime import datetime
 
 from app.data.models import TrialStatus
 from app.game.inputs import CONTROL_INPUTS, Input, InputError, parse_input
-from app.live import protocol as p
+from app.live.rooms import messages as p
 from app.live.settings import LiveSettings
 
 
@@ -41,7 +41,7 @@ def check_participant_input(
     n_waiting: int,
     live: LiveSettings,
 ) -> Input:
-    """The input ``msg`` carries, or a :class:`~app.live.protocol.ProtocolError` saying why not.
+    """The input ``msg`` carries, or a :class:`~app.live.rooms.messages.ProtocolError` saying why not.
 
     ``n_inputs`` counts the trial's inputs so far (applied and queued), ``n_waiting`` those
     queued for the next tick.

@@ -20,7 +20,7 @@ import sys
 import time
 from typing import Any
 
-from app.live.parent_death import stop_with_parent
+from app.live.hosting.parent_death import stop_with_parent
 
 #: a worker that dies sooner than this after its start is not started again (a configuration
 #: error, not a crash)

@@ -1,6 +1,6 @@
 """The rows a room's tick stages for the writer: pure builders, one per kind of row.
 
-Each function adds rows to a :class:`~app.live.writer.WriteSet` and returns what the room needs
+Each function adds rows to a :class:`~app.live.storage.writer.WriteSet` and returns what the room needs
 back (the acks to send once committed, the number of commands). None of them touches the room:
 they are functions of the trial id, the queued inputs and the engine's step result.
 """
@@ -21,9 +21,9 @@ from app.data.models import (
     TrustWindow,
 )
 from app.game.inputs import SetAutonomy, SetRepair
-from app.live import protocol as p
-from app.live.intake import Pending
-from app.live.writer import WriteSet
+from app.live.rooms import messages as p
+from app.live.rooms.input_gate import Pending
+from app.live.storage.writer import WriteSet
 from app.trust.events import is_command
 
 if TYPE_CHECKING:

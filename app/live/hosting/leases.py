@@ -1,7 +1,7 @@
 """Several server processes on one PostgreSQL database: which one hosts which trial.
 
 With ``hosting.mode = "shared"`` every ``sartrust serve`` process (a *worker*) may host any
-trial, because a trial's room can be rebuilt from the database (:func:`app.live.recovery.replay`);
+trial, because a trial's room can be rebuilt from the database (:func:`app.live.trials.recovery.replay`);
 exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hosting_models`:
 
 - each worker has a ``live_workers`` row whose ``expires_at`` its heartbeat pushes
@@ -20,7 +20,7 @@ exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hostin
 trial's ``trials`` row first: :func:`take` (``FOR UPDATE``, then the lease read, inserted or
 updated, and :func:`request_stop`'s request written), a replacement's interrupt (the trial
 updated, then the lease deleted) and every commit of a worker's writer
-(:func:`app.live.committer.check_leases`: the trials ``FOR NO KEY UPDATE``, then their leases
+(:func:`app.live.storage.committer.check_leases`: the trials ``FOR NO KEY UPDATE``, then their leases
 ``FOR SHARE``). So a console ending, excluding or withdrawing a trial that another worker hosts,
 or a newcomer asking for a handover, waits for the host's commit (or it for them) and never
 deadlocks with it. Transactions that touch only leases (:func:`release`, :func:`clear_request`)

@@ -13,13 +13,13 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
-from app.live import hosting
-from app.live.controller import ControllerRegistry
+from app.live.hosting import leases as hosting
 from app.live.metrics import LiveMetrics
 from app.live.refs import DEFAULT_AUTONOMY, TrialRef, new_token
-from app.live.room import TrialRoom
+from app.live.rooms.controller import ControllerRegistry
+from app.live.rooms.room import TrialRoom
 from app.live.settings import LiveSettings
-from app.live.writer import Writer
+from app.live.storage.writer import Writer
 
 if TYPE_CHECKING:
     from app.game.engine import Game
@@ -72,7 +72,7 @@ class TrialFactory:
 
         ``settings`` is an ``app.game.settings.GameSettings`` (default: the SPEC's); ``autonomy``
         maps each robot to its initial level; ``repair`` each robot to its initial strategies;
-        ``controller`` names a registered :class:`~app.live.controller.TrialController`.
+        ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`.
         """
         from app.game.settings import GameSettings
 

@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Protocol
 
 from app.data.models import TrialStatus
 from app.live.metrics import LiveMetrics
-from app.live.writer import WriteSet
+from app.live.storage.writer import WriteSet
 
 if TYPE_CHECKING:
-    from app.live.room import TrialRoom
+    from app.live.rooms.room import TrialRoom
 
 log = logging.getLogger(__name__)
 
