@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Prepares a machine for SARTrust: the virtual environment in .venv with the package and its
 # test tools, (for the browser tests) Debian's chromium, (for the PostgreSQL tests) Debian's
-# postgresql and (for several workers behind a proxy, docs/deploy.md) Debian's haproxy. Safe to
-# run again.
+# postgresql and (for several workers behind a proxy and the TLS stack, docs/deploy.md) Debian's
+# haproxy and caddy. Safe to run again.
 #
 # pip runs only when needed: when .venv is missing, when pyproject.toml or the Python version
 # changed since the last install (a stamp file in .venv holds their hash), or with --reinstall.
@@ -59,13 +59,14 @@ if [ "$with_postgres" = 1 ] && ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 
   fi
 fi
 
-# several workers behind a reverse proxy (deploy/haproxy.cfg; tests/live/test_shard.py)
-if [ "$with_proxy" = 1 ] && [ ! -x /usr/sbin/haproxy ]; then
+# several workers behind a reverse proxy (deploy/haproxy.cfg; tests/live/test_shard.py) and
+# the production stack's TLS proxy (deploy/Caddyfile; tests/deploy/test_stack.py)
+if [ "$with_proxy" = 1 ] && { [ ! -x /usr/sbin/haproxy ] || [ ! -x /usr/bin/caddy ]; }; then
   if [ "$(id -u)" = 0 ]; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq
-    apt-get install -y -qq haproxy >/dev/null
+    apt-get install -y -qq haproxy caddy >/dev/null
   else
-    echo "setup: HAProxy is missing; its tests are skipped (sudo apt-get install haproxy)" >&2
+    echo "setup: HAProxy or Caddy is missing; their tests are skipped (sudo apt-get install haproxy caddy)" >&2
   fi
 fi

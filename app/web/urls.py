@@ -8,7 +8,8 @@ from starlette.requests import Request
 def websocket_url(request: Request, name: str, **path_params: str) -> str:
     """The absolute ``ws://`` (``wss://`` behind https) URL of websocket route ``name``."""
     url = request.url_for(name, **path_params)
-    return str(url.replace(scheme="wss" if url.scheme == "https" else "ws"))
+    # Starlette already gives a websocket route ws/wss (wss behind https): keep wss
+    return str(url.replace(scheme="wss" if url.scheme in ("https", "wss") else "ws"))
 
 
 __all__ = ["websocket_url"]

@@ -1,0 +1,22 @@
+"""The trial page names its websocket with the page's own scheme: wss:// behind https."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.web.config import Settings
+from app.web.main import create_app
+
+
+@pytest.mark.parametrize(
+    ("base", "scheme"), [("http://testserver", "ws"), ("https://testserver", "wss")]
+)
+def test_the_trial_socket_follows_the_page_scheme(tmp_path, base, scheme):
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'db.sqlite'}"))
+    with TestClient(app, base_url=base) as client:
+        page = client.get("/play?seed=3", follow_redirects=True)
+        (url,) = re.findall(r'data-ws-url="([^"]+)"', page.text)
+        assert url.startswith(f"{scheme}://testserver/ws/trial/")
