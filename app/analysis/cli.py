@@ -61,13 +61,27 @@ class BadInput(Exception):
 def _protocols(paths: list[str], url: str | None = None) -> dict[str, Any]:
     """{study name: Protocol}: the default protocol, the protocols stored with the studies of
     the database at `url` (the console's ``studies`` table, where it exists), and `paths`."""
-    from app.study.protocol import ProtocolError, default_protocol, load_protocol, parse_protocol
+    return {name: p for name, (p, _) in _protocols_and_texts(paths, url).items()}
+
+
+def _protocols_and_texts(paths: list[str], url: str | None = None) -> dict[str, tuple[Any, str]]:
+    """{study name: (Protocol, its text)}, as :func:`_protocols`; `paths` win over the stored
+    protocols, which win over the default."""
+    from app.study.protocol import (
+        ProtocolError,
+        default_protocol,
+        load_protocol,
+        parse_protocol,
+        protocol_path,
+    )
 
     default = default_protocol()
-    out: dict[str, Any] = {default.name: default}
+    out: dict[str, tuple[Any, str]] = {
+        default.name: (default, protocol_path(None).read_text(encoding="utf-8"))
+    }
     for name, text, source in _stored_studies(url):
         try:
-            out[name] = parse_protocol(text, source or name)
+            out[name] = (parse_protocol(text, source or name), text)
         except ProtocolError as exc:
             print(
                 f"sartrust: study {name}: its stored protocol is not valid ({exc})", file=sys.stderr
@@ -75,9 +89,10 @@ def _protocols(paths: list[str], url: str | None = None) -> dict[str, Any]:
     for path in paths:
         try:
             protocol = load_protocol(path)
+            text = protocol_path(path).read_text(encoding="utf-8")
         except (ProtocolError, OSError) as exc:
             raise BadInput(str(exc)) from None
-        out[protocol.name] = protocol
+        out[protocol.name] = (protocol, text)
     return out
 
 
@@ -150,7 +165,7 @@ def _export(args: argparse.Namespace) -> int:
     from app.data.export.writers import Progress
 
     url = _database(args.db)
-    protocols = _protocols(args.protocol, url)
+    known = _protocols_and_texts(args.protocol, url)
     engine = make_engine(url)
     try:
         result = export(
@@ -159,7 +174,8 @@ def _export(args: argparse.Namespace) -> int:
             study=_study_name(url, args.study),
             fmt=args.format,
             make_zip=args.zip,
-            protocols=protocols,
+            protocols={n: p for n, (p, _) in known.items()},
+            protocol_texts={n: t for n, (_, t) in known.items()},
             progress=Progress(quiet=args.quiet),
         )
     except ExportError as exc:
@@ -168,12 +184,18 @@ def _export(args: argparse.Namespace) -> int:
         raise BadInput(f"cannot read the database: {exc.__class__.__name__}: {exc}") from None
     finally:
         engine.dispose()
+    state = result.state
     summary = {
         "out": str(result.out),
         "participants": result.participants,
         "rows": result.rows,
         "zip": str(result.zip_path) if result.zip_path else None,
+        "state": state.state if state is not None else None,
+        "protocol": str(result.protocol_file) if result.protocol_file else None,
     }
+    if state is not None and state.running:
+        summary["warning"] = state.sentence()
+        print(f"sartrust export: warning: {state.sentence()}", file=sys.stderr)
     print(json.dumps(summary, indent=1))
     return 0
 
@@ -203,6 +225,7 @@ def _analyze(args: argparse.Namespace) -> int:
     report = write_report(data, results, Path(args.out))
     summary = {
         "report": str(report),
+        "partial": data.running_note or None,
         "participants": len(results.analysed),
         "left_out": len(results.left_out),
         "notes": results.notes,

@@ -34,6 +34,7 @@ class StudyTables:
     source: str  # what was read, for the report
     plan: Any = None  # the study protocol's AnalysisPlan (None: the default protocol's)
     plan_source: str = DEFAULT_PLAN_SOURCE
+    running_note: str = ""  # the study was still running at the snapshot: why (else empty)
 
     def __getitem__(self, name: str) -> list[dict[str, Any]]:
         return self.tables[name]
@@ -83,7 +84,9 @@ def from_export(folder: str | Path) -> StudyTables:
         except ProtocolError as exc:
             raise AnalysisInputError(f"the export's protocol is not valid: {exc}") from None
         plan_source = f"the analysis plan of {PROTOCOL_FILE} (the study's protocol)"
-    return StudyTables(out, str(folder), plan, plan_source)
+    state = (package.get("sartrust") or {}).get("state") or {}
+    running = str(state.get("note") or "") if state.get("state") == "running" else ""
+    return StudyTables(out, str(folder), plan, plan_source, running)
 
 
 def from_database(
@@ -107,6 +110,9 @@ def from_database(
                     f"no study {study!r} in the database (studies: {', '.join(names) or 'none'})"
                 )
             scope = rows.load_scope(s, study=study, studies=study_infos(protocols))
+            from app.data.export.state import export_state
+
+            running = export_state(s, scope).sentence()
             out = {
                 name: [
                     dict(zip(by_name[name].header, r, strict=True))
@@ -124,7 +130,8 @@ def from_database(
     if chosen is not None and protocols and chosen in protocols:
         plan = protocols[chosen].analysis
         plan_source = f"the analysis plan of study {chosen}'s protocol"
-    return StudyTables(out, shown if study is None else f"{shown} (study {study})", plan, plan_source)
+    where = shown if study is None else f"{shown} (study {study})"
+    return StudyTables(out, where, plan, plan_source, running)
 
 
 __all__ = ["DEFAULT_PLAN_SOURCE", "NEEDED", "PROTOCOL_FILE", "AnalysisInputError", "StudyTables", "from_database", "from_export"]

@@ -58,6 +58,7 @@ img{max-width:100%;display:block;margin:.5em 0 1.5em}
 <p>Data: <code>{{ r.source }}</code>. Conditions:
 {% for c in r.conditions %}<b>{{ c }}</b>{% if r.labels.get(c) %} ({{ r.labels[c] }}){% endif %}{% if not loop.last %}, {% endif %}{% endfor %}.
 {{ r.analysed|length }} participant(s) analysed (completed, not excluded, not withdrawn).</p>
+{% if r.running_note %}<div class="note" role="alert"><b>Partial analysis:</b> {{ r.running_note }}.</div>{% endif %}
 {% if r.notes %}<h2>Notes</h2>{% for n in r.notes %}<div class="note">{{ n }}</div>{% endfor %}{% endif %}
 <h2>Participants left out</h2>
 {% if r.left_out %}<table><tr><th class="l">participant</th><th class="l">status</th><th class="l">why</th></tr>

@@ -45,6 +45,7 @@ class StudyResults:
     plan: AnalysisPlan = field(default_factory=AnalysisPlan)
     plan_source: str = "the default protocol's plan"
     design: dict[str, Any] = field(default_factory=dict)
+    running_note: str = ""  # the data are a snapshot of a running study: why (else empty)
 
     @property
     def all_tests(self) -> list[stats.TestResult]:
@@ -70,6 +71,7 @@ class StudyResults:
                 "alpha": self.plan.alpha,
             },
             "design": self.design,
+            "partial": self.running_note or None,
         }
 
 
@@ -186,6 +188,8 @@ def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults
             preferences[a["participant"]] = a["value"]
     counts, pref = stats.preference_test(preferences, conditions)
     notes: list[str] = []
+    if data.running_note:
+        notes.append(f"Partial analysis: {data.running_note}.")
     if not analysed:
         notes.append("No participant completed the study: nothing to analyse.")
     if len(conditions) < 2:
@@ -255,6 +259,7 @@ def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults
         plan=plan,
         plan_source=data.plan_source,
         design=_design(conditions, per_game, analysed),
+        running_note=data.running_note,
     )
 
 

@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 SIM_PROTOCOL = Path(__file__).resolve().parents[2] / "study_protocols" / "li-zhang-2024-sim.yaml"
 
@@ -69,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.monotonic() - started
     engine = make_engine(args.db)
     try:
+        stored = store_study(engine, protocol.name, args.protocol)
         summary = study_summary(engine, protocol.name)
     finally:
         engine.dispose()
@@ -77,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "jobs": args.jobs,
         "wall_seconds": round(wall, 1),
+        "study_record": stored,
         **summary,
     }
     json.dump(summary, sys.stdout, indent=2)
@@ -84,4 +87,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["SIM_PROTOCOL", "build_parser", "run"]
+def store_study(engine: Any, name: str, path: str | None) -> str:
+    """Store the protocol with the study (a closed study record of the console's ``studies``),
+    so that ``sartrust export`` and ``analyze`` use it without ``--protocol``. A record of that
+    name is kept as it is (its stored protocol stands). Returns what happened, in words."""
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from app.console.studies import create_study, read_protocol_file
+    from app.data.console_models import Study, StudyStatus
+
+    text, source = read_protocol_file(path if path is not None else SIM_PROTOCOL)
+    with Session(engine) as s, s.begin():
+        row = s.scalar(select(Study).where(Study.name == name))
+        if row is not None:
+            same = row.protocol_text == text
+            return "kept (" + ("same protocol)" if same else "its stored protocol differs)")
+        record = create_study(s, text=text, source=Path(source).name, created_by="sartrust simulate")
+        made = s.get(Study, record.id)
+        assert made is not None
+        made.status = StudyStatus.CLOSED
+    return "created (closed), protocol stored"
+
+
+__all__ = ["SIM_PROTOCOL", "build_parser", "run", "store_study"]

@@ -125,7 +125,11 @@ def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
     live = LiveSettings.model_validate(
         {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
     )
-    return HeadlessManager(engine=engine, live=live)
+    from app.live.controller import ControllerRegistry
+    from app.study import controller as study_controller
+
+    controllers = ControllerRegistry({study_controller.NAME: study_controller.StudyController})
+    return HeadlessManager(engine=engine, live=live, controllers=controllers)
 
 
 async def run_participants(

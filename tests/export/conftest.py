@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import sqlite3
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -82,6 +83,13 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
         )
     finally:
         stop_server(server)
+    # an experimenter's action on the study, so that console_actions.csv has a row
+    with sqlite3.connect(server.db) as conn:
+        conn.execute(
+            "insert into console_actions (at, experimenter, action, target_kind, target, study, "
+            "reason, data) values ('2026-01-01 10:00:00', 'ann@lab.org', 'study paused', "
+            "'study', 'exported', 'exported', 'checking the data', '{\"from\": \"open\"}')"
+        )
     out = tmp / "out"
     done = sartrust(
         "export", "--db", f"sqlite:///{server.db}", "--out", str(out),

@@ -16,7 +16,9 @@ from tests.export.conftest import Study, sartrust
 
 pytestmark = pytest.mark.slow
 
-FILES = [t.file for t in TABLES] + ["participants_wide.csv", "datapackage.json", "codebook.md"]
+FILES = [t.file for t in TABLES] + [
+    "participants_wide.csv", "datapackage.json", "codebook.md", "protocol.yaml"
+]  # fmt: skip
 
 
 def _sql(study: Study, query: str, *args: object) -> list[tuple]:
@@ -101,6 +103,7 @@ def test_every_count_equals_the_database(study: Study):
         "latent_trust": "latent_trust",
         "autonomy": "autonomy_changes",
         "surveys": "survey_answers",
+        "console_actions": "console_actions",
     }
     for name, table in tables.items():
         (n,) = _sql(study, f"select count(*) from {table}")[0]
@@ -249,6 +252,7 @@ def test_analyze_reads_the_export_and_the_database_alike(study: Study, tmp_path:
     assert done.returncode == 0, done.stderr
     ra, rb = (json.loads((d / "results.json").read_text()) for d in (a, b))
     ra.pop("source"), rb.pop("source")
+    ra["plan"].pop("source"), rb["plan"].pop("source")  # the same plan, read from where it is
     assert ra == rb
     assert ra["participants"]["analysed"] == sorted(s["code"] for s in study.summaries)
     html = (a / "report.html").read_text()

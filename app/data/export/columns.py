@@ -16,6 +16,7 @@ this module lists them in the order of the export (:data:`TABLES`).
 from __future__ import annotations
 
 from app.data.export.participant_columns import (
+    CONSOLE_ACTIONS,
     DEFAULT_WIDE,
     FITS,
     PAGES,
@@ -48,11 +49,13 @@ TABLES: tuple[Table, ...] = (
     SURVEYS,
     FITS,
     TRUST,
+    CONSOLE_ACTIONS,
 )
 
 
 __all__ = [
     "AUTONOMY",
+    "CONSOLE_ACTIONS",
     "DEFAULT_WIDE",
     "EVENTS",
     "FITS",

@@ -34,12 +34,22 @@ PARTICIPANTS = Table(
         string(
             "status",
             "active (still going, or left without finishing), completed (reached the "
-            "debrief), excluded (sent to the debrief by an attention rule), withdrawn, dropped",
+            "debrief), excluded (by an experimenter, or sent to the debrief by the attention "
+            "rule), withdrawn, dropped",
             enum=PARTICIPANT_STATUSES,
             required=True,
         ),
-        string("status_reason", "why the participant has that status, in words"),
-        boolean("excluded", "flagged by an attention-check rule (also when allowed to continue)"),
+        string(
+            "status_reason",
+            "why the participant has that status, in words: the experimenter's exclusion with "
+            "who, when and their reason; the attention rule with the failures; a withdrawal "
+            "(also after the debrief); a dropout",
+        ),
+        boolean(
+            "excluded",
+            "excluded: by an experimenter, or by the attention rule (also when allowed to "
+            "continue)",
+        ),
         boolean("withdrawn", "withdrew from the study"),
         integer("order_row", "counterbalancing row (index into the protocol's condition orders)"),
         string("condition_order", "condition ids in the order played, joined by |"),
@@ -67,8 +77,40 @@ PARTICIPANTS = Table(
         ),
         string("grounding", "where the filter's theta came from", enum=GROUNDING_SOURCES),
         integer("seed", "the participant's assignment seed (practice robots, scenarios, orders)"),
+        string(
+            "excluded_by",
+            "who excluded the participant: experimenter (on the console; see "
+            "console_actions.csv) or attention_rule; empty if not excluded",
+            enum=("experimenter", "attention_rule"),
+        ),
+        string(
+            "exclusion_reason",
+            "the experimenter's reason as typed, or the attention rule's count",
+        ),
     ),
     primary_key=("participant",),
+)
+
+CONSOLE_ACTIONS = Table(
+    "console_actions",
+    "console action",
+    "Every experimenter's action on the console concerning the exported study (exclusions, "
+    "ended games, status changes, ...): who, when, what on which target and why. "
+    "`status_reason` and `exclusion_reason` of participants.csv quote the exclusions.",
+    (
+        integer("action_id", "the action's id (in log order)", required=True),
+        moment("at", "when (UTC)"),
+        string("experimenter", "the experimenter's account (email)"),
+        string("action", "what was done (participant excluded, trial ended, study closed, ...)"),
+        string("target_kind", "study, participant, trial or account"),
+        string("target", "the target: a study's slug, a participant's code, a trial's id"),
+        string("study", "the study (protocol name) concerned"),
+        string("participant", "the participant's code when the target is a participant"),
+        string("reason", "the reason the experimenter typed"),
+        string("data", "details as JSON (e.g. the status before)"),
+    ),
+    primary_key=("action_id",),
+    foreign_keys=(to_participant(),),
 )
 
 PAGES = Table(

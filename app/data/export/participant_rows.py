@@ -9,12 +9,15 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.constants import ROBOTS
+from app.data.console_models import ConsoleAction
+from app.data.export.reasons import Exclusion, Reason, explain
 from app.data.export.schema import STATISTICS
 from app.data.export.scope import (
     TRUST_ITEMS,
     Row,
     Scope,
     StudyInfo,
+    as_json,
     grouped_by_participant,
     joined,
     narrow,
@@ -24,16 +27,34 @@ from app.data.study_models import StudyParticipant, StudyTransition, SurveyAnswe
 
 
 # -- participants ------------------------------------------------------------------------------
-def _status_reason(p: Any) -> str:
-    if p.status == "completed":
-        return "reached the debrief"
-    if p.status == "excluded":
-        return f"sent to the debrief by the attention rule ({p.attention_failures} failed)"
-    if p.status == "withdrawn":
-        return "withdrew"
-    if p.status == "active":
-        return "has not reached the debrief"
-    return str(p.status)
+def _exclusions(s: Session, codes: set[str]) -> dict[str, Exclusion]:
+    """The latest experimenter exclusion per participant code, from the console's log."""
+    out: dict[str, Exclusion] = {}
+    if not codes:
+        return out
+    q = (
+        select(ConsoleAction.target, ConsoleAction.experimenter, ConsoleAction.at,
+               ConsoleAction.reason)
+        .where(ConsoleAction.target_kind == "participant",
+               ConsoleAction.action == "participant excluded")
+        .order_by(ConsoleAction.id)
+    )  # fmt: skip
+    for target, who, at, reason in s.execute(q):
+        if target in codes:
+            out[str(target)] = Exclusion(str(who), utc(at), str(reason or ""))
+    return out
+
+
+def _reason(r: Any, info: StudyInfo, exclusion: Exclusion | None) -> Reason:
+    return explain(
+        status=str(r.status),
+        excluded=bool(r.excluded),
+        attention_failures=int(r.attention_failures or 0),
+        completed=r.completed_at is not None and r.status != "active",
+        rule=info.attention,
+        exclusion=exclusion,
+        dropout_minutes=info.dropout_minutes,
+    )
 
 
 def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
@@ -55,7 +76,9 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             ).order_by(StudyTransition.id)
         )
     }
+    exclusions = _exclusions(s, {r.code for r in rows})
     for r in rows:
+        why = _reason(r, scope.info(r.study), exclusions.get(r.code))
         params = r.params or {}
         reported = r.reported_trust or {}
         grounding = r.grounding or {}
@@ -65,7 +88,7 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             r.code,
             r.study,
             r.status,
-            _status_reason(r),
+            why.text,
             bool(r.excluded),
             withdrawn,
             r.order_row,
@@ -84,6 +107,32 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             reported.get("R2"),
             grounding.get("source"),
             r.seed,
+            why.excluded_by,
+            why.exclusion_reason,
+        )
+
+
+def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    """The console's log: every experimenter's action on the exported study (or on every
+    study), with who, when, what on which target and why."""
+    codes = {p.code for p in scope.participants}
+    q = select(ConsoleAction).order_by(ConsoleAction.id)
+    for a in s.scalars(q):
+        if scope.selected is not None and a.study != scope.selected and not (
+            a.target_kind == "participant" and a.target in codes
+        ):
+            continue
+        yield (
+            a.id,
+            utc(a.at),
+            a.experimenter,
+            a.action,
+            a.target_kind,
+            a.target,
+            a.study,
+            a.target if a.target_kind == "participant" and a.target in codes else None,
+            a.reason,
+            as_json(a.data or {}),
         )
 
 
@@ -249,6 +298,7 @@ def trust_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 __all__ = [
+    "console_action_rows",
     "fit_rows",
     "page_rows",
     "participant_rows",

@@ -20,6 +20,7 @@ that an export taken while trials run is consistent.
 from __future__ import annotations
 
 from app.data.export.participant_rows import (
+    console_action_rows,
     fit_rows,
     page_rows,
     participant_rows,
@@ -54,6 +55,7 @@ __all__ = [
     "StudyInfo",
     "TrialRef",
     "autonomy_rows",
+    "console_action_rows",
     "event_rows",
     "fit_rows",
     "game_event_rows",

@@ -13,6 +13,7 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.data.export.reasons import AttentionRule
 from app.data.models import (
     AutonomyChange,
     GameEventRow,
@@ -39,6 +40,8 @@ class StudyInfo:
     fluency: tuple[str, ...] = ()
     tlx: tuple[str, ...] = ()
     probe_scale: tuple[float, float] = (0.0, 10.0)
+    attention: AttentionRule | None = None  # None: the protocol is not known
+    dropout_minutes: float | None = None
 
     @classmethod
     def from_protocol(cls, protocol: Any) -> StudyInfo:
@@ -61,6 +64,12 @@ class StudyInfo:
             fluency=tuple(i.id for i in protocol.surveys.fluency),
             tlx=tuple(i.id for i in protocol.nasa_tlx.items) if protocol.nasa_tlx.enabled else (),
             probe_scale=(probe.min, probe.max),
+            attention=AttentionRule(
+                enabled=bool(protocol.attention_checks.enabled),
+                max_failures=int(protocol.attention_checks.max_failures),
+                on_exclusion=str(protocol.attention_checks.on_exclusion),
+            ),
+            dropout_minutes=protocol.main.dropout_after_minutes,
         )
 
 
@@ -93,6 +102,7 @@ class Scope:
     trials: list[TrialRef]
     studies: dict[str, StudyInfo]
     counts: dict[str, Counter[int]]  # table -> trial id -> rows
+    selected: str | None = None  # the study exported (None: every study)
 
     def info(self, study: str) -> StudyInfo:
         return self.studies.get(study) or StudyInfo()
@@ -108,6 +118,7 @@ class Scope:
             [t for t in self.trials if t.participant.code == code],
             self.studies,
             self.counts,
+            self.selected,
         )
 
 
@@ -193,7 +204,7 @@ def load_scope(
         "latent_trust": _counts(s, LatentTrustRow),
         "autonomy": _counts(s, AutonomyChange),
     }
-    return Scope(participants, trials, dict(studies or {}), counts)
+    return Scope(participants, trials, dict(studies or {}), counts, study)
 
 
 # -- helpers -----------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from app.study.protocol.loader import (
     default_protocol,
     load_protocol,
     parse_protocol,
+    protocol_path,
 )
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, SCHEMA_VERSION, Protocol
 from app.study.protocol.procedure import (
@@ -75,4 +76,5 @@ __all__ = [
     "default_protocol",
     "load_protocol",
     "parse_protocol",
+    "protocol_path",
 ]

@@ -115,6 +115,17 @@ def parse_protocol(text: str, file: str = "<protocol>") -> Protocol:
         raise ProtocolError(file, line, reason, rest) from None
 
 
+def protocol_path(path: str | Path | None = None) -> Path:
+    """The file `load_protocol(path)` reads: a bare name is looked up in `study_protocols/`;
+    None is the default protocol's."""
+    if path is None:
+        path = DEFAULT_PROTOCOL_NAME
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and (PROTOCOL_DIR / f"{p}.yaml").exists():
+        p = PROTOCOL_DIR / f"{p}.yaml"
+    return p
+
+
 def load_protocol(path: str | Path | None = None) -> Protocol:
     """Load and validate a protocol file; a bare name is looked up in `study_protocols/`.
 
@@ -122,9 +133,7 @@ def load_protocol(path: str | Path | None = None) -> Protocol:
     """
     if path is None:
         path = DEFAULT_PROTOCOL_NAME
-    p = Path(path)
-    if not p.exists() and p.suffix == "" and (PROTOCOL_DIR / f"{p}.yaml").exists():
-        p = PROTOCOL_DIR / f"{p}.yaml"
+    p = protocol_path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
@@ -140,4 +149,11 @@ def default_protocol() -> Protocol:
     return load_protocol(None)
 
 
-__all__ = ["PROTOCOL_DIR", "ProtocolError", "default_protocol", "load_protocol", "parse_protocol"]
+__all__ = [
+    "PROTOCOL_DIR",
+    "ProtocolError",
+    "default_protocol",
+    "load_protocol",
+    "parse_protocol",
+    "protocol_path",
+]
