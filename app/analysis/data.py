@@ -134,4 +134,12 @@ def from_database(
     return StudyTables(out, where, plan, plan_source, running)
 
 
-__all__ = ["DEFAULT_PLAN_SOURCE", "NEEDED", "PROTOCOL_FILE", "AnalysisInputError", "StudyTables", "from_database", "from_export"]
+__all__ = [
+    "DEFAULT_PLAN_SOURCE",
+    "NEEDED",
+    "PROTOCOL_FILE",
+    "AnalysisInputError",
+    "StudyTables",
+    "from_database",
+    "from_export",
+]

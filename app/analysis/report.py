@@ -122,8 +122,11 @@ def write_results(results: StudyResults, out: Path) -> None:
             )
         for t in [*results.tests, results.preference]:
             row = {
-                k: _num(v) if isinstance(v, float) else ("true" if v else "false")
-                if isinstance(v, bool) else v
+                k: _num(v)
+                if isinstance(v, float)
+                else ("true" if v else "false")
+                if isinstance(v, bool)
+                else v
                 for k, v in t.to_dict().items()
             }
             row["participants_left_out"] = "|".join(t.dropped)

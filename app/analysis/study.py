@@ -102,8 +102,12 @@ def _design(
         "(within-subject); the differences are assumed roughly normal",
         "wilcoxon": "supported: the paired non-parametric test for the 0–10 questionnaire items",
         "GEE": "supported: one observation per game, participants as clusters (robust SEs); "
-        "period and order " + ("are estimable (more than one order)" if separable else
-                               "are not separable from condition (one order only)"),
+        "period and order "
+        + (
+            "are estimable (more than one order)"
+            if separable
+            else "are not separable from condition (one order only)"
+        ),
         "two-sample t": "not supported by a within-subject design (it treats the conditions' "
         "values as independent samples): reported as the paper's replication only",
         "binomial": "supported with two conditions: the preference against 1/2, "

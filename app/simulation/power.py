@@ -50,8 +50,10 @@ def one_study(args: tuple[Any, int, int]) -> list[dict[str, Any]]:
             continue  # the GEE's period, game and order terms: not a condition effect
         diff = t.mean_b - t.mean_a if t.mean_a is not None and t.mean_b is not None else None
         if t.test == "GEE":  # already second condition vs first: log odds ratio or difference
-            effect = None if t.effect is None else (
-                math.log(t.effect) if t.effect_name == "odds ratio" else t.effect
+            effect = (
+                None
+                if t.effect is None
+                else (math.log(t.effect) if t.effect_name == "odds ratio" else t.effect)
             )
         else:  # analyze's d_z, d and r_rb are first - second
             effect = -t.effect if t.effect is not None else diff

@@ -38,7 +38,9 @@ import numpy as np
 from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE, REPORT, RelationalEvent
+from app.trust.outcomes import FAILURE, SUCCESS, Outcome
 from app.trust.simulate import simulate_trial
+from app.validity.hawkes import hawkes_participant, hawkes_practice
 from app.validity.participants import participants_participant, participants_practice
 from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
@@ -167,6 +169,7 @@ class _ExperienceTrial:
         self.trial, self.trust, self.reliability = trial, trust, reliability
         self.fault_at, self.rng, self.tempo, self.duration = fault_at, rng, tempo, duration
         self.events: list[RelationalEvent] = []
+        self.outcomes: list[Outcome] = []  # what is seen on the map (replies are events)
         self.times: list[float] = [0.0]
         self.values: list[dict[str, float]] = [dict(trust)]
 
@@ -226,12 +229,15 @@ class _ExperienceTrial:
             elif kind == "resend":
                 self._send(t, robot, INSTRUCT, schedule)
             elif kind == "outcome":
-                self.outcome(t, robot, bool(rng.random() < self.reliability[robot]))
+                good = bool(rng.random() < self.reliability[robot])
+                self.outcomes.append(Outcome(t, robot, SUCCESS if good else FAILURE))
+                self.outcome(t, robot, good)
                 schedule(t + float(rng.exponential(1.0 / OUTCOME_RATE)), "outcome", robot)
             elif kind == "fault":
                 self.reliability[robot] = FAULTY
+                self.outcomes.append(Outcome(t, robot, FAILURE))
                 self.outcome(t, robot, False, loss=SALIENT_LOSS)
-        log = TrialLog(self.trial, 0.0, self.duration, tuple(self.events))
+        log = TrialLog(self.trial, 0.0, self.duration, tuple(self.events), tuple(self.outcomes))
         return log, TruePath(tuple(self.times), tuple(self.values))
 
     def _command(self, t: float, robot: str, schedule: Callable[..., None]) -> None:
@@ -277,7 +283,7 @@ def experience_participant(
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
 
 
-GENERATORS = ("brem", "participants", "renewal", "threshold")
+GENERATORS = ("brem", "participants", "renewal", "threshold", "hawkes")
 
 
 def participant(
@@ -297,6 +303,10 @@ def participant(
         )
     if generator == "renewal":
         return experience_participant(
+            pid, rng, tempo=tempo, n_trials=n_trials, drop=drop, duration=duration
+        )
+    if generator == "hawkes":
+        return hawkes_participant(
             pid, rng, tempo=tempo, n_trials=n_trials, drop=drop, duration=duration
         )
     if generator in ("brem", "threshold"):
@@ -360,6 +370,8 @@ def practice_trials(
     """A pilot's practice: `n` trials without a drop and the trust reported after each."""
     if generator == "participants":
         return participants_practice(n, rng, tempo=tempo)
+    if generator == "hawkes":
+        return hawkes_practice(n, rng, tempo=tempo, duration=duration)
     logs, reported = [], {}
     for i in range(n):
         p = participant(generator, f"pilot{i}", rng, tempo=tempo, n_trials=1, duration=duration)

@@ -87,7 +87,7 @@ def test_every_participant_has_the_real_reason_and_the_actions_are_a_table(tmp_p
         "experimenter", "failed attention (simulated)"
     )  # fmt: skip
     assert people.loc["P000003", "status_reason"] == "withdrew after reaching the debrief"
-    assert people.loc["P000004", "status_reason"] == "dropped out: no move for 60 minutes"
+    assert people.loc["P000004", "status_reason"] == "timed out: no move for 60 minutes"
     assert people.loc["P000001", "excluded_by"] == ""
     actions = pd.read_csv(out / "console_actions.csv", keep_default_na=False)
     assert list(actions.action) == ["participant excluded", "study paused"]  # not the other study

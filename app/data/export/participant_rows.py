@@ -107,6 +107,8 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             reported.get("R2"),
             grounding.get("source"),
             r.seed,
+            r.outcome,
+            r.outcome_code,
             why.excluded_by,
             why.exclusion_reason,
         )

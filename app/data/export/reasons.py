@@ -84,7 +84,7 @@ def explain(
         return Reason(f"withdrew{after}{extra}" + flagged, by, why)
     if status == "dropped":
         horizon = f" {dropout_minutes:g} minutes" if dropout_minutes else " the dropout horizon"
-        return Reason(f"dropped out: no move for{horizon}", by, why)
+        return Reason(f"timed out: no move for{horizon}", by, why)
     if status == "active":
         return Reason("has not reached the debrief" + flagged, by, why)
     if status == "excluded":

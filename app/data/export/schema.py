@@ -9,7 +9,7 @@ from typing import get_args
 from app.autonomy.strategies import Period
 from app.constants import ROBOTS
 from app.data.models import TrialStatus
-from app.data.study_models import TRIAL_PHASES, ParticipantStatus
+from app.data.study_models import STORED_OUTCOMES, TRIAL_PHASES, ParticipantStatus
 from app.trust.events import EVENT_TYPES as TRUST_EVENT_TYPES
 from app.trust.events import HUMAN
 from app.trust.grounding import GROUNDING_SOURCES as TRUST_GROUNDING_SOURCES
@@ -21,6 +21,8 @@ TYPES = ("string", "integer", "number", "boolean", "datetime")
 PHASES = TRIAL_PHASES
 TRIAL_STATUSES = tuple(s.value for s in TrialStatus)
 PARTICIPANT_STATUSES = tuple(s.value for s in ParticipantStatus)
+#: the outcomes a participant's record can hold (screened_out and study_full are visitors')
+PARTICIPANT_OUTCOMES = STORED_OUTCOMES
 EVENT_TYPES = TRUST_EVENT_TYPES
 ACTORS = (HUMAN, *ROBOTS)
 PERIODS: tuple[str, ...] = get_args(Period)
