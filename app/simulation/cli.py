@@ -14,7 +14,6 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from app.shipped import shipped_dir
@@ -93,22 +92,35 @@ def store_study(engine: Any, name: str, path: str | None) -> str:
     """Store the protocol with the study (a closed study record of the console's ``studies``),
     so that ``sartrust export`` and ``analyze`` use it without ``--protocol``. A record of that
     name is kept as it is (its stored protocol stands). Returns what happened, in words."""
+    import re
+
     from sqlalchemy import select
     from sqlalchemy.orm import Session
 
-    from app.console.studies import create_study, read_protocol_file
+    from app.data.base import utcnow
     from app.data.console_models import Study, StudyStatus
+    from app.study.protocol import protocol_path
 
-    text, source = read_protocol_file(path if path is not None else SIM_PROTOCOL)
+    file = protocol_path(path if path is not None else SIM_PROTOCOL)
+    text = file.read_text(encoding="utf-8")
     with Session(engine) as s, s.begin():
         row = s.scalar(select(Study).where(Study.name == name))
         if row is not None:
             same = row.protocol_text == text
             return "kept (" + ("same protocol)" if same else "its stored protocol differs)")
-        record = create_study(s, text=text, source=Path(source).name, created_by="sartrust simulate")
-        made = s.get(Study, record.id)
-        assert made is not None
-        made.status = StudyStatus.CLOSED
+        base = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")[:60] or "study"
+        slug, n = base, 1
+        while s.scalar(select(Study).where(Study.slug == slug)) is not None:
+            n += 1
+            slug = f"{base}-{n}"
+        now = utcnow()
+        s.add(
+            Study(
+                slug=slug, name=name, protocol_text=text, protocol_source=file.name[:255],
+                status=StudyStatus.CLOSED, created_by="sartrust simulate", created_at=now,
+                updated_at=now,
+            )
+        )  # fmt: skip
     return "created (closed), protocol stored"
 
 
