@@ -108,6 +108,9 @@ autonomy:
     show_critical_states: true  # the gas building and density on the participant's map
     apology: true            # after a robot's choice went wrong
     denial: false            # the alternative to apology; apology wins when both are on
+  reveal:                    # what a repair may tell of the hidden gas leak, and when
+    startup: true            # the start-up windows' repairs may show it (show critical states,
+                             # seek confirmation); false: only after a detected drop in trust
 
 # SPEC §5: the procedure.
 practice:

@@ -8,11 +8,16 @@ PEM period) and the decision to apply (autonomy, repair) from the next tick on.
 Carry-over between the trials of a condition goes through `LoopState`, a JSON-able snapshot
 taken at the trial's end (each robot's last posterior and the PEM bookkeeping) and handed to the
 next trial's loop: so a restarted server can rebuild any trial's loop from stored data alone.
+
+Where the strategy's trust level comes from. By default it is the filter's (SPEC §4). A
+`level_source(robot, t)` replaces it for the strategy (the filter still runs and its windows are
+still stored): a simulated study drives the strategy from the synthetic participant's latent
+trust (the strategy's ceiling) or from a constant (no inference) to tell what the inference adds.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +33,10 @@ def _extensions(ts: Any) -> dict[str, Any]:
     if not hasattr(ts, "effects"):
         return {}
     return {"model": ts.model(), "drift_model": ts.drift_model, "drift_sd": ts.drift_sd}
+
+
+#: a trust level for the strategy instead of the filter's: (robot, time in the trial) -> level
+LevelSource = Callable[[str, float], float]
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,7 @@ class WindowOutcome:
 
     result: WindowResult
     record: WindowRecord
+    sourced: bool = False  # the strategy's level came from a level source, not the filter
 
     @property
     def decision(self) -> Decision:
@@ -66,7 +76,9 @@ class WindowOutcome:
     def data(self) -> dict[str, Any]:
         """The extra columns stored with the window's posterior (trust_windows.data)."""
         r = self.record
+        extra = {"strategy_level": r.trust_level} if self.sourced else {}
         return {
+            **extra,
             "trust_mean": self.result.trust_mean,
             "n_events": self.result.n_events,
             "derivative": r.derivative,
@@ -92,6 +104,7 @@ class AutonomyLoop:
         state: LoopState | None = None,
         robots: Sequence[str] = ROBOTS,
         trial: str = "1",
+        level_source: LevelSource | None = None,
     ) -> None:
         self.robots = tuple(robots)
         self.reported = {r: float(reported[r]) for r in self.robots}
@@ -120,7 +133,12 @@ class AutonomyLoop:
         else:
             window0 = self.filter.start_trial(trial, 0.0, self.reported)
         self.window0 = {w.robot: w for w in window0}
-        self.start = self.strategy.begin_trial({w.robot: w.trust_level for w in window0})
+        self.level_source = level_source
+        if level_source is None:
+            levels0 = {w.robot: w.trust_level for w in window0}
+        else:
+            levels0 = {r: float(level_source(r, 0.0)) for r in self.robots}
+        self.start = self.strategy.begin_trial(levels0)
         self.outcomes: list[WindowOutcome] = []
 
     # -- carry-over ------------------------------------------------------------------------------
@@ -141,8 +159,11 @@ class AutonomyLoop:
         out = []
         for result in results:
             duration = result.end - result.start
-            record = self.strategy.after_window(result.robot, result.trust_level, duration)
-            out.append(WindowOutcome(result, record))
+            level = result.trust_level
+            if self.level_source is not None:
+                level = float(self.level_source(result.robot, result.end))
+            record = self.strategy.after_window(result.robot, level, duration)
+            out.append(WindowOutcome(result, record, self.level_source is not None))
         self.outcomes.extend(out)
         return out
 
@@ -150,4 +171,4 @@ class AutonomyLoop:
         return trust_level(self.filter.posterior(robot), self.filter.risk)
 
 
-__all__ = ["AutonomyLoop", "LoopState", "WindowOutcome"]
+__all__ = ["AutonomyLoop", "LevelSource", "LoopState", "WindowOutcome"]

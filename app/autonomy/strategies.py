@@ -19,6 +19,13 @@ then governs window `k + 1`:
   starts when it is detected, at its end.
 
 The extension counts windows, across the trials of the condition (the filter carries over).
+
+What a repair may reveal. Two repairs put the hidden gas leak before the participant
+(`REVEALING`): *show critical states* (the gas building and density on the map) and *seek
+confirmation* (a reply naming the gas building and density). With `startup_reveal` False they
+are withheld in the start-up windows (a revolutionary window only because it is one of the
+first `initial_windows`), so the start-up period repairs without telling where the gas is; after
+a detected drop every enabled repair is deployed.
 """
 
 from __future__ import annotations
@@ -34,6 +41,9 @@ REVOLUTIONARY: Period = "revolutionary"
 #: the strategies a protocol condition may name
 StrategyName = Literal["baseline", "trust_preserved", "fixed_repair"]
 STRATEGY_NAMES: tuple[str, ...] = get_args(StrategyName)
+
+#: the repairs that show the participant the hidden gas leak (its building and density)
+REVEALING: frozenset[str] = frozenset({"show_critical_states", "seek_confirmation"})
 
 
 class ConditionSnapshot(TypedDict):
@@ -138,6 +148,10 @@ class PEMDetector:
         """Whether the window about to be played is known to be revolutionary now."""
         return self._initial(self._trial_window + 1) or self._extension_left > 0
 
+    def startup_only_next(self) -> bool:
+        """Whether the window about to be played is revolutionary only as a start-up window."""
+        return self._initial(self._trial_window + 1) and self._extension_left == 0
+
     def window(self, level: float, duration: float) -> tuple[float, bool, Period]:
         """Take window k's level; returns (D_k, inflection, the period of window k)."""
         if self._previous is None:
@@ -180,12 +194,15 @@ class Strategy:
         initial_windows: int = DEFAULTS.initial_windows,
         extension_windows: int = DEFAULTS.extension_windows,
         repair: Iterable[str] = (),
+        startup_reveal: bool = True,
     ) -> None:
         self.robots = tuple(robots)
         self.low, self.high = float(autonomy_min), float(autonomy_max)
         if self.low > self.high:
             raise ValueError(f"autonomy_min {self.low} exceeds autonomy_max {self.high}")
         self.repair = frozenset(repair)
+        #: the repairs of a start-up window (without the revealing ones unless startup_reveal)
+        self.startup_repair = self.repair if startup_reveal else self.repair - REVEALING
         self._trials = 0
         self._state = {
             r: _RobotState(
@@ -210,6 +227,7 @@ class Strategy:
             initial_windows=settings.initial_windows,
             extension_windows=settings.extension_windows,
             repair=settings.repair.enabled(),
+            startup_reveal=settings.reveal.startup,
             **kwargs,
         )
 
@@ -237,6 +255,12 @@ class Strategy:
 
     def decisions(self) -> dict[str, Decision]:
         return {r: s.decision for r, s in self._state.items()}
+
+    def _repair_for(self, detector: PEMDetector) -> frozenset[str]:
+        """The repairs of the window about to be played (none outside a revolutionary one)."""
+        if not detector.revolutionary_next():
+            return frozenset()
+        return self.startup_repair if detector.startup_only_next() else self.repair
 
     def records(self, robot: str) -> list[WindowRecord]:
         return list(self._state[robot].records)
@@ -307,9 +331,6 @@ class TrustPreservedSA(Strategy):
 
     name = "trust_preserved"
 
-    def _repair_for(self, detector: PEMDetector) -> frozenset[str]:
-        return self.repair if detector.revolutionary_next() else frozenset()
-
     def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
         detector = self._state[robot].detector
         return Decision(clip(level0, self.low, self.high), self._repair_for(detector))
@@ -336,9 +357,6 @@ class FixedRepairSA(Strategy):
         self._fixed = {r: clip(reported[r], self.low, self.high) for r in self.robots}
         for r, s in self._state.items():
             s.decision = Decision(self._fixed[r])
-
-    def _repair_for(self, detector: PEMDetector) -> frozenset[str]:
-        return self.repair if detector.revolutionary_next() else frozenset()
 
     def _start_decision(self, robot: str, level0: float, first: bool) -> Decision:
         return Decision(self._fixed[robot], self._repair_for(self._state[robot].detector))
@@ -367,6 +385,7 @@ def make_strategy(
 __all__ = [
     "DEFAULTS",
     "EVOLUTIONARY",
+    "REVEALING",
     "REVOLUTIONARY",
     "STRATEGY_NAMES",
     "BaselineSA",

@@ -4,7 +4,8 @@ Runs N synthetic participants (docs/participants.md) through the whole study of 
 (default: study_protocols/li-zhang-2024-sim.yaml) headless, through the server's own study
 code, into the database at URL; then prints a JSON summary: participants, completed, grounding
 sources, main-phase success / explosions / duration / commands by condition, by the trial's
-mean autonomy and by both, and the wall time. `sartrust export` and `sartrust analyze` read the
+mean autonomy and by both, and the wall time. `--trust-source filter|latent|constant[:G]` says
+what trust-preserved SA acts on (app.simulation.study). `sartrust export` and `sartrust analyze` read the
 database as they read a study with people. A progress bar goes to stderr.
 """
 
@@ -31,13 +32,25 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--db", required=True, help="database URL, e.g. sqlite:///sim.sqlite")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_trust_source(parser)
     return parser
+
+
+def add_trust_source(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trust-source",
+        default="filter",
+        metavar="SOURCE",
+        help="what trust-preserved SA acts on: filter (default: the live filter), latent (the "
+        "synthetic participant's latent trust: the ceiling), constant (the trust reported "
+        "after practice: no inference) or constant:G",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from app.data.db import make_engine
     from app.simulation.progress import Progress
-    from app.simulation.study import simulate_study
+    from app.simulation.study import parse_trust_source, simulate_study
     from app.simulation.summary import study_summary
     from app.study.protocol import ProtocolError, load_protocol
 
@@ -46,6 +59,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.jobs < 1:
         print("sartrust simulate: --jobs must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        parse_trust_source(args.trust_source)
+    except ValueError as exc:
+        print(f"sartrust simulate: --trust-source: {exc}", file=sys.stderr)
         return 2
     try:
         protocol = load_protocol(args.protocol if args.protocol is not None else SIM_PROTOCOL)
@@ -61,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
             args.participants,
             seed=args.seed,
             jobs=args.jobs,
+            trust_source=args.trust_source,
             progress=(lambda r: bar.step(r.status)) if bar is not None else None,
         )
     except Exception as exc:  # the database refused, a bad URL, ...
@@ -76,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         "study": protocol.name,
         "seed": args.seed,
         "jobs": args.jobs,
+        "trust_source": args.trust_source,
         "wall_seconds": round(wall, 1),
         **summary,
     }
@@ -84,4 +104,4 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["SIM_PROTOCOL", "build_parser", "run"]
+__all__ = ["SIM_PROTOCOL", "add_trust_source", "build_parser", "run"]

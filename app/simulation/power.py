@@ -10,7 +10,7 @@ reports: per measure the two-sample t (the paper's), the paired t with d_z, Wilc
 questionnaire items, and the binomial test of the preference.
 
     sartrust power --participants 8,16,32,64 --studies K [--protocol FILE] [--seed S]
-                   [--jobs J] [--out DIR]
+                   [--jobs J] [--out DIR] [--trust-source filter|latent|constant[:G]]
 
 writes DIR/power.csv, DIR/power.json, DIR/power.md and DIR/power.png (power against N, one
 line per paired t and the preference) after every study (`complete` says whether all ran), and
@@ -33,16 +33,18 @@ from typing import Any
 ALPHA = 0.05
 
 
-def one_study(args: tuple[Any, int, int]) -> list[dict[str, Any]]:
-    """Simulate one study of `n` participants with `seed` and return its test results."""
-    protocol, n, seed = args
+def one_study(args: tuple[Any, ...]) -> list[dict[str, Any]]:
+    """Simulate one study of `n` participants with `seed` (and a trust source) and return its
+    test results: `args` is (protocol, n, seed) or (protocol, n, seed, trust_source)."""
+    protocol, n, seed, *rest = args
+    trust_source = rest[0] if rest else "filter"
     from app.analysis.data import from_database
     from app.analysis.study import analyse
     from app.simulation.study import simulate_study
 
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{Path(tmp) / 'power.sqlite'}"
-        simulate_study(protocol, url, n, seed=seed)
+        simulate_study(protocol, url, n, seed=seed, trust_source=trust_source)
         results = analyse(from_database(url, study=protocol.name))
     out = []
     for t in [*results.tests, results.preference]:
@@ -161,14 +163,23 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=int, default=1, help="studies at once (processes)")
     parser.add_argument("--out", default="power", help="folder for power.csv/.json/.png")
     parser.add_argument("--alpha", type=float, default=ALPHA)
+    from app.simulation.cli import add_trust_source
+
+    add_trust_source(parser)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     from app.simulation.cli import SIM_PROTOCOL
     from app.simulation.progress import Progress
+    from app.simulation.study import parse_trust_source
     from app.study.protocol import ProtocolError, load_protocol
 
+    try:
+        parse_trust_source(args.trust_source)
+    except ValueError as exc:
+        print(f"sartrust power: --trust-source: {exc}", file=sys.stderr)
+        return 2
     try:
         sizes = sorted({int(x) for x in args.participants.split(",") if x.strip()})
     except ValueError:
@@ -187,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     # sizes interleaved, so that an interrupted run has studies of every size
     jobs = [
-        (protocol, n, args.seed + 1000 * i + k)
+        (protocol, n, args.seed + 1000 * i + k, args.trust_source)
         for k in range(args.studies)
         for i, n in enumerate(sizes)
     ]
@@ -197,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     results: dict[int, list[list[dict[str, Any]]]] = defaultdict(list)
     started = time.monotonic()
 
-    def record(job: tuple[Any, int, int], res: list[dict[str, Any]]) -> None:
+    def record(job: tuple[Any, ...], res: list[dict[str, Any]]) -> None:
         results[job[1]].append(res)
         bar.step(f"N={job[1]}")
         write(out, results, protocol.name, sizes, args, started, final=False)
@@ -248,6 +259,7 @@ def write(
         "studies_done": {str(n): len(results.get(n, [])) for n in sizes},
         "complete": final,
         "seed": args.seed,
+        "trust_source": args.trust_source,
         "alpha": args.alpha,
         "wall_seconds": round(time.monotonic() - started, 1),
         "rows": rows,

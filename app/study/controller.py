@@ -5,7 +5,13 @@ Registered with the live server as ``"study"``. Its whole configuration is JSON 
 
     {"strategy": "baseline" | "trust_preserved", "theta": {...}, "reported": {"R1": g, ...},
      "trust": TrustModelSettings dump, "autonomy": AutonomySettings dump,
-     "state": LoopState dump (carry-over from the condition's previous trial), "trial": "..."}
+     "state": LoopState dump (carry-over from the condition's previous trial), "trial": "...",
+     "trust_source": null | {"kind": "constant", "value": g | null} | {"kind": "latent", "key": k}}
+
+`trust_source` (absent or null: the filter, SPEC §4) drives the strategy from elsewhere while
+the filter still runs and is stored: a constant (`value`, or null for the trust reported after
+practice) — no inference — or the latent trust a simulated participant registered under `key`
+with `register_latent` (only in the process that simulates it: `sartrust simulate`).
 
 At every window end (the live room's `WindowedController` cuts the SPEC §3 windows) it feeds
 the window's relational events to the `AutonomyLoop`, stores each robot's window (posterior,
@@ -17,9 +23,10 @@ tick on. Baseline trials run the same filter and store the same rows but change 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
-from app.autonomy.loop import AutonomyLoop, LoopState, WindowOutcome
+from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
 from app.live.controller import TrialContext, WindowedController, register_controller
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
@@ -27,6 +34,44 @@ from app.trust.errors import TrustModelError
 log = logging.getLogger(__name__)
 
 NAME = "study"
+
+#: the trust sources a simulated study may drive the strategy from (`sartrust simulate`)
+TRUST_SOURCES = ("filter", "latent", "constant")
+
+#: latent trust of simulated participants, by key: (robot, time in the trial) -> trust
+_LATENT: dict[str, LevelSource] = {}
+
+
+def register_latent(key: str, source: LevelSource) -> Callable[[], None]:
+    """Make `source` the latent trust of `key` for its trials; returns the unregistering call."""
+    _LATENT[key] = source
+
+    def unregister() -> None:
+        _LATENT.pop(key, None)
+
+    return unregister
+
+
+def level_source(config: dict[str, Any]) -> LevelSource | None:
+    """The strategy's trust source a controller configuration names (None: the filter)."""
+    spec = config.get("trust_source")
+    if not spec or spec.get("kind") == "filter":
+        return None
+    kind = spec.get("kind")
+    if kind == "constant":
+        value = spec.get("value")
+        levels = (
+            dict.fromkeys(config["reported"], float(value))
+            if value is not None
+            else {r: float(g) for r, g in config["reported"].items()}
+        )
+        return lambda robot, t: levels[robot]
+    if kind == "latent":
+        key = str(spec.get("key"))
+        if key not in _LATENT:
+            raise ValueError(f"no latent trust registered for {key!r} (only a simulation has it)")
+        return _LATENT[key]
+    raise ValueError(f"unknown trust source {kind!r}; known: {list(TRUST_SOURCES)}")
 
 
 def controller_config(
@@ -38,8 +83,11 @@ def controller_config(
     autonomy: AutonomySettings,
     state: LoopState | None,
     trial: str,
+    trust_source: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    extra = {"trust_source": trust_source} if trust_source else {}
     return {
+        **extra,
         "strategy": strategy,
         "theta": dict(theta),
         "reported": dict(reported),
@@ -59,6 +107,7 @@ def build_loop(config: dict[str, Any]) -> AutonomyLoop:
         autonomy_settings=AutonomySettings.model_validate(config["autonomy"]),
         state=LoopState.from_dict(config.get("state")),
         trial=str(config.get("trial", "1")),
+        level_source=level_source(config),
     )
 
 
@@ -127,4 +176,12 @@ class StudyController(WindowedController):
 
 register_controller(NAME, StudyController)
 
-__all__ = ["NAME", "StudyController", "build_loop", "controller_config"]
+__all__ = [
+    "NAME",
+    "TRUST_SOURCES",
+    "StudyController",
+    "build_loop",
+    "controller_config",
+    "level_source",
+    "register_latent",
+]

@@ -29,6 +29,9 @@ class StudyTrials:
     def __init__(self, protocol: Protocol, manager: LiveManager) -> None:
         self.protocol = protocol
         self.manager = manager
+        #: where a simulated study's strategies take trust from (app.study.controller
+        #: `trust_source`; None: the filter); a latent source is keyed by participant code
+        self.trust_source: dict[str, Any] | None = None
 
     @staticmethod
     def slot(p: ParticipantView) -> TrialSlot:
@@ -137,7 +140,11 @@ class StudyTrials:
         state = await self.manager.read(
             lambda s: carry_over(s, p.id, condition, index, reanchor, ts.probe_sd)
         )
+        source = self.trust_source if strategy != "baseline" else None
+        if source is not None and source.get("kind") == "latent":
+            source = {"kind": "latent", "key": p.code}
         return study_controller.controller_config(
+            trust_source=source,
             strategy=strategy,
             theta=theta,
             reported=reported,

@@ -155,17 +155,34 @@ def _load(args: argparse.Namespace, need_spans: bool):
 
 
 def _trust(args: argparse.Namespace, trials, robots):
-    """Reported trust per trial and robot; robots named only in the trust file join the risk set."""
-    from app.trust.io import read_trust, trust_table
+    """Reported trust per trial and robot; robots named only in the trust file join the risk set.
+
+    With per-trial trust, the trials without a report for every robot are left out (an export's
+    main games without a probe) and named on stderr; the JSON's `trials_left_out` maps each to
+    the robots it has no reported trust for."""
+    from app.trust.errors import DataError
+    from app.trust.io import read_trust, reported_trials, trust_table
 
     overall, per_trial = read_trust(args.trust)
     named = set(overall) | {r for g in per_trial.values() for r in g}
     named.discard(args.human)
     robots = tuple(sorted(set(robots) | named))
-    table = trust_table(
-        overall, per_trial, [t.trial for t in trials], robots, trust_file=args.trust
-    )
-    return table, robots
+    ids = [t.trial for t in trials]
+    left: dict[str, list[str]] = {}
+    if per_trial:
+        ids, left = reported_trials(per_trial, ids, robots)
+        if not ids:
+            raise DataError(
+                f"no trial has reported trust for every robot ({', '.join(robots)})", args.trust
+            )
+        if left:
+            print(
+                f"sartrust fit: left out {len(left)} of {len(left) + len(ids)} trials without "
+                f"reported trust for every robot in {args.trust}: {', '.join(left)}",
+                file=sys.stderr,
+            )
+    table = trust_table(overall, per_trial, ids, robots, trust_file=args.trust)
+    return table, robots, left
 
 
 def _run_fit(args: argparse.Namespace) -> int:
@@ -183,7 +200,8 @@ def _run_fit(args: argparse.Namespace) -> int:
     trials, robots = _load(args, need_spans=False)
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
-    trust, robots = _trust(args, trials, robots)
+    trust, robots, left_out = _trust(args, trials, robots)
+    trials = [t for t in trials if t.trial in trust]
     model = ModelSpec.parse(args.effects, args.statistics)
     design = build_design(
         trials, trust, robots=robots, human=args.human, memory=args.memory, model=model
@@ -200,7 +218,10 @@ def _run_fit(args: argparse.Namespace) -> int:
             max_iter=args.max_iter,
             on_nonconvergence="warn",
         )
-    json.dump(result.to_dict(), sys.stdout, indent=2)
+    out = result.to_dict()
+    if left_out:
+        out["trials_left_out"] = left_out  # trial: the robots it has no reported trust for
+    json.dump(out, sys.stdout, indent=2)
     sys.stdout.write("\n")
     if not result.converged:
         message = next((str(w.message) for w in caught), "Newton-Raphson did not converge")

@@ -247,12 +247,28 @@ def trust_table(
     return out
 
 
+def reported_trials(
+    per_trial: Mapping[str, Mapping[str, float]], trials: Sequence[str], robots: Sequence[str]
+) -> tuple[list[str], dict[str, list[str]]]:
+    """The trials with reported trust for every robot, and each other trial's missing robots."""
+    kept: list[str] = []
+    left: dict[str, list[str]] = {}
+    for t in trials:
+        missing = [r for r in robots if r not in per_trial.get(t, {})]
+        if missing:
+            left[t] = missing
+        else:
+            kept.append(t)
+    return kept, left
+
+
 __all__ = [
     "assemble_trials",
     "read_events",
     "read_theta",
     "read_trials",
     "read_trust",
+    "reported_trials",
     "trust_table",
 ]
 

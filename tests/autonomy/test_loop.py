@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from app.autonomy.loop import AutonomyLoop, LoopState
+from app.autonomy.strategies import clip
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.filter import TrustFilter
 from app.trust.simulate import simulate_trial
@@ -123,3 +124,36 @@ def test_the_loop_equals_the_trust_filter_run_directly():
     assert len(got) == len(want)
     for a, b in zip(got, want, strict=True):
         assert a.posterior == pytest.approx(b.posterior, abs=1e-12)
+
+
+def test_a_level_source_drives_the_strategy_while_the_filter_still_runs():
+    """A source replaces the filter's level for the strategy only: autonomy follows the source,
+    PEM reads the source's series, and the filter's posteriors are the filter's own."""
+    trial = simulated(7)
+    seen = []
+
+    def latent(robot, t):
+        seen.append((robot, t))
+        return drop_at(150.0)(t)[robot] if t > 0 else 0.9
+
+    loop = AutonomyLoop(
+        strategy="trust_preserved",
+        theta=THETA,
+        reported={"R1": 0.9, "R2": 0.8},
+        trust_settings=TS,
+        autonomy_settings=AS,
+        level_source=latent,
+    )
+    assert {r: d.autonomy for r, d in loop.start.items()} == {"R1": 0.9, "R2": 0.9}
+    got = [o for w in run(loop, trial) for o in w]
+    plain = [o for w in run(make("trust_preserved"), trial) for o in w]
+    for a, b in zip(got, plain, strict=True):
+        assert a.result.posterior == pytest.approx(b.result.posterior, abs=0)
+        want = clip(drop_at(150.0)(a.result.end)[a.result.robot])
+        assert a.decision.autonomy == want
+        assert a.data()["strategy_level"] == drop_at(150.0)(a.result.end)[a.result.robot]
+        assert "strategy_level" not in b.data()
+    r1 = [o for o in got if o.result.robot == "R1"]
+    # the source's one drop (0.9 -> 0.1 in window 15, D = -0.08/s) is the only inflection
+    assert [k for k, o in enumerate(r1, start=1) if o.record.inflection] == [15]
+    assert (("R1", 0.0) in seen) and (("R2", 300.0) in seen)

@@ -157,3 +157,47 @@ def test_bad_arguments_are_refused():
         PEMDetector().window(0.5, 10.0)
     with pytest.raises(ValueError, match="missing"):
         BaselineSA(ROBOTS, reported={"R1": 0.5})
+
+
+REVEALING = frozenset({"show_critical_states", "seek_confirmation"})
+
+
+@settings(max_examples=200, deadline=None)
+@given(trials)
+def test_without_startup_reveal_only_the_start_up_windows_lose_the_revealing_repairs(condition):
+    """`reveal.startup` false: a window revolutionary only as a start-up window deploys the
+    enabled repairs but show critical states and seek confirmation; every other window is as
+    with the paper's default (the reference of SPEC §4)."""
+    full = ALL_REPAIR | {"apology"}
+    strategy = TrustPreservedSA(ROBOTS, repair=full, startup_reveal=False)
+    got = play(strategy, condition)
+    want = reference(condition)
+    rows = []
+    for t, (_, series) in enumerate(condition):
+        rows += [t == 0 and k <= 3 for k in range(1, len(series) + 1)]
+    for n, ((record, active), (_, _, rev, repair_on), initial) in enumerate(
+        zip(got, want, rows, strict=True)
+    ):
+        recent = any(w[1] for w in want[max(0, n - 3) : n])  # opened by a detected drop
+        assert record.period == (REVOLUTIONARY if rev else EVOLUTIONARY)
+        if not repair_on:
+            assert active.repair == frozenset()
+        elif recent:
+            assert active.repair == full
+        else:
+            assert initial and active.repair == full - REVEALING
+
+
+def test_the_protocol_says_whether_start_up_repairs_may_reveal_the_gas():
+    paper = AutonomySettings()
+    assert paper.reveal.startup is True  # the default protocol: SPEC §4's reading
+    tp = make_strategy("trust_preserved", ROBOTS, paper, reported={"R1": 0.5, "R2": 0.5})
+    assert tp.begin_trial({"R1": 0.5, "R2": 0.5})["R1"].repair == paper.repair.enabled()
+    quiet = AutonomySettings.model_validate({"reveal": {"startup": False}})
+    for name in ("trust_preserved", "fixed_repair"):
+        s = make_strategy(name, ROBOTS, quiet, reported={"R1": 0.5, "R2": 0.5})
+        start = s.begin_trial({"R1": 0.5, "R2": 0.5})["R1"].repair
+        assert start == {"explanation", "convey_uncertainty", "apology"}
+        for _ in range(3):
+            s.after_window("R1", 0.5, T)
+        assert s.after_window("R1", 0.2, T).decision.repair == quiet.repair.enabled()

@@ -138,3 +138,17 @@ def test_docs_describe_every_setting():
             continue
         for name in model.model_fields:
             assert f"`{name}`" in doc, f"{section}.{name}"
+
+
+def test_the_reveal_setting_is_validated():
+    from app.study.protocol import ProtocolError, parse_protocol
+
+    p = parse_protocol("autonomy: {reveal: {startup: false}}\n", "quiet.yaml")
+    assert p.autonomy.reveal.startup is False
+    for text, why in (
+        ("autonomy: {reveal: {startup: sometimes}}\n", "startup"),
+        ("autonomy: {reveal: {when: later}}\n", "when"),
+    ):
+        with pytest.raises(ProtocolError, match=why) as err:
+            parse_protocol(text, "bad.yaml")
+        assert err.value.line == 1

@@ -10,7 +10,12 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 `surveys` (SPEC §5), `model` (the whole `Protocol`), `loader` (YAML with line numbers).
 """
 
-from app.study.protocol.autonomy import REPAIR_NAMES, AutonomySettings, RepairSettings
+from app.study.protocol.autonomy import (
+    REPAIR_NAMES,
+    AutonomySettings,
+    RepairSettings,
+    RevealSettings,
+)
 from app.study.protocol.loader import (
     PROTOCOL_DIR,
     ProtocolError,
@@ -64,6 +69,7 @@ __all__ = [
     "Protocol",
     "ProtocolError",
     "RepairSettings",
+    "RevealSettings",
     "Surveys",
     "Texts",
     "TrustModelSettings",

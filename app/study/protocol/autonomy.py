@@ -28,6 +28,23 @@ class RepairSettings(_Model):
         return frozenset(name for name in REPAIR_NAMES if getattr(self, name))
 
 
+class RevealSettings(_Model):
+    """What a repair may tell the participant of the hidden gas leak, and when.
+
+    Show critical states (the gas on the map) and seek confirmation (a reply naming the gas
+    building and its density) reveal the leak. The start-up revolutionary period (the first
+    `initial_windows` of a robot's first trial in the condition) is the paper's ("at the
+    beginning of the teaming process"); whether its repairs may reveal the gas the paper does
+    not say. true (the default, SPEC §4's reading): every enabled repair in every
+    revolutionary window, so show critical states puts the gas on the map from the first tick
+    of the condition; false: the start-up windows deploy the other enabled repairs only, and
+    the revealing ones come only after a detected drop in trust (an inflection)."""
+
+    startup: bool = Field(
+        True, description="repairs of the start-up windows may reveal the hidden gas leak"
+    )
+
+
 class AutonomySettings(_Model):
     autonomy_min: float = Field(
         DEFAULTS.autonomy_min, ge=0, le=1, description="clip: lowest autonomy"
@@ -51,6 +68,7 @@ class AutonomySettings(_Model):
         description="revolutionary windows after the last inflection",
     )
     repair: RepairSettings = RepairSettings()
+    reveal: RevealSettings = RevealSettings()
 
     @model_validator(mode="after")
     def _order(self) -> AutonomySettings:
@@ -61,4 +79,4 @@ class AutonomySettings(_Model):
         return self
 
 
-__all__ = ["REPAIR_NAMES", "AutonomySettings", "RepairSettings"]
+__all__ = ["REPAIR_NAMES", "AutonomySettings", "RepairSettings", "RevealSettings"]
