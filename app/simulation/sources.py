@@ -1,0 +1,323 @@
+"""Where trust-preserved SA's simulated effect comes from: trust source × start-up reveal.
+
+    python -m app.simulation.sources [--participants 16] [--studies K] [--seed S] [--jobs J]
+                                     [--protocol FILE] [--sources filter,latent,constant]
+                                     [--out DIR]
+
+simulates K studies of N synthetic participants (`sartrust simulate`'s path, the simulation
+protocol by default) for every combination of
+
+- the trust source trust-preserved SA acts on (`--trust-source`: `filter`, the live filter;
+  `latent`, the participant's own latent trust, the strategy's ceiling; `constant`, the trust
+  reported after practice, no inference), and
+- whether the start-up repairs may reveal the hidden gas (`autonomy.reveal.startup`: true, the
+  default protocol's reading of SPEC §4; false: only after a detected drop),
+
+study k of every combination with the same seed (the same participants and scenarios), the
+combinations interleaved so that an interrupted run is balanced. Each study is tested with
+`sartrust analyze`'s own analysis. It writes DIR/sources.json (every study's results: success and
+commands per condition, the paired t's d_z and p, the two-sample t's p; and, per study, the
+filter's accuracy against the latent trust beside the constants) and DIR/sources.md (the tables
+of docs/participants.md, "Where the effect comes from") after every study, and prints the
+Markdown at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+SOURCES = ("filter", "latent", "constant")
+REVEAL = (True, False)
+MEASURES = ("success_rate", "commands")
+ALPHA = 0.05
+
+
+def with_reveal(protocol: Any, startup: bool) -> Any:
+    """`protocol` with `autonomy.reveal.startup` set (in every condition's own section too)."""
+    from app.study.protocol import Protocol
+
+    data = protocol.model_dump(mode="json")
+    data["autonomy"].setdefault("reveal", {})["startup"] = startup
+    for c in data["main"]["conditions"]:
+        if c.get("autonomy"):
+            c["autonomy"].setdefault("reveal", {})["startup"] = startup
+    return Protocol.model_validate(data)
+
+
+def accuracy(url: str) -> dict[str, Any]:
+    """RMSE of the filter's trust level and of constants against the latent trust (main phase).
+
+    Over every main-phase window of both conditions: the filter's level (the posterior mean),
+    the constant 0.5, the study's mean latent trust (a constant that knows the population) and
+    the trust each participant reported after practice; with the filter's correlation."""
+    import numpy as np
+    from sqlalchemy import text
+
+    from app.data.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as con:
+            rows = con.execute(
+                text(
+                    "select w.level, l.trust_mean, p.reported_trust, w.robot "
+                    "from trust_windows w "
+                    "join latent_trust l on l.trial_id = w.trial_id and l.robot = w.robot "
+                    "and l.window = w.window "
+                    "join study_trials st on st.trial_id = w.trial_id "
+                    "join study_participants p on p.id = st.participant_id "
+                    "where st.phase = 'main'"
+                )
+            ).all()
+    finally:
+        engine.dispose()
+    level = np.array([float(r[0]) for r in rows])
+    latent = np.array([float(r[1]) for r in rows])
+    reported = np.array(
+        [
+            float((json.loads(r[2]) if isinstance(r[2], str) else r[2])[r[3]])
+            for r in rows  # reported_trust: {robot: g}
+        ]
+    )
+
+    def rmse(x: Any) -> float:
+        return float(np.sqrt(np.mean((np.asarray(x) - latent) ** 2)))
+
+    return {
+        "windows": len(rows),
+        "filter": rmse(level),
+        "constant_0.5": rmse(np.full_like(latent, 0.5)),
+        "population_mean": rmse(np.full_like(latent, latent.mean())),
+        "reported": rmse(reported),
+        "filter_corr": float(np.corrcoef(level, latent)[0, 1]),
+    }
+
+
+def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
+    """One study of combination (source, startup reveal); its tests and the filter's accuracy."""
+    protocol, n, seed, source, startup = args
+    from app.analysis.data import from_database
+    from app.analysis.study import analyse
+    from app.simulation.study import simulate_study
+
+    started = time.process_time()
+    with tempfile.TemporaryDirectory() as tmp:
+        url = f"sqlite:///{Path(tmp) / 'study.sqlite'}"
+        simulate_study(protocol, url, n, seed=seed, trust_source=source)
+        results = analyse(from_database(url, study=protocol.name))
+        acc = accuracy(url)
+    out: dict[str, Any] = {"source": source, "startup_reveal": startup, "seed": seed, "n": n}
+    for t in results.tests:
+        if t.measure not in MEASURES or t.test not in ("paired t", "two-sample t"):
+            continue
+        key = f"{t.measure}/{t.test}"
+        out[key] = {
+            "a": t.condition_a,
+            "b": t.condition_b,
+            "mean_a": t.mean_a,
+            "mean_b": t.mean_b,
+            "p": t.p,
+            # second condition minus first: analyze's d_z is first - second
+            "d_z": -t.effect if t.effect is not None else None,
+        }
+    out["accuracy"] = acc
+    out["cpu_seconds"] = round(time.process_time() - started, 1)
+    return out
+
+
+def _ci(xs: list[float]) -> tuple[float, float]:
+    from scipy import stats
+
+    if len(xs) < 2:
+        return (math.nan, math.nan)
+    m, se = statistics.fmean(xs), statistics.stdev(xs) / math.sqrt(len(xs))
+    h = float(stats.t.ppf(0.975, len(xs) - 1)) * se
+    return (m - h, m + h)
+
+
+def summarise(studies: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per combination and measure: effect (TP − baseline) mean, 95% CI, median, range; d_z; power."""
+    rows = []
+    for startup in REVEAL:
+        for source in SOURCES:
+            done = [s for s in studies if s["source"] == source and s["startup_reveal"] == startup]
+            if not done:
+                continue
+            for measure in MEASURES:
+                paired = [s[f"{measure}/paired t"] for s in done if f"{measure}/paired t" in s]
+                two = [s[f"{measure}/two-sample t"] for s in done if f"{measure}/two-sample t" in s]
+                diffs = [
+                    t["mean_b"] - t["mean_a"]
+                    for t in paired
+                    if t["mean_a"] is not None and t["mean_b"] is not None
+                ]
+                dz = [t["d_z"] for t in paired if t["d_z"] is not None]
+                rows.append(
+                    {
+                        "startup_reveal": startup,
+                        "source": source,
+                        "measure": measure,
+                        "studies": len(done),
+                        "effect_mean": statistics.fmean(diffs) if diffs else None,
+                        "effect_ci": _ci(diffs),
+                        "effect_median": statistics.median(diffs) if diffs else None,
+                        "effect_range": (min(diffs), max(diffs)) if diffs else None,
+                        "d_z_mean": statistics.fmean(dz) if dz else None,
+                        "power_paired": sum(1 for t in paired if (t["p"] or 1) < ALPHA) / len(done),
+                        "power_two_sample": sum(1 for t in two if (t["p"] or 1) < ALPHA)
+                        / len(done),
+                    }
+                )
+    return rows
+
+
+def _f(x: float | None, digits: int = 1) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{x:+.{digits}f}"
+
+
+def markdown(studies: list[dict[str, Any]]) -> str:
+    rows = summarise(studies)
+    scale = {"success_rate": 100.0, "commands": 1.0}
+    unit = {"success_rate": "points", "commands": "commands/game"}
+    lines = []
+    for measure in MEASURES:
+        lines += [
+            f"**{measure}** (Trust-preserved − Baseline, {unit[measure]}; mean [95% CI], "
+            "median [min, max] over the studies; mean d_z; power = share of studies with "
+            f"p < {ALPHA})",
+            "",
+            "| start-up repairs reveal the gas | trust source | studies | effect, mean [95% CI] "
+            "| median [min, max] | d_z | power (paired t) | power (two-sample t) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            if r["measure"] != measure or r["effect_mean"] is None:
+                continue
+            k = scale[measure]
+            lo, hi = r["effect_ci"]
+            mn, mx = r["effect_range"]
+            lines.append(
+                f"| {'yes (default)' if r['startup_reveal'] else 'no'} | {r['source']} | "
+                f"{r['studies']} | {_f(k * r['effect_mean'])} [{_f(k * lo)}, {_f(k * hi)}] | "
+                f"{_f(k * r['effect_median'])} [{_f(k * mn)}, {_f(k * mx)}] | "
+                f"{_f(r['d_z_mean'], 2)} | {r['power_paired']:.2f} | {r['power_two_sample']:.2f} |"
+            )
+        lines.append("")
+    acc = [s["accuracy"] for s in studies if s["source"] == "filter"]
+    if acc:
+        lines += [
+            "**The filter's accuracy** (main-phase windows of both conditions, trust source "
+            "`filter`; RMSE against the latent trust, median [min, max] over the studies)",
+            "",
+            "| estimate | RMSE |",
+            "|---|---|",
+        ]
+        for key, label in (
+            ("filter", "the filter's trust level (posterior mean)"),
+            ("constant_0.5", "the constant 0.5"),
+            ("population_mean", "a constant at the study's mean latent trust"),
+            ("reported", "the trust reported after practice"),
+        ):
+            xs = [a[key] for a in acc]
+            lines.append(
+                f"| {label} | {statistics.median(xs):.3f} [{min(xs):.3f}, {max(xs):.3f}] |"
+            )
+        cs = [a["filter_corr"] for a in acc]
+        lines.append(
+            f"\nThe filter's correlation with the latent trust: {statistics.median(cs):.2f} "
+            f"[{min(cs):.2f}, {max(cs):.2f}]; {sum(a['windows'] for a in acc)} windows."
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from app.simulation.cli import SIM_PROTOCOL
+    from app.study.protocol import ProtocolError, load_protocol
+
+    parser = argparse.ArgumentParser(prog="python -m app.simulation.sources")
+    parser.add_argument("--participants", type=int, default=16)
+    parser.add_argument("--studies", type=int, default=10, help="studies per combination")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the first study")
+    parser.add_argument("--jobs", type=int, default=1, help="studies at once (processes)")
+    parser.add_argument("--protocol", default=str(SIM_PROTOCOL))
+    parser.add_argument("--sources", default=",".join(SOURCES), help="e.g. filter,latent")
+    parser.add_argument("--out", default="sources")
+    args = parser.parse_args(argv)
+    sources = [s.strip() for s in args.sources.split(",") if s.strip()]
+    if (
+        args.participants < 2
+        or args.studies < 1
+        or args.jobs < 1
+        or not sources
+        or any(s not in SOURCES for s in sources)
+    ):
+        print(
+            f"sources: --participants >= 2, --studies >= 1, --jobs >= 1, --sources of {SOURCES}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        base = load_protocol(args.protocol)
+    except ProtocolError as exc:
+        print(f"sources: {exc}", file=sys.stderr)
+        return 2
+    variants = {startup: with_reveal(base, startup) for startup in REVEAL}
+    jobs = [
+        (variants[startup], args.participants, args.seed + k, source, startup)
+        for k in range(args.studies)
+        for startup in REVEAL
+        for source in sources
+    ]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    studies: list[dict[str, Any]] = []
+    started = time.monotonic()
+
+    def record(res: dict[str, Any]) -> None:
+        studies.append(res)
+        meta = {
+            "protocol": base.name,
+            "participants": args.participants,
+            "studies_per_combination": args.studies,
+            "seed": args.seed,
+            "done": len(studies),
+            "of": len(jobs),
+            "complete": len(studies) == len(jobs),
+            "wall_seconds": round(time.monotonic() - started, 1),
+            "summary": summarise(studies),
+            "studies": studies,
+        }
+        (out / "sources.json").write_text(json.dumps(meta, indent=2))
+        (out / "sources.md").write_text(markdown(studies) + "\n")
+        print(
+            f"{len(studies)}/{len(jobs)}: {res['source']}, startup reveal {res['startup_reveal']}, "
+            f"seed {res['seed']} ({time.monotonic() - started:.0f} s)",
+            file=sys.stderr,
+        )
+
+    if args.jobs == 1:
+        for job in jobs:
+            record(one(job))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(one, job) for job in jobs]
+            for fut in as_completed(futures):
+                record(fut.result())
+    print(markdown(studies))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
