@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
-from app.live.controller import TrialContext, WindowedController, register_controller
+from app.live.controller import TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 
@@ -173,8 +173,6 @@ class StudyController(WindowedController):
             if frozenset(repair.get(robot, frozenset())) != d.repair:
                 ctx.set_repair(robot, sorted(d.repair))
 
-
-register_controller(NAME, StudyController)
 
 __all__ = [
     "NAME",
