@@ -28,7 +28,6 @@ from app.trust.filter import TrustFilter, WindowResult
 from app.trust.risk import trust_level
 from app.trust.settings import FilterSettings
 
-
 #: a trust level for the strategy instead of the filter's: (robot, time in the trial) -> level
 LevelSource = Callable[[str, float], float]
 
