@@ -1,8 +1,7 @@
 """Where trust-preserved SA's simulated effect comes from: trust source × start-up reveal.
 
     python -m app.simulation.sources [--participants 16] [--studies K] [--seed S] [--jobs J]
-                                     [--protocol FILE] [--sources filter,latent,constant]
-                                     [--out DIR]
+                                     [--protocol FILE] [--combos off:filter,...] [--out DIR]
 
 simulates K studies of N synthetic participants (`sartrust simulate`'s path, the simulation
 protocol by default) for every combination of
@@ -14,7 +13,10 @@ protocol by default) for every combination of
   default protocol's reading of SPEC §4; false: only after a detected drop),
 
 study k of every combination with the same seed (the same participants and scenarios), the
-combinations interleaved so that an interrupted run is balanced. Each study is tested with
+combinations interleaved so that an interrupted run is balanced (`--combos` names some, as
+`off:filter` = start-up reveal off, trust source filter; default all six, the reveal off first).
+A run into a DIR that holds a sources.json of the same protocol and size keeps its studies and
+runs only the missing ones, so an interrupted run is resumed by the same command. Each study is tested with
 `sartrust analyze`'s own analysis. It writes DIR/sources.json (every study's results: success and
 commands per condition, the paired t's d_z and p, the two-sample t's p; and, per study, the
 filter's accuracy against the latent trust beside the constants) and DIR/sources.md (the tables
@@ -36,6 +38,8 @@ from typing import Any
 
 SOURCES = ("filter", "latent", "constant")
 REVEAL = (True, False)
+#: (start-up reveal, trust source) in the order they are run
+COMBOS = tuple((startup, source) for startup in (False, True) for source in SOURCES)
 MEASURES = ("success_rate", "commands")
 ALPHA = 0.05
 
@@ -101,6 +105,85 @@ def accuracy(url: str) -> dict[str, Any]:
     }
 
 
+def reveals(url: str) -> dict[str, dict[str, Any]]:
+    """Per strategy, the main games in which a repair revealed the hidden gas and how they went.
+
+    A repair reveals the gas when show critical states starts showing it on the map or a seek
+    confirmation names it (`gas_revealed` game events with that strategy; a status report that
+    names the gas task is not a repair and not counted). Per strategy: games and successes, the
+    games with a repair reveal and their successes, the same for the condition's first game,
+    and the mean seconds per game the map showed the gas."""
+    from sqlalchemy import text
+
+    from app.data.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as con:
+            games = con.execute(
+                text(
+                    'select st.trial_id, st.strategy, st."index", o.success, o.time '
+                    "from study_trials st join outcomes o on o.trial_id = st.trial_id "
+                    "where st.phase = 'main'"
+                )
+            ).all()
+            events = con.execute(
+                text(
+                    "select e.trial_id, e.time, e.data from game_events e join study_trials st "
+                    "on st.trial_id = e.trial_id where st.phase = 'main' "
+                    "and e.kind = 'gas_revealed' order by e.trial_id, e.tick, e.position"
+                )
+            ).all()
+    finally:
+        engine.dispose()
+    by_trial: dict[int, list[tuple[float, dict[str, Any]]]] = {}
+    for trial, t, data in events:
+        d = json.loads(data) if isinstance(data, str) else dict(data)
+        by_trial.setdefault(int(trial), []).append((float(t), d))
+    out: dict[str, dict[str, Any]] = {}
+    for trial, strategy, index, success, end in games:
+        row = out.setdefault(
+            str(strategy),
+            {
+                k: 0
+                for k in (
+                    "games",
+                    "won",
+                    "revealed",
+                    "revealed_won",
+                    "first",
+                    "first_won",
+                    "first_revealed",
+                    "first_revealed_won",
+                )
+            }
+            | {"map_seconds": 0.0},
+        )
+        revealed, shown_since, shown = False, None, 0.0
+        for t, d in by_trial.get(int(trial), []):
+            if d.get("strategy") == "seek_confirmation":
+                revealed = True
+            elif d.get("strategy") == "show_critical_states":
+                if d.get("shown"):
+                    revealed, shown_since = True, t
+                elif shown_since is not None:
+                    shown, shown_since = shown + t - shown_since, None
+        if shown_since is not None:
+            shown += float(end) - shown_since
+        won = bool(success)
+        row["games"] += 1
+        row["won"] += won
+        row["revealed"] += revealed
+        row["revealed_won"] += revealed and won
+        row["map_seconds"] += shown
+        if int(index) == 1:
+            row["first"] += 1
+            row["first_won"] += won
+            row["first_revealed"] += revealed
+            row["first_revealed_won"] += revealed and won
+    return out
+
+
 def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
     """One study of combination (source, startup reveal); its tests and the filter's accuracy."""
     protocol, n, seed, source, startup = args
@@ -114,6 +197,7 @@ def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
         simulate_study(protocol, url, n, seed=seed, trust_source=source)
         results = analyse(from_database(url, study=protocol.name))
         acc = accuracy(url)
+        shown = reveals(url)
     out: dict[str, Any] = {"source": source, "startup_reveal": startup, "seed": seed, "n": n}
     for t in results.tests:
         if t.measure not in MEASURES or t.test not in ("paired t", "two-sample t"):
@@ -129,6 +213,7 @@ def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
             "d_z": -t.effect if t.effect is not None else None,
         }
     out["accuracy"] = acc
+    out["reveals"] = shown
     out["cpu_seconds"] = round(time.process_time() - started, 1)
     return out
 
@@ -179,6 +264,48 @@ def summarise(studies: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def reveal_table(studies: list[dict[str, Any]]) -> list[str]:
+    """Trust-preserved games in which a repair revealed the gas, pooled over the studies."""
+    lines = [
+        "**Trust-preserved games in which a repair revealed the gas** (show critical states or "
+        "seek confirmation; pooled over the studies; baseline success beside them)",
+        "",
+        "| start-up repairs reveal the gas | trust source | TP games | revealed | success when "
+        "revealed | success otherwise | first TP game: revealed, success | map shows the gas, "
+        "s/game | baseline success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for startup in REVEAL:
+        for source in SOURCES:
+            done = [
+                s["reveals"]
+                for s in studies
+                if s["source"] == source and s["startup_reveal"] == startup and "reveals" in s
+            ]
+            if not done:
+                continue
+            tp = {
+                k: sum(d.get("trust_preserved", {}).get(k, 0) for d in done)
+                for k in done[0].get("trust_preserved", {})
+            }
+            base = {k: sum(d.get("baseline", {}).get(k, 0) for d in done) for k in ("games", "won")}
+            if not tp.get("games"):
+                continue
+            other = tp["games"] - tp["revealed"]
+            lines.append(
+                f"| {'yes (default)' if startup else 'no'} | {source} | {tp['games']} | "
+                f"{tp['revealed']} | {_pct(tp['revealed_won'], tp['revealed'])} | "
+                f"{_pct(tp['won'] - tp['revealed_won'], other)} | "
+                f"{tp['first_revealed']} of {tp['first']}, {_pct(tp['first_won'], tp['first'])} | "
+                f"{tp['map_seconds'] / tp['games']:.1f} | {_pct(base['won'], base['games'])} |"
+            )
+    return [*lines, ""]
+
+
+def _pct(k: float, n: float) -> str:
+    return f"{100 * k / n:.1f}% ({int(k)}/{int(n)})" if n else "–"
+
+
 def _f(x: float | None, digits: int = 1) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x:+.{digits}f}"
 
@@ -211,6 +338,7 @@ def markdown(studies: list[dict[str, Any]]) -> str:
                 f"{_f(r['d_z_mean'], 2)} | {r['power_paired']:.2f} | {r['power_two_sample']:.2f} |"
             )
         lines.append("")
+    lines += reveal_table(studies)
     acc = [s["accuracy"] for s in studies if s["source"] == "filter"]
     if acc:
         lines += [
@@ -248,19 +376,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1, help="seed of the first study")
     parser.add_argument("--jobs", type=int, default=1, help="studies at once (processes)")
     parser.add_argument("--protocol", default=str(SIM_PROTOCOL))
-    parser.add_argument("--sources", default=",".join(SOURCES), help="e.g. filter,latent")
+    parser.add_argument(
+        "--combos",
+        default=",".join(f"{'on' if r else 'off'}:{s}" for r, s in COMBOS),
+        help="start-up reveal and trust source, e.g. off:filter,on:constant (default: all)",
+    )
     parser.add_argument("--out", default="sources")
     args = parser.parse_args(argv)
-    sources = [s.strip() for s in args.sources.split(",") if s.strip()]
-    if (
-        args.participants < 2
-        or args.studies < 1
-        or args.jobs < 1
-        or not sources
-        or any(s not in SOURCES for s in sources)
-    ):
+    combos = []
+    for item in (c.strip() for c in args.combos.split(",") if c.strip()):
+        reveal, _, source = item.partition(":")
+        if reveal not in ("on", "off") or source not in SOURCES:
+            combos = []
+            break
+        combos.append((reveal == "on", source))
+    if args.participants < 2 or args.studies < 1 or args.jobs < 1 or not combos:
         print(
-            f"sources: --participants >= 2, --studies >= 1, --jobs >= 1, --sources of {SOURCES}",
+            "sources: --participants >= 2, --studies >= 1, --jobs >= 1, "
+            f"--combos of on|off:{'|'.join(SOURCES)}",
             file=sys.stderr,
         )
         return 2
@@ -270,15 +403,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sources: {exc}", file=sys.stderr)
         return 2
     variants = {startup: with_reveal(base, startup) for startup in REVEAL}
+    out = Path(args.out)
+    studies: list[dict[str, Any]] = []
+    previous = out / "sources.json"
+    if previous.exists():  # resume: keep the studies of the same protocol and size
+        old = json.loads(previous.read_text())
+        if old.get("protocol") == base.name and old.get("participants") == args.participants:
+            studies = list(old.get("studies", []))
+    done_keys = {(s["startup_reveal"], s["source"], s["seed"]) for s in studies}
     jobs = [
         (variants[startup], args.participants, args.seed + k, source, startup)
         for k in range(args.studies)
-        for startup in REVEAL
-        for source in sources
+        for startup, source in combos
+        if (startup, source, args.seed + k) not in done_keys
     ]
+    total = len(jobs) + len(studies)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    studies: list[dict[str, Any]] = []
     started = time.monotonic()
 
     def record(res: dict[str, Any]) -> None:
@@ -289,8 +430,8 @@ def main(argv: list[str] | None = None) -> int:
             "studies_per_combination": args.studies,
             "seed": args.seed,
             "done": len(studies),
-            "of": len(jobs),
-            "complete": len(studies) == len(jobs),
+            "of": total,
+            "complete": len(studies) == total,
             "wall_seconds": round(time.monotonic() - started, 1),
             "summary": summarise(studies),
             "studies": studies,
@@ -298,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
         (out / "sources.json").write_text(json.dumps(meta, indent=2))
         (out / "sources.md").write_text(markdown(studies) + "\n")
         print(
-            f"{len(studies)}/{len(jobs)}: {res['source']}, startup reveal {res['startup_reveal']}, "
+            f"{len(studies)}/{total}: {res['source']}, startup reveal {res['startup_reveal']}, "
             f"seed {res['seed']} ({time.monotonic() - started:.0f} s)",
             file=sys.stderr,
         )

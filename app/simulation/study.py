@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from app.data.db import make_engine, upgrade
+from app.live.controller import ControllerRegistry
 from app.live.settings import LiveSettings
 from app.participants import SyntheticParticipant
 from app.participants.participant import INTERMISSION
@@ -192,7 +193,8 @@ def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
     live = LiveSettings.model_validate(
         {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
     )
-    return HeadlessManager(engine=engine, live=live)
+    controllers = ControllerRegistry({study_controller.NAME: study_controller.StudyController})
+    return HeadlessManager(engine=engine, live=live, controllers=controllers)
 
 
 async def run_participants(

@@ -77,7 +77,7 @@ def test_a_run_writes_its_tables(tmp_path):
     path.write_text(SHORT)
     out = tmp_path / "out"
     args = ["--participants", "2", "--studies", "1", "--protocol", str(path), "--out", str(out)]
-    done = run(*args, "--sources", "constant")
+    done = run(*args, "--combos", "on:constant,off:constant")
     assert done.returncode == 0, done.stderr
     data = json.loads((out / "sources.json").read_text())
     assert data["complete"] and data["done"] == 2
@@ -85,10 +85,15 @@ def test_a_run_writes_its_tables(tmp_path):
         ("constant", True),
         ("constant", False),
     }
-    assert "| no | constant | 1 |" in (out / "sources.md").read_text()
+    text = (out / "sources.md").read_text()
+    assert "| no | constant | 1 |" in text and "a repair revealed the gas" in text
+    assert all("reveals" in s for s in data["studies"])
     assert "| no | constant | 1 |" in done.stdout
-    bad = run(*args, "--sources", "oracle")
-    assert bad.returncode == 2 and "--sources" in bad.stderr
+    again = run(*args, "--combos", "on:constant,off:constant")  # resumed: nothing left to run
+    assert again.returncode == 0 and "1/2" not in again.stderr and "2/2" not in again.stderr
+    assert json.loads((out / "sources.json").read_text())["studies"] == data["studies"]
+    bad = run(*args, "--combos", "on:oracle")
+    assert bad.returncode == 2 and "--combos" in bad.stderr
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -100,3 +105,27 @@ def run(*args: str) -> subprocess.CompletedProcess:
         timeout=900,
         check=False,
     )
+
+
+def test_reveals_counts_the_games_a_repair_showed_the_gas_in(tmp_path):
+    """With a constant source there is no drop, so repairs come only in the start-up windows:
+    with the start-up reveal the first trust-preserved game shows the gas on the map for
+    exactly those windows; without it no game reveals anything."""
+    from app.simulation.study import simulate_study
+
+    path = tmp_path / "p.yaml"
+    path.write_text(SHORT)
+    base = load_protocol(path)
+    got = {}
+    for startup in (True, False):
+        url = f"sqlite:///{tmp_path / f'{startup}.sqlite'}"
+        simulate_study(sources.with_reveal(base, startup), url, 1, seed=2, trust_source="constant")
+        got[startup] = sources.reveals(url)
+    on, off = got[True]["trust_preserved"], got[False]["trust_preserved"]
+    assert on["games"] == off["games"] == base.main.trials_per_condition
+    assert on["first"] == 1 and on["first_revealed"] == 1 and on["revealed"] == 1
+    window, ticks = base.trust.window, base.game.tick_rate
+    # shown from the first tick until the repair stops after the third window
+    assert on["map_seconds"] == pytest.approx(3 * window, abs=2 / ticks)
+    assert off["revealed"] == 0 and off["map_seconds"] == 0.0
+    assert got[True]["baseline"]["revealed"] == got[False]["baseline"]["revealed"] == 0
