@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from app.data.db import make_engine, upgrade
-from app.live.controller import ControllerRegistry
 from app.live.settings import LiveSettings
 from app.participants import SyntheticParticipant
 from app.participants.participant import INTERMISSION
@@ -32,6 +31,7 @@ from app.participants.traits import participant_seed
 from app.simulation.answers import page_form
 from app.simulation.headless import HeadlessManager, play_trial
 from app.study import controller as study_controller
+from app.study.controller import study_controllers
 from app.study.flow import PageKind
 from app.study.protocol import Protocol as StudyProtocol
 from app.study.service import ParticipantView, StudyService
@@ -193,8 +193,7 @@ def headless_manager(protocol: StudyProtocol, db_url: str) -> HeadlessManager:
     live = LiveSettings.model_validate(
         {**protocol.live.model_dump(), "writer": "thread", "compute": "thread"}
     )
-    controllers = ControllerRegistry({study_controller.NAME: study_controller.StudyController})
-    return HeadlessManager(engine=engine, live=live, controllers=controllers)
+    return HeadlessManager(engine=engine, live=live, controllers=study_controllers())
 
 
 async def run_participants(

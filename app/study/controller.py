@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
-from app.live.controller import TrialContext, WindowedController
+from app.live.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 
@@ -160,7 +160,7 @@ class StudyController(WindowedController):
         snap = self.loop.strategy.snapshot()
         data["strategy"] = self.config["strategy"]
         data["trials_in_condition"] = snap["trials"]
-        data["carry"] = snap["detector"][o.result.robot]  # type: ignore[index]
+        data["carry"] = snap["detector"][o.result.robot]
         return data
 
     @staticmethod
@@ -174,6 +174,11 @@ class StudyController(WindowedController):
                 ctx.set_repair(robot, sorted(d.repair))
 
 
+def study_controllers() -> ControllerRegistry:
+    """The controllers a study's server builds and recovers: the study's own and ``none``."""
+    return ControllerRegistry({NAME: StudyController})
+
+
 __all__ = [
     "NAME",
     "TRUST_SOURCES",
@@ -182,4 +187,5 @@ __all__ = [
     "controller_config",
     "level_source",
     "register_latent",
+    "study_controllers",
 ]

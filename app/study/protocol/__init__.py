@@ -10,6 +10,7 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 `surveys` (SPEC §5), `model` (the whole `Protocol`), `loader` (YAML with line numbers).
 """
 
+from app.study.protocol.analysis import AnalysisPlan, PrimaryTest
 from app.study.protocol.autonomy import (
     REPAIR_NAMES,
     AutonomySettings,
@@ -24,6 +25,12 @@ from app.study.protocol.loader import (
     parse_protocol,
 )
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, SCHEMA_VERSION, Protocol
+from app.study.protocol.outcomes import (
+    OUTCOME_NAMES,
+    VISITOR_OUTCOMES,
+    Outcome,
+    Outcomes,
+)
 from app.study.protocol.procedure import (
     STRATEGIES,
     Completion,
@@ -48,12 +55,15 @@ from app.study.protocol.trust import THETA_POP, THETA_POP_SOURCE, TrustModelSett
 
 __all__ = [
     "DEFAULT_PROTOCOL_NAME",
+    "OUTCOME_NAMES",
     "PROTOCOL_DIR",
     "REPAIR_NAMES",
     "SCHEMA_VERSION",
     "STRATEGIES",
     "THETA_POP",
     "THETA_POP_SOURCE",
+    "VISITOR_OUTCOMES",
+    "AnalysisPlan",
     "AttentionCheck",
     "AttentionChecks",
     "AutonomySettings",
@@ -65,7 +75,10 @@ __all__ = [
     "Limits",
     "MainSettings",
     "NasaTlx",
+    "Outcome",
+    "Outcomes",
     "PracticeSettings",
+    "PrimaryTest",
     "Protocol",
     "ProtocolError",
     "RepairSettings",
