@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 from app.shipped import shipped_dir
 
@@ -89,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.monotonic() - started
     engine = make_engine(args.db)
     try:
+        stored = store_study(engine, protocol.name, args.protocol)
         summary = study_summary(engine, protocol.name)
     finally:
         engine.dispose()
@@ -98,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         "jobs": args.jobs,
         "trust_source": args.trust_source,
         "wall_seconds": round(wall, 1),
+        "study_record": stored,
         **summary,
     }
     json.dump(summary, sys.stdout, indent=2)
@@ -105,4 +108,40 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["SIM_PROTOCOL", "add_trust_source", "build_parser", "run"]
+def store_study(engine: Any, name: str, path: str | None) -> str:
+    """Store the protocol with the study (a closed study record of the console's ``studies``),
+    so that ``sartrust export`` and ``analyze`` use it without ``--protocol``. A record of that
+    name is kept as it is (its stored protocol stands). Returns what happened, in words."""
+    import re
+
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from app.data.base import utcnow
+    from app.data.console_models import Study, StudyStatus
+    from app.study.protocol import protocol_path
+
+    file = protocol_path(path if path is not None else SIM_PROTOCOL)
+    text = file.read_text(encoding="utf-8")
+    with Session(engine) as s, s.begin():
+        row = s.scalar(select(Study).where(Study.name == name))
+        if row is not None:
+            same = row.protocol_text == text
+            return "kept (" + ("same protocol)" if same else "its stored protocol differs)")
+        base = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")[:60] or "study"
+        slug, n = base, 1
+        while s.scalar(select(Study).where(Study.slug == slug)) is not None:
+            n += 1
+            slug = f"{base}-{n}"
+        now = utcnow()
+        s.add(
+            Study(
+                slug=slug, name=name, protocol_text=text, protocol_source=file.name[:255],
+                status=StudyStatus.CLOSED, created_by="sartrust simulate", created_at=now,
+                updated_at=now,
+            )
+        )  # fmt: skip
+    return "created (closed), protocol stored"
+
+
+__all__ = ["SIM_PROTOCOL", "add_trust_source", "build_parser", "run", "store_study"]
