@@ -11,7 +11,12 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 """
 
 from app.study.protocol.analysis import AnalysisPlan, PrimaryTest
-from app.study.protocol.autonomy import REPAIR_NAMES, AutonomySettings, RepairSettings
+from app.study.protocol.autonomy import (
+    REPAIR_NAMES,
+    AutonomySettings,
+    RepairSettings,
+    RevealSettings,
+)
 from app.study.protocol.loader import (
     PROTOCOL_DIR,
     ProtocolError,
@@ -78,6 +83,7 @@ __all__ = [
     "Protocol",
     "ProtocolError",
     "RepairSettings",
+    "RevealSettings",
     "Surveys",
     "Texts",
     "TrustModelSettings",
