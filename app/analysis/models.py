@@ -95,7 +95,11 @@ def design(
     measure: str, games: Sequence[Game], conditions: Sequence[str]
 ) -> tuple[Design | None, str]:
     """The design matrix of `measure` over `games`, or None and why not."""
-    rows = [(g, v) for g in games if g.condition in conditions and (v := outcome(measure, g)) is not None]
+    rows = [
+        (g, v)
+        for g in games
+        if g.condition in conditions and (v := outcome(measure, g)) is not None
+    ]
     if not rows:
         return None, "no game with a value"
     people = sorted({g.participant for g, _ in rows})
@@ -254,7 +258,10 @@ def gee_tests(
             "n": d.participants,
         }
         if term == "condition":
-            fields |= {"mean_a": _means(measure, games, ref), "mean_b": _means(measure, games, cond)}
+            fields |= {
+                "mean_a": _means(measure, games, ref),
+                "mean_b": _means(measure, games, cond),
+            }
         if not all(math.isfinite(float(v)) for v in numbers):
             out.append(TestResult(**fields, note=f"GEE {term}: no finite estimate"))
             continue
@@ -273,4 +280,14 @@ def gee_tests(
     return out, notes
 
 
-__all__ = ["OUTCOMES", "Design", "Fit", "Game", "design", "fit_gee", "gee_tests", "orders", "outcome"]
+__all__ = [
+    "OUTCOMES",
+    "Design",
+    "Fit",
+    "Game",
+    "design",
+    "fit_gee",
+    "gee_tests",
+    "orders",
+    "outcome",
+]

@@ -11,13 +11,19 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 """
 
 from app.study.protocol.analysis import AnalysisPlan, PrimaryTest
-from app.study.protocol.autonomy import REPAIR_NAMES, AutonomySettings, RepairSettings
+from app.study.protocol.autonomy import (
+    REPAIR_NAMES,
+    AutonomySettings,
+    RepairSettings,
+    RevealSettings,
+)
 from app.study.protocol.loader import (
     PROTOCOL_DIR,
     ProtocolError,
     default_protocol,
     load_protocol,
     parse_protocol,
+    protocol_path,
 )
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, SCHEMA_VERSION, Protocol
 from app.study.protocol.outcomes import (
@@ -77,6 +83,7 @@ __all__ = [
     "Protocol",
     "ProtocolError",
     "RepairSettings",
+    "RevealSettings",
     "Surveys",
     "Texts",
     "TrustModelSettings",
@@ -85,4 +92,5 @@ __all__ = [
     "default_protocol",
     "load_protocol",
     "parse_protocol",
+    "protocol_path",
 ]
