@@ -1,6 +1,6 @@
 """Outcomes in a real browser, on a desktop and a phone viewport: withdrawn, timed out and
 failed attention each end on their own page with their own code, redirect and words (axe: no
-serious violation), and what is stored and exported says the same."""
+serious violation), and what is stored and exported says the same (each test on its own)."""
 
 from __future__ import annotations
 
@@ -90,6 +90,18 @@ def backdate(server, code: str, *, hours: float) -> None:
         engine.dispose()
 
 
+def exported(server, tmp_path, pid: str) -> tuple[str, str]:
+    """The participant's outcome and code in a fresh export of the server's database."""
+    engine = make_engine(server.database_url)
+    try:
+        export(engine, tmp_path / "out")
+    finally:
+        engine.dispose()
+    with open(tmp_path / "out" / "participants.csv", newline="") as f:
+        rows = {r["prolific_pid"]: (r["outcome"], r["outcome_code"]) for r in csv.DictReader(f)}
+    return rows[pid]
+
+
 def stored(server, code: str) -> tuple:
     (row,) = server.sql(
         "select status, outcome, outcome_code from study_participants where code = ?", code
@@ -97,7 +109,7 @@ def stored(server, code: str) -> tuple:
     return row
 
 
-def test_withdrawn(server, tab):
+def test_withdrawn(server, tab, tmp_path):
     pid = f"wd-{tab.viewport_name}"
     code = enter(tab, server, pid)
     tab.click("[data-withdraw]")
@@ -112,13 +124,15 @@ def test_withdrawn(server, tab):
     )
     assert "enter this code" in tab.inner_text("[data-outcome-instructions]")
     assert stored(server, code) == ("withdrawn", "withdrawn", "CWDRAW1")
+    assert exported(server, tmp_path, pid) == ("withdrawn", "CWDRAW1")
     tab.go_back()  # no way back into the study
     tab.reload()
     assert kind(tab) == "outcome"
 
 
-def test_timed_out(server, tab):
-    code = enter(tab, server, f"to-{tab.viewport_name}")
+def test_timed_out(server, tab, tmp_path):
+    pid = f"to-{tab.viewport_name}"
+    code = enter(tab, server, pid)
     # the participant's last move was two hours ago (main.dropout_after_minutes: 60)
     backdate(server, code, hours=2)
     tab.reload()
@@ -128,10 +142,12 @@ def test_timed_out(server, tab):
     assert tab.locator("[data-outcome-code]").count() == 0  # no code: return the submission
     assert "Return submission" in tab.inner_text("[data-outcome-instructions]")
     assert stored(server, code) == ("dropped", "timed_out", None)
+    assert exported(server, tmp_path, pid) == ("timed_out", "")
 
 
-def test_failed_attention(server, tab):
-    code = enter(tab, server, f"fa-{tab.viewport_name}")
+def test_failed_attention(server, tab, tmp_path):
+    pid = f"fa-{tab.viewport_name}"
+    code = enter(tab, server, pid)
     tab.click("button[type=submit]")
     assert kind(tab) == "attention"
     tab.check('input[name="att1"][value="2"]')
@@ -141,18 +157,4 @@ def test_failed_attention(server, tab):
     assert tab.inner_text("[data-outcome-code]") == "CATTN22"
     assert "review your submission" in tab.inner_text("[data-outcome-instructions]")
     assert stored(server, code) == ("excluded", "failed_attention", "CATTN22")
-
-
-def test_the_export_has_every_outcome(server, tmp_path, browser):
-    """After the tests above (module order): one row per participant with its outcome."""
-    engine = make_engine(server.database_url)
-    try:
-        export(engine, tmp_path / "out")
-    finally:
-        engine.dispose()
-    with open(tmp_path / "out" / "participants.csv", newline="") as f:
-        rows = {r["prolific_pid"]: (r["outcome"], r["outcome_code"]) for r in csv.DictReader(f)}
-    for viewport in VIEWPORTS:
-        assert rows[f"wd-{viewport}"] == ("withdrawn", "CWDRAW1")
-        assert rows[f"to-{viewport}"] == ("timed_out", "")
-        assert rows[f"fa-{viewport}"] == ("failed_attention", "CATTN22")
+    assert exported(server, tmp_path, pid) == ("failed_attention", "CATTN22")
