@@ -17,6 +17,8 @@ from typing import Any
 from app.data.export.columns import TABLES
 
 NEEDED = ("participants", "trials", "surveys", "windows", "trust")
+#: read when present: the synthetic participants' latent trust (the plots' ground truth)
+OPTIONAL = ("latent_trust",)
 #: the study's protocol as stored with it, written into an export of one study
 PROTOCOL_FILE = "protocol.yaml"
 
@@ -62,8 +64,10 @@ def from_export(folder: str | Path) -> StudyTables:
     package = json.loads(package_file.read_text(encoding="utf-8"))
     resources = {r["name"]: r for r in package.get("resources", [])}
     out: dict[str, list[dict[str, Any]]] = {}
-    for name in NEEDED:
+    for name in (*NEEDED, *OPTIONAL):
         if name not in resources:
+            if name in OPTIONAL:
+                continue
             raise AnalysisInputError(f"{package_file}: no resource {name!r}")
         types = {f["name"]: f["type"] for f in resources[name]["schema"]["fields"]}
         path = folder / resources[name]["path"]
@@ -118,7 +122,7 @@ def from_database(
                     dict(zip(by_name[name].header, r, strict=True))
                     for r in BUILDERS[name](s, scope)
                 ]
-                for name in NEEDED
+                for name in (*NEEDED, *OPTIONAL)
             }
     finally:
         engine.dispose()

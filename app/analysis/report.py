@@ -1,5 +1,6 @@
 """``report.html`` (one self-contained file, plots embedded as PNG), ``results.json`` and
-``results.csv`` (one row per descriptive and per test)."""
+``results.csv`` (one row per descriptive and per test), and every figure as PNG, SVG and PDF in
+``figures/``."""
 
 from __future__ import annotations
 
@@ -90,7 +91,8 @@ are the paper's replication only.</p>
 <p>{% for c, k in r.preference_counts.items() %}{{ c }}: {{ k }}{% if not loop.last %}, {% endif %}{% endfor %}.
 {% if r.preference.p is not none %}{{ r.preference.test }} test: p = {{ fmt(r.preference.p, 4) }}; {{ r.preference.effect_name }} {{ fmt(r.preference.effect) }} [{{ fmt(r.preference.ci_low) }}, {{ fmt(r.preference.ci_high) }}]{% else %}{{ r.preference.note }}{% endif %}</p>
 <h2>Plots</h2>
-{% for title, png in images %}<h3>{{ title }}</h3><img alt="{{ title }}" src="data:image/png;base64,{{ png }}">{% endfor %}
+<p>Each figure is also in <code>figures/</code> as PNG, SVG and PDF.</p>
+{% for title, png, name in images %}<h3>{{ title }}</h3><img alt="{{ title }}" src="data:image/png;base64,{{ png }}"><p><a href="figures/{{ name }}.svg">SVG</a> · <a href="figures/{{ name }}.pdf">PDF</a> · <a href="figures/{{ name }}.png">PNG</a></p>{% endfor %}
 </body></html>
 """
 
@@ -138,16 +140,39 @@ def _num(x: float | None) -> str:
     return "" if x is None else repr(float(x))
 
 
+#: the report's figures: (file name, title, maker); each is written as PNG, SVG and PDF into
+#: FIGURES/ and embedded in report.html as PNG
+FIGURE_LIST = (
+    ("objective", "Objective measures", lambda d, r: plots.objective_bars(r)),
+    ("questionnaire", "Questionnaire items", lambda d, r: plots.subjective_bars(r)),
+    ("trust_participants", "Trust trajectories of every participant",
+     lambda d, r: plots.trust_trajectories(d, r.analysed)),
+    ("trust_conditions", "Trust by condition", plots.trust_by_condition),
+    ("success_position", "Success per game by position and order", plots.success_by_position),
+    ("autonomy", "Autonomy over time", plots.autonomy_over_time),
+)  # fmt: skip
+FIGURES = "figures"
+
+
 def write_report(data: StudyTables, results: StudyResults, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     write_results(results, out)
-    figures: list[tuple[str, bytes | None]] = [
-        ("Objective measures", plots.objective_bars(results)),
-        ("Questionnaire items", plots.subjective_bars(results)),
-        ("Trust trajectories", plots.trust_trajectories(data, results.analysed)),
-        ("Autonomy over time", plots.autonomy_over_time(data, results)),
-    ]
-    images = [(t, base64.b64encode(p).decode("ascii")) for t, p in figures if p is not None]
+    figures = out / FIGURES
+    figures.mkdir(exist_ok=True)
+    images = []
+    for name, title, make in FIGURE_LIST:
+        fig = make(data, results)
+        if fig is None:
+            continue
+        try:
+            for kind in plots.FORMATS:
+                content = plots.render(fig, kind)
+                (figures / f"{name}.{kind}").write_bytes(content)
+                if kind == "png":
+                    png = base64.b64encode(content).decode("ascii")
+        finally:
+            plots.close(fig)
+        images.append((title, png, name))
     desc = {(d.measure, d.condition): d for d in results.descriptives}
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     from app.analysis.multiplicity import FAMILIES

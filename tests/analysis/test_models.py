@@ -295,3 +295,49 @@ def test_protocol_plan_writes_the_preregistration(tmp_path: Path, capsys):
     bad.write_text("analysis:\n  alpha: 2\n")
     assert main(["protocol", "plan", str(bad)]) == 2
     assert "alpha" in capsys.readouterr().err
+
+
+def test_every_figure_is_written_as_png_svg_and_pdf(tmp_path: Path):
+    analyze(tmp_path)
+    figures = tmp_path / "report" / "figures"
+    for name in ("objective", "questionnaire", "trust_participants", "trust_conditions",
+                 "success_position", "autonomy"):  # fmt: skip
+        assert (figures / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert b"<svg" in (figures / f"{name}.svg").read_bytes()[:400], name
+        assert (figures / f"{name}.pdf").read_bytes()[:5] == b"%PDF-", name
+    html = (tmp_path / "report" / "report.html").read_text()
+    assert 'href="figures/trust_participants.svg"' in html
+
+
+def test_trajectories_show_every_participant_with_bands_and_the_latent_truth():
+    from app.analysis import plots
+    from app.analysis.data import StudyTables
+
+    codes = [f"p{i:02d}" for i in range(30)]  # more than the old cap of 24
+    trials, windows, latent = [], [], []
+    for n, code in enumerate(codes):
+        trials.append({"trial": n, "participant": code, "phase": "main", "condition": "a",
+                       "condition_label": "Team A", "end": 30.0, "replaced": False})  # fmt: skip
+        for k in (1, 2, 3):
+            post = np.zeros(11)
+            post[[4, 5, 6]] = (0.25, 0.5, 0.25)
+            windows.append({"trial": n, "robot": "R1", "window": k, "t_end": 10.0 * k,
+                            "mean": 0.5, **{f"p{i}": post[i] for i in range(11)}})  # fmt: skip
+            latent.append({"trial": n, "robot": "R1", "window": k, "t_end": 10.0 * k,
+                           "trust_mean": 0.3})  # fmt: skip
+    data = StudyTables(
+        {"trials": trials, "windows": windows, "trust": [], "latent_trust": latent}, "fixed"
+    )
+    fig = plots.trust_trajectories(data, codes)
+    try:
+        titled = [ax.get_title() for ax in fig.axes if ax.get_title()]
+        assert titled == codes
+        first = fig.axes[0]
+        assert any(line.get_linestyle() == "--" and list(line.get_ydata()) == [0.3] * 3
+                   for line in first.get_lines())  # fmt: skip
+        band = first.collections[0].get_paths()[0].vertices[:, 1]
+        sd = math.sqrt(0.25 * 0.01 + 0.25 * 0.01)  # brute force over the grid
+        assert band.min() == pytest.approx(0.5 - sd) and band.max() == pytest.approx(0.5 + sd)
+    finally:
+        plots.close(fig)
+    assert plots.posterior_sd(windows[0]) == pytest.approx(sd, rel=1e-12)
