@@ -77,7 +77,7 @@ def adjust(
             continue
         pvals = [labelled[i].p for i in idx]
         if method == "none":
-            adjusted = [float(p) for p in pvals]  # type: ignore[arg-type]
+            adjusted = [float(p) for p in pvals]  # type: ignore[arg-type]  # idx: tests with a p only
             rejected = [a < alpha for a in adjusted]
         else:
             # multipletests' Holm branch calls gc.collect(), which walks the whole heap (a

@@ -65,7 +65,7 @@ def _bars(ax: Any, results: StudyResults, measure: str, kind: str, title: str) -
             ax.text(x, 0, "no data", ha="center", va="bottom", fontsize=8)
     test = _test(results, measure, kind)
     if test is not None and len(xs) == 2:
-        top = max((m + s for m, s in zip(means, sds, strict=True)), default=0.0)
+        top = max((m + s for m, s in zip(means, sds, strict=True) if m is not None), default=0.0)
         top = top if top > 0 else 1.0
         y = top * 1.08
         ax.plot([0, 0, 1, 1], [y * 0.97, y, y, y * 0.97], color="black", linewidth=1)

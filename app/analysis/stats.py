@@ -224,8 +224,8 @@ def _pairs(
     result carries (measure, test, conditions, n, the participants dropped, the two means)."""
     sa, sb = m.series(measure, a), m.series(measure, b)
     both = [p for p in m.participants if sa.get(p) is not None and sb.get(p) is not None]
-    x = np.array([float(sa[p]) for p in both])  # type: ignore[arg-type]
-    y = np.array([float(sb[p]) for p in both])  # type: ignore[arg-type]
+    x = np.array([float(sa[p]) for p in both])  # type: ignore[arg-type]  # both: no None values
+    y = np.array([float(sb[p]) for p in both])  # type: ignore[arg-type]  # both: no None values
     base: dict[str, Any] = {
         "measure": measure,
         "test": test,
@@ -268,6 +268,8 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
         )
     dz = float(diff.mean() / diff.std(ddof=1))
     note = ""
+    low: float | None
+    high: float | None
     try:
         low, high = dz_confidence(t, base["n"])
     except (ArithmeticError, ValueError):  # |t| so large that the noncentral t has no tails
@@ -307,6 +309,8 @@ def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     pooled = math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)
     d = float((x.mean() - y.mean()) / pooled)
     note = ""
+    low: float | None
+    high: float | None
     try:
         low, high = d_confidence(t, n, n)
     except (ArithmeticError, ValueError):

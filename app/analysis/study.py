@@ -131,25 +131,25 @@ def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults
     conditions, labels = _order_conditions(trials)
     left_out: list[Left] = []
     analysed: list[str] = []
-    for p in participants:
-        if p["status"] == "completed" and not p.get("excluded") and not p.get("withdrawn"):
-            analysed.append(p["participant"])
+    for row in participants:
+        if row["status"] == "completed" and not row.get("excluded") and not row.get("withdrawn"):
+            analysed.append(row["participant"])
         else:
-            why = p.get("status_reason") or p["status"]
-            left_out.append(Left(p["participant"], p["status"], why))
+            why = row.get("status_reason") or row["status"]
+            left_out.append(Left(row["participant"], row["status"], why))
     chosen = set(analysed)
     m = stats.Measures(conditions=conditions, participants=tuple(analysed))
     for name in stats.OBJECTIVE:
         m.values[name] = {c: {p: None for p in analysed} for c in conditions}
     games: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for t in trials:
+    for trial in trials:
         if (
-            t["participant"] in chosen
-            and t["phase"] == "main"
-            and t["status"] == "ended"
-            and t.get("success") is not None
+            trial["participant"] in chosen
+            and trial["phase"] == "main"
+            and trial["status"] == "ended"
+            and trial.get("success") is not None
         ):
-            games.setdefault((t["participant"], t["condition"]), []).append(t)
+            games.setdefault((trial["participant"], trial["condition"]), []).append(trial)
     no_success: dict[str, list[str]] = {}
     for (p, c), mine in games.items():
         if c not in conditions:

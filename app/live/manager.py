@@ -7,7 +7,7 @@ event loop), a worker process for model fits, and a sweeper that invalidates tri
 ``pause_limit``. Recovery after a restart is :mod:`app.live.trials.recovery`; so is the revival of a
 trial stopped by a refused commit (full disk, read-only database, writer process killed): once
 the database can be written again, its room is rebuilt from what was committed and waits,
-paused, for its participant's reconnect (:meth:`LiveManager._revive`).
+paused, for its participant's reconnect (:class:`app.live.trials.revival.Revival`).
 """
 
 from __future__ import annotations

@@ -383,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="sources")
     args = parser.parse_args(argv)
-    combos = []
+    combos: list[tuple[bool, str]] = []
     for item in (c.strip() for c in args.combos.split(",") if c.strip()):
         reveal, _, source = item.partition(":")
         if reveal not in ("on", "off") or source not in SOURCES:

@@ -38,7 +38,7 @@ def validate_ratings(items: Sequence[Item], form: Mapping[str, str]) -> dict[str
         if error:
             errors[item.id] = error
         else:
-            answers[item.id] = value  # type: ignore[assignment]
+            answers[item.id] = value  # type: ignore[assignment]  # an int when there is no error
     if errors:
         raise AnswerError(errors)
     return answers
@@ -59,7 +59,7 @@ def validate_demographics(protocol: Protocol, form: Mapping[str, str]) -> dict[s
         if error:
             errors["age"] = error
         else:
-            answers["age"] = value  # type: ignore[assignment]
+            answers["age"] = value  # type: ignore[assignment]  # an int when there is no error
     for item in demo.choices:
         raw = form.get(item.id, "")
         if raw == "" and not item.required:

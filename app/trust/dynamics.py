@@ -141,10 +141,10 @@ class DynamicsParams:
         if extra:
             raise ValueError(f"trust-dynamics parameters: unknown {extra}")
         kwargs = {k: v for k, v in data.items() if k != "model"}
-        return cls(**kwargs)  # type: ignore[arg-type]
+        return cls(**kwargs)  # type: ignore[arg-type]  # keys checked against the fields above
 
     def replace(self, **changes: object) -> DynamicsParams:
-        return replace(self, **changes)  # type: ignore[arg-type]
+        return replace(self, **changes)  # type: ignore[arg-type]  # dataclasses.replace checks the names
 
 
 # -- the grid kernels -------------------------------------------------------------------------

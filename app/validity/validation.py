@@ -214,7 +214,7 @@ def run_cell(
             theta: object = known
         else:
             theta = config.fit(pilot_logs, pilot_reported)
-        est = [config.run(theta, p) for p in people]  # type: ignore[arg-type]
+        est = [config.run(theta, p) for p in people]  # type: ignore[arg-type]  # theta: the mapping either branch gave
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:
         window = configs[0].settings.window if configs else 10.0

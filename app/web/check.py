@@ -144,7 +144,8 @@ def _database(url: str) -> Iterator[Finding]:
             with engine.connect() as conn:
                 current = MigrationContext.configure(conn).get_current_revision()
         except SQLAlchemyError as exc:
-            reason = str(exc.orig if getattr(exc, "orig", None) else exc).strip().splitlines()[0]
+            orig = getattr(exc, "orig", None)  # the driver's error, when there is one
+            reason = str(orig if orig else exc).strip().splitlines()[0]
             yield Finding("FIX", "database", f"{shown} cannot be reached: {reason}")
             return
         try:

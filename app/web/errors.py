@@ -200,8 +200,8 @@ async def _server_error(request: Request, exc: Exception) -> Response:
 
 def install(app: FastAPI) -> None:
     """HTML error pages outside ``/api`` for every HTTP error, validation error and crash."""
-    app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
-    app.add_exception_handler(RequestValidationError, _validation_error)  # type: ignore[arg-type]
+    app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]  # Starlette types a handler on Exception; it gets this subclass
+    app.add_exception_handler(RequestValidationError, _validation_error)  # type: ignore[arg-type]  # as above
     app.add_exception_handler(SQLAlchemyError, _storage_error)
     app.add_exception_handler(Exception, _server_error)
 

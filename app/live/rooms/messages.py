@@ -244,7 +244,7 @@ ParticipantInput = Annotated[
 ]
 participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)
 #: the kinds of :data:`ParticipantInput`, and those only the server's controller may send
-PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]
+PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]  # each kind is a Literal
 CONTROL_KINDS = frozenset({"set_autonomy", "set_repair"})
 
 
@@ -277,7 +277,7 @@ def parse_client_message(text: str | bytes) -> ClientMessage:
     if len(text) > MAX_MESSAGE_CHARS:
         raise ProtocolError(TOO_LARGE, f"message longer than {MAX_MESSAGE_CHARS} characters")
     opening = (b"[", b"{") if isinstance(text, bytes) else ("[", "{")
-    if text.count(opening[0]) + text.count(opening[1]) > MAX_CONTAINERS:  # type: ignore[arg-type]
+    if text.count(opening[0]) + text.count(opening[1]) > MAX_CONTAINERS:  # type: ignore[arg-type]  # both str or both bytes
         raise ProtocolError(
             MALFORMED, f"more than {MAX_CONTAINERS} arrays and objects in one message"
         )

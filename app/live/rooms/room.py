@@ -183,7 +183,7 @@ class TrialRoom:
         """Move to ``new`` (checked against :data:`TRANSITIONS`) and log it durably.
 
         A failed room (:meth:`fail`) writes nothing more: its memory is ahead of the log (its
-        game's tick too), and its trial is rebuilt from the log (``LiveManager._revive``)."""
+        game's tick too), and its trial is rebuilt from the log (:class:`app.live.trials.revival.Revival`)."""
         if self.failed:
             return
         old = self.status

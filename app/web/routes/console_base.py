@@ -82,7 +82,7 @@ async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[by
             text = value if isinstance(value, bytes) else dumps(value).encode()
             yield b"data: " + text + b"\n\n"
     finally:
-        await values.aclose()  # type: ignore[attr-defined]
+        await values.aclose()  # type: ignore[attr-defined]  # typed as an iterable; every caller passes a generator
 
 
 def event_stream(request: Request, values: AsyncIterator[Any]) -> StreamingResponse:
