@@ -245,10 +245,10 @@ def trust_by_condition(data: StudyTables, results: StudyResults) -> Any:
     truth: dict[tuple[str, str], dict[int, list[float]]] = {}
     for r in data.tables.get("latent_trust", []):
         c = condition_of.get(r["trial"])
-        k = k_of.get((r["trial"], r["robot"], int(r["window"])))
-        if c is None or k is None or r.get("trust_mean") is None:
+        at = k_of.get((r["trial"], r["robot"], int(r["window"])))
+        if c is None or at is None or r.get("trust_mean") is None:
             continue
-        truth.setdefault((c, r["robot"]), {}).setdefault(k, []).append(float(r["trust_mean"]))
+        truth.setdefault((c, r["robot"]), {}).setdefault(at, []).append(float(r["trust_mean"]))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
     for ax, robot in zip(axes, ROBOTS, strict=True):
         for i, c in enumerate(results.conditions):
