@@ -27,7 +27,13 @@ sys.path.insert(0, str(ROOT))
 
 from app.validity.generators import GENERATORS  # noqa: E402
 from app.validity.metrics import Row, markdown_table  # noqa: E402
-from app.validity.validation import CellSpec, run_cell, standard_configs  # noqa: E402
+from app.validity.validation import (  # noqa: E402
+    CellSpec,
+    DynamicsConfig,
+    FilterConfig,
+    run_cell,
+    standard_configs,
+)
 
 RATES = (6, 12, 25, 50)
 BEGIN = "<!-- validity-table:begin -->"
@@ -97,13 +103,26 @@ def docs_tables(rows: list[Row]) -> str:
     return "\n\n".join(parts)
 
 
-def from_rows(directory: Path) -> int:
-    """Write the docs table and plot from a saved run (its rows.json and table.md's header)."""
-    rows = [Row(**r) for r in json.loads((directory / "rows.json").read_text(encoding="utf-8"))]
-    meta = (directory / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0]
+def from_rows(directories: list[Path]) -> int:
+    """Write the docs table and plot from saved runs (their rows.json and table.md's headers)."""
+    rows = [
+        Row(**r)
+        for d in directories
+        for r in json.loads((d / "rows.json").read_text(encoding="utf-8"))
+    ]
+    meta = "\n\n".join(
+        (d / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0] for d in directories
+    )
     plot(rows, ROOT / "docs" / "validity.png")
     write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta)
     return 0
+
+
+def _one_cell(item) -> list[Row]:
+    i, n, spec, configs = item
+    return run_cell(
+        spec, configs, log=lambda s: print(f"[{i}/{n}] {s}", file=sys.stderr, flush=True)
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,36 +131,69 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--participants", type=int, default=96)
     parser.add_argument("--trials", type=int, default=4, help="trials per participant (4)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=1, help="cells run at a time (1)")
     parser.add_argument("--rates", default=",".join(map(str, RATES)))
     parser.add_argument("--generators", default=",".join(GENERATORS))
     parser.add_argument(
         "--out", metavar="DIR", help="write table.md, rows.json, validity.png here instead of docs/"
     )
-    parser.add_argument("--from-rows", metavar="DIR", help="write docs/ from a saved --out run")
+    parser.add_argument(
+        "--from-rows",
+        metavar="DIR[,DIR...]",
+        help="write docs/ from saved --out runs (their rows, in order; the first's header)",
+    )
+    parser.add_argument(
+        "--configs",
+        choices=("all", "models"),
+        default="all",
+        help="all: every filter configuration and the trust-dynamics model | models: the "
+        "paper's filter and the trust-dynamics model (with the baselines and limits either way)",
+    )
     args = parser.parse_args(argv)
     if args.from_rows:
-        return from_rows(Path(args.from_rows))
+        return from_rows([Path(x) for x in args.from_rows.split(",")])
     rates = [float(x) for x in args.rates.split(",")]
     generators = args.generators.split(",")
     participants, pilot = args.participants, 40
     if args.quick:
         rates, participants, pilot = rates[:1] + rates[2:3], 6, 10
-    configs = standard_configs()
+    configs: list = (
+        [*standard_configs(), DynamicsConfig()]
+        if args.configs == "all"
+        else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
+    )
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
     rows: list[Row] = []
     started = time.perf_counter()
-    for i, (gen, rate) in enumerate(cells, start=1):
-        spec = CellSpec(
-            gen, rate, participants=participants, trials=args.trials, pilot=pilot, seed=args.seed
-        )
-        rows += run_cell(
-            spec,
+    load_start = os.getloadavg()[0]
+    specs = [
+        (
+            i,
+            len(cells),
+            CellSpec(
+                gen,
+                rate,
+                participants=participants,
+                trials=args.trials,
+                pilot=pilot,
+                seed=args.seed,
+            ),
             configs,
-            log=lambda s, i=i: print(f"[{i}/{len(cells)}] {s}", file=sys.stderr, flush=True),
         )
+        for i, (gen, rate) in enumerate(cells, start=1)
+    ]
+    if args.jobs > 1:  # cells are independent (each seeds its own generator)
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for part in pool.map(_one_cell, specs):
+                rows += part
+    else:
+        for item in specs:
+            rows += _one_cell(item)
     elapsed = time.perf_counter() - started
     table = markdown_table(rows)
     print(table)
@@ -151,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{participants} participants × {args.trials} trials of 150 s per cell (half with a drop), "
         f"a pilot of {pilot} practice trials per cell, seed {args.seed}; commit {commit or '?'}, "
         f"{platform.python_version()}, {elapsed:.0f} s on 2 shared cores "
-        f"(load average {load[0]:.1f}; others were running)."
+        f"(load average {load_start:.1f} at the start, {load[0]:.1f} at the end; "
+        f"{args.jobs} cell(s) at a time; others were running)."
     )
     if args.out:
         out = Path(args.out)

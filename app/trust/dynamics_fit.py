@@ -110,14 +110,15 @@ class Free:
 #: prior sd on the unconstrained scale for each fitted scalar parameter
 SCALAR_PRIORS: dict[str, tuple[str, float]] = {
     "relax_time": ("log", 1.0),
+    "diffusion": ("log", 1.0),
     "report_sd": ("log", 0.5),
     "rate_sd": ("log", 0.5),
     "baseline_mean": ("logit", 1.0),
 }
 #: held at the population value, never fitted: a pilot of practice trials without sudden
-#: changes cannot tell them (diffusion and sudden change against relaxation; the spread of the
-#: start against that of the baselines)
-FIXED = ("diffusion", "change_rate", "initial_sd", "baseline_sd")
+#: changes cannot tell them (sudden change against diffusion; the spread of the start against
+#: that of the baselines)
+FIXED = ("change_rate", "initial_sd", "baseline_sd")
 BASELINE_PRIOR_SD = 2.0
 TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0

@@ -98,6 +98,7 @@ class DynamicsConfig:
     name: str = "trust-dynamics"
     settings: FilterSettings = field(default_factory=FilterSettings)  # window, memory, probe
     standard_errors: bool = False  # the table uses the MAP; `sartrust fit` gives the SEs
+    max_iter: int = 25  # L-BFGS iterations: the table's fits stop there (`sartrust fit`: 200)
     theta_source: str = "pilot"
 
     def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
@@ -106,7 +107,12 @@ class DynamicsConfig:
         people = [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
         ts = self.settings
         result = fit_dynamics(
-            people, ROBOTS, window=ts.window, memory=ts.memory, standard_errors=self.standard_errors
+            people,
+            ROBOTS,
+            window=ts.window,
+            memory=ts.memory,
+            standard_errors=self.standard_errors,
+            max_iter=self.max_iter,
         )
         return result.params
 
