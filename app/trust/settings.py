@@ -16,14 +16,21 @@ from app.constants import ROBOTS
 from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.model import ModelSpec
 from app.trust.priors import PRIOR_SD, PROBE_SD
+from app.trust.registry import PAPER, resolve
 from app.trust.risk import parse_risk
 
 
 class FilterSettings(BaseModel):
     """The online filter: windows, memory, drift, prior, trust level and the model's extensions."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
+    trust_model: str = Field(
+        PAPER,
+        alias="model",
+        description="the trust model (app.trust.registry): li-zhang-2024 (the paper), "
+        "trust-dynamics, or recommended (the best on the validity table, named when loaded)",
+    )
     window: float = Field(10.0, gt=0, description="T: window length of the online filter, s")
     memory: float = Field(30.0, gt=0, description="W: memory window of the statistics, s")
     drift: float = Field(0.02, ge=0, le=1, description="eps: drift of the predict step")
@@ -55,6 +62,11 @@ class FilterSettings(BaseModel):
     @classmethod
     def _statistics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
         return ModelSpec("shared", tuple(value)).statistics  # known names, canonical order
+
+    @field_validator("trust_model")
+    @classmethod
+    def _trust_model(cls, value: str) -> str:
+        return resolve(value)  # a known name; "recommended" becomes the model it names
 
     @field_validator("risk")
     @classmethod

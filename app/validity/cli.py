@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from app.trust.settings import FilterSettings
-    from app.validity.validation import FilterConfig
+    from app.validity.validation import DynamicsConfig, FilterConfig
 
 
 def build_parser(command: str = "validate") -> argparse.ArgumentParser:
@@ -62,15 +62,22 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
         help="pilot: fitted on a pilot's practice, as a study does (default) | generator: the "
         "theta that generated the commands (brem, participants; a diagnostic of grounding)",
     )
+    p.add_argument(
+        "--model",
+        metavar="NAME",
+        help="the trust model (app.trust.registry): li-zhang-2024 (default), trust-dynamics, "
+        "or recommended (the best on the validity table); shown beside the paper's",
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     return p
 
 
-def _config(args: argparse.Namespace) -> FilterConfig:
+def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig:
     """The filter settings: a protocol's trust block (if given), then the options given."""
     from app.trust.model import ModelSpec
+    from app.trust.registry import DYNAMICS
     from app.trust.settings import FilterSettings
-    from app.validity.validation import FilterConfig
+    from app.validity.validation import DynamicsConfig, FilterConfig
 
     values: dict[str, Any] = {}
     if args.protocol:
@@ -100,8 +107,22 @@ def _config(args: argparse.Namespace) -> FilterConfig:
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
     if "drift" in given and not 0.0 <= given["drift"] <= 1.0:
         raise ValueError(f"--drift must be in [0, 1], got {given['drift']}")
+    if args.model is not None:
+        given["trust_model"] = args.model
     settings = FilterSettings.model_validate({**values, **given})
+    if settings.trust_model == DYNAMICS:
+        if args.theta != "pilot":
+            raise ValueError("--theta generator: only the paper's model has a generator theta")
+        return DynamicsConfig(name=DYNAMICS, settings=settings)
     return FilterConfig(name="yours", settings=settings, theta_source=args.theta)
+
+
+def _describe_model(config) -> str:
+    from app.trust.registry import DYNAMICS
+
+    if config.settings.trust_model == DYNAMICS:
+        return DYNAMICS
+    return str(config.settings.model().describe())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -135,7 +156,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("--theta generator: only the brem and participants generators have one")
     config = _config(args)
     default = FilterConfig(DEFAULT_MODEL_NAME)
-    configs = [config, default] if config != FilterConfig(name="yours") else [config]
+    configs: list = [config, default] if config != FilterConfig(name="yours") else [config]
     cells = [(g, r) for g in generators for r in rates]
     rows = []
     for i, (gen, rate) in enumerate(cells, start=1):
@@ -158,7 +179,7 @@ def _run(args: argparse.Namespace) -> int:
                 "config": {
                     "name": config.name,
                     **config.settings.model_dump(mode="json"),
-                    "model": config.settings.model().describe(),
+                    "model": _describe_model(config),
                     "theta_source": config.theta_source,
                 },
                 "rows": [r.as_dict() for r in rows],
@@ -168,7 +189,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         sys.stdout.write("\n")
     else:
-        print(f"yours: {config.settings.model().describe()}, {_describe(config.settings)}\n")
+        print(f"{config.name}: {_describe_model(config)}, {_describe(config.settings)}\n")
         print(markdown_table(rows))
     return 0
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, field_validator
 
+from app.trust.registry import PAPER
 from app.trust.settings import FilterSettings
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -51,6 +52,16 @@ class TrustModelSettings(FilterSettings):
         return FilterSettings.model_validate(
             self.model_dump(include=set(FilterSettings.model_fields))
         )
+
+    @field_validator("trust_model")
+    @classmethod
+    def _live_model(cls, value: str) -> str:
+        if value != PAPER:  # the live server runs the paper's filter (docs/model.md §10)
+            raise ValueError(
+                f"model {value!r}: a study runs li-zhang-2024 live; the {value} model is for "
+                "analysis (sartrust fit/infer/validate --model) — running it live is planned"
+            )
+        return value
 
     @field_validator("theta_pop")
     @classmethod
