@@ -12,6 +12,7 @@ Run: .venv/bin/python bench/trust.py [--quick]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -121,10 +122,13 @@ def bench_scaling(sizes: list[int], repeats: int) -> None:
         )
 
 
-def bench_live(n_updates: int) -> None:
-    rng = np.random.default_rng(5)
-    filt = TrustFilter(THETA, ("R1", "R2"))
-    filt.start_trial("live", 0.0)
+def _live_windows(
+    filt, n_updates: int, outcomes: bool, t: float, seed: int
+) -> tuple[list[float], list[float], float]:
+    """Time `n_updates` windows of 10 events (half of them robot messages, i.e. outcomes)."""
+    from app.trust.outcomes import Outcome
+
+    rng = np.random.default_rng(seed)
     kinds = [
         ("H", "R1", "inquire"),
         ("R1", "H", "report"),
@@ -133,25 +137,57 @@ def bench_live(n_updates: int) -> None:
         ("H", "R1", "instruct"),
         ("R1", "H", "refuse"),
     ]
-    t = 0.0
     full, update = [], []
     for _ in range(n_updates):
         times = np.sort(rng.uniform(t, t + 10.0, size=10))
         events = [RelationalEvent(float(s), *kinds[rng.integers(len(kinds))]) for s in times]
+        seen = Outcome(float(times[-1]), "R1", "success") if outcomes else None
         t0 = time.perf_counter()
         for e in events:
             filt.add(e)
+        if seen is not None:
+            filt.add_outcome(seen)
         t1 = time.perf_counter()
         filt.end_window(t + 10.0)
         t2 = time.perf_counter()
         full.append(t2 - t0)
         update.append(t2 - t1)
         t += 10.0
-    print(f"3. live window (10 events), median of {n_updates}:")
+    return full, update, t
+
+
+def bench_live(n_updates: int) -> None:
+    from app.trust.dynamics import DynamicsFilter, DynamicsParams
+
+    paper = TrustFilter(THETA, ("R1", "R2"))
+    paper.start_trial("live", 0.0)
+    dynamics = DynamicsFilter(DynamicsParams(), ("R1", "R2"))
+    dynamics.start_trial("live", 0.0, {"R1": 0.7, "R2": 0.4})
+    # interleaved rounds, so that both see the same load
+    p_full, p_upd, d_full, d_upd = [], [], [], []
+    tp = td = 0.0
+    for k in range(5):
+        f, u, tp = _live_windows(paper, n_updates // 5, False, tp, k)
+        p_full += f
+        p_upd += u
+        f, u, td = _live_windows(dynamics, n_updates // 5, True, td, k)
+        d_full += f
+        d_upd += u
+    med = statistics.median
+    print(f"3. live window (10 events), median of {len(p_full)}:")
     print(
-        f"   10 x add + end_window                {statistics.median(full) * 1e3:9.4f} ms   (goal < 0.2 ms)"
+        f"   li-zhang-2024: 10 x add + end_window     {med(p_full) * 1e3:9.4f} ms   (goal < 0.2 ms)"
     )
-    print(f"   end_window alone                     {statistics.median(update) * 1e3:9.4f} ms")
+    print(f"   li-zhang-2024: end_window alone          {med(p_upd) * 1e3:9.4f} ms")
+    print(
+        f"   trust-dynamics: 10 x add (5 robot messages) + 1 seen outcome + end_window "
+        f"{med(d_full) * 1e3:9.4f} ms   (goal < 0.2 ms)"
+    )
+    print(f"   trust-dynamics: end_window alone         {med(d_upd) * 1e3:9.4f} ms")
+    print(
+        f"   ratio trust-dynamics / li-zhang-2024 (whole window) {med(d_full) / med(p_full):6.2f}"
+    )
+    print(f"   load average {os.getloadavg()[0]:.1f}")
 
 
 def main() -> None:

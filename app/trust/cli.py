@@ -47,6 +47,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         p.add_argument("--theta-pop", metavar="THETA.json", help="prior centre (default 0)")
         p.add_argument("--max-iter", type=int, default=100, help="Newton iterations (100)")
         _model_options(p)
+        _model_name_options(p)
         return p
     if command == "infer":
         p = argparse.ArgumentParser(
@@ -98,8 +99,32 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--probe-sd", metavar="SD", type=float, default=0.15, help="probe noise sd (0.15)"
         )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
+        _model_name_options(p)
         return p
     raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
+
+
+def _model_name_options(p: argparse.ArgumentParser) -> None:
+    """--model (app.trust.registry) and the trust-dynamics model's --outcomes."""
+    p.add_argument(
+        "--model",
+        metavar="NAME",
+        help="li-zhang-2024 (the paper, default) | trust-dynamics | recommended (docs/model.md §10)",
+    )
+    p.add_argument(
+        "--outcomes",
+        metavar="OUTCOMES.csv",
+        help="trial,time,robot,kind (success|failure): what the view showed (trust-dynamics)",
+    )
+
+
+def _dynamics(args: argparse.Namespace) -> bool:
+    from app.trust.registry import DYNAMICS, resolve
+
+    name = resolve(getattr(args, "model", None))
+    if name != DYNAMICS and getattr(args, "outcomes", None):
+        raise ValueError("--outcomes needs --model trust-dynamics")
+    return name == DYNAMICS
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
@@ -184,6 +209,10 @@ def _run_fit(args: argparse.Namespace) -> int:
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
     trust, robots = _trust(args, trials, robots)
+    if _dynamics(args):
+        from app.trust.dynamics_cli import run_fit
+
+        return run_fit(args, trials, trust, robots)
     model = ModelSpec.parse(args.effects, args.statistics)
     design = build_design(
         trials, trust, robots=robots, human=args.human, memory=args.memory, model=model
@@ -219,6 +248,8 @@ def _run_infer(args: argparse.Namespace) -> int:
     risk = parse_risk(args.risk)
     if not args.memory > 0:
         raise ValueError(f"--memory must be positive, got {args.memory}")
+    if _dynamics(args):
+        return _run_infer_dynamics(args)
     theta = read_theta(args.theta)
     trials, robots = _load(args, need_spans=True)
     if args.prior == "reported" and not args.trust:
@@ -275,6 +306,36 @@ def _run_infer(args: argparse.Namespace) -> int:
         _write_rows(sys.stdout, results)
         sys.stdout.flush()
     except BrokenPipeError:  # the reader stopped (e.g. `| head`): end quietly, like SIGPIPE
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    return 0
+
+
+def _run_infer_dynamics(args: argparse.Namespace) -> int:
+    from app.trust.design import check_robots, risk_set
+    from app.trust.dynamics_cli import run_infer, write_csv
+    from app.trust.io import read_trust
+
+    trials, _ = _load(args, need_spans=True)
+    overall, per_trial = read_trust(args.trust) if args.trust else ({}, {})
+    g0 = overall or (per_trial.get(trials[0].trial) if trials else None) or None
+    robots = (
+        tuple(r.strip() for r in args.robots.split(","))
+        if args.robots
+        else risk_set(trials, args.human, set(g0) if g0 else None)
+    )
+    robots = check_robots(trials, robots, args.human)
+    rows = run_infer(args, trials, robots, g0)
+    if args.out:
+        with open(args.out, "w", newline="", encoding="utf-8") as out:
+            write_csv(out, rows)
+        return 0
+    try:
+        write_csv(sys.stdout, rows)
+        sys.stdout.flush()
+    except BrokenPipeError:
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

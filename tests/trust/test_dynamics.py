@@ -303,3 +303,60 @@ def test_a_coefficient_the_data_cannot_tell_is_the_population_value(two_trials):
     assert fit.estimate["rate_sd"] == PARAMS.rate_sd
     assert "did not halve" in fit.reason["rate_sd"] or "flat" in fit.reason["rate_sd"]
     assert "population" in fit.summary()
+
+
+# -- the command line --------------------------------------------------------------------------
+def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
+    import csv
+    import json
+
+    from app.cli import main
+
+    trials = [two_trials[0], _trial("c", shift=1.0)]
+    with open(tmp_path / "events.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "time", "sender", "receiver", "type"])
+        for t in trials:
+            for e in t.events:
+                w.writerow([t.trial, e.time, e.sender, e.receiver, e.type])
+    (tmp_path / "trials.csv").write_text("trial,start,end\na,0,27\nc,0,27\n")
+    (tmp_path / "trust.csv").write_text(
+        "trial,receiver,trust\na,R1,0.8\na,R2,0.3\nc,R1,0.6\nc,R2,0.5\n"
+    )
+    with open(tmp_path / "outcomes.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "time", "robot", "kind"])
+        for t in trials:
+            for o in t.outcomes:
+                w.writerow([t.trial, o.time, o.robot, o.kind])
+    files = [
+        str(tmp_path / "events.csv"),
+        "--trials",
+        str(tmp_path / "trials.csv"),
+        "--trust",
+        str(tmp_path / "trust.csv"),
+        "--outcomes",
+        str(tmp_path / "outcomes.csv"),
+    ]
+    assert main(["fit", *files, "--model", "trust-dynamics"]) == 0
+    out, err = capsys.readouterr()
+    fit = json.loads(out)
+    assert fit["model"] == "trust-dynamics" and "gain_repair" in fit["not_identified"]
+    assert "population" in err  # the summary names what the data could not tell
+    (tmp_path / "params.json").write_text(out)
+    (tmp_path / "g0.csv").write_text("receiver,trust\nR1,0.8\nR2,0.3\n")
+    files[4] = str(tmp_path / "g0.csv")
+    code = main(
+        ["infer", *files, "--theta", str(tmp_path / "params.json"), "--model", "recommended"]
+    )
+    assert code == 0
+    rows = list(csv.DictReader(capsys.readouterr().out.splitlines()))
+    # the API on the same data gives the same means (the file's trials are one person)
+    from app.trust.dynamics_cli import read_params
+
+    params = read_params(str(tmp_path / "params.json"))
+    _, marg = _run(params, trials, {"R1": 0.8, "R2": 0.3})
+    means = [float(m @ GRID) for pair in marg for m in pair]
+    assert [float(r["trust_mean"]) for r in rows] == pytest.approx(means, abs=1e-12)
+    assert main(["fit", *files[:5], "--outcomes", str(tmp_path / "outcomes.csv")]) == 2
+    assert "needs --model trust-dynamics" in capsys.readouterr().err

@@ -1,0 +1,124 @@
+"""``sartrust fit`` / ``infer`` with ``--model trust-dynamics`` (app.trust.cli calls these).
+
+Files as for the paper's model (docs/model.md §6), plus ``--outcomes OUTCOMES.csv`` with
+``trial,time,robot,kind`` (kind ``success`` | ``failure``: what the view showed the robots do
+besides their messages). ``fit``: each trial is one person (a pilot's practice trial) whose
+report after it is the trust file's row for that trial (or the one per robot); it prints the
+fit's JSON (app.trust.dynamics_fit.DynamicsFit.to_dict). ``infer``: the trials are one
+person's, in trials-file order (the person and the trust carry over; ``--trust`` is read as
+the report before the first trial); it writes the paper's CSV columns, ``pK`` the posterior
+moved onto the paper's 11-point grid (the mean is kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from app.trust.design import TrialLog
+from app.trust.errors import DataError
+from app.trust.outcomes import SEEN_KINDS, Outcome
+
+
+def read_outcomes(path: str | Path) -> dict[str, list[Outcome]]:
+    """Outcomes by trial, each trial's in time order."""
+    from app.trust.io import _number, _rows
+
+    name = str(path)
+    out: dict[str, list[Outcome]] = {}
+    for line, row in _rows(path, ("trial", "time", "robot", "kind")):
+        if row["kind"] not in SEEN_KINDS:
+            raise DataError(
+                f"kind {row['kind']!r} is not one of {', '.join(SEEN_KINDS)}", name, line
+            )
+        t = _number(row["time"], "time", name, line)
+        mine = out.setdefault(row["trial"], [])
+        if mine and t < mine[-1].time:
+            raise DataError(f"time {t} before the trial's previous outcome", name, line)
+        mine.append(Outcome(t, row["robot"], row["kind"]))
+    return out
+
+
+def with_outcomes(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog]:
+    if not path:
+        return list(trials)
+    outcomes = read_outcomes(path)
+    unknown = sorted(set(outcomes) - {t.trial for t in trials})
+    if unknown:
+        raise DataError(f"outcomes of trial(s) not in the events: {', '.join(unknown)}", path)
+    out = []
+    for t in trials:
+        mine = tuple(outcomes.get(t.trial, ()))
+        if mine and not (t.start <= mine[0].time and mine[-1].time <= t.end):
+            raise DataError(f"trial {t.trial}: an outcome outside [{t.start}, {t.end}]", path)
+        out.append(replace(t, outcomes=mine))
+    return out
+
+
+def run_fit(args: argparse.Namespace, trials: Sequence[TrialLog], trust, robots) -> int:
+    from app.trust.dynamics_fit import PersonData, fit_dynamics
+
+    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
+    result = fit_dynamics(
+        people, robots, memory=args.memory, human=args.human, max_iter=max(args.max_iter, 200)
+    )
+    json.dump(result.to_dict(), sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    print(result.summary(), file=sys.stderr)
+    return 0
+
+
+def read_params(path: str):
+    """The model's parameters from a fit's JSON (its "params") or a bare parameters object."""
+    from app.trust.dynamics import DynamicsParams
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+        if isinstance(data, dict) and "params" in data:
+            data = data["params"]
+        return DynamicsParams.from_dict(data)
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror}", path) from None
+    except (ValueError, TypeError) as exc:
+        raise DataError(f"not trust-dynamics parameters: {exc}", path) from None
+
+
+def run_infer(args: argparse.Namespace, trials: Sequence[TrialLog], robots, g0) -> list[list[str]]:
+    """The infer CSV's rows (all computed before anything is written)."""
+    from app.trust.dynamics import DynamicsFilter
+    from app.trust.dynamics_fit import run_trial
+
+    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    params = read_params(args.theta)
+    filt = DynamicsFilter(params, robots, human=args.human, memory=args.memory)
+    rows: list[list[str]] = []
+
+    def write(t_k: float, results: list) -> None:
+        for r in results:
+            rows.append(
+                [r.trial, repr(t_k), r.robot, repr(r.trust_level), repr(r.trust_mean)]
+                + [repr(float(x)) for x in r.posterior11]
+            )
+
+    for k, trial in enumerate(trials):
+        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None)
+        run_trial(filt, trial, args.window, write)
+    return rows
+
+
+def write_csv(out, rows: list[list[str]]) -> None:
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(
+        ["trial", "time", "robot", "trust_level", "trust_mean", *(f"p{k}" for k in range(11))]
+    )
+    writer.writerows(rows)
+
+
+__all__ = ["read_outcomes", "read_params", "run_fit", "run_infer", "with_outcomes", "write_csv"]
