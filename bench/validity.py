@@ -38,6 +38,15 @@ from app.validity.validation import (  # noqa: E402
 RATES = (6, 12, 25, 50)
 BEGIN = "<!-- validity-table:begin -->"
 END = "<!-- validity-table:end -->"
+#: the section of the models' run (--configs models): its own markers and plot
+SECTIONS = {
+    "all": (BEGIN, END, "validity.png"),
+    "models": (
+        "<!-- validity-models:begin -->",
+        "<!-- validity-models:end -->",
+        "validity-models.png",
+    ),
+}
 
 
 def plot(rows: list[Row], path: Path) -> None:
@@ -84,13 +93,14 @@ def plot(rows: list[Row], path: Path) -> None:
     plt.close(fig)
 
 
-def write_docs(doc: Path, table: str, meta: str) -> None:
+def write_docs(doc: Path, table: str, meta: str, section: str = "all") -> None:
+    begin, end, _ = SECTIONS[section]
     text = doc.read_text(encoding="utf-8")
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{doc}: the markers {BEGIN} / {END} are missing")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    doc.write_text(f"{head}{BEGIN}\n{meta}\n\n{table}\n{END}{tail}", encoding="utf-8")
+    if begin not in text or end not in text:
+        raise SystemExit(f"{doc}: the markers {begin} / {end} are missing")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(f"{head}{begin}\n{meta}\n\n{table}\n{end}{tail}", encoding="utf-8")
 
 
 def docs_tables(rows: list[Row]) -> str:
@@ -103,7 +113,7 @@ def docs_tables(rows: list[Row]) -> str:
     return "\n\n".join(parts)
 
 
-def from_rows(directories: list[Path]) -> int:
+def from_rows(directories: list[Path], section: str = "all") -> int:
     """Write the docs table and plot from saved runs (their rows.json and table.md's headers)."""
     rows = [
         Row(**r)
@@ -113,8 +123,8 @@ def from_rows(directories: list[Path]) -> int:
     meta = "\n\n".join(
         (d / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0] for d in directories
     )
-    plot(rows, ROOT / "docs" / "validity.png")
-    write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta)
+    plot(rows, ROOT / "docs" / SECTIONS[section][2])
+    write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta, section)
     return 0
 
 
@@ -151,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.from_rows:
-        return from_rows([Path(x) for x in args.from_rows.split(",")])
+        return from_rows([Path(x) for x in args.from_rows.split(",")], args.configs)
     rates = [float(x) for x in args.rates.split(",")]
     generators = args.generators.split(",")
     participants, pilot = args.participants, 40
@@ -215,8 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         plot(rows, out / "validity.png")
     else:
-        plot(rows, ROOT / "docs" / "validity.png")
-        write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta)
+        plot(rows, ROOT / "docs" / SECTIONS[args.configs][2])
+        write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta, args.configs)
     print(f"done in {elapsed:.1f} s", file=sys.stderr)
     return 0
 
