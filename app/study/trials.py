@@ -29,6 +29,9 @@ class StudyTrials:
     def __init__(self, protocol: Protocol, manager: LiveManager) -> None:
         self.protocol = protocol
         self.manager = manager
+        #: where a simulated study's strategies take trust from (app.study.controller
+        #: `trust_source`; None: the filter); a latent source is keyed by participant code
+        self.trust_source: dict[str, Any] | None = None
 
     @staticmethod
     def slot(p: ParticipantView) -> TrialSlot:
@@ -89,7 +92,7 @@ class StudyTrials:
                 kwargs["repair"] = {r: sorted(d.repair) for r, d in loop.start.items()}
             kwargs["controller"] = study_controller.NAME
             kwargs["controller_config"] = config
-        room = await self.manager.create_trial(**kwargs)
+        room = await self.manager.trials.create_trial(**kwargs)
 
         def link() -> None:
             with self.manager.sessions.begin() as s:
@@ -137,7 +140,11 @@ class StudyTrials:
         state = await self.manager.read(
             lambda s: carry_over(s, p.id, condition, index, reanchor, ts.probe_sd)
         )
+        source = self.trust_source if strategy != "baseline" else None
+        if source is not None and source.get("kind") == "latent":
+            source = {"kind": "latent", "key": p.code}
         return study_controller.controller_config(
+            trust_source=source,
             strategy=strategy,
             theta=theta,
             reported=reported,

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from app.live.controller import WindowedController
+from app.live.rooms.controller import WindowedController
 from tests.live.conftest import call, recv_until, send_input
 
 
@@ -37,7 +37,7 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
     manager = client.app.state.live
     manager.controllers.register("test.step_down", StepDown)
     room = call(
-        client, manager.create_trial, seed=4, autonomy={"R1": 0.9, "R2": 0.5},
+        client, manager.trials.create_trial, seed=4, autonomy={"R1": 0.9, "R2": 0.5},
         controller="test.step_down", controller_config={"window": 1.0}, kind="main",
     )  # fmt: skip
     with client.websocket_connect(f"/ws/trial/{room.token}") as ws:
@@ -75,7 +75,7 @@ def test_controller_changes_autonomy_each_window_and_stores_windows(client, quer
 
 
 def test_a_registry_builds_only_the_controllers_it_was_given():
-    from app.live.controller import ControllerRegistry, NullController
+    from app.live.rooms.controller import ControllerRegistry, NullController
     from app.study import controller as study_controller
 
     registry = ControllerRegistry()  # importing the study's controller registered nothing

@@ -1,0 +1,112 @@
+"""One open websocket of a trial room, and the close codes the live server uses.
+
+A :class:`Connection` has an outbox drained by its own sender task, so a room never awaits a
+slow client: it queues text and goes on with the tick.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections import deque
+from typing import TYPE_CHECKING, Protocol
+
+from app.live.metrics import LiveMetrics
+
+if TYPE_CHECKING:
+    from starlette.websockets import WebSocket
+
+#: close codes
+CLOSE_UNKNOWN = 4404
+CLOSE_TRIAL_CLOSED = 4410
+CLOSE_TOO_MANY = 4429
+CLOSE_BACKLOG = 4408
+CLOSE_SERVER_ERROR = 1011
+CLOSE_GOING_AWAY = 1001
+
+
+class Sender(Protocol):
+    """Where a room sends a participant's answers (a :class:`Connection`, or a stand-in)."""
+
+    def send(self, text: str, tick_start: float | None = None) -> None: ...
+
+
+class Connection:
+    """One open websocket of a room, with an outbox drained by its own sender task.
+
+    The outbox is a plain deque and the sender sleeps on one future at a time, woken only
+    when the outbox goes from empty to not empty: queuing a message costs an append (a tick
+    message per connection and tick, so this is on the hot path of every room-tick).
+    """
+
+    MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
+
+    def __init__(self, websocket: WebSocket, metrics: LiveMetrics) -> None:
+        self.websocket = websocket
+        self.metrics = metrics
+        #: (text, start of the tick of an ack, when that ack was queued); None closes
+        self._outbox: deque[tuple[str, float | None, float] | None] = deque()
+        self._wake: asyncio.Future[None] | None = None
+        self.closed = False
+        self.close_code: int | None = None
+
+    def _put(self, item: tuple[str, float | None, float] | None) -> None:
+        self._outbox.append(item)
+        wake = self._wake
+        if wake is not None:
+            self._wake = None
+            if not wake.done():
+                wake.set_result(None)
+
+    def send(self, text: str, tick_start: float | None = None) -> None:
+        """Queue ``text``; ``tick_start`` (loop time) marks an ack whose latency is measured."""
+        if self.closed:
+            return
+        if len(self._outbox) >= self.MAX_BACKLOG:
+            # a client that does not read: drop it; it reconnects and gets a fresh state
+            self.close(CLOSE_BACKLOG)
+            return
+        self._put((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
+
+    def close(self, code: int = 1000) -> None:
+        if not self.closed:
+            self.closed = True
+            self.close_code = code
+            self._put(None)
+
+    async def run_sender(self) -> None:
+        ws = self.websocket
+        metrics = self.metrics
+        outbox = self._outbox
+        try:
+            while True:
+                if not outbox:
+                    self._wake = asyncio.get_running_loop().create_future()
+                    await self._wake
+                    continue
+                item = outbox.popleft()
+                if item is None:
+                    break
+                text, tick_start, queued = item
+                await ws.send_text(text)
+                if tick_start is not None:
+                    now = time.monotonic()
+                    metrics.ack_latency.add(now - tick_start)
+                    metrics.ack_send.add(now - queued)
+        except Exception:
+            self.closed = True
+            return
+        with contextlib.suppress(Exception):
+            await ws.close(self.close_code or 1000)
+
+
+__all__ = [
+    "CLOSE_BACKLOG",
+    "CLOSE_GOING_AWAY",
+    "CLOSE_SERVER_ERROR",
+    "CLOSE_TOO_MANY",
+    "CLOSE_TRIAL_CLOSED",
+    "CLOSE_UNKNOWN",
+    "Connection",
+]
