@@ -9,15 +9,7 @@ from app.trust.filter import TrustFilter
 from app.trust.model import ModelSpec
 from app.trust.settings import FilterSettings
 from app.trust.simulate import simulate_trial
-
-THETA = {
-    "baseline_inquire": -0.8,
-    "baseline_instruct": -1.2,
-    "inertia": 0.0,
-    "reciprocity": 0.0,
-    "command": 0.0,
-    "trust": -4.0,
-}
+from tests.autonomy.test_loop import THETA  # trust strongly lowers the command rates
 
 
 def posteriors(filt, trial):
