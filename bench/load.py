@@ -32,6 +32,12 @@ emulates a slower disk: the writer sleeps X ms after every commit (a bench-only 
 submissions, each with its grounding fit, and newcomers walking the first pages.
 ``--watchers K`` adds K experimenters on the console's monitor (``bench/watchers.py``).
 
+``--server-cpus 0 --client-cpus 1`` pins the server and every process it starts (its writer,
+its fit worker) to CPU 0 and this process with everything it starts (the load clients, the
+reference timer, a PostgreSQL cluster of ``--db postgresql``) to CPU 1 (``sched_setaffinity``,
+what ``taskset`` does): the server then runs on one core, as on a lab's smallest VM, and the
+clients do not take its CPU.
+
 The machine may be shared: repeat runs and quote medians with the load average printed.
 """
 
@@ -39,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import statistics
@@ -238,6 +245,26 @@ def _pct(values, q):
     return values[min(len(values) - 1, round(q / 100 * (len(values) - 1)))]
 
 
+def parse_cpus(text: str) -> list[int]:
+    """``0``, ``0,1`` or ``0-3`` as a sorted list of CPUs this process may use."""
+    cpus: set[int] = set()
+    for part in text.split(","):
+        first, _, last = part.strip().partition("-")
+        cpus.update(range(int(first), int(last or first) + 1))
+    allowed = os.sched_getaffinity(0)
+    if not cpus or not cpus <= allowed:
+        raise argparse.ArgumentTypeError(f"CPUs {text!r}: this machine offers {sorted(allowed)}")
+    return sorted(cpus)
+
+
+def pin_tree(pid: int, cpus: list[int]) -> None:
+    """Pin process ``pid`` and its descendants to ``cpus`` (children started later inherit)."""
+    root = psutil.Process(pid)
+    for p in [root, *root.children(recursive=True)]:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p.cpu_affinity(cpus)
+
+
 def run_one(n: int, args: argparse.Namespace) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-bench-"))
     env = {
@@ -262,6 +289,8 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     server.add_experimenter(BENCH_EMAIL, BENCH_PASSWORD)
     server.start()
     server.login(BENCH_EMAIL, BENCH_PASSWORD)  # metrics are behind the console's login
+    if args.server_cpus is not None:  # the server, its writer and fit worker on these
+        pin_tree(server.proc.pid, args.server_cpus)
     if args.nice is not None:  # server, clients (this process) and the reference alike
         os.setpriority(os.PRIO_PROCESS, server.proc.pid, args.nice)
         os.setpriority(os.PRIO_PROCESS, 0, args.nice)
@@ -528,7 +557,17 @@ def main(argv: list[str] | None = None) -> int:
         help="database: a SQLAlchemy URL (postgresql+psycopg://...), or 'postgresql' for a "
         "throwaway cluster started by the bench (default: a new SQLite file per run)",
     )  # fmt: skip
+    parser.add_argument(
+        "--server-cpus", type=parse_cpus, default=None,
+        help="pin the server, its writer and fit worker to these CPUs (e.g. 0)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--client-cpus", type=parse_cpus, default=None,
+        help="pin this process and what it starts (clients, reference, PostgreSQL) to these CPUs",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.client_cpus is not None:  # before anything starts: every child inherits it
+        os.sched_setaffinity(0, args.client_cpus)
     args.pg_cluster = None
     if args.db == "postgresql":
         from tests.pg import Cluster
@@ -549,7 +588,8 @@ def _run(args: argparse.Namespace) -> int:
         f"database {db}, "
         f"load average {os.getloadavg()}; synchronous={args.synchronous}, "
         f"disk sync +{args.disk_sync_ms:g} ms (emulated), WAL checkpoints: {args.wal_checkpoint}, "
-        f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run"
+        f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run, "
+        f"server CPUs {args.server_cpus or 'any'}, client CPUs {args.client_cpus or 'any'}"
     )
     best = best_server = None
     for n in ns:
