@@ -45,6 +45,7 @@ from typing import Any
 import httpx
 
 from app.bots.participant import _ACTION, _ATTR, BotParticipant, TrialRecord, _ignore_refusal
+from app.live.client import resolve_ws_url
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -210,7 +211,8 @@ class SoakBot(BotParticipant):
                     token = attrs["trial-token"]
                     if token not in self._played:
                         page = path.rstrip("/").split("/")[-1]
-                        await self._soak_play(html.unescape(attrs["ws-url"]), token, page)
+                        ws_url = resolve_ws_url(html.unescape(attrs["ws-url"]), self.server)
+                        await self._soak_play(ws_url, token, page)
                         self._played.add(token)
                     else:
                         await asyncio.sleep(0.1)

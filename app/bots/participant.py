@@ -206,7 +206,8 @@ class BotParticipant:
         if kind in ("trust_survey", "trust_probe"):
             return self._ratings(text)
         if kind == "preference":
-            labels = _LABELS.findall(text)  # in the order the blocks were played
+            # in the order the blocks were played, as the form sends them (unescaped)
+            labels = [html.unescape(v) for v in _LABELS.findall(text)]
             blocks = self._blocks[: len(labels)] or [f"b{i + 1}" for i in range(len(labels))]
             choice = self.person.preference(blocks)
             return {"preference": labels[blocks.index(choice)]}
@@ -230,7 +231,7 @@ class BotParticipant:
     async def _play(self, attrs: dict[str, str]) -> None:
         from app.game.inputs import Input
         from app.game.scripted_human import ScriptedHuman
-        from app.live.client import TrialClient
+        from app.live.client import TrialClient, resolve_ws_url
 
         page = attrs.get("study-page", "")
         phase = "practice" if page.startswith("practice") else "main"
@@ -238,7 +239,9 @@ class BotParticipant:
         if block is not None and block not in self._blocks:
             self._blocks.append(block)
         started = time.monotonic()
-        client = await TrialClient.connect(html.unescape(attrs["ws-url"]))
+        client = await TrialClient.connect(
+            resolve_ws_url(html.unescape(attrs["ws-url"]), self.server)
+        )
         sent = 0
         player = None
         try:

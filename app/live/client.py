@@ -34,6 +34,17 @@ class ClientError(Exception):
         self.message = message
 
 
+def resolve_ws_url(url: str, page: str) -> str:
+    """The ``ws://``/``wss://`` URL of ``url`` (a page's ``data-ws-url``, a path relative to
+    the site) for a page at ``page`` (``http(s)://host[:port]/...``), as the browser makes it."""
+    from urllib.parse import urljoin
+
+    if url.startswith(("ws://", "wss://")):
+        return url
+    absolute = urljoin(page, url)
+    return "ws" + absolute.removeprefix("http") if absolute.startswith("http") else absolute
+
+
 class TrialClient:
     def __init__(self, url: str) -> None:
         self.url = url

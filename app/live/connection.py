@@ -7,12 +7,24 @@ slow client: it queues text and goes on with the tick.
 from __future__ import annotations
 
 import asyncio
-import contextlib
+import logging
 import time
 from collections import deque
 from typing import TYPE_CHECKING
 
 from app.live.metrics import LiveMetrics
+
+log = logging.getLogger(__name__)
+
+#: what a send to a socket the client has gone from raises (expected: the reader sees it too)
+_GONE: tuple[type[BaseException], ...] = (OSError, RuntimeError)
+try:  # the names differ by websocket implementation; each is a disconnect
+    from starlette.websockets import WebSocketDisconnect
+    from websockets.exceptions import ConnectionClosed
+
+    _GONE = (*_GONE, WebSocketDisconnect, ConnectionClosed)
+except ImportError:  # pragma: no cover - both ship with the server's dependencies
+    pass
 
 if TYPE_CHECKING:
     from starlette.websockets import WebSocket
@@ -88,11 +100,20 @@ class Connection:
                     now = time.monotonic()
                     metrics.ack_latency.add(now - tick_start)
                     metrics.ack_send.add(now - queued)
-        except Exception:
+        except _GONE as exc:  # the client went away: the reader ends the connection
+            log.debug("send to a closed websocket: %r", exc)
             self.closed = True
             return
-        with contextlib.suppress(Exception):
+        except Exception:  # a bug: said, and this connection ends (the trial goes on)
+            log.exception("the sender of a websocket failed; closing this connection")
+            self.closed = True
+            return
+        try:
             await ws.close(self.close_code or 1000)
+        except _GONE:
+            pass  # closed from the other side meanwhile
+        except Exception:
+            log.exception("closing a websocket failed")
 
 
 __all__ = [

@@ -11,6 +11,8 @@ and checks the file with ``haproxy -c``). What it does:
 - a worker is checked every second on the readiness endpoint (``/api/health/ready``: the
   database can be written and the worker holds its heartbeat) and taken out after two failures;
   a connection refused by a dying worker is tried again on another;
+- when no worker answers, the proxy shows the app's own message page (``errorfile``s 502, 503
+  and 504 from ``deploy/errors/``, ``app.web.proxy_pages``) with ``Retry-After``;
 - ``X-Forwarded-For`` carries the participant's address, for the per-address limits, and
   ``X-Forwarded-Proto`` the scheme; what a client sends of either is dropped first, so it
   cannot claim another address. The workers believe them only from the proxy: run them with
@@ -34,6 +36,8 @@ HEADER = """\
 TEMPLATE = """\
 global
     maxconn {maxconn}
+    # relative paths (the error pages) are found beside this file
+    default-path config
 
 defaults
     mode http
@@ -50,6 +54,10 @@ defaults
     retries 3
     # the participant's address for the per-address limits
     option forwardfor
+    # the app's own pages when no worker answers (sartrust proxy-config --write-errorfiles)
+    errorfile 502 {errors}/502.http
+    errorfile 503 {errors}/503.http
+    errorfile 504 {errors}/504.http
 
 frontend sartrust
     bind {bind}
@@ -81,7 +89,7 @@ backend pages
 
 def haproxy_config(
     workers: list[str], *, bind: str = "*:8000", inter: str = "1s", maxconn: int = 4096,
-    args: str | None = None,
+    args: str | None = None, errors: str = "errors",
 ) -> str:  # fmt: skip
     """The configuration text for ``workers`` (``HOST:PORT`` each), listening on ``bind``."""
     if not workers:
@@ -93,8 +101,9 @@ def haproxy_config(
     )
     shown = args if args is not None else default_args(workers, bind)
     return HEADER.format(args=shown) + TEMPLATE.format(
-        bind=bind, inter=inter, maxconn=maxconn, trial_servers=trial, page_servers=pages
-    )
+        bind=bind, inter=inter, maxconn=maxconn, trial_servers=trial, page_servers=pages,
+        errors=errors,
+    )  # fmt: skip
 
 
 def default_args(workers: list[str], bind: str) -> str:
@@ -117,12 +126,29 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument("--bind", default=SHIPPED_BIND, help="where the proxy listens (*:8000)")
     parser.add_argument("--check-interval", default="1s", help="health check period (1s)")
+    parser.add_argument(
+        "--errors", default="errors", metavar="DIR",
+        help="folder of the error pages, relative to the configuration file (errors)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--write-errorfiles", default=None, metavar="DIR",
+        help="write the error pages (502, 503, 504: the app's message page) into DIR and exit",
+    )  # fmt: skip
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.write_errorfiles:
+        from pathlib import Path
+
+        from app.web.proxy_pages import write_errorfiles
+
+        for path in write_errorfiles(Path(args.write_errorfiles)):
+            print(path)
+        return 0
     workers = args.worker or SHIPPED_WORKERS
-    print(haproxy_config(workers, bind=args.bind, inter=args.check_interval), end="")
+    text = haproxy_config(workers, bind=args.bind, inter=args.check_interval, errors=args.errors)
+    print(text, end="")
     return 0
 
 

@@ -11,7 +11,9 @@ from app.constants import ROBOTS
 from app.study.flow_errors import AnswerError
 from app.study.protocol import Item, Protocol
 
-_INT = re.compile(r"[+-]?\d{1,6}")  # whole value: fullmatch (a "$" would allow "7\n")
+# whole value: fullmatch (a "$" would allow "7\n"); ASCII digits only (\d and int() also take
+# other scripts' digits: "٣" would be 3)
+_INT = re.compile(r"[+-]?[0-9]{1,6}")
 
 
 def _integer(raw: str | None, low: int, high: int) -> tuple[int | None, str | None]:

@@ -71,6 +71,9 @@ class Settings(BaseSettings):
     )
     console_idle_minutes: float = Field(60.0, gt=0, description="a login ends after this idle time")
     console_session_hours: float = Field(12.0, gt=0, description="a login ends after this at most")
+    console_streams_per_login: int = Field(
+        8, ge=1, description="live views (monitor and trial streams) one login may hold open"
+    )
     login_failures_per_minute: int = Field(
         5,
         ge=1,

@@ -20,6 +20,7 @@ from app.study import controller as study_controller
 from app.study.protocol.loader import MAX_PROTOCOL_BYTES
 from app.web import auth, errors, study
 from app.web.config import Settings
+from app.web.headers import SecurityHeaders
 from app.web.limits import BodyLimitMiddleware, RateLimiter
 from app.web.routes import api, console, console_data, docs, login, pages, ws
 from app.web.templating import STATIC_DIR
@@ -90,6 +91,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
     )
     app.state.settings = settings
     app.state.limiter = RateLimiter(settings.limits)
+    app.add_middleware(SecurityHeaders)
     app.add_middleware(
         BodyLimitMiddleware,
         max_bytes=settings.limits.max_body_bytes,

@@ -25,6 +25,7 @@ from app.web.study_common import (
     ServiceDep,
     error_labels,
     message,
+    page_limit,
     read_form,
     redirect,
 )
@@ -77,9 +78,14 @@ def _visitor_consent(
 
 
 @router.get("/study", response_class=HTMLResponse, name="study_entry")
-async def entry(request: Request, service: ServiceDep) -> Response:
+async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The study link: the consent page. Only agreeing makes the visitor a participant, so a
-    link preview or a curious click stores nothing and holds no counterbalancing row."""
+    link preview or a curious click stores nothing and holds no counterbalancing row. Every
+    view counts toward the address's page limit (a look-up of a returning id reads the
+    database)."""
+    limited = page_limit(request, limiter)
+    if limited is not None:
+        return limited
     try:
         params = entry_params(request.query_params.multi_items())
     except AnswerError as exc:
@@ -96,6 +102,9 @@ async def entry(request: Request, service: ServiceDep) -> Response:
 @router.post("/study", name="study_consent")
 async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The visitor's consent: a participant is created, consent stored, in one transaction."""
+    limited = page_limit(request, limiter)
+    if limited is not None:
+        return limited
     try:
         params = entry_params(request.query_params.multi_items())
     except AnswerError as exc:
@@ -182,9 +191,11 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
 
 
 @router.get("/study/{study_slug}", response_class=HTMLResponse, name="study_entry_of")
-async def entry_of(request: Request, study_slug: str, service: ServiceDep) -> Response:
+async def entry_of(
+    request: Request, study_slug: str, service: ServiceDep, limiter: LimiterDep
+) -> Response:
     """The link of one study (the default study's is ``/study``)."""
-    return await entry(request, service)
+    return await entry(request, service, limiter)
 
 
 @router.post("/study/{study_slug}", name="study_consent_of")

@@ -60,7 +60,7 @@ async def where(request: Request, code: str, service: ServiceDep, limiter: Limit
 
 
 def _position(text: str) -> int:
-    return int(text) if text.isdigit() and len(text) < 6 else -1
+    return int(text) if text.isascii() and text.isdigit() and len(text) < 6 else -1
 
 
 @router.get("/p/{code}/{position}/{slug}", name="study_page")

@@ -216,3 +216,40 @@ def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
         assert sorted(probes) == [(1, "r1"), (2, "r1")]
     finally:
         stop_server(server)
+
+
+def test_a_bot_posts_labels_holding_html_characters_as_they_are(tmp_path):
+    """Condition labels with & < > " ' are shown escaped and posted back unescaped."""
+    from tests.bots.conftest import free_port, serve
+
+    labels = ["A & <B>", "\"C\" 'D'"]
+    protocol = tmp_path / "labels.yaml"
+    protocol.write_text(
+        "name: labels\n"
+        "practice: {min_trials: 1, max_trials: 2}\n"
+        "main:\n"
+        "  trials_per_condition: 1\n"
+        "  conditions:\n"
+        f"    - {{id: baseline, strategy: baseline, label: '{labels[0]}'}}\n"
+        "    - {id: trust_preserved, strategy: trust_preserved, label: '\"C\" ''D'''}\n"
+        "game: {time_limit: 30, explosion_time_min: 18, explosion_time_max: 27}\n"
+    )
+    db = tmp_path / "labels.sqlite"
+    port = free_port()
+    args = ["--protocol", str(protocol), "--time-scale", "40"]
+    process, log = serve(port, f"sqlite:///{db}", args, tmp_path / "labels.log")
+    try:
+        url = f"http://127.0.0.1:{port}"
+        (summary,) = asyncio.run(run_bots(1, url, seed=3, practice_trials=1, timeout=300))
+        assert summary["status"] == "completed"
+        import sqlite3
+
+        with sqlite3.connect(db) as con:
+            (answer,) = con.execute(
+                "select value from survey_answers where item = 'preference'"
+            ).fetchone()
+        assert answer in ("baseline", "trust_preserved")  # the label chosen, stored by id
+    finally:
+        process.terminate()
+        process.wait(timeout=15)
+        log.close()

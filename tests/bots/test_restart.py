@@ -13,6 +13,7 @@ import httpx
 import pytest
 
 from app.bots.participant import BotParticipant
+from app.live.client import resolve_ws_url
 from tests.bots.conftest import Server, serve, start_server, stop_server
 
 pytestmark = pytest.mark.slow
@@ -80,7 +81,7 @@ def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path, database):
             r = http.post(r.url.path, data={}, follow_redirects=True)
             a = attrs(r.text)
             token = a["trial-token"]
-            asyncio.run(play_until(a["ws-url"], 45.0))
+            asyncio.run(play_until(resolve_ws_url(a["ws-url"], server.url), 45.0))
         (trial_id,) = server.sql("select id from trials where token = ?", token)[0]
         # every tick the client saw was committed before it was sent (its windows with it)
         before = windows(server, trial_id)

@@ -21,7 +21,9 @@ def axe_source() -> str:
 def run_axe(page) -> list[dict]:
     """axe's violations on the page as it is now (WCAG 2.x A/AA and best practices)."""
     if not page.evaluate("typeof window.axe !== 'undefined'"):
-        page.add_script_tag(content=axe_source())
+        # evaluated through the browser's debugging protocol, which the page's CSP (no inline
+        # script) does not govern, as a script tag would be
+        page.evaluate(axe_source())
     return page.evaluate(
         """async () => {
           const result = await axe.run(document, {resultTypes: ['violations']});

@@ -247,7 +247,12 @@ class ProxyProcess:
     def start(self, timeout: float = 20.0) -> ProxyProcess:
         from app.live.proxy import haproxy_config
 
-        text = haproxy_config(self.workers, bind=f"127.0.0.1:{self.port}", inter=self.inter)
+        text = haproxy_config(
+            self.workers,
+            bind=f"127.0.0.1:{self.port}",
+            inter=self.inter,
+            errors=str(REPO / "deploy" / "errors"),
+        )
         self.config_path.write_text(text)
         with open(self.log_path, "ab") as log:
             self.proc = subprocess.Popen(

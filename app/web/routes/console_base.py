@@ -10,6 +10,7 @@ from typing import Any, TypeVar
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, StreamingResponse
 from sqlalchemy.orm import Session
+from starlette.background import BackgroundTask
 
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyRecord
@@ -85,12 +86,41 @@ async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[by
         await values.aclose()  # type: ignore[attr-defined]
 
 
+def _release(streams: dict[int, int], key: int) -> None:
+    left = streams.get(key, 1) - 1
+    if left > 0:
+        streams[key] = left
+    else:
+        streams.pop(key, None)
+
+
 def event_stream(request: Request, values: AsyncIterator[Any]) -> StreamingResponse:
-    """``values`` (JSON-able, or JSON already encoded as bytes) as server-sent events."""
+    """``values`` (JSON-able, or JSON already encoded as bytes) as server-sent events.
+
+    One login holds at most ``console_streams_per_login`` streams at once in this process (a
+    stream holds a task and a reader's work each period); one more is refused with 429 and
+    ``Retry-After`` until one of them closes."""
+    login = getattr(request.state, "experimenter", None)
+    background = None
+    if login is not None:
+        state = request.app.state
+        streams: dict[int, int] = getattr(state, "console_streams", None) or {}
+        state.console_streams = streams
+        limit = state.settings.console_streams_per_login
+        if streams.get(login.session_id, 0) >= limit:
+            raise HTTPException(
+                429,
+                f"this login has {limit} live views open already: close one and try again",
+                headers={"Retry-After": "5"},
+            )
+        streams[login.session_id] = streams.get(login.session_id, 0) + 1
+        # run when the response is done: the stream ended or its client went away
+        background = BackgroundTask(_release, streams, login.session_id)
     return StreamingResponse(
         _sse(request, values),
         media_type="text/event-stream",
         headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+        background=background,
     )
 
 
