@@ -108,6 +108,9 @@ autonomy:
     show_critical_states: true  # the gas building and density on the participant's map
     apology: true            # after a robot's choice went wrong
     denial: false            # the alternative to apology; apology wins when both are on
+  reveal:                    # what a repair may tell of the hidden gas leak, and when
+    startup: true            # the start-up windows' repairs may show it (show critical states,
+                             # seek confirmation); false: only after a detected drop in trust
 
 # SPEC §5: the procedure.
 practice:
@@ -173,6 +176,19 @@ attention_checks:
 completion:
   code: null                 # null: a code per participant; or one code (Prolific style)
   redirect_url: null         # e.g. https://app.prolific.com/submissions/complete?cc={code}
+
+# How a participation ends: each outcome's code and/or redirect, and the action its code has on
+# the recruitment site (approve | screen_out | return | review: what the participant is told).
+# On Prolific, add one completion code per outcome you use, with the same action. null code:
+# none (completed: completion.code, else one per participant); null redirect: none
+# (completed: completion.redirect_url). `text:` replaces the words the participant reads.
+outcomes:
+  completed: {code: null, redirect_url: null, action: approve}
+  failed_attention: {code: null, redirect_url: null, action: review}  # attention rule: end
+  timed_out: {code: null, redirect_url: null, action: return}  # no move for dropout_after_minutes
+  withdrawn: {code: null, redirect_url: null, action: return}  # the withdraw link
+  screened_out: {code: null, redirect_url: null, action: screen_out}  # before consent
+  study_full: {code: null, redirect_url: null, action: return}  # target of completers reached
 
 # The analysis plan, declared before data collection (`sartrust protocol plan FILE` writes the
 # pre-registration from it). `sartrust analyze` marks these tests confirmatory, every other

@@ -197,9 +197,11 @@ def cohens_w_confidence(chi2: float, df: int, n: int, level: float = 0.95) -> tu
     tail = (1 - level) / 2
 
     def f(ncp: float, q: float) -> float:
-        return float(stats.ncx2.cdf(chi2, df, ncp)) - q if ncp > 0 else float(
-            stats.chi2.cdf(chi2, df)
-        ) - q
+        return (
+            float(stats.ncx2.cdf(chi2, df, ncp)) - q
+            if ncp > 0
+            else float(stats.chi2.cdf(chi2, df)) - q
+        )
 
     def solve(q: float) -> float:
         if f(0.0, q) <= 0:  # even ncp = 0 puts chi2 below this quantile: the bound is 0
@@ -222,8 +224,8 @@ def _pairs(
     result carries (measure, test, conditions, n, the participants dropped, the two means)."""
     sa, sb = m.series(measure, a), m.series(measure, b)
     both = [p for p in m.participants if sa.get(p) is not None and sb.get(p) is not None]
-    x = np.array([float(sa[p]) for p in both])  # type: ignore[arg-type]
-    y = np.array([float(sb[p]) for p in both])  # type: ignore[arg-type]
+    x = np.array([float(sa[p]) for p in both])  # type: ignore[arg-type]  # both: no None values
+    y = np.array([float(sb[p]) for p in both])  # type: ignore[arg-type]  # both: no None values
     base: dict[str, Any] = {
         "measure": measure,
         "test": test,
@@ -266,6 +268,8 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
         )
     dz = float(diff.mean() / diff.std(ddof=1))
     note = ""
+    low: float | None
+    high: float | None
     try:
         low, high = dz_confidence(t, base["n"])
     except (ArithmeticError, ValueError):  # |t| so large that the noncentral t has no tails
@@ -305,6 +309,8 @@ def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     pooled = math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)
     d = float((x.mean() - y.mean()) / pooled)
     note = ""
+    low: float | None
+    high: float | None
     try:
         low, high = d_confidence(t, n, n)
     except (ArithmeticError, ValueError):

@@ -42,6 +42,13 @@ class ParticipantStatus(enum.StrEnum):
     WITHDRAWN = "withdrawn"  # the participant withdrew (their withdraw link)
 
 
+#: how a participation can end, as a participant's record holds it (`outcome`); the protocol's
+#: `outcomes:` (app.study.protocol.outcomes) gives each its code, redirect and words
+STORED_OUTCOMES: tuple[str, ...] = ("completed", "failed_attention", "timed_out", "withdrawn")
+#: how a visit can end before consent (`visitor_outcomes`: nobody is stored)
+VISITOR_OUTCOMES: tuple[str, ...] = ("screened_out", "study_full")
+
+
 class StudyParticipant(Base):
     __tablename__ = "study_participants"
     __table_args__ = (
@@ -74,6 +81,9 @@ class StudyParticipant(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: how the participation ended (app.study.protocol.outcomes); null while it goes on
+    outcome: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    outcome_code: Mapped[str | None] = mapped_column(String(64), nullable=True)  # the code shown
 
 
 class StudyTransition(Base):
@@ -130,4 +140,29 @@ class StudyTrial(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
-__all__ = ["ParticipantStatus", "StudyParticipant", "StudyTransition", "StudyTrial", "SurveyAnswer"]
+class VisitorOutcome(Base):
+    """A visitor turned away before consent (screened out, study full): counted, nothing else.
+
+    No identifier of the visitor is stored (they have not consented to anything): the study,
+    the outcome, the rule that decided it and when."""
+
+    __tablename__ = "visitor_outcomes"
+    __table_args__ = (Index("ix_visitor_outcomes_study", "study", "outcome"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study: Mapped[str] = mapped_column(String(64))
+    outcome: Mapped[str] = mapped_column(String(32))
+    reason: Mapped[str] = mapped_column(String(64))
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+__all__ = [
+    "STORED_OUTCOMES",
+    "VISITOR_OUTCOMES",
+    "ParticipantStatus",
+    "StudyParticipant",
+    "StudyTransition",
+    "StudyTrial",
+    "SurveyAnswer",
+    "VisitorOutcome",
+]

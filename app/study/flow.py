@@ -126,6 +126,14 @@ class Flow:
         seed = assignment.trial_seeds[page.condition][page.trial - 1]
         return TrialSlot("main", page.trial, page.condition, seed, page.block)
 
+    def outcome(self, state: FlowState) -> str | None:
+        """How the participation ends at ``state``: ``completed`` or ``failed_attention`` on
+        reaching the debrief (the attention rule cut it short), else None (it goes on)."""
+        status = self.status(state)
+        if status is None:
+            return None
+        return "failed_attention" if status is ParticipantStatus.EXCLUDED else "completed"
+
     # -- moving on ---------------------------------------------------------------------------
     def _advance(self, state: FlowState) -> FlowState:
         position = min(state.position + 1, self.debrief)
@@ -199,8 +207,9 @@ class Flow:
             reported = {r: scaled(int(answers[r.lower()]), s.min, s.max) for r in ROBOTS}
             return Submission(self._advance(state), answers, reported_trust=reported)
         if kind is PageKind.TRUST_PROBE:
-            s = p.trust_probe
-            return Submission(self._advance(state), validate_robot_ratings(form, s.min, s.max))
+            probe = p.trust_probe
+            answers = validate_robot_ratings(form, probe.min, probe.max)
+            return Submission(self._advance(state), answers)
         if kind is PageKind.FLUENCY:
             return Submission(self._advance(state), validate_ratings(p.surveys.fluency, form))
         if kind is PageKind.NASA_TLX:

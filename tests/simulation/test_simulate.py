@@ -74,6 +74,18 @@ def test_simulate_runs_a_study_and_the_same_seed_gives_the_same_study(tmp_path, 
             )
         )
         assert rows(db, "select count(*) from latent_trust")[0][0] > 0
+        # the protocol is stored with the study: export needs no --protocol
+        assert summary["study_record"] == "created (closed), protocol stored"
+        assert rows(db, "select status, protocol_text from studies") == [
+            ("closed", short.read_text())
+        ]
+        if run == "a":
+            out = tmp_path / "export"
+            done = sartrust("export", "--db", f"sqlite:///{db}", "--out", str(out), "--quiet")
+            assert done.returncode == 0, done.stderr
+            assert (out / "protocol.yaml").read_text() == short.read_text()
+            header = (out / "participants_wide.csv").read_text().splitlines()[0].split(",")
+            assert len(header) == 24 and "trust_preserved_improve" in header
     assert results[0] == results[1]
     assert {r[0] for r in results[0]} == {0, 1}  # counterbalanced: one order each
 

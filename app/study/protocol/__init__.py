@@ -11,15 +11,27 @@ One module per part of the schema: `trust` (SPEC §3), `autonomy` (SPEC §4), `p
 """
 
 from app.study.protocol.analysis import AnalysisPlan, PrimaryTest
-from app.study.protocol.autonomy import REPAIR_NAMES, AutonomySettings, RepairSettings
+from app.study.protocol.autonomy import (
+    REPAIR_NAMES,
+    AutonomySettings,
+    RepairSettings,
+    RevealSettings,
+)
 from app.study.protocol.loader import (
     PROTOCOL_DIR,
     ProtocolError,
     default_protocol,
     load_protocol,
     parse_protocol,
+    protocol_path,
 )
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME, SCHEMA_VERSION, Protocol
+from app.study.protocol.outcomes import (
+    OUTCOME_NAMES,
+    VISITOR_OUTCOMES,
+    Outcome,
+    Outcomes,
+)
 from app.study.protocol.procedure import (
     STRATEGIES,
     Completion,
@@ -44,12 +56,14 @@ from app.study.protocol.trust import THETA_POP, THETA_POP_SOURCE, TrustModelSett
 
 __all__ = [
     "DEFAULT_PROTOCOL_NAME",
+    "OUTCOME_NAMES",
     "PROTOCOL_DIR",
     "REPAIR_NAMES",
     "SCHEMA_VERSION",
     "STRATEGIES",
     "THETA_POP",
     "THETA_POP_SOURCE",
+    "VISITOR_OUTCOMES",
     "AnalysisPlan",
     "AttentionCheck",
     "AttentionChecks",
@@ -62,11 +76,14 @@ __all__ = [
     "Limits",
     "MainSettings",
     "NasaTlx",
+    "Outcome",
+    "Outcomes",
     "PracticeSettings",
     "PrimaryTest",
     "Protocol",
     "ProtocolError",
     "RepairSettings",
+    "RevealSettings",
     "Surveys",
     "Texts",
     "TrustModelSettings",
@@ -75,4 +92,5 @@ __all__ = [
     "default_protocol",
     "load_protocol",
     "parse_protocol",
+    "protocol_path",
 ]

@@ -14,7 +14,7 @@ from starlette.background import BackgroundTask
 
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyRecord
-from app.live.encoding import dumps
+from app.live.rooms.encoding import dumps
 from app.web.auth import GUARD
 from app.web.templating import templates
 
@@ -83,7 +83,7 @@ async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[by
             text = value if isinstance(value, bytes) else dumps(value).encode()
             yield b"data: " + text + b"\n\n"
     finally:
-        await values.aclose()  # type: ignore[attr-defined]
+        await values.aclose()  # type: ignore[attr-defined]  # typed as an iterable; every caller passes a generator
 
 
 def _release(streams: dict[int, int], key: int) -> None:

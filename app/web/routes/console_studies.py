@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from app.console import studies as records
 from app.console.studies import StudyError, StudyRecord
 from app.data.study_models import StudyParticipant
-from app.study.protocol import PROTOCOL_DIR, ProtocolError
+from app.study.protocol import OUTCOME_NAMES, PROTOCOL_DIR, ProtocolError
 from app.study.protocol.isolated import check_isolated
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
@@ -135,6 +135,7 @@ async def study_page(request: Request, study_id: int) -> HTMLResponse:
             "actions": actions,
             "share_link": base + record.link,
             "protocol": record.protocol(),
+            "outcome_names": OUTCOME_NAMES,
         },
     )
 
