@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import http.cookiejar
 import re
+import time
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -99,7 +100,15 @@ def test_behind_the_shipped_haproxy_a_client_cannot_claim_an_address(tmp_path, d
     proxy = ProxyProcess([f"127.0.0.1:{server.port}"], tmp_path / "proxy.log").start(timeout=60)
     try:
         forged = {"X-Forwarded-For": FORGED, "Forwarded": f"for={FORGED}"}
-        assert wrong_login(proxy.base, forged) == 401
+        for _ in range(60):  # a loaded worker may be out of the proxy for a moment (503)
+            try:
+                code = wrong_login(proxy.base, forged)
+            except urllib.error.HTTPError as exc:
+                code = exc.code
+            if code != 503:
+                break
+            time.sleep(0.5)
+        assert code == 401
     finally:
         proxy.stop()
         server.stop()

@@ -88,7 +88,7 @@ def test_shipped_error_pages_are_the_apps_own():
 
 @pytest.mark.skipif(not ProxyProcess.available(), reason="haproxy is not installed")
 def test_with_no_worker_up_haproxy_answers_with_the_apps_503_page(tmp_path):
-    from app.live.proxy import haproxy_config
+    from app.live.hosting.proxy import haproxy_config
 
     port = free_port()
     config = tmp_path / "haproxy.cfg"
