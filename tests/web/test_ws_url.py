@@ -1,4 +1,6 @@
-"""The trial page names its websocket with the page's own scheme: wss:// behind https."""
+"""The trial page names its websocket by its path: the page's script (``resolveWsUrl``) and the
+bots (``resolve_ws_url``) make it ws:// or wss:// with the page's own scheme and host, so
+wss:// behind https and nothing taken from the request's Host header."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
+from app.live.client import resolve_ws_url
 from app.web.config import Settings
 from app.web.main import create_app
 
@@ -19,4 +22,5 @@ def test_the_trial_socket_follows_the_page_scheme(tmp_path, base, scheme):
     with TestClient(app, base_url=base) as client:
         page = client.get("/play?seed=3", follow_redirects=True)
         (url,) = re.findall(r'data-ws-url="([^"]+)"', page.text)
-        assert url.startswith(f"{scheme}://testserver/ws/trial/")
+        assert url.startswith("/ws/trial/")
+        assert resolve_ws_url(url, str(page.url)).startswith(f"{scheme}://testserver/ws/trial/")
