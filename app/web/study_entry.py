@@ -82,7 +82,12 @@ def _visitor_consent(
 @router.get("/study", response_class=HTMLResponse, name="study_entry")
 async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The study link: the consent page. Only agreeing makes the visitor a participant, so a
-    link preview or a curious click stores nothing and holds no counterbalancing row."""
+    link preview or a curious click stores nothing and holds no counterbalancing row. Every
+    view counts toward the address's page limit (a look-up of a returning id reads the
+    database)."""
+    limited = page_limit(request, limiter)
+    if limited is not None:
+        return limited
     try:
         params = entry_params(request.query_params.multi_items())
     except AnswerError as exc:
@@ -99,6 +104,9 @@ async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> R
 @router.post("/study", name="study_consent")
 async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) -> Response:
     """The visitor's consent: a participant is created, consent stored, in one transaction."""
+    limited = page_limit(request, limiter)
+    if limited is not None:
+        return limited
     try:
         params = entry_params(request.query_params.multi_items())
     except AnswerError as exc:
