@@ -23,7 +23,9 @@ commands to that robot, ``talk = e^{N(0, 0.4²)}``; a command is an inquiry with
 function of the outcomes (observed), so the exact posterior is a weighted sum over people drawn
 from the prior, each weighted by the likelihood of the commands, their types and the reports
 (``HawkesOracle``: self-normalised importance sampling with the prior as proposal, its effective
-sample size reported).
+sample size in ``min_ess``). One approximation: the fault's salient failure reaches the log as
+an ordinary ``failure`` outcome and the oracle reads it with the ordinary weight, so in the
+trials with a drop it is slightly less than exact.
 """
 
 from __future__ import annotations
