@@ -158,14 +158,12 @@ def test_bots_complete_a_study_over_tls_and_a_killed_worker_loses_no_acknowledge
     with httpx.Client(base_url=site, verify=tls, timeout=30) as http:
         page = http.get("/study")
         assert page.status_code == 200 and page.url.scheme == "https"
-        # the workers believe Caddy's X-Forwarded-Proto: the pages name wss:// and the login
-        # cookie is Secure
+        # the workers believe Caddy's X-Forwarded-Proto: the login cookie is Secure; the pages
+        # name their socket by its path, which the page's own https:// makes wss://
         login = http.get("/login")
         assert "; secure" in login.headers.get("set-cookie", "").lower()
         play = http.get("/play?seed=2", follow_redirects=True)
-        assert f'data-ws-url="wss://localhost:{site.rsplit(":", 1)[1]}/ws/trial/' in play.text, (
-            play.text[:3000]
-        )
+        assert 'data-ws-url="/ws/trial/' in play.text, play.text[:3000]
 
     bots = subprocess.run(
         [sys.executable, "-m", "app.cli", "bots", "2", "--server", site, "--seed", "1",
