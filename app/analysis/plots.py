@@ -173,9 +173,19 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
     fig, axes = plt.subplots(
         rows, cols, figsize=(3.4 * cols, 2.2 * rows + 0.9), squeeze=False, sharey=True
     )
+    gap = [np.nan]
     for ax, code in zip(axes.flat, shown, strict=False):
         offset = 0.0
         last_condition = None
+        # one line, band and latent line per robot for the whole phase (NaN between games):
+        # a few artists per panel, not a few per game, so that drawing stays fast
+        xs: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        ys: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        sds: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        lx: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        ly: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        px: dict[str, list[float]] = {r: [] for r in ROBOTS}
+        py: dict[str, list[float]] = {r: [] for r in ROBOTS}
         for g in games[code]:
             if g["condition"] != last_condition:
                 ax.axvline(offset, color="grey", linewidth=0.8)
@@ -185,24 +195,31 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
             ws = sorted(windows.get(g["trial"], []), key=lambda w: (w["robot"], w["window"]))
             for robot in ROBOTS:
                 mine = [w for w in ws if w["robot"] == robot and w["mean"] is not None]
-                if mine:
-                    x = np.array([offset + w["t_end"] for w in mine])
-                    y = np.array([w["mean"] for w in mine], dtype=float)
-                    sd = np.array([posterior_sd(w) or 0.0 for w in mine])
-                    colour = ROBOT_COLOURS[robot]
-                    ax.fill_between(x, np.clip(y - sd, 0, 1), np.clip(y + sd, 0, 1),
-                                    color=colour, alpha=0.2, linewidth=0)  # fmt: skip
-                    ax.plot(x, y, color=colour, linewidth=1.1)
-                truth = latent.get((g["trial"], robot))
-                if truth:
-                    tx, ty = zip(*truth, strict=True)
-                    ax.plot([offset + t for t in tx], ty, color=ROBOT_COLOURS[robot],
-                            linestyle="--", linewidth=0.9)  # fmt: skip
+                xs[robot] += [offset + w["t_end"] for w in mine] + gap
+                ys[robot] += [float(w["mean"]) for w in mine] + gap
+                sds[robot] += [posterior_sd(w) or 0.0 for w in mine] + gap
+                for t, v in latent.get((g["trial"], robot), []):
+                    lx[robot].append(offset + t)
+                    ly[robot].append(v)
+                lx[robot] += gap
+                ly[robot] += gap
                 probe = probes.get(g["trial"], {}).get(robot)
                 if probe is not None:
-                    ax.plot([offset + g["end"]], [probe], "o", color=ROBOT_COLOURS[robot],
-                            markersize=3.5, markeredgecolor="black")  # fmt: skip
+                    px[robot].append(offset + g["end"])
+                    py[robot].append(probe)
             offset += float(g["end"] or 0.0)
+        for robot in ROBOTS:
+            colour = ROBOT_COLOURS[robot]
+            if any(math.isfinite(v) for v in ys[robot]):
+                x, y, sd = (np.array(v, dtype=float) for v in (xs[robot], ys[robot], sds[robot]))
+                ax.fill_between(x, np.clip(y - sd, 0, 1), np.clip(y + sd, 0, 1), color=colour,
+                                alpha=0.2, linewidth=0, rasterized=True)  # fmt: skip
+                ax.plot(x, y, color=colour, linewidth=1.1)
+            if any(math.isfinite(v) for v in ly[robot]):
+                ax.plot(lx[robot], ly[robot], color=colour, linestyle="--", linewidth=0.9)
+            if px[robot]:
+                ax.plot(px[robot], py[robot], "o", color=colour, markersize=3.5,
+                        markeredgecolor="black", linestyle="")  # fmt: skip
         ax.set_ylim(0, 1.1)
         ax.set_title(code, fontsize=7)
         ax.tick_params(labelsize=6)

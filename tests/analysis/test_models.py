@@ -333,9 +333,13 @@ def test_trajectories_show_every_participant_with_bands_and_the_latent_truth():
         titled = [ax.get_title() for ax in fig.axes if ax.get_title()]
         assert titled == codes
         first = fig.axes[0]
-        assert any(line.get_linestyle() == "--" and list(line.get_ydata()) == [0.3] * 3
+        def finite(line) -> list[float]:
+            return [float(v) for v in line.get_ydata() if np.isfinite(v)]
+
+        assert any(line.get_linestyle() == "--" and finite(line) == [0.3] * 3
                    for line in first.get_lines())  # fmt: skip
         band = first.collections[0].get_paths()[0].vertices[:, 1]
+        band = band[np.isfinite(band)]
         sd = math.sqrt(0.25 * 0.01 + 0.25 * 0.01)  # brute force over the grid
         assert band.min() == pytest.approx(0.5 - sd) and band.max() == pytest.approx(0.5 + sd)
     finally:
