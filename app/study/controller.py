@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
-from app.live.controller import ControllerRegistry, TrialContext, WindowedController
+from app.live.rooms.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
 
