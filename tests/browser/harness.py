@@ -80,3 +80,14 @@ def open_page(page, room: FakeRoom, *, token: str = "tok", **extra: Any) -> None
     page.route(f"{BASE}/**", handle)
     page.route_web_socket(f"ws://sartrust.test/ws/trial/{token}", room.attach)
     page.goto(f"{BASE}/play")
+
+
+def next_frames(page, n: int = 3) -> None:
+    """Return once the page has drawn ``n`` more frames: what a resize or a new state changes
+    (a ResizeObserver's callback, the map's next draw) has happened, however slow the machine
+    (a fixed sleep is either too long or, under load, too short)."""
+    page.evaluate(
+        "(n) => new Promise((done) => { const step = () => (n-- > 0"
+        " ? requestAnimationFrame(step) : done()); step(); })",
+        n,
+    )

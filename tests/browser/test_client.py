@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import time
 
 import pytest
 
@@ -117,11 +118,11 @@ def room(page):
     return room
 
 
-def wait_inputs(page, room: FakeRoom, n: int) -> list[dict]:
-    page.wait_for_function("() => true")  # let the socket's messages reach Python
-    for _ in range(50):
-        if len(room.inputs()) >= n:
-            break
+def wait_inputs(page, room: FakeRoom, n: int, within: float = 60.0) -> list[dict]:
+    """The inputs the page has sent, once there are ``n`` (``within`` s bounds only a failing
+    test: the socket's messages reach Python when they do)."""
+    deadline = time.monotonic() + within
+    while len(room.inputs()) < n and time.monotonic() < deadline:
         page.wait_for_timeout(20)
     return room.inputs()
 
@@ -273,12 +274,21 @@ def test_reconnect_resends_unconfirmed_inputs_with_the_same_seq(page, room, shot
     page.wait_for_selector("#link-state[data-state=open]")
     page.keyboard.press("2")
     [first] = wait_inputs(page, room, 1)
+    # what the page shows at each change of the link's state, as it changes (the reconnect
+    # comes after the first backoff, which a busy machine may take longer than to look)
+    page.evaluate(
+        """() => { const el = document.getElementById('link-state'); window.linkShown = [];
+        new MutationObserver(() => window.linkShown.push({
+          state: el.dataset.state,
+          covered: !document.getElementById('map-overlay').hidden,
+          statusDisabled: document.getElementById('btn-status').disabled,
+        })).observe(el, {attributes: true, attributeFilter: ['data-state']}); }"""
+    )
     room.ws.close(code=4000, reason="test")
-    page.wait_for_selector("#link-state[data-state=reconnecting]")
-    page.wait_for_selector("#map-overlay:not([hidden])")
-    assert page.is_disabled("#btn-status")
-    page.screenshot(path=str(shots / "client-reconnecting.png"))
-    page.wait_for_function("() => window.sartrust.link.isOpen", timeout=10_000)
+    page.wait_for_function("() => window.sartrust.link.isOpen")
+    shown = page.evaluate("() => window.linkShown")
+    assert {"state": "reconnecting", "covered": True, "statusDisabled": True} in shown, shown
+    page.screenshot(path=str(shots / "client-reconnected.png"))
     assert len(room.sockets) == 2
     # the server had applied seq 1 before the drop; a resend of it is answered, not re-applied
     room.send(state(make_view(), last_seq=1))
@@ -330,6 +340,9 @@ def test_paused_and_result_screen(page, room, shots):
 
 def test_members_move_smoothly_between_ticks(page, room):
     view = make_view()
+    # the page's clock (timers, frames, performance.now) moves only when the test moves it:
+    # ticks 100 ms apart and the frames between them, however slow this machine is
+    page.clock.pause_at(page.evaluate("Date.now()") + 1000)
     room.send(state(view, time_scale=1.0))
     page.wait_for_selector("#link-state[data-state=open]")
     page.evaluate(
@@ -342,15 +355,16 @@ def test_members_move_smoothly_between_ticks(page, room):
           requestAnimationFrame(rec);
         }"""
     )
-    # ticks every 100 ms of wall time; H walks 0.5 m per tick along x
+    # ticks every 100 ms of the page's time; H walks 0.5 m per tick along x
     for k in range(1, 8):
         view["positions"]["H"] = {"x": 50.0 + 0.5 * k, "y": 50.0}
         room.send(
             {"type": "tick", "tick": k, "time": k / 10,
              "patch": {"positions": copy.deepcopy(view["positions"])}}
         )  # fmt: skip
-        page.wait_for_timeout(100)
-    page.wait_for_timeout(200)
+        page.wait_for_function(f"() => window.sartrust.view.tick === {k}")
+        page.clock.run_for(100)
+    page.clock.run_for(200)
     xs = page.evaluate("window.drawnX")
     # drawn between the samples, not jumping from one to the next, never backwards
     between = [x for x in xs if abs(x * 2 - round(x * 2)) > 0.05]
@@ -365,6 +379,9 @@ def test_a_tick_that_applied_an_input_is_kept_out_of_the_clock_estimate(page, ro
     that tick's arrival would pull the estimated game clock ahead and the picture would jump,
     then stall until the next tick."""
     view = make_view()
+    # the page's clock stands still: each tick then arrives "on time" however slowly this
+    # machine sends them (a late one would rightly start the estimate afresh)
+    page.clock.pause_at(page.evaluate("Date.now()") + 1000)
     room.send(state(view, time_scale=1.0))
     page.wait_for_selector("#link-state[data-state=open]")
     samples = "() => window.sartrust.map.clock.offsets.length"
@@ -467,11 +484,13 @@ def test_views_of_the_real_engine_render(page, room, shots):
 
 
 def test_an_unknown_trial_is_final_no_reconnect(page, room):
+    page.clock.pause_at(page.evaluate("Date.now()") + 1000)  # its timers run when we say
     room.send({"type": "error", "seq": None, "code": "unknown_trial", "message": "No such trial."})
     room.ws.close(code=4404, reason="unknown trial")
     page.wait_for_selector("#link-state[data-state=closed]")
     assert page.inner_text("#map-overlay-text") == "No such trial."
-    page.wait_for_timeout(1500)  # longer than the first backoff
+    page.clock.run_for(30_000)  # every backoff there would be
+    page.evaluate("() => 1")  # a round trip: a socket opened meanwhile has reached the room
     assert len(room.sockets) == 1
 
 

@@ -13,7 +13,7 @@ import math
 
 import pytest
 
-from tests.browser.harness import FakeRoom, open_page
+from tests.browser.harness import FakeRoom, next_frames, open_page
 from tests.browser.test_client import make_view, state
 
 pytestmark = pytest.mark.browser
@@ -163,7 +163,7 @@ def test_members_never_cover_labels_or_markers(browser, shots, width, height):
                     "() => window.__mapLayout && window.__mapLayout.members.length === 3"
                     " && window.__mapLayout.tags.length === 1"
                 )
-                page.wait_for_timeout(120)  # a few frames at the new size
+                next_frames(page)  # drawn at the new size
                 layout = page.evaluate("window.__mapLayout")
                 check_layout(layout)
                 check_page_fits(page, width, height)

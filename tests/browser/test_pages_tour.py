@@ -16,6 +16,7 @@ import pytest
 
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.harness import next_frames
 from tests.browser.test_map_layout import check_layout
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -70,7 +71,7 @@ def check_page(page, shots, name: str, *, sizes=SIZES, extra=None) -> None:
     """At each size: screenshot, axe, nothing sideways, scales aligned, `extra(page)`."""
     for width, height in sizes:
         page.set_viewport_size({"width": width, "height": height})
-        page.wait_for_timeout(80)
+        next_frames(page)
         page.screenshot(path=str(shots / f"{slug(name)}-{width}x{height}.png"), full_page=True)
         assert page.evaluate("document.documentElement.scrollWidth <= innerWidth"), name
         check_scales(page, name)
@@ -144,7 +145,7 @@ def test_start_page_and_demo_game(demo, tab, shots):
     def map_rules(page) -> None:
         for open_ in (False, True):
             page.evaluate(f"document.getElementById('shortcuts').open = {str(open_).lower()}")
-            page.wait_for_timeout(80)
+            next_frames(page)
             check_layout(page.evaluate("window.__mapLayout"), real=True)
             fit = page.evaluate(
                 "() => { const l = document.querySelector('.legend');"
