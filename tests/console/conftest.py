@@ -43,6 +43,7 @@ def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
     def make(**settings: Any) -> TestClient:
         live = settings.pop("live", {})
         live.setdefault("time_scale", 10.0)
+        live.setdefault("writer", "thread")  # no writer process to spawn and stop per test
         s = Settings(
             database_url=db_url, live=LiveSettings(**live), metrics_enabled=True, **settings
         )

@@ -119,6 +119,7 @@ def test_a_device_cookie_of_another_account_or_forged_counts_for_nothing(make_cl
     assert "other@lab.example" not in client.cookies["sartrust_device"]
 
 
+@pytest.mark.slow
 def test_two_app_instances_share_the_limit_and_a_restart_keeps_it(database):
     upgrade(database)
     engine = make_engine(database)

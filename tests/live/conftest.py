@@ -37,6 +37,7 @@ def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
 
     def make(clock: Clock | None = None, **live: Any) -> TestClient:
         live.setdefault("time_scale", 10.0)
+        live.setdefault("writer", "thread")  # no writer process to spawn and stop per test
         settings = Settings(database_url=db_url, live=LiveSettings(**live), metrics_enabled=True)
         client = TestClient(create_app(settings, clock=clock))
         client.__enter__()

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import orjson
+import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
@@ -49,6 +50,7 @@ def _game() -> Game:
 
 
 @seed(20261216)
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(message=messages, extra=st.text(max_size=40))
 def test_any_message_is_parsed_or_refused_and_what_is_accepted_steps_the_game(message, extra):

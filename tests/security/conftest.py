@@ -28,7 +28,8 @@ def make_app(db_url) -> Iterator[Callable[..., Any]]:
     started: list[TestClient] = []
 
     def make(limits: dict | None = None, live: dict | None = None, **settings: Any) -> Any:
-        live = {"time_scale": 10.0, **(live or {})}
+        # the thread writer: no writer process to spawn and stop per test
+        live = {"time_scale": 10.0, "writer": "thread", **(live or {})}
         app = create_app(
             Settings(
                 database_url=db_url,
