@@ -1,4 +1,8 @@
-"""``sartrust protocol``: check a protocol file, or write its pre-registration.
+"""``sartrust protocol``: write a starter, check a protocol file, write its pre-registration.
+
+- ``sartrust protocol new NAME [--out FILE]``: a commented starter protocol
+  (``app.study.protocol.starter``), never over an existing file;
+- ``sartrust protocol list``: the shipped protocols (installed with the package);
 
 - ``sartrust protocol check FILE``: every problem of the file, one ``file:line: reason`` per
   line (exit 2), or ``FILE: valid`` (exit 0);
@@ -17,9 +21,14 @@ from pathlib import Path
 def build_parser(command: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sartrust protocol",
-        description="Check a study protocol file, or write its pre-registration document.",
+        description="Write a starter protocol, check a study protocol file, or write its "
+        "pre-registration document.",
     )
     sub = p.add_subparsers(dest="action", required=True)
+    new = sub.add_parser("new", help="write a commented starter protocol NAME.yaml")
+    new.add_argument("name", help="the protocol's (study's) name, e.g. pilot-2027-03")
+    new.add_argument("--out", default=None, help="file to write (default: NAME.yaml here)")
+    sub.add_parser("list", help="the shipped protocols")
     check = sub.add_parser("check", help="list every problem of a protocol file")
     check.add_argument("file", metavar="FILE")
     plan = sub.add_parser(
@@ -31,7 +40,16 @@ def build_parser(command: str) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.study.protocol import ProtocolError, load_protocol
+    from app.study.protocol import PROTOCOL_DIR, ProtocolError, load_protocol
+
+    if args.action == "new":
+        from app.study.protocol.starter import write_starter
+
+        return write_starter(args.name, args.out)
+    if args.action == "list":
+        for path in sorted(PROTOCOL_DIR.glob("*.yaml")):
+            print(path.stem)
+        return 0
 
     try:
         protocol = load_protocol(args.file)

@@ -34,6 +34,17 @@ class ClientError(Exception):
         self.message = message
 
 
+def resolve_ws_url(url: str, page: str) -> str:
+    """The ``ws://``/``wss://`` URL of ``url`` (a page's ``data-ws-url``, a path relative to
+    the site) for a page at ``page`` (``http(s)://host[:port]/...``), as the browser makes it."""
+    from urllib.parse import urljoin
+
+    if url.startswith(("ws://", "wss://")):
+        return url
+    absolute = urljoin(page, url)
+    return "ws" + absolute.removeprefix("http") if absolute.startswith("http") else absolute
+
+
 class TrialClient:
     def __init__(self, url: str) -> None:
         self.url = url
@@ -205,10 +216,10 @@ class TrialClient:
                 fut.set_result(msg)
         elif kind == "error":
             self.errors.append(msg)
-            seq = msg.get("seq")
-            fut = self._waiting.pop(seq, None) if seq is not None else None
-            if fut is not None and not fut.done():
-                self._unacked.pop(seq, None)
+            failed = msg.get("seq")
+            fut = self._waiting.pop(failed, None) if isinstance(failed, int) else None
+            if isinstance(failed, int) and fut is not None and not fut.done():
+                self._unacked.pop(failed, None)
                 fut.set_exception(ClientError(msg))
         elif kind == "resumed":
             self.status = "running"

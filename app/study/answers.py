@@ -11,7 +11,9 @@ from app.constants import ROBOTS
 from app.study.flow_errors import AnswerError
 from app.study.protocol import Item, Protocol
 
-_INT = re.compile(r"[+-]?\d{1,6}")  # whole value: fullmatch (a "$" would allow "7\n")
+# whole value: fullmatch (a "$" would allow "7\n"); ASCII digits only (\d and int() also take
+# other scripts' digits: "٣" would be 3)
+_INT = re.compile(r"[+-]?[0-9]{1,6}")
 
 
 def _integer(raw: str | None, low: int, high: int) -> tuple[int | None, str | None]:
@@ -38,7 +40,7 @@ def validate_ratings(items: Sequence[Item], form: Mapping[str, str]) -> dict[str
         if error:
             errors[item.id] = error
         else:
-            answers[item.id] = value  # type: ignore[assignment]
+            answers[item.id] = value  # type: ignore[assignment]  # an int when there is no error
     if errors:
         raise AnswerError(errors)
     return answers
@@ -59,7 +61,7 @@ def validate_demographics(protocol: Protocol, form: Mapping[str, str]) -> dict[s
         if error:
             errors["age"] = error
         else:
-            answers["age"] = value  # type: ignore[assignment]
+            answers["age"] = value  # type: ignore[assignment]  # an int when there is no error
     for item in demo.choices:
         raw = form.get(item.id, "")
         if raw == "" and not item.required:

@@ -47,6 +47,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         p.add_argument("--theta-pop", metavar="THETA.json", help="prior centre (default 0)")
         p.add_argument("--max-iter", type=int, default=100, help="Newton iterations (100)")
         _model_options(p)
+        _model_name_options(p)
         return p
     if command == "infer":
         p = argparse.ArgumentParser(
@@ -98,8 +99,32 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--probe-sd", metavar="SD", type=float, default=0.15, help="probe noise sd (0.15)"
         )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
+        _model_name_options(p)
         return p
     raise ValueError(f"app.trust.cli serves fit and infer, not {command!r}")
+
+
+def _model_name_options(p: argparse.ArgumentParser) -> None:
+    """--model (app.trust.registry) and the trust-dynamics model's --outcomes."""
+    p.add_argument(
+        "--model",
+        metavar="NAME",
+        help="li-zhang-2024 (the paper, default) | trust-dynamics | recommended (docs/model.md §10)",
+    )
+    p.add_argument(
+        "--outcomes",
+        metavar="OUTCOMES.csv",
+        help="trial,time,robot,kind (success|failure): what the view showed (trust-dynamics)",
+    )
+
+
+def _dynamics(args: argparse.Namespace) -> bool:
+    from app.trust.registry import DYNAMICS, resolve
+
+    name = resolve(getattr(args, "model", None))
+    if name != DYNAMICS and getattr(args, "outcomes", None):
+        raise ValueError("--outcomes needs --model trust-dynamics")
+    return name == DYNAMICS
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
@@ -155,17 +180,34 @@ def _load(args: argparse.Namespace, need_spans: bool):
 
 
 def _trust(args: argparse.Namespace, trials, robots):
-    """Reported trust per trial and robot; robots named only in the trust file join the risk set."""
-    from app.trust.io import read_trust, trust_table
+    """Reported trust per trial and robot; robots named only in the trust file join the risk set.
+
+    With per-trial trust, the trials without a report for every robot are left out (an export's
+    main games without a probe) and named on stderr; the JSON's `trials_left_out` maps each to
+    the robots it has no reported trust for."""
+    from app.trust.errors import DataError
+    from app.trust.io import read_trust, reported_trials, trust_table
 
     overall, per_trial = read_trust(args.trust)
     named = set(overall) | {r for g in per_trial.values() for r in g}
     named.discard(args.human)
     robots = tuple(sorted(set(robots) | named))
-    table = trust_table(
-        overall, per_trial, [t.trial for t in trials], robots, trust_file=args.trust
-    )
-    return table, robots
+    ids = [t.trial for t in trials]
+    left: dict[str, list[str]] = {}
+    if per_trial:
+        ids, left = reported_trials(per_trial, ids, robots)
+        if not ids:
+            raise DataError(
+                f"no trial has reported trust for every robot ({', '.join(robots)})", args.trust
+            )
+        if left:
+            print(
+                f"sartrust fit: left out {len(left)} of {len(left) + len(ids)} trials without "
+                f"reported trust for every robot in {args.trust}: {', '.join(left)}",
+                file=sys.stderr,
+            )
+    table = trust_table(overall, per_trial, ids, robots, trust_file=args.trust)
+    return table, robots, left
 
 
 def _run_fit(args: argparse.Namespace) -> int:
@@ -183,7 +225,12 @@ def _run_fit(args: argparse.Namespace) -> int:
     trials, robots = _load(args, need_spans=False)
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
-    trust, robots = _trust(args, trials, robots)
+    trust, robots, left_out = _trust(args, trials, robots)
+    trials = [t for t in trials if t.trial in trust]
+    if _dynamics(args):
+        from app.trust.dynamics_cli import run_fit
+
+        return run_fit(args, trials, trust, robots)
     model = ModelSpec.parse(args.effects, args.statistics)
     design = build_design(
         trials, trust, robots=robots, human=args.human, memory=args.memory, model=model
@@ -200,7 +247,10 @@ def _run_fit(args: argparse.Namespace) -> int:
             max_iter=args.max_iter,
             on_nonconvergence="warn",
         )
-    json.dump(result.to_dict(), sys.stdout, indent=2)
+    out = result.to_dict()
+    if left_out:
+        out["trials_left_out"] = left_out  # trial: the robots it has no reported trust for
+    json.dump(out, sys.stdout, indent=2)
     sys.stdout.write("\n")
     if not result.converged:
         message = next((str(w.message) for w in caught), "Newton-Raphson did not converge")
@@ -219,6 +269,8 @@ def _run_infer(args: argparse.Namespace) -> int:
     risk = parse_risk(args.risk)
     if not args.memory > 0:
         raise ValueError(f"--memory must be positive, got {args.memory}")
+    if _dynamics(args):
+        return _run_infer_dynamics(args)
     theta = read_theta(args.theta)
     trials, robots = _load(args, need_spans=True)
     if args.prior == "reported" and not args.trust:
@@ -275,6 +327,36 @@ def _run_infer(args: argparse.Namespace) -> int:
         _write_rows(sys.stdout, results)
         sys.stdout.flush()
     except BrokenPipeError:  # the reader stopped (e.g. `| head`): end quietly, like SIGPIPE
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    return 0
+
+
+def _run_infer_dynamics(args: argparse.Namespace) -> int:
+    from app.trust.design import check_robots, risk_set
+    from app.trust.dynamics_cli import run_infer, write_csv
+    from app.trust.io import read_trust
+
+    trials, _ = _load(args, need_spans=True)
+    overall, per_trial = read_trust(args.trust) if args.trust else ({}, {})
+    g0 = overall or (per_trial.get(trials[0].trial) if trials else None) or None
+    robots = (
+        tuple(r.strip() for r in args.robots.split(","))
+        if args.robots
+        else risk_set(trials, args.human, set(g0) if g0 else None)
+    )
+    robots = check_robots(trials, robots, args.human)
+    rows = run_infer(args, trials, robots, g0)
+    if args.out:
+        with open(args.out, "w", newline="", encoding="utf-8") as out:
+            write_csv(out, rows)
+        return 0
+    try:
+        write_csv(sys.stdout, rows)
+        sys.stdout.flush()
+    except BrokenPipeError:
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

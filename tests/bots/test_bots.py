@@ -216,3 +216,102 @@ def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
         assert sorted(probes) == [(1, "r1"), (2, "r1")]
     finally:
         stop_server(server)
+
+
+def test_a_bot_posts_labels_holding_html_characters_as_they_are(tmp_path):
+    """Condition labels with & < > " ' are shown escaped and posted back unescaped."""
+    from tests.bots.conftest import free_port, serve
+
+    labels = ["A & <B>", "\"C\" 'D'"]
+    protocol = tmp_path / "labels.yaml"
+    protocol.write_text(
+        "name: labels\n"
+        "practice: {min_trials: 1, max_trials: 2}\n"
+        "main:\n"
+        "  trials_per_condition: 1\n"
+        "  conditions:\n"
+        f"    - {{id: baseline, strategy: baseline, label: '{labels[0]}'}}\n"
+        "    - {id: trust_preserved, strategy: trust_preserved, label: '\"C\" ''D'''}\n"
+        "game: {time_limit: 30, explosion_time_min: 18, explosion_time_max: 27}\n"
+    )
+    db = tmp_path / "labels.sqlite"
+    port = free_port()
+    args = ["--protocol", str(protocol), "--time-scale", "40"]
+    process, log = serve(port, f"sqlite:///{db}", args, tmp_path / "labels.log")
+    try:
+        url = f"http://127.0.0.1:{port}"
+        (summary,) = asyncio.run(run_bots(1, url, seed=3, practice_trials=1, timeout=300))
+        assert summary["status"] == "completed"
+        import sqlite3
+
+        with sqlite3.connect(db) as con:
+            (answer,) = con.execute(
+                "select value from survey_answers where item = 'preference'"
+            ).fetchone()
+        assert answer in ("baseline", "trust_preserved")  # the label chosen, stored by id
+    finally:
+        process.terminate()
+        process.wait(timeout=15)
+        log.close()
+
+
+ENDINGS = """\
+attention_checks:
+  enabled: true
+  on_exclusion: end
+  items: [{id: att1, text: "To show that you are reading carefully, please answer 7 here.", expected: 7, after: instructions}]
+outcomes:
+  withdrawn: {code: CWD}
+  failed_attention: {code: CFA}
+"""
+
+
+def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcomes(tmp_path):
+    server = start_server(tmp_path, name="endings", time_scale=60.0, extra=ENDINGS)
+    try:
+        args = ["--behaviour", "withdraw=1", "--behaviour", "drop_out=1"]
+        args += ["--behaviour", "fail_attention=1", "--seed", "2"]
+        out = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "4", "--server", server.url, *args],
+            cwd=REPO, capture_output=True, text=True, timeout=400, check=False,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        got = [(s["behaviour"], s["status"], s["outcome"]) for s in json.loads(out.stdout)]
+        assert got == [
+            ("withdraw", "withdrawn", "withdrawn"),
+            ("drop_out", "active", None),  # left; times out after the dropout horizon
+            ("fail_attention", "excluded", "failed_attention"),
+            ("complete", "completed", "completed"),
+        ]
+        rows = server.sql(
+            "select outcome, outcome_code from study_participants order by prolific_pid"
+        )  # bot2x0 .. bot2x3
+        assert rows[:3] == [("withdrawn", "CWD"), (None, None), ("failed_attention", "CFA")]
+        assert rows[3][0] == "completed" and len(rows[3][1]) == 8  # a code of its own
+        bad = subprocess.run(
+            [sys.executable, "-m", "app.cli", "bots", "1", "--server", server.url,
+             "--behaviour", "sleep=1"],
+            cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        assert bad.returncode == 2 and "NAME one of" in bad.stderr
+    finally:
+        stop_server(server)
+
+
+def test_a_bot_that_drops_out_and_comes_back_late_meets_its_timed_out_page(tmp_path):
+    extra = "outcomes:\n  timed_out: {code: CLATE}\n"
+    # a horizon of 0.6 s, and a bot that comes back after 3 s: past it whatever the load
+    server = start_server(
+        tmp_path, name="late", time_scale=60.0, extra=extra, main="dropout_after_minutes: 0.01"
+    )
+    try:
+        (s,) = asyncio.run(
+            run_bots(1, server.url, seed=3, behaviours=["drop_out"], return_after=3.0)
+        )
+        assert (s["status"], s["outcome"], s["completion_code"]) == (
+            "dropped",
+            "timed_out",
+            "CLATE",
+        )
+    finally:
+        stop_server(server)

@@ -11,8 +11,8 @@ from sqlalchemy import select, text
 
 from app.data.db import make_engine, session_factory, upgrade
 from app.data.models import RelationalEventRow, Trial, TrialInput
-from app.live.clock import ManualClock
 from app.live.manager import LiveManager
+from app.live.rooms.clock import ManualClock
 from app.live.settings import LiveSettings
 
 pytestmark = pytest.mark.postgresql
@@ -45,7 +45,7 @@ def test_trials_run_commit_and_resume_on_postgres(pg_url):
         clock = ManualClock()  # game time moves when the test says, not with the machine's load
         manager = LiveManager(engine=engine, live=LiveSettings(time_scale=20), clock=clock)
         await manager.start()
-        rooms = [await manager.create_trial(seed=i) for i in range(3)]
+        rooms = [await manager.trials.create_trial(seed=i) for i in range(3)]
         conn = _Null()
         for room in rooms:
             room.attach(conn)
