@@ -275,7 +275,7 @@ def orphans(s: Session, *, pause_limit: float, grace: float, limit: int = 100) -
 
 #: advisory-lock class ids (the first of the two 32-bit keys) of the cross-process locks
 LOCK_CLASS = {"migrate": 0x5A51, "demo": 0x5A52, "entry": 0x5A53, "participant": 0x5A54,
-              "capacity": 0x5A55}  # fmt: skip
+              "capacity": 0x5A55, "timeout": 0x5A56}  # fmt: skip
 
 
 def lock_key(kind: str, key: str) -> tuple[int, int]:
