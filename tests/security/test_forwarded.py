@@ -18,6 +18,8 @@ from sqlalchemy import create_engine, text
 
 from tests.live.server_process import ProxyProcess, ServerProcess
 
+pytestmark = pytest.mark.slow  # each test starts real servers (and HAProxy)
+
 CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 FORGED = "203.0.113.7"
 
