@@ -50,7 +50,8 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         metavar="NAME=N",
         help="N of the bots (the first ones) do NAME instead of completing: withdraw or "
         "drop_out (on reaching the trust survey after practice), fail_attention (answer every "
-        "attention check wrongly); repeat for several",
+        "attention check wrongly), switch_tabs (report the tab hidden 2 s and one blur on every game "
+        "page); repeat for several",
     )
     parser.add_argument(
         "--return-after",

@@ -44,7 +44,14 @@ _ROBOT_ITEMS = ("r1", "r2")
 
 
 #: what a bot can be told to do (`sartrust bots --behaviour NAME=N`)
-BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention")
+BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention", "switch_tabs")
+#: what a switch_tabs bot reports on every game page: 2 s hidden, one blur
+SWITCH_TABS = [
+    {"kind": "blur", "t": 900.0},
+    {"kind": "hidden", "t": 1000.0},
+    {"kind": "visible", "t": 3000.0},
+    {"kind": "focus", "t": 3010.0},
+]
 
 
 class BotError(Exception):
@@ -140,6 +147,11 @@ class BotParticipant:
                         # ask for the page again
                         await asyncio.sleep(0.05)
                     else:
+                        if self.behaviour == "switch_tabs":  # away from the game for a while
+                            await _patient(
+                                http, "POST", f"/p/{self.code}/interactions",
+                                json={"events": SWITCH_TABS},
+                            )  # fmt: skip
                         await self._play(attrs)
                         self._played.add(attrs["trial-token"])
                     r = await _patient(

@@ -26,12 +26,14 @@ from sqlalchemy.orm import Session
 from app.data.base import aware, utcnow
 from app.data.models import OutcomeRow, Trial, TrialTransition
 from app.data.study_models import (
+    InteractionEvent,
     StudyParticipant,
     StudyTransition,
     StudyTrial,
     VisitorOutcome,
 )
 from app.study.flow import Flow, condition_orders
+from app.study.interactions import summarise
 from app.study.protocol import OUTCOME_NAMES, Protocol
 
 STATUSES = ("active", "completed", "dropped", "excluded", "withdrawn")
@@ -84,7 +86,7 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
         .where(StudyTrial.id.in_(newest))
     ):
         current[pid] = (token, status)
-    participants = []
+    participants: list[dict[str, Any]] = []
     for row in s.scalars(
         select(StudyParticipant).where(StudyParticipant.study == name).order_by(StudyParticipant.id)
     ):
@@ -111,6 +113,25 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
                 "trial_status": trial_status,
             }
         )
+    per_participant: dict[int, list[tuple]] = {}
+    for pid, kind, page, t, value in s.execute(
+        select(
+            InteractionEvent.participant_id,
+            InteractionEvent.kind,
+            InteractionEvent.page,
+            InteractionEvent.client_ms,
+            InteractionEvent.value,
+        )
+        .join(StudyParticipant, StudyParticipant.id == InteractionEvent.participant_id)
+        .where(
+            StudyParticipant.study == name,
+            InteractionEvent.kind.in_(("hidden", "visible", "blur", "fullscreen_exit", "rtt")),
+        )
+        .order_by(InteractionEvent.participant_id, InteractionEvent.id)
+    ):
+        per_participant.setdefault(int(pid), []).append((kind, page, t, value))
+    for p in participants:
+        p["interaction"] = summarise(per_participant.get(p["id"], []))
     visitors = dict(
         s.execute(
             select(VisitorOutcome.outcome, func.count(VisitorOutcome.id))
@@ -142,6 +163,7 @@ def study_stamp(s: Session, name: str) -> tuple[Any, ...]:
             OutcomeRow.id,
             TrialTransition.id,
             VisitorOutcome.id,
+            InteractionEvent.id,
         )
     )
     return (*participants, *newest)
@@ -246,6 +268,9 @@ def study_snapshot(
                 "trial_status": room.status if room is not None else p["trial_status"],
                 "trials_played": p["trials_played"],
                 "successes": p["successes"],
+                "hidden_s": (p.get("interaction") or {}).get("hidden_s", 0.0),
+                "blurs": (p.get("interaction") or {}).get("blurs", 0),
+                "rtt_ms": (p.get("interaction") or {}).get("rtt_ms"),
             }
         )
     snapshot: dict[str, Any] = {

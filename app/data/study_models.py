@@ -140,6 +140,33 @@ class StudyTrial(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
+#: what a page's script reports (app.study.interactions)
+INTERACTION_KINDS: tuple[str, ...] = (
+    "load", "hidden", "visible", "blur", "focus", "fullscreen_enter", "fullscreen_exit",
+    "resize", "rtt",
+)  # fmt: skip
+
+
+class InteractionEvent(Base):
+    """One interaction event of a participant's page: tab hidden/shown, blur/focus, fullscreen,
+    resize, or a round-trip sample (``value`` ms), with the game's tick on a game page."""
+
+    __tablename__ = "interaction_events"
+    __table_args__ = (Index("ix_interaction_events_participant", "participant_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("study_participants.id"))
+    position: Mapped[int] = mapped_column(Integer)
+    page: Mapped[str] = mapped_column(String(64))
+    kind: Mapped[str] = mapped_column(String(24))
+    tick: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    value: Mapped[float | None] = mapped_column(Float, nullable=True)
+    width: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    height: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    client_ms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
 class VisitorOutcome(Base):
     """A visitor turned away before consent (screened out, study full): counted, nothing else.
 
@@ -157,8 +184,10 @@ class VisitorOutcome(Base):
 
 
 __all__ = [
+    "INTERACTION_KINDS",
     "STORED_OUTCOMES",
     "VISITOR_OUTCOMES",
+    "InteractionEvent",
     "ParticipantStatus",
     "StudyParticipant",
     "StudyTransition",

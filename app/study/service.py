@@ -37,6 +37,7 @@ from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
     TRIAL_PHASES,
+    InteractionEvent,
     ParticipantStatus,
     StudyParticipant,
     StudyTrial,
@@ -363,6 +364,26 @@ class StudyService:
                 s.add(VisitorOutcome(study=self.study, outcome=outcome, reason=reason[:64]))
 
         await self.manager.writer.run_sync(run)
+
+    async def log_interactions(self, p: ParticipantView, events: list[Any]) -> int:
+        """Store a batch of the participant's interaction events (one transaction)."""
+        page = p.page.slug
+        position = p.state.position
+
+        def run() -> int:
+            with self.manager.sessions.begin() as s:
+                now = utcnow()
+                for e in events:
+                    s.add(
+                        InteractionEvent(
+                            participant_id=p.id, position=position, page=page, kind=e.kind,
+                            tick=e.tick, value=e.value, width=e.width, height=e.height,
+                            client_ms=e.t, at=now,
+                        )
+                    )  # fmt: skip
+            return len(events)
+
+        return await self.manager.writer.run_sync(run)
 
     # -- dropouts ------------------------------------------------------------------------------
     def _horizon(self) -> Any:

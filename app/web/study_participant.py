@@ -111,6 +111,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "study_page": p.page.slug,
         "withdraw_url": f"/p/{p.code}/withdraw",
         "where": where_am_i(service.protocol, p),
+        "interaction_url": f"/p/{p.code}/interactions",
     }
     return templates.TemplateResponse(request, "play.html", context)
 
@@ -192,6 +193,42 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
         await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
         p = await service.participant(code)
     return goodbye(request, service, p)
+
+
+MAX_INTERACTION_BYTES = 16_384
+
+
+@router.post("/p/{code}/interactions", name="study_interactions")
+async def interactions(
+    request: Request, code: str, service: ServiceDep, limiter: LimiterDep
+) -> Response:
+    """A batch of the page's interaction events (JSON ``{"events": [...]}``): 204 when stored;
+    a bad batch is 422 with the reason and nothing of it is stored; 410 once the participation
+    has ended (nothing more is recorded)."""
+    import json
+
+    from fastapi.responses import JSONResponse
+
+    from app.study.interactions import BadBatch, parse_batch
+
+    if (limited := page_limit(request, limiter)) is not None:
+        return limited
+    body = await request.body()
+    if len(body) > MAX_INTERACTION_BYTES:
+        return JSONResponse({"detail": "the batch is too large"}, status_code=413)
+    try:
+        p = await service.participant(code)
+    except UnknownParticipant as exc:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+    if p.status != "active":
+        return JSONResponse({"detail": "the participation has ended"}, status_code=410)
+    try:
+        events = parse_batch(json.loads(body or b"null"))
+    except (ValueError, BadBatch) as exc:
+        return JSONResponse({"detail": f"not stored: {exc}"}, status_code=422)
+    if events:
+        await service.log_interactions(p, events)
+    return Response(status_code=204)
 
 
 @router.get("/api/study/participants/{code}", name="study_participant_summary")

@@ -315,3 +315,18 @@ def test_a_bot_that_drops_out_and_comes_back_late_meets_its_timed_out_page(tmp_p
         )
     finally:
         stop_server(server)
+
+
+def test_a_bot_that_switches_tabs_is_summarised_as_hidden(tmp_path):
+    from app.study.interactions import summarise
+
+    server = start_server(tmp_path, name="tabs", time_scale=60.0)
+    try:
+        (s,) = asyncio.run(run_bots(1, server.url, seed=6, behaviours=["switch_tabs"]))
+        assert s["status"] == "completed"
+        games = sum(s["trials"].values())
+        rows = server.sql("select kind, page, client_ms, value from interaction_events order by id")
+        assert [r[0] for r in rows].count("hidden") == games
+        assert summarise(rows)["hidden_s"] == 2.0 * games and summarise(rows)["blurs"] == games
+    finally:
+        stop_server(server)

@@ -19,6 +19,7 @@ from app.data.export.participant_columns import (
     CONSOLE_ACTIONS,
     DEFAULT_WIDE,
     FITS,
+    INTERACTIONS,
     PAGES,
     PARTICIPANTS,
     SURVEYS,
@@ -50,6 +51,7 @@ TABLES: tuple[Table, ...] = (
     FITS,
     TRUST,
     CONSOLE_ACTIONS,
+    INTERACTIONS,
 )
 
 
@@ -61,6 +63,7 @@ __all__ = [
     "FITS",
     "GAME_EVENTS",
     "INPUTS",
+    "INTERACTIONS",
     "LATENT_TRUST",
     "PAGES",
     "PARTICIPANTS",

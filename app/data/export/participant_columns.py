@@ -24,6 +24,7 @@ from app.data.export.schema import (
     to_participant,
     to_trial,
 )
+from app.data.study_models import INTERACTION_KINDS
 
 PARTICIPANTS = Table(
     "participants",
@@ -130,6 +131,33 @@ CONSOLE_ACTIONS = Table(
     primary_key=("action_id",),
     foreign_keys=(to_participant(),),
 )
+
+INTERACTIONS = Table(
+    "interactions",
+    "interaction event",
+    "What each page's script reported: the tab hidden or shown, the window blurred or "
+    "focused, fullscreen entered or left, the window resized, a page loaded, and round-trip "
+    "samples to the server (as jsPsych's interaction data).",
+    (
+        PARTICIPANT,
+        integer("event", "1-based number of the event within the participant", required=True,
+                minimum=1),
+        integer("page_position", "the page's index in the participant's sequence", minimum=0),
+        string("page", "the page's slug (a game page: trial-b1-t2, practice)"),
+        string("kind", "load, hidden, visible, blur, focus, fullscreen_enter, fullscreen_exit, "
+               "resize, rtt", enum=INTERACTION_KINDS, required=True),
+        integer("tick", "the game's tick when it happened (game pages)", minimum=0),
+        number("value", "rtt: the measured round trip of a request to the server", unit="ms",
+               minimum=0),
+        integer("width", "the window's inner width then", unit="px", minimum=0),
+        integer("height", "the window's inner height then", unit="px", minimum=0),
+        number("client_ms", "the page's clock when it happened (ms since the page loaded)",
+               unit="ms", minimum=0),
+        moment("received_at", "when the server stored it (UTC)"),
+    ),
+    primary_key=("participant", "event"),
+    foreign_keys=(to_participant(),),
+)  # fmt: skip
 
 PAGES = Table(
     "pages",

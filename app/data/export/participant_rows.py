@@ -23,7 +23,12 @@ from app.data.export.scope import (
     narrow,
     utc,
 )
-from app.data.study_models import StudyParticipant, StudyTransition, SurveyAnswer
+from app.data.study_models import (
+    InteractionEvent,
+    StudyParticipant,
+    StudyTransition,
+    SurveyAnswer,
+)
 
 
 # -- participants ------------------------------------------------------------------------------
@@ -121,8 +126,10 @@ def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
     codes = {p.code for p in scope.participants}
     q = select(ConsoleAction).order_by(ConsoleAction.id)
     for a in s.scalars(q):
-        if scope.selected is not None and a.study != scope.selected and not (
-            a.target_kind == "participant" and a.target in codes
+        if (
+            scope.selected is not None
+            and a.study != scope.selected
+            and not (a.target_kind == "participant" and a.target in codes)
         ):
             continue
         yield (
@@ -137,6 +144,18 @@ def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
             a.reason,
             as_json(a.data or {}),
         )
+
+
+def interaction_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    e = InteractionEvent
+    grouped = grouped_by_participant(
+        s, scope, e, e.position, e.page, e.kind, e.tick, e.value, e.width, e.height,
+        e.client_ms, e.at, order=(e.participant_id, e.id),
+    )  # fmt: skip
+    for p in scope.participants:
+        for n, r in enumerate(grouped.get(p.id, [])):
+            yield (p.code, n + 1, r.position, r.page, r.kind, r.tick, r.value, r.width,
+                   r.height, r.client_ms, utc(r.at))  # fmt: skip
 
 
 def page_rows(s: Session, scope: Scope) -> Iterator[Row]:

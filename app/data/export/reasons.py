@@ -90,9 +90,7 @@ def explain(
     if status == "excluded":
         if exclusion is not None:
             after = " (after reaching the debrief)" if completed else ""
-            return Reason(
-                f"excluded by {exclusion.by}{_when(exclusion.at)}: {why}{after}", by, why
-            )
+            return Reason(f"excluded by {exclusion.by}{_when(exclusion.at)}: {why}{after}", by, why)
         if by == "attention_rule":
             return Reason(
                 f"sent to the debrief by the attention rule ({attention_failures} failed)",

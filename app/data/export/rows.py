@@ -22,6 +22,7 @@ from __future__ import annotations
 from app.data.export.participant_rows import (
     console_action_rows,
     fit_rows,
+    interaction_rows,
     page_rows,
     participant_rows,
     survey_rows,
@@ -60,6 +61,7 @@ __all__ = [
     "fit_rows",
     "game_event_rows",
     "input_rows",
+    "interaction_rows",
     "latent_rows",
     "load_scope",
     "page_rows",

@@ -9,7 +9,11 @@ from typing import get_args
 from app.autonomy.strategies import Period
 from app.constants import ROBOTS
 from app.data.models import TrialStatus
-from app.data.study_models import STORED_OUTCOMES, TRIAL_PHASES, ParticipantStatus
+from app.data.study_models import (
+    STORED_OUTCOMES,
+    TRIAL_PHASES,
+    ParticipantStatus,
+)
 from app.trust.events import EVENT_TYPES as TRUST_EVENT_TYPES
 from app.trust.events import HUMAN
 from app.trust.grounding import GROUNDING_SOURCES as TRUST_GROUNDING_SOURCES

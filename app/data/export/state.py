@@ -45,8 +45,7 @@ class ExportState:
             parts.append("; ".join(open_))
         if self.active_participants:
             parts.append(
-                f"{self.active_participants} of {self.participants} participants have not "
-                "finished"
+                f"{self.active_participants} of {self.participants} participants have not finished"
             )
         if self.live_games:
             parts.append(f"{self.live_games} game(s) in progress")
@@ -72,10 +71,14 @@ def export_state(s: Session, scope: Scope) -> ExportState:
     trial_ids = {t.id for t in scope.trials}
     live = sum(
         1
-        for tid, st in s.execute(select(Trial.id, Trial.status).where(Trial.status.in_(LIVE_TRIALS)))
+        for tid, st in s.execute(
+            select(Trial.id, Trial.status).where(Trial.status.in_(LIVE_TRIALS))
+        )
         if tid in trial_ids and st in LIVE_TRIALS
     )
-    names = {scope.selected} if scope.selected is not None else {p.study for p in scope.participants}
+    names = (
+        {scope.selected} if scope.selected is not None else {p.study for p in scope.participants}
+    )
     study_status: dict[str, str] = {}
     if inspect(s.connection()).has_table("studies"):
         for name, status in s.execute(select(Study.name, Study.status)):

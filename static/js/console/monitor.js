@@ -100,6 +100,9 @@ function render() {
     conn.className = p.connected ? "connected" : "";
     cell(tr, p.trials_played);
     cell(tr, p.successes);
+    cell(tr, duration(p.hidden_s), { "data-hidden-s": p.hidden_s });
+    cell(tr, p.blurs, { "data-blurs": p.blurs });
+    cell(tr, p.rtt_ms === null || p.rtt_ms === undefined ? "–" : `${p.rtt_ms} ms`);
     const trial = cell(tr, "");
     if (p.trial) link(trial, `/console/trials/${encodeURIComponent(p.trial)}`, `watch (${p.trial_status})`);
     fragment.appendChild(tr);
