@@ -53,6 +53,8 @@ class Report:
     refused_messages: int = 0
     dead_trials: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    #: the attacks' lines (``--attacks``): answers and the bystander's ack times
+    attack_lines: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -307,6 +309,9 @@ def run(
     trials: int = 3,
     log: Path,
     port: int | None = None,
+    attacks: bool = False,
+    flood: int = 40,
+    attack_seconds: float = 10.0,
 ) -> Report:
     """Start a server on ``db_url``, fuzz it, stop it; the report."""
     from app.data.db import upgrade
@@ -325,6 +330,13 @@ def run(
                 fuzz_websocket(server.base, messages=messages, seed=seed, trials=trials,
                                report=report)
             )  # fmt: skip
+        if attacks:
+            from bench.attacks import run_attacks
+
+            report.attack_lines = run_attacks(
+                server.base, db_url, email=EMAIL, password=PASSWORD, flood=flood,
+                seconds=attack_seconds,
+            )  # fmt: skip
         if server.proc.poll() is not None:
             report.server_errors.append("the server process died")
     finally:
@@ -341,6 +353,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=4, help="trials the messages go to")
     parser.add_argument("--seed", type=int, default=20261216)
     parser.add_argument("--port", type=int, default=None)
+    parser.add_argument(
+        "--attacks", action="store_true",
+        help="then the login flood, the alias bomb and the XFF rotation, each with a bystander "
+        "trial's ack p99 (bench/attacks.py)",
+    )  # fmt: skip
+    parser.add_argument("--flood", type=int, default=40, help="concurrent wrong logins (40)")
+    parser.add_argument("--attack-seconds", type=float, default=10.0, help="each attack (10 s)")
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-fuzz-"))
     cluster = None
@@ -354,11 +373,15 @@ def main(argv: list[str] | None = None) -> int:
           f"db {db_url.split('@')[-1]}, seed {args.seed}", flush=True)  # fmt: skip
     try:
         report = run(db_url, examples=args.examples, messages=args.messages, seed=args.seed,
-                     trials=args.trials, log=tmp / "server.log", port=args.port)  # fmt: skip
+                     trials=args.trials, log=tmp / "server.log", port=args.port,
+                     attacks=args.attacks, flood=args.flood,
+                     attack_seconds=args.attack_seconds)  # fmt: skip
     finally:
         if cluster is not None:
             cluster.stop()
     for line in report.lines():
+        print(line)
+    for line in report.attack_lines:
         print(line)
     print(f"load average after: {os.getloadavg()}; server log: {tmp / 'server.log'}")
     return 0 if report.ok else 1
