@@ -100,6 +100,11 @@ PARTICIPANTS = Table(
             "exclusion_reason",
             "the experimenter's reason as typed, or the attention rule's count",
         ),
+        string(
+            "team_labels",
+            "the team name each condition had for this participant, condition=name joined "
+            "by | (main.label_order counterbalanced: rotated apart from the condition)",
+        ),
     ),
     primary_key=("participant",),
 )

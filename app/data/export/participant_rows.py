@@ -111,6 +111,7 @@ def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
             r.outcome_code,
             why.excluded_by,
             why.exclusion_reason,
+            joined([f"{c}={n}" for c, n in ((r.assignment or {}).get("labels") or {}).items()]),
         )
 
 
