@@ -79,6 +79,8 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
                 timeout=300,
                 db=f"sqlite:///{server.db}",  # the bots' latent trust: latent_trust.csv
                 participants=TALKATIVE,  # enough practice commands for the grounding fit
+                # one reports its tab hidden on every game page: interactions.csv has rows
+                behaviours=["switch_tabs", "complete", "complete"],
             )
         )
     finally:
