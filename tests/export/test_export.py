@@ -261,6 +261,8 @@ def test_analyze_reads_the_export_and_the_database_alike(study: Study, tmp_path:
 
     assert html.count("data:image/png;base64,") == len(FIGURE_LIST) and "<script" not in html
     for name, _title, _make in FIGURE_LIST:
-        assert all((a / "figures" / f"{name}.{kind}").stat().st_size > 0 for kind in ("png", "svg", "pdf"))
+        assert all(
+            (a / "figures" / f"{name}.{kind}").stat().st_size > 0 for kind in ("png", "svg", "pdf")
+        )
     done = sartrust("analyze", str(tmp_path), "--out", str(tmp_path / "x"))
     assert done.returncode == 2 and "not an export folder" in done.stderr
