@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.browser.viewports import VIEWPORTS
+
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
@@ -49,6 +51,20 @@ def page(browser):
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.js_errors = errors
+    yield page
+    context.close()
+    assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+@pytest.fixture(params=list(VIEWPORTS))
+def tab(browser, request):
+    """A page at each of VIEWPORTS in turn (its name in ``viewport_name``), no JavaScript errors."""
+    width, height = VIEWPORTS[request.param]
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.viewport_name = request.param
     yield page
     context.close()
     assert not errors, f"JavaScript errors on the page: {errors}"

@@ -15,8 +15,6 @@ from tests.browser.axe import assert_accessible
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-VIEWPORTS = {"desktop": (1280, 720), "phone": (390, 844)}
-
 EXTRA = """\
 attention_checks:
   enabled: true
@@ -34,19 +32,6 @@ def server(tmp_path_factory):
     s = start_server(tmp_path_factory.mktemp("outcomes"), name="outcomes", extra=EXTRA)
     yield s
     stop_server(s)
-
-
-@pytest.fixture(params=list(VIEWPORTS))
-def tab(browser, request):
-    width, height = VIEWPORTS[request.param]
-    context = browser.new_context(viewport={"width": width, "height": height})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.viewport_name = request.param
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
 
 
 def kind(page) -> str | None:

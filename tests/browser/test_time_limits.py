@@ -8,7 +8,8 @@ import pytest
 
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
-from tests.browser.test_outcomes import VIEWPORTS, kind
+from tests.browser.test_outcomes import kind
+from tests.browser.viewports import VIEWPORTS
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

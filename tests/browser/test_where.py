@@ -8,7 +8,7 @@ import pytest
 
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
-from tests.browser.test_outcomes import VIEWPORTS, kind
+from tests.browser.test_outcomes import kind
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -18,19 +18,6 @@ def server(tmp_path_factory):
     s = start_server(tmp_path_factory.mktemp("where"), name="where", limit=20.0, time_scale=20.0)
     yield s
     stop_server(s)
-
-
-@pytest.fixture(params=list(VIEWPORTS))
-def tab(browser, request):
-    width, height = VIEWPORTS[request.param]
-    context = browser.new_context(viewport={"width": width, "height": height})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.viewport_name = request.param
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
 
 
 def where_line(page) -> str:
