@@ -37,6 +37,7 @@ PUBLIC = {
     ("POST", "/p/{code}/withdraw"),
     ("GET", "/p/{code}/{position}/{slug}"),
     ("POST", "/p/{code}/{position}/{slug}"),
+    ("POST", "/p/{code}/interactions"),  # the page's tab/focus/resize reports
     ("GET", "/api/study/participants/{code}"),
     ("GET", "/login"),
     ("POST", "/login"),
@@ -44,6 +45,9 @@ PUBLIC = {
     ("POST", "/setup"),
 }
 PUBLIC_MOUNTS = {"/static"}
+#: behind the Prometheus bearer token instead of a login: 404 while no token is set (as here),
+#: 401 without the right token (tests/web/test_prometheus.py)
+BEARER = {("GET", "/metrics")}
 
 
 def _calls(dependant) -> set:
@@ -85,6 +89,9 @@ def test_every_route_is_public_by_name_or_guarded(client):
             assert path in PUBLIC_MOUNTS, f"mount {path} is not on the public list"
             continue
         if (method, path) in PUBLIC:
+            continue
+        if (method, path) in BEARER:
+            assert client.get(path).status_code == 404, f"{path} answers with no token set"
             continue
         assert guarded, f"{method} {path} is neither a participant route nor behind login"
     listed = {(m, p) for m, p, _ in table}
