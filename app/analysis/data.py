@@ -12,9 +12,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.data.export.columns import TABLES
+
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
 
 NEEDED = ("participants", "trials", "surveys", "windows", "trust")
 #: read when present: the synthetic participants' latent trust (the plots' ground truth)
@@ -25,6 +28,10 @@ PROTOCOL_FILE = "protocol.yaml"
 
 class AnalysisInputError(Exception):
     """The input cannot be analysed (missing file, not an export, unknown study)."""
+
+
+class UnknownStudy(AnalysisInputError):
+    """The chosen study has no participant in the database."""
 
 
 DEFAULT_PLAN_SOURCE = "the default protocol's plan (no protocol with the data)"
@@ -97,38 +104,45 @@ def from_database(
     url: str, *, study: str | None = None, protocols: Mapping[str, Any] | None = None
 ) -> StudyTables:
     from app.data.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        return from_engine(engine, study=study, protocols=protocols)
+    finally:
+        engine.dispose()
+
+
+def from_engine(
+    engine: Engine, *, study: str | None = None, protocols: Mapping[str, Any] | None = None
+) -> StudyTables:
+    """The analysis tables of `study` (or of every study) from ONE read transaction of the
+    database of `engine` (:func:`app.data.export.run.snapshot`); :class:`UnknownStudy` when
+    no participant belongs to `study`."""
     from app.data.export import rows
     from app.data.export.run import BUILDERS, ExportError, check_schema, snapshot, study_infos
 
     by_name = {t.name: t for t in TABLES}
-    engine = make_engine(url)
-    try:
-        with snapshot(engine) as s:
-            try:
-                check_schema(s)
-            except ExportError as exc:
-                raise AnalysisInputError(str(exc)) from None
-            names = [n for n, _ in rows.studies_in(s)]
-            if study is not None and study not in names:
-                raise AnalysisInputError(
-                    f"no study {study!r} in the database (studies: {', '.join(names) or 'none'})"
-                )
-            scope = rows.load_scope(s, study=study, studies=study_infos(protocols))
-            from app.data.export.state import export_state
+    with snapshot(engine) as s:
+        try:
+            check_schema(s)
+        except ExportError as exc:
+            raise AnalysisInputError(str(exc)) from None
+        names = [n for n, _ in rows.studies_in(s)]
+        if study is not None and study not in names:
+            raise UnknownStudy(
+                f"no study {study!r} in the database (studies: {', '.join(names) or 'none'})"
+            )
+        scope = rows.load_scope(s, study=study, studies=study_infos(protocols))
+        from app.data.export.state import export_state
 
-            running = export_state(s, scope).sentence()
-            out = {
-                name: [
-                    dict(zip(by_name[name].header, r, strict=True))
-                    for r in BUILDERS[name](s, scope)
-                ]
-                for name in (*NEEDED, *OPTIONAL)
-            }
-    finally:
-        engine.dispose()
-    from sqlalchemy.engine import make_url
-
-    shown = make_url(url).render_as_string(hide_password=True)
+        running = export_state(s, scope).sentence()
+        out = {
+            name: [
+                dict(zip(by_name[name].header, r, strict=True)) for r in BUILDERS[name](s, scope)
+            ]
+            for name in (*NEEDED, *OPTIONAL)
+        }
+    shown = engine.url.render_as_string(hide_password=True)
     plan, plan_source = None, DEFAULT_PLAN_SOURCE
     chosen = study if study is not None else (names[0] if len(names) == 1 else None)
     if chosen is not None and protocols and chosen in protocols:
@@ -144,6 +158,8 @@ __all__ = [
     "PROTOCOL_FILE",
     "AnalysisInputError",
     "StudyTables",
+    "UnknownStudy",
     "from_database",
+    "from_engine",
     "from_export",
 ]

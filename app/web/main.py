@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -10,6 +11,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
+from app.console.data_jobs import DataJobs
 from app.console.registry import StudyRegistry
 from app.data.db import NotWritable, check_writable, make_engine, upgrade
 from app.live.hosting.leases import HostingError
@@ -68,6 +70,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             raise SystemExit(f"sartrust serve: {exc}") from None
         app.state.metrics = _metrics(manager, settings)
         app.state.studies = await StudyRegistry.load(manager, settings.protocol)
+        app.state.data_jobs = DataJobs(engine, lambda: list(app.state.studies.records.values()))
         _offer_setup(app, manager, settings)
         try:
             yield
@@ -75,6 +78,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             hub = getattr(app.state, "monitor_hub", None)
             if hub is not None:  # the console's monitor streams
                 await hub.stop()
+            await asyncio.to_thread(app.state.data_jobs.close)  # a running export ends first
             await app.state.studies.stop()
             app.state.metrics.stop()
             await manager.stop()

@@ -50,6 +50,10 @@ class ExportError(Exception):
     """A request the export cannot honour (unknown study, ...); nothing was written."""
 
 
+class NoSuchStudy(ExportError):
+    """The chosen study has no participant in the database."""
+
+
 @contextmanager
 def snapshot(engine: Engine) -> Iterator[Session]:
     """A session reading one consistent snapshot of the database (never writing)."""
@@ -145,7 +149,7 @@ def export(
         names = [n for n, _ in known]
         if study is not None and study not in names:
             listed = ", ".join(f"{n} ({k} participants)" for n, k in known) or "none"
-            raise ExportError(f"no study {study!r} in the database (studies: {listed})")
+            raise NoSuchStudy(f"no study {study!r} in the database (studies: {listed})")
         scope = rows.load_scope(s, study=study, studies=study_infos(protocols))
         state = export_state(s, scope)
         only = study if study is not None else (names[0] if len(names) == 1 else None)
@@ -282,6 +286,7 @@ __all__ = [
     "PROTOCOL_FILE",
     "ExportError",
     "ExportResult",
+    "NoSuchStudy",
     "check_schema",
     "export",
     "snapshot",

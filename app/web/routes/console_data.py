@@ -1,84 +1,108 @@
 """The console's data out, behind login: a study's export as a zip and its analysis report.
 
-Both run the CLI (``sartrust export`` / ``sartrust analyze``) in a child process on the
-server's database, so a large export neither blocks the event loop nor competes with the live
-rooms for the interpreter; one at a time per server. An unknown study answers 404.
+Both are made in the server process by :mod:`app.console.data_jobs` (one at a time, in a thread
+of their own, one read transaction each). The console page starts a job
+(``POST /console/data-jobs``), polls its progress (``GET /console/data-jobs/{id}``) and fetches
+its result (``GET /console/data-jobs/{id}/result``); ``static/js/console/data.js`` does this.
+Without the script, ``GET /console/studies/{study}/export.zip`` and ``.../report`` make the same
+job and answer with its result when it is done. The study is a value, never an argument: any
+name works (``/`` and a leading ``-`` included). An unknown study answers 404, a database that
+cannot be read 503 with ``Retry-After``.
 """
 
 from __future__ import annotations
 
-import asyncio
-import shutil
-import sys
-import tempfile
-from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request
-from fastapi.responses import FileResponse, HTMLResponse
-from starlette.background import BackgroundTask
+from fastapi import Form, HTTPException, Request
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 
-from app.web.auth import GUARD
+from app.console.data_jobs import DataJobs, Job, JobRefused
+from app.web.auth import ExperimenterDep
+from app.web.routes.console_base import console_router
 
-router = APIRouter(prefix="/console/studies", tags=["console"], dependencies=[GUARD])
-
-_one_at_a_time = asyncio.Semaphore(1)
-TIMEOUT = 1800.0  # s; an export of 10^6 events takes well under a minute
+router = console_router()
 
 
-async def _sartrust(request: Request, command: str, study: str, out: Path, *extra: str) -> None:
-    settings = request.app.state.settings
-    args = [sys.executable, "-m", "app.cli", command, "--db", settings.database_url]
-    args += ["--study", study, "--out", str(out), *extra]
-    if settings.protocol is not None:
-        args += ["--protocol", str(settings.protocol)]
-    async with _one_at_a_time:
-        proc = await asyncio.create_subprocess_exec(
-            *args, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE
-        )
-        try:
-            _, err = await asyncio.wait_for(proc.communicate(), TIMEOUT)
-        except TimeoutError:
-            proc.kill()
-            await proc.wait()
-            raise HTTPException(504, f"{command} took longer than {TIMEOUT:.0f} s") from None
-    if proc.returncode == 2:
-        raise HTTPException(404, err.decode(errors="replace").strip() or f"no study {study!r}")
-    if proc.returncode != 0:
-        raise HTTPException(500, f"{command} failed (exit {proc.returncode})")
+def _jobs(request: Request) -> DataJobs:
+    jobs: DataJobs = request.app.state.data_jobs
+    return jobs
 
 
-def _safe(study: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_." else "-" for ch in study) or "study"
-
-
-@router.get("/{study}/export.zip", name="console_export")
-async def export_zip(request: Request, study: str) -> FileResponse:
-    """The study's `sartrust export` (CSV, datapackage.json, codebook.md) as one zip."""
-    tmp = Path(tempfile.mkdtemp(prefix="sartrust-export-"))
-    folder = tmp / f"{_safe(study)}-export"
+def _start(request: Request, kind: str, study: str, owner: int) -> Job:
     try:
-        await _sartrust(request, "export", study, folder, "--zip", "--quiet")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return FileResponse(
-        folder.with_suffix(".zip"),
-        media_type="application/zip",
-        filename=f"{folder.name}.zip",
-        background=BackgroundTask(shutil.rmtree, tmp, ignore_errors=True),
-    )
+        return _jobs(request).start(kind, study, owner)
+    except JobRefused as exc:
+        headers = {"Retry-After": "30"} if exc.status == 429 else None
+        raise HTTPException(exc.status, exc.message, headers=headers) from None
 
 
-@router.get("/{study}/report", response_class=HTMLResponse, name="console_report")
-async def report(request: Request, study: str) -> HTMLResponse:
-    """The study's `sartrust analyze` report (one self-contained HTML page)."""
-    tmp = Path(tempfile.mkdtemp(prefix="sartrust-report-"))
+def _result(job: Job) -> Response:
+    """The finished job's file; its failure as an error answer."""
+    if job.state == "failed":
+        headers = {"Retry-After": "60"} if job.status == 503 else None
+        raise HTTPException(job.status, job.error, headers=headers)
+    if job.state != "done" or job.result is None or not job.result.exists():
+        raise HTTPException(409, f"the {job.kind} is not ready yet ({job.step})")
+    if job.kind == "export":
+        return FileResponse(job.result, media_type="application/zip", filename=job.filename)
+    return HTMLResponse(job.result.read_text(encoding="utf-8"))
+
+
+@router.post("/data-jobs", status_code=202, name="console_start_data_job")
+async def start_job(
+    request: Request,
+    login: ExperimenterDep,
+    kind: Annotated[str, Form(max_length=16)],
+    study: Annotated[str, Form(min_length=1, max_length=200)],
+) -> JSONResponse:
+    """Start making a study's export (``kind=export``) or report (``kind=report``): the job,
+    whose ``url`` tells its progress."""
     try:
-        await _sartrust(request, "analyze", study, tmp / "report")
-        html = (tmp / "report" / "report.html").read_text(encoding="utf-8")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return HTMLResponse(html)
+        job = _jobs(request).start(kind, study, login.experimenter_id)
+    except JobRefused as exc:
+        headers = {"Retry-After": "30"} if exc.status == 429 else None
+        return JSONResponse({"detail": exc.message}, status_code=exc.status, headers=headers)
+    return JSONResponse(job.to_dict(), status_code=202, headers={"Cache-Control": "no-store"})
+
+
+NO_JOB = "no such job (a result is kept for 10 minutes)"
+
+
+def _own(request: Request, login: ExperimenterDep, job_id: str) -> Job:
+    job = _jobs(request).get(job_id, login.experimenter_id)
+    if job is None:
+        raise HTTPException(404, NO_JOB)
+    return job
+
+
+@router.get("/data-jobs/{job_id}", name="console_data_job")
+async def job_state(request: Request, login: ExperimenterDep, job_id: str) -> JSONResponse:
+    """The job's state (queued, running, done, failed), step and rows written so far."""
+    job = _jobs(request).get(job_id, login.experimenter_id)
+    if job is None:
+        return JSONResponse({"detail": NO_JOB}, status_code=404)
+    return JSONResponse(job.to_dict(), headers={"Cache-Control": "no-store"})
+
+
+@router.get("/data-jobs/{job_id}/result", name="console_data_job_result")
+async def job_result(request: Request, login: ExperimenterDep, job_id: str) -> Response:
+    """The finished job's zip or report page (409 while it is being made)."""
+    return _result(_own(request, login, job_id))
+
+
+@router.get("/studies/{study:path}/export.zip", name="console_export")
+async def export_zip(request: Request, login: ExperimenterDep, study: str) -> Response:
+    """The study's export (CSV, datapackage.json, codebook.md) as one zip, once it is made."""
+    job = _start(request, "export", study, login.experimenter_id)
+    return _result(await _jobs(request).wait(job))
+
+
+@router.get("/studies/{study:path}/report", response_class=HTMLResponse, name="console_report")
+async def report(request: Request, login: ExperimenterDep, study: str) -> Response:
+    """The study's analysis report (one self-contained HTML page), once it is made."""
+    job = _start(request, "report", study, login.experimenter_id)
+    return _result(await _jobs(request).wait(job))
 
 
 __all__ = ["router"]
