@@ -19,11 +19,12 @@ import logging
 import multiprocessing
 import os
 import sys
+import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine
+from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
 from app.constants import (
@@ -361,6 +362,31 @@ class LiveManager:
                 room = found if isinstance(found, TrialRoom) else None
             if room is not None:
                 self.stop_room(room, reason, notify=notify)
+
+    async def stopped_for_good(self, trial_ids: list[int]) -> bool:
+        """Wait until none of these trials (stopped with :meth:`stop_trials`) writes anything
+        more: this worker's rooms of them have their last write sets committed (the writer
+        commits in order); under shared hosting, those another worker hosts are marked stopped
+        in the database by their host, its last write (polled, for at most the hosting wait).
+        False when a host did not stop its trial within that wait."""
+        await self.writer.flush()
+        remote = [t for t in trial_ids if self.room_of(t) is None]
+        if not self.shared or not remote:
+            return True
+        deadline = time.monotonic() + self.hosting.wait
+
+        def live(s: Session) -> int:
+            return len(
+                s.scalars(
+                    select(Trial.id).where(Trial.id.in_(remote), Trial.status.in_(LIVE_STATUSES))
+                ).all()
+            )
+
+        while await self.read(live):
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(min(0.25, self.hosting.renew_seconds / 4))
+        return True
 
     async def stop_trial(self, token: str, reason: str) -> bool:
         """Mark the live trial of ``token`` invalid wherever it is hosted, telling its

@@ -26,6 +26,13 @@ from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTria
 TRIAL_LOGS = (TrialInput, RelationalEventRow, GameEventRow, OutcomeRow, AutonomyChange, TrustWindow)
 
 
+def trial_ids_of(s: Session, participant_id: int) -> list[int]:
+    """The ids of the participant's trials (practice and main)."""
+    return list(
+        s.scalars(select(StudyTrial.trial_id).where(StudyTrial.participant_id == participant_id))
+    )
+
+
 def withdraw(
     s: Session, participant_id: int, *, delete_data: bool, code: str | None = None
 ) -> list[int]:
@@ -34,9 +41,7 @@ def withdraw(
     row = s.get(StudyParticipant, participant_id)
     if row is None:
         raise LookupError("no such participant")
-    trial_ids = list(
-        s.scalars(select(StudyTrial.trial_id).where(StudyTrial.participant_id == row.id))
-    )
+    trial_ids = trial_ids_of(s, row.id)
     now = utcnow()
     row.status = ParticipantStatus.WITHDRAWN
     row.updated_at = now
@@ -61,4 +66,4 @@ def withdraw(
     return trial_ids
 
 
-__all__ = ["TRIAL_LOGS", "withdraw"]
+__all__ = ["TRIAL_LOGS", "trial_ids_of", "withdraw"]

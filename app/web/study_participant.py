@@ -16,7 +16,7 @@ from app.study.flow import (
     PageKind,
 )
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
-from app.study.withdrawal import withdraw
+from app.study.withdrawal import trial_ids_of, withdraw
 from app.web.deps import LimiterDep
 from app.web.limits import RateLimiter
 from app.web.study_common import (
@@ -187,10 +187,24 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
             with service.manager.sessions.begin() as s:
                 return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
 
+        manager = service.manager
         async with service.lock(code):
-            trial_ids = await service.manager.writer.run_sync(run)
-        # wherever they are hosted (another worker, under shared hosting)
-        await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
+            # their games first, wherever they are hosted (another worker, under shared
+            # hosting), and their last ticks committed: nothing of a game still running may
+            # land after the erasure of its logs
+            ids = await manager.read(lambda s: trial_ids_of(s, p.id))
+            await manager.stop_trials(ids, "participant withdrew", notify=False)
+            if delete_data and not await manager.stopped_for_good(ids):
+                return message(
+                    request,
+                    "Please try again in a minute",
+                    "Your game could not be stopped just now, so nothing was changed yet. "
+                    "Please try again in a minute.",
+                    status=503,
+                    link=f"/p/{code}/withdraw",
+                    headers={"Retry-After": "60"},
+                )
+            await manager.writer.run_sync(run)
         p = await service.participant(code)
     return goodbye(request, service, p)
 
