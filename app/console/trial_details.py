@@ -52,6 +52,7 @@ def window_rows(s: Session, trial_id: int, *, after_id: int = 0) -> list[dict[st
                 "id": w.id,
                 "robot": w.robot,
                 "window": w.window,
+                "tick": w.tick,
                 "t_start": w.t_start,
                 "t_end": w.t_end,
                 "mean": round(float(mean), 4),

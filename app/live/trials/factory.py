@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy import func, select
@@ -25,6 +26,22 @@ if TYPE_CHECKING:
     from app.game.engine import Game
 
 log = logging.getLogger(__name__)
+
+
+def build_game(fields: Mapping[str, Any]) -> Game:
+    """A trial's game at tick 0 from its columns (seed, settings, autonomy, repair): what its
+    room starts from, and what a replay of its logged inputs starts from."""
+    from app.game.engine import Game
+    from app.game.scenario import generate_scenario
+    from app.game.settings import GameSettings
+
+    gs = GameSettings.model_validate(fields["settings"])
+    seed = int(fields["seed"])
+    game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
+    for robot, strategies in (fields.get("repair") or {}).items():
+        if strategies:
+            game.set_repair(robot, strategies)
+    return game
 
 
 class TrialFactoryHost(Protocol):
@@ -122,18 +139,8 @@ class TrialFactory:
         )
 
     @staticmethod
-    def _build_game(fields: dict[str, Any]) -> Game:
-        from app.game.engine import Game
-        from app.game.scenario import generate_scenario
-        from app.game.settings import GameSettings
-
-        gs = GameSettings.model_validate(fields["settings"])
-        seed = int(fields["seed"])
-        game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
-        for robot, strategies in (fields.get("repair") or {}).items():
-            if strategies:
-                game.set_repair(robot, strategies)
-        return game
+    def _build_game(fields: Mapping[str, Any]) -> Game:
+        return build_game(fields)
 
     async def _create_shared_demo(self, seed: int, **kwargs: Any) -> TrialRef | None:
         from app.game.settings import GameSettings

@@ -4,6 +4,7 @@ live view's pushed updates, and ending a stuck trial."""
 from __future__ import annotations
 
 import asyncio
+import gzip
 import time
 from collections.abc import AsyncIterator
 from functools import partial
@@ -13,6 +14,7 @@ from fastapi import Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from sqlalchemy.orm import Session
 
+from app.console import replay as replays
 from app.console import studies as records
 from app.console import trial_details as details
 from app.data.repositories import trials as trials_repo
@@ -62,6 +64,45 @@ def _live_state(request: Request, token: str) -> dict[str, Any] | None:
 async def trial_page(request: Request, token: str) -> HTMLResponse:
     trial = await _trial(request, token)
     return render(request, "console/trial.html", {"trial": trial})
+
+
+async def _trial_log(request: Request, token: str) -> replays.TrialLog:
+    if not 8 <= len(token) <= 64:
+        raise HTTPException(404, "no such trial")
+
+    def query(s: Session) -> replays.TrialLog | None:
+        trial = trials_repo.trial_by_token(s, token)
+        if trial is None:
+            return None
+        return replays.load_log(s, trials_repo.latest_trial(s, trial))
+
+    found = await read(request, query)
+    if found is None:
+        raise HTTPException(404, "no such trial")
+    return found
+
+
+@router.get("/trials/{token}/replay", response_class=HTMLResponse, name="console_trial_replay")
+async def replay_page(request: Request, token: str) -> HTMLResponse:
+    """The replay viewer; its data comes from ``/console/api/trials/{token}/replay``."""
+    trial = await _trial(request, token)
+    request.app.state.live.warm_compute()  # the replay runs there: start it while the page loads
+    return render(request, "console/replay.html", {"trial": trial})
+
+
+@router.get("/api/trials/{token}/replay", name="console_trial_replay_data")
+async def replay_json(request: Request, token: str) -> Response:
+    """The trial replayed from its seed and logged inputs, every tick checked against the log:
+    the frames (a full state, then patches tick by tick), each tick's state digest, the first
+    tick where the replay differs from the log (if any), messages, windows and autonomy."""
+    log = await _trial_log(request, token)
+    body: bytes = await request.app.state.live.compute(replays.replay_gzip, log)
+    headers = {"Cache-Control": "no-store", "Vary": "Accept-Encoding"}
+    if "gzip" in request.headers.get("accept-encoding", ""):
+        headers["Content-Encoding"] = "gzip"
+    else:
+        body = gzip.decompress(body)
+    return Response(body, media_type="application/json", headers=headers)
 
 
 @router.get("/api/trials/{token}", name="console_trial_details")

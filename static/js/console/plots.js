@@ -9,6 +9,7 @@ const COLORS = {
   autonomy: "#17914a",
   pem: "rgba(192, 49, 43, 0.10)",
   repair: "#7b3fe4",
+  cursor: "#1d2530",
 };
 
 export class TrustPlot {
@@ -18,6 +19,7 @@ export class TrustPlot {
     this.autonomy = [];
     this.repairs = [];
     this.timeLimit = timeLimit;
+    this.cursor = null; // game time of the replay's cursor (a vertical line), or none
     const self = this;
     this.plot = new uPlot(
       {
@@ -53,6 +55,13 @@ export class TrustPlot {
     if (autonomy) this.autonomy = autonomy.filter((a) => a.robot === this.robot && a.level !== null);
     if (repairs) this.repairs = repairs;
     this.redraw();
+  }
+
+  /** The replay's cursor at game time `t` (null: none); only the marks are drawn again. */
+  setCursor(t) {
+    if (t === this.cursor) return;
+    this.cursor = t;
+    this.plot.redraw(false, false);
   }
 
   addWindows(windows) {
@@ -117,6 +126,15 @@ export class TrustPlot {
     ctx.lineWidth = 1.5 * (window.devicePixelRatio || 1);
     for (const t of this.repairs) {
       const x = u.valToPos(t, "x", true);
+      ctx.beginPath();
+      ctx.moveTo(x, top);
+      ctx.lineTo(x, top + height);
+      ctx.stroke();
+    }
+    if (this.cursor !== null) {
+      const x = u.valToPos(this.cursor, "x", true);
+      ctx.strokeStyle = COLORS.cursor;
+      ctx.setLineDash([4 * (window.devicePixelRatio || 1), 3 * (window.devicePixelRatio || 1)]);
       ctx.beginPath();
       ctx.moveTo(x, top);
       ctx.lineTo(x, top + height);

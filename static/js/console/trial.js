@@ -4,6 +4,7 @@
 
 import { MapView } from "/static/js/map.js";
 import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
+import { experimenterView, gasTruthText, messageLine } from "/static/js/console/views.js";
 
 const root = document.querySelector("[data-trial]");
 const token = root.dataset.trial;
@@ -24,36 +25,8 @@ try {
 const plots = {};
 let windowsSeen = 0;
 
-/** The human view with what the experimenter may see: the leak, every victim. */
-function experimenterView(state) {
-  const view = { ...state };
-  const truth = state.gas_truth;
-  if (truth) {
-    view.gas = { building: truth.building, density: truth.density, as_of: state.time,
-                 shut: !truth.open, source: "shown" };
-    gasText.textContent = `Gas leak: building ${truth.building}, density ${truth.density.toFixed(2)}, ` +
-      `${truth.open ? "open" : "shut"}; explosion at ${truth.explosion_time.toFixed(0)} s` +
-      (state.human_gas ? " · the participant knows of it" : " · the participant has not found it");
-  }
-  if (state.victims) {
-    const byBuilding = new Map();
-    for (const v of state.victims) {
-      if (!byBuilding.has(v.building)) byBuilding.set(v.building, []);
-      byBuilding.get(v.building).push({ id: v.id, state: v.state === "carried" ? "treated" : v.state });
-    }
-    view.buildings = state.buildings.map((b) => ({ ...b, searched: true, victims: byBuilding.get(b.id) || [] }));
-  }
-  return view;
-}
-
 function addMessages(messages) {
-  for (const m of messages) {
-    const line = document.createElement("div");
-    line.textContent = `${m.time.toFixed(1)} s  ${m.sender} → ${m.receiver} (${m.type})${m.text ? ": " + m.text : ""}` +
-      (m.strategy ? `  [repair: ${m.strategy}]` : "");
-    if (m.strategy) line.className = "repair";
-    log.appendChild(line);
-  }
+  for (const m of messages) log.appendChild(messageLine(m));
   if (messages.length) log.scrollTop = log.scrollHeight;
 }
 
@@ -63,6 +36,7 @@ function showLive(live, status) {
   if (live && live.state && map) {
     const state = live.state;
     map.setState(experimenterView(state), { time: state.time, timeScale: 1, tickRate: state.tick_rate });
+    if (state.gas_truth) gasText.textContent = gasTruthText(state);
     timeText.textContent = state.time.toFixed(1);
   }
 }
