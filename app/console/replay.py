@@ -223,25 +223,29 @@ def check_tick(
 
 
 # -- frames ---------------------------------------------------------------------------------
+_SORTED = orjson.OPT_SORT_KEYS
+
+
 def state_digest(state: Mapping[str, Any]) -> str:
     """A tick's full state in 16 hex digits: SHA-256 of its JSON with sorted keys."""
-    return hashlib.sha256(orjson.dumps(state, option=orjson.OPT_SORT_KEYS)).hexdigest()[:16]
+    return hashlib.sha256(orjson.dumps(state, option=_SORTED)).hexdigest()[:16]
 
 
 def diff(old: Any, new: Any, path: list[Any], ops: list[list[Any]]) -> None:
     """The patch operations that turn ``old`` into ``new`` (JSON values), added to ``ops``."""
     if old == new:
         return
-    if isinstance(old, dict) and isinstance(new, dict) and old.keys() == new.keys():
+    if type(old) is dict and type(new) is dict and old.keys() == new.keys():
         for key, value in new.items():
-            diff(old[key], value, [*path, key], ops)
+            before = old[key]
+            if before == value:
+                continue
+            if type(value) is dict or type(value) is list:
+                diff(before, value, [*path, key], ops)
+            else:
+                ops.append(["s", [*path, key], value])
         return
-    if (
-        isinstance(old, list)
-        and isinstance(new, list)
-        and len(new) > len(old)
-        and new[: len(old)] == old
-    ):
+    if type(old) is list and type(new) is list and len(new) > len(old) and new[: len(old)] == old:
         ops.append(["a", path, new[len(old) :]])
         return
     ops.append(["s", path, new])
@@ -265,6 +269,45 @@ def patch(state: Any, ops: Iterable[list[Any]]) -> Any:
 
 def _copy(value: Any) -> Any:
     return dict(value) if isinstance(value, dict) else list(value)
+
+
+class FrameEncoder:
+    """Each tick's full state as the patch from the previous tick's, and its digest.
+
+    Every top-level value is encoded (sorted keys); only those whose JSON changed are decoded
+    and compared further (:func:`diff`), and the digest is taken over the values' encodings
+    joined as one object, which are exactly the bytes of :func:`state_digest`.
+    """
+
+    def __init__(self, state: Mapping[str, Any]) -> None:
+        self._reset(state)
+        self.initial = dict(self._values)
+
+    def _reset(self, state: Mapping[str, Any]) -> None:
+        self._keys = sorted(state)
+        self._prefix = {k: orjson.dumps(k) + b":" for k in self._keys}
+        self._encoded = {k: orjson.dumps(state[k], option=_SORTED) for k in self._keys}
+        self._values = {k: orjson.loads(b) for k, b in self._encoded.items()}
+
+    def patch(self, state: Mapping[str, Any]) -> list[list[Any]]:
+        """The operations from the last state to ``state`` (which becomes the last)."""
+        if sorted(state) != self._keys:
+            self._reset(state)
+            return [["s", [], dict(self._values)]]
+        ops: list[list[Any]] = []
+        encoded, values = self._encoded, self._values
+        for key in self._keys:
+            data = orjson.dumps(state[key], option=_SORTED)
+            if data != encoded[key]:
+                value = orjson.loads(data)
+                diff(values[key], value, [key], ops)
+                values[key], encoded[key] = value, data
+        return ops
+
+    def digest(self) -> str:
+        """:func:`state_digest` of the last state."""
+        body = b",".join(self._prefix[k] + self._encoded[k] for k in self._keys)
+        return hashlib.sha256(b"{" + body + b"}").hexdigest()[:16]
 
 
 # -- the replay -----------------------------------------------------------------------------
@@ -315,24 +358,29 @@ def _marks(info: Mapping[str, Any]) -> dict[str, list[int]]:
     return {"command": commands, "repair": repairs, "trust_drop": sorted(drops)}
 
 
-def replay_log(log: TrialLog) -> dict[str, Any]:
-    """``log``'s trial replayed: the frames, digests and the check of every tick (JSON-able).
+def replay_log(log: TrialLog, start: int = 0, stop: int | None = None) -> dict[str, Any]:
+    """``log``'s trial replayed and checked from tick 1, with the frames of ticks ``start`` to
+    ``stop`` (JSON-able).
 
-    An ended trial is replayed to its outcome, any other to its last committed tick. Rows
-    logged past the tick the replay ended at, an outcome the log does not have (or the other
-    way round), are differences too.
+    An ended trial is replayed to its outcome, any other to its last committed tick (its
+    ``last_tick``); ``stop`` ends the replay sooner. Ticks up to ``start`` are stepped and
+    checked but not encoded, which costs a small part of a frame, so a viewer can ask for a
+    short first piece and show it at once, then for the rest. Once the replay is ``done``,
+    rows logged past the tick it ended at, or an outcome the log has and the replay did not
+    reach, are differences too. The answer's ``check`` covers ticks 1 to ``to``.
     """
     game = build_game(
         {"seed": log.seed, "settings": log.settings, "autonomy": log.autonomy,
          "repair": log.repair}
     )  # fmt: skip
-    state = _plain(game.full_state())
-    initial = state
-    digests = [state_digest(state)]
+    ended = log.status == TrialStatus.ENDED and log.outcome is not None
+    last = log.outcome["tick"] if ended and log.outcome is not None else log.tick
+    start = max(0, min(start, last))
+    until = last if stop is None else max(start, min(stop, last))
+    frames = FrameEncoder(game.full_state()) if start == 0 else None
+    digests = [frames.digest()] if frames is not None else []
     patches: list[list[list[Any]]] = []
     check = Check()
-    ended = log.status == TrialStatus.ENDED and log.outcome is not None
-    until = log.outcome["tick"] if ended and log.outcome is not None else log.tick
     while game.tick < until and game.outcome is None:
         k = game.tick + 1
         logged = log.inputs.get(k, [])
@@ -355,23 +403,27 @@ def replay_log(log: TrialLog) -> dict[str, Any]:
             problem = _outcome_problem(log.outcome, result.outcome)
         check.record(k, problem)
         check.ticks += 1
-        new = _plain(game.full_state())
-        ops: list[list[Any]] = []
-        diff(state, new, [], ops)
-        patches.append(ops)
-        digests.append(state_digest(new))
-        state = new
+        if frames is not None:
+            patches.append(frames.patch(game.full_state()))
+            digests.append(frames.digest())
+        elif k == start:
+            frames = FrameEncoder(game.full_state())
     end = game.tick
-    if game.outcome is None and log.outcome is not None:
-        check.record(log.outcome["tick"], "the log has an outcome the replay did not reach")
-    later = [t for rows in (log.inputs, log.relational, log.game) for t in rows if t > end]
-    if later:
-        check.record(min(later), f"rows logged after tick {end}, where the replay ended")
+    done = end == last or game.outcome is not None
+    if done:
+        if game.outcome is None and log.outcome is not None:
+            check.record(log.outcome["tick"], "the log has an outcome the replay did not reach")
+        later = [t for rows in (log.inputs, log.relational, log.game) for t in rows if t > end]
+        if later:
+            check.record(min(later), f"rows logged after tick {end}, where the replay ended")
     return {
         "trial": log.info,
         "tick_rate": game.settings.tick_rate,
-        "last_tick": end,
-        "initial": initial,
+        "last_tick": end if done else last,
+        "from": start,
+        "to": end,
+        "done": done,
+        "initial": frames.initial if frames is not None and start == 0 else None,
         "patches": patches,
         "digests": digests,
         "check": check.as_dict(),
@@ -389,15 +441,16 @@ def _outcome_problem(logged: Mapping[str, Any] | None, replayed: Outcome) -> str
     return None
 
 
-def replay_gzip(log: TrialLog) -> bytes:
+def replay_gzip(log: TrialLog, start: int = 0, stop: int | None = None) -> bytes:
     """:func:`replay_log` as gzipped JSON: what the console sends (a 300 s game's frames are
     about 2 MB of JSON, a tenth of that gzipped). Runs in the server's compute process."""
-    return gzip.compress(orjson.dumps(replay_log(log)), compresslevel=5)
+    return gzip.compress(orjson.dumps(replay_log(log, start, stop)), compresslevel=5)
 
 
 __all__ = [
     "TRUST_DROP",
     "Check",
+    "FrameEncoder",
     "TrialLog",
     "check_tick",
     "diff",

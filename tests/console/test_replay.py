@@ -67,8 +67,8 @@ def tokens(db_url: str) -> list[str]:
     return [t for (t,) in run(db_url, "select token from trials order by id")]
 
 
-def fetch(client, token: str) -> dict[str, Any]:
-    response = client.get(f"/console/api/trials/{token}/replay")
+def fetch(client, token: str, query: str = "") -> dict[str, Any]:
+    response = client.get(f"/console/api/trials/{token}/replay{query}")
     assert response.status_code == 200, response.text
     assert response.headers["cache-control"] == "no-store"
     return response.json()
@@ -146,6 +146,30 @@ def test_every_tick_of_every_stored_trial_replays_as_logged(study_db, make_clien
         )
         repaired += any(rebuilt[0]["agents"][r]["repair"] for r in ("R1", "R2"))
     assert repaired  # a trust-preserved game (repair strategies from tick 0) is among them
+
+
+def test_the_replay_in_pieces_is_the_whole_replay(study_db, make_client):
+    client = make_client(live={"compute": "thread"})
+    assert login(client).status_code == 303
+    token = tokens(study_db)[3]
+    whole = fetch(client, token)
+    assert whole["from"] == 0 and whole["to"] == whole["last_tick"] and whole["done"]
+    first = fetch(client, token, "?from=0&to=100")
+    assert (first["from"], first["to"], first["done"]) == (0, 100, False)
+    assert first["last_tick"] == whole["last_tick"]  # where it will end, known at once
+    assert first["initial"] == whole["initial"] and len(first["patches"]) == 100
+    assert first["check"]["ok"] and first["check"]["ticks"] == 100
+    pieces = [first]
+    while not pieces[-1]["done"]:
+        at = pieces[-1]["to"]
+        pieces.append(fetch(client, token, f"?from={at}&to={at + 150}"))
+        assert pieces[-1]["from"] == at and pieces[-1]["initial"] is None
+    assert [p for piece in pieces for p in piece["patches"]] == whole["patches"]
+    assert [d for piece in pieces for d in piece["digests"]] == whole["digests"]
+    assert pieces[-1]["check"] == whole["check"]
+    # a bad range is refused
+    assert client.get(f"/console/api/trials/{token}/replay?from=-1").status_code == 422
+    assert client.get(f"/console/api/trials/{token}/replay?to=x").status_code == 422
 
 
 def _tampered(client, db_url: str, sql: str, **params: Any) -> dict[str, Any]:

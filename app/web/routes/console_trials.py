@@ -10,7 +10,7 @@ from collections.abc import AsyncIterator
 from functools import partial
 from typing import Annotated, Any
 
-from fastapi import Form, HTTPException, Request
+from fastapi import Form, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from sqlalchemy.orm import Session
 
@@ -91,12 +91,18 @@ async def replay_page(request: Request, token: str) -> HTMLResponse:
 
 
 @router.get("/api/trials/{token}/replay", name="console_trial_replay_data")
-async def replay_json(request: Request, token: str) -> Response:
+async def replay_json(
+    request: Request,
+    token: str,
+    start: Annotated[int, Query(alias="from", ge=0, description="first tick of the frames")] = 0,
+    stop: Annotated[int | None, Query(alias="to", ge=0, description="last tick replayed")] = None,
+) -> Response:
     """The trial replayed from its seed and logged inputs, every tick checked against the log:
-    the frames (a full state, then patches tick by tick), each tick's state digest, the first
-    tick where the replay differs from the log (if any), messages, windows and autonomy."""
+    the frames of ticks ``from`` to ``to`` (from tick 0: the full state, then patches tick by
+    tick), each tick's state digest, the first tick where the replay differs from the log (if
+    any), messages, windows and autonomy."""
     log = await _trial_log(request, token)
-    body: bytes = await request.app.state.live.compute(replays.replay_gzip, log)
+    body: bytes = await request.app.state.live.compute(replays.replay_gzip, log, start, stop)
     headers = {"Cache-Control": "no-store", "Vary": "Accept-Encoding"}
     if "gzip" in request.headers.get("accept-encoding", ""):
         headers["Content-Encoding"] = "gzip"

@@ -5,8 +5,8 @@
 const COLORS = {
   mean: "#1f63e0",
   band: "rgba(31, 99, 224, 0.14)",
-  level: "#b86e00",
-  autonomy: "#17914a",
+  level: "#8f5600", // the legend's text colours (contrast >= 4.5 on white)
+  autonomy: "#11773c",
   pem: "rgba(192, 49, 43, 0.10)",
   repair: "#7b3fe4",
   cursor: "#1d2530",

@@ -9,6 +9,8 @@ import { TrustPlot } from "/static/js/console/plots.js";
 import { experimenterView, gasTruthText, messageLine } from "/static/js/console/views.js";
 
 const SPEEDS = [1, 2, 4, 8, 16];
+const FIRST_PIECE = 100; // ticks of the first answer: drawn at once, the rest follows
+const PIECE = 1000; // ticks of each later answer
 const PLOT_PERIOD = 100; // ms between cursor updates of the plots while playing
 
 const root = document.querySelector("[data-replay]");
@@ -51,13 +53,21 @@ function copy(value) {
   return Array.isArray(value) ? value.slice() : { ...value };
 }
 
-/** Every tick's state, rebuilt once from the initial state and the patches, on demand. */
+/** Every tick's state, rebuilt once from the initial state and the patches, on demand; the
+ * pieces of the replay are added as they arrive (`last`: the last tick loaded). */
 class Frames {
   constructor(data) {
     this.states = [data.initial];
-    this.patches = data.patches;
-    this.digests = data.digests;
-    this.last = data.last_tick;
+    this.patches = data.patches.slice();
+    this.digests = data.digests.slice();
+    this.last = data.to;
+  }
+
+  extend(piece) {
+    if (piece.from !== this.last) throw new Error(`replay piece from tick ${piece.from}, expected ${this.last}`);
+    for (const p of piece.patches) this.patches.push(p);
+    for (const d of piece.digests) this.digests.push(d);
+    this.last = piece.to;
   }
 
   at(k) {
@@ -88,6 +98,7 @@ class Player {
     this.data = data;
     this.frames = new Frames(data);
     this.tickRate = data.tick_rate;
+    this.lastTick = data.last_tick; // where the replay ends (loaded or not yet)
     this.k = 0;
     this.playing = false;
     this.speed = 1;
@@ -135,7 +146,7 @@ class Player {
     root.dataset.digest = this.frames.digests[this.k];
     root.dataset.view = this.full ? "full" : "participant";
     scrubber.value = String(this.k);
-    const words = `${state.time.toFixed(1)} s, tick ${this.k} of ${this.frames.last}`;
+    const words = `${state.time.toFixed(1)} s, tick ${this.k} of ${this.lastTick}`;
     scrubber.setAttribute("aria-valuetext", words);
     timeOut.textContent = `${state.time.toFixed(1)} s`;
     tickOut.textContent = String(this.k);
@@ -155,7 +166,7 @@ class Player {
       log.scrollTop = log.scrollHeight;
     }
     this.shownMessages = n;
-    root.dataset.messages = String(n);
+    root.dataset.shownMessages = String(n);
   }
 
   _plots(time) {
@@ -172,7 +183,7 @@ class Player {
       }
       this.shownWindows = nw;
       this.shownAutonomy = na;
-      root.dataset.windows = String(nw);
+      root.dataset.shownWindows = String(nw);
     }
     for (const plot of Object.values(this.plots)) plot.setCursor(time);
   }
@@ -221,7 +232,7 @@ class Player {
   }
 
   play() {
-    if (this.k >= this.frames.last) this.show(0);
+    if (this.k >= this.lastTick) this.show(0);
     this.playing = true;
     this.anchor = { wall: performance.now(), tick: this.k };
     playButton.textContent = "Pause";
@@ -240,9 +251,14 @@ class Player {
 
   _frame(now) {
     if (!this.playing) return;
-    const k = this.anchor.tick + Math.floor(((now - this.anchor.wall) / 1000) * this.tickRate * this.speed);
+    let k = this.anchor.tick + Math.floor(((now - this.anchor.wall) / 1000) * this.tickRate * this.speed);
+    if (k > this.frames.last && this.frames.last < this.lastTick) {
+      // the rest of the replay is still on its way: wait at the last tick loaded
+      k = this.frames.last;
+      this.anchor = { wall: now, tick: k };
+    }
     if (k !== this.k) this.show(k, { plots: false });
-    if (this.k >= this.frames.last) this.pause();
+    if (this.k >= this.lastTick) this.pause();
     else requestAnimationFrame(this._frame);
   }
 }
@@ -250,6 +266,11 @@ class Player {
 function showCheck(data) {
   const check = data.check;
   checkText.replaceChildren();
+  if (check.ok && !data.done) {
+    checkText.className = "replay-check";
+    checkText.textContent = `Ticks 1 to ${data.to} replay as logged; replaying the rest (to tick ${data.last_tick})…`;
+    return;
+  }
   if (check.ok) {
     checkText.className = "replay-check ok";
     checkText.textContent = `Every one of the ${check.ticks} ticks replays as logged ` +
@@ -279,8 +300,15 @@ function bindControls() {
   for (const r of viewRadios) r.addEventListener("change", () => player.setFull(r.value === "full" && r.checked));
   document.addEventListener("keydown", onKey);
   for (const el of [playButton, scrubber, ...stepButtons]) el.disabled = false;
+  grown();
+}
+
+/** The scrubber reaches as far as the replay is loaded. */
+function grown() {
   scrubber.max = String(player.frames.last);
-  lastText.textContent = String(player.frames.last);
+  lastText.textContent = String(player.lastTick);
+  root.dataset.loadedTo = String(player.frames.last);
+  player._jumps();
 }
 
 /** The keyboard shortcuts; a focused control keeps the keys it handles itself. */
@@ -312,16 +340,16 @@ function onKey(event) {
 let player = null;
 const started = performance.now();
 
-async function load() {
-  const response = await fetch(`/console/api/trials/${encodeURIComponent(token)}/replay`, {
+async function piece(from, to) {
+  const response = await fetch(`/console/api/trials/${encodeURIComponent(token)}/replay?from=${from}&to=${to}`, {
     headers: { Accept: "application/json" },
   });
-  if (!response.ok) {
-    checkText.className = "replay-check differs";
-    checkText.textContent = `The replay could not be made (${response.status}).`;
-    return;
-  }
-  const data = await response.json();
+  if (!response.ok) throw new Error(`the server answered ${response.status}`);
+  return response.json();
+}
+
+async function load() {
+  let data = await piece(0, FIRST_PIECE);
   player = new Player(data);
   player.show(0);
   root.dataset.firstFrameMs = (performance.now() - started).toFixed(1);
@@ -335,10 +363,20 @@ async function load() {
     view: () => player.view,
     seek: (k) => player.seek(k),
   };
+  while (!data.done && data.to >= data.from) {
+    data = await piece(player.frames.last, player.frames.last + PIECE);
+    player.frames.extend(data);
+    player.lastTick = data.last_tick;
+    grown();
+    showCheck(data);
+  }
+  root.dataset.loaded = "true";
+  root.dataset.allFramesMs = (performance.now() - started).toFixed(1);
 }
 
 load().catch((err) => {
   console.error(err);
   checkText.className = "replay-check differs";
-  checkText.textContent = `The replay could not be shown: ${err}`;
+  checkText.setAttribute("role", "alert");
+  checkText.textContent = `The replay could not be made: ${err.message || err}`;
 });
