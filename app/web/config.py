@@ -20,7 +20,7 @@ INSECURE_SECRET_KEYS = frozenset({"", "changeme", "change-me", "secret", "dev", 
 
 
 class PrometheusSettings(BaseModel):
-    """``SARTRUST_PROMETHEUS__TOKEN`` / ``__LISTEN``."""
+    """``SARTRUST_PROMETHEUS__TOKEN`` / ``__LISTEN`` / ``__PEERS``."""
 
     token: SecretStr | None = Field(
         None, description="serve /metrics on the server's port to 'Authorization: Bearer TOKEN'"
@@ -29,6 +29,28 @@ class PrometheusSettings(BaseModel):
         None,
         description="HOST:PORT: serve the metrics there, without a token (e.g. 127.0.0.1:9464)",
     )
+
+    peers: str | None = Field(
+        None,
+        description="the other workers of this server as comma-separated base URLs "
+        "(http://127.0.0.1:8002,...): /metrics adds up theirs with this one's (set by "
+        "--workers for its workers)",
+    )
+
+    @field_validator("peers")
+    @classmethod
+    def _urls(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        for url in v.split(","):
+            if not url.strip().startswith(("http://", "https://")):
+                raise ValueError(f"peers must be base URLs (http://HOST:PORT), not {url!r}")
+        return v
+
+    def peer_urls(self) -> list[str]:
+        if not self.peers:
+            return []
+        return [u.strip().rstrip("/") for u in self.peers.split(",") if u.strip()]
 
     @field_validator("token")
     @classmethod

@@ -19,7 +19,9 @@ serving them costs nothing between scrapes:
 They are served on ``/metrics`` of the server's own port behind a bearer token
 (``SARTRUST_PROMETHEUS__TOKEN``), or on an address of their own without one
 (``SARTRUST_PROMETHEUS__LISTEN=127.0.0.1:9464``; with ``--workers N`` worker *k* listens on
-port + *k*); with neither set, ``/metrics`` answers 404.
+port + *k*); with neither set, ``/metrics`` answers 404. With ``--workers N`` and a token,
+``/metrics`` on any worker adds up the metrics of every worker (:func:`merge`; each worker's
+own are ``/metrics?scope=worker``).
 """
 
 from __future__ import annotations
@@ -194,4 +196,72 @@ class Metrics:
             self._server = None
 
 
-__all__ = ["CONTENT_TYPE", "ErrorCounter", "LiveCollector", "Metrics"]
+#: families added up over the workers of one server (counters, histograms, hosted trials)
+SUMMED = frozenset({
+    "sartrust_ticks", "sartrust_skipped_ticks", "sartrust_early_ticks",
+    "sartrust_tick_lateness_seconds", "sartrust_ack_latency_seconds", "sartrust_commit_seconds",
+    "sartrust_commit_rows", "sartrust_event_loop_lag_seconds", "sartrust_live_trials",
+    "sartrust_errors",
+})  # fmt: skip
+#: families every worker reads from the one database: this worker's answer is the answer
+SHARED = frozenset({"sartrust_participants"})
+
+
+def merge(own: str, peers: dict[str, str | None]) -> bytes:
+    """One exposition for several workers: this worker's text and each peer's (``None``: the
+    peer did not answer), by base URL.
+
+    The counters, histograms and hosted trials of :data:`SUMMED` are added up sample by sample
+    (same name and labels); ``sartrust_participants`` (a database count) is this worker's;
+    ``sartrust_info`` has one sample per worker (its ``worker`` label); every other family (the
+    process collector's CPU, memory, files) gets a ``worker`` label. ``sartrust_workers{state}``
+    counts the workers that answered (``up``, this one included) and those that did not.
+    """
+    from prometheus_client.metrics_core import Metric as Family
+    from prometheus_client.parser import text_string_to_metric_families
+
+    texts = [own, *(t for t in peers.values() if t is not None)]
+    families: dict[str, Family] = {}
+    sums: dict[str, dict[tuple[str, tuple], float]] = {}
+    for k, text in enumerate(texts):
+        parsed = list(text_string_to_metric_families(text))
+        worker = next(
+            (s.labels.get("worker", "") for f in parsed if f.name == "sartrust_info"
+             for s in f.samples), str(k),
+        )  # fmt: skip
+        for f in parsed:
+            out = families.get(f.name)
+            if out is None:
+                out = families[f.name] = Family(f.name, f.documentation, f.type, f.unit)
+            if f.name in SUMMED:
+                acc = sums.setdefault(f.name, {})
+                for smp in f.samples:
+                    key = (smp.name, tuple(sorted(smp.labels.items())))
+                    acc[key] = acc.get(key, 0.0) + smp.value
+            elif f.name in SHARED:
+                if k == 0:
+                    out.samples.extend(f.samples)
+            elif f.name == "sartrust_info":
+                out.samples.extend(f.samples)
+            else:
+                for smp in f.samples:
+                    out.add_sample(smp.name, {**smp.labels, "worker": worker}, smp.value)
+    for name, acc in sums.items():
+        for (sample, labels), value in acc.items():
+            families[name].add_sample(sample, dict(labels), value)
+    up = Family("sartrust_workers", "workers of this server whose metrics are here", "gauge")
+    down = sum(t is None for t in peers.values())
+    up.add_sample("sartrust_workers", {"state": "up"}, float(len(texts)))
+    up.add_sample("sartrust_workers", {"state": "down"}, float(down))
+    families["sartrust_workers"] = up
+
+    class _Fixed(Collector):
+        def collect(self) -> Iterator[Metric]:
+            yield from families.values()
+
+    registry = CollectorRegistry(auto_describe=False)
+    registry.register(_Fixed())
+    return generate_latest(registry)
+
+
+__all__ = ["CONTENT_TYPE", "ErrorCounter", "LiveCollector", "Metrics", "merge"]

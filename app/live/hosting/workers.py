@@ -62,6 +62,9 @@ def run_workers(args: argparse.Namespace, settings: Any) -> int:
 
     metrics_at = settings.prometheus.address()
 
+    token_metrics = settings.prometheus.token is not None and metrics_at is None
+    near = {"0.0.0.0": "127.0.0.1", "": "127.0.0.1", "::": "[::1]"}.get(args.host, args.host)
+
     def start(port: int) -> None:
         worker_env = env
         if metrics_at is not None:  # worker k serves its metrics on the given port + k
@@ -70,6 +73,9 @@ def run_workers(args: argparse.Namespace, settings: Any) -> int:
                 **env,
                 "SARTRUST_PROMETHEUS__LISTEN": f"{host}:{first + port - args.port}",
             }
+        elif token_metrics:  # /metrics on any worker adds up every worker's
+            others = [f"http://{near}:{p}" for p in ports if p != port]
+            worker_env = {**env, "SARTRUST_PROMETHEUS__PEERS": ",".join(others)}
         procs[port] = subprocess.Popen(
             worker_argv(args, settings, port),
             env=worker_env,

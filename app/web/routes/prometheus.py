@@ -1,14 +1,18 @@
-"""``GET /metrics``: the Prometheus metrics (app/web/prometheus.py) behind a bearer token."""
+"""``GET /metrics``: the Prometheus metrics (app/web/prometheus.py) behind a bearer token; with
+peer workers (``--workers N``) those of every worker, added up (``?scope=worker``: this one's)."""
 
 from __future__ import annotations
 
 import asyncio
+import logging
 
+import httpx
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import PlainTextResponse, Response
 
-from app.web.prometheus import CONTENT_TYPE
+from app.web.prometheus import CONTENT_TYPE, merge
 
+log = logging.getLogger(__name__)
 router = APIRouter(include_in_schema=False)
 
 
@@ -25,8 +29,31 @@ async def metrics(request: Request) -> Response:
             status_code=401,
             headers={"WWW-Authenticate": 'Bearer realm="metrics"'},
         )
-    body = await asyncio.to_thread(metrics.render)  # counting participants reads the database
+    # counting participants reads the database: in a thread, while the peers answer
+    own = asyncio.to_thread(metrics.render)
+    peers = settings.peer_urls()
+    if not peers or request.query_params.get("scope") == "worker":
+        return Response(await own, media_type=CONTENT_TYPE)
+    auth = {"Authorization": request.headers["authorization"]}
+    async with httpx.AsyncClient(timeout=PEER_TIMEOUT) as client:
+        texts = await asyncio.gather(own, *(_peer(client, url, auth) for url in peers))
+    body = merge(texts[0].decode(), dict(zip(peers, texts[1:], strict=True)))
     return Response(body, media_type=CONTENT_TYPE)
+
+
+#: seconds a peer worker has to answer; a peer that does not is counted down
+PEER_TIMEOUT = 5.0
+
+
+async def _peer(client: httpx.AsyncClient, url: str, auth: dict[str, str]) -> str | None:
+    """A peer worker's own metrics, or None (said in the log) when it does not answer."""
+    try:
+        r = await client.get(f"{url}/metrics", params={"scope": "worker"}, headers=auth)
+        r.raise_for_status()
+    except httpx.HTTPError as exc:
+        log.warning("metrics: the worker at %s did not answer (%s)", url, exc)
+        return None
+    return r.text
 
 
 __all__ = ["router"]
