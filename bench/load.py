@@ -32,6 +32,10 @@ emulates a slower disk: the writer sleeps X ms after every commit (a bench-only 
 submissions, each with its grounding fit, and newcomers walking the first pages.
 ``--watchers K`` adds K experimenters on the console's monitor (``bench/watchers.py``).
 
+``--reference DIR`` runs the server of another checkout too (``git worktree add DIR COMMIT``,
+with its own ``.venv``), alternating with this code's in each repeat, and prints both and the
+ratios of their medians. ``--cprofile FILE`` runs the server under cProfile (its main thread).
+
 ``--server-cpus 0 --client-cpus 1`` pins the server and every process it starts (its writer,
 its fit worker) to CPU 0 and this process with everything it starts (the load clients, the
 reference timer, a PostgreSQL cluster of ``--db postgresql``) to CPU 1 (``sched_setaffinity``,
@@ -49,6 +53,7 @@ import contextlib
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -265,7 +270,8 @@ def pin_tree(pid: int, cpus: list[int]) -> None:
             p.cpu_affinity(cpus)
 
 
-def run_one(n: int, args: argparse.Namespace) -> dict:
+def run_one(n: int, args: argparse.Namespace, checkout: Path | None = None, tag: str = "") -> dict:
+    """One run at N trials, of this checkout's server or of ``checkout``'s (a reference)."""
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-bench-"))
     env = {
         **server_env(n, args.checkpoint_ticks),
@@ -284,7 +290,13 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
         n_waiting = int(args.mixed_rate * (args.seconds + args.warmup)) + 5
         mixed = (mixed_traffic.prepare(db_url, n_waiting), args.mixed_rate)
-    server = ServerProcess(db_url, tmp / "server.log", *extra, env=env)
+    launcher: tuple[str, ...] = ()
+    if args.cprofile:  # the server's main thread under cProfile, written when it stops
+        profiled = str(Path(__file__).with_name("cprofile_server.py"))
+        launcher = (profiled, f"{args.cprofile}.{tag or 'this'}.{n}")
+    server = ServerProcess(
+        db_url, tmp / "server.log", *extra, env=env, checkout=checkout, launcher=launcher
+    )
     server.http_timeout = 120.0  # a saturated server (the point of some runs) answers slowly
     server.add_experimenter(BENCH_EMAIL, BENCH_PASSWORD)
     server.start()
@@ -297,7 +309,6 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     spy = None
     if args.profile:
         import shutil
-        import subprocess
 
         exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
         spy = subprocess.Popen(
@@ -471,6 +482,27 @@ def report(n: int, runs: list[dict]) -> tuple[bool, bool]:
     return ok, bool(server_side) and all(server_side)
 
 
+def compare(n: int, runs: list[dict], ref_runs: list[dict]) -> None:
+    """This code against the reference: medians (min-max) of both and the ratio of medians."""
+
+    def both(r: dict) -> float | None:
+        s, w = r.get("server_us_per_room_tick"), r.get("writer_us_per_room_tick")
+        return None if s is None or w is None else s + w
+
+    print(f"\nN={n}: this code / reference, medians (min-max) of {len(runs)} run(s) each")
+    for label, f in [
+        ("server + writer CPU µs per room-tick", both),
+        ("server CPU µs per room-tick", lambda r: r.get("server_us_per_room_tick")),
+        ("writer CPU µs per room-tick", lambda r: r.get("writer_us_per_room_tick")),
+        ("tick lateness p99 (ms)", lambda r: r["tick_lateness"]["p99_ms"]),
+        ("ack latency p99 (ms)", lambda r: r["ack_latency"]["p99_ms"]),
+        ("client round trip p99 (ms)", lambda r: r["rtt_p99_ms"]),
+    ]:
+        this, ref = _spread([f(r) for r in runs]), _spread([f(r) for r in ref_runs])
+        ratio = f"{this[0] / ref[0]:.2f}" if this and ref and ref[0] else "-"
+        print(f"  {label:<44} {_fmt(this):>22} {_fmt(ref):>22}   ratio {ratio}")
+
+
 def round_trips(reports: list[dict]) -> dict:
     """The participants' round trips (send -> ack, send -> tick) over every client's samples."""
     acks = [x for r in reports for x in r["ack"]]
@@ -529,7 +561,18 @@ def main(argv: list[str] | None = None) -> int:
         help="run server, clients and reference at this niceness (e.g. -10 on a shared machine)",
     )
     parser.add_argument("--repeat", type=int, default=1, help="runs per N (medians reported)")
-    parser.add_argument("--profile", default=None, help="write a cProfile of the server here")
+    parser.add_argument(
+        "--profile", default=None, help="sample the server with py-spy, write FILE.N.txt"
+    )
+    parser.add_argument(
+        "--cprofile", default=None,
+        help="run the server under cProfile, write FILE.this.N (FILE.ref.N for --reference)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--reference", type=Path, default=None,
+        help="a checkout of other code with its own .venv (git worktree add DIR COMMIT): each "
+        "repeat runs it too, alternating which goes first, and the ratios are printed",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print raw results as JSON lines")
     parser.add_argument(
         "--mixed", action="store_true", help="add study page submissions and grounding fits"
@@ -591,9 +634,29 @@ def _run(args: argparse.Namespace) -> int:
         f"{args.clients} client process(es), nice {args.nice}, {args.seconds:g} s per run, "
         f"server CPUs {args.server_cpus or 'any'}, client CPUs {args.client_cpus or 'any'}"
     )
+    if args.reference is not None:
+        ref_commit = subprocess.run(
+            ["git", "-C", str(args.reference), "rev-parse", "--short", "HEAD"],
+            capture_output=True, text=True, check=False,
+        ).stdout.strip()  # fmt: skip
+        print(f"reference: {args.reference} at {ref_commit or '?'}")
     best = best_server = None
     for n in ns:
-        runs = [run_one(n, args) for _ in range(args.repeat)]
+        runs, ref_runs = [], []
+        for k in range(args.repeat):
+            if args.reference is None:
+                runs.append(run_one(n, args))
+                continue
+            first_ref = k % 2 == 1  # this code first, then the reference first, ...
+            if first_ref:
+                ref_runs.append(run_one(n, args, args.reference, "ref"))
+            runs.append(run_one(n, args))
+            if not first_ref:
+                ref_runs.append(run_one(n, args, args.reference, "ref"))
+        if ref_runs:
+            print(f"\n=== reference {args.reference} ===")
+            report(n, ref_runs)
+            print(f"\n=== this code ({REPO}) ===")
         for r in runs:
             if args.json:
                 print(json.dumps(r))
@@ -604,6 +667,8 @@ def _run(args: argparse.Namespace) -> int:
             if r.get("profile"):
                 print(f"      profile N={n} (inclusive % of samples): {r['profile']}")
         ok, server_ok = report(n, runs)
+        if ref_runs:
+            compare(n, runs, ref_runs)
         if ok:
             best = n
         if server_ok:

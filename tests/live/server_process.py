@@ -91,8 +91,15 @@ class ServerProcess:
         *args: str,
         env: dict | None = None,
         process_group: bool = False,
+        checkout: Path | None = None,
+        launcher: tuple[str, ...] = (),
     ) -> None:
         self.db_url = db_url
+        #: run the server of another checkout (its own ``.venv``): a benchmark's reference
+        self.checkout = checkout or REPO
+        self.python = str(self.checkout / ".venv/bin/python") if checkout else sys.executable
+        #: arguments between the interpreter and ``-m app.cli`` (``-m cProfile -o FILE``)
+        self.launcher = launcher
         #: start the server in a process group of its own (its children join it), as systemd
         #: does: :meth:`signal_group` then reaches them all
         self.process_group = process_group
@@ -110,14 +117,14 @@ class ServerProcess:
 
     def start(self, timeout: float = 60.0) -> ServerProcess:
         cmd = [
-            sys.executable, "-m", "app.cli", "serve", "--db", self.db_url,
+            self.python, *self.launcher, "-m", "app.cli", "serve", "--db", self.db_url,
             "--port", str(self.port), "--log-level", "warning", *self.args,
         ]  # fmt: skip
         with notify_socket() as (address, sock):
             with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
                 self.proc = subprocess.Popen(
                     cmd,
-                    cwd=REPO,
+                    cwd=self.checkout,
                     stdout=log,
                     stderr=log,
                     env={**self.env, "NOTIFY_SOCKET": address},
@@ -143,9 +150,9 @@ class ServerProcess:
     def add_experimenter(self, email: str, password: str) -> None:
         """An experimenter account on this server's database (``sartrust admin add``)."""
         subprocess.run(
-            [sys.executable, "-m", "app.cli", "admin", "--db", self.db_url, "add", email,
+            [self.python, "-m", "app.cli", "admin", "--db", self.db_url, "add", email,
              "--password-stdin"],
-            input=password + "\n", text=True, check=True, cwd=REPO, env=self.env,
+            input=password + "\n", text=True, check=True, cwd=self.checkout, env=self.env,
             stdout=subprocess.DEVNULL,
         )  # fmt: skip
 
