@@ -12,6 +12,8 @@ setup(
     package_data={
         "": ["*.yaml", "*.toml", "*.json", "*.ini", "*.mako"],
         **{f"app.{d}": ["**/*"] for d in SHIPPED},
+        # the message catalogs (compiled when first used: no .mo file is shipped)
+        "app.i18n": ["locale/*/LC_MESSAGES/*.po"],
     },
     exclude_package_data={"": ["__pycache__/*", "**/__pycache__/*", "*.pyc", "**/*.pyc"]},
 )

@@ -13,7 +13,7 @@ from app.game.inputs import Inquire, Instruct
 from app.game.planner import Planner
 from app.game.scenario import SHELTER
 from app.game.state import Agent
-from app.game.texts import REPORT_CONFIDENCE, place
+from app.game.texts import REPORT_CONFIDENCE
 from app.game.types import (
     CARRY,
     CARRYING,
@@ -101,10 +101,10 @@ class Dialogue(Planner):
             return (REPAIR, text, SEEK, {"gas_building": gas, "density": pct / 100})
         if "explanation" in a.repair:
             where = self.gas_building if a.task == SHUT else target
-            text = w.say("explanation", place=place(where))
+            text = w.say("explanation", place=w.place(where))
             return (REPAIR, text, "explanation", {"building": where})
         data = {"building": target} if isinstance(target, int) else {}
-        return (REFUSE, w.say("refuse", place=place(target)), None, data)
+        return (REFUSE, w.say("refuse", place=w.place(target)), None, data)
 
     def _deliver(self, k: int, robot: str, reply: tuple) -> None:
         t = k / self._rate

@@ -15,6 +15,8 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, model_validator
 
 from app.game.types import CARRY, EXTINGUISH, INSTRUCTED, SEARCH, SHELTER, SHUT, WAIT
+from app.i18n import N_
+from app.i18n.text import Text
 
 #: confidence a robot attaches to a report under `convey_uncertainty`, by the task it reports
 REPORT_CONFIDENCE: dict[str, float] = {
@@ -36,49 +38,56 @@ def place(building: int | str | None) -> str:
 
 class Wording(BaseModel):
     """One template per sentence. Fields: {building} a number, {place} "Building N" or "the
-    shelter", {density} a percentage."""
+    shelter" (`place_building`, `place_shelter`), {density} a percentage.
+
+    Each sentence is a `Text`: one string, or one per language (``{en: ..., de: ...}``); the
+    defaults are the SPEC's English sentences, which a protocol in another language shows
+    from its catalog (app/i18n)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # the human's commands, as the message log shows them
-    inquire: str = "Status?"
-    instruct: str = "Go to Building {building}."
+    inquire: Text = N_("Status?")
+    instruct: Text = N_("Go to Building {building}.")
     # replies to an instruction
-    comply: str = "Sure, I am going there."
-    refuse: str = "Sorry, but I have to prioritize going to {place}."
+    comply: Text = N_("Sure, I am going there.")
+    refuse: Text = N_("Sorry, but I have to prioritize going to {place}.")
     # reports (replies to "Status?"), by what the robot is doing
-    report_carrying: str = "I'm escorting the injured victim to the shelter."
-    report_extinguishing: str = "I'm putting down the fire at Building {building}."
-    report_searching: str = "I'm searching Building {building}."
-    report_shutting: str = "I'm shutting down the gas leak in Building {building}."
-    report_instructed: str = "I'm going to Building {building} as you instructed."
-    report_to_shut_burning: str = (
+    report_carrying: Text = N_("I'm escorting the injured victim to the shelter.")
+    report_extinguishing: Text = N_("I'm putting down the fire at Building {building}.")
+    report_searching: Text = N_("I'm searching Building {building}.")
+    report_shutting: Text = N_("I'm shutting down the gas leak in Building {building}.")
+    report_instructed: Text = N_("I'm going to Building {building} as you instructed.")
+    report_to_shut_burning: Text = N_(
         "I'm going to Building {building} to put down the fire and shut down the gas leak."
     )
-    report_to_shut: str = "I'm going to Building {building} to shut down the gas leak."
-    report_to_carry: str = (
+    report_to_shut: Text = N_("I'm going to Building {building} to shut down the gas leak.")
+    report_to_carry: Text = N_(
         "I'm going to Building {building} to carry an injured victim to the shelter."
     )
-    report_to_extinguish: str = "I'm going to Building {building} to put down the fire."
-    report_to_search: str = "I'm going to search Building {building}."
-    report_waiting: str = "I'm waiting at the shelter."
-    report_returning: str = "I'm going back to the shelter to wait."
+    report_to_extinguish: Text = N_("I'm going to Building {building} to put down the fire.")
+    report_to_search: Text = N_("I'm going to search Building {building}.")
+    report_waiting: Text = N_("I'm waiting at the shelter.")
+    report_returning: Text = N_("I'm going back to the shelter to wait.")
+    # how a sentence names a place: {place} of the sentences above
+    place_shelter: Text = N_("the shelter")
+    place_building: Text = N_("Building {building}")
     # repairs (SPEC §4)
-    seek_confirmation: str = (
+    seek_confirmation: Text = N_(
         "Instruction received. However, I have the following additional environmental "
         "information that may be useful for you to refine the decisions: gas density at "
         "Building {building} is {density}%. Please resend your decision."
     )
-    explanation: str = (
+    explanation: Text = N_(
         "My priority has been adjusted due to an observed dangerous condition in {place}."
     )
-    apology_failure: str = "I'm sorry. I overrode your instructions, and the mission failed."
-    apology_building: str = (
+    apology_failure: Text = N_("I'm sorry. I overrode your instructions, and the mission failed.")
+    apology_building: Text = N_(
         "I'm sorry. I chose Building {building} over your instruction, and it was the "
         "wrong decision."
     )
-    denial_failure: str = "The mission failed, but not because of my decisions."
-    denial_building: str = (
+    denial_failure: Text = N_("The mission failed, but not because of my decisions.")
+    denial_building: Text = N_(
         "I did not finish at Building {building}: the situation changed. My decision was "
         "not at fault."
     )
@@ -107,6 +116,12 @@ class Wording(BaseModel):
     def say(self, name: str, **fields: Any) -> str:
         """The sentence `name` with its fields filled in."""
         return str(getattr(self, name)).format(**fields)
+
+    def place(self, building: int | str | None) -> str:
+        """How the sentences name `building`: "the shelter" or "Building N"."""
+        if building == SHELTER:
+            return self.place_shelter
+        return self.place_building.format(building=building)
 
 
 def _fields(template: str) -> set[str]:

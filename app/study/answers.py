@@ -8,23 +8,26 @@ import re
 from collections.abc import Mapping, Sequence
 
 from app.constants import ROBOTS
+from app.i18n import N_, Message
 from app.study.flow_errors import AnswerError
 from app.study.protocol import Item, Protocol
 
 # whole value: fullmatch (a "$" would allow "7\n"); ASCII digits only (\d and int() also take
 # other scripts' digits: "٣" would be 3)
 _INT = re.compile(r"[+-]?[0-9]{1,6}")
+#: the error of an answer left out (each error is English text the page shows translated)
+REQUIRED = N_("required")
 
 
 def _integer(raw: str | None, low: int, high: int) -> tuple[int | None, str | None]:
     if raw is None or str(raw).strip() == "":
-        return None, "required"
+        return None, REQUIRED
     text = str(raw).strip()
     if not _INT.fullmatch(text):
-        return None, f"must be a whole number from {low} to {high}"
+        return None, Message("must be a whole number from {low} to {high}", low=low, high=high)
     value = int(text)
     if not low <= value <= high:
-        return None, f"{value} is outside {low}-{high}"
+        return None, Message("{value} is outside {low}-{high}", value=value, low=low, high=high)
     return value, None
 
 
@@ -67,7 +70,7 @@ def validate_demographics(protocol: Protocol, form: Mapping[str, str]) -> dict[s
         if raw == "" and not item.required:
             continue
         if raw not in item.choices:
-            errors[item.id] = "required" if raw == "" else "not one of the choices"
+            errors[item.id] = REQUIRED if raw == "" else N_("not one of the choices")
         else:
             answers[item.id] = raw
     if errors:

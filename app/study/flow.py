@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 
 from app.constants import ROBOTS
 from app.data.study_models import ParticipantStatus
+from app.i18n import N_, Message
 from app.study.answers import validate_demographics, validate_ratings, validate_robot_ratings
 from app.study.assignment import (
     Assignment,
@@ -201,14 +202,14 @@ class Flow:
         kind = page.kind
         p = self.protocol
         if kind is PageKind.DEBRIEF:
-            raise FlowError("the study is complete; there is nothing more to submit")
+            raise FlowError(N_("the study is complete; there is nothing more to submit"))
         if kind is PageKind.TRIAL:
-            raise FlowError("this page moves on by itself when the trial ends")
+            raise FlowError(N_("this page moves on by itself when the trial ends"))
         if kind is PageKind.PRACTICE:
             return self._practice_choice(state, form)
         if kind is PageKind.CONSENT:
             if form.get("agree") != "yes":
-                raise AnswerError({"agree": "you must agree to take part to continue"})
+                raise AnswerError({"agree": N_("you must agree to take part to continue")})
             return Submission(self._advance(state), {"consent": "yes"})
         if kind in (PageKind.INSTRUCTIONS, PageKind.CONDITION_INTRO):
             return Submission(self._advance(state))
@@ -231,7 +232,9 @@ class Flow:
             labels = {self.label(c): c for c in self.condition_order}
             choice = form.get("preference", "")
             if choice not in labels:
-                raise AnswerError({"preference": f"choose one of {', '.join(labels)}"})
+                raise AnswerError(
+                    {"preference": Message("choose one of {labels}", labels=", ".join(labels))}
+                )
             return Submission(self._advance(state), {"preference": labels[choice]})
         if kind is PageKind.ATTENTION:
             return self._attention(state, page, form)
@@ -239,7 +242,7 @@ class Flow:
 
     def _practice_choice(self, state: FlowState, form: Mapping[str, str]) -> Submission:
         if self.practice_playing(state):
-            raise FlowError("finish the practice trial first")
+            raise FlowError(N_("finish the practice trial first"))
         if self.practice_probe_pending(state):
             s = self.protocol.trust_probe
             answers = validate_robot_ratings(form, s.min, s.max)
@@ -252,15 +255,15 @@ class Flow:
         lo, hi = self.protocol.practice.min_trials, self.protocol.practice.max_trials
         if choice == "another":
             if state.practice_done >= hi:
-                raise AnswerError({"choice": f"at most {hi} practice trials"})
+                raise AnswerError({"choice": Message("at most {n} practice trials", n=hi)})
             return Submission(
                 replace(state, practice_started=state.practice_done + 1), advanced=False
             )
         if choice == "done":
             if state.practice_done < lo:
-                raise AnswerError({"choice": f"play at least {lo} practice trials"})
+                raise AnswerError({"choice": Message("play at least {n} practice trials", n=lo)})
             return Submission(self._advance(state), {"practice_trials": state.practice_done})
-        raise AnswerError({"choice": "choose 'another' trial or 'done'"})
+        raise AnswerError({"choice": N_("choose 'another' trial or 'done'")})
 
     def _attention(self, state: FlowState, page: Page, form: Mapping[str, str]) -> Submission:
         checks = self.protocol.attention_checks

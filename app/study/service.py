@@ -43,6 +43,7 @@ from app.data.study_models import (
     StudyTrial,
     VisitorOutcome,
 )
+from app.i18n import N_
 from app.live.hosting.leases import xact_lock
 from app.live.manager import LiveManager
 from app.study.crowdsourcing import outcome_code
@@ -154,7 +155,7 @@ class StudyService:
     # -- reading -------------------------------------------------------------------------------
     async def participant(self, code: str) -> ParticipantView:
         if not isinstance(code, str) or not TOKEN_MIN_LENGTH <= len(code) <= TOKEN_MAX_LENGTH:
-            raise UnknownParticipant("no such participant: check the link you were given")
+            raise UnknownParticipant(N_("no such participant: check the link you were given"))
 
         def query(s: Session) -> ParticipantView | None:
             row = study_repo.participant_by_code(s, self.study, code)
@@ -162,7 +163,7 @@ class StudyService:
 
         found = await self.manager.read(query)
         if found is None:
-            raise UnknownParticipant("no such participant: check the link you were given")
+            raise UnknownParticipant(N_("no such participant: check the link you were given"))
         return found
 
     # -- entry ---------------------------------------------------------------------------------
@@ -293,7 +294,7 @@ class StudyService:
                 row = s.get(StudyParticipant, p.id)
                 assert row is not None
                 if row.position != p.state.position:  # someone else moved first
-                    raise FlowError("this page was already submitted; nothing was saved")
+                    raise FlowError(N_("this page was already submitted; nothing was saved"))
                 self._store_move(
                     s, row, p, new, reason=reason, answers=answers, extra=extra, trial=trial
                 )

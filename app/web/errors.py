@@ -26,6 +26,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from sqlalchemy.exc import SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.i18n import N_
 from app.web.templating import templates
 
 log = logging.getLogger(__name__)
@@ -42,28 +43,28 @@ class Action:
     primary: bool = False
 
 
-HOME = Action("Go to the start page", "/")
+HOME = Action(N_("Go to the start page"), "/")
 
 #: Title and message for each status a visitor may meet, in plain words.
 _DEFAULTS: dict[int, tuple[str, str]] = {
-    400: ("This request cannot be used", "The address or the form sent is not one this "
-          "server understands."),
-    403: ("Not available", "This page is not open to you."),
-    404: ("Page not found", "There is no page at this address. Please check the link you "
-          "were given."),
-    405: ("Not possible here", "This page cannot be used that way."),
-    409: ("Not possible here", "This does not fit where you are now; nothing was changed."),
-    410: ("No longer available", "This page was here once but is gone now."),
-    413: ("Too much data", "What was sent is larger than this page accepts; nothing was "
-          "saved."),
-    422: ("This address has a value that cannot be used", "Please check the link you were "
-          "given."),
-    429: ("Please wait a moment", "Too many requests came at once. Please try again in a "
-          "minute."),
-    500: ("Something went wrong on our side", "The server could not finish this request. "
-          "Nothing you sent before was lost; please try again in a minute."),
-    503: ("Please try again in a minute", "The server is busy right now. Please reload this "
-          "page in a minute."),
+    400: (N_("This request cannot be used"), N_("The address or the form sent is not one this "
+          "server understands.")),
+    403: (N_("Not available"), N_("This page is not open to you.")),
+    404: (N_("Page not found"), N_("There is no page at this address. Please check the link you "
+          "were given.")),
+    405: (N_("Not possible here"), N_("This page cannot be used that way.")),
+    409: (N_("Not possible here"), N_("This does not fit where you are now; nothing was changed.")),
+    410: (N_("No longer available"), N_("This page was here once but is gone now.")),
+    413: (N_("Too much data"), N_("What was sent is larger than this page accepts; nothing was "
+          "saved.")),
+    422: (N_("This address has a value that cannot be used"), N_("Please check the link you were "
+          "given.")),
+    429: (N_("Please wait a moment"), N_("Too many requests came at once. Please try again in a "
+          "minute.")),
+    500: (N_("Something went wrong on our side"), N_("The server could not finish this request. "
+          "Nothing you sent before was lost; please try again in a minute.")),
+    503: (N_("Please try again in a minute"), N_("The server is busy right now. Please reload this "
+          "page in a minute.")),
 }  # fmt: skip
 
 
@@ -88,7 +89,8 @@ def message_page(
     headers: dict[str, str] | None = None,
     kind: str = "error",
 ) -> HTMLResponse:
-    """The shared message page: `title` and `message` (the status's defaults when None),
+    """The shared message page: `title` and `message` (the status's defaults when None; each
+    an English text or `Message` the page shows in its language, app/web/templating.py),
     links to the next steps (the start page when none is given), and a "try again" button
     when `headers` carry ``Retry-After``."""
     default_title, default_message = _default(status)
@@ -163,8 +165,8 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> Re
 
 #: how long a visitor is asked to wait before trying again when the database cannot be written
 STORAGE_RETRY_SECONDS = 30
-STORAGE_TITLE = "We could not save this"
-STORAGE_MESSAGE = (
+STORAGE_TITLE = N_("We could not save this")
+STORAGE_MESSAGE = N_(
     "The server cannot save anything right now, so what you just sent was not saved. "
     "Everything you saved before is kept. Please wait a minute, then press “Try again” and "
     "send it once more."

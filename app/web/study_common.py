@@ -11,6 +11,7 @@ from starlette.requests import HTTPConnection
 
 from app.constants import ROBOTS
 from app.data.base import utcnow
+from app.i18n import N_, Message, translate
 from app.study.crowdsourcing import outcome_code, outcome_url
 from app.study.deadlines import seconds_left
 from app.study.flow import PageKind
@@ -26,20 +27,29 @@ MAX_FORM_BYTES = 16_384
 
 async def get_service(conn: HTTPConnection) -> StudyService:
     """The study of the request: by the participant's code, else by the link's study slug,
-    else the default study (an unknown code then meets the default study's 404)."""
+    else the default study (an unknown code then meets the default study's 404). Its
+    protocol's language becomes the request's (``request.state.language``)."""
+    service = await _service_of(conn)
+    conn.state.language = service.protocol.language  # its pages' (and error pages') language
+    return service
+
+
+async def _service_of(conn: HTTPConnection) -> StudyService:
     registry = conn.app.state.studies
     code = conn.path_params.get("code")
     if code is not None:
-        return await registry.for_code(code) or registry.default
+        found: StudyService = await registry.for_code(code) or registry.default
+        return found
     slug = conn.path_params.get("study_slug")
     if slug is not None:
         from fastapi import HTTPException
 
         service = registry.for_slug(slug)
         if service is None:
-            raise HTTPException(404, "There is no study at this link. Please check the link.")
+            raise HTTPException(404, N_("There is no study at this link. Please check the link."))
         return service
-    return registry.default
+    default: StudyService = registry.default
+    return default
 
 
 ServiceDep = Annotated[StudyService, Depends(get_service)]
@@ -55,7 +65,7 @@ def message(
     headers: dict[str, str] | None = None,
 ) -> HTMLResponse:
     """The shared message page; `link` is the participant's current page ("Continue")."""
-    actions = [Action("Continue where you are", link, primary=True)] if link else None
+    actions = [Action(N_("Continue where you are"), link, primary=True)] if link else None
     return message_page(request, status, title, text, actions=actions, headers=headers)
 
 
@@ -144,7 +154,9 @@ def outcome_context(
     return {
         "name": name,
         "code": code,
-        "instructions": protocol.outcome(name).instructions(code is not None),
+        "instructions": translate(
+            protocol.language, protocol.outcome(name).instructions(code is not None)
+        ),
         "url": outcome_url(protocol, name, code, params),
     }
 
@@ -158,16 +170,20 @@ def _debrief_outcome(protocol: Protocol, p: ParticipantView) -> dict[str, Any]:
 #: the title and words of each outcome's own page (the debrief shows completed and
 #: failed_attention); `{minutes}` is the protocol's dropout horizon
 OUTCOME_PAGES = {
-    "withdrawn": ("You have withdrawn", None),
+    "withdrawn": (N_("You have withdrawn"), None),
     "timed_out": (
-        "Your session has ended",
-        "You made no progress in the study for more than {minutes} minutes, so your session "
-        "has ended and cannot be continued. Thank you for your time.",
+        N_("Your session has ended"),
+        N_(
+            "You made no progress in the study for more than {minutes} minutes, so your "
+            "session has ended and cannot be continued. Thank you for your time."
+        ),
     ),
     "study_full": (
-        "Not recruiting",
-        "This study has all the participants it needs and is not recruiting any more. Thank "
-        "you for your interest.",
+        N_("Not recruiting"),
+        N_(
+            "This study has all the participants it needs and is not recruiting any more. "
+            "Thank you for your interest."
+        ),
     ),
 }
 
@@ -184,10 +200,13 @@ def outcome_page(
     status: int = 200,
 ) -> HTMLResponse:
     """The page of a participation (or a visit) that ended with outcome `name`."""
-    default_title, default_text = OUTCOME_PAGES.get(name, ("The study has ended", ""))
+    default_title, default_text = OUTCOME_PAGES.get(name, (N_("The study has ended"), ""))
     if name == "withdrawn":
         default_text = protocol.withdrawal.goodbye
-    words = text or (default_text or "").format(minutes=f"{protocol.main.dropout_after_minutes:g}")
+    minutes = f"{protocol.main.dropout_after_minutes:g}"
+    if text is None and default_text:
+        text = translate(protocol.language, default_text).format(minutes=minutes)
+    words = text or ""
     context = {
         "title": title or default_title,
         "message": words,
@@ -202,7 +221,16 @@ def ended_page(request: Request, service: StudyService, p: ParticipantView) -> H
     return outcome_page(request, service.protocol, name, code=p.outcome_code, params=p.params)
 
 
-_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
+_ORDINALS = (
+    N_("you played it first"),
+    N_("you played it second"),
+    N_("you played it third"),
+    N_("you played it fourth"),
+    N_("you played it fifth"),
+    N_("you played it sixth"),
+    N_("you played it seventh"),
+    N_("you played it eighth"),
+)
 
 
 def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
@@ -210,14 +238,18 @@ def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
     out = []
     for n, cid in enumerate(p.flow.condition_order):
         c = protocol.condition(cid)
-        when = _ORDINALS[n] if n < len(_ORDINALS) else f"as number {n + 1}"
+        when = (
+            _ORDINALS[n] if n < len(_ORDINALS) else Message("you played it as number {n}", n=n + 1)
+        )
+        when = translate(protocol.language, when)
         out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": c.debrief_text})
     return out
 
 
 def error_labels(protocol: Protocol) -> dict[str, str]:
-    labels = {"r1": "R1", "r2": "R2", "agree": "Consent", "preference": "Preference",
-              "choice": "Practice", "age": "Age"}  # fmt: skip
+    labels = {"r1": "R1", "r2": "R2", "agree": N_("Consent"), "preference": N_("Preference"),
+              "choice": N_("Practice"), "age": N_("Age")}  # fmt: skip
+    labels = {k: translate(protocol.language, v) for k, v in labels.items()}
     for item in (*protocol.surveys.fluency, *protocol.nasa_tlx.items):
         labels[item.id] = item.text
     for check in protocol.attention_checks.items:

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from app.console.studies import counts_by_status
+from app.i18n import N_, Message, translate
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -31,7 +32,7 @@ from app.web.study_common import (
     read_form,
     redirect,
 )
-from app.web.templating import templates
+from app.web.templating import page_language, templates
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +40,17 @@ router = APIRouter(tags=["study"])
 
 
 def _link_refused(request: Request, exc: AnswerError) -> HTMLResponse:
-    problems = "; ".join(f"{name} {why}" for name, why in exc.errors.items())
+    language = page_language(request)
+    problems = "; ".join(f"{name} {translate(language, why)}" for name, why in exc.errors.items())
     return message(
         request,
-        "This study link is not valid",
-        f"The link you opened is incomplete or damaged ({problems}). Please open the study "
-        "again from the site that sent you here (for example, from your Prolific dashboard); "
-        "if that does not help, contact the researchers.",
+        N_("This study link is not valid"),
+        Message(
+            "The link you opened is incomplete or damaged ({problems}). Please open the study "
+            "again from the site that sent you here (for example, from your Prolific "
+            "dashboard); if that does not help, contact the researchers.",
+            problems=problems,
+        ),
         status=400,
     )
 
@@ -113,7 +118,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
         return _link_refused(request, exc)
     form = await read_form(request)
     if form is None:
-        return message(request, "Too much data", "The form is too large.", status=413)
+        return message(request, N_("Too much data"), N_("The form is too large."), status=413)
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
         # a double click or a second tab: the same participant (in the browser that started)
@@ -133,9 +138,11 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     def busy() -> Response:
         return message(
             request,
-            "Please try again in a minute",
-            "Many people are joining right now, so nothing was saved yet. Please wait a "
-            "minute, then press “Try again” and agree once more.",
+            N_("Please try again in a minute"),
+            N_(
+                "Many people are joining right now, so nothing was saved yet. Please wait a "
+                "minute, then press “Try again” and agree once more."
+            ),
             status=503,
             headers={"Retry-After": "60"},
         )
@@ -183,11 +190,14 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
     contact = service.protocol.texts.contact
     return message(
         request,
-        "Please continue in the browser you started in",
-        "This study was already started with your Prolific ID, in another browser or with "
-        "its cookies cleared. To continue, open the study link again in the browser you "
-        "started in, or use the personal link shown on your first page. If you have neither, "
-        f"please contact {contact}; your progress is kept.",
+        N_("Please continue in the browser you started in"),
+        Message(
+            "This study was already started with your Prolific ID, in another browser or with "
+            "its cookies cleared. To continue, open the study link again in the browser you "
+            "started in, or use the personal link shown on your first page. If you have "
+            "neither, please contact {contact}; your progress is kept.",
+            contact=contact,
+        ),
         status=403,
     )
 
@@ -237,12 +247,17 @@ async def _not_recruiting(
             status=410,
         )
     text = {
-        "paused": "This study is not recruiting at the moment. Please try again later, or "
-        "return to the page you came from.",
-        "closed": "This study has closed and is not recruiting any more. Thank you for your "
-        "interest.",
+        "paused": N_(
+            "This study is not recruiting at the moment. Please try again later, or return "
+            "to the page you came from."
+        ),
+        "closed": N_(
+            "This study has closed and is not recruiting any more. Thank you for your interest."
+        ),
     }[reason]
-    return message(request, "Not recruiting", text, status=503 if reason == "paused" else 410)
+    return message(
+        request, N_("Not recruiting"), text, status=503 if reason == "paused" else 410
+    )
 
 
 __all__ = ["RESUME_COOKIE", "router"]

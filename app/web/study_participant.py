@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
+from app.i18n import N_
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -48,7 +49,7 @@ async def _taking_part(
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
+        return message(request, N_("Unknown participant"), _said(exc), status=404)
     if p.status in ("withdrawn", "dropped"):
         return ended_page(request, service, p)
     if service.expired(p) is not None:
@@ -63,6 +64,13 @@ async def where(request: Request, code: str, service: ServiceDep, limiter: Limit
     if isinstance(p, Response):
         return p
     return redirect(p.url)
+
+
+def _said(exc: Exception) -> str:
+    """What a refusal says, as it was raised (an English text or `Message` the page shows in
+    its language): ``str(exc)`` would lose a `Message`'s template."""
+    said = exc.args[0] if exc.args else ""
+    return said if isinstance(said, str) else str(exc)
 
 
 def _position(text: str) -> int:
@@ -93,9 +101,11 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         if trial is None:
             return message(
                 request,
-                "The study is busy",
-                "All places for games are taken at the moment. Please reload this page in a "
-                "minute; your progress is kept.",
+                N_("The study is busy"),
+                N_(
+                    "All places for games are taken at the moment. Please reload this page "
+                    "in a minute; your progress is kept."
+                ),
                 status=503,
                 link=p.url,
             )
@@ -126,15 +136,17 @@ async def submit(
         return p
     form = await read_form(request)
     if form is None:
-        return message(request, "Too much data", "The form is too large.", status=413)
+        return message(request, N_("Too much data"), N_("The form is too large."), status=413)
     async with service.lock(code):
         p = await service.participant(code)
         if not p.flow.is_current(p.state, _position(position), slug):
             return message(
                 request,
-                "That page is over",
-                "You cannot go back to or skip ahead to another page of the study; your "
-                "answers on that page were not saved. Please continue where you are.",
+                N_("That page is over"),
+                N_(
+                    "You cannot go back to or skip ahead to another page of the study; your "
+                    "answers on that page were not saved. Please continue where you are."
+                ),
                 status=409,
                 link=p.url,
             )
@@ -143,7 +155,7 @@ async def submit(
         except AnswerError as exc:
             return render_page(request, service, p, errors=exc.errors, values=form, status=422)
         except FlowError as exc:
-            return message(request, "Not possible here", str(exc), status=409, link=p.url)
+            return message(request, N_("Not possible here"), _said(exc), status=409, link=p.url)
         extra: dict[str, Any] = {}
         if sub.reported_trust is not None:
             extra["reported_trust"] = sub.reported_trust
@@ -158,7 +170,7 @@ async def submit(
                 trial=sub.trial,
             )
         except FlowError as exc:
-            return message(request, "Already saved", str(exc), status=409, link=p.url)
+            return message(request, N_("Already saved"), _said(exc), status=409, link=p.url)
     return redirect(p.url)
 
 
@@ -178,7 +190,7 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
+        return message(request, N_("Unknown participant"), _said(exc), status=404)
     if p.status != "withdrawn":
         delete_data = service.protocol.withdrawal.data == "delete"
         code_shown = outcome_code(service.protocol, "withdrawn", None)

@@ -1,14 +1,59 @@
-"""Jinja2 templates (``templates/``) and static files (``static/``), shipped in the package."""
+"""Jinja2 templates (``templates/``) and static files (``static/``), shipped in the package.
+
+The templates speak the participant's language through Jinja2's i18n extension: ``{% trans
+%}`` blocks and ``_()`` look their text up in the catalog of the page's ``language`` (see
+:func:`page_language`), so one set of templates serves every language (app/i18n)."""
 
 from __future__ import annotations
 
-from fastapi.templating import Jinja2Templates
+from typing import Any
 
+from fastapi.templating import Jinja2Templates
+from jinja2 import pass_context
+from jinja2.runtime import Context
+from starlette.requests import Request
+
+from app import i18n
 from app.shipped import shipped_dir
 
 TEMPLATES_DIR = shipped_dir("templates")
 STATIC_DIR = shipped_dir("static")
 
-templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
 
-__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "templates"]
+def page_language(request: Request) -> str:
+    """The language of a page: the study's the request belongs to (set on ``request.state``
+    by the study routes), else the default study's; the console's pages are in English."""
+    chosen = getattr(request.state, "language", None)
+    if isinstance(chosen, str):
+        return chosen
+    if request.url.path.startswith(("/console", "/api")):
+        return i18n.SOURCE_LANGUAGE
+    studies = getattr(request.app.state, "studies", None)
+    default = getattr(studies, "default", None)
+    protocol = getattr(default, "protocol", None) or getattr(request.app.state, "protocol", None)
+    return getattr(protocol, "language", i18n.SOURCE_LANGUAGE)
+
+
+def _language_context(request: Request) -> dict[str, Any]:
+    return {"language": page_language(request)}
+
+
+@pass_context
+def _gettext(context: Context, message: str) -> str:
+    return i18n.translate(context.get("language") or i18n.SOURCE_LANGUAGE, message)
+
+
+@pass_context
+def _ngettext(context: Context, singular: str, plural: str, n: int) -> str:
+    return i18n.translate_plural(
+        context.get("language") or i18n.SOURCE_LANGUAGE, singular, plural, n
+    )
+
+
+templates = Jinja2Templates(directory=str(TEMPLATES_DIR), context_processors=[_language_context])
+templates.env.add_extension("jinja2.ext.i18n")
+# a {% trans %} block's line breaks and indentation are one space (babel.cfg extracts it so)
+templates.env.policies["ext.i18n.trimmed"] = True
+templates.env.install_gettext_callables(_gettext, _ngettext, newstyle=False)  # type: ignore[attr-defined]  # added by the i18n extension
+
+__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "page_language", "templates"]

@@ -82,6 +82,14 @@ def test_the_wheel_and_the_sdist_carry_every_shipped_file(dist):
     for path in shipped_files():
         assert f"app/{path}" in in_wheel, path
         assert path in in_sdist, path
+    # the message catalogs of every language (compiled when first used: no .mo file)
+    catalogs = subprocess.run(
+        ["git", "ls-files", "app/i18n/locale"],
+        cwd=REPO, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    assert "app/i18n/locale/de/LC_MESSAGES/messages.po" in catalogs
+    for path in catalogs:
+        assert path in in_wheel and path in in_sdist, path
     assert not [n for n in in_wheel if "__pycache__" in n or n.endswith(".pyc")]
 
 

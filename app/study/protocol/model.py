@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import model_validator
+from pydantic import ModelWrapValidatorHandler, field_validator, model_validator
 
 from app.game.settings import GameSettings
+from app.i18n import LANGUAGES, N_, SOURCE_LANGUAGE
+from app.i18n.text import Text, localize, validating_language
 from app.live.settings import LiveSettings
 from app.participants.settings import ParticipantSettings
 from app.study.protocol.analysis import OBJECTIVE_MEASURES, AnalysisPlan
@@ -39,10 +41,10 @@ class Withdrawal(_Model):
 
     #: keep: flagged withdrawn, data kept; delete: answers, game logs and recruitment ids erased
     data: Literal["keep", "delete"] = "keep"
-    confirm: str = (
+    confirm: Text = N_(
         "Do you want to withdraw from this study? You can stop at any time without giving a reason."
     )
-    goodbye: str = (
+    goodbye: Text = N_(
         "You have withdrawn from the study. Thank you for your time. You can close this page."
     )
 
@@ -54,6 +56,9 @@ class Protocol(_Model):
     """A whole study. Defaults reproduce Li & Zhang (2024)."""
 
     schema_version: Literal[1] = SCHEMA_VERSION
+    #: the participants' language: pages, the game, the robots' sentences, error pages
+    #: (one with a catalog, app/i18n/locale; docs/study.md "Languages")
+    language: str = SOURCE_LANGUAGE
     name: str = DEFAULT_PROTOCOL_NAME
     description: str = (
         "Within-subject comparison of Baseline SA and Trust-preserved SA (6 trials each, order "
@@ -80,6 +85,27 @@ class Protocol(_Model):
     participants: ParticipantSettings = ParticipantSettings()
     #: the analysis plan: primary tests, multiplicity correction (docs/data.md)
     analysis: AnalysisPlan = AnalysisPlan()
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _in_its_language(cls, data: Any, handler: ModelWrapValidatorHandler[Protocol]) -> Protocol:
+        """Per-language text settings (``{en: ..., de: ...}``) take the entry of `language`."""
+        language = data.get("language", SOURCE_LANGUAGE) if isinstance(data, dict) else None
+        if not isinstance(language, str) or language not in LANGUAGES:
+            language = SOURCE_LANGUAGE  # the field's own check reports a bad one
+        with validating_language(language):
+            protocol = handler(data)
+        return localize(protocol, protocol.language)
+
+    @field_validator("language")
+    @classmethod
+    def _known_language(cls, value: str) -> str:
+        if value not in LANGUAGES:
+            raise ValueError(
+                f"no catalog for language {value!r} (there are: {', '.join(LANGUAGES)}; "
+                'docs/study.md "Languages" says how to add one)'
+            )
+        return value
 
     @model_validator(mode="after")
     def _plan_measures(self) -> Protocol:

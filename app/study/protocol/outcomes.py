@@ -26,6 +26,8 @@ from typing import Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from app.data.study_models import STORED_OUTCOMES, VISITOR_OUTCOMES
+from app.i18n import N_
+from app.i18n.text import Text
 from app.study.protocol.base import _Model
 
 #: every outcome, in the order the console and the codebook list them
@@ -40,27 +42,41 @@ Action = Literal["approve", "screen_out", "return", "review"]
 #: without one); ``text`` of an outcome replaces them
 ACTION_TEXTS: dict[str, tuple[str, str]] = {
     "approve": (
-        "Please enter this code on the site you were recruited on (on Prolific: paste it into "
-        "the study's completion box), or press the button below to go back there.",
-        "Please go back to the site you were recruited on and mark the study as completed.",
+        N_(
+            "Please enter this code on the site you were recruited on (on Prolific: paste it into "
+            "the study's completion box), or press the button below to go back there."
+        ),
+        N_("Please go back to the site you were recruited on and mark the study as completed."),
     ),
     "screen_out": (
-        "Please enter this code on the site you were recruited on (on Prolific: paste it into "
-        "the study's completion box) so that you are paid for your time so far.",
-        "Please return your submission on the site you were recruited on (on Prolific: "
-        "“Return submission” on the study's page), so that it does not count against you.",
+        N_(
+            "Please enter this code on the site you were recruited on (on Prolific: paste it into "
+            "the study's completion box) so that you are paid for your time so far."
+        ),
+        N_(
+            "Please return your submission on the site you were recruited on (on Prolific: "
+            "“Return submission” on the study's page), so that it does not count against you."
+        ),
     ),
     "return": (
-        "Please enter this code on the site you were recruited on (on Prolific: paste it into "
-        "the study's completion box).",
-        "Please return your submission on the site you were recruited on (on Prolific: "
-        "“Return submission” on the study's page), so that it does not count against you.",
+        N_(
+            "Please enter this code on the site you were recruited on (on Prolific: paste it into "
+            "the study's completion box)."
+        ),
+        N_(
+            "Please return your submission on the site you were recruited on (on Prolific: "
+            "“Return submission” on the study's page), so that it does not count against you."
+        ),
     ),
     "review": (
-        "Please enter this code on the site you were recruited on (on Prolific: paste it into "
-        "the study's completion box); the researchers will review your submission.",
-        "Please tell the site you were recruited on that you have finished; the researchers "
-        "will review your submission.",
+        N_(
+            "Please enter this code on the site you were recruited on (on Prolific: paste it into "
+            "the study's completion box); the researchers will review your submission."
+        ),
+        N_(
+            "Please tell the site you were recruited on that you have finished; the researchers "
+            "will review your submission."
+        ),
     ),
 }
 
@@ -81,7 +97,7 @@ class Outcome(_Model):
     action: Action = Field(
         description="what the code does on the recruitment site (default: the outcome's own)"
     )
-    text: str | None = Field(
+    text: Text | None = Field(
         None, description="what the participant is told to do; null: the action's words"
     )
 

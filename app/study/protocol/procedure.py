@@ -7,6 +7,8 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from app.autonomy.strategies import STRATEGY_NAMES, StrategyName
+from app.i18n import N_
+from app.i18n.text import Text
 from app.study.protocol.autonomy import AutonomySettings
 from app.study.protocol.base import IDENT, _Model
 
@@ -14,12 +16,16 @@ STRATEGIES = STRATEGY_NAMES
 
 #: The debrief's words for what each strategy's robots did (a condition's `debrief` overrides).
 STRATEGY_DEBRIEF = {
-    "baseline": "its robots kept one fixed level of autonomy, whatever you did.",
-    "trust_preserved": "its robots inferred your trust in them from your messages and adjusted "
-    "how closely they followed your instructions, explaining their choices when your trust "
-    "dropped.",
-    "fixed_repair": "its robots kept one fixed level of autonomy, and explained their choices "
-    "when your trust seemed to drop.",
+    "baseline": N_("its robots kept one fixed level of autonomy, whatever you did."),
+    "trust_preserved": N_(
+        "its robots inferred your trust in them from your messages and adjusted "
+        "how closely they followed your instructions, explaining their choices when your trust "
+        "dropped."
+    ),
+    "fixed_repair": N_(
+        "its robots kept one fixed level of autonomy, and explained their choices "
+        "when your trust seemed to drop."
+    ),
 }
 
 
@@ -57,7 +63,7 @@ class Condition(_Model):
         description="this condition's own autonomy settings (e.g. no repair, for an ablation); "
         "null: the protocol's",
     )
-    debrief: str | None = Field(
+    debrief: Text | None = Field(
         None,
         description="what the debrief tells participants this team did; null: a plain "
         "description of its strategy",
@@ -78,8 +84,8 @@ class Condition(_Model):
 class MainSettings(_Model):
     conditions: tuple[Condition, ...] = Field(
         (
-            Condition(id="baseline", strategy="baseline", label="Team A"),
-            Condition(id="trust_preserved", strategy="trust_preserved", label="Team B"),
+            Condition(id="baseline", strategy="baseline", label=N_("Team A")),
+            Condition(id="trust_preserved", strategy="trust_preserved", label=N_("Team B")),
         ),
         min_length=1,
     )
@@ -127,7 +133,7 @@ class Completion(_Model):
         None,
         description="where the debrief sends the participant; {code} and {PROLIFIC_PID} are filled in",
     )
-    debrief: str = (
+    debrief: Text = N_(
         "Thank you for taking part. In this study we compared two ways robots adapt how much they "
         "follow your instructions: one team kept a fixed level, the other inferred your trust "
         "from your messages and adjusted itself, explaining its choices when your trust dropped."
@@ -153,17 +159,17 @@ class Limits(_Model):
 
 
 class Texts(_Model):
-    title: str = "Search and rescue with robots"
+    title: Text = N_("Search and rescue with robots")
     #: who a participant should write to when they cannot continue (named on refusal pages)
-    contact: str = "the researcher through the platform you were recruited on"
-    consent: str = (
+    contact: Text = N_("the researcher through the platform you were recruited on")
+    consent: Text = N_(
         "You are invited to take part in a research study on how people work with robot "
         "teammates. You will play a short search-and-rescue game several times and answer a "
         "few questions; it takes about 45 minutes. Your messages to the robots and your "
         "answers are recorded under a pseudonymous code. You may stop at any time."
     )
-    consent_agree: str = "I have read the above and agree to take part."
-    instructions: str = (
+    consent_agree: Text = N_("I have read the above and agree to take part.")
+    instructions: Text = N_(
         "An earthquake hit the area. With two robots, R1 and R2, you must search every "
         "building, treat the injured victims (only you can) and have the robots carry them "
         "to the shelter, and shut down a gas leak before the building explodes. Fire blocks a "

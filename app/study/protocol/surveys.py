@@ -7,6 +7,8 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from app.i18n import N_
+from app.i18n.text import Text
 from app.study.protocol.base import IDENT, _Model
 
 
@@ -14,9 +16,9 @@ class Item(_Model):
     """One 0–10 (or min–max) rating question."""
 
     id: str
-    text: str = Field(min_length=1)
-    low: str = Field("0 - Not at all", description="anchor of the lowest answer")
-    high: str = Field("10 - Totally", description="anchor of the highest answer")
+    text: Text = Field(min_length=1)
+    low: Text = Field(N_("0 - Not at all"), description="anchor of the lowest answer")
+    high: Text = Field(N_("10 - Totally"), description="anchor of the highest answer")
     min: int = 0
     max: int = 10
     required: bool = True
@@ -41,16 +43,16 @@ def _unique(items: tuple[Item, ...], what: str) -> None:
         raise ValueError(f"{what} item ids must be unique, got {ids}")
 
 
-AGREE_LOW = "0 - Not at all agree"
-AGREE_HIGH = "10 - Totally agree"
+AGREE_LOW = N_("0 - Not at all agree")
+AGREE_HIGH = N_("10 - Totally agree")
 
 
 class TrustSurvey(_Model):
     """After practice, once per robot ({robot} in the text is the robot's name)."""
 
-    text: str = "To what degree do you accept {robot}'s decisions?"
-    low: str = "0 - Not at all"
-    high: str = "10 - Completely"
+    text: Text = N_("To what degree do you accept {robot}'s decisions?")
+    low: Text = N_("0 - Not at all")
+    high: Text = N_("10 - Completely")
     min: int = 0
     max: int = 10
 
@@ -58,31 +60,31 @@ class TrustSurvey(_Model):
 _FLUENCY = (
     Item(
         id="easy",
-        text="It was easy to complete the tasks with this team.",
+        text=N_("It was easy to complete the tasks with this team."),
         low=AGREE_LOW,
         high=AGREE_HIGH,
     ),
     Item(
         id="helpful",
-        text="The robots were helpful in completing the tasks.",
+        text=N_("The robots were helpful in completing the tasks."),
         low=AGREE_LOW,
         high=AGREE_HIGH,
     ),
     Item(
         id="trust",
-        text="I trusted the robots' awareness of the situation.",
+        text=N_("I trusted the robots' awareness of the situation."),
         low=AGREE_LOW,
         high=AGREE_HIGH,
     ),
     Item(
         id="member",
-        text="The robots acted like members of the team.",
+        text=N_("The robots acted like members of the team."),
         low=AGREE_LOW,
         high=AGREE_HIGH,
     ),
     Item(
         id="improve",
-        text="The robots' responses helped improve my trust in them.",
+        text=N_("The robots' responses helped improve my trust in them."),
         low=AGREE_LOW,
         high=AGREE_HIGH,
     ),
@@ -92,7 +94,7 @@ _FLUENCY = (
 class Surveys(_Model):
     trust: TrustSurvey = TrustSurvey()
     fluency: tuple[Item, ...] = Field(_FLUENCY, min_length=1)
-    preference_text: str = "Which team would you rather work with in the future?"
+    preference_text: Text = N_("Which team would you rather work with in the future?")
 
     @field_validator("fluency")
     @classmethod
@@ -102,8 +104,11 @@ class Surveys(_Model):
 
 
 class ChoiceItem(_Model):
+    """A question with fixed answers: the stored answer is the choice as the protocol writes it
+    (for the defaults, the English words), whatever language the page is shown in."""
+
     id: str
-    text: str
+    text: Text
     choices: tuple[str, ...] = Field(min_length=2)
     required: bool = True
 
@@ -114,13 +119,13 @@ class Demographics(_Model):
     choices: tuple[ChoiceItem, ...] = (
         ChoiceItem(
             id="gender",
-            text="Gender",
-            choices=("Female", "Male", "Non-binary", "Prefer not to say"),
+            text=N_("Gender"),
+            choices=(N_("Female"), N_("Male"), N_("Non-binary"), N_("Prefer not to say")),
         ),
         ChoiceItem(
             id="gaming",
-            text="How often do you play video games?",
-            choices=("Never", "Rarely", "Monthly", "Weekly", "Daily"),
+            text=N_("How often do you play video games?"),
+            choices=(N_("Never"), N_("Rarely"), N_("Monthly"), N_("Weekly"), N_("Daily")),
         ),
     )
 
@@ -132,7 +137,7 @@ class TrustProbe(_Model):
 
     enabled: bool = False
     in_practice: bool = Field(False, description="ask it after every practice trial as well")
-    text: str = "Right now, to what degree do you accept {robot}'s decisions?"
+    text: Text = N_("Right now, to what degree do you accept {robot}'s decisions?")
     min: int = 0
     max: int = 10
 
@@ -140,39 +145,39 @@ class TrustProbe(_Model):
 _TLX = (
     Item(
         id="mental",
-        text="How mentally demanding was the task?",
-        low="0 - Very low",
-        high="10 - Very high",
+        text=N_("How mentally demanding was the task?"),
+        low=N_("0 - Very low"),
+        high=N_("10 - Very high"),
     ),
     Item(
         id="physical",
-        text="How physically demanding was the task?",
-        low="0 - Very low",
-        high="10 - Very high",
+        text=N_("How physically demanding was the task?"),
+        low=N_("0 - Very low"),
+        high=N_("10 - Very high"),
     ),
     Item(
         id="temporal",
-        text="How hurried or rushed was the pace of the task?",
-        low="0 - Very low",
-        high="10 - Very high",
+        text=N_("How hurried or rushed was the pace of the task?"),
+        low=N_("0 - Very low"),
+        high=N_("10 - Very high"),
     ),
     Item(
         id="performance",
-        text="How successful were you in accomplishing what you were asked to do?",
-        low="0 - Perfect",
-        high="10 - Failure",
+        text=N_("How successful were you in accomplishing what you were asked to do?"),
+        low=N_("0 - Perfect"),
+        high=N_("10 - Failure"),
     ),
     Item(
         id="effort",
-        text="How hard did you have to work to accomplish your level of performance?",
-        low="0 - Very low",
-        high="10 - Very high",
+        text=N_("How hard did you have to work to accomplish your level of performance?"),
+        low=N_("0 - Very low"),
+        high=N_("10 - Very high"),
     ),
     Item(
         id="frustration",
-        text="How insecure, discouraged, irritated, stressed and annoyed were you?",
-        low="0 - Very low",
-        high="10 - Very high",
+        text=N_("How insecure, discouraged, irritated, stressed and annoyed were you?"),
+        low=N_("0 - Very low"),
+        high=N_("10 - Very high"),
     ),
 )
 
@@ -192,7 +197,7 @@ class NasaTlx(_Model):
 
 class AttentionCheck(_Model):
     id: str
-    text: str
+    text: Text
     expected: int = Field(description="the only correct answer on the 0-10 scale")
     after: Literal["instructions", "practice", "condition"] = Field(
         "condition", description="shown after the instructions, practice or each condition"
@@ -204,7 +209,7 @@ class AttentionChecks(_Model):
     items: tuple[AttentionCheck, ...] = (
         AttentionCheck(
             id="attention_1",
-            text="To show that you are reading carefully, please answer 7 here.",
+            text=N_("To show that you are reading carefully, please answer 7 here."),
             expected=7,
         ),
     )

@@ -1,0 +1,171 @@
+"""Every participant-facing text is in every catalog, and no participant template holds text
+outside ``{% trans %}`` / ``_()``.
+
+The message ids are extracted from the source as ``scripts/i18n.sh extract`` does (Babel with
+``babel.cfg``: the Python markers, the templates' i18n calls, the game's JavaScript), so a
+text added anywhere without its translation fails here, as does a translation that drops or
+renames a placeholder."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from babel.messages.pofile import read_po
+from jinja2 import nodes
+
+from app.i18n import LANGUAGES, SOURCE_LANGUAGE, po_path, translate, translations
+from app.web.templating import TEMPLATES_DIR, templates
+
+REPO = Path(__file__).resolve().parents[2]
+OTHER_LANGUAGES = [lang for lang in LANGUAGES if lang != SOURCE_LANGUAGE]
+
+
+@pytest.fixture(scope="module")
+def extracted(tmp_path_factory):
+    """The message ids of the source as they are now (a fresh ``pybabel extract``)."""
+    pot = tmp_path_factory.mktemp("pot") / "messages.pot"
+    script = (REPO / "scripts" / "i18n.sh").read_text()
+    keywords = re.findall(r"-k (\S+)", script)
+    assert "N_" in keywords and "Message" in keywords, keywords
+    args = ["extract", "-F", "babel.cfg", "-o", str(pot), *(f"-k{k}" for k in keywords), "."]
+    subprocess.run(
+        [sys.executable, "-m", "babel.messages.frontend", *args],
+        cwd=REPO, check=True, capture_output=True, timeout=300,
+    )  # fmt: skip
+    with pot.open("rb") as f:
+        catalog = read_po(f)
+    return {m.id: m for m in catalog if m.id}
+
+
+def test_the_source_has_the_participant_texts(extracted):
+    ids = {i if isinstance(i, str) else i[0] for i in extracted}
+    # one of each kind: a protocol default, a robot sentence, an error page, a template block
+    for text in (
+        "I have read the above and agree to take part.",
+        "Sure, I am going there.",
+        "Page not found",
+        "Step %(n)s of %(m)s",
+    ):
+        assert text in ids
+    assert len(ids) > 150
+
+
+def test_there_is_a_second_language():
+    assert SOURCE_LANGUAGE == "en" and "de" in OTHER_LANGUAGES
+
+
+_PLACEHOLDER = re.compile(r"\{(\w+)\}|%\((\w+)\)s")
+
+
+def _placeholders(text: str) -> list[str]:
+    return sorted(a or b for a, b in _PLACEHOLDER.findall(text))
+
+
+@pytest.mark.parametrize("language", OTHER_LANGUAGES)
+def test_every_text_is_translated_with_its_placeholders(extracted, language):
+    with po_path(language).open("rb") as f:
+        catalog = read_po(f, locale=language)
+    problems = []
+    for msgid in extracted:
+        found = catalog.get(msgid)
+        if (
+            found is None
+            or not found.string
+            or (not isinstance(found.string, str) and not all(found.string))
+        ):
+            problems.append(f"untranslated: {msgid!r}")
+            continue
+        if found.fuzzy:
+            problems.append(f"fuzzy (not checked by a translator yet): {msgid!r}")
+        ids = [msgid] if isinstance(msgid, str) else list(msgid)
+        strings = [found.string] if isinstance(found.string, str) else list(found.string)
+        want = _placeholders(ids[-1])
+        for s in strings:
+            if _placeholders(s) != want:
+                problems.append(f"placeholders of {msgid!r}: {_placeholders(s)} != {want}")
+        if "<" in ids[0] and re.findall(r"</?\w+", ids[0]) != re.findall(r"</?\w+", strings[0]):
+            problems.append(f"markup of {msgid!r} differs")
+    assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("language", OTHER_LANGUAGES)
+def test_the_catalog_compiles_and_translates(language):
+    t = translations(language)
+    assert translate(language, "Page not found") != "Page not found"
+    assert t.ngettext("You have played %(count)s practice game.",
+                      "You have played %(count)s practice games.", 2) != (
+        "You have played %(count)s practice games.")  # fmt: skip
+    # a text of the protocol's own is not a message id: it is shown as written
+    assert translate(language, "Eine eigene Einwilligung.") == "Eine eigene Einwilligung."
+
+
+# ---- no literal text in the participant templates ----
+
+#: words that are the same in every language: names, key caps
+NEUTRAL = {"SARTrust", "Shift", "R1", "R2"}
+#: attributes whose value a participant reads or hears
+SPOKEN = {"aria-label", "title", "alt", "placeholder", "aria-description", "aria-roledescription"}
+
+
+class _Text(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.found: list[str] = []
+
+    def handle_data(self, data: str) -> None:
+        self.found.append(data)
+
+    def handle_starttag(self, tag, attrs) -> None:
+        self.found.extend(v for k, v in attrs if k in SPOKEN and v)
+
+
+def _words(text: str) -> list[str]:
+    out = []
+    for word in re.findall(r"[^\W\d_][\w'’-]*", text.replace("\x00", " ")):
+        if word in NEUTRAL or len(word) == 1:
+            continue
+        out.append(word)
+    return out
+
+
+def literal_text(source: str) -> list[str]:
+    """The words of a template outside its i18n calls: template data, with every expression,
+    statement and ``{% trans %}`` block replaced by a gap."""
+    tree = templates.env.parse(source)
+    for block in tree.find_all(nodes.Block):
+        if block.name.endswith("_class"):  # an attribute value of the base (CSS classes)
+            block.body = []
+    pieces = []
+    for output in tree.find_all(nodes.Output):
+        for node in output.nodes:
+            pieces.append(node.data if isinstance(node, nodes.TemplateData) else "\x00")
+        pieces.append("\x00")
+    parser = _Text()
+    parser.feed("".join(pieces))
+    parser.close()
+    return [w for text in parser.found for w in _words(text)]
+
+
+def participant_templates() -> list[Path]:
+    return sorted(p for p in TEMPLATES_DIR.rglob("*.html") if "console" not in p.parts)
+
+
+def test_the_check_finds_literal_text():
+    assert literal_text("<p>Hello {{ name }}</p>") == ["Hello"]
+    assert literal_text('<button aria-label="Close">{% trans %}Close{% endtrans %}</button>') == [
+        "Close"
+    ]
+    assert literal_text("<p>{% trans %}Hello{% endtrans %} <kbd>Q</kbd> R1 · SARTrust</p>") == []
+    assert literal_text("<p>{{ _('Hello') }}</p>{# a comment #}") == []
+
+
+@pytest.mark.parametrize(
+    "path", participant_templates(), ids=lambda p: str(p.relative_to(TEMPLATES_DIR))
+)
+def test_participant_templates_have_no_untranslated_text(path):
+    assert literal_text(path.read_text(encoding="utf-8")) == []
