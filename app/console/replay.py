@@ -6,8 +6,11 @@ with the engine's answer to each, its relational and game events, its outcome, t
 windows and autonomy changes) as plain values, so that :func:`replay_log` can run in the
 server's compute process. :func:`replay_log` steps the game tick by tick and compares each
 tick with the log: the answer to every input (applied, or rejected with the same reason), the
-relational events, the game events, and the outcome (its tick, success and reason). The first
-tick where anything differs is reported ("replay differs at tick N") with what differs.
+relational events, the game events, and the outcome (its tick, success and reason); and the
+trial's controller (a study game's trust filter and strategy), rebuilt from its configuration
+and run beside it, must issue the controls logged for the next tick and record the trust
+windows logged at this one. The first tick where anything differs is reported ("replay differs
+at tick N") with what differs.
 
 The viewer is sent the replayed frames, so it never applies a game rule itself: the full state
 (the participant's view and what only the robots know) at tick 0, then one list of patch
@@ -37,11 +40,15 @@ from app.data.models import (
     Trial,
     TrialInput,
     TrialStatus,
+    TrustWindow,
 )
-from app.game.inputs import parse_input
+from app.game.engine import Game
+from app.game.inputs import SetAutonomy, SetRepair, parse_input
 from app.game.types import Outcome
+from app.live.rooms.controller import TrialContext
 from app.live.rooms.messages import NOT_APPLIED
 from app.live.trials.factory import build_game
+from app.study.controller import study_controllers
 from app.trust.events import COMMAND_TYPES, HUMAN
 
 #: a trust window whose posterior mean is this much below the robot's previous one is a drop
@@ -54,7 +61,9 @@ MAX_LISTED = 50
 class TrialLog:
     """What the database keeps of one trial, as plain (picklable) values."""
 
+    trial_id: int
     token: str
+    kind: str
     status: str
     seed: int
     settings: dict[str, Any]
@@ -70,6 +79,11 @@ class TrialLog:
     #: tick -> the game events logged at it, in order
     game: dict[int, list[dict[str, Any]]] = field(default_factory=dict)
     outcome: dict[str, Any] | None = None
+    #: the trial's controller and its configuration (run again to check its decisions)
+    controller: str | None = None
+    controller_config: dict[str, Any] = field(default_factory=dict)
+    #: tick -> the trust windows the controller recorded at it
+    windows: dict[int, list[dict[str, Any]]] = field(default_factory=dict)
     #: what the viewer shows beside the map (not replayed: the console's own rows)
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -157,8 +171,26 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
         )
     ]  # fmt: skip
     info["windows"] = [w for w in info["windows"] if w["tick"] <= until]
+    windows = _by_tick(
+        s.scalars(
+            select(TrustWindow)
+            .where(TrustWindow.trial_id == trial.id, TrustWindow.tick <= until)
+            .order_by(TrustWindow.tick, TrustWindow.id)
+        ),
+        lambda w: {
+            "robot": w.robot,
+            "window": w.window,
+            "t_start": w.t_start,
+            "t_end": w.t_end,
+            "posterior": w.posterior,
+            "level": w.level,
+            "data": w.data or {},
+        },
+    )
     return TrialLog(
+        trial_id=trial.id,
         token=trial.token,
+        kind=trial.kind,
         status=trial.status,
         seed=trial.seed,
         settings=dict(trial.settings or {}),
@@ -169,14 +201,23 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
         relational=_by_tick(relational_rows, _relational),
         game=_by_tick(_per_trial(s, GameEventRow, trial.id, until), _game_event),
         outcome=outcome,
+        controller=trial.controller,
+        controller_config=dict(trial.controller_config or {}),
+        windows=windows,
         info=info,
     )
 
 
 # -- comparing a tick with its log ----------------------------------------------------------
+def _jsonable(value: Any) -> Any:
+    if hasattr(value, "tolist"):  # a NumPy scalar or array
+        return value.tolist()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
 def _plain(value: Any) -> Any:
     """``value`` as the database gives it back (JSON: tuples are lists, keys strings)."""
-    return orjson.loads(orjson.dumps(value))
+    return orjson.loads(orjson.dumps(value, default=_jsonable))
 
 
 def _describe(item: Mapping[str, Any]) -> str:
@@ -310,12 +351,54 @@ class FrameEncoder:
         return hashlib.sha256(b"{" + body + b"}").hexdigest()[:16]
 
 
+# -- the trial's controller, run again -------------------------------------------------------
+class _Room:
+    """The room a replayed trial's controller sees: what it issues and records is kept here,
+    to be compared with the log (the game itself is stepped with the logged inputs)."""
+
+    def __init__(self, log: TrialLog, game: Game) -> None:
+        self.trial_id = log.trial_id
+        self.token = log.token
+        self.kind = log.kind
+        self.controller_config = dict(log.controller_config)
+        self.game = game
+        self.controls: list[dict[str, Any]] = []
+        self.windows: list[dict[str, Any]] = []
+
+    def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
+        self.controls.append(control.to_dict())
+
+    def record_window(self, **row: Any) -> None:
+        self.windows.append(row)
+
+    def take(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        """The controls issued and the windows recorded since the last call."""
+        out = _plain(self.controls), _plain(self.windows)
+        self.controls, self.windows = [], []
+        return out
+
+
+def _controller(log: TrialLog, game: Game) -> tuple[Any, TrialContext | None, _Room | None, str]:
+    """The trial's controller rebuilt from its name and configuration, with its context; or why
+    it cannot be (then its decisions are not checked)."""
+    if not log.controller or log.controller == "none":
+        return None, None, None, "the trial has no controller"
+    try:
+        controller = study_controllers().make(log.controller, log.controller_config)
+    except (KeyError, ValueError) as exc:  # e.g. a simulation's latent trust, not in the log
+        return None, None, None, f"its controller cannot be rebuilt here ({exc})"
+    room = _Room(log, game)
+    return controller, TrialContext(room), room, ""
+
+
 # -- the replay -----------------------------------------------------------------------------
 @dataclass
 class Check:
     """What the replay found against the log."""
 
     ticks: int = 0  # ticks replayed and compared
+    #: why the controller's decisions (controls, trust windows) were not checked ("": they were)
+    controller: str = ""
     differs_at: int | None = None
     problem: str | None = None
     differing: list[int] = field(default_factory=list)
@@ -339,6 +422,8 @@ class Check:
             "problem": self.problem,
             "message": message,
             "differing_ticks": self.differing,
+            "controller_checked": not self.controller,
+            "controller_note": self.controller or None,
         }
 
 
@@ -381,6 +466,11 @@ def replay_log(log: TrialLog, start: int = 0, stop: int | None = None) -> dict[s
     digests = [frames.digest()] if frames is not None else []
     patches: list[list[list[Any]]] = []
     check = Check()
+    controller, ctx, room, check.controller = _controller(log, game)
+    issued: list[dict[str, Any]] = []
+    if controller is not None and ctx is not None and room is not None:
+        controller.on_start(ctx)
+        issued, _ = room.take()
     while game.tick < until and game.outcome is None:
         k = game.tick + 1
         logged = log.inputs.get(k, [])
@@ -401,6 +491,18 @@ def replay_log(log: TrialLog, start: int = 0, stop: int | None = None) -> dict[s
         )  # fmt: skip
         if problem is None and result.outcome is not None:
             problem = _outcome_problem(log.outcome, result.outcome)
+        if controller is not None and ctx is not None and room is not None:
+            logged_controls = [i["payload"] for i in logged if i["source"] == "controller"]
+            controller.on_step(ctx, result)
+            if result.outcome is not None:
+                controller.on_end(ctx, result.outcome)
+            controls, windows = room.take()
+            problem = (
+                problem
+                or _compare_lists("controller input", logged_controls, issued)
+                or _compare_lists("trust window", log.windows.get(k, []), windows)
+            )
+            issued = controls  # applied at the next tick
         check.record(k, problem)
         check.ticks += 1
         if frames is not None:

@@ -119,6 +119,12 @@ def test_every_tick_of_every_stored_trial_replays_as_logged(study_db, make_clien
         check = data["check"]
         assert check["ok"], check["message"]
         assert check["differs_at"] is None and check["differing_ticks"] == []
+        # a main game's controller ran again: its controls and trust windows are the logged
+        ((controller,),) = run(study_db, "select controller from trials where token = :t", t=token)
+        if controller == "study":
+            assert check["controller_checked"] and check["controller_note"] is None
+        else:
+            assert check["controller_note"] == "the trial has no controller"
         ((tick, status),) = run(study_db, "select tick, status from trials where token = :t",
                                 t=token)  # fmt: skip
         assert status == "ended"
@@ -226,6 +232,33 @@ def test_each_kind_of_tampering_is_caught(study_db, make_client):
     ((end,),) = run(study_db, "select tick from trials where token = :t", t=token)
     assert check["differs_at"] == end and "outcome: logged" in check["message"]
     assert "'forged'" in check["message"]
+
+
+def test_the_controllers_decisions_are_checked_too(study_db, make_client):
+    client = make_client(live={"compute": "thread"})
+    assert login(client).status_code == 303
+    trial = "(select id from trials where token = :token)"
+    # a trust window's level (what the strategy acted on)
+    token = tokens(study_db)[1]
+    ((window_id, k),) = run(study_db, f"select id, tick from trust_windows where trial_id = "
+                            f"{trial} and level is not null order by tick, id limit 1",
+                            token=token)  # fmt: skip
+    check = _tampered(client, study_db, "update trust_windows set level = level + 0.01 "
+                      "where id = :w", w=window_id, token=token)  # fmt: skip
+    assert check["differs_at"] == k
+    assert check["message"].startswith(f"replay differs at tick {k}: trust window 1: logged")
+    # a control the controller issued, removed from the log: the game differs at that tick
+    controlled = [t for t in tokens(study_db)
+                  if run(study_db, f"select count(*) from trial_inputs where trial_id = {trial} "
+                         "and source = 'controller'", token=t)[0][0]]  # fmt: skip
+    assert controlled  # a trust-preserved game changed a robot's autonomy or repair
+    token = controlled[0]
+    ((input_id, c),) = run(study_db, f"select id, tick from trial_inputs where trial_id = "
+                           f"{trial} and source = 'controller' order by tick desc limit 1",
+                           token=token)  # fmt: skip
+    check = _tampered(client, study_db, "delete from trial_inputs where id = :i", i=input_id,
+                      token=token)  # fmt: skip
+    assert check["differs_at"] == c, check
 
 
 def test_a_running_trial_replays_to_its_last_committed_tick(make_client, db_url):

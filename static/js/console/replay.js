@@ -274,7 +274,9 @@ function showCheck(data) {
   if (check.ok) {
     checkText.className = "replay-check ok";
     checkText.textContent = `Every one of the ${check.ticks} ticks replays as logged ` +
-      "(the answer to every input, the messages, the game events and the outcome).";
+      "(the answer to every input, the messages, the game events and the outcome" +
+      (check.controller_checked ? "; the controller, run again, issued the logged controls and trust windows)."
+        : `; the controller's decisions not checked: ${check.controller_note}).`);
     return;
   }
   checkText.className = "replay-check differs";
