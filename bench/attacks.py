@@ -143,12 +143,33 @@ def believed_addresses(db_url: str) -> int:
         engine.dispose()
 
 
+ATTACKS = {"login flood": login_flood, "alias bomb": bomb_uploads, "XFF rotation": xff_rotation}
+
+
+def _attack_in_child(name: str, args: tuple[Any, ...]) -> Counter[int]:
+    return asyncio.run(ATTACKS[name](*args))
+
+
 async def _during(base: str, attack: Any) -> tuple[Any, list[float]]:
+    """The bystander's ack times while ``attack`` runs: a coroutine, or ``(name, args)`` of
+    one of :data:`ATTACKS`, run in a child process of its own so that the attacker's client
+    work (40 answers parsed at once) never delays the bystander's client: the times are the
+    server's."""
     stop = asyncio.Event()
     watcher = asyncio.create_task(bystander(base, stop))
     await asyncio.sleep(1.0)  # the bystander's game runs before the attack starts
     try:
-        result = await attack
+        if isinstance(attack, tuple):
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(1, mp_context=context) as child:
+                result = await asyncio.get_running_loop().run_in_executor(
+                    child, _attack_in_child, *attack
+                )
+        else:
+            result = await attack
     finally:
         stop.set()
     return result, await watcher
@@ -168,9 +189,9 @@ def run_attacks(
 
         for name, attack in (
             ("no attack (reference)", idle()),
-            ("alias bomb", bomb_uploads(base, email, password, seconds)),
-            ("login flood", login_flood(base, email, flood, seconds)),
-            ("XFF rotation", xff_rotation(base, 60)),
+            ("alias bomb", ("alias bomb", (base, email, password, seconds))),
+            ("login flood", ("login flood", (base, email, flood, seconds))),
+            ("XFF rotation", ("XFF rotation", (base, 60))),
         ):
             codes, acks = await _during(base, attack)
             p50, p99 = _pct(acks, 0.5), _pct(acks, 0.99)

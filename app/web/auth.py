@@ -15,12 +15,18 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import hashlib
 import hmac
+import os
 import secrets
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import timedelta
-from typing import Annotated
+from typing import Annotated, Any, TypeVar
 from urllib.parse import quote
 
 from fastapi import Depends, FastAPI, Request
@@ -40,6 +46,18 @@ DEVICE_COOKIE = "sartrust_device"  # this browser logged in to an account before
 CSRF_FIELD = "csrf_token"
 CSRF_HEADER = "x-csrf-token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+#: the niceness of the password checks' threads: an argon2 check takes a core for tens of
+#: milliseconds, and the live games' threads must win it (Linux sets it per thread)
+CHECK_NICE = 10
+
+T = TypeVar("T")
+
+
+def _lower_priority() -> None:
+    # not Linux, or not allowed: the check runs at the server's priority
+    with contextlib.suppress(AttributeError, OSError):
+        tid = threading.get_native_id()  # a server already nicer than that stays so
+        os.setpriority(os.PRIO_PROCESS, tid, max(CHECK_NICE, os.getpriority(os.PRIO_PROCESS, tid)))
 
 
 class LoginRequired(Exception):
@@ -75,6 +93,7 @@ class Auth:
     checking: int = 0
     peak_checking: int = 0
     refused: RefusalCache = field(default_factory=RefusalCache)
+    _checker: ThreadPoolExecutor | None = field(default=None, init=False, repr=False)
     _signer: Signer = field(init=False)
     _device_signer: TimestampSigner = field(init=False)
 
@@ -114,6 +133,22 @@ class Auth:
 
     def end_check(self) -> None:
         self.checking -= 1
+
+    async def in_checker(self, fn: Callable[..., T], *args: Any) -> T:
+        """``fn(*args)`` in one of the password checks' threads (as many as checks may run at
+        once), at a lower CPU priority than the server's other threads."""
+        if self._checker is None:
+            self._checker = ThreadPoolExecutor(
+                max_workers=max(1, self.login_limits.concurrent_checks),
+                thread_name_prefix="sartrust-login",
+                initializer=_lower_priority,
+            )
+        return await asyncio.get_running_loop().run_in_executor(self._checker, fn, *args)
+
+    def close(self) -> None:
+        if self._checker is not None:
+            self._checker.shutdown(wait=False)
+            self._checker = None
 
     # -- the device cookie (OWASP "slow down online guessing with device cookies") ----------
     def _owner(self, email: str) -> str:

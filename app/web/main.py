@@ -82,6 +82,7 @@ def create_app(settings: Settings | None = None, *, clock: Clock | None = None) 
             await app.state.studies.stop()
             app.state.metrics.stop()
             await manager.stop()
+            app.state.auth.close()
             engine.dispose()
 
     # the schema and its page are served by routes/docs.py, behind login

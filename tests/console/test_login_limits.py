@@ -5,6 +5,7 @@ attacker fails from elsewhere (``app.web.routes.login``, ``app.console.throttle`
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -187,3 +188,37 @@ def test_the_sliding_count_allows_exactly_the_limit_then_frees_as_attempts_age(d
             assert throttle.prune(s, now=start + 10 * throttle.PERIOD) == 1
     finally:
         engine.dispose()
+
+
+@pytest.mark.skipif(not hasattr(os, "setpriority"), reason="thread priorities are Linux's")
+def test_passwords_are_checked_in_low_priority_threads_and_refusals_are_the_same_page(
+    make_client, db_url
+):
+    """The argon2 checks run in threads of their own at niceness ``CHECK_NICE`` (the live
+    games' threads win the CPU; a server already nicer stays so); a refusal's page is rendered
+    once per kind and wait."""
+    import threading
+    from pathlib import Path
+
+    from app.web.auth import CHECK_NICE
+    from app.web.routes.login import _REFUSALS
+
+    add_account(db_url)
+    client = make_client()
+    assert login(client, password=WRONG).status_code == 401
+    checkers = [t for t in threading.enumerate() if t.name.startswith("sartrust-login")]
+    assert checkers, "no password check thread"
+    for thread in checkers:
+        stat = Path(f"/proc/self/task/{thread.native_id}/stat").read_text()
+        nice = int(stat.rsplit(")", 1)[1].split()[16])  # field 19 of proc(5)
+        base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        assert nice == max(CHECK_NICE, base), (thread.name, nice, base)
+    pages = []
+    for _ in range(8):
+        answer = login(client, password=WRONG)
+    for _ in range(3):
+        answer = login(client, password=WRONG)
+        assert answer.status_code == 429 and answer.headers["retry-after"].isdigit()
+        pages.append(answer.text)
+    assert "Too many attempts" in pages[0] and 'href="/login"' in pages[0]
+    assert any(key[1] == "too many" for key in _REFUSALS)

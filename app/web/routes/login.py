@@ -32,7 +32,7 @@ from app.console.accounts import AccountError
 from app.web import auth as guard
 from app.web.auth import GUARD, Auth, get_auth
 from app.web.errors import Action, message_page
-from app.web.templating import templates
+from app.web.templating import page_language, templates
 
 router = APIRouter(tags=["console"], include_in_schema=False)
 
@@ -65,26 +65,50 @@ def _form_page(request: Request, name: str, context: dict[str, Any], status: int
     return response
 
 
+#: the login's refusal pages, rendered once per (language, kind, seconds): a login flood is
+#: answered hundreds of times a second, on the event loop that also runs the live games
+_REFUSALS: dict[tuple[str, str, int], bytes] = {}
+_MAX_REFUSALS = 512
+
+
+def _refusal(request: Request, kind: str, title: str, text: str, retry_after: int) -> Response:
+    key = (page_language(request), kind, retry_after)
+    body = _REFUSALS.get(key)
+    if body is None:
+        page = message_page(
+            request,
+            429,
+            title,
+            text,
+            actions=[Action("Back to the login page", "/login", primary=True)],
+            headers={"Retry-After": str(retry_after)},
+        )
+        body = bytes(page.body)
+        if len(_REFUSALS) < _MAX_REFUSALS:
+            _REFUSALS[key] = body
+    return Response(
+        body, 429, media_type="text/html; charset=utf-8", headers={"Retry-After": str(retry_after)}
+    )
+
+
 def too_many(request: Request, retry_after: int) -> Response:
-    return message_page(
+    return _refusal(
         request,
-        429,
+        "too many",
         "Too many attempts",
         "Too many login attempts for this account or from this address within a minute. "
         "Please wait, then log in again.",
-        actions=[Action("Back to the login page", "/login", primary=True)],
-        headers={"Retry-After": str(retry_after)},
+        retry_after,
     )
 
 
 def busy(request: Request) -> Response:
-    return message_page(
+    return _refusal(
         request,
-        429,
+        "busy",
         "Too many logins at once",
         "The server is checking other logins right now. Please try again in a second.",
-        actions=[Action("Back to the login page", "/login", primary=True)],
-        headers={"Retry-After": "1"},
+        1,
     )
 
 
@@ -122,27 +146,37 @@ _PRUNE_EVERY = 200  # attempts between two deletions of the counts too old to ma
 _attempts_seen = 0
 
 
-def _attempt(
-    request: Request, email: str, password: str, keys: list[throttle.Key]
-) -> _Refused | str | None:
-    """Count the attempt (committed), then check the password: refused, a session token, or
-    None for a wrong email or password."""
+def _count(request: Request, keys: list[throttle.Key]) -> _Refused | None:
+    """Count the attempt (committed, before any password is checked); refused or None."""
     global _attempts_seen
-    sessions = request.app.state.live.sessions
-    with sessions.begin() as s:
+    with request.app.state.live.sessions.begin() as s:
         refused = throttle.hit(s, keys)
         _attempts_seen += 1
         if _attempts_seen % _PRUNE_EVERY == 0:
             throttle.prune(s)
-    if refused is not None:
-        return _Refused(*refused)
-    with sessions.begin() as s:
+    return None if refused is None else _Refused(*refused)
+
+
+def _check(request: Request, email: str, password: str, keys: list[throttle.Key]) -> str | None:
+    """Check the password (in a password check's thread): a session token, or None for a
+    wrong email or password (which writes nothing)."""
+    with request.app.state.live.sessions.begin() as s:
         account = accounts.authenticate(s, email=email, password=password)
         if account is None:
             return None
         # the account's own counts from here start again; the address's stay
         throttle.clear(s, [k.name for k in keys if not k.name.startswith("address:")])
         return accounts.start_session(s, account, client=guard.client_address(request))
+
+
+async def _attempt(
+    request: Request, auth: Auth, email: str, password: str, keys: list[throttle.Key]
+) -> _Refused | str | None:
+    """Count the attempt, then check the password: refused, a session token, or None."""
+    refused = await run_in_threadpool(_count, request, keys)
+    if refused is not None:
+        return refused
+    return await auth.in_checker(_check, request, email, password, keys)
 
 
 @router.post("/login", name="login_submit")
@@ -165,7 +199,7 @@ async def login_submit(
     if not auth.start_check():
         return busy(request)
     try:
-        outcome = await run_in_threadpool(_attempt, request, email, password, keys)
+        outcome = await _attempt(request, auth, email, password, keys)
     finally:
         auth.end_check()
     if isinstance(outcome, _Refused):
