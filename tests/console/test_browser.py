@@ -154,3 +154,63 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
     if keep:  # refresh the pictures of docs/console.md
         for name in ("console-monitor.png", "console-trial.png"):
             shutil.copy(shots / name, Path(keep) / name)
+
+
+def test_export_and_report_show_their_progress_and_arrive(browser, server, tmp_path):
+    """A study named ``a/b``: the export link shows its progress beside it and the zip
+    downloads; the report link shows its progress and then opens the report."""
+    import io
+    import zipfile
+
+    from app.data.db import make_engine
+    from tests.export.synthetic import add_participant, add_trial
+
+    engine = make_engine(f"sqlite:///{server.db}")
+    try:
+        for p in range(3):
+            pid = add_participant(engine, 900 + p, study="a/b")
+            for i, condition in enumerate(
+                ("baseline", "baseline", "trust_preserved", "trust_preserved"), 1
+            ):
+                add_trial(engine, pid, i, condition=condition, n_events=20, seed=10 * p + i)
+    finally:
+        engine.dispose()
+    context = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(server.url + "/login")
+    page.fill("input[name=email]", EMAIL)
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/console")
+    row = page.locator('tr[data-study="a/b"]')
+    status = row.locator('[data-job-status="export"]')
+    assert status.text_content() == ""
+    with page.expect_download(timeout=300_000) as got:
+        row.locator('a[data-job="export"]').click()
+        # the progress appears beside the link (the first answer is "starting")
+        page.wait_for_function(
+            "el => el.textContent.length > 0", arg=status.element_handle(), timeout=60_000
+        )
+    download = got.value
+    assert download.suggested_filename == "a-b-export.zip"
+    with zipfile.ZipFile(io.BytesIO(Path(download.path()).read_bytes())) as z:
+        events = z.read("a-b-export/events.csv").decode().splitlines()
+    assert len(events) == 1 + 3 * 4 * 20
+    page.wait_for_function(
+        "el => el.dataset.state === 'done'", arg=status.element_handle(), timeout=60_000
+    )
+    assert "downloading" in status.text_content()
+
+    report_status = row.locator('[data-job-status="report"]')
+    row.locator('a[data-job="report"]').click()
+    page.wait_for_function(
+        "el => !el.isConnected || el.textContent.length > 0",
+        arg=report_status.element_handle(),
+        timeout=60_000,
+    )
+    page.wait_for_url("**/console/data-jobs/*/result", timeout=300_000)
+    assert "SARTrust analysis" in page.content()
+    assert not errors, errors
+    context.close()
