@@ -4,6 +4,7 @@
     python -m bench.soak --kills 20 --kill writer    # the writer process alone, 20 times
     python -m bench.soak --kills 10 --restart-policy replace
     python -m bench.soak --db postgresql --kills 10  # a throwaway PostgreSQL cluster
+    python -m bench.soak --db postgresql --workers 2 --kills 50  # two workers (shared hosting)
 
 A real ``sartrust serve`` on a short study protocol (1-2 practice games, 1 trial per condition,
 40 s games at ``--time-scale``); ``--bots`` participants at a time walk the study pages and play
@@ -14,7 +15,10 @@ the bench waits until the bots play again (an ack arrives), then a random ``--mi
 ``--max-gap`` seconds. ``--kill server`` SIGKILLs
 the server and its child processes (no shutdown handler runs) and starts a new server on the same
 database and port; ``--kill writer`` SIGKILLs only the writer process (the server stays up and
-resumes the stopped trials itself).
+resumes the stopped trials itself). With ``--workers N`` (PostgreSQL) the server is
+``sartrust serve --workers N``: a supervisor and N workers under shared hosting on ports PORT..
+PORT+N-1; the bots are spread over the workers (pages and sockets each to its own), and a kill
+SIGKILLs the supervisor, every worker and their children at once.
 
 Prints: kills, acks the bots received and how many of them the database holds with the same tick
 and answer (the rest are lost: the goal is 0), trials resumed and replaced after the kills,
@@ -87,10 +91,14 @@ class Tally:
 class Server:
     """``sartrust serve`` on a fixed port, killed and restarted on the same database."""
 
-    def __init__(self, db_url: str, protocol: Path, port: int, log: Path, args: list[str]) -> None:
+    def __init__(
+        self, db_url: str, protocol: Path, port: int, log: Path, args: list[str], workers: int = 1
+    ) -> None:
         self.db_url, self.protocol, self.port, self.log_path = db_url, protocol, port, log
         self.url = f"http://127.0.0.1:{port}"
-        self.args = args
+        #: every worker's address (one without --workers)
+        self.urls = [f"http://127.0.0.1:{port + i}" for i in range(workers)]
+        self.args = args + (["--workers", str(workers)] if workers > 1 else [])
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout: float = 120.0) -> None:
@@ -103,12 +111,16 @@ class Server:
                 cmd, cwd=REPO, stdout=log, stderr=log, env={**os.environ, **UNLIMITED}
             )
         deadline = time.monotonic() + timeout
+        waiting = list(self.urls)
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"the server exited; see {self.log_path}")
             try:
-                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
-                    return
+                if httpx.get(f"{waiting[0]}/api/health", timeout=1.0).status_code == 200:
+                    waiting.pop(0)
+                    if not waiting:
+                        return
+                    continue
             except httpx.HTTPError:
                 pass
             time.sleep(0.1)
@@ -382,7 +394,8 @@ async def soak(args: argparse.Namespace, server: Server, tally: Tally) -> None:
         running: set[asyncio.Task[None]] = set()
         while not done.is_set() or running:
             while not done.is_set() and len(running) < args.bots:
-                bot = SoakBot(server.url, seed=args.seed, index=index, timeout=args.bot_timeout)
+                url = server.urls[index % len(server.urls)]
+                bot = SoakBot(url, seed=args.seed, index=index, timeout=args.bot_timeout)
                 index += 1
                 task = asyncio.create_task(bot.soak(tally))
                 running.add(task)
@@ -428,7 +441,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port", type=int, default=8322)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--bot-timeout", type=float, default=900.0)
+    parser.add_argument(
+        "--workers", type=int, default=1, help="worker processes (shared hosting; PostgreSQL)"
+    )
     args = parser.parse_args(argv)
+    if args.workers > 1 and (args.db is None or args.db.startswith("sqlite")):
+        parser.error("--workers needs PostgreSQL (--db postgresql or a postgresql URL)")
+    if args.workers > 1 and args.kill == "writer":
+        parser.error("--kill writer goes with one worker")
 
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-soak-"))
     protocol = tmp / "soak.yaml"
@@ -444,10 +464,11 @@ def main(argv: list[str] | None = None) -> int:
     load_before = os.getloadavg()
     print(f"bench/soak: {platform.node()}, {os.cpu_count()} cores, load {load_before}; "
           f"db {db_url.split('@')[-1]}; kill {args.kill} x{args.kills}; {args.bots} bots; "
-          f"time scale {args.time_scale}; policy {args.restart_policy}", flush=True)  # fmt: skip
+          f"time scale {args.time_scale}; policy {args.restart_policy}; "
+          f"workers {args.workers}", flush=True)  # fmt: skip
     server = Server(db_url, protocol, args.port, tmp / "server.log",
                     ["--time-scale", str(args.time_scale), "--restart-policy",
-                     args.restart_policy])  # fmt: skip
+                     args.restart_policy], workers=args.workers)  # fmt: skip
     tally = Tally()
     started = time.monotonic()
     try:
@@ -464,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if cluster is not None:
             cluster.stop()
-    print(f"kills {tally.kills} ({args.kill}), wall {wall:.0f} s")
+    print(f"kills {tally.kills} ({args.kill}, {args.workers} worker(s)), wall {wall:.0f} s")
     print(f"acks sent {len(tally.acks)}, acks found {found}, lost {len(missing)}")
     print(f"trials {counts['trials']}: resumed {counts['resumed']}, replaced {counts['replaced']}, "
           f"made invalid by a kill {counts['invalid after a kill']}")  # fmt: skip
