@@ -227,6 +227,24 @@ time_limits:
     condition: null          # a team's introduction
     survey: null             # every questionnaire page
 
+# Who may take part, checked before the consent page (a visitor who fails a rule sees its page
+# with the screened_out outcome; counted in visitor_outcomes with the rule, nothing else kept).
+admission:
+  keyboard: true             # a mouse or trackpad (so a keyboard): touch-only devices refused
+  min_viewport: {width: 1024, height: 600}  # window inner size, CSS px; null: any
+  browsers: null             # e.g. [chrome, firefox, safari, edge] (ua-parser families)
+  max_rtt_ms: null           # largest median round trip the check page measures; null: any
+  rtt_samples: 5
+  exclude_studies: []        # earlier studies whose participants (PROLIFIC_PID) are refused
+
+# A game whose participant stays disconnected (tab closed, network lost, window too small):
+# after grace_seconds (null: live.pause_limit) the action: invalid (the participant moves on)
+# | robots (the robots finish it at full autonomy) | failure (it ends, failed) | end (the
+# participation ends with `outcome`: timed_out | failed_attention).
+on_disconnect:
+  practice: {grace_seconds: null, action: invalid, outcome: timed_out}
+  main: {grace_seconds: null, action: invalid, outcome: timed_out}
+
 # The live server (app.live.settings.LiveSettings; flags of `sartrust serve` override these).
 live:
   pause_limit: 120.0         # s disconnected before a trial is marked invalid

@@ -44,7 +44,12 @@ _ROBOT_ITEMS = ("r1", "r2")
 
 
 #: what a bot can be told to do (`sartrust bots --behaviour NAME=N`)
-BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention", "switch_tabs")
+BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention", "switch_tabs", "phone")
+#: the device a bot reports on the admission check: a laptop; a phone bot a touch-only phone
+LAPTOP = {"adm_fine_pointer": "1", "adm_hover": "1", "adm_touch_points": "0",
+          "adm_width": "1280", "adm_height": "720"}  # fmt: skip
+PHONE = {"adm_fine_pointer": "0", "adm_hover": "0", "adm_touch_points": "5",
+         "adm_width": "390", "adm_height": "844"}  # fmt: skip
 #: what a switch_tabs bot reports on every game page: 2 s hidden, one blur
 SWITCH_TABS = [
     {"kind": "blur", "t": 900.0},
@@ -130,7 +135,8 @@ class BotParticipant:
             while True:
                 if time.monotonic() > deadline:
                     raise BotError(f"bot {self.index}: timed out at {r.url}")
-                if r.status_code != 200:
+                ended = r.status_code in (403, 410) and 'data-page-kind="outcome"' in r.text
+                if r.status_code != 200 and not ended:  # a refusal's page is an outcome too
                     raise BotError(
                         f"bot {self.index}: HTTP {r.status_code} at {r.url}: {r.text[:300]}"
                     )
@@ -184,12 +190,19 @@ class BotParticipant:
                     # back: it goes on if it still may
                     r = await _patient(http, "GET", f"/p/{self.code}", follow_redirects=True)
                     continue
-                form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
+                if kind == "admission":  # the device check: it measures its round trip
+                    form = await self._device(http)
+                else:
+                    form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
                 action = _ACTION.search(r.text)
                 if action is None:
                     raise BotError(f"bot {self.index}: no form on the {kind} page")
                 r = await _patient(
                     http, "POST", html.unescape(action.group(1)), data=form, follow_redirects=True
+                )
+            if self.code is None:  # turned away before consent: a visitor, not a participant
+                return self._summary(
+                    {"trials": [], "condition_order": [], "status": None, "outcome": self.outcome}
                 )
             found = await http.get(f"/api/study/participants/{self.code}")
             if found.status_code == 403:  # still taking part (it left without an end)
@@ -231,6 +244,18 @@ class BotParticipant:
         }
 
     # -- answers ---------------------------------------------------------------------------------
+    async def _device(self, http: httpx.AsyncClient) -> dict[str, str]:
+        """The admission check's report: a laptop (a phone bot: a phone), with the median of
+        five timed requests to the server as its round trip, as the check page measures it."""
+        samples = []
+        for _ in range(5):
+            started = time.monotonic()
+            await http.get("/api/health")
+            samples.append((time.monotonic() - started) * 1000.0)
+        rtt = sorted(samples)[len(samples) // 2]
+        device = PHONE if self.behaviour == "phone" else LAPTOP
+        return {"step": "check", **device, "adm_rtt": str(round(rtt))}
+
     @staticmethod
     def _items(text: str) -> list[_Item]:
         values: dict[str, list[int]] = {}
@@ -245,8 +270,11 @@ class BotParticipant:
         return {r.lower(): str(v) for r, v in self.person.trust_ratings(lo, hi).items()}
 
     def _answer(self, kind: str, text: str, slug: str) -> dict[str, str]:
-        if kind == "consent":
-            return {"agree": "yes"}
+        if kind == "consent":  # with the device report the consent page carries
+            hidden = dict(
+                re.findall(r'<input type="hidden" name="(adm_[a-z_]+)" value="([^"]*)"', text)
+            )
+            return {"agree": "yes", **hidden}
         if kind in ("instructions", "condition"):
             return {}
         if kind == "practice" and 'name="r1"' in text:  # the practice trust probe

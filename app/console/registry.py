@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import logging
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -21,7 +22,7 @@ from app.console.studies import StudyRecord
 from app.data.study_models import StudyParticipant
 from app.live.hosting.leases import xact_lock
 from app.live.manager import LiveManager
-from app.study.service import StudyService
+from app.study.service import StudyService, study_trial_of
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +73,7 @@ class StudyRegistry:
         for record in every:
             registry._add(record)
         registry.default = registry.by_name[default.name]
+        manager.disconnect_hooks.append(registry._disconnected)
         registry._timeouts = asyncio.get_running_loop().create_task(
             registry._time_out(), name="sartrust-timeouts"
         )
@@ -109,7 +111,29 @@ class StudyRegistry:
                     log.info("study %s: %d participant(s) timed out", service.study, len(codes))
             await asyncio.sleep(TIMEOUT_SWEEP_SECONDS)
 
+    async def _disconnected(self, trial_id: int, policy: dict[str, Any]) -> None:
+        """A game's disconnect policy applied: under ``end``, its participation ends."""
+        if policy.get("action") != "end":
+            return
+
+        def query(s: Session) -> str | None:
+            st = study_trial_of(s, trial_id)
+            if st is None:
+                return None
+            return s.scalar(
+                select(StudyParticipant.study).where(StudyParticipant.id == st.participant_id)
+            )
+
+        name = await self.manager.read(query)
+        service = self.by_name.get(name) if name is not None else None
+        if service is not None:
+            code = await service.end_after_disconnect(trial_id, policy.get("outcome") or "timed_out")
+            if code is not None:
+                log.info("study %s: participant ended by the disconnect policy", name)
+
     async def stop(self) -> None:
+        if self._disconnected in self.manager.disconnect_hooks:
+            self.manager.disconnect_hooks.remove(self._disconnected)
         if self._timeouts is not None:
             self._timeouts.cancel()
             with contextlib.suppress(asyncio.CancelledError):

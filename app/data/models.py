@@ -90,6 +90,10 @@ class Trial(Base):
     repair: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # initial {robot: [..]}
     controller: Mapped[str | None] = mapped_column(String(64), nullable=True)
     controller_config: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    #: what happens when its participant stays disconnected: ``{"grace_seconds": s | None,
+    #: "action": robots | failure | invalid | end, "outcome": ...}``; null: invalid after
+    #: ``live.pause_limit`` (app.live.policy)
+    on_disconnect: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     status: Mapped[str] = mapped_column(String(16), default=TrialStatus.PENDING, index=True)
     status_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
     #: last tick whose rows are committed (replay target after a restart)

@@ -145,6 +145,10 @@ INTERACTION_KINDS: tuple[str, ...] = (
     "load", "hidden", "visible", "blur", "focus", "fullscreen_enter", "fullscreen_exit",
     "resize", "rtt",
 )  # fmt: skip
+#: what the server itself stores among them: ``admission``, the device report of the check
+#: before consent (window size, median round trip in ``value``)
+SERVER_INTERACTION_KINDS: tuple[str, ...] = ("admission",)
+STORED_INTERACTION_KINDS: tuple[str, ...] = (*INTERACTION_KINDS, *SERVER_INTERACTION_KINDS)
 
 
 class InteractionEvent(Base):
@@ -185,6 +189,8 @@ class VisitorOutcome(Base):
 
 __all__ = [
     "INTERACTION_KINDS",
+    "SERVER_INTERACTION_KINDS",
+    "STORED_INTERACTION_KINDS",
     "STORED_OUTCOMES",
     "VISITOR_OUTCOMES",
     "InteractionEvent",

@@ -27,6 +27,7 @@ from app.game.inputs import (
     CONTROL_INPUTS,
     HUMAN_INPUTS,
     REPAIR_STRATEGIES,
+    Abandon,
     Input,
     Inquire,
     Instruct,
@@ -166,7 +167,8 @@ class Game(ViewCache, Dialogue):
             if reason is not None:
                 self._reject(k, inp, reason)
             results.append(InputResult(inp, reason))
-        self._advance(k)
+        if self.outcome is None:  # an abandon ends the game at this tick
+            self._advance(k)
         self.relational_log.extend(rel)
         self.message_log.extend(msgs)
         self.game_log.extend(gev)
@@ -240,6 +242,10 @@ class Game(ViewCache, Dialogue):
             raise TypeError(
                 f"not a game input: {inp!r} (build inputs with app.game.inputs.parse_input)"
             )
+        if isinstance(inp, Abandon):
+            if self.outcome is None:
+                self._finish(k, False, "abandoned")
+            return None
         if isinstance(inp, SetAutonomy | SetRepair):
             if inp.robot not in self.robots:
                 return f"There is no robot {inp.robot}."

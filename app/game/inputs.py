@@ -15,6 +15,7 @@ Dict forms (``kind`` first):
     {"kind": "instruct", "robot": "R2", "building": 4}
     {"kind": "set_autonomy", "robot": "R1", "level": 0.4}        # control (experimenter/SA)
     {"kind": "set_repair", "robot": "R1", "strategies": ["apology"]}
+    {"kind": "abandon"}                       # control: the game ends now, failed
 """
 
 from __future__ import annotations
@@ -152,6 +153,17 @@ class SetRepair:
         return {"kind": self.kind, "robot": self.robot, "strategies": sorted(self.strategies)}
 
 
+@dataclass(frozen=True, slots=True)
+class Abandon:
+    """Control: the game ends at this tick as a failure (reason ``abandoned``): a disconnect
+    policy that counts a game left by its participant as failed."""
+
+    kind: ClassVar[str] = "abandon"
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind}
+
+
 Input = (
     Move
     | Search
@@ -163,9 +175,10 @@ Input = (
     | Instruct
     | SetAutonomy
     | SetRepair
+    | Abandon
 )
 HUMAN_INPUTS = (Move, Search, Treat, ShutGas, Extinguish, Carry, Inquire, Instruct)
-CONTROL_INPUTS = (SetAutonomy, SetRepair)
+CONTROL_INPUTS = (SetAutonomy, SetRepair, Abandon)
 
 
 _NULLARY: dict[str, type] = {
@@ -203,6 +216,9 @@ def parse_input(data: Any) -> Input:
     if kind == "instruct":
         _fields(data, {"robot", "building"})
         return Instruct(_robot(data["robot"]), _building(data["building"]))
+    if kind == "abandon":
+        _fields(data, set())
+        return Abandon()
     if kind == "set_autonomy":
         _fields(data, {"robot", "level"})
         level = data["level"]
@@ -229,6 +245,7 @@ __all__ = [
     "CONTROL_INPUTS",
     "HUMAN_INPUTS",
     "REPAIR_STRATEGIES",
+    "Abandon",
     "Carry",
     "Extinguish",
     "Input",

@@ -87,7 +87,7 @@ class Message:
 @dataclass(frozen=True, slots=True)
 class Outcome:
     success: bool
-    reason: str  # "completed", "explosion" or "time_limit"
+    reason: str  # "completed", "explosion", "time_limit" or "abandoned" (a disconnect policy)
     tick: int
     time: float
 

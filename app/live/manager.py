@@ -19,7 +19,7 @@ import logging
 import multiprocessing
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, TypeVar
 
@@ -38,6 +38,7 @@ from app.live.hosting.locks import Locks
 from app.live.hosting.parent_death import fit_worker_start
 from app.live.loop_care import LoopCare
 from app.live.metrics import LiveMetrics
+from app.live.policy import apply_policy, grace_of, policy_of
 from app.live.refs import (
     CLOSE_SERVICE_RESTART,
     CLOSE_TRY_AGAIN,
@@ -119,6 +120,10 @@ class LiveManager:
         self.trials = TrialFactory(self)
         #: trials stopped by a refused commit, rebuilt once the database takes writes again
         self.revival = Revival(self, self._readers)
+        #: told (trial id, policy) when a disconnect policy is applied (the studies end a
+        #: participation under ``end``)
+        self.disconnect_hooks: list[Callable[[int, dict[str, Any]], Coroutine[Any, Any, None]]] = []
+        self._hook_tasks: set[asyncio.Task[None]] = set()
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -388,6 +393,22 @@ class LiveManager:
         if self.shared:  # another worker may host it now
             self.leases.released(room)
 
+    def _disconnected(self, room: TrialRoom) -> None:
+        """A paused room past its grace: its disconnect policy, and the hooks told of it."""
+        action = apply_policy(room)
+        log.info("trial %s: disconnect policy %s applied", room.trial_id, action)
+        for hook in self.disconnect_hooks:
+            task: asyncio.Task[None] = asyncio.get_running_loop().create_task(
+                hook(room.trial_id, policy_of(room))
+            )
+            self._hook_tasks.add(task)
+            task.add_done_callback(self._hook_done)
+
+    def _hook_done(self, task: asyncio.Task[None]) -> None:
+        self._hook_tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            log.error("a disconnect hook failed", exc_info=task.exception())
+
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)
         while True:
@@ -400,16 +421,16 @@ class LiveManager:
                         self._released(room)  # another worker may resume it from the log
                     continue
                 if room.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
-                    if (
-                        room.idle_since is not None
-                        and now - room.idle_since > self.live.pause_limit
-                    ):
-                        reason = (
-                            "never connected within the pause limit"
-                            if room.status is TrialStatus.PENDING
-                            else "paused longer than the pause limit"
-                        )
-                        room.transition(TrialStatus.INVALID, reason)
+                    idle = now - room.idle_since if room.idle_since is not None else None
+                    if room.status is TrialStatus.PENDING:
+                        if idle is not None and idle > self.live.pause_limit:
+                            reason = "never connected within the pause limit"
+                            room.transition(TrialStatus.INVALID, reason)
+                    elif room.on_disconnect is None:
+                        if idle is not None and idle > self.live.pause_limit:
+                            room.transition(TrialStatus.INVALID, "paused longer than the pause limit")
+                    elif idle is not None and idle > grace_of(room, self.live.pause_limit):
+                        self._disconnected(room)
                 elif (
                     room.ended_at is not None
                     and not room.connections

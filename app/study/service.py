@@ -40,6 +40,7 @@ from app.data.study_models import (
     InteractionEvent,
     ParticipantStatus,
     StudyParticipant,
+    StudyTransition,
     StudyTrial,
     VisitorOutcome,
 )
@@ -65,6 +66,8 @@ from app.study.protocol import Protocol
 from app.study.trials import StudyTrials, trial_closed
 
 STUDY_TRIAL_KINDS = TRIAL_PHASES
+#: the transition of a participation ended by the ``end`` disconnect policy
+DISCONNECT_END = "disconnected: ended by the disconnect policy"
 
 
 class NotAdmitted(Exception):
@@ -180,6 +183,22 @@ class StudyService:
 
         return await self.manager.read(query)
 
+    async def earlier_study(self, pid: str | None) -> str | None:
+        """The first of `admission.exclude_studies` in which recruitment id `pid` took part."""
+        names = [n for n in self.protocol.admission.exclude_studies if n != self.study]
+        if pid is None or not names:
+            return None
+
+        def query(s: Session) -> str | None:
+            found = s.scalars(
+                select(StudyParticipant.study).where(
+                    StudyParticipant.study.in_(names), StudyParticipant.prolific_pid == pid
+                )
+            ).all()
+            return next((n for n in names if n in found), None)
+
+        return await self.manager.read(query)
+
     async def log_refused_return(self, p: ParticipantView, reason: str) -> None:
         """Note, in the participant's transitions, a return attempt that was turned away."""
         position = p.state.position
@@ -200,6 +219,7 @@ class StudyService:
         seed: int | None = None,
         consent: Mapping[str, str] | None = None,
         admit: bool = False,
+        device: Any = None,
     ) -> ParticipantView:
         """A newcomer (or a returning PROLIFIC_PID): their participant, created if new.
 
@@ -209,7 +229,9 @@ class StudyService:
         consented holds a counterbalancing row or is a participant anywhere; a form without
         agreement raises `AnswerError` and stores nothing. With `admit` (a visitor's consent),
         under shared hosting, a newcomer beyond `max_entries_per_minute` (counted over every
-        worker) raises `NotAdmitted` and nothing is stored.
+        worker) raises `NotAdmitted` and nothing is stored. `device` (an admission check's
+        `app.study.admission.DeviceReport`) is stored with the consent as an ``admission``
+        interaction event (window size, round trip).
         """
         pid = params.get("PROLIFIC_PID")
         protocol = self.protocol
@@ -258,6 +280,14 @@ class StudyService:
                     self._store_move(
                         s, row, participant_view(protocol, row), agreed.state,
                         reason="submitted consent", answers=agreed.answers,
+                    )  # fmt: skip
+                if device is not None:
+                    s.add(
+                        InteractionEvent(
+                            participant_id=row.id, position=0, page="consent", kind="admission",
+                            value=device.rtt_ms, width=device.width, height=device.height,
+                            at=utcnow(),
+                        )
                     )  # fmt: skip
                 return participant_view(protocol, row)
 
@@ -435,6 +465,51 @@ class StudyService:
 
         return await self.manager.writer.run_sync(run)
 
+    async def end_after_disconnect(self, trial_id: int, outcome: str) -> str | None:
+        """The participant of trial `trial_id`, if still taking part and that trial is their
+        current page's, ends with `outcome` (status dropped; a transition naming the disconnect
+        policy): the ``end`` action of ``on_disconnect``. Their code, or None."""
+        protocol = self.protocol
+
+        def run() -> str | None:
+            with self.manager.sessions.begin() as s:
+                st = study_trial_of(s, trial_id)
+                if st is None:
+                    return None
+                row = s.get(StudyParticipant, st.participant_id)
+                if row is None or row.status != ParticipantStatus.ACTIVE or row.study != self.study:
+                    return None
+                if st.position != row.position:  # they have moved on since
+                    return None
+                now = utcnow()
+                view = participant_view(protocol, row)
+                study_repo.add_transition(
+                    s, row.id, from_position=row.position, to_position=row.position,
+                    page=view.page.slug, reason=DISCONNECT_END, at=now,
+                )  # fmt: skip
+                row.status = ParticipantStatus.DROPPED
+                row.outcome = outcome
+                row.outcome_code = outcome_code(protocol, outcome, row.completion_code)
+                row.completed_at = now
+                row.updated_at = now
+                return row.code
+
+        return await self.manager.writer.run_sync(run)
+
+    async def ended_by_disconnect(self, p: ParticipantView) -> bool:
+        """Whether the participation of `p` was ended by a disconnect policy."""
+
+        def query(s: Session) -> bool:
+            reason = s.scalar(
+                select(StudyTransition.reason)
+                .where(StudyTransition.participant_id == p.id)
+                .order_by(StudyTransition.id.desc())
+                .limit(1)
+            )
+            return reason == DISCONNECT_END
+
+        return await self.manager.read(query)
+
     # -- trials --------------------------------------------------------------------------------
     async def current_trial(self, p: ParticipantView) -> tuple[StudyTrial, Trial] | None:
         return await self.trials.current(p)
@@ -495,6 +570,21 @@ class StudyService:
             "grounding": p.grounding,
             "trials": await self.manager.read(query),
         }
+
+
+def study_trial_of(s: Session, trial_id: int) -> StudyTrial | None:
+    """The study trial of a trial, or of the trial it replaced (a replacement after a restart
+    is played for the study trial of the first)."""
+    seen = 0
+    tid: int | None = trial_id
+    while tid is not None and seen < 100:
+        st = s.scalar(select(StudyTrial).where(StudyTrial.trial_id == tid))
+        if st is not None:
+            return st
+        trial = s.get(Trial, tid)
+        tid = trial.replaces_id if trial is not None else None
+        seen += 1
+    return None
 
 
 def ground_dict(

@@ -77,6 +77,7 @@ class StudyTrials:
             "session_id": p.session_id,
             "kind": slot.phase,
             "label": f"{p.code[:8]}:{slot.phase}:{slot.condition or 'practice'}:{slot.index}",
+            "on_disconnect": self.protocol.on_disconnect.of(slot.phase).stored(),
         }
         strategy = None
         if slot.phase == "practice":

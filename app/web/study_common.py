@@ -182,8 +182,10 @@ def outcome_page(
     title: str | None = None,
     text: str | None = None,
     status: int = 200,
+    disconnected: bool = False,
 ) -> HTMLResponse:
-    """The page of a participation (or a visit) that ended with outcome `name`."""
+    """The page of a participation (or a visit) that ended with outcome `name`
+    (`disconnected`: ended because they left a game for longer than its grace)."""
     default_title, default_text = OUTCOME_PAGES.get(name, ("The study has ended", ""))
     if name == "withdrawn":
         default_text = protocol.withdrawal.goodbye
@@ -192,14 +194,21 @@ def outcome_page(
         "title": title or default_title,
         "message": words,
         "outcome": outcome_context(protocol, name, code, params or {}),
+        "disconnected": disconnected,
     }
     return templates.TemplateResponse(request, "study/outcome.html", context, status_code=status)
 
 
-def ended_page(request: Request, service: StudyService, p: ParticipantView) -> HTMLResponse:
-    """The page of a participant whose participation ended away from the debrief."""
+def ended_page(
+    request: Request, service: StudyService, p: ParticipantView, *, disconnected: bool = False
+) -> HTMLResponse:
+    """The page of a participant whose participation ended away from the debrief
+    (`disconnected`: by the disconnect policy of a game they left)."""
     name = p.outcome or ("withdrawn" if p.status == "withdrawn" else "timed_out")
-    return outcome_page(request, service.protocol, name, code=p.outcome_code, params=p.params)
+    return outcome_page(
+        request, service.protocol, name, code=p.outcome_code, params=p.params,
+        disconnected=disconnected,
+    )  # fmt: skip
 
 
 _ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")

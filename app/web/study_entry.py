@@ -12,6 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from app.console.studies import counts_by_status
+from app.study.admission import DeviceReport, judge, parse_report
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -26,6 +27,7 @@ from app.web.study_common import (
     ServiceDep,
     error_labels,
     message,
+    outcome_context,
     outcome_page,
     page_limit,
     read_form,
@@ -62,10 +64,13 @@ def _visitor_consent(
     *,
     errors: dict[str, str] | None = None,
     status: int = 200,
+    device: DeviceReport | None = None,
 ) -> HTMLResponse:
-    """The consent page for a visitor who is not a participant yet (nothing is stored)."""
+    """The consent page for a visitor who is not a participant yet (nothing is stored); the
+    admission check's `device` report rides along in hidden fields, judged again on consent."""
     protocol = service.protocol
     context: dict[str, Any] = {
+        "device": device.fields() if device is not None else {},
         "p": protocol,
         "kind": "consent",
         "position": 0,
@@ -98,6 +103,12 @@ async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> R
     refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
+    # the rules the server checks alone (earlier studies, the browser), then the device check
+    screened = await _screen(request, service, params, None, device=False)
+    if screened is not None:
+        return screened
+    if service.protocol.admission.needs_check:
+        return _check_page(request, service, params)
     return _visitor_consent(request, service, params)
 
 
@@ -122,10 +133,19 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
+    # every admission rule again, on the device report the form carries (the check page's)
+    device = parse_report(form) if service.protocol.admission.needs_check else None
+    screened = await _screen(request, service, params, device, device=True)
+    if screened is not None:
+        return screened
+    if form.get("step") == "check":  # the check page's report: admitted, the consent page
+        return _visitor_consent(request, service, params, device=device)
     try:
         service.consent(form)
     except AnswerError as exc:
-        return _visitor_consent(request, service, params, errors=exc.errors, status=422)
+        return _visitor_consent(
+            request, service, params, errors=exc.errors, status=422, device=device
+        )
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
         return too_many(request, limiter, "study_entries", retry, "new participants")
@@ -143,7 +163,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     if not service.admit():
         return busy()
     try:
-        p = await service.enter(params, consent=form, admit=True)
+        p = await service.enter(params, consent=form, admit=True, device=device)
     except NotAdmitted:  # several workers: the entry rate is counted in the database
         return busy()
     response = redirect(p.url)
@@ -205,6 +225,58 @@ async def consent_of(
     request: Request, study_slug: str, service: ServiceDep, limiter: LimiterDep
 ) -> Response:
     return await consent(request, service, limiter)
+
+
+def _check_page(request: Request, service: StudyService, params: dict[str, str]) -> Response:
+    """The device check before consent: the page measures, then posts its report back."""
+    admission = service.protocol.admission
+    context: dict[str, Any] = {
+        "p": service.protocol,
+        "admission": admission,
+        "action": _entry_action(request, params),
+        "rtt_samples": admission.rtt_samples,
+    }
+    return templates.TemplateResponse(
+        request, "study/admission.html", context, headers={"Cache-Control": "no-store"}
+    )
+
+
+async def _screen(
+    request: Request,
+    service: StudyService,
+    params: dict[str, str],
+    report: DeviceReport | None,
+    *,
+    device: bool,
+) -> Response | None:
+    """The visitor's refusal by an admission rule (its page, outcome ``screened_out``, counted
+    in visitor_outcomes with the rule), the check page when a device report is missing, or
+    None: admitted."""
+    admission = service.protocol.admission
+    earlier = await service.earlier_study(params.get("PROLIFIC_PID"))
+    refusal = judge(
+        admission,
+        user_agent=request.headers.get("user-agent", ""),
+        report=report,
+        earlier_study=earlier,
+        device=device,
+    )
+    if refusal is None:
+        return None
+    if refusal.rule == "unchecked":  # a form without the check's report: check first
+        return _check_page(request, service, params)
+    log.info("visitor screened out (%s) from %s", refusal.reason, client_key(request))
+    await service.visitor_outcome("screened_out", refusal.reason)
+    protocol = service.protocol
+    context: dict[str, Any] = {
+        "rule": refusal.rule,
+        "details": refusal.details,
+        "admission": admission,
+        "outcome": outcome_context(
+            protocol, "screened_out", outcome_code(protocol, "screened_out", None), params
+        ),
+    }
+    return templates.TemplateResponse(request, "study/screened_out.html", context, status_code=403)
 
 
 async def _not_recruiting(

@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
+from app.live.policy import END_REASON
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -49,8 +50,11 @@ async def _taking_part(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return message(request, "Unknown participant", str(exc), status=404)
-    if p.status in ("withdrawn", "dropped"):
+    if p.status == "withdrawn":
         return ended_page(request, service, p)
+    if p.status == "dropped":
+        disconnected = await service.ended_by_disconnect(p)
+        return ended_page(request, service, p, disconnected=disconnected)
     if service.expired(p) is not None:
         await service.time_out_idle(p.code)
         return ended_page(request, service, await service.participant(code))
@@ -99,6 +103,13 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
                 status=503,
                 link=p.url,
             )
+        if trial.status == "invalid" and trial.status_reason == END_REASON:
+            # the disconnect policy ended the participation (if its hook has not yet)
+            outcome = (trial.on_disconnect or {}).get("outcome") or "timed_out"
+            await service.end_after_disconnect(trial.id, outcome)
+            p = await service.participant(p.code)
+            if p.status != "active":
+                return ended_page(request, service, p, disconnected=True)
         if service.trial_closed(trial):
             new = p.flow.trial_finished(p.state, p.state.position)
             reason = f"trial {trial.status}"
@@ -112,6 +123,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "withdraw_url": f"/p/{p.code}/withdraw",
         "where": where_am_i(service.protocol, p),
         "interaction_url": f"/p/{p.code}/interactions",
+        "min_viewport": service.protocol.admission.min_viewport,
     }
     return templates.TemplateResponse(request, "play.html", context)
 

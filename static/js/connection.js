@@ -48,6 +48,7 @@ export class Connection {
     this.attempt = 0;
     this.state = LinkState.CONNECTING;
     this.stopped = false;
+    this.suspended = false;
     this.finishing = false;
     this._retryTimer = null;
     this._pingTimer = null;
@@ -75,9 +76,31 @@ export class Connection {
     this._finishTimer = setTimeout(() => this.stop(), lingerMs);
   }
 
+  /** Close the link for a while (the window is too small): the server pauses the game as
+   * for a lost connection; nothing reconnects until `resume()`, and what is pending waits. */
+  suspend() {
+    if (this.stopped || this.suspended) return;
+    this.suspended = true;
+    clearTimeout(this._retryTimer);
+    clearInterval(this._pingTimer);
+    if (this.ws) {
+      const old = this.ws;
+      this.ws = null; // its handlers ignore it from now on
+      old.close(1000, "suspended");
+    }
+    this._setState(LinkState.RECONNECTING, { suspended: true });
+  }
+
+  /** Reconnect after `suspend()`. */
+  resume() {
+    if (!this.suspended) return;
+    this.suspended = false;
+    if (!this.stopped) this._open();
+  }
+
   /** Reconnect now (the "retry now" link while waiting). */
   retryNow() {
-    if (this.stopped || this.ws) return; // open, or an attempt is under way
+    if (this.stopped || this.suspended || this.ws) return; // open, or an attempt is under way
     clearTimeout(this._retryTimer);
     this._open();
   }
@@ -161,6 +184,7 @@ export class Connection {
   }
 
   _scheduleRetry() {
+    if (this.suspended) return;
     this.attempt += 1;
     const delay = backoffDelay(this.attempt, this.backoff);
     this.retryAt = Date.now() + delay;

@@ -270,9 +270,9 @@ def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcome
     server = start_server(tmp_path, name="endings", time_scale=60.0, extra=ENDINGS)
     try:
         args = ["--behaviour", "withdraw=1", "--behaviour", "drop_out=1"]
-        args += ["--behaviour", "fail_attention=1", "--seed", "2"]
+        args += ["--behaviour", "fail_attention=1", "--behaviour", "phone=1", "--seed", "2"]
         out = subprocess.run(
-            [sys.executable, "-m", "app.cli", "bots", "4", "--server", server.url, *args],
+            [sys.executable, "-m", "app.cli", "bots", "5", "--server", server.url, *args],
             cwd=REPO, capture_output=True, text=True, timeout=400, check=False,
         )  # fmt: skip
         assert out.returncode == 0, out.stderr
@@ -281,11 +281,15 @@ def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcome
             ("withdraw", "withdrawn", "withdrawn"),
             ("drop_out", "active", None),  # left; times out after the dropout horizon
             ("fail_attention", "excluded", "failed_attention"),
+            ("phone", None, "screened_out"),  # a visitor: turned away before consent
             ("complete", "completed", "completed"),
+        ]
+        assert server.sql("select outcome, reason from visitor_outcomes") == [
+            ("screened_out", "keyboard: touch-only device (5 touch points)")
         ]
         rows = server.sql(
             "select outcome, outcome_code from study_participants order by prolific_pid"
-        )  # bot2x0 .. bot2x3
+        )  # bot2x0 .. bot2x4, without the phone (bot2x3)
         assert rows[:3] == [("withdrawn", "CWD"), (None, None), ("failed_attention", "CFA")]
         assert rows[3][0] == "completed" and len(rows[3][1]) == 8  # a code of its own
         bad = subprocess.run(

@@ -7,6 +7,8 @@ import re
 import httpx
 import pytest
 
+from tests.admission import AGREE, through_check
+
 pytestmark = pytest.mark.slow
 
 
@@ -25,10 +27,10 @@ def enter(server, **params) -> tuple[httpx.Client, str, str]:
     with their consent); returns their client, code and current page (the instructions)."""
     client = httpx.Client(base_url=server.url, timeout=20.0)
     _OPEN.append(client)
-    r = client.get("/study", params=params, follow_redirects=False)
+    r = through_check(client, client.get("/study", params=params, follow_redirects=False))
     assert r.status_code == 200 and 'data-page-kind="consent"' in r.text
     action = re.search(r'<form method="post" action="([^"]+)"', r.text).group(1)
-    r = client.post(action.replace("&amp;", "&"), data={"agree": "yes"}, follow_redirects=False)
+    r = client.post(action.replace("&amp;", "&"), data=AGREE, follow_redirects=False)
     assert r.status_code == 303
     url = r.headers["location"]
     code = url.split("/")[2]
@@ -76,7 +78,7 @@ def test_pages_cannot_be_reached_out_of_order(study_server):
     r = client.post(f"/p/{code}/3/trust_survey", data={"r1": "5", "r2": "5"})
     assert r.status_code == 409 and "not saved" in r.text and url in r.text
     # the consent page is gone for good
-    assert client.post(f"/p/{code}/0/consent", data={"agree": "yes"}).status_code == 409
+    assert client.post(f"/p/{code}/0/consent", data=AGREE).status_code == 409
     assert state(study_server, code)[1] == position
     assert answers(study_server, pid) == [("consent", "yes")]
     assert client.post(url, data={}, follow_redirects=False).status_code == 303

@@ -14,6 +14,7 @@ import pytest
 
 from app.bots.participant import BotParticipant
 from app.live.client import resolve_ws_url
+from tests.admission import AGREE
 from tests.bots.conftest import Server, serve, start_server, stop_server
 
 pytestmark = pytest.mark.slow
@@ -65,8 +66,8 @@ def test_a_killed_server_resumes_the_trust_preserved_game(tmp_path, database):
     try:
         with httpx.Client(base_url=server.url, timeout=20.0) as http:
             # a first participant (consenting) takes the baseline-first order
-            http.post("/study", data={"agree": "yes"})
-            r = http.post("/study", data={"agree": "yes"}, follow_redirects=True)
+            http.post("/study", data=AGREE)
+            r = http.post("/study", data=AGREE, follow_redirects=True)
             code = r.url.path.split("/")[2]
             r = http.post(r.url.path, data={}, follow_redirects=True)  # instructions
             a = attrs(r.text)

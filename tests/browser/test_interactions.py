@@ -14,7 +14,11 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    s = start_server(tmp_path_factory.mktemp("interact"), name="interact")
+    s = start_server(
+        tmp_path_factory.mktemp("interact"),
+        name="interact",
+        extra="admission: {min_viewport: null}",
+    )
     yield s
     stop_server(s)
 

@@ -16,6 +16,7 @@ from tests.browser.axe import assert_accessible
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 EXTRA = """\
+admission: {min_viewport: null}
 attention_checks:
   enabled: true
   on_exclusion: end

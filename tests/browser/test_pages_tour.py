@@ -14,6 +14,7 @@ import re
 
 import pytest
 
+from tests.admission import AGREE
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
 from tests.browser.harness import next_frames
@@ -102,6 +103,8 @@ def kind(page) -> str:
     # after a submit the next document may only have committed: wait until it shows its kind
     page.wait_for_load_state()
     page.locator("#play, [data-page-kind]").first.wait_for(timeout=15_000)
+    if page.locator('[data-page-kind="admission"]').count():  # the device check posts itself
+        page.wait_for_selector('#play, [data-page-kind]:not([data-page-kind="admission"])')
     if page.locator("#play").count():
         return "trial"
     card = page.locator("[data-page-kind]")
@@ -232,7 +235,7 @@ def test_study_busy_and_please_retry(study, tab, shots):
     with httpx.Client(base_url=study.url, follow_redirects=True) as first:
         r = first.get("/study?PROLIFIC_PID=busy1")
         demographics = {"age": "40", "gender": "Female", "gaming": "Never"}
-        for form in ({"agree": "yes"}, demographics, {}, {"attention_1": "7"}):
+        for form in (AGREE, demographics, {}, {"attention_1": "7"}):
             r = first.post(str(r.url), data=form)
         assert "/practice" in r.url.path and 'id="play"' in r.text  # holds the one game slot
     tab.goto(study.url + "/study?PROLIFIC_PID=busy2")

@@ -14,7 +14,7 @@ from tests.browser.viewports import VIEWPORTS
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 # 3 s on the instructions (the test waits for the end, however slow the machine)
-EXTRA = "time_limits: {pages: {instructions: 0.05}}\n"
+EXTRA = "time_limits: {pages: {instructions: 0.05}}\nadmission: {min_viewport: null}\n"
 
 
 @pytest.fixture(scope="module")

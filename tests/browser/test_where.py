@@ -15,7 +15,13 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    s = start_server(tmp_path_factory.mktemp("where"), name="where", limit=20.0, time_scale=20.0)
+    s = start_server(
+        tmp_path_factory.mktemp("where"),
+        name="where",
+        limit=20.0,
+        time_scale=20.0,
+        extra="admission: {min_viewport: null}",
+    )
     yield s
     stop_server(s)
 

@@ -41,8 +41,12 @@ def test_a_batch_is_stored_summarised_and_exported(make_client, db_url, tmp_path
     assert r.status_code == 204, r.text
     rows = query(
         "select position, page, kind, tick, value, width, height, client_ms "
-        "from interaction_events order by id"
+        "from interaction_events where kind != 'admission' order by id"
     )
+    # the device report of the admission check came first, with the consent
+    assert query("select position, page, kind, width from interaction_events where id = 1") == [
+        (0, "consent", "admission", 1280)
+    ]
     assert rows[2] == (1, "instructions", "hidden", 40, None, None, None, 1000.0)
     assert [r[2] for r in rows] == ["load", "blur", "hidden", "visible", "resize", "rtt"]
     # a bad batch: refused whole, with the reason; nothing of it is stored
@@ -54,7 +58,7 @@ def test_a_batch_is_stored_summarised_and_exported(make_client, db_url, tmp_path
     too_many = client.post(f"/p/{code}/interactions", json={"events": [{"kind": "blur"}] * 61})
     assert too_many.status_code == 422
     assert client.post(f"/p/{code}/interactions", content=b"not json").status_code == 422
-    assert query("select count(*) from interaction_events") == [(6,)]
+    assert query("select count(*) from interaction_events") == [(7,)]
 
     ((sid,),) = query("select id from studies where name = 'inter'")
     snapshot = client.get(f"/console/api/studies/{sid}/snapshot").json()
@@ -68,9 +72,10 @@ def test_a_batch_is_stored_summarised_and_exported(make_client, db_url, tmp_path
         engine.dispose()
     with open(tmp_path / "out" / "interactions.csv", newline="") as f:
         exported = list(csv.DictReader(f))
-    assert [(r["event"], r["kind"], r["tick"]) for r in exported][2:4] == [
-        ("3", "hidden", "40"),
-        ("4", "visible", "41"),
+    assert [(r["event"], r["kind"], r["tick"]) for r in exported][:1] == [("1", "admission", "")]
+    assert [(r["event"], r["kind"], r["tick"]) for r in exported][3:5] == [
+        ("4", "hidden", "40"),
+        ("5", "visible", "41"),
     ]
     assert (tmp_path / "out" / "codebook.md").read_text().count("interactions.csv") >= 1
 

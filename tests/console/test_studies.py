@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from app.console.monitor import MonitorHub
 from app.console.trial_details import credible_band
+from tests.admission import AGREE
 
 from .conftest import session_csrf
 
@@ -29,7 +30,7 @@ def _create(client, text: str, filename: str = "p.yaml", **form):
 def _enter(client, link: str, pid: str | None = None):
     """A visitor of `link` who agrees on the consent page (a participant from then on)."""
     params = {"PROLIFIC_PID": pid, "STUDY_ID": "s", "SESSION_ID": "x"} if pid else {}
-    return client.post(link, params=params, data={"agree": "yes"}, follow_redirects=False)
+    return client.post(link, params=params, data=AGREE, follow_redirects=False)
 
 
 def test_a_bad_protocol_is_refused_with_file_line_reason(logged_in, query):
@@ -127,15 +128,15 @@ def test_posting_the_consent_of_a_paused_or_closed_study_is_refused_and_stores_n
     for link, sid in (("/study", default_id), ("/study/pilot-p", study_id)):
         assert _set_status(logged_in, sid, "paused").status_code == 303
         for params, form in (
-            ({"PROLIFIC_PID": "late1", "STUDY_ID": "s", "SESSION_ID": "x"}, {"agree": "yes"}),
-            ({}, {"agree": "yes"}),
+            ({"PROLIFIC_PID": "late1", "STUDY_ID": "s", "SESSION_ID": "x"}, AGREE),
+            ({}, AGREE),
             ({}, {}),  # no consent given: still "not recruiting", not the consent page again
         ):
             refused = logged_in.post(link, params=params, data=form, follow_redirects=False)
             assert refused.status_code == 503, (link, params, form, refused.status_code)
             assert "not recruiting" in refused.text
         assert _set_status(logged_in, sid, "closed").status_code == 303
-        closed = logged_in.post(link, data={"agree": "yes"}, follow_redirects=False)
+        closed = logged_in.post(link, data=AGREE, follow_redirects=False)
         assert closed.status_code == 410 and "closed" in closed.text
     assert query("select count(*) from study_participants") == before
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from tests.admission import AGREE
+
 from .conftest import add_account
 
 PROTOCOL = (
@@ -21,7 +23,7 @@ def test_withdraw_keeps_or_deletes_as_the_protocol_says(make_client, db_url, tmp
     client = make_client(protocol=protocol)
     moved = client.post(
         "/study?PROLIFIC_PID=w1&STUDY_ID=s&SESSION_ID=x",
-        data={"agree": "yes"},
+        data=AGREE,
         follow_redirects=False,
     )
     assert moved.status_code == 303, moved.text

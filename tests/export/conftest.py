@@ -10,11 +10,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import httpx
 import pytest
 
 from app.bots.participant import run_bots
 from app.game.scripted_human import MODERATE_THETA
 from app.participants import ParticipantSettings
+from tests.admission import LAPTOP_REPORT
 from tests.bots.conftest import REPO, Server, start_server, stop_server
 
 #: every optional block on, so that every file has rows
@@ -83,6 +85,11 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
                 behaviours=["switch_tabs", "complete", "complete"],
             )
         )
+        # a visitor on a phone, screened out before consent: visitor_outcomes.csv has a row
+        phone = {**LAPTOP_REPORT, "adm_fine_pointer": "0", "adm_hover": "0",
+                 "adm_touch_points": "5", "adm_width": "390", "adm_height": "844"}  # fmt: skip
+        refused = httpx.post(f"{server.url}/study", data={"step": "check", **phone})
+        assert refused.status_code == 403 and 'data-rule="keyboard"' in refused.text
     finally:
         stop_server(server)
     # an experimenter's action on the study, so that console_actions.csv has a row

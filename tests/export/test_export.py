@@ -104,6 +104,8 @@ def test_every_count_equals_the_database(study: Study):
         "autonomy": "autonomy_changes",
         "surveys": "survey_answers",
         "console_actions": "console_actions",
+        "interactions": "interaction_events",
+        "visitor_outcomes": "visitor_outcomes",
     }
     for name, table in tables.items():
         (n,) = _sql(study, f"select count(*) from {table}")[0]

@@ -15,6 +15,7 @@ import psutil
 import pytest
 
 from app.live.client import TrialClient
+from tests.admission import AGREE
 from tests.live.conftest import rows
 from tests.live.server_process import ServerProcess
 
@@ -27,7 +28,7 @@ def open_practice(server: ServerProcess) -> None:
     with httpx.Client(base_url=server.base, timeout=30.0, follow_redirects=True) as client:
         page = client.get("/study")
         action = re.search(r'<form method="post" action="([^"]+)"', page.text).group(1)
-        page = client.post(action.replace("&amp;", "&"), data={"agree": "yes"})
+        page = client.post(action.replace("&amp;", "&"), data=AGREE)
         assert page.url.path.endswith("/instructions")
         page = client.post(page.url.path, data={})
         assert page.status_code == 200 and page.url.path.endswith("/practice"), page.url
@@ -165,7 +166,7 @@ def test_a_fit_under_way_at_a_group_sigterm_ends_and_its_page_is_saved(tmp_path)
         with httpx.Client(base_url=server.base, timeout=30.0, follow_redirects=True) as client:
             page = client.get("/study")
             action = re.search(r'<form method="post" action="([^"]+)"', page.text).group(1)
-            page = client.post(action.replace("&amp;", "&"), data={"agree": "yes"})
+            page = client.post(action.replace("&amp;", "&"), data=AGREE)
             page = client.post(page.url.path, data={})  # the practice game's page
             attrs = dict(re.findall(r'data-([a-z-]+)="([^"]*)"', page.text))
             code = page.url.path.split("/")[2]

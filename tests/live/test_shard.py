@@ -21,6 +21,7 @@ from app.data.repositories import trials as trials_repo
 from app.live.client import ClientError, TrialClient
 from app.study.flow import Flow, PageKind
 from app.study.protocol.loader import load_protocol
+from tests.admission import AGREE
 from tests.live.conftest import replayed_view, rows
 from tests.live.server_process import (
     ProxyProcess,
@@ -206,7 +207,7 @@ def study_trial_page(proxy: ProxyProcess, db_url: str, code: str | None = None) 
     None), put on their first trial page as if they had got there; their code and the trial
     token the page names."""
     if code is None:
-        consent = urllib.parse.urlencode({"agree": "yes"}).encode()
+        consent = urllib.parse.urlencode(AGREE).encode()
         with urllib.request.urlopen(proxy.base + "/study", data=consent, timeout=15) as r:
             code = urllib.parse.urlsplit(r.geturl()).path.split("/")[2]
         ((order,),) = rows(

@@ -15,6 +15,7 @@ import httpx
 import psutil
 import pytest
 
+from tests.admission import AGREE
 from tests.live.server_process import ServerProcess
 from tests.security.conftest import client
 
@@ -62,7 +63,7 @@ def test_a_returning_participant_gets_in_when_new_entries_are_at_their_bound(
     app = make_app(protocol=str(protocol))
     people = [client(app, f"10.0.1.{i}") for i in range(3)]
     agree = lambda c, pid: c.post(  # noqa: E731
-        f"/study?PROLIFIC_PID={pid}", data={"agree": "yes"}, follow_redirects=False
+        f"/study?PROLIFIC_PID={pid}", data=AGREE, follow_redirects=False
     )
     assert agree(people[0], "ret0").status_code == 303
     assert agree(people[1], "ret1").status_code == 303
@@ -83,7 +84,7 @@ def test_one_address_cannot_fill_the_study_games(make_app, query, tmp_path):
     greedy = client(app, "10.0.2.1")
     games = 0
     for i in range(6):  # fake participants, each opening the practice game and leaving
-        r = greedy.post(f"/study?PROLIFIC_PID=g{i}", data={"agree": "yes"})
+        r = greedy.post(f"/study?PROLIFIC_PID=g{i}", data=AGREE)
         if r.status_code != 200 or 'data-page-kind="instructions"' not in r.text:
             assert r.status_code == 429
             continue
@@ -93,7 +94,7 @@ def test_one_address_cannot_fill_the_study_games(make_app, query, tmp_path):
     assert games == 2  # its entries ran out first
     # someone else still gets a practice game
     other = client(app, "10.0.2.2")
-    r = other.post("/study?PROLIFIC_PID=o1", data={"agree": "yes"})
+    r = other.post("/study?PROLIFIC_PID=o1", data=AGREE)
     page = other.post(r.url.path, data={}, follow_redirects=True)
     assert 'data-trial-token="' in page.text, page.text[:300]
     assert query("select count(*) from trials where kind = 'practice'") == [(3,)]

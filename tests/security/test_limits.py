@@ -9,13 +9,14 @@ import time
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
+from tests.admission import AGREE
 from tests.live.conftest import recv_until, send_input
 from tests.security.conftest import client
 
 
 def _agree(c, query_string: str = ""):
     """Agreeing on the study link's consent page (this creates the participant)."""
-    return c.post(f"/study{query_string}", data={"agree": "yes"}, follow_redirects=False)
+    return c.post(f"/study{query_string}", data=AGREE, follow_redirects=False)
 
 
 def test_study_entries_are_limited_per_address_not_for_everyone(make_app, query):

@@ -18,6 +18,7 @@ from starlette.testclient import TestClient
 from app.web.config import Settings
 from app.web.errors import STORAGE_TITLE
 from app.web.main import create_app
+from tests.admission import AGREE
 from tests.security.conftest import fill_disk
 
 COUNTED = ("study_participants", "participant_sessions", "study_transitions", "trials")
@@ -40,7 +41,7 @@ def assert_could_not_save(r) -> None:
 
 
 def consent(client: TestClient, pid: str):
-    return client.post(f"/study?PROLIFIC_PID={pid}", data={"agree": "yes"}, follow_redirects=False)
+    return client.post(f"/study?PROLIFIC_PID={pid}", data=AGREE, follow_redirects=False)
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="mounts a small tmpfs (root only)")
@@ -52,7 +53,7 @@ def test_a_full_disk_gives_the_could_not_save_page_then_the_same_request_succeed
         filler = fill_disk(mount)
         assert_could_not_save(consent(client, "full1"))
         assert_could_not_save(client.get("/play?seed=3", follow_redirects=False))
-        api = client.post("/study?PROLIFIC_PID=x", data={"agree": "yes"})  # HTML, not /api
+        api = client.post("/study?PROLIFIC_PID=x", data=AGREE)  # HTML, not /api
         assert api.status_code == 503
         filler.unlink()
         assert counts(url) == before  # nothing half-written

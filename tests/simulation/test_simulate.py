@@ -142,3 +142,29 @@ def test_latent_trust_in_the_export_equals_the_models_own_record(tmp_path, short
     # the main phase's latent windows are the filter's windows
     filtered = set(rows(db, "select trial_id, robot, window, t_start, t_end from trust_windows"))
     assert filtered and filtered <= {g[:5] for g in got}
+
+
+def test_simulate_reports_the_outcomes_counts_as_stored(tmp_path, short):
+    """Half the synthetic participants lapse on an attention check that ends the study: the
+    summary's outcome counts are the database's, every outcome named."""
+    from app.study.protocol.outcomes import OUTCOME_NAMES
+
+    lapsing = tmp_path / "lapsing.yaml"
+    lapsing.write_text(
+        short.read_text()
+        + "attention_checks:\n  enabled: true\n  on_exclusion: end\n  items: [{id: att1, "
+        "text: 'Please answer 7 here.', expected: 7, after: instructions}]\n"
+        + "participants: {surveys: {attention_lapse: 0.5}}\n"
+    )
+    db = tmp_path / "lapse.sqlite"
+    done = sartrust(
+        "simulate", "--participants", "6", "--seed", "3", "--protocol", str(lapsing),
+        "--db", f"sqlite:///{db}", "--quiet",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    counts = json.loads(done.stdout)["outcomes"]
+    assert list(counts) == list(OUTCOME_NAMES)
+    stored = dict(rows(db, "select outcome, count(*) from study_participants group by outcome"))
+    assert counts == {name: stored.get(name, 0) for name in OUTCOME_NAMES}
+    assert sum(counts.values()) == 6
+    assert counts["completed"] > 0 and counts["failed_attention"] > 0

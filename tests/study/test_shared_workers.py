@@ -26,6 +26,7 @@ from app.live.settings import LiveSettings
 from app.study.flow import Flow, PageKind, condition_orders
 from app.web.config import Settings
 from app.web.main import create_app
+from tests.admission import AGREE
 
 pytestmark = [pytest.mark.postgresql, pytest.mark.slow]
 
@@ -85,7 +86,7 @@ def workers(pg_cluster, tmp_path):
 
 
 def consent(client: TestClient):
-    return client.post("/study", data={"agree": "yes"}, follow_redirects=False)
+    return client.post("/study", data=AGREE, follow_redirects=False)
 
 
 def at_once(calls):

@@ -22,6 +22,7 @@ from starlette.testclient import TestClient
 from app.study.flow import AnswerError, entry_params
 from app.web.config import Settings
 from app.web.main import create_app
+from tests.admission import AGREE, LAPTOP_REPORT, through_check
 
 TABLES = ("study_participants", "participant_sessions", "study_transitions", "survey_answers")
 
@@ -57,7 +58,10 @@ def rows(db):
 NOTHING = dict.fromkeys(TABLES, 0)
 
 
-def consent_form(r) -> str:
+def consent_form(r, client=None) -> str:
+    """The consent page's form action (through the admission check with a laptop's report)."""
+    if client is not None:
+        r = through_check(client, r)
     assert r.status_code == 200 and 'data-page-kind="consent"' in r.text, r.text[:300]
     return re.search(r'<form method="post" action="([^"]+)"', r.text).group(1).replace("&amp;", "&")
 
@@ -65,18 +69,20 @@ def consent_form(r) -> str:
 def test_visits_without_consent_store_nothing(client, rows):
     for params in ({}, {"PROLIFIC_PID": "p1", "STUDY_ID": "s", "SESSION_ID": "x"}, {}):
         for _ in range(3):
-            consent_form(client.get("/study", params=params, follow_redirects=False))
+            consent_form(client.get("/study", params=params, follow_redirects=False), client)
     assert rows() == NOTHING
     # reading the consent page and refusing: the page again with the reason, still nothing
-    r = client.post("/study?PROLIFIC_PID=p1", data={})
+    r = client.post("/study?PROLIFIC_PID=p1", data=LAPTOP_REPORT)
     assert r.status_code == 422 and 'data-page-kind="consent"' in r.text
     assert "you must agree" in r.text and rows() == NOTHING
 
 
 def test_consent_creates_the_participant_with_their_consent(client, rows):
-    action = consent_form(client.get("/study", params={"PROLIFIC_PID": "p2", "STUDY_ID": "s9"}))
+    action = consent_form(
+        client.get("/study", params={"PROLIFIC_PID": "p2", "STUDY_ID": "s9"}), client
+    )
     assert action == "/study?PROLIFIC_PID=p2&STUDY_ID=s9"
-    r = client.post(action, data={"agree": "yes"}, follow_redirects=False)
+    r = client.post(action, data=AGREE, follow_redirects=False)
     assert r.status_code == 303 and re.fullmatch(r"/p/[\w-]+/1/instructions", r.headers["location"])
     assert rows() == {**NOTHING, "study_participants": 1, "participant_sessions": 1,
                       "study_transitions": 2, "survey_answers": 1}  # fmt: skip
@@ -87,7 +93,7 @@ def test_consent_creates_the_participant_with_their_consent(client, rows):
     assert (position, status) == (1, "active")
     assert rows.sql("select item, value from survey_answers") == [("consent", "yes")]
     # the same recruitment id again (a second tab, a double click): the same participant
-    again = client.post(action, data={"agree": "yes"}, follow_redirects=False)
+    again = client.post(action, data=AGREE, follow_redirects=False)
     assert again.headers["location"] == r.headers["location"]
     back = client.get("/study", params={"PROLIFIC_PID": "p2"}, follow_redirects=False)
     assert back.status_code == 303 and back.headers["location"] == r.headers["location"]
@@ -97,11 +103,11 @@ def test_consent_creates_the_participant_with_their_consent(client, rows):
 def test_bare_visits_hold_no_counterbalancing_row(client, rows):
     """Visits that never consent take no order: the first two who consent get both orders."""
     for _ in range(5):
-        consent_form(client.get("/study"))
+        consent_form(client.get("/study"), client)
     for _ in range(2):
-        client.post("/study", data={"agree": "yes"})
+        client.post("/study", data=AGREE)
         for _ in range(3):
-            consent_form(client.get("/study"))
+            consent_form(client.get("/study"), client)
     orders = rows.sql("select order_row, condition_order from study_participants order by id")
     assert [o for o, _ in orders] == [0, 1]
     assert orders[0][1] != orders[1][1]
@@ -121,7 +127,7 @@ def test_bare_visits_hold_no_counterbalancing_row(client, rows):
     ],
 )
 def test_bad_crowdsourcing_parameters_are_refused_and_change_nothing(client, rows, query, words):
-    for r in (client.get(f"/study?{query}"), client.post(f"/study?{query}", data={"agree": "yes"})):
+    for r in (client.get(f"/study?{query}"), client.post(f"/study?{query}", data=AGREE)):
         assert r.status_code == 400 and r.headers["content-type"].startswith("text/html")
         assert "This study link is not valid" in r.text and words in r.text
         assert "/static/css/pages.css" in r.text  # the shared, styled message page
@@ -129,7 +135,7 @@ def test_bad_crowdsourcing_parameters_are_refused_and_change_nothing(client, row
 
 
 def test_other_parameters_are_ignored(client, rows):
-    action = consent_form(client.get("/study?PROLIFIC_PID=p3&utm_source=mail&x="))
+    action = consent_form(client.get("/study?PROLIFIC_PID=p3&utm_source=mail&x="), client)
     assert action == "/study?PROLIFIC_PID=p3"
 
 
@@ -157,7 +163,7 @@ def test_the_debrief_says_which_team_was_which(client, rows):
     protocol = load_protocol(None)
     codes = []
     for _ in range(2):
-        r = client.post("/study", data={"agree": "yes"}, follow_redirects=False)
+        r = client.post("/study", data=AGREE, follow_redirects=False)
         codes.append(r.headers["location"].split("/")[2])
     engine = create_engine(client.app.state.settings.database_url)
     with engine.begin() as conn:

@@ -17,6 +17,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from app.live.client import TrialClient
 from app.web.config import Settings
 from app.web.main import create_app
+from tests.admission import AGREE
 from tests.live.server_process import ServerProcess, free_port
 
 TOKEN = "metrics-token-0123456789"
@@ -68,7 +69,7 @@ def test_the_metrics_count_what_the_server_did(tmp_path, database):
     try:
         with httpx.Client(base_url=server.base, timeout=30) as http:
             # a participant of the default study
-            r = http.post("/study", data={"agree": "yes"}, follow_redirects=True)
+            r = http.post("/study", data=AGREE, follow_redirects=True)
             assert "/p/" in str(r.url)
         assert httpx.get(server.base + "/metrics", timeout=30).status_code == 401
         wrong = httpx.get(

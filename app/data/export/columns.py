@@ -24,6 +24,7 @@ from app.data.export.participant_columns import (
     PARTICIPANTS,
     SURVEYS,
     TRUST,
+    VISITORS,
     wide_table,
 )
 from app.data.export.schema import POSTERIOR_GRID, STATISTICS, Column, ForeignKey, Table
@@ -52,6 +53,7 @@ TABLES: tuple[Table, ...] = (
     TRUST,
     CONSOLE_ACTIONS,
     INTERACTIONS,
+    VISITORS,
 )
 
 
@@ -73,6 +75,7 @@ __all__ = [
     "TABLES",
     "TRIALS",
     "TRUST",
+    "VISITORS",
     "WINDOWS",
     "Column",
     "ForeignKey",

@@ -24,7 +24,7 @@ from app.data.export.schema import (
     to_participant,
     to_trial,
 )
-from app.data.study_models import INTERACTION_KINDS
+from app.data.study_models import STORED_INTERACTION_KINDS, VISITOR_OUTCOMES
 
 PARTICIPANTS = Table(
     "participants",
@@ -132,6 +132,24 @@ CONSOLE_ACTIONS = Table(
     foreign_keys=(to_participant(),),
 )
 
+VISITORS = Table(
+    "visitor_outcomes",
+    "visitor turned away",
+    "Every visit of the study link that ended before consent: screened out by an admission "
+    "rule, or the study full. Visitors have not consented, so nothing identifies them: the "
+    "study, the outcome, the rule with what was measured, the time.",
+    (
+        integer("visit", "the visit's id (in log order)", required=True, minimum=1),
+        moment("at", "when (UTC)"),
+        string("study", "the study (protocol name)"),
+        string("outcome", "screened_out or study_full", enum=VISITOR_OUTCOMES, required=True),
+        string("rule", "screened_out: the admission rule that failed (earlier_study, browser, "
+               "keyboard, viewport, rtt); study_full: study_full"),
+        string("reason", "what was measured, e.g. 'viewport: 900x700 below 1024x600'"),
+    ),
+    primary_key=("visit",),
+)  # fmt: skip
+
 INTERACTIONS = Table(
     "interactions",
     "interaction event",
@@ -145,9 +163,10 @@ INTERACTIONS = Table(
         integer("page_position", "the page's index in the participant's sequence", minimum=0),
         string("page", "the page's slug (a game page: trial-b1-t2, practice)"),
         string("kind", "load, hidden, visible, blur, focus, fullscreen_enter, fullscreen_exit, "
-               "resize, rtt", enum=INTERACTION_KINDS, required=True),
+               "resize, rtt; admission: the device check before consent (window size, median "
+               "round trip)", enum=STORED_INTERACTION_KINDS, required=True),
         integer("tick", "the game's tick when it happened (game pages)", minimum=0),
-        number("value", "rtt: the measured round trip of a request to the server", unit="ms",
+        number("value", "rtt, admission: the measured round trip of a request to the server", unit="ms",
                minimum=0),
         integer("width", "the window's inner width then", unit="px", minimum=0),
         integer("height", "the window's inner height then", unit="px", minimum=0),

@@ -28,6 +28,7 @@ from app.data.study_models import (
     StudyParticipant,
     StudyTransition,
     SurveyAnswer,
+    VisitorOutcome,
 )
 
 
@@ -144,6 +145,16 @@ def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
             a.reason,
             as_json(a.data or {}),
         )
+
+
+def visitor_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    """The visits turned away before consent, of the exported study (or of every study)."""
+    q = select(VisitorOutcome).order_by(VisitorOutcome.id)
+    if scope.selected is not None:
+        q = q.where(VisitorOutcome.study == scope.selected)
+    for v in s.scalars(q):
+        rule = v.reason.split(":", 1)[0] if v.outcome == "screened_out" else v.outcome
+        yield (v.id, utc(v.at), v.study, v.outcome, rule, v.reason)
 
 
 def interaction_rows(s: Session, scope: Scope) -> Iterator[Row]:

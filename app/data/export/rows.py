@@ -27,6 +27,7 @@ from app.data.export.participant_rows import (
     participant_rows,
     survey_rows,
     trust_rows,
+    visitor_rows,
 )
 from app.data.export.scope import (
     ParticipantRef,
@@ -72,6 +73,7 @@ __all__ = [
     "trial_rows",
     "trust_rows",
     "utc",
+    "visitor_rows",
     "wide_rows",
     "window_rows",
 ]

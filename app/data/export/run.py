@@ -40,6 +40,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "trust": rows.trust_rows,
     "console_actions": rows.console_action_rows,
     "interactions": rows.interaction_rows,
+    "visitor_outcomes": rows.visitor_rows,
 }
 
 

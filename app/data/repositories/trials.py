@@ -171,6 +171,7 @@ def trial_fields(trial: Trial) -> dict[str, Any]:
         "label": trial.label,
         "controller": trial.controller,
         "controller_config": trial.controller_config,
+        "on_disconnect": trial.on_disconnect,
     }
 
 

@@ -245,7 +245,7 @@ ParticipantInput = Annotated[
 participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)
 #: the kinds of :data:`ParticipantInput`, and those only the server's controller may send
 PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]  # each kind is a Literal
-CONTROL_KINDS = frozenset({"set_autonomy", "set_repair"})
+CONTROL_KINDS = frozenset({"set_autonomy", "set_repair", "abandon"})
 
 
 class ProtocolError(Exception):

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
-from app.game.inputs import Input, SetAutonomy, SetRepair
+from app.game.inputs import Abandon, Input, SetAutonomy, SetRepair
 from app.live.metrics import LiveMetrics
 from app.live.rooms import messages as p
 from app.live.rooms.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
@@ -65,6 +65,7 @@ class TrialRoom:
         loop_time: Callable[[], float],
         rebuild: Callable[[], tuple[Game, TrialController]] | None = None,
         on_input: Callable[[TrialRoom], None] | None = None,
+        on_disconnect: dict[str, Any] | None = None,
     ) -> None:
         self.trial_id = trial_id
         self.token = token
@@ -84,6 +85,10 @@ class TrialRoom:
         #: (tick, inputs) of every tick that applied inputs, to rebuild the game in memory
         self.applied: list[tuple[int, list[Input]]] = []
         self.controller: TrialController = controller or NullController()
+        #: the disconnect policy (app.live.policy); None: invalid after live.pause_limit
+        self.on_disconnect = on_disconnect
+        #: the policy has been applied (the game went on without its participant, or ended)
+        self.policy_applied: str | None = None
         self.controller_config = controller_config or {}
         self.ctx = TrialContext(self)
         self.connections: list[Connection] = []
@@ -263,7 +268,7 @@ class TrialRoom:
         if self._on_input is not None:
             self._on_input(self)
 
-    def enqueue_control(self, control: SetAutonomy | SetRepair) -> None:
+    def enqueue_control(self, control: SetAutonomy | SetRepair | Abandon) -> None:
         """A controller's input, applied at the next tick like any other."""
         self.pending.append(Pending(None, control, utcnow()))
 

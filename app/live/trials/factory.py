@@ -64,6 +64,7 @@ class TrialFactory:
         label: str | None = None,
         controller: str | None = None,
         controller_config: dict[str, Any] | None = None,
+        on_disconnect: dict[str, Any] | None = None,
     ) -> TrialRoom | TrialRef:
         """A new trial (status pending) and its room; it starts when its participant connects.
 
@@ -72,7 +73,9 @@ class TrialFactory:
 
         ``settings`` is an ``app.game.settings.GameSettings`` (default: the SPEC's); ``autonomy``
         maps each robot to its initial level; ``repair`` each robot to its initial strategies;
-        ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`.
+        ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`;
+        ``on_disconnect`` is its disconnect policy (:mod:`app.live.policy`; None: invalid after
+        ``live.pause_limit``).
         """
         from app.game.settings import GameSettings
 
@@ -88,6 +91,7 @@ class TrialFactory:
             "label": label,
             "controller": controller,
             "controller_config": dict(controller_config or {}),
+            "on_disconnect": dict(on_disconnect) if on_disconnect else None,
         }
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
@@ -199,5 +203,6 @@ class TrialFactory:
             loop_time=self.host.loop_time,
             rebuild=lambda: (self._build_game(fields), self.host.controllers.make(name, config)),
             on_input=self.host.expedite if self.host.live.early_input_ticks else None,
+            on_disconnect=dict(trial.on_disconnect) if trial.on_disconnect else None,
         )
         return room

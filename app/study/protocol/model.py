@@ -9,9 +9,11 @@ from pydantic import model_validator
 from app.game.settings import GameSettings
 from app.live.settings import LiveSettings
 from app.participants.settings import ParticipantSettings
+from app.study.protocol.admission import Admission
 from app.study.protocol.analysis import OBJECTIVE_MEASURES, AnalysisPlan
 from app.study.protocol.autonomy import AutonomySettings
 from app.study.protocol.base import _Model
+from app.study.protocol.disconnect import OnDisconnect
 from app.study.protocol.outcomes import Outcome, Outcomes
 from app.study.protocol.procedure import (
     Completion,
@@ -73,6 +75,10 @@ class Protocol(_Model):
     completion: Completion = Completion()
     outcomes: Outcomes = Outcomes()
     time_limits: TimeLimits = TimeLimits()
+    #: who may take part, checked before consent (screened out otherwise)
+    admission: Admission = Admission()
+    #: what happens to a game whose participant stays disconnected, per phase
+    on_disconnect: OnDisconnect = OnDisconnect()
     live: LiveSettings = LiveSettings()
     limits: Limits = Limits()
     withdrawal: Withdrawal = Withdrawal()

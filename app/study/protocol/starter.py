@@ -90,6 +90,19 @@ completion:
 #   screened_out: {{code: null, action: screen_out}}
 #   study_full: {{code: null, action: return}}
 
+# Who may take part, checked before consent (the others meet outcome screened_out):
+# admission:
+#   keyboard: true             # a mouse or trackpad: touch-only devices are turned away
+#   min_viewport: {{width: 1024, height: 600}}  # null: any window
+#   browsers: null             # e.g. [chrome, firefox, safari, edge]
+#   max_rtt_ms: null           # e.g. 500 (median round trip the check page measures)
+#   exclude_studies: []        # e.g. [pilot-2025-03]: its participants may not take part
+
+# A game whose participant stays disconnected, after grace_seconds (null: live.pause_limit):
+# on_disconnect:
+#   practice: {{grace_seconds: null, action: invalid}}   # invalid | robots | failure | end
+#   main: {{grace_seconds: null, action: invalid, outcome: timed_out}}
+
 # withdrawal:
 #   data: keep                 # keep (flagged withdrawn) | delete (answers and logs erased)
 """
