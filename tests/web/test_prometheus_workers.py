@@ -13,6 +13,7 @@ import pytest
 
 from app.live.client import TrialClient
 from app.web.prometheus import merge
+from tests.admission import AGREE
 from tests.live.server_process import (
     REPO,
     consecutive_free_ports,
@@ -62,7 +63,7 @@ def test_metrics_of_two_workers_add_up(tmp_path, pg_cluster):
         try:
             wait_ready(sock, supervisor, 120, log_path, count=2)
             # one study participant (a database count: the same for both workers)
-            r = httpx.post(f"{bases[1]}/study", data={"agree": "yes"}, follow_redirects=True)
+            r = httpx.post(f"{bases[1]}/study", data=AGREE, follow_redirects=True)
             assert "/p/" in str(r.url)
             tokens = [demo_trial(base, seed=k) for k, base in enumerate(bases)]
 
