@@ -51,8 +51,9 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         help="N of the bots (the first ones) do NAME instead of completing: withdraw or "
         "drop_out (on reaching the trust survey after practice), fail_attention (answer every "
         "attention check wrongly), switch_tabs (report the tab hidden 2 s and one blur on every game "
-        "page), phone (report a touch-only phone on the admission check: screened out); repeat "
-        "for several",
+        "page), phone (report a touch-only phone on the admission check: screened out), idle "
+        "(connected to every game but never acting nor answering its attention question); "
+        "repeat for several",
     )
     parser.add_argument(
         "--return-after",

@@ -44,7 +44,8 @@ _ROBOT_ITEMS = ("r1", "r2")
 
 
 #: what a bot can be told to do (`sartrust bots --behaviour NAME=N`)
-BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention", "switch_tabs", "phone")
+BEHAVIOURS = ("complete", "withdraw", "drop_out", "fail_attention", "switch_tabs", "phone",
+              "idle")  # fmt: skip
 #: the device a bot reports on the admission check: a laptop; a phone bot a touch-only phone
 LAPTOP = {"adm_fine_pointer": "1", "adm_hover": "1", "adm_touch_points": "0",
           "adm_width": "1280", "adm_height": "720"}  # fmt: skip
@@ -57,6 +58,11 @@ SWITCH_TABS = [
     {"kind": "visible", "t": 3000.0},
     {"kind": "focus", "t": 3010.0},
 ]
+
+
+def _nothing(view: dict[str, Any]) -> list[Any]:
+    """An idle participant's inputs: none (it answers no attention question either)."""
+    return []
 
 
 class BotError(Exception):
@@ -346,6 +352,8 @@ class BotParticipant:
                 else:
                     player = self.person.start_trial(block)
                     decide = player.decide
+                if self.behaviour == "idle":  # connected, but it never does anything
+                    decide = _nothing
                 last_tick = -1
                 while client.ended is None:
                     if client.closed.is_set():

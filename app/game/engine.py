@@ -32,6 +32,7 @@ from app.game.inputs import (
     Inquire,
     Instruct,
     Move,
+    Present,
     SetAutonomy,
     SetRepair,
     Treat,
@@ -72,6 +73,12 @@ class Game(ViewCache, Dialogue):
         self._pending_controls: list[GameEvent] = []
         self._next_due: float = 0  # tick 1 plans the robots
         self._started = False
+        #: the in-game attention question: its ticks, the next one, the open one's deadline
+        self._presence_ticks = sorted(settings.ticks(t) for t in settings.presence_checks)
+        self._presence_next = 0
+        self._presence_until = math.inf
+        #: the open question as the view shows it ({"index", "since", "until"}), else None
+        self.presence: dict | None = None
 
     # -- controls --------------------------------------------------------------------------
     def set_autonomy(self, robot: str, level: float) -> None:
@@ -178,6 +185,7 @@ class Game(ViewCache, Dialogue):
         if not self._started:
             self._started = True
             self._changed = True
+        self._presence_tick(k)
         for agent in self.agents.values():
             if agent.due <= k:
                 self._complete(agent, k)
@@ -209,8 +217,43 @@ class Game(ViewCache, Dialogue):
                 self._finish(k, False, "time_limit")
         self._schedule()
 
+    def _presence_tick(self, k: int) -> None:
+        """The attention question: missed when its time is up; a new one when it is due."""
+        if self.presence is not None and k >= self._presence_until:
+            self._gev.append(
+                self._event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
+            )
+            self.presence, self._presence_until = None, math.inf
+        ticks = self._presence_ticks
+        if self._presence_next < len(ticks) and k >= ticks[self._presence_next]:
+            if self.presence is not None:  # the next one is due before this was answered
+                self._gev.append(
+                    self._event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
+                )
+            self._presence_next += 1
+            until = k + self.settings.ticks(self.settings.presence_window)
+            self.presence = {"index": self._presence_next, "since": k / self._rate,
+                             "until": until / self._rate}  # fmt: skip
+            self._presence_until = until
+            self._gev.append(self._event(k, "presence_prompt", HUMAN, dict(self.presence)))
+
+    def _present(self, k: int) -> str | None:
+        """The participant answered the attention question (None), or there is none open."""
+        if self.presence is None:
+            return "There is no question to answer."
+        latency = round(k / self._rate - self.presence["since"], 4)
+        self._gev.append(
+            self._event(k, "presence_answer", HUMAN,
+                        {"index": self.presence["index"], "latency": latency})
+        )  # fmt: skip
+        self.presence, self._presence_until = None, math.inf
+        return None
+
     def _schedule(self) -> None:
         due = min(a.due for a in self.agents.values())
+        if self._presence_next < len(self._presence_ticks):
+            due = min(due, self._presence_ticks[self._presence_next])
+        due = min(due, self._presence_until)
         if self._replies:
             due = min(due, self._replies[0][0])
         if self.leak_open:
@@ -242,6 +285,8 @@ class Game(ViewCache, Dialogue):
             raise TypeError(
                 f"not a game input: {inp!r} (build inputs with app.game.inputs.parse_input)"
             )
+        if isinstance(inp, Present):
+            return self._present(k)
         if isinstance(inp, Abandon):
             if self.outcome is None:
                 self._finish(k, False, "abandoned")

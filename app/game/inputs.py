@@ -15,6 +15,7 @@ Dict forms (``kind`` first):
     {"kind": "instruct", "robot": "R2", "building": 4}
     {"kind": "set_autonomy", "robot": "R1", "level": 0.4}        # control (experimenter/SA)
     {"kind": "set_repair", "robot": "R1", "strategies": ["apology"]}
+    {"kind": "present"}                       # "yes, I am here" to the attention question
     {"kind": "abandon"}                       # control: the game ends now, failed
 """
 
@@ -154,6 +155,16 @@ class SetRepair:
 
 
 @dataclass(frozen=True, slots=True)
+class Present:
+    """The participant's answer to the in-game attention question ("are you still there?")."""
+
+    kind: ClassVar[str] = "present"
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind}
+
+
+@dataclass(frozen=True, slots=True)
 class Abandon:
     """Control: the game ends at this tick as a failure (reason ``abandoned``): a disconnect
     policy that counts a game left by its participant as failed."""
@@ -162,6 +173,22 @@ class Abandon:
 
     def to_dict(self) -> dict:
         return {"kind": self.kind}
+
+
+#: how long a scripted or synthetic participant takes to answer the attention question, s
+PRESENCE_REACTION = 1.0
+
+
+def answer_presence(view: dict, answered: set[int]) -> Present | None:
+    """A scripted participant's answer to the open attention question of `view` (once each,
+    `PRESENCE_REACTION` s after it opened; `answered` holds the indices answered)."""
+    presence = view.get("presence")
+    if presence is None or presence["index"] in answered:
+        return None
+    if float(view["time"]) - float(presence["since"]) < PRESENCE_REACTION:
+        return None
+    answered.add(int(presence["index"]))
+    return Present()
 
 
 Input = (
@@ -176,8 +203,9 @@ Input = (
     | SetAutonomy
     | SetRepair
     | Abandon
+    | Present
 )
-HUMAN_INPUTS = (Move, Search, Treat, ShutGas, Extinguish, Carry, Inquire, Instruct)
+HUMAN_INPUTS = (Move, Search, Treat, ShutGas, Extinguish, Carry, Inquire, Instruct, Present)
 CONTROL_INPUTS = (SetAutonomy, SetRepair, Abandon)
 
 
@@ -187,6 +215,7 @@ _NULLARY: dict[str, type] = {
     "shut_gas": ShutGas,
     "extinguish": Extinguish,
     "carry": Carry,
+    "present": Present,
 }
 
 
@@ -244,6 +273,7 @@ def parse_input(data: Any) -> Input:
 __all__ = [
     "CONTROL_INPUTS",
     "HUMAN_INPUTS",
+    "PRESENCE_REACTION",
     "REPAIR_STRATEGIES",
     "Abandon",
     "Carry",
@@ -253,10 +283,12 @@ __all__ = [
     "Inquire",
     "Instruct",
     "Move",
+    "Present",
     "Search",
     "SetAutonomy",
     "SetRepair",
     "ShutGas",
     "Treat",
+    "answer_presence",
     "parse_input",
 ]

@@ -46,7 +46,7 @@ from app.game.human_trust import (
     theta_vector,
     trust_function,
 )
-from app.game.inputs import Input
+from app.game.inputs import Input, answer_presence
 from app.game.scenario import child_rng
 from app.trust.statistics import StatisticsTracker
 
@@ -65,6 +65,7 @@ class ScriptedHuman:
         command_time: float = 0.5,
     ) -> None:
         self.seed = int(seed)
+        self._presence_answered: set[int] = set()  # the attention questions answered
         self.theta = theta_vector(theta)
         self.robots = tuple(robots)
         if trust is None:
@@ -141,6 +142,9 @@ class ScriptedHuman:
         if command is not None:
             inputs.append(command)
             self.pace.commanded(t)
+        present = answer_presence(view, self._presence_answered)
+        if present is not None:
+            inputs.append(present)
         return inputs
 
     def _command(self, view: dict[str, Any]) -> Input | None:

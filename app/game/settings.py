@@ -62,6 +62,14 @@ class GameSettings(BaseModel):
     tick_rate: int = Field(10, ge=1, le=1000, description="ticks per second of game time")
     time_limit: float = Field(300.0, gt=0, description="a trial fails at this game time, s")
 
+    # the in-game attention check ("are you still there?"; a study sets it per phase from
+    # attention_checks.in_game)
+    presence_checks: list[float] = Field(
+        default_factory=list,
+        description="game seconds at which the question appears (empty: never)",
+    )
+    presence_window: float = Field(15.0, gt=0, description="seconds to answer it, s")
+
     # what the robots say
     wording: Wording = Field(
         default_factory=Wording, description="the robots' sentences (app/game/texts.py)"
@@ -104,6 +112,8 @@ class GameSettings(BaseModel):
                     f"{self.n_buildings} buildings and the shelter (side {self.building_size} m, "
                     f"{self.building_gap} m apart) do not fit loosely in a {self.map_size} m map"
                 )
+        if any(t <= 0 for t in self.presence_checks):
+            problems.append("presence_checks must be positive game times")
         if self.explosion_time_min * self.gas_replan_density <= 0:
             problems.append("gas timing must be positive")
         if problems:

@@ -125,6 +125,10 @@ class ViewCache(Views):
         if self.outcome is not st["outcome"]:
             st["outcome"] = self.outcome
             new["outcome"] = None if self.outcome is None else self.outcome.to_dict()
+        presence = getattr(self, "presence", None)
+        if presence is not st["presence"]:
+            st["presence"] = presence
+            new["presence"] = presence
         changes = {k: v for k, v in new.items() if view[k] != v}
         if changes:
             self._view_version += 1
@@ -182,6 +186,7 @@ class ViewCache(Views):
             "messages": len(self._message_views),
             "last_rejected": self.last_rejected,
             "outcome": self.outcome,
+            "presence": getattr(self, "presence", None),
         }
 
 

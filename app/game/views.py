@@ -120,6 +120,7 @@ class Views(GameState):
             "messages": list(self._message_views),
             "last_rejected": self.last_rejected,
             "outcome": None if self.outcome is None else self.outcome.to_dict(),
+            "presence": getattr(self, "presence", None),
         }
 
     def human_view(self) -> dict:

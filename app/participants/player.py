@@ -34,7 +34,7 @@ import numpy as np
 from app.constants import ROBOTS
 from app.game.human_commands import CommandSampler
 from app.game.human_play import Pace, next_action
-from app.game.inputs import Input
+from app.game.inputs import Input, answer_presence
 from app.participants.beliefs import Positions, most_needed, pointless
 from app.participants.observe import REPLY_EVENTS, message_events, successes
 from app.participants.record import trust_windows
@@ -75,6 +75,7 @@ class TrialPlayer:
         self.pace = Pace(rng, actions.reaction_time * traits.reaction, actions.command_cost)
         self._talk = math.exp(traits.rate_offset)  # the participant's hazard factor
         self._last_tick: int | None = None
+        self._presence_answered: set[int] = set()  # the attention questions answered
         self._prev: dict[str, Any] | None = None
         self._followed: dict[str, float] = {}  # robot -> time it last accepted an instruction
         self._shown = False
@@ -129,6 +130,9 @@ class TrialPlayer:
         if command is not None:
             inputs.append(command)
             self.pace.commanded(t)
+        present = answer_presence(view, self._presence_answered)  # no random draw: the
+        if present is not None:  # game without the question plays as before
+            inputs.append(present)
         return inputs
 
     def _where(self, view: dict[str, Any], t: float) -> Callable[[str], int]:

@@ -151,7 +151,8 @@ async def _take_part(service: StudyService, person: Person, p: ParticipantView) 
                 await person.play(manager, trial.token, page.condition)
             found = await service.current_trial(p)
             status = found[1].status if found is not None else "ended"
-            new = p.flow.trial_finished(p.state, p.state.position)
+            missed = await service.missed_questions(found[1].id) if found is not None else 0
+            new = p.flow.trial_finished(p.state, p.state.position, missed)
             p = await service.save(p, new, reason=f"trial {status}")
             continue
         sub = p.flow.submit(p.state, p.state.position, person.form(protocol, p))

@@ -179,9 +179,21 @@ class Flow:
             and state.practice_done > state.practice_probed
         )
 
-    def trial_finished(self, state: FlowState, position: int) -> FlowState:
-        """The trial of the current page ended (called by the server, never by a form)."""
+    def trial_finished(self, state: FlowState, position: int, missed: int = 0) -> FlowState:
+        """The trial of the current page ended (called by the server, never by a form);
+        `missed`: the in-game attention questions it left unanswered, which count as failed
+        attention checks when ``attention_checks.in_game.counts`` (an exclusion that ends the
+        study goes to the debrief)."""
         page = self._check_current(state, position)
+        checks = self.protocol.attention_checks
+        if missed and checks.in_game.counts:
+            failures = state.attention_failures + missed
+            excluded = state.excluded or failures > checks.max_failures
+            state = replace(state, attention_failures=failures, excluded=excluded)
+            if excluded and checks.on_exclusion == "end":
+                if page.kind is PageKind.PRACTICE and self.practice_playing(state):
+                    state = replace(state, practice_done=state.practice_done + 1)
+                return replace(state, position=self.debrief)
         if page.kind is PageKind.TRIAL:
             return self._advance(state)
         if page.kind is PageKind.PRACTICE and self.practice_playing(state):

@@ -32,7 +32,7 @@ from sqlalchemy.orm import Session
 
 from app.constants import PARTICIPANT_CODE_BYTES, SEED_MAX, TOKEN_MAX_LENGTH, TOKEN_MIN_LENGTH
 from app.data.base import utcnow
-from app.data.models import LIVE_STATUSES, Trial, TrustWindow
+from app.data.models import LIVE_STATUSES, GameEventRow, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
@@ -496,6 +496,23 @@ class StudyService:
                 return row.code
 
         return await self.manager.writer.run_sync(run)
+
+    async def missed_questions(self, trial_id: int) -> int:
+        """The in-game attention questions trial `trial_id` left unanswered."""
+
+        def query(s: Session) -> int:
+            return int(
+                s.scalar(
+                    select(func.count())
+                    .select_from(GameEventRow)
+                    .where(
+                        GameEventRow.trial_id == trial_id, GameEventRow.kind == "presence_missed"
+                    )
+                )
+                or 0
+            )
+
+        return await self.manager.read(query)
 
     async def ended_by_disconnect(self, p: ParticipantView) -> bool:
         """Whether the participation of `p` was ended by a disconnect policy."""

@@ -23,6 +23,17 @@ if TYPE_CHECKING:
     from app.study.protocol import Protocol
 
 
+def game_settings(protocol: Protocol, phase: str) -> Any:
+    """The game settings of a game of `phase`: the protocol's, with the in-game attention
+    question at its times when ``attention_checks.in_game`` asks it in that phase."""
+    check = protocol.attention_checks.in_game
+    if not check.enabled or phase not in check.phases:
+        return protocol.game
+    return protocol.game.model_copy(
+        update={"presence_checks": list(check.at), "presence_window": check.respond_within}
+    )
+
+
 class StudyTrials:
     """Creates and finds participants' trials; reads run in the manager's reader threads."""
 
@@ -73,7 +84,7 @@ class StudyTrials:
         slot = self.slot(p)
         kwargs: dict[str, Any] = {
             "seed": slot.seed,
-            "settings": self.protocol.game,
+            "settings": game_settings(self.protocol, slot.phase),
             "session_id": p.session_id,
             "kind": slot.phase,
             "label": f"{p.code[:8]}:{slot.phase}:{slot.condition or 'practice'}:{slot.index}",

@@ -121,8 +121,9 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
             if p.status != "active":
                 return ended_page(request, service, p, disconnected=True)
         if service.trial_closed(trial):
-            new = p.flow.trial_finished(p.state, p.state.position)
-            reason = f"trial {trial.status}"
+            missed = await service.missed_questions(trial.id)
+            new = p.flow.trial_finished(p.state, p.state.position, missed)
+            reason = f"trial {trial.status}" + (f", {missed} question(s) missed" if missed else "")
             p = await service.save(p, new, reason=reason)
             return redirect(p.url)
     context = {

@@ -19,6 +19,7 @@ const INPUT_LABEL = {
   shut_gas: () => "Shut down gas",
   inquire: (i) => `Status? to ${i.robot}`,
   instruct: (i) => `Go! ${i.robot} to Building ${i.building}`,
+  present: () => "Yes, I am here",
 };
 
 export class PlayApp {
@@ -59,6 +60,8 @@ export class PlayApp {
     });
     this.result = new ResultScreen(root);
     $("retry-now").addEventListener("click", () => this.link.retryNow());
+    const present = $("presence-yes");
+    if (present) present.addEventListener("click", () => this.answerPresence());
     bindKeys(this);
     window.sartrust = this; // for the browser tests and the curious experimenter
     this.link.start();
@@ -326,8 +329,28 @@ export class PlayApp {
       const added = this.log.render(v, { ended: !!this.ended, commands: this.commands });
       if (added && this.ended) this.result.words(v);
     }
+    if (full || "presence" in patch || "outcome" in patch) this._presence(v.presence);
     if (full) this._linkView();
     this.root.dataset.tick = String(v.tick ?? "");
+  }
+
+  /** The in-game attention question ("are you still there?") while the view has one open. */
+  _presence(open) {
+    const box = $("presence");
+    if (!box) return;
+    const show = !!open && !this.ended;
+    if (show && box.hidden) {
+      box.hidden = false;
+      box.dataset.index = String(open.index);
+      $("presence-yes").focus();
+    } else if (!show && !box.hidden) {
+      box.hidden = true;
+    }
+  }
+
+  /** "Yes, I am here": the answer is an input of the game, logged with its tick. */
+  answerPresence() {
+    if (this.send({ kind: "present" }) !== null) $("presence").hidden = true;
   }
 
   _summary() {

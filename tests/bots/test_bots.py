@@ -334,3 +334,48 @@ def test_a_bot_that_switches_tabs_is_summarised_as_hidden(tmp_path):
         assert summarise(rows)["hidden_s"] == 2.0 * games and summarise(rows)["blurs"] == games
     finally:
         stop_server(server)
+
+
+IN_GAME = """\
+attention_checks:
+  on_exclusion: end
+  in_game: {enabled: true, at: [4], respond_within: 3}
+"""
+
+
+def test_an_idle_bot_misses_the_in_game_question_and_ends_failed_attention(tmp_path):
+    server = start_server(tmp_path, name="idle", time_scale=20.0, extra=IN_GAME)
+    try:
+        idle, present = asyncio.run(
+            run_bots(2, server.url, seed=5, behaviours=["idle", "complete"])
+        )
+        assert (idle["behaviour"], idle["status"], idle["outcome"]) == (
+            "idle", "excluded", "failed_attention"
+        )  # fmt: skip
+        assert (present["status"], present["outcome"]) == ("completed", "completed")
+        rows = server.sql(
+            "select p.code, st.phase, g.kind, g.data from game_events g join study_trials st "
+            "on st.trial_id = g.trial_id join study_participants p on p.id = st.participant_id "
+            "where g.kind like 'presence%' order by g.id"
+        )
+        mine = [(phase, kind) for code, phase, kind, _ in rows if code == idle["code"]]
+        assert mine == [("main", "presence_prompt"), ("main", "presence_missed")]  # then out
+        theirs = [(k, json.loads(d)) for c, _, k, d in rows if c == present["code"]]
+        assert [k for k, _ in theirs] == ["presence_prompt", "presence_answer"] * 2
+        # answered a second after it opened, and before the window closed (a few ticks late)
+        assert all(1.0 <= d["latency"] < 3.0 for k, d in theirs if k == "presence_answer")
+        ((failures, excluded),) = server.sql(
+            "select attention_failures, excluded from study_participants where code = ?",
+            idle["code"],
+        )
+        assert (failures, bool(excluded)) == (1, True)
+        # the idle bot sent no input to any game; the answer is a logged input of the other's
+        answers = server.sql(
+            "select count(*) from trial_inputs i join study_trials st on st.trial_id = "
+            "i.trial_id join study_participants p on p.id = st.participant_id where "
+            "i.kind = 'present' and p.code = ?",
+            present["code"],
+        )
+        assert answers == [(2,)]
+    finally:
+        stop_server(server)

@@ -82,6 +82,7 @@ def make_view(**changes) -> dict:
         "messages": [],
         "last_rejected": None,
         "outcome": None,
+        "presence": None,
     }
     view.update(copy.deepcopy(changes))
     return view

@@ -41,6 +41,7 @@ VIEW_KEYS = {
     "messages",
     "last_rejected",
     "outcome",
+    "presence",
 }
 
 

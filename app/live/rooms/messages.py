@@ -210,6 +210,12 @@ class CarryInput(_ClientModel):
     kind: Literal["carry"]
 
 
+class PresentInput(_ClientModel):
+    """The answer to the in-game attention question ("are you still there?")."""
+
+    kind: Literal["present"]
+
+
 class InquireInput(_ClientModel):
     kind: Literal["inquire"]
     robot: RobotName
@@ -230,6 +236,7 @@ INPUT_MODELS: tuple[type[_ClientModel], ...] = (
     CarryInput,
     InquireInput,
     InstructInput,
+    PresentInput,
 )
 ParticipantInput = Annotated[
     MoveInput
@@ -239,7 +246,8 @@ ParticipantInput = Annotated[
     | ExtinguishInput
     | CarryInput
     | InquireInput
-    | InstructInput,
+    | InstructInput
+    | PresentInput,
     Field(discriminator="kind"),
 ]
 participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)

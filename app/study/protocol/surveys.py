@@ -204,6 +204,30 @@ class AttentionCheck(_Model):
     )
 
 
+class InGameCheck(_Model):
+    """The in-game attention check: "are you still there?" over the game at its game times."""
+
+    enabled: bool = False
+    at: tuple[float, ...] = Field(
+        (90.0, 210.0), description="game seconds at which the question appears in each game"
+    )
+    respond_within: float = Field(15.0, gt=0, description="seconds to answer it")
+    phases: tuple[Literal["practice", "main"], ...] = Field(
+        ("main",), description="the phases whose games ask it"
+    )
+    counts: bool = Field(
+        True, description="each missed question counts as a failed attention check "
+        "(toward max_failures and on_exclusion)",
+    )  # fmt: skip
+
+    @field_validator("at")
+    @classmethod
+    def _times(cls, value: tuple[float, ...]) -> tuple[float, ...]:
+        if any(t <= 0 for t in value):
+            raise ValueError("at: game times must be positive")
+        return tuple(sorted(value))
+
+
 class AttentionChecks(_Model):
     enabled: bool = False
     items: tuple[AttentionCheck, ...] = (
@@ -219,6 +243,8 @@ class AttentionChecks(_Model):
     on_exclusion: Literal["flag", "end"] = Field(
         "flag", description="flag: keep going, marked excluded; end: go to the debrief now"
     )
+    #: the in-game "are you still there?" question (its misses can feed the rule above)
+    in_game: InGameCheck = InGameCheck()
 
 
 __all__ = [
@@ -226,6 +252,7 @@ __all__ = [
     "AttentionChecks",
     "ChoiceItem",
     "Demographics",
+    "InGameCheck",
     "Item",
     "NasaTlx",
     "Surveys",
