@@ -53,7 +53,8 @@ def test_the_page_reports_its_interactions(server, browser, viewport):
         for _ in range(60):  # the hidden tab's beacon may land after the last flush
             rows = server.sql(
                 "select e.kind, e.page, e.width from interaction_events e join "
-                "study_participants p on p.id = e.participant_id where p.code = ? order by e.id",
+                "study_participants p on p.id = e.participant_id where p.code = ? and "
+                "e.kind != 'admission' order by e.id",  # the device check's, with the consent
                 code,
             )
             kinds = [r[0] for r in rows]

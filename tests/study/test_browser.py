@@ -80,7 +80,7 @@ def rate(page, item: str, value: int) -> None:
 
 def click_through(server, page) -> None:
     page.goto(f"{server.url}/study?PROLIFIC_PID=browser1&STUDY_ID=s&SESSION_ID=x")
-    assert kind(page) == "consent"
+    page.wait_for_selector('[data-page-kind="consent"]')  # past the device check
     consent_url = page.url
     page.click("button[type=submit]")  # without agreeing: refused, still on consent
     assert kind(page) == "consent" and "agree" in page.inner_text(".study-errors")
