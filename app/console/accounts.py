@@ -24,7 +24,12 @@ from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.data.console_models import Experimenter, ExperimenterSession
+from app.data.console_models import (
+    Experimenter,
+    ExperimenterSession,
+    PasswordReset,
+    StudyMember,
+)
 
 MIN_PASSWORD = 10
 MAX_PASSWORD = 1024  # argon2 accepts anything; a bound keeps a login request cheap
@@ -53,6 +58,7 @@ class Account:
     email: str
     created_at: datetime
     last_login_at: datetime | None
+    is_admin: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,6 +68,8 @@ class LoginSession:
     session_id: int
     experimenter_id: int
     email: str
+    #: manages accounts and may do everything in every study (``app.console.roles``)
+    is_admin: bool = False
 
 
 def _now() -> datetime:
@@ -92,7 +100,7 @@ def hash_password(password: str) -> str:
 
 
 def _account(row: Experimenter) -> Account:
-    return Account(row.id, row.email, row.created_at, row.last_login_at)
+    return Account(row.id, row.email, row.created_at, row.last_login_at, bool(row.is_admin))
 
 
 # -- accounts ------------------------------------------------------------------------------
@@ -100,12 +108,17 @@ def count_accounts(s: Session) -> int:
     return int(s.scalar(select(func.count()).select_from(Experimenter)) or 0)
 
 
-def add_account(s: Session, *, email: str, password: str) -> Account:
+def add_account(s: Session, *, email: str, password: str, admin: bool = True) -> Account:
+    """A new account; an admin unless ``admin`` is false (a member: only the studies it owns
+    or was given a role in). The first account and those made from the server's shell are
+    admins; the console's admins choose."""
     email = normalise_email(email)
     password_hash = hash_password(password)
     if s.scalar(select(Experimenter).where(Experimenter.email == email)) is not None:
         raise AccountError(f"an account for {email} exists already")
-    row = Experimenter(email=email, password_hash=password_hash, created_at=_now())
+    row = Experimenter(
+        email=email, password_hash=password_hash, created_at=_now(), is_admin=bool(admin)
+    )
     s.add(row)
     s.flush()
     return _account(row)
@@ -116,14 +129,91 @@ def list_accounts(s: Session) -> list[Account]:
 
 
 def remove_account(s: Session, *, email: str) -> Account:
-    """Remove the account and end its sessions (the actions log keeps its email)."""
+    """Remove the account and end its sessions (the actions log keeps its email); its study
+    roles and reset links go with it."""
     email = normalise_email(email)
     row = s.scalar(select(Experimenter).where(Experimenter.email == email))
     if row is None:
         raise AccountError(f"no account for {email}")
     account = _account(row)
     s.execute(delete(ExperimenterSession).where(ExperimenterSession.experimenter_id == row.id))
+    s.execute(delete(StudyMember).where(StudyMember.experimenter_id == row.id))
+    s.execute(delete(PasswordReset).where(PasswordReset.experimenter_id == row.id))
     s.execute(delete(Experimenter).where(Experimenter.id == row.id))
+    return account
+
+
+def _admins(s: Session) -> int:
+    return int(
+        s.scalar(select(func.count()).select_from(Experimenter).where(Experimenter.is_admin)) or 0
+    )
+
+
+def account_by_email(s: Session, email: str) -> Account:
+    row = s.scalar(select(Experimenter).where(Experimenter.email == normalise_email(email)))
+    if row is None:
+        raise AccountError(f"no account for {normalise_email(email)}")
+    return _account(row)
+
+
+# -- one-time password reset links ---------------------------------------------------------
+RESET_HOURS = 24
+
+
+def new_reset(s: Session, *, email: str, by: str, hours: float = RESET_HOURS) -> str:
+    """A one-time token that sets ``email``'s password within ``hours`` (only its SHA-256 is
+    stored; earlier unused links of the account stop working)."""
+    account = account_by_email(s, email)
+    now = _now()
+    for old in s.scalars(
+        select(PasswordReset).where(
+            PasswordReset.experimenter_id == account.id, PasswordReset.used_at.is_(None)
+        )
+    ):
+        old.used_at = now
+    token = secrets.token_urlsafe(32)
+    s.add(
+        PasswordReset(
+            token_hash=_digest(token),
+            experimenter_id=account.id,
+            created_by=by,
+            created_at=now,
+            expires_at=now + timedelta(hours=hours),
+        )
+    )
+    return token
+
+
+def reset_account(s: Session, token: str) -> Account | None:
+    """The account a valid, unused, unexpired reset token is for (None: not valid)."""
+    row = s.scalar(select(PasswordReset).where(PasswordReset.token_hash == _digest(token or "")))
+    if row is None or row.used_at is not None or _now() > _aware(row.expires_at):
+        return None
+    account = s.get(Experimenter, row.experimenter_id)
+    return _account(account) if account is not None else None
+
+
+def use_reset(s: Session, token: str, password: str) -> Account:
+    """Set the password of the reset token's account, spend the token and end the account's
+    login sessions; AccountError for a bad token or password (nothing changes)."""
+    account = reset_account(s, token)
+    if account is None:
+        raise AccountError("this link is not valid (used, expired or replaced by a newer one)")
+    password_hash = hash_password(password)
+    row = s.get(Experimenter, account.id)
+    assert row is not None
+    row.password_hash = password_hash
+    now = _now()
+    reset = s.scalar(select(PasswordReset).where(PasswordReset.token_hash == _digest(token)))
+    assert reset is not None
+    reset.used_at = now
+    for session in s.scalars(
+        select(ExperimenterSession).where(
+            ExperimenterSession.experimenter_id == account.id,
+            ExperimenterSession.ended_at.is_(None),
+        )
+    ):
+        session.ended_at = now
     return account
 
 
@@ -188,7 +278,7 @@ def find_session(
     if account is None:
         return None
     stale = now - _aware(row.last_seen_at) > min(idle / 10, timedelta(minutes=1))
-    return LoginSession(row.id, account.id, account.email), stale
+    return LoginSession(row.id, account.id, account.email, bool(account.is_admin)), stale
 
 
 def touch_session(s: Session, session_id: int) -> None:
@@ -208,9 +298,11 @@ def end_session(s: Session, token: str) -> None:
 __all__ = [
     "HASHER",
     "MIN_PASSWORD",
+    "RESET_HOURS",
     "Account",
     "AccountError",
     "LoginSession",
+    "account_by_email",
     "add_account",
     "authenticate",
     "count_accounts",
@@ -218,8 +310,11 @@ __all__ = [
     "find_session",
     "hash_password",
     "list_accounts",
+    "new_reset",
     "normalise_email",
     "remove_account",
+    "reset_account",
     "start_session",
     "touch_session",
+    "use_reset",
 ]

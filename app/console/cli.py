@@ -1,4 +1,9 @@
-"""``sartrust admin add EMAIL [--password-stdin] | list | remove EMAIL``: experimenter accounts.
+"""``sartrust admin add EMAIL [--password-stdin] [--member] | list | remove EMAIL | reset EMAIL |
+grant EMAIL STUDY ROLE | revoke EMAIL STUDY``: experimenter accounts and their study roles.
+
+Accounts made here are admins (they manage accounts and see every study) unless ``--member``;
+``reset`` prints a one-time link (24 h) that sets the account's password; ``grant`` gives an
+account a role (owner, collaborator, viewer) in a study (its name or link slug).
 
 The password is asked twice at a prompt (not echoed), or read from the first line of standard
 input with ``--password-stdin`` (for scripts); it is never taken from the command line, where
@@ -10,6 +15,7 @@ from __future__ import annotations
 import argparse
 import getpass
 import sys
+from typing import Any
 
 
 def build_parser(command: str) -> argparse.ArgumentParser:
@@ -23,7 +29,20 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     add.add_argument(
         "--password-stdin", action="store_true", help="read the password from standard input"
     )
+    add.add_argument(
+        "--member", action="store_true", help="not an admin: only the studies it gets a role in"
+    )
     sub.add_parser("list", help="list the accounts")
+    reset = sub.add_parser("reset", help="print a one-time link that sets the password")
+    reset.add_argument("email")
+    reset.add_argument("--base-url", default="", help="the server's address, e.g. https://host")
+    grant = sub.add_parser("grant", help="give an account a role in a study")
+    grant.add_argument("email")
+    grant.add_argument("study", help="the study's name or link slug")
+    grant.add_argument("role", choices=["owner", "collaborator", "viewer"])
+    revoke = sub.add_parser("revoke", help="take an account's role in a study away")
+    revoke.add_argument("email")
+    revoke.add_argument("study", help="the study's name or link slug")
     remove = sub.add_parser("remove", help="remove an account and end its logins")
     remove.add_argument("email")
     for p in sub.choices.values():
@@ -55,7 +74,10 @@ def run(args: argparse.Namespace) -> int:
                 rows = accounts.list_accounts(s)
             for a in rows:
                 last = a.last_login_at.isoformat(timespec="seconds") if a.last_login_at else "never"
-                print(f"{a.email}\tcreated {a.created_at:%Y-%m-%d %H:%M}\tlast login {last}")
+                kind = "admin" if a.is_admin else "member"
+                print(
+                    f"{a.email}\t{kind}\tcreated {a.created_at:%Y-%m-%d %H:%M}\tlast login {last}"
+                )
             if not rows:
                 print("no accounts (sartrust serve prints a setup link for the first one)")
             return 0
@@ -64,12 +86,16 @@ def run(args: argparse.Namespace) -> int:
                 email = accounts.normalise_email(args.email)
                 password = _password(args)
                 with sessions.begin() as s:
-                    account = accounts.add_account(s, email=email, password=password)
+                    account = accounts.add_account(
+                        s, email=email, password=password, admin=not args.member
+                    )
             except ValueError as exc:  # AccountError too
                 print(f"sartrust admin add: {exc}", file=sys.stderr)
                 return 2
-            print(f"added {account.email}")
+            print(f"added {account.email} ({'admin' if account.is_admin else 'member'})")
             return 0
+        if args.action in ("reset", "grant", "revoke"):
+            return _roles_or_reset(args, sessions)
         try:
             with sessions.begin() as s:
                 account = accounts.remove_account(s, email=args.email)
@@ -80,6 +106,36 @@ def run(args: argparse.Namespace) -> int:
         return 0
     finally:
         engine.dispose()
+
+
+def _roles_or_reset(args: argparse.Namespace, sessions: Any) -> int:
+    from sqlalchemy import or_, select
+
+    from app.console import accounts, roles
+    from app.data.console_models import Study
+
+    try:
+        with sessions.begin() as s:
+            if args.action == "reset":
+                token = accounts.new_reset(s, email=args.email, by="sartrust admin")
+                print(f"one-time link (24 h): {args.base_url.rstrip('/')}/reset?token={token}")
+                return 0
+            study = s.scalar(
+                select(Study).where(or_(Study.name == args.study, Study.slug == args.study))
+            )
+            if study is None:
+                raise roles.RoleError(f"no study {args.study!r}")
+            if args.action == "grant":
+                roles.grant(s, study_id=study.id, email=args.email, role=args.role,
+                            by="sartrust admin")  # fmt: skip
+                print(f"{args.email} is {args.role} of {study.name}")
+            else:
+                before = roles.revoke(s, study_id=study.id, email=args.email)
+                print(f"{args.email} is no longer {before} of {study.name}")
+    except (accounts.AccountError, roles.RoleError) as exc:
+        print(f"sartrust admin {args.action}: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 __all__ = ["build_parser", "run"]

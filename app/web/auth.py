@@ -23,7 +23,7 @@ from datetime import timedelta
 from typing import Annotated
 from urllib.parse import quote
 
-from fastapi import Depends, FastAPI, Request
+from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from itsdangerous import BadSignature, Signer, TimestampSigner
 from starlette.concurrency import run_in_threadpool
@@ -268,6 +268,16 @@ ExperimenterDep = Annotated[LoginSession, Depends(require_experimenter)]
 GUARD = Depends(require_experimenter)
 
 
+async def require_admin(login: ExperimenterDep) -> LoginSession:
+    """The guard of the admin's routes (accounts, the server's metrics): an admin's login."""
+    if not login.is_admin:
+        raise HTTPException(403, "only an admin account may do this")
+    return login
+
+
+AdminDep = Annotated[LoginSession, Depends(require_admin)]
+
+
 def _wants_page(request: Request) -> bool:
     return request.method == "GET" and "text/html" in request.headers.get("accept", "")
 
@@ -308,6 +318,7 @@ __all__ = [
     "CSRF_FIELD",
     "DEVICE_COOKIE",
     "GUARD",
+    "AdminDep",
     "Auth",
     "CsrfRejected",
     "ExperimenterDep",
@@ -316,5 +327,6 @@ __all__ = [
     "client_address",
     "get_auth",
     "install",
+    "require_admin",
     "require_experimenter",
 ]

@@ -255,9 +255,7 @@ async def _not_recruiting(
             "This study has closed and is not recruiting any more. Thank you for your interest."
         ),
     }[reason]
-    return message(
-        request, N_("Not recruiting"), text, status=503 if reason == "paused" else 410
-    )
+    return message(request, N_("Not recruiting"), text, status=503 if reason == "paused" else 410)
 
 
 __all__ = ["RESUME_COOKIE", "router"]

@@ -43,6 +43,8 @@ PUBLIC = {
     ("POST", "/login"),
     ("GET", "/setup"),
     ("POST", "/setup"),
+    ("GET", "/reset"),  # an admin's one-time link to set a password (its token is the key)
+    ("POST", "/reset"),
 }
 PUBLIC_MOUNTS = {"/static"}
 #: behind the Prometheus bearer token instead of a login: 404 while no token is set (as here),

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, Depends, HTTPException
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from app.data.repositories import trials as trials_repo
-from app.web.auth import GUARD
+from app.web.auth import require_admin
 from app.web.deps import ManagerDep, SettingsDep
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -69,7 +69,7 @@ async def trial_status(trial_token: str, manager: ManagerDep) -> dict:
     return {key: found[key] for key in PARTICIPANT_TRIAL_FIELDS}
 
 
-@router.get("/metrics", dependencies=[GUARD])
+@router.get("/metrics", dependencies=[Depends(require_admin)])
 async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")
@@ -77,7 +77,7 @@ async def metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     return {"rooms": len(manager.rooms), "running": running, **manager.metrics.summary()}
 
 
-@router.post("/metrics/reset", dependencies=[GUARD])
+@router.post("/metrics/reset", dependencies=[Depends(require_admin)])
 async def reset_metrics(manager: ManagerDep, settings: SettingsDep) -> dict:
     if not settings.metrics_enabled:
         raise HTTPException(404, "metrics are disabled (SARTRUST_METRICS_ENABLED=1)")

@@ -9,6 +9,7 @@ Pages are server-rendered; the monitor and the trial view are fed by server-sent
 - :mod:`~app.web.routes.console_monitor`: a study's live monitor (snapshot and pushes);
 - :mod:`~app.web.routes.console_trials`: one trial (page, record, live updates, ending it);
 - :mod:`~app.web.routes.console_participants`: one participant (page, excluding them);
+- :mod:`~app.web.routes.console_accounts`: the admin's accounts page (add, remove, reset link);
 - :mod:`~app.web.routes.console_base`: what they share.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.web.routes import (
+    console_accounts,
     console_monitor,
     console_participants,
     console_studies,
@@ -24,7 +26,13 @@ from app.web.routes import (
 )
 
 router = APIRouter()
-for part in (console_studies, console_monitor, console_trials, console_participants):
+for part in (
+    console_studies,
+    console_monitor,
+    console_trials,
+    console_participants,
+    console_accounts,
+):
     router.include_router(part.router)
 
 __all__ = ["router"]

@@ -12,6 +12,8 @@ from fastapi.responses import HTMLResponse, StreamingResponse
 from sqlalchemy.orm import Session
 from starlette.background import BackgroundTask
 
+from app.console import roles
+from app.console.accounts import LoginSession
 from app.console.registry import StudyRegistry
 from app.console.studies import StudyRecord
 from app.live.rooms.encoding import dumps
@@ -29,7 +31,15 @@ def console_router() -> APIRouter:
 
 
 def render(request: Request, name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
-    context = {"csrf_token": request.state.csrf_token, **context}
+    role = getattr(request.state, "role", None)
+    context = {
+        "csrf_token": request.state.csrf_token,
+        "role": role,
+        "can_act": roles.allows(role, roles.ACT),
+        "can_manage": roles.allows(role, roles.MANAGE),
+        "sees_ids": roles.sees_identifiers(role),
+        **context,
+    }
     return templates.TemplateResponse(request, name, context, status_code=status)
 
 
@@ -63,6 +73,41 @@ async def read(request: Request, fn: Callable[[Session], T]) -> T:
     """``fn(session)`` in a reader thread, off the event loop."""
     result: T = await request.app.state.live.read(fn)
     return result
+
+
+_WHAT = {
+    roles.WATCH: "watch it",
+    roles.ACT: "exclude, end trials or export in it",
+    roles.MANAGE: "change it or its members",
+}
+
+
+async def study_role(request: Request, login: LoginSession, study: str | None) -> str | None:
+    """``login``'s role in the study named ``study`` (``admin`` for an admin; None: none, and
+    for data of no study, or of a study without a record, only admins have one)."""
+    if login.is_admin:
+        return roles.ADMIN
+    record = registry_of(request).records.get(study) if study else None
+    if record is None:
+        return None
+    study_id = record.id
+    role: str | None = await read(
+        request, lambda s: roles.role_in(s, login.experimenter_id, study_id)
+    )
+    return role
+
+
+async def require(request: Request, login: LoginSession, study: str | None, ability: str) -> str:
+    """``login``'s role in the study, which must allow ``ability`` (else 403, nothing done);
+    kept as ``request.state.role`` for the page."""
+    role = await study_role(request, login, study)
+    if not roles.allows(role, ability):
+        if role is None:
+            raise HTTPException(403, "your account has no role in this study")
+        raise HTTPException(403, f"as a {role} of this study your account may not {_WHAT[ability]}")
+    assert role is not None
+    request.state.role = role
+    return role
 
 
 async def end_live_trial(request: Request, token: str | None, reason: str) -> bool:
@@ -133,6 +178,8 @@ __all__ = [
     "reason_of",
     "registry_of",
     "render",
+    "require",
     "study_by_id",
+    "study_role",
     "write",
 ]

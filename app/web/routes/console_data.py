@@ -17,9 +17,10 @@ from typing import Annotated
 from fastapi import Form, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 
+from app.console import roles
 from app.console.data_jobs import DataJobs, Job, JobRefused
 from app.web.auth import ExperimenterDep
-from app.web.routes.console_base import console_router
+from app.web.routes.console_base import console_router, require
 
 router = console_router()
 
@@ -58,6 +59,7 @@ async def start_job(
 ) -> JSONResponse:
     """Start making a study's export (``kind=export``) or report (``kind=report``): the job,
     whose ``url`` tells its progress."""
+    await require(request, login, study, roles.ACT if kind == "export" else roles.WATCH)
     try:
         job = _jobs(request).start(kind, study, login.experimenter_id)
     except JobRefused as exc:
@@ -94,6 +96,7 @@ async def job_result(request: Request, login: ExperimenterDep, job_id: str) -> R
 @router.get("/studies/{study:path}/export.zip", name="console_export")
 async def export_zip(request: Request, login: ExperimenterDep, study: str) -> Response:
     """The study's export (CSV, datapackage.json, codebook.md) as one zip, once it is made."""
+    await require(request, login, study, roles.ACT)
     job = _start(request, "export", study, login.experimenter_id)
     return _result(await _jobs(request).wait(job))
 
@@ -101,6 +104,7 @@ async def export_zip(request: Request, login: ExperimenterDep, study: str) -> Re
 @router.get("/studies/{study:path}/report", response_class=HTMLResponse, name="console_report")
 async def report(request: Request, login: ExperimenterDep, study: str) -> Response:
     """The study's analysis report (one self-contained HTML page), once it is made."""
+    await require(request, login, study, roles.WATCH)
     job = _start(request, "report", study, login.experimenter_id)
     return _result(await _jobs(request).wait(job))
 

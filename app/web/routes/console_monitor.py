@@ -4,13 +4,14 @@ second, computed once per study however many experimenters watch; see
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from fastapi import Request
 from fastapi.responses import Response, StreamingResponse
 from sqlalchemy.orm import Session
 
+from app.console import roles
 from app.console.monitor import (
     MonitorHub,
     StudyRowsCache,
@@ -19,8 +20,10 @@ from app.console.monitor import (
     study_snapshot,
 )
 from app.console.registry import StudyRegistry
+from app.console.roles import strip_identifiers
 from app.live.rooms.encoding import dumps
-from app.web.routes.console_base import console_router, event_stream, study_by_id
+from app.web.auth import ExperimenterDep
+from app.web.routes.console_base import console_router, event_stream, require, study_by_id
 
 router = console_router()
 
@@ -59,18 +62,36 @@ def monitor_hub(request: Request) -> MonitorHub:
     return hub
 
 
+async def _without_identifiers(values: AsyncIterator[bytes]) -> AsyncIterator[bytes]:
+    """The hub's snapshots with the crowdsourcing ids taken out (what a viewer is sent)."""
+    try:
+        async for value in values:
+            yield strip_identifiers(value)
+    finally:
+        await values.aclose()  # type: ignore[attr-defined]  # the hub's watch is a generator
+
+
 @router.get("/api/studies/{study_id}/snapshot", name="console_study_snapshot")
-async def study_snapshot_json(request: Request, study_id: int) -> Response:
+async def study_snapshot_json(request: Request, study_id: int, login: ExperimenterDep) -> Response:
     """The monitor's snapshot now, read afresh (the pushes' cache is not used)."""
     record = study_by_id(request, study_id)
+    role = await require(request, login, record.name, roles.WATCH)
     text = await _study_snapshot(request.app, record.name, study_rows)
+    if not roles.sees_identifiers(role):
+        text = strip_identifiers(text)
     return Response(text, media_type="application/json")
 
 
 @router.get("/api/studies/{study_id}/events", name="console_study_events")
-async def study_events(request: Request, study_id: int) -> StreamingResponse:
+async def study_events(
+    request: Request, study_id: int, login: ExperimenterDep
+) -> StreamingResponse:
     record = study_by_id(request, study_id)
-    return event_stream(request, monitor_hub(request).watch(record.name))
+    role = await require(request, login, record.name, roles.WATCH)
+    values = monitor_hub(request).watch(record.name)
+    if not roles.sees_identifiers(role):
+        values = _without_identifiers(values)
+    return event_stream(request, values)
 
 
 __all__ = ["SNAPSHOT_PERIOD", "monitor_hub", "router"]

@@ -8,7 +8,9 @@ from typing import Annotated
 from fastapi import Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from app.console import roles
 from app.console import studies as records
 from app.console.participant_details import participant_details
 from app.data.base import utcnow
@@ -23,6 +25,7 @@ from app.web.routes.console_base import (
     reason_of,
     registry_of,
     render,
+    require,
     write,
 )
 
@@ -30,12 +33,27 @@ router = console_router()
 
 
 @router.get("/participants/{code}", response_class=HTMLResponse, name="console_participant")
-async def participant_page(request: Request, code: str) -> HTMLResponse:
+async def participant_page(request: Request, code: str, login: ExperimenterDep) -> HTMLResponse:
     registry = registry_of(request)
+    if not 1 <= len(code) <= 64:
+        raise HTTPException(404, "no such participant")
     data = await read(request, lambda s: participant_details(s, registry, code))
     if data is None:
         raise HTTPException(404, "no such participant")
+    role = await require(request, login, data["study"], roles.WATCH)
+    if not roles.sees_identifiers(role):
+        data = {**data, "prolific_pid": None, "params": None}
     return render(request, "console/participant.html", {"p": data})
+
+
+async def _study_of(request: Request, code: str) -> str:
+    def query(s: Session) -> str | None:
+        return s.scalar(select(StudyParticipant.study).where(StudyParticipant.code == code))
+
+    study = await read(request, query) if 1 <= len(code) <= 64 else None
+    if study is None:
+        raise HTTPException(404, "no such participant")
+    return study
 
 
 @router.post("/participants/{code}/exclude", name="console_exclude")
@@ -47,6 +65,7 @@ async def exclude(
 ) -> Response:
     """Exclude a participant: kept in the data, flagged, their counterbalancing slot released
     (the study counts only completed and active participants); a live trial of theirs ends."""
+    await require(request, login, await _study_of(request, code), roles.ACT)
     why = reason_of(reason)
 
     def run() -> tuple[str, str | None] | None:

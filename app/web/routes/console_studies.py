@@ -12,7 +12,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from app.console import roles
 from app.console import studies as records
+from app.console.accounts import LoginSession
 from app.console.studies import StudyError, StudyRecord
 from app.data.study_models import StudyParticipant
 from app.study.protocol import OUTCOME_NAMES, PROTOCOL_DIR, ProtocolError
@@ -25,6 +27,7 @@ from app.web.routes.console_base import (
     reason_of,
     registry_of,
     render,
+    require,
     study_by_id,
     write,
 )
@@ -34,18 +37,28 @@ router = console_router()
 MAX_UPLOAD = records.MAX_PROTOCOL_BYTES
 
 
-async def _home(request: Request, *, error: str | None = None, status: int = 200) -> HTMLResponse:
+async def _home(
+    request: Request,
+    login: LoginSession,
+    *,
+    error: str | None = None,
+    status: int = 200,
+) -> HTMLResponse:
     registry = registry_of(request)
 
-    def query(s: Session) -> dict[str, dict[str, int]]:
-        names = set(registry.records) | set(
-            s.scalars(select(StudyParticipant.study).distinct()).all()
-        )
-        return {name: records.counts_by_status(s, name) for name in names}
+    def query(s: Session) -> tuple[dict[str, dict[str, int]], dict[int, str]]:
+        mine = {} if login.is_admin else roles.roles_of(s, login.experimenter_id)
+        names = {n for n, r in registry.records.items() if login.is_admin or r.id in mine}
+        if login.is_admin:
+            names |= set(s.scalars(select(StudyParticipant.study).distinct()).all())
+        return {name: records.counts_by_status(s, name) for name in names}, mine
 
-    counts = await read(request, query)
-    studies = sorted(registry.records.values(), key=lambda r: (not r.is_default, r.id))
-    # data of studies without a record (a database from before studies were records)
+    counts, mine = await read(request, query)
+    studies = sorted(
+        (r for r in registry.records.values() if login.is_admin or r.id in mine),
+        key=lambda r: (not r.is_default, r.id),
+    )
+    # data of studies without a record (a database from before studies were records): admins
     unrecorded = sorted(name for name in counts if name not in registry.records)
     return render(
         request,
@@ -56,14 +69,16 @@ async def _home(request: Request, *, error: str | None = None, status: int = 200
             "counts": counts,
             "shipped": records.shipped_protocols(),
             "error": error,
+            "my_roles": {r.name: (roles.ADMIN if login.is_admin else mine[r.id]) for r in studies},
+            "is_admin": login.is_admin,
         },
         status=status,
     )
 
 
 @router.get("", response_class=HTMLResponse, name="console_home")
-async def home(request: Request) -> HTMLResponse:
-    return await _home(request)
+async def home(request: Request, login: ExperimenterDep) -> HTMLResponse:
+    return await _home(request, login)
 
 
 @router.post("/studies", name="console_create_study")
@@ -94,13 +109,13 @@ async def create_study(
             raise StudyError("choose a protocol file to upload or one of study_protocols/")
         target = int(target_completers) if target_completers.strip() else None
     except (ProtocolError, StudyError) as exc:
-        return await _home(request, error=str(exc), status=422)
+        return await _home(request, login, error=str(exc), status=422)
     except ValueError:
-        return await _home(request, error="the target must be a whole number", status=422)
+        return await _home(request, login, error="the target must be a whole number", status=422)
     try:  # checked in a process of its own, with a time limit: not in the writer's thread
         protocol = await run_in_threadpool(check_isolated, text, source)
     except ProtocolError as exc:
-        return await _home(request, error=str(exc), status=422)
+        return await _home(request, login, error=str(exc), status=422)
 
     def run() -> StudyRecord:
         with request.app.state.live.sessions.begin() as s:
@@ -112,20 +127,24 @@ async def create_study(
                 s, who=login.email, action="study created", target_kind="study",
                 target=record.slug, study=record.name, reason=f"from {source}",
             )  # fmt: skip
+            roles.grant(s, study_id=record.id, email=login.email, role=roles.OWNER,
+                        by=login.email)  # fmt: skip
             return record
 
     try:
         record = await write(request, run)
     except (ProtocolError, StudyError) as exc:
-        return await _home(request, error=str(exc), status=422)
+        return await _home(request, login, error=str(exc), status=422)
     registry_of(request).update(record)
     return RedirectResponse(f"/console/studies/{record.id}", status_code=303)
 
 
 @router.get("/studies/{study_id}", response_class=HTMLResponse, name="console_study")
-async def study_page(request: Request, study_id: int) -> HTMLResponse:
+async def study_page(request: Request, study_id: int, login: ExperimenterDep) -> HTMLResponse:
     record = study_by_id(request, study_id)
+    role = await require(request, login, record.name, roles.WATCH)
     actions = await read(request, lambda s: records.actions_of(s, study=record.name))
+    members = await read(request, lambda s: roles.members(s, record.id))
     base = str(request.base_url).rstrip("/")
     return render(
         request,
@@ -136,6 +155,9 @@ async def study_page(request: Request, study_id: int) -> HTMLResponse:
             "share_link": base + record.link,
             "protocol": record.protocol(),
             "outcome_names": OUTCOME_NAMES,
+            "members": members,
+            "role_names": roles.ROLES,
+            "my_role": role,
         },
     )
 
@@ -168,6 +190,7 @@ async def study_status(
 ) -> Response:
     """Open, pause or close the study (a closed study stays closed: 409)."""
     record = study_by_id(request, study_id)
+    await require(request, login, record.name, roles.MANAGE)
     why = reason_of(reason)
     return await _change_study(
         request,
@@ -187,6 +210,7 @@ async def study_target(
 ) -> Response:
     """Set or clear the study's target number of completers."""
     record = study_by_id(request, study_id)
+    await require(request, login, record.name, roles.MANAGE)
     why = reason_of(reason)
     try:
         target = int(target_completers) if target_completers.strip() else None
@@ -198,6 +222,39 @@ async def study_target(
         lambda s: records.set_target(s, record.id, target, who=login.email, reason=why),
         refused=422,
     )
+
+
+@router.post("/studies/{study_id}/members", name="console_study_members")
+async def study_members(
+    request: Request,
+    study_id: int,
+    login: ExperimenterDep,
+    email: Annotated[str, Form(max_length=254)],
+    role: Annotated[str, Form(max_length=16)],
+) -> Response:
+    """Give an account a role in the study (``role=none`` takes its role away); logged."""
+    record = study_by_id(request, study_id)
+    await require(request, login, record.name, roles.MANAGE)
+
+    def run() -> None:
+        with request.app.state.live.sessions.begin() as s:
+            if role == "none":
+                before = roles.revoke(s, study_id=record.id, email=email)
+                what, data = "role removed", {"role": before}
+            else:
+                roles.grant(s, study_id=record.id, email=email, role=role, by=login.email)
+                what, data = "role given", {"role": role}
+            records.log_action(
+                s, who=login.email, action=what, target_kind="account",
+                target=email.strip().lower()[:64], study=record.name, reason=f"{role}",
+                data=data,
+            )  # fmt: skip
+
+    try:
+        await write(request, run)
+    except roles.RoleError as exc:
+        raise HTTPException(422, str(exc)) from None
+    return RedirectResponse(f"/console/studies/{record.id}", status_code=303)
 
 
 __all__ = ["router"]

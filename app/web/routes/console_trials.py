@@ -15,8 +15,10 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response, Streamin
 from sqlalchemy.orm import Session
 
 from app.console import replay as replays
+from app.console import roles
 from app.console import studies as records
 from app.console import trial_details as details
+from app.console.accounts import LoginSession
 from app.data.repositories import trials as trials_repo
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
@@ -27,6 +29,7 @@ from app.web.routes.console_base import (
     read,
     reason_of,
     render,
+    require,
     write,
 )
 
@@ -36,7 +39,17 @@ TRIAL_PERIOD = 0.5  # s between trial-view updates
 TRIAL_REREAD = 5.0  # s: a trial view reads its rows at least this often
 
 
-async def _trial(request: Request, token: str) -> dict[str, Any]:
+async def _trial(
+    request: Request, token: str, login: LoginSession, ability: str = roles.WATCH
+) -> dict[str, Any]:
+    """The trial's record, if ``login`` may ``ability`` in its study (a trial of no study: an
+    admin only)."""
+    found = await _record(request, token)
+    await require(request, login, found["study"], ability)
+    return found
+
+
+async def _record(request: Request, token: str) -> dict[str, Any]:
     if not 8 <= len(token) <= 64:
         raise HTTPException(404, "no such trial")
 
@@ -61,8 +74,8 @@ def _live_state(request: Request, token: str) -> dict[str, Any] | None:
 
 
 @router.get("/trials/{token}", response_class=HTMLResponse, name="console_trial")
-async def trial_page(request: Request, token: str) -> HTMLResponse:
-    trial = await _trial(request, token)
+async def trial_page(request: Request, token: str, login: ExperimenterDep) -> HTMLResponse:
+    trial = await _trial(request, token, login)
     return render(request, "console/trial.html", {"trial": trial})
 
 
@@ -83,9 +96,9 @@ async def _trial_log(request: Request, token: str) -> replays.TrialLog:
 
 
 @router.get("/trials/{token}/replay", response_class=HTMLResponse, name="console_trial_replay")
-async def replay_page(request: Request, token: str) -> HTMLResponse:
+async def replay_page(request: Request, token: str, login: ExperimenterDep) -> HTMLResponse:
     """The replay viewer; its data comes from ``/console/api/trials/{token}/replay``."""
-    trial = await _trial(request, token)
+    trial = await _trial(request, token, login)
     request.app.state.live.warm_compute()  # the replay runs there: start it while the page loads
     return render(request, "console/replay.html", {"trial": trial})
 
@@ -94,6 +107,7 @@ async def replay_page(request: Request, token: str) -> HTMLResponse:
 async def replay_json(
     request: Request,
     token: str,
+    login: ExperimenterDep,
     start: Annotated[int, Query(alias="from", ge=0, description="first tick of the frames")] = 0,
     stop: Annotated[int | None, Query(alias="to", ge=0, description="last tick replayed")] = None,
 ) -> Response:
@@ -102,6 +116,7 @@ async def replay_json(
     tick), each tick's state digest, the first tick where the replay differs from the log (if
     any), messages, windows and autonomy."""
     log = await _trial_log(request, token)
+    await require(request, login, log.info["study"], roles.WATCH)
     body: bytes = await request.app.state.live.compute(replays.replay_gzip, log, start, stop)
     headers = {"Cache-Control": "no-store", "Vary": "Accept-Encoding"}
     if "gzip" in request.headers.get("accept-encoding", ""):
@@ -112,9 +127,9 @@ async def replay_json(
 
 
 @router.get("/api/trials/{token}", name="console_trial_details")
-async def trial_json(request: Request, token: str) -> dict[str, Any]:
+async def trial_json(request: Request, token: str, login: ExperimenterDep) -> dict[str, Any]:
     """The whole trial, hidden state included: condition, autonomy, trust windows, messages."""
-    trial = await _trial(request, token)
+    trial = await _trial(request, token, login)
     trial["live"] = _live_state(request, trial["token"])
     return trial
 
@@ -132,7 +147,7 @@ def _trial_rows(s: Session, token: str, after_window: int, after_message: int) -
     }
 
 
-async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str, Any]]:
+async def _trial_updates(request: Request, trial: dict[str, Any]) -> AsyncIterator[dict[str, Any]]:
     """The live state every half second; new windows and messages as they are committed.
 
     The database is read again only when the live room says rows the view shows were
@@ -140,7 +155,6 @@ async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str
     and at least every ``TRIAL_REREAD`` seconds; otherwise an update carries the live state
     with the last rows' status, outcome and autonomy (no new windows or messages).
     """
-    trial = await _trial(request, token)
     manager = request.app.state.live
     token = trial["token"]
     room = manager.room(token)
@@ -173,9 +187,9 @@ async def _trial_updates(request: Request, token: str) -> AsyncIterator[dict[str
 
 
 @router.get("/api/trials/{token}/events", name="console_trial_events")
-async def trial_events(request: Request, token: str) -> StreamingResponse:
-    await _trial(request, token)  # 404 before the stream starts
-    return event_stream(request, _trial_updates(request, token))
+async def trial_events(request: Request, token: str, login: ExperimenterDep) -> StreamingResponse:
+    trial = await _trial(request, token, login)  # 404 or 403 before the stream starts
+    return event_stream(request, _trial_updates(request, trial))
 
 
 @router.post("/trials/{token}/end", name="console_end_trial")
@@ -186,8 +200,8 @@ async def end_trial(
     reason: Annotated[str, Form(max_length=MAX_REASON * 2)] = "",
 ) -> Response:
     """End a stuck trial: marked invalid with the reason; the participant moves on."""
+    trial = await _trial(request, token, login, roles.ACT)
     why = reason_of(reason)
-    trial = await _trial(request, token)
     if not await end_live_trial(
         request, trial["token"], f"ended by experimenter {login.email}: {why}"
     ):

@@ -269,4 +269,64 @@ async def setup_submit(
     return response
 
 
+# -- one-time password reset links ---------------------------------------------------------
+def _reset_closed(request: Request) -> Response:
+    return message_page(
+        request,
+        404,
+        "This password link is not valid",
+        "It has been used, it has expired, or a newer one was made for the account. Ask an "
+        "admin of the console for a new one.",
+        actions=[Action("Log in", "/login", primary=True)],
+    )
+
+
+def _reset_valid(request: Request, token: str) -> bool:
+    with request.app.state.live.sessions() as s:
+        return accounts.reset_account(s, token) is not None
+
+
+@router.get("/reset", response_class=HTMLResponse, name="password_reset")
+async def reset_page(request: Request, token: str = "") -> Response:
+    """The form of a one-time link an admin made (``/console/accounts``, ``sartrust admin
+    reset``): set the account's password."""
+    if not token or len(token) > 128 or not await run_in_threadpool(_reset_valid, request, token):
+        return _reset_closed(request)
+    return _form_page(request, "console/reset.html", {"token": token, "errors": {}})
+
+
+def _use_reset(request: Request, token: str, password: str) -> None:
+    with request.app.state.live.sessions.begin() as s:
+        accounts.use_reset(s, token, password)
+
+
+@router.post("/reset", name="password_reset_submit")
+async def reset_submit(
+    request: Request,
+    token: Annotated[str, Form(max_length=128)] = "",
+    password: Annotated[str, Form(max_length=accounts.MAX_PASSWORD)] = "",
+    password2: Annotated[str, Form(max_length=accounts.MAX_PASSWORD)] = "",
+    csrf_token: Annotated[str, Form(max_length=128)] = "",
+) -> Response:
+    """Set the password; the link is spent and the account's logins end."""
+    auth = get_auth(request)
+    if not _pre_ok(request, auth, csrf_token):
+        raise guard.CsrfRejected
+    if not await run_in_threadpool(_reset_valid, request, token):
+        return _reset_closed(request)
+    error = None
+    if password != password2:
+        error = "The two passwords differ."
+    else:
+        try:
+            await run_in_threadpool(_use_reset, request, token, password)
+        except AccountError as exc:
+            error = str(exc)
+    if error is not None:
+        return _form_page(
+            request, "console/reset.html", {"token": token, "error": error}, status=422
+        )
+    return RedirectResponse("/login", status_code=303)
+
+
 __all__ = ["router", "safe_next"]
