@@ -10,6 +10,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from app.i18n import N_
+from app.live.policy import END_REASON
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -17,7 +18,7 @@ from app.study.flow import (
     PageKind,
 )
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
-from app.study.withdrawal import withdraw
+from app.study.withdrawal import trial_ids_of, withdraw
 from app.web.deps import LimiterDep
 from app.web.limits import RateLimiter
 from app.web.study_common import (
@@ -50,8 +51,11 @@ async def _taking_part(
         p = await service.participant(code)
     except UnknownParticipant as exc:
         return message(request, N_("Unknown participant"), _said(exc), status=404)
-    if p.status in ("withdrawn", "dropped"):
+    if p.status == "withdrawn":
         return ended_page(request, service, p)
+    if p.status == "dropped":
+        disconnected = await service.ended_by_disconnect(p)
+        return ended_page(request, service, p, disconnected=disconnected)
     if service.expired(p) is not None:
         await service.time_out_idle(p.code)
         return ended_page(request, service, await service.participant(code))
@@ -109,6 +113,13 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
                 status=503,
                 link=p.url,
             )
+        if trial.status == "invalid" and trial.status_reason == END_REASON:
+            # the disconnect policy ended the participation (if its hook has not yet)
+            outcome = (trial.on_disconnect or {}).get("outcome") or "timed_out"
+            await service.end_after_disconnect(trial.id, outcome)
+            p = await service.participant(p.code)
+            if p.status != "active":
+                return ended_page(request, service, p, disconnected=True)
         if service.trial_closed(trial):
             new = p.flow.trial_finished(p.state, p.state.position)
             reason = f"trial {trial.status}"
@@ -122,6 +133,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "withdraw_url": f"/p/{p.code}/withdraw",
         "where": where_am_i(service.protocol, p),
         "interaction_url": f"/p/{p.code}/interactions",
+        "min_viewport": service.protocol.admission.min_viewport,
     }
     return templates.TemplateResponse(request, "play.html", context)
 
@@ -199,10 +211,24 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
             with service.manager.sessions.begin() as s:
                 return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
 
+        manager = service.manager
         async with service.lock(code):
-            trial_ids = await service.manager.writer.run_sync(run)
-        # wherever they are hosted (another worker, under shared hosting)
-        await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
+            # their games first, wherever they are hosted (another worker, under shared
+            # hosting), and their last ticks committed: nothing of a game still running may
+            # land after the erasure of its logs
+            ids = await manager.read(lambda s: trial_ids_of(s, p.id))
+            await manager.stop_trials(ids, "participant withdrew", notify=False)
+            if delete_data and not await manager.stopped_for_good(ids):
+                return message(
+                    request,
+                    "Please try again in a minute",
+                    "Your game could not be stopped just now, so nothing was changed yet. "
+                    "Please try again in a minute.",
+                    status=503,
+                    link=f"/p/{code}/withdraw",
+                    headers={"Retry-After": "60"},
+                )
+            await manager.writer.run_sync(run)
         p = await service.participant(code)
     return goodbye(request, service, p)
 
