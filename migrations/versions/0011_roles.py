@@ -1,7 +1,7 @@
 """roles: admins, per-study members (owner, collaborator, viewer), one-time password resets
 
-Revision ID: 0010_roles
-Revises: 0009_interactions
+Revision ID: 0011_roles
+Revises: 0010_disconnect_policy
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0010_roles"
-down_revision = "0009_interactions"
+revision = "0011_roles"
+down_revision = "0010_disconnect_policy"
 branch_labels = None
 depends_on = None
 
