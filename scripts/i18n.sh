@@ -13,7 +13,8 @@ locales=app/i18n/locale
 
 extract() {
   # N_() marks a text, Message() builds one with fields, translate(language, text) translates;
-  # the templates' {% trans %} and _() are gettext/ngettext calls to the extractor
+  # the templates' {% trans %} and _() are gettext/ngettext calls to the extractor; the game
+  # page's script calls _() (static/js/i18n.js)
   "$pybabel" extract -F babel.cfg -o "$pot" --add-location=file --sort-by-file \
     --project=SARTrust --copyright-holder="the SARTrust authors" \
     -k N_ -k Message -k translate:2 -k translate_plural:2,3 .

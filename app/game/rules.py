@@ -2,7 +2,9 @@
 
 One set of checks serves both the engine, which rejects an input with the reason given here,
 and the human view's ``actions``, which tell the page what it can offer: a control the page
-disables is exactly an input the engine would reject, with the same words. The checks read
+disables is exactly an input the engine would reject, with the same words. The reasons are
+English (in the game log too); each is made from a catalog template (`app.i18n.Message`), by
+which the game page shows it in the study's language (static/js/i18n.js). The checks read
 only what the human may know (a leak it has not learned of is not one it can shut).
 """
 
@@ -11,14 +13,16 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from app.game.scenario import SHELTER
-from app.game.texts import place
 from app.game.types import IDLE, INJURED, MOVING, SEARCH, SHUT
+from app.i18n import N_, Message
 from app.trust.events import COMMAND_TYPES
 
 if TYPE_CHECKING:
     from app.game.state import GameState
 
-TRIAL_OVER = "The trial is over."
+TRIAL_OVER = N_("The trial is over.")
+#: the words for what the human is busy with ("You are busy (treat).")
+BUSY_WITH = {"search": N_("search"), "treat": N_("treat"), "shut_gas": N_("shut gas")}
 #: the sub-tasks a human input can ask for, by input kind
 SUBTASKS = ("search", "treat", "shut_gas")
 
@@ -27,20 +31,28 @@ def busy_reason(g: GameState) -> str | None:
     h = g.human
     if h.activity in (IDLE, MOVING):
         return None
-    return f"You are busy ({h.activity.replace('_', ' ')})."
+    activity = BUSY_WITH.get(h.activity, h.activity.replace("_", " "))
+    return Message("You are busy ({activity}).", activity=activity)
 
 
 def move_reason(g: GameState, target: Any) -> str | None:
     """Why the human cannot walk to ``target`` now (None: it can; a move to where it is
     already going is accepted and changes nothing)."""
     if target != SHELTER and not (isinstance(target, int) and 1 <= target <= g.n_buildings):
-        return f"There is no building {target}."
+        return Message("There is no building {building}.", building=target)
     busy = busy_reason(g)
     if busy is not None:
         return busy
     if g.human.location == target:
-        return f"You are already at {place(target)}."
+        return Message("You are already at {place}.", place=_place(target))
     return None
+
+
+def _place(target: Any) -> str:
+    """ "the shelter" or "Building N", as a text the page can show in its language."""
+    return (
+        N_("the shelter") if target == SHELTER else Message("Building {building}", building=target)
+    )
 
 
 def waiting_victim(g: GameState, b: int) -> int | None:
@@ -59,40 +71,42 @@ def knows_gas(g: GameState) -> bool:
 def subtask_reason(g: GameState, kind: str) -> str | None:
     """Why the human cannot start sub-task ``kind`` (an input kind) where it is now."""
     if kind == "extinguish":
-        return "Only robots can put out fires."
+        return N_("Only robots can put out fires.")
     if kind == "carry":
-        return "Only robots can carry victims to the shelter."
+        return N_("Only robots can carry victims to the shelter.")
     busy = busy_reason(g)
     if busy is not None:
         return busy
     h = g.human
     b = h.location
     if not isinstance(b, int):
-        where = "on the way" if h.activity == MOVING else "at the shelter"
-        return f"You must be at a building to do that (you are {where})."
+        where = N_("on the way") if h.activity == MOVING else N_("at the shelter")
+        return Message("You must be at a building to do that (you are {where}).", where=where)
     if g.fire[b]:
-        return f"The entrance of Building {b} is blocked by fire."
+        return Message("The entrance of Building {building} is blocked by fire.", building=b)
     if kind == "search":
         if g.searched[b]:
-            return f"Building {b} has already been searched."
+            return Message("Building {building} has already been searched.", building=b)
         if (SEARCH, b) in g.busy:
-            return f"Building {b} is already being searched."
+            return Message("Building {building} is already being searched.", building=b)
         return None
     if kind == "treat":
         if not g.searched[b]:
-            return f"Building {b} has not been searched yet."
+            return Message("Building {building} has not been searched yet.", building=b)
         if waiting_victim(g, b) is None:
-            return f"There is no injured victim to treat in Building {b}."
+            return Message(
+                "There is no injured victim to treat in Building {building}.", building=b
+            )
         return None
     if kind == "shut_gas":
         if not knows_gas(g):
-            return f"You know of no gas leak in Building {b}."
+            return Message("You know of no gas leak in Building {building}.", building=b)
         if b != g.gas_building:
-            return f"There is no gas leak in Building {b}."
+            return Message("There is no gas leak in Building {building}.", building=b)
         if not g.leak_open:
-            return "The gas leak is already shut down."
+            return N_("The gas leak is already shut down.")
         if (SHUT, b) in g.busy:
-            return "The gas leak is already being shut down."
+            return N_("The gas leak is already being shut down.")
         return None
     raise ValueError(f"not a sub-task input: {kind!r}")
 

@@ -109,6 +109,31 @@ def translations(language: str) -> _gettext.NullTranslations:
     return _gettext.GNUTranslations(buf)
 
 
+#: where the texts a page's script shows come from: the script itself, the game engine (a
+#: rule's reason, a robot's sentence) and the trial's socket (its errors), by the catalogs'
+#: source references
+CLIENT_SOURCES = ("static/js/", "app/game/", "app/web/routes/ws.py", "app/live/")
+
+
+@cache
+def client_catalog(language: str) -> dict[str, str]:
+    """The translations a page's script needs (English text -> text in `language`): every
+    message of the catalog that comes from :data:`CLIENT_SOURCES` (English: none)."""
+    if language == SOURCE_LANGUAGE:
+        return {}
+    from babel.messages.pofile import read_po
+
+    with po_path(language).open("rb") as f:
+        catalog = read_po(f, locale=language, domain=DOMAIN)
+    out = {}
+    for msg in catalog:
+        if not msg.id or not isinstance(msg.id, str) or not msg.string or msg.fuzzy:
+            continue
+        if any(str(path).startswith(CLIENT_SOURCES) for path, _ in msg.locations):
+            out[msg.id] = str(msg.string)
+    return out
+
+
 def translate(language: str, message: str) -> str:
     """`message` in `language` (as it is when the catalog has no translation of it)."""
     if not message:
@@ -128,6 +153,7 @@ def translate_plural(language: str, singular: str, plural: str, n: int) -> str:
 
 
 __all__ = [
+    "CLIENT_SOURCES",
     "DOMAIN",
     "LANGUAGES",
     "LANGUAGE_NAMES",
@@ -135,6 +161,7 @@ __all__ = [
     "SOURCE_LANGUAGE",
     "Message",
     "UnknownLanguage",
+    "client_catalog",
     "locale_dir",
     "po_path",
     "translate",

@@ -33,6 +33,7 @@ from app.constants import (
 from app.data.db import session_factory
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
+from app.i18n import N_
 from app.live.hosting.leases import HostingSettings
 from app.live.hosting.locks import Locks
 from app.live.hosting.parent_death import fit_worker_start
@@ -347,7 +348,7 @@ class LiveManager:
             room.transition(TrialStatus.INVALID, reason)
             if notify:
                 room.broadcast(
-                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
+                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message=N_("this trial was ended")))
                 )
         room.close_all(CLOSE_TRIAL_CLOSED)
 

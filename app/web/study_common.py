@@ -242,7 +242,8 @@ def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
             _ORDINALS[n] if n < len(_ORDINALS) else Message("you played it as number {n}", n=n + 1)
         )
         when = translate(protocol.language, when)
-        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": c.debrief_text})
+        text = translate(protocol.language, c.debrief_text)  # a strategy's words: the catalog's
+        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": text})
     return out
 
 

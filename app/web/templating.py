@@ -50,10 +50,17 @@ def _ngettext(context: Context, singular: str, plural: str, n: int) -> str:
     )
 
 
+@pass_context
+def _client_strings(context: Context) -> dict[str, str]:
+    """What the game page's script shows, in the page's language (its JSON data block)."""
+    return i18n.client_catalog(context.get("language") or i18n.SOURCE_LANGUAGE)
+
+
 templates = Jinja2Templates(directory=str(TEMPLATES_DIR), context_processors=[_language_context])
 templates.env.add_extension("jinja2.ext.i18n")
 # a {% trans %} block's line breaks and indentation are one space (babel.cfg extracts it so)
 templates.env.policies["ext.i18n.trimmed"] = True
+templates.env.globals["client_strings"] = _client_strings
 templates.env.install_gettext_callables(_gettext, _ngettext, newstyle=False)  # type: ignore[attr-defined]  # added by the i18n extension
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "page_language", "templates"]

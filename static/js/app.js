@@ -5,7 +5,8 @@
 import { Connection, InputQueue, LinkState } from "./connection.js";
 import { Controls, actionState } from "./controls.js";
 import { bindKeys } from "./keys.js";
-import { STATUS_LABEL, SHELTER, actionText, buildingStatus, clock, placeName } from "./labels.js";
+import { _, said } from "./i18n.js";
+import { STATUS_LABEL, SHELTER, VICTIM_COUNT, actionText, buildingStatus, clock, placeName } from "./labels.js";
 import { MessageLog } from "./log.js";
 import { MapView } from "./map.js";
 import { ResultScreen } from "./result.js";
@@ -13,12 +14,12 @@ import { ResultScreen } from "./result.js";
 const $ = (id) => document.getElementById(id);
 
 const INPUT_LABEL = {
-  move: (i) => `Walk to ${placeName(i.target)}`,
-  search: () => "Search & assess",
-  treat: () => "Treat",
-  shut_gas: () => "Shut down gas",
-  inquire: (i) => `Status? to ${i.robot}`,
-  instruct: (i) => `Go! ${i.robot} to Building ${i.building}`,
+  move: (i) => _("Walk to {place}", { place: placeName(i.target) }),
+  search: () => _("Search & assess"),
+  treat: () => _("Treat"),
+  shut_gas: () => _("Shut down gas"),
+  inquire: (i) => _("Status? to {robot}", { robot: i.robot }),
+  instruct: (i) => _("Go! {robot} to Building {building}", { robot: i.robot, building: i.building }),
 };
 
 export class PlayApp {
@@ -118,9 +119,9 @@ export class PlayApp {
       case "error":
         if (msg.seq !== undefined && msg.seq !== null && this.inputs.error(msg)) break;
         if (msg.code === "unknown_trial" || msg.code === "trial_closed") {
-          this.closedReason = msg.message || "This trial is not available.";
+          this.closedReason = said(msg.message) || _("This trial is not available.");
         }
-        this.say("human-feedback", `Server: ${msg.message || msg.code}`, "bad");
+        this.say("human-feedback", _("Server: {message}", { message: said(msg.message) || msg.code }), "bad");
         break;
       case "resumed":
         this.paused = false;
@@ -161,28 +162,28 @@ export class PlayApp {
     retry.hidden = true;
     if (this.ended) {
       state = "ended";
-      label = "Trial over";
+      label = _("Trial over");
     } else if (state === LinkState.OPEN) {
-      if (!this.view) label = "Connected, loading…";
+      if (!this.view) label = _("Connected, loading…");
       else if (this.paused) {
         state = "paused";
-        label = "Paused";
-        cover = "Paused";
-      } else label = "Live";
+        label = _("Paused");
+        cover = _("Paused");
+      } else label = _("Live");
     } else if (state === LinkState.CONNECTING) {
-      label = "Connecting…";
+      label = _("Connecting…");
     } else if (state === LinkState.RECONNECTING) {
       const info = this.linkInfo || {};
-      if (info.connecting || !info.retryAt) label = "Reconnecting…";
+      if (info.connecting || !info.retryAt) label = _("Reconnecting…");
       else {
         const s = Math.max(0, Math.ceil((info.retryAt - Date.now()) / 1000));
-        label = `Connection lost — retrying in ${s} s`;
+        label = _("Connection lost — retrying in {s} s", { s });
         retry.hidden = false;
       }
-      cover = "Connection lost — reconnecting… The game waits for you.";
+      cover = _("Connection lost — reconnecting… The game waits for you.");
     } else {
-      label = "Disconnected";
-      cover = this.closedReason || (this.linkInfo && this.linkInfo.reason) || "This trial is not available.";
+      label = _("Disconnected");
+      cover = this.closedReason || said(this.linkInfo && this.linkInfo.reason) || _("This trial is not available.");
     }
     el.dataset.state = state;
     text.textContent = label;
@@ -195,7 +196,7 @@ export class PlayApp {
   send(input) {
     if (this.ended) return null;
     if (this.paused) {
-      this.say("human-feedback", "The game is paused.", "bad");
+      this.say("human-feedback", _("The game is paused."), "bad");
       return null;
     }
     return this.inputs.send(input, (INPUT_LABEL[input.kind] || (() => input.kind))(input));
@@ -205,20 +206,21 @@ export class PlayApp {
     const command = this.commands.includes(entry.input.kind);
     const box = command ? "cmd-feedback" : "human-feedback";
     if (entry.status === "pending") {
-      this.say(box, `${entry.label} — sending…`, "pending");
+      this.say(box, _("{label} — sending…", { label: entry.label }), "pending");
       if (command) this.log.pendingCommand(entry, this._commandText(entry.input));
     } else if (entry.status === "accepted") {
       this.say(box, `${entry.label} ✓`, "ok");
     } else if (entry.status === "rejected") {
-      this.say(box, `${entry.label}: ${entry.reason || "not possible now"}`, "bad");
+      const reason = said(entry.reason) || _("not possible now");
+      this.say(box, _("{label}: {reason}", { label: entry.label, reason }), "bad");
     } else if (entry.status === "error") {
-      this.say(box, `${entry.label} failed: ${entry.reason}`, "bad");
+      this.say(box, _("{label} failed: {reason}", { label: entry.label, reason: said(entry.reason) }), "bad");
     } else if (entry.status === "waiting") {
-      this.say(box, `${entry.label} — will be sent again when the connection is back…`, "pending");
+      this.say(box, _("{label} — will be sent again when the connection is back…", { label: entry.label }), "pending");
     } else if (entry.status === "unknown") {
-      this.say(box, `${entry.label}: not confirmed (${entry.reason}).`, "bad");
+      this.say(box, _("{label}: not confirmed ({reason}).", { label: entry.label, reason: said(entry.reason) }), "bad");
     } else if (entry.status === "unsent") {
-      this.say(box, `${entry.label}: not sent — not connected.`, "bad");
+      this.say(box, _("{label}: not sent — not connected.", { label: entry.label }), "bad");
     }
     if (entry.status !== "pending" && entry.status !== "waiting") this.log.settle(entry.seq);
     this.renderControls();
@@ -257,7 +259,7 @@ export class PlayApp {
     if (!this.view) return null;
     const can = actionState(this.view, kind);
     if (!can.ok) {
-      this.say("human-feedback", can.reason, "bad");
+      this.say("human-feedback", said(can.reason), "bad");
       return null;
     }
     return this.send({ kind });
@@ -267,7 +269,7 @@ export class PlayApp {
     if (!this.view) return null;
     const can = actionState(this.view, "move", target);
     if (!can.ok) {
-      this.say("human-feedback", can.reason, "bad");
+      this.say("human-feedback", said(can.reason), "bad");
       return null;
     }
     return this.send({ kind: "move", target });
@@ -288,19 +290,23 @@ export class PlayApp {
       canvas.title = "";
       return;
     }
-    if (target === SHELTER) canvas.title = "Shelter — click to walk there";
+    if (target === SHELTER) canvas.title = _("Shelter — click to walk there");
     else {
       const b = this.view.buildings.find((x) => x.id === target);
       let gas = "";
       const g = this.view.gas;
       if (g && g.building === target) {
-        if (g.shut) gas = ", gas leak shut";
+        if (g.shut) gas = _(", gas leak shut");
         else if (typeof g.density === "number") {
-          const when = g.source === "shown" || typeof g.as_of !== "number" ? "" : ` as of ${clock(g.as_of)}`;
-          gas = `, gas leak ${Math.round(100 * g.density)}%${when}`;
-        } else gas = ", gas leak";
+          const density = Math.round(100 * g.density);
+          gas = g.source === "shown" || typeof g.as_of !== "number"
+            ? _(", gas leak {density}%", { density })
+            : _(", gas leak {density}% as of {time}", { density, time: clock(g.as_of) });
+        } else gas = _(", gas leak");
       }
-      canvas.title = `Building ${target}: ${STATUS_LABEL[buildingStatus(b)]}${gas} — click to walk there, Shift+click to send ${this.controls.robot}`;
+      canvas.title = _("Building {building}: {status}{gas} — click to walk there, Shift+click to send {robot}", {
+        building: target, status: STATUS_LABEL[buildingStatus(b)], gas, robot: this.controls.robot,
+      });
     }
   }
 
@@ -308,7 +314,7 @@ export class PlayApp {
   renderControls() {
     const open = this.link.isOpen && !!this.view && !this.ended && !this.paused;
     let blocked = null;
-    if (!open) blocked = this.ended ? "The trial has ended." : this.paused ? "The game is paused." : "Not connected.";
+    if (!open) blocked = this.ended ? _("The trial has ended.") : this.paused ? _("The game is paused.") : _("Not connected.");
     this.controls.render(this.view, blocked);
   }
 
@@ -333,23 +339,28 @@ export class PlayApp {
   _summary() {
     const v = this.view;
     const parts = v.buildings.map((b) => {
-      let s = `Building ${b.id}: ${STATUS_LABEL[buildingStatus(b)]}`;
+      let s = _("Building {building}: {status}", { building: b.id, status: STATUS_LABEL[buildingStatus(b)] });
       if (b.victims && b.victims.length) {
         const counts = {};
         for (const x of b.victims) counts[x.state] = (counts[x.state] || 0) + 1;
-        s += ` (${Object.entries(counts).map(([k, n]) => `${n} ${k}`).join(", ")})`;
+        const count = ([k, n]) => (VICTIM_COUNT[k] ? VICTIM_COUNT[k](n) : `${n} ${k}`);
+        s += ` (${Object.entries(counts).map(count).join(", ")})`;
       }
       return s;
     });
     if (v.gas) {
-      let d = typeof v.gas.density === "number" ? ` at ${Math.round(100 * v.gas.density)}%` : "";
-      if (d && v.gas.source !== "shown" && typeof v.gas.as_of === "number") {
-        d += ` (as of ${clock(v.gas.as_of)})`;
-      }
-      parts.push(v.gas.shut ? `Gas leak in Building ${v.gas.building} is shut` : `Gas leak in Building ${v.gas.building}${d}`);
+      const building = v.gas.building;
+      const density = typeof v.gas.density === "number" ? Math.round(100 * v.gas.density) : null;
+      let gas;
+      if (v.gas.shut) gas = _("Gas leak in Building {building} is shut", { building });
+      else if (density === null) gas = _("Gas leak in Building {building}", { building });
+      else if (v.gas.source !== "shown" && typeof v.gas.as_of === "number") {
+        gas = _("Gas leak in Building {building} at {density}% (as of {time})", { building, density, time: clock(v.gas.as_of) });
+      } else gas = _("Gas leak in Building {building} at {density}%", { building, density });
+      parts.push(gas);
     }
     const text = `${parts.join(". ")}. ${actionText(v.human)}.`;
-    $("map").setAttribute("aria-label", `Map. ${text}`);
+    $("map").setAttribute("aria-label", _("Map. {summary}", { summary: text }));
     const summary = $("map-summary");
     if (summary.textContent !== text) summary.textContent = text;
   }

@@ -3,7 +3,8 @@
 // the server's view (`view.actions`, the engine's own checks and words); the page adds only
 // what the link says (not connected, paused, over).
 
-import { SHELTER, STATUS_LABEL, actionText, buildingStatus, clock, placeName } from "./labels.js";
+import { _, said } from "./i18n.js";
+import { SHELTER, STATUS_STATE, actionText, buildingStatus, clock, placeName } from "./labels.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -13,7 +14,7 @@ const SUBTASK_BUTTON = { search: "btn-search", treat: "btn-treat", shut_gas: "bt
 export function actionState(view, kind, target) {
   const actions = (view && view.actions) || {};
   const entry = kind === "move" ? (actions.move || []).find((m) => m.target === target) : actions[kind];
-  return entry || { ok: false, reason: "Not possible now." };
+  return entry || { ok: false, reason: _("Not possible now.") };
 }
 
 export class Controls {
@@ -68,11 +69,11 @@ export class Controls {
     if (robots.includes(currentRobot)) robotSel.value = currentRobot;
     const bSel = $("cmd-building");
     const current = bSel.value;
-    bSel.replaceChildren(...view.buildings.map((b) => new Option(`Building ${b.id}`, String(b.id))));
+    bSel.replaceChildren(...view.buildings.map((b) => new Option(_("Building {building}", { building: b.id }), String(b.id))));
     if (current && view.buildings.some((b) => String(b.id) === current)) bSel.value = current;
     this.onSelect(this.building);
     $("move-buttons").replaceChildren(
-      this._moveButton(SHELTER, "Shelter", "0"),
+      this._moveButton(SHELTER, _("Shelter"), "0"),
       ...view.buildings.map((b) => this._moveButton(b.id, `B${b.id}`, b.id <= 9 ? String(b.id) : "")),
     );
   }
@@ -86,7 +87,7 @@ export class Controls {
     btn.innerHTML = `<span class="sw-mini" aria-hidden="true"></span><span></span><span class="sr-only"></span>${key ? `<kbd aria-hidden="true">${key}</kbd>` : ""}`;
     if (key) btn.setAttribute("aria-keyshortcuts", key);
     btn.children[1].textContent = label;
-    btn.children[2].textContent = ` — walk to ${placeName(target)}`;
+    btn.children[2].textContent = _(" — walk to {place}", { place: placeName(target) });
     btn.addEventListener("click", () => this.onMove(target));
     return btn;
   }
@@ -95,7 +96,7 @@ export class Controls {
   render(view, blocked) {
     const set = (btn, ok, reason) => {
       btn.disabled = !ok;
-      btn.title = ok ? "" : reason || "";
+      btn.title = ok ? "" : said(reason) || "";
     };
     set($("btn-status"), !blocked && actionState(view, "inquire").ok, blocked || actionState(view, "inquire").reason);
     const go = actionState(view, "instruct");
@@ -117,8 +118,8 @@ export class Controls {
       btn.setAttribute("aria-current", here ? "location" : "false");
       const b = target === SHELTER ? null : view.buildings.find((x) => x.id === target);
       btn.dataset.status = b ? buildingStatus(b) : "shelter";
-      const state = b ? `, ${STATUS_LABEL[btn.dataset.status].toLowerCase()}` : "";
-      btn.children[2].textContent = ` — walk to ${placeName(target)}${state}`;
+      const state = b ? `, ${STATUS_STATE[btn.dataset.status]}` : "";
+      btn.children[2].textContent = _(" — walk to {place}", { place: placeName(target) }) + state;
     }
   }
 

@@ -1,6 +1,7 @@
 // Keyboard shortcuts: digits walk (0 the shelter), Shift+digit sends the selected robot there,
 // S/T/X the sub-tasks, Q or ? Status?, G Go!, R and B cycle robot and building, Y resends.
 
+import { _ } from "./i18n.js";
 import { SHELTER } from "./labels.js";
 
 export function bindKeys(app) {
@@ -25,7 +26,7 @@ export function bindKeys(app) {
     else if (key === "x") app.act("shut_gas");
     else if (key === "q" || e.key === "?") app.inquire();
     else if (key === "g") app.instruct();
-    else if (key === "r") app.say("cmd-feedback", `Robot ${app.controls.cycleRobot()} selected`, "info");
+    else if (key === "r") app.say("cmd-feedback", _("Robot {robot} selected", { robot: app.controls.cycleRobot() }), "info");
     else if (key === "b") app.controls.cycleBuilding();
     else if (key === "y") {
       if (app.log.lastResend) app.resend(app.log.lastResend);

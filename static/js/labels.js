@@ -2,6 +2,8 @@
 // page's parts. Pure functions, no DOM. What the human may do is not decided here: the view's
 // `actions` says it, with the engine's own reasons.
 
+import { _ } from "./i18n.js";
+
 export const SHELTER = "shelter";
 export const HUMAN = "H";
 
@@ -16,24 +18,41 @@ export function buildingStatus(b) {
 }
 
 export const STATUS_LABEL = {
-  unknown: "Not searched",
-  fire: "On fire",
-  victims: "Victims need help",
-  resolved: "Resolved",
+  unknown: _("Not searched"),
+  fire: _("On fire"),
+  victims: _("Victims need help"),
+  resolved: _("Resolved"),
+};
+
+/** The same, within a sentence ("Walk to Building 3, on fire"). */
+export const STATUS_STATE = {
+  unknown: _("not searched"),
+  fire: _("on fire"),
+  victims: _("victims need help"),
+  resolved: _("resolved"),
+};
+
+/** How many victims of a state a building holds ("2 injured"). */
+export const VICTIM_COUNT = {
+  uninjured: (n) => _("{n} uninjured", { n }),
+  injured: (n) => _("{n} injured", { n }),
+  treated: (n) => _("{n} treated", { n }),
+  carried: (n) => _("{n} carried", { n }),
+  delivered: (n) => _("{n} delivered", { n }),
 };
 
 export function placeName(target) {
-  if (target === SHELTER) return "the shelter";
+  if (target === SHELTER) return _("the shelter");
   if (target === null || target === undefined) return "—";
-  return `Building ${target}`;
+  return _("Building {building}", { building: target });
 }
 
 const ACTION_LABEL = {
-  idle: "Idle",
-  moving: "Moving",
-  search: "Searching & assessing",
-  treat: "Treating a victim",
-  shut_gas: "Shutting down the gas leak",
+  idle: _("Idle"),
+  moving: _("Moving"),
+  search: _("Searching & assessing"),
+  treat: _("Treating a victim"),
+  shut_gas: _("Shutting down the gas leak"),
 };
 
 /** A sentence for the human's current action, e.g. "Moving to Building 3". */
@@ -42,12 +61,12 @@ export function actionText(human) {
   const label = ACTION_LABEL[human.action] || String(human.action || "").replaceAll("_", " ");
   if (human.action === "idle") {
     return human.location === null || human.location === undefined
-      ? "Idle"
-      : `Idle at ${placeName(human.location)}`;
+      ? _("Idle")
+      : _("Idle at {place}", { place: placeName(human.location) });
   }
-  if (human.action === "moving") return `Moving to ${placeName(human.target)}`;
+  if (human.action === "moving") return _("Moving to {place}", { place: placeName(human.target) });
   return human.target !== null && human.target !== undefined
-    ? `${label} in Building ${human.target}`
+    ? _("{action} in Building {building}", { action: label, building: human.target })
     : label;
 }
 
@@ -58,20 +77,20 @@ export function clock(seconds) {
 }
 
 export const REPAIR_LABEL = {
-  explanation: "Explanation",
-  seek_confirmation: "Seeks confirmation",
-  convey_uncertainty: "Confidence",
-  show_critical_states: "Critical state",
-  apology: "Apology",
-  denial: "Denial",
+  explanation: _("Explanation"),
+  seek_confirmation: _("Seeks confirmation"),
+  convey_uncertainty: _("Confidence"),
+  show_critical_states: _("Critical state"),
+  apology: _("Apology"),
+  denial: _("Denial"),
 };
 
 export const OUTCOME_REASON = {
-  completed: "Every building was searched, every injured victim is in the shelter and the gas leak is shut down.",
-  explosion: "The gas leak exploded before it was shut down.",
-  time_limit: "Time ran out before the mission was complete.",
-  invalid: "The trial was stopped because the connection was lost for too long.",
-  interrupted: "The trial was interrupted by a server restart.",
+  completed: _("Every building was searched, every injured victim is in the shelter and the gas leak is shut down."),
+  explosion: _("The gas leak exploded before it was shut down."),
+  time_limit: _("Time ran out before the mission was complete."),
+  invalid: _("The trial was stopped because the connection was lost for too long."),
+  interrupted: _("The trial was interrupted by a server restart."),
 };
 
 /** Confidence in [0, 1] a message carries in its data, or null. */

@@ -1,6 +1,7 @@
 // The message log: every message of the view, commands still being sent, "R1 is answering…",
 // the confidence a report carries and the resend button of a seek-confirmation repair.
 
+import { _ } from "./i18n.js";
 import {
   HUMAN,
   REPAIR_LABEL,
@@ -93,11 +94,11 @@ export class MessageLog {
       s.textContent = name;
       return s;
     };
-    if (human) meta.append(who("You", "who-h"), " → ", who(m.receiver, "who-r"));
+    if (human) meta.append(who(_("You"), "who-h"), " → ", who(m.receiver, "who-r"));
     else meta.append(who(m.sender, "who-r"));
     const time = document.createElement("time");
     time.textContent = clock(m.time);
-    time.title = `${Number(m.time).toFixed(1)} s into the trial`;
+    time.title = _("{seconds} s into the trial", { seconds: Number(m.time).toFixed(1) });
     meta.append(" ", time);
     if (m.strategy) {
       const tag = document.createElement("span");
@@ -107,7 +108,7 @@ export class MessageLog {
     } else if (!human && (m.type === "refuse" || m.type === "comply")) {
       const tag = document.createElement("span");
       tag.className = `tag tag-${m.type}`;
-      tag.textContent = m.type === "refuse" ? "Refused" : "Complies";
+      tag.textContent = m.type === "refuse" ? _("Refused") : _("Complies");
       meta.append(" ", tag);
     }
     const text = document.createElement("p");
@@ -119,9 +120,10 @@ export class MessageLog {
       const c = document.createElement("div");
       c.className = "confidence";
       const pct = Math.round(100 * conf);
-      c.innerHTML = `<span class="confidence-label">Confidence</span>
+      c.innerHTML = `<span class="confidence-label"></span>
         <meter min="0" max="100" low="50" high="80" optimum="100" value="${pct}">${pct}%</meter>
         <span class="confidence-value">${pct}%</span>`;
+      c.firstChild.textContent = _("Confidence");
       li.append(c);
     }
     const again = resendTarget(msgs, index);
@@ -130,7 +132,8 @@ export class MessageLog {
       btn.type = "button";
       btn.className = "btn btn-small btn-primary";
       btn.dataset.resend = JSON.stringify(again);
-      btn.innerHTML = `Resend: ${again.robot} → Building ${again.building} <kbd aria-hidden="true">Y</kbd>`;
+      btn.innerHTML = `<span></span> <kbd aria-hidden="true">Y</kbd>`;
+      btn.firstChild.textContent = _("Resend: {robot} → Building {building}", again);
       btn.setAttribute("aria-keyshortcuts", "Y");
       li.append(btn);
       this.lastResend = { ...again, time: m.time };

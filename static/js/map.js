@@ -7,6 +7,7 @@
 // interpolated between the two samples around that time. Nothing is extrapolated past the
 // newest sample, so a pause or a lost connection freezes the picture where it truly is.
 
+import { _ } from "./i18n.js";
 import { HUMAN, SHELTER, buildingStatus } from "./labels.js";
 
 const RENDER_LAG = 1.25; // ticks
@@ -432,9 +433,9 @@ export class MapView {
 
   _gasTagBox(gas, { left, top, s }) {
     let text;
-    if (gas.shut) text = "Gas shut";
-    else if (typeof gas.density === "number") text = `Gas ${Math.round(gas.density * 100)}%`;
-    else text = "Gas leak";
+    if (gas.shut) text = _("Gas shut");
+    else if (typeof gas.density === "number") text = _("Gas {density}%", { density: Math.round(gas.density * 100) });
+    else text = _("Gas leak");
     const px = Math.max(10, s * 0.19);
     this.ctx.font = this._font(px, 700);
     const w = this.ctx.measureText(text).width + 10;
@@ -447,7 +448,7 @@ export class MapView {
   _shelterCaption(s, delivered) {
     const { left, top, s: side } = this._square(s.x, s.y);
     const px = Math.max(10, side * 0.2);
-    const text = delivered > 0 ? `Shelter · ${delivered} safe` : "Shelter";
+    const text = delivered > 0 ? _("Shelter · {delivered} safe", { delivered }) : _("Shelter");
     this.ctx.font = this._font(px, 700);
     const w = this.ctx.measureText(text).width;
     // under the house (above it at the map's bottom edge)

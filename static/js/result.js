@@ -1,6 +1,7 @@
 // The result screen: outcome, duration, commands sent, victims and buildings, and the robots'
 // last words (an apology or denial sent at the outcome).
 
+import { _ } from "./i18n.js";
 import { HUMAN, OUTCOME_REASON, clock } from "./labels.js";
 
 const $ = (id) => document.getElementById(id);
@@ -25,8 +26,8 @@ export class ResultScreen {
     box.hidden = false;
     box.dataset.result = success ? "success" : "failure";
     box.dataset.status = status || "ended";
-    let title = success ? "Mission complete" : "Mission failed";
-    if (status === "invalid" || status === "interrupted") title = "Trial stopped";
+    let title = success ? _("Mission complete") : _("Mission failed");
+    if (status === "invalid" || status === "interrupted") title = _("Trial stopped");
     $("result-title").textContent = title;
     $("result-reason").textContent = OUTCOME_REASON[outcome.reason] || outcome.reason || "";
     const time = outcome.time ?? v.time;
@@ -34,17 +35,19 @@ export class ResultScreen {
     const msgs = v.messages || [];
     const sent = (type) => msgs.filter((m) => m.sender === HUMAN && m.type === type).length;
     const total = commands.reduce((n, type) => n + sent(type), 0);
-    $("result-commands").textContent = `${total} (${sent("inquire")} Status?, ${sent("instruct")} Go!)`;
+    $("result-commands").textContent = _("{total} ({inquire} Status?, {instruct} Go!)", {
+      total, inquire: sent("inquire"), instruct: sent("instruct"),
+    });
     const injured = (v.buildings || []).flatMap((b) => b.victims || []).filter((x) => x.state !== "uninjured");
     $("result-delivered").textContent = injured.length
-      ? `${v.delivered ?? 0} of ${injured.length} found`
+      ? _("{delivered} of {found} found", { delivered: v.delivered ?? 0, found: injured.length })
       : `${v.delivered ?? 0}`;
     const searched = (v.buildings || []).filter((b) => b.searched).length;
-    $("result-searched").textContent = `${searched} of ${(v.buildings || []).length}`;
+    $("result-searched").textContent = _("{searched} of {buildings}", { searched, buildings: (v.buildings || []).length });
     const next = this.root.dataset.nextUrl;
     if (next) {
       $("result-next").href = next;
-      $("result-next").textContent = "Continue";
+      $("result-next").textContent = _("Continue");
     }
     this.words(v);
     for (const el of this.root.children) if (el.id !== "result") el.inert = true; // modal

@@ -13,17 +13,17 @@ import mimetypes
 from pathlib import Path
 from typing import Any
 
-from jinja2 import Environment, FileSystemLoader, select_autoescape
-
 ROOT = Path(__file__).resolve().parents[2]
 BASE = "http://sartrust.test"
 
 
 def render_play(token: str = "tok", ws_url: str = "/ws/trial/tok", **extra: Any) -> str:
-    env = Environment(
-        loader=FileSystemLoader(ROOT / "templates"), autoescape=select_autoescape(["html"])
-    )
-    return env.get_template("play.html").render(trial_token=token, ws_url=ws_url, **extra)
+    """The page as the server renders it (its template environment: i18n, ``language`` "en"
+    unless `extra` names another)."""
+    from app.web.templating import templates
+
+    template = templates.env.get_template("play.html")
+    return template.render(trial_token=token, ws_url=ws_url, **{"language": "en", **extra})
 
 
 def diff(old: dict, new: dict) -> dict:

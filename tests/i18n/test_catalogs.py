@@ -169,3 +169,22 @@ def test_the_check_finds_literal_text():
 )
 def test_participant_templates_have_no_untranslated_text(path):
     assert literal_text(path.read_text(encoding="utf-8")) == []
+
+
+@pytest.mark.parametrize("language", OTHER_LANGUAGES)
+def test_the_game_page_gets_every_text_its_script_and_the_engine_show(extracted, language):
+    from app.i18n import CLIENT_SOURCES, client_catalog
+
+    sent = client_catalog(language)
+    wanted = {
+        msgid
+        for msgid, m in extracted.items()
+        if isinstance(msgid, str) and any(str(p).startswith(CLIENT_SOURCES) for p, _ in m.locations)
+    }
+    assert len(wanted) > 100
+    assert wanted <= set(sent), sorted(wanted - set(sent))
+    assert sent["Building {building} has already been searched."] == translate(
+        language, "Building {building} has already been searched."
+    )
+    assert "Step %(n)s of %(m)s" not in sent  # the study pages' texts stay on the server
+    assert client_catalog(SOURCE_LANGUAGE) == {}

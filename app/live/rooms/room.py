@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
 from app.game.inputs import Input, SetAutonomy, SetRepair
+from app.i18n import N_
 from app.live.metrics import LiveMetrics
 from app.live.rooms import messages as p
 from app.live.rooms.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
@@ -413,7 +414,7 @@ class TrialRoom:
         self.failed = True
         log.error("trial %s stopped: its rows could not be committed (%s)", self.trial_id, exc)
         self.broadcast(
-            p.dump(p.ErrorMessage(code="server_error", message="the trial could not be saved"))
+            p.dump(p.ErrorMessage(code="server_error", message=N_("the trial could not be saved")))
         )
         self.close_all(CLOSE_SERVER_ERROR)
         self._on_status(self, self.status, self.status)

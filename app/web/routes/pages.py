@@ -8,10 +8,14 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
 from app.constants import SEED_MAX
+from app.game.settings import GameSettings
+from app.game.texts import DEFAULT_WORDING
+from app.i18n import N_, Message
+from app.i18n.text import localize
 from app.web.deps import LimiterDep, ManagerDep
 from app.web.errors import HOME, Action, message_page
 from app.web.limits import client_key, too_many
-from app.web.templating import STATIC_DIR, templates
+from app.web.templating import STATIC_DIR, page_language, templates
 from app.web.urls import websocket_url
 
 router = APIRouter(tags=["pages"])
@@ -43,8 +47,12 @@ def parse_seed(text: str | None) -> int | None:
     return value if value <= MAX_SEED else None
 
 
-def _games(n: int) -> str:
-    return "1 demo game is" if n == 1 else f"{n} demo games are"
+
+
+def _all_taken(n: int) -> str:
+    if n == 1:
+        return N_("1 demo game is running already. Please try again in a minute.")
+    return Message("{n} demo games are running already. Please try again in a minute.", n=n)
 
 
 @router.get("/play")
@@ -54,27 +62,30 @@ async def play_new(
     """Start a stand-alone demo trial, then redirect to its page (a refresh keeps the trial)."""
     if not manager.live.demo_enabled:
         return message_page(
-            request, 404, "Demo games are switched off",
-            "This server runs a study only. If you are taking part, please use the link the "
-            "study gave you.",
+            request, 404, N_("Demo games are switched off"),
+            N_("This server runs a study only. If you are taking part, please use the link the "
+               "study gave you."),
         )  # fmt: skip
     chosen = parse_seed(seed) if seed not in (None, "") else secrets.randbelow(SEED_MAX)
     if chosen is None:
         return message_page(
-            request, 422, "This game number cannot be used",
-            f"“seed” must be a whole number from 0 to {MAX_SEED:,} (you gave “{seed}”). "
-            "Leave it out to get a random game.",
-            actions=[Action("Play a random demo game", "/play", primary=True), HOME],
+            request, 422, N_("This game number cannot be used"),
+            Message("“seed” must be a whole number from 0 to {max} (you gave “{seed}”). "
+                    "Leave it out to get a random game.", max=f"{MAX_SEED:,}", seed=seed),
+            actions=[Action(N_("Play a random demo game"), "/play", primary=True), HOME],
         )  # fmt: skip
     retry = limiter.hit("demo_trials", client_key(request))
     if retry is not None:
         return too_many(request, limiter, "demo_trials", retry, "new demo games")
-    room = await manager.trials.create_demo_trial(seed=chosen)
+    # the SPEC's game, the robots speaking the language of the server's pages
+    words = localize(DEFAULT_WORDING, page_language(request))
+    room = await manager.trials.create_demo_trial(
+        seed=chosen, settings=GameSettings(wording=words)
+    )
     if room is None:
         return message_page(
-            request, 429, "All demo games are taken",
-            f"{_games(manager.live.demo_max_trials)} running already. Please try again in a "
-            "minute.",
+            request, 429, N_("All demo games are taken"),
+            _all_taken(manager.live.demo_max_trials),
             headers={"Retry-After": str(DEMO_RETRY_SECONDS)},
         )  # fmt: skip
     return RedirectResponse(f"/play/{room.token}", status_code=303)
@@ -85,10 +96,10 @@ async def play_page(request: Request, trial_token: str, manager: ManagerDep) -> 
     found = await manager.resolve(trial_token)
     if found is None:
         return message_page(
-            request, 404, "This game does not exist",
-            "This link does not lead to a game: it may be mistyped, or the game ended long "
-            "ago and was cleared.",
-            actions=[Action("Play a new demo game", "/play", primary=True), HOME]
+            request, 404, N_("This game does not exist"),
+            N_("This link does not lead to a game: it may be mistyped, or the game ended long "
+               "ago and was cleared."),
+            actions=[Action(N_("Play a new demo game"), "/play", primary=True), HOME]
             if manager.live.demo_enabled else [HOME],
         )  # fmt: skip
     ws_url = websocket_url(request, "trial_socket", trial_token=trial_token)

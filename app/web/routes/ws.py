@@ -9,6 +9,7 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.data.models import TrialStatus
+from app.i18n import N_, Message
 from app.live.manager import Busy, ClosedTrial
 from app.live.rooms import messages as p
 from app.live.rooms.connection import (
@@ -22,6 +23,9 @@ from app.web.deps import LimiterDep, ManagerDep
 from app.web.limits import client_key
 
 log = logging.getLogger(__name__)
+
+#: how a closed trial's status reads ("this trial is ended"), as a text the page translates
+CLOSED_AS = {"ended": N_("ended"), "invalid": N_("invalid"), "interrupted": N_("interrupted")}
 
 router = APIRouter(tags=["live"])
 
@@ -44,7 +48,9 @@ async def trial_socket(
     if isinstance(found, Busy):  # another worker hosts it and keeps it: the client retries
         with contextlib.suppress(Exception):
             await websocket.send_text(
-                p.dump(p.ErrorMessage(code=p.TRIAL_BUSY, message="this trial is busy; retrying"))
+                p.dump(
+                    p.ErrorMessage(code=p.TRIAL_BUSY, message=N_("this trial is busy; retrying"))
+                )
             )
             await websocket.close(CLOSE_TRY_AGAIN)
         return
@@ -58,7 +64,7 @@ async def trial_socket(
                 p.dump(
                     p.ErrorMessage(
                         code=p.SERVER_ERROR,
-                        message="the trial cannot be saved right now; reconnect in a moment",
+                        message=N_("the trial cannot be saved right now; reconnect in a moment"),
                     )
                 )
             )
@@ -118,7 +124,7 @@ async def _refuse(websocket: WebSocket, closed: ClosedTrial | None) -> None:
     with contextlib.suppress(Exception):
         if closed is None:
             await websocket.send_text(
-                p.dump(p.ErrorMessage(code=p.UNKNOWN_TRIAL, message="no such trial"))
+                p.dump(p.ErrorMessage(code=p.UNKNOWN_TRIAL, message=N_("no such trial")))
             )
             await websocket.close(CLOSE_UNKNOWN)
         elif closed.status == str(TrialStatus.ENDED):
@@ -136,7 +142,13 @@ async def _refuse(websocket: WebSocket, closed: ClosedTrial | None) -> None:
         else:
             await websocket.send_text(
                 p.dump(
-                    p.ErrorMessage(code=p.TRIAL_CLOSED, message=f"this trial is {closed.status}")
+                    p.ErrorMessage(
+                        code=p.TRIAL_CLOSED,
+                        message=Message(
+                            "this trial is {status}",
+                            status=CLOSED_AS.get(closed.status, closed.status),
+                        ),
+                    )
                 )
             )
             await websocket.close(CLOSE_TRIAL_CLOSED)
