@@ -22,6 +22,8 @@ from limits.strategies import MovingWindowRateLimiter
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.i18n import N_
+
 
 class ClientLimits(BaseModel):
     """What one client address may make the server do (``limits`` notation: ``N/minute``)."""
@@ -81,6 +83,21 @@ class RateLimiter:
         unit = item.GRANULARITY.name
         per = f"{item.multiples} {unit}s" if item.multiples != 1 else unit
         return f"{item.amount} per {per}"
+
+    def describe_message(self, name: str) -> str:
+        """:meth:`describe` as a text a page shows in its language ("300 per minute")."""
+        from app.i18n import Message
+
+        item = self._items[name]
+        unit = item.GRANULARITY.name
+        if item.multiples == 1:
+            return Message("{amount} per {unit}", amount=item.amount, unit=Message(unit))
+        return Message(
+            "{amount} per {n} {units}",
+            amount=item.amount,
+            n=item.multiples,
+            units=Message(f"{unit}s"),
+        )
 
     def reset(self) -> None:
         self._storage.reset()
@@ -185,34 +202,49 @@ class BodyLimitMiddleware:
         from app.web.errors import is_api, message_page
 
         request = Request(scope, receive)
-        text = (
-            f"What was sent is larger than this server accepts ({limit} bytes); nothing was saved."
+        from app.i18n import Message
+
+        text = Message(
+            "What was sent is larger than this server accepts ({limit} bytes); nothing was saved.",
+            limit=limit,
         )
         if is_api(request):
             from fastapi.responses import JSONResponse
 
-            response: Any = JSONResponse({"detail": text}, status_code=413)
+            response: Any = JSONResponse({"detail": str(text)}, status_code=413)
         else:
-            response = message_page(request, 413, "Too much data", text)
+            response = message_page(request, 413, N_("Too much data"), text)
         response.headers["Connection"] = "close"
         await response(scope, receive, send)
 
 
+#: the words of a limit's time unit (the catalog's: `describe_message` names them by variable)
+TIME_UNITS = (
+    N_("second"), N_("seconds"), N_("minute"), N_("minutes"),
+    N_("hour"), N_("hours"), N_("day"), N_("days"),
+)  # fmt: skip
+
+
 def too_many(request: Any, limiter: RateLimiter, name: str, retry: int, what: str) -> Any:
-    """The 429 message page (or JSON under /api) for limit ``name``, naming when to retry."""
+    """The 429 message page (or JSON under /api) for limit ``name``, naming when to retry;
+    ``what`` is a catalog text (``N_("page requests")``)."""
+    from app.i18n import Message
     from app.web.errors import is_api, message_page
 
-    when = f"{retry} seconds" if retry < 120 else f"{math.ceil(retry / 60)} minutes"
-    text = (
-        f"Too many {what} came from your address ({limiter.describe(name)} at most). "
-        f"Please try again in {when}."
-    )
+    if retry < 120:
+        when = Message("{n} seconds", n=retry)
+    else:
+        when = Message("{n} minutes", n=math.ceil(retry / 60))
+    text = Message(
+        "Too many {what} came from your address ({limit} at most). Please try again in {when}.",
+        what=Message(what), limit=limiter.describe_message(name), when=when,
+    )  # fmt: skip
     headers = {"Retry-After": str(retry)}
     if is_api(request):
         from fastapi.responses import JSONResponse
 
-        return JSONResponse({"detail": text}, status_code=429, headers=headers)
-    return message_page(request, 429, "Please wait a moment", text, headers=headers)
+        return JSONResponse({"detail": str(text)}, status_code=429, headers=headers)
+    return message_page(request, 429, N_("Please wait a moment"), text, headers=headers)
 
 
 __all__ = [

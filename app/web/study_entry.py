@@ -133,7 +133,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
         return _visitor_consent(request, service, params, errors=exc.errors, status=422)
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
-        return too_many(request, limiter, "study_entries", retry, "new participants")
+        return too_many(request, limiter, "study_entries", retry, N_("new participants"))
 
     def busy() -> Response:
         return message(

@@ -209,9 +209,11 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
             if delete_data and not await manager.stopped_for_good(ids):
                 return message(
                     request,
-                    "Please try again in a minute",
-                    "Your game could not be stopped just now, so nothing was changed yet. "
-                    "Please try again in a minute.",
+                    N_("Please try again in a minute"),
+                    N_(
+                        "Your game could not be stopped just now, so nothing was changed yet. "
+                        "Please try again in a minute."
+                    ),
                     status=503,
                     link=f"/p/{code}/withdraw",
                     headers={"Retry-After": "60"},

@@ -28,10 +28,12 @@ def page_language(request: Request) -> str:
         return chosen
     if request.url.path.startswith(("/console", "/api")):
         return i18n.SOURCE_LANGUAGE
-    studies = getattr(request.app.state, "studies", None)
-    default = getattr(studies, "default", None)
-    protocol = getattr(default, "protocol", None) or getattr(request.app.state, "protocol", None)
-    return getattr(protocol, "language", i18n.SOURCE_LANGUAGE)
+    app = request.scope.get("app")  # none: a page made outside the app (proxy_pages.py)
+    state = getattr(app, "state", None)
+    default = getattr(getattr(state, "studies", None), "default", None)
+    protocol = getattr(default, "protocol", None) or getattr(state, "protocol", None)
+    language = getattr(protocol, "language", i18n.SOURCE_LANGUAGE)
+    return language if isinstance(language, str) else i18n.SOURCE_LANGUAGE
 
 
 def _language_context(request: Request) -> dict[str, Any]:

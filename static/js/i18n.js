@@ -1,6 +1,6 @@
 // The page's words in the study's language. The server puts the translations of the game's
-// texts into the page as a JSON data block (<script type="application/json" id="i18n-strings">,
-// which is data, not a script: the page's CSP allows it), keyed by the English text. _() looks
+// texts into the page as JSON in a data attribute (data-i18n-strings, as the page's other
+// settings: no inline script, which the page's CSP forbids), keyed by the English text. _() looks
 // one of the scripts' texts up and fills in its {fields}; said() does the same for a text the
 // server sent in English (a rule's reason, such as "Building 3 has already been searched."),
 // by the English template it was made from. Without the block (an English page) every text
@@ -12,10 +12,10 @@ let TEMPLATES = null;
 function strings() {
   if (STRINGS === null) {
     STRINGS = {};
-    const el = typeof document === "undefined" ? null : document.getElementById("i18n-strings");
+    const el = typeof document === "undefined" ? null : document.querySelector("[data-i18n-strings]");
     if (el) {
       try {
-        STRINGS = JSON.parse(el.textContent) || {};
+        STRINGS = JSON.parse(el.dataset.i18nStrings) || {};
       } catch {
         STRINGS = {};
       }

@@ -188,3 +188,81 @@ def test_the_game_page_gets_every_text_its_script_and_the_engine_show(extracted,
     )
     assert "Step %(n)s of %(m)s" not in sent  # the study pages' texts stay on the server
     assert client_catalog(SOURCE_LANGUAGE) == {}
+
+
+# ---- no literal text handed to a participant page from the web layer ----
+
+#: the calls that put a text on a participant's page, and which of their arguments are words
+#: (positions after the request/status arguments, and keywords)
+PAGE_CALLS = {
+    "message": ({1, 2}, {"title", "text"}),
+    "message_page": ({2, 3}, {"title", "message"}),
+    "outcome_page": (set(), {"title", "text"}),
+    "Action": ({0}, {"label"}),
+    "HTTPException": ({1}, {"detail"}),
+}
+
+
+def _literal_words(node) -> bool:
+    """A string written out in the call (a literal or an f-string), not marked for the catalog."""
+    import ast
+
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return bool(re.search(r"[A-Za-z]{2}", node.value))
+    return isinstance(node, ast.JoinedStr)
+
+
+def unmarked_texts(source: str) -> list[int]:
+    """The lines of `source` that hand a participant page a text not marked N_()/Message()."""
+    import ast
+
+    tree = ast.parse(source)
+    api = set()  # the calls inside an /api route answer JSON, in English
+    for fn in ast.walk(tree):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef) and any(
+            isinstance(d, ast.Call) and d.args and isinstance(d.args[0], ast.Constant)
+            and str(d.args[0].value).startswith("/api")
+            for d in fn.decorator_list
+        ):  # fmt: skip
+            api.update(id(n) for n in ast.walk(fn))
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call) or id(node) in api:
+            continue
+        name = (
+            node.func.attr
+            if isinstance(node.func, ast.Attribute)
+            else getattr(node.func, "id", None)
+        )
+        if name not in PAGE_CALLS:
+            continue
+        positions, keywords = PAGE_CALLS[name]
+        args = [a for i, a in enumerate(node.args) if i in positions]
+        args += [k.value for k in node.keywords if k.arg in keywords]
+        lines += [a.lineno for a in args if _literal_words(a)]
+    return lines
+
+
+def test_the_check_finds_unmarked_page_texts():
+    assert unmarked_texts('message(request, "Oops", N_("Fine."), status=400)') == [1]
+    assert unmarked_texts('message_page(request, 404, N_("A"), f"B {x}")') == [1]
+    assert unmarked_texts('message(request, N_("A"), Message("B {x}", x=1), status=400)') == []
+    assert unmarked_texts('HTTPException(404, "no such participant")') == [1]
+
+
+#: the web layer's modules that serve researchers (the console, its login) or machines (the
+#: JSON API, metrics): English only
+NOT_PARTICIPANT_FACING = {"auth.py", "login.py", "api.py", "prometheus.py", "docs.py", "check.py"}
+
+
+def web_modules() -> list[Path]:
+    web = REPO / "app" / "web"
+    return sorted(
+        p for p in web.rglob("*.py")
+        if not p.name.startswith("console") and p.name not in NOT_PARTICIPANT_FACING
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("path", web_modules(), ids=lambda p: p.name)
+def test_participant_pages_get_only_catalog_texts(path):
+    assert unmarked_texts(path.read_text(encoding="utf-8")) == [], path

@@ -76,7 +76,7 @@ async def play_new(
         )  # fmt: skip
     retry = limiter.hit("demo_trials", client_key(request))
     if retry is not None:
-        return too_many(request, limiter, "demo_trials", retry, "new demo games")
+        return too_many(request, limiter, "demo_trials", retry, N_("new demo games"))
     # the SPEC's game, the robots speaking the language of the server's pages
     words = localize(DEFAULT_WORDING, page_language(request))
     room = await manager.trials.create_demo_trial(
