@@ -20,6 +20,7 @@ const INPUT_LABEL = {
   shut_gas: () => _("Shut down gas"),
   inquire: (i) => _("Status? to {robot}", { robot: i.robot }),
   instruct: (i) => _("Go! {robot} to Building {building}", { robot: i.robot, building: i.building }),
+  present: () => _("Yes, I am here"),
 };
 
 export class PlayApp {
@@ -60,6 +61,8 @@ export class PlayApp {
     });
     this.result = new ResultScreen(root);
     $("retry-now").addEventListener("click", () => this.link.retryNow());
+    const present = $("presence-yes");
+    if (present) present.addEventListener("click", () => this.answerPresence());
     bindKeys(this);
     window.sartrust = this; // for the browser tests and the curious experimenter
     this.link.start();
@@ -332,8 +335,28 @@ export class PlayApp {
       const added = this.log.render(v, { ended: !!this.ended, commands: this.commands });
       if (added && this.ended) this.result.words(v);
     }
+    if (full || "presence" in patch || "outcome" in patch) this._presence(v.presence);
     if (full) this._linkView();
     this.root.dataset.tick = String(v.tick ?? "");
+  }
+
+  /** The in-game attention question ("are you still there?") while the view has one open. */
+  _presence(open) {
+    const box = $("presence");
+    if (!box) return;
+    const show = !!open && !this.ended;
+    if (show && box.hidden) {
+      box.hidden = false;
+      box.dataset.index = String(open.index);
+      $("presence-yes").focus();
+    } else if (!show && !box.hidden) {
+      box.hidden = true;
+    }
+  }
+
+  /** "Yes, I am here": the answer is an input of the game, logged with its tick. */
+  answerPresence() {
+    if (this.send({ kind: "present" }) !== null) $("presence").hidden = true;
   }
 
   _summary() {
