@@ -27,6 +27,7 @@ FLOW = """\
 language: de
 completion: {code: DE1234}
 demographics: {enabled: true}
+admission: {min_viewport: null}
 """
 
 #: words of an English sentence on the page; none may be left on a German one
@@ -104,6 +105,14 @@ def play_to_the_end(page, seen: set[str]) -> None:
     page.click("#result-next")
 
 
+def past_the_check(page) -> None:
+    """Wait while the admission check page measures the device and posts its report."""
+    page.wait_for_selector(
+        "[data-page-kind]:not([data-page-kind='admission'])", timeout=PATIENCE_MS
+    )
+    page.wait_for_load_state()
+
+
 def rate(page, item: str, value: int) -> None:
     page.check(f'input[name="{item}"][value="{value}"]')
 
@@ -112,6 +121,7 @@ def test_a_participant_takes_part_in_german(flow_server, tab, tmp_path):
     server, page, seen = flow_server, tab, set()
     pid = f"de-{tab.viewport_name}"
     page.goto(f"{server.url}/study?PROLIFIC_PID={pid}&STUDY_ID=s&SESSION_ID=x")
+    past_the_check(page)
     assert kind(page) == "consent"
     text = check(page, seen, "consent")
     assert "Wir laden Sie ein, an einer Forschungsstudie" in text
@@ -210,11 +220,30 @@ def test_a_participant_takes_part_in_german(flow_server, tab, tmp_path):
     assert (rows[pid]["outcome"], rows[pid]["outcome_code"]) == ("completed", "DE1234")
 
 
+def test_the_admission_check_speaks_german(play_server, tab):
+    """The default rules: a laptop passes the check to the German consent page; a phone's
+    window is too small for the game and it is screened out, in German."""
+    page = tab
+    page.goto(f"{play_server.url}/study?PROLIFIC_PID=adm-{tab.viewport_name}&STUDY_ID=s")
+    past_the_check(page)
+    if tab.viewport_name == "phone":
+        assert (
+            kind(page) == "outcome" and page.get_attribute("[data-rule]", "data-rule") == "viewport"
+        )
+        text = german(page, "screened out")
+        assert "Leider können Sie an dieser Studie nicht teilnehmen" in text
+        assert "Über Sie wurde nichts gespeichert." in text
+        assert_accessible(page, "the screened-out page in German (phone)")
+    else:
+        assert kind(page) == "consent"
+        german(page, "consent after the check")
+
+
 def test_the_game_and_the_robots_speak_german(play_server, tab):
     page = tab
     page.goto(f"{play_server.url}/play?seed=7")
     page.wait_for_selector("#link-state[data-state='open']", timeout=PATIENCE_MS)
-    page.wait_for_function("document.getElementById('link-text').textContent === 'Läuft'")
+    page.wait_for_selector("#link-text:text-is('Läuft')", timeout=PATIENCE_MS)
     text = german(page, "game")
     for words in ("Legende", "Befehl an einen Roboter", "Nachrichten", "Verbleibende Zeit"):
         assert words in text, words
