@@ -28,10 +28,12 @@ def page_language(request: Request) -> str:
         return chosen
     if request.url.path.startswith(("/console", "/api")):
         return i18n.SOURCE_LANGUAGE
-    studies = getattr(request.app.state, "studies", None)
-    default = getattr(studies, "default", None)
-    protocol = getattr(default, "protocol", None) or getattr(request.app.state, "protocol", None)
-    return getattr(protocol, "language", i18n.SOURCE_LANGUAGE)
+    app = request.scope.get("app")  # none: a page made outside the app (proxy_pages.py)
+    state = getattr(app, "state", None)
+    default = getattr(getattr(state, "studies", None), "default", None)
+    protocol = getattr(default, "protocol", None) or getattr(state, "protocol", None)
+    language = getattr(protocol, "language", i18n.SOURCE_LANGUAGE)
+    return language if isinstance(language, str) else i18n.SOURCE_LANGUAGE
 
 
 def _language_context(request: Request) -> dict[str, Any]:
@@ -50,10 +52,17 @@ def _ngettext(context: Context, singular: str, plural: str, n: int) -> str:
     )
 
 
+@pass_context
+def _client_strings(context: Context) -> dict[str, str]:
+    """What the game page's script shows, in the page's language (its JSON data block)."""
+    return i18n.client_catalog(context.get("language") or i18n.SOURCE_LANGUAGE)
+
+
 templates = Jinja2Templates(directory=str(TEMPLATES_DIR), context_processors=[_language_context])
 templates.env.add_extension("jinja2.ext.i18n")
 # a {% trans %} block's line breaks and indentation are one space (babel.cfg extracts it so)
 templates.env.policies["ext.i18n.trimmed"] = True
+templates.env.globals["client_strings"] = _client_strings
 templates.env.install_gettext_callables(_gettext, _ngettext, newstyle=False)  # type: ignore[attr-defined]  # added by the i18n extension
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "page_language", "templates"]
