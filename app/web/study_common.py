@@ -251,7 +251,8 @@ def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
             _ORDINALS[n] if n < len(_ORDINALS) else Message("you played it as number {n}", n=n + 1)
         )
         when = translate(protocol.language, when)
-        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": c.debrief_text})
+        text = translate(protocol.language, c.debrief_text)  # a strategy's words: the catalog's
+        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": text})
     return out
 
 
@@ -270,7 +271,7 @@ def error_labels(protocol: Protocol) -> dict[str, str]:
 
 def page_limit(request: Request, limiter: Any) -> Response | None:
     retry = limiter.hit("pages", client_key(request))
-    return None if retry is None else too_many(request, limiter, "pages", retry, "page requests")
+    return None if retry is None else too_many(request, limiter, "pages", retry, N_("page requests"))
 
 
 async def read_form(request: Request) -> dict[str, str] | None:

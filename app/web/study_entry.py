@@ -153,7 +153,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
         )
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
-        return too_many(request, limiter, "study_entries", retry, "new participants")
+        return too_many(request, limiter, "study_entries", retry, N_("new participants"))
 
     def busy() -> Response:
         return message(
