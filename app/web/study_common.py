@@ -198,8 +198,10 @@ def outcome_page(
     title: str | None = None,
     text: str | None = None,
     status: int = 200,
+    disconnected: bool = False,
 ) -> HTMLResponse:
-    """The page of a participation (or a visit) that ended with outcome `name`."""
+    """The page of a participation (or a visit) that ended with outcome `name`
+    (`disconnected`: ended because they left a game for longer than its grace)."""
     default_title, default_text = OUTCOME_PAGES.get(name, (N_("The study has ended"), ""))
     if name == "withdrawn":
         default_text = protocol.withdrawal.goodbye
@@ -211,14 +213,21 @@ def outcome_page(
         "title": title or default_title,
         "message": words,
         "outcome": outcome_context(protocol, name, code, params or {}),
+        "disconnected": disconnected,
     }
     return templates.TemplateResponse(request, "study/outcome.html", context, status_code=status)
 
 
-def ended_page(request: Request, service: StudyService, p: ParticipantView) -> HTMLResponse:
-    """The page of a participant whose participation ended away from the debrief."""
+def ended_page(
+    request: Request, service: StudyService, p: ParticipantView, *, disconnected: bool = False
+) -> HTMLResponse:
+    """The page of a participant whose participation ended away from the debrief
+    (`disconnected`: by the disconnect policy of a game they left)."""
     name = p.outcome or ("withdrawn" if p.status == "withdrawn" else "timed_out")
-    return outcome_page(request, service.protocol, name, code=p.outcome_code, params=p.params)
+    return outcome_page(
+        request, service.protocol, name, code=p.outcome_code, params=p.params,
+        disconnected=disconnected,
+    )  # fmt: skip
 
 
 _ORDINALS = (
@@ -242,7 +251,8 @@ def _teams(protocol: Protocol, p: ParticipantView) -> list[dict[str, str]]:
             _ORDINALS[n] if n < len(_ORDINALS) else Message("you played it as number {n}", n=n + 1)
         )
         when = translate(protocol.language, when)
-        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": c.debrief_text})
+        text = translate(protocol.language, c.debrief_text)  # a strategy's words: the catalog's
+        out.append({"id": c.id, "label": p.flow.label(cid), "when": when, "text": text})
     return out
 
 
@@ -261,7 +271,7 @@ def error_labels(protocol: Protocol) -> dict[str, str]:
 
 def page_limit(request: Request, limiter: Any) -> Response | None:
     retry = limiter.hit("pages", client_key(request))
-    return None if retry is None else too_many(request, limiter, "pages", retry, "page requests")
+    return None if retry is None else too_many(request, limiter, "pages", retry, N_("page requests"))
 
 
 async def read_form(request: Request) -> dict[str, str] | None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from tests.admission import AGREE
+
 from .conftest import add_account
 
 PROTOCOL = (
@@ -21,7 +23,7 @@ def test_withdraw_keeps_or_deletes_as_the_protocol_says(make_client, db_url, tmp
     client = make_client(protocol=protocol)
     moved = client.post(
         "/study?PROLIFIC_PID=w1&STUDY_ID=s&SESSION_ID=x",
-        data={"agree": "yes"},
+        data=AGREE,
         follow_redirects=False,
     )
     assert moved.status_code == 303, moved.text
@@ -78,7 +80,7 @@ def test_withdrawing_during_a_live_game_leaves_none_of_its_logs(
     protocol = tmp_path / "wd.yaml"
     protocol.write_text(PROTOCOL.format(mode="delete"))
     client = make_client(protocol=protocol)
-    moved = client.post("/study", data={"agree": "yes"}, follow_redirects=False)
+    moved = client.post("/study", data=AGREE, follow_redirects=False)
     code = moved.headers["location"].split("/")[2]
     ((order,),) = query("select condition_order from study_participants where code = :c", c=code)
     order = order if isinstance(order, list) else json.loads(order)
