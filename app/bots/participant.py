@@ -305,9 +305,11 @@ class BotParticipant:
                 "gaming": "Weekly",
             }
         if kind == "attention":
-            m = re.search(r"please answer (\d+)", text)
+            # the number the question asks for, read as a person would, in any language
+            legend = re.search(r"<legend>([^<]*)</legend>", text)
+            m = re.search(r"\d+", legend.group(1)) if legend else None
             items = dict.fromkeys(name for name, _ in _NAMES.findall(text))
-            right = m.group(1) if m else "5"
+            right = m.group(0) if m else "5"
             if self.behaviour == "fail_attention":  # any other value on the scale
                 right = "0" if right != "0" else "1"
             return {name: right for name in items}

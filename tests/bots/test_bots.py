@@ -218,6 +218,32 @@ def test_a_bot_completes_a_protocol_with_every_optional_block(tmp_path):
         stop_server(server)
 
 
+def test_a_bot_completes_a_german_study_and_stores_the_same_codes(tmp_path):
+    """The bots read pages by their data attributes and values, and the attention question as
+    a person would: a German study runs as an English one, and stores the same values."""
+    extra = (
+        "language: de\n"
+        "demographics: {enabled: true}\n"
+        "attention_checks: {enabled: true}\n"
+        "completion: {code: DE9876}\n"
+    )
+    server = start_server(tmp_path, name="german", limit=30.0, time_scale=60.0, extra=extra)
+    try:
+        (s,) = asyncio.run(run_bots(1, server.url, seed=8, practice_trials=1, timeout=300))
+        assert s["status"] == "completed"
+        (row,) = server.sql("select excluded, outcome, outcome_code from study_participants")
+        assert row == (0, "completed", "DE9876")  # the German attention question read right
+        answers = dict(
+            server.sql("select item, value from survey_answers where kind = 'demographics'")
+        )
+        assert answers["gender"] == "Prefer not to say" and answers["gaming"] == "Weekly"
+        texts = [t for (t,) in server.sql("select text from relational_events where sender = 'H'")]
+        # the human's commands as the log shows them: the German wording
+        assert texts and all(t == "Status?" or t.startswith("Geh zu Gebäude ") for t in texts)
+    finally:
+        stop_server(server)
+
+
 def test_a_bot_posts_labels_holding_html_characters_as_they_are(tmp_path):
     """Condition labels with & < > " ' are shown escaped and posted back unescaped."""
     from tests.bots.conftest import free_port, serve
