@@ -5,7 +5,8 @@
 
 uvicorn raises the SIGTERM it caught again once it has shut down, with the handler that was
 there before it: this one, which writes the profile before the process exits. The checkout
-run is the working directory (a reference's too), not this file's.
+run is the working directory (a reference's too), not this file's. Times are CPU time of the
+thread that runs each function.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import os
 import runpy
 import signal
 import sys
+import time
 
 
 def main() -> None:
@@ -23,7 +25,9 @@ def main() -> None:
         raise SystemExit("usage: cprofile_server.py OUT -m MODULE [ARGS...]")
     sys.argv = [module, *rest]
     sys.path[0] = os.getcwd()
-    prof = cProfile.Profile()
+    # the CPU time of the thread that runs (the event loop's, mostly), not the wall clock: on
+    # a busy machine a wall-clock profile charges a send with the time the receiver ran
+    prof = cProfile.Profile(time.thread_time)
     written = False
 
     def write(*_: object) -> None:

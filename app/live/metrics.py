@@ -131,6 +131,9 @@ class LiveMetrics:
     skipped_ticks: int = 0
     #: room-ticks run early, at the next slot, for a participant's input (``early_input_ticks``)
     early_ticks: int = 0
+    #: messages written at once whose write suspended (the client's socket full): finished by
+    #: a task of their own, the messages after them queued
+    suspended_writes: int = 0
 
     def reset(self) -> None:
         fresh = LiveMetrics()
@@ -156,6 +159,7 @@ class LiveMetrics:
             "loop_busy": self.loop_busy.summary(),
             "skipped_ticks": self.skipped_ticks,
             "early_ticks": self.early_ticks,
+            "suspended_writes": self.suspended_writes,
         }
 
 

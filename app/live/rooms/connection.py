@@ -10,7 +10,7 @@ import asyncio
 import logging
 import time
 from collections import deque
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from app.live.metrics import LiveMetrics
 
@@ -47,9 +47,13 @@ class Sender(Protocol):
 class Connection:
     """One open websocket of a room, with an outbox drained by its own sender task.
 
-    The outbox is a plain deque and the sender sleeps on one future at a time, woken only
-    when the outbox goes from empty to not empty: queuing a message costs an append (a tick
-    message per connection and tick, so this is on the hot path of every room-tick).
+    A message sent while the outbox is empty and nothing is being written is written at once,
+    from the caller (a room's tick, on the event loop): the send coroutine is stepped by hand,
+    and with the socket's buffer not full it finishes without suspending — the usual case, one
+    tick message per connection and tick, so no task is woken for it. If it does suspend (the
+    client reads slowly), a task finishes that write and the messages after it wait in the
+    outbox. The outbox is a plain deque and the sender sleeps on one future at a time, woken
+    only when the outbox goes from empty to not empty. Messages leave in the order sent.
     """
 
     MAX_BACKLOG = 4096  # messages; a 10 Hz trial sends ~10 a second
@@ -60,6 +64,8 @@ class Connection:
         #: (text, start of the tick of an ack, when that ack was queued); None closes
         self._outbox: deque[tuple[str, float | None, float] | None] = deque()
         self._wake: asyncio.Future[None] | None = None
+        #: a write begun at once that suspended, finishing in a task of its own
+        self._writing: asyncio.Task[None] | None = None
         self.closed = False
         self.close_code: int | None = None
 
@@ -79,7 +85,71 @@ class Connection:
             # a client that does not read: drop it; it reconnects and gets a fresh state
             self.close(CLOSE_BACKLOG)
             return
+        if not self._outbox and self._wake is not None and self._writing is None:
+            self._write_now(text, tick_start)  # the sender is idle: no need to wake it
+            return
         self._put((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
+
+    def _write_now(self, text: str, tick_start: float | None) -> None:
+        queued = 0.0 if tick_start is None else time.monotonic()
+        coro = self.websocket.send_text(text)
+        try:
+            waiting = coro.send(None)
+        except StopIteration:
+            self._sent(tick_start, queued)
+            return
+        except _GONE as exc:
+            self._gone(exc)
+            return
+        except Exception:
+            log.exception("a websocket send failed; closing this connection")
+            self._gone(None)
+            return
+        self.metrics.suspended_writes += 1
+        self._writing = asyncio.get_running_loop().create_task(
+            self._finish(coro, waiting, tick_start, queued)
+        )
+
+    async def _finish(
+        self, coro: Any, waiting: Any, tick_start: float | None, queued: float
+    ) -> None:
+        """Drive a send coroutine that suspended on ``waiting`` to its end, as a task would."""
+        try:
+            while True:
+                try:
+                    if waiting is None:
+                        await asyncio.sleep(0)
+                    else:
+                        await asyncio.shield(waiting)
+                except BaseException:
+                    if waiting is None or not waiting.done():  # this task was cancelled
+                        coro.close()
+                        raise
+                    # the future failed: the coroutine gets its exception when resumed
+                waiting = coro.send(None)
+        except StopIteration:
+            self._sent(tick_start, queued)
+        except _GONE as exc:
+            self._gone(exc)
+        except Exception:
+            log.exception("a websocket send failed; closing this connection")
+            self._gone(None)
+        finally:
+            self._writing = None  # the sender, waiting for this task, goes on with the outbox
+
+    def _sent(self, tick_start: float | None, queued: float) -> None:
+        if tick_start is not None:
+            now = time.monotonic()
+            self.metrics.ack_latency.add(now - tick_start)
+            self.metrics.ack_send.add(now - queued)
+
+    def _gone(self, exc: BaseException | None) -> None:
+        """The client went away (or a send failed): the reader ends the connection; the sender
+        task ends too."""
+        log.debug("send to a closed websocket: %r", exc)
+        if not self.closed:
+            self.closed = True
+            self._put(None)
 
     def close(self, code: int = 1000) -> None:
         if not self.closed:
@@ -96,6 +166,9 @@ class Connection:
                 if not outbox:
                     self._wake = asyncio.get_running_loop().create_future()
                     await self._wake
+                    continue
+                if self._writing is not None:  # a write begun at once comes first
+                    await asyncio.wait([self._writing])
                     continue
                 item = outbox.popleft()
                 if item is None:
