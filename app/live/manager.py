@@ -19,11 +19,12 @@ import logging
 import multiprocessing
 import os
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Coroutine
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine
+from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
 from app.constants import (
@@ -33,11 +34,13 @@ from app.constants import (
 from app.data.db import session_factory
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
+from app.i18n import N_
 from app.live.hosting.leases import HostingSettings
 from app.live.hosting.locks import Locks
 from app.live.hosting.parent_death import fit_worker_start
 from app.live.loop_care import LoopCare
 from app.live.metrics import LiveMetrics
+from app.live.policy import apply_policy, grace_of, policy_of
 from app.live.refs import (
     CLOSE_SERVICE_RESTART,
     CLOSE_TRY_AGAIN,
@@ -119,6 +122,10 @@ class LiveManager:
         self.trials = TrialFactory(self)
         #: trials stopped by a refused commit, rebuilt once the database takes writes again
         self.revival = Revival(self, self._readers)
+        #: told (trial id, policy) when a disconnect policy is applied (the studies end a
+        #: participation under ``end``)
+        self.disconnect_hooks: list[Callable[[int, dict[str, Any]], Coroutine[Any, Any, None]]] = []
+        self._hook_tasks: set[asyncio.Task[None]] = set()
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
@@ -347,7 +354,7 @@ class LiveManager:
             room.transition(TrialStatus.INVALID, reason)
             if notify:
                 room.broadcast(
-                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message="this trial was ended"))
+                    p.dump(p.ErrorMessage(code=p.TRIAL_CLOSED, message=N_("this trial was ended")))
                 )
         room.close_all(CLOSE_TRIAL_CLOSED)
 
@@ -361,6 +368,31 @@ class LiveManager:
                 room = found if isinstance(found, TrialRoom) else None
             if room is not None:
                 self.stop_room(room, reason, notify=notify)
+
+    async def stopped_for_good(self, trial_ids: list[int]) -> bool:
+        """Wait until none of these trials (stopped with :meth:`stop_trials`) writes anything
+        more: this worker's rooms of them have their last write sets committed (the writer
+        commits in order); under shared hosting, those another worker hosts are marked stopped
+        in the database by their host, its last write (polled, for at most the hosting wait).
+        False when a host did not stop its trial within that wait."""
+        await self.writer.flush()
+        remote = [t for t in trial_ids if self.room_of(t) is None]
+        if not self.shared or not remote:
+            return True
+        deadline = time.monotonic() + self.hosting.wait
+
+        def live(s: Session) -> int:
+            return len(
+                s.scalars(
+                    select(Trial.id).where(Trial.id.in_(remote), Trial.status.in_(LIVE_STATUSES))
+                ).all()
+            )
+
+        while await self.read(live):
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(min(0.25, self.hosting.renew_seconds / 4))
+        return True
 
     async def stop_trial(self, token: str, reason: str) -> bool:
         """Mark the live trial of ``token`` invalid wherever it is hosted, telling its
@@ -388,6 +420,22 @@ class LiveManager:
         if self.shared:  # another worker may host it now
             self.leases.released(room)
 
+    def _disconnected(self, room: TrialRoom) -> None:
+        """A paused room past its grace: its disconnect policy, and the hooks told of it."""
+        action = apply_policy(room)
+        log.info("trial %s: disconnect policy %s applied", room.trial_id, action)
+        for hook in self.disconnect_hooks:
+            task: asyncio.Task[None] = asyncio.get_running_loop().create_task(
+                hook(room.trial_id, policy_of(room))
+            )
+            self._hook_tasks.add(task)
+            task.add_done_callback(self._hook_done)
+
+    def _hook_done(self, task: asyncio.Task[None]) -> None:
+        self._hook_tasks.discard(task)
+        if not task.cancelled() and task.exception() is not None:
+            log.error("a disconnect hook failed", exc_info=task.exception())
+
     async def _sweep(self) -> None:
         interval = min(1.0, self.live.pause_limit / 4)
         while True:
@@ -400,16 +448,16 @@ class LiveManager:
                         self._released(room)  # another worker may resume it from the log
                     continue
                 if room.status in (TrialStatus.PENDING, TrialStatus.PAUSED):
-                    if (
-                        room.idle_since is not None
-                        and now - room.idle_since > self.live.pause_limit
-                    ):
-                        reason = (
-                            "never connected within the pause limit"
-                            if room.status is TrialStatus.PENDING
-                            else "paused longer than the pause limit"
-                        )
-                        room.transition(TrialStatus.INVALID, reason)
+                    idle = now - room.idle_since if room.idle_since is not None else None
+                    if room.status is TrialStatus.PENDING:
+                        if idle is not None and idle > self.live.pause_limit:
+                            reason = "never connected within the pause limit"
+                            room.transition(TrialStatus.INVALID, reason)
+                    elif room.on_disconnect is None:
+                        if idle is not None and idle > self.live.pause_limit:
+                            room.transition(TrialStatus.INVALID, "paused longer than the pause limit")
+                    elif idle is not None and idle > grace_of(room, self.live.pause_limit):
+                        self._disconnected(room)
                 elif (
                     room.ended_at is not None
                     and not room.connections

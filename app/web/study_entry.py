@@ -12,6 +12,8 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from app.console.studies import counts_by_status
+from app.i18n import N_, Message, translate
+from app.study.admission import DeviceReport, judge, parse_report
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -26,12 +28,13 @@ from app.web.study_common import (
     ServiceDep,
     error_labels,
     message,
+    outcome_context,
     outcome_page,
     page_limit,
     read_form,
     redirect,
 )
-from app.web.templating import templates
+from app.web.templating import page_language, templates
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +42,17 @@ router = APIRouter(tags=["study"])
 
 
 def _link_refused(request: Request, exc: AnswerError) -> HTMLResponse:
-    problems = "; ".join(f"{name} {why}" for name, why in exc.errors.items())
+    language = page_language(request)
+    problems = "; ".join(f"{name} {translate(language, why)}" for name, why in exc.errors.items())
     return message(
         request,
-        "This study link is not valid",
-        f"The link you opened is incomplete or damaged ({problems}). Please open the study "
-        "again from the site that sent you here (for example, from your Prolific dashboard); "
-        "if that does not help, contact the researchers.",
+        N_("This study link is not valid"),
+        Message(
+            "The link you opened is incomplete or damaged ({problems}). Please open the study "
+            "again from the site that sent you here (for example, from your Prolific "
+            "dashboard); if that does not help, contact the researchers.",
+            problems=problems,
+        ),
         status=400,
     )
 
@@ -62,10 +69,13 @@ def _visitor_consent(
     *,
     errors: dict[str, str] | None = None,
     status: int = 200,
+    device: DeviceReport | None = None,
 ) -> HTMLResponse:
-    """The consent page for a visitor who is not a participant yet (nothing is stored)."""
+    """The consent page for a visitor who is not a participant yet (nothing is stored); the
+    admission check's `device` report rides along in hidden fields, judged again on consent."""
     protocol = service.protocol
     context: dict[str, Any] = {
+        "device": device.fields() if device is not None else {},
         "p": protocol,
         "kind": "consent",
         "position": 0,
@@ -98,6 +108,12 @@ async def entry(request: Request, service: ServiceDep, limiter: LimiterDep) -> R
     refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
+    # the rules the server checks alone (earlier studies, the browser), then the device check
+    screened = await _screen(request, service, params, None, device=False)
+    if screened is not None:
+        return screened
+    if service.protocol.admission.needs_check:
+        return _check_page(request, service, params)
     return _visitor_consent(request, service, params)
 
 
@@ -113,7 +129,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
         return _link_refused(request, exc)
     form = await read_form(request)
     if form is None:
-        return message(request, "Too much data", "The form is too large.", status=413)
+        return message(request, N_("Too much data"), N_("The form is too large."), status=413)
     pid = params.get("PROLIFIC_PID")
     if pid is not None and (known := await service.returning(pid)) is not None:
         # a double click or a second tab: the same participant (in the browser that started)
@@ -122,20 +138,31 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     refusal = await _not_recruiting(request, service, params, limiter)
     if refusal is not None:
         return refusal
+    # every admission rule again, on the device report the form carries (the check page's)
+    device = parse_report(form) if service.protocol.admission.needs_check else None
+    screened = await _screen(request, service, params, device, device=True)
+    if screened is not None:
+        return screened
+    if form.get("step") == "check":  # the check page's report: admitted, the consent page
+        return _visitor_consent(request, service, params, device=device)
     try:
         service.consent(form)
     except AnswerError as exc:
-        return _visitor_consent(request, service, params, errors=exc.errors, status=422)
+        return _visitor_consent(
+            request, service, params, errors=exc.errors, status=422, device=device
+        )
     retry = limiter.hit("study_entries", client_key(request))
     if retry is not None:  # per address: one client cannot use up the entries of everyone
-        return too_many(request, limiter, "study_entries", retry, "new participants")
+        return too_many(request, limiter, "study_entries", retry, N_("new participants"))
 
     def busy() -> Response:
         return message(
             request,
-            "Please try again in a minute",
-            "Many people are joining right now, so nothing was saved yet. Please wait a "
-            "minute, then press “Try again” and agree once more.",
+            N_("Please try again in a minute"),
+            N_(
+                "Many people are joining right now, so nothing was saved yet. Please wait a "
+                "minute, then press “Try again” and agree once more."
+            ),
             status=503,
             headers={"Retry-After": "60"},
         )
@@ -143,7 +170,7 @@ async def consent(request: Request, service: ServiceDep, limiter: LimiterDep) ->
     if not service.admit():
         return busy()
     try:
-        p = await service.enter(params, consent=form, admit=True)
+        p = await service.enter(params, consent=form, admit=True, device=device)
     except NotAdmitted:  # several workers: the entry rate is counted in the database
         return busy()
     response = redirect(p.url)
@@ -183,11 +210,14 @@ async def _returning(request: Request, service: StudyService, p: ParticipantView
     contact = service.protocol.texts.contact
     return message(
         request,
-        "Please continue in the browser you started in",
-        "This study was already started with your Prolific ID, in another browser or with "
-        "its cookies cleared. To continue, open the study link again in the browser you "
-        "started in, or use the personal link shown on your first page. If you have neither, "
-        f"please contact {contact}; your progress is kept.",
+        N_("Please continue in the browser you started in"),
+        Message(
+            "This study was already started with your Prolific ID, in another browser or with "
+            "its cookies cleared. To continue, open the study link again in the browser you "
+            "started in, or use the personal link shown on your first page. If you have "
+            "neither, please contact {contact}; your progress is kept.",
+            contact=contact,
+        ),
         status=403,
     )
 
@@ -205,6 +235,58 @@ async def consent_of(
     request: Request, study_slug: str, service: ServiceDep, limiter: LimiterDep
 ) -> Response:
     return await consent(request, service, limiter)
+
+
+def _check_page(request: Request, service: StudyService, params: dict[str, str]) -> Response:
+    """The device check before consent: the page measures, then posts its report back."""
+    admission = service.protocol.admission
+    context: dict[str, Any] = {
+        "p": service.protocol,
+        "admission": admission,
+        "action": _entry_action(request, params),
+        "rtt_samples": admission.rtt_samples,
+    }
+    return templates.TemplateResponse(
+        request, "study/admission.html", context, headers={"Cache-Control": "no-store"}
+    )
+
+
+async def _screen(
+    request: Request,
+    service: StudyService,
+    params: dict[str, str],
+    report: DeviceReport | None,
+    *,
+    device: bool,
+) -> Response | None:
+    """The visitor's refusal by an admission rule (its page, outcome ``screened_out``, counted
+    in visitor_outcomes with the rule), the check page when a device report is missing, or
+    None: admitted."""
+    admission = service.protocol.admission
+    earlier = await service.earlier_study(params.get("PROLIFIC_PID"))
+    refusal = judge(
+        admission,
+        user_agent=request.headers.get("user-agent", ""),
+        report=report,
+        earlier_study=earlier,
+        device=device,
+    )
+    if refusal is None:
+        return None
+    if refusal.rule == "unchecked":  # a form without the check's report: check first
+        return _check_page(request, service, params)
+    log.info("visitor screened out (%s) from %s", refusal.reason, client_key(request))
+    await service.visitor_outcome("screened_out", refusal.reason)
+    protocol = service.protocol
+    context: dict[str, Any] = {
+        "rule": refusal.rule,
+        "details": refusal.details,
+        "admission": admission,
+        "outcome": outcome_context(
+            protocol, "screened_out", outcome_code(protocol, "screened_out", None), params
+        ),
+    }
+    return templates.TemplateResponse(request, "study/screened_out.html", context, status_code=403)
 
 
 async def _not_recruiting(
@@ -237,12 +319,15 @@ async def _not_recruiting(
             status=410,
         )
     text = {
-        "paused": "This study is not recruiting at the moment. Please try again later, or "
-        "return to the page you came from.",
-        "closed": "This study has closed and is not recruiting any more. Thank you for your "
-        "interest.",
+        "paused": N_(
+            "This study is not recruiting at the moment. Please try again later, or return "
+            "to the page you came from."
+        ),
+        "closed": N_(
+            "This study has closed and is not recruiting any more. Thank you for your interest."
+        ),
     }[reason]
-    return message(request, "Not recruiting", text, status=503 if reason == "paused" else 410)
+    return message(request, N_("Not recruiting"), text, status=503 if reason == "paused" else 410)
 
 
 __all__ = ["RESUME_COOKIE", "router"]

@@ -9,6 +9,8 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
+from app.i18n import N_
+from app.live.policy import END_REASON
 from app.study.crowdsourcing import outcome_code
 from app.study.flow import (
     AnswerError,
@@ -16,7 +18,7 @@ from app.study.flow import (
     PageKind,
 )
 from app.study.service import ParticipantView, StudyService, UnknownParticipant
-from app.study.withdrawal import withdraw
+from app.study.withdrawal import trial_ids_of, withdraw
 from app.web.deps import LimiterDep
 from app.web.limits import RateLimiter
 from app.web.study_common import (
@@ -48,9 +50,12 @@ async def _taking_part(
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
-    if p.status in ("withdrawn", "dropped"):
+        return message(request, N_("Unknown participant"), _said(exc), status=404)
+    if p.status == "withdrawn":
         return ended_page(request, service, p)
+    if p.status == "dropped":
+        disconnected = await service.ended_by_disconnect(p)
+        return ended_page(request, service, p, disconnected=disconnected)
     if service.expired(p) is not None:
         await service.time_out_idle(p.code)
         return ended_page(request, service, await service.participant(code))
@@ -63,6 +68,13 @@ async def where(request: Request, code: str, service: ServiceDep, limiter: Limit
     if isinstance(p, Response):
         return p
     return redirect(p.url)
+
+
+def _said(exc: Exception) -> str:
+    """What a refusal says, as it was raised (an English text or `Message` the page shows in
+    its language): ``str(exc)`` would lose a `Message`'s template."""
+    said = exc.args[0] if exc.args else ""
+    return said if isinstance(said, str) else str(exc)
 
 
 def _position(text: str) -> int:
@@ -93,15 +105,25 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         if trial is None:
             return message(
                 request,
-                "The study is busy",
-                "All places for games are taken at the moment. Please reload this page in a "
-                "minute; your progress is kept.",
+                N_("The study is busy"),
+                N_(
+                    "All places for games are taken at the moment. Please reload this page "
+                    "in a minute; your progress is kept."
+                ),
                 status=503,
                 link=p.url,
             )
+        if trial.status == "invalid" and trial.status_reason == END_REASON:
+            # the disconnect policy ended the participation (if its hook has not yet)
+            outcome = (trial.on_disconnect or {}).get("outcome") or "timed_out"
+            await service.end_after_disconnect(trial.id, outcome)
+            p = await service.participant(p.code)
+            if p.status != "active":
+                return ended_page(request, service, p, disconnected=True)
         if service.trial_closed(trial):
-            new = p.flow.trial_finished(p.state, p.state.position)
-            reason = f"trial {trial.status}"
+            missed = await service.missed_questions(trial.id)
+            new = p.flow.trial_finished(p.state, p.state.position, missed)
+            reason = f"trial {trial.status}" + (f", {missed} question(s) missed" if missed else "")
             p = await service.save(p, new, reason=reason)
             return redirect(p.url)
     context = {
@@ -112,6 +134,7 @@ async def _trial_page(request: Request, service: StudyService, p: ParticipantVie
         "withdraw_url": f"/p/{p.code}/withdraw",
         "where": where_am_i(service.protocol, p),
         "interaction_url": f"/p/{p.code}/interactions",
+        "min_viewport": service.protocol.admission.min_viewport,
     }
     return templates.TemplateResponse(request, "play.html", context)
 
@@ -126,15 +149,17 @@ async def submit(
         return p
     form = await read_form(request)
     if form is None:
-        return message(request, "Too much data", "The form is too large.", status=413)
+        return message(request, N_("Too much data"), N_("The form is too large."), status=413)
     async with service.lock(code):
         p = await service.participant(code)
         if not p.flow.is_current(p.state, _position(position), slug):
             return message(
                 request,
-                "That page is over",
-                "You cannot go back to or skip ahead to another page of the study; your "
-                "answers on that page were not saved. Please continue where you are.",
+                N_("That page is over"),
+                N_(
+                    "You cannot go back to or skip ahead to another page of the study; your "
+                    "answers on that page were not saved. Please continue where you are."
+                ),
                 status=409,
                 link=p.url,
             )
@@ -143,7 +168,7 @@ async def submit(
         except AnswerError as exc:
             return render_page(request, service, p, errors=exc.errors, values=form, status=422)
         except FlowError as exc:
-            return message(request, "Not possible here", str(exc), status=409, link=p.url)
+            return message(request, N_("Not possible here"), _said(exc), status=409, link=p.url)
         extra: dict[str, Any] = {}
         if sub.reported_trust is not None:
             extra["reported_trust"] = sub.reported_trust
@@ -158,7 +183,7 @@ async def submit(
                 trial=sub.trial,
             )
         except FlowError as exc:
-            return message(request, "Already saved", str(exc), status=409, link=p.url)
+            return message(request, N_("Already saved"), _said(exc), status=409, link=p.url)
     return redirect(p.url)
 
 
@@ -178,7 +203,7 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
     try:
         p = await service.participant(code)
     except UnknownParticipant as exc:
-        return message(request, "Unknown participant", str(exc), status=404)
+        return message(request, N_("Unknown participant"), _said(exc), status=404)
     if p.status != "withdrawn":
         delete_data = service.protocol.withdrawal.data == "delete"
         code_shown = outcome_code(service.protocol, "withdrawn", None)
@@ -187,10 +212,26 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
             with service.manager.sessions.begin() as s:
                 return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
 
+        manager = service.manager
         async with service.lock(code):
-            trial_ids = await service.manager.writer.run_sync(run)
-        # wherever they are hosted (another worker, under shared hosting)
-        await service.manager.stop_trials(trial_ids, "participant withdrew", notify=False)
+            # their games first, wherever they are hosted (another worker, under shared
+            # hosting), and their last ticks committed: nothing of a game still running may
+            # land after the erasure of its logs
+            ids = await manager.read(lambda s: trial_ids_of(s, p.id))
+            await manager.stop_trials(ids, "participant withdrew", notify=False)
+            if delete_data and not await manager.stopped_for_good(ids):
+                return message(
+                    request,
+                    N_("Please try again in a minute"),
+                    N_(
+                        "Your game could not be stopped just now, so nothing was changed yet. "
+                        "Please try again in a minute."
+                    ),
+                    status=503,
+                    link=f"/p/{code}/withdraw",
+                    headers={"Retry-After": "60"},
+                )
+            await manager.writer.run_sync(run)
         p = await service.participant(code)
     return goodbye(request, service, p)
 

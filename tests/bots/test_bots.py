@@ -270,9 +270,9 @@ def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcome
     server = start_server(tmp_path, name="endings", time_scale=60.0, extra=ENDINGS)
     try:
         args = ["--behaviour", "withdraw=1", "--behaviour", "drop_out=1"]
-        args += ["--behaviour", "fail_attention=1", "--seed", "2"]
+        args += ["--behaviour", "fail_attention=1", "--behaviour", "phone=1", "--seed", "2"]
         out = subprocess.run(
-            [sys.executable, "-m", "app.cli", "bots", "4", "--server", server.url, *args],
+            [sys.executable, "-m", "app.cli", "bots", "5", "--server", server.url, *args],
             cwd=REPO, capture_output=True, text=True, timeout=400, check=False,
         )  # fmt: skip
         assert out.returncode == 0, out.stderr
@@ -281,11 +281,15 @@ def test_bots_told_to_withdraw_drop_out_or_fail_attention_end_with_those_outcome
             ("withdraw", "withdrawn", "withdrawn"),
             ("drop_out", "active", None),  # left; times out after the dropout horizon
             ("fail_attention", "excluded", "failed_attention"),
+            ("phone", None, "screened_out"),  # a visitor: turned away before consent
             ("complete", "completed", "completed"),
+        ]
+        assert server.sql("select outcome, reason from visitor_outcomes") == [
+            ("screened_out", "keyboard: touch-only device (5 touch points)")
         ]
         rows = server.sql(
             "select outcome, outcome_code from study_participants order by prolific_pid"
-        )  # bot2x0 .. bot2x3
+        )  # bot2x0 .. bot2x4, without the phone (bot2x3)
         assert rows[:3] == [("withdrawn", "CWD"), (None, None), ("failed_attention", "CFA")]
         assert rows[3][0] == "completed" and len(rows[3][1]) == 8  # a code of its own
         bad = subprocess.run(
@@ -328,5 +332,50 @@ def test_a_bot_that_switches_tabs_is_summarised_as_hidden(tmp_path):
         rows = server.sql("select kind, page, client_ms, value from interaction_events order by id")
         assert [r[0] for r in rows].count("hidden") == games
         assert summarise(rows)["hidden_s"] == 2.0 * games and summarise(rows)["blurs"] == games
+    finally:
+        stop_server(server)
+
+
+IN_GAME = """\
+attention_checks:
+  on_exclusion: end
+  in_game: {enabled: true, at: [4], respond_within: 3}
+"""
+
+
+def test_an_idle_bot_misses_the_in_game_question_and_ends_failed_attention(tmp_path):
+    server = start_server(tmp_path, name="idle", time_scale=20.0, extra=IN_GAME)
+    try:
+        idle, present = asyncio.run(
+            run_bots(2, server.url, seed=5, behaviours=["idle", "complete"])
+        )
+        assert (idle["behaviour"], idle["status"], idle["outcome"]) == (
+            "idle", "excluded", "failed_attention"
+        )  # fmt: skip
+        assert (present["status"], present["outcome"]) == ("completed", "completed")
+        rows = server.sql(
+            "select p.code, st.phase, g.kind, g.data from game_events g join study_trials st "
+            "on st.trial_id = g.trial_id join study_participants p on p.id = st.participant_id "
+            "where g.kind like 'presence%' order by g.id"
+        )
+        mine = [(phase, kind) for code, phase, kind, _ in rows if code == idle["code"]]
+        assert mine == [("main", "presence_prompt"), ("main", "presence_missed")]  # then out
+        theirs = [(k, json.loads(d)) for c, _, k, d in rows if c == present["code"]]
+        assert [k for k, _ in theirs] == ["presence_prompt", "presence_answer"] * 2
+        # answered a second after it opened, and before the window closed (a few ticks late)
+        assert all(1.0 <= d["latency"] < 3.0 for k, d in theirs if k == "presence_answer")
+        ((failures, excluded),) = server.sql(
+            "select attention_failures, excluded from study_participants where code = ?",
+            idle["code"],
+        )
+        assert (failures, bool(excluded)) == (1, True)
+        # the idle bot sent no input to any game; the answer is a logged input of the other's
+        answers = server.sql(
+            "select count(*) from trial_inputs i join study_trials st on st.trial_id = "
+            "i.trial_id join study_participants p on p.id = st.participant_id where "
+            "i.kind = 'present' and p.code = ?",
+            present["code"],
+        )
+        assert answers == [(2,)]
     finally:
         stop_server(server)

@@ -210,6 +210,12 @@ class CarryInput(_ClientModel):
     kind: Literal["carry"]
 
 
+class PresentInput(_ClientModel):
+    """The answer to the in-game attention question ("are you still there?")."""
+
+    kind: Literal["present"]
+
+
 class InquireInput(_ClientModel):
     kind: Literal["inquire"]
     robot: RobotName
@@ -230,6 +236,7 @@ INPUT_MODELS: tuple[type[_ClientModel], ...] = (
     CarryInput,
     InquireInput,
     InstructInput,
+    PresentInput,
 )
 ParticipantInput = Annotated[
     MoveInput
@@ -239,13 +246,14 @@ ParticipantInput = Annotated[
     | ExtinguishInput
     | CarryInput
     | InquireInput
-    | InstructInput,
+    | InstructInput
+    | PresentInput,
     Field(discriminator="kind"),
 ]
 participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)
 #: the kinds of :data:`ParticipantInput`, and those only the server's controller may send
 PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]  # each kind is a Literal
-CONTROL_KINDS = frozenset({"set_autonomy", "set_repair"})
+CONTROL_KINDS = frozenset({"set_autonomy", "set_repair", "abandon"})
 
 
 class ProtocolError(Exception):

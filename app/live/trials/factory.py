@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy import func, select
@@ -25,6 +26,22 @@ if TYPE_CHECKING:
     from app.game.engine import Game
 
 log = logging.getLogger(__name__)
+
+
+def build_game(fields: Mapping[str, Any]) -> Game:
+    """A trial's game at tick 0 from its columns (seed, settings, autonomy, repair): what its
+    room starts from, and what a replay of its logged inputs starts from."""
+    from app.game.engine import Game
+    from app.game.scenario import generate_scenario
+    from app.game.settings import GameSettings
+
+    gs = GameSettings.model_validate(fields["settings"])
+    seed = int(fields["seed"])
+    game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
+    for robot, strategies in (fields.get("repair") or {}).items():
+        if strategies:
+            game.set_repair(robot, strategies)
+    return game
 
 
 class TrialFactoryHost(Protocol):
@@ -64,6 +81,7 @@ class TrialFactory:
         label: str | None = None,
         controller: str | None = None,
         controller_config: dict[str, Any] | None = None,
+        on_disconnect: dict[str, Any] | None = None,
     ) -> TrialRoom | TrialRef:
         """A new trial (status pending) and its room; it starts when its participant connects.
 
@@ -72,7 +90,9 @@ class TrialFactory:
 
         ``settings`` is an ``app.game.settings.GameSettings`` (default: the SPEC's); ``autonomy``
         maps each robot to its initial level; ``repair`` each robot to its initial strategies;
-        ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`.
+        ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`;
+        ``on_disconnect`` is its disconnect policy (:mod:`app.live.policy`; None: invalid after
+        ``live.pause_limit``).
         """
         from app.game.settings import GameSettings
 
@@ -88,6 +108,7 @@ class TrialFactory:
             "label": label,
             "controller": controller,
             "controller_config": dict(controller_config or {}),
+            "on_disconnect": dict(on_disconnect) if on_disconnect else None,
         }
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
@@ -122,18 +143,8 @@ class TrialFactory:
         )
 
     @staticmethod
-    def _build_game(fields: dict[str, Any]) -> Game:
-        from app.game.engine import Game
-        from app.game.scenario import generate_scenario
-        from app.game.settings import GameSettings
-
-        gs = GameSettings.model_validate(fields["settings"])
-        seed = int(fields["seed"])
-        game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
-        for robot, strategies in (fields.get("repair") or {}).items():
-            if strategies:
-                game.set_repair(robot, strategies)
-        return game
+    def _build_game(fields: Mapping[str, Any]) -> Game:
+        return build_game(fields)
 
     async def _create_shared_demo(self, seed: int, **kwargs: Any) -> TrialRef | None:
         from app.game.settings import GameSettings
@@ -199,5 +210,6 @@ class TrialFactory:
             loop_time=self.host.loop_time,
             rebuild=lambda: (self._build_game(fields), self.host.controllers.make(name, config)),
             on_input=self.host.expedite if self.host.live.early_input_ticks else None,
+            on_disconnect=dict(trial.on_disconnect) if trial.on_disconnect else None,
         )
         return room
