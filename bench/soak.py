@@ -239,7 +239,10 @@ class SoakBot(BotParticipant):
                     await asyncio.sleep(0.5)
                     r = await self._get(f"/p/{self.code}" if self.code else self.link)
                     continue
-                form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
+                if kind == "admission":  # the device check (a laptop, its round trip)
+                    form = await self._device(http)
+                else:
+                    form = self._answer(kind, r.text, path.rstrip("/").split("/")[-1])
                 r = await self._send("POST", html.unescape(action.group(1)), data=form)
                 if r.status_code == 409 and self.code:  # sent twice across a kill: resync
                     r = await self._get(f"/p/{self.code}")
@@ -474,10 +477,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.start()
         asyncio.run(soak(args, server, tally))
-    finally:
+    except BaseException:
         server.stop()
-        if cluster is None:
-            pass
+        if cluster is not None:  # the throwaway cluster goes with a failed run too
+            cluster.stop()
+        raise
+    server.stop()
     wall = time.monotonic() - started
     try:
         found, missing = acks_found(db_url, tally.acks)
