@@ -64,7 +64,7 @@ import psutil
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from bench.load_client import random_input  # noqa: E402, F401 (bench/step_cost.py imports it)
+from bench.load_client import CONNECT_SECONDS, random_input  # noqa: E402, F401 (bench/step_cost.py imports it)
 from bench.load_setup import server_env, stop_clients  # noqa: E402
 from tests.live.server_process import ServerProcess  # noqa: E402
 
@@ -109,7 +109,7 @@ async def start_clients(server: ServerProcess, tokens: list[str], procs: int, ra
             )
         )  # fmt: skip
     for c in clients:
-        line = await asyncio.wait_for(c.stdout.readline(), timeout=180)
+        line = await asyncio.wait_for(c.stdout.readline(), timeout=CONNECT_SECONDS + 60)
         if not line:
             raise RuntimeError("a load client process exited before its clients connected")
     return clients

@@ -40,6 +40,10 @@ ACK_PREFIX = b'{"v":1,"type":"ack",'
 _now = time.perf_counter
 
 
+#: seconds every client has to connect (a busy machine, or clients pinned to one core, is slow)
+CONNECT_SECONDS = 600
+
+
 def random_input(rng: random.Random) -> dict:
     kind = rng.choice(
         ["inquire", "inquire", "instruct", "instruct", "move", "search", "treat", "shut_gas"]
@@ -221,7 +225,7 @@ async def main(ws_base: str, rate: float, seed: int, tokens: list[str]) -> None:
             lambda path=path: CheapClient(hostport, path, samples), host, int(port)
         )
         clients.append(client)
-    await asyncio.wait_for(asyncio.gather(*(c.ready for c in clients)), timeout=120)
+    await asyncio.wait_for(asyncio.gather(*(c.ready for c in clients)), timeout=CONNECT_SECONDS)
     print(json.dumps({"ready": len(clients)}), flush=True)
     stop = asyncio.Event()
     tasks = [
