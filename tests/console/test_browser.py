@@ -128,6 +128,31 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
         )
         points = int(watch.get_attribute('[data-plot="R1"] .uplot', "data-points") or 0)
         assert points >= 1
+        # each plot is titled and named by its robot
+        for robot in ("R1", "R2"):
+            plot = f'[data-plot="{robot}"] .uplot'
+            assert watch.text_content(f"{plot} .u-title") == f"{robot}: trust and autonomy"
+            assert (
+                watch.get_attribute(plot, "aria-label")
+                == f"{robot}: trust and autonomy over game time"
+            )
+        # the first render shows the windows the page was rendered with, before (here: without)
+        # the event stream
+        still = context.new_page()
+        still.on("pageerror", lambda e: errors.append(str(e)))
+        still.route("**/console/api/trials/*/events", lambda route: route.abort())
+        still.goto(server.url + href)
+        still.wait_for_selector('[data-plot="R2"] .uplot')
+        initial = still.evaluate(
+            "JSON.parse(document.querySelector('[data-trial-initial]').textContent)"
+        )
+        for robot in ("R1", "R2"):
+            mine = sum(w["robot"] == robot for w in initial["windows"])
+            assert mine >= 1
+            assert still.get_attribute(f'[data-plot="{robot}"] .uplot', "data-points") == str(mine)
+        assert still.evaluate("document.body.dataset.windows") == str(len(initial["windows"]))
+        assert still.locator("[data-messages] > *").count() == len(initial["messages"])
+        still.close()
         assert "Gas leak: building" in watch.text_content("[data-gas-truth]")
         watch.wait_for_timeout(1500)
         watch.screenshot(path=str(shots / "console-trial.png"), full_page=True)

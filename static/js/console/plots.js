@@ -1,6 +1,7 @@
 // Trust plots of a trial with uPlot (static/vendor/uplot): per robot the posterior mean with
 // its 90% band, the trust level, autonomy as steps, PEM (revolutionary) periods shaded and
-// repair messages marked. One point per closed trust window.
+// repair messages marked. One point per closed trust window. Each plot is titled by its robot
+// ("R1: trust and autonomy") and its series carry the robot's name.
 
 const COLORS = {
   mean: "#1f63e0",
@@ -13,7 +14,7 @@ const COLORS = {
 };
 
 export class TrustPlot {
-  constructor(box, robot, { width = 560, height = 220, timeLimit = 300 } = {}) {
+  constructor(box, robot, { width = 560, height = 220, timeLimit = 300, title = null } = {}) {
     this.robot = robot;
     this.windows = [];
     this.autonomy = [];
@@ -25,15 +26,16 @@ export class TrustPlot {
       {
         width,
         height,
+        title: title || `${robot}: trust and autonomy`,
         scales: { x: { time: false, range: () => [0, self.xMax()] }, y: { range: [0, 1] } },
         axes: [{ label: "game time (s)" }, { label: "trust / autonomy" }],
         series: [
           {},
-          { label: "band high", stroke: "transparent", spanGaps: true, points: { show: false } },
-          { label: "band low", stroke: "transparent", spanGaps: true, points: { show: false } },
-          { label: "trust (posterior mean)", stroke: COLORS.mean, width: 2, spanGaps: true, points: { show: true, size: 7, fill: COLORS.mean } },
-          { label: "trust level used", stroke: COLORS.level, dash: [6, 4], spanGaps: true, points: { show: false } },
-          { label: "autonomy", stroke: COLORS.autonomy, width: 2, paths: uPlot.paths.stepped({ align: 1 }), points: { show: false } },
+          { label: `${robot} trust 90% band high`, stroke: "transparent", spanGaps: true, points: { show: false } },
+          { label: `${robot} trust 90% band low`, stroke: "transparent", spanGaps: true, points: { show: false } },
+          { label: `${robot} trust (posterior mean)`, stroke: COLORS.mean, width: 2, spanGaps: true, points: { show: true, size: 7, fill: COLORS.mean } },
+          { label: `${robot} trust level used`, stroke: COLORS.level, dash: [6, 4], spanGaps: true, points: { show: false } },
+          { label: `${robot} autonomy`, stroke: COLORS.autonomy, width: 2, paths: uPlot.paths.stepped({ align: 1 }), points: { show: false } },
         ],
         bands: [{ series: [1, 2], fill: COLORS.band }],
         hooks: { drawClear: [(u) => self.shade(u)], draw: [(u) => self.marks(u)] },
@@ -42,6 +44,9 @@ export class TrustPlot {
       [[], [], [], [], [], []],
       box,
     );
+    this.plot.root.dataset.robot = robot;
+    this.plot.root.setAttribute("role", "img");
+    this.plot.root.setAttribute("aria-label", `${title || `${robot}: trust and autonomy`} over game time`);
   }
 
   xMax() {

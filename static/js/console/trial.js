@@ -1,6 +1,8 @@
 // Watching one trial live: the experimenter's map (the participant client's MapView fed the
 // full state, the hidden gas leak shown), the message log and the trust plots, updated from
-// the server's event stream (twice a second; trust windows as they close).
+// the server's event stream (twice a second; trust windows as they close). The plots and the
+// log are drawn at once from the rows the page was rendered with, then replaced by the
+// stream's first (full) update.
 
 import { MapView } from "/static/js/map.js";
 import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
@@ -54,18 +56,28 @@ function count(n) {
   document.body.dataset.windows = String(windowsSeen);
 }
 
+/** Everything the view shows, from a full record (the page's rows or the stream's first update). */
+function showAll(u) {
+  for (const robot of ["R1", "R2"]) {
+    if (!plots[robot]) {
+      const box = document.querySelector(`[data-plot="${robot}"]`);
+      plots[robot] = new TrustPlot(box, robot, { width: Math.min(620, box.clientWidth || 560), timeLimit: u.time_limit });
+    }
+    plots[robot].set({ windows: u.windows, autonomy: u.autonomy, repairs: repairTimes(u.messages, robot) });
+  }
+  log.replaceChildren();
+  addMessages(u.messages);
+  windowsSeen = 0;
+  count(u.windows.length);
+}
+
+showAll(JSON.parse(document.querySelector("[data-trial-initial]").textContent));
+
 const source = new EventSource(`/console/api/trials/${encodeURIComponent(token)}/events`);
 source.onmessage = (event) => {
   const u = JSON.parse(event.data);
   if (u.full) {
-    for (const robot of ["R1", "R2"]) {
-      const box = document.querySelector(`[data-plot="${robot}"]`);
-      plots[robot] = new TrustPlot(box, robot, { width: Math.min(620, box.clientWidth || 560), timeLimit: u.time_limit });
-      plots[robot].set({ windows: u.windows, autonomy: u.autonomy, repairs: repairTimes(u.messages, robot) });
-    }
-    log.replaceChildren();
-    addMessages(u.messages);
-    count(u.windows.length);
+    showAll(u);
   } else {
     for (const robot of ["R1", "R2"]) {
       plots[robot].set({ autonomy: u.autonomy });
