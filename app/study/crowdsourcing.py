@@ -8,6 +8,7 @@ import string
 import urllib.parse
 from collections.abc import Iterable, Mapping
 
+from app.i18n import N_
 from app.study.flow_errors import AnswerError
 from app.study.protocol import Protocol
 
@@ -31,11 +32,11 @@ def entry_params(query: Mapping[str, str] | Iterable[tuple[str, str]]) -> dict[s
         if not values:
             continue
         if len(values) > 1:
-            errors[name] = "is given more than once"
+            errors[name] = N_("is given more than once")
         elif values[0] == "":
-            errors[name] = "is empty"
+            errors[name] = N_("is empty")
         elif not _PARAM.fullmatch(values[0]):
-            errors[name] = "must be 1-64 letters, digits, '.', '_' or '-'"
+            errors[name] = N_("must be 1-64 letters, digits, '.', '_' or '-'")
         else:
             out[name] = values[0]
     if errors:

@@ -136,7 +136,7 @@ class Flow:
             index = state.practice_started
             return TrialSlot("practice", index, None, assignment.practice_seeds[index - 1])
         if page.kind is not PageKind.TRIAL or page.condition is None or not page.trial:
-            raise FlowError("no trial is played on this page")
+            raise FlowError(N_("no trial is played on this page"))
         seed = assignment.trial_seeds[page.condition][page.trial - 1]
         return TrialSlot("main", page.trial, page.condition, seed, page.block)
 
@@ -159,8 +159,12 @@ class Flow:
     def _check_current(self, state: FlowState, position: int) -> Page:
         if position != state.position:
             raise FlowError(
-                f"that page is not the current one (you are on page {state.position + 1}: "
-                f"{self.page(state).kind.value}); nothing was saved"
+                Message(
+                    "that page is not the current one (you are on page {n}: {kind}); nothing "
+                    "was saved",
+                    n=state.position + 1,
+                    kind=self.page(state).kind.value,
+                )
             )
         return self.page(state)
 
@@ -202,7 +206,7 @@ class Flow:
             if done >= self.protocol.practice.max_trials and not self.practice_probe_pending(state):
                 return self._advance(state)
             return state
-        raise FlowError("no trial is being played on this page")
+        raise FlowError(N_("no trial is being played on this page"))
 
     def submit(self, state: FlowState, position: int, form: Mapping[str, str]) -> Submission:
         """A form for page `position`: validate it and move on, or raise FlowError/AnswerError."""

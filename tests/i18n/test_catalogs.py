@@ -266,3 +266,41 @@ def web_modules() -> list[Path]:
 @pytest.mark.parametrize("path", web_modules(), ids=lambda p: p.name)
 def test_participant_pages_get_only_catalog_texts(path):
     assert unmarked_texts(path.read_text(encoding="utf-8")) == [], path
+
+
+def unmarked_refusals(source: str) -> list[int]:
+    """The lines of `source` whose refusal of a participant's request says a text not marked
+    N_()/Message(): ``raise FlowError("...")`` (and its kin), ``AnswerError({...: "..."})``,
+    ``errors[name] = "..."``."""
+    import ast
+
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call):
+            name = getattr(node.func, "id", getattr(node.func, "attr", None))
+            if name in ("FlowError", "UnknownParticipant") and node.args:
+                lines += [node.lineno] if _literal_words(node.args[0]) else []
+            if name == "AnswerError" and node.args and isinstance(node.args[0], ast.Dict):
+                lines += [v.lineno for v in node.args[0].values if _literal_words(v)]
+        elif isinstance(node, ast.Assign) and _literal_words(node.value):
+            target = node.targets[0]
+            if isinstance(target, ast.Subscript) and getattr(target.value, "id", None) == "errors":
+                lines.append(node.lineno)
+    return lines
+
+
+def test_the_check_finds_unmarked_refusals():
+    assert unmarked_refusals('raise FlowError("nope")\nraise FlowError(N_("fine"))') == [1]
+    assert unmarked_refusals('raise AnswerError({"a": f"x {y}", "b": N_("ok")})') == [1]
+    assert unmarked_refusals('errors[item.id] = "required"\nerrors[k] = REQUIRED') == [1]
+
+
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "app" / "study").glob("*.py")), ids=lambda p: p.name
+)
+def test_refusals_a_participant_reads_are_catalog_texts(path):
+    source = path.read_text(encoding="utf-8")
+    found = [
+        n for n in unmarked_refusals(source) if "pragma: no cover" not in source.splitlines()[n - 1]
+    ]
+    assert found == [], path
