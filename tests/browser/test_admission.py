@@ -62,6 +62,31 @@ def instant_pings(tab) -> None:
     tab.route("**/api/health", lambda route: route.fulfill(status=200, body='{"ok": true}'))
 
 
+def held_pings(tab) -> list:
+    """Like `instant_pings`, but the check waits on its first round trip until the returned
+    list is given an item (so that the check page can be looked at before it posts)."""
+    released: list = []
+    held: list = []
+
+    def ping(route):
+        if released:
+            route.fulfill(status=200, body='{"ok": true}')
+        else:
+            held.append(route)
+
+    tab.route("**/api/health", ping)
+
+    def release() -> None:
+        released.append(True)
+        for _ in range(100):
+            if held:
+                break
+            tab.wait_for_timeout(50)
+        held[0].fulfill(status=200, body='{"ok": true}')
+
+    return [release]
+
+
 def visitors(server) -> list[tuple]:
     return server.sql("select outcome, reason from visitor_outcomes order by id")
 
@@ -141,9 +166,13 @@ def test_a_touch_only_device_is_screened_out(server, browser, tmp_path, viewport
     width, height = VIEWPORTS[viewport]
     context, tab = context_of(browser, width, height, phone=True)
     try:
-        instant_pings(tab)
+        (release,) = held_pings(tab)
         pid = f"touch-{viewport}"
         tab.goto(f"{server.url}/study?PROLIFIC_PID={pid}")
+        tab.wait_for_selector('[data-page-kind="admission"]')
+        assert tab.evaluate("document.documentElement.scrollWidth <= innerWidth")
+        assert_accessible(tab, f"the device check ({viewport}, touch)")
+        release()
         tab.wait_for_selector('[data-page-kind="outcome"]')
         assert "touch screen only" in tab.inner_text("[data-rule-text]")
         touch = tab.evaluate("navigator.maxTouchPoints")
