@@ -63,6 +63,7 @@ NEEDS = {
     ("POST", "/console/data-jobs"): roles.ACT,  # an export (a report: watch)
     ("GET", "/console/data-jobs/{job_id}"): LOGIN,  # one's own jobs only (others: 404)
     ("GET", "/console/data-jobs/{job_id}/result"): LOGIN,
+    ("GET", "/console/data-jobs/{job_id}/figures/{name}"): LOGIN,  # of one's own report
     ("GET", "/console/studies/{study:path}/export.zip"): roles.ACT,
     ("GET", "/console/studies/{study:path}/report"): roles.WATCH,
     ("GET", "/openapi.json"): LOGIN,
@@ -150,7 +151,7 @@ def test_every_guarded_route_as_every_role(site):
     ((token,),) = sql(url, "select t.token from trials t join study_trials s on s.trial_id = t.id"
                       " where s.phase = 'main' order by t.id limit 1")  # fmt: skip
     values = {"study_id": study_id, "token": token, "code": code, "study:path": "replayshort",
-              "job_id": "nosuchjob"}  # fmt: skip
+              "job_id": "nosuchjob", "name": "trust.svg"}  # fmt: skip
     forms = {
         "/console/studies": {"shipped": "no-such-protocol.yaml"},
         "/console/studies/{study_id}/status": {"status": "paused", "reason": "roles test"},

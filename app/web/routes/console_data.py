@@ -15,7 +15,13 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import Form, HTTPException, Request
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from fastapi.responses import (
+    FileResponse,
+    HTMLResponse,
+    JSONResponse,
+    RedirectResponse,
+    Response,
+)
 
 from app.console import roles
 from app.console.data_jobs import DataJobs, Job, JobRefused
@@ -93,6 +99,30 @@ async def job_result(request: Request, login: ExperimenterDep, job_id: str) -> R
     return _result(_own(request, login, job_id))
 
 
+FIGURE_TYPES = {"svg": "image/svg+xml", "pdf": "application/pdf", "png": "image/png"}
+
+
+@router.get("/data-jobs/{job_id}/figures/{name}", name="console_report_figure")
+async def report_figure(
+    request: Request, login: ExperimenterDep, job_id: str, name: str
+) -> Response:
+    """One figure file of a finished report (its page links them as ``figures/NAME.svg``)."""
+    job = _own(request, login, job_id)
+    stem, _, kind = name.rpartition(".")
+    if (
+        job.kind != "report"
+        or job.state != "done"
+        or job.result is None
+        or kind not in FIGURE_TYPES
+        or not stem.replace("_", "").isalnum()
+    ):
+        raise HTTPException(404, "no such figure")
+    path = job.result.parent / "figures" / name
+    if not path.is_file():
+        raise HTTPException(404, "no such figure")
+    return FileResponse(path, media_type=FIGURE_TYPES[kind])
+
+
 @router.get("/studies/{study:path}/export.zip", name="console_export")
 async def export_zip(request: Request, login: ExperimenterDep, study: str) -> Response:
     """The study's export (CSV, datapackage.json, codebook.md) as one zip, once it is made."""
@@ -103,10 +133,14 @@ async def export_zip(request: Request, login: ExperimenterDep, study: str) -> Re
 
 @router.get("/studies/{study:path}/report", response_class=HTMLResponse, name="console_report")
 async def report(request: Request, login: ExperimenterDep, study: str) -> Response:
-    """The study's analysis report (one self-contained HTML page), once it is made."""
+    """The study's analysis report (one self-contained HTML page), once it is made: a redirect to
+    the job's result, where the page's links to its figure files work."""
     await require(request, login, study, roles.WATCH)
     job = _start(request, "report", study, login.experimenter_id)
-    return _result(await _jobs(request).wait(job))
+    job = await _jobs(request).wait(job)
+    if job.state == "done":
+        return RedirectResponse(f"/console/data-jobs/{job.id}/result", status_code=303)
+    return _result(job)
 
 
 __all__ = ["router"]
