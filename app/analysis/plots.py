@@ -27,6 +27,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from app.analysis import stats
 from app.analysis.data import StudyTables
@@ -221,6 +222,9 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
                 ax.plot(px[robot], py[robot], "o", color=colour, markersize=3.5,
                         markeredgecolor="black", linestyle="")  # fmt: skip
         ax.set_ylim(0, 1.1)
+        # few ticks: drawing ticks and their labels is most of a panel's cost, in every format
+        ax.set_yticks((0.0, 0.5, 1.0))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=3, integer=True))
         ax.set_title(code, fontsize=7)
         ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[len(shown) :]:
