@@ -11,12 +11,22 @@ talkative person is not read as distrustful) and a personal baseline trust
   ``refuse``, ``report``, ``repair``; a ``success`` or ``failure`` seen on the map,
   app.trust.outcomes) trust moves by the kind's gain ``a``: ``g ← g + a (1 − g)`` for ``a ≥ 0``
   (closing that share of the gap to 1), ``g ← g + a g`` for ``a < 0`` (of the gap to 0);
-  one learned gain per kind, so losses and gains are asymmetric;
+  one learned gain per kind, so losses and gains are asymmetric; with ``experience`` κ > 0 a
+  robot's gains shrink as the person sees more of it, ``a / (1 + κ n)`` with ``n`` the outcomes
+  of that robot seen before (each older one discounted by ``experience_memory`` ρ per outcome
+  since: ``n ← ρ n + 1``), as in Beta-experience models where each outcome moves trust less
+  the more evidence there is (κ = 0: constant gains);
 - **relaxation**: at each window end, after ``dt`` s, ``g ← b + (g − b) e^{−dt/relax_time}``,
   plus a Gaussian diffusion of sd ``diffusion·√dt`` and, with probability
   ``1 − e^{−change_rate·dt}``, a sudden change to a uniform value;
 - **commands**: the BREM hazard of docs/model.md with the latent trust and the offset,
   ``lambda_d = exp(theta · S_d + theta_trust · g_j + u)`` (statistics from the actual history);
+  with a ``dispersion`` φ, each stretch of a robot's commands (from one outcome or window end
+  to the next) has its hazard multiplied by a burst factor ``w ~ Gamma(φ, φ)`` (mean 1,
+  variance 1/φ), integrated out: the stretch's ``N`` commands and integrated hazard ``μ(g, u)``
+  give ``Γ(N + φ)/Γ(φ) · φ^φ/(φ + μ)^{N+φ}`` in place of the Poisson ``e^{−μ}``, so bursts of
+  commands (people repeat themselves, talk in runs) are not read as sudden swings of trust;
+  ``None`` is the Poisson hazard (φ → ∞);
 - **reports** (after practice, probes): the 0–10 answer ÷ 10 is ``g + e``, ``e ~ N(0, report_sd²)``,
   rounded to the scale (the probability of its 0.05-wide bin).
 
@@ -40,7 +50,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
-from scipy.special import ndtr
+from scipy.special import gammaln, ndtr
 
 from app.constants import ROBOTS
 from app.trust.design import modelled_dyad
@@ -90,6 +100,9 @@ class DynamicsParams:
     rate_sd: float = 0.3
     baseline_mean: float = 0.55
     baseline_sd: float = 0.15
+    dispersion: float | None = None
+    experience: float = 0.0
+    experience_memory: float = 1.0
 
     def __post_init__(self) -> None:
         missing = [n for n in STATISTIC_NAMES if n not in self.theta]
@@ -107,6 +120,14 @@ class DynamicsParams:
         for name in ("diffusion", "change_rate", "rate_sd"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if not float(self.experience) >= 0:
+            raise ValueError(f"experience must be non-negative, got {self.experience}")
+        if not 0.0 < float(self.experience_memory) <= 1.0:
+            raise ValueError(f"experience_memory must be in (0, 1], got {self.experience_memory}")
+        if self.dispersion is not None and not float(self.dispersion) > 0:
+            raise ValueError(
+                f"dispersion must be positive (or None: Poisson), got {self.dispersion}"
+            )
         if not 0.0 <= self.baseline_mean <= 1.0:
             raise ValueError(f"baseline_mean must be in [0, 1], got {self.baseline_mean}")
 
@@ -131,6 +152,9 @@ class DynamicsParams:
                     "baseline_sd",
                 )
             },
+            "dispersion": None if self.dispersion is None else float(self.dispersion),
+            "experience": float(self.experience),
+            "experience_memory": float(self.experience_memory),
         }
 
     @classmethod
@@ -177,6 +201,29 @@ def jump_kernel(gain: float, grid: np.ndarray = GRID) -> np.ndarray:
     return interpolation_matrix(mapped, grid)
 
 
+def jump_kernels_t(gains: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
+    """``jump_kernel(a).T`` for every gain of an array (shape ``gains.shape + (G, G)``)."""
+    n = len(grid)
+    a = np.asarray(gains, dtype=float)[..., None]
+    mapped = np.where(a >= 0, grid + a * (1.0 - grid), grid + a * grid)
+    pos = (np.clip(mapped, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
+    lo = np.minimum(np.floor(pos).astype(np.int64), n - 2)
+    w = pos - lo
+    out = np.zeros((*a.shape[:-1], n, n))
+    np.put_along_axis(out, lo[..., None], (1.0 - w)[..., None], axis=-1)
+    hi = np.take_along_axis(out, (lo + 1)[..., None], axis=-1)
+    np.put_along_axis(out, (lo + 1)[..., None], hi + w[..., None], axis=-1)
+    return out
+
+
+def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.ndarray | float:
+    """The factor ``1 / (1 + κ n)`` of a gain after `seen` earlier outcomes of the robot, with
+    ``n`` their discounted count ``(1 − ρ^seen) / (1 − ρ)`` (``seen`` when ρ = 1)."""
+    kappa, rho = float(params.experience), float(params.experience_memory)
+    n = seen if rho >= 1.0 else -np.expm1(np.log(rho) * np.asarray(seen, dtype=float)) / (1 - rho)
+    return 1.0 / (1.0 + kappa * n)
+
+
 def relax_kernel(
     params: DynamicsParams, b: float, dt: float, grid: np.ndarray = GRID
 ) -> np.ndarray:
@@ -198,6 +245,24 @@ def report_likelihood(y: float, sd: float, grid: np.ndarray = GRID) -> np.ndarra
     lo = -np.inf if y - half <= 0.0 else y - half
     p = ndtr((hi - grid) / sd) - ndtr((lo - grid) / sd)
     return np.maximum(p, 1e-300)
+
+
+def command_log_factor(
+    n_cmd: float | np.ndarray,
+    lam: float | np.ndarray,
+    tg_u: np.ndarray,
+    eu_etg: np.ndarray,
+    dispersion: float | None,
+):
+    """The part of a stretch's command likelihood that depends on the state (u, g), and its
+    constant: with ``mu = lam · e^{theta_t g + u}`` the Poisson ``N (theta_t g + u) − mu``, or
+    with dispersion φ ``N (theta_t g + u) − (N + φ) log(φ + mu)`` and the constant
+    ``log Γ(N + φ) − log Γ(φ) + φ log φ``. Array arguments broadcast (the fit's batch)."""
+    if dispersion is None:
+        return n_cmd * tg_u - lam * eu_etg, 0.0 * n_cmd
+    phi = float(dispersion)
+    log_f = n_cmd * tg_u - (n_cmd + phi) * np.log(phi + lam * eu_etg)
+    return log_f, gammaln(n_cmd + phi) - gammaln(phi) + phi * math.log(phi)
 
 
 def person_nodes(params: DynamicsParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -254,6 +319,7 @@ class DynamicsCore:
         self.scale: list[np.ndarray] = []  # per robot (U, B): log normalisers
         self.log_prior = np.log(np.multiply.outer(self.wu, self.wb))
         self.constant = 0.0  # the likelihood's terms that do not depend on the state
+        self.seen = [0] * n_robots  # outcomes of each robot this person has seen
 
     @property
     def started(self) -> bool:
@@ -288,6 +354,7 @@ class DynamicsCore:
         self.alpha = [np.array(np.broadcast_to(prior_g, shape)) for _ in range(self.n)]
         self.scale = [np.zeros(shape[:2]) for _ in range(self.n)]
         self.constant = 0.0
+        self.seen = [0] * self.n
 
     def apply(self, op: Op) -> None:
         if op.kind == "lik":
@@ -322,14 +389,21 @@ class DynamicsCore:
         if n_cmd == 0 and lam == 0:
             return
         # log f[u, g] = N (theta_t g + u) + sum_k N_k beta_k + eta − Lambda e^{theta_t g} e^u
-        log_f = n_cmd * self._tg_u - lam * self._eu_etg
-        top = float(log_f.max()) if lam > 50.0 or n_cmd > 50 else 0.0  # else exp is safe
+        phi = self.params.dispersion
+        log_f, extra = command_log_factor(n_cmd, lam, self._tg_u, self._eu_etg, phi)
+        safe = lam <= 50.0 and n_cmd <= 50 and phi is None  # else exp may overflow
+        top = 0.0 if safe else float(log_f.max())
         self._multiply(r, np.exp(log_f - top)[:, None, :] if top else np.exp(log_f)[:, None, :])
-        self.constant += top + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
+        self.constant += top + extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
 
     def jump(self, r: int, kind: str) -> None:
         assert self.alpha is not None
-        self.alpha[r] = self.alpha[r] @ self._jumps_t[kind]  # mass is kept
+        if self.params.experience > 0:
+            gain = self.params.gain(kind) * float(experience_scale(self.params, self.seen[r]))
+            self.alpha[r] = self.alpha[r] @ jump_kernel(gain).T  # mass is kept
+        else:
+            self.alpha[r] = self.alpha[r] @ self._jumps_t[kind]
+        self.seen[r] += 1
 
     def relax(self, dt: float) -> None:
         assert self.alpha is not None
@@ -689,7 +763,9 @@ class TapeBatch:
         self.jump = np.full((n_steps, p, r), len(OUTCOME_KINDS), dtype=np.int64)  # identity
         self.relax_dt = np.zeros((n_steps, p))
         self.report = np.full((n_steps, p, r), np.nan)
+        self.seen = np.zeros((n_steps, p, r))  # a jump's count of earlier jumps of its robot
         for i, mine in enumerate(steps):
+            seen = [0] * r
             for s, cur in enumerate(mine):
                 for (phase, robot), op in cur.items():
                     if phase == 0:
@@ -698,6 +774,8 @@ class TapeBatch:
                         self.eta[s, i] += op.eta
                     elif phase == 1:
                         self.jump[s, i, robot] = OUTCOME_KINDS.index(op.outcome)
+                        self.seen[s, i, robot] = seen[robot]
+                        seen[robot] += 1
                     elif phase == 2:
                         self.relax_dt[s, i] = op.value
                     else:
@@ -726,6 +804,7 @@ class TapeBatch:
         scale = np.zeros((p, r, RATE_NODES, BASE_NODES))
         constant = np.zeros(p)
         jumps = np.stack([core._jumps_t[k] for k in OUTCOME_KINDS] + [np.eye(g)])
+        kind_gains = np.array([params.gain(k) for k in OUTCOME_KINDS] + [0.0])
         relax = np.stack(
             [np.stack([relax_kernel(params, float(b), dt).T for b in core.b]) for dt in self.dts]
             + [np.broadcast_to(np.eye(g), (BASE_NODES, g, g))]
@@ -739,8 +818,12 @@ class TapeBatch:
                 c = self.counts[s]
                 n_cmd = c.sum(axis=2)
                 lam = self.hazard[s] @ exp_beta
-                log_f = (
-                    n_cmd[:, :, None, None] * core._tg_u - lam[:, :, None, None] * core._eu_etg
+                log_f, extra = command_log_factor(
+                    n_cmd[:, :, None, None],
+                    lam[:, :, None, None],
+                    core._tg_u,
+                    core._eu_etg,
+                    params.dispersion,
                 )  # (P, R, U, G)
                 top = log_f.max(axis=(2, 3))
                 f = np.exp(log_f - top[:, :, None, None])
@@ -748,9 +831,15 @@ class TapeBatch:
                 tot = alpha.sum(axis=4)
                 alpha /= tot[..., None]
                 scale += np.log(tot)
+                if params.dispersion is not None:  # (a robot without a stretch: top + extra = 0)
+                    constant += extra[:, :, 0, 0].sum(axis=1)
                 constant += top.sum(axis=1) + (c @ beta).sum(axis=1) + self.eta[s]
             if self.has["jump"][s]:
-                k = jumps[self.jump[s]]  # (P, R, G, G)
+                if params.experience > 0:  # each jump's gain scaled by its robot's experience
+                    a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])
+                    k = jump_kernels_t(a)  # (P, R, G, G)
+                else:
+                    k = jumps[self.jump[s]]
                 alpha = (alpha.reshape(p, r, -1, g) @ k).reshape(alpha.shape)
             if self.has["relax"][s]:
                 k = relax[self.relax_index[s]]  # (P, B, G, G)

@@ -119,6 +119,15 @@ SCALAR_PRIORS: dict[str, tuple[str, float]] = {
 #: changes cannot tell them (sudden change against diffusion; the spread of the start against
 #: that of the baselines)
 FIXED = ("change_rate", "initial_sd", "baseline_sd")
+#: the burst factor's dispersion when the population has none (Poisson): a start well inside
+#: over-dispersion, the prior wide enough (log scale sd 1.5) to reach near-Poisson data
+DISPERSION_CENTRE = 3.0
+DISPERSION_PRIOR_SD = 1.5
+#: the experience scaling when the population has none (constant gains): κ 0.1, ρ 0.95
+EXPERIENCE_CENTRE = 0.1
+EXPERIENCE_PRIOR_SD = 1.5
+EXPERIENCE_MEMORY_CENTRE = 0.95
+EXPERIENCE_MEMORY_PRIOR_SD = 1.0
 BASELINE_PRIOR_SD = 2.0
 TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0
@@ -138,6 +147,22 @@ def free_parameters(population: DynamicsParams, kinds: Sequence[str]) -> list[Fr
         Free(name, kind, float(getattr(population, name)), sd)
         for name, (kind, sd) in SCALAR_PRIORS.items()
     ]
+    phi = population.dispersion
+    out.append(
+        Free("dispersion", "log", DISPERSION_CENTRE if phi is None else phi, DISPERSION_PRIOR_SD)
+    )
+    kappa, rho = population.experience, population.experience_memory
+    out.append(
+        Free("experience", "log", kappa if kappa > 0 else EXPERIENCE_CENTRE, EXPERIENCE_PRIOR_SD)
+    )
+    out.append(
+        Free(
+            "experience_memory",
+            "logit",
+            rho if rho < 1.0 else EXPERIENCE_MEMORY_CENTRE,
+            EXPERIENCE_MEMORY_PRIOR_SD,
+        )
+    )
     return out
 
 

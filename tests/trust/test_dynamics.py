@@ -118,8 +118,32 @@ def _eta(history, theta, u):
     return out
 
 
+def _experience(p: DynamicsParams, seen: int) -> float:
+    """1 / (1 + kappa n), n = sum of rho^i over the `seen` earlier outcomes (the definition)."""
+    n = sum(p.experience_memory**i for i in range(seen))
+    return 1.0 / (1.0 + p.experience * n)
+
+
+def _stretch_factor(p: DynamicsParams, n_cmd: int, log_rates, hazard):
+    """A stretch of one robot's commands: its N commands' summed log intensities and its
+    integrated hazard over the state; Poisson, or the gamma burst factor integrated out."""
+    if p.dispersion is None:
+        return np.exp(log_rates - hazard)
+    phi = p.dispersion
+    log_w = (
+        math.lgamma(n_cmd + phi)
+        - math.lgamma(phi)
+        + phi * math.log(phi)
+        - (n_cmd + phi) * np.log(phi + hazard)
+    )
+    return np.exp(log_rates + log_w)
+
+
 def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
-    """log p(data) and every window-end marginal, over state[u, b, g1, g2] from the definition."""
+    """log p(data) and every window-end marginal, over state[u, b, g1, g2] from the definition.
+
+    A robot's commands are taken in stretches (from one of its outcomes, or a window end, to
+    the next), each stretch's likelihood over the state applied when it closes."""
     xu, wu = hermegauss(RATE_NODES)
     xb, wb = hermegauss(BASE_NODES)
     u = p.rate_sd * xu
@@ -132,6 +156,8 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
         state[iu, ib, i, j] = wu[iu] / wu.sum() * wb[ib] / wb.sum() * prior[i] * prior[j] / z**2
     log_z = 0.0
     marginals = []
+    seen = [0, 0]  # outcomes of each robot seen so far (the person's, across trials)
+    shape = (RATE_NODES, len(GRID), len(GRID))
 
     def observe(factor):  # factor over (u, b, g1, g2)
         nonlocal state, log_z
@@ -139,6 +165,27 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
         total = state.sum()
         log_z += math.log(total)
         state = state / total
+
+    def jump(r, kind):
+        nonlocal state
+        k = _jump(p.gain(kind) * _experience(p, seen[r]))
+        seen[r] += 1
+        state = (
+            np.einsum("ik,ubkl->ubil", k, state) if r == 0 else np.einsum("jl,ubkl->ubkj", k, state)
+        )
+
+    # per robot, its open stretch (a window end closes each): its commands, their summed log
+    # intensities and the integrated hazard
+    n_cmd = [0, 0]
+    log_rates = [np.zeros(shape), np.zeros(shape)]
+    hazard = [np.zeros(shape), np.zeros(shape)]
+
+    def close(r):
+        if n_cmd[r] or hazard[r].any():
+            observe(_stretch_factor(p, n_cmd[r], log_rates[r], hazard[r])[:, None])
+        n_cmd[r] = 0
+        log_rates[r] = np.zeros(shape)
+        hazard[r] = np.zeros(shape)
 
     if g0:
         observe(_report(g0["R1"], p.report_sd)[None, None, :, None])
@@ -159,32 +206,28 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
             # exposure over (last, t] with the statistics after the events up to `last`
             if t > last:
                 eta = _eta([e for e in events if e.time <= last], theta, u)  # (4, U, G, G)
-                observe(np.exp(-(t - last) * np.exp(eta).sum(axis=0))[:, None, :, :])
+                for r in (0, 1):
+                    hazard[r] = hazard[r] + (t - last) * np.exp(eta[2 * r : 2 * r + 2]).sum(axis=0)
                 last = t
             if kind == 0:
                 e = events[item]
                 d = dyad_of(e)
                 if d is not None:
-                    observe(np.exp(_eta(events[:item], theta, u)[d])[:, None, :, :])
+                    n_cmd[d // 2] += 1
+                    log_rates[d // 2] = log_rates[d // 2] + _eta(events[:item], theta, u)[d]
                 if e.receiver == "H" and e.type in ("comply", "refuse", "report", "repair"):
-                    k = _jump(p.gain(e.type))
                     r = ROBOTS.index(e.sender)
-                    state = (
-                        np.einsum("ik,ubkl->ubil", k, state)
-                        if r == 0
-                        else np.einsum("jl,ubkl->ubkj", k, state)
-                    )
+                    close(r)
+                    jump(r, e.type)
             elif kind == 1:
-                k = _jump(p.gain(item.kind))
                 r = ROBOTS.index(item.robot)
-                state = (
-                    np.einsum("ik,ubkl->ubil", k, state)
-                    if r == 0
-                    else np.einsum("jl,ubkl->ubkj", k, state)
-                )
+                close(r)
+                jump(r, item.kind)
             else:
                 if t <= win_start:
                     continue
+                close(0)
+                close(1)
                 dt = t - win_start
                 new = np.zeros_like(state)
                 for ib in range(BASE_NODES):
@@ -217,11 +260,17 @@ def _run(p, trials, g0=None, reports=None):
     return filt, marg
 
 
-def test_filter_equals_the_joint_brute_force(two_trials):
+#: the extensions: bursts of commands (a gamma factor per stretch) and gains that shrink with
+#: experience
+EXTENDED = PARAMS.replace(dispersion=1.7, experience=0.4, experience_memory=0.8)
+
+
+@pytest.mark.parametrize("params", [PARAMS, EXTENDED], ids=["poisson", "bursts+experience"])
+def test_filter_equals_the_joint_brute_force(two_trials, params):
     g0 = {"R1": 0.7, "R2": 0.3}
     reports = [{"R1": 0.8, "R2": 0.2}, None]
-    log_z, want = brute_force(PARAMS, two_trials, g0, reports)
-    filt, got = _run(PARAMS, two_trials, g0, reports)
+    log_z, want = brute_force(params, two_trials, g0, reports)
+    filt, got = _run(params, two_trials, g0, reports)
     assert filt.log_evidence == pytest.approx(log_z, abs=1e-9)
     assert len(got) == len(want) == 6
     for (g1, g2), (w1, w2) in zip(got, want, strict=True):
@@ -229,17 +278,18 @@ def test_filter_equals_the_joint_brute_force(two_trials):
         np.testing.assert_allclose(g2, w2, atol=1e-10)
     # the batch the fit uses gives the same evidence
     tape = filt.tape
-    assert TapeBatch([tape], 2).log_evidence(PARAMS) == pytest.approx(log_z, abs=1e-9)
+    assert TapeBatch([tape], 2).log_evidence(params) == pytest.approx(log_z, abs=1e-9)
 
 
-def test_batch_equals_each_persons_filter(two_trials):
+@pytest.mark.parametrize("params", [PARAMS, EXTENDED], ids=["poisson", "bursts+experience"])
+def test_batch_equals_each_persons_filter(two_trials, params):
     people = [
         PersonData("x", two_trials, [{"R1": 0.8, "R2": 0.2}, {"R1": 0.6, "R2": 0.1}]),
         PersonData("y", two_trials[:1], [None], initial={"R1": 0.4, "R2": 0.9}),
     ]
-    tapes = [person_tape(PARAMS, p) for p in people]
-    each = [_run(PARAMS, p.trials, p.initial, p.reports)[0].log_evidence for p in people]
-    batch = TapeBatch(tapes, 2).log_evidence(PARAMS, per_person=True)
+    tapes = [person_tape(params, p) for p in people]
+    each = [_run(params, p.trials, p.initial, p.reports)[0].log_evidence for p in people]
+    batch = TapeBatch(tapes, 2).log_evidence(params, per_person=True)
     np.testing.assert_allclose(batch, each, atol=1e-9)
 
 
