@@ -25,6 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.trust.dynamics_fit import EXTENSIONS  # noqa: E402
 from app.validity.generators import GENERATORS  # noqa: E402
 from app.validity.metrics import Row, markdown_table  # noqa: E402
 from app.validity.validation import (  # noqa: E402
@@ -170,7 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     configs: list = (
         [*standard_configs(), DynamicsConfig()]
         if args.configs == "all"
-        else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
+        else [
+            FilterConfig("li-zhang-2024"),
+            DynamicsConfig(),
+            DynamicsConfig("trust-dynamics, constant gains, Poisson", held=EXTENSIONS),
+        ]
     )
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start

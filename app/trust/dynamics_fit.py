@@ -128,6 +128,9 @@ EXPERIENCE_CENTRE = 0.1
 EXPERIENCE_PRIOR_SD = 1.5
 EXPERIENCE_MEMORY_CENTRE = 0.95
 EXPERIENCE_MEMORY_PRIOR_SD = 1.0
+#: the extensions' parameters: held at the population values (Poisson commands, constant gains)
+#: they give the model without them
+EXTENSIONS = ("dispersion", "experience", "experience_memory")
 BASELINE_PRIOR_SD = 2.0
 TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0

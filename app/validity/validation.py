@@ -100,12 +100,25 @@ class DynamicsConfig:
     standard_errors: bool = False  # the table uses the MAP; `sartrust fit` gives the SEs
     max_iter: int = 25  # L-BFGS iterations: the table's fits stop there (`sartrust fit`: 200)
     theta_source: str = "pilot"
+    #: free parameters held at their population values (e.g. the extensions, to show the
+    #: model without them: constant gains and Poisson commands)
+    held: tuple[str, ...] = ()
 
     def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
-        from app.trust.dynamics_fit import PersonData, fit_dynamics
+        from app.trust.dynamics import DynamicsParams
+        from app.trust.dynamics_fit import (
+            PersonData,
+            fit_dynamics,
+            free_parameters,
+            kinds_seen,
+        )
 
         people = [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
         ts = self.settings
+        names = None
+        if self.held:
+            free = free_parameters(DynamicsParams(), kinds_seen(people))
+            names = [f.name for f in free if f.name not in self.held]
         result = fit_dynamics(
             people,
             ROBOTS,
@@ -113,6 +126,7 @@ class DynamicsConfig:
             memory=ts.memory,
             standard_errors=self.standard_errors,
             max_iter=self.max_iter,
+            free_names=names,
         )
         return result.params
 
