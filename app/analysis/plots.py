@@ -225,9 +225,13 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
         ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[len(shown) :]:
         ax.axis("off")
-    handles = [plt.Line2D([], [], color=c, label=f"{r} estimate ± SD") for r, c in ROBOT_COLOURS.items()]
+    handles = [
+        plt.Line2D([], [], color=c, label=f"{r} estimate ± SD") for r, c in ROBOT_COLOURS.items()
+    ]
     if latent:
-        handles += [plt.Line2D([], [], color="grey", linestyle="--", label="latent trust (simulated)")]
+        handles += [
+            plt.Line2D([], [], color="grey", linestyle="--", label="latent trust (simulated)")
+        ]
     handles.append(plt.Line2D([], [], marker="o", linestyle="", color="grey",
                               markeredgecolor="black", label="probe"))  # fmt: skip
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7)

@@ -230,7 +230,7 @@ def _run_fit(args: argparse.Namespace) -> int:
     if _dynamics(args):
         from app.trust.dynamics_cli import run_fit
 
-        return run_fit(args, trials, trust, robots)
+        return run_fit(args, trials, trust, robots, left_out)
     model = ModelSpec.parse(args.effects, args.statistics)
     design = build_design(
         trials, trust, robots=robots, human=args.human, memory=args.memory, model=model

@@ -391,10 +391,12 @@ class DynamicsCore:
         # log f[u, g] = N (theta_t g + u) + sum_k N_k beta_k + eta − Lambda e^{theta_t g} e^u
         phi = self.params.dispersion
         log_f, extra = command_log_factor(n_cmd, lam, self._tg_u, self._eu_etg, phi)
-        safe = lam <= 50.0 and n_cmd <= 50 and phi is None  # else exp may overflow
-        top = 0.0 if safe else float(log_f.max())
-        self._multiply(r, np.exp(log_f - top)[:, None, :] if top else np.exp(log_f)[:, None, :])
-        self.constant += top + extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
+        self.constant += extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
+        # each rate offset's row scaled by its own top (into its normaliser): no row under- or
+        # overflows, whatever the coefficients
+        top = log_f.max(axis=1)  # (U,)
+        self._multiply(r, np.exp(log_f - top[:, None])[:, None, :])
+        self.scale[r] += top[:, None]
 
     def jump(self, r: int, kind: str) -> None:
         assert self.alpha is not None
@@ -825,15 +827,15 @@ class TapeBatch:
                     core._eu_etg,
                     params.dispersion,
                 )  # (P, R, U, G)
-                top = log_f.max(axis=(2, 3))
-                f = np.exp(log_f - top[:, :, None, None])
+                top = log_f.max(axis=3)  # (P, R, U): per rate offset, as the core does
+                f = np.exp(log_f - top[..., None])
                 alpha *= f[:, :, :, None, :]
                 tot = alpha.sum(axis=4)
                 alpha /= tot[..., None]
-                scale += np.log(tot)
+                scale += np.log(tot) + top[..., None]
                 if params.dispersion is not None:  # (a robot without a stretch: top + extra = 0)
                     constant += extra[:, :, 0, 0].sum(axis=1)
-                constant += top.sum(axis=1) + (c @ beta).sum(axis=1) + self.eta[s]
+                constant += (c @ beta).sum(axis=1) + self.eta[s]
             if self.has["jump"][s]:
                 if params.experience > 0:  # each jump's gain scaled by its robot's experience
                     a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])

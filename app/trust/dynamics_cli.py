@@ -16,7 +16,7 @@ import argparse
 import csv
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -60,7 +60,15 @@ def with_outcomes(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog
     return out
 
 
-def run_fit(args: argparse.Namespace, trials: Sequence[TrialLog], trust, robots) -> int:
+def run_fit(
+    args: argparse.Namespace,
+    trials: Sequence[TrialLog],
+    trust,
+    robots,
+    left_out: Mapping[str, object] | None = None,
+) -> int:
+    """The trust-dynamics fit of the trials with reports; `left_out` (trial: the robots it has
+    no report for) goes into the JSON as the paper's fit has it."""
     from app.trust.dynamics_fit import PersonData, fit_dynamics
 
     trials = with_outcomes(trials, getattr(args, "outcomes", None))
@@ -68,7 +76,10 @@ def run_fit(args: argparse.Namespace, trials: Sequence[TrialLog], trust, robots)
     result = fit_dynamics(
         people, robots, memory=args.memory, human=args.human, max_iter=max(args.max_iter, 200)
     )
-    json.dump(result.to_dict(), sys.stdout, indent=2)
+    out = result.to_dict()
+    if left_out:
+        out["trials_left_out"] = dict(left_out)
+    json.dump(out, sys.stdout, indent=2)
     sys.stdout.write("\n")
     print(result.summary(), file=sys.stderr)
     return 0

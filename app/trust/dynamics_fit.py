@@ -309,7 +309,8 @@ def _endogenous(
     people: Sequence[PersonData], robots: Sequence[str], memory: float, human: str
 ) -> dict[str, float]:
     """The paper's Poisson fit of the same trials with the reports as trust (for the timing
-    coefficients and the start of the baselines); the defaults if it cannot be fitted."""
+    coefficients and the start of the baselines), as a MAP with a normal prior of sd
+    ``BASELINE_PRIOR_SD`` around the defaults; the defaults if it cannot be fitted."""
     from app.trust.errors import TrustModelError
     from app.trust.grounding import fit_trials
 
@@ -322,8 +323,16 @@ def _endogenous(
                 trials.append(t)
                 trust[t.trial] = {r: float(rep[r]) for r in robots}
     if trials:
-        try:
-            return fit_trials(trials, trust, robots=robots, memory=memory, human=human).params()
+        try:  # a MAP with the baselines' prior sd: a small pilot cannot give absurd timings
+            return fit_trials(
+                trials,
+                trust,
+                robots=robots,
+                memory=memory,
+                human=human,
+                theta_pop=dict(DynamicsParams().theta),
+                tau=1.0 / BASELINE_PRIOR_SD**2,
+            ).params()
         except (TrustModelError, ValueError):
             pass
     return dict(DynamicsParams().theta)

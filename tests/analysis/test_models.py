@@ -333,6 +333,7 @@ def test_trajectories_show_every_participant_with_bands_and_the_latent_truth():
         titled = [ax.get_title() for ax in fig.axes if ax.get_title()]
         assert titled == codes
         first = fig.axes[0]
+
         def finite(line) -> list[float]:
             return [float(v) for v in line.get_ydata() if np.isfinite(v)]
 

@@ -52,6 +52,17 @@ def test_fit_reads_an_export_as_it_comes_and_names_the_trials_it_left_out(tmp_pa
     assert f"left out {len(left)} of {len(trials)} trials" in done.stderr
     assert ", ".join(left) in done.stderr
 
+    # the trust-dynamics fit leaves out the same trials and says so the same way
+    dyn = sartrust(
+        "fit", str(out / "events.csv"), "--trials", str(out / "trials.csv"),
+        "--trust", str(out / "trust.csv"), "--model", "trust-dynamics",
+    )  # fmt: skip
+    assert dyn.returncode == 0, dyn.stderr
+    fitted = json.loads(dyn.stdout)
+    assert fitted["model"] == "trust-dynamics" and fitted["people"] == len(practice)
+    assert fitted["trials_left_out"] == {t: ["R1", "R2"] for t in left}
+    assert f"left out {len(left)} of {len(trials)} trials" in dyn.stderr
+
     # the same fit as on files that hold only the games with reported trust
     kept = tmp_path / "kept"
     kept.mkdir()
