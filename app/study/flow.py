@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 
 from app.constants import ROBOTS
 from app.data.study_models import ParticipantStatus
+from app.i18n import N_, Message
 from app.study.answers import validate_demographics, validate_ratings, validate_robot_ratings
 from app.study.assignment import (
     Assignment,
@@ -178,9 +179,21 @@ class Flow:
             and state.practice_done > state.practice_probed
         )
 
-    def trial_finished(self, state: FlowState, position: int) -> FlowState:
-        """The trial of the current page ended (called by the server, never by a form)."""
+    def trial_finished(self, state: FlowState, position: int, missed: int = 0) -> FlowState:
+        """The trial of the current page ended (called by the server, never by a form);
+        `missed`: the in-game attention questions it left unanswered, which count as failed
+        attention checks when ``attention_checks.in_game.counts`` (an exclusion that ends the
+        study goes to the debrief)."""
         page = self._check_current(state, position)
+        checks = self.protocol.attention_checks
+        if missed and checks.in_game.counts:
+            failures = state.attention_failures + missed
+            excluded = state.excluded or failures > checks.max_failures
+            state = replace(state, attention_failures=failures, excluded=excluded)
+            if excluded and checks.on_exclusion == "end":
+                if page.kind is PageKind.PRACTICE and self.practice_playing(state):
+                    state = replace(state, practice_done=state.practice_done + 1)
+                return replace(state, position=self.debrief)
         if page.kind is PageKind.TRIAL:
             return self._advance(state)
         if page.kind is PageKind.PRACTICE and self.practice_playing(state):
@@ -201,14 +214,14 @@ class Flow:
         kind = page.kind
         p = self.protocol
         if kind is PageKind.DEBRIEF:
-            raise FlowError("the study is complete; there is nothing more to submit")
+            raise FlowError(N_("the study is complete; there is nothing more to submit"))
         if kind is PageKind.TRIAL:
-            raise FlowError("this page moves on by itself when the trial ends")
+            raise FlowError(N_("this page moves on by itself when the trial ends"))
         if kind is PageKind.PRACTICE:
             return self._practice_choice(state, form)
         if kind is PageKind.CONSENT:
             if form.get("agree") != "yes":
-                raise AnswerError({"agree": "you must agree to take part to continue"})
+                raise AnswerError({"agree": N_("you must agree to take part to continue")})
             return Submission(self._advance(state), {"consent": "yes"})
         if kind in (PageKind.INSTRUCTIONS, PageKind.CONDITION_INTRO):
             return Submission(self._advance(state))
@@ -231,7 +244,9 @@ class Flow:
             labels = {self.label(c): c for c in self.condition_order}
             choice = form.get("preference", "")
             if choice not in labels:
-                raise AnswerError({"preference": f"choose one of {', '.join(labels)}"})
+                raise AnswerError(
+                    {"preference": Message("choose one of {labels}", labels=", ".join(labels))}
+                )
             return Submission(self._advance(state), {"preference": labels[choice]})
         if kind is PageKind.ATTENTION:
             return self._attention(state, page, form)
@@ -239,7 +254,7 @@ class Flow:
 
     def _practice_choice(self, state: FlowState, form: Mapping[str, str]) -> Submission:
         if self.practice_playing(state):
-            raise FlowError("finish the practice trial first")
+            raise FlowError(N_("finish the practice trial first"))
         if self.practice_probe_pending(state):
             s = self.protocol.trust_probe
             answers = validate_robot_ratings(form, s.min, s.max)
@@ -252,15 +267,15 @@ class Flow:
         lo, hi = self.protocol.practice.min_trials, self.protocol.practice.max_trials
         if choice == "another":
             if state.practice_done >= hi:
-                raise AnswerError({"choice": f"at most {hi} practice trials"})
+                raise AnswerError({"choice": Message("at most {n} practice trials", n=hi)})
             return Submission(
                 replace(state, practice_started=state.practice_done + 1), advanced=False
             )
         if choice == "done":
             if state.practice_done < lo:
-                raise AnswerError({"choice": f"play at least {lo} practice trials"})
+                raise AnswerError({"choice": Message("play at least {n} practice trials", n=lo)})
             return Submission(self._advance(state), {"practice_trials": state.practice_done})
-        raise AnswerError({"choice": "choose 'another' trial or 'done'"})
+        raise AnswerError({"choice": N_("choose 'another' trial or 'done'")})
 
     def _attention(self, state: FlowState, page: Page, form: Mapping[str, str]) -> Submission:
         checks = self.protocol.attention_checks

@@ -14,7 +14,11 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    s = start_server(tmp_path_factory.mktemp("interact"), name="interact")
+    s = start_server(
+        tmp_path_factory.mktemp("interact"),
+        name="interact",
+        extra="admission: {min_viewport: null}",
+    )
     yield s
     stop_server(s)
 
@@ -49,7 +53,8 @@ def test_the_page_reports_its_interactions(server, browser, viewport):
         for _ in range(60):  # the hidden tab's beacon may land after the last flush
             rows = server.sql(
                 "select e.kind, e.page, e.width from interaction_events e join "
-                "study_participants p on p.id = e.participant_id where p.code = ? order by e.id",
+                "study_participants p on p.id = e.participant_id where p.code = ? and "
+                "e.kind != 'admission' order by e.id",  # the device check's, with the consent
                 code,
             )
             kinds = [r[0] for r in rows]
