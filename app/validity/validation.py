@@ -234,6 +234,8 @@ def run_cell(
             theta: object = known
         else:
             theta = config.fit(pilot_logs, pilot_reported)
+            if log is not None and hasattr(theta, "to_dict"):  # a model's fitted parameters
+                log(f"{spec.generator} ~{spec.commands:g}: {config.name} fitted {theta.to_dict()}")
         est = [config.run(theta, p) for p in people]  # type: ignore[arg-type]  # theta: the mapping either branch gave
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:
