@@ -119,6 +119,18 @@ SCALAR_PRIORS: dict[str, tuple[str, float]] = {
 #: changes cannot tell them (sudden change against diffusion; the spread of the start against
 #: that of the baselines)
 FIXED = ("change_rate", "initial_sd", "baseline_sd")
+#: the burst factor's dispersion when the population has none (Poisson): a start well inside
+#: over-dispersion, the prior wide enough (log scale sd 1.5) to reach near-Poisson data
+DISPERSION_CENTRE = 3.0
+DISPERSION_PRIOR_SD = 1.5
+#: the experience scaling when the population has none (constant gains): κ 0.1, ρ 0.95
+EXPERIENCE_CENTRE = 0.1
+EXPERIENCE_PRIOR_SD = 1.5
+EXPERIENCE_MEMORY_CENTRE = 0.95
+EXPERIENCE_MEMORY_PRIOR_SD = 1.0
+#: the extensions' parameters: held at the population values (Poisson commands, constant gains)
+#: they give the model without them
+EXTENSIONS = ("dispersion", "experience", "experience_memory")
 BASELINE_PRIOR_SD = 2.0
 TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0
@@ -138,6 +150,22 @@ def free_parameters(population: DynamicsParams, kinds: Sequence[str]) -> list[Fr
         Free(name, kind, float(getattr(population, name)), sd)
         for name, (kind, sd) in SCALAR_PRIORS.items()
     ]
+    phi = population.dispersion
+    out.append(
+        Free("dispersion", "log", DISPERSION_CENTRE if phi is None else phi, DISPERSION_PRIOR_SD)
+    )
+    kappa, rho = population.experience, population.experience_memory
+    out.append(
+        Free("experience", "log", kappa if kappa > 0 else EXPERIENCE_CENTRE, EXPERIENCE_PRIOR_SD)
+    )
+    out.append(
+        Free(
+            "experience_memory",
+            "logit",
+            rho if rho < 1.0 else EXPERIENCE_MEMORY_CENTRE,
+            EXPERIENCE_MEMORY_PRIOR_SD,
+        )
+    )
     return out
 
 
@@ -281,7 +309,8 @@ def _endogenous(
     people: Sequence[PersonData], robots: Sequence[str], memory: float, human: str
 ) -> dict[str, float]:
     """The paper's Poisson fit of the same trials with the reports as trust (for the timing
-    coefficients and the start of the baselines); the defaults if it cannot be fitted."""
+    coefficients and the start of the baselines), as a MAP with a normal prior of sd
+    ``BASELINE_PRIOR_SD`` around the defaults; the defaults if it cannot be fitted."""
     from app.trust.errors import TrustModelError
     from app.trust.grounding import fit_trials
 
@@ -294,8 +323,16 @@ def _endogenous(
                 trials.append(t)
                 trust[t.trial] = {r: float(rep[r]) for r in robots}
     if trials:
-        try:
-            return fit_trials(trials, trust, robots=robots, memory=memory, human=human).params()
+        try:  # a MAP with the baselines' prior sd: a small pilot cannot give absurd timings
+            return fit_trials(
+                trials,
+                trust,
+                robots=robots,
+                memory=memory,
+                human=human,
+                theta_pop=dict(DynamicsParams().theta),
+                tau=1.0 / BASELINE_PRIOR_SD**2,
+            ).params()
         except (TrustModelError, ValueError):
             pass
     return dict(DynamicsParams().theta)
