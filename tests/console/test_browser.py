@@ -144,7 +144,7 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
         still.goto(server.url + href)
         still.wait_for_selector('[data-plot="R2"] .uplot')
         initial = still.evaluate(
-            "JSON.parse(document.querySelector('[data-trial-initial]').textContent)"
+            "JSON.parse(document.querySelector('[data-trial-initial]').dataset.trialInitial)"
         )
         for robot in ("R1", "R2"):
             mine = sum(w["robot"] == robot for w in initial["windows"])

@@ -71,7 +71,7 @@ function showAll(u) {
   count(u.windows.length);
 }
 
-showAll(JSON.parse(document.querySelector("[data-trial-initial]").textContent));
+showAll(JSON.parse(document.querySelector("[data-trial-initial]").dataset.trialInitial));
 
 const source = new EventSource(`/console/api/trials/${encodeURIComponent(token)}/events`);
 source.onmessage = (event) => {
