@@ -3,10 +3,11 @@
 // and the median round trip of a few requests to the server, then posts the report. The server
 // decides and either shows the consent page or says which rule turned the visitor away.
 
-const form = document.querySelector("form[data-admission]");
+const form = /** @type {HTMLFormElement | null} */ (document.querySelector("form[data-admission]"));
 if (form) {
+  /** @type {(name: string, value: unknown) => void} */
   const set = (name, value) => {
-    form.elements[name].value = String(value);
+    /** @type {HTMLInputElement} */ (form.elements.namedItem(name)).value = String(value);
   };
   const matches = (query) => window.matchMedia(query).matches;
   const roundTrip = async (n) => {
@@ -33,7 +34,7 @@ if (form) {
     set("adm_width", window.innerWidth);
     set("adm_height", window.innerHeight);
     set("adm_rtt", await roundTrip(Number(form.dataset.rttSamples || 0)));
-    form.querySelector("[data-admission-continue]").disabled = false;
+    /** @type {HTMLButtonElement} */ (form.querySelector("[data-admission-continue]")).disabled = false;
     form.submit();
   };
   check();

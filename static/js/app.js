@@ -10,8 +10,8 @@ import { STATUS_LABEL, SHELTER, VICTIM_COUNT, actionText, buildingStatus, clock,
 import { MessageLog } from "./log.js";
 import { MapView } from "./map.js";
 import { ResultScreen } from "./result.js";
+import { $, byId } from "./dom.js";
 
-const $ = (id) => document.getElementById(id);
 
 const INPUT_LABEL = {
   move: (i) => _("Walk to {place}", { place: placeName(i.target) }),
@@ -24,7 +24,11 @@ const INPUT_LABEL = {
 };
 
 export class PlayApp {
-  constructor(root, { wsUrl, token, WebSocketImpl } = {}) {
+  /**
+   * @param {HTMLElement} root  the page's #play
+   * @param {{ wsUrl: string, token?: string, WebSocketImpl?: typeof WebSocket }} options
+   */
+  constructor(root, { wsUrl, token, WebSocketImpl }) {
     this.root = root;
     this.token = token;
     this.view = null;
@@ -40,7 +44,7 @@ export class PlayApp {
       storageKey: token ? `sartrust.seq.${token}` : null,
       onChange: (entry) => this.onInput(entry),
     });
-    this.map = new MapView($("map"), {
+    this.map = new MapView(byId("map", HTMLCanvasElement), {
       onPick: (target, e) => this.onPick(target, e),
       onHover: (target) => this.onHover(target),
     });
@@ -61,7 +65,7 @@ export class PlayApp {
     });
     this.result = new ResultScreen(root);
     $("retry-now").addEventListener("click", () => this.link.retryNow());
-    const present = $("presence-yes");
+    const present = document.getElementById("presence-yes");
     if (present) present.addEventListener("click", () => this.answerPresence());
     bindKeys(this);
     window.sartrust = this; // for the browser tests and the curious experimenter
@@ -159,6 +163,7 @@ export class PlayApp {
     const retry = $("retry-now");
     const overlay = $("map-overlay");
     const overlayText = $("map-overlay-text");
+    /** @type {string} the link's state, or ended or paused */
     let state = this.link.state;
     let label;
     let cover = null;
@@ -342,7 +347,7 @@ export class PlayApp {
 
   /** The in-game attention question ("are you still there?") while the view has one open. */
   _presence(open) {
-    const box = $("presence");
+    const box = document.getElementById("presence");
     if (!box) return;
     const show = !!open && !this.ended;
     if (show && box.hidden) {

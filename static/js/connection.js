@@ -9,6 +9,26 @@ export const PROTOCOL_VERSION = 1;
 /** Close codes after which reconnecting is pointless (docs/protocol.md). */
 export const FINAL_CLOSE_CODES = new Set([4404, 4410]);
 
+/** @typedef {"connecting" | "open" | "reconnecting" | "closed"} LinkStateName */
+/**
+ * What a state change tells besides the state: the attempt, the delay and time of the next
+ * retry, whether an attempt is under way, or the close code and reason of a final close.
+ * @typedef {{ attempt?: number, delay?: number, retryAt?: number, connecting?: boolean,
+ *             suspended?: boolean, code?: number, reason?: string }} LinkInfo
+ */
+/**
+ * @typedef {object} LinkHandlers
+ * @property {(msg: any) => void} [onMessage]  every message received (parsed JSON)
+ * @property {(state: LinkStateName, info: LinkInfo) => void} [onState]  every state change
+ */
+/**
+ * @typedef {object} LinkOptions
+ * @property {typeof WebSocket} [WebSocketImpl]  the WebSocket class (tests pass a fake)
+ * @property {number} [pingInterval]  ms between pings (0: none)
+ * @property {{ base?: number, max?: number }} [backoff]  reconnect delays (ms)
+ */
+
+/** @type {Readonly<{ CONNECTING: "connecting", OPEN: "open", RECONNECTING: "reconnecting", CLOSED: "closed" }>} */
 export const LinkState = Object.freeze({
   CONNECTING: "connecting",
   OPEN: "open",
@@ -34,24 +54,33 @@ export function backoffDelay(attempt, { base = 500, max = 8000, random = Math.ra
 export class Connection {
   /**
    * @param {string} url  absolute websocket URL
-   * @param {object} handlers  onMessage(msg), onState(state, info)
-   * @param {object} options  WebSocketImpl, pingInterval (ms), backoff {base, max}
+   * @param {LinkHandlers} handlers
+   * @param {LinkOptions} options
    */
   constructor(url, handlers = {}, options = {}) {
     this.url = url;
+    /** @type {(msg: any) => void} */
     this.onMessage = handlers.onMessage || (() => {});
+    /** @type {(state: LinkStateName, info: LinkInfo) => void} */
     this.onState = handlers.onState || (() => {});
     this.WebSocketImpl = options.WebSocketImpl || window.WebSocket;
     this.pingInterval = options.pingInterval ?? 15000;
     this.backoff = options.backoff || {};
+    /** @type {WebSocket | null} */
     this.ws = null;
     this.attempt = 0;
+    /** @type {LinkStateName} */
     this.state = LinkState.CONNECTING;
     this.stopped = false;
     this.suspended = false;
     this.finishing = false;
-    this._retryTimer = null;
-    this._pingTimer = null;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this._retryTimer = undefined;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this._finishTimer = undefined;
+    /** @type {ReturnType<typeof setInterval> | undefined} */
+    this._pingTimer = undefined;
+    /** @type {number | null} */
     this.retryAt = null;
   }
 
@@ -116,6 +145,10 @@ export class Connection {
     return true;
   }
 
+  /**
+   * @param {LinkStateName} state
+   * @param {LinkInfo} [info]
+   */
   _setState(state, info = {}) {
     this.state = state;
     this.onState(state, info);
@@ -201,12 +234,29 @@ export class Connection {
  * server has sent its new `state`: the server applies a seq at most once and answers a repeat
  * with the original ack, so nothing is lost and nothing happens twice.
  */
+/**
+ * One input and its fate so far.
+ * @typedef {object} InputEntry
+ * @property {number} seq  its number (0 while unsent)
+ * @property {{ kind: string, [field: string]: unknown }} input  the input (the engine's dict form)
+ * @property {string} label  what the page calls it
+ * @property {"unsent" | "pending" | "waiting" | "accepted" | "rejected" | "error" | "unknown"} status
+ * @property {string} reason  why it was rejected or failed
+ * @property {number} sentAt  Date.now() when it was first sent
+ * @property {number} [tick]  the tick it was applied at (once acknowledged)
+ */
+
 export class InputQueue {
+  /**
+   * @param {Connection} connection
+   * @param {{ storageKey?: string | null, onChange?: (entry: InputEntry) => void }} options
+   */
   constructor(connection, { storageKey = null, onChange = () => {} } = {}) {
     this.connection = connection;
     this.storageKey = storageKey;
     this.onChange = onChange;
-    this.pending = new Map(); // seq -> entry, in sending order
+    /** @type {Map<number, InputEntry>} seq -> entry, in sending order */
+    this.pending = new Map();
     this.seq = 0;
     if (storageKey) {
       try {
@@ -227,7 +277,13 @@ export class InputQueue {
   }
 
   /** Send `input` (the engine's dict form); returns its entry (status "pending" or "unsent"). */
+  /**
+   * @param {InputEntry["input"]} input
+   * @param {string} [label]
+   * @returns {InputEntry}
+   */
   send(input, label = "") {
+    /** @type {InputEntry} */
     const entry = { seq: 0, input, label, status: "unsent", reason: "", sentAt: Date.now() };
     if (!this.connection.isOpen) {
       entry.reason = "not connected";

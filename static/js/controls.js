@@ -5,8 +5,12 @@
 
 import { _, said } from "./i18n.js";
 import { SHELTER, STATUS_STATE, actionText, buildingStatus, clock, placeName } from "./labels.js";
+import { $, byId } from "./dom.js";
 
-const $ = (id) => document.getElementById(id);
+/** @param {string} id */
+const select = (id) => byId(id, HTMLSelectElement);
+/** @param {string} id */
+const button = (id) => byId(id, HTMLButtonElement);
 
 const SUBTASK_BUTTON = { search: "btn-search", treat: "btn-treat", shut_gas: "btn-shut" };
 
@@ -27,35 +31,35 @@ export class Controls {
     for (const [kind, id] of Object.entries(SUBTASK_BUTTON)) {
       $(id).addEventListener("click", () => onAct(kind));
     }
-    $("cmd-building").addEventListener("change", () => onSelect(this.building));
+    select("cmd-building").addEventListener("change", () => onSelect(this.building));
   }
 
   get robot() {
-    return $("cmd-robot").value;
+    return select("cmd-robot").value;
   }
 
   get building() {
-    return Number($("cmd-building").value);
+    return Number(select("cmd-building").value);
   }
 
   selectRobot(robot) {
-    $("cmd-robot").value = robot;
+    select("cmd-robot").value = robot;
   }
 
   selectBuilding(id) {
-    $("cmd-building").value = String(id);
+    select("cmd-building").value = String(id);
     this.onSelect(id);
   }
 
   /** The next robot / building in its select (keyboard R and B). */
   cycleRobot() {
-    const sel = $("cmd-robot");
+    const sel = select("cmd-robot");
     sel.selectedIndex = (sel.selectedIndex + 1) % sel.options.length;
     return sel.value;
   }
 
   cycleBuilding() {
-    const sel = $("cmd-building");
+    const sel = select("cmd-building");
     sel.selectedIndex = (sel.selectedIndex + 1) % sel.options.length;
     this.selectBuilding(Number(sel.value));
   }
@@ -63,11 +67,11 @@ export class Controls {
   /** Build the selects and walk buttons for this view's buildings and robots. */
   setup(view) {
     const robots = view.robots || ["R1", "R2"];
-    const robotSel = $("cmd-robot");
+    const robotSel = select("cmd-robot");
     const currentRobot = robotSel.value;
     robotSel.replaceChildren(...robots.map((r) => new Option(r, r)));
     if (robots.includes(currentRobot)) robotSel.value = currentRobot;
-    const bSel = $("cmd-building");
+    const bSel = select("cmd-building");
     const current = bSel.value;
     bSel.replaceChildren(...view.buildings.map((b) => new Option(_("Building {building}", { building: b.id }), String(b.id))));
     if (current && view.buildings.some((b) => String(b.id) === current)) bSel.value = current;
@@ -94,20 +98,21 @@ export class Controls {
 
   /** Enable what can apply now. `blocked`: why nothing can (not connected, over), or null. */
   render(view, blocked) {
+    /** @type {(btn: HTMLButtonElement, ok: boolean, reason: string | null | undefined) => void} */
     const set = (btn, ok, reason) => {
       btn.disabled = !ok;
       btn.title = ok ? "" : said(reason) || "";
     };
-    set($("btn-status"), !blocked && actionState(view, "inquire").ok, blocked || actionState(view, "inquire").reason);
+    set(button("btn-status"), !blocked && actionState(view, "inquire").ok, blocked || actionState(view, "inquire").reason);
     const go = actionState(view, "instruct");
-    set($("btn-go"), !blocked && go.ok && !!$("cmd-building").value, blocked || go.reason);
+    set(button("btn-go"), !blocked && go.ok && !!select("cmd-building").value, blocked || go.reason);
     if (!view) return;
     for (const [kind, id] of Object.entries(SUBTASK_BUTTON)) {
       const can = actionState(view, kind);
-      set($(id), !blocked && can.ok, blocked || can.reason);
+      set(button(id), !blocked && can.ok, blocked || can.reason);
     }
     const h = view.human || {};
-    for (const btn of $("move-buttons").children) {
+    for (const btn of $("move-buttons").querySelectorAll("button")) {
       const target = btn.dataset.target === SHELTER ? SHELTER : Number(btn.dataset.target);
       const can = actionState(view, "move", target);
       set(btn, !blocked && can.ok, blocked || can.reason);

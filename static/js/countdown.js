@@ -1,6 +1,6 @@
 // A study page's time limit: counts down the seconds the server gave and, at zero, asks the
 // server for the participant's page again (the server enforces the limit and says what next).
-const box = document.querySelector("[data-countdown]");
+const box = /** @type {HTMLElement | null} */ (document.querySelector("[data-countdown]"));
 if (box) {
   const end = performance.now() + Number(box.dataset.countdown) * 1000;
   const out = box.querySelector("[data-countdown-value]");

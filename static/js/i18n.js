@@ -12,7 +12,7 @@ let TEMPLATES = null;
 function strings() {
   if (STRINGS === null) {
     STRINGS = {};
-    const el = typeof document === "undefined" ? null : document.querySelector("[data-i18n-strings]");
+    const el = typeof document === "undefined" ? null : /** @type {HTMLElement | null} */ (document.querySelector("[data-i18n-strings]"));
     if (el) {
       try {
         STRINGS = JSON.parse(el.dataset.i18nStrings) || {};

@@ -3,7 +3,7 @@
 // sent to the page's data-interaction-url; on leaving the page with sendBeacon. Each event has
 // the game tick it happened at (the game page's data-tick) and the page's clock (ms).
 
-const root = document.querySelector("[data-interaction-url]");
+const root = /** @type {HTMLElement | null} */ (document.querySelector("[data-interaction-url]"));
 if (root) {
   const url = root.dataset.interactionUrl;
   const queue = [];

@@ -21,12 +21,12 @@ export class MessageLog {
     this.pending = new Map(); // seq -> <li> of a command not yet acknowledged
     this.lastResend = null;
     this.el.addEventListener("mouseover", (e) => {
-      const li = e.target.closest("li[data-building]");
+      const li = /** @type {HTMLElement | null} */ (/** @type {Element} */ (e.target).closest("li[data-building]"));
       onPoint(li ? Number(li.dataset.building) : null);
     });
     this.el.addEventListener("mouseleave", () => onPoint(null));
     this.el.addEventListener("click", (e) => {
-      const btn = e.target.closest("button[data-resend]");
+      const btn = /** @type {HTMLElement | null} */ (/** @type {Element} */ (e.target).closest("button[data-resend]"));
       if (btn) onResend(JSON.parse(btn.dataset.resend));
     });
   }

@@ -3,8 +3,8 @@
 
 import { _ } from "./i18n.js";
 import { HUMAN, OUTCOME_REASON, clock } from "./labels.js";
+import { $, byId, query } from "./dom.js";
 
-const $ = (id) => document.getElementById(id);
 
 export class ResultScreen {
   constructor(root) {
@@ -46,12 +46,13 @@ export class ResultScreen {
     $("result-searched").textContent = _("{searched} of {buildings}", { searched, buildings: (v.buildings || []).length });
     const next = this.root.dataset.nextUrl;
     if (next) {
-      $("result-next").href = next;
-      $("result-next").textContent = _("Continue");
+      const link = byId("result-next", HTMLAnchorElement);
+      link.href = next;
+      link.textContent = _("Continue");
     }
     this.words(v);
     for (const el of this.root.children) if (el.id !== "result") el.inert = true; // modal
-    box.querySelector(".result").focus();
+    query(box, ".result", HTMLElement).focus();
   }
 
   /** Robot messages sent at the outcome (apology, denial) go on the result screen too. */

@@ -17,7 +17,7 @@ export function guardViewport(root, app) {
     if (small && !suspended && !app.ended) {
       suspended = true;
       app.link.suspend();
-      cover.querySelector("[role=alertdialog]").focus();
+      /** @type {HTMLElement} */ (cover.querySelector("[role=alertdialog]")).focus();
     } else if (!small && suspended) {
       suspended = false;
       app.link.resume();

@@ -1,7 +1,7 @@
 // The console's export and report links: each starts a job on the server, shows its progress
 // beside the link (polled every half second) and, once it is made, fetches the zip or opens the
 // report. Without this script the links still work (the server answers when it is done).
-const csrf = document.querySelector("[data-data-jobs]")?.dataset.csrf ?? "";
+const csrf = /** @type {HTMLElement | null} */ (document.querySelector("[data-data-jobs]"))?.dataset.csrf ?? "";
 const wait = (ms) => new Promise((done) => setTimeout(done, ms));
 
 function progressText(job) {
@@ -48,13 +48,13 @@ async function run(link) {
     show(job.kind === "export" ? "made: downloading" : "made: opening the report", "done");
     window.location.assign(job.result);
   } catch (error) {
-    show(`the server did not answer (${error.message}); try again`, "failed");
+    show(`the server did not answer (${error instanceof Error ? error.message : error}); try again`, "failed");
   } finally {
     link.removeAttribute("aria-disabled");
   }
 }
 
-for (const link of document.querySelectorAll("a[data-job]")) {
+for (const link of /** @type {NodeListOf<HTMLAnchorElement>} */ (document.querySelectorAll("a[data-job]"))) {
   link.addEventListener("click", (event) => {
     if (event.ctrlKey || event.metaKey || event.shiftKey || link.getAttribute("aria-disabled")) return;
     event.preventDefault();

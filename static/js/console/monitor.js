@@ -1,13 +1,13 @@
 // The live monitor of one study: counts, counterbalancing and the participants table, pushed
 // by the server once a second (server-sent events), with filters and sort kept across updates.
 
-const root = document.querySelector("[data-study-id]");
+const root = /** @type {HTMLElement} */ (document.querySelector("[data-study-id]"));
 const studyId = root.dataset.studyId;
 const tbody = document.querySelector("[data-participants] tbody");
 const ordersBody = document.querySelector("[data-orders] tbody");
-const filterStatus = document.querySelector("[data-filter-status]");
-const filterText = document.querySelector("[data-filter-text]");
-const filterConnected = document.querySelector("[data-filter-connected]");
+const filterStatus = /** @type {HTMLSelectElement} */ (document.querySelector("[data-filter-status]"));
+const filterText = /** @type {HTMLInputElement} */ (document.querySelector("[data-filter-text]"));
+const filterConnected = /** @type {HTMLInputElement} */ (document.querySelector("[data-filter-connected]"));
 const updated = document.querySelector("[data-updated]");
 
 let snapshot = null;
@@ -112,7 +112,7 @@ function render() {
   document.body.dataset.monitorUpdates = String(Number(document.body.dataset.monitorUpdates || 0) + 1);
 }
 
-for (const th of document.querySelectorAll("[data-sort]")) {
+for (const th of /** @type {NodeListOf<HTMLElement>} */ (document.querySelectorAll("[data-sort]"))) {
   th.addEventListener("click", () => {
     const key = th.dataset.sort;
     sortDir = key === sortKey ? -sortDir : 1;

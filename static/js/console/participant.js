@@ -1,6 +1,6 @@
 // The console's participant page: a trust plot per robot for each finished trial.
 import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
-for (const box of document.querySelectorAll("[data-finished]")) {
+for (const box of /** @type {NodeListOf<HTMLElement>} */ (document.querySelectorAll("[data-finished]"))) {
   const token = box.dataset.finished;
   const trial = await (await fetch(`/console/api/trials/${encodeURIComponent(token)}`)).json();
   for (const robot of ["R1", "R2"]) {

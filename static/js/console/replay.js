@@ -13,7 +13,7 @@ const FIRST_PIECE = 100; // ticks of the first answer: drawn at once, the rest f
 const PIECE = 1000; // ticks of each later answer
 const PLOT_PERIOD = 100; // ms between cursor updates of the plots while playing
 
-const root = document.querySelector("[data-replay]");
+const root = /** @type {HTMLElement} */ (document.querySelector("[data-replay]"));
 const token = root.dataset.replay;
 const $ = (sel) => document.querySelector(sel);
 const checkText = $("[data-replay-check]");
@@ -26,9 +26,9 @@ const lastText = $("[data-replay-last]");
 const log = $("[data-messages]");
 const gasText = $("[data-gas-truth]");
 const mapTitle = $("[data-map-title]");
-const jumpButtons = [...document.querySelectorAll("[data-jump]")];
-const stepButtons = [...document.querySelectorAll("[data-step]")];
-const viewRadios = [...document.querySelectorAll("input[name=replay-view]")];
+const jumpButtons = [.../** @type {NodeListOf<HTMLButtonElement>} */ (document.querySelectorAll("[data-jump]"))];
+const stepButtons = [.../** @type {NodeListOf<HTMLButtonElement>} */ (document.querySelectorAll("[data-step]"))];
+const viewRadios = [.../** @type {NodeListOf<HTMLInputElement>} */ (document.querySelectorAll("input[name=replay-view]"))];
 
 /** ``state`` with the server's patch operations applied; unchanged parts are shared. */
 export function applyOps(state, ops) {

@@ -8,7 +8,7 @@ import { MapView } from "/static/js/map.js";
 import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
 import { experimenterView, gasTruthText, messageLine } from "/static/js/console/views.js";
 
-const root = document.querySelector("[data-trial]");
+const root = /** @type {HTMLElement} */ (document.querySelector("[data-trial]"));
 const token = root.dataset.trial;
 const log = document.querySelector("[data-messages]");
 const statusPill = document.querySelector("[data-trial-status]");
@@ -71,7 +71,7 @@ function showAll(u) {
   count(u.windows.length);
 }
 
-showAll(JSON.parse(document.querySelector("[data-trial-initial]").dataset.trialInitial));
+showAll(JSON.parse(/** @type {HTMLElement} */ (document.querySelector("[data-trial-initial]")).dataset.trialInitial || "null"));
 
 const source = new EventSource(`/console/api/trials/${encodeURIComponent(token)}/events`);
 source.onmessage = (event) => {
