@@ -9,6 +9,12 @@ Carry-over between the trials of a condition goes through `LoopState`, a JSON-ab
 taken at the trial's end (each robot's last posterior and the PEM bookkeeping) and handed to the
 next trial's loop: so a restarted server can rebuild any trial's loop from stored data alone.
 
+Which filter. The protocol's ``trust.model`` names it: the paper's `TrustFilter`
+(``li-zhang-2024``, the default) or the trust-dynamics model (``trust-dynamics``,
+`app.autonomy.dynamics_live.LiveDynamics`, with the participant's grounded parameters as
+``dynamics``), which also reads the outcomes the view showed (`add(events, outcomes)`,
+app.autonomy.seen) and carries its whole state between a condition's trials (`LoopState.dynamics`).
+
 Where the strategy's trust level comes from. By default it is the filter's (SPEC §4). A
 `level_source(robot, t)` replaces it for the strategy (the filter still runs and its windows are
 still stored): a simulated study drives the strategy from the synthetic participant's latent
@@ -21,10 +27,13 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.autonomy.dynamics_live import DynamicsWindow, LiveDynamics, feed
 from app.autonomy.strategies import Decision, Strategy, WindowRecord, make_strategy
 from app.constants import ROBOTS
 from app.trust.events import RelationalEvent
 from app.trust.filter import TrustFilter, WindowResult
+from app.trust.outcomes import Outcome
+from app.trust.registry import DYNAMICS
 from app.trust.risk import trust_level
 from app.trust.settings import FilterSettings
 
@@ -39,9 +48,22 @@ class LoopState:
     trials: int = 0  # trials of the condition already played
     posterior: dict[str, list[float]] | None = None  # last posterior per robot
     detector: dict[str, dict[str, Any]] = field(default_factory=dict)  # per robot
+    #: trust-dynamics: the filter's whole state per robot (app.autonomy.dynamics_live)
+    dynamics: dict[str, dict[str, Any]] | None = None
+    #: trust-dynamics: a probe answered after the previous trial, read as reports first
+    reports: dict[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"trials": self.trials, "posterior": self.posterior, "detector": self.detector}
+        out: dict[str, Any] = {
+            "trials": self.trials,
+            "posterior": self.posterior,
+            "detector": self.detector,
+        }
+        if self.dynamics is not None:
+            out["dynamics"] = self.dynamics
+        if self.reports is not None:
+            out["reports"] = self.reports
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> LoopState:
@@ -51,6 +73,8 @@ class LoopState:
             trials=int(data.get("trials", 0)),
             posterior=data.get("posterior"),
             detector=dict(data.get("detector") or {}),
+            dynamics=data.get("dynamics"),
+            reports=data.get("reports"),
         )
 
 
@@ -58,7 +82,7 @@ class LoopState:
 class WindowOutcome:
     """One robot's closed window: the filter's result, the PEM record, the decision taken."""
 
-    result: WindowResult
+    result: WindowResult | DynamicsWindow
     record: WindowRecord
     sourced: bool = False  # the strategy's level came from a level source, not the filter
 
@@ -69,7 +93,9 @@ class WindowOutcome:
     def data(self) -> dict[str, Any]:
         """The extra columns stored with the window's posterior (trust_windows.data)."""
         r = self.record
-        extra = {"strategy_level": r.trust_level} if self.sourced else {}
+        extra: dict[str, Any] = {"strategy_level": r.trust_level} if self.sourced else {}
+        if isinstance(self.result, DynamicsWindow):
+            extra["posterior21"] = [float(x) for x in self.result.posterior21]
         return {
             **extra,
             "trust_mean": self.result.trust_mean,
@@ -98,6 +124,7 @@ class AutonomyLoop:
         robots: Sequence[str] = ROBOTS,
         trial: str = "1",
         level_source: LevelSource | None = None,
+        dynamics: Mapping[str, Any] | None = None,
     ) -> None:
         self.robots = tuple(robots)
         self.reported = {r: float(reported[r]) for r in self.robots}
@@ -105,17 +132,31 @@ class AutonomyLoop:
         ts = trust_settings
         self.carry_over = ts.carry_over
         # one trial per loop; carry-over goes through `state`
-        self.filter: TrustFilter = ts.make_filter(theta, self.robots, carry_over=False)
+        self.filter: TrustFilter | LiveDynamics
         self.window_length = ts.window
         self.strategy: Strategy = make_strategy(
             strategy, self.robots, autonomy_settings, reported=self.reported
         )
         self.strategy.restore({"trials": state.trials, "detector": state.detector})
-        carried = state.posterior if (self.carry_over and state.posterior) else None
-        if carried is not None:  # carry-over: the previous trial's last posterior
-            window0 = self.filter.start_trial(trial, 0.0, initial=carried)
+        window0: list[WindowResult] | list[DynamicsWindow]
+        if ts.trust_model == DYNAMICS:  # the trust-dynamics model with these parameters
+            from app.trust.dynamics import DynamicsParams
+
+            params = DynamicsParams.from_dict(dynamics) if dynamics else DynamicsParams()
+            self.filter = LiveDynamics(params, self.robots, memory=ts.memory)
+            if self.carry_over and state.dynamics:  # the previous trial's whole state
+                window0 = self.filter.start_trial(
+                    trial, 0.0, state=state.dynamics, reports=state.reports
+                )
+            else:
+                window0 = self.filter.start_trial(trial, 0.0, self.reported)
         else:
-            window0 = self.filter.start_trial(trial, 0.0, self.reported)
+            self.filter = ts.make_filter(theta, self.robots, carry_over=False)
+            carried = state.posterior if (self.carry_over and state.posterior) else None
+            if carried is not None:  # carry-over: the previous trial's last posterior
+                window0 = self.filter.start_trial(trial, 0.0, initial=carried)
+            else:
+                window0 = self.filter.start_trial(trial, 0.0, self.reported)
         self.window0 = {w.robot: w for w in window0}
         self.level_source = level_source
         if level_source is None:
@@ -130,10 +171,16 @@ class AutonomyLoop:
         """The snapshot the next trial of the condition starts from."""
         snap = self.strategy.snapshot()
         posterior = {r: [float(x) for x in self.filter.posterior(r)] for r in self.robots}
-        return LoopState(snap["trials"], posterior, dict(snap["detector"]))
+        dynamics = self.filter.state() if isinstance(self.filter, LiveDynamics) else None
+        return LoopState(snap["trials"], posterior, dict(snap["detector"]), dynamics)
 
     # -- the loop ------------------------------------------------------------------------------
-    def add(self, events: Iterable[RelationalEvent]) -> None:
+    def add(self, events: Iterable[RelationalEvent], outcomes: Iterable[Outcome] = ()) -> None:
+        """A window's relational events and (trust-dynamics) the outcomes the view showed, each
+        in log order (the paper's model has no use for outcomes)."""
+        if isinstance(self.filter, LiveDynamics):
+            feed(self.filter, list(events), list(outcomes))
+            return
         for event in events:
             self.filter.add(event)
 

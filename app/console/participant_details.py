@@ -103,6 +103,7 @@ def participant_details(s: Session, registry: StudyRegistry, code: str) -> dict[
         "page": page,
         "reported_trust": row.reported_trust,
         "grounding": row.grounding,
+        "dynamics_rows": dynamics_rows(row.grounding),
         "timeline": timeline,
         "trials": trials,
         "answers": answers,
@@ -111,4 +112,53 @@ def participant_details(s: Session, registry: StudyRegistry, code: str) -> dict[
     }
 
 
-__all__ = ["participant_details"]
+def _used(params: dict[str, Any], name: str) -> Any:
+    """The value the participant's filter uses for parameter `name` of a trust-dynamics fit."""
+    if name in (params.get("theta") or {}):
+        return params["theta"][name]
+    if name.startswith("gain_"):
+        return (params.get("gains") or {}).get(name[5:])
+    return params.get(name)
+
+
+def dynamics_rows(grounding: dict[str, Any] | None) -> list[dict[str, Any]] | None:
+    """A trust-dynamics grounding's parameters as the page lists them: the value the filter
+    uses, the fit's SE, and whether it was fitted to this participant or is the population
+    value (not identified by the practice, or not fitted per participant), with the reason.
+    None for the paper's model."""
+    if not grounding or grounding.get("model") != "trust-dynamics":
+        return None
+    params = grounding.get("dynamics") or {}
+    fit = grounding.get("fit") or {}
+    names = list(fit.get("estimate") or {}) or [
+        *(params.get("theta") or {}),
+        *(f"gain_{k}" for k in params.get("gains") or {}),
+    ]
+    identified = fit.get("identified") or {}
+    reasons = fit.get("not_identified") or {}
+    se = fit.get("se") or {}
+    rows = []
+    for name in names:
+        reason = str(reasons.get(name, ""))
+        if not identified and not reason:  # no fit ran: the grounding says why
+            reason = str(grounding.get("reason", ""))
+        if identified.get(name) and grounding.get("source") == "fit":
+            status = "fit"
+        elif reason.startswith("held"):
+            status = "held"  # not a per-participant parameter
+        else:
+            status = "not identified"
+        rows.append(
+            {
+                "name": name,
+                "value": _used(params, name),
+                "se": se.get(name) if status == "fit" else None,
+                "status": status,
+                "reason": reason if status != "fit" else "",
+            }
+        )
+    order = {"fit": 0, "not identified": 1, "held": 2}
+    return sorted(rows, key=lambda r: order[r["status"]])
+
+
+__all__ = ["dynamics_rows", "participant_details"]

@@ -1,7 +1,8 @@
-"""Where trust-preserved SA's simulated effect comes from: trust source × start-up reveal.
+"""Where trust-preserved SA's simulated effect comes from: trust source × start-up reveal × model.
 
     python -m app.simulation.sources [--participants 16] [--studies K] [--seed S] [--jobs J]
                                      [--protocol FILE] [--combos off:filter,...] [--out DIR]
+                                     [--dynamics FIT.json]
 
 simulates K studies of N synthetic participants (`sartrust simulate`'s path, the simulation
 protocol by default) for every combination of
@@ -10,11 +11,16 @@ protocol by default) for every combination of
   `latent`, the participant's own latent trust, the strategy's ceiling; `constant`, the trust
   reported after practice, no inference), and
 - whether the start-up repairs may reveal the hidden gas (`autonomy.reveal.startup`: true, the
-  default protocol's reading of SPEC §4; false: only after a detected drop),
+  default protocol's reading of SPEC §4; false: only after a detected drop), and
+- for the trust source `filter`, the trust model the live filter runs (`trust.model`: the
+  paper's `li-zhang-2024`, or `trust-dynamics` with the protocol's `trust.dynamics` population,
+  or the `params` of `--dynamics FIT.json`). With `latent` or `constant` the strategy does not
+  read the filter, so the model does not change the study (it runs the paper's),
 
 study k of every combination with the same seed (the same participants and scenarios), the
 combinations interleaved so that an interrupted run is balanced (`--combos` names some, as
-`off:filter` = start-up reveal off, trust source filter; default all six, the reveal off first).
+`off:filter` = start-up reveal off, trust source filter, the paper's model, or
+`off:filter:trust-dynamics`; default all eight, the reveal off first).
 A run into a DIR that holds a sources.json of the same protocol and size keeps its studies and
 runs only the missing ones, so an interrupted run is resumed by the same command. Each study is tested with
 `sartrust analyze`'s own analysis. It writes DIR/sources.json (every study's results: success and
@@ -38,8 +44,20 @@ from typing import Any
 
 SOURCES = ("filter", "latent", "constant")
 REVEAL = (True, False)
-#: (start-up reveal, trust source) in the order they are run
-COMBOS = tuple((startup, source) for startup in (False, True) for source in SOURCES)
+PAPER_MODEL = "li-zhang-2024"
+MODELS = (PAPER_MODEL, "trust-dynamics")
+#: (start-up reveal, trust source, model) in the order they are run: the filter under each
+#: model, then the latent and constant sources (which do not read the filter)
+COMBOS = tuple(
+    (startup, source, model)
+    for startup in (False, True)
+    for source, model in (
+        ("filter", PAPER_MODEL),
+        ("filter", "trust-dynamics"),
+        ("latent", PAPER_MODEL),
+        ("constant", PAPER_MODEL),
+    )
+)
 MEASURES = ("success_rate", "commands")
 ALPHA = 0.05
 
@@ -54,6 +72,22 @@ def with_reveal(protocol: Any, startup: bool) -> Any:
         if c.get("autonomy"):
             c["autonomy"].setdefault("reveal", {})["startup"] = startup
     return Protocol.model_validate(data)
+
+
+def with_model(protocol: Any, model: str, dynamics: dict[str, Any] | None = None) -> Any:
+    """`protocol` with `trust.model` set (and `trust.dynamics` when given)."""
+    from app.study.protocol import Protocol
+
+    data = protocol.model_dump(mode="json")
+    data["trust"]["model"] = model
+    data["trust"].pop("trust_model", None)
+    if dynamics is not None:
+        data["trust"]["dynamics"] = dynamics
+    return Protocol.model_validate(data)
+
+
+def _model(study: dict[str, Any]) -> str:
+    return str(study.get("model", PAPER_MODEL))
 
 
 def accuracy(url: str) -> dict[str, Any]:
@@ -184,9 +218,10 @@ def reveals(url: str) -> dict[str, dict[str, Any]]:
     return out
 
 
-def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
-    """One study of combination (source, startup reveal); its tests and the filter's accuracy."""
-    protocol, n, seed, source, startup = args
+def one(args: tuple[Any, int, int, str, bool, str]) -> dict[str, Any]:
+    """One study of combination (source, startup reveal, model); its tests and the filter's
+    accuracy."""
+    protocol, n, seed, source, startup, model = args
     from app.analysis.data import from_database
     from app.analysis.study import analyse
     from app.simulation.study import simulate_study
@@ -198,7 +233,13 @@ def one(args: tuple[Any, int, int, str, bool]) -> dict[str, Any]:
         results = analyse(from_database(url, study=protocol.name))
         acc = accuracy(url)
         shown = reveals(url)
-    out: dict[str, Any] = {"source": source, "startup_reveal": startup, "seed": seed, "n": n}
+    out: dict[str, Any] = {
+        "source": source,
+        "startup_reveal": startup,
+        "model": model,
+        "seed": seed,
+        "n": n,
+    }
     for t in results.tests:
         if t.measure not in MEASURES or t.test not in ("paired t", "two-sample t"):
             continue
@@ -231,37 +272,51 @@ def _ci(xs: list[float]) -> tuple[float, float]:
 def summarise(studies: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per combination and measure: effect (TP − baseline) mean, 95% CI, median, range; d_z; power."""
     rows = []
-    for startup in REVEAL:
-        for source in SOURCES:
-            done = [s for s in studies if s["source"] == source and s["startup_reveal"] == startup]
-            if not done:
-                continue
-            for measure in MEASURES:
-                paired = [s[f"{measure}/paired t"] for s in done if f"{measure}/paired t" in s]
-                two = [s[f"{measure}/two-sample t"] for s in done if f"{measure}/two-sample t" in s]
-                diffs = [
-                    t["mean_b"] - t["mean_a"]
-                    for t in paired
-                    if t["mean_a"] is not None and t["mean_b"] is not None
-                ]
-                dz = [t["d_z"] for t in paired if t["d_z"] is not None]
-                rows.append(
-                    {
-                        "startup_reveal": startup,
-                        "source": source,
-                        "measure": measure,
-                        "studies": len(done),
-                        "effect_mean": statistics.fmean(diffs) if diffs else None,
-                        "effect_ci": _ci(diffs),
-                        "effect_median": statistics.median(diffs) if diffs else None,
-                        "effect_range": (min(diffs), max(diffs)) if diffs else None,
-                        "d_z_mean": statistics.fmean(dz) if dz else None,
-                        "power_paired": sum(1 for t in paired if (t["p"] or 1) < ALPHA) / len(done),
-                        "power_two_sample": sum(1 for t in two if (t["p"] or 1) < ALPHA)
-                        / len(done),
-                    }
-                )
+    for startup, source, model in _cells():
+        done = [
+            s
+            for s in studies
+            if s["source"] == source and s["startup_reveal"] == startup and _model(s) == model
+        ]
+        if not done:
+            continue
+        for measure in MEASURES:
+            paired = [s[f"{measure}/paired t"] for s in done if f"{measure}/paired t" in s]
+            two = [s[f"{measure}/two-sample t"] for s in done if f"{measure}/two-sample t" in s]
+            diffs = [
+                t["mean_b"] - t["mean_a"]
+                for t in paired
+                if t["mean_a"] is not None and t["mean_b"] is not None
+            ]
+            dz = [t["d_z"] for t in paired if t["d_z"] is not None]
+            rows.append(
+                {
+                    "startup_reveal": startup,
+                    "source": source,
+                    "model": model,
+                    "measure": measure,
+                    "studies": len(done),
+                    "effect_mean": statistics.fmean(diffs) if diffs else None,
+                    "effect_ci": _ci(diffs),
+                    "effect_median": statistics.median(diffs) if diffs else None,
+                    "effect_range": (min(diffs), max(diffs)) if diffs else None,
+                    "d_z_mean": statistics.fmean(dz) if dz else None,
+                    "power_paired": sum(1 for t in paired if (t["p"] or 1) < ALPHA) / len(done),
+                    "power_two_sample": sum(1 for t in two if (t["p"] or 1) < ALPHA) / len(done),
+                }
+            )
     return rows
+
+
+def _cells() -> list[tuple[bool, str, str]]:
+    """Every (start-up reveal, source, model) in table order: the reveal on first."""
+    return [
+        (startup, source, model) for startup in REVEAL for source in SOURCES for model in MODELS
+    ]
+
+
+def _label(source: str, model: str) -> str:
+    return f"{source} ({model})" if source == "filter" or model != PAPER_MODEL else source
 
 
 def reveal_table(studies: list[dict[str, Any]]) -> list[str]:
@@ -275,30 +330,33 @@ def reveal_table(studies: list[dict[str, Any]]) -> list[str]:
         "s/game | baseline success |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for startup in REVEAL:
-        for source in SOURCES:
-            done = [
-                s["reveals"]
-                for s in studies
-                if s["source"] == source and s["startup_reveal"] == startup and "reveals" in s
-            ]
-            if not done:
-                continue
-            tp = {
-                k: sum(d.get("trust_preserved", {}).get(k, 0) for d in done)
-                for k in done[0].get("trust_preserved", {})
-            }
-            base = {k: sum(d.get("baseline", {}).get(k, 0) for d in done) for k in ("games", "won")}
-            if not tp.get("games"):
-                continue
-            other = tp["games"] - tp["revealed"]
-            lines.append(
-                f"| {'yes (default)' if startup else 'no'} | {source} | {tp['games']} | "
-                f"{tp['revealed']} | {_pct(tp['revealed_won'], tp['revealed'])} | "
-                f"{_pct(tp['won'] - tp['revealed_won'], other)} | "
-                f"{tp['first_revealed']} of {tp['first']}, {_pct(tp['first_won'], tp['first'])} | "
-                f"{tp['map_seconds'] / tp['games']:.1f} | {_pct(base['won'], base['games'])} |"
-            )
+    for startup, source, model in _cells():
+        done = [
+            s["reveals"]
+            for s in studies
+            if s["source"] == source
+            and s["startup_reveal"] == startup
+            and _model(s) == model
+            and "reveals" in s
+        ]
+        if not done:
+            continue
+        tp = {
+            k: sum(d.get("trust_preserved", {}).get(k, 0) for d in done)
+            for k in done[0].get("trust_preserved", {})
+        }
+        base = {k: sum(d.get("baseline", {}).get(k, 0) for d in done) for k in ("games", "won")}
+        if not tp.get("games"):
+            continue
+        other = tp["games"] - tp["revealed"]
+        lines.append(
+            f"| {'yes (default)' if startup else 'no'} | {_label(source, model)} | "
+            f"{tp['games']} | "
+            f"{tp['revealed']} | {_pct(tp['revealed_won'], tp['revealed'])} | "
+            f"{_pct(tp['won'] - tp['revealed_won'], other)} | "
+            f"{tp['first_revealed']} of {tp['first']}, {_pct(tp['first_won'], tp['first'])} | "
+            f"{tp['map_seconds'] / tp['games']:.1f} | {_pct(base['won'], base['games'])} |"
+        )
     return [*lines, ""]
 
 
@@ -332,18 +390,21 @@ def markdown(studies: list[dict[str, Any]]) -> str:
             lo, hi = r["effect_ci"]
             mn, mx = r["effect_range"]
             lines.append(
-                f"| {'yes (default)' if r['startup_reveal'] else 'no'} | {r['source']} | "
+                f"| {'yes (default)' if r['startup_reveal'] else 'no'} | "
+                f"{_label(r['source'], r['model'])} | "
                 f"{r['studies']} | {_f(k * r['effect_mean'])} [{_f(k * lo)}, {_f(k * hi)}] | "
                 f"{_f(k * r['effect_median'])} [{_f(k * mn)}, {_f(k * mx)}] | "
                 f"{_f(r['d_z_mean'], 2)} | {r['power_paired']:.2f} | {r['power_two_sample']:.2f} |"
             )
         lines.append("")
     lines += reveal_table(studies)
-    acc = [s["accuracy"] for s in studies if s["source"] == "filter"]
-    if acc:
+    for model in MODELS:
+        acc = [s["accuracy"] for s in studies if s["source"] == "filter" and _model(s) == model]
+        if not acc:
+            continue
         lines += [
-            "**The filter's accuracy** (main-phase windows of both conditions, trust source "
-            "`filter`; RMSE against the latent trust, median [min, max] over the studies)",
+            f"**The filter's accuracy, {model}** (main-phase windows of both conditions, trust "
+            "source `filter`; RMSE against the latent trust, median [min, max] over the studies)",
             "",
             "| estimate | RMSE |",
             "|---|---|",
@@ -361,7 +422,7 @@ def markdown(studies: list[dict[str, Any]]) -> str:
         cs = [a["filter_corr"] for a in acc]
         lines.append(
             f"\nThe filter's correlation with the latent trust: {statistics.median(cs):.2f} "
-            f"[{min(cs):.2f}, {max(cs):.2f}]; {sum(a['windows'] for a in acc)} windows."
+            f"[{min(cs):.2f}, {max(cs):.2f}]; {sum(a['windows'] for a in acc)} windows.\n"
         )
     return "\n".join(lines)
 
@@ -378,22 +439,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--protocol", default=str(SIM_PROTOCOL))
     parser.add_argument(
         "--combos",
-        default=",".join(f"{'on' if r else 'off'}:{s}" for r, s in COMBOS),
-        help="start-up reveal and trust source, e.g. off:filter,on:constant (default: all)",
+        default=",".join(
+            f"{'on' if r else 'off'}:{s}" + ("" if m == PAPER_MODEL else f":{m}")
+            for r, s, m in COMBOS
+        ),
+        help="start-up reveal, trust source and (for the filter) model, e.g. "
+        "off:filter,off:filter:trust-dynamics,on:constant (default: all eight)",
+    )
+    parser.add_argument(
+        "--dynamics",
+        default=None,
+        metavar="FIT.json",
+        help="the trust-dynamics population (a fit's JSON or its params; default: the "
+        "protocol's trust.dynamics)",
     )
     parser.add_argument("--out", default="sources")
     args = parser.parse_args(argv)
-    combos: list[tuple[bool, str]] = []
+    combos: list[tuple[bool, str, str]] = []
     for item in (c.strip() for c in args.combos.split(",") if c.strip()):
-        reveal, _, source = item.partition(":")
-        if reveal not in ("on", "off") or source not in SOURCES:
+        reveal, _, rest = item.partition(":")
+        source, _, model = rest.partition(":")
+        model = model or PAPER_MODEL
+        if reveal not in ("on", "off") or source not in SOURCES or model not in MODELS:
             combos = []
             break
-        combos.append((reveal == "on", source))
+        combos.append((reveal == "on", source, model))
     if args.participants < 2 or args.studies < 1 or args.jobs < 1 or not combos:
         print(
             "sources: --participants >= 2, --studies >= 1, --jobs >= 1, "
-            f"--combos of on|off:{'|'.join(SOURCES)}",
+            f"--combos of on|off:{'|'.join(SOURCES)}[:{'|'.join(MODELS)}]",
             file=sys.stderr,
         )
         return 2
@@ -402,7 +476,22 @@ def main(argv: list[str] | None = None) -> int:
     except ProtocolError as exc:
         print(f"sources: {exc}", file=sys.stderr)
         return 2
-    variants = {startup: with_reveal(base, startup) for startup in REVEAL}
+    dynamics = None
+    if args.dynamics:
+        try:
+            dynamics = json.loads(Path(args.dynamics).read_text())
+        except (OSError, ValueError) as exc:
+            print(f"sources: --dynamics: {exc}", file=sys.stderr)
+            return 2
+    try:
+        variants = {
+            (startup, model): with_model(with_reveal(base, startup), model, dynamics)
+            for startup in REVEAL
+            for model in MODELS
+        }
+    except ValueError as exc:  # pydantic's ValidationError is one
+        print(f"sources: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     studies: list[dict[str, Any]] = []
     previous = out / "sources.json"
@@ -410,12 +499,12 @@ def main(argv: list[str] | None = None) -> int:
         old = json.loads(previous.read_text())
         if old.get("protocol") == base.name and old.get("participants") == args.participants:
             studies = list(old.get("studies", []))
-    done_keys = {(s["startup_reveal"], s["source"], s["seed"]) for s in studies}
+    done_keys = {(s["startup_reveal"], s["source"], _model(s), s["seed"]) for s in studies}
     jobs = [
-        (variants[startup], args.participants, args.seed + k, source, startup)
+        (variants[(startup, model)], args.participants, args.seed + k, source, startup, model)
         for k in range(args.studies)
-        for startup, source in combos
-        if (startup, source, args.seed + k) not in done_keys
+        for startup, source, model in combos
+        if (startup, source, model, args.seed + k) not in done_keys
     ]
     total = len(jobs) + len(studies)
     out = Path(args.out)
@@ -439,7 +528,8 @@ def main(argv: list[str] | None = None) -> int:
         (out / "sources.json").write_text(json.dumps(meta, indent=2))
         (out / "sources.md").write_text(markdown(studies) + "\n")
         print(
-            f"{len(studies)}/{total}: {res['source']}, startup reveal {res['startup_reveal']}, "
+            f"{len(studies)}/{total}: {res['source']} ({res['model']}), "
+            f"startup reveal {res['startup_reveal']}, "
             f"seed {res['seed']} ({time.monotonic() - started:.0f} s)",
             file=sys.stderr,
         )

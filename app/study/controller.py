@@ -6,7 +6,8 @@ Registered with the live server as ``"study"``. Its whole configuration is JSON 
     {"strategy": "baseline" | "trust_preserved", "theta": {...}, "reported": {"R1": g, ...},
      "trust": TrustModelSettings dump, "autonomy": AutonomySettings dump,
      "state": LoopState dump (carry-over from the condition's previous trial), "trial": "...",
-     "trust_source": null | {"kind": "constant", "value": g | null} | {"kind": "latent", "key": k}}
+     "trust_source": null | {"kind": "constant", "value": g | null} | {"kind": "latent", "key": k},
+     "dynamics": the participant's trust-dynamics parameters (only with trust.model trust-dynamics)}
 
 `trust_source` (absent or null: the filter, SPEC §4) drives the strategy from elsewhere while
 the filter still runs and is stored: a constant (`value`, or null for the trust reported after
@@ -18,6 +19,11 @@ the window's relational events to the `AutonomyLoop`, stores each robot's window
 trust level and, in ``data``, D_k, period, autonomy, repair, the carry-over bookkeeping), and
 in the trust-preserved condition sets the robot's autonomy and repair strategies from the next
 tick on. Baseline trials run the same filter and store the same rows but change nothing.
+
+With ``trust.model: trust-dynamics`` the controller also hands the loop what the view showed the
+robots do (the tick's game events, app.autonomy.seen), stores the 21-point posterior in the
+window's ``data.posterior21`` and, on a trial's last window, the filter's whole state per robot
+in ``data.dynamics_state`` (what the condition's next trial continues from).
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
+from app.autonomy.dynamics_live import LiveDynamics
 from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
+from app.autonomy.seen import seen_outcome
 from app.live.rooms.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
@@ -84,8 +92,11 @@ def controller_config(
     state: LoopState | None,
     trial: str,
     trust_source: dict[str, Any] | None = None,
+    dynamics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    extra = {"trust_source": trust_source} if trust_source else {}
+    extra: dict[str, Any] = {"trust_source": trust_source} if trust_source else {}
+    if dynamics is not None:
+        extra["dynamics"] = dict(dynamics)
     return {
         **extra,
         "strategy": strategy,
@@ -108,6 +119,7 @@ def build_loop(config: dict[str, Any]) -> AutonomyLoop:
         state=LoopState.from_dict(config.get("state")),
         trial=str(config.get("trial", "1")),
         level_source=level_source(config),
+        dynamics=config.get("dynamics"),
     )
 
 
@@ -119,10 +131,19 @@ class StudyController(WindowedController):
         self.acts = config["strategy"] != "baseline"  # adapts autonomy, repairs, or both
         self._last = False
         self.failed: str | None = None
+        self._dynamics = isinstance(self.loop.filter, LiveDynamics)
+        self.outcomes: list[Any] = []  # the outcomes the view showed in the open window
 
     def on_start(self, ctx: TrialContext) -> None:
         if self.acts:
             self._apply(ctx, {r: d for r, d in self.loop.start.items()})
+
+    def on_step(self, ctx: TrialContext, result: Any) -> None:
+        if self._dynamics:  # before the window this tick may close
+            robots = self.loop.robots
+            for e in result.game_events:
+                self.outcomes.extend(seen_outcome(e.time, e.kind, e.actor, e.data, robots))
+        super().on_step(ctx, result)
 
     def on_end(self, ctx: TrialContext, outcome: Any) -> None:
         self._last = True
@@ -133,8 +154,9 @@ class StudyController(WindowedController):
     ) -> None:
         if self.failed:
             return
+        seen, self.outcomes = self.outcomes, []
         try:
-            self.loop.add(events)
+            self.loop.add(events, seen)
             outcomes = self.loop.close_window(t_end, last=self._last)
         except (TrustModelError, ValueError, ArithmeticError) as exc:
             # The filter cannot go on (e.g. an overflow with an extreme theta): keep the robots
@@ -161,6 +183,8 @@ class StudyController(WindowedController):
         data["strategy"] = self.config["strategy"]
         data["trials_in_condition"] = snap["trials"]
         data["carry"] = snap["detector"][o.result.robot]
+        if self._last and isinstance(self.loop.filter, LiveDynamics):
+            data["dynamics_state"] = self.loop.filter.state()[o.result.robot]
         return data
 
     @staticmethod

@@ -10,6 +10,16 @@ protocol's population `theta_pop` is, and the reason is recorded:
 - the fit fails: no modelled events, trust not identifiable (equal reported trusts), separation,
   a singular Hessian, non-convergence, or any other model error;
 - the fit is unreliable: a standard error above `trust.max_se`, or a non-finite value.
+
+With ``trust.model: trust-dynamics`` (`ground_dynamics`) the participant's practice — its
+relational events, the outcomes its view showed and the trust reported after it — is fitted by
+the model's marginal likelihood (app.trust.dynamics_fit.fit_dynamics) with the protocol's
+population parameters (`trust.dynamics`) as the prior centres: the parameters of
+`trust.dynamics_free` (by default the two baselines and the trust coefficient) are fitted, each
+shrunk toward its population value, the others keep theirs. A coefficient the practice does not
+identify (its posterior sd above half its prior sd) keeps its population value, and the fit's
+JSON says so (`identified`, `source`, `not_identified` with the reason); with none identified,
+too few commands or a failed fit the population values are used and the reason recorded.
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ from app.trust.design import TrialLog
 from app.trust.events import count_commands
 from app.trust.grounding import FIT, THETA_POP
 from app.trust.grounding import ground as trust_ground
+from app.trust.registry import DYNAMICS
 from app.trust.statistics import STATISTIC_NAMES
 
 
@@ -39,9 +50,11 @@ class GroundingResult:
     fit: dict[str, object] | None = None  # the fit's JSON (theta, se, loglik, ...) when it ran
     n_commands: int = 0
     reported: dict[str, float] = field(default_factory=dict)
+    #: trust-dynamics: the parameters the participant's filter uses (None: the paper's model)
+    dynamics: dict[str, object] | None = None
 
     def to_dict(self) -> dict[str, object]:
-        return {
+        out: dict[str, object] = {
             "theta": dict(self.theta),
             "source": self.source,
             "reason": self.reason,
@@ -49,6 +62,10 @@ class GroundingResult:
             "n_commands": self.n_commands,
             "reported": dict(self.reported),
         }
+        if self.dynamics is not None:
+            out["model"] = DYNAMICS
+            out["dynamics"] = dict(self.dynamics)
+        return out
 
 
 def ground(
@@ -65,6 +82,8 @@ def ground(
     with the trust reported after it; trials without a probe use `reported`.
     """
     reported = {r: float(reported[r]) for r in robots}
+    if settings.trust_model == DYNAMICS:
+        return ground_dynamics(trials, reported, settings, robots=robots, per_trial=per_trial)
     model = settings.model()
     pop = model.expand(settings.theta_pop)  # the paper's theta_pop as the model's
     n_commands = count_commands(e for t in trials for e in t.events)
@@ -125,4 +144,81 @@ def ground(
     )
 
 
-__all__ = ["FIT", "THETA_POP", "GroundingResult", "ground"]
+def ground_dynamics(
+    trials: Sequence[TrialLog],
+    reported: Mapping[str, float],
+    settings: TrustModelSettings,
+    *,
+    robots: Sequence[str] = ROBOTS,
+    per_trial: Mapping[str, Mapping[str, float]] | None = None,
+) -> GroundingResult:
+    """The trust-dynamics grounding (see the module docstring)."""
+    from app.trust.dynamics_fit import PersonData, fit_dynamics, free_parameters, kinds_seen
+
+    reported = {r: float(reported[r]) for r in robots}
+    pop = settings.dynamics_population()
+    n_commands = count_commands(e for t in trials for e in t.events)
+
+    def fallback(reason: str, fit: dict[str, object] | None = None) -> GroundingResult:
+        return GroundingResult(
+            dict(pop.theta), THETA_POP, reason, fit, n_commands, reported, pop.to_dict()
+        )
+
+    if not trials:
+        return fallback("no practice trial to fit")
+    if n_commands < settings.min_commands:
+        return fallback(
+            f"only {n_commands} practice commands (fewer than {settings.min_commands}): not fitted"
+        )
+    # the report after each practice trial: its probe, and the survey after the last
+    reports: list[Mapping[str, float] | None] = [
+        dict(per_trial[t.trial]) if per_trial and t.trial in per_trial else None for t in trials
+    ]
+    if reports[-1] is None:
+        reports[-1] = reported
+    person = PersonData("participant", list(trials), reports)
+    free = {f.name for f in free_parameters(pop, kinds_seen([person]))}
+    names = [n for n in settings.dynamics_free if n in free]
+    if not names:
+        return fallback(f"none of {list(settings.dynamics_free)} can be fitted to this practice")
+    try:
+        result = fit_dynamics(
+            [person],
+            robots,
+            population=pop,
+            window=settings.window,
+            memory=settings.memory,
+            free_names=names,
+        )
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return fallback(f"fit failed: {type(exc).__name__}: {exc}")
+    info = result.to_dict()
+    fitted = [n for n in names if result.identified.get(n)]
+    held = [f"{n} ({result.reason[n]})" for n in names if not result.identified.get(n)]
+    if not fitted:
+        return fallback(
+            "fit did not identify any coefficient; population values used: " + "; ".join(held),
+            info,
+        )
+    if not all(math.isfinite(float(result.estimate[n])) for n in fitted):
+        return fallback("fit unreliable: a non-finite estimate", info)
+    reason = (
+        f"marginal-likelihood MAP fit on {n_commands} practice commands in {len(trials)} "
+        f"trials, shrunk toward the population values; fitted: {', '.join(fitted)}"
+    )
+    if held:
+        reason += "; not identified, population value used: " + "; ".join(held)
+    if not result.converged:
+        reason += " (the optimiser stopped before its tolerance)"
+    return GroundingResult(
+        dict(result.params.theta),
+        FIT,
+        reason,
+        info,
+        n_commands,
+        reported,
+        result.params.to_dict(),
+    )
+
+
+__all__ = ["FIT", "THETA_POP", "GroundingResult", "ground", "ground_dynamics"]

@@ -1,17 +1,24 @@
-"""The practice phase's evidence for grounding: the logs of the completed practice trials and the
-trust reported after each of them (the practice probe)."""
+"""The practice phase's evidence for grounding: the logs of the completed practice trials (with
+the outcomes their view showed, for the trust-dynamics model) and the trust reported after each
+of them (the practice probe)."""
 
 from __future__ import annotations
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.data.models import TrialStatus
+from app.autonomy.seen import SUCCESS_EVENTS, seen_outcomes
+from app.data.models import GameEventRow, TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.study.flow import ROBOTS, PageKind, scaled
 from app.study.protocol import TrustProbe
 from app.trust.design import TrialLog
 from app.trust.events import RelationalEvent
+from app.trust.outcomes import Outcome
+
+#: the game event kinds that can be an outcome the view shows
+SEEN_KINDS = (*sorted(SUCCESS_EVENTS), "outcome")
 
 
 def practice_logs(s: Session, participant_id: int) -> list[TrialLog]:
@@ -27,8 +34,20 @@ def practice_logs(s: Session, participant_id: int) -> list[TrialLog]:
             RelationalEvent(e.time, e.sender, e.receiver, e.type, e.weight)
             for e in trials_repo.relational_events(s, trial.id)
         )
-        logs.append(TrialLog(f"practice{st.index}", 0.0, float(end), events))
+        outcomes = tuple(trial_outcomes(s, trial.id))
+        logs.append(TrialLog(f"practice{st.index}", 0.0, float(end), events, outcomes))
     return logs
+
+
+def trial_outcomes(s: Session, trial_id: int) -> list[Outcome]:
+    """What the trial's view showed the robots do (app.autonomy.seen), from its game events."""
+    rows = s.execute(
+        select(GameEventRow.time, GameEventRow.kind, GameEventRow.actor, GameEventRow.data)
+        .where(GameEventRow.trial_id == trial_id)
+        .where(GameEventRow.kind.in_(SEEN_KINDS))
+        .order_by(GameEventRow.tick, GameEventRow.position)
+    ).all()
+    return seen_outcomes(((float(t), k, a, d or {}) for t, k, a, d in rows), ROBOTS)
 
 
 def practice_probes(
@@ -47,4 +66,4 @@ def practice_probes(
     return {t: g for t, g in out.items() if len(g) == len(ROBOTS)}
 
 
-__all__ = ["practice_logs", "practice_probes"]
+__all__ = ["practice_logs", "practice_probes", "trial_outcomes"]

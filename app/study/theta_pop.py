@@ -38,6 +38,7 @@ def practice_logs(
     n_participants: int, seed: int = 1, protocol: Protocol | None = None
 ) -> tuple[list[TrialLog], dict[str, dict[str, float]]]:
     """(trial logs, reported trust per trial) of `n_participants` synthetic practice phases."""
+    from app.autonomy.seen import seen_outcomes
     from app.game.engine import Game
     from app.game.scenario import generate_scenario
     from app.participants import SyntheticParticipant
@@ -67,7 +68,10 @@ def practice_logs(
             player.decide(game.human_view())  # the outcome
             person.end_trial(player)
             tid = f"p{i + 1}t{k + 1}"
-            logs.append(TrialLog(tid, 0.0, game.outcome.time, tuple(game.relational_log)))
+            seen = seen_outcomes(((e.time, e.kind, e.actor, e.data) for e in game.game_log), ROBOTS)
+            logs.append(
+                TrialLog(tid, 0.0, game.outcome.time, tuple(game.relational_log), tuple(seen))
+            )
             played.append(tid)
         answers = person.trust_ratings(survey.min, survey.max)
         reported = {r: (answers[r] - survey.min) / (survey.max - survey.min) for r in ROBOTS}
@@ -84,13 +88,51 @@ def fit_theta_pop(n_participants: int = 20, seed: int = 1, protocol: Any = None)
     return fit_trials(logs, trust, robots=ROBOTS).to_dict()
 
 
+def fit_dynamics_pop(
+    n_participants: int = 20, seed: int = 1, protocol: Any = None
+) -> dict[str, Any]:
+    """The trust-dynamics fit's JSON of the same practice: each participant one person (their
+    practice trials in order, the survey after the last read as a report of it), the outcomes
+    their view showed from the games' events (app.autonomy.seen)."""
+    from app.trust.dynamics_fit import PersonData, fit_dynamics
+
+    logs, trust = practice_logs(n_participants, seed, protocol)
+    by: dict[str, list[TrialLog]] = {}
+    for log in logs:
+        by.setdefault(log.trial.split("t")[0], []).append(log)
+    people = [
+        PersonData(pid, trials, [None] * (len(trials) - 1) + [trust[trials[-1].trial]])
+        for pid, trials in by.items()
+    ]
+    window = memory = None
+    if protocol is not None:
+        window, memory = protocol.trust.window, protocol.trust.memory
+    return fit_dynamics(people, ROBOTS, window=window or 10.0, memory=memory or 30.0).to_dict()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app.study.theta_pop", description=__doc__)
     parser.add_argument("--participants", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--protocol", default=None, help="protocol (default: the default one)")
     parser.add_argument("--out", type=Path, default=None, help="write the CSV files here")
+    parser.add_argument(
+        "--model",
+        default=None,
+        help="trust-dynamics: print that model's pooled fit (its params are a protocol's "
+        "trust.dynamics) instead of the paper's",
+    )
     args = parser.parse_args(argv)
+    if args.model is not None:
+        from app.study.protocol import load_protocol as _load
+        from app.trust.registry import DYNAMICS, resolve
+
+        if resolve(args.model) != DYNAMICS:
+            parser.error(f"--model: only {DYNAMICS} (the paper's is the default)")
+        out = fit_dynamics_pop(args.participants, args.seed, _load(args.protocol))
+        json.dump(out, sys.stdout, indent=2)
+        print()
+        return 0
     from app.study.protocol import load_protocol
     from app.trust.grounding import fit_trials
     from app.trust.io import write_logs

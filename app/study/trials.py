@@ -17,6 +17,7 @@ from app.study import controller as study_controller
 from app.study.flow import ROBOTS, PageKind, TrialSlot, scaled
 from app.study.participant import ParticipantView
 from app.trust.priors import probe_update
+from app.trust.registry import DYNAMICS
 
 if TYPE_CHECKING:
     from app.live.manager import LiveManager
@@ -155,7 +156,11 @@ class StudyTrials:
         source = self.trust_source if strategy != "baseline" else None
         if source is not None and source.get("kind") == "latent":
             source = {"kind": "latent", "key": p.code}
+        dynamics = None
+        if ts.trust_model == DYNAMICS:  # the participant's grounded parameters
+            dynamics = grounding.get("dynamics") or ts.dynamics_population().to_dict()
         return study_controller.controller_config(
+            dynamics=dynamics,
             trust_source=source,
             strategy=strategy,
             theta=theta,
@@ -188,6 +193,8 @@ def carry_over(
         return LoopState(trials=index - 1)
     posterior: dict[str, list[float]] = {}
     detector: dict[str, dict[str, Any]] = {}
+    dynamics: dict[str, dict[str, Any]] = {}  # trust-dynamics: the filter's whole state
+    reports: dict[str, float] = {}
     trials = index - 1
     for robot in ROBOTS:
         w = trials_repo.last_window(s, trial.id, robot)
@@ -197,6 +204,8 @@ def carry_over(
         data = w.data or {}
         detector[robot] = dict(data.get("carry") or {})
         trials = int(data.get("trials_in_condition", trials))
+        if data.get("dynamics_state"):
+            dynamics[robot] = dict(data["dynamics_state"])
     if probe is not None and len(posterior) == len(ROBOTS):
         answers = study_repo.answers_after_trial(
             s, participant_id, kind=PageKind.TRUST_PROBE.value, condition=condition, trial=index - 1
@@ -205,10 +214,13 @@ def carry_over(
             if robot.lower() in answers:
                 y = scaled(answers[robot.lower()], probe.min, probe.max)
                 posterior[robot] = probe_update(posterior[robot], y, probe_sd).tolist()
+                reports[robot] = y  # trust-dynamics reads the probe as a report
     return LoopState(
         trials=trials,
         posterior=posterior if len(posterior) == len(ROBOTS) else None,
         detector=detector,
+        dynamics=dynamics if len(dynamics) == len(ROBOTS) else None,
+        reports=reports or None,
     )
 
 

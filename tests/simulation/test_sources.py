@@ -65,7 +65,7 @@ def test_the_summary_is_the_mean_ci_median_and_power_over_the_studies():
     assert row["effect_range"] == pytest.approx((-0.01, 0.10), abs=1e-12)
     assert row["power_paired"] == 0.5 and row["power_two_sample"] == 0.0
     text = sources.markdown(done)
-    assert "| yes (default) | filter | 4 | +4.5 [" in text
+    assert "| yes (default) | filter (li-zhang-2024) | 4 | +4.5 [" in text
     assert "| the constant 0.5 | 0.150 [0.150, 0.150] |" in text
     one = sources.summarise(done[:1])[0]
     assert all(math.isnan(x) for x in one["effect_ci"])

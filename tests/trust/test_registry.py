@@ -23,14 +23,31 @@ def test_names_and_defaults():
     assert FilterSettings.model_validate({"model": "recommended"}).trust_model == RECOMMENDED
 
 
-def test_a_study_protocol_runs_the_papers_model_live():
+def test_a_study_protocol_runs_the_papers_model_by_default_and_trust_dynamics_when_named():
     from pydantic import ValidationError
 
+    from app.study.protocol import default_protocol
     from app.study.protocol.trust import TrustModelSettings
 
     assert TrustModelSettings().trust_model == PAPER
-    with pytest.raises(ValidationError, match="running it live is planned"):
-        TrustModelSettings.model_validate({"model": DYNAMICS})
+    assert default_protocol().trust.trust_model == PAPER
+    live = TrustModelSettings.model_validate({"model": DYNAMICS})
+    assert live.trust_model == DYNAMICS
+    assert TrustModelSettings.model_validate({"model": "recommended"}).trust_model == RECOMMENDED
+    # the population: the defaults with theta_pop's baselines and timings, or a fit's params
+    pop = live.dynamics_population()
+    assert pop.theta["baseline_inquire"] == live.theta_pop["baseline_inquire"]
+    fitted = pop.replace(relax_time=33.0).to_dict()
+    named = TrustModelSettings.model_validate(
+        {"model": DYNAMICS, "dynamics": {"params": fitted, "loglik": -1.0}}
+    )
+    assert named.dynamics_population().relax_time == 33.0
+    with pytest.raises(ValidationError, match="risk: mean"):
+        TrustModelSettings.model_validate({"model": DYNAMICS, "risk": "cvar:0.2"})
+    with pytest.raises(ValidationError, match="trust-dynamics parameters"):
+        TrustModelSettings.model_validate({"model": DYNAMICS, "dynamics": {"relax_time": -1}})
+    with pytest.raises(ValidationError, match="dynamics_free: unknown"):
+        TrustModelSettings.model_validate({"model": DYNAMICS, "dynamics_free": ["nope"]})
 
 
 def _table_rows():

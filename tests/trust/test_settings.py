@@ -48,7 +48,8 @@ def test_a_protocols_trust_block_is_filter_settings_plus_the_grounding_fit():
     assert alone.model_dump() == {n: getattr(ts, n) for n in FilterSettings.model_fields}
     assert alone.model() == ModelSpec("type_specific", ("refusal",))
     assert set(TrustModelSettings.model_fields) - set(FilterSettings.model_fields) == {
-        "theta_pop", "theta_pop_source", "ridge_tau", "max_se", "min_commands",
+        "theta_pop", "theta_pop_source", "ridge_tau", "max_se", "min_commands", "dynamics",
+        "dynamics_free",
     }  # fmt: skip
 
 

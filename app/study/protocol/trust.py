@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from pydantic import Field, field_validator
+from typing import Any
 
-from app.trust.registry import PAPER
+from pydantic import Field, field_validator, model_validator
+
+from app.trust.registry import DYNAMICS
 from app.trust.settings import FilterSettings
 from app.trust.statistics import STATISTIC_NAMES
 
@@ -23,6 +25,21 @@ THETA_POP_SOURCE = (
     "with the trust each reported on the survey after practice: python -m app.study.theta_pop "
     "--participants 20 --seed 1 (values rounded to 3 decimals)"
 )
+
+
+#: the parameters fitted to each participant's practice under trust-dynamics: the two
+#: baselines and the trust coefficient (the population's gains, dynamics and person laws are
+#: kept: one person's few practice games cannot tell them)
+DYNAMICS_FREE: tuple[str, ...] = ("baseline_inquire", "baseline_instruct", "trust")
+
+
+def _default_dynamics(theta_pop: dict[str, float] | None = None) -> Any:
+    from app.trust.dynamics import DEFAULT_THETA, DynamicsParams
+
+    theta = dict(DEFAULT_THETA)
+    for name in ("baseline_inquire", "baseline_instruct", "inertia", "reciprocity", "command"):
+        theta[name] = float((theta_pop or THETA_POP)[name])
+    return DynamicsParams(theta=theta)
 
 
 class TrustModelSettings(FilterSettings):
@@ -53,15 +70,64 @@ class TrustModelSettings(FilterSettings):
             self.model_dump(include=set(FilterSettings.model_fields))
         )
 
-    @field_validator("trust_model")
+    dynamics: dict[str, Any] | None = Field(
+        None,
+        description="trust-dynamics: the population parameters (a pilot's `sartrust fit --model "
+        "trust-dynamics` params); null: the model's documented defaults with theta_pop's timing "
+        "coefficients and baselines",
+    )
+    dynamics_free: tuple[str, ...] = Field(
+        DYNAMICS_FREE,
+        description="trust-dynamics: the parameters fitted to each participant's practice (the "
+        "others keep their population values)",
+    )
+
+    @field_validator("dynamics")
     @classmethod
-    def _live_model(cls, value: str) -> str:
-        if value != PAPER:  # the live server runs the paper's filter (docs/model.md §10)
+    def _dynamics(cls, value: dict[str, Any] | None) -> dict[str, Any] | None:
+        if value is None:
+            return None
+        from app.trust.dynamics import DynamicsParams
+
+        if "params" in value and isinstance(value["params"], dict):  # a fit's whole JSON
+            value = value["params"]
+        try:
+            return DynamicsParams.from_dict(value).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"trust-dynamics parameters: {exc}") from None
+
+    @field_validator("dynamics_free")
+    @classmethod
+    def _free(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from app.trust.dynamics_fit import free_parameters
+        from app.trust.outcomes import OUTCOME_KINDS
+
+        known = [f.name for f in free_parameters(_default_dynamics(), OUTCOME_KINDS)]
+        unknown = [v for v in value if v not in known]
+        if unknown:
+            raise ValueError(f"dynamics_free: unknown {unknown}; known {known}")
+        if not value:
+            raise ValueError("dynamics_free: name at least one parameter")
+        return tuple(value)
+
+    @model_validator(mode="after")
+    def _live_model(self) -> TrustModelSettings:
+        if self.trust_model == DYNAMICS and self.risk != "mean":
             raise ValueError(
-                f"model {value!r}: a study runs li-zhang-2024 live; the {value} model is for "
-                "analysis (sartrust fit/infer/validate --model) — running it live is planned"
+                f"risk {self.risk!r}: the trust-dynamics model runs live with the posterior "
+                "mean as its trust level (risk: mean)"
             )
-        return value
+        return self
+
+    def dynamics_population(self) -> Any:
+        """The trust-dynamics population parameters (``DynamicsParams``): `dynamics`, or the
+        defaults with theta_pop's baselines and timing coefficients (its trust coefficient,
+        attenuated by a report standing for a whole game, is not the model's)."""
+        if self.dynamics is not None:
+            from app.trust.dynamics import DynamicsParams
+
+            return DynamicsParams.from_dict(self.dynamics)
+        return _default_dynamics(self.theta_pop)
 
     @field_validator("theta_pop")
     @classmethod
@@ -77,4 +143,4 @@ class TrustModelSettings(FilterSettings):
         return {n: float(value[n]) for n in STATISTIC_NAMES}
 
 
-__all__ = ["THETA_POP", "THETA_POP_SOURCE", "TrustModelSettings"]
+__all__ = ["DYNAMICS_FREE", "THETA_POP", "THETA_POP_SOURCE", "TrustModelSettings"]
