@@ -309,6 +309,10 @@ def limit_method(generator: str, tempo: float, seed: int = 0):
         from app.validity.hawkes import HawkesOracle
 
         return HawkesOracle(tempo, seed=seed)
+    if generator == "brem":
+        from app.validity.limits_brem import BremOracle
+
+        return BremOracle(tempo)
     return None
 
 

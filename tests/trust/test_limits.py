@@ -1,0 +1,211 @@
+"""The validity table's limits (the generators' exact posteriors) against brute force on tiny
+cases, and the property that a limit is not beaten by simple methods on its own generator."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.stats import norm
+
+from app.trust.events import HUMAN, MODELLED_TYPES
+from app.validity.baselines import constant_baseline, fixed_baseline
+from app.validity.estimates import trial_windows
+from app.validity.generators import step_participant
+from app.validity.limits_brem import Axis, BremOracle
+from app.validity.metrics import score
+from tests.trust.conftest import definition_statistics
+
+ROBOTS = ("R1", "R2")
+
+
+# -- brem ----------------------------------------------------------------------------------------
+def test_axis_is_the_generators_prior():
+    ax = Axis.make(8)
+    w = ax.walk()
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-14)
+    g = ax.points[3]
+    assert w[3, 0] == pytest.approx(norm.cdf(0.05, g, 0.05), abs=1e-15)  # the clip's atom
+    assert w[3, -1] == pytest.approx(norm.sf(0.95, g, 0.05), abs=1e-15)
+    cell = 5
+    assert w[3, cell] == pytest.approx(
+        norm.cdf(ax.hi[cell], g, 0.05) - norm.cdf(ax.lo[cell], g, 0.05), abs=1e-15
+    )
+    u = ax.uniform(0.1, 0.35)
+    assert u.sum() == pytest.approx(1.0) and u[0] == u[-1] == 0.0
+    # report 0.7: the rounding's interval (0.65, 0.75)
+    assert ax.report(0.7)[4] == pytest.approx(
+        norm.cdf(0.75, ax.points[4], 0.1) - norm.cdf(0.65, ax.points[4], 0.1)
+    )
+    assert ax.report(1.0)[-1] == pytest.approx(norm.sf(0.95, 0.95, 0.1))
+
+
+def _lambda_pieces(log, theta, robot):
+    """(a, b, Λ_robot) between events, from the definition's statistics (SPEC §3 directly)."""
+    events = list(log.events)
+    times = [log.start, *(e.time for e in events), log.end]
+    r = ROBOTS.index(robot)
+    out = []
+    for n in range(len(events) + 1):
+        rates = np.exp(definition_statistics(events[:n], 30.0, {x: 0.0 for x in ROBOTS}) @ theta)
+        out.append((times[n], times[n + 1], float(rates[2 * r] + rates[2 * r + 1])))
+    commands = [
+        e.time
+        for e in events
+        if e.sender == HUMAN and e.type in MODELLED_TYPES and e.receiver == robot
+    ]
+    return out, commands
+
+
+def _loglik(pieces, commands, theta_t, before, after, tau, upto):
+    """log L of one robot's commands up to `upto`, trust `before` until `tau`, `after` then."""
+    ll = 0.0
+    for a, b, lam in pieces:
+        b = min(b, upto)
+        if b <= a:
+            continue
+        first = min(max(tau - a, 0.0), b - a)
+        ll -= lam * (
+            math.exp(theta_t * before) * first + math.exp(theta_t * after) * (b - a - first)
+        )
+    return ll + sum(theta_t * (before if t < tau else after) for t in commands if t <= upto)
+
+
+def _tau_integral(pieces, commands, theta_t, before, after, upto, lo, hi):
+    """∫_lo^hi exp(log L) dτ / 90 (the drop time's density) by adaptive quadrature."""
+    if hi <= lo:
+        return 0.0
+    pts = [t for t in commands if lo < t < hi] or None
+    value, _ = quad(
+        lambda tau: math.exp(_loglik(pieces, commands, theta_t, before, after, tau, upto)),
+        lo,
+        hi,
+        points=pts,
+        epsabs=0.0,
+        epsrel=1e-13,
+        limit=200,
+    )
+    return value / 90.0
+
+
+def _brute_force_brem(oracle, p, robot, window):
+    """The posterior mean at every window end by enumerating every path of the discrete prior
+    (the value at each trial's start, the drop's trial and level) and integrating the drop's
+    time with adaptive quadrature."""
+    ax, theta = oracle.axis, oracle.theta
+    theta_t = float(theta[-1])
+    n = len(p.trials)
+    start = {"R1": (0.65, 0.9), "R2": (0.1, 0.9)}[robot]
+    prior0 = ax.uniform(*start) * ax.report(p.reported[robot])
+    data = [_lambda_pieces(t.log, theta, robot) for t in p.trials]
+    p_drop = oracle.p_drop if robot == "R1" else 0.0
+    hyps = [None] + (list(range(n)) if p_drop > 0 else [])
+    lows = list(np.flatnonzero(oracle.low > 0))
+    means = {}
+    for k, trial in enumerate(p.trials):
+        for t_k, _ in trial_windows(trial.log, window):
+            num = den = 0.0
+            for h in hyps:
+                for values in itertools.product(range(len(ax.points)), repeat=k + 1):
+                    for lo_i in lows if h is not None and h <= k else [None]:
+                        w = ((1 - p_drop) if h is None else p_drop / n) * prior0[values[0]]
+                        if lo_i is not None:
+                            w *= oracle.low[lo_i]
+                        for j in range(1, k + 1):
+                            w *= oracle.walk[lo_i if h == j - 1 else values[j - 1], values[j]]
+                        if w == 0.0:
+                            continue
+                        for j in range(k):
+                            g = ax.points[values[j]]
+                            if h == j:
+                                w *= _tau_integral(
+                                    *data[j], theta_t, g, ax.points[lo_i], math.inf, 30, 120
+                                )
+                            else:
+                                w *= math.exp(_loglik(*data[j], theta_t, g, g, math.inf, math.inf))
+                        g = ax.points[values[k]]
+                        if h == k:
+                            low = ax.points[lo_i]
+                            cut = min(max(t_k, 30.0), 120.0)
+                            done = _tau_integral(*data[k], theta_t, g, low, t_k, 30, cut)
+                            later = _tau_integral(*data[k], theta_t, g, low, t_k, cut, 120)
+                            num += w * (done * low + later * g)
+                            den += w * (done + later)
+                        else:
+                            lik = w * math.exp(_loglik(*data[k], theta_t, g, g, math.inf, t_k))
+                            num += lik * g
+                            den += lik
+            means[(trial.log.trial, t_k)] = num / den
+    return means
+
+
+def _tiny_brem_case(seed=3, tempo=0.06):
+    """A participant with a drop and 3-6 commands over two trials, two or more of them to R1
+    (one within the drop window of the drop's trial)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(500):
+        p = step_participant("brem", "p1", rng, tempo=tempo, n_trials=2, drop=True)
+        cmds = [(e.time, e.receiver) for t in p.trials for e in t.log.events if e.sender == HUMAN]
+        to_r1 = [
+            e.time
+            for e in p.trials[p.drop_trial].log.events
+            if e.sender == HUMAN and e.receiver == "R1"
+        ]
+        if (
+            3 <= len(cmds) <= 6
+            and sum(r == "R1" for _, r in cmds) >= 2
+            and any(30 < t < 120 for t in to_r1)
+        ):
+            return p
+    raise AssertionError("no tiny case found")
+
+
+def test_brem_limit_equals_brute_force_on_a_tiny_case():
+    p = _tiny_brem_case()
+    oracle = BremOracle(0.06, cells=6)  # 8 points: R1 starts on 2, drops to 2
+    window = 30.0
+    for robot in ROBOTS:
+        exact = oracle.posteriors(p, robot, window)
+        brute = _brute_force_brem(oracle, p, robot, window)
+        assert exact.keys() == brute.keys() and len(brute) == 10
+        for key, mean in brute.items():
+            assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), (robot, key)
+    # the brute force tells a wrong prior apart (the drop's chance): the test can fail
+    wrong = BremOracle(0.06, cells=6, p_drop=0.3).posteriors(p, "R1", window)
+    brute = _brute_force_brem(oracle, p, "R1", window)
+    assert max(abs(wrong[k][0] - brute[k]) for k in brute) > 1e-3
+
+
+def _rmse_rows(generator, oracle_of, n=8, target=12.0, seed=11):
+    """The limit's row beside the paper's filter (with the generator's theta where it has one),
+    the constant at the report and the constant 0.5, on the generator's own participants."""
+    from app.validity.generators import calibrate_tempo, generator_theta, participant
+    from app.validity.validation import FilterConfig
+
+    rng = np.random.default_rng(seed)
+    tempo = calibrate_tempo(generator, target, rng, n=4, rounds=2)
+    people = [participant(generator, f"p{i}", rng, tempo=tempo, drop=bool(i % 2)) for i in range(n)]
+    oracle = oracle_of(tempo)
+    rows = {"limit": score(generator, target, "limit", people, [oracle.run(p) for p in people])}
+    rows["constant"] = score(
+        generator, target, "c", people, [constant_baseline(p, 10.0) for p in people]
+    )
+    rows["0.5"] = score(
+        generator, target, "h", people, [fixed_baseline(p, 0.5, 10.0) for p in people]
+    )
+    theta = generator_theta(generator, tempo)
+    if theta is not None:
+        f = FilterConfig()
+        rows["filter"] = score(generator, target, "f", people, [f.run(theta, p) for p in people])
+    return rows
+
+
+def test_brem_limit_is_not_beaten_by_simple_methods_on_its_own_data():
+    rows = _rmse_rows("brem", lambda tempo: BremOracle(tempo, cells=90))
+    limit = rows.pop("limit")
+    for name, row in rows.items():
+        assert limit.rmse < row.rmse, (name, limit.rmse, row.rmse)
+    assert 0.7 <= limit.cover80 <= 0.9  # the exact posterior's band is calibrated
