@@ -313,6 +313,10 @@ def limit_method(generator: str, tempo: float, seed: int = 0):
         from app.validity.limits_brem import BremOracle
 
         return BremOracle(tempo)
+    if generator == "renewal":
+        from app.validity.limits_renewal import RenewalOracle
+
+        return RenewalOracle(tempo)
     return None
 
 

@@ -209,3 +209,233 @@ def test_brem_limit_is_not_beaten_by_simple_methods_on_its_own_data():
     for name, row in rows.items():
         assert limit.rmse < row.rmse, (name, limit.rmse, row.rmse)
     assert 0.7 <= limit.cover80 <= 0.9  # the exact posterior's band is calibrated
+
+
+# -- renewal --------------------------------------------------------------------------------------
+def _renewal_brute_force(p, robot, window, tempo, cells, p_drop=0.5):
+    """The posterior mean at every window end from the definition: for every (fault hypothesis,
+    initial trust), replay the trust path, and sum the command likelihood over every way of
+    reading the instructions as renewal commands or resends of an earlier refusal."""
+    from scipy.stats import gamma
+
+    from app.trust.events import COMPLY, INQUIRE, INSTRUCT, REFUSE
+    from app.trust.outcomes import FAILURE, SUCCESS
+
+    a, b = {"R1": (0.65, 0.9), "R2": (0.2, 0.8)}[robot]
+    edges = np.linspace(a, b, cells + 1)
+    t0s = 0.5 * (edges[:-1] + edges[1:])
+    n = len(p.trials)
+    faults = [None]
+    if robot == "R1":
+        faults += [
+            (k, o.time)
+            for k, t in enumerate(p.trials)
+            for o in t.log.outcomes
+            if o.robot == "R1" and o.kind == FAILURE and 30 <= o.time <= 120
+        ]
+
+    def joint(k, upto, fault, t0):
+        """P(data up to (trial k, upto)) and the trust then, for one fault and initial trust."""
+        y = p.reported[robot]
+        up = math.inf if y >= 0.95 else y + 0.05
+        down = -math.inf if y <= 0.05 else y - 0.05
+        lik = norm.cdf((up - t0) / 0.1) - norm.cdf((down - t0) / 0.1)
+        if robot == "R1" and len(faults) > 1:
+            lik *= (1 - p_drop) if fault is None else p_drop / n / 90 * 12
+        g, broken = t0, False
+        for j in range(k + 1):
+            log = p.trials[j].log
+            end = upto if j == k else log.end
+            stuff = sorted(
+                [(o.time, "o", o) for o in log.outcomes if o.robot == robot]
+                + [(e.time, "e", e) for e in log.events if robot in (e.sender, e.receiver)]
+            )
+            path = [(log.start, g)]  # the trust from each time on
+            cmds, refusals, broken_at_send = [], [], {}
+            for t, what, x in stuff:
+                if t > end:
+                    break
+                if what == "o":
+                    is_fault = fault == (j, t)
+                    rel = 0.25 if broken else 0.9
+                    if robot == "R1" and not is_fault:
+                        lik *= rel if x.kind == SUCCESS else 1 - rel
+                    if x.kind == SUCCESS:
+                        g = g + 0.03 * (1 - g)
+                    else:
+                        g = g * (1 - (0.5 if is_fault else 0.08))
+                    broken = broken or is_fault
+                    path.append((t, g))
+                elif x.sender == "H":
+                    cmds.append((t, x.type, g))
+                    broken_at_send[round(t + 1.0, 6)] = broken
+                elif x.type in (COMPLY, REFUSE):
+                    rel = 0.25 if broken_at_send[round(t, 6)] else 0.9
+                    if robot == "R1":
+                        lik *= rel if x.type == COMPLY else 1 - rel
+                    g = g + 0.03 * (1 - g) if x.type == COMPLY else g * (1 - 0.08)
+                    path.append((t, g))
+                    if x.type == REFUSE:
+                        refusals.append(t)
+
+            def op_time(t, path=path):  # operational time from the trial's start
+                total = 0.0
+                for (s, v), (s2, _) in zip(path, [*path[1:], (math.inf, 0)], strict=True):
+                    total += tempo * (0.3 + 1.4 * (1 - v)) * max(0.0, min(t, s2) - s)
+                return total
+
+            def rate_at(t, path=path):
+                v = [v for s, v in path if s <= t][-1]
+                return tempo * (0.3 + 1.4 * (1 - v))
+
+            total = 0.0
+            # every assignment: each instruct is renewal (None) or a resend of a refusal before it
+            choices = [
+                [None] + ([i for i, s in enumerate(refusals) if s < t] if kind == INSTRUCT else [])
+                for t, kind, _ in cmds
+            ]
+            for assign in itertools.product(*choices):
+                used = [i for i in assign if i is not None]
+                if len(used) != len(set(used)):
+                    continue
+                term, last = 1.0, 0.0
+                for (t, kind, v), i in zip(cmds, assign, strict=True):
+                    if i is None:
+                        x = op_time(t)
+                        p_inq = 0.3 + 0.4 * (1 - v)
+                        term *= gamma.pdf(x - last, 2, scale=0.5) * rate_at(t)
+                        term *= p_inq if kind == INQUIRE else 1 - p_inq
+                        last = x
+                    else:
+                        d = t - refusals[i]
+                        term *= 0.5 * math.exp(-d / 3) / 3
+                term *= gamma.sf(op_time(end) - last, 2, scale=0.5)
+                for i, s in enumerate(refusals):
+                    if i not in used:
+                        term *= 0.5 + 0.5 * math.exp(-(end - s) / 3)
+                total += term
+            lik *= total
+        return lik, g
+
+    means = {}
+    for k, trial in enumerate(p.trials):
+        for t_k, _ in trial_windows(trial.log, window):
+            num = den = 0.0
+            for fault in faults:
+                for t0 in t0s:
+                    lik, g = joint(k, t_k, fault, t0)
+                    num += lik * g
+                    den += lik
+            means[(trial.log.trial, t_k)] = num / den
+    return means
+
+
+def _tiny_renewal_case(seed=5, tempo=0.02):
+    """A participant with a fault, 3-5 commands over two trials and an instruction after a
+    refusal of its robot (maybe a resend)."""
+    from app.trust.events import REFUSE
+    from app.validity.generators import experience_participant
+
+    rng = np.random.default_rng(seed)
+    for _ in range(3000):
+        p = experience_participant("p1", rng, tempo=tempo, n_trials=2, drop=True)
+        cmds = [e for t in p.trials for e in t.log.events if e.sender == HUMAN]
+        after = any(
+            r.type == REFUSE and r.sender == e.receiver and r.time < e.time
+            for t in p.trials
+            for r in t.log.events
+            for e in t.log.events
+            if e.sender == HUMAN and e.type == "instruct"
+        )
+        if 3 <= len(cmds) <= 5 and after and len({e.receiver for e in cmds}) == 2:
+            return p
+    raise AssertionError("no tiny case found")
+
+
+def _hand_made_renewal_case():
+    """Two trials by hand: instructions after two refusals of the same robot (two resends may
+    be pending at once), R1 failures in the drop window (fault hypotheses) and outside it."""
+    from app.trust.design import TrialLog
+    from app.trust.events import RelationalEvent as Ev
+    from app.trust.outcomes import Outcome
+    from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
+
+    def trial(tid, spec, outcomes):
+        events = []
+        for t, robot, kind, reply in spec:
+            events += [Ev(t, HUMAN, robot, kind), Ev(t + 1.0, robot, HUMAN, reply)]
+        events.sort(key=lambda e: e.time)
+        seen = tuple(Outcome(*o) for o in sorted(outcomes))
+        log = TrialLog(tid, 0.0, 150.0, tuple(events), seen)
+        return SyntheticTrial(log, TruePath((0.0,), ({"R1": 0.5, "R2": 0.5},)), {}, None)
+
+    one = trial(
+        "p-1",
+        [
+            (10.0, "R1", "instruct", "refuse"),
+            (20.0, "R1", "instruct", "refuse"),
+            (23.5, "R1", "instruct", "comply"),
+            (40.0, "R1", "instruct", "comply"),
+            (50.0, "R2", "inquire", "report"),
+            (95.0, "R2", "instruct", "refuse"),
+        ],
+        [
+            (35.0, "R1", "failure"),
+            (60.0, "R1", "failure"),
+            (70.0, "R1", "success"),
+            (12.0, "R1", "failure"),
+            (80.0, "R2", "success"),
+        ],
+    )
+    two = trial(
+        "p-2",
+        [
+            (31.0, "R1", "instruct", "refuse"),
+            (33.0, "R1", "instruct", "refuse"),
+            (36.0, "R1", "instruct", "comply"),
+            (90.0, "R2", "instruct", "comply"),
+        ],
+        [(100.0, "R1", "failure"), (110.0, "R1", "success")],
+    )
+    return SyntheticParticipant("p", {"R1": 0.8, "R2": 0.4}, (one, two), None)
+
+
+def test_renewal_limit_equals_brute_force_on_a_tiny_case():
+    from app.validity.limits_renewal import RenewalOracle
+
+    p = _tiny_renewal_case()
+    tempo, window = 0.02, 30.0
+    oracle = RenewalOracle(tempo, cells=4)
+    for robot in ROBOTS:
+        exact = dict(oracle.posteriors(p, robot, window))
+        brute = _renewal_brute_force(p, robot, window, tempo, cells=4)
+        assert exact.keys() == brute.keys() and len(brute) == 10
+        for key, mean in brute.items():
+            assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), (robot, key)
+    wrong = dict(RenewalOracle(tempo, cells=4, p_drop=0.2).posteriors(p, "R1", window))
+    brute = _renewal_brute_force(p, "R1", window, tempo, cells=4)
+    assert max(abs(wrong[k][0] - brute[k]) for k in brute) > 1e-4
+
+
+def test_renewal_limit_is_not_beaten_by_simple_methods_on_its_own_data():
+    from app.validity.limits_renewal import RenewalOracle
+
+    rows = _rmse_rows("renewal", lambda tempo: RenewalOracle(tempo, cells=30), n=6)
+    limit = rows.pop("limit")
+    for name, row in rows.items():
+        assert limit.rmse < row.rmse, (name, limit.rmse, row.rmse)
+
+
+def test_renewal_limit_equals_brute_force_with_two_pending_resends():
+    from app.validity.limits_renewal import RenewalOracle
+
+    p = _hand_made_renewal_case()
+    tempo, window = 0.1, 30.0
+    oracle = RenewalOracle(tempo, cells=3)
+    for robot in ROBOTS:
+        exact = dict(oracle.posteriors(p, robot, window))
+        brute = _renewal_brute_force(p, robot, window, tempo, cells=3)
+        assert exact.keys() == brute.keys() and len(brute) == 10
+        for key, mean in brute.items():
+            assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), (robot, key)
+    assert oracle.max_seen >= 3  # more than one pending resend was held
