@@ -17,6 +17,7 @@ import json
 import math
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -47,6 +48,12 @@ SECTIONS = {
         "<!-- validity-models:end -->",
         "validity-models.png",
     ),
+    #: the limits' run: the models' configurations on the generators with an exact posterior
+    "limits": (
+        "<!-- validity-limits:begin -->",
+        "<!-- validity-limits:end -->",
+        "validity-limits.png",
+    ),
 }
 
 
@@ -68,7 +75,8 @@ def plot(rows: list[Row], path: Path) -> None:
             )
             if not mine:
                 continue
-            style = "-o" if not method.startswith(("constant", "count", "beta")) else "--s"
+            baseline = method.startswith(("constant", "count", "beta", "population"))
+            style = "k:^" if method.startswith("limit") else "--s" if baseline else "-o"
             xs = [r.commands for r in mine]
             axes[0][col].plot(xs, [r.rmse for r in mine], style, label=method, ms=4)
             axes[1][col].plot(
@@ -122,11 +130,17 @@ def from_rows(directories: list[Path], section: str = "all") -> int:
         for r in json.loads((d / "rows.json").read_text(encoding="utf-8"))
     ]
     meta = "\n\n".join(
-        (d / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0] for d in directories
+        _no_paths((d / "table.md").read_text(encoding="utf-8").split("\n\n", 1)[0])
+        for d in directories
     )
     plot(rows, ROOT / "docs" / SECTIONS[section][2])
     write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta, section)
     return 0
+
+
+def _no_paths(meta: str) -> str:
+    """The header with the run's output directory named DIR (no local path in the docs)."""
+    return re.sub(r"--out \S+?(`| )", r"--out DIR\1", meta)
 
 
 def _one_cell(item) -> list[Row]:
@@ -160,9 +174,15 @@ def main(argv: list[str] | None = None) -> int:
         help="all: every filter configuration and the trust-dynamics model | models: the "
         "paper's filter and the trust-dynamics model (with the baselines and limits either way)",
     )
+    parser.add_argument(
+        "--section",
+        choices=tuple(SECTIONS),
+        help="the docs section to write (default: the one of --configs)",
+    )
     args = parser.parse_args(argv)
+    section = args.section or args.configs
     if args.from_rows:
-        return from_rows([Path(x) for x in args.from_rows.split(",")], args.configs)
+        return from_rows([Path(x) for x in args.from_rows.split(",")], section)
     rates = [float(x) for x in args.rates.split(",")]
     generators = args.generators.split(",")
     participants, pilot = args.participants, 40
@@ -213,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown_table(rows)
     print(table)
     load = os.getloadavg()
-    meta = (
+    meta = _no_paths(
         f"`{' '.join(['.venv/bin/python', 'bench/validity.py', *(argv or sys.argv[1:])])}` — "
         f"{participants} participants × {args.trials} trials of 150 s per cell (half with a drop), "
         f"a pilot of {pilot} practice trials per cell, seed {args.seed}; commit {commit or '?'}, "
@@ -230,8 +250,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         plot(rows, out / "validity.png")
     else:
-        plot(rows, ROOT / "docs" / SECTIONS[args.configs][2])
-        write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta, args.configs)
+        plot(rows, ROOT / "docs" / SECTIONS[section][2])
+        write_docs(ROOT / "docs" / "validity.md", docs_tables(rows), meta, section)
     print(f"done in {elapsed:.1f} s", file=sys.stderr)
     return 0
 
