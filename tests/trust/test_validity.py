@@ -158,6 +158,10 @@ def test_bench_runs_small_and_writes_table_rows_and_plot(tmp_path, capsys):
     methods = {r["method"] for r in rows}
     assert {"li-zhang-2024", "constant", "count regression", "beta"} <= methods
     assert {r["generator"] for r in rows} == {"brem", "renewal"}
+    # both generators have their exact posterior: a limit row per cell, every row's gap to it
+    limits = [r for r in rows if r["method"] == "limit (exact posterior)"]
+    assert len(limits) == 4 and all(r["gap"] == 0.0 for r in limits)
+    assert all(math.isfinite(r["gap"]) for r in rows)
     table = (tmp_path / "table.md").read_text()
     assert out.strip() in table  # the table written is the table printed
     assert (tmp_path / "validity.png").stat().st_size > 1000
@@ -169,3 +173,16 @@ def test_docs_table_is_between_markers():
 
     text = (ROOT / "docs" / "validity.md").read_text()
     assert validity.BEGIN in text and validity.END in text
+    for begin, end, _ in validity.SECTIONS.values():
+        assert text.index(begin) < text.index(end)
+
+
+def test_run_headers_name_no_local_directory():
+    sys.path.insert(0, str(ROOT))
+    from bench import validity
+
+    meta = "`.venv/bin/python bench/validity.py --rates 25 --out /x/y_z --jobs 1` — 12 people"
+    assert validity._no_paths(meta) == (
+        "`.venv/bin/python bench/validity.py --rates 25 --out DIR --jobs 1` — 12 people"
+    )
+    assert validity._no_paths("`a --out /x/y`") == "`a --out DIR`"
