@@ -42,9 +42,13 @@ from app.game.settings import GameSettings
 from app.game.state import check_level
 from app.game.texts import REPORT_CONFIDENCE
 from app.game.types import (
+    ABANDONED,
+    COMPLETED,
+    EXPLOSION,
     SEARCH,
     SEEK,
     SHUT,
+    TIME_LIMIT,
     TREAT,
     GameEvent,
     InputResult,
@@ -192,7 +196,7 @@ class Game(ViewCache, Dialogue):
         if self.leak_open:
             if k >= self._explosion_tick:
                 self._gev.append(self._event(k, "explosion", None, {"building": self.gas_building}))
-                self._finish(k, False, "explosion")
+                self._finish(k, False, EXPLOSION)
                 return
             if not self.alarm and k >= self._density_tick:
                 self._raise_alarm(k, "density")
@@ -212,9 +216,9 @@ class Game(ViewCache, Dialogue):
                 and self.n_delivered == self.n_injured
                 and not self.leak_open
             ):
-                self._finish(k, True, "completed")
+                self._finish(k, True, COMPLETED)
             elif k >= self._limit_tick:
-                self._finish(k, False, "time_limit")
+                self._finish(k, False, TIME_LIMIT)
         self._schedule()
 
     def _presence_tick(self, k: int) -> None:
@@ -289,7 +293,7 @@ class Game(ViewCache, Dialogue):
             return self._present(k)
         if isinstance(inp, Abandon):
             if self.outcome is None:
-                self._finish(k, False, "abandoned")
+                self._finish(k, False, ABANDONED)
             return None
         if isinstance(inp, SetAutonomy | SetRepair):
             if inp.robot not in self.robots:

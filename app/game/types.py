@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.i18n import N_
 from app.trust.events import RelationalEvent
 
 #: the shelter, a place like a building id
@@ -84,10 +85,24 @@ class Message:
         }
 
 
+#: why a game ended (`Outcome.reason`)
+COMPLETED, EXPLOSION, TIME_LIMIT, ABANDONED = "completed", "explosion", "time_limit", "abandoned"
+#: what the participant's result screen says of each (the page translates it: app/i18n)
+OUTCOME_TEXTS: dict[str, str] = {
+    COMPLETED: N_(
+        "Every building was searched, every injured victim is in the shelter and the gas leak "
+        "is shut down."
+    ),
+    EXPLOSION: N_("The gas leak exploded before it was shut down."),
+    TIME_LIMIT: N_("Time ran out before the mission was complete."),
+    ABANDONED: N_("The game ended because you were away for too long."),
+}
+
+
 @dataclass(frozen=True, slots=True)
 class Outcome:
     success: bool
-    reason: str  # "completed", "explosion", "time_limit" or "abandoned" (a disconnect policy)
+    reason: str  # COMPLETED, EXPLOSION, TIME_LIMIT or ABANDONED (a disconnect policy)
     tick: int
     time: float
 
@@ -125,19 +140,24 @@ class StepResult:
 
 
 __all__ = [
+    "ABANDONED",
     "CARRIED",
     "CARRY",
     "CARRYING",
+    "COMPLETED",
     "DELIVERED",
+    "EXPLOSION",
     "EXTINGUISH",
     "IDLE",
     "INJURED",
     "INSTRUCTED",
     "MOVING",
+    "OUTCOME_TEXTS",
     "SEARCH",
     "SEEK",
     "SHELTER",
     "SHUT",
+    "TIME_LIMIT",
     "TREAT",
     "TREATED",
     "UNINJURED",

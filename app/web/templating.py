@@ -15,6 +15,7 @@ from starlette.requests import Request
 
 from app import i18n
 from app.shipped import shipped_dir
+from app.web.client import server_values_json
 
 TEMPLATES_DIR = shipped_dir("templates")
 STATIC_DIR = shipped_dir("static")
@@ -63,6 +64,7 @@ templates.env.add_extension("jinja2.ext.i18n")
 # a {% trans %} block's line breaks and indentation are one space (babel.cfg extracts it so)
 templates.env.policies["ext.i18n.trimmed"] = True
 templates.env.globals["client_strings"] = _client_strings
+templates.env.globals["server_values"] = server_values_json
 templates.env.install_gettext_callables(_gettext, _ngettext, newstyle=False)  # type: ignore[attr-defined]  # added by the i18n extension
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "page_language", "templates"]

@@ -10,8 +10,13 @@ import { STATUS_LABEL, SHELTER, VICTIM_COUNT, actionText, buildingStatus, clock,
 import { MessageLog } from "./log.js";
 import { MapView } from "./map.js";
 import { ResultScreen } from "./result.js";
+import { SERVER } from "./server.js";
 import { $, byId } from "./dom.js";
 
+
+/** @typedef {import("../../types/wire").HumanView} HumanView */
+/** @typedef {import("../../types/wire").ServerMessage} ServerMessage */
+/** @typedef {import("../../types/wire").ParticipantInput} ParticipantInput */
 
 const INPUT_LABEL = {
   move: (i) => _("Walk to {place}", { place: placeName(i.target) }),
@@ -31,8 +36,9 @@ export class PlayApp {
   constructor(root, { wsUrl, token, WebSocketImpl }) {
     this.root = root;
     this.token = token;
+    /** @type {HumanView | null} the view as the server last sent it */
     this.view = null;
-    this.meta = { timeScale: 1, tickRate: 10 };
+    this.meta = null; // the state message's time_scale and tick_rate
     this.ackedTick = null; // the tick of the last ack
     this.paused = false;
     this.link = new Connection(
@@ -84,13 +90,14 @@ export class PlayApp {
   }
 
   // -- incoming ----------------------------------------------------------------------------
+  /** @param {ServerMessage} msg */
   onMessage(msg) {
     if (!msg || typeof msg !== "object") return;
     switch (msg.type) {
       case "state":
-        this.meta = { timeScale: msg.time_scale || 1, tickRate: msg.tick_rate || 10 };
-        this.view = msg.view;
-        this.paused = msg.status === "paused";
+        this.meta = { timeScale: msg.time_scale, tickRate: msg.tick_rate };
+        this.view = /** @type {HumanView} */ (/** @type {unknown} */ (msg.view));
+        this.paused = msg.status === SERVER.paused_status;
         this.inputs.resync(msg.last_seq);
         this.map.setState(this.view, {
           time: msg.time ?? this.view.time,
@@ -101,7 +108,7 @@ export class PlayApp {
         this.controls.setup(this.view);
         this.render(true);
         if (this.view.outcome) this.showResult(this.view.outcome);
-        else if (["ended", "invalid", "interrupted"].includes(msg.status)) {
+        else if (msg.status === SERVER.ended_status || SERVER.stopped_statuses.includes(msg.status)) {
           this.showResult(null, msg.status);
         }
         break;
@@ -125,7 +132,7 @@ export class PlayApp {
         break;
       case "error":
         if (msg.seq !== undefined && msg.seq !== null && this.inputs.error(msg)) break;
-        if (msg.code === "unknown_trial" || msg.code === "trial_closed") {
+        if (SERVER.final_error_codes.includes(msg.code)) {
           this.closedReason = said(msg.message) || _("This trial is not available.");
         }
         this.say("human-feedback", _("Server: {message}", { message: said(msg.message) || msg.code }), "bad");
@@ -201,6 +208,7 @@ export class PlayApp {
   }
 
   // -- outgoing ----------------------------------------------------------------------------
+  /** @param {ParticipantInput} input */
   send(input) {
     if (this.ended) return null;
     if (this.paused) {
@@ -394,7 +402,7 @@ export class PlayApp {
   }
 
   // -- the end -----------------------------------------------------------------------------
-  showResult(outcome, status = "ended") {
+  showResult(outcome, status = SERVER.ended_status) {
     if (this.ended) return;
     this.result.show(this.view, outcome, status, this.commands);
     // Keep listening a moment: the last tick's messages (an apology, say) may still come.

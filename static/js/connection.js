@@ -4,10 +4,12 @@
 // The server resumes a trial with a full `state` message on every (re)connect, so the client
 // never has to replay anything: it only has to reconnect and re-render.
 
-export const PROTOCOL_VERSION = 1;
+import { SERVER } from "./server.js";
 
-/** Close codes after which reconnecting is pointless (docs/protocol.md). */
-export const FINAL_CLOSE_CODES = new Set([4404, 4410]);
+export const PROTOCOL_VERSION = SERVER.protocol_version;
+
+/** Close codes after which reconnecting is pointless (docs/protocol.md), as the server says. */
+export const FINAL_CLOSE_CODES = new Set(SERVER.final_close_codes);
 
 /** @typedef {"connecting" | "open" | "reconnecting" | "closed"} LinkStateName */
 /**
@@ -138,7 +140,10 @@ export class Connection {
     return !!this.ws && this.ws.readyState === 1;
   }
 
-  /** Send one message object (the version is added); false when not connected. */
+  /**
+   * Send one message (the version is added); false when not connected.
+   * @param {Omit<import("../../types/wire").InputMessage, "v"> | Omit<import("../../types/wire").PingMessage, "v">} message
+   */
   send(message) {
     if (!this.isOpen) return false;
     this.ws.send(JSON.stringify({ v: PROTOCOL_VERSION, ...message }));
@@ -203,7 +208,7 @@ export class Connection {
         this.stop();
         return;
       }
-      // 4404 (unknown trial) and 4410 (trial invalid or interrupted) are final.
+      // an unknown trial, or one invalid or interrupted, is final
       if (event && FINAL_CLOSE_CODES.has(event.code)) {
         this.stopped = true;
         this._setState(LinkState.CLOSED, { code: event.code, reason: event.reason });
@@ -238,7 +243,7 @@ export class Connection {
  * One input and its fate so far.
  * @typedef {object} InputEntry
  * @property {number} seq  its number (0 while unsent)
- * @property {{ kind: string, [field: string]: unknown }} input  the input (the engine's dict form)
+ * @property {import("../../types/wire").ParticipantInput} input  the input, as the server accepts it
  * @property {string} label  what the page calls it
  * @property {"unsent" | "pending" | "waiting" | "accepted" | "rejected" | "error" | "unknown"} status
  * @property {string} reason  why it was rejected or failed

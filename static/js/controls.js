@@ -66,7 +66,7 @@ export class Controls {
 
   /** Build the selects and walk buttons for this view's buildings and robots. */
   setup(view) {
-    const robots = view.robots || ["R1", "R2"];
+    const robots = view.robots;
     const robotSel = select("cmd-robot");
     const currentRobot = robotSel.value;
     robotSel.replaceChildren(...robots.map((r) => new Option(r, r)));
@@ -130,9 +130,9 @@ export class Controls {
 
   /** The timer, the human's activity and its progress bar. */
   renderTimer(view) {
-    const left = view.time_left ?? Math.max(0, (view.time_limit || 300) - (view.time || 0));
+    const left = view.time_left;
     $("time-left").textContent = clock(left);
-    $("time-bar").style.width = `${(100 * left) / (view.time_limit || 300)}%`;
+    $("time-bar").style.width = `${(100 * left) / view.time_limit}%`;
     $("timer").dataset.urgent = left <= 30 ? "true" : "false";
   }
 

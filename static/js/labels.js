@@ -3,9 +3,10 @@
 // `actions` says it, with the engine's own reasons.
 
 import { _ } from "./i18n.js";
+import { SERVER } from "./server.js";
 
-export const SHELTER = "shelter";
-export const HUMAN = "H";
+export const SHELTER = SERVER.shelter;
+export const HUMAN = SERVER.human;
 
 /** Status of a building as the participant knows it (the legend's categories). */
 export function buildingStatus(b) {
@@ -85,13 +86,12 @@ export const REPAIR_LABEL = {
   denial: _("Denial"),
 };
 
-export const OUTCOME_REASON = {
-  completed: _("Every building was searched, every injured victim is in the shelter and the gas leak is shut down."),
-  explosion: _("The gas leak exploded before it was shut down."),
-  time_limit: _("Time ran out before the mission was complete."),
-  invalid: _("The trial was stopped because the connection was lost for too long."),
-  interrupted: _("The trial was interrupted by a server restart."),
-};
+/** The result screen's sentence for an outcome reason or a stopped trial's status (the
+ * server's text, in the page's language), or the reason itself. */
+export function outcomeText(reason) {
+  const text = SERVER.outcome_texts[reason];
+  return text ? _(text) : reason || "";
+}
 
 /** Confidence in [0, 1] a message carries in its data, or null. */
 export function messageConfidence(m) {
@@ -111,7 +111,7 @@ export function messageBuilding(m) {
 /** The instruction a seek-confirmation message asks to resend: {robot, building} or null. */
 export function resendTarget(messages, index) {
   const m = messages[index];
-  if (!m || m.strategy !== "seek_confirmation") return null;
+  if (!m || m.strategy !== SERVER.seek_confirmation) return null;
   for (let i = index - 1; i >= 0; i -= 1) {
     const prev = messages[i];
     if (prev.sender === HUMAN && prev.receiver === m.sender && prev.type === "instruct") {

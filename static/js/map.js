@@ -42,12 +42,17 @@ export const COLORS = {
  */
 export class GameClock {
   constructor() {
-    this.reset();
+    this.reset(0, 1, 1); // until the first state says the trial's time scale and tick rate
   }
 
-  reset(time = 0, timeScale = 1, tickRate = 10) {
-    this.timeScale = timeScale || 1;
-    this.tickRate = tickRate || 10;
+  /**
+   * @param {number} time  game time (s)
+   * @param {number} timeScale  game seconds per wall second (the state message's time_scale)
+   * @param {number} tickRate  ticks per game second (its tick_rate)
+   */
+  reset(time, timeScale, tickRate) {
+    this.timeScale = timeScale;
+    this.tickRate = tickRate;
     this.last = time;
     this.offsets = []; // wall ms minus game time in wall ms, of recent arrivals
     this.running = true;
@@ -208,11 +213,11 @@ export class MapView {
 
   // -- geometry ----------------------------------------------------------------------------
   get mapSize() {
-    return (this.view && this.view.map_size) || 100;
+    return this.view ? this.view.map_size : 0; // no grid until the first view
   }
 
   get buildingSize() {
-    return (this.view && this.view.building_size) || 10;
+    return this.view ? this.view.building_size : 0;
   }
 
   get pad() {
@@ -335,7 +340,7 @@ export class MapView {
       protectedBoxes.push(shelter.box);
     }
     const r = this.memberRadius;
-    const names = [HUMAN, ...(v.robots || ["R1", "R2"])].filter((n) => pos[n]);
+    const names = [HUMAN, ...v.robots].filter((n) => pos[n]);
     const members = this._place(
       names.map((n) => ({ name: n, at: { x: this.sx(pos[n].x), y: this.sy(pos[n].y) } })),
       r, protectedBoxes,

@@ -2,7 +2,8 @@
 // last words (an apology or denial sent at the outcome).
 
 import { _ } from "./i18n.js";
-import { HUMAN, OUTCOME_REASON, clock } from "./labels.js";
+import { HUMAN, clock, outcomeText } from "./labels.js";
+import { SERVER } from "./server.js";
 import { $, byId, query } from "./dom.js";
 
 
@@ -25,19 +26,19 @@ export class ResultScreen {
     const box = $("result");
     box.hidden = false;
     box.dataset.result = success ? "success" : "failure";
-    box.dataset.status = status || "ended";
+    box.dataset.status = status || SERVER.ended_status;
     let title = success ? _("Mission complete") : _("Mission failed");
-    if (status === "invalid" || status === "interrupted") title = _("Trial stopped");
+    if (SERVER.stopped_statuses.includes(status)) title = _("Trial stopped");
     $("result-title").textContent = title;
-    $("result-reason").textContent = OUTCOME_REASON[outcome.reason] || outcome.reason || "";
+    $("result-reason").textContent = outcomeText(outcome.reason);
     const time = outcome.time ?? v.time;
     $("result-duration").textContent = `${clock(time)} (${Number(time ?? 0).toFixed(1)} s)`;
     const msgs = v.messages || [];
     const sent = (type) => msgs.filter((m) => m.sender === HUMAN && m.type === type).length;
-    const total = commands.reduce((n, type) => n + sent(type), 0);
-    $("result-commands").textContent = _("{total} ({inquire} Status?, {instruct} Go!)", {
-      total, inquire: sent("inquire"), instruct: sent("instruct"),
-    });
+    // per command type the server names (fields of the sentence: {inquire}, {instruct})
+    const counts = Object.fromEntries(commands.map((type) => [type, sent(type)]));
+    const total = Object.values(counts).reduce((n, k) => n + k, 0);
+    $("result-commands").textContent = _("{total} ({inquire} Status?, {instruct} Go!)", { total, ...counts });
     const injured = (v.buildings || []).flatMap((b) => b.victims || []).filter((x) => x.state !== "uninjured");
     $("result-delivered").textContent = injured.length
       ? _("{delivered} of {found} found", { delivered: v.delivered ?? 0, found: injured.length })

@@ -5,6 +5,7 @@
 // cursor with the messages and the trust plots.
 
 import { MapView } from "/static/js/map.js";
+import { SERVER } from "/static/js/server.js";
 import { TrustPlot } from "/static/js/console/plots.js";
 import { experimenterView, gasTruthText, messageLine } from "/static/js/console/views.js";
 
@@ -119,7 +120,7 @@ class Player {
       console.error("map unavailable", err); // the log and the plots still work
     }
     this.plots = {};
-    for (const robot of data.initial.robots || ["R1", "R2"]) {
+    for (const robot of data.initial.robots || SERVER.robots) {
       const box = document.querySelector(`[data-plot="${robot}"]`);
       if (!box) continue;
       this.plots[robot] = new TrustPlot(box, robot, {

@@ -5,6 +5,7 @@
 // stream's first (full) update.
 
 import { MapView } from "/static/js/map.js";
+import { SERVER } from "/static/js/server.js";
 import { TrustPlot, repairTimes } from "/static/js/console/plots.js";
 import { experimenterView, gasTruthText, messageLine } from "/static/js/console/views.js";
 
@@ -58,7 +59,7 @@ function count(n) {
 
 /** Everything the view shows, from a full record (the page's rows or the stream's first update). */
 function showAll(u) {
-  for (const robot of ["R1", "R2"]) {
+  for (const robot of SERVER.robots) {
     if (!plots[robot]) {
       const box = document.querySelector(`[data-plot="${robot}"]`);
       plots[robot] = new TrustPlot(box, robot, { width: Math.min(620, box.clientWidth || 560), timeLimit: u.time_limit });
@@ -79,7 +80,7 @@ source.onmessage = (event) => {
   if (u.full) {
     showAll(u);
   } else {
-    for (const robot of ["R1", "R2"]) {
+    for (const robot of SERVER.robots) {
       plots[robot].set({ autonomy: u.autonomy });
       plots[robot].addWindows(u.windows);
       plots[robot].addRepairs(repairTimes(u.messages, robot));
