@@ -44,17 +44,17 @@ class Dialogue(Planner):
         robot = inp.robot
         if robot not in self.robots:
             return f"There is no robot {robot}."
-        t = k / self._rate
+        t = k / self.tick_rate
         w = self.wording
         if isinstance(inp, Inquire):
             event = RelationalEvent(t, HUMAN, robot, INQUIRE)
-            self._emit(event, w.say("inquire"), None, {})
-            self._replies.append((k + self._reply_ticks, robot, ("report",)))
+            self.emit(event, w.say("inquire"), None, {})
+            self.replies.append((k + self.reply_ticks, robot, ("report",)))
             return None
         b = inp.building
         if not 1 <= b <= self.n_buildings:
             return f"There is no building {b}."
-        self._emit(
+        self.emit(
             RelationalEvent(t, HUMAN, robot, INSTRUCT),
             w.say("instruct", building=b),
             None,
@@ -73,11 +73,11 @@ class Dialogue(Planner):
             del a.seek_pending[b]
         else:
             alpha = 1.0 - a.autonomy
-            u = float(self._rng.random())
+            u = float(self.obey_rng.random())
             data.update(alpha=alpha, draw=u)
             decision = "obey" if u < alpha else "refuse"
         data["decision"] = decision
-        self._gev.append(self._event(k, "instruction", robot, data))
+        self.step_events.append(self.event(k, "instruction", robot, data))
         reply: Reply
         if decision == "comply" and not idle:
             reply = (COMPLY, w.say("comply"), None, {})
@@ -88,13 +88,13 @@ class Dialogue(Planner):
         else:
             reply = (COMPLY, w.say("comply"), None, {})
             self._obey(a, k, b)
-        self._replies.append((k + self._reply_ticks, robot, reply))
+        self.replies.append((k + self.reply_ticks, robot, reply))
         return None
 
     def _refusal(self, a: Agent, k: int, b: int, target: int | str | None) -> Reply:
         w = self.wording
         if SEEK in a.repair:
-            a.seek_pending[b] = k + self._resend_ticks
+            a.seek_pending[b] = k + self.resend_ticks
             gas = self.gas_building
             pct = round(100 * self.density(k))
             text = w.say("seek_confirmation", building=gas, density=pct)
@@ -107,19 +107,19 @@ class Dialogue(Planner):
         return (REFUSE, w.say("refuse", place=w.place(target)), None, data)
 
     def _deliver(self, k: int, robot: str, reply: tuple) -> None:
-        t = k / self._rate
+        t = k / self.tick_rate
         if reply[0] == "report":
             kind, text, strategy, data = self._report(self.agents[robot], k)
         else:
             kind, text, strategy, data = reply
-        self._emit(RelationalEvent(t, robot, HUMAN, kind), text, strategy, data)
+        self.emit(RelationalEvent(t, robot, HUMAN, kind), text, strategy, data)
         gas = data.get("gas_building")
         if gas is not None:
-            self._learn_gas(k, "message", data.get("density"))
+            self.learn_gas(k, "message", data.get("density"))
             # what the message told the human of the hidden gas (a seek-confirmation repair
             # gives the density too), whether or not the human knew it already
             info = {"strategy": strategy, "building": gas, "density": data.get("density")}
-            self._gev.append(self._event(k, "gas_revealed", robot, info))
+            self.step_events.append(self.event(k, "gas_revealed", robot, info))
 
     def _report(self, a: Agent, k: int) -> Reply:
         """The answer to "Status?": what the robot does now. `data` names the building the

@@ -53,13 +53,14 @@ from app.game.types import (
     StepResult,
 )
 from app.game.view_cache import ViewCache
+from app.game.views import Views
 from app.trust.events import HUMAN, RelationalEvent
 
 _INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _SUBTASK_OF = {"search": SEARCH, "treat": TREAT, "shut_gas": SHUT}
 
 
-class Game(ViewCache, Dialogue):
+class Game(Dialogue):
     """One trial. `autonomy` maps each robot to its level in [0, 1] (alpha = 1 - level)."""
 
     def __init__(
@@ -70,6 +71,9 @@ class Game(ViewCache, Dialogue):
         seed: int | None = None,
     ) -> None:
         super().__init__(scenario, settings, autonomy, seed)
+        #: what the readers may see, built from scratch (`views`) and kept up to date
+        self.views = Views(self)
+        self._view_cache = ViewCache(self, self.views)
         self._pending_controls: list[GameEvent] = []
         self._next_due: float = 0  # tick 1 plans the robots
         self._started = False
@@ -77,8 +81,25 @@ class Game(ViewCache, Dialogue):
         self._presence_ticks = sorted(settings.ticks(t) for t in settings.presence_checks)
         self._presence_next = 0
         self._presence_until = math.inf
-        #: the open question as the view shows it ({"index", "since", "until"}), else None
-        self.presence: dict | None = None
+
+    # -- views ---------------------------------------------------------------------------
+    def human_view(self) -> dict:
+        """What the participant may see (schema: docs/engine.md "Human view").
+
+        A fresh dict each call; the entries inside (buildings, messages, positions, ...) are
+        shared with other views and kept while their value does not change, so treat the view
+        as read-only.
+        """
+        return self._view_cache.human_view()
+
+    def human_view_patch(self, since: int | None) -> tuple[int, dict, dict]:
+        """``(version, view, patch)``: the view now and its keys changed since version `since`
+        (`ViewCache.human_view_patch`)."""
+        return self._view_cache.human_view_patch(since)
+
+    def full_state(self) -> dict:
+        """Everything, for the experimenter: the human view plus what only robots know."""
+        return self.views.full_state(self.human_view())
 
     # -- controls --------------------------------------------------------------------------
     def set_autonomy(self, robot: str, level: float) -> None:
@@ -109,7 +130,7 @@ class Game(ViewCache, Dialogue):
             agent.autonomy = control.level
             return [
                 GameEvent(
-                    tick, tick / self._rate, "autonomy", control.robot, {"level": control.level}
+                    tick, tick / self.tick_rate, "autonomy", control.robot, {"level": control.level}
                 )
             ]
         shown = self.gas_shown()
@@ -117,14 +138,14 @@ class Game(ViewCache, Dialogue):
         if SEEK not in agent.repair:
             agent.seek_pending.clear()
         data = {"strategies": sorted(control.strategies)}
-        events = [GameEvent(tick, tick / self._rate, "repair_strategies", control.robot, data)]
+        events = [GameEvent(tick, tick / self.tick_rate, "repair_strategies", control.robot, data)]
         if self.gas_shown() != shown:
             # show_critical_states starts (or stops) showing the hidden gas on the human's map:
             # a game event, so the information a repair gives is told apart from the autonomy
             events.append(
                 GameEvent(
                     tick,
-                    tick / self._rate,
+                    tick / self.tick_rate,
                     "gas_revealed",
                     control.robot,
                     {
@@ -151,19 +172,19 @@ class Game(ViewCache, Dialogue):
             k = self.tick
             over = rules.TRIAL_OVER
             events = [
-                self._event(k, "rejected", HUMAN, {"input": i.to_dict(), "reason": over})
+                self.event(k, "rejected", HUMAN, {"input": i.to_dict(), "reason": over})
                 for i in inputs
             ]
             self.game_log.extend(events)
             answers = [InputResult(i, over) for i in inputs]
-            return StepResult(k, k / self._rate, [], events, [], self.outcome, answers)
+            return StepResult(k, k / self.tick_rate, [], events, [], self.outcome, answers)
         self.tick = k = self.tick + 1
         if not inputs and k < self._next_due and not self._pending_controls:
-            return StepResult(k, k / self._rate, [], [], [], None)
+            return StepResult(k, k / self.tick_rate, [], [], [], None)
         rel: list[RelationalEvent] = []
         gev: list[GameEvent] = []
         msgs: list[Message] = []
-        self._rel, self._gev, self._msgs = rel, gev, msgs
+        self.step_relational, self.step_events, self.step_messages = rel, gev, msgs
         if self._pending_controls:
             gev.extend(self._pending_controls)
             self._pending_controls = []
@@ -179,30 +200,30 @@ class Game(ViewCache, Dialogue):
         self.relational_log.extend(rel)
         self.message_log.extend(msgs)
         self.game_log.extend(gev)
-        return StepResult(k, k / self._rate, rel, gev, msgs, self.outcome, results)
+        return StepResult(k, k / self.tick_rate, rel, gev, msgs, self.outcome, results)
 
     def _advance(self, k: int) -> None:
         if not self._started:
             self._started = True
-            self._changed = True
+            self.world_changed = True
         self._presence_tick(k)
         for agent in self.agents.values():
             if agent.due <= k:
                 self._complete(agent, k)
         if self.leak_open:
-            if k >= self._explosion_tick:
-                self._gev.append(self._event(k, "explosion", None, {"building": self.gas_building}))
+            if k >= self.explosion_tick:
+                self.step_events.append(self.event(k, "explosion", None, {"building": self.gas_building}))
                 self._finish(k, False, "explosion")
                 return
-            if not self.alarm and k >= self._density_tick:
+            if not self.alarm and k >= self.density_tick:
                 self._raise_alarm(k, "density")
-        if self._changed or self._replan:
+        if self.world_changed or self.replan:
             self._plan_robots(k)
-        elif self.leak_open and not self.alarm and k >= self._alarm_check:
+        elif self.leak_open and not self.alarm and k >= self.alarm_check:
             self._check_alarm(k)
-            if self._changed:
+            if self.world_changed:
                 self._plan_robots(k)
-        replies = self._replies
+        replies = self.replies
         while replies and replies[0][0] <= k:
             _, robot, reply = replies.popleft()
             self._deliver(k, robot, reply)
@@ -213,37 +234,37 @@ class Game(ViewCache, Dialogue):
                 and not self.leak_open
             ):
                 self._finish(k, True, "completed")
-            elif k >= self._limit_tick:
+            elif k >= self.limit_tick:
                 self._finish(k, False, "time_limit")
         self._schedule()
 
     def _presence_tick(self, k: int) -> None:
         """The attention question: missed when its time is up; a new one when it is due."""
         if self.presence is not None and k >= self._presence_until:
-            self._gev.append(
-                self._event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
+            self.step_events.append(
+                self.event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
             )
             self.presence, self._presence_until = None, math.inf
         ticks = self._presence_ticks
         if self._presence_next < len(ticks) and k >= ticks[self._presence_next]:
             if self.presence is not None:  # the next one is due before this was answered
-                self._gev.append(
-                    self._event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
+                self.step_events.append(
+                    self.event(k, "presence_missed", HUMAN, {"index": self.presence["index"]})
                 )
             self._presence_next += 1
             until = k + self.settings.ticks(self.settings.presence_window)
-            self.presence = {"index": self._presence_next, "since": k / self._rate,
-                             "until": until / self._rate}  # fmt: skip
+            self.presence = {"index": self._presence_next, "since": k / self.tick_rate,
+                             "until": until / self.tick_rate}  # fmt: skip
             self._presence_until = until
-            self._gev.append(self._event(k, "presence_prompt", HUMAN, dict(self.presence)))
+            self.step_events.append(self.event(k, "presence_prompt", HUMAN, dict(self.presence)))
 
     def _present(self, k: int) -> str | None:
         """The participant answered the attention question (None), or there is none open."""
         if self.presence is None:
             return "There is no question to answer."
-        latency = round(k / self._rate - self.presence["since"], 4)
-        self._gev.append(
-            self._event(k, "presence_answer", HUMAN,
+        latency = round(k / self.tick_rate - self.presence["since"], 4)
+        self.step_events.append(
+            self.event(k, "presence_answer", HUMAN,
                         {"index": self.presence["index"], "latency": latency})
         )  # fmt: skip
         self.presence, self._presence_until = None, math.inf
@@ -254,28 +275,28 @@ class Game(ViewCache, Dialogue):
         if self._presence_next < len(self._presence_ticks):
             due = min(due, self._presence_ticks[self._presence_next])
         due = min(due, self._presence_until)
-        if self._replies:
-            due = min(due, self._replies[0][0])
+        if self.replies:
+            due = min(due, self.replies[0][0])
         if self.leak_open:
-            due = min(due, self._explosion_tick)
+            due = min(due, self.explosion_tick)
             if not self.alarm:
-                due = min(due, self._density_tick, self._alarm_check)
-        due = min(due, self._limit_tick)
+                due = min(due, self.density_tick, self.alarm_check)
+        due = min(due, self.limit_tick)
         self._next_due = due
 
     def _finish(self, k: int, success: bool, reason: str) -> None:
-        self.outcome = Outcome(success, reason, k, k / self._rate)
-        self._gev.append(self._event(k, "outcome", None, self.outcome.to_dict()))
+        self.outcome = Outcome(success, reason, k, k / self.tick_rate)
+        self.step_events.append(self.event(k, "outcome", None, self.outcome.to_dict()))
         self._next_due = math.inf
         if not success:
-            for a in self._robot_agents:
+            for a in self.robot_agents:
                 if a.refusals:
                     self._mistake(a, k, None)
 
     def _reject(self, k: int, inp: Input, reason: str) -> None:
-        self.last_rejected = {"time": k / self._rate, "input": inp.to_dict(), "reason": reason}
-        self._gev.append(
-            self._event(k, "rejected", HUMAN, {"input": inp.to_dict(), "reason": reason})
+        self.last_rejected = {"time": k / self.tick_rate, "input": inp.to_dict(), "reason": reason}
+        self.step_events.append(
+            self.event(k, "rejected", HUMAN, {"input": inp.to_dict(), "reason": reason})
         )
 
     # -- inputs ----------------------------------------------------------------------------
@@ -296,7 +317,7 @@ class Game(ViewCache, Dialogue):
                 return f"There is no robot {inp.robot}."
             if isinstance(inp, SetAutonomy) and not 0.0 <= inp.level <= 1.0:
                 return f"Autonomy must be in [0, 1], got {inp.level}."
-            self._gev.extend(self._apply_control(inp, k))
+            self.step_events.extend(self._apply_control(inp, k))
             return None
         if isinstance(inp, Inquire | Instruct):
             return self._command(inp, k)

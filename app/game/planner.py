@@ -54,15 +54,15 @@ class Planner(Subtasks):
                 if self._can(a, kind, b):
                     self._begin(a, k, kind, b)
                     return
-            self._gev.append(self._event(k, "instruction_done", a.name, {"building": b}))
+            self.step_events.append(self.event(k, "instruction_done", a.name, {"building": b}))
             a.held = None
             a.task = a.task_building = None
-            self._replan.add(a.name)
+            self.replan.add(a.name)
             return
         if not isinstance(b, int) or b != a.task_building:
             if a.task == WAIT and b == SHELTER:
                 return
-            self._replan.add(a.name)
+            self.replan.add(a.name)
             return
         assert a.task is not None
         chain = (EXTINGUISH, SHUT) if a.task == SHUT else (a.task,)
@@ -74,15 +74,15 @@ class Planner(Subtasks):
         if a.refused_for == b:  # it refused the human to come here, and there was nothing to do
             a.refused_for = None
             self._mistake(a, k, b)
-        self._replan.add(a.name)
+        self.replan.add(a.name)
 
     def _begin(self, a: Agent, k: int, kind: str, b: int) -> None:
         if kind == CARRY:
             v = next(v for v in self.victims_at[b] if self.victim_state[v] == TREATED)
             self.victim_state[v] = CARRIED
             a.victim = v
-            self._gev.append(
-                self._event(k, "subtask_start", a.name, {"task": CARRY, "building": b, "victim": v})
+            self.step_events.append(
+                self.event(k, "subtask_start", a.name, {"task": CARRY, "building": b, "victim": v})
             )
             self._start_move(a, k, SHELTER, self.settings.robot_carry_speed, carrying=True)
         else:
@@ -104,11 +104,11 @@ class Planner(Subtasks):
         w = self.wording
         if b is None:  # at the outcome: now, there is no later
             text = w.say(f"{strategy}_failure")
-            self._emit(RelationalEvent(k / self._rate, a.name, HUMAN, REPAIR), text, strategy, {})
+            self.emit(RelationalEvent(k / self.tick_rate, a.name, HUMAN, REPAIR), text, strategy, {})
         else:  # like a reply, so it never overtakes the refusal it is about
             text = w.say(f"{strategy}_building", building=b)
             reply = (REPAIR, text, strategy, {"building": b})
-            self._replies.append((k + self._reply_ticks, a.name, reply))
+            self.replies.append((k + self.reply_ticks, a.name, reply))
 
     def _obey(self, a: Agent, k: int, b: int) -> None:
         a.held = b
@@ -116,15 +116,15 @@ class Planner(Subtasks):
         a.refused_for = None
         if self.gas_robot == a.name:
             self.gas_robot = None
-            self._changed = True  # the other robot may have to take over the gas
+            self.world_changed = True  # the other robot may have to take over the gas
         if a.activity in (EXTINGUISH, SEARCH, SHUT) and a.work_building != b:
             # obeying "regardless of its own mission": it drops the sub-task (progress is lost)
             kind, where = a.work, a.work_building
             assert kind is not None and where is not None
             del self.busy[(kind, where)]
             a.activity, a.work, a.due = IDLE, None, math.inf
-            self._gev.append(
-                self._event(k, "subtask_abort", a.name, {"task": kind, "building": where})
+            self.step_events.append(
+                self.event(k, "subtask_abort", a.name, {"task": kind, "building": where})
             )
         if a.activity in (IDLE, MOVING):
             if a.location == b:
@@ -138,41 +138,41 @@ class Planner(Subtasks):
         """Seconds robot `a` needs to shut the leak: finish what it does, go, (extinguish,) shut."""
         s = self.settings
         if a.activity == CARRYING:
-            busy = (a.due - k) / self._rate
-            frm: tuple[float, float] = self._xy[SHELTER]
+            busy = (a.due - k) / self.tick_rate
+            frm: tuple[float, float] = self.xy[SHELTER]
         elif a.activity in (IDLE, MOVING):
             busy = 0.0
             frm = self.position(a.name, k)
         else:
-            busy = (a.due - k) / self._rate
+            busy = (a.due - k) / self.tick_rate
             frm = (a.x, a.y)
         extra = s.shut_gas_duration + (
             s.extinguish_duration if self.fire[self.gas_building] else 0.0
         )
-        return busy + self._dist(frm, self.gas_building) / s.robot_speed + extra
+        return busy + self.dist_to(frm, self.gas_building) / s.robot_speed + extra
 
     def _raise_alarm(self, k: int, reason: str) -> None:
         self.alarm = True
-        self._changed = True
-        self._gev.append(
-            self._event(k, "gas_alarm", None, {"reason": reason, "density": self.density(k)})
+        self.world_changed = True
+        self.step_events.append(
+            self.event(k, "gas_alarm", None, {"reason": reason, "density": self.density(k)})
         )
 
     def _check_alarm(self, k: int) -> None:
         """Priority (1)'s time test; schedules the next test when the leak is not yet urgent."""
-        free = [a for a in self._robot_agents if a.held is None]
+        free = [a for a in self.robot_agents if a.held is None]
         if not free:
-            self._alarm_check = math.inf  # re-tested when a robot is released (a re-plan)
+            self.alarm_check = math.inf  # re-tested when a robot is released (a re-plan)
             return
         need = min(self._need(a, k) for a in free)
-        slack = (self.scenario.explosion_time - k / self._rate) - (
+        slack = (self.scenario.explosion_time - k / self.tick_rate) - (
             need + self.settings.gas_safety_margin
         )
         if slack <= 0:
             self._raise_alarm(k, "time")
         else:
             # slack falls by at most 2 s per s (time passes, a robot moves away at full speed)
-            self._alarm_check = k + max(1, math.floor(slack / 2 * self._rate))
+            self.alarm_check = k + max(1, math.floor(slack / 2 * self.tick_rate))
 
     def _assign_gas(self, k: int) -> None:
         """Priority (1): one robot, the free one that can shut the leak first, owns the gas."""
@@ -184,14 +184,14 @@ class Planner(Subtasks):
         current = self.agents[self.gas_robot] if self.gas_robot else None
         if current is not None and current.held is None:
             return
-        free = [a for a in self._robot_agents if a.held is None]
+        free = [a for a in self.robot_agents if a.held is None]
         if not free:
             self.gas_robot = None
             return
         best = min(free, key=lambda a: (self._need(a, k), a.name))
         self.gas_robot = best.name
-        self._gev.append(
-            self._event(k, "gas_assigned", best.name, {"need": round(self._need(best, k), 4)})
+        self.step_events.append(
+            self.event(k, "gas_assigned", best.name, {"need": round(self._need(best, k), 4)})
         )
 
     # -- planning --------------------------------------------------------------------------
@@ -200,23 +200,23 @@ class Planner(Subtasks):
             if self.leak_open and not self.alarm:
                 self._check_alarm(k)
             self._assign_gas(k)
-            changed, self._changed = self._changed, False
-            replan, self._replan = self._replan, set()
+            changed, self.world_changed = self.world_changed, False
+            replan, self.replan = self.replan, set()
             # the gas robot plans last, so the other robot has already left the gas building
-            order = sorted(self._robot_agents, key=lambda a: a.name == self.gas_robot)
+            order = sorted(self.robot_agents, key=lambda a: a.name == self.gas_robot)
             for a in order:
                 if a.held is not None or a.activity not in (IDLE, MOVING):
                     continue
                 if changed or a.name in replan:
                     self._plan(a, k)
-            if not self._changed and not self._replan:
+            if not self.world_changed and not self.replan:
                 return
 
     def _choose(self, a: Agent, k: int) -> tuple[str, int | str]:
         """SPEC §1 robot reasoning: the five priorities, never the other robot's target."""
         others = {
             (o.held if o.held is not None else o.task_building)
-            for o in self._robot_agents
+            for o in self.robot_agents
             if o is not a
         }
         here = self.position(a.name, k) if a.activity == MOVING else (a.x, a.y)
@@ -241,7 +241,7 @@ class Planner(Subtasks):
                     and self.gas_robot not in (None, a.name)
                 ):
                     continue
-                d = self._dist(here, b)
+                d = self.dist_to(here, b)
                 if best is None or d < best[0]:
                     best = (d, b)
             if best is not None:
@@ -263,7 +263,7 @@ class Planner(Subtasks):
             wrong, a.refused_for = a.refused_for, None
             self._mistake(a, k, wrong)
         a.task, a.task_building = kind, target
-        self._gev.append(self._event(k, "robot_plan", a.name, {"task": kind, "target": target}))
+        self.step_events.append(self.event(k, "robot_plan", a.name, {"task": kind, "target": target}))
         if a.location == target:
             if kind != WAIT:
                 self._robot_act(a, k)

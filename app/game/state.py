@@ -118,14 +118,14 @@ class GameState:
                 raise ValueError(f"unknown robot {robot!r} in autonomy; robots are {ROBOTS}")
             check_level(level)
         s = settings
-        self._rate = s.tick_rate
-        self._rng = child_rng(self.seed, SeedStream.OBEY)
+        self.tick_rate = s.tick_rate
+        self.obey_rng = child_rng(self.seed, SeedStream.OBEY)
         self.tick = 0
         n = len(scenario.buildings)
         self.n_buildings = n
-        self._xy: dict[int | str, tuple[float, float]] = {SHELTER: scenario.shelter}
+        self.xy: dict[int | str, tuple[float, float]] = {SHELTER: scenario.shelter}
         for b in scenario.buildings:
-            self._xy[b.id] = (b.x, b.y)
+            self.xy[b.id] = (b.x, b.y)
         self.fire = [False] + [b.fire for b in scenario.buildings]
         self.searched = [False] * (n + 1)
         self.victims_at: list[list[int]] = [[]] + [list(b.victims) for b in scenario.buildings]
@@ -141,15 +141,15 @@ class GameState:
         self.alarm = False
         self.gas_robot: str | None = None
         self.gas_known: dict[str, Any] | None = None  # what the human learned of the gas
-        self._explosion_tick = math.ceil(scenario.explosion_time * self._rate - 1e-9)
-        self._density_tick = math.ceil(
-            s.gas_replan_density * scenario.explosion_time * self._rate - 1e-9
+        self.explosion_tick = math.ceil(scenario.explosion_time * self.tick_rate - 1e-9)
+        self.density_tick = math.ceil(
+            s.gas_replan_density * scenario.explosion_time * self.tick_rate - 1e-9
         )
-        self._alarm_check: float = 0  # tick of the next time-based priority-(1) check
-        self._limit_tick = s.time_limit_ticks
-        self._reply_ticks = round(s.reply_delay * self._rate)
-        self._resend_ticks = round(s.resend_window * self._rate)
-        self._durations = {
+        self.alarm_check: float = 0  # tick of the next time-based priority-(1) check
+        self.limit_tick = s.time_limit_ticks
+        self.reply_ticks = round(s.reply_delay * self.tick_rate)
+        self.resend_ticks = round(s.resend_window * self.tick_rate)
+        self.durations = {
             EXTINGUISH: s.ticks(s.extinguish_duration),
             SEARCH: s.ticks(s.search_duration),
             TREAT: s.ticks(s.treat_duration),
@@ -168,27 +168,29 @@ class GameState:
             agent = Agent(robot, sx, sy, s.robot_speed)
             agent.autonomy = float(autonomy[robot])
             self.agents[robot] = agent
-        self._robot_agents = [self.agents[r] for r in self.robots]
+        self.robot_agents = [self.agents[r] for r in self.robots]
 
-        self._replies: deque[tuple[int, str, Any]] = deque()  # (due tick, robot, reply)
+        self.replies: deque[tuple[int, str, Any]] = deque()  # (due tick, robot, reply)
         self.outcome: Outcome | None = None
         self.relational_log: list[RelationalEvent] = []
         self.message_log: list[Message] = []
-        self._message_views: list[dict] = []  # message_log as dicts, for the views
+        self.message_views: list[dict] = []  # message_log as dicts, for the views
         self.game_log: list[GameEvent] = []
         self.input_log: list[tuple[int, Input]] = []
         self.last_rejected: dict[str, Any] | None = None
-        # per-step buffers
-        self._rel: list[RelationalEvent] = []
-        self._gev: list[GameEvent] = []
-        self._msgs: list[Message] = []
-        self._changed = False
-        self._replan: set[str] = set()
+        #: the open attention question as the view shows it ({"index", "since", "until"}), else None
+        self.presence: dict | None = None
+        # per-step buffers: what the tick being stepped produced, and what must re-plan
+        self.step_relational: list[RelationalEvent] = []
+        self.step_events: list[GameEvent] = []
+        self.step_messages: list[Message] = []
+        self.world_changed = False
+        self.replan: set[str] = set()
 
     # -- reading ---------------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return self.tick / self._rate
+        return self.tick / self.tick_rate
 
     @property
     def autonomy(self) -> dict[str, float]:
@@ -203,47 +205,47 @@ class GameState:
         k = self.tick if tick is None else tick
         if self.shut_tick is not None:
             k = min(k, self.shut_tick)
-        return min(1.0, k / self._rate / self.scenario.explosion_time)
+        return min(1.0, k / self.tick_rate / self.scenario.explosion_time)
 
     def gas_shown(self) -> bool:
         """Whether a robot shows the gas on the human's map (`show_critical_states`)."""
-        return any("show_critical_states" in a.repair for a in self._robot_agents)
+        return any("show_critical_states" in a.repair for a in self.robot_agents)
 
     def position(self, name: str, tick: int | None = None) -> tuple[float, float]:
         """Where agent `name` is at `tick` (default now)."""
         a = self.agents[name]
         k = self.tick if tick is None else tick
         if a.activity in (MOVING, CARRYING):
-            s = min(a.speed * (k - a.t0) / self._rate, a.dist)
+            s = min(a.speed * (k - a.t0) / self.tick_rate, a.dist)
             return (a.x + a.ux * s, a.y + a.uy * s)
         return (a.x, a.y)
 
-    def _dist(self, xy: tuple[float, float], target: int | str) -> float:
-        tx, ty = self._xy[target]
+    def dist_to(self, xy: tuple[float, float], target: int | str) -> float:
+        tx, ty = self.xy[target]
         return math.hypot(tx - xy[0], ty - xy[1])
 
     # -- recording -------------------------------------------------------------------------
-    def _event(self, k: int, kind: str, actor: str | None, data: dict | None = None) -> GameEvent:
-        return GameEvent(k, k / self._rate, kind, actor, data or {})
+    def event(self, k: int, kind: str, actor: str | None, data: dict | None = None) -> GameEvent:
+        return GameEvent(k, k / self.tick_rate, kind, actor, data or {})
 
-    def _emit(self, event: RelationalEvent, text: str, strategy: str | None, data: dict) -> None:
+    def emit(self, event: RelationalEvent, text: str, strategy: str | None, data: dict) -> None:
         message = Message(event, text, strategy, data)
-        self._rel.append(event)
-        self._msgs.append(message)
-        self._message_views.append(message.to_dict())
+        self.step_relational.append(event)
+        self.step_messages.append(message)
+        self.message_views.append(message.to_dict())
 
-    def _learn_gas(self, k: int, source: str, density: float | None) -> None:
+    def learn_gas(self, k: int, source: str, density: float | None) -> None:
         known = self.gas_known
         if known is None or density is not None:
             first = known is None
             self.gas_known = {
                 "building": self.gas_building,
                 "density": density,
-                "as_of": k / self._rate if density is not None else None,
+                "as_of": k / self.tick_rate if density is not None else None,
                 "source": source if known is None else known["source"],
             }
             if first:
-                self._gev.append(self._event(k, "gas_learned", HUMAN, {"source": source}))
+                self.step_events.append(self.event(k, "gas_learned", HUMAN, {"source": source}))
 
 
 __all__ = ["Agent", "GameState", "check_level"]

@@ -36,7 +36,7 @@ class Subtasks(GameState):
         self, a: Agent, k: int, dest: int | str, speed: float, carrying: bool = False
     ) -> None:
         x, y = self.position(a.name, k)
-        tx, ty = self._xy[dest]
+        tx, ty = self.xy[dest]
         dist = math.hypot(tx - x, ty - y)
         a.x, a.y, a.t0, a.speed, a.dest, a.location = x, y, k, speed, dest, None
         a.dist = dist
@@ -45,10 +45,10 @@ class Subtasks(GameState):
         else:
             a.ux = a.uy = 0.0
         a.activity = CARRYING if carrying else MOVING
-        a.due = k + math.ceil(dist / speed * self._rate - 1e-9)
+        a.due = k + math.ceil(dist / speed * self.tick_rate - 1e-9)
         if not carrying:
-            self._gev.append(
-                self._event(k, "move", a.name, {"target": dest, "arrive_time": a.due / self._rate})
+            self.step_events.append(
+                self.event(k, "move", a.name, {"target": dest, "arrive_time": a.due / self.tick_rate})
             )
         if a.due <= k:
             self._complete(a, k)
@@ -56,7 +56,7 @@ class Subtasks(GameState):
     def _start_work(self, a: Agent, k: int, kind: str, b: int, victim: int | None = None) -> None:
         a.activity = a.work = kind
         a.work_building, a.victim, a.work_start = b, victim, k
-        a.due = k + self._durations[kind]
+        a.due = k + self.durations[kind]
         if victim is not None:
             self.treating.add(victim)
         else:
@@ -64,11 +64,11 @@ class Subtasks(GameState):
         data: dict[str, Any] = {
             "task": kind,
             "building": b,
-            "duration": self._durations[kind] / self._rate,
+            "duration": self.durations[kind] / self.tick_rate,
         }
         if victim is not None:
             data["victim"] = victim
-        self._gev.append(self._event(k, "subtask_start", a.name, data))
+        self.step_events.append(self.event(k, "subtask_start", a.name, data))
 
     def _complete(self, a: Agent, k: int) -> None:
         """Whatever agent `a` had due now: an arrival, a delivery or a sub-task's end."""
@@ -84,11 +84,11 @@ class Subtasks(GameState):
         data: dict[str, Any] = {"task": kind, "building": b}
         if v is not None:
             data["victim"] = v
-        self._gev.append(self._event(k, "subtask_finish", a.name, data))
-        self._changed = True
+        self.step_events.append(self.event(k, "subtask_finish", a.name, data))
+        self.world_changed = True
         if kind == EXTINGUISH:
             self.fire[b] = False
-            self._gev.append(self._event(k, "fire_out", a.name, {"building": b}))
+            self.step_events.append(self.event(k, "fire_out", a.name, {"building": b}))
         elif kind == SEARCH:
             del self.busy[(SEARCH, b)]
             self.searched[b] = True
@@ -98,32 +98,32 @@ class Subtasks(GameState):
                 injured = self.victim_injured[victim]
                 self.victim_state[victim] = INJURED if injured else UNINJURED
                 revealed.append({"id": victim, "injured": injured})
-            self._gev.append(
-                self._event(k, "victims_revealed", a.name, {"building": b, "victims": revealed})
+            self.step_events.append(
+                self.event(k, "victims_revealed", a.name, {"building": b, "victims": revealed})
             )
             if a is self.human and b == self.gas_building:
-                self._learn_gas(k, "search", self.density(k))
+                self.learn_gas(k, "search", self.density(k))
         elif kind == TREAT:
             assert v is not None
             self.treating.discard(v)
             self.victim_state[v] = TREATED
-            self._gev.append(self._event(k, "victim_treated", a.name, {"victim": v, "building": b}))
+            self.step_events.append(self.event(k, "victim_treated", a.name, {"victim": v, "building": b}))
         elif kind == SHUT:
             del self.busy[(SHUT, b)]
             self.leak_open = False
             self.shut_tick = k
-            self._gev.append(
-                self._event(k, "gas_shut", a.name, {"building": b, "density": self.density(k)})
+            self.step_events.append(
+                self.event(k, "gas_shut", a.name, {"building": b, "density": self.density(k)})
             )
         if a is not self.human:
             if a.held is not None:
                 self._robot_act(a, k)
             else:
-                self._replan.add(a.name)
+                self.replan.add(a.name)
 
     def _arrive(self, a: Agent, k: int, carrying: bool) -> None:
         assert a.dest is not None
-        a.x, a.y = self._xy[a.dest]
+        a.x, a.y = self.xy[a.dest]
         a.location, a.activity = a.dest, IDLE
         if carrying:
             v = a.victim
@@ -131,15 +131,15 @@ class Subtasks(GameState):
             a.victim = None
             self.victim_state[v] = DELIVERED
             self.n_delivered += 1
-            self._gev.append(self._event(k, "subtask_finish", a.name, {"task": CARRY, "victim": v}))
-            self._gev.append(self._event(k, "victim_delivered", a.name, {"victim": v}))
-            self._changed = True
+            self.step_events.append(self.event(k, "subtask_finish", a.name, {"task": CARRY, "victim": v}))
+            self.step_events.append(self.event(k, "victim_delivered", a.name, {"victim": v}))
+            self.world_changed = True
             if a.held is not None:
                 self._robot_act(a, k)
             else:
-                self._replan.add(a.name)
+                self.replan.add(a.name)
             return
-        self._gev.append(self._event(k, "arrive", a.name, {"location": a.location}))
+        self.step_events.append(self.event(k, "arrive", a.name, {"location": a.location}))
         if a is not self.human:
             self._robot_act(a, k)
 

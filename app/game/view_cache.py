@@ -7,27 +7,33 @@ its value is shared between views until then, so views handed out are read-only.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from typing import Any, Protocol
 
 from app.game import rules
-from app.game.scenario import Scenario
-from app.game.settings import GameSettings
+from app.game.state import Agent, GameState
 from app.game.types import CARRYING, IDLE, MOVING
-from app.game.views import Views
 from app.trust.events import HUMAN
 
 
-class ViewCache(Views):
-    def __init__(
-        self,
-        scenario: Scenario,
-        settings: GameSettings,
-        autonomy: Mapping[str, float],
-        seed: int | None = None,
-    ) -> None:
-        super().__init__(scenario, settings, autonomy, seed)
-        self._view_agents = [self.human, *self._robot_agents]
+class ViewParts(Protocol):
+    """What the cache needs built from scratch (`app.game.views.Views` has it)."""
+
+    def fresh_human_view(self) -> dict: ...
+
+    def buildings(self) -> list[dict]: ...
+
+    def gas(self) -> dict | None: ...
+
+    def activity(self, a: Agent) -> dict: ...
+
+
+class ViewCache:
+    """The human view of `state`, kept up to date from `parts` (only what changed is rebuilt)."""
+
+    def __init__(self, state: GameState, parts: ViewParts) -> None:
+        self._state = state
+        self._parts = parts
+        self._view_agents = [state.human, *state.robot_agents]
         self._buildings_version = -1
         self._buildings_view: list[dict] = []
         self._view: dict | None = None
@@ -70,32 +76,33 @@ class ViewCache(Views):
 
     def _refresh_view(self) -> dict:
         """Bring the cached view up to date; stamp each key whose value changed."""
+        g = self._state
         view = self._view
         if view is None:
-            view = self._view = self._human_view_full()
+            view = self._view = self._parts.fresh_human_view()
             self._view_stamps = self._view_stamps_now()
             self._view_changed = dict.fromkeys(view, 0)
             return view
         st = self._view_stamps
-        s = self.settings
+        s = g.settings
         new: dict[str, Any] = {}
-        tick = self.tick
+        tick = g.tick
         if tick != view["tick"]:
             new["tick"] = tick
-            new["time"] = self.time
-            new["time_left"] = max(0.0, round(s.time_limit - self.time, 4))
-        wv = self.world_version
+            new["time"] = g.time
+            new["time_left"] = max(0.0, round(s.time_limit - g.time, 4))
+        wv = g.world_version
         if wv != st["buildings"]:
             st["buildings"] = wv
             if self._buildings_version != wv:
-                self._buildings_view = self._build_buildings_view()
+                self._buildings_view = self._parts.buildings()
                 self._buildings_version = wv
             new["buildings"] = self._buildings_view
-        new["delivered"] = self.n_delivered
+        new["delivered"] = g.n_delivered
         gas_key = self._gas_key()
         if gas_key is None or gas_key != st["gas"]:
             st["gas"] = gas_key
-            new["gas"] = self._gas_view()
+            new["gas"] = self._parts.gas()
         pos_key = self._positions_key()
         if pos_key is None or pos_key != st["positions"]:
             st["positions"] = pos_key
@@ -103,29 +110,29 @@ class ViewCache(Views):
         human_key = self._human_key()
         if human_key is None or human_key != st["human"]:
             st["human"] = human_key
-            h = self.human
+            h = g.human
             here = new.get("positions", view["positions"])[HUMAN]  # its rounded position
             new["human"] = {
                 "x": here["x"],
                 "y": here["y"],
                 "location": h.location,
-                **self._activity_view(h),
+                **self._parts.activity(h),
             }
-        actions_key = rules.actions_key(self)
+        actions_key = rules.actions_key(g)
         if actions_key != st["actions"]:
             st["actions"] = actions_key
-            new["actions"] = rules.actions_view(self)
-        n = len(self._message_views)
+            new["actions"] = rules.actions_view(g)
+        n = len(g.message_views)
         if n != st["messages"]:
             st["messages"] = n
-            new["messages"] = list(self._message_views)  # shared entries: treat as read-only
-        if self.last_rejected is not st["last_rejected"]:
-            st["last_rejected"] = self.last_rejected
-            new["last_rejected"] = self.last_rejected
-        if self.outcome is not st["outcome"]:
-            st["outcome"] = self.outcome
-            new["outcome"] = None if self.outcome is None else self.outcome.to_dict()
-        presence = getattr(self, "presence", None)
+            new["messages"] = list(g.message_views)  # shared entries: treat as read-only
+        if g.last_rejected is not st["last_rejected"]:
+            st["last_rejected"] = g.last_rejected
+            new["last_rejected"] = g.last_rejected
+        if g.outcome is not st["outcome"]:
+            st["outcome"] = g.outcome
+            new["outcome"] = None if g.outcome is None else g.outcome.to_dict()
+        presence = g.presence
         if presence is not st["presence"]:
             st["presence"] = presence
             new["presence"] = presence
@@ -142,9 +149,10 @@ class ViewCache(Views):
 
     # What each slow key's value is a function of (None: recompute every time).
     def _gas_key(self) -> tuple | None:
-        if self.gas_shown():
+        g = self._state
+        if g.gas_shown():
             return None  # live density, as of now
-        return (id(self.gas_known), self.gas_known, self.leak_open)
+        return (id(g.gas_known), g.gas_known, g.leak_open)
 
     def _positions_key(self) -> tuple | None:
         key = []
@@ -156,14 +164,16 @@ class ViewCache(Views):
         return tuple(key)
 
     def _human_key(self) -> tuple | None:
-        h = self.human
+        g = self._state
+        h = g.human
         if h.activity != IDLE:
             return None  # moving or in a sub-task: progress and remaining change every tick
         return (h.x, h.y, h.location)
 
     def _positions_now(self) -> dict:
-        """``_positions_view()``, reusing the entries of agents standing where they stood."""
-        k, rate, cache = self.tick, self._rate, self._position_entries
+        """``Views.positions()``, reusing the entries of agents standing where they stood."""
+        g = self._state
+        k, rate, cache = g.tick, g.tick_rate, self._position_entries
         positions = {}
         for a in self._view_agents:
             if a.activity in (MOVING, CARRYING):  # the arithmetic of position()
@@ -177,16 +187,17 @@ class ViewCache(Views):
         return positions
 
     def _view_stamps_now(self) -> dict[str, Any]:
+        g = self._state
         return {
-            "buildings": self.world_version,
+            "buildings": g.world_version,
             "gas": self._gas_key(),
             "positions": self._positions_key(),
             "human": self._human_key(),
-            "actions": rules.actions_key(self),
-            "messages": len(self._message_views),
-            "last_rejected": self.last_rejected,
-            "outcome": self.outcome,
-            "presence": getattr(self, "presence", None),
+            "actions": rules.actions_key(g),
+            "messages": len(g.message_views),
+            "last_rejected": g.last_rejected,
+            "outcome": g.outcome,
+            "presence": g.presence,
         }
 
 

@@ -1,6 +1,7 @@
-"""What each reader may see: the human view (schema: docs/engine.md "Human view"), built from
-scratch here, and the experimenter's full state. `view_cache` keeps the human view up to date
-incrementally; `_human_view_full` is its reference (the cache test rebuilds it every tick)."""
+"""What each reader may see: the human view (schema: docs/engine.md "Human view") built from
+scratch, and the experimenter's full state. `Views` only reads its `GameState`; `view_cache`
+keeps the human view up to date incrementally, with `Views.fresh_human_view` as its reference
+(the cache test rebuilds it every tick)."""
 
 from __future__ import annotations
 
@@ -15,24 +16,33 @@ from app.trust.events import COMMAND_TYPES, HUMAN
 SCHEMA = 1
 
 
-class Views(GameState):
-    def _gas_view(self) -> dict | None:
-        if self.gas_shown():
+class Views:
+    """The views of one trial's `state`, each built from scratch when asked."""
+
+    def __init__(self, state: GameState) -> None:
+        self._state = state
+
+    def gas(self) -> dict | None:
+        """The view's ``gas``: what the human knows of the leak (or is shown of it)."""
+        g = self._state
+        if g.gas_shown():
             return {
-                "building": self.gas_building,
-                "density": round(self.density(), 4),
-                "as_of": self.time,
-                "shut": not self.leak_open,
+                "building": g.gas_building,
+                "density": round(g.density(), 4),
+                "as_of": g.time,
+                "shut": not g.leak_open,
                 "source": "shown",
             }
-        if self.gas_known is None:
+        if g.gas_known is None:
             return None
-        view = dict(self.gas_known)
-        view["shut"] = not self.leak_open
+        view = dict(g.gas_known)
+        view["shut"] = not g.leak_open
         return view
 
-    def _activity_view(self, a: Agent) -> dict:
-        k = self.tick
+    def activity(self, a: Agent) -> dict:
+        """What agent `a` does now: action, target, progress in [0, 1], seconds remaining."""
+        g = self._state
+        k = g.tick
         if a.activity in (MOVING, CARRYING):
             total = a.due - a.t0
             progress = 1.0 if total <= 0 else (k - a.t0) / total
@@ -40,7 +50,7 @@ class Views(GameState):
                 "action": a.activity,
                 "target": a.dest,
                 "progress": round(progress, 4),
-                "remaining": round((a.due - k) / self._rate, 4),
+                "remaining": round((a.due - k) / g.tick_rate, 4),
             }
         if a.activity in (IDLE,):
             return {"action": IDLE, "target": None, "progress": None, "remaining": None}
@@ -49,95 +59,98 @@ class Views(GameState):
             "action": a.activity,
             "target": a.work_building,
             "progress": round((k - a.work_start) / total, 4),
-            "remaining": round((a.due - k) / self._rate, 4),
+            "remaining": round((a.due - k) / g.tick_rate, 4),
         }
 
-    def _build_buildings_view(self) -> list[dict]:
+    def buildings(self) -> list[dict]:
+        """The view's ``buildings``: fire, searched, and the victims of a searched building."""
+        g = self._state
         buildings = []
-        for b in self.scenario.buildings:
-            searched = self.searched[b.id]
+        for b in g.scenario.buildings:
+            searched = g.searched[b.id]
             victims = None
             if searched:
                 victims = [
                     {
                         "id": v,
-                        "state": TREATED
-                        if self.victim_state[v] == CARRIED
-                        else self.victim_state[v],
+                        "state": TREATED if g.victim_state[v] == CARRIED else g.victim_state[v],
                     }
-                    for v in self.victims_at[b.id]
+                    for v in g.victims_at[b.id]
                 ]
             buildings.append(
                 {
                     "id": b.id,
                     "x": b.x,
                     "y": b.y,
-                    "fire": self.fire[b.id],
+                    "fire": g.fire[b.id],
                     "searched": searched,
                     "victims": victims,
                 }
             )
         return buildings
 
-    def _positions_view(self) -> dict:
+    def positions(self) -> dict:
+        """Every agent's position now, rounded to mm."""
+        g = self._state
         positions = {}
-        for name in (HUMAN, *self.robots):
-            px, py = self.position(name)
+        for name in (HUMAN, *g.robots):
+            px, py = g.position(name)
             positions[name] = {"x": round(px, 3), "y": round(py, 3)}
         return positions
 
-    def _human_agent_view(self) -> dict:
-        h = self.human
-        x, y = self.position(HUMAN)
+    def human_agent(self) -> dict:
+        """The view's ``human``: where the participant's agent is and what it does."""
+        g = self._state
+        x, y = g.position(HUMAN)
         return {
             "x": round(x, 3),
             "y": round(y, 3),
-            "location": h.location,
-            **self._activity_view(h),
+            "location": g.human.location,
+            **self.activity(g.human),
         }
 
-    def _human_view_full(self) -> dict:
+    def fresh_human_view(self) -> dict:
         """The human view built from scratch, nothing cached (the reference for the cache)."""
-        s = self.settings
+        g = self._state
+        s = g.settings
         return {
             "schema": SCHEMA,
-            "tick": self.tick,
-            "time": self.time,
-            "time_left": max(0.0, round(s.time_limit - self.time, 4)),
+            "tick": g.tick,
+            "time": g.time,
+            "time_left": max(0.0, round(s.time_limit - g.time, 4)),
             "time_limit": s.time_limit,
             "tick_rate": s.tick_rate,
             "map_size": s.map_size,
             "building_size": s.building_size,
-            "robots": list(self.robots),
-            "commands": {kind: getattr(self.wording, kind) for kind in COMMAND_TYPES},
-            "shelter": {"x": self.scenario.shelter[0], "y": self.scenario.shelter[1]},
-            "buildings": self._build_buildings_view(),
-            "delivered": self.n_delivered,
-            "gas": self._gas_view(),
-            "positions": self._positions_view(),
-            "human": self._human_agent_view(),
-            "actions": rules.actions_view(self),
-            "messages": list(self._message_views),
-            "last_rejected": self.last_rejected,
-            "outcome": None if self.outcome is None else self.outcome.to_dict(),
-            "presence": getattr(self, "presence", None),
+            "robots": list(g.robots),
+            "commands": {kind: getattr(g.wording, kind) for kind in COMMAND_TYPES},
+            "shelter": {"x": g.scenario.shelter[0], "y": g.scenario.shelter[1]},
+            "buildings": self.buildings(),
+            "delivered": g.n_delivered,
+            "gas": self.gas(),
+            "positions": self.positions(),
+            "human": self.human_agent(),
+            "actions": rules.actions_view(g),
+            "messages": list(g.message_views),
+            "last_rejected": g.last_rejected,
+            "outcome": None if g.outcome is None else g.outcome.to_dict(),
+            "presence": g.presence,
         }
 
-    def human_view(self) -> dict:
-        raise NotImplementedError  # the cached view (view_cache)
-
-    def full_state(self) -> dict:
-        """Everything, for the experimenter: the human view plus what only robots know."""
-        view = self.human_view()
+    def full_state(self, human_view: dict) -> dict:
+        """Everything, for the experimenter: `human_view` (updated in place and returned) plus
+        what only the robots know."""
+        g = self._state
+        view = human_view
         agents = {}
-        for name, a in self.agents.items():
-            px, py = self.position(name)
+        for name, a in g.agents.items():
+            px, py = g.position(name)
             entry: dict[str, Any] = {
                 "x": round(px, 3),
                 "y": round(py, 3),
                 "location": a.location,
                 "carrying": a.victim if a.activity == CARRYING else None,
-                **self._activity_view(a),
+                **self.activity(a),
             }
             if name != HUMAN:
                 entry.update(
@@ -149,25 +162,25 @@ class Views(GameState):
                 )
             agents[name] = entry
         view.update(
-            seed=self.seed,
-            scenario=self.scenario.to_dict(),
+            seed=g.seed,
+            scenario=g.scenario.to_dict(),
             agents=agents,
             victims=[
                 {
                     "id": v,
-                    "building": self.victim_building[v],
-                    "injured": self.victim_injured[v],
+                    "building": g.victim_building[v],
+                    "injured": g.victim_injured[v],
                     "state": st,
                 }
-                for v, st in self.victim_state.items()
+                for v, st in g.victim_state.items()
             ],
             gas_truth={
-                "building": self.gas_building,
-                "density": round(self.density(), 4),
-                "open": self.leak_open,
-                "alarm": self.alarm,
-                "assigned": self.gas_robot,
-                "explosion_time": self.scenario.explosion_time,
+                "building": g.gas_building,
+                "density": round(g.density(), 4),
+                "open": g.leak_open,
+                "alarm": g.alarm,
+                "assigned": g.gas_robot,
+                "explosion_time": g.scenario.explosion_time,
             },
             human_gas=view["gas"],
         )

@@ -48,7 +48,7 @@ def test_a_question_opens_is_missed_and_the_next_one_answered():
     # the logged inputs replay to the same events, the view built from scratch the same
     replayed, _ = replay(4, SETTINGS, {"R1": 0.5, "R2": 0.5}, g.inputs_by_tick(), until_tick=g.tick)
     assert presence_events(replayed) == presence_events(g)
-    assert g.human_view() == g._human_view_full()
+    assert g.human_view() == g.views.fresh_human_view()
 
 
 def test_without_questions_the_game_is_the_papers():

@@ -71,7 +71,7 @@ def test_cached_view_and_patch_equal_a_fresh_build_every_tick(seed, autonomy, co
         if rng.random() < 0.03:
             inputs.append(_noise(rng))
         game.step(inputs)
-        fresh = game._human_view_full()
+        fresh = game.views.fresh_human_view()
         version, cached, patch = game.human_view_patch(version)
         assert cached == fresh
         assert patch == diff_view(client, fresh)  # exactly the changed keys
@@ -103,4 +103,4 @@ def test_a_patch_since_an_older_version_covers_every_change_since():
         if game.tick % 37 == 0:
             version, _, patch = game.human_view_patch(version)
             base.update(patch)
-            assert base == game._human_view_full()
+            assert base == game.views.fresh_human_view()
