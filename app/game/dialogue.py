@@ -7,12 +7,11 @@ tells what the robot does then. The sentences come from `settings.wording`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 from app.game.inputs import Inquire, Instruct
-from app.game.planner import Planner
 from app.game.scenario import SHELTER
-from app.game.state import Agent
+from app.game.state import Agent, GameState
 from app.game.texts import REPORT_CONFIDENCE
 from app.game.types import (
     CARRY,
@@ -38,29 +37,44 @@ from app.trust.events import (
 Reply = tuple[str, str, str | None, dict[str, Any]]
 
 
-class Dialogue(Planner):
-    def _command(self, inp: Inquire | Instruct, k: int) -> str | None:
+class Obeys(Protocol):
+    """What the dialogue needs of the robots' planner (`app.game.planner.Planner` has it)."""
+
+    def obey(self, a: Agent, k: int, b: int) -> None:
+        """Robot `a` obeys an instruction to building `b` at tick `k`."""
+
+
+class Dialogue:
+    """The commands of the human and the replies of the robots in `state`; an obeyed
+    instruction goes to `robots`."""
+
+    def __init__(self, state: GameState, robots: Obeys) -> None:
+        self._state = state
+        self._robots = robots
+
+    def command(self, inp: Inquire | Instruct, k: int) -> str | None:
         """Send the human's command; returns why it cannot be sent (None: sent)."""
+        g = self._state
         robot = inp.robot
-        if robot not in self.robots:
+        if robot not in g.robots:
             return f"There is no robot {robot}."
-        t = k / self.tick_rate
-        w = self.wording
+        t = k / g.tick_rate
+        w = g.wording
         if isinstance(inp, Inquire):
             event = RelationalEvent(t, HUMAN, robot, INQUIRE)
-            self.emit(event, w.say("inquire"), None, {})
-            self.replies.append((k + self.reply_ticks, robot, ("report",)))
+            g.emit(event, w.say("inquire"), None, {})
+            g.replies.append((k + g.reply_ticks, robot, ("report",)))
             return None
         b = inp.building
-        if not 1 <= b <= self.n_buildings:
+        if not 1 <= b <= g.n_buildings:
             return f"There is no building {b}."
-        self.emit(
+        g.emit(
             RelationalEvent(t, HUMAN, robot, INSTRUCT),
             w.say("instruct", building=b),
             None,
             {"building": b},
         )
-        a = self.agents[robot]
+        a = g.agents[robot]
         target = a.held if a.held is not None else a.task_building
         idle = a.held is None and a.task in (None, WAIT)
         data: dict[str, Any] = {"building": b, "robot_target": target}
@@ -73,11 +87,11 @@ class Dialogue(Planner):
             del a.seek_pending[b]
         else:
             alpha = 1.0 - a.autonomy
-            u = float(self.obey_rng.random())
+            u = float(g.obey_rng.random())
             data.update(alpha=alpha, draw=u)
             decision = "obey" if u < alpha else "refuse"
         data["decision"] = decision
-        self.step_events.append(self.event(k, "instruction", robot, data))
+        g.step_events.append(g.event(k, "instruction", robot, data))
         reply: Reply
         if decision == "comply" and not idle:
             reply = (COMPLY, w.say("comply"), None, {})
@@ -87,44 +101,47 @@ class Dialogue(Planner):
             reply = self._refusal(a, k, b, target)
         else:
             reply = (COMPLY, w.say("comply"), None, {})
-            self._obey(a, k, b)
-        self.replies.append((k + self.reply_ticks, robot, reply))
+            self._robots.obey(a, k, b)
+        g.replies.append((k + g.reply_ticks, robot, reply))
         return None
 
     def _refusal(self, a: Agent, k: int, b: int, target: int | str | None) -> Reply:
-        w = self.wording
+        g = self._state
+        w = g.wording
         if SEEK in a.repair:
-            a.seek_pending[b] = k + self.resend_ticks
-            gas = self.gas_building
-            pct = round(100 * self.density(k))
+            a.seek_pending[b] = k + g.resend_ticks
+            gas = g.gas_building
+            pct = round(100 * g.density(k))
             text = w.say("seek_confirmation", building=gas, density=pct)
             return (REPAIR, text, SEEK, {"gas_building": gas, "density": pct / 100})
         if "explanation" in a.repair:
-            where = self.gas_building if a.task == SHUT else target
+            where = g.gas_building if a.task == SHUT else target
             text = w.say("explanation", place=w.place(where))
             return (REPAIR, text, "explanation", {"building": where})
         data = {"building": target} if isinstance(target, int) else {}
         return (REFUSE, w.say("refuse", place=w.place(target)), None, data)
 
-    def _deliver(self, k: int, robot: str, reply: tuple) -> None:
-        t = k / self.tick_rate
+    def deliver(self, k: int, robot: str, reply: tuple) -> None:
+        g = self._state
+        t = k / g.tick_rate
         if reply[0] == "report":
-            kind, text, strategy, data = self._report(self.agents[robot], k)
+            kind, text, strategy, data = self._report(g.agents[robot], k)
         else:
             kind, text, strategy, data = reply
-        self.emit(RelationalEvent(t, robot, HUMAN, kind), text, strategy, data)
+        g.emit(RelationalEvent(t, robot, HUMAN, kind), text, strategy, data)
         gas = data.get("gas_building")
         if gas is not None:
-            self.learn_gas(k, "message", data.get("density"))
+            g.learn_gas(k, "message", data.get("density"))
             # what the message told the human of the hidden gas (a seek-confirmation repair
             # gives the density too), whether or not the human knew it already
             info = {"strategy": strategy, "building": gas, "density": data.get("density")}
-            self.step_events.append(self.event(k, "gas_revealed", robot, info))
+            g.step_events.append(g.event(k, "gas_revealed", robot, info))
 
     def _report(self, a: Agent, k: int) -> Reply:
         """The answer to "Status?": what the robot does now. `data` names the building the
         sentence is about (`building`, and `gas_building` for the gas), the reported `task`
         and, under `convey_uncertainty`, the robot's `confidence`."""
+        g = self._state
         data: dict[str, Any] = {}
         task = INSTRUCTED if a.held is not None else a.task
         b = a.held if a.held is not None else a.task_building
@@ -136,7 +153,7 @@ class Dialogue(Planner):
         data["task"] = task
         if about is not None:
             data["building"] = about
-        text = self.wording.say(sentence, building=about)
+        text = g.wording.say(sentence, building=about)
         if "convey_uncertainty" in a.repair:
             data["confidence"] = REPORT_CONFIDENCE.get(task or WAIT, 0.7)
             return (REPAIR, text, "convey_uncertainty", data)  # the page shows the number
@@ -146,6 +163,7 @@ class Dialogue(Planner):
         self, a: Agent, task: str | None, b: int | str | None
     ) -> tuple[str, int | None]:
         """Which report sentence, and the building it names (None: none)."""
+        g = self._state
         if a.activity == CARRYING:
             return "report_carrying", None
         if a.activity == EXTINGUISH:
@@ -158,7 +176,7 @@ class Dialogue(Planner):
             if task == INSTRUCTED:
                 return "report_instructed", b
             if task == SHUT:
-                return ("report_to_shut_burning" if self.fire[b] else "report_to_shut"), b
+                return ("report_to_shut_burning" if g.fire[b] else "report_to_shut"), b
             if task == CARRY:
                 return "report_to_carry", b
             if task == EXTINGUISH:

@@ -37,6 +37,7 @@ from app.game.inputs import (
     SetRepair,
     Treat,
 )
+from app.game.planner import Planner
 from app.game.scenario import Scenario
 from app.game.settings import GameSettings
 from app.game.state import check_level
@@ -60,7 +61,7 @@ _INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _SUBTASK_OF = {"search": SEARCH, "treat": TREAT, "shut_gas": SHUT}
 
 
-class Game(Dialogue):
+class Game(Planner):
     """One trial. `autonomy` maps each robot to its level in [0, 1] (alpha = 1 - level)."""
 
     def __init__(
@@ -73,6 +74,8 @@ class Game(Dialogue):
         super().__init__(scenario, settings, autonomy, seed)
         #: what the readers may see, built from scratch (`views`) and kept up to date
         self.views = Views(self)
+        #: the human's commands and the robots' replies (an obeyed instruction goes to the planner)
+        self.dialogue = Dialogue(self, self)
         self._view_cache = ViewCache(self, self.views)
         self._pending_controls: list[GameEvent] = []
         self._next_due: float = 0  # tick 1 plans the robots
@@ -212,7 +215,9 @@ class Game(Dialogue):
                 self._complete(agent, k)
         if self.leak_open:
             if k >= self.explosion_tick:
-                self.step_events.append(self.event(k, "explosion", None, {"building": self.gas_building}))
+                self.step_events.append(
+                    self.event(k, "explosion", None, {"building": self.gas_building})
+                )
                 self._finish(k, False, "explosion")
                 return
             if not self.alarm and k >= self.density_tick:
@@ -226,7 +231,7 @@ class Game(Dialogue):
         replies = self.replies
         while replies and replies[0][0] <= k:
             _, robot, reply = replies.popleft()
-            self._deliver(k, robot, reply)
+            self.dialogue.deliver(k, robot, reply)
         if self.outcome is None:
             if (
                 self.n_searched == self.n_buildings
@@ -320,7 +325,7 @@ class Game(Dialogue):
             self.step_events.extend(self._apply_control(inp, k))
             return None
         if isinstance(inp, Inquire | Instruct):
-            return self._command(inp, k)
+            return self.dialogue.command(inp, k)
         h = self.human
         if isinstance(inp, Move):
             reason = rules.move_reason(self, inp.target)

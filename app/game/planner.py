@@ -104,13 +104,15 @@ class Planner(Subtasks):
         w = self.wording
         if b is None:  # at the outcome: now, there is no later
             text = w.say(f"{strategy}_failure")
-            self.emit(RelationalEvent(k / self.tick_rate, a.name, HUMAN, REPAIR), text, strategy, {})
+            self.emit(
+                RelationalEvent(k / self.tick_rate, a.name, HUMAN, REPAIR), text, strategy, {}
+            )
         else:  # like a reply, so it never overtakes the refusal it is about
             text = w.say(f"{strategy}_building", building=b)
             reply = (REPAIR, text, strategy, {"building": b})
             self.replies.append((k + self.reply_ticks, a.name, reply))
 
-    def _obey(self, a: Agent, k: int, b: int) -> None:
+    def obey(self, a: Agent, k: int, b: int) -> None:
         a.held = b
         a.task, a.task_building = INSTRUCTED, b
         a.refused_for = None
@@ -263,7 +265,9 @@ class Planner(Subtasks):
             wrong, a.refused_for = a.refused_for, None
             self._mistake(a, k, wrong)
         a.task, a.task_building = kind, target
-        self.step_events.append(self.event(k, "robot_plan", a.name, {"task": kind, "target": target}))
+        self.step_events.append(
+            self.event(k, "robot_plan", a.name, {"task": kind, "target": target})
+        )
         if a.location == target:
             if kind != WAIT:
                 self._robot_act(a, k)

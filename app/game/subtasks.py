@@ -48,7 +48,9 @@ class Subtasks(GameState):
         a.due = k + math.ceil(dist / speed * self.tick_rate - 1e-9)
         if not carrying:
             self.step_events.append(
-                self.event(k, "move", a.name, {"target": dest, "arrive_time": a.due / self.tick_rate})
+                self.event(
+                    k, "move", a.name, {"target": dest, "arrive_time": a.due / self.tick_rate}
+                )
             )
         if a.due <= k:
             self._complete(a, k)
@@ -107,7 +109,9 @@ class Subtasks(GameState):
             assert v is not None
             self.treating.discard(v)
             self.victim_state[v] = TREATED
-            self.step_events.append(self.event(k, "victim_treated", a.name, {"victim": v, "building": b}))
+            self.step_events.append(
+                self.event(k, "victim_treated", a.name, {"victim": v, "building": b})
+            )
         elif kind == SHUT:
             del self.busy[(SHUT, b)]
             self.leak_open = False
@@ -131,7 +135,9 @@ class Subtasks(GameState):
             a.victim = None
             self.victim_state[v] = DELIVERED
             self.n_delivered += 1
-            self.step_events.append(self.event(k, "subtask_finish", a.name, {"task": CARRY, "victim": v}))
+            self.step_events.append(
+                self.event(k, "subtask_finish", a.name, {"task": CARRY, "victim": v})
+            )
             self.step_events.append(self.event(k, "victim_delivered", a.name, {"victim": v}))
             self.world_changed = True
             if a.held is not None:

@@ -4,12 +4,25 @@ from __future__ import annotations
 
 import pytest
 
+from app.constants import SeedStream
+from app.game.dialogue import Dialogue
+from app.game.inputs import Inquire, Instruct
+from app.game.scenario import child_rng
 from app.game.settings import GameSettings
 from app.game.state import GameState
-from app.game.types import CARRIED, INJURED, MOVING, TREATED, UNINJURED
+from app.game.texts import REPORT_CONFIDENCE
+from app.game.types import CARRIED, INJURED, MOVING, SEARCH, SEEK, TREATED, UNINJURED
 from app.game.view_cache import ViewCache
 from app.game.views import SCHEMA, Views
-from app.trust.events import HUMAN
+from app.trust.events import (
+    COMPLY,
+    HUMAN,
+    INQUIRE,
+    REFUSE,
+    REPAIR,
+    REPORT,
+    RelationalEvent,
+)
 from tests.game.conftest import make_scenario
 
 AUTONOMY = {"R1": 0.5, "R2": 0.5}
@@ -146,7 +159,7 @@ def test_view_cache_rebuilds_a_key_only_when_what_it_reads_changed():
     assert parts.calls == {"fresh_human_view": 1, "buildings": 0, "gas": 0}
 
     state.tick = 1  # time passes, nothing else
-    version2, view2, patch2 = cache.human_view_patch(version)
+    version2, _, patch2 = cache.human_view_patch(version)
     assert version2 == version + 1
     assert set(patch2) == {"tick", "time", "time_left"}
     assert parts.calls["buildings"] == 0
@@ -176,3 +189,115 @@ def test_view_cache_patch_brings_an_old_view_up_to_date(since):
     _, view, patch = cache.human_view_patch(since)
     old.update(patch)
     assert old == view == Views(state).fresh_human_view()
+
+
+# -- the dialogue ------------------------------------------------------------------------------
+class RecordingRobots:
+    """An `Obeys` port that records the obeyed instructions (the planner's part)."""
+
+    def __init__(self) -> None:
+        self.obeyed: list[tuple[str, int, int]] = []
+
+    def obey(self, a, k: int, b: int) -> None:
+        self.obeyed.append((a.name, k, b))
+
+
+def dialogue_on(state: GameState):
+    robots = RecordingRobots()
+    return Dialogue(state, robots), robots
+
+
+def test_dialogue_inquiry_is_sent_now_and_answered_after_the_reply_delay():
+    state = small_state()
+    dialogue, robots = dialogue_on(state)
+    assert dialogue.command(Inquire("R2"), 30) is None
+    assert state.step_relational == [RelationalEvent(3.0, HUMAN, "R2", INQUIRE)]
+    assert [m.text for m in state.step_messages] == [state.wording.say("inquire")]
+    assert list(state.replies) == [(40, "R2", ("report",))]  # reply_delay 1 s = 10 ticks
+    assert robots.obeyed == []
+
+
+def test_dialogue_refuses_bad_commands_and_changes_nothing():
+    state = small_state()
+    dialogue, robots = dialogue_on(state)
+    assert robots.obeyed == []
+    assert dialogue.command(Instruct("R1", 3), 5) == "There is no building 3."
+    assert dialogue.command(Inquire("R9"), 5) == "There is no robot R9."
+    assert state.step_relational == [] and state.step_events == [] and not state.replies
+
+
+def test_dialogue_an_idle_robot_complies_by_obeying():
+    state = small_state()
+    dialogue, robots = dialogue_on(state)
+    dialogue.command(Instruct("R1", 2), 12)
+    assert robots.obeyed == [("R1", 12, 2)]
+    (event,) = state.step_events
+    assert (event.kind, event.actor, event.data["decision"]) == ("instruction", "R1", "comply")
+    assert list(state.replies) == [(22, "R1", (COMPLY, state.wording.say("comply"), None, {}))]
+
+
+@pytest.mark.parametrize(("level", "decision"), [(1.0, "refuse"), (0.0, "obey")])
+def test_dialogue_a_busy_robot_obeys_with_probability_alpha(level, decision):
+    state = small_state()
+    r1 = state.agents["R1"]
+    r1.autonomy, r1.task, r1.task_building = level, SEARCH, 1
+    dialogue, robots = dialogue_on(state)
+    dialogue.command(Instruct("R1", 2), 12)
+    (event,) = state.step_events
+    draw = float(child_rng(7, SeedStream.OBEY).random())  # the game seed's obey stream
+    assert event.data == {
+        "building": 2,
+        "robot_target": 1,
+        "alpha": 1.0 - level,
+        "draw": draw,
+        "decision": decision,
+    }
+    ((_, robot, reply),) = state.replies
+    assert robot == "R1"
+    if decision == "refuse":
+        assert robots.obeyed == [] and r1.refusals == 1 and r1.refused_for == 1
+        assert reply == (
+            REFUSE,
+            state.wording.say("refuse", place=state.wording.place(1)),
+            None,
+            {"building": 1},
+        )
+    else:
+        assert robots.obeyed == [("R1", 12, 2)] and r1.refusals == 0
+        assert reply[0] == COMPLY
+
+
+def test_dialogue_report_tells_what_the_robot_does_when_delivered():
+    state = small_state()
+    r2 = state.agents["R2"]
+    r2.task, r2.task_building = SEARCH, 1
+    dialogue, _ = dialogue_on(state)
+    dialogue.deliver(40, "R2", ("report",))
+    (message,) = state.step_messages
+    assert message.event == RelationalEvent(4.0, "R2", HUMAN, REPORT)
+    assert message.text == state.wording.say("report_to_search", building=1)
+    assert message.data == {"task": SEARCH, "building": 1}
+    r2.repair = frozenset({"convey_uncertainty"})
+    dialogue.deliver(41, "R2", ("report",))
+    assert state.step_messages[1].strategy == "convey_uncertainty"
+    assert state.step_messages[1].data["confidence"] == REPORT_CONFIDENCE[SEARCH]
+
+
+def test_dialogue_seek_confirmation_refusal_tells_the_gas_and_a_resend_is_obeyed():
+    state = small_state()
+    r1 = state.agents["R1"]
+    r1.autonomy, r1.task, r1.task_building = 1.0, SEARCH, 1
+    r1.repair = frozenset({SEEK})
+    dialogue, robots = dialogue_on(state)
+    state.tick = 100
+    dialogue.command(Instruct("R1", 2), 100)  # refused, with the gas building and density
+    ((due, _, reply),) = state.replies
+    assert reply[0] == REPAIR and reply[3] == {"gas_building": 2, "density": 0.05}
+    assert r1.seek_pending == {2: 100 + state.resend_ticks}
+    state.replies.clear()
+    dialogue.deliver(due, "R1", reply)
+    assert state.gas_known == {"building": 2, "density": 0.05, "as_of": 11.0, "source": "message"}
+    assert [e.kind for e in state.step_events[-2:]] == ["gas_learned", "gas_revealed"]
+    dialogue.command(Instruct("R1", 2), 120)  # the resend within the window: obeyed
+    assert robots.obeyed == [("R1", 120, 2)]
+    assert state.step_events[-1].data["decision"] == "obey_resend"
