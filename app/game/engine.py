@@ -40,7 +40,8 @@ from app.game.inputs import (
 from app.game.planner import Planner
 from app.game.scenario import Scenario
 from app.game.settings import GameSettings
-from app.game.state import check_level
+from app.game.state import GameState, check_level
+from app.game.subtasks import Subtasks
 from app.game.texts import REPORT_CONFIDENCE
 from app.game.types import (
     SEARCH,
@@ -61,7 +62,7 @@ _INPUT_TYPES = (*HUMAN_INPUTS, *CONTROL_INPUTS)
 _SUBTASK_OF = {"search": SEARCH, "treat": TREAT, "shut_gas": SHUT}
 
 
-class Game(Planner):
+class Game(GameState):
     """One trial. `autonomy` maps each robot to its level in [0, 1] (alpha = 1 - level)."""
 
     def __init__(
@@ -72,10 +73,14 @@ class Game(Planner):
         seed: int | None = None,
     ) -> None:
         super().__init__(scenario, settings, autonomy, seed)
+        #: movement and sub-tasks; a robot ready for its next step goes to the planner
+        self.subtasks = Subtasks(self, lambda a, k: self.planner.robot_act(a, k))
+        #: the robots' reasoning
+        self.planner = Planner(self, self.subtasks)
         #: what the readers may see, built from scratch (`views`) and kept up to date
         self.views = Views(self)
         #: the human's commands and the robots' replies (an obeyed instruction goes to the planner)
-        self.dialogue = Dialogue(self, self)
+        self.dialogue = Dialogue(self, self.planner)
         self._view_cache = ViewCache(self, self.views)
         self._pending_controls: list[GameEvent] = []
         self._next_due: float = 0  # tick 1 plans the robots
@@ -212,7 +217,7 @@ class Game(Planner):
         self._presence_tick(k)
         for agent in self.agents.values():
             if agent.due <= k:
-                self._complete(agent, k)
+                self.subtasks.complete(agent, k)
         if self.leak_open:
             if k >= self.explosion_tick:
                 self.step_events.append(
@@ -221,13 +226,13 @@ class Game(Planner):
                 self._finish(k, False, "explosion")
                 return
             if not self.alarm and k >= self.density_tick:
-                self._raise_alarm(k, "density")
+                self.planner.raise_alarm(k, "density")
         if self.world_changed or self.replan:
-            self._plan_robots(k)
+            self.planner.plan_robots(k)
         elif self.leak_open and not self.alarm and k >= self.alarm_check:
-            self._check_alarm(k)
+            self.planner.check_alarm(k)
             if self.world_changed:
-                self._plan_robots(k)
+                self.planner.plan_robots(k)
         replies = self.replies
         while replies and replies[0][0] <= k:
             _, robot, reply = replies.popleft()
@@ -296,7 +301,7 @@ class Game(Planner):
         if not success:
             for a in self.robot_agents:
                 if a.refusals:
-                    self._mistake(a, k, None)
+                    self.planner.mistake(a, k, None)
 
     def _reject(self, k: int, inp: Input, reason: str) -> None:
         self.last_rejected = {"time": k / self.tick_rate, "input": inp.to_dict(), "reason": reason}
@@ -330,7 +335,7 @@ class Game(Planner):
         if isinstance(inp, Move):
             reason = rules.move_reason(self, inp.target)
             if reason is None:
-                self._start_move(h, k, inp.target, self.settings.human_speed)
+                self.subtasks.start_move(h, k, inp.target, self.settings.human_speed)
             return reason
         reason = rules.subtask_reason(self, inp.kind)
         if reason is not None:
@@ -338,7 +343,7 @@ class Game(Planner):
         b = h.location
         assert isinstance(b, int)
         victim = rules.waiting_victim(self, b) if isinstance(inp, Treat) else None
-        self._start_work(h, k, _SUBTASK_OF[inp.kind], b, victim)
+        self.subtasks.start_work(h, k, _SUBTASK_OF[inp.kind], b, victim)
         return None
 
 

@@ -2,16 +2,31 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from app.constants import SeedStream
 from app.game.dialogue import Dialogue
 from app.game.inputs import Inquire, Instruct
+from app.game.planner import Planner
 from app.game.scenario import child_rng
 from app.game.settings import GameSettings
 from app.game.state import GameState
+from app.game.subtasks import Subtasks
 from app.game.texts import REPORT_CONFIDENCE
-from app.game.types import CARRIED, INJURED, MOVING, SEARCH, SEEK, TREATED, UNINJURED
+from app.game.types import (
+    CARRIED,
+    EXTINGUISH,
+    INJURED,
+    INSTRUCTED,
+    MOVING,
+    SEARCH,
+    SEEK,
+    SHUT,
+    TREATED,
+    UNINJURED,
+)
 from app.game.view_cache import ViewCache
 from app.game.views import SCHEMA, Views
 from app.trust.events import (
@@ -301,3 +316,108 @@ def test_dialogue_seek_confirmation_refusal_tells_the_gas_and_a_resend_is_obeyed
     dialogue.command(Instruct("R1", 2), 120)  # the resend within the window: obeyed
     assert robots.obeyed == [("R1", 120, 2)]
     assert state.step_events[-1].data["decision"] == "obey_resend"
+
+
+# -- movement and sub-tasks --------------------------------------------------------------------
+def test_subtasks_walk_search_and_hand_a_robot_back_to_its_planner():
+    state = small_state()
+    ready: list[tuple[str, int]] = []
+    moves = Subtasks(state, lambda a, k: ready.append((a.name, k)))
+    human = state.human
+    moves.start_move(human, 0, 2, 5.0)  # 30 m east, 30 m north: 42.43 m at 5 m/s
+    assert human.activity == MOVING and human.due == math.ceil(math.hypot(30, 30) / 5 * 10)
+    state.tick = 50
+    assert state.position(HUMAN) == pytest.approx((50 + 25 / math.sqrt(2), 50 - 25 / math.sqrt(2)))
+    moves.complete(human, human.due)
+    assert (human.location, human.activity) == (2, "idle")
+    moves.start_work(human, 90, SEARCH, 2)
+    assert state.busy == {(SEARCH, 2): HUMAN} and human.due == 90 + 50  # search: 5 s
+    moves.complete(human, 140)
+    assert state.searched[2] and state.n_searched == 1 and state.busy == {}
+    assert (state.victim_state[2], state.victim_state[3]) == (UNINJURED, INJURED)
+    assert state.gas_known is not None and state.gas_known["source"] == "search"  # the gas
+    assert ready == []  # the human has no planner
+
+    r1 = state.agents["R1"]
+    moves.start_move(r1, 140, 1, 7.0)
+    due = r1.due
+    assert due == 140 + math.ceil(math.hypot(30, 30) / 7 * 10)
+    moves.complete(r1, due)
+    assert ready == [("R1", due)] and r1.location == 1
+    kinds = [e.kind for e in state.step_events]
+    assert kinds == ["move", "arrive", "subtask_start", "subtask_finish", "victims_revealed",
+                     "gas_learned", "move", "arrive"]  # fmt: skip
+
+
+# -- the planner -------------------------------------------------------------------------------
+class RecordingMoves:
+    """A `Moves` port that records what the planner sets going, and moves nothing."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def start_move(self, a, k, dest, speed, carrying=False) -> None:
+        self.calls.append(("move", a.name, k, dest, speed, carrying))
+
+    def start_work(self, a, k, kind, b, victim=None) -> None:
+        self.calls.append(("work", a.name, k, kind, b, victim))
+
+
+def test_planner_priorities_and_never_the_other_robots_target():
+    state = small_state()
+    moves = RecordingMoves()
+    planner = Planner(state, moves)
+    state.world_changed = True
+    planner.plan_robots(1)
+    # building 1 burns: R1 goes to put it out; R2 may not take R1's target, and cannot search
+    # a burning building, so it searches building 2
+    speed = state.settings.robot_speed
+    assert moves.calls == [("move", "R1", 1, 1, speed, False), ("move", "R2", 1, 2, speed, False)]
+    plans = [(e.actor, e.data) for e in state.step_events if e.kind == "robot_plan"]
+    assert plans == [("R1", {"task": EXTINGUISH, "target": 1}),
+                     ("R2", {"task": SEARCH, "target": 2})]  # fmt: skip
+    assert not state.world_changed and not state.replan
+
+
+def test_planner_gives_the_gas_to_the_robot_that_can_shut_it_first():
+    state = small_state()
+    state.agents["R2"].x, state.agents["R2"].y = 75.0, 25.0  # R2 stands near the gas building
+    moves = RecordingMoves()
+    planner = Planner(state, moves)
+    planner.raise_alarm(5, "density")
+    planner.plan_robots(5)
+    assert state.alarm and state.gas_robot == "R2"
+    (assigned,) = [e for e in state.step_events if e.kind == "gas_assigned"]
+    expected = math.hypot(5, 5) / state.settings.robot_speed + state.settings.shut_gas_duration
+    assert assigned.actor == "R2" and assigned.data == {"need": round(expected, 4)}
+    assert ("move", "R2", 5, 2, state.settings.robot_speed, False) in moves.calls
+    assert state.agents["R2"].task == SHUT
+
+
+def test_planner_with_real_moves_a_robot_that_obeys_drops_its_subtask():
+    state = small_state()
+    moves = Subtasks(state, lambda a, k: planner.robot_act(a, k))
+    planner = Planner(state, moves)
+    r2 = state.agents["R2"]
+    r2.x, r2.y, r2.location = 80.0, 20.0, 2
+    r2.task, r2.task_building = SEARCH, 2
+    moves.start_work(r2, 10, SEARCH, 2)
+    planner.obey(r2, 20, 1)
+    assert state.busy == {} and (r2.held, r2.task, r2.activity) == (1, INSTRUCTED, MOVING)
+    assert [e.kind for e in state.step_events] == ["subtask_start", "subtask_abort", "move"]
+    moves.complete(r2, r2.due)  # at building 1 (burning): it puts the fire out first
+    assert (r2.location, r2.activity, state.busy) == (1, EXTINGUISH, {(EXTINGUISH, 1): "R2"})
+
+
+@pytest.mark.parametrize("repair", [frozenset(), frozenset({"apology"})])
+def test_planner_owns_up_to_a_failure_only_under_apology(repair):
+    state = small_state()
+    r1 = state.agents["R1"]
+    r1.repair = repair
+    Planner(state, RecordingMoves()).mistake(r1, 30, None)
+    if repair:
+        (message,) = state.step_messages
+        assert message.event == RelationalEvent(3.0, "R1", HUMAN, REPAIR)
+        assert message.text == state.wording.say("apology_failure")
+    else:
+        assert state.step_messages == []
