@@ -53,7 +53,9 @@ def render(fig: Any, fmt: str) -> bytes:
     buf = io.BytesIO()
     metadata: dict[str, Any] = {"png": {"Software": None}, "svg": {"Date": None},
                                 "pdf": {"CreationDate": None, "Producer": None}}[fmt]  # fmt: skip
-    fig.savefig(buf, format=fmt, dpi=100, metadata=metadata)
+    # a fixed salt for the SVG's element ids (by default a new random one each time)
+    with matplotlib.rc_context({"svg.hashsalt": "sartrust"}):
+        fig.savefig(buf, format=fmt, dpi=100, metadata=metadata)
     return buf.getvalue()
 
 

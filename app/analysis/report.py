@@ -8,7 +8,12 @@ import base64
 import csv
 import json
 import math
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from jinja2 import Environment, select_autoescape
 
@@ -154,25 +159,70 @@ FIGURE_LIST = (
 FIGURES = "figures"
 
 
-def write_report(data: StudyTables, results: StudyResults, out: Path) -> Path:
+#: the figure drawn longest first, so that the workers finish together (trajectories: ~half)
+_BIGGEST_FIRST = ("trust_participants",)
+
+# what the forked drawing workers inherit (set just before the pool forks, cleared after)
+_drawing: tuple[StudyTables, StudyResults] | None = None
+
+
+def _draw(index: int) -> dict[str, bytes] | None:
+    """Figure `index` of FIGURE_LIST as {format: bytes}, or None where it has nothing to show."""
+    assert _drawing is not None
+    data, results = _drawing
+    make: Callable[[StudyTables, StudyResults], Any] = FIGURE_LIST[index][2]
+    fig = make(data, results)
+    if fig is None:
+        return None
+    try:
+        return {kind: plots.render(fig, kind) for kind in plots.FORMATS}
+    finally:
+        plots.close(fig)
+
+
+def draw_figures(
+    data: StudyTables, results: StudyResults, workers: int | None = None
+) -> list[dict[str, bytes] | None]:
+    """Every figure of FIGURE_LIST in every format, in FIGURE_LIST's order.
+
+    Drawing is most of the report's time and each figure is independent, so they are drawn in
+    up to `workers` forked processes (default: one per CPU, at most 2); the files are the same
+    bytes either way. Where fork is not available (or `workers` is 1) they are drawn here."""
+    global _drawing
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    order = sorted(
+        range(len(FIGURE_LIST)), key=lambda i: FIGURE_LIST[i][0] not in _BIGGEST_FIRST
+    )
+    _drawing = (data, results)
+    try:
+        if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            drawn = {i: _draw(i) for i in order}
+        else:
+            context = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+                drawn = dict(zip(order, pool.map(_draw, order), strict=True))
+    finally:
+        _drawing = None
+    return [drawn[i] for i in range(len(FIGURE_LIST))]
+
+
+def write_report(
+    data: StudyTables, results: StudyResults, out: Path, workers: int | None = None
+) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     write_results(results, out)
     figures = out / FIGURES
     figures.mkdir(exist_ok=True)
     images = []
-    for name, title, make in FIGURE_LIST:
-        fig = make(data, results)
-        if fig is None:
+    for (name, title, _), files in zip(
+        FIGURE_LIST, draw_figures(data, results, workers), strict=True
+    ):
+        if files is None:
             continue
-        try:
-            for kind in plots.FORMATS:
-                content = plots.render(fig, kind)
-                (figures / f"{name}.{kind}").write_bytes(content)
-                if kind == "png":
-                    png = base64.b64encode(content).decode("ascii")
-        finally:
-            plots.close(fig)
-        images.append((title, png, name))
+        for kind, content in files.items():
+            (figures / f"{name}.{kind}").write_bytes(content)
+        images.append((title, base64.b64encode(files["png"]).decode("ascii"), name))
     desc = {(d.measure, d.condition): d for d in results.descriptives}
     env = Environment(autoescape=select_autoescape(default=True, default_for_string=True))
     from app.analysis.multiplicity import FAMILIES

@@ -309,6 +309,21 @@ def test_every_figure_is_written_as_png_svg_and_pdf(tmp_path: Path):
     assert 'href="figures/trust_participants.svg"' in html
 
 
+def test_figures_drawn_in_forked_workers_are_the_bytes_drawn_in_one_process(tmp_path: Path):
+    from app.analysis.data import from_export
+    from app.analysis.report import FIGURE_LIST, draw_figures
+    from app.analysis.study import analyse
+    from tests.analysis.test_analyze import write_study
+
+    write_study(tmp_path)
+    data = from_export(tmp_path)
+    results = analyse(data)
+    serial = draw_figures(data, results, workers=1)
+    forked = draw_figures(data, results, workers=2)
+    assert len(serial) == len(FIGURE_LIST) and all(f is not None for f in serial)
+    assert forked == serial
+
+
 def test_trajectories_show_every_participant_with_bands_and_the_latent_truth():
     from app.analysis import plots
     from app.analysis.data import StudyTables
