@@ -204,8 +204,7 @@ def _analyze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from app.analysis.data import AnalysisInputError, from_database, from_export
-    from app.analysis.report import write_report
-    from app.analysis.study import analyse
+    from app.analysis.report import analyse_and_draw, write_report
 
     if (args.export is None) == (args.db is None):
         raise BadInput("give an EXPORT_DIR or --db URL (one of them)")
@@ -221,8 +220,8 @@ def _analyze(args: argparse.Namespace) -> int:
             )
     except AnalysisInputError as exc:
         raise BadInput(str(exc)) from None
-    results = analyse(data)
-    report = write_report(data, results, Path(args.out))
+    results, drawn = analyse_and_draw(data)
+    report = write_report(data, results, Path(args.out), drawn)
     summary = {
         "report": str(report),
         "partial": data.running_note or None,

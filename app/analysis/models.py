@@ -192,15 +192,17 @@ class Fit:
 def fit_gee(d: Design, *, binary: bool) -> Fit:
     """The GEE fit (``statsmodels``); any warning on the way (no convergence, a covariance
     that is not positive definite, perfect prediction) raised for the caller to report."""
-    import statsmodels.api as sm
+    # the GEE's own modules, not statsmodels.api (which imports every model and data set)
+    from statsmodels.genmod.cov_struct import Exchangeable
+    from statsmodels.genmod.families import Binomial, Gaussian
+    from statsmodels.genmod.generalized_estimating_equations import GEE
 
-    family = sm.families.Binomial() if binary else sm.families.Gaussian()
+    family = Binomial() if binary else Gaussian()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        model = sm.GEE(
-            d.endog, d.exog, groups=d.groups, family=family,
-            cov_struct=sm.cov_struct.Exchangeable(),
-        )  # fmt: skip
+        model = GEE(
+            d.endog, d.exog, groups=d.groups, family=family, cov_struct=Exchangeable()
+        )
         res = model.fit()
         return Fit(
             params=np.asarray(res.params),

@@ -31,7 +31,7 @@ from matplotlib.ticker import MaxNLocator
 
 from app.analysis import stats
 from app.analysis.data import StudyTables
-from app.analysis.study import StudyResults
+from app.analysis.study import Selection, StudyResults
 
 COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860")
 ROBOT_COLOURS = {"R1": "#4c72b0", "R2": "#dd8452"}
@@ -63,7 +63,7 @@ def close(fig: Any) -> None:
     plt.close(fig)
 
 
-def _label(results: StudyResults, c: str) -> str:
+def _label(results: Selection | StudyResults, c: str) -> str:
     label = results.labels.get(c)
     return f"{c}\n({label})" if label else c
 
@@ -251,7 +251,7 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
     return fig
 
 
-def trust_by_condition(data: StudyTables, results: StudyResults) -> Any:
+def trust_by_condition(data: StudyTables, results: Selection) -> Any:
     """Per condition and robot: the mean over participants of the posterior mean per window of
     the condition, a band of ± one SD over participants, and (simulations) the latent truth's
     mean dashed."""
@@ -305,7 +305,7 @@ def trust_by_condition(data: StudyTables, results: StudyResults) -> Any:
     return fig
 
 
-def success_by_position(data: StudyTables, results: StudyResults) -> Any:
+def success_by_position(data: StudyTables, results: Selection) -> Any:
     """Per order of conditions: the share of successful games at each position of the main
     phase (block × games + game), each point in its condition's colour, with the number of
     games; the practice effect and the order effect as the GEE sees them."""
@@ -352,7 +352,7 @@ def success_by_position(data: StudyTables, results: StudyResults) -> Any:
     return fig
 
 
-def autonomy_over_time(data: StudyTables, results: StudyResults) -> Any:
+def autonomy_over_time(data: StudyTables, results: Selection) -> Any:
     condition_of = {t["trial"]: t["condition"] for t in data["trials"] if t["phase"] == "main"}
     owner = {t["trial"]: t["participant"] for t in data["trials"]}
     chosen = set(results.analysed)

@@ -10,7 +10,7 @@ import json
 import math
 import multiprocessing
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,8 @@ from jinja2 import Environment, select_autoescape
 
 from app.analysis import plots
 from app.analysis.data import StudyTables
-from app.analysis.study import StudyResults
+from app.analysis.study import Selection, StudyResults, analyse, select
+from app.study.protocol.analysis import AnalysisPlan
 
 RESULT_COLUMNS = (
     "kind",
@@ -145,33 +146,30 @@ def _num(x: float | None) -> str:
     return "" if x is None else repr(float(x))
 
 
-#: the report's figures: (file name, title, maker); each is written as PNG, SVG and PDF into
-#: FIGURES/ and embedded in report.html as PNG
-FIGURE_LIST = (
-    ("objective", "Objective measures", lambda d, r: plots.objective_bars(r)),
-    ("questionnaire", "Questionnaire items", lambda d, r: plots.subjective_bars(r)),
+#: the report's figures in report.html's order: (file name, title, maker, what it needs). Each
+#: is written as PNG, SVG and PDF into FIGURES/ and embedded in report.html as PNG. A maker that
+#: needs the `selection` (who is analysed, in which conditions) is given a Selection and can be
+#: drawn while the tests run; one that needs the `results` is given the StudyResults.
+FIGURE_LIST: tuple[tuple[str, str, Callable[[StudyTables, Any], Any], str], ...] = (
+    ("objective", "Objective measures", lambda d, r: plots.objective_bars(r), "results"),
+    ("questionnaire", "Questionnaire items", lambda d, r: plots.subjective_bars(r), "results"),
     ("trust_participants", "Trust trajectories of every participant",
-     lambda d, r: plots.trust_trajectories(d, r.analysed)),
-    ("trust_conditions", "Trust by condition", plots.trust_by_condition),
-    ("success_position", "Success per game by position and order", plots.success_by_position),
-    ("autonomy", "Autonomy over time", plots.autonomy_over_time),
+     lambda d, s: plots.trust_trajectories(d, s.analysed), "selection"),
+    ("trust_conditions", "Trust by condition", plots.trust_by_condition, "selection"),
+    ("success_position", "Success per game by position and order", plots.success_by_position,
+     "selection"),
+    ("autonomy", "Autonomy over time", plots.autonomy_over_time, "selection"),
 )  # fmt: skip
 FIGURES = "figures"
 
+Drawn = dict[str, bytes] | None  # a figure as {format: bytes}, None where it has nothing to show
 
-#: the figure drawn longest first, so that the workers finish together (trajectories: ~half)
-_BIGGEST_FIRST = ("trust_participants",)
-
-# what the forked drawing workers inherit (set just before the pool forks, cleared after)
-_drawing: tuple[StudyTables, StudyResults] | None = None
+# what forked drawing workers inherit: set just before the pool forks them, cleared after
+_inherited: tuple[StudyTables, Selection] | None = None
 
 
-def _draw(index: int) -> dict[str, bytes] | None:
-    """Figure `index` of FIGURE_LIST as {format: bytes}, or None where it has nothing to show."""
-    assert _drawing is not None
-    data, results = _drawing
-    make: Callable[[StudyTables, StudyResults], Any] = FIGURE_LIST[index][2]
-    fig = make(data, results)
+def _draw(index: int, data: StudyTables, given: Selection | StudyResults) -> Drawn:
+    fig = FIGURE_LIST[index][2](data, given)
     if fig is None:
         return None
     try:
@@ -180,44 +178,67 @@ def _draw(index: int) -> dict[str, bytes] | None:
         plots.close(fig)
 
 
-def draw_figures(
-    data: StudyTables, results: StudyResults, workers: int | None = None
-) -> list[dict[str, bytes] | None]:
-    """Every figure of FIGURE_LIST in every format, in FIGURE_LIST's order.
+def _draw_inherited(index: int) -> Drawn:
+    assert _inherited is not None
+    return _draw(index, *_inherited)
 
-    Drawing is most of the report's time and each figure is independent, so they are drawn in
-    up to `workers` forked processes (default: one per CPU, at most 2); the files are the same
-    bytes either way. Where fork is not available (or `workers` is 1) they are drawn here."""
-    global _drawing
-    if workers is None:
-        workers = min(2, os.cpu_count() or 1)
-    order = sorted(
-        range(len(FIGURE_LIST)), key=lambda i: FIGURE_LIST[i][0] not in _BIGGEST_FIRST
-    )
-    _drawing = (data, results)
+
+def _forkable(workers: int) -> bool:
+    return workers >= 2 and "fork" in multiprocessing.get_all_start_methods()
+
+
+def analyse_and_draw(
+    data: StudyTables, plan: AnalysisPlan | None = None, workers: int | None = None
+) -> tuple[StudyResults, list[Drawn]]:
+    """The analysis and every figure of FIGURE_LIST (in its order).
+
+    Drawing is most of a report's time. The figures that need only the selection (the
+    trajectories are the biggest) are drawn in up to `workers` forked processes (default: one
+    per CPU, at most 2) while this process runs the tests and then draws the figures that need
+    their results; the files are the same bytes as when all are drawn here (`workers=1`, or
+    where fork is not available)."""
+    global _inherited
+    workers = min(2, os.cpu_count() or 1) if workers is None else workers
+    selection = select(data)
+    early = [i for i, f in enumerate(FIGURE_LIST) if f[3] == "selection"]
+    late = [i for i, f in enumerate(FIGURE_LIST) if f[3] == "results"]
+    drawn: dict[int, Drawn] = {}
+    if not _forkable(workers):
+        drawn = {i: _draw(i, data, selection) for i in early}
+        results = analyse(data, plan, selection=selection)
+        drawn |= {i: _draw(i, data, results) for i in late}
+        return results, [drawn[i] for i in range(len(FIGURE_LIST))]
+    _inherited = (data, selection)
     try:
-        if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
-            drawn = {i: _draw(i) for i in order}
-        else:
-            context = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-                drawn = dict(zip(order, pool.map(_draw, order), strict=True))
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            # every task is submitted before anything else runs here, so that every worker is
+            # forked while _inherited holds this report's data
+            pending = {i: pool.submit(_draw_inherited, i) for i in early}
+            results = analyse(data, plan, selection=selection)
+            drawn = {i: _draw(i, data, results) for i in late}
+            drawn |= {i: future.result() for i, future in pending.items()}
     finally:
-        _drawing = None
-    return [drawn[i] for i in range(len(FIGURE_LIST))]
+        _inherited = None
+    return results, [drawn[i] for i in range(len(FIGURE_LIST))]
 
 
 def write_report(
-    data: StudyTables, results: StudyResults, out: Path, workers: int | None = None
+    data: StudyTables,
+    results: StudyResults,
+    out: Path,
+    drawn: Sequence[Drawn] | None = None,
 ) -> Path:
+    """report.html, results.json/.csv and FIGURES/ for `results`; `drawn`: the figures of
+    FIGURE_LIST already drawn (analyse_and_draw), else they are drawn here."""
     out.mkdir(parents=True, exist_ok=True)
     write_results(results, out)
     figures = out / FIGURES
     figures.mkdir(exist_ok=True)
+    if drawn is None:
+        drawn = [_draw(i, data, results) for i in range(len(FIGURE_LIST))]
     images = []
-    for (name, title, _), files in zip(
-        FIGURE_LIST, draw_figures(data, results, workers), strict=True
-    ):
+    for (name, title, _, _), files in zip(FIGURE_LIST, drawn, strict=True):
         if files is None:
             continue
         for kind, content in files.items():
@@ -246,4 +267,4 @@ def write_report(
     return path
 
 
-__all__ = ["RESULT_COLUMNS", "write_report", "write_results"]
+__all__ = ["FIGURE_LIST", "RESULT_COLUMNS", "analyse_and_draw", "write_report", "write_results"]

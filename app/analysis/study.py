@@ -48,6 +48,10 @@ class StudyResults:
     running_note: str = ""  # the data are a snapshot of a running study: why (else empty)
 
     @property
+    def selection(self) -> Selection:
+        return Selection(self.conditions, self.labels, self.analysed, self.left_out)
+
+    @property
     def all_tests(self) -> list[stats.TestResult]:
         return [*self.tests, self.preference]
 
@@ -124,19 +128,39 @@ def _design(
     }
 
 
-def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults:
-    participants = data["participants"]
-    trials = data["trials"]
-    surveys = data["surveys"]
-    conditions, labels = _order_conditions(trials)
+@dataclass(frozen=True)
+class Selection:
+    """Who is analysed, in which conditions (in the order of the study's design): what the
+    figures of trajectories, trust, success and autonomy need, decided before any test."""
+
+    conditions: tuple[str, ...]
+    labels: dict[str, str]
+    analysed: tuple[str, ...]
+    left_out: list[Left]
+
+
+def select(data: StudyTables) -> Selection:
+    """The completers not excluded nor withdrawn, and why everyone else is left out."""
+    conditions, labels = _order_conditions(data["trials"])
     left_out: list[Left] = []
     analysed: list[str] = []
-    for row in participants:
+    for row in data["participants"]:
         if row["status"] == "completed" and not row.get("excluded") and not row.get("withdrawn"):
             analysed.append(row["participant"])
         else:
             why = row.get("status_reason") or row["status"]
             left_out.append(Left(row["participant"], row["status"], why))
+    return Selection(conditions, labels, tuple(analysed), left_out)
+
+
+def analyse(
+    data: StudyTables, plan: AnalysisPlan | None = None, selection: Selection | None = None
+) -> StudyResults:
+    trials = data["trials"]
+    surveys = data["surveys"]
+    selection = selection or select(data)
+    conditions, labels = selection.conditions, selection.labels
+    analysed, left_out = list(selection.analysed), list(selection.left_out)
     chosen = set(analysed)
     m = stats.Measures(conditions=conditions, participants=tuple(analysed))
     for name in stats.OBJECTIVE:
@@ -267,4 +291,4 @@ def analyse(data: StudyTables, plan: AnalysisPlan | None = None) -> StudyResults
     )
 
 
-__all__ = ["Left", "StudyResults", "analyse"]
+__all__ = ["Left", "Selection", "StudyResults", "analyse", "select"]

@@ -263,9 +263,9 @@ class DataJobs:
         job.step = "fitting the models"
         results = analyse(data)
         job.step = "drawing the figures"
-        # drawn here, not in forked workers: forking a server that runs threads can leave a
-        # child holding a lock no thread will release
-        job.result = write_report(data, results, job.folder / "report", workers=1)
+        # drawn here, not in forked workers (analyse_and_draw): forking a server that runs
+        # threads can leave a child holding a lock no thread will release
+        job.result = write_report(data, results, job.folder / "report")
 
     def _failure(self, job: Job, exc: BaseException) -> tuple[int, str]:
         from app.analysis.data import AnalysisInputError, UnknownStudy

@@ -311,17 +311,24 @@ def test_every_figure_is_written_as_png_svg_and_pdf(tmp_path: Path):
 
 def test_figures_drawn_in_forked_workers_are_the_bytes_drawn_in_one_process(tmp_path: Path):
     from app.analysis.data import from_export
-    from app.analysis.report import FIGURE_LIST, draw_figures
+    from app.analysis.report import FIGURE_LIST, analyse_and_draw, write_report
     from app.analysis.study import analyse
     from tests.analysis.test_analyze import write_study
 
-    write_study(tmp_path)
-    data = from_export(tmp_path)
-    results = analyse(data)
-    serial = draw_figures(data, results, workers=1)
-    forked = draw_figures(data, results, workers=2)
+    write_study(tmp_path / "data")
+    data = from_export(tmp_path / "data")
+    results, serial = analyse_and_draw(data, workers=1)
+    again, forked = analyse_and_draw(data, workers=2)
     assert len(serial) == len(FIGURE_LIST) and all(f is not None for f in serial)
     assert forked == serial
+    assert again.to_dict() == results.to_dict() == analyse(data).to_dict()
+    # the console's path: write_report drawing in its own process gives the same files
+    write_report(data, results, tmp_path / "forked", forked)
+    write_report(data, results, tmp_path / "here")
+    for name, *_ in FIGURE_LIST:
+        for kind in ("png", "svg", "pdf"):
+            here = (tmp_path / "here" / "figures" / f"{name}.{kind}").read_bytes()
+            assert (tmp_path / "forked" / "figures" / f"{name}.{kind}").read_bytes() == here
 
 
 def test_trajectories_show_every_participant_with_bands_and_the_latent_truth():
