@@ -27,8 +27,9 @@ robots' priors are independent, so each robot has its own posterior. This module
   quantiles the band.
 
 Between the trials the walk is the generator's, from each grid point (midpoint rule). Nothing
-else is approximated. The per-trial probes (used by the ``probe`` configuration only) are not
-read: the limit is of what every method sees (events, the report after practice).
+else is approximated. The per-trial probes (used by the ``probe`` configuration only) are
+read only with ``probes=True`` (the table's ``limit with probes`` row): the limit is of what
+every method sees (events, the report after practice).
 """
 
 from __future__ import annotations
@@ -137,9 +138,13 @@ class BremOracle:
         *,
         theta: np.ndarray | None = None,
         p_drop: float = P_DROP,
+        probes: bool = False,
     ) -> None:
         from app.validity.generators import BREM_THETA
 
+        #: also read each trial's probe (the report after it) once the trial is over, as the
+        #: ``probe`` configuration does
+        self.probes = probes
         self.theta = np.array(BREM_THETA if theta is None else theta, dtype=float)
         if theta is None:
             self.theta[:2] += math.log(tempo)
@@ -243,6 +248,9 @@ class BremOracle:
             if q > 0:
                 survive = min(1.0, max(0.0, (hi_w - log.end) / (hi_w - lo_w)))
                 pending = pending + survive * before  # (none: the trial outlasts the window)
+            if self.probes:  # the report after the trial, of its trust at the end
+                seen = ax.report(trial.probe[robot])
+                pending, dropped = pending * seen, dropped * seen
 
 
 def _split(pieces, cuts):

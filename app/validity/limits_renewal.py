@@ -32,7 +32,8 @@ or ``−0.08·T``, and trust carries over between trials. What is not in the log
 Each robot's posterior is its own (the priors, the reports' noise, the commands and the resends
 are per robot; R2's unknown reliability does not depend on its trust and cancels). The estimate
 is the posterior mean of the trust at each window end, the band its 0.1 and 0.9 quantiles. The
-per-trial probes (the ``probe`` configuration's) are not read.
+per-trial probes (the ``probe`` configuration's) are read only with ``probes=True`` (the
+table's ``limit with probes`` row).
 """
 
 from __future__ import annotations
@@ -93,8 +94,12 @@ class _Item:
 class RenewalOracle:
     """The exact posterior of the ``renewal`` generator's latent trust (module docstring)."""
 
-    def __init__(self, tempo: float, cells: int = 100, *, p_drop: float = P_DROP) -> None:
+    def __init__(
+        self, tempo: float, cells: int = 100, *, p_drop: float = P_DROP, probes: bool = False
+    ) -> None:
         self.tempo = tempo
+        #: also read each trial's probe once the trial is over (the ``probe`` configuration's)
+        self.probes = probes
         self.cells = cells
         self.p_drop = p_drop
         self.max_seen = 0  # the most recursion states held at once (a diagnostic)
@@ -246,6 +251,8 @@ class RenewalOracle:
                     logw = logw + np.log(scale)
             # the last window ends at the trial's end: the trial's likelihood is in logw, and
             # the recursion starts afresh in the next trial
+            if self.probes:  # the report after the trial, of its trust at the end
+                logw = logw + np.log(_report_lik(trial.probe[robot], trust))
 
 
 def _faulted_at(sent, t: float) -> np.ndarray:

@@ -282,11 +282,17 @@ def run_cell(
             )
         )
     if limits:
+        window = configs[0].settings.window if configs else 10.0
         oracle = limit_method(spec.generator, tempo, spec.seed)
         if oracle is not None:
-            window = configs[0].settings.window if configs else 10.0
             est = [oracle.run(p, window) for p in people]
             rows.append(score(spec.generator, n_commands, LIMIT, people, est))
+        # a configuration that reads the per-trial probes sees more: its own limit beside
+        if any(getattr(c.settings, "probe_observation", False) for c in configs):
+            oracle = limit_method(spec.generator, tempo, spec.seed, probes=True)
+            if oracle is not None:
+                est = [oracle.run(p, window) for p in people]
+                rows.append(score(spec.generator, n_commands, LIMIT_PROBES, people, est))
     limit = next((r.rmse for r in rows if r.method == LIMIT), None)
     if limit is not None:
         rows = [replace(r, gap=r.rmse - limit) for r in rows]
@@ -301,22 +307,25 @@ def run_cell(
 
 #: the method name of a generator's exact posterior (the limit of any method on its data)
 LIMIT = "limit (exact posterior)"
+#: the same with the per-trial probes read too (the limit of the ``probe`` configurations)
+LIMIT_PROBES = "limit with probes (exact posterior)"
 
 
-def limit_method(generator: str, tempo: float, seed: int = 0):
-    """The exact posterior of a generator whose posterior can be computed, or None."""
-    if generator == "hawkes":
+def limit_method(generator: str, tempo: float, seed: int = 0, *, probes: bool = False):
+    """The exact posterior of a generator whose posterior can be computed, or None (with
+    `probes`: the posterior that also reads each trial's probe, where built)."""
+    if generator == "hawkes" and not probes:
         from app.validity.hawkes import HawkesOracle
 
         return HawkesOracle(tempo, seed=seed)
     if generator == "brem":
         from app.validity.limits_brem import BremOracle
 
-        return BremOracle(tempo)
+        return BremOracle(tempo, probes=probes)
     if generator == "renewal":
         from app.validity.limits_renewal import RenewalOracle
 
-        return RenewalOracle(tempo)
+        return RenewalOracle(tempo, probes=probes)
     return None
 
 
@@ -326,6 +335,7 @@ def _gen_code(name: str) -> int:
 
 __all__ = [
     "LIMIT",
+    "LIMIT_PROBES",
     "CellSpec",
     "DynamicsConfig",
     "FilterConfig",

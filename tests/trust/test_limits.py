@@ -91,7 +91,7 @@ def _tau_integral(pieces, commands, theta_t, before, after, upto, lo, hi):
     return value / 90.0
 
 
-def _brute_force_brem(oracle, p, robot, window):
+def _brute_force_brem(oracle, p, robot, window, probes=False):
     """The posterior mean at every window end by enumerating every path of the discrete prior
     (the value at each trial's start, the drop's trial and level) and integrating the drop's
     time with adaptive quadrature."""
@@ -126,6 +126,12 @@ def _brute_force_brem(oracle, p, robot, window):
                                 )
                             else:
                                 w *= math.exp(_loglik(*data[j], theta_t, g, g, math.inf, math.inf))
+                            if probes:  # the report after trial j, of its trust at the end
+                                end = ax.points[lo_i] if h == j else g
+                                y = p.trials[j].probe[robot]
+                                up = math.inf if y >= 0.95 else y + 0.05
+                                down = -math.inf if y <= 0.05 else y - 0.05
+                                w *= norm.cdf((up - end) / 0.1) - norm.cdf((down - end) / 0.1)
                         g = ax.points[values[k]]
                         if h == k:
                             low = ax.points[lo_i]
@@ -174,6 +180,13 @@ def test_brem_limit_equals_brute_force_on_a_tiny_case():
         for key, mean in brute.items():
             assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), (robot, key)
     # the brute force tells a wrong prior apart (the drop's chance): the test can fail
+    with_probes = BremOracle(0.06, cells=6, probes=True)
+    exact = with_probes.posteriors(p, "R1", window)
+    brute = _brute_force_brem(with_probes, p, "R1", window, probes=True)
+    for key, mean in brute.items():
+        assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), key
+    without = oracle.posteriors(p, "R1", window)
+    assert max(abs(exact[k][0] - without[k][0]) for k in brute) > 1e-3  # the probe counts
     wrong = BremOracle(0.06, cells=6, p_drop=0.3).posteriors(p, "R1", window)
     brute = _brute_force_brem(oracle, p, "R1", window)
     assert max(abs(wrong[k][0] - brute[k]) for k in brute) > 1e-3
@@ -212,7 +225,7 @@ def test_brem_limit_is_not_beaten_by_simple_methods_on_its_own_data():
 
 
 # -- renewal --------------------------------------------------------------------------------------
-def _renewal_brute_force(p, robot, window, tempo, cells, p_drop=0.5):
+def _renewal_brute_force(p, robot, window, tempo, cells, p_drop=0.5, probes=False):
     """The posterior mean at every window end from the definition: for every (fault hypothesis,
     initial trust), replay the trust path, and sum the command likelihood over every way of
     reading the instructions as renewal commands or resends of an earlier refusal."""
@@ -315,6 +328,11 @@ def _renewal_brute_force(p, robot, window, tempo, cells, p_drop=0.5):
                         term *= 0.5 + 0.5 * math.exp(-(end - s) / 3)
                 total += term
             lik *= total
+            if probes and j < k:  # the report after trial j, of its trust at the end
+                y = p.trials[j].probe[robot]
+                up = math.inf if y >= 0.95 else y + 0.05
+                down = -math.inf if y <= 0.05 else y - 0.05
+                lik *= norm.cdf((up - g) / 0.1) - norm.cdf((down - g) / 0.1)
         return lik, g
 
     means = {}
@@ -412,6 +430,13 @@ def test_renewal_limit_equals_brute_force_on_a_tiny_case():
         assert exact.keys() == brute.keys() and len(brute) == 10
         for key, mean in brute.items():
             assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), (robot, key)
+    with_probes = RenewalOracle(tempo, cells=4, probes=True)
+    exact = dict(with_probes.posteriors(p, "R1", window))
+    brute = _renewal_brute_force(p, "R1", window, tempo, cells=4, probes=True)
+    for key, mean in brute.items():
+        assert exact[key][0] == pytest.approx(mean, abs=1e-9, rel=0), key
+    without = dict(oracle.posteriors(p, "R1", window))
+    assert max(abs(exact[k][0] - without[k][0]) for k in brute) > 1e-3  # the probe counts
     wrong = dict(RenewalOracle(tempo, cells=4, p_drop=0.2).posteriors(p, "R1", window))
     brute = _renewal_brute_force(p, "R1", window, tempo, cells=4)
     assert max(abs(wrong[k][0] - brute[k]) for k in brute) > 1e-4
