@@ -24,7 +24,7 @@ WRONG = "not the password at all"
 
 
 def _settings(url: str, **extra) -> Settings:
-    return Settings(database_url=url, live=LiveSettings(time_scale=10.0), **extra)
+    return Settings(database_url=url, live=LiveSettings(time_scale=10.0, writer="thread"), **extra)
 
 
 def _from(client: TestClient, address: str) -> TestClient:

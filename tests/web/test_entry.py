@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 
+from app.live.settings import LiveSettings
 from app.study.flow import AnswerError, entry_params
 from app.web.config import Settings
 from app.web.main import create_app
@@ -34,7 +35,7 @@ def db(tmp_path):
 
 @pytest.fixture
 def client(db):
-    with TestClient(create_app(Settings(database_url=db))) as c:
+    with TestClient(create_app(Settings(database_url=db, live=LiveSettings(writer="thread")))) as c:
         yield c
 
 

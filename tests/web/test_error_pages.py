@@ -13,12 +13,14 @@ from app.web.config import Settings
 from app.web.errors import message_page
 from app.web.main import create_app
 
+#: the thread writer: no writer process to spawn and stop per app (the pages do not depend on it)
+THREAD = LiveSettings(writer="thread")
 STYLED = ('<link rel="stylesheet" href="/static/css/base.css">', "/static/css/pages.css")
 
 
 @pytest.fixture
 def client(tmp_path):
-    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'pages.sqlite'}"))
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'pages.sqlite'}", live=THREAD))
 
     @app.get("/boom")
     async def boom() -> None:
@@ -119,12 +121,16 @@ def test_home_and_favicon(client):
 
 def test_demo_switched_off_and_demo_full_are_pages(tmp_path):
     url = f"sqlite:///{tmp_path / 'off.sqlite'}"
-    off = create_app(Settings(database_url=url, live=LiveSettings(demo_enabled=False)))
+    off = create_app(
+        Settings(database_url=url, live=LiveSettings(demo_enabled=False, writer="thread"))
+    )
     with TestClient(off) as c:
         title, _ = assert_styled_page(c.get("/play"), 404)
         assert title == "Demo games are switched off"
         assert 'href="/play"' not in c.get("/").text  # the start page offers no demo
-    full = create_app(Settings(database_url=url, live=LiveSettings(demo_max_trials=1)))
+    full = create_app(
+        Settings(database_url=url, live=LiveSettings(demo_max_trials=1, writer="thread"))
+    )
     with TestClient(full) as c:
         assert c.get("/play", follow_redirects=False).status_code == 303
         r = c.get("/play", follow_redirects=False)
@@ -134,7 +140,7 @@ def test_demo_switched_off_and_demo_full_are_pages(tmp_path):
 
 
 def test_try_again_never_leads_to_another_host(tmp_path):
-    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'retry.sqlite'}"))
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'retry.sqlite'}", live=THREAD))
 
     @app.get("/{anything:path}")
     async def limited(request: Request):

@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
 from app.live.client import TrialClient
+from app.live.settings import LiveSettings
 from app.web.config import Settings
 from app.web.main import create_app
 from tests.admission import AGREE
@@ -122,6 +123,7 @@ def test_metrics_on_an_address_of_their_own(tmp_path):
     settings = Settings(
         database_url=f"sqlite:///{tmp_path / 'db.sqlite'}",
         prometheus={"listen": f"127.0.0.1:{port}"},
+        live=LiveSettings(writer="thread"),
     )
     with TestClient(create_app(settings)) as client:
         assert client.get("/metrics").status_code == 404  # not on the server's own port
@@ -137,7 +139,9 @@ def test_metrics_on_an_address_of_their_own(tmp_path):
 
 
 def test_metrics_are_off_unless_configured(tmp_path):
-    settings = Settings(database_url=f"sqlite:///{tmp_path / 'db.sqlite'}")
+    settings = Settings(
+        database_url=f"sqlite:///{tmp_path / 'db.sqlite'}", live=LiveSettings(writer="thread")
+    )
     with TestClient(create_app(settings)) as client:
         assert client.get("/metrics").status_code == 404
 

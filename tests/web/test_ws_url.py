@@ -10,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.live.client import resolve_ws_url
+from app.live.settings import LiveSettings
 from app.web.config import Settings
 from app.web.main import create_app
 
@@ -18,7 +19,12 @@ from app.web.main import create_app
     ("base", "scheme"), [("http://testserver", "ws"), ("https://testserver", "wss")]
 )
 def test_the_trial_socket_follows_the_page_scheme(tmp_path, base, scheme):
-    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'db.sqlite'}"))
+    app = create_app(
+        Settings(
+            database_url=f"sqlite:///{tmp_path / 'db.sqlite'}",
+            live=LiveSettings(writer="thread"),  # no writer process to spawn and stop
+        )
+    )
     with TestClient(app, base_url=base) as client:
         page = client.get("/play?seed=3", follow_redirects=True)
         (url,) = re.findall(r'data-ws-url="([^"]+)"', page.text)
