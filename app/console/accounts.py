@@ -21,15 +21,10 @@ from datetime import UTC, datetime, timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.data.console_models import (
-    Experimenter,
-    ExperimenterSession,
-    PasswordReset,
-    StudyMember,
-)
+from app.data.console_models import Experimenter, ExperimenterSession, PasswordReset
+from app.data.repositories import accounts as repo
 
 MIN_PASSWORD = 10
 MAX_PASSWORD = 1024  # argon2 accepts anything; a bound keeps a login request cheap
@@ -105,7 +100,7 @@ def _account(row: Experimenter) -> Account:
 
 # -- accounts ------------------------------------------------------------------------------
 def count_accounts(s: Session) -> int:
-    return int(s.scalar(select(func.count()).select_from(Experimenter)) or 0)
+    return repo.count_experimenters(s)
 
 
 def add_account(s: Session, *, email: str, password: str, admin: bool = True) -> Account:
@@ -114,7 +109,7 @@ def add_account(s: Session, *, email: str, password: str, admin: bool = True) ->
     admins; the console's admins choose."""
     email = normalise_email(email)
     password_hash = hash_password(password)
-    if s.scalar(select(Experimenter).where(Experimenter.email == email)) is not None:
+    if repo.experimenter_by_email(s, email) is not None:
         raise AccountError(f"an account for {email} exists already")
     row = Experimenter(
         email=email, password_hash=password_hash, created_at=_now(), is_admin=bool(admin)
@@ -125,32 +120,27 @@ def add_account(s: Session, *, email: str, password: str, admin: bool = True) ->
 
 
 def list_accounts(s: Session) -> list[Account]:
-    return [_account(r) for r in s.scalars(select(Experimenter).order_by(Experimenter.email))]
+    return [_account(r) for r in repo.experimenters(s)]
 
 
 def remove_account(s: Session, *, email: str) -> Account:
     """Remove the account and end its sessions (the actions log keeps its email); its study
     roles and reset links go with it."""
     email = normalise_email(email)
-    row = s.scalar(select(Experimenter).where(Experimenter.email == email))
+    row = repo.experimenter_by_email(s, email)
     if row is None:
         raise AccountError(f"no account for {email}")
     account = _account(row)
-    s.execute(delete(ExperimenterSession).where(ExperimenterSession.experimenter_id == row.id))
-    s.execute(delete(StudyMember).where(StudyMember.experimenter_id == row.id))
-    s.execute(delete(PasswordReset).where(PasswordReset.experimenter_id == row.id))
-    s.execute(delete(Experimenter).where(Experimenter.id == row.id))
+    repo.delete_experimenter(s, row.id)
     return account
 
 
 def _admins(s: Session) -> int:
-    return int(
-        s.scalar(select(func.count()).select_from(Experimenter).where(Experimenter.is_admin)) or 0
-    )
+    return repo.count_experimenters(s, admins_only=True)
 
 
 def account_by_email(s: Session, email: str) -> Account:
-    row = s.scalar(select(Experimenter).where(Experimenter.email == normalise_email(email)))
+    row = repo.experimenter_by_email(s, normalise_email(email))
     if row is None:
         raise AccountError(f"no account for {normalise_email(email)}")
     return _account(row)
@@ -165,11 +155,7 @@ def new_reset(s: Session, *, email: str, by: str, hours: float = RESET_HOURS) ->
     stored; earlier unused links of the account stop working)."""
     account = account_by_email(s, email)
     now = _now()
-    for old in s.scalars(
-        select(PasswordReset).where(
-            PasswordReset.experimenter_id == account.id, PasswordReset.used_at.is_(None)
-        )
-    ):
+    for old in repo.unused_resets(s, account.id):
         old.used_at = now
     token = secrets.token_urlsafe(32)
     s.add(
@@ -186,10 +172,10 @@ def new_reset(s: Session, *, email: str, by: str, hours: float = RESET_HOURS) ->
 
 def reset_account(s: Session, token: str) -> Account | None:
     """The account a valid, unused, unexpired reset token is for (None: not valid)."""
-    row = s.scalar(select(PasswordReset).where(PasswordReset.token_hash == _digest(token or "")))
+    row = repo.reset_by_hash(s, _digest(token or ""))
     if row is None or row.used_at is not None or _now() > _aware(row.expires_at):
         return None
-    account = s.get(Experimenter, row.experimenter_id)
+    account = repo.experimenter(s, row.experimenter_id)
     return _account(account) if account is not None else None
 
 
@@ -200,19 +186,14 @@ def use_reset(s: Session, token: str, password: str) -> Account:
     if account is None:
         raise AccountError("this link is not valid (used, expired or replaced by a newer one)")
     password_hash = hash_password(password)
-    row = s.get(Experimenter, account.id)
+    row = repo.experimenter(s, account.id)
     assert row is not None
     row.password_hash = password_hash
     now = _now()
-    reset = s.scalar(select(PasswordReset).where(PasswordReset.token_hash == _digest(token)))
+    reset = repo.reset_by_hash(s, _digest(token))
     assert reset is not None
     reset.used_at = now
-    for session in s.scalars(
-        select(ExperimenterSession).where(
-            ExperimenterSession.experimenter_id == account.id,
-            ExperimenterSession.ended_at.is_(None),
-        )
-    ):
+    for session in repo.open_login_sessions(s, account.id):
         session.ended_at = now
     return account
 
@@ -223,7 +204,7 @@ def authenticate(s: Session, *, email: str, password: str) -> Account | None:
         email = normalise_email(email)
     except AccountError:
         email = ""
-    row = s.scalar(select(Experimenter).where(Experimenter.email == email)) if email else None
+    row = repo.experimenter_by_email(s, email) if email else None
     candidate = row.password_hash if row is not None else _dummy_hash()
     try:
         ok = isinstance(password, str) and len(password) <= MAX_PASSWORD
@@ -267,14 +248,12 @@ def find_session(
     Invalid: unknown, logged out, unused for longer than `idle`, or older than `lifetime`.
     """
     now = now or _now()
-    row = s.scalar(
-        select(ExperimenterSession).where(ExperimenterSession.token_hash == _digest(token))
-    )
+    row = repo.login_session_by_hash(s, _digest(token))
     if row is None or row.ended_at is not None:
         return None
     if now - _aware(row.last_seen_at) > idle or now - _aware(row.created_at) > lifetime:
         return None
-    account = s.get(Experimenter, row.experimenter_id)
+    account = repo.experimenter(s, row.experimenter_id)
     if account is None:
         return None
     stale = now - _aware(row.last_seen_at) > min(idle / 10, timedelta(minutes=1))
@@ -282,15 +261,13 @@ def find_session(
 
 
 def touch_session(s: Session, session_id: int) -> None:
-    row = s.get(ExperimenterSession, session_id)
+    row = repo.login_session(s, session_id)
     if row is not None and row.ended_at is None:
         row.last_seen_at = _now()
 
 
 def end_session(s: Session, token: str) -> None:
-    row = s.scalar(
-        select(ExperimenterSession).where(ExperimenterSession.token_hash == _digest(token))
-    )
+    row = repo.login_session_by_hash(s, _digest(token))
     if row is not None and row.ended_at is None:
         row.ended_at = _now()
 

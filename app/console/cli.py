@@ -109,10 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _roles_or_reset(args: argparse.Namespace, sessions: Any) -> int:
-    from sqlalchemy import or_, select
-
     from app.console import accounts, roles
-    from app.data.console_models import Study
+    from app.data.repositories import study_records
 
     try:
         with sessions.begin() as s:
@@ -120,9 +118,7 @@ def _roles_or_reset(args: argparse.Namespace, sessions: Any) -> int:
                 token = accounts.new_reset(s, email=args.email, by="sartrust admin")
                 print(f"one-time link (24 h): {args.base_url.rstrip('/')}/reset?token={token}")
                 return 0
-            study = s.scalar(
-                select(Study).where(or_(Study.name == args.study, Study.slug == args.study))
-            )
+            study = study_records.study_by_name_or_slug(s, args.study)
             if study is None:
                 raise roles.RoleError(f"no study {args.study!r}")
             if args.action == "grant":

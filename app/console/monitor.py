@@ -20,23 +20,17 @@ from collections.abc import AsyncIterator, Callable, Mapping
 from datetime import datetime
 from typing import Any, NamedTuple
 
-from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from app.data.base import aware, utcnow
-from app.data.models import OutcomeRow, Trial, TrialTransition
-from app.data.study_models import (
-    InteractionEvent,
-    StudyParticipant,
-    StudyTransition,
-    StudyTrial,
-    VisitorOutcome,
-)
+from app.data.repositories import monitoring
 from app.study.flow import Flow, condition_orders
 from app.study.interactions import summarise
 from app.study.protocol import OUTCOME_NAMES, Protocol
 
 STATUSES = ("active", "completed", "dropped", "excluded", "withdrawn")
+#: the interaction events the monitor summarises
+_WATCHED = ("hidden", "visible", "blur", "fullscreen_exit", "rtt")
 
 
 def _slugs(protocol: Protocol, order: tuple[str, ...], cache: dict) -> tuple[str, ...]:
@@ -51,47 +45,13 @@ def _seconds(since: datetime | None, now: datetime) -> float | None:
 
 def study_rows(s: Session, name: str) -> dict[str, Any]:
     """The study's participants with their last move and trial counts (database part)."""
-    last_move = dict(
-        s.execute(
-            select(StudyTransition.participant_id, func.max(StudyTransition.at))
-            .join(StudyParticipant, StudyParticipant.id == StudyTransition.participant_id)
-            .where(StudyParticipant.study == name)
-            .group_by(StudyTransition.participant_id)
-        ).all()
-    )
-    played: dict[int, tuple[int, int]] = {}
-    for pid, n, wins in s.execute(
-        select(
-            StudyTrial.participant_id,
-            func.count(OutcomeRow.id),
-            func.sum(case((OutcomeRow.success.is_(True), 1), else_=0)),
-        )
-        .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
-        .join(Trial, Trial.id == StudyTrial.trial_id)
-        .join(OutcomeRow, OutcomeRow.trial_id == func.coalesce(Trial.replaced_by_id, Trial.id))
-        .where(StudyParticipant.study == name)
-        .group_by(StudyTrial.participant_id)
-    ):
-        played[pid] = (int(n or 0), int(wins or 0))
-    current: dict[int, tuple[str, str]] = {}  # participant -> (token, status) of the newest trial
-    newest = (
-        select(func.max(StudyTrial.id))
-        .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
-        .where(StudyParticipant.study == name)
-        .group_by(StudyTrial.participant_id)
-    )
-    for pid, token, status in s.execute(
-        select(StudyTrial.participant_id, Trial.token, Trial.status)
-        .join(Trial, Trial.id == StudyTrial.trial_id)
-        .where(StudyTrial.id.in_(newest))
-    ):
-        current[pid] = (token, status)
+    last_move = monitoring.last_moves(s, name)
+    played = {r.participant_id: r for r in monitoring.played(s, name)}
+    newest = {r.participant_id: r for r in monitoring.newest_trials(s, name)}
     participants: list[dict[str, Any]] = []
-    for row in s.scalars(
-        select(StudyParticipant).where(StudyParticipant.study == name).order_by(StudyParticipant.id)
-    ):
-        n, wins = played.get(row.id, (0, 0))
-        trial_token, trial_status = current.get(row.id, (None, None))
+    for row in monitoring.participants(s, name):
+        counts = played.get(row.id)
+        trial = newest.get(row.id)
         participants.append(
             {
                 "id": row.id,
@@ -107,66 +67,25 @@ def study_rows(s: Session, name: str) -> dict[str, Any]:
                 "entered_at": row.created_at,
                 "moved_at": last_move.get(row.id) or row.created_at,
                 "seen_at": row.updated_at,
-                "trials_played": n,
-                "successes": wins,
-                "trial_token": trial_token,
-                "trial_status": trial_status,
+                "trials_played": counts.trials if counts is not None else 0,
+                "successes": counts.successes if counts is not None else 0,
+                "trial_token": trial.token if trial is not None else None,
+                "trial_status": trial.status if trial is not None else None,
             }
         )
-    per_participant: dict[int, list[tuple]] = {}
-    for pid, kind, page, t, value in s.execute(
-        select(
-            InteractionEvent.participant_id,
-            InteractionEvent.kind,
-            InteractionEvent.page,
-            InteractionEvent.client_ms,
-            InteractionEvent.value,
+    per_participant: dict[int, list[tuple[str, str, float | None, float | None]]] = {}
+    for e in monitoring.interactions(s, name, _WATCHED):
+        per_participant.setdefault(int(e.participant_id), []).append(
+            (e.kind, e.page, e.client_ms, e.value)
         )
-        .join(StudyParticipant, StudyParticipant.id == InteractionEvent.participant_id)
-        .where(
-            StudyParticipant.study == name,
-            InteractionEvent.kind.in_(("hidden", "visible", "blur", "fullscreen_exit", "rtt")),
-        )
-        .order_by(InteractionEvent.participant_id, InteractionEvent.id)
-    ):
-        per_participant.setdefault(int(pid), []).append((kind, page, t, value))
     for p in participants:
         p["interaction"] = summarise(per_participant.get(p["id"], []))
-    visitors = dict(
-        s.execute(
-            select(VisitorOutcome.outcome, func.count(VisitorOutcome.id))
-            .where(VisitorOutcome.study == name)
-            .group_by(VisitorOutcome.outcome)
-        ).all()
-    )
-    return {"participants": participants, "visitors": visitors}
+    return {"participants": participants, "visitors": monitoring.visitor_counts(s, name)}
 
 
 def study_stamp(s: Session, name: str) -> tuple[Any, ...]:
-    """A value that changes whenever :func:`study_rows` of the study would: aggregates the
-    database computes over the study's participants (no rows loaded) and the newest ids of the
-    tables the rows join (index look-ups)."""
-    participants = s.execute(
-        select(
-            func.count(StudyParticipant.id),
-            func.max(StudyParticipant.updated_at),
-            func.sum(StudyParticipant.position),
-            func.sum(StudyParticipant.id * func.length(StudyParticipant.status)),
-            func.sum(StudyParticipant.order_row),
-        ).where(StudyParticipant.study == name)
-    ).one()
-    newest = tuple(
-        s.scalar(select(func.max(column)))
-        for column in (
-            StudyTransition.id,
-            StudyTrial.id,
-            OutcomeRow.id,
-            TrialTransition.id,
-            VisitorOutcome.id,
-            InteractionEvent.id,
-        )
-    )
-    return (*participants, *newest)
+    """A value that changes whenever :func:`study_rows` of the study would."""
+    return monitoring.study_stamp(s, name)
 
 
 class StudyRowsCache:

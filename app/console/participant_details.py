@@ -8,32 +8,25 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.console import studies as records
 from app.console.registry import StudyRegistry
 from app.data.base import utcnow
 from app.data.models import LIVE_STATUSES
+from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
-from app.data.study_models import StudyParticipant, StudyTransition, StudyTrial, SurveyAnswer
 from app.study.flow import Flow
 
 
 def participant_details(s: Session, registry: StudyRegistry, code: str) -> dict[str, Any] | None:
     """Everything the console's page of participant ``code`` shows; None if there is none."""
-    row = s.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
+    row = study_repo.participant_anywhere(s, code)
     if row is None:
         return None
     service = registry.by_name.get(row.study)
     pages = Flow(service.protocol, row.condition_order).pages if service is not None else []
-    moves = list(
-        s.scalars(
-            select(StudyTransition)
-            .where(StudyTransition.participant_id == row.id)
-            .order_by(StudyTransition.at, StudyTransition.id)
-        )
-    )
+    moves = study_repo.transitions(s, row.id)
     now = utcnow()
     timeline = []
     for i, m in enumerate(moves):
@@ -50,9 +43,7 @@ def participant_details(s: Session, registry: StudyRegistry, code: str) -> dict[
             }
         )
     trials = []
-    for st in s.scalars(
-        select(StudyTrial).where(StudyTrial.participant_id == row.id).order_by(StudyTrial.id)
-    ):
+    for st in study_repo.study_trials(s, row.id):
         t = trials_repo.latest_trial_by_id(s, st.trial_id)
         if t is None:
             continue
@@ -83,11 +74,7 @@ def participant_details(s: Session, registry: StudyRegistry, code: str) -> dict[
             "value": a.value,
             "at": a.at,
         }
-        for a in s.scalars(
-            select(SurveyAnswer)
-            .where(SurveyAnswer.participant_id == row.id)
-            .order_by(SurveyAnswer.position, SurveyAnswer.id)
-        )
+        for a in study_repo.answers(s, row.id)
     ]
     page = pages[row.position].slug if 0 <= row.position < len(pages) else "?"
     return {

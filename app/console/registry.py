@@ -14,15 +14,14 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.console import studies as records
 from app.console.studies import StudyRecord
-from app.data.study_models import StudyParticipant
+from app.data.repositories import study as study_repo
 from app.live.hosting.leases import xact_lock
 from app.live.manager import LiveManager
-from app.study.service import StudyService, study_trial_of
+from app.study.service import StudyService
 
 log = logging.getLogger(__name__)
 
@@ -117,17 +116,17 @@ class StudyRegistry:
             return
 
         def query(s: Session) -> str | None:
-            st = study_trial_of(s, trial_id)
+            st = study_repo.study_trial_of(s, trial_id)
             if st is None:
                 return None
-            return s.scalar(
-                select(StudyParticipant.study).where(StudyParticipant.id == st.participant_id)
-            )
+            return study_repo.study_of_participant(s, st.participant_id)
 
         name = await self.manager.read(query)
         service = self.by_name.get(name) if name is not None else None
         if service is not None:
-            code = await service.end_after_disconnect(trial_id, policy.get("outcome") or "timed_out")
+            code = await service.end_after_disconnect(
+                trial_id, policy.get("outcome") or "timed_out"
+            )
             if code is not None:
                 log.info("study %s: participant ended by the disconnect policy", name)
 
@@ -169,7 +168,7 @@ class StudyRegistry:
                 return None
 
             def query(s: Session) -> str | None:
-                return s.scalar(select(StudyParticipant.study).where(StudyParticipant.code == code))
+                return study_repo.study_of_code(s, code)
 
             name = await self.manager.read(query)
             if name is None:

@@ -28,20 +28,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import orjson
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.console import trial_details as details
-from app.data.models import (
-    AutonomyChange,
-    GameEventRow,
-    OutcomeRow,
-    RelationalEventRow,
-    Trial,
-    TrialInput,
-    TrialStatus,
-    TrustWindow,
-)
+from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus
+from app.data.repositories import trials as trials_repo
 from app.game.engine import Game
 from app.game.inputs import SetAutonomy, SetRepair, parse_input
 from app.game.types import Outcome
@@ -112,14 +103,6 @@ def _by_tick(rows: Iterable[Any], shape: Any) -> dict[int, list[dict[str, Any]]]
     return dict(out)
 
 
-def _per_trial(s: Session, model: Any, trial_id: int, until_tick: int) -> Iterable[Any]:
-    return s.scalars(
-        select(model)
-        .where(model.trial_id == trial_id, model.tick <= until_tick)
-        .order_by(model.tick, model.position)
-    )
-
-
 def load_log(s: Session, trial: Trial) -> TrialLog:
     """Everything logged of ``trial`` up to its last committed tick (one read; any thread).
 
@@ -128,7 +111,7 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
     is replayed to the tick its row says is committed.
     """
     until = trial.tick
-    outcome_row = s.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == trial.id))
+    outcome_row = trials_repo.outcome_of(s, trial.id)
     outcome = None
     if outcome_row is not None and outcome_row.tick <= until:
         outcome = {
@@ -139,7 +122,7 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
             "commands": outcome_row.n_commands,
         }
     inputs = _by_tick(
-        _per_trial(s, TrialInput, trial.id, until),
+        trials_repo.logged_inputs(s, trial.id, until_tick=until),
         lambda r: {
             "payload": r.payload,
             "accepted": r.accepted,
@@ -147,7 +130,7 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
             "source": r.source,
         },
     )
-    relational_rows = list(_per_trial(s, RelationalEventRow, trial.id, until))
+    relational_rows = trials_repo.relational_events(s, trial.id, until_tick=until)
     info = details.trial_details(s, trial)
     info["messages"] = [
         {
@@ -164,19 +147,11 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
     info["autonomy"] = [
         {"tick": a.tick, "time": a.time, "robot": a.robot, "level": a.level,
          "repair": a.repair, "source": a.source}
-        for a in s.scalars(
-            select(AutonomyChange)
-            .where(AutonomyChange.trial_id == trial.id, AutonomyChange.tick <= until)
-            .order_by(AutonomyChange.tick, AutonomyChange.id)
-        )
+        for a in trials_repo.autonomy_changes(s, trial.id, until_tick=until)
     ]  # fmt: skip
     info["windows"] = [w for w in info["windows"] if w["tick"] <= until]
     windows = _by_tick(
-        s.scalars(
-            select(TrustWindow)
-            .where(TrustWindow.trial_id == trial.id, TrustWindow.tick <= until)
-            .order_by(TrustWindow.tick, TrustWindow.id)
-        ),
+        trials_repo.trust_windows_until(s, trial.id, until_tick=until),
         lambda w: {
             "robot": w.robot,
             "window": w.window,
@@ -199,7 +174,7 @@ def load_log(s: Session, trial: Trial) -> TrialLog:
         tick=until,
         inputs=inputs,
         relational=_by_tick(relational_rows, _relational),
-        game=_by_tick(_per_trial(s, GameEventRow, trial.id, until), _game_event),
+        game=_by_tick(trials_repo.game_events(s, trial.id, until_tick=until), _game_event),
         outcome=outcome,
         controller=trial.controller,
         controller_config=dict(trial.controller_config or {}),

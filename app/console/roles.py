@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import orjson
-from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from app.console.accounts import AccountError, account_by_email
-from app.data.console_models import Experimenter, StudyMember
+from app.data.console_models import StudyMember
+from app.data.repositories import accounts as repo
 
 OWNER, COLLABORATOR, VIEWER = "owner", "collaborator", "viewer"
 ROLES = (OWNER, COLLABORATOR, VIEWER)
@@ -80,35 +80,16 @@ class Member:
 
 def role_in(s: Session, experimenter_id: int, study_id: int) -> str | None:
     """The account's role in the study (None: none; admins are not asked here)."""
-    return s.scalar(
-        select(StudyMember.role).where(
-            StudyMember.study_id == study_id, StudyMember.experimenter_id == experimenter_id
-        )
-    )
+    return repo.role_in(s, experimenter_id, study_id)
 
 
 def roles_of(s: Session, experimenter_id: int) -> dict[int, str]:
     """Study id -> the account's role there."""
-    return {
-        study_id: role
-        for study_id, role in s.execute(
-            select(StudyMember.study_id, StudyMember.role).where(
-                StudyMember.experimenter_id == experimenter_id
-            )
-        )
-    }
+    return repo.roles_of(s, experimenter_id)
 
 
 def members(s: Session, study_id: int) -> list[Member]:
-    return [
-        Member(email, role, by)
-        for email, role, by in s.execute(
-            select(Experimenter.email, StudyMember.role, StudyMember.granted_by)
-            .join(Experimenter, Experimenter.id == StudyMember.experimenter_id)
-            .where(StudyMember.study_id == study_id)
-            .order_by(Experimenter.email)
-        )
-    ]
+    return [Member(m.email, m.role, m.granted_by) for m in repo.members(s, study_id)]
 
 
 def grant(s: Session, *, study_id: int, email: str, role: str, by: str) -> Member:
@@ -119,11 +100,7 @@ def grant(s: Session, *, study_id: int, email: str, role: str, by: str) -> Membe
         account = account_by_email(s, email)
     except AccountError as exc:
         raise RoleError(str(exc)) from None
-    row = s.scalar(
-        select(StudyMember).where(
-            StudyMember.study_id == study_id, StudyMember.experimenter_id == account.id
-        )
-    )
+    row = repo.membership(s, study_id, account.id)
     if row is not None and row.role == OWNER and role != OWNER:
         _keep_an_owner(s, study_id, account.id)
     if row is None:
@@ -146,23 +123,12 @@ def revoke(s: Session, *, study_id: int, email: str) -> str:
         raise RoleError(f"{account.email} has no role in this study")
     if role == OWNER:
         _keep_an_owner(s, study_id, account.id)
-    s.execute(
-        delete(StudyMember).where(
-            StudyMember.study_id == study_id, StudyMember.experimenter_id == account.id
-        )
-    )
+    repo.delete_membership(s, study_id, account.id)
     return role
 
 
 def _keep_an_owner(s: Session, study_id: int, leaving: int) -> None:
-    others = s.scalars(
-        select(StudyMember.experimenter_id).where(
-            StudyMember.study_id == study_id,
-            StudyMember.role == OWNER,
-            StudyMember.experimenter_id != leaving,
-        )
-    ).first()
-    if others is None:
+    if repo.other_owner(s, study_id, OWNER, leaving) is None:
         raise RoleError("a study keeps at least one owner: make another owner first")
 
 

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.data.base import utcnow
 from app.data.console_models import STUDY_STATUSES, ConsoleAction, Study, StudyStatus
-from app.data.study_models import ParticipantStatus, StudyParticipant
+from app.data.repositories import study_records as repo
+from app.data.study_models import ParticipantStatus
 from app.study.protocol import PROTOCOL_DIR, Protocol, ProtocolError, parse_protocol
 from app.study.protocol.loader import MAX_PROTOCOL_BYTES
 from app.study.protocol.model import DEFAULT_PROTOCOL_NAME
@@ -112,22 +112,18 @@ def validate(text: str, source: str) -> Protocol:
 
 # -- reading ------------------------------------------------------------------------------
 def all_studies(s: Session) -> list[StudyRecord]:
-    return [_record(r) for r in s.scalars(select(Study).order_by(Study.created_at, Study.id))]
+    return [_record(r) for r in repo.studies(s)]
 
 
 def study_by_id(s: Session, study_id: int) -> StudyRecord | None:
-    row = s.get(Study, study_id)
+    row = repo.study(s, study_id)
     return _record(row) if row is not None else None
 
 
 def counts_by_status(s: Session, name: str) -> dict[str, int]:
     counts = {str(status): 0 for status in ParticipantStatus}
-    for status, n in s.execute(
-        select(StudyParticipant.status, func.count())
-        .where(StudyParticipant.study == name)
-        .group_by(StudyParticipant.status)
-    ):
-        counts[status] = counts.get(status, 0) + int(n)
+    for status, n in repo.participant_counts(s, name).items():
+        counts[status] = counts.get(status, 0) + n
     return counts
 
 
@@ -152,14 +148,14 @@ def create_study(
         remember_protocol(text, source, protocol)
     if target_completers is not None and target_completers < 1:
         raise StudyError("the target number of completers must be at least 1")
-    if s.scalar(select(Study).where(Study.name == protocol.name)) is not None:
+    if repo.study_by_name(s, protocol.name) is not None:
         raise StudyError(
             f"a study named {protocol.name!r} exists already: give the protocol a new `name` "
             "(counterbalancing counts the participants of that name)"
         )
     base = slug_for(protocol.name)
     slug, n = base, 1
-    while s.scalar(select(Study).where(Study.slug == slug)) is not None:
+    while repo.study_by_slug(s, slug) is not None:
         n += 1
         slug = f"{base[:60]}-{n}"
     now = utcnow()
@@ -181,15 +177,15 @@ def ensure_default(
     ``protocol``: `text` parsed already (see :func:`create_study`)."""
     if protocol is None:
         protocol = validate(text, source)
-    row = s.scalar(select(Study).where(Study.name == protocol.name))
+    row = repo.study_by_name(s, protocol.name)
     if row is None:
-        s.execute(update(Study).values(is_default=False))
+        repo.clear_default(s)
         record = create_study(
             s, text=text, source=source, created_by=None, is_default=True, protocol=protocol
         )
         return record, False
     if not row.is_default:
-        s.execute(update(Study).values(is_default=False))
+        repo.clear_default(s)
         row.is_default = True
     return _record(row), row.protocol_text != text
 
@@ -216,7 +212,7 @@ def log_action(
 def set_status(s: Session, study_id: int, status: str, *, who: str, reason: str) -> StudyRecord:
     if status not in STUDY_STATUSES:
         raise StudyError(f"unknown study status {status!r}")
-    row = s.get(Study, study_id)
+    row = repo.study(s, study_id)
     if row is None:
         raise StudyError("no such study")
     if row.status == StudyStatus.CLOSED and status != StudyStatus.CLOSED:
@@ -236,7 +232,7 @@ def set_target(
 ) -> StudyRecord:
     if target is not None and target < 1:
         raise StudyError("the target number of completers must be at least 1")
-    row = s.get(Study, study_id)
+    row = repo.study(s, study_id)
     if row is None:
         raise StudyError("no such study")
     log_action(
@@ -249,11 +245,6 @@ def set_target(
 
 
 def actions_of(s: Session, *, study: str | None = None, target: str | None = None) -> list[dict]:
-    query = select(ConsoleAction).order_by(ConsoleAction.at.desc(), ConsoleAction.id.desc())
-    if study is not None:
-        query = query.where(ConsoleAction.study == study)
-    if target is not None:
-        query = query.where(ConsoleAction.target == target)
     return [
         {
             "at": a.at,
@@ -264,7 +255,7 @@ def actions_of(s: Session, *, study: str | None = None, target: str | None = Non
             "reason": a.reason,
             "data": a.data,
         }
-        for a in s.scalars(query.limit(200))
+        for a in repo.console_actions(s, study=study, target=target, limit=200)
     ]
 
 

@@ -9,9 +9,9 @@ before; the limit applies to the sliding estimate ``previous · (1 − elapsed) 
 (a moving window without storing every attempt). A refused attempt is not counted, so a key
 comes free as its attempts age, however long an attacker keeps knocking.
 
-The count is one upsert (``INSERT … ON CONFLICT DO UPDATE … RETURNING``, SQLite ≥ 3.35 and
-PostgreSQL), atomic under concurrency on both; an attempt over a limit takes its count back in
-the same transaction. Keys are always hit in the same order, so two attempts never wait on each
+The count is one upsert (``app.data.repositories.login_throttle``), atomic under concurrency
+on SQLite and PostgreSQL; an attempt over a limit takes its count back in the same
+transaction. Keys are always hit in the same order, so two attempts never wait on each
 other's rows in opposite orders.
 """
 
@@ -22,17 +22,12 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
 
-from sqlalchemy import CursorResult, Executable, case, delete, update
-from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from app.data.base import table_of
-from app.data.console_models import LoginThrottle
+from app.data.repositories import login_throttle as repo
 
 PERIOD = 60  # seconds: every login limit is "per minute"
-_table = table_of(LoginThrottle)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,26 +36,6 @@ class Key:
 
     name: str
     limit: int
-
-
-def _upsert(s: Session, key: str, period: int) -> Executable:
-    dialect = s.get_bind().dialect.name
-    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
-    c = _table.c
-    stmt = insert(_table).values(key=key, period=period, attempts=1, previous_attempts=0)
-    return stmt.on_conflict_do_update(
-        index_elements=[c.key],
-        set_={
-            # every expression reads the row as it was before this update
-            "previous_attempts": case(
-                (c.period == period, c.previous_attempts),
-                (c.period == period - 1, c.attempts),
-                else_=0,
-            ),
-            "attempts": case((c.period == period, c.attempts + 1), else_=1),
-            "period": period,
-        },
-    ).returning(c.attempts, c.previous_attempts)
 
 
 def estimate(attempts: int, previous: int, elapsed: float) -> float:
@@ -88,15 +63,11 @@ def hit(s: Session, keys: Sequence[Key], *, now: float | None = None) -> tuple[s
     elapsed = into / PERIOD
     counted: list[str] = []
     for key in keys:
-        attempts, previous = s.execute(_upsert(s, key.name, int(period))).one()
+        attempts, previous = repo.count_attempt(s, key.name, int(period))
         if estimate(attempts, previous, elapsed) > key.limit:
             counted.append(key.name)
             for name in counted:
-                s.execute(
-                    update(_table)
-                    .where(_table.c.key == name)
-                    .values(attempts=_table.c.attempts - 1)
-                )
+                repo.uncount_attempt(s, name)
             return key.name, _retry_after(attempts - 1, previous, key.limit, elapsed)
         counted.append(key.name)
     return None
@@ -105,15 +76,14 @@ def hit(s: Session, keys: Sequence[Key], *, now: float | None = None) -> tuple[s
 def clear(s: Session, names: Sequence[str]) -> None:
     """Forget the attempts of these keys (after a successful login)."""
     if names:
-        s.execute(delete(_table).where(_table.c.key.in_(list(names))))
+        repo.delete_keys(s, names)
 
 
 def prune(s: Session, *, now: float | None = None) -> int:
     """Delete the keys whose counts are too old to matter; returns how many."""
     now = time.time() if now is None else now
     period = int(now // PERIOD)
-    done = cast(CursorResult[Any], s.execute(delete(_table).where(_table.c.period < period - 1)))
-    return done.rowcount or 0
+    return repo.delete_before(s, period - 1)
 
 
 class RefusalCache:

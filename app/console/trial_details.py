@@ -11,11 +11,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.data.models import AutonomyChange, OutcomeRow, RelationalEventRow, Trial, TrustWindow
-from app.data.study_models import StudyParticipant, StudyTrial
+from app.data.models import OutcomeRow, Trial
+from app.data.repositories import study as study_repo
+from app.data.repositories import trials as trials_repo
 
 #: the filter's grid g = 0, 0.1, ..., 1 (SPEC §3)
 BAND = (0.05, 0.95)
@@ -35,11 +35,7 @@ def credible_band(posterior: list[float], grid: np.ndarray | None = None) -> tup
 
 def window_rows(s: Session, trial_id: int, *, after_id: int = 0) -> list[dict[str, Any]]:
     rows = []
-    for w in s.scalars(
-        select(TrustWindow)
-        .where(TrustWindow.trial_id == trial_id, TrustWindow.id > after_id)
-        .order_by(TrustWindow.id)
-    ):
+    for w in trials_repo.trust_windows(s, trial_id, after_id=after_id):
         data = w.data or {}
         posterior = [float(x) for x in w.posterior]
         grid = np.linspace(0.0, 1.0, len(posterior))
@@ -80,22 +76,14 @@ def message_rows(s: Session, trial_id: int, *, after_id: int = 0) -> list[dict[s
             "text": e.text,
             "strategy": e.strategy,
         }
-        for e in s.scalars(
-            select(RelationalEventRow)
-            .where(RelationalEventRow.trial_id == trial_id, RelationalEventRow.id > after_id)
-            .order_by(RelationalEventRow.tick, RelationalEventRow.position)
-        )
+        for e in trials_repo.relational_events(s, trial_id, after_id=after_id)
     ]
 
 
 def autonomy_rows(s: Session, trial_id: int) -> list[dict[str, Any]]:
     return [
         {"time": a.time, "robot": a.robot, "level": a.level, "repair": a.repair, "source": a.source}
-        for a in s.scalars(
-            select(AutonomyChange)
-            .where(AutonomyChange.trial_id == trial_id)
-            .order_by(AutonomyChange.tick, AutonomyChange.id)
-        )
+        for a in trials_repo.autonomy_changes(s, trial_id)
     ]
 
 
@@ -113,11 +101,11 @@ def outcome_summary(outcome: OutcomeRow | None) -> dict[str, Any] | None:
 
 def trial_details(s: Session, trial: Trial) -> dict[str, Any]:
     """Everything the console shows of one trial (its full, hidden-state-included record)."""
-    st = s.scalar(select(StudyTrial).where(StudyTrial.trial_id == trial.id))
+    st = study_repo.study_trial_for(s, trial.id)
     if st is None and trial.replaces_id is not None:
-        st = s.scalar(select(StudyTrial).where(StudyTrial.trial_id == trial.replaces_id))
-    participant = s.get(StudyParticipant, st.participant_id) if st is not None else None
-    outcome = s.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == trial.id))
+        st = study_repo.study_trial_for(s, trial.replaces_id)
+    participant = study_repo.participant(s, st.participant_id) if st is not None else None
+    outcome = trials_repo.outcome_of(s, trial.id)
     config = trial.controller_config or {}
     return {
         "token": trial.token,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -111,6 +111,11 @@ def storage_failure(exc: BaseException) -> str | None:
     return None
 
 
+def database_clock(conn: Connection) -> float:
+    """PostgreSQL's clock now, in seconds since the epoch (``clock_timestamp()``)."""
+    return float(conn.execute(text("SELECT extract(epoch FROM clock_timestamp())")).scalar_one())
+
+
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 
@@ -169,6 +174,7 @@ __all__ = [
     "NotWritable",
     "check_writable",
     "current_revision",
+    "database_clock",
     "is_sqlite",
     "make_engine",
     "session_factory",

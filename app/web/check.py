@@ -268,18 +268,15 @@ def _clock(url: str) -> Iterator[Finding]:
             "install systemd-timesyncd, or chrony); event times are stamped with this clock",
         )  # fmt: skip
     if url.startswith("postgresql"):
-        from sqlalchemy import text
         from sqlalchemy.exc import SQLAlchemyError
 
-        from app.data.db import make_engine
+        from app.data.db import database_clock, make_engine
 
         engine = make_engine(url)
         try:
             with engine.connect() as conn:
                 before = time.time()
-                db_now = conn.execute(
-                    text("SELECT extract(epoch FROM clock_timestamp())")
-                ).scalar_one()
+                db_now = database_clock(conn)
                 after = time.time()
         except SQLAlchemyError:
             return  # the database finding says why

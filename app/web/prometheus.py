@@ -154,16 +154,11 @@ class Metrics:
     """One app's registry and collector; :meth:`render` is the exposition text."""
 
     def __init__(self, manager: Any, info: dict[str, str]) -> None:
-        from sqlalchemy import func, select
-
-        from app.data.study_models import StudyParticipant
+        from app.data.repositories.study_records import participant_counts_everywhere
 
         def participants() -> list[tuple[str, str, int]]:
-            q = select(StudyParticipant.study, StudyParticipant.status, func.count()).group_by(
-                StudyParticipant.study, StudyParticipant.status
-            )
             with manager.sessions() as s:
-                return [(str(a), str(b), int(c)) for a, b, c in s.execute(q)]
+                return [(r.study, r.status, r.n) for r in participant_counts_everywhere(s)]
 
         self.errors = ErrorCounter()
         self.registry = CollectorRegistry(auto_describe=False)

@@ -10,7 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.data.base import aware, utcnow
-from app.data.models import ParticipantSession
+from app.data.models import ParticipantSession, Trial
 from app.data.study_models import (
     ParticipantStatus,
     StudyParticipant,
@@ -25,6 +25,26 @@ def participant_by_code(session: Session, study: str, code: str) -> StudyPartici
         select(StudyParticipant).where(
             StudyParticipant.code == code, StudyParticipant.study == study
         )
+    )
+
+
+def participant(session: Session, participant_id: int) -> StudyParticipant | None:
+    return session.get(StudyParticipant, participant_id)
+
+
+def participant_anywhere(session: Session, code: str) -> StudyParticipant | None:
+    """The participant of ``code`` in whichever study (codes are unique across studies)."""
+    return session.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
+
+
+def study_of_code(session: Session, code: str) -> str | None:
+    """The study of the participant of ``code``, if there is one."""
+    return session.scalar(select(StudyParticipant.study).where(StudyParticipant.code == code))
+
+
+def study_of_participant(session: Session, participant_id: int) -> str | None:
+    return session.scalar(
+        select(StudyParticipant.study).where(StudyParticipant.id == participant_id)
     )
 
 
@@ -223,6 +243,54 @@ def study_trials(
     return session.scalars(query).all()
 
 
+def study_trial_for(session: Session, trial_id: int) -> StudyTrial | None:
+    """The study trial that trial ``trial_id`` itself was played for (no replacement followed)."""
+    return session.scalar(select(StudyTrial).where(StudyTrial.trial_id == trial_id))
+
+
+def study_trial_of(session: Session, trial_id: int) -> StudyTrial | None:
+    """The study trial of a trial, or of the trial it replaced (a replacement after a restart
+    is played for the study trial of the first)."""
+    seen = 0
+    tid: int | None = trial_id
+    while tid is not None and seen < 100:
+        st = study_trial_for(session, tid)
+        if st is not None:
+            return st
+        trial = session.get(Trial, tid)
+        tid = trial.replaces_id if trial is not None else None
+        seen += 1
+    return None
+
+
+def newest_trial_id(session: Session, participant_id: int) -> int | None:
+    """The trial of the participant's newest study trial (as created, not followed)."""
+    return session.scalar(
+        select(StudyTrial.trial_id)
+        .where(StudyTrial.participant_id == participant_id)
+        .order_by(StudyTrial.id.desc())
+        .limit(1)
+    )
+
+
+def transitions(session: Session, participant_id: int) -> Sequence[StudyTransition]:
+    """The participant's moves between pages, in time order."""
+    return session.scalars(
+        select(StudyTransition)
+        .where(StudyTransition.participant_id == participant_id)
+        .order_by(StudyTransition.at, StudyTransition.id)
+    ).all()
+
+
+def answers(session: Session, participant_id: int) -> Sequence[SurveyAnswer]:
+    """Every answer of the participant, in page order."""
+    return session.scalars(
+        select(SurveyAnswer)
+        .where(SurveyAnswer.participant_id == participant_id)
+        .order_by(SurveyAnswer.position, SurveyAnswer.id)
+    ).all()
+
+
 def answers_of(
     session: Session, participant_id: int, *, kind: str, items: Iterable[str]
 ) -> list[tuple[int | None, str, float | None]]:
@@ -255,14 +323,23 @@ def answers_after_trial(
 __all__ = [
     "add_answers",
     "add_transition",
+    "answers",
     "answers_after_trial",
     "answers_of",
     "condition_trial",
     "insert_participant",
     "label_counts",
+    "newest_trial_id",
     "order_counts",
+    "participant",
+    "participant_anywhere",
     "participant_by_code",
     "participant_by_pid",
+    "study_of_code",
+    "study_of_participant",
     "study_trial_at",
+    "study_trial_for",
+    "study_trial_of",
     "study_trials",
+    "transitions",
 ]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy import func, select
@@ -91,13 +91,61 @@ def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequen
     ).all()
 
 
-def relational_events(session: Session, trial_id: int) -> Iterable[RelationalEventRow]:
-    """The trial's relational events in log order."""
+def trial(session: Session, trial_id: int) -> Trial | None:
+    return session.get(Trial, trial_id)
+
+
+def relational_events(
+    session: Session, trial_id: int, *, after_id: int = 0, until_tick: int | None = None
+) -> Sequence[RelationalEventRow]:
+    """The trial's relational events in log order (of id over ``after_id``, up to a tick)."""
+    query = select(RelationalEventRow).where(RelationalEventRow.trial_id == trial_id)
+    if after_id:
+        query = query.where(RelationalEventRow.id > after_id)
+    if until_tick is not None:
+        query = query.where(RelationalEventRow.tick <= until_tick)
     return session.scalars(
-        select(RelationalEventRow)
-        .where(RelationalEventRow.trial_id == trial_id)
-        .order_by(RelationalEventRow.tick, RelationalEventRow.position)
-    )
+        query.order_by(RelationalEventRow.tick, RelationalEventRow.position)
+    ).all()
+
+
+def game_events(session: Session, trial_id: int, *, until_tick: int) -> Sequence[GameEventRow]:
+    """The trial's game events up to ``until_tick``, in log order."""
+    return session.scalars(
+        select(GameEventRow)
+        .where(GameEventRow.trial_id == trial_id, GameEventRow.tick <= until_tick)
+        .order_by(GameEventRow.tick, GameEventRow.position)
+    ).all()
+
+
+def autonomy_changes(
+    session: Session, trial_id: int, *, until_tick: int | None = None
+) -> Sequence[AutonomyChange]:
+    """The trial's autonomy changes (the initial levels first), in log order."""
+    query = select(AutonomyChange).where(AutonomyChange.trial_id == trial_id)
+    if until_tick is not None:
+        query = query.where(AutonomyChange.tick <= until_tick)
+    return session.scalars(query.order_by(AutonomyChange.tick, AutonomyChange.id)).all()
+
+
+def trust_windows(session: Session, trial_id: int, *, after_id: int = 0) -> Sequence[TrustWindow]:
+    """The trial's trust-filter windows of id over ``after_id``, in the order recorded."""
+    return session.scalars(
+        select(TrustWindow)
+        .where(TrustWindow.trial_id == trial_id, TrustWindow.id > after_id)
+        .order_by(TrustWindow.id)
+    ).all()
+
+
+def trust_windows_until(
+    session: Session, trial_id: int, *, until_tick: int
+) -> Sequence[TrustWindow]:
+    """The trial's trust-filter windows up to ``until_tick``, by tick."""
+    return session.scalars(
+        select(TrustWindow)
+        .where(TrustWindow.trial_id == trial_id, TrustWindow.tick <= until_tick)
+        .order_by(TrustWindow.tick, TrustWindow.id)
+    ).all()
 
 
 def last_window(session: Session, trial_id: int, robot: str) -> TrustWindow | None:
@@ -200,7 +248,9 @@ __all__ = [
     "CLOSED_STATUSES",
     "MAX_REPLACEMENTS",
     "ReplacementChainError",
+    "autonomy_changes",
     "count_rows",
+    "game_events",
     "insert_trial",
     "last_window",
     "latest_trial",
@@ -209,7 +259,10 @@ __all__ = [
     "logged_inputs",
     "outcome_of",
     "relational_events",
+    "trial",
     "trial_by_token",
     "trial_fields",
     "trial_summary",
+    "trust_windows",
+    "trust_windows_until",
 ]

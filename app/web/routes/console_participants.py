@@ -7,15 +7,15 @@ from typing import Annotated
 
 from fastapi import Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.console import roles
 from app.console import studies as records
 from app.console.participant_details import participant_details
 from app.data.base import utcnow
+from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
-from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
+from app.data.study_models import ParticipantStatus
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
     MAX_REASON,
@@ -48,7 +48,7 @@ async def participant_page(request: Request, code: str, login: ExperimenterDep) 
 
 async def _study_of(request: Request, code: str) -> str:
     def query(s: Session) -> str | None:
-        return s.scalar(select(StudyParticipant.study).where(StudyParticipant.code == code))
+        return study_repo.study_of_code(s, code)
 
     study = await read(request, query) if 1 <= len(code) <= 64 else None
     if study is None:
@@ -70,7 +70,7 @@ async def exclude(
 
     def run() -> tuple[str, str | None] | None:
         with request.app.state.live.sessions.begin() as s:
-            row = s.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
+            row = study_repo.participant_anywhere(s, code)
             if row is None:
                 return None
             before = row.status
@@ -83,12 +83,7 @@ async def exclude(
                 s, who=login.email, action="participant excluded", target_kind="participant",
                 target=code, study=row.study, reason=why, data={"from": before},
             )  # fmt: skip
-            newest = s.scalar(
-                select(StudyTrial.trial_id)
-                .where(StudyTrial.participant_id == row.id)
-                .order_by(StudyTrial.id.desc())
-                .limit(1)
-            )
+            newest = study_repo.newest_trial_id(s, row.id)
             token = None
             if newest is not None:
                 t = trials_repo.latest_trial_by_id(s, newest)

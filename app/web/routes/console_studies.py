@@ -8,7 +8,6 @@ from typing import Annotated
 
 from fastapi import File, Form, HTTPException, Request, UploadFile
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -16,7 +15,7 @@ from app.console import roles
 from app.console import studies as records
 from app.console.accounts import LoginSession
 from app.console.studies import StudyError, StudyRecord
-from app.data.study_models import StudyParticipant
+from app.data.repositories import study_records
 from app.study.protocol import OUTCOME_NAMES, PROTOCOL_DIR, ProtocolError
 from app.study.protocol.isolated import check_isolated
 from app.web.auth import ExperimenterDep
@@ -50,7 +49,7 @@ async def _home(
         mine = {} if login.is_admin else roles.roles_of(s, login.experimenter_id)
         names = {n for n, r in registry.records.items() if login.is_admin or r.id in mine}
         if login.is_admin:
-            names |= set(s.scalars(select(StudyParticipant.study).distinct()).all())
+            names |= set(study_records.names_with_participants(s))
         return {name: records.counts_by_status(s, name) for name in names}, mine
 
     counts, mine = await read(request, query)

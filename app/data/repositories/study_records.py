@@ -1,0 +1,107 @@
+"""Queries on the study records (the ``studies`` table: a protocol, a link, a status) and the
+console's log of actions taken on them."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from sqlalchemy import func, or_, select, update
+from sqlalchemy.orm import Session
+
+from app.data.console_models import ConsoleAction, Study
+from app.data.study_models import StudyParticipant
+
+
+class ParticipantCount(NamedTuple):
+    study: str
+    status: str
+    n: int
+
+
+def studies(session: Session) -> Sequence[Study]:
+    """Every study, oldest first."""
+    return session.scalars(select(Study).order_by(Study.created_at, Study.id)).all()
+
+
+def study(session: Session, study_id: int) -> Study | None:
+    return session.get(Study, study_id)
+
+
+def study_by_name(session: Session, name: str) -> Study | None:
+    return session.scalar(select(Study).where(Study.name == name))
+
+
+def study_by_slug(session: Session, slug: str) -> Study | None:
+    return session.scalar(select(Study).where(Study.slug == slug))
+
+
+def study_by_name_or_slug(session: Session, key: str) -> Study | None:
+    return session.scalar(select(Study).where(or_(Study.name == key, Study.slug == key)))
+
+
+def clear_default(session: Session) -> None:
+    """No study is the default one any more (one is made it next)."""
+    session.execute(update(Study).values(is_default=False))
+
+
+def protocol_text(session: Session, name: str) -> str | None:
+    """The protocol YAML stored with the study of ``name``."""
+    return session.scalar(select(Study.protocol_text).where(Study.name == name))
+
+
+def names_with_participants(session: Session) -> Sequence[str]:
+    """The study names that have participants (a record or not)."""
+    return session.scalars(select(StudyParticipant.study).distinct()).all()
+
+
+def participant_counts(session: Session, name: str) -> dict[str, int]:
+    """The study's participants per status (statuses with none are left out)."""
+    return {
+        status: int(n)
+        for status, n in session.execute(
+            select(StudyParticipant.status, func.count())
+            .where(StudyParticipant.study == name)
+            .group_by(StudyParticipant.status)
+        )
+    }
+
+
+def participant_counts_everywhere(session: Session) -> list[ParticipantCount]:
+    """Participants per study and status, every study."""
+    return [
+        ParticipantCount(str(study), str(status), int(n))
+        for study, status, n in session.execute(
+            select(StudyParticipant.study, StudyParticipant.status, func.count()).group_by(
+                StudyParticipant.study, StudyParticipant.status
+            )
+        )
+    ]
+
+
+def console_actions(
+    session: Session, *, study: str | None = None, target: str | None = None, limit: int = 200
+) -> Sequence[ConsoleAction]:
+    """The console's actions, newest first (of one study, on one target)."""
+    query = select(ConsoleAction).order_by(ConsoleAction.at.desc(), ConsoleAction.id.desc())
+    if study is not None:
+        query = query.where(ConsoleAction.study == study)
+    if target is not None:
+        query = query.where(ConsoleAction.target == target)
+    return session.scalars(query.limit(limit)).all()
+
+
+__all__ = [
+    "ParticipantCount",
+    "clear_default",
+    "console_actions",
+    "names_with_participants",
+    "participant_counts",
+    "participant_counts_everywhere",
+    "protocol_text",
+    "studies",
+    "study",
+    "study_by_name",
+    "study_by_name_or_slug",
+    "study_by_slug",
+]
