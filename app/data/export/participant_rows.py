@@ -1,15 +1,21 @@
-"""Row builders of the per-participant files: participants, pages, surveys, fits, trust."""
+"""Row builders of the per-participant files: participants, pages, surveys, fits, trust, and
+the console's actions, interaction events and turned-away visits.
+
+Each ``*_table`` function is pure: it turns the named records read by
+:mod:`app.data.repositories.exports` into the file's rows; the ``*_rows(s, scope)`` functions
+read those records from the export's snapshot and hand them over.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Collection, Iterable, Iterator, Mapping
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.constants import ROBOTS
 from app.data.console_models import ConsoleAction
+from app.data.export.participant_columns import PARTICIPANTS
 from app.data.export.reasons import Exclusion, Reason, explain
 from app.data.export.schema import STATISTICS
 from app.data.export.scope import (
@@ -18,36 +24,23 @@ from app.data.export.scope import (
     Scope,
     StudyInfo,
     as_json,
-    grouped_by_participant,
+    in_columns,
     joined,
-    narrow,
     utc,
 )
-from app.data.study_models import (
-    InteractionEvent,
-    StudyParticipant,
-    StudyTransition,
-    SurveyAnswer,
-    VisitorOutcome,
-)
+from app.data.repositories import exports
+from app.data.study_models import StudyParticipant, VisitorOutcome
 
 
 # -- participants ------------------------------------------------------------------------------
-def _exclusions(s: Session, codes: set[str]) -> dict[str, Exclusion]:
+def exclusions_by_code(
+    records: Iterable[exports.ExclusionRecord], codes: Collection[str]
+) -> dict[str, Exclusion]:
     """The latest experimenter exclusion per participant code, from the console's log."""
     out: dict[str, Exclusion] = {}
-    if not codes:
-        return out
-    q = (
-        select(ConsoleAction.target, ConsoleAction.experimenter, ConsoleAction.at,
-               ConsoleAction.reason)
-        .where(ConsoleAction.target_kind == "participant",
-               ConsoleAction.action == "participant excluded")
-        .order_by(ConsoleAction.id)
-    )  # fmt: skip
-    for target, who, at, reason in s.execute(q):
-        if target in codes:
-            out[str(target)] = Exclusion(str(who), utc(at), str(reason or ""))
+    for r in records:
+        if r.target in codes:
+            out[str(r.target)] = Exclusion(str(r.experimenter), utc(r.at), str(r.reason or ""))
     return out
 
 
@@ -65,68 +58,69 @@ def _reason(r: Any, info: StudyInfo, exclusion: Exclusion | None) -> Reason:
 
 def participant_rows(s: Session, scope: Scope) -> Iterator[Row]:
     wanted = {p.id for p in scope.participants}
-    q = narrow(select(StudyParticipant), StudyParticipant.id, wanted)
-    rows = [r for r in s.scalars(q) if r.id in wanted]
-    rows.sort(key=lambda r: r.code)
-    last_page = {
-        int(pid): (int(pos), str(page))
-        for pid, pos, page in s.execute(
-            narrow(
-                select(
-                    StudyTransition.participant_id,
-                    StudyTransition.to_position,
-                    StudyTransition.page,
-                ),
-                StudyTransition.participant_id,
-                wanted,
-            ).order_by(StudyTransition.id)
-        )
-    }
-    exclusions = _exclusions(s, {r.code for r in rows})
-    for r in rows:
+    rows = exports.participants(s, wanted)
+    codes = {r.code for r in rows}
+    excluded = exclusions_by_code(exports.exclusions(s), codes) if codes else {}
+    return participant_table(scope, rows, exports.last_pages(s, wanted), excluded)
+
+
+def participant_table(
+    scope: Scope,
+    participants: Iterable[StudyParticipant],
+    last_pages: Mapping[int, exports.LastPage],
+    exclusions: Mapping[str, Exclusion],
+) -> Iterator[Row]:
+    """One row per participant, in the order given (by code)."""
+    for r in participants:
         why = _reason(r, scope.info(r.study), exclusions.get(r.code))
         params = r.params or {}
         reported = r.reported_trust or {}
         grounding = r.grounding or {}
         withdrawn = r.status == "withdrawn" or bool(getattr(r, "withdrawn", False))
-        page = last_page.get(r.id, (r.position, None))
-        yield (
-            r.code,
-            r.study,
-            r.status,
-            why.text,
-            bool(r.excluded),
-            withdrawn,
-            r.order_row,
-            joined(r.condition_order),
-            params.get("PROLIFIC_PID"),
-            params.get("STUDY_ID"),
-            params.get("SESSION_ID"),
-            utc(r.created_at),
-            utc(r.completed_at),
-            utc(r.updated_at),
-            r.position,
-            page[1] if page[0] == r.position else None,
-            r.practice_done,
-            r.attention_failures,
-            reported.get("R1"),
-            reported.get("R2"),
-            grounding.get("source"),
-            r.seed,
-            r.outcome,
-            r.outcome_code,
-            why.excluded_by,
-            why.exclusion_reason,
-            joined([f"{c}={n}" for c, n in ((r.assignment or {}).get("labels") or {}).items()]),
-        )
+        last = last_pages.get(r.id)
+        row = {
+            "participant": r.code,
+            "study": r.study,
+            "status": r.status,
+            "status_reason": why.text,
+            "excluded": bool(r.excluded),
+            "withdrawn": withdrawn,
+            "order_row": r.order_row,
+            "condition_order": joined(r.condition_order),
+            "prolific_pid": params.get("PROLIFIC_PID"),
+            "crowd_study_id": params.get("STUDY_ID"),
+            "crowd_session_id": params.get("SESSION_ID"),
+            "started_at": utc(r.created_at),
+            "ended_at": utc(r.completed_at),
+            "last_seen_at": utc(r.updated_at),
+            "position": r.position,
+            "page": last.page if last is not None and last.position == r.position else None,
+            "practice_trials": r.practice_done,
+            "attention_failures": r.attention_failures,
+            "reported_trust_R1": reported.get("R1"),
+            "reported_trust_R2": reported.get("R2"),
+            "grounding": grounding.get("source"),
+            "seed": r.seed,
+            "outcome": r.outcome,
+            "outcome_code": r.outcome_code,
+            "excluded_by": why.excluded_by,
+            "exclusion_reason": why.exclusion_reason,
+            "team_labels": joined(
+                [f"{c}={n}" for c, n in ((r.assignment or {}).get("labels") or {}).items()]
+            ),
+        }
+        yield in_columns(PARTICIPANTS.header, row)
 
 
 def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return console_action_table(scope, exports.console_actions(s))
+
+
+def console_action_table(scope: Scope, actions: Iterable[ConsoleAction]) -> Iterator[Row]:
     """The console's log: every experimenter's action on the exported study (or on every
     study), with who, when, what on which target and why."""
     codes = {p.code for p in scope.participants}
-    q = select(ConsoleAction).order_by(ConsoleAction.id)
-    for a in s.scalars(q):
+    for a in actions:
         if (
             scope.selected is not None
             and a.study != scope.selected
@@ -148,43 +142,39 @@ def console_action_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 def visitor_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return visitor_table(exports.visitor_outcomes(s, scope.selected))
+
+
+def visitor_table(visits: Iterable[VisitorOutcome]) -> Iterator[Row]:
     """The visits turned away before consent, of the exported study (or of every study)."""
-    q = select(VisitorOutcome).order_by(VisitorOutcome.id)
-    if scope.selected is not None:
-        q = q.where(VisitorOutcome.study == scope.selected)
-    for v in s.scalars(q):
+    for v in visits:
         rule = v.reason.split(":", 1)[0] if v.outcome == "screened_out" else v.outcome
         yield (v.id, utc(v.at), v.study, v.outcome, rule, v.reason)
 
 
 def interaction_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    e = InteractionEvent
-    grouped = grouped_by_participant(
-        s, scope, e, e.position, e.page, e.kind, e.tick, e.value, e.width, e.height,
-        e.client_ms, e.at, order=(e.participant_id, e.id),
-    )  # fmt: skip
+    return interaction_table(scope, exports.interactions(s, {p.id for p in scope.participants}))
+
+
+def interaction_table(
+    scope: Scope, events: Mapping[int, list[exports.InteractionRecord]]
+) -> Iterator[Row]:
     for p in scope.participants:
-        for n, r in enumerate(grouped.get(p.id, [])):
+        for n, r in enumerate(events.get(p.id, [])):
             yield (p.code, n + 1, r.position, r.page, r.kind, r.tick, r.value, r.width,
                    r.height, r.client_ms, utc(r.at))  # fmt: skip
 
 
 def page_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    grouped = grouped_by_participant(
-        s,
-        scope,
-        StudyTransition,
-        StudyTransition.to_position,
-        StudyTransition.page,
-        StudyTransition.reason,
-        StudyTransition.at,
-        order=(StudyTransition.participant_id, StudyTransition.id),
-    )
+    return page_table(scope, exports.page_visits(s, {p.id for p in scope.participants}))
+
+
+def page_table(scope: Scope, visits: Mapping[int, list[exports.PageVisitRecord]]) -> Iterator[Row]:
     for p in scope.participants:
-        visits = grouped.get(p.id, [])
-        for n, row in enumerate(visits):
+        mine = visits.get(p.id, [])
+        for n, row in enumerate(mine):
             entered = utc(row.at)
-            left = utc(visits[n + 1].at) if n + 1 < len(visits) else None
+            left = utc(mine[n + 1].at) if n + 1 < len(mine) else None
             seconds = (left - entered).total_seconds() if left and entered else None
             yield (
                 p.code,
@@ -206,25 +196,13 @@ def _scale(info: StudyInfo, kind: str, item: str) -> tuple[float | None, float |
 
 
 def survey_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    a = SurveyAnswer
-    grouped = grouped_by_participant(
-        s,
-        scope,
-        a,
-        a.position,
-        a.page,
-        a.kind,
-        a.condition,
-        a.trial,
-        a.item,
-        a.value,
-        a.numeric,
-        a.at,
-        order=(a.participant_id, a.position, a.trial, a.item, a.id),
-    )
+    return survey_table(scope, exports.answers(s, {p.id for p in scope.participants}))
+
+
+def survey_table(scope: Scope, answers: Mapping[int, list[exports.AnswerRecord]]) -> Iterator[Row]:
     for p in scope.participants:
         info = scope.info(p.study)
-        for n, r in enumerate(grouped.get(p.id, []), start=1):
+        for n, r in enumerate(answers.get(p.id, []), start=1):
             robot = (
                 TRUST_ITEMS.get(r.item)
                 if r.kind in ("trust_survey", "trust_probe", "practice")
@@ -250,20 +228,12 @@ def survey_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 def fit_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    wanted = {p.id: p for p in scope.participants}
-    grounding = {
-        int(pid): g
-        for pid, g in s.execute(
-            narrow(
-                select(StudyParticipant.id, StudyParticipant.grounding),
-                StudyParticipant.id,
-                set(wanted),
-            )
-        )
-        if pid in wanted
-    }
+    return fit_table(scope, exports.groundings(s, {p.id for p in scope.participants}))
+
+
+def fit_table(scope: Scope, groundings: Mapping[int, Any]) -> Iterator[Row]:
     for p in scope.participants:
-        g = grounding.get(p.id)
+        g = groundings.get(p.id)
         if not g:
             continue
         fit = g.get("fit") or {}
@@ -283,32 +253,31 @@ def fit_rows(s: Session, scope: Scope) -> Iterator[Row]:
             )
 
 
+#: the pages whose trust answers are probes (after a game)
+PROBE_KINDS = ("trust_probe", "practice")
+
+
 def trust_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    """Reported trust per game per robot: what grounding fitted with, and the probes."""
     wanted = {p.id for p in scope.participants}
-    reported = {
-        int(pid): r or {}
-        for pid, r in s.execute(
-            narrow(
-                select(StudyParticipant.id, StudyParticipant.reported_trust),
-                StudyParticipant.id,
-                wanted,
-            )
-        )
-        if pid in wanted
-    }
+    return trust_table(
+        scope,
+        exports.reported_trust(s, wanted),
+        exports.probe_answers(s, wanted, kinds=PROBE_KINDS, items=tuple(TRUST_ITEMS)),
+    )
+
+
+def trust_table(
+    scope: Scope,
+    reported: Mapping[int, Mapping[str, Any]],
+    probe_answers: Iterable[exports.ProbeAnswer],
+) -> Iterator[Row]:
+    """Reported trust per game per robot: what grounding fitted with, and the probes."""
     probes: dict[tuple[int, str, str | None, int], dict[str, float]] = {}
-    a = SurveyAnswer
-    for pid, kind, cond, trial, item, numeric in s.execute(
-        narrow(
-            select(a.participant_id, a.kind, a.condition, a.trial, a.item, a.numeric),
-            a.participant_id,
-            wanted,
-        ).where(a.kind.in_(("trust_probe", "practice")), a.item.in_(tuple(TRUST_ITEMS)))
-    ):
-        if pid in wanted and numeric is not None and trial is not None:
-            key = (int(pid), "practice" if kind == "practice" else "main", cond, int(trial))
-            probes.setdefault(key, {})[TRUST_ITEMS[item]] = float(numeric)
+    for a in probe_answers:
+        if a.numeric is not None and a.trial is not None:
+            phase = "practice" if a.kind == "practice" else "main"
+            key = (int(a.participant_id), phase, a.condition, int(a.trial))
+            probes.setdefault(key, {})[TRUST_ITEMS[a.item]] = float(a.numeric)
     for ref in scope.trials:
         low, high = scope.info(ref.participant.study).probe_scale
         probe = probes.get((ref.participant.id, ref.phase, ref.condition, ref.index))
@@ -331,10 +300,22 @@ def trust_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 __all__ = [
+    "PROBE_KINDS",
     "console_action_rows",
+    "console_action_table",
+    "exclusions_by_code",
     "fit_rows",
+    "fit_table",
+    "interaction_rows",
+    "interaction_table",
     "page_rows",
+    "page_table",
     "participant_rows",
+    "participant_table",
     "survey_rows",
+    "survey_table",
     "trust_rows",
+    "trust_table",
+    "visitor_rows",
+    "visitor_table",
 ]

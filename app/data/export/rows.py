@@ -1,11 +1,14 @@
-"""Pure row builders: each yields the rows of one exported file, sorted, from a session.
+"""Row builders: each yields the rows of one exported file, sorted.
 
-A builder takes a SQLAlchemy ``Session`` and a :class:`Scope` (which participants and trials,
-loaded once with :func:`load_scope`) and yields tuples in the column order of
-:mod:`app.data.export.columns`. Values are Python values (str, int, float, bool, datetime,
-None); formatting is the writers' job, so the same rows feed CSV, the JSON bundle and the
-console. Large tables (events, inputs, game events) are read one trial at a time through the
-``(trial_id, tick, position)`` indexes: memory stays flat in the number of events.
+A file's builder ``*_rows(s, scope)`` reads named records through the export's repositories
+(:mod:`app.data.repositories.exports`; the per-trial logs, streamed one trial at a time through
+the ``(trial_id, tick, position)`` indexes, through :mod:`app.data.repositories.export_logs`, so
+memory stays flat in the number of events) and hands them to a pure ``*_table`` function that
+yields tuples in the column order of :mod:`app.data.export.columns` (the widest rows are built
+by column name, :func:`~app.data.export.scope.in_columns`). The :class:`Scope` (which
+participants and trials) is loaded once with :func:`load_scope`. Values are Python values (str,
+int, float, bool, datetime, None); formatting is the writers' job, so the same rows feed CSV,
+the JSON bundle and the console.
 
 Row order: participants by code; a participant's trials in the order they were created (a
 replacement right after the trial it replaces); a trial's rows in log order (tick, position).
@@ -13,8 +16,8 @@ The builders live by subject — :mod:`~app.data.export.participant_rows` (parti
 surveys, fits, trust), :mod:`~app.data.export.trial_rows` (trials and the per-trial logs),
 :mod:`~app.data.export.wide_rows` (the analysis-ready table) — over the scope of
 :mod:`~app.data.export.scope`; this module is their index. Call the builders inside one read
-transaction (:func:`app.data.export.snapshot.snapshot`) so
-that an export taken while trials run is consistent.
+transaction (:func:`app.data.export.run.snapshot`) so that an export taken while trials run is
+consistent.
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
 """Export a study: every file of :data:`app.data.export.columns.TABLES` from one snapshot.
 
-:func:`snapshot` opens ONE read transaction (SQLite: ``BEGIN`` then a first read fixes the WAL
-snapshot; PostgreSQL: ``REPEATABLE READ, READ ONLY``), so an export taken while trials run is
-consistent: every count and every row is of the same instant.
+:func:`snapshot` (:func:`app.data.repositories.exports.snapshot`) opens ONE read transaction
+(SQLite: ``BEGIN`` then a first read fixes the WAL snapshot; PostgreSQL: ``REPEATABLE READ, READ
+ONLY``), so an export taken while trials run is consistent: every count and every row is of the
+same instant. Every read is a function of the export's repositories; the row builders turn what
+they read into rows.
 """
 
 from __future__ import annotations
@@ -10,12 +12,11 @@ from __future__ import annotations
 import shutil
 import zipfile
 from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, text
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.data.export import rows
@@ -23,6 +24,8 @@ from app.data.export.columns import TABLES, Table
 from app.data.export.rows import Scope, StudyInfo
 from app.data.export.state import ExportState, export_state
 from app.data.export.writers import Progress, codebook, datapackage, write_csv, write_json
+from app.data.repositories import exports
+from app.data.repositories.exports import snapshot
 
 #: table -> its row builder (participants_wide is added per scope: its columns vary)
 BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
@@ -53,31 +56,6 @@ class ExportError(Exception):
 
 class NoSuchStudy(ExportError):
     """The chosen study has no participant in the database."""
-
-
-@contextmanager
-def snapshot(engine: Engine) -> Iterator[Session]:
-    """A session reading one consistent snapshot of the database (never writing)."""
-    if engine.dialect.name == "sqlite":
-        conn = engine.connect().execution_options(isolation_level="AUTOCOMMIT")
-        try:
-            conn.exec_driver_sql("BEGIN")
-            conn.exec_driver_sql("SELECT count(*) FROM sqlite_master").all()  # fixes the snapshot
-            with Session(bind=conn) as s:
-                yield s
-        finally:
-            conn.exec_driver_sql("ROLLBACK")
-            conn.close()
-        return
-    conn = engine.connect().execution_options(isolation_level="REPEATABLE READ")
-    try:
-        with conn.begin():
-            if engine.dialect.name == "postgresql":
-                conn.execute(text("SET TRANSACTION READ ONLY"))
-            with Session(bind=conn) as s:
-                yield s
-    finally:
-        conn.close()
 
 
 def study_infos(protocols: Mapping[str, Any] | None = None) -> dict[str, StudyInfo]:
@@ -115,16 +93,6 @@ class ExportResult:
 PROTOCOL_FILE = "protocol.yaml"
 
 
-def _stored_protocol(s: Session, name: str) -> str | None:
-    from sqlalchemy import inspect, select
-
-    from app.data.console_models import Study
-
-    if not inspect(s.connection()).has_table("studies"):
-        return None
-    return s.scalar(select(Study.protocol_text).where(Study.name == name))
-
-
 def export(
     engine: Engine,
     out: str | Path,
@@ -156,7 +124,7 @@ def export(
         only = study if study is not None else (names[0] if len(names) == 1 else None)
         protocol_text = None
         if only is not None:
-            protocol_text = (protocol_texts or {}).get(only) or _stored_protocol(s, only)
+            protocol_text = (protocol_texts or {}).get(only) or exports.stored_protocol(s, only)
         out.mkdir(parents=True, exist_ok=True)
         wide = rows.scope_wide_table(scope)
         tables: list[Table] = [*TABLES, wide]

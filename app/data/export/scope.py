@@ -5,25 +5,15 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.data.export.reasons import AttentionRule
-from app.data.models import (
-    AutonomyChange,
-    GameEventRow,
-    RelationalEventRow,
-    Trial,
-    TrialInput,
-    TrustWindow,
-)
-from app.data.study_models import StudyParticipant, StudyTrial
-from app.data.synthetic_models import LatentTrustRow
+from app.data.repositories import exports
 
 Row = tuple[Any, ...]
 TRUST_ITEMS = {"r1": "R1", "r2": "R2"}
@@ -126,78 +116,58 @@ class Scope:
 
 def studies_in(s: Session) -> list[tuple[str, int]]:
     """(study, participants) for every study in the database."""
-    rows = s.execute(
-        select(StudyParticipant.study, func.count())
-        .group_by(StudyParticipant.study)
-        .order_by(StudyParticipant.study)
-    )
-    return [(str(a), int(b)) for a, b in rows]
-
-
-def _counts(s: Session, model: Any) -> Counter[int]:
-    return Counter(
-        {
-            int(t): int(n)
-            for t, n in s.execute(select(model.trial_id, func.count()).group_by(model.trial_id))
-        }
-    )
+    return [(c.study, c.participants) for c in exports.studies_in(s)]
 
 
 def load_scope(
     s: Session, *, study: str | None = None, studies: Mapping[str, StudyInfo] | None = None
 ) -> Scope:
     """Participants (of `study`, or all) sorted by code, their trials, and the row counts."""
-    q = select(
-        StudyParticipant.id,
-        StudyParticipant.code,
-        StudyParticipant.study,
-        StudyParticipant.assignment,
+    return scope_of(
+        exports.scope_participants(s, study),
+        exports.study_trials(s),
+        exports.replacements(s),
+        exports.log_counts(s),
+        studies=studies,
+        study=study,
     )
-    if study is not None:
-        q = q.where(StudyParticipant.study == study)
+
+
+def scope_of(
+    participants_read: Iterable[exports.ScopeParticipant],
+    study_trials: Iterable[exports.StudyTrialRecord],
+    replaced_by: Mapping[int, int],
+    counts: dict[str, Counter[int]],
+    *,
+    studies: Mapping[str, StudyInfo] | None = None,
+    study: str | None = None,
+) -> Scope:
+    """The scope of these participants: sorted by code, each with their study trials in the
+    order created and a replaced trial followed by its replacements."""
     participants = [
-        ParticipantRef(int(i), str(c), str(st), dict((a or {}).get("labels") or {}))
-        for i, c, st, a in s.execute(q)
+        ParticipantRef(p.id, p.code, p.study, dict((p.assignment or {}).get("labels") or {}))
+        for p in participants_read
     ]
     participants.sort(key=lambda p: p.code)
     by_id = {p.id: p for p in participants}
-    replaced_by = {
-        int(a): int(b)
-        for a, b in s.execute(
-            select(Trial.id, Trial.replaced_by_id).where(Trial.replaced_by_id.is_not(None))
-        )
-        if b is not None
-    }
     per_participant: dict[int, list[TrialRef]] = {p.id: [] for p in participants}
-    for st in s.execute(
-        select(
-            StudyTrial.id,
-            StudyTrial.participant_id,
-            StudyTrial.trial_id,
-            StudyTrial.phase,
-            StudyTrial.condition,
-            StudyTrial.strategy,
-            StudyTrial.block,
-            StudyTrial.index.label("slot"),  # not "index": a row's own method
-            StudyTrial.seed,
-        ).order_by(StudyTrial.id)
-    ):
-        owner = by_id.get(int(st.participant_id))
+    for st in study_trials:
+        owner = by_id.get(st.participant_id)
         if owner is None:
             continue
-        trial_id, replaces, seen = int(st.trial_id), None, set()
+        trial_id, replaces, seen = st.trial_id, None, set()
         while True:
             per_participant[owner.id].append(
                 TrialRef(
                     trial_id,
                     owner,
-                    int(st.id),
-                    str(st.phase),
+                    st.id,
+                    st.phase,
                     st.condition,
                     st.strategy,
                     st.block,
-                    int(st.slot),
-                    int(st.seed),
+                    st.slot,
+                    st.seed,
                     replaces,
                 )
             )
@@ -207,14 +177,6 @@ def load_scope(
                 break
             trial_id, replaces = nxt, trial_id
     trials = [t for p in participants for t in per_participant[p.id]]
-    counts = {
-        "events": _counts(s, RelationalEventRow),
-        "inputs": _counts(s, TrialInput),
-        "game_events": _counts(s, GameEventRow),
-        "windows": _counts(s, TrustWindow),
-        "latent_trust": _counts(s, LatentTrustRow),
-        "autonomy": _counts(s, AutonomyChange),
-    }
     return Scope(participants, trials, dict(studies or {}), counts, study)
 
 
@@ -224,6 +186,14 @@ def utc(t: datetime | None) -> datetime | None:
     if t is None:
         return None
     return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+
+
+def in_columns(header: Sequence[str], values: Mapping[str, Any]) -> Row:
+    """The row of a file of columns ``header`` from its values by column name (KeyError, or
+    ValueError for a name that is not a column: a builder and its columns disagree)."""
+    if len(values) != len(header):
+        raise ValueError(f"columns {sorted(set(values) - set(header))} are not in the file")
+    return tuple(values[c] for c in header)
 
 
 def as_json(value: Any) -> str:
@@ -239,31 +209,7 @@ def joined(values: Sequence[Any] | None, empty: str | None = None) -> str | None
     return "|".join(str(v) for v in values)
 
 
-#: a scope this small is selected in SQL (``IN``); a larger one by reading the table and filtering
-NARROW = 500
-
-
-def narrow(query: Any, column: Any, ids: set[int]) -> Any:
-    """`query` restricted to `ids` in SQL when they are few (the JSON bundle's one participant),
-    else unchanged: the callers filter rows themselves."""
-    return query.where(column.in_(sorted(ids))) if len(ids) <= NARROW else query
-
-
-def grouped_by_participant(
-    s: Session, scope: Scope, model: Any, *columns: Any, order: Sequence[Any]
-):
-    """Rows of a per-participant table for the scope's participants, grouped by participant."""
-    wanted = {p.id for p in scope.participants}
-    grouped: dict[int, list[Any]] = {}
-    q = narrow(select(model.participant_id, *columns), model.participant_id, wanted)
-    for row in s.execute(q.order_by(*order)):
-        if row[0] in wanted:
-            grouped.setdefault(int(row[0]), []).append(row)
-    return grouped
-
-
 __all__ = [
-    "NARROW",
     "TRUST_ITEMS",
     "ParticipantRef",
     "Row",
@@ -271,10 +217,10 @@ __all__ = [
     "StudyInfo",
     "TrialRef",
     "as_json",
-    "grouped_by_participant",
+    "in_columns",
     "joined",
     "load_scope",
-    "narrow",
+    "scope_of",
     "studies_in",
     "utc",
 ]

@@ -9,16 +9,14 @@ in ``datapackage.json`` (``sartrust.state``), ``codebook.md`` and the command's 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from sqlalchemy import inspect, select
 from sqlalchemy.orm import Session
 
-from app.data.console_models import Study
 from app.data.export.scope import Scope
-from app.data.models import Trial
-from app.data.study_models import StudyParticipant
+from app.data.repositories import exports
 
 LIVE_TRIALS = ("pending", "running", "paused")
 
@@ -61,29 +59,31 @@ class ExportState:
 
 
 def export_state(s: Session, scope: Scope) -> ExportState:
+    return state_of(
+        scope,
+        exports.participant_statuses(s),
+        exports.trials_in_status(s, LIVE_TRIALS),
+        exports.study_statuses(s),
+    )
+
+
+def state_of(
+    scope: Scope,
+    participants: Iterable[exports.IdStatus],
+    live_trials: Iterable[exports.IdStatus],
+    studies: Iterable[exports.NameStatus],
+) -> ExportState:
+    """The state of the scope's studies from every participant's, live trial's and study
+    record's status."""
     ids = {p.id for p in scope.participants}
-    statuses = [
-        str(st)
-        for pid, st in s.execute(select(StudyParticipant.id, StudyParticipant.status))
-        if pid in ids
-    ]
+    statuses = [p.status for p in participants if p.id in ids]
     active = sum(1 for st in statuses if st == "active")
     trial_ids = {t.id for t in scope.trials}
-    live = sum(
-        1
-        for tid, st in s.execute(
-            select(Trial.id, Trial.status).where(Trial.status.in_(LIVE_TRIALS))
-        )
-        if tid in trial_ids and st in LIVE_TRIALS
-    )
+    live = sum(1 for t in live_trials if t.id in trial_ids and t.status in LIVE_TRIALS)
     names = (
         {scope.selected} if scope.selected is not None else {p.study for p in scope.participants}
     )
-    study_status: dict[str, str] = {}
-    if inspect(s.connection()).has_table("studies"):
-        for name, status in s.execute(select(Study.name, Study.status)):
-            if name in names:
-                study_status[str(name)] = str(status)
+    study_status = {r.name: r.status for r in studies if r.name in names}
     running = active > 0 or live > 0 or any(st != "closed" for st in study_status.values())
     return ExportState(
         state="running" if running else "finished",
@@ -94,4 +94,4 @@ def export_state(s: Session, scope: Scope) -> ExportState:
     )
 
 
-__all__ = ["LIVE_TRIALS", "ExportState", "export_state"]
+__all__ = ["LIVE_TRIALS", "ExportState", "export_state", "state_of"]

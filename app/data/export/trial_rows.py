@@ -1,158 +1,156 @@
-"""Row builders of the per-trial files: trials, and, streamed one trial at a time through the
-``(trial_id, tick, position)`` indexes, events, inputs, game events, windows, latent trust
-and autonomy changes."""
+"""Row builders of the per-trial files: trials, and, streamed one trial at a time, events,
+inputs, game events, windows, latent trust and autonomy changes.
+
+Each ``*_table`` function is pure: it turns the named records the export's repositories read
+(:mod:`app.data.repositories.exports`, :mod:`app.data.repositories.export_logs`) into the
+file's rows. The ``*_rows(s, scope)`` functions read those records from the export's snapshot
+and hand them over.
+"""
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import TypeVar
 
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.data.export.schema import POSTERIOR_GRID
-from app.data.export.scope import Row, Scope, as_json, joined, narrow, utc
-from app.data.models import (
-    AutonomyChange,
-    GameEventRow,
-    OutcomeRow,
-    RelationalEventRow,
-    Trial,
-    TrialInput,
-    TrustWindow,
-)
-from app.data.synthetic_models import LatentTrustRow
+from app.data.export.scope import Row, Scope, TrialRef, as_json, in_columns, joined, utc
+from app.data.export.trial_columns import TRIALS
+from app.data.models import OutcomeRow, Trial
+from app.data.repositories import export_logs as logs
+from app.data.repositories import exports
+
+R = TypeVar("R")
+#: a trial and its log rows of one table
+Logs = Iterable[tuple[TrialRef, Iterable[R]]]
 
 
+def per_trial(
+    scope: Scope, table: str, read: Callable[[int], Iterable[R]]
+) -> Iterator[tuple[TrialRef, Iterable[R]]]:
+    """The scope's trials with their rows of ``table`` (read one trial at a time, when asked;
+    trials without rows skipped)."""
+    counts = scope.counts[table]
+    for ref in scope.trials:
+        if counts[ref.id]:
+            yield ref, read(ref.id)
+
+
+# -- trials ------------------------------------------------------------------------------------
 def trial_rows(s: Session, scope: Scope) -> Iterator[Row]:
     ids = {t.id for t in scope.trials}
-    trials = {r.id: r for r in s.scalars(narrow(select(Trial), Trial.id, ids)) if r.id in ids}
-    outcomes = {
-        r.trial_id: r
-        for r in s.scalars(narrow(select(OutcomeRow), OutcomeRow.trial_id, ids))
-        if r.trial_id in ids
-    }
-    types: dict[int, Counter[str]] = {}
-    for trial_id, kind, n in s.execute(
-        narrow(
-            select(RelationalEventRow.trial_id, RelationalEventRow.type, func.count()),
-            RelationalEventRow.trial_id,
-            ids,
-        ).group_by(RelationalEventRow.trial_id, RelationalEventRow.type)
-    ):
-        types.setdefault(int(trial_id), Counter())[str(kind)] = int(n)
+    return trial_table(
+        scope, exports.trials(s, ids), exports.outcomes(s, ids), exports.event_types(s, ids)
+    )
+
+
+def trial_table(
+    scope: Scope,
+    trials: Mapping[int, Trial],
+    outcomes: Mapping[int, OutcomeRow],
+    types: Mapping[int, Counter[str]],
+) -> Iterator[Row]:
+    """One row per trial of the scope (``types``: its relational events per type)."""
     for ref in scope.trials:
         t = trials[ref.id]
         o = outcomes.get(ref.id)
         kinds = types.get(ref.id, Counter())
         label = scope.info(ref.participant.study).labels.get(ref.condition or "")
         end = o.time if o is not None else t.time
-        yield (
-            ref.id,
-            0.0,
-            float(end),
-            ref.participant.code,
-            ref.phase,
-            ref.condition,
-            label,
-            ref.strategy,
-            ref.block,
-            ref.index,
-            ref.seed,
-            t.status,
-            t.status_reason,
-            bool(o.success) if o is not None else None,
-            o.reason if o is not None else None,
-            float(o.time) if o is not None else None,
-            kinds["inquire"] + kinds["instruct"],
-            kinds["inquire"],
-            kinds["instruct"],
-            scope.counts["events"][ref.id],
-            scope.counts["inputs"][ref.id],
-            ref.replaces,
-            t.replaced_by_id,
-            t.replaced_by_id is not None,
-            t.status == "invalid",
-            float(t.paused_seconds or 0.0),
-            utc(t.started_at),
-            utc(t.ended_at),
-            ref.participant.labels.get(ref.condition or "", label) if ref.condition else None,
-        )
+        row = {
+            "trial": ref.id,
+            "start": 0.0,
+            "end": float(end),
+            "participant": ref.participant.code,
+            "phase": ref.phase,
+            "condition": ref.condition,
+            "condition_label": label,
+            "strategy": ref.strategy,
+            "block": ref.block,
+            "index": ref.index,
+            "seed": ref.seed,
+            "status": t.status,
+            "status_reason": t.status_reason,
+            "success": bool(o.success) if o is not None else None,
+            "outcome_reason": o.reason if o is not None else None,
+            "duration": float(o.time) if o is not None else None,
+            "commands": kinds["inquire"] + kinds["instruct"],
+            "inquire": kinds["inquire"],
+            "instruct": kinds["instruct"],
+            "events": scope.counts["events"][ref.id],
+            "inputs": scope.counts["inputs"][ref.id],
+            "replaces": ref.replaces,
+            "replaced_by": t.replaced_by_id,
+            "replaced": t.replaced_by_id is not None,
+            "invalid": t.status == "invalid",
+            "paused_seconds": float(t.paused_seconds or 0.0),
+            "started_at": utc(t.started_at),
+            "ended_at": utc(t.ended_at),
+            "team_label": (
+                ref.participant.labels.get(ref.condition or "", label) if ref.condition else None
+            ),
+        }
+        yield in_columns(TRIALS.header, row)
 
 
-def _per_trial(s: Session, scope: Scope, table: str, query: Any, trial_column: Any):
-    """Stream `query` trial by trial (skipping trials without rows)."""
-    counts = scope.counts[table]
-    conn = s.connection()  # Core rows: the ORM's row processing would double the cost
-    for ref in scope.trials:
-        if counts[ref.id]:
-            yield ref, conn.execute(query.where(trial_column == ref.id))
-
-
+# -- the per-trial logs ------------------------------------------------------------------------
 def event_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    e = RelationalEventRow
-    q = select(
-        e.time, e.sender, e.receiver, e.type, e.weight, e.tick, e.position, e.text, e.strategy
-    )
-    q = q.order_by(e.tick, e.position, e.id)
-    for ref, rows in _per_trial(s, scope, "events", q, e.trial_id):
+    return event_table(per_trial(scope, "events", lambda tid: logs.events(s, tid)))
+
+
+def event_table(rows: Logs[logs.EventRecord]) -> Iterator[Row]:
+    for ref, records in rows:
         tid = ref.id
-        for r in rows:
+        for r in records:
             yield (tid, *r)
 
 
 def input_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    i = TrialInput
-    q = select(
-        i.tick,
-        i.position,
-        i.time,
-        i.seq,
-        i.source,
-        i.kind,
-        i.accepted,
-        i.reason,
-        i.payload,
-        i.received_at,
-    )
-    q = q.order_by(i.tick, i.position, i.id)
-    for ref, rows in _per_trial(s, scope, "inputs", q, i.trial_id):
-        for r in rows:
-            yield (ref.id, *r[:8], as_json(r[8]), utc(r[9]))
+    return input_table(per_trial(scope, "inputs", lambda tid: logs.inputs(s, tid)))
+
+
+def input_table(rows: Logs[logs.InputRecord]) -> Iterator[Row]:
+    for ref, records in rows:
+        for r in records:
+            yield (ref.id, *r[:8], as_json(r.payload), utc(r.received_at))
 
 
 def game_event_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    g = GameEventRow
-    q = select(g.tick, g.position, g.time, g.kind, g.actor, g.data).order_by(
-        g.tick, g.position, g.id
-    )
-    for ref, rows in _per_trial(s, scope, "game_events", q, g.trial_id):
-        for r in rows:
-            yield (ref.id, *r[:5], as_json(r[5] or {}))
+    return game_event_table(per_trial(scope, "game_events", lambda tid: logs.game_events(s, tid)))
+
+
+def game_event_table(rows: Logs[logs.GameEventRecord]) -> Iterator[Row]:
+    for ref, records in rows:
+        for r in records:
+            yield (ref.id, *r[:5], as_json(r.data or {}))
 
 
 def window_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    w = TrustWindow
-    q = select(w.robot, w.window, w.t_start, w.t_end, w.tick, w.posterior, w.level, w.data)
-    q = q.order_by(w.window, w.robot)
+    return window_table(per_trial(scope, "windows", lambda tid: logs.windows(s, tid)))
+
+
+def window_table(rows: Logs[logs.WindowRecord]) -> Iterator[Row]:
     n = len(POSTERIOR_GRID)
-    for ref, rows in _per_trial(s, scope, "windows", q, w.trial_id):
-        for robot, k, t0, t1, tick, posterior, level, data in rows:
-            data = data or {}
-            post = [float(x) for x in posterior]
+    for ref, records in rows:
+        for w in records:
+            data = w.data or {}
+            post = [float(x) for x in w.posterior]
             if len(post) != n:
-                raise ValueError(f"trial {ref.id} window {k}: posterior of {len(post)} points")
+                raise ValueError(
+                    f"trial {ref.id} window {w.window}: posterior of {len(post)} points"
+                )
             yield (
                 ref.id,
-                robot,
-                k,
-                t0,
-                t1,
-                tick,
+                w.robot,
+                w.window,
+                w.t_start,
+                w.t_end,
+                w.tick,
                 *post,
                 data.get("trust_mean"),
-                level,
+                w.level,
                 data.get("autonomy"),
                 data.get("derivative"),
                 data.get("inflection"),
@@ -164,40 +162,51 @@ def window_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 def latent_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    lt = LatentTrustRow
-    q = select(lt.robot, lt.window, lt.t_start, lt.t_end, lt.trust_mean, lt.trust_end, lt.data)
-    q = q.order_by(lt.window, lt.robot)
-    for ref, rows in _per_trial(s, scope, "latent_trust", q, lt.trial_id):
-        for robot, k, t0, t1, mean, end, data in rows:
-            data = data or {}
-            yield (ref.id, robot, k, t0, t1, mean, end, data.get("model"), data.get("seed"))
+    return latent_table(per_trial(scope, "latent_trust", lambda tid: logs.latent_trust(s, tid)))
+
+
+def latent_table(rows: Logs[logs.LatentRecord]) -> Iterator[Row]:
+    for ref, records in rows:
+        for r in records:
+            data = r.data or {}
+            yield (ref.id, *r[:6], data.get("model"), data.get("seed"))
 
 
 def autonomy_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    a = AutonomyChange
-    q = select(a.tick, a.time, a.robot, a.level, a.repair, a.source).order_by(a.tick, a.robot, a.id)
-    for ref, rows in _per_trial(s, scope, "autonomy", q, a.trial_id):
+    return autonomy_table(per_trial(scope, "autonomy", lambda tid: logs.autonomy(s, tid)))
+
+
+def autonomy_table(rows: Logs[logs.AutonomyRecord]) -> Iterator[Row]:
+    for ref, records in rows:
         seen: Counter[tuple[int, str]] = Counter()
-        for tick, time, robot, level, repair, source in rows:
-            seen[(tick, robot)] += 1
+        for a in records:
+            seen[(a.tick, a.robot)] += 1
             yield (
                 ref.id,
-                tick,
-                time,
-                robot,
-                seen[(tick, robot)],
-                level,
-                joined(repair, "none"),
-                source,
+                a.tick,
+                a.time,
+                a.robot,
+                seen[(a.tick, a.robot)],
+                a.level,
+                joined(a.repair, "none"),
+                a.source,
             )
 
 
 __all__ = [
     "autonomy_rows",
+    "autonomy_table",
     "event_rows",
+    "event_table",
     "game_event_rows",
+    "game_event_table",
     "input_rows",
+    "input_table",
     "latent_rows",
+    "latent_table",
+    "per_trial",
     "trial_rows",
+    "trial_table",
     "window_rows",
+    "window_table",
 ]

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.data.export.participant_columns import wide_table
-from app.data.export.scope import Row, Scope, TrialRef, joined, narrow
-from app.data.models import OutcomeRow, Trial
-from app.data.study_models import StudyParticipant, SurveyAnswer
+from app.data.export.scope import Row, Scope, TrialRef, joined
+from app.data.repositories import exports
 
 
 def wide_conditions(scope: Scope) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
@@ -28,49 +26,38 @@ def wide_conditions(scope: Scope) -> tuple[tuple[str, ...], tuple[str, ...], tup
     return tuple(conditions), tuple(fluency), tuple(tlx)
 
 
+#: the pages whose answers the wide table shows
+WIDE_KINDS = ("fluency", "nasa_tlx", "preference")
+
+
 def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
-    conditions, fluency, tlx = wide_conditions(scope)
-    a = SurveyAnswer
-    answers: dict[int, dict[tuple[str, str | None, str], float | str]] = {}
     wanted = {p.id for p in scope.participants}
-    for pid, kind, cond, item, value, numeric in s.execute(
-        narrow(
-            select(a.participant_id, a.kind, a.condition, a.item, a.value, a.numeric),
-            a.participant_id,
-            wanted,
-        ).where(a.kind.in_(("fluency", "nasa_tlx", "preference")))
-    ):
-        if pid in wanted:
-            answers.setdefault(int(pid), {})[(kind, cond, item)] = (
-                numeric if numeric is not None else value
-            )
-    status = {
-        int(i): (st, joined(order))
-        for i, st, order in s.execute(
-            narrow(
-                select(
-                    StudyParticipant.id, StudyParticipant.status, StudyParticipant.condition_order
-                ),
-                StudyParticipant.id,
-                wanted,
-            )
-        )
-        if i in wanted
-    }
     ids = {t.id for t in scope.trials}
-    outcomes = {
-        int(t): (bool(ok), float(time), int(n))
-        for t, ok, time, n in s.execute(
-            narrow(
-                select(
-                    OutcomeRow.trial_id, OutcomeRow.success, OutcomeRow.time, OutcomeRow.n_commands
-                ),
-                OutcomeRow.trial_id,
-                ids,
-            )
+    return wide_table_rows(
+        scope,
+        exports.wide_answers(s, wanted, kinds=WIDE_KINDS),
+        exports.participant_orders(s, wanted),
+        exports.outcome_briefs(s, ids),
+        exports.trial_statuses(s, ids),
+    )
+
+
+def wide_table_rows(
+    scope: Scope,
+    answers_read: Iterable[exports.WideAnswer],
+    orders: Iterable[exports.ParticipantOrder],
+    outcomes: Mapping[int, exports.OutcomeBrief],
+    statuses: Mapping[int, str],
+) -> Iterator[Row]:
+    """One row per participant: their main games per condition (counted if ended) and their
+    answers to the fluency, NASA-TLX and preference pages."""
+    conditions, fluency, tlx = wide_conditions(scope)
+    answers: dict[int, dict[tuple[str, str | None, str], float | str]] = {}
+    for a in answers_read:
+        answers.setdefault(int(a.participant_id), {})[(a.kind, a.condition, a.item)] = (
+            a.numeric if a.numeric is not None else a.value
         )
-    }
-    statuses = dict(s.execute(narrow(select(Trial.id, Trial.status), Trial.id, ids)).all())
+    status = {o.id: (o.status, joined(o.condition_order)) for o in orders}
     by_participant: dict[int, list[TrialRef]] = {}
     for t in scope.trials:
         by_participant.setdefault(t.participant.id, []).append(t)
@@ -88,13 +75,13 @@ def wide_rows(s: Session, scope: Scope) -> Iterator[Row]:
                 and t.id in outcomes
                 and statuses.get(t.id) == "ended"
             ]
-            wins = [g for g in games if g[0]]
+            wins = [g for g in games if g.success]
             row += [
                 len(games),
                 len(wins),
                 len(wins) / len(games) if games else None,
-                sum(g[1] for g in wins) / len(wins) if wins else None,
-                sum(g[2] for g in games) / len(games) if games else None,
+                sum(g.time for g in wins) / len(wins) if wins else None,
+                sum(g.n_commands for g in games) / len(games) if games else None,
             ]
             row += [mine.get(("fluency", c, item)) for item in fluency]
             row += [mine.get(("nasa_tlx", c, item)) for item in tlx]
@@ -106,7 +93,9 @@ def scope_wide_table(scope: Scope):
 
 
 __all__ = [
+    "WIDE_KINDS",
     "scope_wide_table",
     "wide_conditions",
     "wide_rows",
+    "wide_table_rows",
 ]
