@@ -100,17 +100,13 @@ def _stored_studies(url: str | None) -> list[tuple[str, str, str | None]]:
     """(name, protocol text, source) of every study record; none without a ``studies`` table."""
     if url is None:
         return []
-    from sqlalchemy import inspect, text
-
     from app.data.db import make_engine
+    from app.data.repositories.study_records import stored_protocols
 
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
-            if not inspect(conn).has_table("studies"):
-                return []
-            rows = conn.execute(text("SELECT name, protocol_text, protocol_source FROM studies"))
-            return [(str(n), str(t), s) for n, t, s in rows]
+            return [(p.name, p.text, p.source) for p in stored_protocols(conn)]
     finally:
         engine.dispose()
 
@@ -120,20 +116,18 @@ def _study_name(url: str, study: str | None) -> str | None:
     when there is no such record."""
     if study is None:
         return None
-    from sqlalchemy import inspect, text
-
     from app.data.db import make_engine
+    from app.data.repositories.study_records import study_keys
 
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
-            if not inspect(conn).has_table("studies"):
-                return study
-            for name, slug, ident in conn.execute(text("SELECT name, slug, id FROM studies")):
-                if study in (str(name), str(slug), str(ident)):
-                    return str(name)
+            keys = study_keys(conn)
     finally:
         engine.dispose()
+    for key in keys or ():
+        if study in (key.name, key.slug, str(key.id)):
+            return key.name
     return study
 
 

@@ -469,10 +469,8 @@ async def run_bots(
 
 def write_latent(db: str, bot: BotParticipant) -> int:
     """Store `bot`'s latent trust in the database at `db` (by trial token); rows written."""
-    from sqlalchemy import select
-
     from app.data.db import make_engine, session_factory
-    from app.data.models import Trial
+    from app.data.repositories.trials import trial_by_token
     from app.data.synthetic_models import LatentTrustRow
 
     engine = make_engine(db)
@@ -480,7 +478,7 @@ def write_latent(db: str, bot: BotParticipant) -> int:
     try:
         with session_factory(engine).begin() as s:
             for token, rows in bot.latent:
-                trial = s.scalar(select(Trial).where(Trial.token == token))
+                trial = trial_by_token(s, token)
                 if trial is None:
                     raise BotError(f"bot {bot.index}: trial {token} is not in {db}")
                 data = {"model": "app.participants", "seed": bot.person.seed, "bot": bot.index}

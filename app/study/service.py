@@ -27,12 +27,11 @@ from collections.abc import Mapping
 from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.constants import PARTICIPANT_CODE_BYTES, SEED_MAX, TOKEN_MAX_LENGTH, TOKEN_MIN_LENGTH
 from app.data.base import utcnow
-from app.data.models import LIVE_STATUSES, GameEventRow, Trial, TrustWindow
+from app.data.models import LIVE_STATUSES, Trial, TrustWindow
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
@@ -40,7 +39,6 @@ from app.data.study_models import (
     InteractionEvent,
     ParticipantStatus,
     StudyParticipant,
-    StudyTransition,
     StudyTrial,
     VisitorOutcome,
 )
@@ -125,20 +123,7 @@ class StudyService:
             return self.full()
 
         def count(s: Session) -> int:
-            return int(
-                s.scalar(
-                    select(func.count())
-                    .select_from(StudyTrial)
-                    .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
-                    .join(Trial, Trial.id == StudyTrial.trial_id)
-                    .where(
-                        StudyParticipant.study == self.study,
-                        Trial.replaced_by_id.is_(None),
-                        Trial.status.in_(LIVE_STATUSES),
-                    )
-                )
-                or 0
-            )
+            return study_repo.live_trial_count(s, self.study)
 
         return await self.manager.read(count) >= self.protocol.limits.max_live_trials
 
@@ -191,11 +176,7 @@ class StudyService:
             return None
 
         def query(s: Session) -> str | None:
-            found = s.scalars(
-                select(StudyParticipant.study).where(
-                    StudyParticipant.study.in_(names), StudyParticipant.prolific_pid == pid
-                )
-            ).all()
+            found = study_repo.studies_with_pid(s, names, pid)
             return next((n for n in names if n in found), None)
 
         return await self.manager.read(query)
@@ -297,14 +278,7 @@ class StudyService:
 
     def _entries_last_minute(self, s: Session) -> int:
         since = utcnow() - timedelta(seconds=60)
-        return int(
-            s.scalar(
-                select(func.count())
-                .select_from(StudyParticipant)
-                .where(StudyParticipant.study == self.study, StudyParticipant.created_at >= since)
-            )
-            or 0
-        )
+        return study_repo.entries_since(s, self.study, since)
 
     # -- moving --------------------------------------------------------------------------------
     async def save(
@@ -321,7 +295,7 @@ class StudyService:
 
         def run() -> ParticipantView:
             with self.manager.sessions.begin() as s:
-                row = s.get(StudyParticipant, p.id)
+                row = study_repo.participant(s, p.id)
                 assert row is not None
                 if row.position != p.state.position:  # someone else moved first
                     raise FlowError(N_("this page was already submitted; nothing was saved"))
@@ -437,17 +411,13 @@ class StudyService:
         def run() -> list[str]:
             with self.manager.sessions.begin() as s:
                 xact_lock(s, "timeout", self.study)
-                q = select(StudyParticipant).where(
-                    StudyParticipant.study == self.study,
-                    StudyParticipant.status == ParticipantStatus.ACTIVE,
-                )
-                if not any_limit:  # only the dropout horizon: the database narrows it down
-                    q = q.where(StudyParticipant.updated_at < self._horizon())
-                if code is not None:
-                    q = q.where(StudyParticipant.code == code)
+                # with only the dropout horizon, the database narrows it down
+                seen_before = None if any_limit else self._horizon()
                 done = []
                 now = utcnow()
-                for row in s.scalars(q):
+                for row in study_repo.active_participants(
+                    s, self.study, seen_before=seen_before, code=code
+                ):
                     view = participant_view(protocol, row)
                     reason = expiry(protocol, view, now)
                     if reason is None:
@@ -474,10 +444,10 @@ class StudyService:
 
         def run() -> str | None:
             with self.manager.sessions.begin() as s:
-                st = study_trial_of(s, trial_id)
+                st = study_repo.study_trial_of(s, trial_id)
                 if st is None:
                     return None
-                row = s.get(StudyParticipant, st.participant_id)
+                row = study_repo.participant(s, st.participant_id)
                 if row is None or row.status != ParticipantStatus.ACTIVE or row.study != self.study:
                     return None
                 if st.position != row.position:  # they have moved on since
@@ -501,16 +471,7 @@ class StudyService:
         """The in-game attention questions trial `trial_id` left unanswered."""
 
         def query(s: Session) -> int:
-            return int(
-                s.scalar(
-                    select(func.count())
-                    .select_from(GameEventRow)
-                    .where(
-                        GameEventRow.trial_id == trial_id, GameEventRow.kind == "presence_missed"
-                    )
-                )
-                or 0
-            )
+            return trials_repo.count_game_events(s, trial_id, "presence_missed")
 
         return await self.manager.read(query)
 
@@ -518,12 +479,7 @@ class StudyService:
         """Whether the participation of `p` was ended by a disconnect policy."""
 
         def query(s: Session) -> bool:
-            reason = s.scalar(
-                select(StudyTransition.reason)
-                .where(StudyTransition.participant_id == p.id)
-                .order_by(StudyTransition.id.desc())
-                .limit(1)
-            )
+            reason = study_repo.last_transition_reason(s, p.id)
             return reason == DISCONNECT_END
 
         return await self.manager.read(query)
@@ -588,21 +544,6 @@ class StudyService:
             "grounding": p.grounding,
             "trials": await self.manager.read(query),
         }
-
-
-def study_trial_of(s: Session, trial_id: int) -> StudyTrial | None:
-    """The study trial of a trial, or of the trial it replaced (a replacement after a restart
-    is played for the study trial of the first)."""
-    seen = 0
-    tid: int | None = trial_id
-    while tid is not None and seen < 100:
-        st = s.scalar(select(StudyTrial).where(StudyTrial.trial_id == tid))
-        if st is not None:
-            return st
-        trial = s.get(Trial, tid)
-        tid = trial.replaces_id if trial is not None else None
-        seen += 1
-    return None
 
 
 def ground_dict(

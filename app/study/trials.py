@@ -12,7 +12,7 @@ from app.data.base import utcnow
 from app.data.models import Trial, TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
-from app.data.study_models import StudyParticipant, StudyTrial
+from app.data.study_models import StudyTrial
 from app.study import controller as study_controller
 from app.study.flow import ROBOTS, PageKind, TrialSlot, scaled
 from app.study.participant import ParticipantView
@@ -122,7 +122,7 @@ class StudyTrials:
                         created_at=utcnow(),
                     )
                 )
-                row = s.get(StudyParticipant, p.id)
+                row = study_repo.participant(s, p.id)
                 assert row is not None
                 row.updated_at = utcnow()
 
@@ -230,7 +230,7 @@ def replacements(s: Session, trial: Trial) -> int:
     """How many trials ``trial`` replaced, one after the other."""
     hops = 0
     while trial.replaces_id is not None and hops <= trials_repo.MAX_REPLACEMENTS:
-        prev = s.get(Trial, trial.replaces_id)
+        prev = trials_repo.trial(s, trial.replaces_id)
         if prev is None:
             break
         trial, hops = prev, hops + 1

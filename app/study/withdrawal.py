@@ -7,30 +7,12 @@ code from entering again); its counterbalancing slot is released like a dropout'
 
 from __future__ import annotations
 
-from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from app.data.base import utcnow
-from app.data.models import (
-    AutonomyChange,
-    GameEventRow,
-    OutcomeRow,
-    ParticipantSession,
-    RelationalEventRow,
-    TrialInput,
-    TrustWindow,
-)
-from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial, SurveyAnswer
-
-#: the per-trial log tables erased on deletion (the trial rows stay, emptied of content)
-TRIAL_LOGS = (TrialInput, RelationalEventRow, GameEventRow, OutcomeRow, AutonomyChange, TrustWindow)
-
-
-def trial_ids_of(s: Session, participant_id: int) -> list[int]:
-    """The ids of the participant's trials (practice and main)."""
-    return list(
-        s.scalars(select(StudyTrial.trial_id).where(StudyTrial.participant_id == participant_id))
-    )
+from app.data.repositories import study as study_repo
+from app.data.repositories.study import TRIAL_LOGS, trial_ids_of
+from app.data.study_models import ParticipantStatus
 
 
 def withdraw(
@@ -38,7 +20,7 @@ def withdraw(
 ) -> list[int]:
     """Flag the participant withdrawn, with outcome ``withdrawn`` and its `code` (and erase
     their data if asked); their trial ids."""
-    row = s.get(StudyParticipant, participant_id)
+    row = study_repo.participant(s, participant_id)
     if row is None:
         raise LookupError("no such participant")
     trial_ids = trial_ids_of(s, row.id)
@@ -49,20 +31,11 @@ def withdraw(
     row.outcome = "withdrawn"
     row.outcome_code = code
     if delete_data:
-        s.execute(delete(SurveyAnswer).where(SurveyAnswer.participant_id == row.id))
-        for table in TRIAL_LOGS:
-            if trial_ids:
-                s.execute(delete(table).where(table.trial_id.in_(trial_ids)))
+        study_repo.erase_answers_and_logs(s, row.id, trial_ids, row.session_id)
         row.params = {}
         row.prolific_pid = None
         row.reported_trust = None
         row.grounding = None
-        if row.session_id is not None:
-            s.execute(
-                update(ParticipantSession)
-                .where(ParticipantSession.id == row.session_id)
-                .values(external_id=None, data={})
-            )
     return trial_ids
 
 

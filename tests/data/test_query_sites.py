@@ -44,11 +44,6 @@ NOT_YET: frozenset[str] = frozenset(
         "app/simulation/replay.py",
         "app/simulation/sources.py",
         "app/simulation/summary.py",
-        "app/study/service.py",
-        "app/study/trials.py",
-        "app/study/withdrawal.py",
-        "app/bots/participant.py",
-        "app/analysis/cli.py",
     }
 )
 

@@ -6,11 +6,21 @@ from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from app.data.base import aware, utcnow
-from app.data.models import ParticipantSession, Trial
+from app.data.models import (
+    LIVE_STATUSES,
+    AutonomyChange,
+    GameEventRow,
+    OutcomeRow,
+    ParticipantSession,
+    RelationalEventRow,
+    Trial,
+    TrialInput,
+    TrustWindow,
+)
 from app.data.study_models import (
     ParticipantStatus,
     StudyParticipant,
@@ -18,6 +28,10 @@ from app.data.study_models import (
     StudyTrial,
     SurveyAnswer,
 )
+
+#: the per-trial log tables erased with a participant's data (the trial rows stay, emptied of
+#: content)
+TRIAL_LOGS = (TrialInput, RelationalEventRow, GameEventRow, OutcomeRow, AutonomyChange, TrustWindow)
 
 
 def participant_by_code(session: Session, study: str, code: str) -> StudyParticipant | None:
@@ -54,6 +68,69 @@ def participant_by_pid(session: Session, study: str, pid: str) -> StudyParticipa
         select(StudyParticipant).where(
             StudyParticipant.study == study, StudyParticipant.prolific_pid == pid
         )
+    )
+
+
+def studies_with_pid(session: Session, studies: Iterable[str], pid: str) -> Sequence[str]:
+    """Which of ``studies`` recruitment id ``pid`` took part in."""
+    return session.scalars(
+        select(StudyParticipant.study).where(
+            StudyParticipant.study.in_(tuple(studies)), StudyParticipant.prolific_pid == pid
+        )
+    ).all()
+
+
+def entries_since(session: Session, study: str, since: datetime) -> int:
+    """How many participants entered the study since ``since``."""
+    return int(
+        session.scalar(
+            select(func.count())
+            .select_from(StudyParticipant)
+            .where(StudyParticipant.study == study, StudyParticipant.created_at >= since)
+        )
+        or 0
+    )
+
+
+def active_participants(
+    session: Session, study: str, *, seen_before: datetime | None = None, code: str | None = None
+) -> Sequence[StudyParticipant]:
+    """The study's active participants (last seen before ``seen_before``; of ``code``)."""
+    q = select(StudyParticipant).where(
+        StudyParticipant.study == study, StudyParticipant.status == ParticipantStatus.ACTIVE
+    )
+    if seen_before is not None:
+        q = q.where(StudyParticipant.updated_at < seen_before)
+    if code is not None:
+        q = q.where(StudyParticipant.code == code)
+    return session.scalars(q).all()
+
+
+def live_trial_count(session: Session, study: str) -> int:
+    """The study's trials pending, running or paused (a replaced one counted once)."""
+    return int(
+        session.scalar(
+            select(func.count())
+            .select_from(StudyTrial)
+            .join(StudyParticipant, StudyParticipant.id == StudyTrial.participant_id)
+            .join(Trial, Trial.id == StudyTrial.trial_id)
+            .where(
+                StudyParticipant.study == study,
+                Trial.replaced_by_id.is_(None),
+                Trial.status.in_(LIVE_STATUSES),
+            )
+        )
+        or 0
+    )
+
+
+def last_transition_reason(session: Session, participant_id: int) -> str | None:
+    """The reason of the participant's newest transition."""
+    return session.scalar(
+        select(StudyTransition.reason)
+        .where(StudyTransition.participant_id == participant_id)
+        .order_by(StudyTransition.id.desc())
+        .limit(1)
     )
 
 
@@ -291,6 +368,32 @@ def answers(session: Session, participant_id: int) -> Sequence[SurveyAnswer]:
     ).all()
 
 
+def trial_ids_of(session: Session, participant_id: int) -> list[int]:
+    """The ids of the participant's trials (practice and main)."""
+    return list(
+        session.scalars(
+            select(StudyTrial.trial_id).where(StudyTrial.participant_id == participant_id)
+        )
+    )
+
+
+def erase_answers_and_logs(
+    session: Session, participant_id: int, trial_ids: Sequence[int], session_id: int | None
+) -> None:
+    """Delete the participant's answers and the logs of ``trial_ids`` (:data:`TRIAL_LOGS`), and
+    the recruitment id and data of their visit ``session_id``."""
+    session.execute(delete(SurveyAnswer).where(SurveyAnswer.participant_id == participant_id))
+    for table in TRIAL_LOGS:
+        if trial_ids:
+            session.execute(delete(table).where(table.trial_id.in_(list(trial_ids))))
+    if session_id is not None:
+        session.execute(
+            update(ParticipantSession)
+            .where(ParticipantSession.id == session_id)
+            .values(external_id=None, data={})
+        )
+
+
 def answers_of(
     session: Session, participant_id: int, *, kind: str, items: Iterable[str]
 ) -> list[tuple[int | None, str, float | None]]:
@@ -321,20 +424,27 @@ def answers_after_trial(
 
 
 __all__ = [
+    "TRIAL_LOGS",
+    "active_participants",
     "add_answers",
     "add_transition",
     "answers",
     "answers_after_trial",
     "answers_of",
     "condition_trial",
+    "entries_since",
+    "erase_answers_and_logs",
     "insert_participant",
     "label_counts",
+    "last_transition_reason",
+    "live_trial_count",
     "newest_trial_id",
     "order_counts",
     "participant",
     "participant_anywhere",
     "participant_by_code",
     "participant_by_pid",
+    "studies_with_pid",
     "study_of_code",
     "study_of_participant",
     "study_trial_at",
@@ -342,4 +452,5 @@ __all__ = [
     "study_trial_of",
     "study_trials",
     "transitions",
+    "trial_ids_of",
 ]

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from sqlalchemy import func, or_, select, update
+from sqlalchemy import Connection, func, inspect, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.data.console_models import ConsoleAction, Study
@@ -17,6 +17,41 @@ class ParticipantCount(NamedTuple):
     study: str
     status: str
     n: int
+
+
+class StoredProtocol(NamedTuple):
+    name: str
+    text: str
+    source: str | None
+
+
+class StudyKey(NamedTuple):
+    """What a study is known by: its name, link slug and id."""
+
+    name: str
+    slug: str
+    id: int
+
+
+def stored_protocols(conn: Connection) -> list[StoredProtocol]:
+    """Every study record's protocol; none on a database without study records (only these
+    columns are read, so an older schema's ``studies`` table serves)."""
+    if not inspect(conn).has_table("studies"):
+        return []
+    return [
+        StoredProtocol(str(n), str(t), s)
+        for n, t, s in conn.execute(select(Study.name, Study.protocol_text, Study.protocol_source))
+    ]
+
+
+def study_keys(conn: Connection) -> list[StudyKey] | None:
+    """Every study record's name, slug and id (None: the database has no study records)."""
+    if not inspect(conn).has_table("studies"):
+        return None
+    return [
+        StudyKey(str(n), str(s), int(i))
+        for n, s, i in conn.execute(select(Study.name, Study.slug, Study.id))
+    ]
 
 
 def studies(session: Session) -> Sequence[Study]:
@@ -93,15 +128,19 @@ def console_actions(
 
 __all__ = [
     "ParticipantCount",
+    "StoredProtocol",
+    "StudyKey",
     "clear_default",
     "console_actions",
     "names_with_participants",
     "participant_counts",
     "participant_counts_everywhere",
     "protocol_text",
+    "stored_protocols",
     "studies",
     "study",
     "study_by_name",
     "study_by_name_or_slug",
     "study_by_slug",
+    "study_keys",
 ]

@@ -75,6 +75,18 @@ def count_rows(
     return int(session.scalar(query) or 0)
 
 
+def count_game_events(session: Session, trial_id: int, kind: str) -> int:
+    """How many game events of ``kind`` trial ``trial_id`` logged."""
+    return int(
+        session.scalar(
+            select(func.count())
+            .select_from(GameEventRow)
+            .where(GameEventRow.trial_id == trial_id, GameEventRow.kind == kind)
+        )
+        or 0
+    )
+
+
 def live_trials(session: Session) -> Sequence[Trial]:
     """Trials the database lists as pending, running or paused (a restart brings them back)."""
     return session.scalars(
@@ -249,6 +261,7 @@ __all__ = [
     "MAX_REPLACEMENTS",
     "ReplacementChainError",
     "autonomy_changes",
+    "count_game_events",
     "count_rows",
     "game_events",
     "insert_trial",
