@@ -4,11 +4,10 @@ of them (the practice probe)."""
 
 from __future__ import annotations
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.autonomy.seen import SUCCESS_EVENTS, seen_outcomes
-from app.data.models import GameEventRow, TrialStatus
+from app.data.models import TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.study.flow import ROBOTS, PageKind, scaled
@@ -41,13 +40,8 @@ def practice_logs(s: Session, participant_id: int) -> list[TrialLog]:
 
 def trial_outcomes(s: Session, trial_id: int) -> list[Outcome]:
     """What the trial's view showed the robots do (app.autonomy.seen), from its game events."""
-    rows = s.execute(
-        select(GameEventRow.time, GameEventRow.kind, GameEventRow.actor, GameEventRow.data)
-        .where(GameEventRow.trial_id == trial_id)
-        .where(GameEventRow.kind.in_(SEEN_KINDS))
-        .order_by(GameEventRow.tick, GameEventRow.position)
-    ).all()
-    return seen_outcomes(((float(t), k, a, d or {}) for t, k, a, d in rows), ROBOTS)
+    rows = trials_repo.game_events_of_kinds(s, trial_id, SEEN_KINDS)
+    return seen_outcomes(((e.time, e.kind, e.actor, e.data) for e in rows), ROBOTS)
 
 
 def practice_probes(

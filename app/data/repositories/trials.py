@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Iterable, Sequence
+from typing import Any, NamedTuple
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -85,6 +85,26 @@ def count_game_events(session: Session, trial_id: int, kind: str) -> int:
         )
         or 0
     )
+
+
+class GameEventBrief(NamedTuple):
+    time: float
+    kind: str
+    actor: str | None
+    data: dict[str, Any]
+
+
+def game_events_of_kinds(
+    session: Session, trial_id: int, kinds: Iterable[str]
+) -> list[GameEventBrief]:
+    """The trial's game events of ``kinds`` in log order (time, kind, actor, data)."""
+    rows = session.execute(
+        select(GameEventRow.time, GameEventRow.kind, GameEventRow.actor, GameEventRow.data)
+        .where(GameEventRow.trial_id == trial_id)
+        .where(GameEventRow.kind.in_(tuple(kinds)))
+        .order_by(GameEventRow.tick, GameEventRow.position)
+    )
+    return [GameEventBrief(float(t), k, a, d or {}) for t, k, a, d in rows]
 
 
 def live_trials(session: Session) -> Sequence[Trial]:
@@ -259,11 +279,13 @@ def trial_summary(session: Session, trial: Trial) -> dict[str, Any]:
 __all__ = [
     "CLOSED_STATUSES",
     "MAX_REPLACEMENTS",
+    "GameEventBrief",
     "ReplacementChainError",
     "autonomy_changes",
     "count_game_events",
     "count_rows",
     "game_events",
+    "game_events_of_kinds",
     "insert_trial",
     "last_window",
     "latest_trial",
