@@ -4,7 +4,15 @@
    prebuilt (interval × dyad) rows (a .npz) and fits statsmodels' Poisson GLM with exposure;
 2. fit time (design + Newton) at 10³, 10⁴ and 10⁵ events, in process, with time per event;
 3. one live window update with about 10 events (10 × TrustFilter.add + end_window), median
-   over 1,000 updates; and end_window alone.
+   over 1,000 updates; and end_window alone;
+4. a live window of the study's loop (app.autonomy.loop.AutonomyLoop, trust-preserved SA: the
+   window's events and outcomes handed over, the filter's window closed, the strategy's
+   decision) for the paper's filter and for trust-dynamics, with constant gains and with the
+   experience extension (κ > 0: a gain, hence a kernel, per outcome; "cold": its kernel cache
+   emptied before every window, as for the first person a server sees; otherwise the cache is
+   warm from the earlier trials, as for the people after them — each trial restarts after 100
+   windows), interleaved on the same load: medians with the [min, max] of the rounds' medians,
+   ratios to the paper's loop.
 
 Run: .venv/bin/python bench/trust.py [--quick]
 """
@@ -190,18 +198,120 @@ def bench_live(n_updates: int) -> None:
     print(f"   load average {os.getloadavg()[0]:.1f}")
 
 
+def _loop_windows(
+    loop, n: int, t: float, seed: int, cold: bool = False
+) -> tuple[list[float], float]:
+    """Time `n` windows of the loop: 10 events (half robot messages) and one seen success."""
+    from app.trust.outcomes import Outcome
+
+    rng = np.random.default_rng(seed)
+    kinds = [
+        ("H", "R1", "inquire"),
+        ("R1", "H", "report"),
+        ("H", "R2", "instruct"),
+        ("R2", "H", "comply"),
+        ("H", "R1", "instruct"),
+        ("R1", "H", "refuse"),
+    ]
+    out = []
+    for _ in range(n):
+        times = np.sort(rng.uniform(t, t + 10.0, size=10))
+        events = [RelationalEvent(float(s), *kinds[rng.integers(len(kinds))]) for s in times]
+        seen = [Outcome(float(times[-1]), "R2", "success")]
+        if cold:  # the experience kernels' cache emptied: every gain's kernel built anew
+            from app.trust.dynamics import _jump_kernel_t
+
+            _jump_kernel_t.cache_clear()
+        t0 = time.perf_counter()
+        loop.add(events, seen)
+        loop.close_window(t + 10.0)
+        out.append(time.perf_counter() - t0)
+        t += 10.0
+    return out, t
+
+
+def bench_loop(n_windows: int, rounds: int = 5) -> None:
+    from app.autonomy.loop import AutonomyLoop
+    from app.study.protocol import AutonomySettings, TrustModelSettings
+    from app.trust.dynamics import DynamicsParams
+
+    reported = {"R1": 0.7, "R2": 0.4}
+    theta = dict(zip(("baseline_inquire", "baseline_instruct", "inertia", "reciprocity",
+                      "command", "trust"), THETA.tolist(), strict=True))  # fmt: skip
+    cases = {
+        "li-zhang-2024": (TrustModelSettings(), None),
+        "trust-dynamics": (TrustModelSettings(model="trust-dynamics"), DynamicsParams()),
+        "trust-dynamics, experience": (
+            TrustModelSettings(model="trust-dynamics"),
+            DynamicsParams(experience=0.07, experience_memory=0.95),
+        ),
+        "trust-dynamics, experience, cold": (
+            TrustModelSettings(model="trust-dynamics"),
+            DynamicsParams(experience=0.07, experience_memory=0.95),
+        ),
+    }
+
+    def make(name: str):
+        ts, params = cases[name]
+        return AutonomyLoop(
+            strategy="trust_preserved",
+            theta=theta,
+            reported=reported,
+            trust_settings=ts,
+            autonomy_settings=AutonomySettings(),
+            dynamics=params.to_dict() if params is not None else None,
+        )
+
+    loops = {name: make(name) for name in cases}
+    clock = dict.fromkeys(cases, 0.0)
+    per_round: dict[str, list[float]] = {name: [] for name in cases}
+    every: dict[str, list[float]] = {name: [] for name in cases}
+    load = [os.getloadavg()[0]]
+    for k in range(rounds):  # interleaved: every loop sees the same load
+        for name in cases:
+            if clock[name] > 1000.0:  # a fresh trial now and then (the statistics' memory)
+                loops[name], clock[name] = make(name), 0.0
+            times, clock[name] = _loop_windows(
+                loops[name], n_windows // rounds, clock[name], k, cold=name.endswith("cold")
+            )
+            per_round[name].append(statistics.median(times))
+            every[name] += times
+        load.append(os.getloadavg()[0])
+    med = statistics.median
+    ref = med(every["li-zhang-2024"])
+    print("4. a live window of the study loop (10 events, 1 seen outcome, trust-preserved SA),")
+    print(
+        f"   median of {len(every['li-zhang-2024'])} windows [min, max of {rounds} rounds' medians]:"
+    )
+    for name in cases:
+        m = med(every[name])
+        lo, hi = min(per_round[name]), max(per_round[name])
+        goal = "" if name == "li-zhang-2024" else "   (goal < 0.2 ms)"
+        print(
+            f"   {name:<28} {m * 1e3:8.4f} ms [{lo * 1e3:.4f}, {hi * 1e3:.4f}]"
+            f"   ratio {m / ref:5.2f}{goal}"
+        )
+    print(f"   load average (1 min) during the rounds: {min(load):.1f}-{max(load):.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    parser.add_argument("--live", action="store_true", help="only the live parts (3 and 4)")
     args = parser.parse_args()
-    if args.quick:
+    if args.live:
+        bench_live(1_000)
+        bench_loop(2_000)
+    elif args.quick:
         bench_processes(3_000, 3)
         bench_scaling([1_000, 10_000], 3)
         bench_live(1_000)
+        bench_loop(1_000)
     else:
         bench_processes(10_000, 7)
         bench_scaling([1_000, 10_000, 100_000], 5)
         bench_live(1_000)
+        bench_loop(2_000)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from app.trust.dynamics import DynamicsFilter, DynamicsParams, DynamicsResult
+from app.trust.dynamics import GRID, DynamicsFilter, DynamicsParams, DynamicsResult, to_coarse
 from app.trust.events import HUMAN, RelationalEvent
 from app.trust.outcomes import Outcome
 from app.trust.risk import parse_risk
@@ -45,6 +45,11 @@ class DynamicsWindow:
     posterior21: np.ndarray  # on the model's 21 points
 
 
+#: ``to_coarse``'s matrix (the model's 21 points onto the paper's 11, the mean kept), built once:
+#: the columns of the identity are its columns
+_COARSE = np.column_stack([to_coarse(e) for e in np.eye(len(GRID))])
+
+
 def _window(r: DynamicsResult) -> DynamicsWindow:
     return DynamicsWindow(
         r.trial,
@@ -52,7 +57,7 @@ def _window(r: DynamicsResult) -> DynamicsWindow:
         r.start,
         r.end,
         r.robot,
-        r.posterior11,
+        _COARSE @ r.posterior,
         r.trust_level,
         r.trust_mean,
         r.n_events,

@@ -44,6 +44,7 @@ parameters without recomputing the statistics.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -199,6 +200,16 @@ def jump_kernel(gain: float, grid: np.ndarray = GRID) -> np.ndarray:
     """The kernel of an outcome with this signed gain."""
     mapped = grid + gain * (1.0 - grid) if gain >= 0 else grid + gain * grid
     return interpolation_matrix(mapped, grid)
+
+
+@functools.lru_cache(maxsize=4096)
+def _jump_kernel_t(gain: float) -> np.ndarray:
+    """``jump_kernel(gain).T`` on GRID, read-only and cached: with experience every outcome has
+    its own gain, but people of a study share the population's gains, so the gain of an n-th
+    outcome of a kind recurs (the live server's filters share this cache)."""
+    k = jump_kernel(gain).T.copy()
+    k.flags.writeable = False
+    return k
 
 
 def jump_kernels_t(gains: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
@@ -402,7 +413,7 @@ class DynamicsCore:
         assert self.alpha is not None
         if self.params.experience > 0:
             gain = self.params.gain(kind) * float(experience_scale(self.params, self.seen[r]))
-            self.alpha[r] = self.alpha[r] @ jump_kernel(gain).T  # mass is kept
+            self.alpha[r] = self.alpha[r] @ _jump_kernel_t(gain)  # mass is kept
         else:
             self.alpha[r] = self.alpha[r] @ self._jumps_t[kind]
         self.seen[r] += 1

@@ -185,3 +185,21 @@ def test_live_paper_filter_windows_equal_the_offline_filter(tmp_path):
                 assert abs(level - r.trust_level) <= 1e-10
                 compared += 1
     assert compared > 50
+
+
+def test_with_the_latent_source_the_model_does_not_change_the_study(tmp_path):
+    """`app.simulation.sources` runs the latent and constant sources with the paper's model
+    only: the strategy does not read the filter, so the games are the same under either."""
+    games = {}
+    for model in ("li-zhang-2024", "trust-dynamics"):
+        path = tmp_path / f"{model}.yaml"
+        path.write_text(SHORT + f"trust: {{model: {model}}}\n")
+        db = tmp_path / f"{model}.sqlite"
+        simulate_study(load_protocol(path), f"sqlite:///{db}", 2, seed=8, trust_source="latent")
+        games[model] = (
+            _rows(db, "select trial_id, success, reason, time, n_commands from outcomes"),
+            _rows(db, "select trial_id, tick, robot, level, repair from autonomy_changes"),
+            _rows(db, "select trial_id, tick, sender, receiver, type from relational_events"),
+        )
+        assert games[model][1]
+    assert games["li-zhang-2024"] == games["trust-dynamics"]
