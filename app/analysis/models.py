@@ -218,6 +218,11 @@ def _means(measure: str, games: Sequence[Game], c: str) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _exp(x: float) -> float:
+    """exp(x), infinite where it overflows (an odds ratio under quasi-separation)."""
+    return math.exp(x) if x < 709.0 else math.inf
+
+
 def gee_tests(
     measure: str, games: Sequence[Game], conditions: Sequence[str]
 ) -> tuple[list[TestResult], list[str]]:
@@ -268,8 +273,8 @@ def gee_tests(
             out.append(TestResult(**fields, note=f"GEE {term}: no finite estimate"))
             continue
         coef, _, zv, pv, lo, hi = (float(v) for v in numbers)
-        if binary:
-            effect, lo, hi, name = math.exp(coef), math.exp(lo), math.exp(hi), "odds ratio"
+        if binary:  # (near) separation gives huge log odds: their exp is infinite, not an error
+            effect, lo, hi, name = _exp(coef), _exp(lo), _exp(hi), "odds ratio"
         else:
             effect, name = coef, "difference"
         out.append(
