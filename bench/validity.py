@@ -25,7 +25,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.trust.dynamics_fit import EXTENSIONS  # noqa: E402
 from app.validity.generators import GENERATORS  # noqa: E402
 from app.validity.metrics import Row, markdown_table  # noqa: E402
 from app.validity.validation import (  # noqa: E402
@@ -48,6 +47,7 @@ SECTIONS = {
         "validity-models.png",
     ),
 }
+SECTIONS["recommended"] = SECTIONS["models"]
 
 
 def plot(rows: list[Row], path: Path) -> None:
@@ -155,10 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--configs",
-        choices=("all", "models"),
+        choices=("all", "models", "recommended"),
         default="all",
         help="all: every filter configuration and the trust-dynamics model | models: the "
-        "paper's filter and the trust-dynamics model (with the baselines and limits either way)",
+        "paper's filter and the trust-dynamics model, also fitted at command weight 1 | "
+        "recommended: the paper's filter and the trust-dynamics model (the baselines and "
+        "limits every time; models and recommended write the docs' models section)",
     )
     args = parser.parse_args(argv)
     if args.from_rows:
@@ -174,8 +176,10 @@ def main(argv: list[str] | None = None) -> int:
         else [
             FilterConfig("li-zhang-2024"),
             DynamicsConfig(),
-            DynamicsConfig("trust-dynamics, constant gains, Poisson", held=EXTENSIONS),
+            DynamicsConfig("trust-dynamics, command weight 1", command_weights=()),
         ]
+        if args.configs == "models"
+        else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
     )
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start

@@ -127,7 +127,9 @@ class StudyRegistry:
         name = await self.manager.read(query)
         service = self.by_name.get(name) if name is not None else None
         if service is not None:
-            code = await service.end_after_disconnect(trial_id, policy.get("outcome") or "timed_out")
+            code = await service.end_after_disconnect(
+                trial_id, policy.get("outcome") or "timed_out"
+            )
             if code is not None:
                 log.info("study %s: participant ended by the disconnect policy", name)
 

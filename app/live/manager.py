@@ -455,7 +455,9 @@ class LiveManager:
                             room.transition(TrialStatus.INVALID, reason)
                     elif room.on_disconnect is None:
                         if idle is not None and idle > self.live.pause_limit:
-                            room.transition(TrialStatus.INVALID, "paused longer than the pause limit")
+                            room.transition(
+                                TrialStatus.INVALID, "paused longer than the pause limit"
+                            )
                     elif idle is not None and idle > grace_of(room, self.live.pause_limit):
                         self._disconnected(room)
                 elif (

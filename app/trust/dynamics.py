@@ -103,6 +103,7 @@ class DynamicsParams:
     dispersion: float | None = None
     experience: float = 0.0
     experience_memory: float = 1.0
+    command_weight: float = 1.0
 
     def __post_init__(self) -> None:
         missing = [n for n in STATISTIC_NAMES if n not in self.theta]
@@ -124,6 +125,8 @@ class DynamicsParams:
             raise ValueError(f"experience must be non-negative, got {self.experience}")
         if not 0.0 < float(self.experience_memory) <= 1.0:
             raise ValueError(f"experience_memory must be in (0, 1], got {self.experience_memory}")
+        if not 0.0 <= float(self.command_weight) <= 1.0:
+            raise ValueError(f"command_weight must be in [0, 1], got {self.command_weight}")
         if self.dispersion is not None and not float(self.dispersion) > 0:
             raise ValueError(
                 f"dispersion must be positive (or None: Poisson), got {self.dispersion}"
@@ -155,6 +158,7 @@ class DynamicsParams:
             "dispersion": None if self.dispersion is None else float(self.dispersion),
             "experience": float(self.experience),
             "experience_memory": float(self.experience_memory),
+            "command_weight": float(self.command_weight),
         }
 
     @classmethod
@@ -204,16 +208,18 @@ def jump_kernel(gain: float, grid: np.ndarray = GRID) -> np.ndarray:
 def jump_kernels_t(gains: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
     """``jump_kernel(a).T`` for every gain of an array (shape ``gains.shape + (G, G)``)."""
     n = len(grid)
-    a = np.asarray(gains, dtype=float)[..., None]
-    mapped = np.where(a >= 0, grid + a * (1.0 - grid), grid + a * grid)
+    a = np.asarray(gains, dtype=float)
+    flat = a.reshape(-1, 1)
+    mapped = np.where(flat >= 0, grid + flat * (1.0 - grid), grid + flat * grid)
     pos = (np.clip(mapped, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
     lo = np.minimum(np.floor(pos).astype(np.int64), n - 2)
     w = pos - lo
-    out = np.zeros((*a.shape[:-1], n, n))
-    np.put_along_axis(out, lo[..., None], (1.0 - w)[..., None], axis=-1)
-    hi = np.take_along_axis(out, (lo + 1)[..., None], axis=-1)
-    np.put_along_axis(out, (lo + 1)[..., None], hi + w[..., None], axis=-1)
-    return out
+    out = np.zeros((flat.shape[0], n, n))
+    rows = np.arange(flat.shape[0])[:, None]
+    cols = np.arange(n)[None, :]
+    out[rows, cols, lo] = 1.0 - w  # row g of the transposed kernel: where g's mass goes
+    out[rows, cols, lo + 1] += w
+    return out.reshape(*a.shape, n, n)
 
 
 def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.ndarray | float:
@@ -386,12 +392,15 @@ class DynamicsCore:
     ) -> None:
         n_cmd = counts[0] + counts[1]
         lam = self.exp_beta[0] * hazard[0] + self.exp_beta[1] * hazard[1]
-        if n_cmd == 0 and lam == 0:
+        w = float(self.params.command_weight)
+        if (n_cmd == 0 and lam == 0) or w == 0.0:
             return
         # log f[u, g] = N (theta_t g + u) + sum_k N_k beta_k + eta − Lambda e^{theta_t g} e^u
         phi = self.params.dispersion
         log_f, extra = command_log_factor(n_cmd, lam, self._tg_u, self._eu_etg, phi)
-        self.constant += extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
+        if w != 1.0:  # the tempered likelihood: each stretch's factor to the power w
+            log_f = w * log_f
+        self.constant += w * (extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta)
         # each rate offset's row scaled by its own top (into its normaliser): no row under- or
         # overflows, whatever the coefficients
         top = log_f.max(axis=1)  # (U,)
@@ -815,8 +824,9 @@ class TapeBatch:
         exp_beta = np.array(core.exp_beta)
         sd = params.report_sd
         half = REPORT_STEP / 2
+        w = float(params.command_weight)
         for s in range(self.n_steps):
-            if self.has["lik"][s]:
+            if self.has["lik"][s] and w > 0.0:
                 c = self.counts[s]
                 n_cmd = c.sum(axis=2)
                 lam = self.hazard[s] @ exp_beta
@@ -827,6 +837,9 @@ class TapeBatch:
                     core._eu_etg,
                     params.dispersion,
                 )  # (P, R, U, G)
+                if w != 1.0:
+                    log_f = w * log_f
+                    extra = w * extra
                 top = log_f.max(axis=3)  # (P, R, U): per rate offset, as the core does
                 f = np.exp(log_f - top[..., None])
                 alpha *= f[:, :, :, None, :]
@@ -835,7 +848,7 @@ class TapeBatch:
                 scale += np.log(tot) + top[..., None]
                 if params.dispersion is not None:  # (a robot without a stretch: top + extra = 0)
                     constant += extra[:, :, 0, 0].sum(axis=1)
-                constant += (c @ beta).sum(axis=1) + self.eta[s]
+                constant += w * ((c @ beta).sum(axis=1) + self.eta[s])
             if self.has["jump"][s]:
                 if params.experience > 0:  # each jump's gain scaled by its robot's experience
                     a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])

@@ -69,14 +69,25 @@ def run_fit(
 ) -> int:
     """The trust-dynamics fit of the trials with reports; `left_out` (trial: the robots it has
     no report for) goes into the JSON as the paper's fit has it."""
-    from app.trust.dynamics_fit import PersonData, fit_dynamics
+    from app.trust.dynamics_fit import PersonData, choose_command_weight, fit_dynamics
 
     trials = with_outcomes(trials, getattr(args, "outcomes", None))
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
+    max_iter = max(args.max_iter, 200)
+    # how much the commands may move trust: cross-validated on the reports, then the fit at it
+    choice = choose_command_weight(
+        people, robots, memory=args.memory, human=args.human, max_iter=max_iter
+    )
     result = fit_dynamics(
-        people, robots, memory=args.memory, human=args.human, max_iter=max(args.max_iter, 200)
+        people,
+        robots,
+        memory=args.memory,
+        human=args.human,
+        max_iter=max_iter,
+        command_weight=choice.weight,
     )
     out = result.to_dict()
+    out["command_weight_choice"] = choice.to_dict()
     if left_out:
         out["trials_left_out"] = dict(left_out)
     json.dump(out, sys.stdout, indent=2)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -49,6 +49,8 @@ from app.trust.outcomes import OUTCOME_KINDS, outcome_kind
 from app.trust.statistics import STATISTIC_NAMES
 
 IDENTIFIED_RATIO = 0.5
+#: the command weights a fit chooses between by cross-validation (choose_command_weight)
+COMMAND_WEIGHTS = (0.3, 1.0)
 GAIN_BOUND = 0.9
 
 
@@ -131,6 +133,8 @@ EXPERIENCE_MEMORY_PRIOR_SD = 1.0
 #: the extensions' parameters: held at the population values (Poisson commands, constant gains)
 #: they give the model without them
 EXTENSIONS = ("dispersion", "experience", "experience_memory")
+#: the parameters that enter only the command likelihood (not fitted when it has no weight)
+COMMAND_ONLY = ("baseline_inquire", "baseline_instruct", "trust", "rate_sd", "dispersion")
 BASELINE_PRIOR_SD = 2.0
 TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0
@@ -349,6 +353,7 @@ def fit_dynamics(
     standard_errors: bool = True,
     max_iter: int = 200,
     free_names: Sequence[str] | None = None,
+    command_weight: float = 1.0,
 ) -> DynamicsFit:
     """The MAP fit of the trust-dynamics model to `people` (see the module docstring).
 
@@ -365,7 +370,9 @@ def fit_dynamics(
         start_theta = dict(DynamicsParams().theta)
         for n in ("baseline_inquire", "baseline_instruct", "inertia", "reciprocity", "command"):
             start_theta[n] = float(theta[n])
-        population = DynamicsParams(theta=start_theta)
+        population = DynamicsParams(theta=start_theta, command_weight=command_weight)
+    elif command_weight != population.command_weight:
+        population = population.replace(command_weight=command_weight)
     kinds = kinds_seen(people, human)
     free = free_parameters(population, kinds)
     if free_names is not None:
@@ -374,6 +381,13 @@ def fit_dynamics(
             raise ValueError(f"not free parameters of these data: {unknown}")
         held = [f for f in free if f.name not in free_names]
         free = [f for f in free if f.name in free_names]
+    if population.command_weight == 0.0:  # the commands carry no weight: nothing to tell these
+        held = [
+            *(held if free_names is not None else []),
+            *(f for f in free if f.name in COMMAND_ONLY),
+        ]
+        free = [f for f in free if f.name not in COMMAND_ONLY]
+        free_names = [f.name for f in free]
     tapes = [
         person_tape(population, p, robots, window=window, memory=memory, human=human)
         for p in people
@@ -477,7 +491,11 @@ def fit_dynamics(
             se[f.name] = math.nan
             identified[f.name] = False
             source[f.name] = "population"
-            reasons[f.name] = "held at the population value (not fitted)"
+            reasons[f.name] = (
+                "the commands carry no weight (command_weight 0)"
+                if population.command_weight == 0.0 and f.name in COMMAND_ONLY
+                else "held at the population value (not fitted)"
+            )
     for name in FIXED:
         estimate[name] = float(getattr(population, name))
         se[name] = math.nan
@@ -513,6 +531,111 @@ def fit_dynamics(
         n_events=n_events,
         people=people_est,
     )
+
+
+def report_log_predictive(
+    params: DynamicsParams,
+    people: Sequence[PersonData],
+    robots: Sequence[str] = ROBOTS,
+    *,
+    window: float = 10.0,
+    memory: float = 30.0,
+    human: str = HUMAN,
+) -> np.ndarray:
+    """Per person, ``log p(reports after the trials | everything else)`` under `params`: the
+    evidence with the reports minus the evidence without them (the report before the first
+    trial, if any, stays in both). This is what the reports say about a model's trust: the
+    only measurement of trust a lab has."""
+    robots = tuple(robots)
+
+    def tape(p: PersonData) -> list[Op]:
+        return person_tape(params, p, robots, window=window, memory=memory, human=human)
+
+    with_reports = [tape(p) for p in people]
+    without = [tape(PersonData(p.pid, p.trials, [None] * len(p.trials), p.initial)) for p in people]
+    full = TapeBatch(with_reports, len(robots)).log_evidence(params, per_person=True)
+    rest = TapeBatch(without, len(robots)).log_evidence(params, per_person=True)
+    return np.asarray(full - rest)
+
+
+@dataclass(frozen=True)
+class WeightChoice:
+    """The command weight chosen by cross-validation over a pilot's people."""
+
+    weight: float
+    scores: dict[float, float]  # weight -> summed held-out report log predictive
+    folds: int
+    fit: DynamicsFit  # the fit of all the people at the chosen weight
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "command_weight": self.weight,
+            "held_out_report_loglik": {str(k): v for k, v in self.scores.items()},
+            "folds": self.folds,
+        }
+
+
+def choose_command_weight(
+    people: Sequence[PersonData],
+    robots: Sequence[str] = ROBOTS,
+    *,
+    weights: Sequence[float] = COMMAND_WEIGHTS,
+    folds: int = 2,
+    refit: bool = True,
+    window: float = 10.0,
+    memory: float = 30.0,
+    human: str = HUMAN,
+    max_iter: int = 200,
+    free_names: Sequence[str] | None = None,
+    full_fit: DynamicsFit | None = None,
+    population: DynamicsParams | None = None,
+) -> WeightChoice:
+    """How much the commands may move trust, chosen by how well the people's reports are
+    predicted when they are held out. The people are split into `folds` folds (in order, every
+    `folds`-th person); for each weight ``w`` (the tempering power of the command likelihood,
+    ``command_weight``; 0 = trust from the outcomes and reports alone) the model is fitted on
+    the other folds at that weight (`refit`) — or, without `refit`, fitted once per fold at
+    weight 1 and filtered at weight ``w`` — and scored by ``report_log_predictive`` on the
+    fold. The weight with the highest summed score wins (ties: the larger weight); the result
+    is the fit of everyone at it (without `refit`: the fit at weight 1, filtered at it;
+    `full_fit`, if given, is that fit at weight 1 and is not repeated)."""
+    if not people:
+        raise ValueError("no people to fit")
+    folds = max(2, min(int(folds), len(people)))
+
+    def fit_at(group: Sequence[PersonData], w: float) -> DynamicsFit:
+        return fit_dynamics(
+            group,
+            robots,
+            population=population,
+            standard_errors=False,
+            max_iter=max_iter,
+            free_names=free_names,
+            command_weight=w,
+            window=window,
+            memory=memory,
+            human=human,
+        )
+
+    scores = {float(w): 0.0 for w in weights}
+    for k in range(folds):
+        train = [p for i, p in enumerate(people) if i % folds != k]
+        test = [p for i, p in enumerate(people) if i % folds == k]
+        once = None if refit else fit_at(train, 1.0).params
+        for w in scores:
+            params = fit_at(train, w).params if once is None else once.replace(command_weight=w)
+            pred = report_log_predictive(
+                params, test, robots, window=window, memory=memory, human=human
+            )
+            scores[w] += float(pred.sum())
+    best = max(scores, key=lambda w: (scores[w], w))
+    if refit and best != 1.0:
+        fit = fit_at(people, best)
+    else:
+        fit = full_fit if full_fit is not None else fit_at(people, 1.0)
+        if best != 1.0:
+            fit = replace(fit, params=fit.params.replace(command_weight=best))
+    return WeightChoice(best, scores, folds, fit)
 
 
 def _options(max_iter: int) -> dict[str, float]:
@@ -556,14 +679,18 @@ def _posterior_sd(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np
 
 
 __all__ = [
+    "COMMAND_WEIGHTS",
     "IDENTIFIED_RATIO",
     "DynamicsFit",
     "Free",
     "PersonData",
+    "WeightChoice",
+    "choose_command_weight",
     "fit_dynamics",
     "free_parameters",
     "kinds_seen",
     "params_from",
     "person_tape",
+    "report_log_predictive",
     "run_trial",
 ]

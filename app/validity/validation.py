@@ -28,10 +28,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from app.trust.design import TrialLog
+from app.trust.dynamics_fit import COMMAND_WEIGHTS
 from app.trust.grounding import fit_trials
 from app.trust.model import DEFAULT_MODEL_NAME
 from app.trust.settings import FilterSettings
@@ -53,6 +55,9 @@ from app.validity.generators import (
 )
 from app.validity.metrics import Row, score
 from app.validity.synthetic import SyntheticParticipant
+
+if TYPE_CHECKING:
+    from app.trust.dynamics_fit import DynamicsFit
 
 
 # -- the methods -----------------------------------------------------------------------------
@@ -103,11 +108,19 @@ class DynamicsConfig:
     #: free parameters held at their population values (e.g. the extensions, to show the
     #: model without them: constant gains and Poisson commands)
     held: tuple[str, ...] = ()
+    #: candidate command weights (app.trust.dynamics_fit.choose_command_weight): the one whose
+    #: fit best predicts the held-out pilot reports, cross-validated over `folds` folds of the
+    #: pilot's people; empty: the full command likelihood (weight 1), no choice
+    command_weights: tuple[float, ...] = COMMAND_WEIGHTS
+    folds: int = 2
+    #: refit the model at each candidate weight (else: fit once per fold, filter at each weight)
+    refit: bool = True
 
     def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
         from app.trust.dynamics import DynamicsParams
         from app.trust.dynamics_fit import (
             PersonData,
+            choose_command_weight,
             fit_dynamics,
             free_parameters,
             kinds_seen,
@@ -119,16 +132,46 @@ class DynamicsConfig:
         if self.held:
             free = free_parameters(DynamicsParams(), kinds_seen(people))
             names = [f.name for f in free if f.name not in self.held]
-        result = fit_dynamics(
+        # the fit at weight 1 is shared by the configurations of a cell that need it
+        key = (
+            tuple((log.trial, len(log.events), log.end) for log in logs),
+            tuple(sorted((t, tuple(sorted(r.items()))) for t, r in reported.items())),
+            self.held,
+            self.max_iter,
+            ts.window,
+            ts.memory,
+        )
+        full = _FULL_FITS.get(key)
+        if not self.command_weights:
+            if full is None:
+                full = fit_dynamics(
+                    people,
+                    ROBOTS,
+                    window=ts.window,
+                    memory=ts.memory,
+                    standard_errors=self.standard_errors,
+                    max_iter=self.max_iter,
+                    free_names=names,
+                )
+                _FULL_FITS.clear()
+                _FULL_FITS[key] = full
+            return full.params
+        choice = choose_command_weight(
             people,
             ROBOTS,
+            weights=self.command_weights,
+            folds=self.folds,
+            refit=self.refit,
             window=ts.window,
             memory=ts.memory,
-            standard_errors=self.standard_errors,
             max_iter=self.max_iter,
             free_names=names,
+            full_fit=full,
         )
-        return result.params
+        if choice.weight == 1.0 and full is None:
+            _FULL_FITS.clear()
+            _FULL_FITS[key] = choice.fit
+        return choice.fit.params
 
     def run(self, params, p: SyntheticParticipant) -> Estimates:
         from app.trust.dynamics import DynamicsFilter
@@ -153,6 +196,8 @@ class DynamicsConfig:
 
 
 Method = FilterConfig | DynamicsConfig
+#: the last trust-dynamics fit at command weight 1 (a cell's configurations share it)
+_FULL_FITS: dict[tuple, DynamicsFit] = {}
 
 
 def standard_configs() -> list[FilterConfig]:

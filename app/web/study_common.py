@@ -271,7 +271,9 @@ def error_labels(protocol: Protocol) -> dict[str, str]:
 
 def page_limit(request: Request, limiter: Any) -> Response | None:
     retry = limiter.hit("pages", client_key(request))
-    return None if retry is None else too_many(request, limiter, "pages", retry, N_("page requests"))
+    return (
+        None if retry is None else too_many(request, limiter, "pages", retry, N_("page requests"))
+    )
 
 
 async def read_form(request: Request) -> dict[str, str] | None:

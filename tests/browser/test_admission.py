@@ -115,7 +115,9 @@ def check_refusal(tab, server, tmp_path, rule: str, pid: str, reason: str) -> No
     assert {"outcome": "screened_out", "rule": rule, "reason": reason, "study": "admission"} in [
         {k: r[k] for k in ("outcome", "rule", "reason", "study")} for r in rows
     ]
-    stored = "select count(*) from study_participants where study = 'admission' and prolific_pid = ?"
+    stored = (
+        "select count(*) from study_participants where study = 'admission' and prolific_pid = ?"
+    )
     assert server.sql(stored, pid) == [(0,)]
 
 

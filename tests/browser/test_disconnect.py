@@ -143,7 +143,10 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
             trial_id,
         )
         if practice == "robots":
-            assert [json.loads(p)["level"] for k, p in controls if k == "set_autonomy"] == [1.0, 1.0]
+            assert [json.loads(p)["level"] for k, p in controls if k == "set_autonomy"] == [
+                1.0,
+                1.0,
+            ]
         else:
             assert [k for k, _ in controls] == ["abandon"]
             assert server.sql("select reason from outcomes where trial_id = ?", trial_id) == [

@@ -126,9 +126,10 @@ def _experience(p: DynamicsParams, seen: int) -> float:
 
 def _stretch_factor(p: DynamicsParams, n_cmd: int, log_rates, hazard):
     """A stretch of one robot's commands: its N commands' summed log intensities and its
-    integrated hazard over the state; Poisson, or the gamma burst factor integrated out."""
+    integrated hazard over the state; Poisson, or the gamma burst factor integrated out; to the
+    power of the command weight (the tempered likelihood)."""
     if p.dispersion is None:
-        return np.exp(log_rates - hazard)
+        return np.exp(log_rates - hazard) ** p.command_weight
     phi = p.dispersion
     log_w = (
         math.lgamma(n_cmd + phi)
@@ -136,7 +137,7 @@ def _stretch_factor(p: DynamicsParams, n_cmd: int, log_rates, hazard):
         + phi * math.log(phi)
         - (n_cmd + phi) * np.log(phi + hazard)
     )
-    return np.exp(log_rates + log_w)
+    return np.exp(log_rates + log_w) ** p.command_weight
 
 
 def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
@@ -263,9 +264,14 @@ def _run(p, trials, g0=None, reports=None):
 #: the extensions: bursts of commands (a gamma factor per stretch) and gains that shrink with
 #: experience
 EXTENDED = PARAMS.replace(dispersion=1.7, experience=0.4, experience_memory=0.8)
+#: the command likelihood tempered (each stretch's factor to a power below 1), and switched off
+TEMPERED = EXTENDED.replace(command_weight=0.35)
+OUTCOMES_ONLY = PARAMS.replace(command_weight=0.0)
+CASES = [PARAMS, EXTENDED, TEMPERED, OUTCOMES_ONLY]
+CASE_IDS = ["poisson", "bursts+experience", "tempered", "outcomes-only"]
 
 
-@pytest.mark.parametrize("params", [PARAMS, EXTENDED], ids=["poisson", "bursts+experience"])
+@pytest.mark.parametrize("params", CASES, ids=CASE_IDS)
 def test_filter_equals_the_joint_brute_force(two_trials, params):
     g0 = {"R1": 0.7, "R2": 0.3}
     reports = [{"R1": 0.8, "R2": 0.2}, None]
@@ -281,7 +287,7 @@ def test_filter_equals_the_joint_brute_force(two_trials, params):
     assert TapeBatch([tape], 2).log_evidence(params) == pytest.approx(log_z, abs=1e-9)
 
 
-@pytest.mark.parametrize("params", [PARAMS, EXTENDED], ids=["poisson", "bursts+experience"])
+@pytest.mark.parametrize("params", CASES, ids=CASE_IDS)
 def test_batch_equals_each_persons_filter(two_trials, params):
     people = [
         PersonData("x", two_trials, [{"R1": 0.8, "R2": 0.2}, {"R1": 0.6, "R2": 0.1}]),
@@ -291,6 +297,85 @@ def test_batch_equals_each_persons_filter(two_trials, params):
     each = [_run(params, p.trials, p.initial, p.reports)[0].log_evidence for p in people]
     batch = TapeBatch(tapes, 2).log_evidence(params, per_person=True)
     np.testing.assert_allclose(batch, each, atol=1e-9)
+
+
+def test_outcomes_only_ignores_the_commands(two_trials):
+    """command_weight 0: the posterior is the same whatever the commands were."""
+    g0 = {"R1": 0.7, "R2": 0.3}
+    quiet = [
+        TrialLog(
+            t.trial,
+            t.start,
+            t.end,
+            tuple(e for e in t.events if e.sender != "H"),  # the robots' messages only
+            t.outcomes,
+        )
+        for t in two_trials
+    ]
+    _, with_commands = _run(OUTCOMES_ONLY, two_trials, g0)
+    _, without = _run(OUTCOMES_ONLY, quiet, g0)
+    for a, b in zip(with_commands, without, strict=True):
+        np.testing.assert_allclose(a[0], b[0], atol=1e-14)
+        np.testing.assert_allclose(a[1], b[1], atol=1e-14)
+    _, weighted = _run(PARAMS, two_trials, g0)
+    assert not np.allclose(weighted[-1][0], with_commands[-1][0])
+
+
+def test_report_predictive_is_the_evidence_ratio(two_trials):
+    """log p(reports | the rest) = log p(all) - log p(all but the reports), by brute force."""
+    from app.trust.dynamics_fit import report_log_predictive
+
+    reports = [{"R1": 0.8, "R2": 0.2}, {"R1": 0.5, "R2": 0.4}]
+    g0 = {"R1": 0.7, "R2": 0.3}
+    person = PersonData("x", two_trials, reports, initial=g0)
+    for params in (PARAMS, TEMPERED):
+        got = report_log_predictive(params, [person])
+        full, _ = brute_force(params, two_trials, g0, reports)
+        rest, _ = brute_force(params, two_trials, g0, None)
+        assert got[0] == pytest.approx(full - rest, abs=1e-9)
+        assert got[0] < 0
+
+
+@pytest.mark.parametrize("refit", [False, True], ids=["filtered", "refitted"])
+def test_command_weight_is_chosen_by_held_out_reports(two_trials, refit):
+    """Each weight's score is the brute-force log predictive of the held-out person's reports
+    under the fit of the other person (at that weight, or at 1 and filtered at it); the best
+    weight wins and the result is everyone's fit at it."""
+    from app.trust.dynamics_fit import choose_command_weight
+
+    people = [
+        PersonData("x", two_trials[:1], [{"R1": 0.8, "R2": 0.3}]),
+        PersonData("y", two_trials[1:], [{"R1": 0.3, "R2": 0.6}]),
+    ]
+    names = ["trust", "report_sd"]
+    kw = {"population": PARAMS, "free_names": names, "standard_errors": False}
+    choice = choose_command_weight(
+        people,
+        weights=(0.0, 0.5, 1.0),
+        folds=2,
+        refit=refit,
+        free_names=names,
+        max_iter=50,
+        population=PARAMS,
+    )
+    # the fold logic by hand, the predictive by brute force
+    assert choice.folds == 2 and set(choice.scores) == {0.0, 0.5, 1.0}
+    for w, got in choice.scores.items():
+        want = 0.0
+        for k in (0, 1):
+            train, test = people[1 - k], people[k]
+            if refit:
+                params = fit_dynamics([train], command_weight=w, max_iter=50, **kw).params
+            else:
+                params = fit_dynamics([train], max_iter=50, **kw).params
+                params = params.replace(command_weight=w)
+            full, _ = brute_force(params, test.trials, None, test.reports)
+            rest, _ = brute_force(params, test.trials, None, None)
+            want += full - rest
+        assert got == pytest.approx(want, abs=1e-6), w
+    assert choice.weight == max(choice.scores, key=lambda w: (choice.scores[w], w))
+    assert choice.fit.params.command_weight == choice.weight
+    assert choice.to_dict()["command_weight"] == choice.weight
 
 
 def test_band_is_the_quantile_of_the_cell_spread_law():

@@ -142,9 +142,10 @@ def test_participants_of_an_excluded_earlier_study_are_turned_away(client, db):
     assert r.status_code == 403 and 'data-rule="earlier_study"' in r.text
     r = client.post("/study?PROLIFIC_PID=veteran", data=AGREE, follow_redirects=False)
     assert r.status_code == 403 and 'data-rule="earlier_study"' in r.text
-    assert sql(db, "select reason from visitor_outcomes") == [
-        ("earlier_study: took part in pilot-old",)
-    ] * 2
+    assert (
+        sql(db, "select reason from visitor_outcomes")
+        == [("earlier_study: took part in pilot-old",)] * 2
+    )
     assert sql(db, "select count(*) from study_participants where study = 'admitted'") == [(0,)]
     # somebody else is admitted
     assert kind(client.get("/study?PROLIFIC_PID=newcomer")) == "admission"

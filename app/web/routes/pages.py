@@ -47,8 +47,6 @@ def parse_seed(text: str | None) -> int | None:
     return value if value <= MAX_SEED else None
 
 
-
-
 def _all_taken(n: int) -> str:
     if n == 1:
         return N_("1 demo game is running already. Please try again in a minute.")
@@ -79,9 +77,7 @@ async def play_new(
         return too_many(request, limiter, "demo_trials", retry, N_("new demo games"))
     # the SPEC's game, the robots speaking the language of the server's pages
     words = localize(DEFAULT_WORDING, page_language(request))
-    room = await manager.trials.create_demo_trial(
-        seed=chosen, settings=GameSettings(wording=words)
-    )
+    room = await manager.trials.create_demo_trial(seed=chosen, settings=GameSettings(wording=words))
     if room is None:
         return message_page(
             request, 429, N_("All demo games are taken"),
