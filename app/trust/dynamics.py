@@ -26,7 +26,10 @@ talkative person is not read as distrustful) and a personal baseline trust
   variance 1/φ), integrated out: the stretch's ``N`` commands and integrated hazard ``μ(g, u)``
   give ``Γ(N + φ)/Γ(φ) · φ^φ/(φ + μ)^{N+φ}`` in place of the Poisson ``e^{−μ}``, so bursts of
   commands (people repeat themselves, talk in runs) are not read as sudden swings of trust;
-  ``None`` is the Poisson hazard (φ → ∞);
+  ``None`` is the Poisson hazard (φ → ∞); with a ``command_weight`` w in [0, 1] every
+  stretch's factor is raised to the power w (a tempered likelihood: w = 0 reads trust from the
+  outcomes and reports alone; app.trust.dynamics_fit.choose_command_weight picks w by the
+  held-out reports);
 - **reports** (after practice, probes): the 0–10 answer ÷ 10 is ``g + e``, ``e ~ N(0, report_sd²)``,
   rounded to the scale (the probability of its 0.05-wide bin).
 
