@@ -20,6 +20,7 @@ import platform
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +139,12 @@ def _one_cell(item) -> list[Row]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a small run: 2 rates, 6 participants")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small run: 2 rates, 6 participants, a pilot of 10, the model's fits stopped at 8 "
+        "iterations",
+    )
     parser.add_argument("--participants", type=int, default=96)
     parser.add_argument("--trials", type=int, default=4, help="trials per participant (4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -181,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.configs == "models"
         else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
     )
+    if args.quick:  # a small run: the model's fits stop early
+        configs = [replace(c, max_iter=8) if isinstance(c, DynamicsConfig) else c for c in configs]
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True

@@ -136,6 +136,8 @@ def test_threshold_shape():
     assert hinge(0.9) == hinge(0.5) == 1.0 and hinge(0.0) == 6.0 and hinge(0.25) == 3.5
 
 
+# four cells of every configuration: minutes on a loaded machine (the timeout guards a hang)
+@pytest.mark.timeout(1800)
 def test_bench_runs_small_and_writes_table_rows_and_plot(tmp_path, capsys):
     sys.path.insert(0, str(ROOT))
     from bench import validity
