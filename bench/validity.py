@@ -21,12 +21,12 @@ import re
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.trust.dynamics_fit import EXTENSIONS  # noqa: E402
 from app.validity.generators import GENERATORS  # noqa: E402
 from app.validity.metrics import Row, markdown_table  # noqa: E402
 from app.validity.validation import (  # noqa: E402
@@ -55,6 +55,7 @@ SECTIONS = {
         "validity-limits.png",
     ),
 }
+SECTIONS["recommended"] = SECTIONS["models"]
 
 
 def plot(rows: list[Row], path: Path) -> None:
@@ -152,7 +153,12 @@ def _one_cell(item) -> list[Row]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a small run: 2 rates, 6 participants")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small run: 2 rates, 6 participants, a pilot of 10, the model's fits stopped at 8 "
+        "iterations",
+    )
     parser.add_argument("--participants", type=int, default=96)
     parser.add_argument("--trials", type=int, default=4, help="trials per participant (4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -169,10 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--configs",
-        choices=("all", "models"),
+        choices=("all", "models", "recommended"),
         default="all",
         help="all: every filter configuration and the trust-dynamics model | models: the "
-        "paper's filter and the trust-dynamics model (with the baselines and limits either way)",
+        "paper's filter and the trust-dynamics model, also fitted at command weight 1 | "
+        "recommended: the paper's filter and the trust-dynamics model (the baselines and "
+        "limits every time; models and recommended write the docs' models section)",
     )
     parser.add_argument(
         "--section",
@@ -194,9 +202,13 @@ def main(argv: list[str] | None = None) -> int:
         else [
             FilterConfig("li-zhang-2024"),
             DynamicsConfig(),
-            DynamicsConfig("trust-dynamics, constant gains, Poisson", held=EXTENSIONS),
+            DynamicsConfig("trust-dynamics, command weight 1", command_weights=()),
         ]
+        if args.configs == "models"
+        else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
     )
+    if args.quick:  # a small run: the model's fits stop early
+        configs = [replace(c, max_iter=8) if isinstance(c, DynamicsConfig) else c for c in configs]
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True

@@ -100,17 +100,13 @@ def _stored_studies(url: str | None) -> list[tuple[str, str, str | None]]:
     """(name, protocol text, source) of every study record; none without a ``studies`` table."""
     if url is None:
         return []
-    from sqlalchemy import inspect, text
-
     from app.data.db import make_engine
+    from app.data.repositories.study_records import stored_protocols
 
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
-            if not inspect(conn).has_table("studies"):
-                return []
-            rows = conn.execute(text("SELECT name, protocol_text, protocol_source FROM studies"))
-            return [(str(n), str(t), s) for n, t, s in rows]
+            return [(p.name, p.text, p.source) for p in stored_protocols(conn)]
     finally:
         engine.dispose()
 
@@ -120,20 +116,18 @@ def _study_name(url: str, study: str | None) -> str | None:
     when there is no such record."""
     if study is None:
         return None
-    from sqlalchemy import inspect, text
-
     from app.data.db import make_engine
+    from app.data.repositories.study_records import study_keys
 
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
-            if not inspect(conn).has_table("studies"):
-                return study
-            for name, slug, ident in conn.execute(text("SELECT name, slug, id FROM studies")):
-                if study in (str(name), str(slug), str(ident)):
-                    return str(name)
+            keys = study_keys(conn)
     finally:
         engine.dispose()
+    for key in keys or ():
+        if study in (key.name, key.slug, str(key.id)):
+            return key.name
     return study
 
 
@@ -204,8 +198,7 @@ def _analyze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from app.analysis.data import AnalysisInputError, from_database, from_export
-    from app.analysis.report import write_report
-    from app.analysis.study import analyse
+    from app.analysis.report import analyse_and_draw, write_report
 
     if (args.export is None) == (args.db is None):
         raise BadInput("give an EXPORT_DIR or --db URL (one of them)")
@@ -221,8 +214,8 @@ def _analyze(args: argparse.Namespace) -> int:
             )
     except AnalysisInputError as exc:
         raise BadInput(str(exc)) from None
-    results = analyse(data)
-    report = write_report(data, results, Path(args.out))
+    results, drawn = analyse_and_draw(data)
+    report = write_report(data, results, Path(args.out), drawn)
     summary = {
         "report": str(report),
         "partial": data.running_note or None,

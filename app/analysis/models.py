@@ -192,15 +192,17 @@ class Fit:
 def fit_gee(d: Design, *, binary: bool) -> Fit:
     """The GEE fit (``statsmodels``); any warning on the way (no convergence, a covariance
     that is not positive definite, perfect prediction) raised for the caller to report."""
-    import statsmodels.api as sm
+    # the GEE's own modules, not statsmodels.api (which imports every model and data set)
+    from statsmodels.genmod.cov_struct import Exchangeable
+    from statsmodels.genmod.families import Binomial, Gaussian
+    from statsmodels.genmod.generalized_estimating_equations import GEE
 
-    family = sm.families.Binomial() if binary else sm.families.Gaussian()
+    family = Binomial() if binary else Gaussian()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        model = sm.GEE(
-            d.endog, d.exog, groups=d.groups, family=family,
-            cov_struct=sm.cov_struct.Exchangeable(),
-        )  # fmt: skip
+        model = GEE(
+            d.endog, d.exog, groups=d.groups, family=family, cov_struct=Exchangeable()
+        )
         res = model.fit()
         return Fit(
             params=np.asarray(res.params),
@@ -214,6 +216,11 @@ def fit_gee(d: Design, *, binary: bool) -> Fit:
 def _means(measure: str, games: Sequence[Game], c: str) -> float | None:
     values = [v for g in games if g.condition == c and (v := outcome(measure, g)) is not None]
     return float(np.mean(values)) if values else None
+
+
+def _exp(x: float) -> float:
+    """exp(x), infinite where it overflows (an odds ratio under quasi-separation)."""
+    return math.exp(x) if x < 709.0 else math.inf
 
 
 def gee_tests(
@@ -266,8 +273,8 @@ def gee_tests(
             out.append(TestResult(**fields, note=f"GEE {term}: no finite estimate"))
             continue
         coef, _, zv, pv, lo, hi = (float(v) for v in numbers)
-        if binary:
-            effect, lo, hi, name = math.exp(coef), math.exp(lo), math.exp(hi), "odds ratio"
+        if binary:  # (near) separation gives huge log odds: their exp is infinite, not an error
+            effect, lo, hi, name = _exp(coef), _exp(lo), _exp(hi), "odds ratio"
         else:
             effect, name = coef, "difference"
         out.append(

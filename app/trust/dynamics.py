@@ -26,7 +26,10 @@ talkative person is not read as distrustful) and a personal baseline trust
   variance 1/φ), integrated out: the stretch's ``N`` commands and integrated hazard ``μ(g, u)``
   give ``Γ(N + φ)/Γ(φ) · φ^φ/(φ + μ)^{N+φ}`` in place of the Poisson ``e^{−μ}``, so bursts of
   commands (people repeat themselves, talk in runs) are not read as sudden swings of trust;
-  ``None`` is the Poisson hazard (φ → ∞);
+  ``None`` is the Poisson hazard (φ → ∞); with a ``command_weight`` w in [0, 1] every
+  stretch's factor is raised to the power w (a tempered likelihood: w = 0 reads trust from the
+  outcomes and reports alone; app.trust.dynamics_fit.choose_command_weight picks w by the
+  held-out reports);
 - **reports** (after practice, probes): the 0–10 answer ÷ 10 is ``g + e``, ``e ~ N(0, report_sd²)``,
   rounded to the scale (the probability of its 0.05-wide bin).
 
@@ -44,6 +47,7 @@ parameters without recomputing the statistics.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -103,6 +107,7 @@ class DynamicsParams:
     dispersion: float | None = None
     experience: float = 0.0
     experience_memory: float = 1.0
+    command_weight: float = 1.0
 
     def __post_init__(self) -> None:
         missing = [n for n in STATISTIC_NAMES if n not in self.theta]
@@ -124,6 +129,8 @@ class DynamicsParams:
             raise ValueError(f"experience must be non-negative, got {self.experience}")
         if not 0.0 < float(self.experience_memory) <= 1.0:
             raise ValueError(f"experience_memory must be in (0, 1], got {self.experience_memory}")
+        if not 0.0 <= float(self.command_weight) <= 1.0:
+            raise ValueError(f"command_weight must be in [0, 1], got {self.command_weight}")
         if self.dispersion is not None and not float(self.dispersion) > 0:
             raise ValueError(
                 f"dispersion must be positive (or None: Poisson), got {self.dispersion}"
@@ -155,6 +162,7 @@ class DynamicsParams:
             "dispersion": None if self.dispersion is None else float(self.dispersion),
             "experience": float(self.experience),
             "experience_memory": float(self.experience_memory),
+            "command_weight": float(self.command_weight),
         }
 
     @classmethod
@@ -201,19 +209,31 @@ def jump_kernel(gain: float, grid: np.ndarray = GRID) -> np.ndarray:
     return interpolation_matrix(mapped, grid)
 
 
+@functools.lru_cache(maxsize=4096)
+def _jump_kernel_t(gain: float) -> np.ndarray:
+    """``jump_kernel(gain).T`` on GRID, read-only and cached: with experience every outcome has
+    its own gain, but people of a study share the population's gains, so the gain of an n-th
+    outcome of a kind recurs (the live server's filters share this cache)."""
+    k = jump_kernel(gain).T.copy()
+    k.flags.writeable = False
+    return k
+
+
 def jump_kernels_t(gains: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
     """``jump_kernel(a).T`` for every gain of an array (shape ``gains.shape + (G, G)``)."""
     n = len(grid)
-    a = np.asarray(gains, dtype=float)[..., None]
-    mapped = np.where(a >= 0, grid + a * (1.0 - grid), grid + a * grid)
+    a = np.asarray(gains, dtype=float)
+    flat = a.reshape(-1, 1)
+    mapped = np.where(flat >= 0, grid + flat * (1.0 - grid), grid + flat * grid)
     pos = (np.clip(mapped, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
     lo = np.minimum(np.floor(pos).astype(np.int64), n - 2)
     w = pos - lo
-    out = np.zeros((*a.shape[:-1], n, n))
-    np.put_along_axis(out, lo[..., None], (1.0 - w)[..., None], axis=-1)
-    hi = np.take_along_axis(out, (lo + 1)[..., None], axis=-1)
-    np.put_along_axis(out, (lo + 1)[..., None], hi + w[..., None], axis=-1)
-    return out
+    out = np.zeros((flat.shape[0], n, n))
+    rows = np.arange(flat.shape[0])[:, None]
+    cols = np.arange(n)[None, :]
+    out[rows, cols, lo] = 1.0 - w  # row g of the transposed kernel: where g's mass goes
+    out[rows, cols, lo + 1] += w
+    return out.reshape(*a.shape, n, n)
 
 
 def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.ndarray | float:
@@ -386,12 +406,15 @@ class DynamicsCore:
     ) -> None:
         n_cmd = counts[0] + counts[1]
         lam = self.exp_beta[0] * hazard[0] + self.exp_beta[1] * hazard[1]
-        if n_cmd == 0 and lam == 0:
+        w = float(self.params.command_weight)
+        if (n_cmd == 0 and lam == 0) or w == 0.0:
             return
         # log f[u, g] = N (theta_t g + u) + sum_k N_k beta_k + eta − Lambda e^{theta_t g} e^u
         phi = self.params.dispersion
         log_f, extra = command_log_factor(n_cmd, lam, self._tg_u, self._eu_etg, phi)
-        self.constant += extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta
+        if w != 1.0:  # the tempered likelihood: each stretch's factor to the power w
+            log_f = w * log_f
+        self.constant += w * (extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta)
         # each rate offset's row scaled by its own top (into its normaliser): no row under- or
         # overflows, whatever the coefficients
         top = log_f.max(axis=1)  # (U,)
@@ -402,7 +425,7 @@ class DynamicsCore:
         assert self.alpha is not None
         if self.params.experience > 0:
             gain = self.params.gain(kind) * float(experience_scale(self.params, self.seen[r]))
-            self.alpha[r] = self.alpha[r] @ jump_kernel(gain).T  # mass is kept
+            self.alpha[r] = self.alpha[r] @ _jump_kernel_t(gain)  # mass is kept
         else:
             self.alpha[r] = self.alpha[r] @ self._jumps_t[kind]
         self.seen[r] += 1
@@ -815,8 +838,9 @@ class TapeBatch:
         exp_beta = np.array(core.exp_beta)
         sd = params.report_sd
         half = REPORT_STEP / 2
+        w = float(params.command_weight)
         for s in range(self.n_steps):
-            if self.has["lik"][s]:
+            if self.has["lik"][s] and w > 0.0:
                 c = self.counts[s]
                 n_cmd = c.sum(axis=2)
                 lam = self.hazard[s] @ exp_beta
@@ -827,6 +851,9 @@ class TapeBatch:
                     core._eu_etg,
                     params.dispersion,
                 )  # (P, R, U, G)
+                if w != 1.0:
+                    log_f = w * log_f
+                    extra = w * extra
                 top = log_f.max(axis=3)  # (P, R, U): per rate offset, as the core does
                 f = np.exp(log_f - top[..., None])
                 alpha *= f[:, :, :, None, :]
@@ -835,7 +862,7 @@ class TapeBatch:
                 scale += np.log(tot) + top[..., None]
                 if params.dispersion is not None:  # (a robot without a stretch: top + extra = 0)
                     constant += extra[:, :, 0, 0].sum(axis=1)
-                constant += (c @ beta).sum(axis=1) + self.eta[s]
+                constant += w * ((c @ beta).sum(axis=1) + self.eta[s])
             if self.has["jump"][s]:
                 if params.experience > 0:  # each jump's gain scaled by its robot's experience
                     a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])
