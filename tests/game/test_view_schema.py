@@ -8,22 +8,11 @@ import random
 import pytest
 
 from app.game.engine import Game
-from app.game.inputs import Inquire, Instruct, Move, Search, ShutGas, Treat
 from app.game.scenario import generate_scenario
 from app.game.scripted_human import ScriptedHuman
 from app.game.settings import DEFAULT_SETTINGS
 from app.game.view_schema import HumanView
-
-
-def _noise(rng: random.Random):
-    kind = rng.choice(["move", "search", "treat", "shut", "inquire", "instruct"])
-    if kind == "move":
-        return Move(rng.choice([*range(1, 7), "shelter"]))
-    if kind == "inquire":
-        return Inquire(rng.choice(["R1", "R2"]))
-    if kind == "instruct":
-        return Instruct(rng.choice(["R1", "R2"]), rng.randint(1, 6))
-    return {"search": Search, "treat": Treat, "shut": ShutGas}[kind]()
+from tests.game.test_view_cache import _noise  # inputs a participant might send at random
 
 
 @pytest.mark.parametrize("seed", [0, 3, 8, 21])
