@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypedDict, get_args
+from typing import Any, Literal, Protocol, TypedDict, get_args
 
 Period = Literal["evolutionary", "revolutionary"]
 EVOLUTIONARY: Period = "evolutionary"
@@ -52,6 +52,35 @@ class ConditionSnapshot(TypedDict):
 
     trials: int
     detector: dict[str, dict[str, int]]
+
+
+class _RepairChoice(Protocol):
+    def enabled(self) -> frozenset[str]: ...
+
+
+class _RevealChoice(Protocol):
+    @property
+    def startup(self) -> bool: ...
+
+
+class AutonomySettingsLike(Protocol):
+    """What a strategy reads of a protocol's `AutonomySettings` (the study layer's model, which
+    this layer may not import)."""
+
+    @property
+    def autonomy_min(self) -> float: ...
+    @property
+    def autonomy_max(self) -> float: ...
+    @property
+    def pem_threshold(self) -> float: ...
+    @property
+    def initial_windows(self) -> int: ...
+    @property
+    def extension_windows(self) -> int: ...
+    @property
+    def repair(self) -> _RepairChoice: ...
+    @property
+    def reveal(self) -> _RevealChoice: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,7 +246,9 @@ class Strategy:
         }
 
     @classmethod
-    def from_settings(cls, robots: Iterable[str], settings, **kwargs) -> Strategy:
+    def from_settings(
+        cls, robots: Iterable[str], settings: AutonomySettingsLike, **kwargs: Any
+    ) -> Strategy:
         """Build from an `app.study.protocol.AutonomySettings`."""
         return cls(
             robots,
@@ -309,7 +340,9 @@ class BaselineSA(Strategy):
 
     name = "baseline"
 
-    def __init__(self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs) -> None:
+    def __init__(
+        self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs: Any
+    ) -> None:
         kwargs.pop("repair", None)
         super().__init__(robots, **kwargs)
         missing = [r for r in self.robots if r not in reported]
@@ -349,7 +382,9 @@ class FixedRepairSA(Strategy):
 
     name = "fixed_repair"
 
-    def __init__(self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs) -> None:
+    def __init__(
+        self, robots: Iterable[str], *, reported: Mapping[str, float], **kwargs: Any
+    ) -> None:
         super().__init__(robots, **kwargs)
         missing = [r for r in self.robots if r not in reported]
         if missing:
@@ -368,7 +403,7 @@ class FixedRepairSA(Strategy):
 def make_strategy(
     strategy: str,
     robots: Iterable[str],
-    settings,
+    settings: AutonomySettingsLike,
     *,
     reported: Mapping[str, float],
 ) -> Strategy:
@@ -388,6 +423,7 @@ __all__ = [
     "REVEALING",
     "REVOLUTIONARY",
     "STRATEGY_NAMES",
+    "AutonomySettingsLike",
     "BaselineSA",
     "ConditionSnapshot",
     "Decision",

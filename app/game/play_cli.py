@@ -11,11 +11,17 @@ import argparse
 import json
 import sys
 from collections import Counter
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from app.trust.events import EVENT_TYPES, count_commands
 
+if TYPE_CHECKING:
+    from app.game.engine import Game
+    from app.game.scripted_human import ScriptedHuman
 
-def _pair(what: str):
+
+def _pair(what: str) -> Callable[[str], tuple[float, float]]:
     def parse(text: str) -> tuple[float, float]:
         parts = text.split(",")
         if len(parts) != 2:
@@ -61,10 +67,12 @@ def build_parser(command: str) -> argparse.ArgumentParser:
     return parser
 
 
-def summary(game, human) -> dict:
+def summary(game: Game, human: ScriptedHuman) -> dict[str, Any]:
     """The JSON summary of a finished trial."""
     counts = Counter(e.type for e in game.relational_log)
     outcome = game.outcome
+    if outcome is None:
+        raise ValueError("the trial has not ended: no summary yet")
     return {
         "seed": game.seed,
         "autonomy": game.autonomy,
@@ -79,7 +87,7 @@ def summary(game, human) -> dict:
     }
 
 
-def write_events(path: str, game, trial: int | str) -> None:
+def write_events(path: str, game: Game, trial: int | str) -> None:
     from app.trust.design import TrialLog
     from app.trust.io import write_events as write_event_log
 

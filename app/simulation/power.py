@@ -75,9 +75,11 @@ def one_study(args: tuple[Any, ...]) -> list[dict[str, Any]]:
     return out
 
 
-def power_table(results: dict[int, list[list[dict[str, Any]]]], alpha: float = ALPHA):
+def power_table(
+    results: dict[int, list[list[dict[str, Any]]]], alpha: float = ALPHA
+) -> list[dict[str, Any]]:
     """One row per (measure, test, N): power, mean effect, same-sign share."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for n in sorted(results):
         studies = results[n]
         cells: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)

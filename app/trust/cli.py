@@ -11,6 +11,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from app.trust.design import TrialLog
+    from app.trust.filter import WindowResult
 
 EXIT_DATA = 2
 EXIT_NOT_ESTIMABLE = 3
@@ -168,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(command, str(exc), EXIT_DATA)
 
 
-def _load(args: argparse.Namespace, need_spans: bool):
+def _load(args: argparse.Namespace, need_spans: bool) -> tuple[list[TrialLog], tuple[str, ...]]:
     from app.trust.design import robots_of
     from app.trust.io import assemble_trials, read_events, read_trials
 
@@ -179,7 +185,9 @@ def _load(args: argparse.Namespace, need_spans: bool):
     return trials, robots
 
 
-def _trust(args: argparse.Namespace, trials, robots):
+def _trust(
+    args: argparse.Namespace, trials: Sequence[TrialLog], robots: Iterable[str]
+) -> tuple[dict[str, dict[str, float]], tuple[str, ...], dict[str, list[str]]]:
     """Reported trust per trial and robot; robots named only in the trust file join the risk set.
 
     With per-trial trust, the trials without a report for every robot are left out (an export's
@@ -364,7 +372,7 @@ def _run_infer_dynamics(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_rows(out, results) -> None:
+def _write_rows(out: TextIO, results: Iterable[WindowResult]) -> None:
     """The infer CSV: trial,time,robot,trust_level,trust_mean,p0..p10 (repr: exact floats)."""
     import csv
 

@@ -51,6 +51,7 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Literal, overload
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
@@ -267,13 +268,25 @@ def report_likelihood(y: float, sd: float, grid: np.ndarray = GRID) -> np.ndarra
     return np.maximum(p, 1e-300)
 
 
+@overload
+def command_log_factor(
+    n_cmd: float, lam: float, tg_u: np.ndarray, eu_etg: np.ndarray, dispersion: float | None
+) -> tuple[np.ndarray, float]: ...
+@overload
+def command_log_factor(
+    n_cmd: np.ndarray,
+    lam: np.ndarray,
+    tg_u: np.ndarray,
+    eu_etg: np.ndarray,
+    dispersion: float | None,
+) -> tuple[np.ndarray, np.ndarray]: ...
 def command_log_factor(
     n_cmd: float | np.ndarray,
     lam: float | np.ndarray,
     tg_u: np.ndarray,
     eu_etg: np.ndarray,
     dispersion: float | None,
-):
+) -> tuple[np.ndarray, float | np.ndarray]:
     """The part of a stretch's command likelihood that depends on the state (u, g), and its
     constant: with ``mu = lam · e^{theta_t g + u}`` the Poisson ``N (theta_t g + u) − mu``, or
     with dispersion φ ``N (theta_t g + u) − (N + φ) log(φ + mu)`` and the constant
@@ -819,7 +832,11 @@ class TapeBatch:
                 self.relax_index[s, i] = dt_index[float(dt)]
         self.n_steps = n_steps
 
-    def log_evidence(self, params: DynamicsParams, per_person: bool = False):
+    @overload
+    def log_evidence(self, params: DynamicsParams, per_person: Literal[False] = False) -> float: ...
+    @overload
+    def log_evidence(self, params: DynamicsParams, per_person: Literal[True]) -> np.ndarray: ...
+    def log_evidence(self, params: DynamicsParams, per_person: bool = False) -> float | np.ndarray:
         core = DynamicsCore(params, self.n)  # its kernels and nodes
         g = len(GRID)
         p, r = self.n_people, self.n

@@ -19,10 +19,14 @@ import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
 
 from app.trust.design import TrialLog
 from app.trust.errors import DataError
 from app.trust.outcomes import SEEN_KINDS, Outcome
+
+if TYPE_CHECKING:
+    from app.trust.dynamics import DynamicsParams, DynamicsResult
 
 
 def read_outcomes(path: str | Path) -> dict[str, list[Outcome]]:
@@ -63,8 +67,8 @@ def with_outcomes(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog
 def run_fit(
     args: argparse.Namespace,
     trials: Sequence[TrialLog],
-    trust,
-    robots,
+    trust: Mapping[str, Mapping[str, float]],
+    robots: Sequence[str],
     left_out: Mapping[str, object] | None = None,
 ) -> int:
     """The trust-dynamics fit of the trials with reports; `left_out` (trial: the robots it has
@@ -96,7 +100,7 @@ def run_fit(
     return 0
 
 
-def read_params(path: str):
+def read_params(path: str) -> DynamicsParams:
     """The model's parameters from a fit's JSON (its "params") or a bare parameters object."""
     from app.trust.dynamics import DynamicsParams
 
@@ -112,7 +116,12 @@ def read_params(path: str):
         raise DataError(f"not trust-dynamics parameters: {exc}", path) from None
 
 
-def run_infer(args: argparse.Namespace, trials: Sequence[TrialLog], robots, g0) -> list[list[str]]:
+def run_infer(
+    args: argparse.Namespace,
+    trials: Sequence[TrialLog],
+    robots: Sequence[str],
+    g0: Mapping[str, float] | None,
+) -> list[list[str]]:
     """The infer CSV's rows (all computed before anything is written)."""
     from app.trust.dynamics import DynamicsFilter
     from app.trust.dynamics_fit import run_trial
@@ -122,7 +131,7 @@ def run_infer(args: argparse.Namespace, trials: Sequence[TrialLog], robots, g0) 
     filt = DynamicsFilter(params, robots, human=args.human, memory=args.memory)
     rows: list[list[str]] = []
 
-    def write(t_k: float, results: list) -> None:
+    def write(t_k: float, results: list[DynamicsResult]) -> None:
         for r in results:
             rows.append(
                 [r.trial, repr(t_k), r.robot, repr(r.trust_level), repr(r.trust_mean)]
@@ -135,7 +144,7 @@ def run_infer(args: argparse.Namespace, trials: Sequence[TrialLog], robots, g0) 
     return rows
 
 
-def write_csv(out, rows: list[list[str]]) -> None:
+def write_csv(out: TextIO, rows: list[list[str]]) -> None:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(
         ["trial", "time", "robot", "trust_level", "trust_mean", *(f"p{k}" for k in range(11))]

@@ -402,7 +402,9 @@ def fit_dynamics(
     )
     n_evals = [0]
 
-    def objective_for(active: Sequence[Free], fixed: Mapping[str, float]):
+    def objective_for(
+        active: Sequence[Free], fixed: Mapping[str, float]
+    ) -> Callable[[np.ndarray], float]:
         def objective(z: np.ndarray) -> float:
             n_evals[0] += 1
             values = dict(fixed)

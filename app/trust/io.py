@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 from app.trust.design import TrialLog
@@ -23,7 +23,9 @@ from app.trust.errors import DataError
 from app.trust.events import EVENT_TYPES, HUMAN, MODELLED_TYPES, RelationalEvent
 
 
-def _rows(path: str | Path, required: Sequence[str], optional: Sequence[str] = ()):
+def _rows(
+    path: str | Path, required: Sequence[str], optional: Sequence[str] = ()
+) -> Iterator[tuple[int, dict[str, str]]]:
     name = str(path)
     try:
         fh = open(path, newline="", encoding="utf-8-sig")  # noqa: SIM115 (closed below)

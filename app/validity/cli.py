@@ -117,7 +117,7 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig:
     return FilterConfig(name="yours", settings=settings, theta_source=args.theta)
 
 
-def _describe_model(config) -> str:
+def _describe_model(config: FilterConfig | DynamicsConfig) -> str:
     from app.trust.registry import DYNAMICS
 
     if config.settings.trust_model == DYNAMICS:

@@ -28,7 +28,15 @@ class Estimates:
     lo: list[float] = field(default_factory=list)  # NaN: the method has no band
     hi: list[float] = field(default_factory=list)
 
-    def add(self, trial: str, t: float, robot: str, level: float, lo=math.nan, hi=math.nan):
+    def add(
+        self,
+        trial: str,
+        t: float,
+        robot: str,
+        level: float,
+        lo: float = math.nan,
+        hi: float = math.nan,
+    ) -> None:
         self.trial.append(trial)
         self.time.append(t)
         self.robot.append(robot)

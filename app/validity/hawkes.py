@@ -173,7 +173,7 @@ def hawkes_participant(
     n_trials: int = 4,
     drop: bool = False,
     duration: float = 150.0,
-):
+) -> SyntheticParticipant:
     """A participant of the hawkes generator (reports after a 150 s practice, then main trials)."""
     person = HawkesPerson(rng, tempo)
     reported = person.reports()  # the trust the main phase starts with
@@ -188,15 +188,22 @@ def hawkes_participant(
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
 
 
-def hawkes_practice(n: int, rng: np.random.Generator, *, tempo: float, duration: float = 150.0):
+def hawkes_practice(
+    n: int, rng: np.random.Generator, *, tempo: float, duration: float = 150.0
+) -> tuple[list[TrialLog], dict[str, dict[str, float]]]:
     """A pilot: `n` people's practice trial and the trust they report after it."""
-    logs, reported = [], {}
+    logs: list[TrialLog] = []
+    reported: dict[str, dict[str, float]] = {}
     for i in range(n):
         person = HawkesPerson(rng, tempo)
         log, _, _ = person.play(f"pilot{i}", duration, None)
         logs.append(log)
         reported[log.trial] = person.reports()
     return logs, reported
+
+
+#: per robot, each sampled person's Beta pseudo-counts of good and bad outcomes
+_Counts = dict[str, np.ndarray]
 
 
 # -- the limit ---------------------------------------------------------------------------------
@@ -211,7 +218,7 @@ class HawkesOracle:
         self.seed = seed
         self.min_ess: float = math.inf
 
-    def run(self, p, window: float = 10.0) -> Estimates:
+    def run(self, p: SyntheticParticipant, window: float = 10.0) -> Estimates:
         rng = np.random.default_rng([self.seed, zlib.crc32(p.pid.encode())])
         n = self.n
         n0 = rng.uniform(3.0, 12.0, n)
@@ -219,7 +226,8 @@ class HawkesOracle:
         log_talk = rng.normal(0.0, TALK_SD, n)
         talk = np.exp(log_talk)
         bias = rng.normal(0.0, BIAS_SD, n)
-        a, b = {}, {}
+        a: _Counts = {}
+        b: _Counts = {}
         for r in ROBOTS:
             t0 = rng.uniform(0.2, 0.9, n)
             a[r], b[r] = n0 * t0, n0 * (1 - t0)
@@ -238,13 +246,13 @@ class HawkesOracle:
             i = 0
             for t_k, _ in trial_windows(log, window):
                 while i < len(items) and items[i][0] <= t_k:
-                    t, kind, item = items[i]
+                    t, _, item = items[i]
                     i += 1
                     logw -= self._compensator(a, b, talk, last, t)
                     for r in ROBOTS:
                         excite[r] *= math.exp(-(t - last) / TAU_H)
                     last = t
-                    if kind == 1:
+                    if isinstance(item, Outcome):  # kind 1
                         self._see(a, b, f, item.robot, item.kind == SUCCESS, 1.0)
                         continue
                     e = item
@@ -273,7 +281,9 @@ class HawkesOracle:
                     out.add(log.trial, t_k, r, float(w @ tr), lo + HALF_STEP, hi - HALF_STEP)
         return out
 
-    def _see(self, a, b, f, r: str, good: bool, weight: float) -> None:
+    def _see(
+        self, a: _Counts, b: _Counts, f: np.ndarray, r: str, good: bool, weight: float
+    ) -> None:
         a[r] *= FORGET
         b[r] *= FORGET
         if good:
@@ -281,7 +291,9 @@ class HawkesOracle:
         else:
             b[r] += weight * f
 
-    def _compensator(self, a, b, talk, t0: float, t1: float) -> np.ndarray:
+    def _compensator(
+        self, a: _Counts, b: _Counts, talk: np.ndarray, t0: float, t1: float
+    ) -> np.ndarray:
         """The baseline part of the integrated intensity over (t0, t1] (trust constant there;
         the excitation's integral is the same for every person and cancels)."""
         if t1 <= t0:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,9 +95,13 @@ class Axis:
         return ndtr((up - self.points) / sd) - ndtr((down - self.points) / sd)
 
 
+#: ``(t_from, t_to, Λ_r)``: a stretch between event times and its summed hazard without trust
+_Piece = tuple[float, float, float]
+
+
 def robot_pieces(
     log: TrialLog, theta: np.ndarray, robots: Sequence[str] = ROBOTS, memory: float = MEMORY
-):
+) -> tuple[dict[str, list[float]], dict[str, list[_Piece]]]:
     """Per robot: the commands' times and, between consecutive event times, the summed hazard
     without trust ``Λ_r`` (a list of ``(t_from, t_to, Λ_r)`` covering the trial)."""
     tracker = StatisticsTracker(robots, memory=memory)
@@ -110,7 +114,7 @@ def robot_pieces(
             commands[e.receiver].append(e.time)
     bounds = [log.start, *(e.time for e in events), log.end]
     lam = {r: np.exp(eta[:, 2 * k]) + np.exp(eta[:, 2 * k + 1]) for k, r in enumerate(robots)}
-    pieces: dict[str, list[tuple[float, float, float]]] = {r: [] for r in robots}
+    pieces: dict[str, list[_Piece]] = {r: [] for r in robots}
     for i in range(len(events) + 1):
         a, b = max(bounds[i], log.start), min(bounds[i + 1], log.end)
         if b > a:
@@ -164,13 +168,17 @@ class BremOracle:
                     out.add(trial.log.trial, t_k, r, mean, lo + HALF_STEP, hi - HALF_STEP)
         return out
 
-    def posteriors(self, p: SyntheticParticipant, robot: str, window: float = 10.0):
+    def posteriors(
+        self, p: SyntheticParticipant, robot: str, window: float = 10.0
+    ) -> dict[tuple[str, float], tuple[float, float, float]]:
         """``{(trial, t_k): (mean, q0.1, q0.9)}`` of `robot`'s trust at every window end."""
         return {
             key: _summary(self.axis.points, post) for key, post in self.filter(p, robot, window)
         }
 
-    def filter(self, p: SyntheticParticipant, robot: str, window: float = 10.0):
+    def filter(
+        self, p: SyntheticParticipant, robot: str, window: float = 10.0
+    ) -> Iterator[tuple[tuple[str, float], np.ndarray]]:
         """The filtered posterior (masses on ``axis.points``) at every window end, in order:
         yields ``((trial, t_k), posterior)``."""
         ax, theta_t = self.axis, float(self.theta[-1])
@@ -253,9 +261,9 @@ class BremOracle:
                 pending, dropped = pending * seen, dropped * seen
 
 
-def _split(pieces, cuts):
+def _split(pieces: Iterable[_Piece], cuts: Sequence[float]) -> list[_Piece]:
     """The pieces cut at the given times (the drop window's ends)."""
-    out = []
+    out: list[_Piece] = []
     for a, b, lam in pieces:
         points = [a, *(c for c in cuts if a < c < b), b]
         out += [(x, y, lam) for x, y in itertools.pairwise(points)]

@@ -39,13 +39,14 @@ table's ``limit with probes`` row).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtr
 
 from app.constants import ROBOTS
+from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE
 from app.trust.outcomes import FAILURE, SUCCESS
 from app.validity.estimates import HALF_STEP, Estimates, trial_windows
@@ -126,7 +127,9 @@ class RenewalOracle:
             yield key, (float(post @ values), lo, hi)
 
     # -- the recursion ---------------------------------------------------------------------
-    def _items(self, log, robot: str, window: float, first_fault: int):
+    def _items(
+        self, log: TrialLog, robot: str, window: float, first_fault: int
+    ) -> tuple[list[_Item], int]:
         items: list[_Item] = []
         fault_id = first_fault
         for o in log.outcomes:
@@ -145,7 +148,9 @@ class RenewalOracle:
         items.sort(key=lambda x: (x.time, x.order))
         return items, fault_id
 
-    def filter(self, p: SyntheticParticipant, robot: str, window: float = 10.0):
+    def filter(
+        self, p: SyntheticParticipant, robot: str, window: float = 10.0
+    ) -> Iterator[tuple[tuple[str, float], np.ndarray, np.ndarray]]:
         """Yields ``((trial, t_k), trust values, posterior masses)`` over (fault hypothesis ×
         initial trust) at every window end."""
         n_trials = len(p.trials)
@@ -255,7 +260,7 @@ class RenewalOracle:
                 logw = logw + np.log(_report_lik(trial.probe[robot], trust))
 
 
-def _faulted_at(sent, t: float) -> np.ndarray:
+def _faulted_at(sent: Sequence[tuple[float, np.ndarray]], t: float) -> np.ndarray:
     """Whether R1 was faulty when the instruction sent at `t` was answered (per X)."""
     for time, then in reversed(sent):
         if abs(time - t) < 1e-6:
@@ -263,7 +268,7 @@ def _faulted_at(sent, t: float) -> np.ndarray:
     raise ValueError(f"a reply at {t + REPLY_DELAY:g} s answers no instruction of the log")
 
 
-def _acc(d, key, w) -> None:
+def _acc(d: dict[tuple[int, int], np.ndarray], key: tuple[int, int], w: np.ndarray) -> None:
     if key in d:
         d[key] = d[key] + w
     else:

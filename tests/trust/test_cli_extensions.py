@@ -161,6 +161,7 @@ def test_validate_runs_small_and_refuses_bad_input(capsys):
         "population mean",
         "count regression",
         "beta",
+        "limit (exact posterior)",  # brem's posterior with its true theta
     ]
     for argv, problem in (
         (["--generators", "nobody"], "unknown"),

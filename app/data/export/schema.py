@@ -4,7 +4,7 @@ columns many files share (`app.data.export.columns` describes the files with the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import get_args
+from typing import Any, get_args
 
 from app.autonomy.strategies import Period
 from app.constants import ROBOTS
@@ -83,23 +83,23 @@ class Table:
         raise KeyError(name)
 
 
-def string(name: str, description: str, **kw) -> Column:
+def string(name: str, description: str, **kw: Any) -> Column:
     return Column(name, "string", description, **kw)
 
 
-def integer(name: str, description: str, **kw) -> Column:
+def integer(name: str, description: str, **kw: Any) -> Column:
     return Column(name, "integer", description, **kw)
 
 
-def number(name: str, description: str, **kw) -> Column:
+def number(name: str, description: str, **kw: Any) -> Column:
     return Column(name, "number", description, **kw)
 
 
-def boolean(name: str, description: str, **kw) -> Column:
+def boolean(name: str, description: str, **kw: Any) -> Column:
     return Column(name, "boolean", description, **kw)
 
 
-def moment(name: str, description: str, **kw) -> Column:
+def moment(name: str, description: str, **kw: Any) -> Column:
     return Column(name, "datetime", description, **kw)
 
 

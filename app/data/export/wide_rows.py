@@ -8,6 +8,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.data.export.participant_columns import wide_table
+from app.data.export.schema import Table
 from app.data.export.scope import Row, Scope, TrialRef, joined
 from app.data.repositories import exports
 
@@ -88,7 +89,7 @@ def wide_table_rows(
         yield tuple(row)
 
 
-def scope_wide_table(scope: Scope):
+def scope_wide_table(scope: Scope) -> Table:
     return wide_table(*wide_conditions(scope))
 
 

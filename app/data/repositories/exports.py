@@ -369,7 +369,9 @@ def visitor_outcomes(session: Session, study: str | None) -> Sequence[VisitorOut
     return session.scalars(q).all()
 
 
-def _grouped(session: Session, query: Any, column: Any, ids: Collection[int], record: Any):
+def _grouped(
+    session: Session, query: Any, column: Any, ids: Collection[int], record: Any
+) -> dict[int, list[Any]]:
     grouped: dict[int, list[Any]] = {}
     for row in session.execute(_narrow(query, column, ids)):
         if row[0] in ids:
