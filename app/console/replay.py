@@ -43,7 +43,7 @@ from app.data.models import (
     TrustWindow,
 )
 from app.game.engine import Game
-from app.game.inputs import SetAutonomy, SetRepair, parse_input
+from app.game.inputs import SetAutonomy, SetRepair, restore_input
 from app.game.types import Outcome
 from app.live.rooms.controller import TrialContext
 from app.live.rooms.messages import NOT_APPLIED
@@ -475,7 +475,7 @@ def replay_log(log: TrialLog, start: int = 0, stop: int | None = None) -> dict[s
         k = game.tick + 1
         logged = log.inputs.get(k, [])
         inputs = [
-            parse_input(i["payload"])
+            restore_input(i["payload"])
             for i in logged
             if not (i["reason"] or "").startswith(NOT_APPLIED)
         ]

@@ -26,7 +26,6 @@ from app.game.dialogue import Dialogue
 from app.game.inputs import (
     CONTROL_INPUTS,
     HUMAN_INPUTS,
-    REPAIR_STRATEGIES,
     Abandon,
     Input,
     Inquire,
@@ -36,6 +35,7 @@ from app.game.inputs import (
     SetAutonomy,
     SetRepair,
     Treat,
+    repair_strategies,
 )
 from app.game.scenario import Scenario
 from app.game.settings import GameSettings
@@ -87,17 +87,13 @@ class Game(ViewCache, Dialogue):
 
     def set_repair(self, robot: str, strategies: Iterable[str]) -> None:
         """Deploy these repair strategies (SPEC §4) from the next tick on; empty for none."""
-        self._control(SetRepair(robot, frozenset(strategies)))
+        self._control(SetRepair(robot, repair_strategies(strategies)))
 
     def _control(self, control: SetAutonomy | SetRepair) -> None:
         if control.robot not in self.robots:
             raise ValueError(f"unknown robot {control.robot!r}; robots are {self.robots}")
         if isinstance(control, SetAutonomy):
             check_level(control.level)
-        else:
-            unknown = set(control.strategies) - set(REPAIR_STRATEGIES)
-            if unknown:
-                raise ValueError(f"unknown repair strategies {sorted(unknown)}")
         # applied now (nothing happens between ticks), logged as an input of the next tick
         tick = self.tick + 1
         self.input_log.append((tick, control))

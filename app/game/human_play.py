@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -106,7 +106,7 @@ def next_action(view: View, robots: Sequence[str]) -> Input | None:
 
 def _destination(
     view: View, buildings: Mapping[int, Building], gas: int | None, robots: Sequence[str]
-) -> int | str | None:
+) -> int | Literal["shelter"] | None:
     """Where to go: the known leak; injured victims to treat; a building to search that no
     robot is nearer to; the burning leak's entrance; else stay on course (or go to shelter)."""
     human = view["human"]

@@ -4,12 +4,12 @@ names of the game's tasks, activities and victim states."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 from app.trust.events import RelationalEvent
 
 #: the shelter, a place like a building id
-SHELTER = "shelter"
+SHELTER: Final = "shelter"
 
 # robot task kinds (the sub-task kinds double as the human's activities)
 SHUT = "shut_gas"

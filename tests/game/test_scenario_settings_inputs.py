@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from hypothesis import given
 from hypothesis import settings as hsettings
@@ -9,18 +11,28 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from app.game.inputs import (
+    CONTROL_INPUTS,
+    FIELD_MEANINGS,
+    HUMAN_INPUTS,
+    MAX_BUILDING_ID,
+    Abandon,
     Carry,
     Extinguish,
     InputError,
     Inquire,
     Instruct,
     Move,
+    NotAParticipantInput,
+    Present,
     Search,
     SetAutonomy,
     SetRepair,
     ShutGas,
     Treat,
     parse_input,
+    parse_participant_input,
+    repair_strategies,
+    restore_input,
 )
 from app.game.scenario import generate_scenario
 from app.game.settings import DEFAULT_SETTINGS, GameSettings
@@ -114,6 +126,8 @@ ALL_INPUTS = [
     Instruct("R2", 5),
     SetAutonomy("R1", 0.25),
     SetRepair("R2", frozenset({"apology", "explanation"})),
+    Present(),
+    Abandon(),
 ]
 
 
@@ -122,11 +136,40 @@ def test_inputs_round_trip_through_dicts(inp):
     assert parse_input(inp.to_dict()) == inp
 
 
+def test_every_input_class_is_in_the_round_trip_and_every_field_has_a_meaning():
+    assert {type(i) for i in ALL_INPUTS} == set(HUMAN_INPUTS) | set(CONTROL_INPUTS)
+    for cls in (*HUMAN_INPUTS, *CONTROL_INPUTS):
+        for f in dataclasses.fields(cls):
+            assert f.name == "kind" or f.name in FIELD_MEANINGS, (cls, f.name)
+
+
 @given(st.integers(-(10**6), 10**6), st.sampled_from(["R1", "R2", "R9"]))
-def test_instruct_round_trips_for_any_integer(building, robot):
-    assert parse_input({"kind": "instruct", "robot": robot, "building": building}) == Instruct(
-        robot, building
-    )
+def test_instruct_round_trips_for_any_building_number_and_refuses_the_rest(building, robot):
+    data = {"kind": "instruct", "robot": robot, "building": building}
+    if 0 <= building <= MAX_BUILDING_ID:
+        assert parse_input(data) == Instruct(robot, building)
+        assert parse_participant_input(data) == Instruct(robot, building)
+    else:
+        with pytest.raises(InputError, match="building must be a building number from 0 to 999"):
+            parse_input(data)
+
+
+@pytest.mark.parametrize("inp", [i for i in ALL_INPUTS if isinstance(i, CONTROL_INPUTS)])
+def test_a_control_input_is_not_a_participant_input(inp):
+    with pytest.raises(NotAParticipantInput, match=f"'{inp.kind}' is not a participant input"):
+        parse_participant_input(inp.to_dict())
+
+
+def test_a_participant_parse_names_only_participant_kinds():
+    with pytest.raises(InputError) as exc:
+        parse_participant_input({"kind": "fly"})
+    assert "set_autonomy" not in str(exc.value) and "'move'" in str(exc.value)
+
+
+def test_repair_strategies_refuses_unknown_names():
+    assert repair_strategies(["apology", "apology"]) == frozenset({"apology"})
+    with pytest.raises(InputError, match=r"unknown repair strateg\(ies\) \['bribe'\]"):
+        repair_strategies(["apology", "bribe"])
 
 
 @pytest.mark.parametrize(
@@ -136,13 +179,40 @@ def test_instruct_round_trips_for_any_integer(building, robot):
         ({"kind": "fly"}, "unknown input kind"),
         ({"kind": "move"}, "missing field"),
         ({"kind": "search", "x": 1}, "unexpected field"),
-        ({"kind": "move", "target": "3"}, "building number"),
-        ({"kind": "instruct", "robot": "R1", "building": True}, "building number"),
+        ({"kind": "move", "target": "3"}, "target must be a building number .* got '3'"),
+        ({"kind": "move", "target": 2.0}, "target must be a building number .* got 2.0"),
+        ({"kind": "move", "target": 1000}, "target must be a building number from 0 to 999"),
+        ({"kind": "instruct", "robot": "R1", "building": True}, "building number .* got True"),
         ({"kind": "inquire", "robot": 1}, "robot must be"),
+        ({"kind": "inquire", "robot": "R1\x00"}, "robot must be"),
+        ({"kind": "inquire", "robot": "R" * 200}, r"got 'RRRR.*\.\.\.$"),
         ({"kind": "set_autonomy", "robot": "R1", "level": "high"}, "must be a number"),
+        ({"kind": "set_autonomy", "robot": "R1", "level": True}, "must be a number"),
         ({"kind": "set_repair", "robot": "R1", "strategies": ["bribe"]}, "unknown repair"),
+        ({"kind": "set_repair", "robot": "R1", "strategies": "apology"}, "must be a list"),
+        ({"kind": "set_repair", "robot": "R1", "strategies": [1]}, "must be a list"),
     ],
 )
 def test_malformed_inputs_are_refused_clearly(data, message):
     with pytest.raises(InputError, match=message):
         parse_input(data)
+
+
+@pytest.mark.parametrize("inp", ALL_INPUTS, ids=lambda i: i.kind)
+def test_a_logged_input_restores_as_parsed(inp):
+    assert restore_input(inp.to_dict()) == inp
+
+
+def test_a_logged_input_the_schema_refuses_restores_as_recorded():
+    """A replay repeats what was applied, even an input past today's limits."""
+    assert restore_input({"kind": "move", "target": 2**64}) == Move(2**64)
+    assert restore_input({"kind": "inquire", "robot": "R1\x00"}) == Inquire("R1\x00")
+    for data, message in [
+        ({"kind": "fly"}, "unknown input kind"),
+        ({"kind": ["move"]}, "unknown input kind"),
+        ({"kind": "move", "target": 2**64, "x": 1}, "unexpected field"),
+        ({"kind": "instruct", "building": 2**64}, "missing field"),
+        ([], "must be an object"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            restore_input(data)

@@ -11,11 +11,13 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
+from app.data.models import TrialStatus
 from app.game.engine import Game
-from app.game.inputs import parse_input
 from app.game.scenario import generate_scenario
 from app.game.settings import GameSettings
 from app.live.rooms import messages as p
+from app.live.rooms.input_gate import check_participant_input
+from app.live.settings import LiveSettings
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False)
@@ -59,7 +61,14 @@ def test_any_message_is_parsed_or_refused_and_what_is_accepted_steps_the_game(me
         try:
             msg = p.parse_client_message(text)
             if isinstance(msg, p.InputMessage):
-                data = p.parse_participant_input(msg.input, msg.seq)
+                inp = check_participant_input(
+                    msg,
+                    status=TrialStatus.RUNNING,
+                    last_seq=0,
+                    n_inputs=0,
+                    n_waiting=0,
+                    live=LiveSettings(),
+                )
         except p.ProtocolError as err:
             assert err.code in p.ERROR_CODES and err.message
             continue
@@ -68,5 +77,5 @@ def test_any_message_is_parsed_or_refused_and_what_is_accepted_steps_the_game(me
         assert type(msg.seq) is int and 1 <= msg.seq <= p.MAX_SEQ
         game = _game()
         for _ in range(3):
-            game.step([parse_input(data)])
+            game.step([inp])
         orjson.dumps(game.human_view(), option=orjson.OPT_NON_STR_KEYS)  # never raises

@@ -111,10 +111,10 @@ class TrialContext:
 
     def set_repair(self, robot: str, strategies: Iterable[str]) -> None:
         """The repair strategies ``robot`` deploys from the next tick on (empty: none)."""
-        from app.game.inputs import SetRepair
+        from app.game.inputs import SetRepair, repair_strategies
 
         if not self.drop_controls:
-            self._room.enqueue_control(SetRepair(robot, frozenset(strategies)))
+            self._room.enqueue_control(SetRepair(robot, repair_strategies(strategies)))
 
     def record_window(
         self,

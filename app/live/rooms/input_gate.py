@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 from app.data.models import TrialStatus
-from app.game.inputs import CONTROL_INPUTS, Input, InputError, parse_input
+from app.game.inputs import Input, InputError, NotAParticipantInput, parse_participant_input
 from app.live.rooms import messages as p
 from app.live.settings import LiveSettings
 
@@ -54,11 +54,11 @@ def check_participant_input(
             p.DUPLICATE_SEQ, f"seq {seq} is not above the last seq {last_seq}", seq
         )
     try:
-        inp = parse_input(p.parse_participant_input(msg.input, seq))
+        inp = parse_participant_input(msg.input)
+    except NotAParticipantInput as exc:
+        raise p.ProtocolError(p.FORBIDDEN_INPUT, str(exc), seq) from None
     except InputError as exc:
-        raise p.ProtocolError(p.BAD_INPUT, str(exc), seq) from None
-    if isinstance(inp, CONTROL_INPUTS):
-        raise p.ProtocolError(p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq)
+        raise p.ProtocolError(p.BAD_INPUT, f"bad input: {exc}", seq) from None
     if n_inputs >= live.max_inputs_per_trial:
         raise p.ProtocolError(
             p.RATE_LIMITED, f"this trial has {live.max_inputs_per_trial} inputs already", seq

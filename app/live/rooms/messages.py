@@ -14,7 +14,8 @@ Server -> client
 
 Client -> server
     input    ``{"v":1,"type":"input","seq":int,"input":{...}}`` with ``input`` the ``to_dict()``
-             form of a participant input of :mod:`app.game.inputs`
+             form of a participant input of :mod:`app.game.inputs` (the one schema of an input:
+             this module checks the envelope, the room the input)
     ping     ``{"v":1,"type":"ping"}``
 
 Parsing the client side never raises past :func:`parse_client_message`: anything that is not a
@@ -26,9 +27,10 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import orjson
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, WithJsonSchema
 
 from app.constants import INT32_MAX
+from app.game.inputs import PARTICIPANT_INPUT_SCHEMA
 
 VERSION = 1
 #: Longest client message accepted, in characters (a real input is under 100).
@@ -36,9 +38,6 @@ MAX_MESSAGE_CHARS = 4096
 #: Most ``[`` plus ``{`` characters a client message may hold (a real one has two): counted
 #: before parsing, so no message can nest deeper than this.
 MAX_CONTAINERS = 8
-#: Largest building number a participant may name; a number the map lacks is answered by the
-#: game with a rejection ("There is no building 40."), one past this bound by ``bad_input``.
-MAX_BUILDING_ID = 999
 #: Largest input seq (a signed 32-bit integer, as the database stores it).
 MAX_SEQ = INT32_MAX
 
@@ -166,8 +165,9 @@ class InputMessage(_ClientModel):
     v: Literal[1] = 1
     type: Literal["input"] = "input"
     seq: int = Field(ge=1, le=MAX_SEQ)
-    #: a participant input; checked by :func:`parse_participant_input`
-    input: dict[str, Any]
+    #: a participant input of :mod:`app.game.inputs`, whose schema it is: checked once, by
+    #: :func:`app.game.inputs.parse_participant_input` when the room takes it
+    input: Annotated[dict[str, Any], WithJsonSchema(PARTICIPANT_INPUT_SCHEMA)]
 
 
 class PingMessage(_ClientModel):
@@ -180,80 +180,6 @@ CLIENT_TYPES: dict[str, type[InputMessage | PingMessage]] = {
     "input": InputMessage,
     "ping": PingMessage,
 }
-
-BuildingId = Annotated[int, Field(ge=0, le=MAX_BUILDING_ID)]
-RobotName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_]{0,15}$")]
-
-
-class MoveInput(_ClientModel):
-    kind: Literal["move"]
-    target: BuildingId | Literal["shelter"]
-
-
-class SearchInput(_ClientModel):
-    kind: Literal["search"]
-
-
-class TreatInput(_ClientModel):
-    kind: Literal["treat"]
-
-
-class ShutGasInput(_ClientModel):
-    kind: Literal["shut_gas"]
-
-
-class ExtinguishInput(_ClientModel):
-    kind: Literal["extinguish"]
-
-
-class CarryInput(_ClientModel):
-    kind: Literal["carry"]
-
-
-class PresentInput(_ClientModel):
-    """The answer to the in-game attention question ("are you still there?")."""
-
-    kind: Literal["present"]
-
-
-class InquireInput(_ClientModel):
-    kind: Literal["inquire"]
-    robot: RobotName
-
-
-class InstructInput(_ClientModel):
-    kind: Literal["instruct"]
-    robot: RobotName
-    building: BuildingId
-
-
-INPUT_MODELS: tuple[type[_ClientModel], ...] = (
-    MoveInput,
-    SearchInput,
-    TreatInput,
-    ShutGasInput,
-    ExtinguishInput,
-    CarryInput,
-    InquireInput,
-    InstructInput,
-    PresentInput,
-)
-ParticipantInput = Annotated[
-    MoveInput
-    | SearchInput
-    | TreatInput
-    | ShutGasInput
-    | ExtinguishInput
-    | CarryInput
-    | InquireInput
-    | InstructInput
-    | PresentInput,
-    Field(discriminator="kind"),
-]
-participant_input_adapter: TypeAdapter[ParticipantInput] = TypeAdapter(ParticipantInput)
-#: the kinds of :data:`ParticipantInput`, and those only the server's controller may send
-PARTICIPANT_KINDS = frozenset(m.model_fields["kind"].annotation.__args__[0] for m in INPUT_MODELS)  # type: ignore[union-attr]  # each kind is a Literal
-CONTROL_KINDS = frozenset({"set_autonomy", "set_repair", "abandon"})
 
 
 class ProtocolError(Exception):
@@ -315,25 +241,6 @@ def parse_client_message(text: str | bytes) -> ClientMessage:
         raise ProtocolError(MALFORMED, f"bad {kind} message: {_errors(exc)}", seq) from None
 
 
-def parse_participant_input(data: Any, seq: int | None = None) -> dict[str, Any]:
-    """``data`` checked as a participant input (:data:`ParticipantInput`); its dict form.
-
-    A control input is ``forbidden_input``; anything else that is not a participant input,
-    including a number out of range, is ``bad_input``.
-    """
-    kind = data.get("kind") if isinstance(data, dict) else None
-    if isinstance(kind, str) and kind in CONTROL_KINDS:
-        raise ProtocolError(FORBIDDEN_INPUT, f"{kind!r} is not a participant input", seq)
-    try:
-        return participant_input_adapter.validate_python(data).model_dump()
-    except ValidationError as exc:
-        if not isinstance(kind, str) or kind not in PARTICIPANT_KINDS:
-            detail = f"unknown input kind {kind!r}; expected one of {sorted(PARTICIPANT_KINDS)}"
-        else:
-            detail = _errors(exc)
-        raise ProtocolError(BAD_INPUT, f"bad input: {detail}", seq) from None
-
-
 def dump(message: BaseModel) -> str:
     """The JSON text of a server message."""
     return message.model_dump_json()
@@ -356,22 +263,17 @@ def diff_view(old: dict[str, Any] | None, new: dict[str, Any]) -> dict[str, Any]
 
 __all__ = [
     "CLIENT_TYPES",
-    "CONTROL_KINDS",
     "ERROR_CODES",
-    "INPUT_MODELS",
-    "MAX_BUILDING_ID",
     "MAX_CONTAINERS",
     "MAX_MESSAGE_CHARS",
     "MAX_SEQ",
     "NOT_APPLIED",
-    "PARTICIPANT_KINDS",
     "VERSION",
     "AckMessage",
     "ClientMessage",
     "EndedMessage",
     "ErrorMessage",
     "InputMessage",
-    "ParticipantInput",
     "PingMessage",
     "PongMessage",
     "ProtocolError",
@@ -382,7 +284,5 @@ __all__ = [
     "diff_view",
     "dump",
     "parse_client_message",
-    "parse_participant_input",
-    "participant_input_adapter",
     "server_message_adapter",
 ]

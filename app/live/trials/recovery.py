@@ -158,7 +158,7 @@ def interrupt(
 
 def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | None:
     """Re-run ``room``'s trial from its logged inputs to ``until_tick``; a problem or None."""
-    from app.game.inputs import parse_input
+    from app.game.inputs import restore_input
 
     with manager.sessions() as s:
         rows = trials_repo.logged_inputs(s, room.trial_id, until_tick=until_tick)
@@ -167,7 +167,7 @@ def replay(manager: RecoveryHost, room: TrialRoom, until_tick: int) -> str | Non
     by_tick: dict[int, list[Any]] = defaultdict(list)
     for row in rows:
         if not (row.reason or "").startswith(p.NOT_APPLIED):  # those changed nothing
-            by_tick[row.tick].append(parse_input(row.payload))
+            by_tick[row.tick].append(restore_input(row.payload))
         if row.seq is not None:
             room.acks[row.seq] = p.AckMessage(
                 seq=row.seq, tick=row.tick, accepted=row.accepted, reason=row.reason
