@@ -37,6 +37,7 @@ from sqlalchemy.exc import DBAPIError, InterfaceError, OperationalError, SQLAlch
 
 from app.console.studies import StudyRecord
 from app.data.export.writers import Progress
+from app.data.state_machine import StateMachine
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +59,18 @@ class JobRefused(Exception):
         self.message = message
 
 
+#: a job waits, runs, and ends done or failed
+JOB_MACHINE = StateMachine(
+    "data job",
+    {
+        "queued": frozenset({"running"}),
+        "running": frozenset({"done", "failed"}),
+        "done": frozenset(),
+        "failed": frozenset(),
+    },
+)
+
+
 @dataclass
 class Job:
     id: str
@@ -76,6 +89,12 @@ class Job:
     folder: Path | None = None
     ended: float | None = None  # monotonic
     future: Future[None] | None = field(default=None, repr=False)
+
+    def move_to(self, state: str) -> None:
+        """Set the state, checked by :data:`JOB_MACHINE` (an illegal move is an
+        :class:`~app.data.state_machine.IllegalTransition` and changes nothing)."""
+        JOB_MACHINE.check(self.state, state, f"data job {self.id}")
+        self.state = state
 
     @property
     def filename(self) -> str:
@@ -216,7 +235,7 @@ class DataJobs:
 
     # -- in the jobs' thread ------------------------------------------------------------------
     def _run(self, job: Job, records: list[StudyRecord]) -> None:
-        job.state = "running"
+        job.move_to("running")
         job.step = "reading the database"
         job.folder = Path(tempfile.mkdtemp(prefix=f"sartrust-{job.kind}-"))
         try:
@@ -227,12 +246,13 @@ class DataJobs:
                 self._report(job, protocols)
         except BaseException as exc:  # every failure is told to the page
             job.status, job.error = self._failure(job, exc)
-            job.state = "failed"
+            job.move_to("failed")
             job.step = "failed"
             shutil.rmtree(job.folder, ignore_errors=True)
             job.folder = None
         else:
-            job.state, job.step = "done", "done"
+            job.move_to("done")
+            job.step = "done"
         finally:
             job.ended = time.monotonic()
 
@@ -284,6 +304,7 @@ class DataJobs:
 
 
 __all__ = [
+    "JOB_MACHINE",
     "KINDS",
     "DataJobs",
     "Job",

@@ -19,7 +19,14 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.data.base import utcnow
-from app.data.console_models import STUDY_STATUSES, ConsoleAction, Study, StudyStatus
+from app.data.console_models import (
+    STUDY_MACHINE,
+    STUDY_STATUSES,
+    ConsoleAction,
+    Study,
+    StudyStatus,
+)
+from app.data.state_machine import IllegalTransition
 from app.data.study_models import ParticipantStatus, StudyParticipant
 from app.study.protocol import PROTOCOL_DIR, Protocol, ProtocolError, parse_protocol
 from app.study.protocol.loader import MAX_PROTOCOL_BYTES
@@ -219,9 +226,11 @@ def set_status(s: Session, study_id: int, status: str, *, who: str, reason: str)
     row = s.get(Study, study_id)
     if row is None:
         raise StudyError("no such study")
-    if row.status == StudyStatus.CLOSED and status != StudyStatus.CLOSED:
-        raise StudyError("a closed study stays closed")
     if row.status != status:
+        try:
+            STUDY_MACHINE.check(row.status, status, f"study {row.slug}")
+        except IllegalTransition as exc:
+            raise StudyError(str(exc)) from None
         log_action(
             s, who=who, action=f"study {status}", target_kind="study", target=row.slug,
             study=row.name, reason=reason, data={"from": row.status},

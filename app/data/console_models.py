@@ -26,6 +26,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
+from app.data.state_machine import StateMachine
 
 
 class Experimenter(Base):
@@ -93,6 +94,15 @@ class StudyStatus:
 
 
 STUDY_STATUSES = (StudyStatus.OPEN, StudyStatus.PAUSED, StudyStatus.CLOSED)
+#: a study opens and pauses at will; closing is for good
+STUDY_MACHINE = StateMachine(
+    "study",
+    {
+        StudyStatus.OPEN: frozenset({StudyStatus.PAUSED, StudyStatus.CLOSED}),
+        StudyStatus.PAUSED: frozenset({StudyStatus.OPEN, StudyStatus.CLOSED}),
+        StudyStatus.CLOSED: frozenset(),
+    },
+)
 
 
 class Study(Base):
@@ -147,6 +157,7 @@ class PasswordReset(Base):
 
 
 __all__ = [
+    "STUDY_MACHINE",
     "STUDY_STATUSES",
     "ConsoleAction",
     "Experimenter",

@@ -27,10 +27,11 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
+from app.data.state_machine import StateMachine
 
 
 class TrialStatus(enum.StrEnum):
-    """Lifecycle of a trial. Legal transitions: :data:`TRANSITIONS`."""
+    """Lifecycle of a trial. Legal transitions: :data:`TRANSITIONS` (:data:`TRIAL_MACHINE`)."""
 
     PENDING = "pending"  # created, nobody connected yet
     RUNNING = "running"
@@ -40,7 +41,7 @@ class TrialStatus(enum.StrEnum):
     INTERRUPTED = "interrupted"  # server restarted under policy 'replace'
 
 
-TRANSITIONS: dict[TrialStatus, frozenset[TrialStatus]] = {
+TRANSITIONS: dict[str, frozenset[TrialStatus]] = {
     TrialStatus.PENDING: frozenset(
         {TrialStatus.RUNNING, TrialStatus.INVALID, TrialStatus.INTERRUPTED}
     ),
@@ -54,6 +55,7 @@ TRANSITIONS: dict[TrialStatus, frozenset[TrialStatus]] = {
     TrialStatus.INVALID: frozenset(),
     TrialStatus.INTERRUPTED: frozenset(),
 }
+TRIAL_MACHINE = StateMachine("trial", TRANSITIONS)
 #: statuses of a trial that may still run (a room is kept for it)
 LIVE_STATUSES = (TrialStatus.PENDING, TrialStatus.RUNNING, TrialStatus.PAUSED)
 
@@ -231,6 +233,7 @@ class TrialTransition(Base):
 __all__ = [
     "LIVE_STATUSES",
     "TRANSITIONS",
+    "TRIAL_MACHINE",
     "AutonomyChange",
     "Base",
     "GameEventRow",

@@ -29,6 +29,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
+from app.data.state_machine import StateMachine
 
 #: the phases a study trial belongs to (study_trials.phase)
 TRIAL_PHASES: tuple[str, ...] = ("practice", "main")
@@ -40,6 +41,22 @@ class ParticipantStatus(enum.StrEnum):
     EXCLUDED = "excluded"  # by an attention-check rule (on_exclusion: end) or an experimenter
     DROPPED = "dropped"
     WITHDRAWN = "withdrawn"  # the participant withdrew (their withdraw link)
+
+
+_P = ParticipantStatus
+#: a participant's statuses: active until they finish, are excluded, drop out or withdraw; an
+#: experimenter may exclude anyone who has not withdrawn (an attention-rule exclusion too, to
+#: confirm it), anyone may withdraw; a withdrawal is final
+PARTICIPANT_MACHINE = StateMachine(
+    "participant",
+    {
+        _P.ACTIVE: frozenset({_P.COMPLETED, _P.EXCLUDED, _P.DROPPED, _P.WITHDRAWN}),
+        _P.COMPLETED: frozenset({_P.EXCLUDED, _P.WITHDRAWN}),
+        _P.DROPPED: frozenset({_P.EXCLUDED, _P.WITHDRAWN}),
+        _P.EXCLUDED: frozenset({_P.EXCLUDED, _P.WITHDRAWN}),
+        _P.WITHDRAWN: frozenset(),
+    },
+)
 
 
 #: how a participation can end, as a participant's record holds it (`outcome`); the protocol's
@@ -84,6 +101,12 @@ class StudyParticipant(Base):
     #: how the participation ended (app.study.protocol.outcomes); null while it goes on
     outcome: Mapped[str | None] = mapped_column(String(32), nullable=True)
     outcome_code: Mapped[str | None] = mapped_column(String(64), nullable=True)  # the code shown
+
+    def move_to(self, status: ParticipantStatus) -> None:
+        """Set the status, checked by :data:`PARTICIPANT_MACHINE` (an illegal move is an
+        :class:`~app.data.state_machine.IllegalTransition` and changes nothing)."""
+        PARTICIPANT_MACHINE.check(self.status, status, f"participant {self.code}")
+        self.status = status
 
 
 class StudyTransition(Base):
@@ -189,6 +212,7 @@ class VisitorOutcome(Base):
 
 __all__ = [
     "INTERACTION_KINDS",
+    "PARTICIPANT_MACHINE",
     "SERVER_INTERACTION_KINDS",
     "STORED_INTERACTION_KINDS",
     "STORED_OUTCOMES",

@@ -380,7 +380,7 @@ class StudyService:
         row.excluded = new.excluded
         row.updated_at = now
         if status is not None and row.status == ParticipantStatus.ACTIVE:
-            row.status = status
+            row.move_to(status)
             row.completed_at = now
         outcome = flow.outcome(new)
         if outcome is not None and row.outcome is None:
@@ -456,7 +456,7 @@ class StudyService:
                         s, row.id, from_position=row.position, to_position=row.position,
                         page=view.page.slug, reason=reason[:64], at=now,
                     )  # fmt: skip
-                    row.status = ParticipantStatus.DROPPED
+                    row.move_to(ParticipantStatus.DROPPED)
                     row.outcome = "timed_out"
                     row.outcome_code = outcome_code(protocol, "timed_out", row.completion_code)
                     row.completed_at = now
@@ -488,7 +488,7 @@ class StudyService:
                     s, row.id, from_position=row.position, to_position=row.position,
                     page=view.page.slug, reason=DISCONNECT_END, at=now,
                 )  # fmt: skip
-                row.status = ParticipantStatus.DROPPED
+                row.move_to(ParticipantStatus.DROPPED)
                 row.outcome = outcome
                 row.outcome_code = outcome_code(protocol, outcome, row.completion_code)
                 row.completed_at = now

@@ -41,9 +41,9 @@ def withdraw(
     row = s.get(StudyParticipant, participant_id)
     if row is None:
         raise LookupError("no such participant")
+    row.move_to(ParticipantStatus.WITHDRAWN)  # first: a refused move changes nothing
     trial_ids = trial_ids_of(s, row.id)
     now = utcnow()
-    row.status = ParticipantStatus.WITHDRAWN
     row.updated_at = now
     row.completed_at = row.completed_at or now
     row.outcome = "withdrawn"

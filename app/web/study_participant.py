@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
+from app.data.state_machine import IllegalTransition
 from app.i18n import N_
 from app.live.policy import END_REASON
 from app.study.crowdsourcing import outcome_code
@@ -210,7 +211,10 @@ async def withdraw_confirm(request: Request, code: str, service: ServiceDep) -> 
 
         def run() -> list[int]:
             with service.manager.sessions.begin() as s:
-                return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
+                try:
+                    return withdraw(s, p.id, delete_data=delete_data, code=code_shown)
+                except IllegalTransition:  # withdrawn meanwhile (another tab): nothing to do
+                    return []
 
         manager = service.manager
         async with service.lock(code):

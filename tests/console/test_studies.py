@@ -111,10 +111,14 @@ def test_paused_and_closed_studies_refuse_newcomers_only(logged_in, query):
     assert _set_status(logged_in, study_id, "closed").status_code == 303
     closed = _enter(logged_in, "/study/pilot-b", "late")
     assert closed.status_code == 410 and "closed" in closed.text
-    assert _set_status(logged_in, study_id, "open").status_code == 409  # closed for good
+    reopen = _set_status(logged_in, study_id, "open")  # closed for good: refused, and
+    assert reopen.status_code == 409 and "closed -&gt; open is not allowed" in reopen.text
+    assert "closed is final" in reopen.text
+    assert query("select status from studies where id = :i", i=study_id) == [("closed",)]
     assert query("select count(*) from study_participants where study = 'pilot-b'") == [(2,)]
     logged = query("select action, reason from console_actions where target = 'pilot-b'")
     assert ("study paused", "testing") in logged and ("study closed", "testing") in logged
+    assert logged.count(("study open", "testing")) == 1  # the refused reopening logged nothing
 
 
 def test_posting_the_consent_of_a_paused_or_closed_study_is_refused_and_stores_nothing(

@@ -15,7 +15,8 @@ import logging
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
+from app.data.models import TRIAL_MACHINE, Trial, TrialStatus, utcnow
+from app.data.state_machine import IllegalTransition
 from app.game.inputs import Abandon, Input, SetAutonomy, SetRepair
 from app.i18n import N_
 from app.live.metrics import LiveMetrics
@@ -40,10 +41,6 @@ if TYPE_CHECKING:
     from app.game.engine import Game
 
 log = logging.getLogger(__name__)
-
-
-class IllegalTransition(RuntimeError):
-    pass
 
 
 class TrialRoom:
@@ -186,15 +183,16 @@ class TrialRoom:
     def transition(
         self, new: TrialStatus, reason: str | None = None, batch: WriteSet | None = None
     ) -> None:
-        """Move to ``new`` (checked against :data:`TRANSITIONS`) and log it durably.
+        """Move to ``new`` (checked by :data:`~app.data.models.TRIAL_MACHINE`: an illegal move is
+        an :class:`~app.data.state_machine.IllegalTransition` and changes nothing) and log it
+        durably.
 
         A failed room (:meth:`fail`) writes nothing more: its memory is ahead of the log (its
         game's tick too), and its trial is rebuilt from the log (:class:`app.live.trials.revival.Revival`)."""
         if self.failed:
             return
         old = self.status
-        if new not in TRANSITIONS[old]:
-            raise IllegalTransition(f"trial {self.trial_id}: {old} -> {new} is not allowed")
+        TRIAL_MACHINE.check(old, new, f"trial {self.trial_id}")
         self.status = new
         now = self._loop_time()
         ws = batch if batch is not None else WriteSet()

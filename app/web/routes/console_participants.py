@@ -15,6 +15,7 @@ from app.console import studies as records
 from app.console.participant_details import participant_details
 from app.data.base import utcnow
 from app.data.repositories import trials as trials_repo
+from app.data.state_machine import IllegalTransition
 from app.data.study_models import ParticipantStatus, StudyParticipant, StudyTrial
 from app.web.auth import ExperimenterDep
 from app.web.routes.console_base import (
@@ -68,7 +69,7 @@ async def exclude(
     await require(request, login, await _study_of(request, code), roles.ACT)
     why = reason_of(reason)
 
-    def run() -> tuple[str, str | None] | None:
+    def run() -> tuple[str, str | None] | IllegalTransition | None:
         with request.app.state.live.sessions.begin() as s:
             row = s.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
             if row is None:
@@ -76,7 +77,10 @@ async def exclude(
             before = row.status
             if before == ParticipantStatus.EXCLUDED and row.excluded:
                 return before, None
-            row.status = ParticipantStatus.EXCLUDED
+            try:
+                row.move_to(ParticipantStatus.EXCLUDED)
+            except IllegalTransition as exc:  # a withdrawn participant stays withdrawn
+                return exc
             row.excluded = True
             row.updated_at = utcnow()
             records.log_action(
@@ -98,6 +102,8 @@ async def exclude(
     done = await write(request, run)
     if done is None:
         raise HTTPException(404, "no such participant")
+    if isinstance(done, IllegalTransition):
+        raise HTTPException(409, str(done))
     _, token = done
     await end_live_trial(request, token, f"participant excluded by {login.email}: {why}")
     return RedirectResponse(f"/console/participants/{code}", status_code=303)
