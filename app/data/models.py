@@ -56,6 +56,22 @@ TRANSITIONS: dict[str, frozenset[TrialStatus]] = {
     TrialStatus.INTERRUPTED: frozenset(),
 }
 TRIAL_MACHINE = StateMachine("trial", TRANSITIONS)
+
+
+class InputSource(enum.StrEnum):
+    """Who sent a logged input (``trial_inputs.source``)."""
+
+    PARTICIPANT = "participant"
+    CONTROLLER = "controller"  # the server's trial controller (autonomy, repair, abandon)
+
+
+class AutonomySource(enum.StrEnum):
+    """Where an autonomy change came from (``autonomy_changes.source``)."""
+
+    INITIAL = "initial"  # the trial's starting levels
+    CONTROLLER = "controller"
+
+
 #: statuses of a trial that may still run (a room is kept for it)
 LIVE_STATUSES = (TrialStatus.PENDING, TrialStatus.RUNNING, TrialStatus.PAUSED)
 
@@ -235,8 +251,10 @@ __all__ = [
     "TRANSITIONS",
     "TRIAL_MACHINE",
     "AutonomyChange",
+    "AutonomySource",
     "Base",
     "GameEventRow",
+    "InputSource",
     "OutcomeRow",
     "ParticipantSession",
     "RelationalEventRow",

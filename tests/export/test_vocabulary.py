@@ -35,3 +35,79 @@ def test_every_event_a_played_game_logs_is_in_the_events_vocabulary():
         }
     assert types and types <= set(enum(EVENTS, "type"))
     assert actors == set(enum(EVENTS, "sender")) == set(enum(EVENTS, "receiver"))
+
+
+def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
+    """Each value set of the codebook and where its values are defined."""
+    from app.constants import ROBOTS
+    from app.data.export.schema import EXCLUDED_BY, TRUST_REPORT_SOURCES
+    from app.data.models import AutonomySource, InputSource
+    from app.data.study_models import (
+        STORED_INTERACTION_KINDS,
+        STORED_OUTCOMES,
+        TRIAL_PHASES,
+        VISITOR_OUTCOMES,
+    )
+    from app.game.inputs import CONTROL_KINDS, PARTICIPANT_KINDS
+    from app.trust.events import EVENT_TYPES, HUMAN
+    from app.trust.grounding import GROUNDING_SOURCES
+
+    robots = tuple(ROBOTS)
+    return {
+        ("participants", "status"): tuple(ParticipantStatus),
+        ("participants", "grounding"): GROUNDING_SOURCES,
+        ("participants", "outcome"): STORED_OUTCOMES,
+        ("participants", "excluded_by"): EXCLUDED_BY,  # app.data.export.reasons decides it
+        ("trials", "phase"): TRIAL_PHASES,
+        ("trials", "status"): tuple(TrialStatus),
+        ("events", "sender"): (HUMAN, *robots),
+        ("events", "receiver"): (HUMAN, *robots),
+        ("events", "type"): EVENT_TYPES,
+        ("inputs", "source"): tuple(InputSource),
+        ("inputs", "kind"): tuple(sorted(PARTICIPANT_KINDS | CONTROL_KINDS)),
+        ("windows", "robot"): robots,
+        ("windows", "period"): get_args(Period),
+        ("latent_trust", "robot"): robots,
+        ("autonomy", "robot"): robots,
+        ("autonomy", "source"): tuple(AutonomySource),
+        ("surveys", "robot"): robots,
+        ("fits", "statistic"): STATISTIC_NAMES,
+        ("fits", "source"): GROUNDING_SOURCES,
+        ("trust", "receiver"): robots,
+        ("trust", "phase"): TRIAL_PHASES,
+        ("trust", "source"): TRUST_REPORT_SOURCES,  # the participant rows write them
+        ("interactions", "kind"): STORED_INTERACTION_KINDS,
+        ("visitor_outcomes", "outcome"): VISITOR_OUTCOMES,
+    }
+
+
+def test_every_value_set_of_the_codebook_is_its_source_exactly():
+    """A new enum column, or a new value where one is defined, fails here until the codebook
+    takes it from its source."""
+    from app.data.export.columns import TABLES
+
+    found = {
+        (table.name, column.name): column.enum
+        for table in TABLES
+        for column in table.columns
+        if column.enum is not None
+    }
+    sources = _sources()
+    assert set(found) == set(sources)
+    for key, values in found.items():
+        assert tuple(values) == tuple(sources[key]), key
+
+
+def test_the_logged_sources_of_inputs_and_autonomy_are_in_the_codebook():
+    from app.data.export.columns import AUTONOMY, INPUTS
+    from app.data.models import utcnow
+    from app.game.inputs import Search, SetAutonomy
+    from app.live.rooms.input_gate import Pending
+    from app.live.rooms.tick_rows import _autonomy_row
+
+    sources = set(enum(INPUTS, "source"))
+    assert {Pending(1, Search(), utcnow()).source, Pending(None, Search(), utcnow()).source} == (
+        sources
+    )
+    row = _autonomy_row(1, SetAutonomy("R1", 0.5), 5, 0.5)
+    assert row["source"] in set(enum(AUTONOMY, "source"))

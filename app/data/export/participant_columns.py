@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 from app.constants import ROBOTS
 from app.data.export.schema import (
+    EXCLUDED_BY,
     GROUNDING_SOURCES,
     PARTICIPANT,
     PARTICIPANT_OUTCOMES,
@@ -14,6 +15,7 @@ from app.data.export.schema import (
     PHASES,
     STATISTICS,
     TRIAL,
+    TRUST_REPORT_SOURCES,
     Column,
     Table,
     boolean,
@@ -95,7 +97,7 @@ PARTICIPANTS = Table(
             "excluded_by",
             "who excluded the participant: experimenter (on the console; see "
             "console_actions.csv) or attention_rule; empty if not excluded",
-            enum=("experimenter", "attention_rule"),
+            enum=EXCLUDED_BY,
         ),
         string(
             "exclusion_reason",
@@ -273,7 +275,9 @@ TRUST = Table(
         PARTICIPANT,
         string("phase", "practice or main", enum=PHASES),
         string(
-            "source", "survey (after practice) or probe (after that game)", enum=("survey", "probe")
+            "source",
+            "survey (after practice) or probe (after that game)",
+            enum=TRUST_REPORT_SOURCES,
         ),
     ),
     primary_key=("trial", "receiver"),

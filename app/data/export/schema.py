@@ -8,12 +8,13 @@ from typing import get_args
 
 from app.autonomy.strategies import Period
 from app.constants import ROBOTS
-from app.data.models import TrialStatus
+from app.data.models import AutonomySource, InputSource, TrialStatus
 from app.data.study_models import (
     STORED_OUTCOMES,
     TRIAL_PHASES,
     ParticipantStatus,
 )
+from app.game.inputs import CONTROL_KINDS, PARTICIPANT_KINDS
 from app.trust.events import EVENT_TYPES as TRUST_EVENT_TYPES
 from app.trust.events import HUMAN
 from app.trust.grounding import GROUNDING_SOURCES as TRUST_GROUNDING_SOURCES
@@ -32,6 +33,13 @@ ACTORS = (HUMAN, *ROBOTS)
 PERIODS: tuple[str, ...] = get_args(Period)
 GROUNDING_SOURCES = TRUST_GROUNDING_SOURCES
 STATISTICS = STATISTIC_NAMES
+INPUT_SOURCES = tuple(s.value for s in InputSource)
+AUTONOMY_SOURCES = tuple(s.value for s in AutonomySource)
+INPUT_KINDS = tuple(sorted(PARTICIPANT_KINDS | CONTROL_KINDS))
+#: who excluded a participant (app.data.export.reasons): on the console, or the attention rule
+EXCLUDED_BY = ("experimenter", "attention_rule")
+#: where a reported trust comes from: the survey after practice, the probe after a main game
+TRUST_REPORT_SOURCES = ("survey", "probe")
 POSTERIOR_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 
 

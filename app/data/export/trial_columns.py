@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from app.data.export.schema import (
     ACTORS,
+    AUTONOMY_SOURCES,
     EVENT_TYPES,
     GAME_TIME,
+    INPUT_KINDS,
+    INPUT_SOURCES,
     LOG_KEY,
     LOGGED,
     PARTICIPANT,
@@ -120,8 +123,8 @@ INPUTS = Table(
     (
         *LOGGED,
         integer("seq", "the participant client's sequence number (empty for server inputs)"),
-        string("source", "participant or controller", enum=("participant", "controller")),
-        string("kind", "the input's kind (move, search, inquire, instruct, ...)"),
+        string("source", "participant or controller", enum=INPUT_SOURCES),
+        string("kind", "the input's kind (move, search, inquire, instruct, ...)", enum=INPUT_KINDS),
         boolean("accepted", "the game accepted it"),
         string("reason", "why it was rejected"),
         string("payload", "the input as JSON"),
@@ -232,7 +235,7 @@ AUTONOMY = Table(
             "repair",
             "repair strategies from this tick on, joined by | (none: no repair; empty: unchanged)",
         ),
-        string("source", "initial or controller", enum=("initial", "controller")),
+        string("source", "initial or controller", enum=AUTONOMY_SOURCES),
     ),
     primary_key=("trial", "tick", "robot", "change"),
     foreign_keys=(to_trial(),),

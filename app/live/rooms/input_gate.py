@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime
 
-from app.data.models import TrialStatus
+from app.data.models import InputSource, TrialStatus
 from app.game.inputs import Input, InputError, NotAParticipantInput, parse_participant_input
 from app.live.rooms import messages as p
 from app.live.settings import LiveSettings
@@ -29,7 +29,7 @@ class Pending:
 
     @property
     def source(self) -> str:
-        return "participant" if self.seq is not None else "controller"
+        return InputSource.PARTICIPANT if self.seq is not None else InputSource.CONTROLLER
 
 
 def check_participant_input(

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.data.models import (
     AutonomyChange,
+    AutonomySource,
     GameEventRow,
     OutcomeRow,
     RelationalEventRow,
@@ -58,7 +59,7 @@ def _autonomy_row(
         "robot": control.robot,
         "level": control.level if isinstance(control, SetAutonomy) else None,
         "repair": sorted(control.strategies) if isinstance(control, SetRepair) else None,
-        "source": "controller",
+        "source": AutonomySource.CONTROLLER,
     }
 
 
