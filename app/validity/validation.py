@@ -28,7 +28,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Generic, TypeVar
 
 import numpy as np
 
@@ -57,10 +57,25 @@ from app.validity.metrics import Row, score
 from app.validity.synthetic import SyntheticParticipant
 
 if TYPE_CHECKING:
+    from app.trust.dynamics import DynamicsParams
     from app.trust.dynamics_fit import DynamicsFit
+
+P = TypeVar("P")
 
 
 # -- the methods -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Grounded(Generic[P]):
+    """A method with the parameters it was grounded with: called on a participant, its
+    estimates."""
+
+    method: Callable[[P, SyntheticParticipant], Estimates]
+    params: P
+
+    def __call__(self, p: SyntheticParticipant) -> Estimates:
+        return self.method(self.params, p)
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """One configuration of the filter, as a protocol would set it, under a name."""
@@ -71,11 +86,28 @@ class FilterConfig:
     #: that generated the commands (a diagnostic: what grounding costs), paper's model only
     theta_source: str = "pilot"
 
-    def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
+    def fit(
+        self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]
+    ) -> dict[str, float]:
         """theta from the pilot's practice."""
         ts = self.settings
         result = fit_trials(logs, reported, robots=ROBOTS, memory=ts.memory, model=ts.model())
         return result.params()
+
+    def grounded(
+        self,
+        generator: str,
+        tempo: float,
+        logs: Sequence[TrialLog],
+        reported: Mapping[str, Mapping[str, float]],
+    ) -> Grounded[Mapping[str, float]]:
+        """The method grounded for one cell: theta from the pilot, or the generator's own."""
+        if self.theta_source != "generator":
+            return Grounded(self.run, self.fit(logs, reported))
+        known = generator_theta(generator, tempo)
+        if known is None or not self.settings.model().is_default:
+            raise ValueError(f"the {generator} generator has no BREM theta of this model to use")
+        return Grounded(self.run, known)
 
     def run(self, theta: Mapping[str, float], p: SyntheticParticipant) -> Estimates:
         ts = self.settings
@@ -116,7 +148,21 @@ class DynamicsConfig:
     #: refit the model at each candidate weight (else: fit once per fold, filter at each weight)
     refit: bool = True
 
-    def fit(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]):
+    def grounded(
+        self,
+        generator: str,
+        tempo: float,
+        logs: Sequence[TrialLog],
+        reported: Mapping[str, Mapping[str, float]],
+    ) -> Grounded[DynamicsParams]:
+        """The model grounded on the pilot of one cell (it has no generator's parameters)."""
+        if self.theta_source == "generator":
+            raise ValueError("theta source generator: only the paper's model has a generator theta")
+        return Grounded(self.run, self.fit(logs, reported))
+
+    def fit(
+        self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]
+    ) -> DynamicsParams:
         from app.trust.dynamics import DynamicsParams
         from app.trust.dynamics_fit import (
             PersonData,
@@ -173,7 +219,7 @@ class DynamicsConfig:
             _FULL_FITS[key] = choice.fit
         return choice.fit.params
 
-    def run(self, params, p: SyntheticParticipant) -> Estimates:
+    def run(self, params: DynamicsParams, p: SyntheticParticipant) -> Estimates:
         from app.trust.dynamics import DynamicsFilter
         from app.trust.dynamics_fit import run_trial
 
@@ -270,18 +316,15 @@ def run_cell(
     n_commands = float(np.median([commands(t.log) for p in people for t in p.trials]))
     rows = []
     for config in configs:
-        if config.theta_source == "generator":
-            known = generator_theta(spec.generator, tempo)
-            if known is None or not config.settings.model().is_default:
-                raise ValueError(
-                    f"the {spec.generator} generator has no BREM theta of this model to use"
-                )
-            theta: object = known
+        if isinstance(config, DynamicsConfig):
+            dynamics = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
+            if log is not None:
+                fitted = dynamics.params.to_dict()
+                log(f"{spec.generator} ~{spec.commands:g}: {config.name} fitted {fitted}")
+            est = [dynamics(p) for p in people]
         else:
-            theta = config.fit(pilot_logs, pilot_reported)
-            if log is not None and hasattr(theta, "to_dict"):  # a model's fitted parameters
-                log(f"{spec.generator} ~{spec.commands:g}: {config.name} fitted {theta.to_dict()}")
-        est = [config.run(theta, p) for p in people]  # type: ignore[arg-type]  # theta: the mapping either branch gave
+            brem = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
+            est = [brem(p) for p in people]
         rows.append(score(spec.generator, n_commands, config.name, people, est))
     if baselines:
         window = configs[0].settings.window if configs else 10.0
@@ -333,7 +376,7 @@ def run_cell(
             est = [oracle.run(p, window) for p in people]
             rows.append(score(spec.generator, n_commands, LIMIT, people, est))
         # a configuration that reads the per-trial probes sees more: its own limit beside
-        if any(getattr(c.settings, "probe_observation", False) for c in configs):
+        if any(c.settings.probe_observation for c in configs):
             oracle = limit_method(spec.generator, tempo, spec.seed, probes=True)
             if oracle is not None:
                 est = [oracle.run(p, window) for p in people]
