@@ -262,7 +262,7 @@ def test_analyze_reads_the_export_and_the_database_alike(study: Study, tmp_path:
     from app.analysis.report import FIGURE_LIST
 
     assert html.count("data:image/png;base64,") == len(FIGURE_LIST) and "<script" not in html
-    for name, _title, _make in FIGURE_LIST:
+    for name, _title, _make, _needs in FIGURE_LIST:
         assert all(
             (a / "figures" / f"{name}.{kind}").stat().st_size > 0 for kind in ("png", "svg", "pdf")
         )
