@@ -30,7 +30,17 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from typing import Annotated, Any, ClassVar, Literal, cast, get_args
 
-from pydantic import ConfigDict, Field, Strict, StringConstraints, TypeAdapter, ValidationError
+from pydantic import (
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    Strict,
+    StringConstraints,
+    TypeAdapter,
+    ValidationError,
+)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema
 
 from app.game.scenario import SHELTER
 
@@ -73,8 +83,13 @@ class NotAParticipantInput(InputError):
 
 # A dataclass's `kind` is its discriminator: a keyword-only field with its one value as default
 # (so `Move(3).kind == "move"`), left out of the repr. `__pydantic_config__` makes the schema
-# refuse fields it does not know.
-_CONFIG = ConfigDict(extra="forbid")
+# refuse fields it does not know, and its JSON Schema require `kind`: a message must name it
+# (the union is told apart by it), the default is only Python's.
+def _kind_required(schema: dict[str, Any]) -> None:
+    schema["required"] = [*schema.get("required", []), "kind"]
+
+
+_CONFIG = ConfigDict(extra="forbid", json_schema_extra=_kind_required)
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,6 +261,18 @@ _participant_input: TypeAdapter[ParticipantInput] = TypeAdapter(
 PARTICIPANT_INPUT_SCHEMA: dict[str, Any] = _participant_input.json_schema()
 
 
+class ParticipantInputSchema:
+    """Marks a field kept as a plain dict (checked later, by `parse_participant_input`) with the
+    JSON Schema of a participant input, in the schema of the model that holds it (its input
+    types among that schema's definitions): ``Annotated[dict[str, Any], ParticipantInputSchema]``."""
+
+    @classmethod
+    def __get_pydantic_json_schema__(
+        cls, _schema: CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        return handler(_participant_input.core_schema)
+
+
 def repair_strategies(names: Iterable[str]) -> frozenset[RepairStrategy]:
     """`names` as the strategies of a `SetRepair`; `InputError` if one is not a known strategy."""
     chosen = frozenset(names)
@@ -353,6 +380,7 @@ __all__ = [
     "Move",
     "NotAParticipantInput",
     "ParticipantInput",
+    "ParticipantInputSchema",
     "Present",
     "RepairStrategy",
     "Search",

@@ -40,7 +40,7 @@ def _block(text: str, name: str) -> str:
 
 
 def test_the_types_say_what_the_models_do(written):
-    from app.live.rooms.messages import INPUT_MODELS, PARTICIPANT_KINDS
+    from app.game.inputs import HUMAN_INPUTS, PARTICIPANT_KINDS
 
     # what the server writes has every field; what it reads may lack a defaulted one
     assert "  last_seq: number;" in _block(written, "StateMessage")
@@ -48,10 +48,11 @@ def test_the_types_say_what_the_models_do(written):
     assert "  v?: 1;" in _block(written, "InputMessage")
     # every participant input, by its kind
     union = _block(written, "ParticipantInput")
-    assert set(union.split(" | ")) == {m.__name__ for m in INPUT_MODELS}
-    kinds = set(re.findall(r'kind: "(\w+)";', written))
+    assert set(union.split(" | ")) == {cls.__name__ for cls in HUMAN_INPUTS}
+    assert f"  input: {union};" in _block(written, "InputMessage")  # its schema, not a dict's
+    kinds = set(re.findall(r'kind: "(\w+)";', written))  # required: the union's tag
     assert kinds == set(PARTICIPANT_KINDS)
-    assert '  target: number | "shelter";' in _block(written, "MoveInput")
+    assert '  target: number | "shelter";' in _block(written, "Move")
     # the view: its "schema" key (an alias), and an optional part is nullable
     view = _block(written, "HumanView")
     assert "  schema: number;" in view and "  gas: GasView | null;" in view

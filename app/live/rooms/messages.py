@@ -27,10 +27,10 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import orjson
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from app.constants import INT32_MAX
-from app.game.inputs import PARTICIPANT_INPUT_SCHEMA
+from app.game.inputs import ParticipantInputSchema
 
 VERSION = 1
 #: Longest client message accepted, in characters (a real input is under 100).
@@ -167,7 +167,7 @@ class InputMessage(_ClientModel):
     seq: int = Field(ge=1, le=MAX_SEQ)
     #: a participant input of :mod:`app.game.inputs`, whose schema it is: checked once, by
     #: :func:`app.game.inputs.parse_participant_input` when the room takes it
-    input: Annotated[dict[str, Any], WithJsonSchema(PARTICIPANT_INPUT_SCHEMA)]
+    input: Annotated[dict[str, Any], ParticipantInputSchema]
 
 
 class PingMessage(_ClientModel):
