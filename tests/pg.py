@@ -58,6 +58,7 @@ class Cluster:
         self.data = self.root / "data"
         self.port = _free_port()
         self.user: str | None = None
+        self._migrated: str | None = None  # the template of migrated_database()
         if os.geteuid() == 0:
             self.user = "postgres"
             pw = pwd.getpwnam(self.user)
@@ -93,15 +94,27 @@ class Cluster:
     def url(self, database: str = "postgres") -> str:
         return f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/{database}"
 
-    def new_database(self) -> str:
-        """A new empty database; its SQLAlchemy URL."""
+    def new_database(self, template: str | None = None) -> str:
+        """A new database, empty or a copy of database ``template``; its SQLAlchemy URL."""
         import psycopg
 
         name = f"t{os.getpid()}_{next(_names)}_{int(time.time() * 1000) % 100000}"
+        copy = f' TEMPLATE "{template}"' if template else ""
         with psycopg.connect(f"host=127.0.0.1 port={self.port} user=postgres dbname=postgres",
                              autocommit=True) as conn:  # fmt: skip
-            conn.execute(f'CREATE DATABASE "{name}"')
+            conn.execute(f'CREATE DATABASE "{name}"{copy}')
         return self.url(name)
+
+    def migrated_database(self) -> str:
+        """A new database migrated to the newest revision: a copy of one migrated once for the
+        cluster (PostgreSQL copies a template database far faster than the migrations run)."""
+        if self._migrated is None:
+            from app.data.db import upgrade
+
+            url = self.new_database()
+            upgrade(url)  # its engine is disposed: nobody is connected to the template
+            self._migrated = url.rsplit("/", 1)[1]
+        return self.new_database(template=self._migrated)
 
 
 def start_or_skip() -> Cluster:

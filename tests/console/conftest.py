@@ -22,8 +22,9 @@ CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:
-    return f"sqlite:///{tmp_path / 'console.sqlite'}"
+def db_url(migrated_sqlite_url) -> str:
+    """A migrated SQLite file (``tests/conftest.py``)."""
+    return migrated_sqlite_url
 
 
 def add_account(db_url: str, email: str = EMAIL, password: str = PASSWORD) -> None:

@@ -128,7 +128,8 @@ def test_removed_account_loses_its_session(logged_in, db_url):
     assert logged_in.get("/api/metrics").status_code == 401
 
 
-def test_admin_cli_add_list_remove(db_url, capsys, monkeypatch):
+def test_admin_cli_add_list_remove(tmp_path, capsys, monkeypatch):
+    db_url = f"sqlite:///{tmp_path / 'empty.sqlite'}"  # not migrated: the command migrates it
     monkeypatch.setattr(sys, "stdin", io.StringIO("a long enough password\n"))
     assert main(["admin", "--db", db_url, "add", "Ada@Lab.example", "--password-stdin"]) == 0
     assert "added ada@lab.example" in capsys.readouterr().out

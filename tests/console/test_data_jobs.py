@@ -21,9 +21,9 @@ NAMES = ("-x", "a/b", "Étude ünïcode 試験", "--help")
 
 
 @pytest.fixture
-def db_url(database) -> str:
-    """The console's app on SQLite, then on PostgreSQL."""
-    return database
+def db_url(migrated_database) -> str:
+    """The console's app on SQLite, then on PostgreSQL (migrated: ``tests/conftest.py``)."""
+    return migrated_database
 
 
 CONDITIONS = ("baseline", "baseline", "trust_preserved", "trust_preserved")

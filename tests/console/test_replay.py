@@ -37,9 +37,9 @@ game: {time_limit: 40, explosion_time_min: 25, explosion_time_max: 35, gas_repla
 
 
 @pytest.fixture
-def db_url(database) -> str:
-    """SQLite, then PostgreSQL."""
-    return database
+def db_url(migrated_database) -> str:
+    """SQLite, then PostgreSQL (migrated: ``tests/conftest.py``)."""
+    return migrated_database
 
 
 @pytest.fixture

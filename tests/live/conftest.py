@@ -24,9 +24,9 @@ from app.web.main import create_app
 
 
 @pytest.fixture
-def db_url(database) -> str:
-    """SQLite, then PostgreSQL (``tests/conftest.py``)."""
-    return database
+def db_url(migrated_database) -> str:
+    """SQLite, then PostgreSQL, migrated (``tests/conftest.py``)."""
+    return migrated_database
 
 
 @pytest.fixture

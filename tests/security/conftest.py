@@ -18,8 +18,9 @@ from tests.live.conftest import query  # noqa: F401
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:
-    return f"sqlite:///{tmp_path / 'security.sqlite'}"
+def db_url(migrated_sqlite_url) -> str:
+    """A migrated SQLite file (``tests/conftest.py``)."""
+    return migrated_sqlite_url
 
 
 @pytest.fixture
