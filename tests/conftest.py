@@ -1,13 +1,16 @@
-"""Fixtures shared by every test folder: the databases a test may run against."""
+"""Fixtures shared by every test folder: the databases a test may run against, the in-process
+app (TestClient) on one."""
 
 from __future__ import annotations
 
 import shutil
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
+from starlette.testclient import TestClient
 
 from app.data.db import upgrade
 from tests.pg import Cluster, start_or_skip
@@ -63,3 +66,34 @@ def migrated_database(request: pytest.FixtureRequest) -> str:
     if request.param == "sqlite":
         return request.getfixturevalue("migrated_sqlite_url")
     return request.getfixturevalue("pg_cluster").migrated_database()
+
+
+def app_settings(db_url: str, live: dict[str, Any] | None = None, **settings: Any) -> Any:
+    """The settings of an in-process app on ``db_url``: game time at 10x and the thread writer
+    (no writer process to spawn and stop per test) unless ``live`` says otherwise; ``settings``:
+    the others."""
+    from app.live.settings import LiveSettings
+    from app.web.config import Settings
+
+    live = {"time_scale": 10.0, "writer": "thread", **(live or {})}
+    return Settings(database_url=db_url, live=LiveSettings(**live), **settings)
+
+
+@pytest.fixture
+def start_app() -> Iterator[Callable[..., TestClient]]:
+    """``start_app(settings, clock=None, **options)``: a TestClient (``options``: its own) of the
+    app of ``settings`` with its lifespan started; ``clock`` replaces the wall clock (e.g. a
+    ``ManualClock``). Every one is stopped after the test, the last started first."""
+    from app.web.main import create_app
+
+    started: list[TestClient] = []
+
+    def start(settings: Any, clock: Any = None, **options: Any) -> TestClient:
+        client = TestClient(create_app(settings, clock=clock), **options)
+        client.__enter__()
+        started.append(client)
+        return client
+
+    yield start
+    for client in reversed(started):
+        client.__exit__(None, None, None)

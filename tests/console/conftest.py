@@ -12,9 +12,7 @@ from starlette.testclient import TestClient
 
 from app.console import accounts
 from app.data.db import make_engine, session_factory, upgrade
-from app.live.settings import LiveSettings
-from app.web.config import Settings
-from app.web.main import create_app
+from tests.conftest import app_settings
 
 EMAIL = "lead@lab.example"
 PASSWORD = "correct horse battery"
@@ -38,24 +36,10 @@ def add_account(db_url: str, email: str = EMAIL, password: str = PASSWORD) -> No
 
 
 @pytest.fixture
-def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
-    clients: list[TestClient] = []
-
-    def make(**settings: Any) -> TestClient:
-        live = settings.pop("live", {})
-        live.setdefault("time_scale", 10.0)
-        live.setdefault("writer", "thread")  # no writer process to spawn and stop per test
-        s = Settings(
-            database_url=db_url, live=LiveSettings(**live), metrics_enabled=True, **settings
-        )
-        client = TestClient(create_app(s))
-        client.__enter__()
-        clients.append(client)
-        return client
-
-    yield make
-    for client in reversed(clients):
-        client.__exit__(None, None, None)
+def make_client(db_url, start_app) -> Callable[..., TestClient]:
+    """``make_client(live={...}, **settings)``: a started app on ``db_url`` (``app_settings``
+    of ``tests/conftest.py``, with metrics)."""
+    return lambda **settings: start_app(app_settings(db_url, metrics_enabled=True, **settings))
 
 
 @pytest.fixture

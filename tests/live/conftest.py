@@ -18,9 +18,7 @@ from app.game.engine import replay
 from app.game.inputs import parse_input
 from app.game.settings import GameSettings
 from app.live.rooms.clock import Clock
-from app.live.settings import LiveSettings
-from app.web.config import Settings
-from app.web.main import create_app
+from tests.conftest import app_settings
 
 
 @pytest.fixture
@@ -30,23 +28,15 @@ def db_url(migrated_database) -> str:
 
 
 @pytest.fixture
-def make_client(db_url) -> Iterator[Callable[..., TestClient]]:
+def make_client(db_url, start_app) -> Callable[..., TestClient]:
     """``make_client(clock=None, **live_settings)``: a started TestClient (lifespan run) on
-    ``db_url``; ``clock`` replaces the wall clock (e.g. a ``ManualClock``)."""
-    clients: list[TestClient] = []
+    ``db_url`` (``app_settings`` of ``tests/conftest.py``, with metrics); ``clock`` replaces the
+    wall clock (e.g. a ``ManualClock``)."""
 
     def make(clock: Clock | None = None, **live: Any) -> TestClient:
-        live.setdefault("time_scale", 10.0)
-        live.setdefault("writer", "thread")  # no writer process to spawn and stop per test
-        settings = Settings(database_url=db_url, live=LiveSettings(**live), metrics_enabled=True)
-        client = TestClient(create_app(settings, clock=clock))
-        client.__enter__()
-        clients.append(client)
-        return client
+        return start_app(app_settings(db_url, live, metrics_enabled=True), clock=clock)
 
-    yield make
-    for client in reversed(clients):
-        client.__exit__(None, None, None)
+    return make
 
 
 @pytest.fixture

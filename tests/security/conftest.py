@@ -10,10 +10,8 @@ from typing import Any
 import pytest
 from starlette.testclient import TestClient
 
-from app.live.settings import LiveSettings
-from app.web.config import Settings
 from app.web.limits import ClientLimits
-from app.web.main import create_app
+from tests.conftest import app_settings
 from tests.live.conftest import query  # noqa: F401
 
 
@@ -24,29 +22,15 @@ def db_url(migrated_sqlite_url) -> str:
 
 
 @pytest.fixture
-def make_app(db_url) -> Iterator[Callable[..., Any]]:
-    """``make_app(limits={...}, live={...})``: a started app; ``client(app, address)``."""
-    started: list[TestClient] = []
+def make_app(db_url, start_app) -> Callable[..., Any]:
+    """``make_app(limits={...}, live={...}, **settings)``: a started app (``app_settings`` of
+    ``tests/conftest.py``); ``client(app, address)``."""
 
     def make(limits: dict | None = None, live: dict | None = None, **settings: Any) -> Any:
-        # the thread writer: no writer process to spawn and stop per test
-        live = {"time_scale": 10.0, "writer": "thread", **(live or {})}
-        app = create_app(
-            Settings(
-                database_url=db_url,
-                live=LiveSettings(**live),
-                limits=ClientLimits(**(limits or {})),
-                **settings,
-            )
-        )
-        first = TestClient(app)
-        first.__enter__()
-        started.append(first)
-        return app
+        limited = ClientLimits(**(limits or {}))
+        return start_app(app_settings(db_url, live, limits=limited, **settings)).app
 
-    yield make
-    for client in reversed(started):
-        client.__exit__(None, None, None)
+    return make
 
 
 def client(app: Any, address: str = "10.0.0.1") -> TestClient:
