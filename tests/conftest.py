@@ -1,8 +1,9 @@
 """Fixtures shared by every test folder: the databases a test may run against, the in-process
-app (TestClient) on one."""
+app (TestClient) on one, a folder for screenshots."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import sqlite3
 from collections.abc import Callable, Iterator
@@ -97,3 +98,14 @@ def start_app() -> Iterator[Callable[..., TestClient]]:
     yield start
     for client in reversed(started):
         client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Directory for screenshots (SARTRUST_SHOTS to keep them somewhere)."""
+    where = os.environ.get("SARTRUST_SHOTS")
+    if where:
+        path = Path(where)
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    return tmp_path_factory.mktemp("shots")

@@ -1,14 +1,25 @@
-"""Browser fixtures: one headless Debian chromium for tests/browser (never a downloaded one)."""
+"""Browser fixtures: one headless Debian chromium for tests/browser (never a downloaded one).
+
+The helpers here are shared by every browser test (tests/console's and tests/study's too):
+:func:`launched` (the browser), :func:`watch_errors` (a page's JavaScript errors),
+:func:`checked_page` (a page that must end without any), :func:`console_server` (``sartrust
+serve`` with an experimenter's account) and :func:`log_in`.
+"""
 
 from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from tests.bots.conftest import Server, start_server, stop_server
 from tests.browser.viewports import VIEWPORTS
+from tests.console.conftest import EMAIL, PASSWORD, add_account
 
 CHROMIUM_ARGS = [
     "--headless",
@@ -32,50 +43,87 @@ def chromium_path() -> str:
     return path
 
 
-@pytest.fixture(scope="package")
-def browser():
-    # Package scope, not session: Playwright's sync API keeps an asyncio loop running while it
-    # is open, and later tests (tests/live) call asyncio.run().
+@contextmanager
+def launched() -> Iterator[Any]:
+    """Debian's chromium, headless, through Playwright's sync API (in this thread)."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def watch_errors(page: Any, errors: list[str] | None = None) -> Any:
+    """``page``, its JavaScript errors kept in ``page.js_errors``: ``errors`` (default: a new
+    list; another page's to keep both pages' errors in one)."""
+    found: list[str] = [] if errors is None else errors
+    page.on("pageerror", lambda e: found.append(str(e)))
+    page.js_errors = found
+    return page
+
+
+@contextmanager
+def checked_page(browser: Any, **context: Any) -> Iterator[Any]:
+    """A page in a new context of ``browser`` (``context``: its options, e.g. ``viewport``);
+    its JavaScript errors are in ``page.js_errors`` (:func:`watch_errors`) and there must be
+    none when it closes."""
+    ctx = browser.new_context(**context)
+    page = watch_errors(ctx.new_page())
+    errors = page.js_errors
+    try:
+        yield page
+    finally:
+        ctx.close()
+    assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+@contextmanager
+def console_server(
+    tmp: Path, *, name: str, db_url: str | None = None, **start: Any
+) -> Iterator[Server]:
+    """``sartrust serve`` (tests/bots' ``start_server``) on ``db_url`` (default: a new SQLite
+    file) with the experimenter's account of tests/console (``EMAIL``/``PASSWORD``); stopped on
+    leaving."""
+    server = start_server(tmp, name=name, db_url=db_url, **start)
+    try:
+        add_account(server.database_url, EMAIL, PASSWORD)
+        yield server
+    finally:
+        stop_server(server)
+
+
+def log_in(page: Any, base_url: str, email: str = EMAIL, password: str = PASSWORD) -> None:
+    """Sign in to the console (by default as the experimenter of :func:`console_server`) from
+    its login page, where ``page`` is already or is taken."""
+    if "/login" not in page.url:
+        page.goto(base_url + "/login")
+    page.fill("input[name=email]", email)
+    page.fill("input[name=password]", password)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/console")
+
+
+@pytest.fixture(scope="package")
+def browser():
+    # Package scope, not session: Playwright's sync API keeps an asyncio loop running while it
+    # is open, and later tests (tests/live) call asyncio.run().
+    with launched() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture
 def page(browser):
-    context = browser.new_context(viewport={"width": 1400, "height": 860})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.js_errors = errors
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
+    with checked_page(browser, viewport={"width": 1400, "height": 860}) as page:
+        yield page
 
 
 @pytest.fixture(params=list(VIEWPORTS))
 def tab(browser, request):
     """A page at each of VIEWPORTS in turn (its name in ``viewport_name``), no JavaScript errors."""
     width, height = VIEWPORTS[request.param]
-    context = browser.new_context(viewport={"width": width, "height": height})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.viewport_name = request.param
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
-
-
-@pytest.fixture
-def shots(tmp_path_factory):
-    """Directory for screenshots (SARTRUST_SHOTS to keep them somewhere)."""
-    where = os.environ.get("SARTRUST_SHOTS")
-    if where:
-        path = Path(where)
-        path.mkdir(parents=True, exist_ok=True)
-        return path
-    return tmp_path_factory.mktemp("shots")
+    with checked_page(browser, viewport={"width": width, "height": height}) as page:
+        page.viewport_name = request.param
+        yield page

@@ -15,6 +15,7 @@ from app.data.db import make_engine
 from app.data.export.run import export
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.conftest import watch_errors
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -50,11 +51,7 @@ def context_of(browser, width: int, height: int, *, phone: bool = False, agent: 
     if agent:
         options["user_agent"] = agent
     context = browser.new_context(**options)
-    tab = context.new_page()
-    errors: list[str] = []
-    tab.on("pageerror", lambda e: errors.append(str(e)))
-    tab.js_errors = errors
-    return context, tab
+    return context, watch_errors(context.new_page())
 
 
 def instant_pings(tab) -> None:

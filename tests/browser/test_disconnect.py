@@ -22,6 +22,7 @@ from app.live.policy import REASONS
 from app.study.service import DISCONNECT_END
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.conftest import watch_errors
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -80,14 +81,6 @@ def open_game(tab) -> None:
     tab.wait_for_selector("#link-state[data-state=open]", timeout=30_000)
 
 
-def new_tab(context):
-    tab = context.new_page()
-    errors: list[str] = []
-    tab.on("pageerror", lambda e: errors.append(str(e)))
-    tab.js_errors = errors
-    return tab
-
-
 def rate_and_go(tab) -> None:
     for group in tab.evaluate(
         "() => [...new Set([...document.querySelectorAll('.scale input')].map(i => i.name))]"
@@ -102,7 +95,7 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
     width, height = VIEWPORTS[viewport]
     context = browser.new_context(viewport={"width": width, "height": height})
     try:
-        tab = new_tab(context)
+        tab = watch_errors(context.new_page())
         tab.goto(f"{server.url}/study?PROLIFIC_PID=away-{viewport}&STUDY_ID=s&SESSION_ID=x")
         tab.check('input[name="agree"]')
         tab.click("button[type=submit]")
@@ -153,7 +146,7 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
                 ("abandoned",)
             ]
         # back: the practice page, the trust survey, the team, its game; away again
-        tab = new_tab(context)
+        tab = watch_errors(context.new_page())
         tab.goto(f"{server.url}/p/{code}")
         assert kind(tab) == "practice"
         tab.click('button[value="done"]')
@@ -168,7 +161,7 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
             f"apply the main policy {main}",
         )
         assert second[0][3] == REASONS[main]
-        tab = new_tab(context)
+        tab = watch_errors(context.new_page())
         tab.goto(f"{server.url}/p/{code}")
         if main == "end":
             wait_for(

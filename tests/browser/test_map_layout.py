@@ -13,6 +13,7 @@ import math
 
 import pytest
 
+from tests.browser.conftest import checked_page
 from tests.browser.harness import FakeRoom, next_frames, open_page
 from tests.browser.test_client import make_view, state
 
@@ -145,11 +146,7 @@ def test_unit_overlap_check_catches_a_covered_label():
 
 @pytest.mark.parametrize(("width", "height"), SIZES)
 def test_members_never_cover_labels_or_markers(browser, shots, width, height):
-    context = browser.new_context(viewport={"width": width, "height": height})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    try:
+    with checked_page(browser, viewport={"width": width, "height": height}) as page:
         room = FakeRoom()
         open_page(page, room)
         page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
@@ -169,6 +166,3 @@ def test_members_never_cover_labels_or_markers(browser, shots, width, height):
                 check_page_fits(page, width, height)
                 keys = "open" if shortcuts_open else "closed"
                 page.screenshot(path=str(shots / f"map-{name}-{width}x{height}-keys-{keys}.png"))
-        assert not errors, errors
-    finally:
-        context.close()

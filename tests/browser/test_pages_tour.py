@@ -17,6 +17,7 @@ import pytest
 from tests.admission import AGREE
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.conftest import checked_page
 from tests.browser.harness import next_frames
 from tests.browser.test_map_layout import check_layout
 
@@ -55,13 +56,8 @@ def demo(tmp_path_factory):
 
 @pytest.fixture
 def tab(browser):
-    context = browser.new_context(viewport={"width": SIZES[0][0], "height": SIZES[0][1]})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
+    with checked_page(browser, viewport={"width": SIZES[0][0], "height": SIZES[0][1]}) as page:
+        yield page
 
 
 def slug(text: str) -> str:

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import re
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
+from contextlib import ExitStack
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -14,6 +19,7 @@ from app.console import accounts
 from app.data.db import make_engine, session_factory, upgrade
 from tests.conftest import app_settings
 
+REPO = Path(__file__).resolve().parents[2]
 EMAIL = "lead@lab.example"
 PASSWORD = "correct horse battery"
 CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
@@ -23,6 +29,30 @@ CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 def db_url(migrated_sqlite_url) -> str:
     """A migrated SQLite file (``tests/conftest.py``)."""
     return migrated_sqlite_url
+
+
+def cli(*args: str, stdin: str | None = None) -> str:
+    """``sartrust *args`` in a process of its own, as a lab runs it; what it printed (it must
+    succeed)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", *args],
+        input=stdin, text=True, cwd=REPO, capture_output=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def simulated_study(tmp: Path, name: str, *, participants: int, seed: int) -> str:
+    """The URL of a new SQLite file in ``tmp`` with the study of the short protocol (``SHORT``
+    of test_replay) for ``participants`` synthetic participants (`sartrust simulate`)."""
+    from tests.console.test_replay import SHORT
+
+    url = f"sqlite:///{tmp / f'{name}.sqlite'}"
+    protocol = tmp / f"{name}.yaml"
+    protocol.write_text(SHORT)
+    cli("simulate", "--participants", str(participants), "--seed", str(seed),
+        "--protocol", str(protocol), "--db", url)  # fmt: skip
+    return url
 
 
 def add_account(db_url: str, email: str = EMAIL, password: str = PASSWORD) -> None:
@@ -76,14 +106,40 @@ def session_csrf(client: TestClient) -> str:
     return csrf_of(client.get("/console").text)
 
 
-@pytest.fixture
-def query(db_url) -> Iterator[Callable[..., list[tuple]]]:
+def sql(db_url: str, query: str, **params: Any) -> list[tuple]:
+    """``query`` on ``db_url``, in a transaction of an engine of its own: its rows (none for a
+    statement that returns none)."""
     engine = create_engine(db_url)
-
-    def run(sql: str, **params: Any) -> list[tuple]:
+    try:
         with engine.begin() as conn:
-            result = conn.execute(text(sql), params)
+            result = conn.execute(text(query), params)
             return [tuple(r) for r in result] if result.returns_rows else []
+    finally:
+        engine.dispose()
 
-    yield run
-    engine.dispose()
+
+@pytest.fixture
+def query(db_url) -> Callable[..., list[tuple]]:
+    """``query(sql, **params)``: :func:`sql` on ``db_url``."""
+    return functools.partial(sql, db_url)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's chromium for one module's browser tests (tests/browser/conftest.py). Module
+    scope: Playwright's sync API keeps an asyncio loop running while it is open, and other
+    console tests call asyncio.run()."""
+    from tests.browser.conftest import launched
+
+    with launched() as b:
+        yield b
+
+
+@pytest.fixture
+def open_page(browser) -> Iterator[Callable[..., Any]]:
+    """``open_page(**context_options)``: a page of a new browser context, closed after the test,
+    which fails if the page had JavaScript errors (``checked_page`` of tests/browser)."""
+    from tests.browser.conftest import checked_page
+
+    with ExitStack() as stack:
+        yield lambda **context: stack.enter_context(checked_page(browser, **context))

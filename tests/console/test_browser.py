@@ -18,62 +18,32 @@ from pathlib import Path
 
 import pytest
 
-from tests.bots.conftest import SHORT, start_server, stop_server
-from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
+from tests.bots.conftest import SHORT
+from tests.browser.conftest import console_server, log_in, watch_errors
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
-EMAIL, PASSWORD = "lead@lab.example", "a browser test password"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def shots(tmp_path_factory) -> Path:
-    where = os.environ.get("SARTRUST_SHOTS")
-    path = Path(where) if where else tmp_path_factory.mktemp("console-shots")
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 @pytest.fixture
 def server(tmp_path):
-    server = start_server(tmp_path, name="console-default", time_scale=10.0)
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "admin", "--db", f"sqlite:///{server.db}", "add",
-         EMAIL, "--password-stdin"],
-        input=PASSWORD + "\n", text=True, check=True, cwd=REPO, capture_output=True,
-    )  # fmt: skip
-    yield server
-    stop_server(server)
+    with console_server(tmp_path, name="console-default", time_scale=10.0) as server:
+        yield server
 
 
-def test_console_end_to_end(browser, server, tmp_path, shots):
+def test_console_end_to_end(open_page, server, tmp_path, shots):
     protocol = tmp_path / "pilot-upload.yaml"
     protocol.write_text(
         SHORT.format(name="pilot-upload", trials=2, limit=60, exp_min=40, exp_max=55, extra="")
     )
-    context = browser.new_context(viewport={"width": 1440, "height": 900})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
+    page = open_page(viewport={"width": 1440, "height": 900})
+    context = page.context
 
     # nothing without login: the console redirects to the login page
     page.goto(server.url + "/console")
     assert "/login" in page.url
-    page.fill("input[name=email]", EMAIL)
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/console")
+    log_in(page, server.url)
 
     # create a study from an uploaded protocol
     page.set_input_files("input[name=protocol_file]", str(protocol))
@@ -118,8 +88,7 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
             " tr.querySelector('a[href^=\"/console/trials/\"]'))"
             ".querySelector('a[href^=\"/console/trials/\"]').getAttribute('href')"
         )
-        watch = context.new_page()
-        watch.on("pageerror", lambda e: errors.append(str(e)))
+        watch = watch_errors(context.new_page(), page.js_errors)
         watch.goto(server.url + href)
         watch.wait_for_function("() => document.body.dataset.windows !== undefined")
         before = int(watch.evaluate("document.body.dataset.windows"))
@@ -138,8 +107,7 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
             )
         # the first render shows the windows the page was rendered with, before (here: without)
         # the event stream
-        still = context.new_page()
-        still.on("pageerror", lambda e: errors.append(str(e)))
+        still = watch_errors(context.new_page(), page.js_errors)
         still.route("**/console/api/trials/*/events", lambda route: route.abort())
         still.goto(server.url + href)
         still.wait_for_selector('[data-plot="R2"] .uplot')
@@ -172,8 +140,6 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
     finally:
         bots.kill()
         bots.wait(10)
-    context.close()
-    assert not errors, errors
     print(f"screenshots in {shots}")
     keep = os.environ.get("SARTRUST_CONSOLE_DOC_SHOTS")
     if keep:  # refresh the pictures of docs/console.md
@@ -181,7 +147,7 @@ def test_console_end_to_end(browser, server, tmp_path, shots):
             shutil.copy(shots / name, Path(keep) / name)
 
 
-def test_export_and_report_show_their_progress_and_arrive(browser, server, tmp_path):
+def test_export_and_report_show_their_progress_and_arrive(open_page, server, tmp_path):
     """A study named ``a/b``: the export link shows its progress beside it and the zip
     downloads; the report link shows its progress and then opens the report."""
     import io
@@ -200,15 +166,8 @@ def test_export_and_report_show_their_progress_and_arrive(browser, server, tmp_p
                 add_trial(engine, pid, i, condition=condition, n_events=20, seed=10 * p + i)
     finally:
         engine.dispose()
-    context = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(server.url + "/login")
-    page.fill("input[name=email]", EMAIL)
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/console")
+    page = open_page(viewport={"width": 1440, "height": 900}, accept_downloads=True)
+    log_in(page, server.url)
     row = page.locator('tr[data-study="a/b"]')
     status = row.locator('[data-job-status="export"]')
     assert status.text_content() == ""
@@ -237,5 +196,3 @@ def test_export_and_report_show_their_progress_and_arrive(browser, server, tmp_p
     )
     page.wait_for_url("**/console/data-jobs/*/result", timeout=300_000)
     assert "SARTrust analysis" in page.content()
-    assert not errors, errors
-    context.close()

@@ -16,7 +16,6 @@ import orjson
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from sqlalchemy import create_engine, text
 
 from app.console.replay import diff, patch, state_digest
 from app.data.db import upgrade
@@ -26,6 +25,7 @@ from app.live.trials.factory import build_game
 from app.simulation.study import simulate_study
 from app.study.protocol import load_protocol
 from tests.console.conftest import add_account, login
+from tests.console.conftest import sql as run
 from tests.live.conftest import new_trial, recv_until, send_input
 
 SHORT = """\
@@ -51,16 +51,6 @@ def study_db(db_url, tmp_path) -> str:
     simulate_study(load_protocol(path), db_url, 1, seed=4)
     add_account(db_url)
     return db_url
-
-
-def run(db_url: str, sql: str, **params: Any) -> list[tuple]:
-    engine = create_engine(db_url)
-    try:
-        with engine.begin() as conn:
-            result = conn.execute(text(sql), params)
-            return [tuple(r) for r in result] if result.returns_rows else []
-    finally:
-        engine.dispose()
 
 
 def tokens(db_url: str) -> list[str]:

@@ -9,53 +9,23 @@ full map shows the gas leak the participant's view does not; a tampered log is s
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
 from app.console.replay import state_digest
-from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import blocking, run_axe
-from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
-from tests.console.test_replay import SHORT, logged_replay, run
+from tests.browser.conftest import console_server, log_in
+from tests.console.conftest import simulated_study
+from tests.console.test_replay import logged_replay, run
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-
-REPO = Path(__file__).resolve().parents[2]
-EMAIL, PASSWORD = "lead@lab.example", "a browser test password"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture
 def server(tmp_path):
-    db = tmp_path / "replay.sqlite"
-    url = f"sqlite:///{db}"
-    path = tmp_path / "short.yaml"
-    path.write_text(SHORT)
-    # the command line, as a lab runs it (Playwright's loop runs in this process already)
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "simulate", "--participants", "1", "--seed", "4",
-         "--protocol", str(path), "--db", url],
-        check=True, cwd=REPO, capture_output=True, timeout=600,
-    )  # fmt: skip
-    server = start_server(tmp_path, name="replay-browser", db_url=url)
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "admin", "--db", url, "add", EMAIL, "--password-stdin"],
-        input=PASSWORD + "\n", text=True, check=True, cwd=REPO, capture_output=True,
-    )  # fmt: skip
-    yield server, url
-    stop_server(server)
+    # the command line (Playwright's loop may run in this process already)
+    url = simulated_study(tmp_path, "replay", participants=1, seed=4)
+    with console_server(tmp_path, name="replay-browser", db_url=url) as server:
+        yield server, url
 
 
 def open_replay(page, base: str, token: str) -> None:
@@ -76,7 +46,7 @@ def attr(page, name: str) -> str:
     return page.get_attribute("[data-replay]", name)
 
 
-def test_a_replay_scrubbed_to_a_tick_shows_the_logged_state(browser, server):
+def test_a_replay_scrubbed_to_a_tick_shows_the_logged_state(open_page, server):
     srv, url = server
     tokens = [t for (t,) in run(url, "select token from trials order by id")]
     # the game with the most messages (and a trust-preserved one has repair from tick 0)
@@ -93,15 +63,8 @@ def test_a_replay_scrubbed_to_a_tick_shows_the_logged_state(browser, server):
         " where r.token = :t order by e.tick, e.position",
         t=token,
     )
-    context = browser.new_context(viewport={"width": 1440, "height": 1000})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(srv.url + "/login")
-    page.fill("input[name=email]", EMAIL)
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/console")
+    page = open_page(viewport={"width": 1440, "height": 1000})
+    log_in(page, srv.url)
 
     # reached from the participant's page
     (code,) = run(url, "select code from study_participants")[0]
@@ -171,7 +134,7 @@ def test_a_replay_scrubbed_to_a_tick_shows_the_logged_state(browser, server):
 
     violations = run_axe(page)
     assert blocking(violations) == [], violations
-    assert errors == []
+    assert page.js_errors == []
 
     # a tampered log: the page says where the replay differs, and goes there
     (event_id, tick) = run(
@@ -188,5 +151,3 @@ def test_a_replay_scrubbed_to_a_tick_shows_the_logged_state(browser, server):
     page.click(f"text=Go to tick {tick}")
     assert attr(page, "data-tick") == str(tick)
     assert blocking(run_axe(page)) == []
-    assert errors == []
-    context.close()

@@ -8,63 +8,27 @@ answer with that file; axe finds nothing serious on the page.
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
-from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
-from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
-from tests.console.test_replay import SHORT
+from tests.browser.conftest import console_server, log_in
+from tests.console.conftest import simulated_study
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-REPO = Path(__file__).resolve().parents[2]
-EMAIL, PASSWORD = "lead@lab.example", "a browser test password"
 TYPES = {"svg": "image/svg+xml", "pdf": "application/pdf", "png": "image/png"}
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture
 def server(tmp_path):
-    url = f"sqlite:///{tmp_path / 'report.sqlite'}"
-    path = tmp_path / "short.yaml"
-    path.write_text(SHORT)
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "simulate", "--participants", "4", "--seed", "2",
-         "--protocol", str(path), "--db", url],
-        check=True, cwd=REPO, capture_output=True, timeout=900,
-    )  # fmt: skip
-    server = start_server(tmp_path, name="report-browser", db_url=url)
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "admin", "--db", url, "add", EMAIL, "--password-stdin"],
-        input=PASSWORD + "\n", text=True, check=True, cwd=REPO, capture_output=True,
-    )  # fmt: skip
-    yield server
-    stop_server(server)
+    url = simulated_study(tmp_path, "report", participants=4, seed=2)
+    with console_server(tmp_path, name="report-browser", db_url=url) as server:
+        yield server
 
 
-def test_the_reports_figures_render_and_it_is_accessible(browser, server):
-    context = browser.new_context(viewport={"width": 1280, "height": 900})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(server.url + "/login")
-    page.fill("input[name=email]", EMAIL)
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/console")
+def test_the_reports_figures_render_and_it_is_accessible(open_page, server):
+    page = open_page(viewport={"width": 1280, "height": 900})
+    log_in(page, server.url)
 
     # the study list's report link: the job runs, then the report opens
     page.click('a[data-report][data-job-study="replayshort"]')
@@ -97,5 +61,3 @@ def test_the_reports_figures_render_and_it_is_accessible(browser, server):
         assert len(answer.body()) > 100, href
 
     assert_accessible(page, "the study's report")
-    context.close()
-    assert not errors, errors

@@ -14,20 +14,16 @@ button, and a forced exclude is refused and changes nothing.
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import httpx
 import pytest
-from sqlalchemy import create_engine, text
 
 from app.console import roles
+from tests.console.conftest import cli, simulated_study, sql
 from tests.console.test_replay import SHORT
 from tests.console.test_route_guard import routes
 from tests.live.server_process import ServerProcess
 
-REPO = Path(__file__).resolve().parents[2]
 PASSWORD = "a roles test password"
 ACCOUNTS = {
     "admin": "admin@lab.example",
@@ -84,33 +80,10 @@ def allowed(role: str, need: str) -> bool:
     return roles.allows(None if role == "stranger" else role, need)
 
 
-def cli(*args: str, stdin: str | None = None) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        input=stdin, text=True, cwd=REPO, capture_output=True, timeout=600, check=False,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    return done.stdout
-
-
-def sql(url: str, query: str, **params) -> list[tuple]:
-    engine = create_engine(url)
-    try:
-        with engine.begin() as conn:
-            result = conn.execute(text(query), params)
-            return [tuple(r) for r in result] if result.returns_rows else []
-    finally:
-        engine.dispose()
-
-
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("roles")
-    url = f"sqlite:///{tmp / 'roles.sqlite'}"
-    protocol = tmp / "short.yaml"
-    protocol.write_text(SHORT)
-    cli("simulate", "--participants", "1", "--seed", "4", "--protocol", str(protocol),
-        "--db", url)  # fmt: skip
+    url = simulated_study(tmp, "roles", participants=1, seed=4)
     for role, email in ACCOUNTS.items():
         flags = [] if role == "admin" else ["--member"]
         cli("admin", "--db", url, "add", email, "--password-stdin", *flags, stdin=PASSWORD + "\n")
@@ -300,40 +273,31 @@ def test_the_admin_adds_an_account_with_a_one_time_link(site):
 
 @pytest.mark.browser
 @pytest.mark.slow
-def test_a_viewer_cannot_exclude_in_the_browser(site):
-    from playwright.sync_api import sync_playwright
-
+def test_a_viewer_cannot_exclude_in_the_browser(site, open_page):
     from tests.browser.axe import blocking, run_axe
-    from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
+    from tests.browser.conftest import log_in
 
     server, url = site
     ((code, status),) = sql(url, "select code, status from study_participants")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-        page = browser.new_page()
-        page.goto(server.base + "/login")
-        page.fill("input[name=email]", ACCOUNTS["viewer"])
-        page.fill("input[name=password]", PASSWORD)
-        page.click("button[type=submit]")
-        page.wait_for_url("**/console")
-        page.goto(f"{server.base}/console/participants/{code}")
-        assert page.locator("[data-exclude]").count() == 0
-        assert "not shown to viewers" in page.text_content("body")
-        # the request the form would send, forced from the page: refused, nothing changes
-        answer = page.evaluate(
-            """async (code) => {
-              const csrf = document.querySelector('input[name=csrf_token]').value;
-              const body = new URLSearchParams({csrf_token: csrf, reason: 'forced'});
-              const r = await fetch(`/console/participants/${code}/exclude`,
-                                    {method: 'POST', body, redirect: 'manual'});
-              return r.status;
-            }""",
-            code,
-        )
-        assert answer == 403
-        assert blocking(run_axe(page)) == []
-        page.goto(server.base + "/console")
-        assert page.locator("[data-study=replayshort] [data-role=viewer]").count() == 1
-        assert page.locator("[data-export]").count() == 0  # a viewer reads reports only
-        browser.close()
+    page = open_page()
+    log_in(page, server.base, ACCOUNTS["viewer"], PASSWORD)
+    page.goto(f"{server.base}/console/participants/{code}")
+    assert page.locator("[data-exclude]").count() == 0
+    assert "not shown to viewers" in page.text_content("body")
+    # the request the form would send, forced from the page: refused, nothing changes
+    answer = page.evaluate(
+        """async (code) => {
+          const csrf = document.querySelector('input[name=csrf_token]').value;
+          const body = new URLSearchParams({csrf_token: csrf, reason: 'forced'});
+          const r = await fetch(`/console/participants/${code}/exclude`,
+                                {method: 'POST', body, redirect: 'manual'});
+          return r.status;
+        }""",
+        code,
+    )
+    assert answer == 403
+    assert blocking(run_axe(page)) == []
+    page.goto(server.base + "/console")
+    assert page.locator("[data-study=replayshort] [data-role=viewer]").count() == 1
+    assert page.locator("[data-export]").count() == 0  # a viewer reads reports only
     assert sql(url, "select code, status from study_participants") == [(code, status)]

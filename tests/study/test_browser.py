@@ -13,7 +13,7 @@ import threading
 import pytest
 
 from tests.bots.conftest import start_server, stop_server
-from tests.browser.conftest import CHROMIUM_ARGS, chromium_path
+from tests.browser.conftest import checked_page, launched
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -34,24 +34,15 @@ def server(tmp_path):
 def in_browser(test) -> None:
     """Run `test(page)` with its own chromium, in a thread of its own: Playwright's sync API
     must not share a thread with another Playwright (tests/browser keeps one per session)."""
-    from playwright.sync_api import sync_playwright
-
     failure: list[BaseException] = []
 
     def body() -> None:
         try:
-            with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-                context = browser.new_context(viewport={"width": 1400, "height": 860})
-                page = context.new_page()
-                errors: list[str] = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                try:
-                    test(page)
-                finally:
-                    context.close()
-                    browser.close()
-                assert not errors, f"JavaScript errors on the page: {errors}"
+            with (
+                launched() as browser,
+                checked_page(browser, viewport={"width": 1400, "height": 860}) as page,
+            ):
+                test(page)
         except BaseException as exc:
             failure.append(exc)
 
