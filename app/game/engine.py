@@ -44,9 +44,13 @@ from app.game.state import GameState, check_level
 from app.game.subtasks import Subtasks
 from app.game.texts import REPORT_CONFIDENCE
 from app.game.types import (
+    ABANDONED,
+    COMPLETED,
+    EXPLOSION,
     SEARCH,
     SEEK,
     SHUT,
+    TIME_LIMIT,
     TREAT,
     GameEvent,
     InputResult,
@@ -223,7 +227,7 @@ class Game(GameState):
                 self.step_events.append(
                     self.event(k, "explosion", None, {"building": self.gas_building})
                 )
-                self._finish(k, False, "explosion")
+                self._finish(k, False, EXPLOSION)
                 return
             if not self.alarm and k >= self.density_tick:
                 self.planner.raise_alarm(k, "density")
@@ -243,9 +247,9 @@ class Game(GameState):
                 and self.n_delivered == self.n_injured
                 and not self.leak_open
             ):
-                self._finish(k, True, "completed")
+                self._finish(k, True, COMPLETED)
             elif k >= self.limit_tick:
-                self._finish(k, False, "time_limit")
+                self._finish(k, False, TIME_LIMIT)
         self._schedule()
 
     def _presence_tick(self, k: int) -> None:
@@ -320,7 +324,7 @@ class Game(GameState):
             return self._present(k)
         if isinstance(inp, Abandon):
             if self.outcome is None:
-                self._finish(k, False, "abandoned")
+                self._finish(k, False, ABANDONED)
             return None
         if isinstance(inp, SetAutonomy | SetRepair):
             if inp.robot not in self.robots:
