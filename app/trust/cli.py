@@ -14,6 +14,8 @@ import sys
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, TextIO
 
+from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
+
 if TYPE_CHECKING:
     from app.trust.design import TrialLog
     from app.trust.filter import WindowResult
@@ -72,7 +74,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--memory", metavar="W", type=float, default=30.0, help="memory window in s (30)"
         )
         p.add_argument("--drift", metavar="EPS", type=float, default=0.02, help="drift eps (0.02)")
-        p.add_argument("--prior", choices=("uniform", "reported"), default="uniform")
+        p.add_argument("--prior", choices=PRIORS, default="uniform")
         p.add_argument("--trust", metavar="TRUST.csv", help="reported trust (for --prior reported)")
         p.add_argument(
             "--risk", metavar="SPEC", default="mean", help="mean | meanvar:B | var:A | cvar:A"
@@ -89,7 +91,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         )
         p.add_argument(
             "--drift-model",
-            choices=("uniform", "mixture"),
+            choices=DRIFT_MODELS,
             default="uniform",
             help="uniform (the paper) | mixture: slow Gaussian drift plus sudden change",
         )
@@ -137,7 +139,7 @@ def _model_options(p: argparse.ArgumentParser) -> None:
     """The model extensions of app.trust.model (the default is the paper's li-zhang-2024)."""
     p.add_argument(
         "--effects",
-        choices=("shared", "type_specific"),
+        choices=EFFECTS,
         default="shared",
         help="shared: one trust coefficient (the paper) | type_specific: trust_inquire, trust_instruct",
     )

@@ -36,13 +36,14 @@ from app.trust.errors import NumericalError
 from app.trust.events import HUMAN, RelationalEvent
 from app.trust.fit import theta_vector
 from app.trust.model import DEFAULT_MODEL, ModelSpec
+from app.trust.options import DRIFT_MODELS
 from app.trust.priors import PRIOR_SD, PRIORS, PROBE_SD, prior_distribution
 from app.trust.risk import GRID, RiskMeasure, parse_risk, trust_level
 from app.trust.statistics import StatisticsTracker
 
-#: Drift models of the predict step: the paper's mixing with the uniform law, or a mixture of a
-#: slow Gaussian drift (sd DRIFT_SD per window) and a sudden change (eps, to the uniform law).
-DRIFT_MODELS = ("uniform", "mixture")
+#: Drift models of the predict step (DRIFT_MODELS): the paper's mixing with the uniform law, or a
+#: mixture of a slow Gaussian drift (sd DRIFT_SD per window) and a sudden change (eps, to the
+#: uniform law).
 DRIFT_SD = 0.05
 
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.trust.options import EFFECTS
 from app.trust.statistics import EXTRA_STATISTICS, STATISTIC_NAMES, TRUST_COLUMN
 
-EFFECTS = ("shared", "type_specific")
 BASE_ENDOGENOUS = STATISTIC_NAMES[:TRUST_COLUMN]
 TYPED_TRUST = ("trust_inquire", "trust_instruct")
 DEFAULT_MODEL_NAME = "li-zhang-2024"

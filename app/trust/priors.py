@@ -7,11 +7,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from app.trust.options import PRIORS
 from app.trust.risk import GRID
 
 #: Standard deviation of the G0-centred prior.
 PRIOR_SD = 0.15
-PRIORS = ("uniform", "reported")
 #: sd of the noise of a trust-probe answer, read as an observation of trust (probe_update).
 PROBE_SD = 0.15
 

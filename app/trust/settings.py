@@ -8,13 +8,13 @@ builds its filter from them, and ``sartrust validate`` measures a configuration 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.constants import ROBOTS
 from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.model import ModelSpec
+from app.trust.options import DriftModel, Effects, Prior
 from app.trust.priors import PRIOR_SD, PROBE_SD
 from app.trust.registry import PAPER, resolve
 from app.trust.risk import parse_risk
@@ -34,7 +34,7 @@ class FilterSettings(BaseModel):
     window: float = Field(10.0, gt=0, description="T: window length of the online filter, s")
     memory: float = Field(30.0, gt=0, description="W: memory window of the statistics, s")
     drift: float = Field(0.02, ge=0, le=1, description="eps: drift of the predict step")
-    prior: Literal["uniform", "reported"] = Field(
+    prior: Prior = Field(
         "reported", description="pi_0: uniform, or centred on the trust reported after practice"
     )
     prior_sd: float = Field(PRIOR_SD, gt=0, description="sd of the reported-trust prior")
@@ -43,13 +43,13 @@ class FilterSettings(BaseModel):
         True, description="the filter carries over between a condition's trials"
     )
     # model extensions (docs/model.md §9); the defaults are the paper's model, li-zhang-2024
-    effects: Literal["shared", "type_specific"] = Field(
+    effects: Effects = Field(
         "shared", description="trust effects: one coefficient, or trust_inquire/trust_instruct"
     )
     statistics: tuple[str, ...] = Field(
         (), description="extra statistics of the model: recency, refusal"
     )
-    drift_model: Literal["uniform", "mixture"] = Field(
+    drift_model: DriftModel = Field(
         "uniform", description="predict step: the paper's, or slow Gaussian drift + sudden change"
     )
     drift_sd: float = Field(DRIFT_SD, gt=0, description="sd of the slow drift per window (mixture)")

@@ -12,6 +12,8 @@ import json
 import sys
 from typing import TYPE_CHECKING, Any
 
+from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
+
 if TYPE_CHECKING:
     from app.trust.settings import FilterSettings
     from app.validity.validation import DynamicsConfig, FilterConfig
@@ -42,14 +44,14 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
     p.add_argument("--window", type=float, help="T, s (10)")
     p.add_argument("--memory", type=float, help="W, s (30)")
     p.add_argument("--drift", type=float, help="eps (0.02)")
-    p.add_argument("--prior", choices=("uniform", "reported"), help="(reported)")
+    p.add_argument("--prior", choices=PRIORS, help="(reported)")
     p.add_argument("--prior-sd", type=float, help="(0.15)")
     p.add_argument(
         "--carry-over", choices=("yes", "no"), help="carry the posterior between trials (yes)"
     )
-    p.add_argument("--effects", choices=("shared", "type_specific"), help="(shared)")
+    p.add_argument("--effects", choices=EFFECTS, help="(shared)")
     p.add_argument("--statistics", metavar="LIST", help="extra statistics: recency, refusal")
-    p.add_argument("--drift-model", choices=("uniform", "mixture"), help="(uniform)")
+    p.add_argument("--drift-model", choices=DRIFT_MODELS, help="(uniform)")
     p.add_argument("--drift-sd", type=float, help="slow drift sd of the mixture (0.05)")
     p.add_argument(
         "--probe", choices=("yes", "no"), help="the per-trial probe as an observation (no)"
