@@ -110,13 +110,14 @@ def translations(language: str) -> _gettext.NullTranslations:
 
 
 #: where the texts a page's script shows come from: the script itself, the game engine (a
-#: rule's reason, a robot's sentence) and the trial's socket (its errors), by the catalogs'
-#: source references
+#: rule's reason, a robot's sentence) and the trial's socket (its errors, with the limits they
+#: name), by the catalogs' source references
 CLIENT_SOURCES = (
     "static/js/",
     "app/game/",
     "app/web/client.py",
     "app/web/routes/ws.py",
+    "app/web/limits.py",
     "app/live/",
 )
 

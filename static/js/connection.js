@@ -4,6 +4,7 @@
 // The server resumes a trial with a full `state` message on every (re)connect, so the client
 // never has to replay anything: it only has to reconnect and re-render.
 
+import { N_ } from "./i18n.js";
 import { SERVER } from "./server.js";
 
 export const PROTOCOL_VERSION = SERVER.protocol_version;
@@ -291,7 +292,7 @@ export class InputQueue {
     /** @type {InputEntry} */
     const entry = { seq: 0, input, label, status: "unsent", reason: "", sentAt: Date.now() };
     if (!this.connection.isOpen) {
-      entry.reason = "not connected";
+      entry.reason = N_("not connected");
       this.onChange(entry);
       return entry;
     }
@@ -357,7 +358,7 @@ export class InputQueue {
   abandon() {
     for (const entry of this.pending.values()) {
       entry.status = "unknown";
-      entry.reason = "the trial ended before the server confirmed it";
+      entry.reason = N_("the trial ended before the server confirmed it");
       this.onChange(entry);
     }
     this.pending.clear();

@@ -3,8 +3,9 @@
 // settings: no inline script, which the page's CSP forbids), keyed by the English text. _() looks
 // one of the scripts' texts up and fills in its {fields}; said() does the same for a text the
 // server sent in English (a rule's reason, such as "Building 3 has already been searched."),
-// by the English template it was made from. Without the block (an English page) every text
-// is shown as written.
+// by the English template it was made from. N_() marks a text for the catalog where it is
+// written and returns it unchanged (a pure module's English word, shown later through said()).
+// Without the block (an English page) every text is shown as written.
 
 let STRINGS = null;
 let TEMPLATES = null;
@@ -26,6 +27,11 @@ function strings() {
 
 function fill(text, fields) {
   return text.replace(/\{(\w+)\}/g, (whole, name) => (name in fields ? String(fields[name]) : whole));
+}
+
+/** `text` as it is, marked for the catalog: it is shown through said(). */
+export function N_(text) {
+  return text;
 }
 
 /** `text` in the page's language, with its {fields} filled in. */

@@ -304,3 +304,77 @@ def test_refusals_a_participant_reads_are_catalog_texts(path):
         n for n in unmarked_refusals(source) if "pragma: no cover" not in source.splitlines()[n - 1]
     ]
     assert found == [], path
+
+
+# ---- no literal text a participant's page can meet on the trial's socket ----
+
+#: the error codes only a program that does not follow the protocol meets (the browser client
+#: never sends such a message): their texts stay English, for whoever wrote that program
+PROGRAM_ERRORS = {
+    "MALFORMED",
+    "BAD_VERSION",
+    "UNKNOWN_TYPE",
+    "BAD_INPUT",
+    "FORBIDDEN_INPUT",
+    "TOO_LARGE",
+}
+
+
+def unmarked_socket_texts(source: str) -> list[int]:
+    """The lines of `source` that put a text not marked N_()/Message() into a message the
+    server sends a participant's page: an ``ErrorMessage``'s ``message``, an ``AckMessage``'s
+    ``reason``, a ``ProtocolError``'s text (but for :data:`PROGRAM_ERRORS`), written in the call
+    or in a name assigned in the same function."""
+    import ast
+
+    tree = ast.parse(source)
+    lines = []
+    for fn in [
+        tree,
+        *(n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)),
+    ]:
+        texts = []
+        for node in ast.walk(fn):
+            if not isinstance(node, ast.Call):
+                continue
+            name = getattr(node.func, "attr", getattr(node.func, "id", None))
+            if name == "ProtocolError" and len(node.args) >= 2:
+                code = node.args[0]
+                code_name = getattr(code, "attr", getattr(code, "id", None))
+                if code_name not in PROGRAM_ERRORS:
+                    texts.append(node.args[1])
+            elif name in ("ErrorMessage", "AckMessage"):
+                texts += [k.value for k in node.keywords if k.arg in ("message", "reason")]
+        names = {t.id for t in texts if isinstance(t, ast.Name)}
+        lines += [t.lineno for t in texts if _literal_words(t)]
+        for node in ast.walk(fn):
+            if (
+                isinstance(node, ast.Assign)
+                and _literal_words(node.value)
+                and any(isinstance(t, ast.Name) and t.id in names for t in node.targets)
+            ):
+                lines.append(node.lineno)
+    return sorted(set(lines))
+
+
+def test_the_check_finds_unmarked_socket_texts():
+    assert unmarked_socket_texts('ErrorMessage(code=X, message="busy")') == [1]
+    assert unmarked_socket_texts('ErrorMessage(code=X, message=N_("busy"))') == []
+    assert unmarked_socket_texts(
+        'def f():\n    m = f"at most {n}"\n    ErrorMessage(code=X, message=m)'
+    ) == [2]
+    assert unmarked_socket_texts('AckMessage(seq=1, reason=f"not applied ({e})")') == [1]
+    assert unmarked_socket_texts('ProtocolError(p.OUT_OF_PLACE, f"the trial is {s}", seq)') == [1]
+    assert unmarked_socket_texts('ProtocolError(p.MALFORMED, f"not JSON: {exc}")') == []
+    assert unmarked_socket_texts('ProtocolError(p.RATE_LIMITED, Message("{n} waiting", n=1))') == []
+
+
+def socket_modules() -> list[Path]:
+    return sorted(
+        [*(REPO / "app" / "live").rglob("*.py"), REPO / "app" / "web" / "routes" / "ws.py"]
+    )
+
+
+@pytest.mark.parametrize("path", socket_modules(), ids=lambda p: str(p.relative_to(REPO)))
+def test_what_the_socket_tells_a_participant_is_a_catalog_text(path):
+    assert unmarked_socket_texts(path.read_text(encoding="utf-8")) == [], path

@@ -88,7 +88,7 @@ def test_a_message_flood_is_dropped_and_the_trial_goes_on(make_app, query):
             answered.append(m) or len(answered) == 40))  # fmt: skip
         errors = [m for m in answered if m["type"] == "error"]
         assert len(errors) >= 20 and all(m["code"] == "rate_limited" for m in errors)
-        assert errors[0]["message"].startswith("more than 5 per second")
+        assert errors[0]["message"].startswith("too many messages (at most 5 per second)")
         acks = [m["seq"] for m in answered if m["type"] == "ack"]
         assert len(acks) >= 5 and len(acks) + len(errors) == 40
         assert all(m["tick"] > tick for m in seen if m["type"] == "ack")

@@ -13,8 +13,18 @@ from datetime import datetime
 
 from app.data.models import TrialStatus
 from app.game.inputs import CONTROL_INPUTS, Input, InputError, parse_input
+from app.i18n import N_, Message
 from app.live.rooms import messages as p
 from app.live.settings import LiveSettings
+
+#: how a trial's status reads in a refusal ("the trial is paused"), as a text the page translates
+STATUS_AS = {
+    TrialStatus.PENDING: N_("pending"),
+    TrialStatus.PAUSED: N_("paused"),
+    TrialStatus.ENDED: N_("ended"),
+    TrialStatus.INVALID: N_("invalid"),
+    TrialStatus.INTERRUPTED: N_("interrupted"),
+}
 
 
 @dataclass(slots=True)
@@ -48,10 +58,13 @@ def check_participant_input(
     """
     seq = msg.seq
     if status is not TrialStatus.RUNNING:
-        raise p.ProtocolError(p.OUT_OF_PLACE, f"the trial is {status}", seq)
+        words = STATUS_AS.get(status, str(status))
+        raise p.ProtocolError(p.OUT_OF_PLACE, Message("the trial is {status}", status=words), seq)
     if seq <= last_seq:
         raise p.ProtocolError(
-            p.DUPLICATE_SEQ, f"seq {seq} is not above the last seq {last_seq}", seq
+            p.DUPLICATE_SEQ,
+            Message("seq {seq} is not above the last seq {last}", seq=seq, last=last_seq),
+            seq,
         )
     try:
         inp = parse_input(p.parse_participant_input(msg.input, seq))
@@ -61,13 +74,17 @@ def check_participant_input(
         raise p.ProtocolError(p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq)
     if n_inputs >= live.max_inputs_per_trial:
         raise p.ProtocolError(
-            p.RATE_LIMITED, f"this trial has {live.max_inputs_per_trial} inputs already", seq
+            p.RATE_LIMITED,
+            Message("this trial has {n} inputs already", n=live.max_inputs_per_trial),
+            seq,
         )
     if n_waiting >= live.max_queued_inputs:
         raise p.ProtocolError(
-            p.RATE_LIMITED, f"more than {live.max_queued_inputs} inputs waiting", seq
+            p.RATE_LIMITED,
+            Message("more than {n} inputs waiting", n=live.max_queued_inputs),
+            seq,
         )
     return inp
 
 
-__all__ = ["Pending", "check_participant_input"]
+__all__ = ["STATUS_AS", "Pending", "check_participant_input"]

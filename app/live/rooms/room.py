@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
 from app.game.inputs import Abandon, Input, SetAutonomy, SetRepair
-from app.i18n import N_
+from app.i18n import N_, Message
 from app.live.metrics import LiveMetrics
 from app.live.rooms import messages as p
 from app.live.rooms.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
@@ -149,7 +149,7 @@ class TrialRoom:
         """Add a connection: send it the state; start the trial if it was pending, or resume it
         if it was paused (then every connection, this one included, gets ``resumed``)."""
         if len(self.connections) >= self.live.max_connections:
-            message = f"at most {self.live.max_connections} connections per trial"
+            message = Message("at most {n} connections per trial", n=self.live.max_connections)
             conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
             conn.close(CLOSE_TOO_MANY)
             return False
@@ -245,7 +245,7 @@ class TrialRoom:
             conn.send(p.dump(err.to_message()))
         except Exception:  # a server bug on one message: refuse it, keep the trial and socket
             log.exception("trial %s: a client message could not be handled", self.trial_id)
-            message = "the server could not handle this message"
+            message = N_("the server could not handle this message")
             conn.send(p.dump(p.ErrorMessage(code=p.SERVER_ERROR, message=message)))
 
     def _enqueue_participant(self, conn: Sender, msg: p.InputMessage) -> None:

@@ -21,6 +21,7 @@ from app.data.models import (
     TrustWindow,
 )
 from app.game.inputs import SetAutonomy, SetRepair
+from app.i18n import Message
 from app.live.rooms import messages as p
 from app.live.rooms.input_gate import Pending
 from app.live.storage.writer import WriteSet
@@ -92,7 +93,8 @@ def stage_not_applied(
     error: str,
 ) -> list[p.AckMessage]:
     """Inputs dropped from a failed tick that ran again: logged and acked as not applied."""
-    reason = f"{p.NOT_APPLIED}: the server could not apply this input ({error})"
+    # starts with p.NOT_APPLIED (a literal here, for the catalog)
+    reason = Message("not applied: the server could not apply this input ({error})", error=error)
     acks = []
     for position, q in enumerate(inputs, start=first_position):
         batch.insert(TrialInput, _input_row(trial_id, q, k, t, position, False, reason))

@@ -42,7 +42,15 @@ async def trial_socket(
     for name, key in (("websocket_connects", address), ("trial_connects", trial_token[:64])):
         retry = limiter.hit(name, key)
         if retry is not None:
-            await _too_many(websocket, f"{limiter.describe(name)} at most; retry in {retry} s")
+            limit = limiter.describe_message(name)
+            await _too_many(
+                websocket,
+                Message(
+                    "too many connections: {limit} at most; retry in {seconds} s",
+                    limit=limit,
+                    seconds=retry,
+                ),
+            )
             return
     found = await manager.host(trial_token)
     if isinstance(found, Busy):  # another worker hosts it and keeps it: the client retries
@@ -85,7 +93,10 @@ async def trial_socket(
         return
     conn = Connection(websocket, manager.metrics)
     messages = limiter.own_window("messages")
-    flood = f"more than {limiter.describe('messages')} messages: this one was dropped"
+    flood = Message(
+        "too many messages (at most {limit}): this one was dropped",
+        limit=limiter.describe_message("messages"),
+    )
     sender = asyncio.create_task(conn.run_sender())
     try:
         if room.attach(conn):
@@ -112,11 +123,9 @@ async def trial_socket(
             await asyncio.wait_for(sender, timeout=5)
 
 
-async def _too_many(websocket: WebSocket, detail: str) -> None:
+async def _too_many(websocket: WebSocket, message: str) -> None:
     with contextlib.suppress(Exception):
-        await websocket.send_text(
-            p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=f"too many connections: {detail}"))
-        )
+        await websocket.send_text(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
         await websocket.close(CLOSE_TOO_MANY)
 
 
