@@ -484,6 +484,40 @@ def test_views_of_the_real_engine_render(page, room, shots):
     assert page.locator("#log meter").count() == len(confident)
 
 
+def test_what_the_socket_says_is_shown_in_the_pages_language(page):
+    """The server's refusals are English on the wire; a German page shows them in German."""
+    from app.i18n import Message, translate
+
+    room = FakeRoom()
+    open_page(page, room, language="de")
+    page.wait_for_function("() => window.sartrust && window.sartrust.link.isOpen")
+    room.send(state(make_view()))
+    page.wait_for_selector("#link-state[data-state=open]")
+
+    def shown(box: str, text: str) -> None:
+        german = translate("de", text)
+        assert german != str(text)
+        page.wait_for_function(
+            "([box, text]) => document.getElementById(box).textContent.includes(text)",
+            arg=[box, german],
+        )
+
+    page.click("#btn-status")
+    [first] = wait_inputs(page, room, 1)
+    reason = Message("not applied: the server could not apply this input ({error})", error="X")
+    room.send({"type": "ack", "seq": first["seq"], "tick": 1, "accepted": False, "reason": reason})
+    shown("cmd-feedback", reason)
+    page.click("#btn-status")
+    second = wait_inputs(page, room, 2)[1]
+    paused = Message("the trial is {status}", status=Message("paused"))
+    room.send({"type": "error", "seq": second["seq"], "code": "out_of_place", "message": paused})
+    shown("cmd-feedback", paused)
+    limit = Message("{amount} per {unit}", amount=20, unit=Message("minute"))
+    flood = Message("too many messages (at most {limit}): this one was dropped", limit=limit)
+    room.send({"type": "error", "seq": None, "code": "rate_limited", "message": flood})
+    shown("human-feedback", flood)
+
+
 def test_an_unknown_trial_is_final_no_reconnect(page, room):
     page.clock.pause_at(page.evaluate("Date.now()") + 1000)  # its timers run when we say
     room.send({"type": "error", "seq": None, "code": "unknown_trial", "message": "No such trial."})
