@@ -34,8 +34,7 @@ SERVER = textwrap.dedent(
     from app.live.settings import LiveSettings
     live = LiveSettings(writer="thread", time_scale=10.0, restart_policy="resume")
     if how == "app":
-        import pytest
-from fastapi.testclient import TestClient
+        from fastapi.testclient import TestClient
         from app.web.config import Settings
         from app.web.main import create_app
         app = create_app(Settings(database_url=db_url, live=live))
