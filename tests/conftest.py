@@ -1,11 +1,19 @@
-"""Fixtures shared by every test folder: the databases a test may run against."""
+"""Fixtures shared by every test folder: the databases a test may run against, the in-process
+app (TestClient) on one, a folder for screenshots."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import os
+import shutil
+import sqlite3
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
 
 import pytest
+from starlette.testclient import TestClient
 
+from app.data.db import upgrade
 from tests.pg import Cluster, start_or_skip
 
 
@@ -17,14 +25,87 @@ def pg_cluster() -> Iterator[Cluster]:
     cluster.stop()
 
 
-@pytest.fixture(
-    params=[
-        pytest.param("sqlite", id="sqlite"),
-        pytest.param("postgresql", id="postgresql", marks=pytest.mark.postgresql),
-    ]
-)
+BACKENDS = [
+    pytest.param("sqlite", id="sqlite"),
+    pytest.param("postgresql", id="postgresql", marks=pytest.mark.postgresql),
+]
+
+
+@pytest.fixture(params=BACKENDS)
 def database(request: pytest.FixtureRequest, tmp_path) -> str:
     """An empty database's URL: a SQLite file, then a fresh PostgreSQL database."""
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'db.sqlite'}"
     return request.getfixturevalue("pg_cluster").new_database()
+
+
+@pytest.fixture(scope="session")
+def migrated_sqlite(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A SQLite file migrated to the newest revision, once per session (per worker): tests copy
+    it (:func:`migrated_sqlite_url`) instead of running every migration again (about 0.1 s of CPU
+    each)."""
+    path = tmp_path_factory.mktemp("migrated") / "template.sqlite"
+    upgrade(f"sqlite:///{path}")
+    with sqlite3.connect(path) as conn:  # everything in the main file: nothing left in a WAL
+        conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    conn.close()
+    return path
+
+
+@pytest.fixture
+def migrated_sqlite_url(migrated_sqlite: Path, tmp_path: Path) -> str:
+    """The URL of a migrated SQLite file of the test's own (a copy of :func:`migrated_sqlite`)."""
+    path = tmp_path / "db.sqlite"
+    shutil.copyfile(migrated_sqlite, path)
+    return f"sqlite:///{path}"
+
+
+@pytest.fixture(params=BACKENDS)
+def migrated_database(request: pytest.FixtureRequest) -> str:
+    """A database migrated to the newest revision (what a server's start makes of an empty
+    one): a copy of a SQLite file, then of a PostgreSQL database, migrated once per session."""
+    if request.param == "sqlite":
+        return request.getfixturevalue("migrated_sqlite_url")
+    return request.getfixturevalue("pg_cluster").migrated_database()
+
+
+def app_settings(db_url: str, live: dict[str, Any] | None = None, **settings: Any) -> Any:
+    """The settings of an in-process app on ``db_url``: game time at 10x and the thread writer
+    (no writer process to spawn and stop per test) unless ``live`` says otherwise; ``settings``:
+    the others."""
+    from app.live.settings import LiveSettings
+    from app.web.config import Settings
+
+    live = {"time_scale": 10.0, "writer": "thread", **(live or {})}
+    return Settings(database_url=db_url, live=LiveSettings(**live), **settings)
+
+
+@pytest.fixture
+def start_app() -> Iterator[Callable[..., TestClient]]:
+    """``start_app(settings, clock=None, **options)``: a TestClient (``options``: its own) of the
+    app of ``settings`` with its lifespan started; ``clock`` replaces the wall clock (e.g. a
+    ``ManualClock``). Every one is stopped after the test, the last started first."""
+    from app.web.main import create_app
+
+    started: list[TestClient] = []
+
+    def start(settings: Any, clock: Any = None, **options: Any) -> TestClient:
+        client = TestClient(create_app(settings, clock=clock), **options)
+        client.__enter__()
+        started.append(client)
+        return client
+
+    yield start
+    for client in reversed(started):
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Directory for screenshots (SARTRUST_SHOTS to keep them somewhere)."""
+    where = os.environ.get("SARTRUST_SHOTS")
+    if where:
+        path = Path(where)
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    return tmp_path_factory.mktemp("shots")
