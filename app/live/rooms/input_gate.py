@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime
 
-from app.data.models import TrialStatus
-from app.game.inputs import CONTROL_INPUTS, Input, InputError, parse_input
+from app.data.models import InputSource, TrialStatus
+from app.game.inputs import Input, InputError, NotAParticipantInput, parse_participant_input
 from app.i18n import N_, Message
 from app.live.rooms import messages as p
 from app.live.settings import LiveSettings
@@ -39,7 +39,7 @@ class Pending:
 
     @property
     def source(self) -> str:
-        return "participant" if self.seq is not None else "controller"
+        return InputSource.PARTICIPANT if self.seq is not None else InputSource.CONTROLLER
 
 
 def check_participant_input(
@@ -67,11 +67,11 @@ def check_participant_input(
             seq,
         )
     try:
-        inp = parse_input(p.parse_participant_input(msg.input, seq))
+        inp = parse_participant_input(msg.input)
+    except NotAParticipantInput as exc:
+        raise p.ProtocolError(p.FORBIDDEN_INPUT, str(exc), seq) from None
     except InputError as exc:
-        raise p.ProtocolError(p.BAD_INPUT, str(exc), seq) from None
-    if isinstance(inp, CONTROL_INPUTS):
-        raise p.ProtocolError(p.FORBIDDEN_INPUT, f"{inp.kind!r} is not a participant input", seq)
+        raise p.ProtocolError(p.BAD_INPUT, f"bad input: {exc}", seq) from None
     if n_inputs >= live.max_inputs_per_trial:
         raise p.ProtocolError(
             p.RATE_LIMITED,
