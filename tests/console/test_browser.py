@@ -32,7 +32,9 @@ def server(tmp_path):
         yield server
 
 
-def test_console_end_to_end(open_page, server, tmp_path, shots):
+# ``server`` before ``open_page``: the pages close before the server stops, which waits for an
+# open live view (an event stream) to end
+def test_console_end_to_end(server, open_page, tmp_path, shots):
     protocol = tmp_path / "pilot-upload.yaml"
     protocol.write_text(
         SHORT.format(name="pilot-upload", trials=2, limit=60, exp_min=40, exp_max=55, extra="")
@@ -147,7 +149,7 @@ def test_console_end_to_end(open_page, server, tmp_path, shots):
             shutil.copy(shots / name, Path(keep) / name)
 
 
-def test_export_and_report_show_their_progress_and_arrive(open_page, server, tmp_path):
+def test_export_and_report_show_their_progress_and_arrive(server, open_page, tmp_path):
     """A study named ``a/b``: the export link shows its progress beside it and the zip
     downloads; the report link shows its progress and then opens the report."""
     import io
