@@ -15,10 +15,11 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app.data.console_models import StudyStatus
 from app.data.export.scope import Scope
+from app.data.models import LIVE_STATUSES
 from app.data.repositories import exports
-
-LIVE_TRIALS = ("pending", "running", "paused")
+from app.data.study_models import ParticipantStatus
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ def export_state(s: Session, scope: Scope) -> ExportState:
     return state_of(
         scope,
         exports.participant_statuses(s),
-        exports.trials_in_status(s, LIVE_TRIALS),
+        exports.trials_in_status(s, LIVE_STATUSES),
         exports.study_statuses(s),
     )
 
@@ -77,14 +78,14 @@ def state_of(
     record's status."""
     ids = {p.id for p in scope.participants}
     statuses = [p.status for p in participants if p.id in ids]
-    active = sum(1 for st in statuses if st == "active")
+    active = sum(1 for st in statuses if st == ParticipantStatus.ACTIVE)
     trial_ids = {t.id for t in scope.trials}
-    live = sum(1 for t in live_trials if t.id in trial_ids and t.status in LIVE_TRIALS)
+    live = sum(1 for t in live_trials if t.id in trial_ids and t.status in LIVE_STATUSES)
     names = (
         {scope.selected} if scope.selected is not None else {p.study for p in scope.participants}
     )
     study_status = {r.name: r.status for r in studies if r.name in names}
-    running = active > 0 or live > 0 or any(st != "closed" for st in study_status.values())
+    running = active > 0 or live > 0 or any(st != StudyStatus.CLOSED for st in study_status.values())
     return ExportState(
         state="running" if running else "finished",
         participants=len(statuses),
@@ -94,4 +95,4 @@ def state_of(
     )
 
 
-__all__ = ["LIVE_TRIALS", "ExportState", "export_state", "state_of"]
+__all__ = ["ExportState", "export_state", "state_of"]
