@@ -16,6 +16,7 @@ import urllib.request
 import pytest
 from sqlalchemy import create_engine, text
 
+from app.console.throttle import PERIOD
 from tests.live.server_process import ProxyProcess, ServerProcess
 
 pytestmark = pytest.mark.slow  # each test starts real servers (and HAProxy)
@@ -58,17 +59,30 @@ def db_url(tmp_path) -> str:
 
 
 def test_by_default_forwarded_headers_are_believed_from_nobody(tmp_path, db_url):
-    server = ServerProcess(db_url, tmp_path / "server.log").start()
+    # a small per-address limit, so that its attempts fit in one of the throttle's minutes
+    # however slowly a loaded machine checks passwords
+    limit = 4
+    server = ServerProcess(
+        db_url, tmp_path / "server.log", env={"SARTRUST_LOGIN_ATTEMPTS_PER_ADDRESS": str(limit)}
+    ).start()
     try:
         # one loopback client rotating the header (and the account, so that only the
-        # address's limit applies) is still one address: the 21st attempt gets 429
-        codes = [
-            wrong_login(server.base, {"X-Forwarded-For": f"198.51.100.{i}"}, f"u{i}@lab.example")
-            for i in range(21)
-        ]
+        # address's limit applies) is still one address: it is refused once over the limit
+        codes: list[int] = []
+        started = time.time()
+        while 429 not in codes and len(codes) < 4 * limit:
+            i = len(codes)
+            codes.append(
+                wrong_login(
+                    server.base, {"X-Forwarded-For": f"198.51.100.{i}"}, f"u{i}@lab.example"
+                )
+            )
+        ended = time.time()
     finally:
         server.stop()
-    assert codes == [401] * 20 + [429]
+    assert codes[-1] == 429 and set(codes[:-1]) == {401}, codes
+    if int(started // PERIOD) == int(ended // PERIOD):  # no period boundary: the exact count
+        assert len(codes) == limit + 1, codes
     assert addresses(db_url) == {"127.0.0.1"}
 
 
