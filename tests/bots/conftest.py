@@ -67,7 +67,12 @@ def start_server(
     extra: str = "",
     db_url: str | None = None,
     main: str = "",
+    language: str | None = None,
 ) -> Server:
+    """A server of a short protocol named `name` (with the protocol's lines `extra`, the
+    settings `main` of its main section and, if given, its pages' `language`)."""
+    if language is not None:
+        extra = f"language: {language}\n{extra}"
     protocol = tmp / f"{name}.yaml"
     text = SHORT.format(
         name=name, trials=trials, limit=limit, exp_min=0.6 * limit, exp_max=0.9 * limit,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.browser.languages import PAIRED
 from tests.browser.viewports import VIEWPORTS
 
 CHROMIUM_ARGS = [
@@ -68,6 +69,24 @@ def tab(browser, request):
     yield page
     context.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+@pytest.fixture
+def language(request) -> str:
+    """The test's language: the one paired with its viewport (its ``viewport`` parameter or its
+    ``tab``'s, tests/browser/languages.py); a test parametrised over ``language`` sets it."""
+    params = request.node.callspec.params if hasattr(request.node, "callspec") else {}
+    viewport = params.get("viewport", params.get("tab"))
+    if viewport is None:
+        pytest.fail(f"{request.node.name} has no viewport to pair a language with")
+    return PAIRED[viewport]
+
+
+@pytest.fixture
+def server(servers, language):
+    """The module's study server in the test's language (its module's ``servers`` fixture: a
+    `tests.browser.languages.Servers`)."""
+    return servers[language]
 
 
 @pytest.fixture

@@ -1,10 +1,12 @@
-"""Disconnect policies and the in-game attention question in a real browser, desktop and phone.
+"""Disconnect policies and the in-game attention question in a real browser, on a desktop (in
+English) and a phone (in German).
 
 A participant closes the tab during a game; past the phase's grace the server applies the
 phase's policy (the test waits for the server's action in the database, whatever it takes):
 practice finished by the robots at full autonomy or counted as a failure, the main game marked
 invalid or the participation ended. What the participant meets when they come back, what is
-stored (transitions, control inputs, outcomes) and what is exported say the same. The game's
+stored (transitions, control inputs, outcomes) and what is exported say the same, in the
+codes of every language. The game's
 "are you still there?" question is answered by a click, logged with its latency (axe: no
 serious violation on any of these pages)."""
 
@@ -20,8 +22,9 @@ from app.data.db import make_engine
 from app.data.export.run import export
 from app.live.policy import REASONS
 from app.study.service import DISCONNECT_END
-from tests.bots.conftest import start_server, stop_server
+from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
+from tests.browser.languages import Servers, said, speaks
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -44,15 +47,21 @@ attention_checks:
 
 
 @pytest.fixture(scope="module", params=list(POLICIES))
-def server(request, tmp_path_factory):
+def servers(request, tmp_path_factory):
     practice, main = POLICIES[request.param]
-    s = start_server(
-        tmp_path_factory.mktemp(request.param), name=request.param, limit=60.0,
-        time_scale=4.0, extra=EXTRA.format(practice=practice, main=main),
-    )  # fmt: skip
-    s.policies = (practice, main)
+
+    def start(language: str):
+        s = start_server(
+            tmp_path_factory.mktemp(f"{request.param}-{language}"), name=request.param,
+            limit=60.0, time_scale=4.0, extra=EXTRA.format(practice=practice, main=main),
+            language=language,
+        )  # fmt: skip
+        s.policies = (practice, main)
+        return s
+
+    s = Servers(start)
     yield s
-    stop_server(s)
+    s.close()
 
 
 def wait_for(check, what: str, limit: float = 90.0):
@@ -97,7 +106,9 @@ def rate_and_go(tab) -> None:
 
 
 @pytest.mark.parametrize("viewport", list(VIEWPORTS))
-def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tmp_path, viewport):
+def test_a_participant_who_leaves_each_game_meets_its_policy(
+    server, browser, tmp_path, viewport, language
+):
     practice, main = server.policies
     width, height = VIEWPORTS[viewport]
     context = browser.new_context(viewport={"width": width, "height": height})
@@ -112,7 +123,8 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
         open_game(tab)
         # the attention question of the practice game: shown over the game, answered
         tab.wait_for_selector("#presence:not([hidden])", timeout=30_000)
-        assert "Are you still there?" in tab.inner_text("#presence")
+        assert said(language, "Are you still there?") in tab.inner_text("#presence")
+        speaks(tab, language, f"the attention question ({viewport})")
         assert_accessible(tab, f"the attention question ({viewport})")
         tab.click("#presence-yes")
         tab.wait_for_selector("#presence", state="hidden")
@@ -182,6 +194,8 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
             assert kind(tab) == "outcome"
             assert tab.locator("[data-disconnected]").count() == 1
             assert tab.inner_text("[data-outcome-code]") == "CAWAY9"
+            assert tab.inner_text("h1") == said(language, "Your session has ended")
+            speaks(tab, language, f"the participation ended by a disconnect ({viewport})")
             assert tab.evaluate("document.documentElement.scrollWidth <= innerWidth")
             assert_accessible(tab, f"the participation ended by a disconnect ({viewport})")
             ((status, outcome),) = server.sql(
@@ -196,6 +210,7 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(server, browser, tm
             assert reasons[-1] == (DISCONNECT_END,)
         else:
             assert kind(tab) == "fluency"  # the game is over for them: on to the next page
+            speaks(tab, language, f"the page after an invalid game ({viewport})")
         assert not tab.js_errors
         # the export says the same
         engine = make_engine(server.database_url)

@@ -17,6 +17,7 @@ from app.data.export.run import export
 from app.i18n import translate
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.languages import speaks
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -29,12 +30,6 @@ completion: {code: DE1234}
 demographics: {enabled: true}
 admission: {min_viewport: null}
 """
-
-#: words of an English sentence on the page; none may be left on a German one
-ENGLISH = re.compile(
-    r"\b(the|and|you|You|Your|Please|Continue|Building|Shelter|Step|Time left|Legend|"
-    r"Victims|Robot replies|Withdraw|Practice|Thank you|required)\b"
-)
 
 
 @pytest.fixture(scope="module")
@@ -60,11 +55,7 @@ def play_server(tmp_path_factory):
 
 def german(page, where: str) -> str:
     """The page's visible text, checked to be German: its language and no English words."""
-    assert page.get_attribute("html", "lang") == "de", where
-    text = page.inner_text("body")
-    found = sorted(set(ENGLISH.findall(text)))
-    assert not found, f"{where}: English words {found} in\n{text}"
-    return text
+    return speaks(page, "de", where)
 
 
 def kind(page) -> str | None:

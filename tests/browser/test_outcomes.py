@@ -1,6 +1,7 @@
-"""Outcomes in a real browser, on a desktop and a phone viewport: withdrawn, timed out and
-failed attention each end on their own page with their own code, redirect and words (axe: no
-serious violation), and what is stored and exported says the same (each test on its own)."""
+"""Outcomes in a real browser, on a desktop (in English) and a phone viewport (in German):
+withdrawn, timed out and failed attention each end on their own page with their own code,
+redirect and words in the study's language (axe: no serious violation), and what is stored and
+exported says the same, in the same language-free codes (each test on its own)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ import pytest
 
 from app.data.db import make_engine
 from app.data.export.run import export
-from tests.bots.conftest import start_server, stop_server
+from app.study.protocol.outcomes import Outcome
+from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
+from tests.browser.languages import Servers, said, speaks
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -29,10 +32,18 @@ outcomes:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    s = start_server(tmp_path_factory.mktemp("outcomes"), name="outcomes", extra=EXTRA)
+def servers(tmp_path_factory):
+    def start(language: str):
+        return start_server(
+            tmp_path_factory.mktemp(f"outcomes-{language}"),
+            name="outcomes",
+            extra=EXTRA,
+            language=language,
+        )
+
+    s = Servers(start)
     yield s
-    stop_server(s)
+    s.close()
 
 
 def kind(page) -> str | None:
@@ -49,8 +60,9 @@ def enter(page, server, pid: str) -> str:
     return page.url.split("/")[4]
 
 
-def check_outcome_page(page, name: str) -> None:
+def check_outcome_page(page, name: str, language: str) -> None:
     assert page.locator(f'[data-outcome="{name}"]').count() == 1
+    speaks(page, language, f"{name} ({page.viewport_name})")
     assert page.evaluate("document.documentElement.scrollWidth <= innerWidth"), name
     assert_accessible(page, f"{name} ({page.viewport_name})")
 
@@ -95,20 +107,28 @@ def stored(server, code: str) -> tuple:
     return row
 
 
-def test_withdrawn(server, tab, tmp_path):
+def instructions(action: str, *, code: bool, language: str) -> str:
+    """What an outcome of `action` tells the participant to do, in `language`."""
+    return said(language, Outcome(action=action).instructions(code))
+
+
+def test_withdrawn(server, tab, tmp_path, language):
     pid = f"wd-{tab.viewport_name}"
     code = enter(tab, server, pid)
     tab.click("[data-withdraw]")
     assert kind(tab) == "withdraw"
     tab.click("[data-withdraw-confirm]")
     assert kind(tab) == "outcome"
-    check_outcome_page(tab, "withdrawn")
+    check_outcome_page(tab, "withdrawn", language)
     assert tab.inner_text("[data-outcome-code]") == "CWDRAW1"
     assert (
         tab.get_attribute("[data-redirect]", "href")
         == f"https://example.org/done?cc=CWDRAW1&p={pid}"
     )
-    assert "enter this code" in tab.inner_text("[data-outcome-instructions]")
+    assert tab.inner_text("[data-outcome-instructions]") == instructions(
+        "return", code=True, language=language
+    )
+    # stored and exported in the codes of every language (the phone's run: a German study)
     assert stored(server, code) == ("withdrawn", "withdrawn", "CWDRAW1")
     assert exported(server, tmp_path, pid) == ("withdrawn", "CWDRAW1")
     tab.go_back()  # no way back into the study
@@ -116,22 +136,24 @@ def test_withdrawn(server, tab, tmp_path):
     assert kind(tab) == "outcome"
 
 
-def test_timed_out(server, tab, tmp_path):
+def test_timed_out(server, tab, tmp_path, language):
     pid = f"to-{tab.viewport_name}"
     code = enter(tab, server, pid)
     # the participant's last move was two hours ago (main.dropout_after_minutes: 60)
     backdate(server, code, hours=2)
     tab.reload()
     assert kind(tab) == "outcome"
-    check_outcome_page(tab, "timed_out")
-    assert "Your session has ended" in tab.inner_text("h1")
+    check_outcome_page(tab, "timed_out", language)
+    assert tab.inner_text("h1") == said(language, "Your session has ended")
     assert tab.locator("[data-outcome-code]").count() == 0  # no code: return the submission
-    assert "Return submission" in tab.inner_text("[data-outcome-instructions]")
+    assert tab.inner_text("[data-outcome-instructions]") == instructions(
+        "return", code=False, language=language
+    )
     assert stored(server, code) == ("dropped", "timed_out", None)
     assert exported(server, tmp_path, pid) == ("timed_out", "")
 
 
-def test_failed_attention(server, tab, tmp_path):
+def test_failed_attention(server, tab, tmp_path, language):
     pid = f"fa-{tab.viewport_name}"
     code = enter(tab, server, pid)
     tab.click("button[type=submit]")
@@ -139,8 +161,10 @@ def test_failed_attention(server, tab, tmp_path):
     tab.check('input[name="att1"][value="2"]')
     tab.click("button[type=submit]")
     assert kind(tab) == "debrief"
-    check_outcome_page(tab, "failed_attention")
+    check_outcome_page(tab, "failed_attention", language)
     assert tab.inner_text("[data-outcome-code]") == "CATTN22"
-    assert "review your submission" in tab.inner_text("[data-outcome-instructions]")
+    assert tab.inner_text("[data-outcome-instructions]") == instructions(
+        "review", code=True, language=language
+    )
     assert stored(server, code) == ("excluded", "failed_attention", "CATTN22")
     assert exported(server, tmp_path, pid) == ("failed_attention", "CATTN22")

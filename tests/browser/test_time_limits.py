@@ -1,13 +1,15 @@
-"""A page's time limit in a real browser, desktop and phone: the countdown is shown (axe: no
-serious violation), and when it runs out the browser asks again and the server ends the
-session with outcome timed_out, the limit named in the log."""
+"""A page's time limit in a real browser, on a desktop (in English) and a phone (in German): the
+countdown is shown in the study's language (axe: no serious violation), and when it runs out
+the browser asks again and the server ends the session with outcome timed_out, the limit named
+in the log."""
 
 from __future__ import annotations
 
 import pytest
 
-from tests.bots.conftest import start_server, stop_server
+from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
+from tests.browser.languages import Servers, said, speaks
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -18,32 +20,41 @@ EXTRA = "time_limits: {pages: {instructions: 0.05}}\nadmission: {min_viewport: n
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    s = start_server(tmp_path_factory.mktemp("limits"), name="limits", extra=EXTRA)
+def servers(tmp_path_factory):
+    def start(language: str):
+        return start_server(
+            tmp_path_factory.mktemp(f"limits-{language}"),
+            name="limits",
+            extra=EXTRA,
+            language=language,
+        )
+
+    s = Servers(start)
     yield s
-    stop_server(s)
+    s.close()
 
 
-def _instructions(tab, server, pid: str) -> str:
+def _instructions(tab, server, pid: str, language: str) -> str:
     tab.goto(f"{server.url}/study?PROLIFIC_PID={pid}&STUDY_ID=s&SESSION_ID=x")
     tab.check('input[name="agree"]')
     tab.click("button[type=submit]")
     assert kind(tab) == "instructions"
     box = tab.locator("[data-countdown]")
     assert box.get_attribute("data-countdown-kind") == "page"
-    assert "Time left on this page" in box.inner_text()
+    assert said(language, "Time left on this page") in box.inner_text()
     return tab.url.split("/")[4]
 
 
 @pytest.mark.parametrize("viewport", list(VIEWPORTS))
-def test_the_countdown_page_is_accessible(server, browser, viewport):
+def test_the_countdown_page_is_accessible(server, browser, viewport, language):
     width, height = VIEWPORTS[viewport]
     context = browser.new_context(viewport={"width": width, "height": height})
     # without its script the countdown stands still: axe sees the page as it is drawn
     context.route("**/js/countdown.js", lambda route: route.abort())
     tab = context.new_page()
     try:
-        _instructions(tab, server, f"axe-{viewport}")
+        _instructions(tab, server, f"axe-{viewport}", language)
+        speaks(tab, language, f"instructions with a countdown ({language})")
         assert tab.evaluate("document.documentElement.scrollWidth <= innerWidth")
         assert_accessible(tab, f"instructions with a countdown ({viewport})")
     finally:
@@ -51,14 +62,15 @@ def test_the_countdown_page_is_accessible(server, browser, viewport):
 
 
 @pytest.mark.parametrize("viewport", list(VIEWPORTS))
-def test_the_countdown_runs_out_and_the_session_ends(server, browser, viewport):
+def test_the_countdown_runs_out_and_the_session_ends(server, browser, viewport, language):
     width, height = VIEWPORTS[viewport]
     context = browser.new_context(viewport={"width": width, "height": height})
     tab = context.new_page()
     try:
-        code = _instructions(tab, server, f"lim-{viewport}")
+        code = _instructions(tab, server, f"lim-{viewport}", language)
         tab.wait_for_selector('[data-outcome="timed_out"]', timeout=60_000)
-        assert "Your session has ended" in tab.inner_text("h1")
+        assert tab.inner_text("h1") == said(language, "Your session has ended")
+        speaks(tab, language, f"timed out ({language})")
         ((status, outcome),) = server.sql(
             "select status, outcome from study_participants where code = ?", code
         )
