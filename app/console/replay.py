@@ -34,7 +34,7 @@ from app.console import trial_details as details
 from app.data.models import GameEventRow, RelationalEventRow, Trial, TrialStatus
 from app.data.repositories import trials as trials_repo
 from app.game.engine import Game
-from app.game.inputs import SetAutonomy, SetRepair, parse_input
+from app.game.inputs import SetAutonomy, SetRepair, restore_input
 from app.game.types import Outcome
 from app.live.rooms.controller import TrialContext
 from app.live.rooms.messages import NOT_APPLIED
@@ -450,7 +450,7 @@ def replay_log(log: TrialLog, start: int = 0, stop: int | None = None) -> dict[s
         k = game.tick + 1
         logged = log.inputs.get(k, [])
         inputs = [
-            parse_input(i["payload"])
+            restore_input(i["payload"])
             for i in logged
             if not (i["reason"] or "").startswith(NOT_APPLIED)
         ]
