@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from tests.bots.conftest import Server, start_server, stop_server
+from tests.browser.languages import PAIRED
 from tests.browser.viewports import VIEWPORTS
 from tests.console.conftest import EMAIL, PASSWORD, add_account
 
@@ -127,3 +128,21 @@ def tab(browser, request):
     with checked_page(browser, viewport={"width": width, "height": height}) as page:
         page.viewport_name = request.param
         yield page
+
+
+@pytest.fixture
+def language(request) -> str:
+    """The test's language: the one paired with its viewport (its ``viewport`` parameter or its
+    ``tab``'s, tests/browser/languages.py); a test parametrised over ``language`` sets it."""
+    params = request.node.callspec.params if hasattr(request.node, "callspec") else {}
+    viewport = params.get("viewport", params.get("tab"))
+    if viewport is None:
+        pytest.fail(f"{request.node.name} has no viewport to pair a language with")
+    return PAIRED[viewport]
+
+
+@pytest.fixture
+def server(servers, language):
+    """The module's study server in the test's language (its module's ``servers`` fixture: a
+    `tests.browser.languages.Servers`)."""
+    return servers[language]
