@@ -59,6 +59,9 @@ from app.validity.synthetic import SyntheticParticipant
 if TYPE_CHECKING:
     from app.trust.dynamics import DynamicsParams
     from app.trust.dynamics_fit import DynamicsFit
+    from app.validity.hawkes import HawkesOracle
+    from app.validity.limits_brem import BremOracle
+    from app.validity.limits_renewal import RenewalOracle
 
 P = TypeVar("P")
 
@@ -399,7 +402,9 @@ LIMIT = "limit (exact posterior)"
 LIMIT_PROBES = "limit with probes (exact posterior)"
 
 
-def limit_method(generator: str, tempo: float, seed: int = 0, *, probes: bool = False):
+def limit_method(
+    generator: str, tempo: float, seed: int = 0, *, probes: bool = False
+) -> HawkesOracle | BremOracle | RenewalOracle | None:
     """The exact posterior of a generator whose posterior can be computed, or None (with
     `probes`: the posterior that also reads each trial's probe, where built)."""
     if generator == "hawkes" and not probes:
