@@ -218,6 +218,8 @@ def run(args: argparse.Namespace) -> int:
         # a websocket frame is read whole before the app sees it: keep it near the protocol's
         # 4096-character limit instead of uvicorn's 16 MiB
         ws_max_size=WS_MAX_BYTES,
+        # a stop waits this long for open requests, then cancels them (live views end at once)
+        timeout_graceful_shutdown=STOP_GRACE_SECONDS,
     )
     server = NotifyingServer(config)  # uvicorn.run's server, telling NOTIFY_SOCKET it listens
     with contextlib.suppress(KeyboardInterrupt):
@@ -289,5 +291,8 @@ def log_config(fmt: str) -> dict:
 STARTUP_FAILURE = 3
 #: largest websocket message uvicorn reads (bytes): the protocol's limit in UTF-8, with room
 WS_MAX_BYTES = 4 * 4096
+#: seconds a stop waits for open HTTP requests before it cancels them (websockets are closed
+#: with 1012 at once and resume elsewhere; live views end at the stop)
+STOP_GRACE_SECONDS = 10
 
 __all__ = ["WS_MAX_BYTES", "build_parser", "run"]

@@ -46,4 +46,9 @@ class NotifyingServer(uvicorn.Server):
 
     async def shutdown(self, sockets: Any = None) -> None:
         notify("STOPPING=1")
+        # uvicorn waits for open responses before the app's own shutdown: a console's live view
+        # (a stream without end) would hold the stop for as long as its browser stays
+        state = getattr(self.config.app, "state", None)
+        if state is not None:
+            state.stopping = True
         await super().shutdown(sockets)

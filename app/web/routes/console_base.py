@@ -123,7 +123,8 @@ async def end_live_trial(request: Request, token: str | None, reason: str) -> bo
 async def _sse(request: Request, values: AsyncIterator[Any]) -> AsyncIterator[bytes]:
     try:
         async for value in values:
-            if await request.is_disconnected():
+            # the browser went away, or the server is stopping (the view reconnects to another)
+            if await request.is_disconnected() or getattr(request.app.state, "stopping", False):
                 break
             text = value if isinstance(value, bytes) else dumps(value).encode()
             yield b"data: " + text + b"\n\n"
