@@ -13,10 +13,12 @@ sentence left)."""
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
 
 from app.i18n import translate
-from tests.bots.conftest import Server, stop_server
+from tests.bots.conftest import Server, start_server, stop_server
 
 #: the two languages of a study's pages: the source language and a translated one
 LANGUAGES = ("en", "de")
@@ -67,3 +69,18 @@ class Servers:
         for server in self.running.values():
             stop_server(server)
         self.running.clear()
+
+
+@contextmanager
+def study_servers(tmp_path_factory: Any, name: str, **start: Any) -> Iterator[Servers]:
+    """A module's :class:`Servers` of one protocol (``start_server``'s keywords; its folders
+    ``NAME-LANGUAGE``), stopped on leaving."""
+    servers = Servers(
+        lambda language: start_server(
+            tmp_path_factory.mktemp(f"{name}-{language}"), name=name, language=language, **start
+        )
+    )
+    try:
+        yield servers
+    finally:
+        servers.close()

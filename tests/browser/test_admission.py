@@ -15,10 +15,9 @@ import pytest
 
 from app.data.db import make_engine
 from app.data.export.run import export
-from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
 from tests.browser.conftest import watch_errors
-from tests.browser.languages import LANGUAGES, Servers, said, speaks
+from tests.browser.languages import LANGUAGES, said, speaks, study_servers
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -69,19 +68,10 @@ FIREFOX = "Mozilla/5.0 (X11; Linux x86_64; rv:120.0) Gecko/20100101 Firefox/120.
 @pytest.fixture(scope="module")
 def servers(tmp_path_factory):
     # game time at wall speed: a game runs long enough to resize its window
-    def start(language: str):
-        return start_server(
-            tmp_path_factory.mktemp(f"admission-{language}"),
-            name="admission",
-            limit=120.0,
-            time_scale=1.0,
-            extra=EXTRA,
-            language=language,
-        )
-
-    s = Servers(start)
-    yield s
-    s.close()
+    with study_servers(
+        tmp_path_factory, "admission", limit=120.0, time_scale=1.0, extra=EXTRA
+    ) as s:
+        yield s
 
 
 def context_of(browser, width: int, height: int, *, phone: bool = False, agent: str | None = None):

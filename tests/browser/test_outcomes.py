@@ -12,9 +12,8 @@ import pytest
 from app.data.db import make_engine
 from app.data.export.run import export
 from app.study.protocol.outcomes import Outcome
-from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
-from tests.browser.languages import Servers, said, speaks
+from tests.browser.languages import said, speaks, study_servers
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -33,17 +32,8 @@ outcomes:
 
 @pytest.fixture(scope="module")
 def servers(tmp_path_factory):
-    def start(language: str):
-        return start_server(
-            tmp_path_factory.mktemp(f"outcomes-{language}"),
-            name="outcomes",
-            extra=EXTRA,
-            language=language,
-        )
-
-    s = Servers(start)
-    yield s
-    s.close()
+    with study_servers(tmp_path_factory, "outcomes", extra=EXTRA) as s:
+        yield s
 
 
 def kind(page) -> str | None:

@@ -7,9 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
-from tests.browser.languages import Servers, said, speaks
+from tests.browser.languages import said, speaks, study_servers
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
 
@@ -21,17 +20,8 @@ EXTRA = "time_limits: {pages: {instructions: 0.05}}\nadmission: {min_viewport: n
 
 @pytest.fixture(scope="module")
 def servers(tmp_path_factory):
-    def start(language: str):
-        return start_server(
-            tmp_path_factory.mktemp(f"limits-{language}"),
-            name="limits",
-            extra=EXTRA,
-            language=language,
-        )
-
-    s = Servers(start)
-    yield s
-    s.close()
+    with study_servers(tmp_path_factory, "limits", extra=EXTRA) as s:
+        yield s
 
 
 def _instructions(tab, server, pid: str, language: str) -> str:
