@@ -15,9 +15,10 @@ import logging
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from app.data.models import TRANSITIONS, Trial, TrialStatus, utcnow
+from app.data.models import TRIAL_MACHINE, Trial, TrialStatus, utcnow
+from app.data.state_machine import IllegalTransition
 from app.game.inputs import Abandon, Input, SetAutonomy, SetRepair
-from app.i18n import N_
+from app.i18n import N_, Message
 from app.live.metrics import LiveMetrics
 from app.live.rooms import messages as p
 from app.live.rooms.connection import CLOSE_SERVER_ERROR, CLOSE_TOO_MANY, Connection, Sender
@@ -40,10 +41,6 @@ if TYPE_CHECKING:
     from app.game.engine import Game
 
 log = logging.getLogger(__name__)
-
-
-class IllegalTransition(RuntimeError):
-    pass
 
 
 class TrialRoom:
@@ -149,7 +146,7 @@ class TrialRoom:
         """Add a connection: send it the state; start the trial if it was pending, or resume it
         if it was paused (then every connection, this one included, gets ``resumed``)."""
         if len(self.connections) >= self.live.max_connections:
-            message = f"at most {self.live.max_connections} connections per trial"
+            message = Message("at most {n} connections per trial", n=self.live.max_connections)
             conn.send(p.dump(p.ErrorMessage(code=p.RATE_LIMITED, message=message)))
             conn.close(CLOSE_TOO_MANY)
             return False
@@ -186,15 +183,16 @@ class TrialRoom:
     def transition(
         self, new: TrialStatus, reason: str | None = None, batch: WriteSet | None = None
     ) -> None:
-        """Move to ``new`` (checked against :data:`TRANSITIONS`) and log it durably.
+        """Move to ``new`` (checked by :data:`~app.data.models.TRIAL_MACHINE`: an illegal move is
+        an :class:`~app.data.state_machine.IllegalTransition` and changes nothing) and log it
+        durably.
 
         A failed room (:meth:`fail`) writes nothing more: its memory is ahead of the log (its
         game's tick too), and its trial is rebuilt from the log (:class:`app.live.trials.revival.Revival`)."""
         if self.failed:
             return
         old = self.status
-        if new not in TRANSITIONS[old]:
-            raise IllegalTransition(f"trial {self.trial_id}: {old} -> {new} is not allowed")
+        TRIAL_MACHINE.check(old, new, f"trial {self.trial_id}")
         self.status = new
         now = self._loop_time()
         ws = batch if batch is not None else WriteSet()
@@ -245,7 +243,7 @@ class TrialRoom:
             conn.send(p.dump(err.to_message()))
         except Exception:  # a server bug on one message: refuse it, keep the trial and socket
             log.exception("trial %s: a client message could not be handled", self.trial_id)
-            message = "the server could not handle this message"
+            message = N_("the server could not handle this message")
             conn.send(p.dump(p.ErrorMessage(code=p.SERVER_ERROR, message=message)))
 
     def _enqueue_participant(self, conn: Sender, msg: p.InputMessage) -> None:
