@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from app.trust.design import TrialLog
 from app.trust.offline import window_bounds
 from app.trust.risk import GRID
+
+if TYPE_CHECKING:
+    from app.validity.synthetic import SyntheticParticipant
 
 #: Half the grid step: a grid point stands for trust within this of it (coverage).
 HALF_STEP = 0.05
@@ -64,4 +68,20 @@ def band(posterior: np.ndarray, grid: np.ndarray = GRID) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-__all__ = ["BAND", "HALF_STEP", "Estimates", "band", "trial_windows"]
+def window_estimates(
+    p: SyntheticParticipant,
+    window: float,
+    per_robot: Mapping[str, Mapping[tuple[str, float], tuple[float, float, float]]],
+) -> Estimates:
+    """A posterior's ``{robot: {(trial, t_k): (mean, q0.1, q0.9)}}`` as a method's estimates at
+    every window end (its band on the table's grid: half a step wider each side)."""
+    out = Estimates()
+    for trial in p.trials:
+        for t_k, _ in trial_windows(trial.log, window):
+            for r, posteriors in per_robot.items():
+                mean, lo, hi = posteriors[(trial.log.trial, t_k)]
+                out.add(trial.log.trial, t_k, r, mean, lo + HALF_STEP, hi - HALF_STEP)
+    return out
+
+
+__all__ = ["BAND", "HALF_STEP", "Estimates", "band", "trial_windows", "window_estimates"]

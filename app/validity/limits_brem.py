@@ -46,7 +46,7 @@ from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import HUMAN, MODELLED_TYPES
 from app.trust.statistics import StatisticsTracker
-from app.validity.estimates import HALF_STEP, Estimates, trial_windows
+from app.validity.estimates import Estimates, trial_windows, window_estimates
 from app.validity.synthetic import SyntheticParticipant
 
 LO, HI = 0.05, 0.95  # the walk's clip
@@ -159,14 +159,7 @@ class BremOracle:
         self.p_drop = p_drop
 
     def run(self, p: SyntheticParticipant, window: float = 10.0) -> Estimates:
-        out = Estimates()
-        per_robot = {r: self.posteriors(p, r, window) for r in ROBOTS}
-        for trial in p.trials:
-            for t_k, _ in trial_windows(trial.log, window):
-                for r in ROBOTS:
-                    mean, lo, hi = per_robot[r][(trial.log.trial, t_k)]
-                    out.add(trial.log.trial, t_k, r, mean, lo + HALF_STEP, hi - HALF_STEP)
-        return out
+        return window_estimates(p, window, {r: self.posteriors(p, r, window) for r in ROBOTS})
 
     def posteriors(
         self, p: SyntheticParticipant, robot: str, window: float = 10.0

@@ -49,7 +49,7 @@ from app.constants import ROBOTS
 from app.trust.design import TrialLog
 from app.trust.events import COMPLY, HUMAN, INQUIRE, INSTRUCT, REFUSE
 from app.trust.outcomes import FAILURE, SUCCESS
-from app.validity.estimates import HALF_STEP, Estimates, trial_windows
+from app.validity.estimates import Estimates, trial_windows, window_estimates
 from app.validity.synthetic import SyntheticParticipant
 
 START = {"R1": (0.65, 0.9), "R2": (0.2, 0.8)}
@@ -106,14 +106,8 @@ class RenewalOracle:
         self.max_seen = 0  # the most recursion states held at once (a diagnostic)
 
     def run(self, p: SyntheticParticipant, window: float = 10.0) -> Estimates:
-        out = Estimates()
         per_robot = {r: dict(self.posteriors(p, r, window)) for r in ROBOTS}
-        for trial in p.trials:
-            for t_k, _ in trial_windows(trial.log, window):
-                for r in ROBOTS:
-                    mean, lo, hi = per_robot[r][(trial.log.trial, t_k)]
-                    out.add(trial.log.trial, t_k, r, mean, lo + HALF_STEP, hi - HALF_STEP)
-        return out
+        return window_estimates(p, window, per_robot)
 
     def posteriors(
         self, p: SyntheticParticipant, robot: str, window: float = 10.0
