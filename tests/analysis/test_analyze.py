@@ -136,6 +136,7 @@ def per_participant(measure: str, condition: str, codes=None) -> list[float | No
     return out
 
 
+@pytest.mark.slow
 def test_every_number_equals_scipys(tmp_path: Path):
     results = analyze(tmp_path)
     assert results["participants"]["analysed"] == sorted(GAMES)
@@ -194,6 +195,7 @@ def test_a_participant_without_a_successful_game_is_listed_and_left_out_of_durat
     assert any("p4" in n and "duration" in n for n in results["notes"])
 
 
+@pytest.mark.slow
 def test_a_missing_condition_gives_a_clear_line_not_a_crash(tmp_path: Path):
     games = {k: dict(v) for k, v in GAMES.items()}
     games["p2"] = {"baseline": GAMES["p2"]["baseline"]}  # p2 never played trust_preserved
@@ -202,6 +204,7 @@ def test_a_missing_condition_gives_a_clear_line_not_a_crash(tmp_path: Path):
     assert find(results, "success_rate", "paired t")["n"] == 5
 
 
+@pytest.mark.slow
 def test_only_one_condition_and_no_variance_give_lines(tmp_path: Path):
     same = {
         code: {"baseline": [(1, 200.0, 10)] * 3, "trust_preserved": [(1, 200.0, 10)] * 3}

@@ -154,6 +154,7 @@ def test_holm_within_each_family_equals_multipletests(fixed: dict):
     assert "replication only" in results["design"]["supported"]["two-sample t"]
 
 
+@pytest.mark.slow
 def test_the_plan_stored_with_the_export_chooses_the_confirmatory_tests_and_the_method(
     tmp_path: Path,
 ):
@@ -297,6 +298,7 @@ def test_protocol_plan_writes_the_preregistration(tmp_path: Path, capsys):
     assert "alpha" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_every_figure_is_written_as_png_svg_and_pdf(tmp_path: Path):
     analyze(tmp_path)
     figures = tmp_path / "report" / "figures"
@@ -309,6 +311,7 @@ def test_every_figure_is_written_as_png_svg_and_pdf(tmp_path: Path):
     assert 'href="figures/trust_participants.svg"' in html
 
 
+@pytest.mark.slow
 def test_figures_drawn_in_forked_workers_are_the_bytes_drawn_in_one_process(tmp_path: Path):
     from app.analysis.data import from_export
     from app.analysis.report import FIGURE_LIST, analyse_and_draw, write_report

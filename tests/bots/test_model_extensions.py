@@ -8,6 +8,7 @@ import asyncio
 import json
 
 import numpy as np
+import pytest
 
 from app.bots.participant import run_bots
 from app.trust.events import RelationalEvent
@@ -24,6 +25,7 @@ EXTRA = (
 MODEL = ModelSpec("type_specific", ("recency", "refusal"))
 
 
+@pytest.mark.slow
 def test_a_study_with_every_extension(tmp_path):
     server = start_server(
         tmp_path, name="extended", trials=2, limit=30.0, time_scale=60.0, extra=EXTRA

@@ -24,6 +24,9 @@ from tests.console.test_replay import SHORT
 from tests.console.test_route_guard import routes
 from tests.live.server_process import ServerProcess
 
+#: a simulated study, accounts made by the command line and a real server: seconds of set-up
+pytestmark = pytest.mark.slow
+
 PASSWORD = "a roles test password"
 ACCOUNTS = {
     "admin": "admin@lab.example",
@@ -272,7 +275,6 @@ def test_the_admin_adds_an_account_with_a_one_time_link(site):
 
 
 @pytest.mark.browser
-@pytest.mark.slow
 def test_a_viewer_cannot_exclude_in_the_browser(site, open_page):
     from tests.browser.axe import blocking, run_axe
     from tests.browser.conftest import log_in

@@ -6,11 +6,14 @@ from __future__ import annotations
 import signal
 import subprocess
 
+import pytest
+
 from tests.live.server_process import ServerProcess
 
 EMAIL, PASSWORD = "lead@lab.example", "correct horse battery"
 
 
+@pytest.mark.slow
 def test_a_stop_ends_an_open_live_view_and_the_server_exits(tmp_path):
     server = ServerProcess(f"sqlite:///{tmp_path / 'stop.sqlite'}", tmp_path / "server.log")
     server.add_experimenter(EMAIL, PASSWORD)

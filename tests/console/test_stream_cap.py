@@ -6,11 +6,14 @@ from __future__ import annotations
 import time
 import urllib.error
 
+import pytest
+
 from tests.live.server_process import ServerProcess
 
 EMAIL, PASSWORD = "lead@lab.example", "correct horse battery"
 
 
+@pytest.mark.slow
 def test_a_login_holds_at_most_its_streams_then_429_until_one_closes(tmp_path):
     server = ServerProcess(
         f"sqlite:///{tmp_path / 'streams.sqlite'}",

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -51,6 +52,7 @@ def test_a_bad_protocol_shows_every_problem(logged_in, query):
     assert query("select count(*) from studies") == [(1,)]
 
 
+@pytest.mark.slow
 def test_a_study_is_created_with_its_own_link_and_stored_protocol(logged_in, query):
     made = _create(logged_in, SMALL.format(name="pilot-a"), target_completers="3")
     assert made.status_code == 303

@@ -172,6 +172,7 @@ def test_a_backup_taken_mid_study_restores_every_committed_row_and_resumes(
         second.stop()
 
 
+@pytest.mark.slow
 def test_backup_and_restore_refuse_what_would_lose_data(tmp_path, database, request):
     kind = "sqlite" if database.startswith("sqlite") else "postgresql"
     assert sartrust("db", "upgrade", "--db", database).returncode == 0

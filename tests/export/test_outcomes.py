@@ -71,6 +71,7 @@ def build(tmp_path: Path, *, status: str = "closed", active: bool = False) -> st
     return url
 
 
+@pytest.mark.slow
 def test_every_participant_has_the_real_reason_and_the_actions_are_a_table(tmp_path: Path):
     url = build(tmp_path)
     out = tmp_path / "out"
@@ -122,6 +123,7 @@ def test_the_stored_protocol_is_written_with_the_export_and_its_plan_is_used(tmp
     assert [(t["measure"], t["test"]) for t in confirmatory] == [("commands", "paired t")]
 
 
+@pytest.mark.slow
 def test_an_export_of_a_running_study_says_so_everywhere(tmp_path: Path, capsys):
     url = build(tmp_path, status="open", active=True)
     out, report = tmp_path / "out", tmp_path / "report"

@@ -160,6 +160,7 @@ def test_commands_follow_the_brem_rates():
         assert abs(count - expected) < 4 * math.sqrt(expected)
 
 
+@pytest.mark.slow
 def test_the_game_is_neither_trivial_nor_hopeless():
     """SPEC/issue: over 50 seeds, success at autonomy 0.9 in [0.6, 0.95], at 0.1 >= 0.2 lower."""
     rates = {}

@@ -66,6 +66,7 @@ def test_rows_round_trip_through_multi_row_statements(database):
     engine.dispose()
 
 
+@pytest.mark.slow
 def test_a_dead_writer_process_fails_what_was_in_flight_and_is_replaced(database):
     import asyncio
 

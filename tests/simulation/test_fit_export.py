@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+import pytest
+
 from app.simulation.study import simulate_study
 from app.study.protocol import load_protocol
 
@@ -24,6 +26,7 @@ def write(path: Path, header: list[str], rows: list[dict[str, str]]) -> None:
         w.writerows(rows)
 
 
+@pytest.mark.slow
 def test_fit_reads_an_export_as_it_comes_and_names_the_trials_it_left_out(tmp_path):
     protocol_file = tmp_path / "short.yaml"
     protocol_file.write_text(SHORT)

@@ -115,6 +115,7 @@ DYNAMICS_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(DYNAMICS_CASES))
 def test_live_trust_dynamics_windows_equal_the_offline_filter(tmp_path, case):
     protocol, db, url = _simulate(tmp_path, DYNAMICS_CASES[case])
@@ -187,6 +188,7 @@ def test_live_paper_filter_windows_equal_the_offline_filter(tmp_path):
     assert compared > 50
 
 
+@pytest.mark.slow
 def test_with_the_latent_source_the_model_does_not_change_the_study(tmp_path):
     """`app.simulation.sources` runs the latent and constant sources with the paper's model
     only: the strategy does not read the filter, so the games are the same under either."""

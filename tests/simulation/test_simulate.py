@@ -50,6 +50,7 @@ def short(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_simulate_runs_a_study_and_the_same_seed_gives_the_same_study(tmp_path, short):
     results = []
     for run in ("a", "b"):
@@ -90,6 +91,7 @@ def test_simulate_runs_a_study_and_the_same_seed_gives_the_same_study(tmp_path, 
     assert {r[0] for r in results[0]} == {0, 1}  # counterbalanced: one order each
 
 
+@pytest.mark.slow
 def test_simulate_refuses_bad_arguments_and_writes_nothing(tmp_path, short):
     db = tmp_path / "bad.sqlite"
     done = sartrust("simulate", "--participants", "0", "--db", f"sqlite:///{db}")
@@ -103,6 +105,7 @@ def test_simulate_refuses_bad_arguments_and_writes_nothing(tmp_path, short):
     assert not db.exists()
 
 
+@pytest.mark.slow
 def test_latent_trust_in_the_export_equals_the_models_own_record(tmp_path, short):
     protocol = load_protocol(short)
     db = tmp_path / "one.sqlite"
@@ -144,6 +147,7 @@ def test_latent_trust_in_the_export_equals_the_models_own_record(tmp_path, short
     assert filtered and filtered <= {g[:5] for g in got}
 
 
+@pytest.mark.slow
 def test_simulate_reports_the_outcomes_counts_as_stored(tmp_path, short):
     """Half the synthetic participants lapse on an attention check that ends the study: the
     summary's outcome counts are the database's, every outcome named."""

@@ -127,6 +127,7 @@ def test_the_constant_source_keeps_the_reported_trust_and_repairs_only_at_start_
     assert {json.loads(d)["autonomy"] for *_, d, _ in windows(db2, "trust_preserved")} == {0.5}
 
 
+@pytest.mark.slow
 def test_a_trust_source_is_parsed_and_a_bad_one_refused(tmp_path, short):
     assert parse_trust_source("filter") is None
     assert parse_trust_source("latent") == {"kind": "latent"}
@@ -151,6 +152,7 @@ def test_a_trust_source_is_parsed_and_a_bad_one_refused(tmp_path, short):
     assert not db.exists()
 
 
+@pytest.mark.slow
 def test_the_same_seed_and_source_give_the_same_study(tmp_path, short):
     protocol = load_protocol(short)
     got = []

@@ -386,6 +386,7 @@ def test_band_is_the_quantile_of_the_cell_spread_law():
 
 
 # -- the fit -----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_fit_equals_scipys_optimum_of_the_brute_force(two_trials):
     from app.trust.dynamics_fit import free_parameters, kinds_seen, params_from
 
@@ -441,6 +442,7 @@ def test_a_coefficient_the_data_cannot_tell_is_the_population_value(two_trials):
 
 
 # -- the command line --------------------------------------------------------------------------
+@pytest.mark.slow
 def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     import csv
     import json

@@ -137,6 +137,7 @@ def test_threshold_shape():
 
 
 # four cells of every configuration: minutes on a loaded machine (the timeout guards a hang)
+@pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_bench_runs_small_and_writes_table_rows_and_plot(tmp_path, capsys):
     sys.path.insert(0, str(ROOT))

@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from tests.live.server_process import REPO
 
 KEY = "k" * 48
@@ -70,6 +72,7 @@ def test_what_to_fix_is_named_and_nothing_is_changed(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]  # no database made
 
 
+@pytest.mark.slow
 def test_an_unreachable_database_and_bad_settings(tmp_path):
     done = check("--db", "postgresql+psycopg://nobody@127.0.0.1:1/none")
     assert done.returncode == 1

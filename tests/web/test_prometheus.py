@@ -154,6 +154,7 @@ def test_bad_metrics_settings_are_refused(key, value):
         Settings(prometheus={key: value})
 
 
+@pytest.mark.slow
 def test_json_logs(tmp_path, database):
     server = ServerProcess(
         database, tmp_path / "server.log", "--log-format", "json", "--log-level", "info"
