@@ -14,8 +14,6 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.data.export.columns import TABLES
-
 if TYPE_CHECKING:
     from sqlalchemy import Engine
 
@@ -119,6 +117,7 @@ def from_engine(
     database of `engine` (:func:`app.data.export.run.snapshot`); :class:`UnknownStudy` when
     no participant belongs to `study`."""
     from app.data.export import rows
+    from app.data.export.columns import TABLES
     from app.data.export.run import BUILDERS, ExportError, check_schema, snapshot, study_infos
 
     by_name = {t.name: t for t in TABLES}

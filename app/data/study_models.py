@@ -29,6 +29,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.data.base import Base, utcnow
+from app.data.outcome_names import STORED_OUTCOMES, VISITOR_OUTCOMES
 from app.data.state_machine import StateMachine
 
 #: the phases a study trial belongs to (study_trials.phase)
@@ -59,11 +60,6 @@ PARTICIPANT_MACHINE = StateMachine(
 )
 
 
-#: how a participation can end, as a participant's record holds it (`outcome`); the protocol's
-#: `outcomes:` (app.study.protocol.outcomes) gives each its code, redirect and words
-STORED_OUTCOMES: tuple[str, ...] = ("completed", "failed_attention", "timed_out", "withdrawn")
-#: how a visit can end before consent (`visitor_outcomes`: nobody is stored)
-VISITOR_OUTCOMES: tuple[str, ...] = ("screened_out", "study_full")
 
 
 class StudyParticipant(Base):

@@ -224,3 +224,31 @@ def test_the_significance_marks():
         "n.s.",
         "",
     ]
+
+
+def test_analyze_of_an_export_loads_neither_the_database_models_nor_the_game_engine(
+    tmp_path: Path,
+):
+    """The report of an export folder (with the study's protocol, as a one-study export has it)
+    reads files only: SQLAlchemy, the ORM models and the game engine stay unloaded."""
+    import subprocess
+    import sys
+
+    from app.study.protocol import protocol_path
+
+    data = tmp_path / "data"
+    write_study(data)
+    (data / "protocol.yaml").write_text(protocol_path(None).read_text(encoding="utf-8"))
+    probe = (
+        "import sys; from app.cli import main; "
+        f"assert main(['analyze', {str(data)!r}, '--out', {str(tmp_path / 'out')!r}]) == 0; "
+        "heavy = ('sqlalchemy', 'app.data.models', 'app.data.study_models', 'app.game.engine'); "
+        "print('loaded:', sorted(m for m in heavy if m in sys.modules))"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", probe], cwd=root, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip().splitlines()[-1] == "loaded: []"
+    plan = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert plan["plan"]["source"].startswith("the analysis plan of protocol.yaml")

@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from app.data.study_models import STORED_OUTCOMES, VISITOR_OUTCOMES
+from app.data.outcome_names import STORED_OUTCOMES, VISITOR_OUTCOMES
 from app.i18n import N_
 from app.i18n.text import Text
 from app.study.protocol.base import _Model
