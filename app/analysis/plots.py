@@ -39,6 +39,22 @@ GRID = np.round(np.arange(11) / 10, 1)  # the filter's trust grid (windows.p0 ..
 ROBOTS = ("R1", "R2")
 
 
+def _subplots(*args: Any, **kwargs: Any) -> Any:
+    """`plt.subplots` with each title at y = 1 (the default's place) instead of matplotlib's
+    automatic placement, which lays out every axis's tick labels once more in each format to
+    find the top of the axes: no figure here has ticks or an offset above its axes, so the
+    files are the same bytes, drawn faster."""
+    with matplotlib.rc_context({"axes.titley": 1.0}):
+        return plt.subplots(*args, **kwargs)
+
+
+def prepare() -> None:
+    """Load what drawing in every format needs (the SVG and PDF backends, fontTools), so that
+    processes forked afterwards to draw inherit it instead of each loading it again."""
+    import matplotlib.backends.backend_pdf
+    import matplotlib.backends.backend_svg  # noqa: F401
+
+
 def _png(fig: Any) -> Any:
     """The figure itself: the report renders it to PNG (embedded) and to SVG and PDF files."""
     return fig
@@ -99,7 +115,7 @@ def _bars(ax: Any, results: StudyResults, measure: str, kind: str, title: str) -
 
 
 def objective_bars(results: StudyResults) -> Any:
-    fig, axes = plt.subplots(1, len(stats.OBJECTIVE), figsize=(3.3 * len(stats.OBJECTIVE), 3.6))
+    fig, axes = _subplots(1, len(stats.OBJECTIVE), figsize=(3.3 * len(stats.OBJECTIVE), 3.6))
     for ax, measure in zip(axes, stats.OBJECTIVE, strict=True):
         _bars(ax, results, measure, "paired t", stats.MEASURE_TITLES[measure])
     fig.suptitle(
@@ -117,7 +133,7 @@ def subjective_bars(results: StudyResults) -> Any:
         return None
     cols = min(5, len(items))
     rows = math.ceil(len(items) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 3.0 * rows), squeeze=False)
+    fig, axes = _subplots(rows, cols, figsize=(2.4 * cols, 3.0 * rows), squeeze=False)
     for ax, item in zip(axes.flat, items, strict=False):
         _bars(ax, results, item, "wilcoxon", item)
     for ax in list(axes.flat)[len(items) :]:
@@ -173,7 +189,7 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
         return None
     cols = min(4, len(shown))
     rows = math.ceil(len(shown) / cols)
-    fig, axes = plt.subplots(
+    fig, axes = _subplots(
         rows, cols, figsize=(3.4 * cols, 2.2 * rows + 0.9), squeeze=False, sharey=True
     )
     gap = [np.nan]
@@ -216,7 +232,7 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
             if any(math.isfinite(v) for v in ys[robot]):
                 x, y, sd = (np.array(v, dtype=float) for v in (xs[robot], ys[robot], sds[robot]))
                 ax.fill_between(x, np.clip(y - sd, 0, 1), np.clip(y + sd, 0, 1), color=colour,
-                                alpha=0.2, linewidth=0, rasterized=True)  # fmt: skip
+                                alpha=0.2, linewidth=0)  # fmt: skip
                 ax.plot(x, y, color=colour, linewidth=1.1)
             if any(math.isfinite(v) for v in ly[robot]):
                 ax.plot(lx[robot], ly[robot], color=colour, linestyle="--", linewidth=0.9)
@@ -276,7 +292,7 @@ def trust_by_condition(data: StudyTables, results: Selection) -> Any:
         if c is None or at is None or r.get("trust_mean") is None:
             continue
         truth.setdefault((c, r["robot"]), {}).setdefault(at, []).append(float(r["trust_mean"]))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
+    fig, axes = _subplots(1, 2, figsize=(10, 3.4), sharey=True)
     for ax, robot in zip(axes, ROBOTS, strict=True):
         for i, c in enumerate(results.conditions):
             colour = COLOURS[i % len(COLOURS)]
@@ -330,7 +346,7 @@ def success_by_position(data: StudyTables, results: Selection) -> Any:
             (t["condition"], 1.0 if t["success"] else 0.0)
         )
     orders = sorted({o for o, _ in cells})
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    fig, ax = _subplots(figsize=(8, 3.6))
     colour_of = {c: COLOURS[i % len(COLOURS)] for i, c in enumerate(results.conditions)}
     styles = ("-", "--", ":", "-.")
     for j, order in enumerate(orders):
@@ -365,7 +381,7 @@ def autonomy_over_time(data: StudyTables, results: Selection) -> Any:
         series.setdefault((c, w["robot"]), {}).setdefault(int(k), []).append(float(w["autonomy"]))
     if not series:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), sharey=True)
+    fig, axes = _subplots(1, 2, figsize=(10, 3.4), sharey=True)
     for ax, robot in zip(axes, ("R1", "R2"), strict=True):
         for i, c in enumerate(results.conditions):
             by_k = series.get((c, robot))
@@ -399,6 +415,7 @@ __all__ = [
     "close",
     "objective_bars",
     "posterior_sd",
+    "prepare",
     "render",
     "subjective_bars",
     "success_by_position",

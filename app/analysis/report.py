@@ -209,6 +209,7 @@ def analyse_and_draw(
         drawn |= {i: _draw(i, data, results) for i in late}
         return results, [drawn[i] for i in range(len(FIGURE_LIST))]
     _inherited = (data, selection)
+    plots.prepare()
     try:
         context = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
