@@ -81,12 +81,15 @@ def adjust(
             rejected = [a < alpha for a in adjusted]
         else:
             # multipletests' Holm branch calls gc.collect(), which walks the whole heap (a
-            # second with matplotlib and pandas loaded): frozen objects are not walked
+            # second with matplotlib and pandas loaded): frozen objects are not walked (a heap
+            # frozen already, by the report's drawing, stays frozen)
+            outer = gc.get_freeze_count() > 0
             gc.freeze()
             try:
                 rej, adj, _, _ = multipletests(pvals, alpha=alpha, method=method)
             finally:
-                gc.unfreeze()
+                if not outer:
+                    gc.unfreeze()
             adjusted, rejected = [float(a) for a in adj], [bool(r) for r in rej]
         for i, a, r in zip(idx, adjusted, rejected, strict=True):
             out[i] = dataclasses.replace(labelled[i], p_adjusted=a, correction=method, reject=r)

@@ -49,10 +49,14 @@ def _subplots(*args: Any, **kwargs: Any) -> Any:
 
 
 def prepare() -> None:
-    """Load what drawing in every format needs (the SVG and PDF backends, fontTools), so that
+    """Load what drawing in every format needs (the SVG and PDF backends, fontTools, PIL's
+    plugins), so that
     processes forked afterwards to draw inherit it instead of each loading it again."""
     import matplotlib.backends.backend_pdf
     import matplotlib.backends.backend_svg  # noqa: F401
+    from PIL import Image
+
+    Image.preinit()  # the image plugins a PNG's writing loads
 
 
 def _png(fig: Any) -> Any:

@@ -5,12 +5,14 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
+import gc
 import json
 import math
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -183,6 +185,23 @@ def _draw_inherited(index: int) -> Drawn:
     return _draw(index, *_inherited)
 
 
+@contextlib.contextmanager
+def _frozen_heap() -> Iterator[None]:
+    """Drawing allocates many short-lived objects, and each of the garbage collector's full
+    collections walks the whole heap, most of it the loaded libraries (a tenth of a second
+    each with matplotlib, scipy and pandas): while drawing, what is on the heap is frozen
+    (``gc.freeze``, again after more is loaded), so that full collections leave it out, and
+    drawing workers forked meanwhile do not write to its pages. A heap frozen already by the
+    caller stays frozen."""
+    outer = gc.get_freeze_count() > 0
+    gc.freeze()
+    try:
+        yield
+    finally:
+        if not outer:
+            gc.unfreeze()
+
+
 def _forkable(workers: int) -> bool:
     return workers >= 2 and "fork" in multiprocessing.get_all_start_methods()
 
@@ -204,19 +223,22 @@ def analyse_and_draw(
     late = [i for i, f in enumerate(FIGURE_LIST) if f[3] == "results"]
     drawn: dict[int, Drawn] = {}
     if not _forkable(workers):
-        drawn = {i: _draw(i, data, selection) for i in early}
-        results = analyse(data, plan, selection=selection)
-        drawn |= {i: _draw(i, data, results) for i in late}
+        with _frozen_heap():
+            drawn = {i: _draw(i, data, selection) for i in early}
+            results = analyse(data, plan, selection=selection)
+            gc.freeze()  # statsmodels and pandas, loaded by the tests
+            drawn |= {i: _draw(i, data, results) for i in late}
         return results, [drawn[i] for i in range(len(FIGURE_LIST))]
     _inherited = (data, selection)
     plots.prepare()
     try:
         context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with _frozen_heap(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             # every task is submitted before anything else runs here, so that every worker is
             # forked while _inherited holds this report's data
             pending = {i: pool.submit(_draw_inherited, i) for i in early}
             results = analyse(data, plan, selection=selection)
+            gc.freeze()  # statsmodels and pandas, loaded by the tests
             drawn = {i: _draw(i, data, results) for i in late}
             drawn |= {i: future.result() for i, future in pending.items()}
     finally:
@@ -237,7 +259,8 @@ def write_report(
     figures = out / FIGURES
     figures.mkdir(exist_ok=True)
     if drawn is None:
-        drawn = [_draw(i, data, results) for i in range(len(FIGURE_LIST))]
+        with _frozen_heap():
+            drawn = [_draw(i, data, results) for i in range(len(FIGURE_LIST))]
     images = []
     for (name, title, _, _), files in zip(FIGURE_LIST, drawn, strict=True):
         if files is None:
