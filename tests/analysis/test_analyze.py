@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,10 @@ def analyze(tmp_path: Path, **kw) -> dict:
     text = (out / "results.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert (out / "report.html").stat().st_size > 10_000 and (out / "results.csv").is_file()
+    for name in ("results.json", "results.csv", "report.html"):
+        # where nothing can be computed, a line says why: no number prints as nan or inf
+        written = (out / name).read_text().replace(str(data), "DATA")
+        assert not re.search(r"\b(nan|inf|infinity)\b", written, re.IGNORECASE), name
     return json.loads(text)
 
 
