@@ -301,3 +301,33 @@ def test_a_viewer_cannot_exclude_in_the_browser(site, open_page):
     assert page.locator("[data-study=replayshort] [data-role=viewer]").count() == 1
     assert page.locator("[data-export]").count() == 0  # a viewer reads reports only
     assert sql(url, "select code, status from study_participants") == [(code, status)]
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_the_roles_pages_have_nothing_serious_for_axe(site, open_page):
+    """The pages where roles and accounts are managed: a study's page with its members as its
+    owner sees it, and the admin's accounts page before and after adding an account (with the
+    one-time link shown)."""
+    from tests.browser.axe import assert_accessible
+    from tests.browser.conftest import log_in
+
+    server, url = site
+    ((study_id,),) = sql(url, "select id from studies where name = 'replayshort'")
+    owner = open_page()
+    log_in(owner, server.base, ACCOUNTS["owner"], PASSWORD)
+    owner.goto(f"{server.base}/console/studies/{study_id}")
+    assert owner.locator("[data-my-role=owner]").count() == 1
+    assert owner.locator("[data-members-form]").count() == 1
+    assert owner.locator(f"[data-member='{ACCOUNTS['viewer']}']").count() == 1
+    assert_accessible(owner, "a study's page with its members (owner)")
+    admin = open_page()
+    log_in(admin, server.base, ACCOUNTS["admin"], PASSWORD)
+    admin.goto(f"{server.base}/console/accounts")
+    assert admin.locator(f"[data-account='{ACCOUNTS['viewer']}']").count() == 1
+    assert_accessible(admin, "the accounts page")
+    admin.fill("form.console-form input[name=email]", "axe@lab.example")
+    admin.click("form.console-form button[type=submit]")
+    admin.wait_for_selector("[data-reset-link]")
+    assert "/reset?token=" in admin.text_content("[data-reset-link]")
+    assert_accessible(admin, "the accounts page with a one-time link")
