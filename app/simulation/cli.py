@@ -114,23 +114,23 @@ def store_study(engine: Any, name: str, path: str | None) -> str:
     name is kept as it is (its stored protocol stands). Returns what happened, in words."""
     import re
 
-    from sqlalchemy import select
     from sqlalchemy.orm import Session
 
     from app.data.base import utcnow
     from app.data.console_models import Study, StudyStatus
+    from app.data.repositories import study_records
     from app.study.protocol import protocol_path
 
     file = protocol_path(path if path is not None else SIM_PROTOCOL)
     text = file.read_text(encoding="utf-8")
     with Session(engine) as s, s.begin():
-        row = s.scalar(select(Study).where(Study.name == name))
+        row = study_records.study_by_name(s, name)
         if row is not None:
             same = row.protocol_text == text
             return "kept (" + ("same protocol)" if same else "its stored protocol differs)")
         base = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")[:60] or "study"
         slug, n = base, 1
-        while s.scalar(select(Study).where(Study.slug == slug)) is not None:
+        while study_records.study_by_slug(s, slug) is not None:
             n += 1
             slug = f"{base}-{n}"
         now = utcnow()
