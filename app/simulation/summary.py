@@ -6,10 +6,11 @@ import itertools
 from collections import defaultdict
 from typing import Any
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 
-from app.data.models import AutonomyChange, OutcomeRow
-from app.data.study_models import StudyParticipant, StudyTrial
+from app.data.repositories import monitoring
+from app.data.repositories import study as study_repo
+from app.data.repositories import trials as trials_repo
 from app.study.protocol import OUTCOME_NAMES
 
 #: autonomy bins of the success table: [0.1, 0.3), [0.3, 0.5), [0.5, 0.7), [0.7, 0.9]
@@ -46,27 +47,16 @@ def study_summary(engine: Engine, study: str) -> dict[str, Any]:
 
     rows: list[dict[str, Any]] = []
     with Session(engine) as s:
-        participants = s.scalars(
-            select(StudyParticipant).where(StudyParticipant.study == study)
-        ).all()
-        ids = {p.id: p for p in participants}
-        trials = s.scalars(
-            select(StudyTrial).where(
-                StudyTrial.participant_id.in_(list(ids)), StudyTrial.phase == "main"
-            )
-        ).all()
+        participants = monitoring.participants(s, study)
+        trials = study_repo.trials_in_phase(s, [p.id for p in participants], phase="main")
         for st in trials:
-            outcome = s.scalar(select(OutcomeRow).where(OutcomeRow.trial_id == st.trial_id))
+            outcome = trials_repo.outcome_of(s, st.trial_id)
             if outcome is None:
                 continue
             changes = [
                 (c.time, c.robot, c.level)
-                for c in s.scalars(
-                    select(AutonomyChange).where(
-                        AutonomyChange.trial_id == st.trial_id, AutonomyChange.level.is_not(None)
-                    )
-                )
-                if c.level is not None  # as selected: typed for mean_autonomy
+                for c in trials_repo.autonomy_changes(s, st.trial_id)
+                if c.level is not None
             ]
             rows.append(
                 {

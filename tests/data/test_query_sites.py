@@ -42,7 +42,6 @@ NOT_YET: frozenset[str] = frozenset(
         "app/live/trials/revival.py",
         "app/simulation/replay.py",
         "app/simulation/sources.py",
-        "app/simulation/summary.py",
     }
 )
 

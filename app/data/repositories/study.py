@@ -320,6 +320,17 @@ def study_trials(
     return session.scalars(query).all()
 
 
+def trials_in_phase(
+    session: Session, participant_ids: Iterable[int], *, phase: str
+) -> Sequence[StudyTrial]:
+    """The study trials of ``phase`` the participants of ``participant_ids`` played."""
+    return session.scalars(
+        select(StudyTrial).where(
+            StudyTrial.participant_id.in_(list(participant_ids)), StudyTrial.phase == phase
+        )
+    ).all()
+
+
 def study_trial_for(session: Session, trial_id: int) -> StudyTrial | None:
     """The study trial that trial ``trial_id`` itself was played for (no replacement followed)."""
     return session.scalar(select(StudyTrial).where(StudyTrial.trial_id == trial_id))
@@ -453,4 +464,5 @@ __all__ = [
     "study_trials",
     "transitions",
     "trial_ids_of",
+    "trials_in_phase",
 ]
