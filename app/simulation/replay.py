@@ -14,11 +14,12 @@ from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from app.data.models import TrialInput
-from app.data.study_models import StudyParticipant, StudyTrial, SurveyAnswer
+from app.data.models import InputSource
+from app.data.repositories import study as study_repo
+from app.data.repositories import trials as trials_repo
 from app.simulation.headless import HeadlessManager, play_trial
 from app.study.flow import PageKind
 from app.study.participant import ParticipantView
@@ -39,26 +40,16 @@ class LoggedParticipant:
 
 def load_logged(engine: Engine, code: str) -> LoggedParticipant:
     with Session(engine) as s:
-        p = s.scalar(select(StudyParticipant).where(StudyParticipant.code == code))
+        p = study_repo.participant_anywhere(s, code)
         if p is None:
             raise LookupError(f"no participant {code}")
         answers: dict[int, list[tuple[str, str, int | None]]] = defaultdict(list)
-        for a in s.scalars(
-            select(SurveyAnswer)
-            .where(SurveyAnswer.participant_id == p.id)
-            .order_by(SurveyAnswer.id)
-        ):
+        for a in study_repo.answers(s, p.id):
             answers[a.position].append((a.item, a.value, a.trial))
         inputs = []
-        for st in s.scalars(
-            select(StudyTrial).where(StudyTrial.participant_id == p.id).order_by(StudyTrial.id)
-        ):
+        for st in study_repo.study_trials(s, p.id):
             by_tick: dict[int, list[dict[str, Any]]] = defaultdict(list)
-            for row in s.scalars(
-                select(TrialInput)
-                .where(TrialInput.trial_id == st.trial_id, TrialInput.source == "participant")
-                .order_by(TrialInput.tick, TrialInput.position)
-            ):
+            for row in trials_repo.inputs_from(s, st.trial_id, InputSource.PARTICIPANT):
                 by_tick[row.tick].append(dict(row.payload))
             inputs.append(dict(by_tick))
         return LoggedParticipant(

@@ -123,6 +123,16 @@ def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequen
     ).all()
 
 
+def inputs_from(session: Session, trial_id: int, source: str) -> Sequence[TrialInput]:
+    """The trial's inputs sent by ``source`` (an :class:`~app.data.models.InputSource`), in the
+    order they were applied."""
+    return session.scalars(
+        select(TrialInput)
+        .where(TrialInput.trial_id == trial_id, TrialInput.source == source)
+        .order_by(TrialInput.tick, TrialInput.position)
+    ).all()
+
+
 def trial(session: Session, trial_id: int) -> Trial | None:
     return session.get(Trial, trial_id)
 
@@ -286,6 +296,7 @@ __all__ = [
     "count_rows",
     "game_events",
     "game_events_of_kinds",
+    "inputs_from",
     "insert_trial",
     "last_window",
     "latest_trial",
