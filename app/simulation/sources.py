@@ -97,33 +97,23 @@ def accuracy(url: str) -> dict[str, Any]:
     the constant 0.5, the study's mean latent trust (a constant that knows the population) and
     the trust each participant reported after practice; with the filter's correlation."""
     import numpy as np
-    from sqlalchemy import text
+    from sqlalchemy.orm import Session
 
     from app.data.db import make_engine
+    from app.data.repositories import simulation as simulation_repo
 
     engine = make_engine(url)
     try:
-        with engine.connect() as con:
-            rows = con.execute(
-                text(
-                    "select w.level, l.trust_mean, p.reported_trust, w.robot "
-                    "from trust_windows w "
-                    "join latent_trust l on l.trial_id = w.trial_id and l.robot = w.robot "
-                    "and l.window = w.window "
-                    "join study_trials st on st.trial_id = w.trial_id "
-                    "join study_participants p on p.id = st.participant_id "
-                    "where st.phase = 'main'"
-                )
-            ).all()
+        with Session(engine) as s:
+            rows = simulation_repo.windows_beside_latent(s)
     finally:
         engine.dispose()
-    level = np.array([float(r[0]) for r in rows])
-    latent = np.array([float(r[1]) for r in rows])
+    if any(r.level is None for r in rows):
+        raise ValueError("a main-phase trust window without a level: no filter accuracy")
+    level = np.array([float(r.level) for r in rows if r.level is not None])
+    latent = np.array([r.trust_mean for r in rows])
     reported = np.array(
-        [
-            float((json.loads(r[2]) if isinstance(r[2], str) else r[2])[r[3]])
-            for r in rows  # reported_trust: {robot: g}
-        ]
+        [float((r.reported_trust or {})[r.robot]) for r in rows]  # reported_trust: {robot: g}
     )
 
     def rmse(x: Any) -> float:
@@ -147,37 +137,25 @@ def reveals(url: str) -> dict[str, dict[str, Any]]:
     names the gas task is not a repair and not counted). Per strategy: games and successes, the
     games with a repair reveal and their successes, the same for the condition's first game,
     and the mean seconds per game the map showed the gas."""
-    from sqlalchemy import text
+    from sqlalchemy.orm import Session
 
     from app.data.db import make_engine
+    from app.data.repositories import simulation as simulation_repo
 
     engine = make_engine(url)
     try:
-        with engine.connect() as con:
-            games = con.execute(
-                text(
-                    'select st.trial_id, st.strategy, st."index", o.success, o.time '
-                    "from study_trials st join outcomes o on o.trial_id = st.trial_id "
-                    "where st.phase = 'main'"
-                )
-            ).all()
-            events = con.execute(
-                text(
-                    "select e.trial_id, e.time, e.data from game_events e join study_trials st "
-                    "on st.trial_id = e.trial_id where st.phase = 'main' "
-                    "and e.kind = 'gas_revealed' order by e.trial_id, e.tick, e.position"
-                )
-            ).all()
+        with Session(engine) as s:
+            games = simulation_repo.main_games(s)
+            events = simulation_repo.main_game_events(s, "gas_revealed")
     finally:
         engine.dispose()
     by_trial: dict[int, list[tuple[float, dict[str, Any]]]] = {}
-    for trial, t, data in events:
-        d = json.loads(data) if isinstance(data, str) else dict(data)
-        by_trial.setdefault(int(trial), []).append((float(t), d))
+    for e in events:
+        by_trial.setdefault(e.trial_id, []).append((e.time, e.data))
     out: dict[str, dict[str, Any]] = {}
-    for trial, strategy, index, success, end in games:
+    for game in games:
         row = out.setdefault(
-            str(strategy),
+            str(game.strategy),
             {
                 k: 0
                 for k in (
@@ -194,7 +172,7 @@ def reveals(url: str) -> dict[str, dict[str, Any]]:
             | {"map_seconds": 0.0},
         )
         revealed, shown_since, shown = False, None, 0.0
-        for t, d in by_trial.get(int(trial), []):
+        for t, d in by_trial.get(game.trial_id, []):
             if d.get("strategy") == "seek_confirmation":
                 revealed = True
             elif d.get("strategy") == "show_critical_states":
@@ -203,14 +181,14 @@ def reveals(url: str) -> dict[str, dict[str, Any]]:
                 elif shown_since is not None:
                     shown, shown_since = shown + t - shown_since, None
         if shown_since is not None:
-            shown += float(end) - shown_since
-        won = bool(success)
+            shown += game.time - shown_since
+        won = game.success
         row["games"] += 1
         row["won"] += won
         row["revealed"] += revealed
         row["revealed_won"] += revealed and won
         row["map_seconds"] += shown
-        if int(index) == 1:
+        if game.index_in_condition == 1:
             row["first"] += 1
             row["first_won"] += won
             row["first_revealed"] += revealed

@@ -40,7 +40,6 @@ NOT_YET: frozenset[str] = frozenset(
         "app/live/trials/factory.py",
         "app/live/trials/recovery.py",
         "app/live/trials/revival.py",
-        "app/simulation/sources.py",
     }
 )
 
