@@ -140,6 +140,25 @@ def test_docs_describe_every_setting():
             assert f"`{name}`" in doc, f"{section}.{name}"
 
 
+def test_every_protocol_section_has_an_example_in_the_docs_that_loads():
+    """Each example in docs/study.md (a ```yaml block or an "Example: `...`") is a protocol the
+    loader accepts, and every top-level setting is shown in one, so the examples cannot rot."""
+    import re
+
+    import yaml
+
+    from app.study.protocol import Protocol as P
+
+    doc = (PROTOCOL_DIR.parent / "docs" / "study.md").read_text()
+    examples = re.findall(r"```yaml\n(.*?)```", doc, re.S)
+    examples += re.findall(r"Example[^:`]*:\s*`([^`]+)`", doc, re.S)
+    shown: set[str] = set()
+    for text in examples:
+        parse_protocol(text, "docs/study.md")  # raises ProtocolError naming the problem
+        shown |= set(yaml.safe_load(text))
+    assert set(P.model_fields) - shown == set()
+
+
 def test_the_reveal_setting_is_validated():
     from app.study.protocol import ProtocolError, parse_protocol
 
