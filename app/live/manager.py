@@ -24,7 +24,7 @@ from collections.abc import Callable, Coroutine
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.constants import (
@@ -382,11 +382,7 @@ class LiveManager:
         deadline = time.monotonic() + self.hosting.wait
 
         def live(s: Session) -> int:
-            return len(
-                s.scalars(
-                    select(Trial.id).where(Trial.id.in_(remote), Trial.status.in_(LIVE_STATUSES))
-                ).all()
-            )
+            return len(trials_repo.live_among(s, remote))
 
         while await self.read(live):
             if time.monotonic() >= deadline:

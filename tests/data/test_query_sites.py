@@ -34,7 +34,6 @@ NOT_YET: frozenset[str] = frozenset(
     {
         "app/live/hosting/leases.py",
         "app/live/hosting/locks.py",
-        "app/live/manager.py",
         "app/live/storage/committer.py",
         "app/live/storage/write_sets.py",
         "app/live/trials/factory.py",

@@ -114,6 +114,15 @@ def live_trials(session: Session) -> Sequence[Trial]:
     ).all()
 
 
+def live_among(session: Session, trial_ids: Iterable[int]) -> list[int]:
+    """The ids of ``trial_ids`` whose trial is still pending, running or paused."""
+    return list(
+        session.scalars(
+            select(Trial.id).where(Trial.id.in_(list(trial_ids)), Trial.status.in_(LIVE_STATUSES))
+        )
+    )
+
+
 def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequence[TrialInput]:
     """The trial's inputs up to ``until_tick``, in the order they were applied."""
     return session.scalars(
@@ -301,6 +310,7 @@ __all__ = [
     "last_window",
     "latest_trial",
     "latest_trial_by_id",
+    "live_among",
     "live_trials",
     "logged_inputs",
     "outcome_of",
