@@ -123,6 +123,18 @@ def live_among(session: Session, trial_ids: Iterable[int]) -> list[int]:
     )
 
 
+def live_count_of_kind(session: Session, kind: str) -> int:
+    """How many trials of ``kind`` are pending, running or paused."""
+    return int(
+        session.scalar(
+            select(func.count())
+            .select_from(Trial)
+            .where(Trial.kind == kind, Trial.status.in_(LIVE_STATUSES))
+        )
+        or 0
+    )
+
+
 def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequence[TrialInput]:
     """The trial's inputs up to ``until_tick``, in the order they were applied."""
     return session.scalars(
@@ -311,6 +323,7 @@ __all__ = [
     "latest_trial",
     "latest_trial_by_id",
     "live_among",
+    "live_count_of_kind",
     "live_trials",
     "logged_inputs",
     "outcome_of",

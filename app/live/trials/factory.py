@@ -9,7 +9,6 @@ import logging
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Protocol
 
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
@@ -169,12 +168,7 @@ class TrialFactory:
         def insert() -> TrialRef | None:
             with self.host.sessions.begin() as s:
                 hosting.xact_lock(s, "demo", "demo")
-                live = s.scalar(
-                    select(func.count())
-                    .select_from(Trial)
-                    .where(Trial.kind == "demo", Trial.status.in_(LIVE_STATUSES))
-                )
-                if (live or 0) >= cap:
+                if trials_repo.live_count_of_kind(s, "demo") >= cap:
                     return None
                 trial = trials_repo.insert_trial(s, fields, token=new_token())
                 return TrialRef(trial.id, trial.token, trial.kind)
