@@ -132,7 +132,7 @@ def interrupt(
     thread or in the lease thread)."""
     now = utcnow()
     with manager.sessions.begin() as s:
-        old = s.get(Trial, trial.id)
+        old = trials_repo.trial(s, trial.id)
         if old is None:
             raise LookupError(f"trial {trial.id} to interrupt does not exist")
         old.status = str(TrialStatus.INTERRUPTED)
