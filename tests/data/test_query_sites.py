@@ -36,7 +36,6 @@ NOT_YET: frozenset[str] = frozenset(
         "app/live/hosting/locks.py",
         "app/live/storage/committer.py",
         "app/live/storage/write_sets.py",
-        "app/live/trials/revival.py",
     }
 )
 

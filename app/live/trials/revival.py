@@ -13,6 +13,7 @@ from typing import Protocol, TypeVar
 from sqlalchemy.orm import Session
 
 from app.data.models import LIVE_STATUSES, Trial, TrialStatus
+from app.data.repositories import trials as trials_repo
 from app.live.rooms.clock import Clock
 from app.live.rooms.room import TrialRoom
 from app.live.storage.writer import Writer, is_transient
@@ -86,7 +87,7 @@ class Revival:
                     break
                 except NotWritable:
                     wait = min(2 * wait, self.REVIVE_MAX_WAIT)
-            trial = await host.read(lambda s: s.get(Trial, room.trial_id))
+            trial = await host.read(lambda s: trials_repo.trial(s, room.trial_id))
             reason = "resumed after a storage failure"
             status = None if trial is None else TrialStatus(trial.status)
             if (
