@@ -13,7 +13,8 @@ from sqlalchemy import Connection, Engine, event, select
 
 from app.data.hosting_models import TrialLease
 from app.data.models import Trial
-from app.live.storage.write_sets import Payload, WriteSet, _statements, merge_payloads
+from app.data.repositories import trial_writes
+from app.live.storage.write_sets import Payload, WriteSet, merge_payloads
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +125,7 @@ class Committer:
                 payload = merge_payloads(payloads)
                 if self.lease_holder is not None:
                     check_leases(conn, self.lease_holder, payload)
-                _statements(conn, payload)
+                trial_writes.write_rows(conn, payload)
                 executed = time.monotonic()
                 trans.commit()
             except BaseException:
