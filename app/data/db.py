@@ -47,6 +47,22 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL", **kwargs: Any) ->
     return create_engine(url, **kwargs)
 
 
+def no_auto_checkpoint(engine: Engine) -> None:
+    """SQLite: no WAL checkpoint inside a commit on ``engine``'s connections from now on (its
+    owner runs them, :func:`wal_checkpoint`)."""
+
+    @event.listens_for(engine, "connect")
+    def _no_auto_checkpoint(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.execute("PRAGMA wal_autocheckpoint=0")
+
+
+def wal_checkpoint(conn: Connection) -> int:
+    """SQLite: a PASSIVE WAL checkpoint (it runs beside a committing transaction); how many pages
+    it copied into the database."""
+    row = conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+    return int(row[2]) if row is not None and row[2] is not None else 0
+
+
 class NotWritable(RuntimeError):
     """The database cannot be written (read-only file or mount, full disk, refused)."""
 
@@ -177,7 +193,9 @@ __all__ = [
     "database_clock",
     "is_sqlite",
     "make_engine",
+    "no_auto_checkpoint",
     "session_factory",
     "storage_failure",
     "upgrade",
+    "wal_checkpoint",
 ]

@@ -34,7 +34,6 @@ NOT_YET: frozenset[str] = frozenset(
     {
         "app/live/hosting/leases.py",
         "app/live/hosting/locks.py",
-        "app/live/storage/committer.py",
     }
 )
 

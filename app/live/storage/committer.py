@@ -9,10 +9,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Connection, Engine, event, select
+from sqlalchemy import Connection, Engine
 
-from app.data.hosting_models import TrialLease
-from app.data.models import Trial
+from app.data.db import no_auto_checkpoint, wal_checkpoint
+from app.data.repositories import hosting as hosting_repo
 from app.data.repositories import trial_writes
 from app.live.storage.write_sets import Payload, WriteSet, merge_payloads
 
@@ -61,18 +61,8 @@ def check_leases(conn: Connection, worker: str, payload: Payload) -> None:
     wanted = trial_ids(payload)
     if not wanted:
         return
-    ids = sorted(wanted)
-    conn.execute(
-        select(Trial.id).where(Trial.id.in_(ids)).order_by(Trial.id).with_for_update(key_share=True)
-    ).all()
-    held = set(
-        conn.scalars(
-            select(TrialLease.trial_id)
-            .where(TrialLease.worker == worker, TrialLease.trial_id.in_(ids))
-            .with_for_update(read=True)
-        )
-    )
-    lost = wanted - held
+    hosting_repo.lock_trials(conn, wanted)
+    lost = wanted - hosting_repo.held_leases(conn, worker, wanted)
     if lost:
         raise LeaseLost(f"worker {worker} does not hold the leases of trials {sorted(lost)}")
 
@@ -104,11 +94,7 @@ class Committer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if checkpoint_interval is not None and engine.dialect.name == "sqlite":
-
-            @event.listens_for(engine, "connect")
-            def _no_auto_checkpoint(dbapi_connection: Any, _record: Any) -> None:
-                dbapi_connection.execute("PRAGMA wal_autocheckpoint=0")
-
+            no_auto_checkpoint(engine)
             self._thread = threading.Thread(
                 target=self._checkpoint_loop,
                 args=(checkpoint_interval,),
@@ -145,12 +131,11 @@ class Committer:
             try:
                 with self.engine.connect() as conn:
                     t0 = time.monotonic()
-                    row = conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                    pages = wal_checkpoint(conn)
                     seconds = time.monotonic() - t0
             except Exception:  # a busy or failing checkpoint is retried at the next interval
                 log.warning("WAL checkpoint failed", exc_info=True)
                 continue
-            pages = int(row[2]) if row is not None and row[2] is not None else 0
             if pages > 0:
                 with self._lock:
                     self._checkpoints.append((seconds, pages))
