@@ -440,7 +440,7 @@ def test_a_takeover_under_policy_replace_that_fails_leaves_the_trial_to_a_retry(
     lead), an orphan that the next sweep (here: the next call) replaces."""
     from starlette.testclient import TestClient
 
-    from app.live.hosting import leases as hosting_queries
+    from app.data.repositories import hosting as hosting_queries
     from app.live.hosting.leases import HostingSettings
     from app.live.settings import LiveSettings
     from app.web.config import Settings

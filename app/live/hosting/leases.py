@@ -17,16 +17,14 @@ exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hostin
   once.
 
 **Lock order.** Every transaction that locks or writes a trial's ``trial_leases`` row locks the
-trial's ``trials`` row first: :func:`take` (``FOR UPDATE``, then the lease read, inserted or
-updated, and :func:`request_stop`'s request written), a replacement's interrupt (the trial
-updated, then the lease deleted) and every commit of a worker's writer
-(:func:`app.live.storage.committer.check_leases`: the trials ``FOR NO KEY UPDATE``, then their leases
-``FOR SHARE``). So a console ending, excluding or withdrawing a trial that another worker hosts,
-or a newcomer asking for a handover, waits for the host's commit (or it for them) and never
-deadlocks with it. Transactions that touch only leases (:func:`release`, :func:`clear_request`)
-hold no trial lock and wait for nothing but leases.
+trial's ``trials`` row first (:mod:`app.data.repositories.hosting`, where the tables' queries
+are, spells it out): a takeover, a stop request, a replacement's interrupt and every commit of
+a worker's writer (:func:`app.live.storage.committer.check_leases`). So a console ending,
+excluding or withdrawing a trial that another worker hosts, or a newcomer asking for a
+handover, waits for the host's commit (or it for them) and never deadlocks with it.
 
-The functions here are blocking database work, run in the manager's lease thread. SQLite stays
+This module holds the settings, the lock keys and the worker's registration; the lease
+functions are the repository's, run (blocking) in the manager's lease thread. SQLite stays
 single-process (``mode = "single"``: no leases, the process hosts everything).
 """
 
@@ -35,19 +33,14 @@ from __future__ import annotations
 import hashlib
 import os
 import socket
-from dataclasses import dataclass
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
-from sqlalchemy import ColumnElement, Connection, and_, delete, func, or_, select, text, update
-from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 
-from app.data.hosting_models import LiveWorker, TrialLease
-from app.data.models import Trial, TrialStatus
-
-HANDOVER = "handover"
-STOP = "stop:"
+from app.data.repositories import hosting as hosting_repo
+from app.data.repositories.hosting import LeaseRequest
 
 
 class HostingSettings(BaseModel):
@@ -101,15 +94,6 @@ class HostingError(RuntimeError):
     """Shared hosting cannot run (wrong database, a worker of the same name already runs)."""
 
 
-@dataclass(frozen=True, slots=True)
-class Taken:
-    """The result of trying to host a trial: ``trial`` (fresh, detached) and who holds it."""
-
-    trial: Trial | None
-    holder: str | None  # our name when we have the lease now
-    request: str | None = None  # a request left on the lease (a stop from before a takeover)
-
-
 def name_key(name: str) -> int:
     """The advisory-lock key of a worker name (a signed 64-bit integer)."""
     return int.from_bytes(
@@ -117,160 +101,28 @@ def name_key(name: str) -> int:
     )
 
 
-def _interval(seconds: float) -> object:
-    return func.make_interval(0, 0, 0, 0, 0, 0, seconds)
-
-
 def register(conn: Connection, name: str, lease_seconds: float) -> None:
     """Take the worker's name lock on ``conn`` (kept open for the worker's life) and write its
     heartbeat row."""
     if conn.dialect.name != "postgresql":
         raise HostingError("shared hosting needs PostgreSQL (SQLite serves one process)")
-    got = conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": name_key(name)}).scalar()
-    conn.commit()
-    if not got:
+    if not hosting_repo.try_name_lock(conn, name_key(name)):
         raise HostingError(f"another worker named {name!r} is running on this database")
     heartbeat(conn, name, lease_seconds, started=True)
 
 
 def heartbeat(
     conn: Connection, name: str, lease_seconds: float, *, started: bool = False
-) -> list[tuple[int, str]]:
+) -> list[LeaseRequest]:
     """Push the worker's expiry ahead; the requests other workers left on its leases."""
-    expires = func.clock_timestamp() + _interval(lease_seconds)
-    values = {"expires_at": expires, "host": socket.gethostname()[:255], "pid": os.getpid()}
-    if started:
-        values["started_at"] = func.clock_timestamp()
-    stmt = pg_insert(LiveWorker).values(
-        {"name": name, "started_at": func.clock_timestamp(), **values}
+    return hosting_repo.heartbeat(
+        conn,
+        name,
+        lease_seconds,
+        host=socket.gethostname()[:255],
+        pid=os.getpid(),
+        started=started,
     )
-    conn.execute(stmt.on_conflict_do_update(index_elements=[LiveWorker.name], set_=values))
-    rows = conn.execute(
-        select(TrialLease.trial_id, TrialLease.request).where(
-            TrialLease.worker == name, TrialLease.request.is_not(None)
-        )
-    ).all()
-    conn.commit()
-    return [(int(r[0]), str(r[1])) for r in rows]
-
-
-def clear_request(s: Session, name: str, trial_id: int) -> None:
-    s.execute(
-        update(TrialLease)
-        .where(TrialLease.trial_id == trial_id, TrialLease.worker == name)
-        .values(request=None)
-    )
-
-
-def _alive() -> ColumnElement[bool]:
-    return LiveWorker.expires_at > func.clock_timestamp()
-
-
-def take(s: Session, trial_id: int, name: str, *, ask: bool = True) -> Taken:
-    """Host ``trial_id`` if nobody alive does (in ``s``'s transaction; the caller commits).
-
-    The trial's row is locked first, so two workers trying at once take turns. When a live
-    worker holds it and ``ask``, a handover is requested of it.
-    """
-    trial = s.execute(select(Trial).where(Trial.id == trial_id).with_for_update()).scalar()
-    if trial is None or trial.status not in (
-        TrialStatus.PENDING, TrialStatus.RUNNING, TrialStatus.PAUSED
-    ):  # fmt: skip
-        return Taken(trial, None)
-    row = s.execute(
-        select(TrialLease.worker, TrialLease.request, func.coalesce(_alive(), False))
-        .outerjoin(LiveWorker, LiveWorker.name == TrialLease.worker)
-        .where(TrialLease.trial_id == trial_id)
-    ).first()
-    now = func.clock_timestamp()
-    if row is None:
-        s.add(TrialLease(trial_id=trial_id, worker=name, acquired_at=now))
-        s.flush()
-        return Taken(trial, name)
-    holder, request, alive = row
-    if holder == name or not alive:
-        kept = request if request and request.startswith(STOP) else None
-        s.execute(
-            update(TrialLease)
-            .where(TrialLease.trial_id == trial_id)
-            .values(worker=name, acquired_at=now, request=kept)
-        )
-        return Taken(trial, name, kept)
-    if ask and request is None:
-        s.execute(
-            update(TrialLease).where(TrialLease.trial_id == trial_id).values(request=HANDOVER)
-        )
-    return Taken(trial, holder, request)
-
-
-def request_stop(s: Session, trial_id: int, reason: str) -> str | None:
-    """Ask the live host of ``trial_id`` to stop it; its name, or None when nobody alive hosts
-    it (then the caller should host it and stop it itself)."""
-    row = s.execute(
-        select(TrialLease.worker)
-        .join(LiveWorker, LiveWorker.name == TrialLease.worker)
-        .where(TrialLease.trial_id == trial_id, _alive())
-    ).first()
-    if row is None:
-        return None
-    s.execute(
-        update(TrialLease)
-        .where(TrialLease.trial_id == trial_id)
-        .values(request=f"{STOP}{reason}"[:500])
-    )
-    return str(row[0])
-
-
-def release(s: Session, name: str, trial_ids: list[int]) -> None:
-    if trial_ids:
-        s.execute(
-            delete(TrialLease).where(TrialLease.worker == name, TrialLease.trial_id.in_(trial_ids))
-        )
-
-
-def release_all(s: Session, name: str) -> None:
-    """A graceful stop: every lease and the heartbeat row go, so others take over at once."""
-    s.execute(delete(TrialLease).where(TrialLease.worker == name))
-    s.execute(delete(LiveWorker).where(LiveWorker.name == name))
-
-
-def own_leases(s: Session, name: str) -> list[int]:
-    return [int(t) for t in s.scalars(select(TrialLease.trial_id).where(TrialLease.worker == name))]
-
-
-def orphans(s: Session, *, pause_limit: float, grace: float, limit: int = 100) -> list[int]:
-    """Trials that need a host although no participant asks for one: paused or running ones
-    whose host is gone (``grace`` seconds past its expiry, or no lease at all), and pending ones
-    older than the pause limit (to be marked invalid)."""
-    now = func.clock_timestamp()
-    lease = (
-        select(TrialLease.trial_id, LiveWorker.expires_at)
-        .outerjoin(LiveWorker, LiveWorker.name == TrialLease.worker)
-        .subquery()
-    )
-    gone = or_(
-        lease.c.trial_id.is_(None),
-        lease.c.expires_at.is_(None),
-        lease.c.expires_at < now - _interval(grace),
-    )
-    stale_pending = and_(
-        Trial.status == TrialStatus.PENDING,
-        Trial.created_at < now - _interval(pause_limit),
-        or_(lease.c.trial_id.is_(None), lease.c.expires_at.is_(None), lease.c.expires_at < now),
-    )
-    stmt = (
-        select(Trial.id)
-        .outerjoin(lease, lease.c.trial_id == Trial.id)
-        .where(
-            or_(
-                and_(Trial.status.in_([TrialStatus.RUNNING, TrialStatus.PAUSED]), gone),
-                stale_pending,
-            )
-        )
-        .order_by(Trial.id)
-        .limit(limit)
-    )
-    return [int(t) for t in s.scalars(stmt)]
 
 
 #: advisory-lock class ids (the first of the two 32-bit keys) of the cross-process locks
@@ -288,24 +140,15 @@ def xact_lock(s: Session, kind: str, key: str) -> None:
     """Hold a PostgreSQL advisory lock until ``s``'s transaction ends (no-op on SQLite, where one
     process serialises everything already)."""
     if s.get_bind().dialect.name == "postgresql":
-        a, b = lock_key(kind, key)
-        s.execute(text("SELECT pg_advisory_xact_lock(:a, :b)"), {"a": a, "b": b})
+        hosting_repo.xact_lock(s, lock_key(kind, key))
 
 
 __all__ = [
-    "HANDOVER",
-    "STOP",
     "HostingError",
     "HostingSettings",
-    "Taken",
     "heartbeat",
     "lock_key",
-    "orphans",
-    "own_leases",
+    "name_key",
     "register",
-    "release",
-    "release_all",
-    "request_stop",
-    "take",
     "xact_lock",
 ]

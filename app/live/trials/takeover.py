@@ -1,7 +1,8 @@
 """Shared hosting: several workers on one PostgreSQL database, each trial hosted by the holder
-of its lease (:mod:`app.live.hosting.leases` has the tables' queries). :class:`SharedHosting` is one
-of the parts :class:`~app.live.manager.LiveManager` is composed of; it sees of the manager only
-what :class:`SharedHostingHost` names."""
+of its lease (:mod:`app.live.hosting.leases`; the tables' queries are
+:mod:`app.data.repositories.hosting`). :class:`SharedHosting` is one of the parts
+:class:`~app.live.manager.LiveManager` is composed of; it sees of the manager only what
+:class:`SharedHostingHost` names."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 
 from app.data.models import LIVE_STATUSES, TrialStatus
+from app.data.repositories import hosting as hosting_repo
 from app.live.hosting import leases as hosting
 from app.live.hosting.leases import HostingSettings
 from app.live.refs import CLOSE_SERVICE_RESTART, Busy
@@ -93,7 +95,7 @@ class SharedHosting:
         self.host.writer.start()
         # a restarted worker (same name) takes its own trials back at once
         mine = await self._in(self._lease_exec, self._leases,
-                              lambda s: hosting.own_leases(s, self.host.worker))  # fmt: skip
+                              lambda s: hosting_repo.own_leases(s, self.host.worker))  # fmt: skip
         for trial_id in mine:
             await self.adopt(trial_id, reason="server restart")
         self._beat_task = asyncio.get_running_loop().create_task(
@@ -114,7 +116,7 @@ class SharedHosting:
             raise
         self._beat_conn = conn
 
-    def _beat(self) -> list[tuple[int, str]]:
+    def _beat(self) -> list[hosting_repo.LeaseRequest]:
         if self._beat_conn is None or self._beat_conn.closed or self._beat_conn.invalidated:
             self._connect_beat()
         assert self._beat_conn is not None
@@ -139,7 +141,7 @@ class SharedHosting:
 
         def leave() -> None:
             with self.host.sessions.begin() as s:
-                hosting.release_all(s, self.host.worker)
+                hosting_repo.release_all(s, self.host.worker)
             if self._beat_conn is not None:
                 with contextlib.suppress(Exception):
                     self._beat_conn.close()
@@ -176,8 +178,8 @@ class SharedHosting:
                     await self._in(
                         self._lease_exec,
                         self._leases,
-                        lambda s: hosting.release(
-                            s, self.host.worker, hosting.own_leases(s, self.host.worker)
+                        lambda s: hosting_repo.release(
+                            s, self.host.worker, hosting_repo.own_leases(s, self.host.worker)
                         ),
                     )
                     self._fenced = False
@@ -200,25 +202,25 @@ class SharedHosting:
 
     async def _on_request(self, trial_id: int, request: str) -> None:
         room = self.host.room_of(trial_id)
-        if request.startswith(hosting.STOP):
+        if request.startswith(hosting_repo.STOP):
             if room is None:
                 found = await self.adopt(trial_id)
                 room = found if isinstance(found, TrialRoom) else None
             if room is not None:
-                self.host.stop_room(room, request[len(hosting.STOP) :])
+                self.host.stop_room(room, request[len(hosting_repo.STOP) :])
             await self._in(self._lease_exec, self._leases,
-                           lambda s: hosting.clear_request(s, self.host.worker, trial_id))  # fmt: skip
+                           lambda s: hosting_repo.clear_request(s, self.host.worker, trial_id))  # fmt: skip
             return
         # a handover: another worker has this trial's participant on its socket
         if room is not None and room.connections:
             await self._in(self._lease_exec, self._leases,
-                           lambda s: hosting.clear_request(s, self.host.worker, trial_id))  # fmt: skip
+                           lambda s: hosting_repo.clear_request(s, self.host.worker, trial_id))  # fmt: skip
             return
         if room is not None:
             self.host.forget_room(room)
         await self.host.writer.flush()  # everything of the room is in the log before the next host
         await self._in(self._lease_exec, self._leases,
-                       lambda s: hosting.release(s, self.host.worker, [trial_id]))  # fmt: skip
+                       lambda s: hosting_repo.release(s, self.host.worker, [trial_id]))  # fmt: skip
         log.info("worker %s handed trial %s over", self.host.worker, trial_id)
 
     async def _sweep_orphans(self) -> None:
@@ -226,7 +228,7 @@ class SharedHosting:
         found = await self._in(
             self._lease_exec,
             self._leases,
-            lambda s: hosting.orphans(
+            lambda s: hosting_repo.orphans(
                 s, pause_limit=self.host.live.pause_limit, grace=h.lease_seconds
             ),
         )
@@ -241,7 +243,7 @@ class SharedHosting:
         deadline = time.monotonic() + self.host.hosting.wait
         while True:
             found = await self.adopt(trial_id, ask=True, reason="host lost")
-            if not isinstance(found, hosting.Taken):
+            if not isinstance(found, hosting_repo.Taken):
                 return found
             if found.holder is None:  # closed meanwhile
                 return None
@@ -256,16 +258,16 @@ class SharedHosting:
         ask: bool = False,
         stop: str | None = None,
         reason: str = "host lost",
-    ) -> TrialRoom | hosting.Taken:
+    ) -> TrialRoom | hosting_repo.Taken:
         """Take ``trial_id``'s lease if nobody alive holds it and rebuild its room from the log
         (in the lease thread); the room, or who holds the trial (``Taken``). With ``stop``, a
         trial another worker hosts is asked to stop instead."""
 
-        def work() -> tuple[hosting.Taken, TrialRoom | None, str | None]:
+        def work() -> tuple[hosting_repo.Taken, TrialRoom | None, str | None]:
             with self.host.sessions.begin() as s:
-                taken = hosting.take(s, trial_id, self.host.worker, ask=ask and stop is None)
+                taken = hosting_repo.take(s, trial_id, self.host.worker, ask=ask and stop is None)
                 if stop is not None and taken.holder not in (None, self.host.worker):
-                    hosting.request_stop(s, trial_id, stop)
+                    hosting_repo.request_stop(s, trial_id, stop)
             if taken.holder != self.host.worker or taken.trial is None:
                 return taken, None, None
             trial = taken.trial
@@ -277,18 +279,18 @@ class SharedHosting:
                         self.host,
                         trial,
                         f"{reason} (policy replace)",
-                        also=lambda s: hosting.release(s, self.host.worker, [trial_id]),
+                        also=lambda s: hosting_repo.release(s, self.host.worker, [trial_id]),
                     )
                 except Exception:
                     with self.host.sessions.begin() as s:
-                        hosting.release(s, self.host.worker, [trial_id])
+                        hosting_repo.release(s, self.host.worker, [trial_id])
                     raise
-                return hosting.Taken(None, None), None, None
+                return hosting_repo.Taken(None, None), None, None
             try:
                 room, problem = recovery.restore(self.host, taken.trial)
             except Exception:
                 with self.host.sessions.begin() as s:
-                    hosting.release(s, self.host.worker, [trial_id])
+                    hosting_repo.release(s, self.host.worker, [trial_id])
                 raise
             return taken, room, problem
 
@@ -302,8 +304,8 @@ class SharedHosting:
         self.host.rooms[room.token] = room
         ws = recovery.settle(room, TrialStatus(taken.trial.status), problem, reason)
         request = taken.request or ""
-        if request.startswith(hosting.STOP) and room.status in LIVE_STATUSES:
-            room.transition(TrialStatus.INVALID, request[len(hosting.STOP) :], ws)
+        if request.startswith(hosting_repo.STOP) and room.status in LIVE_STATUSES:
+            room.transition(TrialStatus.INVALID, request[len(hosting_repo.STOP) :], ws)
         if ws:
             await self.host.writer.commit(ws)
         log.info("worker %s hosts trial %s from tick %s (%s)", self.host.worker, trial_id,
@@ -317,7 +319,7 @@ class SharedHosting:
         async def release() -> None:
             await self.host.writer.flush()
             await self._in(self._lease_exec, self._leases,
-                           lambda s: hosting.release(s, self.host.worker, [trial_id]))  # fmt: skip
+                           lambda s: hosting_repo.release(s, self.host.worker, [trial_id]))  # fmt: skip
 
         task = asyncio.get_running_loop().create_task(release())
         task.add_done_callback(lambda t: t.cancelled() or t.exception())
