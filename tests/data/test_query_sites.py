@@ -32,7 +32,6 @@ PLUMBING = frozenset({"app/data/db.py", "app/data/backup.py"})
 #: modules that still run queries of their own (may only shrink)
 NOT_YET: frozenset[str] = frozenset(
     {
-        "app/live/hosting/locks.py",
     }
 )
 

@@ -228,6 +228,19 @@ def xact_lock(s: Session, key: tuple[int, int]) -> None:
     s.execute(text("SELECT pg_advisory_xact_lock(:a, :b)"), {"a": a, "b": b})
 
 
+def try_lock(conn: Connection, key: tuple[int, int]) -> bool:
+    """Take the session advisory lock ``key`` on ``conn`` if nobody holds it."""
+    a, b = key
+    return bool(
+        conn.execute(text("SELECT pg_try_advisory_lock(:a, :b)"), {"a": a, "b": b}).scalar()
+    )
+
+
+def unlock_all(conn: Connection) -> None:
+    """Give up every session advisory lock ``conn`` holds."""
+    conn.execute(text("SELECT pg_advisory_unlock_all()"))
+
+
 __all__ = [
     "HANDOVER",
     "STOP",
@@ -243,6 +256,8 @@ __all__ = [
     "release_all",
     "request_stop",
     "take",
+    "try_lock",
     "try_name_lock",
+    "unlock_all",
     "xact_lock",
 ]

@@ -19,8 +19,9 @@ from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from sqlalchemy import Connection, Engine, create_engine, text
+from sqlalchemy import Connection, Engine, create_engine
 
+from app.data.repositories import hosting as hosting_repo
 from app.live.hosting.leases import lock_key
 
 #: seconds between two tries of a lock another worker holds
@@ -68,11 +69,10 @@ class Locks:
     @contextlib.asynccontextmanager
     async def _advisory(self, kind: str, key: str) -> AsyncIterator[None]:
         engine = self._db()
-        a, b = lock_key(kind, key)
+        lock = lock_key(kind, key)
         conn: Connection = await self._run(engine.connect)
         try:
-            try_lock = text("SELECT pg_try_advisory_lock(:a, :b)")
-            while not await self._run(lambda: conn.execute(try_lock, {"a": a, "b": b}).scalar()):
+            while not await self._run(hosting_repo.try_lock, conn, lock):
                 await asyncio.sleep(POLL)
             yield
         finally:
@@ -82,7 +82,7 @@ class Locks:
     @staticmethod
     def _release(conn: Connection) -> None:
         try:
-            conn.execute(text("SELECT pg_advisory_unlock_all()"))
+            hosting_repo.unlock_all(conn)
         except Exception:
             conn.invalidate()  # a broken connection: the server dropped its locks with it
         finally:
