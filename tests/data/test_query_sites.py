@@ -4,8 +4,7 @@ statement (the export's builders included).
 A query site is a call that runs a statement on a session or connection (``execute``,
 ``scalar``, ``scalars``, ``query``, ``get(Model, …)``) or an import of SQLAlchemy's statement
 builders (``select``, ``insert``, ``update``, ``delete``, ``text``, ``func`` …). Besides the
-repositories, only the database plumbing of :data:`PLUMBING` runs statements of its own. The
-modules of :data:`NOT_YET` still have theirs; the list may only shrink.
+repositories, only the database plumbing of :data:`PLUMBING` runs statements of its own.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ import pytest
 
 APP = Path(__file__).resolve().parents[2] / "app"
 
-#: statement builders: importing one outside app/data is a query site
+#: statement builders: importing one outside the repositories is a query site
 BUILDERS = frozenset(
     {"select", "insert", "update", "delete", "text", "func", "case", "or_", "and_", "exists",
      "union", "union_all", "literal_column", "tuple_", "distinct"}
@@ -25,15 +24,10 @@ BUILDERS = frozenset(
 #: methods that run a statement
 RUNNERS = frozenset({"execute", "scalar", "scalars", "query", "stream", "stream_scalars"})
 
-#: engine set-up (SQLite pragmas, the writability probe, migration locks, the database clock)
+#: engine set-up (SQLite pragmas and WAL checkpoints, the writability probe, migration locks,
+#: the database clock)
 #: and the backup's copy and integrity checks
 PLUMBING = frozenset({"app/data/db.py", "app/data/backup.py"})
-
-#: modules that still run queries of their own (may only shrink)
-NOT_YET: frozenset[str] = frozenset(
-    {
-    }
-)
 
 
 def query_sites(path: Path) -> list[str]:
@@ -70,18 +64,10 @@ def _modules() -> list[str]:
 
 @pytest.mark.parametrize("module", _modules())
 def test_no_query_outside_app_data(module: str) -> None:
-    if module in NOT_YET:
-        pytest.skip("still runs its own queries")
     sites = query_sites(APP.parent / module)
     assert not sites, f"{module} queries the database; move it to app/data/repositories:\n" + (
         "\n".join(sites)
     )
-
-
-def test_not_yet_lists_only_modules_that_query() -> None:
-    """A module that has lost its last query leaves :data:`NOT_YET`."""
-    stale = sorted(m for m in NOT_YET if not query_sites(APP.parent / m))
-    assert not stale, f"no queries left in {stale}: remove them from NOT_YET"
 
 
 def test_the_checker_finds_query_sites(tmp_path: Path) -> None:
