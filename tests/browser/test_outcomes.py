@@ -1,5 +1,5 @@
 """Outcomes in a real browser, on a desktop (in English) and a phone viewport (in German):
-withdrawn, timed out and failed attention each end on their own page with their own code,
+withdrawn, timed out, failed attention and a study that is full each end on their own page with their own code,
 redirect and words in the study's language (axe: no serious violation), and what is stored and
 exported says the same, in the same language-free codes (each test on its own)."""
 
@@ -13,7 +13,9 @@ from app.data.db import make_engine
 from app.data.export.run import export
 from app.study.protocol.outcomes import Outcome
 from tests.browser.axe import assert_accessible
+from tests.browser.conftest import log_in
 from tests.browser.languages import said, speaks, study_servers
+from tests.console.conftest import add_account
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -27,6 +29,7 @@ outcomes:
   withdrawn: {code: CWDRAW1, redirect_url: 'https://example.org/done?cc={code}&p={PROLIFIC_PID}'}
   timed_out: {action: return}
   failed_attention: {code: CATTN22, action: review}
+  study_full: {code: CFULL5, action: return}
 """
 
 
@@ -50,11 +53,31 @@ def enter(page, server, pid: str) -> str:
     return page.url.split("/")[4]
 
 
+def arrive(page, server, pid: str) -> str | None:
+    """A newcomer opens the study link: the kind of the page they end on, past the device
+    check (the consent page, or an outcome page when they are turned away)."""
+    page.goto(f"{server.url}/study?PROLIFIC_PID={pid}&STUDY_ID=s&SESSION_ID=x")
+    page.wait_for_selector('input[name="agree"], [data-outcome]')
+    return kind(page)
+
+
 def check_outcome_page(page, name: str, language: str) -> None:
     assert page.locator(f'[data-outcome="{name}"]').count() == 1
     speaks(page, language, f"{name} ({page.viewport_name})")
     assert page.evaluate("document.documentElement.scrollWidth <= innerWidth"), name
     assert_accessible(page, f"{name} ({page.viewport_name})")
+
+
+def execute(server, statement: str, **values: object) -> None:
+    """One write to the server's database, committed (the server reads it as any other)."""
+    from sqlalchemy import text
+
+    engine = make_engine(server.database_url)
+    try:
+        with engine.begin() as con:
+            con.execute(text(statement), values)
+    finally:
+        engine.dispose()
 
 
 def backdate(server, code: str, *, hours: float) -> None:
@@ -158,3 +181,59 @@ def test_failed_attention(server, tab, tmp_path, language):
     )
     assert stored(server, code) == ("excluded", "failed_attention", "CATTN22")
     assert exported(server, tmp_path, pid) == ("failed_attention", "CATTN22")
+
+
+def set_target(browser, server, target: str) -> None:
+    """The experimenter sets the study's target of completers on its console page ("" clears
+    it), as a lab does once enough people have completed."""
+    ((study_id,),) = server.sql("select id from studies where name = 'outcomes'")
+    context = browser.new_context()
+    try:
+        page = context.new_page()
+        log_in(page, server.url)
+        page.goto(f"{server.url}/console/studies/{study_id}")
+        form = page.locator(f'form[action="/console/studies/{study_id}/target"]')
+        form.locator("input[name=target_completers]").fill(target)
+        form.locator("input[name=reason]").fill("enough completers")
+        form.locator("button[type=submit]").click()
+        page.wait_for_load_state()
+        shown = page.inner_text('[data-count="target"] b')
+        assert shown == (target or "—"), shown
+    finally:
+        context.close()
+
+
+def test_study_full(server, browser, tab, tmp_path, language):
+    """A study with its target of completers reached turns a newcomer away on the study_full
+    page (its code, "return" instructions), counts the visit and stores no participant."""
+    first, pid = f"sf0-{tab.viewport_name}", f"sf1-{tab.viewport_name}"
+    code = enter(tab, server, first)
+    execute(server, "update study_participants set status = 'completed' where code = :c", c=code)
+    ((done,),) = server.sql(
+        "select count(*) from study_participants where study = 'outcomes' and status = 'completed'"
+    )
+    add_account(server.database_url)
+    set_target(browser, server, str(done))
+    try:
+        assert arrive(tab, server, pid) == "outcome"
+        check_outcome_page(tab, "study_full", language)
+        assert tab.inner_text("[data-outcome-code]") == "CFULL5"
+        assert tab.inner_text("[data-outcome-instructions]") == instructions(
+            "return", code=True, language=language
+        )
+        assert ("study_full", "target of completers reached") in server.sql(
+            "select outcome, reason from visitor_outcomes"
+        )
+        assert server.sql(
+            "select count(*) from study_participants where prolific_pid = ?", pid
+        ) == [(0,)]
+        engine = make_engine(server.database_url)
+        try:
+            export(engine, tmp_path / "out")
+        finally:
+            engine.dispose()
+        with open(tmp_path / "out" / "visitor_outcomes.csv", newline="") as f:
+            rows = [(r["outcome"], r["study"]) for r in csv.DictReader(f)]
+        assert ("study_full", "outcomes") in rows
+    finally:  # the module's other tests need newcomers admitted again
+        set_target(browser, server, "")

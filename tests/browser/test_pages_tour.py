@@ -20,6 +20,7 @@ from tests.browser.axe import assert_accessible
 from tests.browser.conftest import checked_page
 from tests.browser.harness import next_frames
 from tests.browser.test_map_layout import check_layout
+from tests.browser.test_outcomes import exported
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -168,7 +169,7 @@ def test_start_page_and_demo_game(demo, tab, shots):
     assert set(controls) <= reached, set(controls) - reached
 
 
-def test_every_study_page(study, tab, shots):
+def test_every_study_page(study, tab, shots, tmp_path):
     tab.goto(study.url + "/study?PROLIFIC_PID=tour1&STUDY_ID=s&SESSION_ID=x")
     seen: list[str] = []
     for _ in range(40):
@@ -206,6 +207,11 @@ def test_every_study_page(study, tab, shots):
     ):
         assert k in seen, (k, seen)
     assert tab.inner_text(".completion-code") == "TOUR1234"
+    # the completed outcome, as the page shows it, stored and exported (German: test_language)
+    assert tab.locator('[data-outcome="completed"]').count() == 1
+    stored = "select status, outcome, outcome_code from study_participants where prolific_pid = ?"
+    assert study.sql(stored, "tour1") == [("completed", "completed", "TOUR1234")]
+    assert exported(study, tmp_path, "tour1") == ("completed", "TOUR1234")
     key = tab.inner_text("[data-team-key]")
     assert "Team A" in key and "Team B" in key and "fixed level of autonomy" in key
 
