@@ -114,11 +114,42 @@ def live_trials(session: Session) -> Sequence[Trial]:
     ).all()
 
 
+def live_among(session: Session, trial_ids: Iterable[int]) -> list[int]:
+    """The ids of ``trial_ids`` whose trial is still pending, running or paused."""
+    return list(
+        session.scalars(
+            select(Trial.id).where(Trial.id.in_(list(trial_ids)), Trial.status.in_(LIVE_STATUSES))
+        )
+    )
+
+
+def live_count_of_kind(session: Session, kind: str) -> int:
+    """How many trials of ``kind`` are pending, running or paused."""
+    return int(
+        session.scalar(
+            select(func.count())
+            .select_from(Trial)
+            .where(Trial.kind == kind, Trial.status.in_(LIVE_STATUSES))
+        )
+        or 0
+    )
+
+
 def logged_inputs(session: Session, trial_id: int, *, until_tick: int) -> Sequence[TrialInput]:
     """The trial's inputs up to ``until_tick``, in the order they were applied."""
     return session.scalars(
         select(TrialInput)
         .where(TrialInput.trial_id == trial_id, TrialInput.tick <= until_tick)
+        .order_by(TrialInput.tick, TrialInput.position)
+    ).all()
+
+
+def inputs_from(session: Session, trial_id: int, source: str) -> Sequence[TrialInput]:
+    """The trial's inputs sent by ``source`` (an :class:`~app.data.models.InputSource`), in the
+    order they were applied."""
+    return session.scalars(
+        select(TrialInput)
+        .where(TrialInput.trial_id == trial_id, TrialInput.source == source)
         .order_by(TrialInput.tick, TrialInput.position)
     ).all()
 
@@ -286,10 +317,13 @@ __all__ = [
     "count_rows",
     "game_events",
     "game_events_of_kinds",
+    "inputs_from",
     "insert_trial",
     "last_window",
     "latest_trial",
     "latest_trial_by_id",
+    "live_among",
+    "live_count_of_kind",
     "live_trials",
     "logged_inputs",
     "outcome_of",
