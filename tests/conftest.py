@@ -17,6 +17,25 @@ from app.data.db import upgrade
 from tests.pg import Cluster, start_or_skip
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules with a slow or browser test first, the others after, each module's tests
+    together and in their order: on pytest-xdist's workers (``--dist worksteal``) the long tests
+    then start early and the short ones fill the end, instead of a long test starting last and
+    running alone. Every worker sorts the same collection the same way."""
+    heavy = {
+        item.module.__name__
+        for item in items
+        if isinstance(item, pytest.Function)
+        and (item.get_closest_marker("slow") or item.get_closest_marker("browser"))
+    }
+
+    def light(item: pytest.Item) -> bool:
+        module = getattr(item, "module", None)
+        return module is None or module.__name__ not in heavy
+
+    items.sort(key=light)  # stable: the collection order within each group
+
+
 @pytest.fixture(scope="session")
 def pg_cluster() -> Iterator[Cluster]:
     """A throwaway PostgreSQL cluster for the session (see ``tests/pg.py``)."""
