@@ -138,6 +138,8 @@ def test_an_export_of_a_running_study_says_so_everywhere(tmp_path: Path, capsys)
     )  # fmt: skip
     assert "**Warning: the study is still running" in (out / "codebook.md").read_text()
     assert main(["analyze", str(out), "--out", str(report)]) == 0
+    said = json.loads(capsys.readouterr().out)  # the command's summary says so too
+    assert said["partial"].startswith("the study is still running")
     html = (report / "report.html").read_text()
     assert "Partial analysis:" in html and "1 of 5 participants have not finished" in html
     assert json.loads((report / "results.json").read_text())["partial"].startswith(
