@@ -50,13 +50,13 @@ def practice_probes(
     """The trust reported after each practice trial (practice probe), scaled to [0, 1]."""
     out: dict[str, dict[str, float]] = {}
     items = [r.lower() for r in ROBOTS]
-    for trial, item, value in study_repo.answers_of(
+    for answer in study_repo.answers_of(
         s, participant_id, kind=PageKind.PRACTICE.value, items=items
     ):
-        if value is None:
+        if answer.numeric is None:
             continue
-        g = scaled(value, probe.min, probe.max)
-        out.setdefault(f"practice{trial}", {})[item.upper()] = g
+        g = scaled(answer.numeric, probe.min, probe.max)
+        out.setdefault(f"practice{answer.trial}", {})[answer.item.upper()] = g
     return {t: g for t, g in out.items() if len(g) == len(ROBOTS)}
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime
-from typing import Any
+from typing import Any, NamedTuple
 
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
@@ -28,6 +28,15 @@ from app.data.study_models import (
     StudyTrial,
     SurveyAnswer,
 )
+
+
+class AnswerValue(NamedTuple):
+    """One answer's trial (None off a trial's page), item and numeric value (None for text)."""
+
+    trial: int | None
+    item: str
+    numeric: float | None
+
 
 #: the per-trial log tables erased with a participant's data (the trial rows stay, emptied of
 #: content)
@@ -407,8 +416,9 @@ def erase_answers_and_logs(
 
 def answers_of(
     session: Session, participant_id: int, *, kind: str, items: Iterable[str]
-) -> list[tuple[int | None, str, float | None]]:
-    """(trial, item, numeric) of the participant's answers to ``items`` on pages of ``kind``."""
+) -> list[AnswerValue]:
+    """The trial, item and numeric value of the participant's answers to ``items`` on pages of
+    ``kind``."""
     rows = session.execute(
         select(SurveyAnswer.trial, SurveyAnswer.item, SurveyAnswer.numeric).where(
             SurveyAnswer.participant_id == participant_id,
@@ -416,7 +426,7 @@ def answers_of(
             SurveyAnswer.item.in_(tuple(items)),
         )
     )
-    return [(trial, item, numeric) for trial, item, numeric in rows]
+    return [AnswerValue(trial, item, numeric) for trial, item, numeric in rows]
 
 
 def answers_after_trial(
@@ -436,6 +446,7 @@ def answers_after_trial(
 
 __all__ = [
     "TRIAL_LOGS",
+    "AnswerValue",
     "active_participants",
     "add_answers",
     "add_transition",
