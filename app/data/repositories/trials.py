@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from datetime import datetime
 from typing import Any, NamedTuple
 
 from sqlalchemy import func, select
@@ -270,6 +271,36 @@ def insert_trial(
     return trial
 
 
+def mark_interrupted(
+    session: Session,
+    trial_id: int,
+    *,
+    tick: int,
+    from_status: str,
+    reason: str,
+    at: datetime,
+) -> None:
+    """Trial ``trial_id`` interrupted at ``at`` (its status reason: ``reason`` up to a
+    parenthesis), with its transition from ``from_status`` at ``tick``; LookupError if there is
+    no such trial."""
+    row = session.get(Trial, trial_id)
+    if row is None:
+        raise LookupError(f"trial {trial_id} to interrupt does not exist")
+    row.status = str(TrialStatus.INTERRUPTED)
+    row.status_reason = reason.split(" (")[0]
+    row.ended_at = at
+    session.add(
+        TrialTransition(
+            trial_id=trial_id,
+            tick=tick,
+            from_status=from_status,
+            to_status=str(TrialStatus.INTERRUPTED),
+            reason=reason,
+            at=at,
+        )
+    )
+
+
 def trial_fields(trial: Trial) -> dict[str, Any]:
     """The columns that recreate ``trial`` exactly (a replacement has the same)."""
     return {
@@ -326,6 +357,7 @@ __all__ = [
     "live_count_of_kind",
     "live_trials",
     "logged_inputs",
+    "mark_interrupted",
     "outcome_of",
     "relational_events",
     "trial",

@@ -132,21 +132,8 @@ def interrupt(
     thread or in the lease thread)."""
     now = utcnow()
     with manager.sessions.begin() as s:
-        old = trials_repo.trial(s, trial.id)
-        if old is None:
-            raise LookupError(f"trial {trial.id} to interrupt does not exist")
-        old.status = str(TrialStatus.INTERRUPTED)
-        old.status_reason = reason.split(" (")[0]
-        old.ended_at = now
-        s.add(
-            TrialTransition(
-                trial_id=trial.id,
-                tick=trial.tick,
-                from_status=trial.status,
-                to_status=str(TrialStatus.INTERRUPTED),
-                reason=reason,
-                at=now,
-            )
+        trials_repo.mark_interrupted(
+            s, trial.id, tick=trial.tick, from_status=trial.status, reason=reason, at=now
         )
         fields = trials_repo.trial_fields(trial)
         new = trials_repo.insert_trial(s, fields, token=new_token(), replaces_id=trial.id)
