@@ -18,7 +18,7 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 from app.data.base import utcnow
-from app.data.console_models import STUDY_MACHINE, STUDY_STATUSES, ConsoleAction, Study, StudyStatus
+from app.data.console_models import STUDY_MACHINE, STUDY_STATUSES, Study, StudyStatus
 from app.data.repositories import study_records as repo
 from app.data.state_machine import IllegalTransition
 from app.data.study_models import ParticipantStatus
@@ -159,14 +159,11 @@ def create_study(
     while repo.study_by_slug(s, slug) is not None:
         n += 1
         slug = f"{base[:60]}-{n}"
-    now = utcnow()
-    row = Study(
-        slug=slug, name=protocol.name, protocol_text=text, protocol_source=source[:255],
+    row = repo.insert_study(
+        s, slug=slug, name=protocol.name, protocol_text=text, protocol_source=source[:255],
         status=StudyStatus.OPEN, target_completers=target_completers, is_default=is_default,
-        created_by=created_by, created_at=now, updated_at=now,
+        created_by=created_by, at=utcnow(),
     )  # fmt: skip
-    s.add(row)
-    s.flush()
     return _record(row)
 
 
@@ -187,7 +184,7 @@ def ensure_default(
         return record, False
     if not row.is_default:
         repo.clear_default(s)
-        row.is_default = True
+        repo.make_default(s, row.id)
     return _record(row), row.protocol_text != text
 
 
@@ -202,11 +199,9 @@ def log_action(
     reason: str,
     data: dict | None = None,
 ) -> None:
-    s.add(
-        ConsoleAction(
-            at=utcnow(), experimenter=who, action=action, target_kind=target_kind,
-            target=target[:64], study=study, reason=reason, data=data or {},
-        )
+    repo.add_console_action(
+        s, experimenter=who, action=action, target_kind=target_kind, target=target,
+        study=study, reason=reason, data=data or {}, at=utcnow(),
     )  # fmt: skip
 
 
@@ -225,8 +220,7 @@ def set_status(s: Session, study_id: int, status: str, *, who: str, reason: str)
             s, who=who, action=f"study {status}", target_kind="study", target=row.slug,
             study=row.name, reason=reason, data={"from": row.status},
         )  # fmt: skip
-        row.status = status
-        row.updated_at = utcnow()
+        repo.set_study_status(s, row.id, status, at=utcnow())
     return _record(row)
 
 
@@ -242,8 +236,7 @@ def set_target(
         s, who=who, action="study target", target_kind="study", target=row.slug, study=row.name,
         reason=reason, data={"from": row.target_completers, "to": target},
     )  # fmt: skip
-    row.target_completers = target
-    row.updated_at = utcnow()
+    repo.set_target_completers(s, row.id, target, at=utcnow())
     return _record(row)
 
 

@@ -4,7 +4,8 @@ console's log of actions taken on them."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from datetime import datetime
+from typing import Any, NamedTuple
 
 from sqlalchemy import Connection, func, inspect, or_, select, update
 from sqlalchemy.orm import Session
@@ -80,6 +81,58 @@ def clear_default(session: Session) -> None:
     session.execute(update(Study).values(is_default=False))
 
 
+def insert_study(
+    session: Session,
+    *,
+    slug: str,
+    name: str,
+    protocol_text: str,
+    protocol_source: str,
+    status: str,
+    created_by: str | None,
+    at: datetime,
+    target_completers: int | None = None,
+    is_default: bool = False,
+) -> Study:
+    """A new study record created (and last changed) at ``at``, flushed (it has its id)."""
+    row = Study(
+        slug=slug, name=name, protocol_text=protocol_text, protocol_source=protocol_source,
+        status=status, target_completers=target_completers, is_default=is_default,
+        created_by=created_by, created_at=at, updated_at=at,
+    )  # fmt: skip
+    session.add(row)
+    session.flush()
+    return row
+
+
+def _loaded(session: Session, study_id: int) -> Study:
+    row = session.get(Study, study_id)
+    if row is None:
+        raise LookupError(f"no study {study_id}")
+    return row
+
+
+def make_default(session: Session, study_id: int) -> None:
+    """Study ``study_id`` is the default one (after :func:`clear_default`)."""
+    _loaded(session, study_id).is_default = True
+
+
+def set_study_status(session: Session, study_id: int, status: str, *, at: datetime) -> None:
+    """The study's status, changed at ``at`` (the caller checked the transition)."""
+    row = _loaded(session, study_id)
+    row.status = status
+    row.updated_at = at
+
+
+def set_target_completers(
+    session: Session, study_id: int, target: int | None, *, at: datetime
+) -> None:
+    """The study's target number of completers (None: none), changed at ``at``."""
+    row = _loaded(session, study_id)
+    row.target_completers = target
+    row.updated_at = at
+
+
 def protocol_text(session: Session, name: str) -> str | None:
     """The protocol YAML stored with the study of ``name``."""
     return session.scalar(select(Study.protocol_text).where(Study.name == name))
@@ -114,6 +167,28 @@ def participant_counts_everywhere(session: Session) -> list[ParticipantCount]:
     ]
 
 
+def add_console_action(
+    session: Session,
+    *,
+    experimenter: str,
+    action: str,
+    target_kind: str,
+    target: str,
+    study: str | None,
+    reason: str,
+    data: dict[str, Any],
+    at: datetime,
+) -> None:
+    """One entry of the console's log of actions (``target`` cut to the column's 64
+    characters)."""
+    session.add(
+        ConsoleAction(
+            at=at, experimenter=experimenter, action=action, target_kind=target_kind,
+            target=target[:64], study=study, reason=reason, data=data,
+        )
+    )  # fmt: skip
+
+
 def console_actions(
     session: Session, *, study: str | None = None, target: str | None = None, limit: int = 200
 ) -> Sequence[ConsoleAction]:
@@ -130,12 +205,17 @@ __all__ = [
     "ParticipantCount",
     "StoredProtocol",
     "StudyKey",
+    "add_console_action",
     "clear_default",
     "console_actions",
+    "insert_study",
+    "make_default",
     "names_with_participants",
     "participant_counts",
     "participant_counts_everywhere",
     "protocol_text",
+    "set_study_status",
+    "set_target_completers",
     "stored_protocols",
     "studies",
     "study",
