@@ -117,7 +117,7 @@ def store_study(engine: Any, name: str, path: str | None) -> str:
     from sqlalchemy.orm import Session
 
     from app.data.base import utcnow
-    from app.data.console_models import Study, StudyStatus
+    from app.data.console_models import StudyStatus
     from app.data.repositories import study_records
     from app.study.protocol import protocol_path
 
@@ -134,12 +134,9 @@ def store_study(engine: Any, name: str, path: str | None) -> str:
             n += 1
             slug = f"{base}-{n}"
         now = utcnow()
-        s.add(
-            Study(
-                slug=slug, name=name, protocol_text=text, protocol_source=file.name[:255],
-                status=StudyStatus.CLOSED, created_by="sartrust simulate", created_at=now,
-                updated_at=now,
-            )
+        study_records.insert_study(
+            s, slug=slug, name=name, protocol_text=text, protocol_source=file.name[:255],
+            status=StudyStatus.CLOSED, created_by="sartrust simulate", at=now,
         )  # fmt: skip
     return "created (closed), protocol stored"
 
