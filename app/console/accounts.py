@@ -23,7 +23,7 @@ from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy.orm import Session
 
-from app.data.console_models import Experimenter, ExperimenterSession, PasswordReset
+from app.data.console_models import Experimenter
 from app.data.repositories import accounts as repo
 
 MIN_PASSWORD = 10
@@ -111,11 +111,9 @@ def add_account(s: Session, *, email: str, password: str, admin: bool = True) ->
     password_hash = hash_password(password)
     if repo.experimenter_by_email(s, email) is not None:
         raise AccountError(f"an account for {email} exists already")
-    row = Experimenter(
-        email=email, password_hash=password_hash, created_at=_now(), is_admin=bool(admin)
+    row = repo.insert_experimenter(
+        s, email=email, password_hash=password_hash, is_admin=bool(admin), at=_now()
     )
-    s.add(row)
-    s.flush()
     return _account(row)
 
 
@@ -155,17 +153,15 @@ def new_reset(s: Session, *, email: str, by: str, hours: float = RESET_HOURS) ->
     stored; earlier unused links of the account stop working)."""
     account = account_by_email(s, email)
     now = _now()
-    for old in repo.unused_resets(s, account.id):
-        old.used_at = now
+    repo.spend_unused_resets(s, account.id, at=now)
     token = secrets.token_urlsafe(32)
-    s.add(
-        PasswordReset(
-            token_hash=_digest(token),
-            experimenter_id=account.id,
-            created_by=by,
-            created_at=now,
-            expires_at=now + timedelta(hours=hours),
-        )
+    repo.insert_reset(
+        s,
+        token_hash=_digest(token),
+        experimenter_id=account.id,
+        created_by=by,
+        at=now,
+        expires_at=now + timedelta(hours=hours),
     )
     return token
 
@@ -186,15 +182,10 @@ def use_reset(s: Session, token: str, password: str) -> Account:
     if account is None:
         raise AccountError("this link is not valid (used, expired or replaced by a newer one)")
     password_hash = hash_password(password)
-    row = repo.experimenter(s, account.id)
-    assert row is not None
-    row.password_hash = password_hash
+    repo.set_password_hash(s, account.id, password_hash)
     now = _now()
-    reset = repo.reset_by_hash(s, _digest(token))
-    assert reset is not None
-    reset.used_at = now
-    for session in repo.open_login_sessions(s, account.id):
-        session.ended_at = now
+    repo.spend_reset(s, _digest(token), at=now)
+    repo.end_login_sessions(s, account.id, at=now)
     return account
 
 
@@ -214,8 +205,8 @@ def authenticate(s: Session, *, email: str, password: str) -> Account | None:
     if row is None or not ok:
         return None
     if _hasher.check_needs_rehash(row.password_hash):
-        row.password_hash = _hasher.hash(password)
-    row.last_login_at = _now()
+        repo.set_password_hash(s, row.id, _hasher.hash(password))
+    repo.record_login(s, row.id, at=_now())
     return _account(row)
 
 
@@ -228,14 +219,12 @@ def start_session(s: Session, account: Account, *, client: str | None = None) ->
     """A new session for `account`; returns its token (give it to the browser, store nothing)."""
     token = secrets.token_urlsafe(32)
     now = _now()
-    s.add(
-        ExperimenterSession(
-            token_hash=_digest(token),
-            experimenter_id=account.id,
-            created_at=now,
-            last_seen_at=now,
-            client=(client or "")[:64] or None,
-        )
+    repo.insert_login_session(
+        s,
+        token_hash=_digest(token),
+        experimenter_id=account.id,
+        client=(client or "")[:64] or None,
+        at=now,
     )
     return token
 
@@ -261,15 +250,11 @@ def find_session(
 
 
 def touch_session(s: Session, session_id: int) -> None:
-    row = repo.login_session(s, session_id)
-    if row is not None and row.ended_at is None:
-        row.last_seen_at = _now()
+    repo.touch_login_session(s, session_id, at=_now())
 
 
 def end_session(s: Session, token: str) -> None:
-    row = repo.login_session_by_hash(s, _digest(token))
-    if row is not None and row.ended_at is None:
-        row.ended_at = _now()
+    repo.end_login_session(s, _digest(token), at=_now())
 
 
 __all__ = [

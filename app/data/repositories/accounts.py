@@ -4,6 +4,7 @@ and study roles (the rules — hashing, who may do what — are in ``app.console
 from __future__ import annotations
 
 from collections.abc import Sequence
+from datetime import datetime
 from typing import NamedTuple
 
 from sqlalchemy import delete, func, select
@@ -42,6 +43,32 @@ def experimenters(session: Session) -> Sequence[Experimenter]:
     return session.scalars(select(Experimenter).order_by(Experimenter.email)).all()
 
 
+def insert_experimenter(
+    session: Session, *, email: str, password_hash: str, is_admin: bool, at: datetime
+) -> Experimenter:
+    """A new account created at ``at``, flushed (it has its id)."""
+    row = Experimenter(email=email, password_hash=password_hash, created_at=at, is_admin=is_admin)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def _loaded(session: Session, experimenter_id: int) -> Experimenter:
+    row = session.get(Experimenter, experimenter_id)
+    if row is None:
+        raise LookupError(f"no account {experimenter_id}")
+    return row
+
+
+def set_password_hash(session: Session, experimenter_id: int, password_hash: str) -> None:
+    _loaded(session, experimenter_id).password_hash = password_hash
+
+
+def record_login(session: Session, experimenter_id: int, *, at: datetime) -> None:
+    """The account logged in at ``at``."""
+    _loaded(session, experimenter_id).last_login_at = at
+
+
 def delete_experimenter(session: Session, experimenter_id: int) -> None:
     """Delete the account with its login sessions, study roles and reset links."""
     for model in (ExperimenterSession, StudyMember, PasswordReset):
@@ -60,6 +87,40 @@ def unused_resets(session: Session, experimenter_id: int) -> Sequence[PasswordRe
 
 def reset_by_hash(session: Session, token_hash: str) -> PasswordReset | None:
     return session.scalar(select(PasswordReset).where(PasswordReset.token_hash == token_hash))
+
+
+def insert_reset(
+    session: Session,
+    *,
+    token_hash: str,
+    experimenter_id: int,
+    created_by: str,
+    at: datetime,
+    expires_at: datetime,
+) -> None:
+    session.add(
+        PasswordReset(
+            token_hash=token_hash,
+            experimenter_id=experimenter_id,
+            created_by=created_by,
+            created_at=at,
+            expires_at=expires_at,
+        )
+    )
+
+
+def spend_unused_resets(session: Session, experimenter_id: int, *, at: datetime) -> None:
+    """The account's unused reset links are used up at ``at`` (they stop working)."""
+    for row in unused_resets(session, experimenter_id):
+        row.used_at = at
+
+
+def spend_reset(session: Session, token_hash: str, *, at: datetime) -> None:
+    """The reset link of ``token_hash`` is used at ``at``; LookupError if there is none."""
+    row = reset_by_hash(session, token_hash)
+    if row is None:
+        raise LookupError("no such reset link")
+    row.used_at = at
 
 
 # -- login sessions ------------------------------------------------------------------------
@@ -81,6 +142,41 @@ def open_login_sessions(session: Session, experimenter_id: int) -> Sequence[Expe
             ExperimenterSession.ended_at.is_(None),
         )
     ).all()
+
+
+def insert_login_session(
+    session: Session, *, token_hash: str, experimenter_id: int, client: str | None, at: datetime
+) -> None:
+    """A new login session started (and last used) at ``at``."""
+    session.add(
+        ExperimenterSession(
+            token_hash=token_hash,
+            experimenter_id=experimenter_id,
+            created_at=at,
+            last_seen_at=at,
+            client=client,
+        )
+    )
+
+
+def touch_login_session(session: Session, session_id: int, *, at: datetime) -> None:
+    """The login session, if it has not ended, was last used at ``at``."""
+    row = login_session(session, session_id)
+    if row is not None and row.ended_at is None:
+        row.last_seen_at = at
+
+
+def end_login_session(session: Session, token_hash: str, *, at: datetime) -> None:
+    """The login session of ``token_hash``, if it has not ended, ends at ``at``."""
+    row = login_session_by_hash(session, token_hash)
+    if row is not None and row.ended_at is None:
+        row.ended_at = at
+
+
+def end_login_sessions(session: Session, experimenter_id: int, *, at: datetime) -> None:
+    """Every login session of the account that has not ended ends at ``at``."""
+    for row in open_login_sessions(session, experimenter_id):
+        row.ended_at = at
 
 
 # -- study roles ---------------------------------------------------------------------------
@@ -125,6 +221,29 @@ def membership(session: Session, study_id: int, experimenter_id: int) -> StudyMe
     )
 
 
+def insert_membership(
+    session: Session, *, study_id: int, experimenter_id: int, role: str, granted_by: str
+) -> None:
+    """A new role of the account in the study, flushed."""
+    session.add(
+        StudyMember(
+            study_id=study_id, experimenter_id=experimenter_id, role=role, granted_by=granted_by
+        )
+    )
+    session.flush()
+
+
+def set_membership_role(
+    session: Session, membership_id: int, *, role: str, granted_by: str
+) -> None:
+    """The role of study role row ``membership_id`` changed by ``granted_by``, flushed."""
+    row = session.get(StudyMember, membership_id)
+    if row is None:
+        raise LookupError(f"no study role {membership_id}")
+    row.role, row.granted_by = role, granted_by
+    session.flush()
+
+
 def delete_membership(session: Session, study_id: int, experimenter_id: int) -> None:
     session.execute(
         delete(StudyMember).where(
@@ -149,17 +268,29 @@ __all__ = [
     "count_experimenters",
     "delete_experimenter",
     "delete_membership",
+    "end_login_session",
+    "end_login_sessions",
     "experimenter",
     "experimenter_by_email",
     "experimenters",
+    "insert_experimenter",
+    "insert_login_session",
+    "insert_membership",
+    "insert_reset",
     "login_session",
     "login_session_by_hash",
     "members",
     "membership",
     "open_login_sessions",
     "other_owner",
+    "record_login",
     "reset_by_hash",
     "role_in",
     "roles_of",
+    "set_membership_role",
+    "set_password_hash",
+    "spend_reset",
+    "spend_unused_resets",
+    "touch_login_session",
     "unused_resets",
 ]
