@@ -24,7 +24,6 @@ import orjson
 from sqlalchemy.orm import Session
 
 from app.console.accounts import AccountError, account_by_email
-from app.data.console_models import StudyMember
 from app.data.repositories import accounts as repo
 
 OWNER, COLLABORATOR, VIEWER = "owner", "collaborator", "viewer"
@@ -104,11 +103,11 @@ def grant(s: Session, *, study_id: int, email: str, role: str, by: str) -> Membe
     if row is not None and row.role == OWNER and role != OWNER:
         _keep_an_owner(s, study_id, account.id)
     if row is None:
-        row = StudyMember(study_id=study_id, experimenter_id=account.id, role=role, granted_by=by)
-        s.add(row)
+        repo.insert_membership(
+            s, study_id=study_id, experimenter_id=account.id, role=role, granted_by=by
+        )
     else:
-        row.role, row.granted_by = role, by
-    s.flush()
+        repo.set_membership_role(s, row.id, role=role, granted_by=by)
     return Member(account.email, role, by)
 
 
