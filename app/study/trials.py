@@ -109,23 +109,20 @@ class StudyTrials:
 
         def link() -> None:
             with self.manager.sessions.begin() as s:
-                s.add(
-                    StudyTrial(
-                        participant_id=p.id,
-                        trial_id=room.trial_id,
-                        phase=slot.phase,
-                        position=p.state.position,
-                        index=slot.index,
-                        condition=slot.condition,
-                        strategy=strategy,
-                        block=slot.block,
-                        seed=slot.seed,
-                        created_at=utcnow(),
-                    )
+                study_repo.insert_study_trial(
+                    s,
+                    p.id,
+                    trial_id=room.trial_id,
+                    phase=slot.phase,
+                    position=p.state.position,
+                    index=slot.index,
+                    condition=slot.condition,
+                    strategy=strategy,
+                    block=slot.block,
+                    seed=slot.seed,
+                    at=utcnow(),
                 )
-                row = study_repo.participant(s, p.id)
-                assert row is not None
-                row.updated_at = utcnow()
+                study_repo.touch_participant(s, p.id, at=utcnow())
 
         await self.manager.writer.run_sync(link)
         found = await self.current(p)

@@ -22,11 +22,13 @@ from app.data.models import (
     TrustWindow,
 )
 from app.data.study_models import (
+    InteractionEvent,
     ParticipantStatus,
     StudyParticipant,
     StudyTransition,
     StudyTrial,
     SurveyAnswer,
+    VisitorOutcome,
 )
 
 
@@ -291,6 +293,178 @@ def add_transition(
     )
 
 
+def add_interaction(
+    session: Session,
+    participant_id: int,
+    *,
+    position: int,
+    page: str,
+    kind: str,
+    at: datetime,
+    tick: int | None = None,
+    value: float | None = None,
+    width: int | None = None,
+    height: int | None = None,
+    client_ms: float | None = None,
+) -> None:
+    """One interaction event of the participant on the page at ``position``."""
+    session.add(
+        InteractionEvent(
+            participant_id=participant_id, position=position, page=page, kind=kind, tick=tick,
+            value=value, width=width, height=height, client_ms=client_ms, at=at,
+        )
+    )  # fmt: skip
+
+
+def add_visitor_outcome(session: Session, *, study: str, outcome: str, reason: str) -> None:
+    """A visitor turned away before consent, counted (``reason`` cut to the column's 64
+    characters; nothing of the visitor's is stored)."""
+    session.add(VisitorOutcome(study=study, outcome=outcome, reason=reason[:64]))
+
+
+def insert_study_trial(
+    session: Session,
+    participant_id: int,
+    *,
+    trial_id: int,
+    phase: str,
+    position: int,
+    index: int,
+    condition: str | None,
+    strategy: str | None,
+    block: int | None,
+    seed: int,
+    at: datetime,
+) -> None:
+    """Trial ``trial_id`` is the participant's ``index``-th of ``phase`` (of ``condition``) on
+    the page at ``position``."""
+    session.add(
+        StudyTrial(
+            participant_id=participant_id, trial_id=trial_id, phase=phase, position=position,
+            index=index, condition=condition, strategy=strategy, block=block, seed=seed,
+            created_at=at,
+        )
+    )  # fmt: skip
+
+
+def touch_participant(session: Session, participant_id: int, *, at: datetime) -> None:
+    """The participant was last seen (their row last changed) at ``at``."""
+    _loaded(session, participant_id).updated_at = at
+
+
+def _loaded(session: Session, participant_id: int) -> StudyParticipant:
+    row = participant(session, participant_id)
+    if row is None:
+        raise LookupError(f"no participant {participant_id}")
+    return row
+
+
+def set_trust_report(
+    session: Session,
+    participant_id: int,
+    *,
+    reported_trust: dict[str, Any] | None,
+    grounding: dict[str, Any] | None,
+) -> None:
+    """The trust the participant reported after practice and what was fitted from it."""
+    row = _loaded(session, participant_id)
+    row.reported_trust = reported_trust
+    row.grounding = grounding
+
+
+def record_move(
+    session: Session,
+    participant_id: int,
+    *,
+    position: int,
+    practice_started: int,
+    practice_done: int,
+    practice_probed: int,
+    attention_failures: int,
+    excluded: bool,
+    at: datetime,
+) -> None:
+    """The participant's place in the page sequence and their counters after a move at ``at``
+    (its transition is :func:`add_transition`)."""
+    row = _loaded(session, participant_id)
+    row.position = position
+    row.practice_started = practice_started
+    row.practice_done = practice_done
+    row.practice_probed = practice_probed
+    row.attention_failures = attention_failures
+    row.excluded = excluded
+    row.updated_at = at
+
+
+def finish_participant(
+    session: Session, participant_id: int, status: ParticipantStatus, *, at: datetime
+) -> None:
+    """The participant's status moves to ``status`` (checked: an illegal move is an
+    ``IllegalTransition`` and changes nothing), completed at ``at``."""
+    row = _loaded(session, participant_id)
+    row.move_to(status)
+    row.completed_at = at
+
+
+def set_outcome(
+    session: Session, participant_id: int, *, outcome: str, outcome_code: str | None
+) -> None:
+    """The participant's outcome and the code shown for it."""
+    row = _loaded(session, participant_id)
+    row.outcome = outcome
+    row.outcome_code = outcome_code
+
+
+def drop_participant(
+    session: Session,
+    participant_id: int,
+    *,
+    outcome: str,
+    outcome_code: str | None,
+    at: datetime,
+) -> None:
+    """The participant is dropped at ``at`` with ``outcome`` (checked as
+    :func:`finish_participant`)."""
+    row = _loaded(session, participant_id)
+    row.move_to(ParticipantStatus.DROPPED)
+    row.outcome = outcome
+    row.outcome_code = outcome_code
+    row.completed_at = at
+    row.updated_at = at
+
+
+def exclude_participant(session: Session, participant_id: int, *, at: datetime) -> None:
+    """The participant is excluded at ``at`` (checked first: an illegal move is an
+    ``IllegalTransition`` and changes nothing); their data stay."""
+    row = _loaded(session, participant_id)
+    row.move_to(ParticipantStatus.EXCLUDED)
+    row.excluded = True
+    row.updated_at = at
+
+
+def mark_withdrawn(
+    session: Session, participant_id: int, *, outcome_code: str | None, at: datetime
+) -> None:
+    """The participant withdrew at ``at`` (checked first: an illegal move changes nothing),
+    with outcome ``withdrawn`` (completed then unless they had completed before)."""
+    row = _loaded(session, participant_id)
+    row.move_to(ParticipantStatus.WITHDRAWN)
+    row.updated_at = at
+    row.completed_at = row.completed_at or at
+    row.outcome = "withdrawn"
+    row.outcome_code = outcome_code
+
+
+def forget_identifiers(session: Session, participant_id: int) -> None:
+    """The participant's entry parameters, recruitment id, reported trust and grounding
+    erased (their data deleted at withdrawal)."""
+    row = _loaded(session, participant_id)
+    row.params = {}
+    row.prolific_pid = None
+    row.reported_trust = None
+    row.grounding = None
+
+
 def study_trial_at(
     session: Session, participant_id: int, *, position: int, index: int
 ) -> StudyTrial | None:
@@ -449,23 +623,34 @@ __all__ = [
     "AnswerValue",
     "active_participants",
     "add_answers",
+    "add_interaction",
     "add_transition",
+    "add_visitor_outcome",
     "answers",
     "answers_after_trial",
     "answers_of",
     "condition_trial",
+    "drop_participant",
     "entries_since",
     "erase_answers_and_logs",
+    "exclude_participant",
+    "finish_participant",
+    "forget_identifiers",
     "insert_participant",
+    "insert_study_trial",
     "label_counts",
     "last_transition_reason",
     "live_trial_count",
+    "mark_withdrawn",
     "newest_trial_id",
     "order_counts",
     "participant",
     "participant_anywhere",
     "participant_by_code",
     "participant_by_pid",
+    "record_move",
+    "set_outcome",
+    "set_trust_report",
     "studies_with_pid",
     "study_of_code",
     "study_of_participant",
@@ -473,6 +658,7 @@ __all__ = [
     "study_trial_for",
     "study_trial_of",
     "study_trials",
+    "touch_participant",
     "transitions",
     "trial_ids_of",
     "trials_in_phase",
