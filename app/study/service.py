@@ -36,11 +36,9 @@ from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
 from app.data.study_models import (
     TRIAL_PHASES,
-    InteractionEvent,
     ParticipantStatus,
     StudyParticipant,
     StudyTrial,
-    VisitorOutcome,
 )
 from app.i18n import N_
 from app.live.hosting.leases import xact_lock
@@ -264,12 +262,10 @@ class StudyService:
                         reason="submitted consent", answers=agreed.answers,
                     )  # fmt: skip
                 if device is not None:
-                    s.add(
-                        InteractionEvent(
-                            participant_id=row.id, position=0, page="consent", kind="admission",
-                            value=device.rtt_ms, width=device.width, height=device.height,
-                            at=utcnow(),
-                        )
+                    study_repo.add_interaction(
+                        s, row.id, position=0, page="consent", kind="admission",
+                        value=device.rtt_ms, width=device.width, height=device.height,
+                        at=utcnow(),
                     )  # fmt: skip
                 return participant_view(protocol, row)
 
@@ -334,8 +330,8 @@ class StudyService:
             answers=answers or {},
             at=now,
         )
-        for key, value in (extra or {}).items():
-            setattr(row, key, value)
+        if extra:
+            study_repo.set_trust_report(s, row.id, **extra)
         if new.position != row.position:
             study_repo.add_transition(
                 s,
@@ -346,27 +342,30 @@ class StudyService:
                 reason=reason,
                 at=now,
             )
-        row.position = new.position
-        row.practice_started = new.practice_started
-        row.practice_done = new.practice_done
-        row.practice_probed = new.practice_probed
-        row.attention_failures = new.attention_failures
-        row.excluded = new.excluded
-        row.updated_at = now
+        study_repo.record_move(
+            s,
+            row.id,
+            position=new.position,
+            practice_started=new.practice_started,
+            practice_done=new.practice_done,
+            practice_probed=new.practice_probed,
+            attention_failures=new.attention_failures,
+            excluded=new.excluded,
+            at=now,
+        )
         if status is not None and row.status == ParticipantStatus.ACTIVE:
-            row.move_to(status)
-            row.completed_at = now
+            study_repo.finish_participant(s, row.id, status, at=now)
         outcome = flow.outcome(new)
         if outcome is not None and row.outcome is None:
-            row.outcome = outcome
-            row.outcome_code = outcome_code(flow.protocol, outcome, row.completion_code)
+            code = outcome_code(flow.protocol, outcome, row.completion_code)
+            study_repo.set_outcome(s, row.id, outcome=outcome, outcome_code=code)
 
     async def visitor_outcome(self, outcome: str, reason: str) -> None:
         """Count a visitor turned away before consent (no identifier of theirs is stored)."""
 
         def run() -> None:
             with self.manager.sessions.begin() as s:
-                s.add(VisitorOutcome(study=self.study, outcome=outcome, reason=reason[:64]))
+                study_repo.add_visitor_outcome(s, study=self.study, outcome=outcome, reason=reason)
 
         await self.manager.writer.run_sync(run)
 
@@ -379,12 +378,9 @@ class StudyService:
             with self.manager.sessions.begin() as s:
                 now = utcnow()
                 for e in events:
-                    s.add(
-                        InteractionEvent(
-                            participant_id=p.id, position=position, page=page, kind=e.kind,
-                            tick=e.tick, value=e.value, width=e.width, height=e.height,
-                            client_ms=e.t, at=now,
-                        )
+                    study_repo.add_interaction(
+                        s, p.id, position=position, page=page, kind=e.kind, tick=e.tick,
+                        value=e.value, width=e.width, height=e.height, client_ms=e.t, at=now,
                     )  # fmt: skip
             return len(events)
 
@@ -426,11 +422,11 @@ class StudyService:
                         s, row.id, from_position=row.position, to_position=row.position,
                         page=view.page.slug, reason=reason[:64], at=now,
                     )  # fmt: skip
-                    row.move_to(ParticipantStatus.DROPPED)
-                    row.outcome = "timed_out"
-                    row.outcome_code = outcome_code(protocol, "timed_out", row.completion_code)
-                    row.completed_at = now
-                    row.updated_at = now
+                    study_repo.drop_participant(
+                        s, row.id, outcome="timed_out",
+                        outcome_code=outcome_code(protocol, "timed_out", row.completion_code),
+                        at=now,
+                    )  # fmt: skip
                     done.append(row.code)
                 return done
 
@@ -458,11 +454,10 @@ class StudyService:
                     s, row.id, from_position=row.position, to_position=row.position,
                     page=view.page.slug, reason=DISCONNECT_END, at=now,
                 )  # fmt: skip
-                row.move_to(ParticipantStatus.DROPPED)
-                row.outcome = outcome
-                row.outcome_code = outcome_code(protocol, outcome, row.completion_code)
-                row.completed_at = now
-                row.updated_at = now
+                study_repo.drop_participant(
+                    s, row.id, outcome=outcome,
+                    outcome_code=outcome_code(protocol, outcome, row.completion_code), at=now,
+                )  # fmt: skip
                 return row.code
 
         return await self.manager.writer.run_sync(run)
