@@ -12,7 +12,6 @@ from sqlalchemy.orm import Session
 from app.data.base import utcnow
 from app.data.repositories import study as study_repo
 from app.data.repositories.study import TRIAL_LOGS, trial_ids_of
-from app.data.study_models import ParticipantStatus
 
 
 def withdraw(
@@ -23,19 +22,12 @@ def withdraw(
     row = study_repo.participant(s, participant_id)
     if row is None:
         raise LookupError("no such participant")
-    row.move_to(ParticipantStatus.WITHDRAWN)  # first: a refused move changes nothing
+    # first: a refused move changes nothing
+    study_repo.mark_withdrawn(s, row.id, outcome_code=code, at=utcnow())
     trial_ids = trial_ids_of(s, row.id)
-    now = utcnow()
-    row.updated_at = now
-    row.completed_at = row.completed_at or now
-    row.outcome = "withdrawn"
-    row.outcome_code = code
     if delete_data:
         study_repo.erase_answers_and_logs(s, row.id, trial_ids, row.session_id)
-        row.params = {}
-        row.prolific_pid = None
-        row.reported_trust = None
-        row.grounding = None
+        study_repo.forget_identifiers(s, row.id)
     return trial_ids
 
 
