@@ -78,11 +78,9 @@ async def exclude(
             if before == ParticipantStatus.EXCLUDED and row.excluded:
                 return before, None
             try:
-                row.move_to(ParticipantStatus.EXCLUDED)
+                study_repo.exclude_participant(s, row.id, at=utcnow())
             except IllegalTransition as exc:  # a withdrawn participant stays withdrawn
                 return exc
-            row.excluded = True
-            row.updated_at = utcnow()
             records.log_action(
                 s, who=login.email, action="participant excluded", target_kind="participant",
                 target=code, study=row.study, reason=why, data={"from": before},
