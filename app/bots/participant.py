@@ -470,8 +470,8 @@ async def run_bots(
 def write_latent(db: str, bot: BotParticipant) -> int:
     """Store `bot`'s latent trust in the database at `db` (by trial token); rows written."""
     from app.data.db import make_engine, session_factory
+    from app.data.repositories.simulation import add_latent_trust
     from app.data.repositories.trials import trial_by_token
-    from app.data.synthetic_models import LatentTrustRow
 
     engine = make_engine(db)
     n = 0
@@ -482,9 +482,7 @@ def write_latent(db: str, bot: BotParticipant) -> int:
                 if trial is None:
                     raise BotError(f"bot {bot.index}: trial {token} is not in {db}")
                 data = {"model": "app.participants", "seed": bot.person.seed, "bot": bot.index}
-                for row in rows:
-                    s.add(LatentTrustRow(trial_id=trial.id, data=data, **row))
-                    n += 1
+                n += add_latent_trust(s, trial.id, rows, source=data)
     finally:
         engine.dispose()
     return n

@@ -1,9 +1,11 @@
-"""Reads of the simulation's analyses (``app.simulation.sources``) over a simulated study's
-database: the live filter's windows beside the synthetic participants' latent trust, and the
-main-phase games with the repairs that revealed the hidden gas."""
+"""The synthetic participants' latent trust (written by the bots) and the reads of the
+simulation's analyses (``app.simulation.sources``) over a simulated study's database: the live
+filter's windows beside that latent trust, and the main-phase games with the repairs that
+revealed the hidden gas."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from typing import Any, NamedTuple
 
 from sqlalchemy import select
@@ -43,6 +45,24 @@ class TimedEvent(NamedTuple):
     trial_id: int
     time: float
     data: dict[str, Any]
+
+
+def add_latent_trust(
+    session: Session,
+    trial_id: int,
+    windows: Iterable[Mapping[str, Any]],
+    *,
+    source: dict[str, Any],
+) -> int:
+    """A synthetic participant's latent trust in trial ``trial_id``: one ``latent_trust`` row
+    per window of ``windows`` (its ``robot``, ``window``, ``t_start``, ``t_end``,
+    ``trust_mean``, ``trust_end``), each with ``source`` (the participant model and its seed) as
+    its data; rows added."""
+    n = 0
+    for window in windows:
+        session.add(LatentTrustRow(trial_id=trial_id, data=source, **window))
+        n += 1
+    return n
 
 
 def windows_beside_latent(session: Session) -> list[WindowBesideLatent]:
@@ -108,6 +128,7 @@ __all__ = [
     "MainGame",
     "TimedEvent",
     "WindowBesideLatent",
+    "add_latent_trust",
     "main_game_events",
     "main_games",
     "windows_beside_latent",
