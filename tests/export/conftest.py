@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import fcntl
+import os
+import pickle
+import shutil
 import sqlite3
 import subprocess
 import sys
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,9 +69,30 @@ TALKATIVE = ParticipantSettings.model_validate(
 
 
 @pytest.fixture(scope="session")
-def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
-    """Three bots through a short protocol with every optional block, then the export."""
-    tmp = tmp_path_factory.mktemp("export")
+def study(tmp_path_factory: pytest.TempPathFactory) -> Study:
+    """Three bots through a short protocol with every optional block, then the export: made
+    once per run. Under pytest-xdist the first worker to need it makes it in the run's folder
+    (shared by the workers) under a lock, and the others take it from there; the tests only read
+    it."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the run's folder, above each worker's own
+    folder, made = base / "export-study", base / "export-study.pickle"
+    with open(base / "export-study.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not made.exists():
+            shutil.rmtree(folder, ignore_errors=True)  # what a failed attempt left
+            folder.mkdir()
+            study = made_study(folder)
+            made.write_bytes(pickle.dumps((study.server.url, study.summaries)))
+            return study
+    url, summaries = pickle.loads(made.read_bytes())
+    server = Server(url, folder / "exported.sqlite", folder / "exported.yaml", process=None)
+    return Study(server, summaries, folder / "out")
+
+
+def made_study(tmp: Path) -> Study:
+    """:func:`study`, made in the folder ``tmp`` (its server stopped)."""
     server = start_server(tmp, name="exported", trials=2, limit=60.0, time_scale=40.0, extra=EXTRA)
     try:
         summaries = asyncio.run(
@@ -105,4 +129,4 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Study]:
         "--protocol", str(server.protocol),
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    yield Study(server, summaries, out)
+    return Study(server, summaries, out)
