@@ -33,6 +33,7 @@ from app.validity.validation import (  # noqa: E402
     CellSpec,
     DynamicsConfig,
     FilterConfig,
+    RecommendedConfig,
     run_cell,
     standard_configs,
 )
@@ -178,8 +179,9 @@ def main(argv: list[str] | None = None) -> int:
         choices=("all", "models", "recommended"),
         default="all",
         help="all: every filter configuration and the trust-dynamics model | models: the "
-        "paper's filter and the trust-dynamics model, also fitted at command weight 1 | "
-        "recommended: the paper's filter and the trust-dynamics model (the baselines and "
+        "paper's filter and the trust-dynamics model, also fitted at command weight 1, and the "
+        "recommended model (the one the pilot's held-out reports choose) | recommended: the "
+        "paper's filter, the trust-dynamics model and the recommended one (the baselines and "
         "limits every time; models and recommended write the docs' models section)",
     )
     parser.add_argument(
@@ -203,12 +205,20 @@ def main(argv: list[str] | None = None) -> int:
             FilterConfig("li-zhang-2024"),
             DynamicsConfig(),
             DynamicsConfig("trust-dynamics, command weight 1", command_weights=()),
+            RecommendedConfig(),
         ]
         if args.configs == "models"
-        else [FilterConfig("li-zhang-2024"), DynamicsConfig()]
+        else [FilterConfig("li-zhang-2024"), DynamicsConfig(), RecommendedConfig()]
     )
     if args.quick:  # a small run: the model's fits stop early
-        configs = [replace(c, max_iter=8) if isinstance(c, DynamicsConfig) else c for c in configs]
+        configs = [
+            replace(c, max_iter=8)
+            if isinstance(c, DynamicsConfig)
+            else replace(c, dynamics=replace(c.dynamics, max_iter=8))
+            if isinstance(c, RecommendedConfig)
+            else c
+            for c in configs
+        ]
     cells = [(g, c) for g in generators for c in rates]
     commit = subprocess.run(  # the code that runs: recorded at the start
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True

@@ -568,6 +568,9 @@ class WeightChoice:
     scores: dict[float, float]  # weight -> summed held-out report log predictive
     folds: int
     fit: DynamicsFit  # the fit of all the people at the chosen weight
+    #: weight -> the parameters fitted on each fold's training people (fold k tests the
+    #: people ``i % folds == k``): what app.trust.selection scores on the held-out reports
+    fold_params: dict[float, tuple[DynamicsParams, ...]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -620,12 +623,14 @@ def choose_command_weight(
         )
 
     scores = {float(w): 0.0 for w in weights}
+    fold_params: dict[float, list[DynamicsParams]] = {w: [] for w in scores}
     for k in range(folds):
         train = [p for i, p in enumerate(people) if i % folds != k]
         test = [p for i, p in enumerate(people) if i % folds == k]
         once = None if refit else fit_at(train, 1.0).params
         for w in scores:
             params = fit_at(train, w).params if once is None else once.replace(command_weight=w)
+            fold_params[w].append(params)
             pred = report_log_predictive(
                 params, test, robots, window=window, memory=memory, human=human
             )
@@ -637,7 +642,7 @@ def choose_command_weight(
         fit = full_fit if full_fit is not None else fit_at(people, 1.0)
         if best != 1.0:
             fit = replace(fit, params=fit.params.replace(command_weight=best))
-    return WeightChoice(best, scores, folds, fit)
+    return WeightChoice(best, scores, folds, fit, {w: tuple(ps) for w, ps in fold_params.items()})
 
 
 def _options(max_iter: int) -> dict[str, float]:

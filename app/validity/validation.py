@@ -58,7 +58,8 @@ from app.validity.synthetic import SyntheticParticipant
 
 if TYPE_CHECKING:
     from app.trust.dynamics import DynamicsParams
-    from app.trust.dynamics_fit import DynamicsFit
+    from app.trust.dynamics_fit import DynamicsFit, WeightChoice
+    from app.trust.selection import ModelChoice
     from app.validity.hawkes import HawkesOracle
     from app.validity.limits_brem import BremOracle
     from app.validity.limits_renewal import RenewalOracle
@@ -182,14 +183,7 @@ class DynamicsConfig:
             free = free_parameters(DynamicsParams(), kinds_seen(people))
             names = [f.name for f in free if f.name not in self.held]
         # the fit at weight 1 is shared by the configurations of a cell that need it
-        key = (
-            tuple((log.trial, len(log.events), log.end) for log in logs),
-            tuple(sorted((t, tuple(sorted(r.items()))) for t, r in reported.items())),
-            self.held,
-            self.max_iter,
-            ts.window,
-            ts.memory,
-        )
+        key = self._key(logs, reported)
         full = _FULL_FITS.get(key)
         if not self.command_weights:
             if full is None:
@@ -205,6 +199,9 @@ class DynamicsConfig:
                 _FULL_FITS.clear()
                 _FULL_FITS[key] = full
             return full.params
+        choice = _WEIGHT_CHOICES.get(key) if self.refit else None
+        if choice is not None and tuple(choice.scores) == tuple(map(float, self.command_weights)):
+            return choice.fit.params
         choice = choose_command_weight(
             people,
             ROBOTS,
@@ -220,7 +217,28 @@ class DynamicsConfig:
         if choice.weight == 1.0 and full is None:
             _FULL_FITS.clear()
             _FULL_FITS[key] = choice.fit
+        if self.refit:
+            _WEIGHT_CHOICES.clear()
+            _WEIGHT_CHOICES[key] = choice
         return choice.fit.params
+
+    def weight_choice(
+        self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]
+    ) -> WeightChoice:
+        """The command-weight choice of this pilot (shared with a fit of the same pilot)."""
+        self.fit(logs, reported)
+        return _WEIGHT_CHOICES[self._key(logs, reported)]
+
+    def _key(self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]) -> tuple:
+        ts = self.settings
+        return (
+            tuple((log.trial, len(log.events), log.end) for log in logs),
+            tuple(sorted((t, tuple(sorted(r.items()))) for t, r in reported.items())),
+            self.held,
+            self.max_iter,
+            ts.window,
+            ts.memory,
+        )
 
     def run(self, params: DynamicsParams, p: SyntheticParticipant) -> Estimates:
         from app.trust.dynamics import DynamicsFilter
@@ -244,9 +262,53 @@ class DynamicsConfig:
         return out
 
 
-Method = FilterConfig | DynamicsConfig
+@dataclass(frozen=True)
+class RecommendedConfig:
+    """``--model recommended``: the paper's filter or trust-dynamics, whichever the pilot's
+    held-out reports support (app.trust.selection.choose_model; trust-dynamics with its
+    command weight chosen by its own cross-validation, shared with the ``trust-dynamics``
+    configuration of the same cell). Its row is named after the choice."""
+
+    name: str = "recommended"
+    settings: FilterSettings = field(default_factory=FilterSettings)
+    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
+    theta_source: str = "pilot"
+
+    def choose(
+        self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]
+    ) -> ModelChoice:
+        from app.trust.dynamics_fit import PersonData
+        from app.trust.selection import choose_model
+
+        people = [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
+        return choose_model(
+            people,
+            ROBOTS,
+            settings=self.settings,
+            weight_choice=self.dynamics.weight_choice(logs, reported),
+        )
+
+    def grounded(
+        self,
+        generator: str,
+        tempo: float,
+        logs: Sequence[TrialLog],
+        reported: Mapping[str, Mapping[str, float]],
+    ) -> tuple[ModelChoice, Grounded]:
+        from app.trust.registry import PAPER
+
+        choice = self.choose(logs, reported)
+        if choice.model == PAPER:
+            paper = FilterConfig(self.name, self.settings)
+            return choice, Grounded(paper.run, paper.fit(logs, reported))
+        return choice, Grounded(self.dynamics.run, choice.weight_choice.fit.params)
+
+
+Method = FilterConfig | DynamicsConfig | RecommendedConfig
 #: the last trust-dynamics fit at command weight 1 (a cell's configurations share it)
 _FULL_FITS: dict[tuple, DynamicsFit] = {}
+#: the last command-weight choice (trust-dynamics and recommended share it)
+_WEIGHT_CHOICES: dict[tuple, WeightChoice] = {}
 
 
 def standard_configs() -> list[FilterConfig]:
@@ -319,7 +381,14 @@ def run_cell(
     n_commands = float(np.median([commands(t.log) for p in people for t in p.trials]))
     rows = []
     for config in configs:
-        if isinstance(config, DynamicsConfig):
+        name = config.name
+        if isinstance(config, RecommendedConfig):
+            choice, chosen = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
+            name = f"{config.name} ({choice.model})"
+            if log is not None:
+                log(f"{spec.generator} ~{spec.commands:g}: {config.name}: {choice.reason}")
+            est = [chosen(p) for p in people]
+        elif isinstance(config, DynamicsConfig):
             dynamics = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
             if log is not None:
                 fitted = dynamics.params.to_dict()
@@ -328,7 +397,7 @@ def run_cell(
         else:
             brem = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
             est = [brem(p) for p in people]
-        rows.append(score(spec.generator, n_commands, config.name, people, est))
+        rows.append(score(spec.generator, n_commands, name, people, est))
     if baselines:
         window = configs[0].settings.window if configs else 10.0
         rows.append(
@@ -433,6 +502,7 @@ __all__ = [
     "DynamicsConfig",
     "FilterConfig",
     "Method",
+    "RecommendedConfig",
     "limit_method",
     "run_cell",
     "standard_configs",
