@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, TextIO
 
 from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
@@ -19,6 +19,7 @@ from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
 if TYPE_CHECKING:
     from app.trust.design import TrialLog
     from app.trust.filter import WindowResult
+    from app.trust.selection import ModelChoice
 
 EXIT_DATA = 2
 EXIT_NOT_ESTIMABLE = 3
@@ -127,12 +128,66 @@ def _model_name_options(p: argparse.ArgumentParser) -> None:
 
 
 def _dynamics(args: argparse.Namespace) -> bool:
-    from app.trust.registry import DYNAMICS, resolve
+    from app.trust.registry import DYNAMICS, RECOMMENDED_ALIAS, resolve
 
-    name = resolve(getattr(args, "model", None))
+    given = getattr(args, "model", None)
+    if given == RECOMMENDED_ALIAS and getattr(args, "command", "fit") == "infer":
+        name = resolve(given, _model_of_fit(args.theta))  # the model the pilot's fit chose
+    else:
+        name = resolve(given)
     if name != DYNAMICS and getattr(args, "outcomes", None):
         raise ValueError("--outcomes needs --model trust-dynamics")
     return name == DYNAMICS
+
+
+def _model_of_fit(path: str) -> str:
+    """The model a fit's JSON is of: its ``model_choice`` (``fit --model recommended``), else
+    its ``model`` (trust-dynamics' fits name it), else the paper's."""
+    import json
+
+    from app.trust.errors import DataError
+    from app.trust.registry import PAPER
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror}", path) from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
+    if not isinstance(data, dict):
+        return PAPER
+    choice = data.get("model_choice")
+    if isinstance(choice, dict) and isinstance(choice.get("model"), str):
+        return str(choice["model"])
+    return str(data["model"]) if isinstance(data.get("model"), str) else PAPER
+
+
+def _choose_model(
+    args: argparse.Namespace,
+    trials: Sequence[TrialLog],
+    trust: Mapping[str, Mapping[str, float]],
+    robots: Sequence[str],
+) -> ModelChoice:
+    """``fit --model recommended``: the model the trials' held-out reports support (each
+    trial one person, as a pilot's practice; app.trust.selection)."""
+    from app.trust.dynamics_cli import with_outcomes
+    from app.trust.dynamics_fit import PersonData
+    from app.trust.selection import choose_model
+    from app.trust.settings import FilterSettings
+
+    settings = FilterSettings(
+        memory=args.memory, effects=args.effects, statistics=tuple(_names(args.statistics))
+    )
+    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
+    return choose_model(
+        people, robots, settings=settings, human=args.human, max_iter=max(args.max_iter, 200)
+    )
+
+
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in (text or "").split(",") if x.strip()]
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
@@ -237,10 +292,16 @@ def _run_fit(args: argparse.Namespace) -> int:
         raise DataError("no robots: no actor other than the human", args.events)
     trust, robots, left_out = _trust(args, trials, robots)
     trials = [t for t in trials if t.trial in trust]
-    if _dynamics(args):
+    from app.trust.registry import DYNAMICS, RECOMMENDED_ALIAS
+
+    choice = None
+    if getattr(args, "model", None) == RECOMMENDED_ALIAS:
+        choice = _choose_model(args, trials, trust, robots)
+        print(f"sartrust fit: recommended: {choice.model}: {choice.reason}", file=sys.stderr)
+    if (choice.model == DYNAMICS) if choice is not None else _dynamics(args):
         from app.trust.dynamics_cli import run_fit
 
-        return run_fit(args, trials, trust, robots, left_out)
+        return run_fit(args, trials, trust, robots, left_out, choice=choice)
     model = ModelSpec.parse(args.effects, args.statistics)
     design = build_design(
         trials, trust, robots=robots, human=args.human, memory=args.memory, model=model
@@ -258,6 +319,9 @@ def _run_fit(args: argparse.Namespace) -> int:
             on_nonconvergence="warn",
         )
     out = result.to_dict()
+    if choice is not None:
+        out["model"] = choice.model
+        out["model_choice"] = choice.to_dict()
     if left_out:
         out["trials_left_out"] = left_out  # trial: the robots it has no reported trust for
     json.dump(out, sys.stdout, indent=2)

@@ -27,6 +27,7 @@ from app.trust.outcomes import SEEN_KINDS, Outcome
 
 if TYPE_CHECKING:
     from app.trust.dynamics import DynamicsParams, DynamicsResult
+    from app.trust.selection import ModelChoice
 
 
 def read_outcomes(path: str | Path) -> dict[str, list[Outcome]]:
@@ -70,17 +71,25 @@ def run_fit(
     trust: Mapping[str, Mapping[str, float]],
     robots: Sequence[str],
     left_out: Mapping[str, object] | None = None,
+    *,
+    choice: ModelChoice | None = None,
 ) -> int:
     """The trust-dynamics fit of the trials with reports; `left_out` (trial: the robots it has
-    no report for) goes into the JSON as the paper's fit has it."""
+    no report for) goes into the JSON as the paper's fit has it; `choice` (``--model
+    recommended``: the model choice that named this model) goes into it as ``model_choice``,
+    and its command weight is used."""
     from app.trust.dynamics_fit import PersonData, choose_command_weight, fit_dynamics
 
     trials = with_outcomes(trials, getattr(args, "outcomes", None))
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     max_iter = max(args.max_iter, 200)
     # how much the commands may move trust: cross-validated on the reports, then the fit at it
-    choice = choose_command_weight(
-        people, robots, memory=args.memory, human=args.human, max_iter=max_iter
+    weights = (
+        choice.weight_choice
+        if choice is not None
+        else choose_command_weight(
+            people, robots, memory=args.memory, human=args.human, max_iter=max_iter
+        )
     )
     result = fit_dynamics(
         people,
@@ -88,10 +97,12 @@ def run_fit(
         memory=args.memory,
         human=args.human,
         max_iter=max_iter,
-        command_weight=choice.weight,
+        command_weight=weights.weight,
     )
     out = result.to_dict()
-    out["command_weight_choice"] = choice.to_dict()
+    out["command_weight_choice"] = weights.to_dict()
+    if choice is not None:
+        out["model_choice"] = choice.to_dict()
     if left_out:
         out["trials_left_out"] = dict(left_out)
     json.dump(out, sys.stdout, indent=2)

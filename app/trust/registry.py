@@ -3,8 +3,12 @@
 ``li-zhang-2024`` is the paper's relational event model and filter (docs/model.md §1–9), the
 default wherever the paper is reproduced: the default protocol, and ``sartrust fit`` /
 ``infer`` / ``validate`` without ``--model``. ``trust-dynamics`` is trust moved by what the
-participant sees (docs/model.md §10). ``recommended`` names the model with the lowest RMSE on
-the validity table (docs/validity.md; a test reads the table and checks this name).
+participant sees (docs/model.md §10). ``recommended`` is not a fixed name: it is whichever of
+the two a pilot's held-out reports support (app.trust.selection.choose_model), chosen where the
+pilot is — ``sartrust fit --model recommended`` records the choice in its JSON (its
+``model_choice``), which ``sartrust infer --model recommended`` and a protocol's
+``trust.model: recommended`` (with ``trust.model_choice``) then read; ``sartrust validate
+--model recommended`` chooses on each cell's pilot.
 """
 
 from __future__ import annotations
@@ -37,18 +41,22 @@ MODELS: dict[str, ModelInfo] = {
     ),
 }
 DEFAULT = PAPER
-#: the best model on docs/validity.md (lowest RMSE on the experience-driven generators)
-RECOMMENDED = DYNAMICS
 NAMES: tuple[str, ...] = (*MODELS, RECOMMENDED_ALIAS)
 
 
-def resolve(name: str | None) -> str:
-    """A model name as given (None: the default; ``recommended``: RECOMMENDED); ValueError
-    for an unknown name."""
+def resolve(name: str | None, choice: str | None = None) -> str:
+    """A model name as given (None: the default; ``recommended``: the model of `choice`, a
+    pilot's ``model_choice``); ValueError for an unknown name, or ``recommended`` without a
+    choice."""
     if name is None:
         return DEFAULT
     if name == RECOMMENDED_ALIAS:
-        return RECOMMENDED
+        if choice is None:
+            raise ValueError(
+                "recommended is chosen on a pilot's held-out reports: run `sartrust fit "
+                "--model recommended` on the pilot and give its model_choice"
+            )
+        return resolve(choice)
     if name not in MODELS:
         raise ValueError(f"unknown trust model {name!r}; one of {', '.join(NAMES)}")
     return name
@@ -60,7 +68,6 @@ __all__ = [
     "MODELS",
     "NAMES",
     "PAPER",
-    "RECOMMENDED",
     "RECOMMENDED_ALIAS",
     "ModelInfo",
     "resolve",

@@ -8,15 +8,16 @@ builds its filter from them, and ``sartrust validate`` measures a configuration 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.constants import ROBOTS
 from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.model import ModelSpec
 from app.trust.options import DriftModel, Effects, Prior
 from app.trust.priors import PRIOR_SD, PROBE_SD
-from app.trust.registry import PAPER, resolve
+from app.trust.registry import PAPER, RECOMMENDED_ALIAS, resolve
 from app.trust.risk import parse_risk
 
 
@@ -29,7 +30,12 @@ class FilterSettings(BaseModel):
         PAPER,
         alias="model",
         description="the trust model (app.trust.registry): li-zhang-2024 (the paper), "
-        "trust-dynamics, or recommended (the best on the validity table, named when loaded)",
+        "trust-dynamics, or recommended (the model of model_choice, named when loaded)",
+    )
+    model_choice: dict[str, Any] | None = Field(
+        None,
+        description="a pilot's choice of model (`sartrust fit --model recommended`: its JSON's "
+        "model_choice, or the whole JSON): what `model: recommended` runs",
     )
     window: float = Field(10.0, gt=0, description="T: window length of the online filter, s")
     memory: float = Field(30.0, gt=0, description="W: memory window of the statistics, s")
@@ -58,6 +64,22 @@ class FilterSettings(BaseModel):
     )
     probe_sd: float = Field(PROBE_SD, gt=0, description="sd of a probe answer around trust")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _recommended(cls, data: Any) -> Any:
+        """``model: recommended`` becomes the model of ``model_choice`` (app.trust.selection)."""
+        if not isinstance(data, Mapping):
+            return data
+        data = dict(data)
+        choice = data.get("model_choice")
+        if isinstance(choice, Mapping) and isinstance(choice.get("model_choice"), Mapping):
+            choice = data["model_choice"] = dict(choice["model_choice"])  # a fit's whole JSON
+        key = "model" if "model" in data else "trust_model"
+        if data.get(key) == RECOMMENDED_ALIAS:
+            name = choice.get("model") if isinstance(choice, Mapping) else None
+            data[key] = resolve(RECOMMENDED_ALIAS, None if name is None else str(name))
+        return data
+
     @field_validator("statistics")
     @classmethod
     def _statistics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
@@ -66,7 +88,7 @@ class FilterSettings(BaseModel):
     @field_validator("trust_model")
     @classmethod
     def _trust_model(cls, value: str) -> str:
-        return resolve(value)  # a known name; "recommended" becomes the model it names
+        return resolve(value)  # a known name ("recommended" was replaced by its choice)
 
     @field_validator("risk")
     @classmethod

@@ -1,4 +1,5 @@
-"""The model registry: names, defaults, and `recommended` against the validity table."""
+"""The model registry: names, defaults, and `recommended` (a pilot's choice) against the
+validity table."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from app.trust.registry import DEFAULT, DYNAMICS, MODELS, PAPER, RECOMMENDED, resolve
+from app.trust.registry import DEFAULT, DYNAMICS, MODELS, PAPER, resolve
 from app.trust.settings import FilterSettings
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "validity.md"
@@ -15,12 +16,24 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "validity.md"
 
 def test_names_and_defaults():
     assert DEFAULT == PAPER == "li-zhang-2024"
-    assert resolve(None) == PAPER and resolve("recommended") == RECOMMENDED
-    assert resolve(DYNAMICS) == DYNAMICS
+    assert resolve(None) == PAPER and resolve(DYNAMICS) == DYNAMICS
+    # recommended is what a pilot chose (app.trust.selection), never a fixed name
+    assert resolve("recommended", PAPER) == PAPER and resolve("recommended", DYNAMICS) == DYNAMICS
+    with pytest.raises(ValueError, match="chosen on a pilot"):
+        resolve("recommended")
     with pytest.raises(ValueError, match="unknown trust model"):
         resolve("nope")
+    with pytest.raises(ValueError, match="unknown trust model"):
+        resolve("recommended", "nope")
     assert FilterSettings().trust_model == PAPER
-    assert FilterSettings.model_validate({"model": "recommended"}).trust_model == RECOMMENDED
+    choice = {"model": DYNAMICS, "reason": "held-out report RMSE ..."}
+    named = FilterSettings.model_validate({"model": "recommended", "model_choice": choice})
+    assert named.trust_model == DYNAMICS and named.model_choice == choice
+    whole_fit = {"theta": {}, "model_choice": {"model": PAPER}}  # a fit's whole JSON
+    named = FilterSettings.model_validate({"model": "recommended", "model_choice": whole_fit})
+    assert named.trust_model == PAPER and named.model_choice == {"model": PAPER}
+    with pytest.raises(ValueError, match="chosen on a pilot"):
+        FilterSettings.model_validate({"model": "recommended"})
 
 
 def test_a_study_protocol_runs_the_papers_model_by_default_and_trust_dynamics_when_named():
@@ -33,7 +46,9 @@ def test_a_study_protocol_runs_the_papers_model_by_default_and_trust_dynamics_wh
     assert default_protocol().trust.trust_model == PAPER
     live = TrustModelSettings.model_validate({"model": DYNAMICS})
     assert live.trust_model == DYNAMICS
-    assert TrustModelSettings.model_validate({"model": "recommended"}).trust_model == RECOMMENDED
+    chosen = {"model": "recommended", "model_choice": {"model": DYNAMICS}}
+    assert TrustModelSettings.model_validate(chosen).trust_model == DYNAMICS
+    assert TrustModelSettings.model_validate(chosen).filter_settings().trust_model == DYNAMICS
     # the population: the defaults with theta_pop's baselines and timings, or a fit's params
     pop = live.dynamics_population()
     assert pop.theta["baseline_inquire"] == live.theta_pop["baseline_inquire"]
@@ -62,17 +77,12 @@ def _table_rows():
     return rows
 
 
-def test_recommended_is_the_best_model_on_the_validity_table():
-    rows = [r for r in _table_rows() if r[2] in MODELS]
-    cells = {
-        (g, c)
-        for g, c, _, _ in rows
-        if g in ("participants", "renewal", "hawkes")
-        and {m for gg, cc, m, _ in rows if (gg, cc) == (g, c)} == set(MODELS)
-    }
-    assert cells, "the validity table has no cell with every model's row"
-    mean = {
-        m: sum(x for g, c, mm, x in rows if mm == m and (g, c) in cells) / len(cells)
-        for m in MODELS
-    }
-    assert min(mean, key=mean.__getitem__) == RECOMMENDED, mean
+def test_the_recommended_row_of_the_validity_table_is_the_model_it_chose():
+    """Each cell's `recommended (NAME)` row is that model's row: the same RMSE."""
+    rows = _table_rows()
+    chosen = [(g, c, m, x) for g, c, m, x in rows if m.startswith("recommended (")]
+    assert chosen, "the validity table has no recommended row"
+    for g, c, m, x in chosen:
+        name = m[len("recommended (") : -1]
+        assert name in MODELS, m
+        assert [xx for gg, cc, mm, xx in rows if (gg, cc, mm) == (g, c, name)] == [x], (g, c, m)
