@@ -16,7 +16,7 @@ from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
 
 if TYPE_CHECKING:
     from app.trust.settings import FilterSettings
-    from app.validity.validation import DynamicsConfig, FilterConfig
+    from app.validity.validation import DynamicsConfig, FilterConfig, RecommendedConfig
 
 
 def build_parser(command: str = "validate") -> argparse.ArgumentParser:
@@ -68,18 +68,19 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
         "--model",
         metavar="NAME",
         help="the trust model (app.trust.registry): li-zhang-2024 (default), trust-dynamics, "
-        "or recommended (the best on the validity table); shown beside the paper's",
+        "or recommended (the one each cell's pilot supports on its held-out reports, named in "
+        "its row); shown beside the paper's",
     )
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     return p
 
 
-def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig:
+def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig | RecommendedConfig:
     """The filter settings: a protocol's trust block (if given), then the options given."""
     from app.trust.model import ModelSpec
-    from app.trust.registry import DYNAMICS
+    from app.trust.registry import DYNAMICS, RECOMMENDED_ALIAS
     from app.trust.settings import FilterSettings
-    from app.validity.validation import DynamicsConfig, FilterConfig
+    from app.validity.validation import DynamicsConfig, FilterConfig, RecommendedConfig
 
     values: dict[str, Any] = {}
     if args.protocol:
@@ -109,9 +110,16 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig:
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
     if "drift" in given and not 0.0 <= given["drift"] <= 1.0:
         raise ValueError(f"--drift must be in [0, 1], got {given['drift']}")
-    if args.model is not None:
+    recommended = args.model == RECOMMENDED_ALIAS
+    if args.model is not None and not recommended:
         given["trust_model"] = args.model
     settings = FilterSettings.model_validate({**values, **given})
+    if recommended:  # chosen on each cell's pilot (app.trust.selection)
+        if args.theta != "pilot":
+            raise ValueError("--theta generator: the recommended model is chosen on a pilot")
+        return RecommendedConfig(
+            settings=settings, dynamics=DynamicsConfig(name=DYNAMICS, settings=settings)
+        )
     if settings.trust_model == DYNAMICS:
         if args.theta != "pilot":
             raise ValueError("--theta generator: only the paper's model has a generator theta")
@@ -119,9 +127,12 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig:
     return FilterConfig(name="yours", settings=settings, theta_source=args.theta)
 
 
-def _describe_model(config: FilterConfig | DynamicsConfig) -> str:
-    from app.trust.registry import DYNAMICS
+def _describe_model(config: FilterConfig | DynamicsConfig | RecommendedConfig) -> str:
+    from app.trust.registry import DYNAMICS, RECOMMENDED_ALIAS
+    from app.validity.validation import RecommendedConfig
 
+    if isinstance(config, RecommendedConfig):
+        return f"{RECOMMENDED_ALIAS} (the pilot's held-out reports choose; the row names it)"
     if config.settings.trust_model == DYNAMICS:
         return DYNAMICS
     return str(config.settings.model().describe())

@@ -169,6 +169,7 @@ def test_validate_runs_small_and_refuses_bad_input(capsys):
         (["--participants", "1"], "at least 2"),
         (["--drift", "2"], "in [0, 1]"),
         (["--theta", "generator", "--generators", "renewal"], "only the brem and participants"),
+        (["--theta", "generator", "--generators", "brem", "--model", "recommended"], "on a pilot"),
     ):
         assert main(["validate", *argv]) == 2
         assert problem in capsys.readouterr().err
