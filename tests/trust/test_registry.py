@@ -65,9 +65,12 @@ def test_a_study_protocol_runs_the_papers_model_by_default_and_trust_dynamics_wh
         TrustModelSettings.model_validate({"model": DYNAMICS, "dynamics_free": ["nope"]})
 
 
-def _table_rows():
+def _table_rows(section: str | None = None):
+    text = DOC.read_text(encoding="utf-8")
+    if section is not None:  # the rows between <!-- section:begin --> and <!-- section:end -->
+        text = text.split(f"<!-- {section}:begin -->", 1)[1].split(f"<!-- {section}:end -->")[0]
     rows = []
-    for line in DOC.read_text(encoding="utf-8").splitlines():
+    for line in text.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) >= 4 and re.fullmatch(r"[\d.]+", cells[1] or "x"):
             try:
@@ -79,7 +82,7 @@ def _table_rows():
 
 def test_the_recommended_row_of_the_validity_table_is_the_model_it_chose():
     """Each cell's `recommended (NAME)` row is that model's row: the same RMSE."""
-    rows = _table_rows()
+    rows = _table_rows("validity-models")
     chosen = [(g, c, m, x) for g, c, m, x in rows if m.startswith("recommended (")]
     assert chosen, "the validity table has no recommended row"
     for g, c, m, x in chosen:
