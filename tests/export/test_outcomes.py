@@ -71,6 +71,7 @@ def build(tmp_path: Path, *, status: str = "closed", active: bool = False) -> st
     return url
 
 
+@pytest.mark.slow
 def test_every_participant_has_the_real_reason_and_the_actions_are_a_table(tmp_path: Path):
     url = build(tmp_path)
     out = tmp_path / "out"
@@ -122,6 +123,7 @@ def test_the_stored_protocol_is_written_with_the_export_and_its_plan_is_used(tmp
     assert [(t["measure"], t["test"]) for t in confirmatory] == [("commands", "paired t")]
 
 
+@pytest.mark.slow
 def test_an_export_of_a_running_study_says_so_everywhere(tmp_path: Path, capsys):
     url = build(tmp_path, status="open", active=True)
     out, report = tmp_path / "out", tmp_path / "report"
@@ -138,6 +140,8 @@ def test_an_export_of_a_running_study_says_so_everywhere(tmp_path: Path, capsys)
     )  # fmt: skip
     assert "**Warning: the study is still running" in (out / "codebook.md").read_text()
     assert main(["analyze", str(out), "--out", str(report)]) == 0
+    said = json.loads(capsys.readouterr().out)  # the command's summary says so too
+    assert said["partial"].startswith("the study is still running")
     html = (report / "report.html").read_text()
     assert "Partial analysis:" in html and "1 of 5 participants have not finished" in html
     assert json.loads((report / "results.json").read_text())["partial"].startswith(
