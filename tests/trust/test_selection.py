@@ -23,6 +23,7 @@ def _pilot(generator: str, n: int, seed: int = 0, duration: float = 150.0) -> li
     return [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
 
 
+@pytest.mark.slow
 def test_data_of_the_papers_brem_choose_the_papers_model():
     # trust moves only by the paper's drift and the commands carry it: the paper's filter
     # predicts the held-out reports better, so the larger model is not chosen
@@ -37,6 +38,7 @@ def test_data_of_the_papers_brem_choose_the_papers_model():
     assert d["command_weight_choice"]["command_weight"] == 1.0
 
 
+@pytest.mark.slow
 def test_experience_driven_data_choose_trust_dynamics():
     # trust is a Beta-experience model of what the view shows (the hawkes generator): the
     # paper's filter, which reads trust only from the commands, predicts the reports worse
@@ -58,6 +60,7 @@ def test_squared_errors_pair_each_report_with_its_prediction():
     assert squared_errors(person, [None, None]) == []
 
 
+@pytest.mark.slow
 def test_fit_and_infer_with_model_recommended(tmp_path, capsys):
     """`fit --model recommended` writes the chosen model's fit with its model_choice; `infer
     --model recommended` runs the model that file names."""
