@@ -18,12 +18,32 @@ their events alone:
   person's trials without their reports; the prediction is again the posterior mean at the
   trial's end.
 
-The score is the held-out **report RMSE** of each model. The paired difference of squared
-errors is averaged per person; trust-dynamics, the larger model, is chosen only if it predicts
-better than the paper's by more than one standard error of that difference over the people
-(the one-standard-error rule: a tie, or a difference the pilot cannot tell from noise, goes to
-the simpler model). If the paper's model cannot be fitted on a fold (app.trust.errors), it is
-not a candidate and trust-dynamics is chosen, with the reason.
+The score is the held-out **log predictive density of the reports**, ``log p(report |
+events)`` summed over the held-out reports: the probability each model gives the answer's bin
+on the 0-10 scale, its trust integrated over the model's posterior at the time of the report.
+It is a proper scoring rule of the whole predictive distribution, so it rewards a mean near
+the report *and* a band of the right width (an over-confident band is penalised where the
+report falls outside it, an over-wide one everywhere). Each model's predictive:
+
+- trust-dynamics: its own report model (``g + N(0, report_sd²)``, report_sd fitted with the
+  rest), ``report_log_predictive`` (the evidence with the reports minus that without them);
+- the paper's filter has no report model, so it gets the same one: the answer is the trust at
+  the trial's end plus ``N(0, s²)``, the trust integrated over the filter's posterior there,
+  ``s`` fitted on the training folds (``fit_report_sd``: the maximum of the training people's
+  log predictive, searched in ``REPORT_SD_BOUNDS``; it may go to the lower bound when the
+  posterior is already as wide as the reports' spread). Its robots are independent given the
+  events, as the paper's filter has them.
+
+The model with the higher summed held-out log predictive is chosen (the expected log
+predictive density of the two, compared as in cross-validated model comparison; no margin
+toward either, since neither model is nested in the other). The per-person difference and its
+standard error over the people are reported beside it, with the held-out report RMSE of each
+model's posterior mean, so a reader sees how sure the pilot is. (Before, the score was the
+held-out report RMSE with a one-standard-error margin toward the paper's model: with a pilot
+of one noisy report per person it went to the paper's model wherever the two were within
+noise, including where trust-dynamics followed the latent trust much better.) If the paper's
+model cannot be fitted on a fold (app.trust.errors), it is not a candidate and trust-dynamics
+is chosen, with the reason.
 """
 
 from __future__ import annotations
@@ -37,17 +57,20 @@ import numpy as np
 
 from app.constants import ROBOTS
 from app.trust.design import TrialLog
+from app.trust.dynamics import report_likelihood
 from app.trust.dynamics_fit import (
     COMMAND_WEIGHTS,
     PersonData,
     WeightChoice,
     choose_command_weight,
+    report_log_predictive,
     run_trial,
 )
 from app.trust.errors import TrustModelError
 from app.trust.events import HUMAN
 from app.trust.offline import window_bounds
 from app.trust.registry import DYNAMICS, PAPER
+from app.trust.risk import GRID
 from app.trust.settings import FilterSettings
 
 if TYPE_CHECKING:
@@ -55,6 +78,10 @@ if TYPE_CHECKING:
 
 #: one person's predictions: per trial, the predicted report per robot (None: no report to predict)
 Predictions = list[dict[str, float] | None]
+#: one person's posteriors at each trial's end, per robot (None: no window)
+Posteriors = list[dict[str, np.ndarray] | None]
+#: the range searched for the paper's filter's report sd (fit_report_sd)
+REPORT_SD_BOUNDS = (0.02, 0.5)
 
 
 @dataclass(frozen=True)
@@ -63,27 +90,32 @@ class ModelChoice:
 
     model: str  # PAPER or DYNAMICS
     rmse: dict[str, float]  # model -> held-out report RMSE (NaN: could not be fitted)
-    difference: float  # mean per-person squared error, paper minus trust-dynamics
+    log_predictive: dict[str, float]  # model -> summed held-out report log predictive
+    difference: float  # mean per-person log predictive, trust-dynamics minus paper
     se: float  # its standard error over the people
     people: int
     reports: int
     folds: int
     reason: str
     weight_choice: WeightChoice  # trust-dynamics' command weight, chosen by its own CV
+    paper_report_sd: tuple[float, ...] = ()  # the paper's report sd fitted on each fold
 
     @property
     def command_weight(self) -> float:
         return self.weight_choice.weight
 
     def to_dict(self) -> dict[str, object]:
+        def num(v: float) -> float | None:
+            return None if math.isnan(v) else v
+
         return {
             "model": self.model,
-            "score": "held-out report RMSE",
-            "held_out_report_rmse": {
-                k: (None if math.isnan(v) else v) for k, v in self.rmse.items()
-            },
-            "squared_error_difference": None if math.isnan(self.difference) else self.difference,
-            "squared_error_difference_se": None if math.isnan(self.se) else self.se,
+            "score": "held-out report log predictive",
+            "held_out_report_log_predictive": {k: num(v) for k, v in self.log_predictive.items()},
+            "held_out_report_rmse": {k: num(v) for k, v in self.rmse.items()},
+            "log_predictive_difference": num(self.difference),
+            "log_predictive_difference_se": num(self.se),
+            "paper_report_sd": list(self.paper_report_sd),
             "people": self.people,
             "reports": self.reports,
             "folds": self.folds,
@@ -92,19 +124,20 @@ class ModelChoice:
         }
 
 
-def paper_predictions(
+def paper_posteriors(
     theta: Mapping[str, float],
     people: Sequence[PersonData],
     robots: Sequence[str],
     settings: FilterSettings,
     g0: Mapping[str, float],
     human: str = HUMAN,
-) -> list[Predictions]:
-    """Per person, the paper's filter's posterior mean at each trial's end (the report it
-    predicts), starting from the person's initial report or `g0`."""
+) -> list[Posteriors]:
+    """Per person, the paper's filter's posterior over its grid (app.trust.risk.GRID) at each
+    trial's end, starting from the person's initial report or `g0`, carried over between the
+    person's trials."""
     from app.trust.filter import TrustFilter
 
-    out: list[Predictions] = []
+    out: list[Posteriors] = []
     for p in people:
         filt = TrustFilter(
             dict(theta),
@@ -121,22 +154,81 @@ def paper_predictions(
             drift_sd=settings.drift_sd,
             probe_sd=settings.probe_sd,
         )
-        mine: Predictions = []
+        mine: Posteriors = []
         for k, trial in enumerate(p.trials):
             start = dict(p.initial) if (k == 0 and p.initial) else dict(g0)
             filt.start_trial(trial.trial, trial.start, {r: start[r] for r in robots})
             events, i = trial.events, 0
-            last: dict[str, float] = {}
+            last: dict[str, np.ndarray] = {}
             for t_k in window_bounds(trial.start, trial.end, settings.window):
                 while i < len(events) and events[i].time <= t_k:
                     filt.add(events[i])
                     i += 1
                 for r in filt.end_window(t_k):
-                    last[r.robot] = float(r.trust_mean)
+                    last[r.robot] = np.array(r.posterior, dtype=float)
             filt.end_trial(trial.end)
             mine.append(last or None)
         out.append(mine)
     return out
+
+
+def paper_predictions(
+    theta: Mapping[str, float],
+    people: Sequence[PersonData],
+    robots: Sequence[str],
+    settings: FilterSettings,
+    g0: Mapping[str, float],
+    human: str = HUMAN,
+) -> list[Predictions]:
+    """Per person, the paper's filter's posterior mean at each trial's end (the report it
+    predicts), starting from the person's initial report or `g0`."""
+    return [_means(mine) for mine in paper_posteriors(theta, people, robots, settings, g0, human)]
+
+
+def _means(posteriors: Posteriors) -> Predictions:
+    return [
+        None if post is None else {r: float(GRID @ q) for r, q in post.items()}
+        for post in posteriors
+    ]
+
+
+def paper_report_log_predictive(
+    person: PersonData, posteriors: Posteriors, report_sd: float
+) -> float:
+    """``log p(the person's reports | the events)`` under the paper's filter with a report
+    model: the answer (0-10, divided by 10) is the trust at the trial's end plus
+    ``N(0, report_sd²)``, read as the probability of its bin on the scale (the same report
+    model as trust-dynamics', app.trust.dynamics.report_likelihood), the trust integrated
+    over the filter's posterior at the trial's end. The paper's filter treats each robot
+    apart, so the robots' reports are independent given the events."""
+    total = 0.0
+    for k, report in enumerate(person.reports):
+        post = posteriors[k] if k < len(posteriors) else None
+        if not report or not post:
+            continue
+        for robot in sorted(report):
+            if robot in post:
+                like = report_likelihood(float(report[robot]), report_sd, GRID)
+                total += math.log(max(float(post[robot] @ like), 1e-300))
+    return total
+
+
+def fit_report_sd(people: Sequence[PersonData], posteriors: Sequence[Posteriors]) -> float:
+    """The paper's filter's report sd that best predicts the (training) people's reports: the
+    maximum of the summed paper_report_log_predictive over ``REPORT_SD_BOUNDS`` (bounded
+    scalar search on log sd)."""
+    from scipy.optimize import minimize_scalar
+
+    def loss(z: float) -> float:
+        sd = math.exp(z)
+        return -sum(
+            paper_report_log_predictive(p, post, sd)
+            for p, post in zip(people, posteriors, strict=True)
+        )
+
+    lo, hi = (math.log(b) for b in REPORT_SD_BOUNDS)
+    res = minimize_scalar(loss, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
+    return float(math.exp(res.x))
 
 
 def dynamics_predictions(
@@ -196,6 +288,78 @@ def _reported_trials(
     return logs, reported
 
 
+@dataclass(frozen=True)
+class HeldOutScores:
+    """Both models' held-out scores on a pilot's people (see the module docstring): per
+    person, the log predictive of their reports and the squared errors of the predicted
+    reports; the paper's report sd fitted on each fold's training people."""
+
+    log_predictive: dict[str, list[float]]  # model -> per person (NaN: the model failed)
+    squared_errors: dict[str, list[list[float]]]  # model -> per person, per report
+    paper_report_sd: tuple[float, ...]  # per fold
+    folds: int
+    failed: str  # why the paper's model could not be fitted ("": it could)
+
+
+def held_out_scores(
+    people: Sequence[PersonData],
+    robots: Sequence[str],
+    settings: FilterSettings,
+    weight_choice: WeightChoice,
+    human: str = HUMAN,
+) -> HeldOutScores:
+    """Each model fitted on the other folds' people predicts each fold's people's reports:
+    trust-dynamics with the fold fits of `weight_choice` at its chosen weight, the paper's
+    with theta (app.trust.grounding.fit_trials) and a report sd (fit_report_sd) from the
+    training people."""
+    from app.trust.grounding import fit_trials
+
+    robots = tuple(robots)
+    window, memory = settings.window, settings.memory
+    folds = weight_choice.folds
+    fold_params = weight_choice.fold_params.get(weight_choice.weight, ())
+    if len(fold_params) != folds:
+        raise ValueError("the command-weight choice holds no fold fits at its weight")
+    n = len(people)
+    lpd = {PAPER: [math.nan] * n, DYNAMICS: [math.nan] * n}
+    sq: dict[str, list[list[float]]] = {PAPER: [[] for _ in people], DYNAMICS: [[] for _ in people]}
+    sds: list[float] = []
+    failed = ""
+    for k in range(folds):
+        train = [p for i, p in enumerate(people) if i % folds != k]
+        test_idx = [i for i in range(n) if i % folds == k]
+        test = [people[i] for i in test_idx]
+        params = fold_params[k]
+        dyn = dynamics_predictions(params, test, robots, window=window, memory=memory, human=human)
+        scores = report_log_predictive(
+            params, test, robots, window=window, memory=memory, human=human
+        )
+        for i, pred, score in zip(test_idx, dyn, scores, strict=True):
+            sq[DYNAMICS][i] = squared_errors(people[i], pred)
+            lpd[DYNAMICS][i] = float(score)
+        if failed:
+            continue
+        logs, reported = _reported_trials(train)
+        try:
+            theta = fit_trials(
+                logs, reported, robots=robots, human=human, memory=memory, model=settings.model()
+            ).params()
+        except TrustModelError as exc:
+            failed = f"the paper's model could not be fitted on fold {k + 1}: {exc}"
+            continue
+        g0 = {r: float(np.mean([g[r] for g in reported.values() if r in g])) for r in robots}
+        sd = fit_report_sd(train, paper_posteriors(theta, train, robots, settings, g0, human))
+        sds.append(sd)
+        posts = paper_posteriors(theta, test, robots, settings, g0, human)
+        for i, post in zip(test_idx, posts, strict=True):
+            sq[PAPER][i] = squared_errors(people[i], _means(post))
+            lpd[PAPER][i] = paper_report_log_predictive(people[i], post, sd)
+    if failed:
+        lpd[PAPER] = [math.nan] * n
+        sq[PAPER] = [[] for _ in people]
+    return HeldOutScores(lpd, sq, tuple(sds), folds, failed)
+
+
 def choose_model(
     people: Sequence[PersonData],
     robots: Sequence[str] = ROBOTS,
@@ -213,13 +377,10 @@ def choose_model(
     are the paper's filter's (window, memory, drift, prior; default the protocol defaults);
     `weight_choice`, if given, is trust-dynamics' command-weight choice on the same people and
     folds (with its fold fits) and is not repeated."""
-    from app.trust.grounding import fit_trials
-
     if not people:
         raise ValueError("no people to choose a model on")
     settings = settings or FilterSettings()
     robots = tuple(robots)
-    window, memory = settings.window, settings.memory
     if weight_choice is None:
         weight_choice = choose_command_weight(
             people,
@@ -227,94 +388,81 @@ def choose_model(
             weights=weights,
             folds=folds,
             refit=refit,
-            window=window,
-            memory=memory,
+            window=settings.window,
+            memory=settings.memory,
             human=human,
             max_iter=max_iter,
             free_names=free_names,
         )
-    folds = weight_choice.folds
-    fold_params = weight_choice.fold_params.get(weight_choice.weight, ())
-    if len(fold_params) != folds:
-        raise ValueError("the command-weight choice holds no fold fits at its weight")
-    err_paper: list[list[float]] = [[] for _ in people]
-    err_dyn: list[list[float]] = [[] for _ in people]
-    failed = ""
-    for k in range(folds):
-        train = [p for i, p in enumerate(people) if i % folds != k]
-        test_idx = [i for i in range(len(people)) if i % folds == k]
-        test = [people[i] for i in test_idx]
-        dyn = dynamics_predictions(
-            fold_params[k], test, robots, window=window, memory=memory, human=human
-        )
-        for i, pred in zip(test_idx, dyn, strict=True):
-            err_dyn[i] = squared_errors(people[i], pred)
-        if failed:
-            continue
-        logs, reported = _reported_trials(train)
-        try:
-            theta = fit_trials(
-                logs, reported, robots=robots, human=human, memory=memory, model=settings.model()
-            ).params()
-        except TrustModelError as exc:
-            failed = f"the paper's model could not be fitted on fold {k + 1}: {exc}"
-            continue
-        g0 = {r: float(np.mean([g[r] for g in reported.values() if r in g])) for r in robots}
-        paper = paper_predictions(theta, test, robots, settings, g0, human)
-        for i, pred in zip(test_idx, paper, strict=True):
-            err_paper[i] = squared_errors(people[i], pred)
+    held = held_out_scores(people, robots, settings, weight_choice, human)
+    return decide(held, weight_choice)
+
+
+def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
+    """The choice from the held-out scores: the model with the higher summed held-out log
+    predictive of the reports (see the module docstring)."""
+    err_dyn, err_paper = held.squared_errors[DYNAMICS], held.squared_errors[PAPER]
     n_reports = sum(len(e) for e in err_dyn)
     if n_reports == 0:
         raise ValueError("no held-out report to score the models on")
+    people = len(err_dyn)
     rmse_dyn = math.sqrt(sum(map(sum, err_dyn)) / n_reports)
-    if failed:
+    lpd_dyn = float(np.sum(held.log_predictive[DYNAMICS]))
+    if held.failed:
         return ModelChoice(
             DYNAMICS,
             {PAPER: math.nan, DYNAMICS: rmse_dyn},
+            {PAPER: math.nan, DYNAMICS: lpd_dyn},
             math.nan,
             math.nan,
-            len(people),
+            people,
             n_reports,
-            folds,
-            failed,
+            held.folds,
+            held.failed,
             weight_choice,
+            held.paper_report_sd,
         )
     rmse_paper = math.sqrt(sum(map(sum, err_paper)) / n_reports)
-    diffs = np.array(
-        [
-            np.mean(np.asarray(a) - np.asarray(b))
-            for a, b in zip(err_paper, err_dyn, strict=True)
-            if a and len(a) == len(b)
-        ]
-    )
+    lpd_paper = float(np.sum(held.log_predictive[PAPER]))
+    diffs = np.asarray(held.log_predictive[DYNAMICS]) - np.asarray(held.log_predictive[PAPER])
     difference = float(diffs.mean())
     se = float(diffs.std(ddof=1) / math.sqrt(len(diffs))) if len(diffs) > 1 else math.inf
     scores = (
-        f"held-out report RMSE {rmse_paper:.4f} ({PAPER}) vs {rmse_dyn:.4f} ({DYNAMICS} at "
-        f"command weight {weight_choice.weight:g}); squared-error difference "
-        f"{difference:+.4f} ± {se:.4f} (se over {len(diffs)} people)"
+        f"held-out report log predictive {lpd_paper:.2f} ({PAPER}, report sd "
+        f"{'/'.join(f'{s:.3f}' for s in held.paper_report_sd)}) vs {lpd_dyn:.2f} ({DYNAMICS} at "
+        f"command weight {weight_choice.weight:g}), per person {difference:+.4f} ± {se:.4f} "
+        f"(se over {len(diffs)} people); held-out report RMSE {rmse_paper:.4f} vs {rmse_dyn:.4f}"
     )
-    if difference > se:
-        model, why = DYNAMICS, f"{DYNAMICS} predicts the reports better by more than one se: "
+    if difference > 0:
+        model, why = DYNAMICS, f"{DYNAMICS} predicts the held-out reports better: "
     else:
-        model, why = PAPER, f"{DYNAMICS} is not better by more than one se (the simpler model): "
+        model, why = PAPER, f"{DYNAMICS} does not predict the held-out reports better: "
     return ModelChoice(
         model,
         {PAPER: rmse_paper, DYNAMICS: rmse_dyn},
+        {PAPER: lpd_paper, DYNAMICS: lpd_dyn},
         difference,
         se,
-        len(people),
+        people,
         n_reports,
-        folds,
+        held.folds,
         why + scores,
         weight_choice,
+        held.paper_report_sd,
     )
 
 
 __all__ = [
+    "REPORT_SD_BOUNDS",
+    "HeldOutScores",
     "ModelChoice",
     "choose_model",
+    "decide",
     "dynamics_predictions",
+    "fit_report_sd",
+    "held_out_scores",
+    "paper_posteriors",
     "paper_predictions",
+    "paper_report_log_predictive",
     "squared_errors",
 ]

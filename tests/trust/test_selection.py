@@ -29,12 +29,17 @@ def test_data_of_the_papers_brem_choose_the_papers_model():
     # predicts the held-out reports better, so the larger model is not chosen
     choice = choose_model(_pilot("brem", 24), max_iter=10, weights=(1.0,))
     assert choice.model == PAPER, choice.reason
-    assert choice.rmse[PAPER] < choice.rmse[DYNAMICS]
-    assert choice.difference <= choice.se
-    assert "simpler model" in choice.reason and f"{choice.rmse[PAPER]:.4f}" in choice.reason
+    assert choice.log_predictive[PAPER] > choice.log_predictive[DYNAMICS]
+    assert choice.difference < 0
+    assert choice.difference == pytest.approx(
+        (choice.log_predictive[DYNAMICS] - choice.log_predictive[PAPER]) / 24, abs=1e-9
+    )
+    assert "does not predict the held-out reports better" in choice.reason
+    assert f"{choice.log_predictive[PAPER]:.2f}" in choice.reason
     d = choice.to_dict()
-    assert d["model"] == PAPER and d["score"] == "held-out report RMSE"
+    assert d["model"] == PAPER and d["score"] == "held-out report log predictive"
     assert d["reports"] == 48 and d["people"] == 24 and d["folds"] == 2
+    assert len(d["paper_report_sd"]) == 2
     assert d["command_weight_choice"]["command_weight"] == 1.0
 
 
@@ -46,8 +51,46 @@ def test_experience_driven_data_choose_trust_dynamics():
     assert choice.model == DYNAMICS, choice.reason
     assert choice.difference > choice.se > 0
     assert choice.rmse[DYNAMICS] < choice.rmse[PAPER] - 0.03
-    assert "better by more than one se" in choice.reason
+    assert "predicts the held-out reports better" in choice.reason
     assert choice.command_weight == 0.3
+
+
+def test_the_choice_follows_the_sign_of_the_log_predictive_difference():
+    """decide: trust-dynamics exactly when its summed held-out log predictive is higher,
+    whatever the RMSE says; the difference is per person, its se over the people."""
+    from app.trust.dynamics import DynamicsParams
+    from app.trust.dynamics_fit import DynamicsFit, WeightChoice
+    from app.trust.selection import HeldOutScores, decide
+
+    fit = DynamicsFit(DynamicsParams(), {}, {}, {}, {}, {}, 0.0, 0.0, True, 0, 3, 0)
+    wc = WeightChoice(1.0, {1.0: 0.0}, 2, fit, {})
+    sq = [[0.01, 0.04], [0.09, 0.0], [0.0, 0.01]]
+    for dyn, paper, want in (
+        ([-1.0, -2.0, -0.5], [-1.2, -2.1, -0.1], PAPER),  # summed -3.5 against -3.4
+        ([-1.0, -2.0, -0.3], [-1.2, -2.1, -0.1], DYNAMICS),  # -3.3 against -3.4
+    ):
+        held = HeldOutScores(
+            {DYNAMICS: dyn, PAPER: paper},
+            {DYNAMICS: sq, PAPER: [[e / 4 for e in x] for x in sq]},  # the paper's RMSE lower
+            (0.1, 0.2),
+            2,
+            "",
+        )
+        choice = decide(held, wc)
+        diffs = np.subtract(dyn, paper)
+        assert choice.model == want
+        assert choice.difference == pytest.approx(diffs.mean(), abs=1e-15)
+        assert choice.se == pytest.approx(diffs.std(ddof=1) / math.sqrt(3), abs=1e-15)
+        assert choice.log_predictive == pytest.approx({DYNAMICS: sum(dyn), PAPER: sum(paper)})
+        assert choice.rmse[PAPER] == pytest.approx(choice.rmse[DYNAMICS] / 2)
+    failed = HeldOutScores(
+        {DYNAMICS: [-1.0, -1.0, -1.0], PAPER: [math.nan] * 3},
+        {DYNAMICS: sq, PAPER: [[], [], []]},
+        (),
+        2,
+        "the paper's model could not be fitted on fold 1: x",
+    )
+    assert decide(failed, wc).model == DYNAMICS
 
 
 def test_squared_errors_pair_each_report_with_its_prediction():
@@ -110,3 +153,90 @@ def test_fit_and_infer_with_model_recommended(tmp_path, capsys):
     named = list(csv.DictReader(capsys.readouterr().out.splitlines()))
     assert [r["trust_mean"] for r in named] == [r["trust_mean"] for r in rows]
     assert not any(math.isnan(float(r["trust_mean"])) for r in rows)
+
+
+def _direct_log_predictive(posterior, y, sd):
+    """log Σ_i p_i P(y's bin | g_i): the bin ±0.05 around y, open at the scale's ends, from
+    scipy's normal law."""
+    from scipy.stats import norm
+
+    grid = np.arange(11) / 10.0
+    lo = -np.inf if y - 0.05 <= 0.0 else y - 0.05
+    hi = np.inf if y + 0.05 >= 1.0 else y + 0.05
+    return math.log(
+        sum(
+            p * (norm.cdf(hi, g, sd) - norm.cdf(lo, g, sd))
+            for p, g in zip(posterior, grid, strict=True)
+        )
+    )
+
+
+def test_papers_report_log_predictive_is_the_bins_probability_under_its_posterior():
+    from app.trust.design import TrialLog
+    from app.trust.selection import paper_report_log_predictive
+
+    rng = np.random.default_rng(4)
+    post = [
+        {"R1": rng.dirichlet(np.ones(11)), "R2": rng.dirichlet(np.ones(11))},
+        None,  # no window: its report is not scored
+        {"R1": rng.dirichlet(np.ones(11)), "R2": rng.dirichlet(np.ones(11))},
+    ]
+    log = TrialLog("a", 0.0, 10.0, ())
+    reports = [{"R1": 0.7, "R2": 0.0}, {"R1": 0.5, "R2": 0.5}, {"R1": 1.0, "R2": 0.3}]
+    person = PersonData("p", [log, log, log], reports)
+    for sd in (0.03, 0.12, 0.4):
+        want = sum(
+            _direct_log_predictive(post[k][r], reports[k][r], sd)
+            for k in (0, 2)
+            for r in ("R1", "R2")
+        )
+        assert paper_report_log_predictive(person, post, sd) == pytest.approx(want, abs=1e-12)
+    # a report without a prediction (no window) and a trial without a report add nothing
+    assert paper_report_log_predictive(PersonData("q", [log], [None]), post[:1], 0.1) == 0.0
+
+
+def test_the_papers_report_sd_maximises_the_training_log_predictive():
+    from app.trust.design import TrialLog
+    from app.trust.selection import REPORT_SD_BOUNDS, fit_report_sd, paper_report_log_predictive
+
+    rng = np.random.default_rng(7)
+    log = TrialLog("a", 0.0, 10.0, ())
+    people, posts = [], []
+    for i in range(30):
+        g = rng.uniform(0.2, 0.8)
+        # a posterior about g (sd 0.1), the reports g + N(0, 0.15²) on the 0-10 scale
+        q = np.exp(-0.5 * ((np.arange(11) / 10.0 - g) / 0.1) ** 2)
+        posts.append([{"R1": q / q.sum()}])
+        y = float(np.clip(np.round((g + rng.normal(0, 0.15)) * 10) / 10, 0, 1))
+        people.append(PersonData(f"p{i}", [log], [{"R1": y}]))
+    sd = fit_report_sd(people, posts)
+
+    def total(s):
+        return sum(paper_report_log_predictive(p, q, s) for p, q in zip(people, posts, strict=True))
+
+    grid = np.exp(np.linspace(*np.log(REPORT_SD_BOUNDS), 4001))  # brute force over the range
+    best = grid[int(np.argmax([total(s) for s in grid]))]
+    assert sd == pytest.approx(best, rel=2e-3)
+    assert total(sd) >= max(total(s) for s in grid) - 1e-6
+    assert 0.05 < sd < 0.25  # the spread the reports have beyond the posterior's
+
+
+def test_paper_predictions_are_the_means_of_its_posteriors():
+    from app.trust.grounding import fit_trials
+    from app.trust.risk import GRID
+    from app.trust.selection import paper_posteriors, paper_predictions
+    from app.trust.settings import FilterSettings
+
+    people = _pilot("brem", 6, seed=2, duration=60.0)
+    logs = [p.trials[0] for p in people]
+    reported = {p.pid: dict(p.reports[0]) for p in people}
+    theta = fit_trials(logs, reported).params()
+    g0 = {"R1": 0.6, "R2": 0.4}
+    settings = FilterSettings()
+    posts = paper_posteriors(theta, people, ("R1", "R2"), settings, g0)
+    means = paper_predictions(theta, people, ("R1", "R2"), settings, g0)
+    for post, mean in zip(posts, means, strict=True):
+        assert post[0] is not None and mean[0] is not None
+        for r in ("R1", "R2"):
+            assert post[0][r].sum() == pytest.approx(1.0, abs=1e-12)
+            assert mean[0][r] == pytest.approx(float(GRID @ post[0][r]), abs=1e-15)
