@@ -18,39 +18,33 @@ their events alone:
   person's trials without their reports; the prediction is again the posterior mean at the
   trial's end.
 
-The score is the held-out **log predictive density of the reports**, ``log p(report |
-events)`` summed over the held-out reports: the probability each model gives the answer's bin
-on the 0-10 scale, its trust integrated over the model's posterior at the time of the report.
-It is a proper scoring rule of the whole predictive distribution, so it rewards a mean near
-the report *and* a band of the right width (an over-confident band is penalised where the
-report falls outside it, an over-wide one everywhere). Each model's predictive:
+The score is the held-out **report RMSE** of each model's posterior mean. A report is the trust
+at its time plus a noise of its own, the same whichever model predicts it, so the paired
+difference of held-out squared errors estimates the difference of the two models' mean squared
+errors against the trust itself (in the pilot's conditions), which is what the estimate is for.
+The model with the lower held-out squared error is chosen — the difference averaged per person,
+no margin toward either (the lower estimated risk; a tie goes to the paper's). Its standard
+error over the people is reported beside it, so a reader sees how sure the pilot is. (Before,
+trust-dynamics had to win by one standard error: with a pilot of one noisy report per person
+that kept the paper's model wherever the two were within noise, also where trust-dynamics
+followed the latent trust much better.)
 
-- trust-dynamics: its own report model (``g + N(0, report_sd²)``, report_sd fitted with the
-  rest), ``report_log_predictive`` (the evidence with the reports minus that without them);
-- the paper's filter has no report model, so it gets the same one: the answer is the trust at
-  the trial's end plus ``N(0, s²)``, the trust integrated over the filter's posterior there,
-  ``s`` fitted on the training folds (``fit_report_sd``: the maximum of the training people's
-  log predictive, searched in ``REPORT_SD_BOUNDS``; it may go to the lower bound when the
-  posterior is already as wide as the reports' spread). Its robots are independent given the
-  events, as the paper's filter has them.
-
-The model with the higher summed held-out log predictive is chosen (the expected log
-predictive density of the two, compared as in cross-validated model comparison; no margin
-toward either, since neither model is nested in the other). The per-person difference and its
-standard error over the people are reported beside it, with the held-out report RMSE of each
-model's posterior mean, so a reader sees how sure the pilot is. (Before, the score was the
-held-out report RMSE with a one-standard-error margin toward the paper's model: with a pilot
-of one noisy report per person it went to the paper's model wherever the two were within
-noise, including where trust-dynamics followed the latent trust much better.) If the paper's
-model cannot be fitted on a fold (app.trust.errors), it is not a candidate and trust-dynamics
-is chosen, with the reason.
+The held-out **log predictive density of the reports** is reported beside it (not used for
+the choice): the probability each model gives the answer's 0.1-wide bin, its trust integrated
+over the posterior at the report — a proper score of the band as well as the mean.
+trust-dynamics' is its own report model (``report_log_predictive``); the paper's filter has no
+report model, so it is given the same one (the answer is the trust at the trial's end plus
+``N(0, s²)``), ``s`` fitted on the training folds (``fit_report_sd``, searched in
+``REPORT_SD_BOUNDS``; it goes to the lower bound when the posterior alone is as wide as the
+reports' spread). If the paper's model cannot be fitted on a fold (app.trust.errors), it is not
+a candidate and trust-dynamics is chosen, with the reason.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -90,14 +84,17 @@ class ModelChoice:
 
     model: str  # PAPER or DYNAMICS
     rmse: dict[str, float]  # model -> held-out report RMSE (NaN: could not be fitted)
-    log_predictive: dict[str, float]  # model -> summed held-out report log predictive
-    difference: float  # mean per-person log predictive, trust-dynamics minus paper
+    difference: float  # mean per-person squared error, paper minus trust-dynamics
     se: float  # its standard error over the people
     people: int
     reports: int
     folds: int
     reason: str
     weight_choice: WeightChoice  # trust-dynamics' command weight, chosen by its own CV
+    #: model -> summed held-out report log predictive (NaN: could not be fitted)
+    log_predictive: dict[str, float] = field(default_factory=dict)
+    log_predictive_difference: float = math.nan  # per person, trust-dynamics minus paper
+    log_predictive_se: float = math.nan
     paper_report_sd: tuple[float, ...] = ()  # the paper's report sd fitted on each fold
 
     @property
@@ -110,11 +107,13 @@ class ModelChoice:
 
         return {
             "model": self.model,
-            "score": "held-out report log predictive",
-            "held_out_report_log_predictive": {k: num(v) for k, v in self.log_predictive.items()},
+            "score": "held-out report RMSE",
             "held_out_report_rmse": {k: num(v) for k, v in self.rmse.items()},
-            "log_predictive_difference": num(self.difference),
-            "log_predictive_difference_se": num(self.se),
+            "squared_error_difference": num(self.difference),
+            "squared_error_difference_se": num(self.se),
+            "held_out_report_log_predictive": {k: num(v) for k, v in self.log_predictive.items()},
+            "log_predictive_difference": num(self.log_predictive_difference),
+            "log_predictive_difference_se": num(self.log_predictive_se),
             "paper_report_sd": list(self.paper_report_sd),
             "people": self.people,
             "reports": self.reports,
@@ -398,9 +397,16 @@ def choose_model(
     return decide(held, weight_choice)
 
 
+def _paired(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, int]:
+    """The mean of the per-person differences a − b and its standard error over the people."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
+    return float(d.mean()), se, len(d)
+
+
 def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
-    """The choice from the held-out scores: the model with the higher summed held-out log
-    predictive of the reports (see the module docstring)."""
+    """The choice from the held-out scores: the model whose posterior means predict the
+    held-out reports with the lower mean squared error (see the module docstring)."""
     err_dyn, err_paper = held.squared_errors[DYNAMICS], held.squared_errors[PAPER]
     n_reports = sum(len(e) for e in err_dyn)
     if n_reports == 0:
@@ -412,7 +418,6 @@ def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
         return ModelChoice(
             DYNAMICS,
             {PAPER: math.nan, DYNAMICS: rmse_dyn},
-            {PAPER: math.nan, DYNAMICS: lpd_dyn},
             math.nan,
             math.nan,
             people,
@@ -420,27 +425,29 @@ def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
             held.folds,
             held.failed,
             weight_choice,
-            held.paper_report_sd,
+            {PAPER: math.nan, DYNAMICS: lpd_dyn},
         )
     rmse_paper = math.sqrt(sum(map(sum, err_paper)) / n_reports)
     lpd_paper = float(np.sum(held.log_predictive[PAPER]))
-    diffs = np.asarray(held.log_predictive[DYNAMICS]) - np.asarray(held.log_predictive[PAPER])
-    difference = float(diffs.mean())
-    se = float(diffs.std(ddof=1) / math.sqrt(len(diffs))) if len(diffs) > 1 else math.inf
+    both = [i for i in range(people) if err_paper[i] and len(err_paper[i]) == len(err_dyn[i])]
+    difference, se, n = _paired(
+        [float(np.mean(err_paper[i])) for i in both], [float(np.mean(err_dyn[i])) for i in both]
+    )
+    lpd_difference, lpd_se, _ = _paired(held.log_predictive[DYNAMICS], held.log_predictive[PAPER])
     scores = (
-        f"held-out report log predictive {lpd_paper:.2f} ({PAPER}, report sd "
-        f"{'/'.join(f'{s:.3f}' for s in held.paper_report_sd)}) vs {lpd_dyn:.2f} ({DYNAMICS} at "
-        f"command weight {weight_choice.weight:g}), per person {difference:+.4f} ± {se:.4f} "
-        f"(se over {len(diffs)} people); held-out report RMSE {rmse_paper:.4f} vs {rmse_dyn:.4f}"
+        f"held-out report RMSE {rmse_paper:.4f} ({PAPER}) vs {rmse_dyn:.4f} ({DYNAMICS} at "
+        f"command weight {weight_choice.weight:g}); squared-error difference "
+        f"{difference:+.4f} ± {se:.4f} (se over {n} people); held-out report log predictive "
+        f"{lpd_paper:.2f} (report sd {'/'.join(f'{v:.3f}' for v in held.paper_report_sd)}) vs "
+        f"{lpd_dyn:.2f}, per person {lpd_difference:+.4f} ± {lpd_se:.4f}"
     )
     if difference > 0:
-        model, why = DYNAMICS, f"{DYNAMICS} predicts the held-out reports better: "
+        model, why = DYNAMICS, f"{DYNAMICS} predicts the held-out reports with less error: "
     else:
-        model, why = PAPER, f"{DYNAMICS} does not predict the held-out reports better: "
+        model, why = PAPER, f"{DYNAMICS} does not predict the held-out reports with less error: "
     return ModelChoice(
         model,
         {PAPER: rmse_paper, DYNAMICS: rmse_dyn},
-        {PAPER: lpd_paper, DYNAMICS: lpd_dyn},
         difference,
         se,
         people,
@@ -448,6 +455,9 @@ def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
         held.folds,
         why + scores,
         weight_choice,
+        {PAPER: lpd_paper, DYNAMICS: lpd_dyn},
+        lpd_difference,
+        lpd_se,
         held.paper_report_sd,
     )
 

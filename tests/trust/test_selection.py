@@ -29,15 +29,18 @@ def test_data_of_the_papers_brem_choose_the_papers_model():
     # predicts the held-out reports better, so the larger model is not chosen
     choice = choose_model(_pilot("brem", 24), max_iter=10, weights=(1.0,))
     assert choice.model == PAPER, choice.reason
-    assert choice.log_predictive[PAPER] > choice.log_predictive[DYNAMICS]
+    assert choice.rmse[PAPER] < choice.rmse[DYNAMICS]
     assert choice.difference < 0
-    assert choice.difference == pytest.approx(
+    # the log predictive is reported beside it and agrees here
+    assert choice.log_predictive[PAPER] > choice.log_predictive[DYNAMICS]
+    assert choice.log_predictive_difference == pytest.approx(
         (choice.log_predictive[DYNAMICS] - choice.log_predictive[PAPER]) / 24, abs=1e-9
     )
-    assert "does not predict the held-out reports better" in choice.reason
+    assert "does not predict the held-out reports with less error" in choice.reason
+    assert f"{choice.rmse[PAPER]:.4f}" in choice.reason
     assert f"{choice.log_predictive[PAPER]:.2f}" in choice.reason
     d = choice.to_dict()
-    assert d["model"] == PAPER and d["score"] == "held-out report log predictive"
+    assert d["model"] == PAPER and d["score"] == "held-out report RMSE"
     assert d["reports"] == 48 and d["people"] == 24 and d["folds"] == 2
     assert len(d["paper_report_sd"]) == 2
     assert d["command_weight_choice"]["command_weight"] == 1.0
@@ -51,46 +54,56 @@ def test_experience_driven_data_choose_trust_dynamics():
     assert choice.model == DYNAMICS, choice.reason
     assert choice.difference > choice.se > 0
     assert choice.rmse[DYNAMICS] < choice.rmse[PAPER] - 0.03
-    assert "predicts the held-out reports better" in choice.reason
+    assert choice.log_predictive_difference > 0
+    assert "predicts the held-out reports with less error" in choice.reason
     assert choice.command_weight == 0.3
 
 
-def test_the_choice_follows_the_sign_of_the_log_predictive_difference():
-    """decide: trust-dynamics exactly when its summed held-out log predictive is higher,
-    whatever the RMSE says; the difference is per person, its se over the people."""
+def test_the_choice_follows_the_sign_of_the_squared_error_difference():
+    """decide: trust-dynamics exactly when its held-out squared error, averaged per person, is
+    lower — by any margin, whatever the log predictive says; the differences are per person,
+    their se over the people."""
     from app.trust.dynamics import DynamicsParams
     from app.trust.dynamics_fit import DynamicsFit, WeightChoice
     from app.trust.selection import HeldOutScores, decide
 
     fit = DynamicsFit(DynamicsParams(), {}, {}, {}, {}, {}, 0.0, 0.0, True, 0, 3, 0)
     wc = WeightChoice(1.0, {1.0: 0.0}, 2, fit, {})
-    sq = [[0.01, 0.04], [0.09, 0.0], [0.0, 0.01]]
-    for dyn, paper, want in (
-        ([-1.0, -2.0, -0.5], [-1.2, -2.1, -0.1], PAPER),  # summed -3.5 against -3.4
-        ([-1.0, -2.0, -0.3], [-1.2, -2.1, -0.1], DYNAMICS),  # -3.3 against -3.4
+    dyn_sq = [[0.01, 0.04], [0.09, 0.0], [0.0, 0.01]]
+    lpd_dyn, lpd_paper = [-1.0, -2.0, -0.5], [-1.2, -2.1, -0.1]
+    for paper_sq, want in (
+        ([[0.01, 0.04], [0.09, 0.0], [0.0, 0.011]], DYNAMICS),  # the paper's 0.0005 worse
+        ([[0.01, 0.04], [0.09, 0.0], [0.0, 0.009]], PAPER),  # the paper's 0.0005 better
+        (dyn_sq, PAPER),  # a tie: the paper's
     ):
         held = HeldOutScores(
-            {DYNAMICS: dyn, PAPER: paper},
-            {DYNAMICS: sq, PAPER: [[e / 4 for e in x] for x in sq]},  # the paper's RMSE lower
+            {DYNAMICS: lpd_dyn, PAPER: lpd_paper},
+            {DYNAMICS: dyn_sq, PAPER: paper_sq},
             (0.1, 0.2),
             2,
             "",
         )
         choice = decide(held, wc)
-        diffs = np.subtract(dyn, paper)
+        diffs = np.mean(paper_sq, axis=1) - np.mean(dyn_sq, axis=1)
         assert choice.model == want
         assert choice.difference == pytest.approx(diffs.mean(), abs=1e-15)
         assert choice.se == pytest.approx(diffs.std(ddof=1) / math.sqrt(3), abs=1e-15)
-        assert choice.log_predictive == pytest.approx({DYNAMICS: sum(dyn), PAPER: sum(paper)})
-        assert choice.rmse[PAPER] == pytest.approx(choice.rmse[DYNAMICS] / 2)
+        assert choice.rmse[PAPER] == pytest.approx(math.sqrt(np.mean(paper_sq)), abs=1e-15)
+        lpd = np.subtract(lpd_dyn, lpd_paper)
+        assert choice.log_predictive == pytest.approx({DYNAMICS: -3.5, PAPER: -3.4})
+        assert choice.log_predictive_difference == pytest.approx(lpd.mean(), abs=1e-15)
+        assert choice.log_predictive_se == pytest.approx(lpd.std(ddof=1) / math.sqrt(3))
+        assert choice.to_dict()["paper_report_sd"] == [0.1, 0.2]
     failed = HeldOutScores(
         {DYNAMICS: [-1.0, -1.0, -1.0], PAPER: [math.nan] * 3},
-        {DYNAMICS: sq, PAPER: [[], [], []]},
+        {DYNAMICS: dyn_sq, PAPER: [[], [], []]},
         (),
         2,
         "the paper's model could not be fitted on fold 1: x",
     )
-    assert decide(failed, wc).model == DYNAMICS
+    choice = decide(failed, wc)
+    assert choice.model == DYNAMICS and choice.reason == failed.failed
+    assert choice.to_dict()["held_out_report_rmse"][PAPER] is None
 
 
 def test_squared_errors_pair_each_report_with_its_prediction():
