@@ -294,7 +294,8 @@ class LiveManager:
         if room.failed and refused is not None and is_transient(refused):
             self.revival.schedule(room)
         elif room.failed and is_lease_lost(refused) and self.shared and not self.leases.fenced:
-            self.leases.fence()  # cut off long enough to lose a lease: stop hosting, start afresh
+            # cut off long enough to lose a lease: stop hosting, start afresh
+            self.leases.fence("a commit found a lease taken over")
         if new is TrialStatus.RUNNING and not room.failed:
             if clock is None:
                 clock = self.clocks[period] = TickClock(

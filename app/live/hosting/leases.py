@@ -11,7 +11,9 @@ exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hostin
   not expired. A worker takes a lease (a row lock on the trial serialises takers) when a
   participant's socket reaches it, or when its sweep finds a trial whose host is gone;
 - a worker that cannot renew its heartbeat for ``lease_seconds - fence_margin`` seconds drops
-  every room it hosts before anyone else may take them over (self-fencing);
+  every room it hosts before anyone else may take them over (self-fencing); so does one whose
+  heartbeat finds that its expiry had passed, by the database's clock, before the renewal
+  (others may have taken its trials meanwhile: a frozen process, a stalled connection);
 - a worker holds a session advisory lock on its name for its whole life, so a second process with
   the same name refuses to start, and a restarted worker (same name) takes its own leases back at
   once.
@@ -102,6 +104,17 @@ class HostingError(RuntimeError):
 
 
 @dataclass(frozen=True, slots=True)
+class Beat:
+    """What a heartbeat found: the requests other workers left on this worker's leases, and
+    whether its previous expiry had passed before this renewal took effect (``lapsed``: by the
+    database's clock, the clock every taker judges liveness by, so others may have taken its
+    trials over in between)."""
+
+    requests: list[tuple[int, str]]
+    lapsed: bool = False
+
+
+@dataclass(frozen=True, slots=True)
 class Taken:
     """The result of trying to host a trial: ``trial`` (fresh, detached) and who holds it."""
 
@@ -121,37 +134,51 @@ def _interval(seconds: float) -> object:
     return func.make_interval(0, 0, 0, 0, 0, 0, seconds)
 
 
-def register(conn: Connection, name: str, lease_seconds: float) -> None:
-    """Take the worker's name lock on ``conn`` (kept open for the worker's life) and write its
-    heartbeat row."""
+def register(conn: Connection, name: str, lease_seconds: float) -> Beat:
+    """Take the worker's name lock on ``conn`` (kept open for the worker's life, in autocommit
+    mode) and write its heartbeat row (``lapsed`` when a row of that name had expired before)."""
     if conn.dialect.name != "postgresql":
         raise HostingError("shared hosting needs PostgreSQL (SQLite serves one process)")
     got = conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": name_key(name)}).scalar()
     conn.commit()
     if not got:
         raise HostingError(f"another worker named {name!r} is running on this database")
-    heartbeat(conn, name, lease_seconds, started=True)
+    return heartbeat(conn, name, lease_seconds, started=True)
 
 
-def heartbeat(
-    conn: Connection, name: str, lease_seconds: float, *, started: bool = False
-) -> list[tuple[int, str]]:
-    """Push the worker's expiry ahead; the requests other workers left on its leases."""
+def heartbeat(conn: Connection, name: str, lease_seconds: float, *, started: bool = False) -> Beat:
+    """Push the worker's expiry ahead; the requests other workers left on its leases, and
+    whether the expiry it pushed had passed already.
+
+    On an autocommit connection (the heartbeat's own) the renewal is one statement that commits
+    as it ends, so a worker frozen mid-heartbeat holds no lock on its row. Takers see the new
+    expiry only once it has committed, so the old one is compared with the database's clock
+    read after that: a lapse is never missed (at worst one ending within the microseconds of
+    the commit is reported too)."""
+    previous = select(LiveWorker.expires_at).where(LiveWorker.name == name).cte("previous")
     expires = func.clock_timestamp() + _interval(lease_seconds)
     values = {"expires_at": expires, "host": socket.gethostname()[:255], "pid": os.getpid()}
     if started:
         values["started_at"] = func.clock_timestamp()
-    stmt = pg_insert(LiveWorker).values(
-        {"name": name, "started_at": func.clock_timestamp(), **values}
+    stmt = (
+        pg_insert(LiveWorker)
+        .values({"name": name, "started_at": func.clock_timestamp(), **values})
+        .on_conflict_do_update(index_elements=[LiveWorker.name], set_=values)
+        .add_cte(previous)
+        .returning(select(previous.c.expires_at).scalar_subquery())
     )
-    conn.execute(stmt.on_conflict_do_update(index_elements=[LiveWorker.name], set_=values))
+    expired_at = conn.execute(stmt).scalar()
+    conn.commit()
+    now = conn.execute(select(func.clock_timestamp())).scalar_one()
     rows = conn.execute(
         select(TrialLease.trial_id, TrialLease.request).where(
             TrialLease.worker == name, TrialLease.request.is_not(None)
         )
     ).all()
     conn.commit()
-    return [(int(r[0]), str(r[1])) for r in rows]
+    return Beat(
+        [(int(r[0]), str(r[1])) for r in rows], expired_at is not None and expired_at <= now
+    )
 
 
 def clear_request(s: Session, name: str, trial_id: int) -> None:
@@ -295,6 +322,7 @@ def xact_lock(s: Session, kind: str, key: str) -> None:
 __all__ = [
     "HANDOVER",
     "STOP",
+    "Beat",
     "HostingError",
     "HostingSettings",
     "Taken",

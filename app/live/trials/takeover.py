@@ -8,7 +8,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -20,6 +19,7 @@ from app.data.models import LIVE_STATUSES, TrialStatus
 from app.live.hosting import leases as hosting
 from app.live.hosting.leases import HostingSettings
 from app.live.refs import CLOSE_SERVICE_RESTART, Busy
+from app.live.rooms.clock import Clock
 from app.live.rooms.room import TrialRoom
 from app.live.storage.writer import Writer
 from app.live.trials import recovery
@@ -30,10 +30,12 @@ log = logging.getLogger(__name__)
 
 
 class SharedHostingHost(recovery.RecoveryHost, Protocol):
-    """What the leases need of the live manager: recovery's needs, its writer and its rooms."""
+    """What the leases need of the live manager: recovery's needs, its writer, its rooms and
+    its clock (a test's own clock decides when this worker thinks its heartbeat is late)."""
 
     writer: Writer
     hosting: HostingSettings
+    clock: Clock
     #: this worker's name in the hosting tables
     worker: str
 
@@ -46,7 +48,10 @@ class SharedHostingHost(recovery.RecoveryHost, Protocol):
 
 class SharedHosting:
     """This worker's heartbeat and trial leases under shared hosting: taking trials over,
-    handing them over, fencing itself when its heartbeat fails."""
+    handing them over, fencing itself when its heartbeat fails or comes too late.
+
+    Its own timing (the heartbeat's period, how late a heartbeat is, how long a socket waits
+    for a handover) is read from the manager's clock; the leases' expiry is the database's."""
 
     def __init__(self, host: SharedHostingHost) -> None:
         self.host = host
@@ -87,7 +92,7 @@ class SharedHosting:
             raise hosting.HostingError(
                 "shared hosting (several workers) needs PostgreSQL; SQLite serves one process"
             )
-        started = time.monotonic()
+        started = self.host.clock.now()
         await self._in(self._beat_exec, self._connect_beat)
         self._last_beat = started
         self.host.writer.start()
@@ -101,27 +106,31 @@ class SharedHosting:
         )
         log.info("worker %s hosts trials (shared); %d taken back", self.host.worker, len(mine))
 
-    def _connect_beat(self) -> None:
+    def _connect_beat(self) -> hosting.Beat:
         if self._beat_conn is not None:
             with contextlib.suppress(Exception):
                 self._beat_conn.close()
             self._beat_conn = None
-        conn = self.host.engine.connect()
+        # autocommit: each renewal commits as it runs, a frozen worker leaves its row unlocked
+        conn = self.host.engine.connect().execution_options(isolation_level="AUTOCOMMIT")
         try:
-            hosting.register(conn, self.host.worker, self.host.hosting.lease_seconds)
+            beat = hosting.register(conn, self.host.worker, self.host.hosting.lease_seconds)
         except BaseException:
             conn.close()
             raise
         self._beat_conn = conn
+        return beat
 
-    def _beat(self) -> list[tuple[int, str]]:
+    def _beat(self) -> hosting.Beat:
+        lapsed = False
         if self._beat_conn is None or self._beat_conn.closed or self._beat_conn.invalidated:
-            self._connect_beat()
+            lapsed = self._connect_beat().lapsed  # the expiry may have passed while reconnecting
         assert self._beat_conn is not None
         try:
-            return hosting.heartbeat(
+            beat = hosting.heartbeat(
                 self._beat_conn, self.host.worker, self.host.hosting.lease_seconds
             )
+            return hosting.Beat(beat.requests, beat.lapsed or lapsed)
         except Exception:
             with contextlib.suppress(Exception):
                 self._beat_conn.close()
@@ -151,25 +160,26 @@ class SharedHosting:
         self._lease_exec.shutdown(wait=True)
 
     async def _beat_loop(self) -> None:
-        h = self.host.hosting
-        last_sweep = time.monotonic()
+        h, clock = self.host.hosting, self.host.clock
+        last_sweep = clock.now()
         while True:
-            await asyncio.sleep(h.renew_seconds)
-            sent = time.monotonic()
+            await clock.sleep(h.renew_seconds)
+            sent = clock.now()
             try:
-                requests = await self._in(self._beat_exec, self._beat)
+                beat = await self._in(self._beat_exec, self._beat)
             except Exception as exc:
-                late = time.monotonic() - self._last_beat
+                late = clock.now() - self._last_beat
                 log.warning("worker %s: heartbeat failed (%s), %.1f s since the last", self.host.worker,
                             exc, late)  # fmt: skip
                 if late > h.lease_seconds - h.fence_margin and not self._fenced:
-                    self.fence()
+                    self.fence("no heartbeat for too long")
                 continue
-            if sent - self._last_beat > h.lease_seconds and not self._fenced:
-                # no beat for a whole lease (the process was frozen, say): others may have
-                # taken our trials over meanwhile, so stop hosting (the commits' lease check
-                # refuses our rows for those trials in any case)
-                self.fence()
+            if (beat.lapsed or sent - self._last_beat > h.lease_seconds) and not self._fenced:
+                # our expiry passed before this renewal (the database says so), or no beat for
+                # a whole lease (the process was frozen, say): others may have taken our trials
+                # over meanwhile, so stop hosting (the commits' lease check refuses our rows for
+                # those trials in any case)
+                self.fence("the heartbeat expired" if beat.lapsed else "no heartbeat for a lease")
             self._last_beat = sent
             try:
                 if self._fenced:
@@ -181,7 +191,7 @@ class SharedHosting:
                         ),
                     )
                     self._fenced = False
-                for trial_id, request in requests:
+                for trial_id, request in beat.requests:
                     await self._on_request(trial_id, request)
                 if sent - last_sweep >= h.sweep_seconds:
                     last_sweep = sent
@@ -189,9 +199,9 @@ class SharedHosting:
             except Exception:
                 log.exception("worker %s: lease work failed", self.host.worker)
 
-    def fence(self) -> None:
+    def fence(self, why: str) -> None:
         """We may have lost our leases: stop hosting before anyone may take them over."""
-        log.error("worker %s: no heartbeat for too long; dropping its %d rooms", self.host.worker,
+        log.error("worker %s: %s; dropping its %d rooms", self.host.worker, why,
                   len(self.host.rooms))  # fmt: skip
         self._fenced = True
         for room in list(self.host.rooms.values()):
@@ -238,16 +248,17 @@ class SharedHosting:
                 room.transition(TrialStatus.INVALID, "never connected within the pause limit")
 
     async def _take_and_wait(self, trial_id: int) -> TrialRoom | Busy | None:
-        deadline = time.monotonic() + self.host.hosting.wait
+        clock = self.host.clock
+        deadline = clock.now() + self.host.hosting.wait
         while True:
             found = await self.adopt(trial_id, ask=True, reason="host lost")
             if not isinstance(found, hosting.Taken):
                 return found
             if found.holder is None:  # closed meanwhile
                 return None
-            if time.monotonic() >= deadline:
+            if clock.now() >= deadline:
                 return Busy(found.holder)
-            await asyncio.sleep(min(0.25, self.host.hosting.renew_seconds / 4))
+            await clock.sleep(min(0.25, self.host.hosting.renew_seconds / 4))
 
     async def adopt(
         self,
