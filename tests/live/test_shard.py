@@ -1,5 +1,11 @@
 """Two workers on one PostgreSQL database behind the shipped HAProxy configuration: one is
-killed with SIGKILL mid-trial, and the other resumes its trials with no acknowledged input lost."""
+killed with SIGKILL mid-trial, and the other resumes its trials with no acknowledged input lost.
+
+The workers' leases are far longer than a busy machine can stall a worker, so no worker fences
+itself or loses its trials for being slow (on a loaded machine 3-s leases did). A test that
+needs a worker's lease to run out ends it itself, once it has killed or frozen that worker and a
+survivor has been seen waiting for it (:func:`expire_once_asked`): the test, not the wall clock,
+decides when the lease expires."""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ import time
 import urllib.parse
 import urllib.request
 from collections import defaultdict
+from datetime import datetime
 
 import pytest
 from sqlalchemy import create_engine, text
@@ -32,9 +39,10 @@ from tests.live.server_process import (
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgresql]
 
-#: short leases so the takeover happens within seconds
+#: leases no stall of a busy machine outlasts (and the sweeps' grace past an expiry: as long);
+#: renewals, sweeps and the handover polls as often as in a short-lease setup
 LEASES = {
-    "SARTRUST_HOSTING__LEASE_SECONDS": "3",
+    "SARTRUST_HOSTING__LEASE_SECONDS": "60",
     "SARTRUST_HOSTING__RENEW_SECONDS": "0.5",
     "SARTRUST_HOSTING__FENCE_MARGIN": "1",
     "SARTRUST_HOSTING__SWEEP_SECONDS": "1",
@@ -64,6 +72,50 @@ def hosts(db_url) -> dict[str, str]:
     )
 
 
+def lease_of(db_url: str, token: str) -> tuple[str, str | None] | None:
+    """(host, request) of trial ``token``'s lease, None without one."""
+    found = rows(
+        db_url,
+        "select l.worker, l.request from trial_leases l join trials t on t.id = l.trial_id "
+        "where t.token = :t",
+        t=token,
+    )
+    return found[0] if found else None
+
+
+def expire(db_url: str, worker: str, *, past_grace: bool = False) -> datetime:
+    """End ``worker``'s heartbeat now, as ``lease_seconds`` without a renewal would (the test
+    has killed or frozen it): from then on a worker asked for one of its trials takes it;
+    ``past_grace``: as if it had ended an hour ago, so the others' sweeps take the rest too.
+    The moment, by the database's clock (a frozen worker holds no lock on its row: its
+    heartbeat commits as it runs)."""
+    engine = create_engine(db_url)
+    try:
+        with engine.begin() as conn:
+            return conn.execute(
+                text(
+                    "update live_workers set expires_at = clock_timestamp() - "
+                    "make_interval(secs => :ago) where name = :n returning clock_timestamp()"
+                ),
+                {"ago": 3600 if past_grace else 0, "n": worker},
+            ).scalar_one()
+    finally:
+        engine.dispose()
+
+
+async def expire_once_asked(db_url: str, worker: str, token: str) -> datetime:
+    """Wait until a participant's socket has made another worker ask ``worker`` (killed or
+    frozen, its heartbeat still valid) to hand trial ``token`` over, which that worker does
+    instead of taking the trial while the heartbeat holds; then :func:`expire` it."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + 90  # bounds only a failing test
+    while (found := lease_of(db_url, token)) != (worker, "handover"):
+        assert found is not None and found[0] == worker, found  # nobody took it meanwhile
+        assert loop.time() < deadline, f"nobody asked {worker} for {token}: {found}"
+        await asyncio.sleep(0.1)
+    return expire(db_url, worker)
+
+
 async def reconnect(client: TrialClient, timeout: float = 30.0) -> float:
     """Reconnect through the proxy until a worker serves the trial; the seconds it took."""
     loop = asyncio.get_running_loop()
@@ -81,7 +133,7 @@ async def reconnect(client: TrialClient, timeout: float = 30.0) -> float:
 
 @contextlib.contextmanager
 def workers_behind_proxy(tmp_path, db_url: str, names: tuple[str, ...] = ("a", "b")):
-    """Shared-hosting workers of these names on ``db_url`` (short leases, time scale 5) behind
+    """Shared-hosting workers of these names on ``db_url`` (:data:`LEASES`, time scale 5) behind
     the shipped HAProxy configuration: ``(workers by name, proxy)``; all stopped on the way
     out, the proxy first."""
     args = ("--hosting", "shared", "--time-scale", "5")
@@ -142,11 +194,17 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
             kill_tree(a.proc)
             moved = [t for t in clients if held[t] == "a"]
             stayed = [t for t in clients if held[t] == "b"]
-            took = {}
+            for token in moved:
+                await clients[token].wait_for(lambda c: c.closed.is_set(), timeout=15)
+            # the first participant back reaches b while a's heartbeat is still valid: b asks a
+            # to hand the trial over and waits, until a's lease runs out (the test ends it)
+            back = asyncio.ensure_future(reconnect(clients[moved[0]], timeout=120))
+            expired = await expire_once_asked(db_url, "a", moved[0])
+            took = {moved[0]: await back}
             for token in moved:
                 client = clients[token]
-                await client.wait_for(lambda c: c.closed.is_set(), timeout=15)
-                took[token] = await reconnect(client)
+                if token not in took:
+                    took[token] = await reconnect(client)
                 state = (client.tick, dict(client.view))
                 acked[token].append(await client.wait_ack(in_flight[token], timeout=15))
                 acked[token].append(
@@ -162,9 +220,9 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
                 )
             for client in clients.values():
                 await client.close()
-            return moved, stayed, acked, took
+            return moved, stayed, acked, took, expired
 
-        moved, stayed, acked, took = asyncio.run(scenario())
+        moved, stayed, acked, took, expired = asyncio.run(scenario())
     assert moved and stayed
     assert set(hosts(db_url).values()) <= {"b"}  # every lease is the survivor's now
     for token, acks in acked.items():
@@ -195,10 +253,13 @@ def test_sigkill_of_a_worker_hands_its_trials_to_the_other(tmp_path, pg_cluster,
         assert view == replayed_view(db_url, trial_id, seed, tick)
         transitions = rows(
             db_url,
-            "select from_status, to_status, reason from trial_transitions where trial_id = :i order by id",
+            "select from_status, to_status, reason, at from trial_transitions "
+            "where trial_id = :i order by id",
             i=trial_id,
         )
-        assert ("running", "paused", "host lost") in transitions
+        lost = [t for t in transitions if t[:3] == ("running", "paused", "host lost")]
+        assert len(lost) == 1, transitions
+        assert lost[0][3] >= expired  # nobody took the trial while a's heartbeat held
         assert transitions[-1][1] in ("running", "paused")
 
 
@@ -262,7 +323,7 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
         """A page opening a trial's link once a survivor serves it: the state it is sent
         (tick, status, next seq, view) and the ack of one input it then plays."""
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + 30
+        deadline = loop.time() + 60  # bounds only a failing test
         while True:
             try:
                 client = await TrialClient.connect(f"{proxy.ws_base}/ws/trial/{token}", timeout=15)
@@ -304,11 +365,15 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
                 await client.close()
             for token in stayed:  # the survivors' own trials never stopped
                 acked[token].append(await clients[token].wait_ack(in_flight[token], timeout=15))
-            # one participant comes back at once: their socket makes a survivor take the trial
-            # (once the dead worker's heartbeat has expired); the others come back after a
-            # survivor's sweep has replaced their trial already
+            # one participant comes back at once: their socket makes a survivor ask the dead
+            # worker for the trial while its heartbeat holds, and take it once it has expired
+            # (the test ends it); the others come back after a survivor's sweep has replaced
+            # their trial already (the test puts the end of the heartbeat past the sweeps' grace)
             first = next(t for t in moved if t not in study)
-            answers = {first: await open_link(first)}
+            link = asyncio.ensure_future(open_link(first))
+            expired = await expire_once_asked(db_url, "a", first)
+            answers = {first: await link}
+            expire(db_url, "a", past_grace=True)
             routed = {}  # the study trial's token -> the one its participant's page names now
             for token in moved:
                 if token == first:
@@ -340,16 +405,16 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
             }
             for client in clients.values():
                 await client.close()
-            return moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed
+            return (moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed,
+                    expired)  # fmt: skip
 
-        (moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed) = (
+        (moved, stayed, acked, held, answers, leases, statuses, reasons, study, routed, expired) = (
             asyncio.run(scenario())
         )
         api = {token: proxy.get(f"/api/trials/{token}") for token in moved}
         # checked while the survivors run: stopped cleanly, one would give its leases up and
         # the other replace its trials in turn (policy replace)
         assert moved and stayed
-        ((a_expired,),) = rows(db_url, "select expires_at from live_workers where name = 'a'")
         for token, acks in acked.items():  # every acknowledged input is logged, once, at its tick
             ((trial_id,),) = rows(db_url, "select id from trials where token = :t", t=token)
             logged = rows(
@@ -394,7 +459,7 @@ def test_sigkill_of_a_worker_under_policy_replace_interrupts_and_replaces_its_tr
             assert (to_status, reason) == ("interrupted", "host lost (policy replace)")
             assert from_status in ("running", "paused")
             assert [t[1] for t in transitions].count("interrupted") == 1
-            assert at >= a_expired  # nobody took the trial while its host's heartbeat held
+            assert at >= expired  # nobody took the trial while its host's heartbeat held
             assert old_id not in leases  # the old trial's lease is given up
             # exactly one replacement, linked both ways, with the same seed, that started clean
             ((new_id, new_token, new_seed),) = rows(

@@ -1,6 +1,10 @@
 """A worker frozen for longer than its lease (a stopped process, a paused machine) while the
 other takes its trials over: once it runs again it writes nothing into those trials (its commits
-check the leases) and stops hosting them, and the trials go on, consistent, on the other."""
+check the leases) and stops hosting them, and the trials go on, consistent, on the other.
+
+The lease runs out while the worker is frozen because the test ends it (``expire_once_asked``),
+not after some seconds: on a busy machine a short lease also ran out for the worker that was
+not frozen."""
 
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ import pytest
 from tests.live.conftest import replayed_view, rows
 from tests.live.test_shard import (  # noqa: F401 (proxy_or_skip: a fixture)
     INPUTS,
-    LEASES,
+    expire_once_asked,
     hosts,
     open_trials,
     proxy_or_skip,
@@ -39,19 +43,22 @@ def test_a_frozen_worker_writes_nothing_into_the_trials_taken_over(tmp_path, pg_
             for token in moved:
                 acked[token].append(await clients[token].act(INPUTS[1], timeout=15))
             os.kill(a.proc.pid, signal.SIGSTOP)  # the server process; its writer idles
-            frozen_at = time.monotonic()
             try:
-                taken = {}
                 for token in moved:  # their participants come back through the proxy: b
+                    await clients[token].close()
+                # the first one reaches b while a's heartbeat is still valid: b asks a for the
+                # trial and waits, until a's lease runs out (the test ends it)
+                back = asyncio.ensure_future(reconnect(clients[moved[0]], timeout=120))
+                expired = await expire_once_asked(db_url, "a", moved[0])
+                await back
+                taken = {}
+                for token in moved:
                     client = clients[token]
-                    await client.close()
-                    await reconnect(client, timeout=40)
+                    if token != moved[0]:
+                        await reconnect(client, timeout=40)
                     acked[token].append(await client.act(INPUTS[2], timeout=15))
                     taken[token] = client
                 assert set(hosts(db_url)[t] for t in moved) == {"b"}
-                assert time.monotonic() - frozen_at > float(
-                    LEASES["SARTRUST_HOSTING__LEASE_SECONDS"]
-                )
             finally:
                 os.kill(a.proc.pid, signal.SIGCONT)
             # a runs again: its clock steps the rooms it still has in memory, their old sockets
@@ -64,9 +71,12 @@ def test_a_frozen_worker_writes_nothing_into_the_trials_taken_over(tmp_path, pg_
             views = {t: (taken[t].tick, dict(taken[t].view)) for t in moved}
             for client in clients.values():
                 await client.close()
-            return moved, acked, views
+            return moved, acked, views, expired
 
-        moved, acked, views = asyncio.run(scenario())
+        moved, acked, views, expired = asyncio.run(scenario())
+        # a leaves first: b, stopped first, would give its leases up and a's sweep take its
+        # paused trials over (correctly, but after what this test checks)
+        a.stop()
     for token in moved:
         ((trial_id, seed, status),) = rows(
             db_url, "select id, seed, status from trials where token = :t", t=token
@@ -85,6 +95,9 @@ def test_a_frozen_worker_writes_nothing_into_the_trials_taken_over(tmp_path, pg_
             i=trial_id,
         )
         taken_over = transitions.index(("running", "paused", "host lost"))
+        ((at,),) = rows(db_url, "select at from trial_transitions where trial_id = :i and "
+                                "reason = 'host lost'", i=trial_id)  # fmt: skip
+        assert at >= expired  # b took the trial only once a's heartbeat had run out
         # after b took it over, b's transitions only (its participant back, then gone at the
         # end): a's room, whose socket closed when a ran again, wrote nothing
         assert transitions[taken_over + 1 :] == [

@@ -39,15 +39,15 @@ PROTOCOL = (
 
 @pytest.fixture
 def workers(pg_cluster, tmp_path):
-    """``workers(live=, entries=, lease=)``: two started apps on one new database, and a SQL
-    runner."""
+    """``workers(live=, entries=)``: two started apps on one new database, and a SQL
+    runner. Their leases are far longer than a busy machine stalls a worker: no test here is
+    about a lease running out, and with a short one a worker starved of CPU for
+    ``lease_seconds - fence_margin`` fences itself (its sockets close with 1012)."""
     db = pg_cluster.new_database()
     engine = create_engine(db)
     clients: list[TestClient] = []
 
-    def start(
-        *, live: int = 50, entries: int = 100, lease: float = 4
-    ) -> tuple[TestClient, TestClient]:
+    def start(*, live: int = 50, entries: int = 100) -> tuple[TestClient, TestClient]:
         path = tmp_path / "protocol.yaml"
         path.write_text(PROTOCOL.format(tag=tmp_path.name[-12:], live=live, entries=entries))
         for name in ("a", "b"):
@@ -57,7 +57,7 @@ def workers(pg_cluster, tmp_path):
                 protocol=path,
                 live=LiveSettings(time_scale=10.0),
                 hosting=HostingSettings(
-                    mode="shared", worker_name=name, lease_seconds=lease, renew_seconds=0.25,
+                    mode="shared", worker_name=name, lease_seconds=60, renew_seconds=0.25,
                     fence_margin=1, sweep_seconds=1,
                 ),
             )  # fmt: skip
@@ -248,7 +248,7 @@ def test_console_actions_on_trials_the_other_worker_hosts_take_turns_with_its_co
     transaction that touched a lease before its trial (or the reverse) deadlocks here."""
     from tests.console.conftest import add_account, login, session_csrf
 
-    a, b = workers(lease=60)  # no worker fences itself on a busy machine: no failover here
+    a, b = workers()
     add_account(workers.db)
     assert login(a).status_code == 303 and login(b).status_code == 303
     csrf = {id(a): session_csrf(a), id(b): session_csrf(b)}
