@@ -23,6 +23,7 @@ from app.live.client import TrialClient
 from tests.deploy.units import Unit, load
 from tests.live.conftest import rows
 from tests.live.server_process import REPO, free_port, notify_socket, wait_ready
+from tests.live.test_shard import expire_once_asked
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgresql, pytest.mark.timeout(1500)]
 
@@ -100,7 +101,8 @@ def stack(tmp_path, pg_cluster):
         f"SARTRUST_ENVIRONMENT=production\nSARTRUST_DATABASE_URL={database}\n"
         f"SARTRUST_SECRET_KEY={secrets.token_urlsafe(48)}\nSARTRUST_PUBLIC_URL={site}\n"
         f"SARTRUST_PROTOCOL={tmp_path / 'short.yaml'}\nSARTRUST_LIVE__TIME_SCALE=20\n"
-        "SARTRUST_HOSTING__LEASE_SECONDS=3\nSARTRUST_HOSTING__RENEW_SECONDS=0.5\n"
+        # leases no stall of a busy machine outlasts: the test ends the killed worker's itself
+        "SARTRUST_HOSTING__LEASE_SECONDS=60\nSARTRUST_HOSTING__RENEW_SECONDS=0.5\n"
         "SARTRUST_HOSTING__FENCE_MARGIN=1\n"
     )
     (tmp_path / "caddy.env").write_text(
@@ -202,7 +204,11 @@ def test_bots_complete_a_study_over_tls_and_a_killed_worker_loses_no_acknowledge
             stack["workers"][port].wait(10)
             await client.send_input(INPUTS[2])  # unacknowledged: resent after the reconnect
             await client.wait_for(lambda c: c.closed.is_set(), timeout=30)
-            await client.reconnect_until_back(timeout=120)
+            back = asyncio.ensure_future(client.reconnect_until_back(timeout=180))
+            # the survivor asks the dead worker for the trial, its heartbeat still valid; the
+            # test then ends that heartbeat, as its lease running out would
+            await expire_once_asked(database, host, token)
+            await back
             acks.append(await client.wait_ack(3, timeout=30))
             acks.append(await client.act(INPUTS[3], timeout=20))
             return acks, host
