@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,10 @@ def analyze(tmp_path: Path, **kw) -> dict:
     text = (out / "results.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert (out / "report.html").stat().st_size > 10_000 and (out / "results.csv").is_file()
+    for name in ("results.json", "results.csv", "report.html"):
+        # where nothing can be computed, a line says why: no number prints as nan or inf
+        written = (out / name).read_text().replace(str(data), "DATA")
+        assert not re.search(r"\b(nan|inf|infinity)\b", written, re.IGNORECASE), name
     return json.loads(text)
 
 
@@ -136,6 +141,7 @@ def per_participant(measure: str, condition: str, codes=None) -> list[float | No
     return out
 
 
+@pytest.mark.slow
 def test_every_number_equals_scipys(tmp_path: Path):
     results = analyze(tmp_path)
     assert results["participants"]["analysed"] == sorted(GAMES)
@@ -194,6 +200,7 @@ def test_a_participant_without_a_successful_game_is_listed_and_left_out_of_durat
     assert any("p4" in n and "duration" in n for n in results["notes"])
 
 
+@pytest.mark.slow
 def test_a_missing_condition_gives_a_clear_line_not_a_crash(tmp_path: Path):
     games = {k: dict(v) for k, v in GAMES.items()}
     games["p2"] = {"baseline": GAMES["p2"]["baseline"]}  # p2 never played trust_preserved
@@ -202,6 +209,7 @@ def test_a_missing_condition_gives_a_clear_line_not_a_crash(tmp_path: Path):
     assert find(results, "success_rate", "paired t")["n"] == 5
 
 
+@pytest.mark.slow
 def test_only_one_condition_and_no_variance_give_lines(tmp_path: Path):
     same = {
         code: {"baseline": [(1, 200.0, 10)] * 3, "trust_preserved": [(1, 200.0, 10)] * 3}
@@ -224,3 +232,31 @@ def test_the_significance_marks():
         "n.s.",
         "",
     ]
+
+
+def test_analyze_of_an_export_loads_neither_the_database_models_nor_the_game_engine(
+    tmp_path: Path,
+):
+    """The report of an export folder (with the study's protocol, as a one-study export has it)
+    reads files only: SQLAlchemy, the ORM models and the game engine stay unloaded."""
+    import subprocess
+    import sys
+
+    from app.study.protocol import protocol_path
+
+    data = tmp_path / "data"
+    write_study(data)
+    (data / "protocol.yaml").write_text(protocol_path(None).read_text(encoding="utf-8"))
+    probe = (
+        "import sys; from app.cli import main; "
+        f"assert main(['analyze', {str(data)!r}, '--out', {str(tmp_path / 'out')!r}]) == 0; "
+        "heavy = ('sqlalchemy', 'app.data.models', 'app.data.study_models', 'app.game.engine'); "
+        "print('loaded:', sorted(m for m in heavy if m in sys.modules))"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", probe], cwd=root, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip().splitlines()[-1] == "loaded: []"
+    plan = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert plan["plan"]["source"].startswith("the analysis plan of protocol.yaml")
