@@ -130,6 +130,17 @@ def bench_scaling(sizes: list[int], repeats: int) -> None:
         )
 
 
+#: the (sender, receiver, type) cycle of a timed window's events: half of them robot messages
+WINDOW_KINDS = (
+    ("H", "R1", "inquire"),
+    ("R1", "H", "report"),
+    ("H", "R2", "instruct"),
+    ("R2", "H", "comply"),
+    ("H", "R1", "instruct"),
+    ("R1", "H", "refuse"),
+)
+
+
 def _live_windows(
     filt, n_updates: int, outcomes: bool, t: float, seed: int
 ) -> tuple[list[float], list[float], float]:
@@ -137,14 +148,7 @@ def _live_windows(
     from app.trust.outcomes import Outcome
 
     rng = np.random.default_rng(seed)
-    kinds = [
-        ("H", "R1", "inquire"),
-        ("R1", "H", "report"),
-        ("H", "R2", "instruct"),
-        ("R2", "H", "comply"),
-        ("H", "R1", "instruct"),
-        ("R1", "H", "refuse"),
-    ]
+    kinds = WINDOW_KINDS
     full, update = [], []
     for _ in range(n_updates):
         times = np.sort(rng.uniform(t, t + 10.0, size=10))
@@ -205,14 +209,7 @@ def _loop_windows(
     from app.trust.outcomes import Outcome
 
     rng = np.random.default_rng(seed)
-    kinds = [
-        ("H", "R1", "inquire"),
-        ("R1", "H", "report"),
-        ("H", "R2", "instruct"),
-        ("R2", "H", "comply"),
-        ("H", "R1", "instruct"),
-        ("R1", "H", "refuse"),
-    ]
+    kinds = WINDOW_KINDS
     out = []
     for _ in range(n):
         times = np.sort(rng.uniform(t, t + 10.0, size=10))

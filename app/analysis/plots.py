@@ -271,6 +271,26 @@ def trust_trajectories(data: StudyTables, participants: Sequence[str]) -> Any:
     return fig
 
 
+def _mean_sd_band(ax: Any, by_k: dict[int, list[float]], colour: str, label: str) -> None:
+    """The mean over participants at each window of the condition, with a band of ± one SD."""
+    ks = sorted(by_k)
+    mean = np.array([np.mean(by_k[k]) for k in ks])
+    sd = np.array([np.std(by_k[k]) for k in ks])
+    ax.plot(ks, mean, color=colour, label=label)
+    ax.fill_between(ks, mean - sd, mean + sd, color=colour, alpha=0.2, linewidth=0)
+
+
+def _finish_window_axis(ax: Any, title: str) -> None:
+    """Title, window axis and [0, 1] scale; the legend, or "no windows" when nothing was drawn."""
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("window of the condition", fontsize=8)
+    ax.set_ylim(0, 1)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no windows", ha="center", transform=ax.transAxes, fontsize=8)
+
+
 def trust_by_condition(data: StudyTables, results: Selection) -> Any:
     """Per condition and robot: the mean over participants of the posterior mean per window of
     the condition, a band of ± one SD over participants, and (simulations) the latent truth's
@@ -303,23 +323,13 @@ def trust_by_condition(data: StudyTables, results: Selection) -> Any:
             by_k = estimate.get((c, robot))
             if not by_k:
                 continue
-            ks = sorted(by_k)
-            mean = np.array([np.mean(by_k[k]) for k in ks])
-            sd = np.array([np.std(by_k[k]) for k in ks])
-            ax.plot(ks, mean, color=colour, label=_label(results, c).replace("\n", " "))
-            ax.fill_between(ks, mean - sd, mean + sd, color=colour, alpha=0.2, linewidth=0)
+            _mean_sd_band(ax, by_k, colour, _label(results, c).replace("\n", " "))
             latent = truth.get((c, robot))
             if latent:
                 lk = sorted(latent)
                 ax.plot(lk, [np.mean(latent[k]) for k in lk], color=colour, linestyle="--",
                         label=f"{_label(results, c).splitlines()[0]}: latent (simulated)")  # fmt: skip
-        ax.set_title(f"{robot}: trust estimate per window of the condition", fontsize=9)
-        ax.set_xlabel("window of the condition", fontsize=8)
-        ax.set_ylim(0, 1)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-        else:
-            ax.text(0.5, 0.5, "no windows", ha="center", transform=ax.transAxes, fontsize=8)
+        _finish_window_axis(ax, f"{robot}: trust estimate per window of the condition")
     fig.suptitle("Trust by condition (mean ± SD over participants)", fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.15, top=0.82, wspace=0.1)
     return fig
@@ -391,23 +401,9 @@ def autonomy_over_time(data: StudyTables, results: Selection) -> Any:
             by_k = series.get((c, robot))
             if not by_k:
                 continue
-            ks = sorted(by_k)
-            mean = np.array([np.mean(by_k[k]) for k in ks])
-            sd = np.array([np.std(by_k[k]) for k in ks])
-            ax.plot(
-                ks,
-                mean,
-                color=COLOURS[i % len(COLOURS)],
-                label=_label(results, c).replace("\n", " "),
-            )
-            ax.fill_between(ks, mean - sd, mean + sd, color=COLOURS[i % len(COLOURS)], alpha=0.2)
-        ax.set_title(f"{robot}: autonomy decided after each window", fontsize=9)
-        ax.set_xlabel("window of the condition", fontsize=8)
-        ax.set_ylim(0, 1)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-        else:
-            ax.text(0.5, 0.5, "no windows", ha="center", transform=ax.transAxes, fontsize=8)
+            colour = COLOURS[i % len(COLOURS)]
+            _mean_sd_band(ax, by_k, colour, _label(results, c).replace("\n", " "))
+        _finish_window_axis(ax, f"{robot}: autonomy decided after each window")
     fig.suptitle("Autonomy over time per condition (mean ± SD over participants)", fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.15, top=0.82, wspace=0.1)
     return _png(fig)

@@ -104,6 +104,7 @@ def refused(text: str) -> ProtocolError:
             "unique",
         ),
         ("completion:\n  redirect_url: javascript:alert(1)\n", 2, "http"),
+        ("outcomes:\n  withdrawn:\n    redirect_url: ftp://x\n", 3, "http"),
     ],
 )
 def test_bad_files_are_refused_with_line_and_reason(text, line, words):

@@ -8,7 +8,7 @@ exploratory, and corrects the p-values within each family with the plan's method
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 from pydantic import Field, model_validator
 
@@ -21,7 +21,7 @@ OBJECTIVE_MEASURES = ("success_rate", "duration", "commands", "commands_per_minu
 #: ``wilcoxon`` is for questionnaire items, ``binomial`` for the preference
 TESTS = ("gee", "paired_t", "two_sample_t", "wilcoxon", "binomial")
 #: the multiplicity corrections (``statsmodels.stats.multitest.multipletests`` methods)
-CORRECTIONS = (
+Correction = Literal[
     "holm",
     "bonferroni",
     "sidak",
@@ -31,7 +31,8 @@ CORRECTIONS = (
     "fdr_bh",
     "fdr_by",
     "none",
-)
+]
+CORRECTIONS: tuple[str, ...] = get_args(Correction)
 
 
 class PrimaryTest(_Model):
@@ -84,17 +85,7 @@ class AnalysisPlan(_Model):
     """What the study will test, declared before any data (SPEC §5's tests by default)."""
 
     primary: tuple[PrimaryTest, ...] = _PRIMARY
-    correction: Literal[
-        "holm",
-        "bonferroni",
-        "sidak",
-        "holm-sidak",
-        "simes-hochberg",
-        "hommel",
-        "fdr_bh",
-        "fdr_by",
-        "none",
-    ] = "holm"
+    correction: Correction = "holm"
     alpha: float = Field(0.05, gt=0, lt=1)
     sample_size: int | None = Field(None, ge=2)  # planned completers (null: not declared)
     sample_size_rationale: str = ""

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
 from app.data.outcome_names import STORED_OUTCOMES, VISITOR_OUTCOMES
 from app.i18n import N_
 from app.i18n.text import Text
-from app.study.protocol.base import _Model
+from app.study.protocol.base import RedirectUrl, _Model
 
 #: every outcome, in the order the console and the codebook list them
 OUTCOME_NAMES = (*STORED_OUTCOMES, *VISITOR_OUTCOMES)
@@ -89,7 +89,7 @@ class Outcome(_Model):
         description="the code shown for this outcome (on Prolific: one of the study's "
         "completion codes); null: none (completed: completion.code, else per participant)",
     )
-    redirect_url: str | None = Field(
+    redirect_url: RedirectUrl | None = Field(
         None,
         description="where the outcome's page sends the participant; {code} and "
         "{PROLIFIC_PID} are filled in (completed: completion.redirect_url)",
@@ -100,13 +100,6 @@ class Outcome(_Model):
     text: Text | None = Field(
         None, description="what the participant is told to do; null: the action's words"
     )
-
-    @field_validator("redirect_url")
-    @classmethod
-    def _url(cls, value: str | None) -> str | None:
-        if value is not None and not value.startswith(("https://", "http://")):
-            raise ValueError("redirect_url must be an http(s) URL")
-        return value
 
     def instructions(self, has_code: bool) -> str:
         if self.text:

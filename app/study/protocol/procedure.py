@@ -10,7 +10,7 @@ from app.autonomy.strategies import STRATEGY_NAMES, StrategyName
 from app.i18n import N_
 from app.i18n.text import Text
 from app.study.protocol.autonomy import AutonomySettings
-from app.study.protocol.base import IDENT, _Model
+from app.study.protocol.base import IDENT, RedirectUrl, _Model
 
 STRATEGIES = STRATEGY_NAMES
 
@@ -129,7 +129,7 @@ class Completion(_Model):
         None,
         description="one completion code for everybody (Prolific style); null: per participant",
     )
-    redirect_url: str | None = Field(
+    redirect_url: RedirectUrl | None = Field(
         None,
         description="where the debrief sends the participant; {code} and {PROLIFIC_PID} are filled in",
     )
@@ -138,13 +138,6 @@ class Completion(_Model):
         "follow your instructions: one team kept a fixed level, the other inferred your trust "
         "from your messages and adjusted itself, explaining its choices when your trust dropped."
     )
-
-    @field_validator("redirect_url")
-    @classmethod
-    def _url(cls, value: str | None) -> str | None:
-        if value is not None and not value.startswith(("https://", "http://")):
-            raise ValueError("redirect_url must be an http(s) URL")
-        return value
 
 
 class Limits(_Model):
