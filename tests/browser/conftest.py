@@ -8,6 +8,7 @@ serve`` with an experimenter's account) and :func:`log_in`.
 
 from __future__ import annotations
 
+import csv
 import os
 import shutil
 from collections.abc import Iterator
@@ -17,6 +18,8 @@ from typing import Any
 
 import pytest
 
+from app.data.db import make_engine
+from app.data.export.run import export
 from tests.bots.conftest import Server, start_server, stop_server
 from tests.browser.languages import PAIRED
 from tests.browser.viewports import VIEWPORTS
@@ -94,6 +97,26 @@ def console_server(
         yield server
     finally:
         stop_server(server)
+
+
+def export_study(server: Server, folder: Path) -> Path:
+    """A fresh export of the server's database into `folder` (the files the experimenter gets)."""
+    engine = make_engine(server.database_url)
+    try:
+        export(engine, folder)
+    finally:
+        engine.dispose()
+    return folder
+
+
+def csv_rows(folder: Path, table: str) -> list[dict[str, str]]:
+    with open(folder / f"{table}.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def exported_rows(server: Server, folder: Path, table: str) -> list[dict[str, str]]:
+    """The rows of one table of a fresh export of the server's database into `folder`."""
+    return csv_rows(export_study(server, folder), table)
 
 
 def log_in(page: Any, base_url: str, email: str = EMAIL, password: str = PASSWORD) -> None:

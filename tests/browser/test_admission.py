@@ -8,15 +8,13 @@ it fits."""
 
 from __future__ import annotations
 
-import csv
 import time
 
 import pytest
 
 from app.data.db import make_engine
-from app.data.export.run import export
 from tests.browser.axe import assert_accessible
-from tests.browser.conftest import watch_errors
+from tests.browser.conftest import exported_rows, watch_errors
 from tests.browser.languages import LANGUAGES, said, speaks, study_servers
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
@@ -91,7 +89,7 @@ def instant_pings(tab) -> None:
 
 def held_pings(tab) -> list:
     """Like `instant_pings`, but the check waits on its first round trip until the returned
-    list is given an item (so that the check page can be looked at before it posts)."""
+    function is called (so that the check page can be looked at before it posts)."""
     released: list = []
     held: list = []
 
@@ -119,13 +117,7 @@ def visitors(server) -> list[tuple]:
 
 
 def exported_visitors(server, tmp_path) -> list[dict]:
-    engine = make_engine(server.database_url)
-    try:
-        export(engine, tmp_path / "out")
-    finally:
-        engine.dispose()
-    with open(tmp_path / "out" / "visitor_outcomes.csv", newline="") as f:
-        return list(csv.DictReader(f))
+    return exported_rows(server, tmp_path / "out", "visitor_outcomes")
 
 
 def check_refusal(
@@ -158,28 +150,14 @@ def check_refusal(
 def test_a_laptop_is_checked_then_consents(server, browser, language):
     context, tab = context_of(browser, *VIEWPORTS["desktop"])
     try:
-        held: list = []
-        released: list = []
-
-        def ping(route):  # the check waits on its first round trip until it is released
-            if released:
-                route.fulfill(status=200, body='{"ok": true}')
-            else:
-                held.append(route)
-
-        tab.route("**/api/health", ping)
+        (release,) = held_pings(tab)  # the check waits on its first round trip until released
         tab.goto(f"{server.url}/study?PROLIFIC_PID=laptop1&STUDY_ID=s&SESSION_ID=x")
         tab.wait_for_selector('[data-page-kind="admission"]')
         assert tab.inner_text("h1") == said(language, "Checking your device")
         need = "Your browser window must be at least %(width)s × %(height)s pixels."
         assert said(language, need, width=1024, height=600) in speaks(tab, language, "check")
         assert_accessible(tab, f"the device check ({language})")
-        released.append(True)
-        for _ in range(100):
-            if held:
-                break
-            tab.wait_for_timeout(50)
-        held[0].fulfill(status=200, body='{"ok": true}')
+        release()
         tab.wait_for_selector('[data-page-kind="consent"]')
         speaks(tab, language, "consent after the check")
         tab.check('input[name="agree"]')

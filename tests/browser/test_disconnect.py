@@ -12,19 +12,16 @@ serious violation on any of these pages)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 
 import pytest
 
-from app.data.db import make_engine
-from app.data.export.run import export
 from app.live.policy import REASONS
 from app.study.service import DISCONNECT_END
 from tests.bots.conftest import start_server
 from tests.browser.axe import assert_accessible
-from tests.browser.conftest import watch_errors
+from tests.browser.conftest import csv_rows, export_study, watch_errors
 from tests.browser.languages import Servers, said, speaks
 from tests.browser.test_outcomes import kind
 from tests.browser.viewports import VIEWPORTS
@@ -206,22 +203,15 @@ def test_a_participant_who_leaves_each_game_meets_its_policy(
             speaks(tab, language, f"the page after an invalid game ({viewport})")
         assert not tab.js_errors
         # the export says the same
-        engine = make_engine(server.database_url)
-        try:
-            export(engine, tmp_path / "out")
-        finally:
-            engine.dispose()
-        with open(tmp_path / "out" / "trials.csv", newline="") as f:
-            mine = [r for r in csv.DictReader(f) if r["participant"] == code]
+        out = export_study(server, tmp_path / "out")
+        mine = [r for r in csv_rows(out, "trials") if r["participant"] == code]
         assert [(r["phase"], r["status"], r["status_reason"]) for r in mine] == [
             ("practice", first[2], first[3]),
             ("main", "invalid", REASONS[main]),
         ]
-        with open(tmp_path / "out" / "participants.csv", newline="") as f:
-            (me,) = [r for r in csv.DictReader(f) if r["participant"] == code]
+        (me,) = [r for r in csv_rows(out, "participants") if r["participant"] == code]
         assert me["outcome"] == ("timed_out" if main == "end" else "")
-        with open(tmp_path / "out" / "game_events.csv", newline="") as f:
-            kinds = [r["kind"] for r in csv.DictReader(f) if r["trial"] == str(trial_id)]
+        kinds = [r["kind"] for r in csv_rows(out, "game_events") if r["trial"] == str(trial_id)]
         assert kinds.count("presence_prompt") == 1 and kinds.count("presence_answer") == 1
     finally:
         context.close()

@@ -6,17 +6,15 @@ code, the answers' values, message types)."""
 
 from __future__ import annotations
 
-import csv
 import re
 import time
 
 import pytest
 
-from app.data.db import make_engine
-from app.data.export.run import export
 from app.i18n import translate
 from tests.bots.conftest import start_server, stop_server
 from tests.browser.axe import assert_accessible
+from tests.browser.conftest import exported_rows
 from tests.browser.languages import speaks
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -201,13 +199,7 @@ def test_a_participant_takes_part_in_german(flow_server, tab, tmp_path):
     )
     assert answers["gender"] == "Female" and answers["gaming"] == "Weekly"
     assert answers["preference"] in ("baseline", "trust_preserved")
-    engine = make_engine(server.database_url)
-    try:
-        export(engine, tmp_path / "out")
-    finally:
-        engine.dispose()
-    with open(tmp_path / "out" / "participants.csv", newline="") as f:
-        rows = {r["prolific_pid"]: r for r in csv.DictReader(f)}
+    rows = {r["prolific_pid"]: r for r in exported_rows(server, tmp_path / "out", "participants")}
     assert (rows[pid]["outcome"], rows[pid]["outcome_code"]) == ("completed", "DE1234")
 
 

@@ -5,15 +5,12 @@ exported says the same, in the same language-free codes (each test on its own)."
 
 from __future__ import annotations
 
-import csv
-
 import pytest
 
 from app.data.db import make_engine
-from app.data.export.run import export
 from app.study.protocol.outcomes import Outcome
 from tests.browser.axe import assert_accessible
-from tests.browser.conftest import log_in
+from tests.browser.conftest import exported_rows, log_in
 from tests.browser.languages import said, speaks, study_servers
 from tests.console.conftest import add_account
 
@@ -103,14 +100,8 @@ def backdate(server, code: str, *, hours: float) -> None:
 
 def exported(server, tmp_path, pid: str) -> tuple[str, str]:
     """The participant's outcome and code in a fresh export of the server's database."""
-    engine = make_engine(server.database_url)
-    try:
-        export(engine, tmp_path / "out")
-    finally:
-        engine.dispose()
-    with open(tmp_path / "out" / "participants.csv", newline="") as f:
-        rows = {r["prolific_pid"]: (r["outcome"], r["outcome_code"]) for r in csv.DictReader(f)}
-    return rows[pid]
+    rows = exported_rows(server, tmp_path / "out", "participants")
+    return {r["prolific_pid"]: (r["outcome"], r["outcome_code"]) for r in rows}[pid]
 
 
 def stored(server, code: str) -> tuple:
@@ -227,13 +218,7 @@ def test_study_full(server, browser, tab, tmp_path, language):
         assert server.sql(
             "select count(*) from study_participants where prolific_pid = ?", pid
         ) == [(0,)]
-        engine = make_engine(server.database_url)
-        try:
-            export(engine, tmp_path / "out")
-        finally:
-            engine.dispose()
-        with open(tmp_path / "out" / "visitor_outcomes.csv", newline="") as f:
-            rows = [(r["outcome"], r["study"]) for r in csv.DictReader(f)]
-        assert ("study_full", "outcomes") in rows
+        rows = exported_rows(server, tmp_path / "out", "visitor_outcomes")
+        assert ("study_full", "outcomes") in [(r["outcome"], r["study"]) for r in rows]
     finally:  # the module's other tests need newcomers admitted again
         set_target(browser, server, "")
