@@ -59,7 +59,7 @@ from scipy.special import gammaln, ndtr
 
 from app.constants import ROBOTS
 from app.trust.design import modelled_dyad
-from app.trust.events import HUMAN, RelationalEvent
+from app.trust.events import HUMAN, RelationalEvent, check_window_end
 from app.trust.outcomes import OUTCOME_KINDS, Outcome, outcome_kind
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
@@ -670,11 +670,7 @@ class DynamicsFilter:
     def end_window(self, time: float) -> list[DynamicsResult]:
         if not self._open:
             raise RuntimeError("end_window() outside a trial: call start_trial() first")
-        if time < self._last or time <= self._window_start:
-            raise ValueError(
-                f"window end {time} must be after the window start {self._window_start} "
-                f"and the last event {self._last}"
-            )
+        check_window_end(time, self._window_start, self._last)
         self._advance(time)
         for r in range(len(self.robots)):
             self._flush(r)

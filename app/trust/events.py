@@ -51,3 +51,12 @@ def is_command_message(message: Mapping[str, Any]) -> bool:
 def count_commands(events: Iterable[RelationalEvent]) -> int:
     """How many of `events` are the human's commands."""
     return sum(1 for e in events if is_command(e))
+
+
+def check_window_end(time: float, window_start: float, last_event: float) -> None:
+    """A window ends after it started and not before its last event (ValueError otherwise)."""
+    if time < last_event or time <= window_start:
+        raise ValueError(
+            f"window end {time} must be after the window start {window_start} "
+            f"and the last event {last_event}"
+        )

@@ -33,7 +33,7 @@ import numpy as np
 from app.constants import ROBOTS
 from app.trust.design import modelled_dyad
 from app.trust.errors import NumericalError
-from app.trust.events import HUMAN, RelationalEvent
+from app.trust.events import HUMAN, RelationalEvent, check_window_end
 from app.trust.fit import theta_vector
 from app.trust.model import DEFAULT_MODEL, ModelSpec
 from app.trust.options import DRIFT_MODELS
@@ -253,11 +253,7 @@ class TrustFilter:
         """Close the current window at `time` (``t_k``), update and return one result per robot."""
         if not self._open or self._log_pi is None:
             raise RuntimeError("end_window() outside a trial: call start_trial() first")
-        if time < self._last or time <= self._window_start:
-            raise ValueError(
-                f"window end {time} must be after the window start {self._window_start} "
-                f"and the last event {self._last}"
-            )
+        check_window_end(time, self._window_start, self._last)
         self._advance(time)
         if self._typed:
             ck, lk = self._count_k, self._cum_k

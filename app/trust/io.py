@@ -311,6 +311,16 @@ def write_trust(path: str | Path, trust: Mapping[str, Mapping[str, float]]) -> N
                 writer.writerow([trial, robot, repr(float(value))])
 
 
+
+def write_outcomes(path: str | Path, logs: Iterable[TrialLog]) -> None:
+    """``outcomes.csv`` (``trial,time,robot,kind``) of `logs`: what ``--outcomes`` reads."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["trial", "time", "robot", "kind"])
+        for log in logs:
+            for o in log.outcomes:
+                writer.writerow([log.trial, repr(o.time), o.robot, o.kind])
+
 def write_logs(
     folder: str | Path, logs: Sequence[TrialLog], trust: Mapping[str, Mapping[str, float]]
 ) -> None:

@@ -15,6 +15,14 @@ from app.data.study_models import StudyParticipant, StudyTrial
 T0 = datetime(2026, 1, 1, tzinfo=UTC)
 TYPES = ("inquire", "instruct", "report", "comply", "refuse")
 
+#: a two-condition protocol of the synthetic study, for tests that store it as a study's
+SYNTHETIC_PROTOCOL = """\
+name: synthetic
+main:
+  conditions:
+    - {id: baseline, strategy: baseline, label: Red team}
+    - {id: trust_preserved, strategy: trust_preserved, label: Blue team}
+"""
 
 def add_participant(engine: Engine, index: int, *, study: str = "synthetic") -> int:
     code = f"P{index:06d}"

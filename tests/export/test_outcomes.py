@@ -17,20 +17,18 @@ from app.data.console_models import ConsoleAction, Study
 from app.data.db import make_engine, session_factory, upgrade
 from app.data.export.reasons import AttentionRule, Exclusion, explain
 from app.data.study_models import StudyParticipant
-from tests.export.synthetic import add_participant, add_trial
+from tests.export.synthetic import SYNTHETIC_PROTOCOL, add_participant, add_trial
 
-PROTOCOL = """\
-name: synthetic
-main:
-  conditions:
-    - {id: baseline, strategy: baseline, label: Red team}
-    - {id: trust_preserved, strategy: trust_preserved, label: Blue team}
+PROTOCOL = (
+    SYNTHETIC_PROTOCOL
+    + """\
 attention_checks: {enabled: false}
 analysis:
   correction: bonferroni
   primary:
     - {measure: commands, test: paired_t}
 """
+)
 AT = datetime(2026, 3, 1, 12, 30, tzinfo=UTC)
 
 

@@ -8,15 +8,9 @@ import pandas as pd
 
 from app.cli import main
 from app.data.db import make_engine, session_factory, upgrade
-from tests.export.synthetic import add_participant, add_trial
+from tests.export.synthetic import SYNTHETIC_PROTOCOL, add_participant, add_trial
 
-PROTOCOL = """\
-name: synthetic
-main:
-  conditions:
-    - {id: baseline, strategy: baseline, label: Red team}
-    - {id: trust_preserved, strategy: trust_preserved, label: Blue team}
-"""
+PROTOCOL = SYNTHETIC_PROTOCOL
 
 
 def test_a_study_records_protocol_labels_the_conditions_and_its_slug_selects_it(tmp_path: Path):

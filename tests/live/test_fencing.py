@@ -19,12 +19,12 @@ from contextlib import contextmanager
 from typing import Any
 
 import pytest
-from sqlalchemy import create_engine, text
 from starlette.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from app.live.hosting.leases import HostingSettings, name_key
 from tests.conftest import app_settings
+from tests.console.conftest import sql
 from tests.live.conftest import new_trial, rows
 
 pytestmark = [pytest.mark.postgresql]
@@ -46,16 +46,6 @@ class SteppedClock:
 
     def sleep(self, delay: float) -> Any:
         return asyncio.sleep(delay)
-
-
-def sql(db_url: str, query: str, **params: Any) -> list[tuple]:
-    engine = create_engine(db_url)
-    try:
-        with engine.begin() as conn:
-            result = conn.execute(text(query), params)
-            return [tuple(r) for r in result] if result.returns_rows else []
-    finally:
-        engine.dispose()
 
 
 def until(predicate: Any, what: str, within: float = 60.0) -> None:

@@ -448,6 +448,7 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     import json
 
     from app.cli import main
+    from app.trust.io import write_outcomes
 
     trials = [two_trials[0], _trial("c", shift=1.0)]
     with open(tmp_path / "events.csv", "w", newline="") as fh:
@@ -460,12 +461,7 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     (tmp_path / "trust.csv").write_text(
         "trial,receiver,trust\na,R1,0.8\na,R2,0.3\nc,R1,0.6\nc,R2,0.5\n"
     )
-    with open(tmp_path / "outcomes.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "time", "robot", "kind"])
-        for t in trials:
-            for o in t.outcomes:
-                w.writerow([t.trial, o.time, o.robot, o.kind])
+    write_outcomes(tmp_path / "outcomes.csv", trials)
     files = [
         str(tmp_path / "events.csv"),
         "--trials",

@@ -68,17 +68,12 @@ def test_fit_and_infer_with_model_recommended(tmp_path, capsys):
     import json
 
     from app.cli import main
-    from app.trust.io import write_logs
+    from app.trust.io import write_logs, write_outcomes
 
     people = _pilot("hawkes", 4, seed=3, duration=30.0)
     logs = [p.trials[0] for p in people]
     write_logs(tmp_path, logs, {p.pid: dict(p.reports[0]) for p in people})
-    with open(tmp_path / "outcomes.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["trial", "time", "robot", "kind"])
-        for t in logs:
-            for o in t.outcomes:
-                w.writerow([t.trial, o.time, o.robot, o.kind])
+    write_outcomes(tmp_path / "outcomes.csv", logs)
     files = [
         str(tmp_path / "events.csv"),
         "--trials",
