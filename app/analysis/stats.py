@@ -24,7 +24,7 @@ sentence saying why, and empty numbers.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from itertools import combinations
 from typing import Any
@@ -248,6 +248,36 @@ def _too_few(base: dict[str, Any], name: str) -> TestResult | None:
     return TestResult(**base, note=f"{name} not computed: {n} participant(s) with both conditions")
 
 
+
+def _t_result(
+    base: dict[str, Any],
+    r: Any,
+    effect: float,
+    effect_name: str,
+    interval: Callable[[], tuple[float, float]],
+) -> TestResult:
+    """A t-test's result with its effect size and the effect's exact confidence interval."""
+    t = float(r.statistic)
+    note = ""
+    low: float | None
+    high: float | None
+    try:
+        low, high = interval()
+    except (ArithmeticError, ValueError):  # |t| so large that the noncentral t has no tails
+        low = high = None
+        note = f"no exact confidence interval for {effect_name} at t = {t:g}"
+    return TestResult(
+        **base,
+        statistic=t,
+        df=float(r.df),
+        p=float(r.pvalue),
+        effect=effect,
+        ci_low=low,
+        ci_high=high,
+        note=note,
+        effect_name=effect_name,
+    )
+
 def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     x, y, base = _pairs(m, measure, a, b, "paired t")
     if (few := _too_few(base, "paired t-test")) is not None:
@@ -267,25 +297,7 @@ def paired_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
             "floating-point precision (no variance)",
         )
     dz = float(diff.mean() / diff.std(ddof=1))
-    note = ""
-    low: float | None
-    high: float | None
-    try:
-        low, high = dz_confidence(t, base["n"])
-    except (ArithmeticError, ValueError):  # |t| so large that the noncentral t has no tails
-        low = high = None
-        note = f"no exact confidence interval for d_z at t = {t:g}"
-    return TestResult(
-        **base,
-        statistic=t,
-        df=float(r.df),
-        p=float(r.pvalue),
-        effect=dz,
-        ci_low=low,
-        ci_high=high,
-        note=note,
-        effect_name="d_z",
-    )
+    return _t_result(base, r, dz, "d_z", lambda: dz_confidence(t, base["n"]))
 
 
 def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
@@ -308,25 +320,7 @@ def two_sample_t(m: Measures, measure: str, a: str, b: str) -> TestResult:
     n = base["n"]
     pooled = math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)
     d = float((x.mean() - y.mean()) / pooled)
-    note = ""
-    low: float | None
-    high: float | None
-    try:
-        low, high = d_confidence(t, n, n)
-    except (ArithmeticError, ValueError):
-        low = high = None
-        note = f"no exact confidence interval for d at t = {t:g}"
-    return TestResult(
-        **base,
-        statistic=t,
-        df=float(r.df),
-        p=float(r.pvalue),
-        effect=d,
-        ci_low=low,
-        ci_high=high,
-        note=note,
-        effect_name="d",
-    )
+    return _t_result(base, r, d, "d", lambda: d_confidence(t, n, n))
 
 
 def wilcoxon(m: Measures, measure: str, a: str, b: str) -> TestResult:
