@@ -3,9 +3,12 @@ by how well each predicts the pilot's reports when they are held out.
 
 The only measurement of trust a lab has is what people report, so the choice is made on the
 reports and nothing else (never on a latent trust). The pilot's people are split into
-`folds` folds (every `folds`-th person, as ``choose_command_weight`` splits them); on each
-fold, each model is fitted on the other folds' people and predicts the fold's reports from
-their events alone:
+``MODEL_FOLDS`` (5) folds (every 5th person); on each fold, each model is fitted on the other
+folds' people and predicts the fold's reports from their events alone. Five folds, not two:
+with training sets of half a pilot of 40 the larger model is fitted on 20 people and scored
+worse than it is when fitted on all 40 (on the saved pilots of docs/validity.md two folds kept
+the paper's model on `renewal` at 12 commands, five choose trust-dynamics there and still the
+paper's on `brem`):
 
 - ``li-zhang-2024`` (docs/model.md §1-9): theta by the paper's fit of the training trials
   (app.trust.grounding.fit_trials), then its filter over the held-out person's trials (carried
@@ -13,7 +16,7 @@ their events alone:
   there is one, else on the training reports' mean; the prediction of a report after a trial
   is the posterior mean at the trial's end;
 - ``trust-dynamics`` (docs/model.md §10): at the command weight chosen by its own
-  cross-validation (app.trust.dynamics_fit.choose_command_weight, on the same folds), the
+  cross-validation (app.trust.dynamics_fit.choose_command_weight, on its own two folds), the
   parameters fitted on the training folds at that weight, its filter over the held-out
   person's trials without their reports; the prediction is again the posterior mean at the
   trial's end.
@@ -44,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -57,6 +60,7 @@ from app.trust.dynamics_fit import (
     PersonData,
     WeightChoice,
     choose_command_weight,
+    fit_dynamics,
     report_log_predictive,
     run_trial,
 )
@@ -74,6 +78,9 @@ if TYPE_CHECKING:
 Predictions = list[dict[str, float] | None]
 #: one person's posteriors at each trial's end, per robot (None: no window)
 Posteriors = list[dict[str, np.ndarray] | None]
+#: the folds of the choice between the models (every MODEL_FOLDS-th person): training sets of
+#: four fifths of the pilot, so the larger model is scored nearly as fitted on the whole pilot
+MODEL_FOLDS = 5
 #: the range searched for the paper's filter's report sd (fit_report_sd)
 REPORT_SD_BOUNDS = (0.02, 0.5)
 
@@ -371,11 +378,14 @@ def choose_model(
     max_iter: int = 200,
     free_names: Sequence[str] | None = None,
     weight_choice: WeightChoice | None = None,
+    model_folds: int = MODEL_FOLDS,
 ) -> ModelChoice:
     """The model the pilot's held-out reports support (see the module docstring). `settings`
     are the paper's filter's (window, memory, drift, prior; default the protocol defaults);
     `weight_choice`, if given, is trust-dynamics' command-weight choice on the same people and
-    folds (with its fold fits) and is not repeated."""
+    folds (with its fold fits) and is not repeated. The choice between the models is made on
+    `model_folds` folds (at most one per person): where that differs from the weight choice's
+    folds, trust-dynamics is refitted on each at the chosen weight."""
     if not people:
         raise ValueError("no people to choose a model on")
     settings = settings or FilterSettings()
@@ -393,7 +403,26 @@ def choose_model(
             max_iter=max_iter,
             free_names=free_names,
         )
-    held = held_out_scores(people, robots, settings, weight_choice, human)
+    model_folds = max(2, min(int(model_folds), len(people)))
+    scored = weight_choice
+    if model_folds != weight_choice.folds:
+        w = weight_choice.weight
+        fits = tuple(
+            fit_dynamics(
+                [p for i, p in enumerate(people) if i % model_folds != k],
+                robots,
+                standard_errors=False,
+                max_iter=max_iter,
+                free_names=free_names,
+                command_weight=w,
+                window=settings.window,
+                memory=settings.memory,
+                human=human,
+            ).params
+            for k in range(model_folds)
+        )
+        scored = replace(weight_choice, folds=model_folds, fold_params={w: fits})
+    held = held_out_scores(people, robots, settings, scored, human)
     return decide(held, weight_choice)
 
 
@@ -463,6 +492,7 @@ def decide(held: HeldOutScores, weight_choice: WeightChoice) -> ModelChoice:
 
 
 __all__ = [
+    "MODEL_FOLDS",
     "REPORT_SD_BOUNDS",
     "HeldOutScores",
     "ModelChoice",

@@ -41,8 +41,8 @@ def test_data_of_the_papers_brem_choose_the_papers_model():
     assert f"{choice.log_predictive[PAPER]:.2f}" in choice.reason
     d = choice.to_dict()
     assert d["model"] == PAPER and d["score"] == "held-out report RMSE"
-    assert d["reports"] == 48 and d["people"] == 24 and d["folds"] == 2
-    assert len(d["paper_report_sd"]) == 2
+    assert d["reports"] == 48 and d["people"] == 24 and d["folds"] == 5
+    assert len(d["paper_report_sd"]) == 5
     assert d["command_weight_choice"]["command_weight"] == 1.0
 
 
@@ -57,6 +57,23 @@ def test_experience_driven_data_choose_trust_dynamics():
     assert choice.log_predictive_difference > 0
     assert "predicts the held-out reports with less error" in choice.reason
     assert choice.command_weight == 0.3
+    assert choice.folds == 5  # the weight's two folds, then five for the choice
+
+
+@pytest.mark.slow
+def test_the_choice_on_the_weight_choices_folds_uses_its_fits():
+    """With model_folds equal to the weight choice's folds the fold fits are not repeated:
+    trust-dynamics' held-out log predictive is the weight choice's own held-out score."""
+    from app.trust.dynamics_fit import choose_command_weight
+
+    people = _pilot("hawkes", 12, seed=5, duration=60.0)
+    wc = choose_command_weight(people, weights=(1.0,), max_iter=5)
+    choice = choose_model(people, weight_choice=wc, model_folds=2)
+    assert choice.folds == 2
+    assert choice.log_predictive[DYNAMICS] == pytest.approx(wc.scores[1.0], abs=1e-9)
+    five = choose_model(people, weight_choice=wc, model_folds=5, max_iter=5)
+    assert five.folds == 5 and len(five.paper_report_sd) == 5
+    assert five.log_predictive[DYNAMICS] != pytest.approx(wc.scores[1.0], abs=1e-6)
 
 
 def test_the_choice_follows_the_sign_of_the_squared_error_difference():
