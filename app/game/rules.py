@@ -63,9 +63,10 @@ def waiting_victim(g: GameState, b: int) -> int | None:
     return None
 
 
-def knows_gas(g: GameState) -> bool:
-    """Whether the human knows where the leak is (learnt, or shown by a robot)."""
-    return g.gas_known is not None or g.gas_shown()
+def knows_gas(g: GameState, shown: bool | None = None) -> bool:
+    """Whether the human knows where the leak is (learnt, or shown by a robot); ``shown`` is
+    ``g.gas_shown()`` when the caller has it already."""
+    return g.gas_known is not None or (g.gas_shown() if shown is None else shown)
 
 
 def subtask_reason(g: GameState, kind: str) -> str | None:
@@ -133,15 +134,16 @@ def actions_view(g: GameState) -> dict[str, Any]:
     return view
 
 
-def actions_key(g: GameState) -> tuple:
-    """What :func:`actions_view` is a function of (for the view cache)."""
+def actions_key(g: GameState, gas_shown: bool | None = None) -> tuple:
+    """What :func:`actions_view` is a function of (for the view cache, which passes
+    ``g.gas_shown()`` when it has it)."""
     h = g.human
     return (
         g.world_version,
         h.activity,
         h.location,
         tuple(g.busy),
-        knows_gas(g),
+        knows_gas(g, gas_shown),
         g.leak_open,
         g.outcome is None,
     )

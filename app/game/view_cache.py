@@ -75,7 +75,11 @@ class ViewCache:
         return version, view, {k: v for k, v in view.items() if changed[k] > since}
 
     def _refresh_view(self) -> dict:
-        """Bring the cached view up to date; stamp each key whose value changed."""
+        """Bring the cached view up to date; stamp each key whose value changed.
+
+        Each key is compared with its value in the view as it is computed, in the view's key
+        order, so the changes (and the patch) list the keys in the same order every time.
+        """
         g = self._state
         view = self._view
         if view is None:
@@ -84,59 +88,78 @@ class ViewCache:
             self._view_changed = dict.fromkeys(view, 0)
             return view
         st = self._view_stamps
-        s = g.settings
-        new: dict[str, Any] = {}
+        changes: dict[str, Any] = {}
         tick = g.tick
         if tick != view["tick"]:
-            new["tick"] = tick
-            new["time"] = g.time
-            new["time_left"] = max(0.0, round(s.time_limit - g.time, 4))
+            changes["tick"] = tick
+            t = tick / g.tick_rate  # g.time
+            if t != view["time"]:
+                changes["time"] = t
+            left = round(g.settings.time_limit - t, 4)
+            left = left if left > 0.0 else 0.0  # max(0.0, left)
+            if left != view["time_left"]:
+                changes["time_left"] = left
         wv = g.world_version
         if wv != st["buildings"]:
             st["buildings"] = wv
             if self._buildings_version != wv:
                 self._buildings_view = self._parts.buildings()
                 self._buildings_version = wv
-            new["buildings"] = self._buildings_view
-        new["delivered"] = g.n_delivered
-        gas_key = self._gas_key()
+            if self._buildings_view != view["buildings"]:
+                changes["buildings"] = self._buildings_view
+        if g.n_delivered != view["delivered"]:
+            changes["delivered"] = g.n_delivered
+        shown = g.gas_shown()
+        gas_key = self._gas_key(shown)
         if gas_key is None or gas_key != st["gas"]:
             st["gas"] = gas_key
-            new["gas"] = self._parts.gas()
-        pos_key = self._positions_key()
-        if pos_key is None or pos_key != st["positions"]:
-            st["positions"] = pos_key
-            new["positions"] = self._positions_now()
+            gas = self._parts.gas()
+            if gas != view["gas"]:
+                changes["gas"] = gas
+        positions = self._positions_now(view["positions"])
+        if positions is not None:
+            changes["positions"] = positions
+        else:
+            positions = view["positions"]
         human_key = self._human_key()
         if human_key is None or human_key != st["human"]:
             st["human"] = human_key
             h = g.human
-            here = new.get("positions", view["positions"])[HUMAN]  # its rounded position
-            new["human"] = {
+            here = positions[HUMAN]  # its rounded position
+            human = {
                 "x": here["x"],
                 "y": here["y"],
                 "location": h.location,
                 **self._parts.activity(h),
             }
-        actions_key = rules.actions_key(g)
+            if human != view["human"]:
+                changes["human"] = human
+        actions_key = rules.actions_key(g, shown)
         if actions_key != st["actions"]:
             st["actions"] = actions_key
-            new["actions"] = rules.actions_view(g)
+            actions = rules.actions_view(g)
+            if actions != view["actions"]:
+                changes["actions"] = actions
         n = len(g.message_views)
         if n != st["messages"]:
             st["messages"] = n
-            new["messages"] = list(g.message_views)  # shared entries: treat as read-only
+            messages = list(g.message_views)  # shared entries: treat as read-only
+            if messages != view["messages"]:
+                changes["messages"] = messages
         if g.last_rejected is not st["last_rejected"]:
             st["last_rejected"] = g.last_rejected
-            new["last_rejected"] = g.last_rejected
+            if g.last_rejected != view["last_rejected"]:
+                changes["last_rejected"] = g.last_rejected
         if g.outcome is not st["outcome"]:
             st["outcome"] = g.outcome
-            new["outcome"] = None if g.outcome is None else g.outcome.to_dict()
+            outcome = None if g.outcome is None else g.outcome.to_dict()
+            if outcome != view["outcome"]:
+                changes["outcome"] = outcome
         presence = g.presence
         if presence is not st["presence"]:
             st["presence"] = presence
-            new["presence"] = presence
-        changes = {k: v for k, v in new.items() if view[k] != v}
+            if presence != view["presence"]:
+                changes["presence"] = presence
         if changes:
             self._view_version += 1
             version = self._view_version
@@ -148,20 +171,11 @@ class ViewCache:
         return view
 
     # What each slow key's value is a function of (None: recompute every time).
-    def _gas_key(self) -> tuple | None:
+    def _gas_key(self, shown: bool) -> tuple | None:
         g = self._state
-        if g.gas_shown():
+        if shown:  # g.gas_shown()
             return None  # live density, as of now
         return (id(g.gas_known), g.gas_known, g.leak_open)
-
-    def _positions_key(self) -> tuple | None:
-        key = []
-        for a in self._view_agents:
-            if a.activity in (MOVING, CARRYING):
-                return None
-            key.append(a.x)
-            key.append(a.y)
-        return tuple(key)
 
     def _human_key(self) -> tuple | None:
         g = self._state
@@ -170,28 +184,39 @@ class ViewCache:
             return None  # moving or in a sub-task: progress and remaining change every tick
         return (h.x, h.y, h.location)
 
-    def _positions_now(self) -> dict:
-        """``Views.positions()``, reusing the entries of agents standing where they stood."""
+    def _positions_now(self, shown: dict) -> dict | None:
+        """``Views.positions()`` if it differs from ``shown`` (else None), reusing the entries
+        of agents whose rounded position is the one shown, and of agents standing where they
+        stood."""
         g = self._state
         k, rate, cache = g.tick, g.tick_rate, self._position_entries
         positions = {}
+        changed = False
         for a in self._view_agents:
+            name = a.name
+            old = shown[name]
             if a.activity in (MOVING, CARRYING):  # the arithmetic of position()
                 d = min(a.speed * (k - a.t0) / rate, a.dist)
-                positions[a.name] = {"x": round(a.x + a.ux * d, 3), "y": round(a.y + a.uy * d, 3)}
+                x, y = round(a.x + a.ux * d, 3), round(a.y + a.uy * d, 3)
+                if x == old["x"] and y == old["y"]:
+                    positions[name] = old
+                else:
+                    positions[name] = {"x": x, "y": y}
+                    changed = True
             else:
-                c = cache.get(a.name)
+                c = cache.get(name)
                 if c is None or c[0] != a.x or c[1] != a.y:
-                    c = cache[a.name] = (a.x, a.y, {"x": round(a.x, 3), "y": round(a.y, 3)})
-                positions[a.name] = c[2]
-        return positions
+                    c = cache[name] = (a.x, a.y, {"x": round(a.x, 3), "y": round(a.y, 3)})
+                entry = positions[name] = c[2]
+                if entry is not old and (entry["x"] != old["x"] or entry["y"] != old["y"]):
+                    changed = True
+        return positions if changed else None
 
     def _view_stamps_now(self) -> dict[str, Any]:
         g = self._state
         return {
             "buildings": g.world_version,
-            "gas": self._gas_key(),
-            "positions": self._positions_key(),
+            "gas": self._gas_key(g.gas_shown()),
             "human": self._human_key(),
             "actions": rules.actions_key(g),
             "messages": len(g.message_views),
