@@ -12,8 +12,7 @@ not applied. It sees of the room only what :class:`RerunPort` names.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from app.data.models import TrialStatus
 from app.live.rooms.controller import RoomPort, TrialContext, TrialController
@@ -26,9 +25,9 @@ if TYPE_CHECKING:
     from app.game.inputs import Input
 
 
-@dataclass(frozen=True, slots=True)
-class TickState:
-    """What a tick changes in its room, saved before it runs."""
+class TickState(NamedTuple):
+    """What a tick changes in its room, saved before it runs (every tick: a named tuple is
+    made in a third of a frozen dataclass's time)."""
 
     tick: int
     n_commands: int
