@@ -7,7 +7,6 @@ from __future__ import annotations
 import logging
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 from sqlalchemy import Engine, Table
@@ -20,18 +19,30 @@ from app.data.repositories.trial_writes import TABLE_ORDER, Payload
 log = logging.getLogger(__name__)
 
 
-@dataclass
 class WriteSet:
-    """Rows for one transaction and what to do once it committed (or failed)."""
+    """Rows for one transaction and what to do once it committed (or failed).
 
-    inserts: dict[Table, list[dict[str, Any]]] = field(default_factory=lambda: defaultdict(list))
-    #: (table, id, values): ``UPDATE table SET values WHERE id = id``
-    updates: list[tuple[Table, int, dict[str, Any]]] = field(default_factory=list)
-    on_commit: list[Callable[[], None]] = field(default_factory=list)
-    on_error: list[Callable[[BaseException], None]] = field(default_factory=list)
+    Every room makes one per tick (merged into its clock's), so it is a plain class with
+    slots: a dataclass with default factories took several times as long to make.
+    """
+
+    __slots__ = ("inserts", "on_commit", "on_error", "updates")
+
+    def __init__(self) -> None:
+        #: rows by table, in insertion order; a table is here only with rows
+        self.inserts: dict[Table, list[dict[str, Any]]] = {}
+        #: (table, id, values): ``UPDATE table SET values WHERE id = id``
+        self.updates: list[tuple[Table, int, dict[str, Any]]] = []
+        self.on_commit: list[Callable[[], None]] = []
+        self.on_error: list[Callable[[BaseException], None]] = []
 
     def insert(self, model: type[models.Base], row: dict[str, Any]) -> None:
-        self.inserts[table_of(model)].append(row)
+        table = table_of(model)
+        rows = self.inserts.get(table)
+        if rows is None:
+            self.inserts[table] = [row]
+        else:
+            rows.append(row)
 
     def update(self, model: type[models.Base], row_id: int, **values: Any) -> None:
         self.updates.append((table_of(model), row_id, values))
@@ -44,8 +55,13 @@ class WriteSet:
         return len(self.updates) + sum(len(r) for r in self.inserts.values())
 
     def merge(self, other: WriteSet) -> None:
+        inserts = self.inserts
         for table, rows in other.inserts.items():
-            self.inserts[table].extend(rows)
+            mine = inserts.get(table)
+            if mine is None:
+                inserts[table] = list(rows)
+            else:
+                mine.extend(rows)
         self.updates.extend(other.updates)
         self.on_commit.extend(other.on_commit)
         self.on_error.extend(other.on_error)
