@@ -209,7 +209,11 @@ class GameState:
 
     def gas_shown(self) -> bool:
         """Whether a robot shows the gas on the human's map (`show_critical_states`)."""
-        return any("show_critical_states" in a.repair for a in self.robot_agents)
+        # a loop, not any() over a generator: this runs once or twice a tick in every room
+        for a in self.robot_agents:  # noqa: SIM110 (see above)
+            if "show_critical_states" in a.repair:
+                return True
+        return False
 
     def position(self, name: str, tick: int | None = None) -> tuple[float, float]:
         """Where agent `name` is at `tick` (default now)."""

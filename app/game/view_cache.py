@@ -110,7 +110,7 @@ class ViewCache:
         if g.n_delivered != view["delivered"]:
             changes["delivered"] = g.n_delivered
         shown = g.gas_shown()
-        gas_key = self._gas_key(shown)
+        gas_key = None if shown else (id(g.gas_known), g.gas_known, g.leak_open)  # _gas_key
         if gas_key is None or gas_key != st["gas"]:
             st["gas"] = gas_key
             gas = self._parts.gas()
@@ -121,10 +121,10 @@ class ViewCache:
             changes["positions"] = positions
         else:
             positions = view["positions"]
-        human_key = self._human_key()
+        h = g.human
+        human_key = None if h.activity != IDLE else (h.x, h.y, h.location)  # _human_key
         if human_key is None or human_key != st["human"]:
             st["human"] = human_key
-            h = g.human
             here = positions[HUMAN]  # its rounded position
             human = {
                 "x": here["x"],
@@ -196,7 +196,10 @@ class ViewCache:
             name = a.name
             old = shown[name]
             if a.activity in (MOVING, CARRYING):  # the arithmetic of position()
-                d = min(a.speed * (k - a.t0) / rate, a.dist)
+                d = a.speed * (k - a.t0) / rate
+                dist = a.dist
+                if dist < d:  # min(d, a.dist)
+                    d = dist
                 x, y = round(a.x + a.ux * d, 3), round(a.y + a.uy * d, 3)
                 if x == old["x"] and y == old["y"]:
                     positions[name] = old
