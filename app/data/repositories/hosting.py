@@ -11,7 +11,8 @@ worker's writer (:func:`lock_trials` ``FOR NO KEY UPDATE``, then :func:`held_lea
 hold no trial lock and wait for nothing but leases.
 
 Functions take an open connection or session and never commit, except :func:`try_name_lock`
-and :func:`heartbeat`, which run on the worker's own long-lived connection and commit there.
+and :func:`heartbeat`, which run on the worker's own long-lived connection (autocommit) and
+commit there.
 """
 
 from __future__ import annotations
@@ -64,26 +65,52 @@ def try_name_lock(conn: Connection, key: int) -> bool:
     return bool(got)
 
 
+@dataclass(frozen=True, slots=True)
+class Beat:
+    """What a heartbeat found: the requests other workers left on the worker's leases, and
+    whether its previous expiry had passed before this renewal took effect (``lapsed``: by the
+    database's clock, the one every taker judges liveness by, so others may have taken its
+    trials over in between)."""
+
+    requests: list[LeaseRequest]
+    lapsed: bool = False
+
+
 def heartbeat(
     conn: Connection, name: str, lease_seconds: float, *, host: str, pid: int, started: bool
-) -> list[LeaseRequest]:
+) -> Beat:
     """Push the worker's expiry ``lease_seconds`` ahead (its row written if new; ``started``:
-    its start time too) and commit; the requests other workers left on its leases."""
+    its start time too) and commit; the requests other workers left on its leases, and whether
+    the expiry it pushed had passed already.
+
+    On an autocommit connection (the heartbeat's own) the renewal is one statement that commits
+    as it ends, so a worker frozen mid-heartbeat holds no lock on its row. Takers see the new
+    expiry only once it has committed, so the old one is compared with the database's clock
+    read after that: a lapse is never missed (at worst one ending within the microseconds of
+    the commit is reported too)."""
+    previous = select(LiveWorker.expires_at).where(LiveWorker.name == name).cte("previous")
     expires = func.clock_timestamp() + _interval(lease_seconds)
     values = {"expires_at": expires, "host": host, "pid": pid}
     if started:
         values["started_at"] = func.clock_timestamp()
-    stmt = pg_insert(LiveWorker).values(
-        {"name": name, "started_at": func.clock_timestamp(), **values}
+    stmt = (
+        pg_insert(LiveWorker)
+        .values({"name": name, "started_at": func.clock_timestamp(), **values})
+        .on_conflict_do_update(index_elements=[LiveWorker.name], set_=values)
+        .add_cte(previous)
+        .returning(select(previous.c.expires_at).scalar_subquery())
     )
-    conn.execute(stmt.on_conflict_do_update(index_elements=[LiveWorker.name], set_=values))
+    expired_at = conn.execute(stmt).scalar()
+    conn.commit()
+    now = conn.execute(select(func.clock_timestamp())).scalar_one()
     rows = conn.execute(
         select(TrialLease.trial_id, TrialLease.request).where(
             TrialLease.worker == name, TrialLease.request.is_not(None)
         )
     ).all()
     conn.commit()
-    return [LeaseRequest(int(r[0]), str(r[1])) for r in rows]
+    requests = [LeaseRequest(int(r[0]), str(r[1])) for r in rows]
+    return Beat(requests, expired_at is not None and expired_at <= now)
 
 
 def clear_request(s: Session, name: str, trial_id: int) -> None:
@@ -244,6 +271,7 @@ def unlock_all(conn: Connection) -> None:
 __all__ = [
     "HANDOVER",
     "STOP",
+    "Beat",
     "LeaseRequest",
     "Taken",
     "clear_request",

@@ -11,7 +11,9 @@ exactly one worker hosts a trial at a time. The tables are :mod:`app.data.hostin
   not expired. A worker takes a lease (a row lock on the trial serialises takers) when a
   participant's socket reaches it, or when its sweep finds a trial whose host is gone;
 - a worker that cannot renew its heartbeat for ``lease_seconds - fence_margin`` seconds drops
-  every room it hosts before anyone else may take them over (self-fencing);
+  every room it hosts before anyone else may take them over (self-fencing); so does one whose
+  heartbeat finds that its expiry had passed, by the database's clock, before the renewal
+  (others may have taken its trials meanwhile: a frozen process, a stalled connection);
 - a worker holds a session advisory lock on its name for its whole life, so a second process with
   the same name refuses to start, and a restarted worker (same name) takes its own leases back at
   once.
@@ -40,7 +42,7 @@ from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 
 from app.data.repositories import hosting as hosting_repo
-from app.data.repositories.hosting import LeaseRequest
+from app.data.repositories.hosting import Beat
 
 
 class HostingSettings(BaseModel):
@@ -101,20 +103,20 @@ def name_key(name: str) -> int:
     )
 
 
-def register(conn: Connection, name: str, lease_seconds: float) -> None:
-    """Take the worker's name lock on ``conn`` (kept open for the worker's life) and write its
-    heartbeat row."""
+def register(conn: Connection, name: str, lease_seconds: float) -> Beat:
+    """Take the worker's name lock on ``conn`` (kept open for the worker's life, in autocommit
+    mode) and write its heartbeat row (``lapsed`` when a row of that name had expired before)."""
     if conn.dialect.name != "postgresql":
         raise HostingError("shared hosting needs PostgreSQL (SQLite serves one process)")
     if not hosting_repo.try_name_lock(conn, name_key(name)):
         raise HostingError(f"another worker named {name!r} is running on this database")
-    heartbeat(conn, name, lease_seconds, started=True)
+    return heartbeat(conn, name, lease_seconds, started=True)
 
 
-def heartbeat(
-    conn: Connection, name: str, lease_seconds: float, *, started: bool = False
-) -> list[LeaseRequest]:
-    """Push the worker's expiry ahead; the requests other workers left on its leases."""
+def heartbeat(conn: Connection, name: str, lease_seconds: float, *, started: bool = False) -> Beat:
+    """Push the worker's expiry ahead; the requests other workers left on its leases, and
+    whether the expiry it pushed had passed already (the repository's :func:`heartbeat
+    <app.data.repositories.hosting.heartbeat>`)."""
     return hosting_repo.heartbeat(
         conn,
         name,
