@@ -138,6 +138,7 @@ async def drive(
     mixed=None,
     watchers: int = 0,
     client_procs: int = 2,
+    on_connected=None,
 ):
     tokens = [server.new_trial(seed=i) for i in range(n)]
     watching, watch_stop = [], asyncio.Event()
@@ -151,6 +152,8 @@ async def drive(
             for k in range(watchers)
         ]  # fmt: skip
     clients = await start_clients(server, tokens, client_procs, rate)
+    if on_connected is not None:  # the profile covers the warm-up and the window, not the set-up
+        on_connected()
     try:
         return await _measure(server, clients, n, seconds, warmup, mixed, watching, watch_stop)
     finally:
@@ -307,7 +310,9 @@ def run_one(n: int, args: argparse.Namespace, checkout: Path | None = None, tag:
         os.setpriority(os.PRIO_PROCESS, server.proc.pid, args.nice)
         os.setpriority(os.PRIO_PROCESS, 0, args.nice)
     spy = None
-    if args.profile:
+
+    def start_spy() -> None:  # once every client is connected: trial creation is not sampled
+        nonlocal spy
         import shutil
 
         exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
@@ -317,10 +322,11 @@ def run_one(n: int, args: argparse.Namespace, checkout: Path | None = None, tag:
              "--nonblocking"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
+
     try:
         result = asyncio.run(
             drive(server, n, args.seconds, args.warmup, args.rate, mixed, args.watchers,
-                  args.clients)
+                  args.clients, start_spy if args.profile else None)
         )  # fmt: skip
     finally:
         if spy is not None:
@@ -337,7 +343,7 @@ PROFILE_BUCKETS = {
     "human view + patch (game.human_view_patch)": "_refresh_view (app/game/view_cache.py",
     "room rows (stage rows)": "(app/live/rooms/tick_rows.py",
     "room.step total": "step (app/live/rooms/room.py",
-    "db hand-off (writer threads)": "_send_loop (app/live/storage/writer.py",
+    "db hand-off (writer.submit)": "submit (app/live/storage/writer.py",
     "ack callbacks (writer._completed)": "_completed (app/live/storage/writer.py",
     "websocket send": "send_text (",
     "websocket receive/handle": "handle_text (app/live/rooms/room.py",
