@@ -12,6 +12,8 @@ Every refusal is a `ProtocolError` ``file:line: reason``, never another exceptio
 
 from __future__ import annotations
 
+import copy
+import functools
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -149,7 +151,16 @@ _DEEP_RUN = re.compile(r"[\[{](?:\s*[\[{]){" + str(MAX_DEPTH) + "}")
 
 
 def _load_yaml(text: str, file: str) -> tuple[yaml.Node, Any]:
-    """The composed root node and the constructed data of protocol ``text``."""
+    """The composed root node and the constructed data of protocol ``text``: the data a copy of
+    their own (the same file is read several times as a server starts, and PyYAML's pure-Python
+    composer takes about a tenth of a second on a shipped protocol; a refused text is read again)."""
+    root, data = _loaded_yaml(text, file)
+    return root, copy.deepcopy(data)
+
+
+@functools.lru_cache(maxsize=8)
+def _loaded_yaml(text: str, file: str) -> tuple[yaml.Node, Any]:
+    """:func:`_load_yaml`'s work, for the last few texts read; its data are not to be changed."""
     if len(text) > MAX_PROTOCOL_BYTES or len(text.encode("utf-8")) > MAX_PROTOCOL_BYTES:
         raise ProtocolError(file, 1, f"larger than {MAX_PROTOCOL_BYTES // 1000} kB")
     deep = _DEEP_RUN.search(text)
