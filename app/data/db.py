@@ -8,6 +8,7 @@ by ``sartrust db upgrade``.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
@@ -151,9 +152,12 @@ MIGRATION_LOCK = (0x5A51, 0)
 
 
 def upgrade(url: str, revision: str = "head") -> None:
-    """Apply the migrations to ``revision`` (default the newest)."""
+    """Apply the migrations to ``revision`` (default the newest); a database already at the
+    newest is left alone without running Alembic's environment (every server start calls this)."""
     from alembic import command
 
+    if revision == "head" and current_revision(url) == _head():
+        return
     if not url.startswith("postgresql"):
         command.upgrade(alembic_config(url), revision)
         return
@@ -172,6 +176,14 @@ def upgrade(url: str, revision: str = "head") -> None:
                 conn.commit()
     finally:
         engine.dispose()
+
+
+@functools.cache
+def _head() -> str | None:
+    """The newest revision of the migrations this process ships (read once)."""
+    from alembic.script import ScriptDirectory
+
+    return ScriptDirectory.from_config(alembic_config("sqlite://")).get_current_head()
 
 
 def current_revision(url: str) -> str | None:
