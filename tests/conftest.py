@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import sqlite3
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,14 @@ from starlette.testclient import TestClient
 
 from app.data.db import upgrade
 from tests.pg import Cluster, start_or_skip
+
+# Bytecode caches are written even where the environment says not to (PYTHONDONTWRITEBYTECODE,
+# as on the development machines): without them every run, each xdist worker and every
+# `sartrust` subprocess of a test compiles the app's modules and rewrites the asserts of every
+# test module again, about 7 s of CPU per worker's collection. The caches (__pycache__/, ignored
+# by git) are only read when their source is unchanged.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
