@@ -9,13 +9,17 @@ real websocket, still running when it is replayed.
 from __future__ import annotations
 
 import json
+import shutil
+import sqlite3
 from collections import defaultdict
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import orjson
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from sqlalchemy import create_engine, text
 
 from app.console.replay import diff, patch, state_digest
 from app.data.db import upgrade
@@ -42,15 +46,68 @@ def db_url(migrated_database) -> str:
     return migrated_database
 
 
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory) -> Iterator[Callable[[str, str], str]]:
+    """``simulated(backend, empty_url)``: the URL of a database holding one synthetic
+    participant's whole study (a practice and four main games) and the console account, made
+    once per backend for the module (on ``empty_url``, a migrated database of the test that needs
+    it first), and never handed to a test itself: each test gets a copy (:func:`study_db`)."""
+    made: dict[str, str] = {}
+
+    def make(backend: str, empty_url: str) -> str:
+        if backend not in made:
+            if backend == "sqlite":
+                template = tmp_path_factory.mktemp("replay-study") / "study.sqlite"
+                shutil.copyfile(_sqlite_path(empty_url), template)
+                url = f"sqlite:///{template}"
+            else:
+                name = _pg_name(empty_url)
+                url = f"{empty_url.rsplit('/', 1)[0]}/{name}_study"
+                _pg_admin(empty_url, f'CREATE DATABASE "{name}_study" TEMPLATE "{name}"')
+            protocol = tmp_path_factory.mktemp("replay-protocol") / "short.yaml"
+            protocol.write_text(SHORT)
+            upgrade(url)
+            simulate_study(load_protocol(protocol), url, 1, seed=4)
+            add_account(url)
+            if backend == "sqlite":  # everything in the main file: nothing left in a WAL
+                with sqlite3.connect(_sqlite_path(url)) as conn:
+                    conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+                conn.close()
+            made[backend] = url
+        return made[backend]
+
+    yield make
+
+
 @pytest.fixture
-def study_db(db_url, tmp_path) -> str:
-    """One synthetic participant's whole study (a practice and four main games)."""
-    path = tmp_path / "short.yaml"
-    path.write_text(SHORT)
-    upgrade(db_url)
-    simulate_study(load_protocol(path), db_url, 1, seed=4)
-    add_account(db_url)
+def study_db(db_url, simulated) -> str:
+    """``db_url`` (nobody connected to it yet) made a copy of the module's simulated study: the
+    simulation runs once per backend, and a test that tampers with its copy changes no other's."""
+    if db_url.startswith("sqlite"):
+        shutil.copyfile(_sqlite_path(simulated("sqlite", db_url)), _sqlite_path(db_url))
+    else:
+        template = _pg_name(simulated("postgresql", db_url))
+        _pg_admin(db_url, f'DROP DATABASE "{_pg_name(db_url)}"')
+        _pg_admin(db_url, f'CREATE DATABASE "{_pg_name(db_url)}" TEMPLATE "{template}"')
     return db_url
+
+
+def _sqlite_path(url: str) -> str:
+    return url.removeprefix("sqlite:///")
+
+
+def _pg_name(url: str) -> str:
+    return url.rsplit("/", 1)[1]
+
+
+def _pg_admin(url: str, statement: str) -> None:
+    """``statement`` on the server of ``url``, from its maintenance database."""
+    engine = create_engine(url.rsplit("/", 1)[0] + "/postgres", isolation_level="AUTOCOMMIT")
+    try:
+        with engine.connect() as conn:
+            conn.execute(text(statement))
+    finally:
+        engine.dispose()
 
 
 def tokens(db_url: str) -> list[str]:
