@@ -33,11 +33,8 @@ def lines(done: subprocess.CompletedProcess) -> dict[str, tuple[str, str]]:
     return out
 
 
-def test_a_production_configuration_passes(tmp_path, database):
-    subprocess.run(
-        [sys.executable, "-m", "app.cli", "db", "upgrade", "--db", database],
-        check=True, capture_output=True, cwd=REPO,
-    )  # fmt: skip
+def test_a_production_configuration_passes(tmp_path, migrated_database):
+    database = migrated_database  # what `sartrust db upgrade` makes (tests/data/test_schema.py)
     env = {
         "SARTRUST_ENVIRONMENT": "production", "SARTRUST_SECRET_KEY": KEY,
         "SARTRUST_PUBLIC_URL": "https://study.example.org",
