@@ -175,4 +175,12 @@ def test_a_check_over_its_time_is_killed():
         run_isolated(time.sleep, 3600, timeout=0.5)
     assert time.monotonic() - started < 3600
     left = [p for p in psutil.Process().children() if p.pid not in before]
-    assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+    def the_check(p: psutil.Process) -> bool:  # not multiprocessing's resource tracker, which
+        try:  # the first spawned child starts and which lives as long as this process
+            return "resource_tracker" not in " ".join(p.cmdline())
+        except psutil.NoSuchProcess:
+            return False
+
+    alive = [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not [p for p in alive if the_check(p)]
