@@ -83,9 +83,15 @@ def main() -> int:
     print(f"reference, imports only: wall {summary(ref_walls)}, cpu {summary(ref_cpus)}")
     print(f"ratio analyze / imports (wall): {statistics.median(ratio):.2f} "
           f"[{min(ratio):.2f}, {max(ratio):.2f}]")  # fmt: skip
-    goal = statistics.median(cpus) < 5.0
-    print(f"goal (< 5 s; judged on CPU time, the load-independent measure): "
-          f"{'met' if goal else 'NOT met'}")  # fmt: skip
+    # the goal is the time the researcher waits (wall), which only an idle machine shows; the CPU
+    # time (both cores: figures are drawn beside the tests) is the load-independent cross-check
+    wall_met = statistics.median(walls) < 5.0
+    idle = max(load_before, load_after) < 2.0
+    print(f"goal (< 5 s wall, median): {'met' if wall_met else 'NOT met'}"
+          f"{'' if idle else ' (the machine was busy: take the figure on an idle one)'}; "
+          f"CPU median {statistics.median(cpus):.2f} s "
+          f"({'under' if statistics.median(cpus) < 5.0 else 'over'} 5 s: on one core it would "
+          f"take about that long)")  # fmt: skip
     return 0
 
 
