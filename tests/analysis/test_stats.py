@@ -82,3 +82,19 @@ def test_too_few_participants_give_a_note_and_no_numbers():
         "Wilcoxon signed-rank test not computed: no participant with both conditions"
     )
     assert paired_t(none, "m", "a", "b").mean_a is None
+
+
+def test_a_t_too_large_for_an_exact_interval_gives_its_effect_and_a_note():
+    """Differences equal to within 1e-7: t is about 2.4e7, the noncentral t has no tails to
+    invert, and the result says so instead of giving an interval (never NaN)."""
+    paired = paired_t(_measures([(2.0, 1.0), (3.0 + 1e-7, 2.0), (4.0, 3.0 + 1e-7), (5.0, 4.0)]),
+                      "m", "a", "b")  # fmt: skip
+    assert paired.statistic == pytest.approx(2.449489746791961e7, rel=1e-6)
+    assert paired.effect == pytest.approx(paired.statistic / 2.0)  # d_z = t / sqrt(n)
+    assert (paired.ci_low, paired.ci_high, paired.effect_name) == (None, None, "d_z")
+    assert paired.note == f"no exact confidence interval for d_z at t = {paired.statistic:g}"
+    two = two_sample_t(_measures([(1e6, 0.0), (1e6 + 1e-4, 1e-4), (1e6 - 1e-4, -1e-4)]),
+                       "m", "a", "b")  # fmt: skip
+    assert (two.ci_low, two.ci_high, two.effect_name) == (None, None, "d")
+    assert two.note == f"no exact confidence interval for d at t = {two.statistic:g}"
+    assert two.effect == pytest.approx(1e6 / 1e-4, rel=1e-3)
