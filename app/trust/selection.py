@@ -141,25 +141,9 @@ def paper_posteriors(
     """Per person, the paper's filter's posterior over its grid (app.trust.risk.GRID) at each
     trial's end, starting from the person's initial report or `g0`, carried over between the
     person's trials."""
-    from app.trust.filter import TrustFilter
-
     out: list[Posteriors] = []
     for p in people:
-        filt = TrustFilter(
-            dict(theta),
-            robots,
-            human=human,
-            memory=settings.memory,
-            drift=settings.drift,
-            prior=settings.prior,
-            risk=settings.risk,
-            carry_over=True,
-            prior_sd=settings.prior_sd,
-            model=settings.model(),
-            drift_model=settings.drift_model,
-            drift_sd=settings.drift_sd,
-            probe_sd=settings.probe_sd,
-        )
+        filt = settings.make_filter(theta, robots, carry_over=True, human=human)
         mine: Posteriors = []
         for k, trial in enumerate(p.trials):
             start = dict(p.initial) if (k == 0 and p.initial) else dict(g0)

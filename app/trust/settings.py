@@ -13,6 +13,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.constants import ROBOTS
+from app.trust.events import HUMAN
 from app.trust.filter import DRIFT_SD, TrustFilter
 from app.trust.model import ModelSpec
 from app.trust.options import DriftModel, Effects, Prior
@@ -105,11 +106,13 @@ class FilterSettings(BaseModel):
         robots: Sequence[str] = ROBOTS,
         *,
         carry_over: bool | None = None,
+        human: str = HUMAN,
     ) -> TrustFilter:
         """A filter with these settings (``carry_over`` overrides the settings' own)."""
         return TrustFilter(
             dict(theta),
             robots,
+            human=human,
             memory=self.memory,
             drift=self.drift,
             prior=self.prior,
