@@ -115,23 +115,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     spec = V.CellSpec(a.generator, a.commands, participants=a.participants, seed=a.seed)
-    rng = np.random.default_rng([spec.seed, V._gen_code(spec.generator), int(spec.commands * 10)])
-    tempo = V.calibrate_tempo(spec.generator, spec.commands, rng, duration=spec.duration)
-    pilot, reported = V.practice_trials(
-        spec.generator, spec.pilot, rng, tempo=tempo, duration=spec.duration
-    )
-    people = [
-        V.participant(
-            spec.generator,
-            f"p{i}",
-            rng,
-            tempo=tempo,
-            n_trials=spec.trials,
-            drop=bool(i % 2),
-            duration=spec.duration,
-        )
-        for i in range(spec.participants)
-    ]
+    _, pilot, reported, people = V.cell_data(spec)
     params = V.DynamicsConfig().fit(pilot, reported)
     print("fitted:", {k: v for k, v in params.to_dict().items() if k != "theta"})
 

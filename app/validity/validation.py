@@ -28,7 +28,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Generic, TypeVar
+from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -351,19 +351,22 @@ class CellSpec:
     seed: int = 0
 
 
-def run_cell(
-    spec: CellSpec,
-    configs: Sequence[Method] = (FilterConfig(),),
-    *,
-    baselines: bool = True,
-    limits: bool = True,
-    log: Callable[[str], None] | None = None,
-) -> list[Row]:
-    """Every method's row for one generator at one command rate (see the module docstring)."""
-    started = time.perf_counter()
+
+class CellData(NamedTuple):
+    """A cell's synthetic data, the same for every method: the generator's tempo, the pilot's
+    practice trials with the trust reported after each, and the participants."""
+
+    tempo: float
+    pilot: list[TrialLog]
+    reported: dict[str, dict[str, float]]
+    people: list[SyntheticParticipant]
+
+
+def cell_data(spec: CellSpec) -> CellData:
+    """The cell's data, drawn from its seed (every run of the cell draws the same)."""
     rng = np.random.default_rng([spec.seed, _gen_code(spec.generator), int(spec.commands * 10)])
     tempo = calibrate_tempo(spec.generator, spec.commands, rng, duration=spec.duration)
-    pilot_logs, pilot_reported = practice_trials(
+    pilot, reported = practice_trials(
         spec.generator, spec.pilot, rng, tempo=tempo, duration=spec.duration
     )
     people = [
@@ -378,6 +381,19 @@ def run_cell(
         )
         for i in range(spec.participants)
     ]
+    return CellData(tempo, pilot, reported, people)
+
+def run_cell(
+    spec: CellSpec,
+    configs: Sequence[Method] = (FilterConfig(),),
+    *,
+    baselines: bool = True,
+    limits: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> list[Row]:
+    """Every method's row for one generator at one command rate (see the module docstring)."""
+    started = time.perf_counter()
+    tempo, pilot_logs, pilot_reported, people = cell_data(spec)
     n_commands = float(np.median([commands(t.log) for p in people for t in p.trials]))
     rows = []
     for config in configs:
@@ -498,11 +514,13 @@ def _gen_code(name: str) -> int:
 __all__ = [
     "LIMIT",
     "LIMIT_PROBES",
+    "CellData",
     "CellSpec",
     "DynamicsConfig",
     "FilterConfig",
     "Method",
     "RecommendedConfig",
+    "cell_data",
     "limit_method",
     "run_cell",
     "standard_configs",
