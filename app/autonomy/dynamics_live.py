@@ -25,7 +25,7 @@ import numpy as np
 
 from app.trust.dynamics import GRID, DynamicsFilter, DynamicsParams, DynamicsResult, to_coarse
 from app.trust.events import HUMAN, RelationalEvent
-from app.trust.outcomes import Outcome
+from app.trust.outcomes import Exposure, Outcome
 from app.trust.risk import parse_risk
 
 
@@ -114,6 +114,9 @@ class LiveDynamics:
     def add_outcome(self, outcome: Outcome) -> None:
         self.filter.add_outcome(outcome)
 
+    def add_exposure(self, exposure: Exposure) -> None:
+        self.filter.add_exposure(exposure)
+
     def end_window(self, time: float) -> list[DynamicsWindow]:
         return self._keep(self.filter.end_window(time))
 
@@ -162,14 +165,21 @@ def feed(
     filt: LiveDynamics,
     events: Sequence[RelationalEvent],
     outcomes: Sequence[Outcome],
+    exposures: Sequence[Exposure] = (),
 ) -> None:
-    """A window's events and outcomes in time order, a message before an outcome at the same
-    time (the order of the offline run, app.trust.dynamics_fit.run_trial)."""
-    i = j = 0
-    while i < len(events) or j < len(outcomes):
-        te = events[i].time if i < len(events) else float("inf")
-        to = outcomes[j].time if j < len(outcomes) else float("inf")
-        if te <= to:
+    """A window's events, outcomes and idle exposures in time order, at the same time an
+    exposure, then a message, then an outcome (the order of the offline run,
+    app.trust.dynamics_fit.run_trial)."""
+    i = j = x = 0
+    inf = float("inf")
+    while i < len(events) or j < len(outcomes) or x < len(exposures):
+        tx = exposures[x].time if x < len(exposures) else inf
+        te = events[i].time if i < len(events) else inf
+        to = outcomes[j].time if j < len(outcomes) else inf
+        if tx <= te and tx <= to:
+            filt.add_exposure(exposures[x])
+            x += 1
+        elif te <= to:
             filt.add(events[i])
             i += 1
         else:

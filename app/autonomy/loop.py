@@ -32,7 +32,7 @@ from app.autonomy.strategies import Decision, Strategy, WindowRecord, make_strat
 from app.constants import ROBOTS
 from app.trust.events import RelationalEvent
 from app.trust.filter import TrustFilter, WindowResult
-from app.trust.outcomes import Outcome
+from app.trust.outcomes import Exposure, Outcome
 from app.trust.registry import DYNAMICS
 from app.trust.risk import trust_level
 from app.trust.settings import FilterSettings
@@ -175,11 +175,17 @@ class AutonomyLoop:
         return LoopState(snap["trials"], posterior, dict(snap["detector"]), dynamics)
 
     # -- the loop ------------------------------------------------------------------------------
-    def add(self, events: Iterable[RelationalEvent], outcomes: Iterable[Outcome] = ()) -> None:
-        """A window's relational events and (trust-dynamics) the outcomes the view showed, each
-        in log order (the paper's model has no use for outcomes)."""
+    def add(
+        self,
+        events: Iterable[RelationalEvent],
+        outcomes: Iterable[Outcome] = (),
+        exposures: Iterable[Exposure] = (),
+    ) -> None:
+        """A window's relational events and (trust-dynamics) the outcomes the view showed and
+        the stretches it showed a robot idle, each in log order (the paper's model has no use
+        for either)."""
         if isinstance(self.filter, LiveDynamics):
-            feed(self.filter, list(events), list(outcomes))
+            feed(self.filter, list(events), list(outcomes), list(exposures))
             return
         for event in events:
             self.filter.add(event)

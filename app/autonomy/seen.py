@@ -10,14 +10,23 @@ rows of the trial, in (tick, position) order: the same events, so the same outco
   leak R shut (``gas_shut``) — each shown on the map as it happens;
 - ``failure`` of every robot: the game lost (``outcome`` with result failure: the explosion or
   the time limit; a game abandoned by a disconnect is not a failure the participant saw).
+
+What the view shows a robot do between outcomes (``IdleWatch``): the seconds it is seen *idle*,
+heading for or standing at a building that needs nobody as far as the view tells (searched,
+no fire, no victim waiting, not the gas leak the view shows), each tick judged from the human
+view of that tick and the robots' positions one view before. Live, from the view the server
+sends each tick; offline, from the views of a replay of the stored trial (its seed and
+``inputs.csv`` replay the game exactly, ``app.game.engine.replay``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from app.trust.outcomes import FAILURE, SUCCESS, Outcome
+from app.game.human_play import heading_for, known_gas, needs_nobody
+from app.trust.outcomes import FAILURE, SUCCESS, Exposure, Outcome
 
 #: game event kinds that are a success of their actor, when the actor is a robot
 SUCCESS_EVENTS = frozenset({"fire_out", "victims_revealed", "victim_delivered", "gas_shut"})
@@ -48,4 +57,87 @@ def seen_outcomes(
     return out
 
 
-__all__ = ["LOST", "SUCCESS_EVENTS", "seen_outcome", "seen_outcomes"]
+def idle_robots(
+    view: Mapping[str, Any],
+    robots: Sequence[str],
+    before: Mapping[str, tuple[float, float]],
+) -> list[str]:
+    """The robots the view shows heading for, or standing at, a building that needs nobody as
+    far as it tells; `before`: their positions one view before (missing: standing still)."""
+    gas = known_gas(view)
+    positions = view["positions"]
+    out = []
+    for r in robots:
+        now = (float(positions[r]["x"]), float(positions[r]["y"]))
+        b = heading_for(view["buildings"], now, before.get(r, now))
+        if b is not None and needs_nobody(b, gas):
+            out.append(r)
+    return out
+
+
+class IdleWatch:
+    """The seconds each robot is seen idle, from the human view of every tick in order.
+
+    ``see(view)`` per tick (the tick's interval since the previous view counts as idle for the
+    robots idle in this view); ``exposures`` the stretches, one per robot and `chunk` seconds
+    of game time (ending at the chunk's last idle view), in time order."""
+
+    def __init__(self, robots: Sequence[str], chunk: float = 1.0) -> None:
+        self.robots = tuple(robots)
+        self.chunk = float(chunk)
+        self._before: dict[str, tuple[float, float]] = {}
+        self._last: float | None = None
+        self._open: dict[str, tuple[int, float, float]] = {}  # robot -> (chunk, end, seconds)
+        self._done: list[Exposure] = []
+
+    def see(self, view: Mapping[str, Any]) -> None:
+        t = float(view["time"])
+        dt = 0.0 if self._last is None else t - self._last
+        self._last = t
+        idle = idle_robots(view, self.robots, self._before) if dt > 0 else []
+        self._before = {
+            r: (float(view["positions"][r]["x"]), float(view["positions"][r]["y"]))
+            for r in self.robots
+        }
+        k = math.ceil(t / self.chunk - 1e-9)
+        for r in idle:
+            c = self._open.get(r)
+            if c is not None and c[0] != k:
+                self._close(r)
+                c = None
+            self._open[r] = (k, t, dt + (c[2] if c is not None else 0.0))
+
+    def _close(self, r: str) -> None:
+        _, end, seconds = self._open.pop(r)
+        self._done.append(Exposure(end, r, seconds))
+
+    def take(self, until: float) -> list[Exposure]:
+        """The stretches that end by `until` (the chunks up to it closed), removed from the
+        watch: what a window ending at `until` has seen (live, per window)."""
+        last = math.ceil(until / self.chunk - 1e-9)
+        for r, (k, _, _) in list(self._open.items()):
+            if k <= last:
+                self._close(r)
+        out = sorted(
+            (x for x in self._done if x.time <= until),
+            key=lambda x: (x.time, self.robots.index(x.robot)),
+        )
+        self._done = [x for x in self._done if x.time > until]
+        return out
+
+    @property
+    def exposures(self) -> list[Exposure]:
+        for r in list(self._open):
+            self._close(r)
+        self._done.sort(key=lambda x: (x.time, self.robots.index(x.robot)))
+        return list(self._done)
+
+
+__all__ = [
+    "LOST",
+    "SUCCESS_EVENTS",
+    "IdleWatch",
+    "idle_robots",
+    "seen_outcome",
+    "seen_outcomes",
+]

@@ -34,7 +34,7 @@ from typing import Any
 
 from app.autonomy.dynamics_live import LiveDynamics
 from app.autonomy.loop import AutonomyLoop, LevelSource, LoopState, WindowOutcome
-from app.autonomy.seen import seen_outcome
+from app.autonomy.seen import IdleWatch, seen_outcome
 from app.live.rooms.controller import ControllerRegistry, TrialContext, WindowedController
 from app.study.protocol import AutonomySettings, TrustModelSettings
 from app.trust.errors import TrustModelError
@@ -133,6 +133,10 @@ class StudyController(WindowedController):
         self.failed: str | None = None
         self._dynamics = isinstance(self.loop.filter, LiveDynamics)
         self.outcomes: list[Any] = []  # the outcomes the view showed in the open window
+        # the robots the view shows idle, when the model reads them (a drain rate above 0)
+        params = getattr(self.loop.filter, "params", None)
+        drains = self._dynamics and float(getattr(params, "drain", 0.0)) > 0
+        self.idle: IdleWatch | None = IdleWatch(self.loop.robots) if drains else None
 
     def on_start(self, ctx: TrialContext) -> None:
         if self.acts:
@@ -143,6 +147,8 @@ class StudyController(WindowedController):
             robots = self.loop.robots
             for e in result.game_events:
                 self.outcomes.extend(seen_outcome(e.time, e.kind, e.actor, e.data, robots))
+            if self.idle is not None and ctx.game.outcome is None:
+                self.idle.see(ctx.game.human_view())
         super().on_step(ctx, result)
 
     def on_end(self, ctx: TrialContext, outcome: Any) -> None:
@@ -155,8 +161,9 @@ class StudyController(WindowedController):
         if self.failed:
             return
         seen, self.outcomes = self.outcomes, []
+        idle = self.idle.take(t_end) if self.idle is not None else []
         try:
-            self.loop.add(events, seen)
+            self.loop.add(events, seen, idle)
             outcomes = self.loop.close_window(t_end, last=self._last)
         except (TrustModelError, ValueError, ArithmeticError) as exc:
             # The filter cannot go on (e.g. an overflow with an extreme theta): keep the robots

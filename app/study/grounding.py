@@ -153,7 +153,13 @@ def ground_dynamics(
     per_trial: Mapping[str, Mapping[str, float]] | None = None,
 ) -> GroundingResult:
     """The trust-dynamics grounding (see the module docstring)."""
-    from app.trust.dynamics_fit import PersonData, fit_dynamics, free_parameters, kinds_seen
+    from app.trust.dynamics_fit import (
+        PersonData,
+        fit_dynamics,
+        free_parameters,
+        has_exposures,
+        kinds_seen,
+    )
 
     reported = {r: float(reported[r]) for r in robots}
     pop = settings.dynamics_population()
@@ -177,7 +183,7 @@ def ground_dynamics(
     if reports[-1] is None:
         reports[-1] = reported
     person = PersonData("participant", list(trials), reports)
-    free = {f.name for f in free_parameters(pop, kinds_seen([person]))}
+    free = {f.name for f in free_parameters(pop, kinds_seen([person]), has_exposures([person]))}
     names = [n for n in settings.dynamics_free if n in free]
     if not names:
         return fallback(f"none of {list(settings.dynamics_free)} can be fitted to this practice")

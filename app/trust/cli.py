@@ -114,7 +114,7 @@ def build_parser(command: str) -> argparse.ArgumentParser:
 
 
 def _model_name_options(p: argparse.ArgumentParser) -> None:
-    """--model (app.trust.registry) and the trust-dynamics model's --outcomes."""
+    """--model (app.trust.registry) and the trust-dynamics model's --outcomes, --exposures."""
     p.add_argument(
         "--model",
         metavar="NAME",
@@ -124,6 +124,11 @@ def _model_name_options(p: argparse.ArgumentParser) -> None:
         "--outcomes",
         metavar="OUTCOMES.csv",
         help="trial,time,robot,kind (success|failure): what the view showed (trust-dynamics)",
+    )
+    p.add_argument(
+        "--exposures",
+        metavar="EXPOSURES.csv",
+        help="trial,time,robot,seconds: the view showed the robot idle (trust-dynamics)",
     )
 
 
@@ -135,8 +140,9 @@ def _dynamics(args: argparse.Namespace) -> bool:
         name = resolve(given, _model_of_fit(args.theta))  # the model the pilot's fit chose
     else:
         name = resolve(given)
-    if name != DYNAMICS and getattr(args, "outcomes", None):
-        raise ValueError("--outcomes needs --model trust-dynamics")
+    for option in ("outcomes", "exposures"):
+        if name != DYNAMICS and getattr(args, option, None):
+            raise ValueError(f"--{option} needs --model trust-dynamics")
     return name == DYNAMICS
 
 
@@ -179,7 +185,9 @@ def _choose_model(
     settings = FilterSettings(
         memory=args.memory, effects=args.effects, statistics=tuple(_names(args.statistics))
     )
-    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    trials = with_outcomes(
+        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
+    )
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     return choose_model(
         people, robots, settings=settings, human=args.human, max_iter=max(args.max_iter, 200)

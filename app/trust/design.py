@@ -26,7 +26,7 @@ import numpy as np
 
 from app.trust.events import HUMAN, MODELLED_TYPES, ROBOTS, RelationalEvent
 from app.trust.model import DEFAULT_MODEL, ModelSpec
-from app.trust.outcomes import Outcome
+from app.trust.outcomes import Exposure, Outcome
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
 
@@ -35,7 +35,9 @@ class TrialLog:
     """One trial: its id, its span ``[start, end]`` and its events in log order.
 
     `outcomes` are what the participant's view showed the robots do that is not a message
-    (app.trust.outcomes: a success, a failure), in time order; the paper's model ignores them.
+    (app.trust.outcomes: a success, a failure), in time order; `exposures` the stretches the
+    view showed a robot idle (app.trust.outcomes.Exposure), in time order. The paper's model
+    ignores both.
     """
 
     trial: str
@@ -43,6 +45,7 @@ class TrialLog:
     end: float
     events: tuple[RelationalEvent, ...] = ()
     outcomes: tuple[Outcome, ...] = ()
+    exposures: tuple[Exposure, ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.start) and np.isfinite(self.end)):
@@ -66,6 +69,13 @@ class TrialLog:
             times and not self.start <= times[0] <= times[-1] <= self.end
         ):
             raise ValueError(f"trial {self.trial}: outcomes must be in time order within the trial")
+        times = [x.time for x in self.exposures]
+        if times != sorted(times) or (
+            times and not self.start <= times[0] <= times[-1] <= self.end
+        ):
+            raise ValueError(
+                f"trial {self.trial}: exposures must be in time order within the trial"
+            )
 
 
 def robots_of(trials: Iterable[TrialLog], human: str = HUMAN) -> tuple[str, ...]:

@@ -16,6 +16,12 @@ talkative person is not read as distrustful) and a personal baseline trust
   of that robot seen before (each older one discounted by ``experience_memory`` ρ per outcome
   since: ``n ← ρ n + 1``), as in Beta-experience models where each outcome moves trust less
   the more evidence there is (κ = 0: constant gains);
+- **idle drain**: a robot the view shows idle (heading for, or standing at, a building that
+  needs nobody as far as the view tells: app.trust.outcomes.Exposure) for ``x`` s of a
+  stretch loses trust at the learned rate ``drain`` per second, ``g ← g e^{−drain·x}``
+  (closing ``1 − e^{−drain·x}`` of the gap to 0, as a negative gain does), applied at the
+  stretch's end (the robot's next outcome or the window end), after its commands; ``drain``
+  0 (the default, and every pilot without exposures) is the model without it;
 - **relaxation**: at each window end, after ``dt`` s, ``g ← b + (g − b) e^{−dt/relax_time}``,
   plus a Gaussian diffusion of sd ``diffusion·√dt`` and, with probability
   ``1 − e^{−change_rate·dt}``, a sudden change to a uniform value;
@@ -60,7 +66,7 @@ from scipy.special import gammaln, ndtr
 from app.constants import ROBOTS
 from app.trust.design import modelled_dyad
 from app.trust.events import HUMAN, RelationalEvent, check_window_end
-from app.trust.outcomes import OUTCOME_KINDS, Outcome, outcome_kind
+from app.trust.outcomes import OUTCOME_KINDS, Exposure, Outcome, outcome_kind
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
 
 MODEL_NAME = "trust-dynamics"
@@ -109,6 +115,7 @@ class DynamicsParams:
     experience: float = 0.0
     experience_memory: float = 1.0
     command_weight: float = 1.0
+    drain: float = 0.0
 
     def __post_init__(self) -> None:
         missing = [n for n in STATISTIC_NAMES if n not in self.theta]
@@ -123,7 +130,7 @@ class DynamicsParams:
         for name in ("relax_time", "initial_sd", "report_sd", "baseline_sd"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("diffusion", "change_rate", "rate_sd"):
+        for name in ("diffusion", "change_rate", "rate_sd", "drain"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if not float(self.experience) >= 0:
@@ -164,6 +171,7 @@ class DynamicsParams:
             "experience": float(self.experience),
             "experience_memory": float(self.experience_memory),
             "command_weight": float(self.command_weight),
+            "drain": float(self.drain),
         }
 
     @classmethod
@@ -245,6 +253,11 @@ def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.nda
     return 1.0 / (1.0 + kappa * n)
 
 
+def drain_gain(params: DynamicsParams, seconds: float) -> float:
+    """The negative gain of `seconds` seen idle: ``g + a g = g e^{−drain·seconds}``."""
+    return float(math.expm1(-float(params.drain) * float(seconds)))
+
+
 def relax_kernel(
     params: DynamicsParams, b: float, dt: float, grid: np.ndarray = GRID
 ) -> np.ndarray:
@@ -312,7 +325,8 @@ def person_nodes(params: DynamicsParams) -> tuple[np.ndarray, np.ndarray, np.nda
 class Op:
     """One step of the filter: ``lik`` (robot r's commands over a stretch: per type its count
     and its integrated hazard without the baseline, and the summed linear predictors of its
-    commands without the baseline), ``jump`` (an outcome of robot r), ``relax`` (dt s),
+    commands without the baseline), ``drain`` (robot r seen idle for `value` s of the
+    stretch), ``jump`` (an outcome of robot r), ``relax`` (dt s),
     ``report`` (robot r's answer y), ``start`` (a trial start without carried-over state)."""
 
     kind: str
@@ -392,6 +406,8 @@ class DynamicsCore:
     def apply(self, op: Op) -> None:
         if op.kind == "lik":
             self.likelihood(op.robot, op.counts, op.hazard, op.eta)
+        elif op.kind == "drain":
+            self.drain(op.robot, op.value)
         elif op.kind == "jump":
             self.jump(op.robot, op.outcome)
         elif op.kind == "relax":
@@ -442,6 +458,13 @@ class DynamicsCore:
         else:
             self.alpha[r] = self.alpha[r] @ self._jumps_t[kind]
         self.seen[r] += 1
+
+    def drain(self, r: int, seconds: float) -> None:
+        """Robot r seen idle for `seconds`: ``g ← g e^{−drain·seconds}`` (mass kept)."""
+        assert self.alpha is not None
+        a = drain_gain(self.params, seconds)
+        if a != 0.0:
+            self.alpha[r] = self.alpha[r] @ _jump_kernel_t(a)
 
     def relax(self, dt: float) -> None:
         assert self.alpha is not None
@@ -533,7 +556,7 @@ class DynamicsFilter:
 
     ``start_trial`` (with the reported trust after practice `g0`, read as a report, for the first
     trial of a person), ``add`` every relational event in log order, ``add_outcome`` every
-    success/failure the view showed, ``end_window(t_k)``, ``end_trial(end)``, and
+    success/failure the view showed, ``add_exposure`` every stretch it showed a robot idle, ``end_window(t_k)``, ``end_trial(end)``, and
     ``observe_report`` for a probe answered between trials. The person (rate offset, baseline)
     and the trust carry over between trials unless ``carry_over=False``. With ``record`` the
     operations are kept in ``tape`` (the fit replays them).
@@ -570,6 +593,7 @@ class DynamicsFilter:
         self._haz_acc = [[0.0, 0.0] for _ in range(n)]
         self._eta_acc = [0.0] * n
         self._n_events = [0] * n
+        self._idle = [0.0] * n  # s each robot was seen idle in its current stretch
         self._haz = [0.0] * (2 * n)
         self._eta = [0.0] * (2 * n)
 
@@ -628,6 +652,11 @@ class DynamicsFilter:
         self._counts[r] = [0.0, 0.0]
         self._haz_acc[r] = [0.0, 0.0]
         self._eta_acc[r] = 0.0
+        if self._idle[r] > 0:
+            if self.tape is not None:
+                self.tape.append(Op("drain", r, value=self._idle[r]))
+            self.core.drain(r, self._idle[r])
+            self._idle[r] = 0.0
 
     def _check_time(self, t: float) -> None:
         if not self._open or self._tracker is None:
@@ -666,6 +695,15 @@ class DynamicsFilter:
         r = self._index[outcome.robot]
         self._flush(r)
         self._jump(r, outcome.kind)
+
+    def add_exposure(self, exposure: Exposure) -> None:
+        """`exposure.seconds` of the stretch up to `exposure.time` the view showed the robot
+        idle: its drain is applied at the stretch's end (its next outcome or the window end)."""
+        self._check_time(exposure.time)
+        if exposure.robot not in self._index:
+            return
+        self._advance(exposure.time)
+        self._idle[self._index[exposure.robot]] += float(exposure.seconds)
 
     def end_window(self, time: float) -> list[DynamicsResult]:
         if not self._open:
@@ -752,7 +790,7 @@ __all__ = [
 
 
 # -- many people at once (the fit) -------------------------------------------------------------
-_PHASE = {"lik": 0, "jump": 1, "relax": 2, "report": 3}
+_PHASE = {"lik": 0, "drain": 1, "jump": 2, "relax": 3, "report": 4}
 
 
 class TapeBatch:
@@ -761,7 +799,7 @@ class TapeBatch:
 
     Each tape must start with ``start`` and hold no other ``start`` (one person carried across
     their trials). Ops of one person are packed into steps in the core's order within a step
-    (likelihood, jump, relaxation, report; ops on different robots commute), so a step applies
+    (likelihood, drain, jump, relaxation, report; ops on different robots commute), so a step applies
     each kind once for all people. ``log_evidence(params)`` equals the sum of the people's
     ``DynamicsCore`` evidences (a test).
     """
@@ -798,6 +836,7 @@ class TapeBatch:
         self.relax_dt = np.zeros((n_steps, p))
         self.report = np.full((n_steps, p, r), np.nan)
         self.seen = np.zeros((n_steps, p, r))  # a jump's count of earlier jumps of its robot
+        self.idle = np.zeros((n_steps, p, r))  # a drain's seconds seen idle
         for i, mine in enumerate(steps):
             seen = [0] * r
             for s, cur in enumerate(mine):
@@ -807,15 +846,18 @@ class TapeBatch:
                         self.hazard[s, i, robot] = op.hazard
                         self.eta[s, i] += op.eta
                     elif phase == 1:
+                        self.idle[s, i, robot] = op.value
+                    elif phase == 2:
                         self.jump[s, i, robot] = OUTCOME_KINDS.index(op.outcome)
                         self.seen[s, i, robot] = seen[robot]
                         seen[robot] += 1
-                    elif phase == 2:
+                    elif phase == 3:
                         self.relax_dt[s, i] = op.value
                     else:
                         self.report[s, i, robot] = op.value
         self.has = {
             "lik": (self.counts.sum(axis=(1, 2, 3)) + self.hazard.sum(axis=(1, 2, 3))) > 0,
+            "drain": (self.idle > 0).any(axis=(1, 2)),
             "jump": (self.jump != len(OUTCOME_KINDS)).any(axis=(1, 2)),
             "relax": (self.relax_dt > 0).any(axis=1),
             "report": ~np.isnan(self.report).all(axis=(1, 2)),
@@ -876,6 +918,9 @@ class TapeBatch:
                 if params.dispersion is not None:  # (a robot without a stretch: top + extra = 0)
                     constant += extra[:, :, 0, 0].sum(axis=1)
                 constant += w * ((c @ beta).sum(axis=1) + self.eta[s])
+            if self.has["drain"][s] and params.drain > 0:
+                k = jump_kernels_t(np.expm1(-float(params.drain) * self.idle[s]))  # (P, R, G, G)
+                alpha = (alpha.reshape(p, r, -1, g) @ k).reshape(alpha.shape)
             if self.has["jump"][s]:
                 if params.experience > 0:  # each jump's gain scaled by its robot's experience
                     a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])

@@ -2,7 +2,8 @@
 
 Files as for the paper's model (docs/model.md §6), plus ``--outcomes OUTCOMES.csv`` with
 ``trial,time,robot,kind`` (kind ``success`` | ``failure``: what the view showed the robots do
-besides their messages). ``fit``: each trial is one person (a pilot's practice trial) whose
+besides their messages) and ``--exposures EXPOSURES.csv`` with ``trial,time,robot,seconds``
+(the seconds of the stretch up to `time` the view showed the robot idle: app.autonomy.seen). ``fit``: each trial is one person (a pilot's practice trial) whose
 report after it is the trust file's row for that trial (or the one per robot); it prints the
 fit's JSON (app.trust.dynamics_fit.DynamicsFit.to_dict). ``infer``: the trials are one
 person's, in trials-file order (the person and the trust carry over; ``--trust`` is read as
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING, TextIO
 
 from app.trust.design import TrialLog
 from app.trust.errors import DataError
-from app.trust.outcomes import SEEN_KINDS, Outcome
+from app.trust.outcomes import SEEN_KINDS, Exposure, Outcome
 
 if TYPE_CHECKING:
     from app.trust.dynamics import DynamicsParams, DynamicsResult
@@ -49,7 +50,47 @@ def read_outcomes(path: str | Path) -> dict[str, list[Outcome]]:
     return out
 
 
-def with_outcomes(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog]:
+def read_exposures(path: str | Path) -> dict[str, list[Exposure]]:
+    """Idle exposures by trial (``trial,time,robot,seconds``), each trial's in time order."""
+    from app.trust.io import _number, _rows
+
+    name = str(path)
+    out: dict[str, list[Exposure]] = {}
+    for line, row in _rows(path, ("trial", "time", "robot", "seconds")):
+        t = _number(row["time"], "time", name, line)
+        x = _number(row["seconds"], "seconds", name, line)
+        if x < 0:
+            raise DataError(f"seconds {x} is negative", name, line)
+        mine = out.setdefault(row["trial"], [])
+        if mine and t < mine[-1].time:
+            raise DataError(f"time {t} before the trial's previous exposure", name, line)
+        mine.append(Exposure(t, row["robot"], x))
+    return out
+
+
+def with_exposures(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog]:
+    """`trials` with the idle exposures of `path` (``--exposures``), if given."""
+    if not path:
+        return list(trials)
+    exposures = read_exposures(path)
+    unknown = sorted(set(exposures) - {t.trial for t in trials})
+    if unknown:
+        raise DataError(f"exposures of trial(s) not in the events: {', '.join(unknown)}", path)
+    out = []
+    for t in trials:
+        mine = tuple(exposures.get(t.trial, ()))
+        if mine and not (t.start <= mine[0].time and mine[-1].time <= t.end):
+            raise DataError(f"trial {t.trial}: an exposure outside [{t.start}, {t.end}]", path)
+        out.append(replace(t, exposures=mine))
+    return out
+
+
+def with_outcomes(
+    trials: Sequence[TrialLog], path: str | None, exposures: str | None = None
+) -> list[TrialLog]:
+    """`trials` with the outcomes of `path` (``--outcomes``) and the idle exposures of
+    `exposures` (``--exposures``), each if given."""
+    trials = with_exposures(trials, exposures)
     if not path:
         return list(trials)
     outcomes = read_outcomes(path)
@@ -80,7 +121,9 @@ def run_fit(
     and its command weight is used."""
     from app.trust.dynamics_fit import PersonData, choose_command_weight, fit_dynamics
 
-    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    trials = with_outcomes(
+        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
+    )
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     max_iter = max(args.max_iter, 200)
     # how much the commands may move trust: cross-validated on the reports, then the fit at it
@@ -137,7 +180,9 @@ def run_infer(
     from app.trust.dynamics import DynamicsFilter
     from app.trust.dynamics_fit import run_trial
 
-    trials = with_outcomes(trials, getattr(args, "outcomes", None))
+    trials = with_outcomes(
+        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
+    )
     params = read_params(args.theta)
     filt = DynamicsFilter(params, robots, human=args.human, memory=args.memory)
     rows: list[list[str]] = []
@@ -163,4 +208,13 @@ def write_csv(out: TextIO, rows: list[list[str]]) -> None:
     writer.writerows(rows)
 
 
-__all__ = ["read_outcomes", "read_params", "run_fit", "run_infer", "with_outcomes", "write_csv"]
+__all__ = [
+    "read_exposures",
+    "read_outcomes",
+    "read_params",
+    "run_fit",
+    "run_infer",
+    "with_exposures",
+    "with_outcomes",
+    "write_csv",
+]

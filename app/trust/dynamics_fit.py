@@ -130,6 +130,10 @@ EXPERIENCE_CENTRE = 0.1
 EXPERIENCE_PRIOR_SD = 1.5
 EXPERIENCE_MEMORY_CENTRE = 0.95
 EXPERIENCE_MEMORY_PRIOR_SD = 1.0
+#: the idle drain (per s seen idle) when the population has none: 0.01 (a minute idle takes
+#: 45 % of the trust), the prior wide on the log scale (sd 2: 0.0002 to 0.5 within 2 sd)
+DRAIN_CENTRE = 0.01
+DRAIN_PRIOR_SD = 2.0
 #: the extensions' parameters: held at the population values (Poisson commands, constant gains)
 #: they give the model without them
 EXTENSIONS = ("dispersion", "experience", "experience_memory")
@@ -140,9 +144,12 @@ TRUST_PRIOR_SD = 2.0
 GAIN_PRIOR_SD = 1.0
 
 
-def free_parameters(population: DynamicsParams, kinds: Sequence[str]) -> list[Free]:
+def free_parameters(
+    population: DynamicsParams, kinds: Sequence[str], idle: bool = False
+) -> list[Free]:
     """The free parameters around `population`: baselines, trust, a gain per kind in `kinds`,
-    the dynamics and the person-level laws."""
+    the idle drain if the data show robots idle (`idle`), the dynamics and the person-level
+    laws."""
     th = population.theta
     out = [
         Free("baseline_inquire", "identity", float(th["baseline_inquire"]), BASELINE_PRIOR_SD),
@@ -150,6 +157,9 @@ def free_parameters(population: DynamicsParams, kinds: Sequence[str]) -> list[Fr
         Free("trust", "identity", float(th["trust"]), TRUST_PRIOR_SD),
     ]
     out += [Free(f"gain_{k}", "gain", population.gain(k), GAIN_PRIOR_SD) for k in kinds]
+    if idle:
+        d = float(population.drain)
+        out.append(Free("drain", "log", d if d > 0 else DRAIN_CENTRE, DRAIN_PRIOR_SD))
     out += [
         Free(name, kind, float(getattr(population, name)), sd)
         for name, (kind, sd) in SCALAR_PRIORS.items()
@@ -219,17 +229,22 @@ def run_trial(
     window: float,
     on_window: Callable[[float, list], None] | None = None,
 ) -> None:
-    """Feed one trial's events and outcomes to `filt` in time order (a message before an
-    outcome at the same time), closing every window; `on_window(t_k, results)` after each."""
-    events, outcomes = trial.events, trial.outcomes
-    i = j = 0
+    """Feed one trial's events, outcomes and exposures to `filt` in time order (at the same
+    time an exposure, which closes the stretch before it, then a message, then an outcome),
+    closing every window; `on_window(t_k, results)` after each."""
+    events, outcomes, exposures = trial.events, trial.outcomes, trial.exposures
+    i = j = x = 0
     for t_k in window_bounds(trial.start, trial.end, window):
         while True:
+            tx = exposures[x].time if x < len(exposures) else math.inf
             te = events[i].time if i < len(events) else math.inf
             to = outcomes[j].time if j < len(outcomes) else math.inf
-            if min(te, to) > t_k:
+            if min(tx, te, to) > t_k:
                 break
-            if te <= to:
+            if tx <= te and tx <= to:
+                filt.add_exposure(exposures[x])
+                x += 1
+            elif te <= to:
                 filt.add(events[i])
                 i += 1
             else:
@@ -239,6 +254,11 @@ def run_trial(
         if on_window is not None:
             on_window(t_k, results)
     filt.end_trial(trial.end)
+
+
+def has_exposures(people: Sequence[PersonData]) -> bool:
+    """Whether any trial of the data shows a robot idle (else ``drain`` is not a parameter)."""
+    return any(x.seconds > 0 for p in people for t in p.trials for x in t.exposures)
 
 
 def kinds_seen(people: Sequence[PersonData], human: str = HUMAN) -> list[str]:
@@ -374,7 +394,7 @@ def fit_dynamics(
     elif command_weight != population.command_weight:
         population = population.replace(command_weight=command_weight)
     kinds = kinds_seen(people, human)
-    free = free_parameters(population, kinds)
+    free = free_parameters(population, kinds, has_exposures(people))
     if free_names is not None:
         unknown = sorted(set(free_names) - {f.name for f in free})
         if unknown:
@@ -695,6 +715,7 @@ __all__ = [
     "choose_command_weight",
     "fit_dynamics",
     "free_parameters",
+    "has_exposures",
     "kinds_seen",
     "params_from",
     "person_tape",

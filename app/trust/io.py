@@ -321,6 +321,16 @@ def write_outcomes(path: str | Path, logs: Iterable[TrialLog]) -> None:
             for o in log.outcomes:
                 writer.writerow([log.trial, repr(o.time), o.robot, o.kind])
 
+
+def write_exposures(path: str | Path, logs: Iterable[TrialLog]) -> None:
+    """``exposures.csv`` (``trial,time,robot,seconds``) of `logs`: what ``--exposures`` reads."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["trial", "time", "robot", "seconds"])
+        for log in logs:
+            for x in log.exposures:
+                writer.writerow([log.trial, repr(x.time), x.robot, repr(x.seconds)])
+
 def write_logs(
     folder: str | Path, logs: Sequence[TrialLog], trust: Mapping[str, Mapping[str, float]]
 ) -> None:

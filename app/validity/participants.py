@@ -8,7 +8,9 @@ autonomy 0.5, answering the trust probe after each. Its latent trust is moved by
 in 30-120 s of one trial the participant sees R1 fail badly: three ``failure`` steps of its own
 trust model in a row (each takes the participant's sensitivity × 0.25 of the trust in R1); its
 model then lets trust relax back toward its set point (time constant 60 s), so these drops are
-transient, as that model says they are. The `tempo` multiplies the command hazard (its
+transient, as that model says they are. Each trial's log carries, besides the messages and the
+outcomes, the stretches the view showed a robot idle (app.autonomy.seen.IdleWatch, computed
+from the views as the platform computes it; the participant's own judgement is not read). The `tempo` multiplies the command hazard (its
 baselines move by ``log(tempo)``; at most one command per 2 s, as the model has it).
 """
 
@@ -18,6 +20,7 @@ import math
 
 import numpy as np
 
+from app.autonomy.seen import IdleWatch
 from app.constants import SEED_MAX
 from app.game.engine import Game
 from app.game.scenario import generate_scenario
@@ -52,6 +55,7 @@ def _play(
     player = person.start_trial(condition)
     game = Game(generate_scenario(seed, DEFAULT_SETTINGS), DEFAULT_SETTINGS, autonomy, seed)
     dropped_at = None
+    watch = IdleWatch(person.robots)  # what the platform computes from the same views
     seen: list[Outcome] = []  # what the view showed the robots do: the drop's failure here
     while True:
         view = game.human_view()
@@ -60,6 +64,8 @@ def _play(
                 person.trust.event("R1", "failure")
             dropped_at = float(view["time"])
             seen.append(Outcome(dropped_at, "R1", FAILURE))
+        if view.get("outcome") is None:
+            watch.see(view)
         inputs = player.decide(view)
         if game.outcome is not None:
             break
@@ -74,7 +80,12 @@ def _play(
     ]
     seen.sort(key=lambda o: o.time)
     log = TrialLog(
-        trial, 0.0, end, tuple(e for e in game.relational_log if e.time <= end), tuple(seen)
+        trial,
+        0.0,
+        end,
+        tuple(e for e in game.relational_log if e.time <= end),
+        tuple(seen),
+        tuple(x for x in watch.exposures if x.time <= end),
     )
     times = tuple(t for t, _ in player.trust_log)
     values = tuple(dict(v) for _, v in player.trust_log)

@@ -173,6 +173,7 @@ class DynamicsConfig:
             choose_command_weight,
             fit_dynamics,
             free_parameters,
+            has_exposures,
             kinds_seen,
         )
 
@@ -180,7 +181,7 @@ class DynamicsConfig:
         ts = self.settings
         names = None
         if self.held:
-            free = free_parameters(DynamicsParams(), kinds_seen(people))
+            free = free_parameters(DynamicsParams(), kinds_seen(people), has_exposures(people))
             names = [f.name for f in free if f.name not in self.held]
         # the fit at weight 1 is shared by the configurations of a cell that need it
         key = self._key(logs, reported)
@@ -351,7 +352,6 @@ class CellSpec:
     seed: int = 0
 
 
-
 class CellData(NamedTuple):
     """A cell's synthetic data, the same for every method: the generator's tempo, the pilot's
     practice trials with the trust reported after each, and the participants."""
@@ -382,6 +382,7 @@ def cell_data(spec: CellSpec) -> CellData:
         for i in range(spec.participants)
     ]
     return CellData(tempo, pilot, reported, people)
+
 
 def run_cell(
     spec: CellSpec,

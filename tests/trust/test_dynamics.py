@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ from app.trust.dynamics import (
 from app.trust.dynamics_fit import PersonData, fit_dynamics, person_tape, run_trial
 from app.trust.events import RelationalEvent
 from app.trust.offline import window_bounds
-from app.trust.outcomes import Outcome
+from app.trust.outcomes import Exposure, Outcome
 from tests.trust.conftest import ROBOTS, definition_statistics, dyad_of
 
 E = RelationalEvent
@@ -65,7 +66,16 @@ def _trial(tid: str, shift: float = 0.0) -> TrialLog:
         E(24.0, "H", "R1", "instruct"),
     ]
     outcomes = (Outcome(6.0, "R1", "success"), Outcome(19.0, "R2", "failure"))
-    return TrialLog(tid, 0.0, 27.0, tuple(ev), outcomes)
+    # seen idle: R2 within a stretch, R1 up to its success (a tie: the drain first), R1 across
+    # a window end (10), R2 on it
+    exposures = (
+        Exposure(2.0 + shift, "R2", 1.5),
+        Exposure(6.0, "R1", 2.0),
+        Exposure(9.5, "R1", 0.5),
+        Exposure(10.0, "R2", 3.0),
+        Exposure(13.0, "R1", 7.5),
+    )
+    return TrialLog(tid, 0.0, 27.0, tuple(ev), outcomes, exposures)
 
 
 # -- the definition, on the full joint state ---------------------------------------------------
@@ -176,8 +186,9 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
         )
 
     # per robot, its open stretch (a window end closes each): its commands, their summed log
-    # intensities and the integrated hazard
+    # intensities and the integrated hazard, and the seconds it was seen idle
     n_cmd = [0, 0]
+    idle = [0.0, 0.0]
     log_rates = [np.zeros(shape), np.zeros(shape)]
     hazard = [np.zeros(shape), np.zeros(shape)]
 
@@ -187,6 +198,15 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
         n_cmd[r] = 0
         log_rates[r] = np.zeros(shape)
         hazard[r] = np.zeros(shape)
+        if idle[r] > 0:  # the drain of the stretch: g -> g exp(-drain x), after its commands
+            nonlocal state
+            k = _interp([g * math.exp(-p.drain * idle[r]) for g in GRID])
+            state = (
+                np.einsum("ik,ubkl->ubil", k, state)
+                if r == 0
+                else np.einsum("jl,ubkl->ubkj", k, state)
+            )
+            idle[r] = 0.0
 
     if g0:
         observe(_report(g0["R1"], p.report_sd)[None, None, :, None])
@@ -198,6 +218,7 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
         marks = sorted(
             [(e.time, 0, n) for n, e in enumerate(events)]
             + [(o.time, 1, o) for o in trial.outcomes]
+            + [(x.time, -1, x) for x in trial.exposures]
             + [(t, 2, None) for t in bounds],
             key=lambda x: (x[0], x[1]),
         )
@@ -210,7 +231,9 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
                 for r in (0, 1):
                     hazard[r] = hazard[r] + (t - last) * np.exp(eta[2 * r : 2 * r + 2]).sum(axis=0)
                 last = t
-            if kind == 0:
+            if kind == -1:
+                idle[ROBOTS.index(item.robot)] += item.seconds
+            elif kind == 0:
                 e = events[item]
                 d = dyad_of(e)
                 if d is not None:
@@ -267,8 +290,18 @@ EXTENDED = PARAMS.replace(dispersion=1.7, experience=0.4, experience_memory=0.8)
 #: the command likelihood tempered (each stretch's factor to a power below 1), and switched off
 TEMPERED = EXTENDED.replace(command_weight=0.35)
 OUTCOMES_ONLY = PARAMS.replace(command_weight=0.0)
-CASES = [PARAMS, EXTENDED, TEMPERED, OUTCOMES_ONLY]
-CASE_IDS = ["poisson", "bursts+experience", "tempered", "outcomes-only"]
+#: trust drained while a robot is seen idle
+IDLE = EXTENDED.replace(drain=0.04)
+IDLE_ONLY = OUTCOMES_ONLY.replace(drain=0.02)
+CASES = [PARAMS, EXTENDED, TEMPERED, OUTCOMES_ONLY, IDLE, IDLE_ONLY]
+CASE_IDS = [
+    "poisson",
+    "bursts+experience",
+    "tempered",
+    "outcomes-only",
+    "idle-drain",
+    "idle-drain-outcomes-only",
+]
 
 
 @pytest.mark.parametrize("params", CASES, ids=CASE_IDS)
@@ -431,6 +464,37 @@ def test_fit_equals_scipys_optimum_of_the_brute_force(two_trials):
     assert "gain_repair" in d["not_identified"] and set(d["person_estimates"]) == {"x", "y"}
 
 
+def test_drain_fit_equals_the_brute_force_optimum(two_trials):
+    """The idle drain alone fitted (MAP, log scale, its prior) against a bounded scalar
+    optimum of the brute-force marginal likelihood; and it is a parameter only when some
+    trial shows a robot idle."""
+    from scipy.optimize import minimize_scalar
+
+    from app.trust.dynamics_fit import DRAIN_CENTRE, DRAIN_PRIOR_SD, free_parameters, kinds_seen
+
+    people = [
+        PersonData("x", two_trials[:1], [{"R1": 0.3, "R2": 0.4}]),
+        PersonData("y", two_trials[1:], [{"R1": 0.2, "R2": 0.6}]),
+    ]
+    fit = fit_dynamics(people, population=PARAMS, free_names=["drain"], standard_errors=False)
+
+    def objective(z):
+        p = PARAMS.replace(drain=math.exp(z))
+        prior = 0.5 * ((z - math.log(DRAIN_CENTRE)) / DRAIN_PRIOR_SD) ** 2
+        return -sum(brute_force(p, q.trials, None, q.reports)[0] for q in people) + prior
+
+    ref = minimize_scalar(objective, bounds=(-12, 1), method="bounded", options={"xatol": 1e-9})
+    assert fit.estimate["drain"] > 0.02  # the reports fell: the data want a drain
+    assert math.log(fit.estimate["drain"]) == pytest.approx(ref.x, abs=1e-3)
+    assert -fit.log_posterior == pytest.approx(ref.fun, abs=1e-7)
+    assert fit.params.drain == fit.estimate["drain"]
+    plain = [
+        PersonData(p.pid, [replace(t, exposures=()) for t in p.trials], p.reports) for p in people
+    ]
+    assert "drain" not in {f.name for f in free_parameters(PARAMS, kinds_seen(plain))}
+    assert "drain" not in fit_dynamics(plain, population=PARAMS, standard_errors=False).estimate
+
+
 def test_a_coefficient_the_data_cannot_tell_is_the_population_value(two_trials):
     people = [PersonData("x", two_trials[:1], [{"R1": 0.8, "R2": 0.3}])]
     # one person, ten commands: the rate spread between people cannot be learned from one person
@@ -448,7 +512,7 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     import json
 
     from app.cli import main
-    from app.trust.io import write_outcomes
+    from app.trust.io import write_exposures, write_outcomes
 
     trials = [two_trials[0], _trial("c", shift=1.0)]
     with open(tmp_path / "events.csv", "w", newline="") as fh:
@@ -462,6 +526,7 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
         "trial,receiver,trust\na,R1,0.8\na,R2,0.3\nc,R1,0.6\nc,R2,0.5\n"
     )
     write_outcomes(tmp_path / "outcomes.csv", trials)
+    write_exposures(tmp_path / "exposures.csv", trials)
     files = [
         str(tmp_path / "events.csv"),
         "--trials",
@@ -470,11 +535,14 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
         str(tmp_path / "trust.csv"),
         "--outcomes",
         str(tmp_path / "outcomes.csv"),
+        "--exposures",
+        str(tmp_path / "exposures.csv"),
     ]
     assert main(["fit", *files, "--model", "trust-dynamics"]) == 0
     out, err = capsys.readouterr()
     fit = json.loads(out)
     assert fit["model"] == "trust-dynamics" and "gain_repair" in fit["not_identified"]
+    assert "drain" in fit["estimate"]  # the exposures make the idle drain a parameter
     assert "population" in err  # the summary names what the data could not tell
     (tmp_path / "params.json").write_text(out)
     (tmp_path / "g0.csv").write_text("receiver,trust\nR1,0.8\nR2,0.3\n")
@@ -493,3 +561,5 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     assert [float(r["trust_mean"]) for r in rows] == pytest.approx(means, abs=1e-12)
     assert main(["fit", *files[:5], "--outcomes", str(tmp_path / "outcomes.csv")]) == 2
     assert "needs --model trust-dynamics" in capsys.readouterr().err
+    assert main(["fit", *files[:5], "--exposures", str(tmp_path / "exposures.csv")]) == 2
+    assert "--exposures needs --model trust-dynamics" in capsys.readouterr().err

@@ -102,7 +102,7 @@ class TrustModelSettings(FilterSettings):
         from app.trust.dynamics_fit import free_parameters
         from app.trust.outcomes import OUTCOME_KINDS
 
-        known = [f.name for f in free_parameters(_default_dynamics(), OUTCOME_KINDS)]
+        known = [f.name for f in free_parameters(_default_dynamics(), OUTCOME_KINDS, idle=True)]
         unknown = [v for v in value if v not in known]
         if unknown:
             raise ValueError(f"dynamics_free: unknown {unknown}; known {known}")
