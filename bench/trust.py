@@ -12,7 +12,8 @@
    emptied before every window, as for the first person a server sees; otherwise the cache is
    warm from the earlier trials, as for the people after them — each trial restarts after 100
    windows), interleaved on the same load: medians with the [min, max] of the rounds' medians,
-   ratios to the paper's loop.
+   ratios to the paper's loop; and with the idle drain (each robot seen idle in two stretches
+   of the window: two drains each, `loop.add(events, outcomes, exposures)`).
 
 Run: .venv/bin/python bench/trust.py [--quick]
 """
@@ -203,10 +204,11 @@ def bench_live(n_updates: int) -> None:
 
 
 def _loop_windows(
-    loop, n: int, t: float, seed: int, cold: bool = False
+    loop, n: int, t: float, seed: int, cold: bool = False, idle: bool = False
 ) -> tuple[list[float], float]:
-    """Time `n` windows of the loop: 10 events (half robot messages) and one seen success."""
-    from app.trust.outcomes import Outcome
+    """Time `n` windows of the loop: 10 events (half robot messages) and one seen success;
+    with `idle`, each robot also seen idle for 2 s in two stretches (two drains each)."""
+    from app.trust.outcomes import Exposure, Outcome
 
     rng = np.random.default_rng(seed)
     kinds = WINDOW_KINDS
@@ -215,12 +217,17 @@ def _loop_windows(
         times = np.sort(rng.uniform(t, t + 10.0, size=10))
         events = [RelationalEvent(float(s), *kinds[rng.integers(len(kinds))]) for s in times]
         seen = [Outcome(float(times[-1]), "R2", "success")]
+        exposures = (
+            [Exposure(float(times[k]), r, 1.0) for k in (2, 7) for r in ("R1", "R2")]
+            if idle
+            else []
+        )
         if cold:  # the experience kernels' cache emptied: every gain's kernel built anew
             from app.trust.dynamics import _jump_kernel_t
 
             _jump_kernel_t.cache_clear()
         t0 = time.perf_counter()
-        loop.add(events, seen)
+        loop.add(events, seen, exposures)
         loop.close_window(t + 10.0)
         out.append(time.perf_counter() - t0)
         t += 10.0
@@ -246,6 +253,10 @@ def bench_loop(n_windows: int, rounds: int = 5) -> None:
             TrustModelSettings(model="trust-dynamics"),
             DynamicsParams(experience=0.07, experience_memory=0.95),
         ),
+        "trust-dynamics, idle drain": (
+            TrustModelSettings(model="trust-dynamics"),
+            DynamicsParams(drain=0.15),
+        ),
     }
 
     def make(name: str):
@@ -269,7 +280,12 @@ def bench_loop(n_windows: int, rounds: int = 5) -> None:
             if clock[name] > 1000.0:  # a fresh trial now and then (the statistics' memory)
                 loops[name], clock[name] = make(name), 0.0
             times, clock[name] = _loop_windows(
-                loops[name], n_windows // rounds, clock[name], k, cold=name.endswith("cold")
+                loops[name],
+                n_windows // rounds,
+                clock[name],
+                k,
+                cold=name.endswith("cold"),
+                idle=name.endswith("drain"),
             )
             per_round[name].append(statistics.median(times))
             every[name] += times
