@@ -70,9 +70,12 @@ def gain_spread(s: float, multiplicative: bool) -> Iterator[None]:
         D.jump_kernel, D.jump_kernels_t, D._jump_kernel_t = jk, jkt, cached
 
 
-def run(params: D.DynamicsParams, p: V.SyntheticParticipant, between: float = 0.0) -> Estimates:
+def run(
+    params: D.DynamicsParams, p: V.SyntheticParticipant, between: float = 0.0, widen: float = 0.0
+) -> Estimates:
     """The filter as the table runs it; ``between`` > 0: that many seconds of relaxation before
-    each later trial; < 0: each later trial's trust restarted at the set point's law."""
+    each later trial; < 0: each later trial's trust restarted at the set point's law;
+    ``widen`` > 0: the band of the posterior smoothed by a Gaussian of that sd."""
     filt = D.DynamicsFilter(params, ROBOTS, memory=30.0)
     out = Estimates()
     for k, trial in enumerate(p.trials):
@@ -89,7 +92,11 @@ def run(params: D.DynamicsParams, p: V.SyntheticParticipant, between: float = 0.
 
         def collect(t_k: float, results: list, tid: str = log.trial) -> None:
             for r in results:
-                lo, hi = r.band
+                if widen > 0:
+                    post = D.smoothing_matrix(widen) @ r.posterior
+                    lo, hi = D.continuous_quantile(post, 0.1), D.continuous_quantile(post, 0.9)
+                else:
+                    lo, hi = r.band
                 out.add(tid, t_k, r.robot, r.trust_level, lo + HALF_STEP, hi - HALF_STEP)
 
         run_trial(filt, log, 10.0, collect)
@@ -119,8 +126,9 @@ def main() -> None:
     params = V.DynamicsConfig().fit(pilot, reported)
     print("fitted:", {k: v for k, v in params.to_dict().items() if k != "theta"})
 
-    def row(label: str, prm: D.DynamicsParams, between: float = 0.0) -> None:
-        r = score(spec.generator, a.commands, label, people, [run(prm, p, between) for p in people])
+    def row(label: str, prm: D.DynamicsParams, between: float = 0.0, widen: float = 0.0) -> None:
+        est = [run(prm, p, between, widen) for p in people]
+        r = score(spec.generator, a.commands, label, people, est)
         print(f"{label:36s} RMSE {r.rmse:.3f}  80% cover {r.cover80:.0%}  corr {r.corr:.3f}")
 
     g = dict(params.gains)
@@ -140,6 +148,18 @@ def main() -> None:
         ("break 300", lambda: row("300 s relaxation between trials", params, 300.0)),
         ("restart", lambda: row("restart at the set point each trial", params, -1.0)),
         ("comply 0", lambda: row("comply gain 0", params.replace(gains={**g, "comply": 0.0}))),
+        ("break 30", lambda: row("30 s relaxation between trials", params, 30.0)),
+        ("bm 0.55", lambda: row("baseline_mean 0.55", params.replace(baseline_mean=0.55))),
+        (
+            "bm 0.55 break 30",
+            lambda: row("baseline_mean 0.55, 30 s between", params.replace(baseline_mean=0.55), 30),
+        ),
+        (
+            "bm 0.65 break 30",
+            lambda: row("baseline_mean 0.65, 30 s between", params.replace(baseline_mean=0.65), 30),
+        ),
+        ("widen 0.05", lambda: row("band widened, sd 0.05", params, widen=0.05)),
+        ("widen 0.1", lambda: row("band widened, sd 0.1", params, widen=0.1)),
     ]
     for _, f in variants:
         f()
@@ -182,6 +202,25 @@ def main() -> None:
     print(
         f"report after practice {np.mean(after):.3f}; "
         f"trial 1 latent at start {np.mean(start):.3f}, at end {np.mean(end):.3f}"
+    )
+    # the pilot's reports against the model's predictive (in sample): a band calibrated on them
+    inside, pit = [], []
+    answers = np.arange(11) / 10
+    for log in pilot:
+        f = D.DynamicsFilter(params, ROBOTS, memory=30.0)
+        f.start_trial(log.trial, log.start, None)
+        run_trial(f, log, 10.0)
+        for ri, robot in enumerate(ROBOTS):
+            post = f.core.marginal(ri)
+            pr = np.array([post @ D.report_likelihood(y, params.report_sd) for y in answers])
+            cdf = np.cumsum(pr / pr.sum())
+            k = round(reported[log.trial][robot] * 10)
+            below = cdf[k - 1] if k > 0 else 0.0
+            pit.append((below + cdf[k]) / 2)
+            inside.append(below < 0.9 and cdf[k] > 0.1)
+    print(
+        f"pilot reports in the model's 80 % predictive interval: {np.mean(inside):.0%} "
+        f"(PIT sd {np.std(pit):.3f}, uniform 0.289)"
     )
     print("per minute, pilot:", rates(pilot))
     print("per minute, main: ", rates([tr.log for p in people for tr in p.trials]))

@@ -556,8 +556,9 @@ class DynamicsFilter:
 
     ``start_trial`` (with the reported trust after practice `g0`, read as a report, for the first
     trial of a person), ``add`` every relational event in log order, ``add_outcome`` every
-    success/failure the view showed, ``add_exposure`` every stretch it showed a robot idle, ``end_window(t_k)``, ``end_trial(end)``, and
-    ``observe_report`` for a probe answered between trials. The person (rate offset, baseline)
+    success/failure the view showed, ``add_exposure`` every stretch it showed a robot idle,
+    ``end_window(t_k)``, ``end_trial(end)``, and ``observe_report`` for a probe answered
+    between trials. The person (rate offset, baseline)
     and the trust carry over between trials unless ``carry_over=False``. With ``record`` the
     operations are kept in ``tape`` (the fit replays them).
     """
@@ -782,6 +783,7 @@ __all__ = [
     "DynamicsResult",
     "Op",
     "continuous_quantile",
+    "drain_gain",
     "jump_kernel",
     "relax_kernel",
     "replay",
