@@ -205,3 +205,27 @@ def test_with_the_latent_source_the_model_does_not_change_the_study(tmp_path):
         )
         assert games[model][1]
     assert games["li-zhang-2024"] == games["trust-dynamics"]
+
+
+@pytest.mark.slow
+def test_live_idle_drain_moves_the_stored_windows(tmp_path):
+    """With a population drain above 0 the study controller watches the views for idle robots
+    and hands the filter their exposures: the same study stores every window (the filter never
+    stopped) and their levels move. Not live = offline: the offline exposures would need a
+    replay of each stored game (not written yet, docs/model.md §10)."""
+    base = "trust: {model: trust-dynamics}\n"
+    drained = "trust: {model: trust-dynamics, dynamics: {drain: 0.2}}\n"
+    levels = []
+    for k, extra in enumerate((base, drained)):
+        folder = tmp_path / str(k)
+        folder.mkdir()
+        _, db, _ = _simulate(folder, extra, n=1)
+        grounding = [g for *_, g in _conditions(db)]
+        assert all(
+            DynamicsParams.from_dict(g["dynamics"]).drain == (0.2 if k else 0.0) for g in grounding
+        )
+        query = "select level from trust_windows order by trial_id, window, robot"
+        levels.append([r[0] for r in _rows(db, query)])
+    plain, drain = levels
+    assert len(plain) == len(drain) > 20
+    assert max(np.abs(np.subtract(plain, drain))) > 0.02
