@@ -25,7 +25,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from app.game.human_play import heading_for, known_gas, needs_nobody
+from app.game.human_play import idle_robots
 from app.trust.outcomes import FAILURE, SUCCESS, Exposure, Outcome
 
 #: game event kinds that are a success of their actor, when the actor is a robot
@@ -54,24 +54,6 @@ def seen_outcomes(
     out: list[Outcome] = []
     for time, kind, actor, data in events:
         out.extend(seen_outcome(time, kind, actor, data or {}, robots))
-    return out
-
-
-def idle_robots(
-    view: Mapping[str, Any],
-    robots: Sequence[str],
-    before: Mapping[str, tuple[float, float]],
-) -> list[str]:
-    """The robots the view shows heading for, or standing at, a building that needs nobody as
-    far as it tells; `before`: their positions one view before (missing: standing still)."""
-    gas = known_gas(view)
-    positions = view["positions"]
-    out = []
-    for r in robots:
-        now = (float(positions[r]["x"]), float(positions[r]["y"]))
-        b = heading_for(view["buildings"], now, before.get(r, now))
-        if b is not None and needs_nobody(b, gas):
-            out.append(r)
     return out
 
 
@@ -137,7 +119,6 @@ __all__ = [
     "LOST",
     "SUCCESS_EVENTS",
     "IdleWatch",
-    "idle_robots",
     "seen_outcome",
     "seen_outcomes",
 ]

@@ -185,10 +185,29 @@ class Pace:
         self.ready_at = max(self.ready_at, t + self.command_cost)
 
 
+def idle_robots(
+    view: Mapping[str, Any],
+    robots: Sequence[str],
+    before: Mapping[str, tuple[float, float]],
+) -> list[str]:
+    """The robots the view shows heading for, or standing at, a building that needs nobody as
+    far as it tells; `before`: their positions one view before (missing: standing still)."""
+    gas = known_gas(view)
+    positions = view["positions"]
+    out = []
+    for r in robots:
+        now = (float(positions[r]["x"]), float(positions[r]["y"]))
+        b = heading_for(view["buildings"], now, before.get(r, now))
+        if b is not None and needs_nobody(b, gas):
+            out.append(r)
+    return out
+
+
 __all__ = [
     "AT",
     "Pace",
     "heading_for",
+    "idle_robots",
     "known_gas",
     "needs_nobody",
     "next_action",

@@ -8,7 +8,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from app.game.human_play import heading_for, known_gas, needs_nobody
+from app.game.human_play import idle_robots, known_gas
 
 View = Mapping[str, Any]
 Positions = dict[str, tuple[float, float]]
@@ -18,16 +18,9 @@ def pointless(view: View, robots: Sequence[str], before: Positions) -> tuple[lis
     """Robots heading for, or standing at, a building that needs nobody (as the participant
     can tell, the gas leak it knows of excepted); `before`: their positions one view before.
     Returns them and the positions now."""
-    gas = known_gas(view)
-    buildings = view["buildings"]
     positions = view["positions"]
     now = {r: (positions[r]["x"], positions[r]["y"]) for r in robots}
-    out = []
-    for r in robots:
-        b = heading_for(buildings, now[r], before.get(r, now[r]))
-        if b is not None and needs_nobody(b, gas):
-            out.append(r)
-    return out, now
+    return idle_robots(view, robots, before), now
 
 
 def most_needed(view: View, robot: str, taken: set[int]) -> int:
