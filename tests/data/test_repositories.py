@@ -9,7 +9,7 @@ from datetime import timedelta
 import pytest
 
 from app.data.base import utcnow
-from app.data.db import make_engine, session_factory, upgrade
+from app.data.db import make_engine, session_factory
 from app.data.models import AutonomyChange, Trial, TrialTransition
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
@@ -25,10 +25,8 @@ def _fields(seed: int = 7) -> dict:
 
 
 @pytest.fixture
-def sessions(database):
-    url = database
-    upgrade(url)
-    engine = make_engine(url)
+def sessions(migrated_database):
+    engine = make_engine(migrated_database)
     yield session_factory(engine)
     engine.dispose()
 

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 
 from app.console.data_jobs import JOB_MACHINE, Job
 from app.data.console_models import STUDY_MACHINE, STUDY_STATUSES
-from app.data.db import make_engine, upgrade
+from app.data.db import make_engine
 from app.data.models import TRIAL_MACHINE, TrialStatus
 from app.data.state_machine import IllegalTransition, StateMachine
 from app.data.study_models import (
@@ -87,10 +87,8 @@ def test_a_job_refuses_an_illegal_move_and_keeps_its_state():
 
 
 @pytest.fixture
-def session(tmp_path):
-    url = f"sqlite:///{tmp_path / 'machines.sqlite'}"
-    upgrade(url)
-    engine = make_engine(url)
+def session(migrated_sqlite_url):
+    engine = make_engine(migrated_sqlite_url)
     with Session(engine) as s:
         yield s
     engine.dispose()

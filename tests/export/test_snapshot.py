@@ -16,11 +16,10 @@ from tests.export.synthetic import add_events, add_participant, add_trial
 
 
 @pytest.fixture
-def url(database: str) -> str:
+def url(migrated_database: str) -> str:
     """A migrated empty database: a SQLite file, then a database of the throwaway PostgreSQL
-    cluster (tests/pg.py)."""
-    upgrade(database)
-    return database
+    cluster (tests/pg.py), each a copy of one migrated once (``tests/conftest.py``)."""
+    return migrated_database
 
 
 def test_rows_committed_after_the_snapshot_began_are_not_seen(url: str):

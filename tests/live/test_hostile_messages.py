@@ -15,9 +15,10 @@ pytestmark = pytest.mark.timeout(120)
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:
-    """The protocol's edge is the same on every database: SQLite only."""
-    return f"sqlite:///{tmp_path / 'live.sqlite'}"
+def db_url(migrated_sqlite_url) -> str:
+    """The protocol's edge is the same on every database: SQLite only (migrated,
+    ``tests/conftest.py``)."""
+    return migrated_sqlite_url
 
 
 def _input(inp: str) -> str:

@@ -13,8 +13,8 @@ pytestmark = pytest.mark.timeout(120)
 
 
 @pytest.fixture
-def db_url(tmp_path) -> str:
-    return f"sqlite:///{tmp_path / 'live.sqlite'}"
+def db_url(migrated_sqlite_url) -> str:
+    return migrated_sqlite_url
 
 
 def _attempt(room, new: TrialStatus):

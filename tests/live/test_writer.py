@@ -21,9 +21,8 @@ def _trial(i: int) -> dict:
     }  # fmt: skip
 
 
-def test_rows_round_trip_through_multi_row_statements(database):
-    url = database
-    upgrade(url)
+def test_rows_round_trip_through_multi_row_statements(migrated_database):
+    url = migrated_database
     engine = make_engine(url)
     first = WriteSet()
     for i in range(700):  # more than one INSERT chunk
@@ -110,7 +109,7 @@ def test_a_dead_writer_process_fails_what_was_in_flight_and_is_replaced(database
 
 
 @pytest.mark.parametrize("mode", ["process", "thread"])
-def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(database, mode):
+def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(migrated_database, mode):
     """Group commit: 60 write sets submitted while a slow sync runs take a few transactions,
     and each set's callback runs in submission order, only once its row is in the database."""
     import asyncio
@@ -118,8 +117,7 @@ def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(database, mode)
     from app.live.metrics import LiveMetrics
     from app.live.storage.writer import Writer
 
-    url = database
-    upgrade(url)
+    url = migrated_database
     engine = make_engine(url)
     reader = make_engine(url)
     metrics = LiveMetrics()

@@ -39,8 +39,9 @@ SLOW = {**LAPTOP_REPORT, "adm_rtt": "450"}
 
 
 @pytest.fixture
-def db(tmp_path) -> str:
-    return f"sqlite:///{tmp_path / 'admission.sqlite'}"
+def db(migrated_sqlite_url) -> str:
+    """A migrated SQLite file (``tests/conftest.py``)."""
+    return migrated_sqlite_url
 
 
 @pytest.fixture

@@ -29,8 +29,10 @@ TABLES = ("study_participants", "participant_sessions", "study_transitions", "su
 
 
 @pytest.fixture
-def db(tmp_path):
-    return f"sqlite:///{tmp_path / 'entry.sqlite'}"
+def db(migrated_sqlite_url):
+    """A migrated SQLite file (``tests/conftest.py``): what the server's start makes of an empty
+    one, without running the migrations again per test."""
+    return migrated_sqlite_url
 
 
 @pytest.fixture

@@ -19,8 +19,8 @@ STYLED = ('<link rel="stylesheet" href="/static/css/base.css">', "/static/css/pa
 
 
 @pytest.fixture
-def client(tmp_path):
-    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'pages.sqlite'}", live=THREAD))
+def client(migrated_sqlite_url):
+    app = create_app(Settings(database_url=migrated_sqlite_url, live=THREAD))
 
     @app.get("/boom")
     async def boom() -> None:
@@ -119,8 +119,8 @@ def test_home_and_favicon(client):
     assert icon.content[:4] == b"\x00\x00\x01\x00"  # an ICO file
 
 
-def test_demo_switched_off_and_demo_full_are_pages(tmp_path):
-    url = f"sqlite:///{tmp_path / 'off.sqlite'}"
+def test_demo_switched_off_and_demo_full_are_pages(migrated_sqlite_url):
+    url = migrated_sqlite_url
     off = create_app(
         Settings(database_url=url, live=LiveSettings(demo_enabled=False, writer="thread"))
     )
@@ -139,8 +139,8 @@ def test_demo_switched_off_and_demo_full_are_pages(tmp_path):
         assert r.headers["retry-after"] == "60"
 
 
-def test_try_again_never_leads_to_another_host(tmp_path):
-    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'retry.sqlite'}", live=THREAD))
+def test_try_again_never_leads_to_another_host(migrated_sqlite_url):
+    app = create_app(Settings(database_url=migrated_sqlite_url, live=THREAD))
 
     @app.get("/{anything:path}")
     async def limited(request: Request):

@@ -118,10 +118,10 @@ def test_the_metrics_count_what_the_server_did(tmp_path, database):
     assert "sartrust_errors" in m and "process_cpu_seconds" in m
 
 
-def test_metrics_on_an_address_of_their_own(tmp_path):
+def test_metrics_on_an_address_of_their_own(migrated_sqlite_url):
     port = free_port()
     settings = Settings(
-        database_url=f"sqlite:///{tmp_path / 'db.sqlite'}",
+        database_url=migrated_sqlite_url,
         prometheus={"listen": f"127.0.0.1:{port}"},
         live=LiveSettings(writer="thread"),
     )
@@ -138,10 +138,8 @@ def test_metrics_on_an_address_of_their_own(tmp_path):
         urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5)
 
 
-def test_metrics_are_off_unless_configured(tmp_path):
-    settings = Settings(
-        database_url=f"sqlite:///{tmp_path / 'db.sqlite'}", live=LiveSettings(writer="thread")
-    )
+def test_metrics_are_off_unless_configured(migrated_sqlite_url):
+    settings = Settings(database_url=migrated_sqlite_url, live=LiveSettings(writer="thread"))
     with TestClient(create_app(settings)) as client:
         assert client.get("/metrics").status_code == 404
 

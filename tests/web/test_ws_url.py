@@ -18,10 +18,10 @@ from app.web.main import create_app
 @pytest.mark.parametrize(
     ("base", "scheme"), [("http://testserver", "ws"), ("https://testserver", "wss")]
 )
-def test_the_trial_socket_follows_the_page_scheme(tmp_path, base, scheme):
+def test_the_trial_socket_follows_the_page_scheme(migrated_sqlite_url, base, scheme):
     app = create_app(
         Settings(
-            database_url=f"sqlite:///{tmp_path / 'db.sqlite'}",
+            database_url=migrated_sqlite_url,
             live=LiveSettings(writer="thread"),  # no writer process to spawn and stop
         )
     )
