@@ -45,6 +45,33 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items.sort(key=light)  # stable: the collection order within each group
 
 
+@pytest.fixture(scope="session", autouse=True)
+def cheap_password_hashes() -> Iterator[None]:
+    """Passwords hashed and checked in the test processes use argon2id at its least cost (one
+    pass over 8 KiB, well under a millisecond) instead of production's ``accounts.HASHER`` (19
+    MiB, two passes: about 0.1 s of a core per check, several seconds of the suite's CPU); the
+    tests that depend on production's parameters or on checks taking time ask for
+    :func:`production_hasher`. Servers in processes of their own always use production's."""
+    from argon2 import PasswordHasher
+
+    from app.console import accounts
+
+    before = accounts._hasher
+    accounts._hasher = PasswordHasher(time_cost=1, memory_cost=8, parallelism=1)
+    yield
+    accounts._hasher = before
+
+
+@pytest.fixture
+def production_hasher(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Production's argon2 parameters (``accounts.HASHER``) for this test (see
+    :func:`cheap_password_hashes`); name it first (``usefixtures``), before the fixtures that
+    make accounts."""
+    from app.console import accounts
+
+    monkeypatch.setattr(accounts, "_hasher", accounts.HASHER)
+
+
 @pytest.fixture(scope="session")
 def pg_cluster() -> Iterator[Cluster]:
     """A throwaway PostgreSQL cluster for the session (see ``tests/pg.py``)."""

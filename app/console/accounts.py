@@ -37,10 +37,11 @@ _hasher = HASHER
 
 
 @functools.cache
-def _dummy_hash() -> str:
+def _dummy_hash(hasher: PasswordHasher) -> str:
     """Verified against when the account does not exist, so timing does not tell which emails
-    exist (made on first use: an argon2 hash at import would slow every server start)."""
-    return _hasher.hash(secrets.token_urlsafe(16))
+    exist (made on first use: an argon2 hash at import would slow every server start); one per
+    hasher, so that it costs what a real account's check costs."""
+    return hasher.hash(secrets.token_urlsafe(16))
 
 
 class AccountError(ValueError):
@@ -196,7 +197,7 @@ def authenticate(s: Session, *, email: str, password: str) -> Account | None:
     except AccountError:
         email = ""
     row = repo.experimenter_by_email(s, email) if email else None
-    candidate = row.password_hash if row is not None else _dummy_hash()
+    candidate = row.password_hash if row is not None else _dummy_hash(_hasher)
     try:
         ok = isinstance(password, str) and len(password) <= MAX_PASSWORD
         ok = _hasher.verify(candidate, password if ok else "") and ok

@@ -17,9 +17,10 @@ from app.web.main import create_app
 from .conftest import EMAIL, PASSWORD, add_account, csrf_of, login, session_csrf
 
 
+@pytest.mark.usefixtures("production_hasher")
 def test_password_is_stored_as_argon2id_only(client, query):
     ((stored,),) = query("select password_hash from experimenters")
-    assert stored.startswith("$argon2id$")
+    assert stored.startswith("$argon2id$v=19$m=19456,t=2,p=1$")  # production's parameters
     assert PASSWORD not in stored
     assert PasswordHasher().verify(stored, PASSWORD)
 

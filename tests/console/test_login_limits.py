@@ -32,6 +32,7 @@ def _from(client: TestClient, address: str) -> TestClient:
     return TestClient(client.app, client=(address, 40000))
 
 
+@pytest.mark.usefixtures("production_hasher")  # checks that take time
 def test_concurrent_wrong_logins_check_a_bounded_number_of_passwords(make_client, db_url, query):
     add_account(db_url)
     client = make_client(login_concurrent_checks=2)
@@ -60,6 +61,7 @@ def test_concurrent_wrong_logins_check_a_bounded_number_of_passwords(make_client
     assert login(client).status_code == 429
 
 
+@pytest.mark.usefixtures("production_hasher")  # checks that take time
 def test_checks_beyond_the_concurrent_bound_get_429_at_once(make_client, db_url):
     add_account(db_url)
     client = make_client(
@@ -143,6 +145,7 @@ def test_two_app_instances_share_the_limit_and_a_restart_keeps_it(database):
         assert 1 <= int(refused.headers["retry-after"]) <= 60
 
 
+@pytest.mark.usefixtures("production_hasher")
 def test_an_old_hash_still_verifies_and_is_made_again_with_the_new_parameters(
     make_client, db_url, query
 ):
