@@ -141,9 +141,15 @@ def per_participant(measure: str, condition: str, codes=None) -> list[float | No
     return out
 
 
+@pytest.fixture(scope="module")
+def fixed_results(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The report of the fixed data set, made once for the module's tests that only read it."""
+    return analyze(tmp_path_factory.mktemp("fixed"))
+
+
 @pytest.mark.slow
-def test_every_number_equals_scipys(tmp_path: Path):
-    results = analyze(tmp_path)
+def test_every_number_equals_scipys(fixed_results: dict):
+    results = fixed_results
     assert results["participants"]["analysed"] == sorted(GAMES)
     assert {x["participant"]: x["status"] for x in results["participants"]["left_out"]} == LEFT_OUT
     for measure in ("success_rate", "commands"):
@@ -188,8 +194,10 @@ def test_every_number_equals_scipys(tmp_path: Path):
     assert pref["test"]["p"] == pytest.approx(stats.binomtest(1, 6, 0.5).pvalue, rel=1e-12)
 
 
-def test_a_participant_without_a_successful_game_is_listed_and_left_out_of_duration(tmp_path: Path):
-    results = analyze(tmp_path)
+def test_a_participant_without_a_successful_game_is_listed_and_left_out_of_duration(
+    fixed_results: dict,
+):
+    results = fixed_results
     assert results["participants"]["no_successful_game"] == {"baseline": ["p4"]}
     got = find(results, "duration", "paired t")
     assert got["n"] == 5 and got["dropped"] == ["p4"]
