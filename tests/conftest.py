@@ -125,13 +125,13 @@ def migrated_database(request: pytest.FixtureRequest) -> str:
 
 
 def app_settings(db_url: str, live: dict[str, Any] | None = None, **settings: Any) -> Any:
-    """The settings of an in-process app on ``db_url``: game time at 10x and the thread writer
-    (no writer process to spawn and stop per test) unless ``live`` says otherwise; ``settings``:
-    the others."""
+    """The settings of an in-process app on ``db_url``: game time at 10x, the thread writer and
+    model fits in a thread (no writer or compute process to spawn and stop per test, a second
+    or two of CPU each) unless ``live`` says otherwise; ``settings``: the others."""
     from app.live.settings import LiveSettings
     from app.web.config import Settings
 
-    live = {"time_scale": 10.0, "writer": "thread", **(live or {})}
+    live = {"time_scale": 10.0, "writer": "thread", "compute": "thread", **(live or {})}
     return Settings(database_url=db_url, live=LiveSettings(**live), **settings)
 
 

@@ -333,7 +333,8 @@ def test_a_running_trial_replays_to_its_last_committed_tick(make_client, db_url)
 
 
 def test_the_replay_is_gzipped_for_a_browser_and_needs_a_login(study_db, make_client):
-    client = make_client()  # the replay runs in the compute process, as in production
+    client = make_client(live={"compute": "process"})  # the replay runs in the compute
+    # process, as in production: what it is given and returns crosses a process boundary
     token = tokens(study_db)[0]
     assert client.get(f"/console/api/trials/{token}/replay").status_code == 401
     assert login(client).status_code == 303

@@ -49,7 +49,10 @@ def make_study(db_url, tmp_path):
         path = tmp_path / "policies.yaml"
         path.write_text(PROTOCOL.format(practice=practice, main=main))
         clock = ManualClock()
-        live = LiveSettings(time_scale=10.0, writer="thread", pause_limit=pause_limit)
+        # no writer or compute process: the policies do not depend on them
+        live = LiveSettings(
+            time_scale=10.0, writer="thread", compute="thread", pause_limit=pause_limit
+        )
         app = create_app(Settings(database_url=db_url, protocol=path, live=live), clock=clock)
         client = TestClient(app)
         client.__enter__()
