@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 import sqlite3
+import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -308,6 +309,15 @@ def test_the_controllers_decisions_are_checked_too(study_db, make_client):
     assert check["differs_at"] == c, check
 
 
+def _committed(db_url: str, token: str, tick: int, within: float = 60.0) -> None:
+    """Wait until the trial's row says ``tick`` or later is committed (fails after ``within``
+    seconds): the ticks a socket has seen may not all be in the database yet."""
+    deadline = time.monotonic() + within
+    while run(db_url, "select tick from trials where token = :t", t=token)[0][0] < tick:
+        assert time.monotonic() < deadline, f"tick {tick} not committed within {within} s"
+        time.sleep(0.01)
+
+
 def test_a_running_trial_replays_to_its_last_committed_tick(make_client, db_url):
     add_account(db_url)
     client = make_client(live={"compute": "thread"})
@@ -320,6 +330,7 @@ def test_a_running_trial_replays_to_its_last_committed_tick(make_client, db_url)
         recv_until(ws, lambda m: m["type"] == "ack" and m["seq"] == 2)
         recv_until(ws, lambda m: m["type"] == "tick" and m["tick"] >= 30)
         assert login(client).status_code == 303
+        _committed(db_url, token, 30)  # the writer commits a little behind the ticks sent
         data = fetch(client, token)
         ((tick, status),) = run(db_url, "select tick, status from trials where token = :t",
                                 t=token)  # fmt: skip
