@@ -17,7 +17,6 @@ Run:  .venv/bin/python bench/endgame.py [--generator participants] [--commands 2
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -32,6 +31,7 @@ from app.participants import player as P  # noqa: E402
 from app.participants import trust as T  # noqa: E402
 from app.validity import participants as VP  # noqa: E402
 from app.validity import validation as V  # noqa: E402
+from bench.cells import cell_parser  # noqa: E402
 
 #: the player whose view is being decided on, and its view time (None between decisions)
 _NOW: dict[str, Any] = {"player": None, "t": 0.0}
@@ -96,11 +96,7 @@ def _instrument() -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--generator", default="participants")
-    ap.add_argument("--commands", type=float, default=22)
-    ap.add_argument("--participants", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=0)
+    ap = cell_parser(__doc__, "participants", 22)
     a = ap.parse_args()
     players: list[P.TrialPlayer] = []
     init = P.TrialPlayer.__init__

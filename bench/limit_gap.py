@@ -29,7 +29,6 @@ Run:  .venv/bin/python bench/limit_gap.py [--generator renewal] [--commands 25] 
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import os
 import sys
@@ -38,6 +37,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from bench.cells import cell_parser  # noqa: E402 (imports nothing of app: the grid is patched first)
 
 
 def _patch_grid(n: int) -> None:
@@ -59,11 +60,7 @@ def _patch_grid(n: int) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--generator", default="renewal")
-    ap.add_argument("--commands", type=float, default=25)
-    ap.add_argument("--participants", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=0)
+    ap = cell_parser(__doc__, "renewal", 25)
     ap.add_argument("--grid", type=int, default=21)
     ap.add_argument("--pilot", type=int, default=160, help="pilot size of the `pilot` section")
     ap.add_argument("--max-iter", type=int, default=200, help="iterations of the refits")

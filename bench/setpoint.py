@@ -12,7 +12,6 @@ Run:  .venv/bin/python bench/setpoint.py [--generator participants] [--commands 
 
 from __future__ import annotations
 
-import argparse
 import functools
 import sys
 from collections import Counter
@@ -34,6 +33,7 @@ from app.trust.outcomes import outcome_kind  # noqa: E402
 from app.validity import validation as V  # noqa: E402
 from app.validity.estimates import HALF_STEP, Estimates  # noqa: E402
 from app.validity.metrics import score  # noqa: E402
+from bench.cells import cell_parser  # noqa: E402
 
 SPREAD = hermegauss(5)
 
@@ -115,11 +115,7 @@ def rates(logs: list) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--generator", default="participants")
-    ap.add_argument("--commands", type=float, default=22)
-    ap.add_argument("--participants", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=0)
+    ap = cell_parser(__doc__, "participants", 22)
     a = ap.parse_args()
     spec = V.CellSpec(a.generator, a.commands, participants=a.participants, seed=a.seed)
     _, pilot, reported, people = V.cell_data(spec)
