@@ -4,6 +4,7 @@ in a process of its own with a time limit (``app/study/protocol/loader.py``, ``i
 
 from __future__ import annotations
 
+import os
 import re
 import time
 
@@ -169,18 +170,21 @@ def test_the_check_in_its_own_process_gives_the_same_answers():
 def test_a_check_over_its_time_is_killed():
     import psutil
 
-    before = {p.pid for p in psutil.Process().children()}
+    # the check is a child of multiprocessing's fork server, itself a child of this process
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
     started = time.monotonic()
     with pytest.raises(IsolatedTimeout, match=r"longer than 0\.5 s"):
         run_isolated(time.sleep, 3600, timeout=0.5)
     assert time.monotonic() - started < 3600
-    left = [p for p in psutil.Process().children() if p.pid not in before]
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
 
-    def the_check(p: psutil.Process) -> bool:  # not multiprocessing's resource tracker, which
-        try:  # the first spawned child starts and which lives as long as this process
-            return "resource_tracker" not in " ".join(p.cmdline())
+    def helper(p: psutil.Process) -> bool:  # the fork server or multiprocessing's resource
+        try:  # tracker, children of this process that live as long as it does; a forked check
+            # has the fork server's command line but is the fork server's child, not ours
+            line = " ".join(p.cmdline())
+            return p.ppid() == os.getpid() and ("forkserver" in line or "resource_tracker" in line)
         except psutil.NoSuchProcess:
             return False
 
     alive = [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
-    assert not [p for p in alive if the_check(p)]
+    assert not [p for p in alive if not helper(p)]

@@ -3,10 +3,13 @@
 The bounded loader (``loader.py``) keeps a check small, but a check is still pure-Python YAML
 and Pydantic work of up to 256 kB: it must not run in the thread that writes every trial and
 consent, nor on the event loop. :func:`check_isolated` runs :func:`parse_protocol` in a fresh
-child process (``spawn``: no fork of a threaded server) under a CPU-time and memory limit, and
-waits for it in the calling thread (the web layer calls it from a worker thread). The child says
-when it is ready, so the time limit counts the check only, not the start of a Python process
-(seconds on a busy machine). A child over its time is killed and the file is refused.
+child process under a CPU-time and memory limit, and waits for it in the calling thread (the web
+layer calls it from a worker thread). The children are forked by multiprocessing's fork server:
+a single-threaded process started once (no fork of the threaded server) that has imported this
+module and the loader, so a check starts in milliseconds instead of importing them again (about
+0.7 s of CPU, seconds on a busy machine); each check is still a process of its own, forked from
+the same untouched state. The child says when it is ready, so the time limit counts the check
+only, not the start of the fork server. A child over its time is killed and the file is refused.
 """
 
 from __future__ import annotations
@@ -66,7 +69,9 @@ def run_isolated(
     """``fn(*args)`` in a fresh child process; its result, or what it raised. Raises
     :class:`IsolatedTimeout` when it runs longer than ``timeout`` seconds (then it is killed),
     :class:`IsolatedFailure` when it dies without an answer. ``fn`` must be importable."""
-    ctx = multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    # what the fork server imports once, before its first fork (no effect once it runs)
+    ctx.set_forkserver_preload([__name__])
     ours, theirs = ctx.Pipe(duplex=False)
     cpu = int(timeout) + 2  # the kernel's own stop, should this process die meanwhile
     proc = ctx.Process(
