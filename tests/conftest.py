@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import sqlite3
+import subprocess
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -153,6 +154,41 @@ def start_app() -> Iterator[Callable[..., TestClient]]:
     yield start
     for client in reversed(started):
         client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def sartrust_here(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``sartrust_here(*args, cwd=None, env=None)``: the ``sartrust`` command's entry point
+    (``app.cli.main``, what the console script calls) run in this process, in ``cwd``, with
+    ``env`` over an environment without ``SARTRUST_`` variables; its exit status and what it
+    printed, as ``subprocess.run`` gives them. For the tests of what a command prints and
+    returns, where its process is not what is tested (a process of its own costs about 0.7 s of
+    CPU for its imports); ``SystemExit`` is turned into the status a process would exit with."""
+    from app.cli import main
+
+    def run(
+        *args: str, cwd: Path | None = None, env: dict[str, str] | None = None
+    ) -> subprocess.CompletedProcess[str]:
+        with monkeypatch.context() as patch:
+            for name in [n for n in os.environ if n.startswith("SARTRUST_")]:
+                patch.delenv(name)
+            for name, value in (env or {}).items():
+                patch.setenv(name, value)
+            if cwd is not None:
+                patch.chdir(cwd)
+            capsys.readouterr()
+            try:
+                code: int = main(list(args))
+            except SystemExit as exc:  # argparse's errors, ``raise SystemExit("message")``
+                if isinstance(exc.code, str):
+                    print(exc.code, file=sys.stderr)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            out = capsys.readouterr()
+        return subprocess.CompletedProcess(["sartrust", *args], code, out.out, out.err)
+
+    return run
 
 
 @pytest.fixture

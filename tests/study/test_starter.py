@@ -4,19 +4,11 @@ holding the defaults they claim."""
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 
 import pytest
 
 from app.study.protocol import Protocol, load_protocol, parse_protocol
 from app.study.protocol.starter import starter_text
-
-
-def sartrust(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], cwd=cwd, capture_output=True, text=True
-    )
 
 
 def uncommented(text: str) -> str:
@@ -30,14 +22,14 @@ def uncommented(text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def test_new_writes_a_protocol_the_loader_accepts(tmp_path):
-    done = sartrust("protocol", "new", "pilot-2027", cwd=tmp_path)
+def test_new_writes_a_protocol_the_loader_accepts(tmp_path, sartrust_here):
+    done = sartrust_here("protocol", "new", "pilot-2027", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     protocol = load_protocol(tmp_path / "pilot-2027.yaml")
     assert protocol.name == "pilot-2027"
     # what it leaves out is the paper's study
     assert protocol.main == Protocol().main and protocol.game == Protocol().game
-    checked = sartrust("protocol", "check", "pilot-2027.yaml", cwd=tmp_path)
+    checked = sartrust_here("protocol", "check", "pilot-2027.yaml", cwd=tmp_path)
     assert checked.returncode == 0 and "valid" in checked.stdout
 
 
@@ -55,12 +47,12 @@ def test_every_commented_setting_is_real_and_holds_the_default():
     assert p.attention_checks.enabled
 
 
-def test_new_refuses_to_overwrite_and_bad_names(tmp_path):
+def test_new_refuses_to_overwrite_and_bad_names(tmp_path, sartrust_here):
     (tmp_path / "mine.yaml").write_text("keep me\n")
-    done = sartrust("protocol", "new", "mine", cwd=tmp_path)
+    done = sartrust_here("protocol", "new", "mine", cwd=tmp_path)
     assert done.returncode == 2 and "exists" in done.stderr
     assert (tmp_path / "mine.yaml").read_text() == "keep me\n"
-    bad = sartrust("protocol", "new", "Not A Name", cwd=tmp_path)
+    bad = sartrust_here("protocol", "new", "Not A Name", cwd=tmp_path)
     assert bad.returncode == 2 and "not a protocol name" in bad.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.yaml"]
 

@@ -3,9 +3,8 @@ nothing."""
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
+from collections.abc import Callable
 
 import pytest
 
@@ -14,12 +13,12 @@ from tests.live.server_process import REPO
 KEY = "k" * 48
 
 
-def check(*args: str, env: dict[str, str] | None = None, cwd=None) -> subprocess.CompletedProcess:
-    clean = {k: v for k, v in os.environ.items() if not k.startswith("SARTRUST_")}
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", "check", *args], capture_output=True, text=True,
-        env={**clean, "PYTHONPATH": str(REPO), **(env or {})}, cwd=cwd or REPO, timeout=120,
-    )  # fmt: skip
+@pytest.fixture
+def check(sartrust_here) -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``check(*args, env=None, cwd=None)``: ``sartrust check`` in this process, in ``cwd``
+    (the checkout by default), with ``env`` and no other ``SARTRUST_`` variables
+    (``sartrust_here`` of tests/conftest.py)."""
+    return lambda *args, env=None, cwd=None: sartrust_here("check", *args, env=env, cwd=cwd or REPO)
 
 
 def lines(done: subprocess.CompletedProcess) -> dict[str, tuple[str, str]]:
@@ -33,7 +32,7 @@ def lines(done: subprocess.CompletedProcess) -> dict[str, tuple[str, str]]:
     return out
 
 
-def test_a_production_configuration_passes(tmp_path, migrated_database):
+def test_a_production_configuration_passes(tmp_path, migrated_database, check):
     database = migrated_database  # what `sartrust db upgrade` makes (tests/data/test_schema.py)
     env = {
         "SARTRUST_ENVIRONMENT": "production", "SARTRUST_SECRET_KEY": KEY,
@@ -54,7 +53,7 @@ def test_a_production_configuration_passes(tmp_path, migrated_database):
         assert found["disk space"][0] in ("ok", "warn")
 
 
-def test_what_to_fix_is_named_and_nothing_is_changed(tmp_path):
+def test_what_to_fix_is_named_and_nothing_is_changed(tmp_path, check):
     (tmp_path / "bad.yaml").write_text("name: b\nmain:\n  trials_per_condition: 0\n")
     env = {"SARTRUST_ENVIRONMENT": "production", "SARTRUST_PUBLIC_URL": "https://x.example"}
     db = f"sqlite:///{tmp_path / 'new.sqlite'}"
@@ -70,7 +69,7 @@ def test_what_to_fix_is_named_and_nothing_is_changed(tmp_path):
 
 
 @pytest.mark.slow
-def test_an_unreachable_database_and_bad_settings(tmp_path):
+def test_an_unreachable_database_and_bad_settings(tmp_path, check):
     done = check("--db", "postgresql+psycopg://nobody@127.0.0.1:1/none")
     assert done.returncode == 1
     level, detail = lines(done)["database"]
