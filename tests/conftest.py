@@ -8,6 +8,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,35 @@ from tests.pg import Cluster, start_or_skip
 # by git) are only read when their source is unchanged.
 sys.dont_write_bytecode = False
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+def _temporary_files_in_memory() -> None:
+    """The tests' temporary files (tmp_path, the SQLite databases of in-process apps and
+    servers, the PostgreSQL cluster) go to ``/dev/shm`` when it is a writable memory file
+    system with 2 GiB free (not a container's 64 MB one) and ``TMPDIR`` does not say otherwise:
+    every SQLite commit on a disk waits for its fsync, which the tests do not test (the code is
+    the same; the kernel makes the sync free). Measured on the loaded development machine:
+    tests/live with test_studies 39-43 s instead of 46 s (load average 7). ``TMPDIR=/tmp``
+    keeps them on the disk."""
+    shm = "/dev/shm"
+    try:
+        with open("/proc/mounts") as mounts:
+            memory = any(line.split()[1:3] == [shm, "tmpfs"] for line in mounts)
+        room = os.statvfs(shm)
+    except OSError:
+        return
+    if (
+        "TMPDIR" in os.environ
+        or not memory
+        or room.f_bavail * room.f_frsize < 2 * 1024**3
+        or not os.access(shm, os.W_OK)
+    ):
+        return
+    os.environ["TMPDIR"] = str(shm)  # for the xdist workers and the tests' subprocesses too
+    tempfile.tempdir = None  # tempfile reads TMPDIR again
+
+
+_temporary_files_in_memory()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
