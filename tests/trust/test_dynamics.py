@@ -161,9 +161,12 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
     b = np.clip(p.baseline_mean + p.baseline_sd * xb, 0, 1)
     theta = np.array([p.theta[n] for n in PARAMS.theta])
     state = np.zeros((RATE_NODES, BASE_NODES, len(GRID), len(GRID)))
-    for iu, ib, i, j in itertools.product(*(range(s) for s in state.shape)):
+    priors = []  # each baseline node's prior over the grid, and its sum
+    for ib in range(BASE_NODES):
         prior = [math.exp(-((GRID[k] - b[ib]) ** 2) / (2 * p.initial_sd**2)) for k in range(21)]
-        z = sum(prior)
+        priors.append((prior, sum(prior)))
+    for iu, ib, i, j in itertools.product(*(range(s) for s in state.shape)):
+        prior, z = priors[ib]
         state[iu, ib, i, j] = wu[iu] / wu.sum() * wb[ib] / wb.sum() * prior[i] * prior[j] / z**2
     log_z = 0.0
     marginals = []
