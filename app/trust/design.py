@@ -38,6 +38,11 @@ class TrialLog:
     (app.trust.outcomes: a success, a failure), in time order; `exposures` the stretches the
     view showed a robot idle (app.trust.outcomes.Exposure), in time order. The paper's model
     ignores both.
+
+    `started_at` and `ended_at` are when the trial began and ended in real time, in seconds on
+    one clock for all of a person's trials (a study's trial records' timestamps; None: not
+    known): the trust-dynamics model relaxes trust over the time between a person's trials
+    (``gap_between``). The game times above are the trial's own.
     """
 
     trial: str
@@ -46,12 +51,23 @@ class TrialLog:
     events: tuple[RelationalEvent, ...] = ()
     outcomes: tuple[Outcome, ...] = ()
     exposures: tuple[Exposure, ...] = ()
+    started_at: float | None = None
+    ended_at: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.start) and np.isfinite(self.end)):
             raise ValueError(f"trial {self.trial}: start and end must be finite")
         if self.end < self.start:
             raise ValueError(f"trial {self.trial}: end {self.end} before start {self.start}")
+        if (
+            self.started_at is not None
+            and self.ended_at is not None
+            and not self.started_at <= self.ended_at
+        ):
+            raise ValueError(
+                f"trial {self.trial}: ended at {self.ended_at} before it started "
+                f"({self.started_at})"
+            )
         last = self.start
         for n, e in enumerate(self.events, start=1):
             if e.time < last:
@@ -76,6 +92,21 @@ class TrialLog:
             raise ValueError(
                 f"trial {self.trial}: exposures must be in time order within the trial"
             )
+
+
+def gap_between(previous_end: float | None, trial: TrialLog) -> float:
+    """Seconds of real time from `previous_end` (the end of the person's previous trial, or
+    when the report read before this trial was given) to `trial`'s start: 0 when either is not
+    known. A clock that runs backwards is refused."""
+    if previous_end is None or trial.started_at is None:
+        return 0.0
+    gap = float(trial.started_at) - float(previous_end)
+    if not np.isfinite(gap) or gap < -1e-6:
+        raise ValueError(
+            f"trial {trial.trial} starts at {trial.started_at}, before {previous_end}, "
+            "the end of what came before it"
+        )
+    return max(gap, 0.0)
 
 
 def robots_of(trials: Iterable[TrialLog], human: str = HUMAN) -> tuple[str, ...]:
@@ -247,6 +278,7 @@ __all__ = [
     "TrialLog",
     "build_design",
     "check_robots",
+    "gap_between",
     "modelled_dyad",
     "risk_set",
     "robots_of",

@@ -6,7 +6,17 @@ log-rate offset ``u ~ N(0, rate_sd²)`` (talkativeness: it multiplies every comm
 talkative person is not read as distrustful) and a personal baseline trust
 ``b ~ N(baseline_mean, baseline_sd²)``. Per robot ``j`` a latent trust ``g_j`` in [0, 1]:
 
-- **start**: at the first trial, ``g_j ~ N(b, initial_sd²)``;
+- **start**: at the first trial, ``g_j ~ N(b + initial_offset, initial_sd²)`` (on the grid,
+  normalised there): a person's trust at the start of their first game lies ``initial_offset``
+  from their set point — people may start a game with robots they do not know below (or
+  above) where their trust settles; ``initial_offset`` 0 (the default) is the model whose start
+  is the set point itself;
+- **between trials**: ``start_trial(gap=s)`` applies the relaxation below over the `s`
+  seconds of real time between the filter's last information (the previous trial's end, or
+  the report read at the start) and the trial's start, taken from the trials' timestamps
+  (app.trust.design.TrialLog ``started_at``/``ended_at``); nothing is seen then, so nothing
+  else moves trust; a gap of 0 (unknown times) is the model in which nothing happens between
+  trials;
 - **outcomes**: at each outcome of robot ``j`` the view shows (its messages ``comply``,
   ``refuse``, ``report``, ``repair``; a ``success`` or ``failure`` seen on the map,
   app.trust.outcomes) trust moves by the kind's gain ``a``: ``g ← g + a (1 − g)`` for ``a ≥ 0``
@@ -116,6 +126,7 @@ class DynamicsParams:
     experience_memory: float = 1.0
     command_weight: float = 1.0
     drain: float = 0.0
+    initial_offset: float = 0.0
 
     def __post_init__(self) -> None:
         missing = [n for n in STATISTIC_NAMES if n not in self.theta]
@@ -145,6 +156,8 @@ class DynamicsParams:
             )
         if not 0.0 <= self.baseline_mean <= 1.0:
             raise ValueError(f"baseline_mean must be in [0, 1], got {self.baseline_mean}")
+        if not -1.0 <= float(self.initial_offset) <= 1.0:
+            raise ValueError(f"initial_offset must be in [-1, 1], got {self.initial_offset}")
 
     def gain(self, kind: str) -> float:
         return float(self.gains.get(kind, DEFAULT_GAINS[kind]))
@@ -172,6 +185,7 @@ class DynamicsParams:
             "experience_memory": float(self.experience_memory),
             "command_weight": float(self.command_weight),
             "drain": float(self.drain),
+            "initial_offset": float(self.initial_offset),
         }
 
     @classmethod
@@ -256,6 +270,14 @@ def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.nda
 def drain_gain(params: DynamicsParams, seconds: float) -> float:
     """The negative gain of `seconds` seen idle: ``g + a g = g e^{−drain·seconds}``."""
     return float(math.expm1(-float(params.drain) * float(seconds)))
+
+
+def initial_prior(params: DynamicsParams, b: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
+    """Per baseline node ``b[i]`` the prior of a first trial's trust on the grid (rows sum
+    to 1): ``N(b + initial_offset, initial_sd²)`` at the grid points, normalised."""
+    centre = np.asarray(b, dtype=float)[:, None] + float(params.initial_offset)
+    prior = np.exp(-((grid[None, :] - centre) ** 2) / (2 * params.initial_sd**2))
+    return prior / prior.sum(axis=1, keepdims=True)
 
 
 def relax_kernel(
@@ -394,9 +416,7 @@ class DynamicsCore:
 
     def start(self) -> None:
         """A fresh person: the prior over (u, b, g)."""
-        p = self.params
-        prior_g = np.exp(-((GRID[None, :] - self.b[:, None]) ** 2) / (2 * p.initial_sd**2))
-        prior_g /= prior_g.sum(axis=1, keepdims=True)  # (B, G)
+        prior_g = initial_prior(self.params, self.b)  # (B, G)
         shape = (RATE_NODES, BASE_NODES, len(GRID))
         self.alpha = [np.array(np.broadcast_to(prior_g, shape)) for _ in range(self.n)]
         self.scale = [np.zeros(shape[:2]) for _ in range(self.n)]
@@ -614,14 +634,26 @@ class DynamicsFilter:
         self.core.jump(r, kind)
 
     def start_trial(
-        self, trial: str = "1", start: float = 0.0, g0: Mapping[str, float] | None = None
+        self,
+        trial: str = "1",
+        start: float = 0.0,
+        g0: Mapping[str, float] | None = None,
+        gap: float = 0.0,
     ) -> list[DynamicsResult]:
+        """Begin a trial: fresh (the person's prior, then `g0` read as a report) for the first
+        trial or without carry-over, else from the carried state; then `gap` seconds of
+        relaxation (the real time since the filter's last information: the previous trial's
+        end, or the report `g0`), before the trial's first window."""
+        if not math.isfinite(gap) or gap < 0:
+            raise ValueError(f"the gap before a trial must be a finite s >= 0, got {gap}")
         if not self.core.started or not self.carry_over:
             self._do(Op("start"))
             if g0:
                 for r, robot in enumerate(self.robots):
                     if robot in g0:
                         self._do(Op("report", r, value=float(g0[robot])))
+        if gap > 0:
+            self._do(Op("relax", value=float(gap)))
         self._tracker = StatisticsTracker(self.robots, human=self.human, memory=self.memory)
         self.trial = trial
         self._n_window = 0
@@ -784,6 +816,7 @@ __all__ = [
     "Op",
     "continuous_quantile",
     "drain_gain",
+    "initial_prior",
     "jump_kernel",
     "relax_kernel",
     "replay",
@@ -880,8 +913,7 @@ class TapeBatch:
         core = DynamicsCore(params, self.n)  # its kernels and nodes
         g = len(GRID)
         p, r = self.n_people, self.n
-        prior_g = np.exp(-((GRID[None, :] - core.b[:, None]) ** 2) / (2 * params.initial_sd**2))
-        prior_g /= prior_g.sum(axis=1, keepdims=True)
+        prior_g = initial_prior(params, core.b)
         alpha = np.array(np.broadcast_to(prior_g, (p, r, RATE_NODES, BASE_NODES, g)))
         scale = np.zeros((p, r, RATE_NODES, BASE_NODES))
         constant = np.zeros(p)

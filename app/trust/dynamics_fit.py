@@ -35,7 +35,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from app.constants import ROBOTS
-from app.trust.design import TrialLog
+from app.trust.design import TrialLog, gap_between
 from app.trust.dynamics import (
     DynamicsCore,
     DynamicsFilter,
@@ -57,12 +57,27 @@ GAIN_BOUND = 0.9
 @dataclass(frozen=True)
 class PersonData:
     """One person's trials (in order), the reports given after each (None: none) and,
-    optionally, a report given before the first trial."""
+    optionally, a report given before the first trial and when it was given (`initial_at`, on
+    the clock of the trials' ``started_at``/``ended_at``; None: not known)."""
 
     pid: str
     trials: Sequence[TrialLog]
     reports: Sequence[Mapping[str, float] | None]
     initial: Mapping[str, float] | None = None
+    initial_at: float | None = None
+
+
+def trial_gaps(trials: Sequence[TrialLog], initial_at: float | None = None) -> list[float]:
+    """Per trial, the seconds of real time the filter relaxes before it (``start_trial``'s
+    `gap`): from the previous trial's end, or for the first from `initial_at` (when the report
+    read before it was given; None: nothing before it), by the trials' timestamps
+    (app.trust.design.gap_between: 0 where a time is not known)."""
+    out = []
+    previous = initial_at
+    for trial in trials:
+        out.append(gap_between(previous, trial))
+        previous = trial.ended_at
+    return out
 
 
 # -- the free parameters -----------------------------------------------------------------------
@@ -116,6 +131,11 @@ SCALAR_PRIORS: dict[str, tuple[str, float]] = {
     "report_sd": ("log", 0.5),
     "rate_sd": ("log", 0.5),
     "baseline_mean": ("logit", 1.0),
+    # trust at the start of a person's first game, from their set point: a population value
+    # (one practice game per person shows where trust starts and where it relaxes to, by the
+    # time course of its commands and the report at its end; a person's own offset would need
+    # several first games), sd 0.25 on the trust scale around the population's (0: none)
+    "initial_offset": ("identity", 0.25),
 }
 #: held at the population value, never fitted: a pilot of practice trials without sudden
 #: changes cannot tell them (sudden change against diffusion; the spread of the start against
@@ -213,8 +233,9 @@ def person_tape(
 ) -> list[Op]:
     """The filter's operations on one person's data (the endogenous statistics of `params`)."""
     filt = DynamicsFilter(params, robots, human=human, memory=memory, record=True)
+    gaps = trial_gaps(person.trials, person.initial_at if person.initial else None)
     for k, trial in enumerate(person.trials):
-        filt.start_trial(trial.trial, trial.start, person.initial if k == 0 else None)
+        filt.start_trial(trial.trial, trial.start, person.initial if k == 0 else None, gaps[k])
         run_trial(filt, trial, window)
         report = person.reports[k] if k < len(person.reports) else None
         if report:
@@ -721,4 +742,5 @@ __all__ = [
     "person_tape",
     "report_log_predictive",
     "run_trial",
+    "trial_gaps",
 ]

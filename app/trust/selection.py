@@ -63,6 +63,7 @@ from app.trust.dynamics_fit import (
     fit_dynamics,
     report_log_predictive,
     run_trial,
+    trial_gaps,
 )
 from app.trust.errors import TrustModelError
 from app.trust.events import HUMAN
@@ -238,8 +239,9 @@ def dynamics_predictions(
     for p in people:
         filt = DynamicsFilter(params, robots, human=human, memory=memory)
         mine: Predictions = []
+        gaps = trial_gaps(p.trials, p.initial_at if p.initial else None)
         for k, trial in enumerate(p.trials):
-            filt.start_trial(trial.trial, trial.start, p.initial if k == 0 else None)
+            filt.start_trial(trial.trial, trial.start, p.initial if k == 0 else None, gaps[k])
             last: dict[str, float] = {}
 
             def keep(t_k: float, results: list, last: dict[str, float] = last) -> None:

@@ -2,7 +2,7 @@
 playing the real game, its latent trust the ground truth.
 
 Each participant plays one practice trial (robots at autonomy 0.9 and 0.1, as in the study) and
-answers the trust survey (the filter's G0), then `n_trials` main trials with both robots at
+answers the trust survey (the filter's G0) at its end, then `n_trials` main trials with both robots at
 autonomy 0.5, answering the trust probe after each. Its latent trust is moved by what it sees
 (app.participants.trust) and drives its commands through its own hazard. For a drop, at a time
 in 30-120 s of one trial the participant sees R1 fail badly: three ``failure`` steps of its own
@@ -10,7 +10,10 @@ trust model in a row (each takes the participant's sensitivity × 0.25 of the tr
 model then lets trust relax back toward its set point (time constant 60 s), so these drops are
 transient, as that model says they are. Each trial's log carries, besides the messages and the
 outcomes, the stretches the view showed a robot idle (app.autonomy.seen.IdleWatch, computed
-from the views as the platform computes it; the participant's own judgement is not read). The `tempo` multiplies the command hazard (its
+from the views as the platform computes it; the participant's own judgement is not read), and its real times
+(``started_at``/``ended_at`` on one clock per participant, the practice from 0): each trial
+starts the participant's intermission (app.participants.participant.INTERMISSION, 30 s) after
+the previous one ended, as the participant's trust relaxes over it. The `tempo` multiplies the command hazard (its
 baselines move by ``log(tempo)``; at most one command per 2 s, as the model has it).
 """
 
@@ -27,6 +30,7 @@ from app.game.scenario import generate_scenario
 from app.game.settings import DEFAULT_SETTINGS
 from app.participants import ParticipantSettings
 from app.participants import SyntheticParticipant as Person
+from app.participants.participant import INTERMISSION
 from app.participants.settings import PARTICIPANT_THETA, CommandSettings
 from app.trust.design import TrialLog
 from app.trust.outcomes import FAILURE, SUCCESS, Outcome
@@ -51,6 +55,7 @@ def _play(
     autonomy: dict[str, float],
     drop_at: float | None = None,
     condition: str | None = "main",
+    started_at: float | None = None,
 ) -> tuple[TrialLog, TruePath, float | None]:
     player = person.start_trial(condition)
     game = Game(generate_scenario(seed, DEFAULT_SETTINGS), DEFAULT_SETTINGS, autonomy, seed)
@@ -86,6 +91,8 @@ def _play(
         tuple(e for e in game.relational_log if e.time <= end),
         tuple(seen),
         tuple(x for x in watch.exposures if x.time <= end),
+        started_at,
+        None if started_at is None else started_at + end,
     )
     times = tuple(t for t, _ in player.trust_log)
     values = tuple(dict(v) for _, v in player.trust_log)
@@ -107,23 +114,36 @@ def participants_participant(
 ) -> SyntheticParticipant:
     del duration
     person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
-    _play(
+    practice, _, _ = _play(
         person,
         f"{pid}-practice",
         int(rng.integers(SEED_MAX + 1)),
         PRACTICE_AUTONOMY,
         condition=None,
+        started_at=0.0,
     )
     reported = _ratings(person)
+    # the study's clock: each trial starts the participant's intermission after the last
+    # ended (its trust relaxes over it, app.participants.participant), as a study's trial
+    # records' timestamps would say
+    assert practice.ended_at is not None
+    clock = practice.ended_at
     drop_trial = int(rng.integers(n_trials)) if drop else None
     trials = []
     for k in range(n_trials):
         drop_at = float(rng.uniform(30.0, 120.0)) if k == drop_trial else None
         log, truth, dropped_at = _play(
-            person, f"{pid}-{k + 1}", int(rng.integers(SEED_MAX + 1)), MAIN_AUTONOMY, drop_at
+            person,
+            f"{pid}-{k + 1}",
+            int(rng.integers(SEED_MAX + 1)),
+            MAIN_AUTONOMY,
+            drop_at,
+            started_at=clock + INTERMISSION,
         )
+        assert log.ended_at is not None
+        clock = log.ended_at
         trials.append(SyntheticTrial(log, truth, _ratings(person), dropped_at))
-    return SyntheticParticipant(pid, reported, tuple(trials), drop_trial)
+    return SyntheticParticipant(pid, reported, tuple(trials), drop_trial, practice.ended_at)
 
 
 def participants_practice(

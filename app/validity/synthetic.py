@@ -46,6 +46,9 @@ class SyntheticParticipant:
     reported: Mapping[str, float]  # reported after practice: the filter's G0
     trials: tuple[SyntheticTrial, ...]
     drop_trial: int | None  # index of the trial with R1's drop (None: no drop)
+    #: when `reported` was given, on the clock of the trials' ``started_at``/``ended_at``
+    #: (None: the generator keeps no real times)
+    reported_at: float | None = None
 
 
 __all__ = ["SyntheticParticipant", "SyntheticTrial", "TruePath"]

@@ -243,14 +243,17 @@ class DynamicsConfig:
 
     def run(self, params: DynamicsParams, p: SyntheticParticipant) -> Estimates:
         from app.trust.dynamics import DynamicsFilter
-        from app.trust.dynamics_fit import run_trial
+        from app.trust.dynamics_fit import run_trial, trial_gaps
 
         ts = self.settings
         filt = DynamicsFilter(params, ROBOTS, memory=ts.memory)
         out = Estimates()
+        # the real time between the trials (and since the report after practice) by the
+        # trials' timestamps, as the live loop takes it from the trial records
+        gaps = trial_gaps([t.log for t in p.trials], p.reported_at)
         for k, trial in enumerate(p.trials):
             log = trial.log
-            filt.start_trial(log.trial, log.start, p.reported if k == 0 else None)
+            filt.start_trial(log.trial, log.start, p.reported if k == 0 else None, gaps[k])
 
             def collect(t_k: float, results: list, tid: str = log.trial) -> None:
                 for r in results:
