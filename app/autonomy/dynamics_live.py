@@ -91,16 +91,19 @@ class LiveDynamics:
         *,
         state: Mapping[str, Mapping[str, Any]] | None = None,
         reports: Mapping[str, float] | None = None,
+        gap: float = 0.0,
     ) -> list[DynamicsWindow]:
         """Begin the trial: from a carried `state` (then `reports`, a probe answered after the
-        previous trial, are read as reports first), else fresh with `g0` read as a report."""
+        previous trial, are read as reports first), else fresh with `g0` read as a report;
+        then `gap` s of relaxation (the real time since the previous trial's end, or since the
+        report `g0`, from the trial records: app.study.trials.carry_over)."""
         if state is not None:
             self.restore(state)
             if reports:
                 self.filter.observe_report(reports)
-            results = self.filter.start_trial(trial, start, None)
+            results = self.filter.start_trial(trial, start, None, gap)
         else:
-            results = self.filter.start_trial(trial, start, g0)
+            results = self.filter.start_trial(trial, start, g0, gap)
         return self._keep(results)
 
     def _keep(self, results: list[DynamicsResult]) -> list[DynamicsWindow]:

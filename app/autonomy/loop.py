@@ -52,6 +52,14 @@ class LoopState:
     dynamics: dict[str, dict[str, Any]] | None = None
     #: trust-dynamics: a probe answered after the previous trial, read as reports first
     reports: dict[str, float] | None = None
+    #: trust-dynamics: the s of real time between the previous trial's end (for a condition's
+    #: first trial: the report after practice) and this trial's creation, by the trial records
+    #: (app.study.trials.carry_over); trust relaxes over it. None: not known (nothing happens)
+    gap: float | None = None
+    #: trust-dynamics: the s of real time between the report after practice (the end of the
+    #: participant's last practice trial) and this trial's creation: a trial started fresh from
+    #: that report (a condition's first, or any without carry-over) relaxes over it
+    report_gap: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -63,6 +71,10 @@ class LoopState:
             out["dynamics"] = self.dynamics
         if self.reports is not None:
             out["reports"] = self.reports
+        if self.gap is not None:
+            out["gap"] = self.gap
+        if self.report_gap is not None:
+            out["report_gap"] = self.report_gap
         return out
 
     @classmethod
@@ -75,6 +87,8 @@ class LoopState:
             detector=dict(data.get("detector") or {}),
             dynamics=data.get("dynamics"),
             reports=data.get("reports"),
+            gap=None if data.get("gap") is None else float(data["gap"]),
+            report_gap=None if data.get("report_gap") is None else float(data["report_gap"]),
         )
 
 
@@ -144,12 +158,19 @@ class AutonomyLoop:
 
             params = DynamicsParams.from_dict(dynamics) if dynamics else DynamicsParams()
             self.filter = LiveDynamics(params, self.robots, memory=ts.memory)
+            # the real time since the last information: the previous trial's end, or the report
             if self.carry_over and state.dynamics:  # the previous trial's whole state
                 window0 = self.filter.start_trial(
-                    trial, 0.0, state=state.dynamics, reports=state.reports
+                    trial,
+                    0.0,
+                    state=state.dynamics,
+                    reports=state.reports,
+                    gap=float(state.gap or 0.0),
                 )
             else:
-                window0 = self.filter.start_trial(trial, 0.0, self.reported)
+                window0 = self.filter.start_trial(
+                    trial, 0.0, self.reported, gap=float(state.report_gap or 0.0)
+                )
         else:
             self.filter = ts.make_filter(theta, self.robots, carry_over=False)
             carried = state.posterior if (self.carry_over and state.posterior) else None

@@ -3,12 +3,13 @@ the controller configuration of a main-phase trial, carried over from the condit
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session
 
 from app.autonomy.loop import LoopState
-from app.data.base import utcnow
+from app.data.base import aware, utcnow
 from app.data.models import Trial, TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
@@ -98,7 +99,11 @@ class StudyTrials:
         else:
             assert slot.condition is not None
             strategy = self.protocol.condition(slot.condition).strategy
-            config = await self.main_config(p, slot.condition, slot.index, strategy)
+            # the trial's creation time, written to its record: the gap since the previous
+            # trial is read from the same timestamps offline
+            created = utcnow()
+            kwargs["created_at"] = created
+            config = await self.main_config(p, slot.condition, slot.index, strategy, created)
             loop = study_controller.build_loop(config)
             kwargs["autonomy"] = {r: d.autonomy for r, d in loop.start.items()}
             if strategy != "baseline":  # repair from the first tick (initial windows)
@@ -139,16 +144,24 @@ class StudyTrials:
         return new
 
     async def main_config(
-        self, p: ParticipantView, condition: str, index: int, strategy: str
+        self,
+        p: ParticipantView,
+        condition: str,
+        index: int,
+        strategy: str,
+        at: datetime | None = None,
     ) -> dict[str, Any]:
-        """The study controller's configuration of the participant's main-phase trial."""
+        """The study controller's configuration of the participant's main-phase trial (`at`:
+        the trial's ``created_at``, from which the trust-dynamics model takes the real time
+        since the previous trial)."""
         grounding = p.grounding or {}
         theta = grounding.get("theta") or dict(self.protocol.trust.theta_pop)
         reported = p.reported_trust or dict.fromkeys(ROBOTS, 0.5)
         ts, probe = self.protocol.trust, self.protocol.trust_probe
         reanchor = probe if (ts.probe_observation and probe.enabled) else None
+        at = at if ts.trust_model == DYNAMICS else None  # only this model uses the time
         state = await self.manager.read(
-            lambda s: carry_over(s, p.id, condition, index, reanchor, ts.probe_sd)
+            lambda s: carry_over(s, p.id, condition, index, reanchor, ts.probe_sd, at)
         )
         source = self.trust_source if strategy != "baseline" else None
         if source is not None and source.get("kind") == "latent":
@@ -169,6 +182,23 @@ class StudyTrials:
         )
 
 
+def _seconds(later: datetime | None, earlier: datetime | None) -> float | None:
+    if later is None or earlier is None:
+        return None
+    return max((aware(later) - aware(earlier)).total_seconds(), 0.0)
+
+
+def report_time(s: Session, participant_id: int) -> datetime | None:
+    """When the participant's report after practice was given: the end of their last
+    practice trial (None: not known)."""
+    practice = study_repo.study_trials(s, participant_id, phase="practice")
+    for st in reversed(practice):
+        trial = trials_repo.latest_trial_by_id(s, st.trial_id)
+        if trial is not None and trial.ended_at is not None:
+            return trial.ended_at
+    return None
+
+
 def carry_over(
     s: Session,
     participant_id: int,
@@ -176,18 +206,24 @@ def carry_over(
     index: int,
     probe: Any = None,
     probe_sd: float = 0.15,
+    at: datetime | None = None,
 ) -> LoopState:
     """The state the condition's previous trial ended with (empty for its first trial).
 
     With `probe` (the protocol's trust probe, when `trust.probe_observation` is on) the probe
     answered after that trial re-anchors the carried posterior (app.trust.priors.probe_update).
+    With `at` (the new trial's ``created_at``) the real time since the previous trial's
+    ``ended_at`` (``gap``) and since the report after practice (``report_gap``), from the
+    trial records: the trust-dynamics model relaxes trust over it.
     """
+    report_gap = _seconds(at, report_time(s, participant_id)) if at is not None else None
     if index <= 1:
-        return LoopState()
+        return LoopState(report_gap=report_gap)
     prev = study_repo.condition_trial(s, participant_id, condition=condition, index=index - 1)
     trial = trials_repo.latest_trial_by_id(s, prev.trial_id) if prev is not None else None
     if trial is None:
-        return LoopState(trials=index - 1)
+        return LoopState(trials=index - 1, report_gap=report_gap)
+    gap = _seconds(at, trial.ended_at) if at is not None else None
     posterior: dict[str, list[float]] = {}
     detector: dict[str, dict[str, Any]] = {}
     dynamics: dict[str, dict[str, Any]] = {}  # trust-dynamics: the filter's whole state
@@ -218,6 +254,8 @@ def carry_over(
         detector=detector,
         dynamics=dynamics if len(dynamics) == len(ROBOTS) else None,
         reports=reports or None,
+        gap=gap,
+        report_gap=report_gap,
     )
 
 

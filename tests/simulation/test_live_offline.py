@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,24 @@ def _log(db: Path, url: str, trial_id: int, name: str) -> TrialLog:
     finally:
         engine.dispose()
     return TrialLog(name, 0.0, float(end), events, outcomes)
+
+
+def _time(db: Path, column: str, trial_id: int) -> datetime:
+    """A trial record's timestamp (UTC)."""
+    ((value,),) = _rows(db, f"select {column} from trials where id = ?", trial_id)
+    t = datetime.fromisoformat(str(value))
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
+
+
+def _practice_end(db: Path, participant_id: int) -> datetime:
+    """When the report after practice was given: the end of the last practice trial."""
+    rows = _rows(
+        db,
+        "select trial_id from study_trials where participant_id = ? and phase = 'practice'"
+        ' order by "index"',
+        participant_id,
+    )
+    return _time(db, "ended_at", rows[-1][0])
 
 
 def _stored(db: Path, trial_id: int) -> list[tuple]:
@@ -120,16 +139,23 @@ DYNAMICS_CASES = {
 def test_live_trust_dynamics_windows_equal_the_offline_filter(tmp_path, case):
     protocol, db, url = _simulate(tmp_path, DYNAMICS_CASES[case])
     ts = protocol.trust
-    compared = states = 0
+    compared = states = gaps = 0
     for pid, cond, tids, reported, grounding in _conditions(db):
         assert grounding["model"] == "trust-dynamics"
         params = DynamicsParams.from_dict(grounding["dynamics"])
         filt = DynamicsFilter(params, ROBOTS, memory=ts.memory, carry_over=ts.carry_over)
+        reported_at = _practice_end(db, pid)
         for k, tid in enumerate(tids):
             log = _log(db, url, tid, f"{cond}{k + 1}")
             got: list = []
             first = k == 0 or not ts.carry_over
-            filt.start_trial(log.trial, 0.0, reported if first else None)
+            # the real time since the filter's last information, from the trial records: the
+            # previous trial's end, or (a fresh start) the report after practice
+            since = reported_at if first else _time(db, "ended_at", tids[k - 1])
+            gap = (_time(db, "created_at", tid) - since).total_seconds()
+            assert gap > 0
+            gaps += 1
+            filt.start_trial(log.trial, 0.0, reported if first else None, gap)
             run_trial(filt, log, ts.window, lambda t, res, got=got: got.extend((t, r) for r in res))
             stored = _stored(db, tid)
             assert len(stored) == len(got) > 0
@@ -151,6 +177,7 @@ def test_live_trust_dynamics_windows_equal_the_offline_filter(tmp_path, case):
                     filt.observe_report(probe)
     assert compared > 50
     assert states > 0
+    assert gaps >= 6
 
 
 def test_live_paper_filter_windows_equal_the_offline_filter(tmp_path):

@@ -150,11 +150,14 @@ def _stretch_factor(p: DynamicsParams, n_cmd: int, log_rates, hazard):
     return np.exp(log_rates + log_w) ** p.command_weight
 
 
-def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
+def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0, initial_at=None):
     """log p(data) and every window-end marginal, over state[u, b, g1, g2] from the definition.
 
     A robot's commands are taken in stretches (from one of its outcomes, or a window end, to
-    the next), each stretch's likelihood over the state applied when it closes."""
+    the next), each stretch's likelihood over the state applied when it closes. The first
+    trial's trust starts around ``b + initial_offset``; before each trial whose real start
+    (``started_at``) is known, the state relaxes over the seconds since the previous trial's
+    ``ended_at`` (the first: since `initial_at`, when `g0` was reported)."""
     xu, wu = hermegauss(RATE_NODES)
     xb, wb = hermegauss(BASE_NODES)
     u = p.rate_sd * xu
@@ -162,7 +165,8 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
     theta = np.array([p.theta[n] for n in PARAMS.theta])
     state = np.zeros((RATE_NODES, BASE_NODES, len(GRID), len(GRID)))
     for iu, ib, i, j in itertools.product(*(range(s) for s in state.shape)):
-        prior = [math.exp(-((GRID[k] - b[ib]) ** 2) / (2 * p.initial_sd**2)) for k in range(21)]
+        centre = b[ib] + p.initial_offset
+        prior = [math.exp(-((GRID[k] - centre) ** 2) / (2 * p.initial_sd**2)) for k in range(21)]
         z = sum(prior)
         state[iu, ib, i, j] = wu[iu] / wu.sum() * wb[ib] / wb.sum() * prior[i] * prior[j] / z**2
     log_z = 0.0
@@ -211,7 +215,20 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
     if g0:
         observe(_report(g0["R1"], p.report_sd)[None, None, :, None])
         observe(_report(g0["R2"], p.report_sd)[None, None, None, :])
+
+    def relax(dt):
+        nonlocal state
+        new = np.zeros_like(state)
+        for ib in range(BASE_NODES):
+            k = _relax(p, b[ib], dt)
+            new[:, ib] = np.einsum("ik,jl,ukl->uij", k, k, state[:, ib])
+        state = new
+
+    previous_end = initial_at if g0 else None
     for n_trial, trial in enumerate(trials):
+        if trial.started_at is not None and previous_end is not None:
+            relax(trial.started_at - previous_end)  # the time between: nothing seen
+        previous_end = trial.ended_at
         events = list(trial.events)
         bounds = window_bounds(trial.start, trial.end, window)
         # the pieces: (time, kind, payload) in the filter's order
@@ -252,12 +269,7 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0):
                     continue
                 close(0)
                 close(1)
-                dt = t - win_start
-                new = np.zeros_like(state)
-                for ib in range(BASE_NODES):
-                    k = _relax(p, b[ib], dt)
-                    new[:, ib] = np.einsum("ik,jl,ukl->uij", k, k, state[:, ib])
-                state = new
+                relax(t - win_start)
                 win_start = t
                 tot = state.sum()
                 marginals.append((state.sum(axis=(0, 1, 3)) / tot, state.sum(axis=(0, 1, 2)) / tot))
@@ -563,3 +575,101 @@ def test_fit_and_infer_on_files(two_trials, tmp_path, capsys):
     assert "needs --model trust-dynamics" in capsys.readouterr().err
     assert main(["fit", *files[:5], "--exposures", str(tmp_path / "exposures.csv")]) == 2
     assert "--exposures needs --model trust-dynamics" in capsys.readouterr().err
+
+
+# -- where trust starts, and the time between trials -------------------------------------------
+#: the two trials with their real times: 30 s after the report before them, 60 s apart
+TIMED = [
+    replace(_trial("a"), started_at=100.0, ended_at=127.0),
+    replace(_trial("b", shift=0.5), started_at=187.0, ended_at=214.0),
+]
+
+
+@pytest.mark.parametrize(
+    "params",
+    [PARAMS.replace(initial_offset=-0.2), IDLE.replace(initial_offset=0.15)],
+    ids=["poisson", "idle-drain+extensions"],
+)
+def test_initial_offset_and_the_time_between_trials_equal_the_joint_brute_force(params):
+    from app.trust.dynamics_fit import trial_gaps
+
+    g0 = {"R1": 0.7, "R2": 0.3}
+    reports = [{"R1": 0.8, "R2": 0.2}, None]
+    log_z, want = brute_force(params, TIMED, g0, reports, initial_at=70.0)
+    gaps = trial_gaps(TIMED, 70.0)
+    assert gaps == [30.0, 60.0]
+    filt = DynamicsFilter(params, ROBOTS, record=True)
+    got = []
+    for k, trial in enumerate(TIMED):
+        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None, gaps[k])
+        run_trial(filt, trial, 10.0, lambda t, res: got.append(tuple(r.posterior for r in res)))
+        if reports[k]:
+            filt.observe_report(reports[k])
+    assert filt.log_evidence == pytest.approx(log_z, abs=1e-9)
+    assert len(got) == len(want) == 6
+    for (g1, g2), (w1, w2) in zip(got, want, strict=True):
+        np.testing.assert_allclose(g1, w1, atol=1e-10)
+        np.testing.assert_allclose(g2, w2, atol=1e-10)
+    # the fit's tape (person_tape takes the same gaps) and its batch give the same evidence
+    person = PersonData("x", TIMED, reports, initial=g0, initial_at=70.0)
+    tape = person_tape(params, person)
+    assert tape == filt.tape
+    assert TapeBatch([tape], 2).log_evidence(params) == pytest.approx(log_z, abs=1e-9)
+    # both matter: without the times (nothing between trials), or with the start at the set
+    # point, the evidence is another
+    untimed, _ = brute_force(params, [replace(t, started_at=None) for t in TIMED], g0, reports)
+    assert abs(untimed - log_z) > 1e-3
+    at_set_point, _ = brute_force(
+        params.replace(initial_offset=0.0), TIMED, g0, reports, 10.0, 70.0
+    )
+    assert abs(at_set_point - log_z) > 1e-3
+
+
+def test_the_time_between_trials_is_read_from_their_timestamps():
+    from app.trust.design import gap_between
+    from app.trust.dynamics_fit import trial_gaps
+
+    assert trial_gaps(TIMED) == [0.0, 60.0]  # nothing known before the first trial
+    assert trial_gaps([replace(t, started_at=None, ended_at=None) for t in TIMED]) == [0.0, 0.0]
+    with pytest.raises(ValueError, match="before"):
+        gap_between(200.0, TIMED[1])  # a clock that runs backwards
+    with pytest.raises(ValueError, match="gap"):
+        DynamicsFilter(PARAMS, ROBOTS).start_trial("a", 0.0, None, -1.0)
+    with pytest.raises(ValueError, match="initial_offset"):
+        PARAMS.replace(initial_offset=1.5)
+    # parameters written before the offset existed still load (the model without it)
+    old = {k: v for k, v in PARAMS.to_dict().items() if k != "initial_offset"}
+    assert DynamicsParams.from_dict(old).initial_offset == 0.0
+    back = DynamicsParams.from_dict(PARAMS.replace(initial_offset=-0.1).to_dict())
+    assert back.to_dict() == PARAMS.replace(initial_offset=-0.1).to_dict()
+
+
+def test_initial_offset_fit_equals_the_brute_force_optimum(two_trials):
+    """The offset of the first trial's trust from the set point, fitted alone (MAP, its normal
+    prior of sd 0.25 around 0) on a pilot of one game per person with a report after it,
+    against a bounded scalar optimum of the brute-force marginal likelihood."""
+    from scipy.optimize import minimize_scalar
+
+    from app.trust.dynamics_fit import SCALAR_PRIORS
+
+    kind, sd = SCALAR_PRIORS["initial_offset"]
+    assert kind == "identity"
+    people = [
+        PersonData("x", two_trials[:1], [{"R1": 0.2, "R2": 0.3}]),
+        PersonData("y", two_trials[1:], [{"R1": 0.3, "R2": 0.2}]),
+        PersonData("z", two_trials[:1], [{"R1": 0.4, "R2": 0.3}]),
+    ]
+    fit = fit_dynamics(
+        people, population=PARAMS, free_names=["initial_offset"], standard_errors=False
+    )
+
+    def objective(x):
+        p = PARAMS.replace(initial_offset=x)
+        prior = 0.5 * (x / sd) ** 2
+        return -sum(brute_force(p, q.trials, None, q.reports)[0] for q in people) + prior
+
+    ref = minimize_scalar(objective, bounds=(-0.9, 0.9), method="bounded", options={"xatol": 1e-9})
+    assert fit.estimate["initial_offset"] < -0.05  # reports below the set point of 0.6
+    assert fit.estimate["initial_offset"] == pytest.approx(ref.x, abs=1e-4)
+    assert -fit.log_posterior == pytest.approx(ref.fun, abs=1e-7)
+    assert fit.params.initial_offset == fit.estimate["initial_offset"]

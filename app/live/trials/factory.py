@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Mapping
+from datetime import datetime
 from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -81,6 +82,7 @@ class TrialFactory:
         controller: str | None = None,
         controller_config: dict[str, Any] | None = None,
         on_disconnect: dict[str, Any] | None = None,
+        created_at: datetime | None = None,
     ) -> TrialRoom | TrialRef:
         """A new trial (status pending) and its room; it starts when its participant connects.
 
@@ -91,7 +93,7 @@ class TrialFactory:
         maps each robot to its initial level; ``repair`` each robot to its initial strategies;
         ``controller`` names a registered :class:`~app.live.rooms.controller.TrialController`;
         ``on_disconnect`` is its disconnect policy (:mod:`app.live.policy`; None: invalid after
-        ``live.pause_limit``).
+        ``live.pause_limit``); ``created_at`` the record's creation time (default: now).
         """
         from app.game.settings import GameSettings
 
@@ -109,6 +111,8 @@ class TrialFactory:
             "controller_config": dict(controller_config or {}),
             "on_disconnect": dict(on_disconnect) if on_disconnect else None,
         }
+        if created_at is not None:  # a caller that reads the trial's own timestamp (the study)
+            fields["created_at"] = created_at
         # build the game first: bad settings/autonomy fail before anything is written
         self._build_game(fields)
         trial = await self.host.writer.run_sync(lambda: self.insert_trial(fields))
