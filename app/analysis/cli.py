@@ -190,6 +190,10 @@ def _export(args: argparse.Namespace) -> int:
     if state is not None and state.running:
         summary["warning"] = state.sentence()
         print(f"sartrust export: warning: {state.sentence()}", file=sys.stderr)
+    if result.notes:
+        summary["notes"] = list(result.notes)
+        for note in result.notes:
+            print(f"sartrust export: note: {note}", file=sys.stderr)
     print(json.dumps(summary, indent=1))
     return 0
 

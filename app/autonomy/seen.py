@@ -25,7 +25,9 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+from app.game.engine import Game
 from app.game.human_play import idle_robots
+from app.game.inputs import Input
 from app.trust.outcomes import FAILURE, SUCCESS, Exposure, Outcome
 
 #: game event kinds that are a success of their actor, when the actor is a robot
@@ -115,10 +117,31 @@ class IdleWatch:
         return list(self._done)
 
 
+def replay_exposures(
+    game: Game,
+    inputs: Mapping[int, Sequence[Input]],
+    robots: Sequence[str] | None = None,
+    *,
+    until_tick: int | None = None,
+) -> list[Exposure]:
+    """The idle stretches of a stored trial: `game` at tick 0 (app.game.stored.build_game)
+    stepped with its applied `inputs` by tick (app.game.stored.applied_inputs) to its outcome
+    (or to `until_tick`, a trial without one), the watch fed as the study controller feeds it
+    live: the human view after every tick that did not end the game. Each stretch is the one
+    the live filter saw, whatever the trial's model (the watch is a function of the views)."""
+    watch = IdleWatch(game.robots if robots is None else robots)
+    while game.outcome is None and (until_tick is None or game.tick < until_tick):
+        game.step(inputs.get(game.tick + 1, ()))
+        if game.outcome is None:
+            watch.see(game.human_view())
+    return watch.exposures
+
+
 __all__ = [
     "LOST",
     "SUCCESS_EVENTS",
     "IdleWatch",
+    "replay_exposures",
     "seen_outcome",
     "seen_outcomes",
 ]

@@ -325,6 +325,11 @@ def parse_input(data: Any) -> Input:
         raise InputError(_message(data, exc, PARTICIPANT_KINDS | CONTROL_KINDS)) from None
 
 
+#: the start of an ack's ``reason`` for an input the server could not apply (a tick that failed
+#: with it was run again without it); such an input changed nothing and is never replayed
+NOT_APPLIED = "not applied"
+
+
 def restore_input(payload: Any) -> Input:
     """A logged input (a stored ``to_dict()``) as it was applied, for a replay.
 
@@ -365,6 +370,7 @@ __all__ = [
     "HUMAN_INPUTS",
     "KIND_OF",
     "MAX_BUILDING_ID",
+    "NOT_APPLIED",
     "PARTICIPANT_INPUT_SCHEMA",
     "PARTICIPANT_KINDS",
     "PRESENCE_REACTION",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, TextIO
 
 from app.trust.options import DRIFT_MODELS, EFFECTS, PRIORS
@@ -174,6 +174,7 @@ def _choose_model(
     trials: Sequence[TrialLog],
     trust: Mapping[str, Mapping[str, float]],
     robots: Sequence[str],
+    left_out: Collection[str] = (),
 ) -> ModelChoice:
     """``fit --model recommended``: the model the trials' held-out reports support (each
     trial one person, as a pilot's practice; app.trust.selection)."""
@@ -186,7 +187,7 @@ def _choose_model(
         memory=args.memory, effects=args.effects, statistics=tuple(_names(args.statistics))
     )
     trials = with_outcomes(
-        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
+        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None), left_out
     )
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     return choose_model(
@@ -304,7 +305,7 @@ def _run_fit(args: argparse.Namespace) -> int:
 
     choice = None
     if getattr(args, "model", None) == RECOMMENDED_ALIAS:
-        choice = _choose_model(args, trials, trust, robots)
+        choice = _choose_model(args, trials, trust, robots, left_out)
         print(f"sartrust fit: recommended: {choice.model}: {choice.reason}", file=sys.stderr)
     if (choice.model == DYNAMICS) if choice is not None else _dynamics(args):
         from app.trust.dynamics_cli import run_fit

@@ -17,7 +17,7 @@ import argparse
 import csv
 import json
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
@@ -68,12 +68,15 @@ def read_exposures(path: str | Path) -> dict[str, list[Exposure]]:
     return out
 
 
-def with_exposures(trials: Sequence[TrialLog], path: str | None) -> list[TrialLog]:
-    """`trials` with the idle exposures of `path` (``--exposures``), if given."""
+def with_exposures(
+    trials: Sequence[TrialLog], path: str | None, left_out: Collection[str] = ()
+) -> list[TrialLog]:
+    """`trials` with the idle exposures of `path` (``--exposures``), if given; those of the
+    trials `left_out` (an export's games without reported trust) are passed over."""
     if not path:
         return list(trials)
     exposures = read_exposures(path)
-    unknown = sorted(set(exposures) - {t.trial for t in trials})
+    unknown = sorted(set(exposures) - {t.trial for t in trials} - set(left_out))
     if unknown:
         raise DataError(f"exposures of trial(s) not in the events: {', '.join(unknown)}", path)
     out = []
@@ -86,15 +89,19 @@ def with_exposures(trials: Sequence[TrialLog], path: str | None) -> list[TrialLo
 
 
 def with_outcomes(
-    trials: Sequence[TrialLog], path: str | None, exposures: str | None = None
+    trials: Sequence[TrialLog],
+    path: str | None,
+    exposures: str | None = None,
+    left_out: Collection[str] = (),
 ) -> list[TrialLog]:
     """`trials` with the outcomes of `path` (``--outcomes``) and the idle exposures of
-    `exposures` (``--exposures``), each if given."""
-    trials = with_exposures(trials, exposures)
+    `exposures` (``--exposures``), each if given; those of the trials `left_out` are passed
+    over."""
+    trials = with_exposures(trials, exposures, left_out)
     if not path:
         return list(trials)
     outcomes = read_outcomes(path)
-    unknown = sorted(set(outcomes) - {t.trial for t in trials})
+    unknown = sorted(set(outcomes) - {t.trial for t in trials} - set(left_out))
     if unknown:
         raise DataError(f"outcomes of trial(s) not in the events: {', '.join(unknown)}", path)
     out = []
@@ -122,7 +129,7 @@ def run_fit(
     from app.trust.dynamics_fit import PersonData, choose_command_weight, fit_dynamics
 
     trials = with_outcomes(
-        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
+        trials, getattr(args, "outcomes", None), getattr(args, "exposures", None), left_out or ()
     )
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     max_iter = max(args.max_iter, 200)

@@ -70,6 +70,7 @@ def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
         ("latent_trust", "robot"): robots,
         ("autonomy", "robot"): robots,
         ("autonomy", "source"): tuple(AutonomySource),
+        ("exposures", "robot"): robots,
         ("surveys", "robot"): robots,
         ("fits", "statistic"): STATISTIC_NAMES,
         ("fits", "source"): GROUNDING_SOURCES,

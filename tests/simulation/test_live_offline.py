@@ -211,8 +211,8 @@ def test_with_the_latent_source_the_model_does_not_change_the_study(tmp_path):
 def test_live_idle_drain_moves_the_stored_windows(tmp_path):
     """With a population drain above 0 the study controller watches the views for idle robots
     and hands the filter their exposures: the same study stores every window (the filter never
-    stopped) and their levels move. Not live = offline: the offline exposures would need a
-    replay of each stored game (not written yet, docs/model.md §10)."""
+    stopped) and their levels move. Live = offline with the drain, from the export's replayed
+    exposures: tests/simulation/test_exposures.py."""
     base = "trust: {model: trust-dynamics}\n"
     drained = "trust: {model: trust-dynamics, dynamics: {drain: 0.2}}\n"
     levels = []

@@ -31,6 +31,7 @@ from app.data.export.schema import POSTERIOR_GRID, STATISTICS, Column, ForeignKe
 from app.data.export.trial_columns import (
     AUTONOMY,
     EVENTS,
+    EXPOSURES,
     GAME_EVENTS,
     INPUTS,
     LATENT_TRUST,
@@ -48,6 +49,7 @@ TABLES: tuple[Table, ...] = (
     WINDOWS,
     LATENT_TRUST,
     AUTONOMY,
+    EXPOSURES,
     SURVEYS,
     FITS,
     TRUST,
@@ -62,6 +64,7 @@ __all__ = [
     "CONSOLE_ACTIONS",
     "DEFAULT_WIDE",
     "EVENTS",
+    "EXPOSURES",
     "FITS",
     "GAME_EVENTS",
     "INPUTS",

@@ -45,6 +45,7 @@ from app.data.export.scope import (
 from app.data.export.trial_rows import (
     autonomy_rows,
     event_rows,
+    exposure_rows,
     game_event_rows,
     input_rows,
     latent_rows,
@@ -62,6 +63,7 @@ __all__ = [
     "autonomy_rows",
     "console_action_rows",
     "event_rows",
+    "exposure_rows",
     "fit_rows",
     "game_event_rows",
     "input_rows",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import shutil
 import zipfile
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "windows": rows.window_rows,
     "latent_trust": rows.latent_rows,
     "autonomy": rows.autonomy_rows,
+    "exposures": rows.exposure_rows,
     "surveys": rows.survey_rows,
     "fits": rows.fit_rows,
     "trust": rows.trust_rows,
@@ -87,6 +88,7 @@ class ExportResult:
     zip_path: Path | None = None
     state: ExportState | None = None
     protocol_file: Path | None = None  # protocol.yaml: the exported study's protocol
+    notes: list[str] = field(default_factory=list)  # what a file could not hold (codebook too)
 
 
 #: the exported study's protocol, as stored with it (``sartrust analyze`` reads its plan)
@@ -168,6 +170,7 @@ def export(
                         if protocol_text is not None
                         else []
                     ),
+                    *(f"**Note: {note}.**" for note in scope.notes),
                 ],
             ),
             encoding="utf-8",
@@ -177,7 +180,9 @@ def export(
             protocol_path = out / PROTOCOL_FILE
             protocol_path.write_text(protocol_text, encoding="utf-8")
     zip_path = zip_folder(out) if make_zip else None
-    return ExportResult(out, counts, len(scope.participants), names, zip_path, state, protocol_path)
+    return ExportResult(
+        out, counts, len(scope.participants), names, zip_path, state, protocol_path, scope.notes
+    )
 
 
 def _package_name(study: str | None) -> str:
@@ -194,7 +199,10 @@ def write_bundle(
     folder.mkdir(exist_ok=True)
     by_name = {t.name: t for t in tables}
     counts = {t.name: 0 for t in tables}
-    per_trial = ("events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "trust")
+    per_trial = (
+        "events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "exposures",
+        "trust",
+    )  # fmt: skip
     for n, p in enumerate(scope.participants, start=1):
         one = scope.only(p.code)
 

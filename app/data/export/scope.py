@@ -95,6 +95,8 @@ class Scope:
     studies: dict[str, StudyInfo]
     counts: dict[str, Counter[int]]  # table -> trial id -> rows
     selected: str | None = None  # the study exported (None: every study)
+    #: what a builder could not write, in words (the codebook lists them; shared by `only`)
+    notes: list[str] = field(default_factory=list)
 
     def info(self, study: str) -> StudyInfo:
         return self.studies.get(study) or StudyInfo()
@@ -111,6 +113,7 @@ class Scope:
             self.studies,
             self.counts,
             self.selected,
+            self.notes,
         )
 
 

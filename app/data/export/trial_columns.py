@@ -1,4 +1,5 @@
-"""The per-trial files: trials, events, inputs, game events, windows, latent trust, autonomy."""
+"""The per-trial files: trials, events, inputs, game events, windows, latent trust, autonomy,
+idle exposures."""
 
 from __future__ import annotations
 
@@ -238,5 +239,40 @@ AUTONOMY = Table(
         string("source", "initial or controller", enum=AUTONOMY_SOURCES),
     ),
     primary_key=("trial", "tick", "robot", "change"),
+    foreign_keys=(to_trial(),),
+)
+
+EXPOSURES = Table(
+    "exposures",
+    "stretch in which a game's view showed a robot idle",
+    "What the participant's view showed a robot do between outcomes: the seconds it was seen "
+    "idle (heading for, or standing at, a building that needs nobody as far as the view tells: "
+    "searched, no fire, no victim waiting, not the gas leak the view shows), one row per robot "
+    "and second of game time in which it was, in every game (practice too). Not stored: each "
+    "game is replayed from its seed and inputs.csv (the game is exact and seeded) and the human "
+    "view of every tick judged as the study's server judges it live "
+    "(`app.autonomy.seen.IdleWatch`), so these are the exposures the trust-dynamics filter "
+    "read live when its idle drain was on. `trial,time,robot,seconds` is the trust-dynamics "
+    "model's exposures file: `sartrust fit --model trust-dynamics --exposures exposures.csv` "
+    "(and `infer`) read this file as it is.",
+    (
+        TRIAL,
+        number(
+            "time",
+            "end of the stretch: the time of its last idle view (the stretch lies in the "
+            "second of game time ending at or after it)",
+            unit="s",
+            minimum=0,
+        ),
+        ROBOT,
+        number(
+            "seconds",
+            "seconds of the stretch the view showed the robot idle (up to the second's length)",
+            unit="s",
+            minimum=0,
+        ),
+        PARTICIPANT,
+    ),
+    primary_key=("trial", "robot", "time"),
     foreign_keys=(to_trial(),),
 )

@@ -1,5 +1,6 @@
 """Row builders of the per-trial files: trials, and, streamed one trial at a time, events,
-inputs, game events, windows, latent trust and autonomy changes.
+inputs, game events, windows, latent trust, autonomy changes and idle exposures (each game
+replayed from its seed and inputs, :func:`exposure_table`).
 
 Each ``*_table`` function is pure: it turns the named records the export's repositories read
 (:mod:`app.data.repositories.exports`, :mod:`app.data.repositories.export_logs`) into the
@@ -15,12 +16,14 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
+from app.autonomy.seen import replay_exposures
 from app.data.export.schema import POSTERIOR_GRID
 from app.data.export.scope import Row, Scope, TrialRef, as_json, in_columns, joined, utc
 from app.data.export.trial_columns import TRIALS
 from app.data.models import OutcomeRow, Trial
 from app.data.repositories import export_logs as logs
 from app.data.repositories import exports
+from app.game.stored import applied_inputs, build_game
 
 R = TypeVar("R")
 #: a trial and its log rows of one table
@@ -193,11 +196,50 @@ def autonomy_table(rows: Logs[logs.AutonomyRecord]) -> Iterator[Row]:
             )
 
 
+# -- idle exposures (replayed) -----------------------------------------------------------------
+def exposure_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return exposure_table(
+        ((ref, logs.game(s, ref.id), logs.applied_inputs(s, ref.id)) for ref in scope.trials),
+        scope.notes.append,
+    )
+
+
+def exposure_table(
+    games: Iterable[tuple[TrialRef, logs.GameRecord | None, Iterable[logs.AppliedInput]]],
+    on_problem: Callable[[str], None] | None = None,
+) -> Iterator[Row]:
+    """Each trial's idle stretches (app.autonomy.seen.replay_exposures): its game replayed from
+    its columns and applied inputs to its outcome, or to its last committed tick without one.
+    A trial whose replay does not end at its stored outcome's tick (the log and the game
+    disagree: what the export would write is not what the participant saw) gets no rows, and
+    `on_problem` is told why (the codebook lists it)."""
+    for ref, g, inputs in games:
+        if g is None:
+            continue
+        game = build_game(g._asdict())
+        until = max(int(g.tick), int(g.outcome_tick or 0))
+        exposures = replay_exposures(game, applied_inputs(inputs), until_tick=until)
+        reached = game.outcome.tick if game.outcome is not None else None
+        if g.outcome_tick is not None and reached != g.outcome_tick:
+            if on_problem is not None:
+                ended = f"with an outcome at tick {reached}" if reached else "without an outcome"
+                on_problem(
+                    f"exposures.csv has no rows of trial {ref.id}: its replay ended {ended}, "
+                    f"the stored outcome is at tick {g.outcome_tick}"
+                )
+            continue
+        code = ref.participant.code
+        for x in exposures:
+            yield (ref.id, x.time, x.robot, x.seconds, code)
+
+
 __all__ = [
     "autonomy_rows",
     "autonomy_table",
     "event_rows",
     "event_table",
+    "exposure_rows",
+    "exposure_table",
     "game_event_rows",
     "game_event_table",
     "input_rows",

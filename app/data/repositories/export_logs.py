@@ -19,7 +19,9 @@ from sqlalchemy.orm import Session
 from app.data.models import (
     AutonomyChange,
     GameEventRow,
+    OutcomeRow,
     RelationalEventRow,
+    Trial,
     TrialInput,
     TrustWindow,
 )
@@ -90,6 +92,26 @@ class AutonomyRecord(NamedTuple):
     source: str
 
 
+class GameRecord(NamedTuple):
+    """What replays a trial's game: its columns at tick 0, its last committed tick and its
+    outcome's tick (None: no outcome)."""
+
+    seed: int
+    settings: dict[str, Any]
+    autonomy: dict[str, Any]
+    repair: dict[str, Any] | None
+    tick: int
+    outcome_tick: int | None
+
+
+class AppliedInput(NamedTuple):
+    """A logged input as a replay needs it (app.game.stored.applied_inputs)."""
+
+    tick: int
+    reason: str | None
+    payload: Any
+
+
 _e, _i, _g, _w, _lt, _a = (
     RelationalEventRow, TrialInput, GameEventRow, TrustWindow, LatentTrustRow, AutonomyChange,
 )  # fmt: skip
@@ -112,6 +134,12 @@ _LATENT = select(
 _AUTONOMY = select(_a.tick, _a.time, _a.robot, _a.level, _a.repair, _a.source).order_by(
     _a.tick, _a.robot, _a.id
 )
+
+
+_GAME = select(
+    Trial.seed, Trial.settings, Trial.autonomy, Trial.repair, Trial.tick, OutcomeRow.tick
+).outerjoin(OutcomeRow, OutcomeRow.trial_id == Trial.id)
+_APPLIED = select(_i.tick, _i.reason, _i.payload).order_by(_i.tick, _i.position, _i.id)
 
 
 def _rows(session: Session, query: Any, column: Any, trial_id: int, record: Any) -> Iterator[Any]:
@@ -148,15 +176,30 @@ def autonomy(session: Session, trial_id: int) -> Iterator[AutonomyRecord]:
     return _rows(session, _AUTONOMY, _a.trial_id, trial_id, AutonomyRecord)
 
 
+def game(session: Session, trial_id: int) -> GameRecord | None:
+    """The trial's game to replay (None: no such trial)."""
+    row = session.connection().execute(_GAME.where(Trial.id == trial_id)).first()
+    return GameRecord._make(row) if row is not None else None
+
+
+def applied_inputs(session: Session, trial_id: int) -> Iterator[AppliedInput]:
+    """The trial's logged inputs in the order applied, as a replay needs them."""
+    return _rows(session, _APPLIED, _i.trial_id, trial_id, AppliedInput)
+
+
 __all__ = [
+    "AppliedInput",
     "AutonomyRecord",
     "EventRecord",
     "GameEventRecord",
+    "GameRecord",
     "InputRecord",
     "LatentRecord",
     "WindowRecord",
+    "applied_inputs",
     "autonomy",
     "events",
+    "game",
     "game_events",
     "inputs",
     "latent_trust",

@@ -30,6 +30,7 @@ import orjson
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from app.constants import INT32_MAX
+from app.game.inputs import NOT_APPLIED as _NOT_APPLIED
 from app.game.inputs import ParticipantInputSchema
 
 VERSION = 1
@@ -70,9 +71,8 @@ ERROR_CODES: tuple[str, ...] = (
     SERVER_ERROR,
     TRIAL_BUSY,
 )
-#: the start of an ack's ``reason`` for an input the server could not apply (a tick that failed
-#: with it was run again without it); such an input changed nothing and is never replayed
-NOT_APPLIED = "not applied"
+#: the start of an ack's ``reason`` for an input the server could not apply (app.game.inputs)
+NOT_APPLIED = _NOT_APPLIED
 
 
 class _Message(BaseModel):

@@ -28,19 +28,10 @@ log = logging.getLogger(__name__)
 
 
 def build_game(fields: Mapping[str, Any]) -> Game:
-    """A trial's game at tick 0 from its columns (seed, settings, autonomy, repair): what its
-    room starts from, and what a replay of its logged inputs starts from."""
-    from app.game.engine import Game
-    from app.game.scenario import generate_scenario
-    from app.game.settings import GameSettings
+    """A trial's game at tick 0 from its columns (app.game.stored.build_game)."""
+    from app.game.stored import build_game as build
 
-    gs = GameSettings.model_validate(fields["settings"])
-    seed = int(fields["seed"])
-    game = Game(generate_scenario(seed, gs), gs, dict(fields["autonomy"]), seed)
-    for robot, strategies in (fields.get("repair") or {}).items():
-        if strategies:
-            game.set_repair(robot, strategies)
-    return game
+    return build(fields)
 
 
 class TrialFactoryHost(Protocol):

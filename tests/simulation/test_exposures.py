@@ -1,0 +1,266 @@
+"""The idle exposures of an export: `exposures.csv`, every game replayed from its seed and inputs
+with the view judged as the study's server judges it live (app.autonomy.seen.IdleWatch).
+
+One simulated study with a population idle drain (the live controller watched the views and
+fed the filter), exported as an analyst gets it. The file equals a recomputation from the raw
+database rows (the game rebuilt and stepped here, its stored events checked tick by tick), and
+`sartrust fit --model trust-dynamics --exposures` reads it as it is; live = offline: every
+stored posterior is the offline filter's on the exported events, outcomes and exposures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.autonomy.seen import IdleWatch, seen_outcomes
+from app.constants import ROBOTS
+from app.game.engine import Game
+from app.game.inputs import restore_input
+from app.game.scenario import generate_scenario
+from app.game.settings import GameSettings
+from app.simulation.study import simulate_study
+from app.study.protocol import load_protocol
+from app.trust.design import TrialLog
+from app.trust.dynamics import DynamicsFilter, DynamicsParams
+from app.trust.dynamics_fit import run_trial
+from app.trust.events import RelationalEvent
+from app.trust.outcomes import Exposure
+
+from .test_simulate import SHORT, sartrust
+
+pytestmark = pytest.mark.slow
+
+DRAIN = 0.2
+#: the population drain on, and fitted to each participant's practice besides the defaults
+PROTOCOL = SHORT + (
+    f"trust: {{model: trust-dynamics, min_commands: 1, dynamics: {{drain: {DRAIN}}},\n"
+    "        dynamics_free: [baseline_inquire, baseline_instruct, trust, drain]}\n"
+)
+TOL = 1e-12
+
+
+@dataclass
+class Drained:
+    db: Path
+    out: Path  # `sartrust export` of the study
+    window: float
+    memory: float
+    carry_over: bool
+
+
+def read(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def sql(db: Path, query: str, *args: object) -> list[tuple]:
+    with sqlite3.connect(db) as con:
+        return con.execute(query, args).fetchall()
+
+
+@pytest.fixture(scope="module")
+def drained(tmp_path_factory: pytest.TempPathFactory) -> Drained:
+    folder = tmp_path_factory.mktemp("drained")
+    path = folder / "p.yaml"
+    path.write_text(PROTOCOL)
+    protocol = load_protocol(path)
+    db = folder / "study.sqlite"
+    simulate_study(protocol, f"sqlite:///{db}", 2, seed=4)
+    out = folder / "export"
+    done = sartrust("export", "--db", f"sqlite:///{db}", "--out", str(out), "--protocol", str(path))
+    assert done.returncode == 0, done.stderr
+    ts = protocol.trust
+    return Drained(db, out, ts.window, ts.memory, ts.carry_over)
+
+
+def replayed_here(db: Path, trial_id: int) -> list[tuple[str, float, str, float]]:
+    """The trial's idle stretches from its raw rows: its game built and stepped here with the
+    inputs the server applied, the watch fed the view after every tick before the outcome (as
+    the study controller is live); every tick's relational events must be the stored ones."""
+    ((seed, settings, autonomy, repair, last),) = sql(
+        db, "select seed, settings, autonomy, repair, tick from trials where id = ?", trial_id
+    )
+    gs = GameSettings.model_validate(json.loads(settings))
+    game = Game(generate_scenario(seed, gs), gs, json.loads(autonomy), seed)
+    for robot, strategies in json.loads(repair or "{}").items():
+        if strategies:
+            game.set_repair(robot, strategies)
+    inputs: dict[int, list] = defaultdict(list)
+    for tick, reason, payload in sql(
+        db,
+        "select tick, reason, payload from trial_inputs where trial_id = ?"
+        " order by tick, position, id",
+        trial_id,
+    ):
+        if not (reason or "").startswith("not applied"):
+            inputs[tick].append(restore_input(json.loads(payload)))
+    stored: dict[int, list] = defaultdict(list)
+    for tick, sender, receiver, kind in sql(
+        db,
+        "select tick, sender, receiver, type from relational_events where trial_id = ?"
+        " order by tick, position",
+        trial_id,
+    ):
+        stored[tick].append((sender, receiver, kind))
+    watch = IdleWatch(ROBOTS)
+    while game.outcome is None and game.tick < last:
+        result = game.step(inputs.get(game.tick + 1, []))
+        got = [(m.event.sender, m.event.receiver, m.event.type) for m in result.messages]
+        assert got == stored.get(result.tick, []), (trial_id, result.tick)
+        if game.outcome is None:
+            watch.see(game.human_view())
+    ((outcome_tick,),) = sql(db, "select tick from outcomes where trial_id = ?", trial_id)
+    assert game.outcome is not None and game.outcome.tick == outcome_tick
+    return [(str(trial_id), x.time, x.robot, x.seconds) for x in watch.exposures]
+
+
+def test_the_export_writes_each_games_idle_exposures_as_a_replay_finds_them(drained):
+    rows = read(drained.out / "exposures.csv")
+    assert list(rows[0]) == ["trial", "time", "robot", "seconds", "participant"]
+    trials = read(drained.out / "trials.csv")
+    want = [x for t in trials for x in replayed_here(drained.db, int(t["trial"]))]
+    got = [(r["trial"], float(r["time"]), r["robot"], float(r["seconds"])) for r in rows]
+    assert got == want  # exactly: the file's floats read back to the same doubles
+    owner = {t["trial"]: t["participant"] for t in trials}
+    assert all(r["participant"] == owner[r["trial"]] for r in rows)
+    # the drain had something to read: robots seen idle, in practice and main games
+    phase = {t["trial"]: t["phase"] for t in trials}
+    assert {phase[r["trial"]] for r in rows} == {"practice", "main"}
+    seconds = defaultdict(float)
+    for r in rows:
+        seconds[r["trial"]] += float(r["seconds"])
+    end = {t["trial"]: float(t["end"]) for t in trials}
+    assert all(0 < s <= 2 * end[t] for t, s in seconds.items())  # two robots at most
+    assert sum(seconds.values()) > 10
+    # the codebook and the package describe the file
+    package = json.loads((drained.out / "datapackage.json").read_text())
+    (resource,) = [r for r in package["resources"] if r["name"] == "exposures"]
+    assert [f["name"] for f in resource["schema"]["fields"]] == list(rows[0])
+    assert "### `exposures.csv`" in (drained.out / "codebook.md").read_text()
+
+
+def test_a_game_whose_replay_disagrees_with_its_log_gets_no_rows_and_a_note(drained, tmp_path):
+    db = tmp_path / "study.sqlite"
+    db.write_bytes(drained.db.read_bytes())
+    ((trial,),) = sql(db, "select trial_id from outcomes order by trial_id limit 1")
+    with sqlite3.connect(db) as con:
+        con.execute("update outcomes set tick = tick - 1 where trial_id = ?", (trial,))
+    out = tmp_path / "export"
+    done = sartrust("export", "--db", f"sqlite:///{db}", "--out", str(out), "--quiet")
+    assert done.returncode == 0, done.stderr
+    note = f"exposures.csv has no rows of trial {trial}: its replay ended with an outcome at tick"
+    assert note in done.stderr and note in json.loads(done.stdout)["notes"][0]
+    assert note in (out / "codebook.md").read_text()
+    rows = read(out / "exposures.csv")
+    assert str(trial) not in {r["trial"] for r in rows}
+    assert rows == [r for r in read(drained.out / "exposures.csv") if r["trial"] != str(trial)]
+
+
+def test_sartrust_fit_reads_the_exported_exposures_as_they_are(drained):
+    out = drained.out
+    files = [str(out / "events.csv"), "--trials", str(out / "trials.csv")]
+    files += ["--trust", str(out / "trust.csv"), "--model", "trust-dynamics"]
+    plain = sartrust("fit", *files)
+    drained_fit = sartrust("fit", *files, "--exposures", str(out / "exposures.csv"))
+    for done in (plain, drained_fit):
+        assert done.returncode == 0, done.stderr
+        assert "left out" in done.stderr  # the main games without a probe
+    without, with_ = json.loads(plain.stdout), json.loads(drained_fit.stdout)
+    # the idle drain is a parameter of the fit only with the exposures
+    assert "drain" not in without["identified"]
+    assert "drain" in with_["identified"]
+    assert with_["trials_left_out"] == without["trials_left_out"]
+    assert with_["loglik"] != without["loglik"]
+
+
+def _exported_logs(out: Path) -> dict[str, TrialLog]:
+    """Every game of the export as the offline filter reads it: its relational events, the
+    outcomes its game events show, and its idle exposures."""
+    events, outcomes, exposures = defaultdict(list), defaultdict(list), defaultdict(list)
+    for e in read(out / "events.csv"):
+        events[e["trial"]].append(
+            RelationalEvent(
+                float(e["time"]), e["sender"], e["receiver"], e["type"], float(e["weight"])
+            )
+        )
+    for g in read(out / "game_events.csv"):
+        outcomes[g["trial"]].append((float(g["time"]), g["kind"], g["actor"] or None,
+                                     json.loads(g["data"])))  # fmt: skip
+    for x in read(out / "exposures.csv"):
+        exposures[x["trial"]].append(Exposure(float(x["time"]), x["robot"], float(x["seconds"])))
+    return {
+        t["trial"]: TrialLog(
+            t["trial"],
+            float(t["start"]),
+            float(t["end"]),
+            tuple(events[t["trial"]]),
+            tuple(seen_outcomes(outcomes[t["trial"]], ROBOTS)),
+            tuple(exposures[t["trial"]]),
+        )
+        for t in read(out / "trials.csv")
+    }
+
+
+def _offline(drained: Drained, logs: dict[str, TrialLog]) -> dict[tuple[str, int, str], Any]:
+    """The offline filter over each participant's condition, its trials in order (carried
+    over), from the participant's grounding and the trust reported after practice."""
+    grounding = {
+        code: (json.loads(g), json.loads(r))
+        for code, g, r in sql(
+            drained.db, "select code, grounding, reported_trust from study_participants"
+        )
+    }
+    by: dict[tuple[str, str], list[tuple[int, str]]] = defaultdict(list)
+    for t in read(drained.out / "trials.csv"):
+        if t["phase"] == "main":
+            by[(t["participant"], t["condition"])].append((int(t["index"]), t["trial"]))
+    results: dict[tuple[str, int, str], Any] = {}
+    for (code, _), trials in by.items():
+        g, reported = grounding[code]
+        params = DynamicsParams.from_dict(g["dynamics"])
+        assert params.drain > 0  # the live controller watched the views
+        filt = DynamicsFilter(params, ROBOTS, memory=drained.memory, carry_over=drained.carry_over)
+        for k, (_, trial) in enumerate(sorted(trials)):
+            log = logs[trial]
+            first = k == 0 or not drained.carry_over
+            filt.start_trial(trial, log.start, reported if first else None)
+
+            def keep(_t, res, trial=trial):
+                results.update({(trial, r.window, r.robot): r for r in res})
+
+            run_trial(filt, log, drained.window, keep)
+    return results
+
+
+def test_live_windows_equal_the_offline_filter_on_the_export_with_its_exposures(drained):
+    """Live = offline with the idle drain: every window the live filter stored (its view fed to
+    the watch tick by tick) is the offline filter's on the exported events, the outcomes of the
+    exported game events and the exported exposures, to 1e-12."""
+    logs = _exported_logs(drained.out)
+    offline = _offline(drained, logs)
+    windows = read(drained.out / "windows.csv")
+    assert len(windows) == len(offline) > 20
+    worst = 0.0
+    for w in windows:
+        r = offline[(w["trial"], int(w["window"]), w["robot"])]
+        post = np.array([float(w[f"p{i}"]) for i in range(11)])
+        worst = max(worst, float(np.max(np.abs(post - r.posterior11))))
+        worst = max(worst, abs(float(w["level"]) - r.trust_level))
+        assert float(w["t_end"]) == pytest.approx(r.end, abs=1e-9)
+    assert worst <= TOL
+    # the exposures carry the drain: without them the offline posteriors are not the live ones
+    bare = {t: TrialLog(x.trial, x.start, x.end, x.events, x.outcomes) for t, x in logs.items()}
+    other = _offline(drained, bare)
+    moved = max(
+        abs(float(w["level"]) - other[(w["trial"], int(w["window"]), w["robot"])].trust_level)
+        for w in windows
+    )
+    assert moved > 1e-3
