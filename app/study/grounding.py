@@ -12,7 +12,9 @@ protocol's population `theta_pop` is, and the reason is recorded:
 - the fit is unreliable: a standard error above `trust.max_se`, or a non-finite value.
 
 With ``trust.model: trust-dynamics`` (`ground_dynamics`) the participant's practice — its
-relational events, the outcomes its view showed and the trust reported after it — is fitted by
+relational events, the outcomes its view showed, with the idle drain the seconds its view showed
+a robot idle (each practice game replayed: app.study.practice.with_idle_time), and the trust
+reported after it — is fitted by
 the model's marginal likelihood (app.trust.dynamics_fit.fit_dynamics) with the protocol's
 population parameters (`trust.dynamics`) as the prior centres: the parameters of
 `trust.dynamics_free` (by default the two baselines and the trust coefficient) are fitted, each

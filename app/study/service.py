@@ -58,7 +58,13 @@ from app.study.flow import (
 )
 from app.study.grounding import ground
 from app.study.participant import ParticipantView, UnknownParticipant, participant_view
-from app.study.practice import practice_logs, practice_probes
+from app.study.practice import (
+    practice_games,
+    practice_logs,
+    practice_probes,
+    reads_idle_time,
+    with_idle_time,
+)
 from app.study.protocol import Protocol
 from app.study.trials import StudyTrials, trial_closed
 
@@ -495,13 +501,16 @@ class StudyService:
         """theta* from the participant's practice (read in a thread, fitted in a process)."""
         probe = self.protocol.trust_probe
 
-        def query(s: Session) -> tuple[list[Any], dict[str, dict[str, float]] | None]:
-            per_trial = practice_probes(s, p.id, probe) if probe.in_practice else None
-            return practice_logs(s, p.id), per_trial
+        idle = reads_idle_time(self.protocol.trust)
 
-        logs, per_trial = await self.manager.read(query)
+        def query(s: Session) -> tuple[list[Any], dict[str, dict[str, float]] | None, list[Any]]:
+            per_trial = practice_probes(s, p.id, probe) if probe.in_practice else None
+            games = practice_games(s, p.id) if idle else []
+            return practice_logs(s, p.id), per_trial, games
+
+        logs, per_trial, games = await self.manager.read(query)
         result = await self.manager.compute(
-            ground_dict, logs, dict(reported), self.protocol.trust, per_trial
+            ground_dict, logs, dict(reported), self.protocol.trust, per_trial, games
         )
         return result
 
@@ -546,8 +555,12 @@ def ground_dict(
     reported: dict[str, float],
     settings: Any,
     per_trial: dict[str, dict[str, float]] | None,
+    games: list[Any] | None = None,
 ) -> dict[str, Any]:
-    """The grounding fit as JSON (module level: it runs in the worker process)."""
+    """The grounding fit as JSON (module level: it runs in the worker process); with the
+    practice games (`games`: app.study.practice.practice_games) their idle time is read too."""
+    if games:
+        logs = with_idle_time(logs, games)
     return ground(logs, reported, settings, per_trial=per_trial).to_dict()
 
 

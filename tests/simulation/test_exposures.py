@@ -181,6 +181,64 @@ def test_sartrust_fit_reads_the_exported_exposures_as_they_are(drained):
     assert with_["loglik"] != without["loglik"]
 
 
+def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:
+    """Each participant's grounding fitted again here on their practice logs as the server
+    reads them, with (`idle`) the practice games' exposures of the export, or without."""
+    from dataclasses import replace
+
+    from app.data.db import make_engine, session_factory
+    from app.study.grounding import ground
+    from app.study.practice import practice_logs
+
+    protocol = load_protocol(drained.out / "protocol.yaml")
+    exposures: dict[str, list[Exposure]] = defaultdict(list)
+    for x in read(drained.out / "exposures.csv"):
+        exposures[x["trial"]].append(Exposure(float(x["time"]), x["robot"], float(x["seconds"])))
+    name = {  # the export's practice game -> the practice log's trial name
+        (t["participant"], f"practice{t['index']}"): t["trial"]
+        for t in read(drained.out / "trials.csv")
+        if t["phase"] == "practice"
+    }
+    engine = make_engine(f"sqlite:///{drained.db}")
+    out = {}
+    try:
+        with session_factory(engine)() as s:
+            for pid, code, reported in sql(
+                drained.db, "select id, code, reported_trust from study_participants"
+            ):
+                logs = practice_logs(s, pid)
+                if idle:
+                    logs = [
+                        replace(g, exposures=tuple(exposures[name[(code, g.trial)]])) for g in logs
+                    ]
+                out[code] = ground(logs, json.loads(reported), protocol.trust).to_dict()
+    finally:
+        engine.dispose()
+    return out
+
+
+def test_the_practice_grounding_fits_the_drain_on_the_practice_games_idle_time(drained):
+    """The server's grounding replayed each practice game for its idle time: its stored fit is
+    the one on the practice logs with the export's exposures, not the one without them."""
+    stored = {
+        code: json.loads(g)
+        for code, g in sql(drained.db, "select code, grounding from study_participants")
+    }
+    with_idle, without = _practice_grounding(drained, True), _practice_grounding(drained, False)
+    assert set(stored) == set(with_idle) and len(stored) == 2
+    for code, g in stored.items():
+        fit, want, other = g["fit"], with_idle[code]["fit"], without[code]["fit"]
+        assert fit is not None and want is not None and other is not None, g["reason"]
+        # the drain is a parameter of the practice fit only with the idle time
+        assert "drain" in fit["estimate"] and "drain" not in other["estimate"]
+        assert set(fit["estimate"]) == set(want["estimate"])
+        for k, v in want["estimate"].items():
+            assert fit["estimate"][k] == pytest.approx(v, abs=1e-9), (code, k)
+        assert fit["log_posterior"] == pytest.approx(want["log_posterior"], abs=1e-9)
+        assert g["dynamics"] == with_idle[code]["dynamics"]
+        assert g["dynamics"]["drain"] > 0
+
+
 def _exported_logs(out: Path) -> dict[str, TrialLog]:
     """Every game of the export as the offline filter reads it: its relational events, the
     outcomes its game events show, and its idle exposures."""
