@@ -123,18 +123,30 @@ def replay_exposures(
     robots: Sequence[str] | None = None,
     *,
     until_tick: int | None = None,
+    window: float | None = None,
 ) -> list[Exposure]:
     """The idle stretches of a stored trial: `game` at tick 0 (app.game.stored.build_game)
     stepped with its applied `inputs` by tick (app.game.stored.applied_inputs) to its outcome
     (or to `until_tick`, a trial without one), the watch fed as the study controller feeds it
     live: the human view after every tick that did not end the game. Each stretch is the one
-    the live filter saw, whatever the trial's model (the watch is a function of the views)."""
+    the live filter saw, whatever the trial's model (the watch is a function of the views).
+
+    With the live filter's `window` (its length in s) the stretches are also cut where the
+    controller takes them (``IdleWatch.take`` at each window end ``k·window``, on the first
+    tick at or after it that does not end the game), as it is live: a window end inside a
+    second of game time splits that second's stretch in two. Without it (or with a window of
+    whole seconds) the stretches are the seconds of game time alone."""
     watch = IdleWatch(game.robots if robots is None else robots)
+    out: list[Exposure] = []
+    k = 1
     while game.outcome is None and (until_tick is None or game.tick < until_tick):
-        game.step(inputs.get(game.tick + 1, ()))
+        result = game.step(inputs.get(game.tick + 1, ()))
         if game.outcome is None:
             watch.see(game.human_view())
-    return watch.exposures
+            if window is not None and result.time >= k * window - 1e-9:
+                out += watch.take(k * window)
+                k += 1
+    return out + watch.exposures
 
 
 __all__ = [

@@ -66,11 +66,9 @@ def sql(db: Path, query: str, *args: object) -> list[tuple]:
         return con.execute(query, args).fetchall()
 
 
-@pytest.fixture(scope="module")
-def drained(tmp_path_factory: pytest.TempPathFactory) -> Drained:
-    folder = tmp_path_factory.mktemp("drained")
+def _study(folder: Path, text: str) -> Drained:
     path = folder / "p.yaml"
-    path.write_text(PROTOCOL)
+    path.write_text(text)
     protocol = load_protocol(path)
     db = folder / "study.sqlite"
     simulate_study(protocol, f"sqlite:///{db}", 2, seed=4)
@@ -79,6 +77,20 @@ def drained(tmp_path_factory: pytest.TempPathFactory) -> Drained:
     assert done.returncode == 0, done.stderr
     ts = protocol.trust
     return Drained(db, out, ts.window, ts.memory, ts.carry_over)
+
+
+@pytest.fixture(scope="module")
+def drained(tmp_path_factory: pytest.TempPathFactory) -> Drained:
+    return _study(tmp_path_factory.mktemp("drained"), PROTOCOL)
+
+
+@pytest.fixture(scope="module")
+def drained_split(tmp_path_factory: pytest.TempPathFactory) -> Drained:
+    """The same study with 1.5 s windows: window ends inside a second of game time, where the
+    live controller splits that second's idle stretch."""
+    text = PROTOCOL.replace("min_commands: 1,", "min_commands: 1, window: 1.5,")
+    assert "window: 1.5" in text
+    return _study(tmp_path_factory.mktemp("split"), text)
 
 
 def replayed_here(db: Path, trial_id: int) -> list[tuple[str, float, str, float]]:
@@ -298,10 +310,13 @@ def _offline(drained: Drained, logs: dict[str, TrialLog]) -> dict[tuple[str, int
     return results
 
 
-def test_live_windows_equal_the_offline_filter_on_the_export_with_its_exposures(drained):
+@pytest.mark.parametrize("study", ["drained", "drained_split"])
+def test_live_windows_equal_the_offline_filter_on_the_export_with_its_exposures(request, study):
     """Live = offline with the idle drain: every window the live filter stored (its view fed to
     the watch tick by tick) is the offline filter's on the exported events, the outcomes of the
-    exported game events and the exported exposures, to 1e-12."""
+    exported game events and the exported exposures, to 1e-12 — with 10 s windows, and with
+    1.5 s windows, whose ends split a second's stretch (0.23 apart before the export cut them)."""
+    drained = request.getfixturevalue(study)
     logs = _exported_logs(drained.out)
     offline = _offline(drained, logs)
     windows = read(drained.out / "windows.csv")

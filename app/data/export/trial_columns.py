@@ -248,7 +248,9 @@ EXPOSURES = Table(
     "What the participant's view showed a robot do between outcomes: the seconds it was seen "
     "idle (heading for, or standing at, a building that needs nobody as far as the view tells: "
     "searched, no fire, no victim waiting, not the gas leak the view shows), one row per robot "
-    "and second of game time in which it was, in every game (practice too). Not stored: each "
+    "and second of game time in which it was (in a study game a second its live filter's "
+    "window ends in is split there, as the filter took it), in every game (practice too). "
+    "Not stored: each "
     "game is replayed from its seed and inputs.csv (the game is exact and seeded) and the human "
     "view of every tick judged as the study's server judges it live "
     "(`app.autonomy.seen.IdleWatch`), so these are the exposures the trust-dynamics filter "
@@ -260,7 +262,7 @@ EXPOSURES = Table(
         number(
             "time",
             "end of the stretch: the time of its last idle view (the stretch lies in the "
-            "second of game time ending at or after it)",
+            "second of game time, or the part of it up to a window end, ending at or after it)",
             unit="s",
             minimum=0,
         ),

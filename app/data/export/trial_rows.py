@@ -204,12 +204,22 @@ def exposure_rows(s: Session, scope: Scope) -> Iterator[Row]:
     )
 
 
+def _live_window(g: logs.GameRecord) -> float | None:
+    """The window of the trial's live trust filter (a study game's), else None."""
+    if g.controller != "study":
+        return None
+    window = ((g.controller_config or {}).get("trust") or {}).get("window")
+    return float(window) if window else None
+
+
 def exposure_table(
     games: Iterable[tuple[TrialRef, logs.GameRecord | None, Iterable[logs.AppliedInput]]],
     on_problem: Callable[[str], None] | None = None,
 ) -> Iterator[Row]:
     """Each trial's idle stretches (app.autonomy.seen.replay_exposures): its game replayed from
-    its columns and applied inputs to its outcome, or to its last committed tick without one.
+    its columns and applied inputs to its outcome, or to its last committed tick without one;
+    a study game's cut at its live filter's window ends too (its controller configuration's
+    ``trust.window``), as the live controller cut them.
     A trial whose replay does not end at its stored outcome's tick (the log and the game
     disagree: what the export would write is not what the participant saw) gets no rows, and
     `on_problem` is told why (the codebook lists it)."""
@@ -218,7 +228,9 @@ def exposure_table(
             continue
         game = build_game(g._asdict())
         until = max(int(g.tick), int(g.outcome_tick or 0))
-        exposures = replay_exposures(game, applied_inputs(inputs), until_tick=until)
+        exposures = replay_exposures(
+            game, applied_inputs(inputs), until_tick=until, window=_live_window(g)
+        )
         reached = game.outcome.tick if game.outcome is not None else None
         if g.outcome_tick is not None and reached != g.outcome_tick:
             if on_problem is not None:

@@ -93,8 +93,9 @@ class AutonomyRecord(NamedTuple):
 
 
 class GameRecord(NamedTuple):
-    """What replays a trial's game: its columns at tick 0, its last committed tick and its
-    outcome's tick (None: no outcome)."""
+    """What replays a trial's game: its columns at tick 0, its last committed tick, its
+    outcome's tick (None: no outcome) and its controller with the controller's configuration
+    (the live filter's window)."""
 
     seed: int
     settings: dict[str, Any]
@@ -102,6 +103,8 @@ class GameRecord(NamedTuple):
     repair: dict[str, Any] | None
     tick: int
     outcome_tick: int | None
+    controller: str | None
+    controller_config: dict[str, Any] | None
 
 
 class AppliedInput(NamedTuple):
@@ -137,7 +140,14 @@ _AUTONOMY = select(_a.tick, _a.time, _a.robot, _a.level, _a.repair, _a.source).o
 
 
 _GAME = select(
-    Trial.seed, Trial.settings, Trial.autonomy, Trial.repair, Trial.tick, OutcomeRow.tick
+    Trial.seed,
+    Trial.settings,
+    Trial.autonomy,
+    Trial.repair,
+    Trial.tick,
+    OutcomeRow.tick,
+    Trial.controller,
+    Trial.controller_config,
 ).outerjoin(OutcomeRow, OutcomeRow.trial_id == Trial.id)
 _APPLIED = select(_i.tick, _i.reason, _i.payload).order_by(_i.tick, _i.position, _i.id)
 
