@@ -51,6 +51,7 @@ def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
     from app.game.inputs import CONTROL_KINDS, PARTICIPANT_KINDS
     from app.trust.events import EVENT_TYPES, HUMAN
     from app.trust.grounding import GROUNDING_SOURCES
+    from app.trust.outcomes import SEEN_KINDS
 
     robots = tuple(ROBOTS)
     return {
@@ -70,6 +71,8 @@ def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
         ("latent_trust", "robot"): robots,
         ("autonomy", "robot"): robots,
         ("autonomy", "source"): tuple(AutonomySource),
+        ("outcomes", "robot"): robots,
+        ("outcomes", "kind"): SEEN_KINDS,
         ("exposures", "robot"): robots,
         ("surveys", "robot"): robots,
         ("fits", "statistic"): STATISTIC_NAMES,

@@ -4,7 +4,8 @@ with the view judged as the study's server judges it live (app.autonomy.seen.Idl
 One simulated study with a population idle drain (the live controller watched the views and
 fed the filter), exported as an analyst gets it. The file equals a recomputation from the raw
 database rows (the game rebuilt and stepped here, its stored events checked tick by tick), and
-`sartrust fit --model trust-dynamics --exposures` reads it as it is; live = offline: every
+`sartrust fit --model trust-dynamics --exposures` (and `--outcomes outcomes.csv`) reads it as
+it is; the server's practice grounding read the same practice exposures; live = offline: every
 stored posterior is the offline filter's on the exported events, outcomes and exposures."""
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from app.trust.design import TrialLog
 from app.trust.dynamics import DynamicsFilter, DynamicsParams
 from app.trust.dynamics_fit import run_trial
 from app.trust.events import RelationalEvent
-from app.trust.outcomes import Exposure
+from app.trust.outcomes import Exposure, Outcome
 
 from .test_simulate import SHORT, sartrust
 
@@ -176,7 +177,7 @@ def test_a_game_whose_replay_disagrees_with_its_log_gets_no_rows_and_a_note(drai
     assert rows == [r for r in read(drained.out / "exposures.csv") if r["trial"] != str(trial)]
 
 
-def test_sartrust_fit_reads_the_exported_exposures_as_they_are(drained):
+def test_sartrust_fit_reads_the_exported_exposures_and_outcomes_as_they_are(drained):
     out = drained.out
     files = [str(out / "events.csv"), "--trials", str(out / "trials.csv")]
     files += ["--trust", str(out / "trust.csv"), "--model", "trust-dynamics"]
@@ -191,6 +192,14 @@ def test_sartrust_fit_reads_the_exported_exposures_as_they_are(drained):
     assert "drain" in with_["identified"]
     assert with_["trials_left_out"] == without["trials_left_out"]
     assert with_["loglik"] != without["loglik"]
+    # and with the exported outcomes: the fit reads what the map showed too
+    seen = sartrust("fit", *files, "--exposures", str(out / "exposures.csv"),
+                    "--outcomes", str(out / "outcomes.csv"))  # fmt: skip
+    assert seen.returncode == 0, seen.stderr
+    fitted = json.loads(seen.stdout)
+    assert "drain" in fitted["identified"]
+    assert fitted["loglik"] != with_["loglik"]
+    assert fitted["estimate"]["gain_success"] != with_["estimate"]["gain_success"]
 
 
 def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:
@@ -261,9 +270,18 @@ def _exported_logs(out: Path) -> dict[str, TrialLog]:
                 float(e["time"]), e["sender"], e["receiver"], e["type"], float(e["weight"])
             )
         )
+    game_events = defaultdict(list)
     for g in read(out / "game_events.csv"):
-        outcomes[g["trial"]].append((float(g["time"]), g["kind"], g["actor"] or None,
-                                     json.loads(g["data"])))  # fmt: skip
+        game_events[g["trial"]].append(
+            (float(g["time"]), g["kind"], g["actor"] or None, json.loads(g["data"]))
+        )
+    for o in read(out / "outcomes.csv"):
+        outcomes[o["trial"]].append(Outcome(float(o["time"]), o["robot"], o["kind"]))
+    # outcomes.csv is what the exported game events show
+    assert {t: seen_outcomes(e, ROBOTS) for t, e in game_events.items()} == {
+        t: outcomes.get(t, []) for t in game_events
+    }
+    assert sum(map(len, outcomes.values())) > 20
     for x in read(out / "exposures.csv"):
         exposures[x["trial"]].append(Exposure(float(x["time"]), x["robot"], float(x["seconds"])))
     return {
@@ -272,7 +290,7 @@ def _exported_logs(out: Path) -> dict[str, TrialLog]:
             float(t["start"]),
             float(t["end"]),
             tuple(events[t["trial"]]),
-            tuple(seen_outcomes(outcomes[t["trial"]], ROBOTS)),
+            tuple(outcomes[t["trial"]]),
             tuple(exposures[t["trial"]]),
         )
         for t in read(out / "trials.csv")

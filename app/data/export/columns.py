@@ -35,6 +35,7 @@ from app.data.export.trial_columns import (
     GAME_EVENTS,
     INPUTS,
     LATENT_TRUST,
+    OUTCOMES,
     TRIALS,
     WINDOWS,
 )
@@ -49,6 +50,7 @@ TABLES: tuple[Table, ...] = (
     WINDOWS,
     LATENT_TRUST,
     AUTONOMY,
+    OUTCOMES,
     EXPOSURES,
     SURVEYS,
     FITS,
@@ -70,6 +72,7 @@ __all__ = [
     "INPUTS",
     "INTERACTIONS",
     "LATENT_TRUST",
+    "OUTCOMES",
     "PAGES",
     "PARTICIPANTS",
     "POSTERIOR_GRID",

@@ -49,6 +49,7 @@ from app.data.export.trial_rows import (
     game_event_rows,
     input_rows,
     latent_rows,
+    outcome_rows,
     trial_rows,
     window_rows,
 )
@@ -70,6 +71,7 @@ __all__ = [
     "interaction_rows",
     "latent_rows",
     "load_scope",
+    "outcome_rows",
     "page_rows",
     "participant_rows",
     "scope_wide_table",

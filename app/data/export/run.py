@@ -38,6 +38,7 @@ BUILDERS: dict[str, Callable[[Session, Scope], Iterator[tuple]]] = {
     "windows": rows.window_rows,
     "latent_trust": rows.latent_rows,
     "autonomy": rows.autonomy_rows,
+    "outcomes": rows.outcome_rows,
     "exposures": rows.exposure_rows,
     "surveys": rows.survey_rows,
     "fits": rows.fit_rows,
@@ -200,8 +201,8 @@ def write_bundle(
     by_name = {t.name: t for t in tables}
     counts = {t.name: 0 for t in tables}
     per_trial = (
-        "events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "exposures",
-        "trust",
+        "events", "inputs", "game_events", "windows", "latent_trust", "autonomy", "outcomes",
+        "exposures", "trust",
     )  # fmt: skip
     for n, p in enumerate(scope.participants, start=1):
         one = scope.only(p.code)

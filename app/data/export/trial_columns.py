@@ -1,5 +1,5 @@
 """The per-trial files: trials, events, inputs, game events, windows, latent trust, autonomy,
-idle exposures."""
+seen outcomes, idle exposures."""
 
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ from app.data.export.schema import (
     to_participant,
     to_trial,
 )
+from app.trust.outcomes import SEEN_KINDS
 
 TRIALS = Table(
     "trials",
@@ -239,6 +240,27 @@ AUTONOMY = Table(
         string("source", "initial or controller", enum=AUTONOMY_SOURCES),
     ),
     primary_key=("trial", "tick", "robot", "change"),
+    foreign_keys=(to_trial(),),
+)
+
+OUTCOMES = Table(
+    "outcomes",
+    "outcome a game's view showed a robot achieve or fail",
+    "What the participant's map showed the robots achieve or fail, besides their messages "
+    "(`app.autonomy.seen`): a success of the robot that put a fire out, searched a building, "
+    "delivered a victim to the shelter or shut the gas leak, and a failure of both robots "
+    "when the game was lost (the explosion or the time limit), from game_events.csv, in log "
+    "order, in every game (practice too): what the trust-dynamics model reads beside the "
+    "messages, live and in the practice grounding. `trial,time,robot,kind` is that model's "
+    "outcomes file: `sartrust fit --model trust-dynamics --outcomes outcomes.csv` (and `infer`) "
+    "read this file as it is.",
+    (
+        TRIAL,
+        GAME_TIME,
+        ROBOT,
+        string("kind", "success or failure", enum=SEEN_KINDS, required=True),
+        PARTICIPANT,
+    ),
     foreign_keys=(to_trial(),),
 )
 

@@ -16,7 +16,8 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
-from app.autonomy.seen import replay_exposures
+from app.autonomy.seen import SUCCESS_EVENTS, replay_exposures, seen_outcomes
+from app.constants import ROBOTS
 from app.data.export.schema import POSTERIOR_GRID
 from app.data.export.scope import Row, Scope, TrialRef, as_json, in_columns, joined, utc
 from app.data.export.trial_columns import TRIALS
@@ -196,7 +197,30 @@ def autonomy_table(rows: Logs[logs.AutonomyRecord]) -> Iterator[Row]:
             )
 
 
-# -- idle exposures (replayed) -----------------------------------------------------------------
+# -- what the view showed: outcomes, idle exposures (replayed) -----------------------------------------------------------------
+#: the game event kinds that can be an outcome the view shows (app.autonomy.seen)
+SEEN_EVENT_KINDS = (*sorted(SUCCESS_EVENTS), "outcome")
+
+
+def outcome_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return outcome_table(
+        per_trial(
+            scope,
+            "game_events",
+            lambda tid: logs.game_events_of_kinds(s, tid, SEEN_EVENT_KINDS),
+        )
+    )
+
+
+def outcome_table(rows: Logs[logs.KindEventRecord]) -> Iterator[Row]:
+    """The outcomes each trial's game events show (app.autonomy.seen.seen_outcomes)."""
+    for ref, records in rows:
+        code = ref.participant.code
+        seen = seen_outcomes(((r.time, r.kind, r.actor, r.data or {}) for r in records), ROBOTS)
+        for o in seen:
+            yield (ref.id, o.time, o.robot, o.kind, code)
+
+
 def exposure_rows(s: Session, scope: Scope) -> Iterator[Row]:
     return exposure_table(
         ((ref, logs.game(s, ref.id), logs.applied_inputs(s, ref.id)) for ref in scope.trials),
@@ -258,6 +282,8 @@ __all__ = [
     "input_table",
     "latent_rows",
     "latent_table",
+    "outcome_rows",
+    "outcome_table",
     "per_trial",
     "trial_rows",
     "trial_table",

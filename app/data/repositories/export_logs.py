@@ -9,7 +9,7 @@ shows them as stored.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from datetime import datetime
 from typing import Any, NamedTuple
 
@@ -149,6 +149,7 @@ _GAME = select(
     Trial.controller,
     Trial.controller_config,
 ).outerjoin(OutcomeRow, OutcomeRow.trial_id == Trial.id)
+_SEEN = select(_g.time, _g.kind, _g.actor, _g.data).order_by(_g.tick, _g.position, _g.id)
 _APPLIED = select(_i.tick, _i.reason, _i.payload).order_by(_i.tick, _i.position, _i.id)
 
 
@@ -192,6 +193,21 @@ def game(session: Session, trial_id: int) -> GameRecord | None:
     return GameRecord._make(row) if row is not None else None
 
 
+class KindEventRecord(NamedTuple):
+    time: float
+    kind: str
+    actor: str | None
+    data: dict[str, Any] | None
+
+
+def game_events_of_kinds(
+    session: Session, trial_id: int, kinds: Collection[str]
+) -> Iterator[KindEventRecord]:
+    """The trial's game events of `kinds` in log order."""
+    query = _SEEN.where(_g.kind.in_(tuple(kinds)))
+    return _rows(session, query, _g.trial_id, trial_id, KindEventRecord)
+
+
 def applied_inputs(session: Session, trial_id: int) -> Iterator[AppliedInput]:
     """The trial's logged inputs in the order applied, as a replay needs them."""
     return _rows(session, _APPLIED, _i.trial_id, trial_id, AppliedInput)
@@ -204,6 +220,7 @@ __all__ = [
     "GameEventRecord",
     "GameRecord",
     "InputRecord",
+    "KindEventRecord",
     "LatentRecord",
     "WindowRecord",
     "applied_inputs",
@@ -211,6 +228,7 @@ __all__ = [
     "events",
     "game",
     "game_events",
+    "game_events_of_kinds",
     "inputs",
     "latent_trust",
     "windows",
