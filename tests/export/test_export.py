@@ -230,6 +230,10 @@ def test_the_json_bundle_nests_the_same_rows(study: Study, tmp_path: Path):
         assert all(
             set(t["events"][0]) >= {"time", "sender", "type"} for t in doc["trials"] if t["events"]
         )
+        for name in ("outcomes", "exposures"):  # what the view showed, nested per game too
+            flat = pd.read_csv(study.out / f"{name}.csv")
+            nested = sum(len(t[name]) for t in doc["trials"])
+            assert nested == flat.trial.isin(trial_ids).sum(), name
 
 
 def test_an_unknown_study_is_refused_and_nothing_is_written(study: Study, tmp_path: Path):

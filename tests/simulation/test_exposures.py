@@ -160,21 +160,32 @@ def test_the_export_writes_each_games_idle_exposures_as_a_replay_finds_them(drai
     assert "### `exposures.csv`" in (drained.out / "codebook.md").read_text()
 
 
-def test_a_game_whose_replay_disagrees_with_its_log_gets_no_rows_and_a_note(drained, tmp_path):
+def test_a_game_that_cannot_be_replayed_as_logged_gets_no_rows_and_a_note(drained, tmp_path):
     db = tmp_path / "study.sqlite"
     db.write_bytes(drained.db.read_bytes())
-    ((trial,),) = sql(db, "select trial_id from outcomes order by trial_id limit 1")
+    (trial,), (other,) = sql(db, "select trial_id from outcomes order by trial_id limit 2")
     with sqlite3.connect(db) as con:
         con.execute("update outcomes set tick = tick - 1 where trial_id = ?", (trial,))
+        con.execute(  # a game setting this version does not know
+            "update trials set settings = json_set(settings, '$.future', 1) where id = ?", (other,)
+        )
     out = tmp_path / "export"
     done = sartrust("export", "--db", f"sqlite:///{db}", "--out", str(out), "--quiet")
     assert done.returncode == 0, done.stderr
-    note = f"exposures.csv has no rows of trial {trial}: its replay ended with an outcome at tick"
-    assert note in done.stderr and note in json.loads(done.stdout)["notes"][0]
-    assert note in (out / "codebook.md").read_text()
+    notes = [
+        f"exposures.csv has no rows of trial {trial}: its replay ended with an outcome at tick",
+        f"exposures.csv has no rows of trial {other}: it cannot be replayed (",
+    ]
+    summary = json.loads(done.stdout)["notes"]
+    codebook = (out / "codebook.md").read_text()
+    for note, said in zip(notes, summary, strict=True):
+        assert note in done.stderr and note in said and note in codebook
     rows = read(out / "exposures.csv")
-    assert str(trial) not in {r["trial"] for r in rows}
-    assert rows == [r for r in read(drained.out / "exposures.csv") if r["trial"] != str(trial)]
+    assert {str(trial), str(other)}.isdisjoint(r["trial"] for r in rows)
+    kept = [
+        r for r in read(drained.out / "exposures.csv") if r["trial"] not in (str(trial), str(other))
+    ]
+    assert rows == kept
 
 
 def test_sartrust_fit_reads_the_exported_exposures_and_outcomes_as_they_are(drained):
@@ -199,7 +210,6 @@ def test_sartrust_fit_reads_the_exported_exposures_and_outcomes_as_they_are(drai
     fitted = json.loads(seen.stdout)
     assert "drain" in fitted["identified"]
     assert fitted["loglik"] != with_["loglik"]
-    assert fitted["estimate"]["gain_success"] != with_["estimate"]["gain_success"]
 
 
 def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:

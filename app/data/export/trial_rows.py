@@ -245,16 +245,25 @@ def exposure_table(
     a study game's cut at its live filter's window ends too (its controller configuration's
     ``trust.window``), as the live controller cut them.
     A trial whose replay does not end at its stored outcome's tick (the log and the game
-    disagree: what the export would write is not what the participant saw) gets no rows, and
-    `on_problem` is told why (the codebook lists it)."""
+    disagree: what the export would write is not what the participant saw), or that cannot be
+    replayed (its settings or an input this version refuses), gets no rows, and `on_problem`
+    is told why (the codebook lists it)."""
     for ref, g, inputs in games:
         if g is None:
             continue
-        game = build_game(g._asdict())
         until = max(int(g.tick), int(g.outcome_tick or 0))
-        exposures = replay_exposures(
-            game, applied_inputs(inputs), until_tick=until, window=_live_window(g)
-        )
+        try:
+            game = build_game(g._asdict())
+            exposures = replay_exposures(
+                game, applied_inputs(inputs), until_tick=until, window=_live_window(g)
+            )
+        except ValueError as exc:  # settings or an input this version cannot read
+            if on_problem is not None:
+                why = (str(exc).splitlines() or [type(exc).__name__])[0]
+                on_problem(
+                    f"exposures.csv has no rows of trial {ref.id}: it cannot be replayed ({why})"
+                )
+            continue
         reached = game.outcome.tick if game.outcome is not None else None
         if g.outcome_tick is not None and reached != g.outcome_tick:
             if on_problem is not None:
