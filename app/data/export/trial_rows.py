@@ -1,5 +1,6 @@
 """Row builders of the per-trial files: trials, and, streamed one trial at a time, events,
-inputs, game events, windows, latent trust and autonomy changes.
+inputs, game events, windows, latent trust, autonomy changes and idle exposures (each game
+replayed from its seed and inputs, :func:`exposure_table`).
 
 Each ``*_table`` function is pure: it turns the named records the export's repositories read
 (:mod:`app.data.repositories.exports`, :mod:`app.data.repositories.export_logs`) into the
@@ -15,12 +16,15 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
+from app.autonomy.seen import SUCCESS_EVENTS, replay_exposures, seen_outcomes
+from app.constants import ROBOTS
 from app.data.export.schema import POSTERIOR_GRID
 from app.data.export.scope import Row, Scope, TrialRef, as_json, in_columns, joined, utc
 from app.data.export.trial_columns import TRIALS
 from app.data.models import OutcomeRow, Trial
 from app.data.repositories import export_logs as logs
 from app.data.repositories import exports
+from app.game.stored import applied_inputs, build_game
 
 R = TypeVar("R")
 #: a trial and its log rows of one table
@@ -193,17 +197,102 @@ def autonomy_table(rows: Logs[logs.AutonomyRecord]) -> Iterator[Row]:
             )
 
 
+# -- what the view showed: outcomes, idle exposures (replayed) -----------------------------------------------------------------
+#: the game event kinds that can be an outcome the view shows (app.autonomy.seen)
+SEEN_EVENT_KINDS = (*sorted(SUCCESS_EVENTS), "outcome")
+
+
+def outcome_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return outcome_table(
+        per_trial(
+            scope,
+            "game_events",
+            lambda tid: logs.game_events_of_kinds(s, tid, SEEN_EVENT_KINDS),
+        )
+    )
+
+
+def outcome_table(rows: Logs[logs.KindEventRecord]) -> Iterator[Row]:
+    """The outcomes each trial's game events show (app.autonomy.seen.seen_outcomes)."""
+    for ref, records in rows:
+        code = ref.participant.code
+        seen = seen_outcomes(((r.time, r.kind, r.actor, r.data or {}) for r in records), ROBOTS)
+        for o in seen:
+            yield (ref.id, o.time, o.robot, o.kind, code)
+
+
+def exposure_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    return exposure_table(
+        ((ref, logs.game(s, ref.id), logs.applied_inputs(s, ref.id)) for ref in scope.trials),
+        scope.notes.append,
+    )
+
+
+def _live_window(g: logs.GameRecord) -> float | None:
+    """The window of the trial's live trust filter (a study game's), else None."""
+    if g.controller != "study":
+        return None
+    window = ((g.controller_config or {}).get("trust") or {}).get("window")
+    return float(window) if window else None
+
+
+def exposure_table(
+    games: Iterable[tuple[TrialRef, logs.GameRecord | None, Iterable[logs.AppliedInput]]],
+    on_problem: Callable[[str], None] | None = None,
+) -> Iterator[Row]:
+    """Each trial's idle stretches (app.autonomy.seen.replay_exposures): its game replayed from
+    its columns and applied inputs to its outcome, or to its last committed tick without one;
+    a study game's cut at its live filter's window ends too (its controller configuration's
+    ``trust.window``), as the live controller cut them.
+    A trial whose replay does not end at its stored outcome's tick (the log and the game
+    disagree: what the export would write is not what the participant saw), or that cannot be
+    replayed (its settings or an input this version refuses), gets no rows, and `on_problem`
+    is told why (the codebook lists it)."""
+    for ref, g, inputs in games:
+        if g is None:
+            continue
+        until = max(int(g.tick), int(g.outcome_tick or 0))
+        try:
+            game = build_game(g._asdict())
+            exposures = replay_exposures(
+                game, applied_inputs(inputs), until_tick=until, window=_live_window(g)
+            )
+        except ValueError as exc:  # settings or an input this version cannot read
+            if on_problem is not None:
+                why = (str(exc).splitlines() or [type(exc).__name__])[0]
+                on_problem(
+                    f"exposures.csv has no rows of trial {ref.id}: it cannot be replayed ({why})"
+                )
+            continue
+        reached = game.outcome.tick if game.outcome is not None else None
+        if g.outcome_tick is not None and reached != g.outcome_tick:
+            if on_problem is not None:
+                ended = f"with an outcome at tick {reached}" if reached else "without an outcome"
+                on_problem(
+                    f"exposures.csv has no rows of trial {ref.id}: its replay ended {ended}, "
+                    f"the stored outcome is at tick {g.outcome_tick}"
+                )
+            continue
+        code = ref.participant.code
+        for x in exposures:
+            yield (ref.id, x.time, x.robot, x.seconds, code)
+
+
 __all__ = [
     "autonomy_rows",
     "autonomy_table",
     "event_rows",
     "event_table",
+    "exposure_rows",
+    "exposure_table",
     "game_event_rows",
     "game_event_table",
     "input_rows",
     "input_table",
     "latent_rows",
     "latent_table",
+    "outcome_rows",
+    "outcome_table",
     "per_trial",
     "trial_rows",
     "trial_table",
