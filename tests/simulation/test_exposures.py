@@ -15,6 +15,7 @@ import json
 import sqlite3
 from collections import defaultdict
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -320,6 +321,13 @@ def _offline(drained: Drained, logs: dict[str, TrialLog]) -> dict[tuple[str, int
     for t in read(drained.out / "trials.csv"):
         if t["phase"] == "main":
             by[(t["participant"], t["condition"])].append((int(t["index"]), t["trial"]))
+    # the real time between trials (the live controller's gap) from the exported timestamps:
+    # a trial's created_at minus the previous trial's ended_at, or the last practice's
+    rows = {t["trial"]: t for t in read(drained.out / "trials.csv")}
+    practice_end: dict[str, datetime] = {}
+    for t in sorted(rows.values(), key=lambda t: int(t["index"] or 0)):
+        if t["phase"] == "practice" and t["ended_at"]:
+            practice_end[t["participant"]] = datetime.fromisoformat(t["ended_at"])
     results: dict[tuple[str, int, str], Any] = {}
     for (code, _), trials in by.items():
         g, reported = grounding[code]
@@ -329,7 +337,14 @@ def _offline(drained: Drained, logs: dict[str, TrialLog]) -> dict[tuple[str, int
         for k, (_, trial) in enumerate(sorted(trials)):
             log = logs[trial]
             first = k == 0 or not drained.carry_over
-            filt.start_trial(trial, log.start, reported if first else None)
+            since = (
+                practice_end[code]
+                if first
+                else datetime.fromisoformat(rows[sorted(trials)[k - 1][1]]["ended_at"])
+            )
+            gap = (datetime.fromisoformat(rows[trial]["created_at"]) - since).total_seconds()
+            assert gap > 0
+            filt.start_trial(trial, log.start, reported if first else None, gap)
 
             def keep(_t, res, trial=trial):
                 results.update({(trial, r.window, r.robot): r for r in res})

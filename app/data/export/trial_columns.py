@@ -83,6 +83,11 @@ TRIALS = Table(
             "invalid", "this game was marked invalid (paused past the limit, or never connected)"
         ),
         number("paused_seconds", "wall time spent paused", unit="s", minimum=0),
+        moment(
+            "created_at",
+            "when the trial was created, its page reached (UTC): the trust-dynamics model's "
+            "time between trials runs from the previous trial's ended_at to here",
+        ),
         moment("started_at", "when the game started (UTC)"),
         moment("ended_at", "when it ended (UTC)"),
         string(

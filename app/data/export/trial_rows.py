@@ -90,6 +90,7 @@ def trial_table(
             "replaced": t.replaced_by_id is not None,
             "invalid": t.status == "invalid",
             "paused_seconds": float(t.paused_seconds or 0.0),
+            "created_at": utc(t.created_at),
             "started_at": utc(t.started_at),
             "ended_at": utc(t.ended_at),
             "team_label": (
