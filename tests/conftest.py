@@ -6,7 +6,9 @@ from __future__ import annotations
 import os
 import shutil
 import sqlite3
+import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,35 @@ from tests.pg import Cluster, start_or_skip
 # by git) are only read when their source is unchanged.
 sys.dont_write_bytecode = False
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+def _temporary_files_in_memory() -> None:
+    """The tests' temporary files (tmp_path, the SQLite databases of in-process apps and
+    servers, the PostgreSQL cluster) go to ``/dev/shm`` when it is a writable memory file
+    system with 2 GiB free (not a container's 64 MB one) and ``TMPDIR`` does not say otherwise:
+    every SQLite commit on a disk waits for its fsync, which the tests do not test (the code is
+    the same; the kernel makes the sync free). Measured on the loaded development machine:
+    tests/live with test_studies 39-43 s instead of 46 s (load average 7). ``TMPDIR=/tmp``
+    keeps them on the disk."""
+    shm = "/dev/shm"
+    try:
+        with open("/proc/mounts") as mounts:
+            memory = any(line.split()[1:3] == [shm, "tmpfs"] for line in mounts)
+        room = os.statvfs(shm)
+    except OSError:
+        return
+    if (
+        "TMPDIR" in os.environ
+        or not memory
+        or room.f_bavail * room.f_frsize < 2 * 1024**3
+        or not os.access(shm, os.W_OK)
+    ):
+        return
+    os.environ["TMPDIR"] = str(shm)  # for the xdist workers and the tests' subprocesses too
+    tempfile.tempdir = None  # tempfile reads TMPDIR again
+
+
+_temporary_files_in_memory()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -153,6 +184,41 @@ def start_app() -> Iterator[Callable[..., TestClient]]:
     yield start
     for client in reversed(started):
         client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def sartrust_here(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``sartrust_here(*args, cwd=None, env=None)``: the ``sartrust`` command's entry point
+    (``app.cli.main``, what the console script calls) run in this process, in ``cwd``, with
+    ``env`` over an environment without ``SARTRUST_`` variables; its exit status and what it
+    printed, as ``subprocess.run`` gives them. For the tests of what a command prints and
+    returns, where its process is not what is tested (a process of its own costs about 0.7 s of
+    CPU for its imports); ``SystemExit`` is turned into the status a process would exit with."""
+    from app.cli import main
+
+    def run(
+        *args: str, cwd: Path | None = None, env: dict[str, str] | None = None
+    ) -> subprocess.CompletedProcess[str]:
+        with monkeypatch.context() as patch:
+            for name in [n for n in os.environ if n.startswith("SARTRUST_")]:
+                patch.delenv(name)
+            for name, value in (env or {}).items():
+                patch.setenv(name, value)
+            if cwd is not None:
+                patch.chdir(cwd)
+            capsys.readouterr()
+            try:
+                code: int = main(list(args))
+            except SystemExit as exc:  # argparse's errors, ``raise SystemExit("message")``
+                if isinstance(exc.code, str):
+                    print(exc.code, file=sys.stderr)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            out = capsys.readouterr()
+        return subprocess.CompletedProcess(["sartrust", *args], code, out.out, out.err)
+
+    return run
 
 
 @pytest.fixture
