@@ -34,6 +34,8 @@ from app.trust.outcomes import FAILURE, SUCCESS, Exposure, Outcome
 SUCCESS_EVENTS = frozenset({"fire_out", "victims_revealed", "victim_delivered", "gas_shut"})
 #: outcome reasons of a lost game the participant saw
 LOST = frozenset({"explosion", "time_limit"})
+#: the game event kinds that can be an outcome the view shows (a robot's success, or the game's end)
+SEEN_EVENT_KINDS: tuple[str, ...] = (*sorted(SUCCESS_EVENTS), "outcome")
 
 
 def seen_outcome(
@@ -151,6 +153,7 @@ def replay_exposures(
 
 __all__ = [
     "LOST",
+    "SEEN_EVENT_KINDS",
     "SUCCESS_EVENTS",
     "IdleWatch",
     "replay_exposures",

@@ -18,7 +18,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from app.autonomy.seen import SUCCESS_EVENTS, replay_exposures, seen_outcomes
+from app.autonomy.seen import SEEN_EVENT_KINDS, replay_exposures, seen_outcomes
 from app.data.models import TrialStatus
 from app.data.repositories import study as study_repo
 from app.data.repositories import trials as trials_repo
@@ -29,9 +29,6 @@ from app.trust.design import TrialLog
 from app.trust.events import RelationalEvent
 from app.trust.outcomes import Outcome
 from app.trust.registry import DYNAMICS
-
-#: the game event kinds that can be an outcome the view shows
-SEEN_KINDS = (*sorted(SUCCESS_EVENTS), "outcome")
 
 
 def practice_logs(s: Session, participant_id: int) -> list[TrialLog]:
@@ -119,7 +116,7 @@ def with_idle_time(logs: Sequence[TrialLog], games: Sequence[StoredGame]) -> lis
 
 def trial_outcomes(s: Session, trial_id: int) -> list[Outcome]:
     """What the trial's view showed the robots do (app.autonomy.seen), from its game events."""
-    rows = trials_repo.game_events_of_kinds(s, trial_id, SEEN_KINDS)
+    rows = trials_repo.game_events_of_kinds(s, trial_id, SEEN_EVENT_KINDS)
     return seen_outcomes(((e.time, e.kind, e.actor, e.data) for e in rows), ROBOTS)
 
 

@@ -16,7 +16,7 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
-from app.autonomy.seen import SUCCESS_EVENTS, replay_exposures, seen_outcomes
+from app.autonomy.seen import SEEN_EVENT_KINDS, replay_exposures, seen_outcomes
 from app.constants import ROBOTS
 from app.data.export.schema import POSTERIOR_GRID
 from app.data.export.scope import Row, Scope, TrialRef, as_json, in_columns, joined, utc
@@ -199,8 +199,6 @@ def autonomy_table(rows: Logs[logs.AutonomyRecord]) -> Iterator[Row]:
 
 
 # -- what the view showed: outcomes, idle exposures (replayed) -----------------------------------------------------------------
-#: the game event kinds that can be an outcome the view shows (app.autonomy.seen)
-SEEN_EVENT_KINDS = (*sorted(SUCCESS_EVENTS), "outcome")
 
 
 def outcome_rows(s: Session, scope: Scope) -> Iterator[Row]:
