@@ -49,6 +49,10 @@ from app.trust.outcomes import OUTCOME_KINDS, outcome_kind
 from app.trust.statistics import STATISTIC_NAMES
 
 IDENTIFIED_RATIO = 0.5
+#: a fit restarts L-BFGS-B from where it stopped until a run raises the log posterior by less
+#: than this, at most MAX_RUNS runs (_converge)
+RESTART_TOL = 1e-3
+MAX_RUNS = 20
 #: the command weights a fit chooses between by cross-validation (choose_command_weight)
 COMMAND_WEIGHTS = (0.3, 1.0)
 GAIN_BOUND = 0.9
@@ -310,11 +314,12 @@ class DynamicsFit:
     reason: dict[str, str]  # why a parameter is not identified ("" when it is)
     loglik: float  # marginal log likelihood at the estimate
     log_posterior: float
-    converged: bool
-    evaluations: int
+    converged: bool  # the last L-BFGS-B run of each optimisation moved it < RESTART_TOL
+    evaluations: int  # of the log posterior, over every run (and the standard errors)
     n_people: int
     n_events: int
     people: dict[str, dict[str, float]] = field(default_factory=dict)
+    runs: int = 1  # L-BFGS-B runs, each from where the previous stopped (_converge)
 
     @property
     def not_identified(self) -> list[str]:
@@ -333,6 +338,7 @@ class DynamicsFit:
             "log_posterior": self.log_posterior,
             "converged": self.converged,
             "evaluations": self.evaluations,
+            "runs": self.runs,
             "people": self.n_people,
             "events": self.n_events,
             "person_estimates": self.people,
@@ -395,13 +401,16 @@ def fit_dynamics(
     max_iter: int = 200,
     free_names: Sequence[str] | None = None,
     command_weight: float = 1.0,
+    run_iter: int | None = None,
 ) -> DynamicsFit:
     """The MAP fit of the trust-dynamics model to `people` (see the module docstring).
 
     `population` gives the prior centres (the population values): a pilot's fit when grounding
     one participant, else the documented defaults with the endogenous coefficients and the
     baselines from the paper's fit of the same data. `free_names` restricts the fitted
-    parameters to those named (the others keep their population values).
+    parameters to those named (the others keep their population values). Each optimisation
+    is L-BFGS-B restarted from where it stopped until it stops improving (``_converge``): at most
+    `max_iter` iterations in all, `run_iter` in one run (None: no cap of its own).
     """
     if not people:
         raise ValueError("no people to fit")
@@ -471,11 +480,10 @@ def fit_dynamics(
             reasons[f"gain_{k}"] = "no such outcome in the data"
     active = list(free)
     z0 = np.array([f.to_z(f.centre) for f in active])
-    result = minimize(
-        objective_for(active, fixed), z0, method="L-BFGS-B", options=_options(max_iter)
-    )
+    result = _converge(objective_for(active, fixed), z0, max_iter, run_iter)
     z_hat = result.x
-    converged = bool(result.success)
+    converged = result.converged
+    runs = result.runs
     se_z = np.full(len(active), math.nan)
     if standard_errors:
         se_z = _posterior_sd(objective_for(active, fixed), z_hat)
@@ -495,13 +503,9 @@ def fit_dynamics(
             keep = [i for i, f in enumerate(active) if f not in weak]
             active2 = [active[i] for i in keep]
             if active2:
-                r2 = minimize(
-                    objective_for(active2, fixed),
-                    z_hat[keep],
-                    method="L-BFGS-B",
-                    options=_options(max_iter),
-                )
-                converged = converged and bool(r2.success)
+                r2 = _converge(objective_for(active2, fixed), z_hat[keep], max_iter, run_iter)
+                converged = converged and r2.converged
+                runs += r2.runs
                 se2 = _posterior_sd(objective_for(active2, fixed), r2.x)
                 z_map = dict(zip([f.name for f in active2], r2.x, strict=True))
                 se_map = dict(zip([f.name for f in active2], se2, strict=True))
@@ -570,6 +574,7 @@ def fit_dynamics(
         log_posterior=-float(result.fun),
         converged=converged,
         evaluations=n_evals[0],
+        runs=runs,
         n_people=len(people),
         n_events=n_events,
         people=people_est,
@@ -689,6 +694,42 @@ def choose_command_weight(
 def _options(max_iter: int) -> dict[str, float]:
     # the objective is a log posterior of order 1e3: 1e-9 relative is far below its noise
     return {"maxiter": max_iter, "ftol": 1e-9, "gtol": 1e-4}
+
+
+@dataclass(frozen=True)
+class _Optimum:
+    x: np.ndarray
+    fun: float
+    runs: int
+    converged: bool
+
+
+def _converge(
+    objective: Callable[[np.ndarray], float],
+    z0: np.ndarray,
+    max_iter: int,
+    run_iter: int | None = None,
+) -> _Optimum:
+    """The minimum of `objective` by L-BFGS-B (finite-difference gradients), restarted from
+    where each run stopped until a run stops on its own (before its iteration cap) having lowered
+    it by less than ``RESTART_TOL``. `max_iter` is the budget of iterations over all the runs,
+    `run_iter` the cap of one run (None: what is left of the budget); at most ``MAX_RUNS`` runs.
+    One run can stop well short on a pilot's log posterior while reporting success (its
+    curvature memory built on finite-difference gradients); a fresh start from there goes on
+    (docs/validity.md, "hawkes 43"). Converged: the last run stopped on its own and moved it
+    less than ``RESTART_TOL``; not converged: the budget or the runs ran out first."""
+    x, fun, runs, left = np.asarray(z0, dtype=float), math.inf, 0, max_iter
+    while runs < MAX_RUNS and left > 0:
+        cap = left if run_iter is None else min(run_iter, left)
+        r = minimize(objective, x, method="L-BFGS-B", options=_options(cap))
+        runs += 1
+        left -= max(int(r.nit), 1)
+        gain = fun - float(r.fun)
+        if gain > 0:
+            x, fun = np.asarray(r.x, dtype=float), float(r.fun)
+        if gain < RESTART_TOL and r.nit < cap:
+            return _Optimum(x, fun, runs, True)
+    return _Optimum(x, fun, runs, False)
 
 
 def _posterior_sd(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np.ndarray:

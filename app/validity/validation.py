@@ -139,7 +139,9 @@ class DynamicsConfig:
     name: str = "trust-dynamics"
     settings: FilterSettings = field(default_factory=FilterSettings)  # window, memory, probe
     standard_errors: bool = False  # the table uses the MAP; `sartrust fit` gives the SEs
-    max_iter: int = 25  # L-BFGS iterations: the table's fits stop there (`sartrust fit`: 200)
+    #: L-BFGS-B iterations over the fit's restarts (app.trust.dynamics_fit._converge), as
+    #: `sartrust fit`'s; was 25, where the table's fits stopped unconverged
+    max_iter: int = 200
     theta_source: str = "pilot"
     #: free parameters held at their population values (e.g. the extensions, to show the
     #: model without them: constant gains and Poisson commands)

@@ -676,3 +676,115 @@ def test_initial_offset_fit_equals_the_brute_force_optimum(two_trials):
     assert fit.estimate["initial_offset"] == pytest.approx(ref.x, abs=1e-4)
     assert -fit.log_posterior == pytest.approx(ref.fun, abs=1e-7)
     assert fit.params.initial_offset == fit.estimate["initial_offset"]
+
+
+# -- the optimiser: restarted until it stops improving -----------------------------------------
+def test_converge_restarts_until_a_run_stops_improving_and_says_when_it_did_not():
+    """_converge on Rosenbrock's valley from its classic start: a run of 10 L-BFGS-B iterations
+    stops far short; restarted from where each stopped the runs reach the minimum (1, 1) and say
+    converged. Runs of two iterations within a budget of 20 cannot reach it, and say not
+    converged; nor do runs that end at their cap, however little they gain."""
+    from scipy.optimize import rosen
+
+    from app.trust.dynamics_fit import MAX_RUNS, RESTART_TOL, _converge
+
+    z0 = np.array([-1.2, 1.0])
+    one = minimize(rosen, z0, method="L-BFGS-B", options={"maxiter": 10})
+    assert one.fun > 1.0  # one run stops short
+    opt = _converge(rosen, z0, 200, run_iter=10)
+    assert opt.converged and 2 < opt.runs < MAX_RUNS
+    assert opt.fun < RESTART_TOL and opt.fun == rosen(opt.x)
+    assert opt.x == pytest.approx([1.0, 1.0], abs=1e-3)
+    assert _converge(rosen, z0, 200).converged  # one run to the end, one to confirm it
+    short = _converge(rosen, z0, 20, run_iter=2)
+    assert not short.converged and short.runs == 10
+    assert short.fun > 0.1 and short.fun == rosen(short.x)
+    capped = _converge(rosen, z0, 200, run_iter=3)  # the last runs gain < RESTART_TOL each
+    assert not capped.converged and capped.runs == MAX_RUNS
+
+
+#: a pilot of five people (one game each) and the free parameters of the tests below
+PILOT_NAMES = ["trust", "gain_success", "gain_failure", "report_sd", "relax_time", "diffusion"]
+
+
+def _pilot(two_trials):
+    reports = [(0.8, 0.3), (0.6, 0.5), (0.7, 0.2), (0.5, 0.4), (0.9, 0.35)]
+    return [
+        PersonData(f"p{i}", two_trials[i % 2 : i % 2 + 1], [{"R1": a, "R2": b}])
+        for i, (a, b) in enumerate(reports)
+    ]
+
+
+def test_fit_reaches_the_optimum_where_one_lbfgsb_run_stops_short(two_trials):
+    """The fit at 3 L-BFGS-B iterations per run (one run stops well short of the optimum)
+    equals the best of independent Powell and Nelder-Mead optima with tiny tolerances from
+    three starts, of the same log posterior written out here (the model's evidence, equal to
+    the brute force above, plus the normal priors on the unconstrained scale): in the log
+    posterior to 2e-3 (the restart tolerance is 1e-3) and in every estimate to 0.02 on its
+    unconstrained scale."""
+    from app.trust.dynamics_fit import free_parameters, kinds_seen, params_from
+
+    people = _pilot(two_trials)
+    free = [f for f in free_parameters(PARAMS, kinds_seen(people)) if f.name in PILOT_NAMES]
+    assert [f.name for f in free] == [n for n in [f.name for f in free] if n in PILOT_NAMES]
+    tapes = [person_tape(PARAMS, p, ROBOTS) for p in people]
+    batch = TapeBatch(tapes, len(ROBOTS))
+
+    def objective(z):
+        values = {f.name: f.from_z(zi) for f, zi in zip(free, z, strict=True)}
+        prior = sum(
+            0.5 * ((zi - f.to_z(f.centre)) / f.prior_sd) ** 2 for f, zi in zip(free, z, strict=True)
+        )
+        return -batch.log_evidence(params_from(PARAMS, free, values)) + prior
+
+    centre = np.array([f.to_z(f.centre) for f in free])
+    sd = np.array([f.prior_sd for f in free])
+    refs = []
+    for k, shift in enumerate([0.0, 0.5, -0.5]):
+        start = centre + shift * sd * np.where(np.arange(len(free)) % 2, 1.0, -1.0)
+        method = "Powell" if k % 2 == 0 else "Nelder-Mead"
+        opts = (
+            {"xtol": 1e-8, "ftol": 1e-12, "maxfev": 20000}
+            if method == "Powell"
+            else {"xatol": 1e-8, "fatol": 1e-12, "maxfev": 20000, "adaptive": True}
+        )
+        refs.append(minimize(objective, start, method=method, options=opts))
+    ref = min(refs, key=lambda r: r.fun)
+    assert max(r.fun for r in refs) - ref.fun < 1e-3  # the starts agree: one optimum
+
+    one = minimize(objective, centre, method="L-BFGS-B", options={"maxiter": 3})
+    assert one.fun - ref.fun > 0.01  # one run of 3 iterations stops short
+
+    fit = fit_dynamics(
+        people, population=PARAMS, free_names=PILOT_NAMES, standard_errors=False, run_iter=3
+    )
+    assert fit.converged and fit.runs > 2
+    assert -fit.log_posterior == pytest.approx(ref.fun, abs=2e-3)
+    assert -fit.log_posterior >= ref.fun - 1e-6  # no better than the optimum
+    for f, z in zip(free, ref.x, strict=True):
+        assert f.to_z(fit.estimate[f.name]) == pytest.approx(z, abs=0.02), f.name
+    assert fit.to_dict()["runs"] == fit.runs
+
+
+def test_fit_does_not_depend_on_the_order_of_the_pilots_people(two_trials):
+    """The same pilot fitted in three orders of its people (with the standard errors and the
+    refit without the parameters they cannot tell): the same log posterior to 2e-3, the same
+    parameters kept, and every estimate the same to 0.02 on its unconstrained scale. (On a pilot
+    this small one run is order-invariant too; on a large one the order's rounding steers where a
+    single run stops, which the restarts take out.)"""
+    from app.trust.dynamics_fit import free_parameters, kinds_seen
+
+    people = _pilot(two_trials)
+    orders = [people, people[::-1], [people[i] for i in (2, 0, 4, 1, 3)]]
+    fits = [fit_dynamics(p, population=PARAMS, free_names=PILOT_NAMES, run_iter=3) for p in orders]
+    free = {f.name: f for f in free_parameters(PARAMS, kinds_seen(people))}
+    first = fits[0]
+    for fit in fits:
+        assert fit.converged
+        assert fit.log_posterior == pytest.approx(first.log_posterior, abs=2e-3)
+        assert fit.identified == first.identified
+        for name in PILOT_NAMES:
+            f = free[name]
+            assert f.to_z(fit.estimate[name]) == pytest.approx(
+                f.to_z(first.estimate[name]), abs=0.02
+            ), name
