@@ -15,30 +15,115 @@ from the views as the platform computes it; the participant's own judgement is n
 starts the participant's intermission (app.participants.participant.INTERMISSION, 30 s) after
 the previous one ended, as the participant's trust relaxes over it. The `tempo` multiplies the command hazard (its
 baselines move by ``log(tempo)``; at most one command per 2 s, as the model has it).
+
+Each main trial also carries the participant's own record of it (``SyntheticTrial.stream``, a
+`Stream`), for this generator's limit (app.validity.limits_participants) and for nothing else:
+every trust event it applied (the step before its sensitivity), every relaxation (the tick's
+length and which robots looked pointless), and every tick's command draw (the BREM's linear
+predictors without the trust term and the offset, whether a cap held the draw back, which dyad
+was sent). Each is a function of the views and the log, not of the participant's traits; the
+record draws nothing, so the data are the same with or without it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from app.autonomy.seen import IdleWatch
 from app.constants import SEED_MAX
 from app.game.engine import Game
+from app.game.human_commands import CommandSampler
+from app.game.inputs import Input, Inquire, Instruct
 from app.game.scenario import generate_scenario
 from app.game.settings import DEFAULT_SETTINGS
 from app.participants import ParticipantSettings
 from app.participants import SyntheticParticipant as Person
 from app.participants.participant import INTERMISSION
-from app.participants.settings import PARTICIPANT_THETA, CommandSettings
+from app.participants.settings import PARTICIPANT_THETA, CommandSettings, TrustSettings
+from app.participants.trust import LatentTrust
 from app.trust.design import TrialLog
 from app.trust.outcomes import FAILURE, SUCCESS, Outcome
+from app.trust.statistics import TRUST_COLUMN
 from app.validity.synthetic import SyntheticParticipant, SyntheticTrial, TruePath
 
+#: stream ops: a trust event ``(EVENT, robot index, signed step)``; a relaxation ``(RELAX, dt,
+#: pointless per robot)``; a tick's command draw ``(DRAW, t, dt, capped, linear predictors per
+#: dyad or None when capped, the dyad sent or -1)``; dyads robot-major, inquire then instruct
+EVENT, RELAX, DRAW = "event", "relax", "draw"
 PRACTICE_AUTONOMY = {"R1": 0.9, "R2": 0.1}
 MAIN_AUTONOMY = {"R1": 0.5, "R2": 0.5}
 DROP_STEPS = 3
+
+
+@dataclass(frozen=True)
+class Stream:
+    """What moved a participant's trust in one trial and each tick's command draw, in order."""
+
+    ops: tuple[tuple, ...]
+
+
+class RecordingTrust(LatentTrust):
+    """The participant's latent trust, recording each event and relaxation into `ops`."""
+
+    def __init__(
+        self,
+        settings: TrustSettings,
+        initial: Mapping[str, float],
+        set_point: float,
+        sensitivity: float = 1.0,
+    ) -> None:
+        super().__init__(settings, initial, set_point, sensitivity)
+        self.ops: list[tuple] = []
+
+    def event(self, robot: str, kind: str) -> float:
+        self.ops.append((EVENT, self.robots.index(robot), self.step_size(kind)))
+        return super().event(robot, kind)
+
+    def relax(self, dt: float, pointless: Iterable[str] = ()) -> None:
+        looks = tuple(pointless)
+        if dt > 0:
+            self.ops.append((RELAX, dt, tuple(r in looks for r in self.robots)))
+        super().relax(dt, looks)
+
+
+class RecordingSampler(CommandSampler):
+    """The participant's command sampler, recording each tick's draw into `ops`."""
+
+    def __init__(self, like: CommandSampler, rng: np.random.Generator, ops: list[tuple]) -> None:
+        super().__init__(
+            like.theta,
+            like.robots,
+            rng,
+            memory=like.tracker.memory,
+            min_gap=like.min_gap,
+            max_commands=like.max_commands,
+        )
+        self.ops = ops
+
+    def sample(
+        self,
+        t: float,
+        dt: float,
+        trust: Mapping[str, float],
+        where: Callable[[str], int],
+        scale: float = 1.0,
+    ) -> Input | None:
+        capped = (
+            self.max_commands is not None and len(self.commands) >= self.max_commands
+        ) or t + dt < self._last_applies + self.min_gap - 1e-9
+        endogenous = [float(v) for i, v in enumerate(self.theta) if i != TRUST_COLUMN]
+        eta = None if capped else tuple(self.tracker.linear_predictors(endogenous))
+        command = super().sample(t, dt, trust, where, scale)
+        dyad = -1
+        if isinstance(command, Inquire | Instruct):
+            kind = "inquire" if isinstance(command, Inquire) else "instruct"
+            dyad = [(r, k) for _, r, k in self.tracker.dyads].index((command.robot, kind))
+        self.ops.append((DRAW, t, dt, capped, eta, dyad))
+        return command
 
 
 def _settings(tempo: float) -> ParticipantSettings:
@@ -56,8 +141,13 @@ def _play(
     drop_at: float | None = None,
     condition: str | None = "main",
     started_at: float | None = None,
-) -> tuple[TrialLog, TruePath, float | None]:
+) -> tuple[TrialLog, TruePath, float | None, Stream | None]:
+    trust = person.trust
+    ops = trust.ops if isinstance(trust, RecordingTrust) else None
+    first = 0 if ops is None else len(ops)
     player = person.start_trial(condition)
+    if ops is not None:  # the same sampler, recording (it has drawn nothing yet)
+        player.sampler = RecordingSampler(player.sampler, player.rng, ops)
     game = Game(generate_scenario(seed, DEFAULT_SETTINGS), DEFAULT_SETTINGS, autonomy, seed)
     dropped_at = None
     watch = IdleWatch(person.robots)  # what the platform computes from the same views
@@ -96,7 +186,9 @@ def _play(
     )
     times = tuple(t for t, _ in player.trust_log)
     values = tuple(dict(v) for _, v in player.trust_log)
-    return log, TruePath(times or (0.0,), values or (person.trust.snapshot(),)), dropped_at
+    stream = None if ops is None else Stream(tuple(ops[first:]))
+    truth = TruePath(times or (0.0,), values or (person.trust.snapshot(),))
+    return log, truth, dropped_at, stream
 
 
 def _ratings(person: Person) -> dict[str, float]:
@@ -114,7 +206,11 @@ def participants_participant(
 ) -> SyntheticParticipant:
     del duration
     person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
-    practice, _, _ = _play(
+    traits = person.traits  # its trust, recording what moves it (the same state and steps)
+    person.trust = RecordingTrust(
+        person.settings.trust, traits.initial, traits.set_point, traits.sensitivity
+    )
+    practice, _, _, _ = _play(
         person,
         f"{pid}-practice",
         int(rng.integers(SEED_MAX + 1)),
@@ -132,7 +228,7 @@ def participants_participant(
     trials = []
     for k in range(n_trials):
         drop_at = float(rng.uniform(30.0, 120.0)) if k == drop_trial else None
-        log, truth, dropped_at = _play(
+        log, truth, dropped_at, stream = _play(
             person,
             f"{pid}-{k + 1}",
             int(rng.integers(SEED_MAX + 1)),
@@ -142,7 +238,7 @@ def participants_participant(
         )
         assert log.ended_at is not None
         clock = log.ended_at
-        trials.append(SyntheticTrial(log, truth, _ratings(person), dropped_at))
+        trials.append(SyntheticTrial(log, truth, _ratings(person), dropped_at, stream))
     return SyntheticParticipant(pid, reported, tuple(trials), drop_trial, practice.ended_at)
 
 
@@ -153,7 +249,7 @@ def participants_practice(
     logs, reported = [], {}
     for i in range(n):
         person = Person(int(rng.integers(SEED_MAX + 1)), _settings(tempo))
-        log, _, _ = _play(
+        log, _, _, _ = _play(
             person, f"pilot{i}", int(rng.integers(SEED_MAX + 1)), PRACTICE_AUTONOMY, condition=None
         )
         logs.append(log)
@@ -161,4 +257,14 @@ def participants_practice(
     return logs, reported
 
 
-__all__ = ["participants_participant", "participants_practice"]
+__all__ = [
+    "DRAW",
+    "EVENT",
+    "PRACTICE_AUTONOMY",
+    "RELAX",
+    "RecordingSampler",
+    "RecordingTrust",
+    "Stream",
+    "participants_participant",
+    "participants_practice",
+]

@@ -30,6 +30,10 @@ class SyntheticTrial:
     truth: TruePath
     probe: Mapping[str, float]  # the per-trial trust probe answered after the trial (0-10 / 10)
     drop_at: float | None = None  # when R1's drop was placed in this trial (None: no drop)
+    #: the generator's own record of what moved the participant's trust and of each tick's
+    #: command draw, where it keeps one (``participants``: app.validity.participants.Stream);
+    #: read only by that generator's limit, never by a method
+    stream: object = None
 
     def drop_threshold(self) -> float | None:
         """The midpoint of R1's latent trust just before and just after the drop."""

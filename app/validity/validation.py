@@ -62,6 +62,7 @@ if TYPE_CHECKING:
     from app.trust.selection import ModelChoice
     from app.validity.hawkes import HawkesOracle
     from app.validity.limits_brem import BremOracle
+    from app.validity.limits_participants import ParticipantsOracle
     from app.validity.limits_renewal import RenewalOracle
 
 P = TypeVar("P")
@@ -493,7 +494,7 @@ LIMIT_PROBES = "limit with probes (exact posterior)"
 
 def limit_method(
     generator: str, tempo: float, seed: int = 0, *, probes: bool = False
-) -> HawkesOracle | BremOracle | RenewalOracle | None:
+) -> HawkesOracle | BremOracle | RenewalOracle | ParticipantsOracle | None:
     """The exact posterior of a generator whose posterior can be computed, or None (with
     `probes`: the posterior that also reads each trial's probe, where built)."""
     if generator == "hawkes" and not probes:
@@ -508,6 +509,10 @@ def limit_method(
         from app.validity.limits_renewal import RenewalOracle
 
         return RenewalOracle(tempo, probes=probes)
+    if generator == "participants":
+        from app.validity.limits_participants import ParticipantsOracle
+
+        return ParticipantsOracle(tempo, seed=seed, probes=probes)
     return None
 
 
