@@ -3,8 +3,9 @@
 Runs a LiveManager in process with N rooms on a temporary SQLite file, each attached to a
 null connection (messages are built and queued, not sent), injects participant inputs as
 Poisson streams (0.5/s per room) through the same ``handle_text`` path as the websocket, and
-reports process CPU time per room-tick (all threads: stepping, views, patches, JSON, the DB
-writer), next to a reference measured in the same run: the bare engine (``game.step()`` +
+reports process CPU time per room-tick (all threads: stepping, views, patches, JSON, the
+hand-off to the writer) and the writer process's own CPU per room-tick (its statements and
+commits), next to a reference measured in the same run: the bare engine (``game.step()`` +
 ``human_view()``) on the same seeds. CPU time is far less sensitive to a busy machine than
 latency, so this is the figure to compare changes with.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import random
 import sys
 import tempfile
@@ -69,9 +71,10 @@ async def run(n: int, seconds: float, rate: float) -> dict:
     feeders = [asyncio.create_task(feed(r, c)) for r, c in zip(rooms, conns, strict=True)]
     await asyncio.sleep(2.0)
     ticks0 = sum(r.game.tick for r in rooms)
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    writer = manager.writer
+    cpu0, wall0, w0 = time.process_time(), time.perf_counter(), _writer_cpu(writer)
     await asyncio.sleep(seconds)
-    cpu1, wall1 = time.process_time(), time.perf_counter()
+    cpu1, wall1, w1 = time.process_time(), time.perf_counter(), _writer_cpu(writer)
     ticks1 = sum(r.game.tick for r in rooms)
     stop.set()
     for f in feeders:
@@ -82,8 +85,24 @@ async def run(n: int, seconds: float, rate: float) -> dict:
         "room_ticks": room_ticks,
         "cpu_us_per_room_tick": 1e6 * (cpu1 - cpu0) / max(room_ticks, 1),
         "cpu_pct": 100 * (cpu1 - cpu0) / (wall1 - wall0),
+        "writer_us_per_room_tick": (
+            None if w0 is None or w1 is None else 1e6 * (w1 - w0) / max(room_ticks, 1)
+        ),
         "ticks_per_s_per_room": room_ticks / n / (wall1 - wall0),
     }
+
+
+def _writer_cpu(writer: object) -> float | None:
+    """CPU seconds (user + system) of the writer process so far (None: no such process)."""
+    proc = getattr(writer, "_proc", None)
+    if proc is None or proc.pid is None:
+        return None
+    try:
+        with open(f"/proc/{proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def engine_reference(n: int, ticks: int = 300) -> float:
@@ -119,8 +138,10 @@ def main(argv: list[str] | None = None) -> int:
         result = asyncio.run(run(args.trials, args.seconds, args.rate))
     ref = engine_reference(min(args.trials, 50))
     per = result["cpu_us_per_room_tick"]
+    w = result["writer_us_per_room_tick"]
+    writer = "" if w is None else f" + writer process {w:.1f} µs = {per + w:.1f} µs"
     print(
-        f"N={args.trials}: {per:.0f} µs CPU per room-tick (all threads), "
+        f"N={args.trials}: {per:.1f} µs CPU per room-tick (all threads){writer}, "
         f"{result['cpu_pct']:.0f}% of one core, "
         f"{result['ticks_per_s_per_room']:.2f} ticks/s per room; "
         f"reference engine step+view {ref:.0f} µs -> ratio {per / ref:.2f}; "
