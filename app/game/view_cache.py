@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 from app.game import rules
+from app.game.rounding import round3, round4
 from app.game.state import Agent, GameState
 from app.game.types import CARRYING, IDLE, MOVING
 from app.trust.events import HUMAN
@@ -95,7 +96,7 @@ class ViewCache:
             t = tick / g.tick_rate  # g.time
             if t != view["time"]:
                 changes["time"] = t
-            left = round(g.settings.time_limit - t, 4)
+            left = round4(g.settings.time_limit - t)  # round(..., 4)
             left = left if left > 0.0 else 0.0  # max(0.0, left)
             if left != view["time_left"]:
                 changes["time_left"] = left
@@ -200,7 +201,7 @@ class ViewCache:
                 dist = a.dist
                 if dist < d:  # min(d, a.dist)
                     d = dist
-                x, y = round(a.x + a.ux * d, 3), round(a.y + a.uy * d, 3)
+                x, y = round3(a.x + a.ux * d), round3(a.y + a.uy * d)  # round(..., 3)
                 if x == old["x"] and y == old["y"]:
                     positions[name] = old
                 else:

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from app.game import rules
+from app.game.rounding import round4
 from app.game.state import Agent, GameState
 from app.game.types import CARRIED, CARRYING, IDLE, MOVING, TREATED
 from app.trust.events import COMMAND_TYPES, HUMAN
@@ -28,7 +29,7 @@ class Views:
         if g.gas_shown():
             return {
                 "building": g.gas_building,
-                "density": round(g.density(), 4),
+                "density": round4(g.density()),
                 "as_of": g.time,
                 "shut": not g.leak_open,
                 "source": "shown",
@@ -49,8 +50,8 @@ class Views:
             return {
                 "action": a.activity,
                 "target": a.dest,
-                "progress": round(progress, 4),
-                "remaining": round((a.due - k) / g.tick_rate, 4),
+                "progress": round4(progress),
+                "remaining": round4((a.due - k) / g.tick_rate),
             }
         if a.activity in (IDLE,):
             return {"action": IDLE, "target": None, "progress": None, "remaining": None}
@@ -58,8 +59,8 @@ class Views:
         return {
             "action": a.activity,
             "target": a.work_building,
-            "progress": round((k - a.work_start) / total, 4),
-            "remaining": round((a.due - k) / g.tick_rate, 4),
+            "progress": round4((k - a.work_start) / total),
+            "remaining": round4((a.due - k) / g.tick_rate),
         }
 
     def buildings(self) -> list[dict]:
