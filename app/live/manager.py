@@ -100,6 +100,7 @@ class LiveManager:
             sync_delay=live.disk_sync_delay,
             checkpoint_interval=live.wal_checkpoint_interval or None,
             lease_holder=self.worker if self.shared else None,
+            commit_interval=live.commit_interval,
         )
         self.rooms: dict[str, TrialRoom] = {}
         self.aliases: dict[str, str] = {}  # token of an interrupted trial -> its replacement's

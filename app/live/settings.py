@@ -68,6 +68,15 @@ class LiveSettings(BaseModel):
         description="SQLite: seconds between WAL checkpoints run by a thread of the writer "
         "process beside the commits (0: SQLite's own, inside the commit that fills the WAL)",
     )
+    commit_interval: float = Field(
+        0.0,
+        ge=0,
+        le=0.1,
+        description="the least time (s) between the starts of two commits of the writer: what "
+        "arrives meanwhile joins the next one, so at most 1/commit_interval commits a second "
+        "(the writer's CPU is mostly per commit) for acks and ticks up to that much later; "
+        "0: a commit as soon as something waits",
+    )
     disk_sync_delay: float = Field(
         0.0,
         ge=0,

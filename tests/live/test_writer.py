@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from datetime import UTC, datetime
 
 import pytest
@@ -148,5 +149,60 @@ def test_what_arrives_while_a_commit_syncs_joins_the_next_commit(migrated_databa
     assert 1 <= commits <= 12
     assert sum(metrics.batches_per_commit.samples) == 60
     assert metrics.sync.summary()["p50_ms"] >= 50  # the emulated slow disk
+    engine.dispose()
+    reader.dispose()
+
+
+@pytest.mark.parametrize("mode", ["process", "thread"])
+def test_a_commit_interval_groups_commits_and_still_acknowledges_only_what_is_committed(
+    migrated_database, mode
+):
+    """With ``commit_interval``, write sets submitted one every 10 ms share commits that begin
+    at least that far apart; each callback still runs in submission order, only once its row
+    is in the database."""
+    import asyncio
+
+    from app.live.metrics import LiveMetrics
+    from app.live.storage.writer import Writer
+
+    url = migrated_database
+    engine = make_engine(url)
+    reader = make_engine(url)
+    metrics = LiveMetrics()
+    seen: list[tuple[int, int]] = []
+    interval = 0.1
+
+    def visible() -> int:
+        with reader.connect() as conn:
+            return conn.exec_driver_sql("select count(*) from trials").scalar_one()
+
+    async def go() -> float:
+        writer = Writer(engine, metrics, mode=mode, commit_interval=interval)
+        writer.start()
+        first = WriteSet()
+        first.insert(Trial, _trial(40))
+        await writer.commit(first)  # the writer process is up (nothing waits for its start)
+        commits0 = metrics.write_seconds.count
+        t0 = time.monotonic()
+        for i in range(40):
+            ws = WriteSet()
+            ws.insert(Trial, _trial(i))
+            ws.on_commit.append(lambda i=i: seen.append((i, visible())))
+            writer.submit(ws)
+            await asyncio.sleep(0.01)
+        await writer.flush()
+        elapsed = time.monotonic() - t0
+        await writer.stop()
+        return elapsed, metrics.write_seconds.count - commits0
+
+    elapsed, commits = asyncio.run(go())
+    assert [i for i, _ in seen] == list(range(40))
+    assert all(n >= i + 2 for i, n in seen)  # acknowledged only once committed
+    assert visible() == 41
+    # one submission every 10 ms: without the interval about one commit each; with it, a
+    # commit begins at most every 0.1 s of the run (and one more, after the last)
+    assert sum(metrics.batches_per_commit.samples) == 41
+    assert commits <= elapsed / interval + 2
+    assert max(metrics.batches_per_commit.samples) >= 3
     engine.dispose()
     reader.dispose()

@@ -158,6 +158,7 @@ def _writer_process(
     checkpoint_interval: float | None = None,
     refusing: bool = False,
     lease_holder: str | None = None,
+    commit_interval: float = 0.0,
 ) -> None:
     """Body of the writer process: group commit.
 
@@ -165,7 +166,10 @@ def _writer_process(
     and commits them all in ONE transaction; while that transaction syncs, what the server sends
     queues in the pipe and joins the next one. So commits per second fall as syncs get slower
     and nothing backs up behind a slow sync. The answer names the last write set committed (or
-    the error) and the times of each stage.
+    the error) and the times of each stage. With ``commit_interval`` (s), a transaction begins
+    no sooner than that after the one before began: what arrives meanwhile joins it, so there
+    are at most 1 / ``commit_interval`` commits a second (the process's CPU is mostly per
+    commit), and a write set waits up to that much longer for its commit and its callbacks.
 
     After a failed commit it refuses (answers :data:`REFUSED`, commits nothing) every message
     until the server's :data:`RESUME`: those were staged on top of the failed rows, and the
@@ -188,6 +192,7 @@ def _writer_process(
         lease_holder=lease_holder,
     )
     stopping = False
+    last_begun = -commit_interval  # when the last commit began (none yet: long ago)
     try:
         while not stopping:
             try:
@@ -203,7 +208,9 @@ def _writer_process(
                 conn.send((message[0], REFUSED, [(message[0], time.monotonic())], None))
                 continue
             group = [(message, time.monotonic())]
-            while conn.poll():
+            # what arrives until ``commit_interval`` after the last commit began joins this one
+            due = last_begun + commit_interval
+            while conn.poll(max(0.0, due - time.monotonic())):
                 message = conn.recv()
                 if message is None:
                     stopping = True
@@ -213,6 +220,7 @@ def _writer_process(
                 group.append((message, time.monotonic()))
             received = [(m[0], at) for m, at in group]
             last_id = group[-1][0][0]
+            last_begun = time.monotonic()
             try:
                 times = committer.commit([m[1] for m, _ in group])
             except Exception as exc:

@@ -70,7 +70,9 @@ class Writer:
     side takes everything that waits into one transaction (group commit).
 
     ``sync_delay`` (bench only: ``SARTRUST_LIVE__DISK_SYNC_DELAY``) emulates a slower disk;
-    ``checkpoint_interval`` moves SQLite's WAL checkpoints into a thread of the writer process.
+    ``checkpoint_interval`` moves SQLite's WAL checkpoints into a thread of the writer process;
+    ``commit_interval`` (s) is the least time between the starts of two commits (what arrives
+    meanwhile joins the next one; 0: as soon as something waits).
     """
 
     def __init__(
@@ -83,6 +85,7 @@ class Writer:
         sync_delay: float = 0.0,
         checkpoint_interval: float | None = 0.5,
         lease_holder: str | None = None,
+        commit_interval: float = 0.0,
     ) -> None:
         if mode not in ("thread", "process"):
             raise ValueError(f"writer mode must be 'thread' or 'process', not {mode!r}")
@@ -94,6 +97,7 @@ class Writer:
         self.checkpoint_interval = checkpoint_interval
         #: shared hosting: every commit checks that this worker holds its trials' leases
         self.lease_holder = lease_holder
+        self.commit_interval = commit_interval
         self._proc: Any = None
         self._link: _ProcessLink | None = None
         #: run_sync's thread (ORM writes of the study, trial creation)
@@ -168,6 +172,7 @@ class Writer:
                 self.checkpoint_interval,
                 self._link is not None,  # a respawned process refuses until the resume word
                 self.lease_holder,
+                self.commit_interval,
             ),
             name="sartrust-writer",
             daemon=True,
@@ -193,15 +198,17 @@ class Writer:
         error = f"{WRITER_GONE} ({exc or 'connection closed'})"
         self._completed(lost, error, [], None)
 
-    def _take(self) -> list[tuple[int, WriteSet]] | None:
-        """Block for the next write set, then take every other one waiting (None: stop)."""
+    def _take(self, due: float) -> list[tuple[int, WriteSet]] | None:
+        """Block for the next write set, then take every other one waiting, and those that
+        arrive until ``due`` (``time.monotonic()``) (None: stop)."""
         first = self._outbox.get()
         if first is None:
             return None
         taken = [first]
         while True:
+            wait = due - time.monotonic()
             try:
-                item = self._outbox.get_nowait()
+                item = self._outbox.get(timeout=wait) if wait > 0 else self._outbox.get_nowait()
             except queue.Empty:
                 return taken
             if item is None:
@@ -212,10 +219,12 @@ class Writer:
     def _commit_loop(self) -> None:
         """Thread mode: group commit in this thread."""
         refusing = False  # after a failed commit, until the resume mark (as the process)
+        last_begun = -self.commit_interval
         while True:
-            taken = self._take()
+            taken = self._take(last_begun + self.commit_interval)
             if taken is None:
                 return
+            last_begun = time.monotonic()
             for segment in _segments(taken):
                 if segment is None:
                     refusing = False
