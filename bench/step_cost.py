@@ -46,11 +46,11 @@ class NullConnection:
         pass
 
 
-async def run(n: int, seconds: float, rate: float) -> dict:
+async def run(n: int, seconds: float, rate: float, commit_interval: float = 0.0) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="sartrust-cost-"))
     url = f"sqlite:///{tmp / 'cost.sqlite'}"
     upgrade(url)
-    live = LiveSettings(demo_max_trials=n + 1, pause_limit=3600)
+    live = LiveSettings(demo_max_trials=n + 1, pause_limit=3600, commit_interval=commit_interval)
     manager = LiveManager(engine=make_engine(url), live=live)
     await manager.start()
     rooms = [await manager.trials.create_trial(seed=i) for i in range(n)]
@@ -72,9 +72,12 @@ async def run(n: int, seconds: float, rate: float) -> dict:
     await asyncio.sleep(2.0)
     ticks0 = sum(r.game.tick for r in rooms)
     writer = manager.writer
+    commits0 = manager.metrics.write_seconds.count
     cpu0, wall0, w0 = time.process_time(), time.perf_counter(), _writer_cpu(writer)
     await asyncio.sleep(seconds)
     cpu1, wall1, w1 = time.process_time(), time.perf_counter(), _writer_cpu(writer)
+    commits = manager.metrics.write_seconds.count - commits0
+    waited = manager.metrics.wait.summary()
     ticks1 = sum(r.game.tick for r in rooms)
     stop.set()
     for f in feeders:
@@ -89,6 +92,8 @@ async def run(n: int, seconds: float, rate: float) -> dict:
             None if w0 is None or w1 is None else 1e6 * (w1 - w0) / max(room_ticks, 1)
         ),
         "ticks_per_s_per_room": room_ticks / n / (wall1 - wall0),
+        "commits_per_s": commits / (wall1 - wall0),
+        "commit_wait_p99_ms": waited["p99_ms"],
     }
 
 
@@ -127,15 +132,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=0.5)
     parser.add_argument("--profile", default=None, help="write a cProfile here")
+    parser.add_argument(
+        "--commit-interval",
+        type=float,
+        default=0.0,
+        help="the writer's least time between the starts of two commits (s)",
+    )
     args = parser.parse_args(argv)
     if args.profile:
         import cProfile
 
         prof = cProfile.Profile()
-        result = prof.runcall(asyncio.run, run(args.trials, args.seconds, args.rate))
+        result = prof.runcall(
+            asyncio.run, run(args.trials, args.seconds, args.rate, args.commit_interval)
+        )
         prof.dump_stats(args.profile)
     else:
-        result = asyncio.run(run(args.trials, args.seconds, args.rate))
+        result = asyncio.run(run(args.trials, args.seconds, args.rate, args.commit_interval))
     ref = engine_reference(min(args.trials, 50))
     per = result["cpu_us_per_room_tick"]
     w = result["writer_us_per_room_tick"]
@@ -143,7 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"N={args.trials}: {per:.1f} µs CPU per room-tick (all threads){writer}, "
         f"{result['cpu_pct']:.0f}% of one core, "
-        f"{result['ticks_per_s_per_room']:.2f} ticks/s per room; "
+        f"{result['ticks_per_s_per_room']:.2f} ticks/s per room, "
+        f"{result['commits_per_s']:.0f} commits/s (a write set's wait for its commit p99 "
+        f"{result['commit_wait_p99_ms']} ms); "
         f"reference engine step+view {ref:.0f} µs -> ratio {per / ref:.2f}; "
         f"projected one-core load at 500 trials x 10 Hz: {per * 5000 / 1e4:.0f}%"
     )
