@@ -18,7 +18,9 @@ prints:
 
 ``--repeat R`` gives medians with the range (min-max) of R runs per N. ``--disk-sync-ms X``
 emulates a slower disk: the writer sleeps X ms after every commit (a bench-only setting,
-``SARTRUST_LIVE__DISK_SYNC_DELAY``).
+``SARTRUST_LIVE__DISK_SYNC_DELAY``). ``--commit-interval-ms X`` sets the writer's least time
+between the starts of two commits (``SARTRUST_LIVE__COMMIT_INTERVAL``; a ``--reference``
+checkout must know the setting).
 
     .venv/bin/python bench/load.py --trials 200,500 --seconds 20 --repeat 3
     .venv/bin/python bench/load.py --trials 500 --disk-sync-ms 10 --repeat 3
@@ -283,6 +285,8 @@ def run_one(n: int, args: argparse.Namespace, checkout: Path | None = None, tag:
         # bench only: the writer sleeps this long after each commit (an emulated slower disk)
         "SARTRUST_LIVE__DISK_SYNC_DELAY": str(args.disk_sync_ms / 1000),
     }
+    if args.commit_interval_ms:  # fewer commits, for acks up to that much later
+        env["SARTRUST_LIVE__COMMIT_INTERVAL"] = str(args.commit_interval_ms / 1000)
     if args.wal_checkpoint == "sqlite":  # SQLite's own checkpoints, inside the commits
         env["SARTRUST_LIVE__WAL_CHECKPOINT_INTERVAL"] = "0"
     extra = ["--time-scale", str(args.time_scale)]
@@ -592,6 +596,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--disk-sync-ms", type=float, default=0.0,
         help="emulate a slower disk: the writer sleeps this long after every commit (bench only)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--commit-interval-ms", type=float, default=0.0,
+        help="the writer's least time between the starts of two commits (0: as soon as "
+        "something waits)",
     )  # fmt: skip
     parser.add_argument(
         "--wal-checkpoint", choices=("thread", "sqlite"), default="thread",
