@@ -107,6 +107,13 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         p.add_argument(
             "--probe-sd", metavar="SD", type=float, default=0.15, help="probe noise sd (0.15)"
         )
+        p.add_argument(
+            "--reported-at",
+            metavar="TIME",
+            help="when the --trust report was given, in the trials file's created_at format "
+            "(a study export: the last practice game's ended_at): trust-dynamics relaxes trust "
+            "from it to the first trial's created_at (default: no time before the first trial)",
+        )
         p.add_argument("--out", metavar="FILE.csv", help="output file (default stdout)")
         _model_name_options(p)
         return p
@@ -140,9 +147,10 @@ def _dynamics(args: argparse.Namespace) -> bool:
         name = resolve(given, _model_of_fit(args.theta))  # the model the pilot's fit chose
     else:
         name = resolve(given)
-    for option in ("outcomes", "exposures"):
+    for option in ("outcomes", "exposures", "reported_at"):
         if name != DYNAMICS and getattr(args, option, None):
-            raise ValueError(f"--{option} needs --model trust-dynamics")
+            flag = option.replace("_", "-")
+            raise ValueError(f"--{flag} needs --model trust-dynamics")
     return name == DYNAMICS
 
 
@@ -240,15 +248,30 @@ def run(args: argparse.Namespace) -> int:
         return _fail(command, str(exc), EXIT_DATA)
 
 
-def _load(args: argparse.Namespace, need_spans: bool) -> tuple[list[TrialLog], tuple[str, ...]]:
+def _load(
+    args: argparse.Namespace, need_spans: bool
+) -> tuple[list[TrialLog], tuple[str, ...], float | None]:
+    """The trials of the events and trials files; with the trials file's ``created_at`` and
+    ``ended_at`` (a study export's) as each trial's real-time ``started_at``/``ended_at``, the
+    trust-dynamics model's time between trials (app.trust.io.read_trial_times), and
+    ``--reported-at`` on their clock (None: not given)."""
     from app.trust.design import robots_of
-    from app.trust.io import assemble_trials, read_events, read_trials
+    from app.trust.errors import DataError
+    from app.trust.io import assemble_trials, read_events, read_trial_times, read_trials, with_times
 
     events = read_events(args.events, human=args.human)
     spans = read_trials(args.trials) if args.trials else None
     trials = assemble_trials(events, spans, events_file=args.events, trials_file=args.trials or "")
-    robots = robots_of(trials, args.human)
-    return trials, robots
+    reported_at = None
+    if args.trials:
+        times, reported_at = read_trial_times(args.trials, getattr(args, "reported_at", None))
+        trials = with_times(trials, times)
+    if getattr(args, "reported_at", None) and reported_at is None:
+        raise DataError(
+            "--reported-at needs the trials file's created_at and ended_at columns",
+            args.trials or args.events,
+        )
+    return trials, robots_of(trials, args.human), reported_at
 
 
 def _trust(
@@ -296,7 +319,7 @@ def _run_fit(args: argparse.Namespace) -> int:
 
     if not args.memory > 0:
         raise ValueError(f"--memory must be positive, got {args.memory}")
-    trials, robots = _load(args, need_spans=False)
+    trials, robots, _ = _load(args, need_spans=False)
     if not robots:
         raise DataError("no robots: no actor other than the human", args.events)
     trust, robots, left_out = _trust(args, trials, robots)
@@ -355,7 +378,7 @@ def _run_infer(args: argparse.Namespace) -> int:
     if _dynamics(args):
         return _run_infer_dynamics(args)
     theta = read_theta(args.theta)
-    trials, robots = _load(args, need_spans=True)
+    trials, robots, _ = _load(args, need_spans=True)
     if args.prior == "reported" and not args.trust:
         raise ValueError("--prior reported needs --trust TRUST.csv")
     overall, per_trial = read_trust(args.trust) if args.trust else ({}, {})
@@ -422,7 +445,7 @@ def _run_infer_dynamics(args: argparse.Namespace) -> int:
     from app.trust.dynamics_cli import run_infer, write_csv
     from app.trust.io import read_trust
 
-    trials, _ = _load(args, need_spans=True)
+    trials, _, reported_at = _load(args, need_spans=True)
     overall, per_trial = read_trust(args.trust) if args.trust else ({}, {})
     g0 = overall or (per_trial.get(trials[0].trial) if trials else None) or None
     robots = (
@@ -431,7 +454,7 @@ def _run_infer_dynamics(args: argparse.Namespace) -> int:
         else risk_set(trials, args.human, set(g0) if g0 else None)
     )
     robots = check_robots(trials, robots, args.human)
-    rows = run_infer(args, trials, robots, g0)
+    rows = run_infer(args, trials, robots, g0, reported_at)
     if args.out:
         with open(args.out, "w", newline="", encoding="utf-8") as out:
             write_csv(out, rows)

@@ -7,7 +7,10 @@ besides their messages) and ``--exposures EXPOSURES.csv`` with ``trial,time,robo
 report after it is the trust file's row for that trial (or the one per robot); it prints the
 fit's JSON (app.trust.dynamics_fit.DynamicsFit.to_dict). ``infer``: the trials are one
 person's, in trials-file order (the person and the trust carry over; ``--trust`` is read as
-the report before the first trial); it writes the paper's CSV columns, ``pK`` the posterior
+the report before the first trial, given at ``--reported-at``); trust relaxes over the real
+time between trials, each trial's ``started_at`` minus the previous one's ``ended_at`` (the
+trials file's ``created_at``/``ended_at``: app.trust.io.read_trial_times; 0 without them), as
+the live study controller's gap does; it writes the paper's CSV columns, ``pK`` the posterior
 moved onto the paper's 11-point grid (the mean is kept).
 """
 
@@ -182,10 +185,12 @@ def run_infer(
     trials: Sequence[TrialLog],
     robots: Sequence[str],
     g0: Mapping[str, float] | None,
+    reported_at: float | None = None,
 ) -> list[list[str]]:
-    """The infer CSV's rows (all computed before anything is written)."""
+    """The infer CSV's rows (all computed before anything is written); `reported_at`: when
+    the report `g0` was given, on the clock of the trials' ``started_at``/``ended_at``."""
     from app.trust.dynamics import DynamicsFilter
-    from app.trust.dynamics_fit import run_trial
+    from app.trust.dynamics_fit import run_trial, trial_gaps
 
     trials = with_outcomes(
         trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
@@ -201,8 +206,14 @@ def run_infer(
                 + [repr(float(x)) for x in r.posterior11]
             )
 
+    # the real time between trials (their started_at/ended_at: a study export's trials.csv
+    # created_at/ended_at), and before the first from when the report g0 was given
+    try:
+        gaps = trial_gaps(trials, reported_at if g0 else None)
+    except ValueError as exc:
+        raise DataError(str(exc), args.trials) from None
     for k, trial in enumerate(trials):
-        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None)
+        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None, gaps[k])
         run_trial(filt, trial, args.window, write)
     return rows
 

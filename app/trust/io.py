@@ -2,7 +2,8 @@
 
 - ``events.csv``: ``trial,time,sender,receiver,type[,weight]``, times in seconds from the trial
   start, in log order within a trial (non-decreasing; trials may interleave);
-- ``trials.csv``: ``trial,start,end``;
+- ``trials.csv``: ``trial,start,end``, optionally ``created_at,ended_at`` (when the trial
+  began and ended in real time: a study export's columns; read by ``read_trial_times``);
 - ``trust.csv``: ``receiver,trust`` or ``trial,receiver,trust``, trust in [0, 1];
 - a theta JSON file: what ``sartrust fit`` prints, or a bare ``{statistic: value}`` object.
 
@@ -16,6 +17,7 @@ import csv
 import json
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 
 from app.trust.design import TrialLog
@@ -125,6 +127,112 @@ def read_trials(path: str | Path) -> dict[str, tuple[float, float]]:
         if end < start:
             raise DataError(f"end {end:g} is before start {start:g}", name, line)
         out[trial] = (start, end)
+    return out
+
+
+#: the trials file's real-time columns: when the trial was created (a study export's
+#: ``created_at``, the moment the live controller measures the time between trials to) and
+#: when it ended
+TIME_COLUMNS = ("created_at", "ended_at")
+
+
+def parse_moment(value: str) -> float | datetime:
+    """A moment as the trials file gives it: seconds on the person's clock (a number), or an
+    ISO 8601 date and time (a study export's; without a zone it is read as UTC).
+    ValueError if it is neither."""
+    try:
+        x = float(value)
+    except ValueError:
+        pass
+    else:
+        if not math.isfinite(x):
+            raise ValueError(f"{value!r} is not finite")
+        return x
+    try:
+        t = datetime.fromisoformat(value)
+    except ValueError:
+        raise ValueError(
+            f"{value!r} is neither seconds nor an ISO 8601 time (2026-05-01T10:00:00+00:00)"
+        ) from None
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t
+
+
+def on_one_clock(
+    moments: Sequence[float | datetime | None], what: str = "times"
+) -> list[float | None]:
+    """`moments` as seconds on one clock: numbers as they are; ISO times as the seconds since
+    the earliest of them (differences exact to the microsecond, as the live controller takes
+    them). ValueError if numbers and ISO times are mixed."""
+    times = [m for m in moments if isinstance(m, datetime)]
+    if times and len(times) < sum(m is not None for m in moments):
+        raise ValueError(f"{what} mix seconds and ISO 8601 times")
+    origin = min(times) if times else None
+    out: list[float | None] = []
+    for m in moments:
+        if isinstance(m, datetime):
+            assert origin is not None
+            out.append((m - origin).total_seconds())
+        else:
+            out.append(None if m is None else float(m))
+    return out
+
+
+def read_trial_times(
+    path: str | Path, reported_at: str | None = None
+) -> tuple[dict[str, tuple[float | None, float | None]], float | None]:
+    """When each trial of a trials file began and ended in real time, ``{trial: (created_at,
+    ended_at)}`` as seconds on one clock (``on_one_clock``; an empty cell: not known), and
+    `reported_at` (when the report read before the first trial was given, in the file's
+    format) on the same clock. ``{}`` when the file has neither column (a file of
+    ``trial,start,end`` only: nothing known between trials)."""
+    name = str(path)
+    lines: list[int] = []
+    trials: list[str] = []
+    moments: list[float | datetime | None] = []
+    present = False
+    for line, row in _rows(path, ("trial",), TIME_COLUMNS):
+        present = present or any(c in row for c in TIME_COLUMNS)
+        for c in TIME_COLUMNS:
+            value = row.get(c, "")
+            try:
+                moments.append(parse_moment(value) if value else None)
+            except ValueError as exc:
+                raise DataError(f"{c} {exc}", name, line) from None
+        lines.append(line)
+        trials.append(row["trial"])
+    if not present:
+        return {}, None
+    extra: float | datetime | None = None
+    if reported_at:
+        try:
+            extra = parse_moment(reported_at)
+        except ValueError as exc:
+            raise DataError(f"--reported-at {exc}", name) from None
+    try:
+        seconds = on_one_clock([*moments, extra], f"{', '.join(TIME_COLUMNS)} and --reported-at")
+    except ValueError as exc:
+        raise DataError(str(exc), name) from None
+    out: dict[str, tuple[float | None, float | None]] = {}
+    for k, (line, trial) in enumerate(zip(lines, trials, strict=True)):
+        began, ended = seconds[2 * k], seconds[2 * k + 1]
+        if began is not None and ended is not None and ended < began:
+            raise DataError(
+                f"ended_at is {began - ended:g} s before created_at (trial {trial})", name, line
+            )
+        out[trial] = (began, ended)
+    return out, seconds[-1]
+
+
+def with_times(
+    trials: Sequence[TrialLog], times: Mapping[str, tuple[float | None, float | None]]
+) -> list[TrialLog]:
+    """`trials` with the real-time ``started_at``/``ended_at`` of ``read_trial_times``."""
+    from dataclasses import replace
+
+    out = []
+    for t in trials:
+        began, ended = times.get(t.trial, (None, None))
+        out.append(replace(t, started_at=began, ended_at=ended))
     return out
 
 
@@ -265,13 +373,18 @@ def reported_trials(
 
 
 __all__ = [
+    "TIME_COLUMNS",
     "assemble_trials",
+    "on_one_clock",
+    "parse_moment",
     "read_events",
     "read_theta",
+    "read_trial_times",
     "read_trials",
     "read_trust",
     "reported_trials",
     "trust_table",
+    "with_times",
 ]
 
 

@@ -380,3 +380,115 @@ def test_live_windows_equal_the_offline_filter_on_the_export_with_its_exposures(
         for w in windows
     )
     assert moved > 1e-3
+
+
+def _narrow(out: Path, trials: set[str], folder: Path) -> None:
+    """The export's per-trial files narrowed to `trials`, every column kept, as an analyst
+    does with pandas (docs/data.md, "Loading the export")."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("events", "trials", "outcomes", "exposures"):
+        with open(out / f"{name}.csv", newline="") as f:
+            reader = csv.DictReader(f)
+            rows = [r for r in reader if r["trial"] in trials]
+            header = reader.fieldnames
+        assert header is not None
+        with open(folder / f"{name}.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, header, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+
+
+def _infer_on_the_export(drained: Drained, folder: Path, gaps: bool) -> dict[tuple[str, str], list]:
+    """`sartrust infer --model trust-dynamics` run as an analyst runs it on the export: per
+    participant and condition, the condition's main games narrowed out of the export's files
+    (trials.csv with its created_at/ended_at; with `gaps` False those two columns dropped),
+    the report after practice from trust.csv, given at the last practice game's ended_at
+    (--reported-at), and the participant's grounded parameters. ``{(trial, robot): rows}``."""
+    trials = read(drained.out / "trials.csv")
+    trust = read(drained.out / "trust.csv")
+    stored = {
+        code: (json.loads(g), json.loads(r))
+        for code, g, r in sql(
+            drained.db, "select code, grounding, reported_trust from study_participants"
+        )
+    }
+    got: dict[tuple[str, str], list] = defaultdict(list)
+    for code, (grounding, reported) in stored.items():
+        practice = sorted(
+            (t for t in trials if t["participant"] == code and t["phase"] == "practice"),
+            key=lambda t: int(t["index"]),
+        )
+        last = practice[-1]
+        report = {r["receiver"]: float(r["trust"]) for r in trust if r["trial"] == last["trial"]}
+        assert report == reported  # the report the live filter started from
+        for condition in sorted(
+            {t["condition"] for t in trials if t["participant"] == code} - {""}
+        ):
+            main = sorted(
+                (t for t in trials if t["participant"] == code and t["condition"] == condition),
+                key=lambda t: int(t["index"]),
+            )
+            here = folder / f"{code}-{condition}"
+            _narrow(drained.out, {t["trial"] for t in main}, here)
+            if not gaps:  # an older export, or a user's own trials file
+                rows = read(here / "trials.csv")
+                with open(here / "trials.csv", "w", newline="") as f:
+                    writer = csv.writer(f, lineterminator="\n")
+                    writer.writerow(["trial", "start", "end"])
+                    writer.writerows([r["trial"], r["start"], r["end"]] for r in rows)
+            (here / "reported.csv").write_text(
+                "receiver,trust\n" + "".join(f"{k},{v!r}\n" for k, v in sorted(report.items()))
+            )
+            (here / "params.json").write_text(json.dumps({"params": grounding["dynamics"]}))
+            reported_at = ["--reported-at", last["ended_at"]] if gaps else []
+            done = sartrust(
+                "infer", str(here / "events.csv"), "--trials", str(here / "trials.csv"),
+                "--theta", str(here / "params.json"), "--model", "trust-dynamics",
+                "--trust", str(here / "reported.csv"), *reported_at,
+                "--outcomes", str(here / "outcomes.csv"),
+                "--exposures", str(here / "exposures.csv"),
+                "--window", repr(drained.window), "--memory", repr(drained.memory),
+            )  # fmt: skip
+            assert done.returncode == 0, done.stderr
+            with open(here / "out.csv", "w") as f:
+                f.write(done.stdout)
+            for r in read(here / "out.csv"):
+                got[(r["trial"], r["robot"])].append(r)
+    return got
+
+
+@pytest.mark.parametrize("study", ["drained", "drained_split"])
+def test_sartrust_infer_on_the_export_reproduces_the_stored_posteriors(request, tmp_path, study):
+    """The analyst's path: `sartrust infer` on the export's files, a condition at a time, gives
+    every posterior the live study stored (its trust_windows rows) to 1e-12 — the time between
+    trials read from trials.csv's created_at/ended_at, as the live controller took it (in a
+    simulated study a fraction of a second to a few seconds). Without those columns (gap 0)
+    the posteriors are visibly not the live ones."""
+    drained = request.getfixturevalue(study)
+    assert drained.carry_over  # the condition's trials are one filter run, as infer runs them
+    stored: dict[tuple[str, str], list] = defaultdict(list)
+    for trial, window, t_end, robot, post, level in sql(
+        drained.db,
+        "select trial_id, window, t_end, robot, posterior, level from trust_windows"
+        " order by trial_id, window, robot",
+    ):
+        stored[(str(trial), robot)].append((window, t_end, json.loads(post), level))
+    timed = _infer_on_the_export(drained, tmp_path / "timed", gaps=True)
+    assert set(timed) == set(stored) and len(stored) >= 8
+    worst = 0.0
+    for key, windows in stored.items():
+        rows = timed[key]
+        assert len(rows) == len(windows) > 0, key
+        for (_, t_end, post, level), r in zip(windows, rows, strict=True):
+            assert float(r["time"]) == pytest.approx(t_end, abs=1e-9)
+            p = np.array([float(r[f"p{i}"]) for i in range(11)])
+            worst = max(worst, float(np.max(np.abs(p - np.array(post)))))
+            worst = max(worst, abs(float(r["trust_level"]) - level))
+    assert worst <= TOL
+    untimed = _infer_on_the_export(drained, tmp_path / "untimed", gaps=False)
+    moved = max(
+        float(np.max(np.abs(np.array([float(r[f"p{i}"]) for i in range(11)]) - np.array(w[2]))))
+        for key, windows in stored.items()
+        for w, r in zip(windows, untimed[key], strict=True)
+    )
+    assert moved > 1e-3, moved  # measured: 0.0054 (10 s windows), 0.012 (1.5 s windows)

@@ -647,6 +647,157 @@ def test_the_time_between_trials_is_read_from_their_timestamps():
     assert back.to_dict() == PARAMS.replace(initial_offset=-0.1).to_dict()
 
 
+def _timed_files(folder, trials_csv: str) -> list[str]:
+    """TIMED as the files `sartrust infer` reads, with `trials_csv` as the trials file."""
+    from app.trust.io import write_events, write_exposures, write_outcomes
+
+    write_events(folder / "events.csv", TIMED)
+    write_outcomes(folder / "outcomes.csv", TIMED)
+    write_exposures(folder / "exposures.csv", TIMED)
+    (folder / "trials.csv").write_text(trials_csv)
+    (folder / "g0.csv").write_text("receiver,trust\nR1,0.7\nR2,0.3\n")
+    (folder / "params.json").write_text(__import__("json").dumps(IDLE.to_dict()))
+    return [
+        str(folder / "events.csv"),
+        "--trials",
+        str(folder / "trials.csv"),
+        "--trust",
+        str(folder / "g0.csv"),
+        "--theta",
+        str(folder / "params.json"),
+        "--model",
+        "trust-dynamics",
+        "--outcomes",
+        str(folder / "outcomes.csv"),
+        "--exposures",
+        str(folder / "exposures.csv"),
+    ]
+
+
+#: TIMED's trials file as a study export writes it (ISO 8601 UTC; created_at is when the
+#: live controller measures the gap to) and as seconds on the person's clock
+TIMED_ISO = (
+    "trial,start,end,created_at,started_at,ended_at\n"
+    "a,0,27,2026-05-01T10:01:40.000000+00:00,2026-05-01T10:01:41.5+00:00,"
+    "2026-05-01T10:02:07.000000+00:00\n"
+    "b,0,27,2026-05-01T10:03:07.000000+00:00,,2026-05-01T10:03:34+00:00\n"
+)
+TIMED_SECONDS = "trial,start,end,created_at,ended_at\na,0,27,100,127\nb,0,27,187,214\n"
+
+
+def test_infer_reads_the_time_between_trials_from_the_trials_file(tmp_path, capsys):
+    """`sartrust infer --model trust-dynamics` relaxes trust over the trials file's created_at
+    minus the previous trial's ended_at (and from --reported-at before the first), as the
+    filter given those gaps does: ISO times (an export's) and seconds alike; a file without
+    the columns is the model with nothing between trials."""
+    import csv
+
+    from app.cli import main
+    from app.trust.dynamics_fit import trial_gaps
+
+    g0 = {"R1": 0.7, "R2": 0.3}
+
+    def api(gaps):
+        filt = DynamicsFilter(IDLE, ROBOTS)
+        means = []
+        for k, trial in enumerate(TIMED):
+            filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None, gaps[k])
+            run_trial(filt, trial, 10.0, lambda t, res: means.extend(r.trust_mean for r in res))
+        return means
+
+    def cli(trials_csv, *extra):
+        folder = tmp_path / str(len(list(tmp_path.iterdir())))
+        folder.mkdir()
+        code = main(["infer", *_timed_files(folder, trials_csv), *extra])
+        out, err = capsys.readouterr()
+        assert code == 0, err
+        return [float(r["trust_mean"]) for r in csv.DictReader(out.splitlines())]
+
+    timed = api(trial_gaps(TIMED, 70.0))  # 30 s after the report, 60 s between the trials
+    untimed = api([0.0, 0.0])
+    assert max(abs(a - b) for a, b in zip(timed, untimed, strict=True)) > 1e-3
+    at = "2026-05-01T10:01:10+00:00"
+    assert cli(TIMED_ISO, "--reported-at", at) == pytest.approx(timed, abs=1e-12)
+    assert cli(TIMED_SECONDS, "--reported-at", "70") == pytest.approx(timed, abs=1e-12)
+    # without --reported-at nothing is known before the first trial; without the columns
+    # nothing between any
+    assert cli(TIMED_ISO) == pytest.approx(api(trial_gaps(TIMED)), abs=1e-12)
+    assert cli("trial,start,end\na,0,27\nb,0,27\n") == pytest.approx(untimed, abs=1e-12)
+    # an empty cell is a time not known: no gap before b
+    blank = TIMED_SECONDS.replace(",127\n", ",\n")
+    assert cli(blank, "--reported-at", "70") == pytest.approx(api([30.0, 0.0]), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("trials_csv", "extra", "message"),
+    [
+        (
+            TIMED_ISO.replace("10:03:07.000000", "10:03:07.x"),
+            (),
+            "trials.csv, line 3: created_at '2026-05-01T10:03:07.x+00:00' is neither seconds nor an ISO 8601 time",
+        ),
+        (
+            TIMED_SECONDS.replace(",127\n", ",99\n"),
+            (),
+            "trials.csv, line 2: ended_at is 1 s before created_at (trial a)",
+        ),
+        (
+            TIMED_SECONDS.replace(",127\n", ",2026-05-01T10:02:07+00:00\n"),
+            (),
+            "mix seconds and ISO 8601 times",
+        ),
+        (TIMED_SECONDS.replace(",187,", ",120,"), (), "trial b starts at 120.0, before 127.0"),
+        (
+            TIMED_ISO,
+            ("--reported-at", "yesterday"),
+            "--reported-at 'yesterday' is neither seconds nor an ISO 8601 time",
+        ),
+        (
+            "trial,start,end\na,0,27\nb,0,27\n",
+            ("--reported-at", "70"),
+            "--reported-at needs the trials file's created_at and ended_at columns",
+        ),
+    ],
+    ids=[
+        "malformed",
+        "ends-before-it-began",
+        "mixed",
+        "backwards",
+        "bad-reported-at",
+        "no-columns",
+    ],
+)
+def test_infer_names_the_row_of_a_bad_time(tmp_path, capsys, trials_csv, extra, message):
+    from app.cli import main
+
+    assert main(["infer", *_timed_files(tmp_path, trials_csv), *extra]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert message in err
+
+
+def test_the_papers_model_refuses_reported_at_and_its_fit_reads_an_export_trials_file(
+    tmp_path, capsys
+):
+    """--reported-at is the trust-dynamics model's; the paper's fit and infer read a trials
+    file with the timestamps as they read one without."""
+    import json
+
+    from app.cli import main
+
+    files = _timed_files(tmp_path, TIMED_ISO)
+    paper = files[:5]
+    assert main(["infer", *paper, "--theta", files[6], "--reported-at", "70"]) == 2
+    assert "--reported-at needs --model trust-dynamics" in capsys.readouterr().err
+    (tmp_path / "trust.csv").write_text("receiver,trust\nR1,0.7\nR2,0.3\n")
+    fits = []
+    for trials_csv in (TIMED_ISO, "trial,start,end\na,0,27\nb,0,27\n"):
+        (tmp_path / "trials.csv").write_text(trials_csv)
+        assert main(["fit", *paper]) == 0
+        fits.append(json.loads(capsys.readouterr().out))
+    assert fits[0] == fits[1]
+
+
 def test_initial_offset_fit_equals_the_brute_force_optimum(two_trials):
     """The offset of the first trial's trust from the set point, fitted alone (MAP, its normal
     prior of sd 0.25 around 0) on a pilot of one game per person with a report after it,

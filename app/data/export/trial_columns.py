@@ -40,7 +40,9 @@ TRIALS = Table(
     "game",
     "Every game a participant played (practice and main), including games that were "
     "replaced after a server restart or marked invalid. `trial,start,end` is the SPEC §6 "
-    "trials file: `sartrust fit` and `sartrust infer` read this file as it is.",
+    "trials file: `sartrust fit` and `sartrust infer` read this file as it is, and "
+    "`sartrust infer --model trust-dynamics` the time between trials from `created_at` and "
+    "`ended_at` (with `--reported-at` the last practice game's `ended_at`).",
     (
         TRIAL,
         number("start", "start of the game in game time (always 0)", unit="s", minimum=0),
