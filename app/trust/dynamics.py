@@ -188,6 +188,37 @@ class DynamicsParams:
             "initial_offset": float(self.initial_offset),
         }
 
+    def flat(self) -> dict[str, float | None]:
+        """The parameters by the fit's names (``DynamicsFit.estimate``'s; ``PARAMETER_NAMES``):
+        theta's statistics, ``gain_<kind>`` per outcome kind, then the scalars in ``to_dict``
+        order (``dispersion`` None: Poisson)."""
+        out: dict[str, float | None] = {n: float(self.theta[n]) for n in STATISTIC_NAMES}
+        out.update({f"gain_{k}": self.gain(k) for k in OUTCOME_KINDS})
+        for name, value in self.to_dict().items():
+            if name not in ("model", "theta", "gains"):
+                out[name] = None if value is None else float(value)  # type: ignore[arg-type]
+        return out
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, float | None]) -> DynamicsParams:
+        """From ``flat``'s names (a study export's fits.csv: one participant's ``statistic``
+        and ``theta``); a parameter not given keeps its default, an unknown name is refused."""
+        unknown = sorted(set(values) - set(PARAMETER_NAMES))
+        if unknown:
+            raise ValueError(f"trust-dynamics parameters: unknown {unknown}")
+        base = cls()
+        theta = dict(base.theta)
+        gains = {k: base.gain(k) for k in OUTCOME_KINDS}
+        scalars: dict[str, object] = {}
+        for name, value in values.items():
+            if name in STATISTIC_NAMES:
+                theta[name] = float(value)  # type: ignore[arg-type]  # None refused by float
+            elif name.startswith("gain_"):
+                gains[name[5:]] = float(value)  # type: ignore[arg-type]
+            else:
+                scalars[name] = None if value is None else float(value)
+        return base.replace(theta=theta, gains=gains, **scalars)
+
     @classmethod
     def from_dict(cls, data: Mapping[str, object]) -> DynamicsParams:
         """From ``to_dict`` (or a fit's ``params``); unknown keys are refused."""
@@ -200,6 +231,14 @@ class DynamicsParams:
 
     def replace(self, **changes: object) -> DynamicsParams:
         return replace(self, **changes)  # type: ignore[arg-type]  # dataclasses.replace checks the names
+
+
+#: every parameter of the model by the fit's names (DynamicsParams.flat): a study export's
+#: fits.csv has a row of each for a trust-dynamics grounding
+PARAMETER_NAMES: tuple[str, ...] = tuple(DynamicsParams().flat())
+#: where a fit's value of a parameter comes from (app.trust.dynamics_fit.DynamicsFit.source):
+#: the fit, or the population value it was held at
+PARAMETER_SOURCES: tuple[str, ...] = ("fit", "population")
 
 
 # -- the grid kernels -------------------------------------------------------------------------
@@ -808,6 +847,8 @@ __all__ = [
     "DEFAULT_GAINS",
     "GRID",
     "MODEL_NAME",
+    "PARAMETER_NAMES",
+    "PARAMETER_SOURCES",
     "RATE_NODES",
     "DynamicsCore",
     "DynamicsFilter",

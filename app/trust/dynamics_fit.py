@@ -306,7 +306,7 @@ class DynamicsFit:
     ]  # natural scale, every free parameter (population value if not identified)
     se: dict[str, float]  # NaN where not identified
     identified: dict[str, bool]
-    source: dict[str, str]  # "fit" | "population"
+    source: dict[str, str]  # "fit" | "population" (app.trust.dynamics.PARAMETER_SOURCES)
     reason: dict[str, str]  # why a parameter is not identified ("" when it is)
     loglik: float  # marginal log likelihood at the estimate
     log_posterior: float

@@ -22,7 +22,7 @@ def test_the_status_columns_list_every_status_of_their_enum_and_nothing_else():
     assert enum(PARTICIPANTS, "status") == tuple(ParticipantStatus)
     assert enum(WINDOWS, "period") == get_args(Period)
     assert set(enum(PARTICIPANTS, "grounding")) == {FIT, THETA_POP}
-    assert enum(FITS, "statistic") == STATISTIC_NAMES
+    assert enum(FITS, "statistic")[: len(STATISTIC_NAMES)] == STATISTIC_NAMES
 
 
 def test_every_event_a_played_game_logs_is_in_the_events_vocabulary():
@@ -49,9 +49,11 @@ def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
         VISITOR_OUTCOMES,
     )
     from app.game.inputs import CONTROL_KINDS, PARTICIPANT_KINDS
+    from app.trust.dynamics import PARAMETER_NAMES, PARAMETER_SOURCES
     from app.trust.events import EVENT_TYPES, HUMAN
     from app.trust.grounding import GROUNDING_SOURCES
     from app.trust.outcomes import SEEN_KINDS
+    from app.trust.registry import DYNAMICS, PAPER
 
     robots = tuple(ROBOTS)
     return {
@@ -75,8 +77,10 @@ def _sources() -> dict[tuple[str, str], tuple[str, ...]]:
         ("outcomes", "kind"): SEEN_KINDS,
         ("exposures", "robot"): robots,
         ("surveys", "robot"): robots,
-        ("fits", "statistic"): STATISTIC_NAMES,
+        ("fits", "statistic"): PARAMETER_NAMES,  # the paper's six first
         ("fits", "source"): GROUNDING_SOURCES,
+        ("fits", "model"): (PAPER, DYNAMICS),
+        ("fits", "fit_source"): PARAMETER_SOURCES,
         ("trust", "receiver"): robots,
         ("trust", "phase"): TRIAL_PHASES,
         ("trust", "source"): TRUST_REPORT_SOURCES,  # the participant rows write them

@@ -73,7 +73,9 @@ def _study(folder: Path, text: str) -> Drained:
     path.write_text(text)
     protocol = load_protocol(path)
     db = folder / "study.sqlite"
-    simulate_study(protocol, f"sqlite:///{db}", 2, seed=4)
+    # seed 5: both participants' practice fits identify coefficients (seed 4's identified none,
+    # so their groundings were the population values whatever the practice showed)
+    simulate_study(protocol, f"sqlite:///{db}", 2, seed=5)
     out = folder / "export"
     done = sartrust("export", "--db", f"sqlite:///{db}", "--out", str(out), "--protocol", str(path))
     assert done.returncode == 0, done.stderr
@@ -398,12 +400,22 @@ def _narrow(out: Path, trials: set[str], folder: Path) -> None:
             writer.writerows(rows)
 
 
+def _fitted_params(out: Path, code: str) -> DynamicsParams:
+    """A participant's trust-dynamics parameters from the export's fits.csv (its `theta`)."""
+    rows = [r for r in read(out / "fits.csv") if r["participant"] == code]
+    assert rows and all(r["model"] == "trust-dynamics" for r in rows)
+    return DynamicsParams.from_flat(
+        {r["statistic"]: float(r["theta"]) if r["theta"] else None for r in rows}
+    )
+
+
 def _infer_on_the_export(drained: Drained, folder: Path, gaps: bool) -> dict[tuple[str, str], list]:
     """`sartrust infer --model trust-dynamics` run as an analyst runs it on the export: per
     participant and condition, the condition's main games narrowed out of the export's files
     (trials.csv with its created_at/ended_at; with `gaps` False those two columns dropped),
     the report after practice from trust.csv, given at the last practice game's ended_at
-    (--reported-at), and the participant's grounded parameters. ``{(trial, robot): rows}``."""
+    (--reported-at), and the participant's grounded parameters from fits.csv.
+    ``{(trial, robot): rows}``."""
     trials = read(drained.out / "trials.csv")
     trust = read(drained.out / "trust.csv")
     stored = {
@@ -439,7 +451,10 @@ def _infer_on_the_export(drained: Drained, folder: Path, gaps: bool) -> dict[tup
             (here / "reported.csv").write_text(
                 "receiver,trust\n" + "".join(f"{k},{v!r}\n" for k, v in sorted(report.items()))
             )
-            (here / "params.json").write_text(json.dumps({"params": grounding["dynamics"]}))
+            # the participant's grounded parameters, as fits.csv gives them
+            params = _fitted_params(drained.out, code)
+            assert params.to_dict() == DynamicsParams.from_dict(grounding["dynamics"]).to_dict()
+            (here / "params.json").write_text(json.dumps({"params": params.to_dict()}))
             reported_at = ["--reported-at", last["ended_at"]] if gaps else []
             done = sartrust(
                 "infer", str(here / "events.csv"), "--trials", str(here / "trials.csv"),
@@ -492,3 +507,51 @@ def test_sartrust_infer_on_the_export_reproduces_the_stored_posteriors(request, 
         for w, r in zip(windows, untimed[key], strict=True)
     )
     assert moved > 1e-3, moved  # measured: 0.0054 (10 s windows), 0.012 (1.5 s windows)
+
+
+def test_fits_csv_holds_the_trust_dynamics_grounding_as_the_study_stored_it(drained):
+    """fits.csv of a trust-dynamics study: one row per parameter of the model per participant,
+    the value the filter used (the grounding's `dynamics`), and the practice fit's estimate,
+    standard error, identified and source, exactly as the stored grounding has them."""
+    from app.trust.dynamics import PARAMETER_NAMES
+
+    rows = read(drained.out / "fits.csv")
+    assert list(rows[0])[-4:] == ["model", "identified", "fit_source", "not_identified"]
+    stored = {
+        code: json.loads(g)
+        for code, g in sql(drained.db, "select code, grounding from study_participants")
+    }
+    number = lambda x: float(x) if x != "" else None  # noqa: E731
+    flag = {"true": True, "false": False, "": None}
+    fitted = identified = 0
+    for code, g in stored.items():
+        mine = [r for r in rows if r["participant"] == code]
+        assert [r["statistic"] for r in mine] == list(PARAMETER_NAMES)
+        used = DynamicsParams.from_dict(g["dynamics"]).flat()
+        fit = g["fit"]
+        assert fit is not None, g["reason"]
+        for r in mine:
+            name = r["statistic"]
+            assert (r["model"], r["source"], r["reason"]) == (
+                "trust-dynamics",
+                g["source"],
+                g["reason"],
+            )
+            assert number(r["theta"]) == used[name], (code, name)
+            assert number(r["fit_theta"]) == fit["estimate"].get(name), (code, name)
+            assert number(r["fit_se"]) == fit["se"].get(name), (code, name)
+            assert flag[r["identified"]] == fit["identified"].get(name), (code, name)
+            assert (r["fit_source"] or None) == fit["source"].get(name), (code, name)
+            assert (r["not_identified"] or None) == fit["not_identified"].get(name), (code, name)
+            assert number(r["loglik"]) == fit["loglik"]
+            assert flag[r["converged"]] == fit["converged"]
+            fitted += r["fit_source"] == "fit"
+            identified += r["identified"] == "true"
+        # the parameters the filter used come back from the file
+        assert (
+            DynamicsParams.from_flat({r["statistic"]: number(r["theta"]) for r in mine}).to_dict()
+            == DynamicsParams.from_dict(g["dynamics"]).to_dict()
+        )
+    # the protocol fits the baselines, trust and drain: some from the fit, with an SE
+    assert fitted >= 2 and identified >= 1
+    assert any(r["fit_se"] for r in rows)

@@ -8,13 +8,15 @@ from collections.abc import Sequence
 from app.constants import ROBOTS
 from app.data.export.schema import (
     EXCLUDED_BY,
+    FIT_PARAMETERS,
     GROUNDING_SOURCES,
+    PARAMETER_SOURCES,
     PARTICIPANT,
     PARTICIPANT_OUTCOMES,
     PARTICIPANT_STATUSES,
     PHASES,
-    STATISTICS,
     TRIAL,
+    TRUST_MODELS,
     TRUST_REPORT_SOURCES,
     Column,
     Table,
@@ -240,22 +242,51 @@ FITS = Table(
     "statistic per participant",
     "Grounding (SPEC §5 step 4): the theta each participant's filter used, per statistic, with "
     "the practice fit's estimate and standard error when it ran, or the fallback theta_pop "
-    "and the reason.",
+    "and the reason. With the trust-dynamics model (`model`) one row per parameter of that "
+    "model (the six statistics, the outcome gains `gain_<kind>`, relaxation, drift, report "
+    "noise, the person-level spreads, the idle drain, ...): the value the participant's filter "
+    "used, and the practice fit's estimate, standard error and whether it identified the "
+    "parameter or held it at the population value, as the fit reports them.",
     (
         PARTICIPANT,
-        string("statistic", "the statistic", enum=STATISTICS, required=True),
+        string(
+            "statistic",
+            "the statistic, or (trust-dynamics) the model's parameter",
+            enum=FIT_PARAMETERS,
+            required=True,
+        ),
         string(
             "source",
-            "fit (the participant's own) or theta_pop (the fallback)",
+            "fit (the participant's own) or theta_pop (the fallback: with trust-dynamics "
+            "the protocol's population parameters)",
             enum=GROUNDING_SOURCES,
         ),
-        number("theta", "the value the filter used"),
-        number("fit_theta", "the practice fit's estimate (empty: no fit ran)"),
-        number("fit_se", "its standard error"),
+        number("theta", "the value the filter used (trust-dynamics dispersion empty: Poisson)"),
+        number(
+            "fit_theta",
+            "the practice fit's estimate (empty: no fit ran, or trust-dynamics did not fit it); "
+            "trust-dynamics: on the natural scale, the population value where not identified",
+        ),
+        number("fit_se", "its standard error (empty: not identified)"),
         boolean("converged", "the fit converged"),
-        number("loglik", "the fit's log likelihood"),
+        number(
+            "loglik", "the fit's log likelihood (trust-dynamics: marginal, over the latent trust)"
+        ),
         integer("n_commands", "practice commands the fit saw", minimum=0),
         string("reason", "why theta_pop, or how the fit went"),
+        string("model", "the participant's trust model", enum=TRUST_MODELS),
+        boolean(
+            "identified",
+            "trust-dynamics: the practice identified the parameter (its posterior sd below half "
+            "its prior sd); empty: the paper's model, or no fit ran",
+        ),
+        string(
+            "fit_source",
+            "trust-dynamics: where the fit's estimate comes from: fit, or population (held at "
+            "the protocol's population value)",
+            enum=PARAMETER_SOURCES,
+        ),
+        string("not_identified", "trust-dynamics: why the fit did not identify it"),
     ),
     primary_key=("participant", "statistic"),
     foreign_keys=(to_participant(),),

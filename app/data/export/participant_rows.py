@@ -17,7 +17,7 @@ from app.constants import ROBOTS
 from app.data.console_models import ConsoleAction
 from app.data.export.participant_columns import PARTICIPANTS
 from app.data.export.reasons import Exclusion, Reason, explain
-from app.data.export.schema import STATISTICS
+from app.data.export.schema import FIT_PARAMETERS, STATISTICS
 from app.data.export.scope import (
     TRUST_ITEMS,
     Row,
@@ -30,6 +30,7 @@ from app.data.export.scope import (
 )
 from app.data.repositories import exports
 from app.data.study_models import StudyParticipant, VisitorOutcome
+from app.trust.registry import DYNAMICS, PAPER
 
 
 # -- participants ------------------------------------------------------------------------------
@@ -232,24 +233,42 @@ def fit_rows(s: Session, scope: Scope) -> Iterator[Row]:
 
 
 def fit_table(scope: Scope, groundings: Mapping[int, Any]) -> Iterator[Row]:
+    """Per participant the six statistics of the paper's grounding, or every parameter of a
+    trust-dynamics grounding: the value the filter used (its ``dynamics``) and the practice
+    fit's estimate, standard error, identified and source as the fit reports them."""
+    from app.trust.dynamics import DynamicsParams
+
     for p in scope.participants:
         g = groundings.get(p.id)
         if not g:
             continue
         fit = g.get("fit") or {}
-        theta = g.get("theta") or {}
-        for stat in STATISTICS:
+        dynamics = g.get("model") == DYNAMICS and isinstance(g.get("dynamics"), dict)
+        if dynamics:
+            used: Mapping[str, Any] = DynamicsParams.from_dict(g["dynamics"]).flat()
+            names: tuple[str, ...] = FIT_PARAMETERS
+            estimate = fit.get("estimate") or {}
+        else:
+            used, names, estimate = g.get("theta") or {}, STATISTICS, fit.get("theta") or {}
+        identified = fit.get("identified") or {}
+        source = fit.get("source") or {}
+        why = fit.get("not_identified") or {}
+        for name in names:
             yield (
                 p.code,
-                stat,
+                name,
                 g.get("source"),
-                theta.get(stat),
-                (fit.get("theta") or {}).get(stat),
-                (fit.get("se") or {}).get(stat),
+                used.get(name),
+                estimate.get(name),
+                (fit.get("se") or {}).get(name),
                 fit.get("converged"),
                 fit.get("loglik"),
                 g.get("n_commands"),
                 g.get("reason"),
+                DYNAMICS if dynamics else PAPER,
+                identified.get(name) if dynamics else None,
+                source.get(name) if dynamics else None,
+                why.get(name) if dynamics else None,
             )
 
 

@@ -15,9 +15,12 @@ from app.data.study_models import (
     ParticipantStatus,
 )
 from app.game.inputs import CONTROL_KINDS, PARTICIPANT_KINDS
+from app.trust.dynamics import PARAMETER_NAMES
+from app.trust.dynamics import PARAMETER_SOURCES as DYNAMICS_PARAMETER_SOURCES
 from app.trust.events import EVENT_TYPES as TRUST_EVENT_TYPES
 from app.trust.events import HUMAN
 from app.trust.grounding import GROUNDING_SOURCES as TRUST_GROUNDING_SOURCES
+from app.trust.registry import DYNAMICS, PAPER
 from app.trust.statistics import STATISTIC_NAMES
 
 TYPES = ("string", "integer", "number", "boolean", "datetime")
@@ -33,6 +36,11 @@ ACTORS = (HUMAN, *ROBOTS)
 PERIODS: tuple[str, ...] = get_args(Period)
 GROUNDING_SOURCES = TRUST_GROUNDING_SOURCES
 STATISTICS = STATISTIC_NAMES
+#: a fits.csv row's parameter: the paper's six statistics, and for a trust-dynamics grounding
+#: every parameter of that model (its names start with the six)
+FIT_PARAMETERS = PARAMETER_NAMES
+PARAMETER_SOURCES = DYNAMICS_PARAMETER_SOURCES
+TRUST_MODELS = (PAPER, DYNAMICS)
 INPUT_SOURCES = tuple(s.value for s in InputSource)
 AUTONOMY_SOURCES = tuple(s.value for s in AutonomySource)
 INPUT_KINDS = tuple(sorted(PARTICIPANT_KINDS | CONTROL_KINDS))
