@@ -95,9 +95,15 @@ def practice_games(s: Session, participant_id: int) -> list[StoredGame]:
     return games
 
 
-def with_idle_time(logs: Sequence[TrialLog], games: Sequence[StoredGame]) -> list[TrialLog]:
+def with_idle_time(
+    logs: Sequence[TrialLog], games: Sequence[StoredGame], window: float | None = None
+) -> list[TrialLog]:
     """`logs` with the idle exposures of their games, each replayed (a log without its game,
-    or whose game's replay does not reach its end, keeps none)."""
+    or whose game's replay does not reach its end, keeps none); with `window` (the fit's
+    filter window, the protocol's ``trust.window``) each stretch is also cut where a window
+    ends, as the live study controller cuts a main game's at its filter's window ends
+    (app.autonomy.seen.replay_exposures): the fit reads the practice as the live filter reads
+    a game."""
     by_trial: Mapping[str, StoredGame] = {g.trial: g for g in games}
     out = []
     for log in logs:
@@ -106,7 +112,9 @@ def with_idle_time(logs: Sequence[TrialLog], games: Sequence[StoredGame]) -> lis
             out.append(log)
             continue
         game = build_game(g.fields)
-        exposures = replay_exposures(game, applied_inputs(g.inputs), until_tick=g.tick)
+        exposures = replay_exposures(
+            game, applied_inputs(g.inputs), until_tick=g.tick, window=window
+        )
         if game.outcome is None or abs(game.outcome.time - log.end) > 1e-9:
             out.append(log)  # the log and its replay disagree: no idle time rather than wrong
             continue

@@ -558,10 +558,17 @@ def ground_dict(
     games: list[Any] | None = None,
 ) -> dict[str, Any]:
     """The grounding fit as JSON (module level: it runs in the worker process); with the
-    practice games (`games`: app.study.practice.practice_games) their idle time is read too."""
-    if games:
-        logs = with_idle_time(logs, games)
-    return ground(logs, reported, settings, per_trial=per_trial).to_dict()
+    practice games (`games`: app.study.practice.practice_games) their idle time is read too,
+    each stretch cut at the fit's window ends (`settings.window`, kept as the JSON's
+    ``idle_window``: the export cuts the practice games' exposures.csv rows there too)."""
+    if not games:
+        return ground(logs, reported, settings, per_trial=per_trial).to_dict()
+    window = float(settings.window)
+    logs = with_idle_time(logs, games, window)
+    return {
+        **ground(logs, reported, settings, per_trial=per_trial).to_dict(),
+        "idle_window": window,
+    }
 
 
 __all__ = ["NotAdmitted", "ParticipantView", "StudyService", "UnknownParticipant"]

@@ -215,9 +215,10 @@ def test_sartrust_fit_reads_the_exported_exposures_and_outcomes_as_they_are(drai
     assert fitted["loglik"] != with_["loglik"]
 
 
-def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:
+def _practice_grounding(drained: Drained, idle: bool, uncut: bool = False) -> dict[str, dict]:
     """Each participant's grounding fitted again here on their practice logs as the server
-    reads them, with (`idle`) the practice games' exposures of the export, or without."""
+    reads them, with (`idle`) the practice games' exposures of the export, or without; with
+    `uncut` the practice games' exposures replayed here without a cut at the window ends."""
     from dataclasses import replace
 
     from app.data.db import make_engine, session_factory
@@ -233,6 +234,11 @@ def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:
         for t in read(drained.out / "trials.csv")
         if t["phase"] == "practice"
     }
+    if uncut:
+        for trial in name.values():
+            exposures[trial] = [
+                Exposure(t, r, x) for _, t, r, x in replayed_here(drained.db, int(trial))
+            ]
     engine = make_engine(f"sqlite:///{drained.db}")
     out = {}
     try:
@@ -251,13 +257,19 @@ def _practice_grounding(drained: Drained, idle: bool) -> dict[str, dict]:
     return out
 
 
-def test_the_practice_grounding_fits_the_drain_on_the_practice_games_idle_time(drained):
+@pytest.mark.parametrize("study", ["drained", "drained_split"])
+def test_the_practice_grounding_fits_the_drain_on_the_practice_games_idle_time(request, study):
     """The server's grounding replayed each practice game for its idle time: its stored fit is
-    the one on the practice logs with the export's exposures, not the one without them."""
+    the one on the practice logs with the export's exposures, not the one without them — with
+    10 s windows and with 1.5 s windows, where the replay cuts each stretch at the fit's window
+    ends as the live controller cuts a main game's (and the export the practice game's, at the
+    grounding's `idle_window`); uncut, the 1.5 s fit is visibly another."""
+    drained = request.getfixturevalue(study)
     stored = {
         code: json.loads(g)
         for code, g in sql(drained.db, "select code, grounding from study_participants")
     }
+    assert all(g["idle_window"] == drained.window for g in stored.values())
     with_idle, without = _practice_grounding(drained, True), _practice_grounding(drained, False)
     assert set(stored) == set(with_idle) and len(stored) == 2
     for code, g in stored.items():
@@ -271,6 +283,18 @@ def test_the_practice_grounding_fits_the_drain_on_the_practice_games_idle_time(d
         assert fit["log_posterior"] == pytest.approx(want["log_posterior"], abs=1e-9)
         assert g["dynamics"] == with_idle[code]["dynamics"]
         assert g["dynamics"]["drain"] > 0
+    # the cut: uncut exposures give the same fit with 10 s windows (their ends are whole
+    # seconds), another with 1.5 s ones (measured: log posterior 0.010 apart for one of the
+    # two participants; the other's practice had no stretch across a window end)
+    uncut = _practice_grounding(drained, True, uncut=True)
+    apart = max(
+        abs(g["fit"]["log_posterior"] - uncut[code]["fit"]["log_posterior"])
+        for code, g in stored.items()
+    )
+    if drained.window == 10.0:
+        assert apart <= 1e-9
+    else:
+        assert apart > 1e-3, apart
 
 
 def _exported_logs(out: Path) -> dict[str, TrialLog]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from sqlalchemy.orm import Session
 
@@ -221,9 +221,11 @@ def outcome_table(rows: Logs[logs.KindEventRecord]) -> Iterator[Row]:
 
 
 def exposure_rows(s: Session, scope: Scope) -> Iterator[Row]:
+    groundings = exports.groundings(s, {p.id for p in scope.participants})
     return exposure_table(
         ((ref, logs.game(s, ref.id), logs.applied_inputs(s, ref.id)) for ref in scope.trials),
         scope.notes.append,
+        {pid: _idle_window(g) for pid, g in groundings.items()},
     )
 
 
@@ -235,14 +237,24 @@ def _live_window(g: logs.GameRecord) -> float | None:
     return float(window) if window else None
 
 
+def _idle_window(grounding: Any) -> float | None:
+    """The window the practice grounding cut its replayed idle stretches at (None: it read no
+    idle time, or was stored before it cut them)."""
+    window = grounding.get("idle_window") if isinstance(grounding, dict) else None
+    return float(window) if window else None
+
+
 def exposure_table(
     games: Iterable[tuple[TrialRef, logs.GameRecord | None, Iterable[logs.AppliedInput]]],
     on_problem: Callable[[str], None] | None = None,
+    practice_windows: Mapping[int, float | None] | None = None,
 ) -> Iterator[Row]:
     """Each trial's idle stretches (app.autonomy.seen.replay_exposures): its game replayed from
     its columns and applied inputs to its outcome, or to its last committed tick without one;
     a study game's cut at its live filter's window ends too (its controller configuration's
-    ``trust.window``), as the live controller cut them.
+    ``trust.window``), as the live controller cut them, and a practice game at the window
+    its participant's grounding cut it at (`practice_windows`: participant id -> the
+    grounding's ``idle_window``), as the grounding's fit read it.
     A trial whose replay does not end at its stored outcome's tick (the log and the game
     disagree: what the export would write is not what the participant saw), or that cannot be
     replayed (its settings or an input this version refuses), gets no rows, and `on_problem`
@@ -253,8 +265,11 @@ def exposure_table(
         until = max(int(g.tick), int(g.outcome_tick or 0))
         try:
             game = build_game(g._asdict())
+            window = _live_window(g)
+            if window is None and ref.phase == "practice":
+                window = (practice_windows or {}).get(ref.participant.id)
             exposures = replay_exposures(
-                game, applied_inputs(inputs), until_tick=until, window=_live_window(g)
+                game, applied_inputs(inputs), until_tick=until, window=window
             )
         except ValueError as exc:  # settings or an input this version cannot read
             if on_problem is not None:
