@@ -263,6 +263,9 @@ def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.nda
     """The factor ``1 / (1 + κ n)`` of a gain after `seen` earlier outcomes of the robot, with
     ``n`` their discounted count ``(1 − ρ^seen) / (1 − ρ)`` (``seen`` when ρ = 1)."""
     kappa, rho = float(params.experience), float(params.experience_memory)
+    if isinstance(seen, (int, float)):  # one outcome of the live filter: no numpy (cheaper)
+        n_seen = seen if rho >= 1.0 else -math.expm1(math.log(rho) * seen) / (1 - rho)
+        return 1.0 / (1.0 + kappa * n_seen)
     n = seen if rho >= 1.0 else -np.expm1(np.log(rho) * np.asarray(seen, dtype=float)) / (1 - rho)
     return 1.0 / (1.0 + kappa * n)
 
@@ -384,6 +387,7 @@ class DynamicsCore:
         self._tg_u = self.tg[None, :] + self.u[:, None]  # (U, G)
         self._jumps_t = {k: jump_kernel(params.gain(k)).T.copy() for k in OUTCOME_KINDS}
         self._relax: dict[float, np.ndarray] = {}
+        self._ones_g = np.ones(len(GRID))
         self.alpha: list[np.ndarray] | None = None  # per robot (U, B, G), rows sum to 1
         self.scale: list[np.ndarray] = []  # per robot (U, B): log normalisers
         self.log_prior = np.log(np.multiply.outer(self.wu, self.wb))
@@ -439,16 +443,20 @@ class DynamicsCore:
         else:  # pragma: no cover - the tape is built here
             raise ValueError(op.kind)
 
-    def _multiply(self, r: int, factor: np.ndarray) -> None:
-        """alpha[r] *= factor (broadcast to (U, B, G)), rows renormalised into scale[r]."""
+    def _multiply(self, r: int, factor: np.ndarray, log_top: np.ndarray | None = None) -> None:
+        """alpha[r] *= factor (broadcast to (U, B, G)), rows renormalised into scale[r] (plus
+        `log_top` (U,), the log of a scale taken out of the factor's rows)."""
         assert self.alpha is not None
         a = self.alpha[r]
         a *= factor
-        total = a.sum(axis=2)
+        total = np.dot(a, self._ones_g)  # (U, B): the rows' sums (a dot is cheaper than sum here)
         if not total.min() > 0:
             raise FloatingPointError("the trust-dynamics posterior vanished (data impossible?)")
         a /= total[:, :, None]
-        self.scale[r] += np.log(total)
+        log_total = np.log(total)
+        if log_top is not None:
+            log_total += log_top[:, None]
+        self.scale[r] += log_total
 
     def likelihood(
         self, r: int, counts: Sequence[float], hazard: Sequence[float], eta: float
@@ -466,9 +474,9 @@ class DynamicsCore:
         self.constant += w * (extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta)
         # each rate offset's row scaled by its own top (into its normaliser): no row under- or
         # overflows, whatever the coefficients
-        top = log_f.max(axis=1)  # (U,)
-        self._multiply(r, np.exp(log_f - top[:, None])[:, None, :])
-        self.scale[r] += top[:, None]
+        top = np.maximum.reduce(log_f, axis=1)  # (U,)
+        log_f -= top[:, None]
+        self._multiply(r, np.exp(log_f, out=log_f)[:, None, :], top)
 
     def jump(self, r: int, kind: str) -> None:
         assert self.alpha is not None
@@ -501,10 +509,12 @@ class DynamicsCore:
     def report(self, r: int, y: float) -> None:
         self._multiply(r, report_likelihood(float(y), self.params.report_sd))
 
-    def marginal(self, r: int) -> np.ndarray:
+    def marginal(self, r: int, weights: np.ndarray | None = None) -> np.ndarray:
+        """Robot r's trust posterior over the grid (`weights`: `person_weights()` if known)."""
         assert self.alpha is not None
-        w = self.person_weights()
-        m = np.tensordot(w, self.alpha[r], axes=([0, 1], [0, 1]))
+        w = self.person_weights() if weights is None else weights
+        a = self.alpha[r]
+        m = w.reshape(-1) @ a.reshape(-1, a.shape[-1])
         return m / m.sum()
 
     def person(self) -> dict[str, float]:
@@ -769,8 +779,9 @@ class DynamicsFilter:
 
     def _results(self, start: float, end: float) -> list[DynamicsResult]:
         out = []
+        weights = self.core.person_weights()
         for r, robot in enumerate(self.robots):
-            post = self.core.marginal(r)
+            post = self.core.marginal(r, weights)
             mean = float(post @ GRID)
             out.append(
                 DynamicsResult(

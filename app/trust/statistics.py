@@ -79,6 +79,7 @@ class StatisticsTracker:
         self._endogenous = np.zeros((len(self.dyads), self.n_endogenous))
         self._endogenous[0::2, 0] = 1.0  # baseline_inquire
         self._endogenous[1::2, 1] = 1.0  # baseline_instruct
+        self._stale = False  # _endogenous is filled from the sums only when read (cheap adds)
         self.last_time = -math.inf
         self.n_events = 0
 
@@ -123,9 +124,10 @@ class StatisticsTracker:
                 self._sums[c] -= weight
         if not window:  # reset accumulated rounding whenever the window empties
             self._sums = [0.0] * self._n_counters
-        self._refresh()
+        self._stale = True
 
     def _refresh(self) -> None:
+        self._stale = False
         n_robots = len(self.robots)
         sums = self._sums
         endo = self._endogenous
@@ -205,10 +207,14 @@ class StatisticsTracker:
     # -- views -----------------------------------------------------------------------------
     def endogenous(self) -> np.ndarray:
         """A copy of the statistics without `trust`: shape (n_dyads, 5), in STATISTIC_NAMES order."""
+        if self._stale:
+            self._refresh()
         return self._endogenous.copy()
 
     def statistics(self, trust: Mapping[str, float]) -> np.ndarray:
         """All six statistics per dyad, shape (n_dyads, 6), with `trust[robot]` as `G(robot)`."""
+        if self._stale:
+            self._refresh()
         out = np.empty((len(self.dyads), self.n_endogenous + 1))
         out[:, : self.n_endogenous] = self._endogenous
         for row, (_, robot, _) in enumerate(self.dyads):
