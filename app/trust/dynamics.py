@@ -188,6 +188,37 @@ class DynamicsParams:
             "initial_offset": float(self.initial_offset),
         }
 
+    def flat(self) -> dict[str, float | None]:
+        """The parameters by the fit's names (``DynamicsFit.estimate``'s; ``PARAMETER_NAMES``):
+        theta's statistics, ``gain_<kind>`` per outcome kind, then the scalars in ``to_dict``
+        order (``dispersion`` None: Poisson)."""
+        out: dict[str, float | None] = {n: float(self.theta[n]) for n in STATISTIC_NAMES}
+        out.update({f"gain_{k}": self.gain(k) for k in OUTCOME_KINDS})
+        for name, value in self.to_dict().items():
+            if name not in ("model", "theta", "gains"):
+                out[name] = None if value is None else float(value)  # type: ignore[arg-type]
+        return out
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, float | None]) -> DynamicsParams:
+        """From ``flat``'s names (a study export's fits.csv: one participant's ``statistic``
+        and ``theta``); a parameter not given keeps its default, an unknown name is refused."""
+        unknown = sorted(set(values) - set(PARAMETER_NAMES))
+        if unknown:
+            raise ValueError(f"trust-dynamics parameters: unknown {unknown}")
+        base = cls()
+        theta = dict(base.theta)
+        gains = {k: base.gain(k) for k in OUTCOME_KINDS}
+        scalars: dict[str, object] = {}
+        for name, value in values.items():
+            if name in STATISTIC_NAMES:
+                theta[name] = float(value)  # type: ignore[arg-type]  # None refused by float
+            elif name.startswith("gain_"):
+                gains[name[5:]] = float(value)  # type: ignore[arg-type]
+            else:
+                scalars[name] = None if value is None else float(value)
+        return base.replace(theta=theta, gains=gains, **scalars)
+
     @classmethod
     def from_dict(cls, data: Mapping[str, object]) -> DynamicsParams:
         """From ``to_dict`` (or a fit's ``params``); unknown keys are refused."""
@@ -200,6 +231,14 @@ class DynamicsParams:
 
     def replace(self, **changes: object) -> DynamicsParams:
         return replace(self, **changes)  # type: ignore[arg-type]  # dataclasses.replace checks the names
+
+
+#: every parameter of the model by the fit's names (DynamicsParams.flat): a study export's
+#: fits.csv has a row of each for a trust-dynamics grounding
+PARAMETER_NAMES: tuple[str, ...] = tuple(DynamicsParams().flat())
+#: where a fit's value of a parameter comes from (app.trust.dynamics_fit.DynamicsFit.source):
+#: the fit, or the population value it was held at
+PARAMETER_SOURCES: tuple[str, ...] = ("fit", "population")
 
 
 # -- the grid kernels -------------------------------------------------------------------------
@@ -263,6 +302,9 @@ def experience_scale(params: DynamicsParams, seen: np.ndarray | float) -> np.nda
     """The factor ``1 / (1 + κ n)`` of a gain after `seen` earlier outcomes of the robot, with
     ``n`` their discounted count ``(1 − ρ^seen) / (1 − ρ)`` (``seen`` when ρ = 1)."""
     kappa, rho = float(params.experience), float(params.experience_memory)
+    if isinstance(seen, (int, float)):  # one outcome of the live filter: no numpy (cheaper)
+        n_seen = seen if rho >= 1.0 else -math.expm1(math.log(rho) * seen) / (1 - rho)
+        return 1.0 / (1.0 + kappa * n_seen)
     n = seen if rho >= 1.0 else -np.expm1(np.log(rho) * np.asarray(seen, dtype=float)) / (1 - rho)
     return 1.0 / (1.0 + kappa * n)
 
@@ -384,6 +426,7 @@ class DynamicsCore:
         self._tg_u = self.tg[None, :] + self.u[:, None]  # (U, G)
         self._jumps_t = {k: jump_kernel(params.gain(k)).T.copy() for k in OUTCOME_KINDS}
         self._relax: dict[float, np.ndarray] = {}
+        self._ones_g = np.ones(len(GRID))
         self.alpha: list[np.ndarray] | None = None  # per robot (U, B, G), rows sum to 1
         self.scale: list[np.ndarray] = []  # per robot (U, B): log normalisers
         self.log_prior = np.log(np.multiply.outer(self.wu, self.wb))
@@ -439,16 +482,20 @@ class DynamicsCore:
         else:  # pragma: no cover - the tape is built here
             raise ValueError(op.kind)
 
-    def _multiply(self, r: int, factor: np.ndarray) -> None:
-        """alpha[r] *= factor (broadcast to (U, B, G)), rows renormalised into scale[r]."""
+    def _multiply(self, r: int, factor: np.ndarray, log_top: np.ndarray | None = None) -> None:
+        """alpha[r] *= factor (broadcast to (U, B, G)), rows renormalised into scale[r] (plus
+        `log_top` (U,), the log of a scale taken out of the factor's rows)."""
         assert self.alpha is not None
         a = self.alpha[r]
         a *= factor
-        total = a.sum(axis=2)
+        total = np.dot(a, self._ones_g)  # (U, B): the rows' sums (a dot is cheaper than sum here)
         if not total.min() > 0:
             raise FloatingPointError("the trust-dynamics posterior vanished (data impossible?)")
         a /= total[:, :, None]
-        self.scale[r] += np.log(total)
+        log_total = np.log(total)
+        if log_top is not None:
+            log_total += log_top[:, None]
+        self.scale[r] += log_total
 
     def likelihood(
         self, r: int, counts: Sequence[float], hazard: Sequence[float], eta: float
@@ -466,9 +513,9 @@ class DynamicsCore:
         self.constant += w * (extra + counts[0] * self.beta[0] + counts[1] * self.beta[1] + eta)
         # each rate offset's row scaled by its own top (into its normaliser): no row under- or
         # overflows, whatever the coefficients
-        top = log_f.max(axis=1)  # (U,)
-        self._multiply(r, np.exp(log_f - top[:, None])[:, None, :])
-        self.scale[r] += top[:, None]
+        top = np.maximum.reduce(log_f, axis=1)  # (U,)
+        log_f -= top[:, None]
+        self._multiply(r, np.exp(log_f, out=log_f)[:, None, :], top)
 
     def jump(self, r: int, kind: str) -> None:
         assert self.alpha is not None
@@ -501,10 +548,12 @@ class DynamicsCore:
     def report(self, r: int, y: float) -> None:
         self._multiply(r, report_likelihood(float(y), self.params.report_sd))
 
-    def marginal(self, r: int) -> np.ndarray:
+    def marginal(self, r: int, weights: np.ndarray | None = None) -> np.ndarray:
+        """Robot r's trust posterior over the grid (`weights`: `person_weights()` if known)."""
         assert self.alpha is not None
-        w = self.person_weights()
-        m = np.tensordot(w, self.alpha[r], axes=([0, 1], [0, 1]))
+        w = self.person_weights() if weights is None else weights
+        a = self.alpha[r]
+        m = w.reshape(-1) @ a.reshape(-1, a.shape[-1])
         return m / m.sum()
 
     def person(self) -> dict[str, float]:
@@ -769,8 +818,9 @@ class DynamicsFilter:
 
     def _results(self, start: float, end: float) -> list[DynamicsResult]:
         out = []
+        weights = self.core.person_weights()
         for r, robot in enumerate(self.robots):
-            post = self.core.marginal(r)
+            post = self.core.marginal(r, weights)
             mean = float(post @ GRID)
             out.append(
                 DynamicsResult(
@@ -808,6 +858,8 @@ __all__ = [
     "DEFAULT_GAINS",
     "GRID",
     "MODEL_NAME",
+    "PARAMETER_NAMES",
+    "PARAMETER_SOURCES",
     "RATE_NODES",
     "DynamicsCore",
     "DynamicsFilter",
