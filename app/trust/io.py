@@ -406,12 +406,23 @@ def write_events(path: str | Path, logs: Iterable[TrialLog]) -> None:
 
 
 def write_trials(path: str | Path, logs: Iterable[TrialLog]) -> None:
-    """``trials.csv``: one row ``trial,start,end`` per log."""
+    """``trials.csv``: one row ``trial,start,end`` per log, and ``created_at,ended_at`` (the
+    logs' ``started_at``/``ended_at`` as seconds, ``repr``; an empty cell: not known) when any
+    log has one, so that ``read_trial_times`` reads them back exactly."""
+    logs = list(logs)
+    timed = any(log.started_at is not None or log.ended_at is not None for log in logs)
+
+    def moment(x: float | None) -> str:
+        return "" if x is None else repr(float(x))
+
     with open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(["trial", "start", "end"])
+        writer.writerow(["trial", "start", "end", *(TIME_COLUMNS if timed else ())])
         for log in logs:
-            writer.writerow([log.trial, repr(log.start), repr(log.end)])
+            row = [log.trial, repr(log.start), repr(log.end)]
+            if timed:
+                row += [moment(log.started_at), moment(log.ended_at)]
+            writer.writerow(row)
 
 
 def write_trust(path: str | Path, trust: Mapping[str, Mapping[str, float]]) -> None:

@@ -106,3 +106,51 @@ def test_written_files_read_back_exactly(tmp_path):
     assert back == logs
     _, per_trial = read_trust(tmp_path / "trust.csv")
     assert per_trial == trust
+
+
+def test_written_trial_times_read_back_exactly(tmp_path):
+    """write_trials keeps the logs' started_at/ended_at (created_at,ended_at), value for
+    value, an unknown one as an empty cell; logs without times give the file of before."""
+    from app.trust.design import TrialLog
+    from app.trust.events import RelationalEvent
+    from app.trust.io import (
+        assemble_trials,
+        read_events,
+        read_trial_times,
+        read_trials,
+        with_times,
+        write_events,
+        write_trials,
+    )
+
+    logs = [
+        TrialLog(
+            "a",
+            0.0,
+            12.5,
+            (RelationalEvent(0.1, "H", "R1", "inquire"),),
+            started_at=3.0 + 1.0 / 3.0,
+            ended_at=160.123456789,
+        ),
+        TrialLog("b", 2.0, 9.0, (RelationalEvent(2.0, "H", "R2", "instruct"),)),
+        TrialLog("c", 0.0, 5.0, started_at=400.1, ended_at=None),
+    ]
+    write_events(tmp_path / "events.csv", logs)
+    write_trials(tmp_path / "trials.csv", logs)
+    header = (tmp_path / "trials.csv").read_text().splitlines()[0]
+    assert header == "trial,start,end,created_at,ended_at"
+    times, reported_at = read_trial_times(tmp_path / "trials.csv")
+    assert times == {"a": (3.0 + 1.0 / 3.0, 160.123456789), "b": (None, None), "c": (400.1, None)}
+    assert reported_at is None
+    back = with_times(
+        assemble_trials(read_events(tmp_path / "events.csv"), read_trials(tmp_path / "trials.csv")),
+        times,
+    )
+    assert back == logs
+
+    plain = [TrialLog(t.trial, t.start, t.end, t.events) for t in logs]
+    write_trials(tmp_path / "plain.csv", plain)
+    assert (tmp_path / "plain.csv").read_text() == (
+        "trial,start,end\na,0.0,12.5\nb,2.0,9.0\nc,0.0,5.0\n"
+    )
+    assert read_trial_times(tmp_path / "plain.csv") == ({}, None)
