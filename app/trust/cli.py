@@ -81,7 +81,12 @@ def build_parser(command: str) -> argparse.ArgumentParser:
             "--risk", metavar="SPEC", default="mean", help="mean | meanvar:B | var:A | cvar:A"
         )
         p.add_argument(
-            "--carry-over", action="store_true", help="start each trial from the previous posterior"
+            "--carry-over",
+            action=argparse.BooleanOptionalAction,
+            default=None,
+            help="start each trial from the previous posterior (the paper's model: off unless "
+            "given; trust-dynamics: on unless --no-carry-over, which starts each trial fresh "
+            "from --trust, relaxed from --reported-at, as a protocol's carry_over: false)",
         )
         p.add_argument("--human", default="H", help="the human's actor id (H)")
         p.add_argument(
@@ -417,7 +422,7 @@ def _run_infer(args: argparse.Namespace) -> int:
             drift=args.drift,
             prior=args.prior,
             risk=risk,
-            carry_over=args.carry_over,
+            carry_over=args.carry_over is True,
             model=spec_of_theta(theta),
             drift_model=args.drift_model,
             drift_sd=args.drift_sd,

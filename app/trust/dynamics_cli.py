@@ -7,7 +7,9 @@ besides their messages) and ``--exposures EXPOSURES.csv`` with ``trial,time,robo
 report after it is the trust file's row for that trial (or the one per robot); it prints the
 fit's JSON (app.trust.dynamics_fit.DynamicsFit.to_dict). ``infer``: the trials are one
 person's, in trials-file order (the person and the trust carry over; ``--trust`` is read as
-the report before the first trial, given at ``--reported-at``); trust relaxes over the real
+the report before the first trial, given at ``--reported-at``; with ``--no-carry-over``, as a
+protocol's ``carry_over: false`` runs live, each trial starts fresh from that report, relaxed
+over the time from ``--reported-at`` to its start); trust relaxes over the real
 time between trials, each trial's ``started_at`` minus the previous one's ``ended_at`` (the
 trials file's ``created_at``/``ended_at``: app.trust.io.read_trial_times; 0 without them), as
 the live study controller's gap does; it writes the paper's CSV columns, ``pK`` the posterior
@@ -196,7 +198,10 @@ def run_infer(
         trials, getattr(args, "outcomes", None), getattr(args, "exposures", None)
     )
     params = read_params(args.theta)
-    filt = DynamicsFilter(params, robots, human=args.human, memory=args.memory)
+    # carry-over (the default): the trials are one filter run; without it (--no-carry-over, a
+    # protocol's carry_over: false) each trial starts fresh from the report g0, as live
+    carry = getattr(args, "carry_over", None) is not False
+    filt = DynamicsFilter(params, robots, human=args.human, memory=args.memory, carry_over=carry)
     rows: list[list[str]] = []
 
     def write(t_k: float, results: list[DynamicsResult]) -> None:
@@ -207,13 +212,16 @@ def run_infer(
             )
 
     # the real time between trials (their started_at/ended_at: a study export's trials.csv
-    # created_at/ended_at), and before the first from when the report g0 was given
+    # created_at/ended_at), and before the first from when the report g0 was given; without
+    # carry-over every trial's from the report (app.study.trials.carry_over's report_gap)
+    since = reported_at if g0 else None
     try:
-        gaps = trial_gaps(trials, reported_at if g0 else None)
+        gaps = trial_gaps(trials, since) if carry else [trial_gaps([t], since)[0] for t in trials]
     except ValueError as exc:
         raise DataError(str(exc), args.trials) from None
     for k, trial in enumerate(trials):
-        filt.start_trial(trial.trial, trial.start, g0 if k == 0 else None, gaps[k])
+        fresh = k == 0 or not carry
+        filt.start_trial(trial.trial, trial.start, g0 if fresh else None, gaps[k])
         run_trial(filt, trial, args.window, write)
     return rows
 

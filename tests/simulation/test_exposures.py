@@ -97,6 +97,15 @@ def drained_split(tmp_path_factory: pytest.TempPathFactory) -> Drained:
     return _study(tmp_path_factory.mktemp("split"), text)
 
 
+@pytest.fixture(scope="module")
+def drained_fresh(tmp_path_factory: pytest.TempPathFactory) -> Drained:
+    """The same study with ``carry_over: false``: each main game starts fresh from the report
+    after practice, relaxed over the time since it (app.study.trials.carry_over's report_gap)."""
+    text = PROTOCOL.replace("min_commands: 1,", "min_commands: 1, carry_over: false,")
+    assert "carry_over: false" in text
+    return _study(tmp_path_factory.mktemp("fresh"), text)
+
+
 def replayed_here(db: Path, trial_id: int) -> list[tuple[str, float, str, float]]:
     """The trial's idle stretches from its raw rows: its game built and stepped here with the
     inputs the server applied, the watch fed the view after every tick before the outcome (as
@@ -433,13 +442,15 @@ def _fitted_params(out: Path, code: str) -> DynamicsParams:
     )
 
 
-def _infer_on_the_export(drained: Drained, folder: Path, gaps: bool) -> dict[tuple[str, str], list]:
+def _infer_on_the_export(
+    drained: Drained, folder: Path, gaps: bool, options: tuple[str, ...] = ()
+) -> dict[tuple[str, str], list]:
     """`sartrust infer --model trust-dynamics` run as an analyst runs it on the export: per
     participant and condition, the condition's main games narrowed out of the export's files
     (trials.csv with its created_at/ended_at; with `gaps` False those two columns dropped),
     the report after practice from trust.csv, given at the last practice game's ended_at
-    (--reported-at), and the participant's grounded parameters from fits.csv.
-    ``{(trial, robot): rows}``."""
+    (--reported-at), and the participant's grounded parameters from fits.csv; `options` added
+    to the command line. ``{(trial, robot): rows}``."""
     trials = read(drained.out / "trials.csv")
     trust = read(drained.out / "trust.csv")
     stored = {
@@ -486,7 +497,7 @@ def _infer_on_the_export(drained: Drained, folder: Path, gaps: bool) -> dict[tup
                 "--trust", str(here / "reported.csv"), *reported_at,
                 "--outcomes", str(here / "outcomes.csv"),
                 "--exposures", str(here / "exposures.csv"),
-                "--window", repr(drained.window), "--memory", repr(drained.memory),
+                "--window", repr(drained.window), "--memory", repr(drained.memory), *options,
             )  # fmt: skip
             assert done.returncode == 0, done.stderr
             with open(here / "out.csv", "w") as f:
@@ -531,6 +542,47 @@ def test_sartrust_infer_on_the_export_reproduces_the_stored_posteriors(request, 
         for w, r in zip(windows, untimed[key], strict=True)
     )
     assert moved > 1e-3, moved  # measured: 0.0054 (10 s windows), 0.012 (1.5 s windows)
+
+
+def _stored_windows(drained: Drained) -> dict[tuple[str, str], list]:
+    stored: dict[tuple[str, str], list] = defaultdict(list)
+    for trial, window, t_end, robot, post, level in sql(
+        drained.db,
+        "select trial_id, window, t_end, robot, posterior, level from trust_windows"
+        " order by trial_id, window, robot",
+    ):
+        stored[(str(trial), robot)].append((window, t_end, json.loads(post), level))
+    return stored
+
+
+def _worst(stored: dict[tuple[str, str], list], got: dict[tuple[str, str], list]) -> float:
+    """The largest difference of a posterior mass or level between `got` and the stored rows."""
+    assert set(got) == set(stored) and len(stored) >= 8
+    worst = 0.0
+    for key, windows in stored.items():
+        rows = got[key]
+        assert len(rows) == len(windows) > 0, key
+        for (_, t_end, post, level), r in zip(windows, rows, strict=True):
+            assert float(r["time"]) == pytest.approx(t_end, abs=1e-9)
+            p = np.array([float(r[f"p{i}"]) for i in range(11)])
+            worst = max(worst, float(np.max(np.abs(p - np.array(post)))))
+            worst = max(worst, abs(float(r["trust_level"]) - level))
+    return worst
+
+
+def test_sartrust_infer_no_carry_over_reproduces_a_fresh_start_study(drained_fresh, tmp_path):
+    """A protocol with ``carry_over: false`` starts each main game fresh from the report after
+    practice, relaxed over the time since it: `sartrust infer --model trust-dynamics
+    --no-carry-over` on the export gives every stored posterior to 1e-12; the default
+    (carry-over, the condition's games one filter run) visibly does not."""
+    drained = drained_fresh
+    assert not drained.carry_over
+    stored = _stored_windows(drained)
+    fresh = _infer_on_the_export(drained, tmp_path / "fresh", True, ("--no-carry-over",))
+    assert _worst(stored, fresh) <= TOL
+    carried = _infer_on_the_export(drained, tmp_path / "carried", True)
+    moved = _worst(stored, carried)
+    assert moved > 1e-3, moved  # measured: 0.198 (fresh: 0.0 exactly)
 
 
 def test_fits_csv_holds_the_trust_dynamics_grounding_as_the_study_stored_it(drained):
