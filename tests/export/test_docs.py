@@ -48,3 +48,17 @@ def test_the_pandas_snippet_runs_on_an_export(study: Study, tmp_path: Path, monk
     assert len(scope["per_condition"]) > 0
     assert str(scope["trials"]["success"].dtype) == "boolean"
     assert (tmp_path / "practice-events.csv").is_file()
+    # the per-condition cut: the participant's games of that condition, every column kept
+    import csv
+
+    with open(study.out / "trials.csv", newline="") as f:
+        every = list(csv.DictReader(f))
+    code, condition = scope["code"], scope["condition"]
+    games = [r for r in every if r["participant"] == code and r["condition"] == condition]
+    assert games and condition
+    with open(tmp_path / "condition-trials.csv", newline="") as f:
+        assert list(csv.DictReader(f)) == games
+    for name in ("events", "outcomes", "exposures"):
+        with open(tmp_path / f"condition-{name}.csv", newline="") as f:
+            assert {r["trial"] for r in csv.DictReader(f)} <= {g["trial"] for g in games}
+    assert (tmp_path / "condition-report.csv").read_text().startswith("receiver,trust\n")

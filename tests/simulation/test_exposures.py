@@ -555,9 +555,11 @@ def _stored_windows(drained: Drained) -> dict[tuple[str, str], list]:
     return stored
 
 
-def _worst(stored: dict[tuple[str, str], list], got: dict[tuple[str, str], list]) -> float:
+def _worst(
+    stored: dict[tuple[str, str], list], got: dict[tuple[str, str], list], least: int = 8
+) -> float:
     """The largest difference of a posterior mass or level between `got` and the stored rows."""
-    assert set(got) == set(stored) and len(stored) >= 8
+    assert set(got) == set(stored) and len(stored) >= least
     worst = 0.0
     for key, windows in stored.items():
         rows = got[key]
@@ -583,6 +585,44 @@ def test_sartrust_infer_no_carry_over_reproduces_a_fresh_start_study(drained_fre
     carried = _infer_on_the_export(drained, tmp_path / "carried", True)
     moved = _worst(stored, carried)
     assert moved > 1e-3, moved  # measured: 0.198 (fresh: 0.0 exactly)
+
+
+@pytest.mark.parametrize("study", ["drained", "drained_fresh"])
+def test_the_docs_pandas_cut_of_a_condition_reproduces_its_stored_posteriors(
+    request, tmp_path, monkeypatch, study
+):
+    """docs/data.md's pandas snippet, run on the export as it is, writes one participant's
+    condition as `sartrust infer` reads it; infer on those files (the command in the
+    snippet's comment, --no-carry-over for a carry_over: false study) gives every posterior
+    the live study stored for those games to 1e-12."""
+    import re
+
+    drained = request.getfixturevalue(study)
+    doc = (Path(__file__).parents[2] / "docs" / "data.md").read_text()
+    (code,) = [b for b in re.findall(r"```python\n(.*?)```", doc, flags=re.S) if "def load" in b]
+    code = code.replace('Path("pilot-export")', f"Path({str(drained.out)!r})")
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(code, "docs/data.md", "exec"), scope)
+    options = () if drained.carry_over else ("--no-carry-over",)
+    def here(name: str) -> str:
+        return str(tmp_path / f"condition-{name}")
+
+    done = sartrust(
+        "infer", here("events.csv"), "--trials", here("trials.csv"),
+        "--model", "trust-dynamics", "--theta", here("params.json"),
+        "--trust", here("report.csv"), "--reported-at", scope["reported_at"],
+        "--outcomes", here("outcomes.csv"), "--exposures", here("exposures.csv"),
+        "--window", repr(drained.window), "--memory", repr(drained.memory), *options,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    got: dict[tuple[str, str], list] = defaultdict(list)
+    for r in csv.DictReader(done.stdout.splitlines()):
+        got[(r["trial"], r["robot"])].append(r)
+    games = {str(t) for t in scope["games"]}
+    stored = {k: v for k, v in _stored_windows(drained).items() if k[0] in games}
+    assert len(stored) >= 4
+    assert _worst(stored, got, least=4) <= TOL
 
 
 def test_fits_csv_holds_the_trust_dynamics_grounding_as_the_study_stored_it(drained):
