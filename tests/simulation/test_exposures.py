@@ -516,25 +516,9 @@ def test_sartrust_infer_on_the_export_reproduces_the_stored_posteriors(request, 
     the posteriors are visibly not the live ones."""
     drained = request.getfixturevalue(study)
     assert drained.carry_over  # the condition's trials are one filter run, as infer runs them
-    stored: dict[tuple[str, str], list] = defaultdict(list)
-    for trial, window, t_end, robot, post, level in sql(
-        drained.db,
-        "select trial_id, window, t_end, robot, posterior, level from trust_windows"
-        " order by trial_id, window, robot",
-    ):
-        stored[(str(trial), robot)].append((window, t_end, json.loads(post), level))
+    stored = _stored_windows(drained)
     timed = _infer_on_the_export(drained, tmp_path / "timed", gaps=True)
-    assert set(timed) == set(stored) and len(stored) >= 8
-    worst = 0.0
-    for key, windows in stored.items():
-        rows = timed[key]
-        assert len(rows) == len(windows) > 0, key
-        for (_, t_end, post, level), r in zip(windows, rows, strict=True):
-            assert float(r["time"]) == pytest.approx(t_end, abs=1e-9)
-            p = np.array([float(r[f"p{i}"]) for i in range(11)])
-            worst = max(worst, float(np.max(np.abs(p - np.array(post)))))
-            worst = max(worst, abs(float(r["trust_level"]) - level))
-    assert worst <= TOL
+    assert _worst(stored, timed) <= TOL
     untimed = _infer_on_the_export(drained, tmp_path / "untimed", gaps=False)
     moved = max(
         float(np.max(np.abs(np.array([float(r[f"p{i}"]) for i in range(11)]) - np.array(w[2]))))
@@ -605,6 +589,7 @@ def test_the_docs_pandas_cut_of_a_condition_reproduces_its_stored_posteriors(
     scope: dict = {}
     exec(compile(code, "docs/data.md", "exec"), scope)
     options = () if drained.carry_over else ("--no-carry-over",)
+
     def here(name: str) -> str:
         return str(tmp_path / f"condition-{name}")
 
