@@ -435,7 +435,6 @@ def write_trust(path: str | Path, trust: Mapping[str, Mapping[str, float]]) -> N
                 writer.writerow([trial, robot, repr(float(value))])
 
 
-
 def write_outcomes(path: str | Path, logs: Iterable[TrialLog]) -> None:
     """``outcomes.csv`` (``trial,time,robot,kind``) of `logs`: what ``--outcomes`` reads."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
@@ -454,6 +453,7 @@ def write_exposures(path: str | Path, logs: Iterable[TrialLog]) -> None:
         for log in logs:
             for x in log.exposures:
                 writer.writerow([log.trial, repr(x.time), x.robot, repr(x.seconds)])
+
 
 def write_logs(
     folder: str | Path, logs: Sequence[TrialLog], trust: Mapping[str, Mapping[str, float]]
