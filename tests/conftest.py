@@ -130,7 +130,12 @@ def migrated_sqlite(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A SQLite file migrated to the newest revision, once per session (per worker): tests copy
     it (:func:`migrated_sqlite_url`) instead of running every migration again (about 0.1 s of CPU
     each)."""
-    path = tmp_path_factory.mktemp("migrated") / "template.sqlite"
+    return write_migrated(tmp_path_factory.mktemp("migrated") / "template.sqlite")
+
+
+def write_migrated(path: Path) -> Path:
+    """``path``: a new SQLite file migrated to the newest revision, all in its main file (a
+    template to copy)."""
     upgrade(f"sqlite:///{path}")
     with sqlite3.connect(path) as conn:  # everything in the main file: nothing left in a WAL
         conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import atexit
+import functools
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +61,21 @@ class Server:
             engine.dispose()
 
 
+@functools.cache
+def migrated_template() -> Path:
+    """A SQLite file migrated to the newest revision, made once per process (per xdist worker)
+    and removed at its exit: :func:`start_server`'s servers start on a copy of it, which their
+    start leaves alone (``upgrade`` of a database at the newest revision), instead of running
+    every migration (about 0.3 s of CPU and Alembic's imports per server). The servers that
+    migrate an empty database at their start are those given a ``db_url`` (the ``database``
+    fixture's), and the migrations have their own tests (tests/data/test_schema.py)."""
+    from tests.conftest import write_migrated
+
+    folder = Path(tempfile.mkdtemp(prefix="sartrust-template-"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return write_migrated(folder / "template.sqlite")
+
+
 def start_server(
     tmp: Path,
     *,
@@ -70,7 +89,9 @@ def start_server(
     language: str | None = None,
 ) -> Server:
     """A server of a short protocol named `name` (with the protocol's lines `extra`, the
-    settings `main` of its main section and, if given, its pages' `language`)."""
+    settings `main` of its main section and, if given, its pages' `language`) on `db_url`, by
+    default a SQLite file of its own in `tmp` that starts as a copy of
+    :func:`migrated_template`."""
     if language is not None:
         extra = f"language: {language}\n{extra}"
     protocol = tmp / f"{name}.yaml"
@@ -84,6 +105,8 @@ def start_server(
         )
     protocol.write_text(text)
     db = tmp / f"{name}.sqlite"
+    if db_url is None and not db.exists():  # a server started again keeps its database
+        shutil.copyfile(migrated_template(), db)
     port = free_port()
     args = ["--protocol", str(protocol), "--time-scale", str(time_scale)]
     process, log = serve(port, db_url or f"sqlite:///{db}", args, tmp / f"{name}.log")
