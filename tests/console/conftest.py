@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import re
 import subprocess
 import sys
@@ -40,6 +42,30 @@ def cli(*args: str, stdin: str | None = None) -> str:
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     return done.stdout
+
+
+def cli_here(*args: str, stdin: str = "") -> str:
+    """``sartrust *args`` through its entry point (``app.cli.main``) in this process, ``stdin``
+    its standard input; what it printed (it must succeed). For set-ups that need a command's
+    effect, not its process (a process of its own costs about 1 s of CPU for its imports);
+    :func:`cli` runs it as a lab does."""
+    from app.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), _stdin(io.StringIO(stdin)):
+        code = main(list(args))
+    assert code == 0, out.getvalue()
+    return out.getvalue()
+
+
+@contextlib.contextmanager
+def _stdin(stream: io.StringIO) -> Iterator[None]:
+    before = sys.stdin
+    sys.stdin = stream
+    try:
+        yield
+    finally:
+        sys.stdin = before
 
 
 def simulated_study(tmp: Path, name: str, *, participants: int, seed: int) -> str:

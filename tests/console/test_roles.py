@@ -19,7 +19,7 @@ import httpx
 import pytest
 
 from app.console import roles
-from tests.console.conftest import cli, simulated_study, sql
+from tests.console.conftest import cli, cli_here, simulated_study, sql
 from tests.console.test_replay import SHORT
 from tests.console.test_route_guard import routes
 from tests.live.server_process import ServerProcess
@@ -87,14 +87,17 @@ def allowed(role: str, need: str) -> bool:
 def site(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("roles")
     url = simulated_study(tmp, "roles", participants=1, seed=4)
+    # the command line's entry point in this process: its effect is what the tests need
+    # (`sartrust admin reset` runs in a process of its own in the one-time link test)
     for role, email in ACCOUNTS.items():
         flags = [] if role == "admin" else ["--member"]
-        cli("admin", "--db", url, "add", email, "--password-stdin", *flags, stdin=PASSWORD + "\n")
+        cli_here("admin", "--db", url, "add", email, "--password-stdin", *flags,
+                 stdin=PASSWORD + "\n")  # fmt: skip
         if role in roles.ROLES:
-            assert f"is {role} of replayshort" in cli("admin", "--db", url, "grant", email,
-                                                       "replayshort", role)  # fmt: skip
-    cli("admin", "--db", url, "add", "gone@lab.example", "--password-stdin", "--member",
-        stdin=PASSWORD + "\n")  # fmt: skip
+            assert f"is {role} of replayshort" in cli_here("admin", "--db", url, "grant", email,
+                                                            "replayshort", role)  # fmt: skip
+    cli_here("admin", "--db", url, "add", "gone@lab.example", "--password-stdin", "--member",
+             stdin=PASSWORD + "\n")  # fmt: skip
     server = ServerProcess(url, tmp / "server.log", env={"SARTRUST_METRICS_ENABLED": "1"})
     server.start(timeout=120)
     yield server, url
