@@ -40,7 +40,9 @@ TRIALS = Table(
     "game",
     "Every game a participant played (practice and main), including games that were "
     "replaced after a server restart or marked invalid. `trial,start,end` is the SPEC §6 "
-    "trials file: `sartrust fit` and `sartrust infer` read this file as it is.",
+    "trials file: `sartrust fit` and `sartrust infer` read this file as it is, and "
+    "`sartrust infer --model trust-dynamics` the time between trials from `created_at` and "
+    "`ended_at` (with `--reported-at` the last practice game's `ended_at`).",
     (
         TRIAL,
         number("start", "start of the game in game time (always 0)", unit="s", minimum=0),
@@ -276,7 +278,9 @@ EXPOSURES = Table(
     "idle (heading for, or standing at, a building that needs nobody as far as the view tells: "
     "searched, no fire, no victim waiting, not the gas leak the view shows), one row per robot "
     "and second of game time in which it was (in a study game a second its live filter's "
-    "window ends in is split there, as the filter took it), in every game (practice too). "
+    "window ends in is split there, as the filter took it; in a practice game whose "
+    "grounding read its idle time, at the grounding fit's window ends, the grounding's "
+    "`idle_window`, as the fit took it), in every game (practice too). "
     "Not stored: each "
     "game is replayed from its seed and inputs.csv (the game is exact and seeded) and the human "
     "view of every tick judged as the study's server judges it live "
