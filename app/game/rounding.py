@@ -18,30 +18,31 @@ included. For floats only: ``round`` of an int is an int.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 _LIMIT = 4294967296.0  # 2**32: the product's rounding error stays under 1e-6 below it
 _MARGIN = 0.4999  # the product's distance from its nearest integer, for the fast answer
 
 
-def round3(x: float) -> float:
-    """``round(x, 3)`` of the float ``x``, the same double."""
-    y = x * 1000.0
-    if 0.5 < y < _LIMIT:
-        r = int(y + 0.5)
-        d = y - r
-        if -_MARGIN < d < _MARGIN:
-            return r / 1000.0
-    return round(x, 3)
+def _rounder(digits: int) -> Callable[[float], float]:
+    """``round(x, digits)`` for floats, by the nearest integer of ``x * 10**digits``."""
+    scale = 10.0**digits
+
+    def rounded(x: float) -> float:
+        y = x * scale
+        if 0.5 < y < _LIMIT:
+            r = int(y + 0.5)
+            d = y - r
+            if -_MARGIN < d < _MARGIN:
+                return r / scale
+        return round(x, digits)
+
+    rounded.__doc__ = f"``round(x, {digits})`` of the float ``x``, the same double."
+    return rounded
 
 
-def round4(x: float) -> float:
-    """``round(x, 4)`` of the float ``x``, the same double."""
-    y = x * 10000.0
-    if 0.5 < y < _LIMIT:
-        r = int(y + 0.5)
-        d = y - r
-        if -_MARGIN < d < _MARGIN:
-            return r / 10000.0
-    return round(x, 4)
+round3 = _rounder(3)
+round4 = _rounder(4)
 
 
 __all__ = ["round3", "round4"]
