@@ -290,11 +290,12 @@ def jump_kernels_t(gains: np.ndarray, grid: np.ndarray = GRID) -> np.ndarray:
     pos = (np.clip(mapped, grid[0], grid[-1]) - grid[0]) / (grid[1] - grid[0])
     lo = np.minimum(np.floor(pos).astype(np.int64), n - 2)
     w = pos - lo
-    out = np.zeros((flat.shape[0], n, n))
-    rows = np.arange(flat.shape[0])[:, None]
-    cols = np.arange(n)[None, :]
-    out[rows, cols, lo] = 1.0 - w  # row g of the transposed kernel: where g's mass goes
-    out[rows, cols, lo + 1] += w
+    m = flat.shape[0]
+    out = np.zeros(m * n * n)
+    # row g of the transposed kernel k (where g's mass goes) starts at (k n + g) n in `out`
+    at = (np.arange(m * n) * n).reshape(m, n) + lo
+    out[at] = 1.0 - w
+    out[at + 1] = w
     return out.reshape(*a.shape, n, n)
 
 
@@ -375,13 +376,25 @@ def command_log_factor(
     return log_f, gammaln(n_cmd + phi) - gammaln(phi) + phi * math.log(phi)
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+#: the Gauss–Hermite nodes and normalised weights of the rate offset u and of the baseline b,
+#: computed once (every filter and every evaluation of a fit's objective needs them)
+_XU, _WU = hermegauss(RATE_NODES)
+_XB, _WB = hermegauss(BASE_NODES)
+_XU, _XB = _read_only(_XU), _read_only(_XB)
+_WU, _WB = _read_only(_WU / _WU.sum()), _read_only(_WB / _WB.sum())
+
+
 def person_nodes(params: DynamicsParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(u nodes, their weights, b nodes, their weights): Gauss–Hermite for the normal laws."""
-    xu, wu = hermegauss(RATE_NODES)
-    xb, wb = hermegauss(BASE_NODES)
-    u = params.rate_sd * xu
-    b = np.clip(params.baseline_mean + params.baseline_sd * xb, 0.0, 1.0)
-    return u, wu / wu.sum(), b, wb / wb.sum()
+    """(u nodes, their weights, b nodes, their weights): Gauss–Hermite for the normal laws
+    (the weights are shared read-only arrays)."""
+    u = params.rate_sd * _XU
+    b = np.clip(params.baseline_mean + params.baseline_sd * _XB, 0.0, 1.0)
+    return u, _WU, b, _WB
 
 
 # -- the tape ----------------------------------------------------------------------------------
@@ -424,7 +437,6 @@ class DynamicsCore:
         self.eu = np.exp(self.u)
         self._eu_etg = np.multiply.outer(self.eu, self.etg)  # (U, G)
         self._tg_u = self.tg[None, :] + self.u[:, None]  # (U, G)
-        self._jumps_t = {k: jump_kernel(params.gain(k)).T.copy() for k in OUTCOME_KINDS}
         self._relax: dict[float, np.ndarray] = {}
         self._ones_g = np.ones(len(GRID))
         self.alpha: list[np.ndarray] | None = None  # per robot (U, B, G), rows sum to 1
@@ -432,6 +444,12 @@ class DynamicsCore:
         self.log_prior = np.log(np.multiply.outer(self.wu, self.wb))
         self.constant = 0.0  # the likelihood's terms that do not depend on the state
         self.seen = [0] * n_robots  # outcomes of each robot this person has seen
+
+    @functools.cached_property
+    def _jumps_t(self) -> dict[str, np.ndarray]:
+        """Per outcome kind its jump kernel, transposed (without experience: with it each
+        outcome's gain is its own); made on first use."""
+        return {k: jump_kernel(self.params.gain(k)).T.copy() for k in OUTCOME_KINDS}
 
     @property
     def started(self) -> bool:
@@ -956,6 +974,25 @@ class TapeBatch:
             if dt > 0:
                 self.relax_index[s, i] = dt_index[float(dt)]
         self.n_steps = n_steps
+        self._relax_memo: dict[tuple[float, float, float, bytes], np.ndarray] = {}
+
+    def _relax_bank(self, params: DynamicsParams, b: np.ndarray) -> np.ndarray:
+        """Per relaxation length of the tapes (and the identity last) and baseline node, the
+        transposed relaxation kernel. The last two banks are kept: a finite-difference step
+        of a parameter the kernels do not depend on (most of the fit's) reuses its point's."""
+        key = (params.relax_time, params.diffusion, params.change_rate, b.tobytes())
+        bank = self._relax_memo.get(key)
+        if bank is None:
+            g = len(GRID)
+            bank = np.stack(
+                [np.stack([relax_kernel(params, float(x), dt).T for x in b]) for dt in self.dts]
+                + [np.broadcast_to(np.eye(g), (BASE_NODES, g, g))]
+            )
+            bank.flags.writeable = False
+            if len(self._relax_memo) >= 2:
+                del self._relax_memo[next(iter(self._relax_memo))]
+            self._relax_memo[key] = bank
+        return bank
 
     @overload
     def log_evidence(self, params: DynamicsParams, per_person: Literal[False] = False) -> float: ...
@@ -969,12 +1006,9 @@ class TapeBatch:
         alpha = np.array(np.broadcast_to(prior_g, (p, r, RATE_NODES, BASE_NODES, g)))
         scale = np.zeros((p, r, RATE_NODES, BASE_NODES))
         constant = np.zeros(p)
-        jumps = np.stack([core._jumps_t[k] for k in OUTCOME_KINDS] + [np.eye(g)])
         kind_gains = np.array([params.gain(k) for k in OUTCOME_KINDS] + [0.0])
-        relax = np.stack(
-            [np.stack([relax_kernel(params, float(b), dt).T for b in core.b]) for dt in self.dts]
-            + [np.broadcast_to(np.eye(g), (BASE_NODES, g, g))]
-        )  # (n_dt + 1, B, G, G)
+        jumps: np.ndarray | None = None
+        relax = self._relax_bank(params, core.b)  # (n_dt + 1, B, G, G)
         beta = np.array(core.beta)
         exp_beta = np.array(core.exp_beta)
         sd = params.report_sd
@@ -1012,6 +1046,8 @@ class TapeBatch:
                     a = kind_gains[self.jump[s]] * experience_scale(params, self.seen[s])
                     k = jump_kernels_t(a)  # (P, R, G, G)
                 else:
+                    if jumps is None:  # the kinds' kernels (+ the identity): made once
+                        jumps = np.stack([core._jumps_t[k] for k in OUTCOME_KINDS] + [np.eye(g)])
                     k = jumps[self.jump[s]]
                 alpha = (alpha.reshape(p, r, -1, g) @ k).reshape(alpha.shape)
             if self.has["relax"][s]:

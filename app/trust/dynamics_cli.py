@@ -139,21 +139,27 @@ def run_fit(
     people = [PersonData(t.trial, [t], [trust[t.trial]]) for t in trials]
     max_iter = max(args.max_iter, 200)
     # how much the commands may move trust: cross-validated on the reports, then the fit at it
-    weights = (
-        choice.weight_choice
-        if choice is not None
-        else choose_command_weight(
-            people, robots, memory=args.memory, human=args.human, max_iter=max_iter
+    # (the choice's own fit of everyone, with standard errors; the model choice's is refitted)
+    if choice is None:
+        weights = choose_command_weight(
+            people,
+            robots,
+            memory=args.memory,
+            human=args.human,
+            max_iter=max_iter,
+            standard_errors=True,
         )
-    )
-    result = fit_dynamics(
-        people,
-        robots,
-        memory=args.memory,
-        human=args.human,
-        max_iter=max_iter,
-        command_weight=weights.weight,
-    )
+        result = weights.fit
+    else:
+        weights = choice.weight_choice
+        result = fit_dynamics(
+            people,
+            robots,
+            memory=args.memory,
+            human=args.human,
+            max_iter=max_iter,
+            command_weight=weights.weight,
+        )
     out = result.to_dict()
     out["command_weight_choice"] = weights.to_dict()
     if choice is not None:

@@ -640,6 +640,7 @@ def choose_command_weight(
     free_names: Sequence[str] | None = None,
     full_fit: DynamicsFit | None = None,
     population: DynamicsParams | None = None,
+    standard_errors: bool = False,
 ) -> WeightChoice:
     """How much the commands may move trust, chosen by how well the people's reports are
     predicted when they are held out. The people are split into `folds` folds (in order, every
@@ -649,17 +650,19 @@ def choose_command_weight(
     weight 1 and filtered at weight ``w`` — and scored by ``report_log_predictive`` on the
     fold. The weight with the highest summed score wins (ties: the larger weight); the result
     is the fit of everyone at it (without `refit`: the fit at weight 1, filtered at it;
-    `full_fit`, if given, is that fit at weight 1 and is not repeated)."""
+    `full_fit`, if given, is that fit at weight 1 and is not repeated), with its standard
+    errors if `standard_errors` (and `refit`): then it is ``fit_dynamics`` of the people at
+    that weight with these settings, made once."""
     if not people:
         raise ValueError("no people to fit")
     folds = max(2, min(int(folds), len(people)))
 
-    def fit_at(group: Sequence[PersonData], w: float) -> DynamicsFit:
+    def fit_at(group: Sequence[PersonData], w: float, errors: bool = False) -> DynamicsFit:
         return fit_dynamics(
             group,
             robots,
             population=population,
-            standard_errors=False,
+            standard_errors=errors,
             max_iter=max_iter,
             free_names=free_names,
             command_weight=w,
@@ -682,8 +685,8 @@ def choose_command_weight(
             )
             scores[w] += float(pred.sum())
     best = max(scores, key=lambda w: (scores[w], w))
-    if refit and best != 1.0:
-        fit = fit_at(people, best)
+    if refit and (best != 1.0 or standard_errors):
+        fit = fit_at(people, best, standard_errors)
     else:
         fit = full_fit if full_fit is not None else fit_at(people, 1.0)
         if best != 1.0:
