@@ -71,13 +71,28 @@ from typing import Literal, overload
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
-from scipy.special import gammaln, ndtr
 
 from app.constants import ROBOTS
 from app.trust.design import modelled_dyad
 from app.trust.events import HUMAN, RelationalEvent, check_window_end
 from app.trust.outcomes import OUTCOME_KINDS, Exposure, Outcome, outcome_kind
 from app.trust.statistics import STATISTIC_NAMES, StatisticsTracker
+
+
+def ndtr(x: np.ndarray) -> np.ndarray:
+    """scipy.special.ndtr, imported on first use: the server imports this module (the export's
+    codebook names its parameters) and most of its studies never filter with it, so its start
+    does not pay for scipy.special's import (about 0.3 s)."""
+    from scipy.special import ndtr as scipy_ndtr
+
+    return scipy_ndtr(x)
+
+
+def gammaln(x: np.ndarray | float) -> np.ndarray:
+    """scipy.special.gammaln, imported on first use (see ``ndtr``)."""
+    from scipy.special import gammaln as scipy_gammaln
+
+    return scipy_gammaln(x)
 
 MODEL_NAME = "trust-dynamics"
 GRID = np.linspace(0.0, 1.0, 21)
