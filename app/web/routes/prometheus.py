@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from typing import TYPE_CHECKING
 
-import httpx
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import PlainTextResponse, Response
 
 from app.web.prometheus import CONTENT_TYPE, merge
+
+if TYPE_CHECKING:
+    import httpx
 
 log = logging.getLogger(__name__)
 router = APIRouter(include_in_schema=False)
@@ -35,6 +38,8 @@ async def metrics(request: Request) -> Response:
     if not peers or request.query_params.get("scope") == "worker":
         return Response(await own, media_type=CONTENT_TYPE)
     auth = {"Authorization": request.headers["authorization"]}
+    import httpx  # only with peer workers: a server's start does not import it
+
     async with httpx.AsyncClient(timeout=PEER_TIMEOUT) as client:
         texts = await asyncio.gather(own, *(_peer(client, url, auth) for url in peers))
     body = merge(texts[0].decode(), dict(zip(peers, texts[1:], strict=True)))
@@ -47,6 +52,8 @@ PEER_TIMEOUT = 5.0
 
 async def _peer(client: httpx.AsyncClient, url: str, auth: dict[str, str]) -> str | None:
     """A peer worker's own metrics, or None (said in the log) when it does not answer."""
+    import httpx
+
     try:
         r = await client.get(f"{url}/metrics", params={"scope": "worker"}, headers=auth)
         r.raise_for_status()
