@@ -191,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.live.hosting.readiness import NotifyingServer
+    from app.live.rooms.wire import FrameProtocol
     from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
@@ -213,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
         # 127.0.0.1, so any local process could claim any address)
         proxy_headers=bool(settings.forwarded_allow_ips),
         forwarded_allow_ips=settings.forwarded_allow_ips or "",
-        ws="auto",
+        # uvicorn's sans-I/O websockets, with a direct frame write for tick messages
+        ws=FrameProtocol,
         ws_per_message_deflate=False,
         # a websocket frame is read whole before the app sees it: keep it near the protocol's
         # 4096-character limit instead of uvicorn's 16 MiB

@@ -10,6 +10,7 @@ import asyncio
 import logging
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
 from app.live.metrics import LiveMetrics
@@ -28,6 +29,11 @@ except ImportError:  # pragma: no cover - both ship with the server's dependenci
 
 if TYPE_CHECKING:
     from starlette.websockets import WebSocket
+
+#: the ASGI scope extension of a server whose protocol writes a text frame directly
+#: (:class:`app.live.rooms.wire.FrameProtocol`): ``write_text(text) -> bool``, ``False`` when
+#: the ASGI send would not write at once (then the caller sends through ASGI)
+WRITE_TEXT = "sartrust.write_text"
 
 #: close codes
 CLOSE_UNKNOWN = 4404
@@ -68,6 +74,8 @@ class Connection:
         self._writing: asyncio.Task[None] | None = None
         self.closed = False
         self.close_code: int | None = None
+        extensions = getattr(websocket, "scope", {}).get("extensions") or {}
+        self._write_text: Callable[[str], bool] | None = extensions.get(WRITE_TEXT)
 
     def _put(self, item: tuple[str, float | None, float] | None) -> None:
         self._outbox.append(item)
@@ -92,6 +100,17 @@ class Connection:
 
     def _write_now(self, text: str, tick_start: float | None) -> None:
         queued = 0.0 if tick_start is None else time.monotonic()
+        write_text = self._write_text
+        if write_text is not None:
+            try:
+                written = write_text(text)
+            except Exception:
+                log.exception("a websocket send failed; closing this connection")
+                self._gone(None)
+                return
+            if written:
+                self._sent(tick_start, queued)
+                return
         coro = self.websocket.send_text(text)
         try:
             waiting = coro.send(None)
@@ -202,5 +221,6 @@ __all__ = [
     "CLOSE_TOO_MANY",
     "CLOSE_TRIAL_CLOSED",
     "CLOSE_UNKNOWN",
+    "WRITE_TEXT",
     "Connection",
 ]
