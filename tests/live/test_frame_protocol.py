@@ -163,3 +163,44 @@ def test_nothing_is_written_once_the_client_has_closed(served, caplog):
     assert seen == [True, False]
     errors = [r for r in caplog.records if r.name == LOGGER and r.levelno >= logging.WARNING]
     assert not errors, [r.getMessage() for r in errors]
+
+
+def test_several_messages_in_one_write_arrive_as_frames_in_order(served):
+    results: list[bool] = []
+
+    async def body(ws: WebSocket, conn: Connection) -> None:
+        results.append(ws.scope["extensions"][WRITE_TEXT](*TEXTS))
+
+    with served(body) as s, connect(f"ws://127.0.0.1:{s.port}/ws", max_size=None) as client:
+        got = [client.recv(timeout=60) for _ in TEXTS]
+        assert s.ended.wait(60)
+    assert s.error is None
+    assert results == [True]
+    assert got == TEXTS
+
+
+def test_batches_reach_a_slow_reader_in_order_with_every_ack_measured(served):
+    """An ack, its tick and an end message per batch: written at once while the socket takes
+    them, through the outbox once a write suspends; in order, each ack's latency counted."""
+    n = 1500
+
+    async def body(ws: WebSocket, conn: Connection) -> None:
+        for i in range(n):
+            start = asyncio.get_running_loop().time()
+            texts = [f"{i:05d}a", f"{i:05d}b" + "p" * 8000, f"{i:05d}c"]
+            conn.send_batch(texts, 1, start)
+            if i % 100 == 99:
+                await asyncio.sleep(0.005)
+
+    with served(body) as s, connect(f"ws://127.0.0.1:{s.port}/ws", max_size=None) as client:
+        got = []
+        for _ in range(3 * n):
+            got.append(client.recv(timeout=60)[:6])
+            if len(got) % 300 == 0:
+                threading.Event().wait(0.2)  # the reader lags
+        assert s.ended.wait(60)
+    assert s.error is None
+    assert got == [f"{i:05d}{c}" for i in range(n) for c in "abc"]
+    conn = s.connection
+    assert conn is not None and conn.metrics.suspended_writes > 0
+    assert conn.metrics.ack_latency.count == n

@@ -31,8 +31,9 @@ if TYPE_CHECKING:
     from starlette.websockets import WebSocket
 
 #: the ASGI scope extension of a server whose protocol writes a text frame directly
-#: (:class:`app.live.rooms.wire.FrameProtocol`): ``write_text(text) -> bool``, ``False`` when
-#: the ASGI send would not write at once (then the caller sends through ASGI)
+#: (:class:`app.live.rooms.wire.FrameProtocol`): ``write_text(*texts) -> bool`` (a frame each,
+#: in one write), ``False`` when the ASGI send would not write at once (then the caller sends
+#: through ASGI)
 WRITE_TEXT = "sartrust.write_text"
 
 #: close codes
@@ -75,7 +76,7 @@ class Connection:
         self.closed = False
         self.close_code: int | None = None
         extensions = getattr(websocket, "scope", {}).get("extensions") or {}
-        self._write_text: Callable[[str], bool] | None = extensions.get(WRITE_TEXT)
+        self._write_text: Callable[..., bool] | None = extensions.get(WRITE_TEXT)
 
     def _put(self, item: tuple[str, float | None, float] | None) -> None:
         self._outbox.append(item)
@@ -97,6 +98,36 @@ class Connection:
             self._write_now(text, tick_start)  # the sender is idle: no need to wake it
             return
         self._put((text, tick_start, 0.0 if tick_start is None else time.monotonic()))
+
+    def send_batch(self, texts: list[str], acks: int, tick_start: float | None) -> None:
+        """Queue ``texts`` in order, the first ``acks`` of them acks whose latency is measured
+        from ``tick_start``. To an idle connection whose server writes frames directly they
+        go in one write (one system call for an ack and its tick); else one :meth:`send` each.
+        """
+        write_text = self._write_text
+        if (
+            write_text is None
+            or self.closed
+            or self._outbox
+            or self._wake is None
+            or self._writing is not None
+        ):
+            for i, text in enumerate(texts):
+                self.send(text, tick_start if i < acks else None)
+            return
+        queued = time.monotonic()
+        try:
+            written = write_text(*texts)
+        except Exception:
+            log.exception("a websocket send failed; closing this connection")
+            self._gone(None)
+            return
+        if not written:
+            for i, text in enumerate(texts):
+                self.send(text, tick_start if i < acks else None)
+            return
+        for _ in range(acks):
+            self._sent(tick_start, queued)
 
     def _write_now(self, text: str, tick_start: float | None) -> None:
         queued = 0.0 if tick_start is None else time.monotonic()

@@ -174,6 +174,16 @@ class TrialRoom:
         for conn in self.connections:
             conn.send(text, tick_start)
 
+    def broadcast_batch(self, texts: list[str], acks: int, tick_start: float) -> None:
+        """``texts`` in order to every connection, the first ``acks`` of them acks (their
+        latency measured from ``tick_start``); a :class:`Connection` writes them at once."""
+        for conn in self.connections:
+            if isinstance(conn, Connection):
+                conn.send_batch(texts, acks, tick_start)
+            else:  # a stand-in (the simulation's, a bench's)
+                for i, text in enumerate(texts):
+                    conn.send(text, tick_start if i < acks else None)
+
     def close_all(self, code: int) -> None:
         for conn in list(self.connections):
             conn.close(code)
@@ -393,13 +403,18 @@ class TrialRoom:
 
         def committed() -> None:
             self.committed_tick, self.committed_time, self.committed_view = k, t, view
-            for ack in acks:
-                self.acks[ack.seq] = ack
-                self.queued_seqs.discard(ack.seq)
-                self.broadcast(p.dump(ack), tick_start)
-            self.broadcast(tick_text)
-            if ended:
-                self.broadcast(self.ended_message())
+            if acks or ended:  # the acks, the tick, the end: one write to each connection
+                texts = []
+                for ack in acks:
+                    self.acks[ack.seq] = ack
+                    self.queued_seqs.discard(ack.seq)
+                    texts.append(p.dump(ack))
+                texts.append(tick_text)
+                if ended:
+                    texts.append(self.ended_message())
+                self.broadcast_batch(texts, len(acks), tick_start)
+            else:
+                self.broadcast(tick_text)
             if shown:
                 self.rows_version += 1
 

@@ -5,7 +5,8 @@ builds a coroutine, awaits uvicorn's ``writable`` event, passes starlette's exce
 and our middlewares' send wrappers, and has ``websockets`` build a :class:`Frame` and serialize
 it. :class:`FrameProtocol` puts one function in the websocket's ASGI scope
 (``scope["extensions"]["sartrust.write_text"]``) that writes a text message as one unmasked,
-unfragmented RFC 6455 frame straight to the transport, in the same bytes ``websockets`` would
+unfragmented RFC 6455 frame straight to the transport (several messages, such as an ack and
+the tick after it, in one write), in the same bytes ``websockets`` would
 write (no extension is negotiated: the server turns permessage-deflate off). It writes only
 while the ASGI path would write at once — the handshake done, no close sent or received, the
 transport not paused — and otherwise returns ``False``, and the caller sends through ASGI as
@@ -43,9 +44,9 @@ class FrameProtocol(WebSocketsSansIOProtocol):
         if scope is not None and not self.conn.extensions:
             scope["extensions"][WRITE_TEXT] = self.write_text
 
-    def write_text(self, text: str) -> bool:
-        """Write ``text`` as one frame now if the ASGI send would write it at once; ``False``
-        (nothing written) if it would wait, or fail."""
+    def write_text(self, *texts: str) -> bool:
+        """Write ``texts`` now, a frame each, in one write to the transport, if the ASGI send
+        would write at once; ``False`` (nothing written) if it would wait, or fail."""
         if (
             self.disconnected
             or self.close_sent
@@ -57,7 +58,10 @@ class FrameProtocol(WebSocketsSansIOProtocol):
             or self.transport.is_closing()
         ):
             return False
-        self.transport.write(text_frame(text.encode()))
+        if len(texts) == 1:
+            self.transport.write(text_frame(texts[0].encode()))
+        else:
+            self.transport.write(b"".join([text_frame(t.encode()) for t in texts]))
         return True
 
 
