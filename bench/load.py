@@ -131,6 +131,15 @@ def _cpu(p: psutil.Process) -> float:
     return t.user + t.system
 
 
+def _sys(p: psutil.Process) -> float:
+    """The kernel's share of ``p``'s CPU (its system calls: on loopback a socket write also
+    runs the receiving side's TCP in the sender's context)."""
+    try:
+        return p.cpu_times().system
+    except psutil.Error:
+        return 0.0
+
+
 async def drive(
     server: ServerProcess,
     n: int,
@@ -183,12 +192,14 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
     )
     await tell(clients, "measure")
     c0, m0, t0 = _cpu(proc), _cpu(me), time.perf_counter()
+    s0 = _sys(proc)
     w0 = sum(_cpu(c) for c in writer)
     k0 = sum(_cpu(c) for c in client_ps)
     load0 = os.getloadavg()[0]
     watch_since = time.monotonic()
     await asyncio.sleep(seconds)
     c1, m1, t1 = _cpu(proc), _cpu(me), time.perf_counter()
+    s1 = _sys(proc)
     w1 = sum(_cpu(c) for c in writer)
     k1 = sum(_cpu(c) for c in client_ps)
     load1 = os.getloadavg()[0]
@@ -229,6 +240,7 @@ async def _measure(server, clients, n, seconds, warmup, mixed, watching, watch_s
         "server_cpu_pct": round(100 * (c1 - c0) / wall, 1),
         # CPU per room-tick stepped in the window: far less sensitive to a busy machine
         "server_us_per_room_tick": _per(c1 - c0, metrics["tick_lateness"]["n"]),
+        "server_sys_us_per_room_tick": _per(s1 - s0, metrics["tick_lateness"]["n"]),
         "writer_us_per_room_tick": _per(w1 - w0, metrics["tick_lateness"]["n"]),
         "clients_us_per_room_tick": _per(k1 - k0, metrics["tick_lateness"]["n"]),
         "writer_cpu_pct": round(100 * (w1 - w0) / wall, 1),
@@ -441,6 +453,10 @@ def report(n: int, runs: list[dict]) -> tuple[bool, bool]:
         ("writer CPU %", sp(lambda r: r["writer_cpu_pct"])),
         ("clients CPU % (all client processes)", sp(lambda r: r["client_cpu_pct"])),
         ("server CPU µs per room-tick", sp(lambda r: r.get("server_us_per_room_tick"))),
+        (
+            "  of which in the kernel (system time)",
+            sp(lambda r: r.get("server_sys_us_per_room_tick")),
+        ),
         ("writer CPU µs per room-tick", sp(lambda r: r.get("writer_us_per_room_tick"))),
         ("clients CPU µs per room-tick", sp(lambda r: r.get("clients_us_per_room_tick"))),
         ("event loop busy % (mean)", sp(lambda r: _x(r["loop_busy"].get("mean"), 100))),
@@ -503,6 +519,7 @@ def compare(n: int, runs: list[dict], ref_runs: list[dict]) -> None:
     for label, f in [
         ("server + writer CPU µs per room-tick", both),
         ("server CPU µs per room-tick", lambda r: r.get("server_us_per_room_tick")),
+        ("  of which in the kernel", lambda r: r.get("server_sys_us_per_room_tick")),
         ("writer CPU µs per room-tick", lambda r: r.get("writer_us_per_room_tick")),
         ("tick lateness p99 (ms)", lambda r: r["tick_lateness"]["p99_ms"]),
         ("ack latency p99 (ms)", lambda r: r["ack_latency"]["p99_ms"]),
