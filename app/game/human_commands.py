@@ -75,6 +75,13 @@ class CommandSampler:
         """Buildings another robot was instructed to go to in the last `TAKEN_FOR` s."""
         return {b for r, (b, when) in self._sent.items() if r != robot and t - when < TAKEN_FOR}
 
+    def capped(self, t: float, dt: float) -> bool:
+        """Whether no command may come in `(t, t + dt]`: the trial's limit is reached, or the
+        last command's least gap has not passed by the interval's end."""
+        if self.max_commands is not None and len(self.commands) >= self.max_commands:
+            return True
+        return t + dt < self._last_applies + self.min_gap - 1e-9
+
     def sample(
         self,
         t: float,
@@ -85,9 +92,7 @@ class CommandSampler:
     ) -> Input | None:
         """At most one command for the interval `(t, t + dt]`; `where(robot)`: an instruction's
         building; `scale` multiplies every hazard (a person's talkativeness)."""
-        if self.max_commands is not None and len(self.commands) >= self.max_commands:
-            return None
-        if t + dt < self._last_applies + self.min_gap - 1e-9:
+        if self.capped(t, dt):
             return None
         rates = self.tracker.rates(self.theta, trust)
         if scale != 1.0:

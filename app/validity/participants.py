@@ -112,9 +112,7 @@ class RecordingSampler(CommandSampler):
         where: Callable[[str], int],
         scale: float = 1.0,
     ) -> Input | None:
-        capped = (
-            self.max_commands is not None and len(self.commands) >= self.max_commands
-        ) or t + dt < self._last_applies + self.min_gap - 1e-9
+        capped = self.capped(t, dt)
         endogenous = [float(v) for i, v in enumerate(self.theta) if i != TRUST_COLUMN]
         eta = None if capped else tuple(self.tracker.linear_predictors(endogenous))
         command = super().sample(t, dt, trust, where, scale)
