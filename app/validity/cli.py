@@ -47,14 +47,21 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
     p.add_argument("--prior", choices=PRIORS, help="(reported)")
     p.add_argument("--prior-sd", type=float, help="(0.15)")
     p.add_argument(
-        "--carry-over", choices=("yes", "no"), help="carry the posterior between trials (yes)"
+        "--carry-over",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="carry the posterior between trials (on; --no-carry-over starts each afresh), "
+        "as `sartrust infer` says it",
     )
     p.add_argument("--effects", choices=EFFECTS, help="(shared)")
     p.add_argument("--statistics", metavar="LIST", help="extra statistics: recency, refusal")
     p.add_argument("--drift-model", choices=DRIFT_MODELS, help="(uniform)")
     p.add_argument("--drift-sd", type=float, help="slow drift sd of the mixture (0.05)")
     p.add_argument(
-        "--probe", choices=("yes", "no"), help="the per-trial probe as an observation (no)"
+        "--probe",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the per-trial probe as an observation (off)",
     )
     p.add_argument("--probe-sd", type=float, help="(0.15)")
     p.add_argument(
@@ -101,9 +108,9 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig | Recomme
     if args.statistics is not None:  # "recency,refusal": names checked, in canonical order
         given["statistics"] = ModelSpec.parse("shared", args.statistics).statistics
     if args.carry_over is not None:
-        given["carry_over"] = args.carry_over == "yes"
+        given["carry_over"] = args.carry_over
     if args.probe is not None:
-        given["probe_observation"] = args.probe == "yes"
+        given["probe_observation"] = args.probe
     given = {k: v for k, v in given.items() if v is not None}
     for key in ("window", "memory", "prior_sd", "drift_sd", "probe_sd"):
         if key in given and not given[key] > 0:

@@ -203,3 +203,22 @@ def test_validate_with_the_generators_theta():
         )
         == 0
     )
+
+
+def test_validate_reads_its_switches_as_infer_does():
+    """`--carry-over/--no-carry-over` and `--probe/--no-probe`, the spelling of `infer`."""
+    from app.validity.cli import _config, build_parser
+
+    parser = build_parser()
+
+    def settings(*argv: str):
+        return _config(parser.parse_args(["--generators", "brem", *argv])).settings
+
+    default = settings()
+    assert settings("--no-carry-over").carry_over is False
+    assert settings("--carry-over").carry_over is True
+    assert settings("--probe").probe_observation is True
+    assert settings("--no-probe").probe_observation is False
+    assert settings().carry_over == default.carry_over
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--carry-over", "yes"])
