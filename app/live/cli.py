@@ -8,9 +8,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    import uvicorn
+
     from app.web.config import Settings
 
 
@@ -188,10 +190,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     finally:
         engine.dispose()
-    import uvicorn
 
     from app.live.hosting.readiness import NotifyingServer
-    from app.live.rooms.wire import FrameProtocol
     from app.web.config import InsecureConfiguration
     from app.web.main import create_app
 
@@ -203,12 +203,27 @@ def run(args: argparse.Namespace) -> int:
     except InsecureConfiguration as exc:
         print(f"sartrust serve: {exc}", file=sys.stderr)
         return 2
+    config = server_config(app, settings, args.host, args.port, args.log_level)
+    server = NotifyingServer(config)  # uvicorn.run's server, telling NOTIFY_SOCKET it listens
+    with contextlib.suppress(KeyboardInterrupt):
+        server.run()
+    return 0 if server.started else STARTUP_FAILURE
+
+
+def server_config(
+    app: Any, settings: Settings, host: str, port: int, log_level: str
+) -> uvicorn.Config:
+    """The uvicorn configuration `sartrust serve` runs `app` with."""
+    import uvicorn
+
+    from app.live.rooms.wire import FrameProtocol
+
     # permessage-deflate costs more CPU per tick message than it saves on loopback or LAN
-    config = uvicorn.Config(
+    return uvicorn.Config(
         app,
-        host=args.host,
-        port=args.port,
-        log_level=args.log_level,
+        host=host,
+        port=port,
+        log_level=log_level,
         log_config=log_config(settings.log_format),
         # forwarded headers only from the proxies named (uvicorn's own default believes
         # 127.0.0.1, so any local process could claim any address)
@@ -223,10 +238,6 @@ def run(args: argparse.Namespace) -> int:
         # a stop waits this long for open requests, then cancels them (live views end at once)
         timeout_graceful_shutdown=STOP_GRACE_SECONDS,
     )
-    server = NotifyingServer(config)  # uvicorn.run's server, telling NOTIFY_SOCKET it listens
-    with contextlib.suppress(KeyboardInterrupt):
-        server.run()
-    return 0 if server.started else STARTUP_FAILURE
 
 
 def _backup_or_restore(args: argparse.Namespace, database_url: str) -> int:

@@ -204,3 +204,17 @@ def test_batches_reach_a_slow_reader_in_order_with_every_ack_measured(served):
     conn = s.connection
     assert conn is not None and conn.metrics.suspended_writes > 0
     assert conn.metrics.ack_latency.count == n
+
+
+def test_sartrust_serve_runs_the_frame_protocol():
+    """`sartrust serve`'s uvicorn configuration selects FrameProtocol (the tests above find its
+    direct write in a real connection's scope, so the installed uvicorn has what it reads)."""
+    from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
+    from app.live.cli import server_config
+    from app.web.config import Settings
+
+    config = server_config(object(), Settings(), "127.0.0.1", 0, "warning")
+    assert config.ws is FrameProtocol
+    assert config.ws_per_message_deflate is False
+    assert issubclass(FrameProtocol, WebSocketsSansIOProtocol)

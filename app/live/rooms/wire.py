@@ -35,13 +35,31 @@ def text_frame(data: bytes) -> bytes:
     return b"\x81\x7f" + n.to_bytes(8, "big") + data
 
 
+#: The protocol's state that `write_text` reads (uvicorn's internals, not its API): a uvicorn
+#: without one of them gets no direct write, and every message goes through ASGI.
+_STATE = (
+    "disconnected",
+    "close_sent",
+    "handshake_complete",
+    "initial_response",
+    "writable",
+    "transport",
+)
+
+
+def _knows(protocol: WebSocketsSansIOProtocol) -> bool:
+    return all(hasattr(protocol, name) for name in _STATE) and hasattr(
+        protocol.conn, "expect_continuation_frame"
+    )
+
+
 class FrameProtocol(WebSocketsSansIOProtocol):
     """uvicorn's sans-I/O websocket protocol with ``sartrust.write_text`` in the scope."""
 
     def handle_connect(self, event: Any) -> None:
         super().handle_connect(event)
         scope = getattr(self, "scope", None)
-        if scope is not None and not self.conn.extensions:
+        if scope is not None and not self.conn.extensions and _knows(self):
             scope["extensions"][WRITE_TEXT] = self.write_text
 
     def write_text(self, *texts: str) -> bool:
