@@ -842,6 +842,101 @@ class DynamicsFilter:
         return self.core.person()
 
 
+class DynamicsMixture:
+    """The trust-dynamics filter averaged over a set of parameter points (Bayesian model
+    averaging over the population parameters, for one person).
+
+    The parameters are uncertain after a pilot (app.trust.dynamics_fit.ParameterLaplace); with
+    a prior that puts mass ``π_k`` on each of the points ``θ_k`` (e.g. draws from the fit's
+    Laplace approximation, each 1/K) the posterior of the person's trust is exactly the mixture
+    ``Σ_k w_k p(g | data, θ_k)`` with ``w_k ∝ π_k p(data | θ_k)``: one ``DynamicsFilter`` per
+    point, each exact on its grid, weighted by its own marginal likelihood of this person's
+    data so far (``log_evidence``). The same interface as ``DynamicsFilter``; ``K`` points cost
+    ``K`` filters."""
+
+    def __init__(
+        self,
+        points: Sequence[DynamicsParams],
+        robots: Sequence[str] = ROBOTS,
+        *,
+        weights: Sequence[float] | None = None,
+        human: str = HUMAN,
+        memory: float = 30.0,
+        carry_over: bool = True,
+    ) -> None:
+        if not points:
+            raise ValueError("a mixture needs at least one parameter point")
+        prior = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
+        if prior.shape != (len(points),) or not (prior >= 0).all() or not prior.sum() > 0:
+            raise ValueError("weights: one non-negative weight per point, not all 0")
+        with np.errstate(divide="ignore"):
+            self.log_prior = np.log(prior / prior.sum())
+        self.robots = tuple(robots)
+        self.filters = [
+            DynamicsFilter(p, self.robots, human=human, memory=memory, carry_over=carry_over)
+            for p in points
+        ]
+
+    @property
+    def params(self) -> DynamicsParams:
+        return self.filters[0].params
+
+    @property
+    def log_evidence(self) -> float:
+        """log p(everything observed so far) under the mixture prior over the points."""
+        lp = self.log_prior + np.array([f.log_evidence for f in self.filters])
+        top = float(lp.max())
+        return top + math.log(float(np.exp(lp - top).sum()))
+
+    def point_weights(self) -> np.ndarray:
+        """Each point's posterior weight given this person's data so far."""
+        lp = self.log_prior + np.array([f.log_evidence for f in self.filters])
+        w = np.exp(lp - lp.max())
+        return w / w.sum()
+
+    def _mix(self, per_point: Sequence[list[DynamicsResult]]) -> list[DynamicsResult]:
+        w = self.point_weights()
+        out = []
+        for r, first in enumerate(per_point[0]):
+            post = sum(wk * res[r].posterior for wk, res in zip(w, per_point, strict=True))
+            post = np.asarray(post) / float(np.sum(post))
+            mean = float(post @ GRID)
+            out.append(replace(first, posterior=post, trust_level=mean, trust_mean=mean))
+        return out
+
+    def start_trial(
+        self,
+        trial: str = "1",
+        start: float = 0.0,
+        g0: Mapping[str, float] | None = None,
+        gap: float = 0.0,
+    ) -> list[DynamicsResult]:
+        return self._mix([f.start_trial(trial, start, g0, gap) for f in self.filters])
+
+    def add(self, event: RelationalEvent) -> None:
+        for f in self.filters:
+            f.add(event)
+
+    def add_outcome(self, outcome: Outcome) -> None:
+        for f in self.filters:
+            f.add_outcome(outcome)
+
+    def add_exposure(self, exposure: Exposure) -> None:
+        for f in self.filters:
+            f.add_exposure(exposure)
+
+    def end_window(self, time: float) -> list[DynamicsResult]:
+        return self._mix([f.end_window(time) for f in self.filters])
+
+    def end_trial(self, time: float) -> list[DynamicsResult]:
+        out = [f.end_trial(time) for f in self.filters]
+        return self._mix(out) if out[0] else []
+
+    def observe_report(self, reported: Mapping[str, float]) -> None:
+        for f in self.filters:
+            f.observe_report(reported)
+
+
 def replay(params: DynamicsParams, tapes: Sequence[Sequence[Op]], n_robots: int) -> float:
     """The summed marginal log likelihood of independent people's tapes under `params`."""
     total = 0.0
@@ -863,6 +958,7 @@ __all__ = [
     "RATE_NODES",
     "DynamicsCore",
     "DynamicsFilter",
+    "DynamicsMixture",
     "DynamicsParams",
     "DynamicsResult",
     "Op",

@@ -39,6 +39,7 @@ from app.trust.design import TrialLog, gap_between
 from app.trust.dynamics import (
     DynamicsCore,
     DynamicsFilter,
+    DynamicsMixture,
     DynamicsParams,
     Op,
     TapeBatch,
@@ -249,7 +250,7 @@ def person_tape(
 
 
 def run_trial(
-    filt: DynamicsFilter,
+    filt: DynamicsFilter | DynamicsMixture,
     trial: TrialLog,
     window: float,
     on_window: Callable[[float, list], None] | None = None,
@@ -389,6 +390,27 @@ def _endogenous(
     return dict(DynamicsParams().theta)
 
 
+def _population(
+    people: Sequence[PersonData],
+    robots: tuple[str, ...],
+    population: DynamicsParams | None,
+    memory: float,
+    human: str,
+    command_weight: float,
+) -> DynamicsParams:
+    """The prior centres of a fit: `population` at `command_weight`, or (None) the documented
+    defaults with the endogenous coefficients and the baselines of the paper's fit."""
+    if population is None:
+        theta = _endogenous(people, robots, memory, human)
+        start_theta = dict(DynamicsParams().theta)
+        for n in ("baseline_inquire", "baseline_instruct", "inertia", "reciprocity", "command"):
+            start_theta[n] = float(theta[n])
+        return DynamicsParams(theta=start_theta, command_weight=command_weight)
+    if command_weight != population.command_weight:
+        return population.replace(command_weight=command_weight)
+    return population
+
+
 def fit_dynamics(
     people: Sequence[PersonData],
     robots: Sequence[str] = ROBOTS,
@@ -415,14 +437,7 @@ def fit_dynamics(
     if not people:
         raise ValueError("no people to fit")
     robots = tuple(robots)
-    if population is None:
-        theta = _endogenous(people, robots, memory, human)
-        start_theta = dict(DynamicsParams().theta)
-        for n in ("baseline_inquire", "baseline_instruct", "inertia", "reciprocity", "command"):
-            start_theta[n] = float(theta[n])
-        population = DynamicsParams(theta=start_theta, command_weight=command_weight)
-    elif command_weight != population.command_weight:
-        population = population.replace(command_weight=command_weight)
+    population = _population(people, robots, population, memory, human, command_weight)
     kinds = kinds_seen(people, human)
     free = free_parameters(population, kinds, has_exposures(people))
     if free_names is not None:
@@ -691,6 +706,88 @@ def choose_command_weight(
     return WeightChoice(best, scores, folds, fit, {w: tuple(ps) for w, ps in fold_params.items()})
 
 
+@dataclass(frozen=True)
+class ParameterLaplace:
+    """The Laplace approximation of a fit's posterior over its fitted parameters: a normal
+    law on their unconstrained scale (``Free.to_z``) centred on the MAP, its covariance the
+    inverse Hessian of the negative log posterior there (app.trust.dynamics_fit.fit_laplace).
+    The parameters not fitted keep the fit's values."""
+
+    base: DynamicsParams  # the fit's parameters (the MAP)
+    free: tuple[Free, ...]  # the fitted parameters, in the fit's order
+    z: np.ndarray  # the MAP on the unconstrained scale
+    cov: np.ndarray  # the covariance there
+    log_posterior: float  # at the MAP (the fit's objective, with its priors)
+
+    def params(self, z: Sequence[float] | np.ndarray) -> DynamicsParams:
+        """The model's parameters at the unconstrained point `z`."""
+        values = {f.name: f.from_z(float(zi)) for f, zi in zip(self.free, z, strict=True)}
+        if "initial_offset" in values:  # an identity-scale draw far out: the model's bound
+            values["initial_offset"] = min(max(values["initial_offset"], -1.0), 1.0)
+        return params_from(self.base, self.free, values)
+
+    def draws(self, n: int, seed: int = 0) -> list[DynamicsParams]:
+        """`n` parameter points drawn from the normal law in antithetic pairs (``z ± L e``,
+        L the covariance's Cholesky factor, e standard normal from `seed`; `n` odd: the MAP
+        first); each stands for 1/n of the law."""
+        if n < 1:
+            raise ValueError(f"the number of parameter points must be >= 1, got {n}")
+        if n == 1 or not len(self.z):
+            return [self.base] * n
+        chol = np.linalg.cholesky(self.cov)
+        e = np.random.default_rng(seed).standard_normal((n // 2, len(self.z)))
+        out = [self.base] if n % 2 else []
+        for row in e:
+            step = chol @ row
+            out += [self.params(self.z + step), self.params(self.z - step)]
+        return out
+
+
+def fit_laplace(
+    people: Sequence[PersonData],
+    fit: DynamicsFit,
+    robots: Sequence[str] = ROBOTS,
+    *,
+    population: DynamicsParams | None = None,
+    window: float = 10.0,
+    memory: float = 30.0,
+    human: str = HUMAN,
+) -> ParameterLaplace:
+    """The Laplace approximation of `fit`'s posterior (a fit of `people` by ``fit_dynamics``
+    with the same `population`, window and memory) over the parameters it fitted (``source``
+    ``fit``): the central-difference Hessian of the same negative log posterior at the MAP
+    (its eigenvalues floored at 1e-8 of the largest, so a flat direction keeps a finite
+    spread), inverted."""
+    robots = tuple(robots)
+    population = _population(people, robots, population, memory, human, fit.params.command_weight)
+    free = free_parameters(population, kinds_seen(people, human), has_exposures(people))
+    active = tuple(f for f in free if fit.source.get(f.name) == "fit")
+    tapes = [
+        person_tape(population, p, robots, window=window, memory=memory, human=human)
+        for p in people
+    ]
+    batch = TapeBatch(tapes, len(robots))
+    centre = np.array([f.to_z(f.centre) for f in active])
+    sd = np.array([f.prior_sd for f in active])
+    z_hat = np.array([f.to_z(fit.estimate[f.name]) for f in active])
+    probe = ParameterLaplace(fit.params, active, z_hat, np.eye(len(active)), math.nan)
+
+    def objective(z: np.ndarray) -> float:
+        try:
+            ll = batch.log_evidence(probe.params(z))
+        except (ValueError, FloatingPointError, OverflowError):
+            return 1e12
+        return -ll + 0.5 * float((((z - centre) / sd) ** 2).sum()) if math.isfinite(ll) else 1e12
+
+    lp = -objective(z_hat)
+    if not len(active):
+        return replace(probe, cov=np.zeros((0, 0)), log_posterior=lp)
+    vals, vecs = np.linalg.eigh(_hessian(objective, z_hat))
+    vals = np.maximum(vals, 1e-8 * max(float(vals.max()), 1e-300))
+    cov = (vecs / vals) @ vecs.T
+    return replace(probe, cov=(cov + cov.T) / 2, log_posterior=lp)
+
+
 def _options(max_iter: int) -> dict[str, float]:
     # the objective is a log posterior of order 1e3: 1e-9 relative is far below its noise
     return {"maxiter": max_iter, "ftol": 1e-9, "gtol": 1e-4}
@@ -734,6 +831,17 @@ def _converge(
 
 def _posterior_sd(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np.ndarray:
     """sqrt(diag(H^-1)), H the central-difference Hessian of `objective` at `z`."""
+    hess = _hessian(objective, z)
+    try:
+        cov = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:
+        return np.full(len(z), math.nan)
+    d = np.diag(cov)
+    return np.where(d > 0, np.sqrt(np.abs(d)), math.nan)
+
+
+def _hessian(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np.ndarray:
+    """The central-difference Hessian of `objective` at `z` (step 1e-3)."""
     n = len(z)
     h = 1e-3
     f0 = objective(z)
@@ -759,12 +867,7 @@ def _posterior_sd(objective: Callable[[np.ndarray], float], z: np.ndarray) -> np
                 + objective(z - ei - ej)
             ) / (4 * h * h)
             hess[i, j] = hess[j, i] = v
-    try:
-        cov = np.linalg.inv(hess)
-    except np.linalg.LinAlgError:
-        return np.full(n, math.nan)
-    d = np.diag(cov)
-    return np.where(d > 0, np.sqrt(np.abs(d)), math.nan)
+    return hess
 
 
 __all__ = [
@@ -772,10 +875,12 @@ __all__ = [
     "IDENTIFIED_RATIO",
     "DynamicsFit",
     "Free",
+    "ParameterLaplace",
     "PersonData",
     "WeightChoice",
     "choose_command_weight",
     "fit_dynamics",
+    "fit_laplace",
     "free_parameters",
     "has_exposures",
     "kinds_seen",

@@ -150,14 +150,17 @@ def _stretch_factor(p: DynamicsParams, n_cmd: int, log_rates, hazard):
     return np.exp(log_rates + log_w) ** p.command_weight
 
 
-def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0, initial_at=None):
+def brute_force(
+    p: DynamicsParams, trials, g0=None, reports=None, window=10.0, initial_at=None, trace=None
+):
     """log p(data) and every window-end marginal, over state[u, b, g1, g2] from the definition.
 
     A robot's commands are taken in stretches (from one of its outcomes, or a window end, to
     the next), each stretch's likelihood over the state applied when it closes. The first
     trial's trust starts around ``b + initial_offset``; before each trial whose real start
     (``started_at``) is known, the state relaxes over the seconds since the previous trial's
-    ``ended_at`` (the first: since `initial_at`, when `g0` was reported)."""
+    ``ended_at`` (the first: since `initial_at`, when `g0` was reported). With a list
+    `trace`, the log evidence of the data up to each window end is appended to it."""
     xu, wu = hermegauss(RATE_NODES)
     xb, wb = hermegauss(BASE_NODES)
     u = p.rate_sd * xu
@@ -276,6 +279,8 @@ def brute_force(p: DynamicsParams, trials, g0=None, reports=None, window=10.0, i
                 win_start = t
                 tot = state.sum()
                 marginals.append((state.sum(axis=(0, 1, 3)) / tot, state.sum(axis=(0, 1, 2)) / tot))
+                if trace is not None:
+                    trace.append(log_z + math.log(tot))
         if reports and reports[n_trial]:
             y = reports[n_trial]
             observe(_report(y["R1"], p.report_sd)[None, None, :, None])
