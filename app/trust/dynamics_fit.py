@@ -755,9 +755,10 @@ def fit_laplace(
 ) -> ParameterLaplace:
     """The Laplace approximation of `fit`'s posterior (a fit of `people` by ``fit_dynamics``
     with the same `population`, window and memory) over the parameters it fitted (``source``
-    ``fit``): the central-difference Hessian of the same negative log posterior at the MAP
-    (its eigenvalues floored at 1e-8 of the largest, so a flat direction keeps a finite
-    spread), inverted."""
+    ``fit``): the central-difference Hessian of the same negative log posterior at the MAP,
+    inverted, with the likelihood's part (the Hessian less the prior's precision) made
+    positive semi-definite first: a direction in which it curves the wrong way (a saddle,
+    the grid's kinks) keeps the prior's spread, so the law is nowhere wider than the prior."""
     robots = tuple(robots)
     population = _population(people, robots, population, memory, human, fit.params.command_weight)
     free = free_parameters(population, kinds_seen(people, human), has_exposures(people))
@@ -782,9 +783,13 @@ def fit_laplace(
     lp = -objective(z_hat)
     if not len(active):
         return replace(probe, cov=np.zeros((0, 0)), log_posterior=lp)
-    vals, vecs = np.linalg.eigh(_hessian(objective, z_hat))
-    vals = np.maximum(vals, 1e-8 * max(float(vals.max()), 1e-300))
-    cov = (vecs / vals) @ vecs.T
+    # the likelihood's curvature (the Hessian less the prior's precision), its directions of
+    # negative curvature (a saddle, or the grid's kinks) set flat: the law is never wider than
+    # the prior in any direction
+    precision = np.diag(1.0 / sd**2)
+    vals, vecs = np.linalg.eigh(_hessian(objective, z_hat) - precision)
+    curvature = (vecs * np.maximum(vals, 0.0)) @ vecs.T
+    cov = np.linalg.inv(curvature + precision)
     return replace(probe, cov=(cov + cov.T) / 2, log_posterior=lp)
 
 

@@ -71,6 +71,15 @@ def build_parser(command: str = "validate") -> argparse.ArgumentParser:
         "or recommended (the one each cell's pilot supports on its held-out reports, named in "
         "its row); shown beside the paper's",
     )
+    p.add_argument(
+        "--parameter-points",
+        type=int,
+        default=1,
+        metavar="K",
+        help="trust-dynamics: average the filter over K parameter points drawn from the pilot "
+        "fit's Laplace approximation, each weighted by its likelihood of the person's data "
+        "(1: the fit's point estimate; default)",
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     return p
 
@@ -111,6 +120,9 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig | Recomme
     if "drift" in given and not 0.0 <= given["drift"] <= 1.0:
         raise ValueError(f"--drift must be in [0, 1], got {given['drift']}")
     recommended = args.model == RECOMMENDED_ALIAS
+    k = int(getattr(args, "parameter_points", 1))
+    if k < 1:
+        raise ValueError(f"--parameter-points must be at least 1, got {k}")
     if args.model is not None and not recommended:
         given["trust_model"] = args.model
     settings = FilterSettings.model_validate({**values, **given})
@@ -118,12 +130,15 @@ def _config(args: argparse.Namespace) -> FilterConfig | DynamicsConfig | Recomme
         if args.theta != "pilot":
             raise ValueError("--theta generator: the recommended model is chosen on a pilot")
         return RecommendedConfig(
-            settings=settings, dynamics=DynamicsConfig(name=DYNAMICS, settings=settings)
+            settings=settings,
+            dynamics=DynamicsConfig(name=DYNAMICS, settings=settings, parameter_points=k),
         )
     if settings.trust_model == DYNAMICS:
         if args.theta != "pilot":
             raise ValueError("--theta generator: only the paper's model has a generator theta")
-        return DynamicsConfig(name=DYNAMICS, settings=settings)
+        return DynamicsConfig(name=DYNAMICS, settings=settings, parameter_points=k)
+    if k != 1:
+        raise ValueError("--parameter-points: only with --model trust-dynamics or recommended")
     return FilterConfig(name="yours", settings=settings, theta_source=args.theta)
 
 

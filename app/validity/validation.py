@@ -154,6 +154,10 @@ class DynamicsConfig:
     folds: int = 2
     #: refit the model at each candidate weight (else: fit once per fold, filter at each weight)
     refit: bool = True
+    #: K > 1: the filter averaged over K parameter points drawn from the pilot fit's Laplace
+    #: approximation (app.trust.dynamics.DynamicsMixture, each point weighted by its marginal
+    #: likelihood of the person's data); 1: the fit's point estimate (MAP)
+    parameter_points: int = 1
 
     def grounded(
         self,
@@ -161,11 +165,33 @@ class DynamicsConfig:
         tempo: float,
         logs: Sequence[TrialLog],
         reported: Mapping[str, Mapping[str, float]],
-    ) -> Grounded[DynamicsParams]:
+    ) -> Grounded[DynamicsParams | tuple[DynamicsParams, ...]]:
         """The model grounded on the pilot of one cell (it has no generator's parameters)."""
         if self.theta_source == "generator":
             raise ValueError("theta source generator: only the paper's model has a generator theta")
-        return Grounded(self.run, self.fit(logs, reported))
+        params = self.fit(logs, reported)
+        return Grounded(self.run, self.points(logs, reported, params))
+
+    def points(
+        self,
+        logs: Sequence[TrialLog],
+        reported: Mapping[str, Mapping[str, float]],
+        params: DynamicsParams,
+    ) -> DynamicsParams | tuple[DynamicsParams, ...]:
+        """`params` (the pilot's fit), or with ``parameter_points`` K > 1 K draws from that
+        fit's Laplace approximation (seed 0)."""
+        if self.parameter_points <= 1:
+            return params
+        from app.trust.dynamics_fit import PersonData, fit_laplace
+
+        key = self._key(logs, reported)
+        fit = _WEIGHT_CHOICES[key].fit if key in _WEIGHT_CHOICES else _FULL_FITS[key]
+        if fit.params != params:
+            raise ValueError("the parameter points must come from the cell's own fit")
+        people = [PersonData(log.trial, [log], [reported[log.trial]]) for log in logs]
+        ts = self.settings
+        laplace = fit_laplace(people, fit, ROBOTS, window=ts.window, memory=ts.memory)
+        return tuple(laplace.draws(self.parameter_points, seed=0))
 
     def fit(
         self, logs: Sequence[TrialLog], reported: Mapping[str, Mapping[str, float]]
@@ -244,12 +270,18 @@ class DynamicsConfig:
             ts.memory,
         )
 
-    def run(self, params: DynamicsParams, p: SyntheticParticipant) -> Estimates:
-        from app.trust.dynamics import DynamicsFilter
+    def run(
+        self, params: DynamicsParams | tuple[DynamicsParams, ...], p: SyntheticParticipant
+    ) -> Estimates:
+        from app.trust.dynamics import DynamicsFilter, DynamicsMixture
         from app.trust.dynamics_fit import run_trial, trial_gaps
 
         ts = self.settings
-        filt = DynamicsFilter(params, ROBOTS, memory=ts.memory)
+        filt: DynamicsFilter | DynamicsMixture
+        if isinstance(params, tuple):
+            filt = DynamicsMixture(params, ROBOTS, memory=ts.memory)
+        else:
+            filt = DynamicsFilter(params, ROBOTS, memory=ts.memory)
         out = Estimates()
         # the real time between the trials (and since the report after practice) by the
         # trials' timestamps, as the live loop takes it from the trial records
@@ -308,7 +340,8 @@ class RecommendedConfig:
         if choice.model == PAPER:
             paper = FilterConfig(self.name, self.settings)
             return choice, Grounded(paper.run, paper.fit(logs, reported))
-        return choice, Grounded(self.dynamics.run, choice.weight_choice.fit.params)
+        params = choice.weight_choice.fit.params
+        return choice, Grounded(self.dynamics.run, self.dynamics.points(logs, reported, params))
 
 
 Method = FilterConfig | DynamicsConfig | RecommendedConfig
@@ -414,8 +447,10 @@ def run_cell(
         elif isinstance(config, DynamicsConfig):
             dynamics = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)
             if log is not None:
-                fitted = dynamics.params.to_dict()
-                log(f"{spec.generator} ~{spec.commands:g}: {config.name} fitted {fitted}")
+                pts = dynamics.params
+                fitted = (pts[0] if isinstance(pts, tuple) else pts).to_dict()
+                k = f" ({len(pts)} points of its Laplace)" if isinstance(pts, tuple) else ""
+                log(f"{spec.generator} ~{spec.commands:g}: {config.name} fitted {fitted}{k}")
             est = [dynamics(p) for p in people]
         else:
             brem = config.grounded(spec.generator, tempo, pilot_logs, pilot_reported)

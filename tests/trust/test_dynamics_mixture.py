@@ -154,3 +154,56 @@ def test_draws_are_antithetic_pairs_of_the_laplace_law(two_trials):
     sd = np.sqrt(np.diag(lap.cov))
     np.testing.assert_allclose(np.cov(zs.T), lap.cov, atol=0.1 * float(sd.max()) ** 2)
     assert math.isfinite(float(sd.sum()))
+
+
+def test_the_validity_cells_mixture_is_the_mixture_filter_on_the_participant():
+    """``DynamicsConfig.run`` with a tuple of points runs DynamicsMixture (with one point it is
+    the plain filter), on a participant of the renewal generator."""
+    from app.trust.dynamics import DynamicsFilter
+    from app.trust.dynamics_fit import trial_gaps
+    from app.validity.estimates import HALF_STEP
+    from app.validity.generators import participant
+    from app.validity.validation import DynamicsConfig
+
+    person = participant("renewal", "p", np.random.default_rng(5), n_trials=2, drop=True)
+    cfg = DynamicsConfig()
+    points = (PARAMS, POINTS[1])
+
+    def direct(filt):
+        out = []
+        gaps = trial_gaps([t.log for t in person.trials], person.reported_at)
+        for k, trial in enumerate(person.trials):
+            log = trial.log
+            filt.start_trial(log.trial, log.start, person.reported if k == 0 else None, gaps[k])
+            run_trial(
+                filt,
+                log,
+                10.0,
+                lambda t, res: out.extend(
+                    (r.trust_level, r.band[0] + HALF_STEP, r.band[1] - HALF_STEP) for r in res
+                ),
+            )
+        return np.array(out)
+
+    def table(est):
+        return np.array(list(zip(est.level, est.lo, est.hi, strict=True)))
+
+    want = direct(DynamicsMixture(points, ROBOTS))
+    np.testing.assert_allclose(table(cfg.run(points, person)), want, atol=1e-12)
+    plain = table(cfg.run(PARAMS, person))
+    np.testing.assert_allclose(table(cfg.run((PARAMS,), person)), plain, atol=1e-12)
+    np.testing.assert_allclose(direct(DynamicsFilter(PARAMS, ROBOTS)), plain, atol=1e-12)
+    assert np.abs(plain - want).max() > 1e-3
+
+
+def test_validate_refuses_parameter_points_for_the_papers_model():
+    from app.validity.cli import _config, build_parser
+
+    args = build_parser().parse_args(["--parameter-points", "4"])
+    with pytest.raises(ValueError, match="parameter-points"):
+        _config(args)
+    args = build_parser().parse_args(["--model", "trust-dynamics", "--parameter-points", "0"])
+    with pytest.raises(ValueError, match="at least 1"):
+        _config(args)
+    args = build_parser().parse_args(["--model", "recommended", "--parameter-points", "5"])
+    assert _config(args).dynamics.parameter_points == 5  # type: ignore[union-attr]
