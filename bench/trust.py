@@ -142,6 +142,10 @@ WINDOW_KINDS = (
 )
 
 
+#: the parameter points of part 3's averaged filter (sartrust validate --parameter-points 8)
+MIXTURE_POINTS = 8
+
+
 def _live_windows(
     filt, n_updates: int, outcomes: bool, t: float, seed: int
 ) -> tuple[list[float], list[float], float]:
@@ -170,15 +174,28 @@ def _live_windows(
 
 
 def bench_live(n_updates: int) -> None:
-    from app.trust.dynamics import DynamicsFilter, DynamicsParams
+    from app.trust.dynamics import DynamicsFilter, DynamicsMixture, DynamicsParams
 
     paper = TrustFilter(THETA, ("R1", "R2"))
     paper.start_trial("live", 0.0)
     dynamics = DynamicsFilter(DynamicsParams(), ("R1", "R2"))
     dynamics.start_trial("live", 0.0, {"R1": 0.7, "R2": 0.4})
-    # interleaved rounds, so that both see the same load
-    p_full, p_upd, d_full, d_upd = [], [], [], []
-    tp = td = 0.0
+    # the same averaged over MIXTURE_POINTS parameter points (DynamicsMixture; points that
+    # differ in their gains and relaxation, as draws from a fit's Laplace approximation do)
+    rng = np.random.default_rng(0)
+    base = DynamicsParams()
+    points = [
+        base.replace(
+            gains={k: a * float(rng.uniform(0.7, 1.3)) for k, a in base.gains.items()},
+            relax_time=base.relax_time * float(rng.uniform(0.7, 1.3)),
+        )
+        for _ in range(MIXTURE_POINTS)
+    ]
+    mixture = DynamicsMixture(points, ("R1", "R2"))
+    mixture.start_trial("live", 0.0, {"R1": 0.7, "R2": 0.4})
+    # interleaved rounds, so that all see the same load
+    p_full, p_upd, d_full, d_upd, m_full = [], [], [], [], []
+    tp = td = tm = 0.0
     for k in range(5):
         f, u, tp = _live_windows(paper, n_updates // 5, False, tp, k)
         p_full += f
@@ -186,6 +203,8 @@ def bench_live(n_updates: int) -> None:
         f, u, td = _live_windows(dynamics, n_updates // 5, True, td, k)
         d_full += f
         d_upd += u
+        f, _, tm = _live_windows(mixture, n_updates // 5, True, tm, k)
+        m_full += f
     med = statistics.median
     print(f"3. live window (10 events), median of {len(p_full)}:")
     print(
@@ -199,6 +218,10 @@ def bench_live(n_updates: int) -> None:
     print(f"   trust-dynamics: end_window alone         {med(d_upd) * 1e3:9.4f} ms")
     print(
         f"   ratio trust-dynamics / li-zhang-2024 (whole window) {med(d_full) / med(p_full):6.2f}"
+    )
+    print(
+        f"   trust-dynamics over {MIXTURE_POINTS} parameter points (DynamicsMixture), the same "
+        f"window {med(m_full) * 1e3:9.4f} ms   (ratio to one point {med(m_full) / med(d_full):.2f})"
     )
     print(f"   load average {os.getloadavg()[0]:.1f}")
 

@@ -136,6 +136,9 @@ def test_laplace_is_the_brute_force_posteriors_curvature(two_trials):
     )
     hess = (hess + hess.T) / 2
     np.testing.assert_allclose(np.linalg.inv(lap.cov), hess, rtol=2e-3, atol=2e-3)
+    # nowhere wider than the prior
+    prior_cov = np.diag([f.prior_sd**2 for f in free])
+    assert np.linalg.eigvalsh(prior_cov - lap.cov).min() > -1e-12
 
 
 def test_draws_are_antithetic_pairs_of_the_laplace_law(two_trials):
