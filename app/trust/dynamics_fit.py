@@ -57,6 +57,9 @@ MAX_RUNS = 20
 #: the command weights a fit chooses between by cross-validation (choose_command_weight)
 COMMAND_WEIGHTS = (0.3, 1.0)
 GAIN_BOUND = 0.9
+#: fit_laplace: the curvature (times the largest) that holds the law at the MAP in a direction
+#: in which the likelihood curves the wrong way
+HOLD = 1e8
 
 
 @dataclass(frozen=True)
@@ -757,8 +760,10 @@ def fit_laplace(
     with the same `population`, window and memory) over the parameters it fitted (``source``
     ``fit``): the central-difference Hessian of the same negative log posterior at the MAP,
     inverted, with the likelihood's part (the Hessian less the prior's precision) made
-    positive semi-definite first: a direction in which it curves the wrong way (a saddle,
-    the grid's kinks) keeps the prior's spread, so the law is nowhere wider than the prior."""
+    positive semi-definite first: in a direction in which it curves the wrong way (a saddle,
+    the grid's kinks) the law is held at the MAP (no spread), so it is nowhere wider than the
+    prior. (Given the prior's spread there instead, the draws on ``hawkes`` 43 tracked at
+    0.070-0.126 against the MAP's 0.056: docs/validity.md.)"""
     robots = tuple(robots)
     population = _population(people, robots, population, memory, human, fit.params.command_weight)
     free = free_parameters(population, kinds_seen(people, human), has_exposures(people))
@@ -783,14 +788,26 @@ def fit_laplace(
     lp = -objective(z_hat)
     if not len(active):
         return replace(probe, cov=np.zeros((0, 0)), log_posterior=lp)
-    # the likelihood's curvature (the Hessian less the prior's precision), its directions of
-    # negative curvature (a saddle, or the grid's kinks) set flat: the law is never wider than
-    # the prior in any direction
-    precision = np.diag(1.0 / sd**2)
-    vals, vecs = np.linalg.eigh(_hessian(objective, z_hat) - precision)
-    curvature = (vecs * np.maximum(vals, 0.0)) @ vecs.T
+    # the likelihood's curvature (the Hessian less the prior's precision); in a direction in
+    # which it curves the wrong way (a saddle, or the grid's kinks) the quadratic says nothing
+    # and the law does not spread: it is held at the MAP there (a curvature HOLD times the
+    # largest), so it is never wider than the prior in any direction
+    cov = laplace_covariance(_hessian(objective, z_hat), 1.0 / sd**2)
+    return replace(probe, cov=cov, log_posterior=lp)
+
+
+def laplace_covariance(hessian: np.ndarray, prior_precision: np.ndarray) -> np.ndarray:
+    """The Laplace law's covariance from the Hessian of the negative log posterior and the
+    prior's precisions (a vector): the likelihood's part ``hessian − diag(prior_precision)``
+    with its negative eigenvalues (wrong-way directions) replaced by ``HOLD`` times the largest
+    (the law held at the MAP there), plus the prior's precision, inverted."""
+    precision = np.diag(np.asarray(prior_precision, dtype=float))
+    h = (np.asarray(hessian, dtype=float) + np.asarray(hessian, dtype=float).T) / 2
+    vals, vecs = np.linalg.eigh(h - precision)
+    top = max(float(np.abs(vals).max()), float(precision.max()))
+    curvature = (vecs * np.where(vals < 0.0, HOLD * top, vals)) @ vecs.T
     cov = np.linalg.inv(curvature + precision)
-    return replace(probe, cov=(cov + cov.T) / 2, log_posterior=lp)
+    return (cov + cov.T) / 2
 
 
 def _options(max_iter: int) -> dict[str, float]:
@@ -889,6 +906,7 @@ __all__ = [
     "free_parameters",
     "has_exposures",
     "kinds_seen",
+    "laplace_covariance",
     "params_from",
     "person_tape",
     "report_log_predictive",

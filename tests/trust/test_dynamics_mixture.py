@@ -210,3 +210,22 @@ def test_validate_refuses_parameter_points_for_the_papers_model():
         _config(args)
     args = build_parser().parse_args(["--model", "recommended", "--parameter-points", "5"])
     assert _config(args).dynamics.parameter_points == 5  # type: ignore[union-attr]
+
+
+def test_laplace_holds_a_wrong_way_direction_at_the_map():
+    """Where the likelihood's curvature (Hessian less the prior's precision) is negative the
+    law has no spread; elsewhere it is the inverse Hessian."""
+    from app.trust.dynamics_fit import laplace_covariance
+
+    rng = np.random.default_rng(2)
+    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    prior = np.array([1.0, 1.0, 1.0])  # precision 1: unit prior sd
+    lik = (q * np.array([5.0, 2.0, -0.5])) @ q.T  # one direction curves the wrong way
+    cov = laplace_covariance(lik + np.diag(prior), prior)
+    assert float(q[:, 2] @ cov @ q[:, 2]) < 1e-6  # held at the MAP
+    for k, c in ((0, 5.0), (1, 2.0)):
+        assert float(q[:, k] @ cov @ q[:, k]) == pytest.approx(1.0 / (c + 1.0), rel=1e-6)
+    # a concave likelihood: the plain inverse Hessian
+    good = (q * np.array([5.0, 2.0, 0.5])) @ q.T + np.diag(prior)
+    np.testing.assert_allclose(laplace_covariance(good, prior), np.linalg.inv(good), atol=1e-12)
+    assert np.linalg.eigvalsh(np.diag(1 / prior) - cov).min() > -1e-12
